@@ -1,0 +1,61 @@
+"""Array operations that work on numpy arrays and on CasADi symbols alike.
+
+The physics is written once against this small namespace, so that ECMS and DP evaluate it
+on numpy grids and the NLP on CasADi expressions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["ops", "is_symbolic"]
+
+
+def is_symbolic(*values) -> bool:
+    """True if any value is a CasADi SX/MX/DM object."""
+    for value in values:
+        module = type(value).__module__
+        if module.startswith("casadi"):
+            return True
+    return False
+
+
+class _NumpyOps:
+    symbolic = False
+    abs = staticmethod(np.abs)
+    fmax = staticmethod(np.maximum)
+    fmin = staticmethod(np.minimum)
+    sqrt = staticmethod(np.sqrt)
+    log = staticmethod(np.log)
+
+    @staticmethod
+    def where(condition, if_true, if_false):
+        return np.where(condition, if_true, if_false)
+
+
+class _CasadiOps:
+    symbolic = True
+
+    def __init__(self) -> None:
+        import casadi as ca
+
+        self.abs = ca.fabs
+        self.fmax = ca.fmax
+        self.fmin = ca.fmin
+        self.sqrt = ca.sqrt
+        self.log = ca.log
+        self.where = ca.if_else
+
+
+_NUMPY = _NumpyOps()
+_CASADI: _CasadiOps | None = None
+
+
+def ops(*values):
+    """The operation namespace matching the inputs: CasADi if any input is symbolic."""
+    global _CASADI
+    if is_symbolic(*values):
+        if _CASADI is None:
+            _CASADI = _CasadiOps()
+        return _CASADI
+    return _NUMPY

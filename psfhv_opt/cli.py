@@ -1,0 +1,153 @@
+"""The ``psfhv-opt`` command line.
+
+Each subcommand has an ``_add_<name>`` function that declares its arguments and a
+``_cmd_<name>`` function that runs it. Bad input is one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from psfhv_opt import kinematics
+from psfhv_opt.params import PSFHV, RPM_TO_RAD_S, default_params, load_design, write_design
+
+__all__ = ["main", "build_parser"]
+
+
+def _params(args) -> PSFHV:
+    return load_design(args.design) if getattr(args, "design", None) else default_params()
+
+
+def _print_json(payload: dict) -> None:
+    print(json.dumps(payload, indent=2, allow_nan=False, default=_json_default))
+
+
+def _json_default(value):
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, np.bool_):
+        return bool(value)
+    raise TypeError(f"cannot serialise {type(value).__name__}")
+
+
+def _add_common(parser: argparse.ArgumentParser, json_flag: bool = True) -> None:
+    parser.add_argument("--design", metavar="FILE",
+                        help="TOML design file (default: the paper's Table 2 design)")
+    if json_flag:
+        parser.add_argument("--json", action="store_true", help="print JSON instead of text")
+
+
+# --- info -----------------------------------------------------------------------------------
+
+def _add_info(sub) -> None:
+    parser = sub.add_parser("info", help="the design, its mode points, feasibility and derived numbers")
+    _add_common(parser)
+    parser.add_argument("--write-design", metavar="FILE",
+                        help="write the design (default or --design) to an editable TOML file")
+
+
+def design_info(params: PSFHV) -> dict:
+    """The numbers ``psfhv-opt info`` reports (units in keys)."""
+    from psfhv_opt.components import engine as engine_model
+
+    d = params.design
+    n_en, n_fn = kinematics.mode_points(d.k1, d.k2, d.k3)
+    ok, reason = kinematics.design_feasibility(d)
+    omega = np.linspace(params.engine.omega_idle_rad_s, params.engine.omega_max_rad_s, 400)
+    wot = engine_model.wot_torque_nm(params.engine, omega)
+    torque = np.linspace(5.0, wot.max(), 300)
+    grid_w, grid_t = np.meshgrid(omega, torque)
+    bsfc = engine_model.bsfc_g_kwh(params.engine, params.fuel, grid_w, grid_t)
+    bsfc[grid_t > engine_model.wot_torque_nm(params.engine, grid_w)] = np.nan
+    best = np.nanargmin(bsfc)
+    return {
+        "design": {"k1": d.k1, "k2": d.k2, "k3": d.k3, "k_fd": d.k_fd, "k_fw": d.k_fw,
+                   "n_min": d.n_min, "n_max": d.n_max, "dn_max_per_s": d.dn_max_per_s},
+        "mode_points": {"n_engine_neutral": n_en, "n_flywheel_neutral": n_fn},
+        "feasible": ok,
+        "feasibility_reason": reason,
+        "derived": {
+            "flywheel_energy_max_kj": params.flywheel.energy_max_j / 1e3,
+            "flywheel_energy_max_kwh": params.flywheel.energy_max_j / 3.6e6,
+            "inertia_flywheel_at_carrier2_kg_m2": params.inertia_fw_carrier_kg_m2,
+            "inertia_vehicle_at_carrier3_kg_m2": params.inertia_vehicle_carrier_kg_m2,
+            "speed_carrier2_max_rpm": params.flywheel.speed_max_rpm / d.k_fw,
+            "engine_power_max_kw": float(np.max(wot * omega) / 1e3),
+            "engine_torque_max_nm": float(wot.max()),
+            "engine_bsfc_min_g_kwh": float(bsfc.flat[best]),
+            "engine_bsfc_min_at_rpm": float(grid_w.flat[best] / RPM_TO_RAD_S),
+            "engine_bsfc_min_at_nm": float(grid_t.flat[best]),
+            "vehicle_mass_kg": params.vehicle.mass_kg,
+        },
+    }
+
+
+def _cmd_info(args) -> int:
+    params = _params(args)
+    if args.write_design:
+        path = write_design(params, args.write_design)
+        print(f"wrote design to {path}", file=sys.stderr)
+    info = design_info(params)
+    if args.json:
+        _print_json(info)
+        return 0
+    d, mp, der = info["design"], info["mode_points"], info["derived"]
+    print("PS-FHV design (Song, Kum, Kim 2018)")
+    print(f"  k1 = {d['k1']}, k2 = {d['k2']}, k3 = {d['k3']}, k_fd = {d['k_fd']}, k_fw = {d['k_fw']}")
+    print(f"  CVT ratio {d['n_min']} .. {d['n_max']}, shift rate <= {d['dn_max_per_s']} 1/s")
+    print(f"  mode points: N_en = k3/k2 = {mp['n_engine_neutral']:.4f}, "
+          f"N_fn = k3/k1 = {mp['n_flywheel_neutral']:.4f}")
+    print(f"  full hybrid function: {'yes' if info['feasible'] else 'NO'} "
+          f"({info['feasibility_reason']})")
+    print(f"  flywheel E_max = {der['flywheel_energy_max_kj']:.1f} kJ "
+          f"({der['flywheel_energy_max_kwh']:.3f} kWh)")
+    print(f"  reflected inertia: flywheel at carrier 2 = "
+          f"{der['inertia_flywheel_at_carrier2_kg_m2']:.3f} kg m^2, vehicle at carrier 3 = "
+          f"{der['inertia_vehicle_at_carrier3_kg_m2']:.2f} kg m^2")
+    print(f"  engine: {der['engine_power_max_kw']:.1f} kW, {der['engine_torque_max_nm']:.1f} N m, "
+          f"min BSFC {der['engine_bsfc_min_g_kwh']:.1f} g/kWh at "
+          f"{der['engine_bsfc_min_at_rpm']:.0f} rpm / {der['engine_bsfc_min_at_nm']:.0f} N m")
+    return 0
+
+
+# --- parser and entry point -----------------------------------------------------------------
+
+_COMMANDS = {
+    "info": (_add_info, _cmd_info),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from psfhv_opt import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="psfhv-opt",
+        description="Power-split flywheel hybrid (Song, Kum, Kim 2018): model, ECMS, DP, NLP "
+                    "and design sweeps.")
+    parser.add_argument("--version", action="version", version=f"psfhv-opt {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add, _ in _COMMANDS.values():
+        add(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return _COMMANDS[args.command][1](args)
+    except (ValueError, FileNotFoundError, IsADirectoryError) as exc:
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"psfhv-opt {args.command}: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"psfhv-opt {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

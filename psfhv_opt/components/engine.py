@@ -1,0 +1,201 @@
+"""Engine model: wide-open-throttle torque, friction, and fuel rate over speed and torque.
+
+The default fuel model is a Willans line with speed-dependent friction and indicated
+efficiency, plus mild full-load enrichment:
+
+    P_fuel = max(T + T_fric(w), 0) * w / e(w) * (1 + g * max(T/T_wot(w) - x0, 0)^2)   [W]
+
+It is C1 in (w, T) and written with plain arithmetic, so the same expression evaluates on
+numpy arrays (ECMS, DP) and CasADi symbols (NLP). A tabulated map from CSV replaces it
+when ``Engine.fuel_map_csv`` is set: bilinear on numpy, a cubic B-spline on CasADi.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from pathlib import Path
+
+import numpy as np
+
+from psfhv_opt._backend import ops
+from psfhv_opt.params import RPM_TO_RAD_S, Engine, Fuel
+
+__all__ = [
+    "wot_torque_nm",
+    "friction_torque_nm",
+    "motoring_torque_nm",
+    "fuel_power_w",
+    "fuel_rate_g_s",
+    "bsfc_g_kwh",
+    "FuelMapTable",
+    "load_fuel_map_csv",
+]
+
+
+@functools.lru_cache(maxsize=64)
+def _wot_shape(engine: Engine) -> tuple[float, float, float, float]:
+    """(x_peak, c_low, a_high, m_high) of T_wot(x) = T_max - c_low*lo^2 - a_high*hi^m_high.
+
+    x is speed in krpm, lo = max(x_peak - x, 0) and hi = max(x - x_peak, 0). The low side
+    passes through torque_low_end at idle; the high side passes through P_max at
+    n_Pmax with dP/dw = 0 there, i.e. dT/dx = -T/x. The curve is C1 at the peak (m > 1).
+    """
+    x_idle = engine.speed_idle_rpm / 1000.0
+    x_peak = engine.speed_torque_max_rpm / 1000.0
+    x_p = engine.speed_power_max_rpm / 1000.0
+    t_p = engine.power_max_w / (engine.speed_power_max_rpm * RPM_TO_RAD_S)
+    if t_p >= engine.torque_max_nm:
+        raise ValueError(f"engine: torque at maximum power {t_p:.1f} N m must be below "
+                         f"torque_max_nm = {engine.torque_max_nm}")
+    c_low = (engine.torque_max_nm - engine.torque_low_end_nm) / (x_peak - x_idle) ** 2
+    d = x_p - x_peak
+    m_high = (t_p / x_p) * d / (engine.torque_max_nm - t_p)
+    if m_high <= 1.0:
+        raise ValueError("engine: the WOT anchors give a power-law exponent <= 1 past the "
+                         "torque peak; move speed_torque_max_rpm away from speed_power_max_rpm")
+    a_high = (engine.torque_max_nm - t_p) / d ** m_high
+    return x_peak, c_low, a_high, m_high
+
+
+def wot_torque_nm(engine: Engine, omega_rad_s):
+    """Wide-open-throttle torque [N m] at engine speed omega [rad/s]."""
+    xp = ops(omega_rad_s)
+    x = omega_rad_s / (1000.0 * RPM_TO_RAD_S)
+    x_peak, c_low, a_high, m_high = _wot_shape(engine)
+    low = xp.fmax(x_peak - x, 0.0)
+    high = xp.fmax(x - x_peak, 0.0)
+    return engine.torque_max_nm - c_low * low ** 2 - a_high * high ** m_high
+
+
+def friction_torque_nm(engine: Engine, omega_rad_s):
+    """Friction and pumping torque at zero fuel [N m]: fmep(n) V_d / (4 pi), n in krpm."""
+    n_krpm = omega_rad_s / (1000.0 * RPM_TO_RAD_S)
+    a, b, c = engine.fmep_bar
+    fmep_pa = (a + b * n_krpm + c * n_krpm ** 2) * 1e5
+    return fmep_pa * engine.displacement_l * 1e-3 / (4.0 * math.pi)
+
+
+def motoring_torque_nm(engine: Engine, omega_rad_s):
+    """Lowest (most negative) engine torque, fuel cut [N m]."""
+    return -friction_torque_nm(engine, omega_rad_s)
+
+
+def _indicated_efficiency(engine: Engine, omega_rad_s):
+    xp = ops(omega_rad_s)
+    log_ratio = xp.log(omega_rad_s / (engine.speed_best_efficiency_rpm * RPM_TO_RAD_S))
+    return engine.indicated_efficiency_max - engine.indicated_efficiency_log_curvature * log_ratio ** 2
+
+
+def fuel_power_w(engine: Engine, omega_rad_s, torque_nm):
+    """Fuel chemical power [W] at engine speed [rad/s] and brake torque [N m]."""
+    if engine.fuel_map_csv:
+        table = load_fuel_map_csv(engine.fuel_map_csv)
+        return table.fuel_power_w(omega_rad_s, torque_nm)
+    xp = ops(omega_rad_s, torque_nm)
+    indicated_nm = xp.fmax(torque_nm + friction_torque_nm(engine, omega_rad_s), 0.0)
+    load = torque_nm / wot_torque_nm(engine, omega_rad_s)
+    enrichment = 1.0 + engine.enrichment_gain * xp.fmax(load - engine.enrichment_onset, 0.0) ** 2
+    return indicated_nm * omega_rad_s / _indicated_efficiency(engine, omega_rad_s) * enrichment
+
+
+def fuel_rate_g_s(engine: Engine, fuel: Fuel, omega_rad_s, torque_nm):
+    """Fuel mass rate [g/s]."""
+    return fuel_power_w(engine, omega_rad_s, torque_nm) / fuel.lower_heating_value_j_per_kg * 1e3
+
+
+def bsfc_g_kwh(engine: Engine, fuel: Fuel, omega_rad_s, torque_nm):
+    """Brake-specific fuel consumption [g/kWh]; nan where the brake power is not positive."""
+    power_kw = np.asarray(omega_rad_s * torque_nm, dtype=float) / 1e3
+    rate = np.asarray(fuel_rate_g_s(engine, fuel, omega_rad_s, torque_nm), dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(power_kw > 0, rate * 3600.0 / power_kw, np.nan)
+
+
+class FuelMapTable:
+    """A tabulated fuel-power map on a regular (speed, torque) grid.
+
+    ``fuel_power_w_grid[i, j]`` is the fuel power [W] at ``omega_rad_s[i]``, ``torque_nm[j]``.
+    """
+
+    def __init__(self, omega_rad_s, torque_nm, fuel_power_w_grid, source: str = "") -> None:
+        self.omega_rad_s = np.asarray(omega_rad_s, dtype=float)
+        self.torque_nm = np.asarray(torque_nm, dtype=float)
+        self.fuel_power_w_grid = np.asarray(fuel_power_w_grid, dtype=float)
+        self.source = source
+        shape = (self.omega_rad_s.size, self.torque_nm.size)
+        if self.fuel_power_w_grid.shape != shape:
+            raise ValueError(f"fuel map {source!r}: grid shape {self.fuel_power_w_grid.shape} "
+                             f"does not match speeds x torques {shape}")
+        for name, axis in (("speed", self.omega_rad_s), ("torque", self.torque_nm)):
+            if axis.size < 2 or np.any(np.diff(axis) <= 0):
+                raise ValueError(f"fuel map {source!r}: the {name} axis must have at least two "
+                                 "strictly increasing values")
+        if not np.all(np.isfinite(self.fuel_power_w_grid)) or np.any(self.fuel_power_w_grid < 0):
+            raise ValueError(f"fuel map {source!r}: fuel values must be finite and >= 0")
+        self._casadi_fn = None
+
+    def fuel_power_w(self, omega_rad_s, torque_nm):
+        """Fuel power [W]: bilinear (numpy; linear extrapolation in torque) or B-spline (CasADi)."""
+        xp = ops(omega_rad_s, torque_nm)
+        if xp.symbolic:
+            return self._casadi(omega_rad_s, torque_nm)
+        w = np.clip(np.asarray(omega_rad_s, dtype=float), self.omega_rad_s[0], self.omega_rad_s[-1])
+        t = np.asarray(torque_nm, dtype=float)
+        i = np.clip(np.searchsorted(self.omega_rad_s, w) - 1, 0, self.omega_rad_s.size - 2)
+        j = np.clip(np.searchsorted(self.torque_nm, t) - 1, 0, self.torque_nm.size - 2)
+        w0, w1 = self.omega_rad_s[i], self.omega_rad_s[i + 1]
+        t0, t1 = self.torque_nm[j], self.torque_nm[j + 1]
+        u = (w - w0) / (w1 - w0)
+        v = (t - t0) / (t1 - t0)
+        g = self.fuel_power_w_grid
+        value = ((1 - u) * (1 - v) * g[i, j] + u * (1 - v) * g[i + 1, j]
+                 + (1 - u) * v * g[i, j + 1] + u * v * g[i + 1, j + 1])
+        return np.maximum(value, 0.0)
+
+    def _casadi(self, omega_rad_s, torque_nm):
+        import casadi as ca
+
+        if self._casadi_fn is None:
+            self._casadi_fn = ca.interpolant(
+                "fuel_power_w", "bspline", [self.omega_rad_s, self.torque_nm],
+                self.fuel_power_w_grid.ravel(order="F"))
+        return self._casadi_fn(ca.vertcat(omega_rad_s, torque_nm))
+
+
+@functools.lru_cache(maxsize=16)
+def load_fuel_map_csv(path: str) -> FuelMapTable:
+    """Load a fuel map from CSV in long form: columns ``speed_rpm``, ``torque_nm`` and either
+    ``fuel_g_s`` (fuel rate [g/s]) or ``bsfc_g_kwh`` (with ``lhv_j_per_kg`` optional,
+    default 42.6e6). The (speed, torque) points must fill a regular grid.
+    """
+    import pandas as pd
+
+    file = Path(path)
+    if not file.is_file():
+        raise ValueError(f"engine.fuel_map_csv = {path!r}: file does not exist")
+    frame = pd.read_csv(file, comment="#")
+    for column in ("speed_rpm", "torque_nm"):
+        if column not in frame:
+            raise ValueError(f"fuel map {path!r}: missing column {column!r}; "
+                             f"found {list(frame.columns)}")
+    speeds = np.unique(frame["speed_rpm"].to_numpy(float))
+    torques = np.unique(frame["torque_nm"].to_numpy(float))
+    if len(frame) != speeds.size * torques.size:
+        raise ValueError(f"fuel map {path!r}: {len(frame)} rows do not fill the "
+                         f"{speeds.size} x {torques.size} speed-torque grid")
+    frame = frame.sort_values(["speed_rpm", "torque_nm"])
+    omega = frame["speed_rpm"].to_numpy(float) * RPM_TO_RAD_S
+    torque = frame["torque_nm"].to_numpy(float)
+    if "fuel_g_s" in frame:
+        lhv = float(frame["lhv_j_per_kg"].iloc[0]) if "lhv_j_per_kg" in frame else 42.6e6
+        power = frame["fuel_g_s"].to_numpy(float) * 1e-3 * lhv
+    elif "bsfc_g_kwh" in frame:
+        lhv = float(frame["lhv_j_per_kg"].iloc[0]) if "lhv_j_per_kg" in frame else 42.6e6
+        if np.any(torque <= 0):
+            raise ValueError(f"fuel map {path!r}: a BSFC map needs torque > 0 on every row")
+        power = frame["bsfc_g_kwh"].to_numpy(float) * omega * torque / 3.6e9 * lhv
+    else:
+        raise ValueError(f"fuel map {path!r}: needs a 'fuel_g_s' or a 'bsfc_g_kwh' column")
+    grid = power.reshape(speeds.size, torques.size)
+    return FuelMapTable(speeds * RPM_TO_RAD_S, torques, grid, source=str(path))

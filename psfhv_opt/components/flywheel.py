@@ -1,0 +1,77 @@
+"""Flywheel energy storage: SOC, speed and energy from each other, and spin loss.
+
+SOC = E / E_max = (w_fw / w_fw_max)^2, with E = I_fw w_fw^2 / 2 and w_fw = k_fw w_c2.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+
+from psfhv_opt._backend import ops
+from psfhv_opt.params import RPM_TO_RAD_S, Flywheel
+
+__all__ = [
+    "energy_j_from_soc",
+    "soc_from_energy_j",
+    "omega_fw_rad_s_from_soc",
+    "soc_from_omega_fw_rad_s",
+    "spin_loss_w",
+]
+
+
+def energy_j_from_soc(flywheel: Flywheel, soc):
+    """Stored kinetic energy [J] at SOC [-]."""
+    return soc * flywheel.energy_max_j
+
+
+def soc_from_energy_j(flywheel: Flywheel, energy_j):
+    """SOC [-] from stored energy [J]."""
+    return energy_j / flywheel.energy_max_j
+
+
+def omega_fw_rad_s_from_soc(flywheel: Flywheel, soc):
+    """Rotor speed [rad/s] at SOC [-] (SOC below 0 is treated as 0)."""
+    xp = ops(soc)
+    return flywheel.omega_max_rad_s * xp.sqrt(xp.fmax(soc, 0.0))
+
+
+def soc_from_omega_fw_rad_s(flywheel: Flywheel, omega_fw_rad_s):
+    """SOC [-] from rotor speed [rad/s]."""
+    return (omega_fw_rad_s / flywheel.omega_max_rad_s) ** 2
+
+
+@functools.lru_cache(maxsize=16)
+def _spin_loss_table(path: str) -> tuple[np.ndarray, np.ndarray]:
+    import pandas as pd
+
+    file = Path(path)
+    if not file.is_file():
+        raise ValueError(f"flywheel.spin_loss_csv = {path!r}: file does not exist")
+    frame = pd.read_csv(file, comment="#")
+    for column in ("speed_rpm", "spin_loss_w"):
+        if column not in frame:
+            raise ValueError(f"spin-loss curve {path!r}: missing column {column!r}")
+    speed = frame["speed_rpm"].to_numpy(float) * RPM_TO_RAD_S
+    loss = frame["spin_loss_w"].to_numpy(float)
+    if speed.size < 2 or np.any(np.diff(speed) <= 0) or np.any(loss < 0):
+        raise ValueError(f"spin-loss curve {path!r}: speeds must increase and losses be >= 0")
+    return speed, loss
+
+
+def spin_loss_w(flywheel: Flywheel, omega_fw_rad_s):
+    """Spin loss [W] (bearings ~ w, windage ~ w^2), or the loaded curve, at rotor speed [rad/s]."""
+    if flywheel.spin_loss_csv:
+        speed, loss = _spin_loss_table(flywheel.spin_loss_csv)
+        xp = ops(omega_fw_rad_s)
+        if xp.symbolic:
+            import casadi as ca
+
+            fn = ca.interpolant("spin_loss_w", "bspline", [speed], loss)
+            return fn(omega_fw_rad_s)
+        return np.interp(omega_fw_rad_s, speed, loss)
+    ratio = omega_fw_rad_s / flywheel.omega_max_rad_s
+    windage = flywheel.spin_loss_windage_fraction
+    return flywheel.spin_loss_at_max_w * ((1.0 - windage) * ratio + windage * ratio ** 2)

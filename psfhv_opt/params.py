@@ -1,0 +1,319 @@
+"""Immutable parameter sets for the PS-FHV and the paper's default preset.
+
+Every field carries its unit in its name. Values from the paper's Table 2 are marked
+``Table 2``; every other default is an assumption listed, with its reason, in
+``docs/assumptions.md``. Variants for sweeps are built with :func:`dataclasses.replace`
+or :meth:`PSFHV.with_design`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = [
+    "GearDesign",
+    "Vehicle",
+    "Engine",
+    "Transmission",
+    "Flywheel",
+    "Fuel",
+    "PSFHV",
+    "default_params",
+    "load_design",
+    "write_design",
+]
+
+GRAVITY_M_S2 = 9.80665
+RPM_TO_RAD_S = math.pi / 30.0
+
+
+def _require_positive(owner: str, **values: float) -> None:
+    for name, value in values.items():
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{owner}.{name} = {value!r}: must be a finite number > 0")
+
+
+def _require_range(owner: str, name: str, value: float, lo: float, hi: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
+        raise ValueError(f"{owner}.{name} = {value!r}: allowed range is [{lo}, {hi}]")
+
+
+@dataclass(frozen=True)
+class GearDesign:
+    """Gear-set design: PGS ratios k_i = z_sun/z_ring [-], reductions [-], CVT range [-]."""
+
+    k1: float = 0.37  # Table 2
+    k2: float = 0.66  # Table 2
+    k3: float = 0.33  # Table 2
+    k_fd: float = 2.22  # Table 2: omega_c3 = k_fd * omega_wheel
+    k_fw: float = 5.95  # Table 2: omega_fw = k_fw * omega_c2
+    n_min: float = 0.5  # Table 2
+    n_max: float = 2.5  # Table 2
+    dn_max_per_s: float = 2.0  # assumption A7: CVT shift-rate limit [1/s]
+
+    def __post_init__(self) -> None:
+        _require_positive("design", k1=self.k1, k2=self.k2, k3=self.k3, k_fd=self.k_fd,
+                          k_fw=self.k_fw, n_min=self.n_min, n_max=self.n_max,
+                          dn_max_per_s=self.dn_max_per_s)
+        if self.k1 == self.k2:
+            raise ValueError(
+                f"design.k1 = {self.k1!r} equals design.k2 = {self.k2!r}: the lever is singular "
+                "(f1, f2 divide by k2 - k1); k1 and k2 must differ")
+        if self.n_min >= self.n_max:
+            raise ValueError(
+                f"design.n_min = {self.n_min!r} must be below design.n_max = {self.n_max!r}")
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """Vehicle body and road-load parameters."""
+
+    mass_kg: float = 1734.0  # A1: sum of Table 2 masses 1221+157+331+25
+    drag_coefficient: float = 0.26  # Table 2
+    frontal_area_m2: float = 2.2  # A2
+    rolling_coefficient: float = 0.009  # A3: Table 2 prints "0.09"
+    wheel_radius_m: float = 0.31  # A4
+    air_density_kg_m3: float = 1.2  # A5
+    aux_power_w: float = 700.0  # Table 2 / Assumption 3 of the paper
+    final_drive_efficiency: float = 0.98  # A6
+
+    def __post_init__(self) -> None:
+        _require_positive("vehicle", mass_kg=self.mass_kg, drag_coefficient=self.drag_coefficient,
+                          frontal_area_m2=self.frontal_area_m2,
+                          wheel_radius_m=self.wheel_radius_m,
+                          air_density_kg_m3=self.air_density_kg_m3)
+        _require_range("vehicle", "rolling_coefficient", self.rolling_coefficient, 0.0, 0.05)
+        _require_range("vehicle", "aux_power_w", self.aux_power_w, 0.0, 1e5)
+        _require_range("vehicle", "final_drive_efficiency", self.final_drive_efficiency, 0.5, 1.0)
+
+
+@dataclass(frozen=True)
+class Engine:
+    """Spark-ignition engine: WOT curve anchors and a Willans-line fuel model.
+
+    The WOT torque rises quadratically from ``torque_low_end_nm`` at idle to the peak and
+    falls as a power law past it, so that the power peaks at ``speed_power_max_rpm`` (see
+    :mod:`psfhv_opt.components.engine`). A tabulated fuel map (CSV) replaces the Willans
+    model when ``fuel_map_csv`` is set.
+    """
+
+    inertia_kg_m2: float = 0.18  # Table 2
+    power_max_w: float = 119e3  # Table 2
+    speed_power_max_rpm: float = 6000.0  # Table 2
+    torque_max_nm: float = 201.0  # Table 2
+    speed_torque_max_rpm: float = 5500.0  # Table 2 ("201 N m @ 5500 rpm")
+    torque_low_end_nm: float = 145.0  # A9: WOT torque at speed_idle_rpm
+    speed_idle_rpm: float = 1000.0  # A8: lowest loaded operating speed
+    speed_max_rpm: float = 6500.0  # A8
+    displacement_l: float = 2.0  # A10
+    # Willans line: P_fuel = (T + T_fric(n)) * omega / e(n) * enrichment(T/T_wot)
+    indicated_efficiency_max: float = 0.39  # A10
+    indicated_efficiency_log_curvature: float = 0.04  # A10: e(n) = e_max - c ln(n/n_best)^2
+    speed_best_efficiency_rpm: float = 2500.0  # A10
+    fmep_bar: tuple[float, float, float] = (0.6, 0.13, 0.045)  # A10: a + b*n + c*n^2, n [krpm]
+    enrichment_onset: float = 0.85  # A10: fraction of WOT torque where enrichment begins
+    enrichment_gain: float = 2.0  # A10
+    fuel_map_csv: str = ""  # optional tabulated map; empty = Willans model
+
+    def __post_init__(self) -> None:
+        _require_positive("engine", inertia_kg_m2=self.inertia_kg_m2,
+                          power_max_w=self.power_max_w,
+                          speed_power_max_rpm=self.speed_power_max_rpm,
+                          torque_max_nm=self.torque_max_nm,
+                          speed_torque_max_rpm=self.speed_torque_max_rpm,
+                          torque_low_end_nm=self.torque_low_end_nm,
+                          speed_idle_rpm=self.speed_idle_rpm, speed_max_rpm=self.speed_max_rpm,
+                          displacement_l=self.displacement_l,
+                          speed_best_efficiency_rpm=self.speed_best_efficiency_rpm)
+        _require_range("engine", "indicated_efficiency_max", self.indicated_efficiency_max,
+                       0.05, 0.6)
+        if not (self.speed_idle_rpm < self.speed_torque_max_rpm < self.speed_power_max_rpm
+                <= self.speed_max_rpm):
+            raise ValueError(
+                "engine speeds must satisfy speed_idle_rpm < speed_torque_max_rpm < "
+                f"speed_power_max_rpm <= speed_max_rpm; got {self.speed_idle_rpm}, "
+                f"{self.speed_torque_max_rpm}, {self.speed_power_max_rpm}, {self.speed_max_rpm}")
+        if len(self.fmep_bar) != 3:
+            raise ValueError(f"engine.fmep_bar = {self.fmep_bar!r}: needs 3 coefficients")
+        object.__setattr__(self, "fmep_bar", tuple(float(c) for c in self.fmep_bar))
+
+    @property
+    def omega_idle_rad_s(self) -> float:
+        return self.speed_idle_rpm * RPM_TO_RAD_S
+
+    @property
+    def omega_max_rad_s(self) -> float:
+        return self.speed_max_rpm * RPM_TO_RAD_S
+
+
+@dataclass(frozen=True)
+class Transmission:
+    """PGS and CVT efficiencies [-]. CVT: eta(N) = eta_peak - c * (ln N)^2.
+
+    ``loss_model`` says what the efficiencies act on: ``"throughput"`` (default) charges
+    the PGS loss on the lever throughput and the CVT loss on the power that really flows
+    through the CVT, recirculation included; ``"lumped"`` is the paper's treatment, one
+    efficiency eta_pgs * eta_cvt(N) on the output power only.
+    """
+
+    pgs_efficiency: float = 0.98  # paper Assumption 2
+    cvt_efficiency_peak: float = 0.95  # A11 (Fig. 10 is not given in numbers)
+    cvt_efficiency_log_curvature: float = 0.06  # A11
+    loss_model: str = "throughput"  # A14
+
+    def __post_init__(self) -> None:
+        if self.loss_model not in ("throughput", "lumped"):
+            raise ValueError(f"transmission.loss_model = {self.loss_model!r}: allowed values are "
+                             "'throughput' and 'lumped'")
+        _require_range("transmission", "pgs_efficiency", self.pgs_efficiency, 0.5, 1.0)
+        _require_range("transmission", "cvt_efficiency_peak", self.cvt_efficiency_peak, 0.5, 1.0)
+        _require_range("transmission", "cvt_efficiency_log_curvature",
+                       self.cvt_efficiency_log_curvature, 0.0, 0.5)
+
+
+@dataclass(frozen=True)
+class Flywheel:
+    """Flywheel energy storage: rotor inertia, speed limit and spin loss."""
+
+    inertia_kg_m2: float = 0.054  # Table 2
+    speed_max_rpm: float = 60000.0  # Table 2
+    spin_loss_at_max_w: float = 1000.0  # A12 (Fig. 12 is not given in numbers)
+    spin_loss_windage_fraction: float = 0.8  # A12: share of the loss that goes as omega^2
+    spin_loss_csv: str = ""  # optional curve: columns speed_rpm, spin_loss_w
+
+    def __post_init__(self) -> None:
+        _require_positive("flywheel", inertia_kg_m2=self.inertia_kg_m2,
+                          speed_max_rpm=self.speed_max_rpm)
+        _require_range("flywheel", "spin_loss_at_max_w", self.spin_loss_at_max_w, 0.0, 1e5)
+        _require_range("flywheel", "spin_loss_windage_fraction",
+                       self.spin_loss_windage_fraction, 0.0, 1.0)
+
+    @property
+    def omega_max_rad_s(self) -> float:
+        return self.speed_max_rpm * RPM_TO_RAD_S
+
+    @property
+    def energy_max_j(self) -> float:
+        return 0.5 * self.inertia_kg_m2 * self.omega_max_rad_s ** 2
+
+
+@dataclass(frozen=True)
+class Fuel:
+    """Gasoline properties."""
+
+    lower_heating_value_j_per_kg: float = 42.6e6  # A13
+    density_kg_per_l: float = 0.745  # A13
+
+    def __post_init__(self) -> None:
+        _require_positive("fuel", lower_heating_value_j_per_kg=self.lower_heating_value_j_per_kg,
+                          density_kg_per_l=self.density_kg_per_l)
+
+
+_SECTIONS = {
+    "design": GearDesign,
+    "vehicle": Vehicle,
+    "engine": Engine,
+    "transmission": Transmission,
+    "flywheel": Flywheel,
+    "fuel": Fuel,
+}
+
+
+@dataclass(frozen=True)
+class PSFHV:
+    """The complete parameter set of one PS-FHV."""
+
+    design: GearDesign = field(default_factory=GearDesign)
+    vehicle: Vehicle = field(default_factory=Vehicle)
+    engine: Engine = field(default_factory=Engine)
+    transmission: Transmission = field(default_factory=Transmission)
+    flywheel: Flywheel = field(default_factory=Flywheel)
+    fuel: Fuel = field(default_factory=Fuel)
+
+    def with_design(self, **changes: float) -> "PSFHV":
+        """Return a copy with gear-design fields changed (k1, k2, k3, k_fd, ...)."""
+        return dataclasses.replace(self, design=dataclasses.replace(self.design, **changes))
+
+    @property
+    def inertia_fw_carrier_kg_m2(self) -> float:
+        """Flywheel rotor reflected to carrier 2, I_fc = I_fw k_fw^2 [kg m^2]."""
+        return self.flywheel.inertia_kg_m2 * self.design.k_fw ** 2
+
+    @property
+    def inertia_vehicle_carrier_kg_m2(self) -> float:
+        """Vehicle mass reflected to carrier 3, I_FD = M r^2 / k_fd^2 [kg m^2]."""
+        return self.vehicle.mass_kg * self.vehicle.wheel_radius_m ** 2 / self.design.k_fd ** 2
+
+    def to_dict(self) -> dict[str, dict[str, object]]:
+        return {name: dataclasses.asdict(getattr(self, name)) for name in _SECTIONS}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, dict[str, object]]) -> "PSFHV":
+        unknown = set(data) - set(_SECTIONS)
+        if unknown:
+            raise ValueError(f"unknown design-file section(s) {sorted(unknown)}; "
+                             f"allowed: {sorted(_SECTIONS)}")
+        parts = {}
+        for name, klass in _SECTIONS.items():
+            values = dict(data.get(name, {}))
+            allowed = {f.name for f in dataclasses.fields(klass)}
+            bad = set(values) - allowed
+            if bad:
+                raise ValueError(f"unknown key(s) {sorted(bad)} in [{name}]; "
+                                 f"allowed: {sorted(allowed)}")
+            if "fmep_bar" in values:
+                values["fmep_bar"] = tuple(values["fmep_bar"])
+            parts[name] = klass(**values)
+        return cls(**parts)
+
+
+def default_params() -> PSFHV:
+    """The paper's Table 2 design, with the documented assumptions for the gaps."""
+    return PSFHV()
+
+
+def _toml_value(value: object) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (tuple, list)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(float(value)) if isinstance(value, float) else repr(value)
+
+
+def write_design(params: PSFHV, path: str | Path) -> Path:
+    """Write a parameter set as an editable TOML file; returns the path."""
+    path = Path(path)
+    lines = ["# PS-FHV design file (psfhv-opt). Units are in the key names.",
+             "# Song, Kum, Kim, Energies 2018, 11, 1744, Table 2; gaps: docs/assumptions.md", ""]
+    for name, values in params.to_dict().items():
+        lines.append(f"[{name}]")
+        lines.extend(f"{key} = {_toml_value(val)}" for key, val in values.items())
+        lines.append("")
+    path.write_text("\n".join(lines))
+    return path
+
+
+def load_design(path: str | Path) -> PSFHV:
+    """Read a TOML design file; missing keys take the defaults."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"design file {str(path)!r} does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"design file {str(path)!r} is not valid TOML: {exc}") from None
+    params = PSFHV.from_dict(data)
+    # a relative map path is relative to the design file, so a design travels with its maps
+    for section, key in (("engine", "fuel_map_csv"), ("flywheel", "spin_loss_csv")):
+        rel = getattr(getattr(params, section), key)
+        if rel and not Path(rel).is_absolute():
+            resolved = str((path.parent / rel).resolve())
+            params = dataclasses.replace(
+                params, **{section: dataclasses.replace(getattr(params, section), **{key: resolved})})
+    return params

@@ -1,0 +1,309 @@
+"""The backward, quasi-static PS-FHV model (MODEL.md section 4), written once.
+
+Every function here evaluates on numpy arrays (many candidates at once, for ECMS and DP)
+and on CasADi symbols (for the NLP). Inputs broadcast against each other.
+
+Sign and loss conventions (docs/model.md):
+
+* ``tau_nm`` is the internal torque on ring 3; the output gets f3*tau, the engine node
+  supplies f2*tau and the flywheel node f1*tau (lossless lever).
+* Transmission losses are ``|tau| * L(N, speeds)``: (1 - eta_pgs) times the lever
+  throughput (half the sum of absolute port powers) plus (1 - eta_cvt(N)) times the power
+  through the CVT, |tau * N * omega_r| (``loss_model="throughput"``), or the paper's
+  lumped (1 - eta_pgs eta_cvt) |P_out| (``loss_model="lumped"``). They are always >= 0 and
+  are supplied by the engine when it runs, by the flywheel when the engine is off.
+* The final drive multiplies power by eta_fd when it flows to the wheels and divides by it
+  when it flows back.
+* The 700 W auxiliary load is drawn from the engine when it runs and from the flywheel
+  when the engine is off.
+* Friction brakes take, in braking, what the powertrain does not: with the engine off the
+  flywheel takes ``regen_fraction`` of the braking torque; with the engine on the
+  transmission regenerates down to the engine's fuel-cut (motoring) torque.
+* Flywheel: dE/dt = -(pwr_fw_w + pwr_spin_w), evaluated at the start of each step.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from psfhv_opt import kinematics
+from psfhv_opt._backend import ops
+from psfhv_opt.components import engine as engine_model
+from psfhv_opt.components import flywheel as flywheel_model
+from psfhv_opt.components.road_load import grade_angle_rad, road_load_forces_n
+from psfhv_opt.components.transmission import cvt_efficiency
+from psfhv_opt.cycles import DriveCycle
+from psfhv_opt.params import PSFHV
+
+__all__ = [
+    "Mode",
+    "StepDemand",
+    "wheel_demand",
+    "cycle_demand",
+    "omega_c2_rad_s_from_soc",
+    "evaluate_engine_on",
+    "evaluate_engine_off",
+    "evaluate",
+    "classify_mode",
+    "POWER_KEYS",
+]
+
+_F2_EPS = 1e-9  # below this |f2| the engine node is treated as decoupled (N = N_en)
+_TORQUE_TOL_NM = 1e-6
+
+
+class Mode(enum.IntEnum):
+    """Driving mode of one step (paper Figs. 6-7, plus braking and standstill)."""
+
+    STANDSTILL = 0  # engine off, car at rest; the flywheel carries the auxiliaries
+    FLYWHEEL_DRIVE = 1  # engine off, flywheel drives
+    REGEN = 2  # engine off, braking into the flywheel
+    ASSIST = 3  # engine on, flywheel also drives
+    ENGINE_DRIVE = 4  # engine on, flywheel (nearly) neutral
+    RECHARGE = 5  # engine on, flywheel absorbs
+    ENGINE_BRAKING = 6  # engine on while the car brakes
+
+
+#: Power columns [W] of an evaluation, as returned by :func:`evaluate_engine_on` and
+#: :func:`evaluate_engine_off`.
+POWER_KEYS = (
+    "pwr_fuel_w", "pwr_engine_w", "pwr_loss_engine_w", "pwr_fw_w", "pwr_spin_w",
+    "pwr_loss_pgs_w", "pwr_loss_cvt_w", "pwr_loss_fd_w", "pwr_brake_w", "pwr_aux_w",
+    "pwr_c3_w", "pwr_wheel_w",
+)
+
+
+@dataclass(frozen=True)
+class StepDemand:
+    """What the wheels ask of the powertrain over each step (arrays of equal length)."""
+
+    dt_s: np.ndarray
+    speed_mps: np.ndarray
+    accel_mps2: np.ndarray
+    grade_rad: np.ndarray
+    omega_c3_rad_s: np.ndarray  # output (carrier 3) speed
+    torque_c3_nm: np.ndarray  # transmission output torque with final-drive loss, no brake
+    pwr_wheel_w: np.ndarray  # power the tyres need, T_wheel * omega_wheel
+    pwr_inertia_w: np.ndarray
+    pwr_rolling_w: np.ndarray
+    pwr_aero_w: np.ndarray
+    pwr_grade_w: np.ndarray
+
+    @property
+    def n_steps(self) -> int:
+        return int(np.size(self.dt_s))
+
+    def at(self, k) -> "StepDemand":
+        """The demand at step index k (an int or an index array)."""
+        return StepDemand(**{name: np.asarray(getattr(self, name))[k]
+                             for name in self.__dataclass_fields__})
+
+
+def wheel_demand(params: PSFHV, speed_mps, accel_mps2, grade_rad=0.0, dt_s=1.0) -> StepDemand:
+    """Wheel and carrier-3 speed and torque demands for given motion [SI units]."""
+    vehicle, design = params.vehicle, params.design
+    speed = np.asarray(speed_mps, dtype=float)
+    forces = road_load_forces_n(vehicle, speed, accel_mps2, grade_rad)
+    force_n = forces["inertia"] + forces["rolling"] + forces["aero"] + forces["grade"]
+    torque_wheel_nm = force_n * vehicle.wheel_radius_m
+    omega_wheel = speed / vehicle.wheel_radius_m
+    eta_fd = vehicle.final_drive_efficiency
+    torque_c3 = np.where(torque_wheel_nm >= 0, torque_wheel_nm / (design.k_fd * eta_fd),
+                         torque_wheel_nm * eta_fd / design.k_fd)
+    shape = np.broadcast(speed, np.asarray(accel_mps2), np.asarray(grade_rad), np.asarray(dt_s)).shape
+    full = lambda x: np.broadcast_to(np.asarray(x, dtype=float), shape).copy()  # noqa: E731
+    return StepDemand(
+        dt_s=full(dt_s), speed_mps=full(speed), accel_mps2=full(accel_mps2),
+        grade_rad=full(grade_rad), omega_c3_rad_s=full(design.k_fd * omega_wheel),
+        torque_c3_nm=full(torque_c3), pwr_wheel_w=full(force_n * speed),
+        pwr_inertia_w=full(forces["inertia"] * speed), pwr_rolling_w=full(forces["rolling"] * speed),
+        pwr_aero_w=full(forces["aero"] * speed), pwr_grade_w=full(forces["grade"] * speed))
+
+
+def cycle_demand(params: PSFHV, cycle: DriveCycle) -> StepDemand:
+    """Per-step demands of a drive cycle (mean speed, mean acceleration per step)."""
+    return wheel_demand(params, cycle.step_speed_mps, cycle.step_accel_mps2,
+                        grade_angle_rad(cycle.step_grade_percent), cycle.dt_s)
+
+
+def omega_c2_rad_s_from_soc(params: PSFHV, soc):
+    """Carrier-2 speed [rad/s] at flywheel SOC [-]."""
+    return flywheel_model.omega_fw_rad_s_from_soc(params.flywheel, soc) / params.design.k_fw
+
+
+def _loss_per_torque(params: PSFHV, n_ratio, omega_e, omega_c2, omega_c3, f1, f3, f2_omega_e):
+    """Transmission loss per unit |tau| [W/(N m)], split into (PGS, CVT)."""
+    xp = ops(n_ratio, omega_e, omega_c2, omega_c3)
+    design, trans = params.design, params.transmission
+    if trans.loss_model == "lumped":
+        out_per_tau = xp.abs(f3 * omega_c3)
+        eta_cvt = cvt_efficiency(trans, n_ratio)
+        return ((1.0 - trans.pgs_efficiency) * out_per_tau,
+                trans.pgs_efficiency * (1.0 - eta_cvt) * out_per_tau)
+    _, omega_r = kinematics.sun_ring_speeds(design.k1, design.k2, omega_e, omega_c2)
+    throughput = 0.5 * (xp.abs(f2_omega_e) + xp.abs(f1 * omega_c2) + xp.abs(f3 * omega_c3))
+    pgs = (1.0 - trans.pgs_efficiency) * throughput
+    cvt = (1.0 - cvt_efficiency(trans, n_ratio)) * xp.abs(n_ratio * omega_r)
+    return pgs, cvt
+
+
+def _finish(params: PSFHV, xp, out: dict, pwr_wheel):
+    """Shared bookkeeping: final drive, brake, spin loss, SOC rate."""
+    eta_fd = params.vehicle.final_drive_efficiency
+    pwr_c3 = out["pwr_c3_w"]
+    pwr_trans_wheel = xp.where(pwr_c3 >= 0, pwr_c3 * eta_fd, pwr_c3 / eta_fd)
+    out["pwr_loss_fd_w"] = pwr_c3 - pwr_trans_wheel
+    out["pwr_wheel_w"] = pwr_wheel + 0.0 * pwr_c3
+    out["pwr_brake_w"] = pwr_trans_wheel - pwr_wheel
+    omega_fw = out["omega_c2_rad_s"] * params.design.k_fw
+    out["pwr_spin_w"] = flywheel_model.spin_loss_w(params.flywheel, omega_fw)
+    out["soc_rate_per_s"] = -(out["pwr_fw_w"] + out["pwr_spin_w"]) / params.flywheel.energy_max_j
+    return out
+
+
+def evaluate_engine_on(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
+                       omega_c2_rad_s, n_ratio) -> dict:
+    """Engine-on candidates at CVT ratio N [-]; returns a dict of arrays (units in keys).
+
+    The engine speed follows from the lever (product form f2 w_e = f3 w_c3 - f1 w_c2, so
+    N near N_en never blows up), and the engine torque from the power balance. ``feasible``
+    is False where N, engine speed or engine torque leave their limits.
+    """
+    xp = ops(omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
+    design, eng, aux_w = params.design, params.engine, params.vehicle.aux_power_w
+    f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, n_ratio)
+    f2_omega_e = f3 * omega_c3_rad_s - f1 * omega_c2_rad_s
+    coupled = xp.abs(f2) > _F2_EPS
+    f2_safe = xp.where(coupled, f2, _F2_EPS)
+    omega_e = f2_omega_e / f2_safe
+    # Evaluate the maps on clipped speeds so infeasible candidates stay finite.
+    omega_e_map = xp.fmin(xp.fmax(omega_e, eng.omega_idle_rad_s), eng.omega_max_rad_s)
+    loss_pgs, loss_cvt = _loss_per_torque(params, n_ratio, omega_e, omega_c2_rad_s,
+                                          omega_c3_rad_s, f1, f3, f2_omega_e)
+    loss_per_tau = loss_pgs + loss_cvt
+    tau_demand = torque_c3_nm / f3
+    # Braking: regenerate down to the fuel-cut engine torque, the friction brake takes the rest.
+    torque_motoring = engine_model.motoring_torque_nm(eng, omega_e_map)
+    absorb = f2_omega_e - loss_per_tau
+    absorb_safe = xp.where(absorb > 0, absorb, 1.0)
+    tau_cut = xp.where(absorb > 0, (torque_motoring * omega_e_map - aux_w) / absorb_safe, 0.0)
+    tau_braking = xp.fmax(tau_demand, xp.fmin(tau_cut, 0.0))
+    tau = xp.where(tau_demand < 0, tau_braking, tau_demand)
+    abs_tau = xp.abs(tau)
+    pwr_engine = tau * f2_omega_e + abs_tau * loss_per_tau + aux_w
+    torque_e = pwr_engine / xp.fmax(omega_e_map, 1e-9)
+    torque_wot = engine_model.wot_torque_nm(eng, omega_e_map)
+    torque_e_map = xp.fmin(xp.fmax(torque_e, torque_motoring), torque_wot)
+    pwr_fuel = engine_model.fuel_power_w(eng, omega_e_map, torque_e_map)
+    feasible = ((n_ratio >= design.n_min - 1e-12) * (n_ratio <= design.n_max + 1e-12) * coupled
+                * (omega_e >= eng.omega_idle_rad_s) * (omega_e <= eng.omega_max_rad_s)
+                * (torque_e <= torque_wot + _TORQUE_TOL_NM)
+                * (torque_e >= torque_motoring - _TORQUE_TOL_NM))
+    out = {
+        "engine_on": 1.0 + 0.0 * tau,
+        "n_ratio": n_ratio + 0.0 * tau,
+        "omega_c2_rad_s": omega_c2_rad_s + 0.0 * tau,
+        "omega_e_rad_s": omega_e,
+        "torque_e_nm": torque_e,
+        "tau_nm": tau,
+        "pwr_fuel_w": pwr_fuel,
+        "fuel_rate_g_s": pwr_fuel / params.fuel.lower_heating_value_j_per_kg * 1e3,
+        "pwr_engine_w": pwr_engine,
+        "pwr_loss_engine_w": pwr_fuel - pwr_engine,
+        "pwr_fw_w": tau * f1 * omega_c2_rad_s,
+        "pwr_loss_pgs_w": abs_tau * loss_pgs,
+        "pwr_loss_cvt_w": abs_tau * loss_cvt,
+        "pwr_aux_w": aux_w + 0.0 * tau,
+        "pwr_c3_w": tau * f3 * omega_c3_rad_s,
+        "feasible": feasible,
+    }
+    out = _finish(params, xp, out, pwr_wheel_w)
+    if not xp.symbolic:
+        out["feasible"] = np.asarray(feasible, dtype=bool)
+        out["engine_on"] = np.asarray(out["engine_on"], dtype=bool)
+    return out
+
+
+def evaluate_engine_off(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
+                        omega_c2_rad_s, regen_fraction=1.0) -> dict:
+    """Engine off (w_e = 0): N follows from f1(N) w_c2 = f3 w_c3; the flywheel supplies all.
+
+    ``regen_fraction`` in [0, 1] is the share of a braking torque the flywheel takes; the
+    friction brake takes the rest. ``feasible`` is False where the needed N leaves the CVT
+    range (the flywheel is too slow for the car speed).
+    """
+    xp = ops(omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, regen_fraction)
+    design, aux_w = params.design, params.vehicle.aux_power_w
+    f3 = design.k3 + 1.0
+    spinning = omega_c2_rad_s > 0
+    at_rest = omega_c3_rad_s <= 0
+    f1_needed = xp.where(at_rest, 0.0,
+                         f3 * omega_c3_rad_s / xp.where(spinning, omega_c2_rad_s, 1.0))
+    n_ratio = (design.k3 - f1_needed * (design.k2 - design.k1) / (design.k2 + 1.0)) / design.k1
+    f1, _, _ = kinematics.lever_coefficients(design.k1, design.k2, design.k3, n_ratio)
+    zero = 0.0 * n_ratio
+    loss_pgs, loss_cvt = _loss_per_torque(params, n_ratio, zero, omega_c2_rad_s, omega_c3_rad_s,
+                                          f1, f3, zero)
+    tau_demand = torque_c3_nm / f3
+    tau = xp.where(tau_demand < 0, regen_fraction * tau_demand, tau_demand)
+    abs_tau = xp.abs(tau)
+    feasible = ((n_ratio >= design.n_min - 1e-12) * (n_ratio <= design.n_max + 1e-12)
+                * xp.fmax(spinning, at_rest))
+    out = {
+        "engine_on": zero,
+        "n_ratio": n_ratio,
+        "omega_c2_rad_s": omega_c2_rad_s + zero,
+        "omega_e_rad_s": zero,
+        "torque_e_nm": zero,
+        "tau_nm": tau,
+        "pwr_fuel_w": zero,
+        "fuel_rate_g_s": zero,
+        "pwr_engine_w": zero,
+        "pwr_loss_engine_w": zero,
+        "pwr_fw_w": tau * f3 * omega_c3_rad_s + abs_tau * (loss_pgs + loss_cvt) + aux_w,
+        "pwr_loss_pgs_w": abs_tau * loss_pgs,
+        "pwr_loss_cvt_w": abs_tau * loss_cvt,
+        "pwr_aux_w": aux_w + zero,
+        "pwr_c3_w": tau * f3 * omega_c3_rad_s,
+        "feasible": feasible,
+    }
+    out = _finish(params, xp, out, pwr_wheel_w)
+    if not xp.symbolic:
+        out["feasible"] = np.asarray(feasible, dtype=bool)
+        out["engine_on"] = np.asarray(out["engine_on"], dtype=bool)
+    return out
+
+
+def evaluate(params: PSFHV, demand: StepDemand, soc, engine_on, n_ratio,
+             regen_fraction=1.0) -> dict:
+    """Evaluate decisions (engine on/off, N where on) at SOC [-]; numpy only, broadcasting.
+
+    Where the engine is off, ``n_ratio`` is ignored and the kinematic N is returned.
+    """
+    omega_c2 = omega_c2_rad_s_from_soc(params, np.asarray(soc, dtype=float))
+    args = (demand.omega_c3_rad_s, demand.torque_c3_nm, demand.pwr_wheel_w, omega_c2)
+    on = evaluate_engine_on(params, *args, np.asarray(n_ratio, dtype=float))
+    off = evaluate_engine_off(params, *args, regen_fraction)
+    mask = np.asarray(engine_on, dtype=bool)
+    return {key: np.where(mask, on[key], off[key]) for key in on}
+
+
+def classify_mode(speed_mps, engine_on, pwr_c3_w, pwr_fw_w, pwr_aux_w=0.0, rtol: float = 0.02):
+    """:class:`Mode` codes from the evaluated powers (numpy).
+
+    With the engine on, the flywheel counts as neutral while |P_fw| <= rtol * |P_c3| + 50 W.
+    """
+    speed = np.asarray(speed_mps, dtype=float)
+    on = np.asarray(engine_on, dtype=bool)
+    pwr_c3 = np.asarray(pwr_c3_w, dtype=float)
+    pwr_fw = np.asarray(pwr_fw_w, dtype=float)
+    neutral = np.abs(pwr_fw) <= rtol * np.abs(pwr_c3) + 50.0
+    return np.select(
+        [~on & (speed <= 0), ~on & (pwr_c3 >= 0), ~on, pwr_c3 < 0, neutral, pwr_fw > 0],
+        [Mode.STANDSTILL, Mode.FLYWHEEL_DRIVE, Mode.REGEN, Mode.ENGINE_BRAKING,
+         Mode.ENGINE_DRIVE, Mode.ASSIST],
+        default=Mode.RECHARGE,
+    ).astype(np.int8)

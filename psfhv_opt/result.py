@@ -1,0 +1,155 @@
+"""One Result for every strategy: a per-step DataFrame and a summary with units in keys.
+
+A Result is produced by :func:`psfhv_opt.simulation.simulate` (the forward re-simulation
+through the shared model), so ECMS, DP and the NLP report fuel the same way.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from psfhv_opt.params import PSFHV
+
+__all__ = ["Result", "summarize", "energy_breakdown_mj", "JSON_KEYS"]
+
+#: Summary keys every strategy's JSON output carries.
+JSON_KEYS = ("cycle", "strategy", "distance_km", "fuel_g", "fuel_l", "fuel_economy_km_per_l",
+             "fuel_l_per_100km", "soc_initial", "soc_final", "status", "message", "wall_s")
+
+
+def _integral_j(frame: pd.DataFrame, column: str, where=None) -> float:
+    values = frame[column].to_numpy(float) * frame["dt_s"].to_numpy(float)
+    if where is not None:
+        values = values[np.asarray(where, dtype=bool)]
+    return float(values.sum())
+
+
+def energy_breakdown_mj(frame: pd.DataFrame, energy_fw_max_j: float) -> dict[str, float]:
+    """Energy terms over a run [MJ] and the closure residual (paper Figs. 22-24).
+
+    Closure: fuel = engine loss + PGS + CVT + final drive + spin + brake heat + aux
+    + road work (rolling, aero, grade) + net kinetic energy + change in flywheel energy.
+    """
+    mj = 1e-6
+    pos = lambda col: frame[col].clip(lower=0.0)  # noqa: E731
+    dt = frame["dt_s"].to_numpy(float)
+    terms = {name: _integral_j(frame, col) * mj for name, col in (
+        ("fuel", "pwr_fuel_w"), ("engine_loss", "pwr_loss_engine_w"),
+        ("pgs_loss", "pwr_loss_pgs_w"), ("cvt_loss", "pwr_loss_cvt_w"),
+        ("final_drive_loss", "pwr_loss_fd_w"), ("spin_loss", "pwr_spin_w"),
+        ("brake_heat", "pwr_brake_w"), ("aux", "pwr_aux_w"), ("rolling", "pwr_rolling_w"),
+        ("aero", "pwr_aero_w"), ("grade", "pwr_grade_w"), ("kinetic", "pwr_inertia_w"))}
+    terms["flywheel_delta"] = float(frame["soc_end"].iloc[-1] - frame["soc"].iloc[0]) \
+        * energy_fw_max_j * mj
+    sinks = ("engine_loss", "pgs_loss", "cvt_loss", "final_drive_loss", "spin_loss", "brake_heat",
+             "aux", "rolling", "aero", "grade", "kinetic", "flywheel_delta")
+    terms["closure_residual"] = terms["fuel"] - sum(terms[s] for s in sinks)
+    # Figs. 22-24: where the engine's work and the braking energy go.
+    on = frame["engine_on"].to_numpy(bool)
+    engine_work = float(np.sum(pos("pwr_engine_w").to_numpy() * dt)) * mj
+    to_flywheel = float(np.sum((-frame["pwr_fw_w"]).clip(lower=0.0).to_numpy() * dt * on)) * mj
+    braking = float(np.sum((-frame["pwr_wheel_w"]).clip(lower=0.0).to_numpy() * dt)) * mj
+    regen = frame["mode"].to_numpy() == 2
+    regen_to_fw = float(np.sum((-frame["pwr_fw_w"]).clip(lower=0.0).to_numpy() * dt * regen)) * mj
+    terms["engine_work"] = engine_work
+    terms["engine_to_flywheel"] = to_flywheel
+    terms["braking_at_wheels"] = braking
+    terms["braking_to_flywheel"] = regen_to_fw
+    return terms
+
+
+def summarize(params: PSFHV, frame: pd.DataFrame, *, cycle: str, strategy: str, status: str,
+              message: str = "", wall_s: float = math.nan, extra: dict | None = None) -> dict:
+    """The summary of a run: fuel [g, L], economy [km/L, L/100 km], SOC, energy [MJ]."""
+    distance_km = float(np.sum(frame["speed_mps"].to_numpy() * frame["dt_s"].to_numpy()) / 1e3)
+    fuel_g = _integral_j(frame, "fuel_rate_g_s")
+    fuel_l = fuel_g / 1e3 / params.fuel.density_kg_per_l
+    energy = energy_breakdown_mj(frame, params.flywheel.energy_max_j)
+    summary = {
+        "cycle": cycle,
+        "strategy": strategy,
+        "distance_km": distance_km,
+        "duration_s": float(frame["dt_s"].sum()),
+        "fuel_g": fuel_g,
+        "fuel_l": fuel_l,
+        "fuel_economy_km_per_l": distance_km / fuel_l if fuel_l > 0 else math.inf,
+        "fuel_l_per_100km": 100.0 * fuel_l / distance_km if distance_km > 0 else math.nan,
+        "soc_initial": float(frame["soc"].iloc[0]),
+        "soc_final": float(frame["soc_end"].iloc[-1]),
+        "status": status,
+        "message": message,
+        "wall_s": float(wall_s),
+        "energy_mj": energy,
+        "engine_on_fraction": float(frame["engine_on"].mean()),
+    }
+    if energy["fuel"] > 0:
+        summary["share_fuel_to_engine_work"] = energy["engine_work"] / energy["fuel"]
+    if energy["engine_work"] > 0:
+        summary["share_engine_work_to_flywheel"] = energy["engine_to_flywheel"] / energy["engine_work"]
+    if energy["braking_at_wheels"] > 0:
+        summary["share_braking_to_flywheel"] = (energy["braking_to_flywheel"]
+                                                / energy["braking_at_wheels"])
+    if extra:
+        summary.update(extra)
+    return summary
+
+
+def _json_safe(value):
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        value = float(value)
+        return value if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+@dataclass
+class Result:
+    """A strategy's run: ``timeseries`` (one row per step) and ``summary`` (dict)."""
+
+    timeseries: pd.DataFrame
+    summary: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.summary.get("status") == "ok"
+
+    def to_json_dict(self) -> dict:
+        """The summary as plain JSON types (non-finite numbers become null)."""
+        return _json_safe(self.summary)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the time series (``.parquet`` or ``.csv``) and the summary beside it (``.json``)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.suffix == ".parquet":
+            self.timeseries.to_parquet(path, index=False)
+        elif path.suffix == ".csv":
+            self.timeseries.to_csv(path, index=False)
+        else:
+            raise ValueError(f"result path {str(path)!r}: the suffix must be .parquet or .csv")
+        path.with_suffix(".json").write_text(json.dumps(self.to_json_dict(), indent=2))
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Result":
+        """Read a Result written by :meth:`save`."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"result file {str(path)!r} does not exist")
+        frame = pd.read_parquet(path) if path.suffix == ".parquet" else pd.read_csv(path)
+        meta = path.with_suffix(".json")
+        summary = json.loads(meta.read_text()) if meta.is_file() else {}
+        return cls(frame, summary)
