@@ -114,10 +114,73 @@ def _cmd_info(args) -> int:
     return 0
 
 
+# --- run ------------------------------------------------------------------------------------
+
+def _add_run(sub) -> None:
+    from psfhv_opt.strategies import STRATEGIES
+
+    parser = sub.add_parser("run", help="run one strategy on one drive cycle")
+    _add_common(parser)
+    parser.add_argument("--cycle", default="UDDS", help="UDDS, HWFET or a CSV file (default UDDS)")
+    parser.add_argument("--strategy", default="ecms", choices=sorted(STRATEGIES),
+                        help="energy-management strategy (default ecms)")
+    parser.add_argument("--soc-init", type=float, default=0.6, metavar="X",
+                        help="initial flywheel SOC in [0, 1] (default 0.6)")
+    parser.add_argument("--soc-grid", type=int, metavar="N", help="DP: number of SOC grid points")
+    parser.add_argument("--ratio-grid", type=int, metavar="N", help="DP: number of CVT ratio candidates")
+    parser.add_argument("--plot", metavar="DIR", help="write the figures (PNG) to DIR")
+    parser.add_argument("--save", metavar="FILE", help="write the time series (.parquet or .csv)")
+
+
+def _strategy_options(args) -> dict:
+    options = {}
+    if getattr(args, "soc_grid", None) is not None:
+        options["soc_grid"] = args.soc_grid
+    if getattr(args, "ratio_grid", None) is not None:
+        options["ratio_grid"] = args.ratio_grid
+    return options
+
+
+def _cmd_run(args) -> int:
+    from psfhv_opt.cycles import load_cycle
+    from psfhv_opt.strategies import run_strategy
+
+    params = _params(args)
+    cycle = load_cycle(args.cycle)
+    options = _strategy_options(args)
+    if args.strategy != "dp" and options:
+        raise ValueError(f"--soc-grid/--ratio-grid apply to --strategy dp, not {args.strategy}")
+    result = run_strategy(args.strategy, params, cycle, args.soc_init, progress=not args.json,
+                          **options)
+    summary = result.to_json_dict()
+    if args.save:
+        result.save(args.save)
+    if args.plot:
+        from psfhv_opt.plotting import plot_result
+
+        for path in plot_result(result, params, args.plot):
+            print(f"wrote {path}", file=sys.stderr)
+    if args.json:
+        _print_json(summary)
+    else:
+        print(f"{summary['strategy']} on {summary['cycle']}: {summary['status']}")
+        print(f"  distance {summary['distance_km']:.2f} km, fuel {summary['fuel_g']:.1f} g "
+              f"({summary['fuel_l']:.3f} L), {summary['fuel_economy_km_per_l'] or float('nan'):.2f} km/L, "
+              f"{summary['fuel_l_per_100km'] or float('nan'):.2f} L/100 km")
+        print(f"  SOC {summary['soc_initial']:.4f} -> {summary['soc_final']:.4f}, "
+              f"wall {summary['wall_s']:.2f} s")
+    if result.summary.get("status") != "ok":
+        print(f"psfhv-opt run: {result.summary.get('status')}: {result.summary.get('message')}",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
 # --- parser and entry point -----------------------------------------------------------------
 
 _COMMANDS = {
     "info": (_add_info, _cmd_info),
+    "run": (_add_run, _cmd_run),
 }
 
 
