@@ -181,7 +181,8 @@ def evaluate_engine_on(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
     omega_e = f2_omega_e / f2_safe
     # Evaluate the maps on clipped speeds so infeasible candidates stay finite.
     omega_e_map = xp.fmin(xp.fmax(omega_e, eng.omega_idle_rad_s), eng.omega_max_rad_s)
-    loss_pgs, loss_cvt = _loss_per_torque(params, n_ratio, omega_e, omega_c2_rad_s,
+    n_map = xp.fmin(xp.fmax(n_ratio, design.n_min), design.n_max)
+    loss_pgs, loss_cvt = _loss_per_torque(params, n_map, omega_e, omega_c2_rad_s,
                                           omega_c3_rad_s, f1, f3, f2_omega_e)
     loss_per_tau = loss_pgs + loss_cvt
     tau_demand = torque_c3_nm / f3
@@ -245,7 +246,9 @@ def evaluate_engine_off(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w
     n_ratio = (design.k3 - f1_needed * (design.k2 - design.k1) / (design.k2 + 1.0)) / design.k1
     f1, _, _ = kinematics.lever_coefficients(design.k1, design.k2, design.k3, n_ratio)
     zero = 0.0 * n_ratio
-    loss_pgs, loss_cvt = _loss_per_torque(params, n_ratio, zero, omega_c2_rad_s, omega_c3_rad_s,
+    # The CVT map is only defined on its range; out-of-range N is infeasible anyway.
+    n_map = xp.fmin(xp.fmax(n_ratio, design.n_min), design.n_max)
+    loss_pgs, loss_cvt = _loss_per_torque(params, n_map, zero, omega_c2_rad_s, omega_c3_rad_s,
                                           f1, f3, zero)
     tau_demand = torque_c3_nm / f3
     tau = xp.where(tau_demand < 0, regen_fraction * tau_demand, tau_demand)

@@ -1,0 +1,86 @@
+"""Parameter sets: Table 2 defaults, validation, TOML round trip."""
+
+import dataclasses
+
+import pytest
+
+from psfhv_opt.params import (Engine, Flywheel, GearDesign, PSFHV, Transmission, Vehicle,
+                              default_params, load_design, write_design)
+
+
+def test_defaults_are_the_papers_table_2(params):
+    d = params.design
+    assert (d.k1, d.k2, d.k3, d.k_fd, d.k_fw, d.n_min, d.n_max) == (0.37, 0.66, 0.33, 2.22, 5.95,
+                                                                   0.5, 2.5)
+    assert params.engine.inertia_kg_m2 == 0.18
+    assert params.flywheel.inertia_kg_m2 == 0.054
+    assert params.vehicle.aux_power_w == 700.0
+    assert params.transmission.pgs_efficiency == 0.98
+    assert params.vehicle.mass_kg == 1221 + 157 + 331 + 25
+    # E_max = 0.5 * 0.054 * (60000 rpm)^2 = 1.066 MJ (MODEL.md section 4)
+    assert params.flywheel.energy_max_j == pytest.approx(1.066e6, rel=1e-3)
+
+
+def test_parameters_are_immutable(params):
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        params.design.k1 = 0.4
+    changed = params.with_design(k1=0.4)
+    assert changed.design.k1 == 0.4 and params.design.k1 == 0.37
+
+
+def test_reflected_inertias(params):
+    assert params.inertia_fw_carrier_kg_m2 == pytest.approx(0.054 * 5.95 ** 2)
+    assert params.inertia_vehicle_carrier_kg_m2 == pytest.approx(1734 * 0.31 ** 2 / 2.22 ** 2)
+
+
+@pytest.mark.parametrize("factory, field, value", [
+    (GearDesign, "k1", 0.66),  # equals k2
+    (GearDesign, "k1", -0.1),
+    (GearDesign, "k_fd", 0.0),
+    (GearDesign, "n_min", 3.0),  # above n_max
+    (Vehicle, "mass_kg", -5.0),
+    (Engine, "inertia_kg_m2", 0.0),
+    (Flywheel, "inertia_kg_m2", -0.054),
+    (Transmission, "pgs_efficiency", 1.5),
+    (Transmission, "loss_model", "magic"),
+])
+def test_bad_values_raise_with_the_parameter_name(factory, field, value):
+    with pytest.raises(ValueError) as info:
+        factory(**{field: value})
+    assert field in str(info.value)
+    assert repr(value) in str(info.value) or str(value) in str(info.value)
+
+
+def test_design_file_round_trip(tmp_path):
+    params = default_params().with_design(k1=0.35, k_fw=6.1)
+    path = write_design(params, tmp_path / "design.toml")
+    text = path.read_text()
+    for key in ("k1 = 0.35", "k2 = ", "k3 = ", "k_fd = ", "k_fw = 6.1"):
+        assert key in text
+    assert load_design(path) == params
+
+
+def test_design_file_errors(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        load_design(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[design]\nk9 = 1.0\n")
+    with pytest.raises(ValueError, match="k9"):
+        load_design(bad)
+    bad.write_text("[gearbox]\nk1 = 1.0\n")
+    with pytest.raises(ValueError, match="gearbox"):
+        load_design(bad)
+    bad.write_text("[design]\nk1 = 0.66\n")
+    with pytest.raises(ValueError, match="k1"):
+        load_design(bad)
+    bad.write_text("[design\n")
+    with pytest.raises(ValueError, match="TOML"):
+        load_design(bad)
+
+
+def test_partial_design_file_takes_defaults(tmp_path):
+    path = tmp_path / "partial.toml"
+    path.write_text("[design]\nk3 = 0.34\n")
+    loaded = load_design(path)
+    assert loaded.design.k3 == 0.34
+    assert loaded.vehicle == PSFHV().vehicle
