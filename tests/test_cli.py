@@ -1,0 +1,59 @@
+"""The psfhv-opt command line: info, design files, bad input."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from psfhv_opt.cli import main
+
+
+def test_info_json_reports_mode_points_and_feasibility(capsys):
+    assert main(["info", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["mode_points"]["n_engine_neutral"] == pytest.approx(0.33 / 0.66)
+    assert info["mode_points"]["n_flywheel_neutral"] == pytest.approx(0.33 / 0.37)
+    assert info["feasible"] is True
+    assert info["derived"]["flywheel_energy_max_kj"] == pytest.approx(1066, rel=1e-3)
+    assert info["derived"]["engine_power_max_kw"] == pytest.approx(119, rel=1e-3)
+
+
+def test_write_design_and_read_it_back(tmp_path, capsys):
+    path = tmp_path / "design.toml"
+    assert main(["info", "--write-design", str(path)]) == 0
+    text = path.read_text().replace("k3 = 0.33", "k3 = 0.2")
+    path.write_text(text)
+    capsys.readouterr()
+    assert main(["info", "--design", str(path), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["design"]["k3"] == 0.2
+    assert info["feasible"] is False and "n_min" in info["feasibility_reason"]
+
+
+@pytest.mark.parametrize("content, needle", [
+    ("[design]\nk1 = 0.66\n", "k1"),
+    ("[design]\nk_fd = -2.0\n", "k_fd"),
+    ("[engine]\ninertia_kg_m2 = 0\n", "inertia_kg_m2"),
+])
+def test_bad_design_is_one_line_on_stderr_and_exit_2(tmp_path, content, needle):
+    path = tmp_path / "bad.toml"
+    path.write_text(content)
+    proc = subprocess.run([sys.executable, "-m", "psfhv_opt.cli", "info", "--design", str(path)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_bad_cycle_file_exit_2(tmp_path, capsys):
+    path = tmp_path / "cycle.csv"
+    path.write_text("time_s,speed_mps\n0,0\n1,-3\n")
+    assert main(["run", "--cycle", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "speed must be >= 0" in err and len(err.strip().splitlines()) == 1
+
+
+def test_bad_soc_exit_2(capsys):
+    assert main(["run", "--soc-init", "1.5"]) == 2
+    assert "soc_initial" in capsys.readouterr().err
