@@ -45,6 +45,7 @@ __all__ = [
     "cycle_demand",
     "omega_c2_rad_s_from_soc",
     "evaluate_engine_on",
+    "engine_on_rates",
     "evaluate_engine_off",
     "evaluate",
     "classify_mode",
@@ -164,15 +165,8 @@ def _finish(params: PSFHV, xp, out: dict, pwr_wheel):
     return out
 
 
-def evaluate_engine_on(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
-                       omega_c2_rad_s, n_ratio) -> dict:
-    """Engine-on candidates at CVT ratio N [-]; returns a dict of arrays (units in keys).
-
-    The engine speed follows from the lever (product form f2 w_e = f3 w_c3 - f1 w_c2, so
-    N near N_en never blows up), and the engine torque from the power balance. ``feasible``
-    is False where N, engine speed or engine torque leave their limits.
-    """
-    xp = ops(omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
+def _engine_on_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio):
+    """The engine-on quantities that every caller needs (shared by the full and lean paths)."""
     design, eng, aux_w = params.design, params.engine, params.vehicle.aux_power_w
     f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, n_ratio)
     f2_omega_e = f3 * omega_c3_rad_s - f1 * omega_c2_rad_s
@@ -203,29 +197,65 @@ def evaluate_engine_on(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
                 * (omega_e >= eng.omega_idle_rad_s) * (omega_e <= eng.omega_max_rad_s)
                 * (torque_e <= torque_wot + _TORQUE_TOL_NM)
                 * (torque_e >= torque_motoring - _TORQUE_TOL_NM))
+    return {"f1": f1, "f3": f3, "omega_e": omega_e, "loss_pgs": loss_pgs, "loss_cvt": loss_cvt,
+            "tau": tau, "abs_tau": abs_tau, "pwr_engine": pwr_engine, "torque_e": torque_e,
+            "pwr_fuel": pwr_fuel, "feasible": feasible}
+
+
+def evaluate_engine_on(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
+                       omega_c2_rad_s, n_ratio) -> dict:
+    """Engine-on candidates at CVT ratio N [-]; returns a dict of arrays (units in keys).
+
+    The engine speed follows from the lever (product form f2 w_e = f3 w_c3 - f1 w_c2, so
+    N near N_en never blows up), and the engine torque from the power balance. ``feasible``
+    is False where N, engine speed or engine torque leave their limits.
+    """
+    xp = ops(omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
+    aux_w = params.vehicle.aux_power_w
+    core = _engine_on_core(params, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
+    tau, abs_tau, pwr_fuel = core["tau"], core["abs_tau"], core["pwr_fuel"]
     out = {
         "engine_on": 1.0 + 0.0 * tau,
         "n_ratio": n_ratio + 0.0 * tau,
         "omega_c2_rad_s": omega_c2_rad_s + 0.0 * tau,
-        "omega_e_rad_s": omega_e,
-        "torque_e_nm": torque_e,
+        "omega_e_rad_s": core["omega_e"],
+        "torque_e_nm": core["torque_e"],
         "tau_nm": tau,
         "pwr_fuel_w": pwr_fuel,
         "fuel_rate_g_s": pwr_fuel / params.fuel.lower_heating_value_j_per_kg * 1e3,
-        "pwr_engine_w": pwr_engine,
-        "pwr_loss_engine_w": pwr_fuel - pwr_engine,
-        "pwr_fw_w": tau * f1 * omega_c2_rad_s,
-        "pwr_loss_pgs_w": abs_tau * loss_pgs,
-        "pwr_loss_cvt_w": abs_tau * loss_cvt,
+        "pwr_engine_w": core["pwr_engine"],
+        "pwr_loss_engine_w": pwr_fuel - core["pwr_engine"],
+        "pwr_fw_w": tau * core["f1"] * omega_c2_rad_s,
+        "pwr_loss_pgs_w": abs_tau * core["loss_pgs"],
+        "pwr_loss_cvt_w": abs_tau * core["loss_cvt"],
         "pwr_aux_w": aux_w + 0.0 * tau,
-        "pwr_c3_w": tau * f3 * omega_c3_rad_s,
-        "feasible": feasible,
+        "pwr_c3_w": tau * core["f3"] * omega_c3_rad_s,
+        "feasible": core["feasible"],
     }
     out = _finish(params, xp, out, pwr_wheel_w)
     if not xp.symbolic:
-        out["feasible"] = np.asarray(feasible, dtype=bool)
+        out["feasible"] = np.asarray(core["feasible"], dtype=bool)
         out["engine_on"] = np.asarray(out["engine_on"], dtype=bool)
     return out
+
+
+def engine_on_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
+                    n_ratio) -> dict:
+    """Only what an optimiser needs from engine-on candidates (numpy; broadcasting).
+
+    Returns ``fuel_rate_g_s`` [g/s], ``soc_rate_per_s`` [1/s] and ``feasible`` (bool),
+    with the same values as :func:`evaluate_engine_on`, without the power bookkeeping.
+    The spin loss is evaluated on ``omega_c2_rad_s`` before broadcasting (it depends on
+    the flywheel speed alone).
+    """
+    core = _engine_on_core(params, ops(), omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
+    pwr_spin = flywheel_model.spin_loss_w(params.flywheel, omega_c2_rad_s * params.design.k_fw)
+    pwr_fw = core["tau"] * core["f1"] * omega_c2_rad_s
+    return {
+        "fuel_rate_g_s": core["pwr_fuel"] / params.fuel.lower_heating_value_j_per_kg * 1e3,
+        "soc_rate_per_s": -(pwr_fw + pwr_spin) / params.flywheel.energy_max_j,
+        "feasible": np.asarray(core["feasible"], dtype=bool),
+    }
 
 
 def evaluate_engine_off(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,

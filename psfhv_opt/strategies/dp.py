@@ -1,0 +1,302 @@
+"""Deterministic dynamic programming over the flywheel SOC (the global-optimum reference).
+
+Problem (same candidates and constraints as ECMS, on the shared backward model):
+
+* state: flywheel SOC [-] on ``soc_grid`` equally spaced nodes in [``soc_min``, ``soc_max``];
+* controls per step: engine on with the CVT ratio N on ``ratio_grid`` equally spaced values
+  in [n_min, n_max]; engine off with regen_fraction 1; when braking also engine off with
+  regen_fraction 0 (all braking on the friction brake);
+* stage cost: fuel [g] over the step; infeasible candidates, and next states outside the
+  SOC grid, cost ``BIG`` (a finite stand-in for +inf, as DPM's ``MyInf``, so that the
+  linear interpolation never forms inf - inf);
+* cost-to-go: linear interpolation in SOC between the nodes;
+* terminal cost: ``soc_penalty_g`` [g per unit SOC] times the distance of the final SOC
+  outside the window [soc_final - soc_final_tol, soc_final + soc_final_tol], evaluated
+  exactly at the continuous final SOC (not interpolated), so the window may be narrower
+  than the SOC spacing.
+
+The CVT shift-rate limit is not a state: with the default dn_max = 2.0 1/s and 1 s steps
+every ratio is reachable from every other, and :func:`solve` raises ValueError when
+dn_max * dt is smaller than n_max - n_min on any step (docs/dp.md).
+
+The forward pass starts at ``soc_initial`` and at each step takes the candidate that
+minimises stage fuel + interpolated cost-to-go at the actual (off-grid) SOC, evaluated in
+float64; the decisions are then replayed by :func:`psfhv_opt.simulation.simulate`, whose
+fuel is the reported fuel. The value-function fuel, grids and timings go into the summary.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from psfhv_opt import powertrain as pt
+from psfhv_opt.cycles import DriveCycle
+from psfhv_opt.params import PSFHV
+from psfhv_opt.result import Result
+from psfhv_opt.simulation import simulate
+
+__all__ = ["solve", "DPProblem", "build_problem", "backward", "forward", "BIG"]
+
+#: Cost [g] that stands for +inf (infeasible), as DPM's MyInf.
+BIG = 1e30
+_FEASIBLE_BELOW = 1e29
+_DTYPES = {"float32": np.float32, "float64": np.float64}
+
+
+@dataclass(frozen=True)
+class DPProblem:
+    """Grids, per-step demand and terminal window of one DP run (SI units, SOC in [-])."""
+
+    params: PSFHV
+    demand: pt.StepDemand
+    soc_nodes: np.ndarray  # (S,) float64, the grid of steps 0 .. n - endgame_steps - 1
+    ratio_nodes: np.ndarray  # (R,) float64
+    endgame_nodes: np.ndarray  # fine grid of the last endgame_steps steps and of the end
+    endgame_steps: int
+    soc_final: float
+    soc_final_tol: float
+    soc_penalty_g: float  # [g per unit SOC] outside the window
+    dtype: type
+
+    @property
+    def n_steps(self) -> int:
+        return self.demand.n_steps
+
+    @property
+    def n_candidates(self) -> int:
+        return self.ratio_nodes.size + 2
+
+    def nodes_at(self, k: int) -> np.ndarray:
+        """The SOC grid [-] of step k (0 .. n_steps)."""
+        return self.endgame_nodes if k >= self.n_steps - self.endgame_steps else self.soc_nodes
+
+    def terminal_cost_g(self, soc):
+        """Terminal cost [g]: linear penalty outside the final-SOC window."""
+        excess = np.maximum(np.abs(np.asarray(soc) - self.soc_final) - self.soc_final_tol, 0.0)
+        return self.soc_penalty_g * excess
+
+
+def _check_int(name: str, value, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} = {value!r}: must be an integer >= {minimum}")
+    return int(value)
+
+
+def _check_range(name: str, value, lo: float, hi: float) -> float:
+    if not isinstance(value, (int, float, np.floating)) or not lo <= float(value) <= hi:
+        raise ValueError(f"{name} = {value!r}: allowed range is [{lo}, {hi}]")
+    return float(value)
+
+
+def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, soc_grid: int = 301,
+                  ratio_grid: int = 101, soc_min: float = 0.0, soc_max: float = 1.0,
+                  soc_final: float | None = None, soc_final_tol: float = 1e-3,
+                  soc_penalty_g: float = 1e4, endgame_steps: int = 10,
+                  dtype: str = "float32") -> DPProblem:
+    """Validate the options and set up the grids (see :func:`solve` for their meaning)."""
+    soc_grid = _check_int("soc_grid", soc_grid, 2)
+    ratio_grid = _check_int("ratio_grid", ratio_grid, 2)
+    soc_min = _check_range("soc_min", soc_min, 0.0, 1.0)
+    soc_max = _check_range("soc_max", soc_max, 0.0, 1.0)
+    if soc_min >= soc_max:
+        raise ValueError(f"soc_min = {soc_min} must be below soc_max = {soc_max}")
+    soc_initial = _check_range("soc_initial", soc_initial, soc_min, soc_max)
+    soc_final = soc_initial if soc_final is None else _check_range("soc_final", soc_final,
+                                                                   soc_min, soc_max)
+    soc_final_tol = _check_range("soc_final_tol", soc_final_tol, 0.0, 1.0)
+    soc_penalty_g = _check_range("soc_penalty_g", soc_penalty_g, 0.0, 1e12)
+    endgame_steps = _check_int("endgame_steps", endgame_steps, 0)
+    if dtype not in _DTYPES:
+        raise ValueError(f"dtype = {dtype!r}: allowed values are {', '.join(_DTYPES)}")
+    design = params.design
+    demand = pt.cycle_demand(params, cycle)
+    dn_reach = design.dn_max_per_s * float(np.min(demand.dt_s))
+    if dn_reach < design.n_max - design.n_min:
+        raise ValueError(
+            f"design.dn_max_per_s = {design.dn_max_per_s} with a {np.min(demand.dt_s):g} s step "
+            f"reaches only dN = {dn_reach:g} < n_max - n_min = {design.n_max - design.n_min:g}; "
+            "this DP treats N as a free control and needs dn_max_per_s * dt >= n_max - n_min")
+    soc_nodes = np.linspace(soc_min, soc_max, soc_grid)
+    # Endgame grid: at most half the window per spacing, so the window holds >= 4 nodes.
+    fine = max(soc_grid, int(np.ceil((soc_max - soc_min) / max(soc_final_tol / 2, 1e-6))) + 1)
+    endgame_nodes = np.linspace(soc_min, soc_max, fine) if endgame_steps else soc_nodes
+    return DPProblem(params=params, demand=demand, soc_nodes=soc_nodes,
+                     endgame_nodes=endgame_nodes,
+                     endgame_steps=min(endgame_steps, demand.n_steps),
+                     ratio_nodes=np.linspace(design.n_min, design.n_max, ratio_grid),
+                     soc_final=soc_final, soc_final_tol=soc_final_tol,
+                     soc_penalty_g=soc_penalty_g, dtype=_DTYPES[dtype])
+
+
+def _candidates(problem: DPProblem, k: int, soc, dtype):
+    """Fuel [g] and next SOC [-] of every candidate at step k for SOC values ``soc``.
+
+    Returns arrays of shape soc.shape + (R + 2,): engine on at each ratio node, then
+    engine off with regen 1 and with regen 0. Infeasible candidates have fuel ``BIG``.
+    """
+    params, d = problem.params, problem.demand
+    soc = np.asarray(soc, dtype=dtype)[..., None]
+    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)
+    w3, t3, p3 = (float(d.omega_c3_rad_s[k]), float(d.torque_c3_nm[k]),
+                  float(d.pwr_wheel_w[k]))
+    dt = float(d.dt_s[k])
+    on = pt.engine_on_rates(params, w3, t3, omega_c2, problem.ratio_nodes.astype(dtype))
+    off = pt.evaluate_engine_off(params, w3, t3, p3, omega_c2, np.array([1.0, 0.0], dtype=dtype))
+    # evaluate_engine_off returns some keys unbroadcast (e.g. zero fuel), so broadcast here.
+    shape_on = np.broadcast_shapes(omega_c2.shape, problem.ratio_nodes.shape)
+    shape_off = shape_on[:-1] + (2,)
+    pick = lambda out, key, shape: np.broadcast_to(out[key], shape)  # noqa: E731
+    fuel = np.concatenate([pick(on, "fuel_rate_g_s", shape_on) * dt,
+                           pick(off, "fuel_rate_g_s", shape_off) * dt], axis=-1)
+    feasible = np.concatenate([pick(on, "feasible", shape_on),
+                               pick(off, "feasible", shape_off)], axis=-1)
+    soc_next = soc + np.concatenate([pick(on, "soc_rate_per_s", shape_on),
+                                     pick(off, "soc_rate_per_s", shape_off)], axis=-1) * dt
+    fuel = np.where(feasible, fuel, BIG).astype(dtype, copy=False)
+    return fuel, soc_next.astype(dtype, copy=False)
+
+
+def _locate(nodes: np.ndarray, soc, dtype):
+    """Lower node index and weight of ``soc`` on equally spaced ``nodes``, and in-grid mask."""
+    lo, n_nodes = nodes[0], nodes.size
+    pos = (soc - dtype(lo)) * dtype((n_nodes - 1) / (nodes[-1] - lo))
+    inside = (pos >= 0) & (pos <= n_nodes - 1)
+    index = np.clip(pos.astype(np.int32), 0, n_nodes - 2)
+    return inside, index, pos - index
+
+
+def _stage(problem: DPProblem, k: int):
+    """Stage data of step k on its SOC grid: fuel [g], next-grid node index, weight, soc_next."""
+    dtype = problem.dtype
+    fuel, soc_next = _candidates(problem, k, problem.nodes_at(k), dtype)
+    inside, index, weight = _locate(problem.nodes_at(k + 1), soc_next, dtype)
+    return np.where(inside, fuel, dtype(BIG)), index, weight, soc_next
+
+
+def _interp(values: np.ndarray, index: np.ndarray, weight: np.ndarray):
+    """Linear interpolation on the SOC nodes from precomputed node index and weight."""
+    return np.take(values, index) + weight * np.take(np.diff(values), index)
+
+
+def backward(problem: DPProblem, *, workers: int | None = None,
+             progress: bool = False) -> list[np.ndarray]:
+    """Backward recursion; returns the cost-to-go [g] per step 0 .. n_steps on the grid of
+    that step (:meth:`DPProblem.nodes_at`); ``BIG`` marks states with no feasible path.
+
+    Stage evaluations do not depend on the cost-to-go, so ``workers`` threads compute them
+    ahead of the recursion (numpy releases the GIL inside its loops).
+    """
+    from tqdm.auto import tqdm
+
+    n, dtype = problem.n_steps, problem.dtype
+    values: list[np.ndarray] = [np.empty(0, dtype=dtype)] * (n + 1)
+    values[n] = problem.terminal_cost_g(problem.nodes_at(n)).astype(dtype)
+    workers = max(1, min(2, os.cpu_count() or 1)) if workers is None else int(workers)
+    ahead = 2 * workers
+    steps = list(range(n - 1, -1, -1))
+    bar = tqdm(total=n, desc="DP backward", unit="step", disable=not progress, leave=False)
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        pending = {k: pool.submit(_stage, problem, k) for k in steps[:ahead]}
+        for i, k in enumerate(steps):
+            if i + ahead < n:
+                pending[steps[i + ahead]] = pool.submit(_stage, problem, steps[i + ahead])
+            fuel, index, weight, soc_next = pending.pop(k).result()
+            if k == n - 1:
+                cost = fuel + problem.terminal_cost_g(soc_next).astype(dtype)
+            else:
+                cost = fuel + _interp(values[k + 1], index, weight)
+            values[k] = np.minimum(cost.min(axis=-1), dtype(BIG))
+            bar.update()
+    bar.close()
+    return values
+
+
+def forward(problem: DPProblem, values: list[np.ndarray], soc_initial: float):
+    """Policy from the cost-to-go at the actual SOC (float64); returns decision arrays.
+
+    Returns (engine_on, n_ratio, regen_fraction, soc) with soc of length n_steps + 1;
+    n_ratio is nan where the engine is off.
+    """
+    n, ratio = problem.n_steps, problem.ratio_nodes
+    engine_on = np.zeros(n, dtype=bool)
+    n_cmd = np.full(n, np.nan)
+    regen = np.ones(n)
+    soc = np.empty(n + 1)
+    soc[0] = soc_initial
+    for k in range(n):
+        fuel, soc_next = _candidates(problem, k, soc[k], np.float64)
+        if k == n - 1:
+            cost_to_go = problem.terminal_cost_g(soc_next)
+        else:
+            inside, index, weight = _locate(problem.nodes_at(k + 1), soc_next, np.float64)
+            cost_to_go = np.where(inside, _interp(values[k + 1].astype(np.float64), index,
+                                                  weight), BIG)
+        best = int(np.argmin(fuel + cost_to_go))
+        if best < ratio.size:
+            engine_on[k], n_cmd[k] = True, ratio[best]
+        else:
+            regen[k] = 1.0 if best == ratio.size else 0.0
+        soc[k + 1] = soc_next[best]
+    return engine_on, n_cmd, regen, soc
+
+
+def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, soc_grid: int = 301,
+          ratio_grid: int = 101, soc_min: float = 0.0, soc_max: float = 1.0,
+          soc_final: float | None = None, soc_final_tol: float = 1e-3,
+          soc_penalty_g: float = 1e4, endgame_steps: int = 10, dtype: str = "float32",
+          workers: int | None = None,
+          progress: bool = False, **_options) -> Result:
+    """Globally optimal engine on/off and CVT ratio by DP; the Result of the forward replay.
+
+    ``soc_grid``, ``ratio_grid``: number of SOC nodes in [soc_min, soc_max] and of ratio
+    candidates in [n_min, n_max] (>= 2 each). The final SOC must lie within
+    ``soc_final_tol`` of ``soc_final`` (default: ``soc_initial``), enforced by a linear
+    penalty of ``soc_penalty_g`` grams per unit SOC outside the window. ``dtype`` is the
+    precision of the backward recursion (the forward pass is always float64).
+    """
+    start = time.perf_counter()
+    problem = build_problem(params, cycle, soc_initial, soc_grid=soc_grid, ratio_grid=ratio_grid,
+                            soc_min=soc_min, soc_max=soc_max, soc_final=soc_final,
+                            soc_final_tol=soc_final_tol, soc_penalty_g=soc_penalty_g,
+                            endgame_steps=endgame_steps, dtype=dtype)
+    values = backward(problem, workers=workers, progress=progress)
+    t_backward = time.perf_counter() - start
+    engine_on, n_cmd, regen, soc = forward(problem, values, soc_initial)
+    t_forward = time.perf_counter() - start - t_backward
+    v0 = values[0].astype(np.float64)
+    value_g = float(np.interp(soc_initial, problem.nodes_at(0), v0))
+    extra = {
+        "dp_value_function_fuel_g": value_g if value_g < _FEASIBLE_BELOW else float("inf"),
+        "dp_soc_grid": int(problem.soc_nodes.size),
+        "dp_ratio_grid": int(problem.ratio_nodes.size),
+        "dp_soc_range": [float(problem.soc_nodes[0]), float(problem.soc_nodes[-1])],
+        "dp_soc_spacing": float(problem.soc_nodes[1] - problem.soc_nodes[0]),
+        "dp_dtype": dtype,
+        "soc_final_target": problem.soc_final,
+        "soc_final_tol": problem.soc_final_tol,
+        "dp_backward_s": t_backward,
+        "dp_forward_s": t_forward,
+        "dp_endgame_steps": problem.endgame_steps,
+        "dp_endgame_soc_grid": int(problem.endgame_nodes.size),
+        "dp_model_evaluations": int(sum(problem.nodes_at(k).size for k in range(problem.n_steps))
+                                    * problem.n_candidates),
+    }
+    result = simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_cmd, nan=1.0), regen,
+                      strategy="dp", wall_s=None, extra=extra, soc_final_target=problem.soc_final)
+    summary = result.summary
+    summary["wall_s"] = time.perf_counter() - start
+    in_window = abs(summary["soc_final"] - problem.soc_final) <= problem.soc_final_tol + 1e-9
+    summary["soc_final_in_window"] = bool(in_window)
+    if summary["status"] == "ok" and not in_window:
+        summary["status"] = "soc_window_missed"
+        summary["message"] = (f"final SOC {summary['soc_final']:.5f} outside "
+                              f"{problem.soc_final} +- {problem.soc_final_tol}")
+    if value_g >= _FEASIBLE_BELOW and summary["status"] == "ok":
+        summary["status"] = "infeasible"
+        summary["message"] = "no feasible decision sequence on the DP grids"
+    return result
