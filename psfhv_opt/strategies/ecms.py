@@ -1,0 +1,616 @@
+"""Equivalent consumption minimisation (ECMS, paper Sec. 4.4, Eq. 33) over a drive cycle.
+
+At each step the strategy picks, among the feasible candidates,
+
+* engine on at a CVT ratio N from a grid on [N_min, N_max], reachable from the previous N
+  within the shift-rate limit,
+* engine off with the flywheel taking all of a braking torque (regen_fraction 1), or none
+  of it (regen_fraction 0, friction brake only, for a full flywheel),
+
+the one with the least equivalent power
+
+    P_fuel + s * (P_fw + P_spin)   [W],
+
+where P_fw + P_spin = -E_max dSOC/dt is the net power drawn from the flywheel and s [-] is
+the equivalence factor. With ``equivalence_factor=None`` s is tuned so that the final SOC
+returns to the initial one within ``soc_tol`` (a bracketing Illinois root-finder on the
+final-SOC error).
+
+Every candidate is evaluated through :mod:`psfhv_opt.powertrain`. Two methods give the
+same decisions:
+
+* ``"exact"`` evaluates the candidates step by step at the SOC reached so far.
+* ``"fast"`` (default) evaluates all steps at once along a guessed SOC trajectory, with a
+  finite-difference SOC derivative, runs the step-by-step choice on that linearisation,
+  and re-linearises around the new trajectory until it no longer moves (a Newton
+  iteration on the trajectory). At convergence the costs, rates and limits it used are
+  the model's own at the SOC actually reached. If it does not converge it falls back to
+  ``"exact"``.
+
+The returned Result always comes from :func:`psfhv_opt.simulation.simulate` replaying the
+chosen decisions.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from psfhv_opt import kinematics
+from psfhv_opt import powertrain as pt
+from psfhv_opt.cycles import DriveCycle
+from psfhv_opt.params import PSFHV
+from psfhv_opt.result import Result
+from psfhv_opt.simulation import SHIFT_TOL, SOC_TOL, infeasibility_reason, simulate
+
+__all__ = ["solve", "ratio_grid", "DEFAULT_RATIO_POINTS", "DEFAULT_BRACKET", "EcmsPass"]
+
+#: CVT ratio grid points for the engine-on candidates (spacing 0.025 on 0.5..2.5).
+DEFAULT_RATIO_POINTS = 81
+#: Initial bracket for the equivalence factor s [-]: fuel-to-shaft efficiencies of
+#: 0.2..0.5 put the break-even s near 2..5; the bracket is widened if needed.
+DEFAULT_BRACKET = (1.0, 6.0)
+_S_LIMITS = (1e-3, 100.0)
+_NEAR_EN_POINTS = 16
+_NEAR_EN_RATIO = 0.8
+_REGEN_FRACTIONS = np.array([1.0, 0.0])
+_FD_SOC = 1e-6  # finite-difference step in SOC for the fast method's derivative
+_MAX_LINEARISATIONS = 8
+_BLOCK_STEPS = 32  # fast method: steps linearised together
+_OFFSET_TOL = 1e-7  # fast method: a block is final when SOC stays this close to the guess
+_S_RESOLUTION = 1e-4  # relative bracket width at which the root-finder stops at a jump
+_TRIM_MAX_SOC = 0.05  # largest final-SOC excess the regeneration trim may remove
+_TRUST_SOC = 0.05  # fast method: largest SOC offset from the guess it extrapolates over
+
+
+def ratio_grid(params: PSFHV, points: int) -> np.ndarray:
+    """Engine-on CVT ratio candidates [-]: ``points`` evenly spaced on [N_min, N_max], plus
+    ``_NEAR_EN_POINTS`` geometrically closer to the engine-neutral point N_en.
+
+    Near N_en the engine speed goes as 1/(N - N_en), so a uniform grid jumps over the
+    whole engine speed range there; the extra points step the engine speed by ~25 %.
+    """
+    if not isinstance(points, (int, np.integer)) or isinstance(points, bool) or points < 2:
+        raise ValueError(f"ratio_points = {points!r}: must be an integer >= 2")
+    design = params.design
+    uniform = np.linspace(design.n_min, design.n_max, int(points))
+    n_en, _ = kinematics.mode_points(design.k1, design.k2, design.k3)
+    spacing = (design.n_max - design.n_min) / (int(points) - 1)
+    offsets = spacing * _NEAR_EN_RATIO ** np.arange(1, _NEAR_EN_POINTS + 1)
+    near = np.concatenate([n_en + offsets, n_en - offsets])
+    near = near[(near >= design.n_min) & (near <= design.n_max)]
+    return np.unique(np.concatenate([uniform, near]))
+
+
+def _evaluate(params: PSFHV, demand: pt.StepDemand, steps, soc, grid: np.ndarray) -> dict:
+    """All candidates at the given steps and SOCs: arrays (len(steps), len(grid) + 2)."""
+    steps = np.atleast_1d(steps)
+    soc = np.atleast_1d(np.asarray(soc, dtype=float))
+    col = lambda x: np.asarray(x)[steps][:, None]  # noqa: E731
+    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)[:, None]
+    args = (col(demand.omega_c3_rad_s), col(demand.torque_c3_nm), col(demand.pwr_wheel_w),
+            omega_c2)
+    on = pt.evaluate_engine_on(params, *args, grid[None, :])
+    off = pt.evaluate_engine_off(params, *args, _REGEN_FRACTIONS[None, :])
+    shape_on = (steps.size, grid.size)
+    shape_off = (steps.size, _REGEN_FRACTIONS.size)
+    join = lambda key: np.concatenate([np.broadcast_to(on[key], shape_on),  # noqa: E731
+                                       np.broadcast_to(off[key], shape_off)], axis=1)
+    return {
+        "pwr_fuel_w": join("pwr_fuel_w"),
+        "pwr_net_fw_w": join("pwr_fw_w") + join("pwr_spin_w"),
+        "soc_rate_per_s": join("soc_rate_per_s"),
+        "n_ratio": join("n_ratio"),
+        "feasible": join("feasible").astype(bool),
+        "_on": on,
+        "_off": off,
+    }
+
+
+def _decode(grid: np.ndarray, choice: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Candidate indices -> (engine_on, n_ratio, regen_fraction) per step."""
+    choice = np.asarray(choice, dtype=int)
+    engine_on = choice < grid.size
+    n_ratio = np.where(engine_on, grid[np.minimum(choice, grid.size - 1)], np.nan)
+    regen = np.where(engine_on, 1.0, _REGEN_FRACTIONS[np.maximum(choice - grid.size, 0)])
+    return engine_on, n_ratio, regen
+
+
+@dataclass
+class EcmsPass:
+    """One ECMS pass at a fixed s: the decisions, the SOC reached and, if it stopped, why."""
+
+    equivalence_factor: float
+    choice: np.ndarray  # candidate index per step (-1 after a stop)
+    soc: np.ndarray  # SOC at the start of each step, and after the last one
+    stopped_at: int = -1  # step with no admissible candidate, or -1
+    reason: str = ""
+    soc_bound: int = 0  # at a stop: -1 if the SOC would fall below 0, +1 above 1, else 0
+
+    @property
+    def ok(self) -> bool:
+        return self.stopped_at < 0
+
+    @property
+    def soc_final(self) -> float:
+        return float(self.soc[-1])
+
+
+def _admissible(feasible, n_ratio, soc_next, n_prev: float, dn_limit: float):
+    """Candidate mask: feasible, reachable within the shift limit, SOC kept in [0, 1]."""
+    mask = feasible & (soc_next >= -SOC_TOL) & (soc_next <= 1.0 + SOC_TOL)
+    if math.isfinite(n_prev):
+        mask &= np.abs(n_ratio - n_prev) <= dn_limit + SHIFT_TOL
+    return mask
+
+
+def _no_candidate_reason(params: PSFHV, row: dict, feasible, n_ratio, soc_next, n_prev: float,
+                         dn_limit: float, n_grid: int) -> str:
+    """Why no candidate of one step is admissible (limits, shift rate or SOC range)."""
+    if feasible.any():
+        reachable = feasible & ((~math.isfinite(n_prev))
+                                | (np.abs(n_ratio - n_prev) <= dn_limit + SHIFT_TOL))
+        if not reachable.any():
+            return (f"no feasible candidate is reachable from N = {n_prev:.3f} within the "
+                    f"shift limit {dn_limit:g}")
+        return (f"every feasible candidate would push the flywheel SOC outside [0, 1] "
+                f"(reachable range {soc_next[reachable].min():.4f}..{soc_next[reachable].max():.4f})")
+    off_reason = infeasibility_reason(params, row["_off"], (0, 0))
+    on = row["_on"]
+    # Report the engine-on candidate nearest to feasible: the one with the most torque headroom
+    # among those at a legal speed, else the one nearest the legal speed range.
+    eng = params.engine
+    omega_e = np.asarray(on["omega_e_rad_s"])[0]
+    speed_ok = (omega_e >= eng.omega_idle_rad_s) & (omega_e <= eng.omega_max_rad_s)
+    if speed_ok.any():
+        torque = np.asarray(on["torque_e_nm"])[0]
+        j = int(np.flatnonzero(speed_ok)[np.argmin(torque[speed_ok])])
+    else:
+        distance = np.maximum(eng.omega_idle_rad_s - omega_e, omega_e - eng.omega_max_rad_s)
+        distance = np.where(np.isfinite(distance), distance, np.inf)
+        j = int(np.argmin(distance))
+    on_reason = infeasibility_reason(params, on, (0, j))
+    return (f"no feasible candidate: engine off: {off_reason}; engine on (best of {n_grid} "
+            f"ratios): {on_reason}")
+
+
+@dataclass
+class _Block:
+    """Decisions and SOC over steps [start, stop) of one pass."""
+
+    choice: np.ndarray
+    soc: np.ndarray  # SOC at each step start, and after the last step
+    n_last: float  # CVT ratio of the last step taken
+    stopped_at: int = -1
+    reason: str = ""
+    soc_bound: int = 0
+
+
+def _exact_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
+                 soc_start: float, n_prev: float, s: float, grid: np.ndarray) -> _Block:
+    """ECMS step by step, each step evaluated at the SOC reached so far."""
+    dn_max = params.design.dn_max_per_s
+    choice = np.full(stop - start, -1, dtype=int)
+    soc = np.full(stop - start + 1, np.nan)
+    soc[0] = soc_start
+    for i, k in enumerate(range(start, stop)):
+        row = _evaluate(params, demand, k, soc[i], grid)
+        dt = float(demand.dt_s[k])
+        feasible = row["feasible"][0]
+        soc_next = soc[i] + row["soc_rate_per_s"][0] * dt
+        mask = _admissible(feasible, row["n_ratio"][0], soc_next, n_prev, dn_max * dt)
+        if not mask.any():
+            reason = _no_candidate_reason(params, row, feasible, row["n_ratio"][0], soc_next,
+                                          n_prev, dn_max * dt, grid.size)
+            bound = 0
+            if feasible.any() and np.all(soc_next[feasible] < 0.0):
+                bound = -1
+            elif feasible.any() and np.all(soc_next[feasible] > 1.0):
+                bound = 1
+            return _Block(choice, soc, n_prev, stopped_at=k, reason=reason, soc_bound=bound)
+        cost = np.where(mask, row["pwr_fuel_w"][0] + s * row["pwr_net_fw_w"][0], np.inf)
+        j = int(np.argmin(cost))
+        choice[i] = j
+        soc[i + 1] = soc_next[j]
+        n_prev = float(row["n_ratio"][0, j])
+    return _Block(choice, soc, n_prev)
+
+
+class _Linearisation:
+    """Candidate tables of steps [start, stop) along a guessed SOC trajectory, with their
+    finite-difference SOC derivatives (the fast method)."""
+
+    _KEYS = ("pwr_fuel_w", "pwr_net_fw_w", "soc_rate_per_s", "n_ratio")
+
+    def __init__(self, params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
+                 soc_guess: np.ndarray, grid: np.ndarray) -> None:
+        steps = np.arange(start, stop)
+        self.soc_guess = np.clip(np.asarray(soc_guess, dtype=float), 0.0, 1.0)
+        step = np.where(self.soc_guess + _FD_SOC <= 1.0, _FD_SOC, -_FD_SOC)
+        both = _evaluate(params, demand, np.concatenate([steps, steps]),
+                         np.concatenate([self.soc_guess, self.soc_guess + step]), grid)
+        m = steps.size
+        self.feasible = both["feasible"][:m]
+        self.value = {key: both[key][:m] for key in self._KEYS}
+        # Where a candidate is infeasible its slope is meaningless; it is masked anyway.
+        self.slope = {key: np.where(self.feasible, (both[key][m:] - both[key][:m]) / step[:, None],
+                                    0.0) for key in self._KEYS}
+        self.dt_s = np.asarray(demand.dt_s, dtype=float)[start:stop]
+        self.dn_limit = params.design.dn_max_per_s * self.dt_s
+
+    def run(self, soc_start: float, n_prev: float, s: float):
+        """Step-by-step choice on the linearised tables.
+
+        Returns (choice, soc, n_last, max_offset, relaxed): ``max_offset`` is the largest
+        |SOC - guess| met [-]. Far from the guess the tables only generate the next guess:
+        the offset is clipped to +-``_TRUST_SOC``, and a step with no admissible candidate
+        takes the cheapest one feasible at the guess (``relaxed`` counts those steps).
+        """
+        cost = self.value["pwr_fuel_w"] + s * self.value["pwr_net_fw_w"]
+        dcost = self.slope["pwr_fuel_w"] + s * self.slope["pwr_net_fw_w"]
+        masked = np.where(self.feasible, cost, np.inf)
+        best = np.argmin(masked, axis=1)
+        rows = np.arange(best.size)
+        has_best = np.isfinite(masked[rows, best])
+        valid = self.feasible & has_best[:, None]
+        gap = np.where(valid, cost - cost[rows, best][:, None], 0.0)
+        dgap = np.where(valid, dcost - dcost[rows, best][:, None], 0.0)
+        # The best candidate at the guess stays best while SOC - guess lies in (lo, hi).
+        crossing = -gap / np.where(dgap != 0.0, dgap, 1.0)
+        hi = np.min(np.where(valid & (dgap < 0.0), crossing, np.inf), axis=1)
+        lo = np.max(np.where(valid & (dgap > 0.0), crossing, -np.inf), axis=1)
+        rate, drate = self.value["soc_rate_per_s"], self.slope["soc_rate_per_s"]
+        ratio, dratio = self.value["n_ratio"], self.slope["n_ratio"]
+        n = best.size
+        choice = np.full(n, -1, dtype=int)
+        soc = np.full(n + 1, np.nan)
+        soc[0] = soc_start
+        guess = self.soc_guess.tolist()
+        best_l, lo_l, hi_l, ok_l = best.tolist(), lo.tolist(), hi.tolist(), has_best.tolist()
+        dt_l, dn_l = self.dt_s.tolist(), self.dn_limit.tolist()
+        x = float(soc_start)
+        relaxed, max_offset = 0, 0.0
+        for k in range(n):
+            offset = x - guess[k]
+            max_offset = max(max_offset, abs(offset))
+            delta = min(max(offset, -_TRUST_SOC), _TRUST_SOC)
+            j = best_l[k]
+            fast = ok_l[k] and lo_l[k] < delta < hi_l[k]
+            if fast:
+                x_next = x + (rate[k, j] + drate[k, j] * delta) * dt_l[k]
+                n_j = ratio[k, j] + dratio[k, j] * delta
+                fast = (-SOC_TOL <= x_next <= 1.0 + SOC_TOL
+                        and (n_prev != n_prev or abs(n_j - n_prev) <= dn_l[k] + SHIFT_TOL))
+            if not fast:
+                soc_next = x + (rate[k] + drate[k] * delta) * dt_l[k]
+                n_row = ratio[k] + dratio[k] * delta
+                mask = _admissible(self.feasible[k], n_row, soc_next, n_prev, dn_l[k])
+                if not mask.any():
+                    relaxed += 1
+                    mask = self.feasible[k] if self.feasible[k].any() else np.ones_like(mask)
+                j = int(np.argmin(np.where(mask, cost[k] + dcost[k] * delta, np.inf)))
+                x_next, n_j = min(max(float(soc_next[j]), 0.0), 1.0), float(n_row[j])
+            choice[k] = j
+            x = x_next
+            soc[k + 1] = x
+            n_prev = n_j
+        return choice, soc, n_prev, max_offset, relaxed
+
+
+def _fast_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
+                soc_start: float, n_prev: float, s: float, grid: np.ndarray,
+                guess: np.ndarray, counter: dict) -> _Block:
+    """One block by repeated linearisation; the exact method if it does not settle."""
+    for _ in range(_MAX_LINEARISATIONS):
+        table = _Linearisation(params, demand, start, stop, guess, grid)
+        counter["linearisations"] += 1
+        choice, soc, n_last, max_offset, relaxed = table.run(soc_start, n_prev, s)
+        if max_offset <= _OFFSET_TOL and relaxed == 0:
+            return _Block(choice, soc, n_last)
+        guess = soc[:-1]
+    counter["exact_blocks"] += 1
+    return _exact_block(params, demand, start, stop, soc_start, n_prev, s, grid)
+
+
+def _run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float, s: float,
+              grid: np.ndarray, method: str, state: dict) -> EcmsPass:
+    """One ECMS pass over the cycle at equivalence factor s, block by block.
+
+    The fast method starts each block from the previous pass's trajectory, shifted to the
+    SOC this pass reached at the block start.
+    """
+    n = demand.n_steps
+    choice = np.full(n, -1, dtype=int)
+    soc = np.full(n + 1, np.nan)
+    soc[0] = soc_initial
+    n_prev = math.nan
+    previous = state.get("trajectory")
+    for start in range(0, n, _BLOCK_STEPS):
+        stop = min(start + _BLOCK_STEPS, n)
+        if method == "exact":
+            block = _exact_block(params, demand, start, stop, soc[start], n_prev, s, grid)
+        else:
+            if previous is None:
+                guess = np.full(stop - start, soc[start])
+            else:
+                guess = previous[start:stop] + (soc[start] - previous[start])
+            block = _fast_block(params, demand, start, stop, soc[start], n_prev, s, grid,
+                                guess, state)
+        choice[start:stop] = block.choice
+        soc[start:stop + 1] = block.soc
+        if block.stopped_at >= 0:
+            return EcmsPass(s, choice, soc, stopped_at=block.stopped_at, reason=block.reason,
+                            soc_bound=block.soc_bound)
+        n_prev = block.n_last
+    state["trajectory"] = soc
+    return EcmsPass(s, choice, soc)
+
+
+def _illinois(func, lo: float, hi: float, f_lo: float, f_hi: float, tol: float,
+              max_iter: int):
+    """Bracketed root of a monotone, possibly stepwise function (Illinois regula falsi).
+
+    Returns (x, f(x), iterations, converged) with |f(x)| <= tol when converged, else the
+    bracket end with the smaller |f|.
+    """
+    side = 0
+    for iteration in range(1, max_iter + 1):
+        x = hi - f_hi * (hi - lo) / (f_hi - f_lo)
+        if not lo < x < hi:
+            x = 0.5 * (lo + hi)
+        fx = func(x)
+        if abs(fx) <= tol:
+            return x, fx, iteration, True
+        if fx < 0:
+            lo, f_lo = x, fx
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+        else:
+            hi, f_hi = x, fx
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
+        if hi - lo <= _S_RESOLUTION * hi:
+            break
+    # Collapsed on a jump: return the end with a positive error (the SOC ends high), which
+    # the regeneration trim can bring down.
+    return hi, func(hi), max_iter, False
+
+
+class _Tuner:
+    """Evaluates soc_final(s) - target through one method, counting and caching the passes."""
+
+    def __init__(self, run_pass, soc_target: float, progress: bool) -> None:
+        self.run_pass = run_pass
+        self.soc_target = soc_target
+        self.passes: dict[float, EcmsPass] = {}
+        self.history: list[tuple[float, float]] = []
+        self.bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(desc="ECMS tuning s", unit="pass", leave=False)
+
+    def error(self, result: EcmsPass) -> float:
+        """Final-SOC error [-]; a pass stopped by an empty (full) flywheel counts as the
+        SOC ending at 0 (1), so the root-finder moves s up (down); nan for other stops."""
+        if result.ok:
+            return result.soc_final - self.soc_target
+        if result.soc_bound:
+            return (0.0 if result.soc_bound < 0 else 1.0) - self.soc_target
+        return math.nan
+
+    def __call__(self, s: float) -> float:
+        if s not in self.passes:
+            result = self.run_pass(s)
+            self.passes[s] = result
+            self.history.append((s, self.error(result)))
+            if self.bar is not None:
+                self.bar.update(1)
+                self.bar.set_postfix(s=f"{s:.4f}", soc_error=f"{self.history[-1][1]:+.2e}")
+        return self.error(self.passes[s])
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _tune(tuner: _Tuner, bracket: tuple[float, float], soc_tol: float, max_iter: int):
+    """Find s with |soc error| <= soc_tol; returns (s, converged, message)."""
+    lo, hi = bracket
+    f_lo, f_hi = tuner(lo), tuner(hi)
+    for f, s in ((f_lo, lo), (f_hi, hi)):
+        if math.isnan(f):
+            return s, False, "infeasible"
+        if abs(f) <= soc_tol:
+            return s, True, ""
+    while f_lo > 0 and lo > _S_LIMITS[0]:
+        hi, f_hi = lo, f_lo
+        lo = max(lo / 4.0, _S_LIMITS[0])
+        f_lo = tuner(lo)
+        if math.isnan(f_lo):
+            return lo, False, "infeasible"
+        if abs(f_lo) <= soc_tol:
+            return lo, True, ""
+    while f_hi < 0 and hi < _S_LIMITS[1]:
+        lo, f_lo = hi, f_hi
+        hi = min(hi * 2.0, _S_LIMITS[1])
+        f_hi = tuner(hi)
+        if math.isnan(f_hi):
+            return hi, False, "infeasible"
+        if abs(f_hi) <= soc_tol:
+            return hi, True, ""
+    if not f_lo < 0 < f_hi:
+        return (lo if f_lo > 0 else hi), False, (
+            f"no bracket: the SOC error is {f_lo:+.4f} at s = {lo:g} and {f_hi:+.4f} at "
+            f"s = {hi:g} (s searched in [{_S_LIMITS[0]:g}, {_S_LIMITS[1]:g}]); "
+            "the cycle cannot be driven charge-sustaining")
+    s, f, _, converged = _illinois(tuner, lo, hi, f_lo, f_hi, soc_tol, max_iter)
+    if converged:
+        return s, True, ""
+    return s, False, (f"the final-SOC error jumps across +-{soc_tol:g} near s = {s:.6g} "
+                      f"(from {f:+.2e} to below -{soc_tol:g})")
+
+
+def _replay_soc(params: PSFHV, demand: pt.StepDemand, start: int, soc_start: float,
+                engine_on, n_ratio, regen) -> tuple[float, bool]:
+    """SOC after the last step, replaying steps start.. from soc_start; and feasibility."""
+    soc = soc_start
+    for k in range(start, demand.n_steps):
+        out = pt.evaluate(params, demand.at(k), soc, engine_on[k], n_ratio[k], regen[k])
+        if not bool(out["feasible"]):
+            return soc, False
+        soc = soc + float(out["soc_rate_per_s"]) * float(demand.dt_s[k])
+    return soc, True
+
+
+def _trim_regen(params: PSFHV, demand: pt.StepDemand, result: EcmsPass, grid: np.ndarray,
+                soc_target: float, soc_tol: float):
+    """Lower the regeneration share of the last braking steps so the SOC ends on target.
+
+    ECMS's final SOC jumps with s (one flipped decision cascades), so no s may land within
+    ``soc_tol``. From the pass whose SOC ends high, the last engine-off braking steps
+    send a uniform share alpha of their braking torque to the flywheel (the friction
+    brake takes the rest); alpha is found by bisection. Returns (regen, alpha, steps) or
+    None if those steps cannot absorb the excess.
+    """
+    engine_on, n_ratio, regen = _decode(grid, result.choice)
+    n_ratio = np.nan_to_num(n_ratio, nan=1.0)
+    braking = np.flatnonzero(~engine_on & (np.asarray(demand.torque_c3_nm) < 0) & (regen > 0))
+    if braking.size == 0:
+        return None
+    excess = result.soc_final - soc_target
+    # Take braking steps from the end until cutting their regeneration fully would remove
+    # the excess; the wheel braking energy over-estimates what reaches the flywheel.
+    energy_j = -(np.asarray(demand.pwr_wheel_w)[braking] * np.asarray(demand.dt_s)[braking])
+    from_end = np.cumsum(energy_j[::-1])
+    count = int(np.searchsorted(from_end, excess * params.flywheel.energy_max_j)) + 1
+    while True:
+        steps = braking[-min(count, braking.size):]
+        start = int(steps[0])
+
+        def error(alpha: float, steps=steps, start=start) -> float:
+            trial = regen.copy()
+            trial[steps] = alpha
+            soc_end, ok = _replay_soc(params, demand, start, float(result.soc[start]),
+                                      engine_on, n_ratio, trial)
+            return soc_end - soc_target if ok else math.nan
+
+        f_lo = error(0.0)
+        if math.isnan(f_lo):
+            return None
+        if f_lo < 0.0 or count >= braking.size:
+            break
+        count *= 2
+    if f_lo > soc_tol:
+        return None
+    if abs(f_lo) <= soc_tol:
+        alpha = 0.0
+    else:
+        alpha, f_alpha, _, ok = _illinois(error, 0.0, 1.0, f_lo, excess, 0.25 * soc_tol, 30)
+        if not ok or math.isnan(f_alpha):
+            return None
+    trimmed = regen.copy()
+    trimmed[steps] = alpha
+    return trimmed, alpha, steps
+
+
+def _check_inputs(soc_initial, soc_tol, equivalence_factor, method, soc_target, bracket):
+    if not isinstance(soc_initial, (int, float)) or not 0.0 <= soc_initial <= 1.0:
+        raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
+    if not isinstance(soc_tol, (int, float)) or not 0.0 < soc_tol <= 0.1:
+        raise ValueError(f"soc_tol = {soc_tol!r}: allowed range is (0, 0.1]")
+    if equivalence_factor is not None and not (
+            isinstance(equivalence_factor, (int, float))
+            and _S_LIMITS[0] * 0 <= equivalence_factor <= _S_LIMITS[1]):
+        raise ValueError(f"equivalence_factor = {equivalence_factor!r}: allowed range is "
+                         f"[0, {_S_LIMITS[1]:g}] or None (tune for charge sustenance)")
+    if method not in ("fast", "exact"):
+        raise ValueError(f"method = {method!r}: allowed values are 'fast' and 'exact'")
+    if soc_target is not None and not (isinstance(soc_target, (int, float))
+                                       and 0.0 <= soc_target <= 1.0):
+        raise ValueError(f"soc_target = {soc_target!r}: allowed range is [0, 1]")
+    lo, hi = bracket
+    if not _S_LIMITS[0] <= lo < hi <= _S_LIMITS[1]:
+        raise ValueError(f"bracket = {bracket!r}: needs {_S_LIMITS[0]:g} <= lo < hi <= "
+                         f"{_S_LIMITS[1]:g}")
+
+
+def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
+          equivalence_factor: float | None = None, soc_tol: float = 1e-3,
+          soc_target: float | None = None, ratio_points: int = DEFAULT_RATIO_POINTS,
+          method: str = "fast", bracket: tuple[float, float] = DEFAULT_BRACKET,
+          max_iterations: int = 60, progress: bool = False) -> Result:
+    """ECMS on ``cycle`` from ``soc_initial`` [-]; returns the replayed Result.
+
+    ``equivalence_factor`` s [-] fixes the factor; ``None`` tunes it so that
+    |SOC_final - soc_target| <= ``soc_tol`` [-] (``soc_target`` defaults to
+    ``soc_initial``). Failures are results: status ``infeasible`` (a step with no
+    admissible candidate, named in the message) or ``failed`` (no s sustains the charge).
+    """
+    start = time.perf_counter()
+    _check_inputs(soc_initial, soc_tol, equivalence_factor, method, soc_target, tuple(bracket))
+    grid = ratio_grid(params, ratio_points)
+    target = soc_initial if soc_target is None else float(soc_target)
+    demand = pt.cycle_demand(params, cycle)
+    state = {"linearisations": 0, "exact_blocks": 0}
+
+    def run_pass(s: float) -> EcmsPass:
+        return _run_pass(params, demand, soc_initial, s, grid, method, state)
+
+    tuner = _Tuner(run_pass, target, progress)
+    try:
+        if equivalence_factor is None:
+            s, converged, message = _tune(tuner, tuple(bracket), soc_tol, max_iterations)
+        else:
+            s, converged, message = float(equivalence_factor), True, ""
+            tuner(s)
+    finally:
+        tuner.close()
+    chosen = tuner.passes[s]
+    extra = {
+        "equivalence_factor": s,
+        "tuned": equivalence_factor is None,
+        "tuning_iterations": len(tuner.history),
+        "tuning_history": [[a, b] for a, b in tuner.history],
+        "soc_target": target,
+        "soc_tol": soc_tol,
+        "ratio_points": int(ratio_points),
+        "ecms_method": method,
+        "linearisations": state["linearisations"],
+        "exact_blocks": state["exact_blocks"],
+    }
+    if not chosen.ok:
+        # Replay up to the stuck step; simulate stops there, and the message says why.
+        k = chosen.stopped_at
+        choice = chosen.choice.copy()
+        choice[k:] = grid.size  # engine off: the replay reports the step as infeasible
+        engine_on, n_ratio, regen = _decode(grid, choice)
+        result = simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_ratio, nan=1.0),
+                          regen, strategy="ecms", extra=extra)
+        where = (f"step {k} (t = {cycle.time_s[k]:g} s, "
+                 f"v = {demand.speed_mps[k] * 3.6:.1f} km/h)")
+        result.summary["status"] = "infeasible"
+        result.summary["message"] = f"{where}: {chosen.reason}"
+        result.summary["wall_s"] = time.perf_counter() - start
+        return result
+    engine_on, n_ratio, regen = _decode(grid, chosen.choice)
+    extra.update(regen_trim_fraction=1.0, regen_trim_steps=0)
+    if not converged and 0.0 < chosen.soc_final - target <= _TRIM_MAX_SOC:
+        trim = _trim_regen(params, demand, chosen, grid, target, soc_tol)
+        if trim is not None:
+            regen, alpha, steps = trim
+            extra.update(regen_trim_fraction=alpha, regen_trim_steps=int(steps.size),
+                         soc_final_untrimmed=chosen.soc_final)
+            converged, message = True, ""
+    result = simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_ratio, nan=1.0),
+                      regen, strategy="ecms", extra=extra, soc_final_target=target)
+    if result.summary["status"] == "ok" and not converged:
+        result.summary["status"] = "failed"
+        result.summary["message"] = message
+    result.summary["wall_s"] = time.perf_counter() - start
+    return result

@@ -1,0 +1,148 @@
+"""ECMS: hand-checkable cycles, charge sustenance, energy closure, failures, round trips."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from psfhv_opt import powertrain as pt
+from psfhv_opt.cli import main
+from psfhv_opt.components import engine as engine_model
+from psfhv_opt.cycles import DriveCycle
+from psfhv_opt.result import JSON_KEYS, Result
+from psfhv_opt.strategies import ecms
+
+
+def flat_cycle(name, speed_mps, duration_s):
+    time = np.arange(0.0, duration_s + 1.0)
+    return DriveCycle(name, time, np.full(time.size, float(speed_mps)), np.zeros(time.size))
+
+
+def peak_engine_efficiency(params):
+    """Largest brake power / fuel power over the engine's whole operating map [-]."""
+    eng = params.engine
+    omega = np.linspace(eng.omega_idle_rad_s, eng.omega_max_rad_s, 300)[:, None]
+    torque = np.linspace(0.01, 1.0, 300)[None, :] * engine_model.wot_torque_nm(eng, omega)
+    return float(np.max(omega * torque / engine_model.fuel_power_w(eng, omega, torque)))
+
+
+@pytest.fixture(scope="module")
+def tuned(params, udds, hwfet):
+    return {"UDDS": ecms.solve(params, udds, 0.605), "HWFET": ecms.solve(params, hwfet, 0.63)}
+
+
+@pytest.mark.parametrize("name", ["UDDS", "HWFET"])
+def test_tuned_ecms_is_charge_sustaining(tuned, name):
+    summary = tuned[name].summary
+    assert summary["status"] == "ok", summary["message"]
+    assert abs(summary["soc_final"] - summary["soc_initial"]) <= summary["soc_tol"]
+    assert abs(summary["soc_final_error"]) <= 1e-3
+    assert summary["tuning_iterations"] >= 2
+    assert 0.0 < summary["equivalence_factor"] < 100.0
+
+
+@pytest.mark.parametrize("name", ["UDDS", "HWFET"])
+def test_energy_closes_on_the_cycle(tuned, name):
+    energy = tuned[name].summary["energy_mj"]
+    assert energy["fuel"] > 0
+    assert abs(energy["closure_residual"]) < 5e-3 * energy["fuel"]
+    # Engine work below fuel energy, and above the road work the car needed.
+    road = energy["rolling"] + energy["aero"]
+    assert road < energy["engine_work"] < energy["fuel"]
+
+
+def test_decisions_respect_the_limits(tuned, params):
+    frame = tuned["UDDS"].timeseries
+    on = frame["engine_on"].to_numpy(bool)
+    assert on.any() and (~on).any()
+    n_ratio = frame["n_ratio"].to_numpy()
+    assert np.all((n_ratio >= params.design.n_min - 1e-9) & (n_ratio <= params.design.n_max + 1e-9))
+    assert np.all(np.abs(np.diff(n_ratio)) <= params.design.dn_max_per_s * frame["dt_s"].to_numpy()[1:]
+                  + 1e-9)
+    omega_e = frame["omega_e_rad_s"].to_numpy()[on]
+    assert np.all(omega_e >= params.engine.omega_idle_rad_s - 1e-6)
+    assert frame["soc_end"].between(0.0, 1.0).all()
+    assert np.isfinite(frame["fuel_rate_g_s"]).all()
+
+
+def test_standing_still_costs_no_fuel(params):
+    # An s below idle fuel power / (aux + full-speed spin loss) makes engine-off the cheaper
+    # way to carry the auxiliaries at rest.
+    eng = params.engine
+    idle_fuel_w = float(engine_model.fuel_power_w(
+        eng, eng.omega_idle_rad_s, params.vehicle.aux_power_w / eng.omega_idle_rad_s))
+    s = 0.9 * idle_fuel_w / (params.vehicle.aux_power_w + params.flywheel.spin_loss_at_max_w)
+    result = ecms.solve(params, flat_cycle("still", 0.0, 60), 0.6, equivalence_factor=s)
+    assert result.summary["status"] == "ok", result.summary["message"]
+    assert result.summary["fuel_g"] == 0.0
+    assert not result.timeseries["engine_on"].any()
+    assert result.summary["soc_final"] < 0.6  # the flywheel carried aux and spin loss
+
+
+@pytest.mark.parametrize("s", [2.0, 3.5])
+def test_constant_speed_fuel_bounded_by_peak_efficiency(params, s):
+    cycle = flat_cycle("cruise", 60 / 3.6, 200)
+    result = ecms.solve(params, cycle, 0.6, equivalence_factor=s)
+    assert result.summary["status"] == "ok", result.summary["message"]
+    energy = result.summary["energy_mj"]
+    needed = energy["rolling"] + energy["aero"] + energy["aux"] + energy["flywheel_delta"]
+    assert energy["fuel"] * peak_engine_efficiency(params) >= needed
+
+
+def test_fast_and_exact_methods_choose_the_same(params, udds):
+    cycle = udds.head(240)
+    fast = ecms.solve(params, cycle, 0.7, equivalence_factor=3.2, method="fast")
+    exact = ecms.solve(params, cycle, 0.7, equivalence_factor=3.2, method="exact")
+    for column in ("engine_on", "n_ratio", "tau_nm"):
+        np.testing.assert_allclose(fast.timeseries[column].to_numpy(float),
+                                   exact.timeseries[column].to_numpy(float), rtol=1e-9, atol=1e-9)
+    assert fast.summary["fuel_g"] == pytest.approx(exact.summary["fuel_g"], rel=1e-9)
+
+
+def test_unfollowable_cycle_is_reported_not_nan(params):
+    # 0 -> 32 m/s in 4 s asks ~9 m/s^2 at up to 30 m/s: far beyond 119 kW; from an empty
+    # flywheel only the engine can drive.
+    time = np.arange(0.0, 8.0)
+    speed = np.array([0.0, 0.0, 8.0, 16.0, 24.0, 32.0, 32.0, 32.0])
+    cycle = DriveCycle("absurd", time, speed, np.zeros(time.size))
+    result = ecms.solve(params, cycle, 0.05, equivalence_factor=3.0)
+    summary = result.summary
+    assert summary["status"] == "infeasible"
+    assert "step" in summary["message"] and "t = " in summary["message"]
+    assert math.isfinite(summary["fuel_g"])
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"soc_initial": 1.5}, {"soc_initial": -0.1}, {"soc_tol": 0.0}, {"soc_tol": -1e-3},
+    {"soc_tol": 0.5}, {"ratio_points": 1}, {"method": "newton"}, {"equivalence_factor": -1.0},
+    {"bracket": (5.0, 2.0)}, {"soc_target": 2.0},
+])
+def test_bad_input_raises(params, kwargs):
+    cycle = flat_cycle("still", 0.0, 5)
+    args = {"soc_initial": 0.6, **kwargs}
+    with pytest.raises(ValueError):
+        ecms.solve(params, cycle, args.pop("soc_initial"), **args)
+
+
+@pytest.mark.parametrize("suffix", [".parquet", ".csv"])
+def test_result_round_trip(tuned, tmp_path, suffix):
+    result = tuned["HWFET"]
+    path = result.save(tmp_path / f"hwfet{suffix}")
+    back = Result.load(path)
+    assert back.summary["fuel_g"] == pytest.approx(result.summary["fuel_g"])
+    assert back.summary["equivalence_factor"] == pytest.approx(result.summary["equivalence_factor"])
+    np.testing.assert_allclose(back.timeseries["fuel_rate_g_s"], result.timeseries["fuel_rate_g_s"])
+    assert list(back.timeseries["mode_name"]) == list(result.timeseries["mode_name"])
+
+
+def test_cli_run_json(capsys):
+    code = main(["run", "--cycle", "UDDS", "--strategy", "ecms", "--json"])
+    payload = json.loads(capsys.readouterr().out)
+    assert code == 0
+    for key in ("cycle", "strategy", "distance_km", "fuel_g", "fuel_economy_km_per_l",
+                "soc_initial", "soc_final", "status", "wall_s"):
+        assert key in payload
+    assert set(JSON_KEYS) <= set(payload)
+    assert payload["status"] == "ok" and payload["strategy"] == "ecms"
+    assert payload["fuel_g"] > 0
