@@ -176,11 +176,92 @@ def _cmd_run(args) -> int:
     return 0
 
 
+# --- compare --------------------------------------------------------------------------------
+
+#: Strategies ``compare`` runs, in table order; DP is the reference for the gap.
+COMPARE_STRATEGIES = ("ecms", "adaptive-ecms", "dp")
+
+
+def _add_compare(sub) -> None:
+    parser = sub.add_parser("compare", help="ECMS, adaptive ECMS and DP on one cycle: fuel, "
+                                            "gap to DP, final SOC, wall time")
+    _add_common(parser)
+    parser.add_argument("--cycle", default="UDDS", help="UDDS, HWFET or a CSV file (default UDDS)")
+    parser.add_argument("--soc-init", type=float, default=0.6, metavar="X",
+                        help="initial flywheel SOC in [0, 1] (default 0.6)")
+    parser.add_argument("--soc-grid", type=int, metavar="N", help="DP: number of SOC grid points")
+    parser.add_argument("--ratio-grid", type=int, metavar="N", help="DP: number of CVT ratio candidates")
+
+
+def compare_rows(params: PSFHV, cycle, soc_initial: float, dp_options: dict | None = None,
+                 strategies=COMPARE_STRATEGIES, progress: bool = False) -> list[dict]:
+    """One row per strategy (fuel [g], km/L, gap to DP [%], final SOC, wall [s], status).
+
+    A strategy whose module is missing or that raises gets a row with that status instead.
+    """
+    import time
+
+    from psfhv_opt.strategies import STRATEGIES, run_strategy
+
+    rows = []
+    for name in strategies:
+        row = {"strategy": name, "status": "ok", "message": "", "fuel_g": None,
+               "fuel_economy_km_per_l": None, "gap_to_dp_pct": None, "soc_final": None,
+               "wall_s": None}
+        options = dict(dp_options or {}) if name == "dp" else {}
+        start = time.perf_counter()
+        try:
+            summary = run_strategy(name, params, cycle, soc_initial, progress=progress,
+                                   **options).to_json_dict()
+        except ModuleNotFoundError as exc:
+            if exc.name != f"psfhv_opt.strategies.{STRATEGIES.get(name, name)}":
+                raise
+            row.update(status="missing", message=f"no module {exc.name}")
+        except Exception as exc:  # a failing strategy is a row, not a crash
+            row.update(status="error", message=f"{type(exc).__name__}: {exc}".splitlines()[0])
+        else:
+            row.update({key: summary.get(key) for key in
+                        ("status", "message", "fuel_g", "fuel_economy_km_per_l", "soc_final")})
+            row["wall_s"] = summary.get("wall_s")
+        if row["wall_s"] is None:
+            row["wall_s"] = time.perf_counter() - start
+        rows.append(row)
+    reference = next((r["fuel_g"] for r in rows if r["strategy"] == "dp" and r["status"] == "ok"),
+                     None)
+    for row in rows:
+        if reference and row["status"] == "ok" and row["fuel_g"] is not None:
+            row["gap_to_dp_pct"] = 100.0 * (row["fuel_g"] - reference) / reference
+    return rows
+
+
+def _cmd_compare(args) -> int:
+    from psfhv_opt.cycles import load_cycle
+
+    params = _params(args)
+    cycle = load_cycle(args.cycle)
+    rows = compare_rows(params, cycle, args.soc_init, _strategy_options(args),
+                        progress=not args.json)
+    if args.json:
+        _print_json({"cycle": cycle.name, "soc_initial": args.soc_init, "rows": rows})
+        return 0
+    fmt = lambda v, spec: "-" if v is None else format(v, spec)  # noqa: E731
+    print(f"{cycle.name}, initial SOC {args.soc_init:.3f}")
+    print(f"  {'strategy':<14} {'fuel [g]':>9} {'km/L':>7} {'gap to DP':>10} {'SOC end':>8} "
+          f"{'wall [s]':>9}  status")
+    for r in rows:
+        print(f"  {r['strategy']:<14} {fmt(r['fuel_g'], '9.1f')} "
+              f"{fmt(r['fuel_economy_km_per_l'], '7.2f')} {fmt(r['gap_to_dp_pct'], '+9.2f')}% "
+              f"{fmt(r['soc_final'], '8.4f')} {fmt(r['wall_s'], '9.2f')}  {r['status']}"
+              + (f" ({r['message']})" if r["status"] != "ok" and r["message"] else ""))
+    return 0
+
+
 # --- parser and entry point -----------------------------------------------------------------
 
 _COMMANDS = {
     "info": (_add_info, _cmd_info),
     "run": (_add_run, _cmd_run),
+    "compare": (_add_compare, _cmd_compare),
 }
 
 

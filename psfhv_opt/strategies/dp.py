@@ -46,6 +46,7 @@ __all__ = ["solve", "DPProblem", "build_problem", "backward", "forward", "BIG"]
 BIG = 1e30
 _FEASIBLE_BELOW = 1e29
 _DTYPES = {"float32": np.float32, "float64": np.float64}
+_WINDOW_AIM = 0.98  # share of the final-SOC window the terminal cost treats as free
 
 
 @dataclass(frozen=True)
@@ -77,7 +78,10 @@ class DPProblem:
 
     def terminal_cost_g(self, soc):
         """Terminal cost [g]: linear penalty outside the final-SOC window."""
-        excess = np.maximum(np.abs(np.asarray(soc) - self.soc_final) - self.soc_final_tol, 0.0)
+        # The optimum hugs the window edge; aiming _WINDOW_AIM inside it keeps round-off
+        # differences between the recursion and the replay from landing just outside.
+        half_width = self.soc_final_tol * _WINDOW_AIM
+        excess = np.maximum(np.abs(np.asarray(soc) - self.soc_final) - half_width, 0.0)
         return self.soc_penalty_g * excess
 
 

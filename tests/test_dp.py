@@ -1,0 +1,196 @@
+"""Dynamic programming: equals brute force on tiny problems, beats ECMS, replays consistently."""
+
+import importlib.util
+import json
+
+import numpy as np
+import pytest
+
+from psfhv_opt import powertrain as pt
+from psfhv_opt.cli import main
+from psfhv_opt.cycles import DriveCycle
+from psfhv_opt.result import JSON_KEYS
+from psfhv_opt.strategies import dp, run_strategy
+
+HAS_ECMS = importlib.util.find_spec("psfhv_opt.strategies.ecms") is not None
+
+
+@pytest.fixture(scope="module")
+def tiny_cycle():
+    """Four steps: launch, acceleration, braking, stop (speeds in m/s)."""
+    return DriveCycle("tiny", np.arange(5.0), np.array([0.0, 3.0, 6.0, 4.0, 0.0]), 0.0)
+
+
+def _candidates_full_model(params, demand, k, soc, ratio_nodes):
+    """Fuel [g], next SOC and feasibility, shape soc.shape + (R + 2,), via the full
+    evaluate_* functions: engine on at each ratio, then off with regen 1 and regen 0."""
+    soc = np.asarray(soc, dtype=float)[..., None]
+    w2 = pt.omega_c2_rad_s_from_soc(params, soc)
+    args = (demand.omega_c3_rad_s[k], demand.torque_c3_nm[k], demand.pwr_wheel_w[k], w2)
+    parts = [pt.evaluate_engine_on(params, *args, ratio_nodes)]
+    parts += [pt.evaluate_engine_off(params, *args, regen) for regen in (1.0, 0.0)]
+    shape = soc.shape[:-1]
+    grab = lambda key: np.concatenate(  # noqa: E731
+        [np.broadcast_to(o[key], shape + (np.shape(o[key])[-1],)) for o in parts], axis=-1)
+    dt = demand.dt_s[k]
+    return grab("fuel_rate_g_s") * dt, soc + grab("soc_rate_per_s") * dt, grab("feasible")
+
+
+def test_value_function_equals_brute_force_tree(params, tiny_cycle):
+    """Same grids, same interpolation: enumerate every decision sequence as a tree."""
+    problem = dp.build_problem(params, tiny_cycle, 0.6, soc_grid=6, ratio_grid=4, soc_min=0.3,
+                               soc_max=0.9, soc_final_tol=0.02, endgame_steps=0,
+                               dtype="float64")
+    values = dp.backward(problem, workers=2)
+    nodes, n = problem.soc_nodes, problem.n_steps
+    h = nodes[1] - nodes[0]
+
+    def brute(k, soc):
+        fuel, soc_next, ok = _candidates_full_model(params, problem.demand, k, soc,
+                                                    problem.ratio_nodes)
+        best = dp.BIG
+        for f, s, feasible in zip(fuel, soc_next, ok):
+            if not feasible or not nodes[0] <= s <= nodes[-1]:
+                continue
+            if k == n - 1:
+                cost = f + float(problem.terminal_cost_g(s))
+            else:
+                i = min(int((s - nodes[0]) / h), nodes.size - 2)
+                w = (s - nodes[i]) / h
+                lo, hi = brute(k + 1, nodes[i]), brute(k + 1, nodes[i + 1])
+                cost = f + lo + w * (hi - lo)
+            best = min(best, cost)
+        return min(best, dp.BIG)
+
+    expected = np.array([brute(0, s) for s in nodes])
+    assert np.any(expected < 1e29) and np.any(values[0] < 1e29)
+    np.testing.assert_allclose(values[0], expected, rtol=1e-9, atol=1e-9)
+    # float32 recursion on the same problem: same value where feasible, to float32 accuracy
+    problem32 = dp.build_problem(params, tiny_cycle, 0.6, soc_grid=6, ratio_grid=4, soc_min=0.3,
+                                 soc_max=0.9, soc_final_tol=0.02, endgame_steps=0)
+    finite = expected < 1e29
+    np.testing.assert_allclose(dp.backward(problem32)[0][finite], expected[finite], rtol=1e-4)
+
+
+def test_forward_pass_matches_exhaustive_enumeration(params, tiny_cycle):
+    """On a fine SOC grid the DP policy is the best of all (R+2)^n decision sequences."""
+    ratio_grid, soc0 = 5, 0.6
+    result = dp.solve(params, tiny_cycle, soc0, soc_grid=601, ratio_grid=ratio_grid,
+                      soc_final_tol=0.01, dtype="float64")
+    problem = dp.build_problem(params, tiny_cycle, soc0, ratio_grid=ratio_grid,
+                               soc_final_tol=0.01)
+    socs, costs = np.array([soc0]), np.array([0.0])
+    for k in range(problem.n_steps):
+        fuel, soc_next, ok = _candidates_full_model(params, problem.demand, k, socs,
+                                                    problem.ratio_nodes)
+        ok = ok & (soc_next >= 0) & (soc_next <= 1)
+        costs = np.where(ok, costs[:, None] + fuel, np.inf).ravel()
+        socs = soc_next.ravel()
+    best = float(np.min(costs + problem.terminal_cost_g(socs)))
+    dp_cost = result.summary["fuel_g"] + float(problem.terminal_cost_g(result.summary["soc_final"]))
+    assert result.summary["status"] in ("ok", "soc_window_missed")
+    assert dp_cost >= best - 1e-9  # no sequence beats the optimum: checks the replayed fuel
+    assert dp_cost <= best + 1e-6 * max(best, 1.0)
+
+
+def test_forward_replay_is_consistent(params, udds):
+    cycle = udds.head(400)
+    result = dp.solve(params, cycle, 0.5, soc_grid=101, ratio_grid=21)
+    s = result.summary
+    assert s["status"] == "ok", s["message"]
+    assert abs(s["soc_final"] - 0.5) <= s["soc_final_tol"]
+    energy = s["energy_mj"]
+    assert abs(energy["closure_residual"]) < 5e-3 * energy["fuel"]
+    # the value function predicts the replayed fuel to within the interpolation error
+    assert s["fuel_g"] == pytest.approx(s["dp_value_function_fuel_g"], rel=0.03)
+    assert s["dp_soc_grid"] == 101 and s["dp_ratio_grid"] == 21
+    ts = result.timeseries
+    assert set(ts["engine_on"].unique()) == {False, True}  # both modes are used
+
+
+@pytest.mark.parametrize("options, name", [
+    ({"soc_grid": 1}, "soc_grid"), ({"ratio_grid": 1}, "ratio_grid"),
+    ({"soc_grid": 10.5}, "soc_grid"), ({"soc_final": 1.2}, "soc_final"),
+    ({"soc_min": 0.7}, "soc_initial"), ({"dtype": "float16"}, "dtype"),
+])
+def test_bad_input_raises(params, tiny_cycle, options, name):
+    with pytest.raises(ValueError, match=name):
+        dp.solve(params, tiny_cycle, 0.6, **options)
+
+
+def test_soc_initial_out_of_range_raises(params, tiny_cycle):
+    with pytest.raises(ValueError, match="soc_initial"):
+        dp.solve(params, tiny_cycle, 1.5)
+
+
+def test_slow_shift_rate_is_rejected(params, tiny_cycle):
+    slow = params.with_design(dn_max_per_s=0.5)
+    with pytest.raises(ValueError, match="dn_max_per_s"):
+        dp.solve(slow, tiny_cycle, 0.6)
+
+
+# Coarse grids keep the suite fast; the convergence study (docs/dp.md) bounds their fuel
+# error, and the full-resolution check runs under -m slow.
+_COARSE = {"soc_grid": 151, "ratio_grid": 41}
+_COARSE_TOL = 0.01
+
+
+@pytest.mark.skipif(not HAS_ECMS, reason="ECMS strategy not available")
+@pytest.mark.parametrize("cycle_name", ["UDDS", "HWFET"])
+def test_dp_beats_tuned_ecms(params, cycle_name, request):
+    cycle = request.getfixturevalue(cycle_name.lower())
+    ecms = run_strategy("ecms", params, cycle, 0.6)
+    result = run_strategy("dp", params, cycle, 0.6, **_COARSE)
+    assert ecms.ok and result.ok, (ecms.summary["message"], result.summary["message"])
+    assert result.summary["fuel_g"] <= ecms.summary["fuel_g"] * (1.0 + _COARSE_TOL)
+    tol = result.summary["soc_final_tol"]
+    for r in (ecms, result):
+        assert abs(r.summary["soc_final"] - 0.6) <= max(tol, 2e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not HAS_ECMS, reason="ECMS strategy not available")
+@pytest.mark.parametrize("cycle_name", ["UDDS", "HWFET"])
+def test_dp_beats_tuned_ecms_full_resolution(params, cycle_name, request):
+    cycle = request.getfixturevalue(cycle_name.lower())
+    ecms = run_strategy("ecms", params, cycle, 0.6)
+    result = run_strategy("dp", params, cycle, 0.6)
+    assert result.ok
+    assert result.summary["fuel_g"] <= ecms.summary["fuel_g"] * 1.003
+    assert abs(result.summary["soc_final"] - 0.6) <= result.summary["soc_final_tol"]
+
+
+def _short_cycle_csv(tmp_path, udds):
+    cycle = udds.head(150)
+    path = tmp_path / "short.csv"
+    rows = "\n".join(f"{t},{v}" for t, v in zip(cycle.time_s, cycle.speed_mps))
+    path.write_text("time_s,speed_mps\n" + rows + "\n")
+    return path
+
+
+def test_cli_run_dp_json_has_the_strategy_keys(tmp_path, capsys, udds):
+    path = _short_cycle_csv(tmp_path, udds)
+    code = main(["run", "--strategy", "dp", "--cycle", str(path), "--soc-grid", "51",
+                 "--ratio-grid", "11", "--json"])
+    payload = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert set(JSON_KEYS) <= set(payload)
+    assert payload["strategy"] == "dp" and payload["status"] == "ok"
+    if HAS_ECMS:
+        main(["run", "--strategy", "ecms", "--cycle", str(path), "--json"])
+        ecms = json.loads(capsys.readouterr().out)
+        assert set(JSON_KEYS) & set(ecms) == set(JSON_KEYS) & set(payload)
+
+
+def test_cli_compare_lists_every_strategy(tmp_path, capsys, udds):
+    path = _short_cycle_csv(tmp_path, udds)
+    code = main(["compare", "--cycle", str(path), "--soc-grid", "51", "--ratio-grid", "11",
+                 "--json"])
+    payload = json.loads(capsys.readouterr().out)
+    assert code == 0
+    rows = {row["strategy"]: row for row in payload["rows"]}
+    assert {"ecms", "adaptive-ecms", "dp"} <= set(rows)
+    assert rows["dp"]["status"] == "ok" and rows["dp"]["gap_to_dp_pct"] == 0.0
+    for row in rows.values():
+        if row["status"] == "ok":
+            assert row["fuel_g"] > 0 and row["wall_s"] >= 0
