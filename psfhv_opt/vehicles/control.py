@@ -1,0 +1,213 @@
+"""Strategies for the comparison vehicles, all on a vehicle's candidate table.
+
+* ``optimal-gear`` (conventional): per step, the feasible gear with the least fuel power.
+* ``fixed-shift`` (conventional): the gear of a speed-threshold shift schedule; where that
+  gear is infeasible, the highest feasible lower gear, else the lowest feasible one.
+* ``ecms`` (HEVs): per step, the admissible candidate with the least
+  P_fuel + s * P_batt_chem [W]; s [-] is tuned by a bracketing Illinois root-finder so
+  that the final SOC returns to the initial one within ``soc_tol``.
+* ``dp`` (HEVs): :mod:`psfhv_opt.strategies.dp_core` over the battery SOC, charge
+  sustaining: final SOC within ``soc_final_tol`` of the initial one (linear penalty
+  ``soc_penalty_g`` per unit SOC outside).
+
+The decisions are replayed by :func:`psfhv_opt.vehicles.common.replay`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from psfhv_opt.cycles import DriveCycle
+from psfhv_opt.result import Result
+from psfhv_opt.strategies import dp_core
+from psfhv_opt.vehicles.common import replay, wheel_demand
+
+__all__ = ["STRATEGIES", "run", "ecms_pass", "tune_equivalence_factor"]
+
+STRATEGIES = {
+    "conventional": ("optimal-gear", "fixed-shift"),
+    "parallel_hev": ("dp", "ecms"),
+    "power_split_hev": ("dp", "ecms"),
+}
+_S_LIMITS = (0.05, 50.0)
+#: Equivalence factor [-] that converts a DP run's small SOC miss into fuel when no ECMS
+#: factor is given: 1 / (0.33 engine x 0.9 electric path) (docs/assumptions.md).
+DEFAULT_SOC_CORRECTION = 3.0
+
+
+def _no_battery_choice(table: dict, preferred=None) -> tuple[np.ndarray, bool]:
+    feasible = np.asarray(table["feasible"], dtype=bool)
+    fuel = np.where(feasible, table["pwr_fuel_w"], np.inf)
+    choice = np.argmin(fuel, axis=1)
+    if preferred is not None:
+        n, n_gears = feasible.shape
+        gears = np.arange(n_gears)[None, :]
+        lower = feasible & (gears <= preferred[:, None])
+        highest_lower = np.where(lower.any(axis=1),
+                                 n_gears - 1 - np.argmax(lower[:, ::-1], axis=1), -1)
+        lowest = np.argmax(feasible, axis=1)
+        choice = np.where(highest_lower >= 0, highest_lower, lowest)
+    return choice, bool(feasible.any(axis=1).all())
+
+
+def ecms_pass(table: dict, dt_s: np.ndarray, soc_initial: float, soc_bounds: tuple[float, float],
+              s: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """One ECMS pass at equivalence factor s; (choice[n], soc[n + 1], first stuck step or -1)."""
+    n = dt_s.size
+    fuel = np.asarray(table["pwr_fuel_w"])
+    chem = np.asarray(table["pwr_batt_chem_w"])
+    rate = np.asarray(table["soc_rate_per_s"])
+    feasible = np.asarray(table["feasible"], dtype=bool)
+    cost = np.where(feasible, fuel + s * chem, np.inf)
+    choice = np.zeros(n, dtype=np.int64)
+    soc = np.empty(n + 1)
+    soc[0] = soc_initial
+    lo, hi = soc_bounds
+    for k in range(n):
+        soc_next = soc[k] + rate[k] * dt_s[k]
+        c = np.where((soc_next >= lo - 1e-12) & (soc_next <= hi + 1e-12), cost[k], np.inf)
+        best = int(np.argmin(c))
+        if not math.isfinite(c[best]):
+            return choice, soc, k
+        choice[k], soc[k + 1] = best, soc_next[best]
+    return choice, soc, -1
+
+
+def tune_equivalence_factor(table: dict, dt_s: np.ndarray, soc_initial: float,
+                            soc_bounds: tuple[float, float], soc_tol: float = 1e-3,
+                            bracket: tuple[float, float] = (1.0, 5.0), max_iter: int = 60):
+    """s [-] with |SOC_final - SOC_initial| <= soc_tol (Illinois on a widened bracket).
+
+    Returns (s, choice, soc, iterations). The final SOC falls as s falls (cheaper
+    electricity), so the bracket is widened until the error changes sign.
+    """
+    def error(s):
+        choice, soc, stuck = ecms_pass(table, dt_s, soc_initial, soc_bounds, s)
+        # a pass that runs out of admissible candidates is stuck at a window edge
+        final = soc[-1] if stuck < 0 else soc[stuck]
+        return final - soc_initial, choice, soc, stuck
+
+    iterations = 0
+    lo, hi = bracket
+    e_lo, *_ = error(lo)
+    e_hi, *_ = error(hi)
+    iterations += 2
+    while e_lo > 0 and lo > _S_LIMITS[0]:
+        lo = max(lo / 2.0, _S_LIMITS[0])
+        e_lo, *_ = error(lo)
+        iterations += 1
+    while e_hi < 0 and hi < _S_LIMITS[1]:
+        hi = min(hi * 2.0, _S_LIMITS[1])
+        e_hi, *_ = error(hi)
+        iterations += 1
+    best = None
+    side = 0
+    for _ in range(max_iter):
+        if e_hi == e_lo:
+            s = 0.5 * (lo + hi)
+        else:
+            s = hi - e_hi * (hi - lo) / (e_hi - e_lo)
+            if not lo < s < hi:
+                s = 0.5 * (lo + hi)
+        e, choice, soc, stuck = error(s)
+        iterations += 1
+        if stuck < 0 and (best is None or abs(e) < abs(best[1])):
+            best = (s, e, choice, soc)
+        if stuck < 0 and abs(e) <= soc_tol:
+            break
+        if (e > 0) == (e_hi > 0):
+            hi, e_hi = s, e
+            if side == 1:
+                e_lo *= 0.5
+            side = 1
+        else:
+            lo, e_lo = s, e
+            if side == -1:
+                e_hi *= 0.5
+            side = -1
+        if hi - lo < 1e-9 * hi:
+            break
+    if best is None:
+        s = 0.5 * (lo + hi)
+        _, choice, soc, _ = error(s)
+        return s, choice, soc, iterations
+    return best[0], best[2], best[3], iterations
+
+
+def run(vehicle, cycle: DriveCycle, strategy: str, soc_initial: float | None = None, *,
+        soc_grid: int = 201, soc_final_tol: float = 1e-3, soc_penalty_g: float = 1e4,
+        soc_tol: float = 1e-3, soc_correction_factor: float | None = None,
+        progress: bool = False, **_options) -> Result:
+    """Run ``strategy`` (see :data:`STRATEGIES`) for one comparison vehicle on a cycle.
+
+    HEV summaries add ``fuel_g_soc_corrected``: the fuel plus the fuel-equivalent of the
+    battery's net chemical energy, s * E / LHV, with s = ``soc_correction_factor``
+    (default: the tuned ECMS factor, or :data:`DEFAULT_SOC_CORRECTION` for DP).
+    """
+    start = time.perf_counter()
+    allowed = STRATEGIES.get(vehicle.name, ())
+    if strategy not in allowed:
+        raise ValueError(f"strategy = {strategy!r} for vehicle {vehicle.name!r}: allowed values "
+                         f"are {', '.join(allowed)}")
+    demand = wheel_demand(vehicle.vehicle, cycle)
+    table = vehicle.candidates(demand)
+    battery = vehicle.battery
+    if battery is None:
+        soc_initial = 0.0
+        preferred = vehicle.scheduled_gear_index(demand.speed_mps) \
+            if strategy == "fixed-shift" else None
+        choice, _ = _no_battery_choice(table, preferred)
+        return replay(vehicle, demand, table, choice, 0.0, cycle_name=cycle.name,
+                      strategy=strategy, start_time=start)
+    soc_initial = round(0.5 * (battery.soc_min + battery.soc_max), 12) if soc_initial is None \
+        else soc_initial
+    if not battery.soc_min <= soc_initial <= battery.soc_max:
+        raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is "
+                         f"[{battery.soc_min}, {battery.soc_max}] (the battery window)")
+    bounds = (battery.soc_min, battery.soc_max)
+    if strategy == "ecms":
+        s, choice, _, iterations = tune_equivalence_factor(table, demand.dt_s, soc_initial,
+                                                           bounds, soc_tol)
+        extra = {"equivalence_factor": s, "ecms_iterations": iterations, "soc_tol": soc_tol}
+    else:
+        if not isinstance(soc_grid, int) or soc_grid < 3:
+            raise ValueError(f"soc_grid = {soc_grid!r}: must be an integer >= 3")
+        dt = demand.dt_s
+        fuel_g = np.asarray(table["pwr_fuel_w"]) / vehicle.fuel.lower_heating_value_j_per_kg * 1e3
+        rate = np.asarray(table["soc_rate_per_s"])
+        feasible = np.asarray(table["feasible"], dtype=bool)
+
+        def stage(k, x):
+            return (fuel_g[k][None, :] * dt[k], x + rate[k][None, :] * dt[k],
+                    feasible[k][None, :])
+
+        nodes = np.linspace(battery.soc_min, battery.soc_max, soc_grid)
+        terminal = dp_core.window_penalty(soc_initial, soc_final_tol, soc_penalty_g)
+        solution = dp_core.solve(demand.n_steps, nodes, stage, terminal, soc_initial,
+                                 progress=progress, desc=f"DP {vehicle.name}")
+        choice = solution.choice
+        extra = {"dp_soc_grid": soc_grid, "dp_value_function_fuel_g": solution.value_at_initial,
+                 "soc_final_tol": soc_final_tol, "dp_candidates": int(feasible.shape[1])}
+    result = replay(vehicle, demand, table, choice, soc_initial, cycle_name=cycle.name,
+                    strategy=strategy, start_time=start, extra=extra)
+    summary = result.summary
+    summary["soc_final_error"] = summary["soc_final"] - soc_initial
+    if soc_correction_factor is None:
+        soc_correction_factor = extra.get("equivalence_factor", DEFAULT_SOC_CORRECTION)
+    chem_j = summary["energy_mj"]["battery_chemical"] * 1e6
+    fuel_corr = summary["fuel_g"] + soc_correction_factor * chem_j \
+        / vehicle.fuel.lower_heating_value_j_per_kg * 1e3
+    summary["soc_correction_factor"] = float(soc_correction_factor)
+    summary["fuel_g_soc_corrected"] = fuel_corr
+    litres = fuel_corr / 1e3 / vehicle.fuel.density_kg_per_l
+    summary["fuel_economy_soc_corrected_km_per_l"] = (summary["distance_km"] / litres
+                                                      if litres > 0 else math.inf)
+    tol = soc_tol if strategy == "ecms" else soc_final_tol
+    if summary["status"] == "ok" and abs(summary["soc_final_error"]) > tol + 1e-9:
+        summary["status"] = "soc_window_missed"
+        summary["message"] = (f"final SOC {summary['soc_final']:.5f} is not within {tol} of "
+                              f"the initial {soc_initial}")
+    return result
