@@ -256,11 +256,49 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+# --- performance ----------------------------------------------------------------------------
+
+def _add_performance(sub) -> None:
+    parser = sub.add_parser("performance", help="top speed, gradeability and full-throttle "
+                                                "acceleration (paper Sec. 4.2-4.3)")
+    _add_common(parser)
+    parser.add_argument("--plot", metavar="DIR", help="write the figures (PNG) to DIR")
+    parser.add_argument("--dt", type=float, default=0.01, metavar="S",
+                        help="time step of the acceleration runs [s] (default 0.01)")
+
+
+def _cmd_performance(args) -> int:
+    from psfhv_opt import performance
+
+    params = _params(args)
+    socs = (0.0, 0.5, 1.0)
+    table, runs = performance.acceleration_sweep(params, socs, progress=not args.json,
+                                                 dt_s=args.dt)
+    report = performance.performance_report(params, table=table)
+    if args.plot:
+        for path in performance.write_figures(params, args.plot, runs, {"default losses": table}):
+            print(f"wrote {path}", file=sys.stderr)
+    if args.json:
+        _print_json(report)
+        return 0
+    grade = report["gradeability"]
+    fmt = lambda x: "unbounded" if x is None else f"{x:.1f} %"  # noqa: E731
+    print(f"top speed (level road): {report['top_speed_kmh']:.1f} km/h")
+    print(f"gradeability at 15 km/h: {fmt(report['gradeability_pct_at_15kmh'])} steady "
+          f"(engine only), tyre adhesion limit {fmt(grade['adhesion_pct'])}")
+    for row in report["acceleration"]:
+        t100 = "n/a" if row["t_0_100_s"] is None else f"{row['t_0_100_s']:.2f} s"
+        t160 = "n/a" if row["t_0_160_s"] is None else f"{row['t_0_160_s']:.2f} s"
+        print(f"  initial SOC {row['soc_initial']:.0%}: 0-100 km/h {t100}, 0-160 km/h {t160}")
+    return 0
+
+
 # --- parser and entry point -----------------------------------------------------------------
 
 _COMMANDS = {
     "info": (_add_info, _cmd_info),
     "run": (_add_run, _cmd_run),
+    "performance": (_add_performance, _cmd_performance),
     "compare": (_add_compare, _cmd_compare),
 }
 

@@ -146,12 +146,13 @@ def eq12_matrix(f1, f2, f3, inertia_fc_kg_m2, inertia_e_kg_m2, inertia_fd_kg_m2)
 
 def solve_eq12(f1, f2, f3, inertia_fc_kg_m2, inertia_e_kg_m2, inertia_fd_kg_m2,
                torque_e_nm, torque_load_nm, lambda_rad_s, dn_per_s,
-               engine_off: bool = False, flywheel_off: bool = False):
+               engine_off: bool = False, flywheel_off: bool = False, torque_fw_nm=0.0):
     """Solve Eq. 12 in closed form (Eq. 21, corrected); vectorised.
 
     Returns (dw_c2 [rad/s^2], dw_e [rad/s^2], dw_c3 [rad/s^2], tau [N m]), tau being the
     internal torque on ring 3. ``engine_off`` holds w_e fixed (Eq. 16), ``flywheel_off``
-    holds w_c2 fixed (Eq. 17).
+    holds w_c2 fixed (Eq. 17). ``torque_fw_nm`` is an external torque on carrier 2 [N m]
+    (spin loss, or losses the flywheel supplies); the paper's Eq. 12 has it zero.
     """
     if engine_off and flywheel_off:
         raise ValueError("engine_off and flywheel_off cannot both be set: the output would be locked")
@@ -159,8 +160,9 @@ def solve_eq12(f1, f2, f3, inertia_fc_kg_m2, inertia_e_kg_m2, inertia_fd_kg_m2,
     inv_e = 0.0 if engine_off else 1.0 / inertia_e_kg_m2
     inv_fd = 1.0 / inertia_fd_kg_m2
     denom = f1 ** 2 * inv_fc + f2 ** 2 * inv_e + f3 ** 2 * inv_fd
-    tau = (f2 * torque_e_nm * inv_e + f3 * torque_load_nm * inv_fd - lambda_rad_s * dn_per_s) / denom
-    dw_c2 = -f1 * tau * inv_fc
+    tau = (f1 * torque_fw_nm * inv_fc + f2 * torque_e_nm * inv_e + f3 * torque_load_nm * inv_fd
+           - lambda_rad_s * dn_per_s) / denom
+    dw_c2 = (torque_fw_nm - f1 * tau) * inv_fc
     dw_e = (torque_e_nm - f2 * tau) * inv_e
     dw_c3 = (f3 * tau - torque_load_nm) * inv_fd
     return dw_c2, dw_e, dw_c3, tau
