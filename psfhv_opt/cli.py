@@ -176,6 +176,90 @@ def _cmd_run(args) -> int:
     return 0
 
 
+# --- sweep ----------------------------------------------------------------------------------
+
+def _add_sweep(sub) -> None:
+    parser = sub.add_parser("sweep", help="run a design-space sweep from a study config "
+                                          "(resumable: finished rows are skipped)")
+    parser.add_argument("--config", required=True, metavar="FILE", help="study config (TOML)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="results store directory")
+    parser.add_argument("--jobs", type=int, default=1, metavar="N",
+                        help="parallel worker processes for --backend loky (default 1)")
+    parser.add_argument("--backend", default="loky", choices=("loky", "dask"),
+                        help="joblib backend (default loky; dask needs --scheduler)")
+    parser.add_argument("--scheduler", metavar="ADDR",
+                        help="dask.distributed scheduler address, e.g. tcp://host:8786")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _cmd_sweep(args) -> int:
+    from psfhv_opt.sweep import load_study, run_sweep
+
+    if args.backend == "dask" and args.jobs != 1:
+        raise ValueError(f"--jobs {args.jobs} applies to --backend loky; with dask the "
+                         "cluster's workers set the parallelism")
+    study = load_study(args.config)
+    summary = run_sweep(study, args.out, jobs=args.jobs, backend=args.backend,
+                        scheduler=args.scheduler, progress=not args.no_progress)
+    print(f"sweep {study.name}: {summary.line()}")
+    return 0
+
+
+def _add_sweep_report(sub) -> None:
+    parser = sub.add_parser("sweep-report", help="ECMS-vs-DP gap, top designs and Pareto front "
+                                                 "(CSV + PNG) of a sweep directory")
+    parser.add_argument("dir", metavar="DIR", help="a directory written by psfhv-opt sweep")
+    parser.add_argument("--top", type=int, default=20, metavar="N",
+                        help="how many designs top_designs.csv lists (default 20)")
+
+
+def _cmd_sweep_report(args) -> int:
+    from psfhv_opt.sweep import sweep_report
+
+    if args.top < 1:
+        raise ValueError(f"--top {args.top}: must be >= 1")
+    for path in sweep_report(args.dir, top_n=args.top):
+        print(f"wrote {path}")
+    return 0
+
+
+# --- performance ----------------------------------------------------------------------------
+
+def _add_performance(sub) -> None:
+    parser = sub.add_parser("performance", help="top speed, gradeability and full-throttle "
+                                                "acceleration (paper Sec. 4.2-4.3)")
+    _add_common(parser)
+    parser.add_argument("--plot", metavar="DIR", help="write the figures (PNG) to DIR")
+    parser.add_argument("--dt", type=float, default=0.01, metavar="S",
+                        help="time step of the acceleration runs [s] (default 0.01)")
+
+
+def _cmd_performance(args) -> int:
+    from psfhv_opt import performance
+
+    params = _params(args)
+    socs = (0.0, 0.5, 1.0)
+    table, runs = performance.acceleration_sweep(params, socs, progress=not args.json,
+                                                 dt_s=args.dt)
+    report = performance.performance_report(params, table=table)
+    if args.plot:
+        for path in performance.write_figures(params, args.plot, runs, {"default losses": table}):
+            print(f"wrote {path}", file=sys.stderr)
+    if args.json:
+        _print_json(report)
+        return 0
+    grade = report["gradeability"]
+    fmt = lambda x: "unbounded" if x is None else f"{x:.1f} %"  # noqa: E731
+    print(f"top speed (level road): {report['top_speed_kmh']:.1f} km/h")
+    print(f"gradeability at 15 km/h: {fmt(report['gradeability_pct_at_15kmh'])} steady "
+          f"(engine only), tyre adhesion limit {fmt(grade['adhesion_pct'])}")
+    for row in report["acceleration"]:
+        t100 = "n/a" if row["t_0_100_s"] is None else f"{row['t_0_100_s']:.2f} s"
+        t160 = "n/a" if row["t_0_160_s"] is None else f"{row['t_0_160_s']:.2f} s"
+        print(f"  initial SOC {row['soc_initial']:.0%}: 0-100 km/h {t100}, 0-160 km/h {t160}")
+    return 0
+
+
 # --- compare --------------------------------------------------------------------------------
 
 #: Strategies ``compare`` runs, in table order; DP is the reference for the gap.
@@ -256,40 +340,37 @@ def _cmd_compare(args) -> int:
     return 0
 
 
-# --- performance ----------------------------------------------------------------------------
+# --- compare-vehicles -----------------------------------------------------------------------
 
-def _add_performance(sub) -> None:
-    parser = sub.add_parser("performance", help="top speed, gradeability and full-throttle "
-                                                "acceleration (paper Sec. 4.2-4.3)")
+def _add_compare_vehicles(sub) -> None:
+    parser = sub.add_parser("compare-vehicles", help="the paper's comparison (Sec. 4.5): "
+                            "conventional, parallel HEV, power-split HEV and PS-FHV on UDDS, "
+                            "HWFET and 0-100 / 60-120 km/h")
     _add_common(parser)
-    parser.add_argument("--plot", metavar="DIR", help="write the figures (PNG) to DIR")
-    parser.add_argument("--dt", type=float, default=0.01, metavar="S",
-                        help="time step of the acceleration runs [s] (default 0.01)")
+    parser.add_argument("--plot", metavar="DIR",
+                        help="write the radar chart (Fig. 27) and loss bars (Fig. 26) to DIR")
+    parser.add_argument("--quick", action="store_true",
+                        help="first 200 s of each cycle on coarse grids (a smoke test)")
 
 
-def _cmd_performance(args) -> int:
-    from psfhv_opt import performance
+def _cmd_compare_vehicles(args) -> int:
+    from psfhv_opt.vehicles import compare
 
-    params = _params(args)
-    socs = (0.0, 0.5, 1.0)
-    table, runs = performance.acceleration_sweep(params, socs, progress=not args.json,
-                                                 dt_s=args.dt)
-    report = performance.performance_report(params, table=table)
+    rows = compare.compare_vehicles(_params(args), quick=args.quick, progress=not args.json)
     if args.plot:
-        for path in performance.write_figures(params, args.plot, runs, {"default losses": table}):
+        for path in (compare.plot_radar(rows, f"{args.plot}/compare_vehicles_radar.png"),
+                     compare.plot_losses(rows, f"{args.plot}/compare_vehicles_losses.png")):
             print(f"wrote {path}", file=sys.stderr)
     if args.json:
-        _print_json(report)
+        _print_json(compare.json_rows(rows))
         return 0
-    grade = report["gradeability"]
-    fmt = lambda x: "unbounded" if x is None else f"{x:.1f} %"  # noqa: E731
-    print(f"top speed (level road): {report['top_speed_kmh']:.1f} km/h")
-    print(f"gradeability at 15 km/h: {fmt(report['gradeability_pct_at_15kmh'])} steady "
-          f"(engine only), tyre adhesion limit {fmt(grade['adhesion_pct'])}")
-    for row in report["acceleration"]:
-        t100 = "n/a" if row["t_0_100_s"] is None else f"{row['t_0_100_s']:.2f} s"
-        t160 = "n/a" if row["t_0_160_s"] is None else f"{row['t_0_160_s']:.2f} s"
-        print(f"  initial SOC {row['soc_initial']:.0%}: 0-100 km/h {t100}, 0-160 km/h {t160}")
+    print(f"{'vehicle':<16} {'mass kg':>8} {'UDDS km/L':>10} {'HWFET km/L':>11} "
+          f"{'0-100 s':>8} {'60-120 s':>9}")
+    fmt = lambda v: "n/a" if v is None else f"{v:.2f}"  # noqa: E731
+    for row in rows:
+        print(f"{row['vehicle']:<16} {row['mass_kg']:>8.0f} {fmt(row['udds_km_per_l']):>10} "
+              f"{fmt(row['hwfet_km_per_l']):>11} {fmt(row['t_0_100_s']):>8} "
+              f"{fmt(row['t_60_120_s']):>9}")
     return 0
 
 
@@ -298,8 +379,11 @@ def _cmd_performance(args) -> int:
 _COMMANDS = {
     "info": (_add_info, _cmd_info),
     "run": (_add_run, _cmd_run),
-    "performance": (_add_performance, _cmd_performance),
     "compare": (_add_compare, _cmd_compare),
+    "performance": (_add_performance, _cmd_performance),
+    "sweep": (_add_sweep, _cmd_sweep),
+    "sweep-report": (_add_sweep_report, _cmd_sweep_report),
+    "compare-vehicles": (_add_compare_vehicles, _cmd_compare_vehicles),
 }
 
 

@@ -1,0 +1,174 @@
+"""Study configs: a TOML file that names the base design, cycles, strategies and design sets.
+
+Layout (see ``studies/sweep_quick.toml`` and docs/sweeps.md)::
+
+    [study]
+    name = "quick"
+    base_design = "my_design.toml"   # optional, relative to this file
+    soc_initial = 0.6                # [-]
+    cycles = ["UDDS", {name = "HWFET", head_s = 300}]
+    strategies = ["ecms", "dp"]      # names of psfhv_opt.strategies, or "module:function"
+
+    [strategy.dp]                    # keyword options passed to that strategy's solve()
+    soc_grid = 41
+
+    [[designs]]
+    kind = "grid"                    # grid | lhs | sobol | list
+    values = { k1 = [0.35, 0.37], k3 = [0.31, 0.33] }
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from psfhv_opt.params import PSFHV, default_params, load_design
+from psfhv_opt.sweep.design_sets import DesignSet
+
+__all__ = ["CycleSpec", "Study", "load_study", "study_from_dict"]
+
+
+@dataclass(frozen=True)
+class CycleSpec:
+    """A cycle by built-in name or CSV path, optionally cut to its first ``head_s`` [s]."""
+
+    name: str
+    head_s: float | None = None
+
+    @property
+    def label(self) -> str:
+        return self.name if self.head_s is None else f"{self.name}[:{self.head_s:g}s]"
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "head_s": self.head_s}
+
+    def load(self):
+        from psfhv_opt.cycles import load_cycle
+
+        cycle = load_cycle(self.name)
+        return cycle if self.head_s is None else cycle.head(self.head_s)
+
+
+@dataclass(frozen=True)
+class Study:
+    """A validated study: what to run on which designs."""
+
+    name: str
+    base: PSFHV
+    cycles: tuple[CycleSpec, ...]
+    strategies: tuple[str, ...]
+    settings: dict = field(default_factory=dict)  # strategy name -> options dict
+    design_sets: tuple[DesignSet, ...] = ()
+    soc_initial: float = 0.6
+    include_base: bool = True
+
+    @property
+    def swept_fields(self) -> list[str]:
+        """Every parameter name varied or fixed by some design set, in first-seen order."""
+        names: dict[str, None] = {}
+        for design_set in self.design_sets:
+            for design in design_set.designs:
+                names.update(dict.fromkeys(design))
+        return list(names)
+
+    def designs(self) -> list[tuple[str, dict]]:
+        """(set name, overrides) for every design, the base design first if included."""
+        out = [("base", {})] if self.include_base else []
+        out.extend((s.name, dict(d)) for s in self.design_sets for d in s.designs)
+        return out
+
+
+def _cycle_spec(entry, index: int) -> CycleSpec:
+    where = f"study.cycles[{index}]"
+    if isinstance(entry, str) and entry:
+        return CycleSpec(entry)
+    if isinstance(entry, dict):
+        bad = set(entry) - {"name", "head_s"}
+        if bad or "name" not in entry:
+            raise ValueError(f"{where} = {entry!r}: a table needs 'name' and may have 'head_s'")
+        head = entry.get("head_s")
+        if head is not None and not (isinstance(head, (int, float)) and math.isfinite(head)
+                                     and head > 0):
+            raise ValueError(f"{where}.head_s = {head!r}: must be a number > 0 [s]")
+        return CycleSpec(str(entry["name"]), None if head is None else float(head))
+    raise ValueError(f"{where} = {entry!r}: must be a cycle name or {{name = ..., head_s = ...}}")
+
+
+def _strategy_name(name, index: int) -> str:
+    from psfhv_opt.strategies import STRATEGIES
+
+    if not isinstance(name, str) or not (name in STRATEGIES or ":" in name):
+        raise ValueError(f"study.strategies[{index}] = {name!r}: allowed values are "
+                         f"{', '.join(STRATEGIES)} or 'module:function'")
+    return name
+
+
+def study_from_dict(data: dict, root: Path | None = None) -> Study:
+    """Validate a parsed config; ``root`` resolves a relative ``base_design`` path."""
+    allowed_top = {"study", "strategy", "designs"}
+    bad = set(data) - allowed_top
+    if bad:
+        raise ValueError(f"unknown top-level table(s) {sorted(bad)}; allowed: {sorted(allowed_top)}")
+    head = data.get("study")
+    if not isinstance(head, dict):
+        raise ValueError("the config needs a [study] table")
+    allowed = {"name", "base_design", "soc_initial", "cycles", "strategies", "include_base"}
+    bad = set(head) - allowed
+    if bad:
+        raise ValueError(f"unknown key(s) {sorted(bad)} in [study]; allowed: {sorted(allowed)}")
+    base = default_params()
+    if head.get("base_design"):
+        path = Path(head["base_design"])
+        if root is not None and not path.is_absolute():
+            path = root / path
+        base = load_design(path)
+    soc = head.get("soc_initial", 0.6)
+    if not (isinstance(soc, (int, float)) and not isinstance(soc, bool) and 0.0 <= soc <= 1.0):
+        raise ValueError(f"study.soc_initial = {soc!r}: allowed range is [0, 1]")
+    cycles = head.get("cycles", [])
+    if not isinstance(cycles, list) or not cycles:
+        raise ValueError(f"study.cycles = {cycles!r}: must be a non-empty list")
+    strategies = head.get("strategies", [])
+    if not isinstance(strategies, list) or not strategies:
+        raise ValueError(f"study.strategies = {strategies!r}: must be a non-empty list "
+                         "(nothing to run)")
+    names = tuple(_strategy_name(s, i) for i, s in enumerate(strategies))
+    if len(set(names)) != len(names):
+        raise ValueError(f"study.strategies = {list(names)}: names repeat")
+    settings = data.get("strategy", {})
+    if not isinstance(settings, dict) or not all(isinstance(v, dict) for v in settings.values()):
+        raise ValueError("[strategy.NAME] tables must hold keyword options")
+    unused = set(settings) - set(names)
+    if unused:
+        raise ValueError(f"[strategy.{sorted(unused)[0]}] configures a strategy that "
+                         f"study.strategies does not list ({', '.join(names)})")
+    entries = data.get("designs", [])
+    if not isinstance(entries, list):
+        raise ValueError("designs must be an array of tables: [[designs]]")
+    include_base = head.get("include_base", True)
+    if not isinstance(include_base, bool):
+        raise ValueError(f"study.include_base = {include_base!r}: must be true or false")
+    sets = tuple(DesignSet.from_config(e, i) for i, e in enumerate(entries))
+    if not sets and not include_base:
+        raise ValueError("no [[designs]] and include_base = false: no design to run")
+    return Study(name=str(head.get("name", "study")), base=base,
+                 cycles=tuple(_cycle_spec(c, i) for i, c in enumerate(cycles)),
+                 strategies=names, settings={k: dict(v) for k, v in settings.items()},
+                 design_sets=sets, soc_initial=float(soc), include_base=include_base)
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and validate a study config TOML file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"study config {str(path)!r} does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"study config {str(path)!r} is not valid TOML: {exc}") from None
+    try:
+        return study_from_dict(data, root=path.parent)
+    except ValueError as exc:
+        raise ValueError(f"study config {str(path)!r}: {exc}") from None

@@ -1,0 +1,223 @@
+"""The sweep report: ECMS-vs-DP gap per design, top designs, fuel-vs-acceleration Pareto front.
+
+Written under ``<sweep dir>/report/``:
+
+* ``status_counts.csv``: rows per (strategy, status).
+* ``gap.csv``: per design and cycle, the fuel of each strategy [g], the gap of ECMS to DP
+  ``gap_pct = 100 (fuel_ecms - fuel_dp) / fuel_dp`` [%] and the final-SOC difference [-].
+* ``gap_vs_parameters.png``: that gap against each swept design parameter.
+* ``fuel_vs_parameters.png``: fuel consumption [L/100 km] of each strategy against each parameter.
+* ``top_designs.csv``: the designs ranked by the reference strategy's (DP if present) mean
+  fuel consumption over the cycles, counting only designs that ran ``ok`` on every cycle.
+* ``pareto.csv``, ``pareto.png``: when rows carry a 0-100 km/h time (column
+  ``time_0_100_kmh_s``, from any strategy or ``module:function`` whose summary reports it),
+  the designs that no other design beats in both fuel consumption and that time.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from psfhv_opt.sweep.store import ResultStore
+
+__all__ = ["gap_table", "top_designs", "pareto_front", "write_report", "ACCEL_COLUMN"]
+
+#: Performance column used for the Pareto front [s].
+ACCEL_COLUMN = "time_0_100_kmh_s"
+
+
+def _swept_fields(out: Path, table: pd.DataFrame) -> list[str]:
+    manifest = out / "manifest.json"
+    names = json.loads(manifest.read_text()).get("swept_fields", []) if manifest.is_file() else []
+    numeric = []
+    for name in names:
+        if name in table and pd.api.types.is_numeric_dtype(table[name]) \
+                and table[name].nunique(dropna=True) > 1:
+            numeric.append(name)
+    return numeric
+
+
+def _design_frame(table: pd.DataFrame, fields: list[str]) -> pd.DataFrame:
+    cols = ["design_id", "design_set"] + [f for f in fields if f in table]
+    return table[cols].drop_duplicates("design_id").set_index("design_id")
+
+
+def gap_table(table: pd.DataFrame, fields: list[str], strategy: str = "ecms",
+              reference: str = "dp") -> pd.DataFrame:
+    """Per (design, cycle): fuel of both strategies [g], gap [%], SOC difference [-]."""
+    runs = table[table["strategy"].isin([strategy, reference])]
+    if runs.empty:
+        return pd.DataFrame()
+    wide = runs.pivot_table(index=["design_id", "cycle"], columns="strategy",
+                            values=["fuel_g", "fuel_l_per_100km", "soc_final", "status"],
+                            aggfunc="first")
+    wide.columns = [f"{value}_{strat}" for value, strat in wide.columns]
+    wide = wide.reset_index()
+    for col in (f"fuel_g_{strategy}", f"fuel_g_{reference}", f"soc_final_{strategy}",
+                f"soc_final_{reference}", f"status_{strategy}", f"status_{reference}"):
+        if col not in wide:
+            wide[col] = np.nan
+    both_ok = (wide[f"status_{strategy}"] == "ok") & (wide[f"status_{reference}"] == "ok")
+    fuel_s = pd.to_numeric(wide[f"fuel_g_{strategy}"], errors="coerce")
+    fuel_r = pd.to_numeric(wide[f"fuel_g_{reference}"], errors="coerce")
+    wide["gap_pct"] = np.where(both_ok & (fuel_r > 0), 100.0 * (fuel_s - fuel_r) / fuel_r, np.nan)
+    wide["delta_soc_final"] = np.where(
+        both_ok, pd.to_numeric(wide[f"soc_final_{strategy}"], errors="coerce")
+        - pd.to_numeric(wide[f"soc_final_{reference}"], errors="coerce"), np.nan)
+    designs = _design_frame(table, fields)
+    return wide.join(designs, on="design_id")
+
+
+def top_designs(table: pd.DataFrame, fields: list[str], reference: str, n: int = 20) -> pd.DataFrame:
+    """Designs ranked by the reference strategy's mean fuel consumption [L/100 km]."""
+    runs = table[table["strategy"] == reference]
+    if runs.empty:
+        return pd.DataFrame()
+    cycles = sorted(runs["cycle"].unique())
+    wide = runs.pivot_table(index="design_id", columns="cycle", values="fuel_l_per_100km",
+                            aggfunc="first")
+    ok = runs.pivot_table(index="design_id", columns="cycle", values="status",
+                          aggfunc="first").eq("ok").reindex(columns=cycles, fill_value=False)
+    wide = wide.reindex(columns=cycles)[ok.all(axis=1).reindex(wide.index, fill_value=False)]
+    wide.columns = [f"fuel_l_per_100km_{c}" for c in wide.columns]
+    wide["fuel_l_per_100km_mean"] = wide.mean(axis=1)
+    wide = wide.sort_values("fuel_l_per_100km_mean").head(n)
+    wide.insert(0, "rank", np.arange(1, len(wide) + 1))
+    return wide.join(_design_frame(table, fields)).reset_index()
+
+
+def pareto_front(points: pd.DataFrame, x: str, y: str) -> pd.DataFrame:
+    """Rows of ``points`` not dominated in (x, y), both minimised, sorted by x."""
+    pts = points.dropna(subset=[x, y]).sort_values([x, y], kind="stable")
+    keep, best_y = [], np.inf
+    for index, value in pts[y].items():
+        if value < best_y:
+            keep.append(index)
+            best_y = value
+    return pts.loc[keep]
+
+
+def _param_grid(fields: list[str]):
+    import matplotlib.pyplot as plt
+
+    ncols = min(3, len(fields))
+    nrows = int(np.ceil(len(fields) / ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.6 * ncols, 3.6 * nrows), squeeze=False)
+    for ax in axes.flat[len(fields):]:
+        ax.set_visible(False)
+    return fig, axes.flat
+
+
+def _plot_gap(gap: pd.DataFrame, fields: list[str], path: Path) -> Path | None:
+    import matplotlib.pyplot as plt
+
+    data = gap.dropna(subset=["gap_pct"])
+    if data.empty or not fields:
+        return None
+    fig, axes = _param_grid(fields)
+    for ax, name in zip(axes, fields):
+        for cycle, group in data.groupby("cycle"):
+            ax.scatter(group[name], group["gap_pct"], s=14, alpha=0.7, label=cycle)
+        ax.axhline(0.0, color="0.5", lw=0.8)
+        ax.set_xlabel(f"{name} [-]" if "." not in name else name)
+        ax.set_ylabel("ECMS fuel above DP [%]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, title="cycle", title_fontsize=8)
+    fig.suptitle("ECMS-vs-DP fuel gap per design")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _plot_fuel(table: pd.DataFrame, fields: list[str], path: Path) -> Path | None:
+    import matplotlib.pyplot as plt
+
+    data = table[table["status"] == "ok"]
+    if data.empty or not fields:
+        return None
+    fig, axes = _param_grid(fields)
+    for ax, name in zip(axes, fields):
+        for (cycle, strategy), group in data.groupby(["cycle", "strategy"]):
+            ax.scatter(group[name], group["fuel_l_per_100km"], s=12, alpha=0.6,
+                       label=f"{strategy} {cycle}")
+        ax.set_xlabel(f"{name} [-]" if "." not in name else name)
+        ax.set_ylabel("fuel consumption [L/100 km]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("Fuel consumption per design")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _plot_pareto(points: pd.DataFrame, front: pd.DataFrame, reference: str,
+                 path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    ax.scatter(points[ACCEL_COLUMN], points["fuel_l_per_100km_mean"], s=14, alpha=0.5,
+               color="0.55", label="designs")
+    ax.plot(front[ACCEL_COLUMN], front["fuel_l_per_100km_mean"], "o-", color="C3", ms=5,
+            label="Pareto front")
+    base = points[points["design_set"] == "base"]
+    if not base.empty:
+        ax.scatter(base[ACCEL_COLUMN], base["fuel_l_per_100km_mean"], marker="*", s=160,
+                   color="C0", zorder=5, label="paper design")
+    ax.set_xlabel("0-100 km/h time [s]")
+    ax.set_ylabel(f"fuel consumption, mean over cycles ({reference}) [L/100 km]")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title("Fuel against acceleration")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_report(out: str | Path, top_n: int = 20) -> list[Path]:
+    """Write the report files for the sweep stored in ``out``; returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    out = Path(out)
+    table = ResultStore(out).read()
+    if table.empty or "strategy" not in table:
+        raise ValueError(f"sweep directory {str(out)!r} holds no rows (run psfhv-opt sweep first)")
+    report = out / "report"
+    report.mkdir(parents=True, exist_ok=True)
+    fields = _swept_fields(out, table)
+    strategies = list(table["strategy"].unique())
+    reference = "dp" if "dp" in strategies else (strategies[0] if strategies else "")
+    written = []
+    counts = table.groupby(["strategy", "status"]).size().rename("rows").reset_index()
+    counts.to_csv(report / "status_counts.csv", index=False)
+    written.append(report / "status_counts.csv")
+    if "ecms" in strategies and "dp" in strategies:
+        gap = gap_table(table, fields)
+        gap.to_csv(report / "gap.csv", index=False)
+        written.append(report / "gap.csv")
+        png = _plot_gap(gap, fields, report / "gap_vs_parameters.png")
+        written += [png] if png else []
+    png = _plot_fuel(table, fields, report / "fuel_vs_parameters.png")
+    written += [png] if png else []
+    if reference:
+        top = top_designs(table, fields, reference, top_n)
+        top.to_csv(report / "top_designs.csv", index=False)
+        written.append(report / "top_designs.csv")
+        perf = table[table["status"] == "ok"].dropna(subset=[ACCEL_COLUMN]) \
+            if ACCEL_COLUMN in table else pd.DataFrame()
+        if not perf.empty:
+            ranked = top_designs(table, fields, reference, n=len(table))
+            accel = perf.groupby("design_id")[ACCEL_COLUMN].first().reset_index()
+            points = ranked.merge(accel, on="design_id")
+            front = pareto_front(points, ACCEL_COLUMN, "fuel_l_per_100km_mean")
+            front.to_csv(report / "pareto.csv", index=False)
+            written.append(report / "pareto.csv")
+            written.append(_plot_pareto(points, front, reference, report / "pareto.png"))
+    return written

@@ -1,0 +1,385 @@
+"""Design-space sweeps: config validation, design sets, screening, keys, store, resume,
+SIGKILL + resume, dask against loky, the report and the CLI.
+
+The machinery tests run ECMS with a fixed equivalence factor on the first 200 s of UDDS:
+a real, cheap and deterministic unit.
+"""
+
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from psfhv_opt import __version__, kinematics
+from psfhv_opt.cli import main
+from psfhv_opt.params import default_params
+from psfhv_opt.sweep import (CycleSpec, ResultStore, apply_design, build_units, grid_designs, load_study,
+                             read_results, run_sweep, sample_designs, stable_hash,
+                             study_from_dict, sweep_report)
+from psfhv_opt.sweep.report import pareto_front
+
+ROOT = Path(__file__).resolve().parents[1]
+QUICK = ROOT / "studies" / "sweep_quick.toml"
+NEIGHBOURHOOD = ROOT / "studies" / "sweep_paper_neighbourhood.toml"
+# Columns that legitimately differ between two runs of the same unit.
+VOLATILE = ("wall_s",)
+
+
+def cheap_config(n_lhs=0, grid=True, strategies=("ecms",), head_s=200.0):
+    """A study dict: ECMS (fixed s) on the first ``head_s`` s of UDDS over small design sets."""
+    designs = []
+    if grid:
+        designs.append({"name": "grid", "kind": "grid",
+                        "values": {"k1": [0.34, 0.37], "k3": [0.33, 0.35], "k_fd": [2.22, 2.6]}})
+        designs.append({"name": "bad", "kind": "list", "points": [{"k1": 0.37, "k3": 0.30}]})
+    if n_lhs:
+        designs.append({"name": "lhs", "kind": "lhs", "n": n_lhs, "seed": 7,
+                        "bounds": {"k1": [0.33, 0.40], "k3": [0.33, 0.36],
+                                   "k_fd": [2.0, 2.6]}})
+    return {"study": {"name": "cheap", "cycles": [{"name": "UDDS", "head_s": head_s}],
+                      "strategies": list(strategies), "include_base": False},
+            "strategy": {"ecms": {"equivalence_factor": 3.0}},
+            "designs": designs}
+
+
+def write_toml(path: Path, data: dict) -> Path:
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return f'"{v}"'
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f'"{k}" = {value(x)}' for k, x in v.items()) + " }"
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return repr(v)
+
+    lines = []
+    for table in ("study", "strategy"):
+        if table == "strategy":
+            for name, opts in data.get("strategy", {}).items():
+                lines.append(f'[strategy."{name}"]')
+                lines.extend(f"{k} = {value(v)}" for k, v in opts.items())
+        else:
+            lines.append("[study]")
+            lines.extend(f"{k} = {value(v)}" for k, v in data["study"].items())
+    for entry in data.get("designs", []):
+        lines.append("[[designs]]")
+        lines.extend(f"{k} = {value(v)}" for k, v in entry.items())
+    path.write_text("\n".join(lines) + "\n")
+    assert tomllib.loads(path.read_text()) == data
+    return path
+
+
+def stable_columns(frame: pd.DataFrame) -> pd.DataFrame:
+    cols = sorted(c for c in frame.columns if c not in VOLATILE)
+    return frame[cols].sort_values("key").reset_index(drop=True)
+
+
+# --- design sets ----------------------------------------------------------------------------
+
+def test_grid_is_full_factorial_and_lhs_is_seeded_and_inside_bounds():
+    grid = grid_designs({"k1": [0.3, 0.35, 0.4], "design.k3": [0.33, 0.34], "vehicle.mass_kg": [1e3]})
+    assert len(grid) == 3 * 2 * 1
+    assert {tuple(sorted(d.items())) for d in grid} == {
+        (("k1", a), ("k3", b), ("vehicle.mass_kg", 1e3)) for a in (0.3, 0.35, 0.4) for b in (0.33, 0.34)}
+    bounds = {"k1": [0.3, 0.4], "k_fw": [5.0, 7.0]}
+    a = sample_designs("lhs", 16, bounds, seed=3)
+    assert a == sample_designs("lhs", 16, bounds, seed=3)
+    assert a != sample_designs("lhs", 16, bounds, seed=4)
+    k1 = np.array([d["k1"] for d in a])
+    assert np.all((k1 >= 0.3) & (k1 <= 0.4))
+    # Latin hypercube: exactly one point in each of the 16 strata of every dimension
+    assert sorted(np.floor((k1 - 0.3) / 0.1 * 16).astype(int).clip(0, 15)) == list(range(16))
+    sobol = sample_designs("sobol", 8, bounds, seed=1)
+    assert len(sobol) == 8 and all(5.0 <= d["k_fw"] <= 7.0 for d in sobol)
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"kind": "grid", "values": {"k9": [1]}}, "no field 'k9'"),
+    ({"kind": "grid", "values": {"wheels.size": [1]}}, "unknown section 'wheels'"),
+    ({"kind": "grid", "values": {"k1": []}}, "non-empty list"),
+    ({"kind": "lhs", "n": 4, "seed": 1, "bounds": {"k1": [0.4, 0.3]}}, "low < high"),
+    ({"kind": "sobol", "n": 6, "seed": 1, "bounds": {"k1": [0.3, 0.4]}}, "power-of-two"),
+    ({"kind": "lhs", "n": 4, "bounds": {"k1": [0.3, 0.4]}}, "missing key 'seed'"),
+    ({"kind": "lhs", "n": 4, "seed": 1, "bounds": {"transmission.loss_model": [0, 1]}},
+     "not numeric"),
+    ({"kind": "cube"}, "kind = 'cube'"),
+    ({"kind": "grid", "values": {"k1": [0.3]}, "extra": 1}, "unknown key"),
+])
+def test_bad_design_sets_name_the_problem(bad, match):
+    data = cheap_config(grid=False)
+    data["designs"] = [bad]
+    with pytest.raises(ValueError, match=match):
+        study_from_dict(data)
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"soc_initial": 1.5}, r"soc_initial = 1.5: allowed range is \[0, 1\]"),
+    ({"cycles": []}, "non-empty list"),
+    ({"strategies": ["greedy"]}, "strategies\\[0\\] = 'greedy'"),
+    ({"strategies": []}, "nothing to run"),
+    ({"colour": "red"}, "unknown key"),
+    ({"cycles": [{"name": "UDDS", "head_s": -1}]}, "head_s = -1"),
+])
+def test_bad_study_keys_name_the_problem(change, match):
+    data = cheap_config()
+    data["study"].update(change)
+    with pytest.raises(ValueError, match=match):
+        study_from_dict(data)
+
+
+def test_settings_for_unlisted_strategy_are_rejected():
+    data = cheap_config()
+    data["strategy"]["dp"] = {"soc_grid": 11}
+    with pytest.raises(ValueError, match=r"\[strategy.dp\]"):
+        study_from_dict(data)
+
+
+def test_apply_design_changes_any_section_and_rejects_singular_lever():
+    params = apply_design(default_params(), {"k1": 0.35, "vehicle.mass_kg": 1500.0})
+    assert params.design.k1 == 0.35 and params.vehicle.mass_kg == 1500.0
+    assert params.design.k2 == default_params().design.k2
+    with pytest.raises(ValueError, match="k1"):
+        apply_design(default_params(), {"k1": 0.66})
+
+
+# --- screening and keys ---------------------------------------------------------------------
+
+def test_units_screen_designs_and_keys_are_stable_and_distinct():
+    study = study_from_dict(cheap_config())
+    units = build_units(study)
+    assert len(units) == 9  # 8 grid designs + 1 screened-out, x 1 cycle x 1 strategy
+    bad = [u for u in units if u.screen_status != "ok"]
+    assert len(bad) == 1 and "N_en" in bad[0].screen_message
+    assert bad[0].overrides == {"k1": 0.37, "k3": 0.30}
+    for u in units:
+        ok, _ = kinematics.design_feasibility(u.params.design)
+        assert (u.screen_status == "ok") == ok
+    keys = [u.key for u in units]
+    assert len(set(keys)) == len(keys)
+    assert keys == [u.key for u in build_units(study_from_dict(cheap_config()))]
+    changed = cheap_config()
+    changed["strategy"]["ecms"]["equivalence_factor"] = 3.1
+    assert not set(keys) & {u.key for u in build_units(study_from_dict(changed))}
+    assert stable_hash({"a": 1, "b": [1.0, 2]}) == stable_hash({"b": [1.0, 2], "a": 1})
+
+
+def test_invalid_parameters_and_duplicate_designs():
+    data = cheap_config(grid=False)
+    data["designs"] = [{"kind": "list", "points": [{"k1": 0.66}, {"k1": 0.37}, {"k1": 0.37}]}]
+    data["study"]["include_base"] = True  # the base design equals {"k1": 0.37}
+    units = build_units(study_from_dict(data))
+    assert len(units) == 2
+    singular = [u for u in units if u.screen_status != "ok"]
+    assert len(singular) == 1 and "invalid parameters" in singular[0].screen_message
+
+
+# --- runs, store, resume --------------------------------------------------------------------
+
+def test_sweep_rows_resume_and_failed_solve_is_a_row(tmp_path):
+    data = cheap_config()
+    data["study"]["strategies"] = ["ecms", "psfhv_opt.sweep:no_such_solver"]
+    study = study_from_dict(data)
+    first = run_sweep(study, tmp_path, jobs=2, progress=False)
+    table = read_results(tmp_path)
+    assert len(table) == first.total == 9 * 2
+    assert table["key"].is_unique
+    assert set(zip(table["design_id"], table["strategy"])) == {
+        (u.design_id, u.strategy) for u in build_units(study)}
+    assert (first.infeasible, first.skipped) == (2, 0)
+    errors = table[table["strategy"] == "psfhv_opt.sweep:no_such_solver"]
+    feasible_errors = errors[errors["status"] != "infeasible_design"]
+    assert len(feasible_errors) == 8 and set(feasible_errors["status"]) == {"error"}
+    assert feasible_errors["message"].str.contains("no_such_solver").all()
+    ecms = table[(table["strategy"] == "ecms") & (table["status"] == "ok")]
+    assert len(ecms) >= 1 and (ecms["fuel_g"] > 0).all()
+    assert (ecms["version"] == __version__).all()
+    assert np.allclose(ecms["n_flywheel_neutral"], ecms["k3"] / ecms["k1"])
+    # the energy balance of every stored run closes (a check on the shared model's rows)
+    assert (ecms["energy_closure_residual_mj"].abs() < 1e-6 * ecms["fuel_g"]).all()
+    again = run_sweep(study, tmp_path, jobs=2, progress=False)
+    assert (again.skipped, again.done, again.failed, again.infeasible) == (18, 0, 0, 0)
+    assert stable_columns(read_results(tmp_path)).equals(stable_columns(table))
+
+
+def test_store_is_atomic_deduplicates_and_ignores_temporaries(tmp_path):
+    store = ResultStore(tmp_path)
+    store.write_row({"key": "a", "strategy": "x", "fuel_g": 1.0})
+    store.write_row({"key": "b", "strategy": "x", "fuel_g": 2.0})
+    store.compact()
+    store.write_row({"key": "b", "strategy": "x", "fuel_g": 2.0})  # written again after a crash
+    stray = store.rows_dir / "strategy=x" / ".tmp-999-part-c.parquet"
+    stray.write_bytes(b"PAR1 truncated")  # what a SIGKILL mid-write leaves
+    table = store.read()
+    assert list(table["key"]) == ["a", "b"] and list(table["fuel_g"]) == [1.0, 2.0]
+    assert store.keys() == {"a", "b"}
+    assert store.clean_temporaries() == 1 and not stray.exists()
+    with pytest.raises(ValueError, match="key"):
+        store.write_row({"strategy": "x"})
+
+
+def test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run(tmp_path):
+    data = cheap_config(n_lhs=16)
+    config = write_toml(tmp_path / "study.toml", data)
+    study = load_study(config)
+    reference = tmp_path / "reference"
+    run_sweep(study, reference, jobs=1, progress=False)
+    expected = read_results(reference)
+    total = len(expected)
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "psfhv_opt.cli", "sweep", "--config",
+                             str(config), "--out", str(killed), "--no-progress"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    store = ResultStore(killed)
+    deadline = time.monotonic() + 120
+    # infeasible designs are written first; wait for a few solved rows beyond them
+    while len(store.keys()) < 6 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    partial = store.read()
+    assert 6 <= len(partial) < total, "the sweep must be killed mid-way"
+    assert partial["key"].is_unique
+    resumed = run_sweep(study, killed, jobs=1, progress=False)
+    assert resumed.skipped == len(partial) and resumed.done + resumed.failed == total - len(partial)
+    final = read_results(killed)
+    assert final["key"].is_unique and set(final["key"]) == set(expected["key"])
+    pd.testing.assert_frame_equal(stable_columns(final), stable_columns(expected),
+                                  check_dtype=False)
+
+
+def test_dask_local_cluster_gives_the_same_table_as_loky(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    study = study_from_dict(cheap_config())
+    run_sweep(study, tmp_path / "loky", jobs=2, progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        summary = run_sweep(study, tmp_path / "dask", backend="dask",
+                            scheduler=cluster.scheduler_address, progress=False)
+    assert summary.done + summary.failed + summary.infeasible == summary.total == 9
+    pd.testing.assert_frame_equal(stable_columns(read_results(tmp_path / "dask")),
+                                  stable_columns(read_results(tmp_path / "loky")),
+                                  check_dtype=False)
+
+
+def test_backend_arguments_are_checked(tmp_path):
+    study = study_from_dict(cheap_config())
+    with pytest.raises(ValueError, match="backend = 'spark'"):
+        run_sweep(study, tmp_path, backend="spark")
+    with pytest.raises(ValueError, match="scheduler"):
+        run_sweep(study, tmp_path, backend="dask")
+    with pytest.raises(ValueError, match="jobs = 0"):
+        run_sweep(study, tmp_path, jobs=0)
+
+
+# --- report ---------------------------------------------------------------------------------
+
+def test_pareto_front_keeps_only_non_dominated_points():
+    rng = np.random.default_rng(4)
+    pts = pd.DataFrame({"t": rng.uniform(6, 12, 200), "f": rng.uniform(4, 9, 200)})
+    front = pareto_front(pts, "t", "f")
+    for _, p in front.iterrows():
+        assert not ((pts["t"] <= p["t"]) & (pts["f"] <= p["f"])
+                    & ((pts["t"] < p["t"]) | (pts["f"] < p["f"]))).any()
+    others = pts.drop(front.index)
+    for _, q in others.iterrows():
+        assert ((front["t"] <= q["t"]) & (front["f"] <= q["f"])).any()
+
+
+def test_report_gap_table_against_hand_computed_gap(tmp_path):
+    # the report reads stored rows only, so hand-made rows with known fuel test it exactly
+    store = ResultStore(tmp_path)
+    for i, (fe, fd) in enumerate([(110.0, 100.0), (95.0, 95.0), (130.0, 120.0)]):
+        for strategy, fuel in (("ecms", fe), ("dp", fd)):
+            store.write_row({"key": f"{strategy}{i}", "design_id": f"d{i}", "design_set": "g",
+                             "cycle": "UDDS", "strategy": strategy, "status": "ok",
+                             "message": "", "fuel_g": fuel, "fuel_l_per_100km": fuel / 20,
+                             "soc_final": 0.6, "k1": 0.34 + 0.01 * i, "k3": 0.33})
+    (tmp_path / "manifest.json").write_text('{"swept_fields": ["k1", "k3"]}')
+    written = sweep_report(tmp_path)
+    gap = pd.read_csv(tmp_path / "report" / "gap.csv").sort_values("design_id")
+    assert np.allclose(gap["gap_pct"], [10.0, 0.0, 100 * 10 / 120])
+    top = pd.read_csv(tmp_path / "report" / "top_designs.csv")
+    assert list(top["design_id"]) == ["d1", "d0", "d2"]
+    assert (tmp_path / "report" / "gap_vs_parameters.png") in written
+
+
+def test_cli_sweep_and_report(tmp_path, capsys):
+    config = write_toml(tmp_path / "study.toml", cheap_config())
+    out = tmp_path / "out"
+    assert main(["sweep", "--config", str(config), "--out", str(out), "--jobs", "2",
+                 "--no-progress"]) == 0
+    assert "done" in capsys.readouterr().out
+    assert main(["sweep", "--config", str(config), "--out", str(out), "--no-progress"]) == 0
+    assert "skipped 9" in capsys.readouterr().out
+    assert main(["sweep-report", str(out)]) == 0
+    assert (out / "report" / "fuel_vs_parameters.png").is_file()
+    assert (out / "report" / "top_designs.csv").is_file()
+    assert main(["sweep", "--config", str(tmp_path / "missing.toml"), "--out", str(out)]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["sweep", "--config", str(config), "--out", str(out), "--backend", "dask"]) == 2
+    assert main(["sweep-report", str(tmp_path / "empty")]) == 2
+
+
+# --- the committed study configs ------------------------------------------------------------
+
+def quick_study(head_s=None):
+    study = load_study(QUICK)
+    if head_s is None:
+        return study
+    return dataclasses.replace(study, cycles=tuple(CycleSpec(c.name, head_s) for c in study.cycles))
+
+
+def check_quick_table(study, table):
+    n_designs = len(study.designs())
+    assert len(table) == n_designs * len(study.cycles) * 2 and table["key"].is_unique
+    for strategy in ("ecms", "dp"):
+        rows = table[table["strategy"] == strategy]
+        assert len(rows) == n_designs
+        assert (rows["status"] == "infeasible_design").sum() == 1
+    ok = table[table["status"] == "ok"]
+    assert {"ecms", "dp"} <= set(ok["strategy"])
+    assert (ok["fuel_g"] > 0).all()
+    # both are charge-sustaining within their own tolerances (ECMS soc_tol, DP window)
+    assert ((ok["soc_final"] - study.soc_initial).abs() < 0.02).all()
+
+
+def test_quick_study_strategies_on_a_cycle_head(tmp_path):
+    study = quick_study(head_s=150.0)
+    run_sweep(study, tmp_path, jobs=2, progress=False)
+    check_quick_table(study, read_results(tmp_path))
+    written = sweep_report(tmp_path)
+    gap = pd.read_csv(tmp_path / "report" / "gap.csv")
+    assert len(gap) == len(study.designs())
+    both = gap.dropna(subset=["gap_pct"])
+    assert len(both) >= 1 and (tmp_path / "report" / "gap_vs_parameters.png") in written
+
+
+@pytest.mark.slow
+def test_quick_study_in_full(tmp_path):
+    study = quick_study()
+    run_sweep(study, tmp_path, jobs=2, progress=False)
+    table = read_results(tmp_path)
+    check_quick_table(study, table)
+    gap = pd.read_csv(sweep_report(tmp_path)[1])
+    # DP is the optimum on the same model and constraints; ECMS may beat it only by what
+    # the coarser DP grids and a different final SOC give away
+    assert (gap["gap_pct"].dropna() > -15.0).all()
+
+
+def test_committed_study_configs_are_valid():
+    quick = load_study(QUICK)
+    assert set(quick.strategies) == {"ecms", "dp"}
+    assert len(quick.designs()) == 9
+    neighbourhood = load_study(NEIGHBOURHOOD)
+    assert len(neighbourhood.designs()) >= 200
+    assert {"k1", "k2", "k3", "k_fd", "k_fw"} <= set(neighbourhood.swept_fields)
