@@ -146,3 +146,34 @@ def test_cli_run_json(capsys):
     assert set(JSON_KEYS) <= set(payload)
     assert payload["status"] == "ok" and payload["strategy"] == "ecms"
     assert payload["fuel_g"] > 0
+
+
+def test_adaptive_ecms_stays_near_target(params, hwfet):
+    from psfhv_opt.strategies import adaptive_ecms
+
+    result = adaptive_ecms.solve(params, hwfet, 0.63)
+    summary = result.summary
+    assert summary["status"] == "ok", summary["message"]
+    # Documented tolerance of the causal feedback (docs/ecms.md): 0.15 of SOC.
+    assert abs(summary["soc_final_error"]) <= 0.15
+    assert summary["equivalence_factor_min"] <= adaptive_ecms.DEFAULT_S0 \
+        <= summary["equivalence_factor_max"]
+    energy = summary["energy_mj"]
+    assert abs(energy["closure_residual"]) < 5e-3 * energy["fuel"]
+
+
+def test_adaptive_ecms_rejects_bad_gain(params):
+    from psfhv_opt.strategies import adaptive_ecms
+
+    with pytest.raises(ValueError, match="gain"):
+        adaptive_ecms.solve(params, flat_cycle("still", 0.0, 5), 0.6, gain=-1.0)
+
+
+def test_ratio_grid_reaches_close_to_engine_neutral(params):
+    grid = ecms.ratio_grid(params, 81)
+    n_en = params.design.k3 / params.design.k2
+    above = grid[grid > n_en]
+    assert above.min() - n_en < 0.05 * (params.design.n_max - params.design.n_min) / 80
+    assert grid.min() >= params.design.n_min and grid.max() <= params.design.n_max
+    with pytest.raises(ValueError, match="ratio_points"):
+        ecms.ratio_grid(params, 1)

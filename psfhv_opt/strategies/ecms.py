@@ -46,7 +46,8 @@ from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
 from psfhv_opt.simulation import SHIFT_TOL, SOC_TOL, infeasibility_reason, simulate
 
-__all__ = ["solve", "ratio_grid", "DEFAULT_RATIO_POINTS", "DEFAULT_BRACKET", "EcmsPass"]
+__all__ = ["solve", "ratio_grid", "replay_stopped", "DEFAULT_RATIO_POINTS", "DEFAULT_BRACKET",
+           "EcmsPass"]
 
 #: CVT ratio grid points for the engine-on candidates (spacing 0.025 on 0.5..2.5).
 DEFAULT_RATIO_POINTS = 81
@@ -190,8 +191,12 @@ class _Block:
 
 
 def _exact_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
-                 soc_start: float, n_prev: float, s: float, grid: np.ndarray) -> _Block:
-    """ECMS step by step, each step evaluated at the SOC reached so far."""
+                 soc_start: float, n_prev: float, s, grid: np.ndarray) -> _Block:
+    """ECMS step by step, each step evaluated at the SOC reached so far.
+
+    ``s`` is the equivalence factor [-], or a callable s(soc) for a SOC-feedback factor.
+    """
+    factor = s if callable(s) else (lambda _soc, value=float(s): value)
     dn_max = params.design.dn_max_per_s
     choice = np.full(stop - start, -1, dtype=int)
     soc = np.full(stop - start + 1, np.nan)
@@ -211,7 +216,8 @@ def _exact_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
             elif feasible.any() and np.all(soc_next[feasible] > 1.0):
                 bound = 1
             return _Block(choice, soc, n_prev, stopped_at=k, reason=reason, soc_bound=bound)
-        cost = np.where(mask, row["pwr_fuel_w"][0] + s * row["pwr_net_fw_w"][0], np.inf)
+        cost = np.where(mask, row["pwr_fuel_w"][0] + factor(soc[i]) * row["pwr_net_fw_w"][0],
+                        np.inf)
         j = int(np.argmin(cost))
         choice[i] = j
         soc[i + 1] = soc_next[j]
@@ -540,6 +546,22 @@ def _check_inputs(soc_initial, soc_tol, equivalence_factor, method, soc_target, 
                          f"{_S_LIMITS[1]:g}")
 
 
+def replay_stopped(params: PSFHV, cycle: DriveCycle, demand: pt.StepDemand, grid: np.ndarray,
+                   stopped: EcmsPass, soc_initial: float, extra: dict, strategy: str) -> Result:
+    """The Result of a pass that found no admissible candidate at some step: the decisions
+    are replayed up to that step, and the status and message say where and why."""
+    k = stopped.stopped_at
+    choice = stopped.choice.copy()
+    choice[k:] = grid.size  # engine off from the stuck step: the replay stops there
+    engine_on, n_ratio, regen = _decode(grid, choice)
+    result = simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_ratio, nan=1.0),
+                      regen, strategy=strategy, extra=extra)
+    where = f"step {k} (t = {cycle.time_s[k]:g} s, v = {demand.speed_mps[k] * 3.6:.1f} km/h)"
+    result.summary["status"] = "infeasible"
+    result.summary["message"] = f"{where}: {stopped.reason}"
+    return result
+
+
 def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
           equivalence_factor: float | None = None, soc_tol: float = 1e-3,
           soc_target: float | None = None, ratio_points: int = DEFAULT_RATIO_POINTS,
@@ -585,17 +607,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         "exact_blocks": state["exact_blocks"],
     }
     if not chosen.ok:
-        # Replay up to the stuck step; simulate stops there, and the message says why.
-        k = chosen.stopped_at
-        choice = chosen.choice.copy()
-        choice[k:] = grid.size  # engine off: the replay reports the step as infeasible
-        engine_on, n_ratio, regen = _decode(grid, choice)
-        result = simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_ratio, nan=1.0),
-                          regen, strategy="ecms", extra=extra)
-        where = (f"step {k} (t = {cycle.time_s[k]:g} s, "
-                 f"v = {demand.speed_mps[k] * 3.6:.1f} km/h)")
-        result.summary["status"] = "infeasible"
-        result.summary["message"] = f"{where}: {chosen.reason}"
+        result = replay_stopped(params, cycle, demand, grid, chosen, soc_initial, extra, "ecms")
         result.summary["wall_s"] = time.perf_counter() - start
         return result
     engine_on, n_ratio, regen = _decode(grid, chosen.choice)

@@ -1,0 +1,96 @@
+"""Adaptive ECMS: the equivalence factor fed back from the flywheel SOC, causal.
+
+    s_k = clip(s0 + K_p (SOC_target - SOC_k), s_min, s_max)   [-]
+
+is recomputed at every step from the SOC reached so far, so the strategy needs no
+knowledge of the cycle ahead. The candidates, the cost P_fuel + s (P_fw + P_spin) and the
+admissibility rules are those of :mod:`psfhv_opt.strategies.ecms`; only s changes.
+
+Defaults (docs/assumptions.md, "Strategy defaults"): s0 = 3.0, the middle of the factors
+that tuned ECMS finds on UDDS and HWFET (3.13 and 2.93); K_p = 20 per unit SOC, so a SOC
+0.05 below target raises s by 1, enough to switch the engine from engine-drive to
+recharge at most operating points; s is kept in [0.5, 10].
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from psfhv_opt import powertrain as pt
+from psfhv_opt.cycles import DriveCycle
+from psfhv_opt.params import PSFHV
+from psfhv_opt.result import Result
+from psfhv_opt.simulation import simulate
+from psfhv_opt.strategies import ecms
+
+__all__ = ["solve", "DEFAULT_S0", "DEFAULT_GAIN", "S_RANGE"]
+
+DEFAULT_S0 = 3.0
+DEFAULT_GAIN = 20.0
+S_RANGE = (0.5, 10.0)
+
+
+def _check(name: str, value, lo: float, hi: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
+        raise ValueError(f"{name} = {value!r}: allowed range is [{lo}, {hi}]")
+
+
+def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, s0: float = DEFAULT_S0,
+          gain: float = DEFAULT_GAIN, soc_target: float | None = None,
+          ratio_points: int = ecms.DEFAULT_RATIO_POINTS, progress: bool = False) -> Result:
+    """Adaptive ECMS from ``soc_initial`` [-] toward ``soc_target`` [-] (default: the
+    initial SOC); ``s0`` [-] and ``gain`` [1/SOC] set the feedback. Returns the replayed
+    Result; its summary has the s range used and the final SOC error."""
+    start = time.perf_counter()
+    _check("soc_initial", soc_initial, 0.0, 1.0)
+    _check("s0", s0, *S_RANGE)
+    _check("gain", gain, 0.0, 1e4)
+    target = float(soc_initial if soc_target is None else soc_target)
+    _check("soc_target", target, 0.0, 1.0)
+    grid = ecms.ratio_grid(params, ratio_points)
+    demand = pt.cycle_demand(params, cycle)
+    used: list[float] = []
+
+    def factor(soc: float) -> float:
+        value = min(max(s0 + gain * (target - soc), S_RANGE[0]), S_RANGE[1])
+        used.append(value)
+        return value
+
+    blocks = range(0, demand.n_steps, ecms._BLOCK_STEPS)
+    if progress:
+        from tqdm.auto import tqdm
+
+        blocks = tqdm(blocks, desc="adaptive ECMS", unit="block", leave=False)
+    choice = np.full(demand.n_steps, -1, dtype=int)
+    soc = np.full(demand.n_steps + 1, np.nan)
+    soc[0] = soc_initial
+    n_prev = math.nan
+    stopped = None
+    for first in blocks:
+        last = min(first + ecms._BLOCK_STEPS, demand.n_steps)
+        block = ecms._exact_block(params, demand, first, last, soc[first], n_prev, factor, grid)
+        choice[first:last] = block.choice
+        soc[first:last + 1] = block.soc
+        if block.stopped_at >= 0:
+            stopped = ecms.EcmsPass(math.nan, choice, soc, stopped_at=block.stopped_at,
+                                    reason=block.reason, soc_bound=block.soc_bound)
+            break
+        n_prev = block.n_last
+    extra = {
+        "s0": s0, "feedback_gain": gain, "soc_target": target, "ratio_points": int(ratio_points),
+        "equivalence_factor_min": min(used) if used else math.nan,
+        "equivalence_factor_max": max(used) if used else math.nan,
+        "equivalence_factor_mean": float(np.mean(used)) if used else math.nan,
+    }
+    if stopped is not None:
+        result = ecms.replay_stopped(params, cycle, demand, grid, stopped, soc_initial, extra,
+                                     "adaptive-ecms")
+    else:
+        engine_on, n_ratio, regen = ecms._decode(grid, choice)
+        result = simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_ratio, nan=1.0),
+                          regen, strategy="adaptive-ecms", extra=extra, soc_final_target=target)
+    result.summary["wall_s"] = time.perf_counter() - start
+    return result
