@@ -521,8 +521,8 @@ def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: floa
             phase, w2 = "engine_only", 0.0
         engine_on = phase != "flywheel_drive"
         dyn.setup(w2, we, w3, n_ratio, engine_on=engine_on, flywheel_free=phase != "engine_only")
-        n_lo = n_en if engine_on else n_en
-        dn_lo = max(-d.dn_max_per_s, (max(n_lo, d.n_min) - n_ratio) / dt_s)
+        # below N_en the engine node would have to turn backwards (f2 < 0)
+        dn_lo = max(-d.dn_max_per_s, (max(n_en, d.n_min) - n_ratio) / dt_s)
         dn_hi = min(d.dn_max_per_s, (d.n_max - n_ratio) / dt_s)
         dn_lo = min(dn_lo, dn_hi)
         if engine_on:
