@@ -149,3 +149,35 @@ def test_cli_compare_vehicles_json(capsys, tmp_path):
         assert set(row["losses_mj"]) == {"udds", "hwfet"}
     assert (tmp_path / "compare_vehicles_radar.png").stat().st_size > 0
     assert (tmp_path / "compare_vehicles_losses.png").stat().st_size > 0
+
+
+def _load_study(name):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "studies" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_study_compare_vehicles_quick(tmp_path, capsys):
+    import pandas as pd
+
+    assert _load_study("compare_vehicles").main(["--quick", "--out", str(tmp_path)]) == 0
+    table = pd.read_csv(tmp_path / "compare_vehicles.csv")
+    assert list(table["vehicle"]) == ["conventional", "parallel_hev", "power_split_hev", "psfhv"]
+    assert (table["udds_km_per_l_vs_conventional"].iloc[0]) == pytest.approx(1.0)
+    assert (tmp_path / "compare_vehicles_radar.png").is_file()
+
+
+def test_fastsim_study_skips_cleanly_without_fastsim(tmp_path, capsys):
+    pytest.importorskip("pandas")
+    try:
+        import fastsim  # noqa: F401
+        pytest.skip("fastsim is installed; the skip path is not exercised")
+    except ImportError:
+        pass
+    assert _load_study("fastsim_crosscheck").main(["--out", str(tmp_path)]) == 0
+    assert "fastsim is not installed" in capsys.readouterr().out
