@@ -9,6 +9,7 @@ parameter names: a bare name is a :class:`~psfhv_opt.params.GearDesign` field (`
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -32,6 +33,7 @@ SAMPLERS = ("lhs", "sobol")
 KINDS = ("grid", "lhs", "sobol", "list")
 
 
+@functools.lru_cache(maxsize=None)
 def canonical_field(name: str) -> str:
     """The dotted ``section.field`` form of a parameter name (bare names mean ``design.``)."""
     if not isinstance(name, str) or not name:
