@@ -18,10 +18,12 @@ from psfhv_opt import powertrain as pt
 from psfhv_opt.components import engine as engine_model
 from psfhv_opt.result import Result, summarize
 
-__all__ = ["simulate", "infeasibility_reason", "timeseries_frame", "SOC_TOL", "SHIFT_TOL"]
+__all__ = ["simulate", "infeasibility_reason", "timeseries_frame", "SOC_TOL", "SHIFT_TOL",
+           "TRAJECTORY_TOL"]
 
 SOC_TOL = 1e-9
 SHIFT_TOL = 1e-9
+TRAJECTORY_TOL = 1e-9  # simulate(soc_trajectory=...): largest accepted SOC mismatch [-]
 
 
 def infeasibility_reason(params: PSFHV, out: dict, index=()) -> str:
@@ -80,15 +82,46 @@ def timeseries_frame(params: PSFHV, cycle: DriveCycle, demand: pt.StepDemand,
     return frame
 
 
+def _replay_along(params: PSFHV, cycle: DriveCycle, demand: pt.StepDemand, soc_initial: float,
+                  on, ratio, regen, soc_trajectory: np.ndarray):
+    """Vectorised replay at a given SOC trajectory: (frame, final SOC), or None if the
+    trajectory is not reproduced or a step is not admissible (the caller then loops)."""
+    n = demand.n_steps
+    if soc_trajectory.shape != (n + 1,) or not np.all(np.isfinite(soc_trajectory)):
+        return None
+    out = pt.evaluate(params, demand, soc_trajectory[:-1], on, ratio, regen)
+    out = {key: np.broadcast_to(value, (n,)).copy() for key, value in out.items()}
+    soc = np.empty(n + 1)
+    soc[0] = soc_initial
+    soc[1:] = soc_initial + np.cumsum(out["soc_rate_per_s"] * demand.dt_s)
+    if np.max(np.abs(soc - soc_trajectory)) > TRAJECTORY_TOL:
+        return None
+    if not np.all(out["feasible"]):
+        return None
+    shift = np.abs(np.diff(out["n_ratio"]))
+    if np.any(shift > params.design.dn_max_per_s * demand.dt_s[1:] + SHIFT_TOL):
+        return None
+    if np.any(soc < -SOC_TOL) or np.any(soc > 1.0 + SOC_TOL):
+        return None
+    return timeseries_frame(params, cycle, demand, out, soc), float(soc[-1])
+
+
 def simulate(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_ratio,
              regen_fraction=1.0, *, strategy: str = "replay", wall_s: float | None = None,
-             extra: dict | None = None, soc_final_target: float | None = None) -> Result:
+             extra: dict | None = None, soc_final_target: float | None = None,
+             soc_trajectory=None) -> Result:
     """Replay per-step decisions from ``soc_initial`` [-] and return a Result.
 
     ``engine_on``, ``n_ratio`` [-] (ignored where the engine is off) and ``regen_fraction``
     [-] are arrays with one entry per step (or scalars). The run stops at the first step
     where a decision is infeasible (limits, shift rate, SOC range); the Result then has
     status ``infeasible`` and the message says where and why.
+
+    ``soc_trajectory`` (optional, n_steps + 1 values [-]) is the SOC the caller expects
+    at each step start. All steps are then evaluated in one vectorised call at those SOCs;
+    the replay is accepted if integrating the rates found reproduces the trajectory within
+    ``TRAJECTORY_TOL`` and every step is admissible, and otherwise falls back to the
+    step-by-step replay. Either way the Result is the same to that tolerance.
     """
     start = time.perf_counter()
     if not 0.0 <= soc_initial <= 1.0:
@@ -98,6 +131,17 @@ def simulate(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_
     on = np.broadcast_to(np.asarray(engine_on, dtype=bool), (n,))
     ratio = np.broadcast_to(np.asarray(n_ratio, dtype=float), (n,))
     regen = np.broadcast_to(np.asarray(regen_fraction, dtype=float), (n,))
+    if soc_trajectory is not None:
+        fast = _replay_along(params, cycle, demand, soc_initial, on, ratio, regen,
+                             np.asarray(soc_trajectory, dtype=float))
+        if fast is not None:
+            frame, soc_end = fast
+            if soc_final_target is not None:
+                extra = {**(extra or {}), "soc_final_error": float(soc_end - soc_final_target)}
+            elapsed = time.perf_counter() - start if wall_s is None else wall_s
+            summary = summarize(params, frame, cycle=cycle.name, strategy=strategy,
+                                status="ok", message="", wall_s=elapsed, extra=extra)
+            return Result(frame, summary)
     soc = np.empty(n + 1)
     soc[0] = soc_initial
     records: dict[str, list] = {}

@@ -177,3 +177,28 @@ def test_ratio_grid_reaches_close_to_engine_neutral(params):
     assert grid.min() >= params.design.n_min and grid.max() <= params.design.n_max
     with pytest.raises(ValueError, match="ratio_points"):
         ecms.ratio_grid(params, 1)
+
+
+def test_table3_study_quick_mode(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import pandas as pd
+
+    script = Path(__file__).resolve().parents[1] / "studies" / "table3.py"
+    done = subprocess.run([sys.executable, str(script), "--quick", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    frame = pd.read_csv(tmp_path / "table3.csv")
+    assert len(frame) == 4
+    assert set(frame["loss_model"]) == {"throughput", "lumped"}
+    assert set(frame["paper_km_per_l"]) == {19.8, 15.1}
+    ok = frame["status"] == "ok"
+    assert ok.any()
+    assert (abs(frame.loc[ok, "soc_final_pct"] - frame.loc[ok, "soc_initial_pct"]) <= 0.1 + 1e-9).all()
+    # The lumped model charges no recirculating power, so it can only use less fuel.
+    by = frame.set_index(["loss_model", "cycle"])["fuel_economy_km_per_l"]
+    for cycle in frame["cycle"].unique():
+        assert by[("lumped", cycle)] > by[("throughput", cycle)]
+    assert "paper" in (tmp_path / "table3.md").read_text()

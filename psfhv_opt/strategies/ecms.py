@@ -463,15 +463,15 @@ def _tune(tuner: _Tuner, bracket: tuple[float, float], soc_tol: float, max_iter:
 
 
 def _replay_soc(params: PSFHV, demand: pt.StepDemand, start: int, soc_start: float,
-                engine_on, n_ratio, regen) -> tuple[float, bool]:
-    """SOC after the last step, replaying steps start.. from soc_start; and feasibility."""
-    soc = soc_start
+                engine_on, n_ratio, regen) -> tuple[np.ndarray, bool]:
+    """SOC at steps start..n, replaying from soc_start; and whether every step was feasible."""
+    soc = [soc_start]
     for k in range(start, demand.n_steps):
-        out = pt.evaluate(params, demand.at(k), soc, engine_on[k], n_ratio[k], regen[k])
+        out = pt.evaluate(params, demand.at(k), soc[-1], engine_on[k], n_ratio[k], regen[k])
         if not bool(out["feasible"]):
-            return soc, False
-        soc = soc + float(out["soc_rate_per_s"]) * float(demand.dt_s[k])
-    return soc, True
+            return np.array(soc), False
+        soc.append(soc[-1] + float(out["soc_rate_per_s"]) * float(demand.dt_s[k]))
+    return np.array(soc), True
 
 
 def _trim_regen(params: PSFHV, demand: pt.StepDemand, result: EcmsPass, grid: np.ndarray,
@@ -502,9 +502,9 @@ def _trim_regen(params: PSFHV, demand: pt.StepDemand, result: EcmsPass, grid: np
         def error(alpha: float, steps=steps, start=start) -> float:
             trial = regen.copy()
             trial[steps] = alpha
-            soc_end, ok = _replay_soc(params, demand, start, float(result.soc[start]),
-                                      engine_on, n_ratio, trial)
-            return soc_end - soc_target if ok else math.nan
+            tail, ok = _replay_soc(params, demand, start, float(result.soc[start]),
+                                   engine_on, n_ratio, trial)
+            return float(tail[-1]) - soc_target if ok else math.nan
 
         f_lo = error(0.0)
         if math.isnan(f_lo):
@@ -522,7 +522,9 @@ def _trim_regen(params: PSFHV, demand: pt.StepDemand, result: EcmsPass, grid: np
             return None
     trimmed = regen.copy()
     trimmed[steps] = alpha
-    return trimmed, alpha, steps
+    tail, _ = _replay_soc(params, demand, start, float(result.soc[start]), engine_on, n_ratio,
+                          trimmed)
+    return trimmed, alpha, steps, np.concatenate([result.soc[:start], tail])
 
 
 def _check_inputs(soc_initial, soc_tol, equivalence_factor, method, soc_target, bracket):
@@ -611,16 +613,18 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         result.summary["wall_s"] = time.perf_counter() - start
         return result
     engine_on, n_ratio, regen = _decode(grid, chosen.choice)
+    trajectory = chosen.soc
     extra.update(regen_trim_fraction=1.0, regen_trim_steps=0)
     if not converged and 0.0 < chosen.soc_final - target <= _TRIM_MAX_SOC:
         trim = _trim_regen(params, demand, chosen, grid, target, soc_tol)
         if trim is not None:
-            regen, alpha, steps = trim
+            regen, alpha, steps, trajectory = trim
             extra.update(regen_trim_fraction=alpha, regen_trim_steps=int(steps.size),
                          soc_final_untrimmed=chosen.soc_final)
             converged, message = True, ""
     result = simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_ratio, nan=1.0),
-                      regen, strategy="ecms", extra=extra, soc_final_target=target)
+                      regen, strategy="ecms", extra=extra, soc_final_target=target,
+                      soc_trajectory=trajectory)
     if result.summary["status"] == "ok" and not converged:
         result.summary["status"] = "failed"
         result.summary["message"] = message
