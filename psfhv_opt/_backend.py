@@ -6,9 +6,11 @@ on numpy grids and the NLP on CasADi expressions.
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 
-__all__ = ["ops", "is_symbolic"]
+__all__ = ["ops", "is_symbolic", "smooth_abs"]
 
 
 def is_symbolic(*values) -> bool:
@@ -59,3 +61,27 @@ def ops(*values):
             _CASADI = _CasadiOps()
         return _CASADI
     return _NUMPY
+
+
+@contextlib.contextmanager
+def smooth_abs(epsilon: float):
+    """Within this block, CasADi expressions use |x| ~ sqrt(x^2 + epsilon^2) (numpy is unchanged).
+
+    For an NLP only: the kinks of |x| (e.g. zero flywheel power at N = N_fn) slow Ipopt
+    down. ``epsilon`` is in the units of each argument; the error is at most epsilon.
+    """
+    if not (isinstance(epsilon, (int, float)) and epsilon > 0 and np.isfinite(epsilon)):
+        raise ValueError(f"epsilon = {epsilon!r}: must be a finite number > 0")
+    casadi_ops = ops(_symbol())
+    exact = casadi_ops.abs
+    casadi_ops.abs = lambda x: (x * x + epsilon * epsilon) ** 0.5
+    try:
+        yield
+    finally:
+        casadi_ops.abs = exact
+
+
+def _symbol():
+    import casadi as ca
+
+    return ca.SX.sym("probe")

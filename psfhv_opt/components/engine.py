@@ -65,7 +65,10 @@ def wot_torque_nm(engine: Engine, omega_rad_s):
     x_peak, c_low, a_high, m_high = _wot_shape(engine)
     low = xp.fmax(x_peak - x, 0.0)
     high = xp.fmax(x - x_peak, 0.0)
-    return engine.torque_max_nm - c_low * low ** 2 - a_high * high ** m_high
+    # Masked, because the second derivative of high**m (1 < m < 2) is infinite at
+    # high = 0 and would turn a CasADi Hessian into NaN below the torque peak.
+    high_term = xp.where(high > 0.0, high ** m_high, 0.0)
+    return engine.torque_max_nm - c_low * low ** 2 - a_high * high_term
 
 
 def friction_torque_nm(engine: Engine, omega_rad_s):
@@ -87,14 +90,24 @@ def _indicated_efficiency(engine: Engine, omega_rad_s):
     return engine.indicated_efficiency_max - engine.indicated_efficiency_log_curvature * log_ratio ** 2
 
 
-def fuel_power_w(engine: Engine, omega_rad_s, torque_nm):
-    """Fuel chemical power [W] at engine speed [rad/s] and brake torque [N m]."""
+def fuel_power_w(engine: Engine, omega_rad_s, torque_nm, *, torque_wot_nm=None,
+                 torque_friction_nm=None):
+    """Fuel chemical power [W] at engine speed [rad/s] and brake torque [N m].
+
+    ``torque_wot_nm`` and ``torque_friction_nm`` [N m] may pass in the WOT and friction
+    torques at ``omega_rad_s`` when the caller has them already (same values, no
+    recomputation); the tabulated map ignores them.
+    """
     if engine.fuel_map_csv:
         table = load_fuel_map_csv(engine.fuel_map_csv)
         return table.fuel_power_w(omega_rad_s, torque_nm)
     xp = ops(omega_rad_s, torque_nm)
-    indicated_nm = xp.fmax(torque_nm + friction_torque_nm(engine, omega_rad_s), 0.0)
-    load = torque_nm / wot_torque_nm(engine, omega_rad_s)
+    if torque_friction_nm is None:
+        torque_friction_nm = friction_torque_nm(engine, omega_rad_s)
+    if torque_wot_nm is None:
+        torque_wot_nm = wot_torque_nm(engine, omega_rad_s)
+    indicated_nm = xp.fmax(torque_nm + torque_friction_nm, 0.0)
+    load = torque_nm / torque_wot_nm
     enrichment = 1.0 + engine.enrichment_gain * xp.fmax(load - engine.enrichment_onset, 0.0) ** 2
     return indicated_nm * omega_rad_s / _indicated_efficiency(engine, omega_rad_s) * enrichment
 

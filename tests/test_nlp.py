@@ -1,0 +1,163 @@
+"""Direct-collocation NLP: convergence, agreement with DP, failure handling, methods, CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from psfhv_opt.cli import main
+from psfhv_opt.result import JSON_KEYS
+from psfhv_opt.strategies import nlp, run_strategy
+
+SOC_INITIAL = 0.4  # DP is charge-sustaining on the first 200 s of UDDS from here
+
+
+@pytest.fixture(scope="module")
+def short(udds):
+    return udds.head(200)
+
+
+@pytest.fixture(scope="module")
+def dp_short(params, short):
+    result = run_strategy("dp", params, short, SOC_INITIAL)
+    assert result.ok, result.summary["message"]
+    return result
+
+
+@pytest.fixture(scope="module")
+def nlp_short(params, short, dp_short):
+    # The same terminal SOC as DP reached (inside DP's +-1e-3 window): the same constraints.
+    return nlp.solve(params, short, SOC_INITIAL, schedule=dp_short,
+                     soc_final=dp_short.summary["soc_final"])
+
+
+def test_converges_on_short_udds(nlp_short):
+    s = nlp_short.summary
+    assert s["ipopt_status"] == "Solve_Succeeded"
+    assert s["status"] == "ok", s["message"]
+    assert 0 < s["iterations"] <= 100
+
+
+def test_resimulated_fuel_within_one_percent_of_dp(nlp_short, dp_short):
+    fuel_nlp, fuel_dp = nlp_short.summary["fuel_g"], dp_short.summary["fuel_g"]
+    # A continuous N on DP's own schedule can only help, up to Ipopt's local optimality.
+    assert fuel_nlp <= 1.01 * fuel_dp
+    assert fuel_nlp >= 0.9 * fuel_dp  # a large gain would mean the two models differ
+
+
+def test_euler_transcription_is_the_simulated_model(nlp_short, dp_short):
+    s = nlp_short.summary
+    # Explicit Euler in the NLP is simulate's own step: objective = re-simulated fuel.
+    assert s["soc_mismatch_max"] < 1e-6
+    assert s["nlp_fuel_g"] == pytest.approx(s["fuel_g"], rel=1e-6)
+    assert s["soc_final"] == pytest.approx(dp_short.summary["soc_final"], abs=1e-6)
+
+
+def test_schedule_is_kept_and_limits_hold(params, nlp_short, dp_short):
+    frame, base = nlp_short.timeseries, dp_short.timeseries
+    np.testing.assert_array_equal(frame["engine_on"].to_numpy(), base["engine_on"].to_numpy())
+    on = frame["engine_on"].to_numpy(bool)
+    rpm = frame["speed_e_rpm"].to_numpy()[on]
+    assert rpm.min() >= params.engine.speed_idle_rpm
+    assert rpm.max() <= params.engine.speed_max_rpm
+    ratio = frame["n_ratio"].to_numpy()
+    assert np.all(np.abs(np.diff(ratio)) <= params.design.dn_max_per_s + 1e-9)
+    regen = frame["regen_fraction"].to_numpy()
+    assert np.all((regen >= 0.0) & (regen <= 1.0))
+
+
+def test_summary_carries_solver_fields(nlp_short):
+    s = nlp_short.summary
+    for key in JSON_KEYS + ("ipopt_status", "iterations", "nlp_fuel_g", "soc_mismatch_max",
+                            "schedule_fuel_g"):
+        assert key in s, key
+    assert s["strategy"] == "nlp"
+
+
+def test_impossible_terminal_soc_returns_a_failed_result(params, short, dp_short):
+    # Drain the flywheel completely with the engine held to DP's schedule: the engine-off
+    # steps near the end then cannot drive the car, whatever N does.
+    result = nlp.solve(params, short, SOC_INITIAL, schedule=dp_short, soc_final=0.0, max_iter=80)
+    assert not result.ok
+    assert result.summary["status"] in ("infeasible", "not_converged")
+    assert result.summary["ipopt_status"] not in ("Solve_Succeeded",)
+    assert "Ipopt" in result.summary["message"]
+    assert len(result.timeseries) >= 1
+
+
+def test_iteration_limit_returns_not_converged(params, short, dp_short):
+    result = nlp.solve(params, short, SOC_INITIAL, schedule=dp_short, warm_start=False,
+                       max_iter=1, soc_final=dp_short.summary["soc_final"])
+    assert result.summary["status"] == "not_converged"
+    assert result.summary["ipopt_status"] == "Maximum_Iterations_Exceeded"
+    assert result.summary["iterations"] == 1
+
+
+def test_failed_schedule_is_reported_not_raised(params, short, dp_short):
+    failed = type(dp_short)(dp_short.timeseries, {**dp_short.summary, "status": "infeasible",
+                                                   "message": "made up for the test"})
+    result = nlp.solve(params, short, SOC_INITIAL, schedule=failed)
+    assert result.summary["status"] == "infeasible"
+    assert "made up for the test" in result.summary["message"]
+    assert result.summary["ipopt_status"] == "not_run"
+
+
+def test_transcription_is_built_once_per_design_and_length(params):
+    first = nlp.build_transcription(params, 30, "euler")
+    assert nlp.build_transcription(params, 30, "euler") is first
+    assert nlp.build_transcription(params, 30, "trapezoidal") is not first
+    assert nlp.build_transcription(params.with_design(k3=0.34), 30, "euler") is not first
+
+
+@pytest.mark.parametrize("method", ["trapezoidal", "hermite-simpson", "radau"])
+def test_collocation_methods_converge_and_agree(params, udds, method):
+    cycle = udds.head(60)
+    base = run_strategy("dp", params, cycle, SOC_INITIAL, soc_grid=101, ratio_grid=41)
+    euler = nlp.solve(params, cycle, SOC_INITIAL, schedule=base,
+                      soc_final=base.summary["soc_final"])
+    other = nlp.solve(params, cycle, SOC_INITIAL, schedule=base, method=method,
+                      soc_final=base.summary["soc_final"])
+    assert other.summary["ipopt_status"] == "Solve_Succeeded"
+    # Continuous-time collocation and the Euler step model the same ODE; over 60 s of
+    # gentle driving their fuel agrees closely, and the SOC mismatch is reported.
+    assert other.summary["nlp_fuel_g"] == pytest.approx(euler.summary["nlp_fuel_g"], rel=0.03)
+    assert 0.0 < other.summary["soc_mismatch_max"] < 0.02
+
+
+def test_bad_options_raise_value_error(params, short, dp_short):
+    with pytest.raises(ValueError, match="method"):
+        nlp.solve(params, short, SOC_INITIAL, schedule=dp_short, method="simpson")
+    with pytest.raises(ValueError, match="soc_final"):
+        nlp.solve(params, short, SOC_INITIAL, schedule=dp_short, soc_final=1.5)
+    with pytest.raises(ValueError, match="schedule"):
+        nlp.solve(params, short, SOC_INITIAL, schedule="rules")
+
+
+def test_cli_run_nlp_json(tmp_path, short, capsys):
+    path = tmp_path / "udds200.csv"
+    path.write_text("time_s,speed_mps\n" + "\n".join(
+        f"{t},{v}" for t, v in zip(short.time_s, short.speed_mps)))
+    code = main(["run", "--strategy", "nlp", "--cycle", str(path), "--soc-init",
+                 str(SOC_INITIAL), "--json"])
+    payload = json.loads(capsys.readouterr().out)
+    for key in JSON_KEYS + ("ipopt_status", "iterations"):
+        assert key in payload, key
+    assert payload["strategy"] == "nlp"
+    assert code == (0 if payload["status"] == "ok" else 1)
+    assert isinstance(payload["iterations"], int)
+
+
+def test_model_hessians_are_finite_below_the_torque_peak(params):
+    # The WOT power law past the torque peak must not poison second derivatives below it.
+    import casadi as ca
+
+    point, node = nlp._model_functions(params)
+    x = ca.SX.sym("x", 6)
+    for function in (point, node):
+        total = sum(function(*[x[i] for i in range(6)]))
+        hessian = ca.Function("h", [x], [ca.hessian(total, x)[0]])
+        for soc, ratio, on, speed_rad_s, torque_nm in ((0.6, 0.9, 1.0, 50.0, 100.0),
+                                                       (0.3, 1.5, 1.0, 20.0, -80.0),
+                                                       (0.6, 0.9, 0.0, 30.0, 60.0)):
+            value = np.array(hessian([soc, ratio, 1.0, on, speed_rad_s, torque_nm]))
+            assert np.all(np.isfinite(value))
