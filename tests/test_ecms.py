@@ -202,3 +202,27 @@ def test_table3_study_quick_mode(tmp_path):
     for cycle in frame["cycle"].unique():
         assert by[("lumped", cycle)] > by[("throughput", cycle)]
     assert "paper" in (tmp_path / "table3.md").read_text()
+
+
+def test_vectorised_replay_matches_step_by_step(params, udds):
+    from psfhv_opt import simulation
+
+    cycle = udds.head(200)
+    demand = pt.cycle_demand(params, cycle)
+    grid = ecms.ratio_grid(params, 41)
+    chosen = ecms._run_pass(params, demand, 0.7, 3.2, grid, "exact",
+                            {"linearisations": 0, "exact_blocks": 0})
+    assert chosen.ok
+    engine_on, n_ratio, regen = ecms._decode(grid, chosen.choice)
+    n_ratio = np.nan_to_num(n_ratio, nan=1.0)
+    loop = simulation.simulate(params, cycle, 0.7, engine_on, n_ratio, regen)
+    fast = simulation.simulate(params, cycle, 0.7, engine_on, n_ratio, regen,
+                               soc_trajectory=chosen.soc)
+    assert loop.summary["status"] == fast.summary["status"] == "ok"
+    for column in ("soc", "soc_end", "fuel_rate_g_s", "pwr_fw_w", "pwr_brake_w", "n_ratio"):
+        np.testing.assert_allclose(fast.timeseries[column], loop.timeseries[column],
+                                   rtol=1e-9, atol=1e-6)
+    # A trajectory the decisions do not reproduce falls back to the loop: same answer.
+    wrong = simulation.simulate(params, cycle, 0.7, engine_on, n_ratio, regen,
+                                soc_trajectory=chosen.soc + 0.01)
+    assert wrong.summary["fuel_g"] == pytest.approx(loop.summary["fuel_g"], rel=1e-12)

@@ -51,16 +51,17 @@ __all__ = ["solve", "ratio_grid", "replay_stopped", "DEFAULT_RATIO_POINTS", "DEF
 
 #: CVT ratio grid points for the engine-on candidates (spacing 0.025 on 0.5..2.5).
 DEFAULT_RATIO_POINTS = 81
-#: Initial bracket for the equivalence factor s [-]: fuel-to-shaft efficiencies of
-#: 0.2..0.5 put the break-even s near 2..5; the bracket is widened if needed.
-DEFAULT_BRACKET = (1.0, 6.0)
+#: Initial bracket for the equivalence factor s [-]. The break-even s is about 1 / (fuel
+#: to flywheel efficiency); tuned runs of the default design land at 2.9-3.2 on UDDS and
+#: HWFET with either loss model. The bracket is widened (down x4, up x2) if needed.
+DEFAULT_BRACKET = (2.5, 3.5)
 _S_LIMITS = (1e-3, 100.0)
 _NEAR_EN_POINTS = 16
 _NEAR_EN_RATIO = 0.8
 _REGEN_FRACTIONS = np.array([1.0, 0.0])
 _FD_SOC = 1e-6  # finite-difference step in SOC for the fast method's derivative
-_MAX_LINEARISATIONS = 8
-_BLOCK_STEPS = 32  # fast method: steps linearised together
+_MAX_LINEARISATIONS = 4
+_BLOCK_STEPS = 64  # fast method: steps linearised together
 _OFFSET_TOL = 1e-7  # fast method: a block is final when SOC stays this close to the guess
 _S_RESOLUTION = 1e-4  # relative bracket width at which the root-finder stops at a jump
 _TRIM_MAX_SOC = 0.05  # largest final-SOC excess the regeneration trim may remove
@@ -86,29 +87,53 @@ def ratio_grid(params: PSFHV, points: int) -> np.ndarray:
     return np.unique(np.concatenate([uniform, near]))
 
 
-def _evaluate(params: PSFHV, demand: pt.StepDemand, steps, soc, grid: np.ndarray) -> dict:
-    """All candidates at the given steps and SOCs: arrays (len(steps), len(grid) + 2)."""
+def _evaluate(params: PSFHV, demand: pt.StepDemand, steps, soc, grid: np.ndarray,
+              full: bool = False) -> dict:
+    """All candidates at the given steps and SOCs: arrays (len(steps), len(grid) + 2).
+
+    Engine-on candidates whose engine speed (from the lever alone) lies outside the
+    engine's range are infeasible whatever the torque; only the others are evaluated, in
+    one flat call of :func:`powertrain.engine_on_rates`. ``full=True`` adds the complete
+    evaluations (``_on``, ``_off``) that an infeasibility report needs.
+    """
     steps = np.atleast_1d(steps)
     soc = np.atleast_1d(np.asarray(soc, dtype=float))
+    design, eng = params.design, params.engine
     col = lambda x: np.asarray(x)[steps][:, None]  # noqa: E731
     omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)[:, None]
-    args = (col(demand.omega_c3_rad_s), col(demand.torque_c3_nm), col(demand.pwr_wheel_w),
-            omega_c2)
-    on = pt.evaluate_engine_on(params, *args, grid[None, :])
-    off = pt.evaluate_engine_off(params, *args, _REGEN_FRACTIONS[None, :])
+    omega_c3, torque_c3, pwr_wheel = (col(demand.omega_c3_rad_s), col(demand.torque_c3_nm),
+                                      col(demand.pwr_wheel_w))
+    off = pt.evaluate_engine_off(params, omega_c3, torque_c3, pwr_wheel, omega_c2,
+                                 _REGEN_FRACTIONS[None, :])
     shape_on = (steps.size, grid.size)
+    omega_e = kinematics.engine_speed(design.k1, design.k2, design.k3, grid[None, :], omega_c3,
+                                      omega_c2)
+    maybe = (omega_e >= eng.omega_idle_rad_s) & (omega_e <= eng.omega_max_rad_s)
+    rows, cols = np.nonzero(maybe)
+    fuel_w = np.zeros(shape_on)
+    rate = np.zeros(shape_on)
+    feasible_on = np.zeros(shape_on, dtype=bool)
+    if rows.size:
+        lean = pt.engine_on_rates(params, omega_c3[rows, 0], torque_c3[rows, 0],
+                                  omega_c2[rows, 0], grid[cols])
+        fuel_w[rows, cols] = lean["fuel_rate_g_s"] * params.fuel.lower_heating_value_j_per_kg / 1e3
+        rate[rows, cols] = lean["soc_rate_per_s"]
+        feasible_on[rows, cols] = lean["feasible"]
     shape_off = (steps.size, _REGEN_FRACTIONS.size)
-    join = lambda key: np.concatenate([np.broadcast_to(on[key], shape_on),  # noqa: E731
-                                       np.broadcast_to(off[key], shape_off)], axis=1)
-    return {
-        "pwr_fuel_w": join("pwr_fuel_w"),
-        "pwr_net_fw_w": join("pwr_fw_w") + join("pwr_spin_w"),
-        "soc_rate_per_s": join("soc_rate_per_s"),
-        "n_ratio": join("n_ratio"),
-        "feasible": join("feasible").astype(bool),
-        "_on": on,
-        "_off": off,
+    off_of = lambda key: np.broadcast_to(off[key], shape_off)  # noqa: E731
+    rate_all = np.concatenate([rate, off_of("soc_rate_per_s")], axis=1)
+    out = {
+        "pwr_fuel_w": np.concatenate([fuel_w, off_of("pwr_fuel_w")], axis=1),
+        "pwr_net_fw_w": -rate_all * params.flywheel.energy_max_j,
+        "soc_rate_per_s": rate_all,
+        "n_ratio": np.concatenate([np.broadcast_to(grid, shape_on), off_of("n_ratio")], axis=1),
+        "feasible": np.concatenate([feasible_on, off_of("feasible").astype(bool)], axis=1),
     }
+    if full:
+        out["_on"] = pt.evaluate_engine_on(params, omega_c3, torque_c3, pwr_wheel, omega_c2,
+                                           grid[None, :])
+        out["_off"] = off
+    return out
 
 
 def _decode(grid: np.ndarray, choice: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -208,6 +233,7 @@ def _exact_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
         soc_next = soc[i] + row["soc_rate_per_s"][0] * dt
         mask = _admissible(feasible, row["n_ratio"][0], soc_next, n_prev, dn_max * dt)
         if not mask.any():
+            row = _evaluate(params, demand, k, soc[i], grid, full=True)
             reason = _no_candidate_reason(params, row, feasible, row["n_ratio"][0], soc_next,
                                           n_prev, dn_max * dt, grid.size)
             bound = 0
@@ -250,10 +276,12 @@ class _Linearisation:
     def run(self, soc_start: float, n_prev: float, s: float):
         """Step-by-step choice on the linearised tables.
 
-        Returns (choice, soc, n_last, max_offset, relaxed): ``max_offset`` is the largest
-        |SOC - guess| met [-]. Far from the guess the tables only generate the next guess:
-        the offset is clipped to +-``_TRUST_SOC``, and a step with no admissible candidate
-        takes the cheapest one feasible at the guess (``relaxed`` counts those steps).
+        Returns (choice, soc, n_path, settled): the CVT ratio taken at each step, and the
+        number of leading steps that met the SOC within ``_OFFSET_TOL`` of the guess with
+        an admissible candidate; their choices are those of the exact method. Beyond
+        them the tables only generate the next guess: the SOC offset is clipped to
+        +-``_TRUST_SOC``, and a step with no admissible candidate takes the cheapest one
+        feasible at the guess.
         """
         cost = self.value["pwr_fuel_w"] + s * self.value["pwr_net_fw_w"]
         dcost = self.slope["pwr_fuel_w"] + s * self.slope["pwr_net_fw_w"]
@@ -278,10 +306,12 @@ class _Linearisation:
         best_l, lo_l, hi_l, ok_l = best.tolist(), lo.tolist(), hi.tolist(), has_best.tolist()
         dt_l, dn_l = self.dt_s.tolist(), self.dn_limit.tolist()
         x = float(soc_start)
-        relaxed, max_offset = 0, 0.0
+        settled = n
+        n_path = np.full(n, np.nan)
         for k in range(n):
             offset = x - guess[k]
-            max_offset = max(max_offset, abs(offset))
+            if settled == n and abs(offset) > _OFFSET_TOL:
+                settled = k
             delta = min(max(offset, -_TRUST_SOC), _TRUST_SOC)
             j = best_l[k]
             fast = ok_l[k] and lo_l[k] < delta < hi_l[k]
@@ -295,7 +325,7 @@ class _Linearisation:
                 n_row = ratio[k] + dratio[k] * delta
                 mask = _admissible(self.feasible[k], n_row, soc_next, n_prev, dn_l[k])
                 if not mask.any():
-                    relaxed += 1
+                    settled = min(settled, k)
                     mask = self.feasible[k] if self.feasible[k].any() else np.ones_like(mask)
                 j = int(np.argmin(np.where(mask, cost[k] + dcost[k] * delta, np.inf)))
                 x_next, n_j = min(max(float(soc_next[j]), 0.0), 1.0), float(n_row[j])
@@ -303,22 +333,49 @@ class _Linearisation:
             x = x_next
             soc[k + 1] = x
             n_prev = n_j
-        return choice, soc, n_prev, max_offset, relaxed
+            n_path[k] = n_j
+        return choice, soc, n_path, settled
 
 
 def _fast_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
                 soc_start: float, n_prev: float, s: float, grid: np.ndarray,
                 guess: np.ndarray, counter: dict) -> _Block:
-    """One block by repeated linearisation; the exact method if it does not settle."""
-    for _ in range(_MAX_LINEARISATIONS):
-        table = _Linearisation(params, demand, start, stop, guess, grid)
+    """Steps [start, stop) by repeated linearisation.
+
+    Each linearised run keeps the leading steps it settled (exact) and re-linearises the
+    rest around its own trajectory; after ``_MAX_LINEARISATIONS`` runs without progress
+    the exact method finishes the block.
+    """
+    choice = np.full(stop - start, -1, dtype=int)
+    soc = np.full(stop - start + 1, np.nan)
+    soc[0] = soc_start
+    first, stalled = start, 0
+    guess = np.asarray(guess, dtype=float)
+    while first < stop and stalled < _MAX_LINEARISATIONS:
+        table = _Linearisation(params, demand, first, stop, guess[first - start:], grid)
         counter["linearisations"] += 1
-        choice, soc, n_last, max_offset, relaxed = table.run(soc_start, n_prev, s)
-        if max_offset <= _OFFSET_TOL and relaxed == 0:
-            return _Block(choice, soc, n_last)
-        guess = soc[:-1]
-    counter["exact_blocks"] += 1
-    return _exact_block(params, demand, start, stop, soc_start, n_prev, s, grid)
+        part, part_soc, n_path, settled = table.run(soc[first - start], n_prev, s)
+        if settled > 0:
+            i = first - start
+            choice[i:i + settled] = part[:settled]
+            soc[i:i + settled + 1] = part_soc[:settled + 1]
+            n_prev = float(n_path[settled - 1])
+            first += settled
+            stalled = 0
+        else:
+            stalled += 1
+        # Only the steps still to settle need a guess: the run's own trajectory.
+        guess = guess.copy()
+        guess[first - start:] = part_soc[settled:-1] if settled < part.size else guess[first - start:]
+    if first < stop:
+        counter["exact_blocks"] += 1
+        rest = _exact_block(params, demand, first, stop, soc[first - start], n_prev, s, grid)
+        i = first - start
+        choice[i:] = rest.choice
+        soc[i:] = rest.soc
+        return _Block(choice, soc, rest.n_last, stopped_at=rest.stopped_at, reason=rest.reason,
+                      soc_bound=rest.soc_bound)
+    return _Block(choice, soc, n_prev)
 
 
 def _run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float, s: float,
