@@ -20,12 +20,15 @@ Every candidate is evaluated through :mod:`psfhv_opt.powertrain`. Two methods gi
 same decisions:
 
 * ``"exact"`` evaluates the candidates step by step at the SOC reached so far.
-* ``"fast"`` (default) evaluates all steps at once along a guessed SOC trajectory, with a
-  finite-difference SOC derivative, runs the step-by-step choice on that linearisation,
-  and re-linearises around the new trajectory until it no longer moves (a Newton
-  iteration on the trajectory). At convergence the costs, rates and limits it used are
-  the model's own at the SOC actually reached. If it does not converge it falls back to
-  ``"exact"``.
+* ``"fast"`` (default) evaluates the candidates of a block of steps in one call along a
+  guessed SOC trajectory, with a finite-difference SOC slope, chooses step by step on
+  that linearisation, keeps the leading steps whose SOC met the guess within 1e-7 (their
+  costs, rates, limits and choices are the exact method's) and re-linearises the rest
+  around its own trajectory. A block that stops progressing is finished by ``"exact"``.
+
+When s is tuned, the final SOC jumps with s (one flipped decision cascades); if no s lands
+within ``soc_tol``, the pass whose SOC ends high has the regeneration share of its last
+braking steps lowered until it does (reported in the summary).
 
 The returned Result always comes from :func:`psfhv_opt.simulation.simulate` replaying the
 chosen decisions.
@@ -60,9 +63,9 @@ _NEAR_EN_POINTS = 16
 _NEAR_EN_RATIO = 0.8
 _REGEN_FRACTIONS = np.array([1.0, 0.0])
 _FD_SOC = 1e-6  # finite-difference step in SOC for the fast method's derivative
-_MAX_LINEARISATIONS = 4
+_MAX_LINEARISATIONS = 4  # fast method: runs without progress before exact stepping
 _BLOCK_STEPS = 64  # fast method: steps linearised together
-_OFFSET_TOL = 1e-7  # fast method: a block is final when SOC stays this close to the guess
+_OFFSET_TOL = 1e-7  # fast method: a step is settled when its SOC is this close to the guess
 _S_RESOLUTION = 1e-4  # relative bracket width at which the root-finder stops at a jump
 _TRIM_MAX_SOC = 0.05  # largest final-SOC excess the regeneration trim may remove
 _TRUST_SOC = 0.05  # fast method: largest SOC offset from the guess it extrapolates over
@@ -591,7 +594,7 @@ def _check_inputs(soc_initial, soc_tol, equivalence_factor, method, soc_target, 
         raise ValueError(f"soc_tol = {soc_tol!r}: allowed range is (0, 0.1]")
     if equivalence_factor is not None and not (
             isinstance(equivalence_factor, (int, float))
-            and _S_LIMITS[0] * 0 <= equivalence_factor <= _S_LIMITS[1]):
+            and 0.0 <= equivalence_factor <= _S_LIMITS[1]):
         raise ValueError(f"equivalence_factor = {equivalence_factor!r}: allowed range is "
                          f"[0, {_S_LIMITS[1]:g}] or None (tune for charge sustenance)")
     if method not in ("fast", "exact"):
