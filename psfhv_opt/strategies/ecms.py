@@ -416,16 +416,18 @@ def _run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float, s: float
 
 
 def _illinois(func, lo: float, hi: float, f_lo: float, f_hi: float, tol: float,
-              max_iter: int):
+              max_iter: int, is_proxy=lambda x: False):
     """Bracketed root of a monotone, possibly stepwise function (Illinois regula falsi).
 
+    ``is_proxy(x)`` says that f(x) is only a sign (a pass stopped by an empty or full
+    flywheel), not an error to interpolate on; such a bracket end is bisected instead.
     Returns (x, f(x), iterations, converged) with |f(x)| <= tol when converged, else the
-    bracket end with the smaller |f|.
+    bracket end whose SOC ends high.
     """
     side = 0
     for iteration in range(1, max_iter + 1):
         x = hi - f_hi * (hi - lo) / (f_hi - f_lo)
-        if not lo < x < hi:
+        if not lo < x < hi or is_proxy(lo) or is_proxy(hi):
             x = 0.5 * (lo + hi)
         fx = func(x)
         if abs(fx) <= tol:
@@ -469,6 +471,11 @@ class _Tuner:
         if result.soc_bound:
             return (0.0 if result.soc_bound < 0 else 1.0) - self.soc_target
         return math.nan
+
+    def is_proxy(self, s: float) -> bool:
+        """True if the pass at s stopped at an SOC bound (its error is only a sign)."""
+        result = self.passes.get(s)
+        return result is not None and not result.ok
 
     def __call__(self, s: float) -> float:
         if s not in self.passes:
@@ -515,7 +522,8 @@ def _tune(tuner: _Tuner, bracket: tuple[float, float], soc_tol: float, max_iter:
             f"no bracket: the SOC error is {f_lo:+.4f} at s = {lo:g} and {f_hi:+.4f} at "
             f"s = {hi:g} (s searched in [{_S_LIMITS[0]:g}, {_S_LIMITS[1]:g}]); "
             "the cycle cannot be driven charge-sustaining")
-    s, f, _, converged = _illinois(tuner, lo, hi, f_lo, f_hi, soc_tol, max_iter)
+    s, f, _, converged = _illinois(tuner, lo, hi, f_lo, f_hi, soc_tol, max_iter,
+                                   is_proxy=tuner.is_proxy)
     if converged:
         return s, True, ""
     return s, False, (f"the final-SOC error jumps across +-{soc_tol:g} near s = {s:.6g} "
