@@ -263,11 +263,11 @@ def _cmd_performance(args) -> int:
 # --- compare --------------------------------------------------------------------------------
 
 #: Strategies ``compare`` runs, in table order; DP is the reference for the gap.
-COMPARE_STRATEGIES = ("ecms", "adaptive-ecms", "dp")
+COMPARE_STRATEGIES = ("ecms", "adaptive-ecms", "dp", "nlp")
 
 
 def _add_compare(sub) -> None:
-    parser = sub.add_parser("compare", help="ECMS, adaptive ECMS and DP on one cycle: fuel, "
+    parser = sub.add_parser("compare", help="ECMS, adaptive ECMS, DP and the NLP on one cycle: fuel, "
                                             "gap to DP, final SOC, wall time")
     _add_common(parser)
     parser.add_argument("--cycle", default="UDDS", help="UDDS, HWFET or a CSV file (default UDDS)")
@@ -288,15 +288,20 @@ def compare_rows(params: PSFHV, cycle, soc_initial: float, dp_options: dict | No
     from psfhv_opt.strategies import STRATEGIES, run_strategy
 
     rows = []
+    dp_result = None
     for name in strategies:
         row = {"strategy": name, "status": "ok", "message": "", "fuel_g": None,
                "fuel_economy_km_per_l": None, "gap_to_dp_pct": None, "soc_final": None,
                "wall_s": None}
         options = dict(dp_options or {}) if name == "dp" else {}
+        if name == "nlp" and dp_result is not None:
+            options["schedule"] = dp_result  # refine DP's own schedule instead of re-running DP
         start = time.perf_counter()
         try:
-            summary = run_strategy(name, params, cycle, soc_initial, progress=progress,
-                                   **options).to_json_dict()
+            result = run_strategy(name, params, cycle, soc_initial, progress=progress, **options)
+            summary = result.to_json_dict()
+            if name == "dp":
+                dp_result = result
         except ModuleNotFoundError as exc:
             if exc.name != f"psfhv_opt.strategies.{STRATEGIES.get(name, name)}":
                 raise

@@ -161,3 +161,20 @@ def test_model_hessians_are_finite_below_the_torque_peak(params):
                                                        (0.6, 0.9, 0.0, 30.0, 60.0)):
             value = np.array(hessian([soc, ratio, 1.0, on, speed_rad_s, torque_nm]))
             assert np.all(np.isfinite(value))
+
+
+def test_study_quick_mode_writes_the_table(tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "studies" / "nlp_full_cycles.py"
+    spec = importlib.util.spec_from_file_location("nlp_full_cycles", path)
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    table = study.run(quick=True, soc_initial=SOC_INITIAL, out=tmp_path, progress=False)
+    assert (tmp_path / "summary.csv").is_file()
+    assert set(table["strategy"]) == {"ecms", "dp", "nlp[dp]", "nlp[ecms]"}
+    assert len(table) == 8
+    nlp_rows = table[table["strategy"].str.startswith("nlp")]
+    assert nlp_rows["status"].notna().all() and nlp_rows["ipopt_status"].notna().all()
+    assert (table["fuel_g"] > 0).all()

@@ -399,7 +399,8 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
         if not (np.isfinite(value) and 0.0 <= value <= 0.1 * (100.0 if "rad_s" in name
                                                                or "nm" in name else 1.0)):
             raise ValueError(f"margin_{name} = {value!r}: must be finite and >= 0 (and small)")
-    source = schedule if isinstance(schedule, str) else "a given Result"
+    source = schedule if isinstance(schedule, str) else str(schedule.summary.get("strategy",
+                                                                                "result"))
 
     # --- on/off schedule and warm start -----------------------------------------------
     bar = tqdm(total=3, desc="NLP", unit="phase", disable=not progress, leave=False)
@@ -424,7 +425,10 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     x0 = np.clip(x0, lbx, ubx)
     p = np.concatenate([demand.omega_c3_rad_s, demand.torque_c3_nm, demand.dt_s,
                         on.astype(float)])
-    opts = {"max_iter": max_iter, "tol": tol, **(ipopt_options or {})}
+    # Kinks of |x| in the loss model can keep the dual error from reaching tol at the
+    # optimum; ten consecutive iterates at 1e-5 are then accepted (Solved_To_Acceptable_Level).
+    opts = {"max_iter": max_iter, "tol": tol, "acceptable_tol": 1e-5, "acceptable_iter": 10,
+            **(ipopt_options or {})}
     bar.set_postfix_str(f"Ipopt, {tr.n_x} variables")
     solve_start = time.perf_counter()
     ipopt_status, iterations, message, x_opt, objective = "Exception", 0, "", x0, np.nan

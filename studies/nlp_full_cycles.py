@@ -1,0 +1,68 @@
+"""Full UDDS and HWFET: ECMS, DP and the NLP on DP's (and ECMS's) on/off schedule.
+
+Writes results/nlp_full_cycles/summary.csv (one row per cycle and strategy, with the
+solver status) and one time-series CSV per run. ``--quick`` runs the first 60 s of each
+cycle on coarse DP grids (the test suite runs it).
+
+    python studies/nlp_full_cycles.py [--quick] [--soc-init 0.6] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pandas as pd
+
+from psfhv_opt.cycles import load_cycle
+from psfhv_opt.params import default_params
+from psfhv_opt.strategies import nlp, run_strategy
+
+COLUMNS = ["cycle", "strategy", "schedule", "status", "ipopt_status", "iterations", "fuel_g",
+           "nlp_fuel_g", "fuel_economy_km_per_l", "soc_initial", "soc_final",
+           "soc_mismatch_max", "engine_on_fraction", "nlp_solve_s", "wall_s", "message"]
+
+
+def run(quick: bool, soc_initial: float, out: Path, progress: bool = True) -> pd.DataFrame:
+    params = default_params()
+    dp_options = {"soc_grid": 101, "ratio_grid": 41} if quick else {}
+    rows = []
+    out.mkdir(parents=True, exist_ok=True)
+    for name in ("UDDS", "HWFET"):
+        cycle = load_cycle(name)
+        cycle = cycle.head(60) if quick else cycle
+        runs = {}
+        runs["ecms"] = run_strategy("ecms", params, cycle, soc_initial, progress=progress)
+        runs["dp"] = run_strategy("dp", params, cycle, soc_initial, progress=progress, **dp_options)
+        for source in ("dp", "ecms"):
+            base = runs[source]
+            # Charge sustaining exactly (SOC_final = SOC_initial), the schedule's SOC window aside.
+            runs[f"nlp[{source}]"] = nlp.solve(params, cycle, soc_initial, schedule=base,
+                                               progress=progress, max_iter=60 if quick else 300)
+        for label, result in runs.items():
+            s = result.summary
+            row = {key: s.get(key) for key in COLUMNS}
+            row["strategy"] = label
+            row["schedule"] = s.get("nlp_schedule", "")
+            rows.append(row)
+            result.timeseries.to_csv(out / f"{name.lower()}_{label.replace('[', '_').replace(']', '')}.csv",
+                                     index=False)
+    table = pd.DataFrame(rows, columns=COLUMNS)
+    table.to_csv(out / "summary.csv", index=False)
+    return table
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="first 60 s, coarse DP grids")
+    parser.add_argument("--soc-init", type=float, default=0.6, help="initial SOC (default 0.6)")
+    parser.add_argument("--out", type=Path, default=Path("results/nlp_full_cycles"))
+    args = parser.parse_args(argv)
+    table = run(args.quick, args.soc_init, args.out)
+    with pd.option_context("display.width", 200, "display.max_columns", 20):
+        print(table.drop(columns=["message"]).to_string(index=False))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
