@@ -678,6 +678,29 @@ def performance_report(params: PSFHV, socs=(0.0, 0.5, 1.0), progress: bool = Fal
     }
 
 
+def performance_metrics(params: PSFHV, soc_initial: float, *, dt_s: float = 0.05,
+                        progress: bool = False) -> dict:
+    """Per-design metrics for sweeps: 0-100 / 0-160 km/h [s] from ``soc_initial`` [-], top
+    speed [km/h] and steady gradeability at 15 km/h [%], with status and message.
+
+    The acceleration run uses a coarser ``dt_s`` than the analysis default (0.01 s) to stay
+    cheap inside a sweep; never raises for a design that runs (failures become the status).
+    """
+    run = acceleration_run(params, soc_initial, dt_s=dt_s)
+    top = top_speed(params)
+    grade = gradeability(params, 15.0)
+    fin = lambda x: math.nan if x is None or not math.isfinite(x) else float(x)  # noqa: E731
+    return {
+        "time_0_100_kmh_s": fin(run.summary["t_0_100_s"]),
+        "time_0_160_kmh_s": fin(run.summary["t_0_160_s"]),
+        "top_speed_kmh": fin(top["top_speed_kmh"]),
+        "gradeability_pct_at_15kmh": fin(grade["steady_pct"]),
+        "soc_initial": float(soc_initial),
+        "status": run.summary["status"],
+        "message": run.summary["message"],
+    }
+
+
 # --- figures --------------------------------------------------------------------------------
 
 def _pyplot():

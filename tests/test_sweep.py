@@ -383,3 +383,24 @@ def test_committed_study_configs_are_valid():
     neighbourhood = load_study(NEIGHBOURHOOD)
     assert len(neighbourhood.designs()) >= 200
     assert {"k1", "k2", "k3", "k_fd", "k_fw"} <= set(neighbourhood.swept_fields)
+
+
+def test_performance_metrics_run_once_per_design_and_feed_the_pareto_front(tmp_path):
+    data = cheap_config(strategies=("ecms", "performance"), head_s=100.0)
+    data["designs"] = [{"name": "grid", "kind": "grid", "values": {"k_fd": [2.0, 2.6]}}]
+    data["strategy"]["performance"] = {"dt_s": 0.1}
+    study = study_from_dict(data)
+    units = build_units(study)
+    perf = [u for u in units if u.strategy == "performance"]
+    assert len(perf) == 2 and {u.cycle.label for u in perf} == {"-"}
+    run_sweep(study, tmp_path, jobs=1, progress=False)
+    table = read_results(tmp_path)
+    rows = table[table.strategy == "performance"]
+    assert len(rows) == 2 and (rows.status == "ok").all()
+    # a taller final drive multiplies wheel torque: it cannot be slower to 100 km/h
+    by_fd = rows.set_index("k_fd")["time_0_100_kmh_s"]
+    assert 0 < by_fd[2.6] <= by_fd[2.0]
+    assert (rows["top_speed_kmh"] > 150).all()
+    sweep_report(tmp_path)
+    pareto = pd.read_csv(tmp_path / "report" / "pareto.csv")
+    assert 1 <= len(pareto) <= 2 and pareto["time_0_100_kmh_s"].notna().all()

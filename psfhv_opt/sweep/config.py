@@ -7,7 +7,8 @@ Layout (see ``studies/sweep_quick.toml`` and docs/sweeps.md)::
     base_design = "my_design.toml"   # optional, relative to this file
     soc_initial = 0.6                # [-]
     cycles = ["UDDS", {name = "HWFET", head_s = 300}]
-    strategies = ["ecms", "dp"]      # names of psfhv_opt.strategies, or "module:function"
+    strategies = ["ecms", "dp"]      # names of psfhv_opt.strategies, or "module:function";
+                                     # "performance" adds 0-100 km/h etc. once per design
 
     [strategy.dp]                    # keyword options passed to that strategy's solve()
     soc_grid = 41
@@ -27,7 +28,11 @@ from pathlib import Path
 from psfhv_opt.params import PSFHV, default_params, load_design
 from psfhv_opt.sweep.design_sets import DesignSet
 
-__all__ = ["CycleSpec", "Study", "load_study", "study_from_dict"]
+__all__ = ["CycleSpec", "Study", "load_study", "study_from_dict", "PERFORMANCE", "NO_CYCLE"]
+
+#: Strategy name of the per-design performance metrics (0-100 km/h, top speed, grade); it
+#: runs once per design, not per cycle (options under [strategy.performance]).
+PERFORMANCE = "performance"
 
 
 @dataclass(frozen=True)
@@ -49,6 +54,10 @@ class CycleSpec:
 
         cycle = load_cycle(self.name)
         return cycle if self.head_s is None else cycle.head(self.head_s)
+
+
+#: The cycle label of cycle-independent rows (the performance metrics).
+NO_CYCLE = CycleSpec("-")
 
 
 @dataclass(frozen=True)
@@ -99,9 +108,10 @@ def _cycle_spec(entry, index: int) -> CycleSpec:
 def _strategy_name(name, index: int) -> str:
     from psfhv_opt.strategies import STRATEGIES
 
-    if not isinstance(name, str) or not (name in STRATEGIES or ":" in name):
+    if not isinstance(name, str) or not (name in STRATEGIES or name == PERFORMANCE
+                                         or ":" in name):
         raise ValueError(f"study.strategies[{index}] = {name!r}: allowed values are "
-                         f"{', '.join(STRATEGIES)} or 'module:function'")
+                         f"{', '.join(STRATEGIES)}, {PERFORMANCE!r} or 'module:function'")
     return name
 
 

@@ -10,7 +10,8 @@ Written under ``<sweep dir>/report/``:
 * ``top_designs.csv``: the designs ranked by the reference strategy's (DP if present) mean
   fuel consumption over the cycles, counting only designs that ran ``ok`` on every cycle.
 * ``pareto.csv``, ``pareto.png``: when rows carry a 0-100 km/h time (column
-  ``time_0_100_kmh_s``, from any strategy or ``module:function`` whose summary reports it),
+  ``time_0_100_kmh_s``, from the ``performance`` rows or any ``module:function`` whose
+  summary reports it),
   the designs that no other design beats in both fuel consumption and that time.
 """
 
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from psfhv_opt.sweep.config import PERFORMANCE
 from psfhv_opt.sweep.store import ResultStore
 
 __all__ = ["gap_table", "top_designs", "pareto_front", "write_report", "ACCEL_COLUMN"]
@@ -192,7 +194,8 @@ def write_report(out: str | Path, top_n: int = 20) -> list[Path]:
     report = out / "report"
     report.mkdir(parents=True, exist_ok=True)
     fields = _swept_fields(out, table)
-    strategies = list(table["strategy"].unique())
+    # the performance rows carry no fuel, so they cannot be the fuel reference
+    strategies = [s for s in table["strategy"].unique() if s != PERFORMANCE]
     reference = "dp" if "dp" in strategies else (strategies[0] if strategies else "")
     written = []
     counts = table.groupby(["strategy", "status"]).size().rename("rows").reset_index()

@@ -24,7 +24,7 @@ import numpy as np
 
 from psfhv_opt import kinematics
 from psfhv_opt.params import PSFHV
-from psfhv_opt.sweep.config import CycleSpec, Study
+from psfhv_opt.sweep.config import NO_CYCLE, PERFORMANCE, CycleSpec, Study
 from psfhv_opt.sweep.design_sets import apply_design, canonical_field
 from psfhv_opt.sweep.store import ResultStore
 
@@ -117,7 +117,10 @@ def build_units(study: Study) -> list[WorkUnit]:
     for set_name, overrides, params, status, reason, design_id in design_rows(study):
         identity = params.to_dict() if params is not None else \
             {"base": study.base.to_dict(), "overrides": overrides}
-        for cycle, strategy in ((c, s) for c in study.cycles for s in study.strategies):
+        pairs = [(c, s) for c in study.cycles for s in study.strategies if s != PERFORMANCE]
+        if PERFORMANCE in study.strategies:
+            pairs.append((NO_CYCLE, PERFORMANCE))
+        for cycle, strategy in pairs:
             settings = dict(study.settings.get(strategy, {}))
             key = stable_hash({"params": identity,
                                "cycle": cycle.to_dict(),
@@ -169,6 +172,15 @@ def run_unit(unit: WorkUnit) -> dict:
     if unit.screen_status != "ok":
         return row
     start = time.perf_counter()
+    if unit.strategy == PERFORMANCE:
+        try:
+            from psfhv_opt.performance import performance_metrics
+
+            row.update(performance_metrics(unit.params, unit.soc_initial, **unit.settings))
+        except Exception as exc:  # noqa: BLE001 - a failed unit is a result, the sweep goes on
+            row.update(status="error", message=f"{type(exc).__name__}: {exc}")
+        row["wall_s"] = time.perf_counter() - start
+        return row
     try:
         solve = _resolve(unit.strategy)
         result = solve(unit.params, _cycle(unit.cycle), unit.soc_initial, progress=False,
