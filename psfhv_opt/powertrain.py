@@ -192,7 +192,8 @@ def _engine_on_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_ra
     torque_e = pwr_engine / xp.fmax(omega_e_map, 1e-9)
     torque_wot = engine_model.wot_torque_nm(eng, omega_e_map)
     torque_e_map = xp.fmin(xp.fmax(torque_e, torque_motoring), torque_wot)
-    pwr_fuel = engine_model.fuel_power_w(eng, omega_e_map, torque_e_map)
+    pwr_fuel = engine_model.fuel_power_w(eng, omega_e_map, torque_e_map, torque_wot_nm=torque_wot,
+                                         torque_friction_nm=-torque_motoring)
     feasible = ((n_ratio >= design.n_min - 1e-12) * (n_ratio <= design.n_max + 1e-12) * coupled
                 * (omega_e >= eng.omega_idle_rad_s) * (omega_e <= eng.omega_max_rad_s)
                 * (torque_e <= torque_wot + _TORQUE_TOL_NM)

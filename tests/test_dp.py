@@ -129,9 +129,11 @@ def test_slow_shift_rate_is_rejected(params, tiny_cycle):
         dp.solve(slow, tiny_cycle, 0.6)
 
 
-# Coarse grids keep the suite fast; the convergence study (docs/dp.md) bounds their fuel
-# error, and the full-resolution check runs under -m slow.
-_COARSE = {"soc_grid": 151, "ratio_grid": 41}
+# Coarse grids keep the suite fast. The convergence study (docs/dp.md) shows the replayed
+# DP fuel falls as the SOC grid is refined (first order in the spacing), so a coarse-grid
+# DP that is already at or below ECMS bounds the converged DP too; the tolerance is the
+# ratio-grid effect measured there (< 1 % from 21 to 101 points). Full resolution: -m slow.
+_COARSE = {"soc_grid": 101, "ratio_grid": 21}
 _COARSE_TOL = 0.01
 
 
@@ -194,3 +196,23 @@ def test_cli_compare_lists_every_strategy(tmp_path, capsys, udds):
     for row in rows.values():
         if row["status"] == "ok":
             assert row["fuel_g"] > 0 and row["wall_s"] >= 0
+
+
+def test_grid_convergence_study_quick_mode(tmp_path):
+    import pandas as pd
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "studies" / "dp_grid_convergence.py"
+    subprocess.run([sys.executable, str(script), "--quick", "--out", str(tmp_path)], check=True,
+                   capture_output=True, text=True)
+    assert (tmp_path / "convergence.png").stat().st_size > 0
+    soc = pd.read_csv(tmp_path / "soc_grid.csv")
+    ratio = pd.read_csv(tmp_path / "ratio_grid.csv")
+    assert list(soc["soc_grid"]) == [26, 51, 101] and (soc["status"] == "ok").all()
+    # the ratio grids are nested (6 in 11 in 21 points), so on one SOC grid the optimal
+    # value can only fall as candidates are added
+    values = ratio["value_function_fuel_g"].to_numpy()
+    assert list(ratio["ratio_grid"]) == [6, 11, 21]
+    assert np.all(np.diff(values) <= 1e-3 * values[:-1])

@@ -55,10 +55,12 @@ class DPProblem:
 
     params: PSFHV
     demand: pt.StepDemand
-    soc_nodes: np.ndarray  # (S,) float64, the grid of steps 0 .. n - endgame_steps - 1
+    soc_nodes: np.ndarray  # (S,) float64, the coarse grid
     ratio_nodes: np.ndarray  # (R,) float64
-    endgame_nodes: np.ndarray  # fine grid of the last endgame_steps steps and of the end
+    endgame_nodes: np.ndarray  # the fine grid (steps at rest, the endgame and the end)
     endgame_steps: int
+    fine_steps: np.ndarray  # (n_steps + 1,) bool: the state of step k lives on the fine grid
+    at_rest: np.ndarray  # (n_steps,) bool: the car stands still (no wheel torque)
     soc_final: float
     soc_final_tol: float
     soc_penalty_g: float  # [g per unit SOC] outside the window
@@ -74,7 +76,7 @@ class DPProblem:
 
     def nodes_at(self, k: int) -> np.ndarray:
         """The SOC grid [-] of step k (0 .. n_steps)."""
-        return self.endgame_nodes if k >= self.n_steps - self.endgame_steps else self.soc_nodes
+        return self.endgame_nodes if self.fine_steps[k] else self.soc_nodes
 
     def terminal_cost_g(self, soc):
         """Terminal cost [g]: linear penalty outside the final-SOC window."""
@@ -101,7 +103,7 @@ def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, soc_g
                   ratio_grid: int = 101, soc_min: float = 0.0, soc_max: float = 1.0,
                   soc_final: float | None = None, soc_final_tol: float = 1e-3,
                   soc_penalty_g: float = 1e4, endgame_steps: int = 10,
-                  dtype: str = "float32") -> DPProblem:
+                  fine_at_rest: bool = True, dtype: str = "float32") -> DPProblem:
     """Validate the options and set up the grids (see :func:`solve` for their meaning)."""
     soc_grid = _check_int("soc_grid", soc_grid, 2)
     ratio_grid = _check_int("ratio_grid", ratio_grid, 2)
@@ -128,13 +130,55 @@ def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, soc_g
     soc_nodes = np.linspace(soc_min, soc_max, soc_grid)
     # Endgame grid: at most half the window per spacing, so the window holds >= 4 nodes.
     fine = max(soc_grid, int(np.ceil((soc_max - soc_min) / max(soc_final_tol / 2, 1e-6))) + 1)
-    endgame_nodes = np.linspace(soc_min, soc_max, fine) if endgame_steps else soc_nodes
+    endgame_nodes = np.linspace(soc_min, soc_max, fine)
+    endgame_steps = min(endgame_steps, demand.n_steps)
+    at_rest = (demand.omega_c3_rad_s == 0) & (demand.torque_c3_nm == 0)
+    fine_steps = np.zeros(demand.n_steps + 1, dtype=bool)
+    fine_steps[demand.n_steps - endgame_steps:] = endgame_steps > 0
+    if fine_at_rest:
+        fine_steps[:-1] |= at_rest
     return DPProblem(params=params, demand=demand, soc_nodes=soc_nodes,
-                     endgame_nodes=endgame_nodes,
-                     endgame_steps=min(endgame_steps, demand.n_steps),
+                     endgame_nodes=endgame_nodes, endgame_steps=endgame_steps,
+                     fine_steps=fine_steps, at_rest=at_rest,
                      ratio_nodes=np.linspace(design.n_min, design.n_max, ratio_grid),
                      soc_final=soc_final, soc_final_tol=soc_final_tol,
                      soc_penalty_g=soc_penalty_g, dtype=_DTYPES[dtype])
+
+
+def _demand_at(problem: DPProblem, k):
+    """(omega_c3, torque_c3, pwr_wheel, dt) of step(s) k as floats or (B, 1, 1) arrays."""
+    d = problem.demand
+    if np.ndim(k) == 0:
+        return (float(d.omega_c3_rad_s[k]), float(d.torque_c3_nm[k]), float(d.pwr_wheel_w[k]),
+                float(d.dt_s[k]))
+    col = lambda a: np.asarray(a)[k][:, None, None]  # noqa: E731
+    return col(d.omega_c3_rad_s), col(d.torque_c3_nm), col(d.pwr_wheel_w), col(d.dt_s)
+
+
+def _engine_off_part(problem: DPProblem, k, soc, dtype):
+    """Engine off with regen 1 and 0: feasible mask, fuel [g] and next SOC [-].
+
+    ``k`` is a step or an array of steps (then the result has a leading step axis).
+    """
+    w3, t3, p3, dt = _demand_at(problem, k)
+    soc = np.asarray(soc, dtype=dtype)[..., None]
+    omega_c2 = pt.omega_c2_rad_s_from_soc(problem.params, soc)
+    off = pt.evaluate_engine_off(problem.params, w3, t3, p3, omega_c2,
+                                 np.array([1.0, 0.0], dtype=dtype))
+    # evaluate_engine_off returns some keys unbroadcast (e.g. the zero fuel), so broadcast.
+    shape = np.broadcast_shapes(np.shape(off["soc_rate_per_s"]), np.shape(off["feasible"]))
+    fuel = np.broadcast_to(off["fuel_rate_g_s"] * dt, shape).astype(dtype)
+    feasible = np.broadcast_to(off["feasible"], shape)
+    return feasible, fuel, (soc + off["soc_rate_per_s"] * dt).astype(dtype, copy=False)
+
+
+def _engine_on_part(problem: DPProblem, k: int, soc, dtype):
+    """Engine on at every ratio node: feasible mask, fuel [g] and next SOC [-]."""
+    w3, t3, _, dt = _demand_at(problem, k)
+    soc = np.asarray(soc, dtype=dtype)[..., None]
+    omega_c2 = pt.omega_c2_rad_s_from_soc(problem.params, soc)
+    on = pt.engine_on_rates(problem.params, w3, t3, omega_c2, problem.ratio_nodes.astype(dtype))
+    return on["feasible"], on["fuel_rate_g_s"] * dtype(dt), soc + on["soc_rate_per_s"] * dtype(dt)
 
 
 def _candidates(problem: DPProblem, k: int, soc, dtype):
@@ -143,48 +187,50 @@ def _candidates(problem: DPProblem, k: int, soc, dtype):
     Returns arrays of shape soc.shape + (R + 2,): engine on at each ratio node, then
     engine off with regen 1 and with regen 0. Infeasible candidates have fuel ``BIG``.
     """
-    params, d = problem.params, problem.demand
-    soc = np.asarray(soc, dtype=dtype)[..., None]
-    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)
-    w3, t3, p3 = (float(d.omega_c3_rad_s[k]), float(d.torque_c3_nm[k]),
-                  float(d.pwr_wheel_w[k]))
-    dt = float(d.dt_s[k])
-    on = pt.engine_on_rates(params, w3, t3, omega_c2, problem.ratio_nodes.astype(dtype))
-    off = pt.evaluate_engine_off(params, w3, t3, p3, omega_c2, np.array([1.0, 0.0], dtype=dtype))
-    # evaluate_engine_off returns some keys unbroadcast (e.g. zero fuel), so broadcast here.
-    shape_on = np.broadcast_shapes(omega_c2.shape, problem.ratio_nodes.shape)
-    shape_off = shape_on[:-1] + (2,)
-    pick = lambda out, key, shape: np.broadcast_to(out[key], shape)  # noqa: E731
-    fuel = np.concatenate([pick(on, "fuel_rate_g_s", shape_on) * dt,
-                           pick(off, "fuel_rate_g_s", shape_off) * dt], axis=-1)
-    feasible = np.concatenate([pick(on, "feasible", shape_on),
-                               pick(off, "feasible", shape_off)], axis=-1)
-    soc_next = soc + np.concatenate([pick(on, "soc_rate_per_s", shape_on),
-                                     pick(off, "soc_rate_per_s", shape_off)], axis=-1) * dt
-    fuel = np.where(feasible, fuel, BIG).astype(dtype, copy=False)
-    return fuel, soc_next.astype(dtype, copy=False)
+    parts = (_engine_on_part(problem, k, soc, dtype), _engine_off_part(problem, k, soc, dtype))
+    feasible, fuel, soc_next = (np.concatenate([part[i] for part in parts], axis=-1)
+                                for i in (0, 1, 2))
+    return np.where(feasible, fuel, BIG), soc_next
 
 
 def _locate(nodes: np.ndarray, soc, dtype):
-    """Lower node index and weight of ``soc`` on equally spaced ``nodes``, and in-grid mask."""
+    """Lower node index and weight of ``soc`` on equally spaced ``nodes``, and in-grid mask.
+
+    Off-grid indices are left unclipped; :func:`_interp` clips them, and callers mask them.
+    """
     lo, n_nodes = nodes[0], nodes.size
     pos = (soc - dtype(lo)) * dtype((n_nodes - 1) / (nodes[-1] - lo))
     inside = (pos >= 0) & (pos <= n_nodes - 1)
-    index = np.clip(pos.astype(np.int32), 0, n_nodes - 2)
+    index = pos.astype(np.int32)
     return inside, index, pos - index
 
 
-def _stage(problem: DPProblem, k: int):
-    """Stage data of step k on its SOC grid: fuel [g], next-grid node index, weight, soc_next."""
-    dtype = problem.dtype
-    fuel, soc_next = _candidates(problem, k, problem.nodes_at(k), dtype)
-    inside, index, weight = _locate(problem.nodes_at(k + 1), soc_next, dtype)
-    return np.where(inside, fuel, dtype(BIG)), index, weight, soc_next
-
-
 def _interp(values: np.ndarray, index: np.ndarray, weight: np.ndarray):
-    """Linear interpolation on the SOC nodes from precomputed node index and weight."""
-    return np.take(values, index) + weight * np.take(np.diff(values), index)
+    """Linear interpolation on the SOC nodes from node index and weight (see _locate)."""
+    return (np.take(values, index, mode="clip")
+            + weight * np.take(np.diff(values), index, mode="clip"))
+
+
+def _stage(problem: DPProblem, k: int, off=None):
+    """Stage data of step k on its grid, per part (engine on, engine off): fuel [g] (BIG
+    where infeasible or off the next grid), next-grid node index and weight, next SOC."""
+    dtype = problem.dtype
+    nodes = problem.nodes_at(k)
+    on = _engine_on_part(problem, k, nodes, dtype)
+    if problem.at_rest[k]:
+        # At rest tau = 0, so every engine-on ratio gives the same next SOC (spin loss only):
+        # the least-fuel feasible ratio dominates the others exactly.
+        best = np.where(on[0], on[1], BIG).argmin(axis=-1)[..., None]
+        on = tuple(np.take_along_axis(a, best, axis=-1) for a in on)
+    parts = [on, off if off is not None else _engine_off_part(problem, k, nodes, dtype)]
+    out = []
+    for feasible, fuel, soc_next in parts:
+        inside, index, weight = _locate(problem.nodes_at(k + 1), soc_next, dtype)
+        out.append((np.where(feasible & inside, fuel, dtype(BIG)), index, weight, soc_next))
+    return out
+
+
+_OFF_BLOCK_STEPS = 256
 
 
 def backward(problem: DPProblem, *, workers: int | None = None,
@@ -193,28 +239,53 @@ def backward(problem: DPProblem, *, workers: int | None = None,
     that step (:meth:`DPProblem.nodes_at`); ``BIG`` marks states with no feasible path.
 
     Stage evaluations do not depend on the cost-to-go, so ``workers`` threads compute them
-    ahead of the recursion (numpy releases the GIL inside its loops).
+    ahead of the recursion (numpy releases the GIL inside its loops). The engine-off part
+    is evaluated for blocks of steps at once; steps at rest share one stage evaluation
+    (their demand is identical).
     """
     from tqdm.auto import tqdm
 
     n, dtype = problem.n_steps, problem.dtype
+    d = problem.demand
     values: list[np.ndarray] = [np.empty(0, dtype=dtype)] * (n + 1)
     values[n] = problem.terminal_cost_g(problem.nodes_at(n)).astype(dtype)
     workers = max(1, min(2, os.cpu_count() or 1)) if workers is None else int(workers)
+    coarse = np.flatnonzero(~problem.fine_steps[:n])
+    off_main = [None] * n
+    for first in range(0, coarse.size, _OFF_BLOCK_STEPS):
+        ks = coarse[first:first + _OFF_BLOCK_STEPS]
+        feasible, fuel, soc_next = _engine_off_part(problem, ks, problem.soc_nodes, dtype)
+        for i, k in enumerate(ks):
+            off_main[k] = (feasible[i], fuel[i], soc_next[i])
+    at_rest, fine = problem.at_rest, problem.fine_steps
+    shared: dict[tuple, object] = {}
+
+    def submit(pool, k):
+        key = (float(d.dt_s[k]), bool(fine[k]), bool(fine[k + 1]), k == n - 1)
+        if at_rest[k] and key in shared:
+            return shared[key]
+        future = pool.submit(_stage, problem, k, off_main[k])
+        if at_rest[k]:
+            shared[key] = future
+        return future
+
     ahead = 2 * workers
     steps = list(range(n - 1, -1, -1))
     bar = tqdm(total=n, desc="DP backward", unit="step", disable=not progress, leave=False)
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        pending = {k: pool.submit(_stage, problem, k) for k in steps[:ahead]}
+        pending = {k: submit(pool, k) for k in steps[:ahead]}
         for i, k in enumerate(steps):
             if i + ahead < n:
-                pending[steps[i + ahead]] = pool.submit(_stage, problem, steps[i + ahead])
-            fuel, index, weight, soc_next = pending.pop(k).result()
-            if k == n - 1:
-                cost = fuel + problem.terminal_cost_g(soc_next).astype(dtype)
-            else:
-                cost = fuel + _interp(values[k + 1], index, weight)
-            values[k] = np.minimum(cost.min(axis=-1), dtype(BIG))
+                pending[steps[i + ahead]] = submit(pool, steps[i + ahead])
+            best = None
+            for fuel, index, weight, soc_next in pending.pop(k).result():
+                if k == n - 1:
+                    cost = fuel + problem.terminal_cost_g(soc_next).astype(dtype)
+                else:
+                    cost = fuel + _interp(values[k + 1], index, weight)
+                part_best = cost.min(axis=-1)
+                best = part_best if best is None else np.minimum(best, part_best)
+            values[k] = np.minimum(best, dtype(BIG))
             bar.update()
     bar.close()
     return values
@@ -252,7 +323,8 @@ def forward(problem: DPProblem, values: list[np.ndarray], soc_initial: float):
 def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, soc_grid: int = 301,
           ratio_grid: int = 101, soc_min: float = 0.0, soc_max: float = 1.0,
           soc_final: float | None = None, soc_final_tol: float = 1e-3,
-          soc_penalty_g: float = 1e4, endgame_steps: int = 10, dtype: str = "float32",
+          soc_penalty_g: float = 1e4, endgame_steps: int = 10, fine_at_rest: bool = True,
+          dtype: str = "float32",
           workers: int | None = None,
           progress: bool = False, **_options) -> Result:
     """Globally optimal engine on/off and CVT ratio by DP; the Result of the forward replay.
@@ -267,7 +339,8 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, soc_grid: int
     problem = build_problem(params, cycle, soc_initial, soc_grid=soc_grid, ratio_grid=ratio_grid,
                             soc_min=soc_min, soc_max=soc_max, soc_final=soc_final,
                             soc_final_tol=soc_final_tol, soc_penalty_g=soc_penalty_g,
-                            endgame_steps=endgame_steps, dtype=dtype)
+                            endgame_steps=endgame_steps, fine_at_rest=fine_at_rest,
+                            dtype=dtype)
     values = backward(problem, workers=workers, progress=progress)
     t_backward = time.perf_counter() - start
     engine_on, n_cmd, regen, soc = forward(problem, values, soc_initial)
