@@ -33,7 +33,8 @@ def naive_backward(params, cycle, soc_initial, soc_grid, ratio_grid):
     Returns the cost-to-go at step 0 on the SOC nodes [g] (BIG = infeasible).
     """
     problem = dp.build_problem(params, cycle, soc_initial, soc_grid=soc_grid,
-                               ratio_grid=ratio_grid, endgame_steps=0, dtype="float64")
+                               ratio_grid=ratio_grid, endgame_steps=0, fine_at_rest=False,
+                               dtype="float64")
     d, nodes, ratio = problem.demand, problem.soc_nodes, problem.ratio_nodes
     w2 = pt.omega_c2_rad_s_from_soc(params, nodes)[:, None]
     value = problem.terminal_cost_g(nodes)
@@ -73,10 +74,11 @@ def _child(config: dict) -> dict:
         out["value_soc0_g"] = float(np.interp(0.6, np.linspace(0, 1, value.size), value))
         problem = dp.build_problem(params, cycle, 0.6, soc_grid=config["soc_grid"],
                                    ratio_grid=config["ratio_grid"], endgame_steps=0,
+                                   fine_at_rest=False,
                                    dtype="float64")
         out["wall_s"] = time.perf_counter() - wall
         out["cpu_s"] = time.process_time() - cpu
-        # the fast recursion on the same problem must give the same value function
+        # the fast recursion (float64, coarse grid throughout) must give the same values
         fast = dp.backward(problem)[0]
         # compare where the cost is physical (BIG-contaminated interpolants differ in rounding)
         finite = value < 1e6
@@ -124,7 +126,7 @@ def main(argv=None) -> int:
     print(f"  straightforward numpy backward: {naive['wall_s']:.2f} s wall, {naive['cpu_s']:.2f} s "
           f"CPU, {naive['wall_s'] / naive_evals * 1e9:.0f} ns per evaluation, "
           f"peak RSS {naive['peak_rss_mib']:.0f} MiB")
-    print(f"    fast recursion on the same problem (float64, no endgame): max |dV| = "
+    print(f"    fast recursion on the same problem (float64, coarse grid throughout): max |dV| = "
           f"{naive['max_abs_diff_g']:.2e} g, same feasible set: {naive['same_feasible_set']}")
     for label, r in (("dp.solve, 1 worker ", fast1), ("dp.solve, 2 workers", fast)):
         print(f"  {label}: {r['wall_s']:.2f} s wall ({r['cpu_s']:.2f} s CPU): backward "
@@ -146,6 +148,13 @@ def main(argv=None) -> int:
               f"(ratio {r['wall_s'] / base['wall_s']:.2f}), backward {r['dp_backward_s']:.2f} s "
               f"(ratio {r['dp_backward_s'] / base['dp_backward_s']:.2f}), peak RSS "
               f"{r['peak_rss_mib']:.0f} MiB, fuel {r['fuel_g']:.1f} g")
+    if not args.quick:
+        r = _run({"kind": "dp", "soc_grid": dp.DEFAULT_SOC_GRID,
+                  "ratio_grid": dp.DEFAULT_RATIO_GRID})
+        print(f"  default grids ({dp.DEFAULT_SOC_GRID} x {dp.DEFAULT_RATIO_GRID}, converged): "
+              f"{r['wall_s']:.2f} s wall ({r['cpu_s']:.2f} s CPU), backward "
+              f"{r['dp_backward_s']:.2f} s, peak RSS {r['peak_rss_mib']:.0f} MiB, "
+              f"fuel {r['fuel_g']:.2f} g")
     print(f"  load average at end {os.getloadavg()[0]:.2f} (other processes share the 2 cores)")
     return 0
 

@@ -1,13 +1,13 @@
 """Grid convergence of the DP: fuel against the SOC-grid and the ratio-grid resolution.
 
-Each sequence halves the spacing (SOC: 1 + 75 * 2^m points on [0, 1]; ratio: 1 + 25 * 2^m
+Each sequence halves the spacing (SOC: 1 + 150 * 2^m points on [0, 1]; ratio: 1 + 25 * 2^m
 points on [n_min, n_max]) with the other grid at its default, on UDDS and HWFET, and
 reports the change in replayed fuel from one resolution to the next. A resolution counts
 as converged when halving its spacing changes the fuel by less than 0.3 %.
 
 Writes results/dp_grid_convergence/{soc_grid,ratio_grid}.csv and convergence.png.
 
-    python studies/dp_grid_convergence.py            # full study (a few minutes)
+    python studies/dp_grid_convergence.py            # full study (about 15 min on 2 cores)
     python studies/dp_grid_convergence.py --quick    # UDDS first 300 s, coarse grids
 """
 
@@ -26,9 +26,9 @@ import pandas as pd  # noqa: E402
 from psfhv_opt.cycles import load_cycle  # noqa: E402
 from psfhv_opt.params import default_params  # noqa: E402
 from psfhv_opt.strategies import dp  # noqa: E402
+from psfhv_opt.strategies.dp import DEFAULT_RATIO_GRID, DEFAULT_SOC_GRID  # noqa: E402
 
 CONVERGED_PCT = 0.3
-DEFAULT_SOC_GRID, DEFAULT_RATIO_GRID = 301, 101
 
 
 def run_sequence(params, cycles, axis: str, points: list[int], fixed: int, soc_initial: float,
@@ -67,6 +67,9 @@ def plot(frames: dict[str, pd.DataFrame], path: Path) -> Path:
                     label=f"{cycle} (finest: {ref:.1f} g)")
         ax.axhspan(-CONVERGED_PCT, CONVERGED_PCT, color="0.9", label=f"±{CONVERGED_PCT} %")
         ax.set_xscale("log", base=2)
+        points = sorted(frame[axis].unique())
+        ax.set_xticks(points, [str(v) for v in points])
+        ax.minorticks_off()
         ax.set_xlabel(f"{'SOC' if axis == 'soc_grid' else 'CVT ratio'} grid points [-]")
         ax.set_ylabel("fuel relative to the finest grid [%]")
         other = "ratio" if axis == "soc_grid" else "SOC"
@@ -92,7 +95,7 @@ def main(argv=None) -> int:
         soc_points, ratio_points, soc_fixed, ratio_fixed = [26, 51, 101], [6, 11, 21], 51, 11
     else:
         cycles = [load_cycle("UDDS"), load_cycle("HWFET")]
-        soc_points, ratio_points = [76, 151, 301, 601, 1201], [26, 51, 101, 201]
+        soc_points, ratio_points = [151, 301, 601, 1201, 2401, 4801], [26, 51, 101, 201]
         soc_fixed, ratio_fixed = DEFAULT_SOC_GRID, DEFAULT_RATIO_GRID
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -40,7 +40,13 @@ from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
 from psfhv_opt.simulation import simulate
 
-__all__ = ["solve", "DPProblem", "build_problem", "backward", "forward", "BIG"]
+__all__ = ["solve", "DPProblem", "build_problem", "backward", "forward", "BIG",
+           "DEFAULT_SOC_GRID", "DEFAULT_RATIO_GRID"]
+
+#: Default grids: inside the range where halving the spacing changes the UDDS and HWFET
+#: fuel by < 0.3 % (studies/dp_grid_convergence.py, docs/dp.md).
+DEFAULT_SOC_GRID = 2401
+DEFAULT_RATIO_GRID = 101
 
 #: Cost [g] that stands for +inf (infeasible), as DPM's MyInf.
 BIG = 1e30
@@ -99,8 +105,9 @@ def _check_range(name: str, value, lo: float, hi: float) -> float:
     return float(value)
 
 
-def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, soc_grid: int = 301,
-                  ratio_grid: int = 101, soc_min: float = 0.0, soc_max: float = 1.0,
+def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
+                  soc_grid: int = DEFAULT_SOC_GRID, ratio_grid: int = DEFAULT_RATIO_GRID,
+                  soc_min: float = 0.0, soc_max: float = 1.0,
                   soc_final: float | None = None, soc_final_tol: float = 1e-3,
                   soc_penalty_g: float = 1e4, endgame_steps: int = 10,
                   fine_at_rest: bool = True, dtype: str = "float32") -> DPProblem:
@@ -320,8 +327,17 @@ def forward(problem: DPProblem, values: list[np.ndarray], soc_initial: float):
     return engine_on, n_cmd, regen, soc
 
 
-def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, soc_grid: int = 301,
-          ratio_grid: int = 101, soc_min: float = 0.0, soc_max: float = 1.0,
+def _backward_evaluations(problem: DPProblem) -> int:
+    """Candidate evaluations [-] the backward pass performs (steps at rest share one)."""
+    n, fine, dt = problem.n_steps, problem.fine_steps, problem.demand.dt_s
+    rest_keys = {(float(dt[k]), bool(fine[k]), bool(fine[k + 1]), k == n - 1)
+                 for k in range(n) if problem.at_rest[k]}
+    moving = sum(problem.nodes_at(k).size for k in range(n) if not problem.at_rest[k])
+    return int((moving + len(rest_keys) * problem.endgame_nodes.size) * problem.n_candidates)
+
+
+def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, soc_grid: int = DEFAULT_SOC_GRID,
+          ratio_grid: int = DEFAULT_RATIO_GRID, soc_min: float = 0.0, soc_max: float = 1.0,
           soc_final: float | None = None, soc_final_tol: float = 1e-3,
           soc_penalty_g: float = 1e4, endgame_steps: int = 10, fine_at_rest: bool = True,
           dtype: str = "float32",
@@ -360,8 +376,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, soc_grid: int
         "dp_forward_s": t_forward,
         "dp_endgame_steps": problem.endgame_steps,
         "dp_endgame_soc_grid": int(problem.endgame_nodes.size),
-        "dp_model_evaluations": int(sum(problem.nodes_at(k).size for k in range(problem.n_steps))
-                                    * problem.n_candidates),
+        "dp_model_evaluations": _backward_evaluations(problem),
     }
     result = simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_cmd, nan=1.0), regen,
                       strategy="dp", wall_s=None, extra=extra, soc_final_target=problem.soc_final)
