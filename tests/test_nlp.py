@@ -151,16 +151,18 @@ def test_model_hessians_are_finite_below_the_torque_peak(params):
     # The WOT power law past the torque peak must not poison second derivatives below it.
     import casadi as ca
 
-    point, node = nlp._model_functions(params)
-    x = ca.SX.sym("x", 6)
-    for function in (point, node):
-        total = sum(function(*[x[i] for i in range(6)]))
-        hessian = ca.Function("h", [x], [ca.hessian(total, x)[0]])
-        for soc, ratio, on, speed_rad_s, torque_nm in ((0.6, 0.9, 1.0, 50.0, 100.0),
-                                                       (0.3, 1.5, 1.0, 20.0, -80.0),
-                                                       (0.6, 0.9, 0.0, 30.0, 60.0)):
-            value = np.array(hessian([soc, ratio, 1.0, on, speed_rad_s, torque_nm]))
-            assert np.all(np.isfinite(value))
+    for fix_branches in (False, True):
+        point, node, engine_on_kinks, _ = nlp._model_functions(params, fix_branches=fix_branches)
+        signs = ca.DM.ones(engine_on_kinks.size, 1)
+        x = ca.SX.sym("x", 6)
+        for function in (point, node):
+            total = ca.sum1(ca.vertcat(*function(*[x[i] for i in range(6)], signs)))
+            hessian = ca.Function("h", [x], [ca.hessian(total, x)[0]])
+            for soc, ratio, on, speed_rad_s, torque_nm in ((0.6, 0.9, 1.0, 50.0, 100.0),
+                                                           (0.3, 1.5, 1.0, 20.0, -80.0),
+                                                           (0.6, 0.9, 0.0, 30.0, 60.0)):
+                value = np.array(hessian([soc, ratio, 1.0, on, speed_rad_s, torque_nm]))
+                assert np.all(np.isfinite(value))
 
 
 def test_study_quick_mode_writes_the_table(tmp_path):
@@ -178,3 +180,31 @@ def test_study_quick_mode_writes_the_table(tmp_path):
     nlp_rows = table[table["strategy"].str.startswith("nlp")]
     assert nlp_rows["status"].notna().all() and nlp_rows["ipopt_status"].notna().all()
     assert (table["fuel_g"] > 0).all()
+
+
+def test_sign_fixed_model_equals_the_exact_model_on_its_branch(params):
+    # With each kink's sign read from the exact model at a point, the sign-fixed step
+    # function must give the exact model's values there (only the derivatives differ).
+    import casadi as ca
+
+    from psfhv_opt._backend import ops
+    from psfhv_opt.kinematics import mode_points
+
+    exact = nlp._model_functions(params)[1]
+    _, fixed, engine_on_kinks, kinks = nlp._model_functions(params, fix_branches=True)
+    assert engine_on_kinks.any() and not engine_on_kinks.all()
+    assert ops(ca.SX.sym("probe")).abs is ca.fabs  # the recorder restored the exact |x|
+    n_en, _ = mode_points(params.design.k1, params.design.k2, params.design.k3)
+    rng = np.random.default_rng(6)
+    for _ in range(40):
+        on = float(rng.integers(0, 2))
+        point = [rng.uniform(0.2, 0.9), rng.uniform(n_en + 0.05, params.design.n_max),
+                 rng.uniform(0.0, 1.0), on, rng.uniform(5.0, 80.0), rng.uniform(-300.0, 300.0)]
+        signs = np.ones(engine_on_kinks.size)
+        for i in range(signs.size):  # nested kinks: read in recording order
+            arguments = np.array(kinks(*point, signs)[0]).ravel()
+            signs[i] = 1.0 if arguments[i] >= 0 else -1.0
+        want = exact(*point, ca.DM(0, 1))[:8]
+        got = fixed(*point, signs)[:8]
+        for value_exact, value_fixed in zip(want, got):
+            assert float(value_fixed) == pytest.approx(float(value_exact), rel=1e-9, abs=1e-9)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import sys
 import time
 from dataclasses import dataclass
 
@@ -36,7 +37,7 @@ from tqdm import tqdm
 
 from psfhv_opt import kinematics
 from psfhv_opt import powertrain as pt
-from psfhv_opt._backend import smooth_abs
+from psfhv_opt._backend import ops, smooth_abs
 from psfhv_opt.components import engine as engine_model
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
@@ -61,6 +62,13 @@ _TORQUE_TOL_ROW = 1e-8  # [100 N m], below simulate's 1e-6 N m tolerance
 # schedule, and the NLP then enforces soc_final itself.
 _SCHEDULE_USABLE = ("ok", "soc_window_missed")
 _IPOPT_STATUS_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+_KINK_SCALE_FLOOR = 1e-3  # smallest typical |argument| a kink row is scaled by
+_KINK_ZERO = 1e-8  # scaled |argument| below which a kink is taken as sitting on its corner
+_KINK_PUSH = 1e-6  # |multiplier| of an active kink row above which its sign is flipped
+_KINK_ACTIVE = 1e-6  # scaled kink row value at or below which the row counts as active
+# Later branch passes start at the previous optimum with its multipliers.
+_REPEAT_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6,
+                   "warm_start_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9}
 
 
 def _collocation_weights(degree: int):
@@ -90,39 +98,140 @@ def _collocation_weights(degree: int):
     return tau, C, B
 
 
-def _model_functions(params: PSFHV, abs_epsilon: float | None = None):
+class _BranchRecorder:
+    """Fix the branch of every kink of the powertrain model on CasADi symbols.
+
+    Within the block, ``|x|`` becomes ``s * x`` for a fresh sign symbol s in {-1, +1}, and
+    ``fmax(a, b)`` / ``fmin(a, b)`` become ``(a + b +- s (a - b)) / 2``, wherever the
+    argument depends on a decision variable. Each recorded argument x (or a - b) is kept,
+    so that the NLP can add the row ``s * x >= 0`` that keeps it in the smooth region the
+    sign selects. ``fmax``/``fmin`` are only rewritten for branches (see ``_branch``) called
+    from ``modules``: the component maps (WOT curve, enrichment) are C1 and stay exact.
+    """
+
+    def __init__(self, decision, modules=("psfhv_opt.powertrain",)):
+        self.decision = decision
+        self.modules = modules
+        self.arguments: list = []
+        self.signs: list = []
+        self.engine_on: list = []  # the mode each kink belongs to
+        self.mode_on = True
+        self._ops = ops(decision)
+        self._exact = {}
+
+    def _depends(self, value) -> bool:
+        return isinstance(value, ca.SX) and ca.depends_on(value, self.decision)
+
+    def _signed(self, value):
+        sign = ca.SX.sym(f"sign_{len(self.signs)}")
+        self.arguments.append(value)
+        self.signs.append(sign)
+        self.engine_on.append(self.mode_on)
+        return sign * value
+
+    def abs(self, value):
+        return self._signed(value) if self._depends(value) else self._exact["abs"](value)
+
+    def _caller_recorded(self) -> bool:
+        return sys._getframe(3).f_globals.get("__name__") in self.modules
+
+    def _branch(self, a, b) -> bool:
+        # A branch compares a decision-dependent expression with a demand (a symbol that
+        # does not depend on the decisions). Against a plain number (N to the CVT range,
+        # w_e to [idle, max]) or between two decision-dependent expressions (T_e to
+        # [T_motoring, T_wot]) it is a clip of a map input: it stays exact, because the
+        # bounds and path constraints keep the solution inside it, and the clip keeps the
+        # maps finite at the infeasible iterates on the way.
+        symbolic = isinstance(a, ca.SX) and isinstance(b, ca.SX)
+        return (symbolic and self._depends(a) != self._depends(b)
+                and self._caller_recorded())
+
+    def fmax(self, a, b):
+        if self._branch(a, b):
+            return 0.5 * (a + b + self._signed(a - b))
+        return self._exact["fmax"](a, b)
+
+    def fmin(self, a, b):
+        if self._branch(a, b):
+            return 0.5 * (a + b - self._signed(a - b))
+        return self._exact["fmin"](a, b)
+
+    def __enter__(self):
+        for name in ("abs", "fmax", "fmin"):
+            self._exact[name] = getattr(self._ops, name)
+            setattr(self._ops, name, getattr(self, name))
+        return self
+
+    def __exit__(self, *exc):
+        for name, function in self._exact.items():
+            setattr(self._ops, name, function)
+        return False
+
+
+def _model_functions(params: PSFHV, abs_epsilon: float | None = None, fix_branches: bool = False):
     """SX functions of one collocation point and of one step's start node, from the shared model.
 
-    point(soc, N, regen, on, w_c3, T_c3) -> (dSOC/dt [1/s], fuel rate [g/s])
+    point(soc, N, regen, on, w_c3, T_c3, signs) -> (dSOC/dt [1/s], fuel rate [g/s])
     node(...) -> (dSOC/dt, fuel rate, N engine-off [-], engine torque [N m],
-    f2 w_e [rad/s], f2 [-], WOT torque [N m], motoring torque [N m])
+    f2 w_e [rad/s], f2 [-], WOT torque [N m], motoring torque [N m], branch arguments)
+
+    With ``fix_branches`` the kinks are sign-fixed (:class:`_BranchRecorder`); ``signs``
+    and the branch arguments then have one entry per kink, otherwise none.
     """
     soc, ratio, regen, on, omega_c3, torque_c3 = (ca.SX.sym(name) for name in (
         "soc", "n_ratio", "regen", "on", "omega_c3", "torque_c3"))
     omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)
     pwr_wheel = 0.0 * soc  # only the brake bookkeeping uses it; SOC and fuel do not
-    smoothing = smooth_abs(abs_epsilon) if abs_epsilon else contextlib.nullcontext()
-    with smoothing:
+    if abs_epsilon and fix_branches:
+        raise ValueError("abs_epsilon and fix_branches exclude each other: smooth |x| or "
+                         "sign-fixed |x|, not both")
+    if fix_branches:
+        recorder = _BranchRecorder(ca.vertcat(soc, ratio, regen))
+        context = recorder
+    else:
+        recorder = None
+        context = smooth_abs(abs_epsilon) if abs_epsilon else contextlib.nullcontext()
+    with context:
         out_on = pt.evaluate_engine_on(params, omega_c3, torque_c3, pwr_wheel, omega_c2, ratio)
+        if recorder is not None:
+            recorder.mode_on = False
         out_off = pt.evaluate_engine_off(params, omega_c3, torque_c3, pwr_wheel, omega_c2, regen)
     # ``on`` is a 0/1 parameter, so the blend is exact and the NLP structure does not
     # depend on the schedule: one transcription serves every schedule of the same length.
     rate = on * out_on["soc_rate_per_s"] + (1.0 - on) * out_off["soc_rate_per_s"]
     fuel = on * out_on["fuel_rate_g_s"]
-    inputs = [soc, ratio, regen, on, omega_c3, torque_c3]
-    point = ca.Function("point", inputs, [rate, fuel])
     omega_e = out_on["omega_e_rad_s"]
     # The speed limits in the lever's product form f2 w_e = f3 w_c3 - f1 w_c2 (Eq. 5), so
     # that they stay well conditioned where f2 -> 0 (N -> N_en) and w_e itself blows up.
     design = params.design
     f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, ratio)
     f2_omega_e = f3 * omega_c3 - f1 * omega_c2
+    outputs = [rate, fuel, out_off["n_ratio"], out_on["torque_e_nm"], f2_omega_e, f2,
+               engine_model.wot_torque_nm(params.engine, omega_e),
+               engine_model.motoring_torque_nm(params.engine, omega_e)]
+    engine_on_kinks = np.zeros(0, dtype=bool)
+    signs, arguments = ca.SX.sym("signs", 0, 1), ca.SX(0, 1)
+    if recorder is not None and recorder.signs:
+        # Kinks that reach no output (e.g. inside the ``feasible`` flag) are dropped.
+        every = ca.vertcat(*outputs)
+        used = [i for i, s in enumerate(recorder.signs) if ca.depends_on(every, s)]
+        unused = [recorder.signs[i] for i in range(len(recorder.signs)) if i not in used]
+        kept = [recorder.arguments[i] for i in used]
+        if unused:
+            kept = ca.substitute(kept, unused, [ca.SX(1.0)] * len(unused))
+        signs = ca.vertcat(*[recorder.signs[i] for i in used])
+        arguments = ca.vertcat(*kept)
+        engine_on_kinks = np.array([recorder.engine_on[i] for i in used], dtype=bool)
+    inputs = [soc, ratio, regen, on, omega_c3, torque_c3, signs]
+    point = ca.Function("point", inputs, [rate, fuel])
     # The start node also gives the rate and fuel, so the model is evaluated once there.
-    node = ca.Function("node", inputs, [
-        rate, fuel, out_off["n_ratio"], out_on["torque_e_nm"], f2_omega_e, f2,
-        engine_model.wot_torque_nm(params.engine, omega_e),
-        engine_model.motoring_torque_nm(params.engine, omega_e)])
-    return point, node
+    node = ca.Function("node", inputs, outputs + [arguments])
+    # For reading the sign pattern (numbers only): each kink argument and its gradient in
+    # (SOC, N, regen), flattened kink-major.
+    kinks = ca.Function("kinks", inputs, [arguments, ca.vec(ca.jacobian(
+        arguments, ca.vertcat(soc, ratio, regen)).T)])
+    # Which mode each kink belongs to: an engine-off step leaves the engine-on kinks free.
+    return point, node, engine_on_kinks, kinks
 
 
 @dataclass
@@ -144,6 +253,12 @@ class Transcription:
     rows: dict
     build_s: float
     solvers: dict
+    engine_on_kinks: np.ndarray  # per kink: True if it belongs to the engine-on model
+    kinks_numeric: ca.Function | None  # kink arguments and gradients, mapped over the steps
+
+    @property
+    def n_kinks(self) -> int:
+        return int(self.engine_on_kinks.size)
 
     def solver(self, ipopt_options: dict, verbose: bool = False) -> ca.Function:
         """The Ipopt solver for these options, created on first use and kept."""
@@ -174,8 +289,12 @@ def _layout(n: int, method: str, degree: int) -> tuple[dict, int]:
 @functools.lru_cache(maxsize=8)
 def build_transcription(params: PSFHV, n_steps: int, method: str = "trapezoidal",
                         degree: int = 3, abs_epsilon: float | None = None,
-                        margin_speed: float = 1.0) -> Transcription:
-    """Build (and cache by design, length and method) the collocated NLP and its Ipopt solver."""
+                        margin_speed: float = 1.0, fix_branches: bool = False) -> Transcription:
+    """Build (and cache by design, length and method) the collocated NLP and its Ipopt solver.
+
+    With ``fix_branches`` every kink of the model has a per-step sign (NLP parameter) and a
+    row ``scale * sign * argument >= 0`` (``rows["branch"]``, kink-major within a step).
+    """
     if method not in METHODS:
         raise ValueError(f"method = {method!r}: allowed values are {', '.join(METHODS)}")
     if not isinstance(n_steps, int) or n_steps < 1:
@@ -184,7 +303,8 @@ def build_transcription(params: PSFHV, n_steps: int, method: str = "trapezoidal"
         raise ValueError(f"degree = {degree!r}: allowed range is 2..6 (Radau points per step)")
     start = time.perf_counter()
     n = n_steps
-    point, node = _model_functions(params, abs_epsilon)
+    point, node, engine_on_kinks, kinks = _model_functions(params, abs_epsilon, fix_branches)
+    n_kinks = int(engine_on_kinks.size)
     point_map, node_map = point.map(n, "thread", 2), node.map(n, "thread", 2)
     slices, n_x = _layout(n, method, degree)
 
@@ -194,15 +314,19 @@ def build_transcription(params: PSFHV, n_steps: int, method: str = "trapezoidal"
     soc, ratio, dn = block("soc"), block("ratio"), block("dn")
     torque_nm = _TORQUE_SCALE_NM * block("torque")
     regen = block("regen")
-    p = ca.MX.sym("p", 4 * n)
+    # Parameters: demand, step lengths, schedule, then the kink signs (column k: step k)
+    # and one row scale per kink.
+    p = ca.MX.sym("p", 4 * n + n_kinks * n + n_kinks)
     omega_c3, torque_c3, dt, on = (p[i * n:(i + 1) * n].T for i in range(4))
-    step_args = (ratio, regen, on, omega_c3, torque_c3)
+    signs = ca.reshape(p[4 * n:4 * n + n_kinks * n], n_kinks, n)
+    kink_scale = p[4 * n + n_kinks * n:]
+    step_args = (ratio, regen, on, omega_c3, torque_c3, signs)
     soc_start, soc_end = soc[:, :n], soc[:, 1:]
     energy_kj = params.flywheel.energy_max_j * _DEFECT_SCALE
 
     # --- objective and dynamics (collocated SOC, exact N integrator) ------------------
     (rate_start, fuel_start, n_off, torque_model_nm, f2_omega_e, f2, torque_wot_nm,
-     torque_motoring_nm) = node_map(soc_start, *step_args)
+     torque_motoring_nm, kink_arguments) = node_map(soc_start, *step_args)
     defects = []
     if method == "euler":
         fuel_g = ca.sum2(dt * fuel_start)
@@ -247,6 +371,9 @@ def build_transcription(params: PSFHV, n_steps: int, method: str = "trapezoidal"
     add("omega_e_hi", (f2 * (eng.omega_max_rad_s - margin_speed) - f2_omega_e) / _SPEED_SCALE_RAD_S)
     add("wot", (torque_nm - torque_wot_nm) / _TORQUE_SCALE_NM)
     add("motoring", (torque_nm - torque_motoring_nm) / _TORQUE_SCALE_NM)
+    if n_kinks:
+        # sign * argument >= 0 keeps each kink on the side its sign selects.
+        add("branch", signs * kink_arguments * ca.repmat(kink_scale, 1, n))
     g_all = ca.vertcat(*g)
 
     # --- solver (built once per Ipopt option set; bounds and parameters at solve time) --
@@ -254,7 +381,8 @@ def build_transcription(params: PSFHV, n_steps: int, method: str = "trapezoidal"
     # so creating the solver costs little even for a full cycle.
     nlp = {"x": x, "p": p, "f": fuel_g, "g": g_all}
     return Transcription(params, n, method, degree, nlp, slices, n_x, int(g_all.numel()),
-                         rows, time.perf_counter() - start, {})
+                         rows, time.perf_counter() - start, {}, engine_on_kinks,
+                         kinks.map(n) if n_kinks else None)
 
 
 def _schedule_result(params, cycle, soc_initial, schedule, schedule_options, progress) -> Result:
@@ -321,6 +449,8 @@ def _bounds(tr: Transcription, demand: pt.StepDemand, on: np.ndarray, soc_initia
     lbg[rows["wot"]], ubg[rows["wot"]] = free(on, -inf, -m_torque)
     # No margin here: braking with the engine on sits at the fuel-cut torque by design.
     lbg[rows["motoring"]], ubg[rows["motoring"]] = free(on, -_TORQUE_TOL_ROW, inf)
+    if "branch" in rows:  # imposed per kink at solve time, from the sign pattern
+        lbg[rows["branch"]], ubg[rows["branch"]] = -inf, inf
     return lbx, ubx, lbg, ubg
 
 
@@ -358,6 +488,92 @@ def _initial_guess(tr: Transcription, frame, regen: np.ndarray, on: np.ndarray,
     return x0
 
 
+@dataclass
+class _Kinks:
+    """The sign pattern of every kink at one point: signs, scaled arguments and which rows hold."""
+
+    signs: np.ndarray  # (n_kinks, n) in {-1, +1}
+    scale: np.ndarray  # (n_kinks,) one row scale per kink [1/unit of its argument]
+    active: np.ndarray  # (n_kinks, n) bool: the row s * x >= 0 is imposed
+
+
+def _kink_arguments(tr: Transcription, x: np.ndarray, p_base: np.ndarray,
+                    signs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Kink arguments (n_kinks, n) at x and their gradients (n_kinks, 3, n) in (SOC, N, regen),
+    with the given signs for the nested kinks."""
+    s, n = tr.slices, tr.n_steps
+    row = lambda values: np.asarray(values, dtype=float).reshape(1, n)  # noqa: E731
+    w, torque, _, on = (p_base[i * n:(i + 1) * n] for i in range(4))
+    arguments, gradients = tr.kinks_numeric(
+        row(x[s["soc"]][:n]), row(x[s["ratio"]]), row(x[s["regen"]]), row(on), row(w),
+        row(torque), signs)
+    return (np.asarray(arguments, dtype=float).reshape(tr.n_kinks, n),
+            np.asarray(gradients, dtype=float).reshape(tr.n_kinks, 3, n))
+
+
+def _kink_pattern(tr: Transcription, x: np.ndarray, p_base: np.ndarray, on: np.ndarray,
+                  lbx: np.ndarray, ubx: np.ndarray, keep: _Kinks | None = None,
+                  flip: np.ndarray | None = None) -> _Kinks:
+    """The exact model's sign of every kink at x, kink by kink (later kinks nest earlier ones).
+
+    Where an argument is zero at x, its sign is a choice of side: ``keep``'s sign (inverted
+    where ``flip`` says the NLP pushed against that row), or on a first reading the side
+    towards the middle of the variable bounds (regen = 0 -> the regenerating side).
+    """
+    n, s = tr.n_steps, tr.slices
+    signs = np.ones((tr.n_kinks, n)) if keep is None else keep.signs.copy()
+    middle = lambda name: 0.5 * (lbx[s[name]] + ubx[s[name]]) - x[s[name]]  # noqa: E731
+    inward = np.vstack([np.full(n, 0.5) - x[s["soc"]][:n], middle("ratio"), middle("regen")])
+    relevant = np.where(tr.engine_on_kinks[:, None], on[None, :], ~on[None, :])
+    scale = np.ones(tr.n_kinks) if keep is None else keep.scale
+    for i in range(tr.n_kinks):
+        arguments, gradients = _kink_arguments(tr, x, p_base, signs)
+        if keep is None and relevant[i].any():
+            typical = float(np.median(np.abs(arguments[i][relevant[i]])))
+            scale[i] = 1.0 / max(typical, _KINK_SCALE_FLOOR)
+        at_kink = np.abs(arguments[i]) * scale[i] <= _KINK_ZERO
+        if keep is None:
+            toward = np.einsum("jk,jk->k", gradients[i], inward)
+            held = np.where(toward < 0.0, -1.0, 1.0)
+        else:
+            held = signs[i] if flip is None else np.where(flip[i], -signs[i], signs[i])
+        signs[i] = np.where(at_kink, held, np.where(arguments[i] >= 0.0, 1.0, -1.0))
+    return _Kinks(signs, scale, relevant & _kink_rows_needed(tr, x, p_base, signs, scale,
+                                                            lbx, ubx))
+
+
+def _kink_rows_needed(tr: Transcription, x, p_base, signs, scale, lbx, ubx) -> np.ndarray:
+    """(n_kinks, n) bool: where the row sign * argument >= 0 says something new.
+
+    Rows are left out (the sign still selects the formula) where they would duplicate a
+    constraint the NLP has anyway, because a duplicate that is active breaks Ipopt's
+    constraint qualification (LICQ):
+
+    * arguments without gradient: identically zero there (braking at the fuel cut,
+      T_e = T_motoring whatever N is);
+    * arguments of a single variable whose row holds at both of that variable's bounds
+      (e.g. |regen * tau_demand|: regen in [0, 1]).
+    """
+    n, s = tr.n_steps, tr.slices
+    arguments, gradients = _kink_arguments(tr, x, p_base, signs)
+    magnitude = np.abs(gradients) * scale[:, None, None]
+    flat = np.linalg.norm(magnitude, axis=1) <= _KINK_ZERO
+    needed = ~flat
+    single = (magnitude > _KINK_ZERO).sum(axis=1) == 1
+    for j, name in enumerate(("soc", "ratio", "regen")):
+        depends = single & (magnitude[:, j, :] > _KINK_ZERO)
+        if not depends.any():
+            continue
+        holds = np.ones_like(depends)
+        for bound in (lbx, ubx):
+            corner = x.copy()
+            corner[s[name]] = bound[s[name]]
+            at_bound, _ = _kink_arguments(tr, corner, p_base, signs)
+            holds &= signs * at_bound * scale[:, None] >= -_KINK_ZERO
+        needed &= ~(depends & holds)
+    return needed
+
+
 def _failed_schedule(schedule_result: Result, source: str) -> Result:
     summary = dict(schedule_result.summary)
     summary.update(strategy="nlp", status=summary.get("status", "error"),
@@ -373,7 +589,8 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
           method: str = "euler", degree: int = 3, warm_start: bool = True,
           max_iter: int = 300, tol: float = 1e-6, margin_omega_e_rad_s: float = 1.0,
           margin_ratio: float = 1e-3, margin_torque_nm: float = 0.5, margin_soc: float = 1e-4,
-          margin_shift_per_s: float = 1e-3, abs_epsilon: float | None = None, ipopt_options: dict | None = None,
+          margin_shift_per_s: float = 1e-3, abs_epsilon: float | None = None,
+          fix_branches: bool = True, branch_passes: int = 3, ipopt_options: dict | None = None,
           verbose: bool = False, progress: bool = False, **_ignored) -> Result:
     """Optimise N, its rate, the engine torque and regeneration for a fixed on/off schedule.
 
@@ -393,6 +610,8 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
         raise ValueError(f"method = {method!r}: allowed values are {', '.join(METHODS)}")
     if not isinstance(max_iter, int) or max_iter < 0:
         raise ValueError(f"max_iter = {max_iter!r}: must be an integer >= 0")
+    if not isinstance(branch_passes, int) or not 1 <= branch_passes <= 20:
+        raise ValueError(f"branch_passes = {branch_passes!r}: allowed range is 1..20")
     margins = {"omega_e_rad_s": margin_omega_e_rad_s, "ratio": margin_ratio,
                "torque_nm": margin_torque_nm, "soc": margin_soc, "shift_per_s": margin_shift_per_s}
     for name, value in margins.items():
@@ -419,29 +638,48 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     regen = _regen_from_result(params, frame, demand)
 
     # --- build (cached) and solve -------------------------------------------------------
-    tr = build_transcription(params, n, method, degree, abs_epsilon, margin_omega_e_rad_s)
+    # A smoothed |x| has no kinks left to fix.
+    tr = build_transcription(params, n, method, degree, abs_epsilon, margin_omega_e_rad_s,
+                             bool(fix_branches) and not abs_epsilon)
     lbx, ubx, lbg, ubg = _bounds(tr, demand, on, soc_initial, soc_final, margins)
     x0 = _initial_guess(tr, frame, regen, on, soc_initial, soc_final, demand.dt_s, warm_start)
     x0 = np.clip(x0, lbx, ubx)
-    p = np.concatenate([demand.omega_c3_rad_s, demand.torque_c3_nm, demand.dt_s,
-                        on.astype(float)])
+    p_base = np.concatenate([demand.omega_c3_rad_s, demand.torque_c3_nm, demand.dt_s,
+                             on.astype(float)])
     # Kinks of |x| in the loss model can keep the dual error from reaching tol at the
     # optimum; ten consecutive iterates at 1e-5 are then accepted (Solved_To_Acceptable_Level).
     opts = {"max_iter": max_iter, "tol": tol, "acceptable_tol": 1e-5, "acceptable_iter": 10,
             **(ipopt_options or {})}
     bar.set_postfix_str(f"Ipopt, {tr.n_x} variables")
     solve_start = time.perf_counter()
-    ipopt_status, iterations, message, x_opt, objective = "Exception", 0, "", x0, np.nan
-    try:
-        solver = tr.solver(opts, verbose)
-        sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-        stats = solver.stats()
-        ipopt_status = str(stats.get("return_status", "unknown"))
-        iterations = int(stats.get("iter_count", 0))
-        x_opt = np.asarray(sol["x"], dtype=float).ravel()
-        objective = float(sol["f"])
-    except RuntimeError as exc:
-        message = f"CasADi/Ipopt raised: {str(exc).splitlines()[0] if str(exc) else exc}"
+    kinks = _kink_pattern(tr, x0, p_base, on, lbx, ubx) if tr.n_kinks else None
+    passes, iterations, flips_total = [], 0, 0
+    lam = None
+    for index in range(max(branch_passes, 1) if kinks is not None else 1):
+        p = p_base if kinks is None else np.concatenate(
+            [p_base, kinks.signs.ravel(order="F"), kinks.scale])
+        if kinks is not None:
+            lbg[tr.rows["branch"]] = np.where(kinks.active.ravel(order="F"), 0.0, -np.inf)
+        run = _ipopt(tr, opts if index == 0 else {**opts, **_REPEAT_OPTIONS}, verbose,
+                     x0, p, lbx, ubx, lbg, ubg, lam)
+        iterations += run["iterations"]
+        passes.append(run)
+        if kinks is None or run["status"] not in _IPOPT_STATUS_OK:
+            break
+        # Active kink rows the solution pushes against: crossing them lowers the fuel.
+        lam_branch = run["lam_g"][tr.rows["branch"]].reshape(tr.n_kinks, n, order="F")
+        g_branch = run["g"][tr.rows["branch"]].reshape(tr.n_kinks, n, order="F")
+        flip = kinks.active & (np.abs(g_branch) <= _KINK_ACTIVE) & (lam_branch < -_KINK_PUSH)
+        updated = _kink_pattern(tr, run["x"], p_base, on, lbx, ubx, keep=kinks, flip=flip)
+        changed = int(np.count_nonzero((updated.signs != kinks.signs) & updated.active))
+        run["kinks_changed"] = changed
+        if changed == 0 or index + 1 == branch_passes:
+            break
+        flips_total += changed
+        kinks, x0, lam = updated, run["x"], (run["lam_x"], run["lam_g"])
+    final = passes[-1]
+    ipopt_status, message, x_opt, objective = (final["status"], final["message"], final["x"],
+                                               final["f"])
     solve_s = time.perf_counter() - solve_start
     bar.update()
     bar.set_postfix_str(f"re-simulate ({ipopt_status})")
@@ -465,9 +703,15 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
         "nlp_solve_s": solve_s,
         "nlp_n_variables": tr.n_x,
         "nlp_n_constraints": tr.n_g,
+        "nlp_fix_branches": kinks is not None,
+        "nlp_branch_passes": len(passes),
+        "nlp_pass_iterations": ",".join(str(r["iterations"]) for r in passes),
+        "nlp_kinks_flipped": flips_total,
+        "nlp_kink_rows_active": int(np.count_nonzero(kinks.active)) if kinks is not None else 0,
     }
     result = simulate(params, cycle, soc_initial, on, ratio_opt, regen_opt, strategy="nlp",
-                      wall_s=0.0, extra=extra, soc_final_target=soc_final)
+                      wall_s=0.0, extra=extra, soc_final_target=soc_final,
+                      soc_trajectory=soc_nlp if method == "euler" else None)
     replayed = len(result.timeseries)
     result.timeseries["regen_fraction"] = regen_opt[:replayed]
     result.timeseries["soc_nlp"] = soc_nlp[:replayed]
@@ -481,7 +725,9 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     if not converged:
         status = "infeasible" if ipopt_status == "Infeasible_Problem_Detected" else "not_converged"
         if message == "":
-            message = f"Ipopt: {ipopt_status} after {iterations} iterations"
+            message = f"Ipopt: {ipopt_status} after {final['iterations']} iterations"
+            if len(passes) > 1:
+                message += f" (branch pass {len(passes)})"
         if not result.ok:
             message += f"; re-simulation of the last iterate: {result.summary['message']}"
         result.summary.update(status=status, message=message)
@@ -492,3 +738,24 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     bar.update()
     bar.close()
     return result
+
+
+def _ipopt(tr: Transcription, opts: dict, verbose: bool, x0, p, lbx, ubx, lbg, ubg,
+           lam=None) -> dict:
+    """One Ipopt solve; never raises (a CasADi error becomes the status ``Exception``)."""
+    run = {"status": "Exception", "iterations": 0, "message": "", "x": x0, "f": np.nan,
+           "g": np.zeros(tr.n_g), "lam_g": np.zeros(tr.n_g), "lam_x": np.zeros(tr.n_x)}
+    try:
+        solver = tr.solver(opts, verbose)
+        kwargs = {} if lam is None else {"lam_x0": lam[0], "lam_g0": lam[1]}
+        sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **kwargs)
+        stats = solver.stats()
+        run.update(status=str(stats.get("return_status", "unknown")),
+                   iterations=max(int(stats.get("iter_count", 0)), 0),
+                   x=np.asarray(sol["x"], dtype=float).ravel(), f=float(sol["f"]),
+                   g=np.asarray(sol["g"], dtype=float).ravel(),
+                   lam_g=np.asarray(sol["lam_g"], dtype=float).ravel(),
+                   lam_x=np.asarray(sol["lam_x"], dtype=float).ravel())
+    except RuntimeError as exc:
+        run["message"] = f"CasADi/Ipopt raised: {str(exc).splitlines()[0] if str(exc) else exc}"
+    return run
