@@ -112,6 +112,7 @@ def test_forward_replay_is_consistent(params, udds):
     ({"soc_grid": 1}, "soc_grid"), ({"ratio_grid": 1}, "ratio_grid"),
     ({"soc_grid": 10.5}, "soc_grid"), ({"soc_final": 1.2}, "soc_final"),
     ({"soc_min": 0.7}, "soc_initial"), ({"dtype": "float16"}, "dtype"),
+    ({"soc_grids": 101}, "unknown option"),
 ])
 def test_bad_input_raises(params, tiny_cycle, options, name):
     with pytest.raises(ValueError, match=name):

@@ -336,13 +336,12 @@ def _backward_evaluations(problem: DPProblem) -> int:
     return int((moving + len(rest_keys) * problem.endgame_nodes.size) * problem.n_candidates)
 
 
-def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, soc_grid: int = DEFAULT_SOC_GRID,
-          ratio_grid: int = DEFAULT_RATIO_GRID, soc_min: float = 0.0, soc_max: float = 1.0,
-          soc_final: float | None = None, soc_final_tol: float = 1e-3,
-          soc_penalty_g: float = 1e4, endgame_steps: int = 10, fine_at_rest: bool = True,
-          dtype: str = "float32",
-          workers: int | None = None,
-          progress: bool = False, **_options) -> Result:
+def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
+          soc_grid: int = DEFAULT_SOC_GRID, ratio_grid: int = DEFAULT_RATIO_GRID,
+          soc_min: float = 0.0, soc_max: float = 1.0, soc_final: float | None = None,
+          soc_final_tol: float = 1e-3, soc_penalty_g: float = 1e4, endgame_steps: int = 10,
+          fine_at_rest: bool = True, dtype: str = "float32", workers: int | None = None,
+          progress: bool = False, **unknown) -> Result:
     """Globally optimal engine on/off and CVT ratio by DP; the Result of the forward replay.
 
     ``soc_grid``, ``ratio_grid``: number of SOC nodes in [soc_min, soc_max] and of ratio
@@ -351,6 +350,10 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, soc_grid: int
     penalty of ``soc_penalty_g`` grams per unit SOC outside the window. ``dtype`` is the
     precision of the backward recursion (the forward pass is always float64).
     """
+    if unknown:
+        raise ValueError(f"dp: unknown option(s) {sorted(unknown)}; allowed: soc_grid, "
+                         "ratio_grid, soc_min, soc_max, soc_final, soc_final_tol, "
+                         "soc_penalty_g, endgame_steps, fine_at_rest, dtype, workers, progress")
     start = time.perf_counter()
     problem = build_problem(params, cycle, soc_initial, soc_grid=soc_grid, ratio_grid=ratio_grid,
                             soc_min=soc_min, soc_max=soc_max, soc_final=soc_final,
@@ -379,7 +382,8 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, soc_grid: int
         "dp_model_evaluations": _backward_evaluations(problem),
     }
     result = simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_cmd, nan=1.0), regen,
-                      strategy="dp", wall_s=None, extra=extra, soc_final_target=problem.soc_final)
+                      strategy="dp", wall_s=None, extra=extra, soc_final_target=problem.soc_final,
+                      soc_trajectory=soc)
     summary = result.summary
     summary["wall_s"] = time.perf_counter() - start
     in_window = abs(summary["soc_final"] - problem.soc_final) <= problem.soc_final_tol + 1e-9
