@@ -72,6 +72,42 @@ def test_value_function_equals_brute_force_tree(params, tiny_cycle):
     np.testing.assert_allclose(dp.backward(problem32)[0][finite], expected[finite], rtol=1e-4)
 
 
+def test_fine_grid_at_rest_and_dominance_equal_brute_force(params):
+    """A stop on the fine grid, where only the least-fuel engine-on ratio is kept."""
+    cycle = DriveCycle("stop-go", np.arange(4.0), np.array([0.0, 0.0, 4.0, 0.0]), 0.0)
+    problem = dp.build_problem(params, cycle, 0.6, soc_grid=6, ratio_grid=4, soc_min=0.3,
+                               soc_max=0.9, soc_final_tol=0.02, endgame_steps=0,
+                               dtype="float64")
+    assert problem.at_rest[0] and problem.fine_steps[0] and not problem.fine_steps[1]
+    values = dp.backward(problem)
+    n = problem.n_steps
+
+    def brute(k, soc):
+        nodes = problem.nodes_at(k + 1)
+        h = nodes[1] - nodes[0]
+        fuel, soc_next, ok = _candidates_full_model(params, problem.demand, k, soc,
+                                                    problem.ratio_nodes)
+        best = dp.BIG
+        for f, s, feasible in zip(fuel, soc_next, ok):
+            if not feasible or not nodes[0] <= s <= nodes[-1]:
+                continue
+            if k == n - 1:
+                cost = f + float(problem.terminal_cost_g(s))
+            else:
+                i = min(int((s - nodes[0]) / h), nodes.size - 2)
+                w = (s - nodes[i]) / h
+                lo, hi = brute(k + 1, nodes[i]), brute(k + 1, nodes[i + 1])
+                cost = f + lo + w * (hi - lo)
+            best = min(best, cost)
+        return min(best, dp.BIG)
+
+    fine = problem.nodes_at(0)
+    picks = np.linspace(0, fine.size - 1, 7).astype(int)
+    expected = np.array([brute(0, fine[i]) for i in picks])
+    assert np.any(expected < 1e29)
+    np.testing.assert_allclose(values[0][picks], expected, rtol=1e-9, atol=1e-9)
+
+
 def test_forward_pass_matches_exhaustive_enumeration(params, tiny_cycle):
     """On a fine SOC grid the DP policy is the best of all (R+2)^n decision sequences."""
     ratio_grid, soc0 = 5, 0.6
