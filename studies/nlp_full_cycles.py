@@ -1,7 +1,9 @@
 """Full UDDS and HWFET: ECMS, DP and the NLP on DP's (and ECMS's) on/off schedule.
 
-Writes results/nlp_full_cycles/summary.csv (one row per cycle and strategy, with the
-solver status) and one time-series CSV per run. ``--quick`` runs the first 60 s of each
+On DP's schedule the NLP runs warm-started (default), cold-started, and with the kinks
+left exact (``fix_branches=False``, the formulation before sign fixing). Writes
+results/nlp_full_cycles/summary.csv (one row per cycle and run, with the solver status and
+Ipopt's message) and one time-series CSV per run. ``--quick`` runs the first 60 s of each
 cycle on coarse DP grids (the test suite runs it).
 
     python studies/nlp_full_cycles.py [--quick] [--soc-init 0.6] [--out DIR]
@@ -18,9 +20,17 @@ from psfhv_opt.cycles import load_cycle
 from psfhv_opt.params import default_params
 from psfhv_opt.strategies import nlp, run_strategy
 
-COLUMNS = ["cycle", "strategy", "schedule", "status", "ipopt_status", "iterations", "fuel_g",
-           "nlp_fuel_g", "fuel_economy_km_per_l", "soc_initial", "soc_final",
-           "soc_mismatch_max", "engine_on_fraction", "nlp_solve_s", "wall_s", "message"]
+COLUMNS = ["cycle", "strategy", "schedule", "status", "ipopt_status", "iterations",
+           "nlp_pass_iterations", "nlp_kinks_flipped", "fuel_g", "nlp_fuel_g",
+           "fuel_economy_km_per_l", "soc_initial", "soc_final", "soc_mismatch_max",
+           "engine_on_fraction", "nlp_solve_s", "wall_s", "message"]
+
+#: NLP variants on DP's schedule: label suffix -> solve options.
+VARIANTS = {
+    "": {},  # warm start, sign-fixed kinks (the default)
+    " cold": {"warm_start": False},
+    " exact-abs": {"fix_branches": False},  # kinks left to Ipopt, as before sign fixing
+}
 
 
 def run(quick: bool, soc_initial: float, out: Path, progress: bool = True) -> pd.DataFrame:
@@ -34,19 +44,22 @@ def run(quick: bool, soc_initial: float, out: Path, progress: bool = True) -> pd
         runs = {}
         runs["ecms"] = run_strategy("ecms", params, cycle, soc_initial, progress=progress)
         runs["dp"] = run_strategy("dp", params, cycle, soc_initial, progress=progress, **dp_options)
-        for source in ("dp", "ecms"):
-            base = runs[source]
-            # Charge sustaining exactly (SOC_final = SOC_initial), the schedule's SOC window aside.
-            runs[f"nlp[{source}]"] = nlp.solve(params, cycle, soc_initial, schedule=base,
-                                               progress=progress, max_iter=60 if quick else 300)
+        # Charge sustaining exactly (SOC_final = SOC_initial), the schedule's SOC window aside.
+        for suffix, options in VARIANTS.items():
+            runs[f"nlp[dp]{suffix}"] = nlp.solve(params, cycle, soc_initial, schedule=runs["dp"],
+                                                 progress=progress, max_iter=60 if quick else 300,
+                                                 **options)
+        runs["nlp[ecms]"] = nlp.solve(params, cycle, soc_initial, schedule=runs["ecms"],
+                                      progress=progress, max_iter=60 if quick else 300)
         for label, result in runs.items():
             s = result.summary
             row = {key: s.get(key) for key in COLUMNS}
+            row["cycle"] = name
             row["strategy"] = label
             row["schedule"] = s.get("nlp_schedule", "")
             rows.append(row)
-            result.timeseries.to_csv(out / f"{name.lower()}_{label.replace('[', '_').replace(']', '')}.csv",
-                                     index=False)
+            stem = label.replace("[", "_").replace("]", "").replace(" ", "_")
+            result.timeseries.to_csv(out / f"{name.lower()}_{stem}.csv", index=False)
     table = pd.DataFrame(rows, columns=COLUMNS)
     table.to_csv(out / "summary.csv", index=False)
     return table

@@ -86,11 +86,13 @@ def test_impossible_terminal_soc_returns_a_failed_result(params, short, dp_short
 
 
 def test_iteration_limit_returns_not_converged(params, short, dp_short):
-    result = nlp.solve(params, short, SOC_INITIAL, schedule=dp_short, warm_start=False,
-                       max_iter=1, soc_final=dp_short.summary["soc_final"])
-    assert result.summary["status"] == "not_converged"
-    assert result.summary["ipopt_status"] == "Maximum_Iterations_Exceeded"
-    assert result.summary["iterations"] == 1
+    # max_iter holds per Ipopt solve; a cold start's smoothed first solve is one more.
+    for warm, solves in ((True, 1), (False, 2)):
+        result = nlp.solve(params, short, SOC_INITIAL, schedule=dp_short, warm_start=warm,
+                           max_iter=1, soc_final=dp_short.summary["soc_final"])
+        assert result.summary["status"] == "not_converged"
+        assert result.summary["ipopt_status"] == "Maximum_Iterations_Exceeded"
+        assert result.summary["iterations"] == solves
 
 
 def test_failed_schedule_is_reported_not_raised(params, short, dp_short):
@@ -102,11 +104,20 @@ def test_failed_schedule_is_reported_not_raised(params, short, dp_short):
     assert result.summary["ipopt_status"] == "not_run"
 
 
-def test_transcription_is_built_once_per_design_and_length(params):
-    first = nlp.build_transcription(params, 30, "euler")
-    assert nlp.build_transcription(params, 30, "euler") is first
-    assert nlp.build_transcription(params, 30, "trapezoidal") is not first
-    assert nlp.build_transcription(params.with_design(k3=0.34), 30, "euler") is not first
+def test_transcription_is_built_once_per_design_schedule_and_method(params):
+    on = np.arange(30) % 3 == 0
+    first = nlp.build_transcription(params, on, "euler")
+    assert nlp.build_transcription(params, on.copy(), "euler") is first
+    assert nlp.build_transcription(params, ~on, "euler") is not first
+    assert nlp.build_transcription(params, on, "trapezoidal") is not first
+    assert nlp.build_transcription(params.with_design(k3=0.34), on, "euler") is not first
+    # Each step carries its own mode's rows only: engine-on limits on the 10 engine-on
+    # steps, the kinematic-N tie on the 20 engine-off steps, kink rows per mode.
+    size = lambda name: first.rows[name].stop - first.rows[name].start  # noqa: E731
+    assert size("wot") == size("omega_e_lo") == 10
+    assert size("tie_ratio_off") == 20
+    assert size("branch_on") == 10 * first.n_kinks["on"]
+    assert size("branch_off") == 20 * first.n_kinks["off"]
 
 
 @pytest.mark.parametrize("method", ["trapezoidal", "hermite-simpson", "radau"])
@@ -152,17 +163,18 @@ def test_model_hessians_are_finite_below_the_torque_peak(params):
     import casadi as ca
 
     for fix_branches in (False, True):
-        point, node, engine_on_kinks, _ = nlp._model_functions(params, fix_branches=fix_branches)
-        signs = ca.DM.ones(engine_on_kinks.size, 1)
-        x = ca.SX.sym("x", 6)
-        for function in (point, node):
-            total = ca.sum1(ca.vertcat(*function(*[x[i] for i in range(6)], signs)))
-            hessian = ca.Function("h", [x], [ca.hessian(total, x)[0]])
-            for soc, ratio, on, speed_rad_s, torque_nm in ((0.6, 0.9, 1.0, 50.0, 100.0),
-                                                           (0.3, 1.5, 1.0, 20.0, -80.0),
-                                                           (0.6, 0.9, 0.0, 30.0, 60.0)):
-                value = np.array(hessian([soc, ratio, 1.0, on, speed_rad_s, torque_nm]))
-                assert np.all(np.isfinite(value))
+        models = nlp._model_functions(params, fix_branches=fix_branches)
+        x = ca.SX.sym("x", 5)
+        for mode, model in models.items():
+            signs = ca.DM.ones(model.n_kinks, 1)
+            for function in (model.point, model.node):
+                total = ca.sum1(ca.vertcat(*function(*[x[i] for i in range(5)], signs)))
+                hessian = ca.Function("h", [x], [ca.hessian(total, x)[0]])
+                for soc, ratio, speed_rad_s, torque_nm in ((0.6, 0.9, 50.0, 100.0),
+                                                           (0.3, 1.5, 20.0, -80.0),
+                                                           (0.6, 0.9, 30.0, 60.0)):
+                    value = np.array(hessian([soc, ratio, 1.0, speed_rad_s, torque_nm]))
+                    assert np.all(np.isfinite(value)), (mode, fix_branches)
 
 
 def test_study_quick_mode_writes_the_table(tmp_path):
@@ -175,8 +187,9 @@ def test_study_quick_mode_writes_the_table(tmp_path):
     spec.loader.exec_module(study)
     table = study.run(quick=True, soc_initial=SOC_INITIAL, out=tmp_path, progress=False)
     assert (tmp_path / "summary.csv").is_file()
-    assert set(table["strategy"]) == {"ecms", "dp", "nlp[dp]", "nlp[ecms]"}
-    assert len(table) == 8
+    assert set(table["strategy"]) == {"ecms", "dp", "nlp[dp]", "nlp[dp] cold",
+                                      "nlp[dp] exact-abs", "nlp[ecms]"}
+    assert len(table) == 12 and set(table["cycle"]) == {"UDDS", "HWFET"}
     nlp_rows = table[table["strategy"].str.startswith("nlp")]
     assert nlp_rows["status"].notna().all() and nlp_rows["ipopt_status"].notna().all()
     assert (table["fuel_g"] > 0).all()
@@ -190,21 +203,60 @@ def test_sign_fixed_model_equals_the_exact_model_on_its_branch(params):
     from psfhv_opt._backend import ops
     from psfhv_opt.kinematics import mode_points
 
-    exact = nlp._model_functions(params)[1]
-    _, fixed, engine_on_kinks, kinks = nlp._model_functions(params, fix_branches=True)
-    assert engine_on_kinks.any() and not engine_on_kinks.all()
+    exact = nlp._model_functions(params)
+    fixed = nlp._model_functions(params, fix_branches=True)
     assert ops(ca.SX.sym("probe")).abs is ca.fabs  # the recorder restored the exact |x|
+    assert exact["on"].n_kinks == exact["off"].n_kinks == 0
+    assert fixed["on"].n_kinks > 0 and fixed["off"].n_kinks > 0
     n_en, _ = mode_points(params.design.k1, params.design.k2, params.design.k3)
     rng = np.random.default_rng(6)
     for _ in range(40):
-        on = float(rng.integers(0, 2))
+        mode = "on" if rng.integers(0, 2) else "off"
         point = [rng.uniform(0.2, 0.9), rng.uniform(n_en + 0.05, params.design.n_max),
-                 rng.uniform(0.0, 1.0), on, rng.uniform(5.0, 80.0), rng.uniform(-300.0, 300.0)]
-        signs = np.ones(engine_on_kinks.size)
+                 rng.uniform(0.0, 1.0), rng.uniform(5.0, 80.0), rng.uniform(-300.0, 300.0)]
+        signs = np.ones(fixed[mode].n_kinks)
         for i in range(signs.size):  # nested kinks: read in recording order
-            arguments = np.array(kinks(*point, signs)[0]).ravel()
+            arguments = np.array(fixed[mode].kinks(*point, signs)[0]).ravel()
             signs[i] = 1.0 if arguments[i] >= 0 else -1.0
-        want = exact(*point, ca.DM(0, 1))[:8]
-        got = fixed(*point, signs)[:8]
+        want = exact[mode].node(*point, ca.DM(0, 1))[:-1]
+        got = fixed[mode].node(*point, signs)[:-1]
         for value_exact, value_fixed in zip(want, got):
             assert float(value_fixed) == pytest.approx(float(value_exact), rel=1e-9, abs=1e-9)
+
+
+def test_sign_fixing_reaches_the_exact_models_optimum_on_short_udds(params, short, dp_short,
+                                                                    nlp_short):
+    # On 200 s the exact-|x| NLP converges too; fixing the kinks' signs must not cost fuel
+    # (it only changes the derivatives Ipopt sees), and its rows must be in use.
+    exact = nlp.solve(params, short, SOC_INITIAL, schedule=dp_short, fix_branches=False,
+                      soc_final=dp_short.summary["soc_final"])
+    assert exact.summary["ipopt_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    assert nlp_short.summary["nlp_fix_branches"] and not exact.summary["nlp_fix_branches"]
+    assert nlp_short.summary["nlp_kink_rows_active"] > 0
+    assert nlp_short.summary["fuel_g"] <= exact.summary["fuel_g"] * (1.0 + 1e-3)
+
+
+def test_cold_start_converges_on_short_udds(params, short, dp_short):
+    cold = nlp.solve(params, short, SOC_INITIAL, schedule=dp_short, warm_start=False,
+                     soc_final=dp_short.summary["soc_final"])
+    s = cold.summary
+    assert s["status"] == "ok", s["message"]
+    assert s["ipopt_status"] == "Solve_Succeeded"
+    # The smoothed first solve and at least one sign-fixed solve.
+    assert len(s["nlp_pass_iterations"].split(",")) >= 2
+    assert s["fuel_g"] <= 1.01 * dp_short.summary["fuel_g"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["UDDS", "HWFET"])
+def test_full_cycle_converges_on_dps_schedule(params, name):
+    from psfhv_opt.cycles import load_cycle
+
+    cycle = load_cycle(name)
+    base = run_strategy("dp", params, cycle, 0.6)
+    result = nlp.solve(params, cycle, 0.6, schedule=base, soc_final=base.summary["soc_final"])
+    s = result.summary
+    assert s["ipopt_status"] == "Solve_Succeeded", s["message"]
+    assert s["status"] == "ok", s["message"]
+    assert s["iterations"] <= 200
+    assert s["fuel_g"] <= 1.01 * base.summary["fuel_g"]

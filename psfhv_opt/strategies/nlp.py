@@ -65,8 +65,13 @@ _IPOPT_STATUS_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 _KINK_SCALE_FLOOR = 1e-3  # smallest typical |argument| a kink row is scaled by
 _KINK_ZERO = 1e-8  # scaled |argument| below which a kink is taken as sitting on its corner
 _KINK_PUSH = 1e-6  # |multiplier| of an active kink row above which its sign is flipped
+_COLD_ABS_EPSILON = 1.0  # |x| ~ sqrt(x^2 + 1) in a cold start's first solve [unit of x]
 _KINK_ACTIVE = 1e-6  # scaled kink row value at or below which the row counts as active
 # Later branch passes start at the previous optimum with its multipliers.
+# Approximate minimum degree ordering for MUMPS: the KKT matrix of a cycle is banded (each
+# step couples to its neighbours only); on full UDDS it cut the wall time by ~20 % against
+# MUMPS's automatic choice, at the same iterates.
+_IPOPT_DEFAULTS = {"mumps_pivot_order": 0}
 _REPEAT_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6,
                    "warm_start_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9}
 
@@ -114,8 +119,6 @@ class _BranchRecorder:
         self.modules = modules
         self.arguments: list = []
         self.signs: list = []
-        self.engine_on: list = []  # the mode each kink belongs to
-        self.mode_on = True
         self._ops = ops(decision)
         self._exact = {}
 
@@ -126,7 +129,6 @@ class _BranchRecorder:
         sign = ca.SX.sym(f"sign_{len(self.signs)}")
         self.arguments.append(value)
         self.signs.append(sign)
-        self.engine_on.append(self.mode_on)
         return sign * value
 
     def abs(self, value):
@@ -168,78 +170,94 @@ class _BranchRecorder:
         return False
 
 
-def _model_functions(params: PSFHV, abs_epsilon: float | None = None, fix_branches: bool = False):
-    """SX functions of one collocation point and of one step's start node, from the shared model.
+MODES = ("on", "off")
 
-    point(soc, N, regen, on, w_c3, T_c3, signs) -> (dSOC/dt [1/s], fuel rate [g/s])
-    node(...) -> (dSOC/dt, fuel rate, N engine-off [-], engine torque [N m],
-    f2 w_e [rad/s], f2 [-], WOT torque [N m], motoring torque [N m], branch arguments)
 
-    With ``fix_branches`` the kinks are sign-fixed (:class:`_BranchRecorder`); ``signs``
-    and the branch arguments then have one entry per kink, otherwise none.
+@dataclass(frozen=True)
+class _StepModel:
+    """The SX functions of one mode (engine on or off) at one point of a step.
+
+    Inputs of each: (soc [-], N [-], regen [-], w_c3 [rad/s], T_c3 [N m], signs); the
+    engine-on functions ignore regen, the engine-off ones N (it follows from kinematics).
     """
-    soc, ratio, regen, on, omega_c3, torque_c3 = (ca.SX.sym(name) for name in (
-        "soc", "n_ratio", "regen", "on", "omega_c3", "torque_c3"))
-    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)
-    pwr_wheel = 0.0 * soc  # only the brake bookkeeping uses it; SOC and fuel do not
+
+    point: ca.Function  # -> (dSOC/dt [1/s], fuel rate [g/s])
+    node: ca.Function  # -> (dSOC/dt, fuel rate, path outputs ..., kink arguments)
+    kinks: ca.Function  # -> (kink arguments, their gradients in (SOC, N, regen), kink-major)
+    n_kinks: int
+
+
+def _model_functions(params: PSFHV, abs_epsilon: float | None = None,
+                     fix_branches: bool = False) -> dict:
+    """The engine-on and engine-off :class:`_StepModel` from the shared model, by mode.
+
+    Engine-on node outputs: dSOC/dt, fuel rate, engine torque [N m], f2 w_e [rad/s], f2 [-],
+    WOT torque [N m], motoring torque [N m], kink arguments. Engine-off node outputs:
+    dSOC/dt, fuel rate (0), kinematic N [-], kink arguments. With ``fix_branches`` the kinks
+    are sign-fixed (:class:`_BranchRecorder`), otherwise there are none.
+    """
     if abs_epsilon and fix_branches:
         raise ValueError("abs_epsilon and fix_branches exclude each other: smooth |x| or "
                          "sign-fixed |x|, not both")
-    if fix_branches:
-        recorder = _BranchRecorder(ca.vertcat(soc, ratio, regen))
-        context = recorder
-    else:
-        recorder = None
-        context = smooth_abs(abs_epsilon) if abs_epsilon else contextlib.nullcontext()
-    with context:
-        out_on = pt.evaluate_engine_on(params, omega_c3, torque_c3, pwr_wheel, omega_c2, ratio)
+    soc, ratio, regen, omega_c3, torque_c3 = (ca.SX.sym(name) for name in (
+        "soc", "n_ratio", "regen", "omega_c3", "torque_c3"))
+    decision = ca.vertcat(soc, ratio, regen)
+    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)
+    pwr_wheel = 0.0 * soc  # only the brake bookkeeping uses it; SOC and fuel do not
+    design, eng = params.design, params.engine
+    models = {}
+    for mode in MODES:
+        recorder = _BranchRecorder(decision) if fix_branches else None
         if recorder is not None:
-            recorder.mode_on = False
-        out_off = pt.evaluate_engine_off(params, omega_c3, torque_c3, pwr_wheel, omega_c2, regen)
-    # ``on`` is a 0/1 parameter, so the blend is exact and the NLP structure does not
-    # depend on the schedule: one transcription serves every schedule of the same length.
-    rate = on * out_on["soc_rate_per_s"] + (1.0 - on) * out_off["soc_rate_per_s"]
-    fuel = on * out_on["fuel_rate_g_s"]
-    omega_e = out_on["omega_e_rad_s"]
-    # The speed limits in the lever's product form f2 w_e = f3 w_c3 - f1 w_c2 (Eq. 5), so
-    # that they stay well conditioned where f2 -> 0 (N -> N_en) and w_e itself blows up.
-    design = params.design
-    f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, ratio)
-    f2_omega_e = f3 * omega_c3 - f1 * omega_c2
-    outputs = [rate, fuel, out_off["n_ratio"], out_on["torque_e_nm"], f2_omega_e, f2,
-               engine_model.wot_torque_nm(params.engine, omega_e),
-               engine_model.motoring_torque_nm(params.engine, omega_e)]
-    engine_on_kinks = np.zeros(0, dtype=bool)
-    signs, arguments = ca.SX.sym("signs", 0, 1), ca.SX(0, 1)
-    if recorder is not None and recorder.signs:
-        # Kinks that reach no output (e.g. inside the ``feasible`` flag) are dropped.
-        every = ca.vertcat(*outputs)
-        used = [i for i, s in enumerate(recorder.signs) if ca.depends_on(every, s)]
-        unused = [recorder.signs[i] for i in range(len(recorder.signs)) if i not in used]
-        kept = [recorder.arguments[i] for i in used]
-        if unused:
-            kept = ca.substitute(kept, unused, [ca.SX(1.0)] * len(unused))
-        signs = ca.vertcat(*[recorder.signs[i] for i in used])
-        arguments = ca.vertcat(*kept)
-        engine_on_kinks = np.array([recorder.engine_on[i] for i in used], dtype=bool)
-    inputs = [soc, ratio, regen, on, omega_c3, torque_c3, signs]
-    point = ca.Function("point", inputs, [rate, fuel])
-    # The start node also gives the rate and fuel, so the model is evaluated once there.
-    node = ca.Function("node", inputs, outputs + [arguments])
-    # For reading the sign pattern (numbers only): each kink argument and its gradient in
-    # (SOC, N, regen), flattened kink-major.
-    kinks = ca.Function("kinks", inputs, [arguments, ca.vec(ca.jacobian(
-        arguments, ca.vertcat(soc, ratio, regen)).T)])
-    # Which mode each kink belongs to: an engine-off step leaves the engine-on kinks free.
-    return point, node, engine_on_kinks, kinks
+            context = recorder
+        else:
+            context = smooth_abs(abs_epsilon) if abs_epsilon else contextlib.nullcontext()
+        with context:
+            if mode == "on":
+                out = pt.evaluate_engine_on(params, omega_c3, torque_c3, pwr_wheel, omega_c2,
+                                            ratio)
+            else:
+                out = pt.evaluate_engine_off(params, omega_c3, torque_c3, pwr_wheel, omega_c2,
+                                             regen)
+        rate, fuel = out["soc_rate_per_s"], out["fuel_rate_g_s"]
+        if mode == "on":
+            omega_e = out["omega_e_rad_s"]
+            # The speed limits in the lever's product form f2 w_e = f3 w_c3 - f1 w_c2
+            # (Eq. 5): well conditioned where f2 -> 0 (N -> N_en) and w_e blows up.
+            f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, ratio)
+            path_outputs = [out["torque_e_nm"], f3 * omega_c3 - f1 * omega_c2, f2,
+                            engine_model.wot_torque_nm(eng, omega_e),
+                            engine_model.motoring_torque_nm(eng, omega_e)]
+        else:
+            path_outputs = [out["n_ratio"]]
+        outputs = [rate, fuel] + path_outputs
+        signs, arguments = ca.SX.sym("signs", 0, 1), ca.SX(0, 1)
+        if recorder is not None and recorder.signs:
+            # Kinks that reach no output (e.g. inside the ``feasible`` flag) are dropped.
+            every = ca.vertcat(*outputs)
+            used = [i for i, s in enumerate(recorder.signs) if ca.depends_on(every, s)]
+            unused = [s for i, s in enumerate(recorder.signs) if i not in used]
+            kept = [recorder.arguments[i] for i in used]
+            if unused:
+                kept = ca.substitute(kept, unused, [ca.SX(1.0)] * len(unused))
+            signs = ca.vertcat(*[recorder.signs[i] for i in used])
+            arguments = ca.vertcat(*kept)
+        inputs = [soc, ratio, regen, omega_c3, torque_c3, signs]
+        models[mode] = _StepModel(
+            point=ca.Function(f"point_{mode}", inputs, [rate, fuel]),
+            node=ca.Function(f"node_{mode}", inputs, outputs + [arguments]),
+            kinks=ca.Function(f"kinks_{mode}", inputs, [arguments, ca.vec(
+                ca.jacobian(arguments, decision).T)]),
+            n_kinks=int(arguments.numel()))
+    return models
 
 
 @dataclass
 class Transcription:
-    """A built NLP for one design, cycle length and method; solved many times.
+    """A built NLP for one design, on/off schedule and method; solved many times.
 
-    The cycle demand, the step lengths and the on/off schedule are NLP parameters; the
-    bounds (schedule-dependent limits, SOC at both ends) are passed at solve time.
+    The cycle demand, the step lengths and the kink signs are NLP parameters; the bounds
+    (SOC at both ends, which kink rows hold) are passed at solve time.
     """
 
     params: PSFHV
@@ -253,12 +271,10 @@ class Transcription:
     rows: dict
     build_s: float
     solvers: dict
-    engine_on_kinks: np.ndarray  # per kink: True if it belongs to the engine-on model
-    kinks_numeric: ca.Function | None  # kink arguments and gradients, mapped over the steps
-
-    @property
-    def n_kinks(self) -> int:
-        return int(self.engine_on_kinks.size)
+    engine_on: np.ndarray  # (n,) bool
+    index: dict  # mode -> step indices of that mode
+    n_kinks: dict  # mode -> kinks per step
+    kinks_numeric: dict  # mode -> kink arguments and gradients, mapped over its steps
 
     def solver(self, ipopt_options: dict, verbose: bool = False) -> ca.Function:
         """The Ipopt solver for these options, created on first use and kept."""
@@ -286,27 +302,39 @@ def _layout(n: int, method: str, degree: int) -> tuple[dict, int]:
     return slices, start
 
 
-@functools.lru_cache(maxsize=8)
-def build_transcription(params: PSFHV, n_steps: int, method: str = "trapezoidal",
-                        degree: int = 3, abs_epsilon: float | None = None,
-                        margin_speed: float = 1.0, fix_branches: bool = False) -> Transcription:
-    """Build (and cache by design, length and method) the collocated NLP and its Ipopt solver.
+def build_transcription(params: PSFHV, engine_on, method: str = "euler", degree: int = 3,
+                        abs_epsilon: float | None = None, margin_speed: float = 1.0,
+                        fix_branches: bool = True) -> Transcription:
+    """Build (and cache by design, schedule and method) the collocated NLP.
 
+    ``engine_on`` is the on/off schedule (one bool per step): engine-on and engine-off steps
+    get their own mapped model, so each step carries only its mode's equations and rows.
     With ``fix_branches`` every kink of the model has a per-step sign (NLP parameter) and a
-    row ``scale * sign * argument >= 0`` (``rows["branch"]``, kink-major within a step).
+    row ``scale * sign * argument >= 0`` (``rows["branch_on"]``/``["branch_off"]``,
+    kink-major within a step).
     """
+    schedule = tuple(bool(v) for v in np.asarray(engine_on, dtype=bool).ravel())
     if method not in METHODS:
         raise ValueError(f"method = {method!r}: allowed values are {', '.join(METHODS)}")
-    if not isinstance(n_steps, int) or n_steps < 1:
-        raise ValueError(f"n_steps = {n_steps!r}: must be an integer >= 1")
+    if len(schedule) < 1:
+        raise ValueError("engine_on: the schedule needs at least one step")
     if not isinstance(degree, int) or not 2 <= degree <= 6:
         raise ValueError(f"degree = {degree!r}: allowed range is 2..6 (Radau points per step)")
+    return _build(params, schedule, method, degree, abs_epsilon, margin_speed,
+                  bool(fix_branches) and not abs_epsilon)
+
+
+@functools.lru_cache(maxsize=8)
+def _build(params: PSFHV, schedule: tuple, method: str, degree: int,
+           abs_epsilon: float | None, margin_speed: float, fix_branches: bool) -> Transcription:
     start = time.perf_counter()
-    n = n_steps
-    point, node, engine_on_kinks, kinks = _model_functions(params, abs_epsilon, fix_branches)
-    n_kinks = int(engine_on_kinks.size)
-    point_map, node_map = point.map(n, "thread", 2), node.map(n, "thread", 2)
+    n = len(schedule)
+    engine_on = np.array(schedule, dtype=bool)
+    index = {"on": np.flatnonzero(engine_on), "off": np.flatnonzero(~engine_on)}
+    models = _model_functions(params, abs_epsilon, fix_branches)
     slices, n_x = _layout(n, method, degree)
+    # Steps are evaluated mode by mode; this puts the concatenation (on, off) back in order.
+    order = np.argsort(np.concatenate([index["on"], index["off"]]), kind="stable").tolist()
 
     # --- decision variables ------------------------------------------------------------
     x = ca.MX.sym("x", n_x)
@@ -314,31 +342,55 @@ def build_transcription(params: PSFHV, n_steps: int, method: str = "trapezoidal"
     soc, ratio, dn = block("soc"), block("ratio"), block("dn")
     torque_nm = _TORQUE_SCALE_NM * block("torque")
     regen = block("regen")
-    # Parameters: demand, step lengths, schedule, then the kink signs (column k: step k)
-    # and one row scale per kink.
-    p = ca.MX.sym("p", 4 * n + n_kinks * n + n_kinks)
-    omega_c3, torque_c3, dt, on = (p[i * n:(i + 1) * n].T for i in range(4))
-    signs = ca.reshape(p[4 * n:4 * n + n_kinks * n], n_kinks, n)
-    kink_scale = p[4 * n + n_kinks * n:]
-    step_args = (ratio, regen, on, omega_c3, torque_c3, signs)
+    # Parameters: demand and step lengths, then per mode the kink signs (column k: the
+    # mode's k-th step) and one row scale per kink.
+    n_p = 3 * n + sum(models[m].n_kinks * (index[m].size + 1) for m in MODES)
+    p = ca.MX.sym("p", n_p)
+    omega_c3, torque_c3, dt = (p[i * n:(i + 1) * n].T for i in range(3))
+    signs, kink_scale, offset = {}, {}, 3 * n
+    for m in MODES:
+        k, count = models[m].n_kinks, index[m].size
+        signs[m] = ca.reshape(p[offset:offset + k * count], k, count)
+        kink_scale[m] = p[offset + k * count:offset + k * count + k]
+        offset += k * (count + 1)
     soc_start, soc_end = soc[:, :n], soc[:, 1:]
     energy_kj = params.flywheel.energy_max_j * _DEFECT_SCALE
+    maps = {m: (models[m].point.map(index[m].size, "thread", 2),
+                models[m].node.map(index[m].size, "thread", 2)) for m in MODES
+            if index[m].size}
+
+    def columns(row, m):
+        return row[:, index[m].tolist()]
+
+    def step_args(m):
+        return (columns(ratio, m), columns(regen, m), columns(omega_c3, m),
+                columns(torque_c3, m), signs[m])
+
+    def at(soc_row):
+        """dSOC/dt and fuel rate (1 x n) at one SOC per step."""
+        rates, fuels = [], []
+        for m in maps:
+            rate, fuel = maps[m][0](columns(soc_row, m), *step_args(m))
+            rates.append(rate)
+            fuels.append(fuel)
+        return ca.horzcat(*rates)[:, order], ca.horzcat(*fuels)[:, order]
 
     # --- objective and dynamics (collocated SOC, exact N integrator) ------------------
-    (rate_start, fuel_start, n_off, torque_model_nm, f2_omega_e, f2, torque_wot_nm,
-     torque_motoring_nm, kink_arguments) = node_map(soc_start, *step_args)
+    nodes = {m: maps[m][1](columns(soc_start, m), *step_args(m)) for m in maps}
+    rate_start = ca.horzcat(*[nodes[m][0] for m in maps])[:, order]
+    fuel_start = ca.horzcat(*[nodes[m][1] for m in maps])[:, order]
     defects = []
     if method == "euler":
         fuel_g = ca.sum2(dt * fuel_start)
         defects.append(soc_end - soc_start - dt * rate_start)
     elif method == "trapezoidal":
-        rate_end, fuel_end = point_map(soc_end, *step_args)
+        rate_end, fuel_end = at(soc_end)
         fuel_g = ca.sum2(0.5 * dt * (fuel_start + fuel_end))
         defects.append(soc_end - soc_start - 0.5 * dt * (rate_start + rate_end))
     elif method == "hermite-simpson":
         soc_mid = block("soc_mid")
-        rate_end, fuel_end = point_map(soc_end, *step_args)
-        rate_mid, fuel_mid = point_map(soc_mid, *step_args)
+        rate_end, fuel_end = at(soc_end)
+        rate_mid, fuel_mid = at(soc_mid)
         fuel_g = ca.sum2(dt / 6.0 * (fuel_start + 4.0 * fuel_mid + fuel_end))
         defects.append(soc_mid - 0.5 * (soc_start + soc_end) - dt / 8.0 * (rate_start - rate_end))
         defects.append(soc_end - soc_start - dt / 6.0 * (rate_start + 4.0 * rate_mid + rate_end))
@@ -348,7 +400,7 @@ def build_transcription(params: PSFHV, n_steps: int, method: str = "trapezoidal"
         points = [soc_start] + [interior[j, :] for j in range(degree - 1)] + [soc_end]
         fuel_g = 0
         for j in range(1, degree + 1):
-            rate_j, fuel_j = point_map(points[j], *step_args)
+            rate_j, fuel_j = at(points[j])
             slope = sum(C[r, j] * points[r] for r in range(degree + 1))
             defects.append(slope - dt * rate_j)
             fuel_g = fuel_g + B[j] * ca.sum2(dt * fuel_j)
@@ -365,24 +417,33 @@ def build_transcription(params: PSFHV, n_steps: int, method: str = "trapezoidal"
 
     # --- path constraints (at the start of each step, where simulate checks them) -----
     eng = params.engine
-    add("tie_ratio_off", ratio - n_off)
-    add("tie_torque", (torque_nm - torque_model_nm) / _TORQUE_SCALE_NM)
-    add("omega_e_lo", (f2_omega_e - f2 * (eng.omega_idle_rad_s + margin_speed)) / _SPEED_SCALE_RAD_S)
-    add("omega_e_hi", (f2 * (eng.omega_max_rad_s - margin_speed) - f2_omega_e) / _SPEED_SCALE_RAD_S)
-    add("wot", (torque_nm - torque_wot_nm) / _TORQUE_SCALE_NM)
-    add("motoring", (torque_nm - torque_motoring_nm) / _TORQUE_SCALE_NM)
-    if n_kinks:
-        # sign * argument >= 0 keeps each kink on the side its sign selects.
-        add("branch", signs * kink_arguments * ca.repmat(kink_scale, 1, n))
+    if "on" in nodes:
+        _, _, torque_model_nm, f2_omega_e, f2, torque_wot_nm, torque_motoring_nm, _ = nodes["on"]
+        torque_on = columns(torque_nm, "on")
+        add("tie_torque", (torque_on - torque_model_nm) / _TORQUE_SCALE_NM)
+        add("omega_e_lo", (f2_omega_e - f2 * (eng.omega_idle_rad_s + margin_speed))
+            / _SPEED_SCALE_RAD_S)
+        add("omega_e_hi", (f2 * (eng.omega_max_rad_s - margin_speed) - f2_omega_e)
+            / _SPEED_SCALE_RAD_S)
+        add("wot", (torque_on - torque_wot_nm) / _TORQUE_SCALE_NM)
+        add("motoring", (torque_on - torque_motoring_nm) / _TORQUE_SCALE_NM)
+    if "off" in nodes:
+        add("tie_ratio_off", columns(ratio, "off") - nodes["off"][2])
+    for m in maps:
+        if models[m].n_kinks:
+            # sign * argument >= 0 keeps each kink on the side its sign selects.
+            add(f"branch_{m}", signs[m] * nodes[m][-1]
+                * ca.repmat(kink_scale[m], 1, index[m].size))
     g_all = ca.vertcat(*g)
 
     # --- solver (built once per Ipopt option set; bounds and parameters at solve time) --
     # The graph stays MX around the mapped SX step functions: derivatives are mapped too,
     # so creating the solver costs little even for a full cycle.
     nlp = {"x": x, "p": p, "f": fuel_g, "g": g_all}
+    kinks_numeric = {m: models[m].kinks.map(index[m].size) for m in maps if models[m].n_kinks}
     return Transcription(params, n, method, degree, nlp, slices, n_x, int(g_all.numel()),
-                         rows, time.perf_counter() - start, {}, engine_on_kinks,
-                         kinks.map(n) if n_kinks else None)
+                         rows, time.perf_counter() - start, {}, engine_on, index,
+                         {m: models[m].n_kinks for m in MODES}, kinks_numeric)
 
 
 def _schedule_result(params, cycle, soc_initial, schedule, schedule_options, progress) -> Result:
@@ -410,10 +471,10 @@ def _regen_from_result(params: PSFHV, frame, demand: pt.StepDemand) -> np.ndarra
     return np.clip(share, 0.0, 1.0)
 
 
-def _bounds(tr: Transcription, demand: pt.StepDemand, on: np.ndarray, soc_initial: float,
-            soc_final: float, margins: dict):
-    """lbx, ubx, lbg, ubg for one schedule (numbers, so the solver is not rebuilt)."""
-    params, n, s = tr.params, tr.n_steps, tr.slices
+def _bounds(tr: Transcription, demand: pt.StepDemand, soc_initial: float, soc_final: float,
+            margins: dict):
+    """lbx, ubx, lbg, ubg (numbers, so the solver is not rebuilt)."""
+    params, s, on = tr.params, tr.slices, tr.engine_on
     design, eng = params.design, params.engine
     inf = np.inf
     lbx, ubx = np.full(tr.n_x, -inf), np.full(tr.n_x, inf)
@@ -440,17 +501,16 @@ def _bounds(tr: Transcription, demand: pt.StepDemand, on: np.ndarray, soc_initia
 
     lbg, ubg = np.zeros(tr.n_g), np.zeros(tr.n_g)
     rows = tr.rows
-    free = lambda mask, lo, hi: (np.where(mask, lo, -inf), np.where(mask, hi, inf))  # noqa: E731
-    lbg[rows["tie_ratio_off"]], ubg[rows["tie_ratio_off"]] = free(~on, 0.0, 0.0)
-    lbg[rows["tie_torque"]], ubg[rows["tie_torque"]] = free(on, 0.0, 0.0)
     for name in ("omega_e_lo", "omega_e_hi"):
-        lbg[rows[name]], ubg[rows[name]] = free(on, 0.0, inf)
-    m_torque = margins["torque_nm"] / _TORQUE_SCALE_NM
-    lbg[rows["wot"]], ubg[rows["wot"]] = free(on, -inf, -m_torque)
-    # No margin here: braking with the engine on sits at the fuel-cut torque by design.
-    lbg[rows["motoring"]], ubg[rows["motoring"]] = free(on, -_TORQUE_TOL_ROW, inf)
-    if "branch" in rows:  # imposed per kink at solve time, from the sign pattern
-        lbg[rows["branch"]], ubg[rows["branch"]] = -inf, inf
+        if name in rows:
+            ubg[rows[name]] = inf
+    if "wot" in rows:
+        lbg[rows["wot"]], ubg[rows["wot"]] = -inf, -margins["torque_nm"] / _TORQUE_SCALE_NM
+        # No margin here: braking with the engine on sits at the fuel-cut torque by design.
+        lbg[rows["motoring"]], ubg[rows["motoring"]] = -_TORQUE_TOL_ROW, inf
+    for m in MODES:  # imposed per kink at solve time, from the sign pattern
+        if f"branch_{m}" in rows:
+            lbg[rows[f"branch_{m}"]], ubg[rows[f"branch_{m}"]] = -inf, inf
     return lbx, ubx, lbg, ubg
 
 
@@ -490,47 +550,47 @@ def _initial_guess(tr: Transcription, frame, regen: np.ndarray, on: np.ndarray,
 
 @dataclass
 class _Kinks:
-    """The sign pattern of every kink at one point: signs, scaled arguments and which rows hold."""
+    """The sign pattern of one mode's kinks at one point: signs, row scales, imposed rows."""
 
-    signs: np.ndarray  # (n_kinks, n) in {-1, +1}
+    signs: np.ndarray  # (n_kinks, steps of the mode) in {-1, +1}
     scale: np.ndarray  # (n_kinks,) one row scale per kink [1/unit of its argument]
-    active: np.ndarray  # (n_kinks, n) bool: the row s * x >= 0 is imposed
+    active: np.ndarray  # (n_kinks, steps of the mode) bool: the row s * x >= 0 is imposed
 
 
-def _kink_arguments(tr: Transcription, x: np.ndarray, p_base: np.ndarray,
+def _kink_arguments(tr: Transcription, mode: str, x: np.ndarray, p_base: np.ndarray,
                     signs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Kink arguments (n_kinks, n) at x and their gradients (n_kinks, 3, n) in (SOC, N, regen),
-    with the given signs for the nested kinks."""
-    s, n = tr.slices, tr.n_steps
-    row = lambda values: np.asarray(values, dtype=float).reshape(1, n)  # noqa: E731
-    w, torque, _, on = (p_base[i * n:(i + 1) * n] for i in range(4))
-    arguments, gradients = tr.kinks_numeric(
-        row(x[s["soc"]][:n]), row(x[s["ratio"]]), row(x[s["regen"]]), row(on), row(w),
-        row(torque), signs)
-    return (np.asarray(arguments, dtype=float).reshape(tr.n_kinks, n),
-            np.asarray(gradients, dtype=float).reshape(tr.n_kinks, 3, n))
+    """A mode's kink arguments (n_kinks, m) at x and their gradients (n_kinks, 3, m) in
+    (SOC, N, regen), with the given signs for the nested kinks."""
+    s, n, idx = tr.slices, tr.n_steps, tr.index[mode]
+    k, m = tr.n_kinks[mode], idx.size
+    row = lambda values: np.asarray(values, dtype=float)[idx].reshape(1, m)  # noqa: E731
+    arguments, gradients = tr.kinks_numeric[mode](
+        row(x[s["soc"]][:n]), row(x[s["ratio"]]), row(x[s["regen"]]), row(p_base[:n]),
+        row(p_base[n:2 * n]), signs)
+    return (np.asarray(arguments, dtype=float).reshape(k, m),
+            np.asarray(gradients, dtype=float).reshape(k, 3, m))
 
 
-def _kink_pattern(tr: Transcription, x: np.ndarray, p_base: np.ndarray, on: np.ndarray,
+def _kink_pattern(tr: Transcription, mode: str, x: np.ndarray, p_base: np.ndarray,
                   lbx: np.ndarray, ubx: np.ndarray, keep: _Kinks | None = None,
                   flip: np.ndarray | None = None) -> _Kinks:
-    """The exact model's sign of every kink at x, kink by kink (later kinks nest earlier ones).
+    """The exact model's sign of every kink of a mode at x, kink by kink (later kinks nest
+    earlier ones).
 
     Where an argument is zero at x, its sign is a choice of side: ``keep``'s sign (inverted
     where ``flip`` says the NLP pushed against that row), or on a first reading the side
     towards the middle of the variable bounds (regen = 0 -> the regenerating side).
     """
-    n, s = tr.n_steps, tr.slices
-    signs = np.ones((tr.n_kinks, n)) if keep is None else keep.signs.copy()
-    middle = lambda name: 0.5 * (lbx[s[name]] + ubx[s[name]]) - x[s[name]]  # noqa: E731
-    inward = np.vstack([np.full(n, 0.5) - x[s["soc"]][:n], middle("ratio"), middle("regen")])
-    relevant = np.where(tr.engine_on_kinks[:, None], on[None, :], ~on[None, :])
-    scale = np.ones(tr.n_kinks) if keep is None else keep.scale
-    for i in range(tr.n_kinks):
-        arguments, gradients = _kink_arguments(tr, x, p_base, signs)
-        if keep is None and relevant[i].any():
-            typical = float(np.median(np.abs(arguments[i][relevant[i]])))
-            scale[i] = 1.0 / max(typical, _KINK_SCALE_FLOOR)
+    s, idx = tr.slices, tr.index[mode]
+    k, m = tr.n_kinks[mode], idx.size
+    signs = np.ones((k, m)) if keep is None else keep.signs.copy()
+    middle = lambda name: (0.5 * (lbx[s[name]] + ubx[s[name]]) - x[s[name]])[idx]  # noqa: E731
+    inward = np.vstack([0.5 - x[s["soc"]][idx], middle("ratio"), middle("regen")])
+    scale = np.ones(k) if keep is None else keep.scale
+    for i in range(k):
+        arguments, gradients = _kink_arguments(tr, mode, x, p_base, signs)
+        if keep is None:
+            scale[i] = 1.0 / max(float(np.median(np.abs(arguments[i]))), _KINK_SCALE_FLOOR)
         at_kink = np.abs(arguments[i]) * scale[i] <= _KINK_ZERO
         if keep is None:
             toward = np.einsum("jk,jk->k", gradients[i], inward)
@@ -538,27 +598,26 @@ def _kink_pattern(tr: Transcription, x: np.ndarray, p_base: np.ndarray, on: np.n
         else:
             held = signs[i] if flip is None else np.where(flip[i], -signs[i], signs[i])
         signs[i] = np.where(at_kink, held, np.where(arguments[i] >= 0.0, 1.0, -1.0))
-    return _Kinks(signs, scale, relevant & _kink_rows_needed(tr, x, p_base, signs, scale,
-                                                            lbx, ubx))
+    return _Kinks(signs, scale, _kink_rows_needed(tr, mode, x, p_base, signs, scale, lbx, ubx))
 
 
-def _kink_rows_needed(tr: Transcription, x, p_base, signs, scale, lbx, ubx) -> np.ndarray:
-    """(n_kinks, n) bool: where the row sign * argument >= 0 says something new.
+def _kink_rows_needed(tr: Transcription, mode: str, x, p_base, signs, scale, lbx,
+                      ubx) -> np.ndarray:
+    """(n_kinks, m) bool: where the row sign * argument >= 0 says something new.
 
     Rows are left out (the sign still selects the formula) where they would duplicate a
     constraint the NLP has anyway, because a duplicate that is active breaks Ipopt's
     constraint qualification (LICQ):
 
     * arguments without gradient: identically zero there (braking at the fuel cut,
-      T_e = T_motoring whatever N is);
+      T_e = T_motoring whatever N is) or fixed by the demand (|tau| when driving);
     * arguments of a single variable whose row holds at both of that variable's bounds
-      (e.g. |regen * tau_demand|: regen in [0, 1]).
+      (e.g. |regen * tau_demand| with regen in [0, 1], or |f2(N)| with N > N_en).
     """
-    n, s = tr.n_steps, tr.slices
-    arguments, gradients = _kink_arguments(tr, x, p_base, signs)
+    s = tr.slices
+    _, gradients = _kink_arguments(tr, mode, x, p_base, signs)
     magnitude = np.abs(gradients) * scale[:, None, None]
-    flat = np.linalg.norm(magnitude, axis=1) <= _KINK_ZERO
-    needed = ~flat
+    needed = np.linalg.norm(magnitude, axis=1) > _KINK_ZERO
     single = (magnitude > _KINK_ZERO).sum(axis=1) == 1
     for j, name in enumerate(("soc", "ratio", "regen")):
         depends = single & (magnitude[:, j, :] > _KINK_ZERO)
@@ -568,7 +627,7 @@ def _kink_rows_needed(tr: Transcription, x, p_base, signs, scale, lbx, ubx) -> n
         for bound in (lbx, ubx):
             corner = x.copy()
             corner[s[name]] = bound[s[name]]
-            at_bound, _ = _kink_arguments(tr, corner, p_base, signs)
+            at_bound, _ = _kink_arguments(tr, mode, corner, p_base, signs)
             holds &= signs * at_bound * scale[:, None] >= -_KINK_ZERO
         needed &= ~(depends & holds)
     return needed
@@ -638,41 +697,57 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     regen = _regen_from_result(params, frame, demand)
 
     # --- build (cached) and solve -------------------------------------------------------
-    # A smoothed |x| has no kinks left to fix.
-    tr = build_transcription(params, n, method, degree, abs_epsilon, margin_omega_e_rad_s,
-                             bool(fix_branches) and not abs_epsilon)
-    lbx, ubx, lbg, ubg = _bounds(tr, demand, on, soc_initial, soc_final, margins)
+    tr = build_transcription(params, on, method, degree, abs_epsilon, margin_omega_e_rad_s,
+                             fix_branches)
+    lbx, ubx, lbg, ubg = _bounds(tr, demand, soc_initial, soc_final, margins)
     x0 = _initial_guess(tr, frame, regen, on, soc_initial, soc_final, demand.dt_s, warm_start)
     x0 = np.clip(x0, lbx, ubx)
-    p_base = np.concatenate([demand.omega_c3_rad_s, demand.torque_c3_nm, demand.dt_s,
-                             on.astype(float)])
-    # Kinks of |x| in the loss model can keep the dual error from reaching tol at the
-    # optimum; ten consecutive iterates at 1e-5 are then accepted (Solved_To_Acceptable_Level).
+    p_base = np.concatenate([demand.omega_c3_rad_s, demand.torque_c3_nm, demand.dt_s])
+    # Kinks that are not sign-fixed (fix_branches=False) can keep the dual error from
+    # reaching tol at the optimum; ten consecutive iterates at 1e-5 are then accepted.
     opts = {"max_iter": max_iter, "tol": tol, "acceptable_tol": 1e-5, "acceptable_iter": 10,
-            **(ipopt_options or {})}
+            **_IPOPT_DEFAULTS, **(ipopt_options or {})}
     bar.set_postfix_str(f"Ipopt, {tr.n_x} variables")
     solve_start = time.perf_counter()
-    kinks = _kink_pattern(tr, x0, p_base, on, lbx, ubx) if tr.n_kinks else None
-    passes, iterations, flips_total = [], 0, 0
-    lam = None
-    for index in range(max(branch_passes, 1) if kinks is not None else 1):
-        p = p_base if kinks is None else np.concatenate(
-            [p_base, kinks.signs.ravel(order="F"), kinks.scale])
-        if kinks is not None:
-            lbg[tr.rows["branch"]] = np.where(kinks.active.ravel(order="F"), 0.0, -np.inf)
+    modes = [m for m in tr.kinks_numeric]
+    passes, iterations, flips_total, lam = [], 0, 0, None
+    if modes and not warm_start:
+        # A flat cold guess lies in no sensible kink pattern (N = N_fn + 0.1 everywhere
+        # would hold every engine-on step on the recharging side); a first solve with a
+        # smoothed |x| finds the region, and its solution is read like a warm start.
+        smooth = build_transcription(params, on, method, degree, _COLD_ABS_EPSILON,
+                                     margin_omega_e_rad_s, False)
+        bounds = _bounds(smooth, demand, soc_initial, soc_final, margins)
+        run = _ipopt(smooth, opts, verbose, x0, p_base, *bounds)
+        run["label"] = "smooth"
+        iterations += run["iterations"]
+        passes.append(run)
+        x0 = np.clip(run["x"], lbx, ubx)
+    kinks = {m: _kink_pattern(tr, m, x0, p_base, lbx, ubx) for m in modes}
+    for index in range(branch_passes if modes else 1):
+        p = np.concatenate([p_base] + [np.concatenate([kinks[m].signs.ravel(order="F"),
+                                                       kinks[m].scale])
+                                       if m in kinks else np.zeros(0) for m in MODES])
+        for m in modes:
+            lbg[tr.rows[f"branch_{m}"]] = np.where(kinks[m].active.ravel(order="F"), 0.0,
+                                                   -np.inf)
         run = _ipopt(tr, opts if index == 0 else {**opts, **_REPEAT_OPTIONS}, verbose,
                      x0, p, lbx, ubx, lbg, ubg, lam)
         iterations += run["iterations"]
         passes.append(run)
-        if kinks is None or run["status"] not in _IPOPT_STATUS_OK:
+        if not modes or run["status"] not in _IPOPT_STATUS_OK:
             break
-        # Active kink rows the solution pushes against: crossing them lowers the fuel.
-        lam_branch = run["lam_g"][tr.rows["branch"]].reshape(tr.n_kinks, n, order="F")
-        g_branch = run["g"][tr.rows["branch"]].reshape(tr.n_kinks, n, order="F")
-        flip = kinks.active & (np.abs(g_branch) <= _KINK_ACTIVE) & (lam_branch < -_KINK_PUSH)
-        updated = _kink_pattern(tr, run["x"], p_base, on, lbx, ubx, keep=kinks, flip=flip)
-        changed = int(np.count_nonzero((updated.signs != kinks.signs) & updated.active))
-        run["kinks_changed"] = changed
+        changed, updated = 0, {}
+        for m in modes:
+            # Active kink rows the solution pushes against: crossing them lowers the fuel.
+            shape = (tr.n_kinks[m], tr.index[m].size)
+            lam_branch = run["lam_g"][tr.rows[f"branch_{m}"]].reshape(shape, order="F")
+            g_branch = run["g"][tr.rows[f"branch_{m}"]].reshape(shape, order="F")
+            flip = (kinks[m].active & (np.abs(g_branch) <= _KINK_ACTIVE)
+                    & (lam_branch < -_KINK_PUSH))
+            updated[m] = _kink_pattern(tr, m, run["x"], p_base, lbx, ubx, keep=kinks[m],
+                                       flip=flip)
+            changed += int(np.count_nonzero(updated[m].signs != kinks[m].signs))
         if changed == 0 or index + 1 == branch_passes:
             break
         flips_total += changed
@@ -703,11 +778,11 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
         "nlp_solve_s": solve_s,
         "nlp_n_variables": tr.n_x,
         "nlp_n_constraints": tr.n_g,
-        "nlp_fix_branches": kinks is not None,
+        "nlp_fix_branches": bool(modes),
         "nlp_branch_passes": len(passes),
         "nlp_pass_iterations": ",".join(str(r["iterations"]) for r in passes),
         "nlp_kinks_flipped": flips_total,
-        "nlp_kink_rows_active": int(np.count_nonzero(kinks.active)) if kinks is not None else 0,
+        "nlp_kink_rows_active": sum(int(np.count_nonzero(k.active)) for k in kinks.values()),
     }
     result = simulate(params, cycle, soc_initial, on, ratio_opt, regen_opt, strategy="nlp",
                       wall_s=0.0, extra=extra, soc_final_target=soc_final,
