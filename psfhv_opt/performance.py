@@ -82,7 +82,7 @@ def _loss_per_tau_w_per_nm(params: PSFHV, n_ratio, omega_e, omega_c2, omega_c3):
     d = params.design
     f1, _, f3 = kinematics.lever_coefficients(d.k1, d.k2, d.k3, n_ratio)
     f2_omega_e = f3 * omega_c3 - f1 * omega_c2
-    pgs, cvt = pt._loss_per_torque(params, n_ratio, omega_e, omega_c2, omega_c3, f1, f3, f2_omega_e)
+    pgs, cvt = pt.transmission_loss_per_torque(params, n_ratio, omega_e, omega_c2, omega_c3, f1, f3, f2_omega_e)
     return pgs + cvt
 
 
@@ -312,7 +312,9 @@ class AccelerationRun:
     summary: dict
 
 
-def _crossing_time_s(time_s: np.ndarray, speed_kmh: np.ndarray, target_kmh: float):
+def crossing_time_s(time_s, speed_kmh, target_kmh: float):
+    """First time [s] the speed [km/h] reaches ``target_kmh`` (linear between samples), or None."""
+    time_s, speed_kmh = np.asarray(time_s, float), np.asarray(speed_kmh, float)
     above = np.flatnonzero(speed_kmh >= target_kmh)
     if above.size == 0:
         return None
@@ -618,8 +620,8 @@ def _acceleration_summary(params, frame, ends, energy_start_j, soc_initial, stat
     fw_drive = time_s[phases == "flywheel_drive"]
     return {
         "soc_initial": soc_initial,
-        "t_0_100_s": _crossing_time_s(time_all, speed_all, 100.0),
-        "t_0_160_s": _crossing_time_s(time_all, speed_all, 160.0),
+        "t_0_100_s": crossing_time_s(time_all, speed_all, 100.0),
+        "t_0_160_s": crossing_time_s(time_all, speed_all, 160.0),
         "speed_end_kmh": speed_end_kmh,
         "t_flywheel_drive_end_s": float(fw_drive[-1] + dt[0]) if fw_drive.size else 0.0,
         "speed_flywheel_drive_end_kmh": float(speed_kmh[phases == "flywheel_drive"][-1])

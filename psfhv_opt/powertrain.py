@@ -47,6 +47,7 @@ __all__ = [
     "evaluate_engine_on",
     "engine_on_rates",
     "evaluate_engine_off",
+    "transmission_loss_per_torque",
     "evaluate",
     "classify_mode",
     "POWER_KEYS",
@@ -135,8 +136,12 @@ def omega_c2_rad_s_from_soc(params: PSFHV, soc):
     return flywheel_model.omega_fw_rad_s_from_soc(params.flywheel, soc) / params.design.k_fw
 
 
-def _loss_per_torque(params: PSFHV, n_ratio, omega_e, omega_c2, omega_c3, f1, f3, f2_omega_e):
-    """Transmission loss per unit |tau| [W/(N m)], split into (PGS, CVT)."""
+def transmission_loss_per_torque(params: PSFHV, n_ratio, omega_e, omega_c2, omega_c3, f1, f3, f2_omega_e):
+    """Transmission loss per unit |tau| [W/(N m)], split into (PGS, CVT).
+
+    Speeds [rad/s]; ``f2_omega_e`` is f2 * omega_e [rad/s] in product form. Public so that
+    every analysis (cycle model, performance runs) charges losses by the same rule.
+    """
     xp = ops(n_ratio, omega_e, omega_c2, omega_c3)
     design, trans = params.design, params.transmission
     if trans.loss_model == "lumped":
@@ -176,7 +181,7 @@ def _engine_on_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_ra
     # Evaluate the maps on clipped speeds so infeasible candidates stay finite.
     omega_e_map = xp.fmin(xp.fmax(omega_e, eng.omega_idle_rad_s), eng.omega_max_rad_s)
     n_map = xp.fmin(xp.fmax(n_ratio, design.n_min), design.n_max)
-    loss_pgs, loss_cvt = _loss_per_torque(params, n_map, omega_e, omega_c2_rad_s,
+    loss_pgs, loss_cvt = transmission_loss_per_torque(params, n_map, omega_e, omega_c2_rad_s,
                                           omega_c3_rad_s, f1, f3, f2_omega_e)
     loss_per_tau = loss_pgs + loss_cvt
     tau_demand = torque_c3_nm / f3
@@ -279,7 +284,7 @@ def evaluate_engine_off(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w
     zero = 0.0 * n_ratio
     # The CVT map is only defined on its range; out-of-range N is infeasible anyway.
     n_map = xp.fmin(xp.fmax(n_ratio, design.n_min), design.n_max)
-    loss_pgs, loss_cvt = _loss_per_torque(params, n_map, zero, omega_c2_rad_s, omega_c3_rad_s,
+    loss_pgs, loss_cvt = transmission_loss_per_torque(params, n_map, zero, omega_c2_rad_s, omega_c3_rad_s,
                                           f1, f3, zero)
     tau_demand = torque_c3_nm / f3
     tau = xp.where(tau_demand < 0, regen_fraction * tau_demand, tau_demand)

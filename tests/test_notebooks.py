@@ -1,6 +1,5 @@
 """Every notebook in notebooks/ runs top to bottom (quick settings) and its assert cells pass."""
 
-import os
 from pathlib import Path
 
 import pytest

@@ -14,7 +14,6 @@ import itertools
 import math
 from dataclasses import dataclass
 
-import numpy as np
 
 from psfhv_opt.params import PSFHV
 

@@ -19,29 +19,16 @@ import pandas as pd
 
 from psfhv_opt.components.road_load import tractive_force_n
 from psfhv_opt.params import GRAVITY_M_S2
+from psfhv_opt.performance import Traction, crossing_time_s
 
-__all__ = ["acceleration_run", "crossing_time_s", "traction_force_max_n", "ADHESION"]
-
-#: (adhesion coefficient, driven-axle load share) as psfhv_opt.performance.Traction.
-ADHESION = (0.9, 0.6)
+__all__ = ["acceleration_run", "crossing_time_s", "traction_force_max_n"]
 
 
-def traction_force_max_n(mass_kg: float) -> float:
-    """Largest tyre force [N] on a level road: mu * axle share * M g."""
-    return ADHESION[0] * ADHESION[1] * mass_kg * GRAVITY_M_S2
-
-
-def crossing_time_s(time_s, speed_kmh, target_kmh: float):
-    """First time [s] the speed reaches ``target_kmh`` (linear between samples), or None."""
-    time_s, speed_kmh = np.asarray(time_s, float), np.asarray(speed_kmh, float)
-    above = np.flatnonzero(speed_kmh >= target_kmh)
-    if above.size == 0:
-        return None
-    k = int(above[0])
-    if k == 0:
-        return float(time_s[0])
-    t0, t1, v0, v1 = time_s[k - 1], time_s[k], speed_kmh[k - 1], speed_kmh[k]
-    return float(t0 + (target_kmh - v0) / (v1 - v0) * (t1 - t0))
+def traction_force_max_n(mass_kg: float, traction: Traction | None = None) -> float:
+    """Largest tyre force [N] on a level road, by the PS-FHV's adhesion rule (assumption P1)."""
+    traction = traction or Traction()
+    return (traction.adhesion_coefficient * traction.driven_axle_load_fraction
+            * mass_kg * GRAVITY_M_S2)
 
 
 def acceleration_run(car, *, speed_final_kmh: float = 125.0, dt_s: float = 0.05,
