@@ -327,6 +327,7 @@ def _cmd_compare(args) -> int:
     from psfhv_opt.cycles import load_cycle
 
     params = _params(args)
+    kinematics.check_design(params.design)
     cycle = load_cycle(args.cycle)
     rows = compare_rows(params, cycle, args.soc_init, _strategy_options(args),
                         progress=not args.json)

@@ -57,3 +57,12 @@ def test_bad_cycle_file_exit_2(tmp_path, capsys):
 def test_bad_soc_exit_2(capsys):
     assert main(["run", "--soc-init", "1.5"]) == 2
     assert "soc_initial" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["run", "compare"])
+def test_design_outside_the_full_hybrid_rule_is_rejected(tmp_path, capsys, command):
+    path = tmp_path / "narrow.toml"
+    path.write_text("[design]\nn_max = 0.8\n")  # N_fn = 0.892 lies outside the CVT range
+    assert main([command, "--design", str(path), "--cycle", "UDDS"]) == 2
+    err = capsys.readouterr().err
+    assert "N_fn" in err and "n_max = 0.8" in err and len(err.strip().splitlines()) == 1

@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib
 
 from psfhv_opt.cycles import DriveCycle
+from psfhv_opt.kinematics import check_design
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
 
@@ -32,5 +33,7 @@ def run_strategy(name: str, params: PSFHV, cycle: DriveCycle, soc_initial: float
         raise ValueError(f"strategy = {name!r}: allowed values are {', '.join(STRATEGIES)}")
     if not 0.0 <= soc_initial <= 1.0:
         raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
+    # the candidate sets assume every mode point is reachable (MODEL.md section 2)
+    check_design(params.design)
     module = importlib.import_module(f"psfhv_opt.strategies.{STRATEGIES[name]}")
     return module.solve(params, cycle, soc_initial, **options)
