@@ -10,12 +10,17 @@ The drive cycle is transcribed on its own steps (1 s on the EPA cycles). Per ste
   ``torque_e_k`` [N m] and, in engine-off braking, the share ``regen_k`` [-] the flywheel
   takes;
 * dynamics: dSOC/dt and the fuel rate come from :func:`psfhv_opt.powertrain.evaluate_engine_on`
-  and :func:`~psfhv_opt.powertrain.evaluate_engine_off` on CasADi symbols, collocated by the
-  trapezoidal rule (default), Hermite-Simpson, Radau IIA, or explicit Euler (the exact
-  discretisation of ``simulate``);
+  and :func:`~psfhv_opt.powertrain.evaluate_engine_off` on CasADi symbols, stepped by
+  explicit Euler (default: the exact discretisation of ``simulate``) or collocated by the
+  trapezoidal rule, Hermite-Simpson or Radau IIA;
 * the engine torque is not free in the quasi-static backward model: the lever fixes it from
   (N, SOC, demand). It is a control tied to the shared model by an equality path
   constraint, which turns the WOT and motoring limits into plain constraints on a variable.
+* kinks: the loss model's |x| (e.g. |f1 w_c2|, which changes sign at N = N_fn) and the
+  braking branch are not differentiable; each gets a per-step sign, fixed from the warm
+  start, with a row that keeps the NLP on that side (an outer loop flips the signs the
+  solution pushes against). The engine-on and engine-off steps are mapped separately, so a
+  step carries only its own mode's equations and rows.
 
 The on/off schedule (and which steps brake) comes from DP (default) or ECMS, or any
 Result passed as ``schedule``; its trajectory is the warm start. The solution is
@@ -65,7 +70,11 @@ _IPOPT_STATUS_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 _KINK_SCALE_FLOOR = 1e-3  # smallest typical |argument| a kink row is scaled by
 _KINK_ZERO = 1e-8  # scaled |argument| below which a kink is taken as sitting on its corner
 _KINK_PUSH = 1e-6  # |multiplier| of an active kink row above which its sign is flipped
-_COLD_ABS_EPSILON = 1.0  # |x| ~ sqrt(x^2 + 1) in a cold start's first solve [unit of x]
+# A cold start's first solve smooths |x| ~ sqrt(x^2 + eps^2) [unit of x: rad/s, N m] and
+# stops early: it only has to find the kink pattern. On full UDDS/HWFET eps = 5 took
+# 50/39 iterations there (eps = 1: 84/171; eps = 20 led UDDS into an infeasible pattern).
+_COLD_ABS_EPSILON = 5.0
+_COLD_OPTIONS = {"tol": 1e-3, "acceptable_tol": 1e-2, "acceptable_iter": 3}
 _KINK_ACTIVE = 1e-6  # scaled kink row value at or below which the row counts as active
 # Later branch passes start at the previous optimum with its multipliers.
 # Approximate minimum degree ordering for MUMPS: the KKT matrix of a cycle is banded (each
@@ -657,7 +666,15 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     ``schedule_options``) or a Result whose ``engine_on`` column is used. ``soc_final``
     [-] defaults to ``soc_initial`` (charge sustaining). Margins keep the NLP slightly
     inside the limits [rad/s, -, N m, -, 1/s] that the Euler re-simulation checks exactly.
-    Solver failures never raise: the Result carries the status and Ipopt's message.
+
+    ``fix_branches`` (default; ignored with ``abs_epsilon``) fixes the side of every kink
+    of the model (|x| and the braking branch) per step from the start point and keeps the
+    NLP on it by a row; after a solve, kinks whose row is active with a multiplier pushing
+    across are flipped and the NLP is solved again, warm, up to ``branch_passes`` solves in
+    all, until no sign changes. A cold start (``warm_start=False``) first solves with a
+    smoothed |x| to find the pattern. ``max_iter`` holds per Ipopt solve; ``iterations``
+    is their sum. Solver failures never raise: the Result carries the status and Ipopt's
+    message.
     """
     start = time.perf_counter()
     if not 0.0 <= soc_initial <= 1.0:
@@ -718,8 +735,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
         smooth = build_transcription(params, on, method, degree, _COLD_ABS_EPSILON,
                                      margin_omega_e_rad_s, False)
         bounds = _bounds(smooth, demand, soc_initial, soc_final, margins)
-        run = _ipopt(smooth, opts, verbose, x0, p_base, *bounds)
-        run["label"] = "smooth"
+        run = _ipopt(smooth, {**opts, **_COLD_OPTIONS}, verbose, x0, p_base, *bounds)
         iterations += run["iterations"]
         passes.append(run)
         x0 = np.clip(run["x"], lbx, ubx)
