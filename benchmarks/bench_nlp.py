@@ -14,6 +14,7 @@ Target (issue 6): UDDS warm start <= 5 s and <= 200 iterations on a 2-core machi
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 from psfhv_opt.cycles import load_cycle
@@ -29,6 +30,8 @@ def main(argv=None) -> int:
     parser.add_argument("--repeat", type=int, default=2, help="timed runs per start (best kept)")
     args = parser.parse_args(argv)
     params, cycle = default_params(), load_cycle(args.cycle)
+    # Other processes share the machine; their load is printed with the timings.
+    print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} (1 min)")
     start = time.perf_counter()
     base = run_strategy(args.schedule, params, cycle, args.soc_init)
     print(f"{args.schedule} schedule on {cycle.name}: {base.summary['status']}, "
@@ -60,6 +63,7 @@ def main(argv=None) -> int:
               f"({100.0 * (s['fuel_g'] / base.summary['fuel_g'] - 1.0):+.2f} % vs "
               f"{args.schedule}), status {s['status']}")
     (warm_s, warm), (cold_s, cold) = rows["warm"], rows["cold"]
+    print(f"load average {os.getloadavg()[0]:.2f} (1 min)")
     print(f"cold/warm: wall x{cold_s / warm_s:.2f}, iterations "
           f"x{cold['iterations'] / max(warm['iterations'], 1):.2f}")
     met = warm_s <= 5.0 and warm["iterations"] <= 200 and warm["status"] == "ok"

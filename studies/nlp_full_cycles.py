@@ -21,7 +21,7 @@ from psfhv_opt.params import default_params
 from psfhv_opt.strategies import nlp, run_strategy
 
 COLUMNS = ["cycle", "strategy", "schedule", "status", "ipopt_status", "iterations",
-           "nlp_pass_iterations", "nlp_kinks_flipped", "fuel_g", "nlp_fuel_g",
+           "nlp_pass_iterations", "nlp_kinks_flipped", "nlp_kinks_unsettled", "fuel_g", "nlp_fuel_g",
            "fuel_economy_km_per_l", "soc_initial", "soc_final", "soc_mismatch_max",
            "engine_on_fraction", "nlp_solve_s", "wall_s", "message"]
 

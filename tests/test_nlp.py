@@ -260,3 +260,13 @@ def test_full_cycle_converges_on_dps_schedule(params, name):
     assert s["status"] == "ok", s["message"]
     assert s["iterations"] <= 200
     assert s["fuel_g"] <= 1.01 * base.summary["fuel_g"]
+
+
+def test_expanded_graph_gives_the_same_solution(params, udds):
+    cycle = udds.head(60)
+    base = run_strategy("dp", params, cycle, SOC_INITIAL, soc_grid=101, ratio_grid=41)
+    options = dict(schedule=base, soc_final=base.summary["soc_final"])
+    mx = nlp.solve(params, cycle, SOC_INITIAL, **options)
+    sx = nlp.solve(params, cycle, SOC_INITIAL, expand=True, **options)
+    assert mx.summary["status"] == sx.summary["status"] == "ok"
+    assert sx.summary["fuel_g"] == pytest.approx(mx.summary["fuel_g"], rel=1e-6)

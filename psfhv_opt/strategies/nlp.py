@@ -285,14 +285,20 @@ class Transcription:
     n_kinks: dict  # mode -> kinks per step
     kinks_numeric: dict  # mode -> kink arguments and gradients, mapped over its steps
 
-    def solver(self, ipopt_options: dict, verbose: bool = False) -> ca.Function:
-        """The Ipopt solver for these options, created on first use and kept."""
-        key = (tuple(sorted(ipopt_options.items())), bool(verbose))
+    def solver(self, ipopt_options: dict, verbose: bool = False,
+               expand: bool = False) -> ca.Function:
+        """The Ipopt solver for these options, created on first use and kept.
+
+        ``expand`` turns the MX graph into SX before the derivatives are generated: on full
+        UDDS creation then takes ~2.4 s instead of ~0.3 s, and iterations about half as
+        long, so it pays off from the second solve of the same instance on.
+        """
+        key = (tuple(sorted(ipopt_options.items())), bool(verbose), bool(expand))
         if key not in self.solvers:
             start = time.perf_counter()
             self.solvers[key] = ca.nlpsol(
                 "psfhv_nlp", "ipopt", self.nlp,
-                {"print_time": bool(verbose), "error_on_fail": False,
+                {"print_time": bool(verbose), "error_on_fail": False, "expand": bool(expand),
                  "ipopt": {"sb": "yes", "print_level": 5 if verbose else 0, **ipopt_options}})
             self.build_s += time.perf_counter() - start
         return self.solvers[key]
@@ -659,7 +665,8 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
           margin_ratio: float = 1e-3, margin_torque_nm: float = 0.5, margin_soc: float = 1e-4,
           margin_shift_per_s: float = 1e-3, abs_epsilon: float | None = None,
           fix_branches: bool = True, branch_passes: int = 3, ipopt_options: dict | None = None,
-          verbose: bool = False, progress: bool = False, **_ignored) -> Result:
+          expand: bool = False, verbose: bool = False, progress: bool = False,
+          **_ignored) -> Result:
     """Optimise N, its rate, the engine torque and regeneration for a fixed on/off schedule.
 
     ``schedule`` is a strategy name (``dp``, ``ecms``, ``adaptive-ecms``; run with
@@ -673,7 +680,8 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     across are flipped and the NLP is solved again, warm, up to ``branch_passes`` solves in
     all, until no sign changes. A cold start (``warm_start=False``) first solves with a
     smoothed |x| to find the pattern. ``max_iter`` holds per Ipopt solve; ``iterations``
-    is their sum. Solver failures never raise: the Result carries the status and Ipopt's
+    is their sum. ``expand`` (see :meth:`Transcription.solver`) pays off when the same
+    schedule is solved again. Solver failures never raise: the Result carries the status and Ipopt's
     message.
     """
     start = time.perf_counter()
@@ -727,7 +735,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     bar.set_postfix_str(f"Ipopt, {tr.n_x} variables")
     solve_start = time.perf_counter()
     modes = [m for m in tr.kinks_numeric]
-    passes, iterations, flips_total, lam = [], 0, 0, None
+    passes, iterations, flips_total, lam, unsettled = [], 0, 0, None, 0
     if modes and not warm_start:
         # A flat cold guess lies in no sensible kink pattern (N = N_fn + 0.1 everywhere
         # would hold every engine-on step on the recharging side); a first solve with a
@@ -735,7 +743,8 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
         smooth = build_transcription(params, on, method, degree, _COLD_ABS_EPSILON,
                                      margin_omega_e_rad_s, False)
         bounds = _bounds(smooth, demand, soc_initial, soc_final, margins)
-        run = _ipopt(smooth, {**opts, **_COLD_OPTIONS}, verbose, x0, p_base, *bounds)
+        run = _ipopt(smooth, {**opts, **_COLD_OPTIONS}, verbose, x0, p_base, *bounds,
+                     expand=expand)
         iterations += run["iterations"]
         passes.append(run)
         x0 = np.clip(run["x"], lbx, ubx)
@@ -748,7 +757,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
             lbg[tr.rows[f"branch_{m}"]] = np.where(kinks[m].active.ravel(order="F"), 0.0,
                                                    -np.inf)
         run = _ipopt(tr, opts if index == 0 else {**opts, **_REPEAT_OPTIONS}, verbose,
-                     x0, p, lbx, ubx, lbg, ubg, lam)
+                     x0, p, lbx, ubx, lbg, ubg, lam, expand)
         iterations += run["iterations"]
         passes.append(run)
         if not modes or run["status"] not in _IPOPT_STATUS_OK:
@@ -765,6 +774,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
                                        flip=flip)
             changed += int(np.count_nonzero(updated[m].signs != kinks[m].signs))
         if changed == 0 or index + 1 == branch_passes:
+            unsettled = changed  # sign changes the pass limit left unsolved
             break
         flips_total += changed
         kinks, x0, lam = updated, run["x"], (run["lam_x"], run["lam_g"])
@@ -798,6 +808,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
         "nlp_branch_passes": len(passes),
         "nlp_pass_iterations": ",".join(str(r["iterations"]) for r in passes),
         "nlp_kinks_flipped": flips_total,
+        "nlp_kinks_unsettled": unsettled,
         "nlp_kink_rows_active": sum(int(np.count_nonzero(k.active)) for k in kinks.values()),
     }
     result = simulate(params, cycle, soc_initial, on, ratio_opt, regen_opt, strategy="nlp",
@@ -832,12 +843,12 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
 
 
 def _ipopt(tr: Transcription, opts: dict, verbose: bool, x0, p, lbx, ubx, lbg, ubg,
-           lam=None) -> dict:
+           lam=None, expand: bool = False) -> dict:
     """One Ipopt solve; never raises (a CasADi error becomes the status ``Exception``)."""
     run = {"status": "Exception", "iterations": 0, "message": "", "x": x0, "f": np.nan,
            "g": np.zeros(tr.n_g), "lam_g": np.zeros(tr.n_g), "lam_x": np.zeros(tr.n_x)}
     try:
-        solver = tr.solver(opts, verbose)
+        solver = tr.solver(opts, verbose, expand)
         kwargs = {} if lam is None else {"lam_x0": lam[0], "lam_g0": lam[1]}
         sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **kwargs)
         stats = solver.stats()
