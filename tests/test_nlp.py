@@ -113,7 +113,7 @@ def test_transcription_is_built_once_per_design_schedule_and_method(params):
     assert nlp.build_transcription(params.with_design(k3=0.34), on, "euler") is not first
     # Each step carries its own mode's rows only: engine-on limits on the 10 engine-on
     # steps, the kinematic-N tie on the 20 engine-off steps, kink rows per mode.
-    size = lambda name: first.rows[name].stop - first.rows[name].start  # noqa: E731
+    size = lambda name: first.rows[name].stop - first.rows[name].start
     assert size("wot") == size("omega_e_lo") == 10
     assert size("tie_ratio_off") == 20
     assert size("branch_on") == 10 * first.n_kinks["on"]
@@ -265,7 +265,7 @@ def test_full_cycle_converges_on_dps_schedule(params, name):
 def test_expanded_graph_gives_the_same_solution(params, udds):
     cycle = udds.head(60)
     base = run_strategy("dp", params, cycle, SOC_INITIAL, soc_grid=101, ratio_grid=41)
-    options = dict(schedule=base, soc_final=base.summary["soc_final"])
+    options = {"schedule": base, "soc_final": base.summary["soc_final"]}
     mx = nlp.solve(params, cycle, SOC_INITIAL, **options)
     sx = nlp.solve(params, cycle, SOC_INITIAL, expand=True, **options)
     assert mx.summary["status"] == sx.summary["status"] == "ok"

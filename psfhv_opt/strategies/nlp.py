@@ -76,11 +76,11 @@ _KINK_PUSH = 1e-6  # |multiplier| of an active kink row above which its sign is 
 _COLD_ABS_EPSILON = 5.0
 _COLD_OPTIONS = {"tol": 1e-3, "acceptable_tol": 1e-2, "acceptable_iter": 3}
 _KINK_ACTIVE = 1e-6  # scaled kink row value at or below which the row counts as active
-# Later branch passes start at the previous optimum with its multipliers.
 # Approximate minimum degree ordering for MUMPS: the KKT matrix of a cycle is banded (each
 # step couples to its neighbours only); on full UDDS it cut the wall time by ~20 % against
 # MUMPS's automatic choice, at the same iterates.
 _IPOPT_DEFAULTS = {"mumps_pivot_order": 0}
+# Later branch passes start at the previous optimum with its multipliers.
 _REPEAT_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6,
                    "warm_start_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9}
 
@@ -353,7 +353,7 @@ def _build(params: PSFHV, schedule: tuple, method: str, degree: int,
 
     # --- decision variables ------------------------------------------------------------
     x = ca.MX.sym("x", n_x)
-    block = lambda name: x[slices[name]].T  # noqa: E731  (row vectors, one entry per step)
+    block = lambda name: x[slices[name]].T
     soc, ratio, dn = block("soc"), block("ratio"), block("dn")
     torque_nm = _TORQUE_SCALE_NM * block("torque")
     regen = block("regen")
@@ -578,7 +578,7 @@ def _kink_arguments(tr: Transcription, mode: str, x: np.ndarray, p_base: np.ndar
     (SOC, N, regen), with the given signs for the nested kinks."""
     s, n, idx = tr.slices, tr.n_steps, tr.index[mode]
     k, m = tr.n_kinks[mode], idx.size
-    row = lambda values: np.asarray(values, dtype=float)[idx].reshape(1, m)  # noqa: E731
+    row = lambda values: np.asarray(values, dtype=float)[idx].reshape(1, m)
     arguments, gradients = tr.kinks_numeric[mode](
         row(x[s["soc"]][:n]), row(x[s["ratio"]]), row(x[s["regen"]]), row(p_base[:n]),
         row(p_base[n:2 * n]), signs)
@@ -599,7 +599,7 @@ def _kink_pattern(tr: Transcription, mode: str, x: np.ndarray, p_base: np.ndarra
     s, idx = tr.slices, tr.index[mode]
     k, m = tr.n_kinks[mode], idx.size
     signs = np.ones((k, m)) if keep is None else keep.signs.copy()
-    middle = lambda name: (0.5 * (lbx[s[name]] + ubx[s[name]]) - x[s[name]])[idx]  # noqa: E731
+    middle = lambda name: (0.5 * (lbx[s[name]] + ubx[s[name]]) - x[s[name]])[idx]
     inward = np.vstack([0.5 - x[s["soc"]][idx], middle("ratio"), middle("regen")])
     scale = np.ones(k) if keep is None else keep.scale
     for i in range(k):
