@@ -121,6 +121,8 @@ class _BranchRecorder:
     so that the NLP can add the row ``s * x >= 0`` that keeps it in the smooth region the
     sign selects. ``fmax``/``fmin`` are only rewritten for branches (see ``_branch``) called
     from ``modules``: the component maps (WOT curve, enrichment) are C1 and stay exact.
+    Like :func:`psfhv_opt._backend.smooth_abs` it patches the shared CasADi namespace while
+    the block runs, so it must not run in two threads at once (sweeps use processes).
     """
 
     def __init__(self, decision, modules=("psfhv_opt.powertrain",)):
