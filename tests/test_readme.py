@@ -25,3 +25,30 @@ def test_ci_runs_the_readme_test_command_verbatim():
     ci = (ROOT / ".ci" / "run").read_text()
     assert any(line.strip().startswith(test_command) for line in ci.splitlines())
     assert "-eq 5" in ci  # pytest's "no tests collected" fails the run
+
+
+def test_readme_results_block_is_the_studys_table():
+    """The README's results table is written by studies/readme_results.py, never by hand."""
+    text = (ROOT / "README.md").read_text()
+    block = text.split("<!-- results:start -->", 1)[1].split("<!-- results:end -->", 1)[0]
+    table = (ROOT / "results" / "readme_results" / "table.md").read_text()
+    assert block.strip() == table.strip()
+    assert block.count("| UDDS |") == block.count("| HWFET |") >= 4
+
+
+def test_readme_results_study_quick_mode(tmp_path):
+    import importlib.util
+
+    import pandas as pd
+
+    spec = importlib.util.spec_from_file_location("readme_results",
+                                                  ROOT / "studies" / "readme_results.py")
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    assert study.main(["--quick", "--out", str(tmp_path)]) == 0
+    table = pd.read_csv(tmp_path / "table.csv")
+    assert set(table["strategy"]) == {"ecms", "adaptive-ecms", "dp", "nlp"}
+    assert set(table["cycle"]) == {"UDDS", "HWFET"}
+    dp = table[table.strategy == "dp"]
+    assert (dp["gap_to_dp_pct"] == 0).all()
+    assert (tmp_path / "table.md").read_text().count("|") > 20
