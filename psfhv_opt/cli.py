@@ -408,6 +408,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")  # the CLI only writes files; never open a window
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -706,9 +706,6 @@ def performance_metrics(params: PSFHV, soc_initial: float, *, dt_s: float = 0.05
 # --- figures --------------------------------------------------------------------------------
 
 def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt

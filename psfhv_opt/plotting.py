@@ -8,11 +8,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+# No matplotlib.use() here: a library must not take the backend from a notebook. The CLI
+# and the studies choose Agg; headless machines fall back to it by themselves.
+import matplotlib.pyplot as plt
+import numpy as np
 
 from psfhv_opt import kinematics  # noqa: E402
 from psfhv_opt.components import engine as engine_model  # noqa: E402

@@ -184,9 +184,6 @@ def _plot_pareto(points: pd.DataFrame, front: pd.DataFrame, reference: str,
 
 def write_report(out: str | Path, top_n: int = 20) -> list[Path]:
     """Write the report files for the sweep stored in ``out``; returns their paths."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     out = Path(out)
     table = ResultStore(out).read()
     if table.empty or "strategy" not in table:
