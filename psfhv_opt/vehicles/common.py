@@ -14,6 +14,7 @@ Energy balance of every candidate (powers [W]):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -26,7 +27,7 @@ from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import Fuel, Vehicle
 from psfhv_opt.result import Result
 
-__all__ = [
+__all__ = ["SharedGlider",
     "GLIDER_MASS_KG", "ENGINE_MASS_KG", "LOSS_KEYS", "LOSS_GROUPS", "Gearbox", "WheelDemand",
     "wheel_demand", "gearbox_input", "wheel_side_power_w", "replay", "loss_groups_mj",
 ]
@@ -51,6 +52,30 @@ LOSS_GROUPS = {
     "aux": ("aux",),
     "road": ("rolling", "aero", "grade"),
 }
+
+
+class SharedGlider:
+    """The PS-FHV's glider, engine and fuel with a vehicle's own mass (Appendix B).
+
+    A subclass (a frozen dataclass with a ``base: PSFHV`` field) defines
+    ``mass_breakdown_kg`` [kg]; the test mass and the road-load vehicle follow from it.
+    """
+
+    @property
+    def mass_kg(self) -> float:
+        return float(sum(self.mass_breakdown_kg.values()))
+
+    @property
+    def vehicle(self):
+        return dataclasses.replace(self.base.vehicle, mass_kg=self.mass_kg)
+
+    @property
+    def engine(self):
+        return self.base.engine
+
+    @property
+    def fuel(self):
+        return self.base.fuel
 
 
 @dataclass(frozen=True)

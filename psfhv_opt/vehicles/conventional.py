@@ -9,21 +9,21 @@ is on the engine (alternator), also at standstill, where the engine idles.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from psfhv_opt.components import engine as engine_model
 from psfhv_opt.params import PSFHV, RPM_TO_RAD_S, default_params
-from psfhv_opt.vehicles.common import (ENGINE_MASS_KG, GLIDER_MASS_KG, Gearbox, WheelDemand,
+from psfhv_opt.vehicles.common import (ENGINE_MASS_KG, GLIDER_MASS_KG, SharedGlider,
+                                       Gearbox, WheelDemand,
                                        gearbox_input, wheel_side_power_w)
 
 __all__ = ["ConventionalCar", "engine_on_gear"]
 
 
 @dataclass(frozen=True)
-class ConventionalCar:
+class ConventionalCar(SharedGlider):
     """Glider, engine and fuel of the PS-FHV; gearbox of Appendix B."""
 
     base: PSFHV = field(default_factory=default_params)
@@ -49,22 +49,6 @@ class ConventionalCar:
     def mass_breakdown_kg(self) -> dict:
         return {"glider": GLIDER_MASS_KG, "engine": ENGINE_MASS_KG,
                 "transmission": self.gearbox.mass_kg}
-
-    @property
-    def mass_kg(self) -> float:
-        return float(sum(self.mass_breakdown_kg.values()))
-
-    @property
-    def vehicle(self):
-        return dataclasses.replace(self.base.vehicle, mass_kg=self.mass_kg)
-
-    @property
-    def engine(self):
-        return self.base.engine
-
-    @property
-    def fuel(self):
-        return self.base.fuel
 
     def candidates(self, demand: WheelDemand) -> dict:
         """The five gears as candidates: arrays (n, 5), powers [W], speeds [rad/s]."""

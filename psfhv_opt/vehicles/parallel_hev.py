@@ -9,7 +9,6 @@ difference (load-point shifting). The 700 W auxiliary load is on the battery.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,7 +17,8 @@ from psfhv_opt.components import engine as engine_model
 from psfhv_opt.params import PSFHV, RPM_TO_RAD_S, default_params
 from psfhv_opt.vehicles import electric_machine as em
 from psfhv_opt.vehicles.battery import Battery, evaluate_battery
-from psfhv_opt.vehicles.common import (ENGINE_MASS_KG, GLIDER_MASS_KG, Gearbox, WheelDemand,
+from psfhv_opt.vehicles.common import (ENGINE_MASS_KG, GLIDER_MASS_KG, SharedGlider,
+                                       Gearbox, WheelDemand,
                                        gearbox_input, wheel_side_power_w)
 
 __all__ = ["ParallelHEV"]
@@ -35,7 +35,7 @@ def _default_battery() -> Battery:
 
 
 @dataclass(frozen=True)
-class ParallelHEV:
+class ParallelHEV(SharedGlider):
     """Glider, engine and fuel of the PS-FHV; Appendix B gearbox, motor and battery."""
 
     base: PSFHV = field(default_factory=default_params)
@@ -57,22 +57,6 @@ class ParallelHEV:
         return {"glider": GLIDER_MASS_KG, "engine": ENGINE_MASS_KG,
                 "transmission": self.gearbox.mass_kg, "motor": self.motor.mass_kg,
                 "battery": self.battery.mass_kg}
-
-    @property
-    def mass_kg(self) -> float:
-        return float(sum(self.mass_breakdown_kg.values()))
-
-    @property
-    def vehicle(self):
-        return dataclasses.replace(self.base.vehicle, mass_kg=self.mass_kg)
-
-    @property
-    def engine(self):
-        return self.base.engine
-
-    @property
-    def fuel(self):
-        return self.base.fuel
 
     @property
     def n_candidates_per_gear(self) -> int:

@@ -13,7 +13,6 @@ drive) has one efficiency.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,7 +21,8 @@ from psfhv_opt.components import engine as engine_model
 from psfhv_opt.params import PSFHV, default_params
 from psfhv_opt.vehicles import electric_machine as em
 from psfhv_opt.vehicles.battery import Battery, evaluate_battery
-from psfhv_opt.vehicles.common import (ENGINE_MASS_KG, GLIDER_MASS_KG, WheelDemand,
+from psfhv_opt.vehicles.common import (ENGINE_MASS_KG, GLIDER_MASS_KG, SharedGlider,
+                                       WheelDemand,
                                        wheel_side_power_w)
 
 __all__ = ["PowerSplitHEV"]
@@ -45,7 +45,7 @@ def _default_battery() -> Battery:
 
 
 @dataclass(frozen=True)
-class PowerSplitHEV:
+class PowerSplitHEV(SharedGlider):
     """Glider, engine and fuel of the PS-FHV; Appendix B machines and battery."""
 
     base: PSFHV = field(default_factory=default_params)
@@ -75,22 +75,6 @@ class PowerSplitHEV:
     def mass_breakdown_kg(self) -> dict:
         return {"glider": GLIDER_MASS_KG, "engine": ENGINE_MASS_KG, "motor": self.motor.mass_kg,
                 "generator": self.generator.mass_kg, "battery": self.battery.mass_kg}
-
-    @property
-    def mass_kg(self) -> float:
-        return float(sum(self.mass_breakdown_kg.values()))
-
-    @property
-    def vehicle(self):
-        return dataclasses.replace(self.base.vehicle, mass_kg=self.mass_kg)
-
-    @property
-    def engine(self):
-        return self.base.engine
-
-    @property
-    def fuel(self):
-        return self.base.fuel
 
     def engine_points(self, speed_points: int | None = None, torque_points: int | None = None):
         """Engine-on candidate speeds [rad/s] and WOT fractions [-], flattened (I*J,)."""
