@@ -218,3 +218,13 @@ def test_study_quick_mode_writes_figures_and_table(tmp_path):
     for name in ("torque_map.png", "mode_map.png", "load_curves.png", "acceleration_traces.png",
                  "acceleration_times.png", "performance_table.csv"):
         assert (out / name).stat().st_size > 0
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "known limit (docs/performance.md): from 2-10 % SOC the flywheel launch ends before the "
+    "engine can start at N_en, so 0-100 km/h is up to 0.19 s slower than from 0 %; a launch "
+    "policy that starts the engine earlier would make this pass"))
+def test_higher_initial_soc_is_never_slower_at_low_soc(params):
+    times = [performance.acceleration_run(params, soc, speed_final_kmh=100.0).summary["t_0_100_s"]
+             for soc in (0.0, 0.05, 0.1, 0.15)]
+    assert all(later <= earlier for earlier, later in zip(times, times[1:]))
