@@ -299,16 +299,22 @@ def write_design(params: PSFHV, path: str | Path) -> Path:
     return path
 
 
+def read_toml_file(path: str | Path, what: str) -> dict:
+    """Parse a TOML file; ValueError naming ``what`` (e.g. "design file") if it is missing
+    or invalid."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{what} {str(path)!r} does not exist")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{what} {str(path)!r} is not valid TOML: {exc}") from None
+
+
 def load_design(path: str | Path) -> PSFHV:
     """Read a TOML design file; missing keys take the defaults."""
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"design file {str(path)!r} does not exist")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"design file {str(path)!r} is not valid TOML: {exc}") from None
-    params = PSFHV.from_dict(data)
+    params = PSFHV.from_dict(read_toml_file(path, "design file"))
     # a relative map path is relative to the design file, so a design travels with its maps
     for section, key in (("engine", "fuel_map_csv"), ("flywheel", "spin_loss_csv")):
         rel = getattr(getattr(params, section), key)

@@ -36,33 +36,37 @@ def _candidates_full_model(params, demand, k, soc, ratio_nodes):
     return grab("fuel_rate_g_s") * dt, soc + grab("soc_rate_per_s") * dt, grab("feasible")
 
 
+def _brute_force_value(params, problem, k, soc):
+    """Cost-to-go [g] of step k at ``soc`` by enumerating the decision tree with DP's own
+    grids (``problem.nodes_at``) and linear interpolation between nodes."""
+    nodes = problem.nodes_at(k + 1)
+    h = nodes[1] - nodes[0]
+    fuel, soc_next, ok = _candidates_full_model(params, problem.demand, k, soc,
+                                                problem.ratio_nodes)
+    best = dp.BIG
+    for f, s, feasible in zip(fuel, soc_next, ok):
+        if not feasible or not nodes[0] <= s <= nodes[-1]:
+            continue
+        if k == problem.n_steps - 1:
+            cost = f + float(problem.terminal_cost_g(s))
+        else:
+            i = min(int((s - nodes[0]) / h), nodes.size - 2)
+            w = (s - nodes[i]) / h
+            lo = _brute_force_value(params, problem, k + 1, nodes[i])
+            hi = _brute_force_value(params, problem, k + 1, nodes[i + 1])
+            cost = f + lo + w * (hi - lo)
+        best = min(best, cost)
+    return min(best, dp.BIG)
+
+
 def test_value_function_equals_brute_force_tree(params, tiny_cycle):
     """Same grids, same interpolation: enumerate every decision sequence as a tree."""
     problem = dp.build_problem(params, tiny_cycle, 0.6, soc_grid=6, ratio_grid=4, soc_min=0.3,
                                soc_max=0.9, soc_final_tol=0.02, endgame_steps=0,
                                dtype="float64")
     values = dp.backward(problem, workers=2)
-    nodes, n = problem.soc_nodes, problem.n_steps
-    h = nodes[1] - nodes[0]
-
-    def brute(k, soc):
-        fuel, soc_next, ok = _candidates_full_model(params, problem.demand, k, soc,
-                                                    problem.ratio_nodes)
-        best = dp.BIG
-        for f, s, feasible in zip(fuel, soc_next, ok):
-            if not feasible or not nodes[0] <= s <= nodes[-1]:
-                continue
-            if k == n - 1:
-                cost = f + float(problem.terminal_cost_g(s))
-            else:
-                i = min(int((s - nodes[0]) / h), nodes.size - 2)
-                w = (s - nodes[i]) / h
-                lo, hi = brute(k + 1, nodes[i]), brute(k + 1, nodes[i + 1])
-                cost = f + lo + w * (hi - lo)
-            best = min(best, cost)
-        return min(best, dp.BIG)
-
-    expected = np.array([brute(0, s) for s in nodes])
+    expected = np.array([_brute_force_value(params, problem, 0, s)
+                         for s in problem.nodes_at(0)])
     assert np.any(expected < 1e29) and np.any(values[0] < 1e29)
     np.testing.assert_allclose(values[0], expected, rtol=1e-9, atol=1e-9)
     # float32 recursion on the same problem: same value where feasible, to float32 accuracy
@@ -80,30 +84,9 @@ def test_fine_grid_at_rest_and_dominance_equal_brute_force(params):
                                dtype="float64")
     assert problem.at_rest[0] and problem.fine_steps[0] and not problem.fine_steps[1]
     values = dp.backward(problem)
-    n = problem.n_steps
-
-    def brute(k, soc):
-        nodes = problem.nodes_at(k + 1)
-        h = nodes[1] - nodes[0]
-        fuel, soc_next, ok = _candidates_full_model(params, problem.demand, k, soc,
-                                                    problem.ratio_nodes)
-        best = dp.BIG
-        for f, s, feasible in zip(fuel, soc_next, ok):
-            if not feasible or not nodes[0] <= s <= nodes[-1]:
-                continue
-            if k == n - 1:
-                cost = f + float(problem.terminal_cost_g(s))
-            else:
-                i = min(int((s - nodes[0]) / h), nodes.size - 2)
-                w = (s - nodes[i]) / h
-                lo, hi = brute(k + 1, nodes[i]), brute(k + 1, nodes[i + 1])
-                cost = f + lo + w * (hi - lo)
-            best = min(best, cost)
-        return min(best, dp.BIG)
-
     fine = problem.nodes_at(0)
     picks = np.linspace(0, fine.size - 1, 7).astype(int)
-    expected = np.array([brute(0, fine[i]) for i in picks])
+    expected = np.array([_brute_force_value(params, problem, 0, fine[i]) for i in picks])
     assert np.any(expected < 1e29)
     np.testing.assert_allclose(values[0][picks], expected, rtol=1e-9, atol=1e-9)
 

@@ -21,11 +21,10 @@ Layout (see ``studies/sweep_quick.toml`` and docs/sweeps.md)::
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from psfhv_opt.params import PSFHV, default_params, load_design
+from psfhv_opt.params import PSFHV, default_params, load_design, read_toml_file
 from psfhv_opt.sweep.design_sets import DesignSet
 
 __all__ = ["CycleSpec", "Study", "load_study", "study_from_dict", "PERFORMANCE", "NO_CYCLE"]
@@ -172,12 +171,7 @@ def study_from_dict(data: dict, root: Path | None = None) -> Study:
 def load_study(path: str | Path) -> Study:
     """Read and validate a study config TOML file."""
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"study config {str(path)!r} does not exist")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"study config {str(path)!r} is not valid TOML: {exc}") from None
+    data = read_toml_file(path, "study config")
     try:
         return study_from_dict(data, root=path.parent)
     except ValueError as exc:

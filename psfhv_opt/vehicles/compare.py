@@ -167,12 +167,20 @@ def table_frame(rows: list[dict]) -> pd.DataFrame:
 
 
 def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
+    # no matplotlib.use() in the library: a notebook keeps its inline backend
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _save(plt, fig, path) -> Path:
+    """Write ``fig`` as a PNG at ``path`` (folders created) and close it."""
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 def plot_radar(rows: list[dict], path) -> Path:
@@ -199,12 +207,7 @@ def plot_radar(rows: list[dict], path) -> Path:
     ax.set_rlabel_position(22)
     ax.set_title("Relative to the conventional car (= 1.0) [-]", pad=28)
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=2)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_losses(rows: list[dict], path) -> Path:
@@ -225,10 +228,5 @@ def plot_losses(rows: list[dict], path) -> Path:
         ax.set_title(f"{cycle.upper()}: losses by component")
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].legend()
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
