@@ -73,7 +73,7 @@ def run_case(cycle_name: str, loss_model: str, quick: bool) -> tuple[dict, objec
         "fuel_l_per_100km": s["fuel_l_per_100km"],
         "equivalence_factor": s["equivalence_factor"],
         "tuning_iterations": s["tuning_iterations"],
-        "regen_trim_fraction": s.get("regen_trim_fraction", 1.0),
+        "regen_trim_depth_steps": s.get("regen_trim_depth_steps", 0.0),
         "engine_on_fraction": s["engine_on_fraction"],
         "share_fuel_to_engine_work": s.get("share_fuel_to_engine_work", np.nan),
         "share_engine_work_to_vehicle": engine_work_to_vehicle(result),

@@ -226,3 +226,42 @@ def test_vectorised_replay_matches_step_by_step(params, udds):
     wrong = simulation.simulate(params, cycle, 0.7, engine_on, n_ratio, regen,
                                 soc_trajectory=chosen.soc + 0.01)
     assert wrong.summary["fuel_g"] == pytest.approx(loop.summary["fuel_g"], rel=1e-12)
+
+
+def test_newton_replay_matches_the_step_loop(params, udds):
+    cycle = udds.head(300)
+    demand = pt.cycle_demand(params, cycle)
+    grid = ecms.ratio_grid(params, 41)
+    chosen = ecms._run_pass(params, demand, 0.7, 3.2, grid, "exact",
+                            {"linearisations": 0, "exact_blocks": 0})
+    assert chosen.ok
+    engine_on, n_ratio, regen = ecms._decode(grid, chosen.choice)
+    n_ratio = np.nan_to_num(n_ratio, nan=1.0)
+    regen = regen.copy()
+    regen[np.flatnonzero(~engine_on)[::3]] = 0.4  # decisions no pass made: a new trajectory
+    soc = [0.7]
+    for k in range(demand.n_steps):
+        out = pt.evaluate(params, demand.at(k), soc[-1], engine_on[k], n_ratio[k], regen[k])
+        assert bool(out["feasible"])
+        soc.append(soc[-1] + float(out["soc_rate_per_s"]) * float(demand.dt_s[k]))
+    newton, ok = ecms._replay_soc(params, demand, 0, 0.7, engine_on, n_ratio, regen)
+    assert ok
+    np.testing.assert_allclose(newton, soc, rtol=0, atol=1e-11)
+    assert np.max(np.abs(newton - chosen.soc)) > 1e-4  # the guess really was wrong
+
+
+def test_regen_trim_lands_the_final_soc(params, hwfet):
+    """HWFET from 63 %: no s lands within 0.1 %-points; the trim of the last braking
+    steps does, and costs no fuel beyond the untrimmed pass (energy goes to the brakes)."""
+    result = ecms.solve(params, hwfet, 0.63)
+    summary = result.summary
+    assert summary["status"] == "ok", summary["message"]
+    assert summary["regen_trim_steps"] > 0
+    assert summary["soc_final_untrimmed"] - 0.63 > 1e-3
+    assert abs(summary["soc_final"] - 0.63) <= 1e-3
+    untrimmed = ecms.solve(params, hwfet, 0.63,
+                           equivalence_factor=summary["equivalence_factor"])
+    assert untrimmed.summary["soc_final"] == pytest.approx(summary["soc_final_untrimmed"],
+                                                           abs=1e-9)
+    assert summary["fuel_g"] == pytest.approx(untrimmed.summary["fuel_g"], rel=1e-9)
+    assert summary["energy_mj"]["brake_heat"] > untrimmed.summary["energy_mj"]["brake_heat"]

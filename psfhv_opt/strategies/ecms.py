@@ -67,7 +67,10 @@ _MAX_LINEARISATIONS = 4  # fast method: runs without progress before exact stepp
 _BLOCK_STEPS = 64  # fast method: steps linearised together
 _OFFSET_TOL = 1e-7  # fast method: a step is settled when its SOC is this close to the guess
 _S_RESOLUTION = 1e-4  # relative bracket width at which the root-finder stops at a jump
-_TRIM_MAX_SOC = 0.05  # largest final-SOC excess the regeneration trim may remove
+_TRIM_MAX_SOC = 0.25  # largest final-SOC excess the regeneration trim may remove
+_TRIM_BISECTIONS = 40  # bisections of the trim depth t [braking steps]
+_REPLAY_NEWTON_MAX = 12  # Newton iterations of the vectorised fixed-decision replay
+_REPLAY_NEWTON_TOL = 1e-12  # SOC agreement [-] at which that replay is accepted
 _TRUST_SOC = 0.05  # fast method: largest SOC offset from the guess it extrapolates over
 
 
@@ -531,68 +534,124 @@ def _tune(tuner: _Tuner, bracket: tuple[float, float], soc_tol: float, max_iter:
 
 
 def _replay_soc(params: PSFHV, demand: pt.StepDemand, start: int, soc_start: float,
-                engine_on, n_ratio, regen) -> tuple[np.ndarray, bool]:
-    """SOC at steps start..n, replaying from soc_start; and whether every step was feasible."""
+                engine_on, n_ratio, regen, guess=None) -> tuple[np.ndarray, bool]:
+    """SOC [-] at steps start..n for fixed decisions, replayed from soc_start; and whether
+    every step was feasible.
+
+    Solves x[k+1] = x[k] + rate_k(x[k]) dt_k for the whole tail at once by Newton
+    iterations: each evaluates the tail's decisions along the current trajectory (and
+    1e-6 above it, for the slope) in one vectorised call, then integrates the linearised
+    rates. The result is accepted when the exact rates at it reproduce it to 1e-12;
+    otherwise (or if a step is infeasible) the step loop decides.
+    """
+    steps = np.arange(start, demand.n_steps)
+    if steps.size == 0:
+        return np.array([soc_start]), True
+    tail = demand.at(steps)
+    dt_s = np.asarray(tail.dt_s, dtype=float)
+    decisions = (np.asarray(engine_on)[steps], np.asarray(n_ratio)[steps],
+                 np.asarray(regen)[steps])
+    x = (np.full(steps.size + 1, soc_start) if guess is None
+         else np.array(guess, dtype=float, copy=True))
+    x[0] = soc_start
+    for _ in range(_REPLAY_NEWTON_MAX):
+        at = np.clip(x[:-1], 0.0, 1.0)
+        step = np.where(at + _FD_SOC <= 1.0, _FD_SOC, -_FD_SOC)
+        both = pt.evaluate(params, tail.at(np.concatenate([np.arange(steps.size)] * 2)),
+                           np.concatenate([at, at + step]), *(np.tile(d, 2) for d in decisions))
+        rate = np.asarray(both["soc_rate_per_s"], dtype=float)
+        value, slope = rate[:steps.size], (rate[steps.size:] - rate[:steps.size]) / step
+        if not np.all(both["feasible"][:steps.size]):
+            break
+        moved = x.copy()
+        # Linearised rates: x[k+1] = x[k] + (rate + slope (x[k] - at)) dt, a scalar recursion.
+        for k in range(steps.size):
+            moved[k + 1] = moved[k] + (value[k] + slope[k] * (moved[k] - at[k])) * dt_s[k]
+        change = float(np.max(np.abs(moved - x)))
+        x = moved
+        if change <= _REPLAY_NEWTON_TOL:
+            exact = pt.evaluate(params, tail, x[:-1], *decisions)
+            residual = x[1:] - x[:-1] - np.asarray(exact["soc_rate_per_s"]) * dt_s
+            if (np.all(exact["feasible"]) and np.all((x >= -SOC_TOL) & (x <= 1.0 + SOC_TOL))
+                    and float(np.max(np.abs(residual))) <= _REPLAY_NEWTON_TOL):
+                return x, True
+            break
     soc = [soc_start]
-    for k in range(start, demand.n_steps):
+    for k in steps:
         out = pt.evaluate(params, demand.at(k), soc[-1], engine_on[k], n_ratio[k], regen[k])
-        if not bool(out["feasible"]):
+        if not bool(out["feasible"]) or not -SOC_TOL <= soc[-1] <= 1.0 + SOC_TOL:
             return np.array(soc), False
         soc.append(soc[-1] + float(out["soc_rate_per_s"]) * float(demand.dt_s[k]))
-    return np.array(soc), True
+    soc = np.array(soc)
+    return soc, bool(-SOC_TOL <= soc[-1] <= 1.0 + SOC_TOL)
 
 
 def _trim_regen(params: PSFHV, demand: pt.StepDemand, result: EcmsPass, grid: np.ndarray,
                 soc_target: float, soc_tol: float):
-    """Lower the regeneration share of the last braking steps so the SOC ends on target.
+    """Cut the regeneration of the last braking steps so the SOC ends on target.
 
     ECMS's final SOC jumps with s (one flipped decision cascades), so no s may land within
-    ``soc_tol``. From the pass whose SOC ends high, the last engine-off braking steps
-    send a uniform share alpha of their braking torque to the flywheel (the friction
-    brake takes the rest); alpha is found by bisection. Returns (regen, alpha, steps) or
-    None if those steps cannot absorb the excess.
+    ``soc_tol``. From the pass whose SOC ends high, the last ``floor(t)`` engine-off
+    braking steps send their braking torque to the friction brake and the one before
+    them sends a share 1 - frac(t); all other decisions are kept. The final SOC falls
+    with the cut t [steps]; t is found by doubling, then bisection. A cut whose replay
+    is infeasible (the flywheel runs too low for a later decision) counts as too deep.
+    Returns (regen, t, steps, soc) or None if no cut lands within ``soc_tol``.
     """
     engine_on, n_ratio, regen = _decode(grid, result.choice)
     n_ratio = np.nan_to_num(n_ratio, nan=1.0)
     braking = np.flatnonzero(~engine_on & (np.asarray(demand.torque_c3_nm) < 0) & (regen > 0))
     if braking.size == 0:
         return None
-    excess = result.soc_final - soc_target
-    # Take braking steps from the end until cutting their regeneration fully would remove
-    # the excess; the wheel braking energy over-estimates what reaches the flywheel.
-    energy_j = -(np.asarray(demand.pwr_wheel_w)[braking] * np.asarray(demand.dt_s)[braking])
-    from_end = np.cumsum(energy_j[::-1])
-    count = int(np.searchsorted(from_end, excess * params.flywheel.energy_max_j)) + 1
-    while True:
-        steps = braking[-min(count, braking.size):]
+    soc_pass = np.asarray(result.soc, dtype=float)
+
+    def cut(t: float):
+        whole = min(int(math.floor(t)), braking.size)
+        share = t - whole if whole < braking.size else 0.0
+        trial = regen.copy()
+        steps = braking[braking.size - whole:]
+        trial[steps] = 0.0
+        if share > 0.0:
+            partial = braking[braking.size - whole - 1]
+            trial[partial] = 1.0 - share
+            steps = np.concatenate([[partial], steps])
+        return trial, steps
+
+    tried = {}
+
+    def error(t: float) -> float:
+        trial, steps = cut(t)
         start = int(steps[0])
+        tail, ok = _replay_soc(params, demand, start, float(soc_pass[start]), engine_on,
+                               n_ratio, trial, guess=soc_pass[start:])
+        tried[t] = (trial, steps, np.concatenate([soc_pass[:start], tail]) if ok else None)
+        return float(tail[-1]) - soc_target if ok else math.nan
 
-        def error(alpha: float, steps=steps, start=start) -> float:
-            trial = regen.copy()
-            trial[steps] = alpha
-            tail, ok = _replay_soc(params, demand, start, float(result.soc[start]),
-                                   engine_on, n_ratio, trial)
-            return float(tail[-1]) - soc_target if ok else math.nan
+    def done(t: float):
+        trial, steps, trajectory = tried[t]
+        return trial, t, steps, trajectory
 
-        f_lo = error(0.0)
-        if math.isnan(f_lo):
-            return None
-        if f_lo < 0.0 or count >= braking.size:
+    lo, t = 0.0, 1.0
+    while True:
+        f = error(t)
+        if not math.isnan(f) and abs(f) <= soc_tol:
+            return done(t)
+        if math.isnan(f) or f < 0.0:
+            hi = t
             break
-        count *= 2
-    if f_lo > soc_tol:
-        return None
-    if abs(f_lo) <= soc_tol:
-        alpha = 0.0
-    else:
-        alpha, f_alpha, _, ok = _illinois(error, 0.0, 1.0, f_lo, excess, 0.25 * soc_tol, 30)
-        if not ok or math.isnan(f_alpha):
-            return None
-    trimmed = regen.copy()
-    trimmed[steps] = alpha
-    tail, _ = _replay_soc(params, demand, start, float(result.soc[start]), engine_on, n_ratio,
-                          trimmed)
-    return trimmed, alpha, steps, np.concatenate([result.soc[:start], tail])
+        if t >= braking.size:
+            return None  # even cutting every braking step leaves the SOC high
+        lo, t = t, min(2.0 * t, float(braking.size))
+    for _ in range(_TRIM_BISECTIONS):
+        t = 0.5 * (lo + hi)
+        f = error(t)
+        if not math.isnan(f) and abs(f) <= soc_tol:
+            return done(t)
+        if math.isnan(f) or f < 0.0:
+            hi = t
+        else:
+            lo = t
+    return None
 
 
 def _check_inputs(soc_initial, soc_tol, equivalence_factor, method, soc_target, bracket):
@@ -682,12 +741,12 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         return result
     engine_on, n_ratio, regen = _decode(grid, chosen.choice)
     trajectory = chosen.soc
-    extra.update(regen_trim_fraction=1.0, regen_trim_steps=0)
+    extra.update(regen_trim_depth_steps=0.0, regen_trim_steps=0)
     if not converged and 0.0 < chosen.soc_final - target <= _TRIM_MAX_SOC:
         trim = _trim_regen(params, demand, chosen, grid, target, soc_tol)
         if trim is not None:
-            regen, alpha, steps, trajectory = trim
-            extra.update(regen_trim_fraction=alpha, regen_trim_steps=int(steps.size),
+            regen, depth, steps, trajectory = trim
+            extra.update(regen_trim_depth_steps=depth, regen_trim_steps=int(steps.size),
                          soc_final_untrimmed=chosen.soc_final)
             converged, message = True, ""
     result = simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_ratio, nan=1.0),
