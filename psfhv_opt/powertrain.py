@@ -46,6 +46,7 @@ __all__ = [
     "omega_c2_rad_s_from_soc",
     "evaluate_engine_on",
     "engine_on_rates",
+    "engine_on_rates_feasible",
     "evaluate_engine_off",
     "transmission_loss_per_torque",
     "evaluate",
@@ -170,6 +171,18 @@ def _finish(params: PSFHV, xp, out: dict, pwr_wheel):
     return out
 
 
+def _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau, torque_motoring, omega_e_map):
+    """Ring-3 torque [N m] of a braking engine-on candidate (tau_demand < 0).
+
+    The transmission regenerates down to the fuel-cut engine torque; the friction brake
+    takes the rest.
+    """
+    absorb = f2_omega_e - loss_per_tau
+    absorb_safe = xp.where(absorb > 0, absorb, 1.0)
+    tau_cut = xp.where(absorb > 0, (torque_motoring * omega_e_map - aux_w) / absorb_safe, 0.0)
+    return xp.fmax(tau_demand, xp.fmin(tau_cut, 0.0))
+
+
 def _engine_on_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio):
     """The engine-on quantities that every caller needs (shared by the full and lean paths)."""
     design, eng, aux_w = params.design, params.engine, params.vehicle.aux_power_w
@@ -185,12 +198,9 @@ def _engine_on_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_ra
                                           omega_c3_rad_s, f1, f3, f2_omega_e)
     loss_per_tau = loss_pgs + loss_cvt
     tau_demand = torque_c3_nm / f3
-    # Braking: regenerate down to the fuel-cut engine torque, the friction brake takes the rest.
     torque_motoring = engine_model.motoring_torque_nm(eng, omega_e_map)
-    absorb = f2_omega_e - loss_per_tau
-    absorb_safe = xp.where(absorb > 0, absorb, 1.0)
-    tau_cut = xp.where(absorb > 0, (torque_motoring * omega_e_map - aux_w) / absorb_safe, 0.0)
-    tau_braking = xp.fmax(tau_demand, xp.fmin(tau_cut, 0.0))
+    tau_braking = _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau, torque_motoring,
+                               omega_e_map)
     tau = xp.where(tau_demand < 0, tau_braking, tau_demand)
     abs_tau = xp.abs(tau)
     pwr_engine = tau * f2_omega_e + abs_tau * loss_per_tau + aux_w
@@ -262,6 +272,64 @@ def engine_on_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
         "soc_rate_per_s": -(pwr_fw + pwr_spin) / params.flywheel.energy_max_j,
         "feasible": np.asarray(core["feasible"], dtype=bool),
     }
+
+
+def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s: float, torque_c3_nm: float,
+                             omega_c2_rad_s, n_ratio):
+    """The feasible engine-on candidates of one step on a flywheel-speed x ratio grid (numpy).
+
+    ``omega_c3_rad_s`` [rad/s] and ``torque_c3_nm`` [N m] are the step's scalars,
+    ``omega_c2_rad_s`` [rad/s] has shape (S, 1) and ``n_ratio`` [-] shape (R,); the dtype
+    of these arrays is the working precision. Returns ``(index, fuel_rate_g_s,
+    soc_rate_per_s)``: the ascending flat indices into the (S, R) grid of the candidates
+    that :func:`engine_on_rates` marks feasible, and their rates [g/s], [1/s], with the
+    same values (the same operations, on fewer elements).
+
+    Why it is faster: the WOT curve and the fuel map (a power and a log per element) are
+    evaluated only where the engine speed lies in [idle, max] and the torque in
+    [motoring, torque_max_nm] (the peak of the WOT curve), about half the grid on UDDS;
+    when the step does not brake, the ring torque is one scalar.
+    """
+    xp = ops()
+    design, eng, aux_w = params.design, params.engine, params.vehicle.aux_power_w
+    n_ratio = np.asarray(n_ratio)
+    omega_c2_rad_s = np.asarray(omega_c2_rad_s)
+    f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, n_ratio)
+    f2_omega_e = f3 * omega_c3_rad_s - f1 * omega_c2_rad_s
+    coupled = xp.abs(f2) > _F2_EPS
+    omega_e = f2_omega_e / xp.where(coupled, f2, _F2_EPS)
+    omega_e_map = xp.fmin(xp.fmax(omega_e, eng.omega_idle_rad_s), eng.omega_max_rad_s)
+    n_map = xp.fmin(xp.fmax(n_ratio, design.n_min), design.n_max)
+    loss_pgs, loss_cvt = transmission_loss_per_torque(params, n_map, omega_e, omega_c2_rad_s,
+                                                      omega_c3_rad_s, f1, f3, f2_omega_e)
+    loss_per_tau = loss_pgs + loss_cvt
+    tau_demand = torque_c3_nm / f3[:1]  # f3 = k3 + 1 for every N
+    torque_motoring = engine_model.motoring_torque_nm(eng, omega_e_map)
+    if tau_demand[0] < 0:
+        tau = _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau, torque_motoring,
+                           omega_e_map)
+    else:
+        tau = tau_demand
+    pwr_engine = tau * f2_omega_e + xp.abs(tau) * loss_per_tau + aux_w
+    torque_e = pwr_engine / xp.fmax(omega_e_map, 1e-9)
+    # The WOT curve peaks at torque_max_nm: above it (+ tolerance) nothing is feasible.
+    ratio_ok = (n_ratio >= design.n_min - 1e-12) & (n_ratio <= design.n_max + 1e-12) & coupled
+    maybe = ((omega_e >= eng.omega_idle_rad_s) & (omega_e <= eng.omega_max_rad_s) & ratio_ok
+             & (torque_e >= torque_motoring - _TORQUE_TOL_NM)
+             & (torque_e <= eng.torque_max_nm + _TORQUE_TOL_NM))
+    index = np.flatnonzero(maybe)
+    omega_e, torque_e, torque_motoring = (np.take(a, index)
+                                          for a in (omega_e, torque_e, torque_motoring))
+    torque_wot = engine_model.wot_torque_nm(eng, omega_e)
+    torque_e_map = xp.fmin(xp.fmax(torque_e, torque_motoring), torque_wot)
+    pwr_fuel = engine_model.fuel_power_w(eng, omega_e, torque_e_map, torque_wot_nm=torque_wot,
+                                         torque_friction_nm=-torque_motoring)
+    feasible = np.flatnonzero(torque_e <= torque_wot + _TORQUE_TOL_NM)
+    index = np.take(index, feasible)
+    pwr_spin = flywheel_model.spin_loss_w(params.flywheel, omega_c2_rad_s * design.k_fw)
+    soc_rate = -(tau * f1 * omega_c2_rad_s + pwr_spin) / params.flywheel.energy_max_j
+    fuel_rate = np.take(pwr_fuel, feasible) / params.fuel.lower_heating_value_j_per_kg * 1e3
+    return index, fuel_rate, np.take(soc_rate, index)
 
 
 def evaluate_engine_off(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,

@@ -236,3 +236,72 @@ def test_grid_convergence_study_quick_mode(tmp_path):
     values = ratio["value_function_fuel_g"].to_numpy()
     assert list(ratio["ratio_grid"]) == [6, 11, 21]
     assert np.all(np.diff(values) <= 1e-3 * values[:-1])
+
+
+@pytest.mark.parametrize("loss_model", ["throughput", "lumped"])
+def test_feasible_engine_on_rates_equal_the_general_model(params, udds, loss_model):
+    """powertrain.engine_on_rates_feasible (the DP's pruned evaluation) keeps exactly the
+    candidates evaluate_engine_on marks feasible, with its rates to 1e-12 (float64), and
+    with engine_on_rates' values bit for bit (float32 too)."""
+    import dataclasses
+
+    params = dataclasses.replace(params, transmission=dataclasses.replace(
+        params.transmission, loss_model=loss_model))
+    rng = np.random.default_rng(5)
+    demand = pt.cycle_demand(params, udds)
+    ratio = np.linspace(params.design.n_min - 0.05, params.design.n_max + 0.05, 37)
+    braking = 0
+    for k in rng.integers(0, demand.n_steps, 60):
+        w3, t3 = float(demand.omega_c3_rad_s[k]), float(demand.torque_c3_nm[k])
+        braking += t3 < 0
+        soc = rng.uniform(0.0, 1.0, (40, 1))
+        w2 = pt.omega_c2_rad_s_from_soc(params, soc)
+        full = pt.evaluate_engine_on(params, w3, t3, 0.0, w2, ratio)
+        index, fuel_rate, soc_rate = pt.engine_on_rates_feasible(params, w3, t3, w2, ratio)
+        np.testing.assert_array_equal(index, np.flatnonzero(full["feasible"]))
+        np.testing.assert_allclose(fuel_rate, full["fuel_rate_g_s"].ravel()[index], rtol=1e-12)
+        np.testing.assert_allclose(soc_rate, full["soc_rate_per_s"].ravel()[index], rtol=1e-12)
+        for dtype in (np.float64, np.float32):
+            lean = pt.engine_on_rates(params, w3, t3, w2.astype(dtype), ratio.astype(dtype))
+            got = pt.engine_on_rates_feasible(params, w3, t3, w2.astype(dtype),
+                                              ratio.astype(dtype))
+            shape = lean["feasible"].shape
+            np.testing.assert_array_equal(got[0], np.flatnonzero(lean["feasible"]))
+            np.testing.assert_array_equal(got[1], lean["fuel_rate_g_s"].ravel()[got[0]])
+            np.testing.assert_array_equal(
+                got[2], np.broadcast_to(lean["soc_rate_per_s"], shape).ravel()[got[0]])
+    assert braking > 0
+
+
+def test_sparse_stage_reproduces_the_dense_recursion(params, udds):
+    """The recursion over the feasible engine-on candidates only gives the same cost-to-go
+    as evaluating every candidate (dense rows, BIG where infeasible), to the bit, and the
+    same feasible set. (At BIG level the two may differ: the dense rows add an extrapolated
+    cost-to-go to the BIG of off-grid candidates.)"""
+    problem = dp.build_problem(params, udds.head(120), 0.6, soc_grid=61, ratio_grid=21)
+    values = dp.backward(problem, workers=1)
+    n, dtype = problem.n_steps, problem.dtype
+    expected = problem.terminal_cost_g(problem.nodes_at(n)).astype(dtype)
+    for k in range(n - 1, -1, -1):
+        nodes = problem.nodes_at(k)
+        if problem.at_rest[k]:
+            expected = values[k]  # the at-rest path is unchanged; checked by the tree tests
+            continue
+        # backward() evaluates the engine-off part of coarse steps in blocks of steps
+        off = (dp._engine_off_part(problem, k, nodes, dtype) if problem.fine_steps[k] else
+               tuple(a[0] for a in dp._engine_off_part(problem, np.array([k]), nodes, dtype)))
+        parts = [dp._engine_on_part(problem, k, nodes, dtype), off]
+        best = None
+        for feasible, fuel, soc_next in parts:
+            inside, index, weight = dp._locate(problem.nodes_at(k + 1), soc_next, dtype)
+            fuel = np.where(feasible & inside, fuel, dtype(dp.BIG))
+            if k == n - 1:
+                cost = fuel + problem.terminal_cost_g(soc_next).astype(dtype)
+            else:
+                cost = fuel + dp._interp(expected, index, weight)
+            best = cost.min(axis=-1) if best is None else np.minimum(best, cost.min(axis=-1))
+        expected = np.minimum(best, dtype(dp.BIG))
+        finite = expected < 1e29
+        np.testing.assert_array_equal(values[k] < 1e29, finite)
+        np.testing.assert_array_equal(values[k][finite], expected[finite])
+        expected = values[k]

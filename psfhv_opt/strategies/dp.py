@@ -218,23 +218,59 @@ def _interp(values: np.ndarray, index: np.ndarray, weight: np.ndarray):
             + weight * np.take(np.diff(values), index, mode="clip"))
 
 
+def _sparse_on_part(problem: DPProblem, k: int, soc, dtype):
+    """Feasible engine-on candidates of step k at the SOC values ``soc`` (S,): fuel [g],
+    next SOC [-], flat index into the (S, R) grid and the row boundaries (S + 1,) of each
+    SOC's candidates in the flat arrays."""
+    w3, t3, _, dt = _demand_at(problem, k)
+    soc = np.asarray(soc, dtype=dtype)
+    omega_c2 = pt.omega_c2_rad_s_from_soc(problem.params, soc[:, None])
+    n_ratio = problem.ratio_nodes.astype(dtype)
+    index, fuel_rate, soc_rate = pt.engine_on_rates_feasible(problem.params, w3, t3, omega_c2,
+                                                             n_ratio)
+    bounds = np.searchsorted(index, np.arange(soc.size + 1) * n_ratio.size)
+    soc_start = np.repeat(soc, np.diff(bounds))
+    return fuel_rate * dtype(dt), soc_start + soc_rate * dtype(dt), index, bounds
+
+
 def _stage(problem: DPProblem, k: int, off=None):
     """Stage data of step k on its grid, per part (engine on, engine off): fuel [g] (BIG
-    where infeasible or off the next grid), next-grid node index and weight, next SOC."""
+    where infeasible or off the next grid), next-grid node index and weight, next SOC,
+    and for a sparse part the row boundaries of each SOC node's candidates (else None).
+
+    Moving steps keep only the feasible engine-on candidates (about half the grid).
+    """
     dtype = problem.dtype
     nodes = problem.nodes_at(k)
-    on = _engine_on_part(problem, k, nodes, dtype)
     if problem.at_rest[k]:
+        feasible, fuel, soc_next = _engine_on_part(problem, k, nodes, dtype)
         # At rest tau = 0, so every engine-on ratio gives the same next SOC (spin loss only):
         # the least-fuel feasible ratio dominates the others exactly.
-        best = np.where(on[0], on[1], BIG).argmin(axis=-1)[..., None]
-        on = tuple(np.take_along_axis(a, best, axis=-1) for a in on)
-    parts = [on, off if off is not None else _engine_off_part(problem, k, nodes, dtype)]
+        best = np.where(feasible, fuel, BIG).argmin(axis=-1)[..., None]
+        on = tuple(np.take_along_axis(a, best, axis=-1) for a in (feasible, fuel, soc_next))
+        on += (None,)
+    else:
+        fuel, soc_next, _, bounds = _sparse_on_part(problem, k, nodes, dtype)
+        on = (True, fuel, soc_next, bounds)
+    off = off if off is not None else _engine_off_part(problem, k, nodes, dtype)
     out = []
-    for feasible, fuel, soc_next in parts:
+    for feasible, fuel, soc_next, bounds in (on, off + (None,)):
         inside, index, weight = _locate(problem.nodes_at(k + 1), soc_next, dtype)
-        out.append((np.where(feasible & inside, fuel, dtype(BIG)), index, weight, soc_next))
+        out.append((np.where(feasible & inside, fuel, dtype(BIG)), index, weight, soc_next,
+                    bounds))
     return out
+
+
+def _row_min(cost: np.ndarray, bounds, big):
+    """Least cost per SOC node: over the last axis (dense) or per row segment (sparse);
+    ``big`` for a node without candidates (the recursion's BIG in its dtype)."""
+    if bounds is None:
+        return cost.min(axis=-1)
+    best = np.full(bounds.size - 1, big, dtype=cost.dtype)
+    filled = bounds[1:] > bounds[:-1]
+    if cost.size:
+        best[filled] = np.minimum.reduceat(cost, bounds[:-1][filled])
+    return best
 
 
 _OFF_BLOCK_STEPS = 256
@@ -285,12 +321,12 @@ def backward(problem: DPProblem, *, workers: int | None = None,
             if i + ahead < n:
                 pending[steps[i + ahead]] = submit(pool, steps[i + ahead])
             best = None
-            for fuel, index, weight, soc_next in pending.pop(k).result():
+            for fuel, index, weight, soc_next, bounds in pending.pop(k).result():
                 if k == n - 1:
                     cost = fuel + problem.terminal_cost_g(soc_next).astype(dtype)
                 else:
                     cost = fuel + _interp(values[k + 1], index, weight)
-                part_best = cost.min(axis=-1)
+                part_best = _row_min(cost, bounds, dtype(BIG))
                 best = part_best if best is None else np.minimum(best, part_best)
             values[k] = np.minimum(best, dtype(BIG))
             bar.update()
@@ -302,7 +338,9 @@ def forward(problem: DPProblem, values: list[np.ndarray], soc_initial: float):
     """Policy from the cost-to-go at the actual SOC (float64); returns decision arrays.
 
     Returns (engine_on, n_ratio, regen_fraction, soc) with soc of length n_steps + 1;
-    n_ratio is nan where the engine is off.
+    n_ratio is nan where the engine is off. Only the feasible engine-on candidates are
+    evaluated (:func:`powertrain.engine_on_rates_feasible`); a step whose every candidate
+    costs BIG falls back to all candidates, so ties resolve as over the full candidate list.
     """
     n, ratio = problem.n_steps, problem.ratio_nodes
     engine_on = np.zeros(n, dtype=bool)
@@ -310,19 +348,34 @@ def forward(problem: DPProblem, values: list[np.ndarray], soc_initial: float):
     regen = np.ones(n)
     soc = np.empty(n + 1)
     soc[0] = soc_initial
+    values64 = [None] * (n + 1)
     for k in range(n):
-        fuel, soc_next = _candidates(problem, k, soc[k], np.float64)
+        fuel_on, next_on, index, _ = _sparse_on_part(problem, k, soc[k:k + 1], np.float64)
+        feasible, fuel_off, next_off = _engine_off_part(problem, k, soc[k], np.float64)
+        fuel = np.concatenate([fuel_on, np.where(feasible, fuel_off, BIG)])
+        soc_next = np.concatenate([next_on, next_off])
         if k == n - 1:
             cost_to_go = problem.terminal_cost_g(soc_next)
         else:
-            inside, index, weight = _locate(problem.nodes_at(k + 1), soc_next, np.float64)
-            cost_to_go = np.where(inside, _interp(values[k + 1].astype(np.float64), index,
-                                                  weight), BIG)
-        best = int(np.argmin(fuel + cost_to_go))
-        if best < ratio.size:
-            engine_on[k], n_cmd[k] = True, ratio[best]
+            if values64[k + 1] is None:
+                values64[k + 1] = values[k + 1].astype(np.float64)
+            inside, node, weight = _locate(problem.nodes_at(k + 1), soc_next, np.float64)
+            cost_to_go = np.where(inside, _interp(values64[k + 1], node, weight), BIG)
+        cost = fuel + cost_to_go
+        best = int(np.argmin(cost))
+        if cost[best] >= _FEASIBLE_BELOW:  # nothing feasible: pick as over every candidate
+            fuel, soc_next = _candidates(problem, k, soc[k], np.float64)
+            if k == n - 1:
+                cost_to_go = problem.terminal_cost_g(soc_next)
+            else:
+                inside, node, weight = _locate(problem.nodes_at(k + 1), soc_next, np.float64)
+                cost_to_go = np.where(inside, _interp(values64[k + 1], node, weight), BIG)
+            best = int(np.argmin(fuel + cost_to_go))
+            index = np.arange(ratio.size)
+        if best < index.size:
+            engine_on[k], n_cmd[k] = True, ratio[index[best]]
         else:
-            regen[k] = 1.0 if best == ratio.size else 0.0
+            regen[k] = 1.0 if best == index.size else 0.0
         soc[k + 1] = soc_next[best]
     return engine_on, n_cmd, regen, soc
 
