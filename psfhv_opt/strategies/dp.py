@@ -338,9 +338,7 @@ def forward(problem: DPProblem, values: list[np.ndarray], soc_initial: float):
     """Policy from the cost-to-go at the actual SOC (float64); returns decision arrays.
 
     Returns (engine_on, n_ratio, regen_fraction, soc) with soc of length n_steps + 1;
-    n_ratio is nan where the engine is off. Only the feasible engine-on candidates are
-    evaluated (:func:`powertrain.engine_on_rates_feasible`); a step whose every candidate
-    costs BIG falls back to all candidates, so ties resolve as over the full candidate list.
+    n_ratio is nan where the engine is off.
     """
     n, ratio = problem.n_steps, problem.ratio_nodes
     engine_on = np.zeros(n, dtype=bool)
@@ -348,40 +346,26 @@ def forward(problem: DPProblem, values: list[np.ndarray], soc_initial: float):
     regen = np.ones(n)
     soc = np.empty(n + 1)
     soc[0] = soc_initial
-    values64 = [None] * (n + 1)
     for k in range(n):
-        fuel_on, next_on, index, _ = _sparse_on_part(problem, k, soc[k:k + 1], np.float64)
-        feasible, fuel_off, next_off = _engine_off_part(problem, k, soc[k], np.float64)
-        fuel = np.concatenate([fuel_on, np.where(feasible, fuel_off, BIG)])
-        soc_next = np.concatenate([next_on, next_off])
+        fuel, soc_next = _candidates(problem, k, soc[k], np.float64)
         if k == n - 1:
             cost_to_go = problem.terminal_cost_g(soc_next)
         else:
-            if values64[k + 1] is None:
-                values64[k + 1] = values[k + 1].astype(np.float64)
-            inside, node, weight = _locate(problem.nodes_at(k + 1), soc_next, np.float64)
-            cost_to_go = np.where(inside, _interp(values64[k + 1], node, weight), BIG)
-        cost = fuel + cost_to_go
-        best = int(np.argmin(cost))
-        if cost[best] >= _FEASIBLE_BELOW:  # nothing feasible: pick as over every candidate
-            fuel, soc_next = _candidates(problem, k, soc[k], np.float64)
-            if k == n - 1:
-                cost_to_go = problem.terminal_cost_g(soc_next)
-            else:
-                inside, node, weight = _locate(problem.nodes_at(k + 1), soc_next, np.float64)
-                cost_to_go = np.where(inside, _interp(values64[k + 1], node, weight), BIG)
-            best = int(np.argmin(fuel + cost_to_go))
-            index = np.arange(ratio.size)
-        if best < index.size:
-            engine_on[k], n_cmd[k] = True, ratio[index[best]]
+            inside, index, weight = _locate(problem.nodes_at(k + 1), soc_next, np.float64)
+            cost_to_go = np.where(inside, _interp(values[k + 1].astype(np.float64), index,
+                                                  weight), BIG)
+        best = int(np.argmin(fuel + cost_to_go))
+        if best < ratio.size:
+            engine_on[k], n_cmd[k] = True, ratio[best]
         else:
-            regen[k] = 1.0 if best == index.size else 0.0
+            regen[k] = 1.0 if best == ratio.size else 0.0
         soc[k + 1] = soc_next[best]
     return engine_on, n_cmd, regen, soc
 
 
 def _backward_evaluations(problem: DPProblem) -> int:
-    """Candidate evaluations [-] the backward pass performs (steps at rest share one)."""
+    """Candidates [-] the backward pass covers: nodes x candidates per step, those pruned
+    as infeasible before their evaluation included (steps at rest share one)."""
     n, fine, dt = problem.n_steps, problem.fine_steps, problem.demand.dt_s
     rest_keys = {(float(dt[k]), bool(fine[k]), bool(fine[k + 1]), k == n - 1)
                  for k in range(n) if problem.at_rest[k]}
