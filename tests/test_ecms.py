@@ -265,3 +265,25 @@ def test_regen_trim_lands_the_final_soc(params, hwfet):
                                                            abs=1e-9)
     assert summary["fuel_g"] == pytest.approx(untrimmed.summary["fuel_g"], rel=1e-9)
     assert summary["energy_mj"]["brake_heat"] > untrimmed.summary["energy_mj"]["brake_heat"]
+
+
+def test_ecms_ratio_grid_study_quick_mode(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import pandas as pd
+
+    script = Path(__file__).resolve().parents[1] / "studies" / "ecms_ratio_grid.py"
+    done = subprocess.run([sys.executable, str(script), "--quick", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    frame = pd.read_csv(tmp_path / "ratio_grid.csv")
+    assert list(frame["ratio_points"]) == [21, 41]
+    # More uniform points, more engine-on candidates (the 16 near N_en come with every grid).
+    assert frame["candidates_engine_on"].is_monotonic_increasing
+    assert (frame["candidates_engine_on"] >= frame["ratio_points"]).all()
+    assert frame["fixed_s_fuel_soc_corrected_vs_finest_pct"].iloc[-1] == 0.0
+    assert (frame["tuned_status"] == "ok").all()
+    assert ((frame["tuned_soc_final"] - 0.6).abs() <= 1e-3 + 1e-12).all()
+    assert (tmp_path / "ratio_grid.png").stat().st_size > 10_000

@@ -56,8 +56,9 @@ __all__ = ["solve", "ratio_grid", "replay_stopped", "DEFAULT_RATIO_POINTS", "DEF
 DEFAULT_RATIO_POINTS = 81
 #: Initial bracket for the equivalence factor s [-]. The break-even s is about 1 / (fuel
 #: to flywheel efficiency); tuned runs of the default design land at 2.9-3.2 on UDDS and
-#: HWFET with either loss model. The bracket is widened (down x4, up x2) if needed.
-DEFAULT_BRACKET = (2.5, 3.5)
+#: HWFET with either loss model, and 2.85-3.7 over the paper-neighbourhood sweep. The
+#: bracket is widened, doubling its width each time, if needed.
+DEFAULT_BRACKET = (2.9, 3.2)
 _S_LIMITS = (1e-3, 100.0)
 _NEAR_EN_POINTS = 16
 _NEAR_EN_RATIO = 0.8
@@ -66,7 +67,7 @@ _FD_SOC = 1e-6  # finite-difference step in SOC for the fast method's derivative
 _MAX_LINEARISATIONS = 4  # fast method: runs without progress before exact stepping
 _BLOCK_STEPS = 64  # fast method: steps linearised together
 _OFFSET_TOL = 1e-7  # fast method: a step is settled when its SOC is this close to the guess
-_S_RESOLUTION = 1e-4  # relative bracket width at which the root-finder stops at a jump
+_S_RESOLUTION = 1e-3  # relative bracket width at which the root-finder stops at a jump
 _TRIM_MAX_SOC = 0.25  # largest final-SOC excess the regeneration trim may remove
 _TRIM_BISECTIONS = 40  # bisections of the trim depth t [braking steps]
 _REPLAY_NEWTON_MAX = 12  # Newton iterations of the vectorised fixed-decision replay
@@ -279,6 +280,20 @@ class _Linearisation:
         self.dt_s = np.asarray(demand.dt_s, dtype=float)[start:stop]
         self.dn_limit = params.design.dn_max_per_s * self.dt_s
 
+    @classmethod
+    def stacked(cls, parts) -> "_Linearisation":
+        """The leading ``count`` rows of each (table, count) in ``parts``, one after another:
+        the tables a block's settled steps were decided on (no evaluation)."""
+        table = cls.__new__(cls)
+        join = lambda get: np.concatenate([get(t)[:n] for t, n in parts])  # noqa: E731
+        table.soc_guess = join(lambda t: t.soc_guess)
+        table.feasible = join(lambda t: t.feasible)
+        table.value = {key: join(lambda t, key=key: t.value[key]) for key in cls._KEYS}
+        table.slope = {key: join(lambda t, key=key: t.slope[key]) for key in cls._KEYS}
+        table.dt_s = join(lambda t: t.dt_s)
+        table.dn_limit = join(lambda t: t.dn_limit)
+        return table
+
     def run(self, soc_start: float, n_prev: float, s: float):
         """Step-by-step choice on the linearised tables.
 
@@ -357,9 +372,20 @@ def _fast_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
     soc[0] = soc_start
     first, stalled = start, 0
     guess = np.asarray(guess, dtype=float)
+    tables = counter.setdefault("tables", {})
+    settled_on = []  # (table, steps it settled), in step order
+    previous = tables.get(start)
     while first < stop and stalled < _MAX_LINEARISATIONS:
-        table = _Linearisation(params, demand, first, stop, guess[first - start:], grid)
-        counter["linearisations"] += 1
+        reused = previous is not None
+        if reused:
+            # The tables the last pass settled this block on, exact at its trajectory: a
+            # free first run (its settled steps, if any, are as exact as any other) whose
+            # trajectory is a better first guess than the shifted last pass.
+            table, previous = previous, None
+            counter["reused_tables"] = counter.get("reused_tables", 0) + 1
+        else:
+            table = _Linearisation(params, demand, first, stop, guess[first - start:], grid)
+            counter["linearisations"] += 1
         part, part_soc, n_path, settled = table.run(soc[first - start], n_prev, s)
         if settled > 0:
             i = first - start
@@ -368,11 +394,14 @@ def _fast_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
             n_prev = float(n_path[settled - 1])
             first += settled
             stalled = 0
-        else:
+            settled_on.append((table, settled))
+        elif not reused:
             stalled += 1
         # Only the steps still to settle need a guess: the run's own trajectory.
         guess = guess.copy()
         guess[first - start:] = part_soc[settled:-1] if settled < part.size else guess[first - start:]
+    if first >= stop:
+        tables[start] = _Linearisation.stacked(settled_on)
     if first < stop:
         counter["exact_blocks"] += 1
         rest = _exact_block(params, demand, first, stop, soc[first - start], n_prev, s, grid)
@@ -504,9 +533,13 @@ def _tune(tuner: _Tuner, bracket: tuple[float, float], soc_tol: float, max_iter:
             return s, False, "infeasible"
         if abs(f) <= soc_tol:
             return s, True, ""
+    # Widen by doubling the bracket width each time: tuned factors cluster near the
+    # default bracket, and a narrow first bracket saves bisections.
+    width = hi - lo
     while f_lo > 0 and lo > _S_LIMITS[0]:
         hi, f_hi = lo, f_lo
-        lo = max(lo / 4.0, _S_LIMITS[0])
+        width *= 2.0
+        lo = max(lo - width, _S_LIMITS[0])
         f_lo = tuner(lo)
         if math.isnan(f_lo):
             return lo, False, "infeasible"
@@ -514,7 +547,8 @@ def _tune(tuner: _Tuner, bracket: tuple[float, float], soc_tol: float, max_iter:
             return lo, True, ""
     while f_hi < 0 and hi < _S_LIMITS[1]:
         lo, f_lo = hi, f_hi
-        hi = min(hi * 2.0, _S_LIMITS[1])
+        width *= 2.0
+        hi = min(hi + width, _S_LIMITS[1])
         f_hi = tuner(hi)
         if math.isnan(f_hi):
             return hi, False, "infeasible"
