@@ -274,13 +274,15 @@ def engine_on_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
     }
 
 
-def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s: float, torque_c3_nm: float,
+def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm,
                              omega_c2_rad_s, n_ratio):
-    """The feasible engine-on candidates of one step on a flywheel-speed x ratio grid (numpy).
+    """The feasible engine-on candidates on a flywheel-speed x ratio grid (numpy).
 
-    ``omega_c3_rad_s`` [rad/s] and ``torque_c3_nm`` [N m] are the step's scalars,
-    ``omega_c2_rad_s`` [rad/s] has shape (S, 1) and ``n_ratio`` [-] shape (R,); the dtype
-    of these arrays is the working precision. Returns ``(index, fuel_rate_g_s,
+    For one step (the DP): ``omega_c3_rad_s`` [rad/s] and ``torque_c3_nm`` [N m] are the
+    step's scalars, ``omega_c2_rad_s`` [rad/s] has shape (S, 1) and ``n_ratio`` [-] shape
+    (R,); the dtype of these arrays is the working precision. For many steps (ECMS):
+    ``omega_c3_rad_s``, ``torque_c3_nm`` and ``omega_c2_rad_s`` are columns of shape (S, 1),
+    one row per (step, SOC). Returns ``(index, fuel_rate_g_s,
     soc_rate_per_s)``: the ascending flat indices into the (S, R) grid of the candidates
     that :func:`engine_on_rates` marks feasible, and their rates [g/s], [1/s], with the
     same values (the same operations, on fewer elements).
@@ -306,11 +308,14 @@ def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s: float, torque_c3_nm:
     loss_per_tau = loss_pgs + loss_cvt
     tau_demand = torque_c3_nm / f3[:1]  # f3 = k3 + 1 for every N
     torque_motoring = engine_model.motoring_torque_nm(eng, omega_e_map)
-    if tau_demand[0] < 0:
-        tau = _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau, torque_motoring,
-                           omega_e_map)
+    if np.size(tau_demand) == 1:
+        tau = (_braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau, torque_motoring,
+                            omega_e_map) if tau_demand.flat[0] < 0 else tau_demand)
     else:
-        tau = tau_demand
+        braking = tau_demand < 0
+        tau = (xp.where(braking, _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau,
+                                              torque_motoring, omega_e_map), tau_demand)
+               if braking.any() else tau_demand)
     pwr_engine = tau * f2_omega_e + xp.abs(tau) * loss_per_tau + aux_w
     torque_e = pwr_engine / omega_e_map  # omega_e_map >= idle, so the 1e-9 floor is moot
     # The WOT curve peaks at torque_max_nm: above it (+ tolerance) nothing is feasible.

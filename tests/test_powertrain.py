@@ -166,3 +166,23 @@ def test_replay_closes_the_energy_balance_and_reports_infeasibility(params, udds
     assert failed.summary["message"].startswith("step ")
     assert "outside" in failed.summary["message"]
     assert np.isfinite(failed.summary["fuel_g"])
+
+
+def test_feasible_engine_on_rates_over_many_steps(params, udds):
+    """engine_on_rates_feasible with one row per (step, SOC), traction and braking rows
+    mixed (ECMS's use), keeps exactly the candidates evaluate_engine_on marks feasible,
+    with its rates to 1e-12."""
+    rng = np.random.default_rng(11)
+    demand = pt.cycle_demand(params, udds)
+    steps = rng.integers(0, demand.n_steps, 300)
+    w3 = demand.omega_c3_rad_s[steps][:, None]
+    t3 = demand.torque_c3_nm[steps][:, None]
+    assert (t3 < 0).any() and (t3 > 0).any()
+    w2 = pt.omega_c2_rad_s_from_soc(params, rng.uniform(0.0, 1.0, (steps.size, 1)))
+    ratio = np.linspace(params.design.n_min, params.design.n_max, 41)
+    full = pt.evaluate_engine_on(params, w3, t3, 0.0, w2, ratio)
+    index, fuel_rate, soc_rate = pt.engine_on_rates_feasible(params, w3, t3, w2, ratio)
+    assert index.size > 0
+    np.testing.assert_array_equal(index, np.flatnonzero(full["feasible"]))
+    np.testing.assert_allclose(fuel_rate, full["fuel_rate_g_s"].ravel()[index], rtol=1e-12)
+    np.testing.assert_allclose(soc_rate, full["soc_rate_per_s"].ravel()[index], rtol=1e-12)

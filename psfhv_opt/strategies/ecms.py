@@ -113,19 +113,16 @@ def _evaluate(params: PSFHV, demand: pt.StepDemand, steps, soc, grid: np.ndarray
     off = pt.evaluate_engine_off(params, omega_c3, torque_c3, pwr_wheel, omega_c2,
                                  _REGEN_FRACTIONS[None, :])
     shape_on = (steps.size, grid.size)
-    omega_e = kinematics.engine_speed(design.k1, design.k2, design.k3, grid[None, :], omega_c3,
-                                      omega_c2)
-    maybe = (omega_e >= eng.omega_idle_rad_s) & (omega_e <= eng.omega_max_rad_s)
-    rows, cols = np.nonzero(maybe)
     fuel_w = np.zeros(shape_on)
     rate = np.zeros(shape_on)
     feasible_on = np.zeros(shape_on, dtype=bool)
-    if rows.size:
-        lean = pt.engine_on_rates(params, omega_c3[rows, 0], torque_c3[rows, 0],
-                                  omega_c2[rows, 0], grid[cols])
-        fuel_w[rows, cols] = lean["fuel_rate_g_s"] * params.fuel.lower_heating_value_j_per_kg / 1e3
-        rate[rows, cols] = lean["soc_rate_per_s"]
-        feasible_on[rows, cols] = lean["feasible"]
+    # Only feasible candidates come back (the WOT curve and the fuel map are evaluated
+    # only where the engine speed and torque can be feasible); the rest stay masked.
+    index, fuel_rate, soc_rate = pt.engine_on_rates_feasible(params, omega_c3, torque_c3,
+                                                             omega_c2, grid)
+    fuel_w.flat[index] = fuel_rate * params.fuel.lower_heating_value_j_per_kg / 1e3
+    rate.flat[index] = soc_rate
+    feasible_on.flat[index] = True
     shape_off = (steps.size, _REGEN_FRACTIONS.size)
     off_of = lambda key: np.broadcast_to(off[key], shape_off)  # noqa: E731
     rate_all = np.concatenate([rate, off_of("soc_rate_per_s")], axis=1)
@@ -274,8 +271,10 @@ class _Linearisation:
         m = steps.size
         self.feasible = both["feasible"][:m]
         self.value = {key: both[key][:m] for key in self._KEYS}
-        # Where a candidate is infeasible its slope is meaningless; it is masked anyway.
-        self.slope = {key: np.where(self.feasible, (both[key][m:] - both[key][:m]) / step[:, None],
+        # Only candidates feasible at both points have a slope; elsewhere it is 0 (the
+        # infeasible ones are masked, and a step kept lies within 1e-7 of the guess).
+        both_feasible = self.feasible & both["feasible"][m:]
+        self.slope = {key: np.where(both_feasible, (both[key][m:] - both[key][:m]) / step[:, None],
                                     0.0) for key in self._KEYS}
         self.dt_s = np.asarray(demand.dt_s, dtype=float)[start:stop]
         self.dn_limit = params.design.dn_max_per_s * self.dt_s
