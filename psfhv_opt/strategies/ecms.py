@@ -319,15 +319,15 @@ class _Linearisation:
         rate, drate = self.value["soc_rate_per_s"], self.slope["soc_rate_per_s"]
         ratio, dratio = self.value["n_ratio"], self.slope["n_ratio"]
         n = best.size
-        choice = np.full(n, -1, dtype=int)
-        soc = np.full(n + 1, np.nan)
-        soc[0] = soc_start
+        # The best candidate's entries as Python floats: the loop below is scalar code.
+        rate_b, drate_b, ratio_b, dratio_b = (a[rows, best].tolist()
+                                              for a in (rate, drate, ratio, dratio))
         guess = self.soc_guess.tolist()
         best_l, lo_l, hi_l, ok_l = best.tolist(), lo.tolist(), hi.tolist(), has_best.tolist()
         dt_l, dn_l = self.dt_s.tolist(), self.dn_limit.tolist()
         x = float(soc_start)
         settled = n
-        n_path = np.full(n, np.nan)
+        choice, soc, n_path = [0] * n, [x] * (n + 1), [0.0] * n
         for k in range(n):
             offset = x - guess[k]
             if settled == n and abs(offset) > _OFFSET_TOL:
@@ -336,8 +336,8 @@ class _Linearisation:
             j = best_l[k]
             fast = ok_l[k] and lo_l[k] < delta < hi_l[k]
             if fast:
-                x_next = x + (rate[k, j] + drate[k, j] * delta) * dt_l[k]
-                n_j = ratio[k, j] + dratio[k, j] * delta
+                x_next = x + (rate_b[k] + drate_b[k] * delta) * dt_l[k]
+                n_j = ratio_b[k] + dratio_b[k] * delta
                 fast = (-SOC_TOL <= x_next <= 1.0 + SOC_TOL
                         and (n_prev != n_prev or abs(n_j - n_prev) <= dn_l[k] + SHIFT_TOL))
             if not fast:
@@ -354,6 +354,7 @@ class _Linearisation:
             soc[k + 1] = x
             n_prev = n_j
             n_path[k] = n_j
+        choice, soc, n_path = np.array(choice, dtype=int), np.array(soc), np.array(n_path)
         return choice, soc, n_path, settled
 
 
