@@ -26,6 +26,7 @@ from scipy.optimize import brentq
 
 from psfhv_opt import kinematics
 from psfhv_opt import powertrain as pt
+from psfhv_opt._backend import ops
 from psfhv_opt.components import engine as engine_model
 from psfhv_opt.components import flywheel as flywheel_model
 from psfhv_opt.components.road_load import grade_angle_rad, road_load_forces_n, tractive_force_n
@@ -41,6 +42,10 @@ __all__ = [
     "gradeability",
     "AccelerationRun",
     "acceleration_run",
+    "LAUNCH_PHASES",
+    "launch_rates",
+    "traction_torque_c3_nm",
+    "max_power_speed_rad_s",
     "acceleration_sweep",
     "performance_report",
 ]
@@ -325,59 +330,130 @@ def crossing_time_s(time_s, speed_kmh, target_kmh: float):
     return float(t0 + (target_kmh - v0) / (v1 - v0) * (t1 - t0))
 
 
-class _Dynamics:
-    """Eq. 12 with the shared loss conventions, affine in the controls (tau_e, dN).
+def _node_loads(params: PSFHV, w2, we, w3, n_ratio, engine_on: bool) -> dict:
+    """Node loads of the shared loss rules at a state (speeds [rad/s]); numpy or CasADi.
 
-    Transmission loss |tau| L and the auxiliary load act as a torque on the engine node
-    when it runs and on the flywheel node when the engine is off; the spin loss always
-    acts on the flywheel node. The vehicle row carries I_FD / eta_fd and the road load
-    behind the final drive, so that eta_fd * f3 tau w_c3 = M v a + F_road v.
+    The transmission loss |tau| L [W] and the 700 W auxiliary load act as torques on the
+    engine node when it runs and on the flywheel node when it is off; the spin loss always
+    acts on the flywheel node. With tau >= 0 (full throttle) the node torques are affine in
+    tau: engine u_e - c_e tau (u_e = tau_e - aux_e), flywheel u_fw - c_fw tau.
+    Returns ``loss`` [W/(N m)], ``torque_load`` (road load at carrier 3 [N m]),
+    ``spin_w`` [W], ``u_fw``, ``c_fw``, ``aux_e`` [N m] and ``c_e`` [-].
+    """
+    xp = ops(w2, we, w3, n_ratio)
+    d, aux = params.design, params.vehicle.aux_power_w
+    loss = _loss_per_tau_w_per_nm(params, n_ratio, we, w2, w3)
+    speed = w3 * params.vehicle.wheel_radius_m / d.k_fd
+    # the road load (rolling + aero) is never negative, so this is wheel_demand's forward branch
+    force_n = tractive_force_n(params.vehicle, speed, 0.0)
+    torque_load = force_n * params.vehicle.wheel_radius_m / (d.k_fd * params.vehicle.final_drive_efficiency)
+    spinning = w2 > 0
+    w2_safe = xp.where(spinning, w2, 1.0)
+    spin_w = xp.where(spinning, _spin_w(params, w2), 0.0)
+    if engine_on:
+        u_fw, c_fw = xp.where(spinning, -spin_w / w2_safe, 0.0), 0.0
+        aux_e, c_e = aux / we, loss / we
+    else:
+        u_fw = xp.where(spinning, -(spin_w + aux) / w2_safe, 0.0)
+        c_fw = xp.where(spinning, loss / w2_safe, 0.0)
+        aux_e, c_e = 0.0, 0.0
+    return {"loss": loss, "torque_load": torque_load, "spin_w": spin_w,
+            "u_fw": u_fw, "c_fw": c_fw, "aux_e": aux_e, "c_e": c_e}
+
+
+def _eq12_with_losses(params: PSFHV, w2, we, n_ratio, loads: dict, torque_e_cmd, dn,
+                      engine_on: bool, flywheel_free: bool):
+    """Eq. 12 with the node loads of :func:`_node_loads`, for tau >= 0; numpy or CasADi.
+
+    ``torque_e_cmd`` is the engine brake torque [N m], ``dn`` the shift rate [1/s].
+    Returns (dw_c2, dw_e, dw_c3 [rad/s^2], tau [N m]).
+    """
+    d = params.design
+    f1, f2, f3 = kinematics.lever_coefficients(d.k1, d.k2, d.k3, n_ratio)
+    lam = kinematics.lambda_coefficient(d.k1, d.k2, w2, we)
+    inertia_fd = params.inertia_vehicle_carrier_kg_m2 / params.vehicle.final_drive_efficiency
+
+    def eq12(torque_e, torque_fw):
+        return kinematics.solve_eq12(
+            f1, f2, f3, params.inertia_fw_carrier_kg_m2, params.engine.inertia_kg_m2, inertia_fd,
+            torque_e, loads["torque_load"], lam, dn, engine_off=not engine_on,
+            flywheel_off=not flywheel_free, torque_fw_nm=torque_fw)
+
+    u_e = torque_e_cmd - loads["aux_e"] if engine_on else 0.0
+    tau00 = eq12(0.0, 0.0)[3]
+    k_e = eq12(1.0, 0.0)[3] - tau00
+    k_fw = eq12(0.0, 1.0)[3] - tau00
+    # Eq. 12 is linear in the node torques, and with tau >= 0 |tau| = tau: solve for tau
+    # with the loss torques that depend on it, then evaluate the rows once more
+    tau = ((tau00 + k_e * u_e + k_fw * loads["u_fw"])
+           / (1.0 + k_e * loads["c_e"] + k_fw * loads["c_fw"]))
+    return eq12(u_e - loads["c_e"] * tau, loads["u_fw"] - loads["c_fw"] * tau)
+
+
+#: Phases of the acceleration run, in their order.
+LAUNCH_PHASES = ("flywheel_drive", "assist", "engine_only")
+
+
+def launch_rates(params: PSFHV, phase: str, omega_c2_rad_s, omega_e_rad_s, omega_c3_rad_s,
+                 n_ratio, torque_e_nm, dn_per_s):
+    """State rates of the acceleration run in one phase of :data:`LAUNCH_PHASES`.
+
+    flywheel_drive: engine off (w_e held at 0); assist: engine and flywheel free;
+    engine_only: flywheel held at rest. Speeds [rad/s], engine brake torque [N m], shift
+    rate [1/s]; numpy or CasADi (the launch OCP). Valid for tau >= 0 (full throttle).
+    Returns (dw_c2, dw_e, dw_c3 [rad/s^2], tau [N m]).
+    """
+    if phase not in LAUNCH_PHASES:
+        raise ValueError(f"phase = {phase!r}: must be one of {LAUNCH_PHASES}")
+    engine_on, flywheel_free = phase != "flywheel_drive", phase != "engine_only"
+    loads = _node_loads(params, omega_c2_rad_s, omega_e_rad_s, omega_c3_rad_s, n_ratio, engine_on)
+    return _eq12_with_losses(params, omega_c2_rad_s, omega_e_rad_s, n_ratio, loads, torque_e_nm,
+                             dn_per_s, engine_on, flywheel_free)
+
+
+def traction_torque_c3_nm(params: PSFHV, traction: Traction | None = None) -> float:
+    """The largest ring-3 torque tau [N m] the tyres carry on a level road (assumption P1)."""
+    traction = traction or Traction()
+    d, v = params.design, params.vehicle
+    return traction.force_max_n(params) * v.wheel_radius_m / (d.k_fd * v.final_drive_efficiency
+                                                              * (d.k3 + 1.0))
+
+
+def max_power_speed_rad_s(params: PSFHV) -> float:
+    """Engine speed [rad/s] of the largest WOT power (the rev-up target of policy P2)."""
+    eng = params.engine
+    omega_grid = np.linspace(eng.omega_idle_rad_s, eng.omega_max_rad_s, 2001)
+    return float(omega_grid[np.argmax(engine_model.wot_torque_nm(eng, omega_grid) * omega_grid)])
+
+
+class _Dynamics:
+    """Eq. 12 with the shared loss conventions at one state, affine in the controls (tau_e, dN).
+
+    A thin, per-step wrapper of :func:`_node_loads` and :func:`_eq12_with_losses`. The
+    vehicle row carries I_FD / eta_fd and the road load behind the final drive, so that
+    eta_fd * f3 tau w_c3 = M v a + F_road v.
     """
 
     def __init__(self, params: PSFHV):
         self.params = params
         self.inertia_fc = params.inertia_fw_carrier_kg_m2
         self.inertia_e = params.engine.inertia_kg_m2
-        self.inertia_fd = params.inertia_vehicle_carrier_kg_m2 / params.vehicle.final_drive_efficiency
 
     def setup(self, w2, we, w3, n_ratio, engine_on: bool, flywheel_free: bool):
-        p, d = self.params, self.params.design
+        d = self.params.design
         self.engine_on, self.flywheel_free = engine_on, flywheel_free
         self.state = (w2, we, w3, n_ratio)
         self.f = kinematics.lever_coefficients(d.k1, d.k2, d.k3, n_ratio)
-        self.lam = kinematics.lambda_coefficient(d.k1, d.k2, w2, we)
-        self.loss = float(_loss_per_tau_w_per_nm(p, n_ratio, we, w2, w3))
-        speed = w3 * p.vehicle.wheel_radius_m / d.k_fd
-        self.torque_load = float(pt.wheel_demand(p, speed, 0.0).torque_c3_nm)
-        self.spin_w = float(_spin_w(p, w2)) if w2 > 0 else 0.0
-        aux = p.vehicle.aux_power_w
-        if engine_on:
-            self.u_fw, self.c_fw = (-self.spin_w / w2 if w2 > 0 else 0.0), 0.0
-            self.aux_e, self.c_e = aux / we, self.loss / we
-        else:
-            self.u_fw = -(self.spin_w + aux) / w2 if w2 > 0 else 0.0
-            self.c_fw = self.loss / w2 if w2 > 0 else 0.0
-            self.aux_e, self.c_e = 0.0, 0.0
-
-    def _eq12(self, torque_e, torque_fw, dn):
-        f1, f2, f3 = self.f
-        return kinematics.solve_eq12(
-            f1, f2, f3, self.inertia_fc, self.inertia_e, self.inertia_fd, torque_e,
-            self.torque_load, self.lam, dn, engine_off=not self.engine_on,
-            flywheel_off=not self.flywheel_free, torque_fw_nm=torque_fw)
+        self.loads = {key: float(value) for key, value in
+                      _node_loads(self.params, w2, we, w3, n_ratio, engine_on).items()}
+        self.loss = self.loads["loss"]
+        self.spin_w = self.loads["spin_w"]
 
     def solve(self, torque_e_cmd: float, dn: float) -> dict:
         """Accelerations and tau for engine brake torque [N m] and shift rate [1/s]."""
-        u_e = torque_e_cmd - self.aux_e if self.engine_on else 0.0
-        tau00 = self._eq12(0.0, 0.0, dn)[3]
-        k_e = self._eq12(1.0, 0.0, dn)[3] - tau00
-        k_fw = self._eq12(0.0, 1.0, dn)[3] - tau00
-        # full throttle keeps tau >= 0, where |tau| = tau and the outputs are affine in the
-        # controls; _best_controls adds tau >= 0 as a constraint
-        tau = (tau00 + k_e * u_e + k_fw * self.u_fw) / (1.0 + k_e * self.c_e + k_fw * self.c_fw)
-        torque_e_node = u_e - self.c_e * tau
-        torque_fw_node = self.u_fw - self.c_fw * tau
-        dw2, dwe, dw3, tau = self._eq12(torque_e_node, torque_fw_node, dn)
+        w2, we, _, n_ratio = self.state
+        dw2, dwe, dw3, tau = _eq12_with_losses(self.params, w2, we, n_ratio, self.loads,
+                                               torque_e_cmd, dn, self.engine_on, self.flywheel_free)
         return {"dw2": float(dw2), "dwe": float(dwe), "dw3": float(dw3), "tau": float(tau)}
 
 
@@ -458,7 +534,7 @@ def _best_controls(dyn: _Dynamics, torque_e_range, dn_range, tau_max: float,
 def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: float = 160.0,
                      dt_s: float = 0.01, t_max_s: float = 60.0, traction: Traction | None = None,
                      engine_speed_time_constant_s: float = 0.25, rev_share: float = 0.5,
-                     progress: bool = False) -> AccelerationRun:
+                     progress: bool = False, controls=None) -> AccelerationRun:
     """Full-throttle acceleration from rest on a level road, forward Euler on Eq. 12.
 
     Policy (assumption P2): with SOC > 0 the car starts in flywheel drive (engine off,
@@ -470,6 +546,12 @@ def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: floa
     engine at idle). With the engine on, the engine runs at WOT and (tau_e, dN) maximise
     the acceleration subject to |dN| <= dn_max, the CVT range, the traction limit and
     d(w_e)/dt >= (w_e* - w_e)/T, which holds the engine at its maximum-power speed w_e*.
+
+    ``controls``, if given, replaces the LP: ``controls(phase, time_in_phase_s, state)``
+    returns (tau_e [N m], dN [1/s]) for the phase name and the state dict (``omega_c2_rad_s``,
+    ``omega_e_rad_s``, ``omega_c3_rad_s``, ``n_ratio``); they are clipped to [0, WOT] and
+    the shift-rate box, but not to the traction limit (open-loop replay of an optimal
+    control, see studies/launch_ocp.py). The phase switches are the same.
 
     Returns an :class:`AccelerationRun`; ``summary`` has ``t_0_100_s``, ``t_0_160_s``
     (None if not reached), the energy terms [kJ] and the balance residual.
@@ -485,11 +567,10 @@ def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: floa
     p, d, eng = params, params.design, params.engine
     kinematics.check_design(d)
     n_en, n_fn = kinematics.mode_points(d.k1, d.k2, d.k3)
-    omega_grid = np.linspace(eng.omega_idle_rad_s, eng.omega_max_rad_s, 2001)
-    we_target = float(omega_grid[np.argmax(engine_model.wot_torque_nm(eng, omega_grid) * omega_grid)])
+    we_target = max_power_speed_rad_s(p)
     r, k_fd, eta_fd = p.vehicle.wheel_radius_m, d.k_fd, p.vehicle.final_drive_efficiency
     f3 = d.k3 + 1.0
-    tau_trac = traction.force_max_n(p) * r / (k_fd * eta_fd * f3)
+    tau_trac = traction_torque_c3_nm(p, traction)
     dyn = _Dynamics(p)
     inertia_fc, inertia_e = dyn.inertia_fc, dyn.inertia_e
     mass = p.vehicle.mass_kg
@@ -511,6 +592,7 @@ def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: floa
                    unit="km/h", leave=False)
     status, message = "ok", ""
     t = 0.0
+    t_phase_start, phase_prev = 0.0, phase
     for _ in range(n_steps):
         speed = w3 * r / k_fd
         if speed * 3.6 >= speed_final_kmh:
@@ -521,13 +603,21 @@ def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: floa
             energy_start_j += 0.5 * inertia_e * we ** 2
         if phase == "assist" and w2 <= 0.0:
             phase, w2 = "engine_only", 0.0
+        if phase != phase_prev:
+            t_phase_start, phase_prev = t, phase
         engine_on = phase != "flywheel_drive"
         dyn.setup(w2, we, w3, n_ratio, engine_on=engine_on, flywheel_free=phase != "engine_only")
         # below N_en the engine node would have to turn backwards (f2 < 0)
         dn_lo = max(-d.dn_max_per_s, (max(n_en, d.n_min) - n_ratio) / dt_s)
         dn_hi = min(d.dn_max_per_s, (d.n_max - n_ratio) / dt_s)
         dn_lo = min(dn_lo, dn_hi)
-        if engine_on:
+        if controls is not None:
+            torque_wot = float(engine_model.wot_torque_nm(eng, we)) if engine_on else 0.0
+            torque_e, dn = controls(phase, t - t_phase_start, {
+                "omega_c2_rad_s": w2, "omega_e_rad_s": we, "omega_c3_rad_s": w3, "n_ratio": n_ratio})
+            torque_e = min(max(float(torque_e), 0.0), torque_wot)
+            dn = min(max(float(dn), dn_lo), dn_hi)
+        elif engine_on:
             torque_wot = float(engine_model.wot_torque_nm(eng, we))
             dwe_min = (we_target - we) / engine_speed_time_constant_s
             dwe_max = (eng.omega_max_rad_s - we) / engine_speed_time_constant_s

@@ -222,9 +222,43 @@ def test_study_quick_mode_writes_figures_and_table(tmp_path):
 
 @pytest.mark.xfail(strict=True, reason=(
     "known limit (docs/performance.md): from 2-10 % SOC the flywheel launch ends before the "
-    "engine can start at N_en, so 0-100 km/h is up to 0.19 s slower than from 0 %; a launch "
-    "policy that starts the engine earlier would make this pass"))
+    "engine can start at N_en, so 0-100 km/h is up to 0.19 s slower than from 0 %; the "
+    "minimum-time OCP (studies/launch_ocp.py) keeps the exception, so it is a limit of the "
+    "physics under Assumption 5 (engine start only at N_en), not of the policy"))
 def test_higher_initial_soc_is_never_slower_at_low_soc(params):
     times = [performance.acceleration_run(params, soc, speed_final_kmh=100.0).summary["t_0_100_s"]
              for soc in (0.0, 0.05, 0.1, 0.15)]
     assert all(later <= earlier for earlier, later in zip(times, times[1:]))
+
+
+def test_launch_rates_agree_on_numpy_and_casadi(params):
+    import casadi as ca
+
+    state = {"flywheel_drive": (300.0, 0.0, 50.0, 0.7, 0.0, -0.3),
+             "assist": (120.0, 400.0, 80.0, 0.55, 180.0, 0.1),
+             "engine_only": (0.0, 600.0, 150.0, 0.6, 190.0, 0.02)}
+    for phase, values in state.items():
+        numeric = performance.launch_rates(params, phase, *values)
+        x = ca.SX.sym("x", 6)
+        symbolic = ca.Function("f", [x], [ca.vertcat(*performance.launch_rates(
+            params, phase, *(x[i] for i in range(6))))])
+        assert np.allclose(np.asarray(symbolic(values)).ravel(), numeric, rtol=1e-9, atol=1e-9)
+
+
+def test_launch_ocp_quick_mode_beats_the_rule_and_keeps_the_low_soc_exception(tmp_path):
+    """The minimum-time launch OCP (coarse grid): it is at least as fast as the rule-based
+    run, its open-loop replay agrees and closes the energy balance, and SOC 10 % stays
+    slower than SOC 0 % (the physics limit behind the xfail test above)."""
+    import pandas as pd
+
+    out = tmp_path / "launch_ocp"
+    proc = subprocess.run([sys.executable, str(ROOT / "studies" / "launch_ocp.py"), "--quick",
+                           "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    table = pd.read_csv(out / "launch_ocp.csv").set_index("soc_initial")
+    assert (table["ocp_status"] == "ok").all()
+    assert (table["t_0_100_ocp_s"] <= table["t_0_100_rule_s"] + 0.05).all()
+    assert ((table["t_0_100_ocp_replay_s"] - table["t_0_100_ocp_s"]).abs() < 0.1).all()
+    assert (table["energy_residual_rel"].abs() < 0.01).all()
+    assert table.loc[0.1, "t_0_100_ocp_s"] > table.loc[0.0, "t_0_100_ocp_s"]
+    assert (out / "launch_ocp.png").stat().st_size > 0
