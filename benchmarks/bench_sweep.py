@@ -1,7 +1,8 @@
 """Sweep throughput: designs per minute for ECMS (tuned) + DP on UDDS + HWFET.
 
 Runs the same small Latin-hypercube set of feasible designs around the paper's at the
-strategies' default resolutions, once with 1 job and once with 2 (loky), each into a fresh
+sweep's default resolutions (tuned ECMS with its defaults; DP at 301 x 101,
+``sweep.config.SWEEP_DEFAULTS``), once with 1 job and once with 2 (loky), each into a fresh
 store, and prints the designs per minute, the speed-up and the time a 1000-design sweep
 would take. Usage::
 
@@ -24,8 +25,6 @@ def study(n_designs: int):
     return study_from_dict({
         "study": {"name": "bench", "cycles": ["UDDS", "HWFET"], "strategies": ["ecms", "dp"],
                   "include_base": False},
-        # one DP thread per unit: the sweep's workers own the cores
-        "strategy": {"dp": {"workers": 1}},
         "designs": [{"name": "lhs", "kind": "lhs", "n": n_designs, "seed": 11,
                      "bounds": {"k1": [0.34, 0.40], "k3": [0.33, 0.36],
                                 "k_fd": [2.0, 2.45]}}],

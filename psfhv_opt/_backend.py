@@ -22,17 +22,26 @@ def is_symbolic(*values) -> bool:
     return False
 
 
-def _scalar_as_array(ufunc):
-    """``ufunc(x, y)`` with a Python-scalar operand first broadcast to the float array's shape.
+_FILL_ABOVE = 2048  # float32 elements above which a filled array beats a scalar operand
 
-    numpy (2.x) takes a slow path for maximum/minimum with a scalar operand, about 10x
-    slower than with two arrays on a 30 000-element float32 array; the filled array has
-    the dtype the scalar would be cast to, so the values are the same.
+
+def _scalar_as_array(ufunc):
+    """``ufunc(x, y)`` with a Python-scalar operand first broadcast to a large float32
+    array's shape.
+
+    numpy (2.x) takes a slow path for maximum/minimum of a float32 array with a scalar
+    operand: 2.6x slower than with two arrays at 30 000 elements. Below about 2000
+    elements, and for float64 at any size, filling the array costs more than it saves.
+    The filled array has the dtype the scalar would be cast to, so the values are the same.
     """
+    def fill(a) -> bool:
+        return (isinstance(a, np.ndarray) and a.dtype == np.float32
+                and a.size > _FILL_ABOVE)
+
     def apply(x, y):
-        if isinstance(y, (int, float)) and isinstance(x, np.ndarray) and x.dtype.kind == "f":
+        if isinstance(y, (int, float)) and fill(x):
             y = np.full(x.shape, y, dtype=x.dtype)
-        elif isinstance(x, (int, float)) and isinstance(y, np.ndarray) and y.dtype.kind == "f":
+        elif isinstance(x, (int, float)) and fill(y):
             x = np.full(y.shape, x, dtype=y.dtype)
         return ufunc(x, y)
 

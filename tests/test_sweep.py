@@ -144,6 +144,19 @@ def test_settings_for_unlisted_strategy_are_rejected():
         study_from_dict(data)
 
 
+def test_sweep_defaults_apply_unless_the_study_sets_them():
+    from psfhv_opt.sweep.config import SWEEP_DEFAULTS
+
+    data = cheap_config(strategies=("ecms", "dp"))
+    assert study_from_dict(data).settings["dp"] == SWEEP_DEFAULTS["dp"]
+    assert SWEEP_DEFAULTS["dp"]["soc_grid"] == 301 and SWEEP_DEFAULTS["dp"]["ratio_grid"] == 101
+    data["strategy"]["dp"] = {"soc_grid": 51}
+    settings = study_from_dict(data).settings
+    assert settings["dp"] == {**SWEEP_DEFAULTS["dp"], "soc_grid": 51}
+    assert settings["ecms"] == {"equivalence_factor": 3.0}  # no sweep default for ECMS
+    assert "dp" not in study_from_dict(cheap_config()).settings  # DP not run: no settings
+
+
 def test_apply_design_changes_any_section_and_rejects_singular_lever():
     params = apply_design(default_params(), {"k1": 0.35, "vehicle.mass_kg": 1500.0})
     assert params.design.k1 == 0.35 and params.vehicle.mass_kg == 1500.0

@@ -27,7 +27,8 @@ from pathlib import Path
 from psfhv_opt.params import PSFHV, default_params, load_design, read_toml_file
 from psfhv_opt.sweep.design_sets import DesignSet
 
-__all__ = ["CycleSpec", "Study", "load_study", "study_from_dict", "PERFORMANCE", "NO_CYCLE"]
+__all__ = ["CycleSpec", "Study", "load_study", "study_from_dict", "PERFORMANCE", "NO_CYCLE",
+           "SWEEP_DEFAULTS"]
 
 #: Strategy name of the per-design performance metrics (0-100 km/h, top speed, grade); it
 #: runs once per design, not per cycle (options under [strategy.performance]).
@@ -114,6 +115,14 @@ def _strategy_name(name, index: int) -> str:
     return name
 
 
+#: Strategy options a sweep uses unless the study sets them ([strategy.NAME]). DP runs at
+#: DynaProg's 301 SOC x 101 ratio points, not the converged single-run default 2401 x 101:
+#: 8x fewer nodes for a sweep over hundreds of designs, at a fuel bias (5.8 % on UDDS,
+#: 0.6 % on HWFET above the converged value, docs/dp.md) shared by the designs; one thread
+#: per unit, since the sweep's workers already occupy the cores.
+SWEEP_DEFAULTS = {"dp": {"soc_grid": 301, "ratio_grid": 101, "workers": 1}}
+
+
 def study_from_dict(data: dict, root: Path | None = None) -> Study:
     """Validate a parsed config; ``root`` resolves a relative ``base_design`` path."""
     allowed_top = {"study", "strategy", "designs"}
@@ -162,9 +171,11 @@ def study_from_dict(data: dict, root: Path | None = None) -> Study:
     sets = tuple(DesignSet.from_config(e, i) for i, e in enumerate(entries))
     if not sets and not include_base:
         raise ValueError("no [[designs]] and include_base = false: no design to run")
+    merged = {name: {**SWEEP_DEFAULTS.get(name, {}), **settings.get(name, {})}
+              for name in names if name in SWEEP_DEFAULTS or name in settings}
     return Study(name=str(head.get("name", "study")), base=base,
                  cycles=tuple(_cycle_spec(c, i) for i, c in enumerate(cycles)),
-                 strategies=names, settings={k: dict(v) for k, v in settings.items()},
+                 strategies=names, settings=merged,
                  design_sets=sets, soc_initial=float(soc), include_base=include_base)
 
 
