@@ -48,6 +48,7 @@ __all__ = [
     "engine_on_rates",
     "engine_on_rates_feasible",
     "evaluate_engine_off",
+    "engine_off_rates",
     "transmission_loss_per_torque",
     "evaluate",
     "classify_mode",
@@ -338,15 +339,9 @@ def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm,
     return index, fuel_rate, np.take(soc_rate, index)
 
 
-def evaluate_engine_off(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
-                        omega_c2_rad_s, regen_fraction=1.0) -> dict:
-    """Engine off (w_e = 0): N follows from f1(N) w_c2 = f3 w_c3; the flywheel supplies all.
-
-    ``regen_fraction`` in [0, 1] is the share of a braking torque the flywheel takes; the
-    friction brake takes the rest. ``feasible`` is False where the needed N leaves the CVT
-    range (the flywheel is too slow for the car speed).
-    """
-    xp = ops(omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, regen_fraction)
+def _engine_off_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
+                     regen_fraction):
+    """The engine-off quantities every caller needs (shared by the full and lean paths)."""
     design, aux_w = params.design, params.vehicle.aux_power_w
     f3 = design.k3 + 1.0
     spinning = omega_c2_rad_s > 0
@@ -358,36 +353,71 @@ def evaluate_engine_off(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w
     zero = 0.0 * n_ratio
     # The CVT map is only defined on its range; out-of-range N is infeasible anyway.
     n_map = xp.fmin(xp.fmax(n_ratio, design.n_min), design.n_max)
-    loss_pgs, loss_cvt = transmission_loss_per_torque(params, n_map, zero, omega_c2_rad_s, omega_c3_rad_s,
-                                          f1, f3, zero)
+    loss_pgs, loss_cvt = transmission_loss_per_torque(params, n_map, zero, omega_c2_rad_s,
+                                                      omega_c3_rad_s, f1, f3, zero)
     tau_demand = torque_c3_nm / f3
     tau = xp.where(tau_demand < 0, regen_fraction * tau_demand, tau_demand)
     abs_tau = xp.abs(tau)
     feasible = ((n_ratio >= design.n_min - 1e-12) * (n_ratio <= design.n_max + 1e-12)
                 * xp.fmax(spinning, at_rest))
+    pwr_c3 = tau * f3 * omega_c3_rad_s
+    return {"n_ratio": n_ratio, "zero": zero, "loss_pgs": loss_pgs, "loss_cvt": loss_cvt,
+            "tau": tau, "abs_tau": abs_tau, "feasible": feasible, "pwr_c3": pwr_c3,
+            "pwr_fw": pwr_c3 + abs_tau * (loss_pgs + loss_cvt) + aux_w}
+
+
+def evaluate_engine_off(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
+                        omega_c2_rad_s, regen_fraction=1.0) -> dict:
+    """Engine off (w_e = 0): N follows from f1(N) w_c2 = f3 w_c3; the flywheel supplies all.
+
+    ``regen_fraction`` in [0, 1] is the share of a braking torque the flywheel takes; the
+    friction brake takes the rest. ``feasible`` is False where the needed N leaves the CVT
+    range (the flywheel is too slow for the car speed).
+    """
+    xp = ops(omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, regen_fraction)
+    aux_w = params.vehicle.aux_power_w
+    core = _engine_off_core(params, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
+                            regen_fraction)
+    zero, abs_tau = core["zero"], core["abs_tau"]
     out = {
         "engine_on": zero,
-        "n_ratio": n_ratio,
+        "n_ratio": core["n_ratio"],
         "omega_c2_rad_s": omega_c2_rad_s + zero,
         "omega_e_rad_s": zero,
         "torque_e_nm": zero,
-        "tau_nm": tau,
+        "tau_nm": core["tau"],
         "pwr_fuel_w": zero,
         "fuel_rate_g_s": zero,
         "pwr_engine_w": zero,
         "pwr_loss_engine_w": zero,
-        "pwr_fw_w": tau * f3 * omega_c3_rad_s + abs_tau * (loss_pgs + loss_cvt) + aux_w,
-        "pwr_loss_pgs_w": abs_tau * loss_pgs,
-        "pwr_loss_cvt_w": abs_tau * loss_cvt,
+        "pwr_fw_w": core["pwr_fw"],
+        "pwr_loss_pgs_w": abs_tau * core["loss_pgs"],
+        "pwr_loss_cvt_w": abs_tau * core["loss_cvt"],
         "pwr_aux_w": aux_w + zero,
-        "pwr_c3_w": tau * f3 * omega_c3_rad_s,
-        "feasible": feasible,
+        "pwr_c3_w": core["pwr_c3"],
+        "feasible": core["feasible"],
     }
     out = _finish(params, xp, out, pwr_wheel_w)
     if not xp.symbolic:
-        out["feasible"] = np.asarray(feasible, dtype=bool)
+        out["feasible"] = np.asarray(core["feasible"], dtype=bool)
         out["engine_on"] = np.asarray(out["engine_on"], dtype=bool)
     return out
+
+
+def engine_off_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
+                     regen_fraction=1.0) -> dict:
+    """Only what an optimiser needs from engine-off candidates (numpy; broadcasting).
+
+    Returns ``soc_rate_per_s`` [1/s], ``n_ratio`` [-] and ``feasible`` (bool), with the
+    same values as :func:`evaluate_engine_off` (no fuel: the engine is off), without the
+    power bookkeeping.
+    """
+    core = _engine_off_core(params, ops(), omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
+                            regen_fraction)
+    omega_c2 = omega_c2_rad_s + core["zero"]
+    pwr_spin = flywheel_model.spin_loss_w(params.flywheel, omega_c2 * params.design.k_fw)
+    return {"soc_rate_per_s": -(core["pwr_fw"] + pwr_spin) / params.flywheel.energy_max_j,
+            "n_ratio": core["n_ratio"], "feasible": np.asarray(core["feasible"], dtype=bool)}
 
 
 def evaluate(params: PSFHV, demand: StepDemand, soc, engine_on, n_ratio,

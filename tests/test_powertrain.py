@@ -186,3 +186,20 @@ def test_feasible_engine_on_rates_over_many_steps(params, udds):
     np.testing.assert_array_equal(index, np.flatnonzero(full["feasible"]))
     np.testing.assert_allclose(fuel_rate, full["fuel_rate_g_s"].ravel()[index], rtol=1e-12)
     np.testing.assert_allclose(soc_rate, full["soc_rate_per_s"].ravel()[index], rtol=1e-12)
+
+
+def test_lean_engine_off_rates_equal_the_full_evaluation(params, udds):
+    """engine_off_rates (ECMS's and DP's engine-off path) gives evaluate_engine_off's SOC
+    rate, ratio and feasibility bit for bit, braking rows and both regen shares included."""
+    rng = np.random.default_rng(3)
+    demand = pt.cycle_demand(params, udds)
+    steps = rng.integers(0, demand.n_steps, 400)
+    w3 = demand.omega_c3_rad_s[steps][:, None]
+    t3 = demand.torque_c3_nm[steps][:, None]
+    w2 = pt.omega_c2_rad_s_from_soc(params, rng.uniform(0.0, 1.0, (steps.size, 1)))
+    regen = np.array([1.0, 0.0])
+    full = pt.evaluate_engine_off(params, w3, t3, demand.pwr_wheel_w[steps][:, None], w2, regen)
+    lean = pt.engine_off_rates(params, w3, t3, w2, regen)
+    assert full["feasible"].any() and not full["feasible"].all()
+    for key in ("soc_rate_per_s", "n_ratio", "feasible"):
+        np.testing.assert_array_equal(np.broadcast_to(lean[key], full[key].shape), full[key])

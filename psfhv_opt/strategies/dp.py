@@ -167,14 +167,12 @@ def _engine_off_part(problem: DPProblem, k, soc, dtype):
 
     ``k`` is a step or an array of steps (then the result has a leading step axis).
     """
-    w3, t3, p3, dt = _demand_at(problem, k)
+    w3, t3, _, dt = _demand_at(problem, k)
     soc = np.asarray(soc, dtype=dtype)[..., None]
     omega_c2 = pt.omega_c2_rad_s_from_soc(problem.params, soc)
-    off = pt.evaluate_engine_off(problem.params, w3, t3, p3, omega_c2,
-                                 np.array([1.0, 0.0], dtype=dtype))
-    # evaluate_engine_off returns some keys unbroadcast (e.g. the zero fuel), so broadcast.
+    off = pt.engine_off_rates(problem.params, w3, t3, omega_c2, np.array([1.0, 0.0], dtype=dtype))
     shape = np.broadcast_shapes(np.shape(off["soc_rate_per_s"]), np.shape(off["feasible"]))
-    fuel = np.broadcast_to(off["fuel_rate_g_s"] * dt, shape).astype(dtype)
+    fuel = np.zeros(shape, dtype=dtype)  # the engine is off
     feasible = np.broadcast_to(off["feasible"], shape)
     return feasible, fuel, (soc + off["soc_rate_per_s"] * dt).astype(dtype, copy=False)
 

@@ -98,20 +98,17 @@ def _evaluate(params: PSFHV, demand: pt.StepDemand, steps, soc, grid: np.ndarray
               full: bool = False) -> dict:
     """All candidates at the given steps and SOCs: arrays (len(steps), len(grid) + 2).
 
-    Engine-on candidates whose engine speed (from the lever alone) lies outside the
-    engine's range are infeasible whatever the torque; only the others are evaluated, in
-    one flat call of :func:`powertrain.engine_on_rates`. ``full=True`` adds the complete
-    evaluations (``_on``, ``_off``) that an infeasibility report needs.
+    The lean evaluations :func:`powertrain.engine_on_rates_feasible` (only the feasible
+    engine-on candidates) and :func:`powertrain.engine_off_rates` give the costs and
+    rates; ``full=True`` adds the complete evaluations (``_on``, ``_off``) that an
+    infeasibility report needs.
     """
     steps = np.atleast_1d(steps)
     soc = np.atleast_1d(np.asarray(soc, dtype=float))
-    design, eng = params.design, params.engine
     col = lambda x: np.asarray(x)[steps][:, None]  # noqa: E731
     omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)[:, None]
-    omega_c3, torque_c3, pwr_wheel = (col(demand.omega_c3_rad_s), col(demand.torque_c3_nm),
-                                      col(demand.pwr_wheel_w))
-    off = pt.evaluate_engine_off(params, omega_c3, torque_c3, pwr_wheel, omega_c2,
-                                 _REGEN_FRACTIONS[None, :])
+    omega_c3, torque_c3 = col(demand.omega_c3_rad_s), col(demand.torque_c3_nm)
+    off = pt.engine_off_rates(params, omega_c3, torque_c3, omega_c2, _REGEN_FRACTIONS[None, :])
     shape_on = (steps.size, grid.size)
     fuel_w = np.zeros(shape_on)
     rate = np.zeros(shape_on)
@@ -127,16 +124,18 @@ def _evaluate(params: PSFHV, demand: pt.StepDemand, steps, soc, grid: np.ndarray
     off_of = lambda key: np.broadcast_to(off[key], shape_off)  # noqa: E731
     rate_all = np.concatenate([rate, off_of("soc_rate_per_s")], axis=1)
     out = {
-        "pwr_fuel_w": np.concatenate([fuel_w, off_of("pwr_fuel_w")], axis=1),
+        "pwr_fuel_w": np.concatenate([fuel_w, np.zeros(shape_off)], axis=1),
         "pwr_net_fw_w": -rate_all * params.flywheel.energy_max_j,
         "soc_rate_per_s": rate_all,
         "n_ratio": np.concatenate([np.broadcast_to(grid, shape_on), off_of("n_ratio")], axis=1),
         "feasible": np.concatenate([feasible_on, off_of("feasible").astype(bool)], axis=1),
     }
     if full:
+        pwr_wheel = col(demand.pwr_wheel_w)
         out["_on"] = pt.evaluate_engine_on(params, omega_c3, torque_c3, pwr_wheel, omega_c2,
                                            grid[None, :])
-        out["_off"] = off
+        out["_off"] = pt.evaluate_engine_off(params, omega_c3, torque_c3, pwr_wheel, omega_c2,
+                                             _REGEN_FRACTIONS[None, :])
     return out
 
 
