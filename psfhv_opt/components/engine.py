@@ -65,9 +65,17 @@ def wot_torque_nm(engine: Engine, omega_rad_s):
     x_peak, c_low, a_high, m_high = _wot_shape(engine)
     low = xp.fmax(x_peak - x, 0.0)
     high = xp.fmax(x - x_peak, 0.0)
-    # Masked, because the second derivative of high**m (1 < m < 2) is infinite at
-    # high = 0 and would turn a CasADi Hessian into NaN below the torque peak.
-    high_term = xp.where(high > 0.0, high ** m_high, 0.0)
+    if xp.symbolic:
+        # Masked, because the second derivative of high**m (1 < m < 2) is infinite at
+        # high = 0 and would turn a CasADi Hessian into NaN below the torque peak.
+        high_term = xp.where(high > 0.0, high ** m_high, 0.0)
+    else:
+        # The power only where it is not zero: few operating points lie past the peak,
+        # and a float power is the dearest operation of the curve.
+        high = np.asarray(high)
+        high_term = np.zeros_like(high)
+        past = high > 0.0
+        high_term[past] = high[past] ** m_high
     return engine.torque_max_nm - c_low * low ** 2 - a_high * high_term
 
 

@@ -28,6 +28,7 @@ fuel is the reported fuel. The value-function fuel, grids and timings go into th
 from __future__ import annotations
 
 import os
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -231,15 +232,16 @@ def _sparse_on_part(problem: DPProblem, k: int, soc, dtype):
     return fuel_rate * dtype(dt), soc_start + soc_rate * dtype(dt), index, bounds
 
 
-def _stage(problem: DPProblem, k: int, off=None):
-    """Stage data of step k on its grid, per part (engine on, engine off): fuel [g] (BIG
-    where infeasible or off the next grid), next-grid node index and weight, next SOC,
-    and for a sparse part the row boundaries of each SOC node's candidates (else None).
+def _stage(problem: DPProblem, k: int, off=None, nodes=None):
+    """Stage data of step k on its grid (or on the SOC values ``nodes``), per part (engine
+    on, engine off): fuel [g] (BIG where infeasible or off the next grid), next-grid node
+    index and weight, next SOC, and for a sparse part the row boundaries of each SOC
+    node's candidates (else None).
 
     Moving steps keep only the feasible engine-on candidates (about half the grid).
     """
     dtype = problem.dtype
-    nodes = problem.nodes_at(k)
+    nodes = problem.nodes_at(k) if nodes is None else nodes
     if problem.at_rest[k]:
         feasible, fuel, soc_next = _engine_on_part(problem, k, nodes, dtype)
         # At rest tau = 0, so every engine-on ratio gives the same next SOC (spin loss only):
@@ -274,59 +276,189 @@ def _row_min(cost: np.ndarray, bounds, big):
 _OFF_BLOCK_STEPS = 256
 
 
+def _step_values(problem: DPProblem, k: int, stage, values_next: np.ndarray) -> np.ndarray:
+    """Cost-to-go [g] of step k at the nodes of ``stage`` from the next step's values."""
+    dtype = problem.dtype
+    best = None
+    for fuel, index, weight, soc_next, bounds in stage:
+        if k == problem.n_steps - 1:
+            cost = fuel + problem.terminal_cost_g(soc_next).astype(dtype)
+        else:
+            cost = fuel + _interp(values_next, index, weight)
+        part_best = _row_min(cost, bounds, dtype(BIG))
+        best = part_best if best is None else np.minimum(best, part_best)
+    return np.minimum(best, dtype(BIG))
+
+
+def _off_blocks(problem: DPProblem, nodes=None) -> list:
+    """Engine-off part of every coarse step (None elsewhere), evaluated for blocks of
+    steps at once, on the coarse grid or on the SOC values ``nodes``."""
+    n, dtype = problem.n_steps, problem.dtype
+    nodes = problem.soc_nodes if nodes is None else nodes
+    coarse = np.flatnonzero(~problem.fine_steps[:n])
+    off = [None] * n
+    for first in range(0, coarse.size, _OFF_BLOCK_STEPS):
+        ks = coarse[first:first + _OFF_BLOCK_STEPS]
+        feasible, fuel, soc_next = _engine_off_part(problem, ks, nodes, dtype)
+        for i, k in enumerate(ks):
+            off[k] = (feasible[i], fuel[i], soc_next[i])
+    return off
+
+
+def _rest_key(problem: DPProblem, k: int) -> tuple:
+    """Steps at rest with equal keys have identical stages (same demand and grids)."""
+    fine = problem.fine_steps
+    return (float(problem.demand.dt_s[k]), bool(fine[k]), bool(fine[k + 1]),
+            k == problem.n_steps - 1)
+
+
+def _split_available(workers: int) -> bool:
+    """Whether the node-split backward can fork ``workers`` processes here."""
+    import multiprocessing as mp
+
+    return (workers > 1 and sys.platform.startswith("linux")
+            and "fork" in mp.get_all_start_methods() and not mp.current_process().daemon)
+
+
+def _node_slice(size: int, rank: int, parts: int) -> slice:
+    bounds = np.linspace(0, size, parts + 1).round().astype(int)
+    return slice(int(bounds[rank]), int(bounds[rank + 1]))
+
+
+def _backward_split(problem: DPProblem, workers: int, progress: bool) -> list[np.ndarray]:
+    """Backward recursion with the SOC nodes of every step split over ``workers`` forked
+    processes (Linux). The cost-to-go lives in shared memory; after each step the
+    processes meet at a barrier. Every node gets exactly the serial computation, so the
+    values are the serial ones to the bit.
+    """
+    import mmap
+    import multiprocessing as mp
+    import threading
+    import traceback
+
+    from tqdm.auto import tqdm
+
+    n, dtype = problem.n_steps, problem.dtype
+    sizes = [problem.nodes_at(k).size for k in range(n + 1)]
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+    # float64 storage holds float32 values exactly; each step's values are read back in the
+    # dtype its recursion produced (float64 where an interpolation weight was float64), as
+    # the serial path keeps them.
+    shared = mmap.mmap(-1, int(offsets[-1]) * 8)  # anonymous and shared across fork
+    flat = np.frombuffer(shared, dtype=np.float64)
+    values = [flat[offsets[k]:offsets[k + 1]] for k in range(n + 1)]
+    values[n][:] = problem.terminal_cost_g(problem.nodes_at(n)).astype(dtype)
+    kinds = {n: np.dtype(dtype)}  # the same in every process: the computation is
+    ctx = mp.get_context("fork")
+    barrier = ctx.Barrier(workers)
+    errors = ctx.SimpleQueue()
+
+    def part(rank: int, bar=None) -> None:
+        coarse_slice = _node_slice(problem.soc_nodes.size, rank, workers)
+        off = _off_blocks(problem, problem.soc_nodes[coarse_slice])
+        rest: dict = {}
+        for k in range(n - 1, -1, -1):
+            grid = problem.nodes_at(k)
+            mine = coarse_slice if grid is problem.soc_nodes else _node_slice(grid.size, rank,
+                                                                              workers)
+            key = _rest_key(problem, k) if problem.at_rest[k] else None
+            stage = rest.get(key) if key is not None else None
+            if stage is None:
+                stage = _stage(problem, k, off[k], nodes=grid[mine])
+                if key is not None:
+                    rest[key] = stage
+            values_next = values[k + 1]
+            if kinds[k + 1] != values_next.dtype:
+                values_next = values_next.astype(kinds[k + 1])
+            out = _step_values(problem, k, stage, values_next)
+            kinds[k] = out.dtype
+            values[k][mine] = out
+            barrier.wait()
+            if bar is not None:
+                bar.update()
+
+    def child(rank: int) -> None:
+        try:
+            part(rank)
+        except BaseException:
+            errors.put(traceback.format_exc())
+            barrier.abort()
+            raise
+
+    # Fork with no tqdm monitor thread alive: a forked child must not inherit held locks.
+    monitor, tqdm.monitor_interval = tqdm.monitor_interval, 0
+    children = []
+    try:
+        for rank in range(1, workers):
+            process = ctx.Process(target=child, args=(rank,), daemon=True)
+            process.start()
+            children.append(process)
+        bar = tqdm(total=n, desc="DP backward", unit="step", disable=not progress, leave=False)
+        try:
+            part(0, bar)
+        except threading.BrokenBarrierError:
+            message = errors.get() if not errors.empty() else "a worker process died"
+            raise RuntimeError(f"DP backward: worker failed:\n{message}") from None
+        except BaseException:
+            barrier.abort()
+            raise
+        finally:
+            bar.close()
+    finally:
+        tqdm.monitor_interval = monitor
+        for process in children:
+            process.join(timeout=10)
+            if process.is_alive():
+                process.terminate()
+    out = [v.astype(kinds[k]) for k, v in enumerate(values)]
+    del flat, values
+    shared.close()
+    return out
+
+
 def backward(problem: DPProblem, *, workers: int | None = None,
              progress: bool = False) -> list[np.ndarray]:
     """Backward recursion; returns the cost-to-go [g] per step 0 .. n_steps on the grid of
     that step (:meth:`DPProblem.nodes_at`); ``BIG`` marks states with no feasible path.
 
-    Stage evaluations do not depend on the cost-to-go, so ``workers`` threads compute them
-    ahead of the recursion (numpy releases the GIL inside its loops). The engine-off part
-    is evaluated for blocks of steps at once; steps at rest share one stage evaluation
-    (their demand is identical).
+    With ``workers`` > 1 on Linux the SOC nodes of each step are split over that many
+    forked processes (:func:`_backward_split`; the stage code is bound by the interpreter
+    lock, so threads do not help). Otherwise one process computes the stages one step
+    ahead of the recursion in a thread. The engine-off part is evaluated for blocks of
+    steps at once; steps at rest share one stage evaluation (their demand is identical).
+    Both paths give the same values to the bit.
     """
     from tqdm.auto import tqdm
 
     n, dtype = problem.n_steps, problem.dtype
-    d = problem.demand
+    workers = max(1, min(2, os.cpu_count() or 1)) if workers is None else int(workers)
+    if workers < 1:
+        raise ValueError(f"workers = {workers!r}: must be >= 1")
+    if _split_available(workers):
+        return _backward_split(problem, workers, progress)
     values: list[np.ndarray] = [np.empty(0, dtype=dtype)] * (n + 1)
     values[n] = problem.terminal_cost_g(problem.nodes_at(n)).astype(dtype)
-    workers = max(1, min(2, os.cpu_count() or 1)) if workers is None else int(workers)
-    coarse = np.flatnonzero(~problem.fine_steps[:n])
-    off_main = [None] * n
-    for first in range(0, coarse.size, _OFF_BLOCK_STEPS):
-        ks = coarse[first:first + _OFF_BLOCK_STEPS]
-        feasible, fuel, soc_next = _engine_off_part(problem, ks, problem.soc_nodes, dtype)
-        for i, k in enumerate(ks):
-            off_main[k] = (feasible[i], fuel[i], soc_next[i])
-    at_rest, fine = problem.at_rest, problem.fine_steps
+    off_main = _off_blocks(problem)
     shared: dict[tuple, object] = {}
 
     def submit(pool, k):
-        key = (float(d.dt_s[k]), bool(fine[k]), bool(fine[k + 1]), k == n - 1)
-        if at_rest[k] and key in shared:
+        key = _rest_key(problem, k)
+        if problem.at_rest[k] and key in shared:
             return shared[key]
         future = pool.submit(_stage, problem, k, off_main[k])
-        if at_rest[k]:
+        if problem.at_rest[k]:
             shared[key] = future
         return future
 
-    ahead = 2 * workers
+    ahead = 2
     steps = list(range(n - 1, -1, -1))
     bar = tqdm(total=n, desc="DP backward", unit="step", disable=not progress, leave=False)
-    with ThreadPoolExecutor(max_workers=workers) as pool:
+    with ThreadPoolExecutor(max_workers=1) as pool:
         pending = {k: submit(pool, k) for k in steps[:ahead]}
         for i, k in enumerate(steps):
             if i + ahead < n:
                 pending[steps[i + ahead]] = submit(pool, steps[i + ahead])
-            best = None
-            for fuel, index, weight, soc_next, bounds in pending.pop(k).result():
-                if k == n - 1:
-                    cost = fuel + problem.terminal_cost_g(soc_next).astype(dtype)
-                else:
-                    cost = fuel + _interp(values[k + 1], index, weight)
-                part_best = _row_min(cost, bounds, dtype(BIG))
-                best = part_best if best is None else np.minimum(best, part_best)
-            values[k] = np.minimum(best, dtype(BIG))
+            values[k] = _step_values(problem, k, pending.pop(k).result(), values[k + 1])
             bar.update()
     bar.close()
     return values
