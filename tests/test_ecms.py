@@ -287,3 +287,31 @@ def test_ecms_ratio_grid_study_quick_mode(tmp_path):
     assert (frame["tuned_status"] == "ok").all()
     assert ((frame["tuned_soc_final"] - 0.6).abs() <= 1e-3 + 1e-12).all()
     assert (tmp_path / "ratio_grid.png").stat().st_size > 10_000
+
+
+def test_newton_replay_stops_where_the_step_loop_does(params, udds):
+    """With the regeneration cut so deep that a later fixed decision no longer fits the
+    slower flywheel, the vectorised replay reports the same first infeasible step and the
+    same SOC up to it as the step loop."""
+    cycle = udds.head(400)
+    demand = pt.cycle_demand(params, cycle)
+    grid = ecms.ratio_grid(params, 41)
+    chosen = ecms._run_pass(params, demand, 0.35, 3.0, grid, "exact",
+                            {"linearisations": 0, "exact_blocks": 0})
+    assert chosen.ok
+    engine_on, n_ratio, regen = ecms._decode(grid, chosen.choice)
+    n_ratio = np.nan_to_num(n_ratio, nan=1.0)
+    regen = np.where(np.asarray(demand.torque_c3_nm) < 0, 0.0, regen)  # no regeneration at all
+    soc, stop = [0.35], None
+    for k in range(demand.n_steps):
+        out = pt.evaluate(params, demand.at(k), soc[-1], engine_on[k], n_ratio[k], regen[k])
+        if not bool(out["feasible"]) or not -1e-9 <= soc[-1] <= 1 + 1e-9:
+            stop = k
+            break
+        soc.append(soc[-1] + float(out["soc_rate_per_s"]) * float(demand.dt_s[k]))
+    assert stop is not None, "the test needs a cut that turns infeasible"
+    newton, ok = ecms._replay_soc(params, demand, 0, 0.35, engine_on, n_ratio, regen,
+                                  guess=chosen.soc)
+    assert not ok
+    assert newton.size == len(soc)
+    np.testing.assert_allclose(newton, soc, rtol=0, atol=1e-11)

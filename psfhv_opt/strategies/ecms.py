@@ -70,6 +70,7 @@ _OFFSET_TOL = 1e-7  # fast method: a step is settled when its SOC is this close 
 _S_RESOLUTION = 1e-3  # relative bracket width at which the root-finder stops at a jump
 _TRIM_MAX_SOC = 0.25  # largest final-SOC excess the regeneration trim may remove
 _TRIM_BISECTIONS = 40  # bisections of the trim depth t [braking steps]
+_TRIM_DEPTH_TOL = 1e-3  # [braking steps]: a depth bracket this narrow ends the trim search
 _REPLAY_NEWTON_MAX = 12  # Newton iterations of the vectorised fixed-decision replay
 _REPLAY_NEWTON_TOL = 1e-12  # SOC agreement [-] at which that replay is accepted
 _TRUST_SOC = 0.05  # fast method: largest SOC offset from the guess it extrapolates over
@@ -566,36 +567,45 @@ def _tune(tuner: _Tuner, bracket: tuple[float, float], soc_tol: float, max_iter:
                       f"(from {f:+.2e} to below -{soc_tol:g})")
 
 
+def _decision_rates(params: PSFHV, demand: pt.StepDemand, soc, engine_on, n_ratio, regen):
+    """SOC rate [1/s] and feasibility of fixed decisions at SOC [-] (arrays over steps),
+    from the lean model evaluations (the values of :func:`powertrain.evaluate`)."""
+    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)
+    on = pt.engine_on_rates(params, demand.omega_c3_rad_s, demand.torque_c3_nm, omega_c2, n_ratio)
+    off = pt.engine_off_rates(params, demand.omega_c3_rad_s, demand.torque_c3_nm, omega_c2, regen)
+    return (np.where(engine_on, on["soc_rate_per_s"], off["soc_rate_per_s"]),
+            np.where(engine_on, on["feasible"], off["feasible"]))
+
+
 def _replay_soc(params: PSFHV, demand: pt.StepDemand, start: int, soc_start: float,
                 engine_on, n_ratio, regen, guess=None) -> tuple[np.ndarray, bool]:
     """SOC [-] at steps start..n for fixed decisions, replayed from soc_start; and whether
-    every step was feasible.
+    every step was feasible (if not, the SOC up to the first infeasible step).
 
     Solves x[k+1] = x[k] + rate_k(x[k]) dt_k for the whole tail at once by Newton
     iterations: each evaluates the tail's decisions along the current trajectory (and
     1e-6 above it, for the slope) in one vectorised call, then integrates the linearised
-    rates. The result is accepted when the exact rates at it reproduce it to 1e-12;
-    otherwise (or if a step is infeasible) the step loop decides.
+    rates. The recursion is causal, so the trajectory converges up to the first step that
+    is infeasible on it; it is accepted when the exact rates at it reproduce it to 1e-12.
+    If it does not converge, the step loop decides.
     """
     steps = np.arange(start, demand.n_steps)
     if steps.size == 0:
         return np.array([soc_start]), True
     tail = demand.at(steps)
+    twice = tail.at(np.concatenate([np.arange(steps.size)] * 2))
     dt_s = np.asarray(tail.dt_s, dtype=float)
     decisions = (np.asarray(engine_on)[steps], np.asarray(n_ratio)[steps],
                  np.asarray(regen)[steps])
+    doubled = tuple(np.tile(d, 2) for d in decisions)
     x = (np.full(steps.size + 1, soc_start) if guess is None
          else np.array(guess, dtype=float, copy=True))
     x[0] = soc_start
     for _ in range(_REPLAY_NEWTON_MAX):
         at = np.clip(x[:-1], 0.0, 1.0)
         step = np.where(at + _FD_SOC <= 1.0, _FD_SOC, -_FD_SOC)
-        both = pt.evaluate(params, tail.at(np.concatenate([np.arange(steps.size)] * 2)),
-                           np.concatenate([at, at + step]), *(np.tile(d, 2) for d in decisions))
-        rate = np.asarray(both["soc_rate_per_s"], dtype=float)
+        rate, _ = _decision_rates(params, twice, np.concatenate([at, at + step]), *doubled)
         value, slope = rate[:steps.size], (rate[steps.size:] - rate[:steps.size]) / step
-        if not np.all(both["feasible"][:steps.size]):
-            break
         moved = x.copy()
         # Linearised rates: x[k+1] = x[k] + (rate + slope (x[k] - at)) dt, a scalar recursion.
         for k in range(steps.size):
@@ -603,11 +613,15 @@ def _replay_soc(params: PSFHV, demand: pt.StepDemand, start: int, soc_start: flo
         change = float(np.max(np.abs(moved - x)))
         x = moved
         if change <= _REPLAY_NEWTON_TOL:
-            exact = pt.evaluate(params, tail, x[:-1], *decisions)
-            residual = x[1:] - x[:-1] - np.asarray(exact["soc_rate_per_s"]) * dt_s
-            if (np.all(exact["feasible"]) and np.all((x >= -SOC_TOL) & (x <= 1.0 + SOC_TOL))
-                    and float(np.max(np.abs(residual))) <= _REPLAY_NEWTON_TOL):
-                return x, True
+            rate, feasible = _decision_rates(params, tail, np.clip(x[:-1], 0.0, 1.0), *decisions)
+            ok = feasible & (x[:-1] >= -SOC_TOL) & (x[:-1] <= 1.0 + SOC_TOL)
+            bad = np.flatnonzero(~ok)
+            last = int(bad[0]) if bad.size else steps.size
+            residual = x[1:last + 1] - x[:last] - rate[:last] * dt_s[:last]
+            if residual.size == 0 or float(np.max(np.abs(residual))) <= _REPLAY_NEWTON_TOL:
+                if bad.size:
+                    return x[:last + 1], False
+                return x, bool(-SOC_TOL <= x[-1] <= 1.0 + SOC_TOL)
             break
     soc = [soc_start]
     for k in steps:
@@ -676,6 +690,8 @@ def _trim_regen(params: PSFHV, demand: pt.StepDemand, result: EcmsPass, grid: np
             return None  # even cutting every braking step leaves the SOC high
         lo, t = t, min(2.0 * t, float(braking.size))
     for _ in range(_TRIM_BISECTIONS):
+        if hi - lo <= _TRIM_DEPTH_TOL:
+            break  # the error jumps across the window here (or the cut turns infeasible)
         t = 0.5 * (lo + hi)
         f = error(t)
         if not math.isnan(f) and abs(f) <= soc_tol:
