@@ -331,7 +331,7 @@ def test_node_split_reports_a_failing_worker(params, udds, monkeypatch):
     stage = dp._stage
 
     def failing(problem, k, off=None, nodes=None):
-        if nodes is not None and nodes[0] > 0.4 and k < 30:  # only the upper half's worker
+        if nodes is not None and nodes[0] > 0.0 and k < 30:  # only the worker of rank 1
             raise FloatingPointError("injected failure")
         return stage(problem, k, off, nodes)
 

@@ -321,8 +321,9 @@ def _split_available(workers: int) -> bool:
 
 
 def _node_slice(size: int, rank: int, parts: int) -> slice:
-    bounds = np.linspace(0, size, parts + 1).round().astype(int)
-    return slice(int(bounds[rank]), int(bounds[rank + 1]))
+    """Every ``parts``-th node from ``rank``: interleaved, so that each process gets the
+    same mix of cheap (mostly infeasible) and dear SOC nodes."""
+    return slice(rank, size, parts)
 
 
 def _backward_split(problem: DPProblem, workers: int, progress: bool) -> list[np.ndarray]:
@@ -355,7 +356,7 @@ def _backward_split(problem: DPProblem, workers: int, progress: bool) -> list[np
 
     def part(rank: int, bar=None) -> None:
         coarse_slice = _node_slice(problem.soc_nodes.size, rank, workers)
-        off = _off_blocks(problem, problem.soc_nodes[coarse_slice])
+        off = _off_blocks(problem, np.ascontiguousarray(problem.soc_nodes[coarse_slice]))
         rest: dict = {}
         for k in range(n - 1, -1, -1):
             grid = problem.nodes_at(k)
@@ -364,7 +365,7 @@ def _backward_split(problem: DPProblem, workers: int, progress: bool) -> list[np
             key = _rest_key(problem, k) if problem.at_rest[k] else None
             stage = rest.get(key) if key is not None else None
             if stage is None:
-                stage = _stage(problem, k, off[k], nodes=grid[mine])
+                stage = _stage(problem, k, off[k], nodes=np.ascontiguousarray(grid[mine]))
                 if key is not None:
                     rest[key] = stage
             values_next = values[k + 1]
