@@ -30,7 +30,6 @@ from __future__ import annotations
 import os
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -424,10 +423,10 @@ def backward(problem: DPProblem, *, workers: int | None = None,
 
     With ``workers`` > 1 on Linux the SOC nodes of each step are split over that many
     forked processes (:func:`_backward_split`; the stage code is bound by the interpreter
-    lock, so threads do not help). Otherwise one process computes the stages one step
-    ahead of the recursion in a thread. The engine-off part is evaluated for blocks of
-    steps at once; steps at rest share one stage evaluation (their demand is identical).
-    Both paths give the same values to the bit.
+    lock, so threads do not help). Otherwise one process runs the steps in turn. The
+    engine-off part is evaluated for blocks of steps at once; steps at rest share one
+    stage evaluation (their demand is identical). Both paths give the same values to
+    the bit.
     """
     from tqdm.auto import tqdm
 
@@ -439,28 +438,18 @@ def backward(problem: DPProblem, *, workers: int | None = None,
         return _backward_split(problem, workers, progress)
     values: list[np.ndarray] = [np.empty(0, dtype=dtype)] * (n + 1)
     values[n] = problem.terminal_cost_g(problem.nodes_at(n)).astype(dtype)
-    off_main = _off_blocks(problem)
-    shared: dict[tuple, object] = {}
-
-    def submit(pool, k):
-        key = _rest_key(problem, k)
-        if problem.at_rest[k] and key in shared:
-            return shared[key]
-        future = pool.submit(_stage, problem, k, off_main[k])
-        if problem.at_rest[k]:
-            shared[key] = future
-        return future
-
-    ahead = 2
-    steps = list(range(n - 1, -1, -1))
+    off = _off_blocks(problem)
+    shared: dict[tuple, list] = {}
     bar = tqdm(total=n, desc="DP backward", unit="step", disable=not progress, leave=False)
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        pending = {k: submit(pool, k) for k in steps[:ahead]}
-        for i, k in enumerate(steps):
-            if i + ahead < n:
-                pending[steps[i + ahead]] = submit(pool, steps[i + ahead])
-            values[k] = _step_values(problem, k, pending.pop(k).result(), values[k + 1])
-            bar.update()
+    for k in range(n - 1, -1, -1):
+        key = _rest_key(problem, k) if problem.at_rest[k] else None
+        stage = shared.get(key) if key is not None else None
+        if stage is None:
+            stage = _stage(problem, k, off[k])
+            if key is not None:
+                shared[key] = stage
+        values[k] = _step_values(problem, k, stage, values[k + 1])
+        bar.update()
     bar.close()
     return values
 
