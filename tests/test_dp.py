@@ -307,31 +307,33 @@ def test_sparse_stage_reproduces_the_dense_recursion(params, udds):
         expected = values[k]
 
 
-@pytest.mark.skipif(not dp._split_available(2), reason="the node split forks processes (Linux)")
-def test_node_split_backward_equals_the_serial_one(params, udds):
-    """Two forked processes, each on half the SOC nodes of every step, give the serial
+@pytest.mark.skipif(not dp._split_available(2), reason="the second process is forked (Linux)")
+def test_two_process_backward_equals_the_serial_one(params, udds):
+    """A forked second process computing stages ahead of the recursion gives the serial
     cost-to-go to the bit (coarse steps, steps at rest and the fine endgame), and the
     same DP result."""
     problem = dp.build_problem(params, udds.head(250), 0.6, soc_grid=81, ratio_grid=21)
     serial = dp.backward(problem, workers=1)
-    split = dp.backward(problem, workers=2)
+    both = dp.backward(problem, workers=2)
     assert problem.at_rest.any() and problem.fine_steps.any()
-    for k, (a, b) in enumerate(zip(serial, split)):
+    for k, (a, b) in enumerate(zip(serial, both)):
         assert a.dtype == b.dtype and np.array_equal(a, b), f"step {k}"
     one = dp.solve(params, udds.head(250), 0.6, soc_grid=81, ratio_grid=21, workers=1)
     two = dp.solve(params, udds.head(250), 0.6, soc_grid=81, ratio_grid=21, workers=2)
     assert one.summary["fuel_g"] == two.summary["fuel_g"]
 
 
-@pytest.mark.skipif(not dp._split_available(2), reason="the node split forks processes (Linux)")
-def test_node_split_reports_a_failing_worker(params, udds, monkeypatch):
-    """An exception in the forked worker stops the recursion with its traceback; the
-    main process neither hangs at the barrier nor returns values."""
+@pytest.mark.skipif(not dp._split_available(2), reason="the second process is forked (Linux)")
+def test_two_process_backward_reports_a_failing_worker(params, udds, monkeypatch):
+    """An exception in the forked process stops the recursion with its traceback; this
+    process neither hangs nor returns values."""
+    import os
+
     problem = dp.build_problem(params, udds.head(60), 0.6, soc_grid=41, ratio_grid=11)
-    stage = dp._stage
+    stage, parent = dp._stage, os.getpid()
 
     def failing(problem, k, off=None, nodes=None):
-        if nodes is not None and nodes[0] > 0.0 and k < 30:  # only the worker of rank 1
+        if os.getpid() != parent and k < 30:
             raise FloatingPointError("injected failure")
         return stage(problem, k, off, nodes)
 

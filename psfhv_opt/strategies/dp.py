@@ -273,6 +273,7 @@ def _row_min(cost: np.ndarray, bounds, big):
 
 
 _OFF_BLOCK_STEPS = 256
+_PIPE_AHEAD_STEPS = 32  # stages the second process may compute ahead of the recursion
 
 
 def _step_values(problem: DPProblem, k: int, stage, values_next: np.ndarray) -> np.ndarray:
@@ -289,12 +290,14 @@ def _step_values(problem: DPProblem, k: int, stage, values_next: np.ndarray) -> 
     return np.minimum(best, dtype(BIG))
 
 
-def _off_blocks(problem: DPProblem, nodes=None) -> list:
-    """Engine-off part of every coarse step (None elsewhere), evaluated for blocks of
-    steps at once, on the coarse grid or on the SOC values ``nodes``."""
+def _off_blocks(problem: DPProblem, steps=None) -> list:
+    """Engine-off part of every coarse step (of ``steps``, if given; None elsewhere) on
+    the coarse grid, evaluated for blocks of steps at once."""
     n, dtype = problem.n_steps, problem.dtype
-    nodes = problem.soc_nodes if nodes is None else nodes
+    nodes = problem.soc_nodes
     coarse = np.flatnonzero(~problem.fine_steps[:n])
+    if steps is not None:
+        coarse = np.intersect1d(coarse, np.asarray(sorted(steps), dtype=int))
     off = [None] * n
     for first in range(0, coarse.size, _OFF_BLOCK_STEPS):
         ks = coarse[first:first + _OFF_BLOCK_STEPS]
@@ -319,101 +322,89 @@ def _split_available(workers: int) -> bool:
             and "fork" in mp.get_all_start_methods() and not mp.current_process().daemon)
 
 
-def _node_slice(size: int, rank: int, parts: int) -> slice:
-    """Every ``parts``-th node from ``rank``: interleaved, so that each process gets the
-    same mix of cheap (mostly infeasible) and dear SOC nodes."""
-    return slice(rank, size, parts)
-
-
-def _backward_split(problem: DPProblem, workers: int, progress: bool) -> list[np.ndarray]:
-    """Backward recursion with the SOC nodes of every step split over ``workers`` forked
-    processes (Linux). The cost-to-go lives in shared memory; after each step the
-    processes meet at a barrier. Every node gets exactly the serial computation, so the
-    values are the serial ones to the bit.
+def _backward_pipelined(problem: DPProblem, progress: bool) -> list[np.ndarray]:
+    """Backward recursion with a forked second process (Linux) that computes the stages of
+    three in five moving steps ahead of the recursion and sends them through a pipe; this
+    process computes the others and runs the recursion. Stages do not depend on the
+    cost-to-go, and every stage is the serial computation, so the values are the serial
+    ones to the bit. An error in the second process stops the run with its traceback.
     """
-    import mmap
     import multiprocessing as mp
+    import queue
     import threading
     import traceback
 
     from tqdm.auto import tqdm
 
     n, dtype = problem.n_steps, problem.dtype
-    sizes = [problem.nodes_at(k).size for k in range(n + 1)]
-    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
-    # float64 storage holds float32 values exactly; each step's values are read back in the
-    # dtype its recursion produced (float64 where an interpolation weight was float64), as
-    # the serial path keeps them.
-    shared = mmap.mmap(-1, int(offsets[-1]) * 8)  # anonymous and shared across fork
-    flat = np.frombuffer(shared, dtype=np.float64)
-    values = [flat[offsets[k]:offsets[k + 1]] for k in range(n + 1)]
-    values[n][:] = problem.terminal_cost_g(problem.nodes_at(n)).astype(dtype)
-    kinds = {n: np.dtype(dtype)}  # the same in every process: the computation is
+    moving = [k for k in range(n - 1, -1, -1) if not problem.at_rest[k]]
+    # This process also runs the recursion and unpickles the stages it receives, so the
+    # other one takes three of every five moving steps (measured balance on UDDS).
+    theirs = {k for i, k in enumerate(moving) if i % 5 in (0, 2, 4)}
     ctx = mp.get_context("fork")
-    barrier = ctx.Barrier(workers)
-    errors = ctx.SimpleQueue()
+    receiver, sender = ctx.Pipe(duplex=False)
 
-    def part(rank: int, bar=None) -> None:
-        coarse_slice = _node_slice(problem.soc_nodes.size, rank, workers)
-        off = _off_blocks(problem, np.ascontiguousarray(problem.soc_nodes[coarse_slice]))
-        rest: dict = {}
-        for k in range(n - 1, -1, -1):
-            grid = problem.nodes_at(k)
-            mine = coarse_slice if grid is problem.soc_nodes else _node_slice(grid.size, rank,
-                                                                              workers)
-            key = _rest_key(problem, k) if problem.at_rest[k] else None
-            stage = rest.get(key) if key is not None else None
-            if stage is None:
-                stage = _stage(problem, k, off[k], nodes=np.ascontiguousarray(grid[mine]))
-                if key is not None:
-                    rest[key] = stage
-            values_next = values[k + 1]
-            if kinds[k + 1] != values_next.dtype:
-                values_next = values_next.astype(kinds[k + 1])
-            out = _step_values(problem, k, stage, values_next)
-            kinds[k] = out.dtype
-            values[k][mine] = out
-            barrier.wait()
-            if bar is not None:
-                bar.update()
+    def produce() -> None:
+        ahead: queue.Queue = queue.Queue(maxsize=_PIPE_AHEAD_STEPS)
 
-    def child(rank: int) -> None:
+        def pump() -> None:  # sends while the main thread computes (the write frees the GIL)
+            while True:
+                item = ahead.get()
+                sender.send(item)
+                if item[0] is None or item[0] == "error":
+                    return
+
+        thread = threading.Thread(target=pump, daemon=True)
+        thread.start()
         try:
-            part(rank)
+            off = _off_blocks(problem, theirs)
+            for k in moving:
+                if k in theirs:
+                    ahead.put((k, _stage(problem, k, off[k])))
+            ahead.put((None, None))
         except BaseException:
-            errors.put(traceback.format_exc())
-            barrier.abort()
-            raise
+            ahead.put(("error", traceback.format_exc()))
+        thread.join()
 
     # Fork with no tqdm monitor thread alive: a forked child must not inherit held locks.
     monitor, tqdm.monitor_interval = tqdm.monitor_interval, 0
-    children = []
     try:
-        for rank in range(1, workers):
-            process = ctx.Process(target=child, args=(rank,), daemon=True)
-            process.start()
-            children.append(process)
-        bar = tqdm(total=n, desc="DP backward", unit="step", disable=not progress, leave=False)
-        try:
-            part(0, bar)
-        except threading.BrokenBarrierError:
-            message = errors.get() if not errors.empty() else "a worker process died"
-            raise RuntimeError(f"DP backward: worker failed:\n{message}") from None
-        except BaseException:
-            barrier.abort()
-            raise
-        finally:
-            bar.close()
+        process = ctx.Process(target=produce, daemon=True)
+        process.start()
     finally:
         tqdm.monitor_interval = monitor
-        for process in children:
-            process.join(timeout=10)
-            if process.is_alive():
-                process.terminate()
-    out = [v.astype(kinds[k]) for k, v in enumerate(values)]
-    del flat, values
-    shared.close()
-    return out
+    sender.close()
+    values: list[np.ndarray] = [np.empty(0, dtype=dtype)] * (n + 1)
+    values[n] = problem.terminal_cost_g(problem.nodes_at(n)).astype(dtype)
+    off = _off_blocks(problem, set(range(n)) - theirs)
+    shared: dict[tuple, list] = {}
+    bar = tqdm(total=n, desc="DP backward", unit="step", disable=not progress, leave=False)
+    try:
+        for k in range(n - 1, -1, -1):
+            if k in theirs:
+                try:
+                    got, stage = receiver.recv()
+                except EOFError:
+                    raise RuntimeError("DP backward: the second process died") from None
+                if got == "error":
+                    raise RuntimeError(f"DP backward: the second process failed:\n{stage}")
+                assert got == k, (got, k)
+            else:
+                key = _rest_key(problem, k) if problem.at_rest[k] else None
+                stage = shared.get(key) if key is not None else None
+                if stage is None:
+                    stage = _stage(problem, k, off[k])
+                    if key is not None:
+                        shared[key] = stage
+            values[k] = _step_values(problem, k, stage, values[k + 1])
+            bar.update()
+    finally:
+        bar.close()
+        receiver.close()
+        process.join(timeout=10)
+        if process.is_alive():
+            process.terminate()
+    return values
 
 
 def backward(problem: DPProblem, *, workers: int | None = None,
@@ -421,9 +412,10 @@ def backward(problem: DPProblem, *, workers: int | None = None,
     """Backward recursion; returns the cost-to-go [g] per step 0 .. n_steps on the grid of
     that step (:meth:`DPProblem.nodes_at`); ``BIG`` marks states with no feasible path.
 
-    With ``workers`` > 1 on Linux the SOC nodes of each step are split over that many
-    forked processes (:func:`_backward_split`; the stage code is bound by the interpreter
-    lock, so threads do not help). Otherwise one process runs the steps in turn. The
+    With ``workers`` > 1 on Linux a forked second process computes most stages ahead of
+    the recursion (:func:`_backward_pipelined`; the stage code is bound by the
+    interpreter lock, so threads do not help; more than 2 workers use 2). Otherwise one
+    process runs the steps in turn. The
     engine-off part is evaluated for blocks of steps at once; steps at rest share one
     stage evaluation (their demand is identical). Both paths give the same values to
     the bit.
@@ -435,7 +427,7 @@ def backward(problem: DPProblem, *, workers: int | None = None,
     if workers < 1:
         raise ValueError(f"workers = {workers!r}: must be >= 1")
     if _split_available(workers):
-        return _backward_split(problem, workers, progress)
+        return _backward_pipelined(problem, progress)
     values: list[np.ndarray] = [np.empty(0, dtype=dtype)] * (n + 1)
     values[n] = problem.terminal_cost_g(problem.nodes_at(n)).astype(dtype)
     off = _off_blocks(problem)
