@@ -340,3 +340,20 @@ def test_two_process_backward_reports_a_failing_worker(params, udds, monkeypatch
     monkeypatch.setattr(dp, "_stage", failing)
     with pytest.raises(RuntimeError, match="injected failure"):
         dp.backward(problem, workers=2)
+
+
+def test_forward_candidates_equal_the_recursion_parts(params, udds):
+    """The forward pass's one-SOC candidate evaluation gives, bit for bit, what the
+    recursion's engine-on and engine-off parts give in float64 (feasible entries)."""
+    problem = dp.build_problem(params, udds, 0.6, soc_grid=61, ratio_grid=21)
+    rng = np.random.default_rng(2)
+    for k in rng.integers(0, problem.n_steps, 200):
+        soc = float(rng.uniform(0.0, 1.0))
+        fuel, soc_next = dp._candidates(problem, int(k), soc)
+        parts = (dp._engine_on_part(problem, int(k), soc, np.float64),
+                 dp._engine_off_part(problem, int(k), soc, np.float64))
+        feasible, ref_fuel, ref_next = (np.concatenate([part[i] for part in parts], axis=-1)
+                                        for i in (0, 1, 2))
+        np.testing.assert_array_equal(fuel < dp.BIG, feasible)
+        np.testing.assert_array_equal(fuel[feasible], ref_fuel[feasible])
+        np.testing.assert_array_equal(soc_next, ref_next)

@@ -186,16 +186,28 @@ def _engine_on_part(problem: DPProblem, k: int, soc, dtype):
     return on["feasible"], on["fuel_rate_g_s"] * dtype(dt), soc + on["soc_rate_per_s"] * dtype(dt)
 
 
-def _candidates(problem: DPProblem, k: int, soc, dtype):
-    """Fuel [g] and next SOC [-] of every candidate at step k for SOC values ``soc``.
+_REGEN_BOTH = np.array([1.0, 0.0])
 
-    Returns arrays of shape soc.shape + (R + 2,): engine on at each ratio node, then
-    engine off with regen 1 and with regen 0. Infeasible candidates have fuel ``BIG``.
+
+def _candidates(problem: DPProblem, k: int, soc: float):
+    """Fuel [g] and next SOC [-] of every candidate at step k for one SOC [-] (float64;
+    the forward pass's hot path, with the demand and the flywheel speed computed once).
+
+    Returns arrays of length R + 2: engine on at each ratio node, then engine off with
+    regen 1 and with regen 0. Infeasible candidates have fuel ``BIG``. The values are
+    those :func:`_engine_on_part` and :func:`_engine_off_part` give in float64.
     """
-    parts = (_engine_on_part(problem, k, soc, dtype), _engine_off_part(problem, k, soc, dtype))
-    feasible, fuel, soc_next = (np.concatenate([part[i] for part in parts], axis=-1)
-                                for i in (0, 1, 2))
-    return np.where(feasible, fuel, BIG), soc_next
+    params, d = problem.params, problem.demand
+    omega_c3, torque_c3, dt = float(d.omega_c3_rad_s[k]), float(d.torque_c3_nm[k]), float(d.dt_s[k])
+    soc_now = np.array([float(soc)])
+    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc_now)
+    on = pt.engine_on_rates(params, omega_c3, torque_c3, omega_c2, problem.ratio_nodes)
+    off = pt.engine_off_rates(params, omega_c3, torque_c3, omega_c2, _REGEN_BOTH)
+    fuel = np.concatenate([np.where(on["feasible"], on["fuel_rate_g_s"] * dt, BIG),
+                           np.where(np.broadcast_to(off["feasible"], (2,)), 0.0, BIG)])
+    soc_next = np.concatenate([soc_now + on["soc_rate_per_s"] * dt,
+                               np.broadcast_to(soc_now + off["soc_rate_per_s"] * dt, (2,))])
+    return fuel, soc_next
 
 
 def _locate(nodes: np.ndarray, soc, dtype):
@@ -459,7 +471,7 @@ def forward(problem: DPProblem, values: list[np.ndarray], soc_initial: float):
     soc = np.empty(n + 1)
     soc[0] = soc_initial
     for k in range(n):
-        fuel, soc_next = _candidates(problem, k, soc[k], np.float64)
+        fuel, soc_next = _candidates(problem, k, soc[k])
         if k == n - 1:
             cost_to_go = problem.terminal_cost_g(soc_next)
         else:
