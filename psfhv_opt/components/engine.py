@@ -65,7 +65,7 @@ def wot_torque_nm(engine: Engine, omega_rad_s):
     x_peak, c_low, a_high, m_high = _wot_shape(engine)
     low = xp.fmax(x_peak - x, 0.0)
     high = xp.fmax(x - x_peak, 0.0)
-    if xp.symbolic:
+    if xp.symbolic or np.size(high) <= 512:
         # Masked, because the second derivative of high**m (1 < m < 2) is infinite at
         # high = 0 and would turn a CasADi Hessian into NaN below the torque peak.
         high_term = xp.where(high > 0.0, high ** m_high, 0.0)
