@@ -16,6 +16,7 @@ from psfhv_opt.params import GearDesign
 
 __all__ = [
     "lever_coefficients",
+    "lever_f1",
     "lambda_coefficient",
     "mode_points",
     "LeverOrder",
@@ -35,10 +36,15 @@ def _check_k(k1: float, k2: float) -> None:
         raise ValueError(f"k1 = {k1!r} equals k2 = {k2!r}: the lever is singular; k1 != k2")
 
 
+def lever_f1(k1: float, k2: float, k3: float, N):
+    """Lever coefficient f1 of Eq. 5 [-] alone (the engine-off path needs no other)."""
+    _check_k(k1, k2)
+    return (k2 + 1.0) * (k3 - k1 * N) / (k2 - k1)
+
+
 def lever_coefficients(k1: float, k2: float, k3: float, N):
     """Lever coefficients (f1, f2, f3) of Eq. 5 [-]: f3 w_c3 = f1 w_c2 + f2 w_e."""
-    _check_k(k1, k2)
-    f1 = (k2 + 1.0) * (k3 - k1 * N) / (k2 - k1)
+    f1 = lever_f1(k1, k2, k3, N)
     f2 = (k1 + 1.0) * (k2 * N - k3) / (k2 - k1)
     f3 = (k3 + 1.0) + 0.0 * N
     return f1, f2, f3

@@ -200,9 +200,13 @@ def _engine_on_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_ra
     loss_per_tau = loss_pgs + loss_cvt
     tau_demand = torque_c3_nm / f3
     torque_motoring = engine_model.motoring_torque_nm(eng, omega_e_map)
-    tau_braking = _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau, torque_motoring,
-                               omega_e_map)
-    tau = xp.where(tau_demand < 0, tau_braking, tau_demand)
+    if not xp.symbolic and np.all(np.asarray(tau_demand) >= 0):
+        # No candidate brakes: skip the braking branch (same values, full shape).
+        tau = tau_demand + 0.0 * f2_omega_e
+    else:
+        tau_braking = _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau,
+                                   torque_motoring, omega_e_map)
+        tau = xp.where(tau_demand < 0, tau_braking, tau_demand)
     abs_tau = xp.abs(tau)
     pwr_engine = tau * f2_omega_e + abs_tau * loss_per_tau + aux_w
     torque_e = pwr_engine / xp.fmax(omega_e_map, 1e-9)
@@ -349,7 +353,7 @@ def _engine_off_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_r
     f1_needed = xp.where(at_rest, 0.0,
                          f3 * omega_c3_rad_s / xp.where(spinning, omega_c2_rad_s, 1.0))
     n_ratio = (design.k3 - f1_needed * (design.k2 - design.k1) / (design.k2 + 1.0)) / design.k1
-    f1, _, _ = kinematics.lever_coefficients(design.k1, design.k2, design.k3, n_ratio)
+    f1 = kinematics.lever_f1(design.k1, design.k2, design.k3, n_ratio)
     zero = 0.0 * n_ratio
     # The CVT map is only defined on its range; out-of-range N is infeasible anyway.
     n_map = xp.fmin(xp.fmax(n_ratio, design.n_min), design.n_max)

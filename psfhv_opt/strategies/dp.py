@@ -372,7 +372,10 @@ def _backward_pipelined(problem: DPProblem, progress: bool) -> list[np.ndarray]:
             off = _off_blocks(problem, theirs)
             for k in moving:
                 if k in theirs:
-                    ahead.put((k, _stage(problem, k, off[k])))
+                    stage = _stage(problem, k, off[k])
+                    if k != n - 1:  # the recursion needs the next SOC only at the last step
+                        stage = [part[:3] + (None, part[4]) for part in stage]
+                    ahead.put((k, stage))
             ahead.put((None, None))
         except BaseException:
             ahead.put(("error", traceback.format_exc()))
