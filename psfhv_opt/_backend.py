@@ -13,11 +13,15 @@ import numpy as np
 __all__ = ["ops", "is_symbolic", "smooth_abs"]
 
 
+_PLAIN = (np.ndarray, float, int, np.generic)
+
+
 def is_symbolic(*values) -> bool:
     """True if any value is a CasADi SX/MX/DM object."""
     for value in values:
-        module = type(value).__module__
-        if module.startswith("casadi"):
+        if isinstance(value, _PLAIN):  # the common case, checked first because it is cheap
+            continue
+        if type(value).__module__.startswith("casadi"):
             return True
     return False
 
@@ -34,14 +38,16 @@ def _scalar_as_array(ufunc):
     elements, and for float64 at any size, filling the array costs more than it saves.
     The filled array has the dtype the scalar would be cast to, so the values are the same.
     """
-    def fill(a) -> bool:
-        return (isinstance(a, np.ndarray) and a.dtype == np.float32
-                and a.size > _FILL_ABOVE)
+    f32 = np.dtype(np.float32)
+    scalar = (int, float)  # np.float64 is a float: it is filled too, as a float32 array
 
     def apply(x, y):
-        if isinstance(y, (int, float)) and fill(x):
-            y = np.full(x.shape, y, dtype=x.dtype)
-        elif isinstance(x, (int, float)) and fill(y):
+        # Inline tests: this wrapper runs for every max/min of the model.
+        if isinstance(y, scalar):
+            if isinstance(x, np.ndarray) and x.size > _FILL_ABOVE and x.dtype == f32:
+                y = np.full(x.shape, y, dtype=x.dtype)
+        elif isinstance(x, scalar) and isinstance(y, np.ndarray) and y.size > _FILL_ABOVE \
+                and y.dtype == f32:
             x = np.full(y.shape, x, dtype=y.dtype)
         return ufunc(x, y)
 

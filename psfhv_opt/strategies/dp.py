@@ -479,8 +479,11 @@ def forward(problem: DPProblem, values: list[np.ndarray], soc_initial: float):
             cost_to_go = problem.terminal_cost_g(soc_next)
         else:
             inside, index, weight = _locate(problem.nodes_at(k + 1), soc_next, np.float64)
-            cost_to_go = np.where(inside, _interp(values[k + 1].astype(np.float64), index,
-                                                  weight), BIG)
+            # _interp on the float64 values, taking only the two nodes each candidate needs
+            # (the same numbers: the difference of the two is what np.diff gives).
+            lower = np.take(values[k + 1], index, mode="clip").astype(np.float64)
+            upper = np.take(values[k + 1], index + 1, mode="clip").astype(np.float64)
+            cost_to_go = np.where(inside, lower + weight * (upper - lower), BIG)
         best = int(np.argmin(fuel + cost_to_go))
         if best < ratio.size:
             engine_on[k], n_cmd[k] = True, ratio[best]
