@@ -203,10 +203,13 @@ def _candidates(problem: DPProblem, k: int, soc: float):
     omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc_now)
     on = pt.engine_on_rates(params, omega_c3, torque_c3, omega_c2, problem.ratio_nodes)
     off = pt.engine_off_rates(params, omega_c3, torque_c3, omega_c2, _REGEN_BOTH)
-    fuel = np.concatenate([np.where(on["feasible"], on["fuel_rate_g_s"] * dt, BIG),
-                           np.where(np.broadcast_to(off["feasible"], (2,)), 0.0, BIG)])
-    soc_next = np.concatenate([soc_now + on["soc_rate_per_s"] * dt,
-                               np.broadcast_to(soc_now + off["soc_rate_per_s"] * dt, (2,))])
+    r = problem.ratio_nodes.size
+    fuel, soc_next = np.empty(r + 2), np.empty(r + 2)
+    # slice assignment broadcasts the engine-off parts (shape (1,) when not braking)
+    fuel[:r] = np.where(on["feasible"], on["fuel_rate_g_s"] * dt, BIG)
+    fuel[r:] = np.where(off["feasible"], 0.0, BIG)
+    soc_next[:r] = soc_now + on["soc_rate_per_s"] * dt
+    soc_next[r:] = soc_now + off["soc_rate_per_s"] * dt
     return fuel, soc_next
 
 
