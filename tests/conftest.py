@@ -1,4 +1,9 @@
-"""Shared fixtures: the paper's default parameters and the built-in cycles."""
+"""Shared fixtures: the paper's default parameters, the built-in cycles, and a runner for
+the study scripts' quick modes."""
+
+import subprocess
+import sys
+from pathlib import Path
 
 import matplotlib
 import pytest
@@ -22,3 +27,17 @@ def udds():
 @pytest.fixture(scope="session")
 def hwfet():
     return load_cycle("HWFET")
+
+
+@pytest.fixture
+def run_quick_study(tmp_path):
+    """Run ``studies/NAME.py --quick --out tmp_path``; fails the test on a non-zero exit.
+    Returns the output directory."""
+    def run(name: str, timeout_s: float = 300.0) -> Path:
+        script = Path(__file__).resolve().parents[1] / "studies" / f"{name}.py"
+        done = subprocess.run([sys.executable, str(script), "--quick", "--out", str(tmp_path)],
+                              capture_output=True, text=True, timeout=timeout_s)
+        assert done.returncode == 0, done.stderr
+        return tmp_path
+
+    return run

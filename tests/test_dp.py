@@ -218,15 +218,10 @@ def test_cli_compare_lists_every_strategy(tmp_path, capsys, udds):
             assert row["fuel_g"] > 0 and row["wall_s"] >= 0
 
 
-def test_grid_convergence_study_quick_mode(tmp_path):
+def test_grid_convergence_study_quick_mode(run_quick_study):
     import pandas as pd
-    import subprocess
-    import sys
-    from pathlib import Path
 
-    script = Path(__file__).resolve().parents[1] / "studies" / "dp_grid_convergence.py"
-    subprocess.run([sys.executable, str(script), "--quick", "--out", str(tmp_path)], check=True,
-                   capture_output=True, text=True)
+    tmp_path = run_quick_study("dp_grid_convergence")
     assert (tmp_path / "convergence.png").stat().st_size > 0
     soc = pd.read_csv(tmp_path / "soc_grid.csv")
     ratio = pd.read_csv(tmp_path / "ratio_grid.csv")

@@ -179,17 +179,10 @@ def test_ratio_grid_reaches_close_to_engine_neutral(params):
         ecms.ratio_grid(params, 1)
 
 
-def test_table3_study_quick_mode(tmp_path):
-    import subprocess
-    import sys
-    from pathlib import Path
-
+def test_table3_study_quick_mode(run_quick_study):
     import pandas as pd
 
-    script = Path(__file__).resolve().parents[1] / "studies" / "table3.py"
-    done = subprocess.run([sys.executable, str(script), "--quick", "--out", str(tmp_path)],
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
+    tmp_path = run_quick_study("table3")
     frame = pd.read_csv(tmp_path / "table3.csv")
     assert len(frame) == 4
     assert set(frame["loss_model"]) == {"throughput", "lumped"}
@@ -267,17 +260,10 @@ def test_regen_trim_lands_the_final_soc(params, hwfet):
     assert summary["energy_mj"]["brake_heat"] > untrimmed.summary["energy_mj"]["brake_heat"]
 
 
-def test_ecms_ratio_grid_study_quick_mode(tmp_path):
-    import subprocess
-    import sys
-    from pathlib import Path
-
+def test_ecms_ratio_grid_study_quick_mode(run_quick_study):
     import pandas as pd
 
-    script = Path(__file__).resolve().parents[1] / "studies" / "ecms_ratio_grid.py"
-    done = subprocess.run([sys.executable, str(script), "--quick", "--out", str(tmp_path)],
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
+    tmp_path = run_quick_study("ecms_ratio_grid")
     frame = pd.read_csv(tmp_path / "ratio_grid.csv")
     assert list(frame["ratio_points"]) == [21, 41]
     # More uniform points, more engine-on candidates (the 16 near N_en come with every grid).

@@ -329,6 +329,18 @@ def _rest_key(problem: DPProblem, k: int) -> tuple:
             k == problem.n_steps - 1)
 
 
+def _stage_shared(problem: DPProblem, k: int, off: list, shared: dict):
+    """:func:`_stage` of step k, evaluated once for all steps at rest with equal keys
+    (``shared`` holds them)."""
+    key = _rest_key(problem, k) if problem.at_rest[k] else None
+    stage = shared.get(key) if key is not None else None
+    if stage is None:
+        stage = _stage(problem, k, off[k])
+        if key is not None:
+            shared[key] = stage
+    return stage
+
+
 def _split_available(workers: int) -> bool:
     """Whether the node-split backward can fork ``workers`` processes here."""
     import multiprocessing as mp
@@ -408,12 +420,7 @@ def _backward_pipelined(problem: DPProblem, progress: bool) -> list[np.ndarray]:
                     raise RuntimeError(f"DP backward: the second process failed:\n{stage}")
                 assert got == k, (got, k)
             else:
-                key = _rest_key(problem, k) if problem.at_rest[k] else None
-                stage = shared.get(key) if key is not None else None
-                if stage is None:
-                    stage = _stage(problem, k, off[k])
-                    if key is not None:
-                        shared[key] = stage
+                stage = _stage_shared(problem, k, off, shared)
             values[k] = _step_values(problem, k, stage, values[k + 1])
             bar.update()
     finally:
@@ -452,13 +459,8 @@ def backward(problem: DPProblem, *, workers: int | None = None,
     shared: dict[tuple, list] = {}
     bar = tqdm(total=n, desc="DP backward", unit="step", disable=not progress, leave=False)
     for k in range(n - 1, -1, -1):
-        key = _rest_key(problem, k) if problem.at_rest[k] else None
-        stage = shared.get(key) if key is not None else None
-        if stage is None:
-            stage = _stage(problem, k, off[k])
-            if key is not None:
-                shared[key] = stage
-        values[k] = _step_values(problem, k, stage, values[k + 1])
+        values[k] = _step_values(problem, k, _stage_shared(problem, k, off, shared),
+                                 values[k + 1])
         bar.update()
     bar.close()
     return values
