@@ -302,7 +302,7 @@ def test_sparse_stage_reproduces_the_dense_recursion(params, udds):
         expected = values[k]
 
 
-@pytest.mark.skipif(not dp._split_available(2), reason="the second process is forked (Linux)")
+@pytest.mark.skipif(not dp._second_process_available(2), reason="the second process is forked (Linux)")
 def test_two_process_backward_equals_the_serial_one(params, udds):
     """A forked second process computing stages ahead of the recursion gives the serial
     cost-to-go to the bit (coarse steps, steps at rest and the fine endgame), and the
@@ -318,7 +318,7 @@ def test_two_process_backward_equals_the_serial_one(params, udds):
     assert one.summary["fuel_g"] == two.summary["fuel_g"]
 
 
-@pytest.mark.skipif(not dp._split_available(2), reason="the second process is forked (Linux)")
+@pytest.mark.skipif(not dp._second_process_available(2), reason="the second process is forked (Linux)")
 def test_two_process_backward_reports_a_failing_worker(params, udds, monkeypatch):
     """An exception in the forked process stops the recursion with its traceback; this
     process neither hangs nor returns values."""

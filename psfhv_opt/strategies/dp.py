@@ -341,8 +341,8 @@ def _stage_shared(problem: DPProblem, k: int, off: list, shared: dict):
     return stage
 
 
-def _split_available(workers: int) -> bool:
-    """Whether the node-split backward can fork ``workers`` processes here."""
+def _second_process_available(workers: int) -> bool:
+    """Whether the two-process backward pass can fork its second process here (Linux)."""
     import multiprocessing as mp
 
     return (workers > 1 and sys.platform.startswith("linux")
@@ -451,7 +451,7 @@ def backward(problem: DPProblem, *, workers: int | None = None,
     workers = max(1, min(2, os.cpu_count() or 1)) if workers is None else int(workers)
     if workers < 1:
         raise ValueError(f"workers = {workers!r}: must be >= 1")
-    if _split_available(workers):
+    if _second_process_available(workers):
         return _backward_pipelined(problem, progress)
     values: list[np.ndarray] = [np.empty(0, dtype=dtype)] * (n + 1)
     values[n] = problem.terminal_cost_g(problem.nodes_at(n)).astype(dtype)
