@@ -197,17 +197,34 @@ def test_table3_study_quick_mode(run_quick_study):
     assert "paper" in (tmp_path / "table3.md").read_text()
 
 
+def exact_pass_decisions(params, cycle, soc_initial, s):
+    """A step-by-step ECMS pass at factor s on a 41-ratio grid, and its decisions."""
+    demand = pt.cycle_demand(params, cycle)
+    grid = ecms.ratio_grid(params, 41)
+    chosen = ecms._run_pass(params, demand, soc_initial, s, grid, "exact",
+                            {"linearisations": 0, "exact_blocks": 0})
+    assert chosen.ok
+    engine_on, n_ratio, regen = ecms._decode(grid, chosen.choice)
+    return demand, chosen, engine_on, np.nan_to_num(n_ratio, nan=1.0), regen
+
+
+def step_loop_soc(params, demand, soc_initial, engine_on, n_ratio, regen):
+    """The reference replay: SOC [-] step by step through powertrain.evaluate, up to the
+    first infeasible step (or SOC outside [0, 1]); returns (soc list, that step or None)."""
+    soc = [soc_initial]
+    for k in range(demand.n_steps):
+        out = pt.evaluate(params, demand.at(k), soc[-1], engine_on[k], n_ratio[k], regen[k])
+        if not bool(out["feasible"]) or not -1e-9 <= soc[-1] <= 1 + 1e-9:
+            return soc, k
+        soc.append(soc[-1] + float(out["soc_rate_per_s"]) * float(demand.dt_s[k]))
+    return soc, None
+
+
 def test_vectorised_replay_matches_step_by_step(params, udds):
     from psfhv_opt import simulation
 
     cycle = udds.head(200)
-    demand = pt.cycle_demand(params, cycle)
-    grid = ecms.ratio_grid(params, 41)
-    chosen = ecms._run_pass(params, demand, 0.7, 3.2, grid, "exact",
-                            {"linearisations": 0, "exact_blocks": 0})
-    assert chosen.ok
-    engine_on, n_ratio, regen = ecms._decode(grid, chosen.choice)
-    n_ratio = np.nan_to_num(n_ratio, nan=1.0)
+    _, chosen, engine_on, n_ratio, regen = exact_pass_decisions(params, cycle, 0.7, 3.2)
     loop = simulation.simulate(params, cycle, 0.7, engine_on, n_ratio, regen)
     fast = simulation.simulate(params, cycle, 0.7, engine_on, n_ratio, regen,
                                soc_trajectory=chosen.soc)
@@ -222,21 +239,12 @@ def test_vectorised_replay_matches_step_by_step(params, udds):
 
 
 def test_newton_replay_matches_the_step_loop(params, udds):
-    cycle = udds.head(300)
-    demand = pt.cycle_demand(params, cycle)
-    grid = ecms.ratio_grid(params, 41)
-    chosen = ecms._run_pass(params, demand, 0.7, 3.2, grid, "exact",
-                            {"linearisations": 0, "exact_blocks": 0})
-    assert chosen.ok
-    engine_on, n_ratio, regen = ecms._decode(grid, chosen.choice)
-    n_ratio = np.nan_to_num(n_ratio, nan=1.0)
+    demand, chosen, engine_on, n_ratio, regen = exact_pass_decisions(params, udds.head(300),
+                                                                     0.7, 3.2)
     regen = regen.copy()
     regen[np.flatnonzero(~engine_on)[::3]] = 0.4  # decisions no pass made: a new trajectory
-    soc = [0.7]
-    for k in range(demand.n_steps):
-        out = pt.evaluate(params, demand.at(k), soc[-1], engine_on[k], n_ratio[k], regen[k])
-        assert bool(out["feasible"])
-        soc.append(soc[-1] + float(out["soc_rate_per_s"]) * float(demand.dt_s[k]))
+    soc, stop = step_loop_soc(params, demand, 0.7, engine_on, n_ratio, regen)
+    assert stop is None
     newton, ok = ecms._replay_soc(params, demand, 0, 0.7, engine_on, n_ratio, regen)
     assert ok
     np.testing.assert_allclose(newton, soc, rtol=0, atol=1e-11)
@@ -279,22 +287,10 @@ def test_newton_replay_stops_where_the_step_loop_does(params, udds):
     """With the regeneration cut so deep that a later fixed decision no longer fits the
     slower flywheel, the vectorised replay reports the same first infeasible step and the
     same SOC up to it as the step loop."""
-    cycle = udds.head(400)
-    demand = pt.cycle_demand(params, cycle)
-    grid = ecms.ratio_grid(params, 41)
-    chosen = ecms._run_pass(params, demand, 0.35, 3.0, grid, "exact",
-                            {"linearisations": 0, "exact_blocks": 0})
-    assert chosen.ok
-    engine_on, n_ratio, regen = ecms._decode(grid, chosen.choice)
-    n_ratio = np.nan_to_num(n_ratio, nan=1.0)
+    demand, chosen, engine_on, n_ratio, regen = exact_pass_decisions(params, udds.head(400),
+                                                                     0.35, 3.0)
     regen = np.where(np.asarray(demand.torque_c3_nm) < 0, 0.0, regen)  # no regeneration at all
-    soc, stop = [0.35], None
-    for k in range(demand.n_steps):
-        out = pt.evaluate(params, demand.at(k), soc[-1], engine_on[k], n_ratio[k], regen[k])
-        if not bool(out["feasible"]) or not -1e-9 <= soc[-1] <= 1 + 1e-9:
-            stop = k
-            break
-        soc.append(soc[-1] + float(out["soc_rate_per_s"]) * float(demand.dt_s[k]))
+    soc, stop = step_loop_soc(params, demand, 0.35, engine_on, n_ratio, regen)
     assert stop is not None, "the test needs a cut that turns infeasible"
     newton, ok = ecms._replay_soc(params, demand, 0, 0.35, engine_on, n_ratio, regen,
                                   guess=chosen.soc)
