@@ -12,8 +12,7 @@ import sys
 
 import numpy as np
 
-from psfhv_opt import kinematics
-from psfhv_opt.params import PSFHV, RPM_TO_RAD_S, default_params, load_design, write_design
+from psfhv_opt.params import PSFHV, default_params, load_design, write_design
 
 __all__ = ["main", "build_parser"]
 
@@ -50,43 +49,9 @@ def _add_info(sub) -> None:
                         help="write the design (default or --design) to an editable TOML file")
 
 
-def design_info(params: PSFHV) -> dict:
-    """The numbers ``psfhv-opt info`` reports (units in keys)."""
-    from psfhv_opt.components import engine as engine_model
-
-    d = params.design
-    n_en, n_fn = kinematics.mode_points(d.k1, d.k2, d.k3)
-    ok, reason = kinematics.design_feasibility(d)
-    omega = np.linspace(params.engine.omega_idle_rad_s, params.engine.omega_max_rad_s, 400)
-    wot = engine_model.wot_torque_nm(params.engine, omega)
-    torque = np.linspace(5.0, wot.max(), 300)
-    grid_w, grid_t = np.meshgrid(omega, torque)
-    bsfc = engine_model.bsfc_g_kwh(params.engine, params.fuel, grid_w, grid_t)
-    bsfc[grid_t > engine_model.wot_torque_nm(params.engine, grid_w)] = np.nan
-    best = np.nanargmin(bsfc)
-    return {
-        "design": {"k1": d.k1, "k2": d.k2, "k3": d.k3, "k_fd": d.k_fd, "k_fw": d.k_fw,
-                   "n_min": d.n_min, "n_max": d.n_max, "dn_max_per_s": d.dn_max_per_s},
-        "mode_points": {"n_engine_neutral": n_en, "n_flywheel_neutral": n_fn},
-        "feasible": ok,
-        "feasibility_reason": reason,
-        "derived": {
-            "flywheel_energy_max_kj": params.flywheel.energy_max_j / 1e3,
-            "flywheel_energy_max_kwh": params.flywheel.energy_max_j / 3.6e6,
-            "inertia_flywheel_at_carrier2_kg_m2": params.inertia_fw_carrier_kg_m2,
-            "inertia_vehicle_at_carrier3_kg_m2": params.inertia_vehicle_carrier_kg_m2,
-            "speed_carrier2_max_rpm": params.flywheel.speed_max_rpm / d.k_fw,
-            "engine_power_max_kw": float(np.max(wot * omega) / 1e3),
-            "engine_torque_max_nm": float(wot.max()),
-            "engine_bsfc_min_g_kwh": float(bsfc.flat[best]),
-            "engine_bsfc_min_at_rpm": float(grid_w.flat[best] / RPM_TO_RAD_S),
-            "engine_bsfc_min_at_nm": float(grid_t.flat[best]),
-            "vehicle_mass_kg": params.vehicle.mass_kg,
-        },
-    }
-
-
 def _cmd_info(args) -> int:
+    from psfhv_opt.design_info import design_info
+
     params = _params(args)
     if args.write_design:
         path = write_design(params, args.write_design)
@@ -262,10 +227,6 @@ def _cmd_performance(args) -> int:
 
 # --- compare --------------------------------------------------------------------------------
 
-#: Strategies ``compare`` runs, in table order; DP is the reference for the gap.
-COMPARE_STRATEGIES = ("ecms", "adaptive-ecms", "dp", "nlp")
-
-
 def _add_compare(sub) -> None:
     parser = sub.add_parser("compare", help="ECMS, adaptive ECMS, DP and the NLP on one cycle: fuel, "
                                             "gap to DP, final SOC, wall time")
@@ -277,57 +238,11 @@ def _add_compare(sub) -> None:
     parser.add_argument("--ratio-grid", type=int, metavar="N", help="DP: number of CVT ratio candidates")
 
 
-def compare_rows(params: PSFHV, cycle, soc_initial: float, dp_options: dict | None = None,
-                 strategies=COMPARE_STRATEGIES, progress: bool = False) -> list[dict]:
-    """One row per strategy (fuel [g], km/L, gap to DP [%], final SOC, wall [s], status).
-
-    A strategy whose module is missing or that raises gets a row with that status instead.
-    """
-    import time
-
-    from psfhv_opt.strategies import STRATEGIES, run_strategy
-
-    rows = []
-    dp_result = None
-    for name in strategies:
-        row = {"strategy": name, "status": "ok", "message": "", "fuel_g": None,
-               "fuel_economy_km_per_l": None, "gap_to_dp_pct": None, "soc_final": None,
-               "wall_s": None}
-        options = dict(dp_options or {}) if name == "dp" else {}
-        if name == "nlp" and dp_result is not None:
-            options["schedule"] = dp_result  # refine DP's own schedule instead of re-running DP
-        start = time.perf_counter()
-        try:
-            result = run_strategy(name, params, cycle, soc_initial, progress=progress, **options)
-            summary = result.to_json_dict()
-            if name == "dp":
-                dp_result = result
-        except ModuleNotFoundError as exc:
-            if exc.name != f"psfhv_opt.strategies.{STRATEGIES.get(name, name)}":
-                raise
-            row.update(status="missing", message=f"no module {exc.name}")
-        except Exception as exc:  # a failing strategy is a row, not a crash
-            row.update(status="error", message=f"{type(exc).__name__}: {exc}".splitlines()[0])
-        else:
-            row.update({key: summary.get(key) for key in
-                        ("status", "message", "fuel_g", "fuel_economy_km_per_l", "soc_final")})
-            row["wall_s"] = summary.get("wall_s")
-        if row["wall_s"] is None:
-            row["wall_s"] = time.perf_counter() - start
-        rows.append(row)
-    reference = next((r["fuel_g"] for r in rows if r["strategy"] == "dp" and r["status"] == "ok"),
-                     None)
-    for row in rows:
-        if reference and row["status"] == "ok" and row["fuel_g"] is not None:
-            row["gap_to_dp_pct"] = 100.0 * (row["fuel_g"] - reference) / reference
-    return rows
-
-
 def _cmd_compare(args) -> int:
+    from psfhv_opt.compare import compare_rows
     from psfhv_opt.cycles import load_cycle
 
     params = _params(args)
-    kinematics.check_design(params.design)
     cycle = load_cycle(args.cycle)
     rows = compare_rows(params, cycle, args.soc_init, _strategy_options(args),
                         progress=not args.json)

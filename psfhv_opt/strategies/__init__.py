@@ -1,28 +1,36 @@
-"""Energy-management strategies. Each module ``<name>.py`` defines
+"""Energy-management strategies. Each strategy is a callable
 
     solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, **options) -> Result
 
 that neither reads files nor writes results, and whose Result comes from the forward
 re-simulation :func:`psfhv_opt.simulation.simulate` through the shared model.
+:data:`STRATEGIES` names them; :func:`run_strategy` runs one by name.
 """
 
 from __future__ import annotations
-
-import importlib
 
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.kinematics import check_design
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
+from psfhv_opt.strategies import adaptive_ecms, dp, ecms
 
 __all__ = ["STRATEGIES", "run_strategy"]
 
-#: CLI name -> module in this package.
+
+def _nlp(params: PSFHV, cycle: DriveCycle, soc_initial: float, **options) -> Result:
+    """:func:`psfhv_opt.strategies.nlp.solve`, imported on first use: it loads CasADi."""
+    from psfhv_opt.strategies import nlp
+
+    return nlp.solve(params, cycle, soc_initial, **options)
+
+
+#: CLI name -> the strategy's solve callable.
 STRATEGIES = {
-    "ecms": "ecms",
-    "adaptive-ecms": "adaptive_ecms",
-    "dp": "dp",
-    "nlp": "nlp",
+    "ecms": ecms.solve,
+    "adaptive-ecms": adaptive_ecms.solve,
+    "dp": dp.solve,
+    "nlp": _nlp,
 }
 
 
@@ -35,5 +43,4 @@ def run_strategy(name: str, params: PSFHV, cycle: DriveCycle, soc_initial: float
         raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
     # the candidate sets assume every mode point is reachable (MODEL.md section 2)
     check_design(params.design)
-    module = importlib.import_module(f"psfhv_opt.strategies.{STRATEGIES[name]}")
-    return module.solve(params, cycle, soc_initial, **options)
+    return STRATEGIES[name](params, cycle, soc_initial, **options)

@@ -1,0 +1,58 @@
+"""Every strategy on one cycle, side by side, with the fuel gap to DP (what
+``psfhv-opt compare`` reports). The comparison vehicles are in :mod:`psfhv_opt.vehicles.compare`."""
+
+from __future__ import annotations
+
+import time
+
+from psfhv_opt.cycles import DriveCycle
+from psfhv_opt.kinematics import check_design
+from psfhv_opt.params import PSFHV
+from psfhv_opt.strategies import run_strategy
+
+__all__ = ["COMPARE_STRATEGIES", "compare_rows"]
+
+#: Strategies ``compare`` runs, in table order; DP is the reference for the gap.
+COMPARE_STRATEGIES = ("ecms", "adaptive-ecms", "dp", "nlp")
+
+
+def compare_rows(params: PSFHV, cycle: DriveCycle, soc_initial: float,
+                 dp_options: dict | None = None, strategies=COMPARE_STRATEGIES,
+                 progress: bool = False) -> list[dict]:
+    """One row per strategy: fuel [g], km/L, gap to DP [%], final SOC [-], wall [s], status.
+
+    The NLP refines DP's schedule when DP ran first. A strategy that raises gets a row
+    with status ``error`` and the exception's first line; a design outside the full-hybrid
+    rule raises ValueError before any strategy runs.
+    """
+    check_design(params.design)
+    rows = []
+    dp_result = None
+    for name in strategies:
+        row = {"strategy": name, "status": "ok", "message": "", "fuel_g": None,
+               "fuel_economy_km_per_l": None, "gap_to_dp_pct": None, "soc_final": None,
+               "wall_s": None}
+        options = dict(dp_options or {}) if name == "dp" else {}
+        if name == "nlp" and dp_result is not None:
+            options["schedule"] = dp_result  # refine DP's own schedule instead of re-running DP
+        start = time.perf_counter()
+        try:
+            result = run_strategy(name, params, cycle, soc_initial, progress=progress, **options)
+            summary = result.to_json_dict()
+            if name == "dp":
+                dp_result = result
+        except Exception as exc:  # a failing strategy is a row, not a crash
+            row.update(status="error", message=f"{type(exc).__name__}: {exc}".splitlines()[0])
+        else:
+            row.update({key: summary.get(key) for key in
+                        ("status", "message", "fuel_g", "fuel_economy_km_per_l", "soc_final")})
+            row["wall_s"] = summary.get("wall_s")
+        if row["wall_s"] is None:
+            row["wall_s"] = time.perf_counter() - start
+        rows.append(row)
+    reference = next((r["fuel_g"] for r in rows if r["strategy"] == "dp" and r["status"] == "ok"),
+                     None)
+    for row in rows:
+        if reference and row["status"] == "ok" and row["fuel_g"] is not None:
+            row["gap_to_dp_pct"] = 100.0 * (row["fuel_g"] - reference) / reference
+    return rows
