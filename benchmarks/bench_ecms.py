@@ -40,9 +40,8 @@ def time_ecms(params, cycle, soc_initial: float, repeat: int) -> tuple[list[floa
 def time_pass(params, cycle, soc_initial: float, s: float, method: str) -> float:
     demand = pt.cycle_demand(params, cycle)
     grid = ecms.ratio_grid(params, ecms.DEFAULT_RATIO_POINTS)
-    state = {"linearisations": 0, "exact_blocks": 0}
     start = time.perf_counter()
-    ecms._run_pass(params, demand, soc_initial, s, grid, method, state)
+    ecms.run_pass(params, demand, soc_initial, s, grid, method=method)
     return time.perf_counter() - start
 
 

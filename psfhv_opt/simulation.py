@@ -7,7 +7,9 @@ regeneration share per step) are replayed from the initial SOC with
 
 from __future__ import annotations
 
+import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -18,12 +20,15 @@ from psfhv_opt import powertrain as pt
 from psfhv_opt.components import engine as engine_model
 from psfhv_opt.result import Result, summarize
 
-__all__ = ["simulate", "infeasibility_reason", "timeseries_frame", "SOC_TOL", "SHIFT_TOL",
-           "TRAJECTORY_TOL"]
+__all__ = ["simulate", "replay_steps", "StepReplay", "replay_soc", "infeasibility_reason",
+           "timeseries_frame", "SOC_TOL", "SHIFT_TOL", "TRAJECTORY_TOL"]
 
 SOC_TOL = 1e-9
 SHIFT_TOL = 1e-9
 TRAJECTORY_TOL = 1e-9  # simulate(soc_trajectory=...): largest accepted SOC mismatch [-]
+_REPLAY_NEWTON_MAX = 12  # Newton iterations of replay_soc before the step loop decides
+_REPLAY_NEWTON_TOL = 1e-12  # SOC agreement [-] at which replay_soc's trajectory is accepted
+_REPLAY_FD_SOC = 1e-6  # finite-difference step in SOC [-] for replay_soc's slope
 
 
 def infeasibility_reason(params: PSFHV, out: dict, index=()) -> str:
@@ -106,6 +111,141 @@ def _replay_along(params: PSFHV, cycle: DriveCycle, demand: pt.StepDemand, soc_i
     return timeseries_frame(params, cycle, demand, out, soc), float(soc[-1])
 
 
+@dataclass
+class StepReplay:
+    """Fixed decisions replayed step by step, up to the first inadmissible step."""
+
+    soc: np.ndarray  # SOC [-] at each replayed step's start, and after the last one
+    records: dict  # key of powertrain.evaluate -> list of per-step values (if recorded)
+    stopped_at: int = -1  # the first inadmissible step, or -1
+    problem: str = ""  # why it is inadmissible
+    kind: str = ""  # "infeasible" (the model), "shift" (the shift limit) or "soc" (SOC range)
+
+
+def replay_steps(params: PSFHV, demand: pt.StepDemand, soc_start: float, engine_on, n_ratio,
+                 regen, *, start: int = 0, check_shift: bool = True,
+                 record: bool = True) -> StepReplay:
+    """The step loop: decisions (arrays over all steps of ``demand``) replayed through
+    :func:`powertrain.evaluate` from step ``start`` at SOC ``soc_start`` [-].
+
+    Stops after the first step whose decision is infeasible, exceeds the shift limit
+    (``check_shift``) or ends outside SOC [0, 1]; that step's SOC end stays in ``soc``.
+    ``record`` keeps every evaluated quantity per step.
+    """
+    n = demand.n_steps
+    soc = np.empty(n - start + 1)
+    soc[0] = soc_start
+    records: dict[str, list] = {}
+    previous_n = np.nan
+    dn_max = params.design.dn_max_per_s
+    for i, k in enumerate(range(start, n)):
+        out = pt.evaluate(params, demand.at(k), soc[i], engine_on[k], n_ratio[k], regen[k])
+        if record:
+            for key, value in out.items():
+                records.setdefault(key, []).append(value.item())
+        soc[i + 1] = soc[i] + float(out["soc_rate_per_s"]) * demand.dt_s[k]
+        problem, kind = "", ""
+        if not bool(out["feasible"]):
+            problem, kind = infeasibility_reason(params, out), "infeasible"
+        elif check_shift and np.isfinite(previous_n) and abs(float(out["n_ratio"]) - previous_n) > \
+                dn_max * demand.dt_s[k] + SHIFT_TOL:
+            problem, kind = (f"shift from N = {previous_n:.3f} to {float(out['n_ratio']):.3f} "
+                             f"exceeds {dn_max} 1/s x {demand.dt_s[k]:g} s"), "shift"
+        elif soc[i + 1] < -SOC_TOL or soc[i + 1] > 1.0 + SOC_TOL:
+            problem, kind = f"flywheel SOC would reach {soc[i + 1]:.4f}, outside [0, 1]", "soc"
+        if problem:
+            return StepReplay(soc[:i + 2], records, stopped_at=k, problem=problem, kind=kind)
+        previous_n = float(out["n_ratio"])
+    return StepReplay(soc, records)
+
+
+def _decision_rates(params: PSFHV, demand: pt.StepDemand, soc, engine_on, n_ratio, regen):
+    """SOC rate [1/s] and feasibility of fixed decisions at SOC [-] (arrays over steps),
+    from the lean model evaluations (the values of :func:`powertrain.evaluate`)."""
+    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)
+    on = pt.engine_on_rates(params, demand.omega_c3_rad_s, demand.torque_c3_nm, omega_c2, n_ratio)
+    off = pt.engine_off_rates(params, demand.omega_c3_rad_s, demand.torque_c3_nm, omega_c2, regen)
+    return (np.where(engine_on, on["soc_rate_per_s"], off["soc_rate_per_s"]),
+            np.where(engine_on, on["feasible"], off["feasible"]))
+
+
+def _linearised_trajectory(x: np.ndarray, at: np.ndarray, value: np.ndarray,
+                           slope: np.ndarray, dt_s: np.ndarray) -> np.ndarray:
+    """x[k+1] = x[k] + (value + slope (x[k] - at)) dt along the steps, from x[0].
+
+    Once the SOC leaves [0, 1] (or the rates are not finite: an infeasible decision) the
+    steps beyond lie past the first inadmissible one, whose SOC is all the replay needs;
+    they hold the last value, so that the linearisation, whose slope grows as
+    1/sqrt(SOC) near an empty flywheel, never overflows.
+    """
+    moved = x.copy()
+    for k in range(dt_s.size):
+        step = value[k] + slope[k] * (moved[k] - at[k])
+        nxt = moved[k] + step * dt_s[k] if np.isfinite(step) else math.nan
+        if not -SOC_TOL <= nxt <= 1.0 + SOC_TOL:
+            moved[k + 1:] = nxt if math.isfinite(nxt) else moved[k]
+            break
+        moved[k + 1] = nxt
+    return moved
+
+
+def replay_soc(params: PSFHV, demand: pt.StepDemand, start: int, soc_start: float,
+               engine_on, n_ratio, regen, guess=None) -> tuple[np.ndarray, bool]:
+    """SOC [-] at steps start..n for fixed decisions (arrays over all steps), replayed
+    from ``soc_start`` [-]; and whether every step was admissible (feasible, SOC in
+    [0, 1]; the shift limit is not checked). If not, the SOC up to the first inadmissible
+    step: its start if the model says infeasible, its end if that leaves [0, 1].
+
+    Solves x[k+1] = x[k] + rate_k(x[k]) dt_k for the whole tail at once by Newton
+    iterations from ``guess`` (default: constant): each evaluates the tail's decisions
+    along the current trajectory (and 1e-6 above it, for the slope) in one vectorised
+    call, then integrates the linearised rates. The recursion is causal, so the
+    trajectory converges up to the first step that is inadmissible on it; it is accepted
+    when the exact rates at it reproduce it to 1e-12. Otherwise :func:`replay_steps`
+    decides.
+    """
+    steps = np.arange(start, demand.n_steps)
+    if not -SOC_TOL <= soc_start <= 1.0 + SOC_TOL:
+        return np.array([soc_start]), False
+    if steps.size == 0:
+        return np.array([soc_start]), True
+    tail = demand.at(steps)
+    twice = tail.at(np.concatenate([np.arange(steps.size)] * 2))
+    dt_s = np.asarray(tail.dt_s, dtype=float)
+    decisions = (np.asarray(engine_on)[steps], np.asarray(n_ratio)[steps],
+                 np.asarray(regen)[steps])
+    doubled = tuple(np.tile(d, 2) for d in decisions)
+    x = (np.full(steps.size + 1, soc_start) if guess is None
+         else np.array(guess, dtype=float, copy=True))
+    x[0] = soc_start
+    for _ in range(_REPLAY_NEWTON_MAX):
+        at = np.clip(x[:-1], 0.0, 1.0)
+        step = np.where(at + _REPLAY_FD_SOC <= 1.0, _REPLAY_FD_SOC, -_REPLAY_FD_SOC)
+        rate, _ = _decision_rates(params, twice, np.concatenate([at, at + step]), *doubled)
+        value, slope = rate[:steps.size], (rate[steps.size:] - rate[:steps.size]) / step
+        moved = _linearised_trajectory(x, at, value, slope, dt_s)
+        change = float(np.max(np.abs(moved - x)))
+        x = moved
+        if change <= _REPLAY_NEWTON_TOL:
+            rate, feasible = _decision_rates(params, tail, np.clip(x[:-1], 0.0, 1.0), *decisions)
+            ok = feasible & (x[:-1] >= -SOC_TOL) & (x[:-1] <= 1.0 + SOC_TOL)
+            bad = np.flatnonzero(~ok)
+            last = int(bad[0]) if bad.size else steps.size
+            residual = x[1:last + 1] - x[:last] - rate[:last] * dt_s[:last]
+            if residual.size == 0 or float(np.max(np.abs(residual))) <= _REPLAY_NEWTON_TOL:
+                if bad.size:
+                    return x[:last + 1], False
+                return x, bool(-SOC_TOL <= x[-1] <= 1.0 + SOC_TOL)
+            break
+    loop = replay_steps(params, demand, soc_start, engine_on, n_ratio, regen, start=start,
+                        check_shift=False, record=False)
+    if loop.stopped_at < 0:
+        return loop.soc, True
+    # The loop keeps the SOC end of the step it stopped at; a step the model rejects
+    # reports only its start.
+    return (loop.soc if loop.kind == "soc" else loop.soc[:-1]), False
+
+
 def simulate(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_ratio,
              regen_fraction=1.0, *, strategy: str = "replay", wall_s: float | None = None,
              extra: dict | None = None, soc_final_target: float | None = None,
@@ -142,36 +282,18 @@ def simulate(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_
             summary = summarize(params, frame, cycle=cycle.name, strategy=strategy,
                                 status="ok", message="", wall_s=elapsed, extra=extra)
             return Result(frame, summary)
-    soc = np.empty(n + 1)
-    soc[0] = soc_initial
-    records: dict[str, list] = {}
+    steps = replay_steps(params, demand, soc_initial, on, ratio, regen)
     status, message = "ok", ""
-    previous_n = np.nan
-    dn_max = params.design.dn_max_per_s
-    for k in range(n):
-        out = pt.evaluate(params, demand.at(k), soc[k], on[k], ratio[k], regen[k])
-        for key, value in out.items():
-            records.setdefault(key, []).append(value.item())
-        soc[k + 1] = soc[k] + float(out["soc_rate_per_s"]) * demand.dt_s[k]
+    n = len(steps.soc) - 1
+    if steps.stopped_at >= 0:
+        k = steps.stopped_at
         where = f"step {k} (t = {cycle.time_s[k]:g} s, v = {demand.speed_mps[k] * 3.6:.1f} km/h)"
-        problem = ""
-        if not bool(out["feasible"]):
-            problem = infeasibility_reason(params, out)
-        elif np.isfinite(previous_n) and abs(float(out["n_ratio"]) - previous_n) > \
-                dn_max * demand.dt_s[k] + SHIFT_TOL:
-            problem = (f"shift from N = {previous_n:.3f} to {float(out['n_ratio']):.3f} exceeds "
-                       f"{dn_max} 1/s x {demand.dt_s[k]:g} s")
-        elif soc[k + 1] < -SOC_TOL or soc[k + 1] > 1.0 + SOC_TOL:
-            problem = f"flywheel SOC would reach {soc[k + 1]:.4f}, outside [0, 1]"
-        if problem:
-            status, message = "infeasible", f"{where}: {problem}"
-            n = k + 1
-            break
-        previous_n = float(out["n_ratio"])
+        status, message = "infeasible", f"{where}: {steps.problem}"
+    soc, records = steps.soc, steps.records
     cut = pt.StepDemand(**{name: np.asarray(getattr(demand, name))[:n]
                            for name in demand.__dataclass_fields__})
     frame = timeseries_frame(params, cycle, cut, {k: np.asarray(v) for k, v in records.items()},
-                             soc[:n + 1])
+                             soc)
     if status == "ok" and soc_final_target is not None:
         extra = {**(extra or {}), "soc_final_error": float(soc[n] - soc_final_target)}
     elapsed = time.perf_counter() - start if wall_s is None else wall_s

@@ -3,8 +3,9 @@
     s_k = clip(s0 + K_p (SOC_target - SOC_k), s_min, s_max)   [-]
 
 is recomputed at every step from the SOC reached so far, so the strategy needs no
-knowledge of the cycle ahead. The candidates, the cost P_fuel + s (P_fw + P_spin) and the
-admissibility rules are those of :mod:`psfhv_opt.strategies.ecms`; only s changes.
+knowledge of the cycle ahead. It is a factor law on :func:`psfhv_opt.strategies.ecms.run_pass`:
+the candidates, the cost P_fuel + s (P_fw + P_spin) and the admissibility rules are
+tuned ECMS's; only s changes.
 
 Defaults (docs/assumptions.md, "Strategy defaults"): s0 = 3.0, the middle of the factors
 that tuned ECMS finds on UDDS and HWFET (3.13 and 2.93); K_p = 20 per unit SOC, so a SOC
@@ -23,10 +24,9 @@ from psfhv_opt import powertrain as pt
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
-from psfhv_opt.simulation import simulate
 from psfhv_opt.strategies import ecms
 
-__all__ = ["solve", "DEFAULT_S0", "DEFAULT_GAIN", "S_RANGE"]
+__all__ = ["solve", "feedback_factor", "DEFAULT_S0", "DEFAULT_GAIN", "S_RANGE"]
 
 DEFAULT_S0 = 3.0
 DEFAULT_GAIN = 20.0
@@ -36,6 +36,17 @@ S_RANGE = (0.5, 10.0)
 def _check(name: str, value, lo: float, hi: float) -> None:
     if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
         raise ValueError(f"{name} = {value!r}: allowed range is [{lo}, {hi}]")
+
+
+def feedback_factor(s0: float, gain: float, soc_target: float):
+    """The law s(step, soc, speed_mps, accel_mps2) = clip(s0 + gain (soc_target - soc),
+    S_RANGE) [-], for :func:`psfhv_opt.strategies.ecms.run_pass`."""
+    lo, hi = S_RANGE
+
+    def factor(_step: int, soc: float, _speed_mps: float, _accel_mps2: float) -> float:
+        return min(max(s0 + gain * (soc_target - soc), lo), hi)
+
+    return factor
 
 
 def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, s0: float = DEFAULT_S0,
@@ -52,45 +63,16 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, s0: float = D
     _check("soc_target", target, 0.0, 1.0)
     grid = ecms.ratio_grid(params, ratio_points)
     demand = pt.cycle_demand(params, cycle)
-    used: list[float] = []
-
-    def factor(soc: float) -> float:
-        value = min(max(s0 + gain * (target - soc), S_RANGE[0]), S_RANGE[1])
-        used.append(value)
-        return value
-
-    blocks = range(0, demand.n_steps, ecms._BLOCK_STEPS)
-    if progress:
-        from tqdm.auto import tqdm
-
-        blocks = tqdm(blocks, desc="adaptive ECMS", unit="block", leave=False)
-    choice = np.full(demand.n_steps, -1, dtype=int)
-    soc = np.full(demand.n_steps + 1, np.nan)
-    soc[0] = soc_initial
-    n_prev = math.nan
-    stopped = None
-    for first in blocks:
-        last = min(first + ecms._BLOCK_STEPS, demand.n_steps)
-        block = ecms._exact_block(params, demand, first, last, soc[first], n_prev, factor, grid)
-        choice[first:last] = block.choice
-        soc[first:last + 1] = block.soc
-        if block.stopped_at >= 0:
-            stopped = ecms.EcmsPass(math.nan, choice, soc, stopped_at=block.stopped_at,
-                                    reason=block.reason, soc_bound=block.soc_bound)
-            break
-        n_prev = block.n_last
+    chosen = ecms.run_pass(params, demand, soc_initial, feedback_factor(s0, gain, target), grid,
+                           method="exact", progress=progress, desc="adaptive ECMS")
+    used = chosen.factor[np.isfinite(chosen.factor)]
     extra = {
         "s0": s0, "feedback_gain": gain, "soc_target": target, "ratio_points": int(ratio_points),
-        "equivalence_factor_min": min(used) if used else math.nan,
-        "equivalence_factor_max": max(used) if used else math.nan,
-        "equivalence_factor_mean": float(np.mean(used)) if used else math.nan,
+        "equivalence_factor_min": float(used.min()) if used.size else math.nan,
+        "equivalence_factor_max": float(used.max()) if used.size else math.nan,
+        "equivalence_factor_mean": float(np.mean(used)) if used.size else math.nan,
     }
-    if stopped is not None:
-        result = ecms.replay_stopped(params, cycle, demand, grid, stopped, soc_initial, extra,
-                                     "adaptive-ecms")
-    else:
-        engine_on, n_ratio, regen = ecms._decode(grid, choice)
-        result = simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_ratio, nan=1.0),
-                          regen, strategy="adaptive-ecms", extra=extra, soc_final_target=target)
+    result = ecms.pass_result(params, cycle, chosen, soc_initial, strategy="adaptive-ecms",
+                              extra=extra, soc_final_target=target)
     result.summary["wall_s"] = time.perf_counter() - start
     return result

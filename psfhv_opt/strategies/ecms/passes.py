@@ -1,0 +1,146 @@
+"""One ECMS pass over a drive cycle on the PS-FHV, and its Result.
+
+:func:`run_pass` is the public building block of every ECMS law: tuned ECMS
+(:mod:`psfhv_opt.strategies.ecms.tuned`) searches a constant factor over passes, adaptive
+ECMS (:mod:`psfhv_opt.strategies.adaptive_ecms`) passes a SOC-feedback law. The factor
+is a float, or a callable ``factor(step, soc, speed_mps, accel_mps2) -> s`` of the step
+index, the SOC reached [-] and the step's mean speed [m/s] and acceleration [m/s^2].
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from psfhv_opt import powertrain as pt
+from psfhv_opt.cycles import DriveCycle
+from psfhv_opt.params import PSFHV
+from psfhv_opt.result import Result
+from psfhv_opt.simulation import simulate
+from psfhv_opt.strategies.ecms.candidates import decode
+from psfhv_opt.strategies.ecms.exact import exact_block
+from psfhv_opt.strategies.ecms.linearised import PassCache, fast_block
+
+__all__ = ["EcmsPass", "run_pass", "pass_result", "METHODS", "BLOCK_STEPS"]
+
+#: Pass methods: "fast" (linearised blocks, a constant factor only) and "exact".
+METHODS = ("fast", "exact")
+#: Steps per block: the fast method linearises a block at a time; a progress bar counts blocks.
+BLOCK_STEPS = 64
+
+
+@dataclass
+class EcmsPass:
+    """One ECMS pass: the decisions, the SOC reached and, if it stopped, where and why."""
+
+    equivalence_factor: float  # the constant s [-], or nan for a callable factor
+    grid: np.ndarray  # the engine-on CVT ratio candidates [-] that ``choice`` indexes
+    choice: np.ndarray  # candidate index per step (-1 from a stop on)
+    soc: np.ndarray  # SOC [-] at the start of each step, and after the last one
+    factor: np.ndarray  # s [-] used at each step (nan from a stop on)
+    stopped_at: int = -1  # step with no admissible candidate, or -1
+    reason: str = ""
+    soc_bound: int = 0  # at a stop: -1 if the SOC would fall below 0, +1 above 1, else 0
+
+    @property
+    def ok(self) -> bool:
+        return self.stopped_at < 0
+
+    @property
+    def soc_final(self) -> float:
+        return float(self.soc[-1])
+
+    def decisions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(engine_on, n_ratio [-] (nan where off), regen share [-]) per step; from a stop
+        on, engine off with full regeneration (a replay then stops at the stuck step)."""
+        return decode(self.grid, np.where(self.choice >= 0, self.choice, self.grid.size))
+
+
+def run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float,
+             equivalence_factor: float | Callable, grid: np.ndarray, *, method: str = "fast",
+             cache: PassCache | None = None, progress: bool = False,
+             desc: str = "ECMS pass") -> EcmsPass:
+    """ECMS over the steps of ``demand`` (:func:`powertrain.cycle_demand`) from
+    ``soc_initial`` [-], on the engine-on ratios ``grid`` (:func:`ratio_grid`).
+
+    ``equivalence_factor`` is s [-], or a callable ``factor(step, soc, speed_mps,
+    accel_mps2)``, called once per step in step order at the SOC reached; a callable
+    needs ``method="exact"``. ``method="fast"`` gives the exact method's decisions at a
+    fraction of the cost (docs/assumptions.md E6); ``cache`` carries its trajectory and
+    tables between the passes of one tuning.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method = {method!r}: allowed values are 'fast' and 'exact'")
+    if callable(equivalence_factor):
+        if method != "exact":
+            raise ValueError("a callable equivalence factor needs method = 'exact' (the fast "
+                             "method linearises at a constant s)")
+        law = equivalence_factor
+        speed, accel = demand.speed_mps, demand.accel_mps2
+        factor = lambda k, soc: law(k, soc, float(speed[k]), float(accel[k]))  # noqa: E731
+        s_constant = math.nan
+    else:
+        s_constant = float(equivalence_factor)
+        factor = lambda _k, _soc: s_constant  # noqa: E731
+    cache = PassCache() if cache is None else cache
+    n = demand.n_steps
+    choice = np.full(n, -1, dtype=int)
+    soc = np.full(n + 1, np.nan)
+    used = np.full(n, np.nan)
+    soc[0] = soc_initial
+    n_prev = math.nan
+    previous = cache.trajectory
+    starts = range(0, n, BLOCK_STEPS)
+    if progress:
+        from tqdm.auto import tqdm
+
+        starts = tqdm(starts, desc=desc, unit="block", leave=False)
+    for start in starts:
+        stop = min(start + BLOCK_STEPS, n)
+        if method == "exact":
+            block = exact_block(params, demand, start, stop, soc[start], n_prev, factor, grid)
+        else:
+            # Start from the previous pass's trajectory, shifted to the SOC reached here.
+            guess = (np.full(stop - start, soc[start]) if previous is None
+                     else previous[start:stop] + (soc[start] - previous[start]))
+            block = fast_block(params, demand, start, stop, soc[start], n_prev, s_constant,
+                               grid, guess, cache)
+        choice[start:stop] = block.choice
+        soc[start:stop + 1] = block.soc
+        used[start:stop] = block.factor
+        if block.stopped_at >= 0:
+            return EcmsPass(s_constant, grid, choice, soc, used, stopped_at=block.stopped_at,
+                            reason=block.reason, soc_bound=block.soc_bound)
+        n_prev = block.n_last
+    cache.trajectory = soc
+    return EcmsPass(s_constant, grid, choice, soc, used)
+
+
+def pass_result(params: PSFHV, cycle: DriveCycle, chosen: EcmsPass, soc_initial: float, *,
+                strategy: str, extra: dict | None = None, regen=None,
+                soc_final_target: float | None = None, soc_trajectory=None) -> Result:
+    """The Result of a pass, replayed by :func:`simulation.simulate`.
+
+    ``regen`` [-] per step overrides the pass's regeneration shares (the trim);
+    ``soc_trajectory`` [-] is the SOC the replay should meet (checked, else the replay
+    loops). A pass that stopped is replayed up to the stuck step, with status
+    ``infeasible`` and a message that says where and why.
+    """
+    if not chosen.ok:
+        k = chosen.stopped_at
+        engine_on, n_ratio, regen = chosen.decisions()
+        result = simulate(params, cycle, soc_initial, engine_on,
+                          np.nan_to_num(n_ratio, nan=1.0), regen, strategy=strategy,
+                          extra=extra)
+        demand_speed_kmh = pt.cycle_demand(params, cycle).speed_mps[k] * 3.6
+        where = f"step {k} (t = {cycle.time_s[k]:g} s, v = {demand_speed_kmh:.1f} km/h)"
+        result.summary["status"] = "infeasible"
+        result.summary["message"] = f"{where}: {chosen.reason}"
+        return result
+    engine_on, n_ratio, pass_regen = chosen.decisions()
+    return simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_ratio, nan=1.0),
+                    pass_regen if regen is None else regen, strategy=strategy, extra=extra,
+                    soc_final_target=soc_final_target, soc_trajectory=soc_trajectory)
