@@ -4,8 +4,10 @@
 * ``fixed-shift`` (conventional): the gear of a speed-threshold shift schedule; where that
   gear is infeasible, the highest feasible lower gear, else the lowest feasible one.
 * ``ecms`` (HEVs): per step, the admissible candidate with the least
-  P_fuel + s * P_batt_chem [W]; s [-] is tuned by a bracketing Illinois root-finder so
-  that the final SOC returns to the initial one within ``soc_tol``.
+  P_fuel + s * P_batt_chem [W] (the ECMS pass body of
+  :mod:`psfhv_opt.strategies.ecms.step_loop`); s [-] is tuned by the ECMS root-finder
+  :func:`psfhv_opt.strategies.ecms.tuning.find_equivalence_factor` so that the final
+  SOC returns to the initial one within ``soc_tol``.
 * ``dp`` (HEVs): :mod:`psfhv_opt.strategies.dp_core` over the battery SOC, charge
   sustaining: final SOC within ``soc_final_tol`` of the initial one (linear penalty
   ``soc_penalty_g`` per unit SOC outside).
@@ -23,6 +25,8 @@ import numpy as np
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.result import Result
 from psfhv_opt.strategies import dp_core
+from psfhv_opt.strategies.ecms.step_loop import StepCandidates, choose_steps
+from psfhv_opt.strategies.ecms.tuning import find_equivalence_factor
 from psfhv_opt.vehicles.common import replay, wheel_demand
 
 __all__ = ["STRATEGIES", "run", "ecms_pass", "tune_equivalence_factor"]
@@ -33,6 +37,10 @@ STRATEGIES = {
     "power_split_hev": ("dp", "ecms"),
 }
 _S_LIMITS = (0.05, 50.0)
+#: Relative bracket width [-] at which the search for s stops: the battery's final SOC
+#: is smooth enough in s to narrow the bracket this far.
+_S_RESOLUTION = 1e-9
+_SOC_WINDOW_TOL = 1e-12  # [-]: a pass may end this far outside the battery window
 #: Equivalence factor [-] that converts a DP run's small SOC miss into fuel when no ECMS
 #: factor is given: 1 / (0.33 engine x 0.9 electric path) (docs/assumptions.md).
 DEFAULT_SOC_CORRECTION = 3.0
@@ -55,86 +63,56 @@ def _no_battery_choice(table: dict, preferred=None) -> tuple[np.ndarray, bool]:
 
 def ecms_pass(table: dict, dt_s: np.ndarray, soc_initial: float, soc_bounds: tuple[float, float],
               s: float) -> tuple[np.ndarray, np.ndarray, int]:
-    """One ECMS pass at equivalence factor s; (choice[n], soc[n + 1], first stuck step or -1)."""
-    n = dt_s.size
+    """One ECMS pass at equivalence factor s [-] on a candidate table, through the ECMS pass
+    body :func:`psfhv_opt.strategies.ecms.step_loop.choose_steps`; returns (choice[n],
+    soc[n + 1] (nan after a stop), first step without an admissible candidate or -1).
+
+    Steps from a stop on take candidate 0: none of the stuck step's candidates is
+    admissible, so :func:`~psfhv_opt.vehicles.common.replay` reports that step.
+    """
     fuel = np.asarray(table["pwr_fuel_w"])
     chem = np.asarray(table["pwr_batt_chem_w"])
     rate = np.asarray(table["soc_rate_per_s"])
     feasible = np.asarray(table["feasible"], dtype=bool)
-    cost = np.where(feasible, fuel + s * chem, np.inf)
-    choice = np.zeros(n, dtype=np.int64)
-    soc = np.empty(n + 1)
-    soc[0] = soc_initial
     lo, hi = soc_bounds
-    for k in range(n):
-        soc_next = soc[k] + rate[k] * dt_s[k]
-        c = np.where((soc_next >= lo - 1e-12) & (soc_next <= hi + 1e-12), cost[k], np.inf)
-        best = int(np.argmin(c))
-        if not math.isfinite(c[best]):
-            return choice, soc, k
-        choice[k], soc[k + 1] = best, soc_next[best]
-    return choice, soc, -1
+
+    def candidates(k: int, soc: float, _carry: float) -> StepCandidates:
+        soc_next = soc + rate[k] * dt_s[k]
+        window = (soc_next >= lo - _SOC_WINDOW_TOL) & (soc_next <= hi + _SOC_WINDOW_TOL)
+        return StepCandidates(fuel[k], chem[k], soc_next, feasible[k] & window)
+
+    chosen = choose_steps(range(dt_s.size), soc_initial, candidates, lambda _k, _soc: s)
+    return np.maximum(chosen.choice, 0), chosen.soc, chosen.stopped_at
 
 
 def tune_equivalence_factor(table: dict, dt_s: np.ndarray, soc_initial: float,
                             soc_bounds: tuple[float, float], soc_tol: float = 1e-3,
                             bracket: tuple[float, float] = (1.0, 5.0), max_iter: int = 60):
-    """s [-] with |SOC_final - SOC_initial| <= soc_tol (Illinois on a widened bracket).
+    """s [-] with |SOC_final - SOC_initial| <= soc_tol, by the ECMS root-finder
+    :func:`psfhv_opt.strategies.ecms.tuning.find_equivalence_factor`.
 
-    Returns (s, choice, soc, iterations). The final SOC falls as s falls (cheaper
-    electricity), so the bracket is widened until the error changes sign.
+    Returns (s, choice, soc, passes). A pass stopped at a window edge counts as ending
+    at the SOC it stopped at. If no s lands within ``soc_tol`` (the final SOC jumps with
+    s), the pass that finished the cycle nearest the target is returned.
     """
-    def error(s):
-        choice, soc, stuck = ecms_pass(table, dt_s, soc_initial, soc_bounds, s)
-        # a pass that runs out of admissible candidates is stuck at a window edge
-        final = soc[-1] if stuck < 0 else soc[stuck]
-        return final - soc_initial, choice, soc, stuck
+    passes: dict[float, tuple] = {}
 
-    iterations = 0
-    lo, hi = bracket
-    e_lo, *_ = error(lo)
-    e_hi, *_ = error(hi)
-    iterations += 2
-    while e_lo > 0 and lo > _S_LIMITS[0]:
-        lo = max(lo / 2.0, _S_LIMITS[0])
-        e_lo, *_ = error(lo)
-        iterations += 1
-    while e_hi < 0 and hi < _S_LIMITS[1]:
-        hi = min(hi * 2.0, _S_LIMITS[1])
-        e_hi, *_ = error(hi)
-        iterations += 1
-    best = None
-    side = 0
-    for _ in range(max_iter):
-        if e_hi == e_lo:
-            s = 0.5 * (lo + hi)
-        else:
-            s = hi - e_hi * (hi - lo) / (e_hi - e_lo)
-            if not lo < s < hi:
-                s = 0.5 * (lo + hi)
-        e, choice, soc, stuck = error(s)
-        iterations += 1
-        if stuck < 0 and (best is None or abs(e) < abs(best[1])):
-            best = (s, e, choice, soc)
-        if stuck < 0 and abs(e) <= soc_tol:
-            break
-        if (e > 0) == (e_hi > 0):
-            hi, e_hi = s, e
-            if side == 1:
-                e_lo *= 0.5
-            side = 1
-        else:
-            lo, e_lo = s, e
-            if side == -1:
-                e_hi *= 0.5
-            side = -1
-        if hi - lo < 1e-9 * hi:
-            break
-    if best is None:
-        s = 0.5 * (lo + hi)
-        _, choice, soc, _ = error(s)
-        return s, choice, soc, iterations
-    return best[0], best[2], best[3], iterations
+    def error(s: float) -> float:
+        if s not in passes:
+            passes[s] = ecms_pass(table, dt_s, soc_initial, soc_bounds, s)
+        _, soc, stuck = passes[s]
+        return (soc[-1] if stuck < 0 else soc[stuck]) - soc_initial
+
+    # A stuck pass's error is not flagged as a mere sign (is_proxy): that keeps the
+    # comparison vehicles' results of before the root-finders were merged (docs/vehicles.md).
+    search = find_equivalence_factor(error, bracket, tol=soc_tol, limits=_S_LIMITS,
+                                     max_iter=max_iter, resolution=_S_RESOLUTION)
+    s = search.s
+    finished = [x for x, (_, _, stuck) in passes.items() if stuck < 0]
+    if not search.converged and finished:
+        s = min(finished, key=lambda x: abs(error(x)))
+    choice, soc, _ = passes[s]
+    return s, choice, soc, len(passes)
 
 
 def run(vehicle, cycle: DriveCycle, strategy: str, soc_initial: float | None = None, *,
