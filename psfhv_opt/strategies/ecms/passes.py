@@ -74,6 +74,12 @@ def run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float,
     """
     if method not in METHODS:
         raise ValueError(f"method = {method!r}: allowed values are 'fast' and 'exact'")
+    if not (isinstance(soc_initial, (int, float)) and 0.0 <= soc_initial <= 1.0):
+        raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
+    if not callable(equivalence_factor) and not (
+            isinstance(equivalence_factor, (int, float)) and 0.0 <= equivalence_factor < math.inf):
+        raise ValueError(f"equivalence_factor = {equivalence_factor!r}: must be a finite "
+                         "s >= 0 or a callable factor(step, soc, speed_mps, accel_mps2)")
     if callable(equivalence_factor):
         if method != "exact":
             raise ValueError("a callable equivalence factor needs method = 'exact' (the fast "

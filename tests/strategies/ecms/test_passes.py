@@ -49,6 +49,10 @@ def test_a_law_needs_the_exact_method_and_methods_are_checked(params, short):
         ecms.run_pass(params, demand, 0.6, lambda k, soc, v, a: 3.0, grid)
     with pytest.raises(ValueError, match="method"):
         ecms.run_pass(params, demand, 0.6, 3.0, grid, method="newton")
+    with pytest.raises(ValueError, match="soc_initial"):
+        ecms.run_pass(params, demand, 1.2, 3.0, grid)
+    with pytest.raises(ValueError, match="equivalence_factor"):
+        ecms.run_pass(params, demand, 0.6, -1.0, grid)
 
 
 def test_the_result_of_a_pass_is_its_replay(params, udds, short):
