@@ -3,6 +3,13 @@
 Every strategy (ECMS, DP, NLP) ends here: its decisions (engine on/off, CVT ratio,
 regeneration share per step) are replayed from the initial SOC with
 :func:`psfhv_opt.powertrain.evaluate`, and the Result reports the fuel actually used.
+
+* :func:`replay_steps` is the one step loop (the reference every faster replay falls
+  back to);
+* :func:`simulate` replays into a Result, vectorised at a given SOC trajectory when the
+  caller has one, else by the step loop;
+* :func:`replay_soc` gives only the SOC of fixed decisions, by vectorised Newton
+  iterations over the whole tail (ECMS's regeneration trim replays many trial cuts).
 """
 
 from __future__ import annotations
