@@ -2,8 +2,15 @@
 
 Nodes: carrier 1 = engine (omega_e), carrier 2 = flywheel side (omega_c2),
 carrier 3 = output (omega_c3); speeds in [rad/s]. The CVT ratio N is dimensionless.
-All functions broadcast over numpy arrays, and the pure-arithmetic ones also accept
-CasADi symbols.
+
+The evaluation functions take the array namespace ``xp`` (:mod:`psfhv_opt.backend`,
+default numpy) and never branch in Python on a design value, so the ratios k1, k2, k3 may
+be CasADi symbols (co-design). Most of them are plain arithmetic and accept ``xp`` only
+for a uniform call. A design is validated once, when it is built from numbers
+(:class:`~psfhv_opt.params.GearDesign`, :func:`check_design`): k1 = k2 is singular, and
+the evaluation functions do not check it again. :func:`lever_order`,
+:func:`design_feasibility`, :func:`check_design` and :func:`eq12_matrix` are numeric
+analyses (numpy only).
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ import enum
 
 import numpy as np
 
+from psfhv_opt.backend import NUMPY
 from psfhv_opt.params import GearDesign
 
 __all__ = [
@@ -31,34 +39,29 @@ __all__ = [
 ]
 
 
-def _check_k(k1: float, k2: float) -> None:
-    if k1 == k2:
-        raise ValueError(f"k1 = {k1!r} equals k2 = {k2!r}: the lever is singular; k1 != k2")
-
-
-def lever_f1(k1: float, k2: float, k3: float, N):
+def lever_f1(k1, k2, k3, N, *, xp=NUMPY):
     """Lever coefficient f1 of Eq. 5 [-] alone (the engine-off path needs no other)."""
-    _check_k(k1, k2)
     return (k2 + 1.0) * (k3 - k1 * N) / (k2 - k1)
 
 
-def lever_coefficients(k1: float, k2: float, k3: float, N):
-    """Lever coefficients (f1, f2, f3) of Eq. 5 [-]: f3 w_c3 = f1 w_c2 + f2 w_e."""
-    f1 = lever_f1(k1, k2, k3, N)
+def lever_coefficients(k1, k2, k3, N, *, xp=NUMPY):
+    """Lever coefficients (f1, f2, f3) of Eq. 5 [-]: f3 w_c3 = f1 w_c2 + f2 w_e.
+
+    f3 = k3 + 1 for every N; it is returned with N's shape (and precision).
+    """
+    f1 = lever_f1(k1, k2, k3, N, xp=xp)
     f2 = (k1 + 1.0) * (k2 * N - k3) / (k2 - k1)
     f3 = (k3 + 1.0) + 0.0 * N
     return f1, f2, f3
 
 
-def lambda_coefficient(k1: float, k2: float, omega_c2_rad_s, omega_e_rad_s):
+def lambda_coefficient(k1, k2, omega_c2_rad_s, omega_e_rad_s, *, xp=NUMPY):
     """Shift coefficient lambda [rad/s]: f1 dw_c2 + f2 dw_e - f3 dw_c3 = lambda dN."""
-    _check_k(k1, k2)
     return ((k2 + 1.0) * k1 * omega_c2_rad_s - (k1 + 1.0) * k2 * omega_e_rad_s) / (k2 - k1)
 
 
-def mode_points(k1: float, k2: float, k3: float) -> tuple[float, float]:
+def mode_points(k1, k2, k3, *, xp=NUMPY):
     """Mode points (N_en, N_fn) [-]: f2(N_en) = 0 (engine neutral), f1(N_fn) = 0."""
-    _check_k(k1, k2)
     return k3 / k2, k3 / k1
 
 
@@ -86,39 +89,42 @@ def lever_order(k1: float, k2: float, k3: float, N, rtol: float = 1e-9):
     return int(order) if order.ndim == 0 else order
 
 
-def engine_speed(k1, k2, k3, N, omega_c3_rad_s, omega_c2_rad_s):
+def engine_speed(k1, k2, k3, N, omega_c3_rad_s, omega_c2_rad_s, *, xp=NUMPY):
     """Engine speed [rad/s] from output speed, CVT ratio and flywheel-carrier speed.
 
     Where f2 = 0 (N = N_en) the engine speed is undetermined; numpy returns inf/nan there.
     """
-    f1, f2, f3 = lever_coefficients(k1, k2, k3, N)
+    f1, f2, f3 = lever_coefficients(k1, k2, k3, N, xp=xp)
     with np.errstate(divide="ignore", invalid="ignore"):
         return (f3 * omega_c3_rad_s - f1 * omega_c2_rad_s) / f2
 
 
-def sun_ring_speeds(k1: float, k2: float, omega_e_rad_s, omega_c2_rad_s):
+def sun_ring_speeds(k1, k2, omega_e_rad_s, omega_c2_rad_s, *, xp=NUMPY):
     """Speeds of the joined suns and of ring 1/2 [rad/s], from the Willis equations of PGS1, PGS2."""
-    _check_k(k1, k2)
     omega_s = ((k1 + 1.0) * omega_e_rad_s - (k2 + 1.0) * omega_c2_rad_s) / (k1 - k2)
     omega_r = (k1 + 1.0) * omega_e_rad_s - k1 * omega_s
     return omega_s, omega_r
 
 
-def cvt_ratio_for_engine_off(k1, k2, k3, omega_c3_rad_s, omega_c2_rad_s):
-    """The N [-] that holds the engine at rest: f1(N) w_c2 = f3 w_c3 (nan if w_c2 = 0 < w_c3).
+def cvt_ratio_for_engine_off(k1, k2, k3, omega_c3_rad_s, omega_c2_rad_s, *, xp=NUMPY):
+    """The N [-] that holds the engine at rest: f1(N) w_c2 = f3 w_c3.
 
-    At standstill (w_c3 = 0) this is N_fn.
+    At standstill (w_c3 <= 0) this is N_fn. A flywheel at rest (w_c2 <= 0) cannot hold the
+    engine at rest while the car moves: N is then meaningless (finite, far outside any CVT
+    range); callers mark it infeasible.
     """
-    _check_k(k1, k2)
-    w3 = np.asarray(omega_c3_rad_s, dtype=float)
-    w2 = np.asarray(omega_c2_rad_s, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        f1_needed = np.where(w3 == 0.0, 0.0, (k3 + 1.0) * w3 / w2)
+    spinning = omega_c2_rad_s > 0
+    f1_needed = xp.where(omega_c3_rad_s <= 0, 0.0,
+                         (k3 + 1.0) * omega_c3_rad_s / xp.where(spinning, omega_c2_rad_s, 1.0))
     return (k3 - f1_needed * (k2 - k1) / (k2 + 1.0)) / k1
 
 
 def design_feasibility(design: GearDesign) -> tuple[bool, str]:
-    """The full-hybrid rule N_min <= N_en < N_fn <= N_max; returns (ok, reason)."""
+    """The full-hybrid rule N_min <= N_en < N_fn <= N_max on a numeric design; returns
+    (ok, reason)."""
+    if design.k1 == design.k2:
+        return False, (f"k1 = k2 = {design.k1}: the lever is singular (f1, f2 divide by "
+                       "k2 - k1)")
     n_en, n_fn = mode_points(design.k1, design.k2, design.k3)
     if design.k1 > design.k2:
         return False, (f"k1 = {design.k1} > k2 = {design.k2} puts N_fn = {n_fn:.4g} below "
@@ -152,7 +158,8 @@ def eq12_matrix(f1, f2, f3, inertia_fc_kg_m2, inertia_e_kg_m2, inertia_fd_kg_m2)
 
 def solve_eq12(f1, f2, f3, inertia_fc_kg_m2, inertia_e_kg_m2, inertia_fd_kg_m2,
                torque_e_nm, torque_load_nm, lambda_rad_s, dn_per_s,
-               engine_off: bool = False, flywheel_off: bool = False, torque_fw_nm=0.0):
+               engine_off: bool = False, flywheel_off: bool = False, torque_fw_nm=0.0, *,
+               xp=NUMPY):
     """Solve Eq. 12 in closed form (Eq. 21, corrected); vectorised.
 
     Returns (dw_c2 [rad/s^2], dw_e [rad/s^2], dw_c3 [rad/s^2], tau [N m]), tau being the

@@ -26,7 +26,7 @@ from scipy.optimize import brentq
 
 from psfhv_opt import kinematics
 from psfhv_opt import powertrain as pt
-from psfhv_opt._backend import ops
+from psfhv_opt.backend import NUMPY
 from psfhv_opt.components import engine as engine_model
 from psfhv_opt.components import flywheel as flywheel_model
 from psfhv_opt.components.road_load import grade_angle_rad, road_load_forces_n, tractive_force_n
@@ -82,12 +82,13 @@ class Traction:
 
 # --- shared helpers -------------------------------------------------------------------------
 
-def _loss_per_tau_w_per_nm(params: PSFHV, n_ratio, omega_e, omega_c2, omega_c3):
+def _loss_per_tau_w_per_nm(params: PSFHV, n_ratio, omega_e, omega_c2, omega_c3, xp=NUMPY):
     """Transmission loss per unit |tau| [W/(N m)]: the powertrain module's own rule."""
     d = params.design
-    f1, _, f3 = kinematics.lever_coefficients(d.k1, d.k2, d.k3, n_ratio)
+    f1, _, f3 = kinematics.lever_coefficients(d.k1, d.k2, d.k3, n_ratio, xp=xp)
     f2_omega_e = f3 * omega_c3 - f1 * omega_c2
-    pgs, cvt = pt.transmission_loss_per_torque(params, n_ratio, omega_e, omega_c2, omega_c3, f1, f3, f2_omega_e)
+    pgs, cvt = pt.transmission_loss_per_torque(params, n_ratio, omega_e, omega_c2, omega_c3, f1,
+                                               f3, f2_omega_e, xp=xp)
     return pgs + cvt
 
 
@@ -99,8 +100,8 @@ def _wheel_from_c3_nm(params: PSFHV, torque_c3_nm):
     return torque_c3_nm * params.design.k_fd * params.vehicle.final_drive_efficiency
 
 
-def _spin_w(params: PSFHV, omega_c2):
-    return flywheel_model.spin_loss_w(params.flywheel, omega_c2 * params.design.k_fw)
+def _spin_w(params: PSFHV, omega_c2, xp=NUMPY):
+    return flywheel_model.spin_loss_w(params.flywheel, omega_c2 * params.design.k_fw, xp=xp)
 
 
 def _check_soc(name: str, soc) -> np.ndarray:
@@ -330,7 +331,7 @@ def crossing_time_s(time_s, speed_kmh, target_kmh: float):
     return float(t0 + (target_kmh - v0) / (v1 - v0) * (t1 - t0))
 
 
-def _node_loads(params: PSFHV, w2, we, w3, n_ratio, engine_on: bool) -> dict:
+def _node_loads(params: PSFHV, w2, we, w3, n_ratio, engine_on: bool, xp=NUMPY) -> dict:
     """Node loads of the shared loss rules at a state (speeds [rad/s]); numpy or CasADi.
 
     The transmission loss |tau| L [W] and the 700 W auxiliary load act as torques on the
@@ -340,16 +341,15 @@ def _node_loads(params: PSFHV, w2, we, w3, n_ratio, engine_on: bool) -> dict:
     Returns ``loss`` [W/(N m)], ``torque_load`` (road load at carrier 3 [N m]),
     ``spin_w`` [W], ``u_fw``, ``c_fw``, ``aux_e`` [N m] and ``c_e`` [-].
     """
-    xp = ops(w2, we, w3, n_ratio)
     d, aux = params.design, params.vehicle.aux_power_w
-    loss = _loss_per_tau_w_per_nm(params, n_ratio, we, w2, w3)
+    loss = _loss_per_tau_w_per_nm(params, n_ratio, we, w2, w3, xp)
     speed = w3 * params.vehicle.wheel_radius_m / d.k_fd
     # the road load (rolling + aero) is never negative, so this is wheel_demand's forward branch
-    force_n = tractive_force_n(params.vehicle, speed, 0.0)
+    force_n = tractive_force_n(params.vehicle, speed, 0.0, xp=xp)
     torque_load = force_n * params.vehicle.wheel_radius_m / (d.k_fd * params.vehicle.final_drive_efficiency)
     spinning = w2 > 0
     w2_safe = xp.where(spinning, w2, 1.0)
-    spin_w = xp.where(spinning, _spin_w(params, w2), 0.0)
+    spin_w = xp.where(spinning, _spin_w(params, w2, xp), 0.0)
     if engine_on:
         u_fw, c_fw = xp.where(spinning, -spin_w / w2_safe, 0.0), 0.0
         aux_e, c_e = aux / we, loss / we
@@ -362,22 +362,22 @@ def _node_loads(params: PSFHV, w2, we, w3, n_ratio, engine_on: bool) -> dict:
 
 
 def _eq12_with_losses(params: PSFHV, w2, we, n_ratio, loads: dict, torque_e_cmd, dn,
-                      engine_on: bool, flywheel_free: bool):
+                      engine_on: bool, flywheel_free: bool, xp=NUMPY):
     """Eq. 12 with the node loads of :func:`_node_loads`, for tau >= 0; numpy or CasADi.
 
     ``torque_e_cmd`` is the engine brake torque [N m], ``dn`` the shift rate [1/s].
     Returns (dw_c2, dw_e, dw_c3 [rad/s^2], tau [N m]).
     """
     d = params.design
-    f1, f2, f3 = kinematics.lever_coefficients(d.k1, d.k2, d.k3, n_ratio)
-    lam = kinematics.lambda_coefficient(d.k1, d.k2, w2, we)
+    f1, f2, f3 = kinematics.lever_coefficients(d.k1, d.k2, d.k3, n_ratio, xp=xp)
+    lam = kinematics.lambda_coefficient(d.k1, d.k2, w2, we, xp=xp)
     inertia_fd = params.inertia_vehicle_carrier_kg_m2 / params.vehicle.final_drive_efficiency
 
     def eq12(torque_e, torque_fw):
         return kinematics.solve_eq12(
             f1, f2, f3, params.inertia_fw_carrier_kg_m2, params.engine.inertia_kg_m2, inertia_fd,
             torque_e, loads["torque_load"], lam, dn, engine_off=not engine_on,
-            flywheel_off=not flywheel_free, torque_fw_nm=torque_fw)
+            flywheel_off=not flywheel_free, torque_fw_nm=torque_fw, xp=xp)
 
     u_e = torque_e_cmd - loads["aux_e"] if engine_on else 0.0
     tau00 = eq12(0.0, 0.0)[3]
@@ -395,20 +395,21 @@ LAUNCH_PHASES = ("flywheel_drive", "assist", "engine_only")
 
 
 def launch_rates(params: PSFHV, phase: str, omega_c2_rad_s, omega_e_rad_s, omega_c3_rad_s,
-                 n_ratio, torque_e_nm, dn_per_s):
+                 n_ratio, torque_e_nm, dn_per_s, *, xp=NUMPY):
     """State rates of the acceleration run in one phase of :data:`LAUNCH_PHASES`.
 
     flywheel_drive: engine off (w_e held at 0); assist: engine and flywheel free;
     engine_only: flywheel held at rest. Speeds [rad/s], engine brake torque [N m], shift
-    rate [1/s]; numpy or CasADi (the launch OCP). Valid for tau >= 0 (full throttle).
-    Returns (dw_c2, dw_e, dw_c3 [rad/s^2], tau [N m]).
+    rate [1/s]; numpy, or CasADi with a CasADi ``xp`` (the launch OCP). Valid for tau >= 0
+    (full throttle). Returns (dw_c2, dw_e, dw_c3 [rad/s^2], tau [N m]).
     """
     if phase not in LAUNCH_PHASES:
         raise ValueError(f"phase = {phase!r}: must be one of {LAUNCH_PHASES}")
     engine_on, flywheel_free = phase != "flywheel_drive", phase != "engine_only"
-    loads = _node_loads(params, omega_c2_rad_s, omega_e_rad_s, omega_c3_rad_s, n_ratio, engine_on)
+    loads = _node_loads(params, omega_c2_rad_s, omega_e_rad_s, omega_c3_rad_s, n_ratio, engine_on,
+                        xp)
     return _eq12_with_losses(params, omega_c2_rad_s, omega_e_rad_s, n_ratio, loads, torque_e_nm,
-                             dn_per_s, engine_on, flywheel_free)
+                             dn_per_s, engine_on, flywheel_free, xp)
 
 
 def traction_torque_c3_nm(params: PSFHV, traction: Traction | None = None) -> float:

@@ -1,7 +1,8 @@
 """The backward, quasi-static PS-FHV model (MODEL.md section 4), written once.
 
-Every function here evaluates on numpy arrays (many candidates at once, for ECMS and DP)
-and on CasADi symbols (for the NLP). Inputs broadcast against each other.
+Every function here takes the array namespace ``xp`` (:mod:`psfhv_opt.backend`, default
+numpy): numpy arrays (many candidates at once, for ECMS and DP) or CasADi symbols (the
+NLP). Inputs broadcast against each other. The lean functions (``*_rates*``) and :func:`evaluate` are numpy only.
 
 Sign and loss conventions (docs/model.md):
 
@@ -20,6 +21,11 @@ Sign and loss conventions (docs/model.md):
   flywheel takes ``regen_fraction`` of the braking torque; with the engine on the
   transmission regenerates down to the engine's fuel-cut (motoring) torque.
 * Flywheel: dE/dt = -(pwr_fw_w + pwr_spin_w), evaluated at the start of each step.
+
+Engine on is one body in two parts: the lever and loss part (``_engine_on_lever``) and the
+engine maps at given operating points (``_engine_on_maps``). The full and lean
+evaluations run the maps on every candidate; :func:`engine_on_rates_feasible` runs them
+only where the lever part leaves a candidate feasible.
 """
 
 from __future__ import annotations
@@ -30,10 +36,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from psfhv_opt import kinematics
-from psfhv_opt._backend import ops
+from psfhv_opt.backend import NUMPY
 from psfhv_opt.components import engine as engine_model
 from psfhv_opt.components import flywheel as flywheel_model
-from psfhv_opt.components.road_load import grade_angle_rad, road_load_forces_n
+from psfhv_opt.components.road_load import grade_angle_rad, road_demand
 from psfhv_opt.components.transmission import cvt_efficiency
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
@@ -42,7 +48,9 @@ __all__ = [
     "Mode",
     "StepDemand",
     "wheel_demand",
+    "final_drive_demand",
     "cycle_demand",
+    "ring_torque_demand_nm",
     "omega_c2_rad_s_from_soc",
     "evaluate_engine_on",
     "engine_on_rates",
@@ -106,55 +114,76 @@ class StepDemand:
                              for name in self.__dataclass_fields__})
 
 
-def wheel_demand(params: PSFHV, speed_mps, accel_mps2, grade_rad=0.0, dt_s=1.0) -> StepDemand:
-    """Wheel and carrier-3 speed and torque demands for given motion [SI units]."""
-    vehicle, design = params.vehicle, params.design
-    speed = np.asarray(speed_mps, dtype=float)
-    forces = road_load_forces_n(vehicle, speed, accel_mps2, grade_rad)
-    force_n = forces["inertia"] + forces["rolling"] + forces["aero"] + forces["grade"]
-    torque_wheel_nm = force_n * vehicle.wheel_radius_m
-    omega_wheel = speed / vehicle.wheel_radius_m
-    eta_fd = vehicle.final_drive_efficiency
-    torque_c3 = np.where(torque_wheel_nm >= 0, torque_wheel_nm / (design.k_fd * eta_fd),
-                         torque_wheel_nm * eta_fd / design.k_fd)
-    shape = np.broadcast(speed, np.asarray(accel_mps2), np.asarray(grade_rad), np.asarray(dt_s)).shape
+def wheel_demand(params: PSFHV, speed_mps, accel_mps2, grade_rad=0.0, dt_s=1.0, *,
+                 xp=NUMPY) -> StepDemand:
+    """Wheel and carrier-3 speed and torque demands for given motion [SI units].
+
+    The motion is numeric; with a CasADi ``xp`` and a symbolic k_fd, ``omega_c3_rad_s``
+    and ``torque_c3_nm`` are CasADi column vectors and every other field stays numpy.
+    """
+    road = road_demand(params.vehicle, speed_mps, accel_mps2, grade_rad)
+    shape = np.broadcast(road.speed_mps, np.asarray(accel_mps2), np.asarray(grade_rad),
+                         np.asarray(dt_s)).shape
     full = lambda x: np.broadcast_to(np.asarray(x, dtype=float), shape).copy()  # noqa: E731
+    omega_c3, torque_c3 = final_drive_demand(params, full(road.omega_wheel_rad_s),
+                                             full(road.torque_wheel_nm), xp=xp)
     return StepDemand(
-        dt_s=full(dt_s), speed_mps=full(speed), accel_mps2=full(accel_mps2),
-        grade_rad=full(grade_rad), omega_c3_rad_s=full(design.k_fd * omega_wheel),
-        torque_c3_nm=full(torque_c3), pwr_wheel_w=full(force_n * speed),
-        pwr_inertia_w=full(forces["inertia"] * speed), pwr_rolling_w=full(forces["rolling"] * speed),
-        pwr_aero_w=full(forces["aero"] * speed), pwr_grade_w=full(forces["grade"] * speed))
+        dt_s=full(dt_s), speed_mps=full(road.speed_mps), accel_mps2=full(accel_mps2),
+        grade_rad=full(grade_rad), omega_c3_rad_s=omega_c3, torque_c3_nm=torque_c3,
+        pwr_wheel_w=full(road.pwr_wheel_w), pwr_inertia_w=full(road.pwr_inertia_w),
+        pwr_rolling_w=full(road.pwr_rolling_w), pwr_aero_w=full(road.pwr_aero_w),
+        pwr_grade_w=full(road.pwr_grade_w))
 
 
-def cycle_demand(params: PSFHV, cycle: DriveCycle) -> StepDemand:
+def final_drive_demand(params: PSFHV, omega_wheel_rad_s, torque_wheel_nm, *, xp=NUMPY):
+    """Carrier-3 speed [rad/s] and torque [N m] for a wheel speed [rad/s] and torque [N m].
+
+    omega_c3 = k_fd omega_wheel; the torque carries the final-drive loss, divided by
+    eta_fd when the wheels are driven and multiplied by it when they drive (braking).
+    """
+    k_fd, eta_fd = params.design.k_fd, params.vehicle.final_drive_efficiency
+    torque = torque_wheel_nm
+    return (k_fd * omega_wheel_rad_s,
+            xp.where(torque >= 0, torque / (k_fd * eta_fd), torque * eta_fd / k_fd))
+
+
+def cycle_demand(params: PSFHV, cycle: DriveCycle, *, xp=NUMPY) -> StepDemand:
     """Per-step demands of a drive cycle (mean speed, mean acceleration per step)."""
     return wheel_demand(params, cycle.step_speed_mps, cycle.step_accel_mps2,
-                        grade_angle_rad(cycle.step_grade_percent), cycle.dt_s)
+                        grade_angle_rad(cycle.step_grade_percent), cycle.dt_s, xp=xp)
 
 
-def omega_c2_rad_s_from_soc(params: PSFHV, soc):
+def ring_torque_demand_nm(params: PSFHV, torque_c3_nm, f3=None):
+    """The ring-3 torque tau [N m] the wheels ask for, T_c3 / f3 (f3 = k3 + 1 for every N).
+
+    ``f3`` [-] may pass in the lever's f3 in the candidates' precision (float32 in DP), so
+    that tau has that precision too.
+    """
+    return torque_c3_nm / (params.design.k3 + 1.0 if f3 is None else f3)
+
+
+def omega_c2_rad_s_from_soc(params: PSFHV, soc, *, xp=NUMPY):
     """Carrier-2 speed [rad/s] at flywheel SOC [-]."""
-    return flywheel_model.omega_fw_rad_s_from_soc(params.flywheel, soc) / params.design.k_fw
+    return flywheel_model.omega_fw_rad_s_from_soc(params.flywheel, soc, xp=xp) / params.design.k_fw
 
 
-def transmission_loss_per_torque(params: PSFHV, n_ratio, omega_e, omega_c2, omega_c3, f1, f3, f2_omega_e):
+def transmission_loss_per_torque(params: PSFHV, n_ratio, omega_e, omega_c2, omega_c3, f1, f3,
+                                 f2_omega_e, *, xp=NUMPY):
     """Transmission loss per unit |tau| [W/(N m)], split into (PGS, CVT).
 
     Speeds [rad/s]; ``f2_omega_e`` is f2 * omega_e [rad/s] in product form. Public so that
     every analysis (cycle model, performance runs) charges losses by the same rule.
     """
-    xp = ops(n_ratio, omega_e, omega_c2, omega_c3)
     design, trans = params.design, params.transmission
     if trans.loss_model == "lumped":
         out_per_tau = xp.abs(f3 * omega_c3)
-        eta_cvt = cvt_efficiency(trans, n_ratio)
+        eta_cvt = cvt_efficiency(trans, n_ratio, xp=xp)
         return ((1.0 - trans.pgs_efficiency) * out_per_tau,
                 trans.pgs_efficiency * (1.0 - eta_cvt) * out_per_tau)
-    _, omega_r = kinematics.sun_ring_speeds(design.k1, design.k2, omega_e, omega_c2)
+    _, omega_r = kinematics.sun_ring_speeds(design.k1, design.k2, omega_e, omega_c2, xp=xp)
     throughput = 0.5 * (xp.abs(f2_omega_e) + xp.abs(f1 * omega_c2) + xp.abs(f3 * omega_c3))
     pgs = (1.0 - trans.pgs_efficiency) * throughput
-    cvt = (1.0 - cvt_efficiency(trans, n_ratio)) * xp.abs(n_ratio * omega_r)
+    cvt = (1.0 - cvt_efficiency(trans, n_ratio, xp=xp)) * xp.abs(n_ratio * omega_r)
     return pgs, cvt
 
 
@@ -167,7 +196,7 @@ def _finish(params: PSFHV, xp, out: dict, pwr_wheel):
     out["pwr_wheel_w"] = pwr_wheel + 0.0 * pwr_c3
     out["pwr_brake_w"] = pwr_trans_wheel - pwr_wheel
     omega_fw = out["omega_c2_rad_s"] * params.design.k_fw
-    out["pwr_spin_w"] = flywheel_model.spin_loss_w(params.flywheel, omega_fw)
+    out["pwr_spin_w"] = flywheel_model.spin_loss_w(params.flywheel, omega_fw, xp=xp)
     out["soc_rate_per_s"] = -(out["pwr_fw_w"] + out["pwr_spin_w"]) / params.flywheel.energy_max_j
     return out
 
@@ -176,65 +205,104 @@ def _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau, torque_motorin
     """Ring-3 torque [N m] of a braking engine-on candidate (tau_demand < 0).
 
     The transmission regenerates down to the fuel-cut engine torque; the friction brake
-    takes the rest.
+    takes the rest (the branch fmax). tau_cut <= 0 by construction (motoring torque < 0,
+    auxiliaries >= 0): its clamp only guards.
     """
     absorb = f2_omega_e - loss_per_tau
     absorb_safe = xp.where(absorb > 0, absorb, 1.0)
     tau_cut = xp.where(absorb > 0, (torque_motoring * omega_e_map - aux_w) / absorb_safe, 0.0)
-    return xp.fmax(tau_demand, xp.fmin(tau_cut, 0.0))
+    return xp.fmax(tau_demand, xp.clip(tau_cut, None, 0.0))
 
 
-def _engine_on_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio):
-    """The engine-on quantities that every caller needs (shared by the full and lean paths)."""
+def _all(xp, first, *flags):
+    """Every flag holds (elementwise; numpy bool, or 0/1 expressions)."""
+    for flag in flags:
+        first = xp.logical_and(first, flag)
+    return first
+
+
+def _first_column(xp, f3):
+    """f3 = k3 + 1 for every N: its first column holds every value (numpy; fewer divisions)."""
+    return f3[..., :1] if xp.is_numpy and np.ndim(f3) > 0 else f3
+
+
+def _engine_on_lever(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio):
+    """Engine on, first part: lever, engine speed, losses, ring torque (braking branch
+    included), engine power and torque, and every limit except the WOT curve (``ok``).
+
+    The engine-map inputs are clamped (``omega_e_map``) so that infeasible candidates stay
+    finite. Shared by the full, lean and pruned evaluations.
+    """
     design, eng, aux_w = params.design, params.engine, params.vehicle.aux_power_w
-    f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, n_ratio)
+    f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, n_ratio, xp=xp)
     f2_omega_e = f3 * omega_c3_rad_s - f1 * omega_c2_rad_s
     coupled = xp.abs(f2) > _F2_EPS
-    f2_safe = xp.where(coupled, f2, _F2_EPS)
-    omega_e = f2_omega_e / f2_safe
-    # Evaluate the maps on clipped speeds so infeasible candidates stay finite.
-    omega_e_map = xp.fmin(xp.fmax(omega_e, eng.omega_idle_rad_s), eng.omega_max_rad_s)
-    n_map = xp.fmin(xp.fmax(n_ratio, design.n_min), design.n_max)
+    omega_e = f2_omega_e / xp.where(coupled, f2, _F2_EPS)
+    omega_e_map = xp.clip(omega_e, eng.omega_idle_rad_s, eng.omega_max_rad_s)
+    n_map = xp.clip(n_ratio, design.n_min, design.n_max)
     loss_pgs, loss_cvt = transmission_loss_per_torque(params, n_map, omega_e, omega_c2_rad_s,
-                                          omega_c3_rad_s, f1, f3, f2_omega_e)
+                                                      omega_c3_rad_s, f1, f3, f2_omega_e, xp=xp)
     loss_per_tau = loss_pgs + loss_cvt
-    tau_demand = torque_c3_nm / f3
-    torque_motoring = engine_model.motoring_torque_nm(eng, omega_e_map)
-    if not xp.symbolic and np.all(np.asarray(tau_demand) >= 0):
-        # No candidate brakes: skip the braking branch (same values, full shape).
-        tau = tau_demand + 0.0 * f2_omega_e
+    tau_demand = ring_torque_demand_nm(params, torque_c3_nm, f3=_first_column(xp, f3))
+    torque_motoring = engine_model.motoring_torque_nm(eng, omega_e_map, xp=xp)
+    if not xp.is_numpy:
+        tau = xp.where(tau_demand < 0, _braking_tau(xp, aux_w, tau_demand, f2_omega_e,
+                                                    loss_per_tau, torque_motoring, omega_e_map),
+                       tau_demand)
+    elif not (braking := np.asarray(tau_demand < 0)).any():
+        tau = tau_demand  # no candidate brakes: the demand, in its (smaller) shape
     else:
         tau_braking = _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau,
                                    torque_motoring, omega_e_map)
-        tau = xp.where(tau_demand < 0, tau_braking, tau_demand)
+        tau = tau_braking if braking.all() else np.where(braking, tau_braking, tau_demand)
     abs_tau = xp.abs(tau)
     pwr_engine = tau * f2_omega_e + abs_tau * loss_per_tau + aux_w
-    torque_e = pwr_engine / xp.fmax(omega_e_map, 1e-9)
-    torque_wot = engine_model.wot_torque_nm(eng, omega_e_map)
-    torque_e_map = xp.fmin(xp.fmax(torque_e, torque_motoring), torque_wot)
+    torque_e = pwr_engine / omega_e_map  # omega_e_map >= idle > 0
+    ok = _all(xp, omega_e >= eng.omega_idle_rad_s, omega_e <= eng.omega_max_rad_s,
+              torque_e >= torque_motoring - _TORQUE_TOL_NM,
+              _all(xp, n_ratio >= design.n_min - 1e-12, n_ratio <= design.n_max + 1e-12,
+                   coupled))
+    return {"f1": f1, "f3": f3, "f2_omega_e": f2_omega_e, "omega_e": omega_e,
+            "omega_e_map": omega_e_map, "loss_pgs": loss_pgs, "loss_cvt": loss_cvt, "tau": tau,
+            "abs_tau": abs_tau, "pwr_engine": pwr_engine, "torque_e": torque_e,
+            "torque_motoring": torque_motoring, "ok": ok}
+
+
+def _engine_on_maps(params: PSFHV, xp, omega_e_map, torque_e, torque_motoring):
+    """Engine on, second part: WOT torque [N m] and fuel power [W] at these operating points
+    (engine speed [rad/s] within [idle, max], brake torque and motoring torque [N m])."""
+    eng = params.engine
+    torque_wot = engine_model.wot_torque_nm(eng, omega_e_map, xp=xp)
+    torque_e_map = xp.clip(torque_e, torque_motoring, torque_wot)
     pwr_fuel = engine_model.fuel_power_w(eng, omega_e_map, torque_e_map, torque_wot_nm=torque_wot,
-                                         torque_friction_nm=-torque_motoring)
-    feasible = ((n_ratio >= design.n_min - 1e-12) * (n_ratio <= design.n_max + 1e-12) * coupled
-                * (omega_e >= eng.omega_idle_rad_s) * (omega_e <= eng.omega_max_rad_s)
-                * (torque_e <= torque_wot + _TORQUE_TOL_NM)
-                * (torque_e >= torque_motoring - _TORQUE_TOL_NM))
-    return {"f1": f1, "f3": f3, "omega_e": omega_e, "loss_pgs": loss_pgs, "loss_cvt": loss_cvt,
-            "tau": tau, "abs_tau": abs_tau, "pwr_engine": pwr_engine, "torque_e": torque_e,
-            "pwr_fuel": pwr_fuel, "feasible": feasible}
+                                         torque_friction_nm=-torque_motoring, xp=xp)
+    return torque_wot, pwr_fuel
+
+
+def _engine_on_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio):
+    """Both parts on every candidate, and the feasibility flag."""
+    core = _engine_on_lever(params, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
+    torque_wot, core["pwr_fuel"] = _engine_on_maps(params, xp, core["omega_e_map"],
+                                                   core["torque_e"], core["torque_motoring"])
+    core["feasible"] = xp.logical_and(core["ok"], core["torque_e"] <= torque_wot + _TORQUE_TOL_NM)
+    return core
 
 
 def evaluate_engine_on(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
-                       omega_c2_rad_s, n_ratio) -> dict:
+                       omega_c2_rad_s, n_ratio, *, xp=NUMPY) -> dict:
     """Engine-on candidates at CVT ratio N [-]; returns a dict of arrays (units in keys).
 
     The engine speed follows from the lever (product form f2 w_e = f3 w_c3 - f1 w_c2, so
     N near N_en never blows up), and the engine torque from the power balance. ``feasible``
     is False where N, engine speed or engine torque leave their limits.
     """
-    xp = ops(omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
     aux_w = params.vehicle.aux_power_w
     core = _engine_on_core(params, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
     tau, abs_tau, pwr_fuel = core["tau"], core["abs_tau"], core["pwr_fuel"]
+    if xp.is_numpy and np.shape(tau) != np.shape(core["f2_omega_e"]):
+        # Every candidate its own entry (the lever part keeps one column when none brakes).
+        zero = 0.0 * core["f2_omega_e"]
+        tau, abs_tau = tau + zero, abs_tau + zero
     out = {
         "engine_on": 1.0 + 0.0 * tau,
         "n_ratio": n_ratio + 0.0 * tau,
@@ -254,7 +322,7 @@ def evaluate_engine_on(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
         "feasible": core["feasible"],
     }
     out = _finish(params, xp, out, pwr_wheel_w)
-    if not xp.symbolic:
+    if xp.is_numpy:
         out["feasible"] = np.asarray(core["feasible"], dtype=bool)
         out["engine_on"] = np.asarray(out["engine_on"], dtype=bool)
     return out
@@ -269,7 +337,7 @@ def engine_on_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
     The spin loss is evaluated on ``omega_c2_rad_s`` before broadcasting (it depends on
     the flywheel speed alone).
     """
-    core = _engine_on_core(params, ops(), omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
+    core = _engine_on_core(params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
     pwr_spin = flywheel_model.spin_loss_w(params.flywheel, omega_c2_rad_s * params.design.k_fw)
     pwr_fw = core["tau"] * core["f1"] * omega_c2_rad_s
     return {
@@ -290,51 +358,26 @@ def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm,
     one row per (step, SOC). Returns ``(index, fuel_rate_g_s,
     soc_rate_per_s)``: the ascending flat indices into the (S, R) grid of the candidates
     that :func:`engine_on_rates` marks feasible, and their rates [g/s], [1/s], with the
-    same values (the same operations, on fewer elements).
+    same values (the same body, with the engine maps evaluated at fewer points).
 
     Why it is faster: the WOT curve and the fuel map (a power and a log per element) are
-    evaluated only where the engine speed lies in [idle, max] and the torque in
-    [motoring, torque_max_nm] (the peak of the WOT curve), about half the grid on UDDS;
-    when the step does not brake, the ring torque is one scalar.
+    evaluated only where the lever part leaves the candidate feasible and the torque lies
+    below torque_max_nm (the peak of the WOT curve), about half the grid on UDDS; when
+    the step does not brake, the ring torque is one scalar.
     """
-    xp = ops()
-    design, eng, aux_w = params.design, params.engine, params.vehicle.aux_power_w
-    n_ratio = np.asarray(n_ratio)
+    design = params.design
     omega_c2_rad_s = np.asarray(omega_c2_rad_s)
-    f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, n_ratio)
-    f2_omega_e = f3 * omega_c3_rad_s - f1 * omega_c2_rad_s
-    coupled = xp.abs(f2) > _F2_EPS
-    omega_e = f2_omega_e / xp.where(coupled, f2, _F2_EPS)
-    # np.clip gives fmin(fmax(.)) bit for bit and is faster on a large float32 grid.
-    omega_e_map = np.clip(omega_e, eng.omega_idle_rad_s, eng.omega_max_rad_s)
-    n_map = xp.fmin(xp.fmax(n_ratio, design.n_min), design.n_max)
-    loss_pgs, loss_cvt = transmission_loss_per_torque(params, n_map, omega_e, omega_c2_rad_s,
-                                                      omega_c3_rad_s, f1, f3, f2_omega_e)
-    loss_per_tau = loss_pgs + loss_cvt
-    tau_demand = torque_c3_nm / f3[:1]  # f3 = k3 + 1 for every N
-    torque_motoring = engine_model.motoring_torque_nm(eng, omega_e_map)
-    if np.size(tau_demand) == 1:
-        tau = (_braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau, torque_motoring,
-                            omega_e_map) if tau_demand.flat[0] < 0 else tau_demand)
-    else:
-        braking = tau_demand < 0
-        tau = (xp.where(braking, _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau,
-                                              torque_motoring, omega_e_map), tau_demand)
-               if braking.any() else tau_demand)
-    pwr_engine = tau * f2_omega_e + xp.abs(tau) * loss_per_tau + aux_w
-    torque_e = pwr_engine / omega_e_map  # omega_e_map >= idle, so the 1e-9 floor is moot
+    lever = _engine_on_lever(params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
+                             np.asarray(n_ratio))
     # The WOT curve peaks at torque_max_nm: above it (+ tolerance) nothing is feasible.
-    ratio_ok = (n_ratio >= design.n_min - 1e-12) & (n_ratio <= design.n_max + 1e-12) & coupled
-    maybe = ((omega_e >= eng.omega_idle_rad_s) & (omega_e <= eng.omega_max_rad_s) & ratio_ok
-             & (torque_e >= torque_motoring - _TORQUE_TOL_NM)
-             & (torque_e <= eng.torque_max_nm + _TORQUE_TOL_NM))
+    maybe = np.logical_and(lever["ok"],
+                           lever["torque_e"] <= params.engine.torque_max_nm + _TORQUE_TOL_NM)
     index = np.flatnonzero(maybe)
-    omega_e, torque_e, torque_motoring = (np.take(a, index)
-                                          for a in (omega_e, torque_e, torque_motoring))
-    torque_wot = engine_model.wot_torque_nm(eng, omega_e)
-    torque_e_map = xp.fmin(xp.fmax(torque_e, torque_motoring), torque_wot)
-    pwr_fuel = engine_model.fuel_power_w(eng, omega_e, torque_e_map, torque_wot_nm=torque_wot,
-                                         torque_friction_nm=-torque_motoring)
+    tau, f1 = lever["tau"], lever["f1"]
+    omega_e_map, torque_e, torque_motoring = (np.take(lever[key], index) for key in (
+        "omega_e_map", "torque_e", "torque_motoring"))
+    del lever, maybe  # the full-grid arrays go before the maps run: a smaller working set
+    torque_wot, pwr_fuel = _engine_on_maps(params, NUMPY, omega_e_map, torque_e, torque_motoring)
     feasible = np.flatnonzero(torque_e <= torque_wot + _TORQUE_TOL_NM)
     index = np.take(index, feasible)
     pwr_spin = flywheel_model.spin_loss_w(params.flywheel, omega_c2_rad_s * design.k_fw)
@@ -348,22 +391,20 @@ def _engine_off_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_r
     """The engine-off quantities every caller needs (shared by the full and lean paths)."""
     design, aux_w = params.design, params.vehicle.aux_power_w
     f3 = design.k3 + 1.0
-    spinning = omega_c2_rad_s > 0
-    at_rest = omega_c3_rad_s <= 0
-    f1_needed = xp.where(at_rest, 0.0,
-                         f3 * omega_c3_rad_s / xp.where(spinning, omega_c2_rad_s, 1.0))
-    n_ratio = (design.k3 - f1_needed * (design.k2 - design.k1) / (design.k2 + 1.0)) / design.k1
-    f1 = kinematics.lever_f1(design.k1, design.k2, design.k3, n_ratio)
+    n_ratio = kinematics.cvt_ratio_for_engine_off(design.k1, design.k2, design.k3,
+                                                  omega_c3_rad_s, omega_c2_rad_s, xp=xp)
+    f1 = kinematics.lever_f1(design.k1, design.k2, design.k3, n_ratio, xp=xp)
     zero = 0.0 * n_ratio
     # The CVT map is only defined on its range; out-of-range N is infeasible anyway.
-    n_map = xp.fmin(xp.fmax(n_ratio, design.n_min), design.n_max)
+    n_map = xp.clip(n_ratio, design.n_min, design.n_max)
     loss_pgs, loss_cvt = transmission_loss_per_torque(params, n_map, zero, omega_c2_rad_s,
-                                                      omega_c3_rad_s, f1, f3, zero)
-    tau_demand = torque_c3_nm / f3
+                                                      omega_c3_rad_s, f1, f3, zero, xp=xp)
+    tau_demand = ring_torque_demand_nm(params, torque_c3_nm)
     tau = xp.where(tau_demand < 0, regen_fraction * tau_demand, tau_demand)
     abs_tau = xp.abs(tau)
-    feasible = ((n_ratio >= design.n_min - 1e-12) * (n_ratio <= design.n_max + 1e-12)
-                * xp.fmax(spinning, at_rest))
+    # A flywheel at rest holds the engine at rest only while the car stands still.
+    feasible = _all(xp, n_ratio >= design.n_min - 1e-12, n_ratio <= design.n_max + 1e-12,
+                    xp.logical_or(omega_c2_rad_s > 0, omega_c3_rad_s <= 0))
     pwr_c3 = tau * f3 * omega_c3_rad_s
     return {"n_ratio": n_ratio, "zero": zero, "loss_pgs": loss_pgs, "loss_cvt": loss_cvt,
             "tau": tau, "abs_tau": abs_tau, "feasible": feasible, "pwr_c3": pwr_c3,
@@ -371,14 +412,13 @@ def _engine_off_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_r
 
 
 def evaluate_engine_off(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
-                        omega_c2_rad_s, regen_fraction=1.0) -> dict:
+                        omega_c2_rad_s, regen_fraction=1.0, *, xp=NUMPY) -> dict:
     """Engine off (w_e = 0): N follows from f1(N) w_c2 = f3 w_c3; the flywheel supplies all.
 
     ``regen_fraction`` in [0, 1] is the share of a braking torque the flywheel takes; the
     friction brake takes the rest. ``feasible`` is False where the needed N leaves the CVT
     range (the flywheel is too slow for the car speed).
     """
-    xp = ops(omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, regen_fraction)
     aux_w = params.vehicle.aux_power_w
     core = _engine_off_core(params, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
                             regen_fraction)
@@ -402,7 +442,7 @@ def evaluate_engine_off(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w
         "feasible": core["feasible"],
     }
     out = _finish(params, xp, out, pwr_wheel_w)
-    if not xp.symbolic:
+    if xp.is_numpy:
         out["feasible"] = np.asarray(core["feasible"], dtype=bool)
         out["engine_on"] = np.asarray(out["engine_on"], dtype=bool)
     return out
@@ -416,7 +456,7 @@ def engine_off_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s
     same values as :func:`evaluate_engine_off` (no fuel: the engine is off), without the
     power bookkeeping.
     """
-    core = _engine_off_core(params, ops(), omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
+    core = _engine_off_core(params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
                             regen_fraction)
     omega_c2 = omega_c2_rad_s + core["zero"]
     pwr_spin = flywheel_model.spin_loss_w(params.flywheel, omega_c2 * params.design.k_fw)

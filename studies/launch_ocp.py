@@ -15,7 +15,7 @@ speed jump, only where f2 = 0, i.e. at N = N_en). It solves, for each initial SO
 
 as a direct multiple-shooting NLP (RK4, piecewise-constant controls, free phase durations)
 in CasADi + Ipopt, warm-started from the rule-based run. The kinks of |x| in the loss rule
-are smoothed (``smooth_abs``). Each optimum is then replayed open-loop through
+are smoothed (a CasADi namespace with ``abs_epsilon``). Each optimum is then replayed open-loop through
 ``acceleration_run`` (forward Euler, exact |x|, its energy bookkeeping), which gives the
 reported time, the energy closure and the largest traction excess.
 
@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 from psfhv_opt import kinematics, performance
-from psfhv_opt._backend import smooth_abs
+from psfhv_opt.backend import casadi_namespace
 from psfhv_opt.components import engine as engine_model
 from psfhv_opt.params import PSFHV, default_params
 
@@ -52,21 +52,22 @@ def _phase_functions(params: PSFHV, phase: str, substeps: int, smooth_eps: float
     x = ca.SX.sym("x", 4)
     u = ca.SX.sym("u", 2)
     h = ca.SX.sym("h")
-    with smooth_abs(smooth_eps):
-        def rates(state):
-            dw2, dwe, dw3, tau = performance.launch_rates(
-                params, phase, state[0], state[1], state[2], state[3], u[0], u[1])
-            return ca.vertcat(dw2, dwe, dw3, u[1]), tau
+    smooth = casadi_namespace(abs_epsilon=smooth_eps)
 
-        state = x
-        step = h / substeps
-        for _ in range(substeps):
-            k1 = rates(state)[0]
-            k2 = rates(state + step / 2 * k1)[0]
-            k3 = rates(state + step / 2 * k2)[0]
-            k4 = rates(state + step * k3)[0]
-            state = state + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        tau = rates(x)[1]
+    def rates(state):
+        dw2, dwe, dw3, tau = performance.launch_rates(
+            params, phase, state[0], state[1], state[2], state[3], u[0], u[1], xp=smooth)
+        return ca.vertcat(dw2, dwe, dw3, u[1]), tau
+
+    state = x
+    step = h / substeps
+    for _ in range(substeps):
+        k1 = rates(state)[0]
+        k2 = rates(state + step / 2 * k1)[0]
+        k3 = rates(state + step / 2 * k2)[0]
+        k4 = rates(state + step * k3)[0]
+        state = state + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    tau = rates(x)[1]
     return (ca.Function(f"step_{phase}", [x, u, h], [state]),
             ca.Function(f"tau_{phase}", [x, u], [tau]))
 
@@ -134,7 +135,8 @@ def solve_launch(params: PSFHV, soc_initial: float, *, speed_final_kmh: float = 
             opti.subject_to(X[0, :] >= 0)
         else:
             opti.subject_to(U[0, :] >= 0)
-            opti.subject_to(U[0, :] <= engine_model.wot_torque_nm(eng, X[1, :-1]))
+            opti.subject_to(U[0, :] <= engine_model.wot_torque_nm(eng, X[1, :-1],
+                                                                  xp=casadi_namespace()))
             opti.subject_to(opti.bounded(eng.omega_idle_rad_s / STATE_SCALE[1], xs[1, :],
                                          eng.omega_max_rad_s / STATE_SCALE[1]))
             if phase == "assist":

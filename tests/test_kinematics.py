@@ -156,8 +156,7 @@ def test_design_feasibility_rule_and_reasons():
         kinematics.check_design(GearDesign(k3=0.2))
 
 
-def test_singular_lever_is_rejected():
+def test_singular_lever_is_rejected_when_the_design_is_built():
+    # Validation happens once, on numbers; the evaluation functions do not branch on k1 = k2.
     with pytest.raises(ValueError, match="k1"):
-        kinematics.lever_coefficients(0.5, 0.5, 0.33, 1.0)
-    with pytest.raises(ValueError, match="k1"):
-        kinematics.mode_points(0.5, 0.5, 0.33)
+        GearDesign(k1=0.5, k2=0.5)

@@ -200,12 +200,10 @@ def test_sign_fixed_model_equals_the_exact_model_on_its_branch(params):
     # function must give the exact model's values there (only the derivatives differ).
     import casadi as ca
 
-    from psfhv_opt._backend import ops
     from psfhv_opt.kinematics import mode_points
 
     exact = nlp._model_functions(params)
     fixed = nlp._model_functions(params, fix_branches=True)
-    assert ops(ca.SX.sym("probe")).abs is ca.fabs  # the recorder restored the exact |x|
     assert exact["on"].n_kinks == exact["off"].n_kinks == 0
     assert fixed["on"].n_kinks > 0 and fixed["off"].n_kinks > 0
     n_en, _ = mode_points(params.design.k1, params.design.k2, params.design.k3)
@@ -222,6 +220,56 @@ def test_sign_fixed_model_equals_the_exact_model_on_its_branch(params):
         got = fixed[mode].node(*point, signs)[:-1]
         for value_exact, value_fixed in zip(want, got):
             assert float(value_fixed) == pytest.approx(float(value_exact), rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("loss_model, kinks", [
+    # Counted at commit ae2c57b, before the namespace was passed in (the recorder then
+    # patched a shared namespace and read the caller's module name); the count must stay.
+    ("throughput", {"on": 6, "off": 3}), ("lumped", {"on": 3, "off": 1})])
+def test_branches_the_nlp_sign_fixes_are_the_models_own(params, udds, loss_model, kinks):
+    import dataclasses
+
+    from psfhv_opt import kinematics
+    from psfhv_opt import powertrain as pt
+
+    params = dataclasses.replace(params, transmission=dataclasses.replace(
+        params.transmission, loss_model=loss_model))
+    models = nlp._model_functions(params, fix_branches=True)
+    assert {mode: model.n_kinks for mode, model in models.items()} == kinks
+    # Which they are, in the order the model evaluates them; the clamps of map inputs
+    # (engine speed, N, T_e to [T_motoring, T_wot], SOC >= 0) are not among them.
+    d = params.design
+    soc, ratio, regen, omega_c3 = 0.6, 1.2, 0.7, 40.0
+    omega_c2 = float(pt.omega_c2_rad_s_from_soc(params, soc))
+    f1, f2, f3 = kinematics.lever_coefficients(d.k1, d.k2, d.k3, ratio)
+    f2_omega_e = f3 * omega_c3 - f1 * omega_c2
+    _, omega_r = kinematics.sun_ring_speeds(d.k1, d.k2, f2_omega_e / f2, omega_c2)
+    torque_c3 = 150.0  # driving: the braking branch sits on its driving side
+    on = np.array(models["on"].kinks(soc, ratio, regen, omega_c3, torque_c3,
+                                     np.ones(kinks["on"]))[0]).ravel()
+    if loss_model == "throughput":
+        # |f2| (coupling), |f2 w_e|, |f1 w_c2|, |N w_r|, the braking fmax, |tau|
+        np.testing.assert_allclose(on[[0, 1, 2, 3, 5]], [f2, f2_omega_e, f1 * omega_c2,
+                                                         ratio * omega_r, torque_c3 / f3])
+    else:  # |f2|, the braking fmax, |tau| (the lumped loss rests on |f3 w_c3|: no decision)
+        np.testing.assert_allclose(on[[0, 2]], [f2, torque_c3 / f3])
+    assert on[-2] > 0
+    n_off = float(kinematics.cvt_ratio_for_engine_off(d.k1, d.k2, d.k3, omega_c3, omega_c2))
+    _, omega_r_off = kinematics.sun_ring_speeds(d.k1, d.k2, 0.0, omega_c2)
+    off = np.array(models["off"].kinks(soc, ratio, regen, omega_c3, -torque_c3,
+                                       np.ones(kinks["off"]))[0]).ravel()
+    want_off = [regen * -torque_c3 / f3]  # |tau| of the flywheel's share
+    if loss_model == "throughput":
+        want_off = [kinematics.lever_f1(d.k1, d.k2, d.k3, n_off) * omega_c2,
+                    n_off * omega_r_off] + want_off
+    np.testing.assert_allclose(off, want_off)
+    # On full UDDS every step carries its own mode's kinks, and only those.
+    demand = pt.cycle_demand(params, udds)
+    on_steps = demand.pwr_wheel_w > 5e3
+    tr = nlp.build_transcription(params, on_steps, "euler")
+    for mode, steps in (("on", on_steps.sum()), ("off", (~on_steps).sum())):
+        rows = tr.rows[f"branch_{mode}"]
+        assert rows.stop - rows.start == kinks[mode] * steps
 
 
 def test_sign_fixing_reaches_the_exact_models_optimum_on_short_udds(params, short, dp_short,

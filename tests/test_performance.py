@@ -234,6 +234,8 @@ def test_higher_initial_soc_is_never_slower_at_low_soc(params):
 def test_launch_rates_agree_on_numpy_and_casadi(params):
     import casadi as ca
 
+    from psfhv_opt.backend import casadi_namespace
+
     state = {"flywheel_drive": (300.0, 0.0, 50.0, 0.7, 0.0, -0.3),
              "assist": (120.0, 400.0, 80.0, 0.55, 180.0, 0.1),
              "engine_only": (0.0, 600.0, 150.0, 0.6, 190.0, 0.02)}
@@ -241,7 +243,7 @@ def test_launch_rates_agree_on_numpy_and_casadi(params):
         numeric = performance.launch_rates(params, phase, *values)
         x = ca.SX.sym("x", 6)
         symbolic = ca.Function("f", [x], [ca.vertcat(*performance.launch_rates(
-            params, phase, *(x[i] for i in range(6))))])
+            params, phase, *(x[i] for i in range(6)), xp=casadi_namespace()))])
         assert np.allclose(np.asarray(symbolic(values)).ravel(), numeric, rtol=1e-9, atol=1e-9)
 
 

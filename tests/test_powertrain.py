@@ -8,6 +8,7 @@ import pytest
 
 from psfhv_opt import kinematics
 from psfhv_opt import powertrain as pt
+from psfhv_opt.backend import casadi_namespace
 from psfhv_opt.simulation import simulate
 
 RNG = np.random.default_rng(7)
@@ -34,8 +35,9 @@ def test_numpy_and_casadi_backends_agree(params, udds, loss_model):
     params = dataclasses.replace(params, transmission=dataclasses.replace(
         params.transmission, loss_model=loss_model))
     w3, t3, pw, w2, n, r = (ca.SX.sym(s) for s in ("w3", "t3", "pw", "w2", "n", "r"))
-    on = pt.evaluate_engine_on(params, w3, t3, pw, w2, n)
-    off = pt.evaluate_engine_off(params, w3, t3, pw, w2, r)
+    xp = casadi_namespace()
+    on = pt.evaluate_engine_on(params, w3, t3, pw, w2, n, xp=xp)
+    off = pt.evaluate_engine_off(params, w3, t3, pw, w2, r, xp=xp)
     keys = sorted(on)
     f_on = ca.Function("on", [w3, t3, pw, w2, n], [on[k] for k in keys])
     f_off = ca.Function("off", [w3, t3, pw, w2, r], [off[k] for k in keys])
@@ -203,3 +205,4 @@ def test_lean_engine_off_rates_equal_the_full_evaluation(params, udds):
     assert full["feasible"].any() and not full["feasible"].all()
     for key in ("soc_rate_per_s", "n_ratio", "feasible"):
         np.testing.assert_array_equal(np.broadcast_to(lean[key], full[key].shape), full[key])
+

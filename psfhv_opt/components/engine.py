@@ -5,9 +5,10 @@ efficiency, plus mild full-load enrichment:
 
     P_fuel = max(T + T_fric(w), 0) * w / e(w) * (1 + g * max(T/T_wot(w) - x0, 0)^2)   [W]
 
-It is C1 in (w, T) and written with plain arithmetic, so the same expression evaluates on
-numpy arrays (ECMS, DP) and CasADi symbols (NLP). A tabulated map from CSV replaces it
-when ``Engine.fuel_map_csv`` is set: bilinear on numpy, a cubic B-spline on CasADi.
+It is C1 in (w, T) and written against the array namespace ``xp``
+(:mod:`psfhv_opt.backend`), so the same expression evaluates on numpy arrays (ECMS, DP)
+and CasADi symbols (NLP). A tabulated map from CSV replaces it when
+``Engine.fuel_map_csv`` is set: bilinear on numpy, a cubic B-spline on CasADi.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from psfhv_opt._backend import ops
+from psfhv_opt.backend import NUMPY
 from psfhv_opt.params import RPM_TO_RAD_S, Engine, Fuel
 
 __all__ = [
@@ -58,14 +59,14 @@ def _wot_shape(engine: Engine) -> tuple[float, float, float, float]:
     return x_peak, c_low, a_high, m_high
 
 
-def wot_torque_nm(engine: Engine, omega_rad_s):
+def wot_torque_nm(engine: Engine, omega_rad_s, *, xp=NUMPY):
     """Wide-open-throttle torque [N m] at engine speed omega [rad/s]."""
-    xp = ops(omega_rad_s)
     x = omega_rad_s / (1000.0 * RPM_TO_RAD_S)
     x_peak, c_low, a_high, m_high = _wot_shape(engine)
-    low = xp.fmax(x_peak - x, 0.0)
-    high = xp.fmax(x - x_peak, 0.0)
-    if xp.symbolic or np.size(high) <= 512:
+    # Positive parts of a C1 curve (squared, or to a power > 1): exact, never a branch.
+    low = xp.clip(x_peak - x, 0.0)
+    high = xp.clip(x - x_peak, 0.0)
+    if not xp.is_numpy or np.size(high) <= 512:
         # Masked, because the second derivative of high**m (1 < m < 2) is infinite at
         # high = 0 and would turn a CasADi Hessian into NaN below the torque peak.
         high_term = xp.where(high > 0.0, high ** m_high, 0.0)
@@ -79,7 +80,7 @@ def wot_torque_nm(engine: Engine, omega_rad_s):
     return engine.torque_max_nm - c_low * low ** 2 - a_high * high_term
 
 
-def friction_torque_nm(engine: Engine, omega_rad_s):
+def friction_torque_nm(engine: Engine, omega_rad_s, *, xp=NUMPY):
     """Friction and pumping torque at zero fuel [N m]: fmep(n) V_d / (4 pi), n in krpm."""
     n_krpm = omega_rad_s / (1000.0 * RPM_TO_RAD_S)
     a, b, c = engine.fmep_bar
@@ -87,19 +88,18 @@ def friction_torque_nm(engine: Engine, omega_rad_s):
     return fmep_pa * engine.displacement_l * 1e-3 / (4.0 * math.pi)
 
 
-def motoring_torque_nm(engine: Engine, omega_rad_s):
+def motoring_torque_nm(engine: Engine, omega_rad_s, *, xp=NUMPY):
     """Lowest (most negative) engine torque, fuel cut [N m]."""
-    return -friction_torque_nm(engine, omega_rad_s)
+    return -friction_torque_nm(engine, omega_rad_s, xp=xp)
 
 
-def _indicated_efficiency(engine: Engine, omega_rad_s):
-    xp = ops(omega_rad_s)
+def _indicated_efficiency(engine: Engine, omega_rad_s, xp):
     log_ratio = xp.log(omega_rad_s / (engine.speed_best_efficiency_rpm * RPM_TO_RAD_S))
     return engine.indicated_efficiency_max - engine.indicated_efficiency_log_curvature * log_ratio ** 2
 
 
 def fuel_power_w(engine: Engine, omega_rad_s, torque_nm, *, torque_wot_nm=None,
-                 torque_friction_nm=None):
+                 torque_friction_nm=None, xp=NUMPY):
     """Fuel chemical power [W] at engine speed [rad/s] and brake torque [N m].
 
     ``torque_wot_nm`` and ``torque_friction_nm`` [N m] may pass in the WOT and friction
@@ -108,25 +108,28 @@ def fuel_power_w(engine: Engine, omega_rad_s, torque_nm, *, torque_wot_nm=None,
     """
     if engine.fuel_map_csv:
         table = load_fuel_map_csv(engine.fuel_map_csv)
-        return table.fuel_power_w(omega_rad_s, torque_nm)
-    xp = ops(omega_rad_s, torque_nm)
+        return table.fuel_power_w(omega_rad_s, torque_nm, xp=xp)
     if torque_friction_nm is None:
-        torque_friction_nm = friction_torque_nm(engine, omega_rad_s)
+        torque_friction_nm = friction_torque_nm(engine, omega_rad_s, xp=xp)
     if torque_wot_nm is None:
-        torque_wot_nm = wot_torque_nm(engine, omega_rad_s)
-    indicated_nm = xp.fmax(torque_nm + torque_friction_nm, 0.0)
+        torque_wot_nm = wot_torque_nm(engine, omega_rad_s, xp=xp)
+    # No fuel below the friction torque (fuel cut); callers keep T >= T_motoring, so this
+    # clamp only keeps the map's input in its domain.
+    indicated_nm = xp.clip(torque_nm + torque_friction_nm, 0.0)
     load = torque_nm / torque_wot_nm
-    enrichment = 1.0 + engine.enrichment_gain * xp.fmax(load - engine.enrichment_onset, 0.0) ** 2
-    return indicated_nm * omega_rad_s / _indicated_efficiency(engine, omega_rad_s) * enrichment
+    enrichment = 1.0 + engine.enrichment_gain * xp.clip(load - engine.enrichment_onset, 0.0) ** 2
+    return indicated_nm * omega_rad_s / _indicated_efficiency(engine, omega_rad_s, xp) * enrichment
 
 
-def fuel_rate_g_s(engine: Engine, fuel: Fuel, omega_rad_s, torque_nm):
+def fuel_rate_g_s(engine: Engine, fuel: Fuel, omega_rad_s, torque_nm, *, xp=NUMPY):
     """Fuel mass rate [g/s]."""
-    return fuel_power_w(engine, omega_rad_s, torque_nm) / fuel.lower_heating_value_j_per_kg * 1e3
+    return (fuel_power_w(engine, omega_rad_s, torque_nm, xp=xp)
+            / fuel.lower_heating_value_j_per_kg * 1e3)
 
 
 def bsfc_g_kwh(engine: Engine, fuel: Fuel, omega_rad_s, torque_nm):
-    """Brake-specific fuel consumption [g/kWh]; nan where the brake power is not positive."""
+    """Brake-specific fuel consumption [g/kWh]; nan where the brake power is not positive
+    (numpy only: a map for plots and reports)."""
     power_kw = np.asarray(omega_rad_s * torque_nm, dtype=float) / 1e3
     rate = np.asarray(fuel_rate_g_s(engine, fuel, omega_rad_s, torque_nm), dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -156,9 +159,8 @@ class FuelMapTable:
             raise ValueError(f"fuel map {source!r}: fuel values must be finite and >= 0")
         self._casadi_fn = None
 
-    def fuel_power_w(self, omega_rad_s, torque_nm):
+    def fuel_power_w(self, omega_rad_s, torque_nm, *, xp=NUMPY):
         """Fuel power [W]: bilinear (numpy; linear extrapolation in torque) or B-spline (CasADi)."""
-        xp = ops(omega_rad_s, torque_nm)
         if xp.symbolic:
             return self._casadi(omega_rad_s, torque_nm)
         w = np.clip(np.asarray(omega_rad_s, dtype=float), self.omega_rad_s[0], self.omega_rad_s[-1])

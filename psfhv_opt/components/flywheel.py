@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from psfhv_opt._backend import ops
+from psfhv_opt.backend import NUMPY
 from psfhv_opt.params import RPM_TO_RAD_S, Flywheel
 
 __all__ = [
@@ -22,23 +22,22 @@ __all__ = [
 ]
 
 
-def energy_j_from_soc(flywheel: Flywheel, soc):
+def energy_j_from_soc(flywheel: Flywheel, soc, *, xp=NUMPY):
     """Stored kinetic energy [J] at SOC [-]."""
     return soc * flywheel.energy_max_j
 
 
-def soc_from_energy_j(flywheel: Flywheel, energy_j):
+def soc_from_energy_j(flywheel: Flywheel, energy_j, *, xp=NUMPY):
     """SOC [-] from stored energy [J]."""
     return energy_j / flywheel.energy_max_j
 
 
-def omega_fw_rad_s_from_soc(flywheel: Flywheel, soc):
+def omega_fw_rad_s_from_soc(flywheel: Flywheel, soc, *, xp=NUMPY):
     """Rotor speed [rad/s] at SOC [-] (SOC below 0 is treated as 0)."""
-    xp = ops(soc)
-    return flywheel.omega_max_rad_s * xp.sqrt(xp.fmax(soc, 0.0))
+    return flywheel.omega_max_rad_s * xp.sqrt(xp.clip(soc, 0.0))
 
 
-def soc_from_omega_fw_rad_s(flywheel: Flywheel, omega_fw_rad_s):
+def soc_from_omega_fw_rad_s(flywheel: Flywheel, omega_fw_rad_s, *, xp=NUMPY):
     """SOC [-] from rotor speed [rad/s]."""
     return (omega_fw_rad_s / flywheel.omega_max_rad_s) ** 2
 
@@ -61,11 +60,10 @@ def _spin_loss_table(path: str) -> tuple[np.ndarray, np.ndarray]:
     return speed, loss
 
 
-def spin_loss_w(flywheel: Flywheel, omega_fw_rad_s):
+def spin_loss_w(flywheel: Flywheel, omega_fw_rad_s, *, xp=NUMPY):
     """Spin loss [W] (bearings ~ w, windage ~ w^2), or the loaded curve, at rotor speed [rad/s]."""
     if flywheel.spin_loss_csv:
         speed, loss = _spin_loss_table(flywheel.spin_loss_csv)
-        xp = ops(omega_fw_rad_s)
         if xp.symbolic:
             import casadi as ca
 

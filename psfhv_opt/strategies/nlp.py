@@ -30,9 +30,7 @@ fuel the Result reports. See ``docs/nlp.md``.
 
 from __future__ import annotations
 
-import contextlib
 import functools
-import sys
 import time
 from dataclasses import dataclass
 
@@ -42,7 +40,7 @@ from tqdm import tqdm
 
 from psfhv_opt import kinematics
 from psfhv_opt import powertrain as pt
-from psfhv_opt._backend import ops, smooth_abs
+from psfhv_opt.backend import CasadiNamespace
 from psfhv_opt.components import engine as engine_model
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
@@ -112,26 +110,23 @@ def _collocation_weights(degree: int):
     return tau, C, B
 
 
-class _BranchRecorder:
-    """Fix the branch of every kink of the powertrain model on CasADi symbols.
+class _BranchRecorder(CasadiNamespace):
+    """A CasADi namespace that fixes the side of every branch of the model.
 
-    Within the block, ``|x|`` becomes ``s * x`` for a fresh sign symbol s in {-1, +1}, and
-    ``fmax(a, b)`` / ``fmin(a, b)`` become ``(a + b +- s (a - b)) / 2``, wherever the
-    argument depends on a decision variable. Each recorded argument x (or a - b) is kept,
-    so that the NLP can add the row ``s * x >= 0`` that keeps it in the smooth region the
-    sign selects. ``fmax``/``fmin`` are only rewritten for branches (see ``_branch``) called
-    from ``modules``: the component maps (WOT curve, enrichment) are C1 and stay exact.
-    Like :func:`psfhv_opt._backend.smooth_abs` it patches the shared CasADi namespace while
-    the block runs, so it must not run in two threads at once (sweeps use processes).
+    The physics marks its branches (``abs``, ``fmax``, ``fmin``; the exact clamps of map
+    inputs are ``clip`` and stay exact, see :mod:`psfhv_opt.backend`). Here ``|x|`` becomes
+    ``s * x`` for a fresh sign symbol s in {-1, +1}, and ``fmax(a, b)`` / ``fmin(a, b)``
+    become ``(a + b +- s (a - b)) / 2``, wherever the argument depends on a decision
+    variable. Each recorded argument x (or a - b) is kept, in the order the model
+    evaluates them, so that the NLP can add the row ``s * x >= 0`` that keeps it in the
+    smooth region the sign selects. One recorder serves one model evaluation.
     """
 
-    def __init__(self, decision, modules=("psfhv_opt.powertrain",)):
+    def __init__(self, decision):
+        super().__init__()
         self.decision = decision
-        self.modules = modules
         self.arguments: list = []
         self.signs: list = []
-        self._ops = ops(decision)
-        self._exact = {}
 
     def _depends(self, value) -> bool:
         return isinstance(value, ca.SX) and ca.depends_on(value, self.decision)
@@ -142,43 +137,18 @@ class _BranchRecorder:
         self.signs.append(sign)
         return sign * value
 
-    def abs(self, value):
-        return self._signed(value) if self._depends(value) else self._exact["abs"](value)
-
-    def _caller_recorded(self) -> bool:
-        return sys._getframe(3).f_globals.get("__name__") in self.modules
-
-    def _branch(self, a, b) -> bool:
-        # A branch compares a decision-dependent expression with a demand (a symbol that
-        # does not depend on the decisions). Against a plain number (N to the CVT range,
-        # w_e to [idle, max]) or between two decision-dependent expressions (T_e to
-        # [T_motoring, T_wot]) it is a clip of a map input: it stays exact, because the
-        # bounds and path constraints keep the solution inside it, and the clip keeps the
-        # maps finite at the infeasible iterates on the way.
-        symbolic = isinstance(a, ca.SX) and isinstance(b, ca.SX)
-        return (symbolic and self._depends(a) != self._depends(b)
-                and self._caller_recorded())
+    def abs(self, x):
+        return self._signed(x) if self._depends(x) else super().abs(x)
 
     def fmax(self, a, b):
-        if self._branch(a, b):
+        if self._depends(ca.SX(a) - ca.SX(b)):
             return 0.5 * (a + b + self._signed(a - b))
-        return self._exact["fmax"](a, b)
+        return super().fmax(a, b)
 
     def fmin(self, a, b):
-        if self._branch(a, b):
+        if self._depends(ca.SX(a) - ca.SX(b)):
             return 0.5 * (a + b - self._signed(a - b))
-        return self._exact["fmin"](a, b)
-
-    def __enter__(self):
-        for name in ("abs", "fmax", "fmin"):
-            self._exact[name] = getattr(self._ops, name)
-            setattr(self._ops, name, getattr(self, name))
-        return self
-
-    def __exit__(self, *exc):
-        for name, function in self._exact.items():
-            setattr(self._ops, name, function)
-        return False
+        return super().fmin(a, b)
 
 
 MODES = ("on", "off")
@@ -213,32 +183,30 @@ def _model_functions(params: PSFHV, abs_epsilon: float | None = None,
     soc, ratio, regen, omega_c3, torque_c3 = (ca.SX.sym(name) for name in (
         "soc", "n_ratio", "regen", "omega_c3", "torque_c3"))
     decision = ca.vertcat(soc, ratio, regen)
-    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)
+    exact = CasadiNamespace()
+    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc, xp=exact)
     pwr_wheel = 0.0 * soc  # only the brake bookkeeping uses it; SOC and fuel do not
     design, eng = params.design, params.engine
     models = {}
     for mode in MODES:
         recorder = _BranchRecorder(decision) if fix_branches else None
-        if recorder is not None:
-            context = recorder
+        xp = recorder if recorder is not None else CasadiNamespace(abs_epsilon or None)
+        if mode == "on":
+            out = pt.evaluate_engine_on(params, omega_c3, torque_c3, pwr_wheel, omega_c2,
+                                        ratio, xp=xp)
         else:
-            context = smooth_abs(abs_epsilon) if abs_epsilon else contextlib.nullcontext()
-        with context:
-            if mode == "on":
-                out = pt.evaluate_engine_on(params, omega_c3, torque_c3, pwr_wheel, omega_c2,
-                                            ratio)
-            else:
-                out = pt.evaluate_engine_off(params, omega_c3, torque_c3, pwr_wheel, omega_c2,
-                                             regen)
+            out = pt.evaluate_engine_off(params, omega_c3, torque_c3, pwr_wheel, omega_c2,
+                                         regen, xp=xp)
         rate, fuel = out["soc_rate_per_s"], out["fuel_rate_g_s"]
         if mode == "on":
             omega_e = out["omega_e_rad_s"]
             # The speed limits in the lever's product form f2 w_e = f3 w_c3 - f1 w_c2
             # (Eq. 5): well conditioned where f2 -> 0 (N -> N_en) and w_e blows up.
-            f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, ratio)
+            f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, ratio,
+                                                       xp=exact)
             path_outputs = [out["torque_e_nm"], f3 * omega_c3 - f1 * omega_c2, f2,
-                            engine_model.wot_torque_nm(eng, omega_e),
-                            engine_model.motoring_torque_nm(eng, omega_e)]
+                            engine_model.wot_torque_nm(eng, omega_e, xp=exact),
+                            engine_model.motoring_torque_nm(eng, omega_e, xp=exact)]
         else:
             path_outputs = [out["n_ratio"]]
         outputs = [rate, fuel] + path_outputs
@@ -479,8 +447,7 @@ def _regen_from_result(params: PSFHV, frame, demand: pt.StepDemand) -> np.ndarra
     """The flywheel's share [-] of each engine-off braking step, read back from a Result."""
     if "regen_fraction" in frame:
         return np.clip(frame["regen_fraction"].to_numpy(float), 0.0, 1.0)
-    f3 = params.design.k3 + 1.0
-    tau_demand = demand.torque_c3_nm / f3
+    tau_demand = pt.ring_torque_demand_nm(params, demand.torque_c3_nm)
     braking = tau_demand < 0
     share = np.ones(demand.n_steps)
     tau = frame["tau_nm"].to_numpy(float)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from psfhv_opt.components.road_load import grade_angle_rad, road_load_forces_n
+from psfhv_opt.components.road_load import grade_angle_rad, road_demand
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import Fuel, Vehicle
 from psfhv_opt.result import Result
@@ -124,18 +124,17 @@ class WheelDemand:
 
 
 def wheel_demand(vehicle: Vehicle, cycle: DriveCycle) -> WheelDemand:
-    """Wheel speed [rad/s], torque [N m] and power terms [W] from the shared road load."""
-    speed = cycle.step_speed_mps
+    """Wheel speed [rad/s], torque [N m] and power terms [W] of a cycle, from the road
+    demand every vehicle shares (:func:`psfhv_opt.components.road_load.road_demand`)."""
     accel = cycle.step_accel_mps2
-    forces = road_load_forces_n(vehicle, speed, accel, grade_angle_rad(cycle.step_grade_percent))
-    force_n = forces["inertia"] + forces["rolling"] + forces["aero"] + forces["grade"]
+    road = road_demand(vehicle, cycle.step_speed_mps, accel,
+                       grade_angle_rad(cycle.step_grade_percent))
     return WheelDemand(
-        dt_s=cycle.dt_s, speed_mps=speed, accel_mps2=accel,
-        omega_wheel_rad_s=speed / vehicle.wheel_radius_m,
-        torque_wheel_nm=force_n * vehicle.wheel_radius_m, pwr_wheel_w=force_n * speed,
-        pwr_inertia_w=forces["inertia"] * speed, pwr_rolling_w=forces["rolling"] * speed,
-        pwr_aero_w=forces["aero"] * speed, pwr_grade_w=forces["grade"] * speed,
-        time_s=cycle.time_s[:-1])
+        dt_s=cycle.dt_s, speed_mps=road.speed_mps, accel_mps2=accel,
+        omega_wheel_rad_s=road.omega_wheel_rad_s, torque_wheel_nm=road.torque_wheel_nm,
+        pwr_wheel_w=road.pwr_wheel_w, pwr_inertia_w=road.pwr_inertia_w,
+        pwr_rolling_w=road.pwr_rolling_w, pwr_aero_w=road.pwr_aero_w,
+        pwr_grade_w=road.pwr_grade_w, time_s=cycle.time_s[:-1])
 
 
 def gearbox_input(gearbox: Gearbox, omega_wheel_rad_s, torque_wheel_nm):
