@@ -3,7 +3,9 @@
 Every field carries its unit in its name. Values from the paper's Table 2 are marked
 ``Table 2``; every other default is an assumption listed, with its reason, in
 ``docs/assumptions.md``. Variants for sweeps are built with :func:`dataclasses.replace`
-or :meth:`PSFHV.with_design`.
+or :meth:`PSFHV.with_design`. Numbers are validated once, when a parameter set is built;
+:meth:`PSFHV.symbolic` builds one whose design ratios and flywheel inertia are CasADi
+symbols (co-design), without the numeric checks.
 """
 
 from __future__ import annotations
@@ -66,6 +68,16 @@ class GearDesign:
         if self.n_min >= self.n_max:
             raise ValueError(
                 f"design.n_min = {self.n_min!r} must be below design.n_max = {self.n_max!r}")
+
+    @classmethod
+    def symbolic(cls, base: "GearDesign | None" = None, **ratios) -> "GearDesign":
+        """``base`` (default: the paper's design) with any of k1, k2, k3, k_fd, k_fw
+        replaced, e.g. by CasADi SX/MX symbols; see :meth:`PSFHV.symbolic`."""
+        unknown = sorted(set(ratios) - set(SYMBOLIC_DESIGN_FIELDS))
+        if unknown:
+            raise ValueError(f"GearDesign.symbolic: {unknown} cannot be symbolic; allowed: "
+                             f"{list(SYMBOLIC_DESIGN_FIELDS)}")
+        return _unchecked(cls() if base is None else base, **ratios)
 
 
 @dataclass(frozen=True)
@@ -192,6 +204,12 @@ class Flywheel:
         _require_range("flywheel", "spin_loss_windage_fraction",
                        self.spin_loss_windage_fraction, 0.0, 1.0)
 
+    @classmethod
+    def symbolic(cls, base: "Flywheel | None" = None, *, inertia_kg_m2) -> "Flywheel":
+        """``base`` (default: Table 2's flywheel) with the rotor inertia [kg m^2] replaced,
+        e.g. by a CasADi symbol; see :meth:`PSFHV.symbolic`."""
+        return _unchecked(cls() if base is None else base, inertia_kg_m2=inertia_kg_m2)
+
     @property
     def omega_max_rad_s(self) -> float:
         return self.speed_max_rpm * RPM_TO_RAD_S
@@ -211,6 +229,19 @@ class Fuel:
     def __post_init__(self) -> None:
         _require_positive("fuel", lower_heating_value_j_per_kg=self.lower_heating_value_j_per_kg,
                           density_kg_per_l=self.density_kg_per_l)
+
+
+#: Design fields that :meth:`PSFHV.symbolic` may replace by symbols.
+SYMBOLIC_DESIGN_FIELDS = ("k1", "k2", "k3", "k_fd", "k_fw")
+
+
+def _unchecked(instance, **changes):
+    """A copy of a frozen parameter dataclass with ``changes``, without the checks of
+    ``__post_init__`` (for symbolic fields, which have no value to check)."""
+    copy = object.__new__(type(instance))
+    for item in dataclasses.fields(instance):
+        object.__setattr__(copy, item.name, changes.get(item.name, getattr(instance, item.name)))
+    return copy
 
 
 _SECTIONS = {
@@ -237,6 +268,26 @@ class PSFHV:
     def with_design(self, **changes: float) -> "PSFHV":
         """Return a copy with gear-design fields changed (k1, k2, k3, k_fd, ...)."""
         return dataclasses.replace(self, design=dataclasses.replace(self.design, **changes))
+
+    @classmethod
+    def symbolic(cls, base: "PSFHV | None" = None, *, flywheel_inertia_kg_m2=None,
+                 **ratios) -> "PSFHV":
+        """A parameter set whose design ratios (any of k1, k2, k3, k_fd, k_fw [-]) and
+        flywheel inertia [kg m^2] may be CasADi SX/MX symbols or expressions (co-design).
+
+        The other fields come from ``base`` (default: the paper's preset), validated as
+        numbers. The numeric checks of the replaced fields (k1 != k2, ranges, lever order)
+        are skipped: a symbol has no value. Check the numbers before substituting them
+        (:func:`psfhv_opt.kinematics.check_design`). The whole backward model of
+        :mod:`psfhv_opt.powertrain` evaluates on such a set with a CasADi namespace
+        (``xp=``); numpy-only paths (the lean ``*_rates*`` functions, the strategies,
+        :meth:`with_design`) need numbers.
+        """
+        base = cls() if base is None else base
+        flywheel = base.flywheel if flywheel_inertia_kg_m2 is None else Flywheel.symbolic(
+            base.flywheel, inertia_kg_m2=flywheel_inertia_kg_m2)
+        return dataclasses.replace(base, design=GearDesign.symbolic(base.design, **ratios),
+                                   flywheel=flywheel)
 
     @property
     def inertia_fw_carrier_kg_m2(self) -> float:

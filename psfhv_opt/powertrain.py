@@ -2,7 +2,9 @@
 
 Every function here takes the array namespace ``xp`` (:mod:`psfhv_opt.backend`, default
 numpy): numpy arrays (many candidates at once, for ECMS and DP) or CasADi symbols (the
-NLP). Inputs broadcast against each other. The lean functions (``*_rates*``) and :func:`evaluate` are numpy only.
+NLP). Inputs broadcast against each other. The design ratios (k1, k2, k3, k_fd, k_fw) and
+the flywheel inertia may be CasADi symbols too (:meth:`psfhv_opt.params.PSFHV.symbolic`).
+The lean functions (``*_rates*``) and :func:`evaluate` are numpy only.
 
 Sign and loss conventions (docs/model.md):
 

@@ -160,3 +160,8 @@ def test_singular_lever_is_rejected_when_the_design_is_built():
     # Validation happens once, on numbers; the evaluation functions do not branch on k1 = k2.
     with pytest.raises(ValueError, match="k1"):
         GearDesign(k1=0.5, k2=0.5)
+    unchecked = GearDesign.symbolic(k1=0.5, k2=0.5)  # bypasses the constructor's checks
+    ok, reason = kinematics.design_feasibility(unchecked)
+    assert not ok and "singular" in reason
+    with pytest.raises(ValueError, match="singular"):
+        kinematics.check_design(unchecked)

@@ -8,7 +8,8 @@ import pytest
 
 from psfhv_opt import kinematics
 from psfhv_opt import powertrain as pt
-from psfhv_opt.backend import casadi_namespace
+from psfhv_opt.backend import NUMPY, casadi_namespace
+from psfhv_opt.params import PSFHV
 from psfhv_opt.simulation import simulate
 
 RNG = np.random.default_rng(7)
@@ -206,3 +207,53 @@ def test_lean_engine_off_rates_equal_the_full_evaluation(params, udds):
     for key in ("soc_rate_per_s", "n_ratio", "feasible"):
         np.testing.assert_array_equal(np.broadcast_to(lean[key], full[key].shape), full[key])
 
+
+@pytest.mark.parametrize("loss_model", ["throughput", "lumped"])
+def test_symbolic_design_parameters_evaluate_the_numeric_model(params, udds, loss_model):
+    # The design ratios and the flywheel inertia as CasADi symbols: the demand, engine on
+    # and engine off (losses, SOC rate, fuel, every key) evaluate symbolically and, with
+    # the numbers substituted, give the numeric model's values (co-design builds on this).
+    params = dataclasses.replace(params, transmission=dataclasses.replace(
+        params.transmission, loss_model=loss_model))
+    names = ("k1", "k2", "k3", "k_fd", "k_fw")
+    ratios = {name: ca.SX.sym(name) for name in names}
+    inertia = ca.SX.sym("inertia_fw_kg_m2")
+    symbolic = PSFHV.symbolic(params, flywheel_inertia_kg_m2=inertia, **ratios)
+    xp = casadi_namespace()
+    cycle = udds.head(300)  # drive, brake and standstill steps
+    rng = np.random.default_rng(5)
+    soc, ratio, regen = (rng.uniform(lo, hi, cycle.n_steps)
+                         for lo, hi in ((0.05, 0.95), (0.5, 2.5), (0.0, 1.0)))
+    outputs, numbers = [], []
+    for p, space in ((symbolic, xp), (params, NUMPY)):
+        demand = pt.cycle_demand(p, cycle, xp=space)
+        args = (demand.omega_c3_rad_s, demand.torque_c3_nm, demand.pwr_wheel_w,
+                pt.omega_c2_rad_s_from_soc(p, soc, xp=space))
+        on = pt.evaluate_engine_on(p, *args, ratio, xp=space)
+        off = pt.evaluate_engine_off(p, *args, regen, xp=space)
+        values = [demand.omega_c3_rad_s, demand.torque_c3_nm] + [on[k] for k in sorted(on)] \
+            + [off[k] for k in sorted(off)]
+        (outputs if space is xp else numbers).extend(values)
+    design = ca.vertcat(*ratios.values(), inertia)
+    keys = (["omega_c3", "torque_c3"] + [f"on {k}" for k in sorted(on)]
+            + [f"off {k}" for k in sorted(off)])
+    for key, expr in zip(keys, outputs):
+        if key.endswith(("fuel_rate_g_s", "soc_rate_per_s")) and key.startswith("on"):
+            assert ca.depends_on(ca.SX(expr), design[:3]), key  # the lever ratios reach them
+    assert ca.depends_on(ca.vertcat(*outputs[:2]), ratios["k_fd"])
+    assert ca.depends_on(ca.SX(outputs[keys.index("off soc_rate_per_s")]), inertia)
+    values = ca.Function("model", [design], outputs)(
+        [getattr(params.design, name) for name in names] + [params.flywheel.inertia_kg_m2])
+    for key, value, number in zip(keys, values, numbers):
+        value = np.asarray(value, dtype=float).ravel()
+        number = np.broadcast_to(np.asarray(number, dtype=float), value.shape)
+        np.testing.assert_allclose(value, number, rtol=1e-12, atol=0.0, err_msg=key)
+
+
+def test_symbolic_constructor_keeps_the_rest_numeric_and_checked(params):
+    k1 = ca.SX.sym("k1")
+    symbolic = PSFHV.symbolic(params, k1=k1)
+    assert symbolic.design.k1 is k1 and symbolic.design.k2 == params.design.k2
+    assert symbolic.flywheel == params.flywheel and symbolic.engine == params.engine
+    with pytest.raises(ValueError, match="n_min"):
+        PSFHV.symbolic(params, n_min=ca.SX.sym("n_min"))  # bounds stay numbers
