@@ -92,7 +92,12 @@ POWER_KEYS = (
 
 @dataclass(frozen=True)
 class StepDemand:
-    """What the wheels ask of the powertrain over each step (arrays of equal length)."""
+    """What the wheels ask of the powertrain over each step (arrays of equal length).
+
+    From :func:`cycle_demand` with a symbolic k_fd (:meth:`PSFHV.symbolic`, a CasADi
+    ``xp``), ``omega_c3_rad_s`` and ``torque_c3_nm`` are CasADi columns and the rest stays
+    numpy (:meth:`at` is for numeric demands).
+    """
 
     dt_s: np.ndarray
     speed_mps: np.ndarray
@@ -155,7 +160,7 @@ def cycle_demand(params: PSFHV, cycle: DriveCycle, *, xp=NUMPY) -> StepDemand:
                         grade_angle_rad(cycle.step_grade_percent), cycle.dt_s, xp=xp)
 
 
-def ring_torque_demand_nm(params: PSFHV, torque_c3_nm, f3=None):
+def ring_torque_demand_nm(params: PSFHV, torque_c3_nm, f3=None, *, xp=NUMPY):
     """The ring-3 torque tau [N m] the wheels ask for, T_c3 / f3 (f3 = k3 + 1 for every N).
 
     ``f3`` [-] may pass in the lever's f3 in the candidates' precision (float32 in DP), so
