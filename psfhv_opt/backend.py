@@ -9,7 +9,7 @@ namespace is patched. Two namespaces exist:
   eager, so the physics may take numpy-only fast paths (``xp.is_numpy``).
 * :class:`CasadiNamespace` - CasADi SX/MX expressions (the NLP, the launch OCP, symbolic
   design parameters), optionally with a smoothed |x|. A caller may subclass it to
-  record or rewrite the model's branches (the NLP does, see ``strategies/nlp.py``).
+  record or rewrite the model's branches (the NLP does, see ``strategies/nlp/branches.py``).
 
 A third namespace (e.g. JAX) provides the same attributes and operations.
 

@@ -1,0 +1,239 @@
+"""The modes of an on/off schedule and what each contributes to the transcription.
+
+A schedule assigns one mode to every step. Each mode (:class:`ModeSpec`) says
+
+* which point of the shared backward model it evaluates (:func:`model_functions` builds
+  one :class:`StepModel` per mode, mapped over that mode's steps only),
+* which path rows its steps carry, with their bounds, and
+* the bounds of the step variables (N, engine torque, regenerated share) on its steps.
+
+Two modes exist: ``on`` (:func:`psfhv_opt.powertrain.evaluate_engine_on` at the step's N)
+and ``off`` (:func:`~psfhv_opt.powertrain.evaluate_engine_off`, N from the kinematics).
+A further mode is one more :class:`ModeSpec` in :data:`MODE_SPECS` and a name in
+:data:`MODES`; the transcription loops over the modes and needs no change.
+"""
+
+from __future__ import annotations
+
+import types
+from dataclasses import dataclass
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from psfhv_opt import kinematics
+from psfhv_opt import powertrain as pt
+from psfhv_opt.backend import CasadiNamespace
+from psfhv_opt.components import engine as engine_model
+from psfhv_opt.params import PSFHV
+from psfhv_opt.strategies.nlp.branches import BranchRecorder
+
+__all__ = ["MODES", "MODE_SPECS", "ModeSpec", "StepModel", "model_functions", "schedule_modes",
+           "DESIGN_FIELDS", "design_parameters", "TORQUE_SCALE_NM", "SPEED_SCALE_RAD_S",
+           "RATIO_ABOVE_N_EN", "TORQUE_TOL_ROW"]
+
+#: The modes of a schedule, in the order their equations and rows are laid out.
+MODES = ("on", "off")
+#: Design parameters that may enter the step functions as an input (co-design): the
+#: ratios of :data:`psfhv_opt.params.SYMBOLIC_DESIGN_FIELDS` and the flywheel inertia.
+DESIGN_FIELDS = ("k1", "k2", "k3", "k_fd", "k_fw", "flywheel_inertia_kg_m2")
+
+TORQUE_SCALE_NM = 100.0  # torque variables and torque rows are in units of 100 N m
+SPEED_SCALE_RAD_S = 100.0
+RATIO_ABOVE_N_EN = 1e-3  # engine-on N stays this far above N_en (f2 > 0)
+TORQUE_TOL_ROW = 1e-8  # [100 N m], below simulate's 1e-6 N m tolerance
+
+
+def design_parameters(params: PSFHV, fields, symbols) -> PSFHV:
+    """``params`` with the design ``fields`` (names of :data:`DESIGN_FIELDS`) replaced by
+    ``symbols`` (CasADi, one per field); ``params`` itself when there are none."""
+    fields = tuple(fields)
+    unknown = sorted(set(fields) - set(DESIGN_FIELDS))
+    if unknown:
+        raise ValueError(f"design fields {unknown}: allowed are {list(DESIGN_FIELDS)}")
+    if not fields:
+        return params
+    values = {name: symbols[i] for i, name in enumerate(fields)}
+    inertia = values.pop("flywheel_inertia_kg_m2", None)
+    return PSFHV.symbolic(params, flywheel_inertia_kg_m2=inertia, **values)
+
+
+@dataclass(frozen=True)
+class StepModel:
+    """The SX functions of one mode at one point of a step.
+
+    Inputs of each: (soc [-], N [-], regen [-], w_c3 [rad/s], T_c3 [N m], design, signs);
+    ``design`` holds the values of the transcription's design fields (empty for a fixed
+    design); a mode ignores the variables it does not use (engine on: regen; engine off: N,
+    which follows from the kinematics).
+    """
+
+    point: ca.Function  # -> (dSOC/dt [1/s], fuel rate [g/s])
+    node: ca.Function  # -> (dSOC/dt, fuel rate, path outputs ..., kink arguments)
+    kinks: ca.Function  # -> (kink arguments, their gradients in (SOC, N, regen), kink-major)
+    n_kinks: int
+
+
+@dataclass(frozen=True)
+class ModeSpec:
+    """One mode of a schedule.
+
+    ``row_names`` are the names of its path rows, in the order ``rows`` returns them;
+    ``outputs(params, xp, exact, soc, ratio, regen, omega_c3, torque_c3, omega_c2)``
+    evaluates the shared model and returns (dSOC/dt [1/s], fuel rate [g/s], path outputs);
+    ``rows(path_outputs, columns, params, margin_speed)`` gives the path rows ``[(name,
+    expression)]`` of the mode's steps (``columns(name)`` is the 1 x m row of a step
+    variable on them, torque in N m); ``row_bounds(name, margins)`` their (lower, upper);
+    ``bounds(params, braking, margins)`` the (lower, upper) of N, torque [100 N m] and
+    regen on the mode's steps (``braking``: which of them brake).
+    """
+
+    name: str
+    engine_on: bool
+    row_names: tuple
+    outputs: Callable
+    rows: Callable
+    row_bounds: Callable
+    bounds: Callable
+
+
+# --- engine on ------------------------------------------------------------------------------
+
+def _on_outputs(params, xp, exact, soc, ratio, regen, omega_c3, torque_c3, omega_c2):
+    pwr_wheel = 0.0 * soc  # only the brake bookkeeping uses it; SOC and fuel do not
+    design, eng = params.design, params.engine
+    out = pt.evaluate_engine_on(params, omega_c3, torque_c3, pwr_wheel, omega_c2, ratio, xp=xp)
+    omega_e = out["omega_e_rad_s"]
+    # The speed limits in the lever's product form f2 w_e = f3 w_c3 - f1 w_c2 (Eq. 5):
+    # well conditioned where f2 -> 0 (N -> N_en) and w_e blows up.
+    f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, ratio, xp=exact)
+    path = [out["torque_e_nm"], f3 * omega_c3 - f1 * omega_c2, f2,
+            engine_model.wot_torque_nm(eng, omega_e, xp=exact),
+            engine_model.motoring_torque_nm(eng, omega_e, xp=exact)]
+    return out["soc_rate_per_s"], out["fuel_rate_g_s"], path
+
+
+def _on_rows(path, columns, params, margin_speed):
+    torque_model_nm, f2_omega_e, f2, torque_wot_nm, torque_motoring_nm = path
+    eng = params.engine
+    torque_on = columns("torque")
+    return [("tie_torque", (torque_on - torque_model_nm) / TORQUE_SCALE_NM),
+            ("omega_e_lo", (f2_omega_e - f2 * (eng.omega_idle_rad_s + margin_speed))
+             / SPEED_SCALE_RAD_S),
+            ("omega_e_hi", (f2 * (eng.omega_max_rad_s - margin_speed) - f2_omega_e)
+             / SPEED_SCALE_RAD_S),
+            ("wot", (torque_on - torque_wot_nm) / TORQUE_SCALE_NM),
+            ("motoring", (torque_on - torque_motoring_nm) / TORQUE_SCALE_NM)]
+
+
+def _on_row_bounds(name, margins):
+    if name in ("omega_e_lo", "omega_e_hi"):
+        return 0.0, np.inf
+    if name == "wot":
+        return -np.inf, -margins["torque_nm"] / TORQUE_SCALE_NM
+    if name == "motoring":
+        # No margin here: braking with the engine on sits at the fuel-cut torque by design.
+        return -TORQUE_TOL_ROW, np.inf
+    return 0.0, 0.0
+
+
+def _on_bounds(params, braking, margins):
+    design = params.design
+    # Engine on needs f2 > 0 (N above N_en), or the speed rows in product form flip sign.
+    n_en, _ = kinematics.mode_points(design.k1, design.k2, design.k3)
+    wot_peak = params.engine.torque_max_nm * 1.5 / TORQUE_SCALE_NM
+    return {"ratio": (max(design.n_min, n_en + RATIO_ABOVE_N_EN), design.n_max),
+            "torque": (-wot_peak, wot_peak), "regen": (1.0, 1.0)}
+
+
+# --- engine off -----------------------------------------------------------------------------
+
+def _off_outputs(params, xp, exact, soc, ratio, regen, omega_c3, torque_c3, omega_c2):
+    pwr_wheel = 0.0 * soc
+    out = pt.evaluate_engine_off(params, omega_c3, torque_c3, pwr_wheel, omega_c2, regen, xp=xp)
+    return out["soc_rate_per_s"], out["fuel_rate_g_s"], [out["n_ratio"]]
+
+
+def _off_rows(path, columns, params, margin_speed):
+    return [("tie_ratio_off", columns("ratio") - path[0])]
+
+
+def _off_row_bounds(name, margins):
+    return 0.0, 0.0
+
+
+def _off_bounds(params, braking, margins):
+    design, m_ratio = params.design, margins["ratio"]
+    return {"ratio": (design.n_min + m_ratio, design.n_max - m_ratio), "torque": (0.0, 0.0),
+            "regen": (np.where(braking, 0.0, 1.0), 1.0)}
+
+
+#: Mode name -> its :class:`ModeSpec` (read-only).
+MODE_SPECS = types.MappingProxyType({
+    "on": ModeSpec("on", True, ("tie_torque", "omega_e_lo", "omega_e_hi", "wot", "motoring"),
+                   _on_outputs, _on_rows, _on_row_bounds, _on_bounds),
+    "off": ModeSpec("off", False, ("tie_ratio_off",), _off_outputs, _off_rows, _off_row_bounds,
+                    _off_bounds),
+})
+
+
+def schedule_modes(engine_on) -> np.ndarray:
+    """Mode names per step from an engine on/off schedule (bools) or from mode names."""
+    values = np.asarray(engine_on).ravel()
+    if values.dtype.kind in "USO":
+        bad = sorted(set(values.tolist()) - set(MODES))
+        if bad:
+            raise ValueError(f"schedule modes {bad}: allowed values are {', '.join(MODES)}")
+        return values.astype(str)
+    return np.where(values.astype(bool), "on", "off")
+
+
+def model_functions(params: PSFHV, abs_epsilon: float | None = None,
+                    fix_branches: bool = False, design_fields=()) -> dict:
+    """The :class:`StepModel` of every mode from the shared model, by mode name.
+
+    Engine-on node outputs: dSOC/dt, fuel rate, engine torque [N m], f2 w_e [rad/s], f2 [-],
+    WOT torque [N m], motoring torque [N m], kink arguments. Engine-off node outputs:
+    dSOC/dt, fuel rate (0), kinematic N [-], kink arguments. With ``fix_branches`` the kinks
+    are sign-fixed (:class:`~psfhv_opt.strategies.nlp.branches.BranchRecorder`), otherwise
+    there are none. ``design_fields`` (names of :data:`DESIGN_FIELDS`) become the
+    functions' ``design`` input, through :meth:`psfhv_opt.params.PSFHV.symbolic`.
+    """
+    if abs_epsilon and fix_branches:
+        raise ValueError("abs_epsilon and fix_branches exclude each other: smooth |x| or "
+                         "sign-fixed |x|, not both")
+    soc, ratio, regen, omega_c3, torque_c3 = (ca.SX.sym(name) for name in (
+        "soc", "n_ratio", "regen", "omega_c3", "torque_c3"))
+    design = ca.SX.sym("design", len(tuple(design_fields)))
+    evaluated = design_parameters(params, design_fields, [design[i] for i in
+                                                          range(design.numel())])
+    decision = ca.vertcat(soc, ratio, regen)
+    exact = CasadiNamespace()
+    omega_c2 = pt.omega_c2_rad_s_from_soc(evaluated, soc, xp=exact)
+    models = {}
+    for mode in MODES:
+        recorder = BranchRecorder(decision) if fix_branches else None
+        xp = recorder if recorder is not None else CasadiNamespace(abs_epsilon or None)
+        rate, fuel, path_outputs = MODE_SPECS[mode].outputs(
+            evaluated, xp, exact, soc, ratio, regen, omega_c3, torque_c3, omega_c2)
+        outputs = [rate, fuel] + path_outputs
+        signs, arguments = ca.SX.sym("signs", 0, 1), ca.SX(0, 1)
+        if recorder is not None and recorder.signs:
+            # Kinks that reach no output (e.g. inside the ``feasible`` flag) are dropped.
+            every = ca.vertcat(*outputs)
+            used = [i for i, s in enumerate(recorder.signs) if ca.depends_on(every, s)]
+            unused = [s for i, s in enumerate(recorder.signs) if i not in used]
+            kept = [recorder.arguments[i] for i in used]
+            if unused:
+                kept = ca.substitute(kept, unused, [ca.SX(1.0)] * len(unused))
+            signs = ca.vertcat(*[recorder.signs[i] for i in used])
+            arguments = ca.vertcat(*kept)
+        inputs = [soc, ratio, regen, omega_c3, torque_c3, design, signs]
+        models[mode] = StepModel(
+            point=ca.Function(f"point_{mode}", inputs, [rate, fuel]),
+            node=ca.Function(f"node_{mode}", inputs, outputs + [arguments]),
+            kinks=ca.Function(f"kinks_{mode}", inputs, [arguments, ca.vec(
+                ca.jacobian(arguments, decision).T)]),
+            n_kinks=int(arguments.numel()))
+    return models

@@ -1,0 +1,68 @@
+"""One cycle's transcription: the cache, the rows each mode's steps carry, the schedule."""
+
+import numpy as np
+import pytest
+
+from psfhv_opt import powertrain as pt
+from psfhv_opt.strategies import nlp
+from psfhv_opt.strategies.nlp.modes import MODE_SPECS
+from psfhv_opt.strategies.nlp.transcription import bounds
+
+
+def test_transcription_is_built_once_per_design_schedule_and_method(params):
+    on = np.arange(30) % 3 == 0
+    first = nlp.build_transcription(params, on, "euler")
+    assert nlp.build_transcription(params, on.copy(), "euler") is first
+    # Mode names are the same schedule as bools.
+    assert nlp.build_transcription(params, np.where(on, "on", "off"), "euler") is first
+    assert nlp.build_transcription(params, ~on, "euler") is not first
+    assert nlp.build_transcription(params, on, "trapezoidal") is not first
+    assert nlp.build_transcription(params.with_design(k3=0.34), on, "euler") is not first
+    # Each step carries its own mode's rows only: engine-on limits on the 10 engine-on
+    # steps, the kinematic-N tie on the 20 engine-off steps, kink rows per mode.
+    size = lambda name: first.rows[name].stop - first.rows[name].start  # noqa: E731
+    assert size("wot") == size("omega_e_lo") == 10
+    assert size("tie_ratio_off") == 20
+    assert size("branch_on") == 10 * first.n_kinks["on"]
+    assert size("branch_off") == 20 * first.n_kinks["off"]
+    assert size("defects") == 30 and size("shift") == 29
+    # The rows tile the constraint vector without gaps or overlaps.
+    spans = sorted((s.start, s.stop) for s in first.rows.values())
+    assert spans[0][0] == 0 and spans[-1][1] == first.n_g
+    assert all(a[1] == b[0] for a, b in zip(spans, spans[1:]))
+
+
+def test_bad_schedule_and_options_raise(params):
+    with pytest.raises(ValueError, match="method"):
+        nlp.build_transcription(params, [True, False], "simpson")
+    with pytest.raises(ValueError, match="at least one step"):
+        nlp.build_transcription(params, [], "euler")
+    with pytest.raises(ValueError, match="degree"):
+        nlp.build_transcription(params, [True], "radau", degree=9)
+    with pytest.raises(ValueError, match="modes"):
+        nlp.build_transcription(params, ["on", "coast"], "euler")
+
+
+def test_bounds_follow_each_modes_spec(params, udds):
+    cycle = udds.head(40)
+    demand = pt.cycle_demand(params, cycle)
+    on = demand.pwr_wheel_w > 5e3
+    tr = nlp.build_transcription(params, on, "euler")
+    margins = {"omega_e_rad_s": 1.0, "ratio": 1e-3, "torque_nm": 0.5, "soc": 1e-4,
+               "shift_per_s": 1e-3}
+    lbx, ubx, lbg, ubg = bounds(tr, demand, 0.5, 0.55, margins)
+    s = tr.slices
+    assert lbx[s["soc"]][0] == ubx[s["soc"]][0] == 0.5
+    assert lbx[s["soc"]][-1] == ubx[s["soc"]][-1] == 0.55
+    braking = demand.torque_c3_nm < 0
+    for mode, steps in tr.index.items():
+        want = MODE_SPECS[mode].bounds(params, braking[steps], margins)
+        for name, (lo, hi) in want.items():
+            np.testing.assert_array_equal(lbx[s[name]][steps], np.broadcast_to(lo, steps.shape))
+            np.testing.assert_array_equal(ubx[s[name]][steps], np.broadcast_to(hi, steps.shape))
+        for name in MODE_SPECS[mode].row_names:
+            lo, hi = MODE_SPECS[mode].row_bounds(name, margins)
+            assert np.all(lbg[tr.rows[name]] == lo) and np.all(ubg[tr.rows[name]] == hi)
+    # Regeneration is free only on engine-off braking steps.
+    free = lbx[s["regen"]] < ubx[s["regen"]]
+    np.testing.assert_array_equal(free, braking & ~on)
