@@ -14,6 +14,7 @@ import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field
+from numbers import Integral, Real
 from pathlib import Path
 
 __all__ = [
@@ -33,15 +34,56 @@ GRAVITY_M_S2 = 9.80665
 RPM_TO_RAD_S = math.pi / 30.0
 
 
+def _is_number(value) -> bool:
+    """A finite real number: int, float or a numpy scalar, but not a boolean."""
+    return (isinstance(value, Real) and not isinstance(value, bool)
+            and type(value).__name__ != "bool_" and math.isfinite(value))
+
+
+def _plain_numbers(obj) -> None:
+    """Replace numpy scalars in the fields of a frozen dataclass by Python int/float, so
+    that a design built from numpy values prints, hashes and writes to TOML as plain numbers."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if _is_number(value) and type(value) not in (int, float):
+            plain = int(value) if isinstance(value, Integral) else float(value)
+            object.__setattr__(obj, f.name, plain)
+
+
 def _require_positive(owner: str, **values: float) -> None:
+    """Each value a finite number > 0 (no upper sanity bound)."""
     for name, value in values.items():
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        if not (_is_number(value) and value > 0):
             raise ValueError(f"{owner}.{name} = {value!r}: must be a finite number > 0")
 
 
 def _require_range(owner: str, name: str, value: float, lo: float, hi: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
+    """``lo <= value <= hi``."""
+    if not (_is_number(value) and lo <= value <= hi):
         raise ValueError(f"{owner}.{name} = {value!r}: allowed range is [{lo}, {hi}]")
+
+
+def _require_sane(owner: str, limits: dict[str, float], **values: float) -> None:
+    """Each value a finite number in (0, limit]: the sanity ranges of docs/assumptions.md
+    ("Validation ranges"), wide enough for any road vehicle, narrow enough to stop a typo
+    (a mass of 1e12 kg) from reaching the solvers."""
+    for name, value in values.items():
+        hi = limits[name]
+        if not (_is_number(value) and 0 < value <= hi):
+            raise ValueError(f"{owner}.{name} = {value!r}: allowed range is (0, {hi:g}]")
+
+
+# Upper sanity bounds per field (lower bound 0, exclusive); docs/assumptions.md.
+_DESIGN_LIMITS = {"k1": 0.999, "k2": 0.999, "k3": 0.999, "k_fd": 20.0, "k_fw": 100.0,
+                  "n_min": 20.0, "n_max": 20.0, "dn_max_per_s": 1000.0}
+_VEHICLE_LIMITS = {"mass_kg": 1e5, "drag_coefficient": 2.0, "frontal_area_m2": 20.0,
+                   "wheel_radius_m": 2.0, "air_density_kg_m3": 3.0}
+_ENGINE_LIMITS = {"inertia_kg_m2": 20.0, "power_max_w": 2e6, "speed_power_max_rpm": 3e4,
+                  "torque_max_nm": 1e5, "speed_torque_max_rpm": 3e4, "torque_low_end_nm": 1e5,
+                  "speed_idle_rpm": 3e4, "speed_max_rpm": 3e4, "displacement_l": 50.0,
+                  "speed_best_efficiency_rpm": 3e4}
+_FLYWHEEL_LIMITS = {"inertia_kg_m2": 100.0, "speed_max_rpm": 2e5}
+_FUEL_LIMITS = {"lower_heating_value_j_per_kg": 1.5e8, "density_kg_per_l": 2.0}
 
 
 @dataclass(frozen=True)
@@ -58,9 +100,10 @@ class GearDesign:
     dn_max_per_s: float = 2.0  # assumption A7: CVT shift-rate limit [1/s]
 
     def __post_init__(self) -> None:
-        _require_positive("design", k1=self.k1, k2=self.k2, k3=self.k3, k_fd=self.k_fd,
-                          k_fw=self.k_fw, n_min=self.n_min, n_max=self.n_max,
-                          dn_max_per_s=self.dn_max_per_s)
+        _plain_numbers(self)
+        _require_sane("design", _DESIGN_LIMITS, k1=self.k1, k2=self.k2, k3=self.k3,
+                      k_fd=self.k_fd, k_fw=self.k_fw, n_min=self.n_min, n_max=self.n_max,
+                      dn_max_per_s=self.dn_max_per_s)
         if self.k1 == self.k2:
             raise ValueError(
                 f"design.k1 = {self.k1!r} equals design.k2 = {self.k2!r}: the lever is singular "
@@ -94,10 +137,11 @@ class Vehicle:
     final_drive_efficiency: float = 0.98  # A6
 
     def __post_init__(self) -> None:
-        _require_positive("vehicle", mass_kg=self.mass_kg, drag_coefficient=self.drag_coefficient,
-                          frontal_area_m2=self.frontal_area_m2,
-                          wheel_radius_m=self.wheel_radius_m,
-                          air_density_kg_m3=self.air_density_kg_m3)
+        _plain_numbers(self)
+        _require_sane("vehicle", _VEHICLE_LIMITS, mass_kg=self.mass_kg,
+                      drag_coefficient=self.drag_coefficient,
+                      frontal_area_m2=self.frontal_area_m2, wheel_radius_m=self.wheel_radius_m,
+                      air_density_kg_m3=self.air_density_kg_m3)
         _require_range("vehicle", "rolling_coefficient", self.rolling_coefficient, 0.0, 0.05)
         _require_range("vehicle", "aux_power_w", self.aux_power_w, 0.0, 1e5)
         _require_range("vehicle", "final_drive_efficiency", self.final_drive_efficiency, 0.5, 1.0)
@@ -132,25 +176,37 @@ class Engine:
     fuel_map_csv: str = ""  # optional tabulated map; empty = Willans model
 
     def __post_init__(self) -> None:
-        _require_positive("engine", inertia_kg_m2=self.inertia_kg_m2,
-                          power_max_w=self.power_max_w,
-                          speed_power_max_rpm=self.speed_power_max_rpm,
-                          torque_max_nm=self.torque_max_nm,
-                          speed_torque_max_rpm=self.speed_torque_max_rpm,
-                          torque_low_end_nm=self.torque_low_end_nm,
-                          speed_idle_rpm=self.speed_idle_rpm, speed_max_rpm=self.speed_max_rpm,
-                          displacement_l=self.displacement_l,
-                          speed_best_efficiency_rpm=self.speed_best_efficiency_rpm)
+        if isinstance(self.fmep_bar, (list, tuple)):
+            object.__setattr__(self, "fmep_bar", tuple(self.fmep_bar))
+        _plain_numbers(self)
+        _require_sane("engine", _ENGINE_LIMITS, inertia_kg_m2=self.inertia_kg_m2,
+                      power_max_w=self.power_max_w,
+                      speed_power_max_rpm=self.speed_power_max_rpm,
+                      torque_max_nm=self.torque_max_nm,
+                      speed_torque_max_rpm=self.speed_torque_max_rpm,
+                      torque_low_end_nm=self.torque_low_end_nm,
+                      speed_idle_rpm=self.speed_idle_rpm, speed_max_rpm=self.speed_max_rpm,
+                      displacement_l=self.displacement_l,
+                      speed_best_efficiency_rpm=self.speed_best_efficiency_rpm)
         _require_range("engine", "indicated_efficiency_max", self.indicated_efficiency_max,
                        0.05, 0.6)
+        _require_range("engine", "indicated_efficiency_log_curvature",
+                       self.indicated_efficiency_log_curvature, 0.0, 1.0)
+        _require_range("engine", "enrichment_onset", self.enrichment_onset, 0.0, 1.0)
+        _require_range("engine", "enrichment_gain", self.enrichment_gain, 0.0, 100.0)
+        if not isinstance(self.fuel_map_csv, str):
+            raise ValueError(f"engine.fuel_map_csv = {self.fuel_map_csv!r}: must be a file path "
+                             "(a string; empty for the Willans model)")
         if not (self.speed_idle_rpm < self.speed_torque_max_rpm < self.speed_power_max_rpm
                 <= self.speed_max_rpm):
             raise ValueError(
                 "engine speeds must satisfy speed_idle_rpm < speed_torque_max_rpm < "
                 f"speed_power_max_rpm <= speed_max_rpm; got {self.speed_idle_rpm}, "
                 f"{self.speed_torque_max_rpm}, {self.speed_power_max_rpm}, {self.speed_max_rpm}")
-        if len(self.fmep_bar) != 3:
-            raise ValueError(f"engine.fmep_bar = {self.fmep_bar!r}: needs 3 coefficients")
+        if not isinstance(self.fmep_bar, tuple) or len(self.fmep_bar) != 3 or \
+                not all(_is_number(c) for c in self.fmep_bar):
+            raise ValueError(f"engine.fmep_bar = {self.fmep_bar!r}: needs 3 coefficients "
+                             "[a, b, c] in bar (fmep = a + b n + c n^2, n in krpm)")
         object.__setattr__(self, "fmep_bar", tuple(float(c) for c in self.fmep_bar))
 
     @property
@@ -178,6 +234,7 @@ class Transmission:
     loss_model: str = "throughput"  # A14
 
     def __post_init__(self) -> None:
+        _plain_numbers(self)
         if self.loss_model not in ("throughput", "lumped"):
             raise ValueError(f"transmission.loss_model = {self.loss_model!r}: allowed values are "
                              "'throughput' and 'lumped'")
@@ -198,11 +255,15 @@ class Flywheel:
     spin_loss_csv: str = ""  # optional curve: columns speed_rpm, spin_loss_w
 
     def __post_init__(self) -> None:
-        _require_positive("flywheel", inertia_kg_m2=self.inertia_kg_m2,
-                          speed_max_rpm=self.speed_max_rpm)
+        _plain_numbers(self)
+        _require_sane("flywheel", _FLYWHEEL_LIMITS, inertia_kg_m2=self.inertia_kg_m2,
+                      speed_max_rpm=self.speed_max_rpm)
         _require_range("flywheel", "spin_loss_at_max_w", self.spin_loss_at_max_w, 0.0, 1e5)
         _require_range("flywheel", "spin_loss_windage_fraction",
                        self.spin_loss_windage_fraction, 0.0, 1.0)
+        if not isinstance(self.spin_loss_csv, str):
+            raise ValueError(f"flywheel.spin_loss_csv = {self.spin_loss_csv!r}: must be a file "
+                             "path (a string; empty for the loss model)")
 
     @classmethod
     def symbolic(cls, base: "Flywheel | None" = None, *, inertia_kg_m2) -> "Flywheel":
@@ -227,8 +288,32 @@ class Fuel:
     density_kg_per_l: float = 0.745  # A13
 
     def __post_init__(self) -> None:
-        _require_positive("fuel", lower_heating_value_j_per_kg=self.lower_heating_value_j_per_kg,
-                          density_kg_per_l=self.density_kg_per_l)
+        _plain_numbers(self)
+        _require_sane("fuel", _FUEL_LIMITS,
+                      lower_heating_value_j_per_kg=self.lower_heating_value_j_per_kg,
+                      density_kg_per_l=self.density_kg_per_l)
+
+
+def _check_type(section: str, f: dataclasses.Field, value) -> None:
+    """ValueError unless ``value`` has the kind of the field's default (number, string,
+    list of numbers); booleans are not numbers."""
+    default = f.default
+    where = f"{section}.{f.name} = {value!r}"
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ValueError(f"{where}: must be a string")
+    elif isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)) or len(value) != len(default) or \
+                not all(_is_number(v) for v in value):
+            raise ValueError(f"{where}: must be a list of {len(default)} numbers")
+    elif isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"{where}: must be true or false")
+    elif isinstance(default, (int, float)):
+        if isinstance(value, bool):
+            raise ValueError(f"{where}: must be a number, not a boolean")
+        if not _is_number(value):
+            raise ValueError(f"{where}: must be a finite number")
 
 
 #: Design fields that :meth:`PSFHV.symbolic` may replace by symbols.
@@ -304,21 +389,35 @@ class PSFHV:
 
     @classmethod
     def from_dict(cls, data: dict[str, dict[str, object]]) -> "PSFHV":
+        """Build from ``{section: {field: value}}`` (a parsed design file); every section,
+        key and value type is checked (ValueError naming it)."""
+        if not isinstance(data, dict):
+            raise ValueError(f"a design must be a table of sections; got {data!r}")
         unknown = set(data) - set(_SECTIONS)
         if unknown:
             raise ValueError(f"unknown design-file section(s) {sorted(unknown)}; "
                              f"allowed: {sorted(_SECTIONS)}")
         parts = {}
         for name, klass in _SECTIONS.items():
-            values = dict(data.get(name, {}))
+            values = data.get(name, {})
+            if not isinstance(values, dict):
+                raise ValueError(f"{name} = {values!r}: must be a table [{name}] of "
+                                 "key = value lines")
+            values = dict(values)
             allowed = {f.name for f in dataclasses.fields(klass)}
             bad = set(values) - allowed
             if bad:
                 raise ValueError(f"unknown key(s) {sorted(bad)} in [{name}]; "
                                  f"allowed: {sorted(allowed)}")
+            for f in dataclasses.fields(klass):
+                if f.name in values:
+                    _check_type(name, f, values[f.name])
             if "fmep_bar" in values:
                 values["fmep_bar"] = tuple(values["fmep_bar"])
-            parts[name] = klass(**values)
+            try:
+                parts[name] = klass(**values)
+            except TypeError as exc:  # a type the checks above do not know: still one line
+                raise ValueError(f"[{name}]: {exc}") from None
         return cls(**parts)
 
 
@@ -354,18 +453,32 @@ def read_toml_file(path: str | Path, what: str) -> dict:
     """Parse a TOML file; ValueError naming ``what`` (e.g. "design file") if it is missing
     or invalid."""
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{what} {str(path)!r} is a directory, not a file")
     if not path.is_file():
         raise ValueError(f"{what} {str(path)!r} does not exist")
     try:
-        return tomllib.loads(path.read_text())
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{what} {str(path)!r} is not UTF-8 text ({exc.reason} at byte "
+                         f"{exc.start})") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{what} {str(path)!r} is not valid TOML: {exc}") from None
 
 
 def load_design(path: str | Path) -> PSFHV:
-    """Read a TOML design file; missing keys take the defaults."""
+    """Read a TOML design file; missing keys take the defaults. Map files it names are
+    read and checked here, so that a bad map is an error before any run."""
     path = Path(path)
-    params = PSFHV.from_dict(read_toml_file(path, "design file"))
+    try:
+        params = PSFHV.from_dict(read_toml_file(path, "design file"))
+    except ValueError as exc:
+        message = str(exc)
+        if not message.startswith("design file"):
+            message = f"design file {str(path)!r}: {message}"
+        raise ValueError(message) from None
     # a relative map path is relative to the design file, so a design travels with its maps
     for section, key in (("engine", "fuel_map_csv"), ("flywheel", "spin_loss_csv")):
         rel = getattr(getattr(params, section), key)
@@ -373,4 +486,18 @@ def load_design(path: str | Path) -> PSFHV:
             resolved = str((path.parent / rel).resolve())
             params = dataclasses.replace(
                 params, **{section: dataclasses.replace(getattr(params, section), **{key: resolved})})
+    check_map_files(params)
     return params
+
+
+def check_map_files(params: PSFHV) -> None:
+    """Load the engine map and spin-loss curve a parameter set names (ValueError if one is
+    missing or malformed); nothing to do for the built-in models."""
+    if params.engine.fuel_map_csv:
+        from psfhv_opt.components.engine import load_fuel_map_csv
+
+        load_fuel_map_csv(params.engine.fuel_map_csv)
+    if params.flywheel.spin_loss_csv:
+        from psfhv_opt.components.flywheel import spin_loss_w
+
+        spin_loss_w(params.flywheel, 0.0)

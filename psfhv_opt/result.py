@@ -46,7 +46,7 @@ def energy_breakdown_mj(frame: pd.DataFrame, energy_fw_max_j: float) -> dict[str
         ("brake_heat", "pwr_brake_w"), ("aux", "pwr_aux_w"), ("rolling", "pwr_rolling_w"),
         ("aero", "pwr_aero_w"), ("grade", "pwr_grade_w"), ("kinetic", "pwr_inertia_w"))}
     terms["flywheel_delta"] = float(frame["soc_end"].iloc[-1] - frame["soc"].iloc[0]) \
-        * energy_fw_max_j * mj
+        * energy_fw_max_j * mj if len(frame) else 0.0
     sinks = ("engine_loss", "pgs_loss", "cvt_loss", "final_drive_loss", "spin_loss", "brake_heat",
              "aux", "rolling", "aero", "grade", "kinetic", "flywheel_delta")
     terms["closure_residual"] = terms["fuel"] - sum(terms[s] for s in sinks)
@@ -64,9 +64,34 @@ def energy_breakdown_mj(frame: pd.DataFrame, energy_fw_max_j: float) -> dict[str
     return terms
 
 
+#: Largest SOC excursion outside [0, 1] that still counts as reached [-].
+_SOC_REACHED_TOL = 1e-9
+
+
+def _admissible_steps(frame: pd.DataFrame) -> int:
+    """How many leading steps of ``frame`` are physically possible: a step is not if the
+    model marks it infeasible or it would move the SOC outside [0, 1]."""
+    bad = np.zeros(len(frame), dtype=bool)
+    if "feasible" in frame:
+        bad |= ~frame["feasible"].to_numpy(bool)
+    soc_end = frame["soc_end"].to_numpy(float)
+    bad |= (soc_end < -_SOC_REACHED_TOL) | (soc_end > 1.0 + _SOC_REACHED_TOL) | ~np.isfinite(soc_end)
+    return int(np.argmax(bad)) if bad.any() else len(frame)
+
+
 def summarize(params: PSFHV, frame: pd.DataFrame, *, cycle: str, strategy: str, status: str,
               message: str = "", wall_s: float = math.nan, extra: dict | None = None) -> dict:
-    """The summary of a run: fuel [g, L], economy [km/L, L/100 km], SOC, energy [MJ]."""
+    """The summary of a run: fuel [g, L], economy [km/L, L/100 km], SOC, energy [MJ].
+
+    A run that stopped at an impossible step (infeasible, or SOC outside [0, 1]) is
+    summarised over the steps before it: fuel and distance up to there, ``soc_final`` the
+    last SOC reached, and no fuel economy (the cycle was not completed);
+    ``steps_completed`` says how far it got.
+    """
+    n_total = len(frame)
+    soc_initial = float(frame["soc"].iloc[0])
+    completed = _admissible_steps(frame)
+    frame = frame.iloc[:completed]
     distance_km = float(np.sum(frame["speed_mps"].to_numpy() * frame["dt_s"].to_numpy()) / 1e3)
     fuel_g = _integral_j(frame, "fuel_rate_g_s")
     fuel_l = fuel_g / 1e3 / params.fuel.density_kg_per_l
@@ -80,14 +105,17 @@ def summarize(params: PSFHV, frame: pd.DataFrame, *, cycle: str, strategy: str, 
         "fuel_l": fuel_l,
         "fuel_economy_km_per_l": distance_km / fuel_l if fuel_l > 0 else math.inf,
         "fuel_l_per_100km": 100.0 * fuel_l / distance_km if distance_km > 0 else math.nan,
-        "soc_initial": float(frame["soc"].iloc[0]),
-        "soc_final": float(frame["soc_end"].iloc[-1]),
+        "soc_initial": soc_initial,
+        "soc_final": float(frame["soc_end"].iloc[-1]) if completed else soc_initial,
         "status": status,
         "message": message,
         "wall_s": float(wall_s),
         "energy_mj": energy,
-        "engine_on_fraction": float(frame["engine_on"].mean()),
+        "engine_on_fraction": float(frame["engine_on"].mean()) if completed else math.nan,
     }
+    if completed < n_total:
+        summary.update(fuel_economy_km_per_l=math.nan, fuel_l_per_100km=math.nan,
+                       steps_completed=completed)
     if energy["fuel"] > 0:
         summary["share_fuel_to_engine_work"] = energy["engine_work"] / energy["fuel"]
     if energy["engine_work"] > 0:

@@ -56,7 +56,7 @@ def test_bad_cycle_file_exit_2(tmp_path, capsys):
 
 def test_bad_soc_exit_2(capsys):
     assert main(["run", "--soc-init", "1.5"]) == 2
-    assert "soc_initial" in capsys.readouterr().err
+    assert "--soc-init = 1.5: allowed range is [0, 1]" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("command", ["run", "compare"])

@@ -21,9 +21,9 @@ import pytest
 from psfhv_opt import __version__, kinematics
 from psfhv_opt.cli import main
 from psfhv_opt.params import default_params
-from psfhv_opt.sweep import (CycleSpec, ResultStore, apply_design, build_units, grid_designs, load_study,
-                             read_results, run_sweep, sample_designs, stable_hash,
-                             study_from_dict, sweep_report)
+from psfhv_opt.sweep import (CycleSpec, ResultStore, StoreWarning, apply_design, build_units,
+                             grid_designs, load_study, read_results, run_sweep, sample_designs,
+                             stable_hash, study_from_dict, sweep_report)
 from psfhv_opt.sweep.report import pareto_front
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -199,20 +199,23 @@ def test_invalid_parameters_and_duplicate_designs():
 # --- runs, store, resume --------------------------------------------------------------------
 
 def test_sweep_rows_resume_and_failed_solve_is_a_row(tmp_path):
-    data = cheap_config()
-    data["study"]["strategies"] = ["ecms", "psfhv_opt.sweep:no_such_solver"]
+    data = cheap_config(strategies=("ecms", "dp"))
+    data["strategy"]["dp"] = {"soc_grid": 31, "ratio_grid": 11, "soc_final_tol": 0.05}
+    # a design whose CVT shifts too slowly for DP's free-ratio grid: DP raises on it alone
+    data["designs"].append({"name": "slow-shift", "kind": "list",
+                            "points": [{"dn_max_per_s": 0.5}]})
     study = study_from_dict(data)
     first = run_sweep(study, tmp_path, jobs=2, progress=False)
     table = read_results(tmp_path)
-    assert len(table) == first.total == 9 * 2
+    assert len(table) == first.total == 10 * 2
     assert table["key"].is_unique
     assert set(zip(table["design_id"], table["strategy"])) == {
         (u.design_id, u.strategy) for u in build_units(study)}
     assert (first.infeasible, first.skipped) == (2, 0)
-    errors = table[table["strategy"] == "psfhv_opt.sweep:no_such_solver"]
-    feasible_errors = errors[errors["status"] != "infeasible_design"]
-    assert len(feasible_errors) == 8 and set(feasible_errors["status"]) == {"error"}
-    assert feasible_errors["message"].str.contains("no_such_solver").all()
+    errors = table[table["status"] == "error"]
+    assert len(errors) == 1 and errors["strategy"].iloc[0] == "dp"
+    assert errors["dn_max_per_s"].iloc[0] == 0.5
+    assert "dn_max_per_s" in errors["message"].iloc[0]
     ecms = table[(table["strategy"] == "ecms") & (table["status"] == "ok")]
     assert len(ecms) >= 1 and (ecms["fuel_g"] > 0).all()
     assert (ecms["version"] == __version__).all()
@@ -220,7 +223,7 @@ def test_sweep_rows_resume_and_failed_solve_is_a_row(tmp_path):
     # the energy balance of every stored run closes (a check on the shared model's rows)
     assert (ecms["energy_closure_residual_mj"].abs() < 1e-6 * ecms["fuel_g"]).all()
     again = run_sweep(study, tmp_path, jobs=2, progress=False)
-    assert (again.skipped, again.done, again.failed, again.infeasible) == (18, 0, 0, 0)
+    assert (again.skipped, again.done, again.failed, again.infeasible) == (20, 0, 0, 0)
     assert stable_columns(read_results(tmp_path)).equals(stable_columns(table))
 
 
@@ -230,18 +233,43 @@ def test_store_is_atomic_deduplicates_and_ignores_temporaries(tmp_path):
     store.write_row({"key": "b", "strategy": "x", "fuel_g": 2.0})
     store.compact()
     store.write_row({"key": "b", "strategy": "x", "fuel_g": 2.0})  # written again after a crash
-    stray = store.rows_dir / "strategy=x" / ".tmp-999-part-c.parquet"
+    stray = store.rows_dir / "x" / ".part-c.parquet.999-0123abcd.tmp"
     stray.write_bytes(b"PAR1 truncated")  # what a SIGKILL mid-write leaves
     table = store.read()
     assert list(table["key"]) == ["a", "b"] and list(table["fuel_g"]) == [1.0, 2.0]
     assert store.keys() == {"a", "b"}
+    assert store.finish_compaction() == 1  # the second b: already in the compacted file
     assert store.clean_temporaries() == 1 and not stray.exists()
+    assert [p.name.split("-")[0] for p in store.files()] == ["compact"]
     with pytest.raises(ValueError, match="key"):
         store.write_row({"strategy": "x"})
 
 
+def read_with_every_tool(out: Path, still_writing: bool = False) -> dict:
+    """The rows directory as pandas, pyarrow.dataset and dask read it, with no help (while
+    a sweep still writes, each may see a few more rows than the one before)."""
+    import pyarrow.dataset as ds
+
+    rows = out / "rows"
+    tables = {"pandas": pd.read_parquet(rows),
+              "pyarrow": ds.dataset(rows, format="parquet", partitioning="hive").to_table()
+              .to_pandas()}
+    dd = pytest.importorskip("dask.dataframe")
+    tables["dask"] = dd.read_parquet(str(rows)).compute()
+    for tool, table in tables.items():
+        assert table["key"].is_unique, tool
+        assert table["strategy"].map(type).eq(str).all(), tool  # one plain string column
+    keys = [set(t["key"]) for t in tables.values()]
+    if still_writing:
+        assert keys[0] <= keys[1] <= keys[2]
+    else:
+        assert keys[0] == keys[1] == keys[2]
+    return tables
+
+
 def test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run(tmp_path):
-    data = cheap_config(n_lhs=16)
+    pytest.importorskip("dask.dataframe")  # imported before the sweep starts: reads are quick
+    data = cheap_config(n_lhs=40, head_s=300.0)
     config = write_toml(tmp_path / "study.toml", data)
     study = load_study(config)
     reference = tmp_path / "reference"
@@ -257,17 +285,223 @@ def test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run(tmp_path):
     # infeasible designs are written first; wait for a few solved rows beyond them
     while len(store.keys()) < 6 and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)
+    mid = read_with_every_tool(killed, still_writing=True)
+    assert len(mid["pandas"]) >= 6
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     partial = store.read()
     assert 6 <= len(partial) < total, "the sweep must be killed mid-way"
     assert partial["key"].is_unique
+    after_kill = read_with_every_tool(killed)
+    assert len(after_kill["dask"]) == len(partial)
     resumed = run_sweep(study, killed, jobs=1, progress=False)
     assert resumed.skipped == len(partial) and resumed.done + resumed.failed == total - len(partial)
     final = read_results(killed)
     assert final["key"].is_unique and set(final["key"]) == set(expected["key"])
     pd.testing.assert_frame_equal(stable_columns(final), stable_columns(expected),
                                   check_dtype=False)
+    done = read_with_every_tool(killed)
+    assert len(done["pyarrow"]) == total
+
+
+def test_every_file_has_one_schema_and_no_hive_key(tmp_path):
+    data = cheap_config(strategies=("ecms", "dp", "performance"), head_s=60.0)
+    data["strategy"]["dp"] = {"soc_grid": 31, "ratio_grid": 11, "soc_final_tol": 0.05}
+    data["strategy"]["performance"] = {"dt_s": 0.1}
+    study = study_from_dict(data)
+    run_sweep(study, tmp_path, jobs=2, progress=False, compact=False)
+    store = ResultStore(tmp_path)
+    files = store.files()
+    assert {p.parent.name for p in files} == {"ecms", "dp", "performance"}
+    assert not [p for p in (tmp_path / "rows").rglob("*") if "=" in p.name]
+    import pyarrow.parquet as pq
+
+    schemas = {str(pq.read_schema(p)) for p in files}
+    assert len(schemas) == 1 and pq.read_schema(files[0]).equals(store.schema)
+    tables = read_with_every_tool(tmp_path)
+    assert len(tables["dask"]) == len(build_units(study))
+    # the strategies' own numbers are in extra_json, and the library reader expands them
+    table = read_results(tmp_path)
+    ecms_ok = table[(table.strategy == "ecms") & (table.status == "ok")]
+    assert ecms_ok["equivalence_factor"].eq(3.0).all()
+    dp_ok = table[(table.strategy == "dp") & (table.status == "ok")]
+    assert dp_ok["dp_value_function_fuel_g"].notna().all()
+    assert table.loc[table.strategy == "performance", "time_0_100_kmh_s"].notna().any()
+
+
+def test_compaction_is_per_strategy_in_bounded_chunks(tmp_path):
+    store = ResultStore(tmp_path)
+    for i in range(7):
+        for strategy in ("a", "b"):
+            store.write_row({"key": f"{strategy}{i}", "strategy": strategy, "fuel_g": float(i)})
+    written = store.compact(chunk_rows=3)
+    assert sorted(len(pd.read_parquet(p)) for p in written) == [1, 1, 3, 3, 3, 3]
+    assert {p.parent.name for p in written} == {"a", "b"}
+    assert len(store.read()) == 14
+
+
+def corrupt(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])  # a truncated copy: no parquet footer
+
+
+@pytest.mark.parametrize("which", ["compact", "part"])
+def test_a_corrupt_file_is_quarantined_and_its_units_run_again(tmp_path, which):
+    study = study_from_dict(cheap_config())
+    run_sweep(study, tmp_path, jobs=2, progress=False, compact=(which == "compact"))
+    expected = read_results(tmp_path)
+    store = ResultStore(tmp_path)
+    victim = next(p for p in store.files() if p.name.startswith(which)
+                  and pd.read_parquet(p)["status"].eq("ok").any())
+    lost = len(pd.read_parquet(victim))
+    corrupt(victim)
+    with pytest.warns(StoreWarning, match="skipped"):
+        assert len(store.read()) == len(expected) - lost  # readers skip it, they do not fail
+    with pytest.warns(StoreWarning, match=r"not a readable parquet file.*moved to quarantine"):
+        again = run_sweep(study, tmp_path, jobs=2, progress=False)
+    assert again.quarantined == 1
+    assert again.done + again.failed + again.infeasible == lost and again.skipped == len(expected) - lost
+    assert len(list((tmp_path / "quarantine").iterdir())) == 1
+    pd.testing.assert_frame_equal(stable_columns(read_results(tmp_path)),
+                                  stable_columns(expected), check_dtype=False)
+
+
+def test_a_second_writer_is_refused_naming_the_holder(tmp_path, capsys):
+    config = write_toml(tmp_path / "study.toml", cheap_config())
+    out = tmp_path / "out"
+    with ResultStore(out).lock():
+        assert main(["sweep", "--config", str(config), "--out", str(out), "--quiet"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1
+        assert f"in use by another sweep (pid {os.getpid()} on" in err
+        assert not ResultStore(out).files()
+    # the lock is gone with its holder: the sweep now runs
+    assert main(["sweep", "--config", str(config), "--out", str(out), "--quiet"]) == 0
+
+
+def test_temporary_names_are_unique(tmp_path, monkeypatch):
+    seen = []
+    real_replace = os.replace
+
+    def spy(src, dst):
+        seen.append(Path(src).name)
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", spy)
+    store = ResultStore(tmp_path)
+    store.write_row({"key": "a", "strategy": "x"})
+    store.write_row({"key": "a", "strategy": "x"})
+    assert len(seen) == 2 and seen[0] != seen[1]
+    assert all(name.startswith(".part-a.parquet.") and name.endswith(".tmp") for name in seen)
+
+
+def test_an_edited_cycle_file_runs_its_rows_again(tmp_path, udds):
+    path = tmp_path / "trip.csv"
+    head = udds.head(120)
+    path.write_text("time_s,speed_mps\n" + "".join(f"{t:g},{v}\n" for t, v in
+                                                    zip(head.time_s, head.speed_mps)))
+    data = cheap_config(grid=False)
+    data["study"]["cycles"] = [str(path)]
+    data["designs"] = [{"kind": "list", "points": [{"k_fd": 2.3}]}]
+    data["study"]["include_base"] = True
+    study = study_from_dict(data)
+    first = run_sweep(study, tmp_path / "out", progress=False)
+    assert first.done + first.failed == 2
+    assert run_sweep(study, tmp_path / "out", progress=False).skipped == 2
+    path.write_text(path.read_text().replace("\n60,", "\n60.0,").replace(
+        f"\n61,{head.speed_mps[61]}", f"\n61,{head.speed_mps[61] + 0.5}"))
+    edited = run_sweep(study, tmp_path / "out", progress=False)
+    assert edited.skipped == 0 and edited.done + edited.failed == 2
+    table = read_results(tmp_path / "out")
+    assert table["cycle_sha256"].nunique() == 2 and len(table) == 4
+
+
+def test_an_edited_map_file_changes_the_keys(tmp_path):
+    from psfhv_opt.components import engine
+    from psfhv_opt.params import RPM_TO_RAD_S
+
+    p = default_params()
+    rows = ["speed_rpm,torque_nm,fuel_g_s"] + [
+        f"{s},{t},{float(engine.fuel_rate_g_s(p.engine, p.fuel, s * RPM_TO_RAD_S, t))}"
+        for s in (1000, 3000, 6500) for t in (-20, 100, 200)]
+    path = tmp_path / "map.csv"
+    path.write_text("\n".join(rows) + "\n")
+    design = tmp_path / "design.toml"
+    design.write_text(f'[engine]\nfuel_map_csv = "{path.name}"\n')
+    data = cheap_config(grid=False)
+    data["study"]["base_design"] = str(design)
+    data["study"]["include_base"] = True
+    keys = [u.key for u in build_units(study_from_dict(data))]
+    path.write_text("\n".join(rows) + "\n")  # rewritten, same content: same keys
+    assert keys == [u.key for u in build_units(study_from_dict(data))]
+    path.write_text("\n".join(rows[:-1] + [rows[-1].rsplit(",", 1)[0] + ",9.9"]) + "\n")
+    assert not set(keys) & {u.key for u in build_units(study_from_dict(data))}
+
+
+@pytest.mark.parametrize("change, needle", [
+    ({"study": {"cycles": ["UDDS", "FTP75"]}}, "study.cycles[1] = 'FTP75': not a built-in cycle"),
+    ({"strategy": {"ecms": {"equivalence_factr": 3.0}}}, "unknown option(s) ['equivalence_factr']"),
+    ({"study": {"strategies": ["ecms", "dp"]}, "strategy": {"dp": {"soc_grid": 1}}},
+     "[strategy.dp] on cycle 'UDDS[:200s]': strategy 'dp': soc_grid = 1"),
+    ({"study": {"strategies": ["ecms", "psfhv_opt.sweep:no_such_solver"]}},
+     "has no function 'no_such_solver'"),
+    ({"study": {"strategies": ["ecms", "performance"]}, "strategy": {"performance": {"dt": 0.1}}},
+     "[strategy.performance]: unknown option(s) ['dt']"),
+])
+def test_config_mistakes_exit_2_before_any_unit_runs(tmp_path, capsys, change, needle):
+    data = cheap_config()
+    data["study"].update(change.get("study", {}))
+    data["strategy"].update(change.get("strategy", {}))
+    config = write_toml(tmp_path / "study.toml", data)
+    out = tmp_path / "out"
+    assert main(["sweep", "--config", str(config), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err, err
+    assert not ResultStore(out).files()
+
+
+def test_retry_failed_runs_the_failed_units_again(tmp_path, capsys):
+    data = cheap_config(grid=False, strategies=("dp",))
+    data["strategy"] = {"dp": {"soc_grid": 31, "ratio_grid": 11, "soc_final_tol": 0.05}}
+    data["designs"] = [{"kind": "list", "points": [{"dn_max_per_s": 0.5}]}]
+    data["study"]["include_base"] = True
+    config = write_toml(tmp_path / "study.toml", data)
+    out = tmp_path / "out"
+    assert main(["sweep", "--config", str(config), "--out", str(out), "--quiet"]) == 0
+    statuses = sorted(read_results(out)["status"])
+    assert "error" in statuses and len(statuses) == 2
+    n_bad = sum(s != "ok" for s in statuses)
+    capsys.readouterr()
+    assert main(["sweep", "--config", str(config), "--out", str(out), "--quiet"]) == 0
+    assert "skipped 2" in capsys.readouterr().out
+    first_wall = read_results(out).set_index("status")["wall_s"]
+    assert main(["sweep", "--config", str(config), "--out", str(out), "--quiet",
+                 "--retry-failed"]) == 0
+    line = capsys.readouterr().out
+    assert f"retried {n_bad}" in line and f"skipped {2 - n_bad}" in line
+    table = read_results(out)
+    assert len(table) == 2 and table["key"].is_unique
+    assert sorted(table["status"]) == statuses
+    assert table.set_index("status")["wall_s"]["error"] != first_wall["error"]
+
+
+def test_loky_workers_exit_when_the_sweep_is_killed(tmp_path):
+    psutil = pytest.importorskip("psutil")
+    config = write_toml(tmp_path / "study.toml", cheap_config(n_lhs=16))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "psfhv_opt.cli", "sweep", "--config",
+                             str(config), "--out", str(out), "--jobs", "2", "--quiet"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    store = ResultStore(out)
+    deadline = time.monotonic() + 120
+    while len(store.keys()) < 4 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    children = psutil.Process(proc.pid).children(recursive=True)
+    assert len(children) >= 2, "the loky workers must be running"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    _, alive = psutil.wait_procs(children, timeout=10)
+    assert not alive, f"{len(alive)} worker(s) outlived the sweep by 10 s"
 
 
 def test_dask_local_cluster_gives_the_same_table_as_loky(tmp_path):

@@ -190,35 +190,66 @@ class FuelMapTable:
 def load_fuel_map_csv(path: str) -> FuelMapTable:
     """Load a fuel map from CSV in long form: columns ``speed_rpm``, ``torque_nm`` and either
     ``fuel_g_s`` (fuel rate [g/s]) or ``bsfc_g_kwh`` (with ``lhv_j_per_kg`` optional,
-    default 42.6e6). The (speed, torque) points must fill a regular grid.
+    default 42.6e6). The (speed, torque) points must fill a regular grid, each point once,
+    in any row order; the first duplicate or hole is named in the error.
     """
     import pandas as pd
 
     file = Path(path)
+    if file.is_dir():
+        raise ValueError(f"engine.fuel_map_csv = {path!r} is a directory, not a CSV file")
     if not file.is_file():
         raise ValueError(f"engine.fuel_map_csv = {path!r}: file does not exist")
-    frame = pd.read_csv(file, comment="#")
+    try:
+        frame = pd.read_csv(file, comment="#", encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"fuel map {path!r} is not UTF-8 text ({exc.reason} at byte "
+                         f"{exc.start})") from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise ValueError(f"fuel map {path!r} is not a readable CSV "
+                         f"({str(exc).splitlines()[0]})") from None
+    frame.columns = [str(c).strip() for c in frame.columns]
     for column in ("speed_rpm", "torque_nm"):
         if column not in frame:
             raise ValueError(f"fuel map {path!r}: missing column {column!r}; "
                              f"found {list(frame.columns)}")
-    speeds = np.unique(frame["speed_rpm"].to_numpy(float))
-    torques = np.unique(frame["torque_nm"].to_numpy(float))
-    if len(frame) != speeds.size * torques.size:
-        raise ValueError(f"fuel map {path!r}: {len(frame)} rows do not fill the "
-                         f"{speeds.size} x {torques.size} speed-torque grid")
-    frame = frame.sort_values(["speed_rpm", "torque_nm"])
-    omega = frame["speed_rpm"].to_numpy(float) * RPM_TO_RAD_S
-    torque = frame["torque_nm"].to_numpy(float)
-    if "fuel_g_s" in frame:
-        lhv = float(frame["lhv_j_per_kg"].iloc[0]) if "lhv_j_per_kg" in frame else 42.6e6
-        power = frame["fuel_g_s"].to_numpy(float) * 1e-3 * lhv
-    elif "bsfc_g_kwh" in frame:
-        lhv = float(frame["lhv_j_per_kg"].iloc[0]) if "lhv_j_per_kg" in frame else 42.6e6
-        if np.any(torque <= 0):
-            raise ValueError(f"fuel map {path!r}: a BSFC map needs torque > 0 on every row")
-        power = frame["bsfc_g_kwh"].to_numpy(float) * omega * torque / 3.6e9 * lhv
-    else:
+    value_column = next((c for c in ("fuel_g_s", "bsfc_g_kwh") if c in frame), None)
+    if value_column is None:
         raise ValueError(f"fuel map {path!r}: needs a 'fuel_g_s' or a 'bsfc_g_kwh' column")
-    grid = power.reshape(speeds.size, torques.size)
-    return FuelMapTable(speeds * RPM_TO_RAD_S, torques, grid, source=str(path))
+    for column in ("speed_rpm", "torque_nm", value_column):
+        values = pd.to_numeric(frame[column], errors="coerce").to_numpy(float)
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise ValueError(f"fuel map {path!r}: {column} is not a finite number on data row "
+                             f"{bad[0] + 1} ({frame[column].iloc[bad[0]]!r})")
+        frame[column] = values
+    lhv = float(frame["lhv_j_per_kg"].iloc[0]) if "lhv_j_per_kg" in frame else 42.6e6
+    duplicated = frame.duplicated(["speed_rpm", "torque_nm"], keep=False).to_numpy()
+    if duplicated.any():
+        first = int(np.flatnonzero(duplicated)[0])
+        point = frame.iloc[first]
+        rows = np.flatnonzero((frame["speed_rpm"] == point["speed_rpm"]).to_numpy()
+                              & (frame["torque_nm"] == point["torque_nm"]).to_numpy()) + 1
+        raise ValueError(f"fuel map {path!r}: the point {point['speed_rpm']:g} rpm, "
+                         f"{point['torque_nm']:g} N m appears on data rows "
+                         f"{', '.join(str(r) for r in rows)}; each point must appear once")
+    # The grid by pivot: each value lands at its own (speed, torque), whatever the row order.
+    grid_frame = frame.pivot(index="speed_rpm", columns="torque_nm", values=value_column)
+    grid_frame = grid_frame.sort_index().sort_index(axis=1)
+    speeds = grid_frame.index.to_numpy(float)
+    torques = grid_frame.columns.to_numpy(float)
+    values = grid_frame.to_numpy(float)
+    holes = np.argwhere(np.isnan(values))
+    if holes.size:
+        i, j = holes[0]
+        raise ValueError(f"fuel map {path!r}: no point at {speeds[i]:g} rpm, {torques[j]:g} N m "
+                         f"({len(holes)} missing); the points must fill the {speeds.size} x "
+                         f"{torques.size} speed-torque grid")
+    omega = speeds[:, None] * RPM_TO_RAD_S
+    if value_column == "fuel_g_s":
+        power = values * 1e-3 * lhv
+    else:
+        if np.any(torques <= 0):
+            raise ValueError(f"fuel map {path!r}: a BSFC map needs torque > 0 on every row")
+        power = values * omega * torques[None, :] / 3.6e9 * lhv
+    return FuelMapTable(speeds * RPM_TO_RAD_S, torques, power, source=str(path))

@@ -9,7 +9,7 @@ re-simulation :func:`psfhv_opt.simulation.simulate` through the shared model.
 
 from __future__ import annotations
 
-from psfhv_opt.cycles import DriveCycle
+from psfhv_opt.cycles import DriveCycle, check_cycle_size
 from psfhv_opt.kinematics import check_design
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
@@ -43,4 +43,5 @@ def run_strategy(name: str, params: PSFHV, cycle: DriveCycle, soc_initial: float
         raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
     # the candidate sets assume every mode point is reachable (MODEL.md section 2)
     check_design(params.design)
+    check_cycle_size(cycle)
     return STRATEGIES[name](params, cycle, soc_initial, **options)

@@ -6,7 +6,8 @@ Layout (see ``studies/sweep_quick.toml`` and docs/sweeps.md)::
     name = "quick"
     base_design = "my_design.toml"   # optional, relative to this file
     soc_initial = 0.6                # [-]
-    cycles = ["UDDS", {name = "HWFET", head_s = 300}]
+    cycles = ["UDDS", "wltc", {name = "HWFET", head_s = 300},
+              {name = "trip.csv", resample_s = 1}]   # CSV paths relative to this file
     strategies = ["ecms", "dp"]      # names of psfhv_opt.strategies, or "module:function";
                                      # "performance" adds 0-100 km/h etc. once per design
 
@@ -37,22 +38,29 @@ PERFORMANCE = "performance"
 
 @dataclass(frozen=True)
 class CycleSpec:
-    """A cycle by built-in name or CSV path, optionally cut to its first ``head_s`` [s]."""
+    """A cycle by built-in name or CSV path, optionally resampled to a ``resample_s`` [s]
+    step and then cut to its first ``head_s`` [s]. ``source`` is what is loaded (the
+    resolved CSV path; empty: ``name``)."""
 
     name: str
     head_s: float | None = None
+    resample_s: float | None = None
+    source: str = ""
 
     @property
     def label(self) -> str:
-        return self.name if self.head_s is None else f"{self.name}[:{self.head_s:g}s]"
+        label = self.name if self.resample_s is None else f"{self.name}@{self.resample_s:g}s"
+        return label if self.head_s is None else f"{label}[:{self.head_s:g}s]"
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "head_s": self.head_s}
+        return {"name": self.name, "head_s": self.head_s, "resample_s": self.resample_s}
 
     def load(self):
         from psfhv_opt.cycles import load_cycle
 
-        cycle = load_cycle(self.name)
+        cycle = load_cycle(self.source or self.name)
+        if self.resample_s is not None:
+            cycle = cycle.resampled(self.resample_s)
         return cycle if self.head_s is None else cycle.head(self.head_s)
 
 
@@ -89,19 +97,46 @@ class Study:
         return out
 
 
-def _cycle_spec(entry, index: int) -> CycleSpec:
+def _resolve_cycle(name: str, where: str, root: Path | None) -> tuple[str, str]:
+    """(name, source): a built-in's canonical name, or the CSV path as given and resolved
+    against ``root``; ValueError if it is neither."""
+    from psfhv_opt.cycles import builtin_cycles, canonical_cycle_name
+
+    canonical = canonical_cycle_name(name)
+    if canonical is not None:
+        return canonical, ""
+    path = Path(name)
+    if root is not None and not path.is_absolute():
+        path = root / path
+    if not path.is_file():
+        raise ValueError(f"{where} = {name!r}: not a built-in cycle ({', '.join(builtin_cycles())}) "
+                         f"and not an existing CSV file ({str(path)!r})")
+    return name, str(path.resolve())
+
+
+def _positive_seconds(where: str, value) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
+                                       and value > 0):
+        raise ValueError(f"{where} = {value!r}: must be a number > 0 [s]")
+    return float(value)
+
+
+def _cycle_spec(entry, index: int, root: Path | None = None) -> CycleSpec:
     where = f"study.cycles[{index}]"
     if isinstance(entry, str) and entry:
-        return CycleSpec(entry)
+        name, source = _resolve_cycle(entry, where, root)
+        return CycleSpec(name, source=source)
     if isinstance(entry, dict):
-        bad = set(entry) - {"name", "head_s"}
-        if bad or "name" not in entry:
-            raise ValueError(f"{where} = {entry!r}: a table needs 'name' and may have 'head_s'")
-        head = entry.get("head_s")
-        if head is not None and not (isinstance(head, (int, float)) and math.isfinite(head)
-                                     and head > 0):
-            raise ValueError(f"{where}.head_s = {head!r}: must be a number > 0 [s]")
-        return CycleSpec(str(entry["name"]), None if head is None else float(head))
+        bad = set(entry) - {"name", "head_s", "resample_s"}
+        if bad or not isinstance(entry.get("name"), str) or not entry["name"]:
+            raise ValueError(f"{where} = {entry!r}: a table needs 'name' and may have "
+                             "'head_s' and 'resample_s'")
+        name, source = _resolve_cycle(entry["name"], f"{where}.name", root)
+        return CycleSpec(name, _positive_seconds(f"{where}.head_s", entry.get("head_s")),
+                         _positive_seconds(f"{where}.resample_s", entry.get("resample_s")),
+                         source)
     raise ValueError(f"{where} = {entry!r}: must be a cycle name or {{name = ..., head_s = ...}}")
 
 
@@ -174,9 +209,18 @@ def study_from_dict(data: dict, root: Path | None = None) -> Study:
     merged = {name: {**SWEEP_DEFAULTS.get(name, {}), **settings.get(name, {})}
               for name in names if name in SWEEP_DEFAULTS or name in settings}
     return Study(name=str(head.get("name", "study")), base=base,
-                 cycles=tuple(_cycle_spec(c, i) for i, c in enumerate(cycles)),
+                 cycles=_unique_cycles(tuple(_cycle_spec(c, i, root) for i, c in enumerate(cycles))),
                  strategies=names, settings=merged,
                  design_sets=sets, soc_initial=float(soc), include_base=include_base)
+
+
+def _unique_cycles(specs: tuple[CycleSpec, ...]) -> tuple[CycleSpec, ...]:
+    labels = [s.label for s in specs]
+    repeated = sorted({label for label in labels if labels.count(label) > 1})
+    if repeated:
+        raise ValueError(f"study.cycles lists {repeated[0]!r} twice (names are "
+                         "case-insensitive, aliases count: wltc = WLTC3b)")
+    return specs
 
 
 def load_study(path: str | Path) -> Study:

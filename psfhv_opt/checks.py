@@ -1,0 +1,133 @@
+"""Up-front checks of user input, so that a mistake is one clear error before any work runs.
+
+* :func:`check_soc`: a state of charge, finite and in [0, 1].
+* :func:`check_strategy_options`: a strategy's keyword options, by name against its
+  ``solve()`` signature and by value through a probe run on the cycle's first two steps
+  (each strategy validates its options before it computes anything, so the probe costs
+  milliseconds and raises exactly what the real run would raise).
+* :func:`output_dir`, :func:`output_file`: an output path that can really be written,
+  checked by creating it (or a temporary file beside it), which also works for root.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import os
+import tempfile
+from numbers import Real
+from pathlib import Path
+
+__all__ = ["check_soc", "check_strategy_options", "strategy_solve_function", "output_dir",
+           "output_file"]
+
+
+def check_soc(value, name: str = "soc_initial") -> float:
+    """``value`` as a float if it is a finite number in [0, 1]; ValueError otherwise."""
+    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value) \
+            or not 0.0 <= value <= 1.0:
+        raise ValueError(f"{name} = {value!r}: allowed range is [0, 1]")
+    return float(value)
+
+
+def strategy_solve_function(name: str):
+    """The ``solve(params, cycle, soc_initial, **options)`` of a built-in strategy."""
+    from psfhv_opt.strategies import STRATEGIES
+
+    if name not in STRATEGIES:
+        raise ValueError(f"strategy = {name!r}: allowed values are {', '.join(STRATEGIES)}")
+    if name == "nlp":  # the registry holds a lazy wrapper (CasADi loads on first use)
+        from psfhv_opt.strategies.nlp import solve
+
+        return solve
+    return STRATEGIES[name]
+
+
+def _check_option_names(label: str, solve, options: dict, strict: bool) -> None:
+    """Unknown option names raise ValueError; ``strict`` treats a ``**kwargs`` catch-all as
+    no parameter (the built-in strategies name every option they use)."""
+    parameters = inspect.signature(solve).parameters
+    takes_any = any(p.kind is p.VAR_KEYWORD for p in parameters.values())
+    named = [n for n, p in parameters.items()
+             if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)][3:]
+    if takes_any and not strict:
+        return
+    unknown = sorted(set(options) - set(named))
+    if unknown:
+        raise ValueError(f"{label}: unknown option(s) {unknown}; allowed: {', '.join(named)}")
+
+
+def check_strategy_options(strategy: str, params, cycle, soc_initial: float, options: dict,
+                           solve=None) -> None:
+    """ValueError naming the strategy if ``options`` would make it raise on ``cycle``.
+
+    ``solve`` is a ``module:function`` strategy's function (None: the built-in
+    ``strategy``). The probe runs ``solve`` on the first two steps of ``cycle`` from
+    ``soc_initial`` with ``options``; a run that merely fails on so short a piece (status
+    not ``ok``) passes, a raised exception does not.
+    """
+    from psfhv_opt.cycles import DriveCycle
+
+    label = f"strategy {strategy!r}"
+    builtin = solve is None
+    if builtin:
+        solve = strategy_solve_function(strategy)
+    _check_option_names(label, solve, options, strict=builtin)
+    probe = DriveCycle(f"{cycle.name}[probe]", cycle.time_s[:3], cycle.speed_mps[:3],
+                       cycle.grade_percent[:3])
+    try:
+        if builtin:
+            from psfhv_opt.strategies import run_strategy
+
+            run_strategy(strategy, params, probe, soc_initial, **{"progress": False, **options})
+        else:
+            solve(params, probe, soc_initial, **{"progress": False, **options})
+    except (ValueError, TypeError) as exc:
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(f"{label}: {message}") from None
+
+
+def _probe_writable(folder: Path, what: str) -> None:
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".psfhv-write-probe-"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"{what}: cannot write to {str(folder)!r} "
+                         f"({exc.strerror or type(exc).__name__})") from None
+
+
+def output_dir(path, flag: str) -> Path:
+    """Create the output directory ``path`` (given as ``flag``) and check it is writable."""
+    path = Path(path)
+    what = f"{flag} {str(path)!r}"
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{what} exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{what}: cannot create the directory "
+                         f"({exc.strerror or type(exc).__name__})") from None
+    _probe_writable(path, what)
+    return path
+
+
+def output_file(path, flag: str, suffixes: tuple[str, ...] | None = None) -> Path:
+    """Check that the file ``path`` (given as ``flag``) has an allowed suffix and can be
+    written; creates its parent directory. Returns the path."""
+    path = Path(path)
+    what = f"{flag} {str(path)!r}"
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise ValueError(f"{what}: the suffix must be {' or '.join(suffixes)}")
+    if path.is_dir():
+        raise ValueError(f"{what} is a directory, not a file")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise ValueError(f"{what} exists and is not writable")
+    output_dir(path.parent if str(path.parent) else Path("."), flag)
+    if path.exists():
+        try:
+            with open(path, "ab"):
+                pass
+        except OSError as exc:
+            raise ValueError(f"{what}: cannot write ({exc.strerror or type(exc).__name__})") \
+                from None
+    return path
