@@ -353,9 +353,13 @@ def _add_compare(sub) -> None:
         "Run ECMS, adaptive ECMS, DP and the NLP (on DP's engine schedule) on one cycle and "
         "print one row each: fuel [g], km/L, the gap to DP [%], the final SOC, the wall "
         "time and the status. The options are checked before any strategy runs.",
-        ["psfhv-opt compare --cycle UDDS", "psfhv-opt compare --cycle wltc --soc-grid 601 --json"])
+        ["psfhv-opt compare --cycle UDDS",
+         "psfhv-opt compare --cycle wltc --soc-grid 601 --plot figs/ --json"])
     _add_common(parser)
     _add_cycle_args(parser)
+    parser.add_argument("--plot", metavar="DIR",
+                        help="write the strategies side by side (SOC, mode and fuel against "
+                             "time) to DIR/compare_<cycle>.png")
     parser.add_argument("--soc-init", type=float, default=0.6, metavar="X",
                         help="initial flywheel SOC in [0, 1] (default 0.6)")
     parser.add_argument("--soc-grid", type=int, metavar="N", help="DP: number of SOC grid points")
@@ -363,18 +367,27 @@ def _add_compare(sub) -> None:
 
 
 def _cmd_compare(args) -> int:
-    from psfhv_opt.checks import check_strategy_options
+    from psfhv_opt.checks import check_strategy_options, output_dir
     from psfhv_opt.compare import compare_rows
     from psfhv_opt.kinematics import check_design
 
     params = _params(args)
     check_design(params.design)
     soc = _soc(args)
+    if args.plot:
+        output_dir(args.plot, "--plot")
     cycle = _load_cycle(args)
     options = _strategy_options(args)
     if options:
         check_strategy_options("dp", params, cycle, soc, options)
-    rows = compare_rows(params, cycle, soc, options, progress=_progress(args))
+    results: dict = {}
+    rows = compare_rows(params, cycle, soc, options, progress=_progress(args), results=results)
+    if args.plot and results:
+        from psfhv_opt.plotting import write_comparison
+
+        stem = "".join(c if c.isalnum() or c in "-_" else "_" for c in cycle.name)
+        path = write_comparison(results, f"{args.plot}/compare_{stem}.png")
+        print(f"wrote {path}", file=sys.stderr)
     if args.json:
         _print_json({"cycle": cycle.name, "soc_initial": soc, "rows": rows})
         return 0

@@ -18,12 +18,13 @@ COMPARE_STRATEGIES = ("ecms", "adaptive-ecms", "dp", "nlp")
 
 def compare_rows(params: PSFHV, cycle: DriveCycle, soc_initial: float,
                  dp_options: dict | None = None, strategies=COMPARE_STRATEGIES,
-                 progress: bool = False) -> list[dict]:
+                 progress: bool = False, results: dict | None = None) -> list[dict]:
     """One row per strategy: fuel [g], km/L, gap to DP [%], final SOC [-], wall [s], status.
 
     The NLP refines DP's schedule when DP ran first. A strategy that raises gets a row
     with status ``error`` and the exception's first line; a design outside the full-hybrid
-    rule raises ValueError before any strategy runs.
+    rule raises ValueError before any strategy runs. ``results``, if given, receives each
+    strategy's Result by name (for the figures of ``compare --plot``).
     """
     check_design(params.design)
     rows = []
@@ -41,6 +42,8 @@ def compare_rows(params: PSFHV, cycle: DriveCycle, soc_initial: float,
             summary = result.to_json_dict()
             if name == "dp":
                 dp_result = result
+            if results is not None:
+                results[name] = result
         except Exception as exc:  # a failing strategy is a row, not a crash
             row.update(status="error", message=f"{type(exc).__name__}: {exc}".splitlines()[0])
         else:

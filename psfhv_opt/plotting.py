@@ -20,7 +20,7 @@ from psfhv_opt.powertrain import Mode  # noqa: E402
 from psfhv_opt.result import Result  # noqa: E402
 
 __all__ = ["plot_timeseries", "plot_engine_map", "plot_flywheel_speed", "plot_energy_breakdown",
-           "plot_result"]
+           "plot_result", "plot_comparison", "write_comparison"]
 
 _MODE_COLOURS = {
     Mode.STANDSTILL: "0.6", Mode.FLYWHEEL_DRIVE: "tab:green", Mode.REGEN: "tab:cyan",
@@ -193,3 +193,76 @@ def plot_result(result: Result, params: PSFHV, out_dir) -> list[Path]:
         plt.close(figure)
         paths.append(path)
     return paths
+
+
+def plot_comparison(results: dict[str, Result], axes=None):
+    """Strategies side by side on one cycle: SOC [%] with the speed, the mode of each
+    strategy as a band, and the cumulative fuel [g], against time (three Axes).
+
+    ``results`` maps a strategy name to its Result, in legend order. A run that stopped
+    early (infeasible) ends where it stopped.
+    """
+    if not results:
+        raise ValueError("plot_comparison needs at least one Result")
+    names = list(results)
+    if axes is None:
+        _, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True, gridspec_kw={
+            "height_ratios": [1.3, 0.25 * len(names) + 0.5, 1.1]})
+    colours = {name: f"C{i}" for i, name in enumerate(names)}
+    first = next(iter(results.values())).timeseries
+    ax = axes[0]
+    speed = ax.twinx()
+    speed.plot(first["time_s"], first["speed_kmh"], color="0.75", lw=0.8)
+    speed.set_ylabel("vehicle speed [km/h]", color="0.5")
+    ax.set_zorder(speed.get_zorder() + 1)
+    ax.patch.set_visible(False)
+    for name, result in results.items():
+        frame = result.timeseries
+        ax.plot(frame["time_s"], frame["soc_pct"], color=colours[name], lw=1.0,
+                label=f"{name}: {_title(result).split(': ', 1)[1]}")
+    ax.set_ylim(0, 100)
+    ax.set_ylabel("flywheel SOC [%]")
+    ax.legend(loc="upper right", fontsize=7)
+    ax.set_title(f"Strategies on {next(iter(results.values())).summary.get('cycle', '?')}",
+                 fontsize=10)
+
+    ax = axes[1]
+    for row, (name, result) in enumerate(results.items()):
+        frame = result.timeseries
+        t = frame["time_s"].to_numpy()
+        widths = frame["dt_s"].to_numpy()
+        modes = frame["mode"].to_numpy()
+        for mode in Mode:
+            hit = modes == mode
+            if hit.any():
+                ax.broken_barh(list(zip(t[hit], widths[hit])), (row - 0.4, 0.8),
+                               facecolors=_MODE_COLOURS[mode])
+    ax.set_yticks(range(len(names)))
+    ax.set_yticklabels(names, fontsize=8)
+    ax.set_ylim(len(names) - 0.5, -0.5)
+    handles = [plt.Rectangle((0, 0), 1, 1, color=_MODE_COLOURS[m]) for m in Mode]
+    ax.legend(handles, [_label(m) for m in Mode], loc="upper left", bbox_to_anchor=(1.01, 1.0),
+              fontsize=7, title="mode", title_fontsize=7)
+
+    ax = axes[2]
+    for name, result in results.items():
+        frame = result.timeseries
+        fuel = np.cumsum(frame["fuel_rate_g_s"].to_numpy() * frame["dt_s"].to_numpy())
+        ax.plot(frame["time_s"] + frame["dt_s"], fuel, color=colours[name], lw=1.0, label=name)
+    ax.set_ylabel("cumulative fuel [g]")
+    ax.set_xlabel("time [s]")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.grid(alpha=0.3)
+    return axes
+
+
+def write_comparison(results: dict[str, Result], path) -> Path:
+    """:func:`plot_comparison` written to ``path`` (PNG); returns the path."""
+    axes = plot_comparison(results)
+    figure = axes[0].figure
+    figure.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path

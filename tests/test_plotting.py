@@ -38,3 +38,41 @@ def test_axes_carry_units_and_data(short_result, params):
     ax = plotting.plot_energy_breakdown(short_result)
     assert "MJ" in ax.get_xlabel()
     plt.close(ax.figure)
+
+
+def test_comparison_draws_each_strategy_side_by_side(params, udds):
+    from psfhv_opt.strategies import run_strategy
+
+    cycle = udds.head(150)
+    results = {"ecms": ecms.solve(params, cycle, 0.6, equivalence_factor=3.0),
+               "dp": run_strategy("dp", params, cycle, 0.6, soc_grid=51, ratio_grid=11,
+                                  soc_final_tol=0.05)}
+    soc_ax, mode_ax, fuel_ax = plotting.plot_comparison(results)
+    assert [line.get_label().split(":")[0] for line in soc_ax.get_lines()] == ["ecms", "dp"]
+    for line, result in zip(fuel_ax.get_lines(), results.values()):
+        # the cumulative fuel ends at the run's fuel
+        assert line.get_ydata()[-1] == pytest.approx(result.summary["fuel_g"], rel=1e-9)
+    assert [t.get_text() for t in mode_ax.get_yticklabels()] == ["ecms", "dp"]
+    # every step of each run is one mode bar: the bars of a row cover that run's duration
+    covered = {}
+    for collection in mode_ax.collections:
+        for bar in collection.get_paths():
+            x, y = bar.vertices[:, 0], bar.vertices[:, 1]
+            row = int(round(y.mean()))
+            covered[row] = covered.get(row, 0.0) + x.max() - x.min()
+    for row, result in enumerate(results.values()):
+        assert covered[row] == pytest.approx(result.timeseries["dt_s"].sum())
+    plt.close(soc_ax.figure)
+
+
+def test_cli_compare_plot_writes_the_figure(tmp_path, capsys):
+    from psfhv_opt.cli import main
+
+    path = tmp_path / "head.csv"
+    path.write_text("time_s,speed_mps\n" + "".join(f"{t},{min(t, 60 - t, 8) / 2}\n"
+                                                   for t in range(61)))
+    assert main(["compare", "--cycle", str(path), "--soc-grid", "51", "--ratio-grid", "11",
+                 "--plot", str(tmp_path / "figs"), "--quiet"]) == 0
+    figure = tmp_path / "figs" / "compare_head.png"
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and figure.stat().st_size > 20_000
+    assert f"wrote {figure}" in capsys.readouterr().err

@@ -518,6 +518,67 @@ def test_dask_local_cluster_gives_the_same_table_as_loky(tmp_path):
                                   check_dtype=False)
 
 
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def test_dask_unreachable_scheduler_is_one_line(tmp_path, capsys):
+    pytest.importorskip("distributed")
+    config = write_toml(tmp_path / "study.toml", cheap_config())
+    start = time.monotonic()
+    assert main(["sweep", "--config", str(config), "--out", str(tmp_path / "out"), "--backend",
+                 "dask", "--scheduler", f"tcp://127.0.0.1:{free_port()}", "--timeout", "2",
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "cannot reach the dask scheduler" in err, err
+    assert time.monotonic() - start < 60
+
+
+def test_dask_without_workers_is_one_line(tmp_path, capsys):
+    distributed = pytest.importorskip("distributed")
+    config = write_toml(tmp_path / "study.toml", cheap_config())
+    with distributed.LocalCluster(n_workers=0, dashboard_address=None) as cluster:
+        assert main(["sweep", "--config", str(config), "--out", str(tmp_path / "out"),
+                     "--backend", "dask", "--scheduler", cluster.scheduler_address,
+                     "--timeout", "2", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no dask worker connected" in err, err
+
+
+def test_dask_sweep_whose_only_worker_dies_stops_after_the_timeout(tmp_path, capsys):
+    import threading
+
+    distributed = pytest.importorskip("distributed")
+    data = cheap_config(strategies=("dp",), head_s=600.0)
+    data["strategy"] = {"dp": {"soc_grid": 301, "ratio_grid": 51, "workers": 1}}
+    config = write_toml(tmp_path / "study.toml", data)
+    out = tmp_path / "out"
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        def kill_the_worker_after_the_first_row() -> None:
+            store, deadline = ResultStore(out), time.monotonic() + 120
+            while time.monotonic() < deadline:
+                if any(s != "infeasible_design" for s in store.statuses().values()):
+                    break
+                time.sleep(0.05)
+            cluster.scale(0)
+
+        killer = threading.Thread(target=kill_the_worker_after_the_first_row)
+        killer.start()
+        code = main(["sweep", "--config", str(config), "--out", str(out), "--backend", "dask",
+                     "--scheduler", cluster.scheduler_address, "--timeout", "4", "--quiet"])
+        killer.join()
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert "no unit finished within 4 s" in err and "0 dask worker(s)" in err
+    kept = read_results(out)
+    assert 1 <= (kept["status"] != "infeasible_design").sum() < 8  # the rows so far are kept
+
+
 def test_backend_arguments_are_checked(tmp_path):
     study = study_from_dict(cheap_config())
     with pytest.raises(ValueError, match="backend = 'spark'"):
