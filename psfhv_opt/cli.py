@@ -391,7 +391,10 @@ def _cmd_compare(args) -> int:
     if args.json:
         _print_json({"cycle": cycle.name, "soc_initial": soc, "rows": rows})
         return 0
-    fmt = lambda v, spec: "-" if v is None else format(v, spec)  # noqa: E731
+    def fmt(value, spec: str) -> str:
+        width = int(spec.lstrip("+").split(".")[0])
+        return format("-", f">{width}") if value is None else format(value, spec)
+
     print(f"{cycle.name}, initial SOC {soc:.3f}")
     print(f"  {'strategy':<14} {'fuel [g]':>9} {'km/L':>7} {'gap to DP':>10} {'SOC end':>8} "
           f"{'wall [s]':>9}  status")

@@ -66,3 +66,52 @@ def test_design_outside_the_full_hybrid_rule_is_rejected(tmp_path, capsys, comma
     assert main([command, "--design", str(path), "--cycle", "UDDS"]) == 2
     err = capsys.readouterr().err
     assert "N_fn" in err and "n_max = 0.8" in err and len(err.strip().splitlines()) == 1
+
+
+def test_every_subcommand_help_has_a_description_and_an_example():
+    from psfhv_opt.cli import _COMMANDS, build_parser
+
+    parser = build_parser()
+    subparsers = next(a for a in parser._actions if a.dest == "command").choices
+    assert set(subparsers) == set(_COMMANDS)
+    for name, sub in subparsers.items():
+        text = sub.format_help()
+        assert sub.description and len(sub.description) > 40, name
+        examples = text.split("examples:", 1)[1]
+        assert f"psfhv-opt {name} " in examples or examples.strip() == f"psfhv-opt {name}", name
+
+
+def short_csv(tmp_path):
+    path = tmp_path / "short.csv"
+    path.write_text("time_s,speed_mps\n" + "".join(f"{t},{min(t, 80 - t, 10) / 2}\n"
+                                                   for t in range(81)))
+    return str(path)
+
+
+def bars(text: str) -> bool:
+    return "%|" in text or "/s]" in text or "it]" in text
+
+
+def test_progress_bars_show_by_default(tmp_path, capsys):
+    assert main(["run", "--cycle", short_csv(tmp_path), "--strategy", "dp", "--soc-grid", "51",
+                 "--ratio-grid", "11"]) in (0, 1)
+    assert bars(capsys.readouterr().err)
+
+
+@pytest.mark.parametrize("command", [
+    ["run", "--cycle", "{csv}", "--strategy", "dp", "--soc-grid", "51", "--ratio-grid", "11"],
+    ["run", "--cycle", "{csv}", "--strategy", "adaptive-ecms"],
+    ["compare", "--cycle", "{csv}", "--soc-grid", "51", "--ratio-grid", "11"],
+    ["performance", "--dt", "0.05"],
+    ["compare-vehicles", "--quick"],
+    ["sweep", "--config", "{study}", "--out", "{out}"],
+])
+def test_quiet_turns_off_every_progress_bar(tmp_path, capsys, command):
+    study = tmp_path / "study.toml"
+    study.write_text('[study]\ncycles = ["{csv}"]\nstrategies = ["ecms"]\n'
+                     '[strategy.ecms]\nequivalence_factor = 3.0\n'.replace("{csv}", short_csv(tmp_path)))
+    args = [a.replace("{csv}", short_csv(tmp_path)).replace("{study}", str(study))
+            .replace("{out}", str(tmp_path / "out")) for a in command]
+    assert main(args + ["--quiet"]) in (0, 1)
+    err = capsys.readouterr().err
+    assert not bars(err), err

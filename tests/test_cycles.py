@@ -243,3 +243,31 @@ def test_directory_and_binary_cycle_files_are_named(tmp_path):
     binary.write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff\xfe")
     with pytest.raises(ValueError, match=r"cycle\.csv.*not UTF-8"):
         load_cycle(binary)
+
+
+def test_compare_runs_us06_and_reports_where_each_strategy_stops(capsys):
+    """A new built-in cycle in compare: from SOC 0.6 the US06 launch empties the flywheel,
+    and every strategy's row says where, with only reachable values."""
+    from psfhv_opt.cli import main
+
+    assert main(["compare", "--cycle", "us06", "--soc-grid", "101", "--ratio-grid", "21",
+                 "--json", "--quiet"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["cycle"] == "US06"
+    rows = {r["strategy"]: r for r in payload["rows"]}
+    assert set(rows) == {"ecms", "adaptive-ecms", "dp", "nlp"}
+    for row in rows.values():
+        assert row["status"] == "infeasible" and "t = " in row["message"]
+        assert 0.0 <= row["soc_final"] <= 1.0 and row["fuel_economy_km_per_l"] is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cycle", ["wltc", "nedc"])
+def test_compare_runs_the_new_cycles_in_full(cycle, capsys):
+    from psfhv_opt.cli import main
+
+    assert main(["compare", "--cycle", cycle, "--json", "--quiet"]) == 0
+    rows = {r["strategy"]: r for r in json.loads(capsys.readouterr().out)["rows"]}
+    assert rows["dp"]["status"] == "ok" and abs(rows["dp"]["soc_final"] - 0.6) <= 1e-3
+    # DP is the optimum on the shared model; the NLP refines its schedule
+    assert rows["nlp"]["fuel_g"] <= rows["dp"]["fuel_g"] * 1.001

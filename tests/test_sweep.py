@@ -29,6 +29,7 @@ from psfhv_opt.sweep.report import pareto_front
 ROOT = Path(__file__).resolve().parents[1]
 QUICK = ROOT / "studies" / "sweep_quick.toml"
 NEIGHBOURHOOD = ROOT / "studies" / "sweep_paper_neighbourhood.toml"
+STANDARD_CYCLES = ROOT / "studies" / "sweep_standard_cycles.toml"
 # Columns that legitimately differ between two runs of the same unit.
 VOLATILE = ("wall_s",)
 
@@ -690,6 +691,8 @@ def test_committed_study_configs_are_valid():
     assert len(quick.designs()) == 9
     neighbourhood = load_study(NEIGHBOURHOOD)
     assert len(neighbourhood.designs()) >= 200
+    standard = load_study(STANDARD_CYCLES)
+    assert [c.label for c in standard.cycles] == ["UDDS", "HWFET", "WLTC3b", "US06", "NEDC"]
     assert {"k1", "k2", "k3", "k_fd", "k_fw"} <= set(neighbourhood.swept_fields)
 
 
@@ -712,3 +715,32 @@ def test_performance_metrics_run_once_per_design_and_feed_the_pareto_front(tmp_p
     sweep_report(tmp_path)
     pareto = pd.read_csv(tmp_path / "report" / "pareto.csv")
     assert 1 <= len(pareto) <= 2 and pareto["time_0_100_kmh_s"].notna().all()
+
+
+def load_cycle_head(name, seconds):
+    from psfhv_opt.cycles import load_cycle
+
+    return load_cycle(name).head(seconds)
+
+
+def test_the_standard_cycles_study_runs_every_new_cycle(tmp_path):
+    """WLTC 3b, US06 and NEDC in a sweep: the study's designs on the first 120 s of each."""
+    study = load_study(STANDARD_CYCLES)
+    assert len(study.designs()) == 3
+    study = dataclasses.replace(
+        study, cycles=tuple(CycleSpec(c.name, 120.0) for c in study.cycles), design_sets=(),
+        settings={**study.settings, "dp": {"soc_grid": 51, "ratio_grid": 21,
+                                           "soc_final_tol": 0.05, "workers": 1}})
+    summary = run_sweep(study, tmp_path, jobs=2, progress=False)
+    table = read_results(tmp_path)
+    assert summary.total == len(table) == 5 * 2 and table["key"].is_unique
+    assert set(table["cycle"]) == {f"{n}[:120s]" for n in ("UDDS", "HWFET", "WLTC3b", "US06", "NEDC")}
+    dp = table[table.strategy == "dp"].set_index("cycle")
+    # DP follows the first two minutes of every cycle but US06, whose launch empties the
+    # flywheel from SOC 0.6 (the run stops there; its row shows only reachable values)
+    assert (dp.drop(index="US06[:120s]")["status"] == "ok").all(), dp[["status", "message"]]
+    assert dp.loc["US06[:120s]", "status"] == "infeasible"
+    assert "flywheel SOC" in dp.loc["US06[:120s]", "message"]
+    assert table["soc_final"].between(0.0, 1.0).all()
+    wltc = load_cycle_head("WLTC", 120.0)
+    assert dp.loc["WLTC3b[:120s]", "distance_km"] == pytest.approx(wltc.distance_km)
