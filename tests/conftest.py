@@ -14,6 +14,19 @@ from psfhv_opt.cycles import load_cycle  # noqa: E402
 from psfhv_opt.params import default_params  # noqa: E402
 
 
+def pytest_report_header(config):
+    """The versions under test of the dependencies whose ranges pyproject.toml caps."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    found = []
+    for name in ("numpy", "scipy", "pandas", "pyarrow", "casadi", "joblib", "dask"):
+        try:
+            found.append(f"{name} {version(name)}")
+        except PackageNotFoundError:
+            found.append(f"{name} missing")
+    return "psfhv-opt dependencies: " + ", ".join(found)
+
+
 @pytest.fixture(scope="session")
 def params():
     return default_params()

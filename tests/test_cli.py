@@ -115,3 +115,24 @@ def test_quiet_turns_off_every_progress_bar(tmp_path, capsys, command):
     assert main(args + ["--quiet"]) in (0, 1)
     err = capsys.readouterr().err
     assert not bars(err), err
+
+
+def test_every_command_that_runs_a_design_takes_design(tmp_path, capsys):
+    """The README: every command that runs a design takes --design (sweep: the base)."""
+    from psfhv_opt.cli import build_parser
+
+    subparsers = next(a for a in build_parser()._actions if a.dest == "command").choices
+    for name, sub in subparsers.items():
+        takes = any("--design" in a.option_strings for a in sub._actions)
+        assert takes == (name not in ("cycles", "sweep-report")), name
+    design = tmp_path / "d.toml"
+    design.write_text("[design]\nk_fd = 2.4\n")
+    study = tmp_path / "study.toml"
+    study.write_text('[study]\ncycles = [{name = "UDDS", head_s = 60}]\nstrategies = ["ecms"]\n'
+                     "[strategy.ecms]\nequivalence_factor = 3.0\n")
+    out = tmp_path / "out"
+    assert main(["sweep", "--config", str(study), "--out", str(out), "--design", str(design),
+                 "--quiet"]) == 0
+    from psfhv_opt.sweep import read_results
+
+    assert list(read_results(out)["k_fd"]) == [2.4]
