@@ -81,7 +81,9 @@ def write_toml(path: Path, data: dict) -> Path:
 
 
 def stable_columns(frame: pd.DataFrame) -> pd.DataFrame:
-    cols = sorted(c for c in frame.columns if c not in VOLATILE)
+    # DP's summary also times its passes (dp_backward_s, dp_forward_s, ...)
+    cols = sorted(c for c in frame.columns
+                  if c not in VOLATILE and not (c.startswith("dp_") and c.endswith("_s")))
     return frame[cols].sort_values("key").reset_index(drop=True)
 
 
@@ -347,8 +349,10 @@ def corrupt(path: Path) -> None:
 
 
 @pytest.mark.parametrize("which", ["compact", "part"])
-def test_a_corrupt_file_is_quarantined_and_its_units_run_again(tmp_path, which):
-    study = study_from_dict(cheap_config())
+def test_a_corrupt_file_is_quarantined_and_its_units_run_again(tmp_path, capsys, which):
+    data = cheap_config(strategies=("ecms", "dp"))
+    data["strategy"]["dp"] = {"soc_grid": 31, "ratio_grid": 11, "soc_final_tol": 0.05}
+    study = study_from_dict(data)
     run_sweep(study, tmp_path, jobs=2, progress=False, compact=(which == "compact"))
     expected = read_results(tmp_path)
     store = ResultStore(tmp_path)
@@ -358,6 +362,9 @@ def test_a_corrupt_file_is_quarantined_and_its_units_run_again(tmp_path, which):
     corrupt(victim)
     with pytest.warns(StoreWarning, match="skipped"):
         assert len(store.read()) == len(expected) - lost  # readers skip it, they do not fail
+    assert main(["sweep-report", str(tmp_path)]) == 0  # the report still works
+    warned = [line for line in capsys.readouterr().err.splitlines() if "warning:" in line]
+    assert len(warned) >= 1 and all("is invalid (not a readable parquet file" in w for w in warned)
     with pytest.warns(StoreWarning, match=r"not a readable parquet file.*moved to quarantine"):
         again = run_sweep(study, tmp_path, jobs=2, progress=False)
     assert again.quarantined == 1
