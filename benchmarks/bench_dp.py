@@ -80,7 +80,7 @@ def _child(config: dict) -> dict:
         out["wall_s"] = time.perf_counter() - wall
         out["cpu_s"] = time.process_time() - cpu
         # the fast recursion (float64, coarse grid throughout) must give the same values
-        fast = dp.backward(problem)[0]
+        fast = dp.backward(problem)[0].values
         # compare where the cost is physical (BIG-contaminated interpolants differ in rounding)
         finite = value < 1e6
         out["max_abs_diff_g"] = float(np.max(np.abs(fast[finite] - value[finite])))

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from psfhv_opt.cli import main
-from psfhv_opt.strategies import dp_core
 from psfhv_opt.vehicles import VEHICLES, make_vehicle
 from psfhv_opt.vehicles import electric_machine as em
 from psfhv_opt.vehicles.acceleration import acceleration_run
@@ -85,21 +84,6 @@ def test_masses_follow_appendix_b():
     assert conv.mass_kg == 1221 + 331 + 114
     assert par.mass_kg == conv.mass_kg + 60 + 210
     assert ps.mass_kg == 1221 + 331 + 57 + 33 + 138
-
-
-def test_dp_core_finds_known_optimum():
-    # one unit must be moved from x = 0 to x = 1 over 4 steps; cost u^2 per step is
-    # minimised by equal steps of 0.25: total 4 * 0.0625
-    controls = np.linspace(-0.5, 0.5, 21)[None, :]
-
-    def stage(k, x):
-        return controls ** 2, x + controls, np.ones_like(controls, dtype=bool)
-
-    nodes = np.linspace(0.0, 1.0, 41)
-    sol = dp_core.solve(4, nodes, stage, dp_core.window_penalty(1.0, 1e-9, 1e6), 0.0)
-    assert sol.feasible
-    assert sol.value_at_initial == pytest.approx(0.25, abs=1e-9)
-    assert np.allclose(np.diff(sol.state), 0.25)
 
 
 def test_battery_and_machine_losses_are_positive_both_ways():

@@ -8,7 +8,7 @@
   :mod:`psfhv_opt.strategies.ecms.step_loop`); s [-] is tuned by the ECMS root-finder
   :func:`psfhv_opt.strategies.ecms.tuning.find_equivalence_factor` so that the final
   SOC returns to the initial one within ``soc_tol``.
-* ``dp`` (HEVs): :mod:`psfhv_opt.strategies.dp_core` over the battery SOC, charge
+* ``dp`` (HEVs): the DP core :mod:`psfhv_opt.strategies.dp.core` over the battery SOC, charge
   sustaining: final SOC within ``soc_final_tol`` of the initial one (linear penalty
   ``soc_penalty_g`` per unit SOC outside).
 
@@ -24,7 +24,7 @@ import numpy as np
 
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.result import Result
-from psfhv_opt.strategies import dp_core
+from psfhv_opt.strategies.dp import core as dp_core
 from psfhv_opt.strategies.ecms.step_loop import StepCandidates, choose_steps
 from psfhv_opt.strategies.ecms.tuning import find_equivalence_factor
 from psfhv_opt.vehicles.common import replay, wheel_demand

@@ -1,0 +1,126 @@
+"""The PS-FHV DP problem: grids, per-step demand and terminal window (validated options).
+
+State: flywheel SOC [-] on ``soc_grid`` equally spaced nodes in [soc_min, soc_max]; a fine
+grid of at least 2001 nodes on the last ``endgame_steps`` steps, the end and (by default)
+every step at rest. Controls per step: engine on at each of ``ratio_grid`` equally spaced
+CVT ratios in [n_min, n_max]; engine off with regen_fraction 1 and 0. Terminal cost: a
+linear penalty outside the final-SOC window, evaluated at the continuous final SOC.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from psfhv_opt import powertrain as pt
+from psfhv_opt.cycles import DriveCycle
+from psfhv_opt.params import PSFHV
+
+__all__ = ["DPProblem", "build_problem", "DEFAULT_SOC_GRID", "DEFAULT_RATIO_GRID", "DTYPES"]
+
+#: Default grids: inside the range where halving the spacing changes the UDDS and HWFET
+#: fuel by < 0.3 % (studies/dp_grid_convergence.py, docs/dp.md).
+DEFAULT_SOC_GRID = 2401
+DEFAULT_RATIO_GRID = 101
+
+DTYPES = {"float32": np.float32, "float64": np.float64}
+_WINDOW_AIM = 0.98  # share of the final-SOC window the terminal cost treats as free
+
+
+@dataclass(frozen=True)
+class DPProblem:
+    """Grids, per-step demand and terminal window of one DP run (SI units, SOC in [-])."""
+
+    params: PSFHV
+    demand: pt.StepDemand
+    soc_nodes: np.ndarray  # (S,) float64, the coarse grid
+    ratio_nodes: np.ndarray  # (R,) float64
+    endgame_nodes: np.ndarray  # the fine grid (steps at rest, the endgame and the end)
+    endgame_steps: int
+    fine_steps: np.ndarray  # (n_steps + 1,) bool: the state of step k lives on the fine grid
+    at_rest: np.ndarray  # (n_steps,) bool: the car stands still (no wheel torque)
+    soc_final: float
+    soc_final_tol: float
+    soc_penalty_g: float  # [g per unit SOC] outside the window
+    dtype: type
+
+    @property
+    def n_steps(self) -> int:
+        return self.demand.n_steps
+
+    @property
+    def n_candidates(self) -> int:
+        return self.ratio_nodes.size + 2
+
+    def nodes_at(self, k: int) -> np.ndarray:
+        """The SOC grid [-] of step k (0 .. n_steps)."""
+        return self.endgame_nodes if self.fine_steps[k] else self.soc_nodes
+
+    def terminal_cost_g(self, soc):
+        """Terminal cost [g]: linear penalty outside the final-SOC window."""
+        # The optimum hugs the window edge; aiming _WINDOW_AIM inside it keeps round-off
+        # differences between the recursion and the replay from landing just outside.
+        half_width = self.soc_final_tol * _WINDOW_AIM
+        excess = np.maximum(np.abs(np.asarray(soc) - self.soc_final) - half_width, 0.0)
+        return self.soc_penalty_g * excess
+
+
+def _check_int(name: str, value, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} = {value!r}: must be an integer >= {minimum}")
+    return int(value)
+
+
+def _check_range(name: str, value, lo: float, hi: float) -> float:
+    if not isinstance(value, (int, float, np.floating)) or not lo <= float(value) <= hi:
+        raise ValueError(f"{name} = {value!r}: allowed range is [{lo}, {hi}]")
+    return float(value)
+
+
+def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
+                  soc_grid: int = DEFAULT_SOC_GRID, ratio_grid: int = DEFAULT_RATIO_GRID,
+                  soc_min: float = 0.0, soc_max: float = 1.0,
+                  soc_final: float | None = None, soc_final_tol: float = 1e-3,
+                  soc_penalty_g: float = 1e4, endgame_steps: int = 10,
+                  fine_at_rest: bool = True, dtype: str = "float32") -> DPProblem:
+    """Validate the options and set up the grids (see :func:`psfhv_opt.strategies.dp.solve`
+    for their meaning)."""
+    soc_grid = _check_int("soc_grid", soc_grid, 2)
+    ratio_grid = _check_int("ratio_grid", ratio_grid, 2)
+    soc_min = _check_range("soc_min", soc_min, 0.0, 1.0)
+    soc_max = _check_range("soc_max", soc_max, 0.0, 1.0)
+    if soc_min >= soc_max:
+        raise ValueError(f"soc_min = {soc_min} must be below soc_max = {soc_max}")
+    soc_initial = _check_range("soc_initial", soc_initial, soc_min, soc_max)
+    soc_final = soc_initial if soc_final is None else _check_range("soc_final", soc_final,
+                                                                   soc_min, soc_max)
+    soc_final_tol = _check_range("soc_final_tol", soc_final_tol, 0.0, 1.0)
+    soc_penalty_g = _check_range("soc_penalty_g", soc_penalty_g, 0.0, 1e12)
+    endgame_steps = _check_int("endgame_steps", endgame_steps, 0)
+    if dtype not in DTYPES:
+        raise ValueError(f"dtype = {dtype!r}: allowed values are {', '.join(DTYPES)}")
+    design = params.design
+    demand = pt.cycle_demand(params, cycle)
+    dn_reach = design.dn_max_per_s * float(np.min(demand.dt_s))
+    if dn_reach < design.n_max - design.n_min:
+        raise ValueError(
+            f"design.dn_max_per_s = {design.dn_max_per_s} with a {np.min(demand.dt_s):g} s step "
+            f"reaches only dN = {dn_reach:g} < n_max - n_min = {design.n_max - design.n_min:g}; "
+            "this DP treats N as a free control and needs dn_max_per_s * dt >= n_max - n_min")
+    soc_nodes = np.linspace(soc_min, soc_max, soc_grid)
+    # Endgame grid: at most half the window per spacing, so the window holds >= 4 nodes.
+    fine = max(soc_grid, int(np.ceil((soc_max - soc_min) / max(soc_final_tol / 2, 1e-6))) + 1)
+    endgame_nodes = np.linspace(soc_min, soc_max, fine)
+    endgame_steps = min(endgame_steps, demand.n_steps)
+    at_rest = (demand.omega_c3_rad_s == 0) & (demand.torque_c3_nm == 0)
+    fine_steps = np.zeros(demand.n_steps + 1, dtype=bool)
+    fine_steps[demand.n_steps - endgame_steps:] = endgame_steps > 0
+    if fine_at_rest:
+        fine_steps[:-1] |= at_rest
+    return DPProblem(params=params, demand=demand, soc_nodes=soc_nodes,
+                     endgame_nodes=endgame_nodes, endgame_steps=endgame_steps,
+                     fine_steps=fine_steps, at_rest=at_rest,
+                     ratio_nodes=np.linspace(design.n_min, design.n_max, ratio_grid),
+                     soc_final=soc_final, soc_final_tol=soc_final_tol,
+                     soc_penalty_g=soc_penalty_g, dtype=DTYPES[dtype])

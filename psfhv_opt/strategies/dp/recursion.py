@@ -1,0 +1,86 @@
+"""The PS-FHV DP's backward recursion (the fast path of :mod:`psfhv_opt.strategies.dp.core`).
+
+Moving steps keep only the feasible engine-on candidates; the engine-off part of coarse
+steps is evaluated for blocks of steps at once; steps at rest share one stage evaluation
+(their demand is identical). With ``workers`` > 1 on Linux a forked second process computes
+most stages ahead of the recursion (:mod:`psfhv_opt.strategies.dp.pipeline`). Both paths
+give the same values to the bit; :func:`backward_reference` is the readable dense
+recursion they are tested against.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from psfhv_opt.strategies.dp import core, stages
+from psfhv_opt.strategies.dp.pipeline import backward_pipelined, second_process_available
+from psfhv_opt.strategies.dp.problem import DPProblem
+
+__all__ = ["backward", "backward_reference", "reference_stage", "default_workers",
+           "backward_evaluations"]
+
+
+def default_workers() -> int:
+    """Processes of the backward pass when ``workers`` is None."""
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+def backward(problem: DPProblem, *, workers: int | None = None,
+             progress: bool = False) -> list[core.CostToGo]:
+    """Backward recursion; returns the cost-to-go [g] of every step 0 .. n_steps on the
+    grid of that step (:meth:`DPProblem.nodes_at`); BIG marks states with no feasible path.
+
+    ``workers``: processes (default :func:`default_workers`; more than 2 use 2; the stage
+    code is bound by the interpreter lock, so threads would not help).
+    """
+    from tqdm.auto import tqdm
+
+    n, dtype = problem.n_steps, problem.dtype
+    workers = default_workers() if workers is None else int(workers)
+    if workers < 1:
+        raise ValueError(f"workers = {workers!r}: must be >= 1")
+    if second_process_available(workers):
+        return backward_pipelined(problem, progress)
+    values: list[core.CostToGo] = [None] * (n + 1)
+    nodes_end = problem.nodes_at(n)
+    values[n] = core.CostToGo(nodes_end, problem.terminal_cost_g(nodes_end).astype(dtype))
+    off = stages.off_blocks(problem)
+    shared: dict[tuple, list] = {}
+    bar = tqdm(total=n, desc="DP backward", unit="step", disable=not progress, leave=False)
+    for k in range(n - 1, -1, -1):
+        parts = stages.stage_shared(problem, k, off, shared)
+        following = None if k == n - 1 else values[k + 1]
+        values[k] = core.CostToGo(problem.nodes_at(k), core.step_values(
+            parts, following, problem.terminal_cost_g, dtype))
+        bar.update()
+    bar.close()
+    return values
+
+
+def reference_stage(problem: DPProblem) -> core.StageFn:
+    """The stage callback of the reference recursion: every candidate on every node (the
+    problem's dtype for the model, float64 for the recursion)."""
+    def stage(k: int, soc: np.ndarray):
+        fuel, soc_next = stages.candidates_dense(problem, k, soc[:, 0], problem.dtype)
+        return fuel, soc_next, fuel < core.BIG
+
+    return stage
+
+
+def backward_reference(problem: DPProblem, *, progress: bool = False) -> list[core.CostToGo]:
+    """The reference recursion (:func:`core.backward`) on the same problem; its values
+    equal :func:`backward`'s where feasible (tests)."""
+    return core.backward(problem.n_steps, problem.nodes_at, reference_stage(problem),
+                         problem.terminal_cost_g, progress=progress)
+
+
+def backward_evaluations(problem: DPProblem) -> int:
+    """Candidates [-] the backward pass covers: nodes x candidates per step, those pruned
+    as infeasible before their evaluation included (steps at rest share one)."""
+    n = problem.n_steps
+    rest_keys = {stages.rest_key(problem, k) for k in range(n) if problem.at_rest[k]}
+    moving = sum(problem.nodes_at(k).size for k in range(n) if not problem.at_rest[k])
+    return int((moving + len(rest_keys) * problem.endgame_nodes.size) * problem.n_candidates)
+

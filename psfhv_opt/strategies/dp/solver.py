@@ -1,0 +1,82 @@
+"""``dp.solve``: the PS-FHV DP from options to the Result of the forward replay."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from psfhv_opt.cycles import DriveCycle
+from psfhv_opt.params import PSFHV
+from psfhv_opt.result import Result
+from psfhv_opt.simulation import simulate
+from psfhv_opt.strategies.dp.core import FEASIBLE_BELOW
+from psfhv_opt.strategies.dp.policy import forward
+from psfhv_opt.strategies.dp.problem import DEFAULT_RATIO_GRID, DEFAULT_SOC_GRID, build_problem
+from psfhv_opt.strategies.dp.recursion import backward, backward_evaluations
+
+__all__ = ["solve"]
+
+_OPTIONS = ("soc_grid", "ratio_grid", "soc_min", "soc_max", "soc_final", "soc_final_tol",
+            "soc_penalty_g", "endgame_steps", "fine_at_rest", "dtype", "workers", "progress")
+
+
+def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
+          soc_grid: int = DEFAULT_SOC_GRID, ratio_grid: int = DEFAULT_RATIO_GRID,
+          soc_min: float = 0.0, soc_max: float = 1.0, soc_final: float | None = None,
+          soc_final_tol: float = 1e-3, soc_penalty_g: float = 1e4, endgame_steps: int = 10,
+          fine_at_rest: bool = True, dtype: str = "float32", workers: int | None = None,
+          progress: bool = False, **unknown) -> Result:
+    """Globally optimal engine on/off and CVT ratio by DP; the Result of the forward replay.
+
+    ``soc_grid``, ``ratio_grid``: number of SOC nodes in [soc_min, soc_max] and of ratio
+    candidates in [n_min, n_max] (>= 2 each). The final SOC must lie within
+    ``soc_final_tol`` of ``soc_final`` (default: ``soc_initial``), enforced by a linear
+    penalty of ``soc_penalty_g`` grams per unit SOC outside the window. ``dtype`` is the
+    precision of the backward recursion (the forward pass is always float64). ``workers``:
+    processes of the backward pass (:func:`psfhv_opt.strategies.dp.recursion.backward`).
+    """
+    if unknown:
+        raise ValueError(f"dp: unknown option(s) {sorted(unknown)}; allowed: "
+                         + ", ".join(_OPTIONS))
+    start = time.perf_counter()
+    problem = build_problem(params, cycle, soc_initial, soc_grid=soc_grid, ratio_grid=ratio_grid,
+                            soc_min=soc_min, soc_max=soc_max, soc_final=soc_final,
+                            soc_final_tol=soc_final_tol, soc_penalty_g=soc_penalty_g,
+                            endgame_steps=endgame_steps, fine_at_rest=fine_at_rest,
+                            dtype=dtype)
+    values = backward(problem, workers=workers, progress=progress)
+    t_backward = time.perf_counter() - start
+    engine_on, n_cmd, regen, soc = forward(problem, values, soc_initial)
+    t_forward = time.perf_counter() - start - t_backward
+    value_g = values[0].value_at(soc_initial)
+    extra = {
+        "dp_value_function_fuel_g": value_g if value_g < FEASIBLE_BELOW else float("inf"),
+        "dp_soc_grid": int(problem.soc_nodes.size),
+        "dp_ratio_grid": int(problem.ratio_nodes.size),
+        "dp_soc_range": [float(problem.soc_nodes[0]), float(problem.soc_nodes[-1])],
+        "dp_soc_spacing": float(problem.soc_nodes[1] - problem.soc_nodes[0]),
+        "dp_dtype": dtype,
+        "soc_final_target": problem.soc_final,
+        "soc_final_tol": problem.soc_final_tol,
+        "dp_backward_s": t_backward,
+        "dp_forward_s": t_forward,
+        "dp_endgame_steps": problem.endgame_steps,
+        "dp_endgame_soc_grid": int(problem.endgame_nodes.size),
+        "dp_model_evaluations": backward_evaluations(problem),
+    }
+    result = simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_cmd, nan=1.0), regen,
+                      strategy="dp", wall_s=None, extra=extra, soc_final_target=problem.soc_final,
+                      soc_trajectory=soc)
+    summary = result.summary
+    summary["wall_s"] = time.perf_counter() - start
+    in_window = abs(summary["soc_final"] - problem.soc_final) <= problem.soc_final_tol + 1e-9
+    summary["soc_final_in_window"] = bool(in_window)
+    if summary["status"] == "ok" and not in_window:
+        summary["status"] = "soc_window_missed"
+        summary["message"] = (f"final SOC {summary['soc_final']:.5f} outside "
+                              f"{problem.soc_final} +- {problem.soc_final_tol}")
+    if value_g >= FEASIBLE_BELOW and summary["status"] == "ok":
+        summary["status"] = "infeasible"
+        summary["message"] = "no feasible decision sequence on the DP grids"
+    return result

@@ -1,0 +1,34 @@
+"""Fixtures of the DP tests: a four-step cycle and the candidates through the full model."""
+
+import numpy as np
+import pytest
+
+from psfhv_opt import powertrain as pt
+from psfhv_opt.cycles import DriveCycle
+
+
+@pytest.fixture(scope="session")
+def tiny_cycle():
+    """Four steps: launch, acceleration, braking, stop (speeds in m/s)."""
+    return DriveCycle("tiny", np.arange(5.0), np.array([0.0, 3.0, 6.0, 4.0, 0.0]), 0.0)
+
+
+def _candidates_full_model(params, demand, k, soc, ratio_nodes):
+    soc = np.asarray(soc, dtype=float)[..., None]
+    w2 = pt.omega_c2_rad_s_from_soc(params, soc)
+    args = (demand.omega_c3_rad_s[k], demand.torque_c3_nm[k], demand.pwr_wheel_w[k], w2)
+    parts = [pt.evaluate_engine_on(params, *args, ratio_nodes)]
+    parts += [pt.evaluate_engine_off(params, *args, regen) for regen in (1.0, 0.0)]
+    shape = soc.shape[:-1]
+    grab = lambda key: np.concatenate(  # noqa: E731
+        [np.broadcast_to(o[key], shape + (np.shape(o[key])[-1],)) for o in parts], axis=-1)
+    dt = demand.dt_s[k]
+    return grab("fuel_rate_g_s") * dt, soc + grab("soc_rate_per_s") * dt, grab("feasible")
+
+
+@pytest.fixture(scope="session")
+def full_model_candidates():
+    """f(params, demand, k, soc, ratio_nodes) -> fuel [g], next SOC [-], feasible, each of
+    shape soc.shape + (R + 2,), through the full evaluate_* functions: engine on at each
+    ratio, then off with regen 1 and regen 0."""
+    return _candidates_full_model

@@ -1,0 +1,105 @@
+"""The DP core: a known optimum, the fast step against the reference recursion, the
+interpolation helpers."""
+
+import numpy as np
+import pytest
+
+from psfhv_opt.strategies.dp import core
+
+
+def _shuttle(n_controls=21):
+    """Move one unit from x = 0 to x = 1 in 4 steps at cost u^2 per step."""
+    controls = np.linspace(-0.5, 0.5, n_controls)[None, :]
+
+    def stage(k, x):
+        return controls ** 2, x + controls, np.ones_like(controls, dtype=bool)
+
+    return stage
+
+
+def test_reference_finds_known_optimum():
+    # the cost u^2 is minimised by equal steps of 0.25: total 4 * 0.0625
+    nodes = np.linspace(0.0, 1.0, 41)
+    sol = core.solve(4, nodes, _shuttle(), core.window_penalty(1.0, 1e-9, 1e6), 0.0)
+    assert sol.feasible
+    assert sol.value_at_initial == pytest.approx(0.25, abs=1e-9)
+    assert np.allclose(np.diff(sol.state), 0.25)
+
+
+def test_walled_target_pays_the_penalty_and_no_candidate_is_infeasible():
+    nodes = np.linspace(0.0, 1.0, 41)
+    stage = _shuttle()
+    terminal = core.window_penalty(1.0, 1e-9, 10.0)
+
+    def walled(k, x):  # no state above 0.6: the target x = 1 is out of reach
+        cost, x_next, ok = stage(k, x)
+        return cost, x_next, ok & (x_next <= 0.6 + 1e-12)
+
+    sol = core.solve(4, nodes, walled, terminal, 0.0)
+    assert sol.feasible and sol.state[-1] == pytest.approx(0.6)
+    # four equal steps of 0.15, then 10 per unit of the 0.4 still missing
+    assert sol.value_at_initial == pytest.approx(4 * 0.15 ** 2 + 10.0 * 0.4, abs=1e-6)
+
+    def blocked(k, x):
+        cost, x_next, ok = stage(k, x)
+        return cost, x_next, ok & (k != 2)
+
+    assert not core.solve(4, nodes, blocked, terminal, 0.0).feasible
+
+
+def test_fast_step_equals_the_reference_recursion():
+    """core.step_values over located, dense parts reproduces core.backward to the bit in
+    float64 (same grid, same candidates) on a problem with infeasible candidates."""
+    rng = np.random.default_rng(3)
+    n_steps, nodes = 12, np.linspace(0.0, 1.0, 31)
+    cost = rng.uniform(0.0, 2.0, (n_steps, 9))
+    move = rng.uniform(0.05, 0.2, (n_steps, 9))  # high nodes leave the grid
+    ok = rng.uniform(size=(n_steps, 9)) > 0.2
+
+    def stage(k, x):
+        return cost[k][None, :], x + move[k][None, :], ok[k][None, :]
+
+    terminal = core.window_penalty(0.5, 0.01, 100.0)
+    reference = core.backward(n_steps, nodes, stage, terminal)
+    following = None
+    fast = [None] * (n_steps + 1)
+    for k in range(n_steps - 1, -1, -1):
+        c, x_next = core.dense_stage(stage, k, nodes[:, None])
+        inside, index, weight = core.locate(nodes, x_next, np.float64)
+        parts = [(np.where(inside, c, core.BIG), index, weight, x_next, None)]
+        fast[k] = core.step_values(parts, following, terminal, np.float64)
+        following = core.CostToGo(nodes, fast[k])
+    for k in range(n_steps):
+        np.testing.assert_array_equal(fast[k], reference[k].values)
+    assert np.any(reference[0].feasible) and not np.all(reference[5].feasible)
+
+
+def test_locate_and_interpolate():
+    nodes = np.linspace(0.0, 1.0, 5)
+    values = np.array([4.0, 3.0, 1.0, 0.0, 2.0])
+    inside, index, weight = core.locate(nodes, np.array([-0.1, 0.0, 0.3, 1.0, 1.2]), np.float64)
+    np.testing.assert_array_equal(inside, [False, True, True, True, False])
+    got = core.interpolate(values, index, weight)
+    np.testing.assert_allclose(got[1:4], [4.0, 3.0 + 0.2 * (1.0 - 3.0), 2.0])
+    ctg = core.CostToGo(nodes, values)
+    np.testing.assert_allclose(ctg.at([0.3, 1.2]), [3.0 - 0.4, core.BIG])
+    assert ctg.value_at(0.875) == pytest.approx(1.0)
+
+
+def test_row_min_dense_and_sparse():
+    cost = np.array([3.0, 1.0, 2.0, 5.0, 4.0])
+    bounds = np.array([0, 3, 3, 5])  # rows: [3, 1, 2], [], [5, 4]
+    np.testing.assert_array_equal(core.row_min(cost, bounds, 99.0), [1.0, 99.0, 4.0])
+    np.testing.assert_array_equal(core.row_min(cost.reshape(1, 5), None, 99.0), [1.0])
+
+
+@pytest.mark.parametrize("nodes", [[0.0], [0.0, 0.5, 0.4], [0.0, 0.1, 0.3]])
+def test_bad_nodes_raise(nodes):
+    with pytest.raises(ValueError, match="state_nodes"):
+        core.check_nodes(nodes)
+
+
+@pytest.mark.parametrize("tol, penalty", [(-1.0, 1.0), (np.inf, 1.0), (0.1, -2.0)])
+def test_bad_window_raises(tol, penalty):
+    with pytest.raises(ValueError):
+        core.window_penalty(0.5, tol, penalty)

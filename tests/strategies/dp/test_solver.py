@@ -1,0 +1,111 @@
+"""dp.solve end to end: a consistent replay, DP <= tuned ECMS, the CLI and the grid study."""
+
+import json
+
+import numpy as np
+import pytest
+
+from psfhv_opt.cli import main
+from psfhv_opt.result import JSON_KEYS
+from psfhv_opt.strategies import dp, run_strategy
+
+
+def test_forward_replay_is_consistent(params, udds):
+    cycle = udds.head(400)
+    result = dp.solve(params, cycle, 0.5, soc_grid=101, ratio_grid=21)
+    s = result.summary
+    assert s["status"] == "ok", s["message"]
+    assert abs(s["soc_final"] - 0.5) <= s["soc_final_tol"]
+    energy = s["energy_mj"]
+    assert abs(energy["closure_residual"]) < 5e-3 * energy["fuel"]
+    # the value function predicts the replayed fuel to within the interpolation error
+    assert s["fuel_g"] == pytest.approx(s["dp_value_function_fuel_g"], rel=0.03)
+    assert s["dp_soc_grid"] == 101 and s["dp_ratio_grid"] == 21
+    ts = result.timeseries
+    assert set(ts["engine_on"].unique()) == {False, True}  # both modes are used
+
+
+def test_unknown_option_raises(params, tiny_cycle):
+    with pytest.raises(ValueError, match="unknown option"):
+        dp.solve(params, tiny_cycle, 0.6, soc_grids=101)
+
+
+# Coarse grids keep the suite fast. The convergence study (docs/dp.md) shows the replayed
+# DP fuel falls as the SOC grid is refined (first order in the spacing), so a coarse-grid
+# DP that is already at or below ECMS bounds the converged DP too; the tolerance is the
+# ratio-grid effect measured there (< 1 % from 21 to 101 points). Full resolution: -m slow.
+_COARSE = {"soc_grid": 101, "ratio_grid": 21}
+_COARSE_TOL = 0.01
+
+
+@pytest.mark.parametrize("cycle_name", ["UDDS", "HWFET"])
+def test_dp_beats_tuned_ecms(params, cycle_name, request):
+    cycle = request.getfixturevalue(cycle_name.lower())
+    ecms = run_strategy("ecms", params, cycle, 0.6)
+    result = run_strategy("dp", params, cycle, 0.6, **_COARSE)
+    assert ecms.ok and result.ok, (ecms.summary["message"], result.summary["message"])
+    assert result.summary["fuel_g"] <= ecms.summary["fuel_g"] * (1.0 + _COARSE_TOL)
+    tol = result.summary["soc_final_tol"]
+    for r in (ecms, result):
+        assert abs(r.summary["soc_final"] - 0.6) <= max(tol, 2e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cycle_name", ["UDDS", "HWFET"])
+def test_dp_beats_tuned_ecms_full_resolution(params, cycle_name, request):
+    cycle = request.getfixturevalue(cycle_name.lower())
+    ecms = run_strategy("ecms", params, cycle, 0.6)
+    result = run_strategy("dp", params, cycle, 0.6)
+    assert result.ok
+    assert result.summary["fuel_g"] <= ecms.summary["fuel_g"] * 1.003
+    assert abs(result.summary["soc_final"] - 0.6) <= result.summary["soc_final_tol"]
+
+
+def _short_cycle_csv(tmp_path, udds):
+    cycle = udds.head(150)
+    path = tmp_path / "short.csv"
+    rows = "\n".join(f"{t},{v}" for t, v in zip(cycle.time_s, cycle.speed_mps))
+    path.write_text("time_s,speed_mps\n" + rows + "\n")
+    return path
+
+
+def test_cli_run_dp_json_has_the_strategy_keys(tmp_path, capsys, udds):
+    path = _short_cycle_csv(tmp_path, udds)
+    code = main(["run", "--strategy", "dp", "--cycle", str(path), "--soc-grid", "51",
+                 "--ratio-grid", "11", "--json"])
+    payload = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert set(JSON_KEYS) <= set(payload)
+    assert payload["strategy"] == "dp" and payload["status"] == "ok"
+    main(["run", "--strategy", "ecms", "--cycle", str(path), "--json"])
+    ecms = json.loads(capsys.readouterr().out)
+    assert set(JSON_KEYS) & set(ecms) == set(JSON_KEYS) & set(payload)
+
+
+def test_cli_compare_lists_every_strategy(tmp_path, capsys, udds):
+    path = _short_cycle_csv(tmp_path, udds)
+    code = main(["compare", "--cycle", str(path), "--soc-grid", "51", "--ratio-grid", "11",
+                 "--json"])
+    payload = json.loads(capsys.readouterr().out)
+    assert code == 0
+    rows = {row["strategy"]: row for row in payload["rows"]}
+    assert {"ecms", "adaptive-ecms", "dp"} <= set(rows)
+    assert rows["dp"]["status"] == "ok" and rows["dp"]["gap_to_dp_pct"] == 0.0
+    for row in rows.values():
+        if row["status"] == "ok":
+            assert row["fuel_g"] > 0 and row["wall_s"] >= 0
+
+
+def test_grid_convergence_study_quick_mode(run_quick_study):
+    import pandas as pd
+
+    tmp_path = run_quick_study("dp_grid_convergence")
+    assert (tmp_path / "convergence.png").stat().st_size > 0
+    soc = pd.read_csv(tmp_path / "soc_grid.csv")
+    ratio = pd.read_csv(tmp_path / "ratio_grid.csv")
+    assert list(soc["soc_grid"]) == [26, 51, 101] and (soc["status"] == "ok").all()
+    # the ratio grids are nested (6 in 11 in 21 points), so on one SOC grid the optimal
+    # value can only fall as candidates are added
+    values = ratio["value_function_fuel_g"].to_numpy()
+    assert list(ratio["ratio_grid"]) == [6, 11, 21]
+    assert np.all(np.diff(values) <= 1e-3 * values[:-1])

@@ -1,0 +1,88 @@
+"""The DP's stages on the shared model: the pruned engine-on evaluation keeps exactly the
+feasible candidates; the forward pass's one-SOC candidates equal the recursion's parts."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from psfhv_opt import powertrain as pt
+from psfhv_opt.strategies import dp
+from psfhv_opt.strategies.dp import stages
+
+
+@pytest.mark.parametrize("loss_model", ["throughput", "lumped"])
+def test_feasible_engine_on_rates_equal_the_general_model(params, udds, loss_model):
+    """powertrain.engine_on_rates_feasible (the DP's pruned evaluation) keeps exactly the
+    candidates evaluate_engine_on marks feasible, with its rates to 1e-12 (float64), and
+    with engine_on_rates' values bit for bit (float32 too)."""
+    params = dataclasses.replace(params, transmission=dataclasses.replace(
+        params.transmission, loss_model=loss_model))
+    rng = np.random.default_rng(5)
+    demand = pt.cycle_demand(params, udds)
+    ratio = np.linspace(params.design.n_min - 0.05, params.design.n_max + 0.05, 37)
+    braking = 0
+    for k in rng.integers(0, demand.n_steps, 60):
+        w3, t3 = float(demand.omega_c3_rad_s[k]), float(demand.torque_c3_nm[k])
+        braking += t3 < 0
+        soc = rng.uniform(0.0, 1.0, (40, 1))
+        w2 = pt.omega_c2_rad_s_from_soc(params, soc)
+        full = pt.evaluate_engine_on(params, w3, t3, 0.0, w2, ratio)
+        index, fuel_rate, soc_rate = pt.engine_on_rates_feasible(params, w3, t3, w2, ratio)
+        np.testing.assert_array_equal(index, np.flatnonzero(full["feasible"]))
+        np.testing.assert_allclose(fuel_rate, full["fuel_rate_g_s"].ravel()[index], rtol=1e-12)
+        np.testing.assert_allclose(soc_rate, full["soc_rate_per_s"].ravel()[index], rtol=1e-12)
+        for dtype in (np.float64, np.float32):
+            lean = pt.engine_on_rates(params, w3, t3, w2.astype(dtype), ratio.astype(dtype))
+            got = pt.engine_on_rates_feasible(params, w3, t3, w2.astype(dtype),
+                                              ratio.astype(dtype))
+            shape = lean["feasible"].shape
+            np.testing.assert_array_equal(got[0], np.flatnonzero(lean["feasible"]))
+            np.testing.assert_array_equal(got[1], lean["fuel_rate_g_s"].ravel()[got[0]])
+            np.testing.assert_array_equal(
+                got[2], np.broadcast_to(lean["soc_rate_per_s"], shape).ravel()[got[0]])
+    assert braking > 0
+
+
+def test_forward_candidates_equal_the_recursion_parts(params, udds):
+    """The forward pass's one-SOC candidate evaluation gives, bit for bit, what the
+    recursion's engine-on and engine-off parts give in float64 (feasible entries)."""
+    problem = dp.build_problem(params, udds, 0.6, soc_grid=61, ratio_grid=21)
+    rng = np.random.default_rng(2)
+    for k in rng.integers(0, problem.n_steps, 200):
+        soc = float(rng.uniform(0.0, 1.0))
+        fuel, soc_next = stages.candidates(problem, int(k), soc)
+        dense_fuel, dense_next = stages.candidates_dense(problem, int(k), np.array([soc]))
+        feasible = dense_fuel[0] < dp.BIG
+        np.testing.assert_array_equal(fuel < dp.BIG, feasible)
+        np.testing.assert_array_equal(fuel[feasible], dense_fuel[0][feasible])
+        np.testing.assert_array_equal(soc_next, dense_next[0])
+
+
+def test_sparse_stage_keeps_the_feasible_candidates_of_the_dense_one(params, udds):
+    """A moving step's sparse engine-on part holds exactly the dense part's feasible
+    candidates, with the same fuel and next SOC (float32, the recursion's dtype); at rest
+    the one kept ratio is the least-fuel feasible one."""
+    problem = dp.build_problem(params, udds.head(120), 0.6, soc_grid=61, ratio_grid=21)
+    dtype, r = problem.dtype, problem.ratio_nodes.size
+    checked_rest = checked_moving = 0
+    for k in range(problem.n_steps):
+        nodes = problem.nodes_at(k)
+        feasible, fuel, soc_next = stages.engine_on_part(problem, k, nodes, dtype)
+        feasible = np.broadcast_to(feasible, (nodes.size, r))
+        on = stages.stage(problem, k)[0]
+        if problem.at_rest[k]:
+            best = np.where(feasible, fuel, np.inf).min(axis=1)
+            ok = np.isfinite(best)
+            np.testing.assert_array_equal(on[0][:, 0][ok & (on[0][:, 0] < dp.BIG)],
+                                          best[ok & (on[0][:, 0] < dp.BIG)])
+            checked_rest += 1
+            continue
+        bounds = on[4]
+        assert bounds[-1] == feasible.sum()
+        np.testing.assert_array_equal(np.diff(bounds), feasible.sum(axis=1))
+        np.testing.assert_array_equal(on[3], np.broadcast_to(soc_next, feasible.shape)[feasible])
+        in_grid = on[0] < dp.BIG
+        np.testing.assert_array_equal(on[0][in_grid], fuel[feasible][in_grid])
+        checked_moving += 1
+    assert checked_rest > 0 and checked_moving > 0
