@@ -60,6 +60,16 @@ __all__ = [
     "evaluate_engine_off",
     "engine_off_rates",
     "transmission_loss_per_torque",
+    "lever_state",
+    "engine_off_lever_state",
+    "NodeSupply",
+    "node_supply",
+    "ring_torque_at_engine_power_nm",
+    "ring_torque_at_flywheel_power_nm",
+    "lever_powers",
+    "wheel_torque_nm",
+    "vehicle_speed_mps",
+    "spin_loss_w",
     "evaluate",
     "classify_mode",
     "POWER_KEYS",
@@ -194,18 +204,165 @@ def transmission_loss_per_torque(params: PSFHV, n_ratio, omega_e, omega_c2, omeg
     return pgs, cvt
 
 
-def _finish(params: PSFHV, xp, out: dict, pwr_wheel):
-    """Shared bookkeeping: final drive, brake, spin loss, SOC rate."""
+def lever_state(params: PSFHV, omega_c3_rad_s, omega_c2_rad_s, n_ratio, omega_e_rad_s=None,
+                *, xp=NUMPY) -> dict:
+    """The lever at given node speeds [rad/s] and CVT ratio N [-], independent of the torque.
+
+    Returns ``f1``, ``f2``, ``f3`` [-], ``f2_omega_e`` = f3 w_c3 - f1 w_c2 [rad/s] (the
+    product form: N near N_en never divides by zero), ``omega_e`` [rad/s] and the
+    transmission loss per unit |tau|, ``loss_pgs`` and ``loss_cvt`` [W/(N m)]. Without
+    ``omega_e_rad_s`` the engine speed follows from the lever (the backward model), with
+    ``coupled`` (|f2| > 1e-9) saying where it is defined, and the CVT map reads N clamped
+    to its range (an out-of-range candidate is infeasible anyway). The forward acceleration
+    run passes its engine-speed state instead; its N is a state within the range, read as is.
+    """
+    design = params.design
+    f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, n_ratio, xp=xp)
+    f2_omega_e = f3 * omega_c3_rad_s - f1 * omega_c2_rad_s
+    state = {"f1": f1, "f2": f2, "f3": f3, "f2_omega_e": f2_omega_e}
+    if omega_e_rad_s is None:
+        state["coupled"] = xp.abs(f2) > _F2_EPS
+        omega_e_rad_s = f2_omega_e / xp.where(state["coupled"], f2, _F2_EPS)
+        n_ratio = xp.clip(n_ratio, design.n_min, design.n_max)
+    state["omega_e"] = omega_e_rad_s
+    state["loss_pgs"], state["loss_cvt"] = transmission_loss_per_torque(
+        params, n_ratio, omega_e_rad_s, omega_c2_rad_s, omega_c3_rad_s, f1, f3, f2_omega_e, xp=xp)
+    return state
+
+
+@dataclass(frozen=True)
+class NodeSupply:
+    """Who supplies the transmission loss and the auxiliary load: the power [W] a node
+    supplies beyond its lever power is ``*_w + *_per_tau * |tau|`` (per tau in W/(N m))."""
+
+    engine_w: object
+    engine_per_tau: object
+    flywheel_w: object
+    flywheel_per_tau: object
+
+
+def node_supply(params: PSFHV, loss_per_tau, engine_on: bool) -> NodeSupply:
+    """The booking rule of the losses (docs/model.md): the transmission loss |tau| L
+    (``loss_per_tau`` L [W/(N m)]) and the auxiliary load [W] are supplied by the engine
+    when it runs and by the flywheel when the engine is off. The flywheel's spin loss is
+    on the flywheel always (:func:`spin_loss_w`)."""
+    aux_w = params.vehicle.aux_power_w
+    if engine_on:
+        return NodeSupply(aux_w, loss_per_tau, 0.0, 0.0)
+    return NodeSupply(0.0, 0.0, aux_w, loss_per_tau)
+
+
+def _engine_power_w(supply: NodeSupply, tau, abs_tau, f2_omega_e):
+    """Engine power [W]: its lever power tau f2 w_e and what it supplies beyond it."""
+    return tau * f2_omega_e + abs_tau * supply.engine_per_tau + supply.engine_w
+
+
+def _flywheel_power_engine_off_w(supply: NodeSupply, abs_tau, pwr_c3):
+    """Flywheel power [W] with the engine at rest: the output's lever power and what the
+    flywheel supplies beyond it."""
+    return pwr_c3 + abs_tau * supply.flywheel_per_tau + supply.flywheel_w
+
+
+def ring_torque_at_engine_power_nm(params: PSFHV, state: dict, pwr_engine_w):
+    """The ring torque tau >= 0 [N m] at which a running engine delivers ``pwr_engine_w``
+    [W] at the lever ``state`` (:func:`lever_state`): the inverse of the booking rule.
+    Meaningful where f2 w_e + L > 0."""
+    supply = node_supply(params, state["loss_pgs"] + state["loss_cvt"], engine_on=True)
+    return (pwr_engine_w - supply.engine_w) / (state["f2_omega_e"] + supply.engine_per_tau)
+
+
+def ring_torque_at_flywheel_power_nm(params: PSFHV, omega_c3_rad_s, loss_per_tau, pwr_fw_w):
+    """The ring torque tau >= 0 [N m] at which the flywheel, engine off, delivers
+    ``pwr_fw_w`` [W] (lever, losses and auxiliaries), at output speed [rad/s] and loss
+    per torque [W/(N m)]: the inverse of the booking rule."""
+    supply = node_supply(params, loss_per_tau, engine_on=False)
+    return (pwr_fw_w - supply.flywheel_w) / ((params.design.k3 + 1.0) * omega_c3_rad_s
+                                             + supply.flywheel_per_tau)
+
+
+def wheel_torque_nm(params: PSFHV, torque_c3_nm, *, xp=NUMPY):
+    """Wheel torque [N m] from a carrier-3 torque [N m]: x k_fd, and x eta_fd when the
+    transmission drives the wheels, / eta_fd when they drive it (the inverse of
+    :func:`final_drive_demand`)."""
+    k_fd, eta_fd = params.design.k_fd, params.vehicle.final_drive_efficiency
+    return xp.where(torque_c3_nm >= 0, torque_c3_nm * k_fd * eta_fd, torque_c3_nm * k_fd / eta_fd)
+
+
+def vehicle_speed_mps(params: PSFHV, omega_c3_rad_s, *, xp=NUMPY):
+    """Vehicle speed [m/s] at output (carrier-3) speed [rad/s]: w_c3 r / k_fd."""
+    return omega_c3_rad_s * params.vehicle.wheel_radius_m / params.design.k_fd
+
+
+def spin_loss_w(params: PSFHV, omega_c2_rad_s, *, xp=NUMPY):
+    """Flywheel spin loss [W] at carrier-2 speed [rad/s] (rotor at k_fw w_c2)."""
+    return flywheel_model.spin_loss_w(params.flywheel, omega_c2_rad_s * params.design.k_fw, xp=xp)
+
+
+def _through_final_drive(params: PSFHV, xp, pwr_c3):
+    """Power [W] at the wheels for a carrier-3 power [W] (x eta_fd forward, / backward)."""
     eta_fd = params.vehicle.final_drive_efficiency
+    return xp.where(pwr_c3 >= 0, pwr_c3 * eta_fd, pwr_c3 / eta_fd)
+
+
+def _finish(params: PSFHV, xp, out: dict, pwr_wheel):
+    """Shared bookkeeping: final drive, brake, spin loss, SOC rate. Without a wheel power
+    [W] (``None``) the wheels take all the transmission gives (no friction brake)."""
     pwr_c3 = out["pwr_c3_w"]
-    pwr_trans_wheel = xp.where(pwr_c3 >= 0, pwr_c3 * eta_fd, pwr_c3 / eta_fd)
+    pwr_trans_wheel = _through_final_drive(params, xp, pwr_c3)
     out["pwr_loss_fd_w"] = pwr_c3 - pwr_trans_wheel
+    if pwr_wheel is None:
+        pwr_wheel = pwr_trans_wheel
     out["pwr_wheel_w"] = pwr_wheel + 0.0 * pwr_c3
     out["pwr_brake_w"] = pwr_trans_wheel - pwr_wheel
-    omega_fw = out["omega_c2_rad_s"] * params.design.k_fw
-    out["pwr_spin_w"] = flywheel_model.spin_loss_w(params.flywheel, omega_fw, xp=xp)
+    out["pwr_spin_w"] = spin_loss_w(params, out["omega_c2_rad_s"], xp=xp)
     out["soc_rate_per_s"] = -(out["pwr_fw_w"] + out["pwr_spin_w"]) / params.flywheel.energy_max_j
     return out
+
+
+def lever_powers(params: PSFHV, state: dict, tau_nm, omega_c3_rad_s, omega_c2_rad_s, *,
+                 engine_on: bool, pwr_wheel_w=None, abs_tau_nm=None, xp=NUMPY) -> dict:
+    """The power columns of :data:`POWER_KEYS` but fuel [W], for ring torque ``tau_nm``
+    [N m] at the lever ``state`` (:func:`lever_state`), with the booking rule of
+    :func:`node_supply`; plus ``omega_c2_rad_s``, ``soc_rate_per_s`` [1/s].
+
+    ``pwr_engine_w`` is the engine's lever power and what it supplies. Engine on, the
+    flywheel's lever power is tau f1 w_c2; engine off (w_e = 0) it is the output's,
+    tau f3 w_c3. ``pwr_wheel_w`` [W] (the demand) sets the friction brake; ``None``: no
+    brake. ``abs_tau_nm`` passes |tau| in when the caller has it (one |.| branch per
+    evaluation for the NLP).
+    """
+    aux_w = params.vehicle.aux_power_w
+    tau = tau_nm
+    abs_tau = xp.abs(tau) if abs_tau_nm is None else abs_tau_nm
+    loss_per_tau = state["loss_pgs"] + state["loss_cvt"]
+    supply = node_supply(params, loss_per_tau, engine_on)
+    pwr_c3 = tau * state["f3"] * omega_c3_rad_s
+    if engine_on:
+        zero = 0.0 * tau
+        pwr_engine = _engine_power_w(supply, tau, abs_tau, state["f2_omega_e"])
+        pwr_fw = tau * state["f1"] * omega_c2_rad_s
+    else:
+        zero = 0.0 * state["f2_omega_e"]  # the shape of the kinematic N
+        pwr_engine = zero
+        pwr_fw = _flywheel_power_engine_off_w(supply, abs_tau, pwr_c3)
+    out = {
+        "omega_c2_rad_s": omega_c2_rad_s + zero,
+        "pwr_engine_w": pwr_engine,
+        "pwr_fw_w": pwr_fw,
+        "pwr_loss_pgs_w": abs_tau * state["loss_pgs"],
+        "pwr_loss_cvt_w": abs_tau * state["loss_cvt"],
+        "pwr_aux_w": aux_w + zero,
+        "pwr_c3_w": pwr_c3,
+    }
+    return _finish(params, xp, out, pwr_wheel_w)
+
+
+def _in_order(powers: dict, feasible) -> dict:
+    """The columns of :func:`lever_powers` after the fuel columns, in the evaluations'
+    order: lever and losses, the feasibility flag, then final drive, brake, spin, SOC."""
+    head = ("pwr_fw_w", "pwr_loss_pgs_w", "pwr_loss_cvt_w", "pwr_aux_w", "pwr_c3_w")
+    return {**{key: powers[key] for key in head}, "feasible": feasible,
+            **{key: value for key, value in powers.items() if key not in head}}
 
 
 def _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau, torque_motoring, omega_e_map):
@@ -241,16 +398,11 @@ def _engine_on_lever(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_r
     finite. Shared by the full, lean and pruned evaluations.
     """
     design, eng, aux_w = params.design, params.engine, params.vehicle.aux_power_w
-    f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, n_ratio, xp=xp)
-    f2_omega_e = f3 * omega_c3_rad_s - f1 * omega_c2_rad_s
-    coupled = xp.abs(f2) > _F2_EPS
-    omega_e = f2_omega_e / xp.where(coupled, f2, _F2_EPS)
+    lever = lever_state(params, omega_c3_rad_s, omega_c2_rad_s, n_ratio, xp=xp)
+    f2_omega_e, omega_e = lever["f2_omega_e"], lever["omega_e"]
     omega_e_map = xp.clip(omega_e, eng.omega_idle_rad_s, eng.omega_max_rad_s)
-    n_map = xp.clip(n_ratio, design.n_min, design.n_max)
-    loss_pgs, loss_cvt = transmission_loss_per_torque(params, n_map, omega_e, omega_c2_rad_s,
-                                                      omega_c3_rad_s, f1, f3, f2_omega_e, xp=xp)
-    loss_per_tau = loss_pgs + loss_cvt
-    tau_demand = ring_torque_demand_nm(params, torque_c3_nm, f3=_first_column(xp, f3))
+    loss_per_tau = lever["loss_pgs"] + lever["loss_cvt"]
+    tau_demand = ring_torque_demand_nm(params, torque_c3_nm, f3=_first_column(xp, lever["f3"]))
     torque_motoring = engine_model.motoring_torque_nm(eng, omega_e_map, xp=xp)
     if not xp.is_numpy:
         tau = xp.where(tau_demand < 0, _braking_tau(xp, aux_w, tau_demand, f2_omega_e,
@@ -263,16 +415,16 @@ def _engine_on_lever(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_r
                                    torque_motoring, omega_e_map)
         tau = tau_braking if braking.all() else np.where(braking, tau_braking, tau_demand)
     abs_tau = xp.abs(tau)
-    pwr_engine = tau * f2_omega_e + abs_tau * loss_per_tau + aux_w
+    pwr_engine = _engine_power_w(node_supply(params, loss_per_tau, engine_on=True), tau, abs_tau,
+                                 f2_omega_e)
     torque_e = pwr_engine / omega_e_map  # omega_e_map >= idle > 0
     ok = _all(xp, omega_e >= eng.omega_idle_rad_s, omega_e <= eng.omega_max_rad_s,
               torque_e >= torque_motoring - _TORQUE_TOL_NM,
               _all(xp, n_ratio >= design.n_min - 1e-12, n_ratio <= design.n_max + 1e-12,
-                   coupled))
-    return {"f1": f1, "f3": f3, "f2_omega_e": f2_omega_e, "omega_e": omega_e,
-            "omega_e_map": omega_e_map, "loss_pgs": loss_pgs, "loss_cvt": loss_cvt, "tau": tau,
-            "abs_tau": abs_tau, "pwr_engine": pwr_engine, "torque_e": torque_e,
-            "torque_motoring": torque_motoring, "ok": ok}
+                   lever["coupled"]))
+    return {**lever, "omega_e_map": omega_e_map, "tau": tau, "abs_tau": abs_tau,
+            "pwr_engine": pwr_engine, "torque_e": torque_e, "torque_motoring": torque_motoring,
+            "ok": ok}
 
 
 def _engine_on_maps(params: PSFHV, xp, omega_e_map, torque_e, torque_motoring):
@@ -303,32 +455,27 @@ def evaluate_engine_on(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
     N near N_en never blows up), and the engine torque from the power balance. ``feasible``
     is False where N, engine speed or engine torque leave their limits.
     """
-    aux_w = params.vehicle.aux_power_w
     core = _engine_on_core(params, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
     tau, abs_tau, pwr_fuel = core["tau"], core["abs_tau"], core["pwr_fuel"]
     if xp.is_numpy and np.shape(tau) != np.shape(core["f2_omega_e"]):
         # Every candidate its own entry (the lever part keeps one column when none brakes).
         zero = 0.0 * core["f2_omega_e"]
         tau, abs_tau = tau + zero, abs_tau + zero
+    powers = lever_powers(params, core, tau, omega_c3_rad_s, omega_c2_rad_s, engine_on=True,
+                          pwr_wheel_w=pwr_wheel_w, abs_tau_nm=abs_tau, xp=xp)
     out = {
         "engine_on": 1.0 + 0.0 * tau,
         "n_ratio": n_ratio + 0.0 * tau,
-        "omega_c2_rad_s": omega_c2_rad_s + 0.0 * tau,
+        "omega_c2_rad_s": powers.pop("omega_c2_rad_s"),
         "omega_e_rad_s": core["omega_e"],
         "torque_e_nm": core["torque_e"],
         "tau_nm": tau,
         "pwr_fuel_w": pwr_fuel,
         "fuel_rate_g_s": pwr_fuel / params.fuel.lower_heating_value_j_per_kg * 1e3,
-        "pwr_engine_w": core["pwr_engine"],
-        "pwr_loss_engine_w": pwr_fuel - core["pwr_engine"],
-        "pwr_fw_w": tau * core["f1"] * omega_c2_rad_s,
-        "pwr_loss_pgs_w": abs_tau * core["loss_pgs"],
-        "pwr_loss_cvt_w": abs_tau * core["loss_cvt"],
-        "pwr_aux_w": aux_w + 0.0 * tau,
-        "pwr_c3_w": tau * core["f3"] * omega_c3_rad_s,
-        "feasible": core["feasible"],
+        "pwr_engine_w": powers.pop("pwr_engine_w"),
     }
-    out = _finish(params, xp, out, pwr_wheel_w)
+    out["pwr_loss_engine_w"] = pwr_fuel - out["pwr_engine_w"]
+    out.update(_in_order(powers, core["feasible"]))
     if xp.is_numpy:
         out["feasible"] = np.asarray(core["feasible"], dtype=bool)
         out["engine_on"] = np.asarray(out["engine_on"], dtype=bool)
@@ -345,7 +492,7 @@ def engine_on_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
     the flywheel speed alone).
     """
     core = _engine_on_core(params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
-    pwr_spin = flywheel_model.spin_loss_w(params.flywheel, omega_c2_rad_s * params.design.k_fw)
+    pwr_spin = spin_loss_w(params, omega_c2_rad_s)
     pwr_fw = core["tau"] * core["f1"] * omega_c2_rad_s
     return {
         "fuel_rate_g_s": core["pwr_fuel"] / params.fuel.lower_heating_value_j_per_kg * 1e3,
@@ -372,7 +519,6 @@ def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm,
     below torque_max_nm (the peak of the WOT curve), about half the grid on UDDS; when
     the step does not brake, the ring torque is one scalar.
     """
-    design = params.design
     omega_c2_rad_s = np.asarray(omega_c2_rad_s)
     lever = _engine_on_lever(params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
                              np.asarray(n_ratio))
@@ -387,16 +533,17 @@ def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm,
     torque_wot, pwr_fuel = _engine_on_maps(params, NUMPY, omega_e_map, torque_e, torque_motoring)
     feasible = np.flatnonzero(torque_e <= torque_wot + _TORQUE_TOL_NM)
     index = np.take(index, feasible)
-    pwr_spin = flywheel_model.spin_loss_w(params.flywheel, omega_c2_rad_s * design.k_fw)
+    pwr_spin = spin_loss_w(params, omega_c2_rad_s)
     soc_rate = -(tau * f1 * omega_c2_rad_s + pwr_spin) / params.flywheel.energy_max_j
     fuel_rate = np.take(pwr_fuel, feasible) / params.fuel.lower_heating_value_j_per_kg * 1e3
     return index, fuel_rate, np.take(soc_rate, index)
 
 
-def _engine_off_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
-                     regen_fraction):
-    """The engine-off quantities every caller needs (shared by the full and lean paths)."""
-    design, aux_w = params.design, params.vehicle.aux_power_w
+def engine_off_lever_state(params: PSFHV, omega_c3_rad_s, omega_c2_rad_s, *, xp=NUMPY) -> dict:
+    """The lever with the engine held at rest (w_e = 0): the CVT ratio ``n_ratio`` [-] that
+    f1(N) w_c2 = f3 w_c3 asks for, and the keys of :func:`lever_state` (``f2_omega_e`` and
+    ``omega_e`` are 0, ``f3`` is the scalar k3 + 1)."""
+    design = params.design
     f3 = design.k3 + 1.0
     n_ratio = kinematics.cvt_ratio_for_engine_off(design.k1, design.k2, design.k3,
                                                   omega_c3_rad_s, omega_c2_rad_s, xp=xp)
@@ -406,16 +553,29 @@ def _engine_off_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_r
     n_map = xp.clip(n_ratio, design.n_min, design.n_max)
     loss_pgs, loss_cvt = transmission_loss_per_torque(params, n_map, zero, omega_c2_rad_s,
                                                       omega_c3_rad_s, f1, f3, zero, xp=xp)
+    return {"n_ratio": n_ratio, "f1": f1, "f3": f3, "f2_omega_e": zero, "omega_e": zero,
+            "loss_pgs": loss_pgs, "loss_cvt": loss_cvt}
+
+
+def _engine_off_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
+                     regen_fraction):
+    """The engine-off quantities every caller needs (shared by the full and lean paths)."""
+    design = params.design
+    lever = engine_off_lever_state(params, omega_c3_rad_s, omega_c2_rad_s, xp=xp)
+    n_ratio = lever["n_ratio"]
     tau_demand = ring_torque_demand_nm(params, torque_c3_nm)
     tau = xp.where(tau_demand < 0, regen_fraction * tau_demand, tau_demand)
-    abs_tau = xp.abs(tau)
     # A flywheel at rest holds the engine at rest only while the car stands still.
     feasible = _all(xp, n_ratio >= design.n_min - 1e-12, n_ratio <= design.n_max + 1e-12,
                     xp.logical_or(omega_c2_rad_s > 0, omega_c3_rad_s <= 0))
-    pwr_c3 = tau * f3 * omega_c3_rad_s
-    return {"n_ratio": n_ratio, "zero": zero, "loss_pgs": loss_pgs, "loss_cvt": loss_cvt,
-            "tau": tau, "abs_tau": abs_tau, "feasible": feasible, "pwr_c3": pwr_c3,
-            "pwr_fw": pwr_c3 + abs_tau * (loss_pgs + loss_cvt) + aux_w}
+    return {**lever, "zero": lever["f2_omega_e"], "tau": tau, "feasible": feasible}
+
+
+def _engine_off_flywheel_power_w(params: PSFHV, xp, core: dict, omega_c3_rad_s):
+    """The flywheel power [W] of an engine-off core (the lean path's only power)."""
+    supply = node_supply(params, core["loss_pgs"] + core["loss_cvt"], engine_on=False)
+    pwr_c3 = core["tau"] * core["f3"] * omega_c3_rad_s
+    return _flywheel_power_engine_off_w(supply, xp.abs(core["tau"]), pwr_c3)
 
 
 def evaluate_engine_off(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
@@ -426,29 +586,24 @@ def evaluate_engine_off(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w
     friction brake takes the rest. ``feasible`` is False where the needed N leaves the CVT
     range (the flywheel is too slow for the car speed).
     """
-    aux_w = params.vehicle.aux_power_w
     core = _engine_off_core(params, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
                             regen_fraction)
-    zero, abs_tau = core["zero"], core["abs_tau"]
+    zero = core["zero"]
+    powers = lever_powers(params, core, core["tau"], omega_c3_rad_s, omega_c2_rad_s,
+                          engine_on=False, pwr_wheel_w=pwr_wheel_w, xp=xp)
     out = {
         "engine_on": zero,
         "n_ratio": core["n_ratio"],
-        "omega_c2_rad_s": omega_c2_rad_s + zero,
+        "omega_c2_rad_s": powers.pop("omega_c2_rad_s"),
         "omega_e_rad_s": zero,
         "torque_e_nm": zero,
         "tau_nm": core["tau"],
         "pwr_fuel_w": zero,
         "fuel_rate_g_s": zero,
-        "pwr_engine_w": zero,
+        "pwr_engine_w": powers.pop("pwr_engine_w"),
         "pwr_loss_engine_w": zero,
-        "pwr_fw_w": core["pwr_fw"],
-        "pwr_loss_pgs_w": abs_tau * core["loss_pgs"],
-        "pwr_loss_cvt_w": abs_tau * core["loss_cvt"],
-        "pwr_aux_w": aux_w + zero,
-        "pwr_c3_w": core["pwr_c3"],
-        "feasible": core["feasible"],
     }
-    out = _finish(params, xp, out, pwr_wheel_w)
+    out.update(_in_order(powers, core["feasible"]))
     if xp.is_numpy:
         out["feasible"] = np.asarray(core["feasible"], dtype=bool)
         out["engine_on"] = np.asarray(out["engine_on"], dtype=bool)
@@ -466,8 +621,9 @@ def engine_off_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s
     core = _engine_off_core(params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
                             regen_fraction)
     omega_c2 = omega_c2_rad_s + core["zero"]
-    pwr_spin = flywheel_model.spin_loss_w(params.flywheel, omega_c2 * params.design.k_fw)
-    return {"soc_rate_per_s": -(core["pwr_fw"] + pwr_spin) / params.flywheel.energy_max_j,
+    pwr_fw = _engine_off_flywheel_power_w(params, NUMPY, core, omega_c3_rad_s)
+    pwr_spin = spin_loss_w(params, omega_c2)
+    return {"soc_rate_per_s": -(pwr_fw + pwr_spin) / params.flywheel.energy_max_j,
             "n_ratio": core["n_ratio"], "feasible": np.asarray(core["feasible"], dtype=bool)}
 
 

@@ -20,6 +20,7 @@ import pandas as pd
 
 from psfhv_opt import performance
 from psfhv_opt.params import default_params
+from psfhv_opt.plotting import performance as figures
 
 PAPER = {"top_speed_kmh": "220", "gradeability_pct_at_15kmh": ">= 40 (45 in the conclusions)",
          "t_0_100_s": "falls with SOC (Fig. 17)", "t_0_160_s": "falls with SOC (Fig. 17)"}
@@ -71,7 +72,7 @@ def main(argv=None) -> int:
     long = pd.concat([t[columns].assign(model=label) for label, t in tables.items()])
     long.to_csv(out / "acceleration_vs_soc.csv", index=False, float_format="%.5g")
     traces = {s: runs_default[s] for s in (0.0, 0.5, 1.0)}
-    for path in performance.write_figures(params, out, traces, tables):
+    for path in figures.write_figures(params, out, traces, tables):
         print(f"wrote {path}")
     print(f"wrote {out / 'performance_table.csv'} and {out / 'acceleration_vs_soc.csv'}")
     return 0
