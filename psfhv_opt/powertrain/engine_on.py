@@ -1,0 +1,190 @@
+"""Engine on at a CVT ratio N: the engine speed follows from the lever, the engine
+torque from the power balance.
+
+One body in two parts: the lever and loss part (``_engine_on_lever``, with
+:func:`~psfhv_opt.powertrain.lever.lever_state`) and the engine maps at given operating
+points (``_engine_on_maps``). The full and lean evaluations run the maps on every
+candidate; :func:`engine_on_rates_feasible` runs them only where the lever part leaves a
+candidate feasible.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from psfhv_opt.backend import NUMPY
+from psfhv_opt.components import engine as engine_model
+from psfhv_opt.params import PSFHV
+from psfhv_opt.powertrain.demand import ring_torque_demand_nm
+from psfhv_opt.powertrain.lever import (all_of, engine_power_w, lever_powers, lever_state,
+                                        node_supply, order_columns, spin_loss_w)
+
+__all__ = ["TORQUE_TOL_NM", "evaluate_engine_on", "engine_on_rates", "engine_on_rates_feasible"]
+
+TORQUE_TOL_NM = 1e-6
+
+def _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau, torque_motoring, omega_e_map):
+    """Ring-3 torque [N m] of a braking engine-on candidate (tau_demand < 0).
+
+    The transmission regenerates down to the fuel-cut engine torque; the friction brake
+    takes the rest (the branch fmax). tau_cut <= 0 by construction (motoring torque < 0,
+    auxiliaries >= 0): its clamp only guards.
+    """
+    absorb = f2_omega_e - loss_per_tau
+    absorb_safe = xp.where(absorb > 0, absorb, 1.0)
+    tau_cut = xp.where(absorb > 0, (torque_motoring * omega_e_map - aux_w) / absorb_safe, 0.0)
+    return xp.fmax(tau_demand, xp.clip(tau_cut, None, 0.0))
+
+
+def _first_column(xp, f3):
+    """f3 = k3 + 1 for every N: its first column holds every value (numpy; fewer divisions)."""
+    return f3[..., :1] if xp.is_numpy and np.ndim(f3) > 0 else f3
+
+
+def _engine_on_lever(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio):
+    """Engine on, first part: lever, engine speed, losses, ring torque (braking branch
+    included), engine power and torque, and every limit except the WOT curve (``ok``).
+
+    The engine-map inputs are clamped (``omega_e_map``) so that infeasible candidates stay
+    finite. Shared by the full, lean and pruned evaluations.
+    """
+    design, eng, aux_w = params.design, params.engine, params.vehicle.aux_power_w
+    lever = lever_state(params, omega_c3_rad_s, omega_c2_rad_s, n_ratio, xp=xp)
+    f2_omega_e, omega_e = lever["f2_omega_e"], lever["omega_e"]
+    omega_e_map = xp.clip(omega_e, eng.omega_idle_rad_s, eng.omega_max_rad_s)
+    loss_per_tau = lever["loss_pgs"] + lever["loss_cvt"]
+    tau_demand = ring_torque_demand_nm(params, torque_c3_nm, f3=_first_column(xp, lever["f3"]))
+    torque_motoring = engine_model.motoring_torque_nm(eng, omega_e_map, xp=xp)
+    if not xp.is_numpy:
+        tau = xp.where(tau_demand < 0, _braking_tau(xp, aux_w, tau_demand, f2_omega_e,
+                                                    loss_per_tau, torque_motoring, omega_e_map),
+                       tau_demand)
+    elif not (braking := np.asarray(tau_demand < 0)).any():
+        tau = tau_demand  # no candidate brakes: the demand, in its (smaller) shape
+    else:
+        tau_braking = _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau,
+                                   torque_motoring, omega_e_map)
+        tau = tau_braking if braking.all() else np.where(braking, tau_braking, tau_demand)
+    abs_tau = xp.abs(tau)
+    pwr_engine = engine_power_w(node_supply(params, loss_per_tau, engine_on=True), tau, abs_tau,
+                                 f2_omega_e)
+    torque_e = pwr_engine / omega_e_map  # omega_e_map >= idle > 0
+    ok = all_of(xp, omega_e >= eng.omega_idle_rad_s, omega_e <= eng.omega_max_rad_s,
+              torque_e >= torque_motoring - TORQUE_TOL_NM,
+              all_of(xp, n_ratio >= design.n_min - 1e-12, n_ratio <= design.n_max + 1e-12,
+                   lever["coupled"]))
+    return {**lever, "omega_e_map": omega_e_map, "tau": tau, "abs_tau": abs_tau,
+            "pwr_engine": pwr_engine, "torque_e": torque_e, "torque_motoring": torque_motoring,
+            "ok": ok}
+
+
+def _engine_on_maps(params: PSFHV, xp, omega_e_map, torque_e, torque_motoring):
+    """Engine on, second part: WOT torque [N m] and fuel power [W] at these operating points
+    (engine speed [rad/s] within [idle, max], brake torque and motoring torque [N m])."""
+    eng = params.engine
+    torque_wot = engine_model.wot_torque_nm(eng, omega_e_map, xp=xp)
+    torque_e_map = xp.clip(torque_e, torque_motoring, torque_wot)
+    pwr_fuel = engine_model.fuel_power_w(eng, omega_e_map, torque_e_map, torque_wot_nm=torque_wot,
+                                         torque_friction_nm=-torque_motoring, xp=xp)
+    return torque_wot, pwr_fuel
+
+
+def _engine_on_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio):
+    """Both parts on every candidate, and the feasibility flag."""
+    core = _engine_on_lever(params, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
+    torque_wot, core["pwr_fuel"] = _engine_on_maps(params, xp, core["omega_e_map"],
+                                                   core["torque_e"], core["torque_motoring"])
+    core["feasible"] = xp.logical_and(core["ok"], core["torque_e"] <= torque_wot + TORQUE_TOL_NM)
+    return core
+
+
+def evaluate_engine_on(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
+                       omega_c2_rad_s, n_ratio, *, xp=NUMPY) -> dict:
+    """Engine-on candidates at CVT ratio N [-]; returns a dict of arrays (units in keys).
+
+    The engine speed follows from the lever (product form f2 w_e = f3 w_c3 - f1 w_c2, so
+    N near N_en never blows up), and the engine torque from the power balance. ``feasible``
+    is False where N, engine speed or engine torque leave their limits.
+    """
+    core = _engine_on_core(params, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
+    tau, abs_tau, pwr_fuel = core["tau"], core["abs_tau"], core["pwr_fuel"]
+    if xp.is_numpy and np.shape(tau) != np.shape(core["f2_omega_e"]):
+        # Every candidate its own entry (the lever part keeps one column when none brakes).
+        zero = 0.0 * core["f2_omega_e"]
+        tau, abs_tau = tau + zero, abs_tau + zero
+    powers = lever_powers(params, core, tau, omega_c3_rad_s, omega_c2_rad_s, engine_on=True,
+                          pwr_wheel_w=pwr_wheel_w, abs_tau_nm=abs_tau, xp=xp)
+    out = {
+        "engine_on": 1.0 + 0.0 * tau,
+        "n_ratio": n_ratio + 0.0 * tau,
+        "omega_c2_rad_s": powers.pop("omega_c2_rad_s"),
+        "omega_e_rad_s": core["omega_e"],
+        "torque_e_nm": core["torque_e"],
+        "tau_nm": tau,
+        "pwr_fuel_w": pwr_fuel,
+        "fuel_rate_g_s": pwr_fuel / params.fuel.lower_heating_value_j_per_kg * 1e3,
+        "pwr_engine_w": powers.pop("pwr_engine_w"),
+    }
+    out["pwr_loss_engine_w"] = pwr_fuel - out["pwr_engine_w"]
+    out.update(order_columns(powers, core["feasible"]))
+    if xp.is_numpy:
+        out["feasible"] = np.asarray(core["feasible"], dtype=bool)
+        out["engine_on"] = np.asarray(out["engine_on"], dtype=bool)
+    return out
+
+
+def engine_on_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
+                    n_ratio) -> dict:
+    """Only what an optimiser needs from engine-on candidates (numpy; broadcasting).
+
+    Returns ``fuel_rate_g_s`` [g/s], ``soc_rate_per_s`` [1/s] and ``feasible`` (bool),
+    with the same values as :func:`evaluate_engine_on`, without the power bookkeeping.
+    The spin loss is evaluated on ``omega_c2_rad_s`` before broadcasting (it depends on
+    the flywheel speed alone).
+    """
+    core = _engine_on_core(params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
+    pwr_spin = spin_loss_w(params, omega_c2_rad_s)
+    pwr_fw = core["tau"] * core["f1"] * omega_c2_rad_s
+    return {
+        "fuel_rate_g_s": core["pwr_fuel"] / params.fuel.lower_heating_value_j_per_kg * 1e3,
+        "soc_rate_per_s": -(pwr_fw + pwr_spin) / params.flywheel.energy_max_j,
+        "feasible": np.asarray(core["feasible"], dtype=bool),
+    }
+
+
+def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm,
+                             omega_c2_rad_s, n_ratio):
+    """The feasible engine-on candidates on a flywheel-speed x ratio grid (numpy).
+
+    For one step (the DP): ``omega_c3_rad_s`` [rad/s] and ``torque_c3_nm`` [N m] are the
+    step's scalars, ``omega_c2_rad_s`` [rad/s] has shape (S, 1) and ``n_ratio`` [-] shape
+    (R,); the dtype of these arrays is the working precision. For many steps (ECMS):
+    ``omega_c3_rad_s``, ``torque_c3_nm`` and ``omega_c2_rad_s`` are columns of shape (S, 1),
+    one row per (step, SOC). Returns ``(index, fuel_rate_g_s,
+    soc_rate_per_s)``: the ascending flat indices into the (S, R) grid of the candidates
+    that :func:`engine_on_rates` marks feasible, and their rates [g/s], [1/s], with the
+    same values (the same body, with the engine maps evaluated at fewer points).
+
+    Why it is faster: the WOT curve and the fuel map (a power and a log per element) are
+    evaluated only where the lever part leaves the candidate feasible and the torque lies
+    below torque_max_nm (the peak of the WOT curve), about half the grid on UDDS; when
+    the step does not brake, the ring torque is one scalar.
+    """
+    omega_c2_rad_s = np.asarray(omega_c2_rad_s)
+    lever = _engine_on_lever(params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
+                             np.asarray(n_ratio))
+    # The WOT curve peaks at torque_max_nm: above it (+ tolerance) nothing is feasible.
+    maybe = np.logical_and(lever["ok"],
+                           lever["torque_e"] <= params.engine.torque_max_nm + TORQUE_TOL_NM)
+    index = np.flatnonzero(maybe)
+    tau, f1 = lever["tau"], lever["f1"]
+    omega_e_map, torque_e, torque_motoring = (np.take(lever[key], index) for key in (
+        "omega_e_map", "torque_e", "torque_motoring"))
+    del lever, maybe  # the full-grid arrays go before the maps run: a smaller working set
+    torque_wot, pwr_fuel = _engine_on_maps(params, NUMPY, omega_e_map, torque_e, torque_motoring)
+    feasible = np.flatnonzero(torque_e <= torque_wot + TORQUE_TOL_NM)
+    index = np.take(index, feasible)
+    pwr_spin = spin_loss_w(params, omega_c2_rad_s)
+    soc_rate = -(tau * f1 * omega_c2_rad_s + pwr_spin) / params.flywheel.energy_max_j
+    fuel_rate = np.take(pwr_fuel, feasible) / params.fuel.lower_heating_value_j_per_kg * 1e3
+    return index, fuel_rate, np.take(soc_rate, index)
