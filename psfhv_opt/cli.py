@@ -475,6 +475,130 @@ def _cmd_cycles(args) -> int:
     return 0
 
 
+# --- codesign -------------------------------------------------------------------------------
+
+def _add_codesign(sub) -> None:
+    parser = sub.add_parser("codesign", help="gradient-based co-design: design and controls "
+                                             "in one NLP under the performance floor")
+    parser.add_argument("--config", required=True, metavar="FILE",
+                        help="co-design config TOML (see studies/codesign.toml)")
+    parser.add_argument("--json", action="store_true", help="print the JSON summary")
+    parser.add_argument("--out", metavar="DIR",
+                        help="write codesign_design.toml (for --design) and codesign_summary.json")
+    parser.add_argument("--start", action="append", metavar="NAME",
+                        help="run only this start of the config (repeatable)")
+    parser.add_argument("--no-verify", action="store_true",
+                        help="skip DP on the fine grid and the performance checks")
+
+
+def _cmd_codesign(args) -> int:
+    from psfhv_opt import codesign
+    from psfhv_opt.codesign import report
+    from psfhv_opt.codesign.outer import cycle_terms
+
+    config = codesign.load_config(args.config)
+    runs, reference = codesign.run_starts(config, args.start, progress=not args.json)
+    best = codesign.best_run(runs)
+    verification = None
+    if not args.no_verify:
+        from psfhv_opt.codesign.verify import performance_check
+
+        base_t = performance_check(config, config.base, None)["t_0_100_s"]
+        verification = codesign.verify_design(config, best.theta, cycle_terms(config), base_t)
+    starts = {"starts": report.starts_table(config, runs).to_dict(orient="records")}
+    summary = report.run_summary(config, best, verification)
+    summary.update(report.json_safe(starts))
+    if args.out:
+        report.write_run(config, best, args.out, verification, extra=starts)
+        print(f"wrote {args.out}/codesign_design.toml and {args.out}/codesign_summary.json",
+              file=sys.stderr)
+    if args.json:
+        _print_json(summary)
+        return 0 if best.status == "ok" else 1
+    print(f"co-design {config.name!r}: best of {len(runs)} start(s) from {best.start!r}, "
+          f"{len(best.rounds)} rounds ({best.stop_reason}), {best.iterations} Ipopt iterations, "
+          f"{best.wall_s:.0f} s")
+    for name, value in summary["design"].items():
+        bound = summary["at_bound"][name]
+        print(f"  {name} = {value:.5g}" + (f" (at its {bound} bound)" if bound else ""))
+    print(f"  combined fuel {best.combined_l_per_100km:.4f} L/100 km: " + ", ".join(
+        f"{k} {v:.4f}" for k, v in best.fuel_l_per_100km.items()))
+    if verification is not None:
+        fuel, perf = verification["fuel"], verification["performance"]
+        print(f"  verified: DP ({fuel['dp_options']['soc_grid']} SOC nodes) "
+              f"{fuel['dp_combined_l_per_100km']:.4f}, NLP on its schedule "
+              f"{fuel['nlp_combined_l_per_100km']:.4f} L/100 km")
+        print("  margins: " + ", ".join(f"{k} {v:+.3g}" for k, v in perf["margins"].items())
+              + ("" if perf["ok"] else "  (a constraint FAILS)"))
+    return 0
+
+
+# --- sensitivity ----------------------------------------------------------------------------
+
+def _add_sensitivity(sub) -> None:
+    parser = sub.add_parser("sensitivity", help="dFuel/dtheta of each design parameter per "
+                                                "cycle and combined (envelope theorem)")
+    _add_common(parser)
+    parser.add_argument("--cycle", action="append", metavar="NAME",
+                        help="cycle (repeatable; default UDDS and HWFET with the EPA weights)")
+    parser.add_argument("--weights", metavar="W,W",
+                        help="weights of the cycles, comma-separated (default 0.55,0.45 for "
+                             "UDDS,HWFET, else equal)")
+    parser.add_argument("--soc-init", type=float, default=0.6, metavar="X",
+                        help="initial and final flywheel SOC in [0, 1] (default 0.6)")
+    parser.add_argument("--soc-grid", type=int, default=601, metavar="N",
+                        help="DP SOC nodes of the schedule (default 601)")
+    parser.add_argument("--plot", metavar="DIR", help="write the tornado figure to DIR")
+    parser.add_argument("--fd", action="store_true",
+                        help="also check against central finite differences of the NLP")
+
+
+def _cmd_sensitivity(args) -> int:
+    from psfhv_opt.codesign import report
+    from psfhv_opt.codesign.config import EPA_COMBINED
+    from psfhv_opt.codesign.problem import CycleTerm
+    from psfhv_opt.codesign.sensitivity import fd_check_nlp, sensitivities
+    from psfhv_opt.cycles import load_cycle
+
+    if not 0.0 <= args.soc_init <= 1.0:
+        raise ValueError(f"--soc-init = {args.soc_init!r}: allowed range is [0, 1]")
+    names = args.cycle or [name for name, _ in EPA_COMBINED]
+    if args.weights:
+        weights = [float(w) for w in args.weights.split(",")]
+        if len(weights) != len(names) or min(weights) <= 0:
+            raise ValueError(f"--weights {args.weights!r}: need {len(names)} positive numbers")
+    elif [n.upper() for n in names] == [n for n, _ in EPA_COMBINED]:
+        weights = [w for _, w in EPA_COMBINED]
+    else:
+        weights = [1.0] * len(names)
+    terms = [CycleTerm(load_cycle(n).name, load_cycle(n), w) for n, w in zip(names, weights)]
+    params = _params(args)
+    sens = sensitivities(params, terms, args.soc_init,
+                         dp_options={"soc_grid": args.soc_grid, "ratio_grid": 101})
+    table = sens["table"]
+    payload = {"status": sens["status"], "soc_initial": args.soc_init,
+               "weights": dict(zip([t.name for t in terms], weights)),
+               "rows": table.to_dict(orient="records"), "wall_s": sens["wall_s"]}
+    if args.fd:
+        payload["finite_differences"] = fd_check_nlp(sens, terms, args.soc_init).to_dict(
+            orient="records")
+    if args.plot:
+        path = report.plot_tornado(table, f"{args.plot}/sensitivity_tornado.png")
+        print(f"wrote {path}", file=sys.stderr)
+    if args.json:
+        _print_json(report.json_safe(payload))
+        return 0 if sens["status"] == "ok" else 1
+    print(f"fuel sensitivities (SOC {args.soc_init} -> {args.soc_init}, DP schedule, "
+          f"NLP envelope derivatives)")
+    print(f"  {'cycle':<10} {'parameter':<24} {'value':>9} {'dF/dtheta g':>12} "
+          f"{'L/100km':>10} {'elasticity':>10}")
+    for r in table.itertuples():
+        grams = "-" if not np.isfinite(r.dfuel_g_per_unit) else f"{r.dfuel_g_per_unit:12.3g}"
+        print(f"  {r.cycle:<10} {r.parameter:<24} {r.value:9.4g} {grams:>12} "
+              f"{r.dfuel_l_per_100km_per_unit:10.4g} {r.elasticity:+10.4f}")
+    return 0 if sens["status"] == "ok" else 1
+
+
 # --- parser and entry point -----------------------------------------------------------------
 
 _COMMANDS = {
@@ -486,6 +610,8 @@ _COMMANDS = {
     "sweep-report": (_add_sweep_report, _cmd_sweep_report),
     "compare-vehicles": (_add_compare_vehicles, _cmd_compare_vehicles),
     "cycles": (_add_cycles, _cmd_cycles),
+    "codesign": (_add_codesign, _cmd_codesign),
+    "sensitivity": (_add_sensitivity, _cmd_sensitivity),
 }
 
 

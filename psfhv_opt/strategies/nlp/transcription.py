@@ -24,8 +24,8 @@ from psfhv_opt.strategies.nlp.collocation import METHODS, collocation_weights, d
 from psfhv_opt.strategies.nlp.modes import (MODE_SPECS, MODES, TORQUE_SCALE_NM, model_functions,
                                             schedule_modes)
 
-__all__ = ["Transcription", "build_transcription", "cycle_graph", "bounds", "initial_guess",
-           "DEFECT_SCALE"]
+__all__ = ["Transcription", "build_transcription", "cycle_graph", "stack_rows", "bounds",
+           "initial_guess", "DEFECT_SCALE"]
 
 # SOC defects are written in kJ of flywheel energy, so that Ipopt's constraint tolerance
 # means a fraction of a joule per step instead of 1e-4 of a full flywheel.
@@ -215,38 +215,32 @@ def _build(params: PSFHV, schedule: tuple, method: str, degree: int,
                          {m: models[m].n_kinks for m in MODES}, kinks_numeric, modes)
 
 
-def bounds(tr, demand: pt.StepDemand, soc_initial: float, soc_final: float, margins: dict,
-           offset: int = 0, n_x: int | None = None, n_g: int | None = None, lbx=None, ubx=None,
-           lbg=None, ubg=None):
+def bounds(tr, demand: pt.StepDemand, soc_initial: float, soc_final: float, margins: dict):
     """lbx, ubx, lbg, ubg of one cycle's transcription (numbers, so the solver is not
-    rebuilt). ``tr`` carries params, slices, modes, index and rows; with ``offset`` (the
-    cycle's first variable) the cycle's entries are written into given arrays."""
+    rebuilt). ``tr`` carries params, slices, n_x, n_g, index and rows (a
+    :class:`Transcription`, or a cycle block of the co-design NLP)."""
     params, s = tr.params, tr.slices
     design = params.design
     inf = np.inf
-    if lbx is None:
-        n_x = tr.n_x if n_x is None else n_x
-        n_g = tr.n_g if n_g is None else n_g
-        lbx, ubx = np.full(n_x, -inf), np.full(n_x, inf)
-        lbg, ubg = np.zeros(n_g), np.zeros(n_g)
-    at = lambda name: slice(s[name].start + offset, s[name].stop + offset)  # noqa: E731
+    lbx, ubx = np.full(tr.n_x, -inf), np.full(tr.n_x, inf)
     soc_lo, soc_hi = margins["soc"], 1.0 - margins["soc"]
     for name in ("soc", "soc_mid", "soc_col"):
         if name in s:
-            lbx[at(name)], ubx[at(name)] = soc_lo, soc_hi
-    lbx[at("soc").start] = ubx[at("soc").start] = soc_initial
-    lbx[at("soc").stop - 1] = ubx[at("soc").stop - 1] = soc_final
+            lbx[s[name]], ubx[s[name]] = soc_lo, soc_hi
+    lbx[s["soc"].start] = ubx[s["soc"].start] = soc_initial
+    lbx[s["soc"].stop - 1] = ubx[s["soc"].stop - 1] = soc_final
     braking = np.asarray(demand.torque_c3_nm, dtype=float) < 0
     for m in MODES:
         steps = tr.index[m]
         if not steps.size:
             continue
         for name, (lo, hi) in MODE_SPECS[m].bounds(params, braking[steps], margins).items():
-            lbx[at(name)][steps] = lo
-            ubx[at(name)][steps] = hi
+            lbx[s[name]][steps] = lo
+            ubx[s[name]][steps] = hi
     dn_max = max(design.dn_max_per_s - margins["shift_per_s"], 0.0)
-    lbx[at("dn")], ubx[at("dn")] = -dn_max, dn_max
+    lbx[s["dn"]], ubx[s["dn"]] = -dn_max, dn_max
 
+    lbg, ubg = np.zeros(tr.n_g), np.zeros(tr.n_g)
     rows = tr.rows
     for m in MODES:
         for name in MODE_SPECS[m].row_names:

@@ -1,0 +1,234 @@
+"""Study: gradient-based co-design of the PS-FHV (issue 14, docs/codesign.md).
+
+Runs the co-design of ``studies/codesign.toml`` from every start (the paper's design, the
+best design of the paper-neighbourhood sweep and three more), checks the best design with
+DP on the fine grid and with the performance analyses, compares it with the paper's
+design, the sweep's best and the three comparison vehicles (UDDS, HWFET, WLTC, 0-100 km/h),
+and computes the fuel sensitivities (envelope theorem) at the paper's design and at the
+optimum, with their finite-difference checks (NLP and DP).
+
+Writes to ``results/codesign/``: ``codesign_design.toml`` and ``codesign_summary.json``
+(the optimum), ``starts/<start>_summary.json`` (each start, written when it ends),
+``starts.csv`` (multi-start table), ``rounds.csv``, ``comparison.csv``,
+``sensitivity.csv``, ``fd_nlp.csv``, ``fd_dp.csv``, ``losses.csv`` (CVT and spin-loss
+shares), ``tornado.png``, ``convergence.png``.
+
+    python studies/codesign.py [--quick] [--config studies/codesign.toml] [--out DIR]
+
+``--quick`` runs ``studies/codesign_quick.toml`` (first 150 s of UDDS and HWFET, coarse
+grids, two starts, two rounds), the comparison on those cycles and 150 s of WLTC, and the
+finite-difference checks at the paper's design on the first cycle; the tests run it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from psfhv_opt import codesign
+from psfhv_opt.codesign import report
+from psfhv_opt.codesign.outer import cycle_terms, launch_reference
+from psfhv_opt.codesign.sensitivity import fd_check_dp, fd_check_nlp, sensitivities
+from psfhv_opt.codesign.verify import evaluate, fuel_check, performance_check
+from psfhv_opt.cycles import load_cycle
+from psfhv_opt.params import PSFHV
+
+HERE = Path(__file__).resolve().parent
+QUICK_HEAD_S = 150.0  # [s] of WLTC in quick mode, like the objective's cycles there
+#: The best design of the paper-neighbourhood sweep (docs/sweeps.md): the paper's gear set
+#: with k_fd = 2.55.
+SWEEP_BEST = {"k_fd": 2.55}
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in name.lower())
+
+
+def _comparison_cycles(terms, quick: bool) -> dict:
+    """The objective's cycles and WLTC (cut like them in quick mode)."""
+    cycles = {term.name: term.cycle for term in terms}
+    wltc = load_cycle("WLTC")
+    cycles["WLTC"] = wltc.head(QUICK_HEAD_S) if quick else wltc
+    return cycles
+
+
+def _psfhv_row(label: str, params: PSFHV, runs: dict) -> dict:
+    """A comparison row of a PS-FHV design from its DP and NLP runs (:func:`evaluate`)."""
+    from psfhv_opt import performance
+
+    row = {"vehicle": label}
+    for name, (dp, opt) in runs.items():
+        row[f"{name}_dp_l_per_100km"] = dp.summary["fuel_l_per_100km"]
+        row[f"{name}_l_per_100km"] = opt.summary["fuel_l_per_100km"] if opt.ok else np.nan
+        row[f"{name}_km_per_l"] = opt.summary["fuel_economy_km_per_l"] if opt.ok else np.nan
+        row[f"{name}_status"] = opt.summary["status"]
+    for soc_launch in (0.5, 0.6):
+        run = performance.acceleration_run(params, soc_launch, speed_final_kmh=101.0)
+        row[f"t_0_100_soc{int(100 * soc_launch)}_s"] = run.summary["t_0_100_s"]
+    return row
+
+
+def _vehicle_rows(cycles: dict, quick: bool) -> list:
+    """The comparison vehicles on the same cycles, as ``compare-vehicles`` runs them
+    (conventional: optimal gear; the HEVs: DP with ECMS's SOC correction)."""
+    from psfhv_opt.params import default_params
+    from psfhv_opt.vehicles import make_vehicle
+    from psfhv_opt.vehicles.acceleration import acceleration_run
+    from psfhv_opt.vehicles.compare import LABELS, VEHICLE_ORDER
+    from psfhv_opt.vehicles.control import run
+
+    rows = []
+    for name in VEHICLE_ORDER[:3]:
+        car = make_vehicle(name, default_params())
+        row = {"vehicle": LABELS[name]}
+        for cycle_name, cycle in cycles.items():
+            if car.battery is None:
+                summary = run(car, cycle, "optimal-gear").summary
+            else:
+                ecms = run(car, cycle, "ecms").summary
+                summary = run(car, cycle, "dp", soc_grid=81 if quick else 201,
+                              soc_correction_factor=ecms["equivalence_factor"]).summary
+            row[f"{cycle_name}_km_per_l"] = summary["fuel_economy_km_per_l"]
+            row[f"{cycle_name}_l_per_100km"] = 100.0 / summary["fuel_economy_km_per_l"]
+            row[f"{cycle_name}_status"] = summary["status"]
+        accel = acceleration_run(car, dt_s=0.1 if quick else 0.05)
+        row["t_0_100_soc50_s"] = row["t_0_100_soc60_s"] = accel["t_0_100_s"]
+        rows.append(row)
+    return rows
+
+
+def _loss_shares(label: str, runs: dict, names) -> list:
+    """CVT, spin, PGS and engine losses as shares of the fuel energy, and the CVT loss per
+    unit of road work, from the NLP on DP's schedule on each of ``names``."""
+    rows = []
+    for name in names:
+        result = runs[name][1]
+        e = result.summary["energy_mj"]
+        road = e["rolling"] + e["aero"] + e["grade"]
+        rows.append({"design": label, "cycle": name, "fuel_mj": e["fuel"],
+                     "cvt_loss_share": e["cvt_loss"] / e["fuel"],
+                     "spin_loss_share": e["spin_loss"] / e["fuel"],
+                     "pgs_loss_share": e["pgs_loss"] / e["fuel"],
+                     "engine_loss_share": e["engine_loss"] / e["fuel"],
+                     "cvt_loss_per_road_work": e["cvt_loss"] / road,
+                     "status": result.summary["status"]})
+    return rows
+
+
+def run(quick: bool = False, config_path: Path | None = None, out: Path | None = None,
+        progress: bool = True) -> dict:
+    started = time.perf_counter()
+    config_path = config_path or HERE / ("codesign_quick.toml" if quick else "codesign.toml")
+    out = Path(out or "results/codesign")
+    out.mkdir(parents=True, exist_ok=True)
+    config = codesign.load_config(config_path)
+    terms = cycle_terms(config)
+    soc = config.soc_initial
+
+    # --- multi-start co-design (each start's rounds written as soon as it ends) -------------
+    reference = launch_reference(config)
+    models, runs = {}, []
+    for name, params in config.start_params():
+        run_ = codesign.run_codesign(config, config.space.values(params), name,
+                                     reference=reference, models=models, progress=progress)
+        runs.append(run_)
+        report.write_run(config, run_, out / "starts", stem=_slug(name))
+    best = codesign.best_run(runs)
+    starts = report.starts_table(config, runs)
+    starts.to_csv(out / "starts.csv", index=False)
+    pd.concat([report.rounds_table(config, r) for r in runs]).to_csv(out / "rounds.csv",
+                                                                      index=False)
+    report.plot_convergence(config, runs, out / "convergence.png")
+    ok = [r for r in runs if r.status == "ok"]
+    spread = (max(r.combined_l_per_100km for r in ok) - min(r.combined_l_per_100km for r in ok)) \
+        / best.combined_l_per_100km if ok else np.nan
+    distance = max(float(np.max(np.abs(r.theta - best.theta) / config.space.reference))
+                   for r in ok) if ok else np.nan
+
+    # --- the optimum, the paper's design and the sweep's best on the same footing ----------
+    # DP on the verification grid and the NLP on its schedule, on the objective's cycles and
+    # WLTC; the performance analyses of `psfhv-opt performance`.
+    sweep_best = config.space.params([SWEEP_BEST.get(f, v) for f, v in
+                                      zip(config.space.fields, config.space.reference)])
+    designs = {"co-designed": config.space.params(best.theta), "paper": config.base,
+               "sweep best": sweep_best}
+    cycles = _comparison_cycles(terms, quick)
+    runs_at = {label: evaluate(config, params, cycles) for label, params in designs.items()}
+    base_launch = performance_check(config, config.base, None)["t_0_100_s"]
+    verification = codesign.verify_design(config, best.theta, terms, base_launch,
+                                          results=runs_at["co-designed"])
+    fuels = {label: fuel_check(config, designs[label], terms, results=runs_at[label])
+             for label in designs}
+    comparison = pd.DataFrame([_psfhv_row(f"PS-FHV {label}", designs[label], runs_at[label])
+                               for label in designs] + _vehicle_rows(cycles, quick))
+    comparison.to_csv(out / "comparison.csv", index=False)
+    losses = pd.DataFrame([row for label in ("paper", "co-designed") for row in
+                           _loss_shares(label, runs_at[label], [t.name for t in terms])])
+    losses.to_csv(out / "losses.csv", index=False)
+
+    # --- sensitivities (on the verification grid's schedules) and their checks ---------------
+    sens_rows, fd_nlp, fd_dp = [], [], []
+    fd_terms = terms[:1] if quick else terms
+    for label in ("paper", "co-designed"):
+        schedules = {t.name: runs_at[label][t.name][0] for t in terms}
+        sens = sensitivities(designs[label], terms, soc, schedules=schedules)
+        sens_rows.append(sens["table"].assign(design=label))
+        if label == "paper" or not quick:
+            fd_nlp.append(fd_check_nlp(sens, fd_terms, soc).assign(design=label))
+        if label == "paper":
+            fd_dp.append(fd_check_dp(sens, fd_terms, soc, dp_options=config.dp).assign(
+                design=label))
+    sens_table = pd.concat(sens_rows)
+    sens_table.to_csv(out / "sensitivity.csv", index=False)
+    fd_nlp, fd_dp = pd.concat(fd_nlp), pd.concat(fd_dp)
+    fd_nlp.to_csv(out / "fd_nlp.csv", index=False)
+    fd_dp.to_csv(out / "fd_dp.csv", index=False)
+    report.plot_tornado(sens_table[sens_table["design"] == "paper"], out / "tornado.png",
+                        title="Fuel elasticities at the paper's design")
+    report.plot_tornado(sens_table[sens_table["design"] == "co-designed"],
+                        out / "tornado_optimum.png", title="Fuel elasticities at the optimum")
+
+    strong = fd_nlp[fd_nlp["elasticity"].abs() > 0.01]
+    summary = report.write_run(config, best, out, verification, extra={
+        "starts": starts.to_dict(orient="records"),
+        "multistart_fuel_spread_rel": spread, "multistart_design_distance_max": distance,
+        "fuel_at": fuels,
+        "improvement_over_paper_pct": 100.0 * (
+            1.0 - fuels["co-designed"]["nlp_combined_l_per_100km"]
+            / fuels["paper"]["nlp_combined_l_per_100km"]),
+        "improvement_over_sweep_best_pct": 100.0 * (
+            1.0 - fuels["co-designed"]["nlp_combined_l_per_100km"]
+            / fuels["sweep best"]["nlp_combined_l_per_100km"]),
+        "fd_nlp_max_relative_error": float(strong["relative_error"].max()) if len(strong) else None,
+        "fd_dp_sign_agreement": float(fd_dp["sign_agrees"].mean()),
+        "comparison_cycles": list(cycles), "losses": losses.to_dict(orient="records"),
+        "wall_s_study": time.perf_counter() - started,
+        "config": str(config_path.name)})
+    with pd.option_context("display.width", 200, "display.max_columns", 40):
+        print(starts.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+        print(comparison.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+    print(json.dumps({k: summary[k] for k in ("design", "combined_l_per_100km",
+                                               "improvement_over_paper_pct",
+                                               "improvement_over_sweep_best_pct",
+                                               "constraint_margins", "fd_nlp_max_relative_error",
+                                               "fd_dp_sign_agreement")}, indent=2))
+    return summary
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="short cycles, coarse grids (tests)")
+    parser.add_argument("--config", type=Path, help="co-design config (default by mode)")
+    parser.add_argument("--out", type=Path, default=Path("results/codesign"))
+    args = parser.parse_args(argv)
+    run(quick=args.quick, config_path=args.config, out=args.out, progress=not args.quick)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

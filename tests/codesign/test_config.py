@@ -1,0 +1,64 @@
+"""Co-design configs: the studies' files parse, bad input names the key."""
+
+from pathlib import Path
+
+import pytest
+
+from psfhv_opt.codesign import config_from_dict, load_config
+from psfhv_opt.codesign.config import EPA_COMBINED
+
+STUDIES = Path(__file__).resolve().parents[2] / "studies"
+
+
+@pytest.mark.parametrize("name", ["codesign.toml", "codesign_quick.toml"])
+def test_study_configs_parse(name):
+    config = load_config(STUDIES / name)
+    assert config.space.size == 6
+    assert [c.weight for c in config.cycles] == [w for _, w in EPA_COMBINED]
+    assert config.constraints.top_speed_kmh == 200.0
+    assert config.constraints.gradeability_pct == 40.0
+    assert config.constraints.launch_0_100 == "paper" and config.constraints.launch_soc == 0.5
+    names = [name for name, _ in config.start_params()]
+    assert names[0] == "paper"
+
+
+def test_full_config_has_five_starts_with_the_paper_and_the_sweeps_best():
+    config = load_config(STUDIES / "codesign.toml")
+    starts = dict(config.start_params())
+    assert len(starts) >= 5
+    assert starts["paper"].design == config.base.design
+    assert starts["sweep best"].design.k_fd == 2.55
+
+
+def _config(**changes):
+    data = {"codesign": {"name": "t"}, "bounds": {"k1": [0.3, 0.4]}}
+    for key, value in changes.items():
+        data[key] = value
+    return data
+
+
+def test_defaults_and_dropped_constraints():
+    config = config_from_dict(_config(constraints={"top_speed_kmh": False,
+                                                   "launch_0_100": 9.5}))
+    assert [c.name for c in config.cycles] == ["UDDS", "HWFET"]
+    assert config.constraints.top_speed_kmh is None
+    assert config.constraints.launch_0_100 == 9.5
+    assert config.dp["soc_grid"] == 601 and config.verify_dp["soc_grid"] == 2401
+
+
+@pytest.mark.parametrize("data, match", [
+    (_config(extra={}), "unknown key"),
+    ({"bounds": {"k1": [0.3, 0.4]}}, r"\[codesign\]"),
+    (_config(bounds={"k9": [0.3, 0.4]}), "unknown key"),
+    (_config(bounds={"k1": [0.4]}), r"\[low, high\]"),
+    (_config(bounds={"k1": [0.4, 0.3]}), "low < high"),
+    (_config(constraints={"top_speed_kmh": -5}), "top_speed_kmh"),
+    (_config(outer={"max_rounds": 0}), "max_rounds"),
+    (_config(dp={"soc_grid": 1}), "soc_grid"),
+    (_config(starts=[{"name": "x", "k1": 0.5}]), "outside its bounds"),
+    ({"codesign": {"cycles": [{"name": "UDDS", "weight": -1}]}, "bounds": {"k1": [0.3, 0.4]}},
+     "weight"),
+])
+def test_bad_configs_raise_one_line_errors(data, match):
+    with pytest.raises(ValueError, match=match):
+        config_from_dict(data)

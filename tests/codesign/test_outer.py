@@ -1,0 +1,42 @@
+"""The outer loop: rounds of DP schedule -> NLP, accepted only when they improve."""
+
+import numpy as np
+import pytest
+
+from psfhv_opt.codesign import best_run, run_codesign, run_starts
+from psfhv_opt.codesign.outer import CodesignRun
+
+
+@pytest.fixture(scope="module")
+def small_run(small_config):
+    start = small_config.space.reference
+    return run_codesign(small_config, start, "paper")
+
+
+def test_rounds_lower_the_fuel_and_are_reported(small_config, small_run):
+    run = small_run
+    assert run.status == "ok"
+    assert 1 <= len(run.rounds) <= small_config.outer.max_rounds
+    assert run.stop_reason in ("max_rounds", "fuel_settled", "schedule_settled")
+    accepted = [r.nlp_combined_l_per_100km for r in run.rounds if r.accepted]
+    assert accepted == sorted(accepted, reverse=True)  # every accepted round improved
+    assert run.combined_l_per_100km == pytest.approx(min(accepted))
+    # The first round starts at the paper's design with DP's schedule there; its NLP can
+    # only improve on DP (the same schedule, continuous N, and the design free).
+    first = run.rounds[0]
+    assert run.combined_l_per_100km < first.dp_combined_l_per_100km
+    assert small_config.space.contains(run.theta, rtol=1e-7)
+    assert run.iterations == sum(r.iterations for r in run.rounds) > 0
+    # Later rounds start where the previous accepted round ended.
+    for before, after in zip(run.rounds, run.rounds[1:]):
+        if before.accepted:
+            np.testing.assert_allclose(after.theta_start, before.theta)
+
+
+def test_unknown_start_and_no_good_run_raise(small_config):
+    with pytest.raises(ValueError, match="start"):
+        run_starts(small_config, ["nowhere"])
+    failed = CodesignRun("x", np.ones(6), np.ones(6), np.nan, {}, [], "dp_failed", 0.0, None,
+                         status="failed")
+    with pytest.raises(ValueError, match="no co-design run ended ok"):
+        best_run([failed])
