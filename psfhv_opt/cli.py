@@ -478,11 +478,21 @@ def _cmd_cycles(args) -> int:
 # --- codesign -------------------------------------------------------------------------------
 
 def _add_codesign(sub) -> None:
-    parser = sub.add_parser("codesign", help="gradient-based co-design: design and controls "
-                                             "in one NLP under the performance floor")
+    parser = _add_parser(
+        sub, "codesign", "gradient-based co-design: design and controls in one NLP",
+        "Optimise the gear ratios, final drive, flywheel reduction and flywheel inertia named "
+        "in the config's [bounds] together with the control of every cycle of the objective "
+        "(EPA combined by default), in rounds: DP gives each cycle's on/off schedule at the "
+        "current design, one CasADi/Ipopt NLP moves the design and the controls, under the "
+        "lever screen, top speed, gradeability and 0-100 km/h constraints (docs/codesign.md). "
+        "Runs every [[starts]] of the config (or --start NAME), checks the best design with "
+        "DP on the [verify] grid and the performance analyses, and writes the design as a "
+        "TOML file that --design reads back, with a JSON summary.",
+        ["psfhv-opt codesign --config studies/codesign.toml --out results/codesign",
+         "psfhv-opt codesign --config studies/codesign.toml --start paper --json"])
     parser.add_argument("--config", required=True, metavar="FILE",
                         help="co-design config TOML (see studies/codesign.toml)")
-    parser.add_argument("--json", action="store_true", help="print the JSON summary")
+    _add_common(parser, design=False)
     parser.add_argument("--out", metavar="DIR",
                         help="write codesign_design.toml (for --design) and codesign_summary.json")
     parser.add_argument("--start", action="append", metavar="NAME",
@@ -493,16 +503,18 @@ def _add_codesign(sub) -> None:
 
 def _cmd_codesign(args) -> int:
     from psfhv_opt import codesign
+    from psfhv_opt.checks import output_dir
     from psfhv_opt.codesign import report
     from psfhv_opt.codesign.outer import cycle_terms
+    from psfhv_opt.codesign.verify import performance_check
 
     config = codesign.load_config(args.config)
-    runs, reference = codesign.run_starts(config, args.start, progress=not args.json)
+    if args.out:
+        output_dir(args.out, "--out")
+    runs, _ = codesign.run_starts(config, args.start, progress=_progress(args))
     best = codesign.best_run(runs)
     verification = None
     if not args.no_verify:
-        from psfhv_opt.codesign.verify import performance_check
-
         base_t = performance_check(config, config.base, None)["t_0_100_s"]
         verification = codesign.verify_design(config, best.theta, cycle_terms(config), base_t)
     starts = {"starts": report.starts_table(config, runs).to_dict(orient="records")}
@@ -512,9 +524,10 @@ def _cmd_codesign(args) -> int:
         report.write_run(config, best, args.out, verification, extra=starts)
         print(f"wrote {args.out}/codesign_design.toml and {args.out}/codesign_summary.json",
               file=sys.stderr)
+    ok = verification is None or verification["ok"]
     if args.json:
         _print_json(summary)
-        return 0 if best.status == "ok" else 1
+        return 0 if ok else 1
     print(f"co-design {config.name!r}: best of {len(runs)} start(s) from {best.start!r}, "
           f"{len(best.rounds)} rounds ({best.stop_reason}), {best.iterations} Ipopt iterations, "
           f"{best.wall_s:.0f} s")
@@ -530,17 +543,26 @@ def _cmd_codesign(args) -> int:
               f"{fuel['nlp_combined_l_per_100km']:.4f} L/100 km")
         print("  margins: " + ", ".join(f"{k} {v:+.3g}" for k, v in perf["margins"].items())
               + ("" if perf["ok"] else "  (a constraint FAILS)"))
-    return 0
+    return 0 if ok else 1
 
 
 # --- sensitivity ----------------------------------------------------------------------------
 
 def _add_sensitivity(sub) -> None:
-    parser = sub.add_parser("sensitivity", help="dFuel/dtheta of each design parameter per "
-                                                "cycle and combined (envelope theorem)")
+    parser = _add_parser(
+        sub, "sensitivity", "dFuel/dtheta of each design parameter, per cycle and combined",
+        "Fuel sensitivities to k1, k2, k3, k_fd, k_fw and the flywheel inertia at a design: "
+        "DP's schedule on each cycle, then the NLP with the design held; by the envelope "
+        "theorem the multipliers of the held design are the derivatives of the optimal fuel. "
+        "Printed in g and L/100 km per unit and as elasticities (theta/F) dF/dtheta; with two "
+        "or more cycles also combined (weighted mean). --fd checks them against central "
+        "finite differences of the same NLP.",
+        ["psfhv-opt sensitivity --cycle UDDS --json",
+         "psfhv-opt sensitivity --design my.toml --plot figs/ --fd"])
     _add_common(parser)
     parser.add_argument("--cycle", action="append", metavar="NAME",
-                        help="cycle (repeatable; default UDDS and HWFET with the EPA weights)")
+                        help="a built-in cycle or a CSV file (repeatable; default UDDS and "
+                             "HWFET with the EPA weights)")
     parser.add_argument("--weights", metavar="W,W",
                         help="weights of the cycles, comma-separated (default 0.55,0.45 for "
                              "UDDS,HWFET, else equal)")
@@ -554,48 +576,64 @@ def _add_sensitivity(sub) -> None:
 
 
 def _cmd_sensitivity(args) -> int:
+    from psfhv_opt.checks import output_dir
     from psfhv_opt.codesign import report
     from psfhv_opt.codesign.config import EPA_COMBINED
     from psfhv_opt.codesign.problem import CycleTerm
     from psfhv_opt.codesign.sensitivity import fd_check_nlp, sensitivities
-    from psfhv_opt.cycles import load_cycle
+    from psfhv_opt.cycles import check_cycle_size, load_cycle
 
-    if not 0.0 <= args.soc_init <= 1.0:
-        raise ValueError(f"--soc-init = {args.soc_init!r}: allowed range is [0, 1]")
+    soc = _soc(args)
+    if args.soc_grid < 2:
+        raise ValueError(f"--soc-grid = {args.soc_grid}: must be an integer >= 2")
     names = args.cycle or [name for name, _ in EPA_COMBINED]
     if args.weights:
-        weights = [float(w) for w in args.weights.split(",")]
-        if len(weights) != len(names) or min(weights) <= 0:
-            raise ValueError(f"--weights {args.weights!r}: need {len(names)} positive numbers")
+        try:
+            weights = [float(w) for w in args.weights.split(",")]
+        except ValueError:
+            weights = []
+        if len(weights) != len(names) or not all(w > 0 and math.isfinite(w) for w in weights):
+            raise ValueError(f"--weights {args.weights!r}: need {len(names)} positive numbers, "
+                             "comma-separated")
     elif [n.upper() for n in names] == [n for n, _ in EPA_COMBINED]:
         weights = [w for _, w in EPA_COMBINED]
     else:
         weights = [1.0] * len(names)
-    terms = [CycleTerm(load_cycle(n).name, load_cycle(n), w) for n, w in zip(names, weights)]
+    if args.plot:
+        output_dir(args.plot, "--plot")
+    cycles = [load_cycle(n) for n in names]
+    for cycle in cycles:
+        check_cycle_size(cycle)
+    total = sum(weights)
+    terms = [CycleTerm(c.name, c, w / total) for c, w in zip(cycles, weights)]
     params = _params(args)
-    sens = sensitivities(params, terms, args.soc_init,
+    sens = sensitivities(params, terms, soc,
                          dp_options={"soc_grid": args.soc_grid, "ratio_grid": 101})
     table = sens["table"]
-    payload = {"status": sens["status"], "soc_initial": args.soc_init,
-               "weights": dict(zip([t.name for t in terms], weights)),
+    payload = {"status": sens["status"], "soc_initial": soc,
+               "weights": {t.name: t.weight for t in terms},
                "rows": table.to_dict(orient="records"), "wall_s": sens["wall_s"]}
     if args.fd:
-        payload["finite_differences"] = fd_check_nlp(sens, terms, args.soc_init).to_dict(
+        payload["finite_differences"] = fd_check_nlp(sens, terms, soc).to_dict(
             orient="records")
     if args.plot:
         path = report.plot_tornado(table, f"{args.plot}/sensitivity_tornado.png")
         print(f"wrote {path}", file=sys.stderr)
     if args.json:
-        _print_json(report.json_safe(payload))
+        _print_json(payload)
         return 0 if sens["status"] == "ok" else 1
-    print(f"fuel sensitivities (SOC {args.soc_init} -> {args.soc_init}, DP schedule, "
-          f"NLP envelope derivatives)")
+    print(f"fuel sensitivities (SOC {soc} -> {soc}, DP schedule, NLP envelope derivatives)")
     print(f"  {'cycle':<10} {'parameter':<24} {'value':>9} {'dF/dtheta g':>12} "
           f"{'L/100km':>10} {'elasticity':>10}")
     for r in table.itertuples():
         grams = "-" if not np.isfinite(r.dfuel_g_per_unit) else f"{r.dfuel_g_per_unit:12.3g}"
         print(f"  {r.cycle:<10} {r.parameter:<24} {r.value:9.4g} {grams:>12} "
               f"{r.dfuel_l_per_100km_per_unit:10.4g} {r.elasticity:+10.4f}")
+    if args.fd:
+        print("  finite differences (central, 1e-3 relative) against the envelope:")
+        for r in payload["finite_differences"]:
+            print(f"    {r['cycle']:<10} {r['parameter']:<24} envelope {r['envelope']:+.5g}, "
+                  f"FD {r['finite_difference']:+.5g}, relative error {r['relative_error']:.2g}")
     return 0 if sens["status"] == "ok" else 1
 
 
