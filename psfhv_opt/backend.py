@@ -3,15 +3,15 @@
 Every physics function of :mod:`psfhv_opt.kinematics`, :mod:`psfhv_opt.components` and
 :mod:`psfhv_opt.powertrain` takes the namespace as the keyword ``xp`` (default
 :data:`NUMPY`) and passes it down; nothing is inferred from the argument types and no
-namespace is patched. Two namespaces exist:
+namespace is patched. Three namespaces exist:
 
 * :data:`NUMPY` - numpy arrays (ECMS, DP, :func:`~psfhv_opt.simulation.simulate`). It is
   eager, so the physics may take numpy-only fast paths (``xp.is_numpy``).
 * :class:`CasadiNamespace` - CasADi SX/MX expressions (the NLP, the launch OCP, symbolic
   design parameters), optionally with a smoothed |x|. A caller may subclass it to
   record or rewrite the model's branches (the NLP does, see ``strategies/nlp/branches.py``).
-
-A third namespace (e.g. JAX) provides the same attributes and operations.
+* :class:`JaxNamespace` - ``jax.numpy`` arrays, traced under ``jax.jit``/``vmap``/``scan``
+  (the compiled DP of :mod:`psfhv_opt.compiled`; the optional extra ``fast``).
 
 The operations say what a non-smooth call *is*, so that a solver never has to guess:
 
@@ -31,7 +31,8 @@ import math
 
 import numpy as np
 
-__all__ = ["NUMPY", "NumpyNamespace", "CasadiNamespace", "casadi_namespace"]
+__all__ = ["NUMPY", "NumpyNamespace", "CasadiNamespace", "casadi_namespace", "JaxNamespace",
+           "jax_namespace"]
 
 _FILL_ABOVE = 2048  # float32 elements above which a filled array beats a scalar operand
 _CLIP_ABOVE = 2048  # elements above which np.clip (scalar bounds) beats maximum + minimum
@@ -175,3 +176,67 @@ def casadi_namespace(abs_epsilon: float | None = None) -> CasadiNamespace:
     """A CasADi namespace: exact |x|, or |x| ~ sqrt(x^2 + abs_epsilon^2) (see
     :class:`CasadiNamespace`)."""
     return CasadiNamespace(abs_epsilon)
+
+
+class JaxNamespace:
+    """``jax.numpy``: arrays that ``jax.jit`` traces, so values are not known while the
+    model is built (``symbolic``: no Python branching on them), and the numpy-only fast
+    paths are off. The same operations as numpy, elementwise; holds no state.
+
+    Needs the optional extra ``fast`` (``pip install ".[fast]"``); importing this module
+    does not import jax.
+    """
+
+    name = "jax"
+    symbolic = True  # traced values: Python must not branch on them
+    is_numpy = False
+
+    def __init__(self) -> None:
+        try:
+            import jax.numpy as jnp
+        except ImportError as error:  # pragma: no cover - depends on the install
+            raise ImportError('the JAX namespace needs jax: pip install "psfhv-opt[fast]"'
+                              ) from error
+        self._jnp = jnp
+
+    def abs(self, x):
+        return self._jnp.abs(x)
+
+    def fmax(self, a, b):
+        return self._jnp.maximum(a, b)
+
+    def fmin(self, a, b):
+        return self._jnp.minimum(a, b)
+
+    def clip(self, x, lo=None, hi=None):
+        """Exact clamp of x to [lo, hi] (the same values as fmin(fmax(x, lo), hi))."""
+        jnp = self._jnp
+        if lo is not None:
+            x = jnp.maximum(x, lo)
+        if hi is not None:
+            x = jnp.minimum(x, hi)
+        return x
+
+    def sqrt(self, x):
+        return self._jnp.sqrt(x)
+
+    def log(self, x):
+        return self._jnp.log(x)
+
+    def where(self, condition, if_true, if_false):
+        return self._jnp.where(condition, if_true, if_false)
+
+    def logical_and(self, a, b):
+        return self._jnp.logical_and(a, b)
+
+    def logical_or(self, a, b):
+        return self._jnp.logical_or(a, b)
+
+    def __repr__(self) -> str:
+        return "JaxNamespace()"
+
+
+def jax_namespace() -> JaxNamespace:
+    """The ``jax.numpy`` namespace (:class:`JaxNamespace`); raises ImportError naming the
+    extra when jax is not installed."""
+    return JaxNamespace()

@@ -19,7 +19,7 @@ def pytest_report_header(config):
     from importlib.metadata import PackageNotFoundError, version
 
     found = []
-    for name in ("numpy", "scipy", "pandas", "pyarrow", "casadi", "joblib", "dask"):
+    for name in ("numpy", "scipy", "pandas", "pyarrow", "casadi", "joblib", "dask", "jax"):
         try:
             found.append(f"{name} {version(name)}")
         except PackageNotFoundError:

@@ -1,0 +1,399 @@
+"""The DP recursion of :mod:`psfhv_opt.strategies.dp`, compiled by JAX.
+
+The same problem (:class:`~psfhv_opt.strategies.dp.DPProblem`: grids, fine steps at rest
+and at the end, candidates, BIG for infeasible, linear interpolation of the cost-to-go,
+exact terminal cost) and the same arithmetic, traced from the shared model
+(:mod:`psfhv_opt.compiled.model`):
+
+* :func:`backward` is one ``jax.lax.scan`` over the steps, from the last; each step is a
+  branch of ``jax.lax.switch`` chosen by its kind (its grid, the next step's grid, at
+  rest, last), so one compiled program runs the whole cycle. The cost-to-go of every step
+  is kept on the fine grid's length (coarse steps use the first ``soc_grid`` entries).
+  Steps at rest share one engine-on evaluation per step length (their demand is the
+  same), as in the numpy recursion.
+* :func:`forward` is a second ``lax.scan``: at each step the candidate with the least
+  stage fuel + cost-to-go at the actual SOC, in float64.
+
+The design ratios and the flywheel inertia are inputs of the compiled program, not
+constants: one compilation serves every design with the same static part
+(:func:`~psfhv_opt.compiled.model.static_base`), grids and cycle length, and
+:func:`backward_designs` maps the recursion over a batch of designs with ``jax.vmap``.
+
+Agreement with the numpy recursion: with ``dtype="float64"`` the cost-to-go agrees to
+rounding (the tests ask 1e-9 relative) and the decisions are the same; with float32
+(the default of the DP) the two differ by the rounding of XLA's own log, power and fused
+arithmetic, a few float32 ulps (docs/benchmarks.md gives the measured tolerance).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from psfhv_opt.compiled import model
+from psfhv_opt.components.road_load import grade_angle_rad, road_demand
+from psfhv_opt.params import PSFHV
+from psfhv_opt.strategies.dp import BIG, CostToGo
+
+__all__ = ["Layout", "layout", "wheel_inputs", "backward", "backward_designs", "forward",
+           "cost_to_go"]
+
+# The window share the numpy problem's terminal cost treats as free (DPProblem.terminal_cost_g;
+# tests/compiled/test_dp.py checks that the two terminal costs agree).
+_WINDOW_AIM = 0.98
+_REGEN_BOTH = (1.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The static part of a compiled DP: everything but the design values and the demand.
+
+    ``kinds`` lists the distinct (grid of step k is fine, grid of step k + 1 is fine, at
+    rest, last step) of the cycle, ``rest_keys`` the distinct (step length [s], fine grid)
+    of its steps at rest.
+    """
+
+    base: PSFHV
+    soc_grid: int
+    fine_grid: int
+    ratio_grid: int
+    soc_min: float
+    soc_max: float
+    soc_final: float
+    soc_final_tol: float
+    soc_penalty_g: float
+    dtype: str
+    kinds: tuple
+    rest_keys: tuple
+
+    def soc_nodes(self, fine: bool) -> np.ndarray:
+        """The coarse or the fine SOC grid [-] (float64), as the numpy problem builds it."""
+        count = self.fine_grid if fine else self.soc_grid
+        return np.linspace(self.soc_min, self.soc_max, count)
+
+    def ratio_grid_nodes(self) -> np.ndarray:
+        """The CVT ratio candidates [-] (float64)."""
+        design = self.base.design
+        return np.linspace(design.n_min, design.n_max, self.ratio_grid)
+
+    def nodes(self, fine: bool, dtype) -> jnp.ndarray:
+        return jnp.asarray(self.soc_nodes(fine).astype(dtype))
+
+    def ratio_nodes(self, dtype) -> jnp.ndarray:
+        return jnp.asarray(self.ratio_grid_nodes().astype(dtype))
+
+    def terminal_cost_g(self, soc):
+        """The numpy recursion's terminal cost [g] (linear penalty outside the window)."""
+        half_width = self.soc_final_tol * _WINDOW_AIM
+        return self.soc_penalty_g * jnp.maximum(jnp.abs(soc - self.soc_final) - half_width, 0.0)
+
+
+@dataclass(frozen=True)
+class _Steps:
+    """Per step (numpy): the index of its kind in ``Layout.kinds``, its row in the table
+    of stages at rest or on the fine grid (0 for coarse moving steps), whether it is a
+    coarse moving step; and the moving steps on the fine grid."""
+
+    kind_index: np.ndarray
+    table_index: np.ndarray
+    coarse_moving: np.ndarray
+    fine_moving: tuple
+
+
+def layout(problem) -> tuple[Layout, _Steps]:
+    """The :class:`Layout` of a :class:`~psfhv_opt.strategies.dp.DPProblem` and its steps."""
+    model.check_supported(problem.params)
+    n, fine, rest, dt = problem.n_steps, problem.fine_steps, problem.at_rest, problem.demand.dt_s
+    step_kinds = [(bool(fine[k]), bool(fine[k + 1]), bool(rest[k]), k == n - 1) for k in range(n)]
+    kinds = tuple(sorted(set(step_kinds)))
+    step_rest = [(float(dt[k]), bool(fine[k])) if rest[k] else None for k in range(n)]
+    rest_keys = tuple(sorted({key for key in step_rest if key is not None}))
+    spec = Layout(base=model.static_base(problem.params), soc_grid=int(problem.soc_nodes.size),
+                  fine_grid=int(problem.endgame_nodes.size),
+                  ratio_grid=int(problem.ratio_nodes.size),
+                  soc_min=float(problem.soc_nodes[0]), soc_max=float(problem.soc_nodes[-1]),
+                  soc_final=float(problem.soc_final), soc_final_tol=float(problem.soc_final_tol),
+                  soc_penalty_g=float(problem.soc_penalty_g),
+                  dtype=np.dtype(problem.dtype).name, kinds=kinds, rest_keys=rest_keys)
+    for name, got, want in (("soc_nodes", spec.soc_nodes(False), problem.soc_nodes),
+                            ("endgame_nodes", spec.soc_nodes(True), problem.endgame_nodes),
+                            ("ratio_nodes", spec.ratio_grid_nodes(), problem.ratio_nodes)):
+        if not np.array_equal(got, want):
+            raise ValueError(f"DPProblem.{name}: the compiled DP supports equally spaced grids "
+                             "only; use the numpy path")
+    kind_index = np.array([kinds.index(kind) for kind in step_kinds], dtype=np.int32)
+    fine_moving = tuple(k for k in range(n) if fine[k] and not rest[k])
+    table_index = np.zeros(n, dtype=np.int32)
+    for k in range(n):
+        if rest[k]:
+            table_index[k] = rest_keys.index(step_rest[k])
+        elif fine[k]:
+            table_index[k] = fine_moving.index(k)
+    coarse_moving = ~np.asarray(fine[:n], dtype=bool) & ~np.asarray(rest, dtype=bool)
+    return spec, _Steps(kind_index, table_index, coarse_moving, fine_moving)
+
+
+def wheel_inputs(params: PSFHV, cycle) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-step wheel speed [rad/s], wheel torque [N m] and step length [s] (float64): the
+    design-independent demand; the compiled programs apply the final drive themselves."""
+    road = road_demand(params.vehicle, cycle.step_speed_mps, cycle.step_accel_mps2,
+                       grade_angle_rad(cycle.step_grade_percent))
+    shape = np.shape(cycle.step_speed_mps)
+    full = lambda x: np.broadcast_to(np.asarray(x, dtype=float), shape).copy()  # noqa: E731
+    return full(road.omega_wheel_rad_s), full(road.torque_wheel_nm), full(cycle.dt_s)
+
+
+def _locate(spec: Layout, fine: bool, soc, dtype):
+    """Lower node index, weight and in-grid mask of ``soc`` on the grid (as the numpy
+    recursion's ``_locate``)."""
+    count = spec.fine_grid if fine else spec.soc_grid
+    pos = (soc - dtype(spec.soc_min)) * dtype((count - 1) / (spec.soc_max - spec.soc_min))
+    inside = (pos >= 0) & (pos <= count - 1)
+    index = pos.astype(jnp.int32)
+    return inside, index, pos - index
+
+
+def _interp(values, index, weight):
+    """Linear interpolation from node index and weight (numpy's take(mode="clip"))."""
+    count = values.shape[0]
+    lower = values[jnp.clip(index, 0, count - 1)]
+    slope = jnp.diff(values)[jnp.clip(index, 0, count - 2)]
+    return lower + weight * slope
+
+
+def _stage(spec: Layout, params, fine: bool, at_rest: bool, omega_c3, torque_c3, dt_s,
+           dtype):
+    """Stage data of one step on its grid: per part (engine on at every ratio node, engine
+    off with regen 1 and 0) the fuel [g] (BIG where infeasible) and the next SOC [-].
+
+    At rest only the least-fuel feasible ratio is kept (tau = 0, so every ratio gives the
+    same next SOC), as in the numpy recursion.
+    """
+    nodes = spec.nodes(fine, dtype)[:, None]
+    big = dtype(BIG)
+    fuel_rate, soc_rate, feasible = model.engine_on_rates(params, omega_c3, torque_c3, nodes,
+                                                          spec.ratio_nodes(dtype)[None, :])
+    fuel, soc_next = fuel_rate * dt_s, nodes + soc_rate * dt_s
+    if at_rest:
+        best = jnp.argmin(jnp.where(feasible, fuel, big), axis=-1)[:, None]
+        feasible, fuel, soc_next = (jnp.take_along_axis(a, best, axis=-1)
+                                    for a in (feasible, fuel, soc_next))
+    off_rate, off_feasible = model.engine_off_rates(params, omega_c3, torque_c3, nodes,
+                                                    jnp.asarray(_REGEN_BOTH, dtype)[None, :])
+    off_next = nodes + off_rate * dt_s
+    off_fuel = jnp.where(jnp.broadcast_to(off_feasible, off_next.shape), dtype(0.0), big)
+    return jnp.where(feasible, fuel, big), soc_next, off_fuel, off_next
+
+
+def _pad_rows(stage, rows: int):
+    return tuple(jnp.pad(a, ((0, rows - a.shape[0]), (0, 0)), constant_values=BIG)
+                 for a in stage)
+
+
+def _tables(spec: Layout, params, fine_steps, fine_inputs, dtype):
+    """Stages that do not change along the cycle or are few, evaluated before the scan:
+    per rest key the stage at rest, and the stage of every moving step on the fine grid
+    (the endgame); padded to the fine grid's rows. Both are materialised arrays, so the
+    recursion's gathers read their indices from memory."""
+    rest = [_pad_rows(_stage(spec, params, fine, True, 0.0, 0.0, dtype(dt), dtype),
+                      spec.fine_grid) for dt, fine in spec.rest_keys]
+    rest = tuple(jnp.stack(parts) for parts in zip(*rest)) if rest else None
+    moving_fine = None
+    if fine_steps:
+        omega_c3, torque_c3, dt_s = fine_inputs
+        moving_fine = jax.vmap(lambda w3, t3, dt: _stage(spec, params, True, False, w3, t3, dt,
+                                                         dtype))(omega_c3, torque_c3, dt_s)
+    return rest, moving_fine
+
+
+def _branch(spec: Layout, kind: tuple, tables):
+    """The backward step of one kind: the cost-to-go [g] at the nodes of step k (padded to
+    the fine grid's length with BIG) from that of step k + 1 and the step's stage."""
+    fine, fine_next, at_rest, last = kind
+    count, count_next = (spec.fine_grid if f else spec.soc_grid for f in (fine, fine_next))
+    rest, moving_fine = tables
+    dtype = jnp.dtype(spec.dtype).type
+    big = dtype(BIG)
+
+    def step(values_next, coarse_stage, table_index):
+        if at_rest:
+            stage = tuple(a[table_index, :count] for a in rest)
+        elif fine:
+            stage = tuple(a[table_index, :count] for a in moving_fine)
+        else:
+            stage = coarse_stage
+        fuel_on, next_on, fuel_off, next_off = stage
+        best = None
+        for fuel, soc_next in ((fuel_on, next_on), (fuel_off, next_off)):
+            inside, index, weight = _locate(spec, fine_next, soc_next, dtype)
+            cost = jnp.where(inside, fuel, big)
+            if last:
+                cost = cost + spec.terminal_cost_g(soc_next).astype(dtype)
+            else:
+                cost = cost + _interp(values_next[:count_next], index, weight)
+            part_best = cost.min(axis=-1)
+            best = part_best if best is None else jnp.minimum(best, part_best)
+        best = jnp.minimum(best, big)
+        return jnp.concatenate([best, jnp.full(spec.fine_grid - count, big, dtype)])
+
+    return step
+
+
+def _backward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, kind_index,
+                   table_index, coarse_moving, fine_moving_steps, values_end):
+    """The scan. Each iteration consumes the coarse stage of its step from the carry and
+    evaluates the stage of the step before it (software pipelining): the stage reaches the
+    recursion as a loop-carried array, so XLA cannot fuse the model into the gathers of
+    the interpolation (which would evaluate it once per gathered element, unvectorised)."""
+    dtype = jnp.dtype(spec.dtype).type
+    params = model.traced_params(spec.base, design.astype(dtype))
+    omega_c3, torque_c3 = model.c3_demand(model.traced_params(spec.base, design),
+                                          omega_wheel, torque_wheel)
+    omega_c3, torque_c3, dt_s = (a.astype(dtype) for a in (omega_c3, torque_c3, dt_s))
+    fine_inputs = tuple(a[np.asarray(fine_moving_steps, dtype=int)] for a in (omega_c3, torque_c3, dt_s))
+    tables = _tables(spec, params, len(fine_moving_steps), fine_inputs, dtype)
+    branches = [_branch(spec, kind, tables) for kind in spec.kinds]
+
+    def coarse_stage(w3, t3, dt):
+        return _stage(spec, params, False, False, w3, t3, dt, dtype)
+
+    empty = jax.tree_util.tree_map(lambda a: jnp.full(a.shape, BIG, a.dtype), jax.eval_shape(
+        coarse_stage, omega_c3[0], torque_c3[0], dt_s[0]))
+
+    def stage_or_empty(compute, w3, t3, dt):
+        return jax.lax.cond(compute, coarse_stage, lambda *_: empty, w3, t3, dt)
+
+    # The stage of step k - 1 (for k = 0: nothing), computed while step k recurses.
+    previous = lambda a: jnp.concatenate([a[:1] * 0, a[:-1]])  # noqa: E731
+    xs = (kind_index, table_index, previous(coarse_moving), previous(omega_c3),
+          previous(torque_c3), previous(dt_s))
+
+    def body(carry, x):
+        values_next, stage = carry
+        kind, index, compute, w3, t3, dt = x
+        values = jax.lax.switch(kind, branches, values_next, stage, index)
+        return (values, stage_or_empty(compute, w3, t3, dt)), values
+
+    last = len(dt_s) - 1
+    first_stage = stage_or_empty(coarse_moving[last], omega_c3[last], torque_c3[last],
+                                 dt_s[last])
+    _, values = jax.lax.scan(body, (values_end.astype(dtype), first_stage), xs, reverse=True)
+    return values
+
+
+def _backward_designs_impl(spec: Layout, designs, *args):
+    *inputs, fine_moving, values_end = args
+    return jax.vmap(lambda design: _backward_impl(spec, design, *inputs, fine_moving,
+                                                  values_end))(designs)
+
+
+_backward_jit = jax.jit(_backward_impl, static_argnums=(0, 8))
+_backward_designs_jit = jax.jit(_backward_designs_impl, static_argnums=(0, 8))
+
+
+def _inputs(problem, spec: Layout, cycle):
+    omega_wheel, torque_wheel, dt_s = wheel_inputs(problem.params, cycle)
+    end = problem.terminal_cost_g(problem.nodes_at(problem.n_steps)).astype(problem.dtype)
+    values_end = np.full(spec.fine_grid, BIG, dtype=problem.dtype)
+    values_end[:end.size] = end
+    return omega_wheel, torque_wheel, dt_s, values_end
+
+
+def backward(problem, cycle, design=None) -> np.ndarray:
+    """Cost-to-go [g] of steps 0 .. n_steps - 1, shape (n_steps, fine_grid) in the
+    problem's dtype: row k holds step k's grid (:meth:`DPProblem.nodes_at`) first, then
+    BIG. ``design`` overrides :func:`~psfhv_opt.compiled.model.design_vector` of the
+    problem's parameters (the same static part)."""
+    spec, steps = layout(problem)
+    design = model.design_vector(problem.params) if design is None else np.asarray(design, float)
+    omega_wheel, torque_wheel, dt_s, values_end = _inputs(problem, spec, cycle)
+    with jax.enable_x64(True):
+        values = _backward_jit(spec, design, omega_wheel, torque_wheel, dt_s, steps.kind_index,
+                               steps.table_index, steps.coarse_moving, steps.fine_moving,
+                               values_end)
+        return np.asarray(values)
+
+
+def backward_designs(problem, cycle, designs) -> np.ndarray:
+    """:func:`backward` for a batch of designs (shape (D, 6)) in one vmapped program;
+    returns shape (D, n_steps, fine_grid)."""
+    spec, steps = layout(problem)
+    omega_wheel, torque_wheel, dt_s, values_end = _inputs(problem, spec, cycle)
+    with jax.enable_x64(True):
+        values = _backward_designs_jit(spec, np.asarray(designs, dtype=float), omega_wheel,
+                                       torque_wheel, dt_s, steps.kind_index, steps.table_index,
+                                       steps.coarse_moving, steps.fine_moving, values_end)
+        return np.asarray(values)
+
+
+def _forward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, next_fine, last,
+                  values_next, soc_initial):
+    f64 = jnp.float64
+    params = model.traced_params(spec.base, design)
+    omega_c3, torque_c3 = model.c3_demand(params, omega_wheel, torque_wheel)
+    ratio = spec.ratio_nodes(f64)
+    span = spec.soc_max - spec.soc_min
+
+    def body(soc, xs):
+        w3, t3, dt, fine_next, is_last, values = xs
+        soc_now = soc[None]
+        fuel_rate, soc_rate, feasible = model.engine_on_rates(params, w3, t3, soc_now, ratio)
+        off_rate, off_feasible = model.engine_off_rates(params, w3, t3, soc_now,
+                                                        jnp.asarray(_REGEN_BOTH, f64))
+        off_feasible = jnp.broadcast_to(off_feasible, off_rate.shape)
+        fuel = jnp.concatenate([jnp.where(feasible, fuel_rate * dt, BIG),
+                                jnp.where(off_feasible, 0.0, BIG)])
+        soc_next = jnp.concatenate([soc_now + soc_rate * dt, soc_now + off_rate * dt])
+        count = jnp.where(fine_next, spec.fine_grid, spec.soc_grid)
+        pos = (soc_next - spec.soc_min) * ((count - 1) / span)
+        inside = (pos >= 0) & (pos <= count - 1)
+        index = pos.astype(jnp.int32)
+        weight = pos - index
+        values = values.astype(f64)
+        lower = values[jnp.clip(index, 0, count - 1)]
+        upper = values[jnp.clip(index + 1, 0, count - 1)]
+        to_go = jnp.where(is_last, spec.terminal_cost_g(soc_next),
+                          jnp.where(inside, lower + weight * (upper - lower), BIG))
+        best = jnp.argmin(fuel + to_go)
+        return soc_next[best], (best, soc_next[best])
+
+    xs = (omega_c3, torque_c3, dt_s, next_fine, last, values_next)
+    _, (best, soc) = jax.lax.scan(body, jnp.asarray(soc_initial, f64), xs)
+    return best, soc
+
+
+_forward_jit = jax.jit(_forward_impl, static_argnums=0)
+
+
+def forward(problem, cycle, values: np.ndarray, soc_initial: float, design=None):
+    """Policy from the cost-to-go at the actual SOC (float64), as the numpy ``forward``:
+    returns (engine_on, n_ratio, regen_fraction, soc), soc of length n_steps + 1, n_ratio
+    nan where the engine is off. ``values`` is :func:`backward`'s array."""
+    spec, _ = layout(problem)
+    design = model.design_vector(problem.params) if design is None else np.asarray(design, float)
+    omega_wheel, torque_wheel, dt_s, values_end = _inputs(problem, spec, cycle)
+    n = problem.n_steps
+    values_next = np.concatenate([np.asarray(values)[1:], values_end[None, :]])
+    last = np.arange(n) == n - 1
+    with jax.enable_x64(True):
+        best, soc = _forward_jit(spec, design, omega_wheel, torque_wheel, dt_s,
+                                 problem.fine_steps[1:], last, values_next, float(soc_initial))
+        best, soc = np.asarray(best), np.asarray(soc)
+    r = spec.ratio_grid
+    engine_on = best < r
+    n_ratio = np.where(engine_on, problem.ratio_nodes[np.minimum(best, r - 1)], np.nan)
+    regen = np.where(best == r + 1, 0.0, 1.0)
+    return engine_on, n_ratio, regen, np.concatenate([[float(soc_initial)], soc])
+
+
+def cost_to_go(problem, values: np.ndarray) -> list[CostToGo]:
+    """:func:`backward`'s array as the numpy recursion's list of
+    :class:`~psfhv_opt.strategies.dp.CostToGo` (steps 0 .. n_steps, the terminal cost last)."""
+    n = problem.n_steps
+    out = [CostToGo(problem.nodes_at(k), np.asarray(values[k, :problem.nodes_at(k).size]))
+           for k in range(n)]
+    end = problem.nodes_at(n)
+    return out + [CostToGo(end, problem.terminal_cost_g(end).astype(problem.dtype))]

@@ -1,0 +1,93 @@
+"""The shared backward model traced by JAX: the stage functions of DP and ECMS.
+
+Nothing here is physics. Each function calls :mod:`psfhv_opt.powertrain` (the one
+source) with the JAX namespace (:func:`psfhv_opt.backend.jax_namespace`), so that
+``jax.jit`` compiles exactly the numpy reference's equations, and the design ratios
+(:data:`DESIGN_FIELDS`) enter as traced numbers: one compiled program serves every
+design, and ``jax.vmap`` maps it over many.
+
+Every other parameter (vehicle, engine, CVT range, flywheel speed range) is a constant
+of the compiled program (the static part, :func:`static_base`). Tabulated engine maps and
+spin-loss curves (CSV) are not supported here: :func:`check_supported` says so.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from psfhv_opt import powertrain as pt
+from psfhv_opt.backend import jax_namespace
+from psfhv_opt.params import GearDesign, PSFHV
+
+__all__ = ["DESIGN_FIELDS", "design_vector", "static_base", "traced_params",
+           "check_supported", "c3_demand", "engine_on_rates", "engine_off_rates"]
+
+#: Design values that are inputs of the compiled programs (not constants): the gear
+#: ratios k1, k2, k3, k_fd, k_fw [-] and the flywheel inertia [kg m^2], in this order.
+DESIGN_FIELDS = ("k1", "k2", "k3", "k_fd", "k_fw", "flywheel_inertia_kg_m2")
+
+_REFERENCE = GearDesign()
+
+
+def design_vector(params: PSFHV) -> np.ndarray:
+    """The values of :data:`DESIGN_FIELDS` of a numeric parameter set (float64, shape (6,))."""
+    d = params.design
+    return np.array([d.k1, d.k2, d.k3, d.k_fd, d.k_fw, params.flywheel.inertia_kg_m2])
+
+
+def static_base(params: PSFHV) -> PSFHV:
+    """``params`` with the :data:`DESIGN_FIELDS` set to the paper's values: the part of a
+    parameter set that a compiled program holds as constants (hashable, so that programs
+    are cached per static part and not per design)."""
+    design = dataclasses.replace(params.design, k1=_REFERENCE.k1, k2=_REFERENCE.k2,
+                                 k3=_REFERENCE.k3, k_fd=_REFERENCE.k_fd, k_fw=_REFERENCE.k_fw)
+    flywheel = dataclasses.replace(params.flywheel, inertia_kg_m2=type(params.flywheel)().inertia_kg_m2)
+    return dataclasses.replace(params, design=design, flywheel=flywheel)
+
+
+def traced_params(base: PSFHV, design) -> PSFHV:
+    """``base`` with the :data:`DESIGN_FIELDS` taken from ``design`` (a traced vector of
+    six values), for the model's functions under ``jax.jit``."""
+    ratios = {name: design[i] for i, name in enumerate(DESIGN_FIELDS[:5])}
+    return PSFHV.symbolic(base, flywheel_inertia_kg_m2=design[5], **ratios)
+
+
+def check_supported(params: PSFHV) -> None:
+    """Raise ValueError when ``params`` needs a part of the model that the compiled path
+    does not trace (tabulated maps from CSV)."""
+    if params.engine.fuel_map_csv:
+        raise ValueError(f"engine.fuel_map_csv = {params.engine.fuel_map_csv!r}: the compiled "
+                         "(JAX) path supports the analytic fuel model only; use the numpy path")
+    if params.flywheel.spin_loss_csv:
+        raise ValueError(f"flywheel.spin_loss_csv = {params.flywheel.spin_loss_csv!r}: the "
+                         "compiled (JAX) path supports the analytic spin loss only; use the "
+                         "numpy path")
+
+
+def c3_demand(params: PSFHV, omega_wheel_rad_s, torque_wheel_nm):
+    """Carrier-3 speed [rad/s] and torque [N m] from the wheel demand, through
+    :func:`psfhv_opt.powertrain.final_drive_demand` (k_fd may be traced)."""
+    return pt.final_drive_demand(params, omega_wheel_rad_s, torque_wheel_nm, xp=jax_namespace())
+
+
+def engine_on_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, n_ratio):
+    """Engine-on candidates at SOC [-] and CVT ratio [-] (broadcasting): fuel rate [g/s],
+    SOC rate [1/s] and feasibility, from :func:`psfhv_opt.powertrain.evaluate_engine_on`
+    (the compiler drops the bookkeeping the rates do not need)."""
+    xp = jax_namespace()
+    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc, xp=xp)
+    on = pt.evaluate_engine_on(params, omega_c3_rad_s, torque_c3_nm, 0.0, omega_c2, n_ratio,
+                               xp=xp)
+    return on["fuel_rate_g_s"], on["soc_rate_per_s"], on["feasible"]
+
+
+def engine_off_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, regen_fraction):
+    """Engine-off candidates at SOC [-] with a regeneration share [-] (broadcasting): SOC
+    rate [1/s] and feasibility, from :func:`psfhv_opt.powertrain.evaluate_engine_off`."""
+    xp = jax_namespace()
+    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc, xp=xp)
+    off = pt.evaluate_engine_off(params, omega_c3_rad_s, torque_c3_nm, 0.0, omega_c2,
+                                 regen_fraction, xp=xp)
+    return off["soc_rate_per_s"], off["feasible"]
