@@ -117,3 +117,16 @@ def test_unsupported_inputs_say_why(params, cycle, tmp_path):
         params, engine=dataclasses.replace(params.engine, fuel_map_csv=str(table))))
     with pytest.raises(ValueError, match="fuel_map_csv"):
         cdp.layout(mapped)
+
+
+def test_solve_with_the_jax_backend(params, cycle):
+    """dp.solve(backend="jax") replays the compiled policy: the numpy solve's fuel (float64,
+    1e-9) and its summary, which names the backend."""
+    options = dict(soc_grid=61, ratio_grid=21, dtype="float64")
+    want = dp.solve(params, cycle, 0.6, workers=1, **options).summary
+    got = dp.solve(params, cycle, 0.6, backend="jax", **options).summary
+    assert got["dp_backend"] == "jax" and want["dp_backend"] == "numpy"
+    assert got["status"] == want["status"] == "ok"
+    assert got["fuel_g"] == pytest.approx(want["fuel_g"], rel=1e-9)
+    assert got["dp_value_function_fuel_g"] == pytest.approx(want["dp_value_function_fuel_g"],
+                                                            rel=1e-9)

@@ -18,7 +18,9 @@ from psfhv_opt.strategies.dp.recursion import backward, backward_evaluations
 __all__ = ["solve"]
 
 _OPTIONS = ("soc_grid", "ratio_grid", "soc_min", "soc_max", "soc_final", "soc_final_tol",
-            "soc_penalty_g", "endgame_steps", "fine_at_rest", "dtype", "workers", "progress")
+            "soc_penalty_g", "endgame_steps", "fine_at_rest", "dtype", "workers", "progress",
+            "backend")
+BACKENDS = ("numpy", "jax")
 
 
 def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
@@ -26,7 +28,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
           soc_min: float = 0.0, soc_max: float = 1.0, soc_final: float | None = None,
           soc_final_tol: float = 1e-3, soc_penalty_g: float = 1e4, endgame_steps: int = 10,
           fine_at_rest: bool = True, dtype: str = "float32", workers: int | None = None,
-          progress: bool = False, **unknown) -> Result:
+          progress: bool = False, backend: str = "numpy", **unknown) -> Result:
     """Globally optimal engine on/off and CVT ratio by DP; the Result of the forward replay.
 
     ``soc_grid``, ``ratio_grid``: number of SOC nodes in [soc_min, soc_max] and of ratio
@@ -35,19 +37,32 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     penalty of ``soc_penalty_g`` grams per unit SOC outside the window. ``dtype`` is the
     precision of the backward recursion (the forward pass is always float64). ``workers``:
     processes of the backward pass (:func:`psfhv_opt.strategies.dp.recursion.backward`).
+    ``backend``: "numpy" (the reference) or "jax", the same recursion compiled from the same
+    model (:mod:`psfhv_opt.compiled.dp`, the extra ``fast``; ``workers`` and ``progress``
+    do not apply to it).
     """
     if unknown:
         raise ValueError(f"dp: unknown option(s) {sorted(unknown)}; allowed: "
                          + ", ".join(_OPTIONS))
+    if backend not in BACKENDS:
+        raise ValueError(f"backend = {backend!r}: allowed values are {', '.join(BACKENDS)}")
     start = time.perf_counter()
     problem = build_problem(params, cycle, soc_initial, soc_grid=soc_grid, ratio_grid=ratio_grid,
                             soc_min=soc_min, soc_max=soc_max, soc_final=soc_final,
                             soc_final_tol=soc_final_tol, soc_penalty_g=soc_penalty_g,
                             endgame_steps=endgame_steps, fine_at_rest=fine_at_rest,
                             dtype=dtype)
-    values = backward(problem, workers=workers, progress=progress)
-    t_backward = time.perf_counter() - start
-    engine_on, n_cmd, regen, soc = forward(problem, values, soc_initial)
+    if backend == "jax":
+        from psfhv_opt.compiled import dp as compiled_dp
+
+        array = compiled_dp.backward(problem, cycle)
+        values = compiled_dp.cost_to_go(problem, array)
+        t_backward = time.perf_counter() - start
+        engine_on, n_cmd, regen, soc = compiled_dp.forward(problem, cycle, array, soc_initial)
+    else:
+        values = backward(problem, workers=workers, progress=progress)
+        t_backward = time.perf_counter() - start
+        engine_on, n_cmd, regen, soc = forward(problem, values, soc_initial)
     t_forward = time.perf_counter() - start - t_backward
     value_g = values[0].value_at(soc_initial)
     extra = {
@@ -57,6 +72,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         "dp_soc_range": [float(problem.soc_nodes[0]), float(problem.soc_nodes[-1])],
         "dp_soc_spacing": float(problem.soc_nodes[1] - problem.soc_nodes[0]),
         "dp_dtype": dtype,
+        "dp_backend": backend,
         "soc_final_target": problem.soc_final,
         "soc_final_tol": problem.soc_final_tol,
         "dp_backward_s": t_backward,

@@ -28,6 +28,8 @@ def test_forward_replay_is_consistent(params, udds):
 def test_unknown_option_raises(params, tiny_cycle):
     with pytest.raises(ValueError, match="unknown option"):
         dp.solve(params, tiny_cycle, 0.6, soc_grids=101)
+    with pytest.raises(ValueError, match="backend = 'cuda': allowed values are numpy, jax"):
+        dp.solve(params, tiny_cycle, 0.6, backend="cuda")
 
 
 # Coarse grids keep the suite fast. The convergence study (docs/dp.md) shows the replayed
