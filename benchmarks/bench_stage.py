@@ -77,7 +77,7 @@ def jax_path(params, w3, t3, soc, ratio, dtype_name):
 
         def body(acc, x):
             fuel, rate, ok = model.engine_on_rates(traced, x[0], x[1], nodes, ratios[None, :])
-            off_rate, off_ok = model.engine_off_rates(traced, x[0], x[1], nodes,
+            off_rate, off_ok, _ = model.engine_off_rates(traced, x[0], x[1], nodes,
                                                       jnp.asarray([1.0, 0.0], dtype)[None, :])
             # consume every output, so that the compiler drops nothing the DP needs
             return acc + jnp.where(ok, fuel + rate, 0.0).sum() + jnp.where(

@@ -181,8 +181,8 @@ def _stage(spec: Layout, params, fine: bool, at_rest: bool, omega_c3, torque_c3,
         best = jnp.argmin(jnp.where(feasible, fuel, big), axis=-1)[:, None]
         feasible, fuel, soc_next = (jnp.take_along_axis(a, best, axis=-1)
                                     for a in (feasible, fuel, soc_next))
-    off_rate, off_feasible = model.engine_off_rates(params, omega_c3, torque_c3, nodes,
-                                                    jnp.asarray(_REGEN_BOTH, dtype)[None, :])
+    off_rate, off_feasible, _ = model.engine_off_rates(
+        params, omega_c3, torque_c3, nodes, jnp.asarray(_REGEN_BOTH, dtype)[None, :])
     off_next = nodes + off_rate * dt_s
     off_fuel = jnp.where(jnp.broadcast_to(off_feasible, off_next.shape), dtype(0.0), big)
     return jnp.where(feasible, fuel, big), soc_next, off_fuel, off_next
@@ -341,8 +341,8 @@ def _forward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, next_fi
         w3, t3, dt, fine_next, is_last, values = xs
         soc_now = soc[None]
         fuel_rate, soc_rate, feasible = model.engine_on_rates(params, w3, t3, soc_now, ratio)
-        off_rate, off_feasible = model.engine_off_rates(params, w3, t3, soc_now,
-                                                        jnp.asarray(_REGEN_BOTH, f64))
+        off_rate, off_feasible, _ = model.engine_off_rates(params, w3, t3, soc_now,
+                                                           jnp.asarray(_REGEN_BOTH, f64))
         off_feasible = jnp.broadcast_to(off_feasible, off_rate.shape)
         fuel = jnp.concatenate([jnp.where(feasible, fuel_rate * dt, BIG),
                                 jnp.where(off_feasible, 0.0, BIG)])

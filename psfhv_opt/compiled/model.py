@@ -85,9 +85,10 @@ def engine_on_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, n_ratio):
 
 def engine_off_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, regen_fraction):
     """Engine-off candidates at SOC [-] with a regeneration share [-] (broadcasting): SOC
-    rate [1/s] and feasibility, from :func:`psfhv_opt.powertrain.evaluate_engine_off`."""
+    rate [1/s], feasibility and the kinematic CVT ratio [-], from
+    :func:`psfhv_opt.powertrain.evaluate_engine_off`."""
     xp = jax_namespace()
     omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc, xp=xp)
     off = pt.evaluate_engine_off(params, omega_c3_rad_s, torque_c3_nm, 0.0, omega_c2,
                                  regen_fraction, xp=xp)
-    return off["soc_rate_per_s"], off["feasible"]
+    return off["soc_rate_per_s"], off["feasible"], off["n_ratio"]

@@ -50,7 +50,7 @@ def test_traced_rates_equal_the_numpy_model(params, udds, design):
     with jax.enable_x64(True):
         for k in (30, 60, 195, 350):  # launch, cruise, braking, rest
             w3, t3 = float(demand.omega_c3_rad_s[k]), float(demand.torque_c3_nm[k])
-            fuel, soc_rate, feasible, off_rate, off_feasible = (
+            fuel, soc_rate, feasible, off_rate, off_feasible, off_ratio = (
                 np.asarray(a) for a in rates(model.design_vector(variant), w3, t3))
             omega_c2 = pt.omega_c2_rad_s_from_soc(variant, soc)
             on = pt.engine_on_rates(variant, w3, t3, omega_c2, ratio)
@@ -63,6 +63,9 @@ def test_traced_rates_equal_the_numpy_model(params, udds, design):
                                           np.broadcast_to(off["feasible"], off_rate.shape))
             np.testing.assert_allclose(off_rate, np.broadcast_to(off["soc_rate_per_s"],
                                                                  off_rate.shape), rtol=1e-12)
+            np.testing.assert_allclose(np.broadcast_to(off_ratio, off_rate.shape),
+                                       np.broadcast_to(off["n_ratio"], off_rate.shape),
+                                       rtol=1e-12)
 
 
 def test_static_part_ignores_the_design(params):

@@ -21,6 +21,11 @@ from psfhv_opt.strategies.ecms.tuning import (DEFAULT_BRACKET, S_LIMITS, S_RESOL
 __all__ = ["solve"]
 
 
+#: How s is tuned: one pass per iterate of the Illinois search (numpy), or batches of
+#: passes at many s at once (compiled, :func:`psfhv_opt.compiled.ecms.find_factor_batched`).
+TUNINGS = ("sequential", "batched")
+
+
 def _check_inputs(soc_initial, soc_tol, equivalence_factor, method, soc_target, bracket):
     if not isinstance(soc_initial, (int, float)) or not 0.0 <= soc_initial <= 1.0:
         raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
@@ -46,16 +51,22 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
           equivalence_factor: float | None = None, soc_tol: float = 1e-3,
           soc_target: float | None = None, ratio_points: int = DEFAULT_RATIO_POINTS,
           method: str = "fast", bracket: tuple[float, float] = DEFAULT_BRACKET,
-          max_iterations: int = 60, progress: bool = False) -> Result:
+          max_iterations: int = 60, progress: bool = False,
+          tuning: str = "sequential") -> Result:
     """ECMS on ``cycle`` from ``soc_initial`` [-]; returns the replayed Result.
 
     ``equivalence_factor`` s [-] fixes the factor; ``None`` tunes it so that
     |SOC_final - soc_target| <= ``soc_tol`` [-] (``soc_target`` defaults to
     ``soc_initial``). Failures are results: status ``infeasible`` (a step with no
     admissible candidate, named in the message) or ``failed`` (no s sustains the charge).
+    ``tuning="batched"`` searches s with batches of compiled exact passes (the extra
+    ``fast``; ``method`` then does not apply): a valid s, not necessarily the sequential
+    search's (docs/ecms.md).
     """
     start = time.perf_counter()
     _check_inputs(soc_initial, soc_tol, equivalence_factor, method, soc_target, tuple(bracket))
+    if tuning not in TUNINGS:
+        raise ValueError(f"tuning = {tuning!r}: allowed values are {', '.join(TUNINGS)}")
     grid = ratio_grid(params, ratio_points)
     target = soc_initial if soc_target is None else float(soc_target)
     demand = pt.cycle_demand(params, cycle)
@@ -65,8 +76,20 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         return run_pass(params, demand, soc_initial, s, grid, method=method, cache=cache)
 
     tuner = PassTuner(one_pass, target, progress)
+    rounds = None
     try:
-        if equivalence_factor is None:
+        if equivalence_factor is None and tuning == "batched":
+            from psfhv_opt.compiled import ecms as compiled_ecms
+
+            batched = compiled_ecms.find_factor_batched(
+                params, cycle, soc_initial, target, grid, bracket=tuple(bracket), tol=soc_tol,
+                limits=S_LIMITS, resolution=S_RESOLUTION)
+            s, converged, message = batched.s, batched.converged, batched.message
+            tuner.passes[s] = compiled_ecms.as_pass(params, demand, batched.passes,
+                                                    batched.index, grid)
+            tuner.history.extend(batched.history)
+            rounds = batched.rounds
+        elif equivalence_factor is None:
             search = find_equivalence_factor(tuner, tuple(bracket), tol=soc_tol,
                                              limits=S_LIMITS, max_iter=max_iterations,
                                              resolution=S_RESOLUTION, is_proxy=tuner.is_proxy)
@@ -85,10 +108,13 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         "soc_target": target,
         "soc_tol": soc_tol,
         "ratio_points": int(ratio_points),
-        "ecms_method": method,
+        "ecms_method": "exact (compiled)" if rounds is not None else method,
+        "ecms_tuning": tuning if equivalence_factor is None else "none",
         "linearisations": cache.linearisations,
         "exact_blocks": cache.exact_blocks,
     }
+    if rounds is not None:
+        extra["tuning_rounds"] = rounds
     if not chosen.ok:
         result = pass_result(params, cycle, chosen, soc_initial, strategy="ecms", extra=extra)
         result.summary["wall_s"] = time.perf_counter() - start

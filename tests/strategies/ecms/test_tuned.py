@@ -91,7 +91,7 @@ def test_unfollowable_cycle_is_reported_not_nan(params, absurd_launch):
 @pytest.mark.parametrize("kwargs", [
     {"soc_initial": 1.5}, {"soc_initial": -0.1}, {"soc_tol": 0.0}, {"soc_tol": -1e-3},
     {"soc_tol": 0.5}, {"ratio_points": 1}, {"method": "newton"}, {"equivalence_factor": -1.0},
-    {"bracket": (5.0, 2.0)}, {"soc_target": 2.0},
+    {"bracket": (5.0, 2.0)}, {"soc_target": 2.0}, {"tuning": "parallel"},
 ])
 def test_bad_input_raises(params, flat_cycle, kwargs):
     cycle = flat_cycle("still", 0.0, 5)

@@ -1,0 +1,255 @@
+"""ECMS passes at many equivalence factors at once, compiled by JAX, and the batched search.
+
+:func:`batched_passes` is the exact method of :mod:`psfhv_opt.strategies.ecms` (every
+candidate evaluated through the shared model at the SOC reached; the admissible one
+with the least P_fuel + s P_storage; ties to the lowest index) for a vector of constant
+factors s: one ``jax.lax.scan`` over the steps, every factor's pass advanced together
+(float64). The candidate set is :func:`~psfhv_opt.strategies.ecms.ratio_grid` plus the
+two engine-off candidates, the admissibility rule is
+:func:`~psfhv_opt.strategies.ecms.candidates.admissible`'s.
+
+:func:`find_factor_batched` tunes s for charge sustenance with it: a batch of factors
+across the bracket, then a batch inside the pair of neighbours whose final-SOC errors
+change sign, and so on, each round narrowing the bracket by the batch size + 1, instead
+of one pass per iterate (:func:`~psfhv_opt.strategies.ecms.tuning.find_equivalence_factor`).
+It lands on an s as valid as the sequential search's (|error| <= tol), not necessarily the
+same one (the error is a step function of s, docs/assumptions.md E5).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from psfhv_opt import powertrain as pt
+from psfhv_opt.compiled import model
+from psfhv_opt.compiled.dp import wheel_inputs
+from psfhv_opt.params import PSFHV
+from psfhv_opt.simulation import SHIFT_TOL, SOC_TOL
+from psfhv_opt.strategies.ecms import EcmsPass
+from psfhv_opt.strategies.ecms.candidates import REGEN_FRACTIONS
+from psfhv_opt.strategies.ecms.exact import stop_details
+
+__all__ = ["BatchedPasses", "batched_passes", "as_pass", "BatchedSearch",
+           "find_factor_batched", "BATCH"]
+
+#: Factors per batched pass (one round of the search).
+BATCH = 8
+
+
+@dataclass
+class BatchedPasses:
+    """Passes at ``factors`` (B,): choice (B, n) (-1 from a stop on), SOC (B, n + 1) (held
+    after a stop), the CVT ratio [-] chosen at each step (B, n), the stuck step per pass
+    (-1 if none) and its SOC bound (-1: every feasible candidate would empty the flywheel,
+    +1: overfill it, 0: neither)."""
+
+    factors: np.ndarray
+    choice: np.ndarray
+    soc: np.ndarray
+    n_ratio: np.ndarray
+    stopped_at: np.ndarray
+    soc_bound: np.ndarray
+
+
+def _passes_impl(base: PSFHV, grid_size: int, design, grid, omega_wheel, torque_wheel, dt_s,
+                 soc_initial, factors):
+    params = model.traced_params(base, design)
+    omega_c3, torque_c3 = model.c3_demand(params, omega_wheel, torque_wheel)
+    lhv = params.fuel.lower_heating_value_j_per_kg
+    energy_max = params.flywheel.energy_max_j
+    dn_max = params.design.dn_max_per_s
+    batch = factors.shape[0]
+
+    def body(carry, x):
+        soc, n_prev, stopped, bound = carry
+        w3, t3, dt, k = x
+        fuel_rate, on_rate, on_ok = model.engine_on_rates(params, w3, t3, soc[:, None],
+                                                          grid[None, :])
+        off_rate, off_ok, off_ratio = model.engine_off_rates(
+            params, w3, t3, soc[:, None], jnp.asarray(REGEN_FRACTIONS)[None, :])
+        shape_off = (batch, REGEN_FRACTIONS.size)
+        # the numpy candidate table: fuel power from the fuel rate, 0 where infeasible;
+        # engine on and engine off kept apart (no concatenation in the loop)
+        on_fuel_w = jnp.where(on_ok, fuel_rate * lhv / 1e3, 0.0)
+        on_rate = jnp.where(on_ok, on_rate, 0.0)
+        off_rate = jnp.broadcast_to(off_rate, shape_off)
+        off_ok = jnp.broadcast_to(off_ok, shape_off)
+        off_ratio = jnp.broadcast_to(off_ratio, shape_off)
+        limited = jnp.isfinite(n_prev)[:, None]
+        s = factors[:, None]
+
+        def part(fuel_w, rate, feasible, n_ratio):
+            soc_next = soc[:, None] + rate * dt
+            ok = feasible & (soc_next >= -SOC_TOL) & (soc_next <= 1.0 + SOC_TOL)
+            reach = jnp.abs(n_ratio - n_prev[:, None]) <= dn_max * dt + SHIFT_TOL
+            ok = ok & jnp.where(limited, reach, True)
+            cost = jnp.where(ok, fuel_w + s * (-rate * energy_max), jnp.inf)
+            least = cost.min(axis=1)
+            # the first index of the least cost (argmin, as two vectorised reductions)
+            iota = jnp.arange(cost.shape[1])
+            first = jnp.where(cost == least[:, None], iota, cost.shape[1]).min(axis=1)
+            pick = lambda a: jnp.take_along_axis(a, first[:, None], axis=1)[:, 0]  # noqa: E731
+            any_feasible = feasible.any(axis=1)
+            below = jnp.all(jnp.where(feasible, soc_next < 0.0, True), axis=1)
+            above = jnp.all(jnp.where(feasible, soc_next > 1.0, True), axis=1)
+            return (least, first, pick(soc_next), pick(n_ratio), ok.any(axis=1), any_feasible,
+                    below, above)
+
+        on = part(on_fuel_w, on_rate, on_ok, jnp.broadcast_to(grid, (batch, grid_size)))
+        off = part(jnp.zeros(shape_off), off_rate, off_ok, off_ratio)
+        take_on = on[0] <= off[0]  # ties go to the lower index: engine on comes first
+        best = jnp.where(take_on, on[1], grid_size + off[1])
+        stuck = ~(on[4] | off[4]) & (stopped < 0)
+        # the SOC bound of a stop, as exact.stop_details reports it
+        any_feasible = on[5] | off[5]
+        below = on[6] & off[6] & any_feasible
+        above = on[7] & off[7] & any_feasible
+        bound = jnp.where(stuck, jnp.where(below, -1, jnp.where(above, 1, 0)), bound)
+        stopped = jnp.where(stuck, k, stopped)
+        live = stopped < 0
+        soc = jnp.where(live, jnp.where(take_on, on[2], off[2]), soc)
+        n_prev = jnp.where(live, jnp.where(take_on, on[3], off[3]), n_prev)
+        return (soc, n_prev, stopped, bound), (jnp.where(live, best, -1), soc, n_prev)
+
+    steps = jnp.arange(omega_c3.shape[0])
+    start = (jnp.full(batch, soc_initial), jnp.full(batch, jnp.nan),
+             jnp.full(batch, -1, dtype=steps.dtype), jnp.zeros(batch, dtype=steps.dtype))
+    (_, _, stopped, bound), (choice, soc, n_chosen) = jax.lax.scan(
+        body, start, (omega_c3, torque_c3, dt_s, steps))
+    return choice.T, soc.T, n_chosen.T, stopped, bound
+
+
+_passes_jit = jax.jit(_passes_impl, static_argnums=(0, 1))
+
+
+def batched_passes(params: PSFHV, cycle, soc_initial: float, factors, grid) -> BatchedPasses:
+    """ECMS passes (the exact method) from ``soc_initial`` [-] at every factor s [-] of
+    ``factors`` at once, on the engine-on ratios ``grid`` [-]; float64."""
+    model.check_supported(params)
+    omega_wheel, torque_wheel, dt_s = wheel_inputs(params, cycle)
+    factors = np.asarray(factors, dtype=float)
+    with jax.enable_x64(True):
+        out = _passes_jit(model.static_base(params), int(np.size(grid)),
+                          model.design_vector(params), np.asarray(grid, float), omega_wheel,
+                          torque_wheel, dt_s, float(soc_initial), factors)
+        choice, soc, n_ratio, stopped, bound = (np.asarray(a) for a in out)
+    soc = np.concatenate([np.full((factors.size, 1), float(soc_initial)), soc], axis=1)
+    return BatchedPasses(factors, choice.astype(int), soc, n_ratio, stopped.astype(int),
+                         bound.astype(int))
+
+
+def as_pass(params: PSFHV, demand: pt.StepDemand, passes: BatchedPasses, i: int,
+            grid) -> EcmsPass:
+    """Pass ``i`` of a batch as the numpy package's :class:`EcmsPass` (a stop's reason and
+    SOC bound from the numpy model, as the exact method reports them)."""
+    k = int(passes.stopped_at[i])
+    s = float(passes.factors[i])
+    soc = passes.soc[i].copy()
+    factor = np.full(passes.choice.shape[1], s)
+    if k < 0:
+        return EcmsPass(s, np.asarray(grid), passes.choice[i].copy(), soc, factor)
+    soc[k + 1:] = np.nan
+    factor[k:] = np.nan
+    n_prev = math.nan if k == 0 else float(passes.n_ratio[i, k - 1])
+    reason, bound = stop_details(params, demand, k, float(soc[k]), n_prev, np.asarray(grid))
+    return EcmsPass(s, np.asarray(grid), passes.choice[i].copy(), soc, factor, stopped_at=k,
+                    reason=reason, soc_bound=bound)
+
+
+def _errors(passes: BatchedPasses, soc_target: float) -> np.ndarray:
+    """Final-SOC error [-] per pass, as the sequential tuner counts it: a pass stopped by an
+    empty (full) flywheel ends at SOC 0 (1); other stops are nan."""
+    bound_error = np.where(passes.soc_bound < 0, 0.0, 1.0) - soc_target
+    at_bound = np.where(passes.soc_bound != 0, bound_error, np.nan)
+    return np.where(passes.stopped_at >= 0, at_bound, passes.soc[:, -1] - soc_target)
+
+
+def _inside(lo: float, hi: float, error_lo: float, error_hi: float, batch: int) -> np.ndarray:
+    """``batch`` factors strictly inside (lo, hi), clustered around the secant root of the
+    two errors (geometrically spaced, each step a quarter of the last): were the error
+    linear in s, the root would be among them; it is a step function (E5), so they also
+    reach out to the pair's ends."""
+    root = lo - error_lo * (hi - lo) / (error_hi - error_lo)
+    width = hi - lo
+    half = (batch - 1) // 2
+    offsets = width * 0.5 * 0.25 ** np.arange(half)
+    points = np.concatenate([[root], root - offsets, root + offsets[:batch - 1 - half]])
+    points = np.clip(points, lo + 1e-3 * width, hi - 1e-3 * width)
+    return np.unique(points)
+
+
+@dataclass
+class BatchedSearch:
+    """The outcome of :func:`find_factor_batched`."""
+
+    s: float
+    converged: bool
+    message: str
+    history: list  # (s, error) of every pass, in the order of the rounds
+    rounds: int
+    passes: BatchedPasses  # the round that holds ``s``
+    index: int  # ``s``'s pass in it
+
+
+def find_factor_batched(params: PSFHV, cycle, soc_initial: float, soc_target: float,
+                        grid, *, bracket: tuple[float, float], tol: float,
+                        limits: tuple[float, float], resolution: float, batch: int = BATCH,
+                        max_rounds: int = 12) -> BatchedSearch:
+    """The s [-] in ``limits`` whose pass ends within ``tol`` of ``soc_target`` [-].
+
+    Round 1 spans ``bracket`` widened to three times its width; while the errors do not
+    change sign the span doubles towards the side that needs it (within ``limits``); then
+    each round evaluates ``batch`` factors inside the neighbours whose errors change
+    sign. The pass with the least |error| <= tol wins; when the bracket is narrower than
+    ``resolution`` * s without one, the end whose SOC ends high is returned (as the
+    sequential search does, for the regeneration trim).
+    """
+    lo, hi = bracket
+    width = hi - lo
+    lo, hi = max(lo - width, limits[0]), min(hi + width, limits[1])
+    history = []
+    factors_next = np.linspace(lo, hi, batch)
+    for rounds in range(1, max_rounds + 1):
+        factors = factors_next
+        passes = batched_passes(params, cycle, soc_initial, factors, grid)
+        errors = _errors(passes, soc_target)
+        history.extend(zip(factors.tolist(), errors.tolist()))
+        good = np.flatnonzero(np.abs(errors) <= tol)
+        if good.size:
+            i = int(good[np.argmin(np.abs(errors[good]))])
+            return BatchedSearch(float(factors[i]), True, "", history, rounds, passes, i)
+        finite = np.isfinite(errors)
+        if not finite.any():
+            return BatchedSearch(float(factors[0]), False, "infeasible", history, rounds,
+                                 passes, 0)
+        change = np.flatnonzero(finite[:-1] & finite[1:] & (errors[:-1] < 0) & (errors[1:] > 0))
+        if change.size:
+            i = int(change[0])
+            if factors[i + 1] - factors[i] <= resolution * factors[i + 1]:
+                return BatchedSearch(float(factors[i + 1]), False, (
+                    f"the final-SOC error jumps across +-{tol:g} near s = {factors[i + 1]:.6g} "
+                    f"(from {errors[i + 1]:+.2e} to {errors[i]:+.2e})"), history, rounds,
+                    passes, i + 1)
+            factors_next = _inside(factors[i], factors[i + 1], errors[i], errors[i + 1], batch)
+            continue
+        lo, hi = factors[0], factors[-1]
+        span = hi - lo
+        if np.nanmin(errors) > 0 and lo > limits[0]:
+            factors_next = np.linspace(max(lo - 2.0 * span, limits[0]), lo, batch)
+        elif np.nanmax(errors) < 0 and hi < limits[1]:
+            factors_next = np.linspace(hi, min(hi + 2.0 * span, limits[1]), batch)
+        else:
+            i = int(np.nanargmax(errors))
+            return BatchedSearch(float(factors[i]), False, (
+                f"no bracket: the SOC error is {np.nanmin(errors):+.4f} .. "
+                f"{np.nanmax(errors):+.4f} for s in [{factors[0]:g}, {factors[-1]:g}] (s "
+                f"searched in [{limits[0]:g}, {limits[1]:g}]); the cycle cannot be driven "
+                "charge-sustaining"), history, rounds, passes, i)
+    i = int(np.nanargmax(np.where(errors > 0, -errors, -np.inf)))
+    return BatchedSearch(float(factors[i]), False, f"no s within {tol:g} after {max_rounds} "
+                         "rounds", history, max_rounds, passes, i)

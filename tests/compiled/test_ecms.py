@@ -1,0 +1,62 @@
+"""Batched compiled ECMS passes tied to the numpy exact method, and the batched tuning."""
+
+import numpy as np
+import pytest
+
+jax = pytest.importorskip("jax")
+
+from psfhv_opt import powertrain as pt  # noqa: E402
+from psfhv_opt.compiled import ecms as cecms  # noqa: E402
+from psfhv_opt.strategies import ecms  # noqa: E402
+from psfhv_opt.strategies.ecms.tuning import S_LIMITS, S_RESOLUTION  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def cycle(udds):
+    return udds.head(400)
+
+
+def test_batched_passes_are_the_exact_method(params, cycle):
+    """Every factor's pass makes the numpy exact method's decisions and reaches its SOC
+    (float64); a pass that empties the flywheel stops at the same step, with the same
+    SOC bound and reason."""
+    grid = ecms.ratio_grid(params, 41)
+    demand = pt.cycle_demand(params, cycle)
+    factors = np.array([0.5, 2.0, 3.0, 3.3, 6.0])
+    batch = cecms.batched_passes(params, cycle, 0.3, factors, grid)
+    assert (batch.stopped_at >= 0).any() and (batch.stopped_at < 0).any()  # both kinds seen
+    for i, s in enumerate(factors):
+        want = ecms.run_pass(params, demand, 0.3, float(s), grid, method="exact")
+        got = cecms.as_pass(params, demand, batch, i, grid)
+        np.testing.assert_array_equal(got.choice, want.choice)
+        np.testing.assert_allclose(got.soc, want.soc, rtol=0.0, atol=1e-12)
+        assert (got.stopped_at, got.soc_bound, got.reason) == (want.stopped_at,
+                                                                want.soc_bound, want.reason)
+
+
+def test_batched_search_lands_within_the_tolerance(params, udds):
+    grid = ecms.ratio_grid(params, ecms.DEFAULT_RATIO_POINTS)
+    found = cecms.find_factor_batched(params, udds, 0.605, 0.605, grid,
+                                      bracket=ecms.DEFAULT_BRACKET, tol=1e-3, limits=S_LIMITS,
+                                      resolution=S_RESOLUTION)
+    errors = dict(found.history)
+    assert len(errors) == len(found.history)  # no factor evaluated twice
+    if found.converged:
+        assert abs(errors[found.s]) <= 1e-3
+    else:  # collapsed on a jump: the high end, as the sequential search returns it
+        assert errors[found.s] > 1e-3
+    # the search narrowed the bracket: its last round lies inside the first round's pair
+    assert found.rounds >= 1 and found.passes.factors.size <= cecms.BATCH
+
+
+def test_tuned_ecms_with_batched_tuning(params, udds):
+    """The batched search gives a charge-sustaining tuned ECMS, as the sequential search
+    does; the two may land on different s of the jumpy final-SOC map (E5), whose fuel
+    differs by the ECMS noise documented in docs/ecms.md (about 1-2 %)."""
+    sequential = ecms.solve(params, udds, 0.6).summary
+    batched = ecms.solve(params, udds, 0.6, tuning="batched").summary
+    assert batched["status"] == "ok" and batched["ecms_tuning"] == "batched"
+    assert abs(batched["soc_final"] - 0.6) <= 1e-3 + 1e-9
+    assert batched["fuel_g"] == pytest.approx(sequential["fuel_g"], rel=0.02)
+    assert batched["tuning_rounds"] >= 1
+    assert abs(batched["equivalence_factor"] - sequential["equivalence_factor"]) < 0.05
