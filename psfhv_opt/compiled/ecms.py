@@ -56,8 +56,8 @@ class BatchedPasses:
     soc_bound: np.ndarray
 
 
-def _passes_impl(base: PSFHV, grid_size: int, design, grid, omega_wheel, torque_wheel, dt_s,
-                 soc_initial, factors):
+def _passes_impl(base: PSFHV, grid_size: int, design, grid, grid_valid, omega_wheel,
+                 torque_wheel, dt_s, soc_initial, factors):
     params = model.traced_params(base, design)
     omega_c3, torque_c3 = model.c3_demand(params, omega_wheel, torque_wheel)
     lhv = params.fuel.lower_heating_value_j_per_kg
@@ -75,6 +75,7 @@ def _passes_impl(base: PSFHV, grid_size: int, design, grid, omega_wheel, torque_
         shape_off = (batch, REGEN_FRACTIONS.size)
         # the numpy candidate table: fuel power from the fuel rate, 0 where infeasible;
         # engine on and engine off kept apart (no concatenation in the loop)
+        on_ok = on_ok & grid_valid[None, :]  # padding entries of the grid are never chosen
         on_fuel_w = jnp.where(on_ok, fuel_rate * lhv / 1e3, 0.0)
         on_rate = jnp.where(on_ok, on_rate, 0.0)
         off_rate = jnp.broadcast_to(off_rate, shape_off)
@@ -103,7 +104,7 @@ def _passes_impl(base: PSFHV, grid_size: int, design, grid, omega_wheel, torque_
         on = part(on_fuel_w, on_rate, on_ok, jnp.broadcast_to(grid, (batch, grid_size)))
         off = part(jnp.zeros(shape_off), off_rate, off_ok, off_ratio)
         take_on = on[0] <= off[0]  # ties go to the lower index: engine on comes first
-        best = jnp.where(take_on, on[1], grid_size + off[1])
+        best = jnp.where(take_on, on[1], grid_valid.sum() + off[1])
         stuck = ~(on[4] | off[4]) & (stopped < 0)
         # the SOC bound of a stop, as exact.stop_details reports it
         any_feasible = on[5] | off[5]
@@ -127,16 +128,26 @@ def _passes_impl(base: PSFHV, grid_size: int, design, grid, omega_wheel, torque_
 _passes_jit = jax.jit(_passes_impl, static_argnums=(0, 1))
 
 
+def _padded_size(size: int) -> int:
+    """The grid length a compiled pass is built for: the next multiple of 32 (the ratio
+    grid's length varies with the design, through the points near N_en; one compilation
+    then serves every design of a sweep)."""
+    return 32 * (-(-size // 32))
+
+
 def batched_passes(params: PSFHV, cycle, soc_initial: float, factors, grid) -> BatchedPasses:
     """ECMS passes (the exact method) from ``soc_initial`` [-] at every factor s [-] of
     ``factors`` at once, on the engine-on ratios ``grid`` [-]; float64."""
     model.check_supported(params)
     omega_wheel, torque_wheel, dt_s = wheel_inputs(params, cycle)
     factors = np.asarray(factors, dtype=float)
+    grid = np.asarray(grid, dtype=float)
+    size = _padded_size(grid.size)
+    padded = np.concatenate([grid, np.full(size - grid.size, grid[-1])])
+    valid = np.arange(size) < grid.size
     with jax.enable_x64(True):
-        out = _passes_jit(model.static_base(params), int(np.size(grid)),
-                          model.design_vector(params), np.asarray(grid, float), omega_wheel,
-                          torque_wheel, dt_s, float(soc_initial), factors)
+        out = _passes_jit(model.static_base(params), size, model.design_vector(params), padded,
+                          valid, omega_wheel, torque_wheel, dt_s, float(soc_initial), factors)
         choice, soc, n_ratio, stopped, bound = (np.asarray(a) for a in out)
     soc = np.concatenate([np.full((factors.size, 1), float(soc_initial)), soc], axis=1)
     return BatchedPasses(factors, choice.astype(int), soc, n_ratio, stopped.astype(int),
