@@ -30,7 +30,32 @@ from psfhv_opt.params import default_params
 from psfhv_opt.strategies import dp
 
 
+def _ecms_child(config: dict) -> dict:
+    from psfhv_opt.strategies import ecms
+
+    params, cycle = default_params(), load_cycle("UDDS")
+    out = {}
+    if config["tuning"] == "batched":
+        start = time.perf_counter()
+        ecms.solve(params, cycle, 0.6, tuning="batched")
+        out["first_s"] = time.perf_counter() - start
+    walls, cpus, summaries = [], [], []
+    for _ in range(config.get("solves", 3)):
+        wall, cpu = time.perf_counter(), time.process_time()
+        summaries.append(ecms.solve(params, cycle, 0.6, tuning=config["tuning"]).summary)
+        walls.append(time.perf_counter() - wall)
+        cpus.append(time.process_time() - cpu)
+    best = int(np.argmin(walls))
+    summary = summaries[best]
+    out.update(solves=len(walls), wall_s=walls[best], wall_median_s=float(np.median(walls)),
+               cpu_s=cpus[best], fuel_g=summary["fuel_g"], status=summary["status"],
+               s=summary["equivalence_factor"], passes=summary["tuning_iterations"])
+    return out
+
+
 def _child(config: dict) -> dict:
+    if config.get("kind") == "ecms":
+        return _ecms_child(config)
     params = default_params()
     cycle = load_cycle(config.get("cycle", "UDDS"))
     if config.get("repeat", 1) > 1:
@@ -74,7 +99,7 @@ def _run(config: dict) -> dict:
 
 def _line(label: str, r: dict) -> str:
     first = f", first call {r['first_s']:.2f} s" if "first_s" in r else ""
-    return (f"  {label}: {r['wall_s']:.3f} s wall best of {r["solves"]} (median "
+    return (f"  {label}: {r['wall_s']:.3f} s wall best of {r['solves']} (median "
             f"{r['wall_median_s']:.3f} s, {r['cpu_s']:.3f} s CPU; backward {r['backward_s']:.3f}"
             f" s, forward {r['forward_s']:.3f} s{first}); peak RSS {r['peak_rss_mib']:.0f} MiB;"
             f" fuel {r['fuel_g']:.2f} g, {r['status']}")
@@ -122,7 +147,22 @@ def main(argv=None) -> int:
     print(f"  ratio jax / faster numpy: {fast['wall_s'] / reference:.3f} "
           f"({reference / fast['wall_s']:.1f}x faster); target "
           f"{'met' if fast['wall_s'] <= 0.25 else 'NOT met'} ({fast['wall_s']:.3f} s)")
-    print(f"  fuel jax - numpy: {fast['fuel_g'] - numpy1['fuel_g']:+.2e} g")
+    print(f"  fuel jax - numpy: {fast['fuel_g'] - numpy1['fuel_g']:+.2e} g; CPU ratio jax / "
+          f"numpy 1 worker {fast['cpu_s'] / numpy1['cpu_s']:.3f}")
+
+    print("Tuned ECMS on UDDS from 0.6 (target <= 0.2 s):")
+    tuned = {}
+    for tuning in ("sequential", "batched"):
+        r = tuned[tuning] = _run({"kind": "ecms", "tuning": tuning, **solves})
+        first = f", first call {r['first_s']:.2f} s" if "first_s" in r else ""
+        print(f"  {tuning:10s}: {r['wall_s']:.3f} s wall best of {r['solves']} (median "
+              f"{r['wall_median_s']:.3f} s, {r['cpu_s']:.3f} s CPU{first}); s = {r['s']:.5f}, "
+              f"{r['passes']} passes, fuel {r['fuel_g']:.2f} g, {r['status']}")
+    ratio = tuned["batched"]["wall_s"] / tuned["sequential"]["wall_s"]
+    print(f"  ratio batched / sequential: {ratio:.3f} (CPU "
+          f"{tuned['batched']['cpu_s'] / tuned['sequential']['cpu_s']:.3f}); target "
+          f"{'met' if tuned['batched']['wall_s'] <= 0.2 else 'NOT met'} "
+          f"({tuned['batched']['wall_s']:.3f} s)")
 
     if not args.quick:
         converged = {"soc_grid": args.converged_grid, "ratio_grid": 101}

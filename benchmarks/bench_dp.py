@@ -118,8 +118,14 @@ def main(argv=None) -> int:
     parser.add_argument("--soc-grid", type=int, default=301)
     parser.add_argument("--ratio-grid", type=int, default=101)
     parser.add_argument("--quick", action="store_true", help="UDDS first 300 s, x1 and x2 only")
+    parser.add_argument("--device", choices=("cpu", "gpu"), default="cpu",
+                        help="gpu: the compiled (JAX) DP on a GPU, by bench_compiled.py")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.device == "gpu":
+        # only the compiled path runs on a GPU; its benchmark says so when none is visible
+        script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "bench_compiled.py")
+        return subprocess.run([sys.executable, script, "--device", "gpu"]).returncode
     if args.child:
         print(json.dumps(_child(json.loads(args.child))))
         return 0
