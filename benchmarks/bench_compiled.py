@@ -82,7 +82,8 @@ def _child(config: dict) -> dict:
         cpus.append(time.process_time() - cpu)
     best = int(np.argmin(walls))
     summary = results[best].summary
-    out.update(solves=len(walls), wall_s=walls[best], wall_median_s=float(np.median(walls)), cpu_s=cpus[best],
+    out.update(solves=len(walls), wall_s=walls[best], wall_median_s=float(np.median(walls)),
+               cpu_s=cpus[best],
                backward_s=summary["dp_backward_s"], forward_s=summary["dp_forward_s"],
                fuel_g=summary["fuel_g"], status=summary["status"],
                peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)

@@ -9,8 +9,11 @@ exact terminal cost) and the same arithmetic, traced from the shared model
   branch of ``jax.lax.switch`` chosen by its kind (its grid, the next step's grid, at
   rest, last), so one compiled program runs the whole cycle. The cost-to-go of every step
   is kept on the fine grid's length (coarse steps use the first ``soc_grid`` entries).
-  Steps at rest share one engine-on evaluation per step length (their demand is the
-  same), as in the numpy recursion.
+  The stage of a coarse moving step is evaluated one iteration ahead and reaches the
+  recursion through the loop carry; steps at rest (one evaluation per step length, their
+  demand is the same, as in the numpy recursion) and the endgame's moving steps on the
+  fine grid are evaluated before the scan. Every candidate is evaluated (no pruning):
+  infeasible ones cost BIG, so the row minima are the numpy recursion's.
 * :func:`forward` is a second ``lax.scan``: at each step the candidate with the least
   stage fuel + cost-to-go at the actual SOC, in float64.
 
@@ -19,10 +22,11 @@ constants: one compilation serves every design with the same static part
 (:func:`~psfhv_opt.compiled.model.static_base`), grids and cycle length, and
 :func:`backward_designs` maps the recursion over a batch of designs with ``jax.vmap``.
 
-Agreement with the numpy recursion: with ``dtype="float64"`` the cost-to-go agrees to
-rounding (the tests ask 1e-9 relative) and the decisions are the same; with float32
-(the default of the DP) the two differ by the rounding of XLA's own log, power and fused
-arithmetic, a few float32 ulps (docs/benchmarks.md gives the measured tolerance).
+Agreement with the numpy recursion (tests/compiled/test_dp.py): with ``dtype="float64"``
+the cost-to-go to 1e-9 relative, the same decisions except at exact ties, the replayed
+fuel to 1e-9; with float32 (the DP's default) the rounding of XLA's own log, power and
+fused arithmetic differs from numpy's, and the fuel and the value at the initial SOC agree
+to 2e-3 (docs/assumptions.md, "Compiled path").
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ import numpy as np
 from psfhv_opt.compiled import model
 from psfhv_opt.components.road_load import grade_angle_rad, road_demand
 from psfhv_opt.params import PSFHV
-from psfhv_opt.strategies.dp import BIG, CostToGo
+from psfhv_opt.strategies.dp import BIG, CostToGo, core
 
 __all__ = ["Layout", "layout", "wheel_inputs", "backward", "backward_designs", "forward",
            "cost_to_go"]
@@ -147,13 +151,9 @@ def wheel_inputs(params: PSFHV, cycle) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 def _locate(spec: Layout, fine: bool, soc, dtype):
-    """Lower node index, weight and in-grid mask of ``soc`` on the grid (as the numpy
-    recursion's ``_locate``)."""
-    count = spec.fine_grid if fine else spec.soc_grid
-    pos = (soc - dtype(spec.soc_min)) * dtype((count - 1) / (spec.soc_max - spec.soc_min))
-    inside = (pos >= 0) & (pos <= count - 1)
-    index = pos.astype(jnp.int32)
-    return inside, index, pos - index
+    """In-grid mask, lower node index and weight of ``soc`` on the coarse or fine grid:
+    :func:`psfhv_opt.strategies.dp.core.locate` itself (plain arithmetic, so it traces)."""
+    return core.locate(spec.soc_nodes(fine), soc, dtype)
 
 
 def _interp(values, index, weight):
@@ -253,7 +253,8 @@ def _backward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, kind_i
     omega_c3, torque_c3 = model.c3_demand(model.traced_params(spec.base, design),
                                           omega_wheel, torque_wheel)
     omega_c3, torque_c3, dt_s = (a.astype(dtype) for a in (omega_c3, torque_c3, dt_s))
-    fine_inputs = tuple(a[np.asarray(fine_moving_steps, dtype=int)] for a in (omega_c3, torque_c3, dt_s))
+    fine_index = np.asarray(fine_moving_steps, dtype=int)
+    fine_inputs = tuple(a[fine_index] for a in (omega_c3, torque_c3, dt_s))
     tables = _tables(spec, params, len(fine_moving_steps), fine_inputs, dtype)
     branches = [_branch(spec, kind, tables) for kind in spec.kinds]
 
@@ -295,6 +296,9 @@ _backward_designs_jit = jax.jit(_backward_designs_impl, static_argnums=(0, 8))
 
 
 def _inputs(problem, spec: Layout, cycle):
+    if cycle.n_steps != problem.n_steps:
+        raise ValueError(f"cycle has {cycle.n_steps} steps, the DP problem {problem.n_steps}: "
+                         "pass the cycle the problem was built from")
     omega_wheel, torque_wheel, dt_s = wheel_inputs(problem.params, cycle)
     end = problem.terminal_cost_g(problem.nodes_at(problem.n_steps)).astype(problem.dtype)
     values_end = np.full(spec.fine_grid, BIG, dtype=problem.dtype)
@@ -335,7 +339,6 @@ def _forward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, next_fi
     params = model.traced_params(spec.base, design)
     omega_c3, torque_c3 = model.c3_demand(params, omega_wheel, torque_wheel)
     ratio = spec.ratio_nodes(f64)
-    span = spec.soc_max - spec.soc_min
 
     def body(soc, xs):
         w3, t3, dt, fine_next, is_last, values = xs
@@ -348,10 +351,9 @@ def _forward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, next_fi
                                 jnp.where(off_feasible, 0.0, BIG)])
         soc_next = jnp.concatenate([soc_now + soc_rate * dt, soc_now + off_rate * dt])
         count = jnp.where(fine_next, spec.fine_grid, spec.soc_grid)
-        pos = (soc_next - spec.soc_min) * ((count - 1) / span)
-        inside = (pos >= 0) & (pos <= count - 1)
-        index = pos.astype(jnp.int32)
-        weight = pos - index
+        located = [_locate(spec, fine, soc_next, f64) for fine in (False, True)]
+        inside, index, weight = (jnp.where(fine_next, fine_part, coarse_part)
+                                 for coarse_part, fine_part in zip(*located))
         values = values.astype(f64)
         lower = values[jnp.clip(index, 0, count - 1)]
         upper = values[jnp.clip(index + 1, 0, count - 1)]

@@ -43,7 +43,8 @@ def static_base(params: PSFHV) -> PSFHV:
     are cached per static part and not per design)."""
     design = dataclasses.replace(params.design, k1=_REFERENCE.k1, k2=_REFERENCE.k2,
                                  k3=_REFERENCE.k3, k_fd=_REFERENCE.k_fd, k_fw=_REFERENCE.k_fw)
-    flywheel = dataclasses.replace(params.flywheel, inertia_kg_m2=type(params.flywheel)().inertia_kg_m2)
+    reference_inertia = type(params.flywheel)().inertia_kg_m2
+    flywheel = dataclasses.replace(params.flywheel, inertia_kg_m2=reference_inertia)
     return dataclasses.replace(params, design=design, flywheel=flywheel)
 
 
