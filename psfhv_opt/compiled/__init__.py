@@ -11,9 +11,21 @@ from __future__ import annotations
 
 import importlib.util
 
-__all__ = ["available"]
+__all__ = ["available", "require_jax"]
+
+_INSTALL_HINT = 'the compiled path needs jax: pip install "psfhv-opt[fast]" (or ".[fast]")'
 
 
 def available() -> bool:
     """Whether jax is installed (the compiled path can run)."""
     return importlib.util.find_spec("jax") is not None
+
+
+def require_jax():
+    """``(jax, jax.numpy)``, or ImportError with the install command when jax is missing."""
+    try:
+        import jax
+        import jax.numpy as jnp
+    except ModuleNotFoundError as error:
+        raise ImportError(_INSTALL_HINT) from error
+    return jax, jnp

@@ -33,14 +33,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from psfhv_opt.compiled import model
+from psfhv_opt.compiled import model, require_jax
 from psfhv_opt.components.road_load import grade_angle_rad, road_demand
 from psfhv_opt.params import PSFHV
 from psfhv_opt.strategies.dp import BIG, CostToGo, core
+
+jax, jnp = require_jax()
 
 __all__ = ["Layout", "layout", "wheel_inputs", "backward", "backward_designs", "forward",
            "cost_to_go"]

@@ -21,18 +21,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from psfhv_opt import powertrain as pt
-from psfhv_opt.compiled import model
+from psfhv_opt.compiled import model, require_jax
 from psfhv_opt.compiled.dp import wheel_inputs
 from psfhv_opt.params import PSFHV
 from psfhv_opt.simulation import SHIFT_TOL, SOC_TOL
 from psfhv_opt.strategies.ecms import EcmsPass
 from psfhv_opt.strategies.ecms.candidates import REGEN_FRACTIONS
 from psfhv_opt.strategies.ecms.exact import stop_details
+
+jax, jnp = require_jax()
 
 __all__ = ["BatchedPasses", "batched_passes", "as_pass", "BatchedSearch",
            "find_factor_batched", "BATCH"]

@@ -75,3 +75,21 @@ def test_static_part_ignores_the_design(params):
     np.testing.assert_array_equal(model.design_vector(params)[:5],
                                   [params.design.k1, params.design.k2, params.design.k3,
                                    params.design.k_fd, params.design.k_fw])
+
+
+def test_missing_jax_is_one_line_with_the_install_command(monkeypatch):
+    """Without jax, the compiled path says how to get it (the tests of this package skip)."""
+    import builtins
+
+    from psfhv_opt.compiled import require_jax
+
+    real_import = builtins.__import__
+
+    def no_jax(name, *args, **kwargs):
+        if name == "jax" or name.startswith("jax."):
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_jax)
+    with pytest.raises(ImportError, match=r'pip install "psfhv-opt\[fast\]"'):
+        require_jax()
