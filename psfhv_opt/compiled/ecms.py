@@ -250,10 +250,11 @@ def find_factor_batched(params: PSFHV, cycle, soc_initial: float, soc_target: fl
             continue
         lo, hi = factors[0], factors[-1]
         span = hi - lo
+        # move outward, without the end already evaluated
         if np.nanmin(errors) > 0 and lo > limits[0]:
-            factors_next = np.linspace(max(lo - 2.0 * span, limits[0]), lo, batch)
+            factors_next = np.linspace(max(lo - 2.0 * span, limits[0]), lo, batch + 1)[:-1]
         elif np.nanmax(errors) < 0 and hi < limits[1]:
-            factors_next = np.linspace(hi, min(hi + 2.0 * span, limits[1]), batch)
+            factors_next = np.linspace(hi, min(hi + 2.0 * span, limits[1]), batch + 1)[1:]
         else:
             i = int(np.nanargmax(errors))
             return BatchedSearch(float(factors[i]), False, (

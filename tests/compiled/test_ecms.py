@@ -60,3 +60,16 @@ def test_tuned_ecms_with_batched_tuning(params, udds):
     assert batched["fuel_g"] == pytest.approx(sequential["fuel_g"], rel=0.02)
     assert batched["tuning_rounds"] >= 1
     assert abs(batched["equivalence_factor"] - sequential["equivalence_factor"]) < 0.05
+
+
+def test_batched_search_moves_outward_when_the_bracket_holds_no_root(params, udds):
+    """From a bracket far above the root every error is positive: the rounds move the
+    span down (no factor twice) until the errors change sign, and land."""
+    grid = ecms.ratio_grid(params, ecms.DEFAULT_RATIO_POINTS)
+    found = cecms.find_factor_batched(params, udds.head(600), 0.6, 0.6, grid,
+                                      bracket=(6.0, 6.5), tol=1e-3, limits=S_LIMITS,
+                                      resolution=S_RESOLUTION)
+    factors = [s for s, _ in found.history]
+    assert len(set(factors)) == len(factors)
+    assert min(factors) < 5.0 and found.rounds >= 2  # it moved below the first span
+    assert found.s < 5.0
