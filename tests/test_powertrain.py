@@ -247,7 +247,11 @@ def test_symbolic_design_parameters_evaluate_the_numeric_model(params, udds, los
     for key, value, number in zip(keys, values, numbers):
         value = np.asarray(value, dtype=float).ravel()
         number = np.broadcast_to(np.asarray(number, dtype=float), value.shape)
-        np.testing.assert_allclose(value, number, rtol=1e-12, atol=0.0, err_msg=key)
+        # Round-off differs between SX and numpy evaluation order: where a quantity is zero
+        # (fuel cut-off, a zero demand) a residue of 1e-17 is not a model difference, so the
+        # absolute tolerance scales with the key's magnitude.
+        scale = float(np.max(np.abs(number), initial=1.0))
+        np.testing.assert_allclose(value, number, rtol=1e-12, atol=1e-12 * scale, err_msg=key)
 
 
 def test_symbolic_constructor_keeps_the_rest_numeric_and_checked(params):

@@ -22,8 +22,12 @@ def test_step_functions_are_the_shared_model(params):
         for mode, want in (("on", on), ("off", off)):
             rate, fuel = models[mode].point(soc, ratio, regen, omega_c3, torque_c3,
                                             ca.DM(0, 1), ca.DM(0, 1))
-            assert float(rate) == pytest.approx(float(want["soc_rate_per_s"]), rel=1e-12)
-            assert float(fuel) == pytest.approx(float(want["fuel_rate_g_s"]), rel=1e-12, abs=0)
+            # abs: round-off residue where the quantity is zero (fuel cut-off), far below
+            # the 1e-4 g/s of an idling engine.
+            assert float(rate) == pytest.approx(float(want["soc_rate_per_s"]), rel=1e-12,
+                                                abs=1e-15)
+            assert float(fuel) == pytest.approx(float(want["fuel_rate_g_s"]), rel=1e-12,
+                                                abs=1e-12)
 
 
 def test_design_input_matches_the_numeric_model(params):
