@@ -12,7 +12,7 @@ from psfhv_opt import powertrain as pt
 from psfhv_opt.params import PSFHV
 from psfhv_opt.strategies.ecms.candidates import (admissible, evaluate_candidates,
                                                   no_candidate_reason)
-from psfhv_opt.strategies.ecms.step_loop import StepCandidates, choose_steps
+from psfhv_opt.strategies.ecms.step_loop import CandidateFilter, StepCandidates, choose_steps
 
 __all__ = ["Block", "exact_block", "stop_details"]
 
@@ -28,6 +28,7 @@ class Block:
     stopped_at: int = -1  # step with no admissible candidate, or -1
     reason: str = ""
     soc_bound: int = 0  # at a stop: -1 if the SOC would fall below 0, +1 above 1, else 0
+    released: int = 0  # steps at which the candidate filter kept nothing and was released
 
 
 def stop_details(params: PSFHV, demand: pt.StepDemand, k: int, soc: float, n_prev: float,
@@ -50,10 +51,11 @@ def stop_details(params: PSFHV, demand: pt.StepDemand, k: int, soc: float, n_pre
 
 def exact_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
                 soc_start: float, n_prev: float, factor: Callable[[int, float], float],
-                grid: np.ndarray) -> Block:
+                grid: np.ndarray, allow: CandidateFilter | None = None) -> Block:
     """ECMS over steps [start, stop) from ``soc_start`` [-] after CVT ratio ``n_prev`` [-]
     (nan: no shift limit), each step evaluated at the SOC reached so far; ``factor(k,
-    soc)`` gives s [-] at step k."""
+    soc)`` gives s [-] at step k; ``allow`` filters the admissible candidates
+    (:func:`~psfhv_opt.strategies.ecms.step_loop.choose_steps`)."""
     dn_max = params.design.dn_max_per_s
 
     def candidates(k: int, soc: float, n_last: float) -> StepCandidates:
@@ -65,8 +67,10 @@ def exact_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
         return StepCandidates(row["pwr_fuel_w"][0], row["pwr_net_fw_w"][0], soc_next, mask,
                               carry=n_ratio)
 
-    chosen = choose_steps(range(start, stop), soc_start, candidates, factor, carry=n_prev)
-    block = Block(chosen.choice, chosen.soc, chosen.factor, chosen.carry)
+    chosen = choose_steps(range(start, stop), soc_start, candidates, factor, carry=n_prev,
+                          allow=allow)
+    block = Block(chosen.choice, chosen.soc, chosen.factor, chosen.carry,
+                  released=chosen.released)
     if chosen.stopped_at >= 0:
         k = chosen.stopped_at
         block.stopped_at = k

@@ -4,7 +4,11 @@ finite-difference SOC slope, and chosen step by step on that linearisation.
 
 The leading steps whose SOC met the guess within 1e-7 keep their choices (their costs,
 rates, limits and choices are the exact method's); the rest is re-linearised around its
-own trajectory. A block that stops progressing is finished by the exact method. A
+own trajectory. A block that stops progressing is finished by the exact method. A factor
+law (s a function of the step and the SOC) or a candidate filter is applied step by step
+on the linearised rows at the SOC reached, so laws and filters run on the fast method too
+(a law may then be called more than once per step, and must be a function of its
+arguments). A
 :class:`PassCache` carries a pass's trajectory and settled tables to the next pass at
 another s, as the first guess and a free first run.
 """
@@ -20,6 +24,7 @@ from psfhv_opt.params import PSFHV
 from psfhv_opt.simulation import SHIFT_TOL, SOC_TOL
 from psfhv_opt.strategies.ecms.candidates import admissible, evaluate_candidates
 from psfhv_opt.strategies.ecms.exact import Block, exact_block
+from psfhv_opt.strategies.ecms.step_loop import CandidateFilter
 
 __all__ = ["PassCache", "Linearisation", "fast_block"]
 
@@ -50,6 +55,7 @@ class Linearisation:
     def __init__(self, params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
                  soc_guess: np.ndarray, grid: np.ndarray) -> None:
         steps = np.arange(start, stop)
+        self.steps = steps
         self.soc_guess = np.clip(np.asarray(soc_guess, dtype=float), 0.0, 1.0)
         step = np.where(self.soc_guess + _FD_SOC <= 1.0, _FD_SOC, -_FD_SOC)
         both = evaluate_candidates(params, demand, np.concatenate([steps, steps]),
@@ -71,6 +77,7 @@ class Linearisation:
         the tables a block's settled steps were decided on (no evaluation)."""
         table = cls.__new__(cls)
         join = lambda get: np.concatenate([get(t)[:n] for t, n in parts])  # noqa: E731
+        table.steps = join(lambda t: t.steps)
         table.soc_guess = join(lambda t: t.soc_guess)
         table.feasible = join(lambda t: t.feasible)
         table.value = {key: join(lambda t, key=key: t.value[key]) for key in cls._KEYS}
@@ -143,12 +150,59 @@ class Linearisation:
         choice, soc, n_path = np.array(choice, dtype=int), np.array(soc), np.array(n_path)
         return choice, soc, n_path, settled
 
+    def run_law(self, soc_start: float, n_prev: float, law, allow: CandidateFilter | None):
+        """:meth:`run` with s = ``law(k, soc)`` [-] at the SOC reached and the admissible
+        candidates narrowed by ``allow`` (released where it keeps none), step by step on
+        the rows linearised at that SOC. Returns (choice, soc, n_path, settled, released),
+        ``released`` a bool per step."""
+        fuel, dfuel = self.value["pwr_fuel_w"], self.slope["pwr_fuel_w"]
+        net, dnet = self.value["pwr_net_fw_w"], self.slope["pwr_net_fw_w"]
+        rate, drate = self.value["soc_rate_per_s"], self.slope["soc_rate_per_s"]
+        ratio, dratio = self.value["n_ratio"], self.slope["n_ratio"]
+        guess, steps = self.soc_guess.tolist(), self.steps.tolist()
+        dt_l, dn_l = self.dt_s.tolist(), self.dn_limit.tolist()
+        n = len(steps)
+        x = float(soc_start)
+        settled = n
+        choice, soc, n_path = [0] * n, [x] * (n + 1), [0.0] * n
+        released = np.zeros(n, dtype=bool)
+        for k in range(n):
+            offset = x - guess[k]
+            if settled == n and abs(offset) > _OFFSET_TOL:
+                settled = k
+            delta = min(max(offset, -_TRUST_SOC), _TRUST_SOC)
+            soc_next = x + (rate[k] + drate[k] * delta) * dt_l[k]
+            n_row = ratio[k] + dratio[k] * delta
+            mask = admissible(self.feasible[k], n_row, soc_next, n_prev, dn_l[k])
+            if not mask.any():
+                settled = min(settled, k)
+                mask = self.feasible[k] if self.feasible[k].any() else np.ones_like(mask)
+            elif allow is not None:
+                kept = mask & allow(steps[k], x, soc_next)
+                if kept.any():
+                    mask = kept
+                else:
+                    released[k] = True
+            s = law(steps[k], x)
+            cost = (fuel[k] + dfuel[k] * delta) + s * (net[k] + dnet[k] * delta)
+            j = int(np.argmin(np.where(mask, cost, np.inf)))
+            x = min(max(float(soc_next[j]), 0.0), 1.0)
+            n_prev = float(n_row[j])
+            choice[k] = j
+            soc[k + 1] = x
+            n_path[k] = n_prev
+        return (np.array(choice, dtype=int), np.array(soc), np.array(n_path), settled,
+                released)
+
 
 def fast_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
                soc_start: float, n_prev: float, s: float, grid: np.ndarray,
-               guess: np.ndarray, cache: PassCache) -> Block:
+               guess: np.ndarray, cache: PassCache, law=None,
+               allow: CandidateFilter | None = None) -> Block:
     """Steps [start, stop) at equivalence factor s [-] by repeated linearisation, from
     ``soc_start`` [-] after CVT ratio ``n_prev`` [-], first linearised along ``guess``.
+    ``law(k, soc)`` [-], if given, replaces the constant s; ``allow`` filters the
+    admissible candidates (:meth:`Linearisation.run_law`).
 
     Each linearised run keeps the leading steps it settled (exact) and re-linearises the
     rest around its own trajectory; after ``_MAX_LINEARISATIONS`` runs without progress
@@ -160,6 +214,10 @@ def fast_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
     first, stalled = start, 0
     guess = np.asarray(guess, dtype=float)
     settled_on = []  # (table, steps it settled), in step order
+    stepwise = law is not None or allow is not None
+    if law is None:
+        law = lambda _k, _soc: s  # noqa: E731
+    released = 0
     previous = cache.tables.get(start)
     while first < stop and stalled < _MAX_LINEARISATIONS:
         reused = previous is not None
@@ -172,7 +230,12 @@ def fast_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
         else:
             table = Linearisation(params, demand, first, stop, guess[first - start:], grid)
             cache.linearisations += 1
-        part, part_soc, n_path, settled = table.run(soc[first - start], n_prev, s)
+        if stepwise:
+            part, part_soc, n_path, settled, freed = table.run_law(soc[first - start], n_prev,
+                                                                   law, allow)
+            released += int(freed[:settled].sum())
+        else:
+            part, part_soc, n_path, settled = table.run(soc[first - start], n_prev, s)
         if settled > 0:
             i = first - start
             choice[i:i + settled] = part[:settled]
@@ -186,16 +249,19 @@ def fast_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
         # Only the steps still to settle need a guess: the run's own trajectory.
         guess = guess.copy()
         guess[first - start:] = part_soc[settled:-1] if settled < part.size else guess[first - start:]
-    factor = np.where(choice >= 0, s, np.nan)
+    factor = np.full(stop - start, np.nan)
+    settled_steps = np.flatnonzero(choice >= 0)
+    factor[settled_steps] = [law(start + i, soc[i]) for i in settled_steps] if stepwise else s
     if first >= stop:
         cache.tables[start] = Linearisation.stacked(settled_on)
-        return Block(choice, soc, factor, n_prev)
+        return Block(choice, soc, factor, n_prev, released=released)
     cache.exact_blocks += 1
-    rest = exact_block(params, demand, first, stop, soc[first - start], n_prev,
-                       lambda _k, _soc: s, grid)
+    rest = exact_block(params, demand, first, stop, soc[first - start], n_prev, law, grid,
+                       allow=allow)
     i = first - start
     choice[i:] = rest.choice
     soc[i:] = rest.soc
     factor[i:] = rest.factor
     return Block(choice, soc, factor, rest.n_last, stopped_at=rest.stopped_at,
-                 reason=rest.reason, soc_bound=rest.soc_bound)
+                 reason=rest.reason, soc_bound=rest.soc_bound,
+                 released=released + rest.released)

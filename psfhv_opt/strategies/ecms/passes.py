@@ -5,6 +5,8 @@
 ECMS (:mod:`psfhv_opt.strategies.adaptive_ecms`) passes a SOC-feedback law. The factor
 is a float, or a callable ``factor(step, soc, speed_mps, accel_mps2) -> s`` of the step
 index, the SOC reached [-] and the step's mean speed [m/s] and acceleration [m/s^2].
+An optional ``candidate_filter(step, soc, soc_next) -> mask`` narrows each step's
+admissible candidates (the oracle's DP-feasible set, a causal law's reserve).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from psfhv_opt.simulation import simulate
 from psfhv_opt.strategies.ecms.candidates import decode
 from psfhv_opt.strategies.ecms.exact import exact_block
 from psfhv_opt.strategies.ecms.linearised import PassCache, fast_block
+from psfhv_opt.strategies.ecms.step_loop import CandidateFilter
 
 __all__ = ["EcmsPass", "run_pass", "pass_result", "METHODS", "BLOCK_STEPS"]
 
@@ -44,6 +47,7 @@ class EcmsPass:
     stopped_at: int = -1  # step with no admissible candidate, or -1
     reason: str = ""
     soc_bound: int = 0  # at a stop: -1 if the SOC would fall below 0, +1 above 1, else 0
+    filter_released: int = 0  # steps at which the candidate filter kept nothing (released)
 
     @property
     def ok(self) -> bool:
@@ -62,15 +66,26 @@ class EcmsPass:
 def run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float,
              equivalence_factor: float | Callable, grid: np.ndarray, *, method: str = "fast",
              cache: PassCache | None = None, progress: bool = False,
-             desc: str = "ECMS pass") -> EcmsPass:
+             desc: str = "ECMS pass",
+             candidate_filter: CandidateFilter | None = None) -> EcmsPass:
     """ECMS over the steps of ``demand`` (:func:`powertrain.cycle_demand`) from
     ``soc_initial`` [-], on the engine-on ratios ``grid`` (:func:`ratio_grid`).
 
     ``equivalence_factor`` is s [-], or a callable ``factor(step, soc, speed_mps,
-    accel_mps2)``, called once per step in step order at the SOC reached; a callable
-    needs ``method="exact"``. ``method="fast"`` gives the exact method's decisions at a
-    fraction of the cost (docs/assumptions.md E6); ``cache`` carries its trajectory and
-    tables between the passes of one tuning.
+    accel_mps2)`` of the SOC reached [-], the step's speed [m/s] and acceleration
+    [m/s^2]. With ``method="exact"`` it is called once per step in step order; the fast
+    method may call it again at the same arguments, so a law must be a function of its
+    arguments (state it keeps must not depend on how often it is called).
+
+    ``candidate_filter(step, soc, soc_next)``, if given, returns a bool mask over the
+    step's candidates (``soc_next`` [-] is the SOC each would reach); only admissible
+    candidates it keeps compete. Where it keeps none, the step takes the best admissible
+    candidate and the pass counts the release (``EcmsPass.filter_released``), so a filter
+    never makes a pass infeasible.
+
+    ``method="fast"`` gives the exact method's decisions at a fraction of the cost
+    (docs/assumptions.md E6); ``cache`` carries its trajectory and tables between the
+    passes of one tuning.
     """
     if method not in METHODS:
         raise ValueError(f"method = {method!r}: allowed values are 'fast' and 'exact'")
@@ -80,13 +95,13 @@ def run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float,
             isinstance(equivalence_factor, (int, float)) and 0.0 <= equivalence_factor < math.inf):
         raise ValueError(f"equivalence_factor = {equivalence_factor!r}: must be a finite "
                          "s >= 0 or a callable factor(step, soc, speed_mps, accel_mps2)")
+    if candidate_filter is not None and not callable(candidate_filter):
+        raise ValueError(f"candidate_filter = {candidate_filter!r}: must be None or a callable "
+                         "allow(step, soc, soc_next) -> bool mask")
     if callable(equivalence_factor):
-        if method != "exact":
-            raise ValueError("a callable equivalence factor needs method = 'exact' (the fast "
-                             "method linearises at a constant s)")
         law = equivalence_factor
-        speed, accel = demand.speed_mps, demand.accel_mps2
-        factor = lambda k, soc: law(k, soc, float(speed[k]), float(accel[k]))  # noqa: E731
+        speed, accel = demand.speed_mps.tolist(), demand.accel_mps2.tolist()
+        factor = lambda k, soc: law(k, float(soc), speed[k], accel[k])  # noqa: E731
         s_constant = math.nan
     else:
         s_constant = float(equivalence_factor)
@@ -98,6 +113,8 @@ def run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float,
     used = np.full(n, np.nan)
     soc[0] = soc_initial
     n_prev = math.nan
+    released = 0
+    fast_law = factor if callable(equivalence_factor) else None
     previous = cache.trajectory
     starts = range(0, n, BLOCK_STEPS)
     if progress:
@@ -107,22 +124,25 @@ def run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float,
     for start in starts:
         stop = min(start + BLOCK_STEPS, n)
         if method == "exact":
-            block = exact_block(params, demand, start, stop, soc[start], n_prev, factor, grid)
+            block = exact_block(params, demand, start, stop, soc[start], n_prev, factor, grid,
+                                allow=candidate_filter)
         else:
             # Start from the previous pass's trajectory, shifted to the SOC reached here.
             guess = (np.full(stop - start, soc[start]) if previous is None
                      else previous[start:stop] + (soc[start] - previous[start]))
             block = fast_block(params, demand, start, stop, soc[start], n_prev, s_constant,
-                               grid, guess, cache)
+                               grid, guess, cache, law=fast_law, allow=candidate_filter)
         choice[start:stop] = block.choice
         soc[start:stop + 1] = block.soc
         used[start:stop] = block.factor
+        released += block.released
         if block.stopped_at >= 0:
             return EcmsPass(s_constant, grid, choice, soc, used, stopped_at=block.stopped_at,
-                            reason=block.reason, soc_bound=block.soc_bound)
+                            reason=block.reason, soc_bound=block.soc_bound,
+                            filter_released=released)
         n_prev = block.n_last
     cache.trajectory = soc
-    return EcmsPass(s_constant, grid, choice, soc, used)
+    return EcmsPass(s_constant, grid, choice, soc, used, filter_released=released)
 
 
 def pass_result(params: PSFHV, cycle: DriveCycle, chosen: EcmsPass, soc_initial: float, *,

@@ -43,10 +43,48 @@ def test_a_law_is_called_once_per_step_with_step_soc_speed_and_acceleration(para
     np.testing.assert_allclose(chosen.factor, 2.5 + 2.0 * (0.6 - chosen.soc[:-1]))
 
 
-def test_a_law_needs_the_exact_method_and_methods_are_checked(params, short):
+def test_a_law_and_a_filter_give_the_same_decisions_on_both_methods(params, short):
+    """The fast method applies a law and a filter step by step on its linearised rows,
+    at the SOC reached; its decisions are the exact method's (the SOC to round-off)."""
     demand, grid = short
-    with pytest.raises(ValueError, match="exact"):
-        ecms.run_pass(params, demand, 0.6, lambda k, soc, v, a: 3.0, grid)
+    law = lambda k, soc, v, a: 3.0 + 15.0 * (0.45 - soc) + 0.02 * v  # noqa: E731
+    allow = lambda k, soc, soc_next: soc_next >= 0.3  # noqa: E731
+    exact = ecms.run_pass(params, demand, 0.5, law, grid, method="exact", candidate_filter=allow)
+    fast = ecms.run_pass(params, demand, 0.5, law, grid, method="fast", candidate_filter=allow)
+    assert exact.ok and fast.ok
+    np.testing.assert_array_equal(fast.choice, exact.choice)
+    np.testing.assert_allclose(fast.soc, exact.soc, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.factor, exact.factor, rtol=0, atol=1e-8)
+    assert fast.filter_released == exact.filter_released
+
+
+def test_a_filter_narrows_the_candidates_and_is_released_where_it_keeps_none(params, short):
+    demand, grid = short
+    free = ecms.run_pass(params, demand, 0.3, 3.0, grid, method="exact")
+    floor = 0.5 * (free.soc.min() + 0.3)  # above the free pass's lowest SOC
+    seen = []
+
+    def allow(step, soc, soc_next):
+        seen.append(step)
+        return soc_next >= floor
+
+    held = ecms.run_pass(params, demand, 0.3, 3.0, grid, method="exact", candidate_filter=allow)
+    assert held.ok and free.soc.min() < floor
+    assert np.all(np.diff(seen) >= 0) and seen[0] == 0
+    # below the floor only where no admissible candidate stays above it (a release)
+    below = np.count_nonzero(held.soc[1:] < floor - 1e-12)
+    assert below <= held.filter_released
+    assert np.any(held.choice != free.choice)
+    never = ecms.run_pass(params, demand, 0.3, 3.0, grid, method="exact",
+                          candidate_filter=lambda k, soc, nxt: np.zeros(nxt.shape, bool))
+    np.testing.assert_array_equal(never.choice, free.choice)
+    assert never.filter_released == demand.n_steps
+    with pytest.raises(ValueError, match="candidate_filter"):
+        ecms.run_pass(params, demand, 0.3, 3.0, grid, candidate_filter=0.5)
+
+
+def test_methods_and_inputs_are_checked(params, short):
+    demand, grid = short
     with pytest.raises(ValueError, match="method"):
         ecms.run_pass(params, demand, 0.6, 3.0, grid, method="newton")
     with pytest.raises(ValueError, match="soc_initial"):
