@@ -13,7 +13,7 @@ from psfhv_opt.cycles import DriveCycle, check_cycle_size
 from psfhv_opt.kinematics import check_design
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
-from psfhv_opt.strategies import adaptive_ecms, dp, ecms
+from psfhv_opt.strategies import adaptive_ecms, dp, ecms, ecms_oracle, launch_reserve_ecms
 
 __all__ = ["STRATEGIES", "run_strategy"]
 
@@ -29,6 +29,8 @@ def _nlp(params: PSFHV, cycle: DriveCycle, soc_initial: float, **options) -> Res
 STRATEGIES = {
     "ecms": ecms.solve,
     "adaptive-ecms": adaptive_ecms.solve,
+    "launch-reserve-ecms": launch_reserve_ecms.solve,
+    "ecms-oracle": ecms_oracle.solve,
     "dp": dp.solve,
     "nlp": _nlp,
 }
