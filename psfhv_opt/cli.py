@@ -350,8 +350,10 @@ def _cmd_performance(args) -> int:
 def _add_compare(sub) -> None:
     parser = _add_parser(
         sub, "compare", "every strategy on one cycle: fuel, gap to DP, final SOC, wall time",
-        "Run ECMS, adaptive ECMS, DP and the NLP (on DP's engine schedule) on one cycle and "
-        "print one row each: fuel [g], km/L, the gap to DP [%], the final SOC, the wall "
+        "Run ECMS, adaptive ECMS, launch-reserve ECMS, the ECMS oracle, DP and the NLP (on "
+        "DP's engine schedule) on one cycle and print one row each: fuel [g], km/L, the "
+        "final SOC, the fuel at equal final SOC (corrected by DP's value of the SOC "
+        "difference; the method is named), the gap to DP at equal final SOC [%], the wall "
         "time and the status. The options are checked before any strategy runs.",
         ["psfhv-opt compare --cycle UDDS",
          "psfhv-opt compare --cycle wltc --soc-grid 601 --plot figs/ --json"])
@@ -395,14 +397,17 @@ def _cmd_compare(args) -> int:
         width = int(spec.lstrip("+").split(".")[0])
         return format("-", f">{width}") if value is None else format(value, spec)
 
-    print(f"{cycle.name}, initial SOC {soc:.3f}")
-    print(f"  {'strategy':<14} {'fuel [g]':>9} {'km/L':>7} {'gap to DP':>10} {'SOC end':>8} "
-          f"{'wall [s]':>9}  status")
+    print(f"{cycle.name}, initial SOC {soc:.3f}; gap to DP at equal final SOC")
+    print(f"  {'strategy':<20} {'fuel [g]':>9} {'km/L':>7} {'SOC end':>8} {'equal SOC [g]':>13} "
+          f"{'gap to DP':>10} {'wall [s]':>9}  status; SOC correction")
     for r in rows:
-        print(f"  {r['strategy']:<14} {fmt(r['fuel_g'], '9.1f')} "
-              f"{fmt(r['fuel_economy_km_per_l'], '7.2f')} {fmt(r['gap_to_dp_pct'], '+9.2f')}% "
-              f"{fmt(r['soc_final'], '8.4f')} {fmt(r['wall_s'], '9.2f')}  {r['status']}"
-              + (f" ({r['message']})" if r["status"] != "ok" and r["message"] else ""))
+        method = r.get("soc_correction_method") or ""
+        print(f"  {r['strategy']:<20} {fmt(r['fuel_g'], '9.1f')} "
+              f"{fmt(r['fuel_economy_km_per_l'], '7.2f')} {fmt(r['soc_final'], '8.4f')} "
+              f"{fmt(r['fuel_equal_soc_g'], '13.1f')} {fmt(r['gap_to_dp_pct'], '+9.2f')}% "
+              f"{fmt(r['wall_s'], '9.2f')}  {r['status']}"
+              + (f" ({r['message']})" if r["status"] != "ok" and r["message"] else "")
+              + (f"; {method}" if method else ""))
     return 0
 
 

@@ -1,5 +1,9 @@
 """Every strategy on one cycle, side by side, with the fuel gap to DP (what
-``psfhv-opt compare`` reports). The comparison vehicles are in :mod:`psfhv_opt.vehicles.compare`."""
+``psfhv-opt compare`` reports). The comparison vehicles are in :mod:`psfhv_opt.vehicles.compare`.
+
+The gap is taken at equal final SOC: a run that ends more than 0.001 away from its
+initial SOC is corrected by DP's value of the difference (:mod:`psfhv_opt.soc_correction`),
+and each row names the method (``soc_correction_method``) beside its uncorrected fuel."""
 
 from __future__ import annotations
 
@@ -8,18 +12,21 @@ import time
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.kinematics import check_design
 from psfhv_opt.params import PSFHV
+from psfhv_opt.soc_correction import EqualSocCorrection
 from psfhv_opt.strategies import run_strategy
 
 __all__ = ["COMPARE_STRATEGIES", "compare_rows"]
 
 #: Strategies ``compare`` runs, in table order; DP is the reference for the gap.
-COMPARE_STRATEGIES = ("ecms", "adaptive-ecms", "dp", "nlp")
+COMPARE_STRATEGIES = ("ecms", "adaptive-ecms", "launch-reserve-ecms", "ecms-oracle", "dp", "nlp")
+_GRID_KEYS = ("soc_grid", "ratio_grid")  # DP options the oracle shares with DP
 
 
 def compare_rows(params: PSFHV, cycle: DriveCycle, soc_initial: float,
                  dp_options: dict | None = None, strategies=COMPARE_STRATEGIES,
                  progress: bool = False, results: dict | None = None) -> list[dict]:
-    """One row per strategy: fuel [g], km/L, gap to DP [%], final SOC [-], wall [s], status.
+    """One row per strategy: fuel [g], km/L, final SOC [-], the fuel at equal final SOC
+    [g] with its correction method, the gap to DP at equal final SOC [%], wall [s], status.
 
     The NLP refines DP's schedule when DP ran first. A strategy that raises gets a row
     with status ``error`` and the exception's first line; a design outside the full-hybrid
@@ -32,8 +39,10 @@ def compare_rows(params: PSFHV, cycle: DriveCycle, soc_initial: float,
     for name in strategies:
         row = {"strategy": name, "status": "ok", "message": "", "fuel_g": None,
                "fuel_economy_km_per_l": None, "gap_to_dp_pct": None, "soc_final": None,
-               "wall_s": None}
+               "fuel_equal_soc_g": None, "soc_correction_method": None, "wall_s": None}
         options = dict(dp_options or {}) if name == "dp" else {}
+        if name == "ecms-oracle":
+            options = {k: v for k, v in (dp_options or {}).items() if k in _GRID_KEYS}
         if name == "nlp" and dp_result is not None:
             options["schedule"] = dp_result  # refine DP's own schedule instead of re-running DP
         start = time.perf_counter()
@@ -55,7 +64,19 @@ def compare_rows(params: PSFHV, cycle: DriveCycle, soc_initial: float,
         rows.append(row)
     reference = next((r["fuel_g"] for r in rows if r["strategy"] == "dp" and r["status"] == "ok"),
                      None)
+    correction = EqualSocCorrection(params, cycle, soc_initial, dp_options={
+        k: v for k, v in (dp_options or {}).items() if k in _GRID_KEYS})
     for row in rows:
-        if reference and row["status"] == "ok" and row["fuel_g"] is not None:
-            row["gap_to_dp_pct"] = 100.0 * (row["fuel_g"] - reference) / reference
+        if row["status"] != "ok" or row["fuel_g"] is None or row["soc_final"] is None:
+            continue
+        if row["strategy"] == "dp":  # the reference ends inside its own window
+            row.update(fuel_equal_soc_g=row["fuel_g"],
+                       soc_correction_method="none (the reference, window +-0.001)")
+        else:
+            fixed = correction.correct(row["fuel_g"], row["soc_final"])
+            row.update(fuel_equal_soc_g=fixed["fuel_equal_soc_g"],
+                       soc_correction_method=fixed["soc_correction_method"])
+        equal = row["fuel_equal_soc_g"]
+        if reference and equal is not None and equal == equal:
+            row["gap_to_dp_pct"] = 100.0 * (equal - reference) / reference
     return rows

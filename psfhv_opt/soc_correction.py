@@ -75,20 +75,27 @@ class EqualSocCorrection:
         self.dp_options, self.tol = options, float(tol)
         self._values = dp_values
         self._reruns: dict[float, float] = {}
+        self.dp_runs = 0  # DP runs made here (backward passes and runs to a final SOC)
 
-    def _value0(self):
+    def cost_to_go(self):
+        """V_0 [g], DP's cost-to-go at the first step back to ``soc_initial``
+        (:class:`~psfhv_opt.strategies.dp.CostToGo`; computed on first use)."""
         from psfhv_opt.strategies import dp
 
         if self._values is None:
+            self.dp_runs += 1
             keys = {k: v for k, v in self.dp_options.items() if k not in ("workers",)}
             problem = dp.build_problem(self.params, self.cycle, self.soc_initial, **keys)
             self._values = dp.backward(problem, workers=self.dp_options.get("workers"))
         return self._values[0]
 
-    def _rerun_value_g(self, soc_final: float) -> float:
+    def dp_value_to_g(self, soc_final: float) -> float:
+        """D [g]: DP's value from ``soc_initial`` to ``soc_final`` [-] (+-0.001), inf where
+        infeasible (one DP run per final SOC)."""
         from psfhv_opt.strategies import dp
 
         if soc_final not in self._reruns:
+            self.dp_runs += 1
             result = dp.solve(self.params, self.cycle, self.soc_initial, soc_final=soc_final,
                               **self.dp_options)
             self._reruns[soc_final] = float(result.summary["dp_value_function_fuel_g"])
@@ -107,12 +114,12 @@ class EqualSocCorrection:
             out.update(fuel_equal_soc_g=float(fuel_g), soc_correction_g=0.0,
                        soc_correction_method=NOT_NEEDED)
             return out
-        value0 = self._value0()
+        value0 = self.cost_to_go()
         v_final, v_initial = (float(v) for v in value0.at([soc_final, self.soc_initial]))
         if _feasible_at(value0, soc_final) and _feasible_at(value0, self.soc_initial):
             delta, method = v_final - v_initial, METHODS[0]
         else:
-            d_final = self._rerun_value_g(float(soc_final))
+            d_final = self.dp_value_to_g(float(soc_final))
             if not (_feasible_at(value0, self.soc_initial) and math.isfinite(d_final)):
                 out["soc_correction_method"] = "none (DP infeasible at the final SOC)"
                 return out

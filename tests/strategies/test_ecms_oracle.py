@@ -1,0 +1,81 @@
+"""The ECMS oracle: DP's costate as the factor, DP's feasible set as the candidate filter."""
+
+import math
+
+import numpy as np
+import pytest
+
+from psfhv_opt import powertrain as pt
+from psfhv_opt.soc_correction import EqualSocCorrection
+from psfhv_opt.strategies import dp, ecms_oracle, run_strategy
+
+
+@pytest.fixture(scope="module")
+def head(params, udds):
+    """UDDS's first 300 s from SOC 0.3 with DP's cost-to-go on 601 nodes."""
+    cycle = udds.head(300)
+    problem = dp.build_problem(params, cycle, 0.3, soc_grid=601, ratio_grid=51)
+    return cycle, dp.backward(problem, workers=1)
+
+
+def test_the_factor_is_the_cost_to_go_slope_in_units_of_s(params, head):
+    cycle, values = head
+    law = ecms_oracle.costate_factor(params, values, span=0.01)
+    to_s = -params.fuel.lower_heating_value_j_per_kg / (1000 * params.flywheel.energy_max_j)
+    k, soc = 40, 0.3
+    v = values[k + 1]
+    expected = to_s * (v.value_at(soc + 0.01) - v.value_at(soc - 0.01)) / 0.02
+    assert law(k, soc, 5.0, 0.0) == pytest.approx(min(max(expected, 0.0), 100.0), rel=1e-9)
+    # fuel falls with the stored energy: s > 0 wherever the slope is a fuel trade-off
+    assert 0.5 < law(k, soc, 5.0, 0.0) < 20.0
+
+
+def test_the_filter_keeps_exactly_the_next_socs_dp_can_finish_from(params, head):
+    _, values = head
+    allow = ecms_oracle.feasible_filter(values)
+    k = 10
+    nodes, node_values = values[k + 1].nodes, values[k + 1].values
+    kept = allow(k, 0.3, nodes)
+    assert kept.any() and not kept.all()  # an empty flywheel cannot finish this head
+    np.testing.assert_array_equal(kept, node_values < 1e9)
+
+
+def test_the_oracle_lands_near_dp_at_equal_final_soc(params, head):
+    """On the same cost-to-go the oracle's fuel at equal final SOC lies at or above DP's
+    value (DP is optimal up to its grid) and within 5 % of it on this head."""
+    cycle, values = head
+    result = run_strategy("ecms-oracle", params, cycle, 0.3, dp_values=values)
+    s = result.summary
+    assert s["status"] == "ok" and s["filter_released_steps"] == 0
+    fixed = EqualSocCorrection(params, cycle, 0.3, dp_values=values).correct(s["fuel_g"],
+                                                                            s["soc_final"])
+    dp_value = values[0].value_at(0.3)
+    assert dp_value * 0.99 <= fixed["fuel_equal_soc_g"] <= dp_value * 1.05
+    assert s["equivalence_factor_min"] >= 0.0 and math.isfinite(s["equivalence_factor_max"])
+
+
+def test_bad_input(params, udds, head):
+    cycle, values = head
+    with pytest.raises(ValueError, match="span"):
+        ecms_oracle.solve(params, cycle, 0.3, span=0.0, dp_values=values)
+    with pytest.raises(ValueError, match="dp_values"):
+        ecms_oracle.solve(params, udds.head(100), 0.3, dp_values=values)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cycle_name, bound_pct", [("UDDS", 3.0), ("HWFET", 1.5)])
+def test_the_oracle_meets_issue_18s_acceptance(params, cycle_name, bound_pct, request):
+    """Issue 18: within 3 % of converged DP on UDDS and 1.5 % on HWFET, at equal final SOC
+    (measured +2.72 % and +1.37 %, docs/ecms.md)."""
+    from psfhv_opt.cycles import load_cycle
+
+    cycle = load_cycle(cycle_name)
+    problem = dp.build_problem(params, cycle, 0.6)
+    values = dp.backward(problem)
+    s = run_strategy("ecms-oracle", params, cycle, 0.6, dp_values=values).summary
+    reference = run_strategy("dp", params, cycle, 0.6).summary["fuel_g"]
+    fixed = EqualSocCorrection(params, cycle, 0.6, dp_values=values).correct(s["fuel_g"],
+                                                                            s["soc_final"])
+    assert s["status"] == "ok"
+    assert abs(s["soc_final"] - 0.6) <= 0.015
+    assert fixed["fuel_equal_soc_g"] <= reference * (1.0 + bound_pct / 100.0)

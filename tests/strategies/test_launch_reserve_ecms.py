@@ -1,0 +1,83 @@
+"""Launch-reserve ECMS: causal, a thin law on the ECMS pass, never empty on UDDS/HWFET."""
+
+import numpy as np
+import pytest
+
+from psfhv_opt import powertrain as pt
+from psfhv_opt.cycles import DriveCycle
+from psfhv_opt.random_cycles import stop_and_go
+from psfhv_opt.strategies import dp, ecms, launch_reserve_ecms as lr, run_strategy
+
+
+def test_the_target_holds_the_reserve_at_rest_and_falls_with_speed(params):
+    law = lr.DEFAULT_LAW
+    at = lambda kmh: lr.soc_target(params, law, kmh / 3.6)  # noqa: E731
+    assert at(0.0) == law.reserve_soc
+    speeds = np.linspace(0.0, 130.0, 131)
+    targets = np.array([at(v) for v in speeds])
+    assert np.all(np.diff(targets) <= 1e-12)
+    assert at(law.v_low_kmh) == at(120.0) == law.soc_low
+
+
+def test_the_law_is_causal(params, udds):
+    """Changing the cycle after step 300 changes no decision before it."""
+    head = udds.head(500)
+    v = head.speed_mps.copy()
+    v[301:] = np.minimum(v[301:] * 1.3, 30.0)
+    other = DriveCycle("UDDS, changed after 300 s", head.time_s, v, head.grade_percent)
+    a = run_strategy("launch-reserve-ecms", params, head, 0.6).timeseries
+    b = run_strategy("launch-reserve-ecms", params, other, 0.6).timeseries
+    # the same decisions; the SOC to round-off (the fast method's linearisation blocks)
+    np.testing.assert_array_equal(a["engine_on"].to_numpy()[:300], b["engine_on"].to_numpy()[:300])
+    for column in ("n_ratio", "soc"):
+        np.testing.assert_allclose(a[column].to_numpy(float)[:300],
+                                   b[column].to_numpy(float)[:300], rtol=0, atol=1e-9)
+    assert not np.array_equal(a["soc"].to_numpy()[300:], b["soc"].to_numpy()[300:])
+
+
+def test_it_is_a_thin_law_on_the_pass(params, udds):
+    cycle = udds.head(300)
+    demand = pt.cycle_demand(params, cycle)
+    grid = ecms.ratio_grid(params, ecms.DEFAULT_RATIO_POINTS)
+    chosen = ecms.run_pass(params, demand, 0.6, lr.reserve_factor(params), grid,
+                           candidate_filter=lr.reserve_filter(params, demand))
+    result = run_strategy("launch-reserve-ecms", params, cycle, 0.6)
+    assert result.summary["fuel_g"] == pytest.approx(
+        ecms.pass_result(params, cycle, chosen, 0.6, strategy="x").summary["fuel_g"], rel=1e-12)
+
+
+@pytest.mark.parametrize("cycle_name", ["UDDS", "HWFET"])
+def test_it_never_runs_the_flywheel_empty_on_the_fitting_cycles(params, cycle_name, request):
+    cycle = request.getfixturevalue(cycle_name.lower())
+    s = run_strategy("launch-reserve-ecms", params, cycle, 0.6,
+                     soc_correction={"soc_grid": 301, "workers": 1}).summary
+    assert s["status"] == "ok" and s["soc_min_reached"] > 0.0
+    assert s["soc_correction_method"]  # a run away from its initial SOC says how it is corrected
+    assert np.isfinite(s["fuel_equal_soc_g"])
+
+
+def test_bad_input(params, udds):
+    with pytest.raises(ValueError, match="reserve_soc"):
+        lr.ReserveLaw(reserve_soc=1.5)
+    with pytest.raises(ValueError, match="v_low_kmh"):
+        lr.ReserveLaw(v_high_kmh=80.0, v_low_kmh=60.0)
+    with pytest.raises(ValueError, match="allowed keys"):
+        lr.solve(params, udds.head(50), 0.6, law={"reserve": 0.5})
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="issue 18's hard robustness requirement is not met on "
+                   "the model without the 'engine drive, flywheel held' mode (docs/ecms.md)")
+def test_property_never_fails_where_dp_is_feasible_on_random_stop_and_go(params):
+    """50 seeded random stop-and-go cycles: wherever launch-reserve ECMS stops or fails,
+    DP (301 SOC nodes) must be infeasible from the same SOC too."""
+    violations = []
+    for seed in range(50):
+        cycle = stop_and_go(seed)
+        s = lr.solve(params, cycle, 0.6).summary
+        assert s["status"] != "ok" or s["soc_min_reached"] >= 0.0
+        if s["status"] != "ok":
+            reference = dp.solve(params, cycle, 0.6, soc_grid=301, workers=1).summary
+            if reference["status"] == "ok":
+                violations.append(seed)
+    assert violations == []
