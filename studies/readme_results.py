@@ -17,6 +17,7 @@ from pathlib import Path
 import pandas as pd
 
 import psfhv_opt
+from psfhv_opt.soc_correction import EqualSocCorrection
 from psfhv_opt.strategies import STRATEGIES, run_strategy
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,38 +35,51 @@ def run(quick: bool) -> tuple[pd.DataFrame, dict]:
         cycle = psfhv_opt.load_cycle(name)
         if quick:
             cycle = cycle.head(200)
+        correction = EqualSocCorrection(params, cycle, soc_initial)
         for strategy in STRATEGIES:
             result = run_strategy(strategy, params, cycle, soc_initial)
             s = result.summary
             results[name, strategy] = result
+            fixed = (correction.correct(s["fuel_g"], s["soc_final"]) if strategy != "dp" else
+                     {"fuel_equal_soc_g": s["fuel_g"], "soc_correction_method": "reference"})
             rows.append({"cycle": name, "strategy": strategy, "fuel_g": s["fuel_g"],
                          "fuel_economy_km_per_l": s["fuel_economy_km_per_l"],
                          "fuel_l_per_100km": s["fuel_l_per_100km"],
                          "soc_initial": s["soc_initial"], "soc_final": s["soc_final"],
+                         "fuel_equal_soc_g": fixed["fuel_equal_soc_g"],
+                         "soc_correction_method": fixed["soc_correction_method"],
                          "status": s["status"], "wall_s": s["wall_s"]})
     table = pd.DataFrame(rows)
     dp_fuel = table[table.strategy == "dp"].set_index("cycle")["fuel_g"]
     table["gap_to_dp_pct"] = [100.0 * (f / dp_fuel[c] - 1.0) for c, f in
-                              zip(table["cycle"], table["fuel_g"])]
+                              zip(table["cycle"], table["fuel_equal_soc_g"])]
     return table, results
 
 
 def markdown(table: pd.DataFrame) -> str:
-    lines = ["| cycle | strategy | fuel [g] | km/L | L/100 km | gap to DP | SOC start → end | status | wall [s] |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| cycle | strategy | fuel [g] | km/L | L/100 km | SOC start → end | fuel at equal SOC [g] | gap to DP (equal SOC) | status | wall [s] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    marks = {"dp-cost-to-go": " ¹", "dp-rerun": " ²"}
     for r in table.itertuples():
+        mark = marks.get(r.soc_correction_method, "")
         lines.append(f"| {r.cycle} | {r.strategy} | {r.fuel_g:.1f} | {r.fuel_economy_km_per_l:.2f} | "
-                     f"{r.fuel_l_per_100km:.2f} | {r.gap_to_dp_pct:+.1f} % | "
-                     f"{r.soc_initial:.3f} → {r.soc_final:.3f} | {r.status} | {r.wall_s:.1f} |")
+                     f"{r.fuel_l_per_100km:.2f} | {r.soc_initial:.3f} → {r.soc_final:.3f} | "
+                     f"{r.fuel_equal_soc_g:.1f}{mark} | {r.gap_to_dp_pct:+.1f} % | "
+                     f"{r.status} | {r.wall_s:.1f} |")
     lines.append("")
     lines.append(f"Default design (Table 2 + docs/assumptions.md), initial SOC "
                  f"{table['soc_initial'].iloc[0]:g}, "
                  "default grids and tolerances; written by `studies/readme_results.py` with "
                  f"psfhv-opt {psfhv_opt.__version__}. The paper's ECMS gives 15.1 km/L on UDDS and "
                  "19.8 km/L on HWFET; docs/ecms.md explains the difference. The NLP's wall time "
-                 "includes the DP run that gives it its engine on/off schedule. Adaptive ECMS "
-                 "is causal and does not return to its initial SOC; its fuel is not corrected "
-                 "for that.")
+                 "includes the DP run that gives it its engine on/off schedule; the ECMS "
+                 "oracle's includes its DP backward pass. The gap is taken at equal final SOC: "
+                 "a run that ends more than 0.001 from its initial SOC is corrected by DP's "
+                 "value of the difference, ¹ by DP's cost-to-go V_0(SOC_end) - V_0(SOC_start), "
+                 "² by a DP run to SOC_end (where V_0(SOC_end) is infeasible; "
+                 "psfhv_opt/soc_correction.py). Adaptive and launch-reserve ECMS are causal "
+                 "and end away from their initial SOC; the ECMS oracle is a non-causal "
+                 "diagnostic (DP's costate as its factor, docs/ecms.md).")
     return "\n".join(lines)
 
 

@@ -32,12 +32,17 @@ def test_unknown_option_raises(params, tiny_cycle):
         dp.solve(params, tiny_cycle, 0.6, backend="cuda")
 
 
-# Coarse grids keep the suite fast. The convergence study (docs/dp.md) shows the replayed
-# DP fuel falls as the SOC grid is refined (first order in the spacing), so a coarse-grid
-# DP that is already at or below ECMS bounds the converged DP too; the tolerance is the
-# ratio-grid effect measured there (< 1 % from 21 to 101 points). Full resolution: -m slow.
+# Coarse grids keep the suite fast. Tuned ECMS lies 39.5 % (UDDS) and 18.0 % (HWFET) above
+# converged DP (the README table, pinned by tests/reference/behaviour.json); DP on 101 x 21
+# lies 23.0 % and 1.7 % above converged DP (the first-order grid bias of docs/dp.md, grid
+# convergence). So tuned ECMS is expected 1.395/1.230 - 1 = 13.4 % and 1.180/1.017 - 1 =
+# 16.0 % above the coarse DP, within +-5 points for the +-1-2 % landing noise of tuned ECMS
+# (docs/ecms.md) and a coarse grid's sensitivity. A "DP <= 1.01 x ECMS" could hardly fail
+# while the gap is 18-40 %. Full resolution: -m slow.
 _COARSE = {"soc_grid": 101, "ratio_grid": 21}
-_COARSE_TOL = 0.01
+_COARSE_GAP_PCT = {"UDDS": (8.4, 18.4), "HWFET": (11.0, 21.0)}
+#: Tuned ECMS above converged DP [%]: the pinned README gaps +-3 points.
+_FULL_GAP_PCT = {"UDDS": (36.5, 42.5), "HWFET": (15.0, 21.0)}
 
 
 @pytest.mark.parametrize("cycle_name", ["UDDS", "HWFET"])
@@ -46,7 +51,9 @@ def test_dp_beats_tuned_ecms(params, cycle_name, request):
     ecms = run_strategy("ecms", params, cycle, 0.6)
     result = run_strategy("dp", params, cycle, 0.6, **_COARSE)
     assert ecms.ok and result.ok, (ecms.summary["message"], result.summary["message"])
-    assert result.summary["fuel_g"] <= ecms.summary["fuel_g"] * (1.0 + _COARSE_TOL)
+    gap_pct = 100.0 * (ecms.summary["fuel_g"] / result.summary["fuel_g"] - 1.0)
+    lo, hi = _COARSE_GAP_PCT[cycle_name]
+    assert lo <= gap_pct <= hi
     tol = result.summary["soc_final_tol"]
     for r in (ecms, result):
         assert abs(r.summary["soc_final"] - 0.6) <= max(tol, 2e-3)
@@ -59,7 +66,9 @@ def test_dp_beats_tuned_ecms_full_resolution(params, cycle_name, request):
     ecms = run_strategy("ecms", params, cycle, 0.6)
     result = run_strategy("dp", params, cycle, 0.6)
     assert result.ok
-    assert result.summary["fuel_g"] <= ecms.summary["fuel_g"] * 1.003
+    gap_pct = 100.0 * (ecms.summary["fuel_g"] / result.summary["fuel_g"] - 1.0)
+    lo, hi = _FULL_GAP_PCT[cycle_name]
+    assert lo <= gap_pct <= hi
     assert abs(result.summary["soc_final"] - 0.6) <= result.summary["soc_final_tol"]
 
 
