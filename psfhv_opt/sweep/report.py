@@ -5,7 +5,13 @@ Written under ``<sweep dir>/report/``:
 * ``status_counts.csv``: rows per (strategy, status).
 * ``gap.csv``: per design and cycle, the fuel of each strategy [g], the gap of ECMS to DP
   ``gap_pct = 100 (fuel_ecms - fuel_dp) / fuel_dp`` [%] and the final-SOC difference [-].
+  Where a strategy's rows carry ``fuel_equal_soc_g`` (launch-reserve ECMS with its
+  ``soc_correction`` option), the gap uses it and ``gap_basis`` names the method;
+  otherwise ``gap_basis`` says the fuel is uncorrected and ``delta_soc_final`` shows by
+  how much the final SOCs differ.
 * ``gap_vs_parameters.png``: that gap against each swept design parameter.
+* ``gap_<strategy>.csv``, ``gap_vs_parameters_<strategy>.png``: the same for every other
+  ECMS strategy of the sweep (``launch-reserve-ecms``, ``ecms-oracle``).
 * ``fuel_vs_parameters.png``: fuel consumption [L/100 km] of each strategy against each parameter.
 * ``top_designs.csv``: the designs ranked by the reference strategy's (DP if present) mean
   fuel consumption over the cycles, counting only designs that ran ``ok`` on every cycle.
@@ -54,9 +60,13 @@ def gap_table(table: pd.DataFrame, fields: list[str], strategy: str = "ecms",
     runs = table[table["strategy"].isin([strategy, reference])]
     if runs.empty:
         return pd.DataFrame()
+    values = ["fuel_g", "fuel_l_per_100km", "soc_final", "status"]
+    corrected = "fuel_equal_soc_g" in runs and runs.loc[runs.strategy == strategy,
+                                                          "fuel_equal_soc_g"].notna().any()
+    if corrected:
+        values += ["fuel_equal_soc_g", "soc_correction_method"]
     wide = runs.pivot_table(index=["design_id", "cycle"], columns="strategy",
-                            values=["fuel_g", "fuel_l_per_100km", "soc_final", "status"],
-                            aggfunc="first")
+                            values=values, aggfunc="first")
     wide.columns = [f"{value}_{strat}" for value, strat in wide.columns]
     wide = wide.reset_index()
     for col in (f"fuel_g_{strategy}", f"fuel_g_{reference}", f"soc_final_{strategy}",
@@ -66,6 +76,12 @@ def gap_table(table: pd.DataFrame, fields: list[str], strategy: str = "ecms",
     both_ok = (wide[f"status_{strategy}"] == "ok") & (wide[f"status_{reference}"] == "ok")
     fuel_s = pd.to_numeric(wide[f"fuel_g_{strategy}"], errors="coerce")
     fuel_r = pd.to_numeric(wide[f"fuel_g_{reference}"], errors="coerce")
+    if corrected and f"fuel_equal_soc_g_{strategy}" in wide:
+        fuel_s = pd.to_numeric(wide[f"fuel_equal_soc_g_{strategy}"], errors="coerce")
+        wide["gap_basis"] = ("at equal final SOC: "
+                             + wide[f"soc_correction_method_{strategy}"].fillna("").astype(str))
+    else:
+        wide["gap_basis"] = "uncorrected fuel (see delta_soc_final)"
     wide["gap_pct"] = np.where(both_ok & (fuel_r > 0), 100.0 * (fuel_s - fuel_r) / fuel_r, np.nan)
     wide["delta_soc_final"] = np.where(
         both_ok, pd.to_numeric(wide[f"soc_final_{strategy}"], errors="coerce")
@@ -114,7 +130,8 @@ def _param_grid(fields: list[str]):
     return fig, axes.flat
 
 
-def _plot_gap(gap: pd.DataFrame, fields: list[str], path: Path) -> Path | None:
+def _plot_gap(gap: pd.DataFrame, fields: list[str], path: Path,
+              strategy: str = "ecms") -> Path | None:
     import matplotlib.pyplot as plt
 
     data = gap.dropna(subset=["gap_pct"])
@@ -126,10 +143,10 @@ def _plot_gap(gap: pd.DataFrame, fields: list[str], path: Path) -> Path | None:
             ax.scatter(group[name], group["gap_pct"], s=14, alpha=0.7, label=cycle)
         ax.axhline(0.0, color="0.5", lw=0.8)
         ax.set_xlabel(f"{name} [-]" if "." not in name else name)
-        ax.set_ylabel("ECMS fuel above DP [%]")
+        ax.set_ylabel(f"{strategy} fuel above DP [%]")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, title="cycle", title_fontsize=8)
-    fig.suptitle("ECMS-vs-DP fuel gap per design")
+    fig.suptitle(f"{strategy}-vs-DP fuel gap per design")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -204,6 +221,13 @@ def write_report(out: str | Path, top_n: int = 20) -> list[Path]:
         written.append(report / "gap.csv")
         png = _plot_gap(gap, fields, report / "gap_vs_parameters.png")
         written += [png] if png else []
+    for other in ("launch-reserve-ecms", "ecms-oracle"):
+        if other in strategies and "dp" in strategies:
+            gap = gap_table(table, fields, strategy=other)
+            gap.to_csv(report / f"gap_{other}.csv", index=False)
+            written.append(report / f"gap_{other}.csv")
+            png = _plot_gap(gap, fields, report / f"gap_vs_parameters_{other}.png", other)
+            written += [png] if png else []
     png = _plot_fuel(table, fields, report / "fuel_vs_parameters.png")
     written += [png] if png else []
     if reference:
