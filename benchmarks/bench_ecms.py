@@ -4,6 +4,9 @@ Times, on the same cycle,
 
 * tuned ECMS (method "fast", the default) and, once, the step-by-step "exact" method at
   the tuned s, with the number of tuning passes and the final SOC error;
+* launch-reserve ECMS (one causal pass with a factor law and a candidate filter, fast and
+  exact methods) against tuned ECMS, issue 18's benchmark line (target: no longer than
+  tuned ECMS, 1.1 s when measured idle);
 * one plain forward run of FASTSim's 2012 Ford Fusion (conventional), if ``fastsim`` is
   importable. FASTSim is not a dependency of psfhv-opt: ``pip install fastsim`` to
   include it.
@@ -22,7 +25,7 @@ import time
 from psfhv_opt import powertrain as pt
 from psfhv_opt.cycles import load_cycle
 from psfhv_opt.params import default_params
-from psfhv_opt.strategies import ecms
+from psfhv_opt.strategies import ecms, launch_reserve_ecms
 
 TARGET_S = 0.5
 
@@ -43,6 +46,15 @@ def time_pass(params, cycle, soc_initial: float, s: float, method: str) -> float
     start = time.perf_counter()
     ecms.run_pass(params, demand, soc_initial, s, grid, method=method)
     return time.perf_counter() - start
+
+
+def time_launch_reserve(params, cycle, soc_initial: float, repeat: int, method: str) -> list[float]:
+    walls = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        launch_reserve_ecms.solve(params, cycle, soc_initial, method=method)
+        walls.append(time.perf_counter() - start)
+    return walls
 
 
 def time_fastsim(repeat: int) -> list[float] | None:
@@ -85,6 +97,11 @@ def main(argv: list[str] | None = None) -> int:
     exact_pass = time_pass(params, cycle, args.soc_init, s, "exact")
     print(f"  one pass at the tuned s: fast {fast_pass:.3f} s, exact {exact_pass:.3f} s "
           f"(exact/fast {exact_pass / fast_pass:.1f})")
+    for method in ("fast", "exact"):
+        lr_walls = time_launch_reserve(params, cycle, args.soc_init, args.repeat, method)
+        print(f"launch-reserve ECMS ({method}) on {cycle.name}: best {min(lr_walls):.3f} s, "
+              f"median {statistics.median(lr_walls):.3f} s; launch-reserve / tuned ECMS "
+              f"{min(lr_walls) / best:.2f}")
     fastsim_walls = time_fastsim(args.repeat)
     if fastsim_walls is None:
         print("FASTSim not importable: `pip install fastsim` to time its 2012 Ford Fusion on UDDS")

@@ -1,21 +1,22 @@
 """Fuel at equal final SOC: the correction for a run that ends away from its initial SOC.
 
-A strategy that drives a cycle from SOC_0 to SOC_f != SOC_0 has stored (or spent) flywheel
-energy that a charge-sustaining run has not. Its fuel is brought to equal final SOC by
-DP's value of that energy, with one of two methods (named in every output):
+A strategy that drives a cycle from SOC_0 to SOC_f != SOC_0 has spent (or stored)
+flywheel energy that a charge-sustaining run has not. Its fuel is brought to equal final
+SOC by DP's value of that energy, with one of two methods (named in every output):
 
-* ``dp-cost-to-go``: F + V_0(SOC_f) - V_0(SOC_0), where V_0 [g] is DP's cost-to-go at
-  the start of the cycle for the problem that ends back at SOC_0 (window +-0.001). It is
-  the extra fuel an optimal driver needs to drive the cycle once more from SOC_f instead
-  of SOC_0, i.e. to bring the flywheel back; one DP backward pass serves every row.
-* ``dp-rerun``: F + D(SOC_0 -> SOC_0) - D(SOC_0 -> SOC_f), with D [g] the value of a DP
-  run to each final SOC: the fuel an optimal driver saves over the same cycle by ending
-  at SOC_f. Used where V_0(SOC_f) is infeasible (the cycle cannot be driven from SOC_f,
-  e.g. a launch needs more flywheel energy than SOC_f holds), which the DP run to SOC_f
-  never is when the strategy itself got there.
-
-Both value the SOC difference at the optimum's marginal rate, not at the strategy's own,
-so the correction neither rewards nor punishes the strategy's way of using the energy.
+* ``dp-rerun`` (the default): F + D(SOC_0 -> SOC_0) - D(SOC_0 -> SOC_f), with D [g] the
+  fuel of a DP run over the same cycle to each final SOC, replayed like every strategy's:
+  what ending at SOC_f is worth to the optimum. Since F >= D(SOC_0 -> SOC_f) for any strategy (DP is optimal up to its
+  grid), the corrected fuel is never below DP's: the ranking against DP is kept. One DP
+  run per final SOC (plus one to SOC_0).
+* ``dp-cost-to-go``: F + V_0(SOC_f) - V_0(SOC_0), where V_0 [g] is DP's cost-to-go at the
+  first step for the problem back to SOC_0: the extra fuel the optimum needs to drive the
+  cycle once more from SOC_f. One backward pass serves every row, and it agrees with the
+  rerun for small differences; for large ones it can be far smaller (launch-reserve ECMS
+  on HWFET, 0.60 -> 0.27: 16.6 g against the rerun's 32.9 g, which put a causal law 0.6 %
+  *below* DP), because starting a cycle low is cheap where the optimum runs low anyway,
+  while ending high needs charging. Where V_0(SOC_f) is infeasible it falls back to the
+  rerun.
 """
 
 from __future__ import annotations
@@ -25,10 +26,12 @@ import math
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 
-__all__ = ["EqualSocCorrection", "METHODS", "NOT_NEEDED", "PLAUSIBLE_G"]
+__all__ = ["EqualSocCorrection", "METHODS", "NOT_NEEDED", "PLAUSIBLE_G", "RERUN_SOC_TOL"]
 
-#: Correction methods, in the order they are tried.
-METHODS = ("dp-cost-to-go", "dp-rerun")
+#: Correction methods; the first is the default.
+METHODS = ("dp-rerun", "dp-cost-to-go")
+#: [-] how far a DP run's replayed final SOC may lie from the SOC it was run to.
+RERUN_SOC_TOL = 0.005
 #: Method named for a run that ends at its initial SOC to within ``tol`` (no correction).
 NOT_NEEDED = "none (ends at its initial SOC)"
 _DP_KEYS = ("soc_grid", "ratio_grid", "soc_min", "soc_max", "soc_final_tol", "soc_penalty_g",
@@ -57,12 +60,15 @@ class EqualSocCorrection:
     ``dp_options`` are :func:`psfhv_opt.strategies.dp.solve`'s grid options (the final
     SOC is set here); ``dp_values`` reuses a backward pass to ``soc_initial``. DP runs
     only when a run needs it, and once. ``tol`` [-]: runs that end within it of
-    ``soc_initial`` are not corrected.
+    ``soc_initial`` are not corrected. ``method`` is one of :data:`METHODS`.
     """
 
     def __init__(self, params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
                  dp_options: dict | None = None, dp_values: list | None = None,
-                 tol: float = 1e-3) -> None:
+                 tol: float = 1e-3, method: str = METHODS[0]) -> None:
+        if method not in METHODS:
+            raise ValueError(f"method = {method!r}: allowed values are {', '.join(METHODS)}")
+        self.method = method
         if not (isinstance(soc_initial, (int, float)) and 0.0 <= soc_initial <= 1.0):
             raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
         if not (isinstance(tol, (int, float)) and 0.0 <= tol < 1.0):
@@ -90,15 +96,21 @@ class EqualSocCorrection:
         return self._values[0]
 
     def dp_value_to_g(self, soc_final: float) -> float:
-        """D [g]: DP's value from ``soc_initial`` to ``soc_final`` [-] (+-0.001), inf where
-        infeasible (one DP run per final SOC)."""
+        """D [g]: the fuel of DP's run from ``soc_initial`` to ``soc_final`` [-] (+-0.001),
+        replayed like every strategy's fuel; inf where DP is infeasible or misses the
+        window (one DP run per final SOC)."""
         from psfhv_opt.strategies import dp
 
         if soc_final not in self._reruns:
             self.dp_runs += 1
             result = dp.solve(self.params, self.cycle, self.soc_initial, soc_final=soc_final,
                               **self.dp_options)
-            self._reruns[soc_final] = float(result.summary["dp_value_function_fuel_g"])
+            summary = result.summary
+            # a replay just outside DP's +-0.001 window (a coarse grid) still counts within
+            # RERUN_SOC_TOL, issue 18's tolerance for "equal final SOC"
+            ok = summary["status"] in ("ok", "soc_window_missed") and \
+                abs(summary["soc_final"] - soc_final) <= RERUN_SOC_TOL
+            self._reruns[soc_final] = float(summary["fuel_g"]) if ok else math.inf
         return self._reruns[soc_final]
 
     def correct(self, fuel_g: float, soc_final: float) -> dict:
@@ -114,16 +126,21 @@ class EqualSocCorrection:
             out.update(fuel_equal_soc_g=float(fuel_g), soc_correction_g=0.0,
                        soc_correction_method=NOT_NEEDED)
             return out
-        value0 = self.cost_to_go()
-        v_final, v_initial = (float(v) for v in value0.at([soc_final, self.soc_initial]))
-        if _feasible_at(value0, soc_final) and _feasible_at(value0, self.soc_initial):
-            delta, method = v_final - v_initial, METHODS[0]
-        else:
-            d_final = self.dp_value_to_g(float(soc_final))
-            if not (_feasible_at(value0, self.soc_initial) and math.isfinite(d_final)):
-                out["soc_correction_method"] = "none (DP infeasible at the final SOC)"
+        if self.method == "dp-cost-to-go":
+            value0 = self.cost_to_go()
+            if _feasible_at(value0, soc_final) and _feasible_at(value0, self.soc_initial):
+                v_final, v_initial = (float(v) for v in value0.at([soc_final, self.soc_initial]))
+                out.update(fuel_equal_soc_g=float(fuel_g) + v_final - v_initial,
+                           soc_correction_g=v_final - v_initial,
+                           soc_correction_method="dp-cost-to-go")
                 return out
-            delta, method = v_initial - d_final, METHODS[1]
+        # both ends from runs on the same grids (a given cost-to-go may be on others)
+        d_initial = self.dp_value_to_g(self.soc_initial)
+        d_final = self.dp_value_to_g(float(soc_final))
+        if not (d_initial < PLAUSIBLE_G and d_final < PLAUSIBLE_G):
+            out["soc_correction_method"] = "none (DP infeasible at the initial or final SOC)"
+            return out
+        delta, method = d_initial - d_final, "dp-rerun"
         out.update(fuel_equal_soc_g=float(fuel_g) + delta, soc_correction_g=delta,
                    soc_correction_method=method)
         return out

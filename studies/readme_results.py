@@ -35,7 +35,8 @@ def run(quick: bool) -> tuple[pd.DataFrame, dict]:
         cycle = psfhv_opt.load_cycle(name)
         if quick:
             cycle = cycle.head(200)
-        correction = EqualSocCorrection(params, cycle, soc_initial)
+        correction = EqualSocCorrection(params, cycle, soc_initial,
+                                        dp_options={"soc_grid": 301} if quick else None)
         for strategy in STRATEGIES:
             result = run_strategy(strategy, params, cycle, soc_initial)
             s = result.summary
@@ -59,7 +60,7 @@ def run(quick: bool) -> tuple[pd.DataFrame, dict]:
 def markdown(table: pd.DataFrame) -> str:
     lines = ["| cycle | strategy | fuel [g] | km/L | L/100 km | SOC start → end | fuel at equal SOC [g] | gap to DP (equal SOC) | status | wall [s] |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    marks = {"dp-cost-to-go": " ¹", "dp-rerun": " ²"}
+    marks = {"dp-rerun": " ¹", "dp-cost-to-go": " ²"}
     for r in table.itertuples():
         mark = marks.get(r.soc_correction_method, "")
         lines.append(f"| {r.cycle} | {r.strategy} | {r.fuel_g:.1f} | {r.fuel_economy_km_per_l:.2f} | "
@@ -75,9 +76,9 @@ def markdown(table: pd.DataFrame) -> str:
                  "includes the DP run that gives it its engine on/off schedule; the ECMS "
                  "oracle's includes its DP backward pass. The gap is taken at equal final SOC: "
                  "a run that ends more than 0.001 from its initial SOC is corrected by DP's "
-                 "value of the difference, ¹ by DP's cost-to-go V_0(SOC_end) - V_0(SOC_start), "
-                 "² by a DP run to SOC_end (where V_0(SOC_end) is infeasible; "
-                 "psfhv_opt/soc_correction.py). Adaptive and launch-reserve ECMS are causal "
+                 "value of the difference, ¹ fuel + D(SOC_start → SOC_start) − "
+                 "D(SOC_start → SOC_end) with D the fuel of a DP run to that final SOC, which "
+                 "never puts a run below DP (psfhv_opt/soc_correction.py). Adaptive and launch-reserve ECMS are causal "
                  "and end away from their initial SOC; the ECMS oracle is a non-causal "
                  "diagnostic (DP's costate as its factor, docs/ecms.md).")
     return "\n".join(lines)

@@ -47,8 +47,13 @@ def test_readme_results_study_quick_mode(tmp_path):
     spec.loader.exec_module(study)
     assert study.main(["--quick", "--out", str(tmp_path)]) == 0
     table = pd.read_csv(tmp_path / "table.csv")
-    assert set(table["strategy"]) == {"ecms", "adaptive-ecms", "dp", "nlp"}
+    assert set(table["strategy"]) == {"ecms", "adaptive-ecms", "launch-reserve-ecms",
+                                      "ecms-oracle", "dp", "nlp"}
     assert set(table["cycle"]) == {"UDDS", "HWFET"}
     dp = table[table.strategy == "dp"]
     assert (dp["gap_to_dp_pct"] == 0).all()
+    # a row that ends away from its initial SOC is compared at equal final SOC, and says how
+    ok = table[table.status == "ok"]
+    away = ok[(ok.soc_final - ok.soc_initial).abs() > 1e-3]
+    assert away["soc_correction_method"].isin(["dp-rerun", "dp-cost-to-go"]).all()
     assert (tmp_path / "table.md").read_text().count("|") > 20

@@ -1,12 +1,14 @@
-"""EqualSocCorrection: the fuel at equal final SOC from DP's cost-to-go or a DP run."""
+"""EqualSocCorrection: the fuel at equal final SOC from DP runs to the final SOC (default)
+or DP's cost-to-go."""
 
 import math
 
-import numpy as np
 import pytest
 
 from psfhv_opt.soc_correction import METHODS, NOT_NEEDED, EqualSocCorrection
 from psfhv_opt.strategies import dp
+
+_GRID = {"soc_grid": 401, "ratio_grid": 51, "workers": 1}
 
 
 @pytest.fixture(scope="module")
@@ -15,46 +17,51 @@ def short(udds):
 
 
 def test_within_the_tolerance_nothing_is_corrected(params, short):
-    correction = EqualSocCorrection(params, short, 0.3, dp_options={"soc_grid": 201})
+    correction = EqualSocCorrection(params, short, 0.3, dp_options=_GRID)
     out = correction.correct(123.0, 0.3005)
     assert out == {"fuel_equal_soc_g": 123.0, "soc_correction_g": 0.0,
                    "soc_correction_method": NOT_NEEDED}
     assert correction.dp_runs == 0  # no DP run was needed
 
 
-def test_ending_higher_is_credited_and_lower_is_charged_by_the_cost_to_go(params, short):
-    correction = EqualSocCorrection(params, short, 0.3, dp_options={"soc_grid": 201})
-    high = correction.correct(100.0, 0.35)
-    low = correction.correct(100.0, 0.27)
-    assert high["soc_correction_method"] == low["soc_correction_method"] == METHODS[0]
-    # V_0 falls with the SOC: more stored energy saves fuel later
+def test_the_rerun_credits_ending_high_and_charges_ending_low(params, short):
+    correction = EqualSocCorrection(params, short, 0.3, dp_options=_GRID)
+    assert correction.method == METHODS[0] == "dp-rerun"
+    high, low = correction.correct(100.0, 0.35), correction.correct(100.0, 0.27)
+    assert high["soc_correction_method"] == low["soc_correction_method"] == "dp-rerun"
     assert high["soc_correction_g"] < 0.0 < low["soc_correction_g"]
+    d0, d_high = correction.dp_value_to_g(0.3), correction.dp_value_to_g(0.35)
+    assert high["soc_correction_g"] == pytest.approx(d0 - d_high, rel=1e-12)
+    assert correction.dp_runs == 3  # to 0.3, 0.35 and 0.27, each once
+
+
+def test_the_rerun_brings_dps_own_run_back_to_dp(params, short):
+    """Any run from 0.3 to SOC_f uses at least D(0.3 -> SOC_f), so its corrected fuel is at
+    least D(0.3 -> 0.3): DP's own run to 0.33, corrected, comes back to D(0.3 -> 0.3), up
+    to the difference between two DP runs on 401 nodes to final SOCs 0.003 apart (the
+    replay's offset; this grid's noise is 0.5 %)."""
+    correction = EqualSocCorrection(params, short, 0.3, dp_options=_GRID)
+    run = dp.solve(params, short, 0.3, soc_final=0.33, **_GRID).summary
+    fixed = correction.correct(run["fuel_g"], run["soc_final"])
+    assert fixed["soc_correction_method"] == "dp-rerun"
+    assert fixed["fuel_equal_soc_g"] == pytest.approx(correction.dp_value_to_g(0.3), rel=5e-3)
+
+
+def test_the_cost_to_go_method_values_the_start_and_falls_back_to_the_rerun(params, udds):
+    short = udds.head(200)
+    correction = EqualSocCorrection(params, short, 0.3, dp_options=_GRID, method="dp-cost-to-go")
+    out = correction.correct(100.0, 0.35)
     v0 = correction.cost_to_go()
-    assert high["soc_correction_g"] == pytest.approx(v0.value_at(0.35) - v0.value_at(0.3))
-
-
-def test_the_dp_run_credits_stored_energy_at_least_as_much_as_the_cost_to_go(params, short):
-    """Both credit a run that ends high. The DP run to the higher final SOC values the
-    energy at what storing it costs the optimum, the cost-to-go at what it saves the
-    optimum on the next cycle; storing costs more than it saves (round-trip losses), so
-    the rerun's credit is the larger (on this 200 s head 2.7x: docs/ecms.md)."""
-    options = {"soc_grid": 401}
-    correction = EqualSocCorrection(params, short, 0.3, dp_options=options)
-    by_value = correction.correct(100.0, 0.33)["soc_correction_g"]
-    by_rerun = correction.cost_to_go().value_at(0.3) - correction.dp_value_to_g(0.33)
-    assert by_value < 0.0 and by_rerun < 0.0
-    assert by_rerun <= by_value
-
-
-def test_infeasible_starts_fall_back_to_the_dp_run(params, udds):
-    """From an empty flywheel UDDS cannot be driven (every launch runs on the flywheel),
-    so V_0(0.02) is infeasible and the correction runs DP to that final SOC."""
-    cycle = udds.head(120)
-    correction = EqualSocCorrection(params, cycle, 0.5, dp_options={"soc_grid": 201})
-    out = correction.correct(50.0, 0.02)
-    assert out["soc_correction_method"] in (METHODS[1], "none (DP infeasible at the final SOC)")
-    if out["soc_correction_method"] == METHODS[1]:
-        assert out["soc_correction_g"] > 0.0
+    assert out["soc_correction_method"] == "dp-cost-to-go"
+    assert out["soc_correction_g"] == pytest.approx(v0.value_at(0.35) - v0.value_at(0.3))
+    # storing costs the optimum more than the stored energy saves it (round-trip losses)
+    rerun = correction.dp_value_to_g(0.3) - correction.dp_value_to_g(0.35)
+    assert rerun <= out["soc_correction_g"] < 0.0
+    # from an empty flywheel UDDS cannot be driven: V_0(0.02) is infeasible
+    empty = EqualSocCorrection(params, udds.head(120), 0.5, dp_options=_GRID,
+                               method="dp-cost-to-go").correct(50.0, 0.02)
+    assert empty["soc_correction_method"] in ("dp-rerun", "none (DP infeasible at the "
+                                              "initial or final SOC)")
 
 
 def test_bad_input(params, short):
@@ -62,5 +69,7 @@ def test_bad_input(params, short):
         EqualSocCorrection(params, short, 1.5)
     with pytest.raises(ValueError, match="dp_options"):
         EqualSocCorrection(params, short, 0.3, dp_options={"soc_final": 0.2})
+    with pytest.raises(ValueError, match="method"):
+        EqualSocCorrection(params, short, 0.3, method="linear")
     out = EqualSocCorrection(params, short, 0.3).correct(math.nan, 0.3)
     assert math.isnan(out["fuel_equal_soc_g"]) and out["soc_correction_method"].startswith("none")
