@@ -629,6 +629,32 @@ def test_report_gap_table_against_hand_computed_gap(tmp_path):
     assert (tmp_path / "report" / "gap_vs_parameters.png") in written
 
 
+def test_report_gap_of_launch_reserve_ecms_is_at_equal_final_soc(tmp_path):
+    # a causal strategy's rows carry the fuel at equal final SOC: its gap uses that, and
+    # says so; tuned ECMS's rows carry none, and their gap says it is uncorrected
+    store = ResultStore(tmp_path)
+    for i, (raw, equal, fd) in enumerate([(90.0, 110.0, 100.0), (100.0, 105.0, 100.0)]):
+        for strategy, fuel, extra in (("launch-reserve-ecms", raw,
+                                       {"fuel_equal_soc_g": equal, "soc_final": 0.4,
+                                        "soc_correction_method": "dp-rerun"}),
+                                      ("ecms", fd * 1.2, {"soc_final": 0.6}),
+                                      ("dp", fd, {"soc_final": 0.6})):
+            store.write_row({"key": f"{strategy}{i}", "design_id": f"d{i}", "design_set": "g",
+                             "cycle": "UDDS", "strategy": strategy, "status": "ok",
+                             "message": "", "fuel_g": fuel, "fuel_l_per_100km": fuel / 20,
+                             "k1": 0.34 + 0.01 * i, "k3": 0.33, **extra})
+    (tmp_path / "manifest.json").write_text('{"swept_fields": ["k1", "k3"]}')
+    written = sweep_report(tmp_path)
+    gap = pd.read_csv(tmp_path / "report" / "gap_launch-reserve-ecms.csv").sort_values("design_id")
+    assert np.allclose(gap["gap_pct"], [10.0, 5.0])
+    assert gap["gap_basis"].str.startswith("at equal final SOC: dp-rerun").all()
+    assert np.allclose(gap["delta_soc_final"], -0.2)
+    plain = pd.read_csv(tmp_path / "report" / "gap.csv")
+    assert np.allclose(plain["gap_pct"], 20.0)
+    assert plain["gap_basis"].str.startswith("uncorrected").all()
+    assert (tmp_path / "report" / "gap_vs_parameters_launch-reserve-ecms.png") in written
+
+
 def test_cli_sweep_and_report(tmp_path, capsys):
     config = write_toml(tmp_path / "study.toml", cheap_config())
     out = tmp_path / "out"
