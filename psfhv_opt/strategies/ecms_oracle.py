@@ -39,7 +39,7 @@ __all__ = ["solve", "costate_factor", "feasible_filter", "costate_slope_g",
 #: Half-width [-] of the SOC stencil over which the cost-to-go slope is taken. One
 #: spacing of the 2401-node grid (4.2e-4) carries the interpolation's kinks; of 0.001,
 #: 0.002, 0.003, 0.004, 0.005, 0.01 and 0.02, 0.003 (7 spacings) gave the least fuel at
-#: equal final SOC summed over UDDS and HWFET (docs/ecms.md, docs/assumptions.md E8).
+#: equal final SOC summed over UDDS and HWFET (docs/ecms.md, docs/assumptions.md O1).
 DEFAULT_SLOPE_SPAN = 0.003
 #: s [-] is kept in this range: the terminal window's penalty makes the slope of the last
 #: steps' cost-to-go far steeper than any fuel trade-off.
