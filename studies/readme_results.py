@@ -11,6 +11,7 @@ study's ``table.md``, so the table is produced here, never typed by hand.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -57,7 +58,7 @@ def run(quick: bool) -> tuple[pd.DataFrame, dict]:
     return table, results
 
 
-def markdown(table: pd.DataFrame) -> str:
+def markdown(table: pd.DataFrame, load: float | None = None) -> str:
     lines = ["| cycle | strategy | fuel [g] | km/L | L/100 km | SOC start → end | fuel at equal SOC [g] | gap to DP (equal SOC) | status | wall [s] |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     marks = {"dp-rerun": " ¹", "dp-cost-to-go": " ²"}
@@ -80,7 +81,9 @@ def markdown(table: pd.DataFrame) -> str:
                  "D(SOC_start → SOC_end) with D the fuel of a DP run to that final SOC, which "
                  "never puts a run below DP (psfhv_opt/soc_correction.py). Adaptive and launch-reserve ECMS are causal "
                  "and end away from their initial SOC; the ECMS oracle is a non-causal "
-                 "diagnostic (DP's costate as its factor, docs/ecms.md).")
+                 "diagnostic (DP's costate as its factor, docs/ecms.md)."
+                 + ("" if load is None else
+                    f" Wall times at a load average of {load:.1f} on {os.cpu_count()} cores."))
     return "\n".join(lines)
 
 
@@ -106,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     table, results = run(args.quick)
     table.to_csv(out / "table.csv", index=False)
-    block = markdown(table)
+    block = markdown(table, load=os.getloadavg()[0] if hasattr(os, "getloadavg") else None)
     (out / "table.md").write_text(block + "\n")
     print(block)
     if args.update_readme:
