@@ -255,7 +255,8 @@ def test_compare_runs_us06_and_reports_where_each_strategy_stops(capsys):
     payload = json.loads(capsys.readouterr().out)
     assert payload["cycle"] == "US06"
     rows = {r["strategy"]: r for r in payload["rows"]}
-    assert set(rows) == {"ecms", "adaptive-ecms", "dp", "nlp"}
+    assert set(rows) == {"ecms", "adaptive-ecms", "launch-reserve-ecms", "ecms-oracle", "dp",
+                         "nlp"}
     for row in rows.values():
         assert row["status"] == "infeasible" and "t = " in row["message"]
         assert 0.0 <= row["soc_final"] <= 1.0 and row["fuel_economy_km_per_l"] is None
