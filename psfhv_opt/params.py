@@ -135,8 +135,12 @@ class Vehicle:
     air_density_kg_m3: float = 1.2  # A5
     aux_power_w: float = 700.0  # Table 2 / Assumption 3 of the paper
     final_drive_efficiency: float = 0.98  # A6
+    standstill_charging: bool = False  # A16: off, as in the paper
 
     def __post_init__(self) -> None:
+        if not isinstance(self.standstill_charging, bool):
+            raise ValueError(f"vehicle.standstill_charging = {self.standstill_charging!r}: "
+                             "must be true or false")
         _plain_numbers(self)
         _require_sane("vehicle", _VEHICLE_LIMITS, mass_kg=self.mass_kg,
                       drag_coefficient=self.drag_coefficient,
@@ -253,11 +257,16 @@ class Flywheel:
     spin_loss_at_max_w: float = 1000.0  # A12 (Fig. 12 is not given in numbers)
     spin_loss_windage_fraction: float = 0.8  # A12: share of the loss that goes as omega^2
     spin_loss_csv: str = ""  # optional curve: columns speed_rpm, spin_loss_w
+    # A15: the flywheel brake that stops the rotor to hold it (per engagement, one step)
+    brake_power_max_w: float = 60e3
+    brake_energy_max_j: float = 60e3
 
     def __post_init__(self) -> None:
         _plain_numbers(self)
         _require_sane("flywheel", _FLYWHEEL_LIMITS, inertia_kg_m2=self.inertia_kg_m2,
                       speed_max_rpm=self.speed_max_rpm)
+        _require_positive("flywheel", brake_power_max_w=self.brake_power_max_w,
+                          brake_energy_max_j=self.brake_energy_max_j)
         _require_range("flywheel", "spin_loss_at_max_w", self.spin_loss_at_max_w, 0.0, 1e5)
         _require_range("flywheel", "spin_loss_windage_fraction",
                        self.spin_loss_windage_fraction, 0.0, 1.0)

@@ -33,8 +33,10 @@ def _integral_j(frame: pd.DataFrame, column: str, where=None) -> float:
 def energy_breakdown_mj(frame: pd.DataFrame, energy_fw_max_j: float) -> dict[str, float]:
     """Energy terms over a run [MJ] and the closure residual (paper Figs. 22-24).
 
-    Closure: fuel = engine loss + PGS + CVT + final drive + spin + brake heat + aux
-    + road work (rolling, aero, grade) + net kinetic energy + change in flywheel energy.
+    Closure: fuel = engine loss + PGS + CVT + final drive + spin + brake heat + flywheel
+    brake + aux + road work (rolling, aero, grade) + net kinetic energy + change in
+    flywheel energy. ``flywheel_brake`` is what the flywheel brake dissipated to hold the
+    flywheel (0 for a frame without the column ``pwr_fw_brake_w``).
     """
     mj = 1e-6
     pos = lambda col: frame[col].clip(lower=0.0)  # noqa: E731
@@ -45,10 +47,12 @@ def energy_breakdown_mj(frame: pd.DataFrame, energy_fw_max_j: float) -> dict[str
         ("final_drive_loss", "pwr_loss_fd_w"), ("spin_loss", "pwr_spin_w"),
         ("brake_heat", "pwr_brake_w"), ("aux", "pwr_aux_w"), ("rolling", "pwr_rolling_w"),
         ("aero", "pwr_aero_w"), ("grade", "pwr_grade_w"), ("kinetic", "pwr_inertia_w"))}
+    terms["flywheel_brake"] = (_integral_j(frame, "pwr_fw_brake_w") * mj
+                               if "pwr_fw_brake_w" in frame else 0.0)
     terms["flywheel_delta"] = float(frame["soc_end"].iloc[-1] - frame["soc"].iloc[0]) \
         * energy_fw_max_j * mj if len(frame) else 0.0
     sinks = ("engine_loss", "pgs_loss", "cvt_loss", "final_drive_loss", "spin_loss", "brake_heat",
-             "aux", "rolling", "aero", "grade", "kinetic", "flywheel_delta")
+             "flywheel_brake", "aux", "rolling", "aero", "grade", "kinetic", "flywheel_delta")
     terms["closure_residual"] = terms["fuel"] - sum(terms[s] for s in sinks)
     # Figs. 22-24: where the engine's work and the braking energy go.
     on = frame["engine_on"].to_numpy(bool)

@@ -1,7 +1,7 @@
 """Forward re-simulation of a decision sequence through the shared powertrain model.
 
 Every strategy (ECMS, DP, NLP) ends here: its decisions (engine on/off, CVT ratio,
-regeneration share per step) are replayed from the initial SOC with
+regeneration share, flywheel held, per step) are replayed from the initial SOC with
 :func:`psfhv_opt.powertrain.evaluate`, and the Result reports the fuel actually used.
 
 * :func:`replay_steps` is the one step loop (the reference every faster replay falls
@@ -38,8 +38,10 @@ _REPLAY_NEWTON_TOL = 1e-12  # SOC agreement [-] at which replay_soc's trajectory
 _REPLAY_FD_SOC = 1e-6  # finite-difference step in SOC [-] for replay_soc's slope
 
 
-def infeasibility_reason(params: PSFHV, out: dict, index=()) -> str:
-    """Why one evaluated candidate (``out`` from powertrain.evaluate*) is infeasible."""
+def infeasibility_reason(params: PSFHV, out: dict, index=(), soc=0.0, dt_s=1.0) -> str:
+    """Why one evaluated candidate (``out`` from powertrain.evaluate*) is infeasible; a held
+    candidate needs the SOC [-] it was entered from and the step [s] (scalars or arrays
+    indexed like ``out``)."""
     get = lambda key: float(np.asarray(out[key])[index])  # noqa: E731
     design, eng = params.design, params.engine
     n_ratio = get("n_ratio")
@@ -64,6 +66,14 @@ def infeasibility_reason(params: PSFHV, out: dict, index=()) -> str:
     motoring = float(engine_model.motoring_torque_nm(eng, omega_e))
     if torque < motoring:
         return f"engine torque {torque:.1f} N m below motoring {motoring:.1f} N m at {rpm:.0f} rpm"
+    shape = np.shape(out["feasible"])
+    at = lambda x: float(np.broadcast_to(np.asarray(x, dtype=float), shape)[index])  # noqa: E731
+    if bool(np.broadcast_to(out.get("flywheel_held", False), shape)[index]) and not bool(
+            pt.flywheel_brake_ok(params, at(soc), at(dt_s))):
+        fw = params.flywheel
+        return (f"the flywheel brake cannot stop the flywheel from {at(soc) * fw.energy_max_j / 1e3:.1f}"
+                f" kJ within {at(dt_s):g} s (limits {fw.brake_energy_max_j / 1e3:g} kJ, "
+                f"{fw.brake_power_max_w / 1e3:g} kW)")
     return "feasible"
 
 
@@ -89,19 +99,19 @@ def timeseries_frame(params: PSFHV, cycle: DriveCycle, demand: pt.StepDemand,
     for name in ("pwr_inertia_w", "pwr_rolling_w", "pwr_aero_w", "pwr_grade_w"):
         frame[name] = getattr(demand, name)
     frame["mode"] = pt.classify_mode(frame["speed_mps"], frame["engine_on"], frame["pwr_c3_w"],
-                                     frame["pwr_fw_w"])
+                                     frame["pwr_fw_w"], omega_c2_rad_s=frame["omega_c2_rad_s"])
     frame["mode_name"] = [pt.Mode(m).name.lower() for m in frame["mode"]]
     return frame
 
 
 def _replay_along(params: PSFHV, cycle: DriveCycle, demand: pt.StepDemand, soc_initial: float,
-                  on, ratio, regen, soc_trajectory: np.ndarray):
+                  on, ratio, regen, held, soc_trajectory: np.ndarray):
     """Vectorised replay at a given SOC trajectory: (frame, final SOC), or None if the
     trajectory is not reproduced or a step is not admissible (the caller then loops)."""
     n = demand.n_steps
     if soc_trajectory.shape != (n + 1,) or not np.all(np.isfinite(soc_trajectory)):
         return None
-    out = pt.evaluate(params, demand, soc_trajectory[:-1], on, ratio, regen)
+    out = pt.evaluate(params, demand, soc_trajectory[:-1], on, ratio, regen, held)
     out = {key: np.broadcast_to(value, (n,)).copy() for key, value in out.items()}
     soc = np.empty(n + 1)
     soc[0] = soc_initial
@@ -131,9 +141,10 @@ class StepReplay:
 
 def replay_steps(params: PSFHV, demand: pt.StepDemand, soc_start: float, engine_on, n_ratio,
                  regen, *, start: int = 0, check_shift: bool = True,
-                 record: bool = True) -> StepReplay:
-    """The step loop: decisions (arrays over all steps of ``demand``) replayed through
-    :func:`powertrain.evaluate` from step ``start`` at SOC ``soc_start`` [-].
+                 record: bool = True, held=None) -> StepReplay:
+    """The step loop: decisions (arrays over all steps of ``demand``; ``held``, the
+    flywheel held, default none) replayed through :func:`powertrain.evaluate` from step
+    ``start`` at SOC ``soc_start`` [-].
 
     Stops after the first step whose decision is infeasible, exceeds the shift limit
     (``check_shift``) or ends outside SOC [0, 1]; that step's SOC end stays in ``soc``.
@@ -145,15 +156,18 @@ def replay_steps(params: PSFHV, demand: pt.StepDemand, soc_start: float, engine_
     records: dict[str, list] = {}
     previous_n = np.nan
     dn_max = params.design.dn_max_per_s
+    held = np.zeros(n, dtype=bool) if held is None else np.broadcast_to(np.asarray(held, bool), (n,))
     for i, k in enumerate(range(start, n)):
-        out = pt.evaluate(params, demand.at(k), soc[i], engine_on[k], n_ratio[k], regen[k])
+        out = pt.evaluate(params, demand.at(k), soc[i], engine_on[k], n_ratio[k], regen[k],
+                          held[k])
         if record:
             for key, value in out.items():
                 records.setdefault(key, []).append(value.item())
         soc[i + 1] = soc[i] + float(out["soc_rate_per_s"]) * demand.dt_s[k]
         problem, kind = "", ""
         if not bool(out["feasible"]):
-            problem, kind = infeasibility_reason(params, out), "infeasible"
+            problem = infeasibility_reason(params, out, soc=soc[i], dt_s=demand.dt_s[k])
+            kind = "infeasible"
         elif check_shift and np.isfinite(previous_n) and abs(float(out["n_ratio"]) - previous_n) > \
                 dn_max * demand.dt_s[k] + SHIFT_TOL:
             problem, kind = (f"shift from N = {previous_n:.3f} to {float(out['n_ratio']):.3f} "
@@ -166,14 +180,28 @@ def replay_steps(params: PSFHV, demand: pt.StepDemand, soc_start: float, engine_
     return StepReplay(soc, records)
 
 
-def _decision_rates(params: PSFHV, demand: pt.StepDemand, soc, engine_on, n_ratio, regen):
+def _decision_rates(params: PSFHV, demand: pt.StepDemand, soc, engine_on, n_ratio, regen,
+                    held):
     """SOC rate [1/s] and feasibility of fixed decisions at SOC [-] (arrays over steps),
     from the lean model evaluations (the values of :func:`powertrain.evaluate`)."""
     omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)
-    on = pt.engine_on_rates(params, demand.omega_c3_rad_s, demand.torque_c3_nm, omega_c2, n_ratio)
-    off = pt.engine_off_rates(params, demand.omega_c3_rad_s, demand.torque_c3_nm, omega_c2, regen)
-    return (np.where(engine_on, on["soc_rate_per_s"], off["soc_rate_per_s"]),
-            np.where(engine_on, on["feasible"], off["feasible"]))
+    from_rest = engine_on & ~held & (soc <= pt.SOC_REST)
+    omega_c2_on = omega_c2
+    if from_rest.any():
+        omega_c2_on = np.where(from_rest, pt.omega_c2_from_rest_rad_s(
+            params, demand.omega_c3_rad_s, demand.torque_c3_nm, n_ratio, demand.dt_s), omega_c2)
+    w3, t3 = demand.omega_c3_rad_s, demand.torque_c3_nm
+    on = pt.engine_on_rates(params, w3, t3, omega_c2_on, n_ratio)
+    off = pt.engine_off_rates(params, w3, t3, omega_c2, regen)
+    rate = np.where(engine_on, on["soc_rate_per_s"], off["soc_rate_per_s"])
+    feasible = np.where(engine_on, on["feasible"], off["feasible"])
+    if held.any():
+        kept = pt.engine_on_rates(params, w3, t3, 0.0 * omega_c2, n_ratio)
+        brake_rate = pt.flywheel_brake_w(params, soc, demand.dt_s) / params.flywheel.energy_max_j
+        rate = np.where(held, kept["soc_rate_per_s"] - brake_rate, rate)
+        feasible = np.where(held, kept["feasible"] & pt.flywheel_brake_ok(params, soc, demand.dt_s),
+                            feasible)
+    return rate, feasible
 
 
 def _linearised_trajectory(x: np.ndarray, at: np.ndarray, value: np.ndarray,
@@ -197,7 +225,7 @@ def _linearised_trajectory(x: np.ndarray, at: np.ndarray, value: np.ndarray,
 
 
 def replay_soc(params: PSFHV, demand: pt.StepDemand, start: int, soc_start: float,
-               engine_on, n_ratio, regen, guess=None) -> tuple[np.ndarray, bool]:
+               engine_on, n_ratio, regen, guess=None, held=None) -> tuple[np.ndarray, bool]:
     """SOC [-] at steps start..n for fixed decisions (arrays over all steps), replayed
     from ``soc_start`` [-]; and whether every step was admissible (feasible, SOC in
     [0, 1]; the shift limit is not checked). If not, the SOC up to the first inadmissible
@@ -219,8 +247,10 @@ def replay_soc(params: PSFHV, demand: pt.StepDemand, start: int, soc_start: floa
     tail = demand.at(steps)
     twice = tail.at(np.concatenate([np.arange(steps.size)] * 2))
     dt_s = np.asarray(tail.dt_s, dtype=float)
-    decisions = (np.asarray(engine_on)[steps], np.asarray(n_ratio)[steps],
-                 np.asarray(regen)[steps])
+    held = np.zeros(demand.n_steps, dtype=bool) if held is None else np.broadcast_to(
+        np.asarray(held, dtype=bool), (demand.n_steps,))
+    decisions = (np.asarray(engine_on, dtype=bool)[steps], np.asarray(n_ratio)[steps],
+                 np.asarray(regen)[steps], held[steps])
     doubled = tuple(np.tile(d, 2) for d in decisions)
     x = (np.full(steps.size + 1, soc_start) if guess is None
          else np.array(guess, dtype=float, copy=True))
@@ -245,7 +275,7 @@ def replay_soc(params: PSFHV, demand: pt.StepDemand, start: int, soc_start: floa
                 return x, bool(-SOC_TOL <= x[-1] <= 1.0 + SOC_TOL)
             break
     loop = replay_steps(params, demand, soc_start, engine_on, n_ratio, regen, start=start,
-                        check_shift=False, record=False)
+                        check_shift=False, record=False, held=held)
     if loop.stopped_at < 0:
         return loop.soc, True
     # The loop keeps the SOC end of the step it stopped at; a step the model rejects
@@ -256,11 +286,13 @@ def replay_soc(params: PSFHV, demand: pt.StepDemand, start: int, soc_start: floa
 def simulate(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_ratio,
              regen_fraction=1.0, *, strategy: str = "replay", wall_s: float | None = None,
              extra: dict | None = None, soc_final_target: float | None = None,
-             soc_trajectory=None) -> Result:
+             soc_trajectory=None, flywheel_held=False) -> Result:
     """Replay per-step decisions from ``soc_initial`` [-] and return a Result.
 
     ``engine_on``, ``n_ratio`` [-] (ignored where the engine is off) and ``regen_fraction``
-    [-] are arrays with one entry per step (or scalars). The run stops at the first step
+    [-] are arrays with one entry per step (or scalars); so is ``flywheel_held`` (bool: the
+    engine drives with the flywheel held, entered by the flywheel brake from any SOC it
+    can stop within the step). The run stops at the first step
     where a decision is infeasible (limits, shift rate, SOC range); the Result then has
     status ``infeasible`` and the message says where and why.
 
@@ -278,8 +310,10 @@ def simulate(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_
     on = np.broadcast_to(np.asarray(engine_on, dtype=bool), (n,))
     ratio = np.broadcast_to(np.asarray(n_ratio, dtype=float), (n,))
     regen = np.broadcast_to(np.asarray(regen_fraction, dtype=float), (n,))
+    held = np.broadcast_to(np.asarray(flywheel_held, dtype=bool), (n,))
+    on = on | held  # the held mode drives with the engine
     if soc_trajectory is not None:
-        fast = _replay_along(params, cycle, demand, soc_initial, on, ratio, regen,
+        fast = _replay_along(params, cycle, demand, soc_initial, on, ratio, regen, held,
                              np.asarray(soc_trajectory, dtype=float))
         if fast is not None:
             frame, soc_end = fast
@@ -289,7 +323,7 @@ def simulate(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_
             summary = summarize(params, frame, cycle=cycle.name, strategy=strategy,
                                 status="ok", message="", wall_s=elapsed, extra=extra)
             return Result(frame, summary)
-    steps = replay_steps(params, demand, soc_initial, on, ratio, regen)
+    steps = replay_steps(params, demand, soc_initial, on, ratio, regen, held=held)
     status, message = "ok", ""
     n = len(steps.soc) - 1
     if steps.stopped_at >= 0:

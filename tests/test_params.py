@@ -51,6 +51,25 @@ def test_bad_values_raise_with_the_parameter_name(factory, field, value):
     assert repr(value) in str(info.value) or str(value) in str(info.value)
 
 
+@pytest.mark.parametrize("field", ["brake_power_max_w", "brake_energy_max_j"])
+@pytest.mark.parametrize("value", [0.0, -60e3, float("nan"), float("inf"), "60e3", True])
+def test_flywheel_brake_limits_are_numbers_above_zero(field, value):
+    with pytest.raises(ValueError, match=rf"^flywheel\.{field} = .*: must be a finite number > 0$"):
+        Flywheel(**{field: value})
+
+
+def test_flywheel_brake_limits_and_standstill_charging_defaults(tmp_path):
+    fw = default_params().flywheel
+    assert fw.brake_energy_max_j == fw.brake_power_max_w == 60e3  # A15
+    assert default_params().vehicle.standstill_charging is False  # A16: as in the paper
+    with pytest.raises(ValueError, match=r"^vehicle\.standstill_charging = 1: must be true or false$"):
+        Vehicle(standstill_charging=1)
+    params = dataclasses.replace(
+        default_params(), flywheel=Flywheel(brake_power_max_w=1e9, brake_energy_max_j=2e5),
+        vehicle=Vehicle(standstill_charging=True))
+    assert load_design(write_design(params, tmp_path / "design.toml")) == params
+
+
 def test_design_file_round_trip(tmp_path):
     params = default_params().with_design(k1=0.35, k_fw=6.1)
     path = write_design(params, tmp_path / "design.toml")

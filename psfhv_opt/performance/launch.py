@@ -84,7 +84,7 @@ def launch_timeseries(params: PSFHV, states: dict) -> pd.DataFrame:
     frame["pwr_engine_w"] = torque_e * we
     frame["pwr_loss_engine_w"] = np.where(on, pwr_fuel - torque_e * we, 0.0)
     for key in ("pwr_fw_w", "pwr_spin_w", "pwr_loss_pgs_w", "pwr_loss_cvt_w", "pwr_aux_w",
-                "pwr_c3_w", "pwr_loss_fd_w", "pwr_wheel_w"):
+                "pwr_c3_w", "pwr_loss_fd_w", "pwr_wheel_w", "pwr_fw_brake_w"):
         frame[key] = powers[key]
     frame["pwr_loss_transmission_w"] = powers["pwr_loss_pgs_w"] + powers["pwr_loss_cvt_w"]
     forces = road_load_forces_n(p.vehicle, speed, 0.0)
@@ -93,7 +93,9 @@ def launch_timeseries(params: PSFHV, states: dict) -> pd.DataFrame:
     frame["energy_vehicle_j"] = 0.5 * p.vehicle.mass_kg * speed ** 2
     frame["energy_engine_j"] = 0.5 * p.engine.inertia_kg_m2 * we ** 2
     frame["energy_fw_j"] = 0.5 * p.inertia_fw_carrier_kg_m2 * w2 ** 2
-    frame["mode"] = pt.classify_mode(speed, on, frame["pwr_c3_w"], frame["pwr_fw_w"])
+    # the engine_only phase holds carrier 2 at rest: the cycle model's held mode
+    frame["mode"] = pt.classify_mode(speed, on, frame["pwr_c3_w"], frame["pwr_fw_w"],
+                                     omega_c2_rad_s=w2)
     frame["mode_name"] = [pt.Mode(m).name.lower() for m in frame["mode"]]
     return frame
 

@@ -25,7 +25,8 @@ __all__ = ["plot_timeseries", "plot_engine_map", "plot_flywheel_speed", "plot_en
 _MODE_COLOURS = {
     Mode.STANDSTILL: "0.6", Mode.FLYWHEEL_DRIVE: "tab:green", Mode.REGEN: "tab:cyan",
     Mode.ASSIST: "tab:purple", Mode.ENGINE_DRIVE: "tab:orange", Mode.RECHARGE: "tab:red",
-    Mode.ENGINE_BRAKING: "tab:brown",
+    Mode.ENGINE_BRAKING: "tab:brown", Mode.ENGINE_DRIVE_HELD: "tab:olive",
+    Mode.STANDSTILL_CHARGE: "tab:pink",
 }
 
 
@@ -158,7 +159,7 @@ def plot_energy_breakdown(result: Result, ax=None):
         _, ax = plt.subplots(figsize=(8, 5))
     energy = result.summary["energy_mj"]
     names = ["engine_loss", "pgs_loss", "cvt_loss", "final_drive_loss", "spin_loss", "brake_heat",
-             "aux", "rolling", "aero", "grade", "kinetic", "flywheel_delta", "closure_residual"]
+             "flywheel_brake", "aux", "rolling", "aero", "grade", "kinetic", "flywheel_delta", "closure_residual"]
     values = [energy.get(name, 0.0) for name in names]
     colours = ["tab:red" if v < 0 else "tab:blue" for v in values]
     ax.barh([n.replace("_", " ") for n in names], values, color=colours)

@@ -22,14 +22,19 @@ Sign and loss conventions (docs/model.md):
 * Friction brakes take, in braking, what the powertrain does not: with the engine off the
   flywheel takes ``regen_fraction`` of the braking torque; with the engine on the
   transmission regenerates down to the engine's fuel-cut (motoring) torque.
-* Flywheel: dE/dt = -(pwr_fw_w + pwr_spin_w), evaluated at the start of each step.
+* Flywheel: dE/dt = -(pwr_fw_w + pwr_spin_w + pwr_fw_brake_w), evaluated at the start of
+  each step; a free flywheel at rest at the mean speed of a start from rest; the flywheel
+  brake dissipates the rotor's energy when the held mode is entered.
 
 The modules:
 
 * :mod:`~.demand`: the wheel demand through the final drive (:func:`cycle_demand`);
 * :mod:`~.lever`: the lever at given speeds, the losses, who supplies them
   (:func:`node_supply`) and the power columns (:func:`lever_powers`, :data:`POWER_KEYS`);
-* :mod:`~.engine_on` and :mod:`~.engine_off`: the two evaluations, full and lean;
+* :mod:`~.engine_on` and :mod:`~.engine_off`: the two evaluations, full and lean, and
+  the start of a free flywheel from rest;
+* :mod:`~.held`: engine drive with the flywheel held (Eq. 17), the flywheel brake that
+  gets the car into it;
 * :mod:`~.modes`: the :class:`Mode` codes and :func:`evaluate` of decisions.
 """
 
@@ -38,7 +43,9 @@ from psfhv_opt.powertrain.demand import (StepDemand, cycle_demand, final_drive_d
                                          vehicle_speed_mps, wheel_demand, wheel_torque_nm)
 from psfhv_opt.powertrain.engine_off import engine_off_rates, evaluate_engine_off
 from psfhv_opt.powertrain.engine_on import (engine_on_rates, engine_on_rates_feasible,
-                                            evaluate_engine_on)
+                                            evaluate_engine_on, omega_c2_from_rest_rad_s)
+from psfhv_opt.powertrain.held import (SOC_REST, evaluate_held, flywheel_brake_ok,
+                                       flywheel_brake_w, held_rates_feasible, held_ratio)
 from psfhv_opt.powertrain.lever import (POWER_KEYS, NodeSupply, engine_off_lever_state,
                                         lever_powers, lever_state, node_supply,
                                         ring_torque_at_engine_power_nm,
@@ -73,4 +80,11 @@ __all__ = [
     "evaluate",
     "classify_mode",
     "POWER_KEYS",
+    "SOC_REST",
+    "held_ratio",
+    "evaluate_held",
+    "held_rates_feasible",
+    "flywheel_brake_w",
+    "flywheel_brake_ok",
+    "omega_c2_from_rest_rad_s",
 ]

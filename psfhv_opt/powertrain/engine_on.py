@@ -17,11 +17,14 @@ from psfhv_opt.components import engine as engine_model
 from psfhv_opt.params import PSFHV
 from psfhv_opt.powertrain.demand import ring_torque_demand_nm
 from psfhv_opt.powertrain.lever import (all_of, engine_power_w, lever_powers, lever_state,
-                                        node_supply, order_columns, spin_loss_w)
+                                        node_supply, order_columns,
+                                        ring_torque_at_engine_power_nm, spin_loss_w)
 
-__all__ = ["TORQUE_TOL_NM", "evaluate_engine_on", "engine_on_rates", "engine_on_rates_feasible"]
+__all__ = ["TORQUE_TOL_NM", "evaluate_engine_on", "engine_on_rates", "engine_on_rates_feasible",
+           "omega_c2_from_rest_rad_s"]
 
 TORQUE_TOL_NM = 1e-6
+
 
 def _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau, torque_motoring, omega_e_map):
     """Ring-3 torque [N m] of a braking engine-on candidate (tau_demand < 0).
@@ -41,6 +44,47 @@ def _first_column(xp, f3):
     return f3[..., :1] if xp.is_numpy and np.ndim(f3) > 0 else f3
 
 
+def _numeric(x) -> bool:
+    return isinstance(x, (int, float, np.ndarray, np.generic))
+
+
+def _idle_at_rest(params: PSFHV, xp, lever: dict, omega_c3_rad_s, omega_c2_rad_s):
+    """A decoupled engine (N = N_en, f2 = 0) with the car and the flywheel at rest turns
+    freely on the lever: it idles (the held mode at standstill, which carries the
+    auxiliaries with an empty flywheel). Returns (engine speed [rad/s], coupled flag).
+
+    Only numeric speeds can be at rest here (the NLP's free flywheel, a symbol, is not
+    tested); in numpy the test runs only when some N is decoupled and some row rests.
+    """
+    coupled, omega_e = lever["coupled"], lever["omega_e"]
+    if not (_numeric(omega_c3_rad_s) and _numeric(omega_c2_rad_s)):
+        return omega_e, coupled
+    at_rest = np.logical_and(np.asarray(omega_c3_rad_s) <= 0, np.asarray(omega_c2_rad_s) <= 0)
+    if not at_rest.any() or (xp.is_numpy and np.all(coupled)):
+        return omega_e, coupled
+    idling = xp.where(coupled, False, at_rest)
+    return (xp.where(idling, params.engine.omega_idle_rad_s, omega_e),
+            xp.logical_or(coupled, idling))
+
+
+def _standstill_charging_tau(params: PSFHV, xp, lever: dict, omega_c3_rad_s, omega_e_map, tau):
+    """With ``vehicle.standstill_charging`` (A16), the ring torque of an engine-on
+    candidate at standstill: the wheel brakes hold the output, and the engine charges the
+    flywheel (recharge, f1 < 0) at the onset of full-load enrichment, within 0.3 % of its
+    best BSFC up to 3500 rpm. Elsewhere ``tau`` [N m] as given."""
+    if not params.vehicle.standstill_charging or (
+            _numeric(omega_c3_rad_s) and not np.any(np.asarray(omega_c3_rad_s) <= 0)):
+        return tau
+    eng = params.engine
+    torque_e = eng.enrichment_onset * engine_model.wot_torque_nm(eng, omega_e_map, xp=xp)
+    slope = lever["f2_omega_e"] + lever["loss_pgs"] + lever["loss_cvt"]
+    # charging needs the engine node driven by the spinning flywheel side (f2 w_e > 0)
+    charging = all_of(xp, omega_c3_rad_s <= 0, lever["f1"] < 0, slope > 0)
+    state = {**lever, "f2_omega_e": xp.where(charging, lever["f2_omega_e"], 1.0)}
+    tau_charge = ring_torque_at_engine_power_nm(params, state, torque_e * omega_e_map)
+    return xp.where(all_of(xp, charging, tau_charge > 0), tau_charge, tau)
+
+
 def _engine_on_lever(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio):
     """Engine on, first part: lever, engine speed, losses, ring torque (braking branch
     included), engine power and torque, and every limit except the WOT curve (``ok``).
@@ -50,6 +94,8 @@ def _engine_on_lever(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_r
     """
     design, eng, aux_w = params.design, params.engine, params.vehicle.aux_power_w
     lever = lever_state(params, omega_c3_rad_s, omega_c2_rad_s, n_ratio, xp=xp)
+    lever["omega_e"], lever["coupled"] = _idle_at_rest(params, xp, lever, omega_c3_rad_s,
+                                                       omega_c2_rad_s)
     f2_omega_e, omega_e = lever["f2_omega_e"], lever["omega_e"]
     omega_e_map = xp.clip(omega_e, eng.omega_idle_rad_s, eng.omega_max_rad_s)
     loss_per_tau = lever["loss_pgs"] + lever["loss_cvt"]
@@ -65,14 +111,15 @@ def _engine_on_lever(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_r
         tau_braking = _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau,
                                    torque_motoring, omega_e_map)
         tau = tau_braking if braking.all() else np.where(braking, tau_braking, tau_demand)
+    tau = _standstill_charging_tau(params, xp, lever, omega_c3_rad_s, omega_e_map, tau)
     abs_tau = xp.abs(tau)
     pwr_engine = engine_power_w(node_supply(params, loss_per_tau, engine_on=True), tau, abs_tau,
                                  f2_omega_e)
     torque_e = pwr_engine / omega_e_map  # omega_e_map >= idle > 0
     ok = all_of(xp, omega_e >= eng.omega_idle_rad_s, omega_e <= eng.omega_max_rad_s,
-              torque_e >= torque_motoring - TORQUE_TOL_NM,
-              all_of(xp, n_ratio >= design.n_min - 1e-12, n_ratio <= design.n_max + 1e-12,
-                   lever["coupled"]))
+                torque_e >= torque_motoring - TORQUE_TOL_NM,
+                all_of(xp, n_ratio >= design.n_min - 1e-12, n_ratio <= design.n_max + 1e-12,
+                       lever["coupled"]))
     return {**lever, "omega_e_map": omega_e_map, "tau": tau, "abs_tau": abs_tau,
             "pwr_engine": pwr_engine, "torque_e": torque_e, "torque_motoring": torque_motoring,
             "ok": ok}
@@ -99,12 +146,14 @@ def _engine_on_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_ra
 
 
 def evaluate_engine_on(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
-                       omega_c2_rad_s, n_ratio, *, xp=NUMPY) -> dict:
+                       omega_c2_rad_s, n_ratio, *, pwr_fw_brake_w=None, xp=NUMPY) -> dict:
     """Engine-on candidates at CVT ratio N [-]; returns a dict of arrays (units in keys).
 
     The engine speed follows from the lever (product form f2 w_e = f3 w_c3 - f1 w_c2, so
     N near N_en never blows up), and the engine torque from the power balance. ``feasible``
     is False where N, engine speed or engine torque leave their limits.
+    ``pwr_fw_brake_w`` [W]: the flywheel brake's dissipation (the held mode,
+    :func:`~psfhv_opt.powertrain.held.evaluate_held`).
     """
     core = _engine_on_core(params, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
     tau, abs_tau, pwr_fuel = core["tau"], core["abs_tau"], core["pwr_fuel"]
@@ -113,7 +162,8 @@ def evaluate_engine_on(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
         zero = 0.0 * core["f2_omega_e"]
         tau, abs_tau = tau + zero, abs_tau + zero
     powers = lever_powers(params, core, tau, omega_c3_rad_s, omega_c2_rad_s, engine_on=True,
-                          pwr_wheel_w=pwr_wheel_w, abs_tau_nm=abs_tau, xp=xp)
+                          pwr_wheel_w=pwr_wheel_w, abs_tau_nm=abs_tau,
+                          pwr_fw_brake_w=pwr_fw_brake_w, xp=xp)
     out = {
         "engine_on": 1.0 + 0.0 * tau,
         "n_ratio": n_ratio + 0.0 * tau,
@@ -188,3 +238,20 @@ def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm,
     soc_rate = -(tau * f1 * omega_c2_rad_s + pwr_spin) / params.flywheel.energy_max_j
     fuel_rate = np.take(pwr_fuel, feasible) / params.fuel.lower_heating_value_j_per_kg * 1e3
     return index, fuel_rate, np.take(soc_rate, index)
+
+
+def omega_c2_from_rest_rad_s(params: PSFHV, omega_c3_rad_s, torque_c3_nm, n_ratio, dt_s):
+    """Carrier-2 speed [rad/s] at which an engine-on step that starts with the flywheel at
+    rest and free is evaluated (numpy; the shapes broadcast like the evaluations').
+
+    The lever pushes carrier 2 with -f1 tau; a free rotor at rest accelerates from it
+    (recharge from rest, N > N_fn in traction), or, pushed backwards, stays at rest
+    against the flywheel brake (speed 0: the held mode). The step is evaluated at the
+    mean speed of a start at constant torque, (-f1 tau)+ dt / (2 I_fc): the energy it
+    books, -P_fw dt = -tau f1 w dt, is then I_fc w_end^2 / 2 with w_end = 2 w, the
+    rotor's kinetic energy at the end of the step (exactly, when tau does not depend on
+    w_c2, i.e. in traction). tau is the ring torque with the rotor at rest.
+    """
+    lever = _engine_on_lever(params, NUMPY, omega_c3_rad_s, torque_c3_nm, 0.0, np.asarray(n_ratio))
+    push_nm = -lever["f1"] * lever["tau"]
+    return np.maximum(push_nm, 0.0) * (np.asarray(dt_s) / (2.0 * params.inertia_fw_carrier_kg_m2))

@@ -24,7 +24,7 @@ F2_EPS = 1e-9  # below this |f2| the engine node is treated as decoupled (N = N_
 POWER_KEYS = (
     "pwr_fuel_w", "pwr_engine_w", "pwr_loss_engine_w", "pwr_fw_w", "pwr_spin_w",
     "pwr_loss_pgs_w", "pwr_loss_cvt_w", "pwr_loss_fd_w", "pwr_brake_w", "pwr_aux_w",
-    "pwr_c3_w", "pwr_wheel_w",
+    "pwr_c3_w", "pwr_wheel_w", "pwr_fw_brake_w",
 )
 
 
@@ -153,9 +153,10 @@ def _through_final_drive(params: PSFHV, xp, pwr_c3):
     return xp.where(pwr_c3 >= 0, pwr_c3 * eta_fd, pwr_c3 / eta_fd)
 
 
-def _finish(params: PSFHV, xp, out: dict, pwr_wheel):
-    """Shared bookkeeping: final drive, brake, spin loss, SOC rate. Without a wheel power
-    [W] (``None``) the wheels take all the transmission gives (no friction brake)."""
+def _finish(params: PSFHV, xp, out: dict, pwr_wheel, pwr_fw_brake=None):
+    """Shared bookkeeping: final drive, brake, spin loss, flywheel brake, SOC rate. Without
+    a wheel power [W] (``None``) the wheels take all the transmission gives (no friction
+    brake); without a flywheel-brake power [W] the flywheel brake is released."""
     pwr_c3 = out["pwr_c3_w"]
     pwr_trans_wheel = _through_final_drive(params, xp, pwr_c3)
     out["pwr_loss_fd_w"] = pwr_c3 - pwr_trans_wheel
@@ -164,12 +165,20 @@ def _finish(params: PSFHV, xp, out: dict, pwr_wheel):
     out["pwr_wheel_w"] = pwr_wheel + 0.0 * pwr_c3
     out["pwr_brake_w"] = pwr_trans_wheel - pwr_wheel
     out["pwr_spin_w"] = spin_loss_w(params, out["omega_c2_rad_s"], xp=xp)
-    out["soc_rate_per_s"] = -(out["pwr_fw_w"] + out["pwr_spin_w"]) / params.flywheel.energy_max_j
+    energy_max_j = params.flywheel.energy_max_j
+    if pwr_fw_brake is None:
+        out["pwr_fw_brake_w"] = 0.0 * pwr_c3
+        out["soc_rate_per_s"] = -(out["pwr_fw_w"] + out["pwr_spin_w"]) / energy_max_j
+    else:
+        out["pwr_fw_brake_w"] = pwr_fw_brake + 0.0 * pwr_c3
+        out["soc_rate_per_s"] = -(out["pwr_fw_w"] + out["pwr_spin_w"]
+                                  + out["pwr_fw_brake_w"]) / energy_max_j
     return out
 
 
 def lever_powers(params: PSFHV, state: dict, tau_nm, omega_c3_rad_s, omega_c2_rad_s, *,
-                 engine_on: bool, pwr_wheel_w=None, abs_tau_nm=None, xp=NUMPY) -> dict:
+                 engine_on: bool, pwr_wheel_w=None, abs_tau_nm=None, pwr_fw_brake_w=None,
+                 xp=NUMPY) -> dict:
     """The power columns of :data:`POWER_KEYS` but fuel [W], for ring torque ``tau_nm``
     [N m] at the lever ``state`` (:func:`lever_state`), with the booking rule of
     :func:`node_supply`; plus ``omega_c2_rad_s``, ``soc_rate_per_s`` [1/s].
@@ -178,7 +187,9 @@ def lever_powers(params: PSFHV, state: dict, tau_nm, omega_c3_rad_s, omega_c2_ra
     flywheel's lever power is tau f1 w_c2; engine off (w_e = 0) it is the output's,
     tau f3 w_c3. ``pwr_wheel_w`` [W] (the demand) sets the friction brake; ``None``: no
     brake. ``abs_tau_nm`` passes |tau| in when the caller has it (one |.| branch per
-    evaluation for the NLP).
+    evaluation for the NLP). ``pwr_fw_brake_w`` [W] is what the flywheel brake dissipates
+    (entering the held mode, :mod:`~psfhv_opt.powertrain.held`); the SOC rate is then
+    -(P_fw + P_spin + P_fw_brake) / E_max.
     """
     aux_w = params.vehicle.aux_power_w
     tau = tau_nm
@@ -203,7 +214,7 @@ def lever_powers(params: PSFHV, state: dict, tau_nm, omega_c3_rad_s, omega_c2_ra
         "pwr_aux_w": aux_w + zero,
         "pwr_c3_w": pwr_c3,
     }
-    return _finish(params, xp, out, pwr_wheel_w)
+    return _finish(params, xp, out, pwr_wheel_w, pwr_fw_brake_w)
 
 
 def order_columns(powers: dict, feasible) -> dict:

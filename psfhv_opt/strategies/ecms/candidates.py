@@ -1,10 +1,15 @@
 """ECMS's candidate set on the PS-FHV and its evaluation through :mod:`psfhv_opt.powertrain`.
 
-The candidates of one step (docs/assumptions.md E1, E2) are
+The candidates of one step (docs/assumptions.md E1, E2, E8) are
 
-* engine on at every CVT ratio N of :func:`ratio_grid` (columns 0 .. len(grid) - 1),
+* engine on at every CVT ratio N of :func:`ratio_grid` (columns 0 .. len(grid) - 1); with
+  the flywheel at rest they start it from rest (a free rotor, recharge from rest);
 * engine off with the flywheel taking all of a braking torque (regen share 1) or none of
-  it (regen share 0, friction brake only, for a full flywheel), the last two columns.
+  it (regen share 0, friction brake only, for a full flywheel), the next two columns;
+* engine on with the flywheel held (:mod:`psfhv_opt.powertrain.held`), entered by the
+  flywheel brake where it can stop the rotor, at the :data:`HELD_SPEED_POINTS` engine
+  speeds of :func:`held_speeds` (the last columns; their N, :func:`held_ratios`, depend on
+  the step's car speed: the feasible window lies near N_en).
 
 A candidate is admissible if the model says it is feasible, the shift limit holds from
 the previous step's N and the SOC stays in [0, 1] (:func:`admissible`).
@@ -18,16 +23,21 @@ import numpy as np
 
 from psfhv_opt import kinematics
 from psfhv_opt import powertrain as pt
+from psfhv_opt.components import engine as engine_model
 from psfhv_opt.params import PSFHV
 from psfhv_opt.simulation import SHIFT_TOL, SOC_TOL, infeasibility_reason
 
-__all__ = ["DEFAULT_RATIO_POINTS", "REGEN_FRACTIONS", "ratio_grid", "evaluate_candidates",
-           "decode", "admissible", "no_candidate_reason"]
+__all__ = ["DEFAULT_RATIO_POINTS", "REGEN_FRACTIONS", "HELD_SPEED_POINTS", "ratio_grid",
+           "held_speeds", "held_ratios", "evaluate_candidates", "decode", "is_held", "admissible",
+           "no_candidate_reason"]
 
 #: CVT ratio grid points for the engine-on candidates (spacing 0.025 on 0.5..2.5).
 DEFAULT_RATIO_POINTS = 81
 #: Regeneration shares [-] of the two engine-off candidates, in column order.
 REGEN_FRACTIONS = np.array([1.0, 0.0])
+#: Engine speeds of the held candidates: evenly spaced from idle to the red line (250 rpm
+#: apart for the default engine; E8).
+HELD_SPEED_POINTS = 23
 _NEAR_EN_POINTS = 16
 _NEAR_EN_RATIO = 0.8
 
@@ -51,15 +61,38 @@ def ratio_grid(params: PSFHV, points: int) -> np.ndarray:
     return np.unique(np.concatenate([uniform, near]))
 
 
+def held_speeds(params: PSFHV) -> np.ndarray:
+    """Engine speeds [rad/s] of the held candidates, idle to the red line."""
+    eng = params.engine
+    return np.linspace(eng.omega_idle_rad_s, eng.omega_max_rad_s, HELD_SPEED_POINTS)
+
+
+def held_ratios(params: PSFHV, demand: pt.StepDemand, steps) -> np.ndarray:
+    """The held candidates' CVT ratios N [-] at the given steps, (len(steps), H)."""
+    omega_c3 = np.asarray(demand.omega_c3_rad_s)[np.atleast_1d(steps)][:, None]
+    return pt.held_ratio(params, omega_c3, held_speeds(params)[None, :])
+
+
+def _fill(shape, index, fuel_rate, soc_rate, lhv_j_per_kg):
+    """Dense (fuel power [W], SOC rate [1/s], feasible) tables from a lean evaluation."""
+    fuel_w, rate = np.zeros(shape), np.zeros(shape)
+    feasible = np.zeros(shape, dtype=bool)
+    fuel_w.flat[index] = fuel_rate * lhv_j_per_kg / 1e3
+    rate.flat[index] = soc_rate
+    feasible.flat[index] = True
+    return fuel_w, rate, feasible
+
+
 def evaluate_candidates(params: PSFHV, demand: pt.StepDemand, steps, soc, grid: np.ndarray,
                         full: bool = False) -> dict:
-    """All candidates at the given steps and SOCs [-]: arrays (len(steps), len(grid) + 2).
+    """All candidates at the given steps and SOCs [-]: arrays (len(steps), len(grid) + 2 + H).
 
     Keys: ``pwr_fuel_w`` and ``pwr_net_fw_w`` (net power drawn from the flywheel,
     P_fw + P_spin) [W], ``soc_rate_per_s`` [1/s], ``n_ratio`` [-], ``feasible``. The lean
     evaluations :func:`powertrain.engine_on_rates_feasible` (only the feasible engine-on
-    candidates) and :func:`powertrain.engine_off_rates` give them; ``full=True`` adds
-    the complete evaluations ``detail_on`` and ``detail_off`` that an infeasibility
+    candidates), :func:`powertrain.engine_off_rates` and
+    :func:`powertrain.held_rates_feasible` give them; ``full=True`` adds the complete
+    evaluations ``detail_on``, ``detail_off`` and ``detail_held`` that an infeasibility
     report needs.
     """
     steps = np.atleast_1d(steps)
@@ -68,43 +101,75 @@ def evaluate_candidates(params: PSFHV, demand: pt.StepDemand, steps, soc, grid: 
     omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)[:, None]
     omega_c3, torque_c3 = col(demand.omega_c3_rad_s), col(demand.torque_c3_nm)
     off = pt.engine_off_rates(params, omega_c3, torque_c3, omega_c2, REGEN_FRACTIONS[None, :])
+    lhv = params.fuel.lower_heating_value_j_per_kg
     shape_on = (steps.size, grid.size)
-    fuel_w = np.zeros(shape_on)
-    rate = np.zeros(shape_on)
-    feasible_on = np.zeros(shape_on, dtype=bool)
     # Only feasible candidates come back (the WOT curve and the fuel map are evaluated
     # only where the engine speed and torque can be feasible); the rest stay masked.
-    index, fuel_rate, soc_rate = pt.engine_on_rates_feasible(params, omega_c3, torque_c3,
-                                                             omega_c2, grid)
-    fuel_w.flat[index] = fuel_rate * params.fuel.lower_heating_value_j_per_kg / 1e3
-    rate.flat[index] = soc_rate
-    feasible_on.flat[index] = True
+    fuel_w, rate, feasible_on = _fill(shape_on, *pt.engine_on_rates_feasible(
+        params, omega_c3, torque_c3, omega_c2, grid), lhv)
+    rest = np.flatnonzero(soc <= pt.SOC_REST)
+    if rest.size:
+        # a free flywheel at rest starts from rest: each ratio has its own mean speed
+        dt_rest = col(demand.dt_s)[rest]
+        omega_start = pt.omega_c2_from_rest_rad_s(params, omega_c3[rest], torque_c3[rest], grid,
+                                                  dt_rest)
+        parts = _fill((rest.size, grid.size), *pt.engine_on_rates_feasible(
+            params, omega_c3[rest], torque_c3[rest], omega_start, grid), lhv)
+        for table, part in zip((fuel_w, rate, feasible_on), parts):
+            table[rest] = part
+    n_held = pt.held_ratio(params, omega_c3, held_speeds(params)[None, :])
+    fuel_held, rate_held, feasible_held = _fill(n_held.shape, *pt.held_rates_feasible(
+        params, omega_c3, torque_c3, n_held, soc[:, None], col(demand.dt_s)), lhv)
     shape_off = (steps.size, REGEN_FRACTIONS.size)
     off_of = lambda key: np.broadcast_to(off[key], shape_off)  # noqa: E731
-    rate_all = np.concatenate([rate, off_of("soc_rate_per_s")], axis=1)
+    rate_all = np.concatenate([rate, off_of("soc_rate_per_s"), rate_held], axis=1)
     out = {
-        "pwr_fuel_w": np.concatenate([fuel_w, np.zeros(shape_off)], axis=1),
+        "pwr_fuel_w": np.concatenate([fuel_w, np.zeros(shape_off), fuel_held], axis=1),
         "pwr_net_fw_w": -rate_all * params.flywheel.energy_max_j,
         "soc_rate_per_s": rate_all,
-        "n_ratio": np.concatenate([np.broadcast_to(grid, shape_on), off_of("n_ratio")], axis=1),
-        "feasible": np.concatenate([feasible_on, off_of("feasible").astype(bool)], axis=1),
+        "n_ratio": np.concatenate([np.broadcast_to(grid, shape_on), off_of("n_ratio"), n_held],
+                                  axis=1),
+        "feasible": np.concatenate([feasible_on, off_of("feasible").astype(bool),
+                                    feasible_held], axis=1),
     }
     if full:
         pwr_wheel = col(demand.pwr_wheel_w)
+        omega_c2_on = omega_c2 + 0.0 * grid[None, :]
+        if rest.size:
+            omega_c2_on[rest] = omega_start
         out["detail_on"] = pt.evaluate_engine_on(params, omega_c3, torque_c3, pwr_wheel,
-                                                 omega_c2, grid[None, :])
+                                                 omega_c2_on, grid[None, :])
         out["detail_off"] = pt.evaluate_engine_off(params, omega_c3, torque_c3, pwr_wheel,
                                                    omega_c2, REGEN_FRACTIONS[None, :])
+        out["detail_held"] = pt.evaluate_held(params, omega_c3, torque_c3, pwr_wheel, n_held,
+                                              soc[:, None], col(demand.dt_s))
     return out
 
 
-def decode(grid: np.ndarray, choice) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Candidate indices -> (engine_on, n_ratio [-] (nan where off), regen share [-]) per step."""
+def decode(grid: np.ndarray, choice, held_n=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Candidate indices -> (engine_on, n_ratio [-] (nan where off), regen share [-]) per
+    step; ``held_n`` [-] (steps, H), the held candidates' ratios at those steps
+    (:func:`held_ratios`), is needed when a held column is chosen (:func:`is_held`)."""
     choice = np.asarray(choice, dtype=int)
-    engine_on = choice < grid.size
-    n_ratio = np.where(engine_on, grid[np.minimum(choice, grid.size - 1)], np.nan)
-    regen = np.where(engine_on, 1.0, REGEN_FRACTIONS[np.maximum(choice - grid.size, 0)])
+    free_on = choice < grid.size
+    held = is_held(grid, choice)
+    engine_on = free_on | held
+    n_ratio = np.where(free_on, grid[np.clip(choice, 0, grid.size - 1)], np.nan)
+    if held.any():
+        if held_n is None:
+            raise ValueError("decode: a held column was chosen; pass held_n (held_ratios)")
+        column = np.clip(choice - grid.size - REGEN_FRACTIONS.size, 0, None)
+        held_n = np.broadcast_to(held_n, choice.shape + np.shape(held_n)[-1:])
+        n_ratio = np.where(held, np.take_along_axis(held_n, column[..., None], -1)[..., 0],
+                           n_ratio)
+    regen = np.where(engine_on, 1.0,
+                     REGEN_FRACTIONS[np.clip(choice - grid.size, 0, REGEN_FRACTIONS.size - 1)])
     return engine_on, n_ratio, regen
+
+
+def is_held(grid: np.ndarray, choice) -> np.ndarray:
+    """Whether each candidate index is a held column (engine on, flywheel held)."""
+    return np.asarray(choice, dtype=int) >= grid.size + REGEN_FRACTIONS.size
 
 
 def admissible(feasible, n_ratio, soc_next, n_prev: float, dn_limit: float):
@@ -116,10 +181,26 @@ def admissible(feasible, n_ratio, soc_next, n_prev: float, dn_limit: float):
     return mask
 
 
+def _nearest_engine_on(params: PSFHV, detail: dict) -> int:
+    """The engine-on candidate of row 0 of ``detail`` nearest to feasible: the least
+    torque beyond WOT among those at a legal speed, else the nearest to that range."""
+    eng = params.engine
+    omega_e = np.asarray(detail["omega_e_rad_s"], dtype=float)[0]
+    speed_ok = (omega_e >= eng.omega_idle_rad_s) & (omega_e <= eng.omega_max_rad_s)
+    if speed_ok.any():
+        excess = np.asarray(detail["torque_e_nm"], dtype=float)[0] - engine_model.wot_torque_nm(
+            eng, np.clip(omega_e, eng.omega_idle_rad_s, eng.omega_max_rad_s))
+        return int(np.flatnonzero(speed_ok)[np.argmin(excess[speed_ok])])
+    distance = np.maximum(eng.omega_idle_rad_s - omega_e, omega_e - eng.omega_max_rad_s)
+    return int(np.argmin(np.where(np.isfinite(distance), distance, np.inf)))
+
+
 def no_candidate_reason(params: PSFHV, row: dict, feasible, n_ratio, soc_next, n_prev: float,
-                        dn_limit: float, n_grid: int) -> str:
+                        dn_limit: float, n_grid: int, soc: float = 0.0, dt_s: float = 1.0) -> str:
     """Why no candidate of one step is admissible (limits, shift rate or SOC range);
-    ``row`` is that step's :func:`evaluate_candidates` with ``full=True``."""
+    ``row`` is that step's :func:`evaluate_candidates` with ``full=True`` at SOC ``soc``
+    [-] over ``dt_s`` [s]. The engine-on and held candidates reported are the nearest
+    to feasible (the least engine torque beyond WOT at a legal engine speed)."""
     if feasible.any():
         reachable = feasible
         if math.isfinite(n_prev):
@@ -127,22 +208,21 @@ def no_candidate_reason(params: PSFHV, row: dict, feasible, n_ratio, soc_next, n
         if not reachable.any():
             return (f"no feasible candidate is reachable from N = {n_prev:.3f} within the "
                     f"shift limit {dn_limit:g}")
-        return (f"every feasible candidate would push the flywheel SOC outside [0, 1] "
+        text = (f"every feasible candidate would push the flywheel SOC outside [0, 1] "
                 f"(reachable range {soc_next[reachable].min():.4f}..{soc_next[reachable].max():.4f})")
+        if "detail_held" in row and not feasible[-HELD_SPEED_POINTS:].any():
+            # the flywheel cannot give what it would take, and the engine cannot do without it
+            held = row["detail_held"]
+            text += ("; flywheel held (best of {} engine speeds): {}".format(
+                HELD_SPEED_POINTS, infeasibility_reason(
+                    params, held, (0, _nearest_engine_on(params, held)), soc=soc, dt_s=dt_s)))
+        return text
     off_reason = infeasibility_reason(params, row["detail_off"], (0, 0))
-    on = row["detail_on"]
-    # Report the engine-on candidate nearest to feasible: the one with the most torque headroom
-    # among those at a legal speed, else the one nearest the legal speed range.
-    eng = params.engine
-    omega_e = np.asarray(on["omega_e_rad_s"])[0]
-    speed_ok = (omega_e >= eng.omega_idle_rad_s) & (omega_e <= eng.omega_max_rad_s)
-    if speed_ok.any():
-        torque = np.asarray(on["torque_e_nm"])[0]
-        j = int(np.flatnonzero(speed_ok)[np.argmin(torque[speed_ok])])
-    else:
-        distance = np.maximum(eng.omega_idle_rad_s - omega_e, omega_e - eng.omega_max_rad_s)
-        distance = np.where(np.isfinite(distance), distance, np.inf)
-        j = int(np.argmin(distance))
-    on_reason = infeasibility_reason(params, on, (0, j))
+    on_reason = infeasibility_reason(params, row["detail_on"],
+                                     (0, _nearest_engine_on(params, row["detail_on"])))
+    held = row["detail_held"]
+    held_reason = infeasibility_reason(params, held, (0, _nearest_engine_on(params, held)),
+                                       soc=soc, dt_s=dt_s)
     return (f"no feasible candidate: engine off: {off_reason}; engine on (best of {n_grid} "
-            f"ratios): {on_reason}")
+            f"ratios): {on_reason}; flywheel held (best of {HELD_SPEED_POINTS} engine speeds): "
+            f"{held_reason}")

@@ -39,7 +39,7 @@ def stop_details(params: PSFHV, demand: pt.StepDemand, k: int, soc: float, n_pre
     dt = float(demand.dt_s[k])
     soc_next = soc + row["soc_rate_per_s"][0] * dt
     reason = no_candidate_reason(params, row, feasible, row["n_ratio"][0], soc_next, n_prev,
-                                 params.design.dn_max_per_s * dt, grid.size)
+                                 params.design.dn_max_per_s * dt, grid.size, soc=soc, dt_s=dt)
     bound = 0
     if feasible.any() and np.all(soc_next[feasible] < 0.0):
         bound = -1

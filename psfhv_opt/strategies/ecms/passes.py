@@ -20,7 +20,7 @@ from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
 from psfhv_opt.simulation import simulate
-from psfhv_opt.strategies.ecms.candidates import decode
+from psfhv_opt.strategies.ecms.candidates import decode, held_ratios, is_held
 from psfhv_opt.strategies.ecms.exact import exact_block
 from psfhv_opt.strategies.ecms.linearised import PassCache, fast_block
 
@@ -44,6 +44,7 @@ class EcmsPass:
     stopped_at: int = -1  # step with no admissible candidate, or -1
     reason: str = ""
     soc_bound: int = 0  # at a stop: -1 if the SOC would fall below 0, +1 above 1, else 0
+    held_n: np.ndarray | None = None  # the held candidates' N [-] per step (held_ratios)
 
     @property
     def ok(self) -> bool:
@@ -56,7 +57,14 @@ class EcmsPass:
     def decisions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(engine_on, n_ratio [-] (nan where off), regen share [-]) per step; from a stop
         on, engine off with full regeneration (a replay then stops at the stuck step)."""
-        return decode(self.grid, np.where(self.choice >= 0, self.choice, self.grid.size))
+        return decode(self.grid, self._chosen(), self.held_n)
+
+    def held(self) -> np.ndarray:
+        """Whether each step holds the flywheel (engine drive, flywheel held)."""
+        return is_held(self.grid, self._chosen())
+
+    def _chosen(self) -> np.ndarray:
+        return np.where(self.choice >= 0, self.choice, self.grid.size)
 
 
 def run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float,
@@ -93,6 +101,7 @@ def run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float,
         factor = lambda _k, _soc: s_constant  # noqa: E731
     cache = PassCache() if cache is None else cache
     n = demand.n_steps
+    held_n = held_ratios(params, demand, np.arange(n))
     choice = np.full(n, -1, dtype=int)
     soc = np.full(n + 1, np.nan)
     used = np.full(n, np.nan)
@@ -119,10 +128,10 @@ def run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float,
         used[start:stop] = block.factor
         if block.stopped_at >= 0:
             return EcmsPass(s_constant, grid, choice, soc, used, stopped_at=block.stopped_at,
-                            reason=block.reason, soc_bound=block.soc_bound)
+                            reason=block.reason, soc_bound=block.soc_bound, held_n=held_n)
         n_prev = block.n_last
     cache.trajectory = soc
-    return EcmsPass(s_constant, grid, choice, soc, used)
+    return EcmsPass(s_constant, grid, choice, soc, used, held_n=held_n)
 
 
 def pass_result(params: PSFHV, cycle: DriveCycle, chosen: EcmsPass, soc_initial: float, *,
@@ -140,7 +149,7 @@ def pass_result(params: PSFHV, cycle: DriveCycle, chosen: EcmsPass, soc_initial:
         engine_on, n_ratio, regen = chosen.decisions()
         result = simulate(params, cycle, soc_initial, engine_on,
                           np.nan_to_num(n_ratio, nan=1.0), regen, strategy=strategy,
-                          extra=extra)
+                          extra=extra, flywheel_held=chosen.held())
         demand_speed_kmh = pt.cycle_demand(params, cycle).speed_mps[k] * 3.6
         where = f"step {k} (t = {cycle.time_s[k]:g} s, v = {demand_speed_kmh:.1f} km/h)"
         result.summary["status"] = "infeasible"
@@ -149,4 +158,5 @@ def pass_result(params: PSFHV, cycle: DriveCycle, chosen: EcmsPass, soc_initial:
     engine_on, n_ratio, pass_regen = chosen.decisions()
     return simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_ratio, nan=1.0),
                     pass_regen if regen is None else regen, strategy=strategy, extra=extra,
-                    soc_final_target=soc_final_target, soc_trajectory=soc_trajectory)
+                    soc_final_target=soc_final_target, soc_trajectory=soc_trajectory,
+                    flywheel_held=chosen.held())

@@ -46,6 +46,7 @@ def trim_regen(params: PSFHV, demand: pt.StepDemand, result: EcmsPass, soc_targe
     the cycle) so that its final SOC lands within ``soc_tol`` of ``soc_target`` [-];
     None if no cut does."""
     engine_on, n_ratio, regen = result.decisions()
+    held = result.held()
     n_ratio = np.nan_to_num(n_ratio, nan=1.0)
     braking = np.flatnonzero(~engine_on & (np.asarray(demand.torque_c3_nm) < 0) & (regen > 0))
     if braking.size == 0:
@@ -70,7 +71,7 @@ def trim_regen(params: PSFHV, demand: pt.StepDemand, result: EcmsPass, soc_targe
         trial, steps = cut(t)
         start = int(steps[0])
         tail, ok = replay_soc(params, demand, start, float(soc_pass[start]), engine_on,
-                              n_ratio, trial, guess=soc_pass[start:])
+                              n_ratio, trial, guess=soc_pass[start:], held=held)
         tried[t] = (trial, steps, np.concatenate([soc_pass[:start], tail]) if ok else None)
         return float(tail[-1]) - soc_target if ok else math.nan
 
