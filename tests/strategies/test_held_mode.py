@@ -103,3 +103,22 @@ def test_ecms_runs_or_names_the_physical_limit(params, name):
         assert "flywheel held" in message
         assert "exceeds WOT" in message or "SOC outside [0, 1]" in message
     assert closure(result) < 0.005
+
+
+@pytest.mark.parametrize("soc", [0.0, 0.5])
+def test_nlp_follows_the_held_schedule(params, traces, ecms_on_traces, soc):
+    """The NLP's third mode: on ECMS's schedule the held steps end at SOC 0 (from 0.5 the
+    first held step is entered through the flywheel brake, explicit Euler), the replay
+    runs, and the fuel is ECMS's within the cost of the NLP's margins (0.5 N m below WOT
+    on a launch that runs at WOT: +0.3 % from SOC 0)."""
+    from psfhv_opt.strategies.nlp import solve
+
+    base = ecms_on_traces[soc]
+    result = solve(params, traces[soc], soc, schedule=base, soc_final=base.summary["soc_final"])
+    assert result.summary["status"] == "ok", result.summary["message"]
+    frame = result.timeseries
+    assert (frame["mode"] == pt.Mode.ENGINE_DRIVE_HELD).sum() == \
+        (base.timeseries["mode"] == pt.Mode.ENGINE_DRIVE_HELD).sum()
+    assert frame["soc_end"].iloc[-1] == pytest.approx(0.0, abs=1e-9)
+    assert result.summary["fuel_g"] <= 1.005 * base.summary["fuel_g"]
+    assert closure(result) < 0.005

@@ -7,10 +7,13 @@ A schedule assigns one mode to every step. Each mode (:class:`ModeSpec`) says
 * which path rows its steps carry, with their bounds, and
 * the bounds of the step variables (N, engine torque, regenerated share) on its steps.
 
-Two modes exist: ``on`` (:func:`psfhv_opt.powertrain.evaluate_engine_on` at the step's N)
-and ``off`` (:func:`~psfhv_opt.powertrain.evaluate_engine_off`, N from the kinematics).
-A further mode is one more :class:`ModeSpec` in :data:`MODE_SPECS` and a name in
-:data:`MODES`; the transcription loops over the modes and needs no change.
+Three modes exist: ``on`` (:func:`psfhv_opt.powertrain.evaluate_engine_on` at the step's
+N), ``off`` (:func:`~psfhv_opt.powertrain.evaluate_engine_off`, N from the kinematics) and
+``held`` (:func:`~psfhv_opt.powertrain.evaluate_held`: engine on with the flywheel held at
+rest; the SOC is 0 at the end of the step, and at its start too except with the explicit
+Euler method, where a held step may start at SOC > 0 and the flywheel brake takes the
+SOC to 0 within the step, as in the replay; at standstill N = N_en and the engine idles). A further mode is one more :class:`ModeSpec` in :data:`MODE_SPECS` and a name in
+:data:`MODES`; the transcription loops over the modes.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ __all__ = ["MODES", "MODE_SPECS", "ModeSpec", "StepModel", "model_functions", "s
            "RATIO_ABOVE_N_EN", "TORQUE_TOL_ROW"]
 
 #: The modes of a schedule, in the order their equations and rows are laid out.
-MODES = ("on", "off")
+MODES = ("on", "off", "held")
 #: Design parameters that may enter the step functions as an input (co-design): the
 #: ratios of :data:`psfhv_opt.params.SYMBOLIC_DESIGN_FIELDS` and the flywheel inertia.
 DESIGN_FIELDS = ("k1", "k2", "k3", "k_fd", "k_fw", "flywheel_inertia_kg_m2")
@@ -85,8 +88,11 @@ class ModeSpec:
     ``rows(path_outputs, columns, params, margin_speed)`` gives the path rows ``[(name,
     expression)]`` of the mode's steps (``columns(name)`` is the 1 x m row of a step
     variable on them, torque in N m); ``row_bounds(name, margins)`` their (lower, upper);
-    ``bounds(params, braking, margins)`` the (lower, upper) of N, torque [100 N m] and
-    regen on the mode's steps (``braking``: which of them brake).
+    ``bounds(params, braking, standstill, margins)`` the (lower, upper) of N, torque
+    [100 N m] and regen on the mode's steps (``braking``, ``standstill``: which of them
+    brake, which stand still); ``soc_held`` [-], if not None, the SOC at the end of the
+    mode's steps (and at their start, but for ``brake_entry`` with the Euler method:
+    the step may start at any SOC the flywheel brake can stop, its rate -SOC_start / dt).
     """
 
     name: str
@@ -96,22 +102,33 @@ class ModeSpec:
     rows: Callable
     row_bounds: Callable
     bounds: Callable
+    soc_held: float | None = None
+    brake_entry: bool = False
 
 
 # --- engine on ------------------------------------------------------------------------------
 
-def _on_outputs(params, xp, exact, soc, ratio, regen, omega_c3, torque_c3, omega_c2):
-    pwr_wheel = 0.0 * soc  # only the brake bookkeeping uses it; SOC and fuel do not
+def _engine_path(params, exact, out, ratio, omega_c3, omega_c2, clip_speed=False):
+    """Engine-on path outputs: engine torque, f2 w_e, f2, WOT and motoring torque."""
     design, eng = params.design, params.engine
-    out = pt.evaluate_engine_on(params, omega_c3, torque_c3, pwr_wheel, omega_c2, ratio, xp=xp)
     omega_e = out["omega_e_rad_s"]
+    if clip_speed:
+        # a decoupled idling engine (held, standstill) has no lever speed: read the maps
+        # at the speed the model uses, within [idle, max]
+        omega_e = exact.clip(omega_e, eng.omega_idle_rad_s, eng.omega_max_rad_s)
     # The speed limits in the lever's product form f2 w_e = f3 w_c3 - f1 w_c2 (Eq. 5):
     # well conditioned where f2 -> 0 (N -> N_en) and w_e blows up.
     f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, ratio, xp=exact)
-    path = [out["torque_e_nm"], f3 * omega_c3 - f1 * omega_c2, f2,
+    return [out["torque_e_nm"], f3 * omega_c3 - f1 * omega_c2, f2,
             engine_model.wot_torque_nm(eng, omega_e, xp=exact),
             engine_model.motoring_torque_nm(eng, omega_e, xp=exact)]
-    return out["soc_rate_per_s"], out["fuel_rate_g_s"], path
+
+
+def _on_outputs(params, xp, exact, soc, ratio, regen, omega_c3, torque_c3, omega_c2):
+    pwr_wheel = 0.0 * soc  # only the brake bookkeeping uses it; SOC and fuel do not
+    out = pt.evaluate_engine_on(params, omega_c3, torque_c3, pwr_wheel, omega_c2, ratio, xp=xp)
+    return (out["soc_rate_per_s"], out["fuel_rate_g_s"],
+            _engine_path(params, exact, out, ratio, omega_c3, omega_c2))
 
 
 def _on_rows(path, columns, params, margin_speed):
@@ -138,7 +155,7 @@ def _on_row_bounds(name, margins):
     return 0.0, 0.0
 
 
-def _on_bounds(params, braking, margins):
+def _on_bounds(params, braking, standstill, margins):
     design = params.design
     # Engine on needs f2 > 0 (N above N_en), or the speed rows in product form flip sign.
     n_en, _ = kinematics.mode_points(design.k1, design.k2, design.k3)
@@ -163,10 +180,38 @@ def _off_row_bounds(name, margins):
     return 0.0, 0.0
 
 
-def _off_bounds(params, braking, margins):
+def _off_bounds(params, braking, standstill, margins):
     design, m_ratio = params.design, margins["ratio"]
     return {"ratio": (design.n_min + m_ratio, design.n_max - m_ratio), "torque": (0.0, 0.0),
             "regen": (np.where(braking, 0.0, 1.0), 1.0)}
+
+
+# --- engine on, flywheel held ---------------------------------------------------------------
+
+def _held_outputs(params, xp, exact, soc, ratio, regen, omega_c3, torque_c3, omega_c2):
+    # Carrier 2 is at rest whatever the SOC variable; the flywheel brake's rate on a step
+    # entered from SOC > 0 is the transcription's (it needs dt).
+    zero = 0.0 * soc
+    out = pt.evaluate_held(params, omega_c3, torque_c3, zero, ratio, zero, 1.0, xp=xp)
+    return (out["soc_rate_per_s"], out["fuel_rate_g_s"],
+            _engine_path(params, exact, out, ratio, omega_c3, zero, clip_speed=True))
+
+
+def _held_rows(path, columns, params, margin_speed):
+    return [(f"{name}_held", row) for name, row in _on_rows(path, columns, params, margin_speed)]
+
+
+def _held_row_bounds(name, margins):
+    return _on_row_bounds(name.removesuffix("_held"), margins)
+
+
+def _held_bounds(params, braking, standstill, margins):
+    bounds = _on_bounds(params, braking, standstill, margins)
+    n_en, _ = kinematics.mode_points(params.design.k1, params.design.k2, params.design.k3)
+    lo, hi = bounds["ratio"]
+    # at standstill the engine is decoupled (N = N_en, f2 = 0) and idles
+    bounds["ratio"] = (np.where(standstill, n_en, lo), np.where(standstill, n_en, hi))
+    return bounds
 
 
 #: Mode name -> its :class:`ModeSpec` (read-only).
@@ -175,18 +220,25 @@ MODE_SPECS = types.MappingProxyType({
                    _on_outputs, _on_rows, _on_row_bounds, _on_bounds),
     "off": ModeSpec("off", False, ("tie_ratio_off",), _off_outputs, _off_rows, _off_row_bounds,
                     _off_bounds),
+    "held": ModeSpec("held", True, tuple(f"{name}_held" for name in (
+        "tie_torque", "omega_e_lo", "omega_e_hi", "wot", "motoring")), _held_outputs, _held_rows,
+        _held_row_bounds, _held_bounds, soc_held=0.0, brake_entry=True),
 })
 
 
-def schedule_modes(engine_on) -> np.ndarray:
-    """Mode names per step from an engine on/off schedule (bools) or from mode names."""
+def schedule_modes(engine_on, flywheel_held=None) -> np.ndarray:
+    """Mode names per step from an engine on/off schedule (bools; ``flywheel_held``, bools,
+    marks the held steps) or from mode names."""
     values = np.asarray(engine_on).ravel()
     if values.dtype.kind in "USO":
         bad = sorted(set(values.tolist()) - set(MODES))
         if bad:
             raise ValueError(f"schedule modes {bad}: allowed values are {', '.join(MODES)}")
         return values.astype(str)
-    return np.where(values.astype(bool), "on", "off")
+    modes = np.where(values.astype(bool), "on", "off")
+    if flywheel_held is not None:
+        modes = np.where(np.asarray(flywheel_held, dtype=bool).ravel(), "held", modes)
+    return modes
 
 
 def model_functions(params: PSFHV, abs_epsilon: float | None = None,

@@ -22,7 +22,7 @@ from psfhv_opt.result import Result
 from psfhv_opt.simulation import simulate
 from psfhv_opt.strategies.nlp.branches import kink_pattern, kinks_to_flip
 from psfhv_opt.strategies.nlp.collocation import METHODS
-from psfhv_opt.strategies.nlp.modes import MODES
+from psfhv_opt.strategies.nlp.modes import MODES, schedule_modes
 from psfhv_opt.strategies.nlp.transcription import bounds, build_transcription, initial_guess
 
 __all__ = ["SCHEDULES", "solve", "schedule_result", "regen_from_result", "run_ipopt",
@@ -144,12 +144,16 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     n = demand.n_steps
     if len(frame) != n:
         raise ValueError(f"schedule has {len(frame)} steps but cycle {cycle.name!r} has {n}")
-    on = frame["engine_on"].to_numpy(bool)
+    # Engine-on steps with carrier 2 at rest are the held mode (the flywheel brake's, or a
+    # free flywheel that stays at rest); the NLP holds their SOC at 0.
+    held = frame["mode"].to_numpy() == pt.Mode.ENGINE_DRIVE_HELD
+    schedule_steps = schedule_modes(frame["engine_on"].to_numpy(bool), held)
+    on = schedule_steps != "off"
     regen = regen_from_result(params, frame, demand)
 
     # --- build (cached) and solve -------------------------------------------------------
-    tr = build_transcription(params, on, method, degree, abs_epsilon, margin_omega_e_rad_s,
-                             fix_branches)
+    tr = build_transcription(params, schedule_steps, method, degree, abs_epsilon,
+                             margin_omega_e_rad_s, fix_branches)
     lbx, ubx, lbg, ubg = bounds(tr, demand, soc_initial, soc_final, margins)
     x0 = initial_guess(tr, frame, regen, soc_initial, soc_final, demand.dt_s, warm_start)
     x0 = np.clip(x0, lbx, ubx)
@@ -166,7 +170,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
         # A flat cold guess lies in no sensible kink pattern (N = N_fn + 0.1 everywhere
         # would hold every engine-on step on the recharging side); a first solve with a
         # smoothed |x| finds the region, and its solution is read like a warm start.
-        smooth = build_transcription(params, on, method, degree, _COLD_ABS_EPSILON,
+        smooth = build_transcription(params, schedule_steps, method, degree, _COLD_ABS_EPSILON,
                                      margin_omega_e_rad_s, False)
         smooth_bounds = bounds(smooth, demand, soc_initial, soc_final, margins)
         run = run_ipopt(smooth, {**opts, **_COLD_OPTIONS}, verbose, x0, p_base, *smooth_bounds,
@@ -176,9 +180,12 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
         x0 = np.clip(run["x"], lbx, ubx)
     kinks = {m: kink_pattern(tr, m, x0, p_base, lbx, ubx) for m in modes}
     for index in range(branch_passes if modes else 1):
+        # a mode without steps still has its kinks' row scales in p (unused)
         p = np.concatenate([p_base] + [np.concatenate([kinks[m].signs.ravel(order="F"),
                                                        kinks[m].scale])
-                                       if m in kinks else np.zeros(0) for m in MODES])
+                                       if m in kinks else np.zeros(tr.n_kinks[m]
+                                                                   * (tr.index[m].size + 1))
+                                       for m in MODES])
         for m in modes:
             lbg[tr.rows[f"branch_{m}"]] = np.where(kinks[m].active.ravel(order="F"), 0.0,
                                                    -np.inf)
@@ -238,7 +245,8 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     }
     result = simulate(params, cycle, soc_initial, on, ratio_opt, regen_opt, strategy="nlp",
                       wall_s=0.0, extra=extra, soc_final_target=soc_final,
-                      soc_trajectory=soc_nlp if method == "euler" else None)
+                      soc_trajectory=soc_nlp if method == "euler" else None,
+                      flywheel_held=held)
     replayed = len(result.timeseries)
     result.timeseries["regen_fraction"] = regen_opt[:replayed]
     result.timeseries["soc_nlp"] = soc_nlp[:replayed]

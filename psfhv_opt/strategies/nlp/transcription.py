@@ -143,6 +143,15 @@ def cycle_graph(models: dict, modes: np.ndarray, method: str, degree: int, block
     nodes = {m: maps[m][1](columns(soc_start, m), *step_args(m)) for m in maps}
     rate_start = ca.horzcat(*[nodes[m][0] for m in maps])[:, order]
     fuel_start = ca.horzcat(*[nodes[m][1] for m in maps])[:, order]
+    if method == "euler":
+        # steps whose flywheel brake takes the SOC to the held value within the step
+        entry, target = np.zeros(n), np.zeros(n)
+        for m in MODES:
+            if MODE_SPECS[m].brake_entry:
+                entry[index[m]], target[index[m]] = 1.0, MODE_SPECS[m].soc_held
+        if entry.any():
+            entry, target = ca.DM(entry).T, ca.DM(target).T
+            rate_start = rate_start + entry * ((target - soc_start) / dt - rate_start)
     fuel_g, defects = discretise(method, degree, dt, soc_start, soc_end, block, at, rate_start,
                                  fuel_start)
     rows = [("defects", energy_kj * ca.vertcat(*defects))]
@@ -234,14 +243,39 @@ def bounds(tr, demand: pt.StepDemand, soc_initial: float, soc_final: float, marg
     for name in ("soc", "soc_mid", "soc_col"):
         if name in s:
             lbx[at(name)], ubx[at(name)] = soc_lo, soc_hi
+    for m in MODES:
+        spec, steps = MODE_SPECS[m], tr.index[m]
+        if spec.soc_held is None or not steps.size:
+            continue
+        held = spec.soc_held
+        # the SOC at the end of the mode's steps and at their inner points; at their start
+        # too, unless the flywheel brake may take it there within the step (Euler)
+        if spec.brake_entry and tr.method == "euler":
+            fw = params.flywheel
+            limit = np.minimum(fw.brake_energy_max_j, fw.brake_power_max_w
+                               * np.asarray(demand.dt_s, dtype=float)[steps]) / fw.energy_max_j
+            lbx[at("soc")][steps] = held
+            ubx[at("soc")][steps] = np.minimum(ubx[at("soc")][steps], held + limit)
+            nodes = steps + 1
+        else:
+            nodes = np.unique(np.concatenate([steps, steps + 1]))
+        lbx[at("soc")][nodes] = ubx[at("soc")][nodes] = held
+        if "soc_mid" in s:
+            lbx[at("soc_mid")][steps] = ubx[at("soc_mid")][steps] = held
+        if "soc_col" in s:
+            inner = (s["soc_col"].stop - s["soc_col"].start) // tr.n_steps
+            cols = (steps[:, None] * inner + np.arange(inner)[None, :]).ravel()
+            lbx[at("soc_col")][cols] = ubx[at("soc_col")][cols] = held
     lbx[at("soc").start] = ubx[at("soc").start] = soc_initial
     lbx[at("soc").stop - 1] = ubx[at("soc").stop - 1] = soc_final
     braking = np.asarray(demand.torque_c3_nm, dtype=float) < 0
+    standstill = np.asarray(demand.omega_c3_rad_s, dtype=float) <= 0
     for m in MODES:
         steps = tr.index[m]
         if not steps.size:
             continue
-        for name, (lo, hi) in MODE_SPECS[m].bounds(params, braking[steps], margins).items():
+        for name, (lo, hi) in MODE_SPECS[m].bounds(params, braking[steps], standstill[steps],
+                                                   margins).items():
             lbx[at(name)][steps] = lo
             ubx[at(name)][steps] = hi
     dn_max = max(design.dn_max_per_s - margins["shift_per_s"], 0.0)

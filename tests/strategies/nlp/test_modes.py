@@ -26,6 +26,24 @@ def test_step_functions_are_the_shared_model(params):
             assert float(fuel) == pytest.approx(float(want["fuel_rate_g_s"]), rel=1e-12, abs=0)
 
 
+def test_held_step_functions_are_the_shared_held_model(params):
+    """The held mode's step functions are powertrain.evaluate_held with the SOC held at 0
+    (carrier 2 at rest whatever the SOC variable; no brake dissipation)."""
+    models = model_functions(params, fix_branches=True)
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        omega_c3, torque_c3 = rng.uniform(5.0, 60.0), rng.uniform(0.0, 250.0)
+        omega_e = rng.uniform(params.engine.omega_idle_rad_s, params.engine.omega_max_rad_s)
+        ratio = float(pt.held_ratio(params, omega_c3, omega_e))
+        want = pt.evaluate_held(params, omega_c3, torque_c3, 0.0, ratio, 0.0, 1.0)
+        signs = np.ones(models["held"].n_kinks)
+        for soc in (0.0, 0.3):
+            rate, fuel = models["held"].point(soc, ratio, 1.0, omega_c3, torque_c3, ca.DM(0, 1),
+                                              signs)
+            assert float(rate) == 0.0
+            assert float(fuel) == pytest.approx(float(want["fuel_rate_g_s"]), rel=1e-12)
+
+
 def test_design_input_matches_the_numeric_model(params):
     # The design fields as an input of the step functions: at the paper's numbers the
     # values equal those of the functions built on the numeric design.
@@ -66,6 +84,9 @@ def test_model_hessians_are_finite_below_the_torque_peak(params):
 def test_schedule_modes_and_specs():
     np.testing.assert_array_equal(schedule_modes([True, False, 1]), ["on", "off", "on"])
     np.testing.assert_array_equal(schedule_modes(np.array(["off", "on"])), ["off", "on"])
+    np.testing.assert_array_equal(schedule_modes([True, False, True], [True, False, False]),
+                                  ["held", "off", "on"])
+    assert MODE_SPECS["held"].engine_on and MODE_SPECS["held"].soc_held == 0.0
     with pytest.raises(ValueError, match="allowed values"):
         schedule_modes(["on", "idle"])
     assert set(MODE_SPECS) == set(MODES)

@@ -55,14 +55,40 @@ def test_bounds_follow_each_modes_spec(params, udds):
     assert lbx[s["soc"]][0] == ubx[s["soc"]][0] == 0.5
     assert lbx[s["soc"]][-1] == ubx[s["soc"]][-1] == 0.55
     braking = demand.torque_c3_nm < 0
+    standstill = demand.omega_c3_rad_s <= 0
     for mode, steps in tr.index.items():
-        want = MODE_SPECS[mode].bounds(params, braking[steps], margins)
+        want = MODE_SPECS[mode].bounds(params, braking[steps], standstill[steps], margins)
         for name, (lo, hi) in want.items():
             np.testing.assert_array_equal(lbx[s[name]][steps], np.broadcast_to(lo, steps.shape))
             np.testing.assert_array_equal(ubx[s[name]][steps], np.broadcast_to(hi, steps.shape))
-        for name in MODE_SPECS[mode].row_names:
+        for name in MODE_SPECS[mode].row_names if steps.size else ():
             lo, hi = MODE_SPECS[mode].row_bounds(name, margins)
             assert np.all(lbg[tr.rows[name]] == lo) and np.all(ubg[tr.rows[name]] == hi)
     # Regeneration is free only on engine-off braking steps.
     free = lbx[s["regen"]] < ubx[s["regen"]]
     np.testing.assert_array_equal(free, braking & ~on)
+
+
+def test_held_steps_end_at_soc_0_and_may_start_from_the_brakes_limit(params, udds):
+    """Held steps: the SOC is 0 at their end; with Euler a held step after a free one may
+    start at any SOC the flywheel brake can stop (its rate is then -SOC/dt), otherwise
+    its start is held at 0 too. At standstill N = N_en."""
+    cycle = udds.head(40)
+    demand = pt.cycle_demand(params, cycle)
+    modes = np.where(demand.pwr_wheel_w > 5e3, "on", "off").astype(object)
+    modes[20:24] = "held"
+    margins = {"omega_e_rad_s": 1.0, "ratio": 1e-3, "torque_nm": 0.5, "soc": 1e-4,
+               "shift_per_s": 1e-3}
+    limit = params.flywheel.brake_energy_max_j / params.flywheel.energy_max_j
+    for method in ("euler", "trapezoidal"):
+        tr = nlp.build_transcription(params, modes.astype(str), method)
+        lbx, ubx, _, _ = bounds(tr, demand, 0.5, 0.5, margins)
+        soc_lo, soc_hi = lbx[tr.slices["soc"]], ubx[tr.slices["soc"]]
+        assert np.all(soc_lo[21:25] == 0.0) and np.all(soc_hi[21:25] == 0.0)
+        assert soc_lo[20] == 0.0
+        assert soc_hi[20] == (pytest.approx(limit) if method == "euler" else 0.0)
+    n_en = params.design.k3 / params.design.k2
+    modes[0:3] = "held"  # UDDS starts at rest
+    tr = nlp.build_transcription(params, modes.astype(str), "euler")
+    lbx, ubx, _, _ = bounds(tr, demand, 0.0, 0.5, margins)
+    assert np.all(lbx[tr.slices["ratio"]][:3] == n_en) and np.all(ubx[tr.slices["ratio"]][:3] == n_en)
