@@ -64,6 +64,10 @@ def plot_timeseries(result: Result, params: PSFHV, axes=None):
     ax.plot(t, frame["pwr_wheel_w"] / 1e3, color="k", lw=0.8, label="wheel")
     ax.plot(t, frame["pwr_engine_w"] / 1e3, color="tab:orange", lw=0.8, label="engine")
     ax.plot(t, frame["pwr_fw_w"] / 1e3, color="tab:green", lw=0.8, label="flywheel (out > 0)")
+    if "pwr_fw_brake_w" in frame and frame["pwr_fw_brake_w"].to_numpy().any():
+        # the flywheel brake's dissipation when the held mode is entered
+        ax.plot(t, frame["pwr_fw_brake_w"] / 1e3, color="tab:olive", lw=0.8, ls="--",
+                label="flywheel brake (dissipated)")
     ax.axhline(0.0, color="0.7", lw=0.5)
     ax.set_ylabel("power [kW]")
     ax.legend(loc="upper right", fontsize=8, ncol=3)

@@ -76,3 +76,26 @@ def test_cli_compare_plot_writes_the_figure(tmp_path, capsys):
     figure = tmp_path / "figs" / "compare_head.png"
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and figure.stat().st_size > 20_000
     assert f"wrote {figure}" in capsys.readouterr().err
+
+
+def test_the_held_mode_and_the_flywheel_brake_are_drawn(params, tmp_path):
+    """A run that brakes the flywheel to rest and holds it: the mode axis names the held
+    mode, the power axis draws the brake's dissipation, the energy bars book it."""
+    from psfhv_opt.cycles import DriveCycle
+    from psfhv_opt.powertrain import Mode
+
+    speed = np.array([0.0, 5.0, 10.0, 14.0, 17.0, 19.0, 20.0])
+    cycle = DriveCycle("launch", np.arange(speed.size, dtype=float), speed, np.zeros(speed.size))
+    result = ecms.solve(params, cycle, 0.03, equivalence_factor=2.5)
+    frame = result.timeseries
+    assert (frame["mode"] == Mode.ENGINE_DRIVE_HELD).any() and frame["pwr_fw_brake_w"].max() > 0
+    axes = plotting.plot_timeseries(result, params)
+    assert "flywheel brake (dissipated)" in [line.get_label() for line in axes[1].get_lines()]
+    assert "engine drive held" in [label.get_text() for label in axes[2].get_yticklabels()]
+    plt.close(axes[0].figure)
+    ax = plotting.plot_energy_breakdown(result)
+    labels = [label.get_text() for label in ax.get_yticklabels()]
+    bar = ax.patches[labels.index("flywheel brake")]
+    assert bar.get_width() == pytest.approx(result.summary["energy_mj"]["flywheel_brake"])
+    assert bar.get_width() > 0
+    plt.close(ax.figure)
