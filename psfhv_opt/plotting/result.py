@@ -25,7 +25,8 @@ __all__ = ["plot_timeseries", "plot_engine_map", "plot_flywheel_speed", "plot_en
 _MODE_COLOURS = {
     Mode.STANDSTILL: "0.6", Mode.FLYWHEEL_DRIVE: "tab:green", Mode.REGEN: "tab:cyan",
     Mode.ASSIST: "tab:purple", Mode.ENGINE_DRIVE: "tab:orange", Mode.RECHARGE: "tab:red",
-    Mode.ENGINE_BRAKING: "tab:brown",
+    Mode.ENGINE_BRAKING: "tab:brown", Mode.ENGINE_DRIVE_HELD: "tab:olive",
+    Mode.STANDSTILL_CHARGE: "tab:pink",
 }
 
 
@@ -63,6 +64,10 @@ def plot_timeseries(result: Result, params: PSFHV, axes=None):
     ax.plot(t, frame["pwr_wheel_w"] / 1e3, color="k", lw=0.8, label="wheel")
     ax.plot(t, frame["pwr_engine_w"] / 1e3, color="tab:orange", lw=0.8, label="engine")
     ax.plot(t, frame["pwr_fw_w"] / 1e3, color="tab:green", lw=0.8, label="flywheel (out > 0)")
+    if "pwr_fw_brake_w" in frame and frame["pwr_fw_brake_w"].to_numpy().any():
+        # the flywheel brake's dissipation when the held mode is entered
+        ax.plot(t, frame["pwr_fw_brake_w"] / 1e3, color="tab:olive", lw=0.8, ls="--",
+                label="flywheel brake (dissipated)")
     ax.axhline(0.0, color="0.7", lw=0.5)
     ax.set_ylabel("power [kW]")
     ax.legend(loc="upper right", fontsize=8, ncol=3)
@@ -158,7 +163,7 @@ def plot_energy_breakdown(result: Result, ax=None):
         _, ax = plt.subplots(figsize=(8, 5))
     energy = result.summary["energy_mj"]
     names = ["engine_loss", "pgs_loss", "cvt_loss", "final_drive_loss", "spin_loss", "brake_heat",
-             "aux", "rolling", "aero", "grade", "kinetic", "flywheel_delta", "closure_residual"]
+             "flywheel_brake", "aux", "rolling", "aero", "grade", "kinetic", "flywheel_delta", "closure_residual"]
     values = [energy.get(name, 0.0) for name in names]
     colours = ["tab:red" if v < 0 else "tab:blue" for v in values]
     ax.barh([n.replace("_", " ") for n in names], values, color=colours)
