@@ -17,12 +17,22 @@ under the paper's performance floor; and the fuel sensitivities to each of them.
 See ``docs/codesign.md``.
 """
 
-from psfhv_opt.codesign.config import CodesignConfig, config_from_dict, load_config
-from psfhv_opt.codesign.outer import CodesignRun, best_run, run_codesign, run_starts
-from psfhv_opt.codesign.sensitivity import fd_check_dp, fd_check_nlp, sensitivities
-from psfhv_opt.codesign.space import DESIGN_FIELDS, DesignSpace
-from psfhv_opt.codesign.verify import verify_design
+from __future__ import annotations
 
-__all__ = ["CodesignConfig", "CodesignRun", "DESIGN_FIELDS", "DesignSpace", "best_run",
-           "config_from_dict", "fd_check_dp", "fd_check_nlp", "load_config", "run_codesign",
-           "run_starts", "sensitivities", "verify_design"]
+import importlib
+
+# Names resolve on first use (PEP 562), so that importing the CLI module
+# psfhv_opt.codesign.cli does not load CasADi and the solvers for every command.
+_HOMES = {"CodesignConfig": "config", "config_from_dict": "config", "load_config": "config",
+          "CodesignRun": "outer", "best_run": "outer", "run_codesign": "outer",
+          "run_starts": "outer", "fd_check_dp": "sensitivity", "fd_check_nlp": "sensitivity",
+          "sensitivities": "sensitivity", "DESIGN_FIELDS": "space", "DesignSpace": "space",
+          "verify_design": "verify"}
+
+__all__ = sorted(_HOMES)
+
+
+def __getattr__(name: str):
+    if name not in _HOMES:
+        raise AttributeError(f"module 'psfhv_opt.codesign' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"psfhv_opt.codesign.{_HOMES[name]}"), name)
