@@ -32,7 +32,7 @@ import pandas as pd
 
 from psfhv_opt import codesign
 from psfhv_opt.codesign import report
-from psfhv_opt.codesign.outer import cycle_terms, launch_reference
+from psfhv_opt.codesign.outer import cycle_terms, start_slug
 from psfhv_opt.codesign.sensitivity import fd_check_dp, fd_check_nlp, sensitivities
 from psfhv_opt.codesign.verify import evaluate, fuel_check, performance_check
 from psfhv_opt.cycles import load_cycle
@@ -43,10 +43,6 @@ QUICK_HEAD_S = 150.0  # [s] of WLTC in quick mode, like the objective's cycles t
 #: The best design of the paper-neighbourhood sweep (docs/sweeps.md): the paper's gear set
 #: with k_fd = 2.55.
 SWEEP_BEST = {"k_fd": 2.55}
-
-
-def _slug(name: str) -> str:
-    return "".join(c if c.isalnum() else "_" for c in name.lower())
 
 
 def _comparison_cycles(terms, quick: bool) -> dict:
@@ -131,13 +127,10 @@ def run(quick: bool = False, config_path: Path | None = None, out: Path | None =
     soc = config.soc_initial
 
     # --- multi-start co-design (each start's rounds written as soon as it ends) -------------
-    reference = launch_reference(config)
-    models, runs = {}, []
-    for name, params in config.start_params():
-        run_ = codesign.run_codesign(config, config.space.values(params), name,
-                                     reference=reference, models=models, progress=progress)
-        runs.append(run_)
-        report.write_run(config, run_, out / "starts", stem=_slug(name))
+    # Every round is checkpointed under starts/, so a rerun after an interruption resumes.
+    runs, _ = codesign.run_starts(
+        config, progress=progress, checkpoint_dir=out / "starts",
+        on_run=lambda r: report.write_run(config, r, out / "starts", stem=start_slug(r.start)))
     best = codesign.best_run(runs)
     starts = report.starts_table(config, runs)
     starts.to_csv(out / "starts.csv", index=False)

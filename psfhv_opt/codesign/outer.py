@@ -14,8 +14,11 @@ round's (the schedule has settled to DP's resolution), or after ``max_rounds``.
 
 from __future__ import annotations
 
+import hashlib
+import pickle
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -27,8 +30,9 @@ from psfhv_opt.codesign.constraints import SteadyPoint
 from psfhv_opt.codesign.launch import LaunchConstraint, LaunchLinear, launch_time
 from psfhv_opt.codesign.problem import CodesignProblem, CycleTerm, RoundSettings
 
-__all__ = ["Round", "CodesignRun", "cycle_terms", "launch_spec", "round_settings",
-           "launch_reference", "run_codesign", "run_starts", "best_run", "LAUNCH_TOL_S"]
+__all__ = ["Round", "CodesignRun", "cycle_terms", "config_fingerprint", "launch_spec",
+           "round_settings", "launch_reference", "run_codesign", "run_starts", "start_slug",
+           "best_run", "LAUNCH_TOL_S"]
 
 #: A round's design passes the launch check if its launch OCP is at most this much slower
 #: than the reference [s] (the OCP's own tolerance is far below).
@@ -135,12 +139,44 @@ def _schedules(config, params, terms):
     return out
 
 
+def config_fingerprint(config: CodesignConfig) -> str:
+    """A digest of everything in ``config`` that the outer loop's rounds depend on (a
+    checkpoint is resumed only under the same digest)."""
+    space = config.space
+    text = repr((config.name, space.fields, space.lower.tolist(), space.upper.tolist(),
+                 space.reference.tolist(), config.cycles, config.soc_initial,
+                 config.constraints, config.outer, sorted(config.dp.items())))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _read_checkpoint(path: Path, key: tuple) -> dict | None:
+    """The checkpoint's state if it was written for ``key`` (fingerprint, start, theta),
+    else None (a stale file is ignored and overwritten)."""
+    if not path.is_file():
+        return None
+    with path.open("rb") as handle:
+        state = pickle.load(handle)  # our own file, written by _write_checkpoint
+    if state.get("key") != key:
+        return None
+    return state
+
+
+def _write_checkpoint(path: Path, state: dict) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with tmp.open("wb") as handle:
+        pickle.dump(state, handle, protocol=pickle.HIGHEST_PROTOCOL)
+    tmp.replace(path)  # atomic: an interruption leaves the previous checkpoint whole
+
+
 def run_codesign(config: CodesignConfig, theta_start, start: str = "start", *,
                  reference: dict | None = None, models: dict | None = None,
-                 progress: bool = False, verbose: bool = False) -> CodesignRun:
+                 progress: bool = False, verbose: bool = False,
+                 checkpoint=None) -> CodesignRun:
     """The outer loop from ``theta_start``. ``reference`` is :func:`launch_reference`
     (computed here when None and the constraint is on); ``models`` caches the step
-    functions across runs."""
+    functions across runs. ``checkpoint`` (a file path) is written after every round; a
+    run started again with the same config, start and file resumes after the last round
+    written (a finished run is returned as it was)."""
     wall = time.perf_counter()
     space, outer = config.space, config.outer
     terms = cycle_terms(config)
@@ -153,9 +189,29 @@ def run_codesign(config: CodesignConfig, theta_start, start: str = "start", *,
     rounds, previous_on, trust = [], None, outer.trust_region
     schedules, launch_at = None, None
     stop = "max_rounds"
-    bar = tqdm(total=outer.max_rounds, desc=f"co-design from {start}", unit="round",
-               disable=not progress, leave=False)
-    for index in range(outer.max_rounds):
+    first, wall_before = 0, 0.0
+    path = None if checkpoint is None else Path(checkpoint)
+    key = (config_fingerprint(config), start, tuple(np.asarray(theta_start, float).tolist()))
+    state = None if path is None else _read_checkpoint(path, key)
+    if state is not None:
+        if state["run"] is not None:
+            return state["run"]
+        (theta, best, rounds, previous_on, trust, schedules, launch_at, first,
+         wall_before) = (state[k] for k in ("theta", "best", "rounds", "previous_on", "trust",
+                                            "schedules", "launch_at", "next_index", "wall_s"))
+
+    def save(next_index: int, run: CodesignRun | None = None) -> None:
+        if path is None:
+            return
+        _write_checkpoint(path, {
+            "key": key, "run": run, "theta": theta, "best": best, "rounds": rounds,
+            "previous_on": previous_on, "trust": trust, "schedules": schedules,
+            "launch_at": launch_at, "next_index": next_index,
+            "wall_s": wall_before + time.perf_counter() - wall})
+
+    bar = tqdm(total=outer.max_rounds, initial=first, desc=f"co-design from {start}",
+               unit="round", disable=not progress, leave=False)
+    for index in range(first, outer.max_rounds):
         started = time.perf_counter()
         params = space.params(theta)
         if schedules is None:  # DP at a new design; a rejected round keeps its schedules
@@ -203,6 +259,7 @@ def run_codesign(config: CodesignConfig, theta_start, start: str = "start", *,
                 stop = "nlp_failed" if status != "launch_violated" else "launch_violated"
                 break
             trust = 0.5 * trust  # a smaller step from the same design and schedule
+            save(index + 1)
             continue
         if not improved:
             stop = "schedule_settled"  # DP's schedule at the best design does not improve it
@@ -217,19 +274,31 @@ def run_codesign(config: CodesignConfig, theta_start, start: str = "start", *,
         if np.any(step >= 0.999 * trust - 1e-9):
             trust = min(2.0 * trust, outer.trust_region_max)
         previous_on, theta, schedules, launch_at = on, result.theta, None, launch_new
+        save(index + 1)
     bar.close()
+    wall_s = wall_before + time.perf_counter() - wall
+    launch_ref = None if reference is None else reference["t_s"]
     if best is None:
-        return CodesignRun(start, np.asarray(theta_start, float), np.asarray(theta_start, float),
-                           np.nan, {}, rounds, stop, time.perf_counter() - wall,
-                           None if reference is None else reference["t_s"], status="failed")
-    return CodesignRun(start, np.asarray(theta_start, float), best[1], best[0], best[2], rounds,
-                       stop, time.perf_counter() - wall,
-                       None if reference is None else reference["t_s"], results=best[3])
+        run = CodesignRun(start, np.asarray(theta_start, float), np.asarray(theta_start, float),
+                          np.nan, {}, rounds, stop, wall_s, launch_ref, status="failed")
+    else:
+        run = CodesignRun(start, np.asarray(theta_start, float), best[1], best[0], best[2],
+                          rounds, stop, wall_s, launch_ref, results=best[3])
+    save(outer.max_rounds, run)
+    return run
 
 
-def run_starts(config: CodesignConfig, names=None, *, progress: bool = False) -> tuple:
+def start_slug(name: str) -> str:
+    """A start's name as a file stem."""
+    return "".join(c if c.isalnum() else "_" for c in name.lower())
+
+
+def run_starts(config: CodesignConfig, names=None, *, progress: bool = False,
+               checkpoint_dir=None, on_run=None) -> tuple:
     """The co-design from every start of ``config`` (or those named); returns (runs,
-    reference) with the launch reference shared by all starts."""
+    reference) with the launch reference shared by all starts. With ``checkpoint_dir``
+    each start checkpoints every round to ``<dir>/<start>.checkpoint.pkl`` and resumes
+    from it (:func:`run_codesign`); ``on_run(run)`` is called as each start ends."""
     starts = config.start_params()
     if names:
         known = [name for name, _ in starts]
@@ -239,8 +308,17 @@ def run_starts(config: CodesignConfig, names=None, *, progress: bool = False) ->
         starts = [(name, params) for name, params in starts if name in names]
     reference = launch_reference(config)
     models: dict = {}
-    runs = [run_codesign(config, config.space.values(params), name, reference=reference,
-                         models=models, progress=progress) for name, params in starts]
+    folder = None if checkpoint_dir is None else Path(checkpoint_dir)
+    if folder is not None:
+        folder.mkdir(parents=True, exist_ok=True)
+    runs = []
+    for name, params in starts:
+        path = None if folder is None else folder / f"{start_slug(name)}.checkpoint.pkl"
+        run = run_codesign(config, config.space.values(params), name, reference=reference,
+                           models=models, progress=progress, checkpoint=path)
+        runs.append(run)
+        if on_run is not None:
+            on_run(run)
     return runs, reference
 
 

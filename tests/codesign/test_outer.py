@@ -40,3 +40,44 @@ def test_unknown_start_and_no_good_run_raise(small_config):
                          status="failed")
     with pytest.raises(ValueError, match="no co-design run ended ok"):
         best_run([failed])
+
+
+def test_an_interrupted_run_resumes_after_its_last_round(small_config, small_run, tmp_path,
+                                                         monkeypatch):
+    """A checkpoint is written after every round: interrupted in round 2, the run started
+    again does not repeat round 1 and ends where an uninterrupted run ends; a finished run
+    is read back without any solve."""
+    from psfhv_opt.codesign import outer
+    from psfhv_opt.codesign.problem import CodesignProblem
+
+    path = tmp_path / "paper.checkpoint.pkl"
+    solve, calls = CodesignProblem.solve, []
+    stop_at = min(2, len(small_run.rounds))  # the last round's solve if there is only one
+
+    def interrupt_second(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == stop_at:
+            raise KeyboardInterrupt
+        return solve(self, *args, **kwargs)
+
+    monkeypatch.setattr(CodesignProblem, "solve", interrupt_second)
+    start = small_config.space.reference
+    with pytest.raises(KeyboardInterrupt):
+        run_codesign(small_config, start, "paper", checkpoint=path)
+    assert len(calls) == stop_at and path.is_file() == (stop_at == 2)
+    monkeypatch.setattr(CodesignProblem, "solve", solve)
+    resumed = run_codesign(small_config, start, "paper", checkpoint=path)
+    assert len(resumed.rounds) == len(small_run.rounds)
+    np.testing.assert_allclose(resumed.rounds[0].theta, small_run.rounds[0].theta)
+    assert resumed.combined_l_per_100km == pytest.approx(small_run.combined_l_per_100km,
+                                                         rel=1e-6)
+
+    def fail(*args, **kwargs):
+        raise AssertionError("a finished checkpoint must not solve again")
+
+    monkeypatch.setattr(outer, "_schedules", fail)
+    again = run_codesign(small_config, start, "paper", checkpoint=path)
+    assert again.combined_l_per_100km == resumed.combined_l_per_100km
+    # Another start design does not take this start's checkpoint.
+    with pytest.raises(AssertionError, match="must not solve"):
+        run_codesign(small_config, 1.01 * start, "paper", checkpoint=path)
