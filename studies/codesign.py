@@ -5,15 +5,21 @@ best design of the paper-neighbourhood sweep and three more), checks the best de
 DP on the fine grid and with the performance analyses, compares it with the paper's
 design, the sweep's best and the three comparison vehicles (UDDS, HWFET, WLTC, 0-100 km/h),
 and computes the fuel sensitivities (envelope theorem) at the paper's design and at the
-optimum, with their finite-difference checks (NLP and DP).
+optimum, with their finite-difference checks at the paper's design (NLP and DP; at the
+optimum too with ``--fd-optimum``).
 
 Writes to ``results/codesign/``: ``codesign_design.toml`` and ``codesign_summary.json``
 (the optimum), ``starts/<start>_summary.json`` (each start, written when it ends),
 ``starts.csv`` (multi-start table), ``rounds.csv``, ``comparison.csv``,
 ``sensitivity.csv``, ``fd_nlp.csv``, ``fd_dp.csv``, ``losses.csv`` (CVT and spin-loss
-shares), ``tornado.png``, ``convergence.png``.
+shares), ``tornado.png``, ``tornado_optimum.png``, ``convergence.png``. Every round of
+every start is checkpointed under ``starts/`` and every later piece under ``cache/``, so a
+rerun after an interruption repeats nothing finished; ``psfhv-opt codesign --out DIR``
+shares the checkpoints, and ``--baseline-only`` computes the pieces that do not need the
+optimum (they can run beside the co-design).
 
     python studies/codesign.py [--quick] [--config studies/codesign.toml] [--out DIR]
+                               [--baseline-only] [--fd-optimum]
 
 ``--quick`` runs ``studies/codesign_quick.toml`` (first 150 s of UDDS and HWFET, coarse
 grids, two starts, two rounds), the comparison on those cycles and 150 s of WLTC, and the
@@ -23,7 +29,9 @@ finite-difference checks at the paper's design on the first cycle; the tests run
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import pickle
 import time
 from pathlib import Path
 
@@ -32,7 +40,7 @@ import pandas as pd
 
 from psfhv_opt import codesign
 from psfhv_opt.codesign import report
-from psfhv_opt.codesign.outer import cycle_terms, start_slug
+from psfhv_opt.codesign.outer import config_fingerprint, cycle_terms, start_slug
 from psfhv_opt.codesign.sensitivity import fd_check_dp, fd_check_nlp, sensitivities
 from psfhv_opt.codesign.verify import evaluate, fuel_check, performance_check
 from psfhv_opt.cycles import load_cycle
@@ -116,8 +124,59 @@ def _loss_shares(label: str, runs: dict, names) -> list:
     return rows
 
 
+def _cache_key(config, name: str, theta=None) -> str:
+    """A cache file's stem: the piece's name and a digest of the config (and design)."""
+    text = config_fingerprint(config) + repr(None if theta is None else np.asarray(theta).tolist())
+    return f"{start_slug(name)}_{hashlib.sha256(text.encode()).hexdigest()[:12]}"
+
+
+def _cached(out: Path, key: str, compute):
+    """``compute()`` once: its value is pickled to ``out/cache/<key>.pkl`` (our own file)
+    and read back by any later run."""
+    path = out / "cache" / f"{key}.pkl"
+    if path.is_file():
+        with path.open("rb") as handle:
+            return pickle.load(handle)
+    value = compute()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("wb") as handle:
+        pickle.dump(value, handle, protocol=pickle.HIGHEST_PROTOCOL)
+    tmp.replace(path)
+    return value
+
+
+def _sensitivity_parts(config, params, terms, runs_at: dict, fd_nlp_terms, fd_dp_terms) -> dict:
+    """The envelope sensitivities at ``params`` on the verification grid's schedules, with
+    NLP finite differences on ``fd_nlp_terms`` and DP's on ``fd_dp_terms``."""
+    soc = config.soc_initial
+    schedules = {t.name: runs_at[t.name][0] for t in terms}
+    sens = sensitivities(params, terms, soc, schedules=schedules)
+    empty = pd.DataFrame()
+    return {"table": sens["table"],
+            "fd_nlp": fd_check_nlp(sens, fd_nlp_terms, soc) if fd_nlp_terms else empty,
+            "fd_dp": fd_check_dp(sens, fd_dp_terms, soc, dp_options=config.dp)
+            if fd_dp_terms else empty}
+
+
+def _baseline(config, out: Path, quick: bool, cycles: dict, sweep_best: PSFHV) -> dict:
+    """Everything that does not depend on the co-design's result: DP and the NLP at the
+    paper's design and the sweep's best, the comparison vehicles, and the sensitivities at
+    the paper's design with their finite-difference checks (``--baseline-only`` runs just
+    this, beside the co-design)."""
+    terms = cycle_terms(config)
+    fd_terms = terms[:1] if quick else terms
+    runs_at = {label: _cached(out, _cache_key(config, label), lambda p=params: evaluate(
+        config, p, cycles)) for label, params in (("paper", config.base),
+                                                  ("sweep best", sweep_best))}
+    vehicles = _cached(out, _cache_key(config, "vehicles"), lambda: _vehicle_rows(cycles, quick))
+    sensitivity = _cached(out, _cache_key(config, "sensitivity paper"), lambda: _sensitivity_parts(
+        config, config.base, terms, runs_at["paper"], fd_terms, fd_terms))
+    return {"runs_at": runs_at, "vehicles": vehicles, "sensitivity": sensitivity}
+
+
 def run(quick: bool = False, config_path: Path | None = None, out: Path | None = None,
-        progress: bool = True) -> dict:
+        progress: bool = True, baseline_only: bool = False, fd_optimum: bool = False) -> dict:
     started = time.perf_counter()
     config_path = config_path or HERE / ("codesign_quick.toml" if quick else "codesign.toml")
     out = Path(out or "results/codesign")
@@ -127,6 +186,11 @@ def run(quick: bool = False, config_path: Path | None = None, out: Path | None =
     soc = config.soc_initial
 
     # --- multi-start co-design (each start's rounds written as soon as it ends) -------------
+    if baseline_only:
+        sweep_best = config.space.params([SWEEP_BEST.get(f, v) for f, v in
+                                          zip(config.space.fields, config.space.reference)])
+        _baseline(config, out, quick, _comparison_cycles(terms, quick), sweep_best)
+        return {}
     # Every round is checkpointed under starts/, so a rerun after an interruption resumes.
     runs, _ = codesign.run_starts(
         config, progress=progress, checkpoint_dir=out / "starts",
@@ -145,40 +209,45 @@ def run(quick: bool = False, config_path: Path | None = None, out: Path | None =
 
     # --- the optimum, the paper's design and the sweep's best on the same footing ----------
     # DP on the verification grid and the NLP on its schedule, on the objective's cycles and
-    # WLTC; the performance analyses of `psfhv-opt performance`.
+    # WLTC; the performance analyses of `psfhv-opt performance`. Each piece is cached under
+    # cache/ as it ends, so that a rerun after an interruption repeats none of them.
     sweep_best = config.space.params([SWEEP_BEST.get(f, v) for f, v in
                                       zip(config.space.fields, config.space.reference)])
     designs = {"co-designed": config.space.params(best.theta), "paper": config.base,
                "sweep best": sweep_best}
     cycles = _comparison_cycles(terms, quick)
-    runs_at = {label: evaluate(config, params, cycles) for label, params in designs.items()}
+    baseline_parts = _baseline(config, out, quick, cycles, sweep_best)
+    key = _cache_key(config, "co-designed", best.theta)
+    runs_at = {"co-designed": _cached(out, key, lambda: evaluate(
+        config, designs["co-designed"], cycles)), **baseline_parts["runs_at"]}
     base_launch = performance_check(config, config.base, None)["t_0_100_s"]
     verification = codesign.verify_design(config, best.theta, terms, base_launch,
                                           results=runs_at["co-designed"])
     fuels = {label: fuel_check(config, designs[label], terms, results=runs_at[label])
              for label in designs}
     comparison = pd.DataFrame([_psfhv_row(f"PS-FHV {label}", designs[label], runs_at[label])
-                               for label in designs] + _vehicle_rows(cycles, quick))
+                               for label in designs] + baseline_parts["vehicles"])
     comparison.to_csv(out / "comparison.csv", index=False)
     losses = pd.DataFrame([row for label in ("paper", "co-designed") for row in
                            _loss_shares(label, runs_at[label], [t.name for t in terms])])
     losses.to_csv(out / "losses.csv", index=False)
 
     # --- sensitivities (on the verification grid's schedules) and their checks ---------------
-    sens_rows, fd_nlp, fd_dp = [], [], []
+    # At the paper's design: NLP and DP finite differences on every cycle (quick: the first);
+    # at the optimum the envelope derivatives (and NLP differences with --fd-optimum).
     fd_terms = terms[:1] if quick else terms
-    for label in ("paper", "co-designed"):
-        schedules = {t.name: runs_at[label][t.name][0] for t in terms}
-        sens = sensitivities(designs[label], terms, soc, schedules=schedules)
-        sens_rows.append(sens["table"].assign(design=label))
-        if label == "paper" or not quick:
-            fd_nlp.append(fd_check_nlp(sens, fd_terms, soc).assign(design=label))
-        if label == "paper":
-            fd_dp.append(fd_check_dp(sens, fd_terms, soc, dp_options=config.dp).assign(
-                design=label))
-    sens_table = pd.concat(sens_rows)
+    optimum = _cached(out, _cache_key(config, "sensitivity co-designed", best.theta),
+                      lambda: _sensitivity_parts(config, designs["co-designed"], terms,
+                                                 runs_at["co-designed"],
+                                                 fd_terms if fd_optimum else [], []))
+    paper = baseline_parts["sensitivity"]
+    sens_table = pd.concat([paper["table"].assign(design="paper"),
+                            optimum["table"].assign(design="co-designed")])
     sens_table.to_csv(out / "sensitivity.csv", index=False)
-    fd_nlp, fd_dp = pd.concat(fd_nlp), pd.concat(fd_dp)
+    fd_nlp = pd.concat([paper["fd_nlp"].assign(design="paper")]
+                       + ([optimum["fd_nlp"].assign(design="co-designed")]
+                          if len(optimum["fd_nlp"]) else []))
+    fd_dp = paper["fd_dp"].assign(design="paper")
     fd_nlp.to_csv(out / "fd_nlp.csv", index=False)
     fd_dp.to_csv(out / "fd_dp.csv", index=False)
     report.plot_tornado(sens_table[sens_table["design"] == "paper"], out / "tornado.png",
@@ -218,8 +287,15 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="short cycles, coarse grids (tests)")
     parser.add_argument("--config", type=Path, help="co-design config (default by mode)")
     parser.add_argument("--out", type=Path, default=Path("results/codesign"))
+    parser.add_argument("--baseline-only", action="store_true",
+                        help="only the parts that do not need the optimum (paper's design, "
+                             "sweep's best, vehicles, sensitivities at the paper's design); "
+                             "a later full run reads them from the cache")
+    parser.add_argument("--fd-optimum", action="store_true",
+                        help="also check the sensitivities at the optimum by NLP differences")
     args = parser.parse_args(argv)
-    run(quick=args.quick, config_path=args.config, out=args.out, progress=not args.quick)
+    run(quick=args.quick, config_path=args.config, out=args.out, progress=not args.quick,
+        baseline_only=args.baseline_only, fd_optimum=args.fd_optimum)
     return 0
 
 
