@@ -19,7 +19,7 @@ shares the checkpoints, and ``--baseline-only`` computes the pieces that do not 
 optimum (they can run beside the co-design).
 
     python studies/codesign.py [--quick] [--config studies/codesign.toml] [--out DIR]
-                               [--baseline-only] [--fd-optimum]
+                               [--baseline-only] [--fd-optimum] [--start NAME ...]
 
 ``--quick`` runs ``studies/codesign_quick.toml`` (first 150 s of UDDS and HWFET, coarse
 grids, two starts, two rounds), the comparison on those cycles and 150 s of WLTC, and the
@@ -176,7 +176,8 @@ def _baseline(config, out: Path, quick: bool, cycles: dict, sweep_best: PSFHV) -
 
 
 def run(quick: bool = False, config_path: Path | None = None, out: Path | None = None,
-        progress: bool = True, baseline_only: bool = False, fd_optimum: bool = False) -> dict:
+        progress: bool = True, baseline_only: bool = False, fd_optimum: bool = False,
+        starts=None) -> dict:
     started = time.perf_counter()
     config_path = config_path or HERE / ("codesign_quick.toml" if quick else "codesign.toml")
     out = Path(out or "results/codesign")
@@ -193,7 +194,7 @@ def run(quick: bool = False, config_path: Path | None = None, out: Path | None =
         return {}
     # Every round is checkpointed under starts/, so a rerun after an interruption resumes.
     runs, _ = codesign.run_starts(
-        config, progress=progress, checkpoint_dir=out / "starts",
+        config, starts, progress=progress, checkpoint_dir=out / "starts",
         on_run=lambda r: report.write_run(config, r, out / "starts", stem=start_slug(r.start)))
     best = codesign.best_run(runs)
     starts = report.starts_table(config, runs)
@@ -291,11 +292,13 @@ def main(argv=None) -> int:
                         help="only the parts that do not need the optimum (paper's design, "
                              "sweep's best, vehicles, sensitivities at the paper's design); "
                              "a later full run reads them from the cache")
+    parser.add_argument("--start", action="append", metavar="NAME",
+                        help="run only this start of the config (repeatable; default all)")
     parser.add_argument("--fd-optimum", action="store_true",
                         help="also check the sensitivities at the optimum by NLP differences")
     args = parser.parse_args(argv)
     run(quick=args.quick, config_path=args.config, out=args.out, progress=not args.quick,
-        baseline_only=args.baseline_only, fd_optimum=args.fd_optimum)
+        baseline_only=args.baseline_only, fd_optimum=args.fd_optimum, starts=args.start)
     return 0
 
 
