@@ -159,6 +159,15 @@ def _sensitivity_parts(config, params, terms, runs_at: dict, fd_nlp_terms, fd_dp
             if fd_dp_terms else empty}
 
 
+def _gain(fuels: dict, other: str, method: str) -> float | None:
+    """The co-designed design's combined fuel below ``other``'s [%] by ``method`` ("dp" or
+    "nlp"); None for the NLP where it did not converge on every cycle of either design."""
+    if method == "nlp" and not (fuels["co-designed"]["ok"] and fuels[other]["ok"]):
+        return None
+    key = f"{method}_combined_l_per_100km"
+    return 100.0 * (1.0 - fuels["co-designed"][key] / fuels[other][key])
+
+
 def _baseline(config, out: Path, quick: bool, cycles: dict, sweep_best: PSFHV) -> dict:
     """Everything that does not depend on the co-design's result: DP and the NLP at the
     paper's design and the sweep's best, the comparison vehicles, and the sensitivities at
@@ -261,12 +270,12 @@ def run(quick: bool = False, config_path: Path | None = None, out: Path | None =
         "starts": starts.to_dict(orient="records"),
         "multistart_fuel_spread_rel": spread, "multistart_design_distance_max": distance,
         "fuel_at": fuels,
-        "improvement_over_paper_pct": 100.0 * (
-            1.0 - fuels["co-designed"]["nlp_combined_l_per_100km"]
-            / fuels["paper"]["nlp_combined_l_per_100km"]),
-        "improvement_over_sweep_best_pct": 100.0 * (
-            1.0 - fuels["co-designed"]["nlp_combined_l_per_100km"]
-            / fuels["sweep best"]["nlp_combined_l_per_100km"]),
+        # The gain by DP on the verification grid (every design on the same footing), and
+        # by the NLP on DP's schedule where that converged at both designs (else None).
+        "improvement_over_paper_pct": _gain(fuels, "paper", "dp"),
+        "improvement_over_sweep_best_pct": _gain(fuels, "sweep best", "dp"),
+        "improvement_over_paper_nlp_pct": _gain(fuels, "paper", "nlp"),
+        "improvement_over_sweep_best_nlp_pct": _gain(fuels, "sweep best", "nlp"),
         "fd_nlp_max_relative_error": float(strong["relative_error"].max()) if len(strong) else None,
         "fd_dp_sign_agreement": float(fd_dp["sign_agrees"].mean()),
         "comparison_cycles": list(cycles), "losses": losses.to_dict(orient="records"),

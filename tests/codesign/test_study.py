@@ -15,8 +15,10 @@ def test_quick_study_writes_the_outputs(run_quick_study):
     # The loop accepts only improving rounds from the paper's design, and the sweep's best
     # is another start: the optimum is at least as good as both, checked with DP on the
     # verification grid and the NLP on its schedule.
-    assert summary["improvement_over_paper_pct"] > 0
-    assert summary["improvement_over_sweep_best_pct"] >= -0.1
+    assert summary["improvement_over_paper_pct"] > 0  # by DP on the verification grid
+    assert summary["improvement_over_paper_nlp_pct"] > 0
+    nlp = summary["improvement_over_sweep_best_nlp_pct"]
+    assert (nlp if nlp is not None else summary["improvement_over_sweep_best_pct"]) >= -0.1
     assert summary["verification"]["performance"]["ok"], summary["constraint_margins"]
     assert summary["fd_nlp_max_relative_error"] < 0.02
     starts = pd.read_csv(out / "starts.csv")
