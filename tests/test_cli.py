@@ -69,11 +69,11 @@ def test_design_outside_the_full_hybrid_rule_is_rejected(tmp_path, capsys, comma
 
 
 def test_every_subcommand_help_has_a_description_and_an_example():
-    from psfhv_opt.cli import _COMMANDS, build_parser
+    from psfhv_opt.cli import COMMANDS, build_parser
 
     parser = build_parser()
     subparsers = next(a for a in parser._actions if a.dest == "command").choices
-    assert set(subparsers) == set(_COMMANDS)
+    assert set(subparsers) == set(COMMANDS)
     for name, sub in subparsers.items():
         text = sub.format_help()
         assert sub.description and len(sub.description) > 40, name

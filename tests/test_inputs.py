@@ -187,9 +187,9 @@ def test_compare_refuses_bad_options_before_running(capsys, no_runs, args, needl
 def test_compare_soc_nan_is_an_error_and_json_never_holds_nan(capsys, no_runs):
     assert main(["compare", "--soc-init", "nan", "--json"]) == 2
     one_line_error(capsys, "--soc-init = nan")
-    from psfhv_opt.cli import _print_json
+    from psfhv_opt.commands.common import print_json
 
-    _print_json({"a": float("nan"), "b": [np.float64("inf"), 1.0], "c": np.int64(3)})
+    print_json({"a": float("nan"), "b": [np.float64("inf"), 1.0], "c": np.int64(3)})
     assert json.loads(capsys.readouterr().out) == {"a": None, "b": [None, 1.0], "c": 3}
 
 
