@@ -76,7 +76,7 @@ class StoreWarning(UserWarning):
 def row_schema() -> pa.Schema:
     """The default row schema of a new store: identity, every design parameter, the mode
     points, the metrics, status and ``extra_json`` (strings and doubles only)."""
-    from psfhv_opt.sweep.runner import schema_columns
+    from psfhv_opt.sweep.units import schema_columns
 
     return pa.schema([(name, _TYPES[kind]) for name, kind in schema_columns()])
 
