@@ -16,7 +16,7 @@ import pandas as pd
 
 from psfhv_opt.params import PSFHV
 
-__all__ = ["Result", "summarize", "energy_breakdown_mj", "JSON_KEYS"]
+__all__ = ["Result", "summarize", "energy_breakdown_mj", "json_safe", "JSON_KEYS"]
 
 #: Summary keys every strategy's JSON output carries.
 JSON_KEYS = ("cycle", "strategy", "distance_km", "fuel_g", "fuel_l", "fuel_economy_km_per_l",
@@ -132,11 +132,13 @@ def summarize(params: PSFHV, frame: pd.DataFrame, *, cycle: str, strategy: str, 
     return summary
 
 
-def _json_safe(value):
+def json_safe(value):
+    """``value`` (dicts, lists, numpy scalars) as plain JSON types; non-finite numbers
+    become None (JSON has no NaN)."""
     if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
+        return {k: json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
+        return [json_safe(v) for v in value]
     if isinstance(value, (np.floating, float)):
         value = float(value)
         return value if math.isfinite(value) else None
@@ -160,7 +162,7 @@ class Result:
 
     def to_json_dict(self) -> dict:
         """The summary as plain JSON types (non-finite numbers become null)."""
-        return _json_safe(self.summary)
+        return json_safe(self.summary)
 
     def save(self, path: str | Path) -> Path:
         """Write the time series (``.parquet`` or ``.csv``) and the summary beside it (``.json``)."""

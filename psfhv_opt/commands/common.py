@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 
 import numpy as np
 
@@ -13,7 +12,7 @@ from psfhv_opt.params import PSFHV, default_params, load_design
 
 __all__ = ["add_parser", "add_common", "add_cycle_args", "add_soc_init", "add_dp_grids",
            "params_from_args", "load_cycle_arg", "soc_from_args", "strategy_options",
-           "progress_enabled", "jsonable", "print_json"]
+           "progress_enabled", "print_json"]
 
 
 def add_parser(sub, name: str, summary: str, description: str, examples: list[str]):
@@ -95,21 +94,6 @@ def progress_enabled(args) -> bool:
     return not (getattr(args, "quiet", False) or getattr(args, "json", False))
 
 
-def jsonable(value):
-    """Plain JSON types; non-finite numbers become null (JSON has no NaN)."""
-    if isinstance(value, dict):
-        return {k: jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    return value
-
-
 def _json_default(value):
     if isinstance(value, (np.floating, np.integer)):
         return value.item()
@@ -120,4 +104,6 @@ def _json_default(value):
 
 def print_json(payload) -> None:
     """Print ``payload`` as indented JSON (NaN and infinities as null)."""
-    print(json.dumps(jsonable(payload), indent=2, allow_nan=False, default=_json_default))
+    from psfhv_opt.result import json_safe  # pandas: not needed to build the parser
+
+    print(json.dumps(json_safe(payload), indent=2, allow_nan=False, default=_json_default))

@@ -16,6 +16,7 @@ import pandas as pd
 
 from psfhv_opt.cycles import load_cycle
 from psfhv_opt.params import PSFHV, default_params
+from psfhv_opt.result import json_safe
 from psfhv_opt.vehicles import make_vehicle
 from psfhv_opt.vehicles.acceleration import acceleration_run, crossing_time_s
 from psfhv_opt.vehicles.common import GLIDER_MASS_KG, LOSS_GROUPS
@@ -137,18 +138,7 @@ def compare_vehicles(params: PSFHV | None = None, *, quick: bool = False,
 
 def json_rows(rows: list[dict]) -> list[dict]:
     """The rows as plain JSON types; non-finite numbers become None."""
-    def safe(value):
-        if isinstance(value, dict):
-            return {k: safe(v) for k, v in value.items()}
-        if isinstance(value, (list, tuple)):
-            return [safe(v) for v in value]
-        if isinstance(value, (float, np.floating)):
-            return float(value) if np.isfinite(value) else None
-        if isinstance(value, np.integer):
-            return int(value)
-        return value
-
-    return [safe(row) for row in rows]
+    return [json_safe(row) for row in rows]
 
 
 def table_frame(rows: list[dict]) -> pd.DataFrame:
