@@ -43,9 +43,8 @@ def _scalar_as_array(ufunc):
     array's shape.
 
     numpy (2.x) takes a slow path for maximum/minimum of a float32 array with a scalar
-    operand: 2.6x slower than with two arrays at 30 000 elements. Below about 2000
-    elements, and for float64 at any size, filling the array costs more than it saves.
-    The filled array has the dtype the scalar would be cast to, so the values are the same.
+    operand (measured: docs/benchmarks.md, "Speed knobs"). The filled array has the dtype
+    the scalar would be cast to, so the values are the same.
     """
     f32 = np.dtype(np.float32)
     scalar = (int, float)  # np.float64 is a float: it is filled too, as a float32 array
@@ -96,8 +95,8 @@ class NumpyNamespace:
             return _maximum(x, lo)
         if isinstance(x, np.ndarray) and x.size > _CLIP_ABOVE and isinstance(lo, float) \
                 and isinstance(hi, float):
-            # One pass. Below the threshold its call overhead dominates, and with array
-            # bounds numpy 2.4 takes a path 5x slower than maximum + minimum.
+            # one pass; small arrays and array bounds are faster as maximum + minimum
+            # (docs/benchmarks.md, "Speed knobs")
             return np.clip(x, lo, hi)
         return _minimum(_maximum(x, lo), hi)
 

@@ -52,9 +52,8 @@ _SUSPECT_ACCEL_MPS2 = 10.0
 # below 132 km/h, and a km/h trace of ordinary driving (peaks of 50-130) read as m/s lands
 # between this and the error limit above.
 _WARN_SPEED_MPS = 40.0
-#: Longest cycle a strategy accepts [steps]. Measured peak memory grows by about 8 kB per
-#: step for tuned ECMS (10^6 steps reached 8.2 GB) and 33 kB per step for DP at its
-#: default 2401 x 101 grid; 100 000 steps (27.8 h at 1 Hz) stays below 4 GB.
+#: Longest cycle a strategy accepts [steps]: 27.8 h at 1 Hz, within 4 GB of peak memory
+#: (the measurement: docs/assumptions.md I3).
 MAX_CYCLE_STEPS = 100_000
 _FINEST_DECIMALS = 9  # 1 ns: no drive log is stamped finer
 

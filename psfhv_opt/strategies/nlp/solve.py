@@ -36,13 +36,11 @@ SCHEDULES = ("dp", "ecms", "adaptive-ecms")
 SCHEDULE_USABLE = ("ok", "soc_window_missed")
 IPOPT_STATUS_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 # A cold start's first solve smooths |x| ~ sqrt(x^2 + eps^2) [unit of x: rad/s, N m] and
-# stops early: it only has to find the kink pattern. On full UDDS/HWFET eps = 5 took
-# 50/39 iterations there (eps = 1: 84/171; eps = 20 led UDDS into an infeasible pattern).
+# stops early: it only has to find the kink pattern (eps measured: docs/nlp.md).
 _COLD_ABS_EPSILON = 5.0
 _COLD_OPTIONS = {"tol": 1e-3, "acceptable_tol": 1e-2, "acceptable_iter": 3}
-# Approximate minimum degree ordering for MUMPS: the KKT matrix of a cycle is banded (each
-# step couples to its neighbours only); on full UDDS it cut the wall time by ~20 % against
-# MUMPS's automatic choice, at the same iterates.
+# Approximate minimum degree ordering for MUMPS suits the banded KKT matrix of a cycle
+# (measured: docs/nlp.md, docs/assumptions.md).
 IPOPT_DEFAULTS = {"mumps_pivot_order": 0}
 # Later branch passes start at the previous optimum with its multipliers.
 REPEAT_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6,
