@@ -1,10 +1,11 @@
-"""Parameter sets: Table 2 defaults, validation, TOML round trip."""
+"""Parameter sets: Table 2 defaults, validation, immutability (design files:
+tests/test_design_file.py)."""
 
 import dataclasses
 
 import pytest
 
-from psfhv_opt.params import (Engine, Flywheel, GearDesign, PSFHV, Transmission, Vehicle,
+from psfhv_opt.params import (Engine, Flywheel, GearDesign, Transmission, Vehicle,
                               default_params, load_design, write_design)
 
 
@@ -68,38 +69,3 @@ def test_flywheel_brake_limits_and_standstill_charging_defaults(tmp_path):
         default_params(), flywheel=Flywheel(brake_power_max_w=1e9, brake_energy_max_j=2e5),
         vehicle=Vehicle(standstill_charging=True))
     assert load_design(write_design(params, tmp_path / "design.toml")) == params
-
-
-def test_design_file_round_trip(tmp_path):
-    params = default_params().with_design(k1=0.35, k_fw=6.1)
-    path = write_design(params, tmp_path / "design.toml")
-    text = path.read_text()
-    for key in ("k1 = 0.35", "k2 = ", "k3 = ", "k_fd = ", "k_fw = 6.1"):
-        assert key in text
-    assert load_design(path) == params
-
-
-def test_design_file_errors(tmp_path):
-    with pytest.raises(ValueError, match="does not exist"):
-        load_design(tmp_path / "missing.toml")
-    bad = tmp_path / "bad.toml"
-    bad.write_text("[design]\nk9 = 1.0\n")
-    with pytest.raises(ValueError, match="k9"):
-        load_design(bad)
-    bad.write_text("[gearbox]\nk1 = 1.0\n")
-    with pytest.raises(ValueError, match="gearbox"):
-        load_design(bad)
-    bad.write_text("[design]\nk1 = 0.66\n")
-    with pytest.raises(ValueError, match="k1"):
-        load_design(bad)
-    bad.write_text("[design\n")
-    with pytest.raises(ValueError, match="TOML"):
-        load_design(bad)
-
-
-def test_partial_design_file_takes_defaults(tmp_path):
-    path = tmp_path / "partial.toml"
-    path.write_text("[design]\nk3 = 0.34\n")
-    loaded = load_design(path)
-    assert loaded.design.k3 == 0.34
-    assert loaded.vehicle == PSFHV().vehicle
