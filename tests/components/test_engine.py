@@ -1,12 +1,10 @@
-"""Engine, CVT, flywheel and road-load component models."""
-
-import math
+"""The engine model: the WOT curve through Table 2's anchors, a physical fuel map, map CSV files."""
 
 import numpy as np
 import pytest
 
-from psfhv_opt.components import engine, flywheel, road_load, transmission
-from psfhv_opt.params import GRAVITY_M_S2, RPM_TO_RAD_S, Vehicle
+from psfhv_opt.components import engine
+from psfhv_opt.params import RPM_TO_RAD_S
 
 
 def test_wot_curve_hits_the_table_2_anchors(params):
@@ -80,47 +78,3 @@ def test_fuel_map_csv_errors(tmp_path):
         engine.load_fuel_map_csv(str(path))
     with pytest.raises(ValueError, match="does not exist"):
         engine.load_fuel_map_csv(str(tmp_path / "nope.csv"))
-
-
-def test_cvt_efficiency_peaks_at_unity_ratio(params):
-    N = np.linspace(0.5, 2.5, 201)
-    eta = transmission.cvt_efficiency(params.transmission, N)
-    assert N[eta.argmax()] == pytest.approx(1.0, abs=0.01)
-    assert np.all((eta > 0.85) & (eta <= params.transmission.cvt_efficiency_peak))
-
-
-def test_flywheel_state_conversions_are_consistent(params):
-    fw = params.flywheel
-    soc = np.linspace(0, 1, 11)
-    omega = flywheel.omega_fw_rad_s_from_soc(fw, soc)
-    np.testing.assert_allclose(flywheel.soc_from_omega_fw_rad_s(fw, omega), soc, atol=1e-15)
-    energy = flywheel.energy_j_from_soc(fw, soc)
-    np.testing.assert_allclose(energy, 0.5 * fw.inertia_kg_m2 * omega ** 2, rtol=1e-12)
-    np.testing.assert_allclose(flywheel.soc_from_energy_j(fw, energy), soc, atol=1e-15)
-    loss = flywheel.spin_loss_w(fw, omega)
-    assert loss[0] == 0 and loss[-1] == pytest.approx(fw.spin_loss_at_max_w)
-    assert np.all(np.diff(loss) > 0)
-
-
-def test_spin_loss_curve_from_csv(tmp_path):
-    import dataclasses
-    from psfhv_opt.params import Flywheel
-    path = tmp_path / "spin.csv"
-    path.write_text("speed_rpm,spin_loss_w\n0,0\n30000,200\n60000,900\n")
-    fw = Flywheel(spin_loss_csv=str(path))
-    assert float(flywheel.spin_loss_w(fw, 45000 * RPM_TO_RAD_S)) == pytest.approx(550.0)
-    with pytest.raises(ValueError, match="does not exist"):
-        flywheel.spin_loss_w(dataclasses.replace(fw, spin_loss_csv=str(tmp_path / "x.csv")), 1.0)
-
-
-def test_road_load_against_a_hand_calculation():
-    vehicle = Vehicle(mass_kg=1500.0, drag_coefficient=0.3, frontal_area_m2=2.0,
-                      rolling_coefficient=0.01, air_density_kg_m3=1.2)
-    v, a, grade_pct = 20.0, 0.5, 5.0
-    theta = math.atan(0.05)
-    expected = (1500 * 0.5 + 0.01 * 1500 * GRAVITY_M_S2 * math.cos(theta)
-                + 0.5 * 1.2 * 0.3 * 2.0 * 400 + 1500 * GRAVITY_M_S2 * math.sin(theta))
-    force = road_load.tractive_force_n(vehicle, v, a, road_load.grade_angle_rad(grade_pct))
-    assert float(force) == pytest.approx(expected, rel=1e-12)
-    # at rest on the level there is no rolling resistance and no drag
-    assert float(road_load.tractive_force_n(vehicle, 0.0, 0.0, 0.0)) == 0.0
