@@ -9,7 +9,7 @@ import pytest
 from psfhv_opt.sweep import CycleSpec, load_study, read_results, run_sweep, sweep_report
 
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 QUICK = ROOT / "studies" / "sweep_quick.toml"
