@@ -68,6 +68,9 @@ def add_codesign(sub) -> None:
     parser.add_argument("--config", required=True, metavar="FILE",
                         help="co-design config TOML (see studies/codesign.toml)")
     _add_common(parser, design=False)
+    parser.add_argument("--design", metavar="FILE",
+                        help="TOML design file that replaces the config's base_design (the "
+                             "base of the scaling and the start named after no fields)")
     parser.add_argument("--out", metavar="DIR",
                         help="write codesign_design.toml (for --design) and codesign_summary.json")
     parser.add_argument("--start", action="append", metavar="NAME",
@@ -83,7 +86,7 @@ def run_codesign_command(args) -> int:
     from psfhv_opt.codesign.outer import cycle_terms, start_slug
     from psfhv_opt.codesign.verify import performance_check
 
-    config = codesign.load_config(args.config)
+    config = codesign.load_config(args.config, base_design=args.design)
     if args.out:
         output_dir(args.out, "--out")
     # With --out every round is checkpointed under DIR/starts and each start's summary is

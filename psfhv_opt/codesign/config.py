@@ -263,10 +263,13 @@ def config_from_dict(data: dict, root: Path | None = None) -> CodesignConfig:
     return config
 
 
-def load_config(path: str | Path) -> CodesignConfig:
-    """Read and validate a co-design config TOML file."""
+def load_config(path: str | Path, base_design: str | Path | None = None) -> CodesignConfig:
+    """Read and validate a co-design config TOML file; ``base_design`` (a design file)
+    replaces its ``[codesign] base_design``."""
     path = Path(path)
     data = read_toml_file(path, "co-design config")
+    if base_design is not None and isinstance(data.get("codesign"), dict):
+        data["codesign"]["base_design"] = str(Path(base_design).resolve())
     try:
         return config_from_dict(data, root=path.parent)
     except ValueError as exc:

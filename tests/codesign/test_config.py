@@ -62,3 +62,19 @@ def test_defaults_and_dropped_constraints():
 def test_bad_configs_raise_one_line_errors(data, match):
     with pytest.raises(ValueError, match=match):
         config_from_dict(data)
+
+
+def test_a_design_file_replaces_the_base_design(tmp_path):
+    """`psfhv-opt codesign --design FILE`: the file's design is the base (and the start
+    that names no fields), the bounds stay the config's."""
+    from pathlib import Path
+
+    from psfhv_opt.codesign import load_config
+
+    design = tmp_path / "d.toml"
+    design.write_text("[design]\nk_fd = 2.4\n")
+    study = Path(__file__).resolve().parents[2] / "studies" / "codesign.toml"
+    config = load_config(study, base_design=design)
+    assert config.base.design.k_fd == 2.4
+    assert dict(config.start_params())["paper"].design.k_fd == 2.4
+    assert load_config(study).base.design.k_fd == 2.22
