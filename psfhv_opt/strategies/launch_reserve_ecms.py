@@ -9,25 +9,31 @@ filter keeps a launch reserve:
     allow: SOC_next >= min(target(v_k) - margin, SOC_k - slack) while the car moves
 
 * **Launch reserve R0 at rest.** Below about 50 km/h any acceleration of 0.4 m/s^2 or
-  more has no feasible engine-on candidate (the lever ties the engine torque to the
-  output torque, MODEL.md section 4b): every launch runs on the flywheel, and a
-  standing car cannot recharge it. R0 is the SOC to keep for the next launch.
+  more has no feasible engine-on candidate with the flywheel free (the lever ties the
+  engine torque to the output torque, MODEL.md section 4b), and a standing car cannot
+  recharge the flywheel. R0 is the SOC to keep for the next launch.
 * **Kinetic-energy credit c v^2.** Braking from v returns part of the car's kinetic
   energy to the flywheel, so less must be held at speed: c = eta_regen M / (2 E_max).
 * **Low SOC at highway speed (soc_low above v_low_kmh).** Spin loss and the CVT's
-  recirculating power grow with the flywheel speed, and from highway speed a stop is
-  far enough away to recharge on the way down; DP runs the flywheel at SOC 0.08-0.12
-  on HWFET.
+  recirculating power grow with the flywheel speed; DP runs the flywheel at SOC
+  0.08-0.12 on HWFET.
 * **The filter** keeps the flywheel from being discharged below the target (minus a
   margin) while an alternative exists; spin loss and the auxiliaries may still take
   ``slack`` per step. It is released where it keeps nothing (a launch), so it never
   makes a pass infeasible.
 
+With the "engine drive, flywheel held" candidates (docs/ecms.md, E8) an empty flywheel is
+no longer a dead end: ECMS brakes the last few kJ away and the engine drives alone, and on
+this model that is cheap (no spin loss, no CVT recirculation). The reserve is then an
+economic choice, and the measured optimum on UDDS and HWFET is a small one
+(:data:`DEFAULT_LAW`, R0 = 0.1; docs/ecms.md gives the search). The law is the same; the
+default method is ``exact``, because the fast method's linearised rows stop the pass at
+SOC ~ 0 where the exact evaluation finds a held candidate (UDDS, 919 s).
+
 The law uses the present step's speed and the SOC reached only: it is causal (a test
 changes the cycle after a step and checks that no decision before it moves). Its
-parameters (:data:`DEFAULT_LAW`) were chosen on UDDS and HWFET only against DP; WLTC,
-NEDC and the random stop-and-go cycles (:mod:`psfhv_opt.random_cycles`) are held out
-(docs/ecms.md, "Launch-reserve ECMS"). It is a thin law on
+parameters were chosen on UDDS and HWFET only against DP; WLTC, NEDC and the random
+stop-and-go cycles (:mod:`psfhv_opt.random_cycles`) are held out. It is a thin law on
 :func:`psfhv_opt.strategies.ecms.run_pass`.
 """
 
@@ -47,7 +53,7 @@ from psfhv_opt.result import Result
 from psfhv_opt.strategies import ecms
 
 __all__ = ["ReserveLaw", "DEFAULT_LAW", "solve", "soc_target", "reserve_factor",
-           "reserve_filter"]
+           "reserve_filter", "NO_HELD_LAW", "DEFAULT_METHOD"]
 
 
 @dataclass(frozen=True)
@@ -56,7 +62,7 @@ class ReserveLaw:
 
     s0: float = 2.8  # [-] factor at the target; DP's costate median at speed on HWFET
     gain_per_soc: float = 20.0  # K [-/unit SOC]
-    reserve_soc: float = 0.6  # R0 [-], the SOC held at rest
+    reserve_soc: float = 0.1  # R0 [-], the SOC held at rest
     regen_efficiency: float = 0.3  # eta_regen [-] of the kinetic-energy credit
     v_high_kmh: float = 60.0  # [km/h] up to which the target is R0 - c v^2
     v_low_kmh: float = 85.0  # [km/h] from which the target is soc_low
@@ -82,8 +88,14 @@ class ReserveLaw:
             raise ValueError(f"s_max = {self.s_max!r} must be >= s_min = {self.s_min!r}")
 
 
-#: The law fitted on UDDS and HWFET (docs/ecms.md gives the search and its numbers).
+#: The law fitted on UDDS and HWFET with the held mode (docs/ecms.md gives the search and
+#: its numbers).
 DEFAULT_LAW = ReserveLaw()
+#: The pass method: the fast method stops on UDDS at SOC ~ 0 (module docstring).
+DEFAULT_METHOD = "exact"
+#: The law fitted on the model without the held mode (R0 = 0.6: the least reserve at
+#: rest with which UDDS ran through); kept for the comparison in docs/ecms.md.
+NO_HELD_LAW = ReserveLaw(reserve_soc=0.6)
 
 
 def soc_target(params: PSFHV, law: ReserveLaw, speed_mps: float) -> float:
@@ -122,7 +134,7 @@ def reserve_filter(params: PSFHV, demand: pt.StepDemand, law: ReserveLaw = DEFAU
 
 def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
           law: ReserveLaw | dict | None = None, ratio_points: int = ecms.DEFAULT_RATIO_POINTS,
-          method: str = "fast", soc_correction: dict | None = None,
+          method: str | None = None, soc_correction: dict | None = None,
           progress: bool = False) -> Result:
     """Launch-reserve ECMS on ``cycle`` from ``soc_initial`` [-], one causal pass.
 
@@ -130,9 +142,10 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     :data:`DEFAULT_LAW`). The final SOC is wherever the law leaves the flywheel; with
     ``soc_correction`` (a dict of DP grid options, e.g. ``{"soc_grid": 301}``) the
     summary adds the fuel at equal final SOC (:mod:`psfhv_opt.soc_correction`) and names
-    the method.
+    the method. ``method`` is ``"exact"`` (:data:`DEFAULT_METHOD`) or ``"fast"``.
     """
     start = time.perf_counter()
+    method = DEFAULT_METHOD if method is None else method
     if not (isinstance(soc_initial, (int, float)) and 0.0 <= soc_initial <= 1.0):
         raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
     if law is None:
@@ -156,6 +169,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         "ratio_points": int(ratio_points), "ecms_method": method,
         "filter_released_steps": int(chosen.filter_released),
         "soc_min_reached": float(np.nanmin(chosen.soc)),
+        "held_steps": int(chosen.held().sum()),
         "equivalence_factor_min": float(used.min()) if used.size else math.nan,
         "equivalence_factor_max": float(used.max()) if used.size else math.nan,
         "equivalence_factor_mean": float(np.mean(used)) if used.size else math.nan,

@@ -6,6 +6,7 @@ import pytest
 from psfhv_opt import powertrain as pt
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.random_cycles import stop_and_go
+from psfhv_opt.simulation import SOC_TOL
 from psfhv_opt.strategies import dp, ecms, launch_reserve_ecms as lr, run_strategy
 
 
@@ -46,14 +47,38 @@ def test_it_is_a_thin_law_on_the_pass(params, udds):
         ecms.pass_result(params, cycle, chosen, 0.6, strategy="x").summary["fuel_g"], rel=1e-12)
 
 
+def _check_never_stranded(result):
+    """The pass runs through, the SOC stays in [0, 1], and wherever a moving car's flywheel
+    ends a step at rest the engine drives (the held mode): no step relies on an empty
+    flywheel."""
+    s, ts = result.summary, result.timeseries
+    assert s["status"] == "ok", s.get("message")
+    assert s["soc_min_reached"] >= -SOC_TOL  # the admissibility test's round-off allowance
+    at_rest = (ts["soc_end"].to_numpy(float) < 1e-9) & (ts["speed_mps"].to_numpy(float) > 0.0)
+    assert ts["engine_on"].to_numpy(bool)[at_rest].all()
+
+
 @pytest.mark.parametrize("cycle_name", ["UDDS", "HWFET"])
 def test_it_never_runs_the_flywheel_empty_on_the_fitting_cycles(params, cycle_name, request):
     cycle = request.getfixturevalue(cycle_name.lower())
-    s = run_strategy("launch-reserve-ecms", params, cycle, 0.6,
-                     soc_correction={"soc_grid": 301, "workers": 1}).summary
-    assert s["status"] == "ok" and s["soc_min_reached"] > 0.0
+    result = run_strategy("launch-reserve-ecms", params, cycle, 0.6,
+                          soc_correction={"soc_grid": 301, "workers": 1})
+    _check_never_stranded(result)
+    s = result.summary
     assert s["soc_correction_method"]  # a run away from its initial SOC says how it is corrected
     assert np.isfinite(s["fuel_equal_soc_g"])
+
+
+def test_on_udds_the_reserve_is_economic_and_uses_the_held_mode(params, udds):
+    """With the held candidates the low default reserve lets the engine launch alone
+    (held steps), and that costs less fuel than the no-held law's reserve of 0.6 at rest
+    on the same cycle, even after DP's value of the lower final SOC (docs/ecms.md)."""
+    low = lr.solve(params, udds, 0.6).summary
+    high = lr.solve(params, udds, 0.6, law=lr.NO_HELD_LAW).summary
+    assert low["held_steps"] > 0 and low["soc_final"] < high["soc_final"]
+    # DP's D(0.6 -> x) on UDDS falls by 107 g per unit of final SOC between 0.6 and 0.02
+    # (docs/ecms.md: 590.8 g and 528.8 g); 160 g per unit leaves half as much again
+    assert low["fuel_g"] + 160.0 * (high["soc_final"] - low["soc_final"]) < high["fuel_g"]
 
 
 def test_bad_input(params, udds):
@@ -66,18 +91,18 @@ def test_bad_input(params, udds):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="issue 18's hard robustness requirement is not met on "
-                   "the model without the 'engine drive, flywheel held' mode (docs/ecms.md)")
 def test_property_never_fails_where_dp_is_feasible_on_random_stop_and_go(params):
-    """50 seeded random stop-and-go cycles: wherever launch-reserve ECMS stops or fails,
-    DP (301 SOC nodes) must be infeasible from the same SOC too."""
+    """50 seeded random stop-and-go cycles: launch-reserve ECMS runs each through without
+    relying on an empty flywheel; wherever it stops, DP (301 SOC nodes) must be
+    infeasible from the same SOC too."""
     violations = []
     for seed in range(50):
         cycle = stop_and_go(seed)
-        s = lr.solve(params, cycle, 0.6).summary
-        assert s["status"] != "ok" or s["soc_min_reached"] >= 0.0
-        if s["status"] != "ok":
-            reference = dp.solve(params, cycle, 0.6, soc_grid=301, workers=1).summary
-            if reference["status"] == "ok":
-                violations.append(seed)
+        result = lr.solve(params, cycle, 0.6)
+        if result.summary["status"] == "ok":
+            _check_never_stranded(result)
+            continue
+        reference = dp.solve(params, cycle, 0.6, soc_grid=301, workers=1).summary
+        if reference["status"] == "ok":
+            violations.append(seed)
     assert violations == []
