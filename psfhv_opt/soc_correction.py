@@ -6,9 +6,11 @@ SOC by DP's value of that energy, with one of two methods (named in every output
 
 * ``dp-rerun`` (the default): F + D(SOC_0 -> SOC_0) - D(SOC_0 -> SOC_f), with D [g] the
   fuel of a DP run over the same cycle to each final SOC, replayed like every strategy's:
-  what ending at SOC_f is worth to the optimum. Since F >= D(SOC_0 -> SOC_f) for any strategy (DP is optimal up to its
-  grid), the corrected fuel is never below DP's: the ranking against DP is kept. One DP
-  run per final SOC (plus one to SOC_0).
+  what ending at SOC_f is worth to DP. For a strategy on DP's candidate set, F >=
+  D(SOC_0 -> SOC_f) (DP is optimal up to its grid), so the corrected fuel is never below
+  DP's. DP has no "engine drive, flywheel held" candidates (docs/ecms.md, E8): an ECMS
+  that uses them can end below DP, and then the negative gap measures what DP lacks, not
+  an error of the correction. One DP run per final SOC (plus one to SOC_0).
 * ``dp-cost-to-go``: F + V_0(SOC_f) - V_0(SOC_0), where V_0 [g] is DP's cost-to-go at the
   first step for the problem back to SOC_0: the extra fuel the optimum needs to drive the
   cycle once more from SOC_f. One backward pass serves every row, and it agrees with the

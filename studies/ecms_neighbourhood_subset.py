@@ -46,7 +46,12 @@ def designs(every: int) -> list[tuple[int, dict, object]]:
     return [(i, o, p) for i, (o, p) in enumerate(passed) if i % every == 0]
 
 
-def run_design(index: int, overrides: dict, params) -> list[dict]:
+FIELDS = ("k1", "k2", "k3", "k_fd", "k_fw")
+
+
+def run_design(index: int, params) -> list[dict]:
+    """The rows of one design: DP, tuned and launch-reserve ECMS on each cycle."""
+    design = {f: getattr(params.design, f) for f in FIELDS}
     rows = []
     for name in CYCLES:
         cycle = psfhv_opt.load_cycle(name)
@@ -54,7 +59,7 @@ def run_design(index: int, overrides: dict, params) -> list[dict]:
         for strategy in ("dp", "ecms", "launch-reserve-ecms"):
             options = DP_GRID if strategy == "dp" else {}
             s = run_strategy(strategy, params, cycle, SOC_INITIAL, **options).summary
-            row = {"design": index, **overrides, "cycle": name, "strategy": strategy,
+            row = {"design": index, **design, "cycle": name, "strategy": strategy,
                    "status": s["status"], "fuel_g": s["fuel_g"], "soc_final": s["soc_final"],
                    "held_steps": s.get("held_steps", 0)}
             if strategy == "launch-reserve-ecms" and s["status"] == "ok":
@@ -99,8 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     path = out / "rows.csv"
     path.unlink(missing_ok=True)
     chosen = designs(args.every)
-    for index, overrides, params in tqdm(chosen, disable=not args.progress, desc="designs"):
-        pd.DataFrame(run_design(index, overrides, params)).to_csv(
+    for index, _, params in tqdm(chosen, disable=not args.progress, desc="designs"):
+        pd.DataFrame(run_design(index, params)).to_csv(
             path, mode="a", header=not path.exists(), index=False)
     print(summarise(pd.read_csv(path)))
     return 0
