@@ -32,19 +32,24 @@ FITTED_ON = ("UDDS", "HWFET")
 SOC_INITIAL = 0.6
 
 
-def run(quick: bool, progress: bool = False):
-    """The table and, per cycle, the Results by strategy."""
+def run(quick: bool, progress: bool = False, cycles: tuple[str, ...] = CYCLES,
+        soc_grid: int | None = None):
+    """The table and, per cycle, the Results by strategy; ``soc_grid`` [-] replaces DP's
+    default SOC nodes (101 ratio nodes) for DP, the oracle and every correction."""
     params = psfhv_opt.default_params()
     grid = {"soc_grid": 301, "ratio_grid": 51} if quick else {}
+    if soc_grid is not None:
+        grid = {"soc_grid": int(soc_grid), "ratio_grid": 101}
     soc_initial = 0.3 if quick else SOC_INITIAL
     rows, results = [], {}
-    for name in CYCLES:
+    for name in cycles:
         cycle = psfhv_opt.load_cycle(name)
         if quick:
             cycle = cycle.head(300)
         problem = dp.build_problem(params, cycle, soc_initial, **grid)
         values = dp.backward(problem, progress=progress)
-        correction = EqualSocCorrection(params, cycle, soc_initial, dp_values=values)
+        correction = EqualSocCorrection(params, cycle, soc_initial, dp_values=values,
+                                        dp_options=grid or None)
         for strategy in STRATEGIES:
             options = dict(grid) if strategy == "dp" else {}
             if strategy == "ecms-oracle":
@@ -75,12 +80,13 @@ def run(quick: bool, progress: bool = False):
 
 def markdown(table: pd.DataFrame) -> str:
     """Rows: strategies; columns: cycles; cells: gap at equal final SOC, or the status."""
+    cycles = [c for c in CYCLES if c in set(table.cycle)]
     head = "| strategy | " + " | ".join(
-        f"{c}{' (held out)' if c not in FITTED_ON else ''}" for c in CYCLES) + " |"
-    lines = [head, "|---|" + "---|" * len(CYCLES)]
+        f"{c}{' (held out)' if c not in FITTED_ON else ''}" for c in cycles) + " |"
+    lines = [head, "|---|" + "---|" * len(cycles)]
     for strategy in STRATEGIES:
         cells = []
-        for cycle in CYCLES:
+        for cycle in cycles:
             r = table[(table.cycle == cycle) & (table.strategy == strategy)].iloc[0]
             if r.status != "ok":
                 cells.append(r.status)
@@ -133,16 +139,38 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="300 s heads, coarse DP")
     parser.add_argument("--out", default=str(ROOT / "results" / "ecms_gap_decomposition"))
     parser.add_argument("--progress", action="store_true")
+    parser.add_argument("--cycles", default=",".join(CYCLES),
+                        help="comma-separated subset of " + ", ".join(CYCLES)
+                        + " (one process per cycle runs them in parallel)")
+    parser.add_argument("--soc-grid", type=int, default=None,
+                        help="DP's SOC nodes (default: DP's default; 301 is 8x cheaper)")
+    parser.add_argument("--combine", nargs="+", metavar="DIR",
+                        help="only merge the table.csv of earlier --cycles runs into --out")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    table, results = run(args.quick, args.progress)
+    if args.combine:
+        table = pd.concat([pd.read_csv(Path(d) / "table.csv") for d in args.combine],
+                          ignore_index=True)
+        table.to_csv(out / "table.csv", index=False)
+        block = markdown(table)
+        (out / "table.md").write_text(block + "\n")
+        print(block)
+        return 0
+    cycles = tuple(c.strip() for c in args.cycles.split(",") if c.strip())
+    bad = sorted(set(cycles) - set(CYCLES))
+    if bad or not cycles:
+        parser.error(f"--cycles {args.cycles!r}: allowed values are {', '.join(CYCLES)}")
+    if args.soc_grid is not None and args.soc_grid < 3:
+        parser.error(f"--soc-grid {args.soc_grid}: allowed range is >= 3")
+    table, results = run(args.quick, args.progress, cycles, args.soc_grid)
     table.to_csv(out / "table.csv", index=False)
     block = markdown(table)
     (out / "table.md").write_text(block + "\n")
     print(block)
-    for path in figures(table, results, out):
-        print(f"wrote {path}", file=sys.stderr)
+    if "UDDS" in cycles:
+        for path in figures(table, results, out):
+            print(f"wrote {path}", file=sys.stderr)
     return 0
 
 

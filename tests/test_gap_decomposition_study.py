@@ -18,3 +18,28 @@ def test_quick_study_writes_the_table_and_figures(run_quick_study):
     assert (oracle["gap_to_dp_pct"] > -1.0).all() and (oracle["gap_to_dp_pct"] < 6.0).all()
     assert (out / "factor_udds.png").stat().st_size > 0 and (out / "soc_udds.png").is_file()
     assert "held out" in (out / "table.md").read_text()
+
+
+def test_combine_merges_per_cycle_tables_in_the_cycle_order(tmp_path):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "studies"))
+    try:
+        import ecms_gap_decomposition as study
+    finally:
+        sys.path.pop(0)
+    dirs = []
+    for cycle, gap in (("NEDC", 5.0), ("UDDS", 2.5)):
+        rows = [{"cycle": cycle, "strategy": s, "status": "ok" if s != "ecms" else "failed",
+                 "gap_to_dp_pct": 0.0 if s == "dp" else gap, "soc_final": 0.6, "soc_mean": 0.2}
+                for s in study.STRATEGIES]
+        (tmp_path / cycle).mkdir()
+        pd.DataFrame(rows).to_csv(tmp_path / cycle / "table.csv", index=False)
+        dirs.append(str(tmp_path / cycle))
+    assert study.main(["--combine", *dirs, "--out", str(tmp_path / "all")]) == 0
+    text = (tmp_path / "all" / "table.md").read_text()
+    head = text.splitlines()[0]
+    assert head.index("UDDS") < head.index("NEDC") and "HWFET" not in head
+    assert "+2.5 %" in text and "+5.0 %" in text and "| failed | failed |" in text
+    assert len(pd.read_csv(tmp_path / "all" / "table.csv")) == 2 * len(study.STRATEGIES)
