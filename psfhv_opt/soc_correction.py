@@ -27,6 +27,7 @@ import math
 
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
+from psfhv_opt.simulation import SOC_TOL
 
 __all__ = ["EqualSocCorrection", "METHODS", "NOT_NEEDED", "PLAUSIBLE_G", "RERUN_SOC_TOL"]
 
@@ -103,6 +104,10 @@ class EqualSocCorrection:
         window (one DP run per final SOC)."""
         from psfhv_opt.strategies import dp
 
+        # a replay that ends on a bound carries the admissibility test's round-off
+        # (an ECMS with the flywheel held at rest ends at -1.7e-16)
+        if -SOC_TOL <= soc_final < 0.0 or 1.0 < soc_final <= 1.0 + SOC_TOL:
+            soc_final = min(max(soc_final, 0.0), 1.0)
         if soc_final not in self._reruns:
             self.dp_runs += 1
             result = dp.solve(self.params, self.cycle, self.soc_initial, soc_final=soc_final,

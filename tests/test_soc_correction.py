@@ -35,6 +35,17 @@ def test_the_rerun_credits_ending_high_and_charges_ending_low(params, short):
     assert correction.dp_runs == 3  # to 0.3, 0.35 and 0.27, each once
 
 
+def test_a_final_soc_a_round_off_below_zero_is_corrected_as_zero(params, short):
+    """An ECMS that ends with the flywheel held at rest replays to -1.7e-16: the rerun
+    goes to 0 (the same DP run), not to a ValueError."""
+    correction = EqualSocCorrection(params, short, 0.3, dp_options=_GRID)
+    at_zero, below = correction.correct(100.0, 0.0), correction.correct(100.0, -1.7e-16)
+    assert below == at_zero
+    assert correction.dp_runs == 2  # to 0.3 and to 0, each once
+    with pytest.raises(ValueError, match="soc_final"):
+        correction.dp_value_to_g(-0.01)  # not a round-off: DP's own one-line error
+
+
 def test_the_rerun_brings_dps_own_run_back_to_dp(params, short):
     """Any run from 0.3 to SOC_f uses at least D(0.3 -> SOC_f), so its corrected fuel is at
     least D(0.3 -> 0.3): DP's own run to 0.33, corrected, comes back to D(0.3 -> 0.3), up
