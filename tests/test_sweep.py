@@ -743,11 +743,12 @@ def test_the_standard_cycles_study_runs_every_new_cycle(tmp_path):
     assert summary.total == len(table) == 5 * 2 and table["key"].is_unique
     assert set(table["cycle"]) == {f"{n}[:120s]" for n in ("UDDS", "HWFET", "WLTC3b", "US06", "NEDC")}
     dp = table[table.strategy == "dp"].set_index("cycle")
-    # DP follows the first two minutes of every cycle but US06, whose launch empties the
-    # flywheel from SOC 0.6 (the run stops there; its row shows only reachable values)
+    # DP follows the first two minutes of every cycle. US06's launch empties the flywheel
+    # from SOC 0.6; with the flywheel held the engine drives on, but the charge does not
+    # come back to 0.6 +- 0.05 by 120 s (the row keeps what was reached)
     assert (dp.drop(index="US06[:120s]")["status"] == "ok").all(), dp[["status", "message"]]
-    assert dp.loc["US06[:120s]", "status"] == "infeasible"
-    assert "flywheel SOC" in dp.loc["US06[:120s]", "message"]
+    assert dp.loc["US06[:120s]", "status"] == "soc_window_missed"
+    assert "final SOC" in dp.loc["US06[:120s]", "message"]
     assert table["soc_final"].between(0.0, 1.0).all()
     wltc = load_cycle_head("WLTC", 120.0)
     assert dp.loc["WLTC3b[:120s]", "distance_km"] == pytest.approx(wltc.distance_km)

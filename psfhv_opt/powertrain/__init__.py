@@ -44,8 +44,9 @@ from psfhv_opt.powertrain.demand import (StepDemand, cycle_demand, final_drive_d
 from psfhv_opt.powertrain.engine_off import engine_off_rates, evaluate_engine_off
 from psfhv_opt.powertrain.engine_on import (engine_on_rates, engine_on_rates_feasible,
                                             evaluate_engine_on, omega_c2_from_rest_rad_s)
-from psfhv_opt.powertrain.held import (SOC_REST, evaluate_held, flywheel_brake_ok,
-                                       flywheel_brake_w, held_rates_feasible, held_ratio)
+from psfhv_opt.powertrain.held import (HELD_SPEED_POINTS, SOC_REST, evaluate_held,
+                                       flywheel_brake_ok, flywheel_brake_w,
+                                       held_engine_speeds_rad_s, held_rates_feasible, held_ratio)
 from psfhv_opt.powertrain.lever import (POWER_KEYS, NodeSupply, engine_off_lever_state,
                                         lever_powers, lever_state, node_supply,
                                         ring_torque_at_engine_power_nm,
@@ -81,6 +82,8 @@ __all__ = [
     "classify_mode",
     "POWER_KEYS",
     "SOC_REST",
+    "HELD_SPEED_POINTS",
+    "held_engine_speeds_rad_s",
     "held_ratio",
     "evaluate_held",
     "held_rates_feasible",

@@ -240,18 +240,41 @@ def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm,
     return index, fuel_rate, np.take(soc_rate, index)
 
 
-def omega_c2_from_rest_rad_s(params: PSFHV, omega_c3_rad_s, torque_c3_nm, n_ratio, dt_s):
+def omega_c2_from_rest_rad_s(params: PSFHV, omega_c3_rad_s, torque_c3_nm, n_ratio, dt_s,
+                             iterations: int = 12):
     """Carrier-2 speed [rad/s] at which an engine-on step that starts with the flywheel at
     rest and free is evaluated (numpy; the shapes broadcast like the evaluations').
 
     The lever pushes carrier 2 with -f1 tau; a free rotor at rest accelerates from it
-    (recharge from rest, N > N_fn in traction), or, pushed backwards, stays at rest
-    against the flywheel brake (speed 0: the held mode). The step is evaluated at the
-    mean speed of a start at constant torque, (-f1 tau)+ dt / (2 I_fc): the energy it
-    books, -P_fw dt = -tau f1 w dt, is then I_fc w_end^2 / 2 with w_end = 2 w, the
-    rotor's kinetic energy at the end of the step (exactly, when tau does not depend on
-    w_c2, i.e. in traction). tau is the ring torque with the rotor at rest.
+    (recharge from rest, N > N_fn in traction; engine braking below N_fn), or, pushed
+    backwards, stays at rest against the flywheel brake (speed 0: the held mode). The
+    step is evaluated at the mean speed w of a start at constant torque, the end speed
+    being 2 w: the energy the step stores, dt (-f1 tau w - P_spin(w)), is then the
+    rotor's kinetic energy at its end, I_fc (2 w)^2 / 2. That fixes w by
+    2 I_fc w = dt (-f1 tau(w) - P_spin(w) / w), solved by ``iterations`` secant steps
+    (tau depends on w only in braking; P_spin / w barely). The NLP's release mode writes
+    the same rule as w = w(SOC_end) / 2.
     """
-    lever = _engine_on_lever(params, NUMPY, omega_c3_rad_s, torque_c3_nm, 0.0, np.asarray(n_ratio))
-    push_nm = -lever["f1"] * lever["tau"]
-    return np.maximum(push_nm, 0.0) * (np.asarray(dt_s) / (2.0 * params.inertia_fw_carrier_kg_m2))
+    n_ratio = np.asarray(n_ratio)
+    dt = np.asarray(dt_s, dtype=float)
+    inertia = params.inertia_fw_carrier_kg_m2
+    tiny = 1e-6  # [rad/s]: the spin loss per carrier speed is read from here up
+
+    def target(omega):
+        lever = _engine_on_lever(params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega, n_ratio)
+        safe = np.maximum(omega, tiny)
+        push_nm = -lever["f1"] * lever["tau"] - spin_loss_w(params, safe) / safe
+        return np.maximum(push_nm, 0.0) * (dt / (2.0 * inertia))
+
+    # secant steps on h(w) = target(w) - w from the exact traction value, damped to a
+    # halfway step where the secant is flat or leaves w >= 0
+    previous = 0.0 * n_ratio
+    h_previous = target(previous) - previous
+    omega = previous + h_previous
+    for _ in range(iterations):
+        h = target(omega) - omega
+        slope = (h - h_previous) / np.where(omega != previous, omega - previous, 1.0)
+        secant = omega - h / np.where(np.abs(slope) > 1e-12, slope, -1.0)
+        step = np.where((np.abs(slope) > 1e-12) & (secant >= 0.0), secant, omega + 0.5 * h)
+        previous, h_previous, omega = omega, h, step
+    return omega

@@ -28,11 +28,20 @@ from psfhv_opt.backend import NUMPY
 from psfhv_opt.params import PSFHV
 from psfhv_opt.powertrain.engine_on import engine_on_rates_feasible, evaluate_engine_on
 
-__all__ = ["SOC_REST", "held_ratio", "flywheel_brake_w", "flywheel_brake_ok", "evaluate_held",
-           "held_rates_feasible"]
+__all__ = ["SOC_REST", "HELD_SPEED_POINTS", "held_engine_speeds_rad_s", "held_ratio",
+           "flywheel_brake_w", "flywheel_brake_ok", "evaluate_held", "held_rates_feasible"]
 
 #: SOC [-] at or below which the flywheel is at rest (E <= 1 mJ, the rotor below 0.2 rad/s).
 SOC_REST = 1e-9
+#: Engine speeds of the held candidates of ECMS and DP (250 rpm apart for the default engine).
+HELD_SPEED_POINTS = 23
+
+
+def held_engine_speeds_rad_s(params: PSFHV, points: int = HELD_SPEED_POINTS) -> np.ndarray:
+    """Engine speeds [rad/s] at which ECMS and DP place their held candidates: ``points``
+    evenly spaced from idle to the red line (docs/assumptions.md E8, D8)."""
+    eng = params.engine
+    return np.linspace(eng.omega_idle_rad_s, eng.omega_max_rad_s, points)
 
 
 def held_ratio(params: PSFHV, omega_c3_rad_s, omega_e_rad_s, *, xp=NUMPY):

@@ -125,9 +125,9 @@ def test_held_numpy_and_casadi_agree(params, launch):
 
 def test_a_start_from_rest_books_the_kinetic_energy_of_the_rotor(params, launch):
     """Released at SOC 0, a free rotor pushed by -f1 tau > 0 (recharge, N > N_fn) is
-    evaluated at the mean speed of a constant-torque start: the energy the step books is
-    I_fc w_end^2 / 2 with w_end = 2 w (spin loss apart). Pushed backwards (N < N_fn in
-    traction) it stays at rest: the held mode."""
+    evaluated at the mean speed of a constant-torque start: the energy the step stores
+    (lever power less the spin loss) is I_fc w_end^2 / 2 with w_end = 2 w. Pushed
+    backwards (N < N_fn in traction) it stays at rest: the held mode."""
     n_ratio = np.linspace(0.6, 2.5, 40)[None, :]
     w3, t3 = launch.omega_c3_rad_s[:4, None], launch.torque_c3_nm[:4, None]
     omega = pt.omega_c2_from_rest_rad_s(params, w3, t3, n_ratio, 1.0)
@@ -135,8 +135,8 @@ def test_a_start_from_rest_books_the_kinetic_energy_of_the_rotor(params, launch)
     assert np.all(omega[:, n_ratio[0] < n_fn] == 0.0) and np.all(omega[:, n_ratio[0] > n_fn] > 0)
     out = pt.evaluate_engine_on(params, w3, t3, launch.pwr_wheel_w[:4, None], omega, n_ratio)
     inertia = params.inertia_fw_carrier_kg_m2
-    stored_j = -out["pwr_fw_w"] * 1.0
-    np.testing.assert_allclose(stored_j, 0.5 * inertia * (2.0 * omega) ** 2, rtol=1e-12)
+    stored_j = out["soc_rate_per_s"] * params.flywheel.energy_max_j * 1.0
+    np.testing.assert_allclose(stored_j, 0.5 * inertia * (2.0 * omega) ** 2, rtol=1e-9)
     # evaluate() takes that speed for a free engine-on step at rest, and 0 when held
     step = launch.at(np.array([1]))
     free = pt.evaluate(params, step, 0.0, True, 2.0)
@@ -200,3 +200,21 @@ def test_classify_mode_names_the_held_mode(params):
     assert list(modes) == [pt.Mode.ENGINE_DRIVE_HELD, pt.Mode.ENGINE_DRIVE,
                            pt.Mode.ENGINE_DRIVE_HELD]
     assert 1500 * RPM_TO_RAD_S > params.engine.omega_idle_rad_s
+
+
+def test_the_start_from_rest_rule_holds_in_braking_too(params, udds):
+    """Engine braking below N_fn pushes a free rotor at rest forward; there the ring torque
+    depends on the rotor speed, and the mean speed is a fixed point. Every feasible start
+    from rest on UDDS stores I_fc (2 w)^2 / 2."""
+    demand = pt.cycle_demand(params, udds)
+    ratio = np.linspace(0.5, 2.5, 51)
+    inertia, checked = params.inertia_fw_carrier_kg_m2, 0
+    for k in np.flatnonzero(demand.torque_c3_nm < 0)[::7]:
+        args = (demand.omega_c3_rad_s[k], demand.torque_c3_nm[k])
+        omega = pt.omega_c2_from_rest_rad_s(params, *args, ratio, demand.dt_s[k])
+        out = pt.evaluate_engine_on(params, *args, demand.pwr_wheel_w[k], omega, ratio)
+        ok = out["feasible"] & (omega > 1e-6)
+        stored_j = out["soc_rate_per_s"] * params.flywheel.energy_max_j * demand.dt_s[k]
+        np.testing.assert_allclose(stored_j[ok], 2.0 * inertia * omega[ok] ** 2, rtol=1e-9)
+        checked += int(ok.sum())
+    assert checked > 50

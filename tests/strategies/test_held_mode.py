@@ -14,7 +14,7 @@ import pytest
 from psfhv_opt import performance
 from psfhv_opt import powertrain as pt
 from psfhv_opt.cycles import DriveCycle, load_cycle
-from psfhv_opt.strategies import ecms
+from psfhv_opt.strategies import dp, ecms
 
 ECMS_FACTOR = 2.5  # near the tuned UDDS/HWFET factors (docs/ecms.md, Table 3)
 SLOWDOWN = 1.1  # the trace in time, stretched by 10 %
@@ -88,6 +88,44 @@ def test_ecms_follows_the_acceleration_trace(ecms_on_traces, soc):
         assert frame["mode"].iloc[0] in (pt.Mode.FLYWHEEL_DRIVE, pt.Mode.ASSIST)
         assert result.summary["energy_mj"]["flywheel_brake"] > 0
         assert frame["soc_end"].iloc[-1] == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("soc", [0.0, 0.5])
+def test_dp_follows_the_acceleration_trace_and_is_no_worse_than_ecms(params, traces,
+                                                                    ecms_on_traces, soc):
+    """DP with a free final SOC follows the trace (before the held mode it was infeasible
+    at t = 1 s from SOC 0); at ECMS's final SOC its fuel is ECMS's or less, within the 1 %
+    that separates their ratio grids (DP 101 uniform ratios, ECMS 81 + 16 near N_en; the
+    same 23 held engine speeds)."""
+    grids = {"soc_grid": 601, "ratio_grid": 51}
+    free = dp.solve(params, traces[soc], soc, soc_final=0.5, soc_final_tol=0.5, **grids)
+    assert free.summary["status"] == "ok", free.summary["message"]
+    assert (free.timeseries["mode"] == pt.Mode.ENGINE_DRIVE_HELD).iloc[-3:].all()
+    assert closure(free) < 0.005
+    base = ecms_on_traces[soc]
+    at_ecms = dp.solve(params, traces[soc], soc, soc_final=base.summary["soc_final"], **grids)
+    assert at_ecms.summary["status"] == "ok", at_ecms.summary["message"]
+    assert at_ecms.summary["fuel_g"] <= 1.01 * base.summary["fuel_g"]
+
+
+@pytest.mark.parametrize("name, step, where", [
+    ("hard launches", 6, "step 6 (t = 6 s, v = 70.2 km/h)"),
+    ("US06", 573, "step 573 (t = 573 s, v = 50.8 km/h)")])
+def test_the_first_step_no_mode_can_follow(params, name, step, where):
+    """From SOC 0.6, DP (the optimum over every mode, free final SOC) follows the cycle's
+    first ``step`` steps and not one more: the first step no mode can follow. Hard
+    launches: 3 m/s^2 at 70 km/h needs more than the engine gives through the lever once
+    the flywheel has given its 0.6. US06: the launch at 50.8 km/h and 3.0 m/s^2 after the
+    stop-and-go section, which leaves no way to arrive with the flywheel's share. ECMS
+    stops at that same step and says why."""
+    cycle = hard_launch_cycle() if name == "hard launches" else load_cycle("US06")
+    grids = {"soc_grid": 151, "ratio_grid": 21, "soc_final": 0.5, "soc_final_tol": 0.5}
+    head = lambda n: DriveCycle(name, cycle.time_s[:n + 1], cycle.speed_mps[:n + 1],  # noqa: E731
+                                cycle.grade_percent[:n + 1])
+    assert dp.solve(params, head(step), 0.6, **grids).summary["status"] == "ok"
+    assert dp.solve(params, head(step + 1), 0.6, **grids).summary["status"] == "infeasible"
+    result = ecms.solve(params, cycle, 0.6, equivalence_factor=ECMS_FACTOR)
+    assert result.summary["message"].startswith(where)
 
 
 @pytest.mark.parametrize("name", ["hard launches", "US06"])

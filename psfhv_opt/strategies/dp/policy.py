@@ -9,19 +9,33 @@ import numpy as np
 from psfhv_opt.strategies.dp import core, stages
 from psfhv_opt.strategies.dp.problem import DPProblem
 
-__all__ = ["forward"]
+__all__ = ["forward", "forward_decisions"]
+
+
+def forward_decisions(problem: DPProblem, values: list[core.CostToGo], soc_initial: float):
+    """Policy from the cost-to-go (:func:`psfhv_opt.strategies.dp.recursion.backward`).
+
+    Returns (engine_on, n_ratio, regen_fraction, flywheel_held, soc) with soc of length
+    n_steps + 1; n_ratio is nan where the engine is off, the step's held ratio where the
+    flywheel is held.
+    """
+    ratio = problem.ratio_nodes
+    r = ratio.size
+    choice, soc = core.forward(lambda k, x: stages.candidates(problem, k, x), values,
+                               problem.terminal_cost_g, soc_initial)
+    held = choice >= r + 2
+    engine_on = (choice < r) | held
+    n_cmd = np.where(choice < r, ratio[np.minimum(choice, r - 1)], np.nan)
+    if held.any():
+        column = np.clip(choice - r - 2, 0, problem.held_ratios.shape[1] - 1)
+        n_held = problem.held_ratios[np.arange(choice.size), column]
+        n_cmd = np.where(held, n_held, n_cmd)
+    regen = np.where(choice == r + 1, 0.0, 1.0)
+    return engine_on, n_cmd, regen, held, soc
 
 
 def forward(problem: DPProblem, values: list[core.CostToGo], soc_initial: float):
-    """Policy from the cost-to-go (:func:`psfhv_opt.strategies.dp.recursion.backward`).
-
-    Returns (engine_on, n_ratio, regen_fraction, soc) with soc of length n_steps + 1;
-    n_ratio is nan where the engine is off.
-    """
-    ratio = problem.ratio_nodes
-    choice, soc = core.forward(lambda k, x: stages.candidates(problem, k, x), values,
-                               problem.terminal_cost_g, soc_initial)
-    engine_on = choice < ratio.size
-    n_cmd = np.where(engine_on, ratio[np.minimum(choice, ratio.size - 1)], np.nan)
-    regen = np.where(choice == ratio.size + 1, 0.0, 1.0)
+    """(engine_on, n_ratio, regen_fraction, soc) of :func:`forward_decisions` (engine on
+    includes the held steps)."""
+    engine_on, n_cmd, regen, _, soc = forward_decisions(problem, values, soc_initial)
     return engine_on, n_cmd, regen, soc

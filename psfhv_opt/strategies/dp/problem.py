@@ -3,8 +3,11 @@
 State: flywheel SOC [-] on ``soc_grid`` equally spaced nodes in [soc_min, soc_max]; a fine
 grid of at least 2001 nodes on the last ``endgame_steps`` steps, the end and (by default)
 every step at rest. Controls per step: engine on at each of ``ratio_grid`` equally spaced
-CVT ratios in [n_min, n_max]; engine off with regen_fraction 1 and 0. Terminal cost: a
-linear penalty outside the final-SOC window, evaluated at the continuous final SOC.
+CVT ratios in [n_min, n_max]; engine off with regen_fraction 1 and 0; engine on with the
+flywheel held at the engine speeds of :func:`psfhv_opt.powertrain.held_engine_speeds_rad_s`
+(their ratios per step in ``held_ratios``; the next SOC is exactly 0, the grid's first
+node when soc_min = 0). Terminal cost: a linear penalty outside the final-SOC window,
+evaluated at the continuous final SOC.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ class DPProblem:
     soc_final_tol: float
     soc_penalty_g: float  # [g per unit SOC] outside the window
     dtype: type
+    held_ratios: np.ndarray  # (n_steps, H) float64: N [-] of the held candidates per step
 
     @property
     def n_steps(self) -> int:
@@ -51,7 +55,7 @@ class DPProblem:
 
     @property
     def n_candidates(self) -> int:
-        return self.ratio_nodes.size + 2
+        return self.ratio_nodes.size + 2 + self.held_ratios.shape[1]
 
     def nodes_at(self, k: int) -> np.ndarray:
         """The SOC grid [-] of step k (0 .. n_steps)."""
@@ -118,9 +122,11 @@ def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     fine_steps[demand.n_steps - endgame_steps:] = endgame_steps > 0
     if fine_at_rest:
         fine_steps[:-1] |= at_rest
+    held_ratios = pt.held_ratio(params, np.asarray(demand.omega_c3_rad_s)[:, None],
+                                pt.held_engine_speeds_rad_s(params)[None, :])
     return DPProblem(params=params, demand=demand, soc_nodes=soc_nodes,
                      endgame_nodes=endgame_nodes, endgame_steps=endgame_steps,
                      fine_steps=fine_steps, at_rest=at_rest,
                      ratio_nodes=np.linspace(design.n_min, design.n_max, ratio_grid),
                      soc_final=soc_final, soc_final_tol=soc_final_tol,
-                     soc_penalty_g=soc_penalty_g, dtype=DTYPES[dtype])
+                     soc_penalty_g=soc_penalty_g, dtype=DTYPES[dtype], held_ratios=held_ratios)

@@ -11,7 +11,7 @@ from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
 from psfhv_opt.simulation import simulate
 from psfhv_opt.strategies.dp.core import FEASIBLE_BELOW
-from psfhv_opt.strategies.dp.policy import forward
+from psfhv_opt.strategies.dp.policy import forward_decisions
 from psfhv_opt.strategies.dp.problem import DEFAULT_RATIO_GRID, DEFAULT_SOC_GRID, build_problem
 from psfhv_opt.strategies.dp.recursion import backward, backward_evaluations
 
@@ -47,7 +47,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
                             dtype=dtype)
     values = backward(problem, workers=workers, progress=progress)
     t_backward = time.perf_counter() - start
-    engine_on, n_cmd, regen, soc = forward(problem, values, soc_initial)
+    engine_on, n_cmd, regen, held, soc = forward_decisions(problem, values, soc_initial)
     t_forward = time.perf_counter() - start - t_backward
     value_g = values[0].value_at(soc_initial)
     extra = {
@@ -67,7 +67,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     }
     result = simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_cmd, nan=1.0), regen,
                       strategy="dp", wall_s=None, extra=extra, soc_final_target=problem.soc_final,
-                      soc_trajectory=soc)
+                      soc_trajectory=soc, flywheel_held=held)
     summary = result.summary
     summary["wall_s"] = time.perf_counter() - start
     in_window = abs(summary["soc_final"] - problem.soc_final) <= problem.soc_final_tol + 1e-9

@@ -2,9 +2,12 @@
 shared backward model (:mod:`psfhv_opt.powertrain`).
 
 Candidates per step: engine on at each ratio node (the recursion keeps only the feasible
-ones, :func:`powertrain.engine_on_rates_feasible`), then engine off with regen 1 and with
-regen 0. A stage does not depend on the cost-to-go, so stages can be computed ahead of the
-recursion (:mod:`psfhv_opt.strategies.dp.pipeline`).
+ones, :func:`powertrain.engine_on_rates_feasible`; with the flywheel at rest, SOC <=
+``powertrain.SOC_REST``, they start it from rest), then engine off with regen 1 and with
+regen 0, then engine on with the flywheel held at each held ratio of the step
+(:func:`held_part`: from every SOC the flywheel brake can stop, to SOC 0 exactly). A stage
+does not depend on the cost-to-go, so stages can be computed ahead of the recursion
+(:mod:`psfhv_opt.strategies.dp.pipeline`).
 """
 
 from __future__ import annotations
@@ -15,8 +18,8 @@ from psfhv_opt import powertrain as pt
 from psfhv_opt.strategies.dp.core import BIG, locate
 from psfhv_opt.strategies.dp.problem import DPProblem
 
-__all__ = ["engine_off_part", "engine_on_part", "candidates", "candidates_dense", "stage",
-           "off_blocks", "rest_key", "stage_shared", "OFF_BLOCK_STEPS"]
+__all__ = ["engine_off_part", "engine_on_part", "held_part", "candidates", "candidates_dense",
+           "stage", "off_blocks", "rest_key", "stage_shared", "OFF_BLOCK_STEPS"]
 
 #: Steps whose coarse-grid engine-off part is evaluated in one call.
 OFF_BLOCK_STEPS = 256
@@ -48,43 +51,81 @@ def engine_off_part(problem: DPProblem, k, soc, dtype):
     return feasible, fuel, (soc + off["soc_rate_per_s"] * dt).astype(dtype, copy=False)
 
 
+def _omega_c2(problem: DPProblem, k: int, soc, n_ratio):
+    """Flywheel-carrier speed [rad/s] of engine-on candidates at SOC ``soc`` (..., 1): from
+    the SOC, and where the flywheel is at rest the mean speed of a start from rest per
+    ratio (..., R)."""
+    omega_c2 = pt.omega_c2_rad_s_from_soc(problem.params, soc)
+    rest = soc <= pt.SOC_REST
+    if not np.any(rest):
+        return omega_c2
+    w3, t3, _, dt = _demand_at(problem, k)
+    start = pt.omega_c2_from_rest_rad_s(problem.params, w3, t3, n_ratio, dt).astype(soc.dtype)
+    return np.where(rest, start, omega_c2)
+
+
 def engine_on_part(problem: DPProblem, k: int, soc, dtype):
     """Engine on at every ratio node: feasible mask, fuel [g] and next SOC [-]."""
     w3, t3, _, dt = _demand_at(problem, k)
     soc = np.asarray(soc, dtype=dtype)[..., None]
-    omega_c2 = pt.omega_c2_rad_s_from_soc(problem.params, soc)
-    on = pt.engine_on_rates(problem.params, w3, t3, omega_c2, problem.ratio_nodes.astype(dtype))
+    n_ratio = problem.ratio_nodes.astype(dtype)
+    omega_c2 = _omega_c2(problem, k, soc, n_ratio)
+    on = pt.engine_on_rates(problem.params, w3, t3, omega_c2, n_ratio)
     return on["feasible"], on["fuel_rate_g_s"] * dtype(dt), soc + on["soc_rate_per_s"] * dtype(dt)
+
+
+def held_part(problem: DPProblem, k: int, soc, dtype):
+    """Engine on with the flywheel held, at the step's held ratios: feasible mask (where the
+    engine can and the flywheel brake can stop the rotor from ``soc``), fuel [g] (the same
+    from every SOC: carrier 2 at rest) and next SOC [-], exactly 0."""
+    w3, t3, _, dt = _demand_at(problem, k)
+    n_held = problem.held_ratios[k].astype(dtype)
+    index, fuel_rate, _ = pt.held_rates_feasible(problem.params, w3, t3, n_held, 0.0, dt)
+    engine_ok = np.zeros(n_held.size, dtype=bool)
+    engine_ok[index] = True
+    fuel = np.zeros(n_held.size, dtype=dtype)
+    fuel[index] = fuel_rate * dtype(dt)
+    soc = np.asarray(soc, dtype=dtype)[..., None]
+    brake_ok = np.asarray(pt.flywheel_brake_ok(problem.params, soc, dt), dtype=bool)
+    shape = np.broadcast_shapes(soc.shape, n_held.shape)
+    return (engine_ok & brake_ok, np.broadcast_to(fuel, shape),
+            np.zeros(shape, dtype=dtype))
 
 
 def candidates(problem: DPProblem, k: int, soc: float):
     """Fuel [g] and next SOC [-] of every candidate at step k for one SOC [-] (float64;
     the forward pass's hot path, with the demand and the flywheel speed computed once).
 
-    Returns arrays of length R + 2: engine on at each ratio node, then engine off with
-    regen 1 and with regen 0. Infeasible candidates have fuel ``BIG``. The values are
-    those :func:`engine_on_part` and :func:`engine_off_part` give in float64.
+    Returns arrays of length R + 2 + H: engine on at each ratio node, then engine off with
+    regen 1 and with regen 0, then held. Infeasible candidates have fuel ``BIG``. The values
+    are those :func:`engine_on_part`, :func:`engine_off_part` and :func:`held_part` give in
+    float64.
     """
     params, d = problem.params, problem.demand
     omega_c3, torque_c3, dt = float(d.omega_c3_rad_s[k]), float(d.torque_c3_nm[k]), float(d.dt_s[k])
     soc_now = np.array([float(soc)])
     omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc_now)
-    on = pt.engine_on_rates(params, omega_c3, torque_c3, omega_c2, problem.ratio_nodes)
+    omega_c2_on = _omega_c2(problem, k, soc_now, problem.ratio_nodes)
+    on = pt.engine_on_rates(params, omega_c3, torque_c3, omega_c2_on, problem.ratio_nodes)
     off = pt.engine_off_rates(params, omega_c3, torque_c3, omega_c2, _REGEN_BOTH)
-    r = problem.ratio_nodes.size
-    fuel, soc_next = np.empty(r + 2), np.empty(r + 2)
+    held_ok, held_fuel, held_next = held_part(problem, k, soc_now, np.float64)
+    r, h = problem.ratio_nodes.size, problem.held_ratios.shape[1]
+    fuel, soc_next = np.empty(r + 2 + h), np.empty(r + 2 + h)
     # slice assignment broadcasts the engine-off parts (shape (1,) when not braking)
     fuel[:r] = np.where(on["feasible"], on["fuel_rate_g_s"] * dt, BIG)
-    fuel[r:] = np.where(off["feasible"], 0.0, BIG)
+    fuel[r:r + 2] = np.where(off["feasible"], 0.0, BIG)
+    fuel[r + 2:] = np.where(held_ok[0], held_fuel[0], BIG)
     soc_next[:r] = soc_now + on["soc_rate_per_s"] * dt
-    soc_next[r:] = soc_now + off["soc_rate_per_s"] * dt
+    soc_next[r:r + 2] = soc_now + off["soc_rate_per_s"] * dt
+    soc_next[r + 2:] = held_next[0]
     return fuel, soc_next
 
 
 def candidates_dense(problem: DPProblem, k: int, soc, dtype=np.float64):
     """Every candidate at the SOC values ``soc`` (S,): fuel [g] (BIG where infeasible) and
-    next SOC [-], shape (S, R + 2), in ``dtype`` (the reference recursion's stage)."""
-    parts = (engine_on_part(problem, k, soc, dtype), engine_off_part(problem, k, soc, dtype))
+    next SOC [-], shape (S, R + 2 + H), in ``dtype`` (the reference recursion's stage)."""
+    parts = (engine_on_part(problem, k, soc, dtype), engine_off_part(problem, k, soc, dtype),
+             held_part(problem, k, soc, dtype))
     shape = (np.size(soc), problem.n_candidates)
     feasible, fuel, soc_next = (np.concatenate(
         [np.broadcast_to(part[i], shape[:1] + np.shape(part[i])[-1:]) for part in parts],
@@ -102,6 +143,16 @@ def _sparse_on_part(problem: DPProblem, k: int, soc, dtype):
     n_ratio = problem.ratio_nodes.astype(dtype)
     index, fuel_rate, soc_rate = pt.engine_on_rates_feasible(problem.params, w3, t3, omega_c2,
                                                              n_ratio)
+    rest = int(np.count_nonzero(soc <= pt.SOC_REST))  # the leading nodes (soc ascends)
+    if rest:
+        # a free flywheel at rest starts from rest: those rows at their own speeds
+        start = _omega_c2(problem, k, soc[:rest, None], n_ratio)
+        index_rest, fuel_rest, rate_rest = pt.engine_on_rates_feasible(
+            problem.params, w3, t3, start, n_ratio)
+        moving = index >= rest * n_ratio.size
+        index = np.concatenate([index_rest, index[moving]])
+        fuel_rate = np.concatenate([fuel_rest, fuel_rate[moving]])
+        soc_rate = np.concatenate([rate_rest, soc_rate[moving]])
     bounds = np.searchsorted(index, np.arange(soc.size + 1) * n_ratio.size)
     soc_start = np.repeat(soc, np.diff(bounds))
     return fuel_rate * dtype(dt), soc_start + soc_rate * dtype(dt), index, bounds
@@ -118,10 +169,10 @@ def stage(problem: DPProblem, k: int, off=None, nodes=None) -> list:
     """
     dtype = problem.dtype
     nodes = problem.nodes_at(k) if nodes is None else nodes
-    if problem.at_rest[k]:
+    if problem.at_rest[k] and not problem.params.vehicle.standstill_charging:
         feasible, fuel, soc_next = engine_on_part(problem, k, nodes, dtype)
-        # At rest tau = 0, so every engine-on ratio gives the same next SOC (spin loss only):
-        # the least-fuel feasible ratio dominates the others exactly.
+        # At rest tau = 0 (no standstill charging), so every engine-on ratio gives the same
+        # next SOC (spin loss only): the least-fuel feasible ratio dominates the others.
         best = np.where(feasible, fuel, BIG).argmin(axis=-1)[..., None]
         on = tuple(np.take_along_axis(a, best, axis=-1) for a in (feasible, fuel, soc_next))
         on += (None,)
@@ -129,8 +180,9 @@ def stage(problem: DPProblem, k: int, off=None, nodes=None) -> list:
         fuel, soc_next, _, bounds = _sparse_on_part(problem, k, nodes, dtype)
         on = (True, fuel, soc_next, bounds)
     off = off if off is not None else engine_off_part(problem, k, nodes, dtype)
+    held = held_part(problem, k, nodes, dtype)
     out = []
-    for feasible, fuel, soc_next, bounds in (on, off + (None,)):
+    for feasible, fuel, soc_next, bounds in (on, off + (None,), held + (None,)):
         inside, index, weight = locate(problem.nodes_at(k + 1), soc_next, dtype)
         out.append((np.where(feasible & inside, fuel, dtype(BIG)), index, weight, soc_next,
                     bounds))

@@ -35,9 +35,8 @@ __all__ = ["DEFAULT_RATIO_POINTS", "REGEN_FRACTIONS", "HELD_SPEED_POINTS", "rati
 DEFAULT_RATIO_POINTS = 81
 #: Regeneration shares [-] of the two engine-off candidates, in column order.
 REGEN_FRACTIONS = np.array([1.0, 0.0])
-#: Engine speeds of the held candidates: evenly spaced from idle to the red line (250 rpm
-#: apart for the default engine; E8).
-HELD_SPEED_POINTS = 23
+#: Engine speeds of the held candidates (E8): powertrain's, shared with DP.
+HELD_SPEED_POINTS = pt.HELD_SPEED_POINTS
 _NEAR_EN_POINTS = 16
 _NEAR_EN_RATIO = 0.8
 
@@ -63,8 +62,7 @@ def ratio_grid(params: PSFHV, points: int) -> np.ndarray:
 
 def held_speeds(params: PSFHV) -> np.ndarray:
     """Engine speeds [rad/s] of the held candidates, idle to the red line."""
-    eng = params.engine
-    return np.linspace(eng.omega_idle_rad_s, eng.omega_max_rad_s, HELD_SPEED_POINTS)
+    return pt.held_engine_speeds_rad_s(params, HELD_SPEED_POINTS)
 
 
 def held_ratios(params: PSFHV, demand: pt.StepDemand, steps) -> np.ndarray:

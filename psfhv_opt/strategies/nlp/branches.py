@@ -86,8 +86,12 @@ def kink_arguments(tr, mode: str, x: np.ndarray, p_base: np.ndarray,
     s, n, idx = tr.slices, tr.n_steps, tr.index[mode]
     k, m = tr.n_kinks[mode], idx.size
     row = lambda values: np.asarray(values, dtype=float)[idx].reshape(1, m)  # noqa: E731
+    # the SOC the mode's step functions read: at the start of each step, or at its end
+    from psfhv_opt.strategies.nlp.modes import MODE_SPECS  # (modes imports this module)
+
+    soc = x[s["soc"]][1:n + 1] if MODE_SPECS[mode].soc_at_end else x[s["soc"]][:n]
     arguments, gradients = tr.kinks_numeric[mode](
-        row(x[s["soc"]][:n]), row(x[s["ratio"]]), row(x[s["regen"]]), row(p_base[:n]),
+        row(soc), row(x[s["ratio"]]), row(x[s["regen"]]), row(p_base[:n]),
         row(p_base[n:2 * n]), tr.design_values, signs)
     return (np.asarray(arguments, dtype=float).reshape(k, m),
             np.asarray(gradients, dtype=float).reshape(k, 3, m))

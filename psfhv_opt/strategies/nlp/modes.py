@@ -7,9 +7,11 @@ A schedule assigns one mode to every step. Each mode (:class:`ModeSpec`) says
 * which path rows its steps carry, with their bounds, and
 * the bounds of the step variables (N, engine torque, regenerated share) on its steps.
 
-Three modes exist: ``on`` (:func:`psfhv_opt.powertrain.evaluate_engine_on` at the step's
-N), ``off`` (:func:`~psfhv_opt.powertrain.evaluate_engine_off`, N from the kinematics) and
-``held`` (:func:`~psfhv_opt.powertrain.evaluate_held`: engine on with the flywheel held at
+Four modes exist: ``on`` (:func:`psfhv_opt.powertrain.evaluate_engine_on` at the step's
+N), ``off`` (:func:`~psfhv_opt.powertrain.evaluate_engine_off`, N from the kinematics),
+``release`` (engine on, a free flywheel started from rest: the step starts at SOC 0 and is
+evaluated at half the flywheel speed of its end, the mean speed of a start at constant
+torque, as the replay does; explicit Euler only) and ``held`` (:func:`~psfhv_opt.powertrain.evaluate_held`: engine on with the flywheel held at
 rest; the SOC is 0 at the end of the step, and at its start too except with the explicit
 Euler method, where a held step may start at SOC > 0 and the flywheel brake takes the
 SOC to 0 within the step, as in the replay; at standstill N = N_en and the engine idles). A further mode is one more :class:`ModeSpec` in :data:`MODE_SPECS` and a name in
@@ -37,7 +39,7 @@ __all__ = ["MODES", "MODE_SPECS", "ModeSpec", "StepModel", "model_functions", "s
            "RATIO_ABOVE_N_EN", "TORQUE_TOL_ROW"]
 
 #: The modes of a schedule, in the order their equations and rows are laid out.
-MODES = ("on", "off", "held")
+MODES = ("on", "off", "held", "release")
 #: Design parameters that may enter the step functions as an input (co-design): the
 #: ratios of :data:`psfhv_opt.params.SYMBOLIC_DESIGN_FIELDS` and the flywheel inertia.
 DESIGN_FIELDS = ("k1", "k2", "k3", "k_fd", "k_fw", "flywheel_inertia_kg_m2")
@@ -92,7 +94,9 @@ class ModeSpec:
     [100 N m] and regen on the mode's steps (``braking``, ``standstill``: which of them
     brake, which stand still); ``soc_held`` [-], if not None, the SOC at the end of the
     mode's steps (and at their start, but for ``brake_entry`` with the Euler method:
-    the step may start at any SOC the flywheel brake can stop, its rate -SOC_start / dt).
+    the step may start at any SOC the flywheel brake can stop, its rate -SOC_start / dt);
+    ``soc_start`` [-], if not None, the SOC at the start of its steps; ``soc_at_end``: its
+    step functions read the SOC at the end of the step (explicit Euler only).
     """
 
     name: str
@@ -104,6 +108,8 @@ class ModeSpec:
     bounds: Callable
     soc_held: float | None = None
     brake_entry: bool = False
+    soc_start: float | None = None
+    soc_at_end: bool = False
 
 
 # --- engine on ------------------------------------------------------------------------------
@@ -214,6 +220,27 @@ def _held_bounds(params, braking, standstill, margins):
     return bounds
 
 
+# --- engine on, the flywheel released from rest ---------------------------------------------
+
+def _release_outputs(params, xp, exact, soc, ratio, regen, omega_c3, torque_c3, omega_c2):
+    # ``soc`` is the SOC at the end of the step and ``omega_c2`` its speed: a rotor started
+    # from rest at constant torque turns at half of it on average (the replay's rule,
+    # powertrain.omega_c2_from_rest_rad_s, written without dt).
+    mean = 0.5 * omega_c2
+    out = pt.evaluate_engine_on(params, omega_c3, torque_c3, 0.0 * soc, mean, ratio, xp=xp)
+    return (out["soc_rate_per_s"], out["fuel_rate_g_s"],
+            _engine_path(params, exact, out, ratio, omega_c3, mean))
+
+
+def _suffixed(suffix: str):
+    rows = lambda path, columns, params, margin: [  # noqa: E731
+        (f"{name}_{suffix}", row) for name, row in _on_rows(path, columns, params, margin)]
+    bounds = lambda name, margins: _on_row_bounds(name.removesuffix(f"_{suffix}"), margins)  # noqa: E731
+    names = tuple(f"{name}_{suffix}" for name in (
+        "tie_torque", "omega_e_lo", "omega_e_hi", "wot", "motoring"))
+    return names, rows, bounds
+
+
 #: Mode name -> its :class:`ModeSpec` (read-only).
 MODE_SPECS = types.MappingProxyType({
     "on": ModeSpec("on", True, ("tie_torque", "omega_e_lo", "omega_e_hi", "wot", "motoring"),
@@ -223,12 +250,16 @@ MODE_SPECS = types.MappingProxyType({
     "held": ModeSpec("held", True, tuple(f"{name}_held" for name in (
         "tie_torque", "omega_e_lo", "omega_e_hi", "wot", "motoring")), _held_outputs, _held_rows,
         _held_row_bounds, _held_bounds, soc_held=0.0, brake_entry=True),
+    "release": ModeSpec("release", True, _suffixed("release")[0], _release_outputs,
+                        _suffixed("release")[1], _suffixed("release")[2], _on_bounds,
+                        soc_start=0.0, soc_at_end=True),
 })
 
 
-def schedule_modes(engine_on, flywheel_held=None) -> np.ndarray:
+def schedule_modes(engine_on, flywheel_held=None, from_rest=None) -> np.ndarray:
     """Mode names per step from an engine on/off schedule (bools; ``flywheel_held``, bools,
-    marks the held steps) or from mode names."""
+    marks the held steps, ``from_rest`` the engine-on steps that start a free flywheel
+    from rest) or from mode names."""
     values = np.asarray(engine_on).ravel()
     if values.dtype.kind in "USO":
         bad = sorted(set(values.tolist()) - set(MODES))
@@ -236,6 +267,9 @@ def schedule_modes(engine_on, flywheel_held=None) -> np.ndarray:
             raise ValueError(f"schedule modes {bad}: allowed values are {', '.join(MODES)}")
         return values.astype(str)
     modes = np.where(values.astype(bool), "on", "off")
+    if from_rest is not None:
+        modes = np.where(np.asarray(from_rest, dtype=bool).ravel() & (modes == "on"), "release",
+                         modes)
     if flywheel_held is not None:
         modes = np.where(np.asarray(flywheel_held, dtype=bool).ravel(), "held", modes)
     return modes

@@ -88,7 +88,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
           schedule_options: dict | None = None, soc_final: float | None = None,
           method: str = "euler", degree: int = 3, warm_start: bool = True,
           max_iter: int = 300, tol: float = 1e-6, margin_omega_e_rad_s: float = 1.0,
-          margin_ratio: float = 1e-3, margin_torque_nm: float = 0.5, margin_soc: float = 1e-4,
+          margin_ratio: float = 1e-3, margin_torque_nm: float = 0.5, margin_soc: float = 1e-6,
           margin_shift_per_s: float = 1e-3, abs_epsilon: float | None = None,
           fix_branches: bool = True, branch_passes: int = 3, ipopt_options: dict | None = None,
           expand: bool = False, verbose: bool = False, progress: bool = False,
@@ -147,7 +147,10 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     # Engine-on steps with carrier 2 at rest are the held mode (the flywheel brake's, or a
     # free flywheel that stays at rest); the NLP holds their SOC at 0.
     held = frame["mode"].to_numpy() == pt.Mode.ENGINE_DRIVE_HELD
-    schedule_steps = schedule_modes(frame["engine_on"].to_numpy(bool), held)
+    # engine-on steps that start a free flywheel from rest (the replay's start from rest)
+    from_rest = frame["engine_on"].to_numpy(bool) & ~held & \
+        (frame["soc"].to_numpy(float) <= pt.SOC_REST)
+    schedule_steps = schedule_modes(frame["engine_on"].to_numpy(bool), held, from_rest)
     on = schedule_steps != "off"
     regen = regen_from_result(params, frame, demand)
 

@@ -92,6 +92,10 @@ def build_transcription(params: PSFHV, engine_on, method: str = "euler", degree:
     schedule = tuple(schedule_modes(engine_on).tolist())
     if method not in METHODS:
         raise ValueError(f"method = {method!r}: allowed values are {', '.join(METHODS)}")
+    at_end = sorted({m for m in schedule if MODE_SPECS[m].soc_at_end})
+    if at_end and method != "euler":
+        raise ValueError(f"schedule modes {at_end} need method = 'euler' (their steps are "
+                         f"evaluated at the SOC of their end); got {method!r}")
     if len(schedule) < 1:
         raise ValueError("engine_on: the schedule needs at least one step")
     if not isinstance(degree, int) or not 2 <= degree <= 6:
@@ -140,7 +144,8 @@ def cycle_graph(models: dict, modes: np.ndarray, method: str, degree: int, block
         return ca.horzcat(*rates)[:, order], ca.horzcat(*fuels)[:, order]
 
     # --- objective and dynamics (collocated SOC, exact N integrator) ------------------
-    nodes = {m: maps[m][1](columns(soc_start, m), *step_args(m)) for m in maps}
+    nodes = {m: maps[m][1](columns(soc_end if MODE_SPECS[m].soc_at_end else soc_start, m),
+                           *step_args(m)) for m in maps}
     rate_start = ca.horzcat(*[nodes[m][0] for m in maps])[:, order]
     fuel_start = ca.horzcat(*[nodes[m][1] for m in maps])[:, order]
     if method == "euler":
@@ -245,6 +250,8 @@ def bounds(tr, demand: pt.StepDemand, soc_initial: float, soc_final: float, marg
             lbx[at(name)], ubx[at(name)] = soc_lo, soc_hi
     for m in MODES:
         spec, steps = MODE_SPECS[m], tr.index[m]
+        if spec.soc_start is not None and steps.size:
+            lbx[at("soc")][steps] = ubx[at("soc")][steps] = spec.soc_start
         if spec.soc_held is None or not steps.size:
             continue
         held = spec.soc_held
@@ -254,7 +261,9 @@ def bounds(tr, demand: pt.StepDemand, soc_initial: float, soc_final: float, marg
             fw = params.flywheel
             limit = np.minimum(fw.brake_energy_max_j, fw.brake_power_max_w
                                * np.asarray(demand.dt_s, dtype=float)[steps]) / fw.energy_max_j
-            lbx[at("soc")][steps] = held
+            # entered from a free step: the brake takes at least the SOC margin, so that
+            # the free step ends inside its bounds whatever Ipopt's bound relaxation
+            lbx[at("soc")][steps] = held + soc_lo
             ubx[at("soc")][steps] = np.minimum(ubx[at("soc")][steps], held + limit)
             nodes = steps + 1
         else:

@@ -86,3 +86,51 @@ def test_sparse_stage_keeps_the_feasible_candidates_of_the_dense_one(params, udd
         np.testing.assert_array_equal(on[0][in_grid], fuel[feasible][in_grid])
         checked_moving += 1
     assert checked_rest > 0 and checked_moving > 0
+
+
+def test_held_part_is_the_held_model_and_lands_on_soc_0_exactly(params, udds):
+    """The held candidates of a stage: powertrain.evaluate_held at the step's held ratios
+    (engine speeds placed by held_ratio), feasible from every node the flywheel brake can
+    stop, and the next SOC exactly 0: the grid's first node, weight 0 (no interpolation
+    with a neighbour, whatever its value)."""
+    problem = dp.build_problem(params, udds, 0.6, soc_grid=101, ratio_grid=21)
+    nodes = problem.nodes_at(1)
+    limit = params.flywheel.brake_energy_max_j / params.flywheel.energy_max_j
+    demand, checked = problem.demand, 0
+    for k in (0, 25, 60, 200, 450):
+        feasible, fuel, soc_next = stages.held_part(problem, k, nodes, np.float64)
+        want = pt.evaluate_held(params, demand.omega_c3_rad_s[k], demand.torque_c3_nm[k],
+                                demand.pwr_wheel_w[k], problem.held_ratios[k][None, :],
+                                nodes[:, None], demand.dt_s[k])
+        np.testing.assert_array_equal(feasible, want["feasible"])
+        want_fuel = np.broadcast_to(want["fuel_rate_g_s"] * demand.dt_s[k], feasible.shape)
+        np.testing.assert_allclose(fuel[feasible], want_fuel[feasible], rtol=1e-12)
+        assert not feasible[nodes > limit * (1 + 1e-9)].any() and feasible[0].any()
+        assert np.all(soc_next == 0.0)
+        inside, index, weight = dp.core.locate(nodes, soc_next, np.float64)
+        assert inside.all() and np.all(index == 0) and np.all(weight == 0.0)
+        checked += int(feasible.sum())
+    assert checked > 100
+
+
+def test_a_free_flywheel_at_soc_0_starts_from_rest_in_the_dp_candidates(params, udds):
+    """At SOC 0 the engine-on candidates are evaluated as the replay does (the mean speed
+    of a start from rest), in the forward pass and in the recursion's sparse part."""
+    problem = dp.build_problem(params, udds, 0.0, soc_grid=61, ratio_grid=41, dtype="float64")
+    r = problem.ratio_nodes.size
+    spun_up = 0
+    # UDDS steps where a start from rest is feasible: braking at 30 and 32 km/h (engine
+    # braking below N_fn pushes the rotor forward), cruising at 76 km/h (recharge)
+    for k in (37, 51, 204, 213):
+        assert not problem.at_rest[k]
+        fuel, soc_next = stages.candidates(problem, k, 0.0)
+        ok = fuel[:r] < dp.BIG
+        for j in np.flatnonzero(ok):
+            out = pt.evaluate(params, problem.demand.at(k), 0.0, True, problem.ratio_nodes[j])
+            assert soc_next[j] == pytest.approx(out["soc_rate_per_s"].item()
+                                                * problem.demand.dt_s[k], abs=1e-15)
+            spun_up += soc_next[j] > 0
+        _, _, _, sparse_next, bounds = stages.stage(problem, k)[0]
+        np.testing.assert_allclose(np.sort(sparse_next[bounds[0]:bounds[1]]),
+                                   np.sort(soc_next[:r][ok]), rtol=1e-12, atol=1e-15)
+    assert spun_up > 0  # recharge from rest (N > N_fn) spins the flywheel up

@@ -55,8 +55,9 @@ def test_sign_fixed_model_equals_the_exact_model_on_its_branch(params):
     # Counted at commit ae2c57b, before the namespace was passed in (the recorder then
     # patched a shared namespace and read the caller's module name); the count must stay.
     # Held (carrier 2 at rest): the on-kinks that do not depend on w_c2, |f2 w_e| =
-    # |f3 w_c3| and |f1 w_c2| = 0 are no decision's.
-    ("throughput", {"on": 6, "off": 3, "held": 4}), ("lumped", {"on": 3, "off": 1, "held": 3})])
+    # |f3 w_c3| and |f1 w_c2| = 0 are no decision's. Release: the on-kinks.
+    ("throughput", {"on": 6, "off": 3, "held": 4, "release": 6}),
+    ("lumped", {"on": 3, "off": 1, "held": 3, "release": 3})])
 def test_branches_the_nlp_sign_fixes_are_the_models_own(params, udds, loss_model, kinks):
     params = dataclasses.replace(params, transmission=dataclasses.replace(
         params.transmission, loss_model=loss_model))

@@ -44,6 +44,36 @@ def test_held_step_functions_are_the_shared_held_model(params):
             assert float(fuel) == pytest.approx(float(want["fuel_rate_g_s"]), rel=1e-12)
 
 
+def test_release_step_functions_are_the_replays_start_from_rest(params):
+    """The release mode reads the SOC at the end of its step: evaluated at half that
+    flywheel speed, the Euler step from SOC 0 lands on the end SOC the replay computes
+    with powertrain.omega_c2_from_rest_rad_s (the same fixed point). (The exact model:
+    its kinks unfixed.)"""
+    models = model_functions(params)
+    # cruising at 76 km/h (recharge from rest) and braking at 30 km/h (engine braking
+    # below N_fn), two UDDS steps where a start from rest is feasible
+    checked = 0
+    for omega_c3, torque_c3 in ((150.8, 65.6), (58.9, -272.9)):
+        checked += _release_matches(models, omega_c3, torque_c3, params)
+    assert checked > 6
+
+
+def _release_matches(models, omega_c3, torque_c3, params) -> int:
+    dt = 1.0
+    ratio = np.linspace(0.5, 2.5, 41)
+    mean = pt.omega_c2_from_rest_rad_s(params, omega_c3, torque_c3, ratio, dt)
+    replay = pt.evaluate_engine_on(params, omega_c3, torque_c3, 0.0, mean, ratio)
+    soc_end = replay["soc_rate_per_s"] * dt
+    checked = 0
+    for j in np.flatnonzero(replay["feasible"] & (mean > 0)):
+        rate, fuel = models["release"].point(soc_end[j], ratio[j], 1.0, omega_c3, torque_c3,
+                                             ca.DM(0, 1), ca.DM(0, 1))
+        assert float(rate) * dt == pytest.approx(soc_end[j], rel=1e-9)
+        assert float(fuel) == pytest.approx(replay["fuel_rate_g_s"][j], rel=1e-9)
+        checked += 1
+    return checked
+
+
 def test_design_input_matches_the_numeric_model(params):
     # The design fields as an input of the step functions: at the paper's numbers the
     # values equal those of the functions built on the numeric design.

@@ -72,7 +72,7 @@ def test_bounds_follow_each_modes_spec(params, udds):
 def test_held_steps_end_at_soc_0_and_may_start_from_the_brakes_limit(params, udds):
     """Held steps: the SOC is 0 at their end; with Euler a held step after a free one may
     start at any SOC the flywheel brake can stop (its rate is then -SOC/dt), otherwise
-    its start is held at 0 too. At standstill N = N_en."""
+    its start is held at 0 too. At standstill N = N_en. A release step starts at 0."""
     cycle = udds.head(40)
     demand = pt.cycle_demand(params, cycle)
     modes = np.where(demand.pwr_wheel_w > 5e3, "on", "off").astype(object)
@@ -85,9 +85,16 @@ def test_held_steps_end_at_soc_0_and_may_start_from_the_brakes_limit(params, udd
         lbx, ubx, _, _ = bounds(tr, demand, 0.5, 0.5, margins)
         soc_lo, soc_hi = lbx[tr.slices["soc"]], ubx[tr.slices["soc"]]
         assert np.all(soc_lo[21:25] == 0.0) and np.all(soc_hi[21:25] == 0.0)
-        assert soc_lo[20] == 0.0
+        # entered from a free step: the brake takes at least the SOC margin (Euler)
+        assert soc_lo[20] == (margins["soc"] if method == "euler" else 0.0)
         assert soc_hi[20] == (pytest.approx(limit) if method == "euler" else 0.0)
     n_en = params.design.k3 / params.design.k2
+    modes[30] = "release"
+    with pytest.raises(ValueError, match="need method = 'euler'"):
+        nlp.build_transcription(params, modes.astype(str), "trapezoidal")
+    tr = nlp.build_transcription(params, modes.astype(str), "euler")
+    lbx, ubx, _, _ = bounds(tr, demand, 0.5, 0.5, margins)
+    assert lbx[tr.slices["soc"]][30] == ubx[tr.slices["soc"]][30] == 0.0
     modes[0:3] = "held"  # UDDS starts at rest
     tr = nlp.build_transcription(params, modes.astype(str), "euler")
     lbx, ubx, _, _ = bounds(tr, demand, 0.0, 0.5, margins)
