@@ -43,7 +43,7 @@ from psfhv_opt.strategies.dp import BIG, CostToGo, core
 jax, jnp = require_jax()
 
 __all__ = ["Layout", "layout", "wheel_inputs", "backward", "backward_designs", "forward",
-           "cost_to_go"]
+           "forward_decisions", "cost_to_go"]
 
 # The window share the numpy problem's terminal cost treats as free (DPProblem.terminal_cost_g;
 # tests/compiled/test_dp.py checks that the two terminal costs agree).
@@ -165,19 +165,25 @@ def _interp(values, index, weight):
 
 
 def _stage(spec: Layout, params, fine: bool, at_rest: bool, omega_c3, torque_c3, dt_s,
-           dtype):
+           n_held, omega_c2_start, dtype):
     """Stage data of one step on its grid: per part (engine on at every ratio node, engine
-    off with regen 1 and 0) the fuel [g] (BIG where infeasible) and the next SOC [-].
+    off with regen 1 and 0, engine on with the flywheel held at the step's held ratios
+    ``n_held`` (H,)) the fuel [g] (BIG where infeasible) and the next SOC [-] (exactly 0
+    for the held part, as in :func:`psfhv_opt.strategies.dp.stages.held_part`).
+    ``omega_c2_start`` (R,) [rad/s]: the start from rest per ratio node
+    (:func:`~psfhv_opt.compiled.model.start_speeds`), read at SOC 0.
 
     At rest only the least-fuel feasible ratio is kept (tau = 0, so every ratio gives the
-    same next SOC), as in the numpy recursion.
+    same next SOC), as in the numpy recursion; with standstill charging (A16) the ratios
+    give different next SOCs, and all are kept.
     """
     nodes = spec.nodes(fine, dtype)[:, None]
     big = dtype(BIG)
     fuel_rate, soc_rate, feasible = model.engine_on_rates(params, omega_c3, torque_c3, nodes,
-                                                          spec.ratio_nodes(dtype)[None, :])
+                                                          spec.ratio_nodes(dtype)[None, :],
+                                                          omega_c2_start[None, :])
     fuel, soc_next = fuel_rate * dt_s, nodes + soc_rate * dt_s
-    if at_rest:
+    if at_rest and not spec.base.vehicle.standstill_charging:
         best = jnp.argmin(jnp.where(feasible, fuel, big), axis=-1)[:, None]
         feasible, fuel, soc_next = (jnp.take_along_axis(a, best, axis=-1)
                                     for a in (feasible, fuel, soc_next))
@@ -185,7 +191,12 @@ def _stage(spec: Layout, params, fine: bool, at_rest: bool, omega_c3, torque_c3,
         params, omega_c3, torque_c3, nodes, jnp.asarray(_REGEN_BOTH, dtype)[None, :])
     off_next = nodes + off_rate * dt_s
     off_fuel = jnp.where(jnp.broadcast_to(off_feasible, off_next.shape), dtype(0.0), big)
-    return jnp.where(feasible, fuel, big), soc_next, off_fuel, off_next
+    held_rate, _, held_ok = model.held_rates(params, omega_c3, torque_c3, nodes,
+                                             n_held[None, :], dt_s)
+    held_ok = jnp.broadcast_to(held_ok, (nodes.shape[0], n_held.shape[0]))
+    held_fuel = jnp.where(held_ok, held_rate * dt_s, big)
+    return (jnp.where(feasible, fuel, big), soc_next, off_fuel, off_next, held_fuel,
+            jnp.zeros(held_fuel.shape, dtype))
 
 
 def _pad_rows(stage, rows: int):
@@ -193,19 +204,19 @@ def _pad_rows(stage, rows: int):
                  for a in stage)
 
 
-def _tables(spec: Layout, params, fine_steps, fine_inputs, dtype):
+def _tables(spec: Layout, params, fine_steps, fine_inputs, rest_inputs, dtype):
     """Stages that do not change along the cycle or are few, evaluated before the scan:
-    per rest key the stage at rest, and the stage of every moving step on the fine grid
-    (the endgame); padded to the fine grid's rows. Both are materialised arrays, so the
-    recursion's gathers read their indices from memory."""
-    rest = [_pad_rows(_stage(spec, params, fine, True, 0.0, 0.0, dtype(dt), dtype),
-                      spec.fine_grid) for dt, fine in spec.rest_keys]
+    per rest key the stage at rest (``rest_inputs``: its held ratios and starts from
+    rest), and the stage of every moving step on the fine grid (the endgame); padded to
+    the fine grid's rows. Both are materialised arrays, so the recursion's gathers read
+    their indices from memory."""
+    rest = [_pad_rows(_stage(spec, params, fine, True, 0.0, 0.0, dtype(dt), *extra, dtype),
+                      spec.fine_grid) for (dt, fine), extra in zip(spec.rest_keys, rest_inputs)]
     rest = tuple(jnp.stack(parts) for parts in zip(*rest)) if rest else None
     moving_fine = None
     if fine_steps:
-        omega_c3, torque_c3, dt_s = fine_inputs
-        moving_fine = jax.vmap(lambda w3, t3, dt: _stage(spec, params, True, False, w3, t3, dt,
-                                                         dtype))(omega_c3, torque_c3, dt_s)
+        moving_fine = jax.vmap(lambda w3, t3, dt, n_held, start: _stage(
+            spec, params, True, False, w3, t3, dt, n_held, start, dtype))(*fine_inputs)
     return rest, moving_fine
 
 
@@ -225,9 +236,8 @@ def _branch(spec: Layout, kind: tuple, tables):
             stage = tuple(a[table_index, :count] for a in moving_fine)
         else:
             stage = coarse_stage
-        fuel_on, next_on, fuel_off, next_off = stage
         best = None
-        for fuel, soc_next in ((fuel_on, next_on), (fuel_off, next_off)):
+        for fuel, soc_next in zip(stage[0::2], stage[1::2]):  # the parts of the stage
             inside, index, weight = _locate(spec, fine_next, soc_next, dtype)
             cost = jnp.where(inside, fuel, big)
             if last:
@@ -250,37 +260,46 @@ def _backward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, kind_i
     the interpolation (which would evaluate it once per gathered element, unvectorised)."""
     dtype = jnp.dtype(spec.dtype).type
     params = model.traced_params(spec.base, design.astype(dtype))
-    omega_c3, torque_c3 = model.c3_demand(model.traced_params(spec.base, design),
-                                          omega_wheel, torque_wheel)
+    params64 = model.traced_params(spec.base, design)
+    omega_c3, torque_c3 = model.c3_demand(params64, omega_wheel, torque_wheel)
+    # in float64, then in the working precision (as DPProblem.held_ratios and the numpy
+    # stages' starts from rest): the held ratios and the starts from rest per step
+    ratio64 = spec.ratio_nodes(dtype).astype(jnp.float64)
+    held_n = model.held_ratios(params64, omega_c3[:, None]).astype(dtype)
+    start = model.start_speeds(params64, omega_c3[:, None], torque_c3[:, None], ratio64[None, :],
+                               dt_s[:, None]).astype(dtype)
+    rest_inputs = [(model.held_ratios(params64, 0.0).astype(dtype),
+                    model.start_speeds(params64, 0.0, 0.0, ratio64, dt).astype(dtype))
+                   for dt, _ in spec.rest_keys]
     omega_c3, torque_c3, dt_s = (a.astype(dtype) for a in (omega_c3, torque_c3, dt_s))
     fine_index = np.asarray(fine_moving_steps, dtype=int)
-    fine_inputs = tuple(a[fine_index] for a in (omega_c3, torque_c3, dt_s))
-    tables = _tables(spec, params, len(fine_moving_steps), fine_inputs, dtype)
+    fine_inputs = tuple(a[fine_index] for a in (omega_c3, torque_c3, dt_s, held_n, start))
+    tables = _tables(spec, params, len(fine_moving_steps), fine_inputs, rest_inputs, dtype)
     branches = [_branch(spec, kind, tables) for kind in spec.kinds]
 
-    def coarse_stage(w3, t3, dt):
-        return _stage(spec, params, False, False, w3, t3, dt, dtype)
+    def coarse_stage(w3, t3, dt, n_held, omega_start):
+        return _stage(spec, params, False, False, w3, t3, dt, n_held, omega_start, dtype)
 
     empty = jax.tree_util.tree_map(lambda a: jnp.full(a.shape, BIG, a.dtype), jax.eval_shape(
-        coarse_stage, omega_c3[0], torque_c3[0], dt_s[0]))
+        coarse_stage, omega_c3[0], torque_c3[0], dt_s[0], held_n[0], start[0]))
 
-    def stage_or_empty(compute, w3, t3, dt):
-        return jax.lax.cond(compute, coarse_stage, lambda *_: empty, w3, t3, dt)
+    def stage_or_empty(compute, *inputs):
+        return jax.lax.cond(compute, coarse_stage, lambda *_: empty, *inputs)
 
     # The stage of step k - 1 (for k = 0: nothing), computed while step k recurses.
     previous = lambda a: jnp.concatenate([a[:1] * 0, a[:-1]])  # noqa: E731
     xs = (kind_index, table_index, previous(coarse_moving), previous(omega_c3),
-          previous(torque_c3), previous(dt_s))
+          previous(torque_c3), previous(dt_s), previous(held_n), previous(start))
 
     def body(carry, x):
         values_next, stage = carry
-        kind, index, compute, w3, t3, dt = x
+        kind, index, compute, *inputs = x
         values = jax.lax.switch(kind, branches, values_next, stage, index)
-        return (values, stage_or_empty(compute, w3, t3, dt)), values
+        return (values, stage_or_empty(compute, *inputs)), values
 
     last = len(dt_s) - 1
     first_stage = stage_or_empty(coarse_moving[last], omega_c3[last], torque_c3[last],
-                                 dt_s[last])
+                                 dt_s[last], held_n[last], start[last])
     _, values = jax.lax.scan(body, (values_end.astype(dtype), first_stage), xs, reverse=True)
     return values
 
@@ -340,16 +359,25 @@ def _forward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, next_fi
     omega_c3, torque_c3 = model.c3_demand(params, omega_wheel, torque_wheel)
     ratio = spec.ratio_nodes(f64)
 
+    held_n = model.held_ratios(params, omega_c3[:, None])
+    start = model.start_speeds(params, omega_c3[:, None], torque_c3[:, None], ratio[None, :],
+                               dt_s[:, None])
+
     def body(soc, xs):
-        w3, t3, dt, fine_next, is_last, values = xs
+        w3, t3, dt, n_held, omega_start, fine_next, is_last, values = xs
         soc_now = soc[None]
-        fuel_rate, soc_rate, feasible = model.engine_on_rates(params, w3, t3, soc_now, ratio)
+        fuel_rate, soc_rate, feasible = model.engine_on_rates(params, w3, t3, soc_now, ratio,
+                                                              omega_start)
         off_rate, off_feasible, _ = model.engine_off_rates(params, w3, t3, soc_now,
                                                            jnp.asarray(_REGEN_BOTH, f64))
         off_feasible = jnp.broadcast_to(off_feasible, off_rate.shape)
+        held_rate, _, held_ok = model.held_rates(params, w3, t3, soc_now, n_held, dt)
+        held_ok = jnp.broadcast_to(held_ok, n_held.shape)
         fuel = jnp.concatenate([jnp.where(feasible, fuel_rate * dt, BIG),
-                                jnp.where(off_feasible, 0.0, BIG)])
-        soc_next = jnp.concatenate([soc_now + soc_rate * dt, soc_now + off_rate * dt])
+                                jnp.where(off_feasible, 0.0, BIG),
+                                jnp.where(held_ok, held_rate * dt, BIG)])
+        soc_next = jnp.concatenate([soc_now + soc_rate * dt, soc_now + off_rate * dt,
+                                    jnp.zeros(n_held.shape, f64)])
         count = jnp.where(fine_next, spec.fine_grid, spec.soc_grid)
         located = [_locate(spec, fine, soc_next, f64) for fine in (False, True)]
         inside, index, weight = (jnp.where(fine_next, fine_part, coarse_part)
@@ -362,7 +390,7 @@ def _forward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, next_fi
         best = jnp.argmin(fuel + to_go)
         return soc_next[best], (best, soc_next[best])
 
-    xs = (omega_c3, torque_c3, dt_s, next_fine, last, values_next)
+    xs = (omega_c3, torque_c3, dt_s, held_n, start, next_fine, last, values_next)
     _, (best, soc) = jax.lax.scan(body, jnp.asarray(soc_initial, f64), xs)
     return best, soc
 
@@ -370,10 +398,11 @@ def _forward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, next_fi
 _forward_jit = jax.jit(_forward_impl, static_argnums=0)
 
 
-def forward(problem, cycle, values: np.ndarray, soc_initial: float, design=None):
-    """Policy from the cost-to-go at the actual SOC (float64), as the numpy ``forward``:
-    returns (engine_on, n_ratio, regen_fraction, soc), soc of length n_steps + 1, n_ratio
-    nan where the engine is off. ``values`` is :func:`backward`'s array."""
+def forward_decisions(problem, cycle, values: np.ndarray, soc_initial: float, design=None):
+    """Policy from the cost-to-go at the actual SOC (float64), as the numpy
+    ``policy.forward_decisions``: returns (engine_on, n_ratio, regen_fraction,
+    flywheel_held, soc), soc of length n_steps + 1, n_ratio nan where the engine is off
+    and the held ratio where the flywheel is held. ``values`` is :func:`backward`'s array."""
     spec, _ = layout(problem)
     design = model.design_vector(problem.params) if design is None else np.asarray(design, float)
     omega_wheel, torque_wheel, dt_s, values_end = _inputs(problem, spec, cycle)
@@ -385,10 +414,20 @@ def forward(problem, cycle, values: np.ndarray, soc_initial: float, design=None)
                                  problem.fine_steps[1:], last, values_next, float(soc_initial))
         best, soc = np.asarray(best), np.asarray(soc)
     r = spec.ratio_grid
-    engine_on = best < r
-    n_ratio = np.where(engine_on, problem.ratio_nodes[np.minimum(best, r - 1)], np.nan)
+    held = best >= r + 2
+    n_ratio = np.where(best < r, problem.ratio_nodes[np.minimum(best, r - 1)], np.nan)
+    column = np.clip(best - r - 2, 0, problem.held_ratios.shape[1] - 1)
+    n_ratio = np.where(held, problem.held_ratios[np.arange(n), column], n_ratio)
     regen = np.where(best == r + 1, 0.0, 1.0)
-    return engine_on, n_ratio, regen, np.concatenate([[float(soc_initial)], soc])
+    return (best < r) | held, n_ratio, regen, held, np.concatenate([[float(soc_initial)], soc])
+
+
+def forward(problem, cycle, values: np.ndarray, soc_initial: float, design=None):
+    """(engine_on, n_ratio, regen_fraction, soc) of :func:`forward_decisions` (engine on
+    includes the held steps)."""
+    engine_on, n_ratio, regen, _, soc = forward_decisions(problem, cycle, values, soc_initial,
+                                                          design)
+    return engine_on, n_ratio, regen, soc
 
 
 def cost_to_go(problem, values: np.ndarray) -> list[CostToGo]:

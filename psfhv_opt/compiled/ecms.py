@@ -4,8 +4,10 @@
 candidate evaluated through the shared model at the SOC reached; the admissible one
 with the least P_fuel + s P_storage; ties to the lowest index) for a vector of constant
 factors s: one ``jax.lax.scan`` over the steps, every factor's pass advanced together
-(float64). The candidate set is :func:`~psfhv_opt.strategies.ecms.ratio_grid` plus the
-two engine-off candidates, the admissibility rule is
+(float64). The candidate set is the exact method's: engine on at
+:func:`~psfhv_opt.strategies.ecms.ratio_grid` (a free flywheel at rest started from
+rest), the two engine-off candidates, and engine on with the flywheel held at the
+:data:`~psfhv_opt.powertrain.HELD_SPEED_POINTS` engine speeds; the admissibility rule is
 :func:`~psfhv_opt.strategies.ecms.candidates.admissible`'s.
 
 :func:`find_factor_batched` tunes s for charge sustenance with it: a batch of factors
@@ -64,12 +66,23 @@ def _passes_impl(base: PSFHV, grid_size: int, design, grid, grid_valid, omega_wh
     energy_max = params.flywheel.energy_max_j
     dn_max = params.design.dn_max_per_s
     batch = factors.shape[0]
+    # per step, before the loop: the held candidates' ratios and the starts from rest
+    held_n = model.held_ratios(params, omega_c3[:, None])
+    start = model.start_speeds(params, omega_c3[:, None], torque_c3[:, None], grid[None, :],
+                               dt_s[:, None])
 
     def body(carry, x):
         soc, n_prev, stopped, bound = carry
-        w3, t3, dt, k = x
+        w3, t3, dt, n_held, omega_start, k = x
         fuel_rate, on_rate, on_ok = model.engine_on_rates(params, w3, t3, soc[:, None],
-                                                          grid[None, :])
+                                                          grid[None, :], omega_start[None, :])
+        held_rate_fuel, held_rate, held_ok = model.held_rates(params, w3, t3, soc[:, None],
+                                                              n_held[None, :], dt)
+        shape_held = (batch, n_held.shape[0])
+        held_ok = jnp.broadcast_to(held_ok, shape_held)
+        held_fuel_w = jnp.where(held_ok, jnp.broadcast_to(held_rate_fuel, shape_held) * lhv / 1e3,
+                                0.0)
+        held_rate = jnp.where(held_ok, jnp.broadcast_to(held_rate, shape_held), 0.0)
         off_rate, off_ok, off_ratio = model.engine_off_rates(
             params, w3, t3, soc[:, None], jnp.asarray(REGEN_FRACTIONS)[None, :])
         shape_off = (batch, REGEN_FRACTIONS.size)
@@ -103,25 +116,31 @@ def _passes_impl(base: PSFHV, grid_size: int, design, grid, grid_valid, omega_wh
 
         on = part(on_fuel_w, on_rate, on_ok, jnp.broadcast_to(grid, (batch, grid_size)))
         off = part(jnp.zeros(shape_off), off_rate, off_ok, off_ratio)
-        take_on = on[0] <= off[0]  # ties go to the lower index: engine on comes first
-        best = jnp.where(take_on, on[1], grid_valid.sum() + off[1])
-        stuck = ~(on[4] | off[4]) & (stopped < 0)
+        held = part(held_fuel_w, held_rate, held_ok, jnp.broadcast_to(n_held, shape_held))
+        # ties go to the lower index: engine on, then engine off, then held
+        take_on = (on[0] <= off[0]) & (on[0] <= held[0])
+        take_off = ~take_on & (off[0] <= held[0])
+        n_valid = grid_valid.sum()
+        best = jnp.where(take_on, on[1], jnp.where(take_off, n_valid + off[1],
+                                                   n_valid + REGEN_FRACTIONS.size + held[1]))
+        pick = lambda i: jnp.where(take_on, on[i], jnp.where(take_off, off[i], held[i]))  # noqa: E731
+        stuck = ~(on[4] | off[4] | held[4]) & (stopped < 0)
         # the SOC bound of a stop, as exact.stop_details reports it
-        any_feasible = on[5] | off[5]
-        below = on[6] & off[6] & any_feasible
-        above = on[7] & off[7] & any_feasible
+        any_feasible = on[5] | off[5] | held[5]
+        below = on[6] & off[6] & held[6] & any_feasible
+        above = on[7] & off[7] & held[7] & any_feasible
         bound = jnp.where(stuck, jnp.where(below, -1, jnp.where(above, 1, 0)), bound)
         stopped = jnp.where(stuck, k, stopped)
         live = stopped < 0
-        soc = jnp.where(live, jnp.where(take_on, on[2], off[2]), soc)
-        n_prev = jnp.where(live, jnp.where(take_on, on[3], off[3]), n_prev)
+        soc = jnp.where(live, pick(2), soc)
+        n_prev = jnp.where(live, pick(3), n_prev)
         return (soc, n_prev, stopped, bound), (jnp.where(live, best, -1), soc, n_prev)
 
     steps = jnp.arange(omega_c3.shape[0])
-    start = (jnp.full(batch, soc_initial), jnp.full(batch, jnp.nan),
+    initial = (jnp.full(batch, soc_initial), jnp.full(batch, jnp.nan),
              jnp.full(batch, -1, dtype=steps.dtype), jnp.zeros(batch, dtype=steps.dtype))
     (_, _, stopped, bound), (choice, soc, n_chosen) = jax.lax.scan(
-        body, start, (omega_c3, torque_c3, dt_s, steps))
+        body, initial, (omega_c3, torque_c3, dt_s, held_n, start, steps))
     return choice.T, soc.T, n_chosen.T, stopped, bound
 
 

@@ -53,15 +53,21 @@ def _idle_at_rest(params: PSFHV, xp, lever: dict, omega_c3_rad_s, omega_c2_rad_s
     freely on the lever: it idles (the held mode at standstill, which carries the
     auxiliaries with an empty flywheel). Returns (engine speed [rad/s], coupled flag).
 
-    Only numeric speeds can be at rest here (the NLP's free flywheel, a symbol, is not
-    tested); in numpy the test runs only when some N is decoupled and some row rests.
+    Numeric speeds and JAX's traced arrays (the compiled DP and ECMS, which must make
+    the numpy model's decisions) are tested; CasADi expressions are not (the NLP's free
+    flywheel, a symbol: its held mode at standstill is a mode of its own). In numpy the
+    test runs only when some N is decoupled and some row rests.
     """
     coupled, omega_e = lever["coupled"], lever["omega_e"]
-    if not (_numeric(omega_c3_rad_s) and _numeric(omega_c2_rad_s)):
+    if xp.name == "jax":
+        at_rest = xp.logical_and(omega_c3_rad_s <= 0, omega_c2_rad_s <= 0)
+    elif not (_numeric(omega_c3_rad_s) and _numeric(omega_c2_rad_s)):
         return omega_e, coupled
-    at_rest = np.logical_and(np.asarray(omega_c3_rad_s) <= 0, np.asarray(omega_c2_rad_s) <= 0)
-    if not at_rest.any() or (xp.is_numpy and np.all(coupled)):
-        return omega_e, coupled
+    else:
+        at_rest = np.logical_and(np.asarray(omega_c3_rad_s) <= 0,
+                                 np.asarray(omega_c2_rad_s) <= 0)
+        if not at_rest.any() or (xp.is_numpy and np.all(coupled)):
+            return omega_e, coupled
     idling = xp.where(coupled, False, at_rest)
     return (xp.where(idling, params.engine.omega_idle_rad_s, omega_e),
             xp.logical_or(coupled, idling))
@@ -241,9 +247,9 @@ def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm,
 
 
 def omega_c2_from_rest_rad_s(params: PSFHV, omega_c3_rad_s, torque_c3_nm, n_ratio, dt_s,
-                             iterations: int = 12):
+                             iterations: int = 12, *, xp=NUMPY):
     """Carrier-2 speed [rad/s] at which an engine-on step that starts with the flywheel at
-    rest and free is evaluated (numpy; the shapes broadcast like the evaluations').
+    rest and free is evaluated (numpy or JAX; the shapes broadcast like the evaluations').
 
     The lever pushes carrier 2 with -f1 tau; a free rotor at rest accelerates from it
     (recharge from rest, N > N_fn in traction; engine braking below N_fn), or, pushed
@@ -254,17 +260,21 @@ def omega_c2_from_rest_rad_s(params: PSFHV, omega_c3_rad_s, torque_c3_nm, n_rati
     2 I_fc w = dt (-f1 tau(w) - P_spin(w) / w), solved by ``iterations`` secant steps
     (tau depends on w only in braking; P_spin / w barely). The NLP's release mode writes
     the same rule as w = w(SOC_end) / 2.
+
+    Where the equation has no root (in braking the ring torque can jump to 0 as the
+    rotor speeds up: the engine node then absorbs nothing) no start from rest is
+    consistent, and the speed is nan: every evaluation at it is infeasible.
     """
-    n_ratio = np.asarray(n_ratio)
-    dt = np.asarray(dt_s, dtype=float)
+    n_ratio = np.asarray(n_ratio) if xp.is_numpy else n_ratio
+    dt = np.asarray(dt_s, dtype=float) if xp.is_numpy else dt_s
     inertia = params.inertia_fw_carrier_kg_m2
     tiny = 1e-6  # [rad/s]: the spin loss per carrier speed is read from here up
 
     def target(omega):
-        lever = _engine_on_lever(params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega, n_ratio)
-        safe = np.maximum(omega, tiny)
-        push_nm = -lever["f1"] * lever["tau"] - spin_loss_w(params, safe) / safe
-        return np.maximum(push_nm, 0.0) * (dt / (2.0 * inertia))
+        lever = _engine_on_lever(params, xp, omega_c3_rad_s, torque_c3_nm, omega, n_ratio)
+        safe = xp.fmax(omega, tiny)
+        push_nm = -lever["f1"] * lever["tau"] - spin_loss_w(params, safe, xp=xp) / safe
+        return xp.fmax(push_nm, 0.0) * (dt / (2.0 * inertia))
 
     # secant steps on h(w) = target(w) - w from the exact traction value, damped to a
     # halfway step where the secant is flat or leaves w >= 0
@@ -273,8 +283,11 @@ def omega_c2_from_rest_rad_s(params: PSFHV, omega_c3_rad_s, torque_c3_nm, n_rati
     omega = previous + h_previous
     for _ in range(iterations):
         h = target(omega) - omega
-        slope = (h - h_previous) / np.where(omega != previous, omega - previous, 1.0)
-        secant = omega - h / np.where(np.abs(slope) > 1e-12, slope, -1.0)
-        step = np.where((np.abs(slope) > 1e-12) & (secant >= 0.0), secant, omega + 0.5 * h)
+        slope = (h - h_previous) / xp.where(omega != previous, omega - previous, 1.0)
+        steep = xp.abs(slope) > 1e-12
+        secant = omega - h / xp.where(steep, slope, -1.0)
+        step = xp.where(xp.logical_and(steep, secant >= 0.0), secant, omega + 0.5 * h)
         previous, h_previous, omega = omega, h, step
-    return omega
+    # [rad/s]: the residual of a root (the rule then books the kinetic energy to 1e-9)
+    converged = xp.abs(target(omega) - omega) <= 1e-10 * (1.0 + omega)
+    return xp.where(converged, omega, np.nan)

@@ -35,13 +35,18 @@ __all__ = ["SOC_REST", "HELD_SPEED_POINTS", "held_engine_speeds_rad_s", "held_ra
 SOC_REST = 1e-9
 #: Engine speeds of the held candidates of ECMS and DP (250 rpm apart for the default engine).
 HELD_SPEED_POINTS = 23
+_END_MARGIN = 1e-6  # [-] relative: the end speeds inside the engine's speed range
 
 
 def held_engine_speeds_rad_s(params: PSFHV, points: int = HELD_SPEED_POINTS) -> np.ndarray:
     """Engine speeds [rad/s] at which ECMS and DP place their held candidates: ``points``
-    evenly spaced from idle to the red line (docs/assumptions.md E8, D8)."""
+    evenly spaced from idle to the red line (docs/assumptions.md E8, D8), the two ends
+    1e-6 inside: at the limit itself, the engine speed that the lever gives back from the
+    held ratio is the limit to round-off, and its feasibility would depend on how the
+    arithmetic was compiled (numpy and JAX disagreed at idle)."""
     eng = params.engine
-    return np.linspace(eng.omega_idle_rad_s, eng.omega_max_rad_s, points)
+    return np.linspace(eng.omega_idle_rad_s * (1.0 + _END_MARGIN),
+                       eng.omega_max_rad_s * (1.0 - _END_MARGIN), points)
 
 
 def held_ratio(params: PSFHV, omega_c3_rad_s, omega_e_rad_s, *, xp=NUMPY):

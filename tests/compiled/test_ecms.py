@@ -6,8 +6,10 @@ import pytest
 jax = pytest.importorskip("jax")
 
 from psfhv_opt import powertrain as pt  # noqa: E402
+from psfhv_opt.cycles import DriveCycle  # noqa: E402
 from psfhv_opt.compiled import ecms as cecms  # noqa: E402
 from psfhv_opt.strategies import ecms  # noqa: E402
+from psfhv_opt.strategies.ecms.candidates import evaluate_candidates, is_held  # noqa: E402
 from psfhv_opt.strategies.ecms.tuning import S_LIMITS, S_RESOLUTION  # noqa: E402
 
 
@@ -16,22 +18,46 @@ def cycle(udds):
     return udds.head(400)
 
 
-def test_batched_passes_are_the_exact_method(params, cycle):
-    """Every factor's pass makes the numpy exact method's decisions and reaches its SOC
-    (float64); a pass that empties the flywheel stops at the same step, with the same
-    SOC bound and reason."""
-    grid = ecms.ratio_grid(params, 41)
+def _hard_launches() -> DriveCycle:
+    """A launch from rest at 3 m/s^2 to 120 km/h, a cruise and a stop (1 s samples): beyond
+    what the engine gives through the lever once the flywheel is empty (issue 17)."""
+    speed = list(np.minimum(np.arange(0.0, 40.0) * 3.0, 120 / 3.6)) + [120 / 3.6] * 5
+    speed += list(np.maximum(120 / 3.6 - np.arange(1.0, 15.0) * 2.5, 0.0)) + [0.0] * 5
+    time_s = np.arange(len(speed), dtype=float)
+    return DriveCycle("hard launch", time_s, np.array(speed), np.zeros(time_s.size))
+
+
+def _same_passes(params, cycle, soc0, factors, grid):
     demand = pt.cycle_demand(params, cycle)
-    factors = np.array([0.5, 2.0, 3.0, 3.3, 6.0])
-    batch = cecms.batched_passes(params, cycle, 0.3, factors, grid)
-    assert (batch.stopped_at >= 0).any() and (batch.stopped_at < 0).any()  # both kinds seen
+    batch = cecms.batched_passes(params, cycle, soc0, factors, grid)
     for i, s in enumerate(factors):
-        want = ecms.run_pass(params, demand, 0.3, float(s), grid, method="exact")
+        want = ecms.run_pass(params, demand, soc0, float(s), grid, method="exact")
         got = cecms.as_pass(params, demand, batch, i, grid)
-        np.testing.assert_array_equal(got.choice, want.choice)
+        # Decisions may differ only where the numpy pass's candidates tie: with the
+        # flywheel at rest several engine-on candidates in fuel cut cost 0 W (to 1e-12 W),
+        # and rounding picks one; the SOC is the same either way.
+        for k in np.flatnonzero(got.choice != want.choice):
+            row = evaluate_candidates(params, demand, k, want.soc[k], grid)
+            cost = row["pwr_fuel_w"][0] + s * row["pwr_net_fw_w"][0]
+            assert got.choice[k] >= 0 and want.choice[k] >= 0, k
+            assert abs(cost[got.choice[k]] - cost[want.choice[k]]) <= 1e-9, k
         np.testing.assert_allclose(got.soc, want.soc, rtol=0.0, atol=1e-12)
         assert (got.stopped_at, got.soc_bound, got.reason) == (want.stopped_at,
                                                                 want.soc_bound, want.reason)
+    return batch
+
+
+def test_batched_passes_are_the_exact_method(params, cycle):
+    """Every factor's pass makes the numpy exact method's decisions and reaches its SOC
+    (float64), held candidates and starts from rest included: on UDDS from SOC 0.3 the
+    low factors run the flywheel empty and hold it; on a hard launch from SOC 0.2 the
+    passes stop at the same step, with the same SOC bound and reason."""
+    grid = ecms.ratio_grid(params, 41)
+    batch = _same_passes(params, cycle, 0.3, np.array([0.5, 2.0, 3.0, 3.3, 6.0]), grid)
+    held = is_held(grid, batch.choice)
+    assert held.any() and (batch.soc[:, 1:][held] == pytest.approx(0.0, abs=1e-12))
+    launch = _same_passes(params, _hard_launches(), 0.2, np.array([0.5, 2.5, 6.0]), grid)
+    assert (launch.stopped_at >= 0).all()
 
 
 def test_batched_search_lands_within_the_tolerance(params, udds):

@@ -60,8 +60,10 @@ def _omega_c2(problem: DPProblem, k: int, soc, n_ratio):
     if not np.any(rest):
         return omega_c2
     w3, t3, _, dt = _demand_at(problem, k)
-    start = pt.omega_c2_from_rest_rad_s(problem.params, w3, t3, n_ratio, dt).astype(soc.dtype)
-    return np.where(rest, start, omega_c2)
+    # in float64 whatever the working precision: the root test of the start needs it
+    start = pt.omega_c2_from_rest_rad_s(problem.params, w3, t3,
+                                        np.asarray(n_ratio, dtype=np.float64), dt)
+    return np.where(rest, start.astype(soc.dtype), omega_c2)
 
 
 def engine_on_part(problem: DPProblem, k: int, soc, dtype):
@@ -71,7 +73,10 @@ def engine_on_part(problem: DPProblem, k: int, soc, dtype):
     n_ratio = problem.ratio_nodes.astype(dtype)
     omega_c2 = _omega_c2(problem, k, soc, n_ratio)
     on = pt.engine_on_rates(problem.params, w3, t3, omega_c2, n_ratio)
-    return on["feasible"], on["fuel_rate_g_s"] * dtype(dt), soc + on["soc_rate_per_s"] * dtype(dt)
+    # a start from rest without a consistent speed is nan (and infeasible): its next SOC
+    # is kept finite, so that the interpolation never reads nan
+    rate = np.where(on["feasible"], on["soc_rate_per_s"], 0.0)
+    return on["feasible"], on["fuel_rate_g_s"] * dtype(dt), soc + rate * dtype(dt)
 
 
 def held_part(problem: DPProblem, k: int, soc, dtype):
@@ -115,7 +120,7 @@ def candidates(problem: DPProblem, k: int, soc: float):
     fuel[:r] = np.where(on["feasible"], on["fuel_rate_g_s"] * dt, BIG)
     fuel[r:r + 2] = np.where(off["feasible"], 0.0, BIG)
     fuel[r + 2:] = np.where(held_ok[0], held_fuel[0], BIG)
-    soc_next[:r] = soc_now + on["soc_rate_per_s"] * dt
+    soc_next[:r] = soc_now + np.where(on["feasible"], on["soc_rate_per_s"], 0.0) * dt
     soc_next[r:r + 2] = soc_now + off["soc_rate_per_s"] * dt
     soc_next[r + 2:] = held_next[0]
     return fuel, soc_next
