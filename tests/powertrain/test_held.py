@@ -218,3 +218,24 @@ def test_the_start_from_rest_rule_holds_in_braking_too(params, udds):
         np.testing.assert_allclose(stored_j[ok], 2.0 * inertia * omega[ok] ** 2, rtol=1e-9)
         checked += int(ok.sum())
     assert checked > 50
+
+
+def test_held_speeds_satisfy_the_willis_equations_with_carrier_2_at_rest(params, launch):
+    """Speed identity in the held mode: the engine speed of every feasible held candidate,
+    with w_c2 = 0, solves the three Willis equations (each set (k+1) w_c = w_r + k w_s,
+    ring 3 at N w_r) written out directly, not through the lever coefficients."""
+    _, n_held = held_grid(params, launch)
+    out = pt.evaluate_held(params, launch.omega_c3_rad_s[:, None], launch.torque_c3_nm[:, None],
+                           launch.pwr_wheel_w[:, None], n_held, 0.0, 1.0)
+    k1, k2, k3 = params.design.k1, params.design.k2, params.design.k3
+    checked = 0
+    for i, j in zip(*np.nonzero(out["feasible"])):
+        n, omega_c3 = n_held[i, j], launch.omega_c3_rad_s[i]
+        # unknowns w_s, w_r, w_e: set 2 with its carrier held, set 1 on the engine, set 3
+        a = np.array([[k2, 1.0, 0.0], [k1, 1.0, -(k1 + 1.0)], [k3, n, 0.0]])
+        b = np.array([0.0, 0.0, (k3 + 1.0) * omega_c3])
+        _, _, omega_e = np.linalg.solve(a, b)
+        assert out["omega_e_rad_s"][i, j] == pytest.approx(omega_e, rel=1e-9)
+        assert out["omega_c2_rad_s"][i, j] == 0.0
+        checked += 1
+    assert checked > 20

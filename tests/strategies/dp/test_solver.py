@@ -32,17 +32,18 @@ def test_unknown_option_raises(params, tiny_cycle):
         dp.solve(params, tiny_cycle, 0.6, backend="cuda")
 
 
-# Coarse grids keep the suite fast. Tuned ECMS lies 39.5 % (UDDS) and 18.0 % (HWFET) above
+# Coarse grids keep the suite fast. Tuned ECMS lies 42.8 % (UDDS) and 18.0 % (HWFET) above
 # converged DP (the README table, pinned by tests/reference/behaviour.json); DP on 101 x 21
-# lies 23.0 % and 1.7 % above converged DP (the first-order grid bias of docs/dp.md, grid
-# convergence). So tuned ECMS is expected 1.395/1.230 - 1 = 13.4 % and 1.180/1.017 - 1 =
-# 16.0 % above the coarse DP, within +-5 points for the +-1-2 % landing noise of tuned ECMS
-# (docs/ecms.md) and a coarse grid's sensitivity. A "DP <= 1.01 x ECMS" could hardly fail
-# while the gap is 18-40 %. Full resolution: -m slow.
+# lies 12.3 % and 1.7 % above converged DP (the first-order grid bias of docs/dp.md, grid
+# convergence; on UDDS 23.0 % before the held mode: SOC 0 is now a state DP leaves by a
+# start from rest, read exactly on node 0). So tuned ECMS is expected 1.428/1.123 - 1 =
+# 27.1 % and 1.180/1.017 - 1 = 16.0 % above the coarse DP, within +-5 points for the
+# +-1-2 % landing noise of tuned ECMS (docs/ecms.md) and a coarse grid's sensitivity. A
+# "DP <= 1.01 x ECMS" could hardly fail while the gap is 18-43 %. Full resolution: -m slow.
 _COARSE = {"soc_grid": 101, "ratio_grid": 21}
-_COARSE_GAP_PCT = {"UDDS": (8.4, 18.4), "HWFET": (11.0, 21.0)}
+_COARSE_GAP_PCT = {"UDDS": (22.1, 32.1), "HWFET": (11.0, 21.0)}
 #: Tuned ECMS above converged DP [%]: the pinned README gaps +-3 points.
-_FULL_GAP_PCT = {"UDDS": (36.5, 42.5), "HWFET": (15.0, 21.0)}
+_FULL_GAP_PCT = {"UDDS": (39.8, 45.8), "HWFET": (15.0, 21.0)}
 
 
 @pytest.mark.parametrize("cycle_name", ["UDDS", "HWFET"])
