@@ -122,6 +122,9 @@ class EqualSocCorrection:
         if not (math.isfinite(fuel_g) and math.isfinite(soc_final)):
             out["soc_correction_method"] = "none (no fuel or final SOC)"
             return out
+        # a run that ends on an empty (held) flywheel may end a round-off below 0
+        # (simulation.SOC_TOL); DP's window is in [0, 1]
+        soc_final = min(max(float(soc_final), 0.0), 1.0)
         if abs(soc_final - self.soc_initial) <= self.tol:
             out.update(fuel_equal_soc_g=float(fuel_g), soc_correction_g=0.0,
                        soc_correction_method=NOT_NEEDED)

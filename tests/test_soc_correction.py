@@ -57,11 +57,12 @@ def test_the_cost_to_go_method_values_the_start_and_falls_back_to_the_rerun(para
     # storing costs the optimum more than the stored energy saves it (round-trip losses)
     rerun = correction.dp_value_to_g(0.3) - correction.dp_value_to_g(0.35)
     assert rerun <= out["soc_correction_g"] < 0.0
-    # from an empty flywheel UDDS cannot be driven: V_0(0.02) is infeasible
+    # with the held mode (issue 17) an empty flywheel can drive UDDS's head: V_0(0.02) is
+    # feasible and the cost-to-go method applies there too
     empty = EqualSocCorrection(params, udds.head(120), 0.5, dp_options=_GRID,
                                method="dp-cost-to-go").correct(50.0, 0.02)
-    assert empty["soc_correction_method"] in ("dp-rerun", "none (DP infeasible at the "
-                                              "initial or final SOC)")
+    assert empty["soc_correction_method"] == "dp-cost-to-go"
+    assert math.isfinite(empty["fuel_equal_soc_g"])
 
 
 def test_bad_input(params, short):
