@@ -68,12 +68,15 @@ def locate(nodes: np.ndarray, x, dtype):
     whether each lies on the grid: (inside, index, weight), in ``dtype``.
 
     Off-grid indices are left unclipped; :func:`interpolate` clips them, and callers mask
-    them with ``inside``.
+    them with ``inside``. States that are not finite (an infeasible candidate's rates may
+    be) are off the grid.
     """
     lo, n_nodes = nodes[0], nodes.size
     pos = (x - dtype(lo)) * dtype((n_nodes - 1) / (nodes[-1] - lo))
     inside = (pos >= 0) & (pos <= n_nodes - 1)
-    index = pos.astype(np.int32)
+    # nan or far off-grid positions cast to arbitrary indices; they are masked by inside
+    with np.errstate(invalid="ignore"):
+        index = pos.astype(np.int32)
     return inside, index, pos - index
 
 
@@ -126,6 +129,15 @@ class CostToGo:
     def value_at(self, x0: float) -> float:
         """Cost-to-go at one state (float; >= FEASIBLE_BELOW means infeasible)."""
         return float(np.interp(x0, self.nodes, self.values.astype(np.float64)))
+
+    def feasible_intervals(self) -> list[tuple[float, float]]:
+        """The states [-] from which a feasible path exists, as closed intervals (lo, hi):
+        runs of feasible nodes (the interpolation between a feasible and an infeasible
+        node is infeasible)."""
+        feasible = np.concatenate([[False], self.feasible, [False]])
+        edges = np.flatnonzero(np.diff(feasible.astype(np.int8)))
+        return [(float(self.nodes[a]), float(self.nodes[b - 1]))
+                for a, b in zip(edges[::2], edges[1::2])]
 
 
 def step_values(parts, cost_to_go: CostToGo | None, terminal_cost: Callable, dtype):

@@ -15,10 +15,21 @@ from psfhv_opt.strategies.dp.policy import forward
 from psfhv_opt.strategies.dp.problem import DEFAULT_RATIO_GRID, DEFAULT_SOC_GRID, build_problem
 from psfhv_opt.strategies.dp.recursion import backward, backward_evaluations
 
-__all__ = ["solve"]
+__all__ = ["solve", "feasible_range_text"]
 
 _OPTIONS = ("soc_grid", "ratio_grid", "soc_min", "soc_max", "soc_final", "soc_final_tol",
             "soc_penalty_g", "endgame_steps", "fine_at_rest", "dtype", "workers", "progress")
+
+
+def feasible_range_text(cycle_name: str, intervals, soc_max: float = 1.0) -> str:
+    """'<cycle> can be followed from SOC >= x' (or 'in [a, b] or ...', or 'from no SOC')
+    for the initial-SOC intervals of :meth:`CostToGo.feasible_intervals`."""
+    if not intervals:
+        return f"{cycle_name} can be followed from no SOC"
+    if len(intervals) == 1 and intervals[0][1] >= soc_max - 1e-12:
+        return f"{cycle_name} can be followed from SOC >= {intervals[0][0]:.3f}"
+    spans = " or ".join(f"[{lo:.3f}, {hi:.3f}]" for lo, hi in intervals)
+    return f"{cycle_name} can be followed from SOC in {spans}"
 
 
 def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
@@ -50,6 +61,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     engine_on, n_cmd, regen, soc = forward(problem, values, soc_initial)
     t_forward = time.perf_counter() - start - t_backward
     value_g = values[0].value_at(soc_initial)
+    followable = values[0].feasible_intervals()
     extra = {
         "dp_value_function_fuel_g": value_g if value_g < FEASIBLE_BELOW else float("inf"),
         "dp_soc_grid": int(problem.soc_nodes.size),
@@ -64,6 +76,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         "dp_endgame_steps": problem.endgame_steps,
         "dp_endgame_soc_grid": int(problem.endgame_nodes.size),
         "dp_model_evaluations": backward_evaluations(problem),
+        "soc_initial_feasible_range": [[lo, hi] for lo, hi in followable],
     }
     result = simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_cmd, nan=1.0), regen,
                       strategy="dp", wall_s=None, extra=extra, soc_final_target=problem.soc_final,
@@ -79,4 +92,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     if value_g >= FEASIBLE_BELOW and summary["status"] == "ok":
         summary["status"] = "infeasible"
         summary["message"] = "no feasible decision sequence on the DP grids"
+    if summary["status"] == "infeasible":
+        summary["message"] = (f"{summary['message']}; "
+                              f"{feasible_range_text(cycle.name, followable, problem.soc_nodes[-1])}")
     return result

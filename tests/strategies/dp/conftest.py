@@ -32,3 +32,15 @@ def full_model_candidates():
     shape soc.shape + (R + 2,), through the full evaluate_* functions: engine on at each
     ratio, then off with regen 1 and regen 0."""
     return _candidates_full_model
+
+
+@pytest.fixture(scope="session")
+def hard_launch():
+    """Rest, 0 -> 24 m/s at 3 m/s^2, cruise, brake, rest: the engine alone cannot launch
+    this hard, so only a flywheel charged well above 0.6 can follow it."""
+    accel_mps2, launch_s = 3.0, 8
+    speed = np.concatenate([[0.0, 0.0], accel_mps2 * np.arange(1, launch_s + 1),
+                            [accel_mps2 * launch_s] * 5,
+                            np.linspace(accel_mps2 * launch_s, 0.0, 6)[1:], [0.0, 0.0]])
+    return DriveCycle("hard-launch", np.arange(speed.size, dtype=float), speed,
+                      np.zeros(speed.size))

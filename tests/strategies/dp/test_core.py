@@ -103,3 +103,23 @@ def test_bad_nodes_raise(nodes):
 def test_bad_window_raises(tol, penalty):
     with pytest.raises(ValueError):
         core.window_penalty(0.5, tol, penalty)
+
+
+def test_locate_takes_non_finite_states_off_the_grid_without_a_warning():
+    """nan and far off-grid states (an infeasible candidate's) are off the grid; the
+    float-to-index cast must not warn (the suite turns RuntimeWarnings into errors)."""
+    nodes = np.linspace(0.0, 1.0, 2401)
+    for dtype in (np.float32, np.float64):
+        x = np.array([np.nan, np.inf, -np.inf, 1e12, -1e12, 0.5], dtype=dtype)
+        inside, index, weight = core.locate(nodes, x, dtype)
+        np.testing.assert_array_equal(inside, [False] * 5 + [True])
+        assert index[-1] == 1200
+    ctg = core.CostToGo(nodes, np.zeros(nodes.size))
+    np.testing.assert_array_equal(ctg.at(np.array([np.nan, 2.0])), [core.BIG, core.BIG])
+
+
+def test_feasible_intervals_are_the_runs_of_feasible_nodes():
+    nodes = np.linspace(0.0, 1.0, 11)
+    values = np.where((nodes >= 0.15) & (nodes <= 0.45) | (nodes > 0.75), 1.0, core.BIG)
+    assert core.CostToGo(nodes, values).feasible_intervals() == [(0.2, 0.4), (0.8, 1.0)]
+    assert core.CostToGo(nodes, np.full(11, core.BIG)).feasible_intervals() == []

@@ -109,3 +109,44 @@ def test_grid_convergence_study_quick_mode(run_quick_study):
     values = ratio["value_function_fuel_g"].to_numpy()
     assert list(ratio["ratio_grid"]) == [6, 11, 21]
     assert np.all(np.diff(values) <= 1e-3 * values[:-1])
+
+
+def test_feasible_initial_soc_range_is_reported(params, hard_launch):
+    """From SOC 0.6 the hard launch cannot be followed; the summary gives the initial SOCs
+    that can, the message says so, and a run from inside that range follows the cycle."""
+    result = dp.solve(params, hard_launch, 0.6, soc_grid=301, ratio_grid=101)
+    s = result.summary
+    assert s["status"] == "infeasible"
+    (lo, hi), = s["soc_initial_feasible_range"]
+    assert 0.6 < lo < hi == 1.0
+    assert s["message"].endswith(f"hard-launch can be followed from SOC >= {lo:.3f}")
+    inside = dp.solve(params, hard_launch, lo + 0.005, soc_grid=301, ratio_grid=101).summary
+    assert inside["status"] != "infeasible" and inside["soc_final"] >= 0.0
+    assert inside["soc_initial_feasible_range"] == s["soc_initial_feasible_range"]
+
+
+def test_no_initial_soc_can_follow_an_absurd_launch(params, absurd_launch):
+    s = dp.solve(params, absurd_launch, 0.6, soc_grid=101, ratio_grid=21).summary
+    assert s["status"] == "infeasible" and s["soc_initial_feasible_range"] == []
+    assert s["message"].endswith("absurd can be followed from no SOC")
+
+
+def test_feasible_range_text():
+    from psfhv_opt.strategies.dp.solver import feasible_range_text
+
+    assert feasible_range_text("X", [(0.25, 1.0)]) == "X can be followed from SOC >= 0.250"
+    assert feasible_range_text("X", [(0.1, 0.2), (0.5, 1.0)]) == \
+        "X can be followed from SOC in [0.100, 0.200] or [0.500, 1.000]"
+    assert feasible_range_text("X", []) == "X can be followed from no SOC"
+
+
+def test_cli_run_dp_says_from_which_soc_the_cycle_can_be_followed(tmp_path, capsys,
+                                                                   hard_launch):
+    path = tmp_path / "hard.csv"
+    rows = "\n".join(f"{t},{v}" for t, v in zip(hard_launch.time_s, hard_launch.speed_mps))
+    path.write_text("time_s,speed_mps\n" + rows + "\n")
+    code = main(["run", "--strategy", "dp", "--cycle", str(path), "--soc-grid", "201",
+                 "--ratio-grid", "51"])
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert code == 1
+    assert "infeasible" in err and "can be followed from SOC >= 0." in err
