@@ -4,8 +4,9 @@ Prints wall and CPU time of the backward recursion, the forward pass and the who
 the time per model evaluation (one candidate at one SOC node of one step), the ratio to
 a straightforward numpy implementation (full evaluate_engine_on/off per step in float64,
 np.interp for the cost-to-go, one thread), the peak RSS of each run (every run in its own
-process), and the scaling over UDDS x1, x2, x4. The UDDS solves run three times in their
-process and report the best (and the median). Target: <= 2 s and < 2 GiB for UDDS.
+process), and the scaling over UDDS x1, x2, x4, for the default (boundary) cost-to-go and
+the first version's linear one. The UDDS solves run three times in their process and
+report the best (and the median). Target: <= 2 s and < 2 GiB for UDDS.
 
     python benchmarks/bench_dp.py [--quick] [--soc-grid 301] [--ratio-grid 101]
 """
@@ -75,11 +76,11 @@ def _child(config: dict) -> dict:
         out["value_soc0_g"] = float(np.interp(0.6, np.linspace(0, 1, value.size), value))
         problem = dp.build_problem(params, cycle, 0.6, soc_grid=config["soc_grid"],
                                    ratio_grid=config["ratio_grid"], endgame_steps=0,
-                                   fine_at_rest=False,
-                                   dtype="float64")
+                                   fine_at_rest=False, dtype="float64", cost_to_go="linear")
         out["wall_s"] = time.perf_counter() - wall
         out["cpu_s"] = time.process_time() - cpu
-        # the fast recursion (float64, coarse grid throughout) must give the same values
+        # the fast recursion (float64, coarse grid throughout, the linear cost-to-go that
+        # the straightforward one repeats) must give the same values
         fast = dp.backward(problem)[0].values
         # compare where the cost is physical (BIG-contaminated interpolants differ in rounding)
         finite = value < 1e6
@@ -93,7 +94,8 @@ def _child(config: dict) -> dict:
             wall, cpu = time.perf_counter(), time.process_time()
             results.append(dp.solve(params, cycle, 0.6, soc_grid=config["soc_grid"],
                                     ratio_grid=config["ratio_grid"],
-                                    workers=config.get("workers")))
+                                    workers=config.get("workers"),
+                                    cost_to_go=config.get("cost_to_go", "boundary")))
             walls.append(time.perf_counter() - wall)
             cpus.append(time.process_time() - cpu)
         best = int(np.argmin(walls))
@@ -102,7 +104,7 @@ def _child(config: dict) -> dict:
         s = results[best].summary
         out.update({key: s[key] for key in ("status", "fuel_g", "soc_final", "dp_backward_s",
                                             "dp_forward_s", "dp_model_evaluations",
-                                            "dp_value_function_fuel_g")})
+                                            "dp_value_function_fuel_g", "dp_workers")})
     out["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return out
 
@@ -129,21 +131,27 @@ def main(argv=None) -> int:
           f"{args.ratio_grid} ratio points; {os.cpu_count()} CPUs, load average "
           f"{os.getloadavg()[0]:.2f} at start")
     naive = _run({"kind": "naive", "head_s": head, **grids})
-    fast1 = _run({"kind": "dp", "head_s": head, "workers": 1, "solves": 3, **grids})
-    fast = _run({"kind": "dp", "head_s": head, "solves": 3, **grids})
+    runs = {(method, workers): _run({"kind": "dp", "head_s": head, "workers": workers,
+                                     "solves": 3, "cost_to_go": method, **grids})
+            for method in ("boundary", "linear") for workers in (1, 2)}
+    default = _run({"kind": "dp", "head_s": head, "solves": 3, **grids})
+    fast, fast1 = runs["boundary", 2], runs["boundary", 1]
     evals = fast["dp_model_evaluations"]
     naive_evals = naive["steps"] * args.soc_grid * (args.ratio_grid + 2)
     print(f"  straightforward numpy backward: {naive['wall_s']:.2f} s wall, {naive['cpu_s']:.2f} s "
           f"CPU, {naive['wall_s'] / naive_evals * 1e9:.0f} ns per evaluation, "
           f"peak RSS {naive['peak_rss_mib']:.0f} MiB")
-    print(f"    fast recursion on the same problem (float64, coarse grid throughout): max |dV| = "
-          f"{naive['max_abs_diff_g']:.2e} g, same feasible set: {naive['same_feasible_set']}")
-    for label, r in (("dp.solve, 1 worker ", fast1), ("dp.solve, 2 workers", fast)):
-        print(f"  {label}: {r['wall_s']:.2f} s wall, best of {r['solves']} (median "
+    print(f"    fast recursion on the same problem (float64, coarse grid throughout, linear "
+          f"cost-to-go): max |dV| = {naive['max_abs_diff_g']:.2e} g, same feasible set: "
+          f"{naive['same_feasible_set']}")
+    for (method, workers), r in runs.items():
+        print(f"  dp.solve, {method:8s} {workers} worker{'s' if workers > 1 else ' '}: "
+              f"{r['wall_s']:.2f} s wall, best of {r['solves']} (median "
               f"{r['wall_median_s']:.2f} s; {r['cpu_s']:.2f} s CPU in this process): backward "
               f"{r['dp_backward_s']:.2f} s, forward {r['dp_forward_s']:.2f} s; "
               f"{r['dp_backward_s'] / evals * 1e9:.0f} ns per evaluation; peak RSS "
               f"{r['peak_rss_mib']:.0f} MiB; fuel {r['fuel_g']:.2f} g, status {r['status']}")
+    print(f"  default workers here: {default['dp_workers']} ({default['wall_s']:.2f} s wall)")
     print(f"  speed-up of the backward recursion over the straightforward one: "
           f"{naive['wall_s'] / fast['dp_backward_s']:.1f}x (2 workers), "
           f"{naive['wall_s'] / fast1['dp_backward_s']:.1f}x (1 worker)")
@@ -162,7 +170,7 @@ def main(argv=None) -> int:
     if not args.quick:
         r = _run({"kind": "dp", "soc_grid": dp.DEFAULT_SOC_GRID,
                   "ratio_grid": dp.DEFAULT_RATIO_GRID})
-        print(f"  default grids ({dp.DEFAULT_SOC_GRID} x {dp.DEFAULT_RATIO_GRID}, converged): "
+        print(f"  default grids ({dp.DEFAULT_SOC_GRID} x {dp.DEFAULT_RATIO_GRID}): "
               f"{r['wall_s']:.2f} s wall ({r['cpu_s']:.2f} s CPU), backward "
               f"{r['dp_backward_s']:.2f} s, peak RSS {r['peak_rss_mib']:.0f} MiB, "
               f"fuel {r['fuel_g']:.2f} g")

@@ -164,8 +164,11 @@ def run(vehicle, cycle: DriveCycle, strategy: str, soc_initial: float | None = N
 
         nodes = np.linspace(battery.soc_min, battery.soc_max, soc_grid)
         terminal = dp_core.window_penalty(soc_initial, soc_final_tol, soc_penalty_g)
+        # Linear cost-to-go: the battery stage does not depend on the SOC and the feasible
+        # set is the whole window, so 201 nodes are converged (docs/vehicles.md)
         solution = dp_core.solve(demand.n_steps, nodes, stage, terminal, soc_initial,
-                                 progress=progress, desc=f"DP {vehicle.name}")
+                                 cost_to_go="linear", progress=progress,
+                                 desc=f"DP {vehicle.name}")
         choice = solution.choice
         extra = {"dp_soc_grid": soc_grid, "dp_value_function_fuel_g": solution.value_at_initial,
                  "soc_final_tol": soc_final_tol, "dp_candidates": int(feasible.shape[1])}

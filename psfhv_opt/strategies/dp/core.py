@@ -11,9 +11,10 @@ module. A problem is
   be narrower than the node spacing).
 
 Infeasible candidates, and next states off the next step's grid, cost :data:`BIG` (a
-finite stand-in for +inf, as DPM's ``MyInf``, so that the interpolation never forms
-inf - inf). The cost-to-go of a step, :class:`CostToGo`, holds the value at the nodes and
-interpolates linearly between them.
+finite stand-in for +inf, as DPM's ``MyInf``). The cost-to-go of a step is one of the
+representations of :mod:`psfhv_opt.strategies.dp.cost_to_go` (``cost_to_go=``):
+``"boundary"`` (the feasible part of every cell with a monotone cubic on it) or
+``"linear"`` (linear between the nodes, a cell next to an infeasible node infeasible).
 
 Two paths compute the same cost-to-go:
 
@@ -36,15 +37,21 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["BIG", "FEASIBLE_BELOW", "CostToGo", "DPSolution", "locate", "interpolate",
-           "row_min", "step_values", "reference_step", "window_penalty", "backward",
-           "forward", "solve"]
+from psfhv_opt.strategies.dp.cost_to_go import (BIG, FEASIBLE_BELOW, METHODS,
+                                                BoundaryCostToGo, LinearCostToGo,
+                                                TerminalCostToGo, boundary_cost_to_go,
+                                                interpolate, locate)
 
-#: Cost that stands for +inf (infeasible), as DPM's MyInf.
-BIG = 1e30
-#: Values at or above this are infeasible (a BIG node mixed into an interpolation stays far
-#: above any physical cost).
-FEASIBLE_BELOW = 1e29
+__all__ = ["BIG", "FEASIBLE_BELOW", "METHODS", "CostToGo", "LinearCostToGo", "BoundaryCostToGo",
+           "TerminalCostToGo", "DPSolution", "locate",
+           "interpolate", "row_min", "step_values", "reference_step", "make_cost_to_go",
+           "check_method", "check_nodes", "dense_stage",
+           "window_penalty", "backward", "forward", "solve", "DEFAULT_BOUNDARY_POINTS"]
+
+#: The linear representation (the name the DP's first version gave it).
+CostToGo = LinearCostToGo
+#: Points inside a cell at which the stage is evaluated to find an edge of the feasible set.
+DEFAULT_BOUNDARY_POINTS = 8
 
 #: stage(k, x) -> (cost, x_next, feasible), broadcasting to (S, U) for x of shape (S, 1)
 StageFn = Callable[[int, np.ndarray], tuple]
@@ -63,30 +70,6 @@ def check_nodes(nodes) -> np.ndarray:
     return nodes
 
 
-def locate(nodes: np.ndarray, x, dtype):
-    """Lower node index and weight of the states ``x`` on equally spaced ``nodes``, and
-    whether each lies on the grid: (inside, index, weight), in ``dtype``.
-
-    Off-grid indices are left unclipped; :func:`interpolate` clips them, and callers mask
-    them with ``inside``. States that are not finite (an infeasible candidate's rates may
-    be) are off the grid.
-    """
-    lo, n_nodes = nodes[0], nodes.size
-    pos = (x - dtype(lo)) * dtype((n_nodes - 1) / (nodes[-1] - lo))
-    inside = (pos >= 0) & (pos <= n_nodes - 1)
-    # nan or far off-grid positions cast to arbitrary indices; they are masked by inside
-    with np.errstate(invalid="ignore"):
-        index = pos.astype(np.int32)
-    return inside, index, pos - index
-
-
-def interpolate(values: np.ndarray, index: np.ndarray, weight: np.ndarray):
-    """Linear interpolation between node ``values`` from node index and weight (see
-    :func:`locate`), in the dtype of ``values``."""
-    return (np.take(values, index, mode="clip")
-            + weight * np.take(np.diff(values), index, mode="clip"))
-
-
 def row_min(cost: np.ndarray, bounds, big):
     """Least cost per node: over the last axis (dense rows, ``bounds`` None) or per row
     segment (sparse: ``bounds`` (S + 1,) are the row boundaries in the flat ``cost``);
@@ -100,44 +83,22 @@ def row_min(cost: np.ndarray, bounds, big):
     return best
 
 
-@dataclass(frozen=True)
-class CostToGo:
-    """Cost-to-go of one step: ``values`` at the equally spaced ``nodes`` (float64 [-]),
-    BIG where no feasible path starts; linear interpolation between the nodes."""
+def make_cost_to_go(method: str, nodes: np.ndarray, values: np.ndarray, following,
+                    dense: Callable, k: int, points: int, dtype):
+    """The cost-to-go of step k in representation ``method`` from its node ``values``;
+    ``following`` is step k + 1's and ``dense(k, x)`` the stage at states ``x`` (P,)
+    (cost BIG where infeasible, next state; shape (P, U)), which the boundary method
+    evaluates inside the cells at the edge of the feasible set."""
+    if method == "linear":
+        return LinearCostToGo(nodes, values)
+    return boundary_cost_to_go(nodes, values, following, dense, k, points, dtype)
 
-    nodes: np.ndarray
-    values: np.ndarray
 
-    @property
-    def feasible(self) -> np.ndarray:
-        """Nodes from which a feasible path exists (bool)."""
-        return self.values < FEASIBLE_BELOW
-
-    def gather(self, index: np.ndarray, weight: np.ndarray) -> np.ndarray:
-        """Interpolated cost-to-go at located states (:func:`locate`), in the values' dtype
-        (the fast path; callers mask the off-grid states)."""
-        return interpolate(self.values, index, weight)
-
-    def at(self, x) -> np.ndarray:
-        """Cost-to-go at states ``x`` (float64), BIG off the grid."""
-        inside, index, weight = locate(self.nodes, np.asarray(x, dtype=np.float64), np.float64)
-        # only the two nodes each state needs, in float64 (the same numbers as np.diff)
-        lower = np.take(self.values, index, mode="clip").astype(np.float64)
-        upper = np.take(self.values, index + 1, mode="clip").astype(np.float64)
-        return np.where(inside, lower + weight * (upper - lower), BIG)
-
-    def value_at(self, x0: float) -> float:
-        """Cost-to-go at one state (float; >= FEASIBLE_BELOW means infeasible)."""
-        return float(np.interp(x0, self.nodes, self.values.astype(np.float64)))
-
-    def feasible_intervals(self) -> list[tuple[float, float]]:
-        """The states [-] from which a feasible path exists, as closed intervals (lo, hi):
-        runs of feasible nodes (the interpolation between a feasible and an infeasible
-        node is infeasible)."""
-        feasible = np.concatenate([[False], self.feasible, [False]])
-        edges = np.flatnonzero(np.diff(feasible.astype(np.int8)))
-        return [(float(self.nodes[a]), float(self.nodes[b - 1]))
-                for a, b in zip(edges[::2], edges[1::2])]
+def check_method(method: str, points: int) -> None:
+    if method not in METHODS:
+        raise ValueError(f"cost_to_go = {method!r}: allowed values are {', '.join(METHODS)}")
+    if isinstance(points, bool) or not isinstance(points, (int, np.integer)) or points < 1:
+        raise ValueError(f"boundary_points = {points!r}: must be an integer >= 1")
 
 
 def step_values(parts, cost_to_go: CostToGo | None, terminal_cost: Callable, dtype):
@@ -191,60 +152,79 @@ def dense_stage(stage: StageFn, k: int, x: np.ndarray):
     return np.where(feasible, cost, BIG), x_next
 
 
-def reference_step(nodes: np.ndarray, stage: StageFn, k: int, following: CostToGo,
-                   terminal_cost: Callable | None = None) -> np.ndarray:
-    """Reference: cost-to-go at the ``nodes`` of step k from the next step's ``following``
-    (dense stage on every node, float64); at the last step pass ``terminal_cost``, which is
-    then evaluated at the next state."""
+def reference_step(nodes: np.ndarray, stage: StageFn, k: int, following) -> np.ndarray:
+    """Reference: cost-to-go at the ``nodes`` of step k from the next step's cost-to-go
+    ``following`` (dense stage on every node, float64)."""
     cost, x_next = dense_stage(stage, k, nodes[:, None])
-    on_grid = (x_next >= following.nodes[0]) & (x_next <= following.nodes[-1])
-    to_go = following.at(x_next) if terminal_cost is None else terminal_cost(x_next)
-    total = np.where(on_grid, cost + to_go, BIG)
+    total = cost + following.at(x_next)
     return np.minimum(total.min(axis=-1), BIG)
 
 
 def backward(n_steps: int, state_nodes, stage: StageFn, terminal_cost: Callable, *,
-             progress: bool = False, desc: str = "DP backward") -> list[CostToGo]:
-    """Reference recursion: the cost-to-go of every step 0 .. n_steps.
+             cost_to_go: str = "boundary", boundary_points: int = DEFAULT_BOUNDARY_POINTS,
+             progress: bool = False, desc: str = "DP backward") -> list:
+    """Reference recursion: the cost-to-go of every step 0 .. n_steps (the last one the
+    exact terminal cost).
 
     ``state_nodes`` is one node array for every step, or a callable k -> nodes of step k
     (0 .. n_steps). The stage is evaluated densely on every node, in float64.
     """
     from tqdm.auto import tqdm
 
+    check_method(cost_to_go, boundary_points)
     nodes_at = _nodes_fn(state_nodes)
-    last = nodes_at(n_steps)
-    values: list[CostToGo] = [CostToGo(last, np.zeros(0))] * (n_steps + 1)
-    values[n_steps] = CostToGo(last, np.minimum(terminal_cost(last), BIG))
+    values: list = [None] * (n_steps + 1)
+    values[n_steps] = TerminalCostToGo(nodes_at(n_steps), terminal_cost)
+
+    def dense(k: int, x: np.ndarray):
+        return dense_stage(stage, k, np.asarray(x, dtype=float)[:, None])
+
     for k in tqdm(range(n_steps - 1, -1, -1), desc=desc, unit="step", disable=not progress,
                   leave=False):
-        values[k] = CostToGo(nodes_at(k), reference_step(
-            nodes_at(k), stage, k, values[k + 1],
-            terminal_cost if k == n_steps - 1 else None))
+        nodes = nodes_at(k)
+        node_values = reference_step(nodes, stage, k, values[k + 1])
+        values[k] = make_cost_to_go(cost_to_go, nodes, node_values, values[k + 1], dense, k,
+                                    boundary_points, np.float64)
     return values
 
 
-def forward(candidates: CandidatesFn, cost_to_go: list[CostToGo], terminal_cost: Callable,
-            x_initial: float) -> tuple[np.ndarray, np.ndarray]:
+def _distance_to_feasible(following, x_next: np.ndarray) -> np.ndarray:
+    """Distance [state] of each next state to the nearest feasible state of ``following``."""
+    up = np.abs(following.next_feasible(x_next) - x_next)
+    down = np.abs(x_next - following.prev_feasible(x_next))
+    return np.minimum(up, down)
+
+
+def forward(candidates: CandidatesFn, cost_to_go: list, x_initial: float
+            ) -> tuple[np.ndarray, np.ndarray, int]:
     """Policy from the cost-to-go at the actual (off-grid) state, in float64.
 
     ``candidates(k, x)`` gives the stage cost (BIG where infeasible) and the next state of
-    every candidate at one state. Returns (choice[n_steps], x[n_steps + 1]): the index of
-    the chosen candidate per step and the state trajectory.
+    every candidate at one state. Returns (choice[n_steps], x[n_steps + 1], stranded):
+    the index of the chosen candidate per step, the state trajectory, and the number of
+    steps at which no candidate reached the next step's feasible set. There (a boundary
+    cost-to-go only) the candidate closest to it is taken: the edges inside a cell come
+    from a linear next-state map, so an exact next state may miss one by a hair.
     """
     n_steps = len(cost_to_go) - 1
     choice = np.zeros(n_steps, dtype=np.int64)
     x = np.empty(n_steps + 1)
     x[0] = x_initial
+    stranded = 0
     for k in range(n_steps):
         cost, x_next = candidates(k, x[k])
-        if k == n_steps - 1:
-            to_go = terminal_cost(x_next)
-        else:
-            to_go = cost_to_go[k + 1].at(x_next)
-        choice[k] = int(np.argmin(cost + to_go))
-        x[k + 1] = x_next[choice[k]]
-    return choice, x
+        following = cost_to_go[k + 1]
+        total = cost + following.at(x_next)
+        best = int(np.argmin(total))
+        if total[best] >= FEASIBLE_BELOW and isinstance(following, BoundaryCostToGo) \
+                and np.any(cost < FEASIBLE_BELOW):
+            stranded += 1
+            distance = np.where(cost < FEASIBLE_BELOW,
+                                _distance_to_feasible(following, x_next), np.inf)
+            best = int(np.argmin(distance))
+        choice[k] = best
+        x[k + 1] = x_next[best]
+    return choice, x, stranded
 
 
 @dataclass
@@ -263,16 +243,18 @@ class DPSolution:
 
 
 def solve(n_steps: int, state_nodes, stage: StageFn, terminal_cost: Callable, x_initial: float,
-          *, progress: bool = False, desc: str = "DP backward") -> DPSolution:
+          *, cost_to_go: str = "boundary", boundary_points: int = DEFAULT_BOUNDARY_POINTS,
+          progress: bool = False, desc: str = "DP backward") -> DPSolution:
     """Reference recursion (:func:`backward`), then the policy from ``x_initial``."""
     nodes = _nodes_fn(state_nodes)(0)
     if not nodes[0] <= x_initial <= nodes[-1]:
         raise ValueError(f"x_initial = {x_initial!r}: allowed range is [{nodes[0]}, {nodes[-1]}]")
-    values = backward(n_steps, state_nodes, stage, terminal_cost, progress=progress, desc=desc)
+    values = backward(n_steps, state_nodes, stage, terminal_cost, cost_to_go=cost_to_go,
+                      boundary_points=boundary_points, progress=progress, desc=desc)
 
     def candidates(k: int, x: float):
         cost, x_next = dense_stage(stage, k, np.array([[x]]))
         return cost[0], x_next[0]
 
-    choice, state = forward(candidates, values, terminal_cost, x_initial)
+    choice, state, _ = forward(candidates, values, x_initial)
     return DPSolution(choice, state, values, values[0].value_at(x_initial))

@@ -37,7 +37,7 @@ def _theirs(problem: DPProblem) -> tuple[list[int], set[int]]:
     return moving, {k for i, k in enumerate(moving) if i % 5 in (0, 2, 4)}
 
 
-def backward_pipelined(problem: DPProblem, progress: bool) -> list[core.CostToGo]:
+def backward_pipelined(problem: DPProblem, progress: bool) -> list:
     """The backward recursion with the forked second process; returns what the serial
     :func:`psfhv_opt.strategies.dp.recursion.backward` returns, to the bit."""
     import multiprocessing as mp
@@ -85,9 +85,9 @@ def backward_pipelined(problem: DPProblem, progress: bool) -> list[core.CostToGo
     finally:
         tqdm.monitor_interval = monitor
     sender.close()
-    values: list[core.CostToGo] = [None] * (n + 1)
-    nodes_end = problem.nodes_at(n)
-    values[n] = core.CostToGo(nodes_end, problem.terminal_cost_g(nodes_end).astype(dtype))
+    values: list = [None] * (n + 1)
+    values[n] = core.TerminalCostToGo(problem.nodes_at(n), problem.terminal_cost_g)
+    dense = stages.dense_stage_fn(problem)
     off = stages.off_blocks(problem, set(range(n)) - theirs)
     shared: dict[tuple, list] = {}
     bar = tqdm(total=n, desc="DP backward", unit="step", disable=not progress, leave=False)
@@ -104,8 +104,10 @@ def backward_pipelined(problem: DPProblem, progress: bool) -> list[core.CostToGo
             else:
                 parts = stages.stage_shared(problem, k, off, shared)
             following = None if k == n - 1 else values[k + 1]
-            values[k] = core.CostToGo(problem.nodes_at(k), core.step_values(
-                parts, following, problem.terminal_cost_g, dtype))
+            node_values = core.step_values(parts, following, problem.terminal_cost_g, dtype)
+            values[k] = core.make_cost_to_go(problem.cost_to_go, problem.nodes_at(k),
+                                             node_values, values[k + 1], dense, k,
+                                             problem.boundary_points, dtype)
             bar.update()
     finally:
         bar.close()

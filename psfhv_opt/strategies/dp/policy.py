@@ -9,19 +9,24 @@ import numpy as np
 from psfhv_opt.strategies.dp import core, stages
 from psfhv_opt.strategies.dp.problem import DPProblem
 
-__all__ = ["forward"]
+__all__ = ["forward", "decisions"]
 
 
-def forward(problem: DPProblem, values: list[core.CostToGo], soc_initial: float):
-    """Policy from the cost-to-go (:func:`psfhv_opt.strategies.dp.recursion.backward`).
-
-    Returns (engine_on, n_ratio, regen_fraction, soc) with soc of length n_steps + 1;
-    n_ratio is nan where the engine is off.
-    """
+def decisions(problem: DPProblem, values: list, soc_initial: float):
+    """(engine_on, n_ratio, regen_fraction, soc, stranded): the policy's decisions, the SOC
+    trajectory (n_steps + 1) and the number of steps at which no candidate reached the
+    next step's feasible set (:func:`core.forward`). n_ratio is nan where the engine is
+    off."""
     ratio = problem.ratio_nodes
-    choice, soc = core.forward(lambda k, x: stages.candidates(problem, k, x), values,
-                               problem.terminal_cost_g, soc_initial)
+    choice, soc, stranded = core.forward(lambda k, x: stages.candidates(problem, k, x),
+                                         values, soc_initial)
     engine_on = choice < ratio.size
     n_cmd = np.where(engine_on, ratio[np.minimum(choice, ratio.size - 1)], np.nan)
     regen = np.where(choice == ratio.size + 1, 0.0, 1.0)
-    return engine_on, n_cmd, regen, soc
+    return engine_on, n_cmd, regen, soc, stranded
+
+
+def forward(problem: DPProblem, values: list, soc_initial: float):
+    """Policy from the cost-to-go (:func:`psfhv_opt.strategies.dp.recursion.backward`):
+    (engine_on, n_ratio, regen_fraction, soc), soc of length n_steps + 1."""
+    return decisions(problem, values, soc_initial)[:4]

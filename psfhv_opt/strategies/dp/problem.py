@@ -16,6 +16,7 @@ import numpy as np
 from psfhv_opt import powertrain as pt
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
+from psfhv_opt.strategies.dp.core import DEFAULT_BOUNDARY_POINTS, check_method
 
 __all__ = ["DPProblem", "build_problem", "DEFAULT_SOC_GRID", "DEFAULT_RATIO_GRID", "DTYPES"]
 
@@ -44,6 +45,8 @@ class DPProblem:
     soc_final_tol: float
     soc_penalty_g: float  # [g per unit SOC] outside the window
     dtype: type
+    cost_to_go: str = "boundary"  # the representation (psfhv_opt.strategies.dp.cost_to_go)
+    boundary_points: int = DEFAULT_BOUNDARY_POINTS  # stage points inside an edge cell
 
     @property
     def n_steps(self) -> int:
@@ -83,7 +86,9 @@ def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
                   soc_min: float = 0.0, soc_max: float = 1.0,
                   soc_final: float | None = None, soc_final_tol: float = 1e-3,
                   soc_penalty_g: float = 1e4, endgame_steps: int = 10,
-                  fine_at_rest: bool = True, dtype: str = "float32") -> DPProblem:
+                  fine_at_rest: bool = True, dtype: str = "float32",
+                  cost_to_go: str = "boundary",
+                  boundary_points: int = DEFAULT_BOUNDARY_POINTS) -> DPProblem:
     """Validate the options and set up the grids (see :func:`psfhv_opt.strategies.dp.solve`
     for their meaning)."""
     soc_grid = _check_int("soc_grid", soc_grid, 2)
@@ -100,6 +105,7 @@ def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     endgame_steps = _check_int("endgame_steps", endgame_steps, 0)
     if dtype not in DTYPES:
         raise ValueError(f"dtype = {dtype!r}: allowed values are {', '.join(DTYPES)}")
+    check_method(cost_to_go, boundary_points)
     design = params.design
     demand = pt.cycle_demand(params, cycle)
     dn_reach = design.dn_max_per_s * float(np.min(demand.dt_s))
@@ -123,4 +129,5 @@ def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
                      fine_steps=fine_steps, at_rest=at_rest,
                      ratio_nodes=np.linspace(design.n_min, design.n_max, ratio_grid),
                      soc_final=soc_final, soc_final_tol=soc_final_tol,
-                     soc_penalty_g=soc_penalty_g, dtype=DTYPES[dtype])
+                     soc_penalty_g=soc_penalty_g, dtype=DTYPES[dtype], cost_to_go=cost_to_go,
+                     boundary_points=int(boundary_points))

@@ -28,7 +28,7 @@ def default_workers() -> int:
 
 
 def backward(problem: DPProblem, *, workers: int | None = None,
-             progress: bool = False) -> list[core.CostToGo]:
+             progress: bool = False) -> list:
     """Backward recursion; returns the cost-to-go [g] of every step 0 .. n_steps on the
     grid of that step (:meth:`DPProblem.nodes_at`); BIG marks states with no feasible path.
 
@@ -43,17 +43,19 @@ def backward(problem: DPProblem, *, workers: int | None = None,
         raise ValueError(f"workers = {workers!r}: must be >= 1")
     if second_process_available(workers):
         return backward_pipelined(problem, progress)
-    values: list[core.CostToGo] = [None] * (n + 1)
-    nodes_end = problem.nodes_at(n)
-    values[n] = core.CostToGo(nodes_end, problem.terminal_cost_g(nodes_end).astype(dtype))
+    values: list = [None] * (n + 1)
+    values[n] = core.TerminalCostToGo(problem.nodes_at(n), problem.terminal_cost_g)
+    dense = stages.dense_stage_fn(problem)
     off = stages.off_blocks(problem)
     shared: dict[tuple, list] = {}
     bar = tqdm(total=n, desc="DP backward", unit="step", disable=not progress, leave=False)
     for k in range(n - 1, -1, -1):
         parts = stages.stage_shared(problem, k, off, shared)
         following = None if k == n - 1 else values[k + 1]
-        values[k] = core.CostToGo(problem.nodes_at(k), core.step_values(
-            parts, following, problem.terminal_cost_g, dtype))
+        node_values = core.step_values(parts, following, problem.terminal_cost_g, dtype)
+        values[k] = core.make_cost_to_go(problem.cost_to_go, problem.nodes_at(k), node_values,
+                                         values[k + 1], dense, k, problem.boundary_points,
+                                         dtype)
         bar.update()
     bar.close()
     return values
@@ -69,11 +71,12 @@ def reference_stage(problem: DPProblem) -> core.StageFn:
     return stage
 
 
-def backward_reference(problem: DPProblem, *, progress: bool = False) -> list[core.CostToGo]:
+def backward_reference(problem: DPProblem, *, progress: bool = False) -> list:
     """The reference recursion (:func:`core.backward`) on the same problem; its values
     equal :func:`backward`'s where feasible (tests)."""
     return core.backward(problem.n_steps, problem.nodes_at, reference_stage(problem),
-                         problem.terminal_cost_g, progress=progress)
+                         problem.terminal_cost_g, cost_to_go=problem.cost_to_go,
+                         boundary_points=problem.boundary_points, progress=progress)
 
 
 def backward_evaluations(problem: DPProblem) -> int:

@@ -10,15 +10,16 @@ from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
 from psfhv_opt.simulation import simulate
-from psfhv_opt.strategies.dp.core import FEASIBLE_BELOW
-from psfhv_opt.strategies.dp.policy import forward
+from psfhv_opt.strategies.dp.core import DEFAULT_BOUNDARY_POINTS, FEASIBLE_BELOW
+from psfhv_opt.strategies.dp.policy import decisions
 from psfhv_opt.strategies.dp.problem import DEFAULT_RATIO_GRID, DEFAULT_SOC_GRID, build_problem
 from psfhv_opt.strategies.dp.recursion import backward, backward_evaluations
 
 __all__ = ["solve", "feasible_range_text"]
 
 _OPTIONS = ("soc_grid", "ratio_grid", "soc_min", "soc_max", "soc_final", "soc_final_tol",
-            "soc_penalty_g", "endgame_steps", "fine_at_rest", "dtype", "workers", "progress")
+            "soc_penalty_g", "endgame_steps", "fine_at_rest", "dtype", "cost_to_go",
+            "boundary_points", "workers", "progress")
 
 
 def feasible_range_text(cycle_name: str, intervals, soc_max: float = 1.0) -> str:
@@ -36,7 +37,8 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
           soc_grid: int = DEFAULT_SOC_GRID, ratio_grid: int = DEFAULT_RATIO_GRID,
           soc_min: float = 0.0, soc_max: float = 1.0, soc_final: float | None = None,
           soc_final_tol: float = 1e-3, soc_penalty_g: float = 1e4, endgame_steps: int = 10,
-          fine_at_rest: bool = True, dtype: str = "float32", workers: int | None = None,
+          fine_at_rest: bool = True, dtype: str = "float32", cost_to_go: str = "boundary",
+          boundary_points: int = DEFAULT_BOUNDARY_POINTS, workers: int | None = None,
           progress: bool = False, **unknown) -> Result:
     """Globally optimal engine on/off and CVT ratio by DP; the Result of the forward replay.
 
@@ -44,7 +46,11 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     candidates in [n_min, n_max] (>= 2 each). The final SOC must lie within
     ``soc_final_tol`` of ``soc_final`` (default: ``soc_initial``), enforced by a linear
     penalty of ``soc_penalty_g`` grams per unit SOC outside the window. ``dtype`` is the
-    precision of the backward recursion (the forward pass is always float64). ``workers``:
+    precision of the backward recursion (the forward pass is always float64).
+    ``cost_to_go``: the representation of the cost-to-go between the nodes, ``"boundary"``
+    (the edges of the feasible set inside the cells, found from the stage at
+    ``boundary_points`` points in each edge cell; a monotone cubic elsewhere) or
+    ``"linear"`` (the first version's; docs/dp.md compares them). ``workers``:
     processes of the backward pass (:func:`psfhv_opt.strategies.dp.recursion.backward`).
     """
     if unknown:
@@ -55,10 +61,11 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
                             soc_min=soc_min, soc_max=soc_max, soc_final=soc_final,
                             soc_final_tol=soc_final_tol, soc_penalty_g=soc_penalty_g,
                             endgame_steps=endgame_steps, fine_at_rest=fine_at_rest,
-                            dtype=dtype)
+                            dtype=dtype, cost_to_go=cost_to_go,
+                            boundary_points=boundary_points)
     values = backward(problem, workers=workers, progress=progress)
     t_backward = time.perf_counter() - start
-    engine_on, n_cmd, regen, soc = forward(problem, values, soc_initial)
+    engine_on, n_cmd, regen, soc, stranded = decisions(problem, values, soc_initial)
     t_forward = time.perf_counter() - start - t_backward
     value_g = values[0].value_at(soc_initial)
     followable = values[0].feasible_intervals()
@@ -69,6 +76,9 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         "dp_soc_range": [float(problem.soc_nodes[0]), float(problem.soc_nodes[-1])],
         "dp_soc_spacing": float(problem.soc_nodes[1] - problem.soc_nodes[0]),
         "dp_dtype": dtype,
+        "dp_cost_to_go": cost_to_go,
+        "dp_boundary_points": int(problem.boundary_points),
+        "dp_stranded_steps": int(stranded),
         "soc_final_target": problem.soc_final,
         "soc_final_tol": problem.soc_final_tol,
         "dp_backward_s": t_backward,

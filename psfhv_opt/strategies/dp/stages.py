@@ -15,7 +15,8 @@ from psfhv_opt import powertrain as pt
 from psfhv_opt.strategies.dp.core import BIG, locate
 from psfhv_opt.strategies.dp.problem import DPProblem
 
-__all__ = ["engine_off_part", "engine_on_part", "candidates", "candidates_dense", "stage",
+__all__ = ["engine_off_part", "engine_on_part", "candidates", "candidates_at", "candidates_dense",
+           "dense_stage_fn", "stage",
            "off_blocks", "rest_key", "stage_shared", "OFF_BLOCK_STEPS"]
 
 #: Steps whose coarse-grid engine-off part is evaluated in one call.
@@ -81,6 +82,24 @@ def candidates(problem: DPProblem, k: int, soc: float):
     return fuel, soc_next
 
 
+def candidates_at(problem: DPProblem, k: int, soc) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`candidates` at several SOC values ``soc`` (P,) at once: fuel [g] (BIG where
+    infeasible) and next SOC [-], float64, shape (P, R + 2); the same values row by row."""
+    params, d = problem.params, problem.demand
+    omega_c3, torque_c3, dt = float(d.omega_c3_rad_s[k]), float(d.torque_c3_nm[k]), float(d.dt_s[k])
+    soc_now = np.asarray(soc, dtype=np.float64)[:, None]
+    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc_now)
+    on = pt.engine_on_rates(params, omega_c3, torque_c3, omega_c2, problem.ratio_nodes)
+    off = pt.engine_off_rates(params, omega_c3, torque_c3, omega_c2, _REGEN_BOTH)
+    r = problem.ratio_nodes.size
+    fuel, soc_next = np.empty((soc_now.size, r + 2)), np.empty((soc_now.size, r + 2))
+    fuel[:, :r] = np.where(on["feasible"], on["fuel_rate_g_s"] * dt, BIG)
+    fuel[:, r:] = np.where(off["feasible"], 0.0, BIG)
+    soc_next[:, :r] = soc_now + on["soc_rate_per_s"] * dt
+    soc_next[:, r:] = soc_now + off["soc_rate_per_s"] * dt
+    return fuel, soc_next
+
+
 def candidates_dense(problem: DPProblem, k: int, soc, dtype=np.float64):
     """Every candidate at the SOC values ``soc`` (S,): fuel [g] (BIG where infeasible) and
     next SOC [-], shape (S, R + 2), in ``dtype`` (the reference recursion's stage)."""
@@ -90,6 +109,12 @@ def candidates_dense(problem: DPProblem, k: int, soc, dtype=np.float64):
         [np.broadcast_to(part[i], shape[:1] + np.shape(part[i])[-1:]) for part in parts],
         axis=-1) for i in range(3))
     return np.where(feasible, fuel, dtype(BIG)), soc_next
+
+
+def dense_stage_fn(problem: DPProblem):
+    """dense(k, soc) -> (fuel [g], next SOC [-]) of every candidate at the SOC values (P,),
+    float64, shape (P, R + 2): the stage the boundary cost-to-go evaluates inside a cell."""
+    return lambda k, soc: candidates_at(problem, k, soc)
 
 
 def _sparse_on_part(problem: DPProblem, k: int, soc, dtype):

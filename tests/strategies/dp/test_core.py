@@ -47,9 +47,11 @@ def test_walled_target_pays_the_penalty_and_no_candidate_is_infeasible():
     assert not core.solve(4, nodes, blocked, terminal, 0.0).feasible
 
 
-def test_fast_step_equals_the_reference_recursion():
-    """core.step_values over located, dense parts reproduces core.backward to the bit in
-    float64 (same grid, same candidates) on a problem with infeasible candidates."""
+@pytest.mark.parametrize("method", core.METHODS)
+def test_fast_step_equals_the_reference_recursion(method):
+    """core.step_values over located, dense parts, with the cost-to-go of each step built
+    by core.make_cost_to_go, reproduces core.backward to the bit in float64 (same grid,
+    same candidates) on a problem with infeasible candidates and states."""
     rng = np.random.default_rng(3)
     n_steps, nodes = 12, np.linspace(0.0, 1.0, 31)
     cost = rng.uniform(0.0, 2.0, (n_steps, 9))
@@ -59,18 +61,25 @@ def test_fast_step_equals_the_reference_recursion():
     def stage(k, x):
         return cost[k][None, :], x + move[k][None, :], ok[k][None, :]
 
+    def dense(k, x):
+        return core.dense_stage(stage, k, np.asarray(x)[:, None])
+
     terminal = core.window_penalty(0.5, 0.01, 100.0)
-    reference = core.backward(n_steps, nodes, stage, terminal)
-    following = None
+    reference = core.backward(n_steps, nodes, stage, terminal, cost_to_go=method)
     fast = [None] * (n_steps + 1)
+    fast[n_steps] = core.TerminalCostToGo(nodes, terminal)
     for k in range(n_steps - 1, -1, -1):
         c, x_next = core.dense_stage(stage, k, nodes[:, None])
         inside, index, weight = core.locate(nodes, x_next, np.float64)
         parts = [(np.where(inside, c, core.BIG), index, weight, x_next, None)]
-        fast[k] = core.step_values(parts, following, terminal, np.float64)
-        following = core.CostToGo(nodes, fast[k])
+        following = None if k == n_steps - 1 else fast[k + 1]
+        node_values = core.step_values(parts, following, terminal, np.float64)
+        fast[k] = core.make_cost_to_go(method, nodes, node_values, fast[k + 1], dense, k,
+                                       core.DEFAULT_BOUNDARY_POINTS, np.float64)
     for k in range(n_steps):
-        np.testing.assert_array_equal(fast[k], reference[k].values)
+        np.testing.assert_array_equal(fast[k].values, reference[k].values)
+        x = np.linspace(-0.05, 1.05, 301)
+        np.testing.assert_array_equal(fast[k].at(x), reference[k].at(x))
     assert np.any(reference[0].feasible) and not np.all(reference[5].feasible)
 
 
@@ -81,7 +90,7 @@ def test_locate_and_interpolate():
     np.testing.assert_array_equal(inside, [False, True, True, True, False])
     got = core.interpolate(values, index, weight)
     np.testing.assert_allclose(got[1:4], [4.0, 3.0 + 0.2 * (1.0 - 3.0), 2.0])
-    ctg = core.CostToGo(nodes, values)
+    ctg = core.LinearCostToGo(nodes, values)
     np.testing.assert_allclose(ctg.at([0.3, 1.2]), [3.0 - 0.4, core.BIG])
     assert ctg.value_at(0.875) == pytest.approx(1.0)
 
@@ -114,12 +123,12 @@ def test_locate_takes_non_finite_states_off_the_grid_without_a_warning():
         inside, index, weight = core.locate(nodes, x, dtype)
         np.testing.assert_array_equal(inside, [False] * 5 + [True])
         assert index[-1] == 1200
-    ctg = core.CostToGo(nodes, np.zeros(nodes.size))
+    ctg = core.LinearCostToGo(nodes, np.zeros(nodes.size))
     np.testing.assert_array_equal(ctg.at(np.array([np.nan, 2.0])), [core.BIG, core.BIG])
 
 
 def test_feasible_intervals_are_the_runs_of_feasible_nodes():
     nodes = np.linspace(0.0, 1.0, 11)
     values = np.where((nodes >= 0.15) & (nodes <= 0.45) | (nodes > 0.75), 1.0, core.BIG)
-    assert core.CostToGo(nodes, values).feasible_intervals() == [(0.2, 0.4), (0.8, 1.0)]
-    assert core.CostToGo(nodes, np.full(11, core.BIG)).feasible_intervals() == []
+    assert core.LinearCostToGo(nodes, values).feasible_intervals() == [(0.2, 0.4), (0.8, 1.0)]
+    assert core.LinearCostToGo(nodes, np.full(11, core.BIG)).feasible_intervals() == []

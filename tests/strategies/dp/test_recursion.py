@@ -32,10 +32,15 @@ def _brute_force_value(params, problem, k, soc, candidates_full_model):
     return min(best, dp.BIG)
 
 
+# The tree below interpolates linearly between the nodes, as the "linear" cost-to-go does:
+# these two tests check the recursion's bookkeeping (candidates, pruning, shared rest
+# stages, the fine grid, float32), which both representations share.
+
+
 def test_value_function_equals_brute_force_tree(params, tiny_cycle, full_model_candidates):
     """Same grids, same interpolation: enumerate every decision sequence as a tree."""
     options = dict(soc_grid=6, ratio_grid=4, soc_min=0.3, soc_max=0.9, soc_final_tol=0.02,
-                   endgame_steps=0)
+                   endgame_steps=0, cost_to_go="linear")
     problem = dp.build_problem(params, tiny_cycle, 0.6, dtype="float64", **options)
     values = dp.backward(problem, workers=2)
     expected = np.array([_brute_force_value(params, problem, 0, s, full_model_candidates)
@@ -54,7 +59,7 @@ def test_fine_grid_at_rest_and_dominance_equal_brute_force(params, full_model_ca
     cycle = DriveCycle("stop-go", np.arange(4.0), np.array([0.0, 0.0, 4.0, 0.0]), 0.0)
     problem = dp.build_problem(params, cycle, 0.6, soc_grid=6, ratio_grid=4, soc_min=0.3,
                                soc_max=0.9, soc_final_tol=0.02, endgame_steps=0,
-                               dtype="float64")
+                               dtype="float64", cost_to_go="linear")
     assert problem.at_rest[0] and problem.fine_steps[0] and not problem.fine_steps[1]
     values = dp.backward(problem)
     fine = problem.nodes_at(0)
@@ -65,22 +70,36 @@ def test_fine_grid_at_rest_and_dominance_equal_brute_force(params, full_model_ca
     np.testing.assert_allclose(values[0].values[picks], expected, rtol=1e-9, atol=1e-9)
 
 
-def test_fast_recursion_equals_the_reference_step_by_step(params, udds):
+@pytest.mark.parametrize("method", ["boundary", "linear"])
+def test_fast_recursion_equals_the_reference_step_by_step(params, udds, method):
     """Each step of the fast recursion (pruned engine-on candidates, blocked engine off,
     shared rest stages) gives the reference step's values (every candidate on every node)
     from the same next cost-to-go, to the bit in float64, with the same feasible set."""
     problem = dp.build_problem(params, udds.head(250), 0.6, soc_grid=61, ratio_grid=21,
-                               dtype="float64")
+                               dtype="float64", cost_to_go=method)
     fast = dp.backward(problem, workers=1)
     stage = recursion.reference_stage(problem)
-    n = problem.n_steps
     assert problem.at_rest.any() and problem.fine_steps.any()
-    for k in range(n - 1, -1, -1):
-        terminal = problem.terminal_cost_g if k == n - 1 else None
-        expected = core.reference_step(problem.nodes_at(k), stage, k, fast[k + 1], terminal)
+    for k in range(problem.n_steps - 1, -1, -1):
+        expected = core.reference_step(problem.nodes_at(k), stage, k, fast[k + 1])
         finite = expected < core.FEASIBLE_BELOW
         np.testing.assert_array_equal(fast[k].values < core.FEASIBLE_BELOW, finite)
         np.testing.assert_array_equal(fast[k].values[finite], expected[finite])
+
+
+def test_fast_recursion_equals_the_reference_recursion(params, udds):
+    """The whole fast recursion reproduces the whole reference one (core.backward on the
+    dense stage) to the bit in float64 with the boundary cost-to-go: node values and the
+    cost-to-go between them, on 250 s of UDDS with its stops."""
+    problem = dp.build_problem(params, udds.head(250), 0.6, soc_grid=61, ratio_grid=21,
+                               dtype="float64")
+    fast = dp.backward(problem, workers=1)
+    reference = dp.backward_reference(problem)
+    rng = np.random.default_rng(0)
+    x = rng.uniform(0.0, 1.0, 400)
+    for k in range(problem.n_steps):
+        np.testing.assert_array_equal(fast[k].values, reference[k].values)
+        np.testing.assert_array_equal(fast[k].at(x), reference[k].at(x))
 
 
 def test_evaluation_count_covers_every_node_and_candidate(params, udds):

@@ -101,28 +101,45 @@ def test_grid_convergence_study_quick_mode(run_quick_study):
 
     tmp_path = run_quick_study("dp_grid_convergence")
     assert (tmp_path / "convergence.png").stat().st_size > 0
+    assert (tmp_path / "bias.png").stat().st_size > 0
     soc = pd.read_csv(tmp_path / "soc_grid.csv")
     ratio = pd.read_csv(tmp_path / "ratio_grid.csv")
-    assert list(soc["soc_grid"]) == [26, 51, 101] and (soc["status"] == "ok").all()
+    for method in ("boundary", "linear"):
+        rows = soc[soc["cost_to_go"] == method]
+        assert list(rows["soc_grid"]) == [26, 51, 101] and (rows["status"] == "ok").all()
     # the ratio grids are nested (6 in 11 in 21 points), so on one SOC grid the optimal
-    # value can only fall as candidates are added
+    # value falls as candidates are added (up to the cubic interpolation between the
+    # nodes, which is not monotone in the node values: 0.1 %)
     values = ratio["value_function_fuel_g"].to_numpy()
     assert list(ratio["ratio_grid"]) == [6, 11, 21]
     assert np.all(np.diff(values) <= 1e-3 * values[:-1])
+    # the linear cost-to-go puts the edge of the feasible set too high on a coarse grid;
+    # the boundary one finds it within a fraction of the 51-node spacing (0.02)
+    edge = pd.read_csv(tmp_path / "feasible_edge.csv")
+    reference = edge["edge_boundary_201"]
+    linear_gap = (edge["edge_linear_51"] - reference).mean()
+    boundary_gap = (edge["edge_boundary_51"] - reference).abs().mean()
+    assert linear_gap > 0.01 and boundary_gap < 0.1 * linear_gap
 
 
 def test_feasible_initial_soc_range_is_reported(params, hard_launch):
     """From SOC 0.6 the hard launch cannot be followed; the summary gives the initial SOCs
-    that can, the message says so, and a run from inside that range follows the cycle."""
+    that can, the message says so; a run from just inside that range follows the cycle
+    and one from just below it does not (the edge is found inside a cell)."""
     result = dp.solve(params, hard_launch, 0.6, soc_grid=301, ratio_grid=101)
     s = result.summary
     assert s["status"] == "infeasible"
     (lo, hi), = s["soc_initial_feasible_range"]
     assert 0.6 < lo < hi == 1.0
     assert s["message"].endswith(f"hard-launch can be followed from SOC >= {lo:.3f}")
-    inside = dp.solve(params, hard_launch, lo + 0.005, soc_grid=301, ratio_grid=101).summary
+    spacing = 1.0 / 300
+    inside = dp.solve(params, hard_launch, lo + 0.2 * spacing, soc_grid=301,
+                      ratio_grid=101).summary
     assert inside["status"] != "infeasible" and inside["soc_final"] >= 0.0
     assert inside["soc_initial_feasible_range"] == s["soc_initial_feasible_range"]
+    below = dp.solve(params, hard_launch, lo - 0.2 * spacing, soc_grid=301,
+                     ratio_grid=101).summary
+    assert below["status"] == "infeasible"
 
 
 def test_no_initial_soc_can_follow_an_absurd_launch(params, absurd_launch):
