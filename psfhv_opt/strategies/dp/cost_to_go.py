@@ -247,9 +247,10 @@ class BoundaryCostToGo:
         return float(self.at(np.array([x0]))[0])
 
     def _cell(self, y: np.ndarray) -> np.ndarray:
-        pos = np.nan_to_num((y - self.nodes[0]) * self._inv_h, nan=-1.0, posinf=-1.0,
-                            neginf=-1.0)
-        return np.clip(pos, 0, self.nodes.size - 1).astype(np.int64)
+        # nan positions (infeasible candidates' states) cast to any index; callers mask them
+        with np.errstate(invalid="ignore"):
+            cell = ((y - self.nodes[0]) * self._inv_h).astype(np.int64)
+        return np.clip(cell, 0, self.nodes.size - 1)
 
     def clamped(self, x):
         """(cost-to-go at x clamped into its cell's feasible part, whether that part exists

@@ -1,10 +1,13 @@
 """The two-process backward pass of the PS-FHV DP (Linux, ``workers`` > 1).
 
-A forked second process computes the stages of three in five moving steps ahead of the
-recursion and sends them through a pipe; this process computes the others and runs the
-recursion. Stages do not depend on the cost-to-go, and every stage is the serial
-computation, so the values are the serial ones to the bit. An error in the second process
-stops the run with its traceback. Why three in five, and what else was tried:
+A forked second process computes the stages of moving steps ahead of the recursion and
+sends them through a pipe; this process runs the recursion and takes each stage from the
+pipe when it has arrived, or computes it itself when it has not. The second process
+always works below the step this process has reached, so a second process that gets
+little CPU (a loaded machine) costs only the stages it delivers too late, and one on an
+idle core takes over most of the stage work. Stages do not depend on the cost-to-go, and
+every stage is the serial computation, so the values are the serial ones to the bit. An
+error in the second process stops the run with its traceback. Measurements:
 docs/benchmarks.md.
 """
 
@@ -29,14 +32,6 @@ def second_process_available(workers: int) -> bool:
             and "fork" in mp.get_all_start_methods() and not mp.current_process().daemon)
 
 
-def _theirs(problem: DPProblem) -> tuple[list[int], set[int]]:
-    """Moving steps from the last to the first, and those the second process computes."""
-    moving = [k for k in range(problem.n_steps - 1, -1, -1) if not problem.at_rest[k]]
-    # This process also runs the recursion and unpickles the stages it receives, so the
-    # other one takes three of every five moving steps (measured balance on UDDS).
-    return moving, {k for i, k in enumerate(moving) if i % 5 in (0, 2, 4)}
-
-
 def backward_pipelined(problem: DPProblem, progress: bool) -> list:
     """The backward recursion with the forked second process; returns what the serial
     :func:`psfhv_opt.strategies.dp.recursion.backward` returns, to the bit."""
@@ -48,9 +43,9 @@ def backward_pipelined(problem: DPProblem, progress: bool) -> list:
     from tqdm.auto import tqdm
 
     n, dtype = problem.n_steps, problem.dtype
-    moving, theirs = _theirs(problem)
     ctx = mp.get_context("fork")
     receiver, sender = ctx.Pipe(duplex=False)
+    reached = ctx.Value("l", n, lock=False)  # the step this process works on
 
     def produce() -> None:
         ahead: queue.Queue = queue.Queue(maxsize=PIPE_AHEAD_STEPS)
@@ -65,13 +60,18 @@ def backward_pipelined(problem: DPProblem, progress: bool) -> list:
         thread = threading.Thread(target=pump, daemon=True)
         thread.start()
         try:
-            off = stages.off_blocks(problem, theirs)
-            for k in moving:
-                if k in theirs:
+            off = stages.off_blocks(problem)
+            k = n - 1
+            while True:
+                k = min(k, reached.value - 1)  # never a step this process has passed
+                if k < 0:
+                    break
+                if not problem.at_rest[k]:
                     parts = stages.stage(problem, k, off[k])
                     if k != n - 1:  # the recursion needs the next SOC only at the last step
                         parts = [part[:3] + (None, part[4]) for part in parts]
                     ahead.put((k, parts))
+                k -= 1
             ahead.put((None, None))
         except BaseException:
             ahead.put(("error", traceback.format_exc()))
@@ -88,20 +88,36 @@ def backward_pipelined(problem: DPProblem, progress: bool) -> list:
     values: list = [None] * (n + 1)
     values[n] = core.TerminalCostToGo(problem.nodes_at(n), problem.terminal_cost_g)
     dense = stages.dense_stage_fn(problem)
-    off = stages.off_blocks(problem, set(range(n)) - theirs)
+    off = stages.off_blocks(problem)
     shared: dict[tuple, list] = {}
+    arrived: dict[int, list] = {}
+    open_pipe = True
     bar = tqdm(total=n, desc="DP backward", unit="step", disable=not progress, leave=False)
+
+    def receive(k: int, timeout: float = 0.0) -> bool:
+        """Take one message if one comes within ``timeout`` [s]; keep stages of steps <= k.
+        Returns whether the pipe is still open."""
+        if not receiver.poll(timeout):
+            return True
+        try:
+            got, parts = receiver.recv()
+        except EOFError:
+            raise RuntimeError("DP backward: the second process died") from None
+        if got == "error":
+            raise RuntimeError(f"DP backward: the second process failed:\n{parts}")
+        if got is None:
+            return False
+        if got <= k:
+            arrived[got] = parts
+        return True
+
     try:
         for k in range(n - 1, -1, -1):
-            if k in theirs:
-                try:
-                    got, parts = receiver.recv()
-                except EOFError:
-                    raise RuntimeError("DP backward: the second process died") from None
-                if got == "error":
-                    raise RuntimeError(f"DP backward: the second process failed:\n{parts}")
-                assert got == k, (got, k)
-            else:
+            reached.value = k
+            while open_pipe and receiver.poll():
+                open_pipe = receive(k)
+            parts = arrived.pop(k, None)
+            if parts is None:
                 parts = stages.stage_shared(problem, k, off, shared)
             following = None if k == n - 1 else values[k + 1]
             node_values = core.step_values(parts, following, problem.terminal_cost_g, dtype)
@@ -109,11 +125,16 @@ def backward_pipelined(problem: DPProblem, progress: bool) -> list:
                                              node_values, values[k + 1], dense, k,
                                              problem.boundary_points, dtype)
             bar.update()
+        reached.value = -1
+        while open_pipe:  # the second process stops after its current stage: let it finish
+            if not receiver.poll(10.0):
+                break
+            open_pipe = receive(-1)
     finally:
+        reached.value = -1
         bar.close()
         receiver.close()
         process.join(timeout=10)
         if process.is_alive():
             process.terminate()
     return values
-

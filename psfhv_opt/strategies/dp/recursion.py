@@ -19,12 +19,60 @@ from psfhv_opt.strategies.dp.pipeline import backward_pipelined, second_process_
 from psfhv_opt.strategies.dp.problem import DPProblem
 
 __all__ = ["backward", "backward_reference", "reference_stage", "default_workers",
-           "backward_evaluations"]
+           "effective_workers",
+           "usable_cpus", "busy_cpus", "moving_evaluations", "backward_evaluations",
+           "MIN_PARALLEL_EVALUATIONS"]
 
 
-def default_workers() -> int:
-    """Processes of the backward pass when ``workers`` is None."""
-    return max(1, min(2, os.cpu_count() or 1))
+#: Candidate evaluations [-] of the moving steps below which one process is faster than
+#: two: forking the second process and filling the pipe cost a fixed few tens of ms
+#: (docs/benchmarks.md, "Workers").
+MIN_PARALLEL_EVALUATIONS = 2_000_000
+
+
+def usable_cpus() -> int:
+    """CPUs this process may run on (its affinity where the OS says; else all)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def busy_cpus() -> float:
+    """The 1-minute load average [-] (runnable processes), 0 where the OS has none."""
+    try:
+        return os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return 0.0
+
+
+def moving_evaluations(problem: DPProblem) -> int:
+    """Candidate evaluations [-] of the moving steps (the work a second process shares)."""
+    moving = sum(problem.nodes_at(k).size for k in range(problem.n_steps)
+                 if not problem.at_rest[k])
+    return int(moving * problem.n_candidates)
+
+
+def default_workers(problem: DPProblem | None = None) -> int:
+    """Processes of the backward pass when ``workers`` is None: 2 where a second CPU is
+    free for the second process (usable CPUs minus the 1-minute load average >= 1.5) and
+    the problem is large enough to pay for it, else 1. On a loaded machine the second
+    process's stages reach this one late (each arrives in pieces through the pipe while
+    both wait for the CPU), and two processes were slower than one (docs/benchmarks.md)."""
+    cpus = usable_cpus()
+    if cpus < 2 or cpus - busy_cpus() < 1.5:
+        return 1
+    if problem is not None and moving_evaluations(problem) < MIN_PARALLEL_EVALUATIONS:
+        return 1
+    return 2
+
+
+def effective_workers(problem: DPProblem, workers: int | None) -> int:
+    """Processes :func:`backward` runs with for ``workers`` (1 or 2)."""
+    workers = default_workers(problem) if workers is None else int(workers)
+    if workers < 1:
+        raise ValueError(f"workers = {workers!r}: must be >= 1")
+    return 2 if second_process_available(workers) else 1
 
 
 def backward(problem: DPProblem, *, workers: int | None = None,
@@ -38,10 +86,7 @@ def backward(problem: DPProblem, *, workers: int | None = None,
     from tqdm.auto import tqdm
 
     n, dtype = problem.n_steps, problem.dtype
-    workers = default_workers() if workers is None else int(workers)
-    if workers < 1:
-        raise ValueError(f"workers = {workers!r}: must be >= 1")
-    if second_process_available(workers):
+    if effective_workers(problem, workers) == 2:
         return backward_pipelined(problem, progress)
     values: list = [None] * (n + 1)
     values[n] = core.TerminalCostToGo(problem.nodes_at(n), problem.terminal_cost_g)

@@ -13,7 +13,7 @@ from psfhv_opt.simulation import simulate
 from psfhv_opt.strategies.dp.core import DEFAULT_BOUNDARY_POINTS, FEASIBLE_BELOW
 from psfhv_opt.strategies.dp.policy import decisions
 from psfhv_opt.strategies.dp.problem import DEFAULT_RATIO_GRID, DEFAULT_SOC_GRID, build_problem
-from psfhv_opt.strategies.dp.recursion import backward, backward_evaluations
+from psfhv_opt.strategies.dp.recursion import backward, backward_evaluations, effective_workers
 
 __all__ = ["solve", "feasible_range_text"]
 
@@ -63,7 +63,8 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
                             endgame_steps=endgame_steps, fine_at_rest=fine_at_rest,
                             dtype=dtype, cost_to_go=cost_to_go,
                             boundary_points=boundary_points)
-    values = backward(problem, workers=workers, progress=progress)
+    n_workers = effective_workers(problem, workers)
+    values = backward(problem, workers=n_workers, progress=progress)
     t_backward = time.perf_counter() - start
     engine_on, n_cmd, regen, soc, stranded = decisions(problem, values, soc_initial)
     t_forward = time.perf_counter() - start - t_backward
@@ -79,6 +80,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         "dp_cost_to_go": cost_to_go,
         "dp_boundary_points": int(problem.boundary_points),
         "dp_stranded_steps": int(stranded),
+        "dp_workers": n_workers,
         "soc_final_target": problem.soc_final,
         "soc_final_tol": problem.soc_final_tol,
         "dp_backward_s": t_backward,

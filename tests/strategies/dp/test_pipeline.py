@@ -42,3 +42,23 @@ def test_two_process_backward_reports_a_failing_worker(params, udds, monkeypatch
     monkeypatch.setattr(stages, "stage", failing)
     with pytest.raises(RuntimeError, match="injected failure"):
         dp.backward(problem, workers=2)
+
+
+def test_a_slow_second_process_leaves_the_stages_to_this_one(params, udds, monkeypatch):
+    """If the second process gets no CPU, this process computes the stages itself (it
+    never waits for the pipe) and the values are still the serial ones."""
+    import time
+
+    problem = dp.build_problem(params, udds.head(80), 0.6, soc_grid=41, ratio_grid=11)
+    serial = dp.backward(problem, workers=1)
+    stage, parent = stages.stage, os.getpid()
+
+    def stalled(problem, k, off=None, nodes=None):
+        if os.getpid() != parent:
+            time.sleep(0.5)
+        return stage(problem, k, off, nodes)
+
+    monkeypatch.setattr(stages, "stage", stalled)
+    both = dp.backward(problem, workers=2)
+    for a, b in zip(serial[:-1], both[:-1]):
+        assert np.array_equal(a.values, b.values)

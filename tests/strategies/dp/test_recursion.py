@@ -114,3 +114,24 @@ def test_bad_worker_count_raises(params, udds):
     problem = dp.build_problem(params, udds.head(20), 0.6, soc_grid=11, ratio_grid=5)
     with pytest.raises(ValueError, match="workers"):
         dp.backward(problem, workers=0)
+
+
+def test_default_worker_count(params, udds, monkeypatch):
+    """Two processes only where a second CPU is free and the problem pays for the fork."""
+    large = dp.build_problem(params, udds, 0.6, soc_grid=301, ratio_grid=101)
+    small = dp.build_problem(params, udds.head(60), 0.6, soc_grid=51, ratio_grid=11)
+    assert recursion.moving_evaluations(large) >= recursion.MIN_PARALLEL_EVALUATIONS
+    assert recursion.moving_evaluations(small) < recursion.MIN_PARALLEL_EVALUATIONS
+    monkeypatch.setattr(recursion, "usable_cpus", lambda: 2)
+    monkeypatch.setattr(recursion, "busy_cpus", lambda: 0.3)
+    assert recursion.default_workers(large) == 2 and recursion.default_workers(small) == 1
+    monkeypatch.setattr(recursion, "busy_cpus", lambda: 1.2)  # another job on one core
+    assert recursion.default_workers(large) == 1
+    monkeypatch.setattr(recursion, "usable_cpus", lambda: 4)
+    assert recursion.default_workers(large) == 2
+    monkeypatch.setattr(recursion, "usable_cpus", lambda: 1)
+    monkeypatch.setattr(recursion, "busy_cpus", lambda: 0.0)
+    assert recursion.default_workers(large) == 1
+    assert recursion.effective_workers(large, 1) == 1
+    with pytest.raises(ValueError, match="workers"):
+        recursion.effective_workers(large, 0)
