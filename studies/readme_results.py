@@ -11,12 +11,14 @@ study's ``table.md``, so the table is produced here, never typed by hand.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
 import pandas as pd
 
 import psfhv_opt
+from psfhv_opt.soc_correction import EqualSocCorrection
 from psfhv_opt.strategies import STRATEGIES, run_strategy
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,38 +36,54 @@ def run(quick: bool) -> tuple[pd.DataFrame, dict]:
         cycle = psfhv_opt.load_cycle(name)
         if quick:
             cycle = cycle.head(200)
+        correction = EqualSocCorrection(params, cycle, soc_initial,
+                                        dp_options={"soc_grid": 301} if quick else None)
         for strategy in STRATEGIES:
             result = run_strategy(strategy, params, cycle, soc_initial)
             s = result.summary
             results[name, strategy] = result
+            fixed = (correction.correct(s["fuel_g"], s["soc_final"]) if strategy != "dp" else
+                     {"fuel_equal_soc_g": s["fuel_g"], "soc_correction_method": "reference"})
             rows.append({"cycle": name, "strategy": strategy, "fuel_g": s["fuel_g"],
                          "fuel_economy_km_per_l": s["fuel_economy_km_per_l"],
                          "fuel_l_per_100km": s["fuel_l_per_100km"],
                          "soc_initial": s["soc_initial"], "soc_final": s["soc_final"],
+                         "fuel_equal_soc_g": fixed["fuel_equal_soc_g"],
+                         "soc_correction_method": fixed["soc_correction_method"],
                          "status": s["status"], "wall_s": s["wall_s"]})
     table = pd.DataFrame(rows)
     dp_fuel = table[table.strategy == "dp"].set_index("cycle")["fuel_g"]
     table["gap_to_dp_pct"] = [100.0 * (f / dp_fuel[c] - 1.0) for c, f in
-                              zip(table["cycle"], table["fuel_g"])]
+                              zip(table["cycle"], table["fuel_equal_soc_g"])]
     return table, results
 
 
-def markdown(table: pd.DataFrame) -> str:
-    lines = ["| cycle | strategy | fuel [g] | km/L | L/100 km | gap to DP | SOC start → end | status | wall [s] |",
-             "|---|---|---|---|---|---|---|---|---|"]
+def markdown(table: pd.DataFrame, load: float | None = None) -> str:
+    lines = ["| cycle | strategy | fuel [g] | km/L | L/100 km | SOC start → end | fuel at equal SOC [g] | gap to DP (equal SOC) | status | wall [s] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    marks = {"dp-rerun": " ¹", "dp-cost-to-go": " ²"}
     for r in table.itertuples():
+        mark = marks.get(r.soc_correction_method, "")
         lines.append(f"| {r.cycle} | {r.strategy} | {r.fuel_g:.1f} | {r.fuel_economy_km_per_l:.2f} | "
-                     f"{r.fuel_l_per_100km:.2f} | {r.gap_to_dp_pct:+.1f} % | "
-                     f"{r.soc_initial:.3f} → {r.soc_final:.3f} | {r.status} | {r.wall_s:.1f} |")
+                     f"{r.fuel_l_per_100km:.2f} | {r.soc_initial:.3f} → {r.soc_final:.3f} | "
+                     f"{r.fuel_equal_soc_g:.1f}{mark} | {r.gap_to_dp_pct:+.1f} % | "
+                     f"{r.status} | {r.wall_s:.1f} |")
     lines.append("")
     lines.append(f"Default design (Table 2 + docs/assumptions.md), initial SOC "
                  f"{table['soc_initial'].iloc[0]:g}, "
                  "default grids and tolerances; written by `studies/readme_results.py` with "
                  f"psfhv-opt {psfhv_opt.__version__}. The paper's ECMS gives 15.1 km/L on UDDS and "
                  "19.8 km/L on HWFET; docs/ecms.md explains the difference. The NLP's wall time "
-                 "includes the DP run that gives it its engine on/off schedule. Adaptive ECMS "
-                 "is causal and does not return to its initial SOC; its fuel is not corrected "
-                 "for that.")
+                 "includes the DP run that gives it its engine on/off schedule; the ECMS "
+                 "oracle's includes its DP backward pass. The gap is taken at equal final SOC: "
+                 "a run that ends more than 0.001 from its initial SOC is corrected by DP's "
+                 "value of the difference, ¹ fuel + D(SOC_start → SOC_start) − "
+                 "D(SOC_start → SOC_end) with D the fuel of a DP run to that final SOC, which "
+                 "never puts a run below DP (psfhv_opt/soc_correction.py). Adaptive and launch-reserve ECMS are causal "
+                 "and end away from their initial SOC; the ECMS oracle is a non-causal "
+                 "diagnostic (DP's costate as its factor, docs/ecms.md)."
+                 + ("" if load is None else
+                    f" Wall times at a load average of {load:.1f} on {os.cpu_count()} cores."))
     return "\n".join(lines)
 
 
@@ -91,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     table, results = run(args.quick)
     table.to_csv(out / "table.csv", index=False)
-    block = markdown(table)
+    block = markdown(table, load=os.getloadavg()[0] if hasattr(os, "getloadavg") else None)
     (out / "table.md").write_text(block + "\n")
     print(block)
     if args.update_readme:

@@ -18,18 +18,27 @@ import sys
 from psfhv_opt.strategies.dp import core, stages
 from psfhv_opt.strategies.dp.problem import DPProblem
 
-__all__ = ["second_process_available", "backward_pipelined", "PIPE_AHEAD_STEPS"]
+__all__ = ["jax_loaded", "second_process_available", "backward_pipelined", "PIPE_AHEAD_STEPS"]
 
 #: Stages the second process may compute ahead of the recursion.
 PIPE_AHEAD_STEPS = 32
 
 
+def jax_loaded() -> bool:
+    """Whether this process has imported jax (then it runs XLA's thread pools)."""
+    return "jax" in sys.modules
+
+
 def second_process_available(workers: int) -> bool:
-    """Whether the two-process backward pass can fork its second process here (Linux)."""
+    """Whether the two-process backward pass can fork its second process here: Linux, not
+    inside a daemonic process, and jax not imported (a fork of a multithreaded process may
+    deadlock, and JAX warns about every fork; the second process would need a fresh
+    interpreter instead, whose start costs more than the stages it would share)."""
     import multiprocessing as mp
 
     return (workers > 1 and sys.platform.startswith("linux")
-            and "fork" in mp.get_all_start_methods() and not mp.current_process().daemon)
+            and "fork" in mp.get_all_start_methods() and not mp.current_process().daemon
+            and not jax_loaded())
 
 
 def backward_pipelined(problem: DPProblem, progress: bool) -> list:

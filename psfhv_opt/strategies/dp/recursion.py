@@ -15,7 +15,8 @@ import os
 import numpy as np
 
 from psfhv_opt.strategies.dp import core, stages
-from psfhv_opt.strategies.dp.pipeline import backward_pipelined, second_process_available
+from psfhv_opt.strategies.dp.pipeline import (backward_pipelined, jax_loaded,
+                                              second_process_available)
 from psfhv_opt.strategies.dp.problem import DPProblem
 
 __all__ = ["backward", "backward_reference", "reference_stage", "default_workers",
@@ -58,7 +59,11 @@ def default_workers(problem: DPProblem | None = None) -> int:
     free for the second process (usable CPUs minus the 1-minute load average >= 1.5) and
     the problem is large enough to pay for it, else 1. On a loaded machine the second
     process's stages reach this one late (each arrives in pieces through the pipe while
-    both wait for the CPU), and two processes were slower than one (docs/benchmarks.md)."""
+    both wait for the CPU), and two processes were slower than one (docs/benchmarks.md).
+    1 once jax is imported (no fork of a multithreaded process:
+    :func:`~psfhv_opt.strategies.dp.pipeline.second_process_available`)."""
+    if jax_loaded():
+        return 1
     cpus = usable_cpus()
     if cpus < 2 or cpus - busy_cpus() < 1.5:
         return 1

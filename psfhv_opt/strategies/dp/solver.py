@@ -19,7 +19,8 @@ __all__ = ["solve", "feasible_range_text"]
 
 _OPTIONS = ("soc_grid", "ratio_grid", "soc_min", "soc_max", "soc_final", "soc_final_tol",
             "soc_penalty_g", "endgame_steps", "fine_at_rest", "dtype", "cost_to_go",
-            "boundary_points", "workers", "progress")
+            "boundary_points", "workers", "progress", "backend")
+BACKENDS = ("numpy", "jax")
 
 
 def feasible_range_text(cycle_name: str, intervals, soc_max: float = 1.0) -> str:
@@ -39,7 +40,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
           soc_final_tol: float = 1e-3, soc_penalty_g: float = 1e4, endgame_steps: int = 10,
           fine_at_rest: bool = True, dtype: str = "float32", cost_to_go: str = "boundary",
           boundary_points: int = DEFAULT_BOUNDARY_POINTS, workers: int | None = None,
-          progress: bool = False, **unknown) -> Result:
+          progress: bool = False, backend: str = "numpy", **unknown) -> Result:
     """Globally optimal engine on/off and CVT ratio by DP; the Result of the forward replay.
 
     ``soc_grid``, ``ratio_grid``: number of SOC nodes in [soc_min, soc_max] and of ratio
@@ -52,10 +53,15 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     ``boundary_points`` points in each edge cell; a monotone cubic elsewhere) or
     ``"linear"`` (the first version's; docs/dp.md compares them). ``workers``:
     processes of the backward pass (:func:`psfhv_opt.strategies.dp.recursion.backward`).
+    ``backend``: "numpy" (the reference) or "jax", the same recursion compiled from the same
+    model (:mod:`psfhv_opt.compiled.dp`, the extra ``fast``; ``workers`` and ``progress``
+    do not apply to it).
     """
     if unknown:
         raise ValueError(f"dp: unknown option(s) {sorted(unknown)}; allowed: "
                          + ", ".join(_OPTIONS))
+    if backend not in BACKENDS:
+        raise ValueError(f"backend = {backend!r}: allowed values are {', '.join(BACKENDS)}")
     start = time.perf_counter()
     problem = build_problem(params, cycle, soc_initial, soc_grid=soc_grid, ratio_grid=ratio_grid,
                             soc_min=soc_min, soc_max=soc_max, soc_final=soc_final,
@@ -63,10 +69,19 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
                             endgame_steps=endgame_steps, fine_at_rest=fine_at_rest,
                             dtype=dtype, cost_to_go=cost_to_go,
                             boundary_points=boundary_points)
-    n_workers = effective_workers(problem, workers)
-    values = backward(problem, workers=n_workers, progress=progress)
-    t_backward = time.perf_counter() - start
-    engine_on, n_cmd, regen, soc, stranded = decisions(problem, values, soc_initial)
+    if backend == "jax":
+        from psfhv_opt.compiled import dp as compiled_dp
+
+        array = compiled_dp.backward(problem, cycle)
+        values = compiled_dp.cost_to_go(problem, array)
+        t_backward = time.perf_counter() - start
+        engine_on, n_cmd, regen, soc = compiled_dp.forward(problem, cycle, array, soc_initial)
+        n_workers, stranded = 1, None
+    else:
+        n_workers = effective_workers(problem, workers)
+        values = backward(problem, workers=n_workers, progress=progress)
+        t_backward = time.perf_counter() - start
+        engine_on, n_cmd, regen, soc, stranded = decisions(problem, values, soc_initial)
     t_forward = time.perf_counter() - start - t_backward
     value_g = values[0].value_at(soc_initial)
     followable = values[0].feasible_intervals()
@@ -79,8 +94,9 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         "dp_dtype": dtype,
         "dp_cost_to_go": cost_to_go,
         "dp_boundary_points": int(problem.boundary_points),
-        "dp_stranded_steps": int(stranded),
+        "dp_stranded_steps": None if stranded is None else int(stranded),
         "dp_workers": n_workers,
+        "dp_backend": backend,
         "soc_final_target": problem.soc_final,
         "soc_final_tol": problem.soc_final_tol,
         "dp_backward_s": t_backward,

@@ -122,6 +122,7 @@ def test_default_worker_count(params, udds, monkeypatch):
     small = dp.build_problem(params, udds.head(60), 0.6, soc_grid=51, ratio_grid=11)
     assert recursion.moving_evaluations(large) >= recursion.MIN_PARALLEL_EVALUATIONS
     assert recursion.moving_evaluations(small) < recursion.MIN_PARALLEL_EVALUATIONS
+    monkeypatch.setattr(recursion, "jax_loaded", lambda: False)
     monkeypatch.setattr(recursion, "usable_cpus", lambda: 2)
     monkeypatch.setattr(recursion, "busy_cpus", lambda: 0.3)
     assert recursion.default_workers(large) == 2 and recursion.default_workers(small) == 1

@@ -20,12 +20,13 @@ from psfhv_opt.powertrain import Mode  # noqa: E402
 from psfhv_opt.result import Result  # noqa: E402
 
 __all__ = ["plot_timeseries", "plot_engine_map", "plot_flywheel_speed", "plot_energy_breakdown",
-           "plot_result"]
+           "plot_result", "plot_comparison", "write_comparison"]
 
 _MODE_COLOURS = {
     Mode.STANDSTILL: "0.6", Mode.FLYWHEEL_DRIVE: "tab:green", Mode.REGEN: "tab:cyan",
     Mode.ASSIST: "tab:purple", Mode.ENGINE_DRIVE: "tab:orange", Mode.RECHARGE: "tab:red",
-    Mode.ENGINE_BRAKING: "tab:brown",
+    Mode.ENGINE_BRAKING: "tab:brown", Mode.ENGINE_DRIVE_HELD: "tab:olive",
+    Mode.STANDSTILL_CHARGE: "tab:pink",
 }
 
 
@@ -63,6 +64,10 @@ def plot_timeseries(result: Result, params: PSFHV, axes=None):
     ax.plot(t, frame["pwr_wheel_w"] / 1e3, color="k", lw=0.8, label="wheel")
     ax.plot(t, frame["pwr_engine_w"] / 1e3, color="tab:orange", lw=0.8, label="engine")
     ax.plot(t, frame["pwr_fw_w"] / 1e3, color="tab:green", lw=0.8, label="flywheel (out > 0)")
+    if "pwr_fw_brake_w" in frame and frame["pwr_fw_brake_w"].to_numpy().any():
+        # the flywheel brake's dissipation when the held mode is entered
+        ax.plot(t, frame["pwr_fw_brake_w"] / 1e3, color="tab:olive", lw=0.8, ls="--",
+                label="flywheel brake (dissipated)")
     ax.axhline(0.0, color="0.7", lw=0.5)
     ax.set_ylabel("power [kW]")
     ax.legend(loc="upper right", fontsize=8, ncol=3)
@@ -158,7 +163,7 @@ def plot_energy_breakdown(result: Result, ax=None):
         _, ax = plt.subplots(figsize=(8, 5))
     energy = result.summary["energy_mj"]
     names = ["engine_loss", "pgs_loss", "cvt_loss", "final_drive_loss", "spin_loss", "brake_heat",
-             "aux", "rolling", "aero", "grade", "kinetic", "flywheel_delta", "closure_residual"]
+             "flywheel_brake", "aux", "rolling", "aero", "grade", "kinetic", "flywheel_delta", "closure_residual"]
     values = [energy.get(name, 0.0) for name in names]
     colours = ["tab:red" if v < 0 else "tab:blue" for v in values]
     ax.barh([n.replace("_", " ") for n in names], values, color=colours)
@@ -193,3 +198,76 @@ def plot_result(result: Result, params: PSFHV, out_dir) -> list[Path]:
         plt.close(figure)
         paths.append(path)
     return paths
+
+
+def plot_comparison(results: dict[str, Result], axes=None):
+    """Strategies side by side on one cycle: SOC [%] with the speed, the mode of each
+    strategy as a band, and the cumulative fuel [g], against time (three Axes).
+
+    ``results`` maps a strategy name to its Result, in legend order. A run that stopped
+    early (infeasible) ends where it stopped.
+    """
+    if not results:
+        raise ValueError("plot_comparison needs at least one Result")
+    names = list(results)
+    if axes is None:
+        _, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True, gridspec_kw={
+            "height_ratios": [1.3, 0.25 * len(names) + 0.5, 1.1]})
+    colours = {name: f"C{i}" for i, name in enumerate(names)}
+    first = next(iter(results.values())).timeseries
+    ax = axes[0]
+    speed = ax.twinx()
+    speed.plot(first["time_s"], first["speed_kmh"], color="0.75", lw=0.8)
+    speed.set_ylabel("vehicle speed [km/h]", color="0.5")
+    ax.set_zorder(speed.get_zorder() + 1)
+    ax.patch.set_visible(False)
+    for name, result in results.items():
+        frame = result.timeseries
+        ax.plot(frame["time_s"], frame["soc_pct"], color=colours[name], lw=1.0,
+                label=f"{name}: {_title(result).split(': ', 1)[1]}")
+    ax.set_ylim(0, 100)
+    ax.set_ylabel("flywheel SOC [%]")
+    ax.legend(loc="upper right", fontsize=7)
+    ax.set_title(f"Strategies on {next(iter(results.values())).summary.get('cycle', '?')}",
+                 fontsize=10)
+
+    ax = axes[1]
+    for row, (name, result) in enumerate(results.items()):
+        frame = result.timeseries
+        t = frame["time_s"].to_numpy()
+        widths = frame["dt_s"].to_numpy()
+        modes = frame["mode"].to_numpy()
+        for mode in Mode:
+            hit = modes == mode
+            if hit.any():
+                ax.broken_barh(list(zip(t[hit], widths[hit])), (row - 0.4, 0.8),
+                               facecolors=_MODE_COLOURS[mode])
+    ax.set_yticks(range(len(names)))
+    ax.set_yticklabels(names, fontsize=8)
+    ax.set_ylim(len(names) - 0.5, -0.5)
+    handles = [plt.Rectangle((0, 0), 1, 1, color=_MODE_COLOURS[m]) for m in Mode]
+    ax.legend(handles, [_label(m) for m in Mode], loc="upper left", bbox_to_anchor=(1.01, 1.0),
+              fontsize=7, title="mode", title_fontsize=7)
+
+    ax = axes[2]
+    for name, result in results.items():
+        frame = result.timeseries
+        fuel = np.cumsum(frame["fuel_rate_g_s"].to_numpy() * frame["dt_s"].to_numpy())
+        ax.plot(frame["time_s"] + frame["dt_s"], fuel, color=colours[name], lw=1.0, label=name)
+    ax.set_ylabel("cumulative fuel [g]")
+    ax.set_xlabel("time [s]")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.grid(alpha=0.3)
+    return axes
+
+
+def write_comparison(results: dict[str, Result], path) -> Path:
+    """:func:`plot_comparison` written to ``path`` (PNG); returns the path."""
+    axes = plot_comparison(results)
+    figure = axes[0].figure
+    figure.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path
