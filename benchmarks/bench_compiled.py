@@ -6,7 +6,7 @@ and reports the best wall time (the median beside it). The JAX runs report their
 call (tracing + XLA compilation, once per process, grid and cycle length) apart from the
 warm solves, which are what a sweep or a study pays per design.
 
-    python benchmarks/bench_compiled.py [--quick] [--solves 3] [--converged-grid 2401]
+    python benchmarks/bench_compiled.py [--quick] [--solves 3] [--converged-grid 601]
                                         [--device cpu|gpu]
 
 Targets (issue 15): DP on UDDS within 0.3 % of the finest-grid fuel <= 1.0 s; DP at
@@ -60,8 +60,11 @@ def _child(config: dict) -> dict:
     cycle = load_cycle(config.get("cycle", "UDDS"))
     if config.get("repeat", 1) > 1:
         cycle = cycle.repeated(config["repeat"])
+    # the compiled DP implements the linear cost-to-go only (docs/dp.md, "Backend")
     options = {"soc_grid": config["soc_grid"], "ratio_grid": config["ratio_grid"],
-               "backend": config["backend"]}
+               "backend": config["backend"],
+               "cost_to_go": config.get("cost_to_go",
+                                        "linear" if config["backend"] == "jax" else "boundary")}
     if config["backend"] == "numpy":
         options["workers"] = config.get("workers")
     out = {"steps": cycle.n_steps}
@@ -119,8 +122,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer and smaller runs")
     parser.add_argument("--solves", type=int, default=3)
-    parser.add_argument("--converged-grid", type=int, default=dp.DEFAULT_SOC_GRID,
-                        help="SOC nodes whose UDDS fuel lies within 0.3 %% of the finest grid's")
+    parser.add_argument("--converged-grid", type=int, default=601,
+                        help="SOC nodes whose UDDS fuel lies within 0.3 %% of the finest grid's "
+                             "with the boundary cost-to-go (601: 0.17 %%, docs/dp.md)")
     parser.add_argument("--device", choices=("cpu", "gpu"), default="cpu")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -139,17 +143,28 @@ def main(argv=None) -> int:
 
     numpy1 = _run({"backend": "numpy", "workers": 1, **coarse, **solves})
     numpy2 = _run({"backend": "numpy", **coarse, **solves})
+    numpy_lin = _run({"backend": "numpy", "workers": 1, "cost_to_go": "linear", **coarse,
+                      **solves})
     fast = _run({**jax_run, **coarse})
+    hybrid = _run({**jax_run, **coarse, "cost_to_go": "boundary"})
     print("DP on UDDS at 301 x 101 (target <= 0.25 s):")
-    print(_line("numpy, 1 worker ", numpy1))
-    print(_line("numpy, default workers", numpy2))
-    print(_line("jax", fast))
+    print(_line("numpy, boundary, 1 worker ", numpy1))
+    print(_line("numpy, boundary, default workers", numpy2))
+    print(_line("numpy, linear, 1 worker ", numpy_lin))
+    print(_line("jax (linear cost-to-go)", fast))
+    print(_line("jax stages + numpy boundary recursion", hybrid))
+    print(f"  jax stages + numpy boundary: fuel - numpy boundary {hybrid['fuel_g'] - numpy1['fuel_g']:+.2e}"
+          f" g, wall ratio {hybrid['wall_s'] / numpy1['wall_s']:.3f}, CPU ratio "
+          f"{hybrid['cpu_s'] / numpy1['cpu_s']:.3f} (numpy boundary, 1 worker)")
+    print(f"  jax (linear) fuel above the numpy boundary DP's: "
+          f"{100.0 * (fast['fuel_g'] / numpy1['fuel_g'] - 1.0):+.2f} %")
     reference = min(numpy1["wall_s"], numpy2["wall_s"])
     print(f"  ratio jax / faster numpy: {fast['wall_s'] / reference:.3f} "
           f"({reference / fast['wall_s']:.1f}x faster); target "
           f"{'met' if fast['wall_s'] <= 0.25 else 'NOT met'} ({fast['wall_s']:.3f} s)")
-    print(f"  fuel jax - numpy: {fast['fuel_g'] - numpy1['fuel_g']:+.2e} g; CPU ratio jax / "
-          f"numpy 1 worker {fast['cpu_s'] / numpy1['cpu_s']:.3f}")
+    print(f"  fuel jax - numpy linear: {fast['fuel_g'] - numpy_lin['fuel_g']:+.2e} g; CPU ratio "
+          f"jax / numpy linear 1 worker {fast['cpu_s'] / numpy_lin['cpu_s']:.3f}, / numpy "
+          f"boundary 1 worker {fast['cpu_s'] / numpy1['cpu_s']:.3f}")
 
     print("Tuned ECMS on UDDS from 0.6 (target <= 0.2 s):")
     tuned = {}
@@ -171,10 +186,12 @@ def main(argv=None) -> int:
         fast_c = _run({**jax_run, **converged})
         print(f"DP on UDDS at {args.converged_grid} x 101, the grid within 0.3 % of the finest "
               f"fuel (target <= 1.0 s):")
-        print(_line("numpy, default workers", numpy_c))
-        print(_line("jax", fast_c))
-        print(f"  ratio jax / numpy: {fast_c['wall_s'] / numpy_c['wall_s']:.3f}; target "
-              f"{'met' if fast_c['wall_s'] <= 1.0 else 'NOT met'} ({fast_c['wall_s']:.3f} s)")
+        print(_line("numpy, boundary, default workers", numpy_c))
+        print(_line("jax (linear cost-to-go)", fast_c))
+        print(f"  numpy boundary: target {'met' if numpy_c['wall_s'] <= 1.0 else 'NOT met'} "
+              f"({numpy_c['wall_s']:.3f} s); jax (linear) {fast_c['wall_s']:.3f} s, but its "
+              f"fuel lies {100.0 * (fast_c['fuel_g'] / numpy_c['fuel_g'] - 1.0):+.2f} % above "
+              f"the boundary DP's at this grid")
 
         big = _run({**jax_run, "soc_grid": 4801, "ratio_grid": 201, "solves": 1})
         print("Peak RSS at 4801 x 201 (target < 2 GiB):")

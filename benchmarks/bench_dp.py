@@ -6,7 +6,7 @@ a straightforward numpy implementation (full evaluate_engine_on/off per step in 
 np.interp for the cost-to-go, one thread), the peak RSS of each run (every run in its own
 process), and the scaling over UDDS x1, x2, x4, for the default (boundary) cost-to-go and
 the first version's linear one. The UDDS solves run three times in their process and
-report the best (and the median). Target: <= 2 s and < 2 GiB for UDDS.
+report the best (and the median). Targets: <= 0.25 s (issue 15) and < 2 GiB for UDDS.
 
     python benchmarks/bench_dp.py [--quick] [--soc-grid 301] [--ratio-grid 101]
 """
@@ -27,6 +27,9 @@ from psfhv_opt import powertrain as pt
 from psfhv_opt.cycles import load_cycle
 from psfhv_opt.params import default_params
 from psfhv_opt.strategies import dp
+
+#: Issue 15's target for DP on UDDS at 301 x 101 [s].
+TARGET_S = 0.25
 
 
 def naive_backward(params, cycle, soc_initial, soc_grid, ratio_grid):
@@ -157,12 +160,16 @@ def main(argv=None) -> int:
               f"{r['dp_backward_s']:.2f} s, forward {r['dp_forward_s']:.2f} s; "
               f"{r['dp_backward_s'] / evals * 1e9:.0f} ns per evaluation; peak RSS "
               f"{r['peak_rss_mib']:.0f} MiB; fuel {r['fuel_g']:.2f} g, status {r['status']}")
-    print(f"  default workers here: {default['dp_workers']} ({default['wall_s']:.2f} s wall)")
+    print(f"  default workers here: {default['dp_workers']} ({default['wall_s']:.2f} s wall); "
+          f"2 workers / 1 worker, boundary: {fast['wall_s'] / fast1['wall_s']:.2f} (wall), "
+          f"linear: {runs['linear', 2]['wall_s'] / runs['linear', 1]['wall_s']:.2f}")
     print(f"  speed-up of the backward recursion over the straightforward one: "
           f"{naive['wall_s'] / fast['dp_backward_s']:.1f}x (2 workers), "
           f"{naive['wall_s'] / fast1['dp_backward_s']:.1f}x (1 worker)")
-    print(f"  target <= 2 s for the whole solve: {'met' if fast['wall_s'] <= 2.0 else 'NOT met'}"
-          f" ({fast['wall_s']:.2f} s); RSS < 2 GiB: "
+    best = min((fast, fast1), key=lambda r: r["wall_s"])
+    print(f"  target <= {TARGET_S} s for the whole solve (issue 15): "
+          f"{'met' if best['wall_s'] <= TARGET_S else 'NOT met'} ({best['wall_s']:.2f} s, "
+          f"{best['wall_s'] / TARGET_S:.1f}x the target; {best['cpu_s']:.2f} s CPU); RSS < 2 GiB: "
           f"{'met' if fast['peak_rss_mib'] < 2048 else 'NOT met'}")
     print("  scaling with cycle length (UDDS repeated):")
     base = None

@@ -27,7 +27,9 @@ TARGET_HOURS = 1.0
 def study(n_designs: int, compiled: bool = False, dp_soc_grid: int | None = None):
     settings = {"dp": {}, "ecms": {}}
     if compiled:
-        settings = {"dp": {"backend": "jax"}, "ecms": {"tuning": "batched"}}
+        # the compiled DP implements the linear cost-to-go only (docs/dp.md, "Backend")
+        settings = {"dp": {"backend": "jax", "cost_to_go": "linear"},
+                    "ecms": {"tuning": "batched"}}
     if dp_soc_grid:
         settings["dp"]["soc_grid"] = dp_soc_grid
     return study_from_dict({

@@ -43,7 +43,7 @@ from psfhv_opt.strategies.dp import BIG, CostToGo, core
 jax, jnp = require_jax()
 
 __all__ = ["Layout", "layout", "wheel_inputs", "backward", "backward_designs", "forward",
-           "cost_to_go"]
+           "cost_to_go", "backward_boundary"]
 
 # The window share the numpy problem's terminal cost treats as free (DPProblem.terminal_cost_g;
 # tests/compiled/test_dp.py checks that the two terminal costs agree).
@@ -110,11 +110,6 @@ class _Steps:
 def layout(problem) -> tuple[Layout, _Steps]:
     """The :class:`Layout` of a :class:`~psfhv_opt.strategies.dp.DPProblem` and its steps."""
     model.check_supported(problem.params)
-    if problem.cost_to_go != "linear":
-        # the boundary cost-to-go's edge search has data-dependent shapes (edge cells,
-        # islands); it is not compiled yet (docs/dp.md, "Backend")
-        raise ValueError(f"cost_to_go = {problem.cost_to_go!r}: the compiled DP implements "
-                         "cost_to_go='linear' only; use backend='numpy' for 'boundary'")
     n, fine, rest, dt = problem.n_steps, problem.fine_steps, problem.at_rest, problem.demand.dt_s
     step_kinds = [(bool(fine[k]), bool(fine[k + 1]), bool(rest[k]), k == n - 1) for k in range(n)]
     kinds = tuple(sorted(set(step_kinds)))
@@ -311,11 +306,20 @@ def _inputs(problem, spec: Layout, cycle):
     return omega_wheel, torque_wheel, dt_s, values_end
 
 
+def _linear_only(problem) -> None:
+    if problem.cost_to_go != "linear":
+        # the boundary cost-to-go's edge search has data-dependent shapes (edge cells,
+        # islands), so the one-scan program carries the linear one only
+        raise ValueError(f"cost_to_go = {problem.cost_to_go!r}: the compiled scan implements "
+                         "cost_to_go='linear'; for 'boundary' use backward_boundary")
+
+
 def backward(problem, cycle, design=None) -> np.ndarray:
     """Cost-to-go [g] of steps 0 .. n_steps - 1, shape (n_steps, fine_grid) in the
     problem's dtype: row k holds step k's grid (:meth:`DPProblem.nodes_at`) first, then
     BIG. ``design`` overrides :func:`~psfhv_opt.compiled.model.design_vector` of the
-    problem's parameters (the same static part)."""
+    problem's parameters (the same static part). Linear cost-to-go only."""
+    _linear_only(problem)
     spec, steps = layout(problem)
     design = model.design_vector(problem.params) if design is None else np.asarray(design, float)
     omega_wheel, torque_wheel, dt_s, values_end = _inputs(problem, spec, cycle)
@@ -329,6 +333,7 @@ def backward(problem, cycle, design=None) -> np.ndarray:
 def backward_designs(problem, cycle, designs) -> np.ndarray:
     """:func:`backward` for a batch of designs (shape (D, 6)) in one vmapped program;
     returns shape (D, n_steps, fine_grid)."""
+    _linear_only(problem)
     spec, steps = layout(problem)
     omega_wheel, torque_wheel, dt_s, values_end = _inputs(problem, spec, cycle)
     with jax.enable_x64(True):
@@ -378,7 +383,8 @@ _forward_jit = jax.jit(_forward_impl, static_argnums=0)
 def forward(problem, cycle, values: np.ndarray, soc_initial: float, design=None):
     """Policy from the cost-to-go at the actual SOC (float64), as the numpy ``forward``:
     returns (engine_on, n_ratio, regen_fraction, soc), soc of length n_steps + 1, n_ratio
-    nan where the engine is off. ``values`` is :func:`backward`'s array."""
+    nan where the engine is off. ``values`` is :func:`backward`'s array (linear cost-to-go)."""
+    _linear_only(problem)
     spec, _ = layout(problem)
     design = model.design_vector(problem.params) if design is None else np.asarray(design, float)
     omega_wheel, torque_wheel, dt_s, values_end = _inputs(problem, spec, cycle)
@@ -404,3 +410,70 @@ def cost_to_go(problem, values: np.ndarray) -> list[CostToGo]:
            for k in range(n)]
     end = problem.nodes_at(n)
     return out + [CostToGo(end, problem.terminal_cost_g(end).astype(problem.dtype))]
+
+
+def _one_stage_impl(spec: Layout, fine: bool, at_rest: bool, design, omega_wheel,
+                    torque_wheel, dt_s):
+    """:func:`_stage` of one step from its wheel demand, with the casts of
+    :func:`_backward_impl` (the demand through the float64 design, then the dtype)."""
+    dtype = jnp.dtype(spec.dtype).type
+    params = model.traced_params(spec.base, design.astype(dtype))
+    omega_c3, torque_c3 = model.c3_demand(model.traced_params(spec.base, design),
+                                          omega_wheel, torque_wheel)
+    return _stage(spec, params, fine, at_rest, omega_c3.astype(dtype),
+                  torque_c3.astype(dtype), dt_s.astype(dtype), dtype)
+
+
+_one_stage_jit = jax.jit(_one_stage_impl, static_argnums=(0, 1, 2))
+
+
+def backward_boundary(problem, cycle, design=None, progress: bool = False) -> list:
+    """The backward recursion with the boundary cost-to-go (or any ``problem.cost_to_go``):
+    each step's stage (every candidate on the step's grid) evaluated by the compiled model,
+    the recursion and the cost-to-go between the nodes by the numpy code of
+    :mod:`psfhv_opt.strategies.dp` itself (:func:`core.step_values`,
+    :func:`core.make_cost_to_go`, whose edge search evaluates the numpy model in the edge
+    cells). Returns what :func:`psfhv_opt.strategies.dp.backward` returns (its values to
+    rounding: the stages here are dense, the numpy ones pruned to the feasible candidates,
+    which give the same row minima). Steps at rest with equal keys share one stage."""
+    from tqdm.auto import tqdm
+
+    from psfhv_opt.strategies.dp import stages
+
+    spec, _ = layout(problem)
+    design = model.design_vector(problem.params) if design is None else np.asarray(design, float)
+    omega_wheel, torque_wheel, dt_s = wheel_inputs(problem.params, cycle)
+    if cycle.n_steps != problem.n_steps:
+        raise ValueError(f"cycle has {cycle.n_steps} steps, the DP problem {problem.n_steps}: "
+                         "pass the cycle the problem was built from")
+    n, dtype = problem.n_steps, problem.dtype
+    values: list = [None] * (n + 1)
+    values[n] = core.TerminalCostToGo(problem.nodes_at(n), problem.terminal_cost_g)
+    dense = stages.dense_stage_fn(problem)
+    shared: dict = {}
+    bar = tqdm(total=n, desc="DP backward (jax stages)", unit="step", disable=not progress,
+               leave=False)
+    with jax.enable_x64(True):
+        for k in range(n - 1, -1, -1):
+            key = stages.rest_key(problem, k) if problem.at_rest[k] else None
+            parts = shared.get(key) if key is not None else None
+            if parts is None:
+                out = _one_stage_jit(spec, bool(problem.fine_steps[k]), bool(problem.at_rest[k]),
+                                     design, omega_wheel[k], torque_wheel[k], dt_s[k])
+                parts = []
+                next_nodes = problem.nodes_at(k + 1)
+                for fuel, soc_next in ((out[0], out[1]), (out[2], out[3])):
+                    fuel, soc_next = np.asarray(fuel, dtype), np.asarray(soc_next, dtype)
+                    inside, index, weight = core.locate(next_nodes, soc_next, dtype)
+                    parts.append((np.where(inside, fuel, dtype(BIG)), index, weight, soc_next,
+                                  None))
+                if key is not None:
+                    shared[key] = parts
+            following = None if k == n - 1 else values[k + 1]
+            node_values = core.step_values(parts, following, problem.terminal_cost_g, dtype)
+            values[k] = core.make_cost_to_go(problem.cost_to_go, problem.nodes_at(k),
+                                             node_values, values[k + 1], dense, k,
+                                             problem.boundary_points, dtype)
+            bar.update()
+    bar.close()
+    return values

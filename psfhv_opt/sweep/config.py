@@ -151,11 +151,13 @@ def _strategy_name(name, index: int) -> str:
 
 
 #: Strategy options a sweep uses unless the study sets them ([strategy.NAME]). DP runs at
-#: DynaProg's 301 SOC x 101 ratio points, not the converged single-run default 2401 x 101:
-#: 8x fewer nodes for a sweep over hundreds of designs, at a fuel bias (5.8 % on UDDS,
-#: 0.6 % on HWFET above the converged value, docs/dp.md) shared by the designs; one thread
-#: per unit, since the sweep's workers already occupy the cores.
-SWEEP_DEFAULTS = {"dp": {"soc_grid": 301, "ratio_grid": 101, "workers": 1}}
+#: 301 SOC x 101 ratio points with the boundary cost-to-go, within 0.39 % (UDDS) and
+#: 0.16 % (HWFET) of the 4801-node fuel (docs/dp.md, grid convergence) at 1/8 of the
+#: single-run default's 2401 nodes; ``cost_to_go`` is named so that a store's rows say
+#: which DP ran (and rows of the first, linear one, 6.5 % high on UDDS, are not resumed as
+#: these); one thread per unit, since the sweep's workers already occupy the cores.
+SWEEP_DEFAULTS = {"dp": {"soc_grid": 301, "ratio_grid": 101, "cost_to_go": "boundary",
+                         "workers": 1}}
 
 
 def study_from_dict(data: dict, root: Path | None = None) -> Study:

@@ -108,13 +108,46 @@ def test_one_program_for_many_designs(params, cycle):
             np.testing.assert_allclose(b[m], a[m], rtol=1e-9)
 
 
-def test_the_boundary_cost_to_go_is_refused_in_one_line(params, cycle):
+def test_the_scan_refuses_the_boundary_cost_to_go_in_one_line(params, cycle):
     problem = dp.build_problem(params, cycle, 0.6, soc_grid=61, ratio_grid=21)
     assert problem.cost_to_go == "boundary"
     with pytest.raises(ValueError, match="cost_to_go = 'boundary'"):
-        cdp.layout(problem)
-    with pytest.raises(ValueError, match="linear"):
-        dp.solve(params, cycle, 0.6, soc_grid=61, ratio_grid=21, backend="jax")
+        cdp.backward(problem, cycle)
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_boundary_recursion_on_compiled_stages_equals_the_numpy_one(params, cycle, dtype):
+    """backward_boundary (compiled stages, numpy boundary recursion) against the numpy
+    recursion: float64 node values, feasible weight intervals and cubic coefficients to
+    1e-9; float32 the value at the initial SOC to the float32 tie."""
+    problem = dp.build_problem(params, cycle, 0.6, soc_grid=61, ratio_grid=21, dtype=dtype)
+    assert problem.cost_to_go == "boundary"
+    ref = dp.backward(problem, workers=1)
+    got = cdp.backward_boundary(problem, cycle)
+    value0 = [cost.value_at(0.6) for cost in (ref[0], got[0])]
+    assert value0[0] < FEASIBLE
+    if dtype == "float32":
+        assert value0[1] == pytest.approx(value0[0], rel=FLOAT32_REL)
+        return
+    assert value0[1] == pytest.approx(value0[0], rel=1e-9)
+    for k, (want, have) in enumerate(zip(ref[:-1], got[:-1])):
+        a, b = want.values, have.values
+        np.testing.assert_array_equal(a < FEASIBLE, b < FEASIBLE, err_msg=f"step {k}")
+        m = a < FEASIBLE
+        np.testing.assert_allclose(b[m], a[m], rtol=1e-9, atol=1e-9, err_msg=f"step {k}")
+        cells = want.wlo <= want.whi
+        np.testing.assert_array_equal(cells, have.wlo <= have.whi, err_msg=f"step {k}")
+        np.testing.assert_allclose(have.wlo[cells], want.wlo[cells], atol=1e-9)
+        np.testing.assert_allclose(have.whi[cells], want.whi[cells], atol=1e-9)
+
+
+def test_solve_with_the_jax_backend_and_the_boundary_cost_to_go(params, cycle):
+    options = dict(soc_grid=61, ratio_grid=21, dtype="float64")
+    want = dp.solve(params, cycle, 0.6, workers=1, **options).summary
+    got = dp.solve(params, cycle, 0.6, backend="jax", **options).summary
+    assert got["dp_backend"] == "jax" and got["dp_cost_to_go"] == "boundary"
+    assert got["status"] == want["status"] == "ok"
+    assert got["fuel_g"] == pytest.approx(want["fuel_g"], rel=1e-9)
 
 
 def test_unsupported_inputs_say_why(params, cycle, tmp_path):

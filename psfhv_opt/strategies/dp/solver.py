@@ -53,9 +53,11 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     ``boundary_points`` points in each edge cell; a monotone cubic elsewhere) or
     ``"linear"`` (the first version's; docs/dp.md compares them). ``workers``:
     processes of the backward pass (:func:`psfhv_opt.strategies.dp.recursion.backward`).
-    ``backend``: "numpy" (the reference) or "jax", the same recursion compiled from the same
-    model (:mod:`psfhv_opt.compiled.dp`, the extra ``fast``; ``workers`` and ``progress``
-    do not apply to it).
+    ``backend``: "numpy" (the reference) or "jax" (the extra ``fast``; ``workers`` does not
+    apply): with ``cost_to_go="linear"`` the recursion and policy compiled from the same
+    model in one scan (:func:`psfhv_opt.compiled.dp.backward`), with ``"boundary"`` the
+    stages compiled and the numpy recursion and policy
+    (:func:`psfhv_opt.compiled.dp.backward_boundary`).
     """
     if unknown:
         raise ValueError(f"dp: unknown option(s) {sorted(unknown)}; allowed: "
@@ -69,7 +71,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
                             endgame_steps=endgame_steps, fine_at_rest=fine_at_rest,
                             dtype=dtype, cost_to_go=cost_to_go,
                             boundary_points=boundary_points)
-    if backend == "jax":
+    if backend == "jax" and cost_to_go == "linear":
         from psfhv_opt.compiled import dp as compiled_dp
 
         array = compiled_dp.backward(problem, cycle)
@@ -77,6 +79,14 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         t_backward = time.perf_counter() - start
         engine_on, n_cmd, regen, soc = compiled_dp.forward(problem, cycle, array, soc_initial)
         n_workers, stranded = 1, None
+    elif backend == "jax":
+        # compiled stages, the numpy boundary recursion and policy (compiled.dp.backward_boundary)
+        from psfhv_opt.compiled import dp as compiled_dp
+
+        values = compiled_dp.backward_boundary(problem, cycle, progress=progress)
+        t_backward = time.perf_counter() - start
+        engine_on, n_cmd, regen, soc, stranded = decisions(problem, values, soc_initial)
+        n_workers = 1
     else:
         n_workers = effective_workers(problem, workers)
         values = backward(problem, workers=n_workers, progress=progress)
