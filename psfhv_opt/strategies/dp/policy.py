@@ -9,20 +9,21 @@ import numpy as np
 from psfhv_opt.strategies.dp import core, stages
 from psfhv_opt.strategies.dp.problem import DPProblem
 
-__all__ = ["forward", "forward_decisions"]
+__all__ = ["forward", "decisions"]
 
 
-def forward_decisions(problem: DPProblem, values: list[core.CostToGo], soc_initial: float):
+def decisions(problem: DPProblem, values: list, soc_initial: float):
     """Policy from the cost-to-go (:func:`psfhv_opt.strategies.dp.recursion.backward`).
 
-    Returns (engine_on, n_ratio, regen_fraction, flywheel_held, soc) with soc of length
-    n_steps + 1; n_ratio is nan where the engine is off, the step's held ratio where the
-    flywheel is held.
+    Returns (engine_on, n_ratio, regen_fraction, flywheel_held, soc, stranded): soc of
+    length n_steps + 1; n_ratio is nan where the engine is off and the step's held ratio
+    where the flywheel is held (engine_on includes the held steps); stranded is the number
+    of steps at which no candidate reached the next step's feasible set (:func:`core.forward`).
     """
     ratio = problem.ratio_nodes
     r = ratio.size
-    choice, soc = core.forward(lambda k, x: stages.candidates(problem, k, x), values,
-                               problem.terminal_cost_g, soc_initial)
+    choice, soc, stranded = core.forward(lambda k, x: stages.candidates(problem, k, x),
+                                         values, soc_initial)
     held = choice >= r + 2
     engine_on = (choice < r) | held
     n_cmd = np.where(choice < r, ratio[np.minimum(choice, r - 1)], np.nan)
@@ -31,11 +32,10 @@ def forward_decisions(problem: DPProblem, values: list[core.CostToGo], soc_initi
         n_held = problem.held_ratios[np.arange(choice.size), column]
         n_cmd = np.where(held, n_held, n_cmd)
     regen = np.where(choice == r + 1, 0.0, 1.0)
-    return engine_on, n_cmd, regen, held, soc
+    return engine_on, n_cmd, regen, held, soc, stranded
 
 
-def forward(problem: DPProblem, values: list[core.CostToGo], soc_initial: float):
-    """(engine_on, n_ratio, regen_fraction, soc) of :func:`forward_decisions` (engine on
-    includes the held steps)."""
-    engine_on, n_cmd, regen, _, soc = forward_decisions(problem, values, soc_initial)
+def forward(problem: DPProblem, values: list, soc_initial: float):
+    """(engine_on, n_ratio, regen_fraction, soc) of :func:`decisions`."""
+    engine_on, n_cmd, regen, _, soc, _ = decisions(problem, values, soc_initial)
     return engine_on, n_cmd, regen, soc

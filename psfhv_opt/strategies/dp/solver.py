@@ -10,24 +10,36 @@ from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
 from psfhv_opt.simulation import simulate
-from psfhv_opt.strategies.dp.core import FEASIBLE_BELOW
-from psfhv_opt.strategies.dp.policy import forward_decisions
+from psfhv_opt.strategies.dp.core import DEFAULT_BOUNDARY_POINTS, FEASIBLE_BELOW
+from psfhv_opt.strategies.dp.policy import decisions
 from psfhv_opt.strategies.dp.problem import DEFAULT_RATIO_GRID, DEFAULT_SOC_GRID, build_problem
-from psfhv_opt.strategies.dp.recursion import backward, backward_evaluations
+from psfhv_opt.strategies.dp.recursion import backward, backward_evaluations, effective_workers
 
-__all__ = ["solve"]
+__all__ = ["solve", "feasible_range_text"]
 
 _OPTIONS = ("soc_grid", "ratio_grid", "soc_min", "soc_max", "soc_final", "soc_final_tol",
-            "soc_penalty_g", "endgame_steps", "fine_at_rest", "dtype", "workers", "progress",
-            "backend")
+            "soc_penalty_g", "endgame_steps", "fine_at_rest", "dtype", "cost_to_go",
+            "boundary_points", "workers", "progress", "backend")
 BACKENDS = ("numpy", "jax")
+
+
+def feasible_range_text(cycle_name: str, intervals, soc_max: float = 1.0) -> str:
+    """'<cycle> can be followed from SOC >= x' (or 'in [a, b] or ...', or 'from no SOC')
+    for the initial-SOC intervals of :meth:`CostToGo.feasible_intervals`."""
+    if not intervals:
+        return f"{cycle_name} can be followed from no SOC"
+    if len(intervals) == 1 and intervals[0][1] >= soc_max - 1e-12:
+        return f"{cycle_name} can be followed from SOC >= {intervals[0][0]:.3f}"
+    spans = " or ".join(f"[{lo:.3f}, {hi:.3f}]" for lo, hi in intervals)
+    return f"{cycle_name} can be followed from SOC in {spans}"
 
 
 def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
           soc_grid: int = DEFAULT_SOC_GRID, ratio_grid: int = DEFAULT_RATIO_GRID,
           soc_min: float = 0.0, soc_max: float = 1.0, soc_final: float | None = None,
           soc_final_tol: float = 1e-3, soc_penalty_g: float = 1e4, endgame_steps: int = 10,
-          fine_at_rest: bool = True, dtype: str = "float32", workers: int | None = None,
+          fine_at_rest: bool = True, dtype: str = "float32", cost_to_go: str = "boundary",
+          boundary_points: int = DEFAULT_BOUNDARY_POINTS, workers: int | None = None,
           progress: bool = False, backend: str = "numpy", **unknown) -> Result:
     """Globally optimal engine on/off and CVT ratio by DP; the Result of the forward replay.
 
@@ -35,11 +47,17 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     candidates in [n_min, n_max] (>= 2 each). The final SOC must lie within
     ``soc_final_tol`` of ``soc_final`` (default: ``soc_initial``), enforced by a linear
     penalty of ``soc_penalty_g`` grams per unit SOC outside the window. ``dtype`` is the
-    precision of the backward recursion (the forward pass is always float64). ``workers``:
+    precision of the backward recursion (the forward pass is always float64).
+    ``cost_to_go``: the representation of the cost-to-go between the nodes, ``"boundary"``
+    (the edges of the feasible set inside the cells, found from the stage at
+    ``boundary_points`` points in each edge cell; a monotone cubic elsewhere) or
+    ``"linear"`` (the first version's; docs/dp.md compares them). ``workers``:
     processes of the backward pass (:func:`psfhv_opt.strategies.dp.recursion.backward`).
-    ``backend``: "numpy" (the reference) or "jax", the same recursion compiled from the same
-    model (:mod:`psfhv_opt.compiled.dp`, the extra ``fast``; ``workers`` and ``progress``
-    do not apply to it).
+    ``backend``: "numpy" (the reference) or "jax" (the extra ``fast``; ``workers`` does not
+    apply): with ``cost_to_go="linear"`` the recursion and policy compiled from the same
+    model in one scan (:func:`psfhv_opt.compiled.dp.backward`), with ``"boundary"`` the
+    stages compiled and the numpy recursion and policy
+    (:func:`psfhv_opt.compiled.dp.backward_boundary`).
     """
     if unknown:
         raise ValueError(f"dp: unknown option(s) {sorted(unknown)}; allowed: "
@@ -51,8 +69,9 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
                             soc_min=soc_min, soc_max=soc_max, soc_final=soc_final,
                             soc_final_tol=soc_final_tol, soc_penalty_g=soc_penalty_g,
                             endgame_steps=endgame_steps, fine_at_rest=fine_at_rest,
-                            dtype=dtype)
-    if backend == "jax":
+                            dtype=dtype, cost_to_go=cost_to_go,
+                            boundary_points=boundary_points)
+    if backend == "jax" and cost_to_go == "linear":
         from psfhv_opt.compiled import dp as compiled_dp
 
         array = compiled_dp.backward(problem, cycle)
@@ -60,12 +79,23 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         t_backward = time.perf_counter() - start
         engine_on, n_cmd, regen, held, soc = compiled_dp.forward_decisions(
             problem, cycle, array, soc_initial)
-    else:
-        values = backward(problem, workers=workers, progress=progress)
+        n_workers, stranded = 1, None
+    elif backend == "jax":
+        # compiled stages, the numpy boundary recursion and policy (compiled.dp.backward_boundary)
+        from psfhv_opt.compiled import dp as compiled_dp
+
+        values = compiled_dp.backward_boundary(problem, cycle, progress=progress)
         t_backward = time.perf_counter() - start
-        engine_on, n_cmd, regen, held, soc = forward_decisions(problem, values, soc_initial)
+        engine_on, n_cmd, regen, held, soc, stranded = decisions(problem, values, soc_initial)
+        n_workers = 1
+    else:
+        n_workers = effective_workers(problem, workers)
+        values = backward(problem, workers=n_workers, progress=progress)
+        t_backward = time.perf_counter() - start
+        engine_on, n_cmd, regen, held, soc, stranded = decisions(problem, values, soc_initial)
     t_forward = time.perf_counter() - start - t_backward
     value_g = values[0].value_at(soc_initial)
+    followable = values[0].feasible_intervals()
     extra = {
         "dp_value_function_fuel_g": value_g if value_g < FEASIBLE_BELOW else float("inf"),
         "dp_soc_grid": int(problem.soc_nodes.size),
@@ -73,6 +103,10 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         "dp_soc_range": [float(problem.soc_nodes[0]), float(problem.soc_nodes[-1])],
         "dp_soc_spacing": float(problem.soc_nodes[1] - problem.soc_nodes[0]),
         "dp_dtype": dtype,
+        "dp_cost_to_go": cost_to_go,
+        "dp_boundary_points": int(problem.boundary_points),
+        "dp_stranded_steps": None if stranded is None else int(stranded),
+        "dp_workers": n_workers,
         "dp_backend": backend,
         "soc_final_target": problem.soc_final,
         "soc_final_tol": problem.soc_final_tol,
@@ -81,6 +115,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         "dp_endgame_steps": problem.endgame_steps,
         "dp_endgame_soc_grid": int(problem.endgame_nodes.size),
         "dp_model_evaluations": backward_evaluations(problem),
+        "soc_initial_feasible_range": [[lo, hi] for lo, hi in followable],
     }
     result = simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_cmd, nan=1.0), regen,
                       strategy="dp", wall_s=None, extra=extra, soc_final_target=problem.soc_final,
@@ -96,4 +131,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     if value_g >= FEASIBLE_BELOW and summary["status"] == "ok":
         summary["status"] = "infeasible"
         summary["message"] = "no feasible decision sequence on the DP grids"
+    if summary["status"] == "infeasible":
+        summary["message"] = (f"{summary['message']}; "
+                              f"{feasible_range_text(cycle.name, followable, problem.soc_nodes[-1])}")
     return result

@@ -32,18 +32,18 @@ def test_unknown_option_raises(params, tiny_cycle):
         dp.solve(params, tiny_cycle, 0.6, backend="cuda")
 
 
-# Coarse grids keep the suite fast. Tuned ECMS lies 42.8 % (UDDS) and 18.0 % (HWFET) above
-# converged DP (the README table, pinned by tests/reference/behaviour.json); DP on 101 x 21
-# lies 12.3 % and 1.7 % above converged DP (the first-order grid bias of docs/dp.md, grid
-# convergence; on UDDS 23.0 % before the held mode: SOC 0 is now a state DP leaves by a
-# start from rest, read exactly on node 0). So tuned ECMS is expected 1.428/1.123 - 1 =
-# 27.1 % and 1.180/1.017 - 1 = 16.0 % above the coarse DP, within +-5 points for the
+# Coarse grids keep the suite fast. Tuned ECMS lies 42.9 % (UDDS) and 18.0 % (HWFET) above
+# converged DP (827.4 / 579.0 g and 585.2 / 495.9 g, the README table at 2401 x 101 with the
+# held mode and the boundary cost-to-go, pinned by tests/reference/behaviour.json); DP on
+# 101 x 21 lies 8.4 % and 0.8 % above it (627.60 g and 499.78 g: the residual grid error
+# near SOC 0, docs/dp.md, grid convergence). So tuned ECMS is expected 1.429/1.084 - 1 =
+# 31.8 % and 1.180/1.008 - 1 = 17.1 % above the coarse DP, within +-5 points for the
 # +-1-2 % landing noise of tuned ECMS (docs/ecms.md) and a coarse grid's sensitivity. A
 # "DP <= 1.01 x ECMS" could hardly fail while the gap is 18-43 %. Full resolution: -m slow.
 _COARSE = {"soc_grid": 101, "ratio_grid": 21}
-_COARSE_GAP_PCT = {"UDDS": (22.1, 32.1), "HWFET": (11.0, 21.0)}
-#: Tuned ECMS above converged DP [%]: the pinned README gaps +-3 points.
-_FULL_GAP_PCT = {"UDDS": (39.8, 45.8), "HWFET": (15.0, 21.0)}
+_COARSE_GAP_PCT = {"UDDS": (26.8, 36.8), "HWFET": (12.1, 22.1)}
+#: Tuned ECMS above converged DP [%]: the README gaps +-3 points.
+_FULL_GAP_PCT = {"UDDS": (39.9, 45.9), "HWFET": (15.0, 21.0)}
 
 
 @pytest.mark.parametrize("cycle_name", ["UDDS", "HWFET"])
@@ -113,11 +113,69 @@ def test_grid_convergence_study_quick_mode(run_quick_study):
 
     tmp_path = run_quick_study("dp_grid_convergence")
     assert (tmp_path / "convergence.png").stat().st_size > 0
+    assert (tmp_path / "bias.png").stat().st_size > 0
     soc = pd.read_csv(tmp_path / "soc_grid.csv")
     ratio = pd.read_csv(tmp_path / "ratio_grid.csv")
-    assert list(soc["soc_grid"]) == [26, 51, 101] and (soc["status"] == "ok").all()
+    for method in ("boundary", "linear"):
+        rows = soc[soc["cost_to_go"] == method]
+        assert list(rows["soc_grid"]) == [26, 51, 101] and (rows["status"] == "ok").all()
     # the ratio grids are nested (6 in 11 in 21 points), so on one SOC grid the optimal
-    # value can only fall as candidates are added
+    # value falls as candidates are added (up to the cubic interpolation between the
+    # nodes, which is not monotone in the node values: 0.1 %)
     values = ratio["value_function_fuel_g"].to_numpy()
     assert list(ratio["ratio_grid"]) == [6, 11, 21]
     assert np.all(np.diff(values) <= 1e-3 * values[:-1])
+    # With the held mode an empty flywheel is no dead end (it is braked to rest and the
+    # engine drives), so on this stretch every SOC can be followed: every representation
+    # and grid must put the lower edge of the feasible set at SOC 0. (Before the held mode
+    # the linear cost-to-go put it more than a 51-node spacing too high; docs/dp.md.)
+    edge = pd.read_csv(tmp_path / "feasible_edge.csv")
+    for column in ("edge_linear_51", "edge_boundary_51", "edge_boundary_201"):
+        assert (edge[column] == 0.0).all(), column
+
+
+def test_feasible_initial_soc_range_is_reported(params, hard_launch):
+    """From SOC 0.6 the hard launch cannot be followed; the summary gives the initial SOCs
+    that can, the message says so; a run from just inside that range follows the cycle
+    and one from just below it does not (the edge is found inside a cell)."""
+    result = dp.solve(params, hard_launch, 0.6, soc_grid=301, ratio_grid=101)
+    s = result.summary
+    assert s["status"] == "infeasible"
+    (lo, hi), = s["soc_initial_feasible_range"]
+    assert 0.6 < lo < hi == 1.0
+    assert s["message"].endswith(f"hard-launch can be followed from SOC >= {lo:.3f}")
+    spacing = 1.0 / 300
+    inside = dp.solve(params, hard_launch, lo + 0.2 * spacing, soc_grid=301,
+                      ratio_grid=101).summary
+    assert inside["status"] != "infeasible" and inside["soc_final"] >= 0.0
+    assert inside["soc_initial_feasible_range"] == s["soc_initial_feasible_range"]
+    below = dp.solve(params, hard_launch, lo - 0.2 * spacing, soc_grid=301,
+                     ratio_grid=101).summary
+    assert below["status"] == "infeasible"
+
+
+def test_no_initial_soc_can_follow_an_absurd_launch(params, absurd_launch):
+    s = dp.solve(params, absurd_launch, 0.6, soc_grid=101, ratio_grid=21).summary
+    assert s["status"] == "infeasible" and s["soc_initial_feasible_range"] == []
+    assert s["message"].endswith("absurd can be followed from no SOC")
+
+
+def test_feasible_range_text():
+    from psfhv_opt.strategies.dp.solver import feasible_range_text
+
+    assert feasible_range_text("X", [(0.25, 1.0)]) == "X can be followed from SOC >= 0.250"
+    assert feasible_range_text("X", [(0.1, 0.2), (0.5, 1.0)]) == \
+        "X can be followed from SOC in [0.100, 0.200] or [0.500, 1.000]"
+    assert feasible_range_text("X", []) == "X can be followed from no SOC"
+
+
+def test_cli_run_dp_says_from_which_soc_the_cycle_can_be_followed(tmp_path, capsys,
+                                                                   hard_launch):
+    path = tmp_path / "hard.csv"
+    rows = "\n".join(f"{t},{v}" for t, v in zip(hard_launch.time_s, hard_launch.speed_mps))
+    path.write_text("time_s,speed_mps\n" + rows + "\n")
+    code = main(["run", "--strategy", "dp", "--cycle", str(path), "--soc-grid", "201",
+                 "--ratio-grid", "51"])
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert code == 1
+    assert "infeasible" in err and "can be followed from SOC >= 0." in err
