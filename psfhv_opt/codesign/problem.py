@@ -269,7 +269,8 @@ class CodesignProblem:
             cb.n_g = sum(int(e.numel()) for e in local_g)
             self.row_slices[f"cycle_{cb.term.name}"] = slice(g_offset, g_offset + cb.n_g)
             g_list.extend(local_g)
-            # The cycle's own bounds are written at solve time; placeholders here.
+            # Zeros until solve time, which writes the cycle's own row bounds (they depend on
+            # the round's schedule, not on the problem's structure).
             self.lbg.append(np.zeros(cb.n_g))
             self.ubg.append(np.zeros(cb.n_g))
             g_offset += cb.n_g
