@@ -59,14 +59,9 @@ def _phase_functions(params: PSFHV, phase: str, substeps: int, smooth_eps: float
             params, phase, state[0], state[1], state[2], state[3], u[0], u[1], xp=smooth)
         return ca.vertcat(dw2, dwe, dw3, u[1]), tau
 
-    state = x
-    step = h / substeps
-    for _ in range(substeps):
-        k1 = rates(state)[0]
-        k2 = rates(state + step / 2 * k1)[0]
-        k3 = rates(state + step / 2 * k2)[0]
-        k4 = rates(state + step * k3)[0]
-        state = state + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    from psfhv_opt.codesign.launch import rk4
+
+    state = rk4(lambda z: rates(z)[0], x, h, substeps)
     tau = rates(x)[1]
     return (ca.Function(f"step_{phase}", [x, u, h], [state]),
             ca.Function(f"tau_{phase}", [x, u], [tau]))

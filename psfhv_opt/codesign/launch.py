@@ -29,7 +29,7 @@ from psfhv_opt.components import engine as engine_model
 from psfhv_opt.params import PSFHV
 from psfhv_opt.strategies.nlp.modes import design_parameters
 
-__all__ = ["LaunchConstraint", "LaunchBlock", "LaunchLinear", "launch_time", "STATE_SCALE",
+__all__ = ["rk4", "LaunchConstraint", "LaunchBlock", "LaunchLinear", "launch_time", "STATE_SCALE",
            "CONTROL_SCALE"]
 
 #: State scales (w_c2, w_e, w_c3 [rad/s], N [-]) and control scales (tau_e [N m], dN [1/s]).
@@ -69,6 +69,19 @@ class LaunchConstraint:
         return LaunchBlock(self, space.base, space.fields, theta, x_offset, params_start)
 
 
+def rk4(rates, state, h, substeps: int):
+    """``substeps`` classical Runge-Kutta steps of dx/dt = rates(x) over the interval ``h``
+    [s] (symbolic or numeric); the launch OCPs' integrator."""
+    step = h / substeps
+    for _ in range(substeps):
+        k1 = rates(state)
+        k2 = rates(state + step / 2 * k1)
+        k3 = rates(state + step / 2 * k2)
+        k4 = rates(state + step * k3)
+        state = state + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return state
+
+
 def _phase_functions(base: PSFHV, fields, phase: str, substeps: int, smooth_eps: float):
     """RK4 step (x, u, h, design) -> x+ and tau(x, u, design) [N m] of one phase (SX)."""
     x, u, h = ca.SX.sym("x", 4), ca.SX.sym("u", 2), ca.SX.sym("h")
@@ -81,13 +94,7 @@ def _phase_functions(base: PSFHV, fields, phase: str, substeps: int, smooth_eps:
             params, phase, state[0], state[1], state[2], state[3], u[0], u[1], xp=smooth)
         return ca.vertcat(dw2, dwe, dw3, u[1]), tau
 
-    state, step = x, h / substeps
-    for _ in range(substeps):
-        k1 = rates(state)[0]
-        k2 = rates(state + step / 2 * k1)[0]
-        k3 = rates(state + step / 2 * k2)[0]
-        k4 = rates(state + step * k3)[0]
-        state = state + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    state = rk4(lambda z: rates(z)[0], x, h, substeps)
     return (ca.Function(f"launch_step_{phase}", [x, u, h, design], [state]),
             ca.Function(f"launch_tau_{phase}", [x, u, design], [rates(x)[1]]))
 
