@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["DriveCycle", "load_cycle", "builtin_cycles", "builtin_cycle_info",
+__all__ = ["DriveCycle", "load_cycle", "builtin_cycles", "builtin_cycle_info", "real_world_logs",
            "canonical_cycle_name", "check_cycle_size", "KMH_PER_MPS", "MAX_CYCLE_STEPS",
            "CycleUnitWarning"]
 
@@ -32,6 +32,7 @@ class _Builtin:
     file: str
     title: str
     aliases: tuple[str, ...]
+    kind: str = "standard"  # "standard" (a regulatory schedule) or "real_world" (a logged trip)
 
 
 # Canonical name -> data file (psfhv_opt/data/cycles/, provenance in psfhv_opt/data/README.md).
@@ -43,6 +44,18 @@ _BUILTIN = {
                        ("WLTC", "WLTC3", "WLTC_class3b", "WLTP")),
     "US06": _Builtin("us06.csv", "EPA US06 (SFTP aggressive driving)", ("SFTP_US06",)),
     "NEDC": _Builtin("nedc.csv", "NEDC (UN ECE R101): 4 x ECE-15 + EUDC", ("ECE_EUDC",)),
+    # Public real-world 1 Hz logs (FASTSim 2.1.5's resources, Apache-2.0; studies/real_world_logs.py)
+    "RW_TSDC_42648": _Builtin("rw_tsdc_42648.csv",
+                              "NREL TSDC trip 42648: 5 min of urban driving with road grade",
+                              ("TSDC42648", "TSDC"), "real_world"),
+    "RW_CMAP_URBAN": _Builtin("rw_cmap_urban.csv",
+                              "CMAP 2007 GPS log: a 7-minute urban trip with creeping", (),
+                              "real_world"),
+    "RW_CMAP_SUBURBAN": _Builtin("rw_cmap_suburban.csv",
+                                 "CMAP 2007 GPS log: a 33-minute suburban and freeway trip", (),
+                                 "real_world"),
+    "RW_CMAP_MOTORWAY": _Builtin("rw_cmap_motorway.csv",
+                                 "CMAP 2007 GPS log: a 77-minute freeway trip", (), "real_world"),
 }
 # Above these, an m/s column is almost surely km/h: 252 km/h exceeds the car's top speed,
 # and 10 m/s^2 exceeds what road tyres transmit.
@@ -245,13 +258,18 @@ def canonical_cycle_name(name: str) -> str | None:
 
 
 def builtin_cycles() -> list[str]:
-    """Canonical names of the cycles shipped inside the package."""
-    return list(_BUILTIN)
+    """Canonical names of the standard (regulatory) cycles shipped inside the package."""
+    return [name for name, entry in _BUILTIN.items() if entry.kind == "standard"]
+
+
+def real_world_logs() -> list[str]:
+    """Canonical names of the public real-world 1 Hz logs shipped inside the package."""
+    return [name for name, entry in _BUILTIN.items() if entry.kind == "real_world"]
 
 
 def builtin_cycle_info() -> list[dict]:
-    """Name, title, aliases and :meth:`DriveCycle.stats` of each built-in cycle."""
-    return [{**load_cycle(name).stats(), "title": entry.title,
+    """Name, title, kind, aliases and :meth:`DriveCycle.stats` of each shipped cycle and log."""
+    return [{**load_cycle(name).stats(), "title": entry.title, "kind": entry.kind,
              "aliases": list(entry.aliases)} for name, entry in _BUILTIN.items()]
 
 
@@ -313,7 +331,8 @@ def load_cycle(name_or_path: str | Path) -> DriveCycle:
     if path.is_dir():
         raise ValueError(f"cycle {key!r} is a directory, not a CSV file")
     if not path.is_file():
-        raise ValueError(f"cycle {key!r}: not a built-in cycle ({', '.join(builtin_cycles())}) "
+        raise ValueError(f"cycle {key!r}: not a built-in cycle "
+                         f"({', '.join(builtin_cycles() + real_world_logs())}) "
                          "and not an existing CSV file")
     try:
         with path.open("r", encoding="utf-8-sig") as fh:

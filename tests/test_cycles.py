@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from psfhv_opt.cycles import (MAX_CYCLE_STEPS, CycleUnitWarning, DriveCycle, builtin_cycles,
-                              canonical_cycle_name, check_cycle_size, load_cycle)
+                              canonical_cycle_name, check_cycle_size, load_cycle,
+                              real_world_logs)
 
 
 # Published schedules (EPA; UN GTR 15; UN ECE R101; psfhv_opt/data/README.md), 1 Hz.
@@ -45,15 +46,16 @@ def test_cli_cycles_lists_every_builtin_with_its_numbers(capsys):
 
     assert main(["cycles", "--json"]) == 0
     rows = {r["name"]: r for r in json.loads(capsys.readouterr().out)}
-    assert list(rows) == builtin_cycles()
+    assert list(rows) == builtin_cycles() + real_world_logs()
+    assert {rows[n]["kind"] for n in real_world_logs()} == {"real_world"}
     for name, row in rows.items():
         cycle = load_cycle(name)
         assert row["duration_s"] == cycle.duration_s
         assert row["distance_km"] == pytest.approx(cycle.distance_km)
         assert row["speed_max_kmh"] == pytest.approx(cycle.speed_mps.max() * 3.6)
         assert row["accel_max_mps2"] == pytest.approx(np.max(np.diff(cycle.speed_mps)))
-    # US06 is the aggressive one: the hardest launch of the five
-    assert max(rows, key=lambda n: rows[n]["accel_max_mps2"]) == "US06"
+    # US06 is the aggressive one: the hardest launch of the standard five
+    assert max(builtin_cycles(), key=lambda n: rows[n]["accel_max_mps2"]) == "US06"
     assert main(["cycles"]) == 0
     text = capsys.readouterr().out
     assert all(name in text for name in rows) and "km/h" in text
@@ -109,6 +111,24 @@ def test_direct_construction_validates():
 
 
 # --- real-world logs ------------------------------------------------------------------------
+
+# The shipped logs (psfhv_opt/data/README.md): duration [s], distance [km], top speed [km/h],
+# and whether the log creeps (0 < v < 3 km/h at some sample) and has a grade.
+@pytest.mark.parametrize("name, duration_s, distance_km, top_kmh, graded", [
+    ("RW_TSDC_42648", 300, 3.41, 70.3, True), ("RW_CMAP_URBAN", 439, 4.23, 70.5, False),
+    ("RW_CMAP_SUBURBAN", 1956, 34.50, 123.2, False),
+    ("RW_CMAP_MOTORWAY", 4624, 142.61, 118.6, False)])
+def test_shipped_real_world_logs(name, duration_s, distance_km, top_kmh, graded):
+    log = load_cycle(name)
+    assert name in real_world_logs() and name not in builtin_cycles()
+    assert log.duration_s == duration_s and np.all(log.dt_s == 1.0)
+    assert log.distance_km == pytest.approx(distance_km, abs=0.01)
+    assert log.speed_mps.max() * 3.6 == pytest.approx(top_kmh, abs=0.05)
+    assert log.speed_mps[0] == 0.0 and log.speed_mps[-1] == 0.0
+    assert np.any((log.speed_mps > 0) & (log.speed_mps < 3 / 3.6))
+    assert np.any(log.grade_percent != 0) == graded
+    assert load_cycle(name.lower()).name == name
+
 
 def write_log(path, times, speeds, header="time_s,speed_mps", encoding="utf-8"):
     lines = [header] + [f"{t},{v}" for t, v in zip(times, speeds)]
