@@ -12,8 +12,8 @@ import argparse
 import sys
 import warnings
 
-from psfhv_opt.commands import (compare, compare_vehicles, cycles, info, performance, run,
-                                sweep, sweep_report)
+from psfhv_opt.commands import (benchmark, compare, compare_vehicles, cycles, info, performance,
+                                run, sweep, sweep_report)
 from psfhv_opt.codesign.cli import commands as codesign_commands
 
 __all__ = ["main", "build_parser", "COMMANDS"]
@@ -29,6 +29,7 @@ COMMANDS = {
     "sweep": (sweep.add, sweep.run),
     "sweep-report": (sweep_report.add, sweep_report.run),
     "compare-vehicles": (compare_vehicles.add, compare_vehicles.run),
+    "benchmark": (benchmark.add, benchmark.run),
     "cycles": (cycles.add, cycles.run),
     **codesign_commands(),  # psfhv_opt/codesign/cli.py: codesign, sensitivity
 }

@@ -1,12 +1,15 @@
-"""Seeded random stop-and-go cycles: trapezoid legs (launch, cruise, stop) and stands.
+"""Seeded random drive cycles: stop-and-go trapezoids, and creeping traffic on grades.
 
-Each leg starts and ends at rest: a stand, a constant acceleration to its peak speed, a
+* :func:`stop_and_go`: trapezoid legs (launch, cruise, stop) and stands. Each leg starts and ends at rest: a stand, a constant acceleration to its peak speed, a
 cruise, a constant deceleration back to rest. The ranges (:data:`DEFAULT_RANGES`) cover
 the urban and suburban driving of the EPA and WLTC cycles: peaks of 30-90 km/h,
 mean launch accelerations of 0.4-1.0 m/s^2 (UDDS peaks at 1.48 m/s^2 for a few seconds, its launches to 40-50 km/h average about 0.9 m/s^2) and decelerations of
 0.5-1.5 m/s^2. The same seed gives the same cycle on every machine
 (``numpy.random.default_rng``). These cycles test robustness: no strategy's parameters
 are fitted on them.
+* :func:`creeping`: short cycles of creeping segments (0 < v < 3 km/h), short stops and
+  drives, on piecewise-constant grades (:data:`CREEP_RANGES`, docs/assumptions.md R2):
+  the states where a causal strategy finds dead ends (docs/ecms.md, "No dead ends").
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import numpy as np
 
 from psfhv_opt.cycles import DriveCycle
 
-__all__ = ["stop_and_go", "DEFAULT_RANGES"]
+__all__ = ["stop_and_go", "creeping", "DEFAULT_RANGES", "CREEP_RANGES"]
 
 #: Uniform ranges of each leg's parameters: peak speed [km/h], acceleration and
 #: deceleration [m/s^2], cruise and stand durations [s].
@@ -78,3 +81,108 @@ def stop_and_go(seed: int, *, legs: int = 5, ranges: dict | None = None,
     v = np.array(speed)
     return DriveCycle(f"stop-and-go seed {int(seed)}", np.arange(v.size, dtype=float), v,
                       np.zeros(v.size))
+
+
+#: Uniform ranges of :func:`creeping`'s segments: creep speed [km/h] (strictly between 0
+#: and 3), creep and stop durations [s], drive peak speed [km/h], drive acceleration and
+#: deceleration [m/s^2], cruise duration [s], grade [%] and how long a grade lasts [s].
+CREEP_RANGES = {
+    "creep_kmh": (0.3, 2.9),
+    "creep_s": (3.0, 30.0),
+    "stop_s": (1.0, 6.0),
+    "peak_kmh": (8.0, 60.0),
+    "accel_mps2": (0.3, 1.2),
+    "decel_mps2": (0.4, 1.5),
+    "cruise_s": (0.0, 15.0),
+    "grade_percent": (-6.0, 6.0),
+    "grade_s": (15.0, 60.0),
+}
+_SEGMENTS = ("creep", "stop", "drive")  # drawn with equal odds after the first
+
+
+def _ramp(v_from: float, v_to: float, rate: float) -> list[float]:
+    """Samples [m/s] after ``v_from`` that reach ``v_to`` at ``rate`` [m/s^2] per 1 s step."""
+    steps = max(1, math.ceil(abs(v_to - v_from) / rate))
+    return np.linspace(v_from, v_to, steps + 1)[1:].tolist()
+
+
+def creeping(seed: int, *, duration_s: float = 120.0, ranges: dict | None = None) -> DriveCycle:
+    """A random cycle of about ``duration_s`` [s] (at least, ending with its last segment
+    and a stop) sampled every 1 s: creeping, short stops and drives, on grades.
+
+    ``seed`` (an integer >= 0) fixes it; ``ranges`` overrides entries of
+    :data:`CREEP_RANGES`. A creep segment holds a speed drawn from ``creep_kmh`` with a
+    small wander (every sample strictly inside (0, 3) km/h); it is entered and left by
+    ramps at the drive's acceleration, from rest, from a drive or straight from another
+    speed. A drive ramps to its peak, cruises and brakes to rest or to a creep. The grade
+    is piecewise constant, a new value from ``grade_percent`` every ``grade_s``; the first
+    segment starts at rest and the cycle ends at rest.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed = {seed!r}: must be an integer >= 0")
+    if not (isinstance(duration_s, (int, float)) and 10.0 <= duration_s <= 36000.0):
+        raise ValueError(f"duration_s = {duration_s!r}: allowed range is [10, 36000] s")
+    unknown = sorted(set(ranges or {}) - set(CREEP_RANGES))
+    if unknown:
+        raise ValueError(f"ranges {unknown}: allowed keys are {', '.join(CREEP_RANGES)}")
+    merged = {**CREEP_RANGES, **(ranges or {})}
+    spans = {}
+    for key, value in merged.items():
+        if key == "grade_percent":
+            lo, hi = _check_signed_range(key, value, 30.0)
+        else:
+            lo, hi = _check_range(key, value)
+        spans[key] = (lo, hi)
+    if not (0.0 < spans["creep_kmh"][0] and spans["creep_kmh"][1] < 3.0):
+        raise ValueError(f"creep_kmh = {merged['creep_kmh']!r}: must lie inside (0, 3) km/h")
+    if spans["creep_s"][0] < 1.0 or spans["grade_s"][0] < 1.0:
+        raise ValueError("creep_s and grade_s: the low end must be >= 1 s")
+    rng = np.random.default_rng(int(seed))
+    draw = lambda key: rng.uniform(*spans[key])  # noqa: E731
+    speed = [0.0]
+    while len(speed) - 1 < duration_s:
+        kind = "creep" if len(speed) == 1 else _SEGMENTS[int(rng.integers(len(_SEGMENTS)))]
+        accel, decel = draw("accel_mps2"), draw("decel_mps2")
+        if kind == "stop":
+            if speed[-1] > 0.0:
+                speed.extend(_ramp(speed[-1], 0.0, decel))
+            speed.extend([0.0] * int(round(draw("stop_s"))))
+        elif kind == "creep":
+            lo, hi = spans["creep_kmh"]
+            level = draw("creep_kmh") / 3.6
+            ramp = _ramp(speed[-1], level, accel if level > speed[-1] else decel)
+            # a ramp from rest starts inside (0, 3) km/h: its first sample is > 0
+            speed.extend(ramp)
+            wander = rng.uniform(-0.1, 0.1, int(round(draw("creep_s")))) / 3.6
+            creep = np.clip(level + np.cumsum(wander), lo / 3.6, hi / 3.6)
+            speed.extend(creep.tolist())
+        else:
+            peak = max(draw("peak_kmh") / 3.6, speed[-1])
+            speed.extend(_ramp(speed[-1], peak, accel))
+            speed.extend([peak] * int(round(draw("cruise_s"))))
+            if rng.uniform() < 0.5:  # brake to a creep rather than to rest
+                speed.extend(_ramp(peak, draw("creep_kmh") / 3.6, decel))
+            else:
+                speed.extend(_ramp(peak, 0.0, decel))
+    if speed[-1] > 0.0:
+        speed.extend(_ramp(speed[-1], 0.0, spans["decel_mps2"][1]))
+    speed.append(0.0)
+    v = np.array(speed)
+    grade = np.empty(v.size)
+    start = 0
+    while start < v.size:
+        length = max(1, int(round(draw("grade_s"))))
+        grade[start:start + length] = draw("grade_percent")
+        start += length
+    return DriveCycle(f"creeping seed {int(seed)}", np.arange(v.size, dtype=float), v, grade)
+
+
+def _check_signed_range(name: str, value, limit: float) -> tuple[float, float]:
+    """A pair (low, high) with -limit <= low <= high <= limit."""
+    try:
+        lo, hi = (float(x) for x in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r}: must be a pair (low, high)") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and -limit <= lo <= hi <= limit):
+        raise ValueError(f"{name} = {value!r}: needs {-limit:g} <= low <= high <= {limit:g}")
+    return lo, hi

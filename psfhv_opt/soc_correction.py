@@ -83,7 +83,7 @@ class EqualSocCorrection:
         self.params, self.cycle, self.soc_initial = params, cycle, float(soc_initial)
         self.dp_options, self.tol = options, float(tol)
         self._values = dp_values
-        self._reruns: dict[float, float] = {}
+        self._results: dict = {}  # final SOC [-] -> DP's Result (dp_run)
         self.dp_runs = 0  # DP runs made here (backward passes and runs to a final SOC)
 
     def cost_to_go(self):
@@ -98,27 +98,31 @@ class EqualSocCorrection:
             self._values = dp.backward(problem, workers=self.dp_options.get("workers"))
         return self._values[0]
 
+    def dp_run(self, soc_final: float):
+        """DP's Result from ``soc_initial`` to ``soc_final`` [-] (+-0.001) on the grids of
+        ``dp_options``, run once per final SOC (the runs :meth:`dp_value_to_g` uses)."""
+        from psfhv_opt.strategies import dp
+
+        if soc_final not in self._results:
+            self.dp_runs += 1
+            self._results[soc_final] = dp.solve(self.params, self.cycle, self.soc_initial,
+                                                soc_final=soc_final, **self.dp_options)
+        return self._results[soc_final]
+
     def dp_value_to_g(self, soc_final: float) -> float:
         """D [g]: the fuel of DP's run from ``soc_initial`` to ``soc_final`` [-] (+-0.001),
         replayed like every strategy's fuel; inf where DP is infeasible or misses the
-        window (one DP run per final SOC)."""
-        from psfhv_opt.strategies import dp
-
+        window (one DP run per final SOC, :meth:`dp_run`)."""
         # a replay that ends on a bound carries the admissibility test's round-off
         # (an ECMS with the flywheel held at rest ends at -1.7e-16)
         if -SOC_TOL <= soc_final < 0.0 or 1.0 < soc_final <= 1.0 + SOC_TOL:
             soc_final = min(max(soc_final, 0.0), 1.0)
-        if soc_final not in self._reruns:
-            self.dp_runs += 1
-            result = dp.solve(self.params, self.cycle, self.soc_initial, soc_final=soc_final,
-                              **self.dp_options)
-            summary = result.summary
-            # a replay just outside DP's +-0.001 window (a coarse grid) still counts within
-            # RERUN_SOC_TOL, issue 18's tolerance for "equal final SOC"
-            ok = summary["status"] in ("ok", "soc_window_missed") and \
-                abs(summary["soc_final"] - soc_final) <= RERUN_SOC_TOL
-            self._reruns[soc_final] = float(summary["fuel_g"]) if ok else math.inf
-        return self._reruns[soc_final]
+        summary = self.dp_run(soc_final).summary
+        # a replay just outside DP's +-0.001 window (a coarse grid) still counts within
+        # RERUN_SOC_TOL, issue 18's tolerance for "equal final SOC"
+        ok = summary["status"] in ("ok", "soc_window_missed") and \
+            abs(summary["soc_final"] - soc_final) <= RERUN_SOC_TOL
+        return float(summary["fuel_g"]) if ok else math.inf
 
     def correct(self, fuel_g: float, soc_final: float) -> dict:
         """``fuel_equal_soc_g`` [g], ``soc_correction_g`` [g] (what was added) and

@@ -1,7 +1,16 @@
-"""The ECMS oracle (``ecms-oracle``): ECMS steered by DP's costate, a non-causal diagnostic.
+"""The ECMS oracle (``ecms-oracle``): ECMS's pass steered by DP's cost-to-go, a non-causal
+diagnostic, in two kinds.
 
-At each step k the equivalence factor is the slope of DP's cost-to-go V_{k+1} [g] at the
-SOC actually reached,
+* ``kind="policy"`` (the default; the bound): DP's own policy replayed through ECMS's
+  pass. At each step the admissible candidate of ECMS's candidate set with the least
+  fuel over the step + V_{k+1}(SOC_next) [g] (DP's cost-to-go at the next SOC reached,
+  :mod:`psfhv_opt.strategies.controlled`). It sees the same candidates as every causal
+  law on the pass and the whole cycle ahead, so at the same final SOC it is at most what
+  any of them burns, up to DP's grid (docs/ecms.md, "An oracle that bounds").
+* ``kind="costate"`` (PMP on DP's costate): ECMS with a factor from DP's costate.
+
+The costate kind: at each step k the equivalence factor is the slope of DP's cost-to-go
+V_{k+1} [g] at the SOC actually reached,
 
     s_k = -(dV_{k+1}/dSOC) * LHV / (1000 * E_max)   [-]
 
@@ -11,11 +20,11 @@ only if its next SOC has a finite cost-to-go (the ``candidate_filter`` of
 :func:`psfhv_opt.strategies.ecms.run_pass`). Everything else is the ECMS pass: the same
 candidates (81 + 16 ratios, the shift limit), the same instantaneous cost.
 
-It needs the whole cycle ahead (DP's backward pass), so it is not a strategy a car could
-run. It measures what an ideal factor buys on ECMS's candidate set: the gap between the
-oracle and DP is what the candidate set and the instantaneous cost lose, the gap between
-tuned ECMS and the oracle is what a constant factor loses (docs/ecms.md, "Where the gap
-comes from").
+Both need the whole cycle ahead (DP's backward pass), so neither is a strategy a car could
+run. The costate kind measures what an ideal factor buys in ECMS's form (the instantaneous
+cost P_fuel + s P_storage): the gap between it and the policy kind is what that form
+costs with a perfect factor; the policy kind's gap to DP is what ECMS's candidate set
+costs against DP's (docs/ecms.md).
 """
 
 from __future__ import annotations
@@ -31,10 +40,14 @@ from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
 from psfhv_opt.strategies import dp, ecms
 from psfhv_opt.soc_correction import PLAUSIBLE_G
+from psfhv_opt.strategies.controlled import Candidates, StepState, run_controller
 from psfhv_opt.strategies.dp.core import FEASIBLE_BELOW
 
-__all__ = ["solve", "costate_factor", "feasible_filter", "costate_slope_g",
-           "DEFAULT_SLOPE_SPAN", "S_CLIP"]
+__all__ = ["solve", "costate_factor", "feasible_filter", "costate_slope_g", "PolicyOracle",
+           "DEFAULT_SLOPE_SPAN", "S_CLIP", "KINDS"]
+
+#: The oracle's kinds; the first is the default.
+KINDS = ("policy", "costate")
 
 #: Half-width [-] of the SOC stencil over which the cost-to-go slope is taken. One
 #: spacing of the 2401-node grid (4.2e-4) carries the interpolation's kinks; of 0.001,
@@ -100,41 +113,84 @@ def feasible_filter(values: list[dp.CostToGo]):
     return allow
 
 
-def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
+class PolicyOracle:
+    """DP's policy as a controller (:mod:`psfhv_opt.strategies.controlled`): of a step's
+    admissible candidates, the one with the least fuel over the step + V_{k+1}(SOC_next)
+    [g], ``values`` DP's cost-to-go (one per step 0 .. n_steps); ties to the first."""
+
+    def __init__(self, values: list) -> None:
+        self.values = values
+
+    def choose(self, state: StepState, candidates: Candidates) -> int:
+        # an admissible next SOC may lie a round-off outside [0, 1] (the flywheel brake
+        # empties the rotor to -1e-16, simulation.SOC_TOL): it is on the grid's end node
+        soc_next = np.clip(candidates.soc_next, 0.0, 1.0)
+        to_go = self.values[state.step + 1].at(soc_next)
+        return int(np.argmin(candidates.fuel_g + to_go))
+
+
+def _dp_values(params, cycle, soc_initial, soc_final, soc_final_tol, soc_grid, ratio_grid,
+               progress):
+    problem = dp.build_problem(params, cycle, soc_initial, soc_grid=soc_grid,
+                               ratio_grid=ratio_grid, soc_final=soc_final,
+                               soc_final_tol=soc_final_tol)
+    return dp.backward(problem, progress=progress)
+
+
+def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, kind: str = KINDS[0],
+          soc_final: float | None = None, soc_final_tol: float = 1e-3,
           span: float = DEFAULT_SLOPE_SPAN, mask: bool = True,
           ratio_points: int = ecms.DEFAULT_RATIO_POINTS, method: str = "fast",
           soc_grid: int = dp.DEFAULT_SOC_GRID, ratio_grid: int = dp.DEFAULT_RATIO_GRID,
           dp_values: list | None = None, progress: bool = False) -> Result:
-    """The ECMS oracle on ``cycle`` from ``soc_initial`` [-] back to it.
+    """The ECMS oracle on ``cycle`` from ``soc_initial`` [-] to ``soc_final`` [-] (default
+    back to ``soc_initial``).
 
-    DP's backward pass (``soc_grid`` x ``ratio_grid``, final SOC window +-0.001 around
-    ``soc_initial``) gives the cost-to-go; pass ``dp_values`` to reuse one. ``span`` [-]
-    is the half-width of the slope stencil; ``mask=False`` drops the feasible-set filter
-    (to measure what it buys). The summary adds the s range, the filter releases and
-    ``dp_value_function_fuel_g``.
+    DP's backward pass (``soc_grid`` x ``ratio_grid``, final SOC window +-``soc_final_tol``
+    around ``soc_final``) gives the cost-to-go; pass ``dp_values`` to reuse one (then
+    ``soc_final`` only names the target). ``kind`` is one of :data:`KINDS`. The costate
+    kind's options: ``span`` [-], the half-width of the slope stencil; ``mask=False``
+    drops the feasible-set filter (to measure what it buys); ``method``, the pass method.
+    The summary adds ``oracle_kind``, ``dp_value_function_fuel_g`` and, for the costate
+    kind, the s range and the filter releases.
     """
     start = time.perf_counter()
+    if kind not in KINDS:
+        raise ValueError(f"kind = {kind!r}: allowed values are {', '.join(KINDS)}")
+    if soc_final is not None and not (isinstance(soc_final, (int, float))
+                                      and 0.0 <= soc_final <= 1.0):
+        raise ValueError(f"soc_final = {soc_final!r}: allowed range is [0, 1]")
+    target = float(soc_initial if soc_final is None else soc_final)
     if not (isinstance(span, (int, float)) and 0.0 < span <= 0.2):
         raise ValueError(f"span = {span!r}: allowed range is (0, 0.2]")
     if not (isinstance(soc_initial, (int, float)) and 0.0 <= soc_initial <= 1.0):
         raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
     if dp_values is None:
-        problem = dp.build_problem(params, cycle, soc_initial, soc_grid=soc_grid,
-                                   ratio_grid=ratio_grid)
-        dp_values = dp.backward(problem, progress=progress)
+        dp_values = _dp_values(params, cycle, soc_initial, target, soc_final_tol, soc_grid,
+                               ratio_grid, progress)
     elif len(dp_values) != cycle.n_steps + 1:
         raise ValueError(f"dp_values has {len(dp_values)} steps: the cycle needs "
                          f"{cycle.n_steps + 1}")
     t_dp = time.perf_counter() - start
+    v0 = dp_values[0].value_at(soc_initial)
+    if kind == "policy":
+        extra = {"oracle_kind": kind, "ratio_points": int(ratio_points), "ecms_method": "exact",
+                 "dp_soc_grid": int(dp_values[0].nodes.size),
+                 "dp_value_function_fuel_g": v0 if v0 < FEASIBLE_BELOW else math.inf,
+                 "dp_backward_s": t_dp}
+        result = run_controller(PolicyOracle(dp_values), params, cycle, soc_initial,
+                                name="ecms-oracle", ratio_points=ratio_points,
+                                soc_final_target=target, extra=extra, progress=progress)
+        result.summary["wall_s"] = time.perf_counter() - start
+        return result
     demand = pt.cycle_demand(params, cycle)
     grid = ecms.ratio_grid(params, ratio_points)
     chosen = ecms.run_pass(params, demand, soc_initial, costate_factor(params, dp_values, span),
                            grid, method=method, progress=progress, desc="ECMS oracle",
                            candidate_filter=feasible_filter(dp_values) if mask else None)
     used = chosen.factor[np.isfinite(chosen.factor)]
-    v0 = dp_values[0].value_at(soc_initial)
     extra = {
-        "oracle_slope_span": float(span), "oracle_mask": bool(mask),
+        "oracle_kind": kind, "oracle_slope_span": float(span), "oracle_mask": bool(mask),
         "ratio_points": int(ratio_points), "ecms_method": method,
         "dp_soc_grid": int(dp_values[0].nodes.size) if dp_values else 0,
         "dp_value_function_fuel_g": v0 if v0 < FEASIBLE_BELOW else math.inf,
@@ -145,7 +201,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         "equivalence_factor_median": float(np.median(used)) if used.size else math.nan,
     }
     result = ecms.pass_result(params, cycle, chosen, soc_initial, strategy="ecms-oracle",
-                              extra=extra, soc_final_target=soc_initial,
+                              extra=extra, soc_final_target=target,
                               soc_trajectory=chosen.soc if chosen.ok else None)
     result.summary["wall_s"] = time.perf_counter() - start
     return result

@@ -51,9 +51,11 @@ from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
 from psfhv_opt.strategies import ecms
+from psfhv_opt.strategies.controlled import run_controller
 
-__all__ = ["ReserveLaw", "DEFAULT_LAW", "solve", "soc_target", "reserve_factor",
-           "reserve_filter", "NO_HELD_LAW", "DEFAULT_METHOD"]
+__all__ = ["ReserveLaw", "DEFAULT_LAW", "DESIGN_LAW", "NO_HELD_LAW", "DEFAULT_METHOD", "solve",
+           "law_for", "soc_target", "soc_neutral", "reserve_factor", "reserve_floor",
+           "reserve_filter", "ReserveController"]
 
 
 @dataclass(frozen=True)
@@ -71,16 +73,21 @@ class ReserveLaw:
     s_max: float = 10.0  # [-]
     margin_soc: float = 0.1  # [-] the filter's floor lies this far below the target
     slack_soc: float = 0.003  # [-] per step the filter lets spin loss and aux take
+    neutral_factor: float = 0.0  # beta [-]: the target is at least beta * SOC_en(v)
+    live_filter: bool = False  # keep the next state out of the dead ends (dead_ends.py)
 
     def __post_init__(self) -> None:
         checks = (("s0", 0.0, 100.0), ("gain_per_soc", 0.0, 1e4), ("reserve_soc", 0.0, 1.0),
                   ("regen_efficiency", 0.0, 1.0), ("v_high_kmh", 0.0, 400.0),
                   ("v_low_kmh", 0.0, 400.0), ("soc_low", 0.0, 1.0), ("s_min", 0.0, 100.0),
-                  ("s_max", 0.0, 100.0), ("margin_soc", 0.0, 1.0), ("slack_soc", 0.0, 1.0))
+                  ("s_max", 0.0, 100.0), ("margin_soc", 0.0, 1.0), ("slack_soc", 0.0, 1.0),
+                  ("neutral_factor", 0.0, 100.0))
         for name, lo, hi in checks:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
                 raise ValueError(f"{name} = {value!r}: allowed range is [{lo:g}, {hi:g}]")
+        if not isinstance(self.live_filter, bool):
+            raise ValueError(f"live_filter = {self.live_filter!r}: must be true or false")
         if self.v_low_kmh < self.v_high_kmh:
             raise ValueError(f"v_low_kmh = {self.v_low_kmh!r} must be >= v_high_kmh = "
                              f"{self.v_high_kmh!r}")
@@ -96,6 +103,41 @@ DEFAULT_METHOD = "exact"
 #: The law fitted on the model without the held mode (R0 = 0.6: the least reserve at
 #: rest with which UDDS ran through); kept for the comparison in docs/ecms.md.
 NO_HELD_LAW = ReserveLaw(reserve_soc=0.6)
+#: The design law at the paper's design (:func:`law_for` scales its R0 to each design's
+#: flywheel; the default of :func:`solve`): the target is max(R0 - c v^2, beta SOC_en(v))
+#: at every speed (no speed thresholds), the dead-end filter on.
+DESIGN_LAW = ReserveLaw(soc_low=0.0, v_high_kmh=400.0, v_low_kmh=400.0, neutral_factor=1.05,
+                        live_filter=True)
+
+
+def soc_neutral(params: PSFHV, speed_mps: float) -> float:
+    """SOC_en(v) [-]: the SOC at which the flywheel alone drives the car at ``speed_mps``
+    [m/s] with the CVT at the engine-neutral ratio N_en = k3/k2, where f2 = 0:
+    f1(N_en) w_c2 = f3 w_c3, so (w_c2 / w_c2,max)^2 = (f3 k_fd v / (r f1(N_en)
+    w_c2,max))^2 with f1(N_en) = (k2 + 1) k3 / k2 and w_c2,max = w_fw,max / k_fw.
+
+    There the engine-on candidates near N_en reach every engine speed (f2 w_e = f3 w_c3
+    - f1 w_c2 -> 0 / 0), so the engine can run where it is efficient while the flywheel
+    neither drives nor charges much; at speed DP keeps the flywheel near it (0.9-1.2
+    SOC_en above 60 km/h on HWFET and UDDS at five designs, docs/ecms.md)."""
+    d = params.design
+    f1_en = (d.k2 + 1.0) * d.k3 / d.k2
+    omega_c2_max = params.flywheel.omega_max_rad_s / d.k_fw
+    omega_c3 = d.k_fd * speed_mps / params.vehicle.wheel_radius_m
+    return ((d.k3 + 1.0) * omega_c3 / (f1_en * omega_c2_max)) ** 2
+
+
+def law_for(params: PSFHV) -> ReserveLaw:
+    """The law for the design ``params``, derived from its quantities (:data:`DESIGN_LAW`):
+    the reserve at rest is a launch energy (R0 E_max of the paper's design), the
+    kinetic-energy credit c = eta_regen M / (2 E_max), and the target at speed is
+    beta SOC_en(v) (:func:`soc_neutral`); s0, K, beta and the filter are the same at
+    every design."""
+    from psfhv_opt.params import default_params
+
+    reference_j = DESIGN_LAW.reserve_soc * default_params().flywheel.energy_max_j
+    reserve = min(reference_j / params.flywheel.energy_max_j, 1.0)
+    return dataclasses.replace(DESIGN_LAW, reserve_soc=reserve)
 
 
 def soc_target(params: PSFHV, law: ReserveLaw, speed_mps: float) -> float:
@@ -104,11 +146,15 @@ def soc_target(params: PSFHV, law: ReserveLaw, speed_mps: float) -> float:
     kmh = 3.6 * speed_mps
     at = lambda v: max(law.reserve_soc - c * (v / 3.6) ** 2, law.soc_low)  # noqa: E731
     if kmh <= law.v_high_kmh:
-        return at(kmh)
-    if kmh >= law.v_low_kmh:
-        return law.soc_low
-    share = (kmh - law.v_high_kmh) / (law.v_low_kmh - law.v_high_kmh)
-    return at(law.v_high_kmh) + share * (law.soc_low - at(law.v_high_kmh))
+        target = at(kmh)
+    elif kmh >= law.v_low_kmh:
+        target = law.soc_low
+    else:
+        share = (kmh - law.v_high_kmh) / (law.v_low_kmh - law.v_high_kmh)
+        target = at(law.v_high_kmh) + share * (law.soc_low - at(law.v_high_kmh))
+    if law.neutral_factor > 0.0:
+        target = max(target, law.neutral_factor * soc_neutral(params, speed_mps))
+    return min(target, 1.0)
 
 
 def reserve_factor(params: PSFHV, law: ReserveLaw = DEFAULT_LAW):
@@ -120,16 +166,88 @@ def reserve_factor(params: PSFHV, law: ReserveLaw = DEFAULT_LAW):
     return factor
 
 
-def reserve_filter(params: PSFHV, demand: pt.StepDemand, law: ReserveLaw = DEFAULT_LAW):
-    """The candidate filter allow(step, soc, soc_next): while the car moves, no candidate
-    takes the SOC [-] below min(target - margin, soc - slack); at rest, all."""
-    floor = [soc_target(params, law, v) - law.margin_soc if v > 0.0 else -math.inf
-             for v in demand.speed_mps.tolist()]
-
-    def allow(step: int, soc: float, soc_next: np.ndarray) -> np.ndarray:
-        return soc_next >= min(floor[step], soc - law.slack_soc)
+def reserve_floor(params: PSFHV, law: ReserveLaw = DEFAULT_LAW):
+    """The filter at one step, allow(speed_mps, soc, soc_next) -> mask: while the car
+    moves (mean speed [m/s] > 0), no candidate takes the SOC [-] below
+    min(target - margin, soc - slack); at rest, all."""
+    def allow(speed_mps: float, soc: float, soc_next: np.ndarray) -> np.ndarray:
+        if not speed_mps > 0.0:
+            return np.ones(np.shape(soc_next), dtype=bool)
+        floor = soc_target(params, law, speed_mps) - law.margin_soc
+        return soc_next >= min(floor, soc - law.slack_soc)
 
     return allow
+
+
+def reserve_filter(params: PSFHV, demand: pt.StepDemand, law: ReserveLaw = DEFAULT_LAW):
+    """The candidate filter allow(step, soc, soc_next) of :func:`ecms.run_pass`:
+    :func:`reserve_floor` at each step's mean speed."""
+    speed = demand.speed_mps.tolist()
+    floor = reserve_floor(params, law)
+
+    def allow(step: int, soc: float, soc_next: np.ndarray) -> np.ndarray:
+        return floor(speed[step], soc, soc_next)
+
+    return allow
+
+
+class ReserveController:
+    """The law as a controller of the controlled pass (:mod:`psfhv_opt.strategies.controlled`;
+    ``psfhv-opt benchmark`` runs it as ``builtin:launch-reserve-ecms``).
+
+    Of a step's admissible candidates it keeps, in this order of priority, those whose
+    next state is live (:mod:`psfhv_opt.strategies.dead_ends`, if ``law.live_filter``),
+    and among them those above the reserve floor (:func:`reserve_floor`); a rule that
+    would keep none is released (counted), and the least P_fuel + s P_storage wins, s
+    from :func:`reserve_factor`."""
+
+    def __init__(self, params: PSFHV, law: ReserveLaw, ratio_points: int | None = None) -> None:
+        self.params, self.law = params, law
+        self._factor = reserve_factor(params, law)
+        self._floor = reserve_floor(params, law)
+        self._map = None
+        if law.live_filter:
+            from psfhv_opt.strategies.dead_ends import dead_end_map
+
+            self._map = dead_end_map(params, ratio_points)
+        self.reset(0.0)
+
+    def reset(self, soc_initial: float) -> None:
+        self.factors: list[float] = []
+        self.reserve_released = 0  # steps at which the reserve floor kept nothing
+        self.live_released = 0  # steps at which no candidate's next state was live
+
+    def choose(self, state, candidates) -> int:
+        keep = np.ones(candidates.size, dtype=bool)
+        if self._map is not None:
+            speed_end = max(state.speed_mps + 0.5 * state.accel_mps2 * state.dt_s, 0.0)
+            live = self._map.live(speed_end, state.accel_mps2, state.grade_percent,
+                                  candidates.soc_next)
+            if live.any():
+                keep = live
+            else:
+                self.live_released += 1
+        reserve = keep & self._floor(state.speed_mps, state.soc, candidates.soc_next)
+        if reserve.any():
+            keep = reserve
+        else:
+            self.reserve_released += 1
+        s = self._factor(state.step, state.soc, state.speed_mps, state.accel_mps2)
+        self.factors.append(s)
+        cost = np.where(keep, candidates.pwr_fuel_w + s * candidates.pwr_storage_w, np.inf)
+        return int(np.argmin(cost))
+
+
+def _law(law) -> ReserveLaw | None:
+    if law is None or isinstance(law, ReserveLaw):
+        return law
+    if isinstance(law, dict):
+        unknown = sorted(set(law) - {f.name for f in dataclasses.fields(ReserveLaw)})
+        if unknown:
+            raise ValueError(f"law {unknown}: allowed keys are "
+                             + ", ".join(f.name for f in dataclasses.fields(ReserveLaw)))
+        return ReserveLaw(**law)
+    raise ValueError(f"law = {law!r}: must be a ReserveLaw, a dict of its fields or None")
 
 
 def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
@@ -138,46 +256,57 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
           progress: bool = False) -> Result:
     """Launch-reserve ECMS on ``cycle`` from ``soc_initial`` [-], one causal pass.
 
-    ``law`` is a :class:`ReserveLaw` or a dict of its fields (default
-    :data:`DEFAULT_LAW`). The final SOC is wherever the law leaves the flywheel; with
+    ``law`` is a :class:`ReserveLaw` or a dict of its fields (default :func:`law_for` the
+    design). The final SOC is wherever the law leaves the flywheel; with
     ``soc_correction`` (a dict of DP grid options, e.g. ``{"soc_grid": 301}``) the
     summary adds the fuel at equal final SOC (:mod:`psfhv_opt.soc_correction`) and names
-    the method. ``method`` is ``"exact"`` (:data:`DEFAULT_METHOD`) or ``"fast"``.
+    the method. ``method`` is ``"exact"`` (:data:`DEFAULT_METHOD`, the controlled pass,
+    :class:`ReserveController`) or ``"fast"`` (the linearised ECMS pass, for a law
+    without the dead-end filter; it stops on UDDS, module docstring).
     """
     start = time.perf_counter()
     method = DEFAULT_METHOD if method is None else method
+    if method not in ecms.METHODS:
+        raise ValueError(f"method = {method!r}: allowed values are 'fast' and 'exact'")
     if not (isinstance(soc_initial, (int, float)) and 0.0 <= soc_initial <= 1.0):
         raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
-    if law is None:
-        law = DEFAULT_LAW
-    elif isinstance(law, dict):
-        unknown = sorted(set(law) - {f.name for f in dataclasses.fields(ReserveLaw)})
-        if unknown:
-            raise ValueError(f"law {unknown}: allowed keys are "
-                             + ", ".join(f.name for f in dataclasses.fields(ReserveLaw)))
-        law = ReserveLaw(**law)
-    elif not isinstance(law, ReserveLaw):
-        raise ValueError(f"law = {law!r}: must be a ReserveLaw, a dict of its fields or None")
-    demand = pt.cycle_demand(params, cycle)
-    grid = ecms.ratio_grid(params, ratio_points)
-    chosen = ecms.run_pass(params, demand, soc_initial, reserve_factor(params, law), grid,
-                           method=method, progress=progress, desc="launch-reserve ECMS",
-                           candidate_filter=reserve_filter(params, demand, law))
-    used = chosen.factor[np.isfinite(chosen.factor)]
+    law = _law(law)
+    law = law_for(params) if law is None else law
+    if method == "fast" and law.live_filter:
+        raise ValueError("method = 'fast' cannot run the dead-end filter: pass a law with "
+                         "live_filter = false, or method = 'exact'")
     extra = {f"law_{k}": v for k, v in dataclasses.asdict(law).items()}
-    extra.update({
-        "ratio_points": int(ratio_points), "ecms_method": method,
-        "filter_released_steps": int(chosen.filter_released),
-        "soc_min_reached": float(np.nanmin(chosen.soc)),
-        "held_steps": int(chosen.held().sum()),
-        "equivalence_factor_min": float(used.min()) if used.size else math.nan,
-        "equivalence_factor_max": float(used.max()) if used.size else math.nan,
-        "equivalence_factor_mean": float(np.mean(used)) if used.size else math.nan,
-    })
-    result = ecms.pass_result(params, cycle, chosen, soc_initial,
-                              strategy="launch-reserve-ecms", extra=extra,
-                              soc_trajectory=chosen.soc if chosen.ok else None)
+    extra.update({"ratio_points": int(ratio_points), "ecms_method": method})
+    if method == "exact":
+        controller = ReserveController(params, law, ratio_points)
+        result = run_controller(controller, params, cycle, soc_initial,
+                                name="launch-reserve-ecms", ratio_points=ratio_points,
+                                extra=extra, progress=progress)
+        factors = np.array(controller.factors)
+        extra = {"filter_released_steps": controller.reserve_released,
+                 "live_released_steps": controller.live_released}
+        soc = result.timeseries["soc"].to_numpy(float) if len(result.timeseries) else factors
+    else:
+        demand = pt.cycle_demand(params, cycle)
+        grid = ecms.ratio_grid(params, ratio_points)
+        chosen = ecms.run_pass(params, demand, soc_initial, reserve_factor(params, law), grid,
+                               method=method, progress=progress, desc="launch-reserve ECMS",
+                               candidate_filter=reserve_filter(params, demand, law))
+        factors = chosen.factor[np.isfinite(chosen.factor)]
+        extra.update({"filter_released_steps": int(chosen.filter_released),
+                      "held_steps": int(chosen.held().sum())})
+        result = ecms.pass_result(params, cycle, chosen, soc_initial,
+                                  strategy="launch-reserve-ecms", extra=extra,
+                                  soc_trajectory=chosen.soc if chosen.ok else None)
+        soc = chosen.soc
     summary = result.summary
+    summary.update(extra)
+    summary.update({
+        "soc_min_reached": float(np.nanmin(soc)) if np.size(soc) else math.nan,
+        "equivalence_factor_min": float(factors.min()) if factors.size else math.nan,
+        "equivalence_factor_max": float(factors.max()) if factors.size else math.nan,
+        "equivalence_factor_mean": float(np.mean(factors)) if factors.size else math.nan,
+    })
     if soc_correction is not None and summary["status"] == "ok":
         from psfhv_opt.soc_correction import EqualSocCorrection
 

@@ -1,4 +1,5 @@
-"""The ECMS oracle: DP's costate as the factor, DP's feasible set as the candidate filter."""
+"""The ECMS oracle: DP's policy on ECMS's pass (the bound), and DP's costate as the factor
+with DP's feasible set as the candidate filter (the costate kind)."""
 
 import math
 
@@ -48,7 +49,7 @@ def test_the_oracle_lands_near_dp_at_equal_final_soc(params, head):
     (Since the held mode the value at 601 nodes lies 5.7 % above DP's replayed fuel on this
     head, 0.07 % before; the replay is the fuel DP's decisions really take.)"""
     cycle, values = head
-    result = run_strategy("ecms-oracle", params, cycle, 0.3, dp_values=values)
+    result = run_strategy("ecms-oracle", params, cycle, 0.3, dp_values=values, kind="costate")
     s = result.summary
     assert s["status"] == "ok" and s["filter_released_steps"] == 0
     fixed = EqualSocCorrection(params, cycle, 0.3, dp_values=values).correct(s["fuel_g"],
@@ -59,8 +60,43 @@ def test_the_oracle_lands_near_dp_at_equal_final_soc(params, head):
     assert s["equivalence_factor_min"] >= 0.0 and math.isfinite(s["equivalence_factor_max"])
 
 
+def test_the_policy_oracle_is_dps_policy_on_the_pass_and_beats_the_costate_kind(params, head):
+    """The policy kind takes, at each step, the candidate with the least stage fuel + DP's
+    cost-to-go at its next SOC: it lands in DP's window, within 0.5 % of DP's own replay
+    and at most the costate kind's fuel at equal final SOC."""
+    cycle, values = head
+    policy = run_strategy("ecms-oracle", params, cycle, 0.3, dp_values=values).summary
+    costate = run_strategy("ecms-oracle", params, cycle, 0.3, dp_values=values,
+                           kind="costate").summary
+    assert policy["status"] == "ok" and policy["oracle_kind"] == "policy"
+    assert abs(policy["soc_final"] - 0.3) <= 1e-3 + 1e-9
+    dp_fuel = dp.solve(params, cycle, 0.3, soc_grid=601, ratio_grid=51, workers=1).summary
+    assert policy["fuel_g"] == pytest.approx(dp_fuel["fuel_g"], rel=5e-3)
+    fixed = EqualSocCorrection(params, cycle, 0.3, dp_values=values)
+    at_costate = fixed.correct(costate["fuel_g"], costate["soc_final"])["fuel_equal_soc_g"]
+    at_policy = fixed.correct(policy["fuel_g"], policy["soc_final"])["fuel_equal_soc_g"]
+    assert at_policy <= at_costate
+
+
+def test_the_policy_oracle_to_a_causal_laws_final_soc_bounds_the_law(params, udds):
+    """Run to the law's own final SOC, DP's policy burns no more than the law."""
+    from psfhv_opt.strategies import launch_reserve_ecms as lr
+
+    cycle = udds.head(200)
+    law = lr.solve(params, cycle, 0.6).summary
+    oracle = ecms_oracle.solve(params, cycle, 0.6, soc_final=law["soc_final"],
+                               soc_final_tol=1e-4, soc_grid=601, ratio_grid=51).summary
+    assert oracle["status"] == "ok"
+    assert abs(oracle["soc_final"] - law["soc_final"]) <= 1e-4 + 1e-9
+    assert oracle["fuel_g"] <= law["fuel_g"]
+
+
 def test_bad_input(params, udds, head):
     cycle, values = head
+    with pytest.raises(ValueError, match="kind"):
+        ecms_oracle.solve(params, cycle, 0.3, kind="pmp", dp_values=values)
+    with pytest.raises(ValueError, match="soc_final"):
+        ecms_oracle.solve(params, cycle, 0.3, soc_final=1.2, dp_values=values)
     with pytest.raises(ValueError, match="span"):
         ecms_oracle.solve(params, cycle, 0.3, span=0.0, dp_values=values)
     with pytest.raises(ValueError, match="dp_values"):
@@ -77,7 +113,8 @@ def test_the_oracle_meets_issue_18s_acceptance(params, cycle_name, bound_pct, re
     cycle = load_cycle(cycle_name)
     problem = dp.build_problem(params, cycle, 0.6)
     values = dp.backward(problem)
-    s = run_strategy("ecms-oracle", params, cycle, 0.6, dp_values=values).summary
+    s = run_strategy("ecms-oracle", params, cycle, 0.6, dp_values=values,
+                     kind="costate").summary
     reference = run_strategy("dp", params, cycle, 0.6).summary["fuel_g"]
     fixed = EqualSocCorrection(params, cycle, 0.6, dp_values=values).correct(s["fuel_g"],
                                                                             s["soc_final"])

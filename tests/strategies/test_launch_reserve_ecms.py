@@ -36,15 +36,45 @@ def test_the_law_is_causal(params, udds):
     assert not np.array_equal(a["soc"].to_numpy()[300:], b["soc"].to_numpy()[300:])
 
 
-def test_it_is_a_thin_law_on_the_pass(params, udds):
+def test_without_the_dead_end_filter_it_is_a_thin_law_on_the_ecms_pass(params, udds):
+    """The controlled pass and the ECMS pass make the same decisions for a law without
+    the dead-end filter (the reserve floor is the pass's candidate filter)."""
     cycle = udds.head(300)
+    law = lr.DEFAULT_LAW
     demand = pt.cycle_demand(params, cycle)
     grid = ecms.ratio_grid(params, ecms.DEFAULT_RATIO_POINTS)
-    chosen = ecms.run_pass(params, demand, 0.6, lr.reserve_factor(params), grid,
-                           candidate_filter=lr.reserve_filter(params, demand))
-    result = run_strategy("launch-reserve-ecms", params, cycle, 0.6)
+    chosen = ecms.run_pass(params, demand, 0.6, lr.reserve_factor(params, law), grid,
+                           method="exact", candidate_filter=lr.reserve_filter(params, demand, law))
+    result = run_strategy("launch-reserve-ecms", params, cycle, 0.6, law=law)
     assert result.summary["fuel_g"] == pytest.approx(
         ecms.pass_result(params, cycle, chosen, 0.6, strategy="x").summary["fuel_g"], rel=1e-12)
+
+
+def test_the_design_law_follows_the_design(params):
+    """R0 is a launch energy (scaled by E_max), the target at speed beta SOC_en(v): a design
+    with a faster flywheel gearing and final drive holds more SOC at speed."""
+    import dataclasses
+
+    law = lr.law_for(params)
+    assert law.reserve_soc == pytest.approx(0.1) and law.live_filter
+    bigger = dataclasses.replace(params, flywheel=dataclasses.replace(params.flywheel,
+                                                                     inertia_kg_m2=0.108))
+    assert lr.law_for(bigger).reserve_soc == pytest.approx(0.05)
+    geared = params.with_design(k_fd=2.55, k_fw=6.9)
+    at = lambda p, kmh: lr.soc_target(p, lr.law_for(p), kmh / 3.6)  # noqa: E731
+    ratio = (2.55 * 6.9 / (2.22 * 5.95)) ** 2  # SOC_en goes as (k_fd k_fw v)^2
+    assert lr.soc_neutral(geared, 25.0) == pytest.approx(ratio * lr.soc_neutral(params, 25.0))
+    assert at(geared, 90.0) == pytest.approx(law.neutral_factor * lr.soc_neutral(geared, 25.0))
+    assert at(params, 0.0) == pytest.approx(0.1)
+    # at the engine-neutral SOC the engine-off ratio is N_en (f1(N) w_c2 = f3 w_c3)
+    from psfhv_opt import kinematics
+
+    d = params.design
+    soc = lr.soc_neutral(params, 20.0)
+    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)
+    n_en, _ = kinematics.mode_points(d.k1, d.k2, d.k3)
+    f1 = (d.k2 + 1) * (d.k3 - d.k1 * n_en) / (d.k2 - d.k1)
+    assert f1 * omega_c2 == pytest.approx((d.k3 + 1) * d.k_fd * 20.0 / params.vehicle.wheel_radius_m)
 
 
 def _check_never_stranded(result):
@@ -88,6 +118,10 @@ def test_bad_input(params, udds):
         lr.ReserveLaw(v_high_kmh=80.0, v_low_kmh=60.0)
     with pytest.raises(ValueError, match="allowed keys"):
         lr.solve(params, udds.head(50), 0.6, law={"reserve": 0.5})
+    with pytest.raises(ValueError, match="live_filter"):
+        lr.ReserveLaw(live_filter=1)
+    with pytest.raises(ValueError, match="fast"):
+        lr.solve(params, udds.head(50), 0.6, method="fast")
 
 
 @pytest.mark.slow
