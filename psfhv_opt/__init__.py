@@ -7,7 +7,8 @@ Power-Split Flywheel Hybrid Vehicle", Energies 2018, 11, 1744.
 from importlib.metadata import PackageNotFoundError, version
 
 from psfhv_opt.cycles import DriveCycle, load_cycle
-from psfhv_opt.params import PSFHV, default_params, load_design, write_design
+from psfhv_opt.design_file import load_design, write_design
+from psfhv_opt.params import PSFHV, default_params
 from psfhv_opt.result import Result
 
 try:

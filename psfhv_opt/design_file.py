@@ -1,8 +1,6 @@
 """Design files: a parameter set written to and read from an editable TOML file, the TOML
-reader every config shares, and the check of the map files a design names.
-
-:mod:`psfhv_opt.params` re-exports these names, so ``from psfhv_opt.params import
-load_design`` keeps working.
+reader every config shares, and the check of the map files a design names (read by
+:mod:`psfhv_opt.map_files`, without the physics).
 """
 
 from __future__ import annotations
@@ -10,10 +8,9 @@ from __future__ import annotations
 import dataclasses
 import tomllib
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    from psfhv_opt.params import PSFHV
+from psfhv_opt.map_files import load_fuel_map_csv, spin_loss_table
+from psfhv_opt.params import PSFHV
 
 __all__ = ["write_design", "read_toml_file", "load_design", "check_map_files"]
 
@@ -63,8 +60,6 @@ def read_toml_file(path: str | Path, what: str) -> dict:
 def load_design(path: str | Path) -> PSFHV:
     """Read a TOML design file; missing keys take the defaults. Map files it names are
     read and checked here, so that a bad map is an error before any run."""
-    from psfhv_opt.params import PSFHV  # params re-exports this module: import it late
-
     path = Path(path)
     try:
         params = PSFHV.from_dict(read_toml_file(path, "design file"))
@@ -88,10 +83,6 @@ def check_map_files(params: PSFHV) -> None:
     """Load the engine map and spin-loss curve a parameter set names (ValueError if one is
     missing or malformed); nothing to do for the built-in models."""
     if params.engine.fuel_map_csv:
-        from psfhv_opt.components.engine import load_fuel_map_csv
-
         load_fuel_map_csv(params.engine.fuel_map_csv)
     if params.flywheel.spin_loss_csv:
-        from psfhv_opt.components.flywheel import spin_loss_w
-
-        spin_loss_w(params.flywheel, 0.0)
+        spin_loss_table(params.flywheel.spin_loss_csv)

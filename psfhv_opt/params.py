@@ -15,9 +15,6 @@ import math
 from dataclasses import dataclass, field
 from numbers import Integral, Real
 
-# Design files live in their own module; their names stay importable from here.
-from psfhv_opt.design_file import check_map_files, load_design, read_toml_file, write_design
-
 __all__ = [
     "GearDesign",
     "Vehicle",
@@ -27,10 +24,6 @@ __all__ = [
     "Fuel",
     "PSFHV",
     "default_params",
-    "load_design",
-    "write_design",
-    "read_toml_file",
-    "check_map_files",
 ]
 
 GRAVITY_M_S2 = 9.80665

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from psfhv_opt.cli import main
-from psfhv_opt.params import default_params, load_design
+from psfhv_opt.design_file import load_design
+from psfhv_opt.params import default_params
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -171,7 +171,8 @@ def run_sensitivity_command(args) -> int:
     from psfhv_opt.cycles import check_cycle_size, load_cycle
 
     from psfhv_opt.checks import check_soc
-    from psfhv_opt.params import default_params, load_design
+    from psfhv_opt.design_file import load_design
+    from psfhv_opt.params import default_params
 
     soc = check_soc(args.soc_init, "--soc-init")
     if args.soc_grid < 2:

@@ -41,7 +41,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from psfhv_opt.params import PSFHV, default_params, load_design, read_toml_file
+from psfhv_opt.design_file import load_design, read_toml_file
+from psfhv_opt.params import PSFHV, default_params
 from psfhv_opt.codesign.space import DESIGN_FIELDS, DesignSpace
 
 __all__ = ["CycleWeight", "Constraints", "OuterLoop", "CodesignConfig", "config_from_dict",

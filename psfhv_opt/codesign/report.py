@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from psfhv_opt.params import write_design
+from psfhv_opt.design_file import write_design
 from psfhv_opt.codesign.config import CodesignConfig
 from psfhv_opt.codesign.outer import CodesignRun
 

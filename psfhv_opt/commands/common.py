@@ -8,7 +8,8 @@ import json
 
 import numpy as np
 
-from psfhv_opt.params import PSFHV, default_params, load_design
+from psfhv_opt.design_file import load_design
+from psfhv_opt.params import PSFHV, default_params
 
 __all__ = ["add_parser", "add_common", "add_cycle_args", "add_soc_init", "add_dp_grids",
            "params_from_args", "load_cycle_arg", "soc_from_args", "strategy_options",

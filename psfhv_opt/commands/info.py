@@ -25,7 +25,7 @@ def add(sub) -> None:
 def run(args) -> int:
     from psfhv_opt.checks import output_file
     from psfhv_opt.design_info import design_info
-    from psfhv_opt.params import write_design
+    from psfhv_opt.design_file import write_design
 
     params = params_from_args(args)
     if args.write_design:

@@ -34,7 +34,9 @@ def run(args) -> int:
                                                  dt_s=args.dt)
     report = performance.performance_report(params, table=table)
     if args.plot:
-        for path in performance.write_figures(params, args.plot, runs, {"default losses": table}):
+        from psfhv_opt.plotting.performance import write_figures
+
+        for path in write_figures(params, args.plot, runs, {"default losses": table}):
             print(f"wrote {path}", file=sys.stderr)
     if args.json:
         print_json(report)

@@ -43,7 +43,7 @@ def add(sub) -> None:
 
 def run(args) -> int:
     from psfhv_opt.checks import output_dir
-    from psfhv_opt.params import load_design
+    from psfhv_opt.design_file import load_design
     from psfhv_opt.sweep import load_study, run_sweep
 
     if args.backend == "dask" and args.jobs != 1:

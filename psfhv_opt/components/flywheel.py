@@ -5,13 +5,11 @@ SOC = E / E_max = (w_fw / w_fw_max)^2, with E = I_fw w_fw^2 / 2 and w_fw = k_fw 
 
 from __future__ import annotations
 
-import functools
-from pathlib import Path
-
 import numpy as np
 
 from psfhv_opt.backend import NUMPY
-from psfhv_opt.params import RPM_TO_RAD_S, Flywheel
+from psfhv_opt.map_files import spin_loss_table
+from psfhv_opt.params import Flywheel
 
 __all__ = [
     "energy_j_from_soc",
@@ -42,28 +40,10 @@ def soc_from_omega_fw_rad_s(flywheel: Flywheel, omega_fw_rad_s, *, xp=NUMPY):
     return (omega_fw_rad_s / flywheel.omega_max_rad_s) ** 2
 
 
-@functools.lru_cache(maxsize=16)
-def _spin_loss_table(path: str) -> tuple[np.ndarray, np.ndarray]:
-    import pandas as pd
-
-    file = Path(path)
-    if not file.is_file():
-        raise ValueError(f"flywheel.spin_loss_csv = {path!r}: file does not exist")
-    frame = pd.read_csv(file, comment="#")
-    for column in ("speed_rpm", "spin_loss_w"):
-        if column not in frame:
-            raise ValueError(f"spin-loss curve {path!r}: missing column {column!r}")
-    speed = frame["speed_rpm"].to_numpy(float) * RPM_TO_RAD_S
-    loss = frame["spin_loss_w"].to_numpy(float)
-    if speed.size < 2 or np.any(np.diff(speed) <= 0) or np.any(loss < 0):
-        raise ValueError(f"spin-loss curve {path!r}: speeds must increase and losses be >= 0")
-    return speed, loss
-
-
 def spin_loss_w(flywheel: Flywheel, omega_fw_rad_s, *, xp=NUMPY):
     """Spin loss [W] (bearings ~ w, windage ~ w^2), or the loaded curve, at rotor speed [rad/s]."""
     if flywheel.spin_loss_csv:
-        speed, loss = _spin_loss_table(flywheel.spin_loss_csv)
+        speed, loss = spin_loss_table(flywheel.spin_loss_csv)
         if xp.symbolic:
             import casadi as ca
 

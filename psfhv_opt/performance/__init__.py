@@ -15,8 +15,8 @@ Everything evaluates the shared physics of :mod:`psfhv_opt.powertrain`: the leve
 the losses (:func:`~psfhv_opt.powertrain.lever_state`), who supplies them
 (:func:`~psfhv_opt.powertrain.node_supply`), the power columns
 (:func:`~psfhv_opt.powertrain.lever_powers`) and the final drive. The figures are in
-:mod:`psfhv_opt.plotting.performance` (also reachable here, imported on first use, so
-that this package does not import matplotlib).
+:mod:`psfhv_opt.plotting.performance`, which reads these results (this package does not
+import plotting, nor matplotlib).
 """
 
 from psfhv_opt.performance.common import Traction
@@ -48,15 +48,3 @@ __all__ = [
     "performance_report",
     "performance_metrics",
 ]
-
-_FIGURES = ("plot_torque_map", "plot_mode_map", "plot_load_curves", "plot_acceleration_traces",
-            "plot_acceleration_times", "write_figures")
-
-
-def __getattr__(name: str):
-    """The figure functions of :mod:`psfhv_opt.plotting.performance`, imported on first use."""
-    if name in _FIGURES:
-        from psfhv_opt.plotting import performance as figures
-
-        return getattr(figures, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

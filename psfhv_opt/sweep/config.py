@@ -25,7 +25,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from psfhv_opt.params import PSFHV, default_params, load_design, read_toml_file
+from psfhv_opt.design_file import load_design, read_toml_file
+from psfhv_opt.params import PSFHV, default_params
 from psfhv_opt.sweep.design_sets import DesignSet
 
 __all__ = ["CycleSpec", "Study", "load_study", "study_from_dict", "PERFORMANCE", "NO_CYCLE",

@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 
 from psfhv_opt.codesign import report
-from psfhv_opt.params import load_design
+from psfhv_opt.design_file import load_design
 
 
 def test_json_safe_turns_numpy_and_non_finite_values_into_json():

@@ -1,4 +1,4 @@
-"""Figures of the performance analyses: each writes a PNG; the package re-exports them."""
+"""Figures of the performance analyses: each writes a PNG."""
 
 import numpy as np
 
@@ -6,8 +6,7 @@ from psfhv_opt import performance
 from psfhv_opt.plotting import performance as figures
 
 
-def test_figures_write_pngs_and_are_reachable_from_performance(params, tmp_path):
-    assert performance.plot_mode_map is figures.plot_mode_map
+def test_figures_write_pngs(params, tmp_path):
     run = performance.acceleration_run(params, 0.5, speed_final_kmh=40.0, dt_s=0.05)
     table, _ = performance.acceleration_sweep(params, (0.0, 1.0), speed_final_kmh=40.0, dt_s=0.05)
     paths = [figures.plot_mode_map(params, tmp_path / "modes.png", speeds_kmh=np.linspace(5, 100, 6),

@@ -1,0 +1,149 @@
+"""The package's import graph, read from the code's own imports (an AST scan), has no
+circles; and the tests import the package, never ``studies/``."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = "psfhv_opt"
+
+#: Circles that are being removed on other branches (issue 21); each is listed by its
+#: modules. A circle that is gone fails this test until its entry is deleted here.
+KNOWN_CIRCLES: tuple[frozenset, ...] = (
+    frozenset({"psfhv_opt.compiled.dp", "psfhv_opt.strategies.dp",
+               "psfhv_opt.strategies.dp.solver"}),
+    frozenset({"psfhv_opt.compiled.ecms", "psfhv_opt.strategies.ecms",
+               "psfhv_opt.strategies.ecms.tuned"}),
+    frozenset({"psfhv_opt.strategies.nlp.branches", "psfhv_opt.strategies.nlp.modes"}),
+)
+
+
+def _modules(root: Path) -> dict[str, tuple[Path, bool]]:
+    """Dotted module name -> (file, is a package ``__init__``)."""
+    out = {}
+    for path in sorted((root / PACKAGE).rglob("*.py")):
+        parts = list(path.relative_to(root).with_suffix("").parts)
+        is_package = parts[-1] == "__init__"
+        out[".".join(parts[:-1] if is_package else parts)] = (path, is_package)
+    return out
+
+
+def _is_type_checking(node: ast.If) -> bool:
+    test = node.test
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or \
+        (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def _imports(tree: ast.AST):
+    """Every import statement of a module, at any depth (a function's deferred import
+    counts: it is still a dependency), except under ``if TYPE_CHECKING:``."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, ast.If) and _is_type_checking(node):
+            stack.extend(node.orelse)
+            continue
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            yield node
+        stack.extend(ast.iter_child_nodes(node))
+
+
+def import_graph(root: Path = ROOT) -> dict[str, set[str]]:
+    """Module -> the package modules it imports. ``from a import b`` points at the module
+    ``a.b`` when there is one, else at ``a``; ``import a.b.c`` at the deepest module of
+    the package it names."""
+    modules = _modules(root)
+
+    def resolve(name: str) -> str | None:
+        while name and name not in modules:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph = {}
+    for name, (path, is_package) in modules.items():
+        here = name if is_package else name.rpartition(".")[0]
+        targets = set()
+        for node in _imports(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.Import):
+                targets |= {resolve(alias.name) for alias in node.names}
+                continue
+            base = node.module or ""
+            if node.level:
+                anchor = here
+                for _ in range(node.level - 1):
+                    anchor = anchor.rpartition(".")[0]
+                base = f"{anchor}.{base}" if base else anchor
+            for alias in node.names:
+                full = f"{base}.{alias.name}"
+                targets.add(full if full in modules else resolve(base))
+        graph[name] = {t for t in targets if t is not None and t != name}
+    return graph
+
+
+def circles(graph: dict[str, set[str]]) -> list[frozenset]:
+    """The strongly connected components with more than one module (Tarjan)."""
+    index, low, on_stack, stack, found = {}, {}, set(), [], []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = set()
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.add(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(frozenset(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_the_scan_finds_a_circle_it_is_shown(tmp_path):
+    package = tmp_path / PACKAGE
+    (package / "sub").mkdir(parents=True)
+    (package / "__init__.py").write_text("")
+    (package / "a.py").write_text("from psfhv_opt.sub import b\n")
+    (package / "sub" / "__init__.py").write_text("")
+    (package / "sub" / "b.py").write_text("def f():\n    from .. import a\n")
+    (package / "c.py").write_text("from typing import TYPE_CHECKING\n"
+                                  "if TYPE_CHECKING:\n    from psfhv_opt import a\n")
+    graph = import_graph(tmp_path)
+    assert graph["psfhv_opt.a"] == {"psfhv_opt.sub.b"}
+    assert graph["psfhv_opt.sub.b"] == {"psfhv_opt.a"}
+    assert graph["psfhv_opt.c"] == set()
+    assert circles(graph) == [frozenset({"psfhv_opt.a", "psfhv_opt.sub.b"})]
+
+
+def test_the_package_has_no_import_circles():
+    found = set(circles(import_graph()))
+    new = sorted(sorted(c) for c in found - set(KNOWN_CIRCLES))
+    assert not new, f"import circles: {new}"
+
+
+@pytest.mark.parametrize("known", KNOWN_CIRCLES, ids=lambda c: min(c))
+def test_a_known_circle_is_still_there(known):
+    """Delete the entry of KNOWN_CIRCLES once its circle is gone (the test is then strict)."""
+    assert known in set(circles(import_graph())), f"{sorted(known)} is gone: delete it"
+
+
+def test_the_tests_do_not_import_studies():
+    for path in sorted((ROOT / "tests").rglob("*.py")):
+        for node in _imports(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) \
+                else [node.module or ""]
+            assert not any(n == "studies" or n.startswith("studies.") for n in names), path
