@@ -49,7 +49,7 @@ def _ecms_child(config: dict) -> dict:
     summary = summaries[best]
     out.update(solves=len(walls), wall_s=walls[best], wall_median_s=float(np.median(walls)),
                cpu_s=cpus[best], fuel_g=summary["fuel_g"], status=summary["status"],
-               s=summary["equivalence_factor"], passes=summary["tuning_iterations"])
+               s=summary["diagnostics"]["equivalence_factor"], passes=summary["diagnostics"]["tuning_iterations"])
     return out
 
 
@@ -87,7 +87,7 @@ def _child(config: dict) -> dict:
     summary = results[best].summary
     out.update(solves=len(walls), wall_s=walls[best], wall_median_s=float(np.median(walls)),
                cpu_s=cpus[best],
-               backward_s=summary["dp_backward_s"], forward_s=summary["dp_forward_s"],
+               backward_s=summary["diagnostics"]["dp_backward_s"], forward_s=summary["diagnostics"]["dp_forward_s"],
                fuel_g=summary["fuel_g"], status=summary["status"],
                peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
     return out

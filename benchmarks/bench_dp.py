@@ -104,7 +104,7 @@ def _child(config: dict) -> dict:
         best = int(np.argmin(walls))
         out["wall_s"], out["cpu_s"] = walls[best], cpus[best]
         out["wall_median_s"], out["solves"] = float(np.median(walls)), len(walls)
-        s = results[best].summary
+        s = {**results[best].summary, **results[best].diagnostics}
         out.update({key: s[key] for key in ("status", "fuel_g", "soc_final", "dp_backward_s",
                                             "dp_forward_s", "dp_model_evaluations",
                                             "dp_value_function_fuel_g", "dp_workers")})

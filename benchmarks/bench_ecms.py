@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{summary['tuning_iterations']} tuning passes, {summary['linearisations']} "
           f"linearisations, SOC error {summary.get('soc_final_error', float('nan')):+.2e}, "
           f"{summary['fuel_economy_km_per_l']:.2f} km/L")
-    s = summary["equivalence_factor"]
+    s = summary["diagnostics"]["equivalence_factor"]
     fast_pass = time_pass(params, cycle, args.soc_init, s, "fast")
     exact_pass = time_pass(params, cycle, args.soc_init, s, "exact")
     print(f"  one pass at the tuned s: fast {fast_pass:.3f} s, exact {exact_pass:.3f} s "

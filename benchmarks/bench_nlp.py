@@ -54,7 +54,7 @@ def main(argv=None) -> int:
             result = nlp.solve(params, cycle, args.soc_init, schedule=base, warm_start=warm)
             wall_s = time.perf_counter() - start
             if best is None or wall_s < best[0]:
-                best = (wall_s, result.summary)
+                best = (wall_s, {**result.summary, **result.diagnostics})
         wall_s, s = best
         rows[label] = (wall_s, s)
         print(f"{label}: {s['ipopt_status']}, {s['iterations']} iterations "

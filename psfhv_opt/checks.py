@@ -32,26 +32,19 @@ def check_soc(value, name: str = "soc_initial") -> float:
 
 def strategy_solve_function(name: str):
     """The ``solve(params, cycle, soc_initial, **options)`` of a built-in strategy."""
-    from psfhv_opt.strategies import STRATEGIES
+    from psfhv_opt.strategies import get_strategy
 
-    if name not in STRATEGIES:
-        raise ValueError(f"strategy = {name!r}: allowed values are {', '.join(STRATEGIES)}")
-    if name == "nlp":  # the registry holds a lazy wrapper (CasADi loads on first use)
-        from psfhv_opt.strategies.nlp import solve
-
-        return solve
-    return STRATEGIES[name]
+    return get_strategy(name).solve
 
 
-def _check_option_names(label: str, solve, options: dict, strict: bool) -> None:
-    """Unknown option names raise ValueError; ``strict`` treats a ``**kwargs`` catch-all as
-    no parameter (the built-in strategies name every option they use)."""
+def _check_option_names(label: str, solve, options: dict) -> None:
+    """Unknown option names of a ``module:function`` strategy raise ValueError, unless it
+    takes a ``**kwargs`` catch-all."""
     parameters = inspect.signature(solve).parameters
-    takes_any = any(p.kind is p.VAR_KEYWORD for p in parameters.values())
+    if any(p.kind is p.VAR_KEYWORD for p in parameters.values()):
+        return
     named = [n for n, p in parameters.items()
              if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)][3:]
-    if takes_any and not strict:
-        return
     unknown = sorted(set(options) - set(named))
     if unknown:
         raise ValueError(f"{label}: unknown option(s) {unknown}; allowed: {', '.join(named)}")
@@ -68,11 +61,14 @@ def check_strategy_options(strategy: str, params, cycle, soc_initial: float, opt
     """
     from psfhv_opt.cycles import DriveCycle
 
+    from psfhv_opt.strategies import get_strategy
+
     label = f"strategy {strategy!r}"
     builtin = solve is None
-    if builtin:
-        solve = strategy_solve_function(strategy)
-    _check_option_names(label, solve, options, strict=builtin)
+    if builtin:  # the registry's check: the options dataclass of the strategy
+        get_strategy(strategy).check_options(options)
+    else:
+        _check_option_names(label, solve, options)
     probe = DriveCycle(f"{cycle.name}[probe]", cycle.time_s[:3], cycle.speed_mps[:3],
                        cycle.grade_percent[:3])
     try:

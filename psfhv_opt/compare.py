@@ -12,14 +12,32 @@ import time
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.kinematics import check_design
 from psfhv_opt.params import PSFHV
+from psfhv_opt.result import Result, Status
 from psfhv_opt.soc_correction import EqualSocCorrection
-from psfhv_opt.strategies import run_strategy
+from psfhv_opt.strategies import REFERENCE, STRATEGIES, get_strategy, run_strategy
 
 __all__ = ["COMPARE_STRATEGIES", "compare_rows"]
 
-#: Strategies ``compare`` runs, in table order; DP is the reference for the gap.
-COMPARE_STRATEGIES = ("ecms", "adaptive-ecms", "launch-reserve-ecms", "ecms-oracle", "dp", "nlp")
-_GRID_KEYS = ("soc_grid", "ratio_grid")  # DP options the oracle shares with DP
+#: Strategies ``compare`` runs: every registered one, in registry order; the reference
+#: (DP) gives the gap.
+COMPARE_STRATEGIES = tuple(STRATEGIES)
+_GRID_KEYS = ("soc_grid", "ratio_grid")  # DP's grids, which the SOC correction shares
+
+
+def _options(name: str, dp_options: dict, reference: Result | None) -> dict:
+    """A strategy's options in the comparison: DP's options for the reference, the ones
+    of the same names for a strategy that runs DP itself, and the reference's Result as
+    the schedule of a strategy that refines one (the NLP)."""
+    if name == REFERENCE:
+        return dict(dp_options)
+    spec = get_strategy(name)
+    options = {}
+    if spec.capabilities.needs_dp:
+        options = {k: v for k, v in dp_options.items() if k in _GRID_KEYS
+                   and k in spec.option_names}
+    if "schedule" in spec.option_names and reference is not None:
+        options["schedule"] = reference  # refine DP's own schedule instead of re-running DP
+    return options
 
 
 def compare_rows(params: PSFHV, cycle: DriveCycle, soc_initial: float,
@@ -37,39 +55,37 @@ def compare_rows(params: PSFHV, cycle: DriveCycle, soc_initial: float,
     rows = []
     dp_result = None
     for name in strategies:
-        row = {"strategy": name, "status": "ok", "message": "", "fuel_g": None,
+        row = {"strategy": name, "status": Status.OK, "message": "", "fuel_g": None,
                "fuel_economy_km_per_l": None, "gap_to_dp_pct": None, "soc_final": None,
                "fuel_equal_soc_g": None, "soc_correction_method": None, "wall_s": None}
-        options = dict(dp_options or {}) if name == "dp" else {}
-        if name == "ecms-oracle":
-            options = {k: v for k, v in (dp_options or {}).items() if k in _GRID_KEYS}
-        if name == "nlp" and dp_result is not None:
-            options["schedule"] = dp_result  # refine DP's own schedule instead of re-running DP
         start = time.perf_counter()
         try:
+            options = _options(name, dp_options or {}, dp_result)
             result = run_strategy(name, params, cycle, soc_initial, progress=progress, **options)
             summary = result.to_json_dict()
-            if name == "dp":
+            if name == REFERENCE:
                 dp_result = result
             if results is not None:
                 results[name] = result
         except Exception as exc:  # a failing strategy is a row, not a crash
-            row.update(status="error", message=f"{type(exc).__name__}: {exc}".splitlines()[0])
+            row.update(status=Status.ERROR,
+                       message=f"{type(exc).__name__}: {exc}".splitlines()[0])
         else:
             row.update({key: summary.get(key) for key in
-                        ("status", "message", "fuel_g", "fuel_economy_km_per_l", "soc_final")})
+                        ("message", "fuel_g", "fuel_economy_km_per_l", "soc_final")})
+            row["status"] = result.status
             row["wall_s"] = summary.get("wall_s")
         if row["wall_s"] is None:
             row["wall_s"] = time.perf_counter() - start
         rows.append(row)
-    reference = next((r["fuel_g"] for r in rows if r["strategy"] == "dp" and r["status"] == "ok"),
-                     None)
+    reference = next((r["fuel_g"] for r in rows
+                      if r["strategy"] == REFERENCE and r["status"] == Status.OK), None)
     correction = EqualSocCorrection(params, cycle, soc_initial, dp_options={
         k: v for k, v in (dp_options or {}).items() if k in _GRID_KEYS})
     for row in rows:
-        if row["status"] != "ok" or row["fuel_g"] is None or row["soc_final"] is None:
+        if row["status"] != Status.OK or row["fuel_g"] is None or row["soc_final"] is None:
             continue
-        if row["strategy"] == "dp":  # the reference ends inside its own window
+        if row["strategy"] == REFERENCE:  # the reference ends inside its own window
             row.update(fuel_equal_soc_g=row["fuel_g"],
                        soc_correction_method="none (the reference, window +-0.001)")
         else:

@@ -6,8 +6,10 @@ regeneration share, flywheel held, per step) are replayed from the initial SOC w
 
 * :func:`replay_steps` is the one step loop (the reference every faster replay falls
   back to);
-* :func:`simulate` replays into a Result, vectorised at a given SOC trajectory when the
-  caller has one, else by the step loop;
+* :func:`replay` replays the decisions into the per-step frame (a :class:`Replay`),
+  vectorised at a given SOC trajectory when the caller has one, else by the step loop;
+  a strategy then builds its Result once (:meth:`Replay.result`);
+* :func:`simulate` is the two in one, for decisions from anywhere;
 * :func:`replay_soc` gives only the SOC of fixed decisions, by vectorised Newton
   iterations over the whole tail (ECMS's regeneration trim replays many trial cuts).
 """
@@ -25,9 +27,10 @@ from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV, RPM_TO_RAD_S
 from psfhv_opt import powertrain as pt
 from psfhv_opt.components import engine as engine_model
-from psfhv_opt.result import Result, summarize
+from psfhv_opt.result import Result, Status, summarize
 
-__all__ = ["simulate", "replay_steps", "StepReplay", "replay_soc", "infeasibility_reason",
+__all__ = ["simulate", "replay", "Replay", "replay_steps", "StepReplay", "replay_soc",
+           "infeasibility_reason",
            "timeseries_frame", "SOC_TOL", "SHIFT_TOL", "TRAJECTORY_TOL"]
 
 SOC_TOL = 1e-9
@@ -283,9 +286,83 @@ def replay_soc(params: PSFHV, demand: pt.StepDemand, start: int, soc_start: floa
     return (loop.soc if loop.kind == "soc" else loop.soc[:-1]), False
 
 
+@dataclass(frozen=True)
+class Replay:
+    """Decisions replayed through the model: the per-step ``frame`` (up to the first
+    inadmissible step) and how the replay ended (``status`` ``ok`` or ``infeasible``, and
+    where and why in ``message``)."""
+
+    params: PSFHV
+    cycle: DriveCycle
+    frame: pd.DataFrame
+    status: Status
+    message: str
+    start_s: float  # time.perf_counter() when the replay started [s]
+
+    @property
+    def ok(self) -> bool:
+        return self.status is Status.OK
+
+    @property
+    def soc_final(self) -> float:
+        """The last SOC reached [-]."""
+        return float(self.frame["soc_end"].iloc[-1]) if len(self.frame) else math.nan
+
+    def result(self, *, strategy: str, status: Status | None = None, message: str | None = None,
+               wall_s: float | None = None, started_s: float | None = None,
+               **summary) -> Result:
+        """The Result, its summary built once (:func:`psfhv_opt.result.summarize`, which
+        takes the other keywords): the replay's status and message unless the strategy
+        gives its own verdict. ``wall_s`` [s] is the time from ``started_s`` (default:
+        the replay's start) to the end of the summary, unless given.
+        ``soc_final_target`` [-] adds the final SOC error to a replay that went through."""
+        if not self.ok:
+            summary.pop("soc_final_target", None)
+        if wall_s is None:
+            started_s = self.start_s if started_s is None else started_s
+        return Result(self.frame, summarize(
+            self.params, self.frame, cycle=self.cycle.name, strategy=strategy,
+            status=self.status if status is None else status,
+            message=self.message if message is None else message,
+            wall_s=math.nan if wall_s is None else wall_s, started_s=started_s, **summary))
+
+
+def replay(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_ratio,
+           regen_fraction=1.0, *, soc_trajectory=None, flywheel_held=False) -> Replay:
+    """Replay per-step decisions from ``soc_initial`` [-] (see :func:`simulate`)."""
+    start = time.perf_counter()
+    if not 0.0 <= soc_initial <= 1.0:
+        raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
+    demand = pt.cycle_demand(params, cycle)
+    n = demand.n_steps
+    on = np.broadcast_to(np.asarray(engine_on, dtype=bool), (n,))
+    ratio = np.broadcast_to(np.asarray(n_ratio, dtype=float), (n,))
+    regen = np.broadcast_to(np.asarray(regen_fraction, dtype=float), (n,))
+    held = np.broadcast_to(np.asarray(flywheel_held, dtype=bool), (n,))
+    on = on | held  # the held mode drives with the engine
+    if soc_trajectory is not None:
+        fast = _replay_along(params, cycle, demand, soc_initial, on, ratio, regen, held,
+                             np.asarray(soc_trajectory, dtype=float))
+        if fast is not None:
+            return Replay(params, cycle, fast[0], Status.OK, "", start)
+    steps = replay_steps(params, demand, soc_initial, on, ratio, regen, held=held)
+    status, message = Status.OK, ""
+    n = len(steps.soc) - 1
+    if steps.stopped_at >= 0:
+        k = steps.stopped_at
+        where = f"step {k} (t = {cycle.time_s[k]:g} s, v = {demand.speed_mps[k] * 3.6:.1f} km/h)"
+        status, message = Status.INFEASIBLE, f"{where}: {steps.problem}"
+    soc, records = steps.soc, steps.records
+    cut = pt.StepDemand(**{name: np.asarray(getattr(demand, name))[:n]
+                           for name in demand.__dataclass_fields__})
+    frame = timeseries_frame(params, cycle, cut, {k: np.asarray(v) for k, v in records.items()},
+                             soc)
+    return Replay(params, cycle, frame, status, message, start)
+
+
 def simulate(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_ratio,
              regen_fraction=1.0, *, strategy: str = "replay", wall_s: float | None = None,
-             extra: dict | None = None, soc_final_target: float | None = None,
+             diagnostics: dict | None = None, soc_final_target: float | None = None,
              soc_trajectory=None, flywheel_held=False) -> Result:
     """Replay per-step decisions from ``soc_initial`` [-] and return a Result.
 
@@ -302,42 +379,7 @@ def simulate(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_
     ``TRAJECTORY_TOL`` and every step is admissible, and otherwise falls back to the
     step-by-step replay. Either way the Result is the same to that tolerance.
     """
-    start = time.perf_counter()
-    if not 0.0 <= soc_initial <= 1.0:
-        raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
-    demand = pt.cycle_demand(params, cycle)
-    n = demand.n_steps
-    on = np.broadcast_to(np.asarray(engine_on, dtype=bool), (n,))
-    ratio = np.broadcast_to(np.asarray(n_ratio, dtype=float), (n,))
-    regen = np.broadcast_to(np.asarray(regen_fraction, dtype=float), (n,))
-    held = np.broadcast_to(np.asarray(flywheel_held, dtype=bool), (n,))
-    on = on | held  # the held mode drives with the engine
-    if soc_trajectory is not None:
-        fast = _replay_along(params, cycle, demand, soc_initial, on, ratio, regen, held,
-                             np.asarray(soc_trajectory, dtype=float))
-        if fast is not None:
-            frame, soc_end = fast
-            if soc_final_target is not None:
-                extra = {**(extra or {}), "soc_final_error": float(soc_end - soc_final_target)}
-            elapsed = time.perf_counter() - start if wall_s is None else wall_s
-            summary = summarize(params, frame, cycle=cycle.name, strategy=strategy,
-                                status="ok", message="", wall_s=elapsed, extra=extra)
-            return Result(frame, summary)
-    steps = replay_steps(params, demand, soc_initial, on, ratio, regen, held=held)
-    status, message = "ok", ""
-    n = len(steps.soc) - 1
-    if steps.stopped_at >= 0:
-        k = steps.stopped_at
-        where = f"step {k} (t = {cycle.time_s[k]:g} s, v = {demand.speed_mps[k] * 3.6:.1f} km/h)"
-        status, message = "infeasible", f"{where}: {steps.problem}"
-    soc, records = steps.soc, steps.records
-    cut = pt.StepDemand(**{name: np.asarray(getattr(demand, name))[:n]
-                           for name in demand.__dataclass_fields__})
-    frame = timeseries_frame(params, cycle, cut, {k: np.asarray(v) for k, v in records.items()},
-                             soc)
-    if status == "ok" and soc_final_target is not None:
-        extra = {**(extra or {}), "soc_final_error": float(soc[n] - soc_final_target)}
-    elapsed = time.perf_counter() - start if wall_s is None else wall_s
-    summary = summarize(params, frame, cycle=cycle.name, strategy=strategy, status=status,
-                        message=message, wall_s=elapsed, extra=extra)
-    return Result(frame, summary)
+    run = replay(params, cycle, soc_initial, engine_on, n_ratio, regen_fraction,
+                 soc_trajectory=soc_trajectory, flywheel_held=flywheel_held)
+    return run.result(strategy=strategy, wall_s=wall_s, diagnostics=diagnostics,
+                      soc_final_target=soc_final_target)

@@ -96,7 +96,7 @@ def _vehicle_rows(cycles: dict, quick: bool) -> list:
             else:
                 ecms = run(car, cycle, "ecms").summary
                 summary = run(car, cycle, "dp", soc_grid=81 if quick else 201,
-                              soc_correction_factor=ecms["equivalence_factor"]).summary
+                              soc_correction_factor=ecms["diagnostics"]["equivalence_factor"]).summary
             row[f"{cycle_name}_km_per_l"] = summary["fuel_economy_km_per_l"]
             row[f"{cycle_name}_l_per_100km"] = 100.0 / summary["fuel_economy_km_per_l"]
             row[f"{cycle_name}_status"] = summary["status"]

@@ -27,7 +27,7 @@ ECMS_STRATEGIES = ("ecms", "launch-reserve-ecms")
 
 
 def _ranges(summary) -> str:
-    spans = summary.get("soc_initial_feasible_range") or []
+    spans = summary["diagnostics"].get("soc_initial_feasible_range") or []
     return "none" if not spans else ", ".join(f"{lo:.3f}–{hi:.3f}" for lo, hi in spans)
 
 

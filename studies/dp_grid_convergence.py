@@ -58,9 +58,9 @@ def run_sequence(params, cycles, axis: str, points: list[int], fixed: int, soc_i
                 rows.append({"cost_to_go": method, "cycle": cycle.name, axis: n, other: fixed,
                              "status": s["status"], "fuel_g": s["fuel_g"],
                              "fuel_economy_km_per_l": s["fuel_economy_km_per_l"],
-                             "value_function_fuel_g": s["dp_value_function_fuel_g"],
+                             "value_function_fuel_g": s["diagnostics"]["dp_value_function_fuel_g"],
                              "soc_final": s["soc_final"], "change_from_coarser_pct": change,
-                             "wall_s": s["wall_s"], "backward_s": s["dp_backward_s"]})
+                             "wall_s": s["wall_s"], "backward_s": s["diagnostics"]["dp_backward_s"]})
                 previous = s["fuel_g"]
                 if progress:
                     print(f"  {method} {cycle.name} {axis}={n}: {s['fuel_g']:.2f} g "

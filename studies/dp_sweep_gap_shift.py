@@ -53,7 +53,7 @@ def run_one(row: dict) -> dict:
             "fuel_g_ecms": row["fuel_g_ecms"], "fuel_g_dp_linear": row["fuel_g_dp"],
             "fuel_g_dp_boundary": summary["fuel_g"], "status_dp_boundary": summary["status"],
             "soc_final_dp_boundary": summary["soc_final"],
-            "dp_cost_to_go": summary["dp_cost_to_go"], "wall_s": summary["wall_s"]}
+            "dp_cost_to_go": summary["diagnostics"]["dp_cost_to_go"], "wall_s": summary["wall_s"]}
 
 
 def summarise(rows: pd.DataFrame) -> pd.DataFrame:

@@ -61,7 +61,7 @@ def run_design(index: int, params) -> list[dict]:
             s = run_strategy(strategy, params, cycle, SOC_INITIAL, **options).summary
             row = {"design": index, **design, "cycle": name, "strategy": strategy,
                    "status": s["status"], "fuel_g": s["fuel_g"], "soc_final": s["soc_final"],
-                   "held_steps": s.get("held_steps", 0)}
+                   "held_steps": s["diagnostics"].get("held_steps", 0)}
             if strategy == "launch-reserve-ecms" and s["status"] == "ok":
                 row.update(correction.correct(s["fuel_g"], s["soc_final"]))
             else:

@@ -40,7 +40,7 @@ def run(params, cycles, points: list[int], soc_initial: float) -> pd.DataFrame:
     rows = []
     for cycle in cycles:
         reference = ecms.solve(params, cycle, soc_initial)
-        s_fixed = reference.summary["equivalence_factor"]
+        s_fixed = reference.diagnostics["equivalence_factor"]
         for n in points:
             fixed = ecms.solve(params, cycle, soc_initial, equivalence_factor=s_fixed,
                                ratio_points=n).summary
@@ -52,8 +52,8 @@ def run(params, cycles, points: list[int], soc_initial: float) -> pd.DataFrame:
                 "fixed_s_soc_final": fixed["soc_final"],
                 "fixed_s_fuel_soc_corrected_g": soc_corrected_fuel_g(params, fixed, s_fixed),
                 "tuned_status": tuned["status"], "tuned_fuel_g": tuned["fuel_g"],
-                "tuned_soc_final": tuned["soc_final"], "tuned_s": tuned["equivalence_factor"],
-                "tuned_passes": tuned["tuning_iterations"], "tuned_wall_s": tuned["wall_s"],
+                "tuned_soc_final": tuned["soc_final"], "tuned_s": tuned["diagnostics"]["equivalence_factor"],
+                "tuned_passes": tuned["diagnostics"]["tuning_iterations"], "tuned_wall_s": tuned["wall_s"],
             })
     frame = pd.DataFrame(rows)
     for column in ("fixed_s_fuel_soc_corrected_g", "tuned_fuel_g"):

@@ -88,7 +88,7 @@ def run(quick: bool, soc_initial: float, out: Path, progress: bool = True) -> pd
                                       progress=progress, max_iter=60 if quick else 300)
         plot_nlp_vs_dp(name, runs, out / f"{name.lower()}_nlp_vs_dp.png")
         for label, result in runs.items():
-            s = result.summary
+            s = {**result.summary, **result.diagnostics}
             row = {key: s.get(key) for key in COLUMNS}
             row["cycle"] = name
             row["strategy"] = label

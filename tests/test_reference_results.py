@@ -46,7 +46,7 @@ def _table3_rows() -> dict:
             _, result = table3.run_case(cycle, loss_model, quick=False)
             s = result.summary
             rows[f"{cycle}/{loss_model}"] = {**{k: s[k] for k in KEYS},
-                                             "equivalence_factor": s["equivalence_factor"]}
+                                             "equivalence_factor": s["diagnostics"]["equivalence_factor"]}
     return rows
 
 

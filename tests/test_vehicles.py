@@ -62,7 +62,7 @@ def test_dp_no_worse_than_ecms_and_both_charge_sustaining(name, udds_head):
     car = make_vehicle(name)
     ecms = run(car, udds_head, "ecms").summary
     dp = run(car, udds_head, "dp", soc_grid=201,
-             soc_correction_factor=ecms["equivalence_factor"]).summary
+             soc_correction_factor=ecms["diagnostics"]["equivalence_factor"]).summary
     assert dp["status"] == "ok", dp["message"]
     assert abs(dp["soc_final"] - dp["soc_initial"]) <= 1e-3 + 1e-9
     # ECMS on discrete candidates jumps in final SOC; accept a miss of 1 % of the window

@@ -48,7 +48,7 @@ def fuel_check(config: CodesignConfig, params: PSFHV, terms, dp_options: dict | 
                "nlp_fuel_g": opt.summary["fuel_g"], "nlp_status": opt.summary["status"],
                "nlp_fuel_l_per_100km": fuel_l_per_100km(params, opt.summary["fuel_g"],
                                                         term.distance_km),
-               "nlp_iterations": opt.summary.get("iterations", 0),
+               "nlp_iterations": opt.diagnostics.get("iterations", 0),
                "soc_final_dp": dp.summary["soc_final"], "soc_final_nlp": opt.summary["soc_final"],
                "fuel_economy_km_per_l": opt.summary["fuel_economy_km_per_l"]}
         ok &= row["nlp_status"] == "ok" and row["dp_status"] in ("ok", "soc_window_missed")

@@ -24,6 +24,7 @@ from psfhv_opt.params import PSFHV, RPM_TO_RAD_S
 from psfhv_opt.performance.common import Traction, check_soc
 from psfhv_opt.performance.dynamics import (LaunchDynamics, best_controls,
                                             max_power_speed_rad_s, traction_torque_c3_nm)
+from psfhv_opt.result import Status
 
 __all__ = ["AccelerationRun", "acceleration_run", "crossing_time_s", "launch_timeseries"]
 
@@ -161,7 +162,7 @@ def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: floa
 
         bar = tqdm(total=int(speed_final_kmh), desc=f"acceleration SOC {soc_initial:.2f}",
                    unit="km/h", leave=False)
-    status, message = "ok", ""
+    status, message = Status.OK, ""
     t = 0.0
     t_phase_start, phase_prev = 0.0, phase
     for _ in range(n_steps):
@@ -210,14 +211,14 @@ def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: floa
         if phase == "assist" and w2 < 0.0:
             w2 = 0.0
         if engine_on and not (0.5 * eng.omega_idle_rad_s <= we <= 1.05 * eng.omega_max_rad_s):
-            status = "infeasible"
+            status = Status.INFEASIBLE
             message = f"engine speed {we / RPM_TO_RAD_S:.0f} rpm left its range at t = {t:.2f} s"
             break
         if bar is not None:
             bar.n = min(int(pt.vehicle_speed_mps(p, w3) * 3.6), int(speed_final_kmh))
             bar.refresh()
     else:
-        status, message = "timeout", f"{speed_final_kmh} km/h not reached within {t_max_s} s"
+        status, message = Status.TIMEOUT, f"{speed_final_kmh} km/h not reached within {t_max_s} s"
     if bar is not None:
         bar.close()
     frame = launch_timeseries(p, states)

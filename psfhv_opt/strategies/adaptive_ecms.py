@@ -72,7 +72,6 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, s0: float = D
         "equivalence_factor_max": float(used.max()) if used.size else math.nan,
         "equivalence_factor_mean": float(np.mean(used)) if used.size else math.nan,
     }
-    result = ecms.pass_result(params, cycle, chosen, soc_initial, strategy="adaptive-ecms",
-                              extra=extra, soc_final_target=target)
-    result.summary["wall_s"] = time.perf_counter() - start
-    return result
+    run = ecms.pass_replay(params, cycle, chosen, soc_initial)
+    return run.result(strategy="adaptive-ecms", diagnostics=extra, soc_final_target=target,
+                      started_s=start)

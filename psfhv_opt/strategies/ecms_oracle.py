@@ -144,8 +144,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         "equivalence_factor_max": float(used.max()) if used.size else math.nan,
         "equivalence_factor_median": float(np.median(used)) if used.size else math.nan,
     }
-    result = ecms.pass_result(params, cycle, chosen, soc_initial, strategy="ecms-oracle",
-                              extra=extra, soc_final_target=soc_initial,
-                              soc_trajectory=chosen.soc if chosen.ok else None)
-    result.summary["wall_s"] = time.perf_counter() - start
-    return result
+    run = ecms.pass_replay(params, cycle, chosen, soc_initial,
+                           soc_trajectory=chosen.soc if chosen.ok else None)
+    return run.result(strategy="ecms-oracle", diagnostics=extra, soc_final_target=soc_initial,
+                      started_s=start)

@@ -174,14 +174,13 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         "equivalence_factor_max": float(used.max()) if used.size else math.nan,
         "equivalence_factor_mean": float(np.mean(used)) if used.size else math.nan,
     })
-    result = ecms.pass_result(params, cycle, chosen, soc_initial,
-                              strategy="launch-reserve-ecms", extra=extra,
-                              soc_trajectory=chosen.soc if chosen.ok else None)
-    summary = result.summary
-    if soc_correction is not None and summary["status"] == "ok":
+    run = ecms.pass_replay(params, cycle, chosen, soc_initial,
+                           soc_trajectory=chosen.soc if chosen.ok else None)
+    correct = None
+    if soc_correction is not None:
         from psfhv_opt.soc_correction import EqualSocCorrection
 
-        correction = EqualSocCorrection(params, cycle, soc_initial, dp_options=soc_correction)
-        summary.update(correction.correct(summary["fuel_g"], summary["soc_final"]))
-    summary["wall_s"] = time.perf_counter() - start
-    return result
+        correct = EqualSocCorrection(params, cycle, soc_initial,
+                                     dp_options=soc_correction).correct
+    return run.result(strategy="launch-reserve-ecms", diagnostics=extra, correct_soc=correct,
+                      started_s=start)

@@ -11,7 +11,8 @@ Written under ``<sweep dir>/report/``:
   how much the final SOCs differ.
 * ``gap_vs_parameters.png``: that gap against each swept design parameter.
 * ``gap_<strategy>.csv``, ``gap_vs_parameters_<strategy>.png``: the same for every other
-  ECMS strategy of the sweep (``launch-reserve-ecms``, ``ecms-oracle``).
+  registered strategy of the sweep (``adaptive-ecms``, ``launch-reserve-ecms``,
+  ``ecms-oracle``, ``nlp``: :data:`psfhv_opt.strategies.STRATEGIES`).
 * ``fuel_vs_parameters.png``: fuel consumption [L/100 km] of each strategy against each parameter.
 * ``top_designs.csv``: the designs ranked by the reference strategy's (DP if present) mean
   fuel consumption over the cycles, counting only designs that ran ``ok`` on every cycle.
@@ -29,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from psfhv_opt.strategies.registry import REFERENCE, STRATEGIES
 from psfhv_opt.sweep.config import PERFORMANCE
 from psfhv_opt.sweep.store import ResultStore
 
@@ -210,24 +212,22 @@ def write_report(out: str | Path, top_n: int = 20) -> list[Path]:
     fields = _swept_fields(out, table)
     # the performance rows carry no fuel, so they cannot be the fuel reference
     strategies = [s for s in table["strategy"].unique() if s != PERFORMANCE]
-    reference = "dp" if "dp" in strategies else (strategies[0] if strategies else "")
+    reference = REFERENCE if REFERENCE in strategies else (strategies[0] if strategies else "")
     written = []
     counts = table.groupby(["strategy", "status"]).size().rename("rows").reset_index()
     counts.to_csv(report / "status_counts.csv", index=False)
     written.append(report / "status_counts.csv")
-    if "ecms" in strategies and "dp" in strategies:
-        gap = gap_table(table, fields)
-        gap.to_csv(report / "gap.csv", index=False)
-        written.append(report / "gap.csv")
-        png = _plot_gap(gap, fields, report / "gap_vs_parameters.png")
+    # a gap table for every registered strategy of the sweep against the reference (DP);
+    # tuned ECMS keeps the unsuffixed names
+    for other in (s for s in STRATEGIES if s != REFERENCE and s in strategies):
+        if REFERENCE not in strategies:
+            break
+        suffix = "" if other == "ecms" else f"_{other}"
+        gap = gap_table(table, fields, strategy=other, reference=REFERENCE)
+        gap.to_csv(report / f"gap{suffix}.csv", index=False)
+        written.append(report / f"gap{suffix}.csv")
+        png = _plot_gap(gap, fields, report / f"gap_vs_parameters{suffix}.png", other)
         written += [png] if png else []
-    for other in ("launch-reserve-ecms", "ecms-oracle"):
-        if other in strategies and "dp" in strategies:
-            gap = gap_table(table, fields, strategy=other)
-            gap.to_csv(report / f"gap_{other}.csv", index=False)
-            written.append(report / f"gap_{other}.csv")
-            png = _plot_gap(gap, fields, report / f"gap_vs_parameters_{other}.png", other)
-            written += [png] if png else []
     png = _plot_fuel(table, fields, report / "fuel_vs_parameters.png")
     written += [png] if png else []
     if reference:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from psfhv_opt.result import Status
 from psfhv_opt.sweep.config import PERFORMANCE, CycleSpec
 from psfhv_opt.sweep.keys import canonical_json, cycle_sha256
 from psfhv_opt.sweep.units import METRIC_KEYS, WorkUnit
@@ -74,7 +75,7 @@ def run_unit(unit: WorkUnit) -> dict:
 
             row.update(performance_metrics(unit.params, unit.soc_initial, **unit.settings))
         except Exception as exc:  # noqa: BLE001 - a failed unit is a result, the sweep goes on
-            row.update(status="error", message=f"{type(exc).__name__}: {exc}")
+            row.update(status=Status.ERROR.value, message=f"{type(exc).__name__}: {exc}")
         row["wall_s"] = time.perf_counter() - start
         return row
     try:
@@ -85,17 +86,23 @@ def run_unit(unit: WorkUnit) -> dict:
         solve = _resolve(unit.strategy)
         result = solve(unit.params, cycle, unit.soc_initial, progress=False, **unit.settings)
         summary = result.summary
-        for k, v in summary.items():
+        # a row is flat: the strategy's diagnostics sit beside the summary's columns
+        for k, v in {**summary, **summary.get("diagnostics", {})}.items():
             if k in _RESERVED or _scalar(v) is None:
                 continue
             row[k] = _scalar(v)
         energy = summary.get("energy_mj", {})
         row["energy_closure_residual_mj"] = float(energy.get("closure_residual", math.nan))
-        row.update(status=str(summary.get("status", "unknown")),
-                   message=str(summary.get("message", "")))
+        status = summary.get("status")
+        if status in tuple(Status):
+            row.update(status=Status(status).value, message=str(summary.get("message", "")))
+        else:
+            row.update(status=Status.ERROR.value,
+                       message=f"{unit.strategy} returned the status {status!r}; a Result's "
+                       f"status is one of {', '.join(Status)}")
     except Exception as exc:  # noqa: BLE001 - a failed unit is a result, the sweep goes on
         last = traceback.extract_tb(exc.__traceback__)[-1]
-        row.update(status="error",
+        row.update(status=Status.ERROR.value,
                    message=f"{type(exc).__name__}: {exc} ({Path(last.filename).name}:{last.lineno})")
     row["wall_s"] = time.perf_counter() - start
     return row

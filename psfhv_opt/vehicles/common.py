@@ -25,7 +25,7 @@ import pandas as pd
 from psfhv_opt.components.road_load import grade_angle_rad, road_demand
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import Fuel, Vehicle
-from psfhv_opt.result import Result
+from psfhv_opt.result import Result, Status, Summary
 
 __all__ = ["SharedGlider",
     "GLIDER_MASS_KG", "ENGINE_MASS_KG", "LOSS_KEYS", "LOSS_GROUPS", "Gearbox", "WheelDemand",
@@ -190,12 +190,17 @@ def loss_groups_mj(energy_mj: dict) -> dict:
 
 
 def replay(vehicle, demand: WheelDemand, table: dict, choice, soc_initial: float, *,
-           cycle_name: str, strategy: str, start_time: float, extra: dict | None = None,
-           decode: dict | None = None) -> Result:
+           cycle_name: str, strategy: str, start_time: float, diagnostics: dict | None = None,
+           decode: dict | None = None, soc_correction_factor: float | None = None,
+           soc_final_tol: float | None = None) -> Result:
     """Result of the chosen candidate per step: picked columns, SOC, summary.
 
     ``vehicle`` provides ``name``, ``fuel`` (Fuel), ``battery`` (or None). The run is
     ``infeasible`` if a chosen candidate is infeasible or the SOC leaves the window.
+    With a battery and ``soc_correction_factor`` s [-], the summary adds
+    ``fuel_g_soc_corrected``: the fuel plus s E_chem / LHV for the battery's net chemical
+    energy E_chem; a run that ends more than ``soc_final_tol`` [-] from its initial SOC
+    is ``soc_window_missed``.
     """
     choice = np.asarray(choice, dtype=np.int64)
     n = demand.n_steps
@@ -219,18 +224,18 @@ def replay(vehicle, demand: WheelDemand, table: dict, choice, soc_initial: float
     soc = soc_initial + np.concatenate([[0.0], np.cumsum(frame["soc_rate_per_s"] * demand.dt_s)])
     frame["soc"], frame["soc_end"] = soc[:-1], soc[1:]
     feasible = _pick(table, "feasible", choice).astype(bool)
-    status, message = "ok", ""
+    status, message = Status.OK, ""
     battery = vehicle.battery
     if not feasible.all():
         k = int(np.flatnonzero(~feasible)[0])
-        status, message = "infeasible", (f"step {k} (t = {demand.time_s[k]:g} s, v = "
+        status, message = Status.INFEASIBLE, (f"step {k} (t = {demand.time_s[k]:g} s, v = "
                                          f"{demand.speed_mps[k] * 3.6:.1f} km/h): the chosen "
                                          "candidate is infeasible")
     elif battery is not None:
         out = (soc < battery.soc_min - 1e-9) | (soc > battery.soc_max + 1e-9)
         if out.any():
             k = int(np.flatnonzero(out)[0])
-            status, message = "infeasible", (f"battery SOC {soc[k]:.4f} leaves the window "
+            status, message = Status.INFEASIBLE, (f"battery SOC {soc[k]:.4f} leaves the window "
                                              f"[{battery.soc_min}, {battery.soc_max}] at step {k}")
     distance_km = float(np.sum(demand.speed_mps * demand.dt_s) / 1e3)
     fuel_g = float(np.sum(frame["fuel_rate_g_s"] * demand.dt_s))
@@ -246,8 +251,21 @@ def replay(vehicle, demand: WheelDemand, table: dict, choice, soc_initial: float
         "status": status, "message": message, "mass_kg": vehicle.mass_kg,
         "energy_mj": energy, "losses_mj": loss_groups_mj(energy),
         "closure_residual_rel": abs(energy["closure_residual"]) / max(energy["fuel"], 1e-12),
-        "wall_s": time.perf_counter() - start_time,
     }
-    if extra:
-        summary.update(extra)
-    return Result(frame, summary)
+    if battery is not None and soc_correction_factor is not None:
+        summary["soc_final_error"] = float(soc[-1] - soc[0])
+        fuel_corr = fuel_g + soc_correction_factor * energy["battery_chemical"] * 1e6 \
+            / fuel.lower_heating_value_j_per_kg * 1e3
+        litres = fuel_corr / 1e3 / fuel.density_kg_per_l
+        summary.update(soc_correction_factor=float(soc_correction_factor),
+                       fuel_g_soc_corrected=fuel_corr,
+                       fuel_economy_soc_corrected_km_per_l=(distance_km / litres
+                                                            if litres > 0 else math.inf))
+        if status is Status.OK and soc_final_tol is not None \
+                and abs(summary["soc_final_error"]) > soc_final_tol + 1e-9:
+            status = Status.SOC_WINDOW_MISSED
+            message = (f"final SOC {soc[-1]:.5f} is not within {soc_final_tol} of "
+                       f"the initial {soc[0]}")
+    summary.update(status=status, message=message, diagnostics=Summary(diagnostics or {}),
+                   wall_s=time.perf_counter() - start_time)
+    return Result(frame, Summary(summary))

@@ -111,7 +111,7 @@ def compare_vehicles(params: PSFHV | None = None, *, quick: bool = False,
             else:
                 ecms = run(car, cycle, "ecms").summary
                 dp = run(car, cycle, "dp", soc_grid=81 if quick else 201,
-                         soc_correction_factor=ecms["equivalence_factor"],
+                         soc_correction_factor=ecms["diagnostics"]["equivalence_factor"],
                          progress=progress).summary
                 _hybrid_row(row, key, dp, ecms)
                 row["fuel_strategy"] = "dp"

@@ -17,7 +17,6 @@ The decisions are replayed by :func:`psfhv_opt.vehicles.common.replay`.
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -172,23 +171,9 @@ def run(vehicle, cycle: DriveCycle, strategy: str, soc_initial: float | None = N
         choice = solution.choice
         extra = {"dp_soc_grid": soc_grid, "dp_value_function_fuel_g": solution.value_at_initial,
                  "soc_final_tol": soc_final_tol, "dp_candidates": int(feasible.shape[1])}
-    result = replay(vehicle, demand, table, choice, soc_initial, cycle_name=cycle.name,
-                    strategy=strategy, start_time=start, extra=extra)
-    summary = result.summary
-    summary["soc_final_error"] = summary["soc_final"] - soc_initial
     if soc_correction_factor is None:
         soc_correction_factor = extra.get("equivalence_factor", DEFAULT_SOC_CORRECTION)
-    chem_j = summary["energy_mj"]["battery_chemical"] * 1e6
-    fuel_corr = summary["fuel_g"] + soc_correction_factor * chem_j \
-        / vehicle.fuel.lower_heating_value_j_per_kg * 1e3
-    summary["soc_correction_factor"] = float(soc_correction_factor)
-    summary["fuel_g_soc_corrected"] = fuel_corr
-    litres = fuel_corr / 1e3 / vehicle.fuel.density_kg_per_l
-    summary["fuel_economy_soc_corrected_km_per_l"] = (summary["distance_km"] / litres
-                                                      if litres > 0 else math.inf)
-    tol = soc_tol if strategy == "ecms" else soc_final_tol
-    if summary["status"] == "ok" and abs(summary["soc_final_error"]) > tol + 1e-9:
-        summary["status"] = "soc_window_missed"
-        summary["message"] = (f"final SOC {summary['soc_final']:.5f} is not within {tol} of "
-                              f"the initial {soc_initial}")
-    return result
+    return replay(vehicle, demand, table, choice, soc_initial, cycle_name=cycle.name,
+                  strategy=strategy, start_time=start, diagnostics=extra,
+                  soc_correction_factor=soc_correction_factor,
+                  soc_final_tol=soc_tol if strategy == "ecms" else soc_final_tol)

@@ -145,7 +145,7 @@ def test_solve_with_the_jax_backend_and_the_boundary_cost_to_go(params, cycle):
     options = dict(soc_grid=61, ratio_grid=21, dtype="float64")
     want = dp.solve(params, cycle, 0.6, workers=1, **options).summary
     got = dp.solve(params, cycle, 0.6, backend="jax", **options).summary
-    assert got["dp_backend"] == "jax" and got["dp_cost_to_go"] == "boundary"
+    assert got["diagnostics"]["dp_backend"] == "jax" and got["diagnostics"]["dp_cost_to_go"] == "boundary"
     assert got["status"] == want["status"] == "ok"
     assert got["fuel_g"] == pytest.approx(want["fuel_g"], rel=1e-9)
 
@@ -168,8 +168,8 @@ def test_solve_with_the_jax_backend(params, cycle):
     options = dict(soc_grid=61, ratio_grid=21, dtype="float64", cost_to_go="linear")
     want = dp.solve(params, cycle, 0.6, workers=1, **options).summary
     got = dp.solve(params, cycle, 0.6, backend="jax", **options).summary
-    assert got["dp_backend"] == "jax" and want["dp_backend"] == "numpy"
+    assert got["diagnostics"]["dp_backend"] == "jax" and want["diagnostics"]["dp_backend"] == "numpy"
     assert got["status"] == want["status"] == "ok"
     assert got["fuel_g"] == pytest.approx(want["fuel_g"], rel=1e-9)
-    assert got["dp_value_function_fuel_g"] == pytest.approx(want["dp_value_function_fuel_g"],
+    assert got["diagnostics"]["dp_value_function_fuel_g"] == pytest.approx(want["diagnostics"]["dp_value_function_fuel_g"],
                                                             rel=1e-9)

@@ -81,11 +81,12 @@ def test_tuned_ecms_with_batched_tuning(params, udds):
     differs by the ECMS noise documented in docs/ecms.md (about 1-2 %)."""
     sequential = ecms.solve(params, udds, 0.6).summary
     batched = ecms.solve(params, udds, 0.6, tuning="batched").summary
-    assert batched["status"] == "ok" and batched["ecms_tuning"] == "batched"
+    assert batched["status"] == "ok" and batched["diagnostics"]["ecms_tuning"] == "batched"
     assert abs(batched["soc_final"] - 0.6) <= 1e-3 + 1e-9
     assert batched["fuel_g"] == pytest.approx(sequential["fuel_g"], rel=0.02)
-    assert batched["tuning_rounds"] >= 1
-    assert abs(batched["equivalence_factor"] - sequential["equivalence_factor"]) < 0.05
+    assert batched["diagnostics"]["tuning_rounds"] >= 1
+    assert abs(batched["diagnostics"]["equivalence_factor"]
+               - sequential["diagnostics"]["equivalence_factor"]) < 0.05
 
 
 def test_batched_search_moves_outward_when_the_bracket_holds_no_root(params, udds):

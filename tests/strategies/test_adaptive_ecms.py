@@ -13,8 +13,8 @@ def test_adaptive_ecms_stays_near_target(params, hwfet):
     assert summary["status"] == "ok", summary["message"]
     # Documented tolerance of the causal feedback (docs/ecms.md): 0.15 of SOC.
     assert abs(summary["soc_final_error"]) <= 0.15
-    assert summary["equivalence_factor_min"] <= adaptive_ecms.DEFAULT_S0 \
-        <= summary["equivalence_factor_max"]
+    assert summary["diagnostics"]["equivalence_factor_min"] <= adaptive_ecms.DEFAULT_S0 \
+        <= summary["diagnostics"]["equivalence_factor_max"]
     energy = summary["energy_mj"]
     assert abs(energy["closure_residual"]) < 5e-3 * energy["fuel"]
 
@@ -41,9 +41,9 @@ def test_adaptive_ecms_is_the_law_on_the_ecms_pass(params, udds):
     np.testing.assert_array_equal(frame["engine_on"].to_numpy(bool), engine_on)
     np.testing.assert_allclose(frame["soc"].to_numpy(), chosen.soc[:-1], rtol=0, atol=1e-9)
     s = np.clip(3.0 + 20.0 * (0.6 - frame["soc"].to_numpy()), *adaptive_ecms.S_RANGE)
-    assert result.summary["equivalence_factor_min"] == pytest.approx(s.min(), abs=1e-7)
-    assert result.summary["equivalence_factor_max"] == pytest.approx(s.max(), abs=1e-7)
-    assert result.summary["equivalence_factor_mean"] == pytest.approx(s.mean(), abs=1e-7)
+    assert result.diagnostics["equivalence_factor_min"] == pytest.approx(s.min(), abs=1e-7)
+    assert result.diagnostics["equivalence_factor_max"] == pytest.approx(s.max(), abs=1e-7)
+    assert result.diagnostics["equivalence_factor_mean"] == pytest.approx(s.mean(), abs=1e-7)
 
 
 @pytest.mark.parametrize("kwargs, needle", [({"gain": -1.0}, "gain"), ({"s0": 20.0}, "s0"),

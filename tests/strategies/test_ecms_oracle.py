@@ -5,7 +5,6 @@ import math
 import numpy as np
 import pytest
 
-from psfhv_opt import powertrain as pt
 from psfhv_opt.soc_correction import EqualSocCorrection
 from psfhv_opt.strategies import dp, ecms_oracle, run_strategy
 
@@ -50,13 +49,13 @@ def test_the_oracle_lands_near_dp_at_equal_final_soc(params, head):
     cycle, values = head
     result = run_strategy("ecms-oracle", params, cycle, 0.3, dp_values=values)
     s = result.summary
-    assert s["status"] == "ok" and s["filter_released_steps"] == 0
+    assert s["status"] == "ok" and s["diagnostics"]["filter_released_steps"] == 0
     fixed = EqualSocCorrection(params, cycle, 0.3, dp_values=values).correct(s["fuel_g"],
                                                                             s["soc_final"])
     dp_value = values[0].value_at(0.3)
     dp_fuel = dp.solve(params, cycle, 0.3, soc_grid=601, ratio_grid=51).summary["fuel_g"]
     assert dp_fuel * 0.99 <= fixed["fuel_equal_soc_g"] <= dp_value * 1.05
-    assert s["equivalence_factor_min"] >= 0.0 and math.isfinite(s["equivalence_factor_max"])
+    assert s["diagnostics"]["equivalence_factor_min"] >= 0.0 and math.isfinite(s["diagnostics"]["equivalence_factor_max"])
 
 
 def test_bad_input(params, udds, head):

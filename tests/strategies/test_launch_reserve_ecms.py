@@ -53,7 +53,7 @@ def _check_never_stranded(result):
     flywheel."""
     s, ts = result.summary, result.timeseries
     assert s["status"] == "ok", s.get("message")
-    assert s["soc_min_reached"] >= -SOC_TOL  # the admissibility test's round-off allowance
+    assert s["diagnostics"]["soc_min_reached"] >= -SOC_TOL  # the admissibility test's round-off allowance
     at_rest = (ts["soc_end"].to_numpy(float) < 1e-9) & (ts["speed_mps"].to_numpy(float) > 0.0)
     assert ts["engine_on"].to_numpy(bool)[at_rest].all()
 
@@ -75,7 +75,7 @@ def test_on_udds_the_reserve_is_economic_and_uses_the_held_mode(params, udds):
     on the same cycle, even after DP's value of the lower final SOC (docs/ecms.md)."""
     low = lr.solve(params, udds, 0.6).summary
     high = lr.solve(params, udds, 0.6, law=lr.NO_HELD_LAW).summary
-    assert low["held_steps"] > 0 and low["soc_final"] < high["soc_final"]
+    assert low["diagnostics"]["held_steps"] > 0 and low["soc_final"] < high["soc_final"]
     # DP's D(0.6 -> x) on UDDS falls by 107 g per unit of final SOC between 0.6 and 0.02
     # (docs/ecms.md: 590.8 g and 528.8 g); 160 g per unit leaves half as much again
     assert low["fuel_g"] + 160.0 * (high["soc_final"] - low["soc_final"]) < high["fuel_g"]

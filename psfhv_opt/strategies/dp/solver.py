@@ -8,8 +8,8 @@ import numpy as np
 
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
-from psfhv_opt.result import Result
-from psfhv_opt.simulation import simulate
+from psfhv_opt.result import Result, Status
+from psfhv_opt.simulation import replay
 from psfhv_opt.strategies.dp.core import DEFAULT_BOUNDARY_POINTS, FEASIBLE_BELOW
 from psfhv_opt.strategies.dp.policy import decisions
 from psfhv_opt.strategies.dp.problem import DEFAULT_RATIO_GRID, DEFAULT_SOC_GRID, build_problem
@@ -17,9 +17,6 @@ from psfhv_opt.strategies.dp.recursion import backward, backward_evaluations, ef
 
 __all__ = ["solve", "feasible_range_text"]
 
-_OPTIONS = ("soc_grid", "ratio_grid", "soc_min", "soc_max", "soc_final", "soc_final_tol",
-            "soc_penalty_g", "endgame_steps", "fine_at_rest", "dtype", "cost_to_go",
-            "boundary_points", "workers", "progress", "backend")
 BACKENDS = ("numpy", "jax")
 
 
@@ -40,7 +37,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
           soc_final_tol: float = 1e-3, soc_penalty_g: float = 1e4, endgame_steps: int = 10,
           fine_at_rest: bool = True, dtype: str = "float32", cost_to_go: str = "boundary",
           boundary_points: int = DEFAULT_BOUNDARY_POINTS, workers: int | None = None,
-          progress: bool = False, backend: str = "numpy", **unknown) -> Result:
+          progress: bool = False, backend: str = "numpy") -> Result:
     """Globally optimal engine on/off and CVT ratio by DP; the Result of the forward replay.
 
     ``soc_grid``, ``ratio_grid``: number of SOC nodes in [soc_min, soc_max] and of ratio
@@ -59,9 +56,6 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     stages compiled and the numpy recursion and policy
     (:func:`psfhv_opt.compiled.dp.backward_boundary`).
     """
-    if unknown:
-        raise ValueError(f"dp: unknown option(s) {sorted(unknown)}; allowed: "
-                         + ", ".join(_OPTIONS))
     if backend not in BACKENDS:
         raise ValueError(f"backend = {backend!r}: allowed values are {', '.join(BACKENDS)}")
     start = time.perf_counter()
@@ -117,21 +111,18 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         "dp_model_evaluations": backward_evaluations(problem),
         "soc_initial_feasible_range": [[lo, hi] for lo, hi in followable],
     }
-    result = simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_cmd, nan=1.0), regen,
-                      strategy="dp", wall_s=None, extra=extra, soc_final_target=problem.soc_final,
-                      soc_trajectory=soc, flywheel_held=held)
-    summary = result.summary
-    summary["wall_s"] = time.perf_counter() - start
-    in_window = abs(summary["soc_final"] - problem.soc_final) <= problem.soc_final_tol + 1e-9
-    summary["soc_final_in_window"] = bool(in_window)
-    if summary["status"] == "ok" and not in_window:
-        summary["status"] = "soc_window_missed"
-        summary["message"] = (f"final SOC {summary['soc_final']:.5f} outside "
-                              f"{problem.soc_final} +- {problem.soc_final_tol}")
-    if value_g >= FEASIBLE_BELOW and summary["status"] == "ok":
-        summary["status"] = "infeasible"
-        summary["message"] = "no feasible decision sequence on the DP grids"
-    if summary["status"] == "infeasible":
-        summary["message"] = (f"{summary['message']}; "
-                              f"{feasible_range_text(cycle.name, followable, problem.soc_nodes[-1])}")
-    return result
+    run = replay(params, cycle, soc_initial, engine_on, np.nan_to_num(n_cmd, nan=1.0), regen,
+                 soc_trajectory=soc, flywheel_held=held)
+    in_window = abs(run.soc_final - problem.soc_final) <= problem.soc_final_tol + 1e-9
+    extra["soc_final_in_window"] = bool(run.ok and in_window)
+    status, message = run.status, run.message
+    if run.ok and not in_window:
+        status = Status.SOC_WINDOW_MISSED
+        message = (f"final SOC {run.soc_final:.5f} outside "
+                   f"{problem.soc_final} +- {problem.soc_final_tol}")
+    if value_g >= FEASIBLE_BELOW and status is Status.OK:
+        status, message = Status.INFEASIBLE, "no feasible decision sequence on the DP grids"
+    if status is Status.INFEASIBLE:
+        message = f"{message}; {feasible_range_text(cycle.name, followable, problem.soc_nodes[-1])}"
+    return run.result(strategy="dp", status=status, message=message, diagnostics=extra,
+                      soc_final_target=problem.soc_final, started_s=start)

@@ -11,6 +11,7 @@ admissible candidates (the oracle's DP-feasible set, a causal law's reserve).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -20,14 +21,14 @@ import numpy as np
 from psfhv_opt import powertrain as pt
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
-from psfhv_opt.result import Result
-from psfhv_opt.simulation import simulate
+from psfhv_opt.result import Result, Status
+from psfhv_opt.simulation import Replay, replay
 from psfhv_opt.strategies.ecms.candidates import decode, held_ratios, is_held
 from psfhv_opt.strategies.ecms.exact import exact_block
 from psfhv_opt.strategies.ecms.linearised import PassCache, fast_block
 from psfhv_opt.strategies.ecms.step_loop import CandidateFilter
 
-__all__ = ["EcmsPass", "run_pass", "pass_result", "METHODS", "BLOCK_STEPS"]
+__all__ = ["EcmsPass", "run_pass", "pass_replay", "pass_result", "METHODS", "BLOCK_STEPS"]
 
 #: Pass methods: "fast" (linearised blocks, a constant factor only) and "exact".
 METHODS = ("fast", "exact")
@@ -155,29 +156,35 @@ def run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float,
                     held_n=held_n)
 
 
-def pass_result(params: PSFHV, cycle: DriveCycle, chosen: EcmsPass, soc_initial: float, *,
-                strategy: str, extra: dict | None = None, regen=None,
-                soc_final_target: float | None = None, soc_trajectory=None) -> Result:
-    """The Result of a pass, replayed by :func:`simulation.simulate`.
+def pass_replay(params: PSFHV, cycle: DriveCycle, chosen: EcmsPass, soc_initial: float, *,
+                regen=None, soc_trajectory=None) -> Replay:
+    """The pass's decisions replayed (:func:`simulation.replay`); the strategy builds its
+    Result from it (:meth:`~psfhv_opt.simulation.Replay.result`).
 
     ``regen`` [-] per step overrides the pass's regeneration shares (the trim);
     ``soc_trajectory`` [-] is the SOC the replay should meet (checked, else the replay
     loops). A pass that stopped is replayed up to the stuck step, with status
     ``infeasible`` and a message that says where and why.
     """
+    engine_on, n_ratio, pass_regen = chosen.decisions()
     if not chosen.ok:
         k = chosen.stopped_at
-        engine_on, n_ratio, regen = chosen.decisions()
-        result = simulate(params, cycle, soc_initial, engine_on,
-                          np.nan_to_num(n_ratio, nan=1.0), regen, strategy=strategy,
-                          extra=extra, flywheel_held=chosen.held())
+        run = replay(params, cycle, soc_initial, engine_on, np.nan_to_num(n_ratio, nan=1.0),
+                     pass_regen, flywheel_held=chosen.held())
         demand_speed_kmh = pt.cycle_demand(params, cycle).speed_mps[k] * 3.6
         where = f"step {k} (t = {cycle.time_s[k]:g} s, v = {demand_speed_kmh:.1f} km/h)"
-        result.summary["status"] = "infeasible"
-        result.summary["message"] = f"{where}: {chosen.reason}"
-        return result
-    engine_on, n_ratio, pass_regen = chosen.decisions()
-    return simulate(params, cycle, soc_initial, engine_on, np.nan_to_num(n_ratio, nan=1.0),
-                    pass_regen if regen is None else regen, strategy=strategy, extra=extra,
-                    soc_final_target=soc_final_target, soc_trajectory=soc_trajectory,
-                    flywheel_held=chosen.held())
+        return dataclasses.replace(run, status=Status.INFEASIBLE,
+                                   message=f"{where}: {chosen.reason}")
+    return replay(params, cycle, soc_initial, engine_on, np.nan_to_num(n_ratio, nan=1.0),
+                  pass_regen if regen is None else regen, soc_trajectory=soc_trajectory,
+                  flywheel_held=chosen.held())
+
+
+def pass_result(params: PSFHV, cycle: DriveCycle, chosen: EcmsPass, soc_initial: float, *,
+                strategy: str, diagnostics: dict | None = None, regen=None,
+                soc_final_target: float | None = None, soc_trajectory=None) -> Result:
+    """The Result of a pass as it stands (:func:`pass_replay`, then the summary)."""
+    run = pass_replay(params, cycle, chosen, soc_initial, regen=regen,
+                      soc_trajectory=soc_trajectory)
+    return run.result(strategy=strategy, diagnostics=diagnostics,
+                      soc_final_target=soc_final_target)

@@ -10,10 +10,10 @@ import time
 from psfhv_opt import powertrain as pt
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
-from psfhv_opt.result import Result
+from psfhv_opt.result import Result, Status
 from psfhv_opt.strategies.ecms.candidates import DEFAULT_RATIO_POINTS, ratio_grid
 from psfhv_opt.strategies.ecms.linearised import PassCache
-from psfhv_opt.strategies.ecms.passes import METHODS, EcmsPass, pass_result, run_pass
+from psfhv_opt.strategies.ecms.passes import METHODS, EcmsPass, pass_replay, run_pass
 from psfhv_opt.strategies.ecms.trim import TRIM_MAX_SOC, trim_regen
 from psfhv_opt.strategies.ecms.tuning import (DEFAULT_BRACKET, S_LIMITS, S_RESOLUTION,
                                               PassTuner, find_equivalence_factor)
@@ -116,9 +116,9 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     if rounds is not None:
         extra["tuning_rounds"] = rounds
     if not chosen.ok:
-        result = pass_result(params, cycle, chosen, soc_initial, strategy="ecms", extra=extra)
-        result.summary["wall_s"] = time.perf_counter() - start
-        return result
+        run = pass_replay(params, cycle, chosen, soc_initial)
+        return run.result(strategy="ecms", diagnostics=extra,
+                          started_s=start)
     regen, trajectory = None, chosen.soc
     extra.update(regen_trim_depth_steps=0.0, regen_trim_steps=0)
     if not converged and 0.0 < chosen.soc_final - target <= TRIM_MAX_SOC:
@@ -129,10 +129,8 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
                          regen_trim_steps=int(trim.steps.size),
                          soc_final_untrimmed=chosen.soc_final)
             converged, message = True, ""
-    result = pass_result(params, cycle, chosen, soc_initial, strategy="ecms", extra=extra,
-                         regen=regen, soc_final_target=target, soc_trajectory=trajectory)
-    if result.summary["status"] == "ok" and not converged:
-        result.summary["status"] = "failed"
-        result.summary["message"] = message
-    result.summary["wall_s"] = time.perf_counter() - start
-    return result
+    run = pass_replay(params, cycle, chosen, soc_initial, regen=regen, soc_trajectory=trajectory)
+    failed = run.ok and not converged
+    return run.result(strategy="ecms", status=Status.FAILED if failed else None,
+                      message=message if failed else None, diagnostics=extra,
+                      soc_final_target=target, started_s=start)

@@ -18,8 +18,9 @@ from tqdm import tqdm
 from psfhv_opt import powertrain as pt
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
-from psfhv_opt.result import Result
-from psfhv_opt.simulation import simulate
+from psfhv_opt.result import Result, Status, summarize
+from psfhv_opt.simulation import replay
+from psfhv_opt.strategies.registry import run_strategy, strategy_names
 from psfhv_opt.strategies.nlp.branches import kink_pattern, kinks_to_flip
 from psfhv_opt.strategies.nlp.collocation import METHODS
 from psfhv_opt.strategies.nlp.modes import MODES, schedule_modes
@@ -28,8 +29,9 @@ from psfhv_opt.strategies.nlp.transcription import bounds, build_transcription, 
 __all__ = ["SCHEDULES", "solve", "schedule_result", "regen_from_result", "run_ipopt",
            "IPOPT_STATUS_OK", "IPOPT_DEFAULTS", "REPEAT_OPTIONS", "SCHEDULE_USABLE"]
 
-#: Strategies that can supply the on/off schedule by name.
-SCHEDULES = ("dp", "ecms", "adaptive-ecms")
+#: Strategies that can supply the on/off schedule by name (their capability
+#: ``provides_schedule``, :mod:`psfhv_opt.strategies.registry`).
+SCHEDULES = strategy_names(provides_schedule=True)
 
 # DP reports a missed terminal window as its own status; its decisions are still a valid
 # schedule, and the NLP then enforces soc_final itself.
@@ -54,8 +56,6 @@ def schedule_result(params, cycle, soc_initial, schedule, schedule_options, prog
     if schedule not in SCHEDULES:
         raise ValueError(f"schedule = {schedule!r}: allowed values are {', '.join(SCHEDULES)} "
                          "or a Result")
-    from psfhv_opt.strategies import run_strategy
-
     return run_strategy(schedule, params, cycle, soc_initial, progress=progress,
                         **(schedule_options or {}))
 
@@ -72,14 +72,16 @@ def regen_from_result(params: PSFHV, frame, demand: pt.StepDemand) -> np.ndarray
     return np.clip(share, 0.0, 1.0)
 
 
-def _failed_schedule(base: Result, source: str) -> Result:
-    summary = dict(base.summary)
-    summary.update(strategy="nlp", status=summary.get("status", "error"),
-                   message=f"on/off schedule from {source} failed: {summary.get('message', '')}",
-                   ipopt_status="not_run", iterations=0)
-    if summary["status"] == "ok":
-        summary["status"] = "error"
-    return Result(base.timeseries, summary)
+def _failed_schedule(params: PSFHV, cycle: DriveCycle, base: Result, source: str,
+                     start: float) -> Result:
+    """The NLP's Result when its schedule failed: the schedule's run, under its status."""
+    status = Status(base.summary.get("status", Status.ERROR))
+    return Result(base.timeseries, summarize(
+        params, base.timeseries, cycle=cycle.name, strategy="nlp",
+        status=Status.ERROR if status is Status.OK else status,
+        message=f"on/off schedule from {source} failed: {base.summary.get('message', '')}",
+        started_s=start, diagnostics={"ipopt_status": "not_run", "iterations": 0,
+                                      "nlp_schedule": source}))
 
 
 def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp",
@@ -89,8 +91,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
           margin_ratio: float = 1e-3, margin_torque_nm: float = 0.5, margin_soc: float = 1e-6,
           margin_shift_per_s: float = 1e-3, abs_epsilon: float | None = None,
           fix_branches: bool = True, branch_passes: int = 3, ipopt_options: dict | None = None,
-          expand: bool = False, verbose: bool = False, progress: bool = False,
-          **_ignored) -> Result:
+          expand: bool = False, verbose: bool = False, progress: bool = False) -> Result:
     """Optimise N, its rate, the engine torque and regeneration for a fixed on/off schedule.
 
     ``schedule`` is a strategy name (``dp``, ``ecms``, ``adaptive-ecms``; run with
@@ -136,7 +137,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     bar.update()
     if base.summary.get("status") not in SCHEDULE_USABLE:
         bar.close()
-        return _failed_schedule(base, source)
+        return _failed_schedule(params, cycle, base, source, start)
     demand = pt.cycle_demand(params, cycle)
     frame = base.timeseries
     n = demand.n_steps
@@ -212,8 +213,8 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
         flips_total += changed
         kinks, x0, lam = updated, run["x"], (run["lam_x"], run["lam_g"])
     final = passes[-1]
-    ipopt_status, message, x_opt, objective = (final["status"], final["message"], final["x"],
-                                               final["f"])
+    ipopt_status, ipopt_message, x_opt, objective = (final["status"], final["message"],
+                                                     final["x"], final["f"])
     solve_s = time.perf_counter() - solve_start
     bar.update()
     bar.set_postfix_str(f"re-simulate ({ipopt_status})")
@@ -244,33 +245,33 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
         "nlp_kinks_unsettled": unsettled,
         "nlp_kink_rows_active": sum(int(np.count_nonzero(k.active)) for k in kinks.values()),
     }
-    result = simulate(params, cycle, soc_initial, on, ratio_opt, regen_opt, strategy="nlp",
-                      wall_s=0.0, extra=extra, soc_final_target=soc_final,
-                      soc_trajectory=soc_nlp if method == "euler" else None,
-                      flywheel_held=held)
-    replayed = len(result.timeseries)
-    result.timeseries["regen_fraction"] = regen_opt[:replayed]
-    result.timeseries["soc_nlp"] = soc_nlp[:replayed]
-    result.timeseries["n_ratio_nlp"] = ratio_opt[:replayed]
+    run = replay(params, cycle, soc_initial, on, ratio_opt, regen_opt,
+                 soc_trajectory=soc_nlp if method == "euler" else None, flywheel_held=held)
+    frame = run.frame
+    replayed = len(frame)
+    frame["regen_fraction"] = regen_opt[:replayed]
+    frame["soc_nlp"] = soc_nlp[:replayed]
+    frame["n_ratio_nlp"] = ratio_opt[:replayed]
     # Collocated SOC against the Euler re-simulation, over the steps that were replayed.
-    soc_sim = np.append(result.timeseries["soc"].to_numpy(float),
-                        result.timeseries["soc_end"].to_numpy(float)[-1:])
+    soc_sim = np.append(frame["soc"].to_numpy(float), frame["soc_end"].to_numpy(float)[-1:])
     mismatch = soc_sim - soc_nlp[:soc_sim.size]
-    result.summary["soc_mismatch_max"] = float(np.max(np.abs(mismatch)))
-    result.summary["soc_mismatch_final"] = float(mismatch[-1])
+    extra.update(soc_mismatch_max=float(np.max(np.abs(mismatch))),
+                 soc_mismatch_final=float(mismatch[-1]))
+    status, message = None, None
     if not converged:
-        status = "infeasible" if ipopt_status == "Infeasible_Problem_Detected" else "not_converged"
+        status = (Status.INFEASIBLE if ipopt_status == "Infeasible_Problem_Detected"
+                  else Status.NOT_CONVERGED)
+        message = ipopt_message
         if message == "":
             message = f"Ipopt: {ipopt_status} after {final['iterations']} iterations"
             if len(passes) > 1:
                 message += f" (branch pass {len(passes)})"
-        if not result.ok:
-            message += f"; re-simulation of the last iterate: {result.summary['message']}"
-        result.summary.update(status=status, message=message)
-    elif not result.ok:
-        result.summary["message"] = ("Ipopt converged but the re-simulation failed: "
-                                     + result.summary["message"])
-    result.summary["wall_s"] = time.perf_counter() - start
+        if not run.ok:
+            message += f"; re-simulation of the last iterate: {run.message}"
+    elif not run.ok:
+        message = "Ipopt converged but the re-simulation failed: " + run.message
+    result = run.result(strategy="nlp", status=status, message=message, diagnostics=extra,
+                        soc_final_target=soc_final, started_s=start)
     bar.update()
     bar.close()
     return result

@@ -34,7 +34,7 @@ def test_two_process_backward_equals_the_serial_one(params, udds):
     one = dp.solve(params, udds.head(250), 0.6, soc_grid=81, ratio_grid=21, workers=1)
     two = dp.solve(params, udds.head(250), 0.6, soc_grid=81, ratio_grid=21, workers=2)
     assert one.summary["fuel_g"] == two.summary["fuel_g"]
-    assert two.summary["dp_workers"] == (1 if pipeline.jax_loaded() else 2)
+    assert two.diagnostics["dp_workers"] == (1 if pipeline.jax_loaded() else 2)
 
 
 def test_no_fork_once_jax_is_imported(params, udds, monkeypatch):

@@ -15,19 +15,19 @@ def test_forward_replay_is_consistent(params, udds):
     result = dp.solve(params, cycle, 0.5, soc_grid=101, ratio_grid=21)
     s = result.summary
     assert s["status"] == "ok", s["message"]
-    assert abs(s["soc_final"] - 0.5) <= s["soc_final_tol"]
+    assert abs(s["soc_final"] - 0.5) <= s["diagnostics"]["soc_final_tol"]
     energy = s["energy_mj"]
     assert abs(energy["closure_residual"]) < 5e-3 * energy["fuel"]
     # the value function predicts the replayed fuel to within the interpolation error
-    assert s["fuel_g"] == pytest.approx(s["dp_value_function_fuel_g"], rel=0.03)
-    assert s["dp_soc_grid"] == 101 and s["dp_ratio_grid"] == 21
+    assert s["fuel_g"] == pytest.approx(s["diagnostics"]["dp_value_function_fuel_g"], rel=0.03)
+    assert s["diagnostics"]["dp_soc_grid"] == 101 and s["diagnostics"]["dp_ratio_grid"] == 21
     ts = result.timeseries
     assert set(ts["engine_on"].unique()) == {False, True}  # both modes are used
 
 
 def test_unknown_option_raises(params, tiny_cycle):
-    with pytest.raises(ValueError, match="unknown option"):
-        dp.solve(params, tiny_cycle, 0.6, soc_grids=101)
+    with pytest.raises(ValueError, match=r"strategy 'dp': unknown option\(s\) \['soc_grids'\]"):
+        run_strategy("dp", params, tiny_cycle, 0.6, soc_grids=101)
     with pytest.raises(ValueError, match="backend = 'cuda': allowed values are numpy, jax"):
         dp.solve(params, tiny_cycle, 0.6, backend="cuda")
 
@@ -55,7 +55,7 @@ def test_dp_beats_tuned_ecms(params, cycle_name, request):
     gap_pct = 100.0 * (ecms.summary["fuel_g"] / result.summary["fuel_g"] - 1.0)
     lo, hi = _COARSE_GAP_PCT[cycle_name]
     assert lo <= gap_pct <= hi
-    tol = result.summary["soc_final_tol"]
+    tol = result.diagnostics["soc_final_tol"]
     for r in (ecms, result):
         assert abs(r.summary["soc_final"] - 0.6) <= max(tol, 2e-3)
 
@@ -70,7 +70,7 @@ def test_dp_beats_tuned_ecms_full_resolution(params, cycle_name, request):
     gap_pct = 100.0 * (ecms.summary["fuel_g"] / result.summary["fuel_g"] - 1.0)
     lo, hi = _FULL_GAP_PCT[cycle_name]
     assert lo <= gap_pct <= hi
-    assert abs(result.summary["soc_final"] - 0.6) <= result.summary["soc_final_tol"]
+    assert abs(result.summary["soc_final"] - 0.6) <= result.diagnostics["soc_final_tol"]
 
 
 def _short_cycle_csv(tmp_path, udds):
@@ -141,14 +141,14 @@ def test_feasible_initial_soc_range_is_reported(params, hard_launch):
     result = dp.solve(params, hard_launch, 0.6, soc_grid=301, ratio_grid=101)
     s = result.summary
     assert s["status"] == "infeasible"
-    (lo, hi), = s["soc_initial_feasible_range"]
+    (lo, hi), = s["diagnostics"]["soc_initial_feasible_range"]
     assert 0.6 < lo < hi == 1.0
     assert s["message"].endswith(f"hard-launch can be followed from SOC >= {lo:.3f}")
     spacing = 1.0 / 300
     inside = dp.solve(params, hard_launch, lo + 0.2 * spacing, soc_grid=301,
                       ratio_grid=101).summary
     assert inside["status"] != "infeasible" and inside["soc_final"] >= 0.0
-    assert inside["soc_initial_feasible_range"] == s["soc_initial_feasible_range"]
+    assert inside["diagnostics"]["soc_initial_feasible_range"] == s["diagnostics"]["soc_initial_feasible_range"]
     below = dp.solve(params, hard_launch, lo - 0.2 * spacing, soc_grid=301,
                      ratio_grid=101).summary
     assert below["status"] == "infeasible"
@@ -156,7 +156,7 @@ def test_feasible_initial_soc_range_is_reported(params, hard_launch):
 
 def test_no_initial_soc_can_follow_an_absurd_launch(params, absurd_launch):
     s = dp.solve(params, absurd_launch, 0.6, soc_grid=101, ratio_grid=21).summary
-    assert s["status"] == "infeasible" and s["soc_initial_feasible_range"] == []
+    assert s["status"] == "infeasible" and s["diagnostics"]["soc_initial_feasible_range"] == []
     assert s["message"].endswith("absurd can be followed from no SOC")
 
 

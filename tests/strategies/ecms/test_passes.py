@@ -97,10 +97,11 @@ def test_the_result_of_a_pass_is_its_replay(params, udds, short):
     demand, grid = short
     chosen = ecms.run_pass(params, demand, 0.6, 3.1, grid)
     result = ecms.pass_result(params, udds.head(200), chosen, 0.6, strategy="test",
-                              extra={"marker": 1}, soc_final_target=0.6,
+                              diagnostics={"marker": 1}, soc_final_target=0.6,
                               soc_trajectory=chosen.soc)
     summary = result.summary
-    assert summary["status"] == "ok" and summary["strategy"] == "test" and summary["marker"] == 1
+    assert summary["status"] == "ok" and summary["strategy"] == "test" \
+        and result.diagnostics["marker"] == 1
     assert summary["soc_final"] == pytest.approx(chosen.soc_final, abs=1e-9)
     assert summary["soc_final_error"] == pytest.approx(chosen.soc_final - 0.6, abs=1e-9)
     engine_on, _, _ = chosen.decisions()

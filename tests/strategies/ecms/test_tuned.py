@@ -25,10 +25,10 @@ def peak_engine_efficiency(params):
 def test_tuned_ecms_is_charge_sustaining(tuned, name):
     summary = tuned[name].summary
     assert summary["status"] == "ok", summary["message"]
-    assert abs(summary["soc_final"] - summary["soc_initial"]) <= summary["soc_tol"]
+    assert abs(summary["soc_final"] - summary["soc_initial"]) <= summary["diagnostics"]["soc_tol"]
     assert abs(summary["soc_final_error"]) <= 1e-3
-    assert summary["tuning_iterations"] >= 2
-    assert 0.0 < summary["equivalence_factor"] < 100.0
+    assert summary["diagnostics"]["tuning_iterations"] >= 2
+    assert 0.0 < summary["diagnostics"]["equivalence_factor"] < 100.0
 
 
 @pytest.mark.parametrize("name", ["UDDS", "HWFET"])

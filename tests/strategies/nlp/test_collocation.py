@@ -37,8 +37,8 @@ def test_collocation_methods_converge_and_agree(params, udds, method, soc_short)
                       soc_final=base.summary["soc_final"])
     other = nlp.solve(params, cycle, soc_short, schedule=base, method=method,
                       soc_final=base.summary["soc_final"])
-    assert other.summary["ipopt_status"] == "Solve_Succeeded"
+    assert other.diagnostics["ipopt_status"] == "Solve_Succeeded"
     # Continuous-time collocation and the Euler step model the same ODE; over 60 s of
     # gentle driving their fuel agrees closely, and the SOC mismatch is reported.
-    assert other.summary["nlp_fuel_g"] == pytest.approx(euler.summary["nlp_fuel_g"], rel=0.03)
-    assert 0.0 < other.summary["soc_mismatch_max"] < 0.02
+    assert other.diagnostics["nlp_fuel_g"] == pytest.approx(euler.diagnostics["nlp_fuel_g"], rel=0.03)
+    assert 0.0 < other.diagnostics["soc_mismatch_max"] < 0.02

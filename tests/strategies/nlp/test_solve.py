@@ -13,9 +13,9 @@ from psfhv_opt.strategies import nlp, run_strategy
 
 def test_converges_on_short_udds(nlp_short):
     s = nlp_short.summary
-    assert s["ipopt_status"] == "Solve_Succeeded"
+    assert s["diagnostics"]["ipopt_status"] == "Solve_Succeeded"
     assert s["status"] == "ok", s["message"]
-    assert 0 < s["iterations"] <= 100
+    assert 0 < s["diagnostics"]["iterations"] <= 100
 
 
 def test_resimulated_fuel_within_one_percent_of_dp(nlp_short, dp_short):
@@ -28,8 +28,8 @@ def test_resimulated_fuel_within_one_percent_of_dp(nlp_short, dp_short):
 def test_euler_transcription_is_the_simulated_model(nlp_short, dp_short):
     s = nlp_short.summary
     # Explicit Euler in the NLP is simulate's own step: objective = re-simulated fuel.
-    assert s["soc_mismatch_max"] < 1e-6
-    assert s["nlp_fuel_g"] == pytest.approx(s["fuel_g"], rel=1e-6)
+    assert s["diagnostics"]["soc_mismatch_max"] < 1e-6
+    assert s["diagnostics"]["nlp_fuel_g"] == pytest.approx(s["fuel_g"], rel=1e-6)
     assert s["soc_final"] == pytest.approx(dp_short.summary["soc_final"], abs=1e-6)
 
 
@@ -48,9 +48,11 @@ def test_schedule_is_kept_and_limits_hold(params, nlp_short, dp_short):
 
 def test_summary_carries_solver_fields(nlp_short):
     s = nlp_short.summary
-    for key in JSON_KEYS + ("ipopt_status", "iterations", "nlp_fuel_g", "soc_mismatch_max",
-                            "schedule_fuel_g"):
+    for key in JSON_KEYS:
         assert key in s, key
+    for key in ("ipopt_status", "iterations", "nlp_fuel_g", "soc_mismatch_max",
+                "schedule_fuel_g"):
+        assert key in nlp_short.diagnostics, key
     assert s["strategy"] == "nlp"
 
 
@@ -60,7 +62,7 @@ def test_impossible_terminal_soc_returns_a_failed_result(params, short, dp_short
     result = nlp.solve(params, short, soc_short, schedule=dp_short, soc_final=0.0, max_iter=80)
     assert not result.ok
     assert result.summary["status"] in ("infeasible", "not_converged")
-    assert result.summary["ipopt_status"] not in ("Solve_Succeeded",)
+    assert result.diagnostics["ipopt_status"] not in ("Solve_Succeeded",)
     assert "Ipopt" in result.summary["message"]
     assert len(result.timeseries) >= 1
 
@@ -71,8 +73,8 @@ def test_iteration_limit_returns_not_converged(params, short, dp_short, soc_shor
         result = nlp.solve(params, short, soc_short, schedule=dp_short, warm_start=warm,
                            max_iter=1, soc_final=dp_short.summary["soc_final"])
         assert result.summary["status"] == "not_converged"
-        assert result.summary["ipopt_status"] == "Maximum_Iterations_Exceeded"
-        assert result.summary["iterations"] == solves
+        assert result.diagnostics["ipopt_status"] == "Maximum_Iterations_Exceeded"
+        assert result.diagnostics["iterations"] == solves
 
 
 def test_failed_schedule_is_reported_not_raised(params, short, dp_short, soc_short):
@@ -81,7 +83,7 @@ def test_failed_schedule_is_reported_not_raised(params, short, dp_short, soc_sho
     result = nlp.solve(params, short, soc_short, schedule=failed)
     assert result.summary["status"] == "infeasible"
     assert "made up for the test" in result.summary["message"]
-    assert result.summary["ipopt_status"] == "not_run"
+    assert result.diagnostics["ipopt_status"] == "not_run"
 
 
 def test_bad_options_raise_value_error(params, short, dp_short, soc_short):
@@ -102,11 +104,12 @@ def test_cli_run_nlp_json(tmp_path, short, capsys, soc_short):
     code = main(["run", "--strategy", "nlp", "--cycle", str(path), "--soc-init",
                  str(soc_short), "--json"])
     payload = json.loads(capsys.readouterr().out)
-    for key in JSON_KEYS + ("ipopt_status", "iterations"):
+    for key in JSON_KEYS:
         assert key in payload, key
+    assert "ipopt_status" in payload["diagnostics"]
     assert payload["strategy"] == "nlp"
     assert code == (0 if payload["status"] == "ok" else 1)
-    assert isinstance(payload["iterations"], int)
+    assert isinstance(payload["diagnostics"]["iterations"], int)
 
 
 def test_study_quick_mode_writes_the_table(tmp_path, soc_short):
@@ -133,9 +136,9 @@ def test_sign_fixing_reaches_the_exact_models_optimum_on_short_udds(params, shor
     # (it only changes the derivatives Ipopt sees), and its rows must be in use.
     exact = nlp.solve(params, short, soc_short, schedule=dp_short, fix_branches=False,
                       soc_final=dp_short.summary["soc_final"])
-    assert exact.summary["ipopt_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-    assert nlp_short.summary["nlp_fix_branches"] and not exact.summary["nlp_fix_branches"]
-    assert nlp_short.summary["nlp_kink_rows_active"] > 0
+    assert exact.diagnostics["ipopt_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    assert nlp_short.diagnostics["nlp_fix_branches"] and not exact.diagnostics["nlp_fix_branches"]
+    assert nlp_short.diagnostics["nlp_kink_rows_active"] > 0
     assert nlp_short.summary["fuel_g"] <= exact.summary["fuel_g"] * (1.0 + 1e-3)
 
 
@@ -144,9 +147,9 @@ def test_cold_start_converges_on_short_udds(params, short, dp_short, soc_short):
                      soc_final=dp_short.summary["soc_final"])
     s = cold.summary
     assert s["status"] == "ok", s["message"]
-    assert s["ipopt_status"] == "Solve_Succeeded"
+    assert s["diagnostics"]["ipopt_status"] == "Solve_Succeeded"
     # The smoothed first solve and at least one sign-fixed solve.
-    assert len(s["nlp_pass_iterations"].split(",")) >= 2
+    assert len(s["diagnostics"]["nlp_pass_iterations"].split(",")) >= 2
     assert s["fuel_g"] <= 1.01 * dp_short.summary["fuel_g"]
 
 
@@ -159,9 +162,9 @@ def test_full_cycle_converges_on_dps_schedule(params, name):
     base = run_strategy("dp", params, cycle, 0.6)
     result = nlp.solve(params, cycle, 0.6, schedule=base, soc_final=base.summary["soc_final"])
     s = result.summary
-    assert s["ipopt_status"] == "Solve_Succeeded", s["message"]
+    assert s["diagnostics"]["ipopt_status"] == "Solve_Succeeded", s["message"]
     assert s["status"] == "ok", s["message"]
-    assert s["iterations"] <= 200
+    assert s["diagnostics"]["iterations"] <= 200
     assert s["fuel_g"] <= 1.01 * base.summary["fuel_g"]
 
 
