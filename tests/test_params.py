@@ -5,8 +5,9 @@ import dataclasses
 
 import pytest
 
+from psfhv_opt.design_file import load_design, write_design
 from psfhv_opt.params import (Engine, Flywheel, GearDesign, Transmission, Vehicle,
-                              default_params, load_design, write_design)
+                              default_params)
 
 
 def test_defaults_are_the_papers_table_2(params):
