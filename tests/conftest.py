@@ -14,6 +14,14 @@ from psfhv_opt.cycles import load_cycle  # noqa: E402
 from psfhv_opt.params import default_params  # noqa: E402
 
 
+def pytest_collection_modifyitems(config, items):
+    """A test that runs a study script (the ``run_quick_study`` fixture) is an integration
+    test: off in ``python -m pytest``, run by ``.ci/run`` (``-m integration``)."""
+    for item in items:
+        if "run_quick_study" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.integration)
+
+
 def pytest_report_header(config):
     """The versions under test of the dependencies whose ranges pyproject.toml caps."""
     from importlib.metadata import PackageNotFoundError, version

@@ -23,25 +23,26 @@ def test_quick_study_writes_the_table_and_figures(run_quick_study):
 
 
 def test_combine_merges_per_cycle_tables_in_the_cycle_order(tmp_path):
+    import subprocess
     import sys
     from pathlib import Path
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "studies"))
-    try:
-        import ecms_gap_decomposition as study
-    finally:
-        sys.path.pop(0)
+    strategies = ("ecms", "adaptive-ecms", "launch-reserve-ecms", "ecms-oracle", "dp")
     dirs = []
     for cycle, gap in (("NEDC", 5.0), ("UDDS", 2.5)):
         rows = [{"cycle": cycle, "strategy": s, "status": "ok" if s != "ecms" else "failed",
                  "gap_to_dp_pct": 0.0 if s == "dp" else gap, "soc_final": 0.6, "soc_mean": 0.2}
-                for s in study.STRATEGIES]
+                for s in strategies]
         (tmp_path / cycle).mkdir()
         pd.DataFrame(rows).to_csv(tmp_path / cycle / "table.csv", index=False)
         dirs.append(str(tmp_path / cycle))
-    assert study.main(["--combine", *dirs, "--out", str(tmp_path / "all")]) == 0
+    script = Path(__file__).resolve().parents[1] / "studies" / "ecms_gap_decomposition.py"
+    done = subprocess.run([sys.executable, str(script), "--combine", *dirs,
+                           "--out", str(tmp_path / "all")], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
     text = (tmp_path / "all" / "table.md").read_text()
     head = text.splitlines()[0]
     assert head.index("UDDS") < head.index("NEDC") and "HWFET" not in head
     assert "+2.5 %" in text and "+5.0 %" in text and "| failed | failed |" in text
-    assert len(pd.read_csv(tmp_path / "all" / "table.csv")) == 2 * len(study.STRATEGIES)
+    assert len(pd.read_csv(tmp_path / "all" / "table.csv")) == 2 * len(strategies)

@@ -141,9 +141,38 @@ def test_a_known_circle_is_still_there(known):
     assert known in set(circles(import_graph())), f"{sorted(known)} is gone: delete it"
 
 
-def test_the_tests_do_not_import_studies():
-    for path in sorted((ROOT / "tests").rglob("*.py")):
-        for node in _imports(ast.parse(path.read_text())):
+#: Test files that still load a study module to unit-test its helpers (not the package).
+STUDY_IMPORTS_LEFT = {"test_ecms_neighbourhood_subset.py"}
+
+
+def _loads_a_study(tree: ast.AST) -> bool:
+    """An import of ``studies``, or ``sys.path``/``spec_from_file_location``/``run_path``
+    pointed at it (a study may still be *run*, as a subprocess)."""
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
             names = [a.name for a in node.names] if isinstance(node, ast.Import) \
                 else [node.module or ""]
-            assert not any(n == "studies" or n.startswith("studies.") for n in names), path
+            if any(n == "studies" or n.startswith("studies.") for n in names):
+                return True
+        if isinstance(node, ast.Call):
+            func = node.func
+            name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
+            on_path = isinstance(func, ast.Attribute) and ast.unparse(func.value) == "sys.path"
+            if (on_path and name in ("insert", "append")) or \
+                    name in ("spec_from_file_location", "run_path"):
+                if any(isinstance(c, ast.Constant) and c.value == "studies"
+                       for arg in node.args for c in ast.walk(arg)):
+                    return True
+    return False
+
+
+def test_the_scan_sees_a_study_import():
+    assert _loads_a_study(ast.parse('sys.path.insert(0, str(ROOT / "studies"))'))
+    assert _loads_a_study(ast.parse("from studies import table3"))
+    assert not _loads_a_study(ast.parse('subprocess.run([sys.executable, ROOT / "studies"])'))
+
+
+def test_the_tests_do_not_import_studies():
+    loading = sorted(path.name for path in (ROOT / "tests").rglob("*.py")
+                     if _loads_a_study(ast.parse(path.read_text())))
+    assert set(loading) <= STUDY_IMPORTS_LEFT, loading

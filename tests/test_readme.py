@@ -36,17 +36,11 @@ def test_readme_results_block_is_the_studys_table():
     assert block.count("| UDDS |") == block.count("| HWFET |") >= 4
 
 
-def test_readme_results_study_quick_mode(tmp_path):
-    import importlib.util
-
+def test_readme_results_study_quick_mode(run_quick_study):
     import pandas as pd
 
-    spec = importlib.util.spec_from_file_location("readme_results",
-                                                  ROOT / "studies" / "readme_results.py")
-    study = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(study)
-    assert study.main(["--quick", "--out", str(tmp_path)]) == 0
-    table = pd.read_csv(tmp_path / "table.csv")
+    out = run_quick_study("readme_results", timeout_s=900)
+    table = pd.read_csv(out / "table.csv")
     assert set(table["strategy"]) == {"ecms", "adaptive-ecms", "launch-reserve-ecms",
                                       "ecms-oracle", "dp", "nlp"}
     assert set(table["cycle"]) == {"UDDS", "HWFET"}
@@ -56,4 +50,4 @@ def test_readme_results_study_quick_mode(tmp_path):
     ok = table[table.status == "ok"]
     away = ok[(ok.soc_final - ok.soc_initial).abs() > 1e-3]
     assert away["soc_correction_method"].isin(["dp-rerun", "dp-cost-to-go"]).all()
-    assert (tmp_path / "table.md").read_text().count("|") > 20
+    assert (out / "table.md").read_text().count("|") > 20

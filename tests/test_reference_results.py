@@ -1,9 +1,17 @@
 """Behaviour is pinned: the README results table, Table 3 and the quick sweep reproduce the
-numbers in ``tests/reference/behaviour.json`` to 1e-9 relative.
+numbers in ``tests/reference/behaviour.json`` to a tolerance that means something:
+1e-6 relative for DP and ECMS (far below any difference a user reads, far above the
+round-off of a new numpy or BLAS), 1e-4 for the NLP (Ipopt's path depends on MUMPS and
+BLAS; its tolerance is 1e-6 on the scaled problem); statuses exactly (docs/benchmarks.md).
 
 A refactor must leave them unchanged. A change of the physics or of a strategy that moves
 them on purpose rewrites the file (``python tests/test_reference_results.py --write``) in
 the same commit, and the commit message and the docs say which numbers moved and why.
+The cases run full cycles: they are behind the ``integration`` marker (``.ci/run`` runs
+them; ``python -m pytest -m integration`` here). They use the package only: the README's
+table is every registered strategy on UDDS and HWFET from SOC 0.6 at its defaults, as
+``studies/readme_results.py`` runs them; Table 3 is tuned ECMS with each loss model from
+the paper's initial SOCs, as ``studies/table3.py`` runs it.
 """
 
 from __future__ import annotations
@@ -11,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import tempfile
 from pathlib import Path
 
@@ -19,34 +26,43 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = Path(__file__).resolve().parent / "reference" / "behaviour.json"
-RTOL = 1e-9
+#: Relative tolerance of a pinned number: Ipopt's results (the NLP), everything else.
+RTOL_IPOPT = 1e-4
+RTOL = 1e-6
 KEYS = ("fuel_g", "soc_final", "status")
+#: The README's initial SOC; Table 3's, per cycle (the paper's).
+README_SOC = 0.6
+TABLE3_SOC = {"HWFET": 0.63, "UDDS": 0.605}
+
+
+def _row(result) -> dict:
+    return {k: result.summary[k] for k in KEYS}
 
 
 def _readme_rows() -> dict:
-    sys.path.insert(0, str(ROOT / "studies"))
-    try:
-        import readme_results
-    finally:
-        sys.path.pop(0)
-    table, _ = readme_results.run(quick=False)
-    return {f"{r.cycle}/{r.strategy}": {k: getattr(r, k) for k in KEYS}
-            for r in table.itertuples()}
+    from psfhv_opt import default_params, load_cycle
+    from psfhv_opt.strategies import STRATEGIES, run_strategy
+
+    params = default_params()
+    return {f"{cycle}/{name}": _row(run_strategy(name, params, load_cycle(cycle), README_SOC))
+            for cycle in ("UDDS", "HWFET") for name in STRATEGIES}
 
 
 def _table3_rows() -> dict:
-    sys.path.insert(0, str(ROOT / "studies"))
-    try:
-        import table3
-    finally:
-        sys.path.pop(0)
+    import dataclasses
+
+    from psfhv_opt import default_params, load_cycle
+    from psfhv_opt.strategies import ecms
+
+    base = default_params()
     rows = {}
-    for loss_model in table3.LOSS_MODELS:
-        for cycle in ("HWFET", "UDDS"):
-            _, result = table3.run_case(cycle, loss_model, quick=False)
-            s = result.summary
-            rows[f"{cycle}/{loss_model}"] = {**{k: s[k] for k in KEYS},
-                                             "equivalence_factor": s["diagnostics"]["equivalence_factor"]}
+    for loss_model in ("throughput", "lumped"):
+        params = dataclasses.replace(base, transmission=dataclasses.replace(
+            base.transmission, loss_model=loss_model))
+        for cycle, soc in TABLE3_SOC.items():
+            result = ecms.solve(params, load_cycle(cycle), soc)
+            rows[f"{cycle}/{loss_model}"] = {
+                **_row(result), "equivalence_factor": result.diagnostics["equivalence_factor"]}
     return rows
 
 
@@ -78,6 +94,11 @@ def compute(case: str) -> dict:
     return {name: {k: _plain(v) for k, v in row.items()} for name, row in CASES[case]().items()}
 
 
+def rtol(name: str) -> float:
+    """The tolerance of a row: Ipopt's (a row of the NLP) or DP's and ECMS's."""
+    return RTOL_IPOPT if name.endswith("/nlp") else RTOL
+
+
 def _assert_same(case: str, got: dict, want: dict) -> None:
     assert sorted(got) == sorted(want), f"{case}: rows differ: {sorted(got)} vs {sorted(want)}"
     for name, row in want.items():
@@ -85,13 +106,30 @@ def _assert_same(case: str, got: dict, want: dict) -> None:
             actual = got[name][key]
             where = f"{case} {name} {key}"
             if isinstance(expected, float):
-                assert actual is not None and math.isclose(actual, expected, rel_tol=RTOL,
+                assert actual is not None and math.isclose(actual, expected, rel_tol=rtol(name),
                                                            abs_tol=1e-12), \
                     f"{where}: {actual!r} != reference {expected!r}"
             else:
                 assert actual == expected, f"{where}: {actual!r} != reference {expected!r}"
 
 
+def test_the_tolerances_tell_a_change_from_round_off():
+    want = {"UDDS/dp": {"fuel_g": 579.0, "status": "ok"},
+            "UDDS/nlp": {"fuel_g": 578.0, "status": "ok"}}
+    _assert_same("x", {"UDDS/dp": {"fuel_g": 579.0 * (1 + 5e-7), "status": "ok"},
+                       "UDDS/nlp": {"fuel_g": 578.0 * (1 + 5e-5), "status": "ok"}}, want)
+    with pytest.raises(AssertionError, match="UDDS/dp fuel_g"):
+        _assert_same("x", {"UDDS/dp": {"fuel_g": 579.0 * (1 + 2e-6), "status": "ok"},
+                           "UDDS/nlp": {"fuel_g": 578.0, "status": "ok"}}, want)
+    with pytest.raises(AssertionError, match="UDDS/nlp fuel_g"):
+        _assert_same("x", {"UDDS/dp": {"fuel_g": 579.0, "status": "ok"},
+                           "UDDS/nlp": {"fuel_g": 578.0 * (1 + 2e-4), "status": "ok"}}, want)
+    with pytest.raises(AssertionError, match="status"):
+        _assert_same("x", {"UDDS/dp": {"fuel_g": 579.0, "status": "failed"},
+                           "UDDS/nlp": {"fuel_g": 578.0, "status": "ok"}}, want)
+
+
+@pytest.mark.integration
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_reproduces_reference(case):
     reference = json.loads(REFERENCE.read_text())
