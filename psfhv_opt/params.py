@@ -16,6 +16,12 @@ from dataclasses import dataclass, field
 from numbers import Integral, Real
 
 __all__ = [
+    "DesignParameter",
+    "DESIGN_PARAMETERS",
+    "SYMBOLIC_DESIGN_PARAMETERS",
+    "design_parameter",
+    "design_values",
+    "with_design_values",
     "GearDesign",
     "Vehicle",
     "Engine",
@@ -70,15 +76,72 @@ def _require_sane(owner: str, limits: dict[str, float], **values: float) -> None
 
 
 # Upper sanity bounds per field (lower bound 0, exclusive); docs/assumptions.md.
-_DESIGN_LIMITS = {"k1": 0.999, "k2": 0.999, "k3": 0.999, "k_fd": 20.0, "k_fw": 100.0,
-                  "n_min": 20.0, "n_max": 20.0, "dn_max_per_s": 1000.0}
+@dataclass(frozen=True)
+class DesignParameter:
+    """One design parameter: where it lives in a :class:`PSFHV`, its unit, the range a
+    value may take, and whether the model may take it as a symbol (CasADi, JAX).
+
+    ``name`` is the one name the project uses for it (design files, sweeps and their
+    tables, the co-design, the compiled path): a :class:`GearDesign` field by its bare name
+    (``k1``), a field of any other section as ``section.field``
+    (``flywheel.inertia_kg_m2``).
+    """
+
+    name: str
+    unit: str
+    bounds: tuple[float, float]  # a value must lie in (lower, upper]: the sanity range
+    symbolic: bool  # PSFHV.symbolic may replace it (the model never branches on it)
+    description: str
+
+    @property
+    def section(self) -> str:
+        return self.name.rpartition(".")[0] or "design"
+
+    @property
+    def field(self) -> str:
+        return self.name.rpartition(".")[2]
+
+    def value(self, params: "PSFHV"):
+        """Its value (a number, or a symbol) in ``params``."""
+        return getattr(getattr(params, self.section), self.field)
+
+
+#: The design parameters, by name (the registry: a new design parameter is a field of its
+#: section's dataclass and a row here).
+DESIGN_PARAMETERS: dict[str, DesignParameter] = {p.name: p for p in (
+    DesignParameter("k1", "-", (0.0, 0.999), True, "PGS 1 ratio z_sun/z_ring (Table 2)"),
+    DesignParameter("k2", "-", (0.0, 0.999), True, "PGS 2 ratio z_sun/z_ring (Table 2)"),
+    DesignParameter("k3", "-", (0.0, 0.999), True, "PGS 3 ratio z_sun/z_ring (Table 2)"),
+    DesignParameter("k_fd", "-", (0.0, 20.0), True, "final-drive reduction (Table 2)"),
+    DesignParameter("k_fw", "-", (0.0, 100.0), True, "flywheel reduction (Table 2)"),
+    DesignParameter("n_min", "-", (0.0, 20.0), False, "lowest CVT ratio (Table 2)"),
+    DesignParameter("n_max", "-", (0.0, 20.0), False, "highest CVT ratio (Table 2)"),
+    DesignParameter("dn_max_per_s", "1/s", (0.0, 1000.0), False,
+                    "CVT shift-rate limit (assumption A7)"),
+    DesignParameter("flywheel.inertia_kg_m2", "kg m^2", (0.0, 100.0), True,
+                    "flywheel rotor inertia (Table 2)"),
+)}
+
+
+def design_parameter(name: str) -> DesignParameter:
+    """The registered design parameter ``name``; ValueError naming the allowed ones."""
+    if name not in DESIGN_PARAMETERS:
+        raise ValueError(f"design parameter {name!r}: allowed are {list(DESIGN_PARAMETERS)}")
+    return DESIGN_PARAMETERS[name]
+
+
+def _section_limits(section: str) -> dict[str, float]:
+    return {p.field: p.bounds[1] for p in DESIGN_PARAMETERS.values() if p.section == section}
+
+
+_DESIGN_LIMITS = _section_limits("design")
 _VEHICLE_LIMITS = {"mass_kg": 1e5, "drag_coefficient": 2.0, "frontal_area_m2": 20.0,
                    "wheel_radius_m": 2.0, "air_density_kg_m3": 3.0}
 _ENGINE_LIMITS = {"inertia_kg_m2": 20.0, "power_max_w": 2e6, "speed_power_max_rpm": 3e4,
                   "torque_max_nm": 1e5, "speed_torque_max_rpm": 3e4, "torque_low_end_nm": 1e5,
                   "speed_idle_rpm": 3e4, "speed_max_rpm": 3e4, "displacement_l": 50.0,
                   "speed_best_efficiency_rpm": 3e4}
-_FLYWHEEL_LIMITS = {"inertia_kg_m2": 100.0, "speed_max_rpm": 2e5}
+_FLYWHEEL_LIMITS = {**_section_limits("flywheel"), "speed_max_rpm": 2e5}
 _FUEL_LIMITS = {"lower_heating_value_j_per_kg": 1.5e8, "density_kg_per_l": 2.0}
 
 
@@ -321,8 +384,12 @@ def _check_type(section: str, f: dataclasses.Field, value) -> None:
             raise ValueError(f"{where}: must be a finite number")
 
 
-#: Design fields that :meth:`PSFHV.symbolic` may replace by symbols.
-SYMBOLIC_DESIGN_FIELDS = ("k1", "k2", "k3", "k_fd", "k_fw")
+#: The design parameters the model may take as symbols, in the registry's order (the
+#: order of a co-design vector and of the compiled path's traced design).
+SYMBOLIC_DESIGN_PARAMETERS = tuple(p.name for p in DESIGN_PARAMETERS.values() if p.symbolic)
+#: The :class:`GearDesign` fields among them (what :meth:`GearDesign.symbolic` takes).
+SYMBOLIC_DESIGN_FIELDS = tuple(p.field for p in DESIGN_PARAMETERS.values()
+                               if p.symbolic and p.section == "design")
 
 
 def _unchecked(instance, **changes):
@@ -373,11 +440,10 @@ class PSFHV:
         (``xp=``); numpy-only paths (the lean ``*_rates*`` functions, the strategies,
         :meth:`with_design`) need numbers.
         """
-        base = cls() if base is None else base
-        flywheel = base.flywheel if flywheel_inertia_kg_m2 is None else Flywheel.symbolic(
-            base.flywheel, inertia_kg_m2=flywheel_inertia_kg_m2)
-        return dataclasses.replace(base, design=GearDesign.symbolic(base.design, **ratios),
-                                   flywheel=flywheel)
+        values = dict(ratios)
+        if flywheel_inertia_kg_m2 is not None:
+            values["flywheel.inertia_kg_m2"] = flywheel_inertia_kg_m2
+        return with_design_values(cls() if base is None else base, values, symbolic=True)
 
     @property
     def inertia_fw_carrier_kg_m2(self) -> float:
@@ -429,3 +495,26 @@ class PSFHV:
 def default_params() -> PSFHV:
     """The paper's Table 2 design, with the documented assumptions for the gaps."""
     return PSFHV()
+
+
+def design_values(params: PSFHV, names=SYMBOLIC_DESIGN_PARAMETERS) -> tuple:
+    """The values (numbers or symbols) of the design parameters ``names`` in ``params``."""
+    return tuple(design_parameter(name).value(params) for name in names)
+
+
+def with_design_values(params: PSFHV, values, *, symbolic: bool = False) -> PSFHV:
+    """``params`` with the design parameters in ``values`` ({name: value}) replaced.
+
+    Numbers are validated as when a parameter set is built; with ``symbolic=True`` the
+    values may be CasADi or JAX symbols, only parameters that may be symbolic are allowed,
+    and their checks are skipped (see :meth:`PSFHV.symbolic`)."""
+    by_section: dict[str, dict] = {}
+    for name, value in dict(values).items():
+        parameter = design_parameter(name)
+        if symbolic and not parameter.symbolic:
+            raise ValueError(f"design parameter {name!r} cannot be symbolic; allowed: "
+                             f"{list(SYMBOLIC_DESIGN_PARAMETERS)}")
+        by_section.setdefault(parameter.section, {})[parameter.field] = value
+    replace = _unchecked if symbolic else dataclasses.replace
+    return dataclasses.replace(params, **{section: replace(getattr(params, section), **changes)
+                                          for section, changes in by_section.items()})

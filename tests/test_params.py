@@ -70,3 +70,47 @@ def test_flywheel_brake_limits_and_standstill_charging_defaults(tmp_path):
         default_params(), flywheel=Flywheel(brake_power_max_w=1e9, brake_energy_max_j=2e5),
         vehicle=Vehicle(standstill_charging=True))
     assert load_design(write_design(params, tmp_path / "design.toml")) == params
+
+
+def test_the_design_parameter_registry_is_the_one_list():
+    """One registry (path, unit, bounds, may be symbolic); every other list derives from it."""
+    from psfhv_opt.codesign.space import DESIGN_FIELDS as CODESIGN_FIELDS, UNITS
+    from psfhv_opt.compiled.model import DESIGN_FIELDS as COMPILED_FIELDS
+    from psfhv_opt.params import (DESIGN_PARAMETERS, SYMBOLIC_DESIGN_PARAMETERS, PSFHV,
+                                  design_values)
+    from psfhv_opt.strategies.nlp.modes import DESIGN_FIELDS as NLP_FIELDS
+    from psfhv_opt.sweep.design_sets import short_name
+
+    assert CODESIGN_FIELDS == COMPILED_FIELDS == NLP_FIELDS == SYMBOLIC_DESIGN_PARAMETERS
+    assert SYMBOLIC_DESIGN_PARAMETERS == ("k1", "k2", "k3", "k_fd", "k_fw",
+                                          "flywheel.inertia_kg_m2")
+    for name, parameter in DESIGN_PARAMETERS.items():
+        assert short_name(name) == name  # the sweep's names are the registry's
+        assert UNITS.get(name, parameter.unit) == parameter.unit
+        lo, hi = parameter.bounds
+        value = parameter.value(PSFHV())
+        assert lo < value <= hi, name
+        # the upper bound is the validation's: just above it is an error naming the path
+        with pytest.raises(ValueError, match=rf"{parameter.section}\.{parameter.field} = "):
+            PSFHV.from_dict({parameter.section: {parameter.field: hi * 1.001}})
+    assert design_values(PSFHV(), ("k_fd", "flywheel.inertia_kg_m2")) == (2.22, 0.054)
+
+
+def test_with_design_values_checks_numbers_and_takes_only_symbolic_parameters_as_symbols():
+    import casadi as ca
+
+    from psfhv_opt.params import PSFHV, with_design_values
+
+    base = PSFHV()
+    changed = with_design_values(base, {"k_fd": 2.5, "flywheel.inertia_kg_m2": 0.06})
+    assert changed.design.k_fd == 2.5 and changed.flywheel.inertia_kg_m2 == 0.06
+    with pytest.raises(ValueError, match="design.k1 = "):
+        with_design_values(base, {"k1": 1.5})
+    with pytest.raises(ValueError, match="allowed are"):
+        with_design_values(base, {"flywheel_inertia_kg_m2": 0.06})
+    symbol = ca.SX.sym("inertia")
+    symbolic = with_design_values(base, {"flywheel.inertia_kg_m2": symbol}, symbolic=True)
+    assert symbolic.flywheel.inertia_kg_m2 is symbol
+    assert PSFHV.symbolic(base, flywheel_inertia_kg_m2=symbol) == symbolic
+    with pytest.raises(ValueError, match="cannot be symbolic"):
+        with_design_values(base, {"n_max": symbol}, symbolic=True)

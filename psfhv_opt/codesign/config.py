@@ -217,6 +217,20 @@ def _dp(where: str, table: dict, default: dict) -> dict:
     return out
 
 
+def _flat(table):
+    """A table whose dotted keys TOML nested (``flywheel.inertia_kg_m2 = ...`` is
+    ``{"flywheel": {"inertia_kg_m2": ...}}``) with the dotted names back: the registry's."""
+    if not isinstance(table, dict):
+        return table
+    out = {}
+    for key, value in table.items():
+        if isinstance(value, dict):
+            out.update({f"{key}.{inner}": v for inner, v in value.items()})
+        else:
+            out[key] = value
+    return out
+
+
 def config_from_dict(data: dict, root: Path | None = None) -> CodesignConfig:
     """Validate a parsed config; ``root`` resolves a relative ``base_design`` path."""
     _keys("top level", data, ("codesign", "bounds", "constraints", "outer", "dp", "verify",
@@ -229,7 +243,7 @@ def config_from_dict(data: dict, root: Path | None = None) -> CodesignConfig:
     if head.get("base_design"):
         path = Path(head["base_design"])
         base = load_design(root / path if root is not None and not path.is_absolute() else path)
-    bounds = data.get("bounds")
+    bounds = _flat(data.get("bounds"))
     if not isinstance(bounds, dict) or not bounds:
         raise ValueError(f"[bounds] must name one or more of {list(DESIGN_FIELDS)} with "
                          "[low, high]")
@@ -245,6 +259,7 @@ def config_from_dict(data: dict, root: Path | None = None) -> CodesignConfig:
         raise ValueError("starts must be an array of tables: [[starts]]")
     parsed = []
     for i, entry in enumerate(starts):
+        entry = _flat(entry)
         if not isinstance(entry, dict):
             raise ValueError(f"starts[{i}] = {entry!r}: must be a table")
         _keys(f"starts[{i}]", entry, ("name",) + space.fields)

@@ -2,50 +2,41 @@
 and the map between the vector and a parameter set.
 
 A design vector theta holds the free fields of :data:`DESIGN_FIELDS` (gear ratios k1, k2,
-k3 [-], final drive k_fd [-], flywheel reduction k_fw [-], flywheel inertia [kg m^2]) in
-that order. The NLP works on the scaled vector z = theta / reference (reference = the
+k3 [-], final drive k_fd [-], flywheel reduction k_fw [-], flywheel inertia
+``flywheel.inertia_kg_m2`` [kg m^2]: the design parameters of :mod:`psfhv_opt.params` that
+may be symbolic, by their registry names) in that order. The NLP works on the scaled vector z = theta / reference (reference = the
 base design's values), so that every component is near 1.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from psfhv_opt import kinematics
-from psfhv_opt.params import PSFHV
-from psfhv_opt.strategies.nlp.modes import DESIGN_FIELDS
+from psfhv_opt.params import (DESIGN_PARAMETERS, PSFHV, SYMBOLIC_DESIGN_PARAMETERS,
+                              with_design_values)
+from psfhv_opt.params import design_values as _registry_values
+
+#: The design parameters the co-design may free (the registry's symbolic ones).
+DESIGN_FIELDS = SYMBOLIC_DESIGN_PARAMETERS
 
 __all__ = ["DESIGN_FIELDS", "DesignSpace", "design_values", "with_values", "UNITS"]
 
-#: Unit of each design field (for tables and the sensitivity output).
-UNITS = {"k1": "-", "k2": "-", "k3": "-", "k_fd": "-", "k_fw": "-",
-         "flywheel_inertia_kg_m2": "kg m^2"}
+#: Unit of each design field (for tables and the sensitivity output), from the registry.
+UNITS = {name: DESIGN_PARAMETERS[name].unit for name in DESIGN_FIELDS}
 
 
 def design_values(params: PSFHV, fields=DESIGN_FIELDS) -> np.ndarray:
     """The values of design ``fields`` in a numeric parameter set."""
-    out = []
-    for name in fields:
-        if name == "flywheel_inertia_kg_m2":
-            out.append(params.flywheel.inertia_kg_m2)
-        else:
-            out.append(getattr(params.design, name))
-    return np.asarray(out, dtype=float)
+    return np.asarray(_registry_values(params, tuple(fields)), dtype=float)
 
 
 def with_values(params: PSFHV, fields, values) -> PSFHV:
     """A numeric parameter set with design ``fields`` set to ``values`` (validated)."""
-    changes = {name: float(v) for name, v in zip(fields, values)}
-    inertia = changes.pop("flywheel_inertia_kg_m2", None)
-    out = params.with_design(**changes) if changes else params
-    if inertia is not None:
-        out = dataclasses.replace(out, flywheel=dataclasses.replace(out.flywheel,
-                                                                    inertia_kg_m2=inertia))
-    return out
+    return with_design_values(params, {name: float(v) for name, v in zip(fields, values)})
 
 
 @dataclass(frozen=True)

@@ -13,47 +13,42 @@ spin-loss curves (CSV) are not supported here: :func:`check_supported` says so.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from psfhv_opt import powertrain as pt
 from psfhv_opt.backend import jax_namespace
-from psfhv_opt.params import GearDesign, PSFHV
+from psfhv_opt.params import (PSFHV, SYMBOLIC_DESIGN_PARAMETERS, design_values,
+                              with_design_values)
 
 __all__ = ["DESIGN_FIELDS", "design_vector", "static_base", "traced_params",
            "check_supported", "c3_demand", "start_speeds", "engine_on_rates", "engine_off_rates",
            "held_ratios", "held_rates"]
 
-#: Design values that are inputs of the compiled programs (not constants): the gear
-#: ratios k1, k2, k3, k_fd, k_fw [-] and the flywheel inertia [kg m^2], in this order.
-DESIGN_FIELDS = ("k1", "k2", "k3", "k_fd", "k_fw", "flywheel_inertia_kg_m2")
+#: Design values that are inputs of the compiled programs (not constants): the design
+#: parameters that may be symbolic (the gear ratios k1, k2, k3, k_fd, k_fw [-] and the
+#: flywheel inertia [kg m^2]), in the registry's order (psfhv_opt.params).
+DESIGN_FIELDS = SYMBOLIC_DESIGN_PARAMETERS
 
-_REFERENCE = GearDesign()
+_REFERENCE = dict(zip(DESIGN_FIELDS, design_values(PSFHV(), DESIGN_FIELDS)))
 
 
 def design_vector(params: PSFHV) -> np.ndarray:
-    """The values of :data:`DESIGN_FIELDS` of a numeric parameter set (float64, shape (6,))."""
-    d = params.design
-    return np.array([d.k1, d.k2, d.k3, d.k_fd, d.k_fw, params.flywheel.inertia_kg_m2])
+    """The values of :data:`DESIGN_FIELDS` of a numeric parameter set (float64, one each)."""
+    return np.array(design_values(params, DESIGN_FIELDS), dtype=float)
 
 
 def static_base(params: PSFHV) -> PSFHV:
     """``params`` with the :data:`DESIGN_FIELDS` set to the paper's values: the part of a
     parameter set that a compiled program holds as constants (hashable, so that programs
     are cached per static part and not per design)."""
-    design = dataclasses.replace(params.design, k1=_REFERENCE.k1, k2=_REFERENCE.k2,
-                                 k3=_REFERENCE.k3, k_fd=_REFERENCE.k_fd, k_fw=_REFERENCE.k_fw)
-    reference_inertia = type(params.flywheel)().inertia_kg_m2
-    flywheel = dataclasses.replace(params.flywheel, inertia_kg_m2=reference_inertia)
-    return dataclasses.replace(params, design=design, flywheel=flywheel)
+    return with_design_values(params, _REFERENCE)
 
 
 def traced_params(base: PSFHV, design) -> PSFHV:
     """``base`` with the :data:`DESIGN_FIELDS` taken from ``design`` (a traced vector of
-    six values), for the model's functions under ``jax.jit``."""
-    ratios = {name: design[i] for i, name in enumerate(DESIGN_FIELDS[:5])}
-    return PSFHV.symbolic(base, flywheel_inertia_kg_m2=design[5], **ratios)
+    values, one per field), for the model's functions under ``jax.jit``."""
+    return with_design_values(base, {name: design[i] for i, name in enumerate(DESIGN_FIELDS)},
+                              symbolic=True)
 
 
 def check_supported(params: PSFHV) -> None:

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from psfhv_opt.params import DESIGN_PARAMETERS
 from psfhv_opt.strategies.registry import REFERENCE, STRATEGIES
 from psfhv_opt.sweep.config import PERFORMANCE
 from psfhv_opt.sweep.store import ResultStore
@@ -121,6 +122,12 @@ def pareto_front(points: pd.DataFrame, x: str, y: str) -> pd.DataFrame:
     return pts.loc[keep]
 
 
+def _axis_label(name: str) -> str:
+    """A swept parameter with its unit (the registry's, for a design parameter)."""
+    parameter = DESIGN_PARAMETERS.get(name)
+    return f"{name} [{parameter.unit}]" if parameter is not None else name
+
+
 def _param_grid(fields: list[str]):
     import matplotlib.pyplot as plt
 
@@ -144,7 +151,7 @@ def _plot_gap(gap: pd.DataFrame, fields: list[str], path: Path,
         for cycle, group in data.groupby("cycle"):
             ax.scatter(group[name], group["gap_pct"], s=14, alpha=0.7, label=cycle)
         ax.axhline(0.0, color="0.5", lw=0.8)
-        ax.set_xlabel(f"{name} [-]" if "." not in name else name)
+        ax.set_xlabel(_axis_label(name))
         ax.set_ylabel(f"{strategy} fuel above DP [%]")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, title="cycle", title_fontsize=8)
@@ -166,7 +173,7 @@ def _plot_fuel(table: pd.DataFrame, fields: list[str], path: Path) -> Path | Non
         for (cycle, strategy), group in data.groupby(["cycle", "strategy"]):
             ax.scatter(group[name], group["fuel_l_per_100km"], s=12, alpha=0.6,
                        label=f"{strategy} {cycle}")
-        ax.set_xlabel(f"{name} [-]" if "." not in name else name)
+        ax.set_xlabel(_axis_label(name))
         ax.set_ylabel("fuel consumption [L/100 km]")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)

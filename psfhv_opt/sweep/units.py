@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 
 from psfhv_opt import kinematics
-from psfhv_opt.params import PSFHV
+from psfhv_opt.params import DESIGN_PARAMETERS, PSFHV
 from psfhv_opt.sweep.config import NO_CYCLE, PERFORMANCE, CycleSpec, Study
 from psfhv_opt.sweep.design_sets import SECTIONS, apply_design, canonical_field
 from psfhv_opt.sweep.keys import canonical_json, cycle_sha256, file_sha256, stable_hash
@@ -21,7 +21,9 @@ from psfhv_opt.sweep.keys import canonical_json, cycle_sha256, file_sha256, stab
 __all__ = ["WorkUnit", "schema_columns", "screen", "design_rows", "build_units",
            "METRIC_KEYS", "PERFORMANCE_KEYS", "DESIGN_FIELDS"]
 
-DESIGN_FIELDS = tuple(f.name for f in dataclasses.fields(PSFHV().design))
+#: The design parameters by their registry names (psfhv_opt.params.DESIGN_PARAMETERS): a
+#: swept name is one of these or any other ``section.field``.
+DESIGN_FIELDS = tuple(DESIGN_PARAMETERS)
 #: Summary entries every strategy row carries (NaN where a run gives none).
 METRIC_KEYS = ("fuel_g", "fuel_l", "fuel_economy_km_per_l", "fuel_l_per_100km", "distance_km",
                "duration_s", "soc_initial", "soc_final", "engine_on_fraction",

@@ -7,7 +7,7 @@ from psfhv_opt.codesign.problem import CycleTerm
 
 #: The box of studies/codesign.toml.
 BOUNDS = {"k1": [0.31, 0.43], "k2": [0.56, 0.70], "k3": [0.31, 0.39], "k_fd": [1.9, 2.55],
-          "k_fw": [5.0, 6.9], "flywheel_inertia_kg_m2": [0.0486, 0.0594]}
+          "k_fw": [5.0, 6.9], "flywheel.inertia_kg_m2": [0.0486, 0.0594]}
 
 
 @pytest.fixture(scope="session")

@@ -76,7 +76,7 @@ def test_sensitivity_json(tmp_path, udds, capsys):
     assert code == 0 and payload["status"] == "ok"
     rows = payload["rows"]
     assert {r["parameter"] for r in rows} == {"k1", "k2", "k3", "k_fd", "k_fw",
-                                               "flywheel_inertia_kg_m2"}
+                                               "flywheel.inertia_kg_m2"}
     for r in rows:
         assert set(r) >= {"dfuel_g_per_unit", "dfuel_l_per_100km_per_unit", "elasticity"}
     with pytest.raises(SystemExit):

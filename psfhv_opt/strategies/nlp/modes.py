@@ -31,7 +31,7 @@ from psfhv_opt import kinematics
 from psfhv_opt import powertrain as pt
 from psfhv_opt.backend import CasadiNamespace
 from psfhv_opt.components import engine as engine_model
-from psfhv_opt.params import PSFHV
+from psfhv_opt.params import PSFHV, SYMBOLIC_DESIGN_PARAMETERS, with_design_values
 from psfhv_opt.strategies.nlp.branches import BranchRecorder
 
 __all__ = ["MODES", "MODE_SPECS", "ModeSpec", "StepModel", "model_functions", "schedule_modes",
@@ -40,9 +40,9 @@ __all__ = ["MODES", "MODE_SPECS", "ModeSpec", "StepModel", "model_functions", "s
 
 #: The modes of a schedule, in the order their equations and rows are laid out.
 MODES = ("on", "off", "held", "release")
-#: Design parameters that may enter the step functions as an input (co-design): the
-#: ratios of :data:`psfhv_opt.params.SYMBOLIC_DESIGN_FIELDS` and the flywheel inertia.
-DESIGN_FIELDS = ("k1", "k2", "k3", "k_fd", "k_fw", "flywheel_inertia_kg_m2")
+#: Design parameters that may enter the step functions as an input (co-design): those of
+#: the registry that may be symbolic (:data:`psfhv_opt.params.SYMBOLIC_DESIGN_PARAMETERS`).
+DESIGN_FIELDS = SYMBOLIC_DESIGN_PARAMETERS
 
 TORQUE_SCALE_NM = 100.0  # torque variables and torque rows are in units of 100 N m
 SPEED_SCALE_RAD_S = 100.0
@@ -59,9 +59,8 @@ def design_parameters(params: PSFHV, fields, symbols) -> PSFHV:
         raise ValueError(f"design fields {unknown}: allowed are {list(DESIGN_FIELDS)}")
     if not fields:
         return params
-    values = {name: symbols[i] for i, name in enumerate(fields)}
-    inertia = values.pop("flywheel_inertia_kg_m2", None)
-    return PSFHV.symbolic(params, flywheel_inertia_kg_m2=inertia, **values)
+    return with_design_values(params, {name: symbols[i] for i, name in enumerate(fields)},
+                              symbolic=True)
 
 
 @dataclass(frozen=True)
