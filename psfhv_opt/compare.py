@@ -67,7 +67,7 @@ def compare_rows(params: PSFHV, cycle: DriveCycle, soc_initial: float,
                 dp_result = result
             if results is not None:
                 results[name] = result
-        except Exception as exc:  # a failing strategy is a row, not a crash
+        except Exception as exc:  # noqa: BLE001 - a failing strategy is a row, not a crash
             row.update(status=Status.ERROR,
                        message=f"{type(exc).__name__}: {exc}".splitlines()[0])
         else:
