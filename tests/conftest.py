@@ -14,11 +14,37 @@ from psfhv_opt.cycles import load_cycle  # noqa: E402
 from psfhv_opt.params import default_params  # noqa: E402
 
 
+#: The end-to-end runs that are integration tests beside the study scripts, the notebooks
+#: and the reference pins (marked where they are): a co-design of several rounds, a sweep
+#: killed and resumed across processes, a dask worker that dies, full cycles through every
+#: strategy. Each took 50-300 s on the loaded 2-core machine (docs/benchmarks.md, "The test
+#: suite"); the units they are built from keep their fast tests in the default suite.
+INTEGRATION = (
+    "tests/codesign/test_outer.py::",
+    "tests/codesign/test_cli.py::test_codesign_json_and_design_file",
+    "tests/compiled/test_dp.py::test_one_program_for_many_designs",
+    "tests/strategies/test_launch_reserve_ecms.py::"
+    "test_it_never_runs_the_flywheel_empty_on_the_fitting_cycles",
+    "tests/sweep/test_backends.py::test_dask_sweep_whose_only_worker_dies_stops_after_the_timeout",
+    "tests/sweep/test_runner.py::test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run",
+    "tests/sweep/test_store.py::test_a_corrupt_file_is_quarantined_and_its_units_run_again",
+    "tests/sweep/test_studies.py::test_quick_study_strategies_on_a_cycle_head",
+    "tests/sweep/test_studies.py::test_the_standard_cycles_study_runs_every_new_cycle",
+    "tests/test_cycles.py::test_compare_runs_us06_and_reports_where_each_strategy_stops",
+)
+
+
 def pytest_collection_modifyitems(config, items):
-    """A test that runs a study script (the ``run_quick_study`` fixture) is an integration
-    test: off in ``python -m pytest``, run by ``.ci/run`` (``-m integration``)."""
+    """A test that runs a study script (the ``run_quick_study`` fixture) or is listed in
+    :data:`INTEGRATION` is an integration test: off in ``python -m pytest``, run by
+    ``.ci/run`` (``-m integration``)."""
+    root = Path(__file__).resolve().parents[1]
     for item in items:
-        if "run_quick_study" in getattr(item, "fixturenames", ()):
+        path = Path(str(item.fspath)).resolve()
+        nodeid = f"{path.relative_to(root).as_posix()}::{item.name}" \
+            if path.is_relative_to(root) else item.nodeid
+        if "run_quick_study" in getattr(item, "fixturenames", ()) or \
+                nodeid.startswith(INTEGRATION):
             item.add_marker(pytest.mark.integration)
 
 

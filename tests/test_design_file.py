@@ -41,11 +41,15 @@ def test_partial_design_file_takes_defaults(tmp_path):
     assert loaded.vehicle == PSFHV().vehicle
 
 
-def test_params_re_exports_the_design_file_functions():
+def test_the_design_file_functions_live_on_the_data_floor_without_params_importing_them():
+    """params is below design_file (no circle): the names are design_file's, and the
+    package's top level re-exports the two a user needs."""
+    import psfhv_opt
     from psfhv_opt import design_file, params
 
-    for name in design_file.__all__:
-        assert getattr(params, name) is getattr(design_file, name)
+    assert all(not hasattr(params, name) for name in design_file.__all__)
+    assert psfhv_opt.load_design is design_file.load_design
+    assert psfhv_opt.write_design is design_file.write_design
 
 
 def test_read_toml_file_names_what_it_reads(tmp_path):
