@@ -272,7 +272,8 @@ class Result:
         return json_safe(self.summary)
 
     def save(self, path: str | Path) -> Path:
-        """Write the time series (``.parquet`` or ``.csv``) and the summary beside it (``.json``)."""
+        """Write the time series (``.parquet`` or ``.csv``) and the summary beside it
+        (``.json``)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         if path.suffix == ".parquet":

@@ -4,8 +4,9 @@ and the map between the vector and a parameter set.
 A design vector theta holds the free fields of :data:`DESIGN_FIELDS` (gear ratios k1, k2,
 k3 [-], final drive k_fd [-], flywheel reduction k_fw [-], flywheel inertia
 ``flywheel.inertia_kg_m2`` [kg m^2]: the design parameters of :mod:`psfhv_opt.params` that
-may be symbolic, by their registry names) in that order. The NLP works on the scaled vector z = theta / reference (reference = the
-base design's values), so that every component is near 1.
+may be symbolic, by their registry names) in that order. The NLP works on the scaled
+vector z = theta / reference (reference = the base design's values), so that every
+component is near 1.
 """
 
 from __future__ import annotations
