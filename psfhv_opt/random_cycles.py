@@ -1,15 +1,17 @@
 """Seeded random drive cycles: stop-and-go trapezoids, and creeping traffic on grades.
 
-* :func:`stop_and_go`: trapezoid legs (launch, cruise, stop) and stands. Each leg starts and ends at rest: a stand, a constant acceleration to its peak speed, a
-cruise, a constant deceleration back to rest. The ranges (:data:`DEFAULT_RANGES`) cover
-the urban and suburban driving of the EPA and WLTC cycles: peaks of 30-90 km/h,
-mean launch accelerations of 0.4-1.0 m/s^2 (UDDS peaks at 1.48 m/s^2 for a few seconds, its launches to 40-50 km/h average about 0.9 m/s^2) and decelerations of
-0.5-1.5 m/s^2. The same seed gives the same cycle on every machine
-(``numpy.random.default_rng``). These cycles test robustness: no strategy's parameters
-are fitted on them.
+* :func:`stop_and_go`: trapezoid legs (launch, cruise, stop) and stands. Each leg starts
+  and ends at rest: a stand, a constant acceleration to its peak speed, a cruise, a
+  constant deceleration back to rest. The ranges (:data:`DEFAULT_RANGES`) cover the urban
+  and suburban driving of the EPA and WLTC cycles: peaks of 30-90 km/h, mean launch
+  accelerations of 0.4-1.0 m/s^2 (UDDS peaks at 1.48 m/s^2 for a few seconds, its
+  launches to 40-50 km/h average about 0.9 m/s^2) and decelerations of 0.5-1.5 m/s^2.
 * :func:`creeping`: short cycles of creeping segments (0 < v < 3 km/h), short stops and
   drives, on piecewise-constant grades (:data:`CREEP_RANGES`, docs/assumptions.md R2):
   the states where a causal strategy finds dead ends (docs/ecms.md, "No dead ends").
+
+The same seed gives the same cycle on every machine (``numpy.random.default_rng``).
+These cycles test robustness: no strategy's parameters are fitted on them.
 """
 
 from __future__ import annotations

@@ -9,10 +9,14 @@ cycles):
 
 * beta: the median over DP's steps at or above 60 km/h of SOC / SOC_en(v);
 * s0: the median there of DP's costate in units of s (the slope of its cost-to-go,
-  :func:`psfhv_opt.strategies.ecms_oracle.costate_slope_g`).
+  :func:`psfhv_opt.strategies.ecms_oracle.costate_slope_g`);
+* R0, the reserve at rest (an energy, R0 E_max): by a fast routine without DP, the R0 of
+  :data:`RESERVES` with the least training cost, the law's fuel plus its final SOC
+  deficit valued at s0, sum_c [F_c + s0 (SOC_0 - SOC_end,c) E_max / LHV], with beta and s0
+  as found.
 
 The training set: seeded stop-and-go cycles (:func:`psfhv_opt.random_cycles.stop_and_go`),
-three urban (seeds 1000-1002, the default ranges) and two highway ones (seeds 2000-2001,
+six urban (seeds 1000-1005, the default ranges) and two highway ones (seeds 2000-2001,
 peaks 70-110 km/h, long cruises), from SOC 0.6, at the paper's design and at the
 co-design optimum (to show the ratios do not depend on the design).
 
@@ -44,14 +48,18 @@ SOC_INITIAL = 0.6
 HIGHWAY = {"peak_kmh": (70.0, 110.0), "cruise_s": (60.0, 240.0), "stand_s": (5.0, 20.0),
            "accel_mps2": (0.3, 0.8), "decel_mps2": (0.3, 1.0)}
 SPEED_FROM_KMH = 60.0
+URBAN_SEEDS = (1000, 1001, 1002, 1003, 1004, 1005)
+HIGHWAY_SEEDS = (2000, 2001)
+#: The reserves at rest [-] the fast routine tries (as SOC of the paper's flywheel).
+RESERVES = (0.0, 0.05, 0.1, 0.15, 0.2, 0.3)
 
 
 def training_set(quick: bool = False):
     """The fixed training cycles (name, DriveCycle)."""
-    cycles = [stop_and_go(seed) for seed in (1000, 1001, 1002)]
-    cycles += [stop_and_go(seed, legs=3, ranges=HIGHWAY) for seed in (2000, 2001)]
+    cycles = [stop_and_go(seed) for seed in URBAN_SEEDS]
+    cycles += [stop_and_go(seed, legs=3, ranges=HIGHWAY) for seed in HIGHWAY_SEEDS]
     if quick:
-        cycles = [cycles[0].head(200), cycles[3].head(300)]
+        cycles = [cycles[0].head(200), cycles[len(URBAN_SEEDS)].head(300)]
     return cycles
 
 
@@ -81,6 +89,21 @@ def ratios(params, cycle, soc_grid: int) -> dict:
             "costate_s": [float(x) for x in costate[np.isfinite(costate)]]}
 
 
+def reserve_costs(params, cycles, beta: float, s0: float) -> dict:
+    """The fast routine's training cost [g] of each reserve of :data:`RESERVES`."""
+    g_per_soc = params.flywheel.energy_max_j * 1e3 / params.fuel.lower_heating_value_j_per_kg
+    out = {}
+    for reserve in RESERVES:
+        law = dataclasses.replace(lr.law_for(params), neutral_factor=beta, s0=s0,
+                                  reserve_soc=reserve)
+        total = 0.0
+        for cycle in cycles:
+            s = lr.solve(params, cycle, SOC_INITIAL, law=law).summary
+            total += s["fuel_g"] + s0 * (SOC_INITIAL - s["soc_final"]) * g_per_soc
+        out[reserve] = total
+    return out
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--soc-grid", type=int, default=601)
@@ -108,12 +131,19 @@ def main(argv=None) -> int:
             print(name, cycle.name, rows[f"{name}|{cycle.name}"], flush=True)
     constants = {name: {"beta": float(np.median(p["beta"])), "s0": float(np.median(p["s0"])),
                         "steps": len(p["beta"])} for name, p in pooled.items()}
+    paper = constants["paper"]
+    costs = reserve_costs(base, training_set(args.quick), round(paper["beta"], 2),
+                          round(paper["s0"] / 0.05) * 0.05)
+    paper["reserve_costs_g"] = {str(k): v for k, v in costs.items()}
+    paper["reserve_soc"] = min(costs, key=costs.get)
     payload = {"soc_grid": grid, "soc_initial": SOC_INITIAL, "speed_from_kmh": SPEED_FROM_KMH,
                "constants": constants, "rows": rows,
                "load_average_1min": os.getloadavg()[0]}
     (out / "constants.json").write_text(json.dumps(payload, indent=1))
     for name, c in constants.items():
         print(f"{name}: beta = {c['beta']:.3f}, s0 = {c['s0']:.3f} ({c['steps']} steps)")
+    print("reserve at rest: training cost [g] " + ", ".join(
+        f"R0 {k}: {v:.1f}" for k, v in costs.items()) + f"; least at R0 = {paper['reserve_soc']}")
     return 0
 
 

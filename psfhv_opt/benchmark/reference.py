@@ -5,7 +5,7 @@ For one (design, cycle, initial SOC), :class:`DPReference` is the
 run that ends at SOC_f is brought to its initial SOC by D(SOC_0 -> SOC_0) - D(SOC_0 ->
 SOC_f), D the fuel of DP runs to those final SOCs) whose DP runs are kept as Result files
 (``.parquet`` time series + ``.json`` summary) in a cache folder. A cached run is reused
-only if its key matches: the SHA-256 of the full parameter set, the cycle's samples, the
+only under its key (the file name): the SHA-256 of the full parameter set, the cycle's samples, the
 initial and final SOC, DP's options and the source of the model and strategies
 (:func:`model_fingerprint`), so an edited model or DP runs again.
 """
@@ -64,16 +64,15 @@ class DPReference(EqualSocCorrection):
     def dp_run(self, soc_final: float) -> Result:
         if soc_final in self._results or self.cache_dir is None:
             return super().dp_run(soc_final)
-        key = self.key(soc_final)
-        path = self.cache_dir / f"dp-{key}.parquet"
+        # the file's name is the key: a file of another model, design, cycle or grid has
+        # another name
+        path = self.cache_dir / f"dp-{self.key(soc_final)}.parquet"
         if path.is_file() and path.with_suffix(".json").is_file():
             result = Result.load(path)
-            if result.summary.get("benchmark_key") == key:
-                self.cache_hits += 1
-                self._results[soc_final] = result
-                return result
+            self.cache_hits += 1
+            self._results[soc_final] = result
+            return result
         result = super().dp_run(soc_final)
-        result.summary["benchmark_key"] = key
         tmp = path.with_name(path.stem + ".tmp.parquet")
         result.save(tmp)  # written aside, then moved: an interrupted run leaves no half file
         tmp.with_suffix(".json").replace(path.with_suffix(".json"))

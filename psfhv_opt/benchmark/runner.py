@@ -28,7 +28,7 @@ from psfhv_opt.params import PSFHV
 from psfhv_opt.strategies import ecms_oracle
 from psfhv_opt.strategies.controlled import run_controller
 
-__all__ = ["benchmark", "score_run", "ROW_KEYS", "VERDICTS", "DP_OK"]
+__all__ = ["benchmark", "score_run", "flat_summary", "ROW_KEYS", "VERDICTS", "DP_OK"]
 
 VERDICTS = ("ok", "dead_end", "infeasible_for_dp_too", "error")
 #: DP statuses that count as "DP is feasible" (a coarse grid may miss its window by a
@@ -40,6 +40,14 @@ ROW_KEYS = ("controller", "design", "cycle", "cycle_kind", "soc_initial", "verdi
             "dp_fuel_g", "gap_to_dp_pct", "wall_s", "controller_s", "dp_wall_s")
 _ORACLE_KEYS = ("oracle_status", "oracle_fuel_g", "oracle_soc_final", "oracle_fuel_equal_soc_g",
                 "oracle_gap_to_dp_pct", "oracle_bounds")
+
+
+def flat_summary(summary) -> dict:
+    """A summary's top-level entries with its diagnostics beside them (plain values)."""
+    out = {k: v for k, v in summary.items() if k != "diagnostics"}
+    out.update({k: v for k, v in summary.get("diagnostics", {}).items() if k not in out})
+    out["status"] = str(out.get("status", ""))
+    return out
 
 
 def _safe(name: str) -> str:
@@ -54,7 +62,8 @@ def _dp_summary(reference: DPReference, export: Path | None) -> tuple[str, float
     if export is not None:
         result.save(export)
     summary = result.summary
-    return summary["status"], float(summary["fuel_g"]), float(summary.get("wall_s", math.nan))
+    return (str(summary["status"]), float(summary["fuel_g"]),
+            float(summary.get("wall_s", math.nan)))
 
 
 def score_run(summary: dict, reference: DPReference, dp_status: str, dp_fuel_g: float) -> dict:
@@ -65,7 +74,7 @@ def score_run(summary: dict, reference: DPReference, dp_status: str, dp_fuel_g: 
     initial SOC (a short cycle that cannot recharge), the gap is taken against DP's run
     to the run's own final SOC instead, (fuel - D(SOC_0 -> SOC_f)) / D(SOC_0 -> SOC_f),
     and ``soc_correction_method`` says so."""
-    status = summary.get("status")
+    status = str(summary.get("status"))
     out = {"verdict": "ok", "fuel_equal_soc_g": math.nan, "soc_correction_method": "",
            "gap_to_dp_pct": math.nan}
     if status == "error":
@@ -92,26 +101,29 @@ def score_run(summary: dict, reference: DPReference, dp_status: str, dp_fuel_g: 
     return out
 
 
-#: The oracle's final window [-] around the run's final SOC: it lands within it.
-ORACLE_SOC_TOL = 1e-4
+#: s [-] at which the SOC the oracle ends below the run's (inside DP's +-0.001 window)
+#: is charged: DP's median costate at speed (docs/ecms.md).
+ORACLE_SHORTFALL_S = 2.8
 
 
 def _oracle(params, cycle, soc_initial, summary, dp_options: dict, row: dict) -> dict:
-    """The policy oracle to the run's final SOC, and whether it bounds the run: its fuel,
-    charged for any SOC it ends below the run's at the largest factor (s = 10, ECMS's
-    s_max), is at most the run's."""
+    """The policy oracle to the run's final SOC (DP's window +-0.001 around it), and
+    whether it bounds the run: its fuel, charged for any SOC it ends below the run's at
+    :data:`ORACLE_SHORTFALL_S`, is at most the run's."""
     soc_final = min(max(float(summary["soc_final"]), 0.0), 1.0)
     grids = {k: v for k, v in dp_options.items() if k in ("soc_grid", "ratio_grid")}
-    s = ecms_oracle.solve(params, cycle, soc_initial, kind="policy", soc_final=soc_final,
-                          soc_final_tol=ORACLE_SOC_TOL,
-                          ratio_points=summary.get("ratio_points", 81) or 81, **grids).summary
+    s = flat_summary(ecms_oracle.solve(params, cycle, soc_initial, kind="policy",
+                                       soc_final=soc_final,
+                                       ratio_points=summary.get("ratio_points", 81) or 81,
+                                       **grids).summary)
     out = {"oracle_status": s["status"], "oracle_fuel_g": s["fuel_g"],
            "oracle_soc_final": s["soc_final"], "oracle_fuel_equal_soc_g": math.nan,
            "oracle_gap_to_dp_pct": math.nan, "oracle_bounds": None}
     if s["status"] != "ok":
         return out
     short = max(soc_final - float(s["soc_final"]), 0.0)
-    g_per_soc = 10.0 * params.flywheel.energy_max_j / params.fuel.lower_heating_value_j_per_kg * 1e3
+    g_per_soc = ORACLE_SHORTFALL_S * params.flywheel.energy_max_j \
+        / params.fuel.lower_heating_value_j_per_kg * 1e3
     at_run_soc = float(s["fuel_g"]) + short * g_per_soc
     out["oracle_bounds"] = bool(at_run_soc <= float(summary["fuel_g"]) + 1e-9)
     if math.isfinite(row.get("fuel_equal_soc_g") or math.nan):
@@ -156,9 +168,9 @@ def benchmark(controllers: dict[str, Callable], designs: list[tuple[str, PSFHV]]
             start = time.perf_counter()
             try:
                 controller = factory(params)
-                summary = run_controller(controller, params, cycle, soc_initial,
-                                         name=name).summary
-            except Exception as exc:  # a controller that cannot be built is a row
+                summary = flat_summary(run_controller(controller, params, cycle, soc_initial,
+                                                      name=name).summary)
+            except Exception as exc:  # noqa: BLE001 - a controller that cannot be built is a row
                 summary = {"status": "error", "fuel_g": math.nan, "soc_final": math.nan,
                            "message": f"{type(exc).__name__}: {exc}".splitlines()[0]}
             row = {"controller": name, "design": design_name, "cycle": cycle.name,

@@ -23,10 +23,10 @@ import pandas as pd
 from psfhv_opt import powertrain as pt
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
-from psfhv_opt.result import Result
+from psfhv_opt.result import Result, Status
 from psfhv_opt.strategies import ecms
 from psfhv_opt.strategies.ecms.candidates import (REGEN_FRACTIONS, admissible,
-                                                  evaluate_candidates, held_ratios)
+                                                  evaluate_candidates, held_ratios, is_held)
 from psfhv_opt.strategies.ecms.exact import stop_details
 from psfhv_opt.strategies.ecms.passes import EcmsPass
 
@@ -153,14 +153,15 @@ class _Run:
     """One controller's run over one cycle, a step at a time."""
 
     def __init__(self, controller, steps: StepCandidateSet, soc_initial: float, name: str,
-                 soc_final_target, extra) -> None:
+                 soc_final_target=None, diagnostics=None, correct_soc=None,
+                 started_s: float | None = None) -> None:
         if not (isinstance(soc_initial, (int, float)) and 0.0 <= soc_initial <= 1.0):
             raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
         if not callable(getattr(controller, "choose", None)):
             raise ValueError(f"controller {controller!r}: has no choose(state, candidates)")
         self.controller, self.steps, self.name = controller, steps, name
         self.soc_initial, self.soc_final_target = float(soc_initial), soc_final_target
-        self.extra = dict(extra or {})
+        self.diagnostics, self.correct_soc = diagnostics, correct_soc
         n = steps.n_steps
         self.choice = np.full(n, -1, dtype=int)
         self.soc = np.full(n + 1, np.nan)
@@ -168,7 +169,7 @@ class _Run:
         self.k, self.n_prev, self.fuel_g = 0, math.nan, 0.0
         self.stopped, self.reason, self.bound, self.error = -1, "", 0, ""
         self.t_controller = 0.0
-        self.start = time.perf_counter()
+        self.start = time.perf_counter() if started_s is None else started_s
         reset = getattr(controller, "reset", None)
         if callable(reset):
             reset(float(soc_initial))
@@ -190,7 +191,7 @@ class _Run:
         t0 = time.perf_counter()
         try:
             answer = self.controller.choose(state, candidates)
-        except Exception as exc:  # the controller's fault is a row, not a crash
+        except Exception as exc:  # noqa: BLE001 - the controller's fault is a row, not a crash
             self.stopped = k
             self.error = f"controller raised {type(exc).__name__}: {exc}".splitlines()[0]
             return
@@ -208,61 +209,65 @@ class _Run:
         self.n_prev = float(candidates.n_ratio[j])
         self.k += 1
 
+    def _diagnostics(self) -> dict:
+        given = self.diagnostics() if callable(self.diagnostics) else self.diagnostics
+        n = self.steps.n_steps
+        held = is_held(self.steps.grid, self.choice[self.choice >= 0])
+        return {**(given or {}), "controller_s": self.t_controller,
+                "held_steps": int(held.sum()), "ratio_points": self.steps.grid_points,
+                "infeasible_step": self.stopped if self.stopped >= 0 and not self.error
+                else None, **soc_summary(self.soc[:n + 1])}
+
     def result(self, replay: bool = True) -> Result:
         steps, cycle, n = self.steps, self.steps.cycle, self.steps.n_steps
-        if not replay and not self.error:
-            status = "ok" if self.stopped < 0 else "infeasible"
-            where = "" if self.stopped < 0 else \
-                f"step {self.stopped} (t = {cycle.time_s[self.stopped]:g} s): {self.reason}"
-            summary = {**self.extra, "cycle": cycle.name, "strategy": self.name,
-                       "status": status, "message": where, "fuel_g": self.fuel_g,
-                       "soc_initial": self.soc_initial,
-                       "soc_final": float(self.soc[self.k]), "controller_s": self.t_controller,
-                       "infeasible_step": self.stopped if self.stopped >= 0 else None,
-                       "replayed": False, **soc_summary(self.soc),
-                       "wall_s": time.perf_counter() - self.start}
-            return Result(pd.DataFrame({"soc": self.soc[:n]}), summary)
-        if self.error:
+        if self.error or not replay:
             k = self.stopped
-            summary = {**self.extra, "cycle": cycle.name, "strategy": self.name,
-                       "status": "error",
-                       "message": f"step {k} (t = {cycle.time_s[k]:g} s): {self.error}",
-                       "fuel_g": math.nan, "soc_initial": self.soc_initial,
-                       "soc_final": math.nan, "controller_s": self.t_controller,
-                       "infeasible_step": None, "wall_s": time.perf_counter() - self.start}
-            return Result(pd.DataFrame(), summary)
-        choice, soc = self.choice, self.soc
-        chosen = EcmsPass(math.nan, steps.grid, choice, soc, np.full(n, math.nan),
+            if self.error:
+                status = Status.ERROR
+                message = f"step {k} (t = {cycle.time_s[k]:g} s): {self.error}"
+            elif k >= 0:
+                status = Status.INFEASIBLE
+                message = f"step {k} (t = {cycle.time_s[k]:g} s): {self.reason}"
+            else:
+                status, message = Status.OK, ""
+            summary = {"cycle": cycle.name, "strategy": self.name, "status": status,
+                       "message": message,
+                       "fuel_g": math.nan if self.error else self.fuel_g,
+                       "soc_initial": self.soc_initial,
+                       "soc_final": math.nan if self.error else float(self.soc[self.k]),
+                       "wall_s": time.perf_counter() - self.start,
+                       "diagnostics": {**self._diagnostics(), "replayed": False}}
+            frame = pd.DataFrame() if self.error else pd.DataFrame({"soc": self.soc[:n]})
+            return Result(frame, summary)
+        chosen = EcmsPass(math.nan, steps.grid, self.choice, self.soc, np.full(n, math.nan),
                           stopped_at=self.stopped, reason=self.reason, soc_bound=self.bound,
                           held_n=held_ratios(steps.params, steps.demand, np.arange(n)))
-        extra = {**self.extra, "controller_s": self.t_controller,
-                 "held_steps": int(chosen.held()[choice >= 0].sum()),
-                 "infeasible_step": self.stopped if self.stopped >= 0 else None,
-                 "ratio_points": int(steps.grid_points), **soc_summary(soc)}
-        result = ecms.pass_result(steps.params, cycle, chosen, self.soc_initial,
-                                  strategy=self.name, extra=extra,
-                                  soc_final_target=self.soc_final_target,
-                                  soc_trajectory=soc if chosen.ok else None)
-        result.summary["wall_s"] = time.perf_counter() - self.start
-        return result
+        run = ecms.pass_replay(steps.params, cycle, chosen, self.soc_initial,
+                               soc_trajectory=self.soc if chosen.ok else None)
+        return run.result(strategy=self.name, diagnostics=self._diagnostics(),
+                          soc_final_target=self.soc_final_target, correct_soc=self.correct_soc,
+                          started_s=self.start)
 
 
 def run_controller(controller, params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
                    name: str = "controller", ratio_points: int = ecms.DEFAULT_RATIO_POINTS,
-                   soc_final_target: float | None = None, extra: dict | None = None,
-                   progress: bool = False) -> Result:
+                   soc_final_target: float | None = None, diagnostics=None, correct_soc=None,
+                   started_s: float | None = None, progress: bool = False) -> Result:
     """Drive ``cycle`` from ``soc_initial`` [-] with ``controller`` (an object with
     ``choose``; a fresh one per run, see :mod:`~psfhv_opt.benchmark.protocol`).
 
     Returns the replayed Result (strategy ``name``). Its status is ``ok``, ``infeasible``
-    (a step without admissible candidates: ``infeasible_step`` and the cause in
-    ``message``) or ``error`` (the controller raised or gave no valid index). The summary
-    adds the SOC summary, ``held_steps`` and ``controller_s``, the time spent in
-    ``choose``; ``extra`` entries are added to it, and ``soc_final_target`` [-] adds
-    ``soc_final_error``.
+    (a step without admissible candidates: the cause in ``message``) or ``error`` (the
+    controller raised or gave no valid index; no replay). The summary's diagnostics hold
+    the SOC summary (``soc_min``, ``soc_mean``, ``soc_max``), ``held_steps``,
+    ``infeasible_step`` and ``controller_s`` (the time spent in ``choose``), and
+    ``diagnostics`` (a dict, or a callable giving one after the run). ``soc_final_target``
+    [-], ``correct_soc`` and ``started_s`` go to the summary
+    (:meth:`psfhv_opt.simulation.Replay.result`).
     """
     steps = StepCandidateSet(params, cycle, ratio_points)
-    run = _Run(controller, steps, soc_initial, name, soc_final_target, extra)
+    run = _Run(controller, steps, soc_initial, name, soc_final_target, diagnostics,
+               correct_soc, started_s)
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -288,12 +293,12 @@ def run_controllers(controllers: list, params: PSFHV, cycles: list[DriveCycle],
 
     ``replay=False`` skips the forward replay: each Result then has the pass's own status,
     fuel (the sum of the chosen candidates') and SOC (``soc`` column), and
-    ``replayed = False`` in its summary."""
+    ``replayed = False`` in its diagnostics."""
     if len(controllers) != len(cycles):
         raise ValueError(f"{len(controllers)} controllers for {len(cycles)} cycles")
     names = names or ["controller"] * len(cycles)
     steps = [StepCandidateSet(params, c, ratio_points) for c in cycles]
-    runs = [_Run(c, s, soc_initial, n, None, None) for c, s, n in zip(controllers, steps, names)]
+    runs = [_Run(c, s, soc_initial, n) for c, s, n in zip(controllers, steps, names)]
     offsets = np.concatenate([[0], np.cumsum([s.n_steps for s in steps])])
     demand = pt.StepDemand(**{f: np.concatenate([np.asarray(getattr(s.demand, f)) for s in steps])
                               for f in pt.StepDemand.__dataclass_fields__})
@@ -302,7 +307,8 @@ def run_controllers(controllers: list, params: PSFHV, cycles: list[DriveCycle],
         going = [i for i, r in enumerate(runs) if r.running]
         if not going:
             break
-        rows = evaluate_candidates(params, demand, np.array([offsets[i] + runs[i].k for i in going]),
+        index = np.array([offsets[i] + runs[i].k for i in going])
+        rows = evaluate_candidates(params, demand, index,
                                    np.array([runs[i].soc[runs[i].k] for i in going]), grid)
         for j, i in enumerate(going):
             runs[i].advance(rows, j)

@@ -178,11 +178,10 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, kind: str = K
                  "dp_soc_grid": int(dp_values[0].nodes.size),
                  "dp_value_function_fuel_g": v0 if v0 < FEASIBLE_BELOW else math.inf,
                  "dp_backward_s": t_dp}
-        result = run_controller(PolicyOracle(dp_values), params, cycle, soc_initial,
-                                name="ecms-oracle", ratio_points=ratio_points,
-                                soc_final_target=target, extra=extra, progress=progress)
-        result.summary["wall_s"] = time.perf_counter() - start
-        return result
+        return run_controller(PolicyOracle(dp_values), params, cycle, soc_initial,
+                              name="ecms-oracle", ratio_points=ratio_points,
+                              soc_final_target=target, diagnostics=extra, started_s=start,
+                              progress=progress)
     demand = pt.cycle_demand(params, cycle)
     grid = ecms.ratio_grid(params, ratio_points)
     chosen = ecms.run_pass(params, demand, soc_initial, costate_factor(params, dp_values, span),
@@ -200,8 +199,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, kind: str = K
         "equivalence_factor_max": float(used.max()) if used.size else math.nan,
         "equivalence_factor_median": float(np.median(used)) if used.size else math.nan,
     }
-    result = ecms.pass_result(params, cycle, chosen, soc_initial, strategy="ecms-oracle",
-                              extra=extra, soc_final_target=target,
-                              soc_trajectory=chosen.soc if chosen.ok else None)
-    result.summary["wall_s"] = time.perf_counter() - start
-    return result
+    run = ecms.pass_replay(params, cycle, chosen, soc_initial,
+                           soc_trajectory=chosen.soc if chosen.ok else None)
+    return run.result(strategy="ecms-oracle", diagnostics=extra, soc_final_target=target,
+                      started_s=start)

@@ -103,11 +103,17 @@ DEFAULT_METHOD = "exact"
 #: The law fitted on the model without the held mode (R0 = 0.6: the least reserve at
 #: rest with which UDDS ran through); kept for the comparison in docs/ecms.md.
 NO_HELD_LAW = ReserveLaw(reserve_soc=0.6)
-#: The design law at the paper's design (:func:`law_for` scales its R0 to each design's
-#: flywheel; the default of :func:`solve`): the target is max(R0 - c v^2, beta SOC_en(v))
-#: at every speed (no speed thresholds), the dead-end filter on.
-DESIGN_LAW = ReserveLaw(soc_low=0.0, v_high_kmh=400.0, v_low_kmh=400.0, neutral_factor=1.05,
-                        live_filter=True)
+#: The design law (:func:`law_for`, the default of :func:`solve`): the target is
+#: max(R0 - c v^2, beta SOC_en(v)) at every speed (no speed thresholds), the dead-end
+#: filter on. Its constants come from a fixed training set of synthetic cycles, never
+#: from a cycle it is evaluated or reported on (``studies/launch_reserve_training.py``,
+#: docs/ecms.md): beta = 1.02 and s0 = 2.85 are DP's median SOC / SOC_en(v) and costate
+#: at 60 km/h and above on it (1.017 and 2.846 at the paper's design, 1.029 and 2.817 at
+#: the co-design optimum); R0 = 0 is the least training cost of a fast routine without DP
+#: (R0 from 0 to 0.1 within 0.04 %; 0.2 costs +0.9 %): with the held mode a launch on an
+#: empty flywheel is the engine's, and a reserve at rest is no longer worth its spin loss.
+DESIGN_LAW = ReserveLaw(s0=2.85, reserve_soc=0.0, soc_low=0.0, v_high_kmh=400.0,
+                        v_low_kmh=400.0, neutral_factor=1.02, live_filter=True)
 
 
 def soc_neutral(params: PSFHV, speed_mps: float) -> float:
@@ -129,10 +135,11 @@ def soc_neutral(params: PSFHV, speed_mps: float) -> float:
 
 def law_for(params: PSFHV) -> ReserveLaw:
     """The law for the design ``params``, derived from its quantities (:data:`DESIGN_LAW`):
-    the reserve at rest is a launch energy (R0 E_max of the paper's design), the
-    kinetic-energy credit c = eta_regen M / (2 E_max), and the target at speed is
-    beta SOC_en(v) (:func:`soc_neutral`); s0, K, beta and the filter are the same at
-    every design."""
+    the target at speed is beta SOC_en(v) (:func:`soc_neutral`: the design's gear ratios,
+    flywheel speed and wheel radius), the reserve at rest an energy (R0 E_max of the
+    paper's design, 0 by the training), the kinetic-energy credit c = eta_regen M /
+    (2 E_max); s0, K, beta and the filters are the same at every design, and the dead-end
+    filter's map is the design's own (:mod:`psfhv_opt.strategies.dead_ends`)."""
     from psfhv_opt.params import default_params
 
     reference_j = DESIGN_LAW.reserve_soc * default_params().flywheel.energy_max_j
@@ -277,40 +284,45 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
                          "live_filter = false, or method = 'exact'")
     extra = {f"law_{k}": v for k, v in dataclasses.asdict(law).items()}
     extra.update({"ratio_points": int(ratio_points), "ecms_method": method})
-    if method == "exact":
-        controller = ReserveController(params, law, ratio_points)
-        result = run_controller(controller, params, cycle, soc_initial,
-                                name="launch-reserve-ecms", ratio_points=ratio_points,
-                                extra=extra, progress=progress)
-        factors = np.array(controller.factors)
-        extra = {"filter_released_steps": controller.reserve_released,
-                 "live_released_steps": controller.live_released}
-        soc = result.timeseries["soc"].to_numpy(float) if len(result.timeseries) else factors
-    else:
-        demand = pt.cycle_demand(params, cycle)
-        grid = ecms.ratio_grid(params, ratio_points)
-        chosen = ecms.run_pass(params, demand, soc_initial, reserve_factor(params, law), grid,
-                               method=method, progress=progress, desc="launch-reserve ECMS",
-                               candidate_filter=reserve_filter(params, demand, law))
-        factors = chosen.factor[np.isfinite(chosen.factor)]
-        extra.update({"filter_released_steps": int(chosen.filter_released),
-                      "held_steps": int(chosen.held().sum())})
-        result = ecms.pass_result(params, cycle, chosen, soc_initial,
-                                  strategy="launch-reserve-ecms", extra=extra,
-                                  soc_trajectory=chosen.soc if chosen.ok else None)
-        soc = chosen.soc
-    summary = result.summary
-    summary.update(extra)
-    summary.update({
-        "soc_min_reached": float(np.nanmin(soc)) if np.size(soc) else math.nan,
-        "equivalence_factor_min": float(factors.min()) if factors.size else math.nan,
-        "equivalence_factor_max": float(factors.max()) if factors.size else math.nan,
-        "equivalence_factor_mean": float(np.mean(factors)) if factors.size else math.nan,
-    })
-    if soc_correction is not None and summary["status"] == "ok":
+    correct = None
+    if soc_correction is not None:
         from psfhv_opt.soc_correction import EqualSocCorrection
 
-        correction = EqualSocCorrection(params, cycle, soc_initial, dp_options=soc_correction)
-        summary.update(correction.correct(summary["fuel_g"], summary["soc_final"]))
-    summary["wall_s"] = time.perf_counter() - start
-    return result
+        correct = EqualSocCorrection(params, cycle, soc_initial,
+                                     dp_options=soc_correction).correct
+    if method == "exact":
+        controller = ReserveController(params, law, ratio_points)
+
+        def diagnostics() -> dict:
+            factors = np.array(controller.factors)
+            return {**extra, **_factor_range(factors),
+                    "filter_released_steps": controller.reserve_released,
+                    "live_released_steps": controller.live_released}
+
+        return run_controller(controller, params, cycle, soc_initial,
+                              name="launch-reserve-ecms", ratio_points=ratio_points,
+                              diagnostics=diagnostics, correct_soc=correct, started_s=start,
+                              progress=progress)
+    demand = pt.cycle_demand(params, cycle)
+    grid = ecms.ratio_grid(params, ratio_points)
+    chosen = ecms.run_pass(params, demand, soc_initial, reserve_factor(params, law), grid,
+                           method=method, progress=progress, desc="launch-reserve ECMS",
+                           candidate_filter=reserve_filter(params, demand, law))
+    extra.update({**_factor_range(chosen.factor[np.isfinite(chosen.factor)]),
+                  "filter_released_steps": int(chosen.filter_released),
+                  "soc_min": float(np.nanmin(chosen.soc)),
+                  "held_steps": int(chosen.held().sum())})
+    run = ecms.pass_replay(params, cycle, chosen, soc_initial,
+                           soc_trajectory=chosen.soc if chosen.ok else None)
+    return run.result(strategy="launch-reserve-ecms", diagnostics=extra, correct_soc=correct,
+                      started_s=start)
+
+
+def _factor_range(factors: np.ndarray) -> dict:
+    """The range and mean of the factors s [-] a pass used."""
+    if not factors.size:
+        return {"equivalence_factor_min": math.nan, "equivalence_factor_max": math.nan,
+                "equivalence_factor_mean": math.nan}
+    return {"equivalence_factor_min": float(factors.min()),
+            "equivalence_factor_max": float(factors.max()),
+            "equivalence_factor_mean": float(np.mean(factors))}

@@ -72,8 +72,9 @@ def test_the_protocol_gives_each_step_its_admissible_candidates_in_order(params,
     assert [k for k, _, _ in recorder.seen] == list(range(head.n_steps))
     np.testing.assert_allclose([soc for _, soc, _ in recorder.seen],
                                result.timeseries["soc"].to_numpy(float), atol=1e-9)
-    assert s["status"] == "ok" and s["strategy"] == "least-fuel" and s["controller_s"] > 0
-    assert s["soc_min"] <= s["soc_mean"] <= s["soc_max"]
+    d = s["diagnostics"]
+    assert s["status"] == "ok" and s["strategy"] == "least-fuel" and d["controller_s"] > 0
+    assert d["soc_min"] <= d["soc_mean"] <= d["soc_max"]
 
 
 def test_a_controller_that_fails_is_an_error_row_not_a_crash(params, head):
@@ -101,8 +102,9 @@ def test_a_run_that_stops_names_the_step_and_the_cause(params):
     absurd_launch = DriveCycle("absurd", time, np.array([0, 0, 8, 16, 24, 32, 32, 32.0]),
                                np.zeros(time.size))
     s = run_controller(controllers.launch_reserve(params), params, absurd_launch, 0.0).summary
-    assert s["status"] == "infeasible" and s["infeasible_step"] is not None
-    assert f"step {s['infeasible_step']}" in s["message"] and "engine" in s["message"]
+    k = s["diagnostics"]["infeasible_step"]
+    assert s["status"] == "infeasible" and k is not None
+    assert f"step {k}" in s["message"] and "engine" in s["message"]
 
 
 class _Reference:

@@ -50,22 +50,24 @@ def test_without_the_dead_end_filter_it_is_a_thin_law_on_the_ecms_pass(params, u
         ecms.pass_result(params, cycle, chosen, 0.6, strategy="x").summary["fuel_g"], rel=1e-12)
 
 
-def test_the_design_law_follows_the_design(params):
-    """R0 is a launch energy (scaled by E_max), the target at speed beta SOC_en(v): a design
-    with a faster flywheel gearing and final drive holds more SOC at speed."""
+def test_the_design_law_follows_the_design(params, monkeypatch):
+    """R0 is an energy (scaled by E_max), the target at speed beta SOC_en(v): a design with
+    a faster flywheel gearing and final drive holds more SOC at speed."""
     import dataclasses
 
     law = lr.law_for(params)
-    assert law.reserve_soc == pytest.approx(0.1) and law.live_filter
+    assert law == lr.DESIGN_LAW and law.live_filter and law.reserve_soc == 0.0
+    monkeypatch.setattr(lr, "DESIGN_LAW", dataclasses.replace(lr.DESIGN_LAW, reserve_soc=0.1))
     bigger = dataclasses.replace(params, flywheel=dataclasses.replace(params.flywheel,
                                                                      inertia_kg_m2=0.108))
     assert lr.law_for(bigger).reserve_soc == pytest.approx(0.05)
+    monkeypatch.undo()
     geared = params.with_design(k_fd=2.55, k_fw=6.9)
     at = lambda p, kmh: lr.soc_target(p, lr.law_for(p), kmh / 3.6)  # noqa: E731
     ratio = (2.55 * 6.9 / (2.22 * 5.95)) ** 2  # SOC_en goes as (k_fd k_fw v)^2
     assert lr.soc_neutral(geared, 25.0) == pytest.approx(ratio * lr.soc_neutral(params, 25.0))
     assert at(geared, 90.0) == pytest.approx(law.neutral_factor * lr.soc_neutral(geared, 25.0))
-    assert at(params, 0.0) == pytest.approx(0.1)
+    assert at(params, 0.0) == 0.0
     # at the engine-neutral SOC the engine-off ratio is N_en (f1(N) w_c2 = f3 w_c3)
     from psfhv_opt import kinematics
 
@@ -83,7 +85,8 @@ def _check_never_stranded(result):
     flywheel."""
     s, ts = result.summary, result.timeseries
     assert s["status"] == "ok", s.get("message")
-    assert s["soc_min_reached"] >= -SOC_TOL  # the admissibility test's round-off allowance
+    # the admissibility test's round-off allowance
+    assert s["diagnostics"]["soc_min"] >= -SOC_TOL
     at_rest = (ts["soc_end"].to_numpy(float) < 1e-9) & (ts["speed_mps"].to_numpy(float) > 0.0)
     assert ts["engine_on"].to_numpy(bool)[at_rest].all()
 
@@ -105,7 +108,7 @@ def test_on_udds_the_reserve_is_economic_and_uses_the_held_mode(params, udds):
     on the same cycle, even after DP's value of the lower final SOC (docs/ecms.md)."""
     low = lr.solve(params, udds, 0.6).summary
     high = lr.solve(params, udds, 0.6, law=lr.NO_HELD_LAW).summary
-    assert low["held_steps"] > 0 and low["soc_final"] < high["soc_final"]
+    assert low["diagnostics"]["held_steps"] > 0 and low["soc_final"] < high["soc_final"]
     # DP's D(0.6 -> x) on UDDS falls by 107 g per unit of final SOC between 0.6 and 0.02
     # (docs/ecms.md: 590.8 g and 528.8 g); 160 g per unit leaves half as much again
     assert low["fuel_g"] + 160.0 * (high["soc_final"] - low["soc_final"]) < high["fuel_g"]

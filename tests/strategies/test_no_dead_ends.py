@@ -20,7 +20,8 @@ DP_FEASIBLE = ("ok", "soc_window_missed")  # DP follows the cycle (it may miss i
 
 def test_launch_reserve_ecms_has_no_dead_end_on_200_creeping_cycles(params):
     cycles = {seed: creeping(seed, duration_s=DURATION_S) for seed in SEEDS}
-    creeps = [np.count_nonzero((c.speed_mps > 0) & (c.speed_mps < 3 / 3.6)) for c in cycles.values()]
+    creeps = [np.count_nonzero((c.speed_mps > 0) & (c.speed_mps < 3 / 3.6))
+              for c in cycles.values()]
     assert min(creeps) > 0  # every cycle creeps
     law = lr.law_for(params)
     violations, runs, held = [], 0, 0
@@ -31,7 +32,7 @@ def test_launch_reserve_ecms_has_no_dead_end_on_200_creeping_cycles(params):
                                   replay=False)
         for seed, result in zip(seeds, results):
             runs += 1
-            s = result.summary
+            s = {**result.summary, **result.summary["diagnostics"]}
             held += s["soc_min"] <= 1e-9  # runs that empty the flywheel (the held mode)
             if s["status"] == "ok":
                 assert -1e-9 <= s["soc_min"] and s["soc_max"] <= 1 + 1e-9
