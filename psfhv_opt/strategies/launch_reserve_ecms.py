@@ -1,40 +1,42 @@
 """Launch-reserve ECMS (``launch-reserve-ecms``): a causal ECMS for the flywheel powertrain.
 
-The equivalence factor follows a SOC target that depends on the speed, and a candidate
-filter keeps a launch reserve:
+The equivalence factor follows a SOC target that depends on the speed, and two filters
+narrow the candidates:
 
-    target(v) = max(R0 - c v^2, soc_low)                       v <= v_high_kmh
-              ramps linearly to soc_low by v_low_kmh and stays there above it
-    s_k = clip(s0 + K (target(v_k) - SOC_k), s_min, s_max)     [-]
-    allow: SOC_next >= min(target(v_k) - margin, SOC_k - slack) while the car moves
+    target(v) = max(R0 - c v^2, beta SOC_en(v), schedule(v))        [-]
+    s_k = clip(s0 + K (target(v_k) - SOC_k), s_min, s_max)          [-]
+    keep: next state live (the dead-end map), then
+          SOC_next >= min(target(v_k) - margin, SOC_k - slack) while the car moves
 
-* **Launch reserve R0 at rest.** Below about 50 km/h any acceleration of 0.4 m/s^2 or
-  more has no feasible engine-on candidate with the flywheel free (the lever ties the
-  engine torque to the output torque, MODEL.md section 4b), and a standing car cannot
-  recharge the flywheel. R0 is the SOC to keep for the next launch.
-* **Kinetic-energy credit c v^2.** Braking from v returns part of the car's kinetic
-  energy to the flywheel, so less must be held at speed: c = eta_regen M / (2 E_max).
-* **Low SOC at highway speed (soc_low above v_low_kmh).** Spin loss and the CVT's
-  recirculating power grow with the flywheel speed; DP runs the flywheel at SOC
-  0.08-0.12 on HWFET.
-* **The filter** keeps the flywheel from being discharged below the target (minus a
-  margin) while an alternative exists; spin loss and the auxiliaries may still take
-  ``slack`` per step. It is released where it keeps nothing (a launch), so it never
+* **The design law** (:func:`law_for`, the default since issue 24): the target at speed is
+  beta SOC_en(v) (:func:`soc_neutral`), the SOC at which the flywheel alone drives the car
+  at the engine-neutral ratio N_en, where the engine-on candidates near N_en reach every
+  engine speed. It follows the design's gear ratios and flywheel speed, so the law holds
+  more SOC at speed on a design geared higher; DP does the same (0.9-1.2 SOC_en above
+  60 km/h at five designs). beta, s0 and R0 come from a fixed training set of synthetic
+  cycles (:data:`DESIGN_LAW`), never from a cycle the law is evaluated on.
+* **Launch reserve R0 at rest, kinetic-energy credit c v^2** (c = eta_regen M / (2 E_max):
+  braking from v returns part of the car's kinetic energy): the law fitted before the held
+  mode held R0 = 0.6 for the next launch; with the held mode an empty flywheel is no dead
+  end and the design law's R0 is 0.
+* **The speed schedule** of the earlier laws (:data:`DEFAULT_LAW`, fitted at the paper's
+  design on UDDS and HWFET): R0 - c v^2 up to ``v_high_kmh``, a highway level ``soc_low``
+  from ``v_low_kmh`` on; the design law turns it off.
+* **The dead-end filter** (``live_filter``, :mod:`psfhv_opt.strategies.dead_ends`): of the
+  candidates, those whose next state leaves the next step servable at the present
+  acceleration and at a cruise come first; a law cannot know the cycle ahead, only the
+  step it is in.
+* **The reserve filter** keeps the flywheel from being discharged below the target
+  (minus a margin) while an alternative exists; spin loss and the auxiliaries may still
+  take ``slack`` per step. Either filter is released where it keeps nothing, so neither
   makes a pass infeasible.
 
-With the "engine drive, flywheel held" candidates (docs/ecms.md, E8) an empty flywheel is
-no longer a dead end: ECMS brakes the last few kJ away and the engine drives alone, and on
-this model that is cheap (no spin loss, no CVT recirculation). The reserve is then an
-economic choice, and the measured optimum on UDDS and HWFET is a small one
-(:data:`DEFAULT_LAW`, R0 = 0.1; docs/ecms.md gives the search). The law is the same; the
-default method is ``exact``, because the fast method's linearised rows stop the pass at
-SOC ~ 0 where the exact evaluation finds a held candidate (UDDS, 919 s).
-
-The law uses the present step's speed and the SOC reached only: it is causal (a test
-changes the cycle after a step and checks that no decision before it moves). Its
-parameters were chosen on UDDS and HWFET only against DP; WLTC, NEDC and the random
-stop-and-go cycles (:mod:`psfhv_opt.random_cycles`) are held out. It is a thin law on
-:func:`psfhv_opt.strategies.ecms.run_pass`.
+The law uses the present step's demand and the SOC reached only: it is causal (a test
+changes the cycle after a step and checks that no decision before it moves). It runs on
+the controlled pass (:mod:`psfhv_opt.strategies.controlled`, :class:`ReserveController`),
+the loop ``psfhv-opt benchmark`` scores every controller with; a law without the dead-end
+filter also runs on the ECMS pass (``method="fast"``, whose linearised rows stop on UDDS
+at SOC ~ 0 where the exact evaluation finds a held candidate).
 """
 
 from __future__ import annotations
