@@ -75,10 +75,13 @@ def jax_path(params, w3, t3, soc, ratio, dtype_name):
         traced = model.traced_params(base, design.astype(dtype))
         nodes, ratios = jnp.asarray(soc.astype(dtype))[:, None], jnp.asarray(ratio.astype(dtype))
 
+        cset = model.candidate_set(traced, ratios)
+
         def body(acc, x):
-            fuel, rate, ok = model.engine_on_rates(traced, x[0], x[1], nodes, ratios[None, :])
-            off_rate, off_ok, _ = model.engine_off_rates(traced, x[0], x[1], nodes,
-                                                      jnp.asarray([1.0, 0.0], dtype)[None, :])
+            on = cset.engine_on(traced, x[0], x[1], nodes, xp=model.XP)
+            off = cset.engine_off(traced, x[0], x[1], nodes, xp=model.XP)
+            fuel, rate, ok = on.fuel_rate_g_s, on.soc_rate_per_s, on.feasible
+            off_rate, off_ok = off.soc_rate_per_s, off.feasible
             # consume every output, so that the compiler drops nothing the DP needs
             return acc + jnp.where(ok, fuel + rate, 0.0).sum() + jnp.where(
                 off_ok, off_rate, 0.0).sum(), None
@@ -95,9 +98,10 @@ def jax_path(params, w3, t3, soc, ratio, dtype_name):
     def one_step(k):
         with jax.enable_x64(True):
             traced = model.traced_params(base, jnp.asarray(design))
-            on = jax.jit(lambda a, b: model.engine_on_rates(
-                traced, a, b, jnp.asarray(soc)[:, None], jnp.asarray(ratio)[None, :]))(w3[k], t3[k])
-            return [np.asarray(a) for a in on]
+            cset = model.candidate_set(traced, jnp.asarray(ratio))
+            on = jax.jit(lambda a, b: cset.engine_on(traced, a, b, jnp.asarray(soc)[:, None],
+                                                     xp=model.XP))(w3[k], t3[k])
+            return [np.asarray(a) for a in (on.fuel_rate_g_s, on.soc_rate_per_s, on.feasible)]
 
     return run, one_step
 

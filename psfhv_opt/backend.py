@@ -86,6 +86,28 @@ class NumpyNamespace:
     def where(condition, if_true, if_false):
         return np.where(condition, if_true, if_false)
 
+    # array operations of the algorithm kernels (numpy and JAX only)
+    asarray = staticmethod(np.asarray)
+    zeros_like = staticmethod(np.zeros_like)
+    concatenate = staticmethod(np.concatenate)
+    broadcast_to = staticmethod(np.broadcast_to)
+    take_along_axis = staticmethod(np.take_along_axis)
+    minimum = staticmethod(np.minimum)
+
+    @staticmethod
+    def take(values, index):
+        """``values[index]`` with the index clipped into range."""
+        return np.take(values, index, mode="clip")
+
+    @staticmethod
+    def min(x, axis=-1):
+        return np.min(x, axis=axis)
+
+    @staticmethod
+    def argmin(x, axis=-1):
+        """The first index of the least value along ``axis``."""
+        return np.argmin(x, axis=axis)
+
     @staticmethod
     def clip(x, lo=None, hi=None):
         """Exact clamp of x to [lo, hi] (the same values as fmin(fmax(x, lo), hi))."""
@@ -230,6 +252,41 @@ class JaxNamespace:
 
     def logical_or(self, a, b):
         return self._jnp.logical_or(a, b)
+
+    # array operations of the algorithm kernels (as NumpyNamespace's)
+    def asarray(self, x, dtype=None):
+        return self._jnp.asarray(x, dtype=dtype)
+
+    def zeros_like(self, x):
+        return self._jnp.zeros_like(x)
+
+    def concatenate(self, arrays, axis=0):
+        return self._jnp.concatenate(arrays, axis=axis)
+
+    def broadcast_to(self, x, shape):
+        return self._jnp.broadcast_to(x, shape)
+
+    def take_along_axis(self, values, index, axis):
+        return self._jnp.take_along_axis(values, index, axis=axis)
+
+    def minimum(self, a, b):
+        return self._jnp.minimum(a, b)
+
+    def take(self, values, index):
+        """``values[index]`` with the index clipped into range."""
+        return self._jnp.take(values, index, mode="clip")
+
+    def min(self, x, axis=-1):
+        return self._jnp.min(x, axis=axis)
+
+    def argmin(self, x, axis=-1):
+        """The first index of the least value along ``axis``: two reductions (the least
+        value, then the least index holding it), which XLA vectorises where its argmin
+        would loop."""
+        jnp = self._jnp
+        least = jnp.min(x, axis=axis, keepdims=True)
+        iota = jnp.arange(x.shape[axis]).reshape((-1,) + (1,) * (x.ndim - 1 - axis % x.ndim))
+        return jnp.min(jnp.where(x == least, iota, x.shape[axis]), axis=axis)
 
     def __repr__(self) -> str:
         return "JaxNamespace()"

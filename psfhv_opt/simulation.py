@@ -182,26 +182,10 @@ def replay_steps(params: PSFHV, demand: pt.StepDemand, soc_start: float, engine_
 
 def _decision_rates(params: PSFHV, demand: pt.StepDemand, soc, engine_on, n_ratio, regen,
                     held):
-    """SOC rate [1/s] and feasibility of fixed decisions at SOC [-] (arrays over steps),
-    from the lean model evaluations (the values of :func:`powertrain.evaluate`)."""
-    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)
-    from_rest = engine_on & ~held & (soc <= pt.SOC_REST)
-    omega_c2_on = omega_c2
-    if from_rest.any():
-        omega_c2_on = np.where(from_rest, pt.omega_c2_from_rest_rad_s(
-            params, demand.omega_c3_rad_s, demand.torque_c3_nm, n_ratio, demand.dt_s), omega_c2)
-    w3, t3 = demand.omega_c3_rad_s, demand.torque_c3_nm
-    on = pt.engine_on_rates(params, w3, t3, omega_c2_on, n_ratio)
-    off = pt.engine_off_rates(params, w3, t3, omega_c2, regen)
-    rate = np.where(engine_on, on["soc_rate_per_s"], off["soc_rate_per_s"])
-    feasible = np.where(engine_on, on["feasible"], off["feasible"])
-    if held.any():
-        kept = pt.engine_on_rates(params, w3, t3, 0.0 * omega_c2, n_ratio)
-        brake_rate = pt.flywheel_brake_w(params, soc, demand.dt_s) / params.flywheel.energy_max_j
-        rate = np.where(held, kept["soc_rate_per_s"] - brake_rate, rate)
-        feasible = np.where(held, kept["feasible"] & pt.flywheel_brake_ok(params, soc, demand.dt_s),
-                            feasible)
-    return rate, feasible
+    """SOC rate [1/s] and feasibility of fixed decisions at SOC [-] (arrays over steps):
+    :func:`powertrain.decision_rates` (the values of :func:`powertrain.evaluate`)."""
+    return pt.decision_rates(params, demand.omega_c3_rad_s, demand.torque_c3_nm, demand.dt_s,
+                             soc, engine_on, n_ratio, regen, held)
 
 
 def _linearised_trajectory(x: np.ndarray, at: np.ndarray, value: np.ndarray,

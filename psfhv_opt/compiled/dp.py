@@ -37,18 +37,15 @@ import numpy as np
 
 from psfhv_opt.compiled import model, require_jax
 from psfhv_opt.components.road_load import grade_angle_rad, road_demand
+from psfhv_opt.kernels import dp as kernels
+from psfhv_opt.kernels.dp import BIG
 from psfhv_opt.params import PSFHV
-from psfhv_opt.strategies.dp import BIG, CostToGo, core
 
 jax, jnp = require_jax()
+XP = model.XP
 
 __all__ = ["Layout", "layout", "wheel_inputs", "backward", "backward_designs", "forward",
-           "forward_decisions", "cost_to_go", "backward_boundary"]
-
-# The window share the numpy problem's terminal cost treats as free (DPProblem.terminal_cost_g;
-# tests/compiled/test_dp.py checks that the two terminal costs agree).
-_WINDOW_AIM = 0.98
-_REGEN_BOTH = (1.0, 0.0)
+           "forward_decisions", "stage_function"]
 
 
 @dataclass(frozen=True)
@@ -67,7 +64,7 @@ class Layout:
     soc_min: float
     soc_max: float
     soc_final: float
-    soc_final_tol: float
+    window_half_width: float
     soc_penalty_g: float
     dtype: str
     kinds: tuple
@@ -91,8 +88,12 @@ class Layout:
 
     def terminal_cost_g(self, soc):
         """The numpy recursion's terminal cost [g] (linear penalty outside the window)."""
-        half_width = self.soc_final_tol * _WINDOW_AIM
-        return self.soc_penalty_g * jnp.maximum(jnp.abs(soc - self.soc_final) - half_width, 0.0)
+        return kernels.window_penalty_g(soc, self.soc_final, self.window_half_width,
+                                        self.soc_penalty_g, xp=XP)
+
+    def candidates(self, dtype) -> "model.pt.CandidateSet":
+        """The candidate set on the ratio nodes in ``dtype``."""
+        return model.candidate_set(self.base, self.ratio_nodes(dtype))
 
 
 @dataclass(frozen=True)
@@ -119,7 +120,8 @@ def layout(problem) -> tuple[Layout, _Steps]:
                   fine_grid=int(problem.endgame_nodes.size),
                   ratio_grid=int(problem.ratio_nodes.size),
                   soc_min=float(problem.soc_nodes[0]), soc_max=float(problem.soc_nodes[-1]),
-                  soc_final=float(problem.soc_final), soc_final_tol=float(problem.soc_final_tol),
+                  soc_final=float(problem.soc_final),
+                  window_half_width=float(problem.window_half_width),
                   soc_penalty_g=float(problem.soc_penalty_g),
                   dtype=np.dtype(problem.dtype).name, kinds=kinds, rest_keys=rest_keys)
     for name, got, want in (("soc_nodes", spec.soc_nodes(False), problem.soc_nodes),
@@ -151,27 +153,19 @@ def wheel_inputs(params: PSFHV, cycle) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 def _locate(spec: Layout, fine: bool, soc, dtype):
-    """In-grid mask, lower node index and weight of ``soc`` on the coarse or fine grid:
-    :func:`psfhv_opt.strategies.dp.core.locate` itself (plain arithmetic, so it traces)."""
-    return core.locate(spec.soc_nodes(fine), soc, dtype)
-
-
-def _interp(values, index, weight):
-    """Linear interpolation from node index and weight (numpy's take(mode="clip"))."""
-    count = values.shape[0]
-    lower = values[jnp.clip(index, 0, count - 1)]
-    slope = jnp.diff(values)[jnp.clip(index, 0, count - 2)]
-    return lower + weight * slope
+    """In-grid mask, lower node index and weight of ``soc`` on the coarse or fine grid
+    (:func:`psfhv_opt.kernels.dp.locate`)."""
+    return kernels.locate(spec.soc_nodes(fine), soc, dtype)
 
 
 def _stage(spec: Layout, params, fine: bool, at_rest: bool, omega_c3, torque_c3, dt_s,
            n_held, omega_c2_start, dtype):
-    """Stage data of one step on its grid: per part (engine on at every ratio node, engine
-    off with regen 1 and 0, engine on with the flywheel held at the step's held ratios
-    ``n_held`` (H,)) the fuel [g] (BIG where infeasible) and the next SOC [-] (exactly 0
-    for the held part, as in :func:`psfhv_opt.strategies.dp.stages.held_part`).
-    ``omega_c2_start`` (R,) [rad/s]: the start from rest per ratio node
-    (:func:`~psfhv_opt.compiled.model.start_speeds`), read at SOC 0.
+    """Stage data of one step on its grid: per part of the candidate set (engine on at
+    every ratio node, engine off with regen 1 and 0, engine on with the flywheel held at
+    the step's held ratios ``n_held`` (H,)) the fuel [g] (BIG where infeasible) and the
+    next SOC [-] (exactly 0 for the held part, as in
+    :func:`psfhv_opt.strategies.dp.stages.held_part`). ``omega_c2_start`` (R,)
+    [rad/s]: the start from rest per ratio node, read at SOC 0.
 
     At rest only the least-fuel feasible ratio is kept (tau = 0, so every ratio gives the
     same next SOC), as in the numpy recursion; with standstill charging (A16) the ratios
@@ -179,24 +173,32 @@ def _stage(spec: Layout, params, fine: bool, at_rest: bool, omega_c3, torque_c3,
     """
     nodes = spec.nodes(fine, dtype)[:, None]
     big = dtype(BIG)
-    fuel_rate, soc_rate, feasible = model.engine_on_rates(params, omega_c3, torque_c3, nodes,
-                                                          spec.ratio_nodes(dtype)[None, :],
-                                                          omega_c2_start[None, :])
-    fuel, soc_next = fuel_rate * dt_s, nodes + soc_rate * dt_s
+    on, off, held = spec.candidates(dtype).evaluate(
+        params, omega_c3, torque_c3, dt_s, nodes, held_n=n_held,
+        omega_start=omega_c2_start[None, :], xp=XP)
+    feasible = on.feasible
+    fuel, soc_next = on.fuel_rate_g_s * dt_s, nodes + on.soc_rate_per_s * dt_s
     if at_rest and not spec.base.vehicle.standstill_charging:
         best = jnp.argmin(jnp.where(feasible, fuel, big), axis=-1)[:, None]
         feasible, fuel, soc_next = (jnp.take_along_axis(a, best, axis=-1)
                                     for a in (feasible, fuel, soc_next))
-    off_rate, off_feasible, _ = model.engine_off_rates(
-        params, omega_c3, torque_c3, nodes, jnp.asarray(_REGEN_BOTH, dtype)[None, :])
-    off_next = nodes + off_rate * dt_s
-    off_fuel = jnp.where(jnp.broadcast_to(off_feasible, off_next.shape), dtype(0.0), big)
-    held_rate, _, held_ok = model.held_rates(params, omega_c3, torque_c3, nodes,
-                                             n_held[None, :], dt_s)
-    held_ok = jnp.broadcast_to(held_ok, (nodes.shape[0], n_held.shape[0]))
-    held_fuel = jnp.where(held_ok, held_rate * dt_s, big)
+    off_next = nodes + off.soc_rate_per_s * dt_s
+    off_fuel = jnp.where(jnp.broadcast_to(off.feasible, off_next.shape), dtype(0.0), big)
+    held_ok = jnp.broadcast_to(held.feasible, (nodes.shape[0], n_held.shape[0]))
+    held_fuel = jnp.where(held_ok, held.fuel_rate_g_s * dt_s, big)
     return (jnp.where(feasible, fuel, big), soc_next, off_fuel, off_next, held_fuel,
             jnp.zeros(held_fuel.shape, dtype))
+
+
+def _step_inputs(spec: Layout, params64, omega_c3, torque_c3, dt_s, dtype):
+    """The held ratios (..., H) and the starts from rest (..., R) of steps with carrier-3
+    speed, torque and length as given (scalars or (..., 1)): in float64, at the ratio
+    nodes of the working precision, then cast to it (as DPProblem.held_ratios and
+    DPProblem.start_speeds)."""
+    cset = model.candidate_set(params64, spec.ratio_nodes(dtype).astype(jnp.float64))
+    held_n = cset.held_ratios(params64, omega_c3, xp=XP).astype(dtype)
+    start = cset.start_speeds(params64, omega_c3, torque_c3, dt_s, xp=XP).astype(dtype)
+    return held_n, start
 
 
 def _pad_rows(stage, rows: int):
@@ -236,17 +238,17 @@ def _branch(spec: Layout, kind: tuple, tables):
             stage = tuple(a[table_index, :count] for a in moving_fine)
         else:
             stage = coarse_stage
-        best = None
+        parts = []
         for fuel, soc_next in zip(stage[0::2], stage[1::2]):  # the parts of the stage
             inside, index, weight = _locate(spec, fine_next, soc_next, dtype)
-            cost = jnp.where(inside, fuel, big)
-            if last:
-                cost = cost + spec.terminal_cost_g(soc_next).astype(dtype)
-            else:
-                cost = cost + _interp(values_next[:count_next], index, weight)
-            part_best = cost.min(axis=-1)
-            best = part_best if best is None else jnp.minimum(best, part_best)
-        best = jnp.minimum(best, big)
+            parts.append((jnp.where(inside, fuel, big), index, weight, soc_next, None))
+        if last:
+            def to_go(_index, _weight, soc_next):
+                return spec.terminal_cost_g(soc_next).astype(dtype)
+        else:
+            def to_go(index, weight, _soc_next):
+                return kernels.interpolate(values_next[:count_next], index, weight, xp=XP)
+        best = kernels.step_values(parts, to_go, dtype, xp=XP)
         return jnp.concatenate([best, jnp.full(spec.fine_grid - count, big, dtype)])
 
     return step
@@ -262,15 +264,9 @@ def _backward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, kind_i
     params = model.traced_params(spec.base, design.astype(dtype))
     params64 = model.traced_params(spec.base, design)
     omega_c3, torque_c3 = model.c3_demand(params64, omega_wheel, torque_wheel)
-    # in float64, then in the working precision (as DPProblem.held_ratios and the numpy
-    # stages' starts from rest): the held ratios and the starts from rest per step
-    ratio64 = spec.ratio_nodes(dtype).astype(jnp.float64)
-    held_n = model.held_ratios(params64, omega_c3[:, None]).astype(dtype)
-    start = model.start_speeds(params64, omega_c3[:, None], torque_c3[:, None], ratio64[None, :],
-                               dt_s[:, None]).astype(dtype)
-    rest_inputs = [(model.held_ratios(params64, 0.0).astype(dtype),
-                    model.start_speeds(params64, 0.0, 0.0, ratio64, dt).astype(dtype))
-                   for dt, _ in spec.rest_keys]
+    held_n, start = _step_inputs(spec, params64, omega_c3[:, None], torque_c3[:, None],
+                                 dt_s[:, None], dtype)
+    rest_inputs = [_step_inputs(spec, params64, 0.0, 0.0, dt, dtype) for dt, _ in spec.rest_keys]
     omega_c3, torque_c3, dt_s = (a.astype(dtype) for a in (omega_c3, torque_c3, dt_s))
     fine_index = np.asarray(fine_moving_steps, dtype=int)
     fine_inputs = tuple(a[fine_index] for a in (omega_c3, torque_c3, dt_s, held_n, start))
@@ -330,7 +326,8 @@ def _linear_only(problem) -> None:
         # the boundary cost-to-go's edge search has data-dependent shapes (edge cells,
         # islands), so the one-scan program carries the linear one only
         raise ValueError(f"cost_to_go = {problem.cost_to_go!r}: the compiled scan implements "
-                         "cost_to_go='linear'; for 'boundary' use backward_boundary")
+                         "cost_to_go='linear'; for 'boundary' use "
+                         "strategies.dp.jax_backend.backward_boundary")
 
 
 def backward(problem, cycle, design=None) -> np.ndarray:
@@ -367,37 +364,33 @@ def _forward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, next_fi
     f64 = jnp.float64
     params = model.traced_params(spec.base, design)
     omega_c3, torque_c3 = model.c3_demand(params, omega_wheel, torque_wheel)
-    ratio = spec.ratio_nodes(f64)
-
-    held_n = model.held_ratios(params, omega_c3[:, None])
-    start = model.start_speeds(params, omega_c3[:, None], torque_c3[:, None], ratio[None, :],
-                               dt_s[:, None])
+    cset = spec.candidates(f64)
+    held_n = cset.held_ratios(params, omega_c3[:, None], xp=XP)
+    start = cset.start_speeds(params, omega_c3[:, None], torque_c3[:, None], dt_s[:, None],
+                              xp=XP)
 
     def body(soc, xs):
         w3, t3, dt, n_held, omega_start, fine_next, is_last, values = xs
         soc_now = soc[None]
-        fuel_rate, soc_rate, feasible = model.engine_on_rates(params, w3, t3, soc_now, ratio,
-                                                              omega_start)
-        off_rate, off_feasible, _ = model.engine_off_rates(params, w3, t3, soc_now,
-                                                           jnp.asarray(_REGEN_BOTH, f64))
-        off_feasible = jnp.broadcast_to(off_feasible, off_rate.shape)
-        held_rate, _, held_ok = model.held_rates(params, w3, t3, soc_now, n_held, dt)
-        held_ok = jnp.broadcast_to(held_ok, n_held.shape)
-        fuel = jnp.concatenate([jnp.where(feasible, fuel_rate * dt, BIG),
+        on, off, held = cset.evaluate(params, w3, t3, dt, soc_now, held_n=n_held,
+                                      omega_start=omega_start, xp=XP)
+        off_feasible = jnp.broadcast_to(off.feasible, off.soc_rate_per_s.shape)
+        held_ok = jnp.broadcast_to(held.feasible, n_held.shape)
+        fuel = jnp.concatenate([jnp.where(on.feasible, on.fuel_rate_g_s * dt, BIG),
                                 jnp.where(off_feasible, 0.0, BIG),
-                                jnp.where(held_ok, held_rate * dt, BIG)])
-        soc_next = jnp.concatenate([soc_now + soc_rate * dt, soc_now + off_rate * dt,
+                                jnp.where(held_ok, held.fuel_rate_g_s * dt, BIG)])
+        soc_next = jnp.concatenate([soc_now + on.soc_rate_per_s * dt,
+                                    soc_now + off.soc_rate_per_s * dt,
                                     jnp.zeros(n_held.shape, f64)])
-        count = jnp.where(fine_next, spec.fine_grid, spec.soc_grid)
         located = [_locate(spec, fine, soc_next, f64) for fine in (False, True)]
         inside, index, weight = (jnp.where(fine_next, fine_part, coarse_part)
                                  for coarse_part, fine_part in zip(*located))
-        values = values.astype(f64)
-        lower = values[jnp.clip(index, 0, count - 1)]
-        upper = values[jnp.clip(index + 1, 0, count - 1)]
+        # the row holds the step's grid first, then BIG: a state on the grid reads its
+        # own cell (its top node with weight 0)
         to_go = jnp.where(is_last, spec.terminal_cost_g(soc_next),
-                          jnp.where(inside, lower + weight * (upper - lower), BIG))
-        best = jnp.argmin(fuel + to_go)
+                          jnp.where(inside, kernels.interpolate(values, index, weight, f64,
+                                                                xp=XP), BIG))
+        best = XP.argmin(fuel + to_go)
         return soc_next[best], (best, soc_next[best])
 
     xs = (omega_c3, torque_c3, dt_s, held_n, start, next_fine, last, values_next)
@@ -425,13 +418,8 @@ def forward_decisions(problem, cycle, values: np.ndarray, soc_initial: float, de
         best, soc = _forward_jit(spec, design, omega_wheel, torque_wheel, dt_s,
                                  problem.fine_steps[1:], last, values_next, float(soc_initial))
         best, soc = np.asarray(best), np.asarray(soc)
-    r = spec.ratio_grid
-    held = best >= r + 2
-    n_ratio = np.where(best < r, problem.ratio_nodes[np.minimum(best, r - 1)], np.nan)
-    column = np.clip(best - r - 2, 0, problem.held_ratios.shape[1] - 1)
-    n_ratio = np.where(held, problem.held_ratios[np.arange(n), column], n_ratio)
-    regen = np.where(best == r + 1, 0.0, 1.0)
-    return (best < r) | held, n_ratio, regen, held, np.concatenate([[float(soc_initial)], soc])
+    engine_on, n_ratio, regen, held = problem.candidate_set().decode(best, problem.held_ratios)
+    return engine_on, n_ratio, regen, held, np.concatenate([[float(soc_initial)], soc])
 
 
 def forward(problem, cycle, values: np.ndarray, soc_initial: float, design=None):
@@ -442,16 +430,6 @@ def forward(problem, cycle, values: np.ndarray, soc_initial: float, design=None)
     return engine_on, n_ratio, regen, soc
 
 
-def cost_to_go(problem, values: np.ndarray) -> list[CostToGo]:
-    """:func:`backward`'s array as the numpy recursion's list of
-    :class:`~psfhv_opt.strategies.dp.CostToGo` (steps 0 .. n_steps, the terminal cost last)."""
-    n = problem.n_steps
-    out = [CostToGo(problem.nodes_at(k), np.asarray(values[k, :problem.nodes_at(k).size]))
-           for k in range(n)]
-    end = problem.nodes_at(n)
-    return out + [CostToGo(end, problem.terminal_cost_g(end).astype(problem.dtype))]
-
-
 def _one_stage_impl(spec: Layout, fine: bool, at_rest: bool, design, omega_wheel,
                     torque_wheel, dt_s):
     """:func:`_stage` of one step from its wheel demand, with the casts of
@@ -460,11 +438,7 @@ def _one_stage_impl(spec: Layout, fine: bool, at_rest: bool, design, omega_wheel
     params = model.traced_params(spec.base, design.astype(dtype))
     params64 = model.traced_params(spec.base, design)
     omega_c3, torque_c3 = model.c3_demand(params64, omega_wheel, torque_wheel)
-    # the held ratios and the starts from rest in float64, then the working precision
-    # (as _backward_impl and DPProblem.held_ratios)
-    ratio64 = spec.ratio_nodes(dtype).astype(jnp.float64)
-    held_n = model.held_ratios(params64, omega_c3).astype(dtype)
-    start = model.start_speeds(params64, omega_c3, torque_c3, ratio64, dt_s).astype(dtype)
+    held_n, start = _step_inputs(spec, params64, omega_c3, torque_c3, dt_s, dtype)
     return _stage(spec, params, fine, at_rest, omega_c3.astype(dtype),
                   torque_c3.astype(dtype), dt_s.astype(dtype), held_n, start, dtype)
 
@@ -472,53 +446,19 @@ def _one_stage_impl(spec: Layout, fine: bool, at_rest: bool, design, omega_wheel
 _one_stage_jit = jax.jit(_one_stage_impl, static_argnums=(0, 1, 2))
 
 
-def backward_boundary(problem, cycle, design=None, progress: bool = False) -> list:
-    """The backward recursion with the boundary cost-to-go (or any ``problem.cost_to_go``):
-    each step's stage (every candidate on the step's grid) evaluated by the compiled model,
-    the recursion and the cost-to-go between the nodes by the numpy code of
-    :mod:`psfhv_opt.strategies.dp` itself (:func:`core.step_values`,
-    :func:`core.make_cost_to_go`, whose edge search evaluates the numpy model in the edge
-    cells). Returns what :func:`psfhv_opt.strategies.dp.backward` returns (its values to
-    rounding: the stages here are dense, the numpy ones pruned to the feasible candidates,
-    which give the same row minima). Steps at rest with equal keys share one stage."""
-    from tqdm.auto import tqdm
-
-    from psfhv_opt.strategies.dp import stages
-
+def stage_function(problem, cycle, design=None):
+    """``stage(k)``: the stage of step k on its grid (every candidate: no pruning),
+    compiled: per part (engine on, engine off, held) the fuel [g] (BIG where infeasible)
+    and the next SOC [-], numpy arrays in the problem's dtype (:func:`_stage`; the numpy
+    recursion's values to rounding)."""
     spec, _ = layout(problem)
     design = model.design_vector(problem.params) if design is None else np.asarray(design, float)
     omega_wheel, torque_wheel, dt_s = wheel_inputs(problem.params, cycle)
-    if cycle.n_steps != problem.n_steps:
-        raise ValueError(f"cycle has {cycle.n_steps} steps, the DP problem {problem.n_steps}: "
-                         "pass the cycle the problem was built from")
-    n, dtype = problem.n_steps, problem.dtype
-    values: list = [None] * (n + 1)
-    values[n] = core.TerminalCostToGo(problem.nodes_at(n), problem.terminal_cost_g)
-    dense = stages.dense_stage_fn(problem)
-    shared: dict = {}
-    bar = tqdm(total=n, desc="DP backward (jax stages)", unit="step", disable=not progress,
-               leave=False)
-    with jax.enable_x64(True):
-        for k in range(n - 1, -1, -1):
-            key = stages.rest_key(problem, k) if problem.at_rest[k] else None
-            parts = shared.get(key) if key is not None else None
-            if parts is None:
-                out = _one_stage_jit(spec, bool(problem.fine_steps[k]), bool(problem.at_rest[k]),
-                                     design, omega_wheel[k], torque_wheel[k], dt_s[k])
-                parts = []
-                next_nodes = problem.nodes_at(k + 1)
-                for fuel, soc_next in ((out[0], out[1]), (out[2], out[3]), (out[4], out[5])):
-                    fuel, soc_next = np.asarray(fuel, dtype), np.asarray(soc_next, dtype)
-                    inside, index, weight = core.locate(next_nodes, soc_next, dtype)
-                    parts.append((np.where(inside, fuel, dtype(BIG)), index, weight, soc_next,
-                                  None))
-                if key is not None:
-                    shared[key] = parts
-            following = None if k == n - 1 else values[k + 1]
-            node_values = core.step_values(parts, following, problem.terminal_cost_g, dtype)
-            values[k] = core.make_cost_to_go(problem.cost_to_go, problem.nodes_at(k),
-                                             node_values, values[k + 1], dense, k,
-                                             problem.boundary_points, dtype)
-            bar.update()
-    bar.close()
-    return values
+
+    def stage(k: int) -> tuple:
+        with jax.enable_x64(True):
+            out = _one_stage_jit(spec, bool(problem.fine_steps[k]), bool(problem.at_rest[k]),
+                                 design, omega_wheel[k], torque_wheel[k], dt_s[k])
+            return tuple(np.asarray(a, problem.dtype) for a in out)
+
+    return stage

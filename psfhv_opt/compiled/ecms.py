@@ -20,24 +20,19 @@ same one (the error is a step function of s, docs/assumptions.md E5).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from psfhv_opt import powertrain as pt
 from psfhv_opt.compiled import model, require_jax
 from psfhv_opt.compiled.dp import wheel_inputs
+from psfhv_opt.kernels import ecms as kernel
 from psfhv_opt.params import PSFHV
-from psfhv_opt.simulation import SHIFT_TOL, SOC_TOL
-from psfhv_opt.strategies.ecms import EcmsPass
-from psfhv_opt.strategies.ecms.candidates import REGEN_FRACTIONS
-from psfhv_opt.strategies.ecms.exact import stop_details
 
 jax, jnp = require_jax()
+XP = model.XP
 
-__all__ = ["BatchedPasses", "batched_passes", "as_pass", "BatchedSearch",
-           "find_factor_batched", "BATCH"]
+__all__ = ["BatchedPasses", "batched_passes", "BatchedSearch", "find_factor_batched", "BATCH"]
 
 #: Factors per batched pass (one round of the search).
 BATCH = 8
@@ -66,79 +61,67 @@ def _passes_impl(base: PSFHV, grid_size: int, design, grid, grid_valid, omega_wh
     energy_max = params.flywheel.energy_max_j
     dn_max = params.design.dn_max_per_s
     batch = factors.shape[0]
+    cset = model.candidate_set(params, grid)
     # per step, before the loop: the held candidates' ratios and the starts from rest
-    held_n = model.held_ratios(params, omega_c3[:, None])
-    start = model.start_speeds(params, omega_c3[:, None], torque_c3[:, None], grid[None, :],
-                               dt_s[:, None])
+    held_n = cset.held_ratios(params, omega_c3[:, None], xp=XP)
+    start = cset.start_speeds(params, omega_c3[:, None], torque_c3[:, None], dt_s[:, None],
+                              xp=XP)
+    n_valid = grid_valid.sum()
+    s = factors[:, None]
 
     def body(carry, x):
         soc, n_prev, stopped, bound = carry
         w3, t3, dt, n_held, omega_start, k = x
-        fuel_rate, on_rate, on_ok = model.engine_on_rates(params, w3, t3, soc[:, None],
-                                                          grid[None, :], omega_start[None, :])
-        held_rate_fuel, held_rate, held_ok = model.held_rates(params, w3, t3, soc[:, None],
-                                                              n_held[None, :], dt)
-        shape_held = (batch, n_held.shape[0])
-        held_ok = jnp.broadcast_to(held_ok, shape_held)
-        held_fuel_w = jnp.where(held_ok, jnp.broadcast_to(held_rate_fuel, shape_held) * lhv / 1e3,
-                                0.0)
-        held_rate = jnp.where(held_ok, jnp.broadcast_to(held_rate, shape_held), 0.0)
-        off_rate, off_ok, off_ratio = model.engine_off_rates(
-            params, w3, t3, soc[:, None], jnp.asarray(REGEN_FRACTIONS)[None, :])
-        shape_off = (batch, REGEN_FRACTIONS.size)
+        on, off, held = cset.evaluate(params, w3, t3, dt, soc[:, None], held_n=n_held,
+                                      omega_start=omega_start[None, :], xp=XP)
+        parts = []
         # the numpy candidate table: fuel power from the fuel rate, 0 where infeasible;
-        # engine on and engine off kept apart (no concatenation in the loop)
-        on_ok = on_ok & grid_valid[None, :]  # padding entries of the grid are never chosen
-        on_fuel_w = jnp.where(on_ok, fuel_rate * lhv / 1e3, 0.0)
-        on_rate = jnp.where(on_ok, on_rate, 0.0)
-        off_rate = jnp.broadcast_to(off_rate, shape_off)
-        off_ok = jnp.broadcast_to(off_ok, shape_off)
-        off_ratio = jnp.broadcast_to(off_ratio, shape_off)
-        limited = jnp.isfinite(n_prev)[:, None]
-        s = factors[:, None]
-
-        def part(fuel_w, rate, feasible, n_ratio):
+        # the parts kept apart (no concatenation in the loop); the grid's padding entries
+        # are never chosen
+        for part, valid in ((on, grid_valid), (off, True), (held, True)):
+            shape = jnp.broadcast_shapes(jnp.shape(part.soc_rate_per_s),
+                                         jnp.shape(part.feasible), (batch, 1))
+            feasible = jnp.broadcast_to(part.feasible & valid, shape)
+            fuel_w = jnp.where(feasible, part.fuel_rate_g_s * lhv / 1e3, 0.0)
+            rate = jnp.where(feasible, part.soc_rate_per_s, 0.0)
             soc_next = soc[:, None] + rate * dt
-            ok = feasible & (soc_next >= -SOC_TOL) & (soc_next <= 1.0 + SOC_TOL)
-            reach = jnp.abs(n_ratio - n_prev[:, None]) <= dn_max * dt + SHIFT_TOL
-            ok = ok & jnp.where(limited, reach, True)
-            cost = jnp.where(ok, fuel_w + s * (-rate * energy_max), jnp.inf)
-            least = cost.min(axis=1)
-            # the first index of the least cost (argmin, as two vectorised reductions)
-            iota = jnp.arange(cost.shape[1])
-            first = jnp.where(cost == least[:, None], iota, cost.shape[1]).min(axis=1)
-            pick = lambda a: jnp.take_along_axis(a, first[:, None], axis=1)[:, 0]  # noqa: E731
-            any_feasible = feasible.any(axis=1)
-            below = jnp.all(jnp.where(feasible, soc_next < 0.0, True), axis=1)
-            above = jnp.all(jnp.where(feasible, soc_next > 1.0, True), axis=1)
-            return (least, first, pick(soc_next), pick(n_ratio), ok.any(axis=1), any_feasible,
-                    below, above)
+            n_ratio = jnp.broadcast_to(part.n_ratio, shape)
+            ok = kernel.admissible(feasible, n_ratio, soc_next, n_prev[:, None], dn_max * dt)
+            cost = kernel.equivalent_power_w(fuel_w, -rate * energy_max, s)
+            parts.append((cost, ok, feasible, soc_next, n_ratio))
+        best, _ = kernel.select([p[0] for p in parts], [p[1] for p in parts], xp=XP)
+        widths = np.cumsum([0] + [p[0].shape[1] for p in parts])
 
-        on = part(on_fuel_w, on_rate, on_ok, jnp.broadcast_to(grid, (batch, grid_size)))
-        off = part(jnp.zeros(shape_off), off_rate, off_ok, off_ratio)
-        held = part(held_fuel_w, held_rate, held_ok, jnp.broadcast_to(n_held, shape_held))
-        # ties go to the lower index: engine on, then engine off, then held
-        take_on = (on[0] <= off[0]) & (on[0] <= held[0])
-        take_off = ~take_on & (off[0] <= held[0])
-        n_valid = grid_valid.sum()
-        best = jnp.where(take_on, on[1], jnp.where(take_off, n_valid + off[1],
-                                                   n_valid + REGEN_FRACTIONS.size + held[1]))
-        pick = lambda i: jnp.where(take_on, on[i], jnp.where(take_off, off[i], held[i]))  # noqa: E731
-        stuck = ~(on[4] | off[4] | held[4]) & (stopped < 0)
+        def pick(i):
+            """Field i of the chosen candidate of each pass."""
+            out = 0.0
+            for j in range(len(parts) - 1, -1, -1):
+                column = jnp.clip(best - widths[j], 0, widths[j + 1] - widths[j] - 1)
+                value = jnp.take_along_axis(parts[j][i], column[:, None], axis=1)[:, 0]
+                out = value if j == len(parts) - 1 else jnp.where(best < widths[j + 1], value,
+                                                                   out)
+            return out
+
+        stuck = ~(parts[0][1].any(axis=1) | parts[1][1].any(axis=1) | parts[2][1].any(axis=1))
+        stuck = stuck & (stopped < 0)
         # the SOC bound of a stop, as exact.stop_details reports it
-        any_feasible = on[5] | off[5] | held[5]
-        below = on[6] & off[6] & held[6] & any_feasible
-        above = on[7] & off[7] & held[7] & any_feasible
+        any_feasible = jnp.stack([p[2].any(axis=1) for p in parts]).any(axis=0)
+        below = jnp.stack([jnp.all(jnp.where(p[2], p[3] < 0.0, True), axis=1)
+                           for p in parts]).all(axis=0) & any_feasible
+        above = jnp.stack([jnp.all(jnp.where(p[2], p[3] > 1.0, True), axis=1)
+                           for p in parts]).all(axis=0) & any_feasible
         bound = jnp.where(stuck, jnp.where(below, -1, jnp.where(above, 1, 0)), bound)
         stopped = jnp.where(stuck, k, stopped)
         live = stopped < 0
-        soc = jnp.where(live, pick(2), soc)
-        n_prev = jnp.where(live, pick(3), n_prev)
-        return (soc, n_prev, stopped, bound), (jnp.where(live, best, -1), soc, n_prev)
+        soc = jnp.where(live, pick(3), soc)
+        n_prev = jnp.where(live, pick(4), n_prev)
+        # the index in the unpadded candidate table
+        chosen = jnp.where(best < grid_size, best, best - grid_size + n_valid)
+        return (soc, n_prev, stopped, bound), (jnp.where(live, chosen, -1), soc, n_prev)
 
     steps = jnp.arange(omega_c3.shape[0])
     initial = (jnp.full(batch, soc_initial), jnp.full(batch, jnp.nan),
-             jnp.full(batch, -1, dtype=steps.dtype), jnp.zeros(batch, dtype=steps.dtype))
+               jnp.full(batch, -1, dtype=steps.dtype), jnp.zeros(batch, dtype=steps.dtype))
     (_, _, stopped, bound), (choice, soc, n_chosen) = jax.lax.scan(
         body, initial, (omega_c3, torque_c3, dt_s, held_n, start, steps))
     return choice.T, soc.T, n_chosen.T, stopped, bound
@@ -171,24 +154,6 @@ def batched_passes(params: PSFHV, cycle, soc_initial: float, factors, grid) -> B
     soc = np.concatenate([np.full((factors.size, 1), float(soc_initial)), soc], axis=1)
     return BatchedPasses(factors, choice.astype(int), soc, n_ratio, stopped.astype(int),
                          bound.astype(int))
-
-
-def as_pass(params: PSFHV, demand: pt.StepDemand, passes: BatchedPasses, i: int,
-            grid) -> EcmsPass:
-    """Pass ``i`` of a batch as the numpy package's :class:`EcmsPass` (a stop's reason and
-    SOC bound from the numpy model, as the exact method reports them)."""
-    k = int(passes.stopped_at[i])
-    s = float(passes.factors[i])
-    soc = passes.soc[i].copy()
-    factor = np.full(passes.choice.shape[1], s)
-    if k < 0:
-        return EcmsPass(s, np.asarray(grid), passes.choice[i].copy(), soc, factor)
-    soc[k + 1:] = np.nan
-    factor[k:] = np.nan
-    n_prev = math.nan if k == 0 else float(passes.n_ratio[i, k - 1])
-    reason, bound = stop_details(params, demand, k, float(soc[k]), n_prev, np.asarray(grid))
-    return EcmsPass(s, np.asarray(grid), passes.choice[i].copy(), soc, factor, stopped_at=k,
-                    reason=reason, soc_bound=bound)
 
 
 def _errors(passes: BatchedPasses, soc_target: float) -> np.ndarray:

@@ -1,10 +1,10 @@
-"""The shared backward model traced by JAX: the stage functions of DP and ECMS.
+"""The shared backward model traced by JAX: the candidate set of DP and ECMS.
 
-Nothing here is physics. Each function calls :mod:`psfhv_opt.powertrain` (the one
-source) with the JAX namespace (:func:`psfhv_opt.backend.jax_namespace`), so that
-``jax.jit`` compiles exactly the numpy reference's equations, and the design ratios
-(:data:`DESIGN_FIELDS`) enter as traced numbers: one compiled program serves every
-design, and ``jax.vmap`` maps it over many.
+Nothing here is physics. The compiled programs evaluate the one candidate set of
+:mod:`psfhv_opt.powertrain` (:func:`candidate_set`) with the JAX namespace (:data:`XP`),
+so that ``jax.jit`` compiles exactly the numpy reference's equations, and the design
+ratios (:data:`DESIGN_FIELDS`) enter as traced numbers (:func:`traced_params`): one
+compiled program serves every design, and ``jax.vmap`` maps it over many.
 
 Every other parameter (vehicle, engine, CVT range, flywheel speed range) is a constant
 of the compiled program (the static part, :func:`static_base`). Tabulated engine maps and
@@ -21,15 +21,16 @@ from psfhv_opt import powertrain as pt
 from psfhv_opt.backend import jax_namespace
 from psfhv_opt.params import GearDesign, PSFHV
 
-__all__ = ["DESIGN_FIELDS", "design_vector", "static_base", "traced_params",
-           "check_supported", "c3_demand", "start_speeds", "engine_on_rates", "engine_off_rates",
-           "held_ratios", "held_rates"]
+__all__ = ["XP", "DESIGN_FIELDS", "design_vector", "static_base", "traced_params",
+           "check_supported", "c3_demand", "candidate_set"]
 
 #: Design values that are inputs of the compiled programs (not constants): the gear
 #: ratios k1, k2, k3, k_fd, k_fw [-] and the flywheel inertia [kg m^2], in this order.
 DESIGN_FIELDS = ("k1", "k2", "k3", "k_fd", "k_fw", "flywheel_inertia_kg_m2")
 
 _REFERENCE = GearDesign()
+#: The namespace the compiled programs trace the model and the kernels with.
+XP = jax_namespace()
 
 
 def design_vector(params: PSFHV) -> np.ndarray:
@@ -71,63 +72,14 @@ def check_supported(params: PSFHV) -> None:
 def c3_demand(params: PSFHV, omega_wheel_rad_s, torque_wheel_nm):
     """Carrier-3 speed [rad/s] and torque [N m] from the wheel demand, through
     :func:`psfhv_opt.powertrain.final_drive_demand` (k_fd may be traced)."""
-    return pt.final_drive_demand(params, omega_wheel_rad_s, torque_wheel_nm, xp=jax_namespace())
+    return pt.final_drive_demand(params, omega_wheel_rad_s, torque_wheel_nm, xp=XP)
 
 
-def start_speeds(params: PSFHV, omega_c3_rad_s, torque_c3_nm, n_ratio, dt_s):
-    """Carrier-2 speed [rad/s] of a free flywheel started from rest, per ratio [-] over a
-    step of ``dt_s`` [s] (broadcasting): :func:`psfhv_opt.powertrain.omega_c2_from_rest_rad_s`,
-    nan where no start from rest is consistent. The compiled programs evaluate it in
-    float64 before their loops (its root test needs float64), as the numpy DP does."""
-    return pt.omega_c2_from_rest_rad_s(params, omega_c3_rad_s, torque_c3_nm, n_ratio, dt_s,
-                                       xp=jax_namespace())
-
-
-def engine_on_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, n_ratio,
-                    omega_c2_start):
-    """Engine-on candidates at SOC [-] and CVT ratio [-] (broadcasting): fuel rate [g/s],
-    SOC rate [1/s] and feasibility, from :func:`psfhv_opt.powertrain.evaluate_engine_on`
-    (the compiler drops the bookkeeping the rates do not need). Where the flywheel is at
-    rest (SOC <= ``powertrain.SOC_REST``) a free rotor starts from rest at
-    ``omega_c2_start`` [rad/s] (:func:`start_speeds`, per ratio; nan: infeasible), as in
-    the numpy DP, ECMS and the replay."""
-    xp = jax_namespace()
-    from_rest = soc <= pt.SOC_REST
-    # the start's nan test reads an input array, so every consumer sees the same mask
-    consistent = omega_c2_start == omega_c2_start
-    omega_c2 = xp.where(from_rest, xp.where(consistent, omega_c2_start, 0.0),
-                        pt.omega_c2_rad_s_from_soc(params, soc, xp=xp))
-    on = pt.evaluate_engine_on(params, omega_c3_rad_s, torque_c3_nm, 0.0, omega_c2, n_ratio,
-                               xp=xp)
-    feasible = xp.logical_and(on["feasible"], xp.logical_or(~from_rest, consistent))
-    return on["fuel_rate_g_s"], on["soc_rate_per_s"], feasible
-
-
-def engine_off_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, regen_fraction):
-    """Engine-off candidates at SOC [-] with a regeneration share [-] (broadcasting): SOC
-    rate [1/s], feasibility and the kinematic CVT ratio [-], from
-    :func:`psfhv_opt.powertrain.evaluate_engine_off`."""
-    xp = jax_namespace()
-    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc, xp=xp)
-    off = pt.evaluate_engine_off(params, omega_c3_rad_s, torque_c3_nm, 0.0, omega_c2,
-                                 regen_fraction, xp=xp)
-    return off["soc_rate_per_s"], off["feasible"], off["n_ratio"]
-
-
-def held_ratios(params: PSFHV, omega_c3_rad_s):
-    """CVT ratios N [-] of the held candidates at a carrier-3 speed [rad/s] (a scalar, or
-    an array with a trailing axis of length 1): shape (H,) or (..., H), at
-    :func:`psfhv_opt.powertrain.held_engine_speeds_rad_s` through
-    :func:`psfhv_opt.powertrain.held_ratio` (the design may be traced)."""
-    speeds = pt.held_engine_speeds_rad_s(params)
-    return pt.held_ratio(params, omega_c3_rad_s, speeds, xp=jax_namespace())
-
-
-def held_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, n_ratio, dt_s):
-    """Held candidates (engine on, flywheel held, entered from SOC [-] by the flywheel
-    brake) at CVT ratio [-] over ``dt_s`` [s], broadcasting: fuel rate [g/s], SOC rate
-    [1/s] and feasibility (the engine's and the brake's), from
-    :func:`psfhv_opt.powertrain.evaluate_held`."""
-    held = pt.evaluate_held(params, omega_c3_rad_s, torque_c3_nm, 0.0, n_ratio, soc, dt_s,
-                            xp=jax_namespace())
-    return held["fuel_rate_g_s"], held["soc_rate_per_s"], held["feasible"]
+def candidate_set(params: PSFHV, ratio_nodes) -> pt.CandidateSet:
+    """The step's candidates (:class:`psfhv_opt.powertrain.CandidateSet`) on the engine-on
+    ratios ``ratio_nodes`` [-] (a numpy or traced array), held at
+    :func:`psfhv_opt.powertrain.held_engine_speeds_rad_s` (static: the engine's speed
+    range). The compiled programs evaluate it with :data:`XP`; its starts from rest
+    (:meth:`~psfhv_opt.powertrain.CandidateSet.start_speeds`) in float64 before their
+    loops, as the numpy DP does."""
+    return pt.CandidateSet.for_ratios(params, ratio_nodes)

@@ -35,6 +35,10 @@ The modules:
   the start of a free flywheel from rest;
 * :mod:`~.held`: engine drive with the flywheel held (Eq. 17), the flywheel brake that
   gets the car into it;
+* :mod:`~.candidates`: the candidate set of a step (:class:`CandidateSet`: engine off,
+  engine on over the ratio nodes, held at its engine speeds, start from rest), evaluated
+  on any namespace and decoded; the mode dispatch (:func:`free_flywheel_speed`,
+  :func:`decision_rates`);
 * :mod:`~.modes`: the :class:`Mode` codes and :func:`evaluate` of decisions.
 """
 
@@ -44,8 +48,10 @@ from psfhv_opt.powertrain.demand import (StepDemand, cycle_demand, final_drive_d
 from psfhv_opt.powertrain.engine_off import engine_off_rates, evaluate_engine_off
 from psfhv_opt.powertrain.engine_on import (engine_on_rates, engine_on_rates_feasible,
                                             evaluate_engine_on, omega_c2_from_rest_rad_s)
+from psfhv_opt.powertrain.candidates import (REGEN_FRACTIONS, CandidateSet, Part,
+                                             decision_rates, free_flywheel_speed)
 from psfhv_opt.powertrain.held import (HELD_SPEED_POINTS, SOC_REST, evaluate_held,
-                                       flywheel_brake_ok, flywheel_brake_w,
+                                       flywheel_brake, flywheel_brake_ok, flywheel_brake_w,
                                        held_engine_speeds_rad_s, held_rates_feasible, held_ratio)
 from psfhv_opt.powertrain.lever import (POWER_KEYS, NodeSupply, engine_off_lever_state,
                                         lever_powers, lever_state, node_supply,
@@ -90,4 +96,10 @@ __all__ = [
     "flywheel_brake_w",
     "flywheel_brake_ok",
     "omega_c2_from_rest_rad_s",
+    "flywheel_brake",
+    "REGEN_FRACTIONS",
+    "CandidateSet",
+    "Part",
+    "free_flywheel_speed",
+    "decision_rates",
 ]

@@ -29,7 +29,8 @@ from psfhv_opt.params import PSFHV
 from psfhv_opt.powertrain.engine_on import engine_on_rates_feasible, evaluate_engine_on
 
 __all__ = ["SOC_REST", "HELD_SPEED_POINTS", "held_engine_speeds_rad_s", "held_ratio",
-           "flywheel_brake_w", "flywheel_brake_ok", "evaluate_held", "held_rates_feasible"]
+           "flywheel_brake_w", "flywheel_brake_ok", "flywheel_brake", "evaluate_held",
+           "held_rates_feasible"]
 
 #: SOC [-] at or below which the flywheel is at rest (E <= 1 mJ, the rotor below 0.2 rad/s).
 SOC_REST = 1e-9
@@ -75,6 +76,15 @@ def flywheel_brake_ok(params: PSFHV, soc, dt_s, *, xp=NUMPY):
                           energy_j / dt_s <= fw.brake_power_max_w * (1.0 + 1e-9))
 
 
+def flywheel_brake(params: PSFHV, soc, dt_s, *, xp=NUMPY):
+    """Entering the held mode from SOC [-] within ``dt_s`` [s]: (whether the flywheel brake
+    can stop the rotor, :func:`flywheel_brake_ok`; the SOC rate [1/s] its dissipation
+    adds, :func:`flywheel_brake_w` / E_max). The held candidates of every optimiser and
+    the replay compose the engine with carrier 2 at rest and this."""
+    return (flywheel_brake_ok(params, soc, dt_s, xp=xp),
+            flywheel_brake_w(params, soc, dt_s, xp=xp) / params.flywheel.energy_max_j)
+
+
 def evaluate_held(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w, n_ratio, soc,
                   dt_s, *, xp=NUMPY) -> dict:
     """Engine on with the flywheel held, entered from SOC [-] (0: already held) over a step
@@ -107,8 +117,8 @@ def held_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm, n_ratio, so
     row = index // np.shape(n_ratio)[-1]
     soc_row = np.broadcast_to(soc, rows + (1,)).reshape(-1)[row]
     dt_row = np.broadcast_to(np.asarray(dt_s, dtype=float), rows + (1,)).reshape(-1)[row]
-    ok = np.asarray(flywheel_brake_ok(params, soc_row, dt_row), dtype=bool)
-    brake_rate = flywheel_brake_w(params, soc_row, dt_row) / params.flywheel.energy_max_j
+    ok, brake_rate = flywheel_brake(params, soc_row, dt_row)
+    ok = np.asarray(ok, dtype=bool)
     keep = np.flatnonzero(ok)
     return index[keep], fuel_rate[keep], (soc_rate - brake_rate)[keep]
 

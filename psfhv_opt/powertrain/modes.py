@@ -7,6 +7,7 @@ import enum
 import numpy as np
 
 from psfhv_opt.params import PSFHV
+from psfhv_opt.powertrain.candidates import free_flywheel_speed
 from psfhv_opt.powertrain.demand import StepDemand, omega_c2_rad_s_from_soc
 from psfhv_opt.powertrain.engine_off import evaluate_engine_off
 from psfhv_opt.powertrain.engine_on import evaluate_engine_on, omega_c2_from_rest_rad_s
@@ -46,11 +47,11 @@ def evaluate(params: PSFHV, demand: StepDemand, soc, engine_on, n_ratio,
     on_mask = np.asarray(engine_on, dtype=bool)
     held = np.asarray(flywheel_held, dtype=bool)
     omega_c2 = omega_c2_rad_s_from_soc(params, soc)
-    omega_c2_on = omega_c2
     from_rest = on_mask & ~held & (soc <= SOC_REST)
-    if from_rest.any():
-        omega_c2_on = np.where(from_rest, omega_c2_from_rest_rad_s(
-            params, demand.omega_c3_rad_s, demand.torque_c3_nm, ratio, demand.dt_s), omega_c2)
+    start = omega_c2_from_rest_rad_s(params, demand.omega_c3_rad_s, demand.torque_c3_nm,
+                                     ratio, demand.dt_s) if from_rest.any() else None
+    # the one dispatch of a free flywheel (at rest: started from rest, nan: infeasible)
+    omega_c2_on, _ = free_flywheel_speed(params, soc, start)
     wheel = (demand.omega_c3_rad_s, demand.torque_c3_nm, demand.pwr_wheel_w)
     on = evaluate_engine_on(params, *wheel, omega_c2_on, ratio)
     off = evaluate_engine_off(params, *wheel, omega_c2, regen_fraction)

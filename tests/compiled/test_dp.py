@@ -12,7 +12,7 @@ from psfhv_opt.compiled import dp as cdp  # noqa: E402
 from psfhv_opt.compiled import model  # noqa: E402
 from psfhv_opt.simulation import simulate  # noqa: E402
 from psfhv_opt.strategies import dp  # noqa: E402
-from psfhv_opt.strategies.dp import stages  # noqa: E402
+from psfhv_opt.strategies.dp import jax_backend, stages  # noqa: E402
 
 FEASIBLE = 1e20  # values above this are BIG arithmetic, not fuel (the recursion's BIG is 1e30)
 
@@ -47,7 +47,7 @@ FLOAT32_REL = 2e-3  # the float32 tie (docs/benchmarks.md)
 
 def test_cost_to_go_equals_the_numpy_recursion(solved):
     problem, ref, values = solved
-    got = cdp.cost_to_go(problem, values)
+    got = jax_backend.cost_to_go(problem, values)
     for want, have in zip(ref, got):
         np.testing.assert_array_equal(want.nodes, have.nodes)
     value0 = [cost.value_at(0.6) for cost in (ref[0], got[0])]
@@ -117,13 +117,13 @@ def test_the_scan_refuses_the_boundary_cost_to_go_in_one_line(params, cycle):
 
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
 def test_boundary_recursion_on_compiled_stages_equals_the_numpy_one(params, cycle, dtype):
-    """backward_boundary (compiled stages, numpy boundary recursion) against the numpy
+    """jax_backend.backward_boundary (compiled stages, numpy boundary recursion) against the numpy
     recursion: float64 node values, feasible weight intervals and cubic coefficients to
     1e-9; float32 the value at the initial SOC to the float32 tie."""
     problem = dp.build_problem(params, cycle, 0.6, soc_grid=61, ratio_grid=21, dtype=dtype)
     assert problem.cost_to_go == "boundary"
     ref = dp.backward(problem, workers=1)
-    got = cdp.backward_boundary(problem, cycle)
+    got = jax_backend.backward_boundary(problem, cycle)
     value0 = [cost.value_at(0.6) for cost in (ref[0], got[0])]
     assert value0[0] < FEASIBLE
     if dtype == "float32":

@@ -10,6 +10,7 @@ from psfhv_opt.cycles import DriveCycle  # noqa: E402
 from psfhv_opt.compiled import ecms as cecms  # noqa: E402
 from psfhv_opt.strategies import ecms  # noqa: E402
 from psfhv_opt.strategies.ecms.candidates import evaluate_candidates, is_held  # noqa: E402
+from psfhv_opt.strategies.ecms.passes import from_batched  # noqa: E402
 from psfhv_opt.strategies.ecms.tuning import S_LIMITS, S_RESOLUTION  # noqa: E402
 
 
@@ -32,7 +33,7 @@ def _same_passes(params, cycle, soc0, factors, grid):
     batch = cecms.batched_passes(params, cycle, soc0, factors, grid)
     for i, s in enumerate(factors):
         want = ecms.run_pass(params, demand, soc0, float(s), grid, method="exact")
-        got = cecms.as_pass(params, demand, batch, i, grid)
+        got = from_batched(params, demand, batch, i, grid)
         # Decisions may differ only where the numpy pass's candidates tie: with the
         # flywheel at rest several engine-on candidates in fuel cut cost 0 W (to 1e-12 W),
         # and rounding picks one; the SOC is the same either way.

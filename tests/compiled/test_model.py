@@ -32,61 +32,58 @@ def test_jax_operations_match_numpy():
 
 
 @pytest.mark.parametrize("design", [{}, {"k1": 0.35, "k_fd": 2.4}, {"k3": 0.34, "k_fw": 6.2}])
-def test_traced_rates_equal_the_numpy_model(params, udds, design):
-    """engine_on/off and held rates with the design as a traced input: one jitted function
-    for all designs, the numpy model's values and feasibility (float64). At SOC 0 the free
-    flywheel starts from rest (powertrain.omega_c2_from_rest_rad_s, nan: infeasible), the
-    held candidates sit at the engine speeds of powertrain.held_engine_speeds_rad_s."""
+def test_traced_candidate_set_equals_the_numpy_one(params, udds, design):
+    """The candidate set evaluated with the design as a traced input (one jitted function
+    for all designs) gives the numpy set's values and feasibility (float64), part by part,
+    and the full evaluations' (evaluate_engine_on/off, evaluate_held). At SOC 0 the free
+    flywheel starts from rest (nan: infeasible); the held candidates sit at the engine
+    speeds of powertrain.held_engine_speeds_rad_s."""
     variant = params.with_design(**design)
     demand = pt.cycle_demand(variant, udds)
     soc = np.linspace(0.0, 1.0, 41)[:, None]
     ratio = np.linspace(variant.design.n_min, variant.design.n_max, 21)
+    cset = pt.CandidateSet.for_ratios(variant, ratio)
 
     @jax.jit
     def rates(vector, w3, t3, dt):
         traced = model.traced_params(model.static_base(variant), vector)
-        start = model.start_speeds(traced, w3, t3, ratio, dt)
-        on = model.engine_on_rates(traced, w3, t3, soc, ratio, start)
-        off = model.engine_off_rates(traced, w3, t3, soc, np.array([1.0, 0.0]))
-        n_held = model.held_ratios(traced, w3)
-        held = model.held_rates(traced, w3, t3, soc, n_held, dt)
-        return on + off + held + (n_held,)
+        traced_set = model.candidate_set(traced, ratio)
+        start = traced_set.start_speeds(traced, w3, t3, dt, xp=model.XP)
+        parts = traced_set.evaluate(traced, w3, t3, dt, soc, omega_start=start, xp=model.XP)
+        return [(p.fuel_rate_g_s, p.soc_rate_per_s, p.feasible, p.n_ratio) for p in parts]
 
     checked_start = checked_held = 0
     with jax.enable_x64(True):
         for k in (30, 60, 195, 350):  # launch, cruise, braking, rest
             w3, t3 = float(demand.omega_c3_rad_s[k]), float(demand.torque_c3_nm[k])
             dt = float(demand.dt_s[k])
-            (fuel, soc_rate, feasible, off_rate, off_feasible, off_ratio, held_fuel, held_rate,
-             held_feasible, n_held) = (np.asarray(a) for a in rates(
-                 model.design_vector(variant), w3, t3, dt))
+            got = [[np.asarray(a) for a in part] for part in rates(
+                model.design_vector(variant), w3, t3, dt)]
+            want = cset.evaluate(variant, w3, t3, dt, soc)
+            for (fuel, rate, feasible, n_ratio), part in zip(got, want):
+                shape = np.broadcast_shapes(np.shape(rate), np.shape(part.soc_rate_per_s),
+                                            np.shape(feasible), soc.shape)
+                feasible = np.broadcast_to(feasible, shape)
+                np.testing.assert_array_equal(feasible, np.broadcast_to(part.feasible, shape))
+                for a, b in ((fuel, part.fuel_rate_g_s), (rate, part.soc_rate_per_s),
+                             (n_ratio, part.n_ratio)):
+                    a, b = np.broadcast_to(a, shape), np.broadcast_to(b, shape)
+                    np.testing.assert_allclose(a[feasible], b[feasible], rtol=1e-12, atol=1e-15)
+            # the numpy set is the full model's, dispatch included
             start = pt.omega_c2_from_rest_rad_s(variant, w3, t3, ratio, dt)
             omega_c2 = np.where(soc <= pt.SOC_REST, start, pt.omega_c2_rad_s_from_soc(variant, soc))
-            on = pt.engine_on_rates(variant, w3, t3, omega_c2, ratio)
-            off = pt.engine_off_rates(variant, w3, t3, pt.omega_c2_rad_s_from_soc(variant, soc),
-                                      np.array([1.0, 0.0]))
-            np.testing.assert_array_equal(feasible, on["feasible"])
-            np.testing.assert_allclose(fuel[feasible], on["fuel_rate_g_s"][feasible], rtol=1e-12)
-            np.testing.assert_allclose(soc_rate[feasible], on["soc_rate_per_s"][feasible],
+            on = pt.evaluate_engine_on(variant, w3, t3, 0.0, omega_c2, ratio)
+            np.testing.assert_array_equal(want[0].feasible, on["feasible"])
+            ok = on["feasible"]
+            np.testing.assert_allclose(want[0].fuel_rate_g_s[ok], on["fuel_rate_g_s"][ok],
                                        rtol=1e-12)
-            checked_start += int(feasible[0].sum())
-            np.testing.assert_array_equal(np.broadcast_to(off_feasible, off_rate.shape),
-                                          np.broadcast_to(off["feasible"], off_rate.shape))
-            np.testing.assert_allclose(off_rate, np.broadcast_to(off["soc_rate_per_s"],
-                                                                 off_rate.shape), rtol=1e-12)
-            np.testing.assert_allclose(np.broadcast_to(off_ratio, off_rate.shape),
-                                       np.broadcast_to(off["n_ratio"], off_rate.shape),
-                                       rtol=1e-12)
+            checked_start += int(ok[0].sum())
             want_n = pt.held_ratio(variant, w3, pt.held_engine_speeds_rad_s(variant))
-            np.testing.assert_allclose(n_held, want_n, rtol=1e-14)
+            np.testing.assert_allclose(want[2].n_ratio, want_n, rtol=1e-14)
             held = pt.evaluate_held(variant, w3, t3, 0.0, want_n, soc, dt)
-            held_feasible = np.broadcast_to(held_feasible, held["feasible"].shape)
-            np.testing.assert_array_equal(held_feasible, held["feasible"])
             ok = held["feasible"]
-            np.testing.assert_allclose(np.broadcast_to(held_fuel, ok.shape)[ok],
-                                       np.broadcast_to(held["fuel_rate_g_s"], ok.shape)[ok],
-                                       rtol=1e-12)
-            np.testing.assert_allclose(np.broadcast_to(held_rate, ok.shape)[ok],
+            np.testing.assert_array_equal(np.broadcast_to(want[2].feasible, ok.shape), ok)
+            np.testing.assert_allclose(np.broadcast_to(want[2].soc_rate_per_s, ok.shape)[ok],
                                        held["soc_rate_per_s"][ok], rtol=1e-12, atol=1e-15)
             checked_held += int(ok.sum())
     assert checked_start > 0 and checked_held > 0  # starts from rest and held steps seen

@@ -37,6 +37,8 @@ from typing import Callable
 
 import numpy as np
 
+from psfhv_opt.kernels import dp as kernels
+from psfhv_opt.kernels.dp import row_min
 from psfhv_opt.strategies.dp.cost_to_go import (BIG, FEASIBLE_BELOW, METHODS,
                                                 BoundaryCostToGo, LinearCostToGo,
                                                 TerminalCostToGo, boundary_cost_to_go,
@@ -70,19 +72,6 @@ def check_nodes(nodes) -> np.ndarray:
     return nodes
 
 
-def row_min(cost: np.ndarray, bounds, big):
-    """Least cost per node: over the last axis (dense rows, ``bounds`` None) or per row
-    segment (sparse: ``bounds`` (S + 1,) are the row boundaries in the flat ``cost``);
-    ``big`` for a node without candidates."""
-    if bounds is None:
-        return cost.min(axis=-1)
-    best = np.full(bounds.size - 1, big, dtype=cost.dtype)
-    filled = bounds[1:] > bounds[:-1]
-    if cost.size:
-        best[filled] = np.minimum.reduceat(cost, bounds[:-1][filled])
-    return best
-
-
 def make_cost_to_go(method: str, nodes: np.ndarray, values: np.ndarray, following,
                     dense: Callable, k: int, points: int, dtype):
     """The cost-to-go of step k in representation ``method`` from its node ``values``;
@@ -102,34 +91,30 @@ def check_method(method: str, points: int) -> None:
 
 
 def step_values(parts, cost_to_go: CostToGo | None, terminal_cost: Callable, dtype):
-    """Fast path: cost-to-go at the nodes of one step from its stage ``parts``.
-
-    Each part is (cost, index, weight, x_next, bounds): stage cost [g] (BIG where the
-    candidate is infeasible or leaves the next grid), the next state located on the next
-    grid (:func:`locate`), the next state itself, and the row boundaries of a sparse part
-    (None for dense rows). ``cost_to_go`` is the next step's; at the last step it is None
-    and ``terminal_cost`` is evaluated at the next state.
+    """Fast path: cost-to-go at the nodes of one step from its stage ``parts``
+    (:func:`psfhv_opt.kernels.dp.step_values`: each part is (cost, index, weight, x_next,
+    bounds), the next state located on the next grid). ``cost_to_go`` is the next step's;
+    at the last step it is None and ``terminal_cost`` is evaluated at the next state.
     """
-    best = None
-    for cost, index, weight, x_next, bounds in parts:
-        if cost_to_go is None:
-            total = cost + terminal_cost(x_next).astype(dtype)
-        else:
-            total = cost + cost_to_go.gather(index, weight)
-        part_best = row_min(total, bounds, dtype(BIG))
-        best = part_best if best is None else np.minimum(best, part_best)
-    return np.minimum(best, dtype(BIG))
+    if cost_to_go is None:
+        def to_go(_index, _weight, x_next):
+            return terminal_cost(x_next).astype(dtype)
+    else:
+        def to_go(index, weight, _x_next):
+            return cost_to_go.gather(index, weight)
+    return kernels.step_values(parts, to_go, dtype)
 
 
 def window_penalty(target: float, tol: float, penalty_per_unit: float) -> Callable:
-    """Terminal cost: ``penalty_per_unit`` times the distance of x outside [target +- tol]."""
+    """Terminal cost: ``penalty_per_unit`` times the distance of x outside [target +- tol]
+    (:func:`psfhv_opt.kernels.dp.window_penalty_g`)."""
     if not (np.isfinite(tol) and tol >= 0):
         raise ValueError(f"tol = {tol!r}: must be finite and >= 0")
     if not (np.isfinite(penalty_per_unit) and penalty_per_unit >= 0):
         raise ValueError(f"penalty_per_unit = {penalty_per_unit!r}: must be finite and >= 0")
 
     def terminal(x):
-        return penalty_per_unit * np.maximum(np.abs(np.asarray(x) - target) - tol, 0.0)
+        return kernels.window_penalty_g(np.asarray(x), target, tol, penalty_per_unit)
 
     return terminal
 

@@ -30,43 +30,18 @@ from typing import Callable
 
 import numpy as np
 
+from psfhv_opt.kernels.dp import (BIG, EMPTY_CELL, FEASIBLE_BELOW, cubic_at, cubic_cells,
+                                  interpolate, locate)
+
 __all__ = ["BIG", "FEASIBLE_BELOW", "METHODS", "LinearCostToGo", "BoundaryCostToGo",
            "TerminalCostToGo", "locate", "interpolate", "boundary_cost_to_go"]
 
-#: Cost that stands for +inf (infeasible), as DPM's MyInf.
-BIG = 1e30
-#: Values at or above this are infeasible.
-FEASIBLE_BELOW = 1e29
 #: Cost-to-go representations (see the module docstring).
 METHODS = ("boundary", "linear")
 #: Weights [-] a state may lie outside a cell's feasible interval and still count as
 #: inside: the edges come from a linear next-state map, the states from the exact one.
 WEIGHT_TOL = 1e-6
-_EMPTY = (2.0, -1.0)  # (wlo, whi) of a cell with no feasible part
-
-
-def locate(nodes: np.ndarray, x, dtype):
-    """Lower node index and weight of the states ``x`` on equally spaced ``nodes``, and
-    whether each lies on the grid: (inside, index, weight), in ``dtype``.
-
-    Off-grid indices are left unclipped; the gathers clip them, and callers mask them with
-    ``inside``. States that are not finite (an infeasible candidate's rates may be) are
-    off the grid.
-    """
-    lo, n_nodes = nodes[0], nodes.size
-    pos = (x - dtype(lo)) * dtype((n_nodes - 1) / (nodes[-1] - lo))
-    inside = (pos >= 0) & (pos <= n_nodes - 1)
-    # nan or far off-grid positions cast to arbitrary indices; they are masked by inside
-    with np.errstate(invalid="ignore"):
-        index = pos.astype(np.int32)
-    return inside, index, pos - index
-
-
-def interpolate(values: np.ndarray, index: np.ndarray, weight: np.ndarray):
-    """Linear interpolation between node ``values`` from node index and weight (see
-    :func:`locate`), in the dtype of ``values``."""
-    return (np.take(values, index, mode="clip")
-            + weight * np.take(np.diff(values), index, mode="clip"))
+_EMPTY = EMPTY_CELL  # (wlo, whi) of a cell with no feasible part
 
 
 def _runs(lo: np.ndarray, hi: np.ndarray) -> list[tuple[float, float]]:
@@ -103,10 +78,8 @@ class LinearCostToGo:
     def at(self, x) -> np.ndarray:
         """Cost-to-go at states ``x`` (float64), BIG off the grid."""
         inside, index, weight = locate(self.nodes, np.asarray(x, dtype=np.float64), np.float64)
-        # only the two nodes each state needs, in float64 (the same numbers as np.diff)
-        lower = np.take(self.values, index, mode="clip").astype(np.float64)
-        upper = np.take(self.values, index + 1, mode="clip").astype(np.float64)
-        return np.where(inside, lower + weight * (upper - lower), BIG)
+        # only the two nodes each state needs, in float64
+        return np.where(inside, interpolate(self.values, index, weight, np.float64), BIG)
 
     def value_at(self, x0: float) -> float:
         """Cost-to-go at one state (float; >= FEASIBLE_BELOW means infeasible)."""
@@ -228,20 +201,13 @@ class BoundaryCostToGo:
     def gather(self, index: np.ndarray, weight: np.ndarray) -> np.ndarray:
         """Cost-to-go at located states (:func:`locate`) in the recursion's dtype, BIG where
         the state lies outside its cell's feasible part (callers mask off-grid states)."""
-        a, b, c, d = (np.take(k, index, mode="clip") for k in self.coef)
-        value = a + weight * (b + weight * (c + weight * d))
-        ok = (weight >= np.take(self.wlo, index, mode="clip")) \
-            & (weight <= np.take(self.whi, index, mode="clip"))
-        return np.where(ok, value, value.dtype.type(BIG))
+        return cubic_at(self.coef, self.wlo, self.whi, index, weight)
 
     def at(self, x) -> np.ndarray:
         """Cost-to-go at states ``x`` (float64), BIG where infeasible or off the grid."""
         inside, index, weight = locate(self.nodes, np.asarray(x, dtype=np.float64), np.float64)
-        a, b, c, d = (np.take(k, index, mode="clip").astype(np.float64) for k in self.coef)
-        value = a + weight * (b + weight * (c + weight * d))
-        ok = inside & (weight >= np.take(self.wlo, index, mode="clip")) \
-            & (weight <= np.take(self.whi, index, mode="clip"))
-        return np.where(ok, value, BIG)
+        return np.where(inside, cubic_at(self.coef, self.wlo, self.whi, index, weight,
+                                         np.float64), BIG)
 
     def value_at(self, x0: float) -> float:
         return float(self.at(np.array([x0]))[0])
@@ -290,40 +256,6 @@ class BoundaryCostToGo:
         """Width [state] of the narrowest part of the feasible set that is more than a
         point (inf if none)."""
         return self._narrowest
-
-
-def _pchip_slopes(values: np.ndarray, whole: np.ndarray) -> np.ndarray:
-    """Node slopes [value per cell] of the monotone cubic (PCHIP) on the whole cells.
-
-    Inside a run of whole cells: the harmonic mean of the two secants where they agree in
-    sign, else 0 (Fritsch-Carlson). At the end of a run: the three-point one-sided slope,
-    limited so that the cubic stays monotone; the secant where the run is one cell long.
-    """
-    secant = np.where(whole, np.diff(values), 0.0)
-    left = np.concatenate([[0.0], secant])  # the cell below node i
-    right = np.concatenate([secant, [0.0]])  # the cell above node i
-    has_left = np.concatenate([[False], whole])
-    has_right = np.concatenate([whole, [False]])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        harmonic = 2.0 * left * right / (left + right)
-    interior = np.where(left * right > 0, harmonic, 0.0)
-    # one-sided ends: the next secant beyond the end cell, if that cell is whole too
-    right2 = np.concatenate([secant[1:], [0.0, 0.0]])
-    has_right2 = np.concatenate([whole[1:], [False, False]])
-    left2 = np.concatenate([[0.0, 0.0], secant[:-1]])
-    has_left2 = np.concatenate([[False, False], whole[:-1]])
-    start = np.where(has_right2, _end_slope(right, right2), right)
-    end = np.where(has_left2, _end_slope(left, left2), left)
-    return np.where(has_left & has_right, interior,
-                    np.where(has_right, start, np.where(has_left, end, 0.0)))
-
-
-def _end_slope(near: np.ndarray, far: np.ndarray) -> np.ndarray:
-    """PCHIP's shape-preserving three-point end slope on equal cells (secants ``near`` of
-    the end cell and ``far`` of the one beyond)."""
-    slope = 0.5 * (3.0 * near - far)
-    slope = np.where(slope * near <= 0, 0.0, slope)
-    return np.where((near * far < 0) & (np.abs(slope) > 3.0 * np.abs(near)), 3.0 * near, slope)
 
 
 def _cell_parts(cost: np.ndarray, x_next: np.ndarray, point_ok: np.ndarray, following,
@@ -408,16 +340,7 @@ def boundary_cost_to_go(nodes: np.ndarray, values: np.ndarray, following, dense:
     v = np.asarray(values, dtype=np.float64)
     feasible = v < FEASIBLE_BELOW
     v0 = np.where(feasible, v, 0.0)
-    whole = feasible[:-1] & feasible[1:]
-    slope = _pchip_slopes(v0, whole)
-    delta, s0, s1 = np.diff(v0), slope[:-1], slope[1:]
-    top = feasible[-1:]
-    a = np.concatenate([np.where(whole, v0[:-1], BIG), np.where(top, v0[-1:], BIG)])
-    b = np.concatenate([np.where(whole, s0, 0.0), [0.0]])
-    c = np.concatenate([np.where(whole, 3.0 * delta - 2.0 * s0 - s1, 0.0), [0.0]])
-    d = np.concatenate([np.where(whole, s0 + s1 - 2.0 * delta, 0.0), [0.0]])
-    wlo = np.concatenate([np.where(whole, 0.0, _EMPTY[0]), np.where(top, 0.0, _EMPTY[0])])
-    whi = np.concatenate([np.where(whole, 1.0, _EMPTY[1]), np.where(top, 0.0, _EMPTY[1])])
+    a, b, c, d, wlo, whi = cubic_cells(v)
     h = (nodes[-1] - nodes[0]) / (nodes.size - 1)
     edges = np.flatnonzero(feasible[:-1] != feasible[1:])
     islands = np.flatnonzero(~feasible[:-1] & ~feasible[1:]) \

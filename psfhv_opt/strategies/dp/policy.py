@@ -4,8 +4,6 @@ least stage fuel + cost-to-go at the actual (off-grid) SOC, in float64
 
 from __future__ import annotations
 
-import numpy as np
-
 from psfhv_opt.strategies.dp import core, stages
 from psfhv_opt.strategies.dp.problem import DPProblem
 
@@ -20,18 +18,9 @@ def decisions(problem: DPProblem, values: list, soc_initial: float):
     where the flywheel is held (engine_on includes the held steps); stranded is the number
     of steps at which no candidate reached the next step's feasible set (:func:`core.forward`).
     """
-    ratio = problem.ratio_nodes
-    r = ratio.size
     choice, soc, stranded = core.forward(lambda k, x: stages.candidates(problem, k, x),
                                          values, soc_initial)
-    held = choice >= r + 2
-    engine_on = (choice < r) | held
-    n_cmd = np.where(choice < r, ratio[np.minimum(choice, r - 1)], np.nan)
-    if held.any():
-        column = np.clip(choice - r - 2, 0, problem.held_ratios.shape[1] - 1)
-        n_held = problem.held_ratios[np.arange(choice.size), column]
-        n_cmd = np.where(held, n_held, n_cmd)
-    regen = np.where(choice == r + 1, 0.0, 1.0)
+    engine_on, n_cmd, regen, held = problem.candidate_set().decode(choice, problem.held_ratios)
     return engine_on, n_cmd, regen, held, soc, stranded
 
 

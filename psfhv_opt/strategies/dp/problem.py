@@ -18,6 +18,7 @@ import numpy as np
 
 from psfhv_opt import powertrain as pt
 from psfhv_opt.cycles import DriveCycle
+from psfhv_opt.kernels import dp as kernels
 from psfhv_opt.params import PSFHV
 from psfhv_opt.strategies.dp.core import DEFAULT_BOUNDARY_POINTS, check_method
 
@@ -29,7 +30,10 @@ DEFAULT_SOC_GRID = 2401
 DEFAULT_RATIO_GRID = 101
 
 DTYPES = {"float32": np.float32, "float64": np.float64}
-_WINDOW_AIM = 0.98  # share of the final-SOC window the terminal cost treats as free
+#: Share of the final-SOC window the terminal cost treats as free: the optimum hugs the
+#: window edge, and aiming inside it keeps round-off differences between the recursion
+#: and the replay from landing just outside.
+WINDOW_AIM = 0.98
 
 
 @dataclass(frozen=True)
@@ -51,6 +55,9 @@ class DPProblem:
     held_ratios: np.ndarray  # (n_steps, H) float64: N [-] of the held candidates per step
     cost_to_go: str = "boundary"  # the representation (psfhv_opt.strategies.dp.cost_to_go)
     boundary_points: int = DEFAULT_BOUNDARY_POINTS  # stage points inside an edge cell
+    # (n_steps, R) float64 [rad/s]: the starts from rest of the recursion's engine-on
+    # candidates (at the ratio nodes in the working precision), None if no node is at rest
+    start_speeds: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:
@@ -60,17 +67,25 @@ class DPProblem:
     def n_candidates(self) -> int:
         return self.ratio_nodes.size + 2 + self.held_ratios.shape[1]
 
+    def candidate_set(self, dtype=np.float64) -> pt.CandidateSet:
+        """The step's candidates (:class:`powertrain.CandidateSet`) with the ratio nodes in
+        ``dtype``: engine on at ``ratio_nodes``, engine off, held at the engine speeds of
+        :func:`psfhv_opt.powertrain.held_engine_speeds_rad_s`."""
+        return pt.CandidateSet.for_ratios(self.params, self.ratio_nodes.astype(dtype))
+
     def nodes_at(self, k: int) -> np.ndarray:
         """The SOC grid [-] of step k (0 .. n_steps)."""
         return self.endgame_nodes if self.fine_steps[k] else self.soc_nodes
 
     def terminal_cost_g(self, soc):
         """Terminal cost [g]: linear penalty outside the final-SOC window."""
-        # The optimum hugs the window edge; aiming _WINDOW_AIM inside it keeps round-off
-        # differences between the recursion and the replay from landing just outside.
-        half_width = self.soc_final_tol * _WINDOW_AIM
-        excess = np.maximum(np.abs(np.asarray(soc) - self.soc_final) - half_width, 0.0)
-        return self.soc_penalty_g * excess
+        return kernels.window_penalty_g(np.asarray(soc), self.soc_final, self.window_half_width,
+                                        self.soc_penalty_g)
+
+    @property
+    def window_half_width(self) -> float:
+        """Half-width [-] of the final-SOC window the terminal cost treats as free."""
+        return self.soc_final_tol * WINDOW_AIM
 
 
 def _check_int(name: str, value, minimum: int) -> int:
@@ -128,12 +143,20 @@ def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     fine_steps[demand.n_steps - endgame_steps:] = endgame_steps > 0
     if fine_at_rest:
         fine_steps[:-1] |= at_rest
-    held_ratios = pt.held_ratio(params, np.asarray(demand.omega_c3_rad_s)[:, None],
-                                pt.held_engine_speeds_rad_s(params)[None, :])
+    ratio_nodes = np.linspace(design.n_min, design.n_max, ratio_grid)
+    candidates = pt.CandidateSet.for_ratios(params, ratio_nodes.astype(DTYPES[dtype]))
+    omega_c3 = np.asarray(demand.omega_c3_rad_s)[:, None]
+    held_ratios = candidates.held_ratios(params, omega_c3)
+    start_speeds = None
+    if soc_min <= pt.SOC_REST:
+        # every step's at once (elementwise: the values of one step at a time)
+        start_speeds = candidates.start_speeds(params, omega_c3,
+                                               np.asarray(demand.torque_c3_nm)[:, None],
+                                               np.asarray(demand.dt_s)[:, None])
     return DPProblem(params=params, demand=demand, soc_nodes=soc_nodes,
                      endgame_nodes=endgame_nodes, endgame_steps=endgame_steps,
-                     fine_steps=fine_steps, at_rest=at_rest,
-                     ratio_nodes=np.linspace(design.n_min, design.n_max, ratio_grid),
+                     fine_steps=fine_steps, at_rest=at_rest, ratio_nodes=ratio_nodes,
                      soc_final=soc_final, soc_final_tol=soc_final_tol,
                      soc_penalty_g=soc_penalty_g, dtype=DTYPES[dtype], held_ratios=held_ratios,
-                     cost_to_go=cost_to_go, boundary_points=int(boundary_points))
+                     cost_to_go=cost_to_go, boundary_points=int(boundary_points),
+                     start_speeds=start_speeds)

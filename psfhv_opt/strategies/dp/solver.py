@@ -57,7 +57,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     apply): with ``cost_to_go="linear"`` the recursion and policy compiled from the same
     model in one scan (:func:`psfhv_opt.compiled.dp.backward`), with ``"boundary"`` the
     stages compiled and the numpy recursion and policy
-    (:func:`psfhv_opt.compiled.dp.backward_boundary`).
+    (:func:`psfhv_opt.strategies.dp.jax_backend.backward_boundary`).
     """
     if unknown:
         raise ValueError(f"dp: unknown option(s) {sorted(unknown)}; allowed: "
@@ -73,18 +73,19 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
                             boundary_points=boundary_points)
     if backend == "jax" and cost_to_go == "linear":
         from psfhv_opt.compiled import dp as compiled_dp
+        from psfhv_opt.strategies.dp import jax_backend
 
         array = compiled_dp.backward(problem, cycle)
-        values = compiled_dp.cost_to_go(problem, array)
+        values = jax_backend.cost_to_go(problem, array)
         t_backward = time.perf_counter() - start
         engine_on, n_cmd, regen, held, soc = compiled_dp.forward_decisions(
             problem, cycle, array, soc_initial)
         n_workers, stranded = 1, None
     elif backend == "jax":
-        # compiled stages, the numpy boundary recursion and policy (compiled.dp.backward_boundary)
-        from psfhv_opt.compiled import dp as compiled_dp
+        # compiled stages, the numpy boundary recursion and policy
+        from psfhv_opt.strategies.dp import jax_backend
 
-        values = compiled_dp.backward_boundary(problem, cycle, progress=progress)
+        values = jax_backend.backward_boundary(problem, cycle, progress=progress)
         t_backward = time.perf_counter() - start
         engine_on, n_cmd, regen, held, soc, stranded = decisions(problem, values, soc_initial)
         n_workers = 1

@@ -24,7 +24,6 @@ __all__ = ["engine_off_part", "engine_on_part", "held_part", "candidates", "cand
 
 #: Steps whose coarse-grid engine-off part is evaluated in one call.
 OFF_BLOCK_STEPS = 256
-_REGEN_BOTH = np.array([1.0, 0.0])
 
 
 def _demand_at(problem: DPProblem, k):
@@ -37,6 +36,18 @@ def _demand_at(problem: DPProblem, k):
     return col(d.omega_c3_rad_s), col(d.torque_c3_nm), col(d.pwr_wheel_w), col(d.dt_s)
 
 
+def _start(problem: DPProblem, k: int, soc, dtype):
+    """The starts from rest of step k's engine-on candidates (R,) [rad/s] in ``dtype``, or
+    None when no SOC of ``soc`` is at rest (float64: the forward pass's, at the float64
+    ratio nodes)."""
+    if not np.any(np.asarray(soc) <= pt.SOC_REST):
+        return None
+    if problem.start_speeds is not None and dtype == problem.dtype:
+        return problem.start_speeds[k].astype(dtype)
+    w3, t3, _, dt = _demand_at(problem, k)
+    return problem.candidate_set(dtype).start_speeds(problem.params, w3, t3, dt).astype(dtype)
+
+
 def engine_off_part(problem: DPProblem, k, soc, dtype):
     """Engine off with regen 1 and 0: feasible mask, fuel [g] and next SOC [-].
 
@@ -44,49 +55,35 @@ def engine_off_part(problem: DPProblem, k, soc, dtype):
     """
     w3, t3, _, dt = _demand_at(problem, k)
     soc = np.asarray(soc, dtype=dtype)[..., None]
-    omega_c2 = pt.omega_c2_rad_s_from_soc(problem.params, soc)
-    off = pt.engine_off_rates(problem.params, w3, t3, omega_c2, np.array([1.0, 0.0], dtype=dtype))
-    shape = np.broadcast_shapes(np.shape(off["soc_rate_per_s"]), np.shape(off["feasible"]))
+    off = problem.candidate_set(dtype).engine_off(problem.params, w3, t3, soc)
+    shape = np.broadcast_shapes(np.shape(off.soc_rate_per_s), np.shape(off.feasible))
     fuel = np.zeros(shape, dtype=dtype)  # the engine is off
-    feasible = np.broadcast_to(off["feasible"], shape)
-    return feasible, fuel, (soc + off["soc_rate_per_s"] * dt).astype(dtype, copy=False)
-
-
-def _omega_c2(problem: DPProblem, k: int, soc, n_ratio):
-    """Flywheel-carrier speed [rad/s] of engine-on candidates at SOC ``soc`` (..., 1): from
-    the SOC, and where the flywheel is at rest the mean speed of a start from rest per
-    ratio (..., R)."""
-    omega_c2 = pt.omega_c2_rad_s_from_soc(problem.params, soc)
-    rest = soc <= pt.SOC_REST
-    if not np.any(rest):
-        return omega_c2
-    w3, t3, _, dt = _demand_at(problem, k)
-    # in float64 whatever the working precision: the root test of the start needs it
-    start = pt.omega_c2_from_rest_rad_s(problem.params, w3, t3,
-                                        np.asarray(n_ratio, dtype=np.float64), dt)
-    return np.where(rest, start.astype(soc.dtype), omega_c2)
+    feasible = np.broadcast_to(off.feasible, shape)
+    return feasible, fuel, (soc + off.soc_rate_per_s * dt).astype(dtype, copy=False)
 
 
 def engine_on_part(problem: DPProblem, k: int, soc, dtype):
-    """Engine on at every ratio node: feasible mask, fuel [g] and next SOC [-]."""
+    """Engine on at every ratio node: feasible mask, fuel [g] and next SOC [-] (a free
+    flywheel at rest started from rest)."""
     w3, t3, _, dt = _demand_at(problem, k)
     soc = np.asarray(soc, dtype=dtype)[..., None]
-    n_ratio = problem.ratio_nodes.astype(dtype)
-    omega_c2 = _omega_c2(problem, k, soc, n_ratio)
-    on = pt.engine_on_rates(problem.params, w3, t3, omega_c2, n_ratio)
+    on = problem.candidate_set(dtype).engine_on(problem.params, w3, t3, soc,
+                                                _start(problem, k, soc, dtype))
     # a start from rest without a consistent speed is nan (and infeasible): its next SOC
     # is kept finite, so that the interpolation never reads nan
-    rate = np.where(on["feasible"], on["soc_rate_per_s"], 0.0)
-    return on["feasible"], on["fuel_rate_g_s"] * dtype(dt), soc + rate * dtype(dt)
+    rate = np.where(on.feasible, on.soc_rate_per_s, 0.0)
+    return on.feasible, on.fuel_rate_g_s * dtype(dt), soc + rate * dtype(dt)
 
 
 def held_part(problem: DPProblem, k: int, soc, dtype):
     """Engine on with the flywheel held, at the step's held ratios: feasible mask (where the
     engine can and the flywheel brake can stop the rotor from ``soc``), fuel [g] (the same
-    from every SOC: carrier 2 at rest) and next SOC [-], exactly 0."""
+    from every SOC: carrier 2 at rest, so the engine side is evaluated once per step) and
+    next SOC [-], exactly 0."""
     w3, t3, _, dt = _demand_at(problem, k)
     n_held = problem.held_ratios[k].astype(dtype)
-    index, fuel_rate, _ = pt.held_rates_feasible(problem.params, w3, t3, n_held, 0.0, dt)
+    index, fuel_rate, _ = problem.candidate_set(dtype).held_feasible(problem.params, w3, t3,
+                                                                     n_held, 0.0, dt)
     engine_ok = np.zeros(n_held.size, dtype=bool)
     engine_ok[index] = True
     fuel = np.zeros(n_held.size, dtype=dtype)
@@ -100,49 +97,22 @@ def held_part(problem: DPProblem, k: int, soc, dtype):
 
 def candidates(problem: DPProblem, k: int, soc: float):
     """Fuel [g] and next SOC [-] of every candidate at step k for one SOC [-] (float64;
-    the forward pass's hot path, with the demand and the flywheel speed computed once).
+    the forward pass's hot path).
 
     Returns arrays of length R + 2 + H: engine on at each ratio node, then engine off with
-    regen 1 and with regen 0, then held. Infeasible candidates have fuel ``BIG``. The values
-    are those :func:`engine_on_part`, :func:`engine_off_part` and :func:`held_part` give in
-    float64.
+    regen 1 and with regen 0, then held (the columns of :meth:`DPProblem.candidate_set`).
+    Infeasible candidates have fuel ``BIG``. The values are those :func:`engine_on_part`,
+    :func:`engine_off_part` and :func:`held_part` give in float64.
     """
-    params, d = problem.params, problem.demand
-    omega_c3, torque_c3, dt = float(d.omega_c3_rad_s[k]), float(d.torque_c3_nm[k]), float(d.dt_s[k])
-    soc_now = np.array([float(soc)])
-    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc_now)
-    omega_c2_on = _omega_c2(problem, k, soc_now, problem.ratio_nodes)
-    on = pt.engine_on_rates(params, omega_c3, torque_c3, omega_c2_on, problem.ratio_nodes)
-    off = pt.engine_off_rates(params, omega_c3, torque_c3, omega_c2, _REGEN_BOTH)
-    held_ok, held_fuel, held_next = held_part(problem, k, soc_now, np.float64)
-    r, h = problem.ratio_nodes.size, problem.held_ratios.shape[1]
-    fuel, soc_next = np.empty(r + 2 + h), np.empty(r + 2 + h)
-    # slice assignment broadcasts the engine-off parts (shape (1,) when not braking)
-    fuel[:r] = np.where(on["feasible"], on["fuel_rate_g_s"] * dt, BIG)
-    fuel[r:r + 2] = np.where(off["feasible"], 0.0, BIG)
-    fuel[r + 2:] = np.where(held_ok[0], held_fuel[0], BIG)
-    soc_next[:r] = soc_now + np.where(on["feasible"], on["soc_rate_per_s"], 0.0) * dt
-    soc_next[r:r + 2] = soc_now + off["soc_rate_per_s"] * dt
-    soc_next[r + 2:] = held_next[0]
-    return fuel, soc_next
+    fuel, soc_next = candidates_dense(problem, k, np.array([float(soc)]))
+    return fuel[0], soc_next[0]
 
 
 def candidates_at(problem: DPProblem, k: int, soc) -> tuple[np.ndarray, np.ndarray]:
     """:func:`candidates` at several SOC values ``soc`` (P,) at once: fuel [g] (BIG where
-    infeasible) and next SOC [-], float64, shape (P, R + 2); the same values row by row."""
-    params, d = problem.params, problem.demand
-    omega_c3, torque_c3, dt = float(d.omega_c3_rad_s[k]), float(d.torque_c3_nm[k]), float(d.dt_s[k])
-    soc_now = np.asarray(soc, dtype=np.float64)[:, None]
-    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc_now)
-    on = pt.engine_on_rates(params, omega_c3, torque_c3, omega_c2, problem.ratio_nodes)
-    off = pt.engine_off_rates(params, omega_c3, torque_c3, omega_c2, _REGEN_BOTH)
-    r = problem.ratio_nodes.size
-    fuel, soc_next = np.empty((soc_now.size, r + 2)), np.empty((soc_now.size, r + 2))
-    fuel[:, :r] = np.where(on["feasible"], on["fuel_rate_g_s"] * dt, BIG)
-    fuel[:, r:] = np.where(off["feasible"], 0.0, BIG)
-    soc_next[:, :r] = soc_now + on["soc_rate_per_s"] * dt
-    soc_next[:, r:] = soc_now + off["soc_rate_per_s"] * dt
-    return fuel, soc_next
+    infeasible) and next SOC [-], float64, shape (P, R + 2 + H), every candidate of the
+    set (held and started from rest included); the same values row by row."""
+    return candidates_dense(problem, k, soc, np.float64)
 
 
 def candidates_dense(problem: DPProblem, k: int, soc, dtype=np.float64):
@@ -159,7 +129,8 @@ def candidates_dense(problem: DPProblem, k: int, soc, dtype=np.float64):
 
 def dense_stage_fn(problem: DPProblem):
     """dense(k, soc) -> (fuel [g], next SOC [-]) of every candidate at the SOC values (P,),
-    float64, shape (P, R + 2): the stage the boundary cost-to-go evaluates inside a cell."""
+    float64, shape (P, R + 2 + H): the stage the boundary cost-to-go evaluates inside a
+    cell (:func:`candidates_at`, the whole candidate set)."""
     return lambda k, soc: candidates_at(problem, k, soc)
 
 
@@ -169,21 +140,14 @@ def _sparse_on_part(problem: DPProblem, k: int, soc, dtype):
     SOC's candidates in the flat arrays."""
     w3, t3, _, dt = _demand_at(problem, k)
     soc = np.asarray(soc, dtype=dtype)
-    omega_c2 = pt.omega_c2_rad_s_from_soc(problem.params, soc[:, None])
-    n_ratio = problem.ratio_nodes.astype(dtype)
-    index, fuel_rate, soc_rate = pt.engine_on_rates_feasible(problem.params, w3, t3, omega_c2,
-                                                             n_ratio)
-    rest = int(np.count_nonzero(soc <= pt.SOC_REST))  # the leading nodes (soc ascends)
-    if rest:
-        # a free flywheel at rest starts from rest: those rows at their own speeds
-        start = _omega_c2(problem, k, soc[:rest, None], n_ratio)
-        index_rest, fuel_rest, rate_rest = pt.engine_on_rates_feasible(
-            problem.params, w3, t3, start, n_ratio)
-        moving = index >= rest * n_ratio.size
-        index = np.concatenate([index_rest, index[moving]])
-        fuel_rate = np.concatenate([fuel_rest, fuel_rate[moving]])
-        soc_rate = np.concatenate([rate_rest, soc_rate[moving]])
-    bounds = np.searchsorted(index, np.arange(soc.size + 1) * n_ratio.size)
+    cset = problem.candidate_set(dtype)
+    start = _start(problem, k, soc, dtype)
+    rest = int(np.count_nonzero(soc <= pt.SOC_REST))
+    if start is not None:
+        start = np.broadcast_to(start, (rest, cset.n_on))
+    index, fuel_rate, soc_rate = cset.engine_on_feasible(problem.params, w3, t3, soc[:, None],
+                                                         start)
+    bounds = np.searchsorted(index, np.arange(soc.size + 1) * cset.n_on)
     soc_start = np.repeat(soc, np.diff(bounds))
     return fuel_rate * dtype(dt), soc_start + soc_rate * dtype(dt), index, bounds
 

@@ -25,7 +25,9 @@ from psfhv_opt import kinematics
 from psfhv_opt import powertrain as pt
 from psfhv_opt.components import engine as engine_model
 from psfhv_opt.params import PSFHV
-from psfhv_opt.simulation import SHIFT_TOL, SOC_TOL, infeasibility_reason
+from psfhv_opt.kernels import ecms as kernel
+from psfhv_opt.kernels.ecms import SHIFT_TOL
+from psfhv_opt.simulation import infeasibility_reason
 
 __all__ = ["DEFAULT_RATIO_POINTS", "REGEN_FRACTIONS", "HELD_SPEED_POINTS", "ratio_grid",
            "held_speeds", "held_ratios", "evaluate_candidates", "decode", "is_held", "admissible",
@@ -33,8 +35,8 @@ __all__ = ["DEFAULT_RATIO_POINTS", "REGEN_FRACTIONS", "HELD_SPEED_POINTS", "rati
 
 #: CVT ratio grid points for the engine-on candidates (spacing 0.025 on 0.5..2.5).
 DEFAULT_RATIO_POINTS = 81
-#: Regeneration shares [-] of the two engine-off candidates, in column order.
-REGEN_FRACTIONS = np.array([1.0, 0.0])
+#: Regeneration shares [-] of the two engine-off candidates, in column order (powertrain's).
+REGEN_FRACTIONS = pt.REGEN_FRACTIONS
 #: Engine speeds of the held candidates (E8): powertrain's, shared with DP.
 HELD_SPEED_POINTS = pt.HELD_SPEED_POINTS
 _NEAR_EN_POINTS = 16
@@ -65,6 +67,12 @@ def held_speeds(params: PSFHV) -> np.ndarray:
     return pt.held_engine_speeds_rad_s(params, HELD_SPEED_POINTS)
 
 
+def candidate_set(params: PSFHV, grid: np.ndarray) -> pt.CandidateSet:
+    """ECMS's candidates on the engine-on ratios ``grid`` [-]: the shared
+    :class:`powertrain.CandidateSet` (held at :func:`held_speeds`)."""
+    return pt.CandidateSet.for_ratios(params, grid, HELD_SPEED_POINTS)
+
+
 def held_ratios(params: PSFHV, demand: pt.StepDemand, steps) -> np.ndarray:
     """The held candidates' CVT ratios N [-] at the given steps, (len(steps), H)."""
     omega_c3 = np.asarray(demand.omega_c3_rad_s)[np.atleast_1d(steps)][:, None]
@@ -86,52 +94,45 @@ def evaluate_candidates(params: PSFHV, demand: pt.StepDemand, steps, soc, grid: 
     """All candidates at the given steps and SOCs [-]: arrays (len(steps), len(grid) + 2 + H).
 
     Keys: ``pwr_fuel_w`` and ``pwr_net_fw_w`` (net power drawn from the flywheel,
-    P_fw + P_spin) [W], ``soc_rate_per_s`` [1/s], ``n_ratio`` [-], ``feasible``. The lean
-    evaluations :func:`powertrain.engine_on_rates_feasible` (only the feasible engine-on
-    candidates), :func:`powertrain.engine_off_rates` and
-    :func:`powertrain.held_rates_feasible` give them; ``full=True`` adds the complete
-    evaluations ``detail_on``, ``detail_off`` and ``detail_held`` that an infeasibility
-    report needs.
+    P_fw + P_spin) [W], ``soc_rate_per_s`` [1/s], ``n_ratio`` [-], ``feasible``; zeros
+    where infeasible. The lean forms of the shared :class:`powertrain.CandidateSet`
+    give them (only the feasible engine-on and held candidates are evaluated through the
+    engine maps); ``full=True`` adds the complete evaluations ``detail_on``,
+    ``detail_off`` and ``detail_held`` that an infeasibility report needs.
     """
     steps = np.atleast_1d(steps)
     soc = np.atleast_1d(np.asarray(soc, dtype=float))
     col = lambda x: np.asarray(x)[steps][:, None]  # noqa: E731
-    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)[:, None]
-    omega_c3, torque_c3 = col(demand.omega_c3_rad_s), col(demand.torque_c3_nm)
-    off = pt.engine_off_rates(params, omega_c3, torque_c3, omega_c2, REGEN_FRACTIONS[None, :])
+    cset = candidate_set(params, grid)
+    omega_c3, torque_c3, dt = col(demand.omega_c3_rad_s), col(demand.torque_c3_nm), col(demand.dt_s)
+    soc_col = soc[:, None]
+    off = cset.engine_off(params, omega_c3, torque_c3, soc_col)
     lhv = params.fuel.lower_heating_value_j_per_kg
     shape_on = (steps.size, grid.size)
-    # Only feasible candidates come back (the WOT curve and the fuel map are evaluated
-    # only where the engine speed and torque can be feasible); the rest stay masked.
-    fuel_w, rate, feasible_on = _fill(shape_on, *pt.engine_on_rates_feasible(
-        params, omega_c3, torque_c3, omega_c2, grid), lhv)
     rest = np.flatnonzero(soc <= pt.SOC_REST)
-    if rest.size:
-        # a free flywheel at rest starts from rest: each ratio has its own mean speed
-        dt_rest = col(demand.dt_s)[rest]
-        omega_start = pt.omega_c2_from_rest_rad_s(params, omega_c3[rest], torque_c3[rest], grid,
-                                                  dt_rest)
-        parts = _fill((rest.size, grid.size), *pt.engine_on_rates_feasible(
-            params, omega_c3[rest], torque_c3[rest], omega_start, grid), lhv)
-        for table, part in zip((fuel_w, rate, feasible_on), parts):
-            table[rest] = part
-    n_held = pt.held_ratio(params, omega_c3, held_speeds(params)[None, :])
-    fuel_held, rate_held, feasible_held = _fill(n_held.shape, *pt.held_rates_feasible(
-        params, omega_c3, torque_c3, n_held, soc[:, None], col(demand.dt_s)), lhv)
+    # a free flywheel at rest starts from rest: each ratio has its own mean speed
+    omega_start = (cset.start_speeds(params, omega_c3[rest], torque_c3[rest], dt[rest])
+                   if rest.size else None)
+    fuel_w, rate, feasible_on = _fill(shape_on, *cset.engine_on_feasible(
+        params, omega_c3, torque_c3, soc_col, omega_start), lhv)
+    n_held = cset.held_ratios(params, omega_c3)
+    fuel_held, rate_held, feasible_held = _fill(n_held.shape, *cset.held_feasible(
+        params, omega_c3, torque_c3, n_held, soc_col, dt), lhv)
     shape_off = (steps.size, REGEN_FRACTIONS.size)
-    off_of = lambda key: np.broadcast_to(off[key], shape_off)  # noqa: E731
-    rate_all = np.concatenate([rate, off_of("soc_rate_per_s"), rate_held], axis=1)
+    off_of = lambda value: np.broadcast_to(value, shape_off)  # noqa: E731
+    rate_all = np.concatenate([rate, off_of(off.soc_rate_per_s), rate_held], axis=1)
     out = {
         "pwr_fuel_w": np.concatenate([fuel_w, np.zeros(shape_off), fuel_held], axis=1),
         "pwr_net_fw_w": -rate_all * params.flywheel.energy_max_j,
         "soc_rate_per_s": rate_all,
-        "n_ratio": np.concatenate([np.broadcast_to(grid, shape_on), off_of("n_ratio"), n_held],
+        "n_ratio": np.concatenate([np.broadcast_to(grid, shape_on), off_of(off.n_ratio), n_held],
                                   axis=1),
-        "feasible": np.concatenate([feasible_on, off_of("feasible").astype(bool),
+        "feasible": np.concatenate([feasible_on, off_of(off.feasible).astype(bool),
                                     feasible_held], axis=1),
     }
     if full:
         pwr_wheel = col(demand.pwr_wheel_w)
+        omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc_col)
         omega_c2_on = omega_c2 + 0.0 * grid[None, :]
         if rest.size:
             omega_c2_on[rest] = omega_start
@@ -140,43 +141,29 @@ def evaluate_candidates(params: PSFHV, demand: pt.StepDemand, steps, soc, grid: 
         out["detail_off"] = pt.evaluate_engine_off(params, omega_c3, torque_c3, pwr_wheel,
                                                    omega_c2, REGEN_FRACTIONS[None, :])
         out["detail_held"] = pt.evaluate_held(params, omega_c3, torque_c3, pwr_wheel, n_held,
-                                              soc[:, None], col(demand.dt_s))
+                                              soc_col, dt)
     return out
 
 
 def decode(grid: np.ndarray, choice, held_n=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Candidate indices -> (engine_on, n_ratio [-] (nan where off), regen share [-]) per
-    step; ``held_n`` [-] (steps, H), the held candidates' ratios at those steps
-    (:func:`held_ratios`), is needed when a held column is chosen (:func:`is_held`)."""
-    choice = np.asarray(choice, dtype=int)
-    free_on = choice < grid.size
-    held = is_held(grid, choice)
-    engine_on = free_on | held
-    n_ratio = np.where(free_on, grid[np.clip(choice, 0, grid.size - 1)], np.nan)
-    if held.any():
-        if held_n is None:
-            raise ValueError("decode: a held column was chosen; pass held_n (held_ratios)")
-        column = np.clip(choice - grid.size - REGEN_FRACTIONS.size, 0, None)
-        held_n = np.broadcast_to(held_n, choice.shape + np.shape(held_n)[-1:])
-        n_ratio = np.where(held, np.take_along_axis(held_n, column[..., None], -1)[..., 0],
-                           n_ratio)
-    regen = np.where(engine_on, 1.0,
-                     REGEN_FRACTIONS[np.clip(choice - grid.size, 0, REGEN_FRACTIONS.size - 1)])
+    step (:meth:`powertrain.CandidateSet.decode`); ``held_n`` [-] (steps, H), the held
+    candidates' ratios at those steps (:func:`held_ratios`), is needed when a held column
+    is chosen (:func:`is_held`)."""
+    engine_on, n_ratio, regen, _ = pt.CandidateSet(grid).decode(choice, held_n)
     return engine_on, n_ratio, regen
 
 
 def is_held(grid: np.ndarray, choice) -> np.ndarray:
     """Whether each candidate index is a held column (engine on, flywheel held)."""
-    return np.asarray(choice, dtype=int) >= grid.size + REGEN_FRACTIONS.size
+    return pt.CandidateSet(grid).is_held(choice)
 
 
 def admissible(feasible, n_ratio, soc_next, n_prev: float, dn_limit: float):
     """Candidate mask: feasible, reachable from ``n_prev`` within ``dn_limit`` [-] (no
-    limit if ``n_prev`` is nan, at the first step), SOC [-] kept in [0, 1]."""
-    mask = feasible & (soc_next >= -SOC_TOL) & (soc_next <= 1.0 + SOC_TOL)
-    if math.isfinite(n_prev):
-        mask &= np.abs(n_ratio - n_prev) <= dn_limit + SHIFT_TOL
-    return mask
+    limit if ``n_prev`` is nan, at the first step), SOC [-] kept in [0, 1]
+    (:func:`psfhv_opt.kernels.ecms.admissible`)."""
+    return kernel.admissible(feasible, n_ratio, soc_next, n_prev, dn_limit)
 
 
 def _nearest_engine_on(params: PSFHV, detail: dict) -> int:

@@ -21,7 +21,7 @@ import numpy as np
 
 from psfhv_opt import powertrain as pt
 from psfhv_opt.params import PSFHV
-from psfhv_opt.simulation import SHIFT_TOL, SOC_TOL
+from psfhv_opt.kernels import ecms as kernel
 from psfhv_opt.strategies.ecms.candidates import admissible, evaluate_candidates
 from psfhv_opt.strategies.ecms.exact import Block, exact_block
 from psfhv_opt.strategies.ecms.step_loop import CandidateFilter
@@ -96,12 +96,12 @@ class Linearisation:
         +-``_TRUST_SOC``, and a step with no admissible candidate takes the cheapest one
         feasible at the guess.
         """
-        cost = self.value["pwr_fuel_w"] + s * self.value["pwr_net_fw_w"]
-        dcost = self.slope["pwr_fuel_w"] + s * self.slope["pwr_net_fw_w"]
-        masked = np.where(self.feasible, cost, np.inf)
-        best = np.argmin(masked, axis=1)
+        cost = kernel.equivalent_power_w(self.value["pwr_fuel_w"], self.value["pwr_net_fw_w"], s)
+        dcost = kernel.equivalent_power_w(self.slope["pwr_fuel_w"], self.slope["pwr_net_fw_w"],
+                                          s)
+        best, least = kernel.select([cost], [self.feasible])
         rows = np.arange(best.size)
-        has_best = np.isfinite(masked[rows, best])
+        has_best = np.isfinite(least)
         valid = self.feasible & has_best[:, None]
         gap = np.where(valid, cost - cost[rows, best][:, None], 0.0)
         dgap = np.where(valid, dcost - dcost[rows, best][:, None], 0.0)
@@ -131,8 +131,7 @@ class Linearisation:
             if fast:
                 x_next = x + (rate_b[k] + drate_b[k] * delta) * dt_l[k]
                 n_j = ratio_b[k] + dratio_b[k] * delta
-                fast = (-SOC_TOL <= x_next <= 1.0 + SOC_TOL
-                        and (n_prev != n_prev or abs(n_j - n_prev) <= dn_l[k] + SHIFT_TOL))
+                fast = bool(kernel.admissible(True, n_j, x_next, n_prev, dn_l[k]))
             if not fast:
                 soc_next = x + (rate[k] + drate[k] * delta) * dt_l[k]
                 n_row = ratio[k] + dratio[k] * delta
@@ -140,7 +139,7 @@ class Linearisation:
                 if not mask.any():
                     settled = min(settled, k)
                     mask = self.feasible[k] if self.feasible[k].any() else np.ones_like(mask)
-                j = int(np.argmin(np.where(mask, cost[k] + dcost[k] * delta, np.inf)))
+                j = int(kernel.select([cost[k] + dcost[k] * delta], [mask])[0])
                 x_next, n_j = min(max(float(soc_next[j]), 0.0), 1.0), float(n_row[j])
             choice[k] = j
             x = x_next
@@ -184,8 +183,9 @@ class Linearisation:
                 else:
                     released[k] = True
             s = law(steps[k], x)
-            cost = (fuel[k] + dfuel[k] * delta) + s * (net[k] + dnet[k] * delta)
-            j = int(np.argmin(np.where(mask, cost, np.inf)))
+            cost = kernel.equivalent_power_w(fuel[k] + dfuel[k] * delta, net[k] + dnet[k] * delta,
+                                             s)
+            j = int(kernel.select([cost], [mask])[0])
             x = min(max(float(soc_next[j]), 0.0), 1.0)
             n_prev = float(n_row[j])
             choice[k] = j

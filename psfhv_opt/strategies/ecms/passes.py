@@ -23,11 +23,11 @@ from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
 from psfhv_opt.simulation import simulate
 from psfhv_opt.strategies.ecms.candidates import decode, held_ratios, is_held
-from psfhv_opt.strategies.ecms.exact import exact_block
+from psfhv_opt.strategies.ecms.exact import exact_block, stop_details
 from psfhv_opt.strategies.ecms.linearised import PassCache, fast_block
 from psfhv_opt.strategies.ecms.step_loop import CandidateFilter
 
-__all__ = ["EcmsPass", "run_pass", "pass_result", "METHODS", "BLOCK_STEPS"]
+__all__ = ["EcmsPass", "run_pass", "pass_result", "from_batched", "METHODS", "BLOCK_STEPS"]
 
 #: Pass methods: "fast" (linearised blocks, a constant factor only) and "exact".
 METHODS = ("fast", "exact")
@@ -153,6 +153,26 @@ def run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float,
     cache.trajectory = soc
     return EcmsPass(s_constant, grid, choice, soc, used, filter_released=released,
                     held_n=held_n)
+
+
+def from_batched(params: PSFHV, demand: pt.StepDemand, passes, i: int, grid) -> EcmsPass:
+    """Pass ``i`` of a compiled batch (:func:`psfhv_opt.compiled.ecms.batched_passes`) as
+    an :class:`EcmsPass` (a stop's reason and SOC bound from the numpy model, as the exact
+    method reports them)."""
+    k = int(passes.stopped_at[i])
+    s = float(passes.factors[i])
+    soc = passes.soc[i].copy()
+    factor = np.full(passes.choice.shape[1], s)
+    grid = np.asarray(grid)
+    held_n = held_ratios(params, demand, np.arange(demand.n_steps))
+    if k < 0:
+        return EcmsPass(s, grid, passes.choice[i].copy(), soc, factor, held_n=held_n)
+    soc[k + 1:] = np.nan
+    factor[k:] = np.nan
+    n_prev = math.nan if k == 0 else float(passes.n_ratio[i, k - 1])
+    reason, bound = stop_details(params, demand, k, float(soc[k]), n_prev, grid)
+    return EcmsPass(s, grid, passes.choice[i].copy(), soc, factor, stopped_at=k,
+                    reason=reason, soc_bound=bound, held_n=held_n)
 
 
 def pass_result(params: PSFHV, cycle: DriveCycle, chosen: EcmsPass, soc_initial: float, *,

@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from psfhv_opt.kernels import ecms as kernel
+
 __all__ = ["StepCandidates", "ChosenSteps", "choose_steps", "CandidateFilter"]
 
 #: allow(k, soc [-], soc_next [-] per candidate) -> bool mask of the candidates it keeps.
@@ -84,8 +86,8 @@ def choose_steps(steps: range, soc_start: float,
             else:
                 released += 1
         s = factor(k, soc[i])
-        cost = np.where(mask, step.pwr_fuel_w + s * step.pwr_storage_w, np.inf)
-        j = int(np.argmin(cost))
+        cost = kernel.equivalent_power_w(step.pwr_fuel_w, step.pwr_storage_w, s)
+        j = int(kernel.select([cost], [mask])[0])
         choice[i] = j
         soc[i + 1] = step.soc_next[j]
         used[i] = s

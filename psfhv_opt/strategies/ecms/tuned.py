@@ -13,7 +13,8 @@ from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
 from psfhv_opt.strategies.ecms.candidates import DEFAULT_RATIO_POINTS, ratio_grid
 from psfhv_opt.strategies.ecms.linearised import PassCache
-from psfhv_opt.strategies.ecms.passes import METHODS, EcmsPass, pass_result, run_pass
+from psfhv_opt.strategies.ecms.passes import (METHODS, EcmsPass, from_batched, pass_result,
+                                              run_pass)
 from psfhv_opt.strategies.ecms.trim import TRIM_MAX_SOC, trim_regen
 from psfhv_opt.strategies.ecms.tuning import (DEFAULT_BRACKET, S_LIMITS, S_RESOLUTION,
                                               PassTuner, find_equivalence_factor)
@@ -85,8 +86,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
                 params, cycle, soc_initial, target, grid, bracket=tuple(bracket), tol=soc_tol,
                 limits=S_LIMITS, resolution=S_RESOLUTION)
             s, converged, message = batched.s, batched.converged, batched.message
-            tuner.passes[s] = compiled_ecms.as_pass(params, demand, batched.passes,
-                                                    batched.index, grid)
+            tuner.passes[s] = from_batched(params, demand, batched.passes, batched.index, grid)
             tuner.history.extend(batched.history)
             rounds = batched.rounds
         elif equivalence_factor is None:

@@ -134,3 +134,33 @@ def test_a_free_flywheel_at_soc_0_starts_from_rest_in_the_dp_candidates(params, 
         np.testing.assert_allclose(np.sort(sparse_next[bounds[0]:bounds[1]]),
                                    np.sort(soc_next[:r][ok]), rtol=1e-12, atol=1e-15)
     assert spun_up > 0  # recharge from rest (N > N_fn) spins the flywheel up
+
+
+def test_the_edge_search_sees_the_held_candidates(params):
+    """US06 at t = 140 s (41.8 -> 51 km/h at 2.2 m/s^2): from SOC in (0, 0.056] only the
+    held candidates are feasible (the free flywheel would run empty, the engine alone
+    cannot do it with it), and from 0.057 to 0.066 none is (the brake cannot stop a rotor
+    above 60 kJ). With 16 nodes the cell [0, 1/15] has a feasible lower node and an
+    infeasible upper one: the boundary method's edge search (the whole candidate set
+    through stages.candidates_at) finds the inside feasible up to its last sample below
+    the brake limit, where a search without the held candidates found the node alone."""
+    import psfhv_opt
+
+    cycle = psfhv_opt.load_cycle("US06").head(141)
+    problem = dp.build_problem(params, cycle, 0.6, soc_grid=16, ratio_grid=41, dtype="float64",
+                               endgame_steps=0, fine_at_rest=False)
+    values = dp.backward(problem, workers=1)
+    k = problem.n_steps - 1  # the next cost-to-go is the terminal cost: feasible on [0, 1]
+    cost = values[k]
+    h = problem.soc_nodes[1]
+    assert cost.feasible[0] and not cost.feasible[1]
+    limit = params.flywheel.brake_energy_max_j / params.flywheel.energy_max_j
+    held = np.arange(problem.n_candidates) >= problem.n_candidates - problem.held_ratios.shape[1]
+    for soc in (0.02, 0.04):
+        fuel, soc_next = stages.candidates_at(problem, k, np.array([soc]))
+        ok = (fuel[0] < dp.BIG) & (soc_next[0] >= 0.0)
+        assert ok[held].any() and not ok[~held].any(), soc
+        assert cost.at(np.array([soc]))[0] < dp.core.FEASIBLE_BELOW, soc
+    lo, hi = cost.feasible_intervals()[0]
+    sample = h / (problem.boundary_points + 1)
+    assert lo == 0.0 and limit - sample < hi <= limit
