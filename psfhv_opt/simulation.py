@@ -25,13 +25,12 @@ from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV, RPM_TO_RAD_S
 from psfhv_opt import powertrain as pt
 from psfhv_opt.components import engine as engine_model
+from psfhv_opt.kernels.ecms import SHIFT_TOL, SOC_TOL  # the admissibility rule's tolerances
 from psfhv_opt.result import Result, summarize
 
 __all__ = ["simulate", "replay_steps", "StepReplay", "replay_soc", "infeasibility_reason",
            "timeseries_frame", "SOC_TOL", "SHIFT_TOL", "TRAJECTORY_TOL"]
 
-SOC_TOL = 1e-9
-SHIFT_TOL = 1e-9
 TRAJECTORY_TOL = 1e-9  # simulate(soc_trajectory=...): largest accepted SOC mismatch [-]
 _REPLAY_NEWTON_MAX = 12  # Newton iterations of replay_soc before the step loop decides
 _REPLAY_NEWTON_TOL = 1e-12  # SOC agreement [-] at which replay_soc's trajectory is accepted
