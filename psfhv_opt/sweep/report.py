@@ -11,7 +11,8 @@ Written under ``<sweep dir>/report/``:
   how much the final SOCs differ.
 * ``gap_vs_parameters.png``: that gap against each swept design parameter.
 * ``gap_<strategy>.csv``, ``gap_vs_parameters_<strategy>.png``: the same for every other
-  ECMS strategy of the sweep (``launch-reserve-ecms``, ``ecms-oracle``).
+  registered strategy of the sweep (``adaptive-ecms``, ``launch-reserve-ecms``,
+  ``ecms-oracle``, ``nlp``: :data:`psfhv_opt.strategies.STRATEGIES`).
 * ``fuel_vs_parameters.png``: fuel consumption [L/100 km] of each strategy against each parameter.
 * ``top_designs.csv``: the designs ranked by the reference strategy's (DP if present) mean
   fuel consumption over the cycles, counting only designs that ran ``ok`` on every cycle.
@@ -29,6 +30,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from psfhv_opt.params import DESIGN_PARAMETERS
+from psfhv_opt.strategies.registry import REFERENCE, STRATEGIES
 from psfhv_opt.sweep.config import PERFORMANCE
 from psfhv_opt.sweep.store import ResultStore
 
@@ -119,6 +122,12 @@ def pareto_front(points: pd.DataFrame, x: str, y: str) -> pd.DataFrame:
     return pts.loc[keep]
 
 
+def _axis_label(name: str) -> str:
+    """A swept parameter with its unit (the registry's, for a design parameter)."""
+    parameter = DESIGN_PARAMETERS.get(name)
+    return f"{name} [{parameter.unit}]" if parameter is not None else name
+
+
 def _param_grid(fields: list[str]):
     import matplotlib.pyplot as plt
 
@@ -142,7 +151,7 @@ def _plot_gap(gap: pd.DataFrame, fields: list[str], path: Path,
         for cycle, group in data.groupby("cycle"):
             ax.scatter(group[name], group["gap_pct"], s=14, alpha=0.7, label=cycle)
         ax.axhline(0.0, color="0.5", lw=0.8)
-        ax.set_xlabel(f"{name} [-]" if "." not in name else name)
+        ax.set_xlabel(_axis_label(name))
         ax.set_ylabel(f"{strategy} fuel above DP [%]")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, title="cycle", title_fontsize=8)
@@ -164,7 +173,7 @@ def _plot_fuel(table: pd.DataFrame, fields: list[str], path: Path) -> Path | Non
         for (cycle, strategy), group in data.groupby(["cycle", "strategy"]):
             ax.scatter(group[name], group["fuel_l_per_100km"], s=12, alpha=0.6,
                        label=f"{strategy} {cycle}")
-        ax.set_xlabel(f"{name} [-]" if "." not in name else name)
+        ax.set_xlabel(_axis_label(name))
         ax.set_ylabel("fuel consumption [L/100 km]")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
@@ -210,24 +219,22 @@ def write_report(out: str | Path, top_n: int = 20) -> list[Path]:
     fields = _swept_fields(out, table)
     # the performance rows carry no fuel, so they cannot be the fuel reference
     strategies = [s for s in table["strategy"].unique() if s != PERFORMANCE]
-    reference = "dp" if "dp" in strategies else (strategies[0] if strategies else "")
+    reference = REFERENCE if REFERENCE in strategies else (strategies[0] if strategies else "")
     written = []
     counts = table.groupby(["strategy", "status"]).size().rename("rows").reset_index()
     counts.to_csv(report / "status_counts.csv", index=False)
     written.append(report / "status_counts.csv")
-    if "ecms" in strategies and "dp" in strategies:
-        gap = gap_table(table, fields)
-        gap.to_csv(report / "gap.csv", index=False)
-        written.append(report / "gap.csv")
-        png = _plot_gap(gap, fields, report / "gap_vs_parameters.png")
+    # a gap table for every registered strategy of the sweep against the reference (DP);
+    # tuned ECMS keeps the unsuffixed names
+    for other in (s for s in STRATEGIES if s != REFERENCE and s in strategies):
+        if REFERENCE not in strategies:
+            break
+        suffix = "" if other == "ecms" else f"_{other}"
+        gap = gap_table(table, fields, strategy=other, reference=REFERENCE)
+        gap.to_csv(report / f"gap{suffix}.csv", index=False)
+        written.append(report / f"gap{suffix}.csv")
+        png = _plot_gap(gap, fields, report / f"gap_vs_parameters{suffix}.png", other)
         written += [png] if png else []
-    for other in ("launch-reserve-ecms", "ecms-oracle"):
-        if other in strategies and "dp" in strategies:
-            gap = gap_table(table, fields, strategy=other)
-            gap.to_csv(report / f"gap_{other}.csv", index=False)
-            written.append(report / f"gap_{other}.csv")
-            png = _plot_gap(gap, fields, report / f"gap_vs_parameters_{other}.png", other)
-            written += [png] if png else []
     png = _plot_fuel(table, fields, report / "fuel_vs_parameters.png")
     written += [png] if png else []
     if reference:
