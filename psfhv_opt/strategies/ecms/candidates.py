@@ -104,7 +104,8 @@ def evaluate_candidates(params: PSFHV, demand: pt.StepDemand, steps, soc, grid: 
     soc = np.atleast_1d(np.asarray(soc, dtype=float))
     col = lambda x: np.asarray(x)[steps][:, None]  # noqa: E731
     cset = candidate_set(params, grid)
-    omega_c3, torque_c3, dt = col(demand.omega_c3_rad_s), col(demand.torque_c3_nm), col(demand.dt_s)
+    omega_c3, torque_c3 = col(demand.omega_c3_rad_s), col(demand.torque_c3_nm)
+    dt = col(demand.dt_s)
     soc_col = soc[:, None]
     off = cset.engine_off(params, omega_c3, torque_c3, soc_col)
     lhv = params.fuel.lower_heating_value_j_per_kg
