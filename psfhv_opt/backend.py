@@ -191,11 +191,11 @@ class JaxNamespace:
     is_numpy = False
 
     def __init__(self) -> None:
-        try:
-            import jax.numpy as jnp
-        except ImportError as error:  # pragma: no cover - depends on the install
-            raise ImportError('the JAX namespace needs jax: pip install "psfhv-opt[fast]"'
-                              ) from error
+        from psfhv_opt.extras import require_extra
+
+        require_extra("fast")  # MissingExtraError (an ImportError) naming the extra
+        import jax.numpy as jnp
+
         self._jnp = jnp
 
     def abs(self, x):

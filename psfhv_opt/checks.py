@@ -19,7 +19,7 @@ from numbers import Real
 from pathlib import Path
 
 __all__ = ["check_soc", "check_strategy_options", "strategy_solve_function", "output_dir",
-           "output_file"]
+           "output_file", "output_files"]
 
 
 def check_soc(value, name: str = "soc_initial") -> float:
@@ -64,9 +64,11 @@ def check_strategy_options(strategy: str, params, cycle, soc_initial: float, opt
     ``solve`` is a ``module:function`` strategy's function (None: the built-in
     ``strategy``). The probe runs ``solve`` on the first two steps of ``cycle`` from
     ``soc_initial`` with ``options``; a run that merely fails on so short a piece (status
-    not ``ok``) passes, a raised exception does not.
+    not ``ok``) passes, a raised exception does not. A DP inside it checks the memory of
+    a run over the whole ``cycle`` (:mod:`psfhv_opt.strategies.dp.memory`).
     """
     from psfhv_opt.cycles import DriveCycle
+    from psfhv_opt.strategies.dp.memory import planned_steps
 
     label = f"strategy {strategy!r}"
     builtin = solve is None
@@ -76,15 +78,20 @@ def check_strategy_options(strategy: str, params, cycle, soc_initial: float, opt
     probe = DriveCycle(f"{cycle.name}[probe]", cycle.time_s[:3], cycle.speed_mps[:3],
                        cycle.grade_percent[:3])
     try:
-        if builtin:
-            from psfhv_opt.strategies import run_strategy
-
-            run_strategy(strategy, params, probe, soc_initial, **{"progress": False, **options})
-        else:
-            solve(params, probe, soc_initial, **{"progress": False, **options})
+        with planned_steps(cycle.n_steps):  # the DP inside checks the whole cycle's memory
+            _probe(strategy, solve, builtin, params, probe, soc_initial, options)
     except (ValueError, TypeError) as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ValueError(f"{label}: {message}") from None
+
+
+def _probe(strategy, solve, builtin, params, probe, soc_initial, options) -> None:
+    if builtin:
+        from psfhv_opt.strategies import run_strategy
+
+        run_strategy(strategy, params, probe, soc_initial, **{"progress": False, **options})
+    else:
+        solve(params, probe, soc_initial, **{"progress": False, **options})
 
 
 def _probe_writable(folder: Path, what: str) -> None:
@@ -96,12 +103,24 @@ def _probe_writable(folder: Path, what: str) -> None:
                          f"({exc.strerror or type(exc).__name__})") from None
 
 
-def output_dir(path, flag: str) -> Path:
-    """Create the output directory ``path`` (given as ``flag``) and check it is writable."""
+def output_dir(path, flag: str, create: bool = True) -> Path:
+    """Create the output directory ``path`` (given as ``flag``) and check it is writable;
+    with ``create=False`` nothing is created: the directory, or the nearest existing one
+    above it, must be writable."""
+    if not str(path).strip():
+        raise ValueError(f"{flag}: the path is empty")
     path = Path(path)
     what = f"{flag} {str(path)!r}"
     if path.exists() and not path.is_dir():
         raise ValueError(f"{what} exists and is not a directory")
+    if not create:
+        above = path
+        while not above.exists() and above != above.parent:
+            above = above.parent
+        if not above.is_dir():
+            raise ValueError(f"{what}: {str(above)!r} above it is not a directory")
+        _probe_writable(above, what)
+        return path
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -114,6 +133,8 @@ def output_dir(path, flag: str) -> Path:
 def output_file(path, flag: str, suffixes: tuple[str, ...] | None = None) -> Path:
     """Check that the file ``path`` (given as ``flag``) has an allowed suffix and can be
     written; creates its parent directory. Returns the path."""
+    if not str(path).strip():
+        raise ValueError(f"{flag}: the path is empty")
     path = Path(path)
     what = f"{flag} {str(path)!r}"
     if suffixes and path.suffix.lower() not in suffixes:
@@ -131,3 +152,19 @@ def output_file(path, flag: str, suffixes: tuple[str, ...] | None = None) -> Pat
             raise ValueError(f"{what}: cannot write ({exc.strerror or type(exc).__name__})") \
                 from None
     return path
+
+
+def output_files(folder, names, flag: str) -> list[Path]:
+    """Check that the files ``names`` can be written in the output directory ``folder``
+    (given as ``flag``, already checked by :func:`output_dir`): none of them is a
+    directory or a read-only file. Returns their paths."""
+    paths = []
+    for name in names:
+        path = Path(folder) / name
+        what = f"{flag}: {str(path)!r}"
+        if path.is_dir():
+            raise ValueError(f"{what} is a directory, not a file")
+        if path.exists() and not os.access(path, os.W_OK):
+            raise ValueError(f"{what} exists and is not writable")
+        paths.append(path)
+    return paths

@@ -22,6 +22,7 @@ import numpy as np
 
 __all__ = ["DriveCycle", "load_cycle", "builtin_cycles", "builtin_cycle_info",
            "canonical_cycle_name", "check_cycle_size", "KMH_PER_MPS", "MAX_CYCLE_STEPS",
+           "MAX_TIME_S", "MAX_STEP_S", "resolve_cycle_source",
            "CycleUnitWarning"]
 
 KMH_PER_MPS = 3.6
@@ -55,6 +56,10 @@ _WARN_SPEED_MPS = 40.0
 #: Longest cycle a strategy accepts [steps]: 27.8 h at 1 Hz, within 4 GB of peak memory
 #: (the measurement: docs/assumptions.md I3).
 MAX_CYCLE_STEPS = 100_000
+#: Largest |time stamp| [s] (year 2286 as Unix time; a stamp in milliseconds is larger) and
+#: longest step [s] between two samples (as ``--resample``'s); docs/assumptions.md, I9.
+MAX_TIME_S = 1e10
+MAX_STEP_S = 60.0
 _FINEST_DECIMALS = 9  # 1 ns: no drive log is stamped finer
 
 
@@ -132,6 +137,15 @@ class DriveCycle:
             k = int(np.flatnonzero(dt <= 0)[0])
             raise ValueError(f"{label}: time must increase strictly; time_s[{k}] = {t[k]} and "
                              f"time_s[{k + 1}] = {t[k + 1]}")
+        if np.any(np.abs(t) > MAX_TIME_S):
+            k = int(np.flatnonzero(np.abs(t) > MAX_TIME_S)[0])
+            raise ValueError(f"{label}: time_s[{k}] = {t[k]:g} s is beyond +-{MAX_TIME_S:g} s; "
+                             "time_s must be in seconds (milliseconds?)")
+        if np.any(dt > MAX_STEP_S):
+            k = int(np.flatnonzero(dt > MAX_STEP_S)[0])
+            raise ValueError(f"{label}: a step of {dt[k]:g} s between time_s[{k}] = {t[k]:g} and "
+                             f"time_s[{k + 1}] = {t[k + 1]:g}; steps may be at most "
+                             f"{MAX_STEP_S:g} s (time_s in milliseconds? a gap in the log?)")
         if np.any(v < 0):
             k = int(np.flatnonzero(v < 0)[0])
             raise ValueError(f"{label}: speed must be >= 0 m/s; got {v[k]} m/s at t = {t[k]} s")
@@ -258,12 +272,25 @@ def builtin_cycle_info() -> list[dict]:
 def _read_csv(lines, name: str) -> DriveCycle:
     import csv
 
-    reader = csv.DictReader((line for line in lines if not line.startswith("#")),
-                            skipinitialspace=True)
-    rows = list(reader)
+    numbered = [(number, line) for number, line in enumerate(lines, start=1)
+                if not line.startswith("#")]
+    reader = csv.DictReader((line for _, line in numbered), skipinitialspace=True)
+    rows = []
+    for row in reader:
+        if None in row or any(value is None for value in row.values()):
+            line = numbered[reader.line_num - 1][0]
+            width = len(reader.fieldnames)
+            found = width + len(row[None]) if None in row else \
+                width - sum(value is None for value in row.values())
+            raise ValueError(f"cycle {name!r}: line {line} has {found} fields, the header "
+                             f"{len(reader.fieldnames)}; every row needs one value per column")
+        rows.append(row)
     if not rows:
         raise ValueError(f"cycle {name!r}: the CSV has no data rows")
     columns = {c.strip() for c in rows[0] if c is not None}
+    if {"speed_mps", "speed_kmh"} <= columns:
+        raise ValueError(f"cycle {name!r}: has both 'speed_mps' and 'speed_kmh' columns; keep "
+                         "the one that holds the speed")
     if "time_s" not in columns:
         raise ValueError(f"cycle {name!r}: missing column 'time_s'; found {sorted(columns)}")
     header = {c.strip(): c for c in rows[0] if c is not None}
@@ -285,7 +312,14 @@ def _read_csv(lines, name: str) -> DriveCycle:
                          f"found {sorted(columns)}")
     grade = column("grade_percent") if "grade_percent" in columns else np.zeros(len(rows))
     finite = np.isfinite(time) & np.isfinite(speed)
-    if time.size >= 2 and finite.all() and np.all(np.diff(time) > 0):
+    if finite.all() and np.any(speed < 0):  # before the unit hint: a sign, not a unit
+        k = int(np.flatnonzero(speed < 0)[0])
+        shown = speed[k] * (KMH_PER_MPS if unit == "speed_kmh" else 1.0)
+        raise ValueError(f"cycle {name!r}: speed must be >= 0; got {shown:g} "
+                         f"{'m/s' if unit == 'speed_mps' else 'km/h'} at t = {time[k]:g} s "
+                         f"(data row {k + 1})")
+    if time.size >= 2 and finite.all() and np.all(np.diff(time) > 0) and \
+            np.all(np.abs(time) <= MAX_TIME_S) and np.all(np.diff(time) <= MAX_STEP_S):
         _check_plausible(f"cycle {name!r}", time, speed, unit)
         if unit == "speed_mps" and speed.max() > _WARN_SPEED_MPS:
             warnings.warn(
@@ -296,6 +330,25 @@ def _read_csv(lines, name: str) -> DriveCycle:
     return DriveCycle(name, time, speed, grade)
 
 
+def resolve_cycle_source(name: str, where: str, root: Path | None = None) -> tuple[str, str]:
+    """(name, source) of a cycle a config names: a built-in's canonical name and "", or the
+    name as given and its CSV file resolved against ``root`` (the config file's folder).
+    ValueError naming ``where`` if it is neither."""
+    if not isinstance(name, str) or not name.strip():
+        raise ValueError(f"{where} = {name!r}: must be a built-in cycle name or a CSV path")
+    canonical = canonical_cycle_name(name)
+    if canonical is not None:
+        return canonical, ""
+    path = Path(name)
+    if root is not None and not path.is_absolute():
+        path = Path(root) / path
+    if not path.is_file():
+        raise ValueError(f"{where} = {name!r}: not a built-in cycle "
+                         f"({', '.join(builtin_cycles())}) and not an existing CSV file "
+                         f"({str(path)!r})")
+    return name, str(path.resolve())
+
+
 def load_cycle(name_or_path: str | Path) -> DriveCycle:
     """A built-in cycle by name or alias (``UDDS``, ``HWFET``, ``WLTC3b``/``WLTC``,
     ``US06``, ``NEDC``; any case) or a CSV file.
@@ -304,6 +357,9 @@ def load_cycle(name_or_path: str | Path) -> DriveCycle:
     ``grade_percent``; UTF-8, with or without a byte-order mark; ``#`` lines are comments.
     """
     key = str(name_or_path)
+    if not key.strip():
+        raise ValueError(f"cycle {key!r}: the name is empty; give a built-in cycle "
+                         f"({', '.join(builtin_cycles())}) or a CSV file")
     canonical = canonical_cycle_name(key)
     if canonical is not None:
         ref = resources.files("psfhv_opt") / "data" / "cycles" / _BUILTIN[canonical].file

@@ -23,6 +23,7 @@ import pandas as pd
 
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV, RPM_TO_RAD_S
+from psfhv_opt import kinematics
 from psfhv_opt import powertrain as pt
 from psfhv_opt.components import engine as engine_model
 from psfhv_opt.result import Result, summarize
@@ -31,6 +32,7 @@ __all__ = ["simulate", "replay_steps", "StepReplay", "replay_soc", "infeasibilit
            "timeseries_frame", "SOC_TOL", "SHIFT_TOL", "TRAJECTORY_TOL"]
 
 SOC_TOL = 1e-9
+_ABSURD_RPM = 1e6  # an engine "speed" beyond this is a division by N - N_en ~ 0, not a speed
 SHIFT_TOL = 1e-9
 TRAJECTORY_TOL = 1e-9  # simulate(soc_trajectory=...): largest accepted SOC mismatch [-]
 _REPLAY_NEWTON_MAX = 12  # Newton iterations of replay_soc before the step loop decides
@@ -54,7 +56,13 @@ def infeasibility_reason(params: PSFHV, out: dict, index=(), soc=0.0, dt_s=1.0) 
         return f"N = {n_ratio:.3f} outside [{design.n_min}, {design.n_max}]"
     omega_e = get("omega_e_rad_s")
     rpm = omega_e / RPM_TO_RAD_S
-    if not np.isfinite(omega_e) or omega_e < eng.omega_idle_rad_s:
+    n_en, _ = kinematics.mode_points(design.k1, design.k2, design.k3)
+    if not np.isfinite(omega_e) or abs(rpm) > _ABSURD_RPM:
+        # near N_en the engine speed goes as 1/(N - N_en): no engine speed at all there
+        where = (f"N = {n_ratio:.3f}, the engine-neutral point N_en = k3/k2 = {n_en:.3f}"
+                 if abs(n_ratio - n_en) < 1e-6 else f"N = {n_ratio:.3f}")
+        return f"no finite engine speed at {where} (the engine cannot run at this ratio)"
+    if omega_e < eng.omega_idle_rad_s:
         return f"engine speed {rpm:.0f} rpm below idle {eng.speed_idle_rpm:.0f} rpm at N = {n_ratio:.3f}"
     if omega_e > eng.omega_max_rad_s:
         return f"engine speed {rpm:.0f} rpm above {eng.speed_max_rpm:.0f} rpm at N = {n_ratio:.3f}"

@@ -250,8 +250,9 @@ def test_compare_runs_us06_and_reports_where_each_strategy_stops(capsys):
     and every strategy's row says where, with only reachable values."""
     from psfhv_opt.cli import main
 
+    # exit 1: US06 cannot be followed, so the rows are not ok (the exit-code contract)
     assert main(["compare", "--cycle", "us06", "--soc-grid", "101", "--ratio-grid", "21",
-                 "--json", "--quiet"]) == 0
+                 "--json", "--quiet"]) == 1
     payload = json.loads(capsys.readouterr().out)
     assert payload["cycle"] == "US06"
     rows = {r["strategy"]: r for r in payload["rows"]}

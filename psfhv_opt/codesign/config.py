@@ -8,7 +8,8 @@ Layout (see ``studies/codesign.toml`` and docs/codesign.md)::
     base_design = "my_design.toml"   # optional, relative to this file
     soc_initial = 0.6                # [-], start and end of every cycle
     cycles = [{name = "UDDS", weight = 0.55}, {name = "HWFET", weight = 0.45}]
-                                     # weights are normalised to sum to 1
+                                     # weights are normalised to sum to 1; CSV paths
+                                     # are relative to this file
 
     [bounds]                         # free fields: [low, high] in their units
     k1 = [0.31, 0.43]
@@ -68,11 +69,14 @@ def _keys(where: str, table: dict, allowed) -> None:
 @dataclass(frozen=True)
 class CycleWeight:
     """A cycle of the objective: built-in name or CSV path, optional first ``head_s`` [s],
-    and its weight [-]."""
+    and its weight [-]. ``source`` is the file loaded (a CSV path resolved against the
+    config file's folder; empty: ``name``), kept out of the config's fingerprint so that a
+    moved study resumes."""
 
     name: str
     weight: float
     head_s: float | None = None
+    source: str = field(default="", compare=False, repr=False)
 
     @property
     def label(self) -> str:
@@ -81,7 +85,7 @@ class CycleWeight:
     def load(self):
         from psfhv_opt.cycles import load_cycle
 
-        cycle = load_cycle(self.name)
+        cycle = load_cycle(self.source or self.name)
         return cycle if self.head_s is None else cycle.head(self.head_s)
 
 
@@ -147,7 +151,9 @@ class CodesignConfig:
         return out
 
 
-def _cycles(entries) -> tuple:
+def _cycles(entries, root: Path | None = None) -> tuple:
+    from psfhv_opt.cycles import resolve_cycle_source
+
     if entries is None:
         return tuple(CycleWeight(name, weight) for name, weight in EPA_COMBINED)
     if not isinstance(entries, list) or not entries:
@@ -162,7 +168,8 @@ def _cycles(entries) -> tuple:
         weight = _number(f"{where}.weight", entry.get("weight", 1.0), 1e-6, 1e6)
         head = entry.get("head_s")
         head = None if head is None else _number(f"{where}.head_s", head, 1.0, 1e6)
-        out.append(CycleWeight(str(entry["name"]), weight, head))
+        name, source = resolve_cycle_source(entry["name"], f"{where}.name", root)
+        out.append(CycleWeight(name, weight, head, source))
     names = [c.label for c in out]
     if len(set(names)) != len(names):
         raise ValueError(f"codesign.cycles: cycles repeat ({names})")
@@ -217,7 +224,8 @@ def _dp(where: str, table: dict, default: dict) -> dict:
 
 
 def config_from_dict(data: dict, root: Path | None = None) -> CodesignConfig:
-    """Validate a parsed config; ``root`` resolves a relative ``base_design`` path."""
+    """Validate a parsed config; ``root`` (the config file's folder) resolves a relative
+    ``base_design`` path and relative cycle CSV paths."""
     _keys("top level", data, ("codesign", "bounds", "constraints", "outer", "dp", "verify",
                               "starts"))
     head = data.get("codesign")
@@ -234,8 +242,10 @@ def config_from_dict(data: dict, root: Path | None = None) -> CodesignConfig:
                          "[low, high]")
     _keys("bounds", bounds, DESIGN_FIELDS)
     for key, value in bounds.items():
-        if not (isinstance(value, list) and len(value) == 2):
-            raise ValueError(f"bounds.{key} = {value!r}: must be [low, high]")
+        if not (isinstance(value, list) and len(value) == 2) or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                for v in value):
+            raise ValueError(f"bounds.{key} = {value!r}: must be [low, high], two numbers")
     fields = tuple(bounds)
     space = DesignSpace(base, fields, [bounds[f][0] for f in fields],
                         [bounds[f][1] for f in fields])
@@ -252,7 +262,7 @@ def config_from_dict(data: dict, root: Path | None = None) -> CodesignConfig:
         parsed.append((str(entry.get("name", f"start {i}")), overrides))
     config = CodesignConfig(
         name=str(head.get("name", "codesign")), space=space,
-        cycles=_cycles(head.get("cycles")),
+        cycles=_cycles(head.get("cycles"), root),
         soc_initial=_number("codesign.soc_initial", head.get("soc_initial", 0.6), 0.0, 1.0),
         constraints=_constraints(data.get("constraints", {})),
         outer=_outer(data.get("outer", {})),

@@ -15,7 +15,6 @@ round's (the schedule has settled to DP's resolution), or after ``max_rounds``.
 from __future__ import annotations
 
 import hashlib
-import pickle
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +31,7 @@ from psfhv_opt.codesign.problem import CodesignProblem, CycleTerm, RoundSettings
 
 __all__ = ["Round", "CodesignRun", "cycle_terms", "config_fingerprint", "launch_spec",
            "round_settings", "launch_reference", "run_codesign", "run_starts", "start_slug",
+           "checkpoint_stem",
            "best_run", "LAUNCH_TOL_S"]
 
 #: A round's design passes the launch check if its launch OCP is at most this much slower
@@ -149,23 +149,27 @@ def config_fingerprint(config: CodesignConfig) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+#: The dataclasses a checkpoint holds (psfhv_opt.codesign.checkpoint rebuilds only these).
+_CHECKPOINT_CLASSES = {"Round": Round, "CodesignRun": CodesignRun}
+
+
 def _read_checkpoint(path: Path, key: tuple) -> dict | None:
-    """The checkpoint's state if it was written for ``key`` (fingerprint, start, theta),
-    else None (a stale file is ignored and overwritten)."""
-    if not path.is_file():
-        return None
-    with path.open("rb") as handle:
-        state = pickle.load(handle)  # our own file, written by _write_checkpoint
-    if state.get("key") != key:
+    """The state of the newest readable checkpoint at the stem ``path`` if it was written
+    for ``key`` (fingerprint, start, theta), else None (a stale one is superseded by the
+    next write; an unreadable one is set aside with a warning and the one before it used:
+    :mod:`psfhv_opt.codesign.checkpoint`)."""
+    from psfhv_opt.codesign.checkpoint import read_checkpoint
+
+    state = read_checkpoint(path, _CHECKPOINT_CLASSES)
+    if state is None or state.get("key") != key:
         return None
     return state
 
 
 def _write_checkpoint(path: Path, state: dict) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with tmp.open("wb") as handle:
-        pickle.dump(state, handle, protocol=pickle.HIGHEST_PROTOCOL)
-    tmp.replace(path)  # atomic: an interruption leaves the previous checkpoint whole
+    from psfhv_opt.codesign.checkpoint import write_checkpoint
+
+    write_checkpoint(path, state, _CHECKPOINT_CLASSES)  # JSON + npz, atomic, no pickle
 
 
 def run_codesign(config: CodesignConfig, theta_start, start: str = "start", *,
@@ -174,9 +178,10 @@ def run_codesign(config: CodesignConfig, theta_start, start: str = "start", *,
                  checkpoint=None) -> CodesignRun:
     """The outer loop from ``theta_start``. ``reference`` is :func:`launch_reference`
     (computed here when None and the constraint is on); ``models`` caches the step
-    functions across runs. ``checkpoint`` (a file path) is written after every round; a
-    run started again with the same config, start and file resumes after the last round
-    written (a finished run is returned as it was)."""
+    functions across runs. ``checkpoint`` (a path stem, e.g. ``DIR/paper.checkpoint``;
+    :mod:`psfhv_opt.codesign.checkpoint`) is written after every round; a run started
+    again with the same config, start and stem resumes after the last round written that
+    reads (a finished run is returned as it was)."""
     wall = time.perf_counter()
     space, outer = config.space, config.outer
     terms = cycle_terms(config)
@@ -293,12 +298,18 @@ def start_slug(name: str) -> str:
     return "".join(c if c.isalnum() else "_" for c in name.lower())
 
 
+def checkpoint_stem(name: str) -> str:
+    """The checkpoint stem of a start (its files: ``<stem>.r*.json`` and ``.npz``)."""
+    return f"{start_slug(name)}.checkpoint"
+
+
 def run_starts(config: CodesignConfig, names=None, *, progress: bool = False,
                checkpoint_dir=None, on_run=None) -> tuple:
     """The co-design from every start of ``config`` (or those named); returns (runs,
     reference) with the launch reference shared by all starts. With ``checkpoint_dir``
-    each start checkpoints every round to ``<dir>/<start>.checkpoint.pkl`` and resumes
-    from it (:func:`run_codesign`); ``on_run(run)`` is called as each start ends."""
+    each start checkpoints every round to ``<dir>/<start>.checkpoint.r*.json`` (+ ``.npz``)
+    and resumes from it (:func:`run_codesign`); ``on_run(run)`` is called as each start
+    ends. The checkpoint paths are checked before any work."""
     starts = config.start_params()
     if names:
         known = [name for name, _ in starts]
@@ -306,14 +317,17 @@ def run_starts(config: CodesignConfig, names=None, *, progress: bool = False,
         if missing:
             raise ValueError(f"start(s) {missing}: the config has {known}")
         starts = [(name, params) for name, params in starts if name in names]
-    reference = launch_reference(config)
-    models: dict = {}
     folder = None if checkpoint_dir is None else Path(checkpoint_dir)
     if folder is not None:
-        folder.mkdir(parents=True, exist_ok=True)
+        from psfhv_opt.codesign.checkpoint import check_checkpoint_path
+
+        for name, _ in starts:
+            check_checkpoint_path(folder / checkpoint_stem(name))
+    reference = launch_reference(config)
+    models: dict = {}
     runs = []
     for name, params in starts:
-        path = None if folder is None else folder / f"{start_slug(name)}.checkpoint.pkl"
+        path = None if folder is None else folder / checkpoint_stem(name)
         run = run_codesign(config, config.space.values(params), name, reference=reference,
                            models=models, progress=progress, checkpoint=path)
         runs.append(run)

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import importlib.util
 
-__all__ = ["available", "require_jax"]
+from psfhv_opt.extras import require_extra
 
-_INSTALL_HINT = 'the compiled path needs jax: pip install "psfhv-opt[fast]" (or ".[fast]")'
+__all__ = ["available", "require_jax"]
 
 
 def available() -> bool:
@@ -22,10 +22,10 @@ def available() -> bool:
 
 
 def require_jax():
-    """``(jax, jax.numpy)``, or ImportError with the install command when jax is missing."""
-    try:
-        import jax
-        import jax.numpy as jnp
-    except ModuleNotFoundError as error:
-        raise ImportError(_INSTALL_HINT) from error
+    """``(jax, jax.numpy)``, or :class:`~psfhv_opt.extras.MissingExtraError` (an
+    ImportError) naming the extra ``fast`` when jax is missing."""
+    require_extra("fast")
+    import jax
+    import jax.numpy as jnp
+
     return jax, jnp

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import functools
 import math
-from pathlib import Path
 
 import numpy as np
 
@@ -186,6 +185,24 @@ class FuelMapTable:
         return self._casadi_fn(ca.vertcat(omega_rad_s, torque_nm))
 
 
+def _lower_heating_value(frame, path: str) -> float:
+    """The map's ``lhv_j_per_kg`` [J/kg] (default 42.6e6): one finite value > 0, at most
+    the fuel's sanity bound (docs/assumptions.md, I1), the same on every row."""
+    if "lhv_j_per_kg" not in frame:
+        return 42.6e6
+    values = frame["lhv_j_per_kg"].to_numpy(float)
+    bound = 1.5e8  # as fuel.lower_heating_value_j_per_kg (psfhv_opt.params)
+    bad = np.flatnonzero((values <= 0) | (values > bound))
+    if bad.size:
+        raise ValueError(f"fuel map {path!r}: lhv_j_per_kg = {float(values[bad[0]])!r} on data row "
+                         f"{bad[0] + 1}: allowed range is (0, {bound:g}] J/kg")
+    if np.any(values != values[0]):
+        row = int(np.flatnonzero(values != values[0])[0]) + 1
+        raise ValueError(f"fuel map {path!r}: lhv_j_per_kg differs between data rows 1 and "
+                         f"{row} ({values[0]:g}, {values[row - 1]:g}); one fuel per map")
+    return float(values[0])
+
+
 @functools.lru_cache(maxsize=16)
 def load_fuel_map_csv(path: str) -> FuelMapTable:
     """Load a fuel map from CSV in long form: columns ``speed_rpm``, ``torque_nm`` and either
@@ -193,37 +210,12 @@ def load_fuel_map_csv(path: str) -> FuelMapTable:
     default 42.6e6). The (speed, torque) points must fill a regular grid, each point once,
     in any row order; the first duplicate or hole is named in the error.
     """
-    import pandas as pd
+    from psfhv_opt.components.tables import read_numeric_csv
 
-    file = Path(path)
-    if file.is_dir():
-        raise ValueError(f"engine.fuel_map_csv = {path!r} is a directory, not a CSV file")
-    if not file.is_file():
-        raise ValueError(f"engine.fuel_map_csv = {path!r}: file does not exist")
-    try:
-        frame = pd.read_csv(file, comment="#", encoding="utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"fuel map {path!r} is not UTF-8 text ({exc.reason} at byte "
-                         f"{exc.start})") from None
-    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
-        raise ValueError(f"fuel map {path!r} is not a readable CSV "
-                         f"({str(exc).splitlines()[0]})") from None
-    frame.columns = [str(c).strip() for c in frame.columns]
-    for column in ("speed_rpm", "torque_nm"):
-        if column not in frame:
-            raise ValueError(f"fuel map {path!r}: missing column {column!r}; "
-                             f"found {list(frame.columns)}")
-    value_column = next((c for c in ("fuel_g_s", "bsfc_g_kwh") if c in frame), None)
-    if value_column is None:
-        raise ValueError(f"fuel map {path!r}: needs a 'fuel_g_s' or a 'bsfc_g_kwh' column")
-    for column in ("speed_rpm", "torque_nm", value_column):
-        values = pd.to_numeric(frame[column], errors="coerce").to_numpy(float)
-        bad = np.flatnonzero(~np.isfinite(values))
-        if bad.size:
-            raise ValueError(f"fuel map {path!r}: {column} is not a finite number on data row "
-                             f"{bad[0] + 1} ({frame[column].iloc[bad[0]]!r})")
-        frame[column] = values
-    lhv = float(frame["lhv_j_per_kg"].iloc[0]) if "lhv_j_per_kg" in frame else 42.6e6
+    frame = read_numeric_csv(path, "engine.fuel_map_csv", "fuel map", ["speed_rpm", "torque_nm"],
+                             one_of=("fuel_g_s", "bsfc_g_kwh"), optional=("lhv_j_per_kg",))
+    value_column = next(c for c in ("fuel_g_s", "bsfc_g_kwh") if c in frame)
+    lhv = _lower_heating_value(frame, path)
     duplicated = frame.duplicated(["speed_rpm", "torque_nm"], keep=False).to_numpy()
     if duplicated.any():
         first = int(np.flatnonzero(duplicated)[0])

@@ -6,7 +6,6 @@ SOC = E / E_max = (w_fw / w_fw_max)^2, with E = I_fw w_fw^2 / 2 and w_fw = k_fw 
 from __future__ import annotations
 
 import functools
-from pathlib import Path
 
 import numpy as np
 
@@ -44,20 +43,26 @@ def soc_from_omega_fw_rad_s(flywheel: Flywheel, omega_fw_rad_s, *, xp=NUMPY):
 
 @functools.lru_cache(maxsize=16)
 def _spin_loss_table(path: str) -> tuple[np.ndarray, np.ndarray]:
-    import pandas as pd
+    """(rotor speeds [rad/s], losses [W]) of a spin-loss CSV, checked like the fuel map:
+    finite numbers (the bad data row named), speeds >= 0 and strictly increasing, losses
+    >= 0, at least two rows."""
+    from psfhv_opt.components.tables import read_numeric_csv
 
-    file = Path(path)
-    if not file.is_file():
-        raise ValueError(f"flywheel.spin_loss_csv = {path!r}: file does not exist")
-    frame = pd.read_csv(file, comment="#")
-    for column in ("speed_rpm", "spin_loss_w"):
-        if column not in frame:
-            raise ValueError(f"spin-loss curve {path!r}: missing column {column!r}")
-    speed = frame["speed_rpm"].to_numpy(float) * RPM_TO_RAD_S
+    frame = read_numeric_csv(path, "flywheel.spin_loss_csv", "spin-loss curve",
+                             ["speed_rpm", "spin_loss_w"])
+    label = f"spin-loss curve {path!r}"
+    speed_rpm = frame["speed_rpm"].to_numpy(float)
     loss = frame["spin_loss_w"].to_numpy(float)
-    if speed.size < 2 or np.any(np.diff(speed) <= 0) or np.any(loss < 0):
-        raise ValueError(f"spin-loss curve {path!r}: speeds must increase and losses be >= 0")
-    return speed, loss
+    if speed_rpm.size < 2:
+        raise ValueError(f"{label}: needs at least two rows, got {speed_rpm.size}")
+    for bad, text in ((speed_rpm < 0, "speed_rpm must be >= 0"),
+                      (np.r_[False, np.diff(speed_rpm) <= 0], "speed_rpm must increase strictly"),
+                      (loss < 0, "spin_loss_w must be >= 0")):
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"{label}: {text}; data row {row + 1} has {speed_rpm[row]:g} rpm, "
+                             f"{loss[row]:g} W")
+    return speed_rpm * RPM_TO_RAD_S, loss
 
 
 def spin_loss_w(flywheel: Flywheel, omega_fw_rad_s, *, xp=NUMPY):

@@ -100,6 +100,16 @@ def launch_timeseries(params: PSFHV, states: dict) -> pd.DataFrame:
     return frame
 
 
+#: Allowed time step of the acceleration runs [s].
+DT_RANGE_S = (1e-4, 0.1)
+
+
+def check_dt_s(dt_s: float) -> float:
+    """``dt_s`` [s] if it lies in :data:`DT_RANGE_S`; ValueError otherwise."""
+    _check_options(dt_s=(dt_s, *DT_RANGE_S))
+    return float(dt_s)
+
+
 def _check_options(**values) -> None:
     for name, (value, lo, hi) in values.items():
         if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
@@ -132,7 +142,7 @@ def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: floa
     (None if not reached), the energy terms [kJ] and the balance residual.
     """
     soc_initial = float(check_soc("soc_initial", soc_initial))
-    _check_options(speed_final_kmh=(speed_final_kmh, 1.0, 300.0), dt_s=(dt_s, 1e-4, 0.1),
+    _check_options(speed_final_kmh=(speed_final_kmh, 1.0, 300.0), dt_s=(dt_s, *DT_RANGE_S),
                    t_max_s=(t_max_s, 1.0, 600.0),
                    engine_speed_time_constant_s=(engine_speed_time_constant_s, 0.01, 10.0),
                    rev_share=(rev_share, 0.0, 1.0))

@@ -29,11 +29,11 @@ def loky_results(units: list[WorkUnit], jobs: int):
 
 
 def dask_results(units: list[WorkUnit], scheduler: str, timeout_s: float):
-    try:
-        from distributed import Client, wait
-    except ImportError:
-        raise SweepError("--backend dask needs the dask extra: pip install "
-                         "'psfhv-opt[dask]'") from None
+    from psfhv_opt.extras import require_extra
+
+    require_extra("dask")  # checked by run_sweep before anything is written
+    from distributed import Client, wait
+
     connect_s = min(timeout_s, 30.0)
     try:
         client = Client(scheduler, timeout=connect_s)

@@ -100,18 +100,9 @@ class Study:
 def _resolve_cycle(name: str, where: str, root: Path | None) -> tuple[str, str]:
     """(name, source): a built-in's canonical name, or the CSV path as given and resolved
     against ``root``; ValueError if it is neither."""
-    from psfhv_opt.cycles import builtin_cycles, canonical_cycle_name
+    from psfhv_opt.cycles import resolve_cycle_source
 
-    canonical = canonical_cycle_name(name)
-    if canonical is not None:
-        return canonical, ""
-    path = Path(name)
-    if root is not None and not path.is_absolute():
-        path = root / path
-    if not path.is_file():
-        raise ValueError(f"{where} = {name!r}: not a built-in cycle ({', '.join(builtin_cycles())}) "
-                         f"and not an existing CSV file ({str(path)!r})")
-    return name, str(path.resolve())
+    return resolve_cycle_source(name, where, root)
 
 
 def _positive_seconds(where: str, value) -> float | None:

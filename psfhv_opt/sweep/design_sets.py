@@ -22,6 +22,7 @@ __all__ = [
     "DesignSet",
     "canonical_field",
     "field_default",
+    "check_value",
     "apply_design",
     "grid_designs",
     "sample_designs",
@@ -29,6 +30,8 @@ __all__ = [
 
 SECTIONS = ("design", "vehicle", "engine", "transmission", "flywheel", "fuel")
 SAMPLERS = ("lhs", "sobol")
+#: Most designs one design set may hold (docs/assumptions.md, I10).
+MAX_DESIGNS = 100_000
 KINDS = ("grid", "lhs", "sobol", "list")
 
 
@@ -73,18 +76,41 @@ def apply_design(base: PSFHV, overrides: dict) -> PSFHV:
     return dataclasses.replace(base, **changes)
 
 
+def check_value(name: str, value):
+    """``value`` if it has the type of the parameter ``name`` (a number, not a boolean; a
+    string; a list of numbers), checked as a design file checks it; ValueError naming the
+    parameter otherwise. Ranges and combinations are the screen's (an infeasible design)."""
+    from psfhv_opt.params import _check_type
+
+    section, field_name = canonical_field(name).split(".")
+    klass = type(getattr(PSFHV(), section))
+    spec = next(f for f in dataclasses.fields(klass) if f.name == field_name)
+    _check_type(section, spec, value)
+    return value
+
+
+def checked_design(design: dict) -> dict:
+    """``{short name: value}`` of a design's overrides, each value type-checked."""
+    return {short_name(k): check_value(k, v) for k, v in design.items()}
+
+
 def _check_values(name: str, values) -> list:
     if not isinstance(values, (list, tuple)) or len(values) == 0:
         raise ValueError(f"grid values for {name!r} = {values!r}: must be a non-empty list")
-    return list(values)
+    return [check_value(name, v) for v in values]
 
 
 def grid_designs(values: dict[str, list]) -> list[dict]:
     """Full-factorial grid: every combination of the listed values (first name varies slowest)."""
-    if not values:
-        raise ValueError("a grid needs at least one parameter with a list of values")
+    if not isinstance(values, dict) or not values:
+        raise ValueError(f"values = {values!r}: a grid needs a table of at least one parameter "
+                         "with a list of values")
     names = [short_name(n) for n in values]
     columns = [_check_values(n, v) for n, v in values.items()]
+    size = math.prod(len(c) for c in columns)
+    if size > MAX_DESIGNS:
+        raise ValueError(f"the grid has {size} designs ({' x '.join(str(len(c)) for c in columns)}"
+                         f"); a design set may have at most {MAX_DESIGNS}: split the study")
     return [dict(zip(names, combo)) for combo in itertools.product(*columns)]
 
 
@@ -99,15 +125,18 @@ def sample_designs(method: str, n: int, bounds: dict[str, list], seed: int,
 
     if method not in SAMPLERS:
         raise ValueError(f"sampler = {method!r}: allowed values are {', '.join(SAMPLERS)}")
-    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
-        raise ValueError(f"n = {n!r}: must be an integer >= 1")
+    if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= MAX_DESIGNS:
+        raise ValueError(f"n = {n!r}: must be an integer in [1, {MAX_DESIGNS}]")
+    if not isinstance(decimals, int) or isinstance(decimals, bool) or not 0 <= decimals <= 15:
+        raise ValueError(f"decimals = {decimals!r}: must be an integer in [0, 15]")
     if method == "sobol" and n & (n - 1):
         raise ValueError(f"n = {n}: a Sobol sample must have a power-of-two size "
                          f"(e.g. {2 ** max(0, round(math.log2(n)))}) to keep its balance")
     if not isinstance(seed, int) or isinstance(seed, bool):
         raise ValueError(f"seed = {seed!r}: must be an integer")
-    if not bounds:
-        raise ValueError(f"a {method} sample needs bounds for at least one parameter")
+    if not isinstance(bounds, dict) or not bounds:
+        raise ValueError(f"bounds = {bounds!r}: a {method} sample needs a table of bounds for "
+                         "at least one parameter")
     names, lo, hi = [], [], []
     for name, pair in bounds.items():
         if (not isinstance(pair, (list, tuple)) or len(pair) != 2
@@ -160,14 +189,17 @@ class DesignSet:
                 if not isinstance(points, list) or not points or \
                         not all(isinstance(p, dict) for p in points):
                     raise ValueError(f"points = {points!r}: must be a non-empty list of tables")
-                designs = [{short_name(k): v for k, v in p.items()} for p in points]
+                designs = [checked_design(p) for p in points]
             else:
                 for required in ("n", "seed", "bounds"):
                     if required not in entry:
                         raise ValueError(f"missing key {required!r}")
                 designs = sample_designs(kind, entry["n"], entry["bounds"], entry["seed"],
                                          entry.get("decimals", 6))
-            fixed = {short_name(k): v for k, v in dict(entry.get("fixed", {})).items()}
+            fixed = entry.get("fixed", {})
+            if not isinstance(fixed, dict):
+                raise ValueError(f"fixed = {fixed!r}: must be a table of parameter = value")
+            fixed = checked_design(fixed)
         except ValueError as exc:
             raise ValueError(f"{where} ({name}): {exc}") from None
         clash = {k for d in designs for k in d} & set(fixed)

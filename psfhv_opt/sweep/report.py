@@ -1,7 +1,10 @@
 """The sweep report: ECMS-vs-DP gap per design, top designs, fuel-vs-acceleration Pareto front.
 
-Written under ``<sweep dir>/report/``:
+Written under ``<sweep dir>/report/``, from the rows of the current study only (the unit
+keys the last sweep recorded in ``manifest.json``; rows of an earlier version of the
+study, after an edited cycle, design file or option, are stale):
 
+* ``stale_rows.csv``: the stale rows left out, if any (with a one-line warning).
 * ``status_counts.csv``: rows per (strategy, status).
 * ``gap.csv``: per design and cycle, the fuel of each strategy [g], the gap of ECMS to DP
   ``gap_pct = 100 (fuel_ecms - fuel_dp) / fuel_dp`` [%] and the final-SOC difference [-].
@@ -24,6 +27,7 @@ Written under ``<sweep dir>/report/``:
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -32,15 +36,60 @@ import pandas as pd
 from psfhv_opt.sweep.config import PERFORMANCE
 from psfhv_opt.sweep.store import ResultStore
 
-__all__ = ["gap_table", "top_designs", "pareto_front", "write_report", "ACCEL_COLUMN"]
+__all__ = ["gap_table", "top_designs", "pareto_front", "write_report", "current_rows",
+           "StaleRowsWarning", "ACCEL_COLUMN"]
+
+
+class StaleRowsWarning(UserWarning):
+    """The store holds rows of an earlier version of the study; the report leaves them out."""
 
 #: Performance column used for the Pareto front [s].
 ACCEL_COLUMN = "time_0_100_kmh_s"
 
 
-def _swept_fields(out: Path, table: pd.DataFrame) -> list[str]:
-    manifest = out / "manifest.json"
-    names = json.loads(manifest.read_text()).get("swept_fields", []) if manifest.is_file() else []
+def _manifest(out: Path) -> dict:
+    """The sweep's ``manifest.json`` ({} if there is none); ValueError naming the file if
+    it is not a JSON object."""
+    path = out / "manifest.json"
+    if not path.is_file():
+        return {}
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ValueError(f"sweep manifest {str(path)!r} is not readable JSON "
+                         f"({str(exc).splitlines()[0]}); re-run psfhv-opt sweep on "
+                         f"{str(out)!r} to rewrite it") from None
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("swept_fields", []), list) \
+            or not isinstance(manifest.get("unit_keys", []), list):
+        raise ValueError(f"sweep manifest {str(path)!r}: not a manifest written by psfhv-opt "
+                         f"sweep; re-run psfhv-opt sweep on {str(out)!r} to rewrite it")
+    return manifest
+
+
+def current_rows(table: pd.DataFrame, manifest: dict, out: Path) -> tuple:
+    """(rows of the current study, stale rows): the current study's units are the keys the
+    last sweep recorded (``unit_keys`` of the manifest); a row with another key is from an
+    earlier version of the study (an edited cycle, design file or option) and is stale.
+
+    Without recorded keys (a store of an earlier version) ValueError if the rows mix
+    versions: a (design, cycle, strategy) with more than one row."""
+    keys = manifest.get("unit_keys")
+    if keys is None:
+        repeated = table.duplicated(["design_id", "cycle", "strategy"], keep=False)
+        if repeated.any():
+            first = table[repeated].iloc[0]
+            raise ValueError(
+                f"sweep directory {str(out)!r} holds rows of more than one version of the "
+                f"study ({int(repeated.sum())} rows share a design, cycle and strategy, e.g. "
+                f"{first['strategy']} on {first['cycle']}), and its manifest does not say "
+                "which is current; re-run psfhv-opt sweep on it to record the current study")
+        return table, table.iloc[:0]
+    current = table["key"].isin(set(keys))
+    return table[current], table[~current]
+
+
+def _swept_fields(manifest: dict, table: pd.DataFrame) -> list[str]:
+    names = manifest.get("swept_fields", [])
     numeric = []
     for name in names:
         if name in table and pd.api.types.is_numeric_dtype(table[name]) \
@@ -202,16 +251,37 @@ def _plot_pareto(points: pd.DataFrame, front: pd.DataFrame, reference: str,
 def write_report(out: str | Path, top_n: int = 20) -> list[Path]:
     """Write the report files for the sweep stored in ``out``; returns their paths."""
     out = Path(out)
+    if not out.is_dir():
+        raise ValueError(f"sweep directory {str(out)!r} does not exist (run psfhv-opt sweep "
+                         "first)" if not out.exists() else
+                         f"sweep directory {str(out)!r} is not a directory")
+    manifest = _manifest(out)
     table = ResultStore(out).read()
     if table.empty or "strategy" not in table:
         raise ValueError(f"sweep directory {str(out)!r} holds no rows (run psfhv-opt sweep first)")
+    table, stale = current_rows(table, manifest, out)
+    if table.empty:
+        raise ValueError(f"sweep directory {str(out)!r} holds no rows of its current study "
+                         f"({len(stale)} stale rows of an earlier version); run psfhv-opt "
+                         "sweep to compute them")
     report = out / "report"
     report.mkdir(parents=True, exist_ok=True)
-    fields = _swept_fields(out, table)
+    written = []
+    stale_csv = report / "stale_rows.csv"
+    if len(stale):
+        columns = [c for c in ("key", "design_id", "design_set", "cycle", "cycle_sha256",
+                               "strategy", "settings_json", "status") if c in stale]
+        stale[columns].to_csv(stale_csv, index=False)
+        written.append(stale_csv)
+        warnings.warn(f"{len(stale)} stored rows are of an earlier version of the study (an "
+                      "edited cycle, design file or option) and are left out of the report: "
+                      f"listed in {stale_csv}", StaleRowsWarning, stacklevel=2)
+    else:
+        stale_csv.unlink(missing_ok=True)
+    fields = _swept_fields(manifest, table)
     # the performance rows carry no fuel, so they cannot be the fuel reference
     strategies = [s for s in table["strategy"].unique() if s != PERFORMANCE]
     reference = "dp" if "dp" in strategies else (strategies[0] if strategies else "")
-    written = []
     counts = table.groupby(["strategy", "status"]).size().rename("rows").reset_index()
     counts.to_csv(report / "status_counts.csv", index=False)
     written.append(report / "status_counts.csv")

@@ -45,6 +45,7 @@ class SweepSummary:
     skipped: int = 0  # already in the store
     retried: int = 0  # stored with a status other than ok, removed and run again
     quarantined: int = 0  # store files that failed validation, moved aside
+    not_ok: int = 0  # units of the study whose stored status is neither ok nor screened out
     wall_s: float = 0.0
 
     def line(self) -> str:
@@ -58,7 +59,8 @@ class SweepSummary:
 
 def run_sweep(study: Study, out: str | Path, jobs: int = 1, backend: str = "loky",
               scheduler: str | None = None, progress: bool = True, compact: bool = True,
-              retry_failed: bool = False, timeout_s: float = DEFAULT_TIMEOUT_S) -> SweepSummary:
+              retry_failed: bool = False, timeout_s: float = DEFAULT_TIMEOUT_S,
+              on_checked=None) -> SweepSummary:
     """Run every unit of ``study`` that ``out`` does not hold yet; returns the counts.
 
     The study is validated first (:func:`check_study`), then the store's single-writer
@@ -66,6 +68,8 @@ def run_sweep(study: Study, out: str | Path, jobs: int = 1, backend: str = "loky
     it), invalid store files are quarantined and the units run. ``retry_failed`` runs
     again the stored units whose status is neither ``ok`` nor ``infeasible_design``.
     ``timeout_s`` [s] (dask only) bounds the wait for a worker and for each next result.
+    ``on_checked()``, if given, is called once the study has passed its checks, before the
+    store directory is created (the CLI prints the warnings it held then).
     """
     from tqdm.auto import tqdm
 
@@ -80,6 +84,10 @@ def run_sweep(study: Study, out: str | Path, jobs: int = 1, backend: str = "loky
     if isinstance(timeout_s, bool) or not isinstance(timeout_s, (int, float)) or \
             not math.isfinite(timeout_s) or timeout_s <= 0:
         raise ValueError(f"timeout = {timeout_s!r} s: must be a number > 0")
+    if backend == "dask":
+        from psfhv_opt.extras import require_extra
+
+        require_extra("dask")  # before anything is written
     start = time.perf_counter()
     store = ResultStore(out)
     try:
@@ -87,6 +95,8 @@ def run_sweep(study: Study, out: str | Path, jobs: int = 1, backend: str = "loky
     except ValueError as exc:
         raise ValueError(f"study {study.name!r}: {exc}") from None
     units = build_units(study, cycles)
+    if on_checked is not None:
+        on_checked()
     summary = SweepSummary(total=len(units))
     store.root.mkdir(parents=True, exist_ok=True)
     with store.lock():
@@ -95,7 +105,7 @@ def run_sweep(study: Study, out: str | Path, jobs: int = 1, backend: str = "loky
         statuses = store.statuses(quarantine=True)
         summary.quarantined = files_before - len(store.files())
         store.finish_compaction()
-        _write_manifest(study, store)
+        _write_manifest(study, store, units)
         if retry_failed:
             again = {u.key for u in units
                      if u.key in statuses and statuses[u.key] not in _RETRY_KEEP}
@@ -105,6 +115,7 @@ def run_sweep(study: Study, out: str | Path, jobs: int = 1, backend: str = "loky
         for unit in units:
             if unit.key in statuses:
                 summary.skipped += 1
+                summary.not_ok += statuses[unit.key] not in _RETRY_KEEP
             elif unit.screen_status != "ok":
                 store.write_row(run_unit(unit))
                 summary.infeasible += 1
@@ -122,6 +133,7 @@ def run_sweep(study: Study, out: str | Path, jobs: int = 1, backend: str = "loky
                         summary.done += 1
                     else:
                         summary.failed += 1
+                        summary.not_ok += 1
                     bar.update(1)
                     bar.set_postfix(failed=summary.failed, refresh=False)
         finally:
@@ -132,8 +144,10 @@ def run_sweep(study: Study, out: str | Path, jobs: int = 1, backend: str = "loky
     return summary
 
 
-def _write_manifest(study: Study, store: ResultStore) -> None:
+def _write_manifest(study: Study, store: ResultStore, units: list[WorkUnit]) -> None:
+    # unit_keys: the current study's units, so that the report leaves out stale rows
     store.write_manifest({"name": study.name, "swept_fields": study.swept_fields,
                           "cycles": [c.label for c in study.cycles],
                           "strategies": list(study.strategies),
-                          "soc_initial": study.soc_initial})
+                          "soc_initial": study.soc_initial,
+                          "unit_keys": sorted(u.key for u in units)})

@@ -79,6 +79,9 @@ def run_unit(unit: WorkUnit) -> dict:
         return row
     try:
         cycle, content = _cycle(unit.cycle)
+        if content != unit.cycle_sha256:  # edited since this process cached it: read again
+            _cycle.cache_clear()
+            cycle, content = _cycle(unit.cycle)
         if content != unit.cycle_sha256:
             raise ValueError(f"cycle {unit.cycle.label!r} changed on disk since the sweep "
                              "started (its content hash differs); re-run the sweep")

@@ -50,7 +50,7 @@ def test_an_interrupted_run_resumes_after_its_last_round(small_config, small_run
     from psfhv_opt.codesign import outer
     from psfhv_opt.codesign.problem import CodesignProblem
 
-    path = tmp_path / "paper.checkpoint.pkl"
+    path = tmp_path / "paper.checkpoint"
     solve, calls = CodesignProblem.solve, []
     stop_at = min(2, len(small_run.rounds))  # the last round's solve if there is only one
 
@@ -64,7 +64,8 @@ def test_an_interrupted_run_resumes_after_its_last_round(small_config, small_run
     start = small_config.space.reference
     with pytest.raises(KeyboardInterrupt):
         run_codesign(small_config, start, "paper", checkpoint=path)
-    assert len(calls) == stop_at and path.is_file() == (stop_at == 2)
+    written = list(tmp_path.glob("paper.checkpoint.r*.json"))
+    assert len(calls) == stop_at and bool(written) == (stop_at == 2)
     monkeypatch.setattr(CodesignProblem, "solve", solve)
     resumed = run_codesign(small_config, start, "paper", checkpoint=path)
     assert len(resumed.rounds) == len(small_run.rounds)

@@ -113,16 +113,17 @@ def test_retry_failed_runs_the_failed_units_again(tmp_path, capsys, cheap_config
     data["study"]["include_base"] = True
     config = write_toml(tmp_path / "study.toml", data)
     out = tmp_path / "out"
-    assert main(["sweep", "--config", str(config), "--out", str(out), "--quiet"]) == 0
+    # exit 1: a unit ended not ok, now or (skipped) in an earlier run
+    assert main(["sweep", "--config", str(config), "--out", str(out), "--quiet"]) == 1
     statuses = sorted(read_results(out)["status"])
     assert "error" in statuses and len(statuses) == 2
     n_bad = sum(s != "ok" for s in statuses)
     capsys.readouterr()
-    assert main(["sweep", "--config", str(config), "--out", str(out), "--quiet"]) == 0
+    assert main(["sweep", "--config", str(config), "--out", str(out), "--quiet"]) == 1
     assert "skipped 2" in capsys.readouterr().out
     first_wall = read_results(out).set_index("status")["wall_s"]
     assert main(["sweep", "--config", str(config), "--out", str(out), "--quiet",
-                 "--retry-failed"]) == 0
+                 "--retry-failed"]) == 1
     line = capsys.readouterr().out
     assert f"retried {n_bad}" in line and f"skipped {2 - n_bad}" in line
     table = read_results(out)

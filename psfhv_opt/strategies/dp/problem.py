@@ -20,6 +20,7 @@ from psfhv_opt import powertrain as pt
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.strategies.dp.core import DEFAULT_BOUNDARY_POINTS, check_method
+from psfhv_opt.strategies.dp.memory import check_memory
 
 __all__ = ["DPProblem", "build_problem", "DEFAULT_SOC_GRID", "DEFAULT_RATIO_GRID", "DTYPES"]
 
@@ -118,9 +119,10 @@ def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
             f"design.dn_max_per_s = {design.dn_max_per_s} with a {np.min(demand.dt_s):g} s step "
             f"reaches only dN = {dn_reach:g} < n_max - n_min = {design.n_max - design.n_min:g}; "
             "this DP treats N as a free control and needs dn_max_per_s * dt >= n_max - n_min")
-    soc_nodes = np.linspace(soc_min, soc_max, soc_grid)
     # Endgame grid: at most half the window per spacing, so the window holds >= 4 nodes.
     fine = max(soc_grid, int(np.ceil((soc_max - soc_min) / max(soc_final_tol / 2, 1e-6))) + 1)
+    check_memory(cycle.n_steps, fine, ratio_grid, soc_grid=soc_grid, ratio_grid=ratio_grid)
+    soc_nodes = np.linspace(soc_min, soc_max, soc_grid)
     endgame_nodes = np.linspace(soc_min, soc_max, fine)
     endgame_steps = min(endgame_steps, demand.n_steps)
     at_rest = (demand.omega_c3_rad_s == 0) & (demand.torque_c3_nm == 0)
