@@ -122,8 +122,10 @@ def test_bad_input_names_the_parameter(udds_head):
 
 def test_cli_compare_vehicles_json(capsys, tmp_path):
     code = main(["compare-vehicles", "--json", "--quick", "--plot", str(tmp_path)])
-    assert code == 0
     rows = json.loads(capsys.readouterr().out)
+    # exit 1 exactly when a run is not ok (the quick mode's coarse grids miss some windows)
+    statuses = [v for row in rows for k, v in row.items() if k.endswith("_status")]
+    assert statuses and code == (0 if all(s == "ok" for s in statuses) else 1)
     assert [r["vehicle"] for r in rows] == ["conventional", "parallel_hev", "power_split_hev",
                                             "psfhv"]
     for row in rows:

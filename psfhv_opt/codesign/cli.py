@@ -26,10 +26,11 @@ def commands() -> dict:
             "sensitivity": (add_sensitivity, run_sensitivity_command)}
 
 
-def _add_parser(sub, name: str, summary: str, description: str, examples: list[str]):
-    epilog = "examples:\n" + "\n".join(f"  {line}" for line in examples)
-    return sub.add_parser(name, help=summary, description=description, epilog=epilog,
-                          formatter_class=argparse.RawDescriptionHelpFormatter)
+def _add_parser(sub, name: str, summary: str, description: str, examples: list[str],
+                not_ok: str):
+    from psfhv_opt.commands.common import add_parser
+
+    return add_parser(sub, name, summary, description, examples, not_ok=not_ok)
 
 
 def _add_common(parser: argparse.ArgumentParser, design: bool = True) -> None:
@@ -64,7 +65,9 @@ def add_codesign(sub) -> None:
         "DP on the [verify] grid and the performance analyses, and writes the design as a "
         "TOML file that --design reads back, with a JSON summary.",
         ["psfhv-opt codesign --config studies/codesign.toml --out results/codesign",
-         "psfhv-opt codesign --config studies/codesign.toml --start paper --json"])
+         "psfhv-opt codesign --config studies/codesign.toml --start paper --json"],
+        not_ok="no start ended ok (DP or the NLP failed from every start), or the best "
+               "design fails a constraint of the verification")
     parser.add_argument("--config", required=True, metavar="FILE",
                         help="co-design config TOML (see studies/codesign.toml)")
     _add_common(parser, design=False)
@@ -81,17 +84,27 @@ def add_codesign(sub) -> None:
 
 def run_codesign_command(args) -> int:
     from psfhv_opt import codesign
-    from psfhv_opt.checks import output_dir
+    from psfhv_opt.checks import output_dir, output_files
     from psfhv_opt.codesign import report
-    from psfhv_opt.codesign.outer import cycle_terms, start_slug
+    from psfhv_opt.codesign.checkpoint import check_checkpoint_path
+    from psfhv_opt.codesign.outer import checkpoint_stem, cycle_terms, start_slug
+    from psfhv_opt.commands.common import inputs_checked, not_ok_exit
     from psfhv_opt.codesign.verify import performance_check
 
     config = codesign.load_config(args.config, base_design=args.design)
-    if args.out:
-        output_dir(args.out, "--out")
     # With --out every round is checkpointed under DIR/starts and each start's summary is
     # written when it ends; running the same command again resumes where it stopped.
     checkpoints = None if not args.out else Path(args.out) / "starts"
+    if args.out:
+        output_dir(args.out, "--out")
+        output_files(args.out, ["codesign_design.toml", "codesign_summary.json"], "--out")
+        output_dir(checkpoints, "--out")
+        names = [name for name, _ in config.starts if not args.start or name in args.start]
+        for name in names:
+            slug = start_slug(name)
+            output_files(checkpoints, [f"{slug}_design.toml", f"{slug}_summary.json"], "--out")
+            check_checkpoint_path(checkpoints / checkpoint_stem(name), "--out")
+    inputs_checked()
 
     def finished(run) -> None:
         if checkpoints is not None:
@@ -99,6 +112,9 @@ def run_codesign_command(args) -> int:
 
     runs, _ = codesign.run_starts(config, args.start, progress=_progress(args),
                                   checkpoint_dir=checkpoints, on_run=finished)
+    if not any(run.status == "ok" for run in runs):  # it ran: a result, not bad input
+        return not_ok_exit("codesign", [f"start {run.start!r} {run.status} ({run.stop_reason})"
+                                        for run in runs])
     best = codesign.best_run(runs)
     verification = None
     if not args.no_verify:
@@ -112,9 +128,11 @@ def run_codesign_command(args) -> int:
         print(f"wrote {args.out}/codesign_design.toml and {args.out}/codesign_summary.json",
               file=sys.stderr)
     ok = verification is None or verification["ok"]
+    problems = [] if ok else ["the best design fails the verification (a constraint or DP "
+                              "on the fine grid)"]
     if args.json:
         _print_json(summary)
-        return 0 if ok else 1
+        return not_ok_exit("codesign", problems)
     print(f"co-design {config.name!r}: best of {len(runs)} start(s) from {best.start!r}, "
           f"{len(best.rounds)} rounds ({best.stop_reason}), {best.iterations} Ipopt iterations, "
           f"{best.wall_s:.0f} s")
@@ -130,7 +148,7 @@ def run_codesign_command(args) -> int:
               f"{fuel['nlp_combined_l_per_100km']:.4f} L/100 km")
         print("  margins: " + ", ".join(f"{k} {v:+.3g}" for k, v in perf["margins"].items())
               + ("" if perf["ok"] else "  (a constraint FAILS)"))
-    return 0 if ok else 1
+    return not_ok_exit("codesign", problems)
 
 
 # --- sensitivity ----------------------------------------------------------------------------
@@ -145,7 +163,8 @@ def add_sensitivity(sub) -> None:
         "or more cycles also combined (weighted mean). --fd checks them against central "
         "finite differences of the same NLP.",
         ["psfhv-opt sensitivity --cycle UDDS --json",
-         "psfhv-opt sensitivity --design my.toml --plot figs/ --fd"])
+         "psfhv-opt sensitivity --design my.toml --plot figs/ --fd"],
+        not_ok="the sensitivities are not ok (DP's schedule or the NLP failed on a cycle)")
     _add_common(parser)
     parser.add_argument("--cycle", action="append", metavar="NAME",
                         help="a built-in cycle or a CSV file (repeatable; default UDDS and "
@@ -163,9 +182,10 @@ def add_sensitivity(sub) -> None:
 
 
 def run_sensitivity_command(args) -> int:
-    from psfhv_opt.checks import output_dir
+    from psfhv_opt.checks import check_strategy_options, output_dir, output_files
     from psfhv_opt.codesign import report
     from psfhv_opt.codesign.config import EPA_COMBINED
+    from psfhv_opt.commands.common import inputs_checked, not_ok_exit
     from psfhv_opt.codesign.problem import CycleTerm
     from psfhv_opt.codesign.sensitivity import fd_check_nlp, sensitivities
     from psfhv_opt.cycles import check_cycle_size, load_cycle
@@ -191,14 +211,22 @@ def run_sensitivity_command(args) -> int:
         weights = [1.0] * len(names)
     if args.plot:
         output_dir(args.plot, "--plot")
+        output_files(args.plot, ["sensitivity_tornado.png"], "--plot")
+    params = load_design(args.design) if args.design else default_params()
     cycles = [load_cycle(n) for n in names]
+    labels = [c.name for c in cycles]
+    repeated = sorted({n for n in labels if labels.count(n) > 1})
+    if repeated:
+        raise ValueError(f"--cycle {repeated[0]!r} is given twice (names are case-insensitive, "
+                         "aliases count: wltc = WLTC3b)")
+    dp_options = {"soc_grid": args.soc_grid, "ratio_grid": 101}
     for cycle in cycles:
         check_cycle_size(cycle)
+        check_strategy_options("dp", params, cycle, soc, dp_options)  # grid and memory
+    inputs_checked()
     total = sum(weights)
     terms = [CycleTerm(c.name, c, w / total) for c, w in zip(cycles, weights)]
-    params = load_design(args.design) if args.design else default_params()
-    sens = sensitivities(params, terms, soc,
-                         dp_options={"soc_grid": args.soc_grid, "ratio_grid": 101})
+    sens = sensitivities(params, terms, soc, dp_options=dp_options)
     table = sens["table"]
     payload = {"status": sens["status"], "soc_initial": soc,
                "weights": {t.name: t.weight for t in terms},
@@ -209,9 +237,10 @@ def run_sensitivity_command(args) -> int:
     if args.plot:
         path = report.plot_tornado(table, f"{args.plot}/sensitivity_tornado.png")
         print(f"wrote {path}", file=sys.stderr)
+    problems = [] if sens["status"] == "ok" else [f"sensitivities {sens['status']}"]
     if args.json:
         _print_json(payload)
-        return 0 if sens["status"] == "ok" else 1
+        return not_ok_exit("sensitivity", problems)
     print(f"fuel sensitivities (SOC {soc} -> {soc}, DP schedule, NLP envelope derivatives)")
     print(f"  {'cycle':<10} {'parameter':<24} {'value':>9} {'dF/dtheta g':>12} "
           f"{'L/100km':>10} {'elasticity':>10}")
@@ -224,4 +253,4 @@ def run_sensitivity_command(args) -> int:
         for r in payload["finite_differences"]:
             print(f"    {r['cycle']:<10} {r['parameter']:<24} envelope {r['envelope']:+.5g}, "
                   f"FD {r['finite_difference']:+.5g}, relative error {r['relative_error']:.2g}")
-    return 0 if sens["status"] == "ok" else 1
+    return not_ok_exit("sensitivity", problems)

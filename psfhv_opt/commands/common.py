@@ -4,22 +4,96 @@ progress switch and the JSON output."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import sys
+import warnings
 
 import numpy as np
 
 from psfhv_opt.params import PSFHV, default_params, load_design
 
-__all__ = ["add_parser", "add_common", "add_cycle_args", "add_soc_init", "add_dp_grids",
+__all__ = ["EXIT_CODES", "add_parser", "held_warnings", "inputs_checked", "not_ok_exit",
+           "add_common", "add_cycle_args", "add_soc_init", "add_dp_grids",
            "params_from_args", "load_cycle_arg", "soc_from_args", "strategy_options",
            "progress_enabled", "print_json"]
 
 
-def add_parser(sub, name: str, summary: str, description: str, examples: list[str]):
-    """A subcommand with a one-line ``help``, a description and examples in ``--help``."""
-    epilog = "examples:\n" + "\n".join(f"  {line}" for line in examples)
+#: The exit codes of every command (README, "Errors and exit codes"), in every ``--help``.
+EXIT_CODES = ("exit codes: 0 every result ok; 1 it ran, but a result is not ok; 2 bad input "
+              "(one line on stderr, before any long work); 130 interrupted")
+
+
+def add_parser(sub, name: str, summary: str, description: str, examples: list[str],
+               not_ok: str = ""):
+    """A subcommand with a one-line ``help``, a description, examples and the exit codes
+    in ``--help``; ``not_ok`` says what exit code 1 means for it (empty: it has no
+    result that can be not ok, so it exits 0 or 2)."""
+    epilog = "examples:\n" + "\n".join(f"  {line}" for line in examples) + "\n\n"
+    epilog += EXIT_CODES + (f"\n  exit 1: {not_ok}" if not_ok else
+                            "\n  exit 1 does not occur: this command has no result that can be "
+                            "not ok")
     return sub.add_parser(name, help=summary, description=description, epilog=epilog,
                           formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+class _HeldWarnings:
+    """Warnings of one command: held while its input is checked, one line each after."""
+
+    def __init__(self, command: str) -> None:
+        self.command, self.lines, self.immediate = command, [], False
+
+    def show(self, message, category, filename, lineno, file=None, line=None) -> None:
+        text = str(message).splitlines()[0] if str(message) else category.__name__
+        text = f"{self.command}: warning: {text}"
+        if self.immediate:
+            print(text, file=sys.stderr)
+        elif text not in self.lines:
+            self.lines.append(text)
+
+    def flush(self) -> None:
+        for text in self.lines:
+            print(text, file=sys.stderr)
+        self.lines, self.immediate = [], True
+
+    def drop(self) -> None:
+        self.lines = []
+
+
+_HELD: list[_HeldWarnings] = []
+
+
+@contextlib.contextmanager
+def held_warnings(command: str):
+    """Within this context (the CLI's run of ``command``) warnings are one line each,
+    held until :func:`inputs_checked` (or the end) and dropped when the input is refused."""
+    held = _HeldWarnings(command)
+    previous = warnings.showwarning
+    warnings.showwarning = held.show
+    _HELD.append(held)
+    try:
+        yield held
+    finally:
+        _HELD.remove(held)
+        warnings.showwarning = previous
+
+
+def not_ok_exit(command: str, problems: list[str]) -> int:
+    """Exit code 1 with one line on stderr naming what is not ok, or 0 when ``problems``
+    is empty (the exit-code contract, README "Errors and exit codes")."""
+    if not problems:
+        return 0
+    shown = "; ".join(problems[:3]) + (f"; and {len(problems) - 3} more" if len(problems) > 3
+                                       else "")
+    print(f"psfhv-opt {command}: not ok: {shown}", file=sys.stderr)
+    return 1
+
+
+def inputs_checked() -> None:
+    """A command calls this when its input has passed every check and the work starts: the
+    warnings held so far are printed, and later ones as they come."""
+    if _HELD:
+        _HELD[-1].flush()
 
 
 def add_common(parser: argparse.ArgumentParser, json_flag: bool = True,

@@ -5,9 +5,9 @@ from __future__ import annotations
 import sys
 
 from psfhv_opt.commands.common import (add_common, add_cycle_args, add_dp_grids, add_parser,
-                                       add_soc_init, load_cycle_arg, params_from_args,
-                                       print_json, progress_enabled, soc_from_args,
-                                       strategy_options)
+                                       add_soc_init, inputs_checked, load_cycle_arg,
+                                       not_ok_exit, params_from_args, print_json,
+                                       progress_enabled, soc_from_args, strategy_options)
 
 __all__ = ["add", "run"]
 
@@ -21,7 +21,9 @@ def add(sub) -> None:
         "difference; the method is named), the gap to DP at equal final SOC [%], the wall "
         "time and the status. The options are checked before any strategy runs.",
         ["psfhv-opt compare --cycle UDDS",
-         "psfhv-opt compare --cycle wltc --soc-grid 601 --plot figs/ --json"])
+         "psfhv-opt compare --cycle wltc --soc-grid 601 --plot figs/ --json"],
+        not_ok="a strategy's row is not ok (infeasible, failed, error, ...); one line on "
+               "stderr names them")
     add_common(parser)
     add_cycle_args(parser)
     parser.add_argument("--plot", metavar="DIR",
@@ -38,7 +40,8 @@ def _cell(value, spec: str) -> str:
 
 
 def run(args) -> int:
-    from psfhv_opt.checks import check_strategy_options, output_dir
+    from psfhv_opt.checks import check_strategy_options, output_dir, output_files
+    from psfhv_opt.plotting.result import comparison_figure_name
     from psfhv_opt.compare import compare_rows
     from psfhv_opt.kinematics import check_design
 
@@ -48,21 +51,25 @@ def run(args) -> int:
     if args.plot:
         output_dir(args.plot, "--plot")
     cycle = load_cycle_arg(args)
+    if args.plot:
+        output_files(args.plot, [comparison_figure_name(cycle.name)], "--plot")
     options = strategy_options(args)
-    if options:
-        check_strategy_options("dp", params, cycle, soc, options)
+    # DP's grids (and their memory over the whole cycle), which the oracle, the NLP's
+    # schedule and the equal-SOC correction share
+    check_strategy_options("dp", params, cycle, soc, options)
+    inputs_checked()
     results: dict = {}
     rows = compare_rows(params, cycle, soc, options, progress=progress_enabled(args),
                         results=results)
     if args.plot and results:
         from psfhv_opt.plotting import write_comparison
 
-        stem = "".join(c if c.isalnum() or c in "-_" else "_" for c in cycle.name)
-        path = write_comparison(results, f"{args.plot}/compare_{stem}.png")
+        path = write_comparison(results, f"{args.plot}/{comparison_figure_name(cycle.name)}")
         print(f"wrote {path}", file=sys.stderr)
+    problems = [f"{r['strategy']} {r['status']}" for r in rows if r["status"] != "ok"]
     if args.json:
         print_json({"cycle": cycle.name, "soc_initial": soc, "rows": rows})
-        return 0
+        return not_ok_exit("compare", problems)
     print(f"{cycle.name}, initial SOC {soc:.3f}; gap to DP at equal final SOC")
     print(f"  {'strategy':<20} {'fuel [g]':>9} {'km/L':>7} {'SOC end':>8} {'equal SOC [g]':>13} "
           f"{'gap to DP':>10} {'wall [s]':>9}  status; SOC correction")
@@ -74,4 +81,4 @@ def run(args) -> int:
               f"{_cell(r['wall_s'], '9.2f')}  {r['status']}"
               + (f" ({r['message']})" if r["status"] != "ok" and r["message"] else "")
               + (f"; {method}" if method else ""))
-    return 0
+    return not_ok_exit("compare", problems)

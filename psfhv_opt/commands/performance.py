@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import sys
 
-from psfhv_opt.commands.common import (add_common, add_parser, params_from_args, print_json,
-                                       progress_enabled)
+from psfhv_opt.commands.common import (add_common, add_parser, inputs_checked, not_ok_exit,
+                                       params_from_args, print_json, progress_enabled)
 
 __all__ = ["add", "run"]
 
@@ -15,7 +15,8 @@ def add(sub) -> None:
         sub, "performance", "top speed, gradeability and full-throttle acceleration",
         "The paper's performance analyses (Sec. 4.2-4.3): top speed on a level road, "
         "gradeability at 15 km/h, and 0-100 / 0-160 km/h times from initial SOC 0, 0.5 and 1.",
-        ["psfhv-opt performance", "psfhv-opt performance --design my.toml --plot figs/ --json"])
+        ["psfhv-opt performance", "psfhv-opt performance --design my.toml --plot figs/ --json"],
+        not_ok="an acceleration run is not ok (infeasible, or the speed not reached in time)")
     add_common(parser)
     parser.add_argument("--plot", metavar="DIR", help="write the figures (PNG) to DIR")
     parser.add_argument("--dt", type=float, default=0.01, metavar="S",
@@ -24,11 +25,16 @@ def add(sub) -> None:
 
 def run(args) -> int:
     from psfhv_opt import performance
-    from psfhv_opt.checks import output_dir
+    from psfhv_opt.checks import output_dir, output_files
+    from psfhv_opt.performance.launch import check_dt_s
+    from psfhv_opt.plotting.performance import FIGURE_NAMES
 
     params = params_from_args(args)
+    check_dt_s(args.dt)  # before the progress bar of the first run
     if args.plot:
         output_dir(args.plot, "--plot")
+        output_files(args.plot, FIGURE_NAMES, "--plot")
+    inputs_checked()
     socs = (0.0, 0.5, 1.0)
     table, runs = performance.acceleration_sweep(params, socs, progress=progress_enabled(args),
                                                  dt_s=args.dt)
@@ -36,9 +42,11 @@ def run(args) -> int:
     if args.plot:
         for path in performance.write_figures(params, args.plot, runs, {"default losses": table}):
             print(f"wrote {path}", file=sys.stderr)
+    problems = [f"acceleration from SOC {row['soc_initial']:g} {row['status']}"
+                for row in report["acceleration"] if row["status"] != "ok"]
     if args.json:
         print_json(report)
-        return 0
+        return not_ok_exit("performance", problems)
     grade = report["gradeability"]
     fmt = lambda x: "unbounded" if x is None else f"{x:.1f} %"  # noqa: E731
     print(f"top speed (level road): {report['top_speed_kmh']:.1f} km/h")
@@ -48,4 +56,4 @@ def run(args) -> int:
         t100 = "n/a" if row["t_0_100_s"] is None else f"{row['t_0_100_s']:.2f} s"
         t160 = "n/a" if row["t_0_160_s"] is None else f"{row['t_0_160_s']:.2f} s"
         print(f"  initial SOC {row['soc_initial']:.0%}: 0-100 km/h {t100}, 0-160 km/h {t160}")
-    return 0
+    return not_ok_exit("performance", problems)

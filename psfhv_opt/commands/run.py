@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from psfhv_opt.commands.common import (add_common, add_cycle_args, add_dp_grids, add_parser,
-                                       add_soc_init, load_cycle_arg, params_from_args,
-                                       print_json, progress_enabled, soc_from_args,
-                                       strategy_options)
+                                       add_soc_init, inputs_checked, load_cycle_arg,
+                                       params_from_args, print_json, progress_enabled,
+                                       soc_from_args, strategy_options)
 
 __all__ = ["add", "run"]
 
@@ -18,11 +19,12 @@ def add(sub) -> None:
     parser = add_parser(
         sub, "run", "run one strategy on one drive cycle",
         "Run one energy-management strategy on one drive cycle and report fuel [g, L], "
-        "km/L, L/100 km, the SOC, the energy breakdown, the status and the wall time. "
-        "Exit code 1 if the run is not ok (infeasible, failed), 2 for bad input.",
+        "km/L, L/100 km, the SOC, the energy breakdown, the status and the wall time.",
         ["psfhv-opt run --cycle UDDS --strategy ecms",
          "psfhv-opt run --cycle wltc --strategy dp --soc-grid 601 --plot figs/",
-         "psfhv-opt run --cycle trip.csv --resample 1 --save results/trip.parquet"])
+         "psfhv-opt run --cycle trip.csv --resample 1 --save results/trip.parquet"],
+        not_ok="the run's status is not ok (infeasible, failed, soc_window_missed, ...); "
+               "one line on stderr names it")
     add_common(parser)
     add_cycle_args(parser)
     parser.add_argument("--strategy", default="ecms", choices=sorted(STRATEGIES),
@@ -34,7 +36,7 @@ def add(sub) -> None:
 
 
 def run(args) -> int:
-    from psfhv_opt.checks import output_dir, output_file
+    from psfhv_opt.checks import output_dir, output_file, output_files
     from psfhv_opt.strategies import run_strategy
 
     params = params_from_args(args)
@@ -44,9 +46,16 @@ def run(args) -> int:
         raise ValueError(f"--soc-grid/--ratio-grid apply to --strategy dp, not {args.strategy}")
     if args.save:
         output_file(args.save, "--save", (".parquet", ".csv"))
+        # the summary goes beside it (Result.save)
+        output_file(Path(args.save).with_suffix(".json"), "--save (its summary .json)")
     if args.plot:
         output_dir(args.plot, "--plot")
     cycle = load_cycle_arg(args)
+    if args.plot:
+        from psfhv_opt.plotting.result import result_figure_names
+
+        output_files(args.plot, result_figure_names(args.strategy, cycle.name), "--plot")
+    inputs_checked()
     result = run_strategy(args.strategy, params, cycle, soc, progress=progress_enabled(args),
                           **options)
     summary = result.to_json_dict()

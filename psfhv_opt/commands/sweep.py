@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from psfhv_opt.commands.common import add_parser, progress_enabled
+from psfhv_opt.commands.common import add_parser, inputs_checked, not_ok_exit, progress_enabled
 
 __all__ = ["add", "run"]
 
@@ -19,7 +19,9 @@ def add(sub) -> None:
         ["psfhv-opt sweep --config studies/sweep_quick.toml --out results/sweep_quick --jobs 2",
          "psfhv-opt sweep --config study.toml --out DIR --retry-failed",
          "psfhv-opt sweep --config study.toml --out DIR --backend dask "
-         "--scheduler tcp://host:8786 --timeout 600"])
+         "--scheduler tcp://host:8786 --timeout 600"],
+        not_ok="a unit of the study ended not ok (error, failed, infeasible run), now or in "
+               "an earlier run; designs screened out (infeasible_design) do not count")
     parser.add_argument("--config", required=True, metavar="FILE", help="study config (TOML)")
     parser.add_argument("--out", required=True, metavar="DIR", help="results store directory")
     parser.add_argument("--design", metavar="FILE",
@@ -54,10 +56,12 @@ def run(args) -> int:
     study = load_study(args.config)
     if args.design:
         study = dataclasses.replace(study, base=load_design(args.design))
-    output_dir(args.out, "--out")
+    output_dir(args.out, "--out", create=False)  # run_sweep creates it once the study passes
     summary = run_sweep(study, args.out, jobs=args.jobs, backend=args.backend,
                         scheduler=args.scheduler, progress=progress_enabled(args),
-                        retry_failed=args.retry_failed,
+                        retry_failed=args.retry_failed, on_checked=inputs_checked,
                         **({} if args.timeout is None else {"timeout_s": args.timeout}))
     print(f"sweep {study.name}: {summary.line()}")
-    return 0
+    return not_ok_exit("sweep", [f"{summary.not_ok} of {summary.total} units ended not ok "
+                                 "(status error, failed or infeasible; see psfhv-opt "
+                                 "sweep-report)"] if summary.not_ok else [])

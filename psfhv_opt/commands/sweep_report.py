@@ -15,7 +15,8 @@ def add(sub) -> None:
         "the fuel-vs-acceleration Pareto front (CSV + PNG). It reads the stored rows only "
         "(each row carries its design), so it takes no --design.",
         ["psfhv-opt sweep-report results/sweep_quick",
-         "psfhv-opt sweep-report results/big --top 50"])
+         "psfhv-opt sweep-report results/big --top 50"],
+        not_ok="")
     parser.add_argument("dir", metavar="DIR", help="a directory written by psfhv-opt sweep")
     parser.add_argument("--quiet", action="store_true", help="accepted for symmetry: the "
                         "report draws no progress bar")

@@ -153,12 +153,17 @@ def plot_acceleration_times(tables: dict, path):
     return path
 
 
+#: The files :func:`write_figures` writes.
+FIGURE_NAMES = ("torque_map.png", "mode_map.png", "load_curves.png", "acceleration_traces.png",
+                "acceleration_times.png")
+
+
 def write_figures(params: PSFHV, outdir, runs: dict, tables: dict) -> list:
-    """Write the five figures of the performance analysis into ``outdir``; returns paths."""
+    """Write the five figures of the performance analysis (:data:`FIGURE_NAMES`) into
+    ``outdir``; returns paths."""
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    return [plot_torque_map(params, outdir / "torque_map.png"),
-            plot_mode_map(params, outdir / "mode_map.png"),
-            plot_load_curves(params, outdir / "load_curves.png"),
-            plot_acceleration_traces(runs, outdir / "acceleration_traces.png"),
-            plot_acceleration_times(tables, outdir / "acceleration_times.png")]
+    torque, modes, load, traces, times = (outdir / name for name in FIGURE_NAMES)
+    return [plot_torque_map(params, torque), plot_mode_map(params, modes),
+            plot_load_curves(params, load), plot_acceleration_traces(runs, traces),
+            plot_acceleration_times(tables, times)]

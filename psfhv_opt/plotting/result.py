@@ -179,21 +179,39 @@ def plot_energy_breakdown(result: Result, ax=None):
     return ax
 
 
+_RESULT_FIGURES = ("timeseries", "engine_map", "flywheel_speed", "energy")
+
+
+def _file_stem(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in text)
+
+
+def result_figure_names(strategy: str, cycle: str) -> list[str]:
+    """The file names :func:`plot_result` writes for a run of ``strategy`` on ``cycle``."""
+    stem = _file_stem(f"{strategy}_{cycle}")
+    return [f"{stem}_{name}.png" for name in _RESULT_FIGURES]
+
+
+def comparison_figure_name(cycle: str) -> str:
+    """The file name ``psfhv-opt compare --plot`` writes for ``cycle``."""
+    return f"compare_{_file_stem(cycle)}.png"
+
+
 def plot_result(result: Result, params: PSFHV, out_dir) -> list[Path]:
-    """Write time series, engine map, flywheel speed and energy breakdown PNGs to out_dir."""
+    """Write time series, engine map, flywheel speed and energy breakdown PNGs to out_dir
+    (named by :func:`result_figure_names`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    stem = f"{result.summary.get('strategy', 'run')}_{result.summary.get('cycle', 'cycle')}"
-    stem = "".join(c if c.isalnum() or c in "-_" else "_" for c in stem)
+    names = result_figure_names(result.summary.get("strategy", "run"),
+                                result.summary.get("cycle", "cycle"))
     paths = []
-    for name, draw in (("timeseries", lambda: plot_timeseries(result, params)),
-                       ("engine_map", lambda: plot_engine_map(result, params)),
-                       ("flywheel_speed", lambda: plot_flywheel_speed(result, params)),
-                       ("energy", lambda: plot_energy_breakdown(result))):
+    draws = (lambda: plot_timeseries(result, params), lambda: plot_engine_map(result, params),
+             lambda: plot_flywheel_speed(result, params), lambda: plot_energy_breakdown(result))
+    for name, draw in zip(names, draws):
         axes = draw()
         figure = np.atleast_1d(axes)[0].figure
         figure.tight_layout()
-        path = out / f"{stem}_{name}.png"
+        path = out / name
         figure.savefig(path, dpi=110)
         plt.close(figure)
         paths.append(path)

@@ -23,7 +23,7 @@ from psfhv_opt.vehicles.common import GLIDER_MASS_KG, LOSS_GROUPS
 from psfhv_opt.vehicles.control import run
 
 __all__ = ["compare_vehicles", "table_frame", "json_rows", "plot_radar", "plot_losses", "ROW_KEYS",
-           "VEHICLE_ORDER", "PSFHV_SOC_INITIAL"]
+           "VEHICLE_ORDER", "PSFHV_SOC_INITIAL", "FIGURE_NAMES"]
 
 VEHICLE_ORDER = ("conventional", "parallel_hev", "power_split_hev", "psfhv")
 LABELS = {"conventional": "Conventional", "parallel_hev": "Parallel HEV",
@@ -34,6 +34,9 @@ ROW_KEYS = ("vehicle", "udds_km_per_l", "hwfet_km_per_l", "t_0_100_s", "t_60_120
 PSFHV_SOC_INITIAL = 0.6
 _CYCLES = ("UDDS", "HWFET")
 
+
+#: The figures of ``compare-vehicles --plot``: the radar chart (Fig. 27), the loss bars (Fig. 26).
+FIGURE_NAMES = ("compare_vehicles_radar.png", "compare_vehicles_losses.png")
 
 def _cycles(quick: bool) -> dict:
     cycles = {name: load_cycle(name) for name in _CYCLES}

@@ -79,6 +79,5 @@ def test_sensitivity_json(tmp_path, udds, capsys):
                                                "flywheel_inertia_kg_m2"}
     for r in rows:
         assert set(r) >= {"dfuel_g_per_unit", "dfuel_l_per_100km_per_unit", "elasticity"}
-    with pytest.raises(SystemExit):
-        main(["sensitivity", "--nonsense"])
+    assert main(["sensitivity", "--nonsense"]) == 2  # a parse error: one line, exit 2
     assert main(["sensitivity", "--cycle", str(path), "--weights", "1,2"]) == 2

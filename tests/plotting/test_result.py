@@ -71,8 +71,9 @@ def test_cli_compare_plot_writes_the_figure(tmp_path, capsys):
     path = tmp_path / "head.csv"
     path.write_text("time_s,speed_mps\n" + "".join(f"{t},{min(t, 60 - t, 8) / 2}\n"
                                                    for t in range(61)))
+    # exit 1: tuned ECMS cannot sustain the charge on this minute (its row is "failed")
     assert main(["compare", "--cycle", str(path), "--soc-grid", "51", "--ratio-grid", "11",
-                 "--plot", str(tmp_path / "figs"), "--quiet"]) == 0
+                 "--plot", str(tmp_path / "figs"), "--quiet"]) == 1
     figure = tmp_path / "figs" / "compare_head.png"
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and figure.stat().st_size > 20_000
     assert f"wrote {figure}" in capsys.readouterr().err
