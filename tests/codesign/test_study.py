@@ -27,5 +27,7 @@ def test_quick_study_writes_the_outputs(run_quick_study):
     assert {"PS-FHV co-designed", "PS-FHV paper", "PS-FHV sweep best", "Conventional"} <= \
         set(comparison["vehicle"])
     # Every piece is cached as it ends: the finished starts' checkpoints and the evaluations.
-    assert len(list((out / "starts").glob("*.checkpoint.r*.json"))) == 2
+    checkpoints = {p.name.split(".checkpoint")[0]
+                   for p in (out / "starts").glob("*.checkpoint.r*.json")}
+    assert checkpoints == {"paper", "sweep_best"}
     assert len(list((out / "cache").glob("*.pkl"))) >= 5
