@@ -5,7 +5,7 @@ input, exit code 2), and its message names the extra to install."""
 
 from __future__ import annotations
 
-import importlib
+import sys
 
 __all__ = ["MissingExtraError", "require_extra", "EXTRAS"]
 
@@ -23,7 +23,8 @@ def require_extra(extra: str):
     extra when it is not installed."""
     module, purpose = EXTRAS[extra]
     try:
-        return importlib.import_module(module)
+        __import__(module)  # the import statement's machinery (what a test may replace)
     except ImportError:
         raise MissingExtraError(f"{purpose} needs the {extra!r} extra, which is not "
                                 f"installed: pip install \"psfhv-opt[{extra}]\"") from None
+    return sys.modules[module]
