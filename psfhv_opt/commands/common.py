@@ -11,7 +11,8 @@ import warnings
 
 import numpy as np
 
-from psfhv_opt.params import PSFHV, default_params, load_design
+from psfhv_opt.design_file import load_design
+from psfhv_opt.params import PSFHV, default_params
 
 __all__ = ["EXIT_CODES", "add_parser", "held_warnings", "inputs_checked", "not_ok_exit",
            "add_common", "add_cycle_args", "add_soc_init", "add_dp_grids",

@@ -5,12 +5,11 @@ SOC = E / E_max = (w_fw / w_fw_max)^2, with E = I_fw w_fw^2 / 2 and w_fw = k_fw 
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
 from psfhv_opt.backend import NUMPY
-from psfhv_opt.params import RPM_TO_RAD_S, Flywheel
+from psfhv_opt.map_files import spin_loss_table
+from psfhv_opt.params import Flywheel
 
 __all__ = [
     "energy_j_from_soc",
@@ -41,34 +40,10 @@ def soc_from_omega_fw_rad_s(flywheel: Flywheel, omega_fw_rad_s, *, xp=NUMPY):
     return (omega_fw_rad_s / flywheel.omega_max_rad_s) ** 2
 
 
-@functools.lru_cache(maxsize=16)
-def _spin_loss_table(path: str) -> tuple[np.ndarray, np.ndarray]:
-    """(rotor speeds [rad/s], losses [W]) of a spin-loss CSV, checked like the fuel map:
-    finite numbers (the bad data row named), speeds >= 0 and strictly increasing, losses
-    >= 0, at least two rows."""
-    from psfhv_opt.components.tables import read_numeric_csv
-
-    frame = read_numeric_csv(path, "flywheel.spin_loss_csv", "spin-loss curve",
-                             ["speed_rpm", "spin_loss_w"])
-    label = f"spin-loss curve {path!r}"
-    speed_rpm = frame["speed_rpm"].to_numpy(float)
-    loss = frame["spin_loss_w"].to_numpy(float)
-    if speed_rpm.size < 2:
-        raise ValueError(f"{label}: needs at least two rows, got {speed_rpm.size}")
-    for bad, text in ((speed_rpm < 0, "speed_rpm must be >= 0"),
-                      (np.r_[False, np.diff(speed_rpm) <= 0], "speed_rpm must increase strictly"),
-                      (loss < 0, "spin_loss_w must be >= 0")):
-        if bad.any():
-            row = int(np.flatnonzero(bad)[0])
-            raise ValueError(f"{label}: {text}; data row {row + 1} has {speed_rpm[row]:g} rpm, "
-                             f"{loss[row]:g} W")
-    return speed_rpm * RPM_TO_RAD_S, loss
-
-
 def spin_loss_w(flywheel: Flywheel, omega_fw_rad_s, *, xp=NUMPY):
     """Spin loss [W] (bearings ~ w, windage ~ w^2), or the loaded curve, at rotor speed [rad/s]."""
     if flywheel.spin_loss_csv:
-        speed, loss = _spin_loss_table(flywheel.spin_loss_csv)
+        speed, loss = spin_loss_table(flywheel.spin_loss_csv)
         if xp.symbolic:
             import casadi as ca
 
