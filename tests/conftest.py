@@ -22,6 +22,7 @@ from psfhv_opt.params import default_params  # noqa: E402
 INTEGRATION = (
     "tests/codesign/test_outer.py::",
     "tests/codesign/test_cli.py::test_codesign_json_and_design_file",
+    "tests/codesign/test_checkpoint.py::test_a_run_resumes_from_the_last_good_checkpoint",
     "tests/compiled/test_dp.py::test_one_program_for_many_designs",
     "tests/strategies/test_launch_reserve_ecms.py::"
     "test_it_never_runs_the_flywheel_empty_on_the_fitting_cycles",
