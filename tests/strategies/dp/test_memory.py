@@ -86,16 +86,18 @@ def test_the_two_step_probe_checks_the_whole_cycle(params, udds, small_machine):
 
 def test_run_refuses_the_reported_grid_in_one_line(tmp_path):
     """The issue's repro, under a 4 GB address-space limit (ulimit -v): one line, exit 2."""
-    resource = pytest.importorskip("resource")
+    import shlex
+    import shutil
+
+    if shutil.which("sh") is None:
+        pytest.skip("no POSIX shell for ulimit")
     short = tmp_path / "SHORT.csv"
     short.write_text("time_s,speed_kmh\n" + "".join(f"{t},{min(t, 10) * 3}\n" for t in range(30)))
-
-    def limit():
-        resource.setrlimit(resource.RLIMIT_AS, (4 * 2 ** 30, 4 * 2 ** 30))
-
-    proc = subprocess.run([sys.executable, "-m", "psfhv_opt.cli", "run", "--cycle", str(short),
-                           "--strategy", "dp", "--soc-grid", "10000000", "--ratio-grid", "31"],
-                          capture_output=True, text=True, timeout=300, preexec_fn=limit)
+    command = [sys.executable, "-m", "psfhv_opt.cli", "run", "--cycle", str(short),
+               "--strategy", "dp", "--soc-grid", "10000000", "--ratio-grid", "31"]
+    # the limit through the shell, not preexec_fn (no fork of this multithreaded process)
+    proc = subprocess.run(["sh", "-c", "ulimit -v 4194304 && exec " + shlex.join(command)],
+                          capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2, proc.stderr
     line = one_line(proc.stderr)
     assert "soc_grid = 10000000" in line and "--soc-grid" in line and "GB" in line
