@@ -25,16 +25,17 @@ import pandas as pd
 
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV, RPM_TO_RAD_S
+from psfhv_opt import kinematics
 from psfhv_opt import powertrain as pt
 from psfhv_opt.components import engine as engine_model
+from psfhv_opt.kernels.ecms import SHIFT_TOL, SOC_TOL  # the admissibility rule's tolerances
 from psfhv_opt.result import Result, Status, summarize
 
 __all__ = ["simulate", "replay", "Replay", "replay_steps", "StepReplay", "replay_soc",
            "infeasibility_reason",
            "timeseries_frame", "SOC_TOL", "SHIFT_TOL", "TRAJECTORY_TOL"]
 
-SOC_TOL = 1e-9
-SHIFT_TOL = 1e-9
+_ABSURD_RPM = 1e6  # an engine "speed" beyond this is a division by N - N_en ~ 0, not a speed
 TRAJECTORY_TOL = 1e-9  # simulate(soc_trajectory=...): largest accepted SOC mismatch [-]
 _REPLAY_NEWTON_MAX = 12  # Newton iterations of replay_soc before the step loop decides
 _REPLAY_NEWTON_TOL = 1e-12  # SOC agreement [-] at which replay_soc's trajectory is accepted
@@ -57,7 +58,13 @@ def infeasibility_reason(params: PSFHV, out: dict, index=(), soc=0.0, dt_s=1.0) 
         return f"N = {n_ratio:.3f} outside [{design.n_min}, {design.n_max}]"
     omega_e = get("omega_e_rad_s")
     rpm = omega_e / RPM_TO_RAD_S
-    if not np.isfinite(omega_e) or omega_e < eng.omega_idle_rad_s:
+    n_en, _ = kinematics.mode_points(design.k1, design.k2, design.k3)
+    if not np.isfinite(omega_e) or abs(rpm) > _ABSURD_RPM:
+        # near N_en the engine speed goes as 1/(N - N_en): no engine speed at all there
+        where = (f"N = {n_ratio:.3f}, the engine-neutral point N_en = k3/k2 = {n_en:.3f}"
+                 if abs(n_ratio - n_en) < 1e-6 else f"N = {n_ratio:.3f}")
+        return f"no finite engine speed at {where} (the engine cannot run at this ratio)"
+    if omega_e < eng.omega_idle_rad_s:
         return f"engine speed {rpm:.0f} rpm below idle {eng.speed_idle_rpm:.0f} rpm at N = {n_ratio:.3f}"
     if omega_e > eng.omega_max_rad_s:
         return f"engine speed {rpm:.0f} rpm above {eng.speed_max_rpm:.0f} rpm at N = {n_ratio:.3f}"
@@ -185,26 +192,10 @@ def replay_steps(params: PSFHV, demand: pt.StepDemand, soc_start: float, engine_
 
 def _decision_rates(params: PSFHV, demand: pt.StepDemand, soc, engine_on, n_ratio, regen,
                     held):
-    """SOC rate [1/s] and feasibility of fixed decisions at SOC [-] (arrays over steps),
-    from the lean model evaluations (the values of :func:`powertrain.evaluate`)."""
-    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)
-    from_rest = engine_on & ~held & (soc <= pt.SOC_REST)
-    omega_c2_on = omega_c2
-    if from_rest.any():
-        omega_c2_on = np.where(from_rest, pt.omega_c2_from_rest_rad_s(
-            params, demand.omega_c3_rad_s, demand.torque_c3_nm, n_ratio, demand.dt_s), omega_c2)
-    w3, t3 = demand.omega_c3_rad_s, demand.torque_c3_nm
-    on = pt.engine_on_rates(params, w3, t3, omega_c2_on, n_ratio)
-    off = pt.engine_off_rates(params, w3, t3, omega_c2, regen)
-    rate = np.where(engine_on, on["soc_rate_per_s"], off["soc_rate_per_s"])
-    feasible = np.where(engine_on, on["feasible"], off["feasible"])
-    if held.any():
-        kept = pt.engine_on_rates(params, w3, t3, 0.0 * omega_c2, n_ratio)
-        brake_rate = pt.flywheel_brake_w(params, soc, demand.dt_s) / params.flywheel.energy_max_j
-        rate = np.where(held, kept["soc_rate_per_s"] - brake_rate, rate)
-        feasible = np.where(held, kept["feasible"] & pt.flywheel_brake_ok(params, soc, demand.dt_s),
-                            feasible)
-    return rate, feasible
+    """SOC rate [1/s] and feasibility of fixed decisions at SOC [-] (arrays over steps):
+    :func:`powertrain.decision_rates` (the values of :func:`powertrain.evaluate`)."""
+    return pt.decision_rates(params, demand.omega_c3_rad_s, demand.torque_c3_nm, demand.dt_s,
+                             soc, engine_on, n_ratio, regen, held)
 
 
 def _linearised_trajectory(x: np.ndarray, at: np.ndarray, value: np.ndarray,

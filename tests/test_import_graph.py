@@ -12,10 +12,6 @@ PACKAGE = "psfhv_opt"
 #: Circles that are being removed on other branches (issue 21); each is listed by its
 #: modules. A circle that is gone fails this test until its entry is deleted here.
 KNOWN_CIRCLES: tuple[frozenset, ...] = (
-    frozenset({"psfhv_opt.compiled.dp", "psfhv_opt.strategies.dp",
-               "psfhv_opt.strategies.dp.solver"}),
-    frozenset({"psfhv_opt.compiled.ecms", "psfhv_opt.strategies.ecms",
-               "psfhv_opt.strategies.ecms.tuned"}),
     frozenset({"psfhv_opt.strategies.nlp.branches", "psfhv_opt.strategies.nlp.modes"}),
 )
 
