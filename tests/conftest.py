@@ -24,8 +24,15 @@ INTEGRATION = (
     "tests/codesign/test_cli.py::test_codesign_json_and_design_file",
     "tests/codesign/test_checkpoint.py::test_a_run_resumes_from_the_last_good_checkpoint",
     "tests/compiled/test_dp.py::test_one_program_for_many_designs",
+    "tests/benchmark/test_harness.py::test_benchmark_runs_a_controller_written_outside_the_package",
+    "tests/strategies/test_ecms_oracle.py::test_the_oracle_lands_near_dp_at_equal_final_soc",
+    "tests/strategies/test_ecms_oracle.py::test_the_policy_oracle_is_dps_policy_on_the_pass_",
+    "tests/strategies/test_ecms_oracle.py::test_the_policy_oracle_to_a_causal_laws_final_soc_",
     "tests/strategies/test_launch_reserve_ecms.py::"
     "test_it_never_runs_the_flywheel_empty_on_the_fitting_cycles",
+    "tests/strategies/test_launch_reserve_ecms.py::test_on_udds_the_reserve_is_economic_and_",
+    "tests/strategies/test_no_dead_ends.py::"
+    "test_launch_reserve_ecms_has_no_dead_end_on_200_creeping_cycles",
     "tests/sweep/test_backends.py::test_dask_sweep_whose_only_worker_dies_stops_after_the_timeout",
     "tests/sweep/test_runner.py::test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run",
     "tests/sweep/test_store.py::test_a_corrupt_file_is_quarantined_and_its_units_run_again",

@@ -90,6 +90,19 @@ def test_the_policy_oracle_to_a_causal_laws_final_soc_bounds_the_law(params, udd
     assert oracle["fuel_g"] <= law["fuel_g"]
 
 
+def test_the_policy_oracle_bounds_the_law_on_a_short_head(params, udds):
+    """The quick version of the bound (default suite): 120 s, DP on 201 nodes."""
+    from psfhv_opt.strategies import launch_reserve_ecms as lr
+
+    cycle = udds.head(120)
+    law = lr.solve(params, cycle, 0.6).summary
+    oracle = ecms_oracle.solve(params, cycle, 0.6, soc_final=law["soc_final"],
+                               soc_final_tol=1e-3, soc_grid=201, ratio_grid=21).summary
+    assert oracle["status"] == "ok"
+    assert abs(oracle["soc_final"] - law["soc_final"]) <= 1e-3 + 1e-9
+    assert oracle["fuel_g"] <= law["fuel_g"]
+
+
 def test_bad_input(params, udds, head):
     cycle, values = head
     with pytest.raises(ValueError, match="kind"):

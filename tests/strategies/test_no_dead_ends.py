@@ -18,19 +18,21 @@ DURATION_S = 60.0
 DP_FEASIBLE = ("ok", "soc_window_missed")  # DP follows the cycle (it may miss its window)
 
 
-def test_launch_reserve_ecms_has_no_dead_end_on_200_creeping_cycles(params):
-    cycles = {seed: creeping(seed, duration_s=DURATION_S) for seed in SEEDS}
+def _check_no_dead_end(params, seeds) -> tuple[int, int]:
+    """Run the law on the creeping cycles of ``seeds``; assert it stops nowhere DP goes on.
+    Returns (runs, runs that empty the flywheel)."""
+    cycles = {seed: creeping(seed, duration_s=DURATION_S) for seed in seeds}
     creeps = [np.count_nonzero((c.speed_mps > 0) & (c.speed_mps < 3 / 3.6))
               for c in cycles.values()]
     assert min(creeps) > 0  # every cycle creeps
     law = lr.law_for(params)
     violations, runs, held = [], 0, 0
     for soc in SOCS:
-        seeds = [s for s in SEEDS if SOCS[s % len(SOCS)] == soc]
-        controllers = [lr.ReserveController(params, law) for _ in seeds]
-        results = run_controllers(controllers, params, [cycles[s] for s in seeds], soc,
+        soc_seeds = [s for s in seeds if SOCS[s % len(SOCS)] == soc]
+        controllers = [lr.ReserveController(params, law) for _ in soc_seeds]
+        results = run_controllers(controllers, params, [cycles[s] for s in soc_seeds], soc,
                                   replay=False)
-        for seed, result in zip(seeds, results):
+        for seed, result in zip(soc_seeds, results):
             runs += 1
             s = {**result.summary, **result.summary["diagnostics"]}
             held += s["soc_min"] <= 1e-9  # runs that empty the flywheel (the held mode)
@@ -41,9 +43,22 @@ def test_launch_reserve_ecms_has_no_dead_end_on_200_creeping_cycles(params):
                                  workers=1).summary
             if reference["status"] in DP_FEASIBLE:
                 violations.append((seed, soc, s["message"]))
-    assert runs == 200
     assert violations == []
-    assert held >= 20  # the runs reach an empty flywheel: the states where dead ends lie
+    return runs, held
+
+
+def test_launch_reserve_ecms_has_no_dead_end_on_20_creeping_cycles(params):
+    """The quick version (default suite): seeds 0-19."""
+    runs, held = _check_no_dead_end(params, range(20))
+    assert runs == 20
+    assert held >= 2  # the runs reach an empty flywheel: the states where dead ends lie
+
+
+def test_launch_reserve_ecms_has_no_dead_end_on_200_creeping_cycles(params):
+    """The issue's property (an integration test, tests/conftest.py)."""
+    runs, held = _check_no_dead_end(params, SEEDS)
+    assert runs == 200
+    assert held >= 20
 
 
 @pytest.mark.slow
