@@ -88,10 +88,19 @@ class StepCandidateSet:
     :class:`Candidates` at the SOC reached after the previous ratio."""
 
     def __init__(self, params: PSFHV, cycle: DriveCycle,
-                 ratio_points: int = ecms.DEFAULT_RATIO_POINTS) -> None:
+                 ratio_points: int = ecms.DEFAULT_RATIO_POINTS,
+                 ratio_nodes: np.ndarray | None = None) -> None:
         self.params, self.cycle = params, cycle
         self.demand = pt.cycle_demand(params, cycle)
-        self.grid = ecms.ratio_grid(params, ratio_points)
+        if ratio_nodes is None:
+            self.grid = ecms.ratio_grid(params, ratio_points)
+        else:  # an explicit engine-on ratio set [-] (the oracle's, a superset of DP's)
+            self.grid = np.unique(np.asarray(ratio_nodes, dtype=float))
+            design = params.design
+            if self.grid.size < 2 or self.grid[0] < design.n_min - 1e-12 or \
+                    self.grid[-1] > design.n_max + 1e-12:
+                raise ValueError(f"ratio_nodes: need >= 2 ratios in [{design.n_min}, "
+                                 f"{design.n_max}]")
         self.grid_points = int(ratio_points)
         n_on, n_off = self.grid.size, REGEN_FRACTIONS.size
         n_held = pt.HELD_SPEED_POINTS
@@ -251,6 +260,7 @@ class _Run:
 
 def run_controller(controller, params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
                    name: str = "controller", ratio_points: int = ecms.DEFAULT_RATIO_POINTS,
+                   ratio_nodes: np.ndarray | None = None,
                    soc_final_target: float | None = None, diagnostics=None, correct_soc=None,
                    started_s: float | None = None, progress: bool = False) -> Result:
     """Drive ``cycle`` from ``soc_initial`` [-] with ``controller`` (an object with
@@ -263,9 +273,10 @@ def run_controller(controller, params: PSFHV, cycle: DriveCycle, soc_initial: fl
     ``infeasible_step`` and ``controller_s`` (the time spent in ``choose``), and
     ``diagnostics`` (a dict, or a callable giving one after the run). ``soc_final_target``
     [-], ``correct_soc`` and ``started_s`` go to the summary
-    (:meth:`psfhv_opt.simulation.Replay.result`).
+    (:meth:`psfhv_opt.simulation.Replay.result`). ``ratio_nodes`` [-] replaces the
+    engine-on ratios of :func:`ecms.ratio_grid` (``ratio_points``).
     """
-    steps = StepCandidateSet(params, cycle, ratio_points)
+    steps = StepCandidateSet(params, cycle, ratio_points, ratio_nodes)
     run = _Run(controller, steps, soc_initial, name, soc_final_target, diagnostics,
                correct_soc, started_s)
     bar = None

@@ -2,11 +2,12 @@
 diagnostic, in two kinds.
 
 * ``kind="policy"`` (the default; the bound): DP's own policy replayed through ECMS's
-  pass. At each step the admissible candidate of ECMS's candidate set with the least
-  fuel over the step + V_{k+1}(SOC_next) [g] (DP's cost-to-go at the next SOC reached,
-  :mod:`psfhv_opt.strategies.controlled`). It sees the same candidates as every causal
-  law on the pass and the whole cycle ahead, so at the same final SOC it is at most what
-  any of them burns, up to DP's grid (docs/ecms.md, "An oracle that bounds").
+  pass. At each step the admissible candidate with the least fuel over the step +
+  V_{k+1}(SOC_next) [g] (DP's cost-to-go at the next SOC reached,
+  :mod:`psfhv_opt.strategies.controlled`), on ECMS's candidate set with DP's ratios added
+  (:func:`policy_ratio_nodes`). It sees every candidate a causal law on the pass sees and
+  the whole cycle ahead, so at the same final SOC it is at most what any of them burns,
+  up to DP's grid (docs/ecms.md, "An oracle that bounds").
 * ``kind="costate"`` (PMP on DP's costate): ECMS with a factor from DP's costate.
 
 The costate kind: at each step k the equivalence factor is the slope of DP's cost-to-go
@@ -44,7 +45,7 @@ from psfhv_opt.strategies.controlled import Candidates, StepState, run_controlle
 from psfhv_opt.strategies.dp.core import FEASIBLE_BELOW
 
 __all__ = ["solve", "costate_factor", "feasible_filter", "costate_slope_g", "PolicyOracle",
-           "DEFAULT_SLOPE_SPAN", "S_CLIP", "KINDS"]
+           "policy_ratio_nodes", "DEFAULT_SLOPE_SPAN", "S_CLIP", "KINDS"]
 
 #: The oracle's kinds; the first is the default.
 KINDS = ("policy", "costate")
@@ -129,6 +130,20 @@ class PolicyOracle:
         return int(np.argmin(candidates.fuel_g + to_go))
 
 
+def policy_ratio_nodes(params: PSFHV, ratio_points: int, ratio_grid: int) -> np.ndarray:
+    """The policy kind's engine-on ratios [-]: ECMS's (:func:`ecms.ratio_grid`, the causal
+    laws') and DP's (``ratio_grid`` uniform on [N_min, N_max]) together. On ECMS's alone a
+    state DP reaches through one of its own ratios can be out of reach, and its
+    cost-to-go then steers the pass into a state it cannot leave (UDDS at 2401 nodes:
+    step 844, SOC 0.054, every candidate of ECMS's set landing 5670 g above DP's value;
+    docs/ecms.md). On the union DP's own choice is always among the candidates (the shift
+    limit does not bind at 1 s steps, docs/dp.md), and a superset of the laws' candidates
+    keeps the bound."""
+    design = params.design
+    return np.union1d(ecms.ratio_grid(params, ratio_points),
+                      np.linspace(design.n_min, design.n_max, int(ratio_grid)))
+
+
 def _dp_values(params, cycle, soc_initial, soc_final, soc_final_tol, soc_grid, ratio_grid,
                progress):
     problem = dp.build_problem(params, cycle, soc_initial, soc_grid=soc_grid,
@@ -174,12 +189,14 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, kind: str = K
     t_dp = time.perf_counter() - start
     v0 = dp_values[0].value_at(soc_initial)
     if kind == "policy":
+        nodes = policy_ratio_nodes(params, ratio_points, ratio_grid)
         extra = {"oracle_kind": kind, "ratio_points": int(ratio_points), "ecms_method": "exact",
+                 "oracle_ratio_nodes": int(nodes.size),
                  "dp_soc_grid": int(dp_values[0].nodes.size),
                  "dp_value_function_fuel_g": v0 if v0 < FEASIBLE_BELOW else math.inf,
                  "dp_backward_s": t_dp}
         return run_controller(PolicyOracle(dp_values), params, cycle, soc_initial,
-                              name="ecms-oracle", ratio_points=ratio_points,
+                              name="ecms-oracle", ratio_points=ratio_points, ratio_nodes=nodes,
                               soc_final_target=target, diagnostics=extra, started_s=start,
                               progress=progress)
     demand = pt.cycle_demand(params, cycle)

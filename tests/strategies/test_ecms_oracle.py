@@ -103,6 +103,21 @@ def test_the_policy_oracle_bounds_the_law_on_a_short_head(params, udds):
     assert oracle["fuel_g"] <= law["fuel_g"]
 
 
+def test_the_policy_kind_sees_ecms_and_dps_ratios(params, udds):
+    """Its engine-on ratios hold ECMS's grid and DP's uniform grid, and nothing else."""
+    from psfhv_opt.strategies import ecms
+    from psfhv_opt.strategies.controlled import StepCandidateSet
+
+    nodes = ecms_oracle.policy_ratio_nodes(params, 81, 101)
+    d = params.design
+    theirs = np.concatenate([ecms.ratio_grid(params, 81), np.linspace(d.n_min, d.n_max, 101)])
+    assert np.isin(theirs, nodes).all() and np.isin(nodes, theirs).all()
+    steps = StepCandidateSet(params, udds.head(20), 81, nodes)
+    assert steps.grid.size == nodes.size and steps.at(5, 0.6, np.nan).size > 0
+    with pytest.raises(ValueError, match="ratio_nodes"):
+        StepCandidateSet(params, udds.head(20), 81, np.array([0.1, 1.0]))
+
+
 def test_bad_input(params, udds, head):
     cycle, values = head
     with pytest.raises(ValueError, match="kind"):
