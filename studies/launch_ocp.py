@@ -14,8 +14,9 @@ speed jump, only where f2 = 0, i.e. at N = N_en). It solves, for each initial SO
          v(0) = 0, v(T) = 100 km/h,
 
 as a direct multiple-shooting NLP (RK4, piecewise-constant controls, free phase durations)
-in CasADi + Ipopt, warm-started from the rule-based run. The kinks of |x| in the loss rule
-are smoothed (a CasADi namespace with ``abs_epsilon``). Each optimum is then replayed open-loop through
+in CasADi + Ipopt, warm-started from the rule-based run: the launch OCP of
+:mod:`psfhv_opt.codesign.launch`, the one the co-design bounds its 0-100 km/h time with.
+The kinks of |x| in the loss rule are smoothed (a CasADi namespace with ``abs_epsilon``). Each optimum is then replayed open-loop through
 ``acceleration_run`` (forward Euler, exact |x|, its energy bookkeeping), which gives the
 reported time, the energy closure and the largest traction excess.
 
@@ -29,165 +30,35 @@ from __future__ import annotations
 
 import argparse
 import math
-import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from psfhv_opt import kinematics, performance
-from psfhv_opt.backend import casadi_namespace
-from psfhv_opt.components import engine as engine_model
+from psfhv_opt import performance
+from psfhv_opt.codesign.launch import LaunchConstraint, launch_time
 from psfhv_opt.params import PSFHV, default_params
-
-#: State order and scales (w_c2, w_e, w_c3 [rad/s], N [-]); control scales (tau_e [N m], dN [1/s]).
-STATE_SCALE = np.array([500.0, 500.0, 200.0, 1.0])
-CONTROL_SCALE = np.array([200.0, 2.0])
-
-
-def _phase_functions(params: PSFHV, phase: str, substeps: int, smooth_eps: float):
-    """CasADi functions of one phase: RK4 step (x, u, h) -> x+ and tau(x, u) [N m]."""
-    import casadi as ca
-
-    x = ca.SX.sym("x", 4)
-    u = ca.SX.sym("u", 2)
-    h = ca.SX.sym("h")
-    smooth = casadi_namespace(abs_epsilon=smooth_eps)
-
-    def rates(state):
-        dw2, dwe, dw3, tau = performance.launch_rates(
-            params, phase, state[0], state[1], state[2], state[3], u[0], u[1], xp=smooth)
-        return ca.vertcat(dw2, dwe, dw3, u[1]), tau
-
-    from psfhv_opt.codesign.launch import rk4
-
-    state = rk4(lambda z: rates(z)[0], x, h, substeps)
-    tau = rates(x)[1]
-    return (ca.Function(f"step_{phase}", [x, u, h], [state]),
-            ca.Function(f"tau_{phase}", [x, u], [tau]))
-
-
-def _guess(params: PSFHV, run_frame: pd.DataFrame, phase: str, n_intervals: int):
-    """Initial guess of one phase from a rule-based run: duration [s], states, controls."""
-    rows = run_frame[run_frame["phase"] == phase].copy()
-    rows["omega_c3_rad_s"] = rows["speed_mps"] * params.design.k_fd / params.vehicle.wheel_radius_m
-    t0 = float(rows["time_s"].iloc[0])
-    duration = float(rows["time_s"].iloc[-1] + rows["dt_s"].iloc[-1] - t0)
-    t_nodes = t0 + np.linspace(0.0, duration, n_intervals + 1)
-    t = rows["time_s"].to_numpy()
-    states = np.stack([np.interp(t_nodes, t, rows[c].to_numpy()) for c in
-                       ("omega_c2_rad_s", "omega_e_rad_s", "omega_c3_rad_s", "n_ratio")])
-    controls = np.stack([np.interp(t_nodes[:-1], t, rows[c].to_numpy())
-                         for c in ("torque_e_nm", "dn_per_s")])
-    return duration, states, controls
-
+from psfhv_opt.strategies.nlp.ipopt import IPOPT_STATUS_OK
 
 def solve_launch(params: PSFHV, soc_initial: float, *, speed_final_kmh: float = 100.0,
                  intervals_per_s: float = 24.0, min_intervals: int = 6, substeps: int = 2,
                  smooth_eps: float = 0.5, max_iter: int = 800) -> dict:
-    """Minimum-time launch from rest to ``speed_final_kmh`` from ``soc_initial`` [-].
+    """Minimum-time launch from rest to ``speed_final_kmh`` from ``soc_initial`` [-]: the
+    project's launch OCP (:func:`psfhv_opt.codesign.launch.launch_time`) at this design.
 
     The phase sequence and the warm start come from the rule-based run. Returns the phase
     names, durations [s], node times, states and controls, the total time [s] (NLP), the
     rule-based time [s] and Ipopt's status.
     """
-    import casadi as ca
-
-    d, eng = params.design, params.engine
-    n_en, _ = kinematics.mode_points(d.k1, d.k2, d.k3)
-    tau_trac = performance.traction_torque_c3_nm(params)
-    omega_c3_final = speed_final_kmh / 3.6 * d.k_fd / params.vehicle.wheel_radius_m
-    rule = performance.acceleration_run(params, soc_initial, speed_final_kmh=speed_final_kmh + 1.0)
-    frame = rule.timeseries
-    phases = [ph for ph in performance.LAUNCH_PHASES if (frame["phase"] == ph).any()]
-
-    opti = ca.Opti()
-    plan, total_time = [], 0
-    for i, phase in enumerate(phases):
-        duration0 = float((frame["phase"] == phase).sum() * frame["dt_s"].iloc[0])
-        n_int = max(min_intervals, int(round(duration0 * intervals_per_s)))
-        duration0, x_guess, u_guess = _guess(params, frame, phase, n_int)
-        step, tau_of = _phase_functions(params, phase, substeps, smooth_eps)
-        xs = opti.variable(4, n_int + 1)
-        us = opti.variable(2, n_int)
-        period = opti.variable()
-        X = ca.diag(STATE_SCALE) @ xs
-        U = ca.diag(CONTROL_SCALE) @ us
-        h = period / n_int
-        opti.subject_to(opti.bounded(0.02, period, 30.0))
-        for k in range(n_int):
-            opti.subject_to(step(X[:, k], U[:, k], h) == X[:, k + 1])
-            tau = tau_of(X[:, k], U[:, k])
-            opti.subject_to(opti.bounded(0.0, tau / tau_trac, 1.0))
-        tau_end = tau_of(X[:, n_int], U[:, n_int - 1])
-        opti.subject_to(opti.bounded(0.0, tau_end / tau_trac, 1.0))
-        opti.subject_to(opti.bounded(-d.dn_max_per_s, U[1, :], d.dn_max_per_s))
-        opti.subject_to(opti.bounded(n_en, X[3, :], d.n_max))
-        opti.subject_to(X[2, :] >= 0)
-        if phase == "flywheel_drive":
-            opti.subject_to(U[0, :] == 0)
-            opti.subject_to(X[1, :] == 0)
-            opti.subject_to(X[0, :] >= 0)
-        else:
-            opti.subject_to(U[0, :] >= 0)
-            opti.subject_to(U[0, :] <= engine_model.wot_torque_nm(eng, X[1, :-1],
-                                                                  xp=casadi_namespace()))
-            opti.subject_to(opti.bounded(eng.omega_idle_rad_s / STATE_SCALE[1], xs[1, :],
-                                         eng.omega_max_rad_s / STATE_SCALE[1]))
-            if phase == "assist":
-                opti.subject_to(X[0, :] >= 0)
-            else:
-                opti.subject_to(X[0, :] == 0)
-        # linkage to the previous phase, or the start at rest
-        if i == 0:
-            w2_0 = float(x_guess[0, 0])
-            opti.subject_to(X[:, 0] == ca.DM([w2_0, x_guess[1, 0], 0.0, x_guess[3, 0]]))
-        else:
-            prev = plan[-1]["X"]
-            opti.subject_to(X[0, 0] == prev[0, -1])
-            opti.subject_to(X[2, 0] == prev[2, -1])
-            opti.subject_to(X[3, 0] == prev[3, -1])
-            if phase == "assist":
-                # Assumption 5 at f2 = 0: the engine starts instantly at idle, at N = N_en
-                opti.subject_to(prev[3, -1] == n_en)
-                opti.subject_to(X[1, 0] == eng.omega_idle_rad_s)
-            else:
-                opti.subject_to(X[1, 0] == prev[1, -1])
-                opti.subject_to(prev[0, -1] == 0)  # the flywheel is held only once at rest
-        opti.set_initial(xs, x_guess / STATE_SCALE[:, None])
-        opti.set_initial(us, u_guess / CONTROL_SCALE[:, None])
-        opti.set_initial(period, duration0)
-        plan.append({"phase": phase, "X": X, "U": U, "T": period, "n": n_int})
-        total_time = total_time + period
-    opti.subject_to(plan[-1]["X"][2, -1] == omega_c3_final)
-    opti.minimize(total_time)
-    opti.solver("ipopt", {"print_time": False, "expand": True},
-                {"print_level": 0, "max_iter": max_iter, "tol": 1e-8,
-                 "acceptable_tol": 1e-6, "sb": "yes"})
-    start = time.perf_counter()
-    try:
-        sol = opti.solve()
-        status = "ok"
-        value = sol.value
-    except RuntimeError:
-        status = "failed"
-        value = opti.debug.value
-    solve_s = time.perf_counter() - start
-    stats = opti.stats()
-    out_phases = []
-    for item in plan:
-        duration = float(value(item["T"]))
-        out_phases.append({
-            "phase": item["phase"], "duration_s": duration,
-            "t_nodes_s": np.linspace(0.0, duration, item["n"] + 1),
-            "states": np.asarray(value(item["X"])).reshape(4, -1),
-            "controls": np.asarray(value(item["U"])).reshape(2, -1)})
-    return {"soc_initial": soc_initial, "phases": out_phases,
-            "t_ocp_s": sum(ph["duration_s"] for ph in out_phases),
-            "t_rule_s": rule.summary["t_0_100_s"] if speed_final_kmh == 100.0
-            else performance.crossing_time_s(frame["time_s"], frame["speed_kmh"], speed_final_kmh),
-            "status": status, "ipopt_status": stats.get("return_status", ""),
-            "iterations": int(stats.get("iter_count", -1)), "solve_s": solve_s}
+    spec = LaunchConstraint(soc_initial=soc_initial, speed_final_kmh=speed_final_kmh,
+                            intervals_per_s=intervals_per_s, min_intervals=min_intervals,
+                            substeps=substeps, smooth_eps=smooth_eps)
+    out = launch_time(params, spec, fields=(), max_iter=max_iter)
+    ok = out["ipopt_status"] in IPOPT_STATUS_OK
+    return {"soc_initial": soc_initial, "phases": out["trajectory"], "t_ocp_s": out["t_s"],
+            "t_rule_s": out["t_rule_s"], "status": "ok" if ok else "failed",
+            "ipopt_status": out["ipopt_status"], "iterations": out["iterations"],
+            "solve_s": out["solve_s"]}
 
 
 def replay(params: PSFHV, solution: dict, *, speed_final_kmh: float = 100.0, dt_s: float = 0.01):

@@ -1,7 +1,8 @@
 """The 0-100 km/h launch as a phase of the co-design NLP.
 
-The launch is the minimum-time launch of ``studies/launch_ocp.py`` (docs/performance.md)
-with the design as variables: the Eq. 12 dynamics with the shared losses of
+The one minimum-time launch OCP of the project, used by ``studies/launch_ocp.py``
+(docs/performance.md) at a fixed design and by the co-design with the design as
+variables: the Eq. 12 dynamics with the shared losses of
 :func:`psfhv_opt.performance.launch_rates`, the phases of the rule-based run (flywheel
 drive -> assist -> engine only; the engine starts at idle at N = N_en, paper Assumption
 5), direct multiple shooting (RK4, piecewise-constant controls tau_e and dN, free phase
@@ -164,7 +165,11 @@ class LaunchBlock:
                          0.0, 0.0))
             taus = ca.horzcat(tau_of.map(n)(X[:, :-1], U, theta), tau_of(X[:, -1], U[:, -1], theta))
             rows.append((f"launch_{phase}_traction", taus / tau_trac, 0.0, 1.0))
-            rows.append((f"launch_{phase}_n_en", X[3, :] - n_en, 0.0, np.inf))
+            # A launch that starts with the engine starts at N = N_en (a row below): the
+            # start node is left out here, or the two rows would be active together and
+            # Ipopt's constraint qualification (LICQ) fails (SOC 0: 800 iterations).
+            first = 1 if prev is None and phase != "flywheel_drive" else 0
+            rows.append((f"launch_{phase}_n_en", X[3, first:] - n_en, 0.0, np.inf))
             # Variable bounds (scaled): N <= N_max, w_c3 >= 0, |dN| <= dN_max, per phase. N's
             # lower limit is the row N >= N_en alone: N_en >= n_min on every design the
             # screen admits, and a second active limit at N_en = n_min (the paper's design)
@@ -238,6 +243,23 @@ class LaunchBlock:
             out[phase] = float(x[self.x_offset + offset + size - 1])
         return out
 
+    def trajectory(self, x) -> list:
+        """Per phase (in order): name, duration [s], node times [s from the phase start],
+        states (4 x n + 1: w_c2, w_e, w_c3 [rad/s], N [-]) and controls (2 x n: tau_e
+        [N m], dN [1/s]) in a solution vector of the whole NLP."""
+        out = []
+        for phase, n, offset, size in self.layout:
+            first = self.x_offset + offset
+            states = x[first:first + 4 * (n + 1)].reshape(4, n + 1, order="F")
+            controls = x[first + 4 * (n + 1):first + 4 * (n + 1) + 2 * n].reshape(2, n,
+                                                                                order="F")
+            duration = float(x[first + size - 1])
+            out.append({"phase": phase, "duration_s": duration,
+                        "t_nodes_s": np.linspace(0.0, duration, n + 1),
+                        "states": STATE_SCALE[:, None] * states,
+                        "controls": CONTROL_SCALE[:, None] * controls})
+        return out
+
     def outcome(self, run: dict) -> dict:
         durations = self.durations(run["x"])
         return {"t_0_100_s": sum(durations.values()), "phases_s": durations,
@@ -268,21 +290,23 @@ def launch_time(params: PSFHV, spec: LaunchConstraint, fields=("k_fd",), max_ite
                 tol: float = 1e-8) -> dict:
     """The minimum launch time [s] of ``spec`` at a fixed design (the launch OCP) and its
     derivative in the design ``fields`` (envelope theorem: the multipliers of the bounds
-    that hold the design).
+    that hold the design; none for ``fields=()``).
 
     Returns ``t_s``, ``gradient_s`` [s per unit of each field], Ipopt's status and
-    iterations, the phase durations [s] and the rule-based run's time [s] (its warm start).
-    Never raises for a design that runs.
+    iterations, the phase durations [s], the rule-based run's time [s] (its warm start) and
+    the trajectory: per phase its node times [s from the phase start], states (w_c2, w_e,
+    w_c3 [rad/s], N [-]; 4 x nodes) and piecewise-constant controls (tau_e [N m], dN [1/s];
+    2 x intervals). Never raises for a design that runs.
     """
-    from psfhv_opt.codesign.space import DesignSpace, design_values
+    from psfhv_opt.codesign.space import design_values
 
     start = time.perf_counter()
+    fields = tuple(fields)
     ref = design_values(params, fields)
-    space = DesignSpace(params, tuple(fields), 0.5 * ref, 2.0 * ref)
-    n_z = space.size
+    n_z = len(fields)
     z = ca.MX.sym("z", n_z)
-    theta = ca.DM(space.reference) * z
-    block = spec.block(space, theta, n_z, params)
+    theta = ca.DM(ref) * z
+    block = LaunchBlock(spec, params, fields, theta, n_z, params)
     g = ca.vertcat(*[ca.vec(expr) for _, expr, _, _ in block.rows])
     lbg = np.concatenate([np.broadcast_to(lo, (int(ca.vec(e).numel()),)) for _, e, lo, _ in
                           block.rows])
@@ -299,7 +323,8 @@ def launch_time(params: PSFHV, spec: LaunchConstraint, fields=("k_fd",), max_ite
     stats = solver.stats()
     x = np.asarray(sol["x"], dtype=float).ravel()
     lam_z = np.asarray(sol["lam_x"], dtype=float).ravel()[:n_z]
-    return {"t_s": float(sol["f"]), "gradient_s": -lam_z / space.reference,
-            "fields": space.fields, "ipopt_status": str(stats.get("return_status", "")),
+    return {"t_s": float(sol["f"]), "gradient_s": -lam_z / ref if n_z else np.zeros(0),
+            "fields": fields, "ipopt_status": str(stats.get("return_status", "")),
             "iterations": int(stats.get("iter_count", -1)), "phases_s": block.durations(x),
-            "t_rule_s": block.rule_time_s, "solve_s": time.perf_counter() - start}
+            "trajectory": block.trajectory(x), "t_rule_s": block.rule_time_s,
+            "solve_s": time.perf_counter() - start}

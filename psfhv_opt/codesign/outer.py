@@ -24,7 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from psfhv_opt.strategies import run_strategy
-from psfhv_opt.strategies.nlp.solve import SCHEDULE_USABLE
+from psfhv_opt.strategies.nlp.schedule import SCHEDULE_USABLE
 from psfhv_opt.codesign.config import CodesignConfig
 from psfhv_opt.codesign.constraints import SteadyPoint
 from psfhv_opt.codesign.launch import LaunchConstraint, LaunchLinear, launch_time

@@ -29,12 +29,13 @@ from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
 from psfhv_opt.simulation import simulate
-from psfhv_opt.strategies.nlp.branches import kink_pattern, kinks_to_flip
+from psfhv_opt.strategies.nlp.branches import KinkLayout
 from psfhv_opt.strategies.nlp.collocation import layout
+from psfhv_opt.strategies.nlp.ipopt import (IPOPT_DEFAULTS, IPOPT_STATUS_OK, kink_blocks,
+                                            solve_branch_fixed)
 from psfhv_opt.strategies.nlp.modes import (MODES, RATIO_ABOVE_N_EN, design_parameters,
                                             model_functions, schedule_modes)
-from psfhv_opt.strategies.nlp.solve import (IPOPT_DEFAULTS, IPOPT_STATUS_OK, REPEAT_OPTIONS,
-                                            regen_from_result, run_ipopt)
+from psfhv_opt.strategies.nlp.schedule import regen_from_result
 from psfhv_opt.strategies.nlp.transcription import (DEFECT_SCALE, bounds, cycle_graph,
                                                     initial_guess, stack_rows)
 from psfhv_opt.codesign.constraints import lever_rows, steady_point_function, steady_point_guess
@@ -107,6 +108,7 @@ class _CycleBlock:
     index: dict
     n_kinks: dict
     kinks_numeric: dict
+    kink_layout: KinkLayout
     engine_on: np.ndarray
     modes: np.ndarray
     design_values: np.ndarray
@@ -189,18 +191,11 @@ class CodesignProblem:
             omega_c3 = _row(demand.omega_c3_rad_s)
             torque_c3 = _row(demand.torque_c3_nm)
             dt = ca.DM(np.asarray(term.cycle.dt_s, dtype=float)).T
-            n_p = sum(step_models[m].n_kinks * (index[m].size + 1) for m in MODES
-                      if index[m].size)
+            kinks = KinkLayout({m: step_models[m].n_kinks for m in MODES},
+                               {m: int(index[m].size) for m in MODES})
+            n_p = kinks.size
             p_c = ca.MX.sym(f"p_{term.name}", n_p)
-            signs, kink_scale, offset = {}, {}, 0
-            for m in MODES:
-                k, count = step_models[m].n_kinks, index[m].size
-                if not count:
-                    signs[m], kink_scale[m] = ca.MX(k, 0), ca.MX(k, 1)
-                    continue
-                signs[m] = ca.reshape(p_c[offset:offset + k * count], k, count)
-                kink_scale[m] = p_c[offset + k * count:offset + k * count + k]
-                offset += k * (count + 1)
+            signs, kink_scale = kinks.symbols(p_c)
             energy_kj = params_mx.flywheel.energy_max_j * DEFECT_SCALE
             fuel_g, cycle_rows = cycle_graph(step_models, modes, "euler", 3, block, omega_c3,
                                              torque_c3, dt, signs, kink_scale, theta, energy_kj,
@@ -216,8 +211,8 @@ class CodesignProblem:
                              if index[m].size and step_models[m].n_kinks}
             cb = _CycleBlock(term, schedules[term.name], self.params_start, n, slices, n_x,
                              index, {m: step_models[m].n_kinks for m in MODES}, kinks_numeric,
-                             np.array([m == "on" for m in modes]), modes, self.theta_start,
-                             x_offset, p_offset=p_offset, n_p=n_p)
+                             kinks, np.array([m == "on" for m in modes]), modes,
+                             self.theta_start, x_offset, p_offset=p_offset, n_p=n_p)
             blocks.append((cb, cycle_rows))
             variables.append(x_c)
             p_parts.append(p_c)
@@ -279,7 +274,7 @@ class CodesignProblem:
         self.lbg, self.ubg = np.concatenate(self.lbg), np.concatenate(self.ubg)
         self.x = ca.vertcat(*variables)
         self.p = ca.vertcat(*p_parts) if p_parts else ca.MX(0, 1)
-        self.n_x, self.n_g = int(self.x.numel()), g_offset
+        self.n_x, self.n_g, self.n_p = int(self.x.numel()), g_offset, p_offset
         self.objective_scaled = OBJECTIVE_SCALE * fuel_total
         if self.launch is not None and settings.launch_weight:
             self.objective_scaled = self.objective_scaled + settings.launch_weight * \
@@ -289,7 +284,7 @@ class CodesignProblem:
         self.solvers: dict = {}
         self.build_s = time.perf_counter() - start
 
-    # --- solver (duck-types a Transcription for run_ipopt) -----------------------------------
+    # --- solver (an NLP for nlp.ipopt.run_ipopt) ---------------------------------------------
     def solver(self, ipopt_options: dict, verbose: bool = False, expand: bool = False):
         key = tuple(sorted(ipopt_options.items()))
         if key not in self.solvers:
@@ -318,7 +313,6 @@ class CodesignProblem:
         lbx[:n_z], ubx[:n_z], x0[:n_z] = lo, hi, np.clip(z0, lo, hi)
         lbg, ubg = self.lbg.copy(), self.ubg.copy()
         soc = settings.soc_initial
-        self._p_base = {}
         for cb in self.cycles:
             demand = pt.cycle_demand(self.params_start, cb.term.cycle)
             lo_c, hi_c, lbg_c, ubg_c = bounds(cb, demand, soc, soc, _MARGINS)
@@ -335,8 +329,6 @@ class CodesignProblem:
             lbx[sl], ubx[sl], x0[sl] = lo_c, hi_c, np.clip(x_c, lo_c, hi_c)
             gl = slice(cb.g_offset, cb.g_offset + cb.n_g)
             lbg[gl], ubg[gl] = lbg_c, ubg_c
-            self._p_base[cb.term.name] = np.concatenate([demand.omega_c3_rad_s,
-                                                         demand.torque_c3_nm, demand.dt_s])
         d = self.params_start.design
         for point, offset in self.steady:
             guess, _ = steady_point_guess(self.params_start, point)
@@ -346,35 +338,18 @@ class CodesignProblem:
             lbx[sl], ubx[sl], x0[sl] = self.launch.lbx, self.launch.ubx, self.launch.x0
         return x0, lbx, ubx, lbg, ubg
 
-    def _read_kinks(self, x, lbx, ubx, keep=None, flips=None):
-        """Kink patterns of every cycle at x (the design part of x sets the demand)."""
+    def _demand_at(self, x) -> dict:
+        """Each cycle's demand rows (w_c3, T_c3, dt) at the design in x; the cycle blocks
+        read their kinks at that design."""
         theta = self.space.reference * x[:self.space.size]
         params = self.space.params(theta)
-        patterns = {}
+        out = {}
         for cb in self.cycles:
             cb.params, cb.design_values = params, theta
             demand = pt.cycle_demand(params, cb.term.cycle)
-            p_base = np.concatenate([demand.omega_c3_rad_s, demand.torque_c3_nm, demand.dt_s])
-            sl = slice(cb.x_offset, cb.x_offset + cb.n_x)
-            for m in cb.kinks_numeric:
-                old = None if keep is None else keep[(cb.term.name, m)]
-                flip = None if flips is None else flips[(cb.term.name, m)]
-                patterns[(cb.term.name, m)] = kink_pattern(cb, m, x[sl], p_base, lbx[sl],
-                                                           ubx[sl], keep=old, flip=flip)
-        return patterns
-
-    def _p_and_rows(self, patterns, lbg):
-        parts = []
-        for cb in self.cycles:
-            for m in MODES:
-                if (cb.term.name, m) not in patterns:
-                    continue
-                kinks = patterns[(cb.term.name, m)]
-                parts.append(np.concatenate([kinks.signs.ravel(order="F"), kinks.scale]))
-                rows = cb.rows[f"branch_{m}"]
-                gl = slice(cb.g_offset + rows.start, cb.g_offset + rows.stop)
-                lbg[gl] = np.where(kinks.active.ravel(order="F"), 0.0, -np.inf)
-        return np.concatenate(parts) if parts else np.zeros(0)
+            out[cb.term.name] = np.concatenate([demand.omega_c3_rad_s, demand.torque_c3_nm,
+                                                demand.dt_s])
+        return out
 
     # --- solve ----------------------------------------------------------------------------------
     def solve(self, verbose: bool = False) -> RoundResult:
@@ -384,34 +359,12 @@ class CodesignProblem:
         opts = {"max_iter": settings.max_iter, "tol": settings.tol, "acceptable_tol": 1e-5,
                 "acceptable_iter": 10, **IPOPT_DEFAULTS, **CODESIGN_IPOPT,
                 **settings.ipopt_options}
-        patterns = self._read_kinks(x0, lbx, ubx)
-        passes, lam, unsettled = [], None, 0
-        for index in range(settings.branch_passes):
-            p = self._p_and_rows(patterns, lbg)
-            run = run_ipopt(self, opts if index == 0 else {**opts, **REPEAT_OPTIONS}, verbose,
-                            x0, p, lbx, ubx, lbg, ubg, lam)
-            passes.append(run)
-            if run["status"] not in IPOPT_STATUS_OK:
-                break
-            flips = {}
-            for cb in self.cycles:
-                for m in cb.kinks_numeric:
-                    kinks = patterns[(cb.term.name, m)]
-                    rows = cb.rows[f"branch_{m}"]
-                    gl = slice(cb.g_offset + rows.start, cb.g_offset + rows.stop)
-                    shape = (cb.n_kinks[m], cb.index[m].size)
-                    flips[(cb.term.name, m)] = kinks_to_flip(
-                        kinks, run["g"][gl].reshape(shape, order="F"),
-                        run["lam_g"][gl].reshape(shape, order="F"))
-            updated = self._read_kinks(run["x"], lbx, ubx, keep=patterns, flips=flips)
-            changed = sum(int(np.count_nonzero(updated[k].signs != patterns[k].signs))
-                          for k in patterns)
-            if changed == 0 or index + 1 == settings.branch_passes:
-                unsettled = changed
-                break
-            patterns, x0, lam = updated, run["x"], (run["lam_x"], run["lam_g"])
-        final = passes[-1]
-        return self._post_process(final, passes, unsettled, time.perf_counter() - start)
+        blocks = [b for cb in self.cycles for b in kink_blocks(cb, cb.term.name, cb.x_offset,
+                                                                cb.g_offset, cb.p_offset)]
+        fixed = solve_branch_fixed(self, blocks, self._demand_at, x0, np.zeros(self.n_p), lbx,
+                                   ubx, lbg, ubg, opts, settings.branch_passes, verbose=verbose)
+        return self._post_process(fixed.final, fixed.runs, fixed.unsettled,
+                                  time.perf_counter() - start)
 
     def _post_process(self, run, passes, unsettled, solve_s) -> RoundResult:
         space = self.space

@@ -22,17 +22,20 @@ The drive cycle is transcribed on its own steps (1 s on the EPA cycles). Per ste
   solution pushes against). Each mode's steps are mapped separately, so a step carries
   only its own mode's equations and rows.
 
-The modules, in the order a solve uses them:
+The modules, kept apart as problem, transcription and solver (as dymos and rockit do):
 
-* :mod:`~.modes`: the modes of a schedule (engine on, engine off), the shared-model
-  evaluation of each, its path rows and variable bounds;
-* :mod:`~.branches`: the recording namespace that fixes each kink's side, the sign
-  pattern read from the exact model, and which kink rows to impose or flip;
-* :mod:`~.collocation`: the decision-vector layout and the discretisation of the SOC
-  dynamics per method;
-* :mod:`~.transcription`: one cycle's MX graph (:func:`cycle_graph`, also used by the
-  co-design NLP), the cached :func:`build_transcription`, bounds and initial guess;
-* :mod:`~.solve`: the strategy :func:`solve` (schedule, kink passes, re-simulation).
+* problem: :mod:`~.schedule` (the on/off schedule, the mode of each step, the regenerated
+  share), :mod:`~.modes` (the modes: the shared-model evaluation of each, its path rows
+  and variable bounds) and :mod:`~.recorder` (the namespace that gives each branch of the
+  model a sign symbol);
+* transcription: :mod:`~.collocation` (the decision-vector layout and the discretisation
+  of the SOC dynamics per method), :mod:`~.branches` (the sign pattern read from the exact
+  model, which kink rows to impose or flip, where the kink parameters sit) and
+  :mod:`~.transcription` (one cycle's MX graph, :func:`cycle_graph`, also used by the
+  co-design NLP; the cached :func:`build_transcription`, bounds and initial guess);
+* solver: :mod:`~.ipopt` (one Ipopt solve and the branch-fixing loop, shared with the
+  co-design NLP);
+* :mod:`~.solve`: the strategy :func:`solve`, which orchestrates them and re-simulates.
 
 The on/off schedule (and which steps brake) comes from DP (default) or ECMS, or any
 Result passed as ``schedule``; its trajectory is the warm start. The solution is

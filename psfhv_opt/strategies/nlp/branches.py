@@ -1,12 +1,13 @@
-"""The model's branches (|x|, fmax, fmin) with a fixed side per step: the recording
-namespace, the sign pattern read from the exact model, and the rows that hold it.
+"""The model's branches (|x|, fmax, fmin) with a fixed side per step: the sign pattern
+read from the exact model, the rows that hold it, and where the kink parameters sit in an
+NLP's parameter vector.
 
-The physics marks its branches (``abs``, ``fmax``, ``fmin``; the exact clamps of map
-inputs are ``clip`` and stay exact, see :mod:`psfhv_opt.backend`). Evaluated with
-:class:`BranchRecorder`, every branch whose argument depends on a decision becomes a
-smooth formula selected by a sign symbol; the NLP keeps each step on its side by a row
+The step functions are built with :class:`~.recorder.BranchRecorder`, which selects each
+branch's side by a sign symbol; the NLP keeps each step on its side by a row
 ``sign * argument >= 0``. The transcription supplies the mapped numeric functions
-(``kinks_numeric``) that :func:`kink_arguments` evaluates. See ``docs/nlp.md``.
+(``kinks_numeric``) that :func:`kink_arguments` evaluates; :class:`KinkLayout` packs the
+signs and row scales into the NLP's parameters (and unpacks them as symbols). See
+``docs/nlp.md``.
 """
 
 from __future__ import annotations
@@ -16,54 +17,15 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from psfhv_opt.backend import CasadiNamespace
+from psfhv_opt.strategies.nlp.modes import MODE_SPECS, MODES
 
-__all__ = ["BranchRecorder", "Kinks", "kink_arguments", "kink_pattern", "kink_rows_needed",
+__all__ = ["Kinks", "KinkLayout", "kink_arguments", "kink_pattern", "kink_rows_needed",
            "kinks_to_flip", "KINK_SCALE_FLOOR", "KINK_ZERO", "KINK_PUSH", "KINK_ACTIVE"]
 
 KINK_SCALE_FLOOR = 1e-3  # smallest typical |argument| a kink row is scaled by
 KINK_ZERO = 1e-8  # scaled |argument| below which a kink is taken as sitting on its corner
 KINK_PUSH = 1e-6  # |multiplier| of an active kink row above which its sign is flipped
 KINK_ACTIVE = 1e-6  # scaled kink row value at or below which the row counts as active
-
-
-class BranchRecorder(CasadiNamespace):
-    """A CasADi namespace that fixes the side of every branch of the model.
-
-    ``|x|`` becomes ``s * x`` for a fresh sign symbol s in {-1, +1}, and ``fmax(a, b)`` /
-    ``fmin(a, b)`` become ``(a + b +- s (a - b)) / 2``, wherever the argument depends on a
-    decision variable. Each recorded argument x (or a - b) is kept, in the order the model
-    evaluates them, so that the NLP can add the row ``s * x >= 0`` that keeps it in the
-    smooth region the sign selects. One recorder serves one model evaluation.
-    """
-
-    def __init__(self, decision):
-        super().__init__()
-        self.decision = decision
-        self.arguments: list = []
-        self.signs: list = []
-
-    def _depends(self, value) -> bool:
-        return isinstance(value, ca.SX) and ca.depends_on(value, self.decision)
-
-    def _signed(self, value):
-        sign = ca.SX.sym(f"sign_{len(self.signs)}")
-        self.arguments.append(value)
-        self.signs.append(sign)
-        return sign * value
-
-    def abs(self, x):
-        return self._signed(x) if self._depends(x) else super().abs(x)
-
-    def fmax(self, a, b):
-        if self._depends(ca.SX(a) - ca.SX(b)):
-            return 0.5 * (a + b + self._signed(a - b))
-        return super().fmax(a, b)
-
-    def fmin(self, a, b):
-        if self._depends(ca.SX(a) - ca.SX(b)):
-            return 0.5 * (a + b - self._signed(a - b))
-        return super().fmin(a, b)
 
 
 @dataclass
@@ -73,6 +35,10 @@ class Kinks:
     signs: np.ndarray  # (n_kinks, steps of the mode) in {-1, +1}
     scale: np.ndarray  # (n_kinks,) one row scale per kink [1/unit of its argument]
     active: np.ndarray  # (n_kinks, steps of the mode) bool: the row s * x >= 0 is imposed
+
+    def parameters(self) -> np.ndarray:
+        """The NLP parameters of this pattern, as :class:`KinkLayout` places them."""
+        return np.concatenate([self.signs.ravel(order="F"), self.scale])
 
 
 def kink_arguments(tr, mode: str, x: np.ndarray, p_base: np.ndarray,
@@ -87,8 +53,6 @@ def kink_arguments(tr, mode: str, x: np.ndarray, p_base: np.ndarray,
     k, m = tr.n_kinks[mode], idx.size
     row = lambda values: np.asarray(values, dtype=float)[idx].reshape(1, m)  # noqa: E731
     # the SOC the mode's step functions read: at the start of each step, or at its end
-    from psfhv_opt.strategies.nlp.modes import MODE_SPECS  # (modes imports this module)
-
     soc = x[s["soc"]][1:n + 1] if MODE_SPECS[mode].soc_at_end else x[s["soc"]][:n]
     arguments, gradients = tr.kinks_numeric[mode](
         row(soc), row(x[s["ratio"]]), row(x[s["regen"]]), row(p_base[:n]),
@@ -163,3 +127,56 @@ def kinks_to_flip(kinks: Kinks, g_branch: np.ndarray, lam_branch: np.ndarray) ->
     the scaled row values) with a multiplier ``lam_branch`` pushing across: crossing them
     lowers the objective."""
     return kinks.active & (np.abs(g_branch) <= KINK_ACTIVE) & (lam_branch < -KINK_PUSH)
+
+
+@dataclass(frozen=True)
+class KinkLayout:
+    """Where the kink parameters of one cycle sit in an NLP's parameter vector.
+
+    Per mode with steps and kinks, in :data:`~.modes.MODES` order: the signs (kinks x the
+    mode's steps, column k: its k-th step, stored column-major), then one row scale per
+    kink [1/unit of its argument]; the whole block starts at ``offset``.
+    :meth:`symbols` unpacks the symbols, :meth:`Kinks.parameters` packs the numbers of one
+    mode into its :meth:`slice`.
+    """
+
+    n_kinks: dict  # mode -> kinks per step
+    n_steps: dict  # mode -> steps of that mode
+    offset: int = 0
+
+    @property
+    def modes(self) -> tuple:
+        """The modes that have kink parameters (steps and kinks)."""
+        return tuple(m for m in MODES if self.n_kinks.get(m, 0) and self.n_steps.get(m, 0))
+
+    def slice(self, mode: str) -> slice:
+        """The entries of ``mode``'s signs and scales in p."""
+        start = self.offset
+        for m in self.modes:
+            size = self.n_kinks[m] * (self.n_steps[m] + 1)
+            if m == mode:
+                return slice(start, start + size)
+            start += size
+        raise KeyError(f"mode {mode!r} has no kink parameters")
+
+    @property
+    def size(self) -> int:
+        return sum(self.n_kinks[m] * (self.n_steps[m] + 1) for m in self.modes)
+
+    def shape(self, mode: str) -> tuple:
+        """(kinks, steps) of a mode: the shape of its signs and of its branch rows."""
+        return self.n_kinks.get(mode, 0), self.n_steps.get(mode, 0)
+
+    def symbols(self, p) -> tuple[dict, dict]:
+        """The signs (kinks x steps) and the row scales (kinks x 1) of every mode as slices
+        of the symbolic parameter vector ``p`` (empty matrices for modes without them)."""
+        signs, scales = {}, {}
+        for m in MODES:
+            k, count = self.shape(m)
+            if m not in self.modes:
+                signs[m], scales[m] = type(p)(k, count), type(p)(k, 1)
+                continue
+            block = self.slice(m)
+            signs[m] = ca.reshape(p[block.start:block.start + k * count], k, count)
+            scales[m] = p[block.start + k * count:block.stop]
+        return signs, scales

@@ -32,7 +32,7 @@ from psfhv_opt import powertrain as pt
 from psfhv_opt.backend import CasadiNamespace
 from psfhv_opt.components import engine as engine_model
 from psfhv_opt.params import PSFHV
-from psfhv_opt.strategies.nlp.branches import BranchRecorder
+from psfhv_opt.strategies.nlp.recorder import BranchRecorder
 
 __all__ = ["MODES", "MODE_SPECS", "ModeSpec", "StepModel", "model_functions", "schedule_modes",
            "DESIGN_FIELDS", "design_parameters", "TORQUE_SCALE_NM", "SPEED_SCALE_RAD_S",
@@ -282,7 +282,7 @@ def model_functions(params: PSFHV, abs_epsilon: float | None = None,
     Engine-on node outputs: dSOC/dt, fuel rate, engine torque [N m], f2 w_e [rad/s], f2 [-],
     WOT torque [N m], motoring torque [N m], kink arguments. Engine-off node outputs:
     dSOC/dt, fuel rate (0), kinematic N [-], kink arguments. With ``fix_branches`` the kinks
-    are sign-fixed (:class:`~psfhv_opt.strategies.nlp.branches.BranchRecorder`), otherwise
+    are sign-fixed (:class:`~psfhv_opt.strategies.nlp.recorder.BranchRecorder`), otherwise
     there are none. ``design_fields`` (names of :data:`DESIGN_FIELDS`) become the
     functions' ``design`` input, through :meth:`psfhv_opt.params.PSFHV.symbolic`.
     """

@@ -20,66 +20,20 @@ from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
 from psfhv_opt.simulation import simulate
-from psfhv_opt.strategies.nlp.branches import kink_pattern, kinks_to_flip
 from psfhv_opt.strategies.nlp.collocation import METHODS
-from psfhv_opt.strategies.nlp.modes import MODES, schedule_modes
+from psfhv_opt.strategies.nlp.ipopt import (IPOPT_DEFAULTS, IPOPT_STATUS_OK, kink_blocks,
+                                            run_ipopt, solve_branch_fixed)
+from psfhv_opt.strategies.nlp.schedule import (SCHEDULE_USABLE, SCHEDULES, failed_schedule,
+                                               regen_from_result, schedule_result,
+                                               schedule_steps)
 from psfhv_opt.strategies.nlp.transcription import bounds, build_transcription, initial_guess
 
-__all__ = ["SCHEDULES", "solve", "schedule_result", "regen_from_result", "run_ipopt",
-           "IPOPT_STATUS_OK", "IPOPT_DEFAULTS", "REPEAT_OPTIONS", "SCHEDULE_USABLE"]
+__all__ = ["SCHEDULES", "solve"]
 
-#: Strategies that can supply the on/off schedule by name.
-SCHEDULES = ("dp", "ecms", "adaptive-ecms")
-
-# DP reports a missed terminal window as its own status; its decisions are still a valid
-# schedule, and the NLP then enforces soc_final itself.
-SCHEDULE_USABLE = ("ok", "soc_window_missed")
-IPOPT_STATUS_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 # A cold start's first solve smooths |x| ~ sqrt(x^2 + eps^2) [unit of x: rad/s, N m] and
 # stops early: it only has to find the kink pattern (eps measured: docs/nlp.md).
 _COLD_ABS_EPSILON = 5.0
 _COLD_OPTIONS = {"tol": 1e-3, "acceptable_tol": 1e-2, "acceptable_iter": 3}
-# Approximate minimum degree ordering for MUMPS suits the banded KKT matrix of a cycle
-# (measured: docs/nlp.md, docs/assumptions.md).
-IPOPT_DEFAULTS = {"mumps_pivot_order": 0}
-# Later branch passes start at the previous optimum with its multipliers.
-REPEAT_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6,
-                  "warm_start_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9}
-
-
-def schedule_result(params, cycle, soc_initial, schedule, schedule_options, progress) -> Result:
-    """The schedule's Result: ``schedule`` itself, or the run of the strategy it names."""
-    if isinstance(schedule, Result):
-        return schedule
-    if schedule not in SCHEDULES:
-        raise ValueError(f"schedule = {schedule!r}: allowed values are {', '.join(SCHEDULES)} "
-                         "or a Result")
-    from psfhv_opt.strategies import run_strategy
-
-    return run_strategy(schedule, params, cycle, soc_initial, progress=progress,
-                        **(schedule_options or {}))
-
-
-def regen_from_result(params: PSFHV, frame, demand: pt.StepDemand) -> np.ndarray:
-    """The flywheel's share [-] of each engine-off braking step, read back from a Result."""
-    if "regen_fraction" in frame:
-        return np.clip(frame["regen_fraction"].to_numpy(float), 0.0, 1.0)
-    tau_demand = pt.ring_torque_demand_nm(params, demand.torque_c3_nm)
-    braking = tau_demand < 0
-    share = np.ones(demand.n_steps)
-    tau = frame["tau_nm"].to_numpy(float)
-    share[braking] = tau[braking] / tau_demand[braking]
-    return np.clip(share, 0.0, 1.0)
-
-
-def _failed_schedule(base: Result, source: str) -> Result:
-    summary = dict(base.summary)
-    summary.update(strategy="nlp", status=summary.get("status", "error"),
-                   message=f"on/off schedule from {source} failed: {summary.get('message', '')}",
-                   ipopt_status="not_run", iterations=0)
-    if summary["status"] == "ok":
-        summary["status"] = "error"
-    return Result(base.timeseries, summary)
 
 
 def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp",
@@ -136,24 +90,17 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     bar.update()
     if base.summary.get("status") not in SCHEDULE_USABLE:
         bar.close()
-        return _failed_schedule(base, source)
+        return failed_schedule(base, source)
     demand = pt.cycle_demand(params, cycle)
     frame = base.timeseries
     n = demand.n_steps
     if len(frame) != n:
         raise ValueError(f"schedule has {len(frame)} steps but cycle {cycle.name!r} has {n}")
-    # Engine-on steps with carrier 2 at rest are the held mode (the flywheel brake's, or a
-    # free flywheel that stays at rest); the NLP holds their SOC at 0.
-    held = frame["mode"].to_numpy() == pt.Mode.ENGINE_DRIVE_HELD
-    # engine-on steps that start a free flywheel from rest (the replay's start from rest)
-    from_rest = frame["engine_on"].to_numpy(bool) & ~held & \
-        (frame["soc"].to_numpy(float) <= pt.SOC_REST)
-    schedule_steps = schedule_modes(frame["engine_on"].to_numpy(bool), held, from_rest)
-    on = schedule_steps != "off"
+    steps, held = schedule_steps(frame)
     regen = regen_from_result(params, frame, demand)
 
     # --- build (cached) and solve -------------------------------------------------------
-    tr = build_transcription(params, schedule_steps, method, degree, abs_epsilon,
+    tr = build_transcription(params, steps, method, degree, abs_epsilon,
                              margin_omega_e_rad_s, fix_branches)
     lbx, ubx, lbg, ubg = bounds(tr, demand, soc_initial, soc_final, margins)
     x0 = initial_guess(tr, frame, regen, soc_initial, soc_final, demand.dt_s, warm_start)
@@ -165,70 +112,26 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
             **IPOPT_DEFAULTS, **(ipopt_options or {})}
     bar.set_postfix_str(f"Ipopt, {tr.n_x} variables")
     solve_start = time.perf_counter()
-    modes = [m for m in tr.kinks_numeric]
-    passes, iterations, flips_total, lam, unsettled = [], 0, 0, None, 0
-    if modes and not warm_start:
+    blocks = kink_blocks(tr)
+    cold = []
+    if blocks and not warm_start:
         # A flat cold guess lies in no sensible kink pattern (N = N_fn + 0.1 everywhere
         # would hold every engine-on step on the recharging side); a first solve with a
         # smoothed |x| finds the region, and its solution is read like a warm start.
-        smooth = build_transcription(params, schedule_steps, method, degree, _COLD_ABS_EPSILON,
+        smooth = build_transcription(params, steps, method, degree, _COLD_ABS_EPSILON,
                                      margin_omega_e_rad_s, False)
         smooth_bounds = bounds(smooth, demand, soc_initial, soc_final, margins)
-        run = run_ipopt(smooth, {**opts, **_COLD_OPTIONS}, verbose, x0, p_base, *smooth_bounds,
-                        expand=expand)
-        iterations += run["iterations"]
-        passes.append(run)
-        x0 = np.clip(run["x"], lbx, ubx)
-    kinks = {m: kink_pattern(tr, m, x0, p_base, lbx, ubx) for m in modes}
-    for index in range(branch_passes if modes else 1):
-        # a mode without steps still has its kinks' row scales in p (unused)
-        p = np.concatenate([p_base] + [np.concatenate([kinks[m].signs.ravel(order="F"),
-                                                       kinks[m].scale])
-                                       if m in kinks else np.zeros(tr.n_kinks[m]
-                                                                   * (tr.index[m].size + 1))
-                                       for m in MODES])
-        for m in modes:
-            lbg[tr.rows[f"branch_{m}"]] = np.where(kinks[m].active.ravel(order="F"), 0.0,
-                                                   -np.inf)
-        run = run_ipopt(tr, opts if index == 0 else {**opts, **REPEAT_OPTIONS}, verbose,
-                        x0, p, lbx, ubx, lbg, ubg, lam, expand)
-        iterations += run["iterations"]
-        passes.append(run)
-        if not modes or run["status"] not in IPOPT_STATUS_OK:
-            break
-        changed, updated = 0, {}
-        for m in modes:
-            # Active kink rows the solution pushes against: crossing them lowers the fuel.
-            shape = (tr.n_kinks[m], tr.index[m].size)
-            lam_branch = run["lam_g"][tr.rows[f"branch_{m}"]].reshape(shape, order="F")
-            g_branch = run["g"][tr.rows[f"branch_{m}"]].reshape(shape, order="F")
-            flip = kinks_to_flip(kinks[m], g_branch, lam_branch)
-            updated[m] = kink_pattern(tr, m, run["x"], p_base, lbx, ubx, keep=kinks[m],
-                                      flip=flip)
-            changed += int(np.count_nonzero(updated[m].signs != kinks[m].signs))
-        if changed == 0 or index + 1 == branch_passes:
-            unsettled = changed  # sign changes the pass limit left unsolved
-            break
-        flips_total += changed
-        kinks, x0, lam = updated, run["x"], (run["lam_x"], run["lam_g"])
-    final = passes[-1]
-    ipopt_status, message, x_opt, objective = (final["status"], final["message"], final["x"],
-                                               final["f"])
+        cold.append(run_ipopt(smooth, {**opts, **_COLD_OPTIONS}, verbose, x0, p_base,
+                              *smooth_bounds, expand=expand))
+        x0 = np.clip(cold[-1]["x"], lbx, ubx)
+    p = np.concatenate([p_base, np.zeros(tr.kink_layout.size)])
+    fixed = solve_branch_fixed(tr, blocks, lambda x: {"": p_base}, x0, p, lbx, ubx, lbg, ubg,
+                               opts, branch_passes, verbose=verbose, expand=expand)
+    passes = cold + fixed.runs
     solve_s = time.perf_counter() - solve_start
     bar.update()
-    bar.set_postfix_str(f"re-simulate ({ipopt_status})")
-
-    # --- post-processing: re-simulate the controls on the true model ------------------
-    s = tr.slices
-    # Ipopt may leave a bound by its relaxation (1e-8 relative); simulate checks exactly.
-    ratio_opt = np.clip(x_opt[s["ratio"]], params.design.n_min, params.design.n_max)
-    regen_opt = np.clip(x_opt[s["regen"]], 0.0, 1.0)
-    soc_nlp = x_opt[s["soc"]]
-    converged = ipopt_status in IPOPT_STATUS_OK
+    bar.set_postfix_str(f"re-simulate ({passes[-1]['status']})")
     extra = {
-        "ipopt_status": ipopt_status,
-        "iterations": iterations,
-        "nlp_fuel_g": objective,
         "nlp_method": method,
         "nlp_warm_start": bool(warm_start),
         "nlp_schedule": source,
@@ -237,16 +140,36 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
         "nlp_solve_s": solve_s,
         "nlp_n_variables": tr.n_x,
         "nlp_n_constraints": tr.n_g,
-        "nlp_fix_branches": bool(modes),
-        "nlp_branch_passes": len(passes),
-        "nlp_pass_iterations": ",".join(str(r["iterations"]) for r in passes),
-        "nlp_kinks_flipped": flips_total,
-        "nlp_kinks_unsettled": unsettled,
-        "nlp_kink_rows_active": sum(int(np.count_nonzero(k.active)) for k in kinks.values()),
+        "nlp_fix_branches": bool(blocks),
+        "nlp_kinks_flipped": fixed.flipped,
+        "nlp_kinks_unsettled": fixed.unsettled,
+        "nlp_kink_rows_active": fixed.rows_active,
     }
-    result = simulate(params, cycle, soc_initial, on, ratio_opt, regen_opt, strategy="nlp",
-                      wall_s=0.0, extra=extra, soc_final_target=soc_final,
-                      soc_trajectory=soc_nlp if method == "euler" else None,
+    result = replay_solution(params, cycle, soc_initial, soc_final, tr, passes, held, extra)
+    result.summary["wall_s"] = time.perf_counter() - start
+    bar.update()
+    bar.close()
+    return result
+
+
+def replay_solution(params: PSFHV, cycle: DriveCycle, soc_initial: float, soc_final: float,
+                    tr, passes: list, held: np.ndarray, extra: dict) -> Result:
+    """The Result of the last Ipopt solve in ``passes``: its N and regen replayed by
+    :func:`~psfhv_opt.simulation.simulate` on the exact model (that fuel is the Result's),
+    with Ipopt's status, the iterations and the SOC mismatch in the summary."""
+    final = passes[-1]
+    ipopt_status, message, x_opt = final["status"], final["message"], final["x"]
+    s = tr.slices
+    # Ipopt may leave a bound by its relaxation (1e-8 relative); simulate checks exactly.
+    ratio_opt = np.clip(x_opt[s["ratio"]], params.design.n_min, params.design.n_max)
+    regen_opt = np.clip(x_opt[s["regen"]], 0.0, 1.0)
+    soc_nlp = x_opt[s["soc"]]
+    extra = {"ipopt_status": ipopt_status, "iterations": sum(r["iterations"] for r in passes),
+             "nlp_fuel_g": final["f"], **extra, "nlp_branch_passes": len(passes),
+             "nlp_pass_iterations": ",".join(str(r["iterations"]) for r in passes)}
+    result = simulate(params, cycle, soc_initial, tr.engine_on, ratio_opt, regen_opt,
+                      strategy="nlp", wall_s=0.0, extra=extra, soc_final_target=soc_final,
+                      soc_trajectory=soc_nlp if tr.method == "euler" else None,
                       flywheel_held=held)
     replayed = len(result.timeseries)
     result.timeseries["regen_fraction"] = regen_opt[:replayed]
@@ -258,7 +181,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     mismatch = soc_sim - soc_nlp[:soc_sim.size]
     result.summary["soc_mismatch_max"] = float(np.max(np.abs(mismatch)))
     result.summary["soc_mismatch_final"] = float(mismatch[-1])
-    if not converged:
+    if ipopt_status not in IPOPT_STATUS_OK:
         status = "infeasible" if ipopt_status == "Infeasible_Problem_Detected" else "not_converged"
         if message == "":
             message = f"Ipopt: {ipopt_status} after {final['iterations']} iterations"
@@ -270,29 +193,4 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     elif not result.ok:
         result.summary["message"] = ("Ipopt converged but the re-simulation failed: "
                                      + result.summary["message"])
-    result.summary["wall_s"] = time.perf_counter() - start
-    bar.update()
-    bar.close()
     return result
-
-
-def run_ipopt(tr, opts: dict, verbose: bool, x0, p, lbx, ubx, lbg, ubg, lam=None,
-              expand: bool = False) -> dict:
-    """One Ipopt solve of a transcription ``tr`` (anything with ``solver``, ``n_x``,
-    ``n_g``); never raises (a CasADi error becomes the status ``Exception``)."""
-    run = {"status": "Exception", "iterations": 0, "message": "", "x": x0, "f": np.nan,
-           "g": np.zeros(tr.n_g), "lam_g": np.zeros(tr.n_g), "lam_x": np.zeros(tr.n_x)}
-    try:
-        solver = tr.solver(opts, verbose, expand)
-        kwargs = {} if lam is None else {"lam_x0": lam[0], "lam_g0": lam[1]}
-        sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **kwargs)
-        stats = solver.stats()
-        run.update(status=str(stats.get("return_status", "unknown")),
-                   iterations=max(int(stats.get("iter_count", 0)), 0),
-                   x=np.asarray(sol["x"], dtype=float).ravel(), f=float(sol["f"]),
-                   g=np.asarray(sol["g"], dtype=float).ravel(),
-                   lam_g=np.asarray(sol["lam_g"], dtype=float).ravel(),
-                   lam_x=np.asarray(sol["lam_x"], dtype=float).ravel())
-    except RuntimeError as exc:
-        run["message"] = f"CasADi/Ipopt raised: {str(exc).splitlines()[0] if str(exc) else exc}"
-    return run

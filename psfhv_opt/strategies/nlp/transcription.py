@@ -20,6 +20,7 @@ import numpy as np
 from psfhv_opt import kinematics
 from psfhv_opt import powertrain as pt
 from psfhv_opt.params import PSFHV
+from psfhv_opt.strategies.nlp.branches import KinkLayout
 from psfhv_opt.strategies.nlp.collocation import METHODS, collocation_weights, discretise, layout
 from psfhv_opt.strategies.nlp.modes import (MODE_SPECS, MODES, TORQUE_SCALE_NM, model_functions,
                                             schedule_modes)
@@ -55,6 +56,7 @@ class Transcription:
     index: dict  # mode -> step indices of that mode
     n_kinks: dict  # mode -> kinks per step
     kinks_numeric: dict  # mode -> kink arguments and gradients, mapped over its steps
+    kink_layout: KinkLayout  # where the kink parameters sit in p
     modes: np.ndarray = None  # (n,) mode name per step
     design_values: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
@@ -200,17 +202,12 @@ def _build(params: PSFHV, schedule: tuple, method: str, degree: int,
     # --- decision variables and parameters ---------------------------------------------
     x = ca.MX.sym("x", n_x)
     block = lambda name: x[slices[name]].T  # noqa: E731
-    # Parameters: demand and step lengths, then per mode the kink signs (column k: the
-    # mode's k-th step) and one row scale per kink.
-    n_p = 3 * n + sum(models[m].n_kinks * (index[m].size + 1) for m in MODES)
-    p = ca.MX.sym("p", n_p)
+    # Parameters: demand and step lengths, then the kink signs and row scales.
+    kinks = KinkLayout({m: models[m].n_kinks for m in MODES},
+                       {m: int(index[m].size) for m in MODES}, offset=3 * n)
+    p = ca.MX.sym("p", 3 * n + kinks.size)
     omega_c3, torque_c3, dt = (p[i * n:(i + 1) * n].T for i in range(3))
-    signs, kink_scale, offset = {}, {}, 3 * n
-    for m in MODES:
-        k, count = models[m].n_kinks, index[m].size
-        signs[m] = ca.reshape(p[offset:offset + k * count], k, count)
-        kink_scale[m] = p[offset + k * count:offset + k * count + k]
-        offset += k * (count + 1)
+    signs, kink_scale = kinks.symbols(p)
     energy_kj = params.flywheel.energy_max_j * DEFECT_SCALE
     fuel_g, rows = cycle_graph(models, modes, method, degree, block, omega_c3, torque_c3, dt,
                                signs, kink_scale, ca.DM(0, 1), energy_kj, params, margin_speed)
@@ -226,7 +223,7 @@ def _build(params: PSFHV, schedule: tuple, method: str, degree: int,
     engine_on = np.array([MODE_SPECS[m].engine_on for m in schedule], dtype=bool)
     return Transcription(params, n, method, degree, nlp, slices, n_x, int(g_all.numel()),
                          row_slices, time.perf_counter() - start, {}, engine_on, index,
-                         {m: models[m].n_kinks for m in MODES}, kinks_numeric, modes)
+                         {m: models[m].n_kinks for m in MODES}, kinks_numeric, kinks, modes)
 
 
 def bounds(tr, demand: pt.StepDemand, soc_initial: float, soc_final: float, margins: dict,

@@ -9,7 +9,8 @@ import pytest
 from psfhv_opt import kinematics
 from psfhv_opt import powertrain as pt
 from psfhv_opt.strategies import nlp
-from psfhv_opt.strategies.nlp.branches import BranchRecorder, Kinks, kinks_to_flip
+from psfhv_opt.strategies.nlp.branches import KinkLayout, Kinks, kinks_to_flip
+from psfhv_opt.strategies.nlp.recorder import BranchRecorder
 from psfhv_opt.strategies.nlp.modes import model_functions
 
 NO_DESIGN = ca.DM(0, 1)
@@ -108,3 +109,30 @@ def test_only_active_rows_pushed_across_are_flipped():
     # (1,0): not at zero; (1,1): at zero and pushed; (1,2): multiplier below the threshold.
     np.testing.assert_array_equal(kinks_to_flip(kinks, g, lam),
                                   [[True, False, False], [False, True, False]])
+
+
+def test_kink_layout_places_each_modes_parameters_where_its_symbols_read_them():
+    # Modes without steps or without kinks get no entries; the numbers a pattern packs
+    # are the values its symbols take, sign (kink i, step k) at column k.
+    layout = KinkLayout({"on": 2, "off": 1, "held": 3, "release": 0},
+                        {"on": 3, "off": 2, "held": 0, "release": 4}, offset=5)
+    assert layout.modes == ("on", "off")
+    assert layout.size == 2 * 4 + 1 * 3
+    assert layout.slice("on") == slice(5, 13) and layout.slice("off") == slice(13, 16)
+    with pytest.raises(KeyError):
+        layout.slice("held")
+    p = ca.MX.sym("p", 5 + layout.size)
+    signs, scales = layout.symbols(p)
+    assert signs["held"].shape == (3, 0) and signs["release"].shape == (0, 4)
+    patterns = {"on": Kinks(np.array([[1.0, -1.0, 1.0], [-1.0, -1.0, 1.0]]),
+                            np.array([2.0, 3.0]), np.ones((2, 3), bool)),
+                "off": Kinks(np.array([[-1.0, 1.0]]), np.array([7.0]), np.ones((1, 2), bool))}
+    values = np.zeros(5 + layout.size)
+    for m, kinks in patterns.items():
+        values[layout.slice(m)] = kinks.parameters()
+    read = ca.Function("read", [p], [signs["on"], scales["on"], signs["off"], scales["off"]])
+    got = [np.array(v) for v in read(values)]
+    np.testing.assert_array_equal(got[0], patterns["on"].signs)
+    np.testing.assert_array_equal(got[1].ravel(), patterns["on"].scale)
+    np.testing.assert_array_equal(got[2], patterns["off"].signs)
+    np.testing.assert_array_equal(got[3].ravel(), patterns["off"].scale)

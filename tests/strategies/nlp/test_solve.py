@@ -177,7 +177,7 @@ def test_expanded_graph_gives_the_same_solution(params, udds, soc_short):
 
 def test_regen_share_is_read_back_from_a_result_without_the_column(params, dp_short, short):
     from psfhv_opt import powertrain as pt
-    from psfhv_opt.strategies.nlp.solve import regen_from_result
+    from psfhv_opt.strategies.nlp.schedule import regen_from_result
 
     frame = dp_short.timeseries.drop(columns=["regen_fraction"], errors="ignore")
     demand = pt.cycle_demand(params, short)
