@@ -6,8 +6,10 @@ regeneration share, flywheel held, per step) are replayed from the initial SOC w
 
 * :func:`replay_steps` is the one step loop (the reference every faster replay falls
   back to);
-* :func:`simulate` replays into a Result, vectorised at a given SOC trajectory when the
-  caller has one, else by the step loop;
+* :func:`replay` replays the decisions into the per-step frame (a :class:`Replay`),
+  vectorised at a given SOC trajectory when the caller has one, else by the step loop;
+  a strategy then builds its Result once (:meth:`Replay.result`);
+* :func:`simulate` is the two in one, for decisions from anywhere;
 * :func:`replay_soc` gives only the SOC of fixed decisions, by vectorised Newton
   iterations over the whole tail (ECMS's regeneration trim replays many trial cuts).
 """
@@ -23,15 +25,17 @@ import pandas as pd
 
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV, RPM_TO_RAD_S
+from psfhv_opt import kinematics
 from psfhv_opt import powertrain as pt
 from psfhv_opt.components import engine as engine_model
-from psfhv_opt.result import Result, summarize
+from psfhv_opt.kernels.ecms import SHIFT_TOL, SOC_TOL  # the admissibility rule's tolerances
+from psfhv_opt.result import Result, Status, summarize
 
-__all__ = ["simulate", "replay_steps", "StepReplay", "replay_soc", "infeasibility_reason",
+__all__ = ["simulate", "replay", "Replay", "replay_steps", "StepReplay", "replay_soc",
+           "infeasibility_reason",
            "timeseries_frame", "SOC_TOL", "SHIFT_TOL", "TRAJECTORY_TOL"]
 
-SOC_TOL = 1e-9
-SHIFT_TOL = 1e-9
+_ABSURD_RPM = 1e6  # an engine "speed" beyond this is a division by N - N_en ~ 0, not a speed
 TRAJECTORY_TOL = 1e-9  # simulate(soc_trajectory=...): largest accepted SOC mismatch [-]
 _REPLAY_NEWTON_MAX = 12  # Newton iterations of replay_soc before the step loop decides
 _REPLAY_NEWTON_TOL = 1e-12  # SOC agreement [-] at which replay_soc's trajectory is accepted
@@ -54,7 +58,13 @@ def infeasibility_reason(params: PSFHV, out: dict, index=(), soc=0.0, dt_s=1.0) 
         return f"N = {n_ratio:.3f} outside [{design.n_min}, {design.n_max}]"
     omega_e = get("omega_e_rad_s")
     rpm = omega_e / RPM_TO_RAD_S
-    if not np.isfinite(omega_e) or omega_e < eng.omega_idle_rad_s:
+    n_en, _ = kinematics.mode_points(design.k1, design.k2, design.k3)
+    if not np.isfinite(omega_e) or abs(rpm) > _ABSURD_RPM:
+        # near N_en the engine speed goes as 1/(N - N_en): no engine speed at all there
+        where = (f"N = {n_ratio:.3f}, the engine-neutral point N_en = k3/k2 = {n_en:.3f}"
+                 if abs(n_ratio - n_en) < 1e-6 else f"N = {n_ratio:.3f}")
+        return f"no finite engine speed at {where} (the engine cannot run at this ratio)"
+    if omega_e < eng.omega_idle_rad_s:
         return f"engine speed {rpm:.0f} rpm below idle {eng.speed_idle_rpm:.0f} rpm at N = {n_ratio:.3f}"
     if omega_e > eng.omega_max_rad_s:
         return f"engine speed {rpm:.0f} rpm above {eng.speed_max_rpm:.0f} rpm at N = {n_ratio:.3f}"
@@ -182,26 +192,10 @@ def replay_steps(params: PSFHV, demand: pt.StepDemand, soc_start: float, engine_
 
 def _decision_rates(params: PSFHV, demand: pt.StepDemand, soc, engine_on, n_ratio, regen,
                     held):
-    """SOC rate [1/s] and feasibility of fixed decisions at SOC [-] (arrays over steps),
-    from the lean model evaluations (the values of :func:`powertrain.evaluate`)."""
-    omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)
-    from_rest = engine_on & ~held & (soc <= pt.SOC_REST)
-    omega_c2_on = omega_c2
-    if from_rest.any():
-        omega_c2_on = np.where(from_rest, pt.omega_c2_from_rest_rad_s(
-            params, demand.omega_c3_rad_s, demand.torque_c3_nm, n_ratio, demand.dt_s), omega_c2)
-    w3, t3 = demand.omega_c3_rad_s, demand.torque_c3_nm
-    on = pt.engine_on_rates(params, w3, t3, omega_c2_on, n_ratio)
-    off = pt.engine_off_rates(params, w3, t3, omega_c2, regen)
-    rate = np.where(engine_on, on["soc_rate_per_s"], off["soc_rate_per_s"])
-    feasible = np.where(engine_on, on["feasible"], off["feasible"])
-    if held.any():
-        kept = pt.engine_on_rates(params, w3, t3, 0.0 * omega_c2, n_ratio)
-        brake_rate = pt.flywheel_brake_w(params, soc, demand.dt_s) / params.flywheel.energy_max_j
-        rate = np.where(held, kept["soc_rate_per_s"] - brake_rate, rate)
-        feasible = np.where(held, kept["feasible"] & pt.flywheel_brake_ok(params, soc, demand.dt_s),
-                            feasible)
-    return rate, feasible
+    """SOC rate [1/s] and feasibility of fixed decisions at SOC [-] (arrays over steps):
+    :func:`powertrain.decision_rates` (the values of :func:`powertrain.evaluate`)."""
+    return pt.decision_rates(params, demand.omega_c3_rad_s, demand.torque_c3_nm, demand.dt_s,
+                             soc, engine_on, n_ratio, regen, held)
 
 
 def _linearised_trajectory(x: np.ndarray, at: np.ndarray, value: np.ndarray,
@@ -283,9 +277,83 @@ def replay_soc(params: PSFHV, demand: pt.StepDemand, start: int, soc_start: floa
     return (loop.soc if loop.kind == "soc" else loop.soc[:-1]), False
 
 
+@dataclass(frozen=True)
+class Replay:
+    """Decisions replayed through the model: the per-step ``frame`` (up to the first
+    inadmissible step) and how the replay ended (``status`` ``ok`` or ``infeasible``, and
+    where and why in ``message``)."""
+
+    params: PSFHV
+    cycle: DriveCycle
+    frame: pd.DataFrame
+    status: Status
+    message: str
+    start_s: float  # time.perf_counter() when the replay started [s]
+
+    @property
+    def ok(self) -> bool:
+        return self.status is Status.OK
+
+    @property
+    def soc_final(self) -> float:
+        """The last SOC reached [-]."""
+        return float(self.frame["soc_end"].iloc[-1]) if len(self.frame) else math.nan
+
+    def result(self, *, strategy: str, status: Status | None = None, message: str | None = None,
+               wall_s: float | None = None, started_s: float | None = None,
+               **summary) -> Result:
+        """The Result, its summary built once (:func:`psfhv_opt.result.summarize`, which
+        takes the other keywords): the replay's status and message unless the strategy
+        gives its own verdict. ``wall_s`` [s] is the time from ``started_s`` (default:
+        the replay's start) to the end of the summary, unless given.
+        ``soc_final_target`` [-] adds the final SOC error to a replay that went through."""
+        if not self.ok:
+            summary.pop("soc_final_target", None)
+        if wall_s is None:
+            started_s = self.start_s if started_s is None else started_s
+        return Result(self.frame, summarize(
+            self.params, self.frame, cycle=self.cycle.name, strategy=strategy,
+            status=self.status if status is None else status,
+            message=self.message if message is None else message,
+            wall_s=math.nan if wall_s is None else wall_s, started_s=started_s, **summary))
+
+
+def replay(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_ratio,
+           regen_fraction=1.0, *, soc_trajectory=None, flywheel_held=False) -> Replay:
+    """Replay per-step decisions from ``soc_initial`` [-] (see :func:`simulate`)."""
+    start = time.perf_counter()
+    if not 0.0 <= soc_initial <= 1.0:
+        raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
+    demand = pt.cycle_demand(params, cycle)
+    n = demand.n_steps
+    on = np.broadcast_to(np.asarray(engine_on, dtype=bool), (n,))
+    ratio = np.broadcast_to(np.asarray(n_ratio, dtype=float), (n,))
+    regen = np.broadcast_to(np.asarray(regen_fraction, dtype=float), (n,))
+    held = np.broadcast_to(np.asarray(flywheel_held, dtype=bool), (n,))
+    on = on | held  # the held mode drives with the engine
+    if soc_trajectory is not None:
+        fast = _replay_along(params, cycle, demand, soc_initial, on, ratio, regen, held,
+                             np.asarray(soc_trajectory, dtype=float))
+        if fast is not None:
+            return Replay(params, cycle, fast[0], Status.OK, "", start)
+    steps = replay_steps(params, demand, soc_initial, on, ratio, regen, held=held)
+    status, message = Status.OK, ""
+    n = len(steps.soc) - 1
+    if steps.stopped_at >= 0:
+        k = steps.stopped_at
+        where = f"step {k} (t = {cycle.time_s[k]:g} s, v = {demand.speed_mps[k] * 3.6:.1f} km/h)"
+        status, message = Status.INFEASIBLE, f"{where}: {steps.problem}"
+    soc, records = steps.soc, steps.records
+    cut = pt.StepDemand(**{name: np.asarray(getattr(demand, name))[:n]
+                           for name in demand.__dataclass_fields__})
+    frame = timeseries_frame(params, cycle, cut, {k: np.asarray(v) for k, v in records.items()},
+                             soc)
+    return Replay(params, cycle, frame, status, message, start)
+
+
 def simulate(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_ratio,
              regen_fraction=1.0, *, strategy: str = "replay", wall_s: float | None = None,
-             extra: dict | None = None, soc_final_target: float | None = None,
+             diagnostics: dict | None = None, soc_final_target: float | None = None,
              soc_trajectory=None, flywheel_held=False) -> Result:
     """Replay per-step decisions from ``soc_initial`` [-] and return a Result.
 
@@ -302,42 +370,7 @@ def simulate(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_
     ``TRAJECTORY_TOL`` and every step is admissible, and otherwise falls back to the
     step-by-step replay. Either way the Result is the same to that tolerance.
     """
-    start = time.perf_counter()
-    if not 0.0 <= soc_initial <= 1.0:
-        raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
-    demand = pt.cycle_demand(params, cycle)
-    n = demand.n_steps
-    on = np.broadcast_to(np.asarray(engine_on, dtype=bool), (n,))
-    ratio = np.broadcast_to(np.asarray(n_ratio, dtype=float), (n,))
-    regen = np.broadcast_to(np.asarray(regen_fraction, dtype=float), (n,))
-    held = np.broadcast_to(np.asarray(flywheel_held, dtype=bool), (n,))
-    on = on | held  # the held mode drives with the engine
-    if soc_trajectory is not None:
-        fast = _replay_along(params, cycle, demand, soc_initial, on, ratio, regen, held,
-                             np.asarray(soc_trajectory, dtype=float))
-        if fast is not None:
-            frame, soc_end = fast
-            if soc_final_target is not None:
-                extra = {**(extra or {}), "soc_final_error": float(soc_end - soc_final_target)}
-            elapsed = time.perf_counter() - start if wall_s is None else wall_s
-            summary = summarize(params, frame, cycle=cycle.name, strategy=strategy,
-                                status="ok", message="", wall_s=elapsed, extra=extra)
-            return Result(frame, summary)
-    steps = replay_steps(params, demand, soc_initial, on, ratio, regen, held=held)
-    status, message = "ok", ""
-    n = len(steps.soc) - 1
-    if steps.stopped_at >= 0:
-        k = steps.stopped_at
-        where = f"step {k} (t = {cycle.time_s[k]:g} s, v = {demand.speed_mps[k] * 3.6:.1f} km/h)"
-        status, message = "infeasible", f"{where}: {steps.problem}"
-    soc, records = steps.soc, steps.records
-    cut = pt.StepDemand(**{name: np.asarray(getattr(demand, name))[:n]
-                           for name in demand.__dataclass_fields__})
-    frame = timeseries_frame(params, cycle, cut, {k: np.asarray(v) for k, v in records.items()},
-                             soc)
-    if status == "ok" and soc_final_target is not None:
-        extra = {**(extra or {}), "soc_final_error": float(soc[n] - soc_final_target)}
-    elapsed = time.perf_counter() - start if wall_s is None else wall_s
-    summary = summarize(params, frame, cycle=cycle.name, strategy=strategy, status=status,
-                        message=message, wall_s=elapsed, extra=extra)
-    return Result(frame, summary)
+    run = replay(params, cycle, soc_initial, engine_on, n_ratio, regen_fraction,
+                 soc_trajectory=soc_trajectory, flywheel_held=flywheel_held)
+    return run.result(strategy=strategy, wall_s=wall_s, diagnostics=diagnostics,
+                      soc_final_target=soc_final_target)

@@ -24,6 +24,7 @@ from psfhv_opt.params import PSFHV, RPM_TO_RAD_S
 from psfhv_opt.performance.common import Traction, check_soc
 from psfhv_opt.performance.dynamics import (LaunchDynamics, best_controls,
                                             max_power_speed_rad_s, traction_torque_c3_nm)
+from psfhv_opt.result import Status
 
 __all__ = ["AccelerationRun", "acceleration_run", "crossing_time_s", "launch_timeseries"]
 
@@ -100,6 +101,16 @@ def launch_timeseries(params: PSFHV, states: dict) -> pd.DataFrame:
     return frame
 
 
+#: Allowed time step of the acceleration runs [s].
+DT_RANGE_S = (1e-4, 0.1)
+
+
+def check_dt_s(dt_s: float) -> float:
+    """``dt_s`` [s] if it lies in :data:`DT_RANGE_S`; ValueError otherwise."""
+    _check_options(dt_s=(dt_s, *DT_RANGE_S))
+    return float(dt_s)
+
+
 def _check_options(**values) -> None:
     for name, (value, lo, hi) in values.items():
         if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
@@ -132,7 +143,7 @@ def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: floa
     (None if not reached), the energy terms [kJ] and the balance residual.
     """
     soc_initial = float(check_soc("soc_initial", soc_initial))
-    _check_options(speed_final_kmh=(speed_final_kmh, 1.0, 300.0), dt_s=(dt_s, 1e-4, 0.1),
+    _check_options(speed_final_kmh=(speed_final_kmh, 1.0, 300.0), dt_s=(dt_s, *DT_RANGE_S),
                    t_max_s=(t_max_s, 1.0, 600.0),
                    engine_speed_time_constant_s=(engine_speed_time_constant_s, 0.01, 10.0),
                    rev_share=(rev_share, 0.0, 1.0))
@@ -161,7 +172,7 @@ def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: floa
 
         bar = tqdm(total=int(speed_final_kmh), desc=f"acceleration SOC {soc_initial:.2f}",
                    unit="km/h", leave=False)
-    status, message = "ok", ""
+    status, message = Status.OK, ""
     t = 0.0
     t_phase_start, phase_prev = 0.0, phase
     for _ in range(n_steps):
@@ -210,14 +221,14 @@ def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: floa
         if phase == "assist" and w2 < 0.0:
             w2 = 0.0
         if engine_on and not (0.5 * eng.omega_idle_rad_s <= we <= 1.05 * eng.omega_max_rad_s):
-            status = "infeasible"
+            status = Status.INFEASIBLE
             message = f"engine speed {we / RPM_TO_RAD_S:.0f} rpm left its range at t = {t:.2f} s"
             break
         if bar is not None:
             bar.n = min(int(pt.vehicle_speed_mps(p, w3) * 3.6), int(speed_final_kmh))
             bar.refresh()
     else:
-        status, message = "timeout", f"{speed_final_kmh} km/h not reached within {t_max_s} s"
+        status, message = Status.TIMEOUT, f"{speed_final_kmh} km/h not reached within {t_max_s} s"
     if bar is not None:
         bar.close()
     frame = launch_timeseries(p, states)

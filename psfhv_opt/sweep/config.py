@@ -25,7 +25,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from psfhv_opt.params import PSFHV, default_params, load_design, read_toml_file
+from psfhv_opt.design_file import load_design, read_toml_file
+from psfhv_opt.params import PSFHV, default_params
 from psfhv_opt.sweep.design_sets import DesignSet
 
 __all__ = ["CycleSpec", "Study", "load_study", "study_from_dict", "PERFORMANCE", "NO_CYCLE",
@@ -100,18 +101,9 @@ class Study:
 def _resolve_cycle(name: str, where: str, root: Path | None) -> tuple[str, str]:
     """(name, source): a built-in's canonical name, or the CSV path as given and resolved
     against ``root``; ValueError if it is neither."""
-    from psfhv_opt.cycles import builtin_cycles, canonical_cycle_name
+    from psfhv_opt.cycles import resolve_cycle_source
 
-    canonical = canonical_cycle_name(name)
-    if canonical is not None:
-        return canonical, ""
-    path = Path(name)
-    if root is not None and not path.is_absolute():
-        path = root / path
-    if not path.is_file():
-        raise ValueError(f"{where} = {name!r}: not a built-in cycle ({', '.join(builtin_cycles())}) "
-                         f"and not an existing CSV file ({str(path)!r})")
-    return name, str(path.resolve())
+    return resolve_cycle_source(name, where, root)
 
 
 def _positive_seconds(where: str, value) -> float | None:

@@ -10,6 +10,7 @@ from psfhv_opt.cycles import DriveCycle  # noqa: E402
 from psfhv_opt.compiled import ecms as cecms  # noqa: E402
 from psfhv_opt.strategies import ecms  # noqa: E402
 from psfhv_opt.strategies.ecms.candidates import evaluate_candidates, is_held  # noqa: E402
+from psfhv_opt.strategies.ecms.passes import from_batched  # noqa: E402
 from psfhv_opt.strategies.ecms.tuning import S_LIMITS, S_RESOLUTION  # noqa: E402
 
 
@@ -32,7 +33,7 @@ def _same_passes(params, cycle, soc0, factors, grid):
     batch = cecms.batched_passes(params, cycle, soc0, factors, grid)
     for i, s in enumerate(factors):
         want = ecms.run_pass(params, demand, soc0, float(s), grid, method="exact")
-        got = cecms.as_pass(params, demand, batch, i, grid)
+        got = from_batched(params, demand, batch, i, grid)
         # Decisions may differ only where the numpy pass's candidates tie: with the
         # flywheel at rest several engine-on candidates in fuel cut cost 0 W (to 1e-12 W),
         # and rounding picks one; the SOC is the same either way.
@@ -81,11 +82,12 @@ def test_tuned_ecms_with_batched_tuning(params, udds):
     differs by the ECMS noise documented in docs/ecms.md (about 1-2 %)."""
     sequential = ecms.solve(params, udds, 0.6).summary
     batched = ecms.solve(params, udds, 0.6, tuning="batched").summary
-    assert batched["status"] == "ok" and batched["ecms_tuning"] == "batched"
+    assert batched["status"] == "ok" and batched["diagnostics"]["ecms_tuning"] == "batched"
     assert abs(batched["soc_final"] - 0.6) <= 1e-3 + 1e-9
     assert batched["fuel_g"] == pytest.approx(sequential["fuel_g"], rel=0.02)
-    assert batched["tuning_rounds"] >= 1
-    assert abs(batched["equivalence_factor"] - sequential["equivalence_factor"]) < 0.05
+    assert batched["diagnostics"]["tuning_rounds"] >= 1
+    assert abs(batched["diagnostics"]["equivalence_factor"]
+               - sequential["diagnostics"]["equivalence_factor"]) < 0.05
 
 
 def test_batched_search_moves_outward_when_the_bracket_holds_no_root(params, udds):

@@ -10,15 +10,18 @@ from __future__ import annotations
 import numpy as np
 
 from psfhv_opt import powertrain as pt
+from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
-from psfhv_opt.result import Result
+from psfhv_opt.result import Result, Status, summarize
 from psfhv_opt.strategies.nlp.modes import schedule_modes
+from psfhv_opt.strategies.registry import run_strategy, strategy_names
 
 __all__ = ["SCHEDULES", "SCHEDULE_USABLE", "schedule_result", "schedule_steps",
            "regen_from_result", "failed_schedule"]
 
-#: Strategies that can supply the on/off schedule by name.
-SCHEDULES = ("dp", "ecms", "adaptive-ecms")
+#: Strategies that can supply the on/off schedule by name (their capability
+#: ``provides_schedule``, :mod:`psfhv_opt.strategies.registry`).
+SCHEDULES = strategy_names(provides_schedule=True)
 
 # DP reports a missed terminal window as its own status; its decisions are still a valid
 # schedule, and the NLP then enforces soc_final itself.
@@ -32,8 +35,6 @@ def schedule_result(params, cycle, soc_initial, schedule, schedule_options, prog
     if schedule not in SCHEDULES:
         raise ValueError(f"schedule = {schedule!r}: allowed values are {', '.join(SCHEDULES)} "
                          "or a Result")
-    from psfhv_opt.strategies import run_strategy
-
     return run_strategy(schedule, params, cycle, soc_initial, progress=progress,
                         **(schedule_options or {}))
 
@@ -63,12 +64,15 @@ def regen_from_result(params: PSFHV, frame, demand: pt.StepDemand) -> np.ndarray
     return np.clip(share, 0.0, 1.0)
 
 
-def failed_schedule(base: Result, source: str, strategy: str = "nlp") -> Result:
-    """A non-ok Result of ``strategy`` for a schedule from ``source`` that failed."""
-    summary = dict(base.summary)
-    summary.update(strategy=strategy, status=summary.get("status", "error"),
-                   message=f"on/off schedule from {source} failed: {summary.get('message', '')}",
-                   ipopt_status="not_run", iterations=0)
-    if summary["status"] == "ok":
-        summary["status"] = "error"
-    return Result(base.timeseries, summary)
+def failed_schedule(params: PSFHV, cycle: DriveCycle, base: Result, source: str,
+                    start: float, strategy: str = "nlp") -> Result:
+    """The Result of ``strategy`` when its schedule from ``source`` failed: the schedule's
+    run, under its status (``error`` if that was ``ok``); ``start`` is the
+    ``time.perf_counter()`` reading its ``wall_s`` counts from."""
+    status = Status(base.summary.get("status", Status.ERROR))
+    return Result(base.timeseries, summarize(
+        params, base.timeseries, cycle=cycle.name, strategy=strategy,
+        status=Status.ERROR if status is Status.OK else status,
+        message=f"on/off schedule from {source} failed: {base.summary.get('message', '')}",
+        started_s=start, diagnostics={"ipopt_status": "not_run", "iterations": 0,
+                                      "nlp_schedule": source}))

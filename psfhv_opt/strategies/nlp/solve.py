@@ -4,7 +4,7 @@ signs settled by an outer loop, and its re-simulation on the exact model.
 :func:`solve` takes the schedule from DP (default), ECMS or any Result, builds (or
 reuses) the :func:`~psfhv_opt.strategies.nlp.transcription.build_transcription`, reads
 the kink pattern at the warm start, solves, flips the kinks the solution pushes against
-and solves again, then replays N and regen through :func:`psfhv_opt.simulation.simulate`:
+and solves again, then replays N and regen through :func:`psfhv_opt.simulation.replay`:
 that fuel is the Result's. See ``docs/nlp.md``.
 """
 
@@ -18,8 +18,8 @@ from tqdm import tqdm
 from psfhv_opt import powertrain as pt
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
-from psfhv_opt.result import Result
-from psfhv_opt.simulation import simulate
+from psfhv_opt.result import Result, Status
+from psfhv_opt.simulation import replay
 from psfhv_opt.strategies.nlp.collocation import METHODS
 from psfhv_opt.strategies.nlp.ipopt import (IPOPT_DEFAULTS, IPOPT_STATUS_OK, kink_blocks,
                                             run_ipopt, solve_branch_fixed)
@@ -43,8 +43,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
           margin_ratio: float = 1e-3, margin_torque_nm: float = 0.5, margin_soc: float = 1e-6,
           margin_shift_per_s: float = 1e-3, abs_epsilon: float | None = None,
           fix_branches: bool = True, branch_passes: int = 3, ipopt_options: dict | None = None,
-          expand: bool = False, verbose: bool = False, progress: bool = False,
-          **_ignored) -> Result:
+          expand: bool = False, verbose: bool = False, progress: bool = False) -> Result:
     """Optimise N, its rate, the engine torque and regeneration for a fixed on/off schedule.
 
     ``schedule`` is a strategy name (``dp``, ``ecms``, ``adaptive-ecms``; run with
@@ -90,7 +89,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     bar.update()
     if base.summary.get("status") not in SCHEDULE_USABLE:
         bar.close()
-        return failed_schedule(base, source)
+        return failed_schedule(params, cycle, base, source, start)
     demand = pt.cycle_demand(params, cycle)
     frame = base.timeseries
     n = demand.n_steps
@@ -145,52 +144,54 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
         "nlp_kinks_unsettled": fixed.unsettled,
         "nlp_kink_rows_active": fixed.rows_active,
     }
-    result = replay_solution(params, cycle, soc_initial, soc_final, tr, passes, held, extra)
-    result.summary["wall_s"] = time.perf_counter() - start
+    result = replay_solution(params, cycle, soc_initial, soc_final, tr, passes, held, extra,
+                             start)
     bar.update()
     bar.close()
     return result
 
 
 def replay_solution(params: PSFHV, cycle: DriveCycle, soc_initial: float, soc_final: float,
-                    tr, passes: list, held: np.ndarray, extra: dict) -> Result:
+                    tr, passes: list, held: np.ndarray, extra: dict,
+                    started_s: float | None = None) -> Result:
     """The Result of the last Ipopt solve in ``passes``: its N and regen replayed by
-    :func:`~psfhv_opt.simulation.simulate` on the exact model (that fuel is the Result's),
-    with Ipopt's status, the iterations and the SOC mismatch in the summary."""
+    :func:`~psfhv_opt.simulation.replay` on the exact model (that fuel is the Result's),
+    with Ipopt's status, the iterations and the SOC mismatch in the diagnostics.
+    ``started_s`` (a ``time.perf_counter()`` reading) starts the Result's ``wall_s``."""
     final = passes[-1]
-    ipopt_status, message, x_opt = final["status"], final["message"], final["x"]
+    ipopt_status, ipopt_message, x_opt = final["status"], final["message"], final["x"]
     s = tr.slices
-    # Ipopt may leave a bound by its relaxation (1e-8 relative); simulate checks exactly.
+    # Ipopt may leave a bound by its relaxation (1e-8 relative); the replay checks exactly.
     ratio_opt = np.clip(x_opt[s["ratio"]], params.design.n_min, params.design.n_max)
     regen_opt = np.clip(x_opt[s["regen"]], 0.0, 1.0)
     soc_nlp = x_opt[s["soc"]]
     extra = {"ipopt_status": ipopt_status, "iterations": sum(r["iterations"] for r in passes),
              "nlp_fuel_g": final["f"], **extra, "nlp_branch_passes": len(passes),
              "nlp_pass_iterations": ",".join(str(r["iterations"]) for r in passes)}
-    result = simulate(params, cycle, soc_initial, tr.engine_on, ratio_opt, regen_opt,
-                      strategy="nlp", wall_s=0.0, extra=extra, soc_final_target=soc_final,
-                      soc_trajectory=soc_nlp if tr.method == "euler" else None,
-                      flywheel_held=held)
-    replayed = len(result.timeseries)
-    result.timeseries["regen_fraction"] = regen_opt[:replayed]
-    result.timeseries["soc_nlp"] = soc_nlp[:replayed]
-    result.timeseries["n_ratio_nlp"] = ratio_opt[:replayed]
+    run = replay(params, cycle, soc_initial, tr.engine_on, ratio_opt, regen_opt,
+                 soc_trajectory=soc_nlp if tr.method == "euler" else None, flywheel_held=held)
+    frame = run.frame
+    replayed = len(frame)
+    frame["regen_fraction"] = regen_opt[:replayed]
+    frame["soc_nlp"] = soc_nlp[:replayed]
+    frame["n_ratio_nlp"] = ratio_opt[:replayed]
     # Collocated SOC against the Euler re-simulation, over the steps that were replayed.
-    soc_sim = np.append(result.timeseries["soc"].to_numpy(float),
-                        result.timeseries["soc_end"].to_numpy(float)[-1:])
+    soc_sim = np.append(frame["soc"].to_numpy(float), frame["soc_end"].to_numpy(float)[-1:])
     mismatch = soc_sim - soc_nlp[:soc_sim.size]
-    result.summary["soc_mismatch_max"] = float(np.max(np.abs(mismatch)))
-    result.summary["soc_mismatch_final"] = float(mismatch[-1])
+    extra.update(soc_mismatch_max=float(np.max(np.abs(mismatch))),
+                 soc_mismatch_final=float(mismatch[-1]))
+    status, message = None, None
     if ipopt_status not in IPOPT_STATUS_OK:
-        status = "infeasible" if ipopt_status == "Infeasible_Problem_Detected" else "not_converged"
+        status = (Status.INFEASIBLE if ipopt_status == "Infeasible_Problem_Detected"
+                  else Status.NOT_CONVERGED)
+        message = ipopt_message
         if message == "":
             message = f"Ipopt: {ipopt_status} after {final['iterations']} iterations"
             if len(passes) > 1:
                 message += f" (branch pass {len(passes)})"
-        if not result.ok:
-            message += f"; re-simulation of the last iterate: {result.summary['message']}"
-        result.summary.update(status=status, message=message)
-    elif not result.ok:
-        result.summary["message"] = ("Ipopt converged but the re-simulation failed: "
-                                     + result.summary["message"])
-    return result
+        if not run.ok:
+            message += f"; re-simulation of the last iterate: {run.message}"
+    elif not run.ok:
+        message = "Ipopt converged but the re-simulation failed: " + run.message
+    return run.result(strategy="nlp", status=status, message=message, diagnostics=extra,
+                      soc_final_target=soc_final, started_s=started_s)
