@@ -21,6 +21,8 @@ The operations say what a non-smooth call *is*, so that a solver never has to gu
   (engine speed to [idle, max], N to the CVT range, SOC >= 0 under a square root), or is
   the positive part inside a C1 map (WOT curve, enrichment). Bounds and path constraints
   keep a solution inside it, so it is never rewritten; ``lo`` or ``hi`` may be None.
+* ``select(x, a, b)`` is a branch of the model too: ``a`` where x > 0, else ``b`` (the
+  braking split's "can the engine absorb at all"); it equals ``where(x > 0, a, b)``.
 * ``where(condition, a, b)`` selects; ``logical_and`` and ``logical_or`` combine
   feasibility flags.
 """
@@ -109,6 +111,11 @@ class NumpyNamespace:
         return np.argmin(x, axis=axis)
 
     @staticmethod
+    def select(x, positive, other):
+        """The branch ``positive`` where x > 0, else ``other``."""
+        return np.where(x > 0, positive, other)
+
+    @staticmethod
     def clip(x, lo=None, hi=None):
         """Exact clamp of x to [lo, hi] (the same values as fmin(fmax(x, lo), hi))."""
         if lo is None:
@@ -135,8 +142,8 @@ class CasadiNamespace:
     to sqrt(x^2 + epsilon^2), in the units of each argument (error at most epsilon); for an
     NLP whose solver stalls on the kinks. ``fmax``/``fmin``/``clip`` stay exact.
 
-    Subclasses may override ``abs``, ``fmax`` and ``fmin`` (the model's branches); the
-    instance is not changed after construction.
+    Subclasses may override ``abs``, ``fmax``, ``fmin`` and ``select`` (the model's
+    branches); the instance is not changed after construction.
     """
 
     name = "casadi"
@@ -181,6 +188,10 @@ class CasadiNamespace:
 
     def where(self, condition, if_true, if_false):
         return self._ca.if_else(condition, if_true, if_false)
+
+    def select(self, x, positive, other):
+        """The branch ``positive`` where x > 0, else ``other`` (exact here)."""
+        return self._ca.if_else(x > 0, positive, other)
 
     def logical_and(self, a, b):
         return self._ca.logic_and(a, b)
@@ -246,6 +257,10 @@ class JaxNamespace:
 
     def where(self, condition, if_true, if_false):
         return self._jnp.where(condition, if_true, if_false)
+
+    def select(self, x, positive, other):
+        """The branch ``positive`` where x > 0, else ``other``."""
+        return self._jnp.where(x > 0, positive, other)
 
     def logical_and(self, a, b):
         return self._jnp.logical_and(a, b)

@@ -31,13 +31,13 @@ from psfhv_opt.result import Result
 from psfhv_opt.simulation import simulate
 from psfhv_opt.strategies.nlp.branches import KinkLayout
 from psfhv_opt.strategies.nlp.collocation import layout
-from psfhv_opt.strategies.nlp.ipopt import (IPOPT_DEFAULTS, IPOPT_STATUS_OK, kink_blocks,
-                                            solve_branch_fixed)
-from psfhv_opt.strategies.nlp.modes import (MODES, RATIO_ABOVE_N_EN, design_parameters,
-                                            model_functions, schedule_modes)
-from psfhv_opt.strategies.nlp.schedule import regen_from_result
-from psfhv_opt.strategies.nlp.transcription import (DEFECT_SCALE, bounds, cycle_graph,
-                                                    initial_guess, stack_rows)
+from psfhv_opt.strategies.nlp.ipopt import (IPOPT_DEFAULTS, IPOPT_STATUS_OK,
+                                            WARM_START_OPTIONS, kink_blocks, solve_branch_fixed)
+from psfhv_opt.strategies.nlp.modes import (MODE_SPECS, MODES, RATIO_ABOVE_N_EN,
+                                            design_parameters, model_functions)
+from psfhv_opt.strategies.nlp.schedule import regen_from_result, schedule_steps
+from psfhv_opt.strategies.nlp.transcription import (DEFECT_SCALE, NLP_MARGINS, bounds,
+                                                    cycle_graph, initial_guess, stack_rows)
 from psfhv_opt.codesign.constraints import lever_rows, steady_point_function, steady_point_guess
 from psfhv_opt.codesign.launch import LaunchLinear
 from psfhv_opt.codesign.space import DesignSpace
@@ -56,8 +56,6 @@ CODESIGN_IPOPT = {"constr_viol_tol": 1e-8}
 #: stalled on the singular KKT matrix (round 2 of the quick study: 55 iterations in 97 s
 #: against 61 in 11.6 s with it); it moved the combined fuel by 6e-7 relative there.
 LAUNCH_TIME_WEIGHT = 0.01
-_MARGINS = {"omega_e_rad_s": 1.0, "ratio": 1e-3, "torque_nm": 0.5, "soc": 1e-4,
-            "shift_per_s": 1e-3}
 
 
 def fuel_l_per_100km(params: PSFHV, fuel_g: float, distance_km: float) -> float:
@@ -110,6 +108,7 @@ class _CycleBlock:
     kinks_numeric: dict
     kink_layout: KinkLayout
     engine_on: np.ndarray
+    held: np.ndarray  # the flywheel held (the held mode's steps)
     modes: np.ndarray
     design_values: np.ndarray
     x_offset: int
@@ -181,7 +180,7 @@ class CodesignProblem:
         fuel_total = 0
         for term in self.terms:
             frame = schedules[term.name].timeseries
-            modes = schedule_modes(frame["engine_on"].to_numpy(bool))
+            modes, held = schedule_steps(frame)
             n = modes.size
             index = {m: np.flatnonzero(modes == m) for m in MODES}
             slices, n_x = layout(n, "euler", 3)
@@ -199,20 +198,25 @@ class CodesignProblem:
             energy_kj = params_mx.flywheel.energy_max_j * DEFECT_SCALE
             fuel_g, cycle_rows = cycle_graph(step_models, modes, "euler", 3, block, omega_c3,
                                              torque_c3, dt, signs, kink_scale, theta, energy_kj,
-                                             params_mx, _MARGINS["omega_e_rad_s"])
-            on = index["on"].tolist()
-            if on:
-                # N above N_en(theta): a row, since N_en moves with the design.
-                d = params_mx.design
-                cycle_rows.append(("ratio_above_n_en", block("ratio")[:, on] - d.k3 / d.k2))
+                                             params_mx, NLP_MARGINS["omega_e_rad_s"])
+            # N against N_en(theta): rows, since N_en moves with the design. Engine-on
+            # steps run above it; a held step at standstill sits on it (decoupled engine).
+            above, at_n_en = _n_en_steps(term.cycle, index)
+            d = params_mx.design
+            if above.size:
+                cycle_rows.append(("ratio_above_n_en",
+                                   block("ratio")[:, above.tolist()] - d.k3 / d.k2))
+            if at_n_en.size:
+                cycle_rows.append(("ratio_at_n_en",
+                                   block("ratio")[:, at_n_en.tolist()] - d.k3 / d.k2))
             fuel_total = fuel_total + term.weight * fuel_l_per_100km(
                 space.base, 1.0, term.distance_km) * fuel_g
             kinks_numeric = {m: step_models[m].kinks.map(index[m].size) for m in MODES
                              if index[m].size and step_models[m].n_kinks}
             cb = _CycleBlock(term, schedules[term.name], self.params_start, n, slices, n_x,
                              index, {m: step_models[m].n_kinks for m in MODES}, kinks_numeric,
-                             kinks, np.array([m == "on" for m in modes]), modes,
-                             self.theta_start, x_offset, p_offset=p_offset, n_p=n_p)
+                             kinks, np.array([MODE_SPECS[m].engine_on for m in modes]), held,
+                             modes, self.theta_start, x_offset, p_offset=p_offset, n_p=n_p)
             blocks.append((cb, cycle_rows))
             variables.append(x_c)
             p_parts.append(p_c)
@@ -315,14 +319,22 @@ class CodesignProblem:
         soc = settings.soc_initial
         for cb in self.cycles:
             demand = pt.cycle_demand(self.params_start, cb.term.cycle)
-            lo_c, hi_c, lbg_c, ubg_c = bounds(cb, demand, soc, soc, _MARGINS)
-            # N_en moves with the design: its bound becomes the row ratio_above_n_en.
-            on = cb.index["on"]
-            lo_c[cb.slices["ratio"]][on] = self.params_start.design.n_min
+            frame = cb.schedule.timeseries
+            soc_schedule = np.append(frame["soc"].to_numpy(float),
+                                     frame["soc_end"].to_numpy(float)[-1:])
+            lo_c, hi_c, lbg_c, ubg_c = bounds(cb, demand, soc, soc, NLP_MARGINS,
+                                              soc_schedule=soc_schedule)
+            # N_en moves with the design: its bounds become the rows ratio_above_n_en and
+            # ratio_at_n_en (the screen keeps N_en >= n_min).
+            above, at_n_en = _n_en_steps(cb.term.cycle, cb.index)
+            d = self.params_start.design
+            lo_c[cb.slices["ratio"]][np.concatenate([above, at_n_en])] = d.n_min
+            hi_c[cb.slices["ratio"]][at_n_en] = d.n_max
             if "ratio_above_n_en" in cb.rows:
                 lbg_c[cb.rows["ratio_above_n_en"]] = RATIO_ABOVE_N_EN
                 ubg_c[cb.rows["ratio_above_n_en"]] = np.inf
-            frame = cb.schedule.timeseries
+            if "ratio_at_n_en" in cb.rows:
+                lbg_c[cb.rows["ratio_at_n_en"]] = ubg_c[cb.rows["ratio_at_n_en"]] = 0.0
             regen = regen_from_result(self.params_start, frame, demand)
             x_c = initial_guess(cb, frame, regen, soc, soc, demand.dt_s, True)
             sl = slice(cb.x_offset, cb.x_offset + cb.n_x)
@@ -357,7 +369,7 @@ class CodesignProblem:
         start = time.perf_counter()
         x0, lbx, ubx, lbg, ubg = self._bounds_and_start()
         opts = {"max_iter": settings.max_iter, "tol": settings.tol, "acceptable_tol": 1e-5,
-                "acceptable_iter": 10, **IPOPT_DEFAULTS, **CODESIGN_IPOPT,
+                "acceptable_iter": 10, **IPOPT_DEFAULTS, **WARM_START_OPTIONS, **CODESIGN_IPOPT,
                 **settings.ipopt_options}
         blocks = [b for cb in self.cycles for b in kink_blocks(cb, cb.term.name, cb.x_offset,
                                                                 cb.g_offset, cb.p_offset)]
@@ -385,10 +397,11 @@ class CodesignProblem:
             d = params.design
             ratio = np.clip(xc[cb.slices["ratio"]], d.n_min, d.n_max)
             regen = np.clip(xc[cb.slices["regen"]], 0.0, 1.0)
-            soc = xc[cb.slices["soc"]]
+            soc = xc[cb.slices["speed"]] ** 2
             result = simulate(params, cb.term.cycle, self.settings.soc_initial, cb.engine_on,
                               ratio, regen, strategy="codesign",
-                              soc_final_target=self.settings.soc_initial, soc_trajectory=soc)
+                              soc_final_target=self.settings.soc_initial, soc_trajectory=soc,
+                              flywheel_held=cb.held)
             results[cb.term.name] = result
             fuel = fuel_l_per_100km(params, result.summary["fuel_g"], cb.term.distance_km)
             fuels[cb.term.name] = fuel
@@ -418,6 +431,16 @@ class CodesignProblem:
             gradient_l_per_100km=gradient, solve_s=solve_s,
             build_s=self.build_s, kinks_unsettled=unsettled, steady_margins=steady_margins,
             launch=launch, x=x, message=message)
+
+
+def _n_en_steps(cycle: DriveCycle, index: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Steps whose N runs above N_en (engine on, moving) and those held on it (held at
+    standstill: the engine idles decoupled)."""
+    standstill = np.asarray(cycle.step_speed_mps, dtype=float) <= 0.0
+    held = index["held"]
+    at = held[standstill[held]]
+    above = np.sort(np.concatenate([index["on"], index["release"], held[~standstill[held]]]))
+    return above.astype(int), at.astype(int)
 
 
 def _valid(space: DesignSpace, theta) -> bool:

@@ -72,10 +72,15 @@ def performance_check(config: CodesignConfig, params: PSFHV, reference_0_100_s: 
            "n_engine_neutral": n_en, "n_flywheel_neutral": n_fn,
            "margin_n_en_above_n_min": n_en - d.n_min, "margin_n_fn_below_n_max": d.n_max - n_fn,
            "top_speed_kmh": report["top_speed_kmh"]}
-    grade = report["gradeability"]["steady_pct"] if c.gradeability_speed_kmh == 15.0 else \
-        performance.gradeability(params, c.gradeability_speed_kmh)["steady_pct"]
+    # what the car can climb: min(powertrain, tyre adhesion), as `psfhv-opt performance`
+    grades = report["gradeability"] if c.gradeability_speed_kmh == 15.0 else \
+        performance.gradeability(params, c.gradeability_speed_kmh)
+    grade = grades["gradeability_pct"]
     grade = math.inf if grade is None else grade
     out["gradeability_pct"] = grade
+    out["gradeability_limited_by"] = grades["limited_by"]
+    out["gradeability_powertrain_pct"] = grades["steady_pct"]
+    out["gradeability_adhesion_pct"] = grades["adhesion_pct"]
     t_launch = report["acceleration"][0]["t_0_100_s"]
     out["t_0_100_s"] = t_launch
     out["t_0_100_reference_s"] = reference_0_100_s

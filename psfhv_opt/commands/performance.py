@@ -52,8 +52,9 @@ def run(args) -> int:
     grade = report["gradeability"]
     fmt = lambda x: "unbounded" if x is None else f"{x:.1f} %"  # noqa: E731
     print(f"top speed (level road): {report['top_speed_kmh']:.1f} km/h")
-    print(f"gradeability at 15 km/h: {fmt(report['gradeability_pct_at_15kmh'])} steady "
-          f"(engine only), tyre adhesion limit {fmt(grade['adhesion_pct'])}")
+    print(f"gradeability at 15 km/h: {fmt(report['gradeability_pct_at_15kmh'])}, limited by "
+          f"{report['gradeability_limited_by']} (powertrain steady, engine only: "
+          f"{fmt(grade['steady_pct'])}; tyre adhesion: {fmt(grade['adhesion_pct'])})")
     for row in report["acceleration"]:
         t100 = "n/a" if row["t_0_100_s"] is None else f"{row['t_0_100_s']:.2f} s"
         t160 = "n/a" if row["t_0_160_s"] is None else f"{row['t_0_160_s']:.2f} s"

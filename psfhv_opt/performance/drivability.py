@@ -70,6 +70,8 @@ def gradeability(params: PSFHV, speed_kmh: float = 15.0, soc: float = 1.0,
     curve at 0 % SOC). ``with_flywheel_pct``: the instantaneous torque map at ``soc``
     (the flywheel terms last only while the CVT shifts). ``adhesion_pct``: the tyre limit of
     :class:`Traction`. ``inf`` means the torque would lift the car at any angle.
+    ``gradeability_pct`` is what the car can climb for good, min(steady, adhesion), and
+    ``limited_by`` names the lower one ("powertrain" or "tyre adhesion").
     """
     if not (math.isfinite(speed_kmh) and 0.0 < speed_kmh <= 250.0):
         raise ValueError(f"speed_kmh = {speed_kmh!r}: allowed range is (0, 250]")
@@ -86,8 +88,11 @@ def gradeability(params: PSFHV, speed_kmh: float = 15.0, soc: float = 1.0,
 
     adhesion = 100.0 * math.tan(brentq(adhesion_surplus, 0.0, 1.5)) if adhesion_surplus(0.0) > 0 \
         else 0.0
+    steady = _grade_for_force_pct(params, speed, steady_nm / r)
     return {"speed_kmh": speed_kmh, "soc": float(soc),
-            "steady_pct": _grade_for_force_pct(params, speed, steady_nm / r),
+            "gradeability_pct": min(steady, adhesion),
+            "limited_by": "powertrain" if steady <= adhesion else "tyre adhesion",
+            "steady_pct": steady,
             "with_flywheel_pct": _grade_for_force_pct(params, speed, flywheel_nm / r),
             "adhesion_pct": adhesion,
             "torque_wheel_steady_nm": steady_nm, "torque_wheel_with_flywheel_nm": flywheel_nm}

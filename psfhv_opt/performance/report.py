@@ -33,7 +33,8 @@ def acceleration_sweep(params: PSFHV, socs=(0.0, 0.5, 1.0), progress: bool = Fal
 
 def performance_report(params: PSFHV, socs=(0.0, 0.5, 1.0), progress: bool = False,
                        table: pd.DataFrame | None = None, **options) -> dict:
-    """Top speed, gradeability at 15 km/h and 0-100 / 0-160 km/h times (the CLI's JSON).
+    """Top speed, gradeability at 15 km/h (min of the powertrain's steady grade and the tyre
+    adhesion limit, and which one limits) and 0-100 / 0-160 km/h times (the CLI's JSON).
 
     ``table`` reuses an :func:`acceleration_sweep` table instead of running the sweep.
     Unbounded values (inf) are reported as None.
@@ -46,7 +47,8 @@ def performance_report(params: PSFHV, socs=(0.0, 0.5, 1.0), progress: bool = Fal
     return {
         "top_speed_kmh": top["top_speed_kmh"],
         "top_speed": top,
-        "gradeability_pct_at_15kmh": fin(grade["steady_pct"]),
+        "gradeability_pct_at_15kmh": fin(grade["gradeability_pct"]),
+        "gradeability_limited_by": grade["limited_by"],
         "gradeability": {key: fin(value) if isinstance(value, float) else value
                          for key, value in grade.items()},
         "acceleration": [
@@ -60,7 +62,8 @@ def performance_report(params: PSFHV, socs=(0.0, 0.5, 1.0), progress: bool = Fal
 def performance_metrics(params: PSFHV, soc_initial: float, *, dt_s: float = 0.05,
                         progress: bool = False) -> dict:
     """Per-design metrics for sweeps: 0-100 / 0-160 km/h [s] from ``soc_initial`` [-], top
-    speed [km/h] and steady gradeability at 15 km/h [%], with status and message.
+    speed [km/h] and gradeability at 15 km/h [%] (min of steady powertrain and tyre
+    adhesion), with status and message.
 
     The acceleration run uses a coarser ``dt_s`` than the analysis default (0.01 s) to stay
     cheap inside a sweep; never raises for a design that runs (failures become the status).
@@ -73,7 +76,7 @@ def performance_metrics(params: PSFHV, soc_initial: float, *, dt_s: float = 0.05
         "time_0_100_kmh_s": fin(run.summary["t_0_100_s"]),
         "time_0_160_kmh_s": fin(run.summary["t_0_160_s"]),
         "top_speed_kmh": fin(top["top_speed_kmh"]),
-        "gradeability_pct_at_15kmh": fin(grade["steady_pct"]),
+        "gradeability_pct_at_15kmh": fin(grade["gradeability_pct"]),
         "soc_initial": float(soc_initial),
         "status": run.summary["status"],
         "message": run.summary["message"],

@@ -30,13 +30,17 @@ def _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau, torque_motorin
     """Ring-3 torque [N m] of a braking engine-on candidate (tau_demand < 0).
 
     The transmission regenerates down to the fuel-cut engine torque; the friction brake
-    takes the rest (the branch fmax). tau_cut <= 0 by construction (motoring torque < 0,
-    auxiliaries >= 0): its clamp only guards.
+    takes the rest (the branch fmax). The cut power is <= 0 by construction (motoring
+    torque < 0, auxiliaries >= 0): its clamp only guards.
     """
-    absorb = f2_omega_e - loss_per_tau
+    absorb = f2_omega_e - loss_per_tau  # [W per N m of ring torque] the engine node takes
     absorb_safe = xp.where(absorb > 0, absorb, 1.0)
-    tau_cut = xp.where(absorb > 0, (torque_motoring * omega_e_map - aux_w) / absorb_safe, 0.0)
-    return xp.fmax(tau_demand, xp.clip(tau_cut, None, 0.0))
+    # tau = max(tau_demand, tau_cut) with tau_cut = cut power / absorb, compared as powers
+    # (the same values), so that the branch's argument stays finite as absorb -> 0; where
+    # the engine node absorbs nothing (absorb <= 0, a branch too) the ring takes no torque.
+    power_cut = xp.clip(torque_motoring * omega_e_map - aux_w, None, 0.0)
+    regenerating = xp.fmax(tau_demand * absorb_safe, power_cut) / absorb_safe
+    return xp.select(absorb, regenerating, 0.0 * tau_demand)
 
 
 def _first_column(xp, f3):

@@ -9,8 +9,10 @@ from psfhv_opt.codesign.verify import performance_check
 def test_performance_check_of_the_paper_design(small_config, params):
     check = performance_check(small_config, params, 8.0)
     assert check["top_speed_kmh"] == pytest.approx(performance.top_speed(params)["top_speed_kmh"])
-    grade = performance.gradeability(params, 15.0)["steady_pct"]
+    grades = performance.gradeability(params, 15.0)
+    grade = min(grades["steady_pct"], grades["adhesion_pct"])  # what the car can climb
     assert check["margins"]["gradeability_pct"] == pytest.approx(grade - 40.0)
+    assert check["gradeability_limited_by"] == grades["limited_by"]
     assert check["margins"]["top_speed_kmh"] == pytest.approx(check["top_speed_kmh"] - 200.0)
     rule = performance.acceleration_run(params, 0.5, speed_final_kmh=101.0).summary["t_0_100_s"]
     assert check["t_0_100_s"] == pytest.approx(rule, rel=1e-9)

@@ -56,4 +56,19 @@ def test_gradeability_load_equals_available_torque(params):
 
 def test_gradeability_is_unbounded_with_lumped_losses(lumped_flat):
     # the lumped model has no recirculation loss, and f2 -> 0 at N_en multiplies torque freely
-    assert math.isinf(performance.gradeability(lumped_flat, 15.0)["steady_pct"])
+    grade = performance.gradeability(lumped_flat, 15.0)
+    assert math.isinf(grade["steady_pct"])
+    # what a car climbs is then the tyre's limit, and the report says so
+    assert grade["gradeability_pct"] == grade["adhesion_pct"] < math.inf
+    assert grade["limited_by"] == "tyre adhesion"
+
+
+def test_gradeability_is_the_lower_of_powertrain_and_tyre(params):
+    grade = performance.gradeability(params, 15.0)
+    assert grade["gradeability_pct"] == min(grade["steady_pct"], grade["adhesion_pct"])
+    assert grade["limited_by"] == ("powertrain" if grade["steady_pct"] <= grade["adhesion_pct"]
+                                   else "tyre adhesion")
+    # a slippery road moves the limit to the tyres
+    icy = performance.gradeability(params, 15.0, traction=performance.Traction(
+        adhesion_coefficient=0.1))
+    assert icy["limited_by"] == "tyre adhesion" and icy["gradeability_pct"] < grade["steady_pct"]

@@ -14,7 +14,10 @@ def test_cli_performance_json_has_the_keys(capsys):
     assert main(["performance", "--json", "--dt", "0.02"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["top_speed_kmh"] > 0
-    assert report["gradeability_pct_at_15kmh"] > 0
+    grade = report["gradeability"]
+    climbable = min(grade["steady_pct"], grade["adhesion_pct"])
+    assert report["gradeability_pct_at_15kmh"] == climbable > 0
+    assert report["gradeability_limited_by"] in ("powertrain", "tyre adhesion")
     rows = report["acceleration"]
     assert [row["soc_initial"] for row in rows] == [0.0, 0.5, 1.0]
     for row in rows:

@@ -44,7 +44,7 @@ class Kinks:
 def kink_arguments(tr, mode: str, x: np.ndarray, p_base: np.ndarray,
                    signs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A mode's kink arguments (n_kinks, m) at x and their gradients (n_kinks, 3, m) in
-    (SOC, N, regen), with the given signs for the nested kinks.
+    (w = sqrt(SOC), N, regen), with the given signs for the nested kinks.
 
     ``tr`` is a transcription (slices, n_steps, index, n_kinks, kinks_numeric, design);
     ``p_base`` holds the cycle's w_c3 [rad/s] and T_c3 [N m] rows first.
@@ -53,9 +53,10 @@ def kink_arguments(tr, mode: str, x: np.ndarray, p_base: np.ndarray,
     k, m = tr.n_kinks[mode], idx.size
     row = lambda values: np.asarray(values, dtype=float)[idx].reshape(1, m)  # noqa: E731
     # the SOC the mode's step functions read: at the start of each step, or at its end
-    soc = x[s["soc"]][1:n + 1] if MODE_SPECS[mode].soc_at_end else x[s["soc"]][:n]
+    speed = x[s["speed"]]  # the state, w = sqrt(SOC), where the mode's steps read it
+    speed = speed[1:n + 1] if MODE_SPECS[mode].soc_at_end else speed[:n]
     arguments, gradients = tr.kinks_numeric[mode](
-        row(soc), row(x[s["ratio"]]), row(x[s["regen"]]), row(p_base[:n]),
+        row(speed), row(x[s["ratio"]]), row(x[s["regen"]]), row(p_base[:n]),
         row(p_base[n:2 * n]), tr.design_values, signs)
     return (np.asarray(arguments, dtype=float).reshape(k, m),
             np.asarray(gradients, dtype=float).reshape(k, 3, m))
@@ -75,7 +76,7 @@ def kink_pattern(tr, mode: str, x: np.ndarray, p_base: np.ndarray, lbx: np.ndarr
     k, m = tr.n_kinks[mode], idx.size
     signs = np.ones((k, m)) if keep is None else keep.signs.copy()
     middle = lambda name: (0.5 * (lbx[s[name]] + ubx[s[name]]) - x[s[name]])[idx]  # noqa: E731
-    inward = np.vstack([0.5 - x[s["soc"]][idx], middle("ratio"), middle("regen")])
+    inward = np.vstack([np.sqrt(0.5) - x[s["speed"]][idx], middle("ratio"), middle("regen")])
     scale = np.ones(k) if keep is None else keep.scale
     for i in range(k):
         arguments, gradients = kink_arguments(tr, mode, x, p_base, signs)
@@ -108,7 +109,7 @@ def kink_rows_needed(tr, mode: str, x, p_base, signs, scale, lbx, ubx) -> np.nda
     magnitude = np.abs(gradients) * scale[:, None, None]
     needed = np.linalg.norm(magnitude, axis=1) > KINK_ZERO
     single = (magnitude > KINK_ZERO).sum(axis=1) == 1
-    for j, name in enumerate(("soc", "ratio", "regen")):
+    for j, name in enumerate(("speed", "ratio", "regen")):
         depends = single & (magnitude[:, j, :] > KINK_ZERO)
         if not depends.any():
             continue

@@ -48,14 +48,19 @@ def collocation_weights(degree: int):
 def layout(n: int, method: str, degree: int) -> tuple[dict, int]:
     """Slices of the per-cycle decision vector and its length, for ``n`` steps.
 
-    SOC at the n + 1 step boundaries, N (n), its shift rate (n - 1), the engine torque
-    [100 N m] (n), the regenerated share (n), and the method's extra SOC points.
+    The flywheel's state is its speed fraction w = omega_fw / omega_fw_max = sqrt(SOC)
+    [-] ("speed"), at the n + 1 step boundaries; then N (n), its shift rate (n - 1), the
+    engine torque [100 N m] (n), the regenerated share (n), and the method's extra state
+    points (``speed_mid``, ``speed_col``). The dynamics stay those of the SOC (SOC = w^2);
+    w removes the 1/sqrt(SOC) slope of the flywheel speed at an empty flywheel, where DP's
+    schedules run (docs/nlp.md).
     """
-    sizes = [("soc", n + 1), ("ratio", n), ("dn", max(n - 1, 0)), ("torque", n), ("regen", n)]
+    sizes = [("speed", n + 1), ("ratio", n), ("dn", max(n - 1, 0)), ("torque", n),
+             ("regen", n)]
     if method == "hermite-simpson":
-        sizes.append(("soc_mid", n))
+        sizes.append(("speed_mid", n))
     elif method == "radau":
-        sizes.append(("soc_col", n * (degree - 1)))
+        sizes.append(("speed_col", n * (degree - 1)))
     slices, start = {}, 0
     for name, size in sizes:
         slices[name] = slice(start, start + size)
@@ -63,38 +68,42 @@ def layout(n: int, method: str, degree: int) -> tuple[dict, int]:
     return slices, start
 
 
-def discretise(method: str, degree: int, dt, soc_start, soc_end, block, at, rate_start,
+def discretise(method: str, degree: int, dt, speed_start, speed_end, block, at, rate_start,
                fuel_start):
     """Fuel [g] and the SOC defects (a list of 1 x n rows) of one cycle.
 
-    ``dt`` [s], ``soc_start`` and ``soc_end`` are 1 x n rows; ``block(name)`` returns the
-    row of an extra SOC variable; ``at(soc_row)`` evaluates (dSOC/dt [1/s], fuel rate
-    [g/s]) at one SOC per step; ``rate_start``/``fuel_start`` are those at the step start.
+    ``dt`` [s], ``speed_start`` and ``speed_end`` (the state, w = sqrt(SOC) [-]) are
+    1 x n rows; ``block(name)`` returns the row of the state at an extra point
+    (``speed_mid``, ``speed_col``); ``at(speed_row)`` evaluates (dSOC/dt [1/s], fuel rate
+    [g/s]) at one state per step; ``rate_start``/``fuel_start`` are those at the step
+    start. The defects are written in SOC = w^2.
     """
+    soc_start, soc_end = speed_start ** 2, speed_end ** 2
     defects = []
     if method == "euler":
         fuel_g = ca.sum2(dt * fuel_start)
         defects.append(soc_end - soc_start - dt * rate_start)
     elif method == "trapezoidal":
-        rate_end, fuel_end = at(soc_end)
+        rate_end, fuel_end = at(speed_end)
         fuel_g = ca.sum2(0.5 * dt * (fuel_start + fuel_end))
         defects.append(soc_end - soc_start - 0.5 * dt * (rate_start + rate_end))
     elif method == "hermite-simpson":
-        soc_mid = block("soc_mid")
-        rate_end, fuel_end = at(soc_end)
-        rate_mid, fuel_mid = at(soc_mid)
+        speed_mid = block("speed_mid")
+        rate_end, fuel_end = at(speed_end)
+        rate_mid, fuel_mid = at(speed_mid)
         fuel_g = ca.sum2(dt / 6.0 * (fuel_start + 4.0 * fuel_mid + fuel_end))
-        defects.append(soc_mid - 0.5 * (soc_start + soc_end) - dt / 8.0 * (rate_start - rate_end))
+        defects.append(speed_mid ** 2 - 0.5 * (soc_start + soc_end)
+                       - dt / 8.0 * (rate_start - rate_end))
         defects.append(soc_end - soc_start - dt / 6.0 * (rate_start + 4.0 * rate_mid + rate_end))
     else:
-        n = int(soc_start.numel())
+        n = int(speed_start.numel())
         _, C, B = collocation_weights(degree)
-        interior = ca.reshape(block("soc_col"), degree - 1, n)  # column k: step k's points
-        points = [soc_start] + [interior[j, :] for j in range(degree - 1)] + [soc_end]
+        interior = ca.reshape(block("speed_col"), degree - 1, n)  # column k: step k's points
+        points = [speed_start] + [interior[j, :] for j in range(degree - 1)] + [speed_end]
         fuel_g = 0
         for j in range(1, degree + 1):
             rate_j, fuel_j = at(points[j])
-            slope = sum(C[r, j] * points[r] for r in range(degree + 1))
+            slope = sum(C[r, j] * points[r] ** 2 for r in range(degree + 1))
             defects.append(slope - dt * rate_j)
             fuel_g = fuel_g + B[j] * ca.sum2(dt * fuel_j)
     return fuel_g, defects

@@ -20,13 +20,19 @@ import numpy as np
 
 from psfhv_opt.strategies.nlp.branches import kink_pattern, kinks_to_flip
 
-__all__ = ["IPOPT_STATUS_OK", "IPOPT_DEFAULTS", "REPEAT_OPTIONS", "KinkBlock", "BranchSolve",
+__all__ = ["IPOPT_STATUS_OK", "IPOPT_DEFAULTS", "WARM_START_OPTIONS", "REPEAT_OPTIONS",
+           "KinkBlock", "BranchSolve",
            "kink_blocks", "run_ipopt", "solve_branch_fixed"]
 
 IPOPT_STATUS_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 # Approximate minimum degree ordering for MUMPS suits the banded KKT matrix of a cycle
 # (measured: docs/nlp.md, docs/assumptions.md).
 IPOPT_DEFAULTS = {"mumps_pivot_order": 0}
+# A warm start (the schedule's own trajectory) is kept where it is: Ipopt's default push
+# of 1 % of each bound's distance moved DP's SOC off an empty flywheel by 0.01 (primal
+# infeasibility 19 at the start on WLTC), and a barrier of 0.1 pulled the many active
+# limits of DP's trajectory inside (fuel +6 % before it came back); measured in docs/nlp.md.
+WARM_START_OPTIONS = {"bound_push": 1e-8, "bound_frac": 1e-8, "mu_init": 1e-4}
 # Later branch passes start at the previous optimum with its multipliers.
 REPEAT_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6,
                   "warm_start_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9}
@@ -72,16 +78,27 @@ def kink_blocks(tr, cycle: str = "", x_offset: int = 0, g_offset: int = 0,
 
 @dataclass
 class BranchSolve:
-    """The Ipopt solves of one branch-fixing loop and the sign pattern of the last one."""
+    """The Ipopt solves of one branch-fixing loop and the sign pattern of the one kept.
+
+    The solution kept (``final``) is the last solve that succeeded: a pass after flips that
+    fails (Ipopt's status not ok) ends the loop and is recorded, but does not replace the
+    converged solution before it. Without any success it is the last solve.
+    """
 
     runs: list  # one dict per Ipopt solve (run_ipopt's)
-    patterns: dict  # KinkBlock.key -> Kinks of the last solve
-    flipped: int  # sign changes made between solves
-    unsettled: int  # sign changes that the pass limit left unsolved
+    patterns: dict  # KinkBlock.key -> Kinks of the solve kept
+    flipped: int  # sign changes made between the solves up to the one kept
+    unsettled: int  # sign changes left: wanted after the solve kept, or that failed
+    kept: int = -1  # index in runs of the solve kept
 
     @property
     def final(self) -> dict:
-        return self.runs[-1]
+        return self.runs[self.kept]
+
+    @property
+    def failed_after(self) -> bool:
+        """A pass after the solve kept failed (its flips were not taken)."""
+        return self.kept != -1 and self.kept != len(self.runs) - 1
 
     @property
     def iterations(self) -> int:
@@ -138,7 +155,8 @@ def solve_branch_fixed(nlp, blocks, p_base_at: Callable, x0, p, lbx, ubx, lbg, u
                 for b in blocks}
 
     patterns = read(x0)
-    runs, flipped, unsettled = [], 0, 0
+    runs, flips_made, unsettled = [], [], 0  # flips_made[i]: sign changes after solve i
+    kept = None  # (index, patterns) of the last solve that succeeded
     for index in range(passes if blocks else 1):
         for b in blocks:
             kinks = patterns[b.key]
@@ -147,7 +165,12 @@ def solve_branch_fixed(nlp, blocks, p_base_at: Callable, x0, p, lbx, ubx, lbg, u
         run = run_ipopt(nlp, opts if index == 0 else {**opts, **REPEAT_OPTIONS}, verbose, x0,
                         p, lbx, ubx, lbg, ubg, lam, expand)
         runs.append(run)
-        if not blocks or run["status"] not in IPOPT_STATUS_OK:
+        if run["status"] not in IPOPT_STATUS_OK:
+            if kept is not None:  # the flips tried here stay unsolved
+                unsettled = flips_made[-1]
+            break
+        kept = (index, patterns)
+        if not blocks:
             break
         # Active kink rows the solution pushes against: crossing them lowers the objective.
         flips = {b.key: kinks_to_flip(patterns[b.key],
@@ -160,6 +183,9 @@ def solve_branch_fixed(nlp, blocks, p_base_at: Callable, x0, p, lbx, ubx, lbg, u
         if changed == 0 or index + 1 == passes:
             unsettled = changed
             break
-        flipped += changed
+        flips_made.append(changed)
         patterns, x0, lam = updated, run["x"], (run["lam_x"], run["lam_g"])
-    return BranchSolve(runs, patterns, flipped, unsettled)
+    if kept is None:
+        return BranchSolve(runs, patterns, sum(flips_made), unsettled, len(runs) - 1)
+    index, patterns = kept
+    return BranchSolve(runs, patterns, sum(flips_made[:index]), unsettled, index)

@@ -46,7 +46,10 @@ DESIGN_FIELDS = SYMBOLIC_DESIGN_PARAMETERS
 
 TORQUE_SCALE_NM = 100.0  # torque variables and torque rows are in units of 100 N m
 SPEED_SCALE_RAD_S = 100.0
-RATIO_ABOVE_N_EN = 1e-3  # engine-on N stays this far above N_en (f2 > 0)
+# Engine-on N stays this far above N_en (f2 > 0). Small: creeping in the held mode needs
+# N within 8e-4 of N_en at 0.1 km/h for the engine to reach idle (WLTC, t = 532 s), and
+# the speed rows are in product form, well conditioned as f2 -> 0.
+RATIO_ABOVE_N_EN = 1e-6
 TORQUE_TOL_ROW = 1e-8  # [100 N m], below simulate's 1e-6 N m tolerance
 
 
@@ -67,7 +70,8 @@ def design_parameters(params: PSFHV, fields, symbols) -> PSFHV:
 class StepModel:
     """The SX functions of one mode at one point of a step.
 
-    Inputs of each: (soc [-], N [-], regen [-], w_c3 [rad/s], T_c3 [N m], design, signs);
+    Inputs of each: (w [-], N [-], regen [-], w_c3 [rad/s], T_c3 [N m], design, signs),
+    w = sqrt(SOC) the flywheel's speed fraction;
     ``design`` holds the values of the transcription's design fields (empty for a fixed
     design); a mode ignores the variables it does not use (engine on: regen; engine off: N,
     which follows from the kinematics).
@@ -75,7 +79,7 @@ class StepModel:
 
     point: ca.Function  # -> (dSOC/dt [1/s], fuel rate [g/s])
     node: ca.Function  # -> (dSOC/dt, fuel rate, path outputs ..., kink arguments)
-    kinks: ca.Function  # -> (kink arguments, their gradients in (SOC, N, regen), kink-major)
+    kinks: ca.Function  # -> (kink arguments, their gradients in (w, N, regen), kink-major)
     n_kinks: int
 
 
@@ -288,14 +292,17 @@ def model_functions(params: PSFHV, abs_epsilon: float | None = None,
     if abs_epsilon and fix_branches:
         raise ValueError("abs_epsilon and fix_branches exclude each other: smooth |x| or "
                          "sign-fixed |x|, not both")
-    soc, ratio, regen, omega_c3, torque_c3 = (ca.SX.sym(name) for name in (
-        "soc", "n_ratio", "regen", "omega_c3", "torque_c3"))
+    speed, ratio, regen, omega_c3, torque_c3 = (ca.SX.sym(name) for name in (
+        "speed", "n_ratio", "regen", "omega_c3", "torque_c3"))
     design = ca.SX.sym("design", len(tuple(design_fields)))
     evaluated = design_parameters(params, design_fields, [design[i] for i in
                                                           range(design.numel())])
-    decision = ca.vertcat(soc, ratio, regen)
+    decision = ca.vertcat(speed, ratio, regen)
     exact = CasadiNamespace()
-    omega_c2 = pt.omega_c2_rad_s_from_soc(evaluated, soc, xp=exact)
+    # The state is the flywheel's speed fraction w = sqrt(SOC): carrier 2 turns at w times
+    # its speed at SOC 1, with no square root (smooth at an empty flywheel).
+    omega_c2 = speed * pt.omega_c2_rad_s_from_soc(evaluated, 1.0, xp=exact)
+    soc = speed ** 2
     models = {}
     for mode in MODES:
         recorder = BranchRecorder(decision) if fix_branches else None
@@ -314,7 +321,7 @@ def model_functions(params: PSFHV, abs_epsilon: float | None = None,
                 kept = ca.substitute(kept, unused, [ca.SX(1.0)] * len(unused))
             signs = ca.vertcat(*[recorder.signs[i] for i in used])
             arguments = ca.vertcat(*kept)
-        inputs = [soc, ratio, regen, omega_c3, torque_c3, design, signs]
+        inputs = [speed, ratio, regen, omega_c3, torque_c3, design, signs]
         models[mode] = StepModel(
             point=ca.Function(f"point_{mode}", inputs, [rate, fuel]),
             node=ca.Function(f"node_{mode}", inputs, outputs + [arguments]),

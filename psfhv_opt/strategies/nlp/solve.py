@@ -21,8 +21,9 @@ from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result, Status
 from psfhv_opt.simulation import replay
 from psfhv_opt.strategies.nlp.collocation import METHODS
-from psfhv_opt.strategies.nlp.ipopt import (IPOPT_DEFAULTS, IPOPT_STATUS_OK, kink_blocks,
-                                            run_ipopt, solve_branch_fixed)
+from psfhv_opt.strategies.nlp.ipopt import (IPOPT_DEFAULTS, IPOPT_STATUS_OK,
+                                            WARM_START_OPTIONS, kink_blocks, run_ipopt,
+                                            solve_branch_fixed)
 from psfhv_opt.strategies.nlp.schedule import (SCHEDULE_USABLE, SCHEDULES, failed_schedule,
                                                regen_from_result, schedule_result,
                                                schedule_steps)
@@ -39,8 +40,8 @@ _COLD_OPTIONS = {"tol": 1e-3, "acceptable_tol": 1e-2, "acceptable_iter": 3}
 def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp",
           schedule_options: dict | None = None, soc_final: float | None = None,
           method: str = "euler", degree: int = 3, warm_start: bool = True,
-          max_iter: int = 300, tol: float = 1e-6, margin_omega_e_rad_s: float = 1.0,
-          margin_ratio: float = 1e-3, margin_torque_nm: float = 0.5, margin_soc: float = 1e-6,
+          max_iter: int = 300, tol: float = 1e-6, margin_omega_e_rad_s: float = 0.01,
+          margin_ratio: float = 1e-5, margin_torque_nm: float = 0.01, margin_soc: float = 1e-6,
           margin_shift_per_s: float = 1e-3, abs_epsilon: float | None = None,
           fix_branches: bool = True, branch_passes: int = 3, ipopt_options: dict | None = None,
           expand: bool = False, verbose: bool = False, progress: bool = False) -> Result:
@@ -101,14 +102,18 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
     # --- build (cached) and solve -------------------------------------------------------
     tr = build_transcription(params, steps, method, degree, abs_epsilon,
                              margin_omega_e_rad_s, fix_branches)
-    lbx, ubx, lbg, ubg = bounds(tr, demand, soc_initial, soc_final, margins)
+    soc_schedule = np.append(frame["soc"].to_numpy(float), frame["soc_end"].to_numpy(float)[-1:])
+    lbx, ubx, lbg, ubg = bounds(tr, demand, soc_initial, soc_final, margins,
+                                soc_schedule=soc_schedule)
     x0 = initial_guess(tr, frame, regen, soc_initial, soc_final, demand.dt_s, warm_start)
     x0 = np.clip(x0, lbx, ubx)
     p_base = np.concatenate([demand.omega_c3_rad_s, demand.torque_c3_nm, demand.dt_s])
     # Kinks that are not sign-fixed (fix_branches=False) can keep the dual error from
     # reaching tol at the optimum; ten consecutive iterates at 1e-5 are then accepted.
     opts = {"max_iter": max_iter, "tol": tol, "acceptable_tol": 1e-5, "acceptable_iter": 10,
-            **IPOPT_DEFAULTS, **(ipopt_options or {})}
+            **IPOPT_DEFAULTS}
+    warm_opts = {**opts, **WARM_START_OPTIONS, **(ipopt_options or {})}
+    opts.update(ipopt_options or {})
     bar.set_postfix_str(f"Ipopt, {tr.n_x} variables")
     solve_start = time.perf_counter()
     blocks = kink_blocks(tr)
@@ -119,13 +124,15 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
         # smoothed |x| finds the region, and its solution is read like a warm start.
         smooth = build_transcription(params, steps, method, degree, _COLD_ABS_EPSILON,
                                      margin_omega_e_rad_s, False)
-        smooth_bounds = bounds(smooth, demand, soc_initial, soc_final, margins)
+        smooth_bounds = bounds(smooth, demand, soc_initial, soc_final, margins,
+                               soc_schedule=soc_schedule)
         cold.append(run_ipopt(smooth, {**opts, **_COLD_OPTIONS}, verbose, x0, p_base,
                               *smooth_bounds, expand=expand))
         x0 = np.clip(cold[-1]["x"], lbx, ubx)
     p = np.concatenate([p_base, np.zeros(tr.kink_layout.size)])
+    # the sign-fixed solves start at the schedule's trajectory or the smoothed solution
     fixed = solve_branch_fixed(tr, blocks, lambda x: {"": p_base}, x0, p, lbx, ubx, lbg, ubg,
-                               opts, branch_passes, verbose=verbose, expand=expand)
+                               warm_opts, branch_passes, verbose=verbose, expand=expand)
     passes = cold + fixed.runs
     solve_s = time.perf_counter() - solve_start
     bar.update()
@@ -144,27 +151,31 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, schedule="dp"
         "nlp_kinks_unsettled": fixed.unsettled,
         "nlp_kink_rows_active": fixed.rows_active,
     }
-    result = replay_solution(params, cycle, soc_initial, soc_final, tr, passes, held, extra,
-                             start)
+    if fixed.failed_after:
+        extra["nlp_note"] = (f"branch pass {len(passes)} (after flipping "
+                             f"{fixed.unsettled} kinks) ended {passes[-1]['status']}; "
+                             f"the converged pass {len(cold) + fixed.kept + 1} is kept")
+    result = replay_solution(params, cycle, soc_initial, soc_final, tr, fixed.final, passes,
+                             held, extra, start)
     bar.update()
     bar.close()
     return result
 
 
 def replay_solution(params: PSFHV, cycle: DriveCycle, soc_initial: float, soc_final: float,
-                    tr, passes: list, held: np.ndarray, extra: dict,
+                    tr, final: dict, passes: list, held: np.ndarray, extra: dict,
                     started_s: float | None = None) -> Result:
-    """The Result of the last Ipopt solve in ``passes``: its N and regen replayed by
-    :func:`~psfhv_opt.simulation.replay` on the exact model (that fuel is the Result's),
-    with Ipopt's status, the iterations and the SOC mismatch in the diagnostics.
-    ``started_s`` (a ``time.perf_counter()`` reading) starts the Result's ``wall_s``."""
-    final = passes[-1]
+    """The Result of the Ipopt solve ``final`` (one of ``passes``, all the solves made):
+    its N and regen replayed by :func:`~psfhv_opt.simulation.replay` on the exact model
+    (that fuel is the Result's), with Ipopt's status, the iterations and the SOC mismatch
+    in the diagnostics. ``started_s`` (a ``time.perf_counter()`` reading) starts the
+    Result's ``wall_s``."""
     ipopt_status, ipopt_message, x_opt = final["status"], final["message"], final["x"]
     s = tr.slices
     # Ipopt may leave a bound by its relaxation (1e-8 relative); the replay checks exactly.
     ratio_opt = np.clip(x_opt[s["ratio"]], params.design.n_min, params.design.n_max)
     regen_opt = np.clip(x_opt[s["regen"]], 0.0, 1.0)
-    soc_nlp = x_opt[s["soc"]]
+    soc_nlp = x_opt[s["speed"]] ** 2
     extra = {"ipopt_status": ipopt_status, "iterations": sum(r["iterations"] for r in passes),
              "nlp_fuel_g": final["f"], **extra, "nlp_branch_passes": len(passes),
              "nlp_pass_iterations": ",".join(str(r["iterations"]) for r in passes)}

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import time
+import types
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -26,11 +27,19 @@ from psfhv_opt.strategies.nlp.modes import (MODE_SPECS, MODES, TORQUE_SCALE_NM, 
                                             schedule_modes)
 
 __all__ = ["Transcription", "build_transcription", "cycle_graph", "bounds", "initial_guess",
-           "DEFECT_SCALE"]
+           "DEFECT_SCALE", "NLP_MARGINS", "SOC_FLOOR"]
 
 # SOC defects are written in kJ of flywheel energy, so that Ipopt's constraint tolerance
 # means a fraction of a joule per step instead of 1e-4 of a full flywheel.
 DEFECT_SCALE = 1e-3
+#: The margins [rad/s, -, N m, -, 1/s] that keep the NLP inside the limits the Euler replay
+#: checks exactly (the defaults of ``nlp.solve``; the co-design NLP uses them too).
+NLP_MARGINS = types.MappingProxyType({"omega_e_rad_s": 0.01, "ratio": 1e-5, "torque_nm": 0.01,
+                                      "soc": 1e-6, "shift_per_s": 1e-3})
+#: Lowest SOC [-] a free step may reach where the schedule's trajectory runs below the SOC
+#: margin (``bounds(soc_schedule=...)``): 0.01 J, ten times the replay's SOC tolerance
+#: (1e-9), so that the open-loop replay of the solution stays at or above 0.
+SOC_FLOOR = 1e-8
 
 
 @dataclass
@@ -121,10 +130,12 @@ def cycle_graph(models: dict, modes: np.ndarray, method: str, degree: int, block
     index = {m: np.flatnonzero(modes == m) for m in MODES}
     # Steps are evaluated mode by mode; this puts the concatenation (on, off) back in order.
     order = np.argsort(np.concatenate([index[m] for m in MODES]), kind="stable").tolist()
-    soc, ratio, dn = block("soc"), block("ratio"), block("dn")
+    # The state is the flywheel's speed fraction w = sqrt(SOC): the step functions take it,
+    # the defects are written in SOC = w^2 (collocation.discretise).
+    speed, ratio, dn = block("speed"), block("ratio"), block("dn")
     torque_nm = TORQUE_SCALE_NM * block("torque")
     regen = block("regen")
-    soc_start, soc_end = soc[:, :n], soc[:, 1:]
+    speed_start, speed_end = speed[:, :n], speed[:, 1:]
     maps = {m: (models[m].point.map(index[m].size, "thread", 2),
                 models[m].node.map(index[m].size, "thread", 2)) for m in MODES
             if index[m].size}
@@ -136,17 +147,17 @@ def cycle_graph(models: dict, modes: np.ndarray, method: str, degree: int, block
         return (columns(ratio, m), columns(regen, m), columns(omega_c3, m),
                 columns(torque_c3, m), design, signs[m])
 
-    def at(soc_row):
-        """dSOC/dt and fuel rate (1 x n) at one SOC per step."""
+    def at(speed_row):
+        """dSOC/dt and fuel rate (1 x n) at one state w per step."""
         rates, fuels = [], []
         for m in maps:
-            rate, fuel = maps[m][0](columns(soc_row, m), *step_args(m))
+            rate, fuel = maps[m][0](columns(speed_row, m), *step_args(m))
             rates.append(rate)
             fuels.append(fuel)
         return ca.horzcat(*rates)[:, order], ca.horzcat(*fuels)[:, order]
 
     # --- objective and dynamics (collocated SOC, exact N integrator) ------------------
-    nodes = {m: maps[m][1](columns(soc_end if MODE_SPECS[m].soc_at_end else soc_start, m),
+    nodes = {m: maps[m][1](columns(speed_end if MODE_SPECS[m].soc_at_end else speed_start, m),
                            *step_args(m)) for m in maps}
     rate_start = ca.horzcat(*[nodes[m][0] for m in maps])[:, order]
     fuel_start = ca.horzcat(*[nodes[m][1] for m in maps])[:, order]
@@ -158,9 +169,9 @@ def cycle_graph(models: dict, modes: np.ndarray, method: str, degree: int, block
                 entry[index[m]], target[index[m]] = 1.0, MODE_SPECS[m].soc_held
         if entry.any():
             entry, target = ca.DM(entry).T, ca.DM(target).T
-            rate_start = rate_start + entry * ((target - soc_start) / dt - rate_start)
-    fuel_g, defects = discretise(method, degree, dt, soc_start, soc_end, block, at, rate_start,
-                                 fuel_start)
+            rate_start = rate_start + entry * ((target - speed_start ** 2) / dt - rate_start)
+    fuel_g, defects = discretise(method, degree, dt, speed_start, speed_end, block, at,
+                                 rate_start, fuel_start)
     rows = [("defects", energy_kj * ca.vertcat(*defects))]
     if n > 1:
         rows.append(("shift", ratio[:, 1:] - ratio[:, :-1] - dt[:, :-1] * dn))
@@ -228,10 +239,12 @@ def _build(params: PSFHV, schedule: tuple, method: str, degree: int,
 
 def bounds(tr, demand: pt.StepDemand, soc_initial: float, soc_final: float, margins: dict,
            offset: int = 0, n_x: int | None = None, n_g: int | None = None, lbx=None, ubx=None,
-           lbg=None, ubg=None):
+           lbg=None, ubg=None, soc_schedule=None):
     """lbx, ubx, lbg, ubg of one cycle's transcription (numbers, so the solver is not
     rebuilt). ``tr`` carries params, slices, modes, index and rows; with ``offset`` (the
-    cycle's first variable) the cycle's entries are written into given arrays."""
+    cycle's first variable) the cycle's entries are written into given arrays.
+    ``soc_schedule`` (n + 1 values [-], optional) is the schedule's SOC at the step
+    boundaries: the SOC margin is waived where that trajectory lies closer to empty."""
     params, s = tr.params, tr.slices
     design = params.design
     inf = np.inf
@@ -241,14 +254,19 @@ def bounds(tr, demand: pt.StepDemand, soc_initial: float, soc_final: float, marg
         lbx, ubx = np.full(n_x, -inf), np.full(n_x, inf)
         lbg, ubg = np.zeros(n_g), np.zeros(n_g)
     at = lambda name: slice(s[name].start + offset, s[name].stop + offset)  # noqa: E731
+    # SOC bounds, written as bounds of the speed fraction w = sqrt(SOC) at the end
     soc_lo, soc_hi = margins["soc"], 1.0 - margins["soc"]
-    for name in ("soc", "soc_mid", "soc_col"):
+    soc_lb, soc_ub = {}, {}
+    for name in ("speed", "speed_mid", "speed_col"):
         if name in s:
-            lbx[at(name)], ubx[at(name)] = soc_lo, soc_hi
+            size = s[name].stop - s[name].start
+            soc_lb[name], soc_ub[name] = np.full(size, soc_lo), np.full(size, soc_hi)
+    lo, hi = soc_lb["speed"], soc_ub["speed"]
+    entry = np.zeros(tr.n_steps + 1, dtype=bool)  # nodes a free step hands to a held one
     for m in MODES:
         spec, steps = MODE_SPECS[m], tr.index[m]
         if spec.soc_start is not None and steps.size:
-            lbx[at("soc")][steps] = ubx[at("soc")][steps] = spec.soc_start
+            lo[steps] = hi[steps] = spec.soc_start
         if spec.soc_held is None or not steps.size:
             continue
         held = spec.soc_held
@@ -258,22 +276,31 @@ def bounds(tr, demand: pt.StepDemand, soc_initial: float, soc_final: float, marg
             fw = params.flywheel
             limit = np.minimum(fw.brake_energy_max_j, fw.brake_power_max_w
                                * np.asarray(demand.dt_s, dtype=float)[steps]) / fw.energy_max_j
-            # entered from a free step: the brake takes at least the SOC margin, so that
-            # the free step ends inside its bounds whatever Ipopt's bound relaxation
-            lbx[at("soc")][steps] = held + soc_lo
-            ubx[at("soc")][steps] = np.minimum(ubx[at("soc")][steps], held + limit)
+            lo[steps] = held + soc_lo
+            hi[steps] = np.minimum(hi[steps], held + limit)
+            entry[steps] = True
             nodes = steps + 1
         else:
             nodes = np.unique(np.concatenate([steps, steps + 1]))
-        lbx[at("soc")][nodes] = ubx[at("soc")][nodes] = held
-        if "soc_mid" in s:
-            lbx[at("soc_mid")][steps] = ubx[at("soc_mid")][steps] = held
-        if "soc_col" in s:
-            inner = (s["soc_col"].stop - s["soc_col"].start) // tr.n_steps
+        lo[nodes] = hi[nodes] = held
+        entry[nodes] = False
+        if "speed_mid" in s:
+            soc_lb["speed_mid"][steps] = soc_ub["speed_mid"][steps] = held
+        if "speed_col" in s:
+            inner = (s["speed_col"].stop - s["speed_col"].start) // tr.n_steps
             cols = (steps[:, None] * inner + np.arange(inner)[None, :]).ravel()
-            lbx[at("soc_col")][cols] = ubx[at("soc_col")][cols] = held
-    lbx[at("soc").start] = ubx[at("soc").start] = soc_initial
-    lbx[at("soc").stop - 1] = ubx[at("soc").stop - 1] = soc_final
+            soc_lb["speed_col"][cols] = soc_ub["speed_col"][cols] = held
+    if soc_schedule is not None:
+        # The margin never excludes the schedule's own trajectory: where it runs closer to
+        # an empty flywheel (DP's schedules come to rest through SOC 1e-7), the bound
+        # there is SOC_FLOOR; a free step may hand a held one any SOC above it.
+        close = np.asarray(soc_schedule, dtype=float) < lo
+        lo[:] = np.where((lo < hi) & (close | entry), SOC_FLOOR, lo)
+    lo[0] = hi[0] = soc_initial
+    lo[-1] = hi[-1] = soc_final
+    for name in soc_lb:
+        lbx[at(name)] = np.sqrt(np.clip(soc_lb[name], 0.0, 1.0))
+        ubx[at(name)] = np.sqrt(np.clip(soc_ub[name], 0.0, 1.0))
     braking = np.asarray(demand.torque_c3_nm, dtype=float) < 0
     standstill = np.asarray(demand.omega_c3_rad_s, dtype=float) <= 0
     for m in MODES:
@@ -292,6 +319,13 @@ def bounds(tr, demand: pt.StepDemand, soc_initial: float, soc_final: float, marg
         for name in MODE_SPECS[m].row_names:
             if name in rows:
                 lbg[rows[name]], ubg[rows[name]] = MODE_SPECS[m].row_bounds(name, margins)
+            if name.startswith("motoring") and name in rows:
+                # A braking engine-on step holds the engine at or above its motoring torque
+                # by the model's own branch (regeneration down to the fuel cut); the row
+                # would repeat the torque tie there, identically active at the cut, which
+                # broke Ipopt's constraint qualification (US06 at t = 445 s).
+                sl = rows[name]
+                lbg[sl.start:sl.stop][braking[tr.index[m]]] = -inf
         if f"branch_{m}" in rows:  # imposed per kink at solve time, from the sign pattern
             lbg[rows[f"branch_{m}"]], ubg[rows[f"branch_{m}"]] = -inf, inf
     return lbx, ubx, lbg, ubg
@@ -316,17 +350,17 @@ def initial_guess(tr, frame, regen: np.ndarray, soc_initial: float, soc_final: f
         regen = np.ones(n)
     soc = np.clip(soc, 0.0, 1.0)
     soc[0], soc[-1] = soc_initial, soc_final
-    x0[s["soc"]] = soc
+    x0[s["speed"]] = np.sqrt(soc)
     x0[s["ratio"]] = np.clip(ratio, design.n_min, design.n_max)
     x0[s["dn"]] = np.clip(np.diff(x0[s["ratio"]]) / dt[:-1], -design.dn_max_per_s,
                           design.dn_max_per_s)
     x0[s["torque"]] = torque / TORQUE_SCALE_NM
     x0[s["regen"]] = regen
-    if "soc_mid" in s:
-        x0[s["soc_mid"]] = 0.5 * (soc[:-1] + soc[1:])
-    if "soc_col" in s:
+    if "speed_mid" in s:
+        x0[s["speed_mid"]] = np.sqrt(0.5 * (soc[:-1] + soc[1:]))
+    if "speed_col" in s:
         tau, _, _ = collocation_weights(tr.degree)
         inner = tau[1:-1]
-        x0[s["soc_col"]] = (soc[:-1, None] + np.outer(soc[1:] - soc[:-1], np.ones_like(inner))
-                            * inner[None, :]).ravel()
+        x0[s["speed_col"]] = np.sqrt(soc[:-1, None] + np.outer(
+            soc[1:] - soc[:-1], np.ones_like(inner)) * inner[None, :]).ravel()
     return x0

@@ -54,11 +54,13 @@ def test_sign_fixed_model_equals_the_exact_model_on_its_branch(params):
 
 @pytest.mark.parametrize("loss_model, kinks", [
     # Counted at commit ae2c57b, before the namespace was passed in (the recorder then
-    # patched a shared namespace and read the caller's module name); the count must stay.
-    # Held (carrier 2 at rest): the on-kinks that do not depend on w_c2, |f2 w_e| =
-    # |f3 w_c3| and |f1 w_c2| = 0 are no decision's. Release: the on-kinks.
-    ("throughput", {"on": 6, "off": 3, "held": 4, "release": 6}),
-    ("lumped", {"on": 3, "off": 1, "held": 3, "release": 3})])
+    # patched a shared namespace and read the caller's module name), plus one: the braking
+    # split's "the engine node absorbs" branch, declared as ``select`` since (it was an
+    # exact where, and the NLP stepped across it on US06). Held (carrier 2 at rest): the
+    # on-kinks that do not depend on w_c2, |f2 w_e| = |f3 w_c3| and |f1 w_c2| = 0 are no
+    # decision's. Release: the on-kinks.
+    ("throughput", {"on": 7, "off": 3, "held": 5, "release": 7}),
+    ("lumped", {"on": 4, "off": 1, "held": 4, "release": 4})])
 def test_branches_the_nlp_sign_fixes_are_the_models_own(params, udds, loss_model, kinks):
     params = dataclasses.replace(params, transmission=dataclasses.replace(
         params.transmission, loss_model=loss_model))
@@ -73,19 +75,20 @@ def test_branches_the_nlp_sign_fixes_are_the_models_own(params, udds, loss_model
     f2_omega_e = f3 * omega_c3 - f1 * omega_c2
     _, omega_r = kinematics.sun_ring_speeds(d.k1, d.k2, f2_omega_e / f2, omega_c2)
     torque_c3 = 150.0  # driving: the braking branch sits on its driving side
-    on = np.array(models["on"].kinks(soc, ratio, regen, omega_c3, torque_c3, NO_DESIGN,
-                                     np.ones(kinks["on"]))[0]).ravel()
+    on = np.array(models["on"].kinks(soc ** 0.5, ratio, regen, omega_c3, torque_c3,
+                                     NO_DESIGN, np.ones(kinks["on"]))[0]).ravel()
     if loss_model == "throughput":
-        # |f2| (coupling), |f2 w_e|, |f1 w_c2|, |N w_r|, the braking fmax, |tau|
-        np.testing.assert_allclose(on[[0, 1, 2, 3, 5]], [f2, f2_omega_e, f1 * omega_c2,
+        # |f2| (coupling), |f2 w_e|, |f1 w_c2|, |N w_r|, the engine absorbs (select), the
+        # braking fmax, |tau|
+        np.testing.assert_allclose(on[[0, 1, 2, 3, 6]], [f2, f2_omega_e, f1 * omega_c2,
                                                          ratio * omega_r, torque_c3 / f3])
-    else:  # |f2|, the braking fmax, |tau| (the lumped loss rests on |f3 w_c3|: no decision)
-        np.testing.assert_allclose(on[[0, 2]], [f2, torque_c3 / f3])
-    assert on[-2] > 0
+    else:  # |f2|, select, the braking fmax, |tau| (the lumped loss rests on |f3 w_c3|)
+        np.testing.assert_allclose(on[[0, 3]], [f2, torque_c3 / f3])
+    assert on[-2] > 0 and on[-3] > 0  # driving: the engine node absorbs, above the cut
     n_off = float(kinematics.cvt_ratio_for_engine_off(d.k1, d.k2, d.k3, omega_c3, omega_c2))
     _, omega_r_off = kinematics.sun_ring_speeds(d.k1, d.k2, 0.0, omega_c2)
-    off = np.array(models["off"].kinks(soc, ratio, regen, omega_c3, -torque_c3, NO_DESIGN,
-                                       np.ones(kinks["off"]))[0]).ravel()
+    off = np.array(models["off"].kinks(soc ** 0.5, ratio, regen, omega_c3, -torque_c3,
+                                       NO_DESIGN, np.ones(kinks["off"]))[0]).ravel()
     want_off = [regen * -torque_c3 / f3]  # |tau| of the flywheel's share
     if loss_model == "throughput":
         want_off = [kinematics.lever_f1(d.k1, d.k2, d.k3, n_off) * omega_c2,

@@ -23,10 +23,11 @@ def test_radau_weights_integrate_and_differentiate_polynomials(degree):
 def test_layout_sizes():
     slices, n_x = layout(10, "radau", 3)
     sizes = {name: s.stop - s.start for name, s in slices.items()}
-    assert sizes == {"soc": 11, "ratio": 10, "dn": 9, "torque": 10, "regen": 10, "soc_col": 20}
+    assert sizes == {"speed": 11, "ratio": 10, "dn": 9, "torque": 10, "regen": 10,
+                     "speed_col": 20}
     assert n_x == sum(sizes.values())
-    assert "soc_mid" in layout(10, "hermite-simpson", 3)[0]
-    assert set(layout(10, "euler", 3)[0]) == {"soc", "ratio", "dn", "torque", "regen"}
+    assert "speed_mid" in layout(10, "hermite-simpson", 3)[0]
+    assert set(layout(10, "euler", 3)[0]) == {"speed", "ratio", "dn", "torque", "regen"}
 
 
 @pytest.mark.parametrize("method", ["trapezoidal", "hermite-simpson", "radau"])

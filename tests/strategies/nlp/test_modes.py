@@ -20,7 +20,8 @@ def test_step_functions_are_the_shared_model(params):
         on = pt.evaluate_engine_on(params, omega_c3, torque_c3, 0.0, omega_c2, ratio)
         off = pt.evaluate_engine_off(params, omega_c3, torque_c3, 0.0, omega_c2, regen)
         for mode, want in (("on", on), ("off", off)):
-            rate, fuel = models[mode].point(soc, ratio, regen, omega_c3, torque_c3,
+            # the step functions' state is the flywheel's speed fraction w = sqrt(SOC)
+            rate, fuel = models[mode].point(soc ** 0.5, ratio, regen, omega_c3, torque_c3,
                                             ca.DM(0, 1), ca.DM(0, 1))
             # abs: round-off residue where the quantity is zero (fuel cut-off), far below
             # the 1e-4 g/s of an idling engine.
@@ -70,8 +71,8 @@ def _release_matches(models, omega_c3, torque_c3, params) -> int:
     soc_end = replay["soc_rate_per_s"] * dt
     checked = 0
     for j in np.flatnonzero(replay["feasible"] & (mean > 0)):
-        rate, fuel = models["release"].point(soc_end[j], ratio[j], 1.0, omega_c3, torque_c3,
-                                             ca.DM(0, 1), ca.DM(0, 1))
+        rate, fuel = models["release"].point(soc_end[j] ** 0.5, ratio[j], 1.0, omega_c3,
+                                             torque_c3, ca.DM(0, 1), ca.DM(0, 1))
         assert float(rate) * dt == pytest.approx(soc_end[j], rel=1e-9)
         assert float(fuel) == pytest.approx(replay["fuel_rate_g_s"][j], rel=1e-9)
         checked += 1

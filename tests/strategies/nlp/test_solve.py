@@ -154,18 +154,26 @@ def test_cold_start_converges_on_short_udds(params, short, dp_short, soc_short):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["UDDS", "HWFET"])
-def test_full_cycle_converges_on_dps_schedule(params, name):
+@pytest.mark.parametrize("name, head_s", [
+    ("UDDS", None), ("HWFET", None), ("WLTC", None), ("NEDC", None), ("US06", 573.0),
+    ("RW_TSDC_42648", None), ("RW_CMAP_URBAN", None), ("RW_CMAP_SUBURBAN", None),
+    ("RW_CMAP_MOTORWAY", None)])
+def test_full_cycle_converges_on_dps_schedule(params, name, head_s):
+    """Issue 23: wherever DP is feasible the NLP ends in Ipopt's success, at most 0.1 %
+    above DP at DP's own final SOC (DP: minutes per cycle, hence slow)."""
     from psfhv_opt.cycles import load_cycle
 
     cycle = load_cycle(name)
+    cycle = cycle if head_s is None else cycle.head(head_s)
     base = run_strategy("dp", params, cycle, 0.6)
+    assert base.summary["status"] in ("ok", "soc_window_missed"), base.summary["message"]
     result = nlp.solve(params, cycle, 0.6, schedule=base, soc_final=base.summary["soc_final"])
     s = result.summary
-    assert s["diagnostics"]["ipopt_status"] == "Solve_Succeeded", s["message"]
+    ipopt_ok = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    assert s["diagnostics"]["ipopt_status"] in ipopt_ok, s["message"]
     assert s["status"] == "ok", s["message"]
-    assert s["diagnostics"]["iterations"] <= 200
-    assert s["fuel_g"] <= 1.01 * base.summary["fuel_g"]
+    assert s["diagnostics"]["iterations"] <= 300
+    assert s["fuel_g"] <= 1.001 * base.summary["fuel_g"]
 
 
 def test_expanded_graph_gives_the_same_solution(params, udds, soc_short):

@@ -6,7 +6,7 @@ import pytest
 from psfhv_opt import powertrain as pt
 from psfhv_opt.strategies import nlp
 from psfhv_opt.strategies.nlp.modes import MODE_SPECS
-from psfhv_opt.strategies.nlp.transcription import bounds
+from psfhv_opt.strategies.nlp.transcription import SOC_FLOOR, bounds
 
 
 def test_transcription_is_built_once_per_design_schedule_and_method(params):
@@ -52,8 +52,10 @@ def test_bounds_follow_each_modes_spec(params, udds):
                "shift_per_s": 1e-3}
     lbx, ubx, lbg, ubg = bounds(tr, demand, 0.5, 0.55, margins)
     s = tr.slices
-    assert lbx[s["soc"]][0] == ubx[s["soc"]][0] == 0.5
-    assert lbx[s["soc"]][-1] == ubx[s["soc"]][-1] == 0.55
+    # the state is the flywheel's speed fraction w = sqrt(SOC)
+    assert lbx[s["speed"]][0] == ubx[s["speed"]][0] == pytest.approx(0.5 ** 0.5, rel=1e-15)
+    assert lbx[s["speed"]][-1] == ubx[s["speed"]][-1] == pytest.approx(0.55 ** 0.5, rel=1e-15)
+    assert np.all(lbx[s["speed"]][1:-1] ** 2 == pytest.approx(margins["soc"], rel=1e-12))
     braking = demand.torque_c3_nm < 0
     standstill = demand.omega_c3_rad_s <= 0
     for mode, steps in tr.index.items():
@@ -83,18 +85,28 @@ def test_held_steps_end_at_soc_0_and_may_start_from_the_brakes_limit(params, udd
     for method in ("euler", "trapezoidal"):
         tr = nlp.build_transcription(params, modes.astype(str), method)
         lbx, ubx, _, _ = bounds(tr, demand, 0.5, 0.5, margins)
-        soc_lo, soc_hi = lbx[tr.slices["soc"]], ubx[tr.slices["soc"]]
+        soc_lo, soc_hi = lbx[tr.slices["speed"]] ** 2, ubx[tr.slices["speed"]] ** 2
         assert np.all(soc_lo[21:25] == 0.0) and np.all(soc_hi[21:25] == 0.0)
         # entered from a free step: the brake takes at least the SOC margin (Euler)
-        assert soc_lo[20] == (margins["soc"] if method == "euler" else 0.0)
+        assert soc_lo[20] == (pytest.approx(margins["soc"]) if method == "euler" else 0.0)
         assert soc_hi[20] == (pytest.approx(limit) if method == "euler" else 0.0)
+        # a schedule that enters the held mode from SOC 3e-7, and runs at 2e-5 before,
+        # keeps its trajectory inside the bounds: the margin gives way to SOC_FLOOR there
+        schedule = np.full(41, 0.5)
+        schedule[18:21] = [2e-5, 5e-4, 3e-7]
+        lbx, _, _, _ = bounds(tr, demand, 0.5, 0.5, margins, soc_schedule=schedule)
+        soc_lo = lbx[tr.slices["speed"]] ** 2
+        assert soc_lo[18] == pytest.approx(SOC_FLOOR)
+        assert soc_lo[19] == pytest.approx(margins["soc"])
+        assert soc_lo[20] == (pytest.approx(SOC_FLOOR) if method == "euler" else 0.0)
+        assert np.all(soc_lo[21:25] == 0.0) and soc_lo[30] == pytest.approx(margins["soc"])
     n_en = params.design.k3 / params.design.k2
     modes[30] = "release"
     with pytest.raises(ValueError, match="need method = 'euler'"):
         nlp.build_transcription(params, modes.astype(str), "trapezoidal")
     tr = nlp.build_transcription(params, modes.astype(str), "euler")
     lbx, ubx, _, _ = bounds(tr, demand, 0.5, 0.5, margins)
-    assert lbx[tr.slices["soc"]][30] == ubx[tr.slices["soc"]][30] == 0.0
+    assert lbx[tr.slices["speed"]][30] == ubx[tr.slices["speed"]][30] == 0.0
     modes[0:3] = "held"  # UDDS starts at rest
     tr = nlp.build_transcription(params, modes.astype(str), "euler")
     lbx, ubx, _, _ = bounds(tr, demand, 0.0, 0.5, margins)
