@@ -286,7 +286,24 @@ def config_from_dict(data: dict, root: Path | None = None) -> CodesignConfig:
         verify_dp=_dp("verify", data.get("verify", {}), {"soc_grid": 2401, "ratio_grid": 101}),
         starts=tuple(parsed))
     config.start_params()  # every start inside the bounds and through the lever screen
+    _check_grade_floor(config)
     return config
+
+
+def _check_grade_floor(config: CodesignConfig) -> None:
+    """The gradeability floor is what a car climbs, min(powertrain, tyre adhesion): the
+    co-design's steady point holds the powertrain part, and the tyre's limit does not move
+    with the design fields (not the vehicle mass), so a floor above it is refused here."""
+    c = config.constraints
+    if c.gradeability_pct is None:
+        return
+    from psfhv_opt.performance import gradeability
+
+    adhesion = gradeability(config.base, c.gradeability_speed_kmh)["adhesion_pct"]
+    if c.gradeability_pct > adhesion:
+        raise ValueError(f"constraints.gradeability_pct = {c.gradeability_pct:g} %: above the "
+                         f"tyre adhesion limit {adhesion:.1f} % at {c.gradeability_speed_kmh:g}"
+                         " km/h, so no design can climb it (docs/performance.md)")
 
 
 def load_config(path: str | Path, base_design: str | Path | None = None) -> CodesignConfig:

@@ -56,6 +56,8 @@ def test_defaults_and_dropped_constraints():
     (_config(outer={"max_rounds": 0}), "max_rounds"),
     (_config(dp={"soc_grid": 1}), "soc_grid"),
     (_config(starts=[{"name": "x", "k1": 0.5}]), "outside its bounds"),
+    # 60 % at 15 km/h: the powertrain could (67.8 %), the tyres cannot (53.1 %)
+    (_config(constraints={"gradeability_pct": 60.0}), "above the tyre adhesion limit"),
     ({"codesign": {"cycles": [{"name": "UDDS", "weight": -1}]}, "bounds": {"k1": [0.3, 0.4]}},
      "weight"),
 ])
