@@ -100,6 +100,13 @@ class NumpyNamespace:
         return np.take(values, index, mode="clip")
 
     @staticmethod
+    def fori(count: int, body, state):
+        """``state = body(i, state)`` for i in range(count) (a loop; JAX traces one body)."""
+        for i in range(count):
+            state = body(i, state)
+        return state
+
+    @staticmethod
     def min(x, axis=-1):
         return np.min(x, axis=axis)
 
@@ -275,6 +282,13 @@ class JaxNamespace:
     def take(self, values, index):
         """``values[index]`` with the index clipped into range."""
         return self._jnp.take(values, index, mode="clip")
+
+    def fori(self, count: int, body, state):
+        """``state = body(i, state)`` for i in range(count): ``jax.lax.fori_loop``, one
+        traced body however many iterations (the state's arrays keep their shapes)."""
+        import jax
+
+        return jax.lax.fori_loop(0, count, body, state)
 
     def min(self, x, axis=-1):
         return self._jnp.min(x, axis=axis)

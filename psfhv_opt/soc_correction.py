@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.simulation import SOC_TOL
@@ -53,7 +55,8 @@ def _feasible_at(value, soc: float) -> bool:
     nodes = value.nodes
     if not nodes[0] <= soc <= nodes[-1]:
         return False
-    i = min(int((soc - nodes[0]) / (nodes[1] - nodes[0])), nodes.size - 2)
+    # the cell holding soc (the nodes need not be equally spaced in SOC: docs/dp.md, "Grid")
+    i = min(max(int(np.searchsorted(nodes, soc, side="right")) - 1, 0), nodes.size - 2)
     return bool(value.values[i] < PLAUSIBLE_G and value.values[i + 1] < PLAUSIBLE_G)
 
 

@@ -1,41 +1,51 @@
 """The DP recursion of :mod:`psfhv_opt.strategies.dp`, compiled by JAX.
 
-The same problem (:class:`~psfhv_opt.strategies.dp.DPProblem`: grids, fine steps at rest
-and at the end, candidates, BIG for infeasible, the linear cost-to-go
-(``cost_to_go="linear"``; the boundary one is not compiled), exact terminal cost) and the same arithmetic, traced from the shared model
-(:mod:`psfhv_opt.compiled.model`):
+The same problem (:class:`~psfhv_opt.strategies.dp.DPProblem`: grids in the DP's state,
+fine steps at rest and at the end, the candidate set, BIG for infeasible, the exact
+terminal cost) and the same arithmetic: the candidate set of :mod:`psfhv_opt.powertrain`
+and the kernels of :mod:`psfhv_opt.kernels.dp` under ``jax.jit``:
 
 * :func:`backward` is one ``jax.lax.scan`` over the steps, from the last; each step is a
   branch of ``jax.lax.switch`` chosen by its kind (its grid, the next step's grid, at
-  rest, last), so one compiled program runs the whole cycle. The cost-to-go of every step
-  is kept on the fine grid's length (coarse steps use the first ``soc_grid`` entries).
-  The stage of a coarse moving step is evaluated one iteration ahead and reaches the
-  recursion through the loop carry; steps at rest (one evaluation per step length, their
-  demand is the same, as in the numpy recursion) and the endgame's moving steps on the
-  fine grid are evaluated before the scan. Every candidate is evaluated (no pruning):
-  infeasible ones cost BIG, so the row minima are the numpy recursion's.
+  rest, last; or padding), so one compiled program runs the whole cycle. The cost-to-go
+  between the nodes is the linear one or the boundary method's monotone cubic
+  (``cost_to_go``); the boundary method's search for the edge of the feasible set inside
+  a cell is not compiled (an edge budget of 0 cells): the scan flags every step whose
+  cost-to-go has a node without a feasible path, and the caller takes the numpy path
+  there. The cost-to-go of every step is kept on the fine grid's length (coarse steps use
+  the first ``soc_grid`` entries). The stage of a coarse moving step is evaluated one
+  iteration ahead and reaches the recursion through the loop carry; steps at rest (one
+  evaluation per step length, their demand is the same, as in the numpy recursion) and
+  the endgame's moving steps on the fine grid are evaluated before the scan. Every
+  candidate is evaluated (no pruning): infeasible ones cost BIG, so the row minima are
+  the numpy recursion's.
 * :func:`forward` is a second ``lax.scan``: at each step the candidate with the least
   stage fuel + cost-to-go at the actual SOC, in float64.
 
-The design ratios and the flywheel inertia are inputs of the compiled program, not
-constants: one compilation serves every design with the same static part
-(:func:`~psfhv_opt.compiled.model.static_base`), grids and cycle length, and
-:func:`backward_designs` maps the recursion over a batch of designs with ``jax.vmap``.
+**One program for many runs.** The design ratios and the flywheel inertia, the demand,
+the step lengths, the terminal window and the kinds of the steps are inputs of the
+compiled program, not constants; the cycle is padded to a multiple of
+:data:`STEP_BUCKET` steps (padding steps change nothing), so one compilation serves
+every design with the same static part (:func:`~psfhv_opt.compiled.model.static_base`),
+grids and bucket, and :func:`backward_designs` maps the recursion over a batch of designs
+with ``jax.vmap``. The programs are kept on disk between processes
+(:func:`psfhv_opt.compiled.enable_cache`).
 
 Agreement with the numpy recursion (tests/compiled/test_dp.py): with ``dtype="float64"``
 the cost-to-go to 1e-9 relative, the same decisions except at exact ties, the replayed
 fuel to 1e-9; with float32 (the DP's default) the rounding of XLA's own log, power and
-fused arithmetic differs from numpy's, and the fuel and the value at the initial SOC agree
-to 2e-3 (docs/assumptions.md, "Compiled path").
+fused arithmetic differs from numpy's (docs/assumptions.md, "Compiled path").
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
 
-from psfhv_opt.compiled import model, require_jax
+from psfhv_opt import powertrain as pt
+from psfhv_opt.compiled import enable_cache, model, require_jax, run_program
 from psfhv_opt.components.road_load import grade_angle_rad, road_demand
 from psfhv_opt.kernels import dp as kernels
 from psfhv_opt.kernels.dp import BIG
@@ -44,36 +54,66 @@ from psfhv_opt.params import PSFHV
 jax, jnp = require_jax()
 XP = model.XP
 
-__all__ = ["Layout", "layout", "wheel_inputs", "backward", "backward_designs", "forward",
-           "forward_decisions", "stage_function"]
+__all__ = ["STEP_BUCKET", "KINDS", "kinds_of", "Layout", "layout", "wheel_inputs", "backward",
+           "backward_designs", "forward", "forward_decisions", "stage_function"]
+
+#: The cycle's steps are padded to a multiple of this, so that cycles of other lengths
+#: reuse one compiled program (padding steps cost a loop iteration each).
+STEP_BUCKET = 512
+#: Every kind of step: (grid of step k is fine, grid of step k + 1 is fine, at rest, last
+#: step). A program carries every kind its problem's options allow (:func:`kinds_of`),
+#: whatever its cycle holds, so that other cycles reuse it; padding steps come last.
+KINDS = tuple(itertools.product((False, True), repeat=4))
+
+
+def kinds_of(fine_at_rest: bool, endgame: bool) -> tuple:
+    """The kinds of step that problems with these options can have: with ``fine_at_rest``
+    the steps at rest are on the fine grid; other steps on the fine grid are the endgame's,
+    which runs to the end; with an ``endgame`` the last step ends on the fine grid, else
+    on the coarse one."""
+    out = []
+    for fine, fine_next, at_rest, last in KINDS:
+        if fine_at_rest and at_rest and not fine:
+            continue
+        if fine and not at_rest and not (endgame and fine_next):
+            continue
+        if last and fine_next != endgame:
+            continue
+        if last and endgame and not fine:
+            continue
+        out.append((fine, fine_next, at_rest, last))
+    return tuple(out)
 
 
 @dataclass(frozen=True)
 class Layout:
-    """The static part of a compiled DP: everything but the design values and the demand.
+    """The static part of a compiled DP: everything that is not an input of the program
+    (the design values, the demand, the terminal window and the kinds of the steps are).
 
-    ``kinds`` lists the distinct (grid of step k is fine, grid of step k + 1 is fine, at
-    rest, last step) of the cycle, ``rest_keys`` the distinct (step length [s], fine grid)
-    of its steps at rest.
+    ``rest_fine`` says, per distinct step length at rest (:attr:`Steps.rest_dt_s`),
+    whether those steps live on the fine grid; ``fine_moving`` is the number of moving
+    steps on the fine grid (the endgame's) the program has room for.
     """
 
     base: PSFHV
     soc_grid: int
     fine_grid: int
     ratio_grid: int
-    soc_min: float
-    soc_max: float
-    soc_final: float
-    window_half_width: float
-    soc_penalty_g: float
+    state_min: float  # the grids' range in the DP's state (DPProblem.to_soc)
+    state_max: float
+    state: str  # the DP's state: "uniform" (SOC) or "speed" (sqrt(SOC))
+    cost_to_go: str  # "linear" or "boundary" (the monotone cubic on whole cells)
     dtype: str
-    kinds: tuple
-    rest_keys: tuple
+    steps: int  # the padded number of steps (a multiple of STEP_BUCKET)
+    rest_fine: tuple
+    fine_moving: int
+    kinds: tuple  # kinds_of(...): the branches of the program; padding is len(kinds)
 
-    def soc_nodes(self, fine: bool) -> np.ndarray:
-        """The coarse or the fine SOC grid [-] (float64), as the numpy problem builds it."""
+    def grid(self, fine: bool) -> np.ndarray:
+        """The coarse or the fine grid in the state (float64), as the numpy problem builds
+        it."""
         count = self.fine_grid if fine else self.soc_grid
-        return np.linspace(self.soc_min, self.soc_max, count)
+        return np.linspace(self.state_min, self.state_max, count)
 
     def ratio_grid_nodes(self) -> np.ndarray:
         """The CVT ratio candidates [-] (float64)."""
@@ -81,81 +121,134 @@ class Layout:
         return np.linspace(design.n_min, design.n_max, self.ratio_grid)
 
     def nodes(self, fine: bool, dtype) -> jnp.ndarray:
-        return jnp.asarray(self.soc_nodes(fine).astype(dtype))
+        return jnp.asarray(self.grid(fine).astype(dtype))
 
     def ratio_nodes(self, dtype) -> jnp.ndarray:
         return jnp.asarray(self.ratio_grid_nodes().astype(dtype))
 
-    def terminal_cost_g(self, soc):
-        """The numpy recursion's terminal cost [g] (linear penalty outside the window)."""
-        return kernels.window_penalty_g(soc, self.soc_final, self.window_half_width,
-                                        self.soc_penalty_g, xp=XP)
+    def terminal_cost_g(self, x, window):
+        """The numpy recursion's terminal cost [g] at the final state: linear penalty
+        outside the window ``window`` = (final SOC [-], half-width [-], penalty [g])."""
+        soc_final, half_width, penalty = window
+        return kernels.window_penalty_g(kernels.state_to_soc(x, self.state), soc_final,
+                                        half_width, penalty, xp=XP)
 
-    def candidates(self, dtype) -> "model.pt.CandidateSet":
+    def between_nodes(self, values):
+        """What the cost-to-go between the nodes of one step's node ``values`` needs: the
+        values themselves (linear), or the boundary method's monotone cubic on the whole
+        cells, its four coefficients per cell side by side (S, 4) (one gather per state),
+        in float64 from the node values and stored in their dtype, as the numpy
+        BoundaryCostToGo keeps them. Computed once per step on the fine grid's length (a
+        coarse grid's values padded with BIG give its cells). The cells' feasible
+        weights are not needed here: a cell with an infeasible lower node holds BIG, and
+        one with only its lower node feasible (an edge) makes the caller fall back."""
+        if self.cost_to_go == "linear":
+            return values
+        a, b, c, d, _, _ = kernels.cubic_cells(values.astype(jnp.float64), xp=XP)
+        return jnp.stack([a, b, c, d], axis=-1).astype(values.dtype)
+
+    def to_go(self, cells, index, weight, dtype=None):
+        """The cost-to-go at located states from :meth:`between_nodes`' ``cells``, in
+        ``dtype`` (default their dtype)."""
+        if self.cost_to_go == "linear":
+            return kernels.interpolate(cells, index, weight, dtype, xp=XP)
+        coef = jnp.take(cells, index, axis=0, mode="clip")
+        if dtype is not None:
+            coef = coef.astype(dtype)
+        a, b, c, d = (coef[..., i] for i in range(4))
+        return a + weight * (b + weight * (c + weight * d))
+
+    def candidates(self, dtype) -> pt.CandidateSet:
         """The candidate set on the ratio nodes in ``dtype``."""
         return model.candidate_set(self.base, self.ratio_nodes(dtype))
 
 
 @dataclass(frozen=True)
-class _Steps:
-    """Per step (numpy): the index of its kind in ``Layout.kinds``, its row in the table
-    of stages at rest or on the fine grid (0 for coarse moving steps), whether it is a
-    coarse moving step; and the moving steps on the fine grid."""
+class Steps:
+    """The inputs of a compiled DP that describe its steps, padded to ``Layout.steps``
+    (numpy): each step's kind (an index into ``Layout.kinds``, padding
+    ``len(Layout.kinds)``), its row in the table of stages at rest or on the fine grid (0 for
+    coarse moving steps), whether it is a coarse moving step; the moving steps on the
+    fine grid (padded with step 0); the distinct step lengths [s] at rest (padded with
+    1 s); the terminal window (final SOC [-], half-width [-], penalty [g per unit SOC])."""
 
+    n_steps: int
     kind_index: np.ndarray
     table_index: np.ndarray
     coarse_moving: np.ndarray
-    fine_moving: tuple
+    fine_moving: np.ndarray
+    rest_dt_s: np.ndarray
+    window: np.ndarray
 
 
-def layout(problem) -> tuple[Layout, _Steps]:
-    """The :class:`Layout` of a :class:`~psfhv_opt.strategies.dp.DPProblem` and its steps."""
+def layout(problem) -> tuple[Layout, Steps]:
+    """The :class:`Layout` of a :class:`~psfhv_opt.strategies.dp.DPProblem` and its
+    :class:`Steps`."""
     model.check_supported(problem.params)
     n, fine, rest, dt = problem.n_steps, problem.fine_steps, problem.at_rest, problem.demand.dt_s
-    step_kinds = [(bool(fine[k]), bool(fine[k + 1]), bool(rest[k]), k == n - 1) for k in range(n)]
-    kinds = tuple(sorted(set(step_kinds)))
+    padded = STEP_BUCKET * -(-n // STEP_BUCKET)
+    endgame = bool(fine[n])
+    fine_at_rest = bool(np.all(np.asarray(fine[:n])[np.asarray(rest, dtype=bool)]))
+    kinds = kinds_of(fine_at_rest, endgame)
+    step_kinds = [(bool(fine[k]), bool(fine[k + 1]), bool(rest[k]), k == n - 1)
+                  for k in range(n)]
+    if not set(step_kinds) <= set(kinds):  # a problem built by hand: its own kinds
+        kinds = tuple(sorted(set(kinds) | set(step_kinds)))
+    kind_index = np.full(padded, len(kinds), dtype=np.int32)
+    kind_index[:n] = [kinds.index(kind) for kind in step_kinds]
     step_rest = [(float(dt[k]), bool(fine[k])) if rest[k] else None for k in range(n)]
-    rest_keys = tuple(sorted({key for key in step_rest if key is not None}))
-    spec = Layout(base=model.static_base(problem.params), soc_grid=int(problem.soc_nodes.size),
-                  fine_grid=int(problem.endgame_nodes.size),
+    rest_keys = sorted({key for key in step_rest if key is not None}) or [(1.0, True)]
+    fine_moving = [k for k in range(n) if fine[k] and not rest[k]]
+    room = max(1, int(problem.endgame_steps), len(fine_moving))
+    spec = Layout(base=model.static_base(problem.params), soc_grid=int(problem.grid_nodes.size),
+                  fine_grid=int(problem.endgame_grid.size),
                   ratio_grid=int(problem.ratio_nodes.size),
-                  soc_min=float(problem.soc_nodes[0]), soc_max=float(problem.soc_nodes[-1]),
-                  soc_final=float(problem.soc_final),
-                  window_half_width=float(problem.window_half_width),
-                  soc_penalty_g=float(problem.soc_penalty_g),
-                  dtype=np.dtype(problem.dtype).name, kinds=kinds, rest_keys=rest_keys)
-    for name, got, want in (("soc_nodes", spec.soc_nodes(False), problem.soc_nodes),
-                            ("endgame_nodes", spec.soc_nodes(True), problem.endgame_nodes),
+                  state_min=float(problem.grid_nodes[0]),
+                  state_max=float(problem.grid_nodes[-1]), state=problem.state,
+                  cost_to_go=problem.cost_to_go, dtype=np.dtype(problem.dtype).name,
+                  steps=padded, rest_fine=tuple(f for _, f in rest_keys), fine_moving=room,
+                  kinds=kinds)
+    for name, got, want in (("grid_nodes", spec.grid(False), problem.grid_nodes),
+                            ("endgame_grid", spec.grid(True), problem.endgame_grid),
                             ("ratio_nodes", spec.ratio_grid_nodes(), problem.ratio_nodes)):
         if not np.array_equal(got, want):
             raise ValueError(f"DPProblem.{name}: the compiled DP supports equally spaced grids "
                              "only; use the numpy path")
-    kind_index = np.array([kinds.index(kind) for kind in step_kinds], dtype=np.int32)
-    fine_moving = tuple(k for k in range(n) if fine[k] and not rest[k])
-    table_index = np.zeros(n, dtype=np.int32)
+    table_index = np.zeros(padded, dtype=np.int32)
     for k in range(n):
         if rest[k]:
             table_index[k] = rest_keys.index(step_rest[k])
         elif fine[k]:
             table_index[k] = fine_moving.index(k)
-    coarse_moving = ~np.asarray(fine[:n], dtype=bool) & ~np.asarray(rest, dtype=bool)
-    return spec, _Steps(kind_index, table_index, coarse_moving, fine_moving)
+    coarse_moving = np.zeros(padded, dtype=bool)
+    coarse_moving[:n] = ~np.asarray(fine[:n], dtype=bool) & ~np.asarray(rest, dtype=bool)
+    fine_index = np.zeros(room, dtype=np.int32)
+    fine_index[:len(fine_moving)] = fine_moving
+    window = np.array([problem.soc_final, problem.window_half_width, problem.soc_penalty_g])
+    return spec, Steps(n, kind_index, table_index, coarse_moving, fine_index,
+                       np.array([dt_s for dt_s, _ in rest_keys]), window)
 
 
-def wheel_inputs(params: PSFHV, cycle) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def wheel_inputs(params: PSFHV, cycle, steps: int | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-step wheel speed [rad/s], wheel torque [N m] and step length [s] (float64): the
-    design-independent demand; the compiled programs apply the final drive themselves."""
+    design-independent demand; the compiled programs apply the final drive themselves.
+    ``steps`` pads them (at rest, 1 s steps) to that many."""
     road = road_demand(params.vehicle, cycle.step_speed_mps, cycle.step_accel_mps2,
                        grade_angle_rad(cycle.step_grade_percent))
     shape = np.shape(cycle.step_speed_mps)
     full = lambda x: np.broadcast_to(np.asarray(x, dtype=float), shape).copy()  # noqa: E731
-    return full(road.omega_wheel_rad_s), full(road.torque_wheel_nm), full(cycle.dt_s)
+    out = full(road.omega_wheel_rad_s), full(road.torque_wheel_nm), full(cycle.dt_s)
+    if steps is None:
+        return out
+    pad = steps - shape[0]
+    return tuple(np.concatenate([a, np.full(pad, fill)]) for a, fill in zip(out, (0.0, 0.0, 1.0)))
 
 
-def _locate(spec: Layout, fine: bool, soc, dtype):
-    """In-grid mask, lower node index and weight of ``soc`` on the coarse or fine grid
-    (:func:`psfhv_opt.kernels.dp.locate`)."""
-    return kernels.locate(spec.soc_nodes(fine), soc, dtype)
+def _locate(spec: Layout, fine: bool, x, dtype):
+    """In-grid mask, lower node index and weight of the states ``x`` on the coarse or fine
+    grid (:func:`psfhv_opt.kernels.dp.locate`)."""
+    return kernels.locate(spec.grid(fine), x, dtype)
 
 
 def _stage(spec: Layout, params, fine: bool, at_rest: bool, omega_c3, torque_c3, dt_s,
@@ -163,31 +256,38 @@ def _stage(spec: Layout, params, fine: bool, at_rest: bool, omega_c3, torque_c3,
     """Stage data of one step on its grid: per part of the candidate set (engine on at
     every ratio node, engine off with regen 1 and 0, engine on with the flywheel held at
     the step's held ratios ``n_held`` (H,)) the fuel [g] (BIG where infeasible) and the
-    next SOC [-] (exactly 0 for the held part, as in
-    :func:`psfhv_opt.strategies.dp.stages.held_part`). ``omega_c2_start`` (R,)
-    [rad/s]: the start from rest per ratio node, read at SOC 0.
+    next state (of the next SOC, :func:`psfhv_opt.kernels.dp.soc_to_state`).
+    ``omega_c2_start`` (R,) [rad/s]: the start from rest per ratio node, read at SOC 0.
 
-    At rest only the least-fuel feasible ratio is kept (tau = 0, so every ratio gives the
-    same next SOC), as in the numpy recursion; with standstill charging (A16) the ratios
-    give different next SOCs, and all are kept.
+    The held candidates all end at rest (state 0 exactly, as in
+    :func:`psfhv_opt.strategies.dp.stages.held_part`) from every SOC the flywheel brake can
+    stop, with a fuel that does not depend on the SOC: they are one column here, the
+    least-fuel held ratio of the step (the same row minima as every ratio). At rest only
+    the least-fuel feasible ratio is kept (tau = 0, so every ratio gives the same next
+    SOC), as in the numpy recursion; with standstill charging (A16) the ratios give
+    different next SOCs, and all are kept.
     """
     nodes = spec.nodes(fine, dtype)[:, None]
+    soc = kernels.state_to_soc(nodes, spec.state)
     big = dtype(BIG)
-    on, off, held = spec.candidates(dtype).evaluate(
-        params, omega_c3, torque_c3, dt_s, nodes, held_n=n_held,
-        omega_start=omega_c2_start[None, :], xp=XP)
+    cset = spec.candidates(dtype)
+    on = cset.engine_on(params, omega_c3, torque_c3, soc, omega_c2_start[None, :], xp=XP)
     feasible = on.feasible
-    fuel, soc_next = on.fuel_rate_g_s * dt_s, nodes + on.soc_rate_per_s * dt_s
+    fuel, soc_next = on.fuel_rate_g_s * dt_s, soc + on.soc_rate_per_s * dt_s
     if at_rest and not spec.base.vehicle.standstill_charging:
         best = jnp.argmin(jnp.where(feasible, fuel, big), axis=-1)[:, None]
         feasible, fuel, soc_next = (jnp.take_along_axis(a, best, axis=-1)
                                     for a in (feasible, fuel, soc_next))
-    off_next = nodes + off.soc_rate_per_s * dt_s
+    off = cset.engine_off(params, omega_c3, torque_c3, soc, xp=XP)
+    off_next = soc + off.soc_rate_per_s * dt_s
     off_fuel = jnp.where(jnp.broadcast_to(off.feasible, off_next.shape), dtype(0.0), big)
-    held_ok = jnp.broadcast_to(held.feasible, (nodes.shape[0], n_held.shape[0]))
-    held_fuel = jnp.where(held_ok, held.fuel_rate_g_s * dt_s, big)
-    return (jnp.where(feasible, fuel, big), soc_next, off_fuel, off_next, held_fuel,
-            jnp.zeros(held_fuel.shape, dtype))
+    held_fuel, _, engine_ok = cset.held_engine(params, omega_c3, torque_c3, n_held, xp=XP)
+    held_best = jnp.min(jnp.where(engine_ok, held_fuel * dt_s, big))
+    brake_ok, _ = pt.flywheel_brake(params, soc, dt_s, xp=XP)
+    held_cost = jnp.where(brake_ok, held_best, big)
+    state = lambda x: kernels.soc_to_state(x, spec.state, xp=XP)  # noqa: E731
+    return (jnp.where(feasible, fuel, big), state(soc_next), off_fuel, state(off_next),
+            held_cost, jnp.zeros(held_cost.shape, dtype))
 
 
 def _step_inputs(spec: Layout, params64, omega_c3, torque_c3, dt_s, dtype):
@@ -206,32 +306,34 @@ def _pad_rows(stage, rows: int):
                  for a in stage)
 
 
-def _tables(spec: Layout, params, fine_steps, fine_inputs, rest_inputs, dtype):
+def _tables(spec: Layout, params, params64, fine_inputs, rest_dt_s, dtype):
     """Stages that do not change along the cycle or are few, evaluated before the scan:
-    per rest key the stage at rest (``rest_inputs``: its held ratios and starts from
-    rest), and the stage of every moving step on the fine grid (the endgame); padded to
-    the fine grid's rows. Both are materialised arrays, so the recursion's gathers read
-    their indices from memory."""
-    rest = [_pad_rows(_stage(spec, params, fine, True, 0.0, 0.0, dtype(dt), *extra, dtype),
-                      spec.fine_grid) for (dt, fine), extra in zip(spec.rest_keys, rest_inputs)]
-    rest = tuple(jnp.stack(parts) for parts in zip(*rest)) if rest else None
-    moving_fine = None
-    if fine_steps:
-        moving_fine = jax.vmap(lambda w3, t3, dt, n_held, start: _stage(
-            spec, params, True, False, w3, t3, dt, n_held, start, dtype))(*fine_inputs)
+    per step length at rest the stage at rest, and the stage of every moving step on the
+    fine grid (the endgame); padded to the fine grid's rows. Both are materialised
+    arrays, so the recursion's gathers read their indices from memory."""
+    rest = []
+    for i, fine in enumerate(spec.rest_fine):
+        dt = rest_dt_s[i]
+        extra = _step_inputs(spec, params64, 0.0, 0.0, dt, dtype)
+        rest.append(_pad_rows(_stage(spec, params, fine, True, 0.0, 0.0, dt.astype(dtype),
+                                     *extra, dtype), spec.fine_grid))
+    rest = tuple(jnp.stack(parts) for parts in zip(*rest))
+    moving_fine = jax.vmap(lambda w3, t3, dt, n_held, start: _stage(
+        spec, params, True, False, w3, t3, dt, n_held, start, dtype))(*fine_inputs)
     return rest, moving_fine
 
 
-def _branch(spec: Layout, kind: tuple, tables):
+def _branch(spec: Layout, kind: tuple, tables, window):
     """The backward step of one kind: the cost-to-go [g] at the nodes of step k (padded to
-    the fine grid's length with BIG) from that of step k + 1 and the step's stage."""
+    the fine grid's length with BIG) from that of step k + 1 and the step's stage, and
+    whether a node has no feasible path."""
     fine, fine_next, at_rest, last = kind
     count, count_next = (spec.fine_grid if f else spec.soc_grid for f in (fine, fine_next))
     rest, moving_fine = tables
     dtype = jnp.dtype(spec.dtype).type
     big = dtype(BIG)
 
-    def step(values_next, coarse_stage, table_index):
+    def step(cells_next, coarse_stage, table_index):
         if at_rest:
             stage = tuple(a[table_index, :count] for a in rest)
         elif fine:
@@ -239,23 +341,36 @@ def _branch(spec: Layout, kind: tuple, tables):
         else:
             stage = coarse_stage
         parts = []
-        for fuel, soc_next in zip(stage[0::2], stage[1::2]):  # the parts of the stage
-            inside, index, weight = _locate(spec, fine_next, soc_next, dtype)
-            parts.append((jnp.where(inside, fuel, big), index, weight, soc_next, None))
+        for fuel, x_next in zip(stage[0::2], stage[1::2]):  # the parts of the stage
+            inside, index, weight = _locate(spec, fine_next, x_next, dtype)
+            parts.append((jnp.where(inside, fuel, big), index, weight, x_next, None))
         if last:
-            def to_go(_index, _weight, soc_next):
-                return spec.terminal_cost_g(soc_next).astype(dtype)
+            def to_go(_index, _weight, x_next):
+                # the window in the working precision, as numpy rounds Python floats
+                return spec.terminal_cost_g(x_next, window.astype(dtype)).astype(dtype)
         else:
-            def to_go(index, weight, _soc_next):
-                return kernels.interpolate(values_next[:count_next], index, weight, xp=XP)
+            def to_go(index, weight, _x_next):
+                return spec.to_go(cells_next, index, weight)
         best = kernels.step_values(parts, to_go, dtype, xp=XP)
-        return jnp.concatenate([best, jnp.full(spec.fine_grid - count, big, dtype)])
+        # a node without a feasible path: the numpy boundary cost-to-go would search its
+        # cells' edges, which this program does not (the caller falls back to numpy)
+        edges = jnp.any(best >= kernels.FEASIBLE_BELOW)
+        return jnp.concatenate([best, jnp.full(spec.fine_grid - count, big, dtype)]), edges
+
+    return step
+
+
+def _padding_branch(spec: Layout):
+    dtype = jnp.dtype(spec.dtype).type
+
+    def step(_cells_next, _coarse_stage, _table_index):
+        return jnp.full(spec.fine_grid, dtype(BIG), dtype), jnp.asarray(False)
 
     return step
 
 
 def _backward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, kind_index,
-                   table_index, coarse_moving, fine_moving_steps, values_end):
+                   table_index, coarse_moving, fine_index, rest_dt_s, window):
     """The scan. Each iteration consumes the coarse stage of its step from the carry and
     evaluates the stage of the step before it (software pipelining): the stage reaches the
     recursion as a loop-carried array, so XLA cannot fuse the model into the gathers of
@@ -266,18 +381,18 @@ def _backward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, kind_i
     omega_c3, torque_c3 = model.c3_demand(params64, omega_wheel, torque_wheel)
     held_n, start = _step_inputs(spec, params64, omega_c3[:, None], torque_c3[:, None],
                                  dt_s[:, None], dtype)
-    rest_inputs = [_step_inputs(spec, params64, 0.0, 0.0, dt, dtype) for dt, _ in spec.rest_keys]
-    omega_c3, torque_c3, dt_s = (a.astype(dtype) for a in (omega_c3, torque_c3, dt_s))
-    fine_index = np.asarray(fine_moving_steps, dtype=int)
-    fine_inputs = tuple(a[fine_index] for a in (omega_c3, torque_c3, dt_s, held_n, start))
-    tables = _tables(spec, params, len(fine_moving_steps), fine_inputs, rest_inputs, dtype)
-    branches = [_branch(spec, kind, tables) for kind in spec.kinds]
+    omega_c3, torque_c3, dt_c = (a.astype(dtype) for a in (omega_c3, torque_c3, dt_s))
+    fine_inputs = tuple(a[fine_index] for a in (omega_c3, torque_c3, dt_c, held_n, start))
+    tables = _tables(spec, params, params64, fine_inputs, rest_dt_s, dtype)
+    branches = [_branch(spec, kind, tables, window) for kind in spec.kinds]
+    branches.append(_padding_branch(spec))
 
     def coarse_stage(w3, t3, dt, n_held, omega_start):
         return _stage(spec, params, False, False, w3, t3, dt, n_held, omega_start, dtype)
 
-    empty = jax.tree_util.tree_map(lambda a: jnp.full(a.shape, BIG, a.dtype), jax.eval_shape(
-        coarse_stage, omega_c3[0], torque_c3[0], dt_s[0], held_n[0], start[0]))
+    rows = spec.soc_grid
+    empty = tuple(jnp.full((rows, width), BIG, dtype)
+                  for width in (spec.ratio_grid, spec.ratio_grid, 2, 2, 1, 1))
 
     def stage_or_empty(compute, *inputs):
         return jax.lax.cond(compute, coarse_stage, lambda *_: empty, *inputs)
@@ -285,82 +400,80 @@ def _backward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, kind_i
     # The stage of step k - 1 (for k = 0: nothing), computed while step k recurses.
     previous = lambda a: jnp.concatenate([a[:1] * 0, a[:-1]])  # noqa: E731
     xs = (kind_index, table_index, previous(coarse_moving), previous(omega_c3),
-          previous(torque_c3), previous(dt_s), previous(held_n), previous(start))
+          previous(torque_c3), previous(dt_c), previous(held_n), previous(start))
 
     def body(carry, x):
-        values_next, stage = carry
+        cells_next, stage = carry
         kind, index, compute, *inputs = x
-        values = jax.lax.switch(kind, branches, values_next, stage, index)
-        return (values, stage_or_empty(compute, *inputs)), values
+        values, edges = jax.lax.switch(kind, branches, cells_next, stage, index)
+        return ((spec.between_nodes(values), stage_or_empty(compute, *inputs)),
+                (values, edges))
 
-    last = len(dt_s) - 1
+    last = dt_c.shape[0] - 1
     first_stage = stage_or_empty(coarse_moving[last], omega_c3[last], torque_c3[last],
-                                 dt_s[last], held_n[last], start[last])
-    _, values = jax.lax.scan(body, (values_end.astype(dtype), first_stage), xs, reverse=True)
-    return values
+                                 dt_c[last], held_n[last], start[last])
+    # read by padding steps only (the last step reads the terminal cost)
+    cells_end = spec.between_nodes(jnp.full(spec.fine_grid, BIG, dtype))
+    _, (values, edges) = jax.lax.scan(body, (cells_end, first_stage), xs, reverse=True)
+    return values, edges
 
 
 def _backward_designs_impl(spec: Layout, designs, *args):
-    *inputs, fine_moving, values_end = args
-    return jax.vmap(lambda design: _backward_impl(spec, design, *inputs, fine_moving,
-                                                  values_end))(designs)
+    return jax.vmap(lambda design: _backward_impl(spec, design, *args))(designs)
 
 
-_backward_jit = jax.jit(_backward_impl, static_argnums=(0, 8))
-_backward_designs_jit = jax.jit(_backward_designs_impl, static_argnums=(0, 8))
+_backward_jit = jax.jit(_backward_impl, static_argnums=0)
+_backward_designs_jit = jax.jit(_backward_designs_impl, static_argnums=0)
 
 
-def _inputs(problem, spec: Layout, cycle):
+def _check_cycle(problem, cycle) -> None:
     if cycle.n_steps != problem.n_steps:
         raise ValueError(f"cycle has {cycle.n_steps} steps, the DP problem {problem.n_steps}: "
                          "pass the cycle the problem was built from")
-    omega_wheel, torque_wheel, dt_s = wheel_inputs(problem.params, cycle)
-    end = problem.terminal_cost_g(problem.nodes_at(problem.n_steps)).astype(problem.dtype)
-    values_end = np.full(spec.fine_grid, BIG, dtype=problem.dtype)
-    values_end[:end.size] = end
-    return omega_wheel, torque_wheel, dt_s, values_end
 
 
-def _linear_only(problem) -> None:
-    if problem.cost_to_go != "linear":
-        # the boundary cost-to-go's edge search has data-dependent shapes (edge cells,
-        # islands), so the one-scan program carries the linear one only
-        raise ValueError(f"cost_to_go = {problem.cost_to_go!r}: the compiled scan implements "
-                         "cost_to_go='linear'; for 'boundary' use "
-                         "strategies.dp.jax_backend.backward_boundary")
+def _step_arguments(problem, spec: Layout, steps: Steps, cycle) -> tuple:
+    _check_cycle(problem, cycle)
+    return (*wheel_inputs(problem.params, cycle, spec.steps), steps.kind_index,
+            steps.table_index, steps.coarse_moving, steps.fine_moving, steps.rest_dt_s,
+            steps.window)
 
 
-def backward(problem, cycle, design=None) -> np.ndarray:
-    """Cost-to-go [g] of steps 0 .. n_steps - 1, shape (n_steps, fine_grid) in the
-    problem's dtype: row k holds step k's grid (:meth:`DPProblem.nodes_at`) first, then
-    BIG. ``design`` overrides :func:`~psfhv_opt.compiled.model.design_vector` of the
-    problem's parameters (the same static part). Linear cost-to-go only."""
-    _linear_only(problem)
+def backward(problem, cycle, design=None) -> tuple[np.ndarray, np.ndarray]:
+    """The backward scan: the cost-to-go [g] of steps 0 .. n_steps - 1, shape
+    (n_steps, fine_grid) in the problem's dtype (row k holds step k's grid,
+    :meth:`DPProblem.nodes_at`, first, then BIG), and per step whether a node of it has
+    no feasible path (bool, (n_steps,)): with the boundary cost-to-go the numpy
+    recursion searches the cells next to such a node for the edge of the feasible set,
+    which this program does not (its edge budget is 0 cells), so a caller takes the
+    numpy path when any step has one. ``design`` overrides
+    :func:`~psfhv_opt.compiled.model.design_vector` of the problem's parameters (the same
+    static part)."""
     spec, steps = layout(problem)
     design = model.design_vector(problem.params) if design is None else np.asarray(design, float)
-    omega_wheel, torque_wheel, dt_s, values_end = _inputs(problem, spec, cycle)
+    arguments = _step_arguments(problem, spec, steps, cycle)
+    enable_cache()
     with jax.enable_x64(True):
-        values = _backward_jit(spec, design, omega_wheel, torque_wheel, dt_s, steps.kind_index,
-                               steps.table_index, steps.coarse_moving, steps.fine_moving,
-                               values_end)
-        return np.asarray(values)
+        values, edges = run_program("dp_backward", _backward_jit, spec, design, *arguments)
+        n = problem.n_steps
+        return np.asarray(values[:n]), np.asarray(edges[:n])
 
 
-def backward_designs(problem, cycle, designs) -> np.ndarray:
+def backward_designs(problem, cycle, designs) -> tuple[np.ndarray, np.ndarray]:
     """:func:`backward` for a batch of designs (shape (D, 6)) in one vmapped program;
-    returns shape (D, n_steps, fine_grid)."""
-    _linear_only(problem)
+    returns the values (D, n_steps, fine_grid) and the edge flags (D, n_steps)."""
     spec, steps = layout(problem)
-    omega_wheel, torque_wheel, dt_s, values_end = _inputs(problem, spec, cycle)
+    arguments = _step_arguments(problem, spec, steps, cycle)
+    enable_cache()
     with jax.enable_x64(True):
-        values = _backward_designs_jit(spec, np.asarray(designs, dtype=float), omega_wheel,
-                                       torque_wheel, dt_s, steps.kind_index, steps.table_index,
-                                       steps.coarse_moving, steps.fine_moving, values_end)
-        return np.asarray(values)
+        values, edges = _backward_designs_jit(spec, np.asarray(designs, dtype=float),
+                                              *arguments)
+        n = problem.n_steps
+        return np.asarray(values[:, :n]), np.asarray(edges[:, :n])
 
 
 def _forward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, next_fine, last,
-                  values_next, soc_initial):
+                  values_next, soc_initial, window):
     f64 = jnp.float64
     params = model.traced_params(spec.base, design)
     omega_c3, torque_c3 = model.c3_demand(params, omega_wheel, torque_wheel)
@@ -382,20 +495,24 @@ def _forward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, next_fi
         soc_next = jnp.concatenate([soc_now + on.soc_rate_per_s * dt,
                                     soc_now + off.soc_rate_per_s * dt,
                                     jnp.zeros(n_held.shape, f64)])
-        located = [_locate(spec, fine, soc_next, f64) for fine in (False, True)]
+        x_next = kernels.soc_to_state(soc_next, spec.state, xp=XP)
+        located = [_locate(spec, fine, x_next, f64) for fine in (False, True)]
         inside, index, weight = (jnp.where(fine_next, fine_part, coarse_part)
                                  for coarse_part, fine_part in zip(*located))
-        # the row holds the step's grid first, then BIG: a state on the grid reads its
-        # own cell (its top node with weight 0)
-        to_go = jnp.where(is_last, spec.terminal_cost_g(soc_next),
-                          jnp.where(inside, kernels.interpolate(values, index, weight, f64,
-                                                                xp=XP), BIG))
-        best = XP.argmin(fuel + to_go)
-        return soc_next[best], (best, soc_next[best])
+        to_go = jnp.where(inside, spec.to_go(spec.between_nodes(values), index, weight, f64),
+                          BIG)
+        to_go = jnp.where(is_last, spec.terminal_cost_g(x_next, window), to_go)
+        total = fuel + to_go
+        best = XP.argmin(total)
+        # no candidate reaches the next step's feasible set though some is feasible: the
+        # state lies in a band the cost-to-go between the nodes does not see
+        stranded = (total[best] >= kernels.FEASIBLE_BELOW) & jnp.any(
+            fuel < kernels.FEASIBLE_BELOW)
+        return soc_next[best], (best, soc_next[best], stranded)
 
     xs = (omega_c3, torque_c3, dt_s, held_n, start, next_fine, last, values_next)
-    _, (best, soc) = jax.lax.scan(body, jnp.asarray(soc_initial, f64), xs)
-    return best, soc
+    _, (best, soc, stranded) = jax.lax.scan(body, jnp.asarray(soc_initial, f64), xs)
+    return best, soc, stranded
 
 
 _forward_jit = jax.jit(_forward_impl, static_argnums=0)
@@ -403,30 +520,39 @@ _forward_jit = jax.jit(_forward_impl, static_argnums=0)
 
 def forward_decisions(problem, cycle, values: np.ndarray, soc_initial: float, design=None):
     """Policy from the cost-to-go at the actual SOC (float64), as the numpy
-    ``policy.decisions`` without its stranded count: returns (engine_on, n_ratio,
-    regen_fraction, flywheel_held, soc), soc of length n_steps + 1, n_ratio nan where the
-    engine is off and the held ratio where the flywheel is held. ``values`` is
-    :func:`backward`'s array (linear cost-to-go)."""
-    _linear_only(problem)
-    spec, _ = layout(problem)
+    ``policy.decisions``: returns (engine_on, n_ratio, regen_fraction, flywheel_held, soc,
+    stranded), soc of length n_steps + 1, n_ratio nan where the engine is off and the held
+    ratio where the flywheel is held, stranded the number of steps at which no candidate
+    reached the next step's feasible set (the check for bands inside cells whose two
+    nodes are feasible: the numpy policy then steers to the nearest feasible state, this
+    one only counts). ``values`` is :func:`backward`'s values."""
+    spec, steps = layout(problem)
+    _check_cycle(problem, cycle)
     design = model.design_vector(problem.params) if design is None else np.asarray(design, float)
-    omega_wheel, torque_wheel, dt_s, values_end = _inputs(problem, spec, cycle)
-    n = problem.n_steps
-    values_next = np.concatenate([np.asarray(values)[1:], values_end[None, :]])
-    last = np.arange(n) == n - 1
+    n, padded = problem.n_steps, spec.steps
+    values_next = np.full((padded, spec.fine_grid), BIG, dtype=problem.dtype)
+    values_next[:n - 1] = np.asarray(values)[1:]
+    next_fine = np.zeros(padded, dtype=bool)
+    next_fine[:n] = problem.fine_steps[1:]
+    last = np.arange(padded) == n - 1
+    enable_cache()
     with jax.enable_x64(True):
-        best, soc = _forward_jit(spec, design, omega_wheel, torque_wheel, dt_s,
-                                 problem.fine_steps[1:], last, values_next, float(soc_initial))
-        best, soc = np.asarray(best), np.asarray(soc)
+        best, soc, stranded = run_program("dp_forward", _forward_jit, spec, design,
+                                          *wheel_inputs(problem.params, cycle, padded),
+                                          next_fine, last, values_next,
+                                          np.float64(soc_initial), steps.window)
+        best, soc = np.asarray(best)[:n], np.asarray(soc)[:n]
+        stranded = int(np.count_nonzero(np.asarray(stranded)[:n]))
     engine_on, n_ratio, regen, held = problem.candidate_set().decode(best, problem.held_ratios)
-    return engine_on, n_ratio, regen, held, np.concatenate([[float(soc_initial)], soc])
+    return (engine_on, n_ratio, regen, held, np.concatenate([[float(soc_initial)], soc]),
+            stranded)
 
 
 def forward(problem, cycle, values: np.ndarray, soc_initial: float, design=None):
     """(engine_on, n_ratio, regen_fraction, soc) of :func:`forward_decisions` (engine on
     includes the held steps)."""
-    engine_on, n_ratio, regen, _, soc = forward_decisions(problem, cycle, values, soc_initial,
-                                                          design)
+    engine_on, n_ratio, regen, _, soc, _ = forward_decisions(problem, cycle, values,
+                                                             soc_initial, design)
     return engine_on, n_ratio, regen, soc
 
 
@@ -447,13 +573,15 @@ _one_stage_jit = jax.jit(_one_stage_impl, static_argnums=(0, 1, 2))
 
 
 def stage_function(problem, cycle, design=None):
-    """``stage(k)``: the stage of step k on its grid (every candidate: no pruning),
-    compiled: per part (engine on, engine off, held) the fuel [g] (BIG where infeasible)
-    and the next SOC [-], numpy arrays in the problem's dtype (:func:`_stage`; the numpy
-    recursion's values to rounding)."""
+    """``stage(k)``: the stage of step k on its grid (every candidate but one held
+    column: no pruning), compiled: per part (engine on, engine off, held) the fuel [g]
+    (BIG where infeasible) and the next state, numpy arrays in the problem's dtype
+    (:func:`_stage`; the numpy recursion's values to rounding)."""
     spec, _ = layout(problem)
+    _check_cycle(problem, cycle)
     design = model.design_vector(problem.params) if design is None else np.asarray(design, float)
     omega_wheel, torque_wheel, dt_s = wheel_inputs(problem.params, cycle)
+    enable_cache()
 
     def stage(k: int) -> tuple:
         with jax.enable_x64(True):

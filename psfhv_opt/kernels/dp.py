@@ -12,7 +12,8 @@ import numpy as np
 
 from psfhv_opt.backend import NUMPY
 
-__all__ = ["BIG", "FEASIBLE_BELOW", "EMPTY_CELL", "window_penalty_g", "locate", "interpolate",
+__all__ = ["BIG", "FEASIBLE_BELOW", "EMPTY_CELL", "STATES", "state_to_soc", "soc_to_state",
+           "soc_per_state", "window_penalty_g", "locate", "interpolate",
            "row_min", "step_values", "pchip_slopes", "cubic_cells", "cubic_at"]
 
 #: Cost that stands for +inf (infeasible), as DPM's MyInf.
@@ -21,6 +22,30 @@ BIG = 1e30
 FEASIBLE_BELOW = 1e29
 #: (wlo, whi) of a cell with no feasible part: an empty weight interval.
 EMPTY_CELL = (2.0, -1.0)
+
+
+#: The DP's state (the spacing of its grids): "uniform", the SOC itself; "speed",
+#: sqrt(SOC), the flywheel speed as a share of its maximum (equally spaced nodes are
+#: equally spaced in flywheel speed, dense where the value function bends at SOC 0).
+STATES = ("uniform", "speed")
+
+
+def state_to_soc(x, state: str):
+    """SOC [-] at the DP state ``x`` (numpy or traced; in its dtype)."""
+    return x if state == "uniform" else x * x
+
+
+def soc_to_state(soc, state: str, *, xp=NUMPY):
+    """The DP state at SOC [-] (in its dtype); for "speed" -1 below SOC 0 (off every grid,
+    which starts at SOC >= 0) and nan stays nan."""
+    if state == "uniform":
+        return soc
+    return xp.where(soc >= 0, xp.sqrt(xp.fmax(soc, 0.0)), -1.0 + 0.0 * soc)
+
+
+def soc_per_state(x, state: str):
+    """d SOC / d state [-] at the state ``x``."""
+    return 1.0 + 0.0 * x if state == "uniform" else 2.0 * x
 
 
 def window_penalty_g(x, target: float, half_width: float, penalty_per_unit: float, *,
@@ -130,21 +155,23 @@ def cubic_cells(values, *, xp=NUMPY):
     """The monotone cubic on the whole cells of node ``values`` (S,) (BIG where
     infeasible): per cell c (S cells: the last one is the top node alone) the
     coefficients of V(w) = a + w (b + w (c + w d)) in the weight w in [0, 1] and the
-    feasible weight interval [wlo, whi] (:data:`EMPTY_CELL` where a cell is not whole).
-    Returns (a, b, c, d, wlo, whi), in the dtype of ``values``."""
+    feasible weight interval [wlo, whi]. A cell whose lower node alone is feasible holds
+    that node, [0, 0], as the top cell does (so the values of a coarser grid padded with
+    BIG give the same cells); a cell whose lower node is infeasible is empty
+    (:data:`EMPTY_CELL`). Returns (a, b, c, d, wlo, whi), in the dtype of ``values``."""
     feasible = values < FEASIBLE_BELOW
     v0 = xp.where(feasible, values, 0.0)
     whole = feasible[:-1] & feasible[1:]
     slope = pchip_slopes(v0, whole, xp=xp)
     delta, s0, s1 = v0[1:] - v0[:-1], slope[:-1], slope[1:]
-    top = feasible[-1:]
     zero = xp.zeros_like(v0[:1])
-    a = xp.concatenate([xp.where(whole, v0[:-1], BIG), xp.where(top, v0[-1:], BIG)])
+    a = xp.where(feasible, v0, BIG)
     b = xp.concatenate([xp.where(whole, s0, 0.0), zero])
     c = xp.concatenate([xp.where(whole, 3.0 * delta - 2.0 * s0 - s1, 0.0), zero])
     d = xp.concatenate([xp.where(whole, s0 + s1 - 2.0 * delta, 0.0), zero])
-    wlo = xp.concatenate([xp.where(whole, 0.0, EMPTY_CELL[0]), xp.where(top, 0.0, EMPTY_CELL[0])])
-    whi = xp.concatenate([xp.where(whole, 1.0, EMPTY_CELL[1]), xp.where(top, 0.0, EMPTY_CELL[1])])
+    whole_cell = xp.concatenate([whole, zero > 0])
+    wlo = xp.where(feasible, 0.0, EMPTY_CELL[0])
+    whi = xp.where(whole_cell, 1.0, xp.where(feasible, 0.0, EMPTY_CELL[1]))
     return a, b, c, d, wlo, whi
 
 

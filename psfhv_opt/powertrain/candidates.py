@@ -32,9 +32,9 @@ import numpy as np
 from psfhv_opt.backend import NUMPY
 from psfhv_opt.params import PSFHV
 from psfhv_opt.powertrain.demand import omega_c2_rad_s_from_soc
-from psfhv_opt.powertrain.engine_off import engine_off_rates, evaluate_engine_off
+from psfhv_opt.powertrain.engine_off import engine_off_rates
 from psfhv_opt.powertrain.engine_on import (engine_on_rates, engine_on_rates_feasible,
-                                            evaluate_engine_on, omega_c2_from_rest_rad_s)
+                                            omega_c2_from_rest_rad_s)
 from psfhv_opt.powertrain.held import (HELD_SPEED_POINTS, SOC_REST, flywheel_brake,
                                        held_engine_speeds_rad_s, held_rates_feasible,
                                        held_ratio)
@@ -173,15 +173,10 @@ class CandidateSet:
                   *, xp=NUMPY) -> Part:
         """The engine-on part at SOC [-] (scalar or (..., 1)), the flywheel free
         (:func:`free_flywheel_speed`; ``omega_start`` (..., R) from :meth:`start_speeds`
-        where a SOC may be at rest); numpy's lean evaluation, or the full one traced (the
-        compiler drops the bookkeeping)."""
+        where a SOC may be at rest): the lean evaluation (the values of the full one)."""
         omega_c2, consistent = free_flywheel_speed(params, soc, omega_start, xp=xp)
-        if xp.is_numpy:
-            on = engine_on_rates(params, omega_c3_rad_s, torque_c3_nm, omega_c2,
-                                 self.ratio_nodes)
-        else:
-            on = evaluate_engine_on(params, omega_c3_rad_s, torque_c3_nm, 0.0, omega_c2,
-                                    self.ratio_nodes, xp=xp)
+        on = engine_on_rates(params, omega_c3_rad_s, torque_c3_nm, omega_c2, self.ratio_nodes,
+                             xp=xp)
         feasible = on["feasible"] if consistent is True else xp.logical_and(on["feasible"],
                                                                             consistent)
         return Part(on["fuel_rate_g_s"], on["soc_rate_per_s"], feasible, self.ratio_nodes)
@@ -192,11 +187,7 @@ class CandidateSet:
         precision of ``soc``."""
         omega_c2 = omega_c2_rad_s_from_soc(params, soc, xp=xp)
         regen = xp.asarray(REGEN_FRACTIONS, dtype=getattr(soc, "dtype", None))
-        if xp.is_numpy:
-            off = engine_off_rates(params, omega_c3_rad_s, torque_c3_nm, omega_c2, regen)
-        else:
-            off = evaluate_engine_off(params, omega_c3_rad_s, torque_c3_nm, 0.0, omega_c2,
-                                      regen, xp=xp)
+        off = engine_off_rates(params, omega_c3_rad_s, torque_c3_nm, omega_c2, regen, xp=xp)
         rate = off["soc_rate_per_s"]
         return Part(xp.zeros_like(rate), rate, off["feasible"], off["n_ratio"])
 
@@ -217,11 +208,7 @@ class CandidateSet:
         """The engine side of the held candidates, the same from every SOC (carrier 2 at
         rest): (fuel rate [g/s], SOC rate [1/s] without the brake, feasible), (..., H)."""
         zero = 0.0 * omega_c3_rad_s
-        if xp.is_numpy:
-            on = engine_on_rates(params, omega_c3_rad_s, torque_c3_nm, zero, held_n)
-        else:
-            on = evaluate_engine_on(params, omega_c3_rad_s, torque_c3_nm, 0.0, zero, held_n,
-                                    xp=xp)
+        on = engine_on_rates(params, omega_c3_rad_s, torque_c3_nm, zero, held_n, xp=xp)
         return on["fuel_rate_g_s"], on["soc_rate_per_s"], on["feasible"]
 
     def evaluate(self, params: PSFHV, omega_c3_rad_s, torque_c3_nm, dt_s, soc, *,

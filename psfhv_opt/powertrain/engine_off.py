@@ -68,17 +68,20 @@ def evaluate_engine_off(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w
 
 
 def engine_off_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
-                     regen_fraction=1.0) -> dict:
-    """Only what an optimiser needs from engine-off candidates (numpy; broadcasting).
+                     regen_fraction=1.0, *, xp=NUMPY) -> dict:
+    """Only what an optimiser needs from engine-off candidates (broadcasting; numpy or
+    traced).
 
     Returns ``soc_rate_per_s`` [1/s], ``n_ratio`` [-] and ``feasible`` (bool), with the
     same values as :func:`evaluate_engine_off` (no fuel: the engine is off), without the
     power bookkeeping.
     """
-    core = _engine_off_core(params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
+    core = _engine_off_core(params, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
                             regen_fraction)
     omega_c2 = omega_c2_rad_s + core["zero"]
-    pwr_fw = _engine_off_flywheel_power_w(params, NUMPY, core, omega_c3_rad_s)
-    pwr_spin = spin_loss_w(params, omega_c2)
+    pwr_fw = _engine_off_flywheel_power_w(params, xp, core, omega_c3_rad_s)
+    pwr_spin = spin_loss_w(params, omega_c2, xp=xp)
+    feasible = core["feasible"]
     return {"soc_rate_per_s": -(pwr_fw + pwr_spin) / params.flywheel.energy_max_j,
-            "n_ratio": core["n_ratio"], "feasible": np.asarray(core["feasible"], dtype=bool)}
+            "n_ratio": core["n_ratio"],
+            "feasible": np.asarray(feasible, dtype=bool) if xp.is_numpy else feasible}

@@ -190,21 +190,23 @@ def evaluate_engine_on(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
 
 
 def engine_on_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
-                    n_ratio) -> dict:
-    """Only what an optimiser needs from engine-on candidates (numpy; broadcasting).
+                    n_ratio, *, xp=NUMPY) -> dict:
+    """Only what an optimiser needs from engine-on candidates (broadcasting; numpy or
+    traced).
 
     Returns ``fuel_rate_g_s`` [g/s], ``soc_rate_per_s`` [1/s] and ``feasible`` (bool),
     with the same values as :func:`evaluate_engine_on`, without the power bookkeeping.
     The spin loss is evaluated on ``omega_c2_rad_s`` before broadcasting (it depends on
     the flywheel speed alone).
     """
-    core = _engine_on_core(params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
-    pwr_spin = spin_loss_w(params, omega_c2_rad_s)
+    core = _engine_on_core(params, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
+    pwr_spin = spin_loss_w(params, omega_c2_rad_s, xp=xp)
     pwr_fw = core["tau"] * core["f1"] * omega_c2_rad_s
+    feasible = core["feasible"]
     return {
         "fuel_rate_g_s": core["pwr_fuel"] / params.fuel.lower_heating_value_j_per_kg * 1e3,
         "soc_rate_per_s": -(pwr_fw + pwr_spin) / params.flywheel.energy_max_j,
-        "feasible": np.asarray(core["feasible"], dtype=bool),
+        "feasible": np.asarray(feasible, dtype=bool) if xp.is_numpy else feasible,
     }
 
 
@@ -278,16 +280,24 @@ def omega_c2_from_rest_rad_s(params: PSFHV, omega_c3_rad_s, torque_c3_nm, n_rati
 
     # secant steps on h(w) = target(w) - w from the exact traction value, damped to a
     # halfway step where the secant is flat or leaves w >= 0
-    previous = 0.0 * n_ratio
-    h_previous = target(previous) - previous
-    omega = previous + h_previous
-    for _ in range(iterations):
+    def secant_step(_i, state):
+        previous, h_previous, omega = state
         h = target(omega) - omega
         slope = (h - h_previous) / xp.where(omega != previous, omega - previous, 1.0)
         steep = xp.abs(slope) > 1e-12
         secant = omega - h / xp.where(steep, slope, -1.0)
         step = xp.where(xp.logical_and(steep, secant >= 0.0), secant, omega + 0.5 * h)
-        previous, h_previous, omega = omega, h, step
+        return omega, h, step
+
+    previous = 0.0 * n_ratio
+    h_previous = target(previous) - previous
+    omega = previous + h_previous
+    state = (previous, h_previous, omega)
+    if not xp.is_numpy:  # a traced loop keeps the shapes of its state
+        shape = np.broadcast_shapes(*(np.shape(x) for x in (omega_c3_rad_s, torque_c3_nm,
+                                                            n_ratio, dt, omega)))
+        state = tuple(xp.broadcast_to(x, shape) for x in state)
+    _, _, omega = xp.fori(iterations, secant_step, state)
     # [rad/s]: the residual of a root (the rule then books the kinetic energy to 1e-9)
     converged = xp.abs(target(omega) - omega) <= 1e-10 * (1.0 + omega)
     return xp.where(converged, omega, np.nan)

@@ -11,7 +11,10 @@ study, after an edited cycle, design file or option, are stale):
   Where a strategy's rows carry ``fuel_equal_soc_g`` (launch-reserve ECMS with its
   ``soc_correction`` option), the gap uses it and ``gap_basis`` names the method;
   otherwise ``gap_basis`` says the fuel is uncorrected and ``delta_soc_final`` shows by
-  how much the final SOCs differ.
+  how much the final SOCs differ. Beside the gap: the DP grid of the row (``dp_grid``)
+  and its measured bias on that cycle (``dp_grid_bias_pct`` [%], at the default design,
+  against the 4801-node reference; :mod:`psfhv_opt.strategies.dp.grid_bias`), so that a
+  gap is read against the error of the ruler that measured it.
 * ``gap_vs_parameters.png``: that gap against each swept design parameter.
 * ``gap_<strategy>.csv``, ``gap_vs_parameters_<strategy>.png``: the same for every other
   registered strategy of the sweep (``adaptive-ecms``, ``launch-reserve-ecms``,
@@ -135,11 +138,42 @@ def gap_table(table: pd.DataFrame, fields: list[str], strategy: str = "ecms",
     else:
         wide["gap_basis"] = "uncorrected fuel (see delta_soc_final)"
     wide["gap_pct"] = np.where(both_ok & (fuel_r > 0), 100.0 * (fuel_s - fuel_r) / fuel_r, np.nan)
+    if reference == "dp":
+        _add_dp_grid_bias(wide, runs)
     wide["delta_soc_final"] = np.where(
         both_ok, pd.to_numeric(wide[f"soc_final_{strategy}"], errors="coerce")
         - pd.to_numeric(wide[f"soc_final_{reference}"], errors="coerce"), np.nan)
     designs = _design_frame(table, fields)
     return wide.join(designs, on="design_id")
+
+
+def _add_dp_grid_bias(wide: pd.DataFrame, runs: pd.DataFrame) -> None:
+    """Beside ``gap_pct``: the DP rows' grid (``dp_grid``: spacing, SOC x ratio nodes) and
+    its measured bias on that cycle (``dp_grid_bias_pct`` [%], from the committed table of
+    :mod:`psfhv_opt.strategies.dp.grid_bias`; empty where not measured), with
+    ``dp_grid_bias_basis`` saying what it is."""
+    from psfhv_opt.strategies.dp.grid_bias import BIAS_BASIS, measured_bias_pct
+
+    dp_rows = runs[runs.strategy == "dp"].drop_duplicates(["design_id", "cycle"])
+    columns = ("dp_soc_grid", "dp_ratio_grid", "dp_soc_node_spacing", "dp_backend")
+    grid, bias = {}, {}
+    for _, row in dp_rows.iterrows():
+        key = (row["design_id"], row["cycle"])
+        nodes, ratios = (pd.to_numeric(pd.Series([row.get(c)]), errors="coerce").iloc[0]
+                         for c in columns[:2])
+        # rows written before the spacing was recorded ran on nodes equally spaced in SOC
+        spacing = row.get(columns[2]) if isinstance(row.get(columns[2]), str) else "uniform"
+        if np.isfinite(nodes) and np.isfinite(ratios):
+            grid[key] = f"{spacing} {int(nodes)} x {int(ratios)}"
+            backend = row.get(columns[3]) if isinstance(row.get(columns[3]), str) else None
+            bias[key] = measured_bias_pct(str(row["cycle"]), spacing, int(nodes), int(ratios),
+                                          backend)
+    keys = list(zip(wide["design_id"], wide["cycle"]))
+    at = wide.columns.get_loc("gap_pct") + 1
+    wide.insert(at, "dp_grid", [grid.get(key, "") for key in keys])
+    wide.insert(at + 1, "dp_grid_bias_pct",
+                [np.nan if bias.get(key) is None else bias[key] for key in keys])
+    wide.insert(at + 2, "dp_grid_bias_basis", BIAS_BASIS)
 
 
 def top_designs(table: pd.DataFrame, fields: list[str], reference: str, n: int = 20) -> pd.DataFrame:

@@ -80,3 +80,31 @@ def test_cli_sweep_and_report(tmp_path, capsys, cheap_config, write_toml):
     assert "does not exist" in capsys.readouterr().err
     assert main(["sweep", "--config", str(config), "--out", str(out), "--backend", "dask"]) == 2
     assert main(["sweep-report", str(tmp_path / "empty")]) == 2
+
+
+def test_report_states_the_measured_bias_of_the_dp_grid_beside_the_gap(tmp_path):
+    # the bias comes from the committed table (studies/dp_grid_bias.py), per cycle and grid;
+    # a grid the table does not hold gets no number, only its name
+    from psfhv_opt.strategies.dp.grid_bias import measured_bias_pct
+
+    store = ResultStore(tmp_path)
+    grids = [("UDDS", "uniform", 301), ("HWFET", "speed", 1001), ("UDDS", "speed", 17)]
+    for i, (cycle, spacing, nodes) in enumerate(grids):
+        for strategy, fuel in (("ecms", 110.0), ("dp", 100.0)):
+            extra = {"dp_soc_grid": nodes, "dp_ratio_grid": 101, "dp_soc_node_spacing": spacing,
+                     "dp_backend": "numpy"} if strategy == "dp" else {}
+            store.write_row({"key": f"{strategy}{i}", "design_id": f"d{i}", "design_set": "g",
+                             "cycle": cycle, "strategy": strategy, "status": "ok",
+                             "message": "", "fuel_g": fuel, "fuel_l_per_100km": fuel / 20,
+                             "soc_final": 0.6, "k1": 0.34 + 0.01 * i, "k3": 0.33, **extra})
+    (tmp_path / "manifest.json").write_text('{"swept_fields": ["k1", "k3"]}')
+    sweep_report(tmp_path)
+    gap = pd.read_csv(tmp_path / "report" / "gap.csv").sort_values("design_id")
+    columns = list(gap.columns)
+    assert columns.index("dp_grid_bias_pct") == columns.index("gap_pct") + 2
+    assert list(gap["dp_grid"]) == ["uniform 301 x 101", "speed 1001 x 101", "speed 17 x 101"]
+    want = [measured_bias_pct(c, s, n, 101, "numpy") for c, s, n in grids]
+    assert want[0] > 3.0 and 0.0 < want[1] < 0.5 and want[2] is None  # the table's rows
+    bias = gap["dp_grid_bias_pct"].to_numpy()
+    assert np.allclose(bias[:2], want[:2]) and np.isnan(bias[2])
+    assert gap["dp_grid_bias_basis"].str.contains("4801-node reference").all()

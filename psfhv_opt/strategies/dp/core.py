@@ -41,11 +41,13 @@ from psfhv_opt.kernels import dp as kernels
 from psfhv_opt.kernels.dp import row_min
 from psfhv_opt.strategies.dp.cost_to_go import (BIG, FEASIBLE_BELOW, METHODS,
                                                 BoundaryCostToGo, LinearCostToGo,
+                                                SocValueFunction, soc_value_functions,
                                                 TerminalCostToGo, boundary_cost_to_go,
                                                 interpolate, locate)
 
 __all__ = ["BIG", "FEASIBLE_BELOW", "METHODS", "CostToGo", "LinearCostToGo", "BoundaryCostToGo",
-           "TerminalCostToGo", "DPSolution", "locate",
+           "TerminalCostToGo", "SocValueFunction", "soc_value_functions", "DPSolution",
+           "locate",
            "interpolate", "row_min", "step_values", "reference_step", "make_cost_to_go",
            "check_method", "check_nodes", "dense_stage",
            "window_penalty", "backward", "forward", "solve", "DEFAULT_BOUNDARY_POINTS"]

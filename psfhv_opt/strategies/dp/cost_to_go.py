@@ -31,10 +31,11 @@ from typing import Callable
 import numpy as np
 
 from psfhv_opt.kernels.dp import (BIG, EMPTY_CELL, FEASIBLE_BELOW, cubic_at, cubic_cells,
-                                  interpolate, locate)
+                                  interpolate, locate, soc_to_state, state_to_soc)
 
 __all__ = ["BIG", "FEASIBLE_BELOW", "METHODS", "LinearCostToGo", "BoundaryCostToGo",
-           "TerminalCostToGo", "locate", "interpolate", "boundary_cost_to_go"]
+           "TerminalCostToGo", "SocValueFunction", "soc_value_functions", "locate",
+           "interpolate", "boundary_cost_to_go"]
 
 #: Cost-to-go representations (see the module docstring).
 METHODS = ("boundary", "linear")
@@ -390,3 +391,43 @@ def boundary_cost_to_go(nodes: np.ndarray, values: np.ndarray, following, dense:
     cast = lambda arr: np.asarray(arr, dtype=dtype)  # noqa: E731
     return BoundaryCostToGo(nodes, cast(np.minimum(v, BIG)), cast(wlo), cast(whi),
                             (cast(a), cast(b), cast(c), cast(d)))
+
+
+@dataclass(frozen=True)
+class SocValueFunction:
+    """A step's cost-to-go seen in SOC [-] where the DP's state is not the SOC
+    (``state`` "speed": the state is sqrt(SOC)): ``nodes`` in SOC, ``values`` [g] at them,
+    and ``at``, ``value_at``, ``feasible_intervals`` taking and giving SOC."""
+
+    inner: object
+    state: str
+
+    @property
+    def nodes(self) -> np.ndarray:
+        return state_to_soc(self.inner.nodes, self.state)
+
+    @property
+    def values(self) -> np.ndarray:
+        return self.inner.values
+
+    @property
+    def feasible(self) -> np.ndarray:
+        return self.inner.feasible
+
+    def at(self, soc) -> np.ndarray:
+        return self.inner.at(soc_to_state(np.asarray(soc, dtype=np.float64), self.state))
+
+    def value_at(self, soc0: float) -> float:
+        return float(self.at(np.array([soc0]))[0])
+
+    def feasible_intervals(self) -> list[tuple[float, float]]:
+        return [(float(state_to_soc(lo, self.state)), float(state_to_soc(hi, self.state)))
+                for lo, hi in self.inner.feasible_intervals()]
+
+
+def soc_value_functions(values: list, state: str) -> list:
+    """The cost-to-go of every step seen in SOC (:class:`SocValueFunction`); the list
+    itself where the state is the SOC ("uniform")."""
+    if state == "uniform":
+        return values
+    return [SocValueFunction(value, state) for value in values]

@@ -12,7 +12,7 @@ evaluated at the continuous final SOC.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -23,12 +23,17 @@ from psfhv_opt.params import PSFHV
 from psfhv_opt.strategies.dp.core import DEFAULT_BOUNDARY_POINTS, check_method
 from psfhv_opt.strategies.dp.memory import check_memory
 
-__all__ = ["DPProblem", "build_problem", "DEFAULT_SOC_GRID", "DEFAULT_RATIO_GRID", "DTYPES"]
+__all__ = ["DPProblem", "build_problem", "DEFAULT_SOC_GRID", "DEFAULT_RATIO_GRID",
+           "DEFAULT_SOC_SPACING", "SWEEP_SOC_GRID", "DTYPES"]
 
 #: Default grids: inside the range where halving the spacing changes the UDDS and HWFET
 #: fuel by < 0.3 % (studies/dp_grid_convergence.py, docs/dp.md).
 DEFAULT_SOC_GRID = 2401
 DEFAULT_RATIO_GRID = 101
+#: The default spacing of the SOC nodes (docs/dp.md, "Grid").
+DEFAULT_SOC_SPACING = "uniform"
+#: The sweep's default SOC grid (with DEFAULT_SOC_SPACING).
+SWEEP_SOC_GRID = 301
 
 DTYPES = {"float32": np.float32, "float64": np.float64}
 #: Share of the final-SOC window the terminal cost treats as free: the optimum hugs the
@@ -43,9 +48,9 @@ class DPProblem:
 
     params: PSFHV
     demand: pt.StepDemand
-    soc_nodes: np.ndarray  # (S,) float64, the coarse grid
+    grid_nodes: np.ndarray  # (S,) float64, the coarse grid, equally spaced in the state
     ratio_nodes: np.ndarray  # (R,) float64
-    endgame_nodes: np.ndarray  # the fine grid (steps at rest, the endgame and the end)
+    endgame_grid: np.ndarray  # the fine grid (steps at rest, the endgame and the end), state
     endgame_steps: int
     fine_steps: np.ndarray  # (n_steps + 1,) bool: the state of step k lives on the fine grid
     at_rest: np.ndarray  # (n_steps,) bool: the car stands still (no wheel torque)
@@ -59,6 +64,12 @@ class DPProblem:
     # (n_steps, R) float64 [rad/s]: the starts from rest of the recursion's engine-on
     # candidates (at the ratio nodes in the working precision), None if no node is at rest
     start_speeds: np.ndarray | None = None
+    #: the spacing of the grids, which is the DP's state: "uniform" (equally spaced in SOC,
+    #: the state is the SOC) or "speed" (equally spaced in flywheel speed: the state is
+    #: sqrt(SOC), the speed as a share of its maximum)
+    state: str = "uniform"
+    #: the held candidates' engine side of every step, per dtype (stages.held_tables)
+    held_cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def n_steps(self) -> int:
@@ -75,13 +86,32 @@ class DPProblem:
         return pt.CandidateSet.for_ratios(self.params, self.ratio_nodes.astype(dtype))
 
     def nodes_at(self, k: int) -> np.ndarray:
-        """The SOC grid [-] of step k (0 .. n_steps)."""
-        return self.endgame_nodes if self.fine_steps[k] else self.soc_nodes
+        """The grid of step k (0 .. n_steps), in the state (:meth:`to_soc`)."""
+        return self.endgame_grid if self.fine_steps[k] else self.grid_nodes
 
-    def terminal_cost_g(self, soc):
-        """Terminal cost [g]: linear penalty outside the final-SOC window."""
-        return kernels.window_penalty_g(np.asarray(soc), self.soc_final, self.window_half_width,
-                                        self.soc_penalty_g)
+    @property
+    def soc_nodes(self) -> np.ndarray:
+        """The coarse grid's SOC [-] (float64)."""
+        return self.to_soc(self.grid_nodes)
+
+    @property
+    def endgame_nodes(self) -> np.ndarray:
+        """The fine grid's SOC [-] (float64)."""
+        return self.to_soc(self.endgame_grid)
+
+    def to_soc(self, x):
+        """SOC [-] at the DP state ``x`` (in its dtype)."""
+        return kernels.state_to_soc(x, self.state)
+
+    def to_state(self, soc):
+        """The DP state at SOC [-] (in its dtype); -1, off every grid, below SOC 0."""
+        return kernels.soc_to_state(soc, self.state)
+
+    def terminal_cost_g(self, x):
+        """Terminal cost [g] at the final state: linear penalty outside the final-SOC
+        window."""
+        return kernels.window_penalty_g(self.to_soc(np.asarray(x)), self.soc_final,
+                                        self.window_half_width, self.soc_penalty_g)
 
     @property
     def window_half_width(self) -> float:
@@ -108,7 +138,8 @@ def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
                   soc_penalty_g: float = 1e4, endgame_steps: int = 10,
                   fine_at_rest: bool = True, dtype: str = "float32",
                   cost_to_go: str = "boundary",
-                  boundary_points: int = DEFAULT_BOUNDARY_POINTS) -> DPProblem:
+                  boundary_points: int = DEFAULT_BOUNDARY_POINTS,
+                  soc_spacing: str = DEFAULT_SOC_SPACING) -> DPProblem:
     """Validate the options and set up the grids (see :func:`psfhv_opt.strategies.dp.solve`
     for their meaning)."""
     soc_grid = _check_int("soc_grid", soc_grid, 2)
@@ -126,6 +157,7 @@ def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     if dtype not in DTYPES:
         raise ValueError(f"dtype = {dtype!r}: allowed values are {', '.join(DTYPES)}")
     check_method(cost_to_go, boundary_points)
+    state = soc_spacing
     design = params.design
     demand = pt.cycle_demand(params, cycle)
     dn_reach = design.dn_max_per_s * float(np.min(demand.dt_s))
@@ -134,11 +166,20 @@ def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
             f"design.dn_max_per_s = {design.dn_max_per_s} with a {np.min(demand.dt_s):g} s step "
             f"reaches only dN = {dn_reach:g} < n_max - n_min = {design.n_max - design.n_min:g}; "
             "this DP treats N as a free control and needs dn_max_per_s * dt >= n_max - n_min")
-    # Endgame grid: at most half the window per spacing, so the window holds >= 4 nodes.
-    fine = max(soc_grid, int(np.ceil((soc_max - soc_min) / max(soc_final_tol / 2, 1e-6))) + 1)
+    if state not in kernels.STATES:
+        raise ValueError(f"soc_spacing = {state!r}: allowed values are "
+                         f"{', '.join(kernels.STATES)}")
+    lo, hi = kernels.soc_to_state(np.array([soc_min, soc_max]), state)
+    # Endgame grid: at most half the window per SOC spacing at the window, so that the
+    # window holds >= 4 nodes.
+    # (d SOC / d state a window's width above its upper end: the widest SOC spacing in the
+    # window and the cell beyond it)
+    dsoc_dx = float(kernels.soc_per_state(kernels.soc_to_state(
+        min(soc_final + 2.0 * soc_final_tol, soc_max), state), state))
+    fine = max(soc_grid, int(np.ceil((hi - lo) * dsoc_dx / max(soc_final_tol / 2, 1e-6))) + 1)
     check_memory(cycle.n_steps, fine, ratio_grid, soc_grid=soc_grid, ratio_grid=ratio_grid)
-    soc_nodes = np.linspace(soc_min, soc_max, soc_grid)
-    endgame_nodes = np.linspace(soc_min, soc_max, fine)
+    grid_nodes = np.linspace(lo, hi, soc_grid)
+    endgame_grid = np.linspace(lo, hi, fine)
     endgame_steps = min(endgame_steps, demand.n_steps)
     at_rest = (demand.omega_c3_rad_s == 0) & (demand.torque_c3_nm == 0)
     fine_steps = np.zeros(demand.n_steps + 1, dtype=bool)
@@ -155,10 +196,10 @@ def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         start_speeds = candidates.start_speeds(params, omega_c3,
                                                np.asarray(demand.torque_c3_nm)[:, None],
                                                np.asarray(demand.dt_s)[:, None])
-    return DPProblem(params=params, demand=demand, soc_nodes=soc_nodes,
-                     endgame_nodes=endgame_nodes, endgame_steps=endgame_steps,
+    return DPProblem(params=params, demand=demand, grid_nodes=grid_nodes,
+                     endgame_grid=endgame_grid, endgame_steps=endgame_steps,
                      fine_steps=fine_steps, at_rest=at_rest, ratio_nodes=ratio_nodes,
                      soc_final=soc_final, soc_final_tol=soc_final_tol,
                      soc_penalty_g=soc_penalty_g, dtype=DTYPES[dtype], held_ratios=held_ratios,
                      cost_to_go=cost_to_go, boundary_points=int(boundary_points),
-                     start_speeds=start_speeds)
+                     start_speeds=start_speeds, state=state)

@@ -19,8 +19,8 @@ from psfhv_opt.strategies.dp.pipeline import (backward_pipelined, jax_loaded,
                                               second_process_available)
 from psfhv_opt.strategies.dp.problem import DPProblem
 
-__all__ = ["backward", "backward_reference", "reference_stage", "default_workers",
-           "effective_workers",
+__all__ = ["backward", "backward_states", "backward_reference", "reference_stage",
+           "default_workers", "effective_workers",
            "usable_cpus", "busy_cpus", "moving_evaluations", "backward_evaluations",
            "MIN_PARALLEL_EVALUATIONS"]
 
@@ -82,12 +82,21 @@ def effective_workers(problem: DPProblem, workers: int | None) -> int:
 
 def backward(problem: DPProblem, *, workers: int | None = None,
              progress: bool = False) -> list:
-    """Backward recursion; returns the cost-to-go [g] of every step 0 .. n_steps on the
-    grid of that step (:meth:`DPProblem.nodes_at`); BIG marks states with no feasible path.
+    """Backward recursion; returns the cost-to-go [g] of every step 0 .. n_steps, seen in
+    SOC (``at``, ``value_at`` and ``feasible_intervals`` take and give SOC [-];
+    :func:`core.soc_value_functions`); BIG marks states with no feasible path.
 
     ``workers``: processes (default :func:`default_workers`; more than 2 use 2; the stage
     code is bound by the interpreter lock, so threads would not help).
     """
+    return core.soc_value_functions(backward_states(problem, workers=workers,
+                                                    progress=progress), problem.state)
+
+
+def backward_states(problem: DPProblem, *, workers: int | None = None,
+                    progress: bool = False) -> list:
+    """:func:`backward` in the DP's state (:meth:`DPProblem.to_soc`): the cost-to-go of
+    every step on its grid (:meth:`DPProblem.nodes_at`), as the policy reads it."""
     from tqdm.auto import tqdm
 
     n, dtype = problem.n_steps, problem.dtype

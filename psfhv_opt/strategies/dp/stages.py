@@ -75,56 +75,96 @@ def engine_on_part(problem: DPProblem, k: int, soc, dtype):
     return on.feasible, on.fuel_rate_g_s * dtype(dt), soc + rate * dtype(dt)
 
 
+def _held_engine(problem: DPProblem, k: int, dtype):
+    """The engine side of step k's held candidates (the same from every SOC: carrier 2 at
+    rest): feasible (H,) and fuel [g] (H,), from :func:`held_tables`."""
+    engine_ok, fuel = held_tables(problem, dtype)
+    return engine_ok[k], fuel[k]
+
+
+def held_tables(problem: DPProblem, dtype):
+    """The engine side of every step's held candidates, evaluated once for all steps in
+    ``dtype`` (kept on the problem): feasible (n_steps, H) and fuel [g] (n_steps, H). The
+    demand enters in the working precision, as the scalars of one step would (elementwise:
+    each step's values are those of one step at a time)."""
+    cache = problem.held_cache
+    key = np.dtype(dtype).name
+    if key not in cache:
+        d = problem.demand
+        col = lambda a: np.asarray(a, dtype=np.float64).astype(dtype)[:, None]  # noqa: E731
+        w3, t3, dt = col(d.omega_c3_rad_s), col(d.torque_c3_nm), col(d.dt_s)
+        n_held = problem.held_ratios.astype(dtype)
+        index, fuel_rate, _ = problem.candidate_set(dtype).held_feasible(
+            problem.params, w3, t3, n_held, 0.0, dt)
+        engine_ok = np.zeros(n_held.shape, dtype=bool)
+        engine_ok.flat[index] = True
+        fuel = np.zeros(n_held.shape, dtype=dtype)
+        fuel.flat[index] = fuel_rate * dt[index // n_held.shape[1], 0]
+        cache[key] = (engine_ok, fuel)
+    return cache[key]
+
+
 def held_part(problem: DPProblem, k: int, soc, dtype):
     """Engine on with the flywheel held, at the step's held ratios: feasible mask (where the
     engine can and the flywheel brake can stop the rotor from ``soc``), fuel [g] (the same
     from every SOC: carrier 2 at rest, so the engine side is evaluated once per step) and
     next SOC [-], exactly 0."""
-    w3, t3, _, dt = _demand_at(problem, k)
-    n_held = problem.held_ratios[k].astype(dtype)
-    index, fuel_rate, _ = problem.candidate_set(dtype).held_feasible(problem.params, w3, t3,
-                                                                     n_held, 0.0, dt)
-    engine_ok = np.zeros(n_held.size, dtype=bool)
-    engine_ok[index] = True
-    fuel = np.zeros(n_held.size, dtype=dtype)
-    fuel[index] = fuel_rate * dtype(dt)
+    engine_ok, fuel = _held_engine(problem, k, dtype)
     soc = np.asarray(soc, dtype=dtype)[..., None]
-    brake_ok = np.asarray(pt.flywheel_brake_ok(problem.params, soc, dt), dtype=bool)
-    shape = np.broadcast_shapes(soc.shape, n_held.shape)
-    return (engine_ok & brake_ok, np.broadcast_to(fuel, shape),
-            np.zeros(shape, dtype=dtype))
+    brake_ok = np.asarray(pt.flywheel_brake_ok(problem.params, soc, problem.demand.dt_s[k]),
+                          dtype=bool)
+    shape = np.broadcast_shapes(soc.shape, fuel.shape)
+    return (engine_ok & brake_ok, np.broadcast_to(fuel, shape), np.zeros(shape, dtype=dtype))
 
 
-def candidates(problem: DPProblem, k: int, soc: float):
-    """Fuel [g] and next SOC [-] of every candidate at step k for one SOC [-] (float64;
-    the forward pass's hot path).
+def held_best(problem: DPProblem, k: int, soc, dtype):
+    """The held part as one candidate per node: every held candidate ends at SOC 0 with a
+    fuel that does not depend on the SOC, so at every node the least-fuel held ratio of
+    the step is the only one the recursion needs (the row minima of :func:`held_part` to
+    the bit: the cost-to-go added is the same for all). Feasible mask (the engine can at
+    some held ratio, the flywheel brake can stop the rotor from ``soc``), fuel [g], next
+    SOC (0), each (S, 1)."""
+    engine_ok, fuel = _held_engine(problem, k, dtype)
+    least = np.min(np.where(engine_ok, fuel, dtype(BIG)), initial=dtype(BIG))
+    soc = np.asarray(soc, dtype=dtype)[..., None]
+    brake_ok = np.asarray(pt.flywheel_brake_ok(problem.params, soc, problem.demand.dt_s[k]),
+                          dtype=bool)
+    return (brake_ok & bool(engine_ok.any()), np.full(soc.shape, least, dtype=dtype),
+            np.zeros(soc.shape, dtype=dtype))
+
+
+def candidates(problem: DPProblem, k: int, x: float):
+    """Fuel [g] and next state of every candidate at step k for one state (float64; the
+    forward pass's hot path).
 
     Returns arrays of length R + 2 + H: engine on at each ratio node, then engine off with
     regen 1 and with regen 0, then held (the columns of :meth:`DPProblem.candidate_set`).
     Infeasible candidates have fuel ``BIG``. The values are those :func:`engine_on_part`,
     :func:`engine_off_part` and :func:`held_part` give in float64.
     """
-    fuel, soc_next = candidates_dense(problem, k, np.array([float(soc)]))
-    return fuel[0], soc_next[0]
+    fuel, x_next = candidates_dense(problem, k, np.array([float(x)]))
+    return fuel[0], x_next[0]
 
 
-def candidates_at(problem: DPProblem, k: int, soc) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`candidates` at several SOC values ``soc`` (P,) at once: fuel [g] (BIG where
-    infeasible) and next SOC [-], float64, shape (P, R + 2 + H), every candidate of the
-    set (held and started from rest included); the same values row by row."""
-    return candidates_dense(problem, k, soc, np.float64)
+def candidates_at(problem: DPProblem, k: int, x) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`candidates` at several states ``x`` (P,) at once: fuel [g] (BIG where
+    infeasible) and next state, float64, shape (P, R + 2 + H), every candidate of the set
+    (held and started from rest included); the same values row by row."""
+    return candidates_dense(problem, k, x, np.float64)
 
 
-def candidates_dense(problem: DPProblem, k: int, soc, dtype=np.float64):
-    """Every candidate at the SOC values ``soc`` (S,): fuel [g] (BIG where infeasible) and
-    next SOC [-], shape (S, R + 2 + H), in ``dtype`` (the reference recursion's stage)."""
+def candidates_dense(problem: DPProblem, k: int, x, dtype=np.float64):
+    """Every candidate at the states ``x`` (S,) (:meth:`DPProblem.to_soc`): fuel [g] (BIG
+    where infeasible) and next state, shape (S, R + 2 + H), in ``dtype`` (the reference
+    recursion's stage)."""
+    soc = problem.to_soc(np.asarray(x, dtype=np.float64))
     parts = (engine_on_part(problem, k, soc, dtype), engine_off_part(problem, k, soc, dtype),
              held_part(problem, k, soc, dtype))
     shape = (np.size(soc), problem.n_candidates)
     feasible, fuel, soc_next = (np.concatenate(
         [np.broadcast_to(part[i], shape[:1] + np.shape(part[i])[-1:]) for part in parts],
         axis=-1) for i in range(3))
-    return np.where(feasible, fuel, dtype(BIG)), soc_next
+    return np.where(feasible, fuel, dtype(BIG)), problem.to_state(soc_next)
 
 
 def dense_stage_fn(problem: DPProblem):
@@ -153,16 +193,16 @@ def _sparse_on_part(problem: DPProblem, k: int, soc, dtype):
 
 
 def stage(problem: DPProblem, k: int, off=None, nodes=None) -> list:
-    """Stage parts of step k on its grid (or on the SOC values ``nodes``): for engine on
-    and engine off, fuel [g] (BIG where infeasible or off the next grid), next-grid node
-    index and weight, next SOC, and for a sparse part the row boundaries of each SOC
+    """Stage parts of step k on its grid (or at the states ``nodes``): for engine on,
+    engine off and held, fuel [g] (BIG where infeasible or off the next grid), next-grid
+    node index and weight, next state, and for a sparse part the row boundaries of each
     node's candidates (else None) -- the parts :func:`core.step_values` takes.
 
     Moving steps keep only the feasible engine-on candidates (about half the grid).
     ``off`` is the engine-off part when computed beforehand (:func:`off_blocks`).
     """
     dtype = problem.dtype
-    nodes = problem.nodes_at(k) if nodes is None else nodes
+    nodes = problem.to_soc(problem.nodes_at(k) if nodes is None else nodes)
     if problem.at_rest[k] and not problem.params.vehicle.standstill_charging:
         feasible, fuel, soc_next = engine_on_part(problem, k, nodes, dtype)
         # At rest tau = 0 (no standstill charging), so every engine-on ratio gives the same
@@ -174,11 +214,12 @@ def stage(problem: DPProblem, k: int, off=None, nodes=None) -> list:
         fuel, soc_next, _, bounds = _sparse_on_part(problem, k, nodes, dtype)
         on = (True, fuel, soc_next, bounds)
     off = off if off is not None else engine_off_part(problem, k, nodes, dtype)
-    held = held_part(problem, k, nodes, dtype)
+    held = held_best(problem, k, nodes, dtype)
     out = []
     for feasible, fuel, soc_next, bounds in (on, off + (None,), held + (None,)):
-        inside, index, weight = locate(problem.nodes_at(k + 1), soc_next, dtype)
-        out.append((np.where(feasible & inside, fuel, dtype(BIG)), index, weight, soc_next,
+        x_next = problem.to_state(soc_next)
+        inside, index, weight = locate(problem.nodes_at(k + 1), x_next, dtype)
+        out.append((np.where(feasible & inside, fuel, dtype(BIG)), index, weight, x_next,
                     bounds))
     return out
 

@@ -28,7 +28,7 @@ def test_forward_replay_is_consistent(params, udds):
 def test_unknown_option_raises(params, tiny_cycle):
     with pytest.raises(ValueError, match=r"strategy 'dp': unknown option\(s\) \['soc_grids'\]"):
         run_strategy("dp", params, tiny_cycle, 0.6, soc_grids=101)
-    with pytest.raises(ValueError, match="backend = 'cuda': allowed values are numpy, jax"):
+    with pytest.raises(ValueError, match="backend = 'cuda': allowed values are auto, numpy, jax"):
         dp.solve(params, tiny_cycle, 0.6, backend="cuda")
 
 
