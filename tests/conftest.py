@@ -23,7 +23,8 @@ INTEGRATION = (
     "tests/codesign/test_outer.py::",
     "tests/codesign/test_cli.py::test_codesign_json_and_design_file",
     "tests/codesign/test_checkpoint.py::test_a_run_resumes_from_the_last_good_checkpoint",
-    "tests/compiled/test_dp.py::test_one_program_for_many_designs",
+    # the compiled DP's ties to numpy: a compilation of 10-50 s each on the loaded machine
+    "tests/compiled/test_dp.py::",
     "tests/strategies/test_launch_reserve_ecms.py::"
     "test_it_never_runs_the_flywheel_empty_on_the_fitting_cycles",
     "tests/sweep/test_backends.py::test_dask_sweep_whose_only_worker_dies_stops_after_the_timeout",

@@ -87,13 +87,16 @@ def test_decisions_and_fuel_equal_the_numpy_policy(solved, params, cycle):
         assert _fuel(params, cycle, have) == pytest.approx(_fuel(params, cycle, want),
                                                            rel=FLOAT32_REL)
         return
-    # Decisions may differ only where the numpy policy's two best candidates tie (within
-    # 1e-5 g: with nodes in flywheel speed the numpy policy carries the state sqrt(SOC),
-    # the compiled one the SOC, which round differently): there either choice gives the
-    # same cost, and rounding picks one.
+    # The first decision that differs must be one where the numpy policy's two best
+    # candidates tie (within 1e-5 g: with nodes in flywheel speed the numpy policy carries
+    # the state sqrt(SOC), the compiled one the SOC, which round differently): there either
+    # choice gives the same cost, and rounding picks one. After it the two trajectories
+    # are at different states (UDDS's end: many candidates of zero fuel and zero cost-to-go
+    # inside the window), so only the fuel is compared.
     differ = np.flatnonzero((want[0] != have[0]) | (want[2] != have[2])
                             | (np.nan_to_num(want[1]) != np.nan_to_num(have[1])))
-    for k in differ:
+    for k in differ[:1]:
+        np.testing.assert_allclose(have[3][:k + 1], want[3][:k + 1], rtol=1e-12, atol=0.0)
         fuel, x_next = stages.candidates(problem, k, problem.to_state(want[3][k]))
         to_go = (problem.terminal_cost_g(x_next) if k == problem.n_steps - 1
                  else ref[k + 1].at(x_next))
@@ -123,10 +126,10 @@ def test_one_program_for_cycles_of_other_lengths(params, cycle):
     nothing: the shorter cycle's values are its own numpy recursion's)."""
     problem = _problem(params, cycle, *CASES[1])
     cdp.backward(problem, cycle)
-    programs = len(compiled._PROGRAMS)
+    programs = cdp._backward_jit._cache_size()
     short = cycle.head(300)
     values, _ = cdp.backward(_problem(params, short, *CASES[1]), short)
-    assert len(compiled._PROGRAMS) == programs
+    assert cdp._backward_jit._cache_size() == programs
     ref = dp.recursion.backward_states(_problem(params, short, *CASES[1]), workers=1)
     for k in (0, 100, 299):
         np.testing.assert_allclose(values[k, :ref[k].values.size], ref[k].values, rtol=1e-9)
