@@ -23,7 +23,8 @@ INTEGRATION = (
     "tests/codesign/test_outer.py::",
     "tests/codesign/test_cli.py::test_codesign_json_and_design_file",
     "tests/codesign/test_checkpoint.py::test_a_run_resumes_from_the_last_good_checkpoint",
-    "tests/compiled/test_dp.py::test_one_program_for_many_designs",
+    # the compiled DP's ties to numpy: a compilation of 10-50 s each on the loaded machine
+    "tests/compiled/test_dp.py::",
     "tests/benchmark/test_harness.py::test_benchmark_runs_a_controller_written_outside_the_package",
     "tests/strategies/test_ecms_oracle.py::test_the_oracle_lands_near_dp_at_equal_final_soc",
     "tests/strategies/test_ecms_oracle.py::test_the_policy_oracle_is_dps_policy_on_the_pass_",

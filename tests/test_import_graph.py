@@ -4,16 +4,9 @@ circles; and the tests import the package, never ``studies/``."""
 import ast
 from pathlib import Path
 
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "psfhv_opt"
-
-#: Circles that are being removed on other branches (issue 21); each is listed by its
-#: modules. A circle that is gone fails this test until its entry is deleted here.
-KNOWN_CIRCLES: tuple[frozenset, ...] = (
-    frozenset({"psfhv_opt.strategies.nlp.branches", "psfhv_opt.strategies.nlp.modes"}),
-)
 
 
 def _modules(root: Path) -> dict[str, tuple[Path, bool]]:
@@ -126,15 +119,8 @@ def test_the_scan_finds_a_circle_it_is_shown(tmp_path):
 
 
 def test_the_package_has_no_import_circles():
-    found = set(circles(import_graph()))
-    new = sorted(sorted(c) for c in found - set(KNOWN_CIRCLES))
-    assert not new, f"import circles: {new}"
-
-
-@pytest.mark.parametrize("known", KNOWN_CIRCLES, ids=lambda c: min(c))
-def test_a_known_circle_is_still_there(known):
-    """Delete the entry of KNOWN_CIRCLES once its circle is gone (the test is then strict)."""
-    assert known in set(circles(import_graph())), f"{sorted(known)} is gone: delete it"
+    found = sorted(sorted(c) for c in circles(import_graph()))
+    assert not found, f"import circles: {found}"
 
 
 #: Test files that still load a study module to unit-test its helpers (not the package).

@@ -29,14 +29,15 @@ from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
 from psfhv_opt.simulation import simulate
-from psfhv_opt.strategies.nlp.branches import kink_pattern, kinks_to_flip
+from psfhv_opt.strategies.nlp.branches import KinkLayout
 from psfhv_opt.strategies.nlp.collocation import layout
-from psfhv_opt.strategies.nlp.modes import (MODES, RATIO_ABOVE_N_EN, design_parameters,
-                                            model_functions, schedule_modes)
-from psfhv_opt.strategies.nlp.solve import (IPOPT_DEFAULTS, IPOPT_STATUS_OK, REPEAT_OPTIONS,
-                                            regen_from_result, run_ipopt)
-from psfhv_opt.strategies.nlp.transcription import (DEFECT_SCALE, bounds, cycle_graph,
-                                                    initial_guess, stack_rows)
+from psfhv_opt.strategies.nlp.ipopt import (IPOPT_DEFAULTS, IPOPT_STATUS_OK,
+                                            WARM_START_OPTIONS, kink_blocks, solve_branch_fixed)
+from psfhv_opt.strategies.nlp.modes import (MODE_SPECS, MODES, RATIO_ABOVE_N_EN,
+                                            design_parameters, model_functions)
+from psfhv_opt.strategies.nlp.schedule import regen_from_result, schedule_steps
+from psfhv_opt.strategies.nlp.transcription import (DEFECT_SCALE, NLP_MARGINS, bounds,
+                                                    cycle_graph, initial_guess, stack_rows)
 from psfhv_opt.codesign.constraints import lever_rows, steady_point_function, steady_point_guess
 from psfhv_opt.codesign.launch import LaunchLinear
 from psfhv_opt.codesign.space import DesignSpace
@@ -55,8 +56,6 @@ CODESIGN_IPOPT = {"constr_viol_tol": 1e-8}
 #: stalled on the singular KKT matrix (round 2 of the quick study: 55 iterations in 97 s
 #: against 61 in 11.6 s with it); it moved the combined fuel by 6e-7 relative there.
 LAUNCH_TIME_WEIGHT = 0.01
-_MARGINS = {"omega_e_rad_s": 1.0, "ratio": 1e-3, "torque_nm": 0.5, "soc": 1e-4,
-            "shift_per_s": 1e-3}
 
 
 def fuel_l_per_100km(params: PSFHV, fuel_g: float, distance_km: float) -> float:
@@ -107,7 +106,9 @@ class _CycleBlock:
     index: dict
     n_kinks: dict
     kinks_numeric: dict
+    kink_layout: KinkLayout
     engine_on: np.ndarray
+    held: np.ndarray  # the flywheel held (the held mode's steps)
     modes: np.ndarray
     design_values: np.ndarray
     x_offset: int
@@ -179,7 +180,7 @@ class CodesignProblem:
         fuel_total = 0
         for term in self.terms:
             frame = schedules[term.name].timeseries
-            modes = schedule_modes(frame["engine_on"].to_numpy(bool))
+            modes, held = schedule_steps(frame)
             n = modes.size
             index = {m: np.flatnonzero(modes == m) for m in MODES}
             slices, n_x = layout(n, "euler", 3)
@@ -189,35 +190,33 @@ class CodesignProblem:
             omega_c3 = _row(demand.omega_c3_rad_s)
             torque_c3 = _row(demand.torque_c3_nm)
             dt = ca.DM(np.asarray(term.cycle.dt_s, dtype=float)).T
-            n_p = sum(step_models[m].n_kinks * (index[m].size + 1) for m in MODES
-                      if index[m].size)
+            kinks = KinkLayout({m: step_models[m].n_kinks for m in MODES},
+                               {m: int(index[m].size) for m in MODES})
+            n_p = kinks.size
             p_c = ca.MX.sym(f"p_{term.name}", n_p)
-            signs, kink_scale, offset = {}, {}, 0
-            for m in MODES:
-                k, count = step_models[m].n_kinks, index[m].size
-                if not count:
-                    signs[m], kink_scale[m] = ca.MX(k, 0), ca.MX(k, 1)
-                    continue
-                signs[m] = ca.reshape(p_c[offset:offset + k * count], k, count)
-                kink_scale[m] = p_c[offset + k * count:offset + k * count + k]
-                offset += k * (count + 1)
+            signs, kink_scale = kinks.symbols(p_c)
             energy_kj = params_mx.flywheel.energy_max_j * DEFECT_SCALE
             fuel_g, cycle_rows = cycle_graph(step_models, modes, "euler", 3, block, omega_c3,
                                              torque_c3, dt, signs, kink_scale, theta, energy_kj,
-                                             params_mx, _MARGINS["omega_e_rad_s"])
-            on = index["on"].tolist()
-            if on:
-                # N above N_en(theta): a row, since N_en moves with the design.
-                d = params_mx.design
-                cycle_rows.append(("ratio_above_n_en", block("ratio")[:, on] - d.k3 / d.k2))
+                                             params_mx, NLP_MARGINS["omega_e_rad_s"])
+            # N against N_en(theta): rows, since N_en moves with the design. Engine-on
+            # steps run above it; a held step at standstill sits on it (decoupled engine).
+            above, at_n_en = _n_en_steps(term.cycle, index)
+            d = params_mx.design
+            if above.size:
+                cycle_rows.append(("ratio_above_n_en",
+                                   block("ratio")[:, above.tolist()] - d.k3 / d.k2))
+            if at_n_en.size:
+                cycle_rows.append(("ratio_at_n_en",
+                                   block("ratio")[:, at_n_en.tolist()] - d.k3 / d.k2))
             fuel_total = fuel_total + term.weight * fuel_l_per_100km(
                 space.base, 1.0, term.distance_km) * fuel_g
             kinks_numeric = {m: step_models[m].kinks.map(index[m].size) for m in MODES
                              if index[m].size and step_models[m].n_kinks}
             cb = _CycleBlock(term, schedules[term.name], self.params_start, n, slices, n_x,
                              index, {m: step_models[m].n_kinks for m in MODES}, kinks_numeric,
-                             np.array([m == "on" for m in modes]), modes, self.theta_start,
-                             x_offset, p_offset=p_offset, n_p=n_p)
+                             kinks, np.array([MODE_SPECS[m].engine_on for m in modes]), held,
+                             modes, self.theta_start, x_offset, p_offset=p_offset, n_p=n_p)
             blocks.append((cb, cycle_rows))
             variables.append(x_c)
             p_parts.append(p_c)
@@ -279,7 +278,7 @@ class CodesignProblem:
         self.lbg, self.ubg = np.concatenate(self.lbg), np.concatenate(self.ubg)
         self.x = ca.vertcat(*variables)
         self.p = ca.vertcat(*p_parts) if p_parts else ca.MX(0, 1)
-        self.n_x, self.n_g = int(self.x.numel()), g_offset
+        self.n_x, self.n_g, self.n_p = int(self.x.numel()), g_offset, p_offset
         self.objective_scaled = OBJECTIVE_SCALE * fuel_total
         if self.launch is not None and settings.launch_weight:
             self.objective_scaled = self.objective_scaled + settings.launch_weight * \
@@ -289,7 +288,7 @@ class CodesignProblem:
         self.solvers: dict = {}
         self.build_s = time.perf_counter() - start
 
-    # --- solver (duck-types a Transcription for run_ipopt) -----------------------------------
+    # --- solver (an NLP for nlp.ipopt.run_ipopt) ---------------------------------------------
     def solver(self, ipopt_options: dict, verbose: bool = False, expand: bool = False):
         key = tuple(sorted(ipopt_options.items()))
         if key not in self.solvers:
@@ -318,25 +317,30 @@ class CodesignProblem:
         lbx[:n_z], ubx[:n_z], x0[:n_z] = lo, hi, np.clip(z0, lo, hi)
         lbg, ubg = self.lbg.copy(), self.ubg.copy()
         soc = settings.soc_initial
-        self._p_base = {}
         for cb in self.cycles:
             demand = pt.cycle_demand(self.params_start, cb.term.cycle)
-            lo_c, hi_c, lbg_c, ubg_c = bounds(cb, demand, soc, soc, _MARGINS)
-            # N_en moves with the design: its bound becomes the row ratio_above_n_en.
-            on = cb.index["on"]
-            lo_c[cb.slices["ratio"]][on] = self.params_start.design.n_min
+            frame = cb.schedule.timeseries
+            soc_schedule = np.append(frame["soc"].to_numpy(float),
+                                     frame["soc_end"].to_numpy(float)[-1:])
+            lo_c, hi_c, lbg_c, ubg_c = bounds(cb, demand, soc, soc, NLP_MARGINS,
+                                              soc_schedule=soc_schedule)
+            # N_en moves with the design: its bounds become the rows ratio_above_n_en and
+            # ratio_at_n_en (the screen keeps N_en >= n_min).
+            above, at_n_en = _n_en_steps(cb.term.cycle, cb.index)
+            d = self.params_start.design
+            lo_c[cb.slices["ratio"]][np.concatenate([above, at_n_en])] = d.n_min
+            hi_c[cb.slices["ratio"]][at_n_en] = d.n_max
             if "ratio_above_n_en" in cb.rows:
                 lbg_c[cb.rows["ratio_above_n_en"]] = RATIO_ABOVE_N_EN
                 ubg_c[cb.rows["ratio_above_n_en"]] = np.inf
-            frame = cb.schedule.timeseries
+            if "ratio_at_n_en" in cb.rows:
+                lbg_c[cb.rows["ratio_at_n_en"]] = ubg_c[cb.rows["ratio_at_n_en"]] = 0.0
             regen = regen_from_result(self.params_start, frame, demand)
             x_c = initial_guess(cb, frame, regen, soc, soc, demand.dt_s, True)
             sl = slice(cb.x_offset, cb.x_offset + cb.n_x)
             lbx[sl], ubx[sl], x0[sl] = lo_c, hi_c, np.clip(x_c, lo_c, hi_c)
             gl = slice(cb.g_offset, cb.g_offset + cb.n_g)
             lbg[gl], ubg[gl] = lbg_c, ubg_c
-            self._p_base[cb.term.name] = np.concatenate([demand.omega_c3_rad_s,
-                                                         demand.torque_c3_nm, demand.dt_s])
         d = self.params_start.design
         for point, offset in self.steady:
             guess, _ = steady_point_guess(self.params_start, point)
@@ -346,35 +350,18 @@ class CodesignProblem:
             lbx[sl], ubx[sl], x0[sl] = self.launch.lbx, self.launch.ubx, self.launch.x0
         return x0, lbx, ubx, lbg, ubg
 
-    def _read_kinks(self, x, lbx, ubx, keep=None, flips=None):
-        """Kink patterns of every cycle at x (the design part of x sets the demand)."""
+    def _demand_at(self, x) -> dict:
+        """Each cycle's demand rows (w_c3, T_c3, dt) at the design in x; the cycle blocks
+        read their kinks at that design."""
         theta = self.space.reference * x[:self.space.size]
         params = self.space.params(theta)
-        patterns = {}
+        out = {}
         for cb in self.cycles:
             cb.params, cb.design_values = params, theta
             demand = pt.cycle_demand(params, cb.term.cycle)
-            p_base = np.concatenate([demand.omega_c3_rad_s, demand.torque_c3_nm, demand.dt_s])
-            sl = slice(cb.x_offset, cb.x_offset + cb.n_x)
-            for m in cb.kinks_numeric:
-                old = None if keep is None else keep[(cb.term.name, m)]
-                flip = None if flips is None else flips[(cb.term.name, m)]
-                patterns[(cb.term.name, m)] = kink_pattern(cb, m, x[sl], p_base, lbx[sl],
-                                                           ubx[sl], keep=old, flip=flip)
-        return patterns
-
-    def _p_and_rows(self, patterns, lbg):
-        parts = []
-        for cb in self.cycles:
-            for m in MODES:
-                if (cb.term.name, m) not in patterns:
-                    continue
-                kinks = patterns[(cb.term.name, m)]
-                parts.append(np.concatenate([kinks.signs.ravel(order="F"), kinks.scale]))
-                rows = cb.rows[f"branch_{m}"]
-                gl = slice(cb.g_offset + rows.start, cb.g_offset + rows.stop)
-                lbg[gl] = np.where(kinks.active.ravel(order="F"), 0.0, -np.inf)
-        return np.concatenate(parts) if parts else np.zeros(0)
+            out[cb.term.name] = np.concatenate([demand.omega_c3_rad_s, demand.torque_c3_nm,
+                                                demand.dt_s])
+        return out
 
     # --- solve ----------------------------------------------------------------------------------
     def solve(self, verbose: bool = False) -> RoundResult:
@@ -382,36 +369,14 @@ class CodesignProblem:
         start = time.perf_counter()
         x0, lbx, ubx, lbg, ubg = self._bounds_and_start()
         opts = {"max_iter": settings.max_iter, "tol": settings.tol, "acceptable_tol": 1e-5,
-                "acceptable_iter": 10, **IPOPT_DEFAULTS, **CODESIGN_IPOPT,
+                "acceptable_iter": 10, **IPOPT_DEFAULTS, **WARM_START_OPTIONS, **CODESIGN_IPOPT,
                 **settings.ipopt_options}
-        patterns = self._read_kinks(x0, lbx, ubx)
-        passes, lam, unsettled = [], None, 0
-        for index in range(settings.branch_passes):
-            p = self._p_and_rows(patterns, lbg)
-            run = run_ipopt(self, opts if index == 0 else {**opts, **REPEAT_OPTIONS}, verbose,
-                            x0, p, lbx, ubx, lbg, ubg, lam)
-            passes.append(run)
-            if run["status"] not in IPOPT_STATUS_OK:
-                break
-            flips = {}
-            for cb in self.cycles:
-                for m in cb.kinks_numeric:
-                    kinks = patterns[(cb.term.name, m)]
-                    rows = cb.rows[f"branch_{m}"]
-                    gl = slice(cb.g_offset + rows.start, cb.g_offset + rows.stop)
-                    shape = (cb.n_kinks[m], cb.index[m].size)
-                    flips[(cb.term.name, m)] = kinks_to_flip(
-                        kinks, run["g"][gl].reshape(shape, order="F"),
-                        run["lam_g"][gl].reshape(shape, order="F"))
-            updated = self._read_kinks(run["x"], lbx, ubx, keep=patterns, flips=flips)
-            changed = sum(int(np.count_nonzero(updated[k].signs != patterns[k].signs))
-                          for k in patterns)
-            if changed == 0 or index + 1 == settings.branch_passes:
-                unsettled = changed
-                break
-            patterns, x0, lam = updated, run["x"], (run["lam_x"], run["lam_g"])
-        final = passes[-1]
-        return self._post_process(final, passes, unsettled, time.perf_counter() - start)
+        blocks = [b for cb in self.cycles for b in kink_blocks(cb, cb.term.name, cb.x_offset,
+                                                                cb.g_offset, cb.p_offset)]
+        fixed = solve_branch_fixed(self, blocks, self._demand_at, x0, np.zeros(self.n_p), lbx,
+                                   ubx, lbg, ubg, opts, settings.branch_passes, verbose=verbose)
+        return self._post_process(fixed.final, fixed.runs, fixed.unsettled,
+                                  time.perf_counter() - start)
 
     def _post_process(self, run, passes, unsettled, solve_s) -> RoundResult:
         space = self.space
@@ -432,10 +397,11 @@ class CodesignProblem:
             d = params.design
             ratio = np.clip(xc[cb.slices["ratio"]], d.n_min, d.n_max)
             regen = np.clip(xc[cb.slices["regen"]], 0.0, 1.0)
-            soc = xc[cb.slices["soc"]]
+            soc = xc[cb.slices["speed"]] ** 2
             result = simulate(params, cb.term.cycle, self.settings.soc_initial, cb.engine_on,
                               ratio, regen, strategy="codesign",
-                              soc_final_target=self.settings.soc_initial, soc_trajectory=soc)
+                              soc_final_target=self.settings.soc_initial, soc_trajectory=soc,
+                              flywheel_held=cb.held)
             results[cb.term.name] = result
             fuel = fuel_l_per_100km(params, result.summary["fuel_g"], cb.term.distance_km)
             fuels[cb.term.name] = fuel
@@ -465,6 +431,16 @@ class CodesignProblem:
             gradient_l_per_100km=gradient, solve_s=solve_s,
             build_s=self.build_s, kinks_unsettled=unsettled, steady_margins=steady_margins,
             launch=launch, x=x, message=message)
+
+
+def _n_en_steps(cycle: DriveCycle, index: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Steps whose N runs above N_en (engine on, moving) and those held on it (held at
+    standstill: the engine idles decoupled)."""
+    standstill = np.asarray(cycle.step_speed_mps, dtype=float) <= 0.0
+    held = index["held"]
+    at = held[standstill[held]]
+    above = np.sort(np.concatenate([index["on"], index["release"], held[~standstill[held]]]))
+    return above.astype(int), at.astype(int)
 
 
 def _valid(space: DesignSpace, theta) -> bool:
