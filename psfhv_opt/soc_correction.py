@@ -40,7 +40,7 @@ RERUN_SOC_TOL = 0.005
 #: Method named for a run that ends at its initial SOC to within ``tol`` (no correction).
 NOT_NEEDED = "none (ends at its initial SOC)"
 _DP_KEYS = ("soc_grid", "ratio_grid", "soc_min", "soc_max", "soc_final_tol", "soc_penalty_g",
-            "endgame_steps", "fine_at_rest", "dtype", "workers")
+            "endgame_steps", "fine_at_rest", "dtype", "workers", "soc_spacing")
 
 
 #: Cost-to-go [g] at or above which a node counts as infeasible here. DP marks infeasible

@@ -81,12 +81,25 @@ def _law_only(name, params, kind, cycle, dp_options) -> dict:
            "cycle_kind": kind, "status": str(s["status"]), "message": s["message"],
            "fuel_g": s["fuel_g"], "soc_final": s["soc_final"],
            **{k: s["diagnostics"].get(k) for k in ("soc_min", "soc_mean", "held_steps")},
-           "wall_s": s["wall_s"], "verdict": "ok"}
+           "wall_s": s["wall_s"], "verdict": "ok", "dp_status": None}
     if row["status"] != "ok":
         d = dp.solve(params, cycle, SOC_INITIAL, workers=1, **dp_options).summary
         row["dp_status"] = str(d["status"])
         row["verdict"] = "dead_end" if row["dp_status"] in DP_OK else "infeasible_for_dp_too"
     return row
+
+
+def with_tuned(table: pd.DataFrame, tuned_path: Path) -> pd.DataFrame:
+    """The rows with tuned ECMS's columns from ``tuned.csv`` (:func:`tuned_only`) where the
+    rows lack them: its gap against the row's DP (tuned ECMS ends within 0.001 of its
+    initial SOC, or its status says it failed to)."""
+    if "tuned_status" in table or not tuned_path.is_file():
+        return table
+    tuned = pd.read_csv(tuned_path).drop(columns=["load_average_1min"], errors="ignore")
+    out = table.merge(tuned, on=["design", "cycle"], how="left")
+    ok = out.tuned_status == "ok"
+    out["tuned_gap_to_dp_pct"] = (100.0 * (out.tuned_fuel_g / out.dp_fuel_g - 1.0)).where(ok)
+    return out
 
 
 def summarise(table: pd.DataFrame) -> str:
@@ -110,25 +123,54 @@ def summarise(table: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
+def tuned_only(args, out: Path) -> int:
+    """Tuned ECMS (its constant factor tuned on the cycle itself) on every design and
+    cycle: ``tuned.csv`` (fuel, final SOC, status; its gap is taken against the DP rows
+    of the same design and cycle when the tables are joined)."""
+    path = out / "tuned.csv"
+    done = set()
+    if path.is_file():
+        old = pd.read_csv(path)
+        done = set(zip(old["design"].astype(str), old["cycle"].astype(str)))
+    for name, params in designs(args.designs):
+        for _, cycle in cycle_set(args.cycles):
+            if (name, cycle.name) in done:
+                continue
+            row = {"design": name, "cycle": cycle.name, **_tuned(params, cycle, math.nan),
+                   "load_average_1min": os.getloadavg()[0]}
+            row.pop("tuned_gap_to_dp_pct")
+            pd.DataFrame([row]).to_csv(path, mode="a", header=not path.exists(), index=False)
+            print(row, flush=True)
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--designs", default="subset",
                         choices=("paper", "optimum", "subset", "neighbourhood"))
     parser.add_argument("--cycles", nargs="+", default=["UDDS", "HWFET"])
     parser.add_argument("--soc-grid", type=int)
+    parser.add_argument("--soc-spacing", choices=("uniform", "speed"),
+                        help="DP's SOC node spacing (default: DP's)")
     parser.add_argument("--oracle", action="store_true")
     parser.add_argument("--no-tuned", action="store_true", help="skip tuned ECMS")
     parser.add_argument("--law-only", action="store_true")
     parser.add_argument("--out", default=str(ROOT / "results" / "causal_benchmark"))
     parser.add_argument("--summary-only", action="store_true")
+    parser.add_argument("--tuned-only", action="store_true",
+                        help="tuned ECMS alone on every design and cycle -> tuned.csv")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "rows.csv"
     if args.summary_only:
-        print(summarise(pd.read_csv(path)))
+        print(summarise(with_tuned(pd.read_csv(path), out / "tuned.csv")))
         return 0
+    if args.tuned_only:
+        return tuned_only(args, out)
     dp_options = {} if args.soc_grid is None else {"soc_grid": args.soc_grid}
+    if args.soc_spacing:
+        dp_options["soc_spacing"] = args.soc_spacing
     done = set()
     if path.is_file():
         old = pd.read_csv(path)
@@ -153,6 +195,7 @@ def main(argv=None) -> int:
             row.update({f: getattr(params.design, f) for f in ("k1", "k2", "k3", "k_fd", "k_fw")},
                        inertia_fw_kg_m2=params.flywheel.inertia_kg_m2,
                        dp_soc_grid=args.soc_grid or dp.DEFAULT_SOC_GRID,
+                       dp_soc_spacing=dp_options.get("soc_spacing", "uniform"),
                        load_average_1min=os.getloadavg()[0])
             pd.DataFrame([row]).to_csv(path, mode="a", header=not path.exists(), index=False)
             print(f"{name} {cycle.name}: {row.get('verdict')} gap "

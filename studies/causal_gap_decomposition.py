@@ -110,6 +110,7 @@ def main(argv=None) -> int:
                         choices=("paper", "optimum", "subset", "neighbourhood"))
     parser.add_argument("--cycles", nargs="+", default=["UDDS", "HWFET"])
     parser.add_argument("--soc-grid", type=int)
+    parser.add_argument("--soc-spacing", choices=("uniform", "speed"))
     parser.add_argument("--out", default=str(ROOT / "results" / "causal_gap_decomposition"))
     parser.add_argument("--cache", default=str(ROOT / "results" / "causal_benchmark" / "cache"))
     args = parser.parse_args(argv)
@@ -117,6 +118,8 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     path = out / "decomposition.csv"
     dp_options = {} if args.soc_grid is None else {"soc_grid": args.soc_grid}
+    if args.soc_spacing:
+        dp_options["soc_spacing"] = args.soc_spacing
     done = set()
     if path.is_file():
         old = pd.read_csv(path)
@@ -129,7 +132,9 @@ def main(argv=None) -> int:
                 continue
             start = time.perf_counter()
             row = decompose(name, params, cycle, dp_options, Path(args.cache))
-            row.update(dp_soc_grid=args.soc_grid or 2401, wall_s=time.perf_counter() - start,
+            row.update(dp_soc_grid=args.soc_grid or 2401,
+                       dp_soc_spacing=dp_options.get("soc_spacing", "uniform"),
+                       wall_s=time.perf_counter() - start,
                        load_average_1min=os.getloadavg()[0])
             pd.DataFrame([row]).to_csv(path, mode="a", header=not path.exists(), index=False)
             print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()},

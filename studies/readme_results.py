@@ -79,11 +79,9 @@ def markdown(table: pd.DataFrame, load: float | None = None) -> str:
                  "a run that ends more than 0.001 from its initial SOC is corrected by DP's "
                  "value of the difference, ¹ fuel + D(SOC_start → SOC_start) − "
                  "D(SOC_start → SOC_end) with D the fuel of a DP run to that final SOC "
-                 "(psfhv_opt/soc_correction.py). DP has no \"engine drive, flywheel held\" "
-                 "candidates; a run that uses them (the held-step count in docs/ecms.md) can "
-                 "end below DP, and a negative gap is what DP lacks. Adaptive and launch-reserve ECMS are causal "
+                 "(psfhv_opt/soc_correction.py). Adaptive and launch-reserve ECMS are causal "
                  "and end away from their initial SOC; the ECMS oracle is a non-causal "
-                 "diagnostic (DP's costate as its factor, docs/ecms.md)."
+                 "diagnostic (DP's policy on ECMS's candidates and DP's ratios, docs/ecms.md)."
                  + ("" if load is None else
                     f" Wall times at a load average of {load:.1f} on {os.cpu_count()} cores."))
     return "\n".join(lines)

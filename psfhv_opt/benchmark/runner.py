@@ -111,7 +111,8 @@ def _oracle(params, cycle, soc_initial, summary, dp_options: dict, row: dict) ->
     whether it bounds the run: its fuel, charged for any SOC it ends below the run's at
     :data:`ORACLE_SHORTFALL_S`, is at most the run's."""
     soc_final = min(max(float(summary["soc_final"]), 0.0), 1.0)
-    grids = {k: v for k, v in dp_options.items() if k in ("soc_grid", "ratio_grid")}
+    grids = {k: v for k, v in dp_options.items()
+             if k in ("soc_grid", "ratio_grid", "soc_spacing")}
     s = flat_summary(ecms_oracle.solve(params, cycle, soc_initial, kind="policy",
                                        soc_final=soc_final,
                                        ratio_points=summary.get("ratio_points", 81) or 81,

@@ -145,10 +145,10 @@ def policy_ratio_nodes(params: PSFHV, ratio_points: int, ratio_grid: int) -> np.
 
 
 def _dp_values(params, cycle, soc_initial, soc_final, soc_final_tol, soc_grid, ratio_grid,
-               progress):
+               progress, soc_spacing=dp.DEFAULT_SOC_SPACING):
     problem = dp.build_problem(params, cycle, soc_initial, soc_grid=soc_grid,
                                ratio_grid=ratio_grid, soc_final=soc_final,
-                               soc_final_tol=soc_final_tol)
+                               soc_final_tol=soc_final_tol, soc_spacing=soc_spacing)
     return dp.backward(problem, progress=progress)
 
 
@@ -157,12 +157,13 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, kind: str = K
           span: float = DEFAULT_SLOPE_SPAN, mask: bool = True,
           ratio_points: int = ecms.DEFAULT_RATIO_POINTS, method: str = "fast",
           soc_grid: int = dp.DEFAULT_SOC_GRID, ratio_grid: int = dp.DEFAULT_RATIO_GRID,
-          dp_values: list | None = None, progress: bool = False) -> Result:
+          soc_spacing: str = dp.DEFAULT_SOC_SPACING, dp_values: list | None = None,
+          progress: bool = False) -> Result:
     """The ECMS oracle on ``cycle`` from ``soc_initial`` [-] to ``soc_final`` [-] (default
     back to ``soc_initial``).
 
-    DP's backward pass (``soc_grid`` x ``ratio_grid``, final SOC window +-``soc_final_tol``
-    around ``soc_final``) gives the cost-to-go; pass ``dp_values`` to reuse one (then
+    DP's backward pass (``soc_grid`` x ``ratio_grid`` with ``soc_spacing``, final SOC
+    window +-``soc_final_tol`` around ``soc_final``) gives the cost-to-go; pass ``dp_values`` to reuse one (then
     ``soc_final`` only names the target). ``kind`` is one of :data:`KINDS`. The costate
     kind's options: ``span`` [-], the half-width of the slope stencil; ``mask=False``
     drops the feasible-set filter (to measure what it buys); ``method``, the pass method.
@@ -182,7 +183,7 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, kind: str = K
         raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
     if dp_values is None:
         dp_values = _dp_values(params, cycle, soc_initial, target, soc_final_tol, soc_grid,
-                               ratio_grid, progress)
+                               ratio_grid, progress, soc_spacing)
     elif len(dp_values) != cycle.n_steps + 1:
         raise ValueError(f"dp_values has {len(dp_values)} steps: the cycle needs "
                          f"{cycle.n_steps + 1}")
