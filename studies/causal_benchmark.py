@@ -106,7 +106,8 @@ def summarise(table: pd.DataFrame) -> str:
     lines = []
     for cycle, part in table.groupby("cycle", sort=False):
         gaps = part["gap_to_dp_pct"].dropna() if "gap_to_dp_pct" in part else pd.Series([])
-        line = (f"{cycle}: {len(part)} designs, dead ends {int((part.verdict == 'dead_end').sum())}, "
+        dead = int((part.verdict == "dead_end").sum())
+        line = (f"{cycle}: {len(part)} designs, dead ends {dead}, "
                 f"not ok {int((part.verdict != 'ok').sum())}")
         if len(gaps):
             line += (f"; gap at equal final SOC median {gaps.median():+.2f} %, max "

@@ -11,8 +11,8 @@ the gap to DP back to the initial SOC [%]; wall time [s]. ``verdict`` is
 * ``error``: the controller raised or answered no valid index.
 
 With ``oracle=True`` each row that went through adds the ECMS oracle (its policy kind,
-DP's policy on the same candidates, :mod:`psfhv_opt.strategies.ecms_oracle`) to the
-controller's own final SOC, at equal final SOC, and whether it bounds the controller.
+DP's policy on the same candidates and DP's ratios, :mod:`psfhv_opt.strategies.ecms_oracle`)
+to the controller's own final SOC, at equal final SOC, and whether it bounds the controller.
 """
 
 from __future__ import annotations

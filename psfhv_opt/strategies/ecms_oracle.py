@@ -163,10 +163,11 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, kind: str = K
     back to ``soc_initial``).
 
     DP's backward pass (``soc_grid`` x ``ratio_grid`` with ``soc_spacing``, final SOC
-    window +-``soc_final_tol`` around ``soc_final``) gives the cost-to-go; pass ``dp_values`` to reuse one (then
-    ``soc_final`` only names the target). ``kind`` is one of :data:`KINDS`. The costate
-    kind's options: ``span`` [-], the half-width of the slope stencil; ``mask=False``
-    drops the feasible-set filter (to measure what it buys); ``method``, the pass method.
+    window +-``soc_final_tol`` around ``soc_final``) gives the cost-to-go; pass
+    ``dp_values`` to reuse one (then ``soc_final`` only names the target). ``kind`` is
+    one of :data:`KINDS`. The costate kind's options: ``span`` [-], the half-width of the
+    slope stencil; ``mask=False`` drops the feasible-set filter (to measure what it
+    buys); ``method``, the pass method.
     The summary adds ``oracle_kind``, ``dp_value_function_fuel_g`` and, for the costate
     kind, the s range and the filter releases.
     """

@@ -56,7 +56,9 @@ def test_the_oracle_lands_near_dp_at_equal_final_soc(params, head):
     dp_value = values[0].value_at(0.3)
     dp_fuel = dp.solve(params, cycle, 0.3, soc_grid=601, ratio_grid=51).summary["fuel_g"]
     assert dp_fuel * 0.99 <= fixed["fuel_equal_soc_g"] <= dp_value * 1.05
-    assert s["diagnostics"]["equivalence_factor_min"] >= 0.0 and math.isfinite(s["diagnostics"]["equivalence_factor_max"])
+    factors = s["diagnostics"]
+    assert factors["equivalence_factor_min"] >= 0.0
+    assert math.isfinite(factors["equivalence_factor_max"])
 
 
 def test_the_policy_oracle_is_dps_policy_on_the_pass_and_beats_the_costate_kind(params, head):
