@@ -80,3 +80,15 @@ def test_a_design_file_replaces_the_base_design(tmp_path):
     assert config.base.design.k_fd == 2.4
     assert dict(config.start_params())["paper"].design.k_fd == 2.4
     assert load_config(study).base.design.k_fd == 2.22
+
+
+def test_the_physical_config_uses_the_physical_bounds():
+    from psfhv_opt.codesign.limits import physical_bounds
+
+    config = load_config(STUDIES / "codesign_physical.toml")
+    rules = physical_bounds(fields=config.space.fields)
+    assert "flywheel.inertia_kg_m2" not in config.space.fields  # no rotor rule yet
+    for name, lo, hi in zip(config.space.fields, config.space.lower, config.space.upper):
+        # the file's bounds are the rules' rounded inward to 0.01
+        assert rules[name][0] <= lo <= rules[name][0] + 0.01, name
+        assert rules[name][1] - 0.01 <= hi <= rules[name][1], name
