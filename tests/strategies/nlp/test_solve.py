@@ -201,3 +201,44 @@ def test_regen_share_is_read_back_from_a_result_without_the_column(params, dp_sh
     off = braking & ~frame["engine_on"].to_numpy(bool)
     np.testing.assert_allclose(share[off] * tau_demand[off], frame["tau_nm"].to_numpy()[off],
                                rtol=1e-9, atol=1e-9)
+
+
+def test_a_failed_pass_after_flips_keeps_the_converged_one(params, short, dp_short, soc_short,
+                                                           nlp_short, monkeypatch):
+    """Issue 23: a branch pass after flips that fails does not replace the solution before
+    it; the Result says so (``nlp_note``) and counts the flips as unsettled."""
+    import dataclasses
+
+    from psfhv_opt.strategies.nlp import ipopt
+
+    real = ipopt.run_ipopt
+    calls = []
+
+    def first_real_then_fail(*args, **kwargs):
+        calls.append(1)
+        run = real(*args, **kwargs)
+        if len(calls) > 1:  # the pass after the flips
+            run = {**run, "status": "Maximum_Iterations_Exceeded", "x": 0.0 * run["x"]}
+        return run
+
+    real_pattern = ipopt.kink_pattern
+
+    def one_sign_flipped(*args, keep=None, flip=None, **kwargs):
+        kinks = real_pattern(*args, keep=keep, flip=flip, **kwargs)
+        if keep is None:
+            return kinks
+        signs = kinks.signs.copy()
+        signs.flat[0] *= -1.0  # a sign that the solution wants flipped: a second pass
+        return dataclasses.replace(kinks, signs=signs)
+
+    monkeypatch.setattr(ipopt, "kink_pattern", one_sign_flipped)
+    monkeypatch.setattr(ipopt, "run_ipopt", first_real_then_fail)
+    result = nlp.solve(params, short, soc_short, schedule=dp_short,
+                       soc_final=dp_short.summary["soc_final"])
+    d = result.diagnostics
+    assert len(calls) == 2 and d["nlp_branch_passes"] == 2
+    assert result.summary["status"] == "ok", result.summary["message"]
+    assert d["ipopt_status"] == "Solve_Succeeded"
+    assert "the converged pass 1 is kept" in d["nlp_note"]
+    assert d["nlp_kinks_unsettled"] > 0
+    assert result.summary["fuel_g"] == pytest.approx(nlp_short.summary["fuel_g"], rel=1e-9)
