@@ -82,10 +82,11 @@ def test_a_design_file_replaces_the_base_design(tmp_path):
     assert load_config(study).base.design.k_fd == 2.22
 
 
-def test_the_physical_config_uses_the_physical_bounds():
+@pytest.mark.parametrize("name", ["codesign_physical.toml", "codesign_physical_continued.toml"])
+def test_the_physical_configs_use_the_physical_bounds(name):
     from psfhv_opt.codesign.limits import physical_bounds
 
-    config = load_config(STUDIES / "codesign_physical.toml")
+    config = load_config(STUDIES / name)
     rules = physical_bounds(fields=config.space.fields)
     assert "flywheel.inertia_kg_m2" not in config.space.fields  # no rotor rule yet
     for name, lo, hi in zip(config.space.fields, config.space.lower, config.space.upper):
