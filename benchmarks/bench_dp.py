@@ -186,8 +186,9 @@ def main(argv=None) -> int:
         return 0
     env = dict(os.environ, JAX_PLATFORMS="cuda" if args.device == "gpu" else "cpu")
     cpus = os.cpu_count() or 1
+    runs = 1 if args.quick else args.runs
     print(f"DP benchmark: {os.cpu_count()} CPUs, device {args.device}, load average "
-          f"{os.getloadavg()[0]:.2f} at start; medians of {args.runs} solves after the first")
+          f"{os.getloadavg()[0]:.2f} at start; medians of {runs} solves after the first")
     cycles = ["UDDS"] if args.quick else args.cycles.split(",")
     for cycle in cycles:
         reference = _reference_fuel(cycle)
@@ -207,7 +208,8 @@ def main(argv=None) -> int:
                       f"({r['cpu_s']:.2f} s CPU): backward {r['backward_s']:.2f} s, forward "
                       f"{r['forward_s']:.2f} s; load {r['load_start']:.2f} -> {r['load_end']:.2f}")
                 line = (f"  {r['evaluations']:.3g} candidate evaluations, {ns:.1f} ns each in "
-                        f"the backward pass")
+                        f"the backward pass ({r['cpu_s'] / r['evaluations'] * 1e9:.1f} ns of "
+                        f"CPU per evaluation over the whole solve)")
                 if "model_ns" in r:
                     floor = r["evaluations"] * r["model_ns"] * 1e-9
                     line += (f"; the candidate set alone {r['model_ns']:.1f} ns: floor "

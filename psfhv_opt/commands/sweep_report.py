@@ -29,6 +29,30 @@ def run(args) -> int:
 
     if args.top < 1:
         raise ValueError(f"--top {args.top}: must be >= 1")
-    for path in sweep_report(args.dir, top_n=args.top):
+    written = sweep_report(args.dir, top_n=args.top)
+    for path in written:
         print(f"wrote {path}")
+    for line in _bias_lines(written):
+        print(line)
     return 0
+
+
+def _bias_lines(written) -> list[str]:
+    """One line per (cycle, DP grid) of the gap tables: the grid's measured bias, so that
+    the gaps are read against the error of the ruler."""
+    import pandas as pd
+
+    seen = {}
+    for path in written:
+        if path.name.startswith("gap") and path.suffix == ".csv" and path.stat().st_size:
+            gap = pd.read_csv(path)
+            if "dp_grid_bias_pct" not in gap:
+                continue
+            for row in gap.drop_duplicates(["cycle", "dp_grid"]).itertuples():
+                seen[(row.cycle, row.dp_grid)] = row.dp_grid_bias_pct
+    lines = []
+    for (cycle, grid), bias in sorted(seen.items(), key=lambda item: str(item[0])):
+        told = "not measured" if pd.isna(bias) else f"{bias:+.2f} %"
+        lines.append(f"DP grid bias on {cycle} ({grid} nodes, measured at the default design "
+                     f"against 4801 nodes): {told}; compare it with the gap columns")
+    return lines

@@ -27,6 +27,8 @@ from pathlib import Path
 
 from psfhv_opt.design_file import load_design, read_toml_file
 from psfhv_opt.params import PSFHV, default_params
+from psfhv_opt.strategies.dp.problem import (DEFAULT_RATIO_GRID, DEFAULT_SOC_SPACING,
+                                             SWEEP_SOC_GRID)
 from psfhv_opt.sweep.design_sets import DesignSet
 
 __all__ = ["CycleSpec", "Study", "load_study", "study_from_dict", "PERFORMANCE", "NO_CYCLE",
@@ -143,13 +145,17 @@ def _strategy_name(name, index: int) -> str:
 
 
 #: Strategy options a sweep uses unless the study sets them ([strategy.NAME]). DP runs at
-#: 301 SOC x 101 ratio points with the boundary cost-to-go, within 0.39 % (UDDS) and
-#: 0.16 % (HWFET) of the 4801-node fuel (docs/dp.md, grid convergence) at 1/8 of the
-#: single-run default's 2401 nodes; ``cost_to_go`` is named so that a store's rows say
-#: which DP ran (and rows of the first, linear one, 6.5 % high on UDDS, are not resumed as
-#: these); one thread per unit, since the sweep's workers already occupy the cores.
-SWEEP_DEFAULTS = {"dp": {"soc_grid": 301, "ratio_grid": 101, "cost_to_go": "boundary",
-                         "workers": 1}}
+#: the sweep's grid (``dp.SWEEP_SOC_GRID`` = 1001 SOC nodes equally spaced in flywheel
+#: speed x 101 ratio points, the boundary cost-to-go): its measured bias against the
+#: 4801-node fuel is +0.48 % (UDDS), +0.03 % (HWFET), -0.03 % (WLTC) at the default design
+#: (studies/dp_grid_bias.py; the former 301 nodes equally spaced in SOC were +3.4 % on
+#: UDDS), and ``sweep-report`` prints it beside every gap. ``cost_to_go``, ``soc_spacing``
+#: and ``backend`` are named so that a store's rows say which DP ran (rows of another grid
+#: are not resumed as these); one thread per unit, since the sweep's workers already
+#: occupy the cores.
+SWEEP_DEFAULTS = {"dp": {"soc_grid": SWEEP_SOC_GRID, "soc_spacing": DEFAULT_SOC_SPACING,
+                         "ratio_grid": DEFAULT_RATIO_GRID, "cost_to_go": "boundary",
+                         "backend": "numpy", "workers": 1}}
 
 
 def study_from_dict(data: dict, root: Path | None = None) -> Study:

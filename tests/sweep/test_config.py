@@ -32,7 +32,8 @@ def test_sweep_defaults_apply_unless_the_study_sets_them(cheap_config):
 
     data = cheap_config(strategies=("ecms", "dp"))
     assert study_from_dict(data).settings["dp"] == SWEEP_DEFAULTS["dp"]
-    assert SWEEP_DEFAULTS["dp"]["soc_grid"] == 301 and SWEEP_DEFAULTS["dp"]["ratio_grid"] == 101
+    assert SWEEP_DEFAULTS["dp"]["soc_grid"] == 1001 and SWEEP_DEFAULTS["dp"]["ratio_grid"] == 101
+    assert SWEEP_DEFAULTS["dp"]["soc_spacing"] == "speed"
     data["strategy"]["dp"] = {"soc_grid": 51}
     settings = study_from_dict(data).settings
     assert settings["dp"] == {**SWEEP_DEFAULTS["dp"], "soc_grid": 51}

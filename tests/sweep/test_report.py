@@ -82,7 +82,7 @@ def test_cli_sweep_and_report(tmp_path, capsys, cheap_config, write_toml):
     assert main(["sweep-report", str(tmp_path / "empty")]) == 2
 
 
-def test_report_states_the_measured_bias_of_the_dp_grid_beside_the_gap(tmp_path):
+def test_report_states_the_measured_bias_of_the_dp_grid_beside_the_gap(tmp_path, capsys):
     # the bias comes from the committed table (studies/dp_grid_bias.py), per cycle and grid;
     # a grid the table does not hold gets no number, only its name
     from psfhv_opt.strategies.dp.grid_bias import measured_bias_pct
@@ -98,7 +98,11 @@ def test_report_states_the_measured_bias_of_the_dp_grid_beside_the_gap(tmp_path)
                              "message": "", "fuel_g": fuel, "fuel_l_per_100km": fuel / 20,
                              "soc_final": 0.6, "k1": 0.34 + 0.01 * i, "k3": 0.33, **extra})
     (tmp_path / "manifest.json").write_text('{"swept_fields": ["k1", "k3"]}')
-    sweep_report(tmp_path)
+    assert main(["sweep-report", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert "DP grid bias on UDDS (uniform 301 x 101 nodes" in printed
+    assert "DP grid bias on UDDS (speed 17 x 101 nodes, measured at the default design " \
+        "against 4801 nodes): not measured" in printed
     gap = pd.read_csv(tmp_path / "report" / "gap.csv").sort_values("design_id")
     columns = list(gap.columns)
     assert columns.index("dp_grid_bias_pct") == columns.index("gap_pct") + 2

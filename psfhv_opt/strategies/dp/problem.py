@@ -26,14 +26,19 @@ from psfhv_opt.strategies.dp.memory import check_memory
 __all__ = ["DPProblem", "build_problem", "DEFAULT_SOC_GRID", "DEFAULT_RATIO_GRID",
            "DEFAULT_SOC_SPACING", "SWEEP_SOC_GRID", "DTYPES"]
 
-#: Default grids: inside the range where halving the spacing changes the UDDS and HWFET
-#: fuel by < 0.3 % (studies/dp_grid_convergence.py, docs/dp.md).
-DEFAULT_SOC_GRID = 2401
+#: Default grids, chosen by the measured bias against 4801 nodes equally spaced in SOC
+#: (studies/dp_grid_bias.py, psfhv_opt/data/dp_grid_bias.csv, docs/dp.md): 2001 nodes
+#: equally spaced in flywheel speed are +0.11 % (UDDS), -0.00 % (HWFET), -0.04 % (WLTC),
+#: within the 0.3 % asked (1601 such nodes are +0.39 % on UDDS; the former 2401 nodes
+#: equally spaced in SOC +0.40 %). Halving the ratio spacing changes the fuel by < 0.3 %.
+DEFAULT_SOC_GRID = 2001
 DEFAULT_RATIO_GRID = 101
-#: The default spacing of the SOC nodes (docs/dp.md, "Grid").
-DEFAULT_SOC_SPACING = "uniform"
-#: The sweep's default SOC grid (with DEFAULT_SOC_SPACING).
-SWEEP_SOC_GRID = 301
+#: The default spacing of the SOC nodes: equally spaced in flywheel speed (docs/dp.md).
+DEFAULT_SOC_SPACING = "speed"
+#: The sweep's default SOC grid (with DEFAULT_SOC_SPACING): the coarsest measured count
+#: within the 0.5 % asked on UDDS, HWFET and WLTC (+0.48 %, +0.03 %, -0.03 %; 901 nodes
+#: are +0.51 % on UDDS, the former 301 nodes equally spaced in SOC +3.4 %).
+SWEEP_SOC_GRID = 1001
 
 DTYPES = {"float32": np.float32, "float64": np.float64}
 #: Share of the final-SOC window the terminal cost treats as free: the optimum hugs the

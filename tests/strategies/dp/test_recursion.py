@@ -39,8 +39,9 @@ def _brute_force_value(params, problem, k, soc, candidates_full_model):
 
 def test_value_function_equals_brute_force_tree(params, tiny_cycle, full_model_candidates):
     """Same grids, same interpolation: enumerate every decision sequence as a tree."""
+    # nodes equally spaced in SOC: the tree interpolates linearly in SOC
     options = dict(soc_grid=6, ratio_grid=4, soc_min=0.3, soc_max=0.9, soc_final_tol=0.02,
-                   endgame_steps=0, cost_to_go="linear")
+                   endgame_steps=0, cost_to_go="linear", soc_spacing="uniform")
     problem = dp.build_problem(params, tiny_cycle, 0.6, dtype="float64", **options)
     values = dp.backward(problem, workers=2)
     expected = np.array([_brute_force_value(params, problem, 0, s, full_model_candidates)
@@ -59,7 +60,7 @@ def test_fine_grid_at_rest_and_dominance_equal_brute_force(params, full_model_ca
     cycle = DriveCycle("stop-go", np.arange(4.0), np.array([0.0, 0.0, 4.0, 0.0]), 0.0)
     problem = dp.build_problem(params, cycle, 0.6, soc_grid=6, ratio_grid=4, soc_min=0.3,
                                soc_max=0.9, soc_final_tol=0.02, endgame_steps=0,
-                               dtype="float64", cost_to_go="linear")
+                               dtype="float64", cost_to_go="linear", soc_spacing="uniform")
     assert problem.at_rest[0] and problem.fine_steps[0] and not problem.fine_steps[1]
     values = dp.backward(problem)
     fine = problem.nodes_at(0)
@@ -77,7 +78,7 @@ def test_fast_recursion_equals_the_reference_step_by_step(params, udds, method):
     from the same next cost-to-go, to the bit in float64, with the same feasible set."""
     problem = dp.build_problem(params, udds.head(250), 0.6, soc_grid=61, ratio_grid=21,
                                dtype="float64", cost_to_go=method)
-    fast = dp.backward(problem, workers=1)
+    fast = recursion.backward_states(problem, workers=1)  # in the DP's state, as the stage
     stage = recursion.reference_stage(problem)
     assert problem.at_rest.any() and problem.fine_steps.any()
     for k in range(problem.n_steps - 1, -1, -1):
@@ -93,7 +94,7 @@ def test_fast_recursion_equals_the_reference_recursion(params, udds):
     cost-to-go between them, on 250 s of UDDS with its stops."""
     problem = dp.build_problem(params, udds.head(250), 0.6, soc_grid=61, ratio_grid=21,
                                dtype="float64")
-    fast = dp.backward(problem, workers=1)
+    fast = recursion.backward_states(problem, workers=1)  # in the DP's state, as the reference
     reference = dp.backward_reference(problem)
     rng = np.random.default_rng(0)
     x = rng.uniform(0.0, 1.0, 400)

@@ -138,7 +138,8 @@ def test_feasible_initial_soc_range_is_reported(params, hard_launch):
     """From SOC 0.6 the hard launch cannot be followed; the summary gives the initial SOCs
     that can, the message says so; a run from just inside that range follows the cycle
     and one from just below it does not (the edge is found inside a cell)."""
-    result = dp.solve(params, hard_launch, 0.6, soc_grid=301, ratio_grid=101)
+    result = dp.solve(params, hard_launch, 0.6, soc_grid=301, ratio_grid=101,
+                     soc_spacing="uniform")
     s = result.summary
     assert s["status"] == "infeasible"
     (lo, hi), = s["diagnostics"]["soc_initial_feasible_range"]
@@ -146,11 +147,12 @@ def test_feasible_initial_soc_range_is_reported(params, hard_launch):
     assert s["message"].endswith(f"hard-launch can be followed from SOC >= {lo:.3f}")
     spacing = 1.0 / 300
     inside = dp.solve(params, hard_launch, lo + 0.2 * spacing, soc_grid=301,
-                      ratio_grid=101).summary
+                      ratio_grid=101, soc_spacing="uniform").summary
     assert inside["status"] != "infeasible" and inside["soc_final"] >= 0.0
-    assert inside["diagnostics"]["soc_initial_feasible_range"] == s["diagnostics"]["soc_initial_feasible_range"]
+    feasible_range = s["diagnostics"]["soc_initial_feasible_range"]
+    assert inside["diagnostics"]["soc_initial_feasible_range"] == feasible_range
     below = dp.solve(params, hard_launch, lo - 0.2 * spacing, soc_grid=301,
-                     ratio_grid=101).summary
+                     ratio_grid=101, soc_spacing="uniform").summary
     assert below["status"] == "infeasible"
 
 

@@ -63,7 +63,8 @@ def test_sparse_stage_keeps_the_feasible_candidates_of_the_dense_one(params, udd
     """A moving step's sparse engine-on part holds exactly the dense part's feasible
     candidates, with the same fuel and next SOC (float32, the recursion's dtype); at rest
     the one kept ratio is the least-fuel feasible one."""
-    problem = dp.build_problem(params, udds.head(120), 0.6, soc_grid=61, ratio_grid=21)
+    problem = dp.build_problem(params, udds.head(120), 0.6, soc_grid=61, ratio_grid=21,
+                               soc_spacing="uniform")  # the stage parts take SOC
     dtype, r = problem.dtype, problem.ratio_nodes.size
     checked_rest = checked_moving = 0
     for k in range(problem.n_steps):
@@ -116,7 +117,8 @@ def test_held_part_is_the_held_model_and_lands_on_soc_0_exactly(params, udds):
 def test_a_free_flywheel_at_soc_0_starts_from_rest_in_the_dp_candidates(params, udds):
     """At SOC 0 the engine-on candidates are evaluated as the replay does (the mean speed
     of a start from rest), in the forward pass and in the recursion's sparse part."""
-    problem = dp.build_problem(params, udds, 0.0, soc_grid=61, ratio_grid=41, dtype="float64")
+    problem = dp.build_problem(params, udds, 0.0, soc_grid=61, ratio_grid=41, dtype="float64",
+                               soc_spacing="uniform")  # the state is the SOC
     r = problem.ratio_nodes.size
     spun_up = 0
     # UDDS steps where a start from rest is feasible: braking at 30 and 32 km/h (engine
@@ -148,7 +150,7 @@ def test_the_edge_search_sees_the_held_candidates(params):
 
     cycle = psfhv_opt.load_cycle("US06").head(141)
     problem = dp.build_problem(params, cycle, 0.6, soc_grid=16, ratio_grid=41, dtype="float64",
-                               endgame_steps=0, fine_at_rest=False)
+                               endgame_steps=0, fine_at_rest=False, soc_spacing="uniform")
     values = dp.backward(problem, workers=1)
     k = problem.n_steps - 1  # the next cost-to-go is the terminal cost: feasible on [0, 1]
     cost = values[k]
