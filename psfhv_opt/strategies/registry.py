@@ -145,7 +145,8 @@ STRATEGIES: dict[str, StrategySpec] = {spec.name: spec for spec in (
     StrategySpec("ecms-oracle", "psfhv_opt.strategies.ecms_oracle:solve",
                  Capabilities(causal=False, needs_dp=True, corrects_soc=False,
                               provides_schedule=False),
-                 "ECMS steered by DP's costate (a diagnostic, not a controller)"),
+                 "DP's policy on ECMS's pass, or ECMS steered by DP's costate (a non-causal "
+                 "diagnostic that bounds the causal laws, not a controller)"),
     StrategySpec("dp", "psfhv_opt.strategies.dp:solve",
                  Capabilities(causal=False, needs_dp=True, corrects_soc=False,
                               provides_schedule=True),

@@ -1,0 +1,167 @@
+"""Launch-reserve ECMS's design law against DP, design by design (issue 24's measurements).
+
+For each design and cycle, through the benchmark's loop (:mod:`psfhv_opt.benchmark`):
+launch-reserve ECMS with the design's law (causal), its gap to DP at equal final SOC
+(``dp-rerun``), where it stopped if it did and whether DP goes on there (a dead end), the
+ECMS oracle (DP's policy on the same candidates) to the law's own final SOC and whether
+it bounds the law, and tuned ECMS (its constant factor tuned on the cycle itself, so not
+causal) beside it.
+
+    python studies/causal_benchmark.py --designs subset --cycles UDDS HWFET --oracle
+    python studies/causal_benchmark.py --designs neighbourhood --cycles UDDS HWFET --law-only
+    python studies/causal_benchmark.py --designs paper --cycles WLTC3b NEDC real-world --oracle
+
+``--designs``: ``paper``; ``optimum`` (the co-design optimum, docs/codesign.md); ``subset``
+(every 12th screened design of studies/sweep_paper_neighbourhood.toml, the paper's first,
+and the optimum); ``neighbourhood`` (all of its 199 screened designs and the optimum).
+``--law-only`` runs the law alone and DP only where the law stops (the dead-end check, a
+fraction of the cost). DP runs on its default grid unless ``--soc-grid`` says otherwise;
+its runs are cached in ``OUT/cache``. ``rows.csv`` is appended as each (design, cycle)
+finishes, and a run that is started again skips what is there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+
+import psfhv_opt
+from psfhv_opt.benchmark import controllers
+from psfhv_opt.benchmark.runner import DP_OK, benchmark
+from psfhv_opt.benchmark.suite import cycle_set, load_designs
+from psfhv_opt.strategies import dp, run_strategy
+from psfhv_opt.strategies.controlled import run_controller
+
+ROOT = Path(__file__).resolve().parents[1]
+NEIGHBOURHOOD = ROOT / "studies" / "sweep_paper_neighbourhood.toml"
+SOC_INITIAL = 0.6
+EVERY = 12
+
+
+def codesign_optimum():
+    """The co-design optimum of docs/codesign.md: k1, k2, k3, k_FD, k_fw, I_fw."""
+    import dataclasses
+
+    base = psfhv_opt.default_params()
+    out = base.with_design(k1=0.31, k2=0.6464, k3=0.3232, k_fd=2.55, k_fw=6.9)
+    return dataclasses.replace(out, flywheel=dataclasses.replace(out.flywheel,
+                                                                 inertia_kg_m2=0.0559))
+
+
+def designs(which: str) -> list[tuple[str, object]]:
+    if which == "paper":
+        return [("paper", psfhv_opt.default_params())]
+    if which == "optimum":
+        return [("codesign-optimum", codesign_optimum())]
+    screened = load_designs(NEIGHBOURHOOD)
+    if which == "subset":
+        screened = [d for i, d in enumerate(screened) if i % EVERY == 0]
+    return screened + [("codesign-optimum", codesign_optimum())]
+
+
+def _tuned(params, cycle, dp_fuel_g: float) -> dict:
+    s = run_strategy("ecms", params, cycle, SOC_INITIAL).summary
+    ok = str(s["status"]) == "ok"
+    gap = 100.0 * (s["fuel_g"] / dp_fuel_g - 1.0) if ok and math.isfinite(dp_fuel_g) else math.nan
+    return {"tuned_status": str(s["status"]), "tuned_fuel_g": s["fuel_g"],
+            "tuned_soc_final": s["soc_final"], "tuned_gap_to_dp_pct": gap}
+
+
+def _law_only(name, params, kind, cycle, dp_options) -> dict:
+    """The law's run; DP only where it stops (is it a dead end?)."""
+    s = run_controller(controllers.launch_reserve(params), params, cycle, SOC_INITIAL,
+                       name="launch-reserve-ecms").summary
+    row = {"controller": "launch-reserve-ecms", "design": name, "cycle": cycle.name,
+           "cycle_kind": kind, "status": str(s["status"]), "message": s["message"],
+           "fuel_g": s["fuel_g"], "soc_final": s["soc_final"],
+           **{k: s["diagnostics"].get(k) for k in ("soc_min", "soc_mean", "held_steps")},
+           "wall_s": s["wall_s"], "verdict": "ok"}
+    if row["status"] != "ok":
+        d = dp.solve(params, cycle, SOC_INITIAL, workers=1, **dp_options).summary
+        row["dp_status"] = str(d["status"])
+        row["verdict"] = "dead_end" if row["dp_status"] in DP_OK else "infeasible_for_dp_too"
+    return row
+
+
+def summarise(table: pd.DataFrame) -> str:
+    lines = []
+    for cycle, part in table.groupby("cycle", sort=False):
+        gaps = part["gap_to_dp_pct"].dropna() if "gap_to_dp_pct" in part else pd.Series([])
+        line = (f"{cycle}: {len(part)} designs, dead ends {int((part.verdict == 'dead_end').sum())}, "
+                f"not ok {int((part.verdict != 'ok').sum())}")
+        if len(gaps):
+            line += (f"; gap at equal final SOC median {gaps.median():+.2f} %, max "
+                     f"{gaps.max():+.2f} % (min {gaps.min():+.2f} %)")
+        if "tuned_gap_to_dp_pct" in part:
+            both = part.dropna(subset=["gap_to_dp_pct"])
+            worse = int((both.gap_to_dp_pct > both.tuned_gap_to_dp_pct).sum())
+            line += (f"; worse than tuned ECMS on {worse} (tuned not ok on "
+                     f"{int((part.tuned_status != 'ok').sum())})")
+        if "oracle_bounds" in part:
+            checked = part["oracle_bounds"].dropna()
+            line += f"; oracle bounds the law on {int(checked.astype(bool).sum())}/{len(checked)}"
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--designs", default="subset",
+                        choices=("paper", "optimum", "subset", "neighbourhood"))
+    parser.add_argument("--cycles", nargs="+", default=["UDDS", "HWFET"])
+    parser.add_argument("--soc-grid", type=int)
+    parser.add_argument("--oracle", action="store_true")
+    parser.add_argument("--no-tuned", action="store_true", help="skip tuned ECMS")
+    parser.add_argument("--law-only", action="store_true")
+    parser.add_argument("--out", default=str(ROOT / "results" / "causal_benchmark"))
+    parser.add_argument("--summary-only", action="store_true")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "rows.csv"
+    if args.summary_only:
+        print(summarise(pd.read_csv(path)))
+        return 0
+    dp_options = {} if args.soc_grid is None else {"soc_grid": args.soc_grid}
+    done = set()
+    if path.is_file():
+        old = pd.read_csv(path)
+        done = set(zip(old["design"].astype(str), old["cycle"].astype(str)))
+    cycles = cycle_set(args.cycles)
+    print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at the start; "
+          f"DP {dp_options or 'defaults'}", flush=True)
+    start = time.perf_counter()
+    for name, params in designs(args.designs):
+        for kind, cycle in cycles:
+            if (name, cycle.name) in done:
+                continue
+            if args.law_only:
+                row = _law_only(name, params, kind, cycle, dp_options)
+            else:
+                row = benchmark({"launch-reserve-ecms": controllers.launch_reserve},
+                                [(name, params)], [(kind, cycle)], soc_initial=SOC_INITIAL,
+                                dp_options=dp_options, cache_dir=out / "cache",
+                                oracle=args.oracle)[0]
+                if not args.no_tuned:
+                    row.update(_tuned(params, cycle, row["dp_fuel_g"]))
+            row.update({f: getattr(params.design, f) for f in ("k1", "k2", "k3", "k_fd", "k_fw")},
+                       inertia_fw_kg_m2=params.flywheel.inertia_kg_m2,
+                       dp_soc_grid=args.soc_grid or dp.DEFAULT_SOC_GRID,
+                       load_average_1min=os.getloadavg()[0])
+            pd.DataFrame([row]).to_csv(path, mode="a", header=not path.exists(), index=False)
+            print(f"{name} {cycle.name}: {row.get('verdict')} gap "
+                  f"{row.get('gap_to_dp_pct')} tuned {row.get('tuned_gap_to_dp_pct')} "
+                  f"oracle {row.get('oracle_bounds')}", flush=True)
+    print(summarise(pd.read_csv(path)))
+    print(f"{time.perf_counter() - start:.0f} s, load average {os.getloadavg()[0]:.2f} at the end")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
