@@ -15,12 +15,13 @@ For every (cycle, grid, backend) it prints, in its own process:
 * the fuel, and its bias against the 4801-node reference where
   ``results/dp_grid_bias/reference.csv`` has it (``studies/dp_grid_bias.py``).
 
-And a fresh process ``dp.solve`` on UDDS at the default grid (import, program from disk,
-solve), timed from outside. ``--device gpu`` runs the compiled path on a GPU build of JAX
+With ``--fresh``, a fresh process ``dp.solve`` on UDDS at the default grid and backend
+(import, program from disk where the backend is compiled, solve), timed from outside.
+``--device gpu`` runs the compiled path on a GPU build of JAX
 (``JAX_PLATFORMS=cuda``) and prints the device it used.
 
     python benchmarks/bench_dp.py [--cycles UDDS,HWFET,WLTC] [--grids default,sweep]
-        [--backends jax,numpy] [--runs 5] [--device cpu|gpu] [--quick]
+        [--backends jax,numpy] [--runs 5] [--device cpu|gpu] [--quick] [--fresh]
 """
 
 from __future__ import annotations
@@ -179,6 +180,8 @@ def main(argv=None) -> int:
     parser.add_argument("--runs", type=int, default=5, help="timed solves after the first")
     parser.add_argument("--device", choices=("cpu", "gpu"), default="cpu")
     parser.add_argument("--quick", action="store_true", help="UDDS's first 300 s, 1 run")
+    parser.add_argument("--fresh", action="store_true",
+                        help="also time 3 fresh processes solving UDDS at the default grid")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
@@ -221,7 +224,7 @@ def main(argv=None) -> int:
                 verdict = "" if target is None else (
                     f"; target <= {target} s: {'met' if r['wall_s'] <= target else 'NOT met'}")
                 print(f"  fuel {r['fuel_g']:.2f} g, {r['status']}{bias}{verdict}")
-    if not args.quick and "jax" in args.backends:
+    if args.fresh:
         fresh = [_fresh_process(env) for _ in range(3)]
         print(f"fresh process dp.solve UDDS default grid (import, program from disk, solve): "
               f"median {sorted(fresh)[1]:.2f} s of 3 (target <= 4 s)")
