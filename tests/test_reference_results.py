@@ -39,31 +39,43 @@ def _row(result) -> dict:
     return {k: result.summary[k] for k in KEYS}
 
 
-def _readme_rows() -> dict:
+def _readme_row(name: str) -> dict:
+    """One row of the README table: ``CYCLE/STRATEGY`` at its defaults from SOC 0.6."""
     from psfhv_opt import default_params, load_cycle
-    from psfhv_opt.strategies import STRATEGIES, run_strategy
+    from psfhv_opt.strategies import run_strategy
 
-    params = default_params()
-    return {f"{cycle}/{name}": _row(run_strategy(name, params, load_cycle(cycle), README_SOC))
-            for cycle in ("UDDS", "HWFET") for name in STRATEGIES}
+    cycle, strategy = name.split("/", 1)
+    return _row(run_strategy(strategy, default_params(), load_cycle(cycle), README_SOC))
 
 
-def _table3_rows() -> dict:
+def _table3_row(name: str) -> dict:
+    """One row of Table 3: ``CYCLE/LOSS_MODEL``, tuned ECMS from the paper's initial SOC."""
     import dataclasses
 
     from psfhv_opt import default_params, load_cycle
     from psfhv_opt.strategies import ecms
 
+    cycle, loss_model = name.split("/", 1)
     base = default_params()
-    rows = {}
-    for loss_model in ("throughput", "lumped"):
-        params = dataclasses.replace(base, transmission=dataclasses.replace(
-            base.transmission, loss_model=loss_model))
-        for cycle, soc in TABLE3_SOC.items():
-            result = ecms.solve(params, load_cycle(cycle), soc)
-            rows[f"{cycle}/{loss_model}"] = {
-                **_row(result), "equivalence_factor": result.diagnostics["equivalence_factor"]}
-    return rows
+    params = dataclasses.replace(base, transmission=dataclasses.replace(
+        base.transmission, loss_model=loss_model))
+    result = ecms.solve(params, load_cycle(cycle), TABLE3_SOC[cycle])
+    return {**_row(result), "equivalence_factor": result.diagnostics["equivalence_factor"]}
+
+
+def _readme_names() -> tuple[str, ...]:
+    from psfhv_opt.strategies import STRATEGIES
+
+    return tuple(f"{cycle}/{name}" for cycle in ("UDDS", "HWFET") for name in STRATEGIES)
+
+
+#: The cases whose rows are independent runs, so that each row is a test of its own (and
+#: ``pytest -n`` spreads them over the cores): the row names and the function of one row.
+ROW_CASES = {
+    "readme": (_readme_names, _readme_row),
+    "table3": (lambda: tuple(f"{cycle}/{model}" for model in ("throughput", "lumped")
+                             for cycle in TABLE3_SOC), _table3_row),
+}
 
 
 def _sweep_quick_rows() -> dict:
@@ -81,7 +93,13 @@ def _sweep_quick_rows() -> dict:
     return rows
 
 
-CASES = {"readme": _readme_rows, "table3": _table3_rows, "sweep_quick": _sweep_quick_rows}
+def _case_rows(case: str):
+    names, one_row = ROW_CASES[case]
+    return lambda: {name: one_row(name) for name in names()}
+
+
+CASES = {"readme": _case_rows("readme"), "table3": _case_rows("table3"),
+         "sweep_quick": _sweep_quick_rows}
 
 
 def _plain(value):
@@ -129,11 +147,26 @@ def test_the_tolerances_tell_a_change_from_round_off():
                            "UDDS/nlp": {"fuel_g": 578.0, "status": "ok"}}, want)
 
 
-@pytest.mark.integration
-@pytest.mark.parametrize("case", sorted(CASES))
-def test_reproduces_reference(case):
+def test_every_pinned_row_is_a_case_row():
+    """The rows the tests run one by one are the rows the reference file pins."""
     reference = json.loads(REFERENCE.read_text())
-    _assert_same(case, compute(case), reference[case])
+    for case, (names, _) in ROW_CASES.items():
+        assert sorted(names()) == sorted(reference[case]), case
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("case,name", [(case, name) for case, (names, _) in ROW_CASES.items()
+                                       for name in names()])
+def test_reproduces_reference_row(case, name):
+    want = json.loads(REFERENCE.read_text())[case][name]
+    got = {k: _plain(v) for k, v in ROW_CASES[case][1](name).items()}
+    _assert_same(case, {name: got}, {name: want})
+
+
+@pytest.mark.integration
+def test_reproduces_reference_sweep_quick():
+    reference = json.loads(REFERENCE.read_text())
+    _assert_same("sweep_quick", compute("sweep_quick"), reference["sweep_quick"])
 
 
 def main(argv=None) -> int:
