@@ -21,6 +21,8 @@ The operations say what a non-smooth call *is*, so that a solver never has to gu
   (engine speed to [idle, max], N to the CVT range, SOC >= 0 under a square root), or is
   the positive part inside a C1 map (WOT curve, enrichment). Bounds and path constraints
   keep a solution inside it, so it is never rewritten; ``lo`` or ``hi`` may be None.
+* ``select(x, a, b)`` is a branch of the model too: ``a`` where x > 0, else ``b`` (the
+  braking split's "can the engine absorb at all"); it equals ``where(x > 0, a, b)``.
 * ``where(condition, a, b)`` selects; ``logical_and`` and ``logical_or`` combine
   feasibility flags.
 """
@@ -100,6 +102,13 @@ class NumpyNamespace:
         return np.take(values, index, mode="clip")
 
     @staticmethod
+    def fori(count: int, body, state):
+        """``state = body(i, state)`` for i in range(count) (a loop; JAX traces one body)."""
+        for i in range(count):
+            state = body(i, state)
+        return state
+
+    @staticmethod
     def min(x, axis=-1):
         return np.min(x, axis=axis)
 
@@ -107,6 +116,11 @@ class NumpyNamespace:
     def argmin(x, axis=-1):
         """The first index of the least value along ``axis``."""
         return np.argmin(x, axis=axis)
+
+    @staticmethod
+    def select(x, positive, other):
+        """The branch ``positive`` where x > 0, else ``other``."""
+        return np.where(x > 0, positive, other)
 
     @staticmethod
     def clip(x, lo=None, hi=None):
@@ -135,8 +149,8 @@ class CasadiNamespace:
     to sqrt(x^2 + epsilon^2), in the units of each argument (error at most epsilon); for an
     NLP whose solver stalls on the kinks. ``fmax``/``fmin``/``clip`` stay exact.
 
-    Subclasses may override ``abs``, ``fmax`` and ``fmin`` (the model's branches); the
-    instance is not changed after construction.
+    Subclasses may override ``abs``, ``fmax``, ``fmin`` and ``select`` (the model's
+    branches); the instance is not changed after construction.
     """
 
     name = "casadi"
@@ -181,6 +195,10 @@ class CasadiNamespace:
 
     def where(self, condition, if_true, if_false):
         return self._ca.if_else(condition, if_true, if_false)
+
+    def select(self, x, positive, other):
+        """The branch ``positive`` where x > 0, else ``other`` (exact here)."""
+        return self._ca.if_else(x > 0, positive, other)
 
     def logical_and(self, a, b):
         return self._ca.logic_and(a, b)
@@ -247,6 +265,10 @@ class JaxNamespace:
     def where(self, condition, if_true, if_false):
         return self._jnp.where(condition, if_true, if_false)
 
+    def select(self, x, positive, other):
+        """The branch ``positive`` where x > 0, else ``other``."""
+        return self._jnp.where(x > 0, positive, other)
+
     def logical_and(self, a, b):
         return self._jnp.logical_and(a, b)
 
@@ -275,6 +297,13 @@ class JaxNamespace:
     def take(self, values, index):
         """``values[index]`` with the index clipped into range."""
         return self._jnp.take(values, index, mode="clip")
+
+    def fori(self, count: int, body, state):
+        """``state = body(i, state)`` for i in range(count): ``jax.lax.fori_loop``, one
+        traced body however many iterations (the state's arrays keep their shapes)."""
+        import jax
+
+        return jax.lax.fori_loop(0, count, body, state)
 
     def min(self, x, axis=-1):
         return self._jnp.min(x, axis=axis)

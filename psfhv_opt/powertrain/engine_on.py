@@ -30,13 +30,17 @@ def _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau, torque_motorin
     """Ring-3 torque [N m] of a braking engine-on candidate (tau_demand < 0).
 
     The transmission regenerates down to the fuel-cut engine torque; the friction brake
-    takes the rest (the branch fmax). tau_cut <= 0 by construction (motoring torque < 0,
-    auxiliaries >= 0): its clamp only guards.
+    takes the rest (the branch fmax). The cut power is <= 0 by construction (motoring
+    torque < 0, auxiliaries >= 0): its clamp only guards.
     """
-    absorb = f2_omega_e - loss_per_tau
+    absorb = f2_omega_e - loss_per_tau  # [W per N m of ring torque] the engine node takes
     absorb_safe = xp.where(absorb > 0, absorb, 1.0)
-    tau_cut = xp.where(absorb > 0, (torque_motoring * omega_e_map - aux_w) / absorb_safe, 0.0)
-    return xp.fmax(tau_demand, xp.clip(tau_cut, None, 0.0))
+    # tau = max(tau_demand, tau_cut) with tau_cut = cut power / absorb, compared as powers
+    # (the same values), so that the branch's argument stays finite as absorb -> 0; where
+    # the engine node absorbs nothing (absorb <= 0, a branch too) the ring takes no torque.
+    power_cut = xp.clip(torque_motoring * omega_e_map - aux_w, None, 0.0)
+    regenerating = xp.fmax(tau_demand * absorb_safe, power_cut) / absorb_safe
+    return xp.select(absorb, regenerating, 0.0 * tau_demand)
 
 
 def _first_column(xp, f3):
@@ -190,21 +194,23 @@ def evaluate_engine_on(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
 
 
 def engine_on_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
-                    n_ratio) -> dict:
-    """Only what an optimiser needs from engine-on candidates (numpy; broadcasting).
+                    n_ratio, *, xp=NUMPY) -> dict:
+    """Only what an optimiser needs from engine-on candidates (broadcasting; numpy or
+    traced).
 
     Returns ``fuel_rate_g_s`` [g/s], ``soc_rate_per_s`` [1/s] and ``feasible`` (bool),
     with the same values as :func:`evaluate_engine_on`, without the power bookkeeping.
     The spin loss is evaluated on ``omega_c2_rad_s`` before broadcasting (it depends on
     the flywheel speed alone).
     """
-    core = _engine_on_core(params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
-    pwr_spin = spin_loss_w(params, omega_c2_rad_s)
+    core = _engine_on_core(params, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
+    pwr_spin = spin_loss_w(params, omega_c2_rad_s, xp=xp)
     pwr_fw = core["tau"] * core["f1"] * omega_c2_rad_s
+    feasible = core["feasible"]
     return {
         "fuel_rate_g_s": core["pwr_fuel"] / params.fuel.lower_heating_value_j_per_kg * 1e3,
         "soc_rate_per_s": -(pwr_fw + pwr_spin) / params.flywheel.energy_max_j,
-        "feasible": np.asarray(core["feasible"], dtype=bool),
+        "feasible": np.asarray(feasible, dtype=bool) if xp.is_numpy else feasible,
     }
 
 
@@ -278,16 +284,24 @@ def omega_c2_from_rest_rad_s(params: PSFHV, omega_c3_rad_s, torque_c3_nm, n_rati
 
     # secant steps on h(w) = target(w) - w from the exact traction value, damped to a
     # halfway step where the secant is flat or leaves w >= 0
-    previous = 0.0 * n_ratio
-    h_previous = target(previous) - previous
-    omega = previous + h_previous
-    for _ in range(iterations):
+    def secant_step(_i, state):
+        previous, h_previous, omega = state
         h = target(omega) - omega
         slope = (h - h_previous) / xp.where(omega != previous, omega - previous, 1.0)
         steep = xp.abs(slope) > 1e-12
         secant = omega - h / xp.where(steep, slope, -1.0)
         step = xp.where(xp.logical_and(steep, secant >= 0.0), secant, omega + 0.5 * h)
-        previous, h_previous, omega = omega, h, step
+        return omega, h, step
+
+    previous = 0.0 * n_ratio
+    h_previous = target(previous) - previous
+    omega = previous + h_previous
+    state = (previous, h_previous, omega)
+    if not xp.is_numpy:  # a traced loop keeps the shapes of its state
+        shape = np.broadcast_shapes(*(np.shape(x) for x in (omega_c3_rad_s, torque_c3_nm,
+                                                            n_ratio, dt, omega)))
+        state = tuple(xp.broadcast_to(x, shape) for x in state)
+    _, _, omega = xp.fori(iterations, secant_step, state)
     # [rad/s]: the residual of a root (the rule then books the kinetic energy to 1e-9)
     converged = xp.abs(target(omega) - omega) <= 1e-10 * (1.0 + omega)
     return xp.where(converged, omega, np.nan)

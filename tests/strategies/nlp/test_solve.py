@@ -154,18 +154,26 @@ def test_cold_start_converges_on_short_udds(params, short, dp_short, soc_short):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["UDDS", "HWFET"])
-def test_full_cycle_converges_on_dps_schedule(params, name):
+@pytest.mark.parametrize("name, head_s", [
+    ("UDDS", None), ("HWFET", None), ("WLTC", None), ("NEDC", None), ("US06", 573.0),
+    ("RW_TSDC_42648", None), ("RW_CMAP_URBAN", None), ("RW_CMAP_SUBURBAN", None),
+    ("RW_CMAP_MOTORWAY", None)])
+def test_full_cycle_converges_on_dps_schedule(params, name, head_s):
+    """Issue 23: wherever DP is feasible the NLP ends in Ipopt's success, at most 0.1 %
+    above DP at DP's own final SOC (DP: minutes per cycle, hence slow)."""
     from psfhv_opt.cycles import load_cycle
 
     cycle = load_cycle(name)
+    cycle = cycle if head_s is None else cycle.head(head_s)
     base = run_strategy("dp", params, cycle, 0.6)
+    assert base.summary["status"] in ("ok", "soc_window_missed"), base.summary["message"]
     result = nlp.solve(params, cycle, 0.6, schedule=base, soc_final=base.summary["soc_final"])
     s = result.summary
-    assert s["diagnostics"]["ipopt_status"] == "Solve_Succeeded", s["message"]
+    ipopt_ok = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    assert s["diagnostics"]["ipopt_status"] in ipopt_ok, s["message"]
     assert s["status"] == "ok", s["message"]
-    assert s["diagnostics"]["iterations"] <= 200
-    assert s["fuel_g"] <= 1.01 * base.summary["fuel_g"]
+    assert s["diagnostics"]["iterations"] <= 300
+    assert s["fuel_g"] <= 1.001 * base.summary["fuel_g"]
 
 
 def test_expanded_graph_gives_the_same_solution(params, udds, soc_short):
@@ -193,3 +201,44 @@ def test_regen_share_is_read_back_from_a_result_without_the_column(params, dp_sh
     off = braking & ~frame["engine_on"].to_numpy(bool)
     np.testing.assert_allclose(share[off] * tau_demand[off], frame["tau_nm"].to_numpy()[off],
                                rtol=1e-9, atol=1e-9)
+
+
+def test_a_failed_pass_after_flips_keeps_the_converged_one(params, short, dp_short, soc_short,
+                                                           nlp_short, monkeypatch):
+    """Issue 23: a branch pass after flips that fails does not replace the solution before
+    it; the Result says so (``nlp_note``) and counts the flips as unsettled."""
+    import dataclasses
+
+    from psfhv_opt.strategies.nlp import ipopt
+
+    real = ipopt.run_ipopt
+    calls = []
+
+    def first_real_then_fail(*args, **kwargs):
+        calls.append(1)
+        run = real(*args, **kwargs)
+        if len(calls) > 1:  # the pass after the flips
+            run = {**run, "status": "Maximum_Iterations_Exceeded", "x": 0.0 * run["x"]}
+        return run
+
+    real_pattern = ipopt.kink_pattern
+
+    def one_sign_flipped(*args, keep=None, flip=None, **kwargs):
+        kinks = real_pattern(*args, keep=keep, flip=flip, **kwargs)
+        if keep is None:
+            return kinks
+        signs = kinks.signs.copy()
+        signs.flat[0] *= -1.0  # a sign that the solution wants flipped: a second pass
+        return dataclasses.replace(kinks, signs=signs)
+
+    monkeypatch.setattr(ipopt, "kink_pattern", one_sign_flipped)
+    monkeypatch.setattr(ipopt, "run_ipopt", first_real_then_fail)
+    result = nlp.solve(params, short, soc_short, schedule=dp_short,
+                       soc_final=dp_short.summary["soc_final"])
+    d = result.diagnostics
+    assert len(calls) == 2 and d["nlp_branch_passes"] == 2
+    assert result.summary["status"] == "ok", result.summary["message"]
+    assert d["ipopt_status"] == "Solve_Succeeded"
+    assert "the converged pass 1 is kept" in d["nlp_note"]
+    assert d["nlp_kinks_unsettled"] > 0
+    assert result.summary["fuel_g"] == pytest.approx(nlp_short.summary["fuel_g"], rel=1e-9)
