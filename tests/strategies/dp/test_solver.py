@@ -181,3 +181,23 @@ def test_cli_run_dp_says_from_which_soc_the_cycle_can_be_followed(tmp_path, caps
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert code == 1
     assert "infeasible" in err and "can be followed from SOC >= 0." in err
+
+
+def test_auto_backend_takes_the_scan_only_where_jax_is_installed_and_the_problem_is_large(
+        params, udds, monkeypatch):
+    from psfhv_opt.strategies.dp import solver
+
+    large = dp.build_problem(params, udds, 0.6, soc_grid=1001, ratio_grid=101)
+    small = dp.build_problem(params, udds.head(60), 0.6, soc_grid=51, ratio_grid=11)
+    monkeypatch.delenv(solver.BACKEND_ENV, raising=False)
+    monkeypatch.setattr(solver, "_compiled_available", lambda: True)
+    assert solver.resolve_backend("auto", large) == "jax"
+    assert solver.resolve_backend("auto", small) == "auto"  # numpy, with the reason noted
+    assert solver.resolve_backend("numpy", large) == "numpy"
+    monkeypatch.setattr(solver, "_compiled_available", lambda: False)
+    assert solver.resolve_backend("auto", large) == "auto"
+    monkeypatch.setenv(solver.BACKEND_ENV, "numpy")
+    assert solver.resolve_backend("auto", large) == "numpy"
+    monkeypatch.setenv(solver.BACKEND_ENV, "cuda")
+    with pytest.raises(ValueError, match="PSFHV_OPT_DP_BACKEND = 'cuda'"):
+        solver.resolve_backend("auto", large)
