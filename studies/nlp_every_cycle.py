@@ -8,10 +8,11 @@ options; ``default`` is the shipped one. Writes ``summary.csv`` (one row per cyc
 approach: Ipopt's status, iterations per solve, wall time, fuel against DP) with the
 load average beside each timing. DP runs are cached as pickles in ``--dp-cache`` (they
 take minutes per cycle at the full grid); a cached run is used only for the same design
-and cycle.
+and cycle (and DP options: ``--dp-soc-grid``, ``--dp-soc-spacing``).
 
     python studies/nlp_every_cycle.py [--design FILE] [--approach default ...]
-        [--cycle NAME ...] [--dp-cache DIR] [--out DIR]
+        [--cycle NAME ...] [--dp-cache DIR] [--dp-soc-grid N] [--dp-soc-spacing S]
+        [--out DIR]
 """
 
 from __future__ import annotations
@@ -45,7 +46,8 @@ APPROACHES = {
 }
 COLUMNS = ["cycle", "approach", "status", "ipopt_status", "iterations", "nlp_pass_iterations",
            "nlp_branch_passes", "fuel_g", "dp_fuel_g", "vs_dp_pct", "soc_final", "dp_soc_final",
-           "nlp_solve_s", "wall_s", "load_1min", "dp_status", "dp_wall_s", "message"]
+           "nlp_solve_s", "wall_s", "load_1min", "dp_status", "dp_wall_s", "dp_options",
+           "message"]
 
 
 def cycle_of(name: str, head_s: float | None):
@@ -57,15 +59,17 @@ def label_of(name: str, head_s: float | None) -> str:
     return name if head_s is None else f"{name}[:{head_s:g}s]"
 
 
-def dp_run(params, cycle, label: str, cache: Path | None):
-    """DP on ``cycle`` (cached by design and cycle), and its wall time [s]."""
-    key = hashlib.sha1(repr((params, label)).encode()).hexdigest()[:12]
+def dp_run(params, cycle, label: str, cache: Path | None, dp_options: dict | None = None):
+    """DP on ``cycle`` (cached by design, cycle and DP options), and its wall time [s]."""
+    dp_options = dict(dp_options or {})
+    key = hashlib.sha1(repr((params, label) + ((sorted(dp_options.items()),) if dp_options
+                                              else ())).encode()).hexdigest()[:12]
     path = None if cache is None else cache / f"dp_{label.replace(':', '_')}_{key}.pkl"
     if path is not None and path.exists():
         with path.open("rb") as f:
             return pickle.load(f)
     start = time.perf_counter()
-    result = run_strategy("dp", params, cycle, SOC_INITIAL)
+    result = run_strategy("dp", params, cycle, SOC_INITIAL, **dp_options)
     out = (result, time.perf_counter() - start)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -74,13 +78,14 @@ def dp_run(params, cycle, label: str, cache: Path | None):
     return out
 
 
-def run(params, approaches, cycles, out: Path, cache: Path | None) -> pd.DataFrame:
+def run(params, approaches, cycles, out: Path, cache: Path | None,
+        dp_options: dict | None = None) -> pd.DataFrame:
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for name, head_s in cycles:
         cycle = cycle_of(name, head_s)
         label = label_of(name, head_s)
-        dp, dp_wall_s = dp_run(params, cycle, label, cache)
+        dp, dp_wall_s = dp_run(params, cycle, label, cache, dp_options)
         for approach in approaches:
             start = time.perf_counter()
             result = nlp.solve(params, cycle, SOC_INITIAL, schedule=dp,
@@ -91,7 +96,7 @@ def run(params, approaches, cycles, out: Path, cache: Path | None) -> pd.DataFra
             row.update(cycle=label, approach=approach, wall_s=wall_s,
                        load_1min=os.getloadavg()[0], dp_fuel_g=dp.summary["fuel_g"],
                        dp_soc_final=dp.summary["soc_final"], dp_status=dp.summary["status"],
-                       dp_wall_s=dp_wall_s,
+                       dp_wall_s=dp_wall_s, dp_options=repr(dict(dp_options or {})),
                        vs_dp_pct=100.0 * (s["fuel_g"] / dp.summary["fuel_g"] - 1.0),
                        message=str(s.get("message", ""))[:200])
             rows.append(row)
@@ -111,6 +116,8 @@ def main(argv=None) -> int:
     parser.add_argument("--cycle", action="append", help="cycle name (repeatable; US06 is "
                         "cut at 573 s; default: all of CYCLES)")
     parser.add_argument("--dp-cache", type=Path, default=None, help="folder of cached DP runs")
+    parser.add_argument("--dp-soc-grid", type=int, help="DP's SOC nodes (default: DP's)")
+    parser.add_argument("--dp-soc-spacing", help="DP's SOC node spacing (default: DP's)")
     parser.add_argument("--out", type=Path, default=Path("results/nlp_every_cycle"))
     args = parser.parse_args(argv)
     if args.design is not None:
@@ -120,7 +127,10 @@ def main(argv=None) -> int:
     else:
         params = default_params()
     cycles = CYCLES if not args.cycle else tuple(c for c in CYCLES if c[0] in args.cycle)
-    run(params, args.approach or ["default"], cycles, args.out, args.dp_cache)
+    dp_options = {key: value for key, value in (("soc_grid", args.dp_soc_grid),
+                                                ("soc_spacing", args.dp_soc_spacing))
+                  if value is not None}
+    run(params, args.approach or ["default"], cycles, args.out, args.dp_cache, dp_options)
     return 0
 
 
