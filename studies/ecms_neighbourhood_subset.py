@@ -7,10 +7,14 @@ sweep's grid bias, docs/dp.md). Launch-reserve ECMS ends away from 0.6; its gap 
 equal final SOC (``dp-rerun`` on the same grids, :mod:`psfhv_opt.soc_correction`).
 
     python studies/ecms_neighbourhood_subset.py [--every 12] [--out DIR]
+    python studies/ecms_neighbourhood_subset.py --list [--every 12]   # the chosen designs
+    python studies/ecms_neighbourhood_subset.py --summarise ROWS.csv  # a rows file's summary
 
 Writes ``rows.csv`` (one row per design, cycle and strategy; appended as each design
 finishes, so an interrupted run keeps what it did) and prints the fail fractions and the
-gap per strategy.
+gap per strategy. ``--summarise`` prints that summary for a rows file (an interrupted run's
+too); ``--list`` prints the chosen designs as CSV (their index among the screened designs
+and their overrides) without running them.
 """
 
 from __future__ import annotations
@@ -96,9 +100,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--every", type=int, default=12)
     parser.add_argument("--out", default=str(ROOT / "results" / "ecms_neighbourhood_subset"))
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
+    parser.add_argument("--list", action="store_true", help="print the chosen designs and stop")
+    parser.add_argument("--summarise", metavar="ROWS_CSV", help="print a rows file's summary")
     args = parser.parse_args(argv)
     if args.every < 1:
         raise SystemExit(f"--every = {args.every}: allowed range is >= 1")
+    if args.summarise:
+        print(summarise(pd.read_csv(args.summarise)))
+        return 0
+    if args.list:
+        listed = pd.DataFrame([{"index": i, **overrides} for i, overrides, _ in designs(args.every)])
+        print(listed.to_csv(index=False), end="")
+        return 0
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "rows.csv"

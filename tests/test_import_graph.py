@@ -123,10 +123,6 @@ def test_the_package_has_no_import_circles():
     assert not found, f"import circles: {found}"
 
 
-#: Test files that still load a study module to unit-test its helpers (not the package).
-STUDY_IMPORTS_LEFT = {"test_ecms_neighbourhood_subset.py"}
-
-
 def _loads_a_study(tree: ast.AST) -> bool:
     """An import of ``studies``, or ``sys.path``/``spec_from_file_location``/``run_path``
     pointed at it (a study may still be *run*, as a subprocess)."""
@@ -157,4 +153,4 @@ def test_the_scan_sees_a_study_import():
 def test_the_tests_do_not_import_studies():
     loading = sorted(path.name for path in (ROOT / "tests").rglob("*.py")
                      if _loads_a_study(ast.parse(path.read_text())))
-    assert set(loading) <= STUDY_IMPORTS_LEFT, loading
+    assert not loading, f"test files that load a study module (run it as a script): {loading}"
