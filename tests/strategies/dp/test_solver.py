@@ -138,7 +138,8 @@ def test_feasible_initial_soc_range_is_reported(params, hard_launch):
     """From SOC 0.6 the hard launch cannot be followed; the summary gives the initial SOCs
     that can, the message says so; a run from just inside that range follows the cycle
     and one from just below it does not (the edge is found inside a cell)."""
-    result = dp.solve(params, hard_launch, 0.6, soc_grid=301, ratio_grid=101)
+    result = dp.solve(params, hard_launch, 0.6, soc_grid=301, ratio_grid=101,
+                     soc_spacing="uniform")
     s = result.summary
     assert s["status"] == "infeasible"
     (lo, hi), = s["diagnostics"]["soc_initial_feasible_range"]
@@ -146,11 +147,12 @@ def test_feasible_initial_soc_range_is_reported(params, hard_launch):
     assert s["message"].endswith(f"hard-launch can be followed from SOC >= {lo:.3f}")
     spacing = 1.0 / 300
     inside = dp.solve(params, hard_launch, lo + 0.2 * spacing, soc_grid=301,
-                      ratio_grid=101).summary
+                      ratio_grid=101, soc_spacing="uniform").summary
     assert inside["status"] != "infeasible" and inside["soc_final"] >= 0.0
-    assert inside["diagnostics"]["soc_initial_feasible_range"] == s["diagnostics"]["soc_initial_feasible_range"]
+    feasible_range = s["diagnostics"]["soc_initial_feasible_range"]
+    assert inside["diagnostics"]["soc_initial_feasible_range"] == feasible_range
     below = dp.solve(params, hard_launch, lo - 0.2 * spacing, soc_grid=301,
-                     ratio_grid=101).summary
+                     ratio_grid=101, soc_spacing="uniform").summary
     assert below["status"] == "infeasible"
 
 
@@ -179,3 +181,23 @@ def test_cli_run_dp_says_from_which_soc_the_cycle_can_be_followed(tmp_path, caps
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert code == 1
     assert "infeasible" in err and "can be followed from SOC >= 0." in err
+
+
+def test_auto_backend_takes_the_scan_only_where_jax_is_installed_and_the_problem_is_large(
+        params, udds, monkeypatch):
+    from psfhv_opt.strategies.dp import solver
+
+    large = dp.build_problem(params, udds, 0.6, soc_grid=1001, ratio_grid=101)
+    small = dp.build_problem(params, udds.head(60), 0.6, soc_grid=51, ratio_grid=11)
+    monkeypatch.delenv(solver.BACKEND_ENV, raising=False)
+    monkeypatch.setattr(solver, "_compiled_available", lambda: True)
+    assert solver.resolve_backend("auto", large) == "jax"
+    assert solver.resolve_backend("auto", small) == "auto"  # numpy, with the reason noted
+    assert solver.resolve_backend("numpy", large) == "numpy"
+    monkeypatch.setattr(solver, "_compiled_available", lambda: False)
+    assert solver.resolve_backend("auto", large) == "auto"
+    monkeypatch.setenv(solver.BACKEND_ENV, "numpy")
+    assert solver.resolve_backend("auto", large) == "numpy"
+    monkeypatch.setenv(solver.BACKEND_ENV, "cuda")
+    with pytest.raises(ValueError, match="PSFHV_OPT_DP_BACKEND = 'cuda'"):
+        solver.resolve_backend("auto", large)
