@@ -150,6 +150,7 @@ def main(argv=None) -> int:
     parser.add_argument("--designs", default="subset",
                         choices=("paper", "optimum", "subset", "neighbourhood"))
     parser.add_argument("--cycles", nargs="+", default=["UDDS", "HWFET"])
+    parser.add_argument("--only", nargs="+", help="only the designs of these names")
     parser.add_argument("--soc-grid", type=int)
     parser.add_argument("--soc-spacing", choices=("uniform", "speed"),
                         help="DP's SOC node spacing (default: DP's)")
@@ -181,6 +182,8 @@ def main(argv=None) -> int:
           f"DP {dp_options or 'defaults'}", flush=True)
     start = time.perf_counter()
     for name, params in designs(args.designs):
+        if args.only and name not in args.only:
+            continue
         for kind, cycle in cycles:
             if (name, cycle.name) in done:
                 continue
