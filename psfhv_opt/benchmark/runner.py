@@ -11,8 +11,8 @@ the gap to DP back to the initial SOC [%]; wall time [s]. ``verdict`` is
 * ``error``: the controller raised or answered no valid index.
 
 With ``oracle=True`` each row that went through adds the ECMS oracle (its policy kind,
-DP's policy on the same candidates, :mod:`psfhv_opt.strategies.ecms_oracle`) to the
-controller's own final SOC, at equal final SOC, and whether it bounds the controller.
+DP's policy on the same candidates and DP's ratios, :mod:`psfhv_opt.strategies.ecms_oracle`)
+to the controller's own final SOC, at equal final SOC, and whether it bounds the controller.
 """
 
 from __future__ import annotations
@@ -111,7 +111,8 @@ def _oracle(params, cycle, soc_initial, summary, dp_options: dict, row: dict) ->
     whether it bounds the run: its fuel, charged for any SOC it ends below the run's at
     :data:`ORACLE_SHORTFALL_S`, is at most the run's."""
     soc_final = min(max(float(summary["soc_final"]), 0.0), 1.0)
-    grids = {k: v for k, v in dp_options.items() if k in ("soc_grid", "ratio_grid")}
+    grids = {k: v for k, v in dp_options.items()
+             if k in ("soc_grid", "ratio_grid", "soc_spacing")}
     s = flat_summary(ecms_oracle.solve(params, cycle, soc_initial, kind="policy",
                                        soc_final=soc_final,
                                        ratio_points=summary.get("ratio_points", 81) or 81,
