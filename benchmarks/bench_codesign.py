@@ -35,13 +35,19 @@ def main(argv=None) -> int:
     run = codesign.run_codesign(config, config.space.values(starts[args.start]), args.start)
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     for r in run.rounds:
-        print(f"round {r.index}: DP {r.dp_s:6.1f} s, NLP + launch check {r.nlp_s:6.1f} s, "
-              f"{r.iterations:4d} iterations, {r.nlp_combined_l_per_100km:.4f} L/100 km "
-              f"({r.status})")
-    print(f"co-design from {args.start!r}: {len(run.rounds)} rounds ({run.stop_reason}), "
-          f"{run.iterations} iterations, {run.combined_l_per_100km:.4f} L/100 km")
-    print(f"wall {wall:.1f} s ({wall / 60:.2f} min), CPU of this process {cpu:.1f} s, "
-          f"load average {os.getloadavg()[0]:.2f} (1 min) at the end")
+        print(
+            f"round {r.index}: DP {r.dp_s:6.1f} s, NLP + launch check {r.nlp_s:6.1f} s, "
+            f"{r.iterations:4d} iterations, {r.nlp_combined_l_per_100km:.4f} L/100 km "
+            f"({r.status})"
+        )
+    print(
+        f"co-design from {args.start!r}: {len(run.rounds)} rounds ({run.stop_reason}), "
+        f"{run.iterations} iterations, {run.combined_l_per_100km:.4f} L/100 km"
+    )
+    print(
+        f"wall {wall:.1f} s ({wall / 60:.2f} min), CPU of this process {cpu:.1f} s, "
+        f"load average {os.getloadavg()[0]:.2f} (1 min) at the end"
+    )
     return 0
 
 

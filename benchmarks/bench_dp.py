@@ -97,9 +97,9 @@ def model_ns_per_evaluation(problem, steps: int = 64, repeats: int = 5) -> float
             on = cset.engine_on(traced, x[0], x[1], soc, xp=model.XP)
             off = cset.engine_off(traced, x[0], x[1], soc, xp=model.XP)
             # consume every output, so that the compiler drops nothing a stage needs
-            return acc + jnp.where(on.feasible, on.fuel_rate_g_s + on.soc_rate_per_s, 0.0
-                                   ).sum() + jnp.where(off.feasible, off.soc_rate_per_s,
-                                                       0.0).sum(), None
+            return acc + jnp.where(
+                on.feasible, on.fuel_rate_g_s + on.soc_rate_per_s, 0.0
+            ).sum() + jnp.where(off.feasible, off.soc_rate_per_s, 0.0).sum(), None
 
         return jax.lax.scan(body, dtype(0.0), (w3, t3))[0]
 
@@ -141,12 +141,19 @@ def _child(config: dict) -> dict:
         backward.append(s["diagnostics"]["dp_backward_s"])
         forward.append(s["diagnostics"]["dp_forward_s"])
     problem = dp.build_problem(params, cycle, 0.6, soc_grid=soc_grid, soc_spacing=spacing)
-    out.update(wall_s=float(np.median(walls)), cpu_s=float(np.median(cpus)),
-               backward_s=float(np.median(backward)), forward_s=float(np.median(forward)),
-               fuel_g=s["fuel_g"], status=s["status"], backend=s["diagnostics"]["dp_backend"],
-               note=s["diagnostics"]["dp_backend_note"],
-               first_backend=first["diagnostics"]["dp_backend"],
-               evaluations=evaluations(problem), load_end=os.getloadavg()[0])
+    out.update(
+        wall_s=float(np.median(walls)),
+        cpu_s=float(np.median(cpus)),
+        backward_s=float(np.median(backward)),
+        forward_s=float(np.median(forward)),
+        fuel_g=s["fuel_g"],
+        status=s["status"],
+        backend=s["diagnostics"]["dp_backend"],
+        note=s["diagnostics"]["dp_backend_note"],
+        first_backend=first["diagnostics"]["dp_backend"],
+        evaluations=evaluations(problem),
+        load_end=os.getloadavg()[0],
+    )
     if config["backend"] != "numpy":
         import jax
 
@@ -156,16 +163,23 @@ def _child(config: dict) -> dict:
 
 
 def _run(config: dict, env: dict) -> dict:
-    proc = subprocess.run([sys.executable, __file__, "--child", json.dumps(config)],
-                          capture_output=True, text=True, check=True, env=env)
+    proc = subprocess.run(
+        [sys.executable, __file__, "--child", json.dumps(config)],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=env,
+    )
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def _fresh_process(env: dict) -> float:
     """Wall time [s] of a new process that imports the package and solves UDDS on the
     default grid (the compiled program loaded from disk after the runs above)."""
-    code = ("import psfhv_opt; from psfhv_opt.strategies import dp; "
-            "dp.solve(psfhv_opt.default_params(), psfhv_opt.load_cycle('UDDS'), 0.6)")
+    code = (
+        "import psfhv_opt; from psfhv_opt.strategies import dp; "
+        "dp.solve(psfhv_opt.default_params(), psfhv_opt.load_cycle('UDDS'), 0.6)"
+    )
     start = time.perf_counter()
     subprocess.run([sys.executable, "-c", code], check=True, env=env, capture_output=True)
     return time.perf_counter() - start
@@ -174,14 +188,20 @@ def _fresh_process(env: dict) -> float:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", default="UDDS,HWFET,WLTC")
-    parser.add_argument("--grids", default="default,sweep",
-                        help="default, sweep or spacing:nodes (e.g. speed:1201), comma-separated")
+    parser.add_argument(
+        "--grids",
+        default="default,sweep",
+        help="default, sweep or spacing:nodes (e.g. speed:1201), comma-separated",
+    )
     parser.add_argument("--backends", default="jax,numpy")
     parser.add_argument("--runs", type=int, default=5, help="timed solves after the first")
     parser.add_argument("--device", choices=("cpu", "gpu"), default="cpu")
     parser.add_argument("--quick", action="store_true", help="UDDS's first 300 s, 1 run")
-    parser.add_argument("--fresh", action="store_true",
-                        help="also time 3 fresh processes solving UDDS at the default grid")
+    parser.add_argument(
+        "--fresh",
+        action="store_true",
+        help="also time 3 fresh processes solving UDDS at the default grid",
+    )
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
@@ -190,44 +210,69 @@ def main(argv=None) -> int:
     env = dict(os.environ, JAX_PLATFORMS="cuda" if args.device == "gpu" else "cpu")
     cpus = os.cpu_count() or 1
     runs = 1 if args.quick else args.runs
-    print(f"DP benchmark: {os.cpu_count()} CPUs, device {args.device}, load average "
-          f"{os.getloadavg()[0]:.2f} at start; medians of {runs} solves after the first")
+    print(
+        f"DP benchmark: {os.cpu_count()} CPUs, device {args.device}, load average "
+        f"{os.getloadavg()[0]:.2f} at start; medians of {runs} solves after the first"
+    )
     cycles = ["UDDS"] if args.quick else args.cycles.split(",")
     for cycle in cycles:
         reference = _reference_fuel(cycle)
         for grid in args.grids.split(","):
             for backend in args.backends.split(","):
-                config = {"cycle": cycle, "grid": grid, "backend": backend,
-                          "runs": 1 if args.quick else args.runs,
-                          "head_s": 300 if args.quick else 0}
+                config = {
+                    "cycle": cycle,
+                    "grid": grid,
+                    "backend": backend,
+                    "runs": 1 if args.quick else args.runs,
+                    "head_s": 300 if args.quick else 0,
+                }
                 r = _run(config, env)
                 ns = r["backward_s"] / r["evaluations"] * 1e9
-                bias = (f", bias {100 * (r['fuel_g'] / reference - 1):+.3f} % against the "
-                        f"4801-node reference" if reference and not args.quick else "")
-                print(f"{cycle} {grid} ({r['spacing']}, {r['soc_grid']} nodes), {backend} -> "
-                      f"ran {r['backend']}{' on ' + r['device'] if 'device' in r else ''}"
-                      f"{' [' + r['note'] + ']' if r['note'] else ''}")
-                print(f"  first solve {r['first_s']:.2f} s; median {r['wall_s']:.2f} s wall "
-                      f"({r['cpu_s']:.2f} s CPU): backward {r['backward_s']:.2f} s, forward "
-                      f"{r['forward_s']:.2f} s; load {r['load_start']:.2f} -> {r['load_end']:.2f}")
-                line = (f"  {r['evaluations']:.3g} candidate evaluations, {ns:.1f} ns each in "
-                        f"the backward pass ({r['cpu_s'] / r['evaluations'] * 1e9:.1f} ns of "
-                        f"CPU per evaluation over the whole solve)")
+                bias = (
+                    f", bias {100 * (r['fuel_g'] / reference - 1):+.3f} % against the "
+                    f"4801-node reference"
+                    if reference and not args.quick
+                    else ""
+                )
+                print(
+                    f"{cycle} {grid} ({r['spacing']}, {r['soc_grid']} nodes), {backend} -> "
+                    f"ran {r['backend']}{' on ' + r['device'] if 'device' in r else ''}"
+                    f"{' [' + r['note'] + ']' if r['note'] else ''}"
+                )
+                print(
+                    f"  first solve {r['first_s']:.2f} s; median {r['wall_s']:.2f} s wall "
+                    f"({r['cpu_s']:.2f} s CPU): backward {r['backward_s']:.2f} s, forward "
+                    f"{r['forward_s']:.2f} s; load {r['load_start']:.2f} -> {r['load_end']:.2f}"
+                )
+                line = (
+                    f"  {r['evaluations']:.3g} candidate evaluations, {ns:.1f} ns each in "
+                    f"the backward pass ({r['cpu_s'] / r['evaluations'] * 1e9:.1f} ns of "
+                    f"CPU per evaluation over the whole solve)"
+                )
                 if "model_ns" in r:
                     floor = r["evaluations"] * r["model_ns"] * 1e-9
-                    line += (f"; the candidate set alone {r['model_ns']:.1f} ns: floor "
-                             f"{floor:.2f} s CPU, {floor / cpus:.2f} s on {cpus} CPUs; backward "
-                             f"{r['backward_s'] / (floor / cpus):.1f}x, solve "
-                             f"{r['wall_s'] / (floor / cpus):.1f}x the floor")
+                    line += (
+                        f"; the candidate set alone {r['model_ns']:.1f} ns: floor "
+                        f"{floor:.2f} s CPU, {floor / cpus:.2f} s on {cpus} CPUs; backward "
+                        f"{r['backward_s'] / (floor / cpus):.1f}x, solve "
+                        f"{r['wall_s'] / (floor / cpus):.1f}x the floor"
+                    )
                 print(line)
                 target = TARGETS_S.get(grid)
-                verdict = "" if target is None else (
-                    f"; target <= {target} s: {'met' if r['wall_s'] <= target else 'NOT met'}")
+                verdict = (
+                    ""
+                    if target is None
+                    else (
+                        f"; target <= {target} s: {'met' if r['wall_s'] <= target else 'NOT met'}"
+                    )
+                )
                 print(f"  fuel {r['fuel_g']:.2f} g, {r['status']}{bias}{verdict}")
     if args.fresh:
         fresh = [_fresh_process(env) for _ in range(3)]
-        print(f"fresh process dp.solve UDDS default grid (import, program from disk, solve): "
-              f"median {sorted(fresh)[1]:.2f} s of 3 (target <= 4 s)")
+        print(
+            f"fresh process dp.solve UDDS default grid (import, program from disk, solve): "
+            f"median {sorted(fresh)[1]:.2f} s of 3 (target <= 4 s)"
+        )
     print(f"load average at end {os.getloadavg()[0]:.2f} (other processes share the cores)")
     return 0
 

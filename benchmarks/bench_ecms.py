@@ -85,31 +85,41 @@ def main(argv: list[str] | None = None) -> int:
     cycle = load_cycle(args.cycle)
     walls, summary = time_ecms(params, cycle, args.soc_init, args.repeat)
     best = min(walls)
-    print(f"tuned ECMS on {cycle.name} ({cycle.n_steps} steps): best {best:.3f} s, median "
-          f"{statistics.median(walls):.3f} s over {args.repeat} runs (target {TARGET_S} s: "
-          f"{'met' if best <= TARGET_S else f'{best / TARGET_S:.1f}x over'})")
-    print(f"  status {summary['status']}, s = {summary['equivalence_factor']:.5f}, "
-          f"{summary['tuning_iterations']} tuning passes, {summary['linearisations']} "
-          f"linearisations, SOC error {summary.get('soc_final_error', float('nan')):+.2e}, "
-          f"{summary['fuel_economy_km_per_l']:.2f} km/L")
+    print(
+        f"tuned ECMS on {cycle.name} ({cycle.n_steps} steps): best {best:.3f} s, median "
+        f"{statistics.median(walls):.3f} s over {args.repeat} runs (target {TARGET_S} s: "
+        f"{'met' if best <= TARGET_S else f'{best / TARGET_S:.1f}x over'})"
+    )
+    print(
+        f"  status {summary['status']}, s = {summary['equivalence_factor']:.5f}, "
+        f"{summary['tuning_iterations']} tuning passes, {summary['linearisations']} "
+        f"linearisations, SOC error {summary.get('soc_final_error', float('nan')):+.2e}, "
+        f"{summary['fuel_economy_km_per_l']:.2f} km/L"
+    )
     s = summary["diagnostics"]["equivalence_factor"]
     fast_pass = time_pass(params, cycle, args.soc_init, s, "fast")
     exact_pass = time_pass(params, cycle, args.soc_init, s, "exact")
-    print(f"  one pass at the tuned s: fast {fast_pass:.3f} s, exact {exact_pass:.3f} s "
-          f"(exact/fast {exact_pass / fast_pass:.1f})")
+    print(
+        f"  one pass at the tuned s: fast {fast_pass:.3f} s, exact {exact_pass:.3f} s "
+        f"(exact/fast {exact_pass / fast_pass:.1f})"
+    )
     for method in ("fast", "exact"):
         lr_walls = time_launch_reserve(params, cycle, args.soc_init, args.repeat, method)
-        print(f"launch-reserve ECMS ({method}) on {cycle.name}: best {min(lr_walls):.3f} s, "
-              f"median {statistics.median(lr_walls):.3f} s; launch-reserve / tuned ECMS "
-              f"{min(lr_walls) / best:.2f}")
+        print(
+            f"launch-reserve ECMS ({method}) on {cycle.name}: best {min(lr_walls):.3f} s, "
+            f"median {statistics.median(lr_walls):.3f} s; launch-reserve / tuned ECMS "
+            f"{min(lr_walls) / best:.2f}"
+        )
     fastsim_walls = time_fastsim(args.repeat)
     if fastsim_walls is None:
         print("FASTSim not importable: `pip install fastsim` to time its 2012 Ford Fusion on UDDS")
         return 0
     fs_best = min(fastsim_walls)
     print(f"FASTSim 2012 Ford Fusion on UDDS, one forward pass: best {fs_best * 1e3:.1f} ms")
-    print(f"  ratio tuned ECMS / FASTSim forward pass: {best / fs_best:.0f}; "
-          f"one ECMS pass / FASTSim: {fast_pass / fs_best:.0f}")
+    print(
+        f"  ratio tuned ECMS / FASTSim forward pass: {best / fs_best:.0f}; "
+        f"one ECMS pass / FASTSim: {fast_pass / fs_best:.0f}"
+    )
     return 0
 
 

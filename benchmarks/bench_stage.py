@@ -84,7 +84,8 @@ def jax_path(params, w3, t3, soc, ratio, dtype_name):
             off_rate, off_ok = off.soc_rate_per_s, off.feasible
             # consume every output, so that the compiler drops nothing the DP needs
             return acc + jnp.where(ok, fuel + rate, 0.0).sum() + jnp.where(
-                off_ok, off_rate, 0.0).sum(), None
+                off_ok, off_rate, 0.0
+            ).sum(), None
 
         return jax.lax.scan(body, dtype(0.0), (w3.astype(dtype), t3.astype(dtype)))[0]
 
@@ -99,8 +100,9 @@ def jax_path(params, w3, t3, soc, ratio, dtype_name):
         with jax.enable_x64(True):
             traced = model.traced_params(base, jnp.asarray(design))
             cset = model.candidate_set(traced, jnp.asarray(ratio))
-            on = jax.jit(lambda a, b: cset.engine_on(traced, a, b, jnp.asarray(soc)[:, None],
-                                                     xp=model.XP))(w3[k], t3[k])
+            on = jax.jit(
+                lambda a, b: cset.engine_on(traced, a, b, jnp.asarray(soc)[:, None], xp=model.XP)
+            )(w3[k], t3[k])
             return [np.asarray(a) for a in (on.fuel_rate_g_s, on.soc_rate_per_s, on.feasible)]
 
     return run, one_step
@@ -120,9 +122,17 @@ def casadi_path(params, w3, t3, soc, ratio, workdir):
     omega_c2 = pt.omega_c2_rad_s_from_soc(traced, s, xp=xp)
     on = pt.evaluate_engine_on(traced, a, b, 0.0, omega_c2, n, xp=xp)
     off = pt.evaluate_engine_off(traced, a, b, 0.0, omega_c2, 1.0, xp=xp)
-    stage = ca.Function("stage", [s, n, a, b, design],
-                        [on["fuel_rate_g_s"], on["soc_rate_per_s"], on["feasible"],
-                         off["soc_rate_per_s"], off["feasible"]])
+    stage = ca.Function(
+        "stage",
+        [s, n, a, b, design],
+        [
+            on["fuel_rate_g_s"],
+            on["soc_rate_per_s"],
+            on["feasible"],
+            off["soc_rate_per_s"],
+            off["feasible"],
+        ],
+    )
     count = soc.size * ratio.size
     mapped = stage.map("stage_map", "serial", count, [2, 3, 4], [])
     source = os.path.join(workdir, "stage_map.c")
@@ -137,13 +147,23 @@ def casadi_path(params, w3, t3, soc, ratio, workdir):
     finally:
         os.chdir(cwd)
     compiler = shutil.which("cc") or shutil.which("gcc")
-    subprocess.run([compiler, "-O3", "-march=native", "-shared", "-fPIC", source, "-o", library,
-                    "-lm"], check=True)
+    subprocess.run(
+        [compiler, "-O3", "-march=native", "-shared", "-fPIC", source, "-o", library, "-lm"],
+        check=True,
+    )
     build_s = time.perf_counter() - start
     external = ca.external("stage_map", library)
     grid_soc, grid_ratio = (g.ravel()[None, :] for g in np.meshgrid(soc, ratio, indexing="ij"))
-    vector = np.array([params.design.k1, params.design.k2, params.design.k3, params.design.k_fd,
-                       params.design.k_fw, params.flywheel.inertia_kg_m2])
+    vector = np.array(
+        [
+            params.design.k1,
+            params.design.k2,
+            params.design.k3,
+            params.design.k_fd,
+            params.design.k_fw,
+            params.flywheel.inertia_kg_m2,
+        ]
+    )
     dm_soc, dm_ratio, dm_vector = ca.DM(grid_soc), ca.DM(grid_ratio), ca.DM(vector)
 
     def run():
@@ -157,8 +177,11 @@ def casadi_path(params, w3, t3, soc, ratio, workdir):
     def one_step(k):
         out = external(grid_soc, grid_ratio, float(w3[k]), float(t3[k]), vector)
         shape = (soc.size, ratio.size)
-        return [np.asarray(out[0]).reshape(shape), np.asarray(out[1]).reshape(shape),
-                np.asarray(out[2]).reshape(shape) > 0.5]
+        return [
+            np.asarray(out[0]).reshape(shape),
+            np.asarray(out[1]).reshape(shape),
+            np.asarray(out[2]).reshape(shape) > 0.5,
+        ]
 
     return run, run_dm, one_step, build_s, stage.n_instructions()
 
@@ -173,7 +196,7 @@ def main() -> None:
     print(f"load average at start: {os.getloadavg()[0]:.2f} (2-core machine shared)")
     params = default_params()
     demand = pt.cycle_demand(params, load_cycle("UDDS"))
-    moving = np.flatnonzero(demand.omega_c3_rad_s > 0)[:args.steps]
+    moving = np.flatnonzero(demand.omega_c3_rad_s > 0)[: args.steps]
     w3, t3 = demand.omega_c3_rad_s[moving], demand.torque_c3_nm[moving]
     soc = np.linspace(0.0, 1.0, args.soc_grid)
     ratio = np.linspace(params.design.n_min, params.design.n_max, args.ratio_grid)
@@ -188,19 +211,30 @@ def main() -> None:
         dense, pruned = numpy_paths(params, w3, t3, soc, ratio, dtype)
         row(f"numpy dense, {np.dtype(dtype).name}", best_cpu(dense, args.repeat))
         row(f"numpy pruned (the DP's), {np.dtype(dtype).name}", best_cpu(pruned, args.repeat))
-    reference = pt.engine_on_rates(params, float(w3[check_step]), float(t3[check_step]),
-                                   pt.omega_c2_rad_s_from_soc(params, soc[:, None]), ratio)
+    reference = pt.engine_on_rates(
+        params,
+        float(w3[check_step]),
+        float(t3[check_step]),
+        pt.omega_c2_rad_s_from_soc(params, soc[:, None]),
+        ratio,
+    )
 
     def check(name, got):
         fuel, rate, ok = got
         same = bool(np.array_equal(ok, reference["feasible"]))
         m = ok & reference["feasible"]
         # relative to each output's largest magnitude (some SOC rates cross zero)
-        rel = max(float(np.max(np.abs(got_[m] - want[m])) / np.max(np.abs(want[m])))
-                  for got_, want in ((fuel, reference["fuel_rate_g_s"]),
-                                     (rate, reference["soc_rate_per_s"])))
-        print(f"  check {name}: feasible set equal {same}, largest difference {rel:.1e} "
-              "of the largest value")
+        rel = max(
+            float(np.max(np.abs(got_[m] - want[m])) / np.max(np.abs(want[m])))
+            for got_, want in (
+                (fuel, reference["fuel_rate_g_s"]),
+                (rate, reference["soc_rate_per_s"]),
+            )
+        )
+        print(
+            f"  check {name}: feasible set equal {same}, largest difference {rel:.1e} "
+            "of the largest value"
+        )
 
     try:
         import jax  # noqa: F401
@@ -212,28 +246,39 @@ def main() -> None:
             start = time.perf_counter()
             run()
             compile_s = time.perf_counter() - start
-            row(f"JAX jit + lax.scan, {dtype_name}", best_cpu(run, args.repeat),
-                f"first call (compile) {compile_s:.1f} s wall")
+            row(
+                f"JAX jit + lax.scan, {dtype_name}",
+                best_cpu(run, args.repeat),
+                f"first call (compile) {compile_s:.1f} s wall",
+            )
         check("JAX float64", one_step(check_step))
     with tempfile.TemporaryDirectory() as workdir:
         try:
-            run, run_dm, one_step, build_s, instructions = casadi_path(params, w3, t3, soc, ratio,
-                                                                       workdir)
+            run, run_dm, one_step, build_s, instructions = casadi_path(
+                params, w3, t3, soc, ratio, workdir
+            )
         except (OSError, subprocess.CalledProcessError, RuntimeError) as error:
             print(f"CasADi code generation unavailable here ({error}): rows skipped")
         else:
-            row("CasADi codegen + cc -O3, mapped, float64", best_cpu(run, args.repeat),
-                f"generate + compile {build_s:.1f} s; {instructions} SX instructions per candidate")
+            row(
+                "CasADi codegen + cc -O3, mapped, float64",
+                best_cpu(run, args.repeat),
+                f"generate + compile {build_s:.1f} s; {instructions} SX instructions per candidate",
+            )
             row("  the same with DM inputs (about the C alone)", best_cpu(run_dm, args.repeat))
             check("CasADi codegen", one_step(check_step))
     base = rows[1][1]  # numpy pruned float32: what the numpy DP runs
-    print(f"\n{moving.size} moving UDDS steps x {soc.size} SOC x {ratio.size} ratios "
-          f"= {candidates:,} engine-on candidates (+ 2 engine-off per node); CPU time, best of "
-          f"{args.repeat}")
+    print(
+        f"\n{moving.size} moving UDDS steps x {soc.size} SOC x {ratio.size} ratios "
+        f"= {candidates:,} engine-on candidates (+ 2 engine-off per node); CPU time, best of "
+        f"{args.repeat}"
+    )
     print(f"{'path':48s} {'CPU [s]':>8s} {'ns/cand':>8s} {'vs numpy DP':>12s}")
     for name, seconds, note in rows:
-        print(f"{name:48s} {seconds:8.3f} {seconds / candidates * 1e9:8.1f} "
-              f"{base / seconds:11.2f}x  {note}")
+        print(
+            f"{name:48s} {seconds:8.3f} {seconds / candidates * 1e9:8.1f} "
+            f"{base / seconds:11.2f}x  {note}"
+        )
     print(f"load average at end: {os.getloadavg()[0]:.2f}")
 
 

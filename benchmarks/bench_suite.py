@@ -34,15 +34,29 @@ def run_once(name: str, durations: int) -> tuple[float, str, str, str]:
     """(wall [s], pytest's closing line, the slowest tests, load before -> after)."""
     before = _load()
     start = time.perf_counter()
-    done = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-                           f"--durations={durations}", *SUITES[name]],
-                          cwd=ROOT, capture_output=True, text=True)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            f"--durations={durations}",
+            *SUITES[name],
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     wall = time.perf_counter() - start
     lines = done.stdout.splitlines()
-    closing = next((line for line in reversed(lines) if re.search(r"\d+ (passed|failed)", line)),
-                   f"exit {done.returncode}")
+    closing = next(
+        (line for line in reversed(lines) if re.search(r"\d+ (passed|failed)", line)),
+        f"exit {done.returncode}",
+    )
     head = next((i for i, line in enumerate(lines) if "slowest" in line), None)
-    slowest = "\n".join(lines[head:head + durations + 1]) if head is not None else ""
+    slowest = "\n".join(lines[head : head + durations + 1]) if head is not None else ""
     return wall, closing.strip("= "), slowest, f"{before} -> {_load()}"
 
 
@@ -61,8 +75,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name} run {index + 1}: {wall:.0f} s ({closing}); load {load}")
         median = statistics.median(walls)
         target = TARGET_S.get(name)
-        verdict = "" if target is None else \
-            f"; target <= {target:.0f} s: {'met' if median <= target else 'NOT met'}"
+        verdict = (
+            ""
+            if target is None
+            else f"; target <= {target:.0f} s: {'met' if median <= target else 'NOT met'}"
+        )
         print(f"{name}: median {median:.0f} s over {len(walls)} run(s){verdict}")
         if slowest:
             print(slowest)

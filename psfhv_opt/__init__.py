@@ -16,5 +16,13 @@ try:
 except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0.0.0+source"
 
-__all__ = ["PSFHV", "DriveCycle", "Result", "default_params", "load_cycle", "load_design",
-           "write_design", "__version__"]
+__all__ = [
+    "PSFHV",
+    "DriveCycle",
+    "Result",
+    "default_params",
+    "load_cycle",
+    "load_design",
+    "write_design",
+    "__version__",
+]

@@ -33,8 +33,14 @@ import math
 
 import numpy as np
 
-__all__ = ["NUMPY", "NumpyNamespace", "CasadiNamespace", "casadi_namespace", "JaxNamespace",
-           "jax_namespace"]
+__all__ = [
+    "NUMPY",
+    "NumpyNamespace",
+    "CasadiNamespace",
+    "casadi_namespace",
+    "JaxNamespace",
+    "jax_namespace",
+]
 
 _FILL_ABOVE = 2048  # float32 elements above which a filled array beats a scalar operand
 _CLIP_ABOVE = 2048  # elements above which np.clip (scalar bounds) beats maximum + minimum
@@ -56,8 +62,12 @@ def _scalar_as_array(ufunc):
         if isinstance(y, scalar):
             if isinstance(x, np.ndarray) and x.size > _FILL_ABOVE and x.dtype == f32:
                 y = np.full(x.shape, y, dtype=x.dtype)
-        elif isinstance(x, scalar) and isinstance(y, np.ndarray) and y.size > _FILL_ABOVE \
-                and y.dtype == f32:
+        elif (
+            isinstance(x, scalar)
+            and isinstance(y, np.ndarray)
+            and y.size > _FILL_ABOVE
+            and y.dtype == f32
+        ):
             x = np.full(y.shape, x, dtype=y.dtype)
         return ufunc(x, y)
 
@@ -129,8 +139,12 @@ class NumpyNamespace:
             return _minimum(x, hi)
         if hi is None:
             return _maximum(x, lo)
-        if isinstance(x, np.ndarray) and x.size > _CLIP_ABOVE and isinstance(lo, float) \
-                and isinstance(hi, float):
+        if (
+            isinstance(x, np.ndarray)
+            and x.size > _CLIP_ABOVE
+            and isinstance(lo, float)
+            and isinstance(hi, float)
+        ):
             # one pass; small arrays and array bounds are faster as maximum + minimum
             # (docs/benchmarks.md, "Speed knobs")
             return np.clip(x, lo, hi)
@@ -159,8 +173,11 @@ class CasadiNamespace:
 
     def __init__(self, abs_epsilon: float | None = None) -> None:
         if abs_epsilon is not None and not (
-                isinstance(abs_epsilon, (int, float)) and not isinstance(abs_epsilon, bool)
-                and math.isfinite(abs_epsilon) and abs_epsilon > 0):
+            isinstance(abs_epsilon, (int, float))
+            and not isinstance(abs_epsilon, bool)
+            and math.isfinite(abs_epsilon)
+            and abs_epsilon > 0
+        ):
             raise ValueError(f"abs_epsilon = {abs_epsilon!r}: must be None or a finite number > 0")
         import casadi as ca
 

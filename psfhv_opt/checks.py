@@ -18,14 +18,24 @@ import tempfile
 from numbers import Real
 from pathlib import Path
 
-__all__ = ["check_soc", "check_strategy_options", "strategy_solve_function", "output_dir",
-           "output_file", "output_files"]
+__all__ = [
+    "check_soc",
+    "check_strategy_options",
+    "strategy_solve_function",
+    "output_dir",
+    "output_file",
+    "output_files",
+]
 
 
 def check_soc(value, name: str = "soc_initial") -> float:
     """``value`` as a float if it is a finite number in [0, 1]; ValueError otherwise."""
-    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value) \
-            or not 0.0 <= value <= 1.0:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, Real)
+        or not math.isfinite(value)
+        or not 0.0 <= value <= 1.0
+    ):
         raise ValueError(f"{name} = {value!r}: allowed range is [0, 1]")
     return float(value)
 
@@ -43,15 +53,17 @@ def _check_option_names(label: str, solve, options: dict) -> None:
     parameters = inspect.signature(solve).parameters
     if any(p.kind is p.VAR_KEYWORD for p in parameters.values()):
         return
-    named = [n for n, p in parameters.items()
-             if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)][3:]
+    named = [
+        n for n, p in parameters.items() if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)
+    ][3:]
     unknown = sorted(set(options) - set(named))
     if unknown:
         raise ValueError(f"{label}: unknown option(s) {unknown}; allowed: {', '.join(named)}")
 
 
-def check_strategy_options(strategy: str, params, cycle, soc_initial: float, options: dict,
-                           solve=None) -> None:
+def check_strategy_options(
+    strategy: str, params, cycle, soc_initial: float, options: dict, solve=None
+) -> None:
     """ValueError naming the strategy if ``options`` would make it raise on ``cycle``.
 
     ``solve`` is a ``module:function`` strategy's function (None: the built-in
@@ -71,8 +83,9 @@ def check_strategy_options(strategy: str, params, cycle, soc_initial: float, opt
         get_strategy(strategy).check_options(options)
     else:
         _check_option_names(label, solve, options)
-    probe = DriveCycle(f"{cycle.name}[probe]", cycle.time_s[:3], cycle.speed_mps[:3],
-                       cycle.grade_percent[:3])
+    probe = DriveCycle(
+        f"{cycle.name}[probe]", cycle.time_s[:3], cycle.speed_mps[:3], cycle.grade_percent[:3]
+    )
     try:
         with planned_steps(cycle.n_steps):  # the DP inside checks the whole cycle's memory
             _probe(strategy, solve, builtin, params, probe, soc_initial, options)
@@ -95,8 +108,9 @@ def _probe_writable(folder: Path, what: str) -> None:
         with tempfile.NamedTemporaryFile(dir=folder, prefix=".psfhv-write-probe-"):
             pass
     except OSError as exc:
-        raise ValueError(f"{what}: cannot write to {str(folder)!r} "
-                         f"({exc.strerror or type(exc).__name__})") from None
+        raise ValueError(
+            f"{what}: cannot write to {str(folder)!r} ({exc.strerror or type(exc).__name__})"
+        ) from None
 
 
 def output_dir(path, flag: str, create: bool = True) -> Path:
@@ -120,8 +134,9 @@ def output_dir(path, flag: str, create: bool = True) -> Path:
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ValueError(f"{what}: cannot create the directory "
-                         f"({exc.strerror or type(exc).__name__})") from None
+        raise ValueError(
+            f"{what}: cannot create the directory ({exc.strerror or type(exc).__name__})"
+        ) from None
     _probe_writable(path, what)
     return path
 
@@ -145,8 +160,9 @@ def output_file(path, flag: str, suffixes: tuple[str, ...] | None = None) -> Pat
             with open(path, "ab"):
                 pass
         except OSError as exc:
-            raise ValueError(f"{what}: cannot write ({exc.strerror or type(exc).__name__})") \
-                from None
+            raise ValueError(
+                f"{what}: cannot write ({exc.strerror or type(exc).__name__})"
+            ) from None
     return path
 
 

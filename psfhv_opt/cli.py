@@ -18,8 +18,17 @@ import argparse
 import sys
 import warnings
 
-from psfhv_opt.commands import (benchmark, compare, compare_vehicles, cycles, info, performance,
-                                run, sweep, sweep_report)
+from psfhv_opt.commands import (
+    benchmark,
+    compare,
+    compare_vehicles,
+    cycles,
+    info,
+    performance,
+    run,
+    sweep,
+    sweep_report,
+)
 from psfhv_opt.codesign.cli import commands as codesign_commands
 
 __all__ = ["main", "build_parser", "COMMANDS"]
@@ -58,8 +67,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
         prog="psfhv-opt",
         description="Power-split flywheel hybrid (Song, Kum, Kim 2018): model, ECMS, DP, NLP "
-                    "and design sweeps.", epilog=EXIT_CODES,
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+        "and design sweeps.",
+        epilog=EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--version", action="version", version=f"psfhv-opt {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add, _ in COMMANDS.values():
@@ -97,8 +108,11 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         except MemoryError:
             held.drop()
-            print(f"{command}: error: out of memory: lower the grids (--soc-grid, "
-                  "--ratio-grid) or cut the cycle", file=sys.stderr)
+            print(
+                f"{command}: error: out of memory: lower the grids (--soc-grid, "
+                "--ratio-grid) or cut the cycle",
+                file=sys.stderr,
+            )
             return 2
         except KeyboardInterrupt:
             held.flush()

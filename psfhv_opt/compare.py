@@ -33,16 +33,23 @@ def _options(name: str, dp_options: dict, reference: Result | None) -> dict:
     spec = get_strategy(name)
     options = {}
     if spec.capabilities.needs_dp:
-        options = {k: v for k, v in dp_options.items() if k in _GRID_KEYS
-                   and k in spec.option_names}
+        options = {
+            k: v for k, v in dp_options.items() if k in _GRID_KEYS and k in spec.option_names
+        }
     if "schedule" in spec.option_names and reference is not None:
         options["schedule"] = reference  # refine DP's own schedule instead of re-running DP
     return options
 
 
-def compare_rows(params: PSFHV, cycle: DriveCycle, soc_initial: float,
-                 dp_options: dict | None = None, strategies=COMPARE_STRATEGIES,
-                 progress: bool = False, results: dict | None = None) -> list[dict]:
+def compare_rows(
+    params: PSFHV,
+    cycle: DriveCycle,
+    soc_initial: float,
+    dp_options: dict | None = None,
+    strategies=COMPARE_STRATEGIES,
+    progress: bool = False,
+    results: dict | None = None,
+) -> list[dict]:
     """One row per strategy: fuel [g], km/L, final SOC [-], the fuel at equal final SOC
     [g] with its correction method, the gap to DP at equal final SOC [%], wall [s], status.
 
@@ -55,9 +62,18 @@ def compare_rows(params: PSFHV, cycle: DriveCycle, soc_initial: float,
     rows = []
     dp_result = None
     for name in strategies:
-        row = {"strategy": name, "status": Status.OK, "message": "", "fuel_g": None,
-               "fuel_economy_km_per_l": None, "gap_to_dp_pct": None, "soc_final": None,
-               "fuel_equal_soc_g": None, "soc_correction_method": None, "wall_s": None}
+        row = {
+            "strategy": name,
+            "status": Status.OK,
+            "message": "",
+            "fuel_g": None,
+            "fuel_economy_km_per_l": None,
+            "gap_to_dp_pct": None,
+            "soc_final": None,
+            "fuel_equal_soc_g": None,
+            "soc_correction_method": None,
+            "wall_s": None,
+        }
         start = time.perf_counter()
         try:
             options = _options(name, dp_options or {}, dp_result)
@@ -68,30 +84,42 @@ def compare_rows(params: PSFHV, cycle: DriveCycle, soc_initial: float,
             if results is not None:
                 results[name] = result
         except Exception as exc:  # noqa: BLE001 - a failing strategy is a row, not a crash
-            row.update(status=Status.ERROR,
-                       message=f"{type(exc).__name__}: {exc}".splitlines()[0])
+            row.update(status=Status.ERROR, message=f"{type(exc).__name__}: {exc}".splitlines()[0])
         else:
-            row.update({key: summary.get(key) for key in
-                        ("message", "fuel_g", "fuel_economy_km_per_l", "soc_final")})
+            row.update(
+                {
+                    key: summary.get(key)
+                    for key in ("message", "fuel_g", "fuel_economy_km_per_l", "soc_final")
+                }
+            )
             row["status"] = result.status
             row["wall_s"] = summary.get("wall_s")
         if row["wall_s"] is None:
             row["wall_s"] = time.perf_counter() - start
         rows.append(row)
-    reference = next((r["fuel_g"] for r in rows
-                      if r["strategy"] == REFERENCE and r["status"] == Status.OK), None)
-    correction = EqualSocCorrection(params, cycle, soc_initial, dp_options={
-        k: v for k, v in (dp_options or {}).items() if k in _GRID_KEYS})
+    reference = next(
+        (r["fuel_g"] for r in rows if r["strategy"] == REFERENCE and r["status"] == Status.OK), None
+    )
+    correction = EqualSocCorrection(
+        params,
+        cycle,
+        soc_initial,
+        dp_options={k: v for k, v in (dp_options or {}).items() if k in _GRID_KEYS},
+    )
     for row in rows:
         if row["status"] != Status.OK or row["fuel_g"] is None or row["soc_final"] is None:
             continue
         if row["strategy"] == REFERENCE:  # the reference ends inside its own window
-            row.update(fuel_equal_soc_g=row["fuel_g"],
-                       soc_correction_method="none (the reference, window +-0.001)")
+            row.update(
+                fuel_equal_soc_g=row["fuel_g"],
+                soc_correction_method="none (the reference, window +-0.001)",
+            )
         else:
             fixed = correction.correct(row["fuel_g"], row["soc_final"])
-            row.update(fuel_equal_soc_g=fixed["fuel_equal_soc_g"],
-                       soc_correction_method=fixed["soc_correction_method"])
+            row.update(
+                fuel_equal_soc_g=fixed["fuel_equal_soc_g"],
+                soc_correction_method=fixed["soc_correction_method"],
+            )
         equal = row["fuel_equal_soc_g"]
         if reference and equal is not None and equal == equal:
             row["gap_to_dp_pct"] = 100.0 * (equal - reference) / reference

@@ -20,10 +20,21 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["DriveCycle", "load_cycle", "builtin_cycles", "builtin_cycle_info", "real_world_logs",
-           "canonical_cycle_name", "check_cycle_size", "KMH_PER_MPS", "MAX_CYCLE_STEPS",
-           "MAX_TIME_S", "MAX_STEP_S", "resolve_cycle_source",
-           "CycleUnitWarning"]
+__all__ = [
+    "DriveCycle",
+    "load_cycle",
+    "builtin_cycles",
+    "builtin_cycle_info",
+    "real_world_logs",
+    "canonical_cycle_name",
+    "check_cycle_size",
+    "KMH_PER_MPS",
+    "MAX_CYCLE_STEPS",
+    "MAX_TIME_S",
+    "MAX_STEP_S",
+    "resolve_cycle_source",
+    "CycleUnitWarning",
+]
 
 KMH_PER_MPS = 3.6
 
@@ -38,25 +49,40 @@ class _Builtin:
 
 # Canonical name -> data file (psfhv_opt/data/cycles/, provenance in psfhv_opt/data/README.md).
 _BUILTIN = {
-    "UDDS": _Builtin("udds.csv", "EPA Urban Dynamometer Driving Schedule (FTP-72)",
-                     ("FTP72", "LA4")),
+    "UDDS": _Builtin(
+        "udds.csv", "EPA Urban Dynamometer Driving Schedule (FTP-72)", ("FTP72", "LA4")
+    ),
     "HWFET": _Builtin("hwfet.csv", "EPA Highway Fuel Economy Test", ("HWY", "HWFE")),
-    "WLTC3b": _Builtin("wltc3b.csv", "WLTC class 3b (UN GTR 15): low, medium, high, extra high",
-                       ("WLTC", "WLTC3", "WLTC_class3b", "WLTP")),
+    "WLTC3b": _Builtin(
+        "wltc3b.csv",
+        "WLTC class 3b (UN GTR 15): low, medium, high, extra high",
+        ("WLTC", "WLTC3", "WLTC_class3b", "WLTP"),
+    ),
     "US06": _Builtin("us06.csv", "EPA US06 (SFTP aggressive driving)", ("SFTP_US06",)),
     "NEDC": _Builtin("nedc.csv", "NEDC (UN ECE R101): 4 x ECE-15 + EUDC", ("ECE_EUDC",)),
-    # Public real-world 1 Hz logs (FASTSim 2.1.5's resources, Apache-2.0; studies/real_world_logs.py)
-    "RW_TSDC_42648": _Builtin("rw_tsdc_42648.csv",
-                              "NREL TSDC trip 42648: 5 min of urban driving with road grade",
-                              ("TSDC42648", "TSDC"), "real_world"),
-    "RW_CMAP_URBAN": _Builtin("rw_cmap_urban.csv",
-                              "CMAP 2007 GPS log: a 7-minute urban trip with creeping", (),
-                              "real_world"),
-    "RW_CMAP_SUBURBAN": _Builtin("rw_cmap_suburban.csv",
-                                 "CMAP 2007 GPS log: a 33-minute suburban and freeway trip", (),
-                                 "real_world"),
-    "RW_CMAP_MOTORWAY": _Builtin("rw_cmap_motorway.csv",
-                                 "CMAP 2007 GPS log: a 77-minute freeway trip", (), "real_world"),
+    # Public real-world 1 Hz logs (FASTSim 2.1.5's resources, Apache-2.0;
+    # studies/real_world_logs.py)
+    "RW_TSDC_42648": _Builtin(
+        "rw_tsdc_42648.csv",
+        "NREL TSDC trip 42648: 5 min of urban driving with road grade",
+        ("TSDC42648", "TSDC"),
+        "real_world",
+    ),
+    "RW_CMAP_URBAN": _Builtin(
+        "rw_cmap_urban.csv",
+        "CMAP 2007 GPS log: a 7-minute urban trip with creeping",
+        (),
+        "real_world",
+    ),
+    "RW_CMAP_SUBURBAN": _Builtin(
+        "rw_cmap_suburban.csv",
+        "CMAP 2007 GPS log: a 33-minute suburban and freeway trip",
+        (),
+        "real_world",
+    ),
+    "RW_CMAP_MOTORWAY": _Builtin(
+        "rw_cmap_motorway.csv", "CMAP 2007 GPS log: a 77-minute freeway trip", (), "real_world"
+    ),
 }
 # Above these, an m/s column is almost surely km/h: 252 km/h exceeds the car's top speed,
 # and 10 m/s^2 exceeds what road tyres transmit.
@@ -85,9 +111,9 @@ def _time_decimals(t: np.ndarray) -> int | None:
     within rounding error; None if there is no such grid."""
     scale = max(1.0, float(np.max(np.abs(t))))
     for decimals in range(_FINEST_DECIMALS + 1):
-        x = t * 10.0 ** decimals
+        x = t * 10.0**decimals
         # parsing and scaling each cost at most one ulp of the largest stamp; 64 is margin
-        tol = 64.0 * np.finfo(float).eps * scale * 10.0 ** decimals
+        tol = 64.0 * np.finfo(float).eps * scale * 10.0**decimals
         if np.all(np.abs(x - np.rint(x)) <= tol):
             return decimals
     return None
@@ -98,12 +124,16 @@ def _check_plausible(label: str, t: np.ndarray, v: np.ndarray, column: str | Non
     accel = np.abs(np.diff(v)) / np.diff(t)
     if v.max() <= _SUSPECT_SPEED_MPS and accel.max() <= _SUSPECT_ACCEL_MPS2:
         return
-    found = (f"speed peaks at {v.max():.1f} m/s ({v.max() * KMH_PER_MPS:.0f} km/h) with "
-             f"|accel| up to {accel.max():.1f} m/s^2 (allowed: <= {_SUSPECT_SPEED_MPS:g} m/s, "
-             f"<= {_SUSPECT_ACCEL_MPS2:g} m/s^2)")
+    found = (
+        f"speed peaks at {v.max():.1f} m/s ({v.max() * KMH_PER_MPS:.0f} km/h) with "
+        f"|accel| up to {accel.max():.1f} m/s^2 (allowed: <= {_SUSPECT_SPEED_MPS:g} m/s, "
+        f"<= {_SUSPECT_ACCEL_MPS2:g} m/s^2)"
+    )
     if column == "speed_kmh":
-        hint = ("the column is named speed_kmh, so its values are read as km/h: check the "
-                "unit and scale of the log (m/h, mph, a factor of 10?)")
+        hint = (
+            "the column is named speed_kmh, so its values are read as km/h: check the "
+            "unit and scale of the log (m/h, mph, a factor of 10?)"
+        )
     elif column == "speed_mps":
         hint = "this looks like km/h given as m/s: name the column speed_kmh"
     else:
@@ -132,8 +162,10 @@ class DriveCycle:
         for column, values in (("time_s", t), ("speed", v), ("grade_percent", g)):
             bad = np.flatnonzero(~np.isfinite(values))
             if bad.size:
-                raise ValueError(f"{label}: {column} is NaN or infinite at sample {bad[0]} "
-                                 f"(t = {t[bad[0]] if column != 'time_s' else 'n/a'})")
+                raise ValueError(
+                    f"{label}: {column} is NaN or infinite at sample {bad[0]} "
+                    f"(t = {t[bad[0]] if column != 'time_s' else 'n/a'})"
+                )
         decimals = _time_decimals(t)
         if decimals is not None:
             t = np.round(t, decimals)
@@ -148,17 +180,23 @@ class DriveCycle:
         object.__setattr__(self, "time_decimals", decimals)
         if np.any(dt <= 0):
             k = int(np.flatnonzero(dt <= 0)[0])
-            raise ValueError(f"{label}: time must increase strictly; time_s[{k}] = {t[k]} and "
-                             f"time_s[{k + 1}] = {t[k + 1]}")
+            raise ValueError(
+                f"{label}: time must increase strictly; time_s[{k}] = {t[k]} and "
+                f"time_s[{k + 1}] = {t[k + 1]}"
+            )
         if np.any(np.abs(t) > MAX_TIME_S):
             k = int(np.flatnonzero(np.abs(t) > MAX_TIME_S)[0])
-            raise ValueError(f"{label}: time_s[{k}] = {t[k]:g} s is beyond +-{MAX_TIME_S:g} s; "
-                             "time_s must be in seconds (milliseconds?)")
+            raise ValueError(
+                f"{label}: time_s[{k}] = {t[k]:g} s is beyond +-{MAX_TIME_S:g} s; "
+                "time_s must be in seconds (milliseconds?)"
+            )
         if np.any(dt > MAX_STEP_S):
             k = int(np.flatnonzero(dt > MAX_STEP_S)[0])
-            raise ValueError(f"{label}: a step of {dt[k]:g} s between time_s[{k}] = {t[k]:g} and "
-                             f"time_s[{k + 1}] = {t[k + 1]:g}; steps may be at most "
-                             f"{MAX_STEP_S:g} s (time_s in milliseconds? a gap in the log?)")
+            raise ValueError(
+                f"{label}: a step of {dt[k]:g} s between time_s[{k}] = {t[k]:g} and "
+                f"time_s[{k + 1}] = {t[k + 1]:g}; steps may be at most "
+                f"{MAX_STEP_S:g} s (time_s in milliseconds? a gap in the log?)"
+            )
         if np.any(v < 0):
             k = int(np.flatnonzero(v < 0)[0])
             raise ValueError(f"{label}: speed must be >= 0 m/s; got {v[k]} m/s at t = {t[k]} s")
@@ -204,13 +242,18 @@ class DriveCycle:
         """Duration [s], distance [km], top and mean speed [km/h], peak acceleration and
         deceleration [m/s^2], steps and the shortest and longest step [s]."""
         accel = self.step_accel_mps2
-        return {"name": self.name, "duration_s": self.duration_s,
-                "distance_km": self.distance_km,
-                "speed_max_kmh": float(self.speed_mps.max() * KMH_PER_MPS),
-                "speed_mean_kmh": self.distance_km / self.duration_s * 3600.0,
-                "accel_max_mps2": float(accel.max()), "decel_max_mps2": float(-accel.min()),
-                "n_steps": self.n_steps, "dt_min_s": float(self.dt_s.min()),
-                "dt_max_s": float(self.dt_s.max())}
+        return {
+            "name": self.name,
+            "duration_s": self.duration_s,
+            "distance_km": self.distance_km,
+            "speed_max_kmh": float(self.speed_mps.max() * KMH_PER_MPS),
+            "speed_mean_kmh": self.distance_km / self.duration_s * 3600.0,
+            "accel_max_mps2": float(accel.max()),
+            "decel_max_mps2": float(-accel.min()),
+            "n_steps": self.n_steps,
+            "dt_min_s": float(self.dt_s.min()),
+            "dt_max_s": float(self.dt_s.max()),
+        }
 
     def repeated(self, times: int) -> "DriveCycle":
         """This cycle run back to back ``times`` times."""
@@ -221,31 +264,43 @@ class DriveCycle:
             t.append(t[-1][-1] + self.time_s[1:] - self.time_s[0])
             v.append(self.speed_mps[1:])
             g.append(self.grade_percent[1:])
-        return DriveCycle(f"{self.name}x{times}", np.concatenate(t), np.concatenate(v),
-                          np.concatenate(g))
+        return DriveCycle(
+            f"{self.name}x{times}", np.concatenate(t), np.concatenate(v), np.concatenate(g)
+        )
 
     def head(self, duration_s: float) -> "DriveCycle":
         """The first ``duration_s`` seconds of this cycle."""
         keep = self.time_s <= self.time_s[0] + duration_s
         if keep.sum() < 2:
             raise ValueError(f"head({duration_s}): keeps fewer than two samples")
-        return DriveCycle(f"{self.name}[:{duration_s:g}s]", self.time_s[keep],
-                          self.speed_mps[keep], self.grade_percent[keep])
+        return DriveCycle(
+            f"{self.name}[:{duration_s:g}s]",
+            self.time_s[keep],
+            self.speed_mps[keep],
+            self.grade_percent[keep],
+        )
 
     def resampled(self, dt_s: float) -> "DriveCycle":
         """This cycle on a uniform grid of ``dt_s`` [s] from its first sample, speed and
         grade interpolated linearly; a last partial step shorter than ``dt_s`` is dropped."""
-        if isinstance(dt_s, bool) or not isinstance(dt_s, (int, float, np.number)) or \
-                not np.isfinite(dt_s) or not 1e-3 <= dt_s <= 60.0:
+        if (
+            isinstance(dt_s, bool)
+            or not isinstance(dt_s, (int, float, np.number))
+            or not np.isfinite(dt_s)
+            or not 1e-3 <= dt_s <= 60.0
+        ):
             raise ValueError(f"resample step = {dt_s!r} s: allowed range is [0.001, 60] s")
         span = float(self.time_s[-1] - self.time_s[0])
         n_steps = int(np.floor(span / dt_s + 1e-9))
         if n_steps < 1:
             raise ValueError(f"resample step = {dt_s:g} s: longer than the cycle ({span:g} s)")
         t = self.time_s[0] + dt_s * np.arange(n_steps + 1)
-        return DriveCycle(f"{self.name}@{dt_s:g}s", t,
-                          np.interp(t, self.time_s, self.speed_mps),
-                          np.interp(t, self.time_s, self.grade_percent))
+        return DriveCycle(
+            f"{self.name}@{dt_s:g}s",
+            t,
+            np.interp(t, self.time_s, self.speed_mps),
+            np.interp(t, self.time_s, self.grade_percent),
+        )
 
 
 def check_cycle_size(cycle: DriveCycle) -> None:
@@ -254,7 +309,8 @@ def check_cycle_size(cycle: DriveCycle) -> None:
         raise ValueError(
             f"cycle {cycle.name!r} has {cycle.n_steps} steps; the strategies accept at most "
             f"{MAX_CYCLE_STEPS} (ECMS needs about 8 kB and DP 33 kB of memory per step): "
-            "resample it to a longer step (--resample S) or cut it")
+            "resample it to a longer step (--resample S) or cut it"
+        )
 
 
 def _normal(name: str) -> str:
@@ -283,32 +339,47 @@ def real_world_logs() -> list[str]:
 
 def builtin_cycle_info() -> list[dict]:
     """Name, title, kind, aliases and :meth:`DriveCycle.stats` of each shipped cycle and log."""
-    return [{**load_cycle(name).stats(), "title": entry.title, "kind": entry.kind,
-             "aliases": list(entry.aliases)} for name, entry in _BUILTIN.items()]
+    return [
+        {
+            **load_cycle(name).stats(),
+            "title": entry.title,
+            "kind": entry.kind,
+            "aliases": list(entry.aliases),
+        }
+        for name, entry in _BUILTIN.items()
+    ]
 
 
 def _read_csv(lines, name: str) -> DriveCycle:
     import csv
 
-    numbered = [(number, line) for number, line in enumerate(lines, start=1)
-                if not line.startswith("#")]
+    numbered = [
+        (number, line) for number, line in enumerate(lines, start=1) if not line.startswith("#")
+    ]
     reader = csv.DictReader((line for _, line in numbered), skipinitialspace=True)
     rows = []
     for row in reader:
         if None in row or any(value is None for value in row.values()):
             line = numbered[reader.line_num - 1][0]
             width = len(reader.fieldnames)
-            found = width + len(row[None]) if None in row else \
-                width - sum(value is None for value in row.values())
-            raise ValueError(f"cycle {name!r}: line {line} has {found} fields, the header "
-                             f"{len(reader.fieldnames)}; every row needs one value per column")
+            found = (
+                width + len(row[None])
+                if None in row
+                else width - sum(value is None for value in row.values())
+            )
+            raise ValueError(
+                f"cycle {name!r}: line {line} has {found} fields, the header "
+                f"{len(reader.fieldnames)}; every row needs one value per column"
+            )
         rows.append(row)
     if not rows:
         raise ValueError(f"cycle {name!r}: the CSV has no data rows")
     columns = {c.strip() for c in rows[0] if c is not None}
     if {"speed_mps", "speed_kmh"} <= columns:
-        raise ValueError(f"cycle {name!r}: has both 'speed_mps' and 'speed_kmh' columns; keep "
-                         "the one that holds the speed")
+        raise ValueError(
+            f"cycle {name!r}: has both 'speed_mps' and 'speed_kmh' columns; keep "
+            "the one that holds the speed"
+        )
     if "time_s" not in columns:
         raise ValueError(f"cycle {name!r}: missing column 'time_s'; found {sorted(columns)}")
     header = {c.strip(): c for c in rows[0] if c is not None}
@@ -326,25 +397,35 @@ def _read_csv(lines, name: str) -> DriveCycle:
     elif "speed_kmh" in columns:
         unit, speed = "speed_kmh", column("speed_kmh") / KMH_PER_MPS
     else:
-        raise ValueError(f"cycle {name!r}: needs a 'speed_mps' or 'speed_kmh' column; "
-                         f"found {sorted(columns)}")
+        raise ValueError(
+            f"cycle {name!r}: needs a 'speed_mps' or 'speed_kmh' column; found {sorted(columns)}"
+        )
     grade = column("grade_percent") if "grade_percent" in columns else np.zeros(len(rows))
     finite = np.isfinite(time) & np.isfinite(speed)
     if finite.all() and np.any(speed < 0):  # before the unit hint: a sign, not a unit
         k = int(np.flatnonzero(speed < 0)[0])
         shown = speed[k] * (KMH_PER_MPS if unit == "speed_kmh" else 1.0)
-        raise ValueError(f"cycle {name!r}: speed must be >= 0; got {shown:g} "
-                         f"{'m/s' if unit == 'speed_mps' else 'km/h'} at t = {time[k]:g} s "
-                         f"(data row {k + 1})")
-    if time.size >= 2 and finite.all() and np.all(np.diff(time) > 0) and \
-            np.all(np.abs(time) <= MAX_TIME_S) and np.all(np.diff(time) <= MAX_STEP_S):
+        raise ValueError(
+            f"cycle {name!r}: speed must be >= 0; got {shown:g} "
+            f"{'m/s' if unit == 'speed_mps' else 'km/h'} at t = {time[k]:g} s "
+            f"(data row {k + 1})"
+        )
+    if (
+        time.size >= 2
+        and finite.all()
+        and np.all(np.diff(time) > 0)
+        and np.all(np.abs(time) <= MAX_TIME_S)
+        and np.all(np.diff(time) <= MAX_STEP_S)
+    ):
         _check_plausible(f"cycle {name!r}", time, speed, unit)
         if unit == "speed_mps" and speed.max() > _WARN_SPEED_MPS:
             warnings.warn(
                 f"cycle {name!r}: speed_mps peaks at {speed.max():.1f} m/s "
                 f"({speed.max() * KMH_PER_MPS:.0f} km/h), faster than any standard cycle "
                 "(WLTC 3b tops at 131 km/h); if the column holds km/h, name it speed_kmh",
-                CycleUnitWarning, stacklevel=3)
+                CycleUnitWarning,
+                stacklevel=3,
+            )
     return DriveCycle(name, time, speed, grade)
 
 
@@ -361,9 +442,11 @@ def resolve_cycle_source(name: str, where: str, root: Path | None = None) -> tup
     if root is not None and not path.is_absolute():
         path = Path(root) / path
     if not path.is_file():
-        raise ValueError(f"{where} = {name!r}: not a built-in cycle "
-                         f"({', '.join(builtin_cycles())}) and not an existing CSV file "
-                         f"({str(path)!r})")
+        raise ValueError(
+            f"{where} = {name!r}: not a built-in cycle "
+            f"({', '.join(builtin_cycles())}) and not an existing CSV file "
+            f"({str(path)!r})"
+        )
     return name, str(path.resolve())
 
 
@@ -376,8 +459,10 @@ def load_cycle(name_or_path: str | Path) -> DriveCycle:
     """
     key = str(name_or_path)
     if not key.strip():
-        raise ValueError(f"cycle {key!r}: the name is empty; give a built-in cycle "
-                         f"({', '.join(builtin_cycles())}) or a CSV file")
+        raise ValueError(
+            f"cycle {key!r}: the name is empty; give a built-in cycle "
+            f"({', '.join(builtin_cycles())}) or a CSV file"
+        )
     canonical = canonical_cycle_name(key)
     if canonical is not None:
         ref = resources.files("psfhv_opt") / "data" / "cycles" / _BUILTIN[canonical].file
@@ -387,12 +472,15 @@ def load_cycle(name_or_path: str | Path) -> DriveCycle:
     if path.is_dir():
         raise ValueError(f"cycle {key!r} is a directory, not a CSV file")
     if not path.is_file():
-        raise ValueError(f"cycle {key!r}: not a built-in cycle "
-                         f"({', '.join(builtin_cycles() + real_world_logs())}) "
-                         "and not an existing CSV file")
+        raise ValueError(
+            f"cycle {key!r}: not a built-in cycle "
+            f"({', '.join(builtin_cycles() + real_world_logs())}) "
+            "and not an existing CSV file"
+        )
     try:
         with path.open("r", encoding="utf-8-sig") as fh:
             return _read_csv(fh, path.stem)
     except UnicodeDecodeError as exc:
-        raise ValueError(f"cycle file {key!r} is not UTF-8 text ({exc.reason} at byte "
-                         f"{exc.start})") from None
+        raise ValueError(
+            f"cycle file {key!r} is not UTF-8 text ({exc.reason} at byte {exc.start})"
+        ) from None

@@ -28,8 +28,11 @@ def _toml_value(value: object) -> str:
 def write_design(params: PSFHV, path: str | Path) -> Path:
     """Write a parameter set as an editable TOML file; returns the path."""
     path = Path(path)
-    lines = ["# PS-FHV design file (psfhv-opt). Units are in the key names.",
-             "# Song, Kum, Kim, Energies 2018, 11, 1744, Table 2; gaps: docs/assumptions.md", ""]
+    lines = [
+        "# PS-FHV design file (psfhv-opt). Units are in the key names.",
+        "# Song, Kum, Kim, Energies 2018, 11, 1744, Table 2; gaps: docs/assumptions.md",
+        "",
+    ]
     for name, values in params.to_dict().items():
         lines.append(f"[{name}]")
         lines.extend(f"{key} = {_toml_value(val)}" for key, val in values.items())
@@ -49,8 +52,9 @@ def read_toml_file(path: str | Path, what: str) -> dict:
     try:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise ValueError(f"{what} {str(path)!r} is not UTF-8 text ({exc.reason} at byte "
-                         f"{exc.start})") from None
+        raise ValueError(
+            f"{what} {str(path)!r} is not UTF-8 text ({exc.reason} at byte {exc.start})"
+        ) from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -74,7 +78,9 @@ def load_design(path: str | Path) -> PSFHV:
         if rel and not Path(rel).is_absolute():
             resolved = str((path.parent / rel).resolve())
             params = dataclasses.replace(
-                params, **{section: dataclasses.replace(getattr(params, section), **{key: resolved})})
+                params,
+                **{section: dataclasses.replace(getattr(params, section), **{key: resolved})},
+            )
     check_map_files(params)
     return params
 

@@ -28,8 +28,16 @@ def design_info(params: PSFHV) -> dict:
     bsfc[grid_t > engine_model.wot_torque_nm(params.engine, grid_w)] = np.nan
     best = np.nanargmin(bsfc)
     return {
-        "design": {"k1": d.k1, "k2": d.k2, "k3": d.k3, "k_fd": d.k_fd, "k_fw": d.k_fw,
-                   "n_min": d.n_min, "n_max": d.n_max, "dn_max_per_s": d.dn_max_per_s},
+        "design": {
+            "k1": d.k1,
+            "k2": d.k2,
+            "k3": d.k3,
+            "k_fd": d.k_fd,
+            "k_fw": d.k_fw,
+            "n_min": d.n_min,
+            "n_max": d.n_max,
+            "dn_max_per_s": d.dn_max_per_s,
+        },
         "mode_points": {"n_engine_neutral": n_en, "n_flywheel_neutral": n_fn},
         "feasible": ok,
         "feasibility_reason": reason,

@@ -60,9 +60,16 @@ from psfhv_opt.strategies.ecms.candidates import held_ratios
 from psfhv_opt.strategies.ecms.exact import stop_details
 from psfhv_opt.strategies.ecms.passes import EcmsPass
 
-__all__ = ["PsfhvEnv", "ACTION_MODES", "observation", "candidates_info", "action_to_index",
-           "policy_controller",
-           "TERMINAL_SOC_FACTOR", "INFEASIBLE_PENALTY_G"]
+__all__ = [
+    "PsfhvEnv",
+    "ACTION_MODES",
+    "observation",
+    "candidates_info",
+    "action_to_index",
+    "policy_controller",
+    "TERMINAL_SOC_FACTOR",
+    "INFEASIBLE_PENALTY_G",
+]
 
 ACTION_MODES = ("index", "continuous")
 #: s_T [-] of the terminal SOC term (the design law's s0).
@@ -88,8 +95,9 @@ def candidates_info(candidates: Candidates) -> dict:
     return out
 
 
-def action_to_index(action, candidates: Candidates, action_mode: str,
-                    ratio_range: tuple[float, float] = (0.5, 2.5)) -> int:
+def action_to_index(
+    action, candidates: Candidates, action_mode: str, ratio_range: tuple[float, float] = (0.5, 2.5)
+) -> int:
     """The admissible candidate an action applies (module docstring); ``ratio_range`` is
     the design's (n_min, n_max) [-]."""
     n = candidates.size
@@ -111,17 +119,25 @@ class PsfhvEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, cycle: str | DriveCycle = "UDDS", params: PSFHV | None = None,
-                 soc_initial: float = 0.6, action_mode: str = "index",
-                 terminal_soc_factor: float = TERMINAL_SOC_FACTOR,
-                 infeasible_penalty_g: float = INFEASIBLE_PENALTY_G,
-                 ratio_points: int = ecms.DEFAULT_RATIO_POINTS) -> None:
+    def __init__(
+        self,
+        cycle: str | DriveCycle = "UDDS",
+        params: PSFHV | None = None,
+        soc_initial: float = 0.6,
+        action_mode: str = "index",
+        terminal_soc_factor: float = TERMINAL_SOC_FACTOR,
+        infeasible_penalty_g: float = INFEASIBLE_PENALTY_G,
+        ratio_points: int = ecms.DEFAULT_RATIO_POINTS,
+    ) -> None:
         if action_mode not in ACTION_MODES:
-            raise ValueError(f"action_mode = {action_mode!r}: allowed values are "
-                             + ", ".join(ACTION_MODES))
+            raise ValueError(
+                f"action_mode = {action_mode!r}: allowed values are " + ", ".join(ACTION_MODES)
+            )
         self._check_soc(soc_initial)
-        for name, value in (("terminal_soc_factor", terminal_soc_factor),
-                            ("infeasible_penalty_g", infeasible_penalty_g)):
+        for name, value in (
+            ("terminal_soc_factor", terminal_soc_factor),
+            ("infeasible_penalty_g", infeasible_penalty_g),
+        ):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} = {value!r}: must be a finite number >= 0")
         self.cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
@@ -135,15 +151,19 @@ class PsfhvEnv(gym.Env):
         self._t_max = float(self.cycle.time_s[-1])
         self.observation_space = spaces.Box(
             low=np.array([0.0, -_ACCEL_MAX_MPS2, 0.0, 0.0, 0.0], dtype=np.float32),
-            high=np.array([_SPEED_MAX_MPS, _ACCEL_MAX_MPS2, 1.0, d.n_max, self._t_max],
-                          dtype=np.float32), dtype=np.float32)
+            high=np.array(
+                [_SPEED_MAX_MPS, _ACCEL_MAX_MPS2, 1.0, d.n_max, self._t_max], dtype=np.float32
+            ),
+            dtype=np.float32,
+        )
         self.n_candidates = int(self._steps.mode.size)
         if action_mode == "index":
             self.action_space = spaces.Discrete(self.n_candidates)
         else:
             self.action_space = spaces.Box(low=-1.0, high=1.0, shape=(2,), dtype=np.float32)
-        self._g_per_soc = (self.params.flywheel.energy_max_j * 1e3
-                           / self.params.fuel.lower_heating_value_j_per_kg)
+        self._g_per_soc = (
+            self.params.flywheel.energy_max_j * 1e3 / self.params.fuel.lower_heating_value_j_per_kg
+        )
         self._begin(self.soc_initial)
 
     @staticmethod
@@ -163,13 +183,18 @@ class PsfhvEnv(gym.Env):
     def _info(self) -> dict:
         c = self._candidates
         mask = np.zeros(self.n_candidates, dtype=np.int8)
-        mask[:c.size] = 1
-        return {"step": self._k, "candidates": candidates_info(c), "action_mask": mask,
-                "soc": float(self._soc[self._k])}
+        mask[: c.size] = 1
+        return {
+            "step": self._k,
+            "candidates": candidates_info(c),
+            "action_mask": mask,
+            "soc": float(self._soc[self._k]),
+        }
 
     def _observation(self) -> np.ndarray:
-        state = self._steps.state(min(self._k, self._steps.n_steps - 1), self._soc[self._k],
-                                  self._n_prev)
+        state = self._steps.state(
+            min(self._k, self._steps.n_steps - 1), self._soc[self._k], self._n_prev
+        )
         return observation(state, self._t_max, self.params.design.n_max)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -191,8 +216,9 @@ class PsfhvEnv(gym.Env):
     def _stop(self) -> None:
         k = self._k
         self._stopped = k
-        self._reason, _ = stop_details(self.params, self._steps.demand, k, self._soc[k],
-                                       self._n_prev, self._steps.grid)
+        self._reason, _ = stop_details(
+            self.params, self._steps.demand, k, self._soc[k], self._n_prev, self._steps.grid
+        )
 
     def step(self, action):
         if self._k >= self._steps.n_steps or self._stopped >= 0:
@@ -205,8 +231,11 @@ class PsfhvEnv(gym.Env):
         self._soc[k + 1] = c.soc_next[i]
         self._n_prev = float(c.n_ratio[i])
         reward = -float(c.fuel_g[i])
-        info_step = {"fuel_g": float(c.fuel_g[i]), "mode": str(c.mode[i]),
-                     "n_ratio": float(c.n_ratio[i])}
+        info_step = {
+            "fuel_g": float(c.fuel_g[i]),
+            "mode": str(c.mode[i]),
+            "n_ratio": float(c.n_ratio[i]),
+        }
         self._k += 1
         terminated = False
         if self._k == self._steps.n_steps:
@@ -231,41 +260,64 @@ class PsfhvEnv(gym.Env):
         strategy: fuel, SOC, energy closure); ``infeasible`` if it stopped."""
         n = self._steps.n_steps
         stopped = self._stopped if self._stopped >= 0 else (-1 if self._k == n else self._k)
-        chosen = EcmsPass(math.nan, self._steps.grid, self._choice, self._soc,
-                          np.full(n, math.nan), stopped_at=stopped,
-                          reason=self._reason or "the episode has not reached this step",
-                          held_n=held_ratios(self.params, self._steps.demand, np.arange(n)))
-        return ecms.pass_result(self.params, self.cycle, chosen, self._soc0, strategy=strategy,
-                                soc_trajectory=self._soc if chosen.ok else None)
+        chosen = EcmsPass(
+            math.nan,
+            self._steps.grid,
+            self._choice,
+            self._soc,
+            np.full(n, math.nan),
+            stopped_at=stopped,
+            reason=self._reason or "the episode has not reached this step",
+            held_n=held_ratios(self.params, self._steps.demand, np.arange(n)),
+        )
+        return ecms.pass_result(
+            self.params,
+            self.cycle,
+            chosen,
+            self._soc0,
+            strategy=strategy,
+            soc_trajectory=self._soc if chosen.ok else None,
+        )
 
 
 class _PolicyController:
     """A policy(obs, info) -> action as a controller of the harness."""
 
-    def __init__(self, policy, params: PSFHV, action_mode: str, t_max_s: float,
-                 n_candidates: int) -> None:
+    def __init__(
+        self, policy, params: PSFHV, action_mode: str, t_max_s: float, n_candidates: int
+    ) -> None:
         self.policy, self.params, self.action_mode = policy, params, action_mode
         self.t_max_s, self.n_candidates = t_max_s, n_candidates
 
     def choose(self, state: StepState, candidates: Candidates) -> int:
         mask = np.zeros(self.n_candidates, dtype=np.int8)
-        mask[:candidates.size] = 1
-        info = {"step": state.step, "candidates": candidates_info(candidates), "action_mask": mask,
-                "soc": state.soc}
+        mask[: candidates.size] = 1
+        info = {
+            "step": state.step,
+            "candidates": candidates_info(candidates),
+            "action_mask": mask,
+            "soc": state.soc,
+        }
         obs = observation(state, self.t_max_s, self.params.design.n_max)
         d = self.params.design
-        return action_to_index(self.policy(obs, info), candidates, self.action_mode,
-                               (d.n_min, d.n_max))
+        return action_to_index(
+            self.policy(obs, info), candidates, self.action_mode, (d.n_min, d.n_max)
+        )
 
 
-def policy_controller(policy, action_mode: str = "index", t_max_s: float = 1e5,
-                      ratio_points: int = ecms.DEFAULT_RATIO_POINTS):
+def policy_controller(
+    policy,
+    action_mode: str = "index",
+    t_max_s: float = 1e5,
+    ratio_points: int = ecms.DEFAULT_RATIO_POINTS,
+):
     """A harness factory ``factory(params)`` that runs ``policy(obs, info) -> action`` as
     the environment would (the same observation, candidates and action mapping; the time
     is clipped at ``t_max_s`` [s])."""
     if action_mode not in ACTION_MODES:
-        raise ValueError(f"action_mode = {action_mode!r}: allowed values are "
-                         + ", ".join(ACTION_MODES))
+        raise ValueError(
+            f"action_mode = {action_mode!r}: allowed values are " + ", ".join(ACTION_MODES)
+        )
 
     def factory(params: PSFHV) -> _PolicyController:
         size = ecms.ratio_grid(params, ratio_points).size + 2 + HELD_SPEED_POINTS

@@ -10,8 +10,10 @@ import sys
 __all__ = ["MissingExtraError", "require_extra", "EXTRAS"]
 
 #: Extra -> (the module it provides, what needs it).
-EXTRAS = {"fast": ("jax", "the compiled path (backend = \"jax\", tuning = \"batched\")"),
-          "dask": ("distributed", "--backend dask")}
+EXTRAS = {
+    "fast": ("jax", 'the compiled path (backend = "jax", tuning = "batched")'),
+    "dask": ("distributed", "--backend dask"),
+}
 
 
 class MissingExtraError(ImportError, ValueError):
@@ -25,6 +27,8 @@ def require_extra(extra: str):
     try:
         __import__(module)  # the import statement's machinery (what a test may replace)
     except ImportError:
-        raise MissingExtraError(f"{purpose} needs the {extra!r} extra, which is not "
-                                f"installed: pip install \"psfhv-opt[{extra}]\"") from None
+        raise MissingExtraError(
+            f"{purpose} needs the {extra!r} extra, which is not "
+            f'installed: pip install "psfhv-opt[{extra}]"'
+        ) from None
     return sys.modules[module]

@@ -80,10 +80,18 @@ def lever_order(k1: float, k2: float, k3: float, N, rtol: float = 1e-9):
     n_en, n_fn = mode_points(k1, k2, k3)
     N_arr = np.asarray(N, dtype=float)
     order = np.select(
-        [np.isclose(N_arr, n_en, rtol=rtol, atol=0.0), np.isclose(N_arr, n_fn, rtol=rtol, atol=0.0),
-         N_arr < n_en, N_arr < n_fn],
-        [LeverOrder.ENGINE_NEUTRAL, LeverOrder.FLYWHEEL_NEUTRAL, LeverOrder.NOT_USEFUL,
-         LeverOrder.SPLIT],
+        [
+            np.isclose(N_arr, n_en, rtol=rtol, atol=0.0),
+            np.isclose(N_arr, n_fn, rtol=rtol, atol=0.0),
+            N_arr < n_en,
+            N_arr < n_fn,
+        ],
+        [
+            LeverOrder.ENGINE_NEUTRAL,
+            LeverOrder.FLYWHEEL_NEUTRAL,
+            LeverOrder.NOT_USEFUL,
+            LeverOrder.SPLIT,
+        ],
         default=LeverOrder.RECHARGE,
     )
     return int(order) if order.ndim == 0 else order
@@ -100,7 +108,8 @@ def engine_speed(k1, k2, k3, N, omega_c3_rad_s, omega_c2_rad_s, *, xp=NUMPY):
 
 
 def sun_ring_speeds(k1, k2, omega_e_rad_s, omega_c2_rad_s, *, xp=NUMPY):
-    """Speeds of the joined suns and of ring 1/2 [rad/s], from the Willis equations of PGS1, PGS2."""
+    """Speeds of the joined suns and of ring 1/2 [rad/s], from the Willis equations of PGS1
+    and PGS2."""
     omega_s = ((k1 + 1.0) * omega_e_rad_s - (k2 + 1.0) * omega_c2_rad_s) / (k1 - k2)
     omega_r = (k1 + 1.0) * omega_e_rad_s - k1 * omega_s
     return omega_s, omega_r
@@ -114,8 +123,11 @@ def cvt_ratio_for_engine_off(k1, k2, k3, omega_c3_rad_s, omega_c2_rad_s, *, xp=N
     range); callers mark it infeasible.
     """
     spinning = omega_c2_rad_s > 0
-    f1_needed = xp.where(omega_c3_rad_s <= 0, 0.0,
-                         (k3 + 1.0) * omega_c3_rad_s / xp.where(spinning, omega_c2_rad_s, 1.0))
+    f1_needed = xp.where(
+        omega_c3_rad_s <= 0,
+        0.0,
+        (k3 + 1.0) * omega_c3_rad_s / xp.where(spinning, omega_c2_rad_s, 1.0),
+    )
     return (k3 - f1_needed * (k2 - k1) / (k2 + 1.0)) / k1
 
 
@@ -123,20 +135,26 @@ def design_feasibility(design: GearDesign) -> tuple[bool, str]:
     """The full-hybrid rule N_min <= N_en < N_fn <= N_max on a numeric design; returns
     (ok, reason)."""
     if design.k1 == design.k2:
-        return False, (f"k1 = k2 = {design.k1}: the lever is singular (f1, f2 divide by "
-                       "k2 - k1)")
+        return False, (f"k1 = k2 = {design.k1}: the lever is singular (f1, f2 divide by k2 - k1)")
     n_en, n_fn = mode_points(design.k1, design.k2, design.k3)
     if design.k1 > design.k2:
-        return False, (f"k1 = {design.k1} > k2 = {design.k2} puts N_fn = {n_fn:.4g} below "
-                       f"N_en = {n_en:.4g}: the lever order is reversed")
+        return False, (
+            f"k1 = {design.k1} > k2 = {design.k2} puts N_fn = {n_fn:.4g} below "
+            f"N_en = {n_en:.4g}: the lever order is reversed"
+        )
     if n_en < design.n_min:
-        return False, (f"N_en = k3/k2 = {n_en:.4g} lies below n_min = {design.n_min}: "
-                       "the CVT cannot reach engine neutral (flywheel-only drive)")
+        return False, (
+            f"N_en = k3/k2 = {n_en:.4g} lies below n_min = {design.n_min}: "
+            "the CVT cannot reach engine neutral (flywheel-only drive)"
+        )
     if n_fn > design.n_max:
-        return False, (f"N_fn = k3/k1 = {n_fn:.4g} lies above n_max = {design.n_max}: "
-                       "the CVT cannot reach flywheel neutral or recharge")
-    return True, (f"n_min = {design.n_min} <= N_en = {n_en:.4g} < N_fn = {n_fn:.4g} "
-                  f"<= n_max = {design.n_max}")
+        return False, (
+            f"N_fn = k3/k1 = {n_fn:.4g} lies above n_max = {design.n_max}: "
+            "the CVT cannot reach flywheel neutral or recharge"
+        )
+    return True, (
+        f"n_min = {design.n_min} <= N_en = {n_en:.4g} < N_fn = {n_fn:.4g} <= n_max = {design.n_max}"
+    )
 
 
 def check_design(design: GearDesign) -> None:
@@ -148,18 +166,34 @@ def check_design(design: GearDesign) -> None:
 
 def eq12_matrix(f1, f2, f3, inertia_fc_kg_m2, inertia_e_kg_m2, inertia_fd_kg_m2):
     """The 4x4 matrix of Eq. 12 acting on (dw_c2, dw_e, dw_c3, tau)."""
-    return np.array([
-        [inertia_fc_kg_m2, 0.0, 0.0, f1],
-        [0.0, inertia_e_kg_m2, 0.0, f2],
-        [0.0, 0.0, inertia_fd_kg_m2, -f3],
-        [f1, f2, -f3, 0.0],
-    ], dtype=float)
+    return np.array(
+        [
+            [inertia_fc_kg_m2, 0.0, 0.0, f1],
+            [0.0, inertia_e_kg_m2, 0.0, f2],
+            [0.0, 0.0, inertia_fd_kg_m2, -f3],
+            [f1, f2, -f3, 0.0],
+        ],
+        dtype=float,
+    )
 
 
-def solve_eq12(f1, f2, f3, inertia_fc_kg_m2, inertia_e_kg_m2, inertia_fd_kg_m2,
-               torque_e_nm, torque_load_nm, lambda_rad_s, dn_per_s,
-               engine_off: bool = False, flywheel_off: bool = False, torque_fw_nm=0.0, *,
-               xp=NUMPY):
+def solve_eq12(
+    f1,
+    f2,
+    f3,
+    inertia_fc_kg_m2,
+    inertia_e_kg_m2,
+    inertia_fd_kg_m2,
+    torque_e_nm,
+    torque_load_nm,
+    lambda_rad_s,
+    dn_per_s,
+    engine_off: bool = False,
+    flywheel_off: bool = False,
+    torque_fw_nm=0.0,
+    *,
+    xp=NUMPY,
+):
     """Solve Eq. 12 in closed form (Eq. 21, corrected); vectorised.
 
     Returns (dw_c2 [rad/s^2], dw_e [rad/s^2], dw_c3 [rad/s^2], tau [N m]), tau being the
@@ -168,13 +202,19 @@ def solve_eq12(f1, f2, f3, inertia_fc_kg_m2, inertia_e_kg_m2, inertia_fd_kg_m2,
     (spin loss, or losses the flywheel supplies); the paper's Eq. 12 has it zero.
     """
     if engine_off and flywheel_off:
-        raise ValueError("engine_off and flywheel_off cannot both be set: the output would be locked")
+        raise ValueError(
+            "engine_off and flywheel_off cannot both be set: the output would be locked"
+        )
     inv_fc = 0.0 if flywheel_off else 1.0 / inertia_fc_kg_m2
     inv_e = 0.0 if engine_off else 1.0 / inertia_e_kg_m2
     inv_fd = 1.0 / inertia_fd_kg_m2
-    denom = f1 ** 2 * inv_fc + f2 ** 2 * inv_e + f3 ** 2 * inv_fd
-    tau = (f1 * torque_fw_nm * inv_fc + f2 * torque_e_nm * inv_e + f3 * torque_load_nm * inv_fd
-           - lambda_rad_s * dn_per_s) / denom
+    denom = f1**2 * inv_fc + f2**2 * inv_e + f3**2 * inv_fd
+    tau = (
+        f1 * torque_fw_nm * inv_fc
+        + f2 * torque_e_nm * inv_e
+        + f3 * torque_load_nm * inv_fd
+        - lambda_rad_s * dn_per_s
+    ) / denom
     dw_c2 = (torque_fw_nm - f1 * tau) * inv_fc
     dw_e = (torque_e_nm - f2 * tau) * inv_e
     dw_c3 = (f3 * tau - torque_load_nm) * inv_fd

@@ -35,12 +35,16 @@ class FuelMapTable:
         self.source = source
         shape = (self.omega_rad_s.size, self.torque_nm.size)
         if self.fuel_power_w_grid.shape != shape:
-            raise ValueError(f"fuel map {source!r}: grid shape {self.fuel_power_w_grid.shape} "
-                             f"does not match speeds x torques {shape}")
+            raise ValueError(
+                f"fuel map {source!r}: grid shape {self.fuel_power_w_grid.shape} "
+                f"does not match speeds x torques {shape}"
+            )
         for name, axis in (("speed", self.omega_rad_s), ("torque", self.torque_nm)):
             if axis.size < 2 or np.any(np.diff(axis) <= 0):
-                raise ValueError(f"fuel map {source!r}: the {name} axis must have at least two "
-                                 "strictly increasing values")
+                raise ValueError(
+                    f"fuel map {source!r}: the {name} axis must have at least two "
+                    "strictly increasing values"
+                )
         if not np.all(np.isfinite(self.fuel_power_w_grid)) or np.any(self.fuel_power_w_grid < 0):
             raise ValueError(f"fuel map {source!r}: fuel values must be finite and >= 0")
         self._casadi_fn = None
@@ -58,8 +62,12 @@ class FuelMapTable:
         u = (w - w0) / (w1 - w0)
         v = (t - t0) / (t1 - t0)
         g = self.fuel_power_w_grid
-        value = ((1 - u) * (1 - v) * g[i, j] + u * (1 - v) * g[i + 1, j]
-                 + (1 - u) * v * g[i, j + 1] + u * v * g[i + 1, j + 1])
+        value = (
+            (1 - u) * (1 - v) * g[i, j]
+            + u * (1 - v) * g[i + 1, j]
+            + (1 - u) * v * g[i, j + 1]
+            + u * v * g[i + 1, j + 1]
+        )
         return np.maximum(value, 0.0)
 
     def _casadi(self, omega_rad_s, torque_nm):
@@ -67,8 +75,11 @@ class FuelMapTable:
 
         if self._casadi_fn is None:
             self._casadi_fn = ca.interpolant(
-                "fuel_power_w", "bspline", [self.omega_rad_s, self.torque_nm],
-                self.fuel_power_w_grid.ravel(order="F"))
+                "fuel_power_w",
+                "bspline",
+                [self.omega_rad_s, self.torque_nm],
+                self.fuel_power_w_grid.ravel(order="F"),
+            )
         return self._casadi_fn(ca.vertcat(omega_rad_s, torque_nm))
 
 
@@ -77,10 +88,12 @@ def _rows(file: Path, label: str) -> tuple[list[str], list[tuple[int, list[str]]
     try:
         text = file.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise ValueError(f"{label} is not UTF-8 text ({exc.reason} at byte {exc.start})") \
-            from None
-    numbered = [(number, line) for number, line in enumerate(text.splitlines(), start=1)
-                if line.strip() and not line.lstrip().startswith("#")]
+        raise ValueError(f"{label} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    numbered = [
+        (number, line)
+        for number, line in enumerate(text.splitlines(), start=1)
+        if line.strip() and not line.lstrip().startswith("#")
+    ]
     if not numbered:
         raise ValueError(f"{label} is empty (no header line)")
     try:
@@ -91,8 +104,10 @@ def _rows(file: Path, label: str) -> tuple[list[str], list[tuple[int, list[str]]
     rows = [(number, fields) for (number, _), fields in zip(numbered[1:], parsed[1:])]
     for number, fields in rows:
         if len(fields) != len(header):
-            raise ValueError(f"{label} is not a readable CSV (line {number} has {len(fields)} "
-                             f"fields, the header {len(header)})")
+            raise ValueError(
+                f"{label} is not a readable CSV (line {number} has {len(fields)} "
+                f"fields, the header {len(header)})"
+            )
     return header, rows
 
 
@@ -127,10 +142,12 @@ def read_numeric_csv(path: str, field: str, what: str, columns, one_of=(), optio
             raise ValueError(f"{label}: missing column {column!r}; found {header}")
     chosen = next((c for c in one_of if c in header), None)
     if one_of and chosen is None:
-        raise ValueError(f"{label}: needs a {' or a '.join(repr(c) for c in one_of)} column; "
-                         f"found {header}")
-    frame = pd.DataFrame({name: [fields[i].strip() for _, fields in rows]
-                          for i, name in enumerate(header)})
+        raise ValueError(
+            f"{label}: needs a {' or a '.join(repr(c) for c in one_of)} column; found {header}"
+        )
+    frame = pd.DataFrame(
+        {name: [fields[i].strip() for _, fields in rows] for i, name in enumerate(header)}
+    )
     for column in [*columns, *([chosen] if chosen else []), *(c for c in optional if c in header)]:
         raw = frame[column]
         values = pd.to_numeric(raw, errors="coerce").to_numpy(float)
@@ -138,8 +155,9 @@ def read_numeric_csv(path: str, field: str, what: str, columns, one_of=(), optio
         if bad.size:
             cell = raw.iloc[bad[0]]
             shown = "a blank cell" if cell == "" else repr(cell)
-            raise ValueError(f"{label}: {column} is not a finite number on data row "
-                             f"{bad[0] + 1} ({shown})")
+            raise ValueError(
+                f"{label}: {column} is not a finite number on data row {bad[0] + 1} ({shown})"
+            )
         frame[column] = values
     return frame
 
@@ -153,12 +171,16 @@ def _lower_heating_value(frame, path: str) -> float:
     bound = 1.5e8  # as fuel.lower_heating_value_j_per_kg (psfhv_opt.params)
     bad = np.flatnonzero((values <= 0) | (values > bound))
     if bad.size:
-        raise ValueError(f"fuel map {path!r}: lhv_j_per_kg = {float(values[bad[0]])!r} on data row "
-                         f"{bad[0] + 1}: allowed range is (0, {bound:g}] J/kg")
+        raise ValueError(
+            f"fuel map {path!r}: lhv_j_per_kg = {float(values[bad[0]])!r} on data row "
+            f"{bad[0] + 1}: allowed range is (0, {bound:g}] J/kg"
+        )
     if np.any(values != values[0]):
         row = int(np.flatnonzero(values != values[0])[0]) + 1
-        raise ValueError(f"fuel map {path!r}: lhv_j_per_kg differs between data rows 1 and "
-                         f"{row} ({values[0]:g}, {values[row - 1]:g}); one fuel per map")
+        raise ValueError(
+            f"fuel map {path!r}: lhv_j_per_kg differs between data rows 1 and "
+            f"{row} ({values[0]:g}, {values[row - 1]:g}); one fuel per map"
+        )
     return float(values[0])
 
 
@@ -169,19 +191,32 @@ def load_fuel_map_csv(path: str) -> FuelMapTable:
     default 42.6e6). The (speed, torque) points must fill a regular grid, each point once,
     in any row order; the first duplicate or hole is named in the error.
     """
-    frame = read_numeric_csv(path, "engine.fuel_map_csv", "fuel map", ["speed_rpm", "torque_nm"],
-                             one_of=("fuel_g_s", "bsfc_g_kwh"), optional=("lhv_j_per_kg",))
+    frame = read_numeric_csv(
+        path,
+        "engine.fuel_map_csv",
+        "fuel map",
+        ["speed_rpm", "torque_nm"],
+        one_of=("fuel_g_s", "bsfc_g_kwh"),
+        optional=("lhv_j_per_kg",),
+    )
     value_column = next(c for c in ("fuel_g_s", "bsfc_g_kwh") if c in frame)
     lhv = _lower_heating_value(frame, path)
     duplicated = frame.duplicated(["speed_rpm", "torque_nm"], keep=False).to_numpy()
     if duplicated.any():
         first = int(np.flatnonzero(duplicated)[0])
         point = frame.iloc[first]
-        rows = np.flatnonzero((frame["speed_rpm"] == point["speed_rpm"]).to_numpy()
-                              & (frame["torque_nm"] == point["torque_nm"]).to_numpy()) + 1
-        raise ValueError(f"fuel map {path!r}: the point {point['speed_rpm']:g} rpm, "
-                         f"{point['torque_nm']:g} N m appears on data rows "
-                         f"{', '.join(str(r) for r in rows)}; each point must appear once")
+        rows = (
+            np.flatnonzero(
+                (frame["speed_rpm"] == point["speed_rpm"]).to_numpy()
+                & (frame["torque_nm"] == point["torque_nm"]).to_numpy()
+            )
+            + 1
+        )
+        raise ValueError(
+            f"fuel map {path!r}: the point {point['speed_rpm']:g} rpm, "
+            f"{point['torque_nm']:g} N m appears on data rows "
+            f"{', '.join(str(r) for r in rows)}; each point must appear once"
+        )
     # The grid by pivot: each value lands at its own (speed, torque), whatever the row order.
     grid_frame = frame.pivot(index="speed_rpm", columns="torque_nm", values=value_column)
     grid_frame = grid_frame.sort_index().sort_index(axis=1)
@@ -191,9 +226,11 @@ def load_fuel_map_csv(path: str) -> FuelMapTable:
     holes = np.argwhere(np.isnan(values))
     if holes.size:
         i, j = holes[0]
-        raise ValueError(f"fuel map {path!r}: no point at {speeds[i]:g} rpm, {torques[j]:g} N m "
-                         f"({len(holes)} missing); the points must fill the {speeds.size} x "
-                         f"{torques.size} speed-torque grid")
+        raise ValueError(
+            f"fuel map {path!r}: no point at {speeds[i]:g} rpm, {torques[j]:g} N m "
+            f"({len(holes)} missing); the points must fill the {speeds.size} x "
+            f"{torques.size} speed-torque grid"
+        )
     omega = speeds[:, None] * RPM_TO_RAD_S
     if value_column == "fuel_g_s":
         power = values * 1e-3 * lhv
@@ -209,18 +246,22 @@ def spin_loss_table(path: str) -> tuple[np.ndarray, np.ndarray]:
     """The spin-loss curve of a CSV with columns ``speed_rpm`` and ``spin_loss_w``: (rotor
     speed [rad/s], loss [W]), checked like the fuel map: finite numbers (the bad data row
     named), speeds >= 0 and strictly increasing, losses >= 0, at least two rows."""
-    frame = read_numeric_csv(path, "flywheel.spin_loss_csv", "spin-loss curve",
-                             ["speed_rpm", "spin_loss_w"])
+    frame = read_numeric_csv(
+        path, "flywheel.spin_loss_csv", "spin-loss curve", ["speed_rpm", "spin_loss_w"]
+    )
     label = f"spin-loss curve {path!r}"
     speed_rpm = frame["speed_rpm"].to_numpy(float)
     loss = frame["spin_loss_w"].to_numpy(float)
     if speed_rpm.size < 2:
         raise ValueError(f"{label}: needs at least two rows, got {speed_rpm.size}")
-    for bad, text in ((speed_rpm < 0, "speed_rpm must be >= 0"),
-                      (np.r_[False, np.diff(speed_rpm) <= 0], "speed_rpm must increase strictly"),
-                      (loss < 0, "spin_loss_w must be >= 0")):
+    for bad, text in (
+        (speed_rpm < 0, "speed_rpm must be >= 0"),
+        (np.r_[False, np.diff(speed_rpm) <= 0], "speed_rpm must increase strictly"),
+        (loss < 0, "spin_loss_w must be >= 0"),
+    ):
         if bad.any():
             row = int(np.flatnonzero(bad)[0])
-            raise ValueError(f"{label}: {text}; data row {row + 1} has {speed_rpm[row]:g} rpm, "
-                             f"{loss[row]:g} W")
+            raise ValueError(
+                f"{label}: {text}; data row {row + 1} has {speed_rpm[row]:g} rpm, {loss[row]:g} W"
+            )
     return speed_rpm * RPM_TO_RAD_S, loss

@@ -38,8 +38,12 @@ RPM_TO_RAD_S = math.pi / 30.0
 
 def _is_number(value) -> bool:
     """A finite real number: int, float or a numpy scalar, but not a boolean."""
-    return (isinstance(value, Real) and not isinstance(value, bool)
-            and type(value).__name__ != "bool_" and math.isfinite(value))
+    return (
+        isinstance(value, Real)
+        and not isinstance(value, bool)
+        and type(value).__name__ != "bool_"
+        and math.isfinite(value)
+    )
 
 
 def _plain_numbers(obj) -> None:
@@ -108,19 +112,28 @@ class DesignParameter:
 
 #: The design parameters, by name (the registry: a new design parameter is a field of its
 #: section's dataclass and a row here).
-DESIGN_PARAMETERS: dict[str, DesignParameter] = {p.name: p for p in (
-    DesignParameter("k1", "-", (0.0, 0.999), True, "PGS 1 ratio z_sun/z_ring (Table 2)"),
-    DesignParameter("k2", "-", (0.0, 0.999), True, "PGS 2 ratio z_sun/z_ring (Table 2)"),
-    DesignParameter("k3", "-", (0.0, 0.999), True, "PGS 3 ratio z_sun/z_ring (Table 2)"),
-    DesignParameter("k_fd", "-", (0.0, 20.0), True, "final-drive reduction (Table 2)"),
-    DesignParameter("k_fw", "-", (0.0, 100.0), True, "flywheel reduction (Table 2)"),
-    DesignParameter("n_min", "-", (0.0, 20.0), False, "lowest CVT ratio (Table 2)"),
-    DesignParameter("n_max", "-", (0.0, 20.0), False, "highest CVT ratio (Table 2)"),
-    DesignParameter("dn_max_per_s", "1/s", (0.0, 1000.0), False,
-                    "CVT shift-rate limit (assumption A7)"),
-    DesignParameter("flywheel.inertia_kg_m2", "kg m^2", (0.0, 100.0), True,
-                    "flywheel rotor inertia (Table 2)"),
-)}
+DESIGN_PARAMETERS: dict[str, DesignParameter] = {
+    p.name: p
+    for p in (
+        DesignParameter("k1", "-", (0.0, 0.999), True, "PGS 1 ratio z_sun/z_ring (Table 2)"),
+        DesignParameter("k2", "-", (0.0, 0.999), True, "PGS 2 ratio z_sun/z_ring (Table 2)"),
+        DesignParameter("k3", "-", (0.0, 0.999), True, "PGS 3 ratio z_sun/z_ring (Table 2)"),
+        DesignParameter("k_fd", "-", (0.0, 20.0), True, "final-drive reduction (Table 2)"),
+        DesignParameter("k_fw", "-", (0.0, 100.0), True, "flywheel reduction (Table 2)"),
+        DesignParameter("n_min", "-", (0.0, 20.0), False, "lowest CVT ratio (Table 2)"),
+        DesignParameter("n_max", "-", (0.0, 20.0), False, "highest CVT ratio (Table 2)"),
+        DesignParameter(
+            "dn_max_per_s", "1/s", (0.0, 1000.0), False, "CVT shift-rate limit (assumption A7)"
+        ),
+        DesignParameter(
+            "flywheel.inertia_kg_m2",
+            "kg m^2",
+            (0.0, 100.0),
+            True,
+            "flywheel rotor inertia (Table 2)",
+        ),
+    )
+}
 
 
 def design_parameter(name: str) -> DesignParameter:
@@ -135,12 +148,25 @@ def _section_limits(section: str) -> dict[str, float]:
 
 
 _DESIGN_LIMITS = _section_limits("design")
-_VEHICLE_LIMITS = {"mass_kg": 1e5, "drag_coefficient": 2.0, "frontal_area_m2": 20.0,
-                   "wheel_radius_m": 2.0, "air_density_kg_m3": 3.0}
-_ENGINE_LIMITS = {"inertia_kg_m2": 20.0, "power_max_w": 2e6, "speed_power_max_rpm": 3e4,
-                  "torque_max_nm": 1e5, "speed_torque_max_rpm": 3e4, "torque_low_end_nm": 1e5,
-                  "speed_idle_rpm": 3e4, "speed_max_rpm": 3e4, "displacement_l": 50.0,
-                  "speed_best_efficiency_rpm": 3e4}
+_VEHICLE_LIMITS = {
+    "mass_kg": 1e5,
+    "drag_coefficient": 2.0,
+    "frontal_area_m2": 20.0,
+    "wheel_radius_m": 2.0,
+    "air_density_kg_m3": 3.0,
+}
+_ENGINE_LIMITS = {
+    "inertia_kg_m2": 20.0,
+    "power_max_w": 2e6,
+    "speed_power_max_rpm": 3e4,
+    "torque_max_nm": 1e5,
+    "speed_torque_max_rpm": 3e4,
+    "torque_low_end_nm": 1e5,
+    "speed_idle_rpm": 3e4,
+    "speed_max_rpm": 3e4,
+    "displacement_l": 50.0,
+    "speed_best_efficiency_rpm": 3e4,
+}
 _FLYWHEEL_LIMITS = {**_section_limits("flywheel"), "speed_max_rpm": 2e5}
 _FUEL_LIMITS = {"lower_heating_value_j_per_kg": 1.5e8, "density_kg_per_l": 2.0}
 
@@ -160,16 +186,27 @@ class GearDesign:
 
     def __post_init__(self) -> None:
         _plain_numbers(self)
-        _require_sane("design", _DESIGN_LIMITS, k1=self.k1, k2=self.k2, k3=self.k3,
-                      k_fd=self.k_fd, k_fw=self.k_fw, n_min=self.n_min, n_max=self.n_max,
-                      dn_max_per_s=self.dn_max_per_s)
+        _require_sane(
+            "design",
+            _DESIGN_LIMITS,
+            k1=self.k1,
+            k2=self.k2,
+            k3=self.k3,
+            k_fd=self.k_fd,
+            k_fw=self.k_fw,
+            n_min=self.n_min,
+            n_max=self.n_max,
+            dn_max_per_s=self.dn_max_per_s,
+        )
         if self.k1 == self.k2:
             raise ValueError(
                 f"design.k1 = {self.k1!r} equals design.k2 = {self.k2!r}: the lever is singular "
-                "(f1, f2 divide by k2 - k1); k1 and k2 must differ")
+                "(f1, f2 divide by k2 - k1); k1 and k2 must differ"
+            )
         if self.n_min >= self.n_max:
             raise ValueError(
-                f"design.n_min = {self.n_min!r} must be below design.n_max = {self.n_max!r}")
+                f"design.n_min = {self.n_min!r} must be below design.n_max = {self.n_max!r}"
+            )
 
     @classmethod
     def symbolic(cls, base: "GearDesign | None" = None, **ratios) -> "GearDesign":
@@ -177,8 +214,10 @@ class GearDesign:
         replaced, e.g. by CasADi SX/MX symbols; see :meth:`PSFHV.symbolic`."""
         unknown = sorted(set(ratios) - set(SYMBOLIC_DESIGN_FIELDS))
         if unknown:
-            raise ValueError(f"GearDesign.symbolic: {unknown} cannot be symbolic; allowed: "
-                             f"{list(SYMBOLIC_DESIGN_FIELDS)}")
+            raise ValueError(
+                f"GearDesign.symbolic: {unknown} cannot be symbolic; allowed: "
+                f"{list(SYMBOLIC_DESIGN_FIELDS)}"
+            )
         return _unchecked(cls() if base is None else base, **ratios)
 
 
@@ -198,13 +237,19 @@ class Vehicle:
 
     def __post_init__(self) -> None:
         if not isinstance(self.standstill_charging, bool):
-            raise ValueError(f"vehicle.standstill_charging = {self.standstill_charging!r}: "
-                             "must be true or false")
+            raise ValueError(
+                f"vehicle.standstill_charging = {self.standstill_charging!r}: must be true or false"
+            )
         _plain_numbers(self)
-        _require_sane("vehicle", _VEHICLE_LIMITS, mass_kg=self.mass_kg,
-                      drag_coefficient=self.drag_coefficient,
-                      frontal_area_m2=self.frontal_area_m2, wheel_radius_m=self.wheel_radius_m,
-                      air_density_kg_m3=self.air_density_kg_m3)
+        _require_sane(
+            "vehicle",
+            _VEHICLE_LIMITS,
+            mass_kg=self.mass_kg,
+            drag_coefficient=self.drag_coefficient,
+            frontal_area_m2=self.frontal_area_m2,
+            wheel_radius_m=self.wheel_radius_m,
+            air_density_kg_m3=self.air_density_kg_m3,
+        )
         _require_range("vehicle", "rolling_coefficient", self.rolling_coefficient, 0.0, 0.05)
         _require_range("vehicle", "aux_power_w", self.aux_power_w, 0.0, 1e5)
         _require_range("vehicle", "final_drive_efficiency", self.final_drive_efficiency, 0.5, 1.0)
@@ -242,34 +287,57 @@ class Engine:
         if isinstance(self.fmep_bar, (list, tuple)):
             object.__setattr__(self, "fmep_bar", tuple(self.fmep_bar))
         _plain_numbers(self)
-        _require_sane("engine", _ENGINE_LIMITS, inertia_kg_m2=self.inertia_kg_m2,
-                      power_max_w=self.power_max_w,
-                      speed_power_max_rpm=self.speed_power_max_rpm,
-                      torque_max_nm=self.torque_max_nm,
-                      speed_torque_max_rpm=self.speed_torque_max_rpm,
-                      torque_low_end_nm=self.torque_low_end_nm,
-                      speed_idle_rpm=self.speed_idle_rpm, speed_max_rpm=self.speed_max_rpm,
-                      displacement_l=self.displacement_l,
-                      speed_best_efficiency_rpm=self.speed_best_efficiency_rpm)
-        _require_range("engine", "indicated_efficiency_max", self.indicated_efficiency_max,
-                       0.05, 0.6)
-        _require_range("engine", "indicated_efficiency_log_curvature",
-                       self.indicated_efficiency_log_curvature, 0.0, 1.0)
+        _require_sane(
+            "engine",
+            _ENGINE_LIMITS,
+            inertia_kg_m2=self.inertia_kg_m2,
+            power_max_w=self.power_max_w,
+            speed_power_max_rpm=self.speed_power_max_rpm,
+            torque_max_nm=self.torque_max_nm,
+            speed_torque_max_rpm=self.speed_torque_max_rpm,
+            torque_low_end_nm=self.torque_low_end_nm,
+            speed_idle_rpm=self.speed_idle_rpm,
+            speed_max_rpm=self.speed_max_rpm,
+            displacement_l=self.displacement_l,
+            speed_best_efficiency_rpm=self.speed_best_efficiency_rpm,
+        )
+        _require_range(
+            "engine", "indicated_efficiency_max", self.indicated_efficiency_max, 0.05, 0.6
+        )
+        _require_range(
+            "engine",
+            "indicated_efficiency_log_curvature",
+            self.indicated_efficiency_log_curvature,
+            0.0,
+            1.0,
+        )
         _require_range("engine", "enrichment_onset", self.enrichment_onset, 0.0, 1.0)
         _require_range("engine", "enrichment_gain", self.enrichment_gain, 0.0, 100.0)
         if not isinstance(self.fuel_map_csv, str):
-            raise ValueError(f"engine.fuel_map_csv = {self.fuel_map_csv!r}: must be a file path "
-                             "(a string; empty for the Willans model)")
-        if not (self.speed_idle_rpm < self.speed_torque_max_rpm < self.speed_power_max_rpm
-                <= self.speed_max_rpm):
+            raise ValueError(
+                f"engine.fuel_map_csv = {self.fuel_map_csv!r}: must be a file path "
+                "(a string; empty for the Willans model)"
+            )
+        if not (
+            self.speed_idle_rpm
+            < self.speed_torque_max_rpm
+            < self.speed_power_max_rpm
+            <= self.speed_max_rpm
+        ):
             raise ValueError(
                 "engine speeds must satisfy speed_idle_rpm < speed_torque_max_rpm < "
                 f"speed_power_max_rpm <= speed_max_rpm; got {self.speed_idle_rpm}, "
-                f"{self.speed_torque_max_rpm}, {self.speed_power_max_rpm}, {self.speed_max_rpm}")
-        if not isinstance(self.fmep_bar, tuple) or len(self.fmep_bar) != 3 or \
-                not all(_is_number(c) for c in self.fmep_bar):
-            raise ValueError(f"engine.fmep_bar = {self.fmep_bar!r}: needs 3 coefficients "
-                             "[a, b, c] in bar (fmep = a + b n + c n^2, n in krpm)")
+                f"{self.speed_torque_max_rpm}, {self.speed_power_max_rpm}, {self.speed_max_rpm}"
+            )
+        if (
+            not isinstance(self.fmep_bar, tuple)
+            or len(self.fmep_bar) != 3
+            or not all(_is_number(c) for c in self.fmep_bar)
+        ):
+            raise ValueError(
+                f"engine.fmep_bar = {self.fmep_bar!r}: needs 3 coefficients "
+                "[a, b, c] in bar (fmep = a + b n + c n^2, n in krpm)"
+            )
         object.__setattr__(self, "fmep_bar", tuple(float(c) for c in self.fmep_bar))
 
     @property
@@ -299,12 +367,19 @@ class Transmission:
     def __post_init__(self) -> None:
         _plain_numbers(self)
         if self.loss_model not in ("throughput", "lumped"):
-            raise ValueError(f"transmission.loss_model = {self.loss_model!r}: allowed values are "
-                             "'throughput' and 'lumped'")
+            raise ValueError(
+                f"transmission.loss_model = {self.loss_model!r}: allowed values are "
+                "'throughput' and 'lumped'"
+            )
         _require_range("transmission", "pgs_efficiency", self.pgs_efficiency, 0.5, 1.0)
         _require_range("transmission", "cvt_efficiency_peak", self.cvt_efficiency_peak, 0.5, 1.0)
-        _require_range("transmission", "cvt_efficiency_log_curvature",
-                       self.cvt_efficiency_log_curvature, 0.0, 0.5)
+        _require_range(
+            "transmission",
+            "cvt_efficiency_log_curvature",
+            self.cvt_efficiency_log_curvature,
+            0.0,
+            0.5,
+        )
 
 
 @dataclass(frozen=True)
@@ -322,16 +397,26 @@ class Flywheel:
 
     def __post_init__(self) -> None:
         _plain_numbers(self)
-        _require_sane("flywheel", _FLYWHEEL_LIMITS, inertia_kg_m2=self.inertia_kg_m2,
-                      speed_max_rpm=self.speed_max_rpm)
-        _require_positive("flywheel", brake_power_max_w=self.brake_power_max_w,
-                          brake_energy_max_j=self.brake_energy_max_j)
+        _require_sane(
+            "flywheel",
+            _FLYWHEEL_LIMITS,
+            inertia_kg_m2=self.inertia_kg_m2,
+            speed_max_rpm=self.speed_max_rpm,
+        )
+        _require_positive(
+            "flywheel",
+            brake_power_max_w=self.brake_power_max_w,
+            brake_energy_max_j=self.brake_energy_max_j,
+        )
         _require_range("flywheel", "spin_loss_at_max_w", self.spin_loss_at_max_w, 0.0, 1e5)
-        _require_range("flywheel", "spin_loss_windage_fraction",
-                       self.spin_loss_windage_fraction, 0.0, 1.0)
+        _require_range(
+            "flywheel", "spin_loss_windage_fraction", self.spin_loss_windage_fraction, 0.0, 1.0
+        )
         if not isinstance(self.spin_loss_csv, str):
-            raise ValueError(f"flywheel.spin_loss_csv = {self.spin_loss_csv!r}: must be a file "
-                             "path (a string; empty for the loss model)")
+            raise ValueError(
+                f"flywheel.spin_loss_csv = {self.spin_loss_csv!r}: must be a file "
+                "path (a string; empty for the loss model)"
+            )
 
     @classmethod
     def symbolic(cls, base: "Flywheel | None" = None, *, inertia_kg_m2) -> "Flywheel":
@@ -345,7 +430,7 @@ class Flywheel:
 
     @property
     def energy_max_j(self) -> float:
-        return 0.5 * self.inertia_kg_m2 * self.omega_max_rad_s ** 2
+        return 0.5 * self.inertia_kg_m2 * self.omega_max_rad_s**2
 
 
 @dataclass(frozen=True)
@@ -357,9 +442,12 @@ class Fuel:
 
     def __post_init__(self) -> None:
         _plain_numbers(self)
-        _require_sane("fuel", _FUEL_LIMITS,
-                      lower_heating_value_j_per_kg=self.lower_heating_value_j_per_kg,
-                      density_kg_per_l=self.density_kg_per_l)
+        _require_sane(
+            "fuel",
+            _FUEL_LIMITS,
+            lower_heating_value_j_per_kg=self.lower_heating_value_j_per_kg,
+            density_kg_per_l=self.density_kg_per_l,
+        )
 
 
 def _check_type(section: str, f: dataclasses.Field, value) -> None:
@@ -371,8 +459,11 @@ def _check_type(section: str, f: dataclasses.Field, value) -> None:
         if not isinstance(value, str):
             raise ValueError(f"{where}: must be a string")
     elif isinstance(default, tuple):
-        if not isinstance(value, (list, tuple)) or len(value) != len(default) or \
-                not all(_is_number(v) for v in value):
+        if (
+            not isinstance(value, (list, tuple))
+            or len(value) != len(default)
+            or not all(_is_number(v) for v in value)
+        ):
             raise ValueError(f"{where}: must be a list of {len(default)} numbers")
     elif isinstance(default, bool):
         if not isinstance(value, bool):
@@ -388,8 +479,9 @@ def _check_type(section: str, f: dataclasses.Field, value) -> None:
 #: order of a co-design vector and of the compiled path's traced design).
 SYMBOLIC_DESIGN_PARAMETERS = tuple(p.name for p in DESIGN_PARAMETERS.values() if p.symbolic)
 #: The :class:`GearDesign` fields among them (what :meth:`GearDesign.symbolic` takes).
-SYMBOLIC_DESIGN_FIELDS = tuple(p.field for p in DESIGN_PARAMETERS.values()
-                               if p.symbolic and p.section == "design")
+SYMBOLIC_DESIGN_FIELDS = tuple(
+    p.field for p in DESIGN_PARAMETERS.values() if p.symbolic and p.section == "design"
+)
 
 
 def _unchecked(instance, **changes):
@@ -427,8 +519,9 @@ class PSFHV:
         return dataclasses.replace(self, design=dataclasses.replace(self.design, **changes))
 
     @classmethod
-    def symbolic(cls, base: "PSFHV | None" = None, *, flywheel_inertia_kg_m2=None,
-                 **ratios) -> "PSFHV":
+    def symbolic(
+        cls, base: "PSFHV | None" = None, *, flywheel_inertia_kg_m2=None, **ratios
+    ) -> "PSFHV":
         """A parameter set whose design ratios (any of k1, k2, k3, k_fd, k_fw [-]) and
         flywheel inertia [kg m^2] may be CasADi SX/MX symbols or expressions (co-design).
 
@@ -448,12 +541,12 @@ class PSFHV:
     @property
     def inertia_fw_carrier_kg_m2(self) -> float:
         """Flywheel rotor reflected to carrier 2, I_fc = I_fw k_fw^2 [kg m^2]."""
-        return self.flywheel.inertia_kg_m2 * self.design.k_fw ** 2
+        return self.flywheel.inertia_kg_m2 * self.design.k_fw**2
 
     @property
     def inertia_vehicle_carrier_kg_m2(self) -> float:
         """Vehicle mass reflected to carrier 3, I_FD = M r^2 / k_fd^2 [kg m^2]."""
-        return self.vehicle.mass_kg * self.vehicle.wheel_radius_m ** 2 / self.design.k_fd ** 2
+        return self.vehicle.mass_kg * self.vehicle.wheel_radius_m**2 / self.design.k_fd**2
 
     def to_dict(self) -> dict[str, dict[str, object]]:
         return {name: dataclasses.asdict(getattr(self, name)) for name in _SECTIONS}
@@ -466,20 +559,23 @@ class PSFHV:
             raise ValueError(f"a design must be a table of sections; got {data!r}")
         unknown = set(data) - set(_SECTIONS)
         if unknown:
-            raise ValueError(f"unknown design-file section(s) {sorted(unknown)}; "
-                             f"allowed: {sorted(_SECTIONS)}")
+            raise ValueError(
+                f"unknown design-file section(s) {sorted(unknown)}; allowed: {sorted(_SECTIONS)}"
+            )
         parts = {}
         for name, klass in _SECTIONS.items():
             values = data.get(name, {})
             if not isinstance(values, dict):
-                raise ValueError(f"{name} = {values!r}: must be a table [{name}] of "
-                                 "key = value lines")
+                raise ValueError(
+                    f"{name} = {values!r}: must be a table [{name}] of key = value lines"
+                )
             values = dict(values)
             allowed = {f.name for f in dataclasses.fields(klass)}
             bad = set(values) - allowed
             if bad:
-                raise ValueError(f"unknown key(s) {sorted(bad)} in [{name}]; "
-                                 f"allowed: {sorted(allowed)}")
+                raise ValueError(
+                    f"unknown key(s) {sorted(bad)} in [{name}]; allowed: {sorted(allowed)}"
+                )
             for f in dataclasses.fields(klass):
                 if f.name in values:
                     _check_type(name, f, values[f.name])
@@ -512,9 +608,16 @@ def with_design_values(params: PSFHV, values, *, symbolic: bool = False) -> PSFH
     for name, value in dict(values).items():
         parameter = design_parameter(name)
         if symbolic and not parameter.symbolic:
-            raise ValueError(f"design parameter {name!r} cannot be symbolic; allowed: "
-                             f"{list(SYMBOLIC_DESIGN_PARAMETERS)}")
+            raise ValueError(
+                f"design parameter {name!r} cannot be symbolic; allowed: "
+                f"{list(SYMBOLIC_DESIGN_PARAMETERS)}"
+            )
         by_section.setdefault(parameter.section, {})[parameter.field] = value
     replace = _unchecked if symbolic else dataclasses.replace
-    return dataclasses.replace(params, **{section: replace(getattr(params, section), **changes)
-                                          for section, changes in by_section.items()})
+    return dataclasses.replace(
+        params,
+        **{
+            section: replace(getattr(params, section), **changes)
+            for section, changes in by_section.items()
+        },
+    )

@@ -47,8 +47,9 @@ def _check_range(name: str, value) -> tuple[float, float]:
     return lo, hi
 
 
-def stop_and_go(seed: int, *, legs: int = 5, ranges: dict | None = None,
-                final_stand_s: float = 5.0) -> DriveCycle:
+def stop_and_go(
+    seed: int, *, legs: int = 5, ranges: dict | None = None, final_stand_s: float = 5.0
+) -> DriveCycle:
     """A random stop-and-go cycle of ``legs`` trapezoid legs, sampled every 1 s.
 
     ``seed`` (an integer >= 0) fixes it; ``ranges`` overrides entries of
@@ -76,13 +77,15 @@ def stop_and_go(seed: int, *, legs: int = 5, ranges: dict | None = None,
         t_up, t_down = peak / draw["accel_mps2"], peak / draw["decel_mps2"]
         duration = t_up + draw["cruise_s"] + t_down
         t = np.arange(1.0, math.ceil(duration) + 1.0)
-        trapezoid = np.minimum.reduce([draw["accel_mps2"] * t, np.full(t.shape, peak),
-                                       draw["decel_mps2"] * (duration - t)])
+        trapezoid = np.minimum.reduce(
+            [draw["accel_mps2"] * t, np.full(t.shape, peak), draw["decel_mps2"] * (duration - t)]
+        )
         speed.extend(np.maximum(trapezoid, 0.0).tolist())
     speed.extend([0.0] * int(round(final_stand_s)))
     v = np.array(speed)
-    return DriveCycle(f"stop-and-go seed {int(seed)}", np.arange(v.size, dtype=float), v,
-                      np.zeros(v.size))
+    return DriveCycle(
+        f"stop-and-go seed {int(seed)}", np.arange(v.size, dtype=float), v, np.zeros(v.size)
+    )
 
 
 #: Uniform ranges of :func:`creeping`'s segments: creep speed [km/h] (strictly between 0
@@ -174,7 +177,7 @@ def creeping(seed: int, *, duration_s: float = 120.0, ranges: dict | None = None
     start = 0
     while start < v.size:
         length = max(1, int(round(draw("grade_s"))))
-        grade[start:start + length] = draw("grade_percent")
+        grade[start : start + length] = draw("grade_percent")
         start += length
     return DriveCycle(f"creeping seed {int(seed)}", np.arange(v.size, dtype=float), v, grade)
 

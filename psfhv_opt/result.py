@@ -22,8 +22,16 @@ import pandas as pd
 
 from psfhv_opt.params import PSFHV
 
-__all__ = ["Result", "Status", "Summary", "summarize", "energy_breakdown_mj", "json_safe",
-           "JSON_KEYS", "SUMMARY_KEYS"]
+__all__ = [
+    "Result",
+    "Status",
+    "Summary",
+    "summarize",
+    "energy_breakdown_mj",
+    "json_safe",
+    "JSON_KEYS",
+    "SUMMARY_KEYS",
+]
 
 
 class Status(StrEnum):
@@ -54,8 +62,10 @@ class Summary(dict):
     it). JSON, pickling and ``dict(summary)`` work as for a dict."""
 
     def _frozen(self, *_args, **_kwargs):
-        raise TypeError("a Result's summary is read-only: it is built once by "
-                        "psfhv_opt.result.summarize (pass diagnostics=... there)")
+        raise TypeError(
+            "a Result's summary is read-only: it is built once by "
+            "psfhv_opt.result.summarize (pass diagnostics=... there)"
+        )
 
     __setitem__ = __delitem__ = update = pop = popitem = clear = setdefault = _frozen
     __ior__ = _frozen
@@ -73,15 +83,36 @@ class Summary(dict):
 
 
 #: Summary keys every strategy's JSON output carries.
-JSON_KEYS = ("cycle", "strategy", "distance_km", "fuel_g", "fuel_l", "fuel_economy_km_per_l",
-             "fuel_l_per_100km", "soc_initial", "soc_final", "status", "message", "wall_s")
+JSON_KEYS = (
+    "cycle",
+    "strategy",
+    "distance_km",
+    "fuel_g",
+    "fuel_l",
+    "fuel_economy_km_per_l",
+    "fuel_l_per_100km",
+    "soc_initial",
+    "soc_final",
+    "status",
+    "message",
+    "wall_s",
+)
 #: Every key :func:`summarize` may write at the top level of a summary; the rest of a
 #: strategy's numbers are in ``diagnostics``.
 SUMMARY_KEYS = JSON_KEYS + (
-    "duration_s", "energy_mj", "engine_on_fraction", "steps_completed", "soc_final_error",
-    "share_fuel_to_engine_work", "share_engine_work_to_flywheel",
-    "share_braking_to_flywheel", "fuel_equal_soc_g", "soc_correction_g",
-    "soc_correction_method", "diagnostics")
+    "duration_s",
+    "energy_mj",
+    "engine_on_fraction",
+    "steps_completed",
+    "soc_final_error",
+    "share_fuel_to_engine_work",
+    "share_engine_work_to_flywheel",
+    "share_braking_to_flywheel",
+    "fuel_equal_soc_g",
+    "soc_correction_g",
+    "soc_correction_method",
+    "diagnostics",
+)
 
 
 def _integral_j(frame: pd.DataFrame, column: str, where=None) -> float:
@@ -102,18 +133,46 @@ def energy_breakdown_mj(frame: pd.DataFrame, energy_fw_max_j: float) -> dict[str
     mj = 1e-6
     pos = lambda col: frame[col].clip(lower=0.0)  # noqa: E731
     dt = frame["dt_s"].to_numpy(float)
-    terms = {name: _integral_j(frame, col) * mj for name, col in (
-        ("fuel", "pwr_fuel_w"), ("engine_loss", "pwr_loss_engine_w"),
-        ("pgs_loss", "pwr_loss_pgs_w"), ("cvt_loss", "pwr_loss_cvt_w"),
-        ("final_drive_loss", "pwr_loss_fd_w"), ("spin_loss", "pwr_spin_w"),
-        ("brake_heat", "pwr_brake_w"), ("aux", "pwr_aux_w"), ("rolling", "pwr_rolling_w"),
-        ("aero", "pwr_aero_w"), ("grade", "pwr_grade_w"), ("kinetic", "pwr_inertia_w"))}
-    terms["flywheel_brake"] = (_integral_j(frame, "pwr_fw_brake_w") * mj
-                               if "pwr_fw_brake_w" in frame else 0.0)
-    terms["flywheel_delta"] = float(frame["soc_end"].iloc[-1] - frame["soc"].iloc[0]) \
-        * energy_fw_max_j * mj if len(frame) else 0.0
-    sinks = ("engine_loss", "pgs_loss", "cvt_loss", "final_drive_loss", "spin_loss", "brake_heat",
-             "flywheel_brake", "aux", "rolling", "aero", "grade", "kinetic", "flywheel_delta")
+    terms = {
+        name: _integral_j(frame, col) * mj
+        for name, col in (
+            ("fuel", "pwr_fuel_w"),
+            ("engine_loss", "pwr_loss_engine_w"),
+            ("pgs_loss", "pwr_loss_pgs_w"),
+            ("cvt_loss", "pwr_loss_cvt_w"),
+            ("final_drive_loss", "pwr_loss_fd_w"),
+            ("spin_loss", "pwr_spin_w"),
+            ("brake_heat", "pwr_brake_w"),
+            ("aux", "pwr_aux_w"),
+            ("rolling", "pwr_rolling_w"),
+            ("aero", "pwr_aero_w"),
+            ("grade", "pwr_grade_w"),
+            ("kinetic", "pwr_inertia_w"),
+        )
+    }
+    terms["flywheel_brake"] = (
+        _integral_j(frame, "pwr_fw_brake_w") * mj if "pwr_fw_brake_w" in frame else 0.0
+    )
+    terms["flywheel_delta"] = (
+        float(frame["soc_end"].iloc[-1] - frame["soc"].iloc[0]) * energy_fw_max_j * mj
+        if len(frame)
+        else 0.0
+    )
+    sinks = (
+        "engine_loss",
+        "pgs_loss",
+        "cvt_loss",
+        "final_drive_loss",
+        "spin_loss",
+        "brake_heat",
+        "flywheel_brake",
+        "aux",
+        "rolling",
+        "aero",
+        "grade",
+        "kinetic",
+        "flywheel_delta",
+    )
     terms["closure_residual"] = terms["fuel"] - sum(terms[s] for s in sinks)
     # Figs. 22-24: where the engine's work and the braking energy go.
     on = frame["engine_on"].to_numpy(bool)
@@ -140,15 +199,26 @@ def _admissible_steps(frame: pd.DataFrame) -> int:
     if "feasible" in frame:
         bad |= ~frame["feasible"].to_numpy(bool)
     soc_end = frame["soc_end"].to_numpy(float)
-    bad |= (soc_end < -_SOC_REACHED_TOL) | (soc_end > 1.0 + _SOC_REACHED_TOL) | ~np.isfinite(soc_end)
+    bad |= (
+        (soc_end < -_SOC_REACHED_TOL) | (soc_end > 1.0 + _SOC_REACHED_TOL) | ~np.isfinite(soc_end)
+    )
     return int(np.argmax(bad)) if bad.any() else len(frame)
 
 
-def summarize(params: PSFHV, frame: pd.DataFrame, *, cycle: str, strategy: str,
-              status: Status = Status.OK, message: str = "", wall_s: float = math.nan,
-              started_s: float | None = None, soc_final_target: float | None = None,
-              diagnostics: dict | None = None,
-              correct_soc: Callable[[float, float], dict] | None = None) -> Summary:
+def summarize(
+    params: PSFHV,
+    frame: pd.DataFrame,
+    *,
+    cycle: str,
+    strategy: str,
+    status: Status = Status.OK,
+    message: str = "",
+    wall_s: float = math.nan,
+    started_s: float | None = None,
+    soc_final_target: float | None = None,
+    diagnostics: dict | None = None,
+    correct_soc: Callable[[float, float], dict] | None = None,
+) -> Summary:
     """The summary of a run: fuel [g, L], economy [km/L, L/100 km], SOC, energy [MJ].
 
     A run that stopped at an impossible step (infeasible, or SOC outside [0, 1]) is
@@ -190,17 +260,21 @@ def summarize(params: PSFHV, frame: pd.DataFrame, *, cycle: str, strategy: str,
         "engine_on_fraction": float(frame["engine_on"].mean()) if completed else math.nan,
     }
     if completed < n_total:
-        summary.update(fuel_economy_km_per_l=math.nan, fuel_l_per_100km=math.nan,
-                       steps_completed=completed)
+        summary.update(
+            fuel_economy_km_per_l=math.nan, fuel_l_per_100km=math.nan, steps_completed=completed
+        )
     elif soc_final_target is not None:
         summary["soc_final_error"] = soc_final - float(soc_final_target)
     if energy["fuel"] > 0:
         summary["share_fuel_to_engine_work"] = energy["engine_work"] / energy["fuel"]
     if energy["engine_work"] > 0:
-        summary["share_engine_work_to_flywheel"] = energy["engine_to_flywheel"] / energy["engine_work"]
+        summary["share_engine_work_to_flywheel"] = (
+            energy["engine_to_flywheel"] / energy["engine_work"]
+        )
     if energy["braking_at_wheels"] > 0:
-        summary["share_braking_to_flywheel"] = (energy["braking_to_flywheel"]
-                                                / energy["braking_at_wheels"])
+        summary["share_braking_to_flywheel"] = (
+            energy["braking_to_flywheel"] / energy["braking_at_wheels"]
+        )
     if correct_soc is not None and status is Status.OK:
         summary.update(correct_soc(fuel_g, soc_final))
     summary["diagnostics"] = Summary(diagnostics or {})

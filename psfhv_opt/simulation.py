@@ -31,9 +31,19 @@ from psfhv_opt.components import engine as engine_model
 from psfhv_opt.kernels.ecms import SHIFT_TOL, SOC_TOL  # the admissibility rule's tolerances
 from psfhv_opt.result import Result, Status, summarize
 
-__all__ = ["simulate", "replay", "Replay", "replay_steps", "StepReplay", "replay_soc",
-           "infeasibility_reason",
-           "timeseries_frame", "SOC_TOL", "SHIFT_TOL", "TRAJECTORY_TOL"]
+__all__ = [
+    "simulate",
+    "replay",
+    "Replay",
+    "replay_steps",
+    "StepReplay",
+    "replay_soc",
+    "infeasibility_reason",
+    "timeseries_frame",
+    "SOC_TOL",
+    "SHIFT_TOL",
+    "TRAJECTORY_TOL",
+]
 
 _ABSURD_RPM = 1e6  # an engine "speed" beyond this is a division by N - N_en ~ 0, not a speed
 TRAJECTORY_TOL = 1e-9  # simulate(soc_trajectory=...): largest accepted SOC mismatch [-]
@@ -52,8 +62,10 @@ def infeasibility_reason(params: PSFHV, out: dict, index=(), soc=0.0, dt_s=1.0) 
     if not bool(np.asarray(out["engine_on"])[index]):
         if not np.isfinite(n_ratio) or get("omega_c2_rad_s") <= 0:
             return "engine off with the flywheel at rest while the car moves"
-        return (f"engine off needs N = {n_ratio:.3f}, outside [{design.n_min}, {design.n_max}] "
-                "(flywheel too slow for this car speed)")
+        return (
+            f"engine off needs N = {n_ratio:.3f}, outside [{design.n_min}, {design.n_max}] "
+            "(flywheel too slow for this car speed)"
+        )
     if not design.n_min - 1e-12 <= n_ratio <= design.n_max + 1e-12:
         return f"N = {n_ratio:.3f} outside [{design.n_min}, {design.n_max}]"
     omega_e = get("omega_e_rad_s")
@@ -61,45 +73,59 @@ def infeasibility_reason(params: PSFHV, out: dict, index=(), soc=0.0, dt_s=1.0) 
     n_en, _ = kinematics.mode_points(design.k1, design.k2, design.k3)
     if not np.isfinite(omega_e) or abs(rpm) > _ABSURD_RPM:
         # near N_en the engine speed goes as 1/(N - N_en): no engine speed at all there
-        where = (f"N = {n_ratio:.3f}, the engine-neutral point N_en = k3/k2 = {n_en:.3f}"
-                 if abs(n_ratio - n_en) < 1e-6 else f"N = {n_ratio:.3f}")
+        where = (
+            f"N = {n_ratio:.3f}, the engine-neutral point N_en = k3/k2 = {n_en:.3f}"
+            if abs(n_ratio - n_en) < 1e-6
+            else f"N = {n_ratio:.3f}"
+        )
         return f"no finite engine speed at {where} (the engine cannot run at this ratio)"
     if omega_e < eng.omega_idle_rad_s:
-        return f"engine speed {rpm:.0f} rpm below idle {eng.speed_idle_rpm:.0f} rpm at N = {n_ratio:.3f}"
+        return (
+            f"engine speed {rpm:.0f} rpm below idle {eng.speed_idle_rpm:.0f} rpm "
+            f"at N = {n_ratio:.3f}"
+        )
     if omega_e > eng.omega_max_rad_s:
         return f"engine speed {rpm:.0f} rpm above {eng.speed_max_rpm:.0f} rpm at N = {n_ratio:.3f}"
     torque = get("torque_e_nm")
     wot = float(engine_model.wot_torque_nm(eng, omega_e))
     if torque > wot:
-        return (f"engine torque {torque:.1f} N m exceeds WOT {wot:.1f} N m at {rpm:.0f} rpm "
-                f"(N = {n_ratio:.3f})")
+        return (
+            f"engine torque {torque:.1f} N m exceeds WOT {wot:.1f} N m at {rpm:.0f} rpm "
+            f"(N = {n_ratio:.3f})"
+        )
     motoring = float(engine_model.motoring_torque_nm(eng, omega_e))
     if torque < motoring:
         return f"engine torque {torque:.1f} N m below motoring {motoring:.1f} N m at {rpm:.0f} rpm"
     shape = np.shape(out["feasible"])
     at = lambda x: float(np.broadcast_to(np.asarray(x, dtype=float), shape)[index])  # noqa: E731
     if bool(np.broadcast_to(out.get("flywheel_held", False), shape)[index]) and not bool(
-            pt.flywheel_brake_ok(params, at(soc), at(dt_s))):
+        pt.flywheel_brake_ok(params, at(soc), at(dt_s))
+    ):
         fw = params.flywheel
-        return (f"the flywheel brake cannot stop the flywheel from {at(soc) * fw.energy_max_j / 1e3:.1f}"
-                f" kJ within {at(dt_s):g} s (limits {fw.brake_energy_max_j / 1e3:g} kJ, "
-                f"{fw.brake_power_max_w / 1e3:g} kW)")
+        return (
+            "the flywheel brake cannot stop the flywheel from "
+            + f"{at(soc) * fw.energy_max_j / 1e3:.1f} kJ within {at(dt_s):g} s "
+            + f"(limits {fw.brake_energy_max_j / 1e3:g} kJ, {fw.brake_power_max_w / 1e3:g} kW)"
+        )
     return "feasible"
 
 
-def timeseries_frame(params: PSFHV, cycle: DriveCycle, demand: pt.StepDemand,
-                     records: dict, soc: np.ndarray) -> pd.DataFrame:
+def timeseries_frame(
+    params: PSFHV, cycle: DriveCycle, demand: pt.StepDemand, records: dict, soc: np.ndarray
+) -> pd.DataFrame:
     """Assemble the per-step DataFrame (units in column names)."""
     n = demand.n_steps
-    frame = pd.DataFrame({
-        "time_s": cycle.time_s[:n],
-        "dt_s": demand.dt_s,
-        "speed_mps": demand.speed_mps,
-        "speed_kmh": demand.speed_mps * 3.6,
-        "accel_mps2": demand.accel_mps2,
-        "soc": soc[:n],
-        "soc_end": soc[1:n + 1],
-    })
+    frame = pd.DataFrame(
+        {
+            "time_s": cycle.time_s[:n],
+            "dt_s": demand.dt_s,
+            "speed_mps": demand.speed_mps,
+            "speed_kmh": demand.speed_mps * 3.6,
+            "accel_mps2": demand.accel_mps2,
+            "soc": soc[:n],
+            "soc_end": soc[1 : n + 1],
+        }
+    )
     for key, values in records.items():
         frame[key] = values
     frame["soc_pct"] = 100.0 * frame["soc"]
@@ -108,14 +134,28 @@ def timeseries_frame(params: PSFHV, cycle: DriveCycle, demand: pt.StepDemand,
     frame["speed_e_rpm"] = frame["omega_e_rad_s"] / RPM_TO_RAD_S
     for name in ("pwr_inertia_w", "pwr_rolling_w", "pwr_aero_w", "pwr_grade_w"):
         frame[name] = getattr(demand, name)
-    frame["mode"] = pt.classify_mode(frame["speed_mps"], frame["engine_on"], frame["pwr_c3_w"],
-                                     frame["pwr_fw_w"], omega_c2_rad_s=frame["omega_c2_rad_s"])
+    frame["mode"] = pt.classify_mode(
+        frame["speed_mps"],
+        frame["engine_on"],
+        frame["pwr_c3_w"],
+        frame["pwr_fw_w"],
+        omega_c2_rad_s=frame["omega_c2_rad_s"],
+    )
     frame["mode_name"] = [pt.Mode(m).name.lower() for m in frame["mode"]]
     return frame
 
 
-def _replay_along(params: PSFHV, cycle: DriveCycle, demand: pt.StepDemand, soc_initial: float,
-                  on, ratio, regen, held, soc_trajectory: np.ndarray):
+def _replay_along(
+    params: PSFHV,
+    cycle: DriveCycle,
+    demand: pt.StepDemand,
+    soc_initial: float,
+    on,
+    ratio,
+    regen,
+    held,
+    soc_trajectory: np.ndarray,
+):
     """Vectorised replay at a given SOC trajectory: (frame, final SOC), or None if the
     trajectory is not reproduced or a step is not admissible (the caller then loops)."""
     n = demand.n_steps
@@ -149,9 +189,19 @@ class StepReplay:
     kind: str = ""  # "infeasible" (the model), "shift" (the shift limit) or "soc" (SOC range)
 
 
-def replay_steps(params: PSFHV, demand: pt.StepDemand, soc_start: float, engine_on, n_ratio,
-                 regen, *, start: int = 0, check_shift: bool = True,
-                 record: bool = True, held=None) -> StepReplay:
+def replay_steps(
+    params: PSFHV,
+    demand: pt.StepDemand,
+    soc_start: float,
+    engine_on,
+    n_ratio,
+    regen,
+    *,
+    start: int = 0,
+    check_shift: bool = True,
+    record: bool = True,
+    held=None,
+) -> StepReplay:
     """The step loop: decisions (arrays over all steps of ``demand``; ``held``, the
     flywheel held, default none) replayed through :func:`powertrain.evaluate` from step
     ``start`` at SOC ``soc_start`` [-].
@@ -166,10 +216,11 @@ def replay_steps(params: PSFHV, demand: pt.StepDemand, soc_start: float, engine_
     records: dict[str, list] = {}
     previous_n = np.nan
     dn_max = params.design.dn_max_per_s
-    held = np.zeros(n, dtype=bool) if held is None else np.broadcast_to(np.asarray(held, bool), (n,))
+    held = (
+        np.zeros(n, dtype=bool) if held is None else np.broadcast_to(np.asarray(held, bool), (n,))
+    )
     for i, k in enumerate(range(start, n)):
-        out = pt.evaluate(params, demand.at(k), soc[i], engine_on[k], n_ratio[k], regen[k],
-                          held[k])
+        out = pt.evaluate(params, demand.at(k), soc[i], engine_on[k], n_ratio[k], regen[k], held[k])
         if record:
             for key, value in out.items():
                 records.setdefault(key, []).append(value.item())
@@ -178,28 +229,45 @@ def replay_steps(params: PSFHV, demand: pt.StepDemand, soc_start: float, engine_
         if not bool(out["feasible"]):
             problem = infeasibility_reason(params, out, soc=soc[i], dt_s=demand.dt_s[k])
             kind = "infeasible"
-        elif check_shift and np.isfinite(previous_n) and abs(float(out["n_ratio"]) - previous_n) > \
-                dn_max * demand.dt_s[k] + SHIFT_TOL:
-            problem, kind = (f"shift from N = {previous_n:.3f} to {float(out['n_ratio']):.3f} "
-                             f"exceeds {dn_max} 1/s x {demand.dt_s[k]:g} s"), "shift"
+        elif (
+            check_shift
+            and np.isfinite(previous_n)
+            and abs(float(out["n_ratio"]) - previous_n) > dn_max * demand.dt_s[k] + SHIFT_TOL
+        ):
+            problem, kind = (
+                (
+                    f"shift from N = {previous_n:.3f} to {float(out['n_ratio']):.3f} "
+                    f"exceeds {dn_max} 1/s x {demand.dt_s[k]:g} s"
+                ),
+                "shift",
+            )
         elif soc[i + 1] < -SOC_TOL or soc[i + 1] > 1.0 + SOC_TOL:
             problem, kind = f"flywheel SOC would reach {soc[i + 1]:.4f}, outside [0, 1]", "soc"
         if problem:
-            return StepReplay(soc[:i + 2], records, stopped_at=k, problem=problem, kind=kind)
+            return StepReplay(soc[: i + 2], records, stopped_at=k, problem=problem, kind=kind)
         previous_n = float(out["n_ratio"])
     return StepReplay(soc, records)
 
 
-def _decision_rates(params: PSFHV, demand: pt.StepDemand, soc, engine_on, n_ratio, regen,
-                    held):
+def _decision_rates(params: PSFHV, demand: pt.StepDemand, soc, engine_on, n_ratio, regen, held):
     """SOC rate [1/s] and feasibility of fixed decisions at SOC [-] (arrays over steps):
     :func:`powertrain.decision_rates` (the values of :func:`powertrain.evaluate`)."""
-    return pt.decision_rates(params, demand.omega_c3_rad_s, demand.torque_c3_nm, demand.dt_s,
-                             soc, engine_on, n_ratio, regen, held)
+    return pt.decision_rates(
+        params,
+        demand.omega_c3_rad_s,
+        demand.torque_c3_nm,
+        demand.dt_s,
+        soc,
+        engine_on,
+        n_ratio,
+        regen,
+        held,
+    )
 
 
-def _linearised_trajectory(x: np.ndarray, at: np.ndarray, value: np.ndarray,
-                           slope: np.ndarray, dt_s: np.ndarray) -> np.ndarray:
+def _linearised_trajectory(
+    x: np.ndarray, at: np.ndarray, value: np.ndarray, slope: np.ndarray, dt_s: np.ndarray
+) -> np.ndarray:
     """x[k+1] = x[k] + (value + slope (x[k] - at)) dt along the steps, from x[0].
 
     Once the SOC leaves [0, 1] (or the rates are not finite: an infeasible decision) the
@@ -212,14 +280,23 @@ def _linearised_trajectory(x: np.ndarray, at: np.ndarray, value: np.ndarray,
         step = value[k] + slope[k] * (moved[k] - at[k])
         nxt = moved[k] + step * dt_s[k] if np.isfinite(step) else math.nan
         if not -SOC_TOL <= nxt <= 1.0 + SOC_TOL:
-            moved[k + 1:] = nxt if math.isfinite(nxt) else moved[k]
+            moved[k + 1 :] = nxt if math.isfinite(nxt) else moved[k]
             break
         moved[k + 1] = nxt
     return moved
 
 
-def replay_soc(params: PSFHV, demand: pt.StepDemand, start: int, soc_start: float,
-               engine_on, n_ratio, regen, guess=None, held=None) -> tuple[np.ndarray, bool]:
+def replay_soc(
+    params: PSFHV,
+    demand: pt.StepDemand,
+    start: int,
+    soc_start: float,
+    engine_on,
+    n_ratio,
+    regen,
+    guess=None,
+    held=None,
+) -> tuple[np.ndarray, bool]:
     """SOC [-] at steps start..n for fixed decisions (arrays over all steps), replayed
     from ``soc_start`` [-]; and whether every step was admissible (feasible, SOC in
     [0, 1]; the shift limit is not checked). If not, the SOC up to the first inadmissible
@@ -241,19 +318,29 @@ def replay_soc(params: PSFHV, demand: pt.StepDemand, start: int, soc_start: floa
     tail = demand.at(steps)
     twice = tail.at(np.concatenate([np.arange(steps.size)] * 2))
     dt_s = np.asarray(tail.dt_s, dtype=float)
-    held = np.zeros(demand.n_steps, dtype=bool) if held is None else np.broadcast_to(
-        np.asarray(held, dtype=bool), (demand.n_steps,))
-    decisions = (np.asarray(engine_on, dtype=bool)[steps], np.asarray(n_ratio)[steps],
-                 np.asarray(regen)[steps], held[steps])
+    held = (
+        np.zeros(demand.n_steps, dtype=bool)
+        if held is None
+        else np.broadcast_to(np.asarray(held, dtype=bool), (demand.n_steps,))
+    )
+    decisions = (
+        np.asarray(engine_on, dtype=bool)[steps],
+        np.asarray(n_ratio)[steps],
+        np.asarray(regen)[steps],
+        held[steps],
+    )
     doubled = tuple(np.tile(d, 2) for d in decisions)
-    x = (np.full(steps.size + 1, soc_start) if guess is None
-         else np.array(guess, dtype=float, copy=True))
+    x = (
+        np.full(steps.size + 1, soc_start)
+        if guess is None
+        else np.array(guess, dtype=float, copy=True)
+    )
     x[0] = soc_start
     for _ in range(_REPLAY_NEWTON_MAX):
         at = np.clip(x[:-1], 0.0, 1.0)
         step = np.where(at + _REPLAY_FD_SOC <= 1.0, _REPLAY_FD_SOC, -_REPLAY_FD_SOC)
         rate, _ = _decision_rates(params, twice, np.concatenate([at, at + step]), *doubled)
-        value, slope = rate[:steps.size], (rate[steps.size:] - rate[:steps.size]) / step
+        value, slope = rate[: steps.size], (rate[steps.size :] - rate[: steps.size]) / step
         moved = _linearised_trajectory(x, at, value, slope, dt_s)
         change = float(np.max(np.abs(moved - x)))
         x = moved
@@ -262,14 +349,24 @@ def replay_soc(params: PSFHV, demand: pt.StepDemand, start: int, soc_start: floa
             ok = feasible & (x[:-1] >= -SOC_TOL) & (x[:-1] <= 1.0 + SOC_TOL)
             bad = np.flatnonzero(~ok)
             last = int(bad[0]) if bad.size else steps.size
-            residual = x[1:last + 1] - x[:last] - rate[:last] * dt_s[:last]
+            residual = x[1 : last + 1] - x[:last] - rate[:last] * dt_s[:last]
             if residual.size == 0 or float(np.max(np.abs(residual))) <= _REPLAY_NEWTON_TOL:
                 if bad.size:
-                    return x[:last + 1], False
+                    return x[: last + 1], False
                 return x, bool(-SOC_TOL <= x[-1] <= 1.0 + SOC_TOL)
             break
-    loop = replay_steps(params, demand, soc_start, engine_on, n_ratio, regen, start=start,
-                        check_shift=False, record=False, held=held)
+    loop = replay_steps(
+        params,
+        demand,
+        soc_start,
+        engine_on,
+        n_ratio,
+        regen,
+        start=start,
+        check_shift=False,
+        record=False,
+        held=held,
+    )
     if loop.stopped_at < 0:
         return loop.soc, True
     # The loop keeps the SOC end of the step it stopped at; a step the model rejects
@@ -299,9 +396,16 @@ class Replay:
         """The last SOC reached [-]."""
         return float(self.frame["soc_end"].iloc[-1]) if len(self.frame) else math.nan
 
-    def result(self, *, strategy: str, status: Status | None = None, message: str | None = None,
-               wall_s: float | None = None, started_s: float | None = None,
-               **summary) -> Result:
+    def result(
+        self,
+        *,
+        strategy: str,
+        status: Status | None = None,
+        message: str | None = None,
+        wall_s: float | None = None,
+        started_s: float | None = None,
+        **summary,
+    ) -> Result:
         """The Result, its summary built once (:func:`psfhv_opt.result.summarize`, which
         takes the other keywords): the replay's status and message unless the strategy
         gives its own verdict. ``wall_s`` [s] is the time from ``started_s`` (default:
@@ -311,15 +415,33 @@ class Replay:
             summary.pop("soc_final_target", None)
         if wall_s is None:
             started_s = self.start_s if started_s is None else started_s
-        return Result(self.frame, summarize(
-            self.params, self.frame, cycle=self.cycle.name, strategy=strategy,
-            status=self.status if status is None else status,
-            message=self.message if message is None else message,
-            wall_s=math.nan if wall_s is None else wall_s, started_s=started_s, **summary))
+        return Result(
+            self.frame,
+            summarize(
+                self.params,
+                self.frame,
+                cycle=self.cycle.name,
+                strategy=strategy,
+                status=self.status if status is None else status,
+                message=self.message if message is None else message,
+                wall_s=math.nan if wall_s is None else wall_s,
+                started_s=started_s,
+                **summary,
+            ),
+        )
 
 
-def replay(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_ratio,
-           regen_fraction=1.0, *, soc_trajectory=None, flywheel_held=False) -> Replay:
+def replay(
+    params: PSFHV,
+    cycle: DriveCycle,
+    soc_initial: float,
+    engine_on,
+    n_ratio,
+    regen_fraction=1.0,
+    *,
+    soc_trajectory=None,
+    flywheel_held=False,
+) -> Replay:
     """Replay per-step decisions from ``soc_initial`` [-] (see :func:`simulate`)."""
     start = time.perf_counter()
     if not 0.0 <= soc_initial <= 1.0:
@@ -332,8 +454,17 @@ def replay(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_ra
     held = np.broadcast_to(np.asarray(flywheel_held, dtype=bool), (n,))
     on = on | held  # the held mode drives with the engine
     if soc_trajectory is not None:
-        fast = _replay_along(params, cycle, demand, soc_initial, on, ratio, regen, held,
-                             np.asarray(soc_trajectory, dtype=float))
+        fast = _replay_along(
+            params,
+            cycle,
+            demand,
+            soc_initial,
+            on,
+            ratio,
+            regen,
+            held,
+            np.asarray(soc_trajectory, dtype=float),
+        )
         if fast is not None:
             return Replay(params, cycle, fast[0], Status.OK, "", start)
     steps = replay_steps(params, demand, soc_initial, on, ratio, regen, held=held)
@@ -344,17 +475,30 @@ def replay(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_ra
         where = f"step {k} (t = {cycle.time_s[k]:g} s, v = {demand.speed_mps[k] * 3.6:.1f} km/h)"
         status, message = Status.INFEASIBLE, f"{where}: {steps.problem}"
     soc, records = steps.soc, steps.records
-    cut = pt.StepDemand(**{name: np.asarray(getattr(demand, name))[:n]
-                           for name in demand.__dataclass_fields__})
-    frame = timeseries_frame(params, cycle, cut, {k: np.asarray(v) for k, v in records.items()},
-                             soc)
+    cut = pt.StepDemand(
+        **{name: np.asarray(getattr(demand, name))[:n] for name in demand.__dataclass_fields__}
+    )
+    frame = timeseries_frame(
+        params, cycle, cut, {k: np.asarray(v) for k, v in records.items()}, soc
+    )
     return Replay(params, cycle, frame, status, message, start)
 
 
-def simulate(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_ratio,
-             regen_fraction=1.0, *, strategy: str = "replay", wall_s: float | None = None,
-             diagnostics: dict | None = None, soc_final_target: float | None = None,
-             soc_trajectory=None, flywheel_held=False) -> Result:
+def simulate(
+    params: PSFHV,
+    cycle: DriveCycle,
+    soc_initial: float,
+    engine_on,
+    n_ratio,
+    regen_fraction=1.0,
+    *,
+    strategy: str = "replay",
+    wall_s: float | None = None,
+    diagnostics: dict | None = None,
+    soc_final_target: float | None = None,
+    soc_trajectory=None,
+    flywheel_held=False,
+) -> Result:
     """Replay per-step decisions from ``soc_initial`` [-] and return a Result.
 
     ``engine_on``, ``n_ratio`` [-] (ignored where the engine is off) and ``regen_fraction``
@@ -370,7 +514,16 @@ def simulate(params: PSFHV, cycle: DriveCycle, soc_initial: float, engine_on, n_
     ``TRAJECTORY_TOL`` and every step is admissible, and otherwise falls back to the
     step-by-step replay. Either way the Result is the same to that tolerance.
     """
-    run = replay(params, cycle, soc_initial, engine_on, n_ratio, regen_fraction,
-                 soc_trajectory=soc_trajectory, flywheel_held=flywheel_held)
-    return run.result(strategy=strategy, wall_s=wall_s, diagnostics=diagnostics,
-                      soc_final_target=soc_final_target)
+    run = replay(
+        params,
+        cycle,
+        soc_initial,
+        engine_on,
+        n_ratio,
+        regen_fraction,
+        soc_trajectory=soc_trajectory,
+        flywheel_held=flywheel_held,
+    )
+    return run.result(
+        strategy=strategy, wall_s=wall_s, diagnostics=diagnostics, soc_final_target=soc_final_target
+    )

@@ -39,8 +39,19 @@ METHODS = ("dp-rerun", "dp-cost-to-go")
 RERUN_SOC_TOL = 0.005
 #: Method named for a run that ends at its initial SOC to within ``tol`` (no correction).
 NOT_NEEDED = "none (ends at its initial SOC)"
-_DP_KEYS = ("soc_grid", "ratio_grid", "soc_min", "soc_max", "soc_final_tol", "soc_penalty_g",
-            "endgame_steps", "fine_at_rest", "dtype", "workers", "soc_spacing")
+_DP_KEYS = (
+    "soc_grid",
+    "ratio_grid",
+    "soc_min",
+    "soc_max",
+    "soc_final_tol",
+    "soc_penalty_g",
+    "endgame_steps",
+    "fine_at_rest",
+    "dtype",
+    "workers",
+    "soc_spacing",
+)
 
 
 #: Cost-to-go [g] at or above which a node counts as infeasible here. DP marks infeasible
@@ -69,9 +80,17 @@ class EqualSocCorrection:
     ``soc_initial`` are not corrected. ``method`` is one of :data:`METHODS`.
     """
 
-    def __init__(self, params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
-                 dp_options: dict | None = None, dp_values: list | None = None,
-                 tol: float = 1e-3, method: str = METHODS[0]) -> None:
+    def __init__(
+        self,
+        params: PSFHV,
+        cycle: DriveCycle,
+        soc_initial: float,
+        *,
+        dp_options: dict | None = None,
+        dp_values: list | None = None,
+        tol: float = 1e-3,
+        method: str = METHODS[0],
+    ) -> None:
         if method not in METHODS:
             raise ValueError(f"method = {method!r}: allowed values are {', '.join(METHODS)}")
         self.method = method
@@ -108,8 +127,9 @@ class EqualSocCorrection:
 
         if soc_final not in self._results:
             self.dp_runs += 1
-            self._results[soc_final] = dp.solve(self.params, self.cycle, self.soc_initial,
-                                                soc_final=soc_final, **self.dp_options)
+            self._results[soc_final] = dp.solve(
+                self.params, self.cycle, self.soc_initial, soc_final=soc_final, **self.dp_options
+            )
         return self._results[soc_final]
 
     def dp_value_to_g(self, soc_final: float) -> float:
@@ -123,16 +143,21 @@ class EqualSocCorrection:
         summary = self.dp_run(soc_final).summary
         # a replay just outside DP's +-0.001 window (a coarse grid) still counts within
         # RERUN_SOC_TOL, issue 18's tolerance for "equal final SOC"
-        ok = summary["status"] in ("ok", "soc_window_missed") and \
-            abs(summary["soc_final"] - soc_final) <= RERUN_SOC_TOL
+        ok = (
+            summary["status"] in ("ok", "soc_window_missed")
+            and abs(summary["soc_final"] - soc_final) <= RERUN_SOC_TOL
+        )
         return float(summary["fuel_g"]) if ok else math.inf
 
     def correct(self, fuel_g: float, soc_final: float) -> dict:
         """``fuel_equal_soc_g`` [g], ``soc_correction_g`` [g] (what was added) and
         ``soc_correction_method`` for a run that used ``fuel_g`` [g] and ended at
         ``soc_final`` [-]; nan and the reason where neither method applies."""
-        out = {"fuel_equal_soc_g": math.nan, "soc_correction_g": math.nan,
-               "soc_correction_method": ""}
+        out = {
+            "fuel_equal_soc_g": math.nan,
+            "soc_correction_g": math.nan,
+            "soc_correction_method": "",
+        }
         if not (math.isfinite(fuel_g) and math.isfinite(soc_final)):
             out["soc_correction_method"] = "none (no fuel or final SOC)"
             return out
@@ -140,16 +165,21 @@ class EqualSocCorrection:
         # (simulation.SOC_TOL); DP's window is in [0, 1]
         soc_final = min(max(float(soc_final), 0.0), 1.0)
         if abs(soc_final - self.soc_initial) <= self.tol:
-            out.update(fuel_equal_soc_g=float(fuel_g), soc_correction_g=0.0,
-                       soc_correction_method=NOT_NEEDED)
+            out.update(
+                fuel_equal_soc_g=float(fuel_g),
+                soc_correction_g=0.0,
+                soc_correction_method=NOT_NEEDED,
+            )
             return out
         if self.method == "dp-cost-to-go":
             value0 = self.cost_to_go()
             if _feasible_at(value0, soc_final) and _feasible_at(value0, self.soc_initial):
                 v_final, v_initial = (float(v) for v in value0.at([soc_final, self.soc_initial]))
-                out.update(fuel_equal_soc_g=float(fuel_g) + v_final - v_initial,
-                           soc_correction_g=v_final - v_initial,
-                           soc_correction_method="dp-cost-to-go")
+                out.update(
+                    fuel_equal_soc_g=float(fuel_g) + v_final - v_initial,
+                    soc_correction_g=v_final - v_initial,
+                    soc_correction_method="dp-cost-to-go",
+                )
                 return out
         # both ends from runs on the same grids (a given cost-to-go may be on others)
         d_initial = self.dp_value_to_g(self.soc_initial)
@@ -158,6 +188,9 @@ class EqualSocCorrection:
             out["soc_correction_method"] = "none (DP infeasible at the initial or final SOC)"
             return out
         delta, method = d_initial - d_final, "dp-rerun"
-        out.update(fuel_equal_soc_g=float(fuel_g) + delta, soc_correction_g=delta,
-                   soc_correction_method=method)
+        out.update(
+            fuel_equal_soc_g=float(fuel_g) + delta,
+            soc_correction_g=delta,
+            soc_correction_method=method,
+        )
         return out

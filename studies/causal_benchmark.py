@@ -50,8 +50,9 @@ def codesign_optimum():
 
     base = psfhv_opt.default_params()
     out = base.with_design(k1=0.31, k2=0.6464, k3=0.3232, k_fd=2.55, k_fw=6.9)
-    return dataclasses.replace(out, flywheel=dataclasses.replace(out.flywheel,
-                                                                 inertia_kg_m2=0.0559))
+    return dataclasses.replace(
+        out, flywheel=dataclasses.replace(out.flywheel, inertia_kg_m2=0.0559)
+    )
 
 
 def designs(which: str) -> list[tuple[str, object]]:
@@ -69,19 +70,33 @@ def _tuned(params, cycle, dp_fuel_g: float) -> dict:
     s = run_strategy("ecms", params, cycle, SOC_INITIAL).summary
     ok = str(s["status"]) == "ok"
     gap = 100.0 * (s["fuel_g"] / dp_fuel_g - 1.0) if ok and math.isfinite(dp_fuel_g) else math.nan
-    return {"tuned_status": str(s["status"]), "tuned_fuel_g": s["fuel_g"],
-            "tuned_soc_final": s["soc_final"], "tuned_gap_to_dp_pct": gap}
+    return {
+        "tuned_status": str(s["status"]),
+        "tuned_fuel_g": s["fuel_g"],
+        "tuned_soc_final": s["soc_final"],
+        "tuned_gap_to_dp_pct": gap,
+    }
 
 
 def _law_only(name, params, kind, cycle, dp_options) -> dict:
     """The law's run; DP only where it stops (is it a dead end?)."""
-    s = run_controller(controllers.launch_reserve(params), params, cycle, SOC_INITIAL,
-                       name="launch-reserve-ecms").summary
-    row = {"controller": "launch-reserve-ecms", "design": name, "cycle": cycle.name,
-           "cycle_kind": kind, "status": str(s["status"]), "message": s["message"],
-           "fuel_g": s["fuel_g"], "soc_final": s["soc_final"],
-           **{k: s["diagnostics"].get(k) for k in ("soc_min", "soc_mean", "held_steps")},
-           "wall_s": s["wall_s"], "verdict": "ok", "dp_status": None}
+    s = run_controller(
+        controllers.launch_reserve(params), params, cycle, SOC_INITIAL, name="launch-reserve-ecms"
+    ).summary
+    row = {
+        "controller": "launch-reserve-ecms",
+        "design": name,
+        "cycle": cycle.name,
+        "cycle_kind": kind,
+        "status": str(s["status"]),
+        "message": s["message"],
+        "fuel_g": s["fuel_g"],
+        "soc_final": s["soc_final"],
+        **{k: s["diagnostics"].get(k) for k in ("soc_min", "soc_mean", "held_steps")},
+        "wall_s": s["wall_s"],
+        "verdict": "ok",
+        "dp_status": None,
+    }
     if row["status"] != "ok":
         d = dp.solve(params, cycle, SOC_INITIAL, workers=1, **dp_options).summary
         row["dp_status"] = str(d["status"])
@@ -107,16 +122,22 @@ def summarise(table: pd.DataFrame) -> str:
     for cycle, part in table.groupby("cycle", sort=False):
         gaps = part["gap_to_dp_pct"].dropna() if "gap_to_dp_pct" in part else pd.Series([])
         dead = int((part.verdict == "dead_end").sum())
-        line = (f"{cycle}: {len(part)} designs, dead ends {dead}, "
-                f"not ok {int((part.verdict != 'ok').sum())}")
+        line = (
+            f"{cycle}: {len(part)} designs, dead ends {dead}, "
+            f"not ok {int((part.verdict != 'ok').sum())}"
+        )
         if len(gaps):
-            line += (f"; gap at equal final SOC median {gaps.median():+.2f} %, max "
-                     f"{gaps.max():+.2f} % (min {gaps.min():+.2f} %)")
+            line += (
+                f"; gap at equal final SOC median {gaps.median():+.2f} %, max "
+                f"{gaps.max():+.2f} % (min {gaps.min():+.2f} %)"
+            )
         if "tuned_gap_to_dp_pct" in part:
             both = part.dropna(subset=["gap_to_dp_pct"])
             worse = int((both.gap_to_dp_pct > both.tuned_gap_to_dp_pct).sum())
-            line += (f"; worse than tuned ECMS on {worse} (tuned not ok on "
-                     f"{int((part.tuned_status != 'ok').sum())})")
+            line += (
+                f"; worse than tuned ECMS on {worse} (tuned not ok on "
+                f"{int((part.tuned_status != 'ok').sum())})"
+            )
         if "oracle_bounds" in part:
             checked = part["oracle_bounds"].dropna()
             line += f"; oracle bounds the law on {int(checked.astype(bool).sum())}/{len(checked)}"
@@ -137,8 +158,12 @@ def tuned_only(args, out: Path) -> int:
         for _, cycle in cycle_set(args.cycles):
             if (name, cycle.name) in done:
                 continue
-            row = {"design": name, "cycle": cycle.name, **_tuned(params, cycle, math.nan),
-                   "load_average_1min": os.getloadavg()[0]}
+            row = {
+                "design": name,
+                "cycle": cycle.name,
+                **_tuned(params, cycle, math.nan),
+                "load_average_1min": os.getloadavg()[0],
+            }
             row.pop("tuned_gap_to_dp_pct")
             pd.DataFrame([row]).to_csv(path, mode="a", header=not path.exists(), index=False)
             print(row, flush=True)
@@ -147,20 +172,25 @@ def tuned_only(args, out: Path) -> int:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--designs", default="subset",
-                        choices=("paper", "optimum", "subset", "neighbourhood"))
+    parser.add_argument(
+        "--designs", default="subset", choices=("paper", "optimum", "subset", "neighbourhood")
+    )
     parser.add_argument("--cycles", nargs="+", default=["UDDS", "HWFET"])
     parser.add_argument("--only", nargs="+", help="only the designs of these names")
     parser.add_argument("--soc-grid", type=int)
-    parser.add_argument("--soc-spacing", choices=("uniform", "speed"),
-                        help="DP's SOC node spacing (default: DP's)")
+    parser.add_argument(
+        "--soc-spacing", choices=("uniform", "speed"), help="DP's SOC node spacing (default: DP's)"
+    )
     parser.add_argument("--oracle", action="store_true")
     parser.add_argument("--no-tuned", action="store_true", help="skip tuned ECMS")
     parser.add_argument("--law-only", action="store_true")
     parser.add_argument("--out", default=str(ROOT / "results" / "causal_benchmark"))
     parser.add_argument("--summary-only", action="store_true")
-    parser.add_argument("--tuned-only", action="store_true",
-                        help="tuned ECMS alone on every design and cycle -> tuned.csv")
+    parser.add_argument(
+        "--tuned-only",
+        action="store_true",
+        help="tuned ECMS alone on every design and cycle -> tuned.csv",
+    )
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -178,8 +208,11 @@ def main(argv=None) -> int:
         old = pd.read_csv(path)
         done = set(zip(old["design"].astype(str), old["cycle"].astype(str)))
     cycles = cycle_set(args.cycles)
-    print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at the start; "
-          f"DP {dp_options or 'defaults'}", flush=True)
+    print(
+        f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at the start; "
+        f"DP {dp_options or 'defaults'}",
+        flush=True,
+    )
     start = time.perf_counter()
     for name, params in designs(args.designs):
         if args.only and name not in args.only:
@@ -190,21 +223,31 @@ def main(argv=None) -> int:
             if args.law_only:
                 row = _law_only(name, params, kind, cycle, dp_options)
             else:
-                row = benchmark({"launch-reserve-ecms": controllers.launch_reserve},
-                                [(name, params)], [(kind, cycle)], soc_initial=SOC_INITIAL,
-                                dp_options=dp_options, cache_dir=out / "cache",
-                                oracle=args.oracle)[0]
+                row = benchmark(
+                    {"launch-reserve-ecms": controllers.launch_reserve},
+                    [(name, params)],
+                    [(kind, cycle)],
+                    soc_initial=SOC_INITIAL,
+                    dp_options=dp_options,
+                    cache_dir=out / "cache",
+                    oracle=args.oracle,
+                )[0]
                 if not args.no_tuned:
                     row.update(_tuned(params, cycle, row["dp_fuel_g"]))
-            row.update({f: getattr(params.design, f) for f in ("k1", "k2", "k3", "k_fd", "k_fw")},
-                       inertia_fw_kg_m2=params.flywheel.inertia_kg_m2,
-                       dp_soc_grid=args.soc_grid or dp.DEFAULT_SOC_GRID,
-                       dp_soc_spacing=dp_options.get("soc_spacing", "uniform"),
-                       load_average_1min=os.getloadavg()[0])
+            row.update(
+                {f: getattr(params.design, f) for f in ("k1", "k2", "k3", "k_fd", "k_fw")},
+                inertia_fw_kg_m2=params.flywheel.inertia_kg_m2,
+                dp_soc_grid=args.soc_grid or dp.DEFAULT_SOC_GRID,
+                dp_soc_spacing=dp_options.get("soc_spacing", "uniform"),
+                load_average_1min=os.getloadavg()[0],
+            )
             pd.DataFrame([row]).to_csv(path, mode="a", header=not path.exists(), index=False)
-            print(f"{name} {cycle.name}: {row.get('verdict')} gap "
-                  f"{row.get('gap_to_dp_pct')} tuned {row.get('tuned_gap_to_dp_pct')} "
-                  f"oracle {row.get('oracle_bounds')}", flush=True)
+            print(
+                f"{name} {cycle.name}: {row.get('verdict')} gap "
+                f"{row.get('gap_to_dp_pct')} tuned {row.get('tuned_gap_to_dp_pct')} "
+                f"oracle {row.get('oracle_bounds')}",
+                flush=True,
+            )
     print(summarise(pd.read_csv(path)))
     print(f"{time.perf_counter() - start:.0f} s, load average {os.getloadavg()[0]:.2f} at the end")
     return 0

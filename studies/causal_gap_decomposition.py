@@ -80,8 +80,14 @@ def decompose(name, params, cycle, dp_options: dict, cache: Path) -> dict:
         s = lr.solve(params, cycle, SOC_INITIAL, law=variant).summary
         runs[s0, beta] = (str(s["status"]), s["fuel_g"], min(max(s["soc_final"], 0.0), 1.0))
     status_c, fuel_c, soc_c = runs[law.s0, law.neutral_factor]
-    row = {"design": name, "cycle": cycle.name, "status": status_c, "fuel_g": fuel_c,
-           "soc_final": soc_c, "dp_back_g": d_back}
+    row = {
+        "design": name,
+        "cycle": cycle.name,
+        "status": status_c,
+        "fuel_g": fuel_c,
+        "soc_final": soc_c,
+        "dp_back_g": d_back,
+    }
     if status_c != "ok" or not math.isfinite(d_back):
         return row
     d_at = _d_curve(reference, soc_c)
@@ -89,25 +95,35 @@ def decompose(name, params, cycle, dp_options: dict, cache: Path) -> dict:
     # every fuel brought to SOC_C: F + D(SOC_C) - D(SOC_end)
     at_c = {k: f + d_c - d_at(x) for k, (st, f, x) in runs.items() if st == "ok"}
     best = min(at_c, key=at_c.get)
-    oracle = ecms_oracle.solve(params, cycle, SOC_INITIAL, kind="policy", soc_final=soc_c,
-                               **dp_options).summary
+    oracle = ecms_oracle.solve(
+        params, cycle, SOC_INITIAL, kind="policy", soc_final=soc_c, **dp_options
+    ).summary
     o_at_c = oracle["fuel_g"] + d_c - d_at(min(max(oracle["soc_final"], 0.0), 1.0))
     pct = lambda g: 100.0 * g / d_back  # noqa: E731
-    row.update({
-        "dp_to_soc_c_g": d_c, "hindsight_s0": best[0], "hindsight_beta": best[1],
-        "hindsight_g": at_c[best], "oracle_status": str(oracle["status"]),
-        "oracle_g": o_at_c,
-        "gap_pct": pct(fuel_c - d_c), "causality_pct": pct(fuel_c - at_c[best]),
-        "law_form_pct": pct(at_c[best] - o_at_c), "candidates_pct": pct(o_at_c - d_c),
-        "oracle_bounds": bool(o_at_c <= fuel_c), "variants_ok": len(at_c),
-    })
+    row.update(
+        {
+            "dp_to_soc_c_g": d_c,
+            "hindsight_s0": best[0],
+            "hindsight_beta": best[1],
+            "hindsight_g": at_c[best],
+            "oracle_status": str(oracle["status"]),
+            "oracle_g": o_at_c,
+            "gap_pct": pct(fuel_c - d_c),
+            "causality_pct": pct(fuel_c - at_c[best]),
+            "law_form_pct": pct(at_c[best] - o_at_c),
+            "candidates_pct": pct(o_at_c - d_c),
+            "oracle_bounds": bool(o_at_c <= fuel_c),
+            "variants_ok": len(at_c),
+        }
+    )
     return row
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--designs", default="paper",
-                        choices=("paper", "optimum", "subset", "neighbourhood"))
+    parser.add_argument(
+        "--designs", default="paper", choices=("paper", "optimum", "subset", "neighbourhood")
+    )
     parser.add_argument("--cycles", nargs="+", default=["UDDS", "HWFET"])
     parser.add_argument("--soc-grid", type=int)
     parser.add_argument("--soc-spacing", choices=("uniform", "speed"))
@@ -124,21 +140,27 @@ def main(argv=None) -> int:
     if path.is_file():
         old = pd.read_csv(path)
         done = set(zip(old["design"].astype(str), old["cycle"].astype(str)))
-    print(f"load average {os.getloadavg()[0]:.2f} at the start; DP {dp_options or 'defaults'}",
-          flush=True)
+    print(
+        f"load average {os.getloadavg()[0]:.2f} at the start; DP {dp_options or 'defaults'}",
+        flush=True,
+    )
     for name, params in designs(args.designs):
         for _, cycle in cycle_set(args.cycles):
             if (name, cycle.name) in done:
                 continue
             start = time.perf_counter()
             row = decompose(name, params, cycle, dp_options, Path(args.cache))
-            row.update(dp_soc_grid=args.soc_grid or 2401,
-                       dp_soc_spacing=dp_options.get("soc_spacing", "uniform"),
-                       wall_s=time.perf_counter() - start,
-                       load_average_1min=os.getloadavg()[0])
+            row.update(
+                dp_soc_grid=args.soc_grid or 2401,
+                dp_soc_spacing=dp_options.get("soc_spacing", "uniform"),
+                wall_s=time.perf_counter() - start,
+                load_average_1min=os.getloadavg()[0],
+            )
             pd.DataFrame([row]).to_csv(path, mode="a", header=not path.exists(), index=False)
-            print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()},
-                  flush=True)
+            print(
+                {k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()},
+                flush=True,
+            )
     return 0
 
 

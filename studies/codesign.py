@@ -95,8 +95,13 @@ def _vehicle_rows(cycles: dict, quick: bool) -> list:
                 summary = run(car, cycle, "optimal-gear").summary
             else:
                 ecms = run(car, cycle, "ecms").summary
-                summary = run(car, cycle, "dp", soc_grid=81 if quick else 201,
-                              soc_correction_factor=ecms["diagnostics"]["equivalence_factor"]).summary
+                summary = run(
+                    car,
+                    cycle,
+                    "dp",
+                    soc_grid=81 if quick else 201,
+                    soc_correction_factor=ecms["diagnostics"]["equivalence_factor"],
+                ).summary
             row[f"{cycle_name}_km_per_l"] = summary["fuel_economy_km_per_l"]
             row[f"{cycle_name}_l_per_100km"] = 100.0 / summary["fuel_economy_km_per_l"]
             row[f"{cycle_name}_status"] = summary["status"]
@@ -114,13 +119,19 @@ def _loss_shares(label: str, runs: dict, names) -> list:
         result = runs[name][1]
         e = result.summary["energy_mj"]
         road = e["rolling"] + e["aero"] + e["grade"]
-        rows.append({"design": label, "cycle": name, "fuel_mj": e["fuel"],
-                     "cvt_loss_share": e["cvt_loss"] / e["fuel"],
-                     "spin_loss_share": e["spin_loss"] / e["fuel"],
-                     "pgs_loss_share": e["pgs_loss"] / e["fuel"],
-                     "engine_loss_share": e["engine_loss"] / e["fuel"],
-                     "cvt_loss_per_road_work": e["cvt_loss"] / road,
-                     "status": result.summary["status"]})
+        rows.append(
+            {
+                "design": label,
+                "cycle": name,
+                "fuel_mj": e["fuel"],
+                "cvt_loss_share": e["cvt_loss"] / e["fuel"],
+                "spin_loss_share": e["spin_loss"] / e["fuel"],
+                "pgs_loss_share": e["pgs_loss"] / e["fuel"],
+                "engine_loss_share": e["engine_loss"] / e["fuel"],
+                "cvt_loss_per_road_work": e["cvt_loss"] / road,
+                "status": result.summary["status"],
+            }
+        )
     return rows
 
 
@@ -153,10 +164,13 @@ def _sensitivity_parts(config, params, terms, runs_at: dict, fd_nlp_terms, fd_dp
     schedules = {t.name: runs_at[t.name][0] for t in terms}
     sens = sensitivities(params, terms, soc, schedules=schedules)
     empty = pd.DataFrame()
-    return {"table": sens["table"],
-            "fd_nlp": fd_check_nlp(sens, fd_nlp_terms, soc) if fd_nlp_terms else empty,
-            "fd_dp": fd_check_dp(sens, fd_dp_terms, soc, dp_options=config.dp)
-            if fd_dp_terms else empty}
+    return {
+        "table": sens["table"],
+        "fd_nlp": fd_check_nlp(sens, fd_nlp_terms, soc) if fd_nlp_terms else empty,
+        "fd_dp": fd_check_dp(sens, fd_dp_terms, soc, dp_options=config.dp)
+        if fd_dp_terms
+        else empty,
+    }
 
 
 def _gain(fuels: dict, other: str, method: str) -> float | None:
@@ -175,120 +189,199 @@ def _baseline(config, out: Path, quick: bool, cycles: dict, sweep_best: PSFHV) -
     this, beside the co-design)."""
     terms = cycle_terms(config)
     fd_terms = terms[:1] if quick else terms
-    runs_at = {label: _cached(out, _cache_key(config, label), lambda p=params: evaluate(
-        config, p, cycles)) for label, params in (("paper", config.base),
-                                                  ("sweep best", sweep_best))}
+    runs_at = {
+        label: _cached(out, _cache_key(config, label), lambda p=params: evaluate(config, p, cycles))
+        for label, params in (("paper", config.base), ("sweep best", sweep_best))
+    }
     vehicles = _cached(out, _cache_key(config, "vehicles"), lambda: _vehicle_rows(cycles, quick))
-    sensitivity = _cached(out, _cache_key(config, "sensitivity paper"), lambda: _sensitivity_parts(
-        config, config.base, terms, runs_at["paper"], fd_terms, fd_terms))
+    sensitivity = _cached(
+        out,
+        _cache_key(config, "sensitivity paper"),
+        lambda: _sensitivity_parts(
+            config, config.base, terms, runs_at["paper"], fd_terms, fd_terms
+        ),
+    )
     return {"runs_at": runs_at, "vehicles": vehicles, "sensitivity": sensitivity}
 
 
-def run(quick: bool = False, config_path: Path | None = None, out: Path | None = None,
-        progress: bool = True, baseline_only: bool = False, fd_optimum: bool = False,
-        starts=None) -> dict:
+def run(
+    quick: bool = False,
+    config_path: Path | None = None,
+    out: Path | None = None,
+    progress: bool = True,
+    baseline_only: bool = False,
+    fd_optimum: bool = False,
+    starts=None,
+) -> dict:
     started = time.perf_counter()
     config_path = config_path or HERE / ("codesign_quick.toml" if quick else "codesign.toml")
     out = Path(out or "results/codesign")
     out.mkdir(parents=True, exist_ok=True)
     config = codesign.load_config(config_path)
     terms = cycle_terms(config)
-    soc = config.soc_initial
 
     # --- multi-start co-design (each start's rounds written as soon as it ends) -------------
     if baseline_only:
-        sweep_best = config.space.params([SWEEP_BEST.get(f, v) for f, v in
-                                          zip(config.space.fields, config.space.reference)])
+        sweep_best = config.space.params(
+            [SWEEP_BEST.get(f, v) for f, v in zip(config.space.fields, config.space.reference)]
+        )
         _baseline(config, out, quick, _comparison_cycles(terms, quick), sweep_best)
         return {}
     # Every round is checkpointed under starts/, so a rerun after an interruption resumes.
     runs, _ = codesign.run_starts(
-        config, starts, progress=progress, checkpoint_dir=out / "starts",
-        on_run=lambda r: report.write_run(config, r, out / "starts", stem=start_slug(r.start)))
+        config,
+        starts,
+        progress=progress,
+        checkpoint_dir=out / "starts",
+        on_run=lambda r: report.write_run(config, r, out / "starts", stem=start_slug(r.start)),
+    )
     best = codesign.best_run(runs)
     starts = report.starts_table(config, runs)
     starts.to_csv(out / "starts.csv", index=False)
-    pd.concat([report.rounds_table(config, r) for r in runs]).to_csv(out / "rounds.csv",
-                                                                      index=False)
+    pd.concat([report.rounds_table(config, r) for r in runs]).to_csv(
+        out / "rounds.csv", index=False
+    )
     report.plot_convergence(config, runs, out / "convergence.png")
     ok = [r for r in runs if r.status == "ok"]
-    spread = (max(r.combined_l_per_100km for r in ok) - min(r.combined_l_per_100km for r in ok)) \
-        / best.combined_l_per_100km if ok else np.nan
-    distance = max(float(np.max(np.abs(r.theta - best.theta) / config.space.reference))
-                   for r in ok) if ok else np.nan
+    spread = (
+        (max(r.combined_l_per_100km for r in ok) - min(r.combined_l_per_100km for r in ok))
+        / best.combined_l_per_100km
+        if ok
+        else np.nan
+    )
+    distance = (
+        max(float(np.max(np.abs(r.theta - best.theta) / config.space.reference)) for r in ok)
+        if ok
+        else np.nan
+    )
 
     # --- the optimum, the paper's design and the sweep's best on the same footing ----------
     # DP on the verification grid and the NLP on its schedule, on the objective's cycles and
     # WLTC; the performance analyses of `psfhv-opt performance`. Each piece is cached under
     # cache/ as it ends, so that a rerun after an interruption repeats none of them.
-    sweep_best = config.space.params([SWEEP_BEST.get(f, v) for f, v in
-                                      zip(config.space.fields, config.space.reference)])
-    designs = {"co-designed": config.space.params(best.theta), "paper": config.base,
-               "sweep best": sweep_best}
+    sweep_best = config.space.params(
+        [SWEEP_BEST.get(f, v) for f, v in zip(config.space.fields, config.space.reference)]
+    )
+    designs = {
+        "co-designed": config.space.params(best.theta),
+        "paper": config.base,
+        "sweep best": sweep_best,
+    }
     cycles = _comparison_cycles(terms, quick)
     baseline_parts = _baseline(config, out, quick, cycles, sweep_best)
     key = _cache_key(config, "co-designed", best.theta)
-    runs_at = {"co-designed": _cached(out, key, lambda: evaluate(
-        config, designs["co-designed"], cycles)), **baseline_parts["runs_at"]}
+    runs_at = {
+        "co-designed": _cached(out, key, lambda: evaluate(config, designs["co-designed"], cycles)),
+        **baseline_parts["runs_at"],
+    }
     base_launch = performance_check(config, config.base, None)["t_0_100_s"]
-    verification = codesign.verify_design(config, best.theta, terms, base_launch,
-                                          results=runs_at["co-designed"])
-    fuels = {label: fuel_check(config, designs[label], terms, results=runs_at[label])
-             for label in designs}
-    comparison = pd.DataFrame([_psfhv_row(f"PS-FHV {label}", designs[label], runs_at[label])
-                               for label in designs] + baseline_parts["vehicles"])
+    verification = codesign.verify_design(
+        config, best.theta, terms, base_launch, results=runs_at["co-designed"]
+    )
+    fuels = {
+        label: fuel_check(config, designs[label], terms, results=runs_at[label])
+        for label in designs
+    }
+    comparison = pd.DataFrame(
+        [_psfhv_row(f"PS-FHV {label}", designs[label], runs_at[label]) for label in designs]
+        + baseline_parts["vehicles"]
+    )
     comparison.to_csv(out / "comparison.csv", index=False)
-    losses = pd.DataFrame([row for label in ("paper", "co-designed") for row in
-                           _loss_shares(label, runs_at[label], [t.name for t in terms])])
+    losses = pd.DataFrame(
+        [
+            row
+            for label in ("paper", "co-designed")
+            for row in _loss_shares(label, runs_at[label], [t.name for t in terms])
+        ]
+    )
     losses.to_csv(out / "losses.csv", index=False)
 
     # --- sensitivities (on the verification grid's schedules) and their checks ---------------
     # At the paper's design: NLP and DP finite differences on every cycle (quick: the first);
     # at the optimum the envelope derivatives (and NLP differences with --fd-optimum).
     fd_terms = terms[:1] if quick else terms
-    optimum = _cached(out, _cache_key(config, "sensitivity co-designed", best.theta),
-                      lambda: _sensitivity_parts(config, designs["co-designed"], terms,
-                                                 runs_at["co-designed"],
-                                                 fd_terms if fd_optimum else [], []))
+    optimum = _cached(
+        out,
+        _cache_key(config, "sensitivity co-designed", best.theta),
+        lambda: _sensitivity_parts(
+            config,
+            designs["co-designed"],
+            terms,
+            runs_at["co-designed"],
+            fd_terms if fd_optimum else [],
+            [],
+        ),
+    )
     paper = baseline_parts["sensitivity"]
-    sens_table = pd.concat([paper["table"].assign(design="paper"),
-                            optimum["table"].assign(design="co-designed")])
+    sens_table = pd.concat(
+        [paper["table"].assign(design="paper"), optimum["table"].assign(design="co-designed")]
+    )
     sens_table.to_csv(out / "sensitivity.csv", index=False)
-    fd_nlp = pd.concat([paper["fd_nlp"].assign(design="paper")]
-                       + ([optimum["fd_nlp"].assign(design="co-designed")]
-                          if len(optimum["fd_nlp"]) else []))
+    fd_nlp = pd.concat(
+        [paper["fd_nlp"].assign(design="paper")]
+        + ([optimum["fd_nlp"].assign(design="co-designed")] if len(optimum["fd_nlp"]) else [])
+    )
     fd_dp = paper["fd_dp"].assign(design="paper")
     fd_nlp.to_csv(out / "fd_nlp.csv", index=False)
     fd_dp.to_csv(out / "fd_dp.csv", index=False)
-    report.plot_tornado(sens_table[sens_table["design"] == "paper"], out / "tornado.png",
-                        title="Fuel elasticities at the paper's design")
-    report.plot_tornado(sens_table[sens_table["design"] == "co-designed"],
-                        out / "tornado_optimum.png", title="Fuel elasticities at the optimum")
+    report.plot_tornado(
+        sens_table[sens_table["design"] == "paper"],
+        out / "tornado.png",
+        title="Fuel elasticities at the paper's design",
+    )
+    report.plot_tornado(
+        sens_table[sens_table["design"] == "co-designed"],
+        out / "tornado_optimum.png",
+        title="Fuel elasticities at the optimum",
+    )
 
     strong = fd_nlp[fd_nlp["elasticity"].abs() > 0.01]
-    summary = report.write_run(config, best, out, verification, extra={
-        "starts": starts.to_dict(orient="records"),
-        "multistart_fuel_spread_rel": spread, "multistart_design_distance_max": distance,
-        "fuel_at": fuels,
-        # The gain by DP on the verification grid (every design on the same footing), and
-        # by the NLP on DP's schedule where that converged at both designs (else None).
-        "improvement_over_paper_pct": _gain(fuels, "paper", "dp"),
-        "improvement_over_sweep_best_pct": _gain(fuels, "sweep best", "dp"),
-        "improvement_over_paper_nlp_pct": _gain(fuels, "paper", "nlp"),
-        "improvement_over_sweep_best_nlp_pct": _gain(fuels, "sweep best", "nlp"),
-        "fd_nlp_max_relative_error": float(strong["relative_error"].max()) if len(strong) else None,
-        "fd_dp_sign_agreement": float(fd_dp["sign_agrees"].mean()),
-        "comparison_cycles": list(cycles), "losses": losses.to_dict(orient="records"),
-        "wall_s_study": time.perf_counter() - started,
-        "config": str(config_path.name)})
+    summary = report.write_run(
+        config,
+        best,
+        out,
+        verification,
+        extra={
+            "starts": starts.to_dict(orient="records"),
+            "multistart_fuel_spread_rel": spread,
+            "multistart_design_distance_max": distance,
+            "fuel_at": fuels,
+            # The gain by DP on the verification grid (every design on the same footing), and
+            # by the NLP on DP's schedule where that converged at both designs (else None).
+            "improvement_over_paper_pct": _gain(fuels, "paper", "dp"),
+            "improvement_over_sweep_best_pct": _gain(fuels, "sweep best", "dp"),
+            "improvement_over_paper_nlp_pct": _gain(fuels, "paper", "nlp"),
+            "improvement_over_sweep_best_nlp_pct": _gain(fuels, "sweep best", "nlp"),
+            "fd_nlp_max_relative_error": float(strong["relative_error"].max())
+            if len(strong)
+            else None,
+            "fd_dp_sign_agreement": float(fd_dp["sign_agrees"].mean()),
+            "comparison_cycles": list(cycles),
+            "losses": losses.to_dict(orient="records"),
+            "wall_s_study": time.perf_counter() - started,
+            "config": str(config_path.name),
+        },
+    )
     with pd.option_context("display.width", 200, "display.max_columns", 40):
         print(starts.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
         print(comparison.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
-    print(json.dumps({k: summary[k] for k in ("design", "combined_l_per_100km",
-                                               "improvement_over_paper_pct",
-                                               "improvement_over_sweep_best_pct",
-                                               "constraint_margins", "fd_nlp_max_relative_error",
-                                               "fd_dp_sign_agreement")}, indent=2))
+    print(
+        json.dumps(
+            {
+                k: summary[k]
+                for k in (
+                    "design",
+                    "combined_l_per_100km",
+                    "improvement_over_paper_pct",
+                    "improvement_over_sweep_best_pct",
+                    "constraint_margins",
+                    "fd_nlp_max_relative_error",
+                    "fd_dp_sign_agreement",
+                )
+            },
+            indent=2,
+        )
+    )
     return summary
 
 
@@ -297,17 +390,34 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="short cycles, coarse grids (tests)")
     parser.add_argument("--config", type=Path, help="co-design config (default by mode)")
     parser.add_argument("--out", type=Path, default=Path("results/codesign"))
-    parser.add_argument("--baseline-only", action="store_true",
-                        help="only the parts that do not need the optimum (paper's design, "
-                             "sweep's best, vehicles, sensitivities at the paper's design); "
-                             "a later full run reads them from the cache")
-    parser.add_argument("--start", action="append", metavar="NAME",
-                        help="run only this start of the config (repeatable; default all)")
-    parser.add_argument("--fd-optimum", action="store_true",
-                        help="also check the sensitivities at the optimum by NLP differences")
+    parser.add_argument(
+        "--baseline-only",
+        action="store_true",
+        help="only the parts that do not need the optimum (paper's design, "
+        "sweep's best, vehicles, sensitivities at the paper's design); "
+        "a later full run reads them from the cache",
+    )
+    parser.add_argument(
+        "--start",
+        action="append",
+        metavar="NAME",
+        help="run only this start of the config (repeatable; default all)",
+    )
+    parser.add_argument(
+        "--fd-optimum",
+        action="store_true",
+        help="also check the sensitivities at the optimum by NLP differences",
+    )
     args = parser.parse_args(argv)
-    run(quick=args.quick, config_path=args.config, out=args.out, progress=not args.quick,
-        baseline_only=args.baseline_only, fd_optimum=args.fd_optimum, starts=args.start)
+    run(
+        quick=args.quick,
+        config_path=args.config,
+        out=args.out,
+        progress=not args.quick,
+        baseline_only=args.baseline_only,
+        fd_optimum=args.fd_optimum,
+        starts=args.start,
+    )
     return 0
 
 

@@ -31,8 +31,16 @@ def main(argv: list[str] | None = None) -> int:
     (out / "compare_vehicles.json").write_text(json.dumps(compare.json_rows(rows), indent=2))
     compare.plot_radar(rows, out / "compare_vehicles_radar.png")
     compare.plot_losses(rows, out / "compare_vehicles_losses.png")
-    columns = ["vehicle", "mass_kg", "udds_km_per_l", "hwfet_km_per_l", "udds_ecms_km_per_l",
-               "hwfet_ecms_km_per_l", "t_0_100_s", "t_60_120_s"]
+    columns = [
+        "vehicle",
+        "mass_kg",
+        "udds_km_per_l",
+        "hwfet_km_per_l",
+        "udds_ecms_km_per_l",
+        "hwfet_ecms_km_per_l",
+        "t_0_100_s",
+        "t_60_120_s",
+    ]
     print(frame[columns].to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     print(f"wrote {out} in {time.perf_counter() - start:.1f} s")
     return 0

@@ -3,8 +3,8 @@
 For every built-in cycle, from SOC 0.6: DP's followable initial-SOC range (the step-0
 cost-to-go, ``soc_initial_feasible_range``), DP's km/L, and tuned and launch-reserve
 ECMS's km/L at equal final SOC (``compare.compare_rows``: the fuel corrected by a DP rerun
-to the strategy's final SOC) with the gap to DP. Writes ``followability.csv`` and ``followability.md`` into
-``results/cycle_followability/`` (or ``--out``).
+to the strategy's final SOC) with the gap to DP. Writes ``followability.csv`` and
+``followability.md`` into ``results/cycle_followability/`` (or ``--out``).
 
 ``--quick`` runs the first 200 s of UDDS and HWFET on a coarse DP grid (the tests use it).
 
@@ -50,19 +50,32 @@ def run(quick: bool = False) -> pd.DataFrame:
         if quick:
             cycle = cycle.head(200.0)
         results: dict = {}
-        table = {r["strategy"]: r for r in compare_rows(
-            params, cycle, SOC_INITIAL, dp_options=dp_options,
-            strategies=("dp",) + ECMS_STRATEGIES, results=results)}
+        table = {
+            r["strategy"]: r
+            for r in compare_rows(
+                params,
+                cycle,
+                SOC_INITIAL,
+                dp_options=dp_options,
+                strategies=("dp",) + ECMS_STRATEGIES,
+                results=results,
+            )
+        }
         dp = table["dp"]
-        row = {"cycle": cycle.name, "distance_km": cycle.distance_km,
-               "followable_soc_initial": _ranges(results["dp"].summary) if "dp" in results
-               else "none", "dp_status": dp["status"], "dp_km_per_l": _equal_soc_km_per_l(dp)}
+        row = {
+            "cycle": cycle.name,
+            "distance_km": cycle.distance_km,
+            "followable_soc_initial": _ranges(results["dp"].summary) if "dp" in results else "none",
+            "dp_status": dp["status"],
+            "dp_km_per_l": _equal_soc_km_per_l(dp),
+        }
         for strategy in ECMS_STRATEGIES:
             r = table[strategy]
             row[f"{strategy}_status"] = r["status"]
             row[f"{strategy}_km_per_l_equal_soc"] = _equal_soc_km_per_l(r)
-            row[f"{strategy}_gap_to_dp_pct"] = (float("nan") if r["gap_to_dp_pct"] is None
-                                                 else float(r["gap_to_dp_pct"]))
+            row[f"{strategy}_gap_to_dp_pct"] = (
+                float("nan") if r["gap_to_dp_pct"] is None else float(r["gap_to_dp_pct"])
+            )
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -76,10 +89,11 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     table.to_csv(args.out / "followability.csv", index=False)
     header = "| " + " | ".join(table.columns) + " |\n" + "|---" * len(table.columns) + "|\n"
-    lines = ["| " + " | ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in row)
-             + " |" for row in table.itertuples(index=False)]
-    (args.out / "followability.md").write_text(header + "\n".join(lines) + "\n",
-                                              encoding="utf-8")
+    lines = [
+        "| " + " | ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in row) + " |"
+        for row in table.itertuples(index=False)
+    ]
+    (args.out / "followability.md").write_text(header + "\n".join(lines) + "\n", encoding="utf-8")
     print(table.to_string(index=False))
     return 0
 

@@ -27,11 +27,30 @@ import psfhv_opt
 from psfhv_opt.strategies import dp
 
 ROOT = Path(__file__).resolve().parents[1]
-GRIDS = ("uniform:301", "uniform:2401", "speed:301", "speed:901", "speed:1001", "speed:1201",
-         "speed:1401", "speed:1601", "speed:2001", "speed:2401")
+GRIDS = (
+    "uniform:301",
+    "uniform:2401",
+    "speed:301",
+    "speed:901",
+    "speed:1001",
+    "speed:1201",
+    "speed:1401",
+    "speed:1601",
+    "speed:2001",
+    "speed:2401",
+)
 TABLE = ROOT / "psfhv_opt" / "data" / "dp_grid_bias.csv"
-TABLE_COLUMNS = ["cycle", "spacing", "nodes", "ratio_grid", "fuel_g", "reference_fuel_g",
-                 "reference_nodes", "bias_pct", "backend"]
+TABLE_COLUMNS = [
+    "cycle",
+    "spacing",
+    "nodes",
+    "ratio_grid",
+    "fuel_g",
+    "reference_fuel_g",
+    "reference_nodes",
+    "bias_pct",
+    "backend",
+]
 SOC_INITIAL = 0.6
 
 
@@ -54,11 +73,26 @@ def reference(cycle_name: str, nodes: int, out: Path) -> float:
             return float(hit.fuel_g.iloc[0])
     params = psfhv_opt.default_params()
     start = time.perf_counter()
-    summary = dp.solve(params, psfhv_opt.load_cycle(cycle_name), SOC_INITIAL, soc_grid=nodes,
-                       soc_spacing="uniform", backend="numpy").summary
-    _append(path, {"cycle": cycle_name, "nodes": nodes, "fuel_g": summary["fuel_g"],
-                   "soc_final": summary["soc_final"], "status": summary["status"],
-                   "wall_s": time.perf_counter() - start, "load_1min": os.getloadavg()[0]})
+    summary = dp.solve(
+        params,
+        psfhv_opt.load_cycle(cycle_name),
+        SOC_INITIAL,
+        soc_grid=nodes,
+        soc_spacing="uniform",
+        backend="numpy",
+    ).summary
+    _append(
+        path,
+        {
+            "cycle": cycle_name,
+            "nodes": nodes,
+            "fuel_g": summary["fuel_g"],
+            "soc_final": summary["soc_final"],
+            "status": summary["status"],
+            "wall_s": time.perf_counter() - start,
+            "load_1min": os.getloadavg()[0],
+        },
+    )
     return float(summary["fuel_g"])
 
 
@@ -79,13 +113,17 @@ def write_table(bias_csv: Path, table: Path = TABLE) -> Path:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", default="UDDS,HWFET,WLTC")
-    parser.add_argument("--grids", default=",".join(GRIDS),
-                        help="spacing:nodes, comma-separated (spacing: uniform or speed)")
+    parser.add_argument(
+        "--grids",
+        default=",".join(GRIDS),
+        help="spacing:nodes, comma-separated (spacing: uniform or speed)",
+    )
     parser.add_argument("--reference-nodes", type=int, default=4801)
     parser.add_argument("--backend", default="auto")
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "dp_grid_bias")
-    parser.add_argument("--no-table", action="store_true",
-                        help="leave psfhv_opt/data/dp_grid_bias.csv as it is")
+    parser.add_argument(
+        "--no-table", action="store_true", help="leave psfhv_opt/data/dp_grid_bias.csv as it is"
+    )
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     params = psfhv_opt.default_params()
@@ -95,20 +133,35 @@ def main(argv=None) -> None:
         for grid in args.grids.split(","):
             spacing, nodes = grid.split(":")
             start = time.perf_counter()
-            summary = dp.solve(params, cycle, SOC_INITIAL, soc_grid=int(nodes),
-                               soc_spacing=spacing, backend=args.backend).summary
-            row = {"cycle": name, "spacing": spacing, "nodes": int(nodes),
-                   "ratio_grid": dp.DEFAULT_RATIO_GRID, "reference_nodes": args.reference_nodes,
-                   "fuel_g": summary["fuel_g"], "reference_fuel_g": ref,
-                   "bias_pct": 100.0 * (summary["fuel_g"] / ref - 1.0),
-                   "soc_final": summary["soc_final"], "status": summary["status"],
-                   "backend": summary["diagnostics"]["dp_backend"],
-                   "wall_s": time.perf_counter() - start,
-                   "load_1min": os.getloadavg()[0]}
+            summary = dp.solve(
+                params,
+                cycle,
+                SOC_INITIAL,
+                soc_grid=int(nodes),
+                soc_spacing=spacing,
+                backend=args.backend,
+            ).summary
+            row = {
+                "cycle": name,
+                "spacing": spacing,
+                "nodes": int(nodes),
+                "ratio_grid": dp.DEFAULT_RATIO_GRID,
+                "reference_nodes": args.reference_nodes,
+                "fuel_g": summary["fuel_g"],
+                "reference_fuel_g": ref,
+                "bias_pct": 100.0 * (summary["fuel_g"] / ref - 1.0),
+                "soc_final": summary["soc_final"],
+                "status": summary["status"],
+                "backend": summary["diagnostics"]["dp_backend"],
+                "wall_s": time.perf_counter() - start,
+                "load_1min": os.getloadavg()[0],
+            }
             _append(args.out / "bias.csv", row)
-            print(f"{name} {spacing:8s} {int(nodes):5d} {row['fuel_g']:9.3f} g "
-                  f"{row['bias_pct']:+.3f} % ({row['backend']}, {row['wall_s']:.1f} s)",
-                  flush=True)
+            print(
+                f"{name} {spacing:8s} {int(nodes):5d} {row['fuel_g']:9.3f} g "
+                f"{row['bias_pct']:+.3f} % ({row['backend']}, {row['wall_s']:.1f} s)",
+                flush=True,
+            )
     if not args.no_table:
         print(f"wrote {write_table(args.out / 'bias.csv')}")
 

@@ -48,12 +48,19 @@ def run_one(row: dict) -> dict:
     """DP at the sweep defaults on one (design, cycle); the report's fields beside it."""
     params = default_params().with_design(**{key: float(row[key]) for key in DESIGN_KEYS})
     summary = dp.solve(params, load_cycle(row["cycle"]), 0.6, **SWEEP_DP).summary
-    return {"design_id": row["design_id"], "cycle": row["cycle"],
-            "design_set": row["design_set"], **{key: row[key] for key in DESIGN_KEYS},
-            "fuel_g_ecms": row["fuel_g_ecms"], "fuel_g_dp_linear": row["fuel_g_dp"],
-            "fuel_g_dp_boundary": summary["fuel_g"], "status_dp_boundary": summary["status"],
-            "soc_final_dp_boundary": summary["soc_final"],
-            "dp_cost_to_go": summary["diagnostics"]["dp_cost_to_go"], "wall_s": summary["wall_s"]}
+    return {
+        "design_id": row["design_id"],
+        "cycle": row["cycle"],
+        "design_set": row["design_set"],
+        **{key: row[key] for key in DESIGN_KEYS},
+        "fuel_g_ecms": row["fuel_g_ecms"],
+        "fuel_g_dp_linear": row["fuel_g_dp"],
+        "fuel_g_dp_boundary": summary["fuel_g"],
+        "status_dp_boundary": summary["status"],
+        "soc_final_dp_boundary": summary["soc_final"],
+        "dp_cost_to_go": summary["diagnostics"]["dp_cost_to_go"],
+        "wall_s": summary["wall_s"],
+    }
 
 
 def summarise(rows: pd.DataFrame) -> pd.DataFrame:

@@ -32,8 +32,12 @@ FITTED_ON = ("UDDS", "HWFET")
 SOC_INITIAL = 0.6
 
 
-def run(quick: bool, progress: bool = False, cycles: tuple[str, ...] = CYCLES,
-        soc_grid: int | None = None):
+def run(
+    quick: bool,
+    progress: bool = False,
+    cycles: tuple[str, ...] = CYCLES,
+    soc_grid: int | None = None,
+):
     """The table and, per cycle, the Results by strategy; ``soc_grid`` [-] replaces DP's
     default SOC nodes (101 ratio nodes) for DP, the oracle and every correction."""
     params = psfhv_opt.default_params()
@@ -48,8 +52,9 @@ def run(quick: bool, progress: bool = False, cycles: tuple[str, ...] = CYCLES,
             cycle = cycle.head(300)
         problem = dp.build_problem(params, cycle, soc_initial, **grid)
         values = dp.backward(problem, progress=progress)
-        correction = EqualSocCorrection(params, cycle, soc_initial, dp_values=values,
-                                        dp_options=grid or None)
+        correction = EqualSocCorrection(
+            params, cycle, soc_initial, dp_values=values, dp_options=grid or None
+        )
         for strategy in STRATEGIES:
             options = dict(grid) if strategy == "dp" else {}
             if strategy == "ecms-oracle":
@@ -57,19 +62,29 @@ def run(quick: bool, progress: bool = False, cycles: tuple[str, ...] = CYCLES,
             result = run_strategy(strategy, params, cycle, soc_initial, **options)
             results[name, strategy] = result
             s = result.summary
-            fixed = ({"fuel_equal_soc_g": s["fuel_g"], "soc_correction_method": "reference"}
-                     if strategy == "dp" else correction.correct(s["fuel_g"], s["soc_final"]))
+            fixed = (
+                {"fuel_equal_soc_g": s["fuel_g"], "soc_correction_method": "reference"}
+                if strategy == "dp"
+                else correction.correct(s["fuel_g"], s["soc_final"])
+            )
             energy = s.get("energy_mj", {})
-            rows.append({"cycle": name, "held_out": name not in FITTED_ON, "strategy": strategy,
-                         "status": s["status"], "fuel_g": s["fuel_g"],
-                         "soc_final": s["soc_final"],
-                         "fuel_equal_soc_g": fixed["fuel_equal_soc_g"],
-                         "soc_correction_method": fixed["soc_correction_method"],
-                         "soc_mean": float(result.timeseries["soc"].mean()),
-                         "spin_loss_mj": energy.get("spin_loss", np.nan),
-                         "cvt_loss_mj": energy.get("cvt_loss", np.nan),
-                         "brake_heat_mj": energy.get("brake_heat", np.nan),
-                         "engine_work_mj": energy.get("engine_work", np.nan)})
+            rows.append(
+                {
+                    "cycle": name,
+                    "held_out": name not in FITTED_ON,
+                    "strategy": strategy,
+                    "status": s["status"],
+                    "fuel_g": s["fuel_g"],
+                    "soc_final": s["soc_final"],
+                    "fuel_equal_soc_g": fixed["fuel_equal_soc_g"],
+                    "soc_correction_method": fixed["soc_correction_method"],
+                    "soc_mean": float(result.timeseries["soc"].mean()),
+                    "spin_loss_mj": energy.get("spin_loss", np.nan),
+                    "cvt_loss_mj": energy.get("cvt_loss", np.nan),
+                    "brake_heat_mj": energy.get("brake_heat", np.nan),
+                    "engine_work_mj": energy.get("engine_work", np.nan),
+                }
+            )
         results[name, "values"] = values
     table = pd.DataFrame(rows)
     ref = table[table.strategy == "dp"].set_index("cycle")["fuel_g"]
@@ -81,8 +96,11 @@ def run(quick: bool, progress: bool = False, cycles: tuple[str, ...] = CYCLES,
 def markdown(table: pd.DataFrame) -> str:
     """Rows: strategies; columns: cycles; cells: gap at equal final SOC, or the status."""
     cycles = [c for c in CYCLES if c in set(table.cycle)]
-    head = "| strategy | " + " | ".join(
-        f"{c}{' (held out)' if c not in FITTED_ON else ''}" for c in cycles) + " |"
+    head = (
+        "| strategy | "
+        + " | ".join(f"{c}{' (held out)' if c not in FITTED_ON else ''}" for c in cycles)
+        + " |"
+    )
     lines = [head, "|---|" + "---|" * len(cycles)]
     for strategy in STRATEGIES:
         cells = []
@@ -91,8 +109,9 @@ def markdown(table: pd.DataFrame) -> str:
             if r.status != "ok":
                 cells.append(r.status)
             else:
-                cells.append(f"{r.gap_to_dp_pct:+.1f} % (SOC → {r.soc_final:.2f}, mean "
-                             f"{r.soc_mean:.2f})")
+                cells.append(
+                    f"{r.gap_to_dp_pct:+.1f} % (SOC → {r.soc_final:.2f}, mean {r.soc_mean:.2f})"
+                )
         lines.append(f"| {strategy} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -115,8 +134,12 @@ def figures(table: pd.DataFrame, results: dict, out: Path, cycle: str = "UDDS") 
     fig, ax = plt.subplots(figsize=(9, 3.4))
     ax.plot(dp_run["time_s"], s_dp, lw=0.8, label="s implied by DP (costate at DP's SOC)")
     ax.axhline(tuned, color="k", ls="--", lw=1.0, label=f"tuned constant s = {tuned:.3f}")
-    ax.set(xlabel="time [s]", ylabel="equivalence factor s [-]", ylim=(0, 8),
-           title=f"{cycle}: the factor DP implies against tuned ECMS's constant")
+    ax.set(
+        xlabel="time [s]",
+        ylabel="equivalence factor s [-]",
+        ylim=(0, 8),
+        title=f"{cycle}: the factor DP implies against tuned ECMS's constant",
+    )
     ax.legend(loc="upper right", fontsize=8)
     paths.append(out / f"factor_{cycle.lower()}.png")
     fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
@@ -125,8 +148,12 @@ def figures(table: pd.DataFrame, results: dict, out: Path, cycle: str = "UDDS") 
     for strategy in ("dp", "ecms", "launch-reserve-ecms", "ecms-oracle"):
         ts = results[cycle, strategy].timeseries
         ax.plot(ts["time_s"], ts["soc"], lw=0.9, label=strategy)
-    ax.set(xlabel="time [s]", ylabel="flywheel SOC [-]", ylim=(0, 1),
-           title=f"{cycle}: SOC of DP, tuned ECMS, launch-reserve ECMS and the oracle")
+    ax.set(
+        xlabel="time [s]",
+        ylabel="flywheel SOC [-]",
+        ylim=(0, 1),
+        title=f"{cycle}: SOC of DP, tuned ECMS, launch-reserve ECMS and the oracle",
+    )
     ax.legend(loc="upper right", fontsize=8)
     paths.append(out / f"soc_{cycle.lower()}.png")
     fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
@@ -139,19 +166,32 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="300 s heads, coarse DP")
     parser.add_argument("--out", default=str(ROOT / "results" / "ecms_gap_decomposition"))
     parser.add_argument("--progress", action="store_true")
-    parser.add_argument("--cycles", default=",".join(CYCLES),
-                        help="comma-separated subset of " + ", ".join(CYCLES)
-                        + " (one process per cycle runs them in parallel)")
-    parser.add_argument("--soc-grid", type=int, default=None,
-                        help="DP's SOC nodes (default: DP's default; 301 is 8x cheaper)")
-    parser.add_argument("--combine", nargs="+", metavar="DIR",
-                        help="only merge the table.csv of earlier --cycles runs into --out")
+    parser.add_argument(
+        "--cycles",
+        default=",".join(CYCLES),
+        help="comma-separated subset of "
+        + ", ".join(CYCLES)
+        + " (one process per cycle runs them in parallel)",
+    )
+    parser.add_argument(
+        "--soc-grid",
+        type=int,
+        default=None,
+        help="DP's SOC nodes (default: DP's default; 301 is 8x cheaper)",
+    )
+    parser.add_argument(
+        "--combine",
+        nargs="+",
+        metavar="DIR",
+        help="only merge the table.csv of earlier --cycles runs into --out",
+    )
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.combine:
-        table = pd.concat([pd.read_csv(Path(d) / "table.csv") for d in args.combine],
-                          ignore_index=True)
+        table = pd.concat(
+            [pd.read_csv(Path(d) / "table.csv") for d in args.combine], ignore_index=True
+        )
         table.to_csv(out / "table.csv", index=False)
         block = markdown(table)
         (out / "table.md").write_text(block + "\n")

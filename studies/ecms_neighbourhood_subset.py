@@ -63,15 +63,25 @@ def run_design(index: int, params) -> list[dict]:
         for strategy in ("dp", "ecms", "launch-reserve-ecms"):
             options = DP_GRID if strategy == "dp" else {}
             s = run_strategy(strategy, params, cycle, SOC_INITIAL, **options).summary
-            row = {"design": index, **design, "cycle": name, "strategy": strategy,
-                   "status": s["status"], "fuel_g": s["fuel_g"], "soc_final": s["soc_final"],
-                   "held_steps": s["diagnostics"].get("held_steps", 0)}
+            row = {
+                "design": index,
+                **design,
+                "cycle": name,
+                "strategy": strategy,
+                "status": s["status"],
+                "fuel_g": s["fuel_g"],
+                "soc_final": s["soc_final"],
+                "held_steps": s["diagnostics"].get("held_steps", 0),
+            }
             if strategy == "launch-reserve-ecms" and s["status"] == "ok":
                 row.update(correction.correct(s["fuel_g"], s["soc_final"]))
             else:
-                row.update(fuel_equal_soc_g=s["fuel_g"] if s["status"] == "ok" else float("nan"),
-                           soc_correction_method="reference" if strategy == "dp" else
-                           "tuned to its initial SOC")
+                row.update(
+                    fuel_equal_soc_g=s["fuel_g"] if s["status"] == "ok" else float("nan"),
+                    soc_correction_method="reference"
+                    if strategy == "dp"
+                    else "tuned to its initial SOC",
+                )
             rows.append(row)
     return rows
 
@@ -84,14 +94,19 @@ def summarise(table: pd.DataFrame) -> str:
         dp_ok = ref.xs(cycle, level="cycle")
         dp_ok = dp_ok[dp_ok.status == "ok"]
         for strategy in ("ecms", "launch-reserve-ecms"):
-            rows = table[(table.cycle == cycle) & (table.strategy == strategy)
-                         & table.design.isin(dp_ok.index)].set_index("design")
+            rows = table[
+                (table.cycle == cycle)
+                & (table.strategy == strategy)
+                & table.design.isin(dp_ok.index)
+            ].set_index("design")
             failed = int((rows.status != "ok").sum())
             ok = rows[rows.status == "ok"]
             gap = 100.0 * (ok.fuel_equal_soc_g / dp_ok.loc[ok.index, "fuel_g"] - 1.0)
-            lines.append(f"{cycle} {strategy}: not ok on {failed}/{len(rows)} DP-feasible designs;"
-                         f" gap at equal final SOC median {gap.median():+.1f} %, "
-                         f"range {gap.min():+.1f} … {gap.max():+.1f} %")
+            lines.append(
+                f"{cycle} {strategy}: not ok on {failed}/{len(rows)} DP-feasible designs;"
+                f" gap at equal final SOC median {gap.median():+.1f} %, "
+                f"range {gap.min():+.1f} … {gap.max():+.1f} %"
+            )
     return "\n".join(lines)
 
 
@@ -109,7 +124,9 @@ def main(argv: list[str] | None = None) -> int:
         print(summarise(pd.read_csv(args.summarise)))
         return 0
     if args.list:
-        listed = pd.DataFrame([{"index": i, **overrides} for i, overrides, _ in designs(args.every)])
+        listed = pd.DataFrame(
+            [{"index": i, **overrides} for i, overrides, _ in designs(args.every)]
+        )
         print(listed.to_csv(index=False), end="")
         return 0
     out = Path(args.out)
@@ -119,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     chosen = designs(args.every)
     for index, _, params in tqdm(chosen, disable=not args.progress, desc="designs"):
         pd.DataFrame(run_design(index, params)).to_csv(
-            path, mode="a", header=not path.exists(), index=False)
+            path, mode="a", header=not path.exists(), index=False
+        )
     print(summarise(pd.read_csv(path)))
     return 0
 

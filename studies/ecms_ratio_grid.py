@@ -42,19 +42,27 @@ def run(params, cycles, points: list[int], soc_initial: float) -> pd.DataFrame:
         reference = ecms.solve(params, cycle, soc_initial)
         s_fixed = reference.diagnostics["equivalence_factor"]
         for n in points:
-            fixed = ecms.solve(params, cycle, soc_initial, equivalence_factor=s_fixed,
-                               ratio_points=n).summary
+            fixed = ecms.solve(
+                params, cycle, soc_initial, equivalence_factor=s_fixed, ratio_points=n
+            ).summary
             tuned = ecms.solve(params, cycle, soc_initial, ratio_points=n).summary
-            rows.append({
-                "cycle": cycle.name, "ratio_points": n,
-                "candidates_engine_on": ecms.ratio_grid(params, n).size,
-                "s_fixed": s_fixed, "fixed_s_fuel_g": fixed["fuel_g"],
-                "fixed_s_soc_final": fixed["soc_final"],
-                "fixed_s_fuel_soc_corrected_g": soc_corrected_fuel_g(params, fixed, s_fixed),
-                "tuned_status": tuned["status"], "tuned_fuel_g": tuned["fuel_g"],
-                "tuned_soc_final": tuned["soc_final"], "tuned_s": tuned["diagnostics"]["equivalence_factor"],
-                "tuned_passes": tuned["diagnostics"]["tuning_iterations"], "tuned_wall_s": tuned["wall_s"],
-            })
+            rows.append(
+                {
+                    "cycle": cycle.name,
+                    "ratio_points": n,
+                    "candidates_engine_on": ecms.ratio_grid(params, n).size,
+                    "s_fixed": s_fixed,
+                    "fixed_s_fuel_g": fixed["fuel_g"],
+                    "fixed_s_soc_final": fixed["soc_final"],
+                    "fixed_s_fuel_soc_corrected_g": soc_corrected_fuel_g(params, fixed, s_fixed),
+                    "tuned_status": tuned["status"],
+                    "tuned_fuel_g": tuned["fuel_g"],
+                    "tuned_soc_final": tuned["soc_final"],
+                    "tuned_s": tuned["diagnostics"]["equivalence_factor"],
+                    "tuned_passes": tuned["diagnostics"]["tuning_iterations"],
+                    "tuned_wall_s": tuned["wall_s"],
+                }
+            )
     frame = pd.DataFrame(rows)
     for column in ("fixed_s_fuel_soc_corrected_g", "tuned_fuel_g"):
         finest = frame.groupby("cycle")[column].transform("last")
@@ -65,10 +73,15 @@ def run(params, cycles, points: list[int], soc_initial: float) -> pd.DataFrame:
 def plot(frame: pd.DataFrame, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for cycle, part in frame.groupby("cycle"):
-        ax.plot(part["ratio_points"], part["fixed_s_fuel_soc_corrected_vs_finest_pct"], "o-",
-                label=f"{cycle}, fixed s, SOC-corrected")
-        ax.plot(part["ratio_points"], part["tuned_fuel_vs_finest_pct"], "s--",
-                label=f"{cycle}, tuned s")
+        ax.plot(
+            part["ratio_points"],
+            part["fixed_s_fuel_soc_corrected_vs_finest_pct"],
+            "o-",
+            label=f"{cycle}, fixed s, SOC-corrected",
+        )
+        ax.plot(
+            part["ratio_points"], part["tuned_fuel_vs_finest_pct"], "s--", label=f"{cycle}, tuned s"
+        )
     ax.axhline(0.0, color="0.6", lw=0.8)
     ax.set_xscale("log", base=2)
     ax.set_xlabel("uniform CVT-ratio grid points on [N_min, N_max] [-]")
@@ -95,17 +108,31 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     frame.to_csv(out / "ratio_grid.csv", index=False)
-    shown = frame[["cycle", "ratio_points", "candidates_engine_on",
-                   "fixed_s_fuel_soc_corrected_g", "fixed_s_fuel_soc_corrected_vs_finest_pct",
-                   "tuned_fuel_g", "tuned_soc_final", "tuned_fuel_vs_finest_pct",
-                   "tuned_passes"]]
+    shown = frame[
+        [
+            "cycle",
+            "ratio_points",
+            "candidates_engine_on",
+            "fixed_s_fuel_soc_corrected_g",
+            "fixed_s_fuel_soc_corrected_vs_finest_pct",
+            "tuned_fuel_g",
+            "tuned_soc_final",
+            "tuned_fuel_vs_finest_pct",
+            "tuned_passes",
+        ]
+    ]
     lines = ["| " + " | ".join(shown.columns) + " |", "|" + "---|" * len(shown.columns)]
-    lines += ["| " + " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in row)
-              + " |" for row in shown.itertuples(index=False)]
+    lines += [
+        "| " + " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in row) + " |"
+        for row in shown.itertuples(index=False)
+    ]
     (out / "ratio_grid.md").write_text(
-        "# ECMS fuel against its CVT-ratio grid\n\n" + "\n".join(lines)
+        "# ECMS fuel against its CVT-ratio grid\n\n"
+        + "\n".join(lines)
         + f"\n\nDefault design, initial SOC {args.soc_init}; fixed s = the tuned factor of the "
-        f"default grid ({ecms.DEFAULT_RATIO_POINTS} points). Written by studies/ecms_ratio_grid.py.\n")
+        + f"default grid ({ecms.DEFAULT_RATIO_POINTS} points). "
+        + "Written by studies/ecms_ratio_grid.py.\n"
+    )
     plot(frame, out / "ratio_grid.png")
     print(shown.to_string(index=False))
     print(f"wrote {out}")

@@ -46,20 +46,25 @@ def run_fastsim(vehicle_file: str, cycle_file: str, fsim) -> dict:
     pt_type = d["veh"]["pt_type"]
     kind = "HEV" if "HEV" in pt_type else "Conv"
     part = pt_type[kind]
-    row = {"fastsim_vehicle": vehicle_file.removesuffix(".yaml"), "powertrain": kind,
-           "cycle": CYCLES[cycle_file],
-           "fuel_energy_j": float(part["fc"]["state"]["energy_fuel_joules"]),
-           "distance_m": float(d["veh"]["state"]["dist_meters"]),
-           "mass_kg": float(d["veh"]["mass_kilograms"]),
-           "engine_power_max_kw": float(part["fc"]["pwr_out_max_watts"]) / 1e3,
-           "battery_delta_j": 0.0, "wall_s": wall_s}
+    row = {
+        "fastsim_vehicle": vehicle_file.removesuffix(".yaml"),
+        "powertrain": kind,
+        "cycle": CYCLES[cycle_file],
+        "fuel_energy_j": float(part["fc"]["state"]["energy_fuel_joules"]),
+        "distance_m": float(d["veh"]["state"]["dist_meters"]),
+        "mass_kg": float(d["veh"]["mass_kilograms"]),
+        "engine_power_max_kw": float(part["fc"]["pwr_out_max_watts"]) / 1e3,
+        "battery_delta_j": 0.0,
+        "wall_s": wall_s,
+    }
     if kind == "HEV":
         res = part["res"]
         soc_history = res.get("history", {}).get("soc") or [res["state"]["soc"]]
         row["soc_initial"] = float(soc_history[0])
         row["soc_final"] = float(res["state"]["soc"])
-        row["battery_delta_j"] = (row["soc_final"] - row["soc_initial"]) \
-            * float(res["energy_capacity_joules"])
+        row["battery_delta_j"] = (row["soc_final"] - row["soc_initial"]) * float(
+            res["energy_capacity_joules"]
+        )
     return row
 
 
@@ -71,8 +76,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         import fastsim as fsim
     except ImportError:
-        print("fastsim is not installed: pip install 'psfhv-opt[fastsim]' to run this "
-              "cross-check; skipped.")
+        print(
+            "fastsim is not installed: pip install 'psfhv-opt[fastsim]' to run this "
+            "cross-check; skipped."
+        )
         return 0
     fuel = default_params().fuel
     mj_per_l = fuel.lower_heating_value_j_per_kg * fuel.density_kg_per_l / 1e6
@@ -81,8 +88,11 @@ def main(argv: list[str] | None = None) -> int:
         for cycle_file, cycle_name in CYCLES.items():
             row = run_fastsim(vehicle_file, cycle_file, fsim)
             litres = row["fuel_energy_j"] / 1e6 / mj_per_l
-            corrected = (row["fuel_energy_j"] + DEFAULT_SOC_CORRECTION * row["battery_delta_j"]) \
-                / 1e6 / mj_per_l
+            corrected = (
+                (row["fuel_energy_j"] + DEFAULT_SOC_CORRECTION * row["battery_delta_j"])
+                / 1e6
+                / mj_per_l
+            )
             row["fastsim_km_per_l"] = row["distance_m"] / 1e3 / litres
             row["fastsim_km_per_l_soc_corrected"] = row["distance_m"] / 1e3 / corrected
             row["ours"] = ours
@@ -100,15 +110,19 @@ def main(argv: list[str] | None = None) -> int:
                 strategy = "optimal-gear" if car.battery is None else "dp"
                 summary = run(car, load_cycle(cycle_name), strategy).summary
                 ours_km_per_l[(ours, cycle_name)] = summary.get(
-                    "fuel_economy_soc_corrected_km_per_l", summary["fuel_economy_km_per_l"])
-        frame["ours_km_per_l"] = [ours_km_per_l[(o, c)] for o, c in zip(frame["ours"],
-                                                                          frame["cycle"])]
+                    "fuel_economy_soc_corrected_km_per_l", summary["fuel_economy_km_per_l"]
+                )
+        frame["ours_km_per_l"] = [
+            ours_km_per_l[(o, c)] for o, c in zip(frame["ours"], frame["cycle"])
+        ]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     frame.to_csv(out / "fastsim_crosscheck.csv", index=False, float_format="%.5g")
     print(frame.drop(columns=["wall_s"]).to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-    print(f"FASTSim wall time per run: {frame['wall_s'].mean() * 1e3:.0f} ms; wrote {out}",
-          file=sys.stderr)
+    print(
+        f"FASTSim wall time per run: {frame['wall_s'].mean() * 1e3:.0f} ms; wrote {out}",
+        file=sys.stderr,
+    )
     return 0
 
 

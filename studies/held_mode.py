@@ -47,8 +47,13 @@ def acceleration_trace(params, soc_initial: float, stretch: float = SLOWDOWN) ->
     return DriveCycle(f"acceleration from SOC {soc_initial:g}", grid, speed, np.zeros(grid.size))
 
 
-def hard_launch_cycle(accels_mps2=(3.0, 2.75, 2.5), top_kmh: float = 120.0, cruise_s: int = 10,
-                      brake_mps2: float = 2.5, stop_s: int = 10) -> DriveCycle:
+def hard_launch_cycle(
+    accels_mps2=(3.0, 2.75, 2.5),
+    top_kmh: float = 120.0,
+    cruise_s: int = 10,
+    brake_mps2: float = 2.5,
+    stop_s: int = 10,
+) -> DriveCycle:
     """Launches from rest at 2.5-3 m/s^2 to 120 km/h (issue 17), each followed by a cruise,
     a stop at 2.5 m/s^2 and a rest; 1 s samples."""
     speed = [0.0]
@@ -74,17 +79,27 @@ def candidates_table(params) -> pd.DataFrame:
         args = (d.omega_c3_rad_s, d.torque_c3_nm, d.pwr_wheel_w)
         n_held = pt.held_ratio(params, d.omega_c3_rad_s, held_speeds(params))
         for soc in (0.0, 0.01, 0.05):
-            omega_c2 = (pt.omega_c2_from_rest_rad_s(params, d.omega_c3_rad_s, d.torque_c3_nm,
-                                                    ratios, 1.0) if soc == 0.0
-                        else pt.omega_c2_rad_s_from_soc(params, soc))
-            rows.append({
-                "speed_kmh": speed_kmh, "accel_mps2": 2.0, "soc": soc,
-                "free_of_401_ratios": int(pt.evaluate_engine_on(params, *args, omega_c2,
-                                                                ratios)["feasible"].sum()),
-                "held_of_23_speeds": int(pt.evaluate_held(params, *args, n_held, soc,
-                                                          1.0)["feasible"].sum()),
-                "held_of_401_ratios": int(pt.evaluate_held(params, *args, ratios, soc,
-                                                           1.0)["feasible"].sum())})
+            omega_c2 = (
+                pt.omega_c2_from_rest_rad_s(params, d.omega_c3_rad_s, d.torque_c3_nm, ratios, 1.0)
+                if soc == 0.0
+                else pt.omega_c2_rad_s_from_soc(params, soc)
+            )
+            rows.append(
+                {
+                    "speed_kmh": speed_kmh,
+                    "accel_mps2": 2.0,
+                    "soc": soc,
+                    "free_of_401_ratios": int(
+                        pt.evaluate_engine_on(params, *args, omega_c2, ratios)["feasible"].sum()
+                    ),
+                    "held_of_23_speeds": int(
+                        pt.evaluate_held(params, *args, n_held, soc, 1.0)["feasible"].sum()
+                    ),
+                    "held_of_401_ratios": int(
+                        pt.evaluate_held(params, *args, ratios, soc, 1.0)["feasible"].sum()
+                    ),
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -92,16 +107,24 @@ def _row(label: str, cycle: DriveCycle, strategy: str, result, wall_s: float) ->
     s, frame = result.summary, result.timeseries
     energy = s["energy_mj"]
     supplied = energy["fuel"] + max(-energy["flywheel_delta"], 0.0)
-    return {"case": label, "cycle": cycle.name, "strategy": strategy, "status": s["status"],
-            "message": s["message"], "fuel_g": s["fuel_g"],
-            "fuel_economy_km_per_l": s["fuel_economy_km_per_l"],
-            "soc_initial": s["soc_initial"], "soc_final": s["soc_final"],
-            "steps": len(frame), "steps_of_cycle": int(np.size(cycle.time_s) - 1),
-            "held_steps": int((frame["mode"] == pt.Mode.ENGINE_DRIVE_HELD).sum()),
-            "standstill_charge_steps": int((frame["mode"] == pt.Mode.STANDSTILL_CHARGE).sum()),
-            "flywheel_brake_kj": energy["flywheel_brake"] * 1e3,
-            "closure_rel": abs(energy["closure_residual"]) / supplied if supplied > 0 else 0.0,
-            "wall_s": wall_s}
+    return {
+        "case": label,
+        "cycle": cycle.name,
+        "strategy": strategy,
+        "status": s["status"],
+        "message": s["message"],
+        "fuel_g": s["fuel_g"],
+        "fuel_economy_km_per_l": s["fuel_economy_km_per_l"],
+        "soc_initial": s["soc_initial"],
+        "soc_final": s["soc_final"],
+        "steps": len(frame),
+        "steps_of_cycle": int(np.size(cycle.time_s) - 1),
+        "held_steps": int((frame["mode"] == pt.Mode.ENGINE_DRIVE_HELD).sum()),
+        "standstill_charge_steps": int((frame["mode"] == pt.Mode.STANDSTILL_CHARGE).sum()),
+        "flywheel_brake_kj": energy["flywheel_brake"] * 1e3,
+        "closure_rel": abs(energy["closure_residual"]) / supplied if supplied > 0 else 0.0,
+        "wall_s": wall_s,
+    }
 
 
 def _timed(strategy, params, cycle, soc, **options):
@@ -122,8 +145,9 @@ def acceleration_table(params, quick: bool) -> pd.DataFrame:
         rows.append(_row(f"trace from SOC {soc:g}", cycle, "dp free final SOC", dp, wall))
         # ... and ECMS's final SOC for the comparison DP <= ECMS
         target = ecms.summary["soc_final"]
-        dp_at, wall = _timed("dp", params, cycle, soc, soc_final=target, soc_final_tol=1e-3,
-                             **dp_grids)
+        dp_at, wall = _timed(
+            "dp", params, cycle, soc, soc_final=target, soc_final_tol=1e-3, **dp_grids
+        )
         rows.append(_row(f"trace from SOC {soc:g}", cycle, "dp at ECMS's final SOC", dp_at, wall))
         nlp, wall = _timed("nlp", params, cycle, soc, schedule=ecms, soc_final=target)
         rows.append(_row(f"trace from SOC {soc:g}", cycle, "nlp on ECMS's schedule", nlp, wall))
@@ -131,8 +155,9 @@ def acceleration_table(params, quick: bool) -> pd.DataFrame:
 
 
 def cycles_table(params) -> pd.DataFrame:
-    charging = dataclasses.replace(params, vehicle=dataclasses.replace(
-        params.vehicle, standstill_charging=True))
+    charging = dataclasses.replace(
+        params, vehicle=dataclasses.replace(params.vehicle, standstill_charging=True)
+    )
     rows = []
     for cycle in (hard_launch_cycle(), load_cycle("US06")):
         for label, p in (("default", params), ("standstill charging", charging)):
@@ -150,8 +175,10 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     params = default_params()
-    tables = {"candidates": candidates_table(params),
-              "acceleration": acceleration_table(params, args.quick)}
+    tables = {
+        "candidates": candidates_table(params),
+        "acceleration": acceleration_table(params, args.quick),
+    }
     if not args.quick:
         tables["cycles"] = cycles_table(params)
     for name, table in tables.items():

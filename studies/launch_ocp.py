@@ -16,9 +16,10 @@ speed jump, only where f2 = 0, i.e. at N = N_en). It solves, for each initial SO
 as a direct multiple-shooting NLP (RK4, piecewise-constant controls, free phase durations)
 in CasADi + Ipopt, warm-started from the rule-based run: the launch OCP of
 :mod:`psfhv_opt.codesign.launch`, the one the co-design bounds its 0-100 km/h time with.
-The kinks of |x| in the loss rule are smoothed (a CasADi namespace with ``abs_epsilon``). Each optimum is then replayed open-loop through
-``acceleration_run`` (forward Euler, exact |x|, its energy bookkeeping), which gives the
-reported time, the energy closure and the largest traction excess.
+The kinks of |x| in the loss rule are smoothed (a CasADi namespace with
+``abs_epsilon``). Each optimum is then replayed open-loop through ``acceleration_run``
+(forward Euler, exact |x|, its energy bookkeeping), which gives the reported time, the
+energy closure and the largest traction excess.
 
 Writes ``results/launch_ocp/launch_ocp.csv`` (one row per SOC) and ``launch_ocp.png``.
 ``--quick`` solves SOC 0 and 0.1 on a coarse grid (the tests run it).
@@ -40,9 +41,18 @@ from psfhv_opt.codesign.launch import LaunchConstraint, launch_time
 from psfhv_opt.params import PSFHV, default_params
 from psfhv_opt.strategies.nlp.ipopt import IPOPT_STATUS_OK
 
-def solve_launch(params: PSFHV, soc_initial: float, *, speed_final_kmh: float = 100.0,
-                 intervals_per_s: float = 24.0, min_intervals: int = 6, substeps: int = 2,
-                 smooth_eps: float = 0.5, max_iter: int = 800) -> dict:
+
+def solve_launch(
+    params: PSFHV,
+    soc_initial: float,
+    *,
+    speed_final_kmh: float = 100.0,
+    intervals_per_s: float = 24.0,
+    min_intervals: int = 6,
+    substeps: int = 2,
+    smooth_eps: float = 0.5,
+    max_iter: int = 800,
+) -> dict:
     """Minimum-time launch from rest to ``speed_final_kmh`` from ``soc_initial`` [-]: the
     project's launch OCP (:func:`psfhv_opt.codesign.launch.launch_time`) at this design.
 
@@ -50,15 +60,26 @@ def solve_launch(params: PSFHV, soc_initial: float, *, speed_final_kmh: float = 
     names, durations [s], node times, states and controls, the total time [s] (NLP), the
     rule-based time [s] and Ipopt's status.
     """
-    spec = LaunchConstraint(soc_initial=soc_initial, speed_final_kmh=speed_final_kmh,
-                            intervals_per_s=intervals_per_s, min_intervals=min_intervals,
-                            substeps=substeps, smooth_eps=smooth_eps)
+    spec = LaunchConstraint(
+        soc_initial=soc_initial,
+        speed_final_kmh=speed_final_kmh,
+        intervals_per_s=intervals_per_s,
+        min_intervals=min_intervals,
+        substeps=substeps,
+        smooth_eps=smooth_eps,
+    )
     out = launch_time(params, spec, fields=(), max_iter=max_iter)
     ok = out["ipopt_status"] in IPOPT_STATUS_OK
-    return {"soc_initial": soc_initial, "phases": out["trajectory"], "t_ocp_s": out["t_s"],
-            "t_rule_s": out["t_rule_s"], "status": "ok" if ok else "failed",
-            "ipopt_status": out["ipopt_status"], "iterations": out["iterations"],
-            "solve_s": out["solve_s"]}
+    return {
+        "soc_initial": soc_initial,
+        "phases": out["trajectory"],
+        "t_ocp_s": out["t_s"],
+        "t_rule_s": out["t_rule_s"],
+        "status": "ok" if ok else "failed",
+        "ipopt_status": out["ipopt_status"],
+        "iterations": out["iterations"],
+        "solve_s": out["solve_s"],
+    }
 
 
 def replay(params: PSFHV, solution: dict, *, speed_final_kmh: float = 100.0, dt_s: float = 0.01):
@@ -75,13 +96,22 @@ def replay(params: PSFHV, solution: dict, *, speed_final_kmh: float = 100.0, dt_
         if ph is None:  # a phase the OCP did not plan (should not happen): full throttle, hold N
             return math.inf, 0.0
         t_nodes = ph["t_nodes_s"]
-        k = int(np.clip(np.searchsorted(t_nodes, time_in_phase_s, side="right") - 1, 0,
-                        ph["controls"].shape[1] - 1))
+        k = int(
+            np.clip(
+                np.searchsorted(t_nodes, time_in_phase_s, side="right") - 1,
+                0,
+                ph["controls"].shape[1] - 1,
+            )
+        )
         return float(ph["controls"][0, k]), float(ph["controls"][1, k])
 
-    return performance.acceleration_run(params, solution["soc_initial"],
-                                        speed_final_kmh=speed_final_kmh, dt_s=dt_s,
-                                        controls=controls)
+    return performance.acceleration_run(
+        params,
+        solution["soc_initial"],
+        speed_final_kmh=speed_final_kmh,
+        dt_s=dt_s,
+        controls=controls,
+    )
 
 
 def study(params: PSFHV, socs, **options) -> tuple[pd.DataFrame, dict]:
@@ -94,21 +124,30 @@ def study(params: PSFHV, socs, **options) -> tuple[pd.DataFrame, dict]:
         run = replay(params, solution)
         frame, summary = run.timeseries, run.summary
         phases = {ph["phase"]: ph["duration_s"] for ph in solution["phases"]}
-        rows.append({
-            "soc_initial": soc, "t_0_100_rule_s": solution["t_rule_s"],
-            "t_0_100_ocp_s": solution["t_ocp_s"], "t_0_100_ocp_replay_s": summary["t_0_100_s"],
-            "t_flywheel_drive_s": phases.get("flywheel_drive", 0.0),
-            "t_assist_s": phases.get("assist", 0.0),
-            "speed_engine_start_kmh": summary["speed_flywheel_drive_end_kmh"],
-            "traction_excess_max": float((frame["tau_nm"] / tau_trac).max() - 1.0),
-            # speed the replay gains from exceeding the tyre limit between OCP nodes
-            "traction_excess_speed_kmh": float(np.sum(np.clip(
-                frame["force_wheel_n"] - force_max_n, 0.0, None) * frame["dt_s"])
-                / params.vehicle.mass_kg * 3.6),
-            "energy_residual_rel": summary["energy_residual_rel"],
-            "replay_status": summary["status"], "ocp_status": solution["status"],
-            "ipopt_status": solution["ipopt_status"], "iterations": solution["iterations"],
-            "solve_s": solution["solve_s"]})
+        rows.append(
+            {
+                "soc_initial": soc,
+                "t_0_100_rule_s": solution["t_rule_s"],
+                "t_0_100_ocp_s": solution["t_ocp_s"],
+                "t_0_100_ocp_replay_s": summary["t_0_100_s"],
+                "t_flywheel_drive_s": phases.get("flywheel_drive", 0.0),
+                "t_assist_s": phases.get("assist", 0.0),
+                "speed_engine_start_kmh": summary["speed_flywheel_drive_end_kmh"],
+                "traction_excess_max": float((frame["tau_nm"] / tau_trac).max() - 1.0),
+                # speed the replay gains from exceeding the tyre limit between OCP nodes
+                "traction_excess_speed_kmh": float(
+                    np.sum(np.clip(frame["force_wheel_n"] - force_max_n, 0.0, None) * frame["dt_s"])
+                    / params.vehicle.mass_kg
+                    * 3.6
+                ),
+                "energy_residual_rel": summary["energy_residual_rel"],
+                "replay_status": summary["status"],
+                "ocp_status": solution["status"],
+                "ipopt_status": solution["ipopt_status"],
+                "iterations": solution["iterations"],
+                "solve_s": solution["solve_s"],
+            }
+        )
         solutions[soc] = (solution, run)
     return pd.DataFrame(rows), solutions
 

@@ -45,8 +45,13 @@ from psfhv_opt.strategies.ecms_oracle import DEFAULT_SLOPE_SPAN, costate_slope_g
 
 ROOT = Path(__file__).resolve().parents[1]
 SOC_INITIAL = 0.6
-HIGHWAY = {"peak_kmh": (70.0, 110.0), "cruise_s": (60.0, 240.0), "stand_s": (5.0, 20.0),
-           "accel_mps2": (0.3, 0.8), "decel_mps2": (0.3, 1.0)}
+HIGHWAY = {
+    "peak_kmh": (70.0, 110.0),
+    "cruise_s": (60.0, 240.0),
+    "stand_s": (5.0, 20.0),
+    "accel_mps2": (0.3, 0.8),
+    "decel_mps2": (0.3, 1.0),
+}
 SPEED_FROM_KMH = 60.0
 URBAN_SEEDS = (1000, 1001, 1002, 1003, 1004, 1005)
 HIGHWAY_SEEDS = (2000, 2001)
@@ -66,8 +71,9 @@ def training_set(quick: bool = False):
 def codesign_optimum(params):
     """The co-design optimum of docs/codesign.md (k1, k2, k3, k_FD, k_fw, I_fw)."""
     out = params.with_design(k1=0.31, k2=0.6464, k3=0.3232, k_fd=2.55, k_fw=6.9)
-    return dataclasses.replace(out, flywheel=dataclasses.replace(out.flywheel,
-                                                                 inertia_kg_m2=0.0559))
+    return dataclasses.replace(
+        out, flywheel=dataclasses.replace(out.flywheel, inertia_kg_m2=0.0559)
+    )
 
 
 def ratios(params, cycle, soc_grid: int) -> dict:
@@ -81,12 +87,16 @@ def ratios(params, cycle, soc_grid: int) -> dict:
     fast = np.flatnonzero(v * 3.6 >= SPEED_FROM_KMH)
     to_s = -params.fuel.lower_heating_value_j_per_kg / (1000.0 * params.flywheel.energy_max_j)
     neutral = np.array([lr.soc_neutral(params, x) for x in v[fast]])
-    costate = np.array([to_s * costate_slope_g(values[k + 1], soc[k], DEFAULT_SLOPE_SPAN)
-                        for k in fast])
-    return {"steps": int(fast.size), "dp_fuel_g": float(result.summary["fuel_g"]),
-            "dp_status": result.summary["status"],
-            "soc_over_neutral": [float(x) for x in soc[fast] / neutral],
-            "costate_s": [float(x) for x in costate[np.isfinite(costate)]]}
+    costate = np.array(
+        [to_s * costate_slope_g(values[k + 1], soc[k], DEFAULT_SLOPE_SPAN) for k in fast]
+    )
+    return {
+        "steps": int(fast.size),
+        "dp_fuel_g": float(result.summary["fuel_g"]),
+        "dp_status": result.summary["status"],
+        "soc_over_neutral": [float(x) for x in soc[fast] / neutral],
+        "costate_s": [float(x) for x in costate[np.isfinite(costate)]],
+    }
 
 
 def reserve_costs(params, cycles, beta: float, s0: float) -> dict:
@@ -94,8 +104,9 @@ def reserve_costs(params, cycles, beta: float, s0: float) -> dict:
     g_per_soc = params.flywheel.energy_max_j * 1e3 / params.fuel.lower_heating_value_j_per_kg
     out = {}
     for reserve in RESERVES:
-        law = dataclasses.replace(lr.law_for(params), neutral_factor=beta, s0=s0,
-                                  reserve_soc=reserve)
+        law = dataclasses.replace(
+            lr.law_for(params), neutral_factor=beta, s0=s0, reserve_soc=reserve
+        )
         total = 0.0
         for cycle in cycles:
             s = lr.solve(params, cycle, SOC_INITIAL, law=law).summary
@@ -121,29 +132,47 @@ def main(argv=None) -> int:
             start = time.perf_counter()
             r = ratios(params, cycle, grid)
             rows[f"{name}|{cycle.name}"] = {
-                "steps": r["steps"], "dp_fuel_g": r["dp_fuel_g"], "dp_status": r["dp_status"],
+                "steps": r["steps"],
+                "dp_fuel_g": r["dp_fuel_g"],
+                "dp_status": r["dp_status"],
                 "beta_median": float(np.median(r["soc_over_neutral"])) if r["steps"] else None,
                 "s0_median": float(np.median(r["costate_s"])) if r["costate_s"] else None,
-                "wall_s": time.perf_counter() - start}
+                "wall_s": time.perf_counter() - start,
+            }
             pooled.setdefault(name, {"beta": [], "s0": []})
             pooled[name]["beta"] += r["soc_over_neutral"]
             pooled[name]["s0"] += r["costate_s"]
             print(name, cycle.name, rows[f"{name}|{cycle.name}"], flush=True)
-    constants = {name: {"beta": float(np.median(p["beta"])), "s0": float(np.median(p["s0"])),
-                        "steps": len(p["beta"])} for name, p in pooled.items()}
+    constants = {
+        name: {
+            "beta": float(np.median(p["beta"])),
+            "s0": float(np.median(p["s0"])),
+            "steps": len(p["beta"]),
+        }
+        for name, p in pooled.items()
+    }
     paper = constants["paper"]
-    costs = reserve_costs(base, training_set(args.quick), round(paper["beta"], 2),
-                          round(paper["s0"] / 0.05) * 0.05)
+    costs = reserve_costs(
+        base, training_set(args.quick), round(paper["beta"], 2), round(paper["s0"] / 0.05) * 0.05
+    )
     paper["reserve_costs_g"] = {str(k): v for k, v in costs.items()}
     paper["reserve_soc"] = min(costs, key=costs.get)
-    payload = {"soc_grid": grid, "soc_initial": SOC_INITIAL, "speed_from_kmh": SPEED_FROM_KMH,
-               "constants": constants, "rows": rows,
-               "load_average_1min": os.getloadavg()[0]}
+    payload = {
+        "soc_grid": grid,
+        "soc_initial": SOC_INITIAL,
+        "speed_from_kmh": SPEED_FROM_KMH,
+        "constants": constants,
+        "rows": rows,
+        "load_average_1min": os.getloadavg()[0],
+    }
     (out / "constants.json").write_text(json.dumps(payload, indent=1))
     for name, c in constants.items():
         print(f"{name}: beta = {c['beta']:.3f}, s0 = {c['s0']:.3f} ({c['steps']} steps)")
-    print("reserve at rest: training cost [g] " + ", ".join(
-        f"R0 {k}: {v:.1f}" for k, v in costs.items()) + f"; least at R0 = {paper['reserve_soc']}")
+    print(
+        "reserve at rest: training cost [g] "
+        + ", ".join(f"R0 {k}: {v:.1f}" for k, v in costs.items())
+        + f"; least at R0 = {paper['reserve_soc']}"
+    )
     return 0
 
 

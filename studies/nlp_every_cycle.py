@@ -32,8 +32,9 @@ from psfhv_opt.strategies import nlp, run_strategy
 
 SOC_INITIAL = 0.6
 #: (cycle name, seconds kept from its start or None for all of it)
-CYCLES = (("UDDS", None), ("HWFET", None), ("WLTC", None), ("NEDC", None), ("US06", 573.0)) \
-    + tuple((name, None) for name in real_world_logs())
+CYCLES = (("UDDS", None), ("HWFET", None), ("WLTC", None), ("NEDC", None), ("US06", 573.0)) + tuple(
+    (name, None) for name in real_world_logs()
+)
 #: Approaches measured: label -> nlp.solve options.
 APPROACHES = {
     "default": {},
@@ -44,10 +45,27 @@ APPROACHES = {
     # no warm start: a smoothed first solve from a flat guess
     "cold": {"warm_start": False},
 }
-COLUMNS = ["cycle", "approach", "status", "ipopt_status", "iterations", "nlp_pass_iterations",
-           "nlp_branch_passes", "fuel_g", "dp_fuel_g", "vs_dp_pct", "soc_final", "dp_soc_final",
-           "nlp_solve_s", "wall_s", "load_1min", "dp_status", "dp_wall_s", "dp_options",
-           "message"]
+COLUMNS = [
+    "cycle",
+    "approach",
+    "status",
+    "ipopt_status",
+    "iterations",
+    "nlp_pass_iterations",
+    "nlp_branch_passes",
+    "fuel_g",
+    "dp_fuel_g",
+    "vs_dp_pct",
+    "soc_final",
+    "dp_soc_final",
+    "nlp_solve_s",
+    "wall_s",
+    "load_1min",
+    "dp_status",
+    "dp_wall_s",
+    "dp_options",
+    "message",
+]
 
 
 def cycle_of(name: str, head_s: float | None):
@@ -62,8 +80,9 @@ def label_of(name: str, head_s: float | None) -> str:
 def dp_run(params, cycle, label: str, cache: Path | None, dp_options: dict | None = None):
     """DP on ``cycle`` (cached by design, cycle and DP options), and its wall time [s]."""
     dp_options = dict(dp_options or {})
-    key = hashlib.sha1(repr((params, label) + ((sorted(dp_options.items()),) if dp_options
-                                              else ())).encode()).hexdigest()[:12]
+    key = hashlib.sha1(
+        repr((params, label) + ((sorted(dp_options.items()),) if dp_options else ())).encode()
+    ).hexdigest()[:12]
     path = None if cache is None else cache / f"dp_{label.replace(':', '_')}_{key}.pkl"
     if path is not None and path.exists():
         with path.open("rb") as f:
@@ -78,8 +97,9 @@ def dp_run(params, cycle, label: str, cache: Path | None, dp_options: dict | Non
     return out
 
 
-def run(params, approaches, cycles, out: Path, cache: Path | None,
-        dp_options: dict | None = None) -> pd.DataFrame:
+def run(
+    params, approaches, cycles, out: Path, cache: Path | None, dp_options: dict | None = None
+) -> pd.DataFrame:
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for name, head_s in cycles:
@@ -88,22 +108,38 @@ def run(params, approaches, cycles, out: Path, cache: Path | None,
         dp, dp_wall_s = dp_run(params, cycle, label, cache, dp_options)
         for approach in approaches:
             start = time.perf_counter()
-            result = nlp.solve(params, cycle, SOC_INITIAL, schedule=dp,
-                               soc_final=dp.summary["soc_final"], **APPROACHES[approach])
+            result = nlp.solve(
+                params,
+                cycle,
+                SOC_INITIAL,
+                schedule=dp,
+                soc_final=dp.summary["soc_final"],
+                **APPROACHES[approach],
+            )
             wall_s = time.perf_counter() - start
             s = {**result.summary, **result.diagnostics}
             row = {key: s.get(key) for key in COLUMNS}
-            row.update(cycle=label, approach=approach, wall_s=wall_s,
-                       load_1min=os.getloadavg()[0], dp_fuel_g=dp.summary["fuel_g"],
-                       dp_soc_final=dp.summary["soc_final"], dp_status=dp.summary["status"],
-                       dp_wall_s=dp_wall_s, dp_options=repr(dict(dp_options or {})),
-                       vs_dp_pct=100.0 * (s["fuel_g"] / dp.summary["fuel_g"] - 1.0),
-                       message=str(s.get("message", ""))[:200])
+            row.update(
+                cycle=label,
+                approach=approach,
+                wall_s=wall_s,
+                load_1min=os.getloadavg()[0],
+                dp_fuel_g=dp.summary["fuel_g"],
+                dp_soc_final=dp.summary["soc_final"],
+                dp_status=dp.summary["status"],
+                dp_wall_s=dp_wall_s,
+                dp_options=repr(dict(dp_options or {})),
+                vs_dp_pct=100.0 * (s["fuel_g"] / dp.summary["fuel_g"] - 1.0),
+                message=str(s.get("message", ""))[:200],
+            )
             rows.append(row)
-            print(f"{label:18s} {approach:12s} {row['status']:14s} {row['ipopt_status']:28s} "
-                  f"it {row['nlp_pass_iterations']:>9s} {row['fuel_g']:9.2f} g "
-                  f"({row['vs_dp_pct']:+.3f} % vs DP) {wall_s:6.1f} s load "
-                  f"{row['load_1min']:.1f}", flush=True)
+            print(
+                f"{label:18s} {approach:12s} {row['status']:14s} {row['ipopt_status']:28s} "
+                f"it {row['nlp_pass_iterations']:>9s} {row['fuel_g']:9.2f} g "
+                f"({row['vs_dp_pct']:+.3f} % vs DP) {wall_s:6.1f} s load "
+                f"{row['load_1min']:.1f}",
+                flush=True,
+            )
             pd.DataFrame(rows, columns=COLUMNS).to_csv(out / "summary.csv", index=False)
     return pd.DataFrame(rows, columns=COLUMNS)
 
@@ -111,10 +147,17 @@ def run(params, approaches, cycles, out: Path, cache: Path | None,
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--design", type=Path, help="design TOML (default: the paper's)")
-    parser.add_argument("--approach", action="append", choices=list(APPROACHES),
-                        help="approach to run (repeatable; default: default)")
-    parser.add_argument("--cycle", action="append", help="cycle name (repeatable; US06 is "
-                        "cut at 573 s; default: all of CYCLES)")
+    parser.add_argument(
+        "--approach",
+        action="append",
+        choices=list(APPROACHES),
+        help="approach to run (repeatable; default: default)",
+    )
+    parser.add_argument(
+        "--cycle",
+        action="append",
+        help="cycle name (repeatable; US06 is cut at 573 s; default: all of CYCLES)",
+    )
     parser.add_argument("--dp-cache", type=Path, default=None, help="folder of cached DP runs")
     parser.add_argument("--dp-soc-grid", type=int, help="DP's SOC nodes (default: DP's)")
     parser.add_argument("--dp-soc-spacing", help="DP's SOC node spacing (default: DP's)")
@@ -127,9 +170,11 @@ def main(argv=None) -> int:
     else:
         params = default_params()
     cycles = CYCLES if not args.cycle else tuple(c for c in CYCLES if c[0] in args.cycle)
-    dp_options = {key: value for key, value in (("soc_grid", args.dp_soc_grid),
-                                                ("soc_spacing", args.dp_soc_spacing))
-                  if value is not None}
+    dp_options = {
+        key: value
+        for key, value in (("soc_grid", args.dp_soc_grid), ("soc_spacing", args.dp_soc_spacing))
+        if value is not None
+    }
     run(params, args.approach or ["default"], cycles, args.out, args.dp_cache, dp_options)
     return 0
 

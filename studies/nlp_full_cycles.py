@@ -21,10 +21,27 @@ from psfhv_opt.cycles import load_cycle
 from psfhv_opt.params import default_params
 from psfhv_opt.strategies import nlp, run_strategy
 
-COLUMNS = ["cycle", "strategy", "schedule", "status", "ipopt_status", "iterations",
-           "nlp_pass_iterations", "nlp_kinks_flipped", "nlp_kinks_unsettled", "fuel_g", "nlp_fuel_g",
-           "fuel_economy_km_per_l", "soc_initial", "soc_final", "soc_mismatch_max",
-           "engine_on_fraction", "nlp_solve_s", "wall_s", "message"]
+COLUMNS = [
+    "cycle",
+    "strategy",
+    "schedule",
+    "status",
+    "ipopt_status",
+    "iterations",
+    "nlp_pass_iterations",
+    "nlp_kinks_flipped",
+    "nlp_kinks_unsettled",
+    "fuel_g",
+    "nlp_fuel_g",
+    "fuel_economy_km_per_l",
+    "soc_initial",
+    "soc_final",
+    "soc_mismatch_max",
+    "engine_on_fraction",
+    "nlp_solve_s",
+    "wall_s",
+    "message",
+]
 
 #: NLP variants on DP's schedule: label suffix -> solve options.
 VARIANTS = {
@@ -45,11 +62,22 @@ def plot_nlp_vs_dp(name: str, runs: dict, path: Path) -> Path:
     fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True)
     axes[0].plot(dp["time_s"], dp["speed_kmh"], color="0.3", lw=1.0, label=f"{name} speed")
     on = dp["engine_on"].to_numpy(bool)
-    axes[0].fill_between(dp["time_s"], 0, dp["speed_kmh"].max(), where=on, step="post",
-                         color="tab:orange", alpha=0.2, lw=0, label="engine on (DP schedule)")
+    axes[0].fill_between(
+        dp["time_s"],
+        0,
+        dp["speed_kmh"].max(),
+        where=on,
+        step="post",
+        color="tab:orange",
+        alpha=0.2,
+        lw=0,
+        label="engine on (DP schedule)",
+    )
     axes[0].set_ylabel("speed [km/h]")
-    for frame, label, style in ((dp, "DP", {"color": "tab:blue", "lw": 1.4}),
-                                (opt, "NLP on DP's schedule", {"color": "tab:red", "lw": 1.0})):
+    for frame, label, style in (
+        (dp, "DP", {"color": "tab:blue", "lw": 1.4}),
+        (opt, "NLP on DP's schedule", {"color": "tab:red", "lw": 1.0}),
+    ):
         axes[1].plot(frame["time_s"], frame["soc"], label=label, **style)
         ratio = frame["n_ratio"].where(frame["engine_on"].astype(bool))
         axes[2].plot(frame["time_s"], ratio, label=f"{label} (engine on)", **style)
@@ -57,8 +85,10 @@ def plot_nlp_vs_dp(name: str, runs: dict, path: Path) -> Path:
     axes[2].set_ylabel("CVT ratio N [-]")
     axes[2].set_xlabel("time [s]")
     fuel = (runs["dp"].summary["fuel_g"], runs["nlp[dp]"].summary["fuel_g"])
-    axes[0].set_title(f"{name}: DP {fuel[0]:.1f} g, NLP {fuel[1]:.1f} g "
-                      f"({100.0 * (fuel[1] / fuel[0] - 1.0):+.2f} %)")
+    axes[0].set_title(
+        f"{name}: DP {fuel[0]:.1f} g, NLP {fuel[1]:.1f} g "
+        f"({100.0 * (fuel[1] / fuel[0] - 1.0):+.2f} %)"
+    )
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(loc="upper left", fontsize=8)
@@ -81,11 +111,23 @@ def run(quick: bool, soc_initial: float, out: Path, progress: bool = True) -> pd
         runs["dp"] = run_strategy("dp", params, cycle, soc_initial, progress=progress, **dp_options)
         # Charge sustaining exactly (SOC_final = SOC_initial), the schedule's SOC window aside.
         for suffix, options in VARIANTS.items():
-            runs[f"nlp[dp]{suffix}"] = nlp.solve(params, cycle, soc_initial, schedule=runs["dp"],
-                                                 progress=progress, max_iter=60 if quick else 300,
-                                                 **options)
-        runs["nlp[ecms]"] = nlp.solve(params, cycle, soc_initial, schedule=runs["ecms"],
-                                      progress=progress, max_iter=60 if quick else 300)
+            runs[f"nlp[dp]{suffix}"] = nlp.solve(
+                params,
+                cycle,
+                soc_initial,
+                schedule=runs["dp"],
+                progress=progress,
+                max_iter=60 if quick else 300,
+                **options,
+            )
+        runs["nlp[ecms]"] = nlp.solve(
+            params,
+            cycle,
+            soc_initial,
+            schedule=runs["ecms"],
+            progress=progress,
+            max_iter=60 if quick else 300,
+        )
         plot_nlp_vs_dp(name, runs, out / f"{name.lower()}_nlp_vs_dp.png")
         for label, result in runs.items():
             s = {**result.summary, **result.diagnostics}

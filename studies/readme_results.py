@@ -2,7 +2,7 @@
 
     python studies/readme_results.py                  # full cycles -> results/readme_results/
     python studies/readme_results.py --update-readme  # ... and rewrite the README's table
-    python studies/readme_results.py --quick          # first 200 s of each cycle from 30 % SOC (tests)
+    python studies/readme_results.py --quick          # 200 s of each cycle from 30 % SOC
 
 The README block between ``<!-- results:start -->`` and ``<!-- results:end -->`` is this
 study's ``table.md``, so the table is produced here, never typed by hand.
@@ -36,54 +36,77 @@ def run(quick: bool) -> tuple[pd.DataFrame, dict]:
         cycle = psfhv_opt.load_cycle(name)
         if quick:
             cycle = cycle.head(200)
-        correction = EqualSocCorrection(params, cycle, soc_initial,
-                                        dp_options={"soc_grid": 301} if quick else None)
+        correction = EqualSocCorrection(
+            params, cycle, soc_initial, dp_options={"soc_grid": 301} if quick else None
+        )
         for strategy in STRATEGIES:
             result = run_strategy(strategy, params, cycle, soc_initial)
             s = result.summary
             results[name, strategy] = result
-            fixed = (correction.correct(s["fuel_g"], s["soc_final"]) if strategy != "dp" else
-                     {"fuel_equal_soc_g": s["fuel_g"], "soc_correction_method": "reference"})
-            rows.append({"cycle": name, "strategy": strategy, "fuel_g": s["fuel_g"],
-                         "fuel_economy_km_per_l": s["fuel_economy_km_per_l"],
-                         "fuel_l_per_100km": s["fuel_l_per_100km"],
-                         "soc_initial": s["soc_initial"], "soc_final": s["soc_final"],
-                         "fuel_equal_soc_g": fixed["fuel_equal_soc_g"],
-                         "soc_correction_method": fixed["soc_correction_method"],
-                         "status": s["status"], "wall_s": s["wall_s"]})
+            fixed = (
+                correction.correct(s["fuel_g"], s["soc_final"])
+                if strategy != "dp"
+                else {"fuel_equal_soc_g": s["fuel_g"], "soc_correction_method": "reference"}
+            )
+            rows.append(
+                {
+                    "cycle": name,
+                    "strategy": strategy,
+                    "fuel_g": s["fuel_g"],
+                    "fuel_economy_km_per_l": s["fuel_economy_km_per_l"],
+                    "fuel_l_per_100km": s["fuel_l_per_100km"],
+                    "soc_initial": s["soc_initial"],
+                    "soc_final": s["soc_final"],
+                    "fuel_equal_soc_g": fixed["fuel_equal_soc_g"],
+                    "soc_correction_method": fixed["soc_correction_method"],
+                    "status": s["status"],
+                    "wall_s": s["wall_s"],
+                }
+            )
     table = pd.DataFrame(rows)
     dp_fuel = table[table.strategy == "dp"].set_index("cycle")["fuel_g"]
-    table["gap_to_dp_pct"] = [100.0 * (f / dp_fuel[c] - 1.0) for c, f in
-                              zip(table["cycle"], table["fuel_equal_soc_g"])]
+    table["gap_to_dp_pct"] = [
+        100.0 * (f / dp_fuel[c] - 1.0) for c, f in zip(table["cycle"], table["fuel_equal_soc_g"])
+    ]
     return table, results
 
 
 def markdown(table: pd.DataFrame, load: float | None = None) -> str:
-    lines = ["| cycle | strategy | fuel [g] | km/L | L/100 km | SOC start → end | fuel at equal SOC [g] | gap to DP (equal SOC) | status | wall [s] |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| cycle | strategy | fuel [g] | km/L | L/100 km | SOC start → end "
+        + "| fuel at equal SOC [g] | gap to DP (equal SOC) | status | wall [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     marks = {"dp-rerun": " ¹", "dp-cost-to-go": " ²"}
     for r in table.itertuples():
         mark = marks.get(r.soc_correction_method, "")
-        lines.append(f"| {r.cycle} | {r.strategy} | {r.fuel_g:.1f} | {r.fuel_economy_km_per_l:.2f} | "
-                     f"{r.fuel_l_per_100km:.2f} | {r.soc_initial:.3f} → {r.soc_final:.3f} | "
-                     f"{r.fuel_equal_soc_g:.1f}{mark} | {r.gap_to_dp_pct:+.1f} % | "
-                     f"{r.status} | {r.wall_s:.1f} |")
+        lines.append(
+            f"| {r.cycle} | {r.strategy} | {r.fuel_g:.1f} | {r.fuel_economy_km_per_l:.2f} | "
+            f"{r.fuel_l_per_100km:.2f} | {r.soc_initial:.3f} → {r.soc_final:.3f} | "
+            f"{r.fuel_equal_soc_g:.1f}{mark} | {r.gap_to_dp_pct:+.1f} % | "
+            f"{r.status} | {r.wall_s:.1f} |"
+        )
     lines.append("")
-    lines.append(f"Default design (Table 2 + docs/assumptions.md), initial SOC "
-                 f"{table['soc_initial'].iloc[0]:g}, "
-                 "default grids and tolerances; written by `studies/readme_results.py` with "
-                 f"psfhv-opt {psfhv_opt.__version__}. The paper's ECMS gives 15.1 km/L on UDDS and "
-                 "19.8 km/L on HWFET; docs/ecms.md explains the difference. The NLP's wall time "
-                 "includes the DP run that gives it its engine on/off schedule; the ECMS "
-                 "oracle's includes its DP backward pass. The gap is taken at equal final SOC: "
-                 "a run that ends more than 0.001 from its initial SOC is corrected by DP's "
-                 "value of the difference, ¹ fuel + D(SOC_start → SOC_start) − "
-                 "D(SOC_start → SOC_end) with D the fuel of a DP run to that final SOC "
-                 "(psfhv_opt/soc_correction.py). Adaptive and launch-reserve ECMS are causal "
-                 "and end away from their initial SOC; the ECMS oracle is a non-causal "
-                 "diagnostic (DP's policy on ECMS's candidates and DP's ratios, docs/ecms.md)."
-                 + ("" if load is None else
-                    f" Wall times at a load average of {load:.1f} on {os.cpu_count()} cores."))
+    lines.append(
+        f"Default design (Table 2 + docs/assumptions.md), initial SOC "
+        f"{table['soc_initial'].iloc[0]:g}, "
+        "default grids and tolerances; written by `studies/readme_results.py` with "
+        f"psfhv-opt {psfhv_opt.__version__}. The paper's ECMS gives 15.1 km/L on UDDS and "
+        "19.8 km/L on HWFET; docs/ecms.md explains the difference. The NLP's wall time "
+        "includes the DP run that gives it its engine on/off schedule; the ECMS "
+        "oracle's includes its DP backward pass. The gap is taken at equal final SOC: "
+        "a run that ends more than 0.001 from its initial SOC is corrected by DP's "
+        "value of the difference, ¹ fuel + D(SOC_start → SOC_start) − "
+        "D(SOC_start → SOC_end) with D the fuel of a DP run to that final SOC "
+        "(psfhv_opt/soc_correction.py). Adaptive and launch-reserve ECMS are causal "
+        "and end away from their initial SOC; the ECMS oracle is a non-causal "
+        "diagnostic (DP's policy on ECMS's candidates and DP's ratios, docs/ecms.md)."
+        + (
+            ""
+            if load is None
+            else f" Wall times at a load average of {load:.1f} on {os.cpu_count()} cores."
+        )
+    )
     return "\n".join(lines)
 
 
@@ -100,8 +123,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="first 200 s of each cycle")
     parser.add_argument("--out", default=str(ROOT / "results" / "readme_results"))
-    parser.add_argument("--update-readme", action="store_true",
-                        help="rewrite the README's results block and its figure")
+    parser.add_argument(
+        "--update-readme",
+        action="store_true",
+        help="rewrite the README's results block and its figure",
+    )
     args = parser.parse_args(argv)
     if args.quick and args.update_readme:
         parser.error("--update-readme needs the full cycles (drop --quick)")
@@ -121,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         from psfhv_opt.plotting import plot_timeseries
 
         axes = plot_timeseries(results["UDDS", "dp"], psfhv_opt.default_params())
-        figure = (ROOT / "docs" / "figures" / "quickstart_udds_dp.png")
+        figure = ROOT / "docs" / "figures" / "quickstart_udds_dp.png"
         figure.parent.mkdir(parents=True, exist_ok=True)
         axes[0].figure.savefig(figure, dpi=110, bbox_inches="tight")
         plt.close(axes[0].figure)
@@ -129,8 +155,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"updated README.md and {figure.relative_to(ROOT)}", file=sys.stderr)
     failed = table[table.status != "ok"]
     if len(failed):
-        print(f"{len(failed)} run(s) not ok:\n{failed[['cycle', 'strategy', 'status']]}",
-              file=sys.stderr)
+        print(
+            f"{len(failed)} run(s) not ok:\n{failed[['cycle', 'strategy', 'status']]}",
+            file=sys.stderr,
+        )
     return 0
 
 

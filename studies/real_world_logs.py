@@ -31,15 +31,26 @@ TRIP_GAP_S = 60.0
 
 #: file -> (vehicle/day file in cmap_subset, first time stamp of the trip, title)
 CMAP_TRIPS = {
-    "rw_cmap_urban.csv": ("4112082_1/2007-07-03.csv", "2007-07-03 07:20:05",
-                          "CMAP 2007 GPS log, vehicle 4112082/1, urban trip"),
-    "rw_cmap_suburban.csv": ("4116813_1/2007-04-05.csv", "2007-04-05 12:46:04",
-                             "CMAP 2007 GPS log, vehicle 4116813/1, suburban and freeway trip"),
-    "rw_cmap_motorway.csv": ("4108468_1/2007-06-25.csv", "2007-06-25 14:40:28",
-                             "CMAP 2007 GPS log, vehicle 4108468/1, 77-minute freeway trip"),
+    "rw_cmap_urban.csv": (
+        "4112082_1/2007-07-03.csv",
+        "2007-07-03 07:20:05",
+        "CMAP 2007 GPS log, vehicle 4112082/1, urban trip",
+    ),
+    "rw_cmap_suburban.csv": (
+        "4116813_1/2007-04-05.csv",
+        "2007-04-05 12:46:04",
+        "CMAP 2007 GPS log, vehicle 4116813/1, suburban and freeway trip",
+    ),
+    "rw_cmap_motorway.csv": (
+        "4108468_1/2007-06-25.csv",
+        "2007-06-25 14:40:28",
+        "CMAP 2007 GPS log, vehicle 4108468/1, 77-minute freeway trip",
+    ),
 }
-LICENCE = ("source: NREL FASTSim 2.1.5 cycle resources (Apache-2.0, Copyright 2020 "
-           "Alliance for Sustainable Energy, LLC); extracted by studies/real_world_logs.py")
+LICENCE = (
+    "source: NREL FASTSim 2.1.5 cycle resources (Apache-2.0, Copyright 2020 "
+    "Alliance for Sustainable Energy, LLC); extracted by studies/real_world_logs.py"
+)
 
 
 def cmap_trip(day_csv: Path, first_stamp: str) -> pd.DataFrame:
@@ -54,16 +65,21 @@ def cmap_trip(day_csv: Path, first_stamp: str) -> pd.DataFrame:
     steps = np.diff(t[start:stop])
     if not np.all(steps == 1.0):
         raise ValueError(f"{day_csv}: the trip from {first_stamp} is not contiguous at 1 Hz")
-    return pd.DataFrame({"time_s": t[start:stop] - t[start],
-                         "speed_mps": day["speed_mph"].to_numpy()[start:stop] * MPS_PER_MPH,
-                         "grade_percent": 0.0})
+    return pd.DataFrame(
+        {
+            "time_s": t[start:stop] - t[start],
+            "speed_mps": day["speed_mph"].to_numpy()[start:stop] * MPS_PER_MPH,
+            "grade_percent": 0.0,
+        }
+    )
 
 
 def tsdc_trip(csv: Path) -> pd.DataFrame:
     """The TSDC trip: time [s], speed [m/s], grade [%] (FASTSim stores grade as a fraction)."""
     raw = pd.read_csv(csv)
-    return pd.DataFrame({"time_s": raw["time_s"], "speed_mps": raw["mps"],
-                         "grade_percent": 100.0 * raw["grade"]})
+    return pd.DataFrame(
+        {"time_s": raw["time_s"], "speed_mps": raw["mps"], "grade_percent": 100.0 * raw["grade"]}
+    )
 
 
 def write(frame: pd.DataFrame, path: Path, title: str) -> None:
@@ -81,14 +97,21 @@ def default_resources() -> Path:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--resources", type=Path, default=None,
-                        help="FASTSim 2.x resources/cycles folder (default: the installed fastsim)")
+    parser.add_argument(
+        "--resources",
+        type=Path,
+        default=None,
+        help="FASTSim 2.x resources/cycles folder (default: the installed fastsim)",
+    )
     parser.add_argument("--out", type=Path, default=Path("psfhv_opt/data/cycles"))
     args = parser.parse_args(argv)
     resources_dir = args.resources or default_resources()
     args.out.mkdir(parents=True, exist_ok=True)
-    write(tsdc_trip(resources_dir / "TSDC_tripno_42648_cycle.csv"), args.out / "rw_tsdc_42648.csv",
-          "NREL Transportation Secure Data Center (TSDC) trip 42648, 1 Hz, with road grade")
+    write(
+        tsdc_trip(resources_dir / "TSDC_tripno_42648_cycle.csv"),
+        args.out / "rw_tsdc_42648.csv",
+        "NREL Transportation Secure Data Center (TSDC) trip 42648, 1 Hz, with road grade",
+    )
     for name, (day, stamp, title) in CMAP_TRIPS.items():
         write(cmap_trip(resources_dir / "cmap_subset" / day, stamp), args.out / name, title)
     return 0

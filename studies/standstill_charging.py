@@ -34,20 +34,31 @@ def run(quick: bool = False) -> pd.DataFrame:
         if quick:
             cycle = cycle.head(200.0)
         for charging in (False, True):
-            params = dataclasses.replace(base, vehicle=dataclasses.replace(
-                base.vehicle, standstill_charging=charging))
-            for row in compare_rows(params, cycle, 0.6, dp_options=dp_options,
-                                    strategies=STRATEGIES):
-                rows.append({"cycle": cycle.name, "standstill_charging": charging,
-                             "strategy": row["strategy"], "status": row["status"],
-                             "fuel_g": row["fuel_g"], "soc_final": row["soc_final"],
-                             "fuel_equal_soc_g": row["fuel_equal_soc_g"]})
+            params = dataclasses.replace(
+                base, vehicle=dataclasses.replace(base.vehicle, standstill_charging=charging)
+            )
+            for row in compare_rows(
+                params, cycle, 0.6, dp_options=dp_options, strategies=STRATEGIES
+            ):
+                rows.append(
+                    {
+                        "cycle": cycle.name,
+                        "standstill_charging": charging,
+                        "strategy": row["strategy"],
+                        "status": row["status"],
+                        "fuel_g": row["fuel_g"],
+                        "soc_final": row["soc_final"],
+                        "fuel_equal_soc_g": row["fuel_equal_soc_g"],
+                    }
+                )
     table = pd.DataFrame(rows)
     off = table[~table["standstill_charging"]].set_index(["cycle", "strategy"])
     table["change_pct"] = [
         100.0 * (r.fuel_equal_soc_g / off.loc[(r.cycle, r.strategy), "fuel_equal_soc_g"] - 1.0)
         if r.fuel_equal_soc_g and off.loc[(r.cycle, r.strategy), "fuel_equal_soc_g"]
-        else float("nan") for r in table.itertuples()]
+        else float("nan")
+        for r in table.itertuples()
+    ]
     return table
 
 

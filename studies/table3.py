@@ -50,8 +50,9 @@ def engine_work_to_vehicle(result) -> float:
 def run_case(cycle_name: str, loss_model: str, quick: bool) -> tuple[dict, object]:
     """One Table 3 row: tuned ECMS on one cycle with one loss model."""
     base = default_params()
-    params = dataclasses.replace(base, transmission=dataclasses.replace(
-        base.transmission, loss_model=loss_model))
+    params = dataclasses.replace(
+        base, transmission=dataclasses.replace(base.transmission, loss_model=loss_model)
+    )
     cycle = load_cycle(cycle_name)
     if quick:
         cycle = cycle.head(QUICK_SECONDS)
@@ -79,8 +80,10 @@ def run_case(cycle_name: str, loss_model: str, quick: bool) -> tuple[dict, objec
         "share_engine_work_to_vehicle": engine_work_to_vehicle(result),
         "share_engine_work_to_flywheel": s.get("share_engine_work_to_flywheel", np.nan),
         "share_braking_to_flywheel": s.get("share_braking_to_flywheel", np.nan),
-        "transmission_loss_share_of_fuel": (energy["pgs_loss"] + energy["cvt_loss"]
-                                            + energy["final_drive_loss"]) / energy["fuel"],
+        "transmission_loss_share_of_fuel": (
+            energy["pgs_loss"] + energy["cvt_loss"] + energy["final_drive_loss"]
+        )
+        / energy["fuel"],
         "closure_residual_share": energy["closure_residual"] / energy["fuel"],
         "wall_s": s["wall_s"],
         "message": s["message"],
@@ -90,23 +93,39 @@ def run_case(cycle_name: str, loss_model: str, quick: bool) -> tuple[dict, objec
 
 def markdown(frame: pd.DataFrame) -> str:
     """The table as markdown, with the paper's shares for reference."""
-    columns = ["cycle", "loss_model", "status", "soc_initial_pct", "soc_final_pct",
-               "paper_soc_final_pct", "fuel_economy_km_per_l", "paper_km_per_l", "deviation_pct",
-               "equivalence_factor", "share_fuel_to_engine_work", "share_engine_work_to_vehicle",
-               "share_engine_work_to_flywheel", "share_braking_to_flywheel"]
+    columns = [
+        "cycle",
+        "loss_model",
+        "status",
+        "soc_initial_pct",
+        "soc_final_pct",
+        "paper_soc_final_pct",
+        "fuel_economy_km_per_l",
+        "paper_km_per_l",
+        "deviation_pct",
+        "equivalence_factor",
+        "share_fuel_to_engine_work",
+        "share_engine_work_to_vehicle",
+        "share_engine_work_to_flywheel",
+        "share_braking_to_flywheel",
+    ]
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     for _, row in frame[columns].iterrows():
         cells = [f"{v:.3g}" if isinstance(v, float) else str(v) for v in row]
         lines.append("| " + " | ".join(cells) + " |")
     shares = ", ".join(f"{k} {v}" for k, v in PAPER_SHARES.items())
-    return ("# Table 3: charge-sustaining ECMS (ours beside the paper)\n\n" + "\n".join(lines)
-            + f"\n\nPaper (Figs. 22-24): {shares}.\n")
+    return (
+        "# Table 3: charge-sustaining ECMS (ours beside the paper)\n\n"
+        + "\n".join(lines)
+        + f"\n\nPaper (Figs. 22-24): {shares}.\n"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true",
-                        help=f"first {QUICK_SECONDS:g} s of each cycle")
+    parser.add_argument(
+        "--quick", action="store_true", help=f"first {QUICK_SECONDS:g} s of each cycle"
+    )
     parser.add_argument("--out", default="results/table3", help="output directory")
     parser.add_argument("--plots", action="store_true", help="also write the Figs. 18-24 PNGs")
     args = parser.parse_args(argv)
@@ -122,14 +141,27 @@ def main(argv: list[str] | None = None) -> int:
                 from psfhv_opt.plotting import plot_result
 
                 params = default_params()
-                params = dataclasses.replace(params, transmission=dataclasses.replace(
-                    params.transmission, loss_model=loss_model))
+                params = dataclasses.replace(
+                    params,
+                    transmission=dataclasses.replace(params.transmission, loss_model=loss_model),
+                )
                 plot_result(result, params, out / f"figs_{loss_model}")
     frame = pd.DataFrame(rows)
     frame.to_csv(out / "table3.csv", index=False, float_format="%.5g")
     (out / "table3.md").write_text(markdown(frame))
-    print(frame[["cycle", "loss_model", "status", "soc_final_pct", "fuel_economy_km_per_l",
-                 "paper_km_per_l", "deviation_pct"]].to_string(index=False))
+    print(
+        frame[
+            [
+                "cycle",
+                "loss_model",
+                "status",
+                "soc_final_pct",
+                "fuel_economy_km_per_l",
+                "paper_km_per_l",
+                "deviation_pct",
+            ]
+        ].to_string(index=False)
+    )
     print(f"wrote {out} in {time.perf_counter() - start:.1f} s")
     return 0
 

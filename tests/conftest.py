@@ -50,10 +50,12 @@ def pytest_collection_modifyitems(config, items):
     root = Path(__file__).resolve().parents[1]
     for item in items:
         path = Path(str(item.fspath)).resolve()
-        nodeid = f"{path.relative_to(root).as_posix()}::{item.name}" \
-            if path.is_relative_to(root) else item.nodeid
-        if "run_quick_study" in getattr(item, "fixturenames", ()) or \
-                nodeid.startswith(INTEGRATION):
+        nodeid = (
+            f"{path.relative_to(root).as_posix()}::{item.name}"
+            if path.is_relative_to(root)
+            else item.nodeid
+        )
+        if "run_quick_study" in getattr(item, "fixturenames", ()) or nodeid.startswith(INTEGRATION):
             item.add_marker(pytest.mark.integration)
 
 
@@ -89,10 +91,15 @@ def hwfet():
 def run_quick_study(tmp_path):
     """Run ``studies/NAME.py --quick --out tmp_path``; fails the test on a non-zero exit.
     Returns the output directory."""
+
     def run(name: str, timeout_s: float = 300.0) -> Path:
         script = Path(__file__).resolve().parents[1] / "studies" / f"{name}.py"
-        done = subprocess.run([sys.executable, str(script), "--quick", "--out", str(tmp_path)],
-                              capture_output=True, text=True, timeout=timeout_s)
+        done = subprocess.run(
+            [sys.executable, str(script), "--quick", "--out", str(tmp_path)],
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+        )
         assert done.returncode == 0, done.stderr
         return tmp_path
 

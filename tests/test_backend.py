@@ -31,8 +31,10 @@ def test_numpy_clip_is_fmin_of_fmax_bit_for_bit(dtype, size):
 def test_numpy_fmax_fills_a_scalar_for_large_float32_arrays_with_the_same_values():
     x = RNG.normal(size=(301, 101)).astype(np.float32)  # above the fill threshold
     for op, ufunc in ((NUMPY.fmax, np.maximum), (NUMPY.fmin, np.minimum)):
-        for got, want in ((op(x, 0.1), ufunc(x, np.float32(0.1))),
-                          (op(0.1, x), ufunc(np.float32(0.1), x))):
+        for got, want in (
+            (op(x, 0.1), ufunc(x, np.float32(0.1))),
+            (op(0.1, x), ufunc(np.float32(0.1), x)),
+        ):
             assert got.dtype == np.float32
             np.testing.assert_array_equal(got, want)
 
@@ -52,15 +54,37 @@ def test_namespaces_hold_no_mutable_state():
 def test_casadi_operations_match_numpy():
     xp = casadi_namespace()
     x, lo, hi = ca.SX.sym("x"), ca.SX.sym("lo"), ca.SX.sym("hi")
-    ops = ca.Function("ops", [x, lo, hi], [
-        xp.abs(x), xp.fmax(x, lo), xp.fmin(x, hi), xp.clip(x, lo, hi), xp.clip(x, lo),
-        xp.clip(x, None, hi), xp.where(x > 0, x, lo), xp.logical_and(x > lo, x < hi),
-        xp.logical_or(x < lo, x > hi), xp.sqrt(hi - lo), xp.log(hi - lo)])
+    ops = ca.Function(
+        "ops",
+        [x, lo, hi],
+        [
+            xp.abs(x),
+            xp.fmax(x, lo),
+            xp.fmin(x, hi),
+            xp.clip(x, lo, hi),
+            xp.clip(x, lo),
+            xp.clip(x, None, hi),
+            xp.where(x > 0, x, lo),
+            xp.logical_and(x > lo, x < hi),
+            xp.logical_or(x < lo, x > hi),
+            xp.sqrt(hi - lo),
+            xp.log(hi - lo),
+        ],
+    )
     for value in (-3.0, -0.5, 0.0, 0.7, 4.0):
-        want = [abs(value), max(value, -1.0), min(value, 2.0), min(max(value, -1.0), 2.0),
-                max(value, -1.0), min(value, 2.0), value if value > 0 else -1.0,
-                float(-1.0 < value < 2.0), float(value < -1.0 or value > 2.0), np.sqrt(3.0),
-                np.log(3.0)]
+        want = [
+            abs(value),
+            max(value, -1.0),
+            min(value, 2.0),
+            min(max(value, -1.0), 2.0),
+            max(value, -1.0),
+            min(value, 2.0),
+            value if value > 0 else -1.0,
+            float(-1.0 < value < 2.0),
+            float(value < -1.0 or value > 2.0),
+            np.sqrt(3.0),
+            np.log(3.0),
+        ]
         got = [float(v) for v in ops(value, -1.0, 2.0)]
         assert got == pytest.approx(want, rel=1e-15, abs=0.0)
 
@@ -92,8 +116,17 @@ def test_the_physics_uses_the_namespace_it_is_given(params, udds):
             self.calls = {}
 
         def __getattribute__(self, name):
-            if name in ("abs", "fmax", "fmin", "clip", "where", "log", "sqrt", "logical_and",
-                        "logical_or"):
+            if name in (
+                "abs",
+                "fmax",
+                "fmin",
+                "clip",
+                "where",
+                "log",
+                "sqrt",
+                "logical_and",
+                "logical_or",
+            ):
                 calls = object.__getattribute__(self, "calls")
                 calls[name] = calls.get(name, 0) + 1
             return object.__getattribute__(self, name)
@@ -101,8 +134,12 @@ def test_the_physics_uses_the_namespace_it_is_given(params, udds):
     demand = pt.cycle_demand(params, udds.head(100))
     soc = np.linspace(0.2, 0.9, demand.n_steps)
     counting = Counting()
-    args = (demand.omega_c3_rad_s, demand.torque_c3_nm, demand.pwr_wheel_w,
-            pt.omega_c2_rad_s_from_soc(params, soc, xp=counting))
+    args = (
+        demand.omega_c3_rad_s,
+        demand.torque_c3_nm,
+        demand.pwr_wheel_w,
+        pt.omega_c2_rad_s_from_soc(params, soc, xp=counting),
+    )
     on = pt.evaluate_engine_on(params, *args, np.full(demand.n_steps, 1.1), xp=counting)
     off = pt.evaluate_engine_off(params, *args, 0.8, xp=counting)
     want_on = pt.evaluate_engine_on(params, *args, np.full(demand.n_steps, 1.1))

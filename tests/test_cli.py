@@ -31,16 +31,22 @@ def test_write_design_and_read_it_back(tmp_path, capsys):
     assert info["feasible"] is False and "n_min" in info["feasibility_reason"]
 
 
-@pytest.mark.parametrize("content, needle", [
-    ("[design]\nk1 = 0.66\n", "k1"),
-    ("[design]\nk_fd = -2.0\n", "k_fd"),
-    ("[engine]\ninertia_kg_m2 = 0\n", "inertia_kg_m2"),
-])
+@pytest.mark.parametrize(
+    "content, needle",
+    [
+        ("[design]\nk1 = 0.66\n", "k1"),
+        ("[design]\nk_fd = -2.0\n", "k_fd"),
+        ("[engine]\ninertia_kg_m2 = 0\n", "inertia_kg_m2"),
+    ],
+)
 def test_bad_design_is_one_line_on_stderr_and_exit_2(tmp_path, content, needle):
     path = tmp_path / "bad.toml"
     path.write_text(content)
-    proc = subprocess.run([sys.executable, "-m", "psfhv_opt.cli", "info", "--design", str(path)],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "psfhv_opt.cli", "info", "--design", str(path)],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in proc.stderr
@@ -83,8 +89,9 @@ def test_every_subcommand_help_has_a_description_and_an_example():
 
 def short_csv(tmp_path):
     path = tmp_path / "short.csv"
-    path.write_text("time_s,speed_mps\n" + "".join(f"{t},{min(t, 80 - t, 10) / 2}\n"
-                                                   for t in range(81)))
+    path.write_text(
+        "time_s,speed_mps\n" + "".join(f"{t},{min(t, 80 - t, 10) / 2}\n" for t in range(81))
+    )
     return str(path)
 
 
@@ -93,25 +100,45 @@ def bars(text: str) -> bool:
 
 
 def test_progress_bars_show_by_default(tmp_path, capsys):
-    assert main(["run", "--cycle", short_csv(tmp_path), "--strategy", "dp", "--soc-grid", "51",
-                 "--ratio-grid", "11"]) in (0, 1)
+    assert main(
+        [
+            "run",
+            "--cycle",
+            short_csv(tmp_path),
+            "--strategy",
+            "dp",
+            "--soc-grid",
+            "51",
+            "--ratio-grid",
+            "11",
+        ]
+    ) in (0, 1)
     assert bars(capsys.readouterr().err)
 
 
-@pytest.mark.parametrize("command", [
-    ["run", "--cycle", "{csv}", "--strategy", "dp", "--soc-grid", "51", "--ratio-grid", "11"],
-    ["run", "--cycle", "{csv}", "--strategy", "adaptive-ecms"],
-    ["compare", "--cycle", "{csv}", "--soc-grid", "51", "--ratio-grid", "11"],
-    ["performance", "--dt", "0.05"],
-    ["compare-vehicles", "--quick"],
-    ["sweep", "--config", "{study}", "--out", "{out}"],
-])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["run", "--cycle", "{csv}", "--strategy", "dp", "--soc-grid", "51", "--ratio-grid", "11"],
+        ["run", "--cycle", "{csv}", "--strategy", "adaptive-ecms"],
+        ["compare", "--cycle", "{csv}", "--soc-grid", "51", "--ratio-grid", "11"],
+        ["performance", "--dt", "0.05"],
+        ["compare-vehicles", "--quick"],
+        ["sweep", "--config", "{study}", "--out", "{out}"],
+    ],
+)
 def test_quiet_turns_off_every_progress_bar(tmp_path, capsys, command):
     study = tmp_path / "study.toml"
-    study.write_text('[study]\ncycles = ["{csv}"]\nstrategies = ["ecms"]\n'
-                     '[strategy.ecms]\nequivalence_factor = 3.0\n'.replace("{csv}", short_csv(tmp_path)))
-    args = [a.replace("{csv}", short_csv(tmp_path)).replace("{study}", str(study))
-            .replace("{out}", str(tmp_path / "out")) for a in command]
+    study.write_text(
+        '[study]\ncycles = ["{csv}"]\nstrategies = ["ecms"]\n'
+        "[strategy.ecms]\nequivalence_factor = 3.0\n".replace("{csv}", short_csv(tmp_path))
+    )
+    args = [
+        a.replace("{csv}", short_csv(tmp_path))
+        .replace("{study}", str(study))
+        .replace("{out}", str(tmp_path / "out"))
+        for a in command
+    ]
     assert main(args + ["--quiet"]) in (0, 1)
     err = capsys.readouterr().err
     assert not bars(err), err
@@ -128,11 +155,17 @@ def test_every_command_that_runs_a_design_takes_design(tmp_path, capsys):
     design = tmp_path / "d.toml"
     design.write_text("[design]\nk_fd = 2.4\n")
     study = tmp_path / "study.toml"
-    study.write_text('[study]\ncycles = [{name = "UDDS", head_s = 60}]\nstrategies = ["ecms"]\n'
-                     "[strategy.ecms]\nequivalence_factor = 3.0\n")
+    study.write_text(
+        '[study]\ncycles = [{name = "UDDS", head_s = 60}]\nstrategies = ["ecms"]\n'
+        "[strategy.ecms]\nequivalence_factor = 3.0\n"
+    )
     out = tmp_path / "out"
-    assert main(["sweep", "--config", str(study), "--out", str(out), "--design", str(design),
-                 "--quiet"]) == 0
+    assert (
+        main(
+            ["sweep", "--config", str(study), "--out", str(out), "--design", str(design), "--quiet"]
+        )
+        == 0
+    )
     from psfhv_opt.sweep import read_results
 
     assert list(read_results(out)["k_fd"]) == [2.4]

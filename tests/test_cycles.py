@@ -6,17 +6,32 @@ import warnings
 import numpy as np
 import pytest
 
-from psfhv_opt.cycles import (MAX_CYCLE_STEPS, CycleUnitWarning, DriveCycle, builtin_cycles,
-                              canonical_cycle_name, check_cycle_size, load_cycle,
-                              real_world_logs)
+from psfhv_opt.cycles import (
+    MAX_CYCLE_STEPS,
+    CycleUnitWarning,
+    DriveCycle,
+    builtin_cycles,
+    canonical_cycle_name,
+    check_cycle_size,
+    load_cycle,
+    real_world_logs,
+)
 
 
 # Published schedules (EPA; UN GTR 15; UN ECE R101; psfhv_opt/data/README.md), 1 Hz.
-@pytest.mark.parametrize("name, duration_s, distance_km, top_kmh", [
-    ("UDDS", 1369, 11.99, 91.25), ("HWFET", 765, 16.51, 96.4), ("WLTC3b", 1800, 23.27, 131.3),
-    ("US06", 600, 12.89, 129.2), ("NEDC", 1180, 11.02, 120.0)])
-def test_builtin_cycles_have_the_published_duration_and_distance(name, duration_s, distance_km,
-                                                                top_kmh):
+@pytest.mark.parametrize(
+    "name, duration_s, distance_km, top_kmh",
+    [
+        ("UDDS", 1369, 11.99, 91.25),
+        ("HWFET", 765, 16.51, 96.4),
+        ("WLTC3b", 1800, 23.27, 131.3),
+        ("US06", 600, 12.89, 129.2),
+        ("NEDC", 1180, 11.02, 120.0),
+    ],
+)
+def test_builtin_cycles_have_the_published_duration_and_distance(
+    name, duration_s, distance_km, top_kmh
+):
     cycle = load_cycle(name)
     assert cycle.name == name
     assert cycle.duration_s == duration_s and cycle.n_steps == duration_s
@@ -28,10 +43,21 @@ def test_builtin_cycles_have_the_published_duration_and_distance(name, duration_
     assert name in builtin_cycles()
 
 
-@pytest.mark.parametrize("alias, name", [
-    ("wltc", "WLTC3b"), ("WLTC3b", "WLTC3b"), ("wltc_class3b", "WLTC3b"), ("WLTC class 3b", "WLTC3b"),
-    ("Wltc-3b", "WLTC3b"), ("us06", "US06"), ("nedc", "NEDC"), ("udds", "UDDS"), ("hwy", "HWFET"),
-    ("ftp-72", "UDDS")])
+@pytest.mark.parametrize(
+    "alias, name",
+    [
+        ("wltc", "WLTC3b"),
+        ("WLTC3b", "WLTC3b"),
+        ("wltc_class3b", "WLTC3b"),
+        ("WLTC class 3b", "WLTC3b"),
+        ("Wltc-3b", "WLTC3b"),
+        ("us06", "US06"),
+        ("nedc", "NEDC"),
+        ("udds", "UDDS"),
+        ("hwy", "HWFET"),
+        ("ftp-72", "UDDS"),
+    ],
+)
 def test_cycle_names_are_case_insensitive_with_aliases(alias, name):
     assert canonical_cycle_name(alias) == name
     assert load_cycle(alias).name == name
@@ -73,16 +99,19 @@ def test_csv_loader_accepts_mps_and_kmh(tmp_path):
     np.testing.assert_allclose(a.step_accel_mps2, [2, 2])
 
 
-@pytest.mark.parametrize("text, match", [
-    ("time_s,speed_mps\n0,0\n1,nan\n", "NaN"),
-    ("time_s,speed_mps\n0,0\n1,-1\n", "speed must be >= 0"),
-    ("time_s,speed_mps\n0,0\n0,1\n", "increase"),
-    ("time_s,speed_mps\n0,0\n", "at least two"),
-    ("time_s,speed_mps\n0,0\n10,30\n20,60\n30,91\n40,50\n50,0\n", "km/h"),
-    ("time_s,speed_mps\n0,0\n1,14\n2,28\n", "km/h"),
-    ("time_s,velocity\n0,0\n1,1\n", "speed_mps"),
-    ("t,speed_mps\n0,0\n1,1\n", "time_s"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("time_s,speed_mps\n0,0\n1,nan\n", "NaN"),
+        ("time_s,speed_mps\n0,0\n1,-1\n", "speed must be >= 0"),
+        ("time_s,speed_mps\n0,0\n0,1\n", "increase"),
+        ("time_s,speed_mps\n0,0\n", "at least two"),
+        ("time_s,speed_mps\n0,0\n10,30\n20,60\n30,91\n40,50\n50,0\n", "km/h"),
+        ("time_s,speed_mps\n0,0\n1,14\n2,28\n", "km/h"),
+        ("time_s,velocity\n0,0\n1,1\n", "speed_mps"),
+        ("t,speed_mps\n0,0\n1,1\n", "time_s"),
+    ],
+)
 def test_bad_cycles_give_clear_errors(tmp_path, text, match):
     path = tmp_path / "bad.csv"
     path.write_text(text)
@@ -112,12 +141,18 @@ def test_direct_construction_validates():
 
 # --- real-world logs ------------------------------------------------------------------------
 
+
 # The shipped logs (psfhv_opt/data/README.md): duration [s], distance [km], top speed [km/h],
 # and whether the log creeps (0 < v < 3 km/h at some sample) and has a grade.
-@pytest.mark.parametrize("name, duration_s, distance_km, top_kmh, graded", [
-    ("RW_TSDC_42648", 300, 3.41, 70.3, True), ("RW_CMAP_URBAN", 439, 4.23, 70.5, False),
-    ("RW_CMAP_SUBURBAN", 1956, 34.50, 123.2, False),
-    ("RW_CMAP_MOTORWAY", 4624, 142.61, 118.6, False)])
+@pytest.mark.parametrize(
+    "name, duration_s, distance_km, top_kmh, graded",
+    [
+        ("RW_TSDC_42648", 300, 3.41, 70.3, True),
+        ("RW_CMAP_URBAN", 439, 4.23, 70.5, False),
+        ("RW_CMAP_SUBURBAN", 1956, 34.50, 123.2, False),
+        ("RW_CMAP_MOTORWAY", 4624, 142.61, 118.6, False),
+    ],
+)
 def test_shipped_real_world_logs(name, duration_s, distance_km, top_kmh, graded):
     log = load_cycle(name)
     assert name in real_world_logs() and name not in builtin_cycles()
@@ -185,8 +220,18 @@ def test_resample_gives_a_uniform_grid_and_keeps_the_distance(udds):
 def test_cli_resample_lets_dp_run_a_ten_hertz_log(tmp_path, capsys, udds):
     head = udds.head(60).resampled(0.1)
     path = write_log(tmp_path / "10hz.csv", head.time_s, head.speed_mps)
-    args = ["run", "--strategy", "dp", "--cycle", str(path), "--soc-grid", "51",
-            "--ratio-grid", "11", "--json"]
+    args = [
+        "run",
+        "--strategy",
+        "dp",
+        "--cycle",
+        str(path),
+        "--soc-grid",
+        "51",
+        "--ratio-grid",
+        "11",
+        "--json",
+    ]
     from psfhv_opt.cli import main
 
     assert main(args) == 2  # DP needs dn_max * dt >= n_max - n_min: 0.1 s is too short
@@ -214,8 +259,9 @@ def test_a_csv_with_a_utf8_byte_order_mark_loads(tmp_path):
 
 
 def test_a_kmh_column_that_is_still_too_fast_gets_the_right_hint(tmp_path):
-    path = write_log(tmp_path / "fast.csv", [0, 10, 20, 30], [0, 450, 900, 0],
-                     header="time_s,speed_kmh")
+    path = write_log(
+        tmp_path / "fast.csv", [0, 10, 20, 30], [0, 450, 900, 0], header="time_s,speed_kmh"
+    )
     with pytest.raises(ValueError, match="900 km/h") as info:
         load_cycle(path)
     assert "name the column speed_kmh" not in str(info.value)
@@ -271,13 +317,26 @@ def test_compare_runs_us06_and_reports_where_each_strategy_stops(capsys):
     from psfhv_opt.cli import main
 
     # exit 1: US06 cannot be followed, so the rows are not ok (the exit-code contract)
-    assert main(["compare", "--cycle", "us06", "--soc-grid", "101", "--ratio-grid", "21",
-                 "--json", "--quiet"]) == 1
+    assert (
+        main(
+            [
+                "compare",
+                "--cycle",
+                "us06",
+                "--soc-grid",
+                "101",
+                "--ratio-grid",
+                "21",
+                "--json",
+                "--quiet",
+            ]
+        )
+        == 1
+    )
     payload = json.loads(capsys.readouterr().out)
     assert payload["cycle"] == "US06"
     rows = {r["strategy"]: r for r in payload["rows"]}
-    assert set(rows) == {"ecms", "adaptive-ecms", "launch-reserve-ecms", "ecms-oracle", "dp",
-                         "nlp"}
+    assert set(rows) == {"ecms", "adaptive-ecms", "launch-reserve-ecms", "ecms-oracle", "dp", "nlp"}
     for row in rows.values():
         assert row["status"] == "infeasible" and "t = " in row["message"]
         assert 0.0 <= row["soc_final"] <= 1.0 and row["fuel_economy_km_per_l"] is None

@@ -13,8 +13,9 @@ CYCLES = ("UDDS", "HWFET")
 
 
 def _study(*args: str) -> str:
-    done = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True,
-                          text=True, timeout=300)
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=300
+    )
     assert done.returncode == 0, done.stderr
     return done.stdout
 
@@ -32,13 +33,31 @@ def test_summary_counts_failures_only_where_dp_is_ok_and_gaps_at_equal_soc(tmp_p
     for design, dp_status in ((0, "ok"), (1, "ok"), (2, "infeasible")):
         for cycle in CYCLES:
             rows += [
-                {"design": design, "cycle": cycle, "strategy": "dp", "status": dp_status,
-                 "fuel_g": 500.0, "fuel_equal_soc_g": 500.0},
-                {"design": design, "cycle": cycle, "strategy": "ecms",
-                 "status": "failed" if design else "ok", "fuel_g": 600.0,
-                 "fuel_equal_soc_g": 600.0},
-                {"design": design, "cycle": cycle, "strategy": "launch-reserve-ecms",
-                 "status": "ok", "fuel_g": 400.0, "fuel_equal_soc_g": 450.0 + 50.0 * design}]
+                {
+                    "design": design,
+                    "cycle": cycle,
+                    "strategy": "dp",
+                    "status": dp_status,
+                    "fuel_g": 500.0,
+                    "fuel_equal_soc_g": 500.0,
+                },
+                {
+                    "design": design,
+                    "cycle": cycle,
+                    "strategy": "ecms",
+                    "status": "failed" if design else "ok",
+                    "fuel_g": 600.0,
+                    "fuel_equal_soc_g": 600.0,
+                },
+                {
+                    "design": design,
+                    "cycle": cycle,
+                    "strategy": "launch-reserve-ecms",
+                    "status": "ok",
+                    "fuel_g": 400.0,
+                    "fuel_equal_soc_g": 450.0 + 50.0 * design,
+                },
+            ]
     path = tmp_path / "rows.csv"
     pd.DataFrame(rows).to_csv(path, index=False)
     text = _study("--summarise", str(path))

@@ -78,8 +78,9 @@ def test_a_policy_scores_the_same_in_the_env_and_in_the_harness(params, head):
     env = PsfhvEnv(head)
     total, _ = _episode(env, rule_based)
     via_env = env.result().summary
-    via_harness = run_controller(policy_controller(rule_based)(params), params, head, 0.6,
-                                 name="rule").summary
+    via_harness = run_controller(
+        policy_controller(rule_based)(params), params, head, 0.6, name="rule"
+    ).summary
     assert via_harness["fuel_g"] == pytest.approx(via_env["fuel_g"], rel=1e-12)
     assert via_harness["soc_final"] == pytest.approx(via_env["soc_final"], abs=1e-12)
 

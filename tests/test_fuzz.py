@@ -25,9 +25,17 @@ _WARNING = re.compile(r"^psfhv-opt [a-z-]+: warning: ")
 
 
 def fuzz_settings(examples: int):
-    return settings(max_examples=examples, derandomize=True, deadline=None, database=None,
-                    suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                           HealthCheck.too_slow, HealthCheck.data_too_large])
+    return settings(
+        max_examples=examples,
+        derandomize=True,
+        deadline=None,
+        database=None,
+        suppress_health_check=[
+            HealthCheck.function_scoped_fixture,
+            HealthCheck.too_slow,
+            HealthCheck.data_too_large,
+        ],
+    )
 
 
 def run_cli(capsys, argv: list[str]) -> int:
@@ -53,19 +61,24 @@ def fresh(tmp_path, name: str):
 
 # --- values -----------------------------------------------------------------------------------
 
+
 def toml_value(value) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str):
         return json.dumps(value)  # JSON's escapes are TOML's
     if isinstance(value, float):
-        return "nan" if math.isnan(value) else ("inf" if value == math.inf else
-                                                 "-inf" if value == -math.inf else repr(value))
+        return (
+            "nan"
+            if math.isnan(value)
+            else ("inf" if value == math.inf else "-inf" if value == -math.inf else repr(value))
+        )
     if isinstance(value, list):
         return "[" + ", ".join(toml_value(v) for v in value) + "]"
     if isinstance(value, dict):
-        return "{ " + ", ".join(f"{json.dumps(k)} = {toml_value(v)}" for k, v in value.items()) \
-            + " }"
+        return (
+            "{ " + ", ".join(f"{json.dumps(k)} = {toml_value(v)}" for k, v in value.items()) + " }"
+        )
     return repr(value)
 
 
@@ -75,21 +88,42 @@ def mostly(valid, invalid, weight: int = 3):
     return st.integers(0, 2 * weight).flatmap(lambda i: invalid if i == weight else valid)
 
 
-numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=32),
-                    st.integers(-10, 10 ** 6), st.sampled_from([0, 0.0, -1.0, 1e12, 0.37, 2.5]))
-scalars = st.one_of(numbers, st.booleans(), st.text(max_size=6),
-                    st.lists(st.floats(-5, 5, width=32), max_size=4))
+numbers = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True, width=32),
+    st.integers(-10, 10**6),
+    st.sampled_from([0, 0.0, -1.0, 1e12, 0.37, 2.5]),
+)
+scalars = st.one_of(
+    numbers, st.booleans(), st.text(max_size=6), st.lists(st.floats(-5, 5, width=32), max_size=4)
+)
 # real keys with plausible values most of the time, so that deep checks are reached
 DESIGN_KEYS = {
-    "design": {"k1": (0.2, 0.6), "k2": (0.5, 0.9), "k3": (0.2, 0.5), "k_fd": (1.0, 4.0),
-               "k_fw": (2.0, 9.0), "n_min": (0.2, 1.0), "n_max": (1.5, 4.0),
-               "dn_max_per_s": (0.1, 5.0)},
-    "vehicle": {"mass_kg": (800.0, 3000.0), "drag_coefficient": (0.1, 0.6),
-                "aux_power_w": (0.0, 3000.0), "rolling_coefficient": (0.0, 0.03)},
-    "engine": {"power_max_w": (5e4, 2e5), "speed_idle_rpm": (600.0, 1500.0),
-               "torque_max_nm": (100.0, 400.0)},
-    "flywheel": {"inertia_kg_m2": (0.01, 0.2), "speed_max_rpm": (2e4, 9e4),
-                 "spin_loss_at_max_w": (0.0, 3000.0)},
+    "design": {
+        "k1": (0.2, 0.6),
+        "k2": (0.5, 0.9),
+        "k3": (0.2, 0.5),
+        "k_fd": (1.0, 4.0),
+        "k_fw": (2.0, 9.0),
+        "n_min": (0.2, 1.0),
+        "n_max": (1.5, 4.0),
+        "dn_max_per_s": (0.1, 5.0),
+    },
+    "vehicle": {
+        "mass_kg": (800.0, 3000.0),
+        "drag_coefficient": (0.1, 0.6),
+        "aux_power_w": (0.0, 3000.0),
+        "rolling_coefficient": (0.0, 0.03),
+    },
+    "engine": {
+        "power_max_w": (5e4, 2e5),
+        "speed_idle_rpm": (600.0, 1500.0),
+        "torque_max_nm": (100.0, 400.0),
+    },
+    "flywheel": {
+        "inertia_kg_m2": (0.01, 0.2),
+        "speed_max_rpm": (2e4, 9e4),
+        "spin_loss_at_max_w": (0.0, 3000.0),
+    },
     "fuel": {"lower_heating_value_j_per_kg": (3e7, 5e7), "density_kg_per_l": (0.6, 0.9)},
     "transmission": {"pgs_efficiency": (0.8, 1.0), "cvt_efficiency_peak": (0.8, 1.0)},
 }
@@ -109,8 +143,9 @@ def map_csv(draw, kind: str) -> str:
         rows = [[s, s / 60.0] for s in (0, 20000, 40000, 60000)]
     else:
         header = ["speed_rpm", "torque_nm", draw(st.sampled_from(["fuel_g_s", "bsfc_g_kwh"]))]
-        rows = [[s, t, 0.5 + s / 4000 + t / 100] for s in (1000, 3500, 6500)
-                for t in (10, 100, 200)]
+        rows = [
+            [s, t, 0.5 + s / 4000 + t / 100] for s in (1000, 3500, 6500) for t in (10, 100, 200)
+        ]
         if draw(st.booleans()):
             header.append("lhv_j_per_kg")
             lhv = draw(st.one_of(st.just(42.6e6), scalars))
@@ -136,20 +171,28 @@ def design_file(draw, folder) -> str:
     if draw(st.integers(0, 20)) == 10:
         return draw(st.text(max_size=40))  # not TOML at all, most likely
     sections: dict[str, list[str]] = {}
-    for section in draw(st.lists(mostly(st.sampled_from(list(DESIGN_KEYS)), st.just("bogus")),
-                                 max_size=3, unique=True)):
+    for section in draw(
+        st.lists(
+            mostly(st.sampled_from(list(DESIGN_KEYS)), st.just("bogus")), max_size=3, unique=True
+        )
+    ):
         keys = list(DESIGN_KEYS.get(section, {"x": (0, 1)}))
-        for key in draw(st.lists(mostly(st.sampled_from(keys), st.just("typo_key")),
-                                 max_size=3, unique=True)):
-            value = draw(design_value(section, key)) if section in DESIGN_KEYS and \
-                key in DESIGN_KEYS[section] else draw(scalars)
+        for key in draw(
+            st.lists(mostly(st.sampled_from(keys), st.just("typo_key")), max_size=3, unique=True)
+        ):
+            value = (
+                draw(design_value(section, key))
+                if section in DESIGN_KEYS and key in DESIGN_KEYS[section]
+                else draw(scalars)
+            )
             sections.setdefault(section, []).append(f"{key} = {toml_value(value)}")
     if draw(st.integers(0, 6)) == 3:
         kind = draw(st.sampled_from(["fuel", "spin"]))
         name = f"{kind}{next(_COUNTER)}.csv"  # a new name: the map loaders cache by path
         (folder / name).write_text(draw(map_csv(kind)))
-        section, key = ("engine", "fuel_map_csv") if kind == "fuel" else \
-            ("flywheel", "spin_loss_csv")
+        section, key = (
+            ("engine", "fuel_map_csv") if kind == "fuel" else ("flywheel", "spin_loss_csv")
+        )
         sections.setdefault(section, []).append(f'{key} = "{name}"')
     return "".join(f"[{name}]\n" + "\n".join(lines) + "\n" for name, lines in sections.items())
 
@@ -167,8 +210,11 @@ def cycle_csv(draw) -> str:
         speed = peak * math.sin(math.pi * k / max(n - 1, 1))
         row = [f"{k * step:g}", f"{speed:.3f}"] + (["0"] if len(header) == 3 else [])
         rows.append(row)
-    flaw = draw(st.sampled_from(["none"] * 6 + ["cell", "ragged", "header", "order",
-                                              "extra_column", "comment"]))
+    flaw = draw(
+        st.sampled_from(
+            ["none"] * 6 + ["cell", "ragged", "header", "order", "extra_column", "comment"]
+        )
+    )
     if flaw == "cell":
         i, j = draw(st.integers(0, n - 1)), draw(st.integers(0, len(header) - 1))
         rows[i][j] = draw(st.sampled_from(["", "nan", "-inf", "-3", "1e300", "x", "200"]))
@@ -176,7 +222,8 @@ def cycle_csv(draw) -> str:
         rows[draw(st.integers(0, n - 1))].append("1")
     elif flaw == "header":
         header[draw(st.integers(0, len(header) - 1))] = draw(
-            st.sampled_from(["", "time", "speed_mps", "speed_kmh", "grade_percent"]))
+            st.sampled_from(["", "time", "speed_mps", "speed_kmh", "grade_percent"])
+        )
     elif flaw == "order":
         rows.reverse()
     elif flaw == "extra_column":
@@ -190,37 +237,71 @@ def cycle_csv(draw) -> str:
 
 @st.composite
 def sweep_config(draw, folder) -> str:
-    good_cycle = st.sampled_from([{"name": "UDDS", "head_s": 12}, {"name": "HWFET", "head_s": 10},
-                                  "trip.csv", {"name": "trip.csv", "resample_s": 1}])
-    bad_cycle = st.one_of(st.sampled_from([{"name": "UDDS", "head_s": -5}, "missing.csv",
-                                           {"name": "UDDS", "head_s": 0.5}, ""]), scalars)
+    good_cycle = st.sampled_from(
+        [
+            {"name": "UDDS", "head_s": 12},
+            {"name": "HWFET", "head_s": 10},
+            "trip.csv",
+            {"name": "trip.csv", "resample_s": 1},
+        ]
+    )
+    bad_cycle = st.one_of(
+        st.sampled_from(
+            [{"name": "UDDS", "head_s": -5}, "missing.csv", {"name": "UDDS", "head_s": 0.5}, ""]
+        ),
+        scalars,
+    )
     (folder / "trip.csv").write_text(draw(cycle_csv()))
-    cycles = draw(mostly(st.lists(good_cycle, min_size=1, max_size=2, unique_by=str),
-                         st.lists(st.one_of(good_cycle, bad_cycle), max_size=2)))
-    strategies = draw(mostly(st.lists(st.sampled_from(["ecms", "dp"]), min_size=1, max_size=2,
-                                      unique=True),
-                             st.lists(st.sampled_from(["ecms", "nonsense", 5, "dp"]),
-                                      max_size=2)))
-    lines = ["[study]", f"cycles = {toml_value(cycles)}",
-             f"strategies = {toml_value(strategies)}",
-             f"include_base = {toml_value(draw(st.booleans()))}"]
+    cycles = draw(
+        mostly(
+            st.lists(good_cycle, min_size=1, max_size=2, unique_by=str),
+            st.lists(st.one_of(good_cycle, bad_cycle), max_size=2),
+        )
+    )
+    strategies = draw(
+        mostly(
+            st.lists(st.sampled_from(["ecms", "dp"]), min_size=1, max_size=2, unique=True),
+            st.lists(st.sampled_from(["ecms", "nonsense", 5, "dp"]), max_size=2),
+        )
+    )
+    lines = [
+        "[study]",
+        f"cycles = {toml_value(cycles)}",
+        f"strategies = {toml_value(strategies)}",
+        f"include_base = {toml_value(draw(st.booleans()))}",
+    ]
     if draw(st.booleans()):
         lines.append(f"soc_initial = {toml_value(draw(mostly(st.floats(0.3, 0.9), scalars)))}")
     if "ecms" in strategies:
-        lines += ["[strategy.ecms]", "equivalence_factor = " + toml_value(
-            draw(mostly(st.just(3.0), scalars)))]
+        lines += [
+            "[strategy.ecms]",
+            "equivalence_factor = " + toml_value(draw(mostly(st.just(3.0), scalars))),
+        ]
     if "dp" in strategies:
-        lines += ["[strategy.dp]", "soc_grid = " + toml_value(
-            draw(mostly(st.sampled_from([11, 21]), st.one_of(st.integers(-2, 3), scalars))))]
+        lines += [
+            "[strategy.dp]",
+            "soc_grid = "
+            + toml_value(
+                draw(mostly(st.sampled_from([11, 21]), st.one_of(st.integers(-2, 3), scalars)))
+            ),
+        ]
     good_value = st.sampled_from([0.35, 0.37, 0.30, 0.9])
     for _ in range(draw(st.integers(0, 2))):
         kind = draw(mostly(st.sampled_from(["grid", "list", "lhs"]), st.just("bogus")))
         lines.append("[[designs]]")
         lines.append(f'kind = "{kind}"')
-        key = draw(mostly(st.sampled_from(["k1", "k3"]),
-                          st.sampled_from(["vehicle.mass_kg", "nope", "engine.fmep_bar"])))
-        values = draw(mostly(st.lists(good_value, min_size=1, max_size=2, unique=True),
-                             st.lists(st.one_of(good_value, scalars), max_size=2)))
+        key = draw(
+            mostly(
+                st.sampled_from(["k1", "k3"]),
+                st.sampled_from(["vehicle.mass_kg", "nope", "engine.fmep_bar"]),
+            )
+        )
+        values = draw(
+            mostly(
+                st.lists(good_value, min_size=1, max_size=2, unique=True),
+                st.lists(st.one_of(good_value, scalars), max_size=2),
+            )
+        )
         if kind == "grid":
             lines.append(f"values = {{ {key} = {toml_value(values)} }}")
         elif kind == "list":
@@ -228,12 +309,16 @@ def sweep_config(draw, folder) -> str:
         elif kind == "lhs":
             n = draw(mostly(st.integers(1, 2), st.one_of(st.integers(-1, 0), scalars)))
             bounds = draw(mostly(st.just([0.34, 0.38]), st.just(values)))
-            lines += [f"n = {toml_value(n)}", "seed = 1",
-                      f"bounds = {{ {key} = {toml_value(bounds)} }}"]
+            lines += [
+                f"n = {toml_value(n)}",
+                "seed = 1",
+                f"bounds = {{ {key} = {toml_value(bounds)} }}",
+            ]
     return "\n".join(lines) + "\n"
 
 
 # --- the tests --------------------------------------------------------------------------------
+
 
 @fuzz_settings(40)
 @given(data=st.data())
@@ -244,8 +329,11 @@ def test_generated_design_files_keep_the_contract(tmp_path, capsys, data):
 
 
 @fuzz_settings(40)
-@given(text=cycle_csv(), strategy=st.sampled_from(["ecms", "dp"]),
-       resample=st.sampled_from([None, None, None, None, 1.0, 0.0, 100.0]))
+@given(
+    text=cycle_csv(),
+    strategy=st.sampled_from(["ecms", "dp"]),
+    resample=st.sampled_from([None, None, None, None, 1.0, 0.0, 100.0]),
+)
 def test_generated_cycles_keep_the_contract(tmp_path, capsys, text, strategy, resample):
     path = fresh(tmp_path, "trip.csv")
     path.write_text(text, encoding="utf-8")

@@ -21,8 +21,9 @@ def _modules(root: Path) -> dict[str, tuple[Path, bool]]:
 
 def _is_type_checking(node: ast.If) -> bool:
     test = node.test
-    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or \
-        (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
 
 
 def _imports(tree: ast.AST):
@@ -109,8 +110,9 @@ def test_the_scan_finds_a_circle_it_is_shown(tmp_path):
     (package / "a.py").write_text("from psfhv_opt.sub import b\n")
     (package / "sub" / "__init__.py").write_text("")
     (package / "sub" / "b.py").write_text("def f():\n    from .. import a\n")
-    (package / "c.py").write_text("from typing import TYPE_CHECKING\n"
-                                  "if TYPE_CHECKING:\n    from psfhv_opt import a\n")
+    (package / "c.py").write_text(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from psfhv_opt import a\n"
+    )
     graph = import_graph(tmp_path)
     assert graph["psfhv_opt.a"] == {"psfhv_opt.sub.b"}
     assert graph["psfhv_opt.sub.b"] == {"psfhv_opt.a"}
@@ -128,18 +130,26 @@ def _loads_a_study(tree: ast.AST) -> bool:
     pointed at it (a study may still be *run*, as a subprocess)."""
     for node in ast.walk(tree):
         if isinstance(node, (ast.Import, ast.ImportFrom)):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) \
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
                 else [node.module or ""]
+            )
             if any(n == "studies" or n.startswith("studies.") for n in names):
                 return True
         if isinstance(node, ast.Call):
             func = node.func
             name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
             on_path = isinstance(func, ast.Attribute) and ast.unparse(func.value) == "sys.path"
-            if (on_path and name in ("insert", "append")) or \
-                    name in ("spec_from_file_location", "run_path"):
-                if any(isinstance(c, ast.Constant) and c.value == "studies"
-                       for arg in node.args for c in ast.walk(arg)):
+            if (on_path and name in ("insert", "append")) or name in (
+                "spec_from_file_location",
+                "run_path",
+            ):
+                if any(
+                    isinstance(c, ast.Constant) and c.value == "studies"
+                    for arg in node.args
+                    for c in ast.walk(arg)
+                ):
                     return True
     return False
 
@@ -151,6 +161,9 @@ def test_the_scan_sees_a_study_import():
 
 
 def test_the_tests_do_not_import_studies():
-    loading = sorted(path.name for path in (ROOT / "tests").rglob("*.py")
-                     if _loads_a_study(ast.parse(path.read_text())))
+    loading = sorted(
+        path.name
+        for path in (ROOT / "tests").rglob("*.py")
+        if _loads_a_study(ast.parse(path.read_text()))
+    )
     assert not loading, f"test files that load a study module (run it as a script): {loading}"

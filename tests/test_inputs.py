@@ -28,8 +28,9 @@ def one_line_error(capsys, *needles):
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "psfhv_opt.cli", *args], capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "psfhv_opt.cli", *args], capture_output=True, text=True, timeout=300
+    )
 
 
 @pytest.fixture
@@ -72,6 +73,7 @@ def no_runs(monkeypatch):
 
 # --- existing files and unwritable paths ----------------------------------------------------
 
+
 def test_run_plot_to_an_existing_file(tmp_path, capsys, no_runs):
     existing = tmp_path / "figures"
     existing.write_text("not a directory")
@@ -87,12 +89,15 @@ def test_sweep_out_to_an_existing_file(tmp_path, capsys):
     one_line_error(capsys, "--out", "exists and is not a directory")
 
 
-@pytest.mark.parametrize("command", [
-    ["run", "--plot", "{dir}"],
-    ["run", "--save", "{dir}/out.parquet"],
-    ["info", "--write-design", "{dir}/design.toml"],
-    ["sweep", "--config", str(ROOT / "studies" / "sweep_quick.toml"), "--out", "{dir}"],
-])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["run", "--plot", "{dir}"],
+        ["run", "--save", "{dir}/out.parquet"],
+        ["info", "--write-design", "{dir}/design.toml"],
+        ["sweep", "--config", str(ROOT / "studies" / "sweep_quick.toml"), "--out", "{dir}"],
+    ],
+)
 def test_read_only_outputs_are_one_line(read_only_dir, capsys, no_runs, command):
     args = [a.replace("{dir}", str(read_only_dir)) for a in command]
     assert main(args) == 2
@@ -101,11 +106,15 @@ def test_read_only_outputs_are_one_line(read_only_dir, capsys, no_runs, command)
 
 # --- design files ---------------------------------------------------------------------------
 
-@pytest.mark.parametrize("content, needle", [
-    ("[engine]\nfmep_bar = 5\n", "engine.fmep_bar = 5: must be a list of 3 numbers"),
-    ("design = 5\n", "design = 5: must be a table"),
-    ("[engine]\nfuel_map_csv = 5\n", "engine.fuel_map_csv = 5: must be a string"),
-])
+
+@pytest.mark.parametrize(
+    "content, needle",
+    [
+        ("[engine]\nfmep_bar = 5\n", "engine.fmep_bar = 5: must be a list of 3 numbers"),
+        ("design = 5\n", "design = 5: must be a table"),
+        ("[engine]\nfuel_map_csv = 5\n", "engine.fuel_map_csv = 5: must be a string"),
+    ],
+)
 def test_wrong_types_in_a_design_file_are_one_line(tmp_path, content, needle):
     path = tmp_path / "bad.toml"
     path.write_text(content)
@@ -125,8 +134,9 @@ def test_booleans_are_not_numbers(tmp_path, capsys):
 
 
 def test_numpy_scalars_are_numbers():
-    params = default_params().with_design(k1=np.float32(0.35), k_fd=np.float64(2.4),
-                                          dn_max_per_s=np.int64(3))
+    params = default_params().with_design(
+        k1=np.float32(0.35), k_fd=np.float64(2.4), dn_max_per_s=np.int64(3)
+    )
     assert params.design.k1 == float(np.float32(0.35)) and type(params.design.k1) is float
     assert type(params.design.k_fd) is float and type(params.design.dn_max_per_s) is int
 
@@ -175,11 +185,15 @@ def test_a_binary_design_file_is_named(tmp_path, capsys):
 
 # --- compare and run arguments --------------------------------------------------------------
 
-@pytest.mark.parametrize("args, needle", [
-    (["--soc-init", "1.5"], "--soc-init = 1.5: allowed range is [0, 1]"),
-    (["--soc-grid", "1"], "soc_grid = 1"),
-    (["--ratio-grid", "0"], "ratio_grid = 0"),
-])
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--soc-init", "1.5"], "--soc-init = 1.5: allowed range is [0, 1]"),
+        (["--soc-grid", "1"], "soc_grid = 1"),
+        (["--ratio-grid", "0"], "ratio_grid = 0"),
+    ],
+)
 def test_compare_refuses_bad_options_before_running(capsys, no_runs, args, needle):
     assert main(["compare", "--cycle", "UDDS", *args]) == 2
     one_line_error(capsys, needle)
@@ -201,17 +215,22 @@ def test_save_suffix_is_checked_before_the_run(tmp_path, capsys, no_runs):
 
 # --- engine maps ----------------------------------------------------------------------------
 
+
 def map_rows(params, rpm, nm):
     from psfhv_opt.components import engine
     from psfhv_opt.params import RPM_TO_RAD_S
 
-    return [(s, t, float(engine.fuel_rate_g_s(params.engine, params.fuel, s * RPM_TO_RAD_S, t)))
-            for s in rpm for t in nm]
+    return [
+        (s, t, float(engine.fuel_rate_g_s(params.engine, params.fuel, s * RPM_TO_RAD_S, t)))
+        for s in rpm
+        for t in nm
+    ]
 
 
 def write_map(path, rows):
-    path.write_text("speed_rpm,torque_nm,fuel_g_s\n"
-                    + "".join(f"{s},{t},{f}\n" for s, t, f in rows))
+    path.write_text(
+        "speed_rpm,torque_nm,fuel_g_s\n" + "".join(f"{s},{t},{f}\n" for s, t, f in rows)
+    )
     return path
 
 
@@ -245,6 +264,7 @@ def test_engine_map_with_a_duplicate_and_a_hole_names_the_first(tmp_path, capsys
 
 # --- issue 25: the third round of bad inputs ------------------------------------------------
 
+
 def write_design_with(tmp_path, section, key, csv_name, text):
     (tmp_path / csv_name).write_text(text)
     design = tmp_path / "design.toml"
@@ -252,58 +272,82 @@ def write_design_with(tmp_path, section, key, csv_name, text):
     return design
 
 
-@pytest.mark.parametrize("body, needle", [
-    ("0,0\n30000,nan\n60000,900\n", "spin_loss_w is not a finite number on data row 2"),
-    ("0,0\n30000,inf\n60000,900\n", "spin_loss_w is not a finite number on data row 2"),
-    ("0,0\n30000,\n60000,900\n", "data row 2 (a blank cell)"),
-    ("0,0\nfast,200\n60000,900\n", "speed_rpm is not a finite number on data row 2 ('fast')"),
-    ("0,0\n60000,200\n30000,900\n", "speed_rpm must increase strictly; data row 3"),
-    ("0,0\n30000,-5\n60000,900\n", "spin_loss_w must be >= 0; data row 2"),
-    ("0,0\n", "needs at least two rows"),
-    ("0,0,1\n30000,200\n", "not a readable CSV"),
-])
+@pytest.mark.parametrize(
+    "body, needle",
+    [
+        ("0,0\n30000,nan\n60000,900\n", "spin_loss_w is not a finite number on data row 2"),
+        ("0,0\n30000,inf\n60000,900\n", "spin_loss_w is not a finite number on data row 2"),
+        ("0,0\n30000,\n60000,900\n", "data row 2 (a blank cell)"),
+        ("0,0\nfast,200\n60000,900\n", "speed_rpm is not a finite number on data row 2 ('fast')"),
+        ("0,0\n60000,200\n30000,900\n", "speed_rpm must increase strictly; data row 3"),
+        ("0,0\n30000,-5\n60000,900\n", "spin_loss_w must be >= 0; data row 2"),
+        ("0,0\n", "needs at least two rows"),
+        ("0,0,1\n30000,200\n", "not a readable CSV"),
+    ],
+)
 def test_a_bad_spin_loss_curve_is_one_line_naming_the_file(tmp_path, capsys, body, needle):
     """Defect 5: the spin-loss curve is checked like the engine map, when the design loads."""
-    design = write_design_with(tmp_path, "flywheel", "spin_loss_csv", "spin.csv",
-                               "speed_rpm,spin_loss_w\n" + body)
+    design = write_design_with(
+        tmp_path, "flywheel", "spin_loss_csv", "spin.csv", "speed_rpm,spin_loss_w\n" + body
+    )
     assert main(["info", "--design", str(design)]) == 2
     one_line_error(capsys, "spin-loss curve", "spin.csv", needle)
 
 
-@pytest.mark.parametrize("lhv, needle", [
-    ("abc", "lhv_j_per_kg is not a finite number on data row 1 ('abc')"),
-    ("0", "lhv_j_per_kg = 0.0 on data row 1: allowed range is (0, 1.5e+08] J/kg"),
-    ("-4e7", "allowed range is (0, 1.5e+08]"),
-])
-def test_a_bad_lower_heating_value_in_a_map_names_the_key_and_file(tmp_path, capsys, params,
-                                                                   lhv, needle):
+@pytest.mark.parametrize(
+    "lhv, needle",
+    [
+        ("abc", "lhv_j_per_kg is not a finite number on data row 1 ('abc')"),
+        ("0", "lhv_j_per_kg = 0.0 on data row 1: allowed range is (0, 1.5e+08] J/kg"),
+        ("-4e7", "allowed range is (0, 1.5e+08]"),
+    ],
+)
+def test_a_bad_lower_heating_value_in_a_map_names_the_key_and_file(
+    tmp_path, capsys, params, lhv, needle
+):
     """Defects 9 and 11: a text or zero lhv_j_per_kg in a BSFC map names key and file."""
     rows = "".join(f"{s},{t},250,{lhv}\n" for s in (1000, 3000, 6500) for t in (20, 100, 200))
-    design = write_design_with(tmp_path, "engine", "fuel_map_csv", "map.csv",
-                               "speed_rpm,torque_nm,bsfc_g_kwh,lhv_j_per_kg\n" + rows)
+    design = write_design_with(
+        tmp_path,
+        "engine",
+        "fuel_map_csv",
+        "map.csv",
+        "speed_rpm,torque_nm,bsfc_g_kwh,lhv_j_per_kg\n" + rows,
+    )
     assert main(["info", "--design", str(design)]) == 2
     one_line_error(capsys, "fuel map", "map.csv", needle)
 
 
 def test_a_map_with_two_fuels_is_refused(tmp_path, capsys):
-    rows = "".join(f"{s},{t},250,{42e6 if s < 6000 else 43e6}\n"
-                   for s in (1000, 3000, 6500) for t in (20, 100, 200))
-    design = write_design_with(tmp_path, "engine", "fuel_map_csv", "map.csv",
-                               "speed_rpm,torque_nm,bsfc_g_kwh,lhv_j_per_kg\n" + rows)
+    rows = "".join(
+        f"{s},{t},250,{42e6 if s < 6000 else 43e6}\n"
+        for s in (1000, 3000, 6500)
+        for t in (20, 100, 200)
+    )
+    design = write_design_with(
+        tmp_path,
+        "engine",
+        "fuel_map_csv",
+        "map.csv",
+        "speed_rpm,torque_nm,bsfc_g_kwh,lhv_j_per_kg\n" + rows,
+    )
     assert main(["info", "--design", str(design)]) == 2
     one_line_error(capsys, "lhv_j_per_kg differs between data rows 1 and 7")
 
 
-@pytest.mark.parametrize("text, needle", [
-    ("time_s,speed_mps\n0,0\n1,1,7\n2,0\n", "line 3 has 3 fields, the header 2"),
-    ("time_s,speed_mps\n0,0\n1\n2,0\n", "line 3 has 1 fields, the header 2"),
-    ("# log\ntime_s,speed_mps\n0,0\n1,1\n2,0,9\n", "line 5 has 3 fields"),
-    ("time_s,speed_mps,speed_kmh\n0,0,0\n1,1,3.6\n", "both 'speed_mps' and 'speed_kmh'"),
-    ("time_s,speed_mps\n0,0\n1,-30\n2,0\n", "speed must be >= 0; got -30 m/s at t = 1 s"),
-    ("time_s,speed_kmh\n0,0\n1,-3\n2,0\n", "speed must be >= 0; got -3 km/h"),
-    ("time_s,speed_mps\n0,0\n1e300,1\n", "time_s[1] = 1e+300 s is beyond"),
-    ("time_s,speed_mps\n0,0\n1000,1\n2000,0\n", "a step of 1000 s"),
-])
+@pytest.mark.parametrize(
+    "text, needle",
+    [
+        ("time_s,speed_mps\n0,0\n1,1,7\n2,0\n", "line 3 has 3 fields, the header 2"),
+        ("time_s,speed_mps\n0,0\n1\n2,0\n", "line 3 has 1 fields, the header 2"),
+        ("# log\ntime_s,speed_mps\n0,0\n1,1\n2,0,9\n", "line 5 has 3 fields"),
+        ("time_s,speed_mps,speed_kmh\n0,0,0\n1,1,3.6\n", "both 'speed_mps' and 'speed_kmh'"),
+        ("time_s,speed_mps\n0,0\n1,-30\n2,0\n", "speed must be >= 0; got -30 m/s at t = 1 s"),
+        ("time_s,speed_kmh\n0,0\n1,-3\n2,0\n", "speed must be >= 0; got -3 km/h"),
+        ("time_s,speed_mps\n0,0\n1e300,1\n", "time_s[1] = 1e+300 s is beyond"),
+        ("time_s,speed_mps\n0,0\n1000,1\n2000,0\n", "a step of 1000 s"),
+    ],
+)
 def test_cycle_csv_mistakes_are_named(tmp_path, capsys, no_runs, text, needle):
     """Defects 9 and 11: ragged rows, two speed columns, a negative sample (not the unit
     hint), time stamps of 1e300 s or in milliseconds."""
@@ -326,8 +370,12 @@ def test_an_engine_speed_at_the_neutral_point_is_not_a_number_of_rpm(params):
 
     n_en = params.design.k3 / params.design.k2
     # what the lever gives at N = N_en to within rounding (1 / (N - N_en) ~ 1e16)
-    out = {"engine_on": np.array([True]), "n_ratio": np.array([n_en]),
-           "omega_e_rad_s": np.array([-6.8e11]), "feasible": np.array([False])}
+    out = {
+        "engine_on": np.array([True]),
+        "n_ratio": np.array([n_en]),
+        "omega_e_rad_s": np.array([-6.8e11]),
+        "feasible": np.array([False]),
+    }
     reason = infeasibility_reason(params, out, index=0)
     assert "engine-neutral point N_en = k3/k2 = 0.500" in reason and "rpm" not in reason
     out["n_ratio"] = np.array([0.7])
@@ -342,22 +390,29 @@ def test_the_summary_beside_save_is_checked_before_the_run(tmp_path, capsys, no_
     one_line_error(capsys, "--save (its summary .json)", "trip.json", "is a directory")
 
 
-@pytest.mark.parametrize("argv, name", [
-    (["run", "--strategy", "ecms"], "ecms_UDDS_engine_map.png"),
-    (["compare"], "compare_UDDS.png"),
-    (["performance"], "torque_map.png"),
-    (["compare-vehicles"], "compare_vehicles_losses.png"),
-    (["sensitivity"], "sensitivity_tornado.png"),
-])
-def test_a_plot_name_that_is_a_directory_is_refused_first(tmp_path, capsys, no_runs,
-                                                         monkeypatch, argv, name):
+@pytest.mark.parametrize(
+    "argv, name",
+    [
+        (["run", "--strategy", "ecms"], "ecms_UDDS_engine_map.png"),
+        (["compare"], "compare_UDDS.png"),
+        (["performance"], "torque_map.png"),
+        (["compare-vehicles"], "compare_vehicles_losses.png"),
+        (["sensitivity"], "sensitivity_tornado.png"),
+    ],
+)
+def test_a_plot_name_that_is_a_directory_is_refused_first(
+    tmp_path, capsys, no_runs, monkeypatch, argv, name
+):
     """Defect 8: the figure names are checked before any work."""
+
     def refuse(*args, **kwargs):
         raise AssertionError("work started before the plot names were checked")
 
-    for target in ("psfhv_opt.performance.acceleration_sweep",
-                   "psfhv_opt.vehicles.compare.compare_vehicles",
-                   "psfhv_opt.codesign.sensitivity.sensitivities"):
+    for target in (
+        "psfhv_opt.performance.acceleration_sweep",
+        "psfhv_opt.vehicles.compare.compare_vehicles",
+        "psfhv_opt.codesign.sensitivity.sensitivities",
+    ):
         monkeypatch.setattr(target, refuse)
     (tmp_path / name).mkdir()
     assert main(argv + ["--plot", str(tmp_path), "--quiet"]) == 2
@@ -366,8 +421,9 @@ def test_a_plot_name_that_is_a_directory_is_refused_first(tmp_path, capsys, no_r
 
 def test_sensitivity_refuses_a_cycle_given_twice(capsys, monkeypatch):
     """Defect 11: as study configs do (case and aliases count)."""
-    monkeypatch.setattr("psfhv_opt.codesign.sensitivity.sensitivities",
-                        lambda *a, **k: pytest.fail("it ran"))
+    monkeypatch.setattr(
+        "psfhv_opt.codesign.sensitivity.sensitivities", lambda *a, **k: pytest.fail("it ran")
+    )
     assert main(["sensitivity", "--cycle", "UDDS", "--cycle", "udds", "--quiet"]) == 2
     one_line_error(capsys, "--cycle 'UDDS' is given twice")
     assert main(["sensitivity", "--cycle", "wltc", "--cycle", "WLTC3b", "--quiet"]) == 2

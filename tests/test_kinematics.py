@@ -54,8 +54,9 @@ def test_lossless_power_balance_of_the_lever():
     tau = RNG.uniform(-300, 300, 200)
     f1, f2, f3 = kinematics.lever_coefficients(k1, k2, k3, N)
     omega_c3 = (f1 * omega_c2 + f2 * omega_e) / f3
-    np.testing.assert_allclose(f3 * tau * omega_c3, f1 * tau * omega_c2 + f2 * tau * omega_e,
-                               rtol=1e-12, atol=1e-6)
+    np.testing.assert_allclose(
+        f3 * tau * omega_c3, f1 * tau * omega_c2 + f2 * tau * omega_e, rtol=1e-12, atol=1e-6
+    )
 
 
 def test_mode_points_zero_the_coefficients():
@@ -71,9 +72,14 @@ def test_lever_order_at_and_on_either_side_of_each_mode_point():
     k1, k2, k3 = 0.37, 0.66, 0.33
     n_en, n_fn = kinematics.mode_points(k1, k2, k3)
     eps = 1e-3
-    cases = {n_en - eps: LeverOrder.NOT_USEFUL, n_en: LeverOrder.ENGINE_NEUTRAL,
-             n_en + eps: LeverOrder.SPLIT, n_fn - eps: LeverOrder.SPLIT,
-             n_fn: LeverOrder.FLYWHEEL_NEUTRAL, n_fn + eps: LeverOrder.RECHARGE}
+    cases = {
+        n_en - eps: LeverOrder.NOT_USEFUL,
+        n_en: LeverOrder.ENGINE_NEUTRAL,
+        n_en + eps: LeverOrder.SPLIT,
+        n_fn - eps: LeverOrder.SPLIT,
+        n_fn: LeverOrder.FLYWHEEL_NEUTRAL,
+        n_fn + eps: LeverOrder.RECHARGE,
+    }
     for N, expected in cases.items():
         assert kinematics.lever_order(k1, k2, k3, N) == expected, N
     orders = kinematics.lever_order(k1, k2, k3, np.array(list(cases)))
@@ -89,9 +95,11 @@ def test_lambda_is_the_shift_term_of_the_differentiated_kinematics():
     omega_c2, omega_e = 700.0, 250.0
     domega_c2, domega_e = -20.0, 35.0
     h = 1e-6
+
     def omega_c3(t):
         f1, f2, f3 = kinematics.lever_coefficients(k1, k2, k3, N + dN * t)
         return (f1 * (omega_c2 + domega_c2 * t) + f2 * (omega_e + domega_e * t)) / f3
+
     domega_c3 = (omega_c3(h) - omega_c3(-h)) / (2 * h)
     f1, f2, f3 = kinematics.lever_coefficients(k1, k2, k3, N)
     lam = kinematics.lambda_coefficient(k1, k2, omega_c2, omega_e)
@@ -108,9 +116,17 @@ def test_eq12_closed_form_satisfies_every_row(reduction):
         lam = kinematics.lambda_coefficient(k1, k2, RNG.uniform(0, 1000), RNG.uniform(100, 600))
         torque_e, torque_load, dN = RNG.uniform(0, 200), RNG.uniform(-100, 400), RNG.uniform(-2, 2)
         dw_c2, dw_e, dw_c3, tau = kinematics.solve_eq12(
-            f1, f2, f3, **inertia, torque_e_nm=torque_e, torque_load_nm=torque_load,
-            lambda_rad_s=lam, dn_per_s=dN, engine_off=reduction == "engine_off",
-            flywheel_off=reduction == "flywheel_off")
+            f1,
+            f2,
+            f3,
+            **inertia,
+            torque_e_nm=torque_e,
+            torque_load_nm=torque_load,
+            lambda_rad_s=lam,
+            dn_per_s=dN,
+            engine_off=reduction == "engine_off",
+            flywheel_off=reduction == "flywheel_off",
+        )
         matrix = kinematics.eq12_matrix(f1, f2, f3, 1.91, 0.18, 33.8)
         rhs = np.array([0.0, torque_e, -torque_load, lam * dN])
         x = np.array([dw_c2, dw_e, dw_c3, tau])
@@ -128,7 +144,7 @@ def test_eq12_determinant_is_never_zero():
     for N in np.linspace(0.5, 2.5, 21):
         f1, f2, f3 = kinematics.lever_coefficients(0.37, 0.66, 0.33, N)
         det = np.linalg.det(kinematics.eq12_matrix(f1, f2, f3, 1.91, 0.18, 33.8))
-        expected = -(f1 ** 2 * 0.18 * 33.8 + f2 ** 2 * 1.91 * 33.8 + f3 ** 2 * 1.91 * 0.18)
+        expected = -(f1**2 * 0.18 * 33.8 + f2**2 * 1.91 * 33.8 + f3**2 * 1.91 * 0.18)
         assert det == pytest.approx(expected, rel=1e-9)
         assert det < 0
 
@@ -139,8 +155,9 @@ def test_engine_off_ratio_holds_the_engine_at_rest():
     omega_c2 = np.array([800.0, 800.0, 600.0])
     N = kinematics.cvt_ratio_for_engine_off(k1, k2, k3, omega_c3, omega_c2)
     assert N[0] == pytest.approx(kinematics.mode_points(k1, k2, k3)[1])
-    np.testing.assert_allclose(kinematics.engine_speed(k1, k2, k3, N, omega_c3, omega_c2), 0.0,
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        kinematics.engine_speed(k1, k2, k3, N, omega_c3, omega_c2), 0.0, atol=1e-9
+    )
 
 
 def test_design_feasibility_rule_and_reasons():

@@ -28,7 +28,8 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
     monkeypatch.setenv("PSFHV_QUICK", "1")
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = nbformat.read(path, as_version=4)
-    client = nbclient.NotebookClient(nb, timeout=900, kernel_name="python3",
-                                     resources={"metadata": {"path": str(path.parent)}})
+    client = nbclient.NotebookClient(
+        nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}
+    )
     client.execute()  # raises CellExecutionError, with the failing cell, on any error
     assert any(cell.get("outputs") for cell in nb.cells if cell.cell_type == "code")

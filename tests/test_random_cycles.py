@@ -30,10 +30,13 @@ def test_legs_respect_the_ranges_and_start_and_end_at_rest(seed):
 def test_ranges_can_be_narrowed_and_bad_input_is_one_line():
     cycle = stop_and_go(3, legs=2, ranges={"peak_kmh": (40.0, 40.0), "cruise_s": (10.0, 10.0)})
     assert cycle.speed_mps.max() == pytest.approx(40.0 / 3.6)
-    for kwargs, match in (({"seed": -1}, "seed"), ({"seed": 1, "legs": 0}, "legs"),
-                          ({"seed": 1, "ranges": {"peak": (1, 2)}}, "allowed keys"),
-                          ({"seed": 1, "ranges": {"accel_mps2": (0.0, 1.0)}}, "low end"),
-                          ({"seed": 1, "ranges": {"cruise_s": (5.0, 1.0)}}, "low <= high")):
+    for kwargs, match in (
+        ({"seed": -1}, "seed"),
+        ({"seed": 1, "legs": 0}, "legs"),
+        ({"seed": 1, "ranges": {"peak": (1, 2)}}, "allowed keys"),
+        ({"seed": 1, "ranges": {"accel_mps2": (0.0, 1.0)}}, "low end"),
+        ({"seed": 1, "ranges": {"cruise_s": (5.0, 1.0)}}, "low <= high"),
+    ):
         with pytest.raises(ValueError, match=match):
             stop_and_go(**kwargs)
 
@@ -70,18 +73,25 @@ def test_creeping_cycles_together_have_every_feature_and_repeat_by_seed():
     braked_to_creep = 0
     for c in cycles:
         v = c.speed_mps * 3.6
-        braked_to_creep += any(v[k] > 8.0 and 0.0 < v[k + j] < 3.0 for k in range(v.size - 30)
-                               for j in range(1, 30) if np.all(np.diff(v[k:k + j + 1]) <= 0))
+        braked_to_creep += any(
+            v[k] > 8.0 and 0.0 < v[k + j] < 3.0
+            for k in range(v.size - 30)
+            for j in range(1, 30)
+            if np.all(np.diff(v[k : k + j + 1]) <= 0)
+        )
     assert inner_stops >= 10 and braked_to_creep >= 5
     grades = np.concatenate([c.grade_percent for c in cycles])
     assert grades.min() < -2.0 and grades.max() > 2.0
 
 
 def test_creeping_bad_input_is_one_line():
-    for kwargs, match in (({"seed": -2}, "seed"), ({"seed": 1, "duration_s": 5.0}, "duration_s"),
-                          ({"seed": 1, "ranges": {"creep": (1, 2)}}, "allowed keys"),
-                          ({"seed": 1, "ranges": {"creep_kmh": (0.5, 3.5)}}, r"\(0, 3\)"),
-                          ({"seed": 1, "ranges": {"grade_percent": (-40.0, 1.0)}}, "-30"),
-                          ({"seed": 1, "ranges": {"stop_s": (4.0, 1.0)}}, "low <= high")):
+    for kwargs, match in (
+        ({"seed": -2}, "seed"),
+        ({"seed": 1, "duration_s": 5.0}, "duration_s"),
+        ({"seed": 1, "ranges": {"creep": (1, 2)}}, "allowed keys"),
+        ({"seed": 1, "ranges": {"creep_kmh": (0.5, 3.5)}}, r"\(0, 3\)"),
+        ({"seed": 1, "ranges": {"grade_percent": (-40.0, 1.0)}}, "-30"),
+        ({"seed": 1, "ranges": {"stop_s": (4.0, 1.0)}}, "low <= high"),
+    ):
         with pytest.raises(ValueError, match=match):
             creeping(**kwargs)

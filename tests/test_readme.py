@@ -41,8 +41,14 @@ def test_readme_results_study_quick_mode(run_quick_study):
 
     out = run_quick_study("readme_results", timeout_s=900)
     table = pd.read_csv(out / "table.csv")
-    assert set(table["strategy"]) == {"ecms", "adaptive-ecms", "launch-reserve-ecms",
-                                      "ecms-oracle", "dp", "nlp"}
+    assert set(table["strategy"]) == {
+        "ecms",
+        "adaptive-ecms",
+        "launch-reserve-ecms",
+        "ecms-oracle",
+        "dp",
+        "nlp",
+    }
     assert set(table["cycle"]) == {"UDDS", "HWFET"}
     dp = table[table.strategy == "dp"]
     assert (dp["gap_to_dp_pct"] == 0).all()

@@ -57,8 +57,9 @@ def _table3_row(name: str) -> dict:
 
     cycle, loss_model = name.split("/", 1)
     base = default_params()
-    params = dataclasses.replace(base, transmission=dataclasses.replace(
-        base.transmission, loss_model=loss_model))
+    params = dataclasses.replace(
+        base, transmission=dataclasses.replace(base.transmission, loss_model=loss_model)
+    )
     result = ecms.solve(params, load_cycle(cycle), TABLE3_SOC[cycle])
     return {**_row(result), "equivalence_factor": result.diagnostics["equivalence_factor"]}
 
@@ -73,8 +74,12 @@ def _readme_names() -> tuple[str, ...]:
 #: ``pytest -n`` spreads them over the cores): the row names and the function of one row.
 ROW_CASES = {
     "readme": (_readme_names, _readme_row),
-    "table3": (lambda: tuple(f"{cycle}/{model}" for model in ("throughput", "lumped")
-                             for cycle in TABLE3_SOC), _table3_row),
+    "table3": (
+        lambda: tuple(
+            f"{cycle}/{model}" for model in ("throughput", "lumped") for cycle in TABLE3_SOC
+        ),
+        _table3_row,
+    ),
 }
 
 
@@ -88,8 +93,14 @@ def _sweep_quick_rows() -> dict:
     rows = {}
     for r in table.itertuples():
         name = f"k1={r.k1:g},k3={r.k3:g},k_fd={r.k_fd:g}/{r.strategy}"
-        rows[name] = {k: (None if isinstance(getattr(r, k), float) and math.isnan(getattr(r, k))
-                          else getattr(r, k)) for k in KEYS}
+        rows[name] = {
+            k: (
+                None
+                if isinstance(getattr(r, k), float) and math.isnan(getattr(r, k))
+                else getattr(r, k)
+            )
+            for k in KEYS
+        }
     return rows
 
 
@@ -98,8 +109,11 @@ def _case_rows(case: str):
     return lambda: {name: one_row(name) for name in names()}
 
 
-CASES = {"readme": _case_rows("readme"), "table3": _case_rows("table3"),
-         "sweep_quick": _sweep_quick_rows}
+CASES = {
+    "readme": _case_rows("readme"),
+    "table3": _case_rows("table3"),
+    "sweep_quick": _sweep_quick_rows,
+}
 
 
 def _plain(value):
@@ -124,27 +138,53 @@ def _assert_same(case: str, got: dict, want: dict) -> None:
             actual = got[name][key]
             where = f"{case} {name} {key}"
             if isinstance(expected, float):
-                assert actual is not None and math.isclose(actual, expected, rel_tol=rtol(name),
-                                                           abs_tol=1e-12), \
-                    f"{where}: {actual!r} != reference {expected!r}"
+                assert actual is not None and math.isclose(
+                    actual, expected, rel_tol=rtol(name), abs_tol=1e-12
+                ), f"{where}: {actual!r} != reference {expected!r}"
             else:
                 assert actual == expected, f"{where}: {actual!r} != reference {expected!r}"
 
 
 def test_the_tolerances_tell_a_change_from_round_off():
-    want = {"UDDS/dp": {"fuel_g": 579.0, "status": "ok"},
-            "UDDS/nlp": {"fuel_g": 578.0, "status": "ok"}}
-    _assert_same("x", {"UDDS/dp": {"fuel_g": 579.0 * (1 + 5e-7), "status": "ok"},
-                       "UDDS/nlp": {"fuel_g": 578.0 * (1 + 5e-5), "status": "ok"}}, want)
+    want = {
+        "UDDS/dp": {"fuel_g": 579.0, "status": "ok"},
+        "UDDS/nlp": {"fuel_g": 578.0, "status": "ok"},
+    }
+    _assert_same(
+        "x",
+        {
+            "UDDS/dp": {"fuel_g": 579.0 * (1 + 5e-7), "status": "ok"},
+            "UDDS/nlp": {"fuel_g": 578.0 * (1 + 5e-5), "status": "ok"},
+        },
+        want,
+    )
     with pytest.raises(AssertionError, match="UDDS/dp fuel_g"):
-        _assert_same("x", {"UDDS/dp": {"fuel_g": 579.0 * (1 + 2e-6), "status": "ok"},
-                           "UDDS/nlp": {"fuel_g": 578.0, "status": "ok"}}, want)
+        _assert_same(
+            "x",
+            {
+                "UDDS/dp": {"fuel_g": 579.0 * (1 + 2e-6), "status": "ok"},
+                "UDDS/nlp": {"fuel_g": 578.0, "status": "ok"},
+            },
+            want,
+        )
     with pytest.raises(AssertionError, match="UDDS/nlp fuel_g"):
-        _assert_same("x", {"UDDS/dp": {"fuel_g": 579.0, "status": "ok"},
-                           "UDDS/nlp": {"fuel_g": 578.0 * (1 + 2e-4), "status": "ok"}}, want)
+        _assert_same(
+            "x",
+            {
+                "UDDS/dp": {"fuel_g": 579.0, "status": "ok"},
+                "UDDS/nlp": {"fuel_g": 578.0 * (1 + 2e-4), "status": "ok"},
+            },
+            want,
+        )
     with pytest.raises(AssertionError, match="status"):
-        _assert_same("x", {"UDDS/dp": {"fuel_g": 579.0, "status": "failed"},
-                           "UDDS/nlp": {"fuel_g": 578.0, "status": "ok"}}, want)
+        _assert_same(
+            "x",
+            {
+                "UDDS/dp": {"fuel_g": 579.0, "status": "failed"},
+                "UDDS/nlp": {"fuel_g": 578.0, "status": "ok"},
+            },
+            want,
+        )
 
 
 def test_every_pinned_row_is_a_case_row():
@@ -155,8 +195,9 @@ def test_every_pinned_row_is_a_case_row():
 
 
 @pytest.mark.integration
-@pytest.mark.parametrize("case,name", [(case, name) for case, (names, _) in ROW_CASES.items()
-                                       for name in names()])
+@pytest.mark.parametrize(
+    "case,name", [(case, name) for case, (names, _) in ROW_CASES.items() for name in names()]
+)
 def test_reproduces_reference_row(case, name):
     want = json.loads(REFERENCE.read_text())[case][name]
     got = {k: _plain(v) for k, v in ROW_CASES[case][1](name).items()}
@@ -172,8 +213,9 @@ def test_reproduces_reference_sweep_quick():
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--write", action="store_true", help="rewrite the reference file")
-    parser.add_argument("--case", choices=sorted(CASES), action="append",
-                        help="only these cases (default: all)")
+    parser.add_argument(
+        "--case", choices=sorted(CASES), action="append", help="only these cases (default: all)"
+    )
     args = parser.parse_args(argv)
     cases = args.case or sorted(CASES)
     reference = json.loads(REFERENCE.read_text()) if REFERENCE.is_file() else {}

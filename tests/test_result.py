@@ -16,11 +16,19 @@ from psfhv_opt.strategies import ecms
 def replayed(params, udds):
     """An ECMS pass's decisions on the first 300 s of UDDS, replayed."""
     cycle = udds.head(300)
-    chosen = ecms.run_pass(params, pt.cycle_demand(params, cycle), 0.6, 3.0,
-                           ecms.ratio_grid(params, 41))
+    chosen = ecms.run_pass(
+        params, pt.cycle_demand(params, cycle), 0.6, 3.0, ecms.ratio_grid(params, 41)
+    )
     engine_on, n_ratio, regen = chosen.decisions()
-    return simulate(params, cycle, 0.6, engine_on, np.nan_to_num(n_ratio, nan=1.0), regen,
-                    strategy="replay-test")
+    return simulate(
+        params,
+        cycle,
+        0.6,
+        engine_on,
+        np.nan_to_num(n_ratio, nan=1.0),
+        regen,
+        strategy="replay-test",
+    )
 
 
 def test_summary_is_the_integral_of_the_time_series(replayed, params):
@@ -29,8 +37,9 @@ def test_summary_is_the_integral_of_the_time_series(replayed, params):
     dt = frame["dt_s"].to_numpy()
     assert summary["fuel_g"] == pytest.approx(float(np.sum(frame["fuel_rate_g_s"] * dt)))
     assert summary["distance_km"] == pytest.approx(float(np.sum(frame["speed_mps"] * dt)) / 1e3)
-    assert summary["fuel_l"] == pytest.approx(summary["fuel_g"] / 1e3
-                                              / params.fuel.density_kg_per_l)
+    assert summary["fuel_l"] == pytest.approx(
+        summary["fuel_g"] / 1e3 / params.fuel.density_kg_per_l
+    )
     assert summary["fuel_economy_km_per_l"] * summary["fuel_l_per_100km"] == pytest.approx(100.0)
     assert summary["soc_initial"] == 0.6
     assert summary["soc_final"] == frame["soc_end"].iloc[-1]
@@ -54,14 +63,22 @@ def test_save_and_load_round_trip(replayed, tmp_path, suffix):
     back = Result.load(path)
     assert back.summary["fuel_g"] == pytest.approx(replayed.summary["fuel_g"])
     assert back.summary["strategy"] == "replay-test"
-    np.testing.assert_allclose(back.timeseries["fuel_rate_g_s"],
-                               replayed.timeseries["fuel_rate_g_s"])
+    np.testing.assert_allclose(
+        back.timeseries["fuel_rate_g_s"], replayed.timeseries["fuel_rate_g_s"]
+    )
     assert list(back.timeseries["mode_name"]) == list(replayed.timeseries["mode_name"])
 
 
 def test_json_has_no_non_finite_numbers(replayed):
-    result = Result(replayed.timeseries, {**replayed.summary, "odd": [math.inf, np.float64("nan")],
-                                          "flag": np.bool_(True), "count": np.int64(3)})
+    result = Result(
+        replayed.timeseries,
+        {
+            **replayed.summary,
+            "odd": [math.inf, np.float64("nan")],
+            "flag": np.bool_(True),
+            "count": np.int64(3),
+        },
+    )
     payload = result.to_json_dict()
     assert payload["odd"] == [None, None]
     assert payload["flag"] is True and payload["count"] == 3

@@ -19,8 +19,11 @@ def short(udds):
 def test_within_the_tolerance_nothing_is_corrected(params, short):
     correction = EqualSocCorrection(params, short, 0.3, dp_options=_GRID)
     out = correction.correct(123.0, 0.3005)
-    assert out == {"fuel_equal_soc_g": 123.0, "soc_correction_g": 0.0,
-                   "soc_correction_method": NOT_NEEDED}
+    assert out == {
+        "fuel_equal_soc_g": 123.0,
+        "soc_correction_g": 0.0,
+        "soc_correction_method": NOT_NEEDED,
+    }
     assert correction.dp_runs == 0  # no DP run was needed
 
 
@@ -70,8 +73,9 @@ def test_the_cost_to_go_method_values_the_start_and_falls_back_to_the_rerun(para
     assert rerun <= out["soc_correction_g"] < 0.0
     # with the held mode (issue 17) an empty flywheel can drive UDDS's head: V_0(0.02) is
     # feasible and the cost-to-go method applies there too
-    empty = EqualSocCorrection(params, udds.head(120), 0.5, dp_options=_GRID,
-                               method="dp-cost-to-go").correct(50.0, 0.02)
+    empty = EqualSocCorrection(
+        params, udds.head(120), 0.5, dp_options=_GRID, method="dp-cost-to-go"
+    ).correct(50.0, 0.02)
     assert empty["soc_correction_method"] == "dp-cost-to-go"
     assert math.isfinite(empty["fuel_equal_soc_g"])
 

@@ -61,8 +61,13 @@ def test_optimal_gear_no_worse_than_fixed_shift(udds, hwfet):
 def test_dp_no_worse_than_ecms_and_both_charge_sustaining(name, udds_head):
     car = make_vehicle(name)
     ecms = run(car, udds_head, "ecms").summary
-    dp = run(car, udds_head, "dp", soc_grid=201,
-             soc_correction_factor=ecms["diagnostics"]["equivalence_factor"]).summary
+    dp = run(
+        car,
+        udds_head,
+        "dp",
+        soc_grid=201,
+        soc_correction_factor=ecms["diagnostics"]["equivalence_factor"],
+    ).summary
     assert dp["status"] == "ok", dp["message"]
     assert abs(dp["soc_final"] - dp["soc_initial"]) <= 1e-3 + 1e-9
     # ECMS on discrete candidates jumps in final SOC; accept a miss of 1 % of the window
@@ -126,8 +131,12 @@ def test_cli_compare_vehicles_json(capsys, tmp_path):
     # exit 1 exactly when a run is not ok (the quick mode's coarse grids miss some windows)
     statuses = [v for row in rows for k, v in row.items() if k.endswith("_status")]
     assert statuses and code == (0 if all(s == "ok" for s in statuses) else 1)
-    assert [r["vehicle"] for r in rows] == ["conventional", "parallel_hev", "power_split_hev",
-                                            "psfhv"]
+    assert [r["vehicle"] for r in rows] == [
+        "conventional",
+        "parallel_hev",
+        "power_split_hev",
+        "psfhv",
+    ]
     for row in rows:
         assert set(ROW_KEYS) <= set(row)
         assert row["udds_km_per_l"] > 0 and row["hwfet_km_per_l"] > 0
@@ -162,6 +171,7 @@ def test_fastsim_study_skips_cleanly_without_fastsim(tmp_path, capsys):
     pytest.importorskip("pandas")
     try:
         import fastsim  # noqa: F401
+
         pytest.skip("fastsim is installed; the skip path is not exercised")
     except ImportError:
         pass

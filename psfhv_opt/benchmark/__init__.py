@@ -17,6 +17,17 @@ from psfhv_opt.benchmark.runner import ROW_KEYS, VERDICTS, benchmark
 from psfhv_opt.benchmark.suite import cycle_set, load_designs
 from psfhv_opt.strategies.controlled import run_controller
 
-__all__ = ["benchmark", "run_controller", "cycle_set", "load_designs", "write_report",
-           "summarise", "load_factory", "StepState", "Candidates", "Controller", "ROW_KEYS",
-           "VERDICTS"]
+__all__ = [
+    "benchmark",
+    "run_controller",
+    "cycle_set",
+    "load_designs",
+    "write_report",
+    "summarise",
+    "load_factory",
+    "StepState",
+    "Candidates",
+    "Controller",
+    "ROW_KEYS",
+    "VERDICTS",
+]

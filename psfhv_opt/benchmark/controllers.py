@@ -24,8 +24,14 @@ from psfhv_opt.params import PSFHV
 from psfhv_opt.strategies import adaptive_ecms
 from psfhv_opt.strategies import launch_reserve_ecms as lr
 
-__all__ = ["EcmsController", "launch_reserve", "adaptive", "constant_factor", "BUILTIN",
-           "CONSTANT_S"]
+__all__ = [
+    "EcmsController",
+    "launch_reserve",
+    "adaptive",
+    "constant_factor",
+    "BUILTIN",
+    "CONSTANT_S",
+]
 
 #: s [-] of :func:`constant_factor`: launch-reserve ECMS's s0 at the paper's design.
 CONSTANT_S = lr.DEFAULT_LAW.s0
@@ -71,8 +77,9 @@ class _Adaptive(EcmsController):
         return self._law(state.step, state.soc, state.speed_mps, state.accel_mps2)
 
 
-def adaptive(params: PSFHV, s0: float = adaptive_ecms.DEFAULT_S0,
-             gain: float = adaptive_ecms.DEFAULT_GAIN) -> EcmsController:
+def adaptive(
+    params: PSFHV, s0: float = adaptive_ecms.DEFAULT_S0, gain: float = adaptive_ecms.DEFAULT_GAIN
+) -> EcmsController:
     """Adaptive ECMS (SOC feedback toward the initial SOC), its defaults."""
     return _Adaptive(s0, gain)
 

@@ -36,6 +36,7 @@ from psfhv_opt.strategies.controlled import MODES, Candidates, StepState
 
 __all__ = ["StepState", "Candidates", "Controller", "MODES", "load_factory"]
 
+
 @runtime_checkable
 class Controller(Protocol):
     """A causal controller: ``choose`` returns the index of the candidate to apply."""

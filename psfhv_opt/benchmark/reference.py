@@ -25,8 +25,17 @@ from psfhv_opt.sweep.keys import cycle_sha256, stable_hash
 __all__ = ["DPReference", "model_fingerprint"]
 
 # Package parts that DP's result cannot depend on (the fingerprint skips them).
-_NOT_MODEL = ("benchmark", "commands", "plotting", "sweep", "codesign", "vehicles",
-              "performance", "env.py", "cli.py")
+_NOT_MODEL = (
+    "benchmark",
+    "commands",
+    "plotting",
+    "sweep",
+    "codesign",
+    "vehicles",
+    "performance",
+    "env.py",
+    "cli.py",
+)
 
 
 @functools.lru_cache(maxsize=1)
@@ -49,17 +58,31 @@ class DPReference(EqualSocCorrection):
     memory only). ``dp_options`` are :func:`psfhv_opt.strategies.dp.solve`'s grid options.
     :meth:`reference` is the run back to the initial SOC, the gap's denominator."""
 
-    def __init__(self, params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
-                 dp_options: dict | None = None, cache_dir: str | Path | None = None) -> None:
+    def __init__(
+        self,
+        params: PSFHV,
+        cycle: DriveCycle,
+        soc_initial: float,
+        *,
+        dp_options: dict | None = None,
+        cache_dir: str | Path | None = None,
+    ) -> None:
         super().__init__(params, cycle, soc_initial, dp_options=dp_options)
         self.cache_dir = None if cache_dir is None else Path(cache_dir)
         self.cache_hits = 0
 
     def key(self, soc_final: float) -> str:
         """The cache key of the run to ``soc_final`` [-]."""
-        return stable_hash({"params": self.params.to_dict(), "cycle": cycle_sha256(self.cycle),
-                            "soc_initial": self.soc_initial, "soc_final": float(soc_final),
-                            "dp_options": self.dp_options, "model": model_fingerprint()})
+        return stable_hash(
+            {
+                "params": self.params.to_dict(),
+                "cycle": cycle_sha256(self.cycle),
+                "soc_initial": self.soc_initial,
+                "soc_final": float(soc_final),
+                "dp_options": self.dp_options,
+                "model": model_fingerprint(),
+            }
+        )
 
     def dp_run(self, soc_final: float) -> Result:
         if soc_final in self._results or self.cache_dir is None:

@@ -35,14 +35,17 @@ def summarise(rows: list[dict]) -> list[dict]:
         for kind in [*dict.fromkeys(r["cycle_kind"] for r in mine), "all"]:
             part = [r for r in mine if kind == "all" or r["cycle_kind"] == kind]
             gaps = _finite(r["gap_to_dp_pct"] for r in part)
-            entry = {"controller": controller, "cycle_kind": kind, "runs": len(part),
-                     "ok": sum(r["verdict"] == "ok" for r in part),
-                     "dead_ends": sum(r["verdict"] == "dead_end" for r in part),
-                     "infeasible_for_dp_too": sum(r["verdict"] == "infeasible_for_dp_too"
-                                                  for r in part),
-                     "errors": sum(r["verdict"] == "error" for r in part),
-                     "gap_median_pct": _median(gaps),
-                     "gap_max_pct": max(gaps) if gaps else math.nan}
+            entry = {
+                "controller": controller,
+                "cycle_kind": kind,
+                "runs": len(part),
+                "ok": sum(r["verdict"] == "ok" for r in part),
+                "dead_ends": sum(r["verdict"] == "dead_end" for r in part),
+                "infeasible_for_dp_too": sum(r["verdict"] == "infeasible_for_dp_too" for r in part),
+                "errors": sum(r["verdict"] == "error" for r in part),
+                "gap_median_pct": _median(gaps),
+                "gap_max_pct": max(gaps) if gaps else math.nan,
+            }
             if any("oracle_bounds" in r for r in part):
                 checked = [r["oracle_bounds"] for r in part if r.get("oracle_bounds") is not None]
                 entry["oracle_bounds"] = f"{sum(checked)}/{len(checked)}"
@@ -58,9 +61,11 @@ def _cell(value, spec: str) -> str:
 
 def table_markdown(rows: list[dict]) -> str:
     """One line per row, then the summary; numbers in the units of the column names."""
-    lines = ["| controller | design | cycle | verdict | fuel [g] | SOC end | SOC min / mean / max "
-             "| equal SOC [g] | DP [g] | gap to DP | wall [s] | stop |",
-             "|---|---|---|---|---:|---:|---|---:|---:|---:|---:|---|"]
+    lines = [
+        "| controller | design | cycle | verdict | fuel [g] | SOC end | SOC min / mean / max "
+        "| equal SOC [g] | DP [g] | gap to DP | wall [s] | stop |",
+        "|---|---|---|---|---:|---:|---|---:|---:|---:|---:|---|",
+    ]
     for r in rows:
         soc = " / ".join(_cell(r.get(k), ".3f") for k in ("soc_min", "soc_mean", "soc_max"))
         stop = "" if r["verdict"] == "ok" else (r.get("message") or "").replace("|", "/")
@@ -69,14 +74,21 @@ def table_markdown(rows: list[dict]) -> str:
             f"{_cell(r.get('fuel_g'), '.1f')} | {_cell(r.get('soc_final'), '.3f')} | {soc} | "
             f"{_cell(r.get('fuel_equal_soc_g'), '.1f')} | {_cell(r.get('dp_fuel_g'), '.1f')} | "
             f"{_cell(r.get('gap_to_dp_pct'), '+.2f')} % | {_cell(r.get('wall_s'), '.1f')} | "
-            f"{stop} |")
-    lines += ["", "| controller | cycles | runs | ok | dead ends | DP infeasible too | errors "
-              "| gap median | gap max |", "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+            f"{stop} |"
+        )
+    lines += [
+        "",
+        "| controller | cycles | runs | ok | dead ends | DP infeasible too | errors "
+        "| gap median | gap max |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for s in summarise(rows):
-        lines.append(f"| {s['controller']} | {s['cycle_kind']} | {s['runs']} | {s['ok']} | "
-                     f"{s['dead_ends']} | {s['infeasible_for_dp_too']} | {s['errors']} | "
-                     f"{_cell(s['gap_median_pct'], '+.2f')} % | "
-                     f"{_cell(s['gap_max_pct'], '+.2f')} % |")
+        lines.append(
+            f"| {s['controller']} | {s['cycle_kind']} | {s['runs']} | {s['ok']} | "
+            f"{s['dead_ends']} | {s['infeasible_for_dp_too']} | {s['errors']} | "
+            f"{_cell(s['gap_median_pct'], '+.2f')} % | "
+            f"{_cell(s['gap_max_pct'], '+.2f')} % |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -87,8 +99,7 @@ def figure(rows: list[dict], path: str | Path) -> Path:
 
     cycles = list(dict.fromkeys(r["cycle"] for r in rows))
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
-    fig, (ax_gap, ax_soc) = plt.subplots(1, 2, figsize=(11, 0.35 * len(cycles) + 2.0),
-                                         sharey=True)
+    fig, (ax_gap, ax_soc) = plt.subplots(1, 2, figsize=(11, 0.35 * len(cycles) + 2.0), sharey=True)
     width = 0.8 / max(len(controllers), 1)
     for j, name in enumerate(controllers):
         for i, cycle in enumerate(cycles):
@@ -96,8 +107,9 @@ def figure(rows: list[dict], path: str | Path) -> Path:
             y = i - 0.4 + width * (j + 0.5)
             gaps = _finite(r["gap_to_dp_pct"] for r in mine)
             if gaps:
-                ax_gap.plot(gaps, [y] * len(gaps), "o", color=f"C{j}", ms=4,
-                            label=name if i == 0 else None)
+                ax_gap.plot(
+                    gaps, [y] * len(gaps), "o", color=f"C{j}", ms=4, label=name if i == 0 else None
+                )
             if any(r["verdict"] in ("dead_end", "error") for r in mine):
                 ax_gap.plot([0.0], [y], "x", color=f"C{j}", ms=8)
             for r in mine:
@@ -129,8 +141,12 @@ def write_report(rows: list[dict], out: str | Path, meta: dict | None = None) ->
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    paths = [out / "benchmark.md", out / "benchmark.csv", out / "benchmark.json",
-             out / "benchmark.png"]
+    paths = [
+        out / "benchmark.md",
+        out / "benchmark.csv",
+        out / "benchmark.json",
+        out / "benchmark.png",
+    ]
     paths[0].write_text(table_markdown(rows))
     pd.DataFrame(rows).to_csv(paths[1], index=False)
     payload = {"meta": meta or {}, "summary": summarise(rows), "rows": rows}

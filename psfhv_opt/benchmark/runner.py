@@ -34,12 +34,39 @@ VERDICTS = ("ok", "dead_end", "infeasible_for_dp_too", "error")
 #: DP statuses that count as "DP is feasible" (a coarse grid may miss its window by a
 #: hair; the run still exists).
 DP_OK = ("ok", "soc_window_missed")
-ROW_KEYS = ("controller", "design", "cycle", "cycle_kind", "soc_initial", "verdict", "status",
-            "infeasible_step", "message", "fuel_g", "soc_final", "soc_min", "soc_mean",
-            "soc_max", "held_steps", "fuel_equal_soc_g", "soc_correction_method", "dp_status",
-            "dp_fuel_g", "gap_to_dp_pct", "wall_s", "controller_s", "dp_wall_s")
-_ORACLE_KEYS = ("oracle_status", "oracle_fuel_g", "oracle_soc_final", "oracle_fuel_equal_soc_g",
-                "oracle_gap_to_dp_pct", "oracle_bounds")
+ROW_KEYS = (
+    "controller",
+    "design",
+    "cycle",
+    "cycle_kind",
+    "soc_initial",
+    "verdict",
+    "status",
+    "infeasible_step",
+    "message",
+    "fuel_g",
+    "soc_final",
+    "soc_min",
+    "soc_mean",
+    "soc_max",
+    "held_steps",
+    "fuel_equal_soc_g",
+    "soc_correction_method",
+    "dp_status",
+    "dp_fuel_g",
+    "gap_to_dp_pct",
+    "wall_s",
+    "controller_s",
+    "dp_wall_s",
+)
+_ORACLE_KEYS = (
+    "oracle_status",
+    "oracle_fuel_g",
+    "oracle_soc_final",
+    "oracle_fuel_equal_soc_g",
+    "oracle_gap_to_dp_pct",
+    "oracle_bounds",
+)
 
 
 def flat_summary(summary) -> dict:
@@ -62,8 +89,11 @@ def _dp_summary(reference: DPReference, export: Path | None) -> tuple[str, float
     if export is not None:
         result.save(export)
     summary = result.summary
-    return (str(summary["status"]), float(summary["fuel_g"]),
-            float(summary.get("wall_s", math.nan)))
+    return (
+        str(summary["status"]),
+        float(summary["fuel_g"]),
+        float(summary.get("wall_s", math.nan)),
+    )
 
 
 def score_run(summary: dict, reference: DPReference, dp_status: str, dp_fuel_g: float) -> dict:
@@ -75,8 +105,12 @@ def score_run(summary: dict, reference: DPReference, dp_status: str, dp_fuel_g: 
     to the run's own final SOC instead, (fuel - D(SOC_0 -> SOC_f)) / D(SOC_0 -> SOC_f),
     and ``soc_correction_method`` says so."""
     status = str(summary.get("status"))
-    out = {"verdict": "ok", "fuel_equal_soc_g": math.nan, "soc_correction_method": "",
-           "gap_to_dp_pct": math.nan}
+    out = {
+        "verdict": "ok",
+        "fuel_equal_soc_g": math.nan,
+        "soc_correction_method": "",
+        "gap_to_dp_pct": math.nan,
+    }
     if status == "error":
         out["verdict"] = "error"
         return out
@@ -86,16 +120,21 @@ def score_run(summary: dict, reference: DPReference, dp_status: str, dp_fuel_g: 
     fuel, soc_final = float(summary["fuel_g"]), float(summary["soc_final"])
     if math.isfinite(reference.dp_value_to_g(reference.soc_initial)):
         fixed = reference.correct(fuel, soc_final)
-        out.update(fuel_equal_soc_g=fixed["fuel_equal_soc_g"],
-                   soc_correction_method=fixed["soc_correction_method"])
+        out.update(
+            fuel_equal_soc_g=fixed["fuel_equal_soc_g"],
+            soc_correction_method=fixed["soc_correction_method"],
+        )
         if math.isfinite(fixed["fuel_equal_soc_g"]):
             out["gap_to_dp_pct"] = 100.0 * (fixed["fuel_equal_soc_g"] / dp_fuel_g - 1.0)
         return out
     d_final = reference.dp_value_to_g(min(max(soc_final, 0.0), 1.0))
     if dp_status in DP_OK and math.isfinite(d_final) and d_final > 0.0:
-        out.update(fuel_equal_soc_g=fuel, gap_to_dp_pct=100.0 * (fuel / d_final - 1.0),
-                   soc_correction_method="against DP to the run's final SOC (DP cannot "
-                                         "return to the initial SOC)")
+        out.update(
+            fuel_equal_soc_g=fuel,
+            gap_to_dp_pct=100.0 * (fuel / d_final - 1.0),
+            soc_correction_method="against DP to the run's final SOC (DP cannot "
+            "return to the initial SOC)",
+        )
     else:
         out["soc_correction_method"] = "none (DP infeasible at the run's final SOC)"
     return out
@@ -111,20 +150,35 @@ def _oracle(params, cycle, soc_initial, summary, dp_options: dict, row: dict) ->
     whether it bounds the run: its fuel, charged for any SOC it ends below the run's at
     :data:`ORACLE_SHORTFALL_S`, is at most the run's."""
     soc_final = min(max(float(summary["soc_final"]), 0.0), 1.0)
-    grids = {k: v for k, v in dp_options.items()
-             if k in ("soc_grid", "ratio_grid", "soc_spacing")}
-    s = flat_summary(ecms_oracle.solve(params, cycle, soc_initial, kind="policy",
-                                       soc_final=soc_final,
-                                       ratio_points=summary.get("ratio_points", 81) or 81,
-                                       **grids).summary)
-    out = {"oracle_status": s["status"], "oracle_fuel_g": s["fuel_g"],
-           "oracle_soc_final": s["soc_final"], "oracle_fuel_equal_soc_g": math.nan,
-           "oracle_gap_to_dp_pct": math.nan, "oracle_bounds": None}
+    grids = {k: v for k, v in dp_options.items() if k in ("soc_grid", "ratio_grid", "soc_spacing")}
+    s = flat_summary(
+        ecms_oracle.solve(
+            params,
+            cycle,
+            soc_initial,
+            kind="policy",
+            soc_final=soc_final,
+            ratio_points=summary.get("ratio_points", 81) or 81,
+            **grids,
+        ).summary
+    )
+    out = {
+        "oracle_status": s["status"],
+        "oracle_fuel_g": s["fuel_g"],
+        "oracle_soc_final": s["soc_final"],
+        "oracle_fuel_equal_soc_g": math.nan,
+        "oracle_gap_to_dp_pct": math.nan,
+        "oracle_bounds": None,
+    }
     if s["status"] != "ok":
         return out
     short = max(soc_final - float(s["soc_final"]), 0.0)
-    g_per_soc = ORACLE_SHORTFALL_S * params.flywheel.energy_max_j \
-        / params.fuel.lower_heating_value_j_per_kg * 1e3
+    g_per_soc = (
+        ORACLE_SHORTFALL_S
+        * params.flywheel.energy_max_j
+        / params.fuel.lower_heating_value_j_per_kg
+        * 1e3
+    )
     at_run_soc = float(s["fuel_g"]) + short * g_per_soc
     out["oracle_bounds"] = bool(at_run_soc <= float(summary["fuel_g"]) + 1e-9)
     if math.isfinite(row.get("fuel_equal_soc_g") or math.nan):
@@ -138,11 +192,19 @@ def _oracle(params, cycle, soc_initial, summary, dp_options: dict, row: dict) ->
     return out
 
 
-def benchmark(controllers: dict[str, Callable], designs: list[tuple[str, PSFHV]],
-              cycles: list[tuple[str, DriveCycle]], *, soc_initial: float = 0.6,
-              dp_options: dict | None = None, cache_dir: str | Path | None = None,
-              export_dir: str | Path | None = None, oracle: bool = False,
-              progress: bool = False, on_row=None) -> list[dict]:
+def benchmark(
+    controllers: dict[str, Callable],
+    designs: list[tuple[str, PSFHV]],
+    cycles: list[tuple[str, DriveCycle]],
+    *,
+    soc_initial: float = 0.6,
+    dp_options: dict | None = None,
+    cache_dir: str | Path | None = None,
+    export_dir: str | Path | None = None,
+    oracle: bool = False,
+    progress: bool = False,
+    on_row=None,
+) -> list[dict]:
     """One row per (controller, design, cycle) (see the module docstring).
 
     ``controllers`` maps a name to a factory ``factory(params) -> controller``;
@@ -160,24 +222,38 @@ def benchmark(controllers: dict[str, Callable], designs: list[tuple[str, PSFHV]]
 
         units = tqdm(units, desc="benchmark", unit="cycle")
     for (design_name, params), (kind, cycle) in units:
-        reference = DPReference(params, cycle, soc_initial, dp_options=options,
-                                cache_dir=cache_dir)
-        export = None if export_dir is None else \
-            Path(export_dir) / _safe(design_name) / f"{_safe(cycle.name)}.parquet"
+        reference = DPReference(params, cycle, soc_initial, dp_options=options, cache_dir=cache_dir)
+        export = (
+            None
+            if export_dir is None
+            else Path(export_dir) / _safe(design_name) / f"{_safe(cycle.name)}.parquet"
+        )
         dp_status, dp_fuel, dp_wall = _dp_summary(reference, export)
         for name, factory in controllers.items():
             start = time.perf_counter()
             try:
                 controller = factory(params)
-                summary = flat_summary(run_controller(controller, params, cycle, soc_initial,
-                                                      name=name).summary)
+                summary = flat_summary(
+                    run_controller(controller, params, cycle, soc_initial, name=name).summary
+                )
             except Exception as exc:  # noqa: BLE001 - a controller that cannot be built is a row
-                summary = {"status": "error", "fuel_g": math.nan, "soc_final": math.nan,
-                           "message": f"{type(exc).__name__}: {exc}".splitlines()[0]}
-            row = {"controller": name, "design": design_name, "cycle": cycle.name,
-                   "cycle_kind": kind, "soc_initial": soc_initial,
-                   **{k: summary.get(k) for k in ROW_KEYS if k in summary},
-                   "dp_status": dp_status, "dp_fuel_g": dp_fuel, "dp_wall_s": dp_wall}
+                summary = {
+                    "status": "error",
+                    "fuel_g": math.nan,
+                    "soc_final": math.nan,
+                    "message": f"{type(exc).__name__}: {exc}".splitlines()[0],
+                }
+            row = {
+                "controller": name,
+                "design": design_name,
+                "cycle": cycle.name,
+                "cycle_kind": kind,
+                "soc_initial": soc_initial,
+                **{k: summary.get(k) for k in ROW_KEYS if k in summary},
+                "dp_status": dp_status,
+                "dp_fuel_g": dp_fuel,
+                "dp_wall_s": dp_wall,
+            }
             row.update(score_run(summary, reference, dp_status, dp_fuel))
             if oracle and row["verdict"] == "ok" and dp_status in DP_OK:
                 row.update(_oracle(params, cycle, soc_initial, summary, options, row))

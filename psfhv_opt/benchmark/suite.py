@@ -27,8 +27,7 @@ from psfhv_opt.cycles import DriveCycle, builtin_cycles, load_cycle, real_world_
 from psfhv_opt.params import PSFHV, default_params
 from psfhv_opt.random_cycles import creeping
 
-__all__ = ["cycle_set", "load_designs", "SETS", "DEFAULT_SETS", "RANDOM_SEEDS",
-           "RANDOM_DURATION_S"]
+__all__ = ["cycle_set", "load_designs", "SETS", "DEFAULT_SETS", "RANDOM_SEEDS", "RANDOM_DURATION_S"]
 
 #: Names of the cycle sets; the default is all three.
 SETS = ("standard", "real-world", "random")
@@ -52,12 +51,16 @@ def cycle_set(tokens=DEFAULT_SETS) -> list[tuple[str, DriveCycle]]:
         elif token == "real-world":
             out.extend(("real-world", load_cycle(name)) for name in real_world_logs())
         elif token == "random":
-            out.extend(("random", creeping(seed, duration_s=RANDOM_DURATION_S))
-                       for seed in RANDOM_SEEDS)
+            out.extend(
+                ("random", creeping(seed, duration_s=RANDOM_DURATION_S)) for seed in RANDOM_SEEDS
+            )
         else:
             cycle = load_cycle(token)
-            kind = "file" if Path(token).suffix.lower() == ".csv" else (
-                "real-world" if cycle.name in real_world_logs() else "standard")
+            kind = (
+                "file"
+                if Path(token).suffix.lower() == ".csv"
+                else ("real-world" if cycle.name in real_world_logs() else "standard")
+            )
             out.append((kind, cycle))
     seen, unique = set(), []
     for kind, cycle in out:

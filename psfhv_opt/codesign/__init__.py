@@ -23,11 +23,21 @@ import importlib
 
 # Names resolve on first use (PEP 562), so that importing the CLI module
 # psfhv_opt.codesign.cli does not load CasADi and the solvers for every command.
-_HOMES = {"CodesignConfig": "config", "config_from_dict": "config", "load_config": "config",
-          "CodesignRun": "outer", "best_run": "outer", "run_codesign": "outer",
-          "run_starts": "outer", "fd_check_dp": "sensitivity", "fd_check_nlp": "sensitivity",
-          "sensitivities": "sensitivity", "DESIGN_FIELDS": "space", "DesignSpace": "space",
-          "verify_design": "verify"}
+_HOMES = {
+    "CodesignConfig": "config",
+    "config_from_dict": "config",
+    "load_config": "config",
+    "CodesignRun": "outer",
+    "best_run": "outer",
+    "run_codesign": "outer",
+    "run_starts": "outer",
+    "fd_check_dp": "sensitivity",
+    "fd_check_nlp": "sensitivity",
+    "sensitivities": "sensitivity",
+    "DESIGN_FIELDS": "space",
+    "DesignSpace": "space",
+    "verify_design": "verify",
+}
 
 __all__ = sorted(_HOMES)
 

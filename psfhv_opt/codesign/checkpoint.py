@@ -30,8 +30,15 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FORMAT", "KEEP", "CheckpointWarning", "write_checkpoint", "read_checkpoint",
-           "check_checkpoint_path", "generations"]
+__all__ = [
+    "FORMAT",
+    "KEEP",
+    "CheckpointWarning",
+    "write_checkpoint",
+    "read_checkpoint",
+    "check_checkpoint_path",
+    "generations",
+]
 
 FORMAT = 1
 KEEP = 2  # generations kept: the newest and the one a bad newest falls back to
@@ -73,6 +80,7 @@ def check_checkpoint_path(stem: Path, flag: str = "checkpoint") -> None:
 
 # --- encoding -----------------------------------------------------------------------------
 
+
 def _encode(value, arrays: dict, classes: dict):
     from psfhv_opt.result import Result
 
@@ -93,8 +101,11 @@ def _encode(value, arrays: dict, classes: dict):
     if isinstance(value, list):
         return [_encode(v, arrays, classes) for v in value]
     if isinstance(value, dict):
-        return {"__dict__": [[_encode(k, arrays, classes), _encode(v, arrays, classes)]
-                             for k, v in value.items()]}
+        return {
+            "__dict__": [
+                [_encode(k, arrays, classes), _encode(v, arrays, classes)] for k, v in value.items()
+            ]
+        }
     if isinstance(value, Result):
         frame = value.timeseries
         columns = []
@@ -104,12 +115,17 @@ def _encode(value, arrays: dict, classes: dict):
             if data.dtype.kind == "O":
                 data = column.astype(str).to_numpy(dtype=str)
             columns.append([str(name), _encode(data, arrays, classes)])
-        return {"__result__": {"columns": columns,
-                               "summary": _encode(value.summary, arrays, classes)}}
+        return {
+            "__result__": {"columns": columns, "summary": _encode(value.summary, arrays, classes)}
+        }
     if dataclasses.is_dataclass(value) and type(value).__name__ in classes:
-        return {"__dataclass__": type(value).__name__,
-                "fields": {f.name: _encode(getattr(value, f.name), arrays, classes)
-                           for f in dataclasses.fields(value)}}
+        return {
+            "__dataclass__": type(value).__name__,
+            "fields": {
+                f.name: _encode(getattr(value, f.name), arrays, classes)
+                for f in dataclasses.fields(value)
+            },
+        }
     raise TypeError(f"a {type(value).__name__} cannot be checkpointed")
 
 
@@ -123,8 +139,9 @@ def _decode(value, arrays, classes: dict):
     if "__tuple__" in value:
         return tuple(_decode(v, arrays, classes) for v in value["__tuple__"])
     if "__dict__" in value:
-        return {_decode(k, arrays, classes): _decode(v, arrays, classes)
-                for k, v in value["__dict__"]}
+        return {
+            _decode(k, arrays, classes): _decode(v, arrays, classes) for k, v in value["__dict__"]
+        }
     if "__result__" in value:
         import pandas as pd
 
@@ -140,12 +157,12 @@ def _decode(value, arrays, classes: dict):
         name = value["__dataclass__"]
         if name not in classes:
             raise ValueError(f"unknown type {name!r}")
-        return classes[name](**{k: _decode(v, arrays, classes)
-                                for k, v in value["fields"].items()})
+        return classes[name](**{k: _decode(v, arrays, classes) for k, v in value["fields"].items()})
     raise ValueError(f"unknown entry {sorted(value)[:3]}")
 
 
 # --- files ----------------------------------------------------------------------------------
+
 
 def _write_atomic(path: Path, data: bytes) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}-{uuid.uuid4().hex[:12]}.tmp")
@@ -173,10 +190,18 @@ def write_checkpoint(stem: Path, state: dict, classes: dict) -> Path:
     np.savez_compressed(buffer, **arrays)
     payload = buffer.getvalue()
     _write_atomic(npz_path, payload)
-    _write_atomic(json_path, json.dumps({
-        "format": FORMAT, "npz": npz_path.name,
-        "npz_sha256": hashlib.sha256(payload).hexdigest(), "state": doc}).encode())
-    for _, old in existing[KEEP - 1:]:
+    _write_atomic(
+        json_path,
+        json.dumps(
+            {
+                "format": FORMAT,
+                "npz": npz_path.name,
+                "npz_sha256": hashlib.sha256(payload).hexdigest(),
+                "state": doc,
+            }
+        ).encode(),
+    )
+    for _, old in existing[KEEP - 1 :]:
         _remove_generation(old)
     return json_path
 
@@ -228,7 +253,10 @@ def read_checkpoint(stem: Path, classes: dict) -> dict | None:
             for path in (json_path, json_path.with_suffix(".npz")):
                 if path.exists():
                     os.replace(path, path.with_name(path.name + ".bad"))
-            warnings.warn(f"co-design checkpoint {str(json_path)!r} is unreadable ({reason}): "
-                          "renamed *.bad; resuming from the checkpoint before it, if any",
-                          CheckpointWarning, stacklevel=2)
+            warnings.warn(
+                f"co-design checkpoint {str(json_path)!r} is unreadable ({reason}): "
+                "renamed *.bad; resuming from the checkpoint before it, if any",
+                CheckpointWarning,
+                stacklevel=2,
+            )
     return None

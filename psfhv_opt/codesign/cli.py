@@ -16,18 +16,24 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["commands", "add_codesign", "run_codesign_command", "add_sensitivity",
-           "run_sensitivity_command"]
+__all__ = [
+    "commands",
+    "add_codesign",
+    "run_codesign_command",
+    "add_sensitivity",
+    "run_sensitivity_command",
+]
 
 
 def commands() -> dict:
     """``{name: (add, run)}`` of the co-design subcommands."""
-    return {"codesign": (add_codesign, run_codesign_command),
-            "sensitivity": (add_sensitivity, run_sensitivity_command)}
+    return {
+        "codesign": (add_codesign, run_codesign_command),
+        "sensitivity": (add_sensitivity, run_sensitivity_command),
+    }
 
 
-def _add_parser(sub, name: str, summary: str, description: str, examples: list[str],
-                not_ok: str):
+def _add_parser(sub, name: str, summary: str, description: str, examples: list[str], not_ok: str):
     from psfhv_opt.commands.common import add_parser
 
     return add_parser(sub, name, summary, description, examples, not_ok=not_ok)
@@ -35,8 +41,11 @@ def _add_parser(sub, name: str, summary: str, description: str, examples: list[s
 
 def _add_common(parser: argparse.ArgumentParser, design: bool = True) -> None:
     if design:
-        parser.add_argument("--design", metavar="FILE",
-                            help="TOML design file (default: the paper's Table 2 design)")
+        parser.add_argument(
+            "--design",
+            metavar="FILE",
+            help="TOML design file (default: the paper's Table 2 design)",
+        )
     parser.add_argument("--json", action="store_true", help="print JSON instead of text")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
@@ -53,9 +62,12 @@ def _print_json(payload) -> None:
 
 # --- codesign -------------------------------------------------------------------------------
 
+
 def add_codesign(sub) -> None:
     parser = _add_parser(
-        sub, "codesign", "gradient-based co-design: design and controls in one NLP",
+        sub,
+        "codesign",
+        "gradient-based co-design: design and controls in one NLP",
         "Optimise the gear ratios, final drive, flywheel reduction and flywheel inertia named "
         "in the config's [bounds] together with the control of every cycle of the objective "
         "(EPA combined by default), in rounds: DP gives each cycle's on/off schedule at the "
@@ -64,22 +76,42 @@ def add_codesign(sub) -> None:
         "Runs every [[starts]] of the config (or --start NAME), checks the best design with "
         "DP on the [verify] grid and the performance analyses, and writes the design as a "
         "TOML file that --design reads back, with a JSON summary.",
-        ["psfhv-opt codesign --config studies/codesign.toml --out results/codesign",
-         "psfhv-opt codesign --config studies/codesign.toml --start paper --json"],
+        [
+            "psfhv-opt codesign --config studies/codesign.toml --out results/codesign",
+            "psfhv-opt codesign --config studies/codesign.toml --start paper --json",
+        ],
         not_ok="no start ended ok (DP or the NLP failed from every start), or the best "
-               "design fails a constraint of the verification")
-    parser.add_argument("--config", required=True, metavar="FILE",
-                        help="co-design config TOML (see studies/codesign.toml)")
+        "design fails a constraint of the verification",
+    )
+    parser.add_argument(
+        "--config",
+        required=True,
+        metavar="FILE",
+        help="co-design config TOML (see studies/codesign.toml)",
+    )
     _add_common(parser, design=False)
-    parser.add_argument("--design", metavar="FILE",
-                        help="TOML design file that replaces the config's base_design (the "
-                             "base of the scaling and the start named after no fields)")
-    parser.add_argument("--out", metavar="DIR",
-                        help="write codesign_design.toml (for --design) and codesign_summary.json")
-    parser.add_argument("--start", action="append", metavar="NAME",
-                        help="run only this start of the config (repeatable)")
-    parser.add_argument("--no-verify", action="store_true",
-                        help="skip DP on the fine grid and the performance checks")
+    parser.add_argument(
+        "--design",
+        metavar="FILE",
+        help="TOML design file that replaces the config's base_design (the "
+        "base of the scaling and the start named after no fields)",
+    )
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        help="write codesign_design.toml (for --design) and codesign_summary.json",
+    )
+    parser.add_argument(
+        "--start",
+        action="append",
+        metavar="NAME",
+        help="run only this start of the config (repeatable)",
+    )
+    parser.add_argument(
+        "--no-verify",
+        action="store_true",
+        help="skip DP on the fine grid and the performance checks",
+    )
 
 
 def run_codesign_command(args) -> int:
@@ -110,11 +142,13 @@ def run_codesign_command(args) -> int:
         if checkpoints is not None:
             report.write_run(config, run, checkpoints, stem=start_slug(run.start))
 
-    runs, _ = codesign.run_starts(config, args.start, progress=_progress(args),
-                                  checkpoint_dir=checkpoints, on_run=finished)
+    runs, _ = codesign.run_starts(
+        config, args.start, progress=_progress(args), checkpoint_dir=checkpoints, on_run=finished
+    )
     if not any(run.status == "ok" for run in runs):  # it ran: a result, not bad input
-        return not_ok_exit("codesign", [f"start {run.start!r} {run.status} ({run.stop_reason})"
-                                        for run in runs])
+        return not_ok_exit(
+            "codesign", [f"start {run.start!r} {run.status} ({run.stop_reason})" for run in runs]
+        )
     best = codesign.best_run(runs)
     verification = None
     if not args.no_verify:
@@ -125,60 +159,98 @@ def run_codesign_command(args) -> int:
     summary.update(report.json_safe(starts))
     if args.out:
         report.write_run(config, best, args.out, verification, extra=starts)
-        print(f"wrote {args.out}/codesign_design.toml and {args.out}/codesign_summary.json",
-              file=sys.stderr)
+        print(
+            f"wrote {args.out}/codesign_design.toml and {args.out}/codesign_summary.json",
+            file=sys.stderr,
+        )
     ok = verification is None or verification["ok"]
-    problems = [] if ok else ["the best design fails the verification (a constraint or DP "
-                              "on the fine grid)"]
+    problems = (
+        []
+        if ok
+        else ["the best design fails the verification (a constraint or DP on the fine grid)"]
+    )
     if args.json:
         _print_json(summary)
         return not_ok_exit("codesign", problems)
-    print(f"co-design {config.name!r}: best of {len(runs)} start(s) from {best.start!r}, "
-          f"{len(best.rounds)} rounds ({best.stop_reason}), {best.iterations} Ipopt iterations, "
-          f"{best.wall_s:.0f} s")
+    print(
+        f"co-design {config.name!r}: best of {len(runs)} start(s) from {best.start!r}, "
+        f"{len(best.rounds)} rounds ({best.stop_reason}), {best.iterations} Ipopt iterations, "
+        f"{best.wall_s:.0f} s"
+    )
     for name, value in summary["design"].items():
         bound = summary["at_bound"][name]
         print(f"  {name} = {value:.5g}" + (f" (at its {bound} bound)" if bound else ""))
-    print(f"  combined fuel {best.combined_l_per_100km:.4f} L/100 km: " + ", ".join(
-        f"{k} {v:.4f}" for k, v in best.fuel_l_per_100km.items()))
+    print(
+        f"  combined fuel {best.combined_l_per_100km:.4f} L/100 km: "
+        + ", ".join(f"{k} {v:.4f}" for k, v in best.fuel_l_per_100km.items())
+    )
     if verification is not None:
         fuel, perf = verification["fuel"], verification["performance"]
-        print(f"  verified: DP ({fuel['dp_options']['soc_grid']} SOC nodes) "
-              f"{fuel['dp_combined_l_per_100km']:.4f}, NLP on its schedule "
-              f"{fuel['nlp_combined_l_per_100km']:.4f} L/100 km")
-        print("  margins: " + ", ".join(f"{k} {v:+.3g}" for k, v in perf["margins"].items())
-              + ("" if perf["ok"] else "  (a constraint FAILS)"))
+        print(
+            f"  verified: DP ({fuel['dp_options']['soc_grid']} SOC nodes) "
+            f"{fuel['dp_combined_l_per_100km']:.4f}, NLP on its schedule "
+            f"{fuel['nlp_combined_l_per_100km']:.4f} L/100 km"
+        )
+        print(
+            "  margins: "
+            + ", ".join(f"{k} {v:+.3g}" for k, v in perf["margins"].items())
+            + ("" if perf["ok"] else "  (a constraint FAILS)")
+        )
     return not_ok_exit("codesign", problems)
 
 
 # --- sensitivity ----------------------------------------------------------------------------
 
+
 def add_sensitivity(sub) -> None:
     parser = _add_parser(
-        sub, "sensitivity", "dFuel/dtheta of each design parameter, per cycle and combined",
+        sub,
+        "sensitivity",
+        "dFuel/dtheta of each design parameter, per cycle and combined",
         "Fuel sensitivities to k1, k2, k3, k_fd, k_fw and the flywheel inertia at a design: "
         "DP's schedule on each cycle, then the NLP with the design held; by the envelope "
         "theorem the multipliers of the held design are the derivatives of the optimal fuel. "
         "Printed in g and L/100 km per unit and as elasticities (theta/F) dF/dtheta; with two "
         "or more cycles also combined (weighted mean). --fd checks them against central "
         "finite differences of the same NLP.",
-        ["psfhv-opt sensitivity --cycle UDDS --json",
-         "psfhv-opt sensitivity --design my.toml --plot figs/ --fd"],
-        not_ok="the sensitivities are not ok (DP's schedule or the NLP failed on a cycle)")
+        [
+            "psfhv-opt sensitivity --cycle UDDS --json",
+            "psfhv-opt sensitivity --design my.toml --plot figs/ --fd",
+        ],
+        not_ok="the sensitivities are not ok (DP's schedule or the NLP failed on a cycle)",
+    )
     _add_common(parser)
-    parser.add_argument("--cycle", action="append", metavar="NAME",
-                        help="a built-in cycle or a CSV file (repeatable; default UDDS and "
-                             "HWFET with the EPA weights)")
-    parser.add_argument("--weights", metavar="W,W",
-                        help="weights of the cycles, comma-separated (default 0.55,0.45 for "
-                             "UDDS,HWFET, else equal)")
-    parser.add_argument("--soc-init", type=float, default=0.6, metavar="X",
-                        help="initial and final flywheel SOC in [0, 1] (default 0.6)")
-    parser.add_argument("--soc-grid", type=int, default=601, metavar="N",
-                        help="DP SOC nodes of the schedule (default 601)")
+    parser.add_argument(
+        "--cycle",
+        action="append",
+        metavar="NAME",
+        help="a built-in cycle or a CSV file (repeatable; default UDDS and "
+        "HWFET with the EPA weights)",
+    )
+    parser.add_argument(
+        "--weights",
+        metavar="W,W",
+        help="weights of the cycles, comma-separated (default 0.55,0.45 for "
+        "UDDS,HWFET, else equal)",
+    )
+    parser.add_argument(
+        "--soc-init",
+        type=float,
+        default=0.6,
+        metavar="X",
+        help="initial and final flywheel SOC in [0, 1] (default 0.6)",
+    )
+    parser.add_argument(
+        "--soc-grid",
+        type=int,
+        default=601,
+        metavar="N",
+        help="DP SOC nodes of the schedule (default 601)",
+    )
     parser.add_argument("--plot", metavar="DIR", help="write the tornado figure to DIR")
-    parser.add_argument("--fd", action="store_true",
-                        help="also check against central finite differences of the NLP")
+    parser.add_argument(
+        "--fd", action="store_true", help="also check against central finite differences of the NLP"
+    )
 
 
 def run_sensitivity_command(args) -> int:
@@ -204,8 +276,9 @@ def run_sensitivity_command(args) -> int:
         except ValueError:
             weights = []
         if len(weights) != len(names) or not all(w > 0 and math.isfinite(w) for w in weights):
-            raise ValueError(f"--weights {args.weights!r}: need {len(names)} positive numbers, "
-                             "comma-separated")
+            raise ValueError(
+                f"--weights {args.weights!r}: need {len(names)} positive numbers, comma-separated"
+            )
     elif [n.upper() for n in names] == [n for n, _ in EPA_COMBINED]:
         weights = [w for _, w in EPA_COMBINED]
     else:
@@ -218,8 +291,10 @@ def run_sensitivity_command(args) -> int:
     labels = [c.name for c in cycles]
     repeated = sorted({n for n in labels if labels.count(n) > 1})
     if repeated:
-        raise ValueError(f"--cycle {repeated[0]!r} is given twice (names are case-insensitive, "
-                         "aliases count: wltc = WLTC3b)")
+        raise ValueError(
+            f"--cycle {repeated[0]!r} is given twice (names are case-insensitive, "
+            "aliases count: wltc = WLTC3b)"
+        )
     dp_options = {"soc_grid": args.soc_grid, "ratio_grid": 101}
     for cycle in cycles:
         check_cycle_size(cycle)
@@ -229,12 +304,15 @@ def run_sensitivity_command(args) -> int:
     terms = [CycleTerm(c.name, c, w / total) for c, w in zip(cycles, weights)]
     sens = sensitivities(params, terms, soc, dp_options=dp_options)
     table = sens["table"]
-    payload = {"status": sens["status"], "soc_initial": soc,
-               "weights": {t.name: t.weight for t in terms},
-               "rows": table.to_dict(orient="records"), "wall_s": sens["wall_s"]}
+    payload = {
+        "status": sens["status"],
+        "soc_initial": soc,
+        "weights": {t.name: t.weight for t in terms},
+        "rows": table.to_dict(orient="records"),
+        "wall_s": sens["wall_s"],
+    }
     if args.fd:
-        payload["finite_differences"] = fd_check_nlp(sens, terms, soc).to_dict(
-            orient="records")
+        payload["finite_differences"] = fd_check_nlp(sens, terms, soc).to_dict(orient="records")
     if args.plot:
         path = report.plot_tornado(table, f"{args.plot}/sensitivity_tornado.png")
         print(f"wrote {path}", file=sys.stderr)
@@ -243,15 +321,21 @@ def run_sensitivity_command(args) -> int:
         _print_json(payload)
         return not_ok_exit("sensitivity", problems)
     print(f"fuel sensitivities (SOC {soc} -> {soc}, DP schedule, NLP envelope derivatives)")
-    print(f"  {'cycle':<10} {'parameter':<24} {'value':>9} {'dF/dtheta g':>12} "
-          f"{'L/100km':>10} {'elasticity':>10}")
+    print(
+        f"  {'cycle':<10} {'parameter':<24} {'value':>9} {'dF/dtheta g':>12} "
+        f"{'L/100km':>10} {'elasticity':>10}"
+    )
     for r in table.itertuples():
         grams = "-" if not np.isfinite(r.dfuel_g_per_unit) else f"{r.dfuel_g_per_unit:12.3g}"
-        print(f"  {r.cycle:<10} {r.parameter:<24} {r.value:9.4g} {grams:>12} "
-              f"{r.dfuel_l_per_100km_per_unit:10.4g} {r.elasticity:+10.4f}")
+        print(
+            f"  {r.cycle:<10} {r.parameter:<24} {r.value:9.4g} {grams:>12} "
+            f"{r.dfuel_l_per_100km_per_unit:10.4g} {r.elasticity:+10.4f}"
+        )
     if args.fd:
         print("  finite differences (central, 1e-3 relative) against the envelope:")
         for r in payload["finite_differences"]:
-            print(f"    {r['cycle']:<10} {r['parameter']:<24} envelope {r['envelope']:+.5g}, "
-                  f"FD {r['finite_difference']:+.5g}, relative error {r['relative_error']:.2g}")
+            print(
+                f"    {r['cycle']:<10} {r['parameter']:<24} envelope {r['envelope']:+.5g}, "
+                f"FD {r['finite_difference']:+.5g}, relative error {r['relative_error']:.2g}"
+            )
     return not_ok_exit("sensitivity", problems)

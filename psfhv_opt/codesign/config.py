@@ -46,8 +46,15 @@ from psfhv_opt.design_file import load_design, read_toml_file
 from psfhv_opt.params import PSFHV, default_params
 from psfhv_opt.codesign.space import DESIGN_FIELDS, DesignSpace
 
-__all__ = ["CycleWeight", "Constraints", "OuterLoop", "CodesignConfig", "config_from_dict",
-           "load_config", "EPA_COMBINED"]
+__all__ = [
+    "CycleWeight",
+    "Constraints",
+    "OuterLoop",
+    "CodesignConfig",
+    "config_from_dict",
+    "load_config",
+    "EPA_COMBINED",
+]
 
 #: The EPA combined weights of the objective (city UDDS 55 %, highway HWFET 45 %).
 EPA_COMBINED = (("UDDS", 0.55), ("HWFET", 0.45))
@@ -145,8 +152,9 @@ class CodesignConfig:
         """(name, parameter set) of every start, validated against the bounds and screen."""
         out = []
         for name, overrides in self.starts:
-            params = self.space.params([overrides.get(f, v) for f, v in
-                                        zip(self.space.fields, self.space.reference)])
+            params = self.space.params(
+                [overrides.get(f, v) for f, v in zip(self.space.fields, self.space.reference)]
+            )
             self.space.check_start(params, name)
             out.append((name, params))
         return out
@@ -158,8 +166,10 @@ def _cycles(entries, root: Path | None = None) -> tuple:
     if entries is None:
         return tuple(CycleWeight(name, weight) for name, weight in EPA_COMBINED)
     if not isinstance(entries, list) or not entries:
-        raise ValueError(f"codesign.cycles = {entries!r}: must be a non-empty list of tables "
-                         "{name = ..., weight = ...}")
+        raise ValueError(
+            f"codesign.cycles = {entries!r}: must be a non-empty list of tables "
+            "{name = ..., weight = ...}"
+        )
     out = []
     for i, entry in enumerate(entries):
         where = f"codesign.cycles[{i}]"
@@ -184,7 +194,8 @@ def _constraints(table: dict) -> Constraints:
         value = table.get(key, getattr(Constraints, key))
         values[key] = None if value is False else _number(f"constraints.{key}", value, lo, hi)
     values["gradeability_speed_kmh"] = _number(
-        "constraints.gradeability_speed_kmh", table.get("gradeability_speed_kmh", 15.0), 1.0, 200.0)
+        "constraints.gradeability_speed_kmh", table.get("gradeability_speed_kmh", 15.0), 1.0, 200.0
+    )
     launch = table.get("launch_0_100", "paper")
     if launch is False:
         launch = None
@@ -193,25 +204,36 @@ def _constraints(table: dict) -> Constraints:
     values["launch_0_100"] = launch
     values["launch_soc"] = _number("constraints.launch_soc", table.get("launch_soc", 0.5), 0.0, 1.0)
     values["launch_intervals_per_s"] = _number(
-        "constraints.launch_intervals_per_s", table.get("launch_intervals_per_s", 8.0), 1.0, 50.0)
-    values["launch_substeps"] = _number("constraints.launch_substeps",
-                                        table.get("launch_substeps", 1), 1, 8, integer=True)
+        "constraints.launch_intervals_per_s", table.get("launch_intervals_per_s", 8.0), 1.0, 50.0
+    )
+    values["launch_substeps"] = _number(
+        "constraints.launch_substeps", table.get("launch_substeps", 1), 1, 8, integer=True
+    )
     mode = table.get("launch_mode", "linearised")
     if mode not in ("linearised", "phase"):
-        raise ValueError(f"constraints.launch_mode = {mode!r}: allowed values are "
-                         "'linearised' and 'phase'")
+        raise ValueError(
+            f"constraints.launch_mode = {mode!r}: allowed values are 'linearised' and 'phase'"
+        )
     values["launch_mode"] = mode
     return Constraints(**values)
 
 
 def _outer(table: dict) -> OuterLoop:
     _keys("outer", table, OuterLoop.__dataclass_fields__)
-    spec = {"max_rounds": (1, 50, True), "trust_region": (1e-3, 1.0, False),
-            "trust_region_max": (1e-3, 2.0, False), "fuel_rtol": (0.0, 0.1, False),
-            "max_iter": (1, 10000, True), "tol": (1e-12, 1e-2, False),
-            "branch_passes": (1, 20, True)}
-    values = {key: _number(f"outer.{key}", table[key], lo, hi, integer)
-              for key, (lo, hi, integer) in spec.items() if key in table}
+    spec = {
+        "max_rounds": (1, 50, True),
+        "trust_region": (1e-3, 1.0, False),
+        "trust_region_max": (1e-3, 2.0, False),
+        "fuel_rtol": (0.0, 0.1, False),
+        "max_iter": (1, 10000, True),
+        "tol": (1e-12, 1e-2, False),
+        "branch_passes": (1, 20, True),
+    }
+    values = {
+        key: _number(f"outer.{key}", table[key], lo, hi, integer)
+        for key, (lo, hi, integer) in spec.items()
+        if key in table
+    }
     return OuterLoop(**values)
 
 
@@ -219,8 +241,9 @@ def _dp(where: str, table: dict, default: dict) -> dict:
     _keys(where, table, ("soc_grid", "ratio_grid", "workers"))
     out = dict(default)
     for key in table:
-        out[key] = _number(f"{where}.{key}", table[key], 1 if key == "workers" else 2, 100000,
-                           integer=True)
+        out[key] = _number(
+            f"{where}.{key}", table[key], 1 if key == "workers" else 2, 100000, integer=True
+        )
     return out
 
 
@@ -241,8 +264,9 @@ def _flat(table):
 def config_from_dict(data: dict, root: Path | None = None) -> CodesignConfig:
     """Validate a parsed config; ``root`` (the config file's folder) resolves a relative
     ``base_design`` path and relative cycle CSV paths."""
-    _keys("top level", data, ("codesign", "bounds", "constraints", "outer", "dp", "verify",
-                              "starts"))
+    _keys(
+        "top level", data, ("codesign", "bounds", "constraints", "outer", "dp", "verify", "starts")
+    )
     head = data.get("codesign")
     if not isinstance(head, dict):
         raise ValueError("the config needs a [codesign] table")
@@ -253,17 +277,20 @@ def config_from_dict(data: dict, root: Path | None = None) -> CodesignConfig:
         base = load_design(root / path if root is not None and not path.is_absolute() else path)
     bounds = _flat(data.get("bounds"))
     if not isinstance(bounds, dict) or not bounds:
-        raise ValueError(f"[bounds] must name one or more of {list(DESIGN_FIELDS)} with "
-                         "[low, high]")
+        raise ValueError(
+            f"[bounds] must name one or more of {list(DESIGN_FIELDS)} with [low, high]"
+        )
     _keys("bounds", bounds, DESIGN_FIELDS)
     for key, value in bounds.items():
         if not (isinstance(value, list) and len(value) == 2) or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                for v in value):
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            for v in value
+        ):
             raise ValueError(f"bounds.{key} = {value!r}: must be [low, high], two numbers")
     fields = tuple(bounds)
-    space = DesignSpace(base, fields, [bounds[f][0] for f in fields],
-                        [bounds[f][1] for f in fields])
+    space = DesignSpace(
+        base, fields, [bounds[f][0] for f in fields], [bounds[f][1] for f in fields]
+    )
     starts = data.get("starts", [{"name": "base"}])
     if not isinstance(starts, list) or not starts:
         raise ValueError("starts must be an array of tables: [[starts]]")
@@ -273,18 +300,21 @@ def config_from_dict(data: dict, root: Path | None = None) -> CodesignConfig:
         if not isinstance(entry, dict):
             raise ValueError(f"starts[{i}] = {entry!r}: must be a table")
         _keys(f"starts[{i}]", entry, ("name",) + space.fields)
-        overrides = {k: _number(f"starts[{i}].{k}", v, 1e-6, 1e6) for k, v in entry.items()
-                     if k != "name"}
+        overrides = {
+            k: _number(f"starts[{i}].{k}", v, 1e-6, 1e6) for k, v in entry.items() if k != "name"
+        }
         parsed.append((str(entry.get("name", f"start {i}")), overrides))
     config = CodesignConfig(
-        name=str(head.get("name", "codesign")), space=space,
+        name=str(head.get("name", "codesign")),
+        space=space,
         cycles=_cycles(head.get("cycles"), root),
         soc_initial=_number("codesign.soc_initial", head.get("soc_initial", 0.6), 0.0, 1.0),
         constraints=_constraints(data.get("constraints", {})),
         outer=_outer(data.get("outer", {})),
         dp=_dp("dp", data.get("dp", {}), {"soc_grid": 601, "ratio_grid": 101}),
         verify_dp=_dp("verify", data.get("verify", {}), {"soc_grid": 2401, "ratio_grid": 101}),
-        starts=tuple(parsed))
+        starts=tuple(parsed),
+    )
     config.start_params()  # every start inside the bounds and through the lever screen
     _check_grade_floor(config)
     return config
@@ -301,9 +331,11 @@ def _check_grade_floor(config: CodesignConfig) -> None:
 
     adhesion = gradeability(config.base, c.gradeability_speed_kmh)["adhesion_pct"]
     if c.gradeability_pct > adhesion:
-        raise ValueError(f"constraints.gradeability_pct = {c.gradeability_pct:g} %: above the "
-                         f"tyre adhesion limit {adhesion:.1f} % at {c.gradeability_speed_kmh:g}"
-                         " km/h, so no design can climb it (docs/performance.md)")
+        raise ValueError(
+            f"constraints.gradeability_pct = {c.gradeability_pct:g} %: above the "
+            f"tyre adhesion limit {adhesion:.1f} % at {c.gradeability_speed_kmh:g}"
+            " km/h, so no design can climb it (docs/performance.md)"
+        )
 
 
 def load_config(path: str | Path, base_design: str | Path | None = None) -> CodesignConfig:

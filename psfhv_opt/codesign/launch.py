@@ -30,8 +30,15 @@ from psfhv_opt.components import engine as engine_model
 from psfhv_opt.params import PSFHV
 from psfhv_opt.strategies.nlp.modes import design_parameters
 
-__all__ = ["rk4", "LaunchConstraint", "LaunchBlock", "LaunchLinear", "launch_time", "STATE_SCALE",
-           "CONTROL_SCALE"]
+__all__ = [
+    "rk4",
+    "LaunchConstraint",
+    "LaunchBlock",
+    "LaunchLinear",
+    "launch_time",
+    "STATE_SCALE",
+    "CONTROL_SCALE",
+]
 
 #: State scales (w_c2, w_e, w_c3 [rad/s], N [-]) and control scales (tau_e [N m], dN [1/s]).
 STATE_SCALE = np.array([500.0, 500.0, 200.0, 1.0])
@@ -55,14 +62,17 @@ class LaunchConstraint:
     smooth_eps: float = 0.5
 
     def __post_init__(self) -> None:
-        for name, value, lo, hi in (("soc_initial", self.soc_initial, 0.0, 1.0),
-                                    ("speed_final_kmh", self.speed_final_kmh, 10.0, 250.0),
-                                    ("intervals_per_s", self.intervals_per_s, 1.0, 100.0),
-                                    ("smooth_eps", self.smooth_eps, 1e-3, 10.0)):
+        for name, value, lo, hi in (
+            ("soc_initial", self.soc_initial, 0.0, 1.0),
+            ("speed_final_kmh", self.speed_final_kmh, 10.0, 250.0),
+            ("intervals_per_s", self.intervals_per_s, 1.0, 100.0),
+            ("smooth_eps", self.smooth_eps, 1e-3, 10.0),
+        ):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
                 raise ValueError(f"launch.{name} = {value!r}: allowed range is [{lo}, {hi}]")
-        if self.time_max_s is not None and not (math.isfinite(self.time_max_s)
-                                                and self.time_max_s > 0):
+        if self.time_max_s is not None and not (
+            math.isfinite(self.time_max_s) and self.time_max_s > 0
+        ):
             raise ValueError(f"launch.time_max_s = {self.time_max_s!r}: must be > 0 [s]")
 
     def block(self, space, theta, x_offset: int, params_start: PSFHV) -> "LaunchBlock":
@@ -92,12 +102,15 @@ def _phase_functions(base: PSFHV, fields, phase: str, substeps: int, smooth_eps:
 
     def rates(state):
         dw2, dwe, dw3, tau = performance.launch_rates(
-            params, phase, state[0], state[1], state[2], state[3], u[0], u[1], xp=smooth)
+            params, phase, state[0], state[1], state[2], state[3], u[0], u[1], xp=smooth
+        )
         return ca.vertcat(dw2, dwe, dw3, u[1]), tau
 
     state = rk4(lambda z: rates(z)[0], x, h, substeps)
-    return (ca.Function(f"launch_step_{phase}", [x, u, h, design], [state]),
-            ca.Function(f"launch_tau_{phase}", [x, u, design], [rates(x)[1]]))
+    return (
+        ca.Function(f"launch_step_{phase}", [x, u, h, design], [state]),
+        ca.Function(f"launch_tau_{phase}", [x, u, design], [rates(x)[1]]),
+    )
 
 
 def _traction_torque_c3_nm(params: PSFHV):
@@ -118,11 +131,16 @@ def _guess(params: PSFHV, frame, phase: str, n_intervals: int):
     t = rows["time_s"].to_numpy()
     duration = float(t[-1] + rows["dt_s"].iloc[-1] - t[0])
     nodes = t[0] + np.linspace(0.0, duration, n_intervals + 1)
-    columns = [rows["omega_c2_rad_s"].to_numpy(), rows["omega_e_rad_s"].to_numpy(), w3,
-               rows["n_ratio"].to_numpy()]
+    columns = [
+        rows["omega_c2_rad_s"].to_numpy(),
+        rows["omega_e_rad_s"].to_numpy(),
+        w3,
+        rows["n_ratio"].to_numpy(),
+    ]
     states = np.stack([np.interp(nodes, t, c) for c in columns])
-    controls = np.stack([np.interp(nodes[:-1], t, rows[c].to_numpy())
-                         for c in ("torque_e_nm", "dn_per_s")])
+    controls = np.stack(
+        [np.interp(nodes[:-1], t, rows[c].to_numpy()) for c in ("torque_e_nm", "dn_per_s")]
+    )
     return duration, states, controls
 
 
@@ -130,20 +148,26 @@ class LaunchBlock:
     """Variables (per phase: scaled states, scaled controls, duration), rows with bounds,
     variable bounds and the warm start from the rule-based run at ``params_start``."""
 
-    def __init__(self, spec: LaunchConstraint, base: PSFHV, fields, theta, x_offset: int,
-                 params_start: PSFHV):
+    def __init__(
+        self, spec: LaunchConstraint, base: PSFHV, fields, theta, x_offset: int, params_start: PSFHV
+    ):
         self.spec, self.x_offset = spec, x_offset
         params = design_parameters(base, fields, [theta[i] for i in range(theta.numel())])
         d, eng = params.design, base.engine
         n_en, n_fn = d.k3 / d.k2, d.k3 / d.k1
         tau_trac = _traction_torque_c3_nm(params)
         omega_c3_final = spec.speed_final_kmh / 3.6 * d.k_fd / base.vehicle.wheel_radius_m
-        rule = performance.acceleration_run(params_start, spec.soc_initial,
-                                            speed_final_kmh=spec.speed_final_kmh + 1.0,
-                                            dt_s=0.01)
+        rule = performance.acceleration_run(
+            params_start, spec.soc_initial, speed_final_kmh=spec.speed_final_kmh + 1.0, dt_s=0.01
+        )
         frame = rule.timeseries
-        self.rule_time_s = rule.summary["t_0_100_s"] if spec.speed_final_kmh == 100.0 else \
-            performance.crossing_time_s(frame["time_s"], frame["speed_kmh"], spec.speed_final_kmh)
+        self.rule_time_s = (
+            rule.summary["t_0_100_s"]
+            if spec.speed_final_kmh == 100.0
+            else performance.crossing_time_s(
+                frame["time_s"], frame["speed_kmh"], spec.speed_final_kmh
+            )
+        )
         self.phases = [ph for ph in performance.LAUNCH_PHASES if (frame["phase"] == ph).any()]
         parts, lbx, ubx, x0, rows = [], [], [], [], []
         self.layout, offset, total = [], 0, 0
@@ -154,15 +178,19 @@ class LaunchBlock:
             n = max(spec.min_intervals, int(round(duration0 * spec.intervals_per_s)))
             duration0, x_guess, u_guess = _guess(params_start, frame, phase, n)
             step, tau_of = _phase_functions(base, fields, phase, spec.substeps, spec.smooth_eps)
-            xs, us, period = ca.MX.sym(f"x_{phase}", 4, n + 1), ca.MX.sym(f"u_{phase}", 2, n), \
-                ca.MX.sym(f"T_{phase}")
+            xs, us, period = (
+                ca.MX.sym(f"x_{phase}", 4, n + 1),
+                ca.MX.sym(f"u_{phase}", 2, n),
+                ca.MX.sym(f"T_{phase}"),
+            )
             parts.extend([ca.vec(xs), ca.vec(us), period])
             X, U = ca.DM(STATE_SCALE) * xs, ca.DM(CONTROL_SCALE) * us
             h = period / n
             # Dynamics (scaled like the states), tyre limit at every node and at the end.
             steps = step.map(n)(X[:, :-1], U, h, theta)
-            rows.append((f"launch_{phase}_dynamics", (steps - X[:, 1:]) / ca.DM(STATE_SCALE),
-                         0.0, 0.0))
+            rows.append(
+                (f"launch_{phase}_dynamics", (steps - X[:, 1:]) / ca.DM(STATE_SCALE), 0.0, 0.0)
+            )
             taus = ca.horzcat(tau_of.map(n)(X[:, :-1], U, theta), tau_of(X[:, -1], U[:, -1], theta))
             rows.append((f"launch_{phase}_traction", taus / tau_trac, 0.0, 1.0))
             # A launch that starts with the engine starts at N = N_en (a row below): the
@@ -185,8 +213,9 @@ class LaunchBlock:
                 x_lo[1], x_hi[1] = eng.omega_idle_rad_s, eng.omega_max_rad_s
                 u_lo[0] = 0.0
                 wot = engine_model.wot_torque_nm(eng, X[1, :-1], xp=casadi_namespace())
-                rows.append((f"launch_{phase}_wot", (wot - U[0, :]) / CONTROL_SCALE[0], 0.0,
-                             np.inf))
+                rows.append(
+                    (f"launch_{phase}_wot", (wot - U[0, :]) / CONTROL_SCALE[0], 0.0, np.inf)
+                )
                 if phase == "assist":
                     x_lo[0] = 0.0
                 else:
@@ -194,10 +223,18 @@ class LaunchBlock:
             # Start at rest, or linked to the previous phase.
             if prev is None:
                 if phase == "flywheel_drive":
-                    omega_c2 = pt.omega_c2_rad_s_from_soc(params, spec.soc_initial,
-                                                          xp=casadi_namespace())
-                    rows.append(("launch_start", ca.vertcat(X[0, 0] - omega_c2, X[3, 0] - n_fn)
-                                 / ca.DM([STATE_SCALE[0], 1.0]), 0.0, 0.0))
+                    omega_c2 = pt.omega_c2_rad_s_from_soc(
+                        params, spec.soc_initial, xp=casadi_namespace()
+                    )
+                    rows.append(
+                        (
+                            "launch_start",
+                            ca.vertcat(X[0, 0] - omega_c2, X[3, 0] - n_fn)
+                            / ca.DM([STATE_SCALE[0], 1.0]),
+                            0.0,
+                            0.0,
+                        )
+                    )
                     x_lo[1, 0] = x_hi[1, 0] = 0.0
                 else:
                     rows.append(("launch_start", X[3, 0] - n_en, 0.0, 0.0))
@@ -214,19 +251,35 @@ class LaunchBlock:
                     link.append(X[1, 0] - prev[1, -1])
                     link.append(prev[0, -1] / STATE_SCALE[0])  # the flywheel is held only at rest
                 rows.append((f"launch_link_{phase}", ca.vertcat(*link), 0.0, 0.0))
-            lbx.extend([(x_lo / STATE_SCALE[:, None]).ravel(order="F"),
-                        (u_lo / CONTROL_SCALE[:, None]).ravel(order="F"), [_PERIOD_BOUNDS_S[0]]])
-            ubx.extend([(x_hi / STATE_SCALE[:, None]).ravel(order="F"),
-                        (u_hi / CONTROL_SCALE[:, None]).ravel(order="F"), [_PERIOD_BOUNDS_S[1]]])
-            x0.extend([(x_guess / STATE_SCALE[:, None]).ravel(order="F"),
-                       (u_guess / CONTROL_SCALE[:, None]).ravel(order="F"), [duration0]])
+            lbx.extend(
+                [
+                    (x_lo / STATE_SCALE[:, None]).ravel(order="F"),
+                    (u_lo / CONTROL_SCALE[:, None]).ravel(order="F"),
+                    [_PERIOD_BOUNDS_S[0]],
+                ]
+            )
+            ubx.extend(
+                [
+                    (x_hi / STATE_SCALE[:, None]).ravel(order="F"),
+                    (u_hi / CONTROL_SCALE[:, None]).ravel(order="F"),
+                    [_PERIOD_BOUNDS_S[1]],
+                ]
+            )
+            x0.extend(
+                [
+                    (x_guess / STATE_SCALE[:, None]).ravel(order="F"),
+                    (u_guess / CONTROL_SCALE[:, None]).ravel(order="F"),
+                    [duration0],
+                ]
+            )
             size = 4 * (n + 1) + 2 * n + 1
             self.layout.append((phase, n, offset, size))
             offset += size
             total = total + period
             prev = X
-        rows.append(("launch_final_speed", (prev[2, -1] - omega_c3_final) / STATE_SCALE[2],
-                     0.0, 0.0))
+        rows.append(
+            ("launch_final_speed", (prev[2, -1] - omega_c3_final) / STATE_SCALE[2], 0.0, 0.0)
+        )
         if spec.time_max_s is not None:
             rows.append(("launch_time", total, -np.inf, spec.time_max_s))
         self.total_time = total
@@ -250,20 +303,27 @@ class LaunchBlock:
         out = []
         for phase, n, offset, size in self.layout:
             first = self.x_offset + offset
-            states = x[first:first + 4 * (n + 1)].reshape(4, n + 1, order="F")
-            controls = x[first + 4 * (n + 1):first + 4 * (n + 1) + 2 * n].reshape(2, n,
-                                                                                order="F")
+            states = x[first : first + 4 * (n + 1)].reshape(4, n + 1, order="F")
+            controls = x[first + 4 * (n + 1) : first + 4 * (n + 1) + 2 * n].reshape(2, n, order="F")
             duration = float(x[first + size - 1])
-            out.append({"phase": phase, "duration_s": duration,
-                        "t_nodes_s": np.linspace(0.0, duration, n + 1),
-                        "states": STATE_SCALE[:, None] * states,
-                        "controls": CONTROL_SCALE[:, None] * controls})
+            out.append(
+                {
+                    "phase": phase,
+                    "duration_s": duration,
+                    "t_nodes_s": np.linspace(0.0, duration, n + 1),
+                    "states": STATE_SCALE[:, None] * states,
+                    "controls": CONTROL_SCALE[:, None] * controls,
+                }
+            )
         return out
 
     def outcome(self, run: dict) -> dict:
         durations = self.durations(run["x"])
-        return {"t_0_100_s": sum(durations.values()), "phases_s": durations,
-                "t_rule_start_s": self.rule_time_s}
+        return {
+            "t_0_100_s": sum(durations.values()),
+            "phases_s": durations,
+            "t_rule_start_s": self.rule_time_s,
+        }
 
 
 @dataclass(frozen=True)
@@ -286,8 +346,9 @@ class LaunchLinear:
         return float(self.time_s + np.dot(self.gradient_s, np.asarray(theta) - self.theta))
 
 
-def launch_time(params: PSFHV, spec: LaunchConstraint, fields=("k_fd",), max_iter: int = 800,
-                tol: float = 1e-8) -> dict:
+def launch_time(
+    params: PSFHV, spec: LaunchConstraint, fields=("k_fd",), max_iter: int = 800, tol: float = 1e-8
+) -> dict:
     """The minimum launch time [s] of ``spec`` at a fixed design (the launch OCP) and its
     derivative in the design ``fields`` (envelope theorem: the multipliers of the bounds
     that hold the design; none for ``fields=()``).
@@ -308,23 +369,48 @@ def launch_time(params: PSFHV, spec: LaunchConstraint, fields=("k_fd",), max_ite
     theta = ca.DM(ref) * z
     block = LaunchBlock(spec, params, fields, theta, n_z, params)
     g = ca.vertcat(*[ca.vec(expr) for _, expr, _, _ in block.rows])
-    lbg = np.concatenate([np.broadcast_to(lo, (int(ca.vec(e).numel()),)) for _, e, lo, _ in
-                          block.rows])
-    ubg = np.concatenate([np.broadcast_to(hi, (int(ca.vec(e).numel()),)) for _, e, _, hi in
-                          block.rows])
-    solver = ca.nlpsol("launch", "ipopt", {"x": ca.vertcat(z, block.x), "f": block.total_time,
-                                           "g": g},
-                       {"print_time": False, "error_on_fail": False, "expand": True,
-                        "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iter,
-                                  "tol": tol, "acceptable_tol": 1e-6}})
+    lbg = np.concatenate(
+        [np.broadcast_to(lo, (int(ca.vec(e).numel()),)) for _, e, lo, _ in block.rows]
+    )
+    ubg = np.concatenate(
+        [np.broadcast_to(hi, (int(ca.vec(e).numel()),)) for _, e, _, hi in block.rows]
+    )
+    solver = ca.nlpsol(
+        "launch",
+        "ipopt",
+        {"x": ca.vertcat(z, block.x), "f": block.total_time, "g": g},
+        {
+            "print_time": False,
+            "error_on_fail": False,
+            "expand": True,
+            "ipopt": {
+                "print_level": 0,
+                "sb": "yes",
+                "max_iter": max_iter,
+                "tol": tol,
+                "acceptable_tol": 1e-6,
+            },
+        },
+    )
     ones = np.ones(n_z)
-    sol = solver(x0=np.concatenate([ones, block.x0]), lbx=np.concatenate([ones, block.lbx]),
-                 ubx=np.concatenate([ones, block.ubx]), lbg=lbg, ubg=ubg)
+    sol = solver(
+        x0=np.concatenate([ones, block.x0]),
+        lbx=np.concatenate([ones, block.lbx]),
+        ubx=np.concatenate([ones, block.ubx]),
+        lbg=lbg,
+        ubg=ubg,
+    )
     stats = solver.stats()
     x = np.asarray(sol["x"], dtype=float).ravel()
     lam_z = np.asarray(sol["lam_x"], dtype=float).ravel()[:n_z]
-    return {"t_s": float(sol["f"]), "gradient_s": -lam_z / ref if n_z else np.zeros(0),
-            "fields": fields, "ipopt_status": str(stats.get("return_status", "")),
-            "iterations": int(stats.get("iter_count", -1)), "phases_s": block.durations(x),
-            "trajectory": block.trajectory(x), "t_rule_s": block.rule_time_s,
-            "solve_s": time.perf_counter() - start}
+    return {
+        "t_s": float(sol["f"]),
+        "gradient_s": -lam_z / ref if n_z else np.zeros(0),
+        "fields": fields,
+        "ipopt_status": str(stats.get("return_status", "")),
+        "iterations": int(stats.get("iter_count", -1)),
+        "phases_s": block.durations(x),
+        "trajectory": block.trajectory(x),
+        "t_rule_s": block.rule_time_s,
+        "solve_s": time.perf_counter() - start,
+    }

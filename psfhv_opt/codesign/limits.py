@@ -22,8 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["PlanetaryRules", "MeshRules", "physical_bounds", "classify_active", "PHYSICAL",
-           "BOX"]
+__all__ = ["PlanetaryRules", "MeshRules", "physical_bounds", "classify_active", "PHYSICAL", "BOX"]
 
 PHYSICAL = "physical"
 BOX = "box"
@@ -59,8 +58,9 @@ class PlanetaryRules:
             return False, f"ring of {z_ring} teeth above {self.ring_teeth_max}"
         if (z_sun + z_ring) % self.planets:
             return False, f"(z_sun + z_ring) = {z_sun + z_ring} not divisible by {self.planets}"
-        if (z_sun + z_planet) * math.sin(math.pi / self.planets) < \
-                z_planet + self.tip_clearance_teeth:
+        if (z_sun + z_planet) * math.sin(
+            math.pi / self.planets
+        ) < z_planet + self.tip_clearance_teeth:
             return False, "neighbouring planets collide"
         return True, ""
 
@@ -83,8 +83,13 @@ class PlanetaryRules:
         if best is None:
             raise ValueError(f"no planetary set meets {self}")
         _, z_sun, z_planet, z_ring = best
-        return {"z_sun": z_sun, "z_planet": z_planet, "z_ring": z_ring,
-                "k": z_sun / z_ring, "k_error": z_sun / z_ring - k}
+        return {
+            "z_sun": z_sun,
+            "z_planet": z_planet,
+            "z_ring": z_ring,
+            "k": z_sun / z_ring,
+            "k_error": z_sun / z_ring - k,
+        }
 
 
 @dataclass(frozen=True)
@@ -98,8 +103,11 @@ class MeshRules:
         return 1.0, round(self.wheel_teeth_max / self.pinion_teeth_min, 12)
 
 
-def physical_bounds(planetary: PlanetaryRules | None = None, mesh: MeshRules | None = None,
-                    fields=("k1", "k2", "k3", "k_fd", "k_fw")) -> dict:
+def physical_bounds(
+    planetary: PlanetaryRules | None = None,
+    mesh: MeshRules | None = None,
+    fields=("k1", "k2", "k3", "k_fd", "k_fw"),
+) -> dict:
     """field -> (low, high) from the rules (the flywheel inertia has none)."""
     planetary = planetary or PlanetaryRules()
     mesh = mesh or MeshRules()
@@ -121,6 +129,13 @@ def classify_active(names_values: dict, tol: float = 1e-6) -> list:
     for name, (value, bound, kind, what) in names_values.items():
         scale = max(abs(bound), 1.0)
         if abs(value - bound) <= tol * scale:
-            rows.append({"constraint": name, "value": float(value), "bound": float(bound),
-                         "class": kind, "what": what})
+            rows.append(
+                {
+                    "constraint": name,
+                    "value": float(value),
+                    "bound": float(bound),
+                    "class": kind,
+                    "what": what,
+                }
+            )
     return rows

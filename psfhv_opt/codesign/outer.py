@@ -29,10 +29,21 @@ from psfhv_opt.codesign.constraints import SteadyPoint
 from psfhv_opt.codesign.launch import LaunchConstraint, LaunchLinear, launch_time
 from psfhv_opt.codesign.problem import CodesignProblem, CycleTerm, RoundSettings
 
-__all__ = ["Round", "CodesignRun", "cycle_terms", "config_fingerprint", "launch_spec",
-           "round_settings", "launch_reference", "run_codesign", "run_starts", "start_slug",
-           "checkpoint_stem",
-           "best_run", "LAUNCH_TOL_S"]
+__all__ = [
+    "Round",
+    "CodesignRun",
+    "cycle_terms",
+    "config_fingerprint",
+    "launch_spec",
+    "round_settings",
+    "launch_reference",
+    "run_codesign",
+    "run_starts",
+    "start_slug",
+    "checkpoint_stem",
+    "best_run",
+    "LAUNCH_TOL_S",
+]
 
 #: A round's design passes the launch check if its launch OCP is at most this much slower
 #: than the reference [s] (the OCP's own tolerance is far below).
@@ -93,8 +104,12 @@ def cycle_terms(config: CodesignConfig) -> list:
 
 def launch_spec(config: CodesignConfig, time_max_s: float | None = None) -> LaunchConstraint:
     c = config.constraints
-    return LaunchConstraint(soc_initial=c.launch_soc, time_max_s=time_max_s,
-                            intervals_per_s=c.launch_intervals_per_s, substeps=c.launch_substeps)
+    return LaunchConstraint(
+        soc_initial=c.launch_soc,
+        time_max_s=time_max_s,
+        intervals_per_s=c.launch_intervals_per_s,
+        substeps=c.launch_substeps,
+    )
 
 
 def launch_reference(config: CodesignConfig) -> dict | None:
@@ -108,9 +123,14 @@ def launch_reference(config: CodesignConfig) -> dict | None:
     return {"t_s": float(c.launch_0_100), "ipopt_status": "given", "iterations": 0}
 
 
-def round_settings(config: CodesignConfig, trust_region: float | None,
-                   reference: dict | None, fix_design: bool = False,
-                   launch_at: dict | None = None, theta=None) -> RoundSettings:
+def round_settings(
+    config: CodesignConfig,
+    trust_region: float | None,
+    reference: dict | None,
+    fix_design: bool = False,
+    launch_at: dict | None = None,
+    theta=None,
+) -> RoundSettings:
     """The settings of one round. ``launch_at`` (:func:`launch_time` at ``theta``) makes
     the linearised launch row; in ``phase`` mode the launch is a phase of the NLP."""
     c, outer = config.constraints, config.outer
@@ -124,12 +144,22 @@ def round_settings(config: CodesignConfig, trust_region: float | None,
         if c.launch_mode == "phase":
             launch = launch_spec(config, reference["t_s"])
         elif launch_at is not None:
-            launch = LaunchLinear(launch_at["t_s"], np.asarray(launch_at["gradient_s"]),
-                                  np.asarray(theta, dtype=float), reference["t_s"])
-    return RoundSettings(soc_initial=config.soc_initial, trust_region=trust_region,
-                         steady_points=() if fix_design else tuple(points), launch=launch,
-                         max_iter=outer.max_iter, tol=outer.tol,
-                         branch_passes=outer.branch_passes, fix_design=fix_design)
+            launch = LaunchLinear(
+                launch_at["t_s"],
+                np.asarray(launch_at["gradient_s"]),
+                np.asarray(theta, dtype=float),
+                reference["t_s"],
+            )
+    return RoundSettings(
+        soc_initial=config.soc_initial,
+        trust_region=trust_region,
+        steady_points=() if fix_design else tuple(points),
+        launch=launch,
+        max_iter=outer.max_iter,
+        tol=outer.tol,
+        branch_passes=outer.branch_passes,
+        fix_design=fix_design,
+    )
 
 
 def _schedules(config, params, terms):
@@ -143,9 +173,20 @@ def config_fingerprint(config: CodesignConfig) -> str:
     """A digest of everything in ``config`` that the outer loop's rounds depend on (a
     checkpoint is resumed only under the same digest)."""
     space = config.space
-    text = repr((config.name, space.fields, space.lower.tolist(), space.upper.tolist(),
-                 space.reference.tolist(), config.cycles, config.soc_initial,
-                 config.constraints, config.outer, sorted(config.dp.items())))
+    text = repr(
+        (
+            config.name,
+            space.fields,
+            space.lower.tolist(),
+            space.upper.tolist(),
+            space.reference.tolist(),
+            config.cycles,
+            config.soc_initial,
+            config.constraints,
+            config.outer,
+            sorted(config.dp.items()),
+        )
+    )
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -172,10 +213,17 @@ def _write_checkpoint(path: Path, state: dict) -> None:
     write_checkpoint(path, state, _CHECKPOINT_CLASSES)  # JSON + npz, atomic, no pickle
 
 
-def run_codesign(config: CodesignConfig, theta_start, start: str = "start", *,
-                 reference: dict | None = None, models: dict | None = None,
-                 progress: bool = False, verbose: bool = False,
-                 checkpoint=None) -> CodesignRun:
+def run_codesign(
+    config: CodesignConfig,
+    theta_start,
+    start: str = "start",
+    *,
+    reference: dict | None = None,
+    models: dict | None = None,
+    progress: bool = False,
+    verbose: bool = False,
+    checkpoint=None,
+) -> CodesignRun:
     """The outer loop from ``theta_start``. ``reference`` is :func:`launch_reference`
     (computed here when None and the constraint is on); ``models`` caches the step
     functions across runs. ``checkpoint`` (a path stem, e.g. ``DIR/paper.checkpoint``;
@@ -201,21 +249,49 @@ def run_codesign(config: CodesignConfig, theta_start, start: str = "start", *,
     if state is not None:
         if state["run"] is not None:
             return state["run"]
-        (theta, best, rounds, previous_on, trust, schedules, launch_at, first,
-         wall_before) = (state[k] for k in ("theta", "best", "rounds", "previous_on", "trust",
-                                            "schedules", "launch_at", "next_index", "wall_s"))
+        (theta, best, rounds, previous_on, trust, schedules, launch_at, first, wall_before) = (
+            state[k]
+            for k in (
+                "theta",
+                "best",
+                "rounds",
+                "previous_on",
+                "trust",
+                "schedules",
+                "launch_at",
+                "next_index",
+                "wall_s",
+            )
+        )
 
     def save(next_index: int, run: CodesignRun | None = None) -> None:
         if path is None:
             return
-        _write_checkpoint(path, {
-            "key": key, "run": run, "theta": theta, "best": best, "rounds": rounds,
-            "previous_on": previous_on, "trust": trust, "schedules": schedules,
-            "launch_at": launch_at, "next_index": next_index,
-            "wall_s": wall_before + time.perf_counter() - wall})
+        _write_checkpoint(
+            path,
+            {
+                "key": key,
+                "run": run,
+                "theta": theta,
+                "best": best,
+                "rounds": rounds,
+                "previous_on": previous_on,
+                "trust": trust,
+                "schedules": schedules,
+                "launch_at": launch_at,
+                "next_index": next_index,
+                "wall_s": wall_before + time.perf_counter() - wall,
+            },
+        )
 
-    bar = tqdm(total=outer.max_rounds, initial=first, desc=f"co-design from {start}",
-               unit="round", disable=not progress, leave=False)
+    bar = tqdm(
+        total=outer.max_rounds,
+        initial=first,
+        desc=f"co-design from {start}",
+        unit="round",
+        disable=not progress,
+        leave=False,
+    )
     for index in range(first, outer.max_rounds):
         started = time.perf_counter()
         params = space.params(theta)
@@ -223,15 +299,37 @@ def run_codesign(config: CodesignConfig, theta_start, start: str = "start", *,
             schedules = _schedules(config, params, terms)
         dp_s = time.perf_counter() - started
         dp_fuel = {name: r.summary["fuel_l_per_100km"] for name, r in schedules.items()}
-        bad = [name for name, r in schedules.items()
-               if r.summary.get("status") not in SCHEDULE_USABLE]
+        bad = [
+            name for name, r in schedules.items() if r.summary.get("status") not in SCHEDULE_USABLE
+        ]
         on = {name: r.timeseries["engine_on"].to_numpy(bool) for name, r in schedules.items()}
-        changes = {name: int(np.count_nonzero(on[name] != previous_on[name]))
-                   if previous_on is not None else -1 for name in on}
+        changes = {
+            name: int(np.count_nonzero(on[name] != previous_on[name]))
+            if previous_on is not None
+            else -1
+            for name in on
+        }
         if bad:
-            rounds.append(Round(index, theta, trust, dp_fuel, np.nan, changes, theta, np.nan,
-                                {}, "dp_failed", "not_run", 0, False, dp_s, 0.0,
-                                message=f"DP failed on {', '.join(bad)}"))
+            rounds.append(
+                Round(
+                    index,
+                    theta,
+                    trust,
+                    dp_fuel,
+                    np.nan,
+                    changes,
+                    theta,
+                    np.nan,
+                    {},
+                    "dp_failed",
+                    "not_run",
+                    0,
+                    False,
+                    dp_s,
+                    0.0,
+                    message=f"DP failed on {', '.join(bad)}",
+                )
+            )
             stop = "dp_failed"
             break
         if linear and launch_at is None:
@@ -242,21 +340,39 @@ def run_codesign(config: CodesignConfig, theta_start, start: str = "start", *,
         launch_new, status, message = None, result.status, result.message
         if linear and result.status == "ok":
             # The linearised row holds at the new design; the OCP there is the check.
-            launch_new = launch_time(space.params(result.theta), launch_spec(config),
-                                     space.fields)
+            launch_new = launch_time(space.params(result.theta), launch_spec(config), space.fields)
             if launch_new["t_s"] > reference["t_s"] + LAUNCH_TOL_S:
                 status = "launch_violated"
-                message = (f"launch OCP {launch_new['t_s']:.4f} s > reference "
-                           f"{reference['t_s']:.4f} s at the new design")
+                message = (
+                    f"launch OCP {launch_new['t_s']:.4f} s > reference "
+                    f"{reference['t_s']:.4f} s at the new design"
+                )
         elif result.launch:
             launch_new = {"t_s": result.launch.get("t_0_100_s")}
         nlp_s = time.perf_counter() - started - dp_s
         dp_combined = sum(t.weight * dp_fuel[t.name] for t in terms)
         improved = status == "ok" and (best is None or result.combined_l_per_100km < best[0])
-        rounds.append(Round(index, theta, trust, dp_fuel, dp_combined, changes, result.theta,
-                            result.combined_l_per_100km, result.fuel_l_per_100km, status,
-                            result.ipopt_status, result.iterations, improved, dp_s, nlp_s,
-                            None if launch_new is None else launch_new["t_s"], message))
+        rounds.append(
+            Round(
+                index,
+                theta,
+                trust,
+                dp_fuel,
+                dp_combined,
+                changes,
+                result.theta,
+                result.combined_l_per_100km,
+                result.fuel_l_per_100km,
+                status,
+                result.ipopt_status,
+                result.iterations,
+                improved,
+                dp_s,
+                nlp_s,
+                None if launch_new is None else launch_new["t_s"],
+                message,
+            )
+        )
         bar.update()
         bar.set_postfix_str(f"{result.combined_l_per_100km:.4f} L/100 km")
         if status != "ok":
@@ -271,8 +387,7 @@ def run_codesign(config: CodesignConfig, theta_start, start: str = "start", *,
             break
         gain = np.inf if best is None else (best[0] - result.combined_l_per_100km) / best[0]
         step = np.abs(result.theta - theta) / space.reference
-        best = (result.combined_l_per_100km, result.theta, result.fuel_l_per_100km,
-                result.results)
+        best = (result.combined_l_per_100km, result.theta, result.fuel_l_per_100km, result.results)
         if gain < outer.fuel_rtol:
             stop = "fuel_settled"
             break
@@ -284,11 +399,31 @@ def run_codesign(config: CodesignConfig, theta_start, start: str = "start", *,
     wall_s = wall_before + time.perf_counter() - wall
     launch_ref = None if reference is None else reference["t_s"]
     if best is None:
-        run = CodesignRun(start, np.asarray(theta_start, float), np.asarray(theta_start, float),
-                          np.nan, {}, rounds, stop, wall_s, launch_ref, status="failed")
+        run = CodesignRun(
+            start,
+            np.asarray(theta_start, float),
+            np.asarray(theta_start, float),
+            np.nan,
+            {},
+            rounds,
+            stop,
+            wall_s,
+            launch_ref,
+            status="failed",
+        )
     else:
-        run = CodesignRun(start, np.asarray(theta_start, float), best[1], best[0], best[2],
-                          rounds, stop, wall_s, launch_ref, results=best[3])
+        run = CodesignRun(
+            start,
+            np.asarray(theta_start, float),
+            best[1],
+            best[0],
+            best[2],
+            rounds,
+            stop,
+            wall_s,
+            launch_ref,
+            results=best[3],
+        )
     save(outer.max_rounds, run)
     return run
 
@@ -303,8 +438,9 @@ def checkpoint_stem(name: str) -> str:
     return f"{start_slug(name)}.checkpoint"
 
 
-def run_starts(config: CodesignConfig, names=None, *, progress: bool = False,
-               checkpoint_dir=None, on_run=None) -> tuple:
+def run_starts(
+    config: CodesignConfig, names=None, *, progress: bool = False, checkpoint_dir=None, on_run=None
+) -> tuple:
     """The co-design from every start of ``config`` (or those named); returns (runs,
     reference) with the launch reference shared by all starts. With ``checkpoint_dir``
     each start checkpoints every round to ``<dir>/<start>.checkpoint.r*.json`` (+ ``.npz``)
@@ -328,8 +464,15 @@ def run_starts(config: CodesignConfig, names=None, *, progress: bool = False,
     runs = []
     for name, params in starts:
         path = None if folder is None else folder / checkpoint_stem(name)
-        run = run_codesign(config, config.space.values(params), name, reference=reference,
-                           models=models, progress=progress, checkpoint=path)
+        run = run_codesign(
+            config,
+            config.space.values(params),
+            name,
+            reference=reference,
+            models=models,
+            progress=progress,
+            checkpoint=path,
+        )
         runs.append(run)
         if on_run is not None:
             on_run(run)
@@ -340,6 +483,8 @@ def best_run(runs) -> CodesignRun:
     """The run with the least combined fuel among those that ended ok."""
     ok = [run for run in runs if run.status == "ok"]
     if not ok:
-        raise ValueError("no co-design run ended ok: " + "; ".join(
-            f"{run.start}: {run.stop_reason}" for run in runs))
+        raise ValueError(
+            "no co-design run ended ok: "
+            + "; ".join(f"{run.start}: {run.stop_reason}" for run in runs)
+        )
     return min(ok, key=lambda run: run.combined_l_per_100km)

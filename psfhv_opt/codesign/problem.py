@@ -31,13 +31,29 @@ from psfhv_opt.result import Result
 from psfhv_opt.simulation import simulate
 from psfhv_opt.strategies.nlp.branches import KinkLayout
 from psfhv_opt.strategies.nlp.collocation import layout
-from psfhv_opt.strategies.nlp.ipopt import (IPOPT_DEFAULTS, IPOPT_STATUS_OK,
-                                            WARM_START_OPTIONS, kink_blocks, solve_branch_fixed)
-from psfhv_opt.strategies.nlp.modes import (MODE_SPECS, MODES, RATIO_ABOVE_N_EN,
-                                            design_parameters, model_functions)
+from psfhv_opt.strategies.nlp.ipopt import (
+    IPOPT_DEFAULTS,
+    IPOPT_STATUS_OK,
+    WARM_START_OPTIONS,
+    kink_blocks,
+    solve_branch_fixed,
+)
+from psfhv_opt.strategies.nlp.modes import (
+    MODE_SPECS,
+    MODES,
+    RATIO_ABOVE_N_EN,
+    design_parameters,
+    model_functions,
+)
 from psfhv_opt.strategies.nlp.schedule import regen_from_result, schedule_steps
-from psfhv_opt.strategies.nlp.transcription import (DEFECT_SCALE, NLP_MARGINS, bounds,
-                                                    cycle_graph, initial_guess, stack_rows)
+from psfhv_opt.strategies.nlp.transcription import (
+    DEFECT_SCALE,
+    NLP_MARGINS,
+    bounds,
+    cycle_graph,
+    initial_guess,
+    stack_rows,
+)
 from psfhv_opt.codesign.constraints import lever_rows, steady_point_function, steady_point_guess
 from psfhv_opt.codesign.launch import LaunchLinear
 from psfhv_opt.codesign.space import DesignSpace
@@ -151,8 +167,15 @@ class CodesignProblem:
     round); pass the same dict to every round.
     """
 
-    def __init__(self, space: DesignSpace, terms, schedules: dict, theta_start,
-                 settings: RoundSettings, models: dict | None = None):
+    def __init__(
+        self,
+        space: DesignSpace,
+        terms,
+        schedules: dict,
+        theta_start,
+        settings: RoundSettings,
+        models: dict | None = None,
+    ):
         start = time.perf_counter()
         self.space, self.terms, self.settings = space, tuple(terms), settings
         self.theta_start = np.asarray(theta_start, dtype=float)
@@ -161,8 +184,7 @@ class CodesignProblem:
         key = ("step", fields)
         self.models = models if models is not None else {}
         if key not in self.models:
-            self.models[key] = model_functions(space.base, fix_branches=True,
-                                               design_fields=fields)
+            self.models[key] = model_functions(space.base, fix_branches=True, design_fields=fields)
         step_models = self.models[key]
         ref = space.reference
         n_z = space.size
@@ -174,8 +196,13 @@ class CodesignProblem:
         variables, blocks, p_parts = [z], [], []
         x_offset, p_offset = n_z, 0
         # Rows before the cycles (the lever screen) and after them (steady points, launch).
-        head_rows = [] if settings.fix_design else [
-            (name, expr, lower, np.inf) for name, expr, lower in lever_rows(params_mx, fields)]
+        head_rows = (
+            []
+            if settings.fix_design
+            else [
+                (name, expr, lower, np.inf) for name, expr, lower in lever_rows(params_mx, fields)
+            ]
+        )
         tail_rows = []
         fuel_total = 0
         for term in self.terms:
@@ -190,33 +217,69 @@ class CodesignProblem:
             omega_c3 = _row(demand.omega_c3_rad_s)
             torque_c3 = _row(demand.torque_c3_nm)
             dt = ca.DM(np.asarray(term.cycle.dt_s, dtype=float)).T
-            kinks = KinkLayout({m: step_models[m].n_kinks for m in MODES},
-                               {m: int(index[m].size) for m in MODES})
+            kinks = KinkLayout(
+                {m: step_models[m].n_kinks for m in MODES}, {m: int(index[m].size) for m in MODES}
+            )
             n_p = kinks.size
             p_c = ca.MX.sym(f"p_{term.name}", n_p)
             signs, kink_scale = kinks.symbols(p_c)
             energy_kj = params_mx.flywheel.energy_max_j * DEFECT_SCALE
-            fuel_g, cycle_rows = cycle_graph(step_models, modes, "euler", 3, block, omega_c3,
-                                             torque_c3, dt, signs, kink_scale, theta, energy_kj,
-                                             params_mx, NLP_MARGINS["omega_e_rad_s"])
+            fuel_g, cycle_rows = cycle_graph(
+                step_models,
+                modes,
+                "euler",
+                3,
+                block,
+                omega_c3,
+                torque_c3,
+                dt,
+                signs,
+                kink_scale,
+                theta,
+                energy_kj,
+                params_mx,
+                NLP_MARGINS["omega_e_rad_s"],
+            )
             # N against N_en(theta): rows, since N_en moves with the design. Engine-on
             # steps run above it; a held step at standstill sits on it (decoupled engine).
             above, at_n_en = _n_en_steps(term.cycle, index)
             d = params_mx.design
             if above.size:
-                cycle_rows.append(("ratio_above_n_en",
-                                   block("ratio")[:, above.tolist()] - d.k3 / d.k2))
+                cycle_rows.append(
+                    ("ratio_above_n_en", block("ratio")[:, above.tolist()] - d.k3 / d.k2)
+                )
             if at_n_en.size:
-                cycle_rows.append(("ratio_at_n_en",
-                                   block("ratio")[:, at_n_en.tolist()] - d.k3 / d.k2))
-            fuel_total = fuel_total + term.weight * fuel_l_per_100km(
-                space.base, 1.0, term.distance_km) * fuel_g
-            kinks_numeric = {m: step_models[m].kinks.map(index[m].size) for m in MODES
-                             if index[m].size and step_models[m].n_kinks}
-            cb = _CycleBlock(term, schedules[term.name], self.params_start, n, slices, n_x,
-                             index, {m: step_models[m].n_kinks for m in MODES}, kinks_numeric,
-                             kinks, np.array([MODE_SPECS[m].engine_on for m in modes]), held,
-                             modes, self.theta_start, x_offset, p_offset=p_offset, n_p=n_p)
+                cycle_rows.append(
+                    ("ratio_at_n_en", block("ratio")[:, at_n_en.tolist()] - d.k3 / d.k2)
+                )
+            fuel_total = (
+                fuel_total
+                + term.weight * fuel_l_per_100km(space.base, 1.0, term.distance_km) * fuel_g
+            )
+            kinks_numeric = {
+                m: step_models[m].kinks.map(index[m].size)
+                for m in MODES
+                if index[m].size and step_models[m].n_kinks
+            }
+            cb = _CycleBlock(
+                term,
+                schedules[term.name],
+                self.params_start,
+                n,
+                slices,
+                n_x,
+                index,
+                {m: step_models[m].n_kinks for m in MODES},
+                kinks_numeric,
+                kinks,
+                np.array([MODE_SPECS[m].engine_on for m in modes]),
+                held,
+                modes,
+                self.theta_start,
+                x_offset,
+                p_offset=p_offset,
+                n_p=n_p,
+            )
             blocks.append((cb, cycle_rows))
             variables.append(x_c)
             p_parts.append(p_c)
@@ -281,10 +344,10 @@ class CodesignProblem:
         self.n_x, self.n_g, self.n_p = int(self.x.numel()), g_offset, p_offset
         self.objective_scaled = OBJECTIVE_SCALE * fuel_total
         if self.launch is not None and settings.launch_weight:
-            self.objective_scaled = self.objective_scaled + settings.launch_weight * \
-                self.launch.total_time
-        self.nlp = {"x": self.x, "p": self.p, "f": self.objective_scaled,
-                    "g": ca.vertcat(*g_list)}
+            self.objective_scaled = (
+                self.objective_scaled + settings.launch_weight * self.launch.total_time
+            )
+        self.nlp = {"x": self.x, "p": self.p, "f": self.objective_scaled, "g": ca.vertcat(*g_list)}
         self.solvers: dict = {}
         self.build_s = time.perf_counter() - start
 
@@ -294,9 +357,16 @@ class CodesignProblem:
         if key not in self.solvers:
             start = time.perf_counter()
             self.solvers[key] = ca.nlpsol(
-                "psfhv_codesign", "ipopt", self.nlp,
-                {"print_time": False, "error_on_fail": False, "expand": bool(expand),
-                 "ipopt": {"sb": "yes", "print_level": 5 if verbose else 0, **ipopt_options}})
+                "psfhv_codesign",
+                "ipopt",
+                self.nlp,
+                {
+                    "print_time": False,
+                    "error_on_fail": False,
+                    "expand": bool(expand),
+                    "ipopt": {"sb": "yes", "print_level": 5 if verbose else 0, **ipopt_options},
+                },
+            )
             self.build_s += time.perf_counter() - start
         return self.solvers[key]
 
@@ -320,10 +390,12 @@ class CodesignProblem:
         for cb in self.cycles:
             demand = pt.cycle_demand(self.params_start, cb.term.cycle)
             frame = cb.schedule.timeseries
-            soc_schedule = np.append(frame["soc"].to_numpy(float),
-                                     frame["soc_end"].to_numpy(float)[-1:])
-            lo_c, hi_c, lbg_c, ubg_c = bounds(cb, demand, soc, soc, NLP_MARGINS,
-                                              soc_schedule=soc_schedule)
+            soc_schedule = np.append(
+                frame["soc"].to_numpy(float), frame["soc_end"].to_numpy(float)[-1:]
+            )
+            lo_c, hi_c, lbg_c, ubg_c = bounds(
+                cb, demand, soc, soc, NLP_MARGINS, soc_schedule=soc_schedule
+            )
             # N_en moves with the design: its bounds become the rows ratio_above_n_en and
             # ratio_at_n_en (the screen keeps N_en >= n_min).
             above, at_n_en = _n_en_steps(cb.term.cycle, cb.index)
@@ -353,14 +425,15 @@ class CodesignProblem:
     def _demand_at(self, x) -> dict:
         """Each cycle's demand rows (w_c3, T_c3, dt) at the design in x; the cycle blocks
         read their kinks at that design."""
-        theta = self.space.reference * x[:self.space.size]
+        theta = self.space.reference * x[: self.space.size]
         params = self.space.params(theta)
         out = {}
         for cb in self.cycles:
             cb.params, cb.design_values = params, theta
             demand = pt.cycle_demand(params, cb.term.cycle)
-            out[cb.term.name] = np.concatenate([demand.omega_c3_rad_s, demand.torque_c3_nm,
-                                                demand.dt_s])
+            out[cb.term.name] = np.concatenate(
+                [demand.omega_c3_rad_s, demand.torque_c3_nm, demand.dt_s]
+            )
         return out
 
     # --- solve ----------------------------------------------------------------------------------
@@ -368,15 +441,38 @@ class CodesignProblem:
         settings = self.settings
         start = time.perf_counter()
         x0, lbx, ubx, lbg, ubg = self._bounds_and_start()
-        opts = {"max_iter": settings.max_iter, "tol": settings.tol, "acceptable_tol": 1e-5,
-                "acceptable_iter": 10, **IPOPT_DEFAULTS, **WARM_START_OPTIONS, **CODESIGN_IPOPT,
-                **settings.ipopt_options}
-        blocks = [b for cb in self.cycles for b in kink_blocks(cb, cb.term.name, cb.x_offset,
-                                                                cb.g_offset, cb.p_offset)]
-        fixed = solve_branch_fixed(self, blocks, self._demand_at, x0, np.zeros(self.n_p), lbx,
-                                   ubx, lbg, ubg, opts, settings.branch_passes, verbose=verbose)
-        return self._post_process(fixed.final, fixed.runs, fixed.unsettled,
-                                  time.perf_counter() - start)
+        opts = {
+            "max_iter": settings.max_iter,
+            "tol": settings.tol,
+            "acceptable_tol": 1e-5,
+            "acceptable_iter": 10,
+            **IPOPT_DEFAULTS,
+            **WARM_START_OPTIONS,
+            **CODESIGN_IPOPT,
+            **settings.ipopt_options,
+        }
+        blocks = [
+            b
+            for cb in self.cycles
+            for b in kink_blocks(cb, cb.term.name, cb.x_offset, cb.g_offset, cb.p_offset)
+        ]
+        fixed = solve_branch_fixed(
+            self,
+            blocks,
+            self._demand_at,
+            x0,
+            np.zeros(self.n_p),
+            lbx,
+            ubx,
+            lbg,
+            ubg,
+            opts,
+            settings.branch_passes,
+            verbose=verbose,
+        )
+        return self._post_process(
+            fixed.final, fixed.runs, fixed.unsettled, time.perf_counter() - start
+        )
 
     def _post_process(self, run, passes, unsettled, solve_s) -> RoundResult:
         space = self.space
@@ -398,18 +494,27 @@ class CodesignProblem:
             ratio = np.clip(xc[cb.slices["ratio"]], d.n_min, d.n_max)
             regen = np.clip(xc[cb.slices["regen"]], 0.0, 1.0)
             soc = xc[cb.slices["speed"]] ** 2
-            result = simulate(params, cb.term.cycle, self.settings.soc_initial, cb.engine_on,
-                              ratio, regen, strategy="codesign",
-                              soc_final_target=self.settings.soc_initial, soc_trajectory=soc,
-                              flywheel_held=cb.held)
+            result = simulate(
+                params,
+                cb.term.cycle,
+                self.settings.soc_initial,
+                cb.engine_on,
+                ratio,
+                regen,
+                strategy="codesign",
+                soc_final_target=self.settings.soc_initial,
+                soc_trajectory=soc,
+                flywheel_held=cb.held,
+            )
             results[cb.term.name] = result
             fuel = fuel_l_per_100km(params, result.summary["fuel_g"], cb.term.distance_km)
             fuels[cb.term.name] = fuel
             combined += cb.term.weight * fuel
             if not result.ok:
                 ok = False
-                message = (message + "; " if message else "") + \
-                    f"re-simulation on {cb.term.name}: {result.summary['message']}"
+                message = (
+                    message + "; " if message else ""
+                ) + f"re-simulation on {cb.term.name}: {result.summary['message']}"
         # Envelope theorem: d f*/d z = -lam_x[z] (bounds on z hold it; with a fixed design
         # every component is bound). Per cycle: the cycle's share of the objective.
         grad_z = -run["lam_x"][:n_z] / OBJECTIVE_SCALE
@@ -422,15 +527,26 @@ class CodesignProblem:
         if self.launch_linear is not None:
             launch = {"t_0_100_linear_s": self.launch_linear.value(theta)}
         return RoundResult(
-            theta=theta, objective_l_per_100km=run["f"] / OBJECTIVE_SCALE,
-            status="ok" if ok else ("infeasible" if run["status"] ==
-                                    "Infeasible_Problem_Detected" else "failed"),
-            ipopt_status=run["status"], iterations=sum(r["iterations"] for r in passes),
-            pass_iterations=[r["iterations"] for r in passes], results=results,
-            fuel_l_per_100km=fuels, combined_l_per_100km=combined if results else np.nan,
-            gradient_l_per_100km=gradient, solve_s=solve_s,
-            build_s=self.build_s, kinks_unsettled=unsettled, steady_margins=steady_margins,
-            launch=launch, x=x, message=message)
+            theta=theta,
+            objective_l_per_100km=run["f"] / OBJECTIVE_SCALE,
+            status="ok"
+            if ok
+            else ("infeasible" if run["status"] == "Infeasible_Problem_Detected" else "failed"),
+            ipopt_status=run["status"],
+            iterations=sum(r["iterations"] for r in passes),
+            pass_iterations=[r["iterations"] for r in passes],
+            results=results,
+            fuel_l_per_100km=fuels,
+            combined_l_per_100km=combined if results else np.nan,
+            gradient_l_per_100km=gradient,
+            solve_s=solve_s,
+            build_s=self.build_s,
+            kinks_unsettled=unsettled,
+            steady_margins=steady_margins,
+            launch=launch,
+            x=x,
+            message=message,
+        )
 
 
 def _n_en_steps(cycle: DriveCycle, index: dict) -> tuple[np.ndarray, np.ndarray]:

@@ -14,8 +14,15 @@ from psfhv_opt.design_file import write_design
 from psfhv_opt.codesign.config import CodesignConfig
 from psfhv_opt.codesign.outer import CodesignRun
 
-__all__ = ["run_summary", "rounds_table", "starts_table", "write_run", "plot_tornado",
-           "plot_convergence", "json_safe"]
+__all__ = [
+    "run_summary",
+    "rounds_table",
+    "starts_table",
+    "write_run",
+    "plot_tornado",
+    "plot_convergence",
+    "json_safe",
+]
 
 
 def json_safe(value):
@@ -40,12 +47,21 @@ def rounds_table(config: CodesignConfig, run: CodesignRun) -> pd.DataFrame:
     """One row per round: start design, DP fuel there, the NLP's design and fuel."""
     rows = []
     for r in run.rounds:
-        row = {"start": run.start, "round": r.index, "trust_region": r.trust_region,
-               "dp_combined_l_per_100km": r.dp_combined_l_per_100km,
-               "nlp_combined_l_per_100km": r.nlp_combined_l_per_100km, "status": r.status,
-               "ipopt_status": r.ipopt_status, "iterations": r.iterations,
-               "accepted": r.accepted, "dp_s": r.dp_s, "nlp_s": r.nlp_s,
-               "launch_0_100_s": r.launch_s, "message": r.message}
+        row = {
+            "start": run.start,
+            "round": r.index,
+            "trust_region": r.trust_region,
+            "dp_combined_l_per_100km": r.dp_combined_l_per_100km,
+            "nlp_combined_l_per_100km": r.nlp_combined_l_per_100km,
+            "status": r.status,
+            "ipopt_status": r.ipopt_status,
+            "iterations": r.iterations,
+            "accepted": r.accepted,
+            "dp_s": r.dp_s,
+            "nlp_s": r.nlp_s,
+            "launch_0_100_s": r.launch_s,
+            "message": r.message,
+        }
         for name, value in zip(config.space.fields, r.theta_start):
             row[f"{name}_start"] = value
         for name, value in zip(config.space.fields, r.theta):
@@ -64,21 +80,35 @@ def run_summary(config: CodesignConfig, run: CodesignRun, verification: dict | N
     """The JSON summary of one co-design run: design, fuel per cycle, constraint margins,
     rounds, iterations and wall time."""
     out = {
-        "name": config.name, "start": run.start, "status": run.status,
+        "name": config.name,
+        "start": run.start,
+        "status": run.status,
         "stop_reason": run.stop_reason,
         "design": config.space.as_dict(run.theta),
         "design_start": config.space.as_dict(run.theta_start),
-        "bounds": {name: [float(lo), float(hi)] for name, lo, hi in
-                   zip(config.space.fields, config.space.lower, config.space.upper)},
-        "at_bound": {name: ("lower" if math.isclose(v, lo, rel_tol=1e-5) else
-                            "upper" if math.isclose(v, hi, rel_tol=1e-5) else None)
-                     for name, v, lo, hi in zip(config.space.fields, run.theta,
-                                                config.space.lower, config.space.upper)},
+        "bounds": {
+            name: [float(lo), float(hi)]
+            for name, lo, hi in zip(config.space.fields, config.space.lower, config.space.upper)
+        },
+        "at_bound": {
+            name: (
+                "lower"
+                if math.isclose(v, lo, rel_tol=1e-5)
+                else "upper"
+                if math.isclose(v, hi, rel_tol=1e-5)
+                else None
+            )
+            for name, v, lo, hi in zip(
+                config.space.fields, run.theta, config.space.lower, config.space.upper
+            )
+        },
         "objective": {c.label: c.weight for c in config.cycles},
         "combined_l_per_100km": run.combined_l_per_100km,
         "fuel_l_per_100km": run.fuel_l_per_100km,
         "fuel_g": {name: r.summary["fuel_g"] for name, r in run.results.items()},
-        "rounds": len(run.rounds), "iterations": run.iterations, "wall_s": run.wall_s,
+        "rounds": len(run.rounds),
+        "iterations": run.iterations,
+        "wall_s": run.wall_s,
         "launch_reference_ocp_s": run.launch_reference_s,
         "round_table": rounds_table(config, run).to_dict(orient="records"),
     }
@@ -88,8 +118,14 @@ def run_summary(config: CodesignConfig, run: CodesignRun, verification: dict | N
     return json_safe(out)
 
 
-def write_run(config: CodesignConfig, run: CodesignRun, out_dir, verification: dict | None = None,
-              stem: str = "codesign", extra: dict | None = None) -> dict:
+def write_run(
+    config: CodesignConfig,
+    run: CodesignRun,
+    out_dir,
+    verification: dict | None = None,
+    stem: str = "codesign",
+    extra: dict | None = None,
+) -> dict:
     """Write ``<stem>_design.toml`` (readable by ``--design``) and ``<stem>_summary.json``
     (the :func:`run_summary`, with ``extra`` entries); returns the summary."""
     out = Path(out_dir)
@@ -106,9 +142,15 @@ def starts_table(config: CodesignConfig, runs) -> pd.DataFrame:
     """The multi-start table: one row per start with its start and final design."""
     rows = []
     for run in runs:
-        row = {"start": run.start, "status": run.status, "stop_reason": run.stop_reason,
-               "combined_l_per_100km": run.combined_l_per_100km, "rounds": len(run.rounds),
-               "iterations": run.iterations, "wall_s": run.wall_s}
+        row = {
+            "start": run.start,
+            "status": run.status,
+            "stop_reason": run.stop_reason,
+            "combined_l_per_100km": run.combined_l_per_100km,
+            "rounds": len(run.rounds),
+            "iterations": run.iterations,
+            "wall_s": run.wall_s,
+        }
         row.update({f"{k}_start": v for k, v in zip(config.space.fields, run.theta_start)})
         row.update(dict(zip(config.space.fields, run.theta)))
         row.update({f"{k}_l_per_100km": v for k, v in run.fuel_l_per_100km.items()})
@@ -131,8 +173,7 @@ def plot_tornado(table: pd.DataFrame, path, title: str = "Fuel elasticities") ->
     ax.barh(y, bars["elasticity"], color=colors, alpha=0.8, label=main)
     for j, name in enumerate(c for c in cycles if c != main):
         sub = table[table["cycle"] == name].set_index("parameter").loc[bars["parameter"]]
-        ax.plot(sub["elasticity"], y, marker="os^v"[j % 4], linestyle="none", color="k",
-                label=name)
+        ax.plot(sub["elasticity"], y, marker="os^v"[j % 4], linestyle="none", color="k", label=name)
     ax.set_yticks(y, bars["parameter"])
     ax.axvline(0.0, color="k", linewidth=0.8)
     ax.set_xlabel("elasticity (theta/F) dF/dtheta [-] (red: more fuel when it grows)")
@@ -155,14 +196,30 @@ def plot_convergence(config: CodesignConfig, runs, path) -> Path:
         table = rounds_table(config, run)
         if table.empty:
             continue
-        ax_fuel.plot(table["round"], table["nlp_combined_l_per_100km"], "o-", color=f"C{i}",
-                     label=f"{run.start}: NLP")
-        ax_fuel.plot(table["round"], table["dp_combined_l_per_100km"], "x--", color=f"C{i}",
-                     alpha=0.6, label=f"{run.start}: DP at the round's start")
+        ax_fuel.plot(
+            table["round"],
+            table["nlp_combined_l_per_100km"],
+            "o-",
+            color=f"C{i}",
+            label=f"{run.start}: NLP",
+        )
+        ax_fuel.plot(
+            table["round"],
+            table["dp_combined_l_per_100km"],
+            "x--",
+            color=f"C{i}",
+            alpha=0.6,
+            label=f"{run.start}: DP at the round's start",
+        )
         for j, name in enumerate(config.space.fields):
-            ax_design.plot(table["round"], table[name] / config.space.reference[j],
-                           "os^v<>"[j % 6] + "-", color=f"C{i}", alpha=0.7,
-                           label=name if i == 0 else None)
+            ax_design.plot(
+                table["round"],
+                table[name] / config.space.reference[j],
+                "os^v<>"[j % 6] + "-",
+                color=f"C{i}",
+                alpha=0.7,
+                label=name if i == 0 else None,
+            )
     ax_fuel.set_ylabel("combined fuel [L/100 km]")
     ax_fuel.grid(True, alpha=0.3)
     ax_design.set_ylabel("design / base design [-]")

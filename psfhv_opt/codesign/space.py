@@ -17,8 +17,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from psfhv_opt import kinematics
-from psfhv_opt.params import (DESIGN_PARAMETERS, PSFHV, SYMBOLIC_DESIGN_PARAMETERS,
-                              with_design_values)
+from psfhv_opt.params import (
+    DESIGN_PARAMETERS,
+    PSFHV,
+    SYMBOLIC_DESIGN_PARAMETERS,
+    with_design_values,
+)
 from psfhv_opt.params import design_values as _registry_values
 
 #: The design parameters the co-design may free (the registry's symbolic ones).
@@ -58,8 +62,9 @@ class DesignSpace:
         fields = tuple(self.fields)
         unknown = sorted(set(fields) - set(DESIGN_FIELDS))
         if unknown or not fields:
-            raise ValueError(f"design fields {unknown or fields}: choose one or more of "
-                             f"{list(DESIGN_FIELDS)}")
+            raise ValueError(
+                f"design fields {unknown or fields}: choose one or more of {list(DESIGN_FIELDS)}"
+            )
         if len(set(fields)) != len(fields):
             raise ValueError(f"design fields {list(fields)}: names repeat")
         order = [f for f in DESIGN_FIELDS if f in fields]
@@ -100,8 +105,10 @@ class DesignSpace:
         theta = self.values(params)
         for field_name, value, lo, hi in zip(self.fields, theta, self.lower, self.upper):
             if not lo <= value <= hi:
-                raise ValueError(f"start {name!r}: {field_name} = {value:g} lies outside its "
-                                 f"bounds [{lo:g}, {hi:g}]")
+                raise ValueError(
+                    f"start {name!r}: {field_name} = {value:g} lies outside its "
+                    f"bounds [{lo:g}, {hi:g}]"
+                )
         ok, reason = kinematics.design_feasibility(params.design)
         if not ok:
             raise ValueError(f"start {name!r} fails the lever screen: {reason}")

@@ -19,8 +19,9 @@ from psfhv_opt.codesign.problem import fuel_l_per_100km
 __all__ = ["evaluate", "fuel_check", "performance_check", "verify_design"]
 
 
-def evaluate(config: CodesignConfig, params: PSFHV, cycles: dict,
-             dp_options: dict | None = None) -> dict:
+def evaluate(
+    config: CodesignConfig, params: PSFHV, cycles: dict, dp_options: dict | None = None
+) -> dict:
     """DP (``config.verify_dp`` grid unless given) and the fixed-design NLP on DP's
     schedule: cycle name -> (DP Result, NLP Result)."""
     dp_options = config.verify_dp if dp_options is None else dp_options
@@ -31,8 +32,13 @@ def evaluate(config: CodesignConfig, params: PSFHV, cycles: dict,
     return out
 
 
-def fuel_check(config: CodesignConfig, params: PSFHV, terms, dp_options: dict | None = None,
-               results: dict | None = None) -> dict:
+def fuel_check(
+    config: CodesignConfig,
+    params: PSFHV,
+    terms,
+    dp_options: dict | None = None,
+    results: dict | None = None,
+) -> dict:
     """DP (``config.verify_dp`` grid unless given) and the fixed-design NLP on DP's schedule
     on every cycle of the objective; fuels [g, L/100 km], statuses and the combined fuel.
     ``results`` (from :func:`evaluate`) reuses runs already made."""
@@ -43,24 +49,36 @@ def fuel_check(config: CodesignConfig, params: PSFHV, terms, dp_options: dict | 
     cycles, dp_combined, nlp_combined, ok = {}, 0.0, 0.0, True
     for term in terms:
         dp, opt = results[term.name]
-        row = {"dp_fuel_g": dp.summary["fuel_g"], "dp_status": dp.summary["status"],
-               "dp_fuel_l_per_100km": dp.summary["fuel_l_per_100km"],
-               "nlp_fuel_g": opt.summary["fuel_g"], "nlp_status": opt.summary["status"],
-               "nlp_fuel_l_per_100km": fuel_l_per_100km(params, opt.summary["fuel_g"],
-                                                        term.distance_km),
-               "nlp_iterations": opt.diagnostics.get("iterations", 0),
-               "soc_final_dp": dp.summary["soc_final"], "soc_final_nlp": opt.summary["soc_final"],
-               "fuel_economy_km_per_l": opt.summary["fuel_economy_km_per_l"]}
+        row = {
+            "dp_fuel_g": dp.summary["fuel_g"],
+            "dp_status": dp.summary["status"],
+            "dp_fuel_l_per_100km": dp.summary["fuel_l_per_100km"],
+            "nlp_fuel_g": opt.summary["fuel_g"],
+            "nlp_status": opt.summary["status"],
+            "nlp_fuel_l_per_100km": fuel_l_per_100km(
+                params, opt.summary["fuel_g"], term.distance_km
+            ),
+            "nlp_iterations": opt.diagnostics.get("iterations", 0),
+            "soc_final_dp": dp.summary["soc_final"],
+            "soc_final_nlp": opt.summary["soc_final"],
+            "fuel_economy_km_per_l": opt.summary["fuel_economy_km_per_l"],
+        }
         ok &= row["nlp_status"] == "ok" and row["dp_status"] in ("ok", "soc_window_missed")
         cycles[term.name] = row
         dp_combined += term.weight * row["dp_fuel_l_per_100km"]
         nlp_combined += term.weight * row["nlp_fuel_l_per_100km"]
-    return {"cycles": cycles, "dp_combined_l_per_100km": dp_combined,
-            "nlp_combined_l_per_100km": nlp_combined, "dp_options": dict(dp_options), "ok": ok}
+    return {
+        "cycles": cycles,
+        "dp_combined_l_per_100km": dp_combined,
+        "nlp_combined_l_per_100km": nlp_combined,
+        "dp_options": dict(dp_options),
+        "ok": ok,
+    }
 
 
-def performance_check(config: CodesignConfig, params: PSFHV, reference_0_100_s: float | None,
-                      dt_s: float = 0.01) -> dict:
+def performance_check(
+    config: CodesignConfig, params: PSFHV, reference_0_100_s: float | None, dt_s: float = 0.01
+) -> dict:
     """The constraints through :func:`psfhv_opt.performance.performance_report` (what
     ``psfhv-opt performance`` prints) and the lever screen; margins >= 0 hold."""
     c = config.constraints
@@ -68,13 +86,21 @@ def performance_check(config: CodesignConfig, params: PSFHV, reference_0_100_s: 
     ok_screen, reason = kinematics.design_feasibility(params.design)
     d = params.design
     n_en, n_fn = kinematics.mode_points(d.k1, d.k2, d.k3)
-    out = {"lever_screen": ok_screen, "lever_screen_reason": reason,
-           "n_engine_neutral": n_en, "n_flywheel_neutral": n_fn,
-           "margin_n_en_above_n_min": n_en - d.n_min, "margin_n_fn_below_n_max": d.n_max - n_fn,
-           "top_speed_kmh": report["top_speed_kmh"]}
+    out = {
+        "lever_screen": ok_screen,
+        "lever_screen_reason": reason,
+        "n_engine_neutral": n_en,
+        "n_flywheel_neutral": n_fn,
+        "margin_n_en_above_n_min": n_en - d.n_min,
+        "margin_n_fn_below_n_max": d.n_max - n_fn,
+        "top_speed_kmh": report["top_speed_kmh"],
+    }
     # what the car can climb: min(powertrain, tyre adhesion), as `psfhv-opt performance`
-    grades = report["gradeability"] if c.gradeability_speed_kmh == 15.0 else \
-        performance.gradeability(params, c.gradeability_speed_kmh)
+    grades = (
+        report["gradeability"]
+        if c.gradeability_speed_kmh == 15.0
+        else performance.gradeability(params, c.gradeability_speed_kmh)
+    )
     grade = grades["gradeability_pct"]
     grade = math.inf if grade is None else grade
     out["gradeability_pct"] = grade
@@ -84,8 +110,7 @@ def performance_check(config: CodesignConfig, params: PSFHV, reference_0_100_s: 
     t_launch = report["acceleration"][0]["t_0_100_s"]
     out["t_0_100_s"] = t_launch
     out["t_0_100_reference_s"] = reference_0_100_s
-    margins = {"lever_screen": min(out["margin_n_en_above_n_min"],
-                                   out["margin_n_fn_below_n_max"])}
+    margins = {"lever_screen": min(out["margin_n_en_above_n_min"], out["margin_n_fn_below_n_max"])}
     if c.top_speed_kmh is not None:
         margins["top_speed_kmh"] = out["top_speed_kmh"] - c.top_speed_kmh
     if c.gradeability_pct is not None:
@@ -97,15 +122,23 @@ def performance_check(config: CodesignConfig, params: PSFHV, reference_0_100_s: 
     return out
 
 
-def verify_design(config: CodesignConfig, theta, terms, reference_0_100_s: float | None,
-                  dp_options: dict | None = None, results: dict | None = None) -> dict:
+def verify_design(
+    config: CodesignConfig,
+    theta,
+    terms,
+    reference_0_100_s: float | None,
+    dp_options: dict | None = None,
+    results: dict | None = None,
+) -> dict:
     """Fuel (DP + NLP at ``config.verify_dp``) and performance checks of the design theta;
     ``results`` as in :func:`fuel_check`."""
     start = time.perf_counter()
     params = config.space.params(np.asarray(theta, dtype=float))
-    out = {"design": config.space.as_dict(theta),
-           "fuel": fuel_check(config, params, terms, dp_options, results),
-           "performance": performance_check(config, params, reference_0_100_s)}
+    out = {
+        "design": config.space.as_dict(theta),
+        "fuel": fuel_check(config, params, terms, dp_options, results),
+        "performance": performance_check(config, params, reference_0_100_s),
+    }
     out["ok"] = bool(out["fuel"]["ok"] and out["performance"]["ok"])
     out["wall_s"] = time.perf_counter() - start
     return out

@@ -14,28 +14,51 @@ import numpy as np
 from psfhv_opt.design_file import load_design
 from psfhv_opt.params import PSFHV, default_params
 
-__all__ = ["EXIT_CODES", "add_parser", "held_warnings", "inputs_checked", "not_ok_exit",
-           "add_common", "add_cycle_args", "add_soc_init", "add_dp_grids",
-           "params_from_args", "load_cycle_arg", "soc_from_args", "strategy_options",
-           "progress_enabled", "print_json"]
+__all__ = [
+    "EXIT_CODES",
+    "add_parser",
+    "held_warnings",
+    "inputs_checked",
+    "not_ok_exit",
+    "add_common",
+    "add_cycle_args",
+    "add_soc_init",
+    "add_dp_grids",
+    "params_from_args",
+    "load_cycle_arg",
+    "soc_from_args",
+    "strategy_options",
+    "progress_enabled",
+    "print_json",
+]
 
 
 #: The exit codes of every command (README, "Errors and exit codes"), in every ``--help``.
-EXIT_CODES = ("exit codes: 0 every result ok; 1 it ran, but a result is not ok; 2 bad input "
-              "(one line on stderr, before any long work); 130 interrupted")
+EXIT_CODES = (
+    "exit codes: 0 every result ok; 1 it ran, but a result is not ok; 2 bad input "
+    "(one line on stderr, before any long work); 130 interrupted"
+)
 
 
-def add_parser(sub, name: str, summary: str, description: str, examples: list[str],
-               not_ok: str = ""):
+def add_parser(
+    sub, name: str, summary: str, description: str, examples: list[str], not_ok: str = ""
+):
     """A subcommand with a one-line ``help``, a description, examples and the exit codes
     in ``--help``; ``not_ok`` says what exit code 1 means for it (empty: it has no
     result that can be not ok, so it exits 0 or 2)."""
     epilog = "examples:\n" + "\n".join(f"  {line}" for line in examples) + "\n\n"
-    epilog += EXIT_CODES + (f"\n  exit 1: {not_ok}" if not_ok else
-                            "\n  exit 1 does not occur: this command has no result that can be "
-                            "not ok")
-    return sub.add_parser(name, help=summary, description=description, epilog=epilog,
-                          formatter_class=argparse.RawDescriptionHelpFormatter)
+    epilog += EXIT_CODES + (
+        f"\n  exit 1: {not_ok}"
+        if not_ok
+        else "\n  exit 1 does not occur: this command has no result that can be not ok"
+    )
+    return sub.add_parser(
+        name,
+        help=summary,
+        description=description,
+        epilog=epilog,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
 
 
 class _HeldWarnings:
@@ -84,8 +107,9 @@ def not_ok_exit(command: str, problems: list[str]) -> int:
     is empty (the exit-code contract, README "Errors and exit codes")."""
     if not problems:
         return 0
-    shown = "; ".join(problems[:3]) + (f"; and {len(problems) - 3} more" if len(problems) > 3
-                                       else "")
+    shown = "; ".join(problems[:3]) + (
+        f"; and {len(problems) - 3} more" if len(problems) > 3 else ""
+    )
     print(f"psfhv-opt {command}: not ok: {shown}", file=sys.stderr)
     return 1
 
@@ -97,12 +121,16 @@ def inputs_checked() -> None:
         _HELD[-1].flush()
 
 
-def add_common(parser: argparse.ArgumentParser, json_flag: bool = True,
-               design: bool = True) -> None:
+def add_common(
+    parser: argparse.ArgumentParser, json_flag: bool = True, design: bool = True
+) -> None:
     """``--design FILE`` (optional), ``--json`` (optional) and ``--quiet``."""
     if design:
-        parser.add_argument("--design", metavar="FILE",
-                            help="TOML design file (default: the paper's Table 2 design)")
+        parser.add_argument(
+            "--design",
+            metavar="FILE",
+            help="TOML design file (default: the paper's Table 2 design)",
+        )
     if json_flag:
         parser.add_argument("--json", action="store_true", help="print JSON instead of text")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -110,24 +138,38 @@ def add_common(parser: argparse.ArgumentParser, json_flag: bool = True,
 
 def add_cycle_args(parser: argparse.ArgumentParser) -> None:
     """``--cycle NAME|FILE`` and ``--resample S``."""
-    parser.add_argument("--cycle", default="UDDS",
-                        help="a built-in cycle (UDDS, HWFET, WLTC3b, US06, NEDC; any case; "
-                             "see `psfhv-opt cycles`) or a CSV file (default UDDS)")
-    parser.add_argument("--resample", type=float, metavar="S",
-                        help="resample the cycle to a uniform S-second step (linear "
-                             "interpolation; default: as given), e.g. 1 for a 10 Hz log")
+    parser.add_argument(
+        "--cycle",
+        default="UDDS",
+        help="a built-in cycle (UDDS, HWFET, WLTC3b, US06, NEDC; any case; "
+        "see `psfhv-opt cycles`) or a CSV file (default UDDS)",
+    )
+    parser.add_argument(
+        "--resample",
+        type=float,
+        metavar="S",
+        help="resample the cycle to a uniform S-second step (linear "
+        "interpolation; default: as given), e.g. 1 for a 10 Hz log",
+    )
 
 
 def add_soc_init(parser: argparse.ArgumentParser) -> None:
     """``--soc-init X``, the initial flywheel SOC [-]."""
-    parser.add_argument("--soc-init", type=float, default=0.6, metavar="X",
-                        help="initial flywheel SOC in [0, 1] (default 0.6)")
+    parser.add_argument(
+        "--soc-init",
+        type=float,
+        default=0.6,
+        metavar="X",
+        help="initial flywheel SOC in [0, 1] (default 0.6)",
+    )
 
 
 def add_dp_grids(parser: argparse.ArgumentParser) -> None:
     """``--soc-grid N`` and ``--ratio-grid N``, DP's grid sizes."""
     parser.add_argument("--soc-grid", type=int, metavar="N", help="DP: number of SOC grid points")
-    parser.add_argument("--ratio-grid", type=int, metavar="N", help="DP: number of CVT ratio candidates")
+    parser.add_argument(
+        "--ratio-grid", type=int, metavar="N", help="DP: number of CVT ratio candidates"
+    )
 
 
 def params_from_args(args) -> PSFHV:

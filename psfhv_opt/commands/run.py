@@ -5,10 +5,20 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from psfhv_opt.commands.common import (add_common, add_cycle_args, add_dp_grids, add_parser,
-                                       add_soc_init, inputs_checked, load_cycle_arg,
-                                       params_from_args, print_json, progress_enabled,
-                                       soc_from_args, strategy_options)
+from psfhv_opt.commands.common import (
+    add_common,
+    add_cycle_args,
+    add_dp_grids,
+    add_parser,
+    add_soc_init,
+    inputs_checked,
+    load_cycle_arg,
+    params_from_args,
+    print_json,
+    progress_enabled,
+    soc_from_args,
+    strategy_options,
+)
 
 __all__ = ["add", "run"]
 
@@ -17,18 +27,27 @@ def add(sub) -> None:
     from psfhv_opt.strategies import STRATEGIES
 
     parser = add_parser(
-        sub, "run", "run one strategy on one drive cycle",
+        sub,
+        "run",
+        "run one strategy on one drive cycle",
         "Run one energy-management strategy on one drive cycle and report fuel [g, L], "
         "km/L, L/100 km, the SOC, the energy breakdown, the status and the wall time.",
-        ["psfhv-opt run --cycle UDDS --strategy ecms",
-         "psfhv-opt run --cycle wltc --strategy dp --soc-grid 601 --plot figs/",
-         "psfhv-opt run --cycle trip.csv --resample 1 --save results/trip.parquet"],
+        [
+            "psfhv-opt run --cycle UDDS --strategy ecms",
+            "psfhv-opt run --cycle wltc --strategy dp --soc-grid 601 --plot figs/",
+            "psfhv-opt run --cycle trip.csv --resample 1 --save results/trip.parquet",
+        ],
         not_ok="the run's status is not ok (infeasible, failed, soc_window_missed, ...); "
-               "one line on stderr names it")
+        "one line on stderr names it",
+    )
     add_common(parser)
     add_cycle_args(parser)
-    parser.add_argument("--strategy", default="ecms", choices=sorted(STRATEGIES),
-                        help="energy-management strategy (default ecms)")
+    parser.add_argument(
+        "--strategy",
+        default="ecms",
+        choices=sorted(STRATEGIES),
+        help="energy-management strategy (default ecms)",
+    )
     add_soc_init(parser)
     add_dp_grids(parser)
     parser.add_argument("--plot", metavar="DIR", help="write the figures (PNG) to DIR")
@@ -56,8 +75,9 @@ def run(args) -> int:
 
         output_files(args.plot, result_figure_names(args.strategy, cycle.name), "--plot")
     inputs_checked()
-    result = run_strategy(args.strategy, params, cycle, soc, progress=progress_enabled(args),
-                          **options)
+    result = run_strategy(
+        args.strategy, params, cycle, soc, progress=progress_enabled(args), **options
+    )
     summary = result.to_json_dict()
     if args.save:
         result.save(args.save)
@@ -70,13 +90,20 @@ def run(args) -> int:
         print_json(summary)
     else:
         print(f"{summary['strategy']} on {summary['cycle']}: {summary['status']}")
-        print(f"  distance {summary['distance_km']:.2f} km, fuel {summary['fuel_g']:.1f} g "
-              f"({summary['fuel_l']:.3f} L), {summary['fuel_economy_km_per_l'] or float('nan'):.2f} km/L, "
-              f"{summary['fuel_l_per_100km'] or float('nan'):.2f} L/100 km")
-        print(f"  SOC {summary['soc_initial']:.4f} -> {summary['soc_final']:.4f}, "
-              f"wall {summary['wall_s']:.2f} s")
+        print(
+            f"  distance {summary['distance_km']:.2f} km, fuel {summary['fuel_g']:.1f} g "
+            f"({summary['fuel_l']:.3f} L), "
+            f"{summary['fuel_economy_km_per_l'] or float('nan'):.2f} km/L, "
+            f"{summary['fuel_l_per_100km'] or float('nan'):.2f} L/100 km"
+        )
+        print(
+            f"  SOC {summary['soc_initial']:.4f} -> {summary['soc_final']:.4f}, "
+            f"wall {summary['wall_s']:.2f} s"
+        )
     if result.summary.get("status") != "ok":
-        print(f"psfhv-opt run: {result.summary.get('status')}: {result.summary.get('message')}",
-              file=sys.stderr)
+        print(
+            f"psfhv-opt run: {result.summary.get('status')}: {result.summary.get('message')}",
+            file=sys.stderr,
+        )
         return 1
     return 0

@@ -9,19 +9,32 @@ __all__ = ["add", "run"]
 
 def add(sub) -> None:
     parser = add_parser(
-        sub, "sweep-report", "ECMS-vs-DP gap, top designs and Pareto front of a sweep",
+        sub,
+        "sweep-report",
+        "ECMS-vs-DP gap, top designs and Pareto front of a sweep",
         "Write the report of a sweep directory to DIR/report/: status counts, the "
         "ECMS-vs-DP gap per design, fuel against each swept parameter, the top designs and "
         "the fuel-vs-acceleration Pareto front (CSV + PNG). It reads the stored rows only "
         "(each row carries its design), so it takes no --design.",
-        ["psfhv-opt sweep-report results/sweep_quick",
-         "psfhv-opt sweep-report results/big --top 50"],
-        not_ok="")
+        [
+            "psfhv-opt sweep-report results/sweep_quick",
+            "psfhv-opt sweep-report results/big --top 50",
+        ],
+        not_ok="",
+    )
     parser.add_argument("dir", metavar="DIR", help="a directory written by psfhv-opt sweep")
-    parser.add_argument("--quiet", action="store_true", help="accepted for symmetry: the "
-                        "report draws no progress bar")
-    parser.add_argument("--top", type=int, default=20, metavar="N",
-                        help="how many designs top_designs.csv lists (default 20)")
+    parser.add_argument(
+        "--quiet",
+        action="store_true",
+        help="accepted for symmetry: the report draws no progress bar",
+    )
+    parser.add_argument(
+        "--top",
+        type=int,
+        default=20,
+        metavar="N",
+        help="how many designs top_designs.csv lists (default 20)",
+    )
 
 
 def run(args) -> int:
@@ -53,6 +66,8 @@ def _bias_lines(written) -> list[str]:
     lines = []
     for (cycle, grid), bias in sorted(seen.items(), key=lambda item: str(item[0])):
         told = "not measured" if pd.isna(bias) else f"{bias:+.2f} %"
-        lines.append(f"DP grid bias on {cycle} ({grid} nodes, measured at the default design "
-                     f"against 4801 nodes): {told}; compare it with the gap columns")
+        lines.append(
+            f"DP grid bias on {cycle} ({grid} nodes, measured at the default design "
+            f"against 4801 nodes): {told}; compare it with the gap columns"
+        )
     return lines

@@ -54,8 +54,19 @@ from psfhv_opt.params import PSFHV
 jax, jnp = require_jax()
 XP = model.XP
 
-__all__ = ["STEP_BUCKET", "KINDS", "kinds_of", "Layout", "layout", "wheel_inputs", "backward",
-           "backward_designs", "forward", "forward_decisions", "stage_function"]
+__all__ = [
+    "STEP_BUCKET",
+    "KINDS",
+    "kinds_of",
+    "Layout",
+    "layout",
+    "wheel_inputs",
+    "backward",
+    "backward_designs",
+    "forward",
+    "forward_decisions",
+    "stage_function",
+]
 
 #: The cycle's steps are padded to a multiple of this, so that cycles of other lengths
 #: reuse one compiled program (padding steps cost a loop iteration each).
@@ -130,8 +141,9 @@ class Layout:
         """The numpy recursion's terminal cost [g] at the final state: linear penalty
         outside the window ``window`` = (final SOC [-], half-width [-], penalty [g])."""
         soc_final, half_width, penalty = window
-        return kernels.window_penalty_g(kernels.state_to_soc(x, self.state), soc_final,
-                                        half_width, penalty, xp=XP)
+        return kernels.window_penalty_g(
+            kernels.state_to_soc(x, self.state), soc_final, half_width, penalty, xp=XP
+        )
 
     def between_nodes(self, values):
         """What the cost-to-go between the nodes of one step's node ``values`` needs: the
@@ -190,8 +202,7 @@ def layout(problem) -> tuple[Layout, Steps]:
     endgame = bool(fine[n])
     fine_at_rest = bool(np.all(np.asarray(fine[:n])[np.asarray(rest, dtype=bool)]))
     kinds = kinds_of(fine_at_rest, endgame)
-    step_kinds = [(bool(fine[k]), bool(fine[k + 1]), bool(rest[k]), k == n - 1)
-                  for k in range(n)]
+    step_kinds = [(bool(fine[k]), bool(fine[k + 1]), bool(rest[k]), k == n - 1) for k in range(n)]
     if not set(step_kinds) <= set(kinds):  # a problem built by hand: its own kinds
         kinds = tuple(sorted(set(kinds) | set(step_kinds)))
     kind_index = np.full(padded, len(kinds), dtype=np.int32)
@@ -200,20 +211,31 @@ def layout(problem) -> tuple[Layout, Steps]:
     rest_keys = sorted({key for key in step_rest if key is not None}) or [(1.0, True)]
     fine_moving = [k for k in range(n) if fine[k] and not rest[k]]
     room = max(1, int(problem.endgame_steps), len(fine_moving))
-    spec = Layout(base=model.static_base(problem.params), soc_grid=int(problem.grid_nodes.size),
-                  fine_grid=int(problem.endgame_grid.size),
-                  ratio_grid=int(problem.ratio_nodes.size),
-                  state_min=float(problem.grid_nodes[0]),
-                  state_max=float(problem.grid_nodes[-1]), state=problem.state,
-                  cost_to_go=problem.cost_to_go, dtype=np.dtype(problem.dtype).name,
-                  steps=padded, rest_fine=tuple(f for _, f in rest_keys), fine_moving=room,
-                  kinds=kinds)
-    for name, got, want in (("grid_nodes", spec.grid(False), problem.grid_nodes),
-                            ("endgame_grid", spec.grid(True), problem.endgame_grid),
-                            ("ratio_nodes", spec.ratio_grid_nodes(), problem.ratio_nodes)):
+    spec = Layout(
+        base=model.static_base(problem.params),
+        soc_grid=int(problem.grid_nodes.size),
+        fine_grid=int(problem.endgame_grid.size),
+        ratio_grid=int(problem.ratio_nodes.size),
+        state_min=float(problem.grid_nodes[0]),
+        state_max=float(problem.grid_nodes[-1]),
+        state=problem.state,
+        cost_to_go=problem.cost_to_go,
+        dtype=np.dtype(problem.dtype).name,
+        steps=padded,
+        rest_fine=tuple(f for _, f in rest_keys),
+        fine_moving=room,
+        kinds=kinds,
+    )
+    for name, got, want in (
+        ("grid_nodes", spec.grid(False), problem.grid_nodes),
+        ("endgame_grid", spec.grid(True), problem.endgame_grid),
+        ("ratio_nodes", spec.ratio_grid_nodes(), problem.ratio_nodes),
+    ):
         if not np.array_equal(got, want):
-            raise ValueError(f"DPProblem.{name}: the compiled DP supports equally spaced grids "
-                             "only; use the numpy path")
+            raise ValueError(
+                f"DPProblem.{name}: the compiled DP supports equally spaced grids "
+                "only; use the numpy path"
+            )
     table_index = np.zeros(padded, dtype=np.int32)
     for k in range(n):
         if rest[k]:
@@ -223,19 +245,31 @@ def layout(problem) -> tuple[Layout, Steps]:
     coarse_moving = np.zeros(padded, dtype=bool)
     coarse_moving[:n] = ~np.asarray(fine[:n], dtype=bool) & ~np.asarray(rest, dtype=bool)
     fine_index = np.zeros(room, dtype=np.int32)
-    fine_index[:len(fine_moving)] = fine_moving
+    fine_index[: len(fine_moving)] = fine_moving
     window = np.array([problem.soc_final, problem.window_half_width, problem.soc_penalty_g])
-    return spec, Steps(n, kind_index, table_index, coarse_moving, fine_index,
-                       np.array([dt_s for dt_s, _ in rest_keys]), window)
+    return spec, Steps(
+        n,
+        kind_index,
+        table_index,
+        coarse_moving,
+        fine_index,
+        np.array([dt_s for dt_s, _ in rest_keys]),
+        window,
+    )
 
 
-def wheel_inputs(params: PSFHV, cycle, steps: int | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def wheel_inputs(
+    params: PSFHV, cycle, steps: int | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-step wheel speed [rad/s], wheel torque [N m] and step length [s] (float64): the
     design-independent demand; the compiled programs apply the final drive themselves.
     ``steps`` pads them (at rest, 1 s steps) to that many."""
-    road = road_demand(params.vehicle, cycle.step_speed_mps, cycle.step_accel_mps2,
-                       grade_angle_rad(cycle.step_grade_percent))
+    road = road_demand(
+        params.vehicle,
+        cycle.step_speed_mps,
+        cycle.step_accel_mps2,
+        grade_angle_rad(cycle.step_grade_percent),
+    )
     shape = np.shape(cycle.step_speed_mps)
     full = lambda x: np.broadcast_to(np.asarray(x, dtype=float), shape).copy()  # noqa: E731
     out = full(road.omega_wheel_rad_s), full(road.torque_wheel_nm), full(cycle.dt_s)
@@ -251,8 +285,18 @@ def _locate(spec: Layout, fine: bool, x, dtype):
     return kernels.locate(spec.grid(fine), x, dtype)
 
 
-def _stage(spec: Layout, params, fine: bool, at_rest: bool, omega_c3, torque_c3, dt_s,
-           n_held, omega_c2_start, dtype):
+def _stage(
+    spec: Layout,
+    params,
+    fine: bool,
+    at_rest: bool,
+    omega_c3,
+    torque_c3,
+    dt_s,
+    n_held,
+    omega_c2_start,
+    dtype,
+):
     """Stage data of one step on its grid: per part of the candidate set (engine on at
     every ratio node, engine off with regen 1 and 0, engine on with the flywheel held at
     the step's held ratios ``n_held`` (H,)) the fuel [g] (BIG where infeasible) and the
@@ -276,8 +320,9 @@ def _stage(spec: Layout, params, fine: bool, at_rest: bool, omega_c3, torque_c3,
     fuel, soc_next = on.fuel_rate_g_s * dt_s, soc + on.soc_rate_per_s * dt_s
     if at_rest and not spec.base.vehicle.standstill_charging:
         best = jnp.argmin(jnp.where(feasible, fuel, big), axis=-1)[:, None]
-        feasible, fuel, soc_next = (jnp.take_along_axis(a, best, axis=-1)
-                                    for a in (feasible, fuel, soc_next))
+        feasible, fuel, soc_next = (
+            jnp.take_along_axis(a, best, axis=-1) for a in (feasible, fuel, soc_next)
+        )
     off = cset.engine_off(params, omega_c3, torque_c3, soc, xp=XP)
     off_next = soc + off.soc_rate_per_s * dt_s
     off_fuel = jnp.where(jnp.broadcast_to(off.feasible, off_next.shape), dtype(0.0), big)
@@ -286,8 +331,14 @@ def _stage(spec: Layout, params, fine: bool, at_rest: bool, omega_c3, torque_c3,
     brake_ok, _ = pt.flywheel_brake(params, soc, dt_s, xp=XP)
     held_cost = jnp.where(brake_ok, held_best, big)
     state = lambda x: kernels.soc_to_state(x, spec.state, xp=XP)  # noqa: E731
-    return (jnp.where(feasible, fuel, big), state(soc_next), off_fuel, state(off_next),
-            held_cost, jnp.zeros(held_cost.shape, dtype))
+    return (
+        jnp.where(feasible, fuel, big),
+        state(soc_next),
+        off_fuel,
+        state(off_next),
+        held_cost,
+        jnp.zeros(held_cost.shape, dtype),
+    )
 
 
 def _step_inputs(spec: Layout, params64, omega_c3, torque_c3, dt_s, dtype):
@@ -302,8 +353,7 @@ def _step_inputs(spec: Layout, params64, omega_c3, torque_c3, dt_s, dtype):
 
 
 def _pad_rows(stage, rows: int):
-    return tuple(jnp.pad(a, ((0, rows - a.shape[0]), (0, 0)), constant_values=BIG)
-                 for a in stage)
+    return tuple(jnp.pad(a, ((0, rows - a.shape[0]), (0, 0)), constant_values=BIG) for a in stage)
 
 
 def _tables(spec: Layout, params, params64, fine_inputs, rest_dt_s, dtype):
@@ -315,11 +365,18 @@ def _tables(spec: Layout, params, params64, fine_inputs, rest_dt_s, dtype):
     for i, fine in enumerate(spec.rest_fine):
         dt = rest_dt_s[i]
         extra = _step_inputs(spec, params64, 0.0, 0.0, dt, dtype)
-        rest.append(_pad_rows(_stage(spec, params, fine, True, 0.0, 0.0, dt.astype(dtype),
-                                     *extra, dtype), spec.fine_grid))
+        rest.append(
+            _pad_rows(
+                _stage(spec, params, fine, True, 0.0, 0.0, dt.astype(dtype), *extra, dtype),
+                spec.fine_grid,
+            )
+        )
     rest = tuple(jnp.stack(parts) for parts in zip(*rest))
-    moving_fine = jax.vmap(lambda w3, t3, dt, n_held, start: _stage(
-        spec, params, True, False, w3, t3, dt, n_held, start, dtype))(*fine_inputs)
+    moving_fine = jax.vmap(
+        lambda w3, t3, dt, n_held, start: _stage(
+            spec, params, True, False, w3, t3, dt, n_held, start, dtype
+        )
+    )(*fine_inputs)
     return rest, moving_fine
 
 
@@ -345,12 +402,15 @@ def _branch(spec: Layout, kind: tuple, tables, window):
             inside, index, weight = _locate(spec, fine_next, x_next, dtype)
             parts.append((jnp.where(inside, fuel, big), index, weight, x_next, None))
         if last:
+
             def to_go(_index, _weight, x_next):
                 # the window in the working precision, as numpy rounds Python floats
                 return spec.terminal_cost_g(x_next, window.astype(dtype)).astype(dtype)
         else:
+
             def to_go(index, weight, _x_next):
                 return spec.to_go(cells_next, index, weight)
+
         best = kernels.step_values(parts, to_go, dtype, xp=XP)
         # a node without a feasible path: the numpy boundary cost-to-go would search its
         # cells' edges, which this program does not (the caller falls back to numpy)
@@ -369,8 +429,19 @@ def _padding_branch(spec: Layout):
     return step
 
 
-def _backward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, kind_index,
-                   table_index, coarse_moving, fine_index, rest_dt_s, window):
+def _backward_impl(
+    spec: Layout,
+    design,
+    omega_wheel,
+    torque_wheel,
+    dt_s,
+    kind_index,
+    table_index,
+    coarse_moving,
+    fine_index,
+    rest_dt_s,
+    window,
+):
     """The scan. Each iteration consumes the coarse stage of its step from the carry and
     evaluates the stage of the step before it (software pipelining): the stage reaches the
     recursion as a loop-carried array, so XLA cannot fuse the model into the gathers of
@@ -379,8 +450,9 @@ def _backward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, kind_i
     params = model.traced_params(spec.base, design.astype(dtype))
     params64 = model.traced_params(spec.base, design)
     omega_c3, torque_c3 = model.c3_demand(params64, omega_wheel, torque_wheel)
-    held_n, start = _step_inputs(spec, params64, omega_c3[:, None], torque_c3[:, None],
-                                 dt_s[:, None], dtype)
+    held_n, start = _step_inputs(
+        spec, params64, omega_c3[:, None], torque_c3[:, None], dt_s[:, None], dtype
+    )
     omega_c3, torque_c3, dt_c = (a.astype(dtype) for a in (omega_c3, torque_c3, dt_s))
     fine_inputs = tuple(a[fine_index] for a in (omega_c3, torque_c3, dt_c, held_n, start))
     tables = _tables(spec, params, params64, fine_inputs, rest_dt_s, dtype)
@@ -391,27 +463,37 @@ def _backward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, kind_i
         return _stage(spec, params, False, False, w3, t3, dt, n_held, omega_start, dtype)
 
     rows = spec.soc_grid
-    empty = tuple(jnp.full((rows, width), BIG, dtype)
-                  for width in (spec.ratio_grid, spec.ratio_grid, 2, 2, 1, 1))
+    empty = tuple(
+        jnp.full((rows, width), BIG, dtype)
+        for width in (spec.ratio_grid, spec.ratio_grid, 2, 2, 1, 1)
+    )
 
     def stage_or_empty(compute, *inputs):
         return jax.lax.cond(compute, coarse_stage, lambda *_: empty, *inputs)
 
     # The stage of step k - 1 (for k = 0: nothing), computed while step k recurses.
     previous = lambda a: jnp.concatenate([a[:1] * 0, a[:-1]])  # noqa: E731
-    xs = (kind_index, table_index, previous(coarse_moving), previous(omega_c3),
-          previous(torque_c3), previous(dt_c), previous(held_n), previous(start))
+    xs = (
+        kind_index,
+        table_index,
+        previous(coarse_moving),
+        previous(omega_c3),
+        previous(torque_c3),
+        previous(dt_c),
+        previous(held_n),
+        previous(start),
+    )
 
     def body(carry, x):
         cells_next, stage = carry
         kind, index, compute, *inputs = x
         values, edges = jax.lax.switch(kind, branches, cells_next, stage, index)
-        return ((spec.between_nodes(values), stage_or_empty(compute, *inputs)),
-                (values, edges))
+        return ((spec.between_nodes(values), stage_or_empty(compute, *inputs)), (values, edges))
 
     last = dt_c.shape[0] - 1
-    first_stage = stage_or_empty(coarse_moving[last], omega_c3[last], torque_c3[last],
-                                 dt_c[last], held_n[last], start[last])
+    first_stage = stage_or_empty(
+        coarse_moving[last], omega_c3[last], torque_c3[last], dt_c[last], held_n[last], start[last]
+    )
     # read by padding steps only (the last step reads the terminal cost)
     cells_end = spec.between_nodes(jnp.full(spec.fine_grid, BIG, dtype))
     _, (values, edges) = jax.lax.scan(body, (cells_end, first_stage), xs, reverse=True)
@@ -428,15 +510,23 @@ _backward_designs_jit = jax.jit(_backward_designs_impl, static_argnums=0)
 
 def _check_cycle(problem, cycle) -> None:
     if cycle.n_steps != problem.n_steps:
-        raise ValueError(f"cycle has {cycle.n_steps} steps, the DP problem {problem.n_steps}: "
-                         "pass the cycle the problem was built from")
+        raise ValueError(
+            f"cycle has {cycle.n_steps} steps, the DP problem {problem.n_steps}: "
+            "pass the cycle the problem was built from"
+        )
 
 
 def _step_arguments(problem, spec: Layout, steps: Steps, cycle) -> tuple:
     _check_cycle(problem, cycle)
-    return (*wheel_inputs(problem.params, cycle, spec.steps), steps.kind_index,
-            steps.table_index, steps.coarse_moving, steps.fine_moving, steps.rest_dt_s,
-            steps.window)
+    return (
+        *wheel_inputs(problem.params, cycle, spec.steps),
+        steps.kind_index,
+        steps.table_index,
+        steps.coarse_moving,
+        steps.fine_moving,
+        steps.rest_dt_s,
+        steps.window,
+    )
 
 
 def backward(problem, cycle, design=None) -> tuple[np.ndarray, np.ndarray]:
@@ -466,48 +556,64 @@ def backward_designs(problem, cycle, designs) -> tuple[np.ndarray, np.ndarray]:
     arguments = _step_arguments(problem, spec, steps, cycle)
     enable_cache()
     with jax.enable_x64(True):
-        values, edges = _backward_designs_jit(spec, np.asarray(designs, dtype=float),
-                                              *arguments)
+        values, edges = _backward_designs_jit(spec, np.asarray(designs, dtype=float), *arguments)
         n = problem.n_steps
         return np.asarray(values[:, :n]), np.asarray(edges[:, :n])
 
 
-def _forward_impl(spec: Layout, design, omega_wheel, torque_wheel, dt_s, next_fine, last,
-                  values_next, soc_initial, window):
+def _forward_impl(
+    spec: Layout,
+    design,
+    omega_wheel,
+    torque_wheel,
+    dt_s,
+    next_fine,
+    last,
+    values_next,
+    soc_initial,
+    window,
+):
     f64 = jnp.float64
     params = model.traced_params(spec.base, design)
     omega_c3, torque_c3 = model.c3_demand(params, omega_wheel, torque_wheel)
     cset = spec.candidates(f64)
     held_n = cset.held_ratios(params, omega_c3[:, None], xp=XP)
-    start = cset.start_speeds(params, omega_c3[:, None], torque_c3[:, None], dt_s[:, None],
-                              xp=XP)
+    start = cset.start_speeds(params, omega_c3[:, None], torque_c3[:, None], dt_s[:, None], xp=XP)
 
     def body(soc, xs):
         w3, t3, dt, n_held, omega_start, fine_next, is_last, values = xs
         soc_now = soc[None]
-        on, off, held = cset.evaluate(params, w3, t3, dt, soc_now, held_n=n_held,
-                                      omega_start=omega_start, xp=XP)
+        on, off, held = cset.evaluate(
+            params, w3, t3, dt, soc_now, held_n=n_held, omega_start=omega_start, xp=XP
+        )
         off_feasible = jnp.broadcast_to(off.feasible, off.soc_rate_per_s.shape)
         held_ok = jnp.broadcast_to(held.feasible, n_held.shape)
-        fuel = jnp.concatenate([jnp.where(on.feasible, on.fuel_rate_g_s * dt, BIG),
-                                jnp.where(off_feasible, 0.0, BIG),
-                                jnp.where(held_ok, held.fuel_rate_g_s * dt, BIG)])
-        soc_next = jnp.concatenate([soc_now + on.soc_rate_per_s * dt,
-                                    soc_now + off.soc_rate_per_s * dt,
-                                    jnp.zeros(n_held.shape, f64)])
+        fuel = jnp.concatenate(
+            [
+                jnp.where(on.feasible, on.fuel_rate_g_s * dt, BIG),
+                jnp.where(off_feasible, 0.0, BIG),
+                jnp.where(held_ok, held.fuel_rate_g_s * dt, BIG),
+            ]
+        )
+        soc_next = jnp.concatenate(
+            [
+                soc_now + on.soc_rate_per_s * dt,
+                soc_now + off.soc_rate_per_s * dt,
+                jnp.zeros(n_held.shape, f64),
+            ]
+        )
         x_next = kernels.soc_to_state(soc_next, spec.state, xp=XP)
         located = [_locate(spec, fine, x_next, f64) for fine in (False, True)]
-        inside, index, weight = (jnp.where(fine_next, fine_part, coarse_part)
-                                 for coarse_part, fine_part in zip(*located))
-        to_go = jnp.where(inside, spec.to_go(spec.between_nodes(values), index, weight, f64),
-                          BIG)
+        inside, index, weight = (
+            jnp.where(fine_next, fine_part, coarse_part) for coarse_part, fine_part in zip(*located)
+        )
+        to_go = jnp.where(inside, spec.to_go(spec.between_nodes(values), index, weight, f64), BIG)
         to_go = jnp.where(is_last, spec.terminal_cost_g(x_next, window), to_go)
         total = fuel + to_go
         best = XP.argmin(total)
         # no candidate reaches the next step's feasible set though some is feasible: the
         # state lies in a band the cost-to-go between the nodes does not see
-        stranded = (total[best] >= kernels.FEASIBLE_BELOW) & jnp.any(
-            fuel < kernels.FEASIBLE_BELOW)
+        stranded = (total[best] >= kernels.FEASIBLE_BELOW) & jnp.any(fuel < kernels.FEASIBLE_BELOW)
         return soc_next[best], (best, soc_next[best], stranded)
 
     xs = (omega_c3, torque_c3, dt_s, held_n, start, next_fine, last, values_next)
@@ -531,33 +637,42 @@ def forward_decisions(problem, cycle, values: np.ndarray, soc_initial: float, de
     design = model.design_vector(problem.params) if design is None else np.asarray(design, float)
     n, padded = problem.n_steps, spec.steps
     values_next = np.full((padded, spec.fine_grid), BIG, dtype=problem.dtype)
-    values_next[:n - 1] = np.asarray(values)[1:]
+    values_next[: n - 1] = np.asarray(values)[1:]
     next_fine = np.zeros(padded, dtype=bool)
     next_fine[:n] = problem.fine_steps[1:]
     last = np.arange(padded) == n - 1
     enable_cache()
     with jax.enable_x64(True):
-        best, soc, stranded = run_program("dp_forward", _forward_jit, spec, design,
-                                          *wheel_inputs(problem.params, cycle, padded),
-                                          next_fine, last, values_next,
-                                          np.float64(soc_initial), steps.window)
+        best, soc, stranded = run_program(
+            "dp_forward",
+            _forward_jit,
+            spec,
+            design,
+            *wheel_inputs(problem.params, cycle, padded),
+            next_fine,
+            last,
+            values_next,
+            np.float64(soc_initial),
+            steps.window,
+        )
         best, soc = np.asarray(best)[:n], np.asarray(soc)[:n]
         stranded = int(np.count_nonzero(np.asarray(stranded)[:n]))
     engine_on, n_ratio, regen, held = problem.candidate_set().decode(best, problem.held_ratios)
-    return (engine_on, n_ratio, regen, held, np.concatenate([[float(soc_initial)], soc]),
-            stranded)
+    return (engine_on, n_ratio, regen, held, np.concatenate([[float(soc_initial)], soc]), stranded)
 
 
 def forward(problem, cycle, values: np.ndarray, soc_initial: float, design=None):
     """(engine_on, n_ratio, regen_fraction, soc) of :func:`forward_decisions` (engine on
     includes the held steps)."""
-    engine_on, n_ratio, regen, _, soc, _ = forward_decisions(problem, cycle, values,
-                                                             soc_initial, design)
+    engine_on, n_ratio, regen, _, soc, _ = forward_decisions(
+        problem, cycle, values, soc_initial, design
+    )
     return engine_on, n_ratio, regen, soc
 
 
-def _one_stage_impl(spec: Layout, fine: bool, at_rest: bool, design, omega_wheel,
-                    torque_wheel, dt_s):
+def _one_stage_impl(
+    spec: Layout, fine: bool, at_rest: bool, design, omega_wheel, torque_wheel, dt_s
+):
     """:func:`_stage` of one step from its wheel demand, with the casts of
     :func:`_backward_impl` (the demand through the float64 design, then the dtype)."""
     dtype = jnp.dtype(spec.dtype).type
@@ -565,8 +680,18 @@ def _one_stage_impl(spec: Layout, fine: bool, at_rest: bool, design, omega_wheel
     params64 = model.traced_params(spec.base, design)
     omega_c3, torque_c3 = model.c3_demand(params64, omega_wheel, torque_wheel)
     held_n, start = _step_inputs(spec, params64, omega_c3, torque_c3, dt_s, dtype)
-    return _stage(spec, params, fine, at_rest, omega_c3.astype(dtype),
-                  torque_c3.astype(dtype), dt_s.astype(dtype), held_n, start, dtype)
+    return _stage(
+        spec,
+        params,
+        fine,
+        at_rest,
+        omega_c3.astype(dtype),
+        torque_c3.astype(dtype),
+        dt_s.astype(dtype),
+        held_n,
+        start,
+        dtype,
+    )
 
 
 _one_stage_jit = jax.jit(_one_stage_impl, static_argnums=(0, 1, 2))
@@ -585,8 +710,15 @@ def stage_function(problem, cycle, design=None):
 
     def stage(k: int) -> tuple:
         with jax.enable_x64(True):
-            out = _one_stage_jit(spec, bool(problem.fine_steps[k]), bool(problem.at_rest[k]),
-                                 design, omega_wheel[k], torque_wheel[k], dt_s[k])
+            out = _one_stage_jit(
+                spec,
+                bool(problem.fine_steps[k]),
+                bool(problem.at_rest[k]),
+                design,
+                omega_wheel[k],
+                torque_wheel[k],
+                dt_s[k],
+            )
             return tuple(np.asarray(a, problem.dtype) for a in out)
 
     return stage

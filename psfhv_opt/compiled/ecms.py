@@ -53,8 +53,18 @@ class BatchedPasses:
     soc_bound: np.ndarray
 
 
-def _passes_impl(base: PSFHV, grid_size: int, design, grid, grid_valid, omega_wheel,
-                 torque_wheel, dt_s, soc_initial, factors):
+def _passes_impl(
+    base: PSFHV,
+    grid_size: int,
+    design,
+    grid,
+    grid_valid,
+    omega_wheel,
+    torque_wheel,
+    dt_s,
+    soc_initial,
+    factors,
+):
     params = model.traced_params(base, design)
     omega_c3, torque_c3 = model.c3_demand(params, omega_wheel, torque_wheel)
     lhv = params.fuel.lower_heating_value_j_per_kg
@@ -64,23 +74,24 @@ def _passes_impl(base: PSFHV, grid_size: int, design, grid, grid_valid, omega_wh
     cset = model.candidate_set(params, grid)
     # per step, before the loop: the held candidates' ratios and the starts from rest
     held_n = cset.held_ratios(params, omega_c3[:, None], xp=XP)
-    start = cset.start_speeds(params, omega_c3[:, None], torque_c3[:, None], dt_s[:, None],
-                              xp=XP)
+    start = cset.start_speeds(params, omega_c3[:, None], torque_c3[:, None], dt_s[:, None], xp=XP)
     n_valid = grid_valid.sum()
     s = factors[:, None]
 
     def body(carry, x):
         soc, n_prev, stopped, bound = carry
         w3, t3, dt, n_held, omega_start, k = x
-        on, off, held = cset.evaluate(params, w3, t3, dt, soc[:, None], held_n=n_held,
-                                      omega_start=omega_start[None, :], xp=XP)
+        on, off, held = cset.evaluate(
+            params, w3, t3, dt, soc[:, None], held_n=n_held, omega_start=omega_start[None, :], xp=XP
+        )
         parts = []
         # the numpy candidate table: fuel power from the fuel rate, 0 where infeasible;
         # the parts kept apart (no concatenation in the loop); the grid's padding entries
         # are never chosen
         for part, valid in ((on, grid_valid), (off, True), (held, True)):
-            shape = jnp.broadcast_shapes(jnp.shape(part.soc_rate_per_s),
-                                         jnp.shape(part.feasible), (batch, 1))
+            shape = jnp.broadcast_shapes(
+                jnp.shape(part.soc_rate_per_s), jnp.shape(part.feasible), (batch, 1)
+            )
             feasible = jnp.broadcast_to(part.feasible & valid, shape)
             fuel_w = jnp.where(feasible, part.fuel_rate_g_s * lhv / 1e3, 0.0)
             rate = jnp.where(feasible, part.soc_rate_per_s, 0.0)
@@ -98,18 +109,25 @@ def _passes_impl(base: PSFHV, grid_size: int, design, grid, grid_valid, omega_wh
             for j in range(len(parts) - 1, -1, -1):
                 column = jnp.clip(best - widths[j], 0, widths[j + 1] - widths[j] - 1)
                 value = jnp.take_along_axis(parts[j][i], column[:, None], axis=1)[:, 0]
-                out = value if j == len(parts) - 1 else jnp.where(best < widths[j + 1], value,
-                                                                   out)
+                out = value if j == len(parts) - 1 else jnp.where(best < widths[j + 1], value, out)
             return out
 
         stuck = ~(parts[0][1].any(axis=1) | parts[1][1].any(axis=1) | parts[2][1].any(axis=1))
         stuck = stuck & (stopped < 0)
         # the SOC bound of a stop, as exact.stop_details reports it
         any_feasible = jnp.stack([p[2].any(axis=1) for p in parts]).any(axis=0)
-        below = jnp.stack([jnp.all(jnp.where(p[2], p[3] < 0.0, True), axis=1)
-                           for p in parts]).all(axis=0) & any_feasible
-        above = jnp.stack([jnp.all(jnp.where(p[2], p[3] > 1.0, True), axis=1)
-                           for p in parts]).all(axis=0) & any_feasible
+        below = (
+            jnp.stack([jnp.all(jnp.where(p[2], p[3] < 0.0, True), axis=1) for p in parts]).all(
+                axis=0
+            )
+            & any_feasible
+        )
+        above = (
+            jnp.stack([jnp.all(jnp.where(p[2], p[3] > 1.0, True), axis=1) for p in parts]).all(
+                axis=0
+            )
+            & any_feasible
+        )
         bound = jnp.where(stuck, jnp.where(below, -1, jnp.where(above, 1, 0)), bound)
         stopped = jnp.where(stuck, k, stopped)
         live = stopped < 0
@@ -120,10 +138,15 @@ def _passes_impl(base: PSFHV, grid_size: int, design, grid, grid_valid, omega_wh
         return (soc, n_prev, stopped, bound), (jnp.where(live, chosen, -1), soc, n_prev)
 
     steps = jnp.arange(omega_c3.shape[0])
-    initial = (jnp.full(batch, soc_initial), jnp.full(batch, jnp.nan),
-               jnp.full(batch, -1, dtype=steps.dtype), jnp.zeros(batch, dtype=steps.dtype))
+    initial = (
+        jnp.full(batch, soc_initial),
+        jnp.full(batch, jnp.nan),
+        jnp.full(batch, -1, dtype=steps.dtype),
+        jnp.zeros(batch, dtype=steps.dtype),
+    )
     (_, _, stopped, bound), (choice, soc, n_chosen) = jax.lax.scan(
-        body, initial, (omega_c3, torque_c3, dt_s, held_n, start, steps))
+        body, initial, (omega_c3, torque_c3, dt_s, held_n, start, steps)
+    )
     return choice.T, soc.T, n_chosen.T, stopped, bound
 
 
@@ -148,12 +171,23 @@ def batched_passes(params: PSFHV, cycle, soc_initial: float, factors, grid) -> B
     padded = np.concatenate([grid, np.full(size - grid.size, grid[-1])])
     valid = np.arange(size) < grid.size
     with jax.enable_x64(True):
-        out = _passes_jit(model.static_base(params), size, model.design_vector(params), padded,
-                          valid, omega_wheel, torque_wheel, dt_s, float(soc_initial), factors)
+        out = _passes_jit(
+            model.static_base(params),
+            size,
+            model.design_vector(params),
+            padded,
+            valid,
+            omega_wheel,
+            torque_wheel,
+            dt_s,
+            float(soc_initial),
+            factors,
+        )
         choice, soc, n_ratio, stopped, bound = (np.asarray(a) for a in out)
     soc = np.concatenate([np.full((factors.size, 1), float(soc_initial)), soc], axis=1)
-    return BatchedPasses(factors, choice.astype(int), soc, n_ratio, stopped.astype(int),
-                         bound.astype(int))
+    return BatchedPasses(
+        factors, choice.astype(int), soc, n_ratio, stopped.astype(int), bound.astype(int)
+    )
 
 
 def _errors(passes: BatchedPasses, soc_target: float) -> np.ndarray:
@@ -173,7 +207,7 @@ def _inside(lo: float, hi: float, error_lo: float, error_hi: float, batch: int) 
     width = hi - lo
     half = (batch - 1) // 2
     offsets = width * 0.5 * 0.25 ** np.arange(half)
-    points = np.concatenate([[root], root - offsets, root + offsets[:batch - 1 - half]])
+    points = np.concatenate([[root], root - offsets, root + offsets[: batch - 1 - half]])
     points = np.clip(points, lo + 1e-3 * width, hi - 1e-3 * width)
     return np.unique(points)
 
@@ -191,10 +225,20 @@ class BatchedSearch:
     index: int  # ``s``'s pass in it
 
 
-def find_factor_batched(params: PSFHV, cycle, soc_initial: float, soc_target: float,
-                        grid, *, bracket: tuple[float, float], tol: float,
-                        limits: tuple[float, float], resolution: float, batch: int = BATCH,
-                        max_rounds: int = 12) -> BatchedSearch:
+def find_factor_batched(
+    params: PSFHV,
+    cycle,
+    soc_initial: float,
+    soc_target: float,
+    grid,
+    *,
+    bracket: tuple[float, float],
+    tol: float,
+    limits: tuple[float, float],
+    resolution: float,
+    batch: int = BATCH,
+    max_rounds: int = 12,
+) -> BatchedSearch:
     """The s [-] in ``limits`` whose pass ends within ``tol`` of ``soc_target`` [-].
 
     Round 1 spans ``bracket`` widened to three times its width; while the errors do not
@@ -220,16 +264,23 @@ def find_factor_batched(params: PSFHV, cycle, soc_initial: float, soc_target: fl
             return BatchedSearch(float(factors[i]), True, "", history, rounds, passes, i)
         finite = np.isfinite(errors)
         if not finite.any():
-            return BatchedSearch(float(factors[0]), False, "infeasible", history, rounds,
-                                 passes, 0)
+            return BatchedSearch(float(factors[0]), False, "infeasible", history, rounds, passes, 0)
         change = np.flatnonzero(finite[:-1] & finite[1:] & (errors[:-1] < 0) & (errors[1:] > 0))
         if change.size:
             i = int(change[0])
             if factors[i + 1] - factors[i] <= resolution * factors[i + 1]:
-                return BatchedSearch(float(factors[i + 1]), False, (
-                    f"the final-SOC error jumps across +-{tol:g} near s = {factors[i + 1]:.6g} "
-                    f"(from {errors[i + 1]:+.2e} to {errors[i]:+.2e})"), history, rounds,
-                    passes, i + 1)
+                return BatchedSearch(
+                    float(factors[i + 1]),
+                    False,
+                    (
+                        f"the final-SOC error jumps across +-{tol:g} near s = {factors[i + 1]:.6g} "
+                        f"(from {errors[i + 1]:+.2e} to {errors[i]:+.2e})"
+                    ),
+                    history,
+                    rounds,
+                    passes,
+                    i + 1,
+                )
             factors_next = _inside(factors[i], factors[i + 1], errors[i], errors[i + 1], batch)
             continue
         lo, hi = factors[0], factors[-1]
@@ -241,11 +292,27 @@ def find_factor_batched(params: PSFHV, cycle, soc_initial: float, soc_target: fl
             factors_next = np.linspace(hi, min(hi + 2.0 * span, limits[1]), batch + 1)[1:]
         else:
             i = int(np.nanargmax(errors))
-            return BatchedSearch(float(factors[i]), False, (
-                f"no bracket: the SOC error is {np.nanmin(errors):+.4f} .. "
-                f"{np.nanmax(errors):+.4f} for s in [{factors[0]:g}, {factors[-1]:g}] (s "
-                f"searched in [{limits[0]:g}, {limits[1]:g}]); the cycle cannot be driven "
-                "charge-sustaining"), history, rounds, passes, i)
+            return BatchedSearch(
+                float(factors[i]),
+                False,
+                (
+                    f"no bracket: the SOC error is {np.nanmin(errors):+.4f} .. "
+                    f"{np.nanmax(errors):+.4f} for s in [{factors[0]:g}, {factors[-1]:g}] (s "
+                    f"searched in [{limits[0]:g}, {limits[1]:g}]); the cycle cannot be driven "
+                    "charge-sustaining"
+                ),
+                history,
+                rounds,
+                passes,
+                i,
+            )
     i = int(np.nanargmax(np.where(errors > 0, -errors, -np.inf)))
-    return BatchedSearch(float(factors[i]), False, f"no s within {tol:g} after {max_rounds} "
-                         "rounds", history, max_rounds, passes, i)
+    return BatchedSearch(
+        float(factors[i]),
+        False,
+        f"no s within {tol:g} after {max_rounds} rounds",
+        history,
+        max_rounds,
+        passes,
+        i,
+    )

@@ -17,11 +17,18 @@ import numpy as np
 
 from psfhv_opt import powertrain as pt
 from psfhv_opt.backend import jax_namespace
-from psfhv_opt.params import (PSFHV, SYMBOLIC_DESIGN_PARAMETERS, design_values,
-                              with_design_values)
+from psfhv_opt.params import PSFHV, SYMBOLIC_DESIGN_PARAMETERS, design_values, with_design_values
 
-__all__ = ["XP", "DESIGN_FIELDS", "design_vector", "static_base", "traced_params",
-           "check_supported", "c3_demand", "candidate_set"]
+__all__ = [
+    "XP",
+    "DESIGN_FIELDS",
+    "design_vector",
+    "static_base",
+    "traced_params",
+    "check_supported",
+    "c3_demand",
+    "candidate_set",
+]
 
 #: Design values that are inputs of the compiled programs (not constants): the design
 #: parameters that may be symbolic (the gear ratios k1, k2, k3, k_fd, k_fw [-] and the
@@ -48,20 +55,25 @@ def static_base(params: PSFHV) -> PSFHV:
 def traced_params(base: PSFHV, design) -> PSFHV:
     """``base`` with the :data:`DESIGN_FIELDS` taken from ``design`` (a traced vector of
     values, one per field), for the model's functions under ``jax.jit``."""
-    return with_design_values(base, {name: design[i] for i, name in enumerate(DESIGN_FIELDS)},
-                              symbolic=True)
+    return with_design_values(
+        base, {name: design[i] for i, name in enumerate(DESIGN_FIELDS)}, symbolic=True
+    )
 
 
 def check_supported(params: PSFHV) -> None:
     """Raise ValueError when ``params`` needs a part of the model that the compiled path
     does not trace (tabulated maps from CSV)."""
     if params.engine.fuel_map_csv:
-        raise ValueError(f"engine.fuel_map_csv = {params.engine.fuel_map_csv!r}: the compiled "
-                         "(JAX) path supports the analytic fuel model only; use the numpy path")
+        raise ValueError(
+            f"engine.fuel_map_csv = {params.engine.fuel_map_csv!r}: the compiled "
+            "(JAX) path supports the analytic fuel model only; use the numpy path"
+        )
     if params.flywheel.spin_loss_csv:
-        raise ValueError(f"flywheel.spin_loss_csv = {params.flywheel.spin_loss_csv!r}: the "
-                         "compiled (JAX) path supports the analytic spin loss only; use the "
-                         "numpy path")
+        raise ValueError(
+            f"flywheel.spin_loss_csv = {params.flywheel.spin_loss_csv!r}: the "
+            "compiled (JAX) path supports the analytic spin loss only; use the "
+            "numpy path"
+        )
 
 
 def c3_demand(params: PSFHV, omega_wheel_rad_s, torque_wheel_nm):

@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from psfhv_opt.backend import NUMPY
+
 # the tabulated map is read and checked on the data floor (psfhv_opt.map_files)
 from psfhv_opt.map_files import FuelMapTable, load_fuel_map_csv
 from psfhv_opt.params import RPM_TO_RAD_S, Engine, Fuel
@@ -48,15 +49,19 @@ def _wot_shape(engine: Engine) -> tuple[float, float, float, float]:
     x_p = engine.speed_power_max_rpm / 1000.0
     t_p = engine.power_max_w / (engine.speed_power_max_rpm * RPM_TO_RAD_S)
     if t_p >= engine.torque_max_nm:
-        raise ValueError(f"engine: torque at maximum power {t_p:.1f} N m must be below "
-                         f"torque_max_nm = {engine.torque_max_nm}")
+        raise ValueError(
+            f"engine: torque at maximum power {t_p:.1f} N m must be below "
+            f"torque_max_nm = {engine.torque_max_nm}"
+        )
     c_low = (engine.torque_max_nm - engine.torque_low_end_nm) / (x_peak - x_idle) ** 2
     d = x_p - x_peak
     m_high = (t_p / x_p) * d / (engine.torque_max_nm - t_p)
     if m_high <= 1.0:
-        raise ValueError("engine: the WOT anchors give a power-law exponent <= 1 past the "
-                         "torque peak; move speed_torque_max_rpm away from speed_power_max_rpm")
-    a_high = (engine.torque_max_nm - t_p) / d ** m_high
+        raise ValueError(
+            "engine: the WOT anchors give a power-law exponent <= 1 past the "
+            "torque peak; move speed_torque_max_rpm away from speed_power_max_rpm"
+        )
+    a_high = (engine.torque_max_nm - t_p) / d**m_high
     return x_peak, c_low, a_high, m_high
 
 
@@ -70,7 +75,7 @@ def wot_torque_nm(engine: Engine, omega_rad_s, *, xp=NUMPY):
     if not xp.is_numpy or np.size(high) <= 512:
         # Masked, because the second derivative of high**m (1 < m < 2) is infinite at
         # high = 0 and would turn a CasADi Hessian into NaN below the torque peak.
-        high_term = xp.where(high > 0.0, high ** m_high, 0.0)
+        high_term = xp.where(high > 0.0, high**m_high, 0.0)
     else:
         # The power only where it is not zero: few operating points lie past the peak,
         # and a float power is the dearest operation of the curve.
@@ -78,14 +83,14 @@ def wot_torque_nm(engine: Engine, omega_rad_s, *, xp=NUMPY):
         high_term = np.zeros_like(high)
         past = high > 0.0
         high_term[past] = high[past] ** m_high
-    return engine.torque_max_nm - c_low * low ** 2 - a_high * high_term
+    return engine.torque_max_nm - c_low * low**2 - a_high * high_term
 
 
 def friction_torque_nm(engine: Engine, omega_rad_s, *, xp=NUMPY):
     """Friction and pumping torque at zero fuel [N m]: fmep(n) V_d / (4 pi), n in krpm."""
     n_krpm = omega_rad_s / (1000.0 * RPM_TO_RAD_S)
     a, b, c = engine.fmep_bar
-    fmep_pa = (a + b * n_krpm + c * n_krpm ** 2) * 1e5
+    fmep_pa = (a + b * n_krpm + c * n_krpm**2) * 1e5
     return fmep_pa * engine.displacement_l * 1e-3 / (4.0 * math.pi)
 
 
@@ -96,11 +101,14 @@ def motoring_torque_nm(engine: Engine, omega_rad_s, *, xp=NUMPY):
 
 def _indicated_efficiency(engine: Engine, omega_rad_s, xp):
     log_ratio = xp.log(omega_rad_s / (engine.speed_best_efficiency_rpm * RPM_TO_RAD_S))
-    return engine.indicated_efficiency_max - engine.indicated_efficiency_log_curvature * log_ratio ** 2
+    return (
+        engine.indicated_efficiency_max - engine.indicated_efficiency_log_curvature * log_ratio**2
+    )
 
 
-def fuel_power_w(engine: Engine, omega_rad_s, torque_nm, *, torque_wot_nm=None,
-                 torque_friction_nm=None, xp=NUMPY):
+def fuel_power_w(
+    engine: Engine, omega_rad_s, torque_nm, *, torque_wot_nm=None, torque_friction_nm=None, xp=NUMPY
+):
     """Fuel chemical power [W] at engine speed [rad/s] and brake torque [N m].
 
     ``torque_wot_nm`` and ``torque_friction_nm`` [N m] may pass in the WOT and friction
@@ -124,8 +132,11 @@ def fuel_power_w(engine: Engine, omega_rad_s, torque_nm, *, torque_wot_nm=None,
 
 def fuel_rate_g_s(engine: Engine, fuel: Fuel, omega_rad_s, torque_nm, *, xp=NUMPY):
     """Fuel mass rate [g/s]."""
-    return (fuel_power_w(engine, omega_rad_s, torque_nm, xp=xp)
-            / fuel.lower_heating_value_j_per_kg * 1e3)
+    return (
+        fuel_power_w(engine, omega_rad_s, torque_nm, xp=xp)
+        / fuel.lower_heating_value_j_per_kg
+        * 1e3
+    )
 
 
 def bsfc_g_kwh(engine: Engine, fuel: Fuel, omega_rad_s, torque_nm):

@@ -52,4 +52,4 @@ def spin_loss_w(flywheel: Flywheel, omega_fw_rad_s, *, xp=NUMPY):
         return np.interp(omega_fw_rad_s, speed, loss)
     ratio = omega_fw_rad_s / flywheel.omega_max_rad_s
     windage = flywheel.spin_loss_windage_fraction
-    return flywheel.spin_loss_at_max_w * ((1.0 - windage) * ratio + windage * ratio ** 2)
+    return flywheel.spin_loss_at_max_w * ((1.0 - windage) * ratio + windage * ratio**2)

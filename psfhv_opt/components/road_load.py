@@ -10,8 +10,7 @@ import numpy as np
 from psfhv_opt.backend import NUMPY
 from psfhv_opt.params import GRAVITY_M_S2, Vehicle
 
-__all__ = ["road_load_forces_n", "tractive_force_n", "grade_angle_rad", "RoadDemand",
-           "road_demand"]
+__all__ = ["road_load_forces_n", "tractive_force_n", "grade_angle_rad", "RoadDemand", "road_demand"]
 
 
 def grade_angle_rad(grade_percent):
@@ -34,10 +33,14 @@ def road_load_forces_n(vehicle: Vehicle, speed_mps, accel_mps2, grade_rad=0.0, *
     moving = speed > 0.0
     return {
         "inertia": mass_kg * accel,
-        "rolling": xp.where(moving, vehicle.rolling_coefficient * mass_kg * GRAVITY_M_S2
-                            * np.cos(grade_rad), 0.0),
-        "aero": 0.5 * vehicle.air_density_kg_m3 * vehicle.drag_coefficient
-        * vehicle.frontal_area_m2 * speed ** 2,
+        "rolling": xp.where(
+            moving, vehicle.rolling_coefficient * mass_kg * GRAVITY_M_S2 * np.cos(grade_rad), 0.0
+        ),
+        "aero": 0.5
+        * vehicle.air_density_kg_m3
+        * vehicle.drag_coefficient
+        * vehicle.frontal_area_m2
+        * speed**2,
         "grade": mass_kg * GRAVITY_M_S2 * np.sin(grade_rad) + 0.0 * speed,
     }
 
@@ -47,7 +50,8 @@ def _total_force_n(forces: dict):
 
 
 def tractive_force_n(vehicle: Vehicle, speed_mps, accel_mps2, grade_rad=0.0, *, xp=NUMPY):
-    """Total force at the tyres [N], F = M a + mu M g cos(theta) + rho cd A v^2 / 2 + M g sin(theta)."""
+    """Total force at the tyres [N]:
+    F = M a + mu M g cos(theta) + rho cd A v^2 / 2 + M g sin(theta)."""
     return _total_force_n(road_load_forces_n(vehicle, speed_mps, accel_mps2, grade_rad, xp=xp))
 
 
@@ -75,7 +79,12 @@ def road_demand(vehicle: Vehicle, speed_mps, accel_mps2, grade_rad=0.0) -> RoadD
     forces = road_load_forces_n(vehicle, speed, accel_mps2, grade_rad)
     force_n = _total_force_n(forces)
     return RoadDemand(
-        speed_mps=speed, omega_wheel_rad_s=speed / vehicle.wheel_radius_m,
-        torque_wheel_nm=force_n * vehicle.wheel_radius_m, pwr_wheel_w=force_n * speed,
-        pwr_inertia_w=forces["inertia"] * speed, pwr_rolling_w=forces["rolling"] * speed,
-        pwr_aero_w=forces["aero"] * speed, pwr_grade_w=forces["grade"] * speed)
+        speed_mps=speed,
+        omega_wheel_rad_s=speed / vehicle.wheel_radius_m,
+        torque_wheel_nm=force_n * vehicle.wheel_radius_m,
+        pwr_wheel_w=force_n * speed,
+        pwr_inertia_w=forces["inertia"] * speed,
+        pwr_rolling_w=forces["rolling"] * speed,
+        pwr_aero_w=forces["aero"] * speed,
+        pwr_grade_w=forces["grade"] * speed,
+    )

@@ -12,9 +12,23 @@ import numpy as np
 
 from psfhv_opt.backend import NUMPY
 
-__all__ = ["BIG", "FEASIBLE_BELOW", "EMPTY_CELL", "STATES", "state_to_soc", "soc_to_state",
-           "soc_per_state", "window_penalty_g", "locate", "interpolate",
-           "row_min", "step_values", "pchip_slopes", "cubic_cells", "cubic_at"]
+__all__ = [
+    "BIG",
+    "FEASIBLE_BELOW",
+    "EMPTY_CELL",
+    "STATES",
+    "state_to_soc",
+    "soc_to_state",
+    "soc_per_state",
+    "window_penalty_g",
+    "locate",
+    "interpolate",
+    "row_min",
+    "step_values",
+    "pchip_slopes",
+    "cubic_cells",
+    "cubic_at",
+]
 
 #: Cost that stands for +inf (infeasible), as DPM's MyInf.
 BIG = 1e30
@@ -48,8 +62,7 @@ def soc_per_state(x, state: str):
     return 1.0 + 0.0 * x if state == "uniform" else 2.0 * x
 
 
-def window_penalty_g(x, target: float, half_width: float, penalty_per_unit: float, *,
-                     xp=NUMPY):
+def window_penalty_g(x, target: float, half_width: float, penalty_per_unit: float, *, xp=NUMPY):
     """Terminal cost [g]: ``penalty_per_unit`` [g per unit state] times the distance of the
     state ``x`` outside [target - half_width, target + half_width]."""
     return penalty_per_unit * xp.fmax(xp.abs(x - target) - half_width, 0.0)
@@ -147,8 +160,9 @@ def pchip_slopes(values, whole, *, xp=NUMPY):
     has_left2 = xp.concatenate([false, false, whole[:-1]])
     start = xp.where(has_right2, _end_slope(right, right2, xp=xp), right)
     end = xp.where(has_left2, _end_slope(left, left2, xp=xp), left)
-    return xp.where(has_left & has_right, interior,
-                    xp.where(has_right, start, xp.where(has_left, end, 0.0)))
+    return xp.where(
+        has_left & has_right, interior, xp.where(has_right, start, xp.where(has_left, end, 0.0))
+    )
 
 
 def cubic_cells(values, *, xp=NUMPY):

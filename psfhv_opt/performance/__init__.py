@@ -21,13 +21,20 @@ import plotting, nor matplotlib).
 
 from psfhv_opt.performance.common import Traction
 from psfhv_opt.performance.drivability import gradeability, top_speed
-from psfhv_opt.performance.dynamics import (LAUNCH_PHASES, launch_rates, max_power_speed_rad_s,
-                                            traction_torque_c3_nm)
+from psfhv_opt.performance.dynamics import (
+    LAUNCH_PHASES,
+    launch_rates,
+    max_power_speed_rad_s,
+    traction_torque_c3_nm,
+)
 from psfhv_opt.performance.launch import AccelerationRun, acceleration_run, crossing_time_s
-from psfhv_opt.performance.report import (acceleration_sweep, performance_metrics,
-                                          performance_report)
-from psfhv_opt.performance.torque_map import (MAP_MODES, load_torque_wheel_nm, max_output_torque,
-                                              max_wheel_torque_steady_nm)
+from psfhv_opt.performance.report import acceleration_sweep, performance_metrics, performance_report
+from psfhv_opt.performance.torque_map import (
+    MAP_MODES,
+    load_torque_wheel_nm,
+    max_output_torque,
+    max_wheel_torque_steady_nm,
+)
 
 __all__ = [
     "Traction",

@@ -26,16 +26,23 @@ class Traction:
     driven_axle_load_fraction: float = 0.6  # front-drive midsize sedan, static
 
     def __post_init__(self) -> None:
-        for name, lo, hi in (("adhesion_coefficient", 0.05, 2.0),
-                             ("driven_axle_load_fraction", 0.05, 1.0)):
+        for name, lo, hi in (
+            ("adhesion_coefficient", 0.05, 2.0),
+            ("driven_axle_load_fraction", 0.05, 1.0),
+        ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
                 raise ValueError(f"traction.{name} = {value!r}: allowed range is [{lo}, {hi}]")
 
     def force_max_n(self, params: PSFHV, grade_rad: float = 0.0) -> float:
         """Largest wheel force the tyres transmit [N] (static axle load, no weight transfer)."""
-        return (self.adhesion_coefficient * self.driven_axle_load_fraction
-                * params.vehicle.mass_kg * GRAVITY_M_S2 * math.cos(grade_rad))
+        return (
+            self.adhesion_coefficient
+            * self.driven_axle_load_fraction
+            * params.vehicle.mass_kg
+            * GRAVITY_M_S2
+            * math.cos(grade_rad)
+        )
 
 
 def check_soc(name: str, soc) -> np.ndarray:
@@ -49,6 +56,11 @@ def check_soc(name: str, soc) -> np.ndarray:
 def check_speed(name: str, speed, lo: float = 0.0) -> np.ndarray:
     """``speed`` [m/s] as an array, or a ValueError naming ``name`` unless in [lo, 150]."""
     speed = np.asarray(speed, dtype=float)
-    if speed.size == 0 or not np.all(np.isfinite(speed)) or np.any(speed < lo) or np.any(speed > 150):
+    if (
+        speed.size == 0
+        or not np.all(np.isfinite(speed))
+        or np.any(speed < lo)
+        or np.any(speed > 150)
+    ):
         raise ValueError(f"{name} = {speed.tolist()!r}: allowed range is ({lo}, 150] m/s")
     return speed

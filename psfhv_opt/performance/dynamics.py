@@ -23,8 +23,16 @@ from psfhv_opt.components.road_load import tractive_force_n
 from psfhv_opt.params import PSFHV
 from psfhv_opt.performance.common import Traction
 
-__all__ = ["LAUNCH_PHASES", "node_loads", "eq12_with_losses", "launch_rates",
-           "traction_torque_c3_nm", "max_power_speed_rad_s", "LaunchDynamics", "best_controls"]
+__all__ = [
+    "LAUNCH_PHASES",
+    "node_loads",
+    "eq12_with_losses",
+    "launch_rates",
+    "traction_torque_c3_nm",
+    "max_power_speed_rad_s",
+    "LaunchDynamics",
+    "best_controls",
+]
 
 #: Phases of the acceleration run, in their order.
 LAUNCH_PHASES = ("flywheel_drive", "assist", "engine_only")
@@ -56,12 +64,29 @@ def node_loads(params: PSFHV, w2, we, w3, n_ratio, engine_on: bool, xp=NUMPY) ->
     u_fw = xp.where(spinning, -(spin_w + supply.flywheel_w) / w2_safe, 0.0)
     c_fw = xp.where(spinning, supply.flywheel_per_tau / w2_safe, 0.0)
     aux_e, c_e = (supply.engine_w / we, supply.engine_per_tau / we) if engine_on else (0.0, 0.0)
-    return {"loss": loss, "torque_load": torque_load, "spin_w": spin_w,
-            "u_fw": u_fw, "c_fw": c_fw, "aux_e": aux_e, "c_e": c_e}
+    return {
+        "loss": loss,
+        "torque_load": torque_load,
+        "spin_w": spin_w,
+        "u_fw": u_fw,
+        "c_fw": c_fw,
+        "aux_e": aux_e,
+        "c_e": c_e,
+    }
 
 
-def eq12_with_losses(params: PSFHV, w2, we, n_ratio, loads: dict, torque_e_cmd, dn,
-                     engine_on: bool, flywheel_free: bool, xp=NUMPY):
+def eq12_with_losses(
+    params: PSFHV,
+    w2,
+    we,
+    n_ratio,
+    loads: dict,
+    torque_e_cmd,
+    dn,
+    engine_on: bool,
+    flywheel_free: bool,
+    xp=NUMPY,
+):
     """Eq. 12 with the node loads of :func:`node_loads`, for tau >= 0; numpy or CasADi.
 
     ``torque_e_cmd`` is the engine brake torque [N m], ``dn`` the shift rate [1/s].
@@ -74,9 +99,21 @@ def eq12_with_losses(params: PSFHV, w2, we, n_ratio, loads: dict, torque_e_cmd, 
 
     def eq12(torque_e, torque_fw):
         return kinematics.solve_eq12(
-            f1, f2, f3, params.inertia_fw_carrier_kg_m2, params.engine.inertia_kg_m2, inertia_fd,
-            torque_e, loads["torque_load"], lam, dn, engine_off=not engine_on,
-            flywheel_off=not flywheel_free, torque_fw_nm=torque_fw, xp=xp)
+            f1,
+            f2,
+            f3,
+            params.inertia_fw_carrier_kg_m2,
+            params.engine.inertia_kg_m2,
+            inertia_fd,
+            torque_e,
+            loads["torque_load"],
+            lam,
+            dn,
+            engine_off=not engine_on,
+            flywheel_off=not flywheel_free,
+            torque_fw_nm=torque_fw,
+            xp=xp,
+        )
 
     u_e = torque_e_cmd - loads["aux_e"] if engine_on else 0.0
     tau00 = eq12(0.0, 0.0)[3]
@@ -84,13 +121,24 @@ def eq12_with_losses(params: PSFHV, w2, we, n_ratio, loads: dict, torque_e_cmd, 
     k_fw = eq12(0.0, 1.0)[3] - tau00
     # Eq. 12 is linear in the node torques, and with tau >= 0 |tau| = tau: solve for tau
     # with the loss torques that depend on it, then evaluate the rows once more
-    tau = ((tau00 + k_e * u_e + k_fw * loads["u_fw"])
-           / (1.0 + k_e * loads["c_e"] + k_fw * loads["c_fw"]))
+    tau = (tau00 + k_e * u_e + k_fw * loads["u_fw"]) / (
+        1.0 + k_e * loads["c_e"] + k_fw * loads["c_fw"]
+    )
     return eq12(u_e - loads["c_e"] * tau, loads["u_fw"] - loads["c_fw"] * tau)
 
 
-def launch_rates(params: PSFHV, phase: str, omega_c2_rad_s, omega_e_rad_s, omega_c3_rad_s,
-                 n_ratio, torque_e_nm, dn_per_s, *, xp=NUMPY):
+def launch_rates(
+    params: PSFHV,
+    phase: str,
+    omega_c2_rad_s,
+    omega_e_rad_s,
+    omega_c3_rad_s,
+    n_ratio,
+    torque_e_nm,
+    dn_per_s,
+    *,
+    xp=NUMPY,
+):
     """State rates of the acceleration run in one phase of :data:`LAUNCH_PHASES`.
 
     flywheel_drive: engine off (w_e held at 0); assist: engine and flywheel free;
@@ -101,10 +149,21 @@ def launch_rates(params: PSFHV, phase: str, omega_c2_rad_s, omega_e_rad_s, omega
     if phase not in LAUNCH_PHASES:
         raise ValueError(f"phase = {phase!r}: must be one of {LAUNCH_PHASES}")
     engine_on, flywheel_free = phase != "flywheel_drive", phase != "engine_only"
-    loads = node_loads(params, omega_c2_rad_s, omega_e_rad_s, omega_c3_rad_s, n_ratio, engine_on,
-                       xp)
-    return eq12_with_losses(params, omega_c2_rad_s, omega_e_rad_s, n_ratio, loads, torque_e_nm,
-                            dn_per_s, engine_on, flywheel_free, xp)
+    loads = node_loads(
+        params, omega_c2_rad_s, omega_e_rad_s, omega_c3_rad_s, n_ratio, engine_on, xp
+    )
+    return eq12_with_losses(
+        params,
+        omega_c2_rad_s,
+        omega_e_rad_s,
+        n_ratio,
+        loads,
+        torque_e_nm,
+        dn_per_s,
+        engine_on,
+        flywheel_free,
+        xp,
+    )
 
 
 def traction_torque_c3_nm(params: PSFHV, traction: Traction | None = None) -> float:
@@ -139,19 +198,37 @@ class LaunchDynamics:
         """Fix the state (speeds [rad/s], N [-]) and the phase's held nodes."""
         self.engine_on, self.flywheel_free = engine_on, flywheel_free
         self.state = (w2, we, w3, n_ratio)
-        self.loads = {key: float(value) for key, value in
-                      node_loads(self.params, w2, we, w3, n_ratio, engine_on).items()}
+        self.loads = {
+            key: float(value)
+            for key, value in node_loads(self.params, w2, we, w3, n_ratio, engine_on).items()
+        }
 
     def solve(self, torque_e_cmd: float, dn: float) -> dict:
         """Accelerations and tau for engine brake torque [N m] and shift rate [1/s]."""
         w2, we, _, n_ratio = self.state
-        dw2, dwe, dw3, tau = eq12_with_losses(self.params, w2, we, n_ratio, self.loads,
-                                              torque_e_cmd, dn, self.engine_on, self.flywheel_free)
+        dw2, dwe, dw3, tau = eq12_with_losses(
+            self.params,
+            w2,
+            we,
+            n_ratio,
+            self.loads,
+            torque_e_cmd,
+            dn,
+            self.engine_on,
+            self.flywheel_free,
+        )
         return {"dw2": float(dw2), "dwe": float(dwe), "dw3": float(dw3), "tau": float(tau)}
 
 
-def best_controls(dyn: LaunchDynamics, torque_e_range, dn_range, tau_max: float,
-                  dwe_min: float, dwe_max: float, rev_share: float):
+def best_controls(
+    dyn: LaunchDynamics,
+    torque_e_range,
+    dn_range,
+    tau_max: float,
+    dwe_min: float,
+    dwe_max: float,
+    rev_share: float,
+):
     """Controls (tau_e, dN) in a box that maximise dw3 (then dw_e).
 
     Hard constraints: 0 <= tau <= tau_max (traction) and dw_e <= dwe_max (overspeed).
@@ -188,24 +265,34 @@ def best_controls(dyn: LaunchDynamics, torque_e_range, dn_range, tau_max: float,
                 if abs(ce) > 1e-12:
                     points.append((e_lo + (level - c0 - cn * (n - n_lo)) / ce, n))
         for i, (key_a, level_a) in enumerate(levels):
-            for key_b, level_b in levels[i + 1:]:
+            for key_b, level_b in levels[i + 1 :]:
                 (a0, ae, an), (b0, be, bn) = lines[key_a], lines[key_b]
                 det = ae * bn - an * be
                 if abs(det) > 1e-12:
                     rhs_a, rhs_b = level_a - a0, level_b - b0
-                    points.append((e_lo + (rhs_a * bn - an * rhs_b) / det,
-                                   n_lo + (ae * rhs_b - rhs_a * be) / det))
+                    points.append(
+                        (
+                            e_lo + (rhs_a * bn - an * rhs_b) / det,
+                            n_lo + (ae * rhs_b - rhs_a * be) / det,
+                        )
+                    )
         tol = 1e-7
-        return [(min(max(e, e_lo), e_hi), min(max(n, n_lo), n_hi)) for e, n in points
-                if e_lo - tol <= e <= e_hi + tol and n_lo - tol <= n <= n_hi + tol]
+        return [
+            (min(max(e, e_lo), e_hi), min(max(n, n_lo), n_hi))
+            for e, n in points
+            if e_lo - tol <= e <= e_hi + tol and n_lo - tol <= n <= n_hi + tol
+        ]
 
     slack_tau = 1e-6 * (1.0 + abs(tau_max))
-    hard_levels = [(k, v) for k, v in (("tau", tau_max), ("tau", 0.0), ("dwe", dwe_max))
-                   if math.isfinite(v)]
+    hard_levels = [
+        (k, v) for k, v in (("tau", tau_max), ("tau", 0.0), ("dwe", dwe_max)) if math.isfinite(v)
+    ]
 
     def is_hard(x):
-        return (-slack_tau <= value("tau", x) <= tau_max + slack_tau
-                and value("dwe", x) <= dwe_max + 1e-6)
+        return (
+            -slack_tau <= value("tau", x) <= tau_max + slack_tau
+            and value("dwe", x) <= dwe_max + 1e-6
+        )
 
     def best(lower):
         levels = hard_levels + ([("dwe", lower)] if math.isfinite(lower) else [])
@@ -217,10 +304,12 @@ def best_controls(dyn: LaunchDynamics, torque_e_range, dn_range, tau_max: float,
         return choice
     hard = [x for x in vertices(hard_levels) if is_hard(x)]
     if not hard:
-        return min(vertices(hard_levels), key=lambda x: max(
-            value("tau", x) - tau_max, -value("tau", x), value("dwe", x) - dwe_max))
+        return min(
+            vertices(hard_levels),
+            key=lambda x: max(
+                value("tau", x) - tau_max, -value("tau", x), value("dwe", x) - dwe_max
+            ),
+        )
     dwe_best = max(value("dwe", x) for x in hard)
     lower = rev_share * dwe_best if dwe_best > 0 else dwe_best
     return best(lower) or max(hard, key=lambda x: value("dwe", x))
-
-

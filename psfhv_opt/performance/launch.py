@@ -22,11 +22,16 @@ from psfhv_opt.components import flywheel as flywheel_model
 from psfhv_opt.components.road_load import road_load_forces_n
 from psfhv_opt.params import PSFHV, RPM_TO_RAD_S
 from psfhv_opt.performance.common import Traction, check_soc
-from psfhv_opt.performance.dynamics import (LaunchDynamics, best_controls,
-                                            max_power_speed_rad_s, traction_torque_c3_nm)
+from psfhv_opt.performance.dynamics import (
+    LaunchDynamics,
+    best_controls,
+    max_power_speed_rad_s,
+    traction_torque_c3_nm,
+)
 from psfhv_opt.result import Status
 
 __all__ = ["AccelerationRun", "acceleration_run", "crossing_time_s", "launch_timeseries"]
+
 
 @dataclass
 class AccelerationRun:
@@ -62,8 +67,10 @@ def launch_timeseries(params: PSFHV, states: dict) -> pd.DataFrame:
     """
     p, d = params, params.design
     frame = pd.DataFrame(states)
-    w2, we, w3, n_ratio, tau = (frame[key].to_numpy(float) for key in (
-        "omega_c2_rad_s", "omega_e_rad_s", "omega_c3_rad_s", "n_ratio", "tau_nm"))
+    w2, we, w3, n_ratio, tau = (
+        frame[key].to_numpy(float)
+        for key in ("omega_c2_rad_s", "omega_e_rad_s", "omega_c3_rad_s", "n_ratio", "tau_nm")
+    )
     on = frame["phase"].to_numpy() != "flywheel_drive"
     frame["engine_on"] = on
     speed = pt.vehicle_speed_mps(p, w3)
@@ -84,19 +91,29 @@ def launch_timeseries(params: PSFHV, states: dict) -> pd.DataFrame:
     frame["pwr_fuel_w"] = pwr_fuel
     frame["pwr_engine_w"] = torque_e * we
     frame["pwr_loss_engine_w"] = np.where(on, pwr_fuel - torque_e * we, 0.0)
-    for key in ("pwr_fw_w", "pwr_spin_w", "pwr_loss_pgs_w", "pwr_loss_cvt_w", "pwr_aux_w",
-                "pwr_c3_w", "pwr_loss_fd_w", "pwr_wheel_w", "pwr_fw_brake_w"):
+    for key in (
+        "pwr_fw_w",
+        "pwr_spin_w",
+        "pwr_loss_pgs_w",
+        "pwr_loss_cvt_w",
+        "pwr_aux_w",
+        "pwr_c3_w",
+        "pwr_loss_fd_w",
+        "pwr_wheel_w",
+        "pwr_fw_brake_w",
+    ):
         frame[key] = powers[key]
     frame["pwr_loss_transmission_w"] = powers["pwr_loss_pgs_w"] + powers["pwr_loss_cvt_w"]
     forces = road_load_forces_n(p.vehicle, speed, 0.0)
     frame["pwr_rolling_w"] = forces["rolling"] * speed
     frame["pwr_aero_w"] = forces["aero"] * speed
-    frame["energy_vehicle_j"] = 0.5 * p.vehicle.mass_kg * speed ** 2
-    frame["energy_engine_j"] = 0.5 * p.engine.inertia_kg_m2 * we ** 2
-    frame["energy_fw_j"] = 0.5 * p.inertia_fw_carrier_kg_m2 * w2 ** 2
+    frame["energy_vehicle_j"] = 0.5 * p.vehicle.mass_kg * speed**2
+    frame["energy_engine_j"] = 0.5 * p.engine.inertia_kg_m2 * we**2
+    frame["energy_fw_j"] = 0.5 * p.inertia_fw_carrier_kg_m2 * w2**2
     # the engine_only phase holds carrier 2 at rest: the cycle model's held mode
-    frame["mode"] = pt.classify_mode(speed, on, frame["pwr_c3_w"], frame["pwr_fw_w"],
-                                     omega_c2_rad_s=w2)
+    frame["mode"] = pt.classify_mode(
+        speed, on, frame["pwr_c3_w"], frame["pwr_fw_w"], omega_c2_rad_s=w2
+    )
     frame["mode_name"] = [pt.Mode(m).name.lower() for m in frame["mode"]]
     return frame
 
@@ -117,10 +134,19 @@ def _check_options(**values) -> None:
             raise ValueError(f"{name} = {value!r}: allowed range is [{lo}, {hi}]")
 
 
-def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: float = 160.0,
-                     dt_s: float = 0.01, t_max_s: float = 60.0, traction: Traction | None = None,
-                     engine_speed_time_constant_s: float = 0.25, rev_share: float = 0.5,
-                     progress: bool = False, controls=None) -> AccelerationRun:
+def acceleration_run(
+    params: PSFHV,
+    soc_initial: float,
+    *,
+    speed_final_kmh: float = 160.0,
+    dt_s: float = 0.01,
+    t_max_s: float = 60.0,
+    traction: Traction | None = None,
+    engine_speed_time_constant_s: float = 0.25,
+    rev_share: float = 0.5,
+    progress: bool = False,
+    controls=None,
+) -> AccelerationRun:
     """Full-throttle acceleration from rest on a level road, forward Euler on Eq. 12.
 
     Policy (assumption P2): with SOC > 0 the car starts in flywheel drive (engine off,
@@ -143,10 +169,13 @@ def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: floa
     (None if not reached), the energy terms [kJ] and the balance residual.
     """
     soc_initial = float(check_soc("soc_initial", soc_initial))
-    _check_options(speed_final_kmh=(speed_final_kmh, 1.0, 300.0), dt_s=(dt_s, *DT_RANGE_S),
-                   t_max_s=(t_max_s, 1.0, 600.0),
-                   engine_speed_time_constant_s=(engine_speed_time_constant_s, 0.01, 10.0),
-                   rev_share=(rev_share, 0.0, 1.0))
+    _check_options(
+        speed_final_kmh=(speed_final_kmh, 1.0, 300.0),
+        dt_s=(dt_s, *DT_RANGE_S),
+        t_max_s=(t_max_s, 1.0, 600.0),
+        engine_speed_time_constant_s=(engine_speed_time_constant_s, 0.01, 10.0),
+        rev_share=(rev_share, 0.0, 1.0),
+    )
     traction = traction or Traction()
     p, d, eng = params, params.design, params.engine
     kinematics.check_design(d)
@@ -162,16 +191,32 @@ def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: floa
     else:
         phase, we, n_ratio = "engine_only", eng.omega_idle_rad_s, n_en
     energy_start_j = 0.0
-    keys = ("time_s", "dt_s", "omega_c2_rad_s", "omega_e_rad_s", "omega_c3_rad_s", "n_ratio",
-            "dn_per_s", "phase", "torque_e_nm", "torque_e_wot_nm", "tau_nm", "accel_mps2")
+    keys = (
+        "time_s",
+        "dt_s",
+        "omega_c2_rad_s",
+        "omega_e_rad_s",
+        "omega_c3_rad_s",
+        "n_ratio",
+        "dn_per_s",
+        "phase",
+        "torque_e_nm",
+        "torque_e_wot_nm",
+        "tau_nm",
+        "accel_mps2",
+    )
     states = {key: [] for key in keys}
     n_steps = int(round(t_max_s / dt_s))
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=int(speed_final_kmh), desc=f"acceleration SOC {soc_initial:.2f}",
-                   unit="km/h", leave=False)
+        bar = tqdm(
+            total=int(speed_final_kmh),
+            desc=f"acceleration SOC {soc_initial:.2f}",
+            unit="km/h",
+            leave=False,
+        )
     status, message = Status.OK, ""
     t = 0.0
     t_phase_start, phase_prev = 0.0, phase
@@ -182,7 +227,7 @@ def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: floa
         if phase == "flywheel_drive" and n_ratio <= n_en + 1e-9:
             # f2 = 0 here: the engine node is decoupled and can start without a speed jump
             phase, n_ratio, we = "assist", n_en, eng.omega_idle_rad_s
-            energy_start_j += 0.5 * eng.inertia_kg_m2 * we ** 2
+            energy_start_j += 0.5 * eng.inertia_kg_m2 * we**2
         if phase == "assist" and w2 <= 0.0:
             phase, w2 = "engine_only", 0.0
         if phase != phase_prev:
@@ -195,23 +240,46 @@ def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: floa
         dn_lo = min(dn_lo, dn_hi)
         if controls is not None:
             torque_wot = float(engine_model.wot_torque_nm(eng, we)) if engine_on else 0.0
-            torque_e, dn = controls(phase, t - t_phase_start, {
-                "omega_c2_rad_s": w2, "omega_e_rad_s": we, "omega_c3_rad_s": w3, "n_ratio": n_ratio})
+            torque_e, dn = controls(
+                phase,
+                t - t_phase_start,
+                {
+                    "omega_c2_rad_s": w2,
+                    "omega_e_rad_s": we,
+                    "omega_c3_rad_s": w3,
+                    "n_ratio": n_ratio,
+                },
+            )
             torque_e = min(max(float(torque_e), 0.0), torque_wot)
             dn = min(max(float(dn), dn_lo), dn_hi)
         elif engine_on:
             torque_wot = float(engine_model.wot_torque_nm(eng, we))
             dwe_min = (we_target - we) / engine_speed_time_constant_s
             dwe_max = (eng.omega_max_rad_s - we) / engine_speed_time_constant_s
-            torque_e, dn = best_controls(dyn, (0.0, torque_wot), (dn_lo, dn_hi), tau_trac,
-                                         dwe_min, dwe_max, rev_share)
+            torque_e, dn = best_controls(
+                dyn, (0.0, torque_wot), (dn_lo, dn_hi), tau_trac, dwe_min, dwe_max, rev_share
+            )
         else:
             torque_wot, torque_e = 0.0, 0.0
             _, dn = best_controls(dyn, (0.0, 0.0), (dn_lo, dn_hi), tau_trac, -np.inf, np.inf, 0.0)
         sol = dyn.solve(torque_e, dn)
-        for key, value in zip(keys, (t, dt_s, w2, we, w3, n_ratio, dn, phase, torque_e,
-                                     torque_wot, sol["tau"],
-                                     float(pt.vehicle_speed_mps(p, sol["dw3"])))):
+        for key, value in zip(
+            keys,
+            (
+                t,
+                dt_s,
+                w2,
+                we,
+                w3,
+                n_ratio,
+                dn,
+                phase,
+                torque_e,
+                torque_wot,
+                sol["tau"],
+                float(pt.vehicle_speed_mps(p, sol["dw3"])),
+            ),
+        ):
             states[key].append(value)
         w2 = w2 + sol["dw2"] * dt_s
         we = we + sol["dwe"] * dt_s if engine_on else 0.0
@@ -233,9 +301,11 @@ def acceleration_run(params: PSFHV, soc_initial: float, *, speed_final_kmh: floa
         bar.close()
     frame = launch_timeseries(p, states)
     speed_end = float(pt.vehicle_speed_mps(p, w3))
-    ends = {"energy_vehicle_j": 0.5 * p.vehicle.mass_kg * speed_end ** 2,
-            "energy_engine_j": 0.5 * eng.inertia_kg_m2 * we ** 2,
-            "energy_fw_j": 0.5 * p.inertia_fw_carrier_kg_m2 * w2 ** 2}
+    ends = {
+        "energy_vehicle_j": 0.5 * p.vehicle.mass_kg * speed_end**2,
+        "energy_engine_j": 0.5 * eng.inertia_kg_m2 * we**2,
+        "energy_fw_j": 0.5 * p.inertia_fw_carrier_kg_m2 * w2**2,
+    }
     summary = _acceleration_summary(p, frame, ends, energy_start_j, soc_initial, status, message)
     return AccelerationRun(frame, summary)
 
@@ -275,7 +345,8 @@ def _acceleration_summary(params, frame, ends, energy_start_j, soc_initial, stat
         "speed_end_kmh": speed_end_kmh,
         "t_flywheel_drive_end_s": float(fw_drive[-1] + dt[0]) if fw_drive.size else 0.0,
         "speed_flywheel_drive_end_kmh": float(speed_kmh[phases == "flywheel_drive"][-1])
-        if fw_drive.size else 0.0,
+        if fw_drive.size
+        else 0.0,
         "soc_final": float(flywheel_model.soc_from_energy_j(params.flywheel, ends["energy_fw_j"])),
         "fuel_kj": fuel_kj,
         "starter_kj": energy_start_j / 1e3,

@@ -15,8 +15,9 @@ from psfhv_opt.performance.launch import AccelerationRun, acceleration_run
 __all__ = ["acceleration_sweep", "performance_report", "performance_metrics"]
 
 
-def acceleration_sweep(params: PSFHV, socs=(0.0, 0.5, 1.0), progress: bool = False,
-                       **options) -> tuple[pd.DataFrame, dict[float, AccelerationRun]]:
+def acceleration_sweep(
+    params: PSFHV, socs=(0.0, 0.5, 1.0), progress: bool = False, **options
+) -> tuple[pd.DataFrame, dict[float, AccelerationRun]]:
     """Run :func:`acceleration_run` for each initial SOC; returns (summary table, runs)."""
     socs = [float(s) for s in check_soc("socs", socs).ravel()]
     runs = {}
@@ -31,8 +32,13 @@ def acceleration_sweep(params: PSFHV, socs=(0.0, 0.5, 1.0), progress: bool = Fal
     return table, runs
 
 
-def performance_report(params: PSFHV, socs=(0.0, 0.5, 1.0), progress: bool = False,
-                       table: pd.DataFrame | None = None, **options) -> dict:
+def performance_report(
+    params: PSFHV,
+    socs=(0.0, 0.5, 1.0),
+    progress: bool = False,
+    table: pd.DataFrame | None = None,
+    **options,
+) -> dict:
     """Top speed, gradeability at 15 km/h (min of the powertrain's steady grade and the tyre
     adhesion limit, and which one limits) and 0-100 / 0-160 km/h times (the CLI's JSON).
 
@@ -49,18 +55,25 @@ def performance_report(params: PSFHV, socs=(0.0, 0.5, 1.0), progress: bool = Fal
         "top_speed": top,
         "gradeability_pct_at_15kmh": fin(grade["gradeability_pct"]),
         "gradeability_limited_by": grade["limited_by"],
-        "gradeability": {key: fin(value) if isinstance(value, float) else value
-                         for key, value in grade.items()},
+        "gradeability": {
+            key: fin(value) if isinstance(value, float) else value for key, value in grade.items()
+        },
         "acceleration": [
-            {"soc_initial": float(row.soc_initial), "t_0_100_s": row.t_0_100_s,
-             "t_0_160_s": row.t_0_160_s, "status": row.status,
-             "energy_residual_rel": float(row.energy_residual_rel)}
-            for row in table.itertuples()],
+            {
+                "soc_initial": float(row.soc_initial),
+                "t_0_100_s": row.t_0_100_s,
+                "t_0_160_s": row.t_0_160_s,
+                "status": row.status,
+                "energy_residual_rel": float(row.energy_residual_rel),
+            }
+            for row in table.itertuples()
+        ],
     }
 
 
-def performance_metrics(params: PSFHV, soc_initial: float, *, dt_s: float = 0.05,
-                        progress: bool = False) -> dict:
+def performance_metrics(
+    params: PSFHV, soc_initial: float, *, dt_s: float = 0.05, progress: bool = False
+) -> dict:
     """Per-design metrics for sweeps: 0-100 / 0-160 km/h [s] from ``soc_initial`` [-], top
     speed [km/h] and gradeability at 15 km/h [%] (min of steady powertrain and tyre
     adhesion), with status and message.

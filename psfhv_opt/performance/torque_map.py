@@ -32,8 +32,13 @@ def _ratio_grid(params: PSFHV, n_points: int) -> np.ndarray:
     d = params.design
     n_en, n_fn = kinematics.mode_points(d.k1, d.k2, d.k3)
     near_en = n_en + np.geomspace(1e-5, 0.3, max(n_points // 2, 2))
-    grid = np.concatenate([np.linspace(d.n_min, d.n_max, n_points), near_en,
-                           [n_fn] if d.n_min <= n_fn <= d.n_max else []])
+    grid = np.concatenate(
+        [
+            np.linspace(d.n_min, d.n_max, n_points),
+            near_en,
+            [n_fn] if d.n_min <= n_fn <= d.n_max else [],
+        ]
+    )
     return np.unique(grid[(grid >= d.n_min) & (grid <= d.n_max)])
 
 
@@ -46,12 +51,14 @@ def _engine_on_torques(params: PSFHV, grid, w3, w2):
     f1, f2 = state["f1"], state["f2"]
     we = np.where(f2 > _F_EPS, state["omega_e"], np.nan)
     speed_ok = (f2 > _F_EPS) & (we >= eng.omega_idle_rad_s) & (we <= eng.omega_max_rad_s)
-    we_map = np.clip(np.nan_to_num(we, nan=eng.omega_idle_rad_s), eng.omega_idle_rad_s,
-                     eng.omega_max_rad_s)
+    we_map = np.clip(
+        np.nan_to_num(we, nan=eng.omega_idle_rad_s), eng.omega_idle_rad_s, eng.omega_max_rad_s
+    )
     slope = state["f2_omega_e"] + state["loss_pgs"] + state["loss_cvt"]
     pwr_wot = engine_model.wot_torque_nm(eng, we_map) * we_map
-    tau_eng = np.where(speed_ok & (slope > 0),
-                       pt.ring_torque_at_engine_power_nm(params, state, pwr_wot), -np.inf)
+    tau_eng = np.where(
+        speed_ok & (slope > 0), pt.ring_torque_at_engine_power_nm(params, state, pwr_wot), -np.inf
+    )
     # shift-rate bound of a free, spinning flywheel (Eq. 25), net of its spin loss
     lam = kinematics.lambda_coefficient(d.k1, d.k2, w2, we_map)
     spin = pt.spin_loss_w(params, w2)
@@ -73,10 +80,14 @@ def _flywheel_drive_torque(params: PSFHV, w3s, w2s):
     off_ok = (w2s > 0) & (n_off >= d.n_min - 1e-12) & (n_off <= d.n_max + 1e-12)
     f1_off = off["f3"] * w3s / np.where(w2s > 0, w2s, 1.0)
     lam_off = kinematics.lambda_coefficient(d.k1, d.k2, w2s, 0.0)
-    bound_off = np.where(f1_off > _F_EPS, params.inertia_fw_carrier_kg_m2 * w2s * np.abs(lam_off)
-                         * d.dn_max_per_s / f1_off, np.inf)
-    tau_off = pt.ring_torque_at_flywheel_power_nm(params, w3s, off["loss_pgs"] + off["loss_cvt"],
-                                                  bound_off - pt.spin_loss_w(params, w2s))
+    bound_off = np.where(
+        f1_off > _F_EPS,
+        params.inertia_fw_carrier_kg_m2 * w2s * np.abs(lam_off) * d.dn_max_per_s / f1_off,
+        np.inf,
+    )
+    tau_off = pt.ring_torque_at_flywheel_power_nm(
+        params, w3s, off["loss_pgs"] + off["loss_cvt"], bound_off - pt.spin_loss_w(params, w2s)
+    )
     return np.where(off_ok & (tau_off > 0), tau_off, -np.inf), n_off
 
 
@@ -109,8 +120,10 @@ def max_output_torque(params: PSFHV, speed_mps, soc, n_points: int = 401) -> dic
         mode_on = np.take_along_axis(on_mode, best, -1)[..., 0]
         n_on = grid[best[..., 0]]
         we_on = np.take_along_axis(we, best, -1)[..., 0]
-        per_mode = {MAP_MODES[code]: np.where(on_mode == code, tau_on, -np.inf).max(axis=-1)
-                    for code in (1, 2, 3)}
+        per_mode = {
+            MAP_MODES[code]: np.where(on_mode == code, tau_on, -np.inf).max(axis=-1)
+            for code in (1, 2, 3)
+        }
         tau_off, n_off = _flywheel_drive_torque(params, w3[..., 0], w2[..., 0])
         per_mode["flywheel_drive"] = tau_off
     use_off = tau_off > tau_on_best

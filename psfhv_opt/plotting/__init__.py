@@ -7,9 +7,22 @@
   (:func:`~psfhv_opt.plotting.performance.write_figures`).
 """
 
-from psfhv_opt.plotting.result import (plot_comparison, plot_energy_breakdown, plot_engine_map,
-                                       plot_flywheel_speed, plot_result, plot_timeseries,
-                                       write_comparison)
+from psfhv_opt.plotting.result import (
+    plot_comparison,
+    plot_energy_breakdown,
+    plot_engine_map,
+    plot_flywheel_speed,
+    plot_result,
+    plot_timeseries,
+    write_comparison,
+)
 
-__all__ = ["plot_timeseries", "plot_engine_map", "plot_flywheel_speed", "plot_energy_breakdown",
-           "plot_result", "plot_comparison", "write_comparison"]
+__all__ = [
+    "plot_timeseries",
+    "plot_engine_map",
+    "plot_flywheel_speed",
+    "plot_energy_breakdown",
+    "plot_result",
+    "plot_comparison",
+    "write_comparison",
+]

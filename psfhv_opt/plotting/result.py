@@ -19,13 +19,25 @@ from psfhv_opt.params import PSFHV, RPM_TO_RAD_S  # noqa: E402
 from psfhv_opt.powertrain import Mode  # noqa: E402
 from psfhv_opt.result import Result  # noqa: E402
 
-__all__ = ["plot_timeseries", "plot_engine_map", "plot_flywheel_speed", "plot_energy_breakdown",
-           "plot_result", "plot_comparison", "write_comparison"]
+__all__ = [
+    "plot_timeseries",
+    "plot_engine_map",
+    "plot_flywheel_speed",
+    "plot_energy_breakdown",
+    "plot_result",
+    "plot_comparison",
+    "write_comparison",
+]
 
 _MODE_COLOURS = {
-    Mode.STANDSTILL: "0.6", Mode.FLYWHEEL_DRIVE: "tab:green", Mode.REGEN: "tab:cyan",
-    Mode.ASSIST: "tab:purple", Mode.ENGINE_DRIVE: "tab:orange", Mode.RECHARGE: "tab:red",
-    Mode.ENGINE_BRAKING: "tab:brown", Mode.ENGINE_DRIVE_HELD: "tab:olive",
+    Mode.STANDSTILL: "0.6",
+    Mode.FLYWHEEL_DRIVE: "tab:green",
+    Mode.REGEN: "tab:cyan",
+    Mode.ASSIST: "tab:purple",
+    Mode.ENGINE_DRIVE: "tab:orange",
+    Mode.RECHARGE: "tab:red",
+    Mode.ENGINE_BRAKING: "tab:brown",
+    Mode.ENGINE_DRIVE_HELD: "tab:olive",
     Mode.STANDSTILL_CHARGE: "tab:pink",
 }
 
@@ -38,16 +50,19 @@ def _title(result: Result) -> str:
     s = result.summary
     economy = s.get("fuel_economy_km_per_l")
     economy_text = f"{economy:.1f} km/L" if economy and np.isfinite(economy) else "no fuel"
-    return (f"{s.get('strategy', '?')} on {s.get('cycle', '?')}: {economy_text}, "
-            f"SOC {100 * s.get('soc_initial', np.nan):.1f} -> {100 * s.get('soc_final', np.nan):.1f} %")
+    return (
+        f"{s.get('strategy', '?')} on {s.get('cycle', '?')}: {economy_text}, "
+        f"SOC {100 * s.get('soc_initial', np.nan):.1f} -> {100 * s.get('soc_final', np.nan):.1f} %"
+    )
 
 
 def plot_timeseries(result: Result, params: PSFHV, axes=None):
     """Speed and SOC, powers, mode and CVT ratio against time (cf. Figs. 18-20)."""
     frame = result.timeseries
     if axes is None:
-        _, axes = plt.subplots(4, 1, figsize=(11, 10), sharex=True,
-                               gridspec_kw={"height_ratios": [1.2, 1.2, 0.9, 1.0]})
+        _, axes = plt.subplots(
+            4, 1, figsize=(11, 10), sharex=True, gridspec_kw={"height_ratios": [1.2, 1.2, 0.9, 1.0]}
+        )
     t = frame["time_s"].to_numpy()
     ax = axes[0]
     ax.plot(t, frame["speed_kmh"], color="k", lw=1.0, label="vehicle speed")
@@ -66,8 +81,14 @@ def plot_timeseries(result: Result, params: PSFHV, axes=None):
     ax.plot(t, frame["pwr_fw_w"] / 1e3, color="tab:green", lw=0.8, label="flywheel (out > 0)")
     if "pwr_fw_brake_w" in frame and frame["pwr_fw_brake_w"].to_numpy().any():
         # the flywheel brake's dissipation when the held mode is entered
-        ax.plot(t, frame["pwr_fw_brake_w"] / 1e3, color="tab:olive", lw=0.8, ls="--",
-                label="flywheel brake (dissipated)")
+        ax.plot(
+            t,
+            frame["pwr_fw_brake_w"] / 1e3,
+            color="tab:olive",
+            lw=0.8,
+            ls="--",
+            label="flywheel brake (dissipated)",
+        )
     ax.axhline(0.0, color="0.7", lw=0.5)
     ax.set_ylabel("power [kW]")
     ax.legend(loc="upper right", fontsize=8, ncol=3)
@@ -116,15 +137,23 @@ def plot_engine_map(result: Result, params: PSFHV, ax=None):
     frame = result.timeseries
     on = frame["engine_on"].to_numpy(bool)
     if on.any():
-        points = ax.scatter(frame["speed_e_rpm"][on], frame["torque_e_nm"][on],
-                            c=frame["pwr_fw_w"][on] / 1e3, cmap="viridis", s=10,
-                            label="operating points", zorder=3)
+        points = ax.scatter(
+            frame["speed_e_rpm"][on],
+            frame["torque_e_nm"][on],
+            c=frame["pwr_fw_w"][on] / 1e3,
+            cmap="viridis",
+            s=10,
+            label="operating points",
+            zorder=3,
+        )
         plt.colorbar(points, ax=ax, label="flywheel power, out > 0 [kW]")
     ax.set_xlabel("engine speed [rpm]")
     ax.set_ylabel("engine torque [N m]")
     ax.set_ylim(0, float(wot.max()) * 1.08)
-    ax.set_title(f"Operating points on BSFC contours [g/kWh], min {best:.0f} g/kWh\n"
-                 f"{_title(result)}", fontsize=9)
+    ax.set_title(
+        f"Operating points on BSFC contours [g/kWh], min {best:.0f} g/kWh\n{_title(result)}",
+        fontsize=9,
+    )
     ax.legend(loc="lower right", fontsize=8)
     return ax
 
@@ -138,17 +167,33 @@ def plot_flywheel_speed(result: Result, params: PSFHV, ax=None):
     for mode in Mode:
         hit = frame["mode"].to_numpy() == mode
         if hit.any():
-            ax.scatter(frame["speed_kmh"][hit], frame["speed_fw_rpm"][hit] / 1e3, s=6,
-                       color=_MODE_COLOURS[mode], label=_label(mode))
+            ax.scatter(
+                frame["speed_kmh"][hit],
+                frame["speed_fw_rpm"][hit] / 1e3,
+                s=6,
+                color=_MODE_COLOURS[mode],
+                label=_label(mode),
+            )
     # Engine off needs f1(N_min) w_c2 >= f3 w_c3: below this line the engine must run.
     speed_kmh = np.linspace(0.0, max(float(frame["speed_kmh"].max()), 1.0) * 1.05, 50)
     f1, _, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, design.n_min)
     omega_c3 = design.k_fd * speed_kmh / 3.6 / params.vehicle.wheel_radius_m
     limit_rpm = design.k_fw * f3 * omega_c3 / f1 / RPM_TO_RAD_S
-    ax.plot(speed_kmh, limit_rpm / 1e3, color="k", ls="--", lw=1.0,
-            label="flywheel-only limit (N = N_min)")
-    ax.axhline(params.flywheel.speed_max_rpm / 1e3, color="0.4", ls=":", lw=1.0,
-               label="flywheel speed limit")
+    ax.plot(
+        speed_kmh,
+        limit_rpm / 1e3,
+        color="k",
+        ls="--",
+        lw=1.0,
+        label="flywheel-only limit (N = N_min)",
+    )
+    ax.axhline(
+        params.flywheel.speed_max_rpm / 1e3,
+        color="0.4",
+        ls=":",
+        lw=1.0,
+        label="flywheel speed limit",
+    )
     ax.set_xlabel("vehicle speed [km/h]")
     ax.set_ylabel("flywheel speed [krpm]")
     ax.set_ylim(0, params.flywheel.speed_max_rpm / 1e3 * 1.05)
@@ -162,8 +207,22 @@ def plot_energy_breakdown(result: Result, ax=None):
     if ax is None:
         _, ax = plt.subplots(figsize=(8, 5))
     energy = result.summary["energy_mj"]
-    names = ["engine_loss", "pgs_loss", "cvt_loss", "final_drive_loss", "spin_loss", "brake_heat",
-             "flywheel_brake", "aux", "rolling", "aero", "grade", "kinetic", "flywheel_delta", "closure_residual"]
+    names = [
+        "engine_loss",
+        "pgs_loss",
+        "cvt_loss",
+        "final_drive_loss",
+        "spin_loss",
+        "brake_heat",
+        "flywheel_brake",
+        "aux",
+        "rolling",
+        "aero",
+        "grade",
+        "kinetic",
+        "flywheel_delta",
+        "closure_residual",
+    ]
     values = [energy.get(name, 0.0) for name in names]
     colours = ["tab:red" if v < 0 else "tab:blue" for v in values]
     ax.barh([n.replace("_", " ") for n in names], values, color=colours)
@@ -202,11 +261,16 @@ def plot_result(result: Result, params: PSFHV, out_dir) -> list[Path]:
     (named by :func:`result_figure_names`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    names = result_figure_names(result.summary.get("strategy", "run"),
-                                result.summary.get("cycle", "cycle"))
+    names = result_figure_names(
+        result.summary.get("strategy", "run"), result.summary.get("cycle", "cycle")
+    )
     paths = []
-    draws = (lambda: plot_timeseries(result, params), lambda: plot_engine_map(result, params),
-             lambda: plot_flywheel_speed(result, params), lambda: plot_energy_breakdown(result))
+    draws = (
+        lambda: plot_timeseries(result, params),
+        lambda: plot_engine_map(result, params),
+        lambda: plot_flywheel_speed(result, params),
+        lambda: plot_energy_breakdown(result),
+    )
     for name, draw in zip(names, draws):
         axes = draw()
         figure = np.atleast_1d(axes)[0].figure
@@ -229,8 +293,13 @@ def plot_comparison(results: dict[str, Result], axes=None):
         raise ValueError("plot_comparison needs at least one Result")
     names = list(results)
     if axes is None:
-        _, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True, gridspec_kw={
-            "height_ratios": [1.3, 0.25 * len(names) + 0.5, 1.1]})
+        _, axes = plt.subplots(
+            3,
+            1,
+            figsize=(11, 9),
+            sharex=True,
+            gridspec_kw={"height_ratios": [1.3, 0.25 * len(names) + 0.5, 1.1]},
+        )
     colours = {name: f"C{i}" for i, name in enumerate(names)}
     first = next(iter(results.values())).timeseries
     ax = axes[0]
@@ -241,13 +310,19 @@ def plot_comparison(results: dict[str, Result], axes=None):
     ax.patch.set_visible(False)
     for name, result in results.items():
         frame = result.timeseries
-        ax.plot(frame["time_s"], frame["soc_pct"], color=colours[name], lw=1.0,
-                label=f"{name}: {_title(result).split(': ', 1)[1]}")
+        ax.plot(
+            frame["time_s"],
+            frame["soc_pct"],
+            color=colours[name],
+            lw=1.0,
+            label=f"{name}: {_title(result).split(': ', 1)[1]}",
+        )
     ax.set_ylim(0, 100)
     ax.set_ylabel("flywheel SOC [%]")
     ax.legend(loc="upper right", fontsize=7)
-    ax.set_title(f"Strategies on {next(iter(results.values())).summary.get('cycle', '?')}",
-                 fontsize=10)
+    ax.set_title(
+        f"Strategies on {next(iter(results.values())).summary.get('cycle', '?')}", fontsize=10
+    )
 
     ax = axes[1]
     for row, (name, result) in enumerate(results.items()):
@@ -258,14 +333,22 @@ def plot_comparison(results: dict[str, Result], axes=None):
         for mode in Mode:
             hit = modes == mode
             if hit.any():
-                ax.broken_barh(list(zip(t[hit], widths[hit])), (row - 0.4, 0.8),
-                               facecolors=_MODE_COLOURS[mode])
+                ax.broken_barh(
+                    list(zip(t[hit], widths[hit])), (row - 0.4, 0.8), facecolors=_MODE_COLOURS[mode]
+                )
     ax.set_yticks(range(len(names)))
     ax.set_yticklabels(names, fontsize=8)
     ax.set_ylim(len(names) - 0.5, -0.5)
     handles = [plt.Rectangle((0, 0), 1, 1, color=_MODE_COLOURS[m]) for m in Mode]
-    ax.legend(handles, [_label(m) for m in Mode], loc="upper left", bbox_to_anchor=(1.01, 1.0),
-              fontsize=7, title="mode", title_fontsize=7)
+    ax.legend(
+        handles,
+        [_label(m) for m in Mode],
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        fontsize=7,
+        title="mode",
+        title_fontsize=7,
+    )
 
     ax = axes[2]
     for name, result in results.items():

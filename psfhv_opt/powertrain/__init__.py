@@ -42,22 +42,53 @@ The modules:
 * :mod:`~.modes`: the :class:`Mode` codes and :func:`evaluate` of decisions.
 """
 
-from psfhv_opt.powertrain.demand import (StepDemand, cycle_demand, final_drive_demand,
-                                         omega_c2_rad_s_from_soc, ring_torque_demand_nm,
-                                         vehicle_speed_mps, wheel_demand, wheel_torque_nm)
+from psfhv_opt.powertrain.demand import (
+    StepDemand,
+    cycle_demand,
+    final_drive_demand,
+    omega_c2_rad_s_from_soc,
+    ring_torque_demand_nm,
+    vehicle_speed_mps,
+    wheel_demand,
+    wheel_torque_nm,
+)
 from psfhv_opt.powertrain.engine_off import engine_off_rates, evaluate_engine_off
-from psfhv_opt.powertrain.engine_on import (engine_on_rates, engine_on_rates_feasible,
-                                            evaluate_engine_on, omega_c2_from_rest_rad_s)
-from psfhv_opt.powertrain.candidates import (REGEN_FRACTIONS, CandidateSet, Part,
-                                             decision_rates, free_flywheel_speed)
-from psfhv_opt.powertrain.held import (HELD_SPEED_POINTS, SOC_REST, evaluate_held,
-                                       flywheel_brake, flywheel_brake_ok, flywheel_brake_w,
-                                       held_engine_speeds_rad_s, held_rates_feasible, held_ratio)
-from psfhv_opt.powertrain.lever import (POWER_KEYS, NodeSupply, engine_off_lever_state,
-                                        lever_powers, lever_state, node_supply,
-                                        ring_torque_at_engine_power_nm,
-                                        ring_torque_at_flywheel_power_nm, spin_loss_w,
-                                        transmission_loss_per_torque)
+from psfhv_opt.powertrain.engine_on import (
+    engine_on_rates,
+    engine_on_rates_feasible,
+    evaluate_engine_on,
+    omega_c2_from_rest_rad_s,
+)
+from psfhv_opt.powertrain.candidates import (
+    REGEN_FRACTIONS,
+    CandidateSet,
+    Part,
+    decision_rates,
+    free_flywheel_speed,
+)
+from psfhv_opt.powertrain.held import (
+    HELD_SPEED_POINTS,
+    SOC_REST,
+    evaluate_held,
+    flywheel_brake,
+    flywheel_brake_ok,
+    flywheel_brake_w,
+    held_engine_speeds_rad_s,
+    held_rates_feasible,
+    held_ratio,
+)
+from psfhv_opt.powertrain.lever import (
+    POWER_KEYS,
+    NodeSupply,
+    engine_off_lever_state,
+    lever_powers,
+    lever_state,
+    node_supply,
+    ring_torque_at_engine_power_nm,
+    ring_torque_at_flywheel_power_nm,
+    spin_loss_w,
+    transmission_loss_per_torque,
+)
 from psfhv_opt.powertrain.modes import Mode, classify_mode, evaluate
 
 __all__ = [

@@ -33,14 +33,21 @@ from psfhv_opt.backend import NUMPY
 from psfhv_opt.params import PSFHV
 from psfhv_opt.powertrain.demand import omega_c2_rad_s_from_soc
 from psfhv_opt.powertrain.engine_off import engine_off_rates
-from psfhv_opt.powertrain.engine_on import (engine_on_rates, engine_on_rates_feasible,
-                                            omega_c2_from_rest_rad_s)
-from psfhv_opt.powertrain.held import (HELD_SPEED_POINTS, SOC_REST, flywheel_brake,
-                                       held_engine_speeds_rad_s, held_rates_feasible,
-                                       held_ratio)
+from psfhv_opt.powertrain.engine_on import (
+    engine_on_rates,
+    engine_on_rates_feasible,
+    omega_c2_from_rest_rad_s,
+)
+from psfhv_opt.powertrain.held import (
+    HELD_SPEED_POINTS,
+    SOC_REST,
+    flywheel_brake,
+    held_engine_speeds_rad_s,
+    held_rates_feasible,
+    held_ratio,
+)
 
-__all__ = ["REGEN_FRACTIONS", "CandidateSet", "Part", "free_flywheel_speed",
-           "decision_rates"]
+__all__ = ["REGEN_FRACTIONS", "CandidateSet", "Part", "free_flywheel_speed", "decision_rates"]
 
 #: Regeneration shares [-] of the two engine-off candidates, in column order.
 REGEN_FRACTIONS = np.array([1.0, 0.0])
@@ -90,8 +97,9 @@ class CandidateSet:
     held_speeds_rad_s: object = None
 
     @classmethod
-    def for_ratios(cls, params: PSFHV, ratio_nodes, held_points: int = HELD_SPEED_POINTS
-                   ) -> "CandidateSet":
+    def for_ratios(
+        cls, params: PSFHV, ratio_nodes, held_points: int = HELD_SPEED_POINTS
+    ) -> "CandidateSet":
         """The set on the engine-on ratios ``ratio_nodes`` [-] with the held candidates at
         :func:`~psfhv_opt.powertrain.held.held_engine_speeds_rad_s`."""
         return cls(ratio_nodes, held_engine_speeds_rad_s(params, held_points))
@@ -143,11 +151,13 @@ class CandidateSet:
                 raise ValueError("decode: a held column was chosen; pass held_n (held_ratios)")
             column = np.clip(choice - self.held_start, 0, np.shape(held_n)[-1] - 1)
             held_n = np.broadcast_to(held_n, choice.shape + np.shape(held_n)[-1:])
-            n_ratio = np.where(held, np.take_along_axis(held_n, column[..., None], -1)[..., 0],
-                               n_ratio)
+            n_ratio = np.where(
+                held, np.take_along_axis(held_n, column[..., None], -1)[..., 0], n_ratio
+            )
         engine_on = free_on | held
-        regen = np.where(engine_on, 1.0,
-                         REGEN_FRACTIONS[np.clip(choice - self.off_start, 0, self.n_off - 1)])
+        regen = np.where(
+            engine_on, 1.0, REGEN_FRACTIONS[np.clip(choice - self.off_start, 0, self.n_off - 1)]
+        )
         return engine_on, n_ratio, regen, held
 
     # -- per-step inputs ------------------------------------------------------------------
@@ -162,27 +172,27 @@ class CandidateSet:
         node (..., R), for a demand of scalars or (..., 1) columns (nan where no start is
         consistent). Evaluated in float64: its root test needs it (numpy: whatever the
         nodes' dtype)."""
-        ratio = np.asarray(self.ratio_nodes, dtype=np.float64) if xp.is_numpy \
-            else self.ratio_nodes
-        return omega_c2_from_rest_rad_s(params, omega_c3_rad_s, torque_c3_nm, ratio, dt_s,
-                                        xp=xp)
+        ratio = np.asarray(self.ratio_nodes, dtype=np.float64) if xp.is_numpy else self.ratio_nodes
+        return omega_c2_from_rest_rad_s(params, omega_c3_rad_s, torque_c3_nm, ratio, dt_s, xp=xp)
 
     # -- evaluation on any namespace -------------------------------------------------------
 
-    def engine_on(self, params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, omega_start=None,
-                  *, xp=NUMPY) -> Part:
+    def engine_on(
+        self, params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, omega_start=None, *, xp=NUMPY
+    ) -> Part:
         """The engine-on part at SOC [-] (scalar or (..., 1)), the flywheel free
         (:func:`free_flywheel_speed`; ``omega_start`` (..., R) from :meth:`start_speeds`
         where a SOC may be at rest): the lean evaluation (the values of the full one)."""
         omega_c2, consistent = free_flywheel_speed(params, soc, omega_start, xp=xp)
-        on = engine_on_rates(params, omega_c3_rad_s, torque_c3_nm, omega_c2, self.ratio_nodes,
-                             xp=xp)
-        feasible = on["feasible"] if consistent is True else xp.logical_and(on["feasible"],
-                                                                            consistent)
+        on = engine_on_rates(
+            params, omega_c3_rad_s, torque_c3_nm, omega_c2, self.ratio_nodes, xp=xp
+        )
+        feasible = (
+            on["feasible"] if consistent is True else xp.logical_and(on["feasible"], consistent)
+        )
         return Part(on["fuel_rate_g_s"], on["soc_rate_per_s"], feasible, self.ratio_nodes)
 
-    def engine_off(self, params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, *,
-                   xp=NUMPY) -> Part:
+    def engine_off(self, params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, *, xp=NUMPY) -> Part:
         """The engine-off part at SOC [-] (no fuel: zeros; N is the kinematic one), in the
         precision of ``soc``."""
         omega_c2 = omega_c2_rad_s_from_soc(params, soc, xp=xp)
@@ -191,18 +201,19 @@ class CandidateSet:
         rate = off["soc_rate_per_s"]
         return Part(xp.zeros_like(rate), rate, off["feasible"], off["n_ratio"])
 
-    def held(self, params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, dt_s, held_n=None, *,
-             xp=NUMPY) -> Part:
+    def held(
+        self, params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, dt_s, held_n=None, *, xp=NUMPY
+    ) -> Part:
         """The held part at SOC [-] over ``dt_s`` [s], at the held ratios ``held_n``
         (default :meth:`held_ratios` of the demand): the engine with carrier 2 at rest
         (its fuel does not depend on the SOC) and the flywheel brake stopping the rotor
         from the SOC (:func:`~psfhv_opt.powertrain.held.flywheel_brake`)."""
         held_n = self.held_ratios(params, omega_c3_rad_s, xp=xp) if held_n is None else held_n
-        fuel_rate, soc_rate, engine_ok = self.held_engine(params, omega_c3_rad_s, torque_c3_nm,
-                                                          held_n, xp=xp)
+        fuel_rate, soc_rate, engine_ok = self.held_engine(
+            params, omega_c3_rad_s, torque_c3_nm, held_n, xp=xp
+        )
         brake_ok, brake_rate = flywheel_brake(params, soc, dt_s, xp=xp)
-        return Part(fuel_rate, soc_rate - brake_rate, xp.logical_and(engine_ok, brake_ok),
-                    held_n)
+        return Part(fuel_rate, soc_rate - brake_rate, xp.logical_and(engine_ok, brake_ok), held_n)
 
     def held_engine(self, params: PSFHV, omega_c3_rad_s, torque_c3_nm, held_n, *, xp=NUMPY):
         """The engine side of the held candidates, the same from every SOC (carrier 2 at
@@ -211,30 +222,50 @@ class CandidateSet:
         on = engine_on_rates(params, omega_c3_rad_s, torque_c3_nm, zero, held_n, xp=xp)
         return on["fuel_rate_g_s"], on["soc_rate_per_s"], on["feasible"]
 
-    def evaluate(self, params: PSFHV, omega_c3_rad_s, torque_c3_nm, dt_s, soc, *,
-                 held_n=None, omega_start=None, xp=NUMPY) -> tuple[Part, Part, Part]:
+    def evaluate(
+        self,
+        params: PSFHV,
+        omega_c3_rad_s,
+        torque_c3_nm,
+        dt_s,
+        soc,
+        *,
+        held_n=None,
+        omega_start=None,
+        xp=NUMPY,
+    ) -> tuple[Part, Part, Part]:
         """The three parts (engine on, engine off, held) at SOC [-]: demand scalars or
         (..., 1) columns, ``soc`` a scalar or (..., 1). ``omega_start`` (..., R): the
         starts from rest (numpy computes them where a SOC is at rest; traced callers
         pass them, evaluated in float64)."""
         if omega_start is None and (not xp.is_numpy or np.any(np.asarray(soc) <= SOC_REST)):
             omega_start = self.start_speeds(params, omega_c3_rad_s, torque_c3_nm, dt_s, xp=xp)
-        return (self.engine_on(params, omega_c3_rad_s, torque_c3_nm, soc, omega_start, xp=xp),
-                self.engine_off(params, omega_c3_rad_s, torque_c3_nm, soc, xp=xp),
-                self.held(params, omega_c3_rad_s, torque_c3_nm, soc, dt_s, held_n, xp=xp))
+        return (
+            self.engine_on(params, omega_c3_rad_s, torque_c3_nm, soc, omega_start, xp=xp),
+            self.engine_off(params, omega_c3_rad_s, torque_c3_nm, soc, xp=xp),
+            self.held(params, omega_c3_rad_s, torque_c3_nm, soc, dt_s, held_n, xp=xp),
+        )
 
     def table(self, parts, shape, *, concatenate=np.concatenate, broadcast=np.broadcast_to):
         """The parts as one table per field, (*shape, R + 2 + H): (fuel rate [g/s], SOC rate
         [1/s], feasible, N [-]); ``concatenate``/``broadcast`` of the namespace's arrays."""
         widths = (self.n_on, self.n_off, self.n_held)
-        return tuple(concatenate([broadcast(getattr(part, name), tuple(shape) + (width,))
-                                  for part, width in zip(parts, widths)], axis=-1)
-                     for name in ("fuel_rate_g_s", "soc_rate_per_s", "feasible", "n_ratio"))
+        return tuple(
+            concatenate(
+                [
+                    broadcast(getattr(part, name), tuple(shape) + (width,))
+                    for part, width in zip(parts, widths)
+                ],
+                axis=-1,
+            )
+            for name in ("fuel_rate_g_s", "soc_rate_per_s", "feasible", "n_ratio")
+        )
 
     # -- lean numpy forms -----------------------------------------------------------------
 
-    def engine_on_feasible(self, params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc,
-                           omega_start=None, dtype=None):
+    def engine_on_feasible(
+        self, params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, omega_start=None, dtype=None
+    ):
         """The feasible engine-on candidates on the (S, R) grid of SOC rows ``soc`` (S, 1)
         [-] (numpy): ``(index, fuel_rate_g_s, soc_rate_per_s)``, the ascending flat
         indices and their rates, with the values of :meth:`engine_on`
@@ -247,8 +278,9 @@ class CandidateSet:
         dtype = soc.dtype if dtype is None else dtype
         ratio = np.asarray(self.ratio_nodes).astype(dtype, copy=False)
         omega_c2 = omega_c2_rad_s_from_soc(params, soc.astype(dtype, copy=False))
-        index, fuel_rate, soc_rate = engine_on_rates_feasible(params, omega_c3_rad_s,
-                                                              torque_c3_nm, omega_c2, ratio)
+        index, fuel_rate, soc_rate = engine_on_rates_feasible(
+            params, omega_c3_rad_s, torque_c3_nm, omega_c2, ratio
+        )
         rest = np.flatnonzero(soc[:, 0] <= SOC_REST)
         if not rest.size:
             return index, fuel_rate, soc_rate
@@ -257,8 +289,12 @@ class CandidateSet:
         if omega_start is None:
             raise ValueError("engine_on_feasible: SOC rows at rest need omega_start")
         index_rest, fuel_rest, rate_rest = engine_on_rates_feasible(
-            params, row(omega_c3_rad_s), row(torque_c3_nm),
-            np.asarray(omega_start).astype(dtype, copy=False), ratio)
+            params,
+            row(omega_c3_rad_s),
+            row(torque_c3_nm),
+            np.asarray(omega_start).astype(dtype, copy=False),
+            ratio,
+        )
         index_rest = rest[index_rest // r] * r + index_rest % r
         moving = ~np.isin(index // r, rest)
         index = np.concatenate([index_rest, index[moving]])
@@ -277,8 +313,9 @@ class CandidateSet:
         return held_rates_feasible(params, omega_c3_rad_s, torque_c3_nm, held_n, soc, dt_s)
 
 
-def decision_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, dt_s, soc, engine_on, n_ratio,
-                   regen_fraction, held):
+def decision_rates(
+    params: PSFHV, omega_c3_rad_s, torque_c3_nm, dt_s, soc, engine_on, n_ratio, regen_fraction, held
+):
     """SOC rate [1/s] and feasibility of one decision per entry (numpy, broadcasting):
     engine on at N with the flywheel free (:func:`free_flywheel_speed`), engine off at the
     regen share, or held (``held``, the engine on); the lean values of
@@ -286,8 +323,11 @@ def decision_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, dt_s, soc, engin
     held = np.asarray(held, dtype=bool)
     omega_c2 = omega_c2_rad_s_from_soc(params, soc)
     from_rest = np.asarray(engine_on, dtype=bool) & ~held & (soc <= SOC_REST)
-    start = omega_c2_from_rest_rad_s(params, omega_c3_rad_s, torque_c3_nm, n_ratio, dt_s) \
-        if from_rest.any() else None
+    start = (
+        omega_c2_from_rest_rad_s(params, omega_c3_rad_s, torque_c3_nm, n_ratio, dt_s)
+        if from_rest.any()
+        else None
+    )
     omega_c2_on, consistent = free_flywheel_speed(params, soc, start)
     on = engine_on_rates(params, omega_c3_rad_s, torque_c3_nm, omega_c2_on, n_ratio)
     off = engine_off_rates(params, omega_c3_rad_s, torque_c3_nm, omega_c2, regen_fraction)

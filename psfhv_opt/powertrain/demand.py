@@ -13,9 +13,16 @@ from psfhv_opt.components.road_load import grade_angle_rad, road_demand
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 
-__all__ = ["StepDemand", "wheel_demand", "final_drive_demand", "cycle_demand",
-           "ring_torque_demand_nm", "omega_c2_rad_s_from_soc", "wheel_torque_nm",
-           "vehicle_speed_mps"]
+__all__ = [
+    "StepDemand",
+    "wheel_demand",
+    "final_drive_demand",
+    "cycle_demand",
+    "ring_torque_demand_nm",
+    "omega_c2_rad_s_from_soc",
+    "wheel_torque_nm",
+    "vehicle_speed_mps",
+]
 
 
 @dataclass(frozen=True)
@@ -45,29 +52,40 @@ class StepDemand:
 
     def at(self, k) -> "StepDemand":
         """The demand at step index k (an int or an index array)."""
-        return StepDemand(**{name: np.asarray(getattr(self, name))[k]
-                             for name in self.__dataclass_fields__})
+        return StepDemand(
+            **{name: np.asarray(getattr(self, name))[k] for name in self.__dataclass_fields__}
+        )
 
 
-def wheel_demand(params: PSFHV, speed_mps, accel_mps2, grade_rad=0.0, dt_s=1.0, *,
-                 xp=NUMPY) -> StepDemand:
+def wheel_demand(
+    params: PSFHV, speed_mps, accel_mps2, grade_rad=0.0, dt_s=1.0, *, xp=NUMPY
+) -> StepDemand:
     """Wheel and carrier-3 speed and torque demands for given motion [SI units].
 
     The motion is numeric; with a CasADi ``xp`` and a symbolic k_fd, ``omega_c3_rad_s``
     and ``torque_c3_nm`` are CasADi column vectors and every other field stays numpy.
     """
     road = road_demand(params.vehicle, speed_mps, accel_mps2, grade_rad)
-    shape = np.broadcast(road.speed_mps, np.asarray(accel_mps2), np.asarray(grade_rad),
-                         np.asarray(dt_s)).shape
+    shape = np.broadcast(
+        road.speed_mps, np.asarray(accel_mps2), np.asarray(grade_rad), np.asarray(dt_s)
+    ).shape
     full = lambda x: np.broadcast_to(np.asarray(x, dtype=float), shape).copy()  # noqa: E731
-    omega_c3, torque_c3 = final_drive_demand(params, full(road.omega_wheel_rad_s),
-                                             full(road.torque_wheel_nm), xp=xp)
+    omega_c3, torque_c3 = final_drive_demand(
+        params, full(road.omega_wheel_rad_s), full(road.torque_wheel_nm), xp=xp
+    )
     return StepDemand(
-        dt_s=full(dt_s), speed_mps=full(road.speed_mps), accel_mps2=full(accel_mps2),
-        grade_rad=full(grade_rad), omega_c3_rad_s=omega_c3, torque_c3_nm=torque_c3,
-        pwr_wheel_w=full(road.pwr_wheel_w), pwr_inertia_w=full(road.pwr_inertia_w),
-        pwr_rolling_w=full(road.pwr_rolling_w), pwr_aero_w=full(road.pwr_aero_w),
-        pwr_grade_w=full(road.pwr_grade_w))
+        dt_s=full(dt_s),
+        speed_mps=full(road.speed_mps),
+        accel_mps2=full(accel_mps2),
+        grade_rad=full(grade_rad),
+        omega_c3_rad_s=omega_c3,
+        torque_c3_nm=torque_c3,
+        pwr_wheel_w=full(road.pwr_wheel_w),
+        pwr_inertia_w=full(road.pwr_inertia_w),
+        pwr_rolling_w=full(road.pwr_rolling_w),
+        pwr_aero_w=full(road.pwr_aero_w),
+        pwr_grade_w=full(road.pwr_grade_w),
+    )
 
 
 def final_drive_demand(params: PSFHV, omega_wheel_rad_s, torque_wheel_nm, *, xp=NUMPY):
@@ -78,14 +96,22 @@ def final_drive_demand(params: PSFHV, omega_wheel_rad_s, torque_wheel_nm, *, xp=
     """
     k_fd, eta_fd = params.design.k_fd, params.vehicle.final_drive_efficiency
     torque = torque_wheel_nm
-    return (k_fd * omega_wheel_rad_s,
-            xp.where(torque >= 0, torque / (k_fd * eta_fd), torque * eta_fd / k_fd))
+    return (
+        k_fd * omega_wheel_rad_s,
+        xp.where(torque >= 0, torque / (k_fd * eta_fd), torque * eta_fd / k_fd),
+    )
 
 
 def cycle_demand(params: PSFHV, cycle: DriveCycle, *, xp=NUMPY) -> StepDemand:
     """Per-step demands of a drive cycle (mean speed, mean acceleration per step)."""
-    return wheel_demand(params, cycle.step_speed_mps, cycle.step_accel_mps2,
-                        grade_angle_rad(cycle.step_grade_percent), cycle.dt_s, xp=xp)
+    return wheel_demand(
+        params,
+        cycle.step_speed_mps,
+        cycle.step_accel_mps2,
+        grade_angle_rad(cycle.step_grade_percent),
+        cycle.dt_s,
+        xp=xp,
+    )
 
 
 def ring_torque_demand_nm(params: PSFHV, torque_c3_nm, f3=None, *, xp=NUMPY):

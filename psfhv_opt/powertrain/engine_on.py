@@ -16,12 +16,24 @@ from psfhv_opt.backend import NUMPY
 from psfhv_opt.components import engine as engine_model
 from psfhv_opt.params import PSFHV
 from psfhv_opt.powertrain.demand import ring_torque_demand_nm
-from psfhv_opt.powertrain.lever import (all_of, engine_power_w, lever_powers, lever_state,
-                                        node_supply, order_columns,
-                                        ring_torque_at_engine_power_nm, spin_loss_w)
+from psfhv_opt.powertrain.lever import (
+    all_of,
+    engine_power_w,
+    lever_powers,
+    lever_state,
+    node_supply,
+    order_columns,
+    ring_torque_at_engine_power_nm,
+    spin_loss_w,
+)
 
-__all__ = ["TORQUE_TOL_NM", "evaluate_engine_on", "engine_on_rates", "engine_on_rates_feasible",
-           "omega_c2_from_rest_rad_s"]
+__all__ = [
+    "TORQUE_TOL_NM",
+    "evaluate_engine_on",
+    "engine_on_rates",
+    "engine_on_rates_feasible",
+    "omega_c2_from_rest_rad_s",
+]
 
 TORQUE_TOL_NM = 1e-6
 
@@ -68,13 +80,14 @@ def _idle_at_rest(params: PSFHV, xp, lever: dict, omega_c3_rad_s, omega_c2_rad_s
     elif not (_numeric(omega_c3_rad_s) and _numeric(omega_c2_rad_s)):
         return omega_e, coupled
     else:
-        at_rest = np.logical_and(np.asarray(omega_c3_rad_s) <= 0,
-                                 np.asarray(omega_c2_rad_s) <= 0)
+        at_rest = np.logical_and(np.asarray(omega_c3_rad_s) <= 0, np.asarray(omega_c2_rad_s) <= 0)
         if not at_rest.any() or (xp.is_numpy and np.all(coupled)):
             return omega_e, coupled
     idling = xp.where(coupled, False, at_rest)
-    return (xp.where(idling, params.engine.omega_idle_rad_s, omega_e),
-            xp.logical_or(coupled, idling))
+    return (
+        xp.where(idling, params.engine.omega_idle_rad_s, omega_e),
+        xp.logical_or(coupled, idling),
+    )
 
 
 def _standstill_charging_tau(params: PSFHV, xp, lever: dict, omega_c3_rad_s, omega_e_map, tau):
@@ -83,7 +96,8 @@ def _standstill_charging_tau(params: PSFHV, xp, lever: dict, omega_c3_rad_s, ome
     flywheel (recharge, f1 < 0) at the onset of full-load enrichment, within 0.3 % of its
     best BSFC up to 3500 rpm. Elsewhere ``tau`` [N m] as given."""
     if not params.vehicle.standstill_charging or (
-            _numeric(omega_c3_rad_s) and not np.any(np.asarray(omega_c3_rad_s) <= 0)):
+        _numeric(omega_c3_rad_s) and not np.any(np.asarray(omega_c3_rad_s) <= 0)
+    ):
         return tau
     eng = params.engine
     torque_e = eng.enrichment_onset * engine_model.wot_torque_nm(eng, omega_e_map, xp=xp)
@@ -104,35 +118,54 @@ def _engine_on_lever(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_r
     """
     design, eng, aux_w = params.design, params.engine, params.vehicle.aux_power_w
     lever = lever_state(params, omega_c3_rad_s, omega_c2_rad_s, n_ratio, xp=xp)
-    lever["omega_e"], lever["coupled"] = _idle_at_rest(params, xp, lever, omega_c3_rad_s,
-                                                       omega_c2_rad_s)
+    lever["omega_e"], lever["coupled"] = _idle_at_rest(
+        params, xp, lever, omega_c3_rad_s, omega_c2_rad_s
+    )
     f2_omega_e, omega_e = lever["f2_omega_e"], lever["omega_e"]
     omega_e_map = xp.clip(omega_e, eng.omega_idle_rad_s, eng.omega_max_rad_s)
     loss_per_tau = lever["loss_pgs"] + lever["loss_cvt"]
     tau_demand = ring_torque_demand_nm(params, torque_c3_nm, f3=_first_column(xp, lever["f3"]))
     torque_motoring = engine_model.motoring_torque_nm(eng, omega_e_map, xp=xp)
     if not xp.is_numpy:
-        tau = xp.where(tau_demand < 0, _braking_tau(xp, aux_w, tau_demand, f2_omega_e,
-                                                    loss_per_tau, torque_motoring, omega_e_map),
-                       tau_demand)
+        tau = xp.where(
+            tau_demand < 0,
+            _braking_tau(
+                xp, aux_w, tau_demand, f2_omega_e, loss_per_tau, torque_motoring, omega_e_map
+            ),
+            tau_demand,
+        )
     elif not (braking := np.asarray(tau_demand < 0)).any():
         tau = tau_demand  # no candidate brakes: the demand, in its (smaller) shape
     else:
-        tau_braking = _braking_tau(xp, aux_w, tau_demand, f2_omega_e, loss_per_tau,
-                                   torque_motoring, omega_e_map)
+        tau_braking = _braking_tau(
+            xp, aux_w, tau_demand, f2_omega_e, loss_per_tau, torque_motoring, omega_e_map
+        )
         tau = tau_braking if braking.all() else np.where(braking, tau_braking, tau_demand)
     tau = _standstill_charging_tau(params, xp, lever, omega_c3_rad_s, omega_e_map, tau)
     abs_tau = xp.abs(tau)
-    pwr_engine = engine_power_w(node_supply(params, loss_per_tau, engine_on=True), tau, abs_tau,
-                                 f2_omega_e)
+    pwr_engine = engine_power_w(
+        node_supply(params, loss_per_tau, engine_on=True), tau, abs_tau, f2_omega_e
+    )
     torque_e = pwr_engine / omega_e_map  # omega_e_map >= idle > 0
-    ok = all_of(xp, omega_e >= eng.omega_idle_rad_s, omega_e <= eng.omega_max_rad_s,
-                torque_e >= torque_motoring - TORQUE_TOL_NM,
-                all_of(xp, n_ratio >= design.n_min - 1e-12, n_ratio <= design.n_max + 1e-12,
-                       lever["coupled"]))
-    return {**lever, "omega_e_map": omega_e_map, "tau": tau, "abs_tau": abs_tau,
-            "pwr_engine": pwr_engine, "torque_e": torque_e, "torque_motoring": torque_motoring,
-            "ok": ok}
+    ok = all_of(
+        xp,
+        omega_e >= eng.omega_idle_rad_s,
+        omega_e <= eng.omega_max_rad_s,
+        torque_e >= torque_motoring - TORQUE_TOL_NM,
+        all_of(
+            xp, n_ratio >= design.n_min - 1e-12, n_ratio <= design.n_max + 1e-12, lever["coupled"]
+        ),
+    )
+    return {
+        **lever,
+        "omega_e_map": omega_e_map,
+        "tau": tau,
+        "abs_tau": abs_tau,
+        "pwr_engine": pwr_engine,
+        "torque_e": torque_e,
+        "torque_motoring": torque_motoring,
+        "ok": ok,
+    }
 
 
 def _engine_on_maps(params: PSFHV, xp, omega_e_map, torque_e, torque_motoring):
@@ -141,22 +174,38 @@ def _engine_on_maps(params: PSFHV, xp, omega_e_map, torque_e, torque_motoring):
     eng = params.engine
     torque_wot = engine_model.wot_torque_nm(eng, omega_e_map, xp=xp)
     torque_e_map = xp.clip(torque_e, torque_motoring, torque_wot)
-    pwr_fuel = engine_model.fuel_power_w(eng, omega_e_map, torque_e_map, torque_wot_nm=torque_wot,
-                                         torque_friction_nm=-torque_motoring, xp=xp)
+    pwr_fuel = engine_model.fuel_power_w(
+        eng,
+        omega_e_map,
+        torque_e_map,
+        torque_wot_nm=torque_wot,
+        torque_friction_nm=-torque_motoring,
+        xp=xp,
+    )
     return torque_wot, pwr_fuel
 
 
 def _engine_on_core(params: PSFHV, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio):
     """Both parts on every candidate, and the feasibility flag."""
     core = _engine_on_lever(params, xp, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
-    torque_wot, core["pwr_fuel"] = _engine_on_maps(params, xp, core["omega_e_map"],
-                                                   core["torque_e"], core["torque_motoring"])
+    torque_wot, core["pwr_fuel"] = _engine_on_maps(
+        params, xp, core["omega_e_map"], core["torque_e"], core["torque_motoring"]
+    )
     core["feasible"] = xp.logical_and(core["ok"], core["torque_e"] <= torque_wot + TORQUE_TOL_NM)
     return core
 
 
-def evaluate_engine_on(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
-                       omega_c2_rad_s, n_ratio, *, pwr_fw_brake_w=None, xp=NUMPY) -> dict:
+def evaluate_engine_on(
+    params: PSFHV,
+    omega_c3_rad_s,
+    torque_c3_nm,
+    pwr_wheel_w,
+    omega_c2_rad_s,
+    n_ratio,
+    *,
+    pwr_fw_brake_w=None,
+    xp=NUMPY,
+) -> dict:
     """Engine-on candidates at CVT ratio N [-]; returns a dict of arrays (units in keys).
 
     The engine speed follows from the lever (product form f2 w_e = f3 w_c3 - f1 w_c2, so
@@ -171,9 +220,18 @@ def evaluate_engine_on(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
         # Every candidate its own entry (the lever part keeps one column when none brakes).
         zero = 0.0 * core["f2_omega_e"]
         tau, abs_tau = tau + zero, abs_tau + zero
-    powers = lever_powers(params, core, tau, omega_c3_rad_s, omega_c2_rad_s, engine_on=True,
-                          pwr_wheel_w=pwr_wheel_w, abs_tau_nm=abs_tau,
-                          pwr_fw_brake_w=pwr_fw_brake_w, xp=xp)
+    powers = lever_powers(
+        params,
+        core,
+        tau,
+        omega_c3_rad_s,
+        omega_c2_rad_s,
+        engine_on=True,
+        pwr_wheel_w=pwr_wheel_w,
+        abs_tau_nm=abs_tau,
+        pwr_fw_brake_w=pwr_fw_brake_w,
+        xp=xp,
+    )
     out = {
         "engine_on": 1.0 + 0.0 * tau,
         "n_ratio": n_ratio + 0.0 * tau,
@@ -193,8 +251,9 @@ def evaluate_engine_on(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w,
     return out
 
 
-def engine_on_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
-                    n_ratio, *, xp=NUMPY) -> dict:
+def engine_on_rates(
+    params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio, *, xp=NUMPY
+) -> dict:
     """Only what an optimiser needs from engine-on candidates (broadcasting; numpy or
     traced).
 
@@ -214,8 +273,7 @@ def engine_on_rates(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
     }
 
 
-def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm,
-                             omega_c2_rad_s, n_ratio):
+def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio):
     """The feasible engine-on candidates on a flywheel-speed x ratio grid (numpy).
 
     For one step (the DP): ``omega_c3_rad_s`` [rad/s] and ``torque_c3_nm`` [N m] are the
@@ -233,15 +291,18 @@ def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm,
     the step does not brake, the ring torque is one scalar.
     """
     omega_c2_rad_s = np.asarray(omega_c2_rad_s)
-    lever = _engine_on_lever(params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s,
-                             np.asarray(n_ratio))
+    lever = _engine_on_lever(
+        params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, np.asarray(n_ratio)
+    )
     # The WOT curve peaks at torque_max_nm: above it (+ tolerance) nothing is feasible.
-    maybe = np.logical_and(lever["ok"],
-                           lever["torque_e"] <= params.engine.torque_max_nm + TORQUE_TOL_NM)
+    maybe = np.logical_and(
+        lever["ok"], lever["torque_e"] <= params.engine.torque_max_nm + TORQUE_TOL_NM
+    )
     index = np.flatnonzero(maybe)
     tau, f1 = lever["tau"], lever["f1"]
-    omega_e_map, torque_e, torque_motoring = (np.take(lever[key], index) for key in (
-        "omega_e_map", "torque_e", "torque_motoring"))
+    omega_e_map, torque_e, torque_motoring = (
+        np.take(lever[key], index) for key in ("omega_e_map", "torque_e", "torque_motoring")
+    )
     del lever, maybe  # the full-grid arrays go before the maps run: a smaller working set
     torque_wot, pwr_fuel = _engine_on_maps(params, NUMPY, omega_e_map, torque_e, torque_motoring)
     feasible = np.flatnonzero(torque_e <= torque_wot + TORQUE_TOL_NM)
@@ -252,8 +313,9 @@ def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm,
     return index, fuel_rate, np.take(soc_rate, index)
 
 
-def omega_c2_from_rest_rad_s(params: PSFHV, omega_c3_rad_s, torque_c3_nm, n_ratio, dt_s,
-                             iterations: int = 12, *, xp=NUMPY):
+def omega_c2_from_rest_rad_s(
+    params: PSFHV, omega_c3_rad_s, torque_c3_nm, n_ratio, dt_s, iterations: int = 12, *, xp=NUMPY
+):
     """Carrier-2 speed [rad/s] at which an engine-on step that starts with the flywheel at
     rest and free is evaluated (numpy or JAX; the shapes broadcast like the evaluations').
 
@@ -298,8 +360,9 @@ def omega_c2_from_rest_rad_s(params: PSFHV, omega_c3_rad_s, torque_c3_nm, n_rati
     omega = previous + h_previous
     state = (previous, h_previous, omega)
     if not xp.is_numpy:  # a traced loop keeps the shapes of its state
-        shape = np.broadcast_shapes(*(np.shape(x) for x in (omega_c3_rad_s, torque_c3_nm,
-                                                            n_ratio, dt, omega)))
+        shape = np.broadcast_shapes(
+            *(np.shape(x) for x in (omega_c3_rad_s, torque_c3_nm, n_ratio, dt, omega))
+        )
         state = tuple(xp.broadcast_to(x, shape) for x in state)
     _, _, omega = xp.fori(iterations, secant_step, state)
     # [rad/s]: the residual of a root (the rule then books the kinetic energy to 1e-9)

@@ -28,9 +28,17 @@ from psfhv_opt.backend import NUMPY
 from psfhv_opt.params import PSFHV
 from psfhv_opt.powertrain.engine_on import engine_on_rates_feasible, evaluate_engine_on
 
-__all__ = ["SOC_REST", "HELD_SPEED_POINTS", "held_engine_speeds_rad_s", "held_ratio",
-           "flywheel_brake_w", "flywheel_brake_ok", "flywheel_brake", "evaluate_held",
-           "held_rates_feasible"]
+__all__ = [
+    "SOC_REST",
+    "HELD_SPEED_POINTS",
+    "held_engine_speeds_rad_s",
+    "held_ratio",
+    "flywheel_brake_w",
+    "flywheel_brake_ok",
+    "flywheel_brake",
+    "evaluate_held",
+    "held_rates_feasible",
+]
 
 #: SOC [-] at or below which the flywheel is at rest (E <= 1 mJ, the rotor below 0.2 rad/s).
 SOC_REST = 1e-9
@@ -46,8 +54,11 @@ def held_engine_speeds_rad_s(params: PSFHV, points: int = HELD_SPEED_POINTS) -> 
     held ratio is the limit to round-off, and its feasibility would depend on how the
     arithmetic was compiled (numpy and JAX disagreed at idle)."""
     eng = params.engine
-    return np.linspace(eng.omega_idle_rad_s * (1.0 + _END_MARGIN),
-                       eng.omega_max_rad_s * (1.0 - _END_MARGIN), points)
+    return np.linspace(
+        eng.omega_idle_rad_s * (1.0 + _END_MARGIN),
+        eng.omega_max_rad_s * (1.0 - _END_MARGIN),
+        points,
+    )
 
 
 def held_ratio(params: PSFHV, omega_c3_rad_s, omega_e_rad_s, *, xp=NUMPY):
@@ -72,8 +83,10 @@ def flywheel_brake_ok(params: PSFHV, soc, dt_s, *, xp=NUMPY):
     ``flywheel.brake_power_max_w`` (1e-9 relative tolerance)."""
     fw = params.flywheel
     energy_j = xp.fmax(soc, 0.0) * fw.energy_max_j
-    return xp.logical_and(energy_j <= fw.brake_energy_max_j * (1.0 + 1e-9),
-                          energy_j / dt_s <= fw.brake_power_max_w * (1.0 + 1e-9))
+    return xp.logical_and(
+        energy_j <= fw.brake_energy_max_j * (1.0 + 1e-9),
+        energy_j / dt_s <= fw.brake_power_max_w * (1.0 + 1e-9),
+    )
 
 
 def flywheel_brake(params: PSFHV, soc, dt_s, *, xp=NUMPY):
@@ -81,20 +94,31 @@ def flywheel_brake(params: PSFHV, soc, dt_s, *, xp=NUMPY):
     can stop the rotor, :func:`flywheel_brake_ok`; the SOC rate [1/s] its dissipation
     adds, :func:`flywheel_brake_w` / E_max). The held candidates of every optimiser and
     the replay compose the engine with carrier 2 at rest and this."""
-    return (flywheel_brake_ok(params, soc, dt_s, xp=xp),
-            flywheel_brake_w(params, soc, dt_s, xp=xp) / params.flywheel.energy_max_j)
+    return (
+        flywheel_brake_ok(params, soc, dt_s, xp=xp),
+        flywheel_brake_w(params, soc, dt_s, xp=xp) / params.flywheel.energy_max_j,
+    )
 
 
-def evaluate_held(params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w, n_ratio, soc,
-                  dt_s, *, xp=NUMPY) -> dict:
+def evaluate_held(
+    params: PSFHV, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w, n_ratio, soc, dt_s, *, xp=NUMPY
+) -> dict:
     """Engine on with the flywheel held, entered from SOC [-] (0: already held) over a step
     of ``dt_s`` [s]; the keys of :func:`evaluate_engine_on`, with ``pwr_fw_brake_w`` [W] the
     flywheel brake's dissipation, ``soc_rate_per_s`` = -SOC / dt and ``flywheel_held``
     (True). ``feasible`` adds the brake's limits to the engine's."""
     zero = 0.0 * omega_c3_rad_s
     brake_w = flywheel_brake_w(params, soc, dt_s, xp=xp)
-    out = evaluate_engine_on(params, omega_c3_rad_s, torque_c3_nm, pwr_wheel_w, zero, n_ratio,
-                             pwr_fw_brake_w=brake_w, xp=xp)
+    out = evaluate_engine_on(
+        params,
+        omega_c3_rad_s,
+        torque_c3_nm,
+        pwr_wheel_w,
+        zero,
+        n_ratio,
+        pwr_fw_brake_w=brake_w,
+        xp=xp,
+    )
     out["feasible"] = xp.logical_and(out["feasible"], flywheel_brake_ok(params, soc, dt_s, xp=xp))
     out["flywheel_held"] = 1.0 + 0.0 * out["tau_nm"]
     if xp.is_numpy:
@@ -112,8 +136,9 @@ def held_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm, n_ratio, so
     soc = np.asarray(soc, dtype=float)
     rows = np.broadcast_shapes(np.shape(omega_c3_rad_s), np.shape(soc), (1, 1))[:-1]
     zero = np.zeros(rows + (1,), dtype=np.asarray(n_ratio).dtype)
-    index, fuel_rate, soc_rate = engine_on_rates_feasible(params, omega_c3_rad_s, torque_c3_nm,
-                                                          zero, n_ratio)
+    index, fuel_rate, soc_rate = engine_on_rates_feasible(
+        params, omega_c3_rad_s, torque_c3_nm, zero, n_ratio
+    )
     row = index // np.shape(n_ratio)[-1]
     soc_row = np.broadcast_to(soc, rows + (1,)).reshape(-1)[row]
     dt_row = np.broadcast_to(np.asarray(dt_s, dtype=float), rows + (1,)).reshape(-1)[row]
@@ -121,4 +146,3 @@ def held_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm, n_ratio, so
     ok = np.asarray(ok, dtype=bool)
     keep = np.flatnonzero(ok)
     return index[keep], fuel_rate[keep], (soc_rate - brake_rate)[keep]
-

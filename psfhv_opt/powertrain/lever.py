@@ -11,25 +11,48 @@ from psfhv_opt.components import flywheel as flywheel_model
 from psfhv_opt.components.transmission import cvt_efficiency
 from psfhv_opt.params import PSFHV
 
-__all__ = ["POWER_KEYS", "F2_EPS", "transmission_loss_per_torque", "lever_state",
-           "engine_off_lever_state", "NodeSupply", "node_supply", "engine_power_w",
-           "flywheel_power_engine_off_w", "ring_torque_at_engine_power_nm",
-           "ring_torque_at_flywheel_power_nm", "spin_loss_w", "lever_powers", "order_columns",
-           "all_of"]
+__all__ = [
+    "POWER_KEYS",
+    "F2_EPS",
+    "transmission_loss_per_torque",
+    "lever_state",
+    "engine_off_lever_state",
+    "NodeSupply",
+    "node_supply",
+    "engine_power_w",
+    "flywheel_power_engine_off_w",
+    "ring_torque_at_engine_power_nm",
+    "ring_torque_at_flywheel_power_nm",
+    "spin_loss_w",
+    "lever_powers",
+    "order_columns",
+    "all_of",
+]
 
 F2_EPS = 1e-9  # below this |f2| the engine node is treated as decoupled (N = N_en)
 
 #: Power columns [W] of an evaluation, as returned by :func:`evaluate_engine_on` and
 #: :func:`evaluate_engine_off`.
 POWER_KEYS = (
-    "pwr_fuel_w", "pwr_engine_w", "pwr_loss_engine_w", "pwr_fw_w", "pwr_spin_w",
-    "pwr_loss_pgs_w", "pwr_loss_cvt_w", "pwr_loss_fd_w", "pwr_brake_w", "pwr_aux_w",
-    "pwr_c3_w", "pwr_wheel_w", "pwr_fw_brake_w",
+    "pwr_fuel_w",
+    "pwr_engine_w",
+    "pwr_loss_engine_w",
+    "pwr_fw_w",
+    "pwr_spin_w",
+    "pwr_loss_pgs_w",
+    "pwr_loss_cvt_w",
+    "pwr_loss_fd_w",
+    "pwr_brake_w",
+    "pwr_aux_w",
+    "pwr_c3_w",
+    "pwr_wheel_w",
+    "pwr_fw_brake_w",
 )
 
 
-def transmission_loss_per_torque(params: PSFHV, n_ratio, omega_e, omega_c2, omega_c3, f1, f3,
-                                 f2_omega_e, *, xp=NUMPY):
+def transmission_loss_per_torque(
+    params: PSFHV, n_ratio, omega_e, omega_c2, omega_c3, f1, f3, f2_omega_e, *, xp=NUMPY
+):
     """Transmission loss per unit |tau| [W/(N m)], split into (PGS, CVT).
 
     Speeds [rad/s]; ``f2_omega_e`` is f2 * omega_e [rad/s] in product form. Public so that
@@ -39,8 +62,10 @@ def transmission_loss_per_torque(params: PSFHV, n_ratio, omega_e, omega_c2, omeg
     if trans.loss_model == "lumped":
         out_per_tau = xp.abs(f3 * omega_c3)
         eta_cvt = cvt_efficiency(trans, n_ratio, xp=xp)
-        return ((1.0 - trans.pgs_efficiency) * out_per_tau,
-                trans.pgs_efficiency * (1.0 - eta_cvt) * out_per_tau)
+        return (
+            (1.0 - trans.pgs_efficiency) * out_per_tau,
+            trans.pgs_efficiency * (1.0 - eta_cvt) * out_per_tau,
+        )
     _, omega_r = kinematics.sun_ring_speeds(design.k1, design.k2, omega_e, omega_c2, xp=xp)
     throughput = 0.5 * (xp.abs(f2_omega_e) + xp.abs(f1 * omega_c2) + xp.abs(f3 * omega_c3))
     pgs = (1.0 - trans.pgs_efficiency) * throughput
@@ -48,8 +73,9 @@ def transmission_loss_per_torque(params: PSFHV, n_ratio, omega_e, omega_c2, omeg
     return pgs, cvt
 
 
-def lever_state(params: PSFHV, omega_c3_rad_s, omega_c2_rad_s, n_ratio, omega_e_rad_s=None,
-                *, xp=NUMPY) -> dict:
+def lever_state(
+    params: PSFHV, omega_c3_rad_s, omega_c2_rad_s, n_ratio, omega_e_rad_s=None, *, xp=NUMPY
+) -> dict:
     """The lever at given node speeds [rad/s] and CVT ratio N [-], independent of the torque.
 
     Returns ``f1``, ``f2``, ``f3`` [-], ``f2_omega_e`` = f3 w_c3 - f1 w_c2 [rad/s] (the
@@ -70,7 +96,8 @@ def lever_state(params: PSFHV, omega_c3_rad_s, omega_c2_rad_s, n_ratio, omega_e_
         n_ratio = xp.clip(n_ratio, design.n_min, design.n_max)
     state["omega_e"] = omega_e_rad_s
     state["loss_pgs"], state["loss_cvt"] = transmission_loss_per_torque(
-        params, n_ratio, omega_e_rad_s, omega_c2_rad_s, omega_c3_rad_s, f1, f3, f2_omega_e, xp=xp)
+        params, n_ratio, omega_e_rad_s, omega_c2_rad_s, omega_c3_rad_s, f1, f3, f2_omega_e, xp=xp
+    )
     return state
 
 
@@ -80,16 +107,25 @@ def engine_off_lever_state(params: PSFHV, omega_c3_rad_s, omega_c2_rad_s, *, xp=
     ``omega_e`` are 0, ``f3`` is the scalar k3 + 1)."""
     design = params.design
     f3 = design.k3 + 1.0
-    n_ratio = kinematics.cvt_ratio_for_engine_off(design.k1, design.k2, design.k3,
-                                                  omega_c3_rad_s, omega_c2_rad_s, xp=xp)
+    n_ratio = kinematics.cvt_ratio_for_engine_off(
+        design.k1, design.k2, design.k3, omega_c3_rad_s, omega_c2_rad_s, xp=xp
+    )
     f1 = kinematics.lever_f1(design.k1, design.k2, design.k3, n_ratio, xp=xp)
     zero = 0.0 * n_ratio
     # The CVT map is only defined on its range; out-of-range N is infeasible anyway.
     n_map = xp.clip(n_ratio, design.n_min, design.n_max)
-    loss_pgs, loss_cvt = transmission_loss_per_torque(params, n_map, zero, omega_c2_rad_s,
-                                                      omega_c3_rad_s, f1, f3, zero, xp=xp)
-    return {"n_ratio": n_ratio, "f1": f1, "f3": f3, "f2_omega_e": zero, "omega_e": zero,
-            "loss_pgs": loss_pgs, "loss_cvt": loss_cvt}
+    loss_pgs, loss_cvt = transmission_loss_per_torque(
+        params, n_map, zero, omega_c2_rad_s, omega_c3_rad_s, f1, f3, zero, xp=xp
+    )
+    return {
+        "n_ratio": n_ratio,
+        "f1": f1,
+        "f3": f3,
+        "f2_omega_e": zero,
+        "omega_e": zero,
+        "loss_pgs": loss_pgs,
+        "loss_cvt": loss_cvt,
+    }
 
 
 @dataclass(frozen=True)
@@ -138,8 +174,9 @@ def ring_torque_at_flywheel_power_nm(params: PSFHV, omega_c3_rad_s, loss_per_tau
     ``pwr_fw_w`` [W] (lever, losses and auxiliaries), at output speed [rad/s] and loss
     per torque [W/(N m)]: the inverse of the booking rule."""
     supply = node_supply(params, loss_per_tau, engine_on=False)
-    return (pwr_fw_w - supply.flywheel_w) / ((params.design.k3 + 1.0) * omega_c3_rad_s
-                                             + supply.flywheel_per_tau)
+    return (pwr_fw_w - supply.flywheel_w) / (
+        (params.design.k3 + 1.0) * omega_c3_rad_s + supply.flywheel_per_tau
+    )
 
 
 def spin_loss_w(params: PSFHV, omega_c2_rad_s, *, xp=NUMPY):
@@ -171,14 +208,25 @@ def _finish(params: PSFHV, xp, out: dict, pwr_wheel, pwr_fw_brake=None):
         out["soc_rate_per_s"] = -(out["pwr_fw_w"] + out["pwr_spin_w"]) / energy_max_j
     else:
         out["pwr_fw_brake_w"] = pwr_fw_brake + 0.0 * pwr_c3
-        out["soc_rate_per_s"] = -(out["pwr_fw_w"] + out["pwr_spin_w"]
-                                  + out["pwr_fw_brake_w"]) / energy_max_j
+        out["soc_rate_per_s"] = (
+            -(out["pwr_fw_w"] + out["pwr_spin_w"] + out["pwr_fw_brake_w"]) / energy_max_j
+        )
     return out
 
 
-def lever_powers(params: PSFHV, state: dict, tau_nm, omega_c3_rad_s, omega_c2_rad_s, *,
-                 engine_on: bool, pwr_wheel_w=None, abs_tau_nm=None, pwr_fw_brake_w=None,
-                 xp=NUMPY) -> dict:
+def lever_powers(
+    params: PSFHV,
+    state: dict,
+    tau_nm,
+    omega_c3_rad_s,
+    omega_c2_rad_s,
+    *,
+    engine_on: bool,
+    pwr_wheel_w=None,
+    abs_tau_nm=None,
+    pwr_fw_brake_w=None,
+    xp=NUMPY,
+) -> dict:
     """The power columns of :data:`POWER_KEYS` but fuel [W], for ring torque ``tau_nm``
     [N m] at the lever ``state`` (:func:`lever_state`), with the booking rule of
     :func:`node_supply`; plus ``omega_c2_rad_s``, ``soc_rate_per_s`` [1/s].
@@ -221,8 +269,11 @@ def order_columns(powers: dict, feasible) -> dict:
     """The columns of :func:`lever_powers` after the fuel columns, in the evaluations'
     order: lever and losses, the feasibility flag, then final drive, brake, spin, SOC."""
     head = ("pwr_fw_w", "pwr_loss_pgs_w", "pwr_loss_cvt_w", "pwr_aux_w", "pwr_c3_w")
-    return {**{key: powers[key] for key in head}, "feasible": feasible,
-            **{key: value for key, value in powers.items() if key not in head}}
+    return {
+        **{key: powers[key] for key in head},
+        "feasible": feasible,
+        **{key: value for key, value in powers.items() if key not in head},
+    }
 
 
 def all_of(xp, first, *flags):

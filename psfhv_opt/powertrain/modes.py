@@ -30,8 +30,15 @@ class Mode(enum.IntEnum):
     STANDSTILL_CHARGE = 8  # engine on, car held by the wheel brakes, flywheel charging (A16)
 
 
-def evaluate(params: PSFHV, demand: StepDemand, soc, engine_on, n_ratio,
-             regen_fraction=1.0, flywheel_held=False) -> dict:
+def evaluate(
+    params: PSFHV,
+    demand: StepDemand,
+    soc,
+    engine_on,
+    n_ratio,
+    regen_fraction=1.0,
+    flywheel_held=False,
+) -> dict:
     """Evaluate decisions (engine on/off, N where on, the flywheel held) at SOC [-]; numpy
     only, broadcasting.
 
@@ -48,8 +55,13 @@ def evaluate(params: PSFHV, demand: StepDemand, soc, engine_on, n_ratio,
     held = np.asarray(flywheel_held, dtype=bool)
     omega_c2 = omega_c2_rad_s_from_soc(params, soc)
     from_rest = on_mask & ~held & (soc <= SOC_REST)
-    start = omega_c2_from_rest_rad_s(params, demand.omega_c3_rad_s, demand.torque_c3_nm,
-                                     ratio, demand.dt_s) if from_rest.any() else None
+    start = (
+        omega_c2_from_rest_rad_s(
+            params, demand.omega_c3_rad_s, demand.torque_c3_nm, ratio, demand.dt_s
+        )
+        if from_rest.any()
+        else None
+    )
     # the one dispatch of a free flywheel (at rest: started from rest, nan: infeasible)
     omega_c2_on, _ = free_flywheel_speed(params, soc, start)
     wheel = (demand.omega_c3_rad_s, demand.torque_c3_nm, demand.pwr_wheel_w)
@@ -63,8 +75,9 @@ def evaluate(params: PSFHV, demand: StepDemand, soc, engine_on, n_ratio,
     return out
 
 
-def classify_mode(speed_mps, engine_on, pwr_c3_w, pwr_fw_w, pwr_aux_w=0.0, rtol: float = 0.02,
-                  omega_c2_rad_s=None):
+def classify_mode(
+    speed_mps, engine_on, pwr_c3_w, pwr_fw_w, pwr_aux_w=0.0, rtol: float = 0.02, omega_c2_rad_s=None
+):
     """:class:`Mode` codes from the evaluated powers (numpy).
 
     With the engine on, the flywheel counts as neutral while |P_fw| <= rtol * |P_c3| + 50 W;
@@ -76,13 +89,32 @@ def classify_mode(speed_mps, engine_on, pwr_c3_w, pwr_fw_w, pwr_aux_w=0.0, rtol:
     on = np.asarray(engine_on, dtype=bool)
     pwr_c3 = np.asarray(pwr_c3_w, dtype=float)
     pwr_fw = np.asarray(pwr_fw_w, dtype=float)
-    held = on & (np.asarray(omega_c2_rad_s, dtype=float) <= 0) if omega_c2_rad_s is not None \
+    held = (
+        on & (np.asarray(omega_c2_rad_s, dtype=float) <= 0)
+        if omega_c2_rad_s is not None
         else np.zeros(np.shape(on), dtype=bool)
+    )
     neutral = np.abs(pwr_fw) <= rtol * np.abs(pwr_c3) + 50.0
     return np.select(
-        [~on & (speed <= 0), ~on & (pwr_c3 >= 0), ~on, held, (speed <= 0) & (pwr_fw < -50.0),
-         pwr_c3 < 0, neutral, pwr_fw > 0],
-        [Mode.STANDSTILL, Mode.FLYWHEEL_DRIVE, Mode.REGEN, Mode.ENGINE_DRIVE_HELD,
-         Mode.STANDSTILL_CHARGE, Mode.ENGINE_BRAKING, Mode.ENGINE_DRIVE, Mode.ASSIST],
+        [
+            ~on & (speed <= 0),
+            ~on & (pwr_c3 >= 0),
+            ~on,
+            held,
+            (speed <= 0) & (pwr_fw < -50.0),
+            pwr_c3 < 0,
+            neutral,
+            pwr_fw > 0,
+        ],
+        [
+            Mode.STANDSTILL,
+            Mode.FLYWHEEL_DRIVE,
+            Mode.REGEN,
+            Mode.ENGINE_DRIVE_HELD,
+            Mode.STANDSTILL_CHARGE,
+            Mode.ENGINE_BRAKING,
+            Mode.ENGINE_DRIVE,
+            Mode.ASSIST,
+        ],
         default=Mode.RECHARGE,
     ).astype(np.int8)

@@ -10,8 +10,22 @@ through the shared model (:func:`psfhv_opt.simulation.replay`). The registry
 
 from __future__ import annotations
 
-from psfhv_opt.strategies.registry import (REFERENCE, STRATEGIES, Capabilities, StrategySpec,
-                                           get_strategy, run_strategy, strategy_names)
+from psfhv_opt.strategies.registry import (
+    REFERENCE,
+    STRATEGIES,
+    Capabilities,
+    StrategySpec,
+    get_strategy,
+    run_strategy,
+    strategy_names,
+)
 
-__all__ = ["STRATEGIES", "REFERENCE", "Capabilities", "StrategySpec", "get_strategy",
-           "run_strategy", "strategy_names"]
+__all__ = [
+    "STRATEGIES",
+    "REFERENCE",
+    "Capabilities",
+    "StrategySpec",
+    "get_strategy",
+    "run_strategy",
+    "strategy_names",
+]

@@ -49,9 +49,17 @@ def feedback_factor(s0: float, gain: float, soc_target: float):
     return factor
 
 
-def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, s0: float = DEFAULT_S0,
-          gain: float = DEFAULT_GAIN, soc_target: float | None = None,
-          ratio_points: int = ecms.DEFAULT_RATIO_POINTS, progress: bool = False) -> Result:
+def solve(
+    params: PSFHV,
+    cycle: DriveCycle,
+    soc_initial: float,
+    *,
+    s0: float = DEFAULT_S0,
+    gain: float = DEFAULT_GAIN,
+    soc_target: float | None = None,
+    ratio_points: int = ecms.DEFAULT_RATIO_POINTS,
+    progress: bool = False,
+) -> Result:
     """Adaptive ECMS from ``soc_initial`` [-] toward ``soc_target`` [-] (default: the
     initial SOC); ``s0`` [-] and ``gain`` [1/SOC] set the feedback. Returns the replayed
     Result; its summary has the s range used and the final SOC error."""
@@ -63,15 +71,27 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, s0: float = D
     _check("soc_target", target, 0.0, 1.0)
     grid = ecms.ratio_grid(params, ratio_points)
     demand = pt.cycle_demand(params, cycle)
-    chosen = ecms.run_pass(params, demand, soc_initial, feedback_factor(s0, gain, target), grid,
-                           method="exact", progress=progress, desc="adaptive ECMS")
+    chosen = ecms.run_pass(
+        params,
+        demand,
+        soc_initial,
+        feedback_factor(s0, gain, target),
+        grid,
+        method="exact",
+        progress=progress,
+        desc="adaptive ECMS",
+    )
     used = chosen.factor[np.isfinite(chosen.factor)]
     extra = {
-        "s0": s0, "feedback_gain": gain, "soc_target": target, "ratio_points": int(ratio_points),
+        "s0": s0,
+        "feedback_gain": gain,
+        "soc_target": target,
+        "ratio_points": int(ratio_points),
         "equivalence_factor_min": float(used.min()) if used.size else math.nan,
         "equivalence_factor_max": float(used.max()) if used.size else math.nan,
         "equivalence_factor_mean": float(np.mean(used)) if used.size else math.nan,
     }
     run = ecms.pass_replay(params, cycle, chosen, soc_initial)
-    return run.result(strategy="adaptive-ecms", diagnostics=extra, soc_final_target=target,
-                      started_s=start)
+    return run.result(
+        strategy="adaptive-ecms", diagnostics=extra, soc_final_target=target, started_s=start
+    )

@@ -25,13 +25,25 @@ from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result, Status
 from psfhv_opt.strategies import ecms
-from psfhv_opt.strategies.ecms.candidates import (REGEN_FRACTIONS, admissible,
-                                                  evaluate_candidates, held_ratios, is_held)
+from psfhv_opt.strategies.ecms.candidates import (
+    REGEN_FRACTIONS,
+    admissible,
+    evaluate_candidates,
+    held_ratios,
+    is_held,
+)
 from psfhv_opt.strategies.ecms.exact import stop_details
 from psfhv_opt.strategies.ecms.passes import EcmsPass
 
-__all__ = ["StepState", "Candidates", "MODES", "StepCandidateSet", "run_controller",
-           "run_controllers", "soc_summary"]
+__all__ = [
+    "StepState",
+    "Candidates",
+    "MODES",
+    "StepCandidateSet",
+    "run_controller",
+    "run_controllers",
+    "soc_summary",
+]
 
 #: Mode names of :attr:`Candidates.mode`.
 MODES = ("engine_on", "engine_off", "held")
@@ -87,9 +99,13 @@ class StepCandidateSet:
     """The candidate set of one cycle on one design: :meth:`at` gives a step's admissible
     :class:`Candidates` at the SOC reached after the previous ratio."""
 
-    def __init__(self, params: PSFHV, cycle: DriveCycle,
-                 ratio_points: int = ecms.DEFAULT_RATIO_POINTS,
-                 ratio_nodes: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        params: PSFHV,
+        cycle: DriveCycle,
+        ratio_points: int = ecms.DEFAULT_RATIO_POINTS,
+        ratio_nodes: np.ndarray | None = None,
+    ) -> None:
         self.params, self.cycle = params, cycle
         self.demand = pt.cycle_demand(params, cycle)
         if ratio_nodes is None:
@@ -97,10 +113,14 @@ class StepCandidateSet:
         else:  # an explicit engine-on ratio set [-] (the oracle's, a superset of DP's)
             self.grid = np.unique(np.asarray(ratio_nodes, dtype=float))
             design = params.design
-            if self.grid.size < 2 or self.grid[0] < design.n_min - 1e-12 or \
-                    self.grid[-1] > design.n_max + 1e-12:
-                raise ValueError(f"ratio_nodes: need >= 2 ratios in [{design.n_min}, "
-                                 f"{design.n_max}]")
+            if (
+                self.grid.size < 2
+                or self.grid[0] < design.n_min - 1e-12
+                or self.grid[-1] > design.n_max + 1e-12
+            ):
+                raise ValueError(
+                    f"ratio_nodes: need >= 2 ratios in [{design.n_min}, {design.n_max}]"
+                )
         self.grid_points = int(ratio_points)
         n_on, n_off = self.grid.size, REGEN_FRACTIONS.size
         n_held = pt.HELD_SPEED_POINTS
@@ -114,16 +134,23 @@ class StepCandidateSet:
 
     def state(self, k: int, soc: float, n_prev: float) -> StepState:
         d = self.demand
-        return StepState(step=k, time_s=float(self.cycle.time_s[k]), dt_s=float(d.dt_s[k]),
-                         speed_mps=float(d.speed_mps[k]), accel_mps2=float(d.accel_mps2[k]),
-                         grade_percent=float(self.cycle.step_grade_percent[k]),
-                         pwr_wheel_w=float(d.pwr_wheel_w[k]), soc=float(soc),
-                         n_prev=float(n_prev))
+        return StepState(
+            step=k,
+            time_s=float(self.cycle.time_s[k]),
+            dt_s=float(d.dt_s[k]),
+            speed_mps=float(d.speed_mps[k]),
+            accel_mps2=float(d.accel_mps2[k]),
+            grade_percent=float(self.cycle.step_grade_percent[k]),
+            pwr_wheel_w=float(d.pwr_wheel_w[k]),
+            soc=float(soc),
+            n_prev=float(n_prev),
+        )
 
     def at(self, k: int, soc: float, n_prev: float) -> Candidates:
         """Step k's admissible candidates from ``soc`` [-] after ratio ``n_prev`` [-]."""
-        return self.admissible_of(evaluate_candidates(self.params, self.demand, k, soc,
-                                                      self.grid), 0, k, soc, n_prev)
+        return self.admissible_of(
+            evaluate_candidates(self.params, self.demand, k, soc, self.grid), 0, k, soc, n_prev
+        )
 
     def admissible_of(self, rows: dict, i: int, k: int, soc: float, n_prev: float) -> Candidates:
         """The admissible candidates of row ``i`` of ``rows`` (:func:`evaluate_candidates`
@@ -131,15 +158,21 @@ class StepCandidateSet:
         dt = float(self.demand.dt_s[k])
         soc_next = soc + rows["soc_rate_per_s"][i] * dt
         n_ratio = rows["n_ratio"][i]
-        mask = admissible(rows["feasible"][i], n_ratio, soc_next, n_prev,
-                          self.params.design.dn_max_per_s * dt)
+        mask = admissible(
+            rows["feasible"][i], n_ratio, soc_next, n_prev, self.params.design.dn_max_per_s * dt
+        )
         cols = np.flatnonzero(mask)
         fuel_w = rows["pwr_fuel_w"][i][cols]
-        return Candidates(column=cols, mode=self.mode[cols], n_ratio=n_ratio[cols],
-                          regen_fraction=self.regen[cols],
-                          fuel_g=fuel_w * dt * 1e3 / self._lhv, pwr_fuel_w=fuel_w,
-                          pwr_storage_w=rows["pwr_net_fw_w"][i][cols],
-                          soc_next=soc_next[cols])
+        return Candidates(
+            column=cols,
+            mode=self.mode[cols],
+            n_ratio=n_ratio[cols],
+            regen_fraction=self.regen[cols],
+            fuel_g=fuel_w * dt * 1e3 / self._lhv,
+            pwr_fuel_w=fuel_w,
+            pwr_storage_w=rows["pwr_net_fw_w"][i][cols],
+            soc_next=soc_next[cols],
+        )
 
 
 def soc_summary(soc: np.ndarray) -> dict:
@@ -148,8 +181,11 @@ def soc_summary(soc: np.ndarray) -> dict:
     finite = finite[np.isfinite(finite)]
     if not finite.size:
         return {"soc_min": math.nan, "soc_mean": math.nan, "soc_max": math.nan}
-    return {"soc_min": float(finite.min()), "soc_mean": float(finite.mean()),
-            "soc_max": float(finite.max())}
+    return {
+        "soc_min": float(finite.min()),
+        "soc_mean": float(finite.mean()),
+        "soc_max": float(finite.max()),
+    }
 
 
 def _valid_index(answer, size: int) -> int | None:
@@ -161,9 +197,17 @@ def _valid_index(answer, size: int) -> int | None:
 class _Run:
     """One controller's run over one cycle, a step at a time."""
 
-    def __init__(self, controller, steps: StepCandidateSet, soc_initial: float, name: str,
-                 soc_final_target=None, diagnostics=None, correct_soc=None,
-                 started_s: float | None = None) -> None:
+    def __init__(
+        self,
+        controller,
+        steps: StepCandidateSet,
+        soc_initial: float,
+        name: str,
+        soc_final_target=None,
+        diagnostics=None,
+        correct_soc=None,
+        started_s: float | None = None,
+    ) -> None:
         if not (isinstance(soc_initial, (int, float)) and 0.0 <= soc_initial <= 1.0):
             raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
         if not callable(getattr(controller, "choose", None)):
@@ -193,8 +237,9 @@ class _Run:
         candidates = steps.admissible_of(rows, i, k, self.soc[k], self.n_prev)
         if candidates.size == 0:
             self.stopped = k
-            self.reason, self.bound = stop_details(steps.params, steps.demand, k, self.soc[k],
-                                                   self.n_prev, steps.grid)
+            self.reason, self.bound = stop_details(
+                steps.params, steps.demand, k, self.soc[k], self.n_prev, steps.grid
+            )
             return
         state = steps.state(k, self.soc[k], self.n_prev)
         t0 = time.perf_counter()
@@ -209,8 +254,9 @@ class _Run:
         j = _valid_index(answer, candidates.size)
         if j is None:
             self.stopped = k
-            self.error = (f"controller answered {answer!r}: expected an int in "
-                          f"0..{candidates.size - 1}")
+            self.error = (
+                f"controller answered {answer!r}: expected an int in 0..{candidates.size - 1}"
+            )
             return
         self.choice[k] = candidates.column[j]
         self.fuel_g += float(candidates.fuel_g[j])
@@ -222,10 +268,14 @@ class _Run:
         given = self.diagnostics() if callable(self.diagnostics) else self.diagnostics
         n = self.steps.n_steps
         held = is_held(self.steps.grid, self.choice[self.choice >= 0])
-        return {**(given or {}), "controller_s": self.t_controller,
-                "held_steps": int(held.sum()), "ratio_points": self.steps.grid_points,
-                "infeasible_step": self.stopped if self.stopped >= 0 and not self.error
-                else None, **soc_summary(self.soc[:n + 1])}
+        return {
+            **(given or {}),
+            "controller_s": self.t_controller,
+            "held_steps": int(held.sum()),
+            "ratio_points": self.steps.grid_points,
+            "infeasible_step": self.stopped if self.stopped >= 0 and not self.error else None,
+            **soc_summary(self.soc[: n + 1]),
+        }
 
     def result(self, replay: bool = True) -> Result:
         steps, cycle, n = self.steps, self.steps.cycle, self.steps.n_steps
@@ -239,30 +289,61 @@ class _Run:
                 message = f"step {k} (t = {cycle.time_s[k]:g} s): {self.reason}"
             else:
                 status, message = Status.OK, ""
-            summary = {"cycle": cycle.name, "strategy": self.name, "status": status,
-                       "message": message,
-                       "fuel_g": math.nan if self.error else self.fuel_g,
-                       "soc_initial": self.soc_initial,
-                       "soc_final": math.nan if self.error else float(self.soc[self.k]),
-                       "wall_s": time.perf_counter() - self.start,
-                       "diagnostics": {**self._diagnostics(), "replayed": False}}
+            summary = {
+                "cycle": cycle.name,
+                "strategy": self.name,
+                "status": status,
+                "message": message,
+                "fuel_g": math.nan if self.error else self.fuel_g,
+                "soc_initial": self.soc_initial,
+                "soc_final": math.nan if self.error else float(self.soc[self.k]),
+                "wall_s": time.perf_counter() - self.start,
+                "diagnostics": {**self._diagnostics(), "replayed": False},
+            }
             frame = pd.DataFrame() if self.error else pd.DataFrame({"soc": self.soc[:n]})
             return Result(frame, summary)
-        chosen = EcmsPass(math.nan, steps.grid, self.choice, self.soc, np.full(n, math.nan),
-                          stopped_at=self.stopped, reason=self.reason, soc_bound=self.bound,
-                          held_n=held_ratios(steps.params, steps.demand, np.arange(n)))
-        run = ecms.pass_replay(steps.params, cycle, chosen, self.soc_initial,
-                               soc_trajectory=self.soc if chosen.ok else None)
-        return run.result(strategy=self.name, diagnostics=self._diagnostics(),
-                          soc_final_target=self.soc_final_target, correct_soc=self.correct_soc,
-                          started_s=self.start)
+        chosen = EcmsPass(
+            math.nan,
+            steps.grid,
+            self.choice,
+            self.soc,
+            np.full(n, math.nan),
+            stopped_at=self.stopped,
+            reason=self.reason,
+            soc_bound=self.bound,
+            held_n=held_ratios(steps.params, steps.demand, np.arange(n)),
+        )
+        run = ecms.pass_replay(
+            steps.params,
+            cycle,
+            chosen,
+            self.soc_initial,
+            soc_trajectory=self.soc if chosen.ok else None,
+        )
+        return run.result(
+            strategy=self.name,
+            diagnostics=self._diagnostics(),
+            soc_final_target=self.soc_final_target,
+            correct_soc=self.correct_soc,
+            started_s=self.start,
+        )
 
 
-def run_controller(controller, params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
-                   name: str = "controller", ratio_points: int = ecms.DEFAULT_RATIO_POINTS,
-                   ratio_nodes: np.ndarray | None = None,
-                   soc_final_target: float | None = None, diagnostics=None, correct_soc=None,
-                   started_s: float | None = None, progress: bool = False) -> Result:
+def run_controller(
+    controller,
+    params: PSFHV,
+    cycle: DriveCycle,
+    soc_initial: float,
+    *,
+    name: str = "controller",
+    ratio_points: int = ecms.DEFAULT_RATIO_POINTS,
+    ratio_nodes: np.ndarray | None = None,
+    soc_final_target: float | None = None,
+    diagnostics=None,
+    correct_soc=None,
+    started_s: float | None = None,
+    progress: bool = False,
+) -> Result:
     """Drive ``cycle`` from ``soc_initial`` [-] with ``controller`` (an object with
     ``choose``; a fresh one per run, see :mod:`~psfhv_opt.benchmark.protocol`).
 
@@ -277,8 +358,9 @@ def run_controller(controller, params: PSFHV, cycle: DriveCycle, soc_initial: fl
     engine-on ratios of :func:`ecms.ratio_grid` (``ratio_points``).
     """
     steps = StepCandidateSet(params, cycle, ratio_points, ratio_nodes)
-    run = _Run(controller, steps, soc_initial, name, soc_final_target, diagnostics,
-               correct_soc, started_s)
+    run = _Run(
+        controller, steps, soc_initial, name, soc_final_target, diagnostics, correct_soc, started_s
+    )
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -294,10 +376,16 @@ def run_controller(controller, params: PSFHV, cycle: DriveCycle, soc_initial: fl
     return run.result()
 
 
-def run_controllers(controllers: list, params: PSFHV, cycles: list[DriveCycle],
-                    soc_initial: float, *, names: list[str] | None = None,
-                    ratio_points: int = ecms.DEFAULT_RATIO_POINTS,
-                    replay: bool = True) -> list[Result]:
+def run_controllers(
+    controllers: list,
+    params: PSFHV,
+    cycles: list[DriveCycle],
+    soc_initial: float,
+    *,
+    names: list[str] | None = None,
+    ratio_points: int = ecms.DEFAULT_RATIO_POINTS,
+    replay: bool = True,
+) -> list[Result]:
     """:func:`run_controller` of ``controllers[i]`` on ``cycles[i]``, all in lockstep: at
     each step the candidates of every run still going are evaluated in one call (the same
     model and the same decisions, for many short cycles at a fraction of the cost).
@@ -311,16 +399,21 @@ def run_controllers(controllers: list, params: PSFHV, cycles: list[DriveCycle],
     steps = [StepCandidateSet(params, c, ratio_points) for c in cycles]
     runs = [_Run(c, s, soc_initial, n) for c, s, n in zip(controllers, steps, names)]
     offsets = np.concatenate([[0], np.cumsum([s.n_steps for s in steps])])
-    demand = pt.StepDemand(**{f: np.concatenate([np.asarray(getattr(s.demand, f)) for s in steps])
-                              for f in pt.StepDemand.__dataclass_fields__})
+    demand = pt.StepDemand(
+        **{
+            f: np.concatenate([np.asarray(getattr(s.demand, f)) for s in steps])
+            for f in pt.StepDemand.__dataclass_fields__
+        }
+    )
     grid = steps[0].grid if steps else None
     while True:
         going = [i for i, r in enumerate(runs) if r.running]
         if not going:
             break
         index = np.array([offsets[i] + runs[i].k for i in going])
-        rows = evaluate_candidates(params, demand, index,
-                                   np.array([runs[i].soc[runs[i].k] for i in going]), grid)
+        rows = evaluate_candidates(
+            params, demand, index, np.array([runs[i].soc[runs[i].k] for i in going]), grid
+        )
         for j, i in enumerate(going):
             runs[i].advance(rows, j)
     return [r.result(replay) for r in runs]

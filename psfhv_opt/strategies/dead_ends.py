@@ -28,8 +28,15 @@ from psfhv_opt import powertrain as pt
 from psfhv_opt.params import PSFHV
 from psfhv_opt.simulation import SOC_TOL
 
-__all__ = ["DeadEndMap", "dead_end_map", "SPEED_STEP_KMH", "SPEED_MAX_KMH", "ACCEL_NODES_MPS2",
-           "SOC_STEP", "G_MPS2"]
+__all__ = [
+    "DeadEndMap",
+    "dead_end_map",
+    "SPEED_STEP_KMH",
+    "SPEED_MAX_KMH",
+    "ACCEL_NODES_MPS2",
+    "SOC_STEP",
+    "G_MPS2",
+]
 
 #: Grid of the map: speeds 0 .. SPEED_MAX_KMH every SPEED_STEP_KMH [km/h], accelerations
 #: [m/s^2] (grade included), SOC every SOC_STEP [-] up to SOC_FINE_TO, every
@@ -78,13 +85,15 @@ class DeadEndMap:
         on_node = np.abs(self.socs[hi] - x) < 1e-12
         return np.where(on_node, row[hi], row[lo] & row[hi])
 
-    def live(self, speed_end_mps: float, accel_mps2: float, grade_percent: float,
-             soc_next) -> np.ndarray:
+    def live(
+        self, speed_end_mps: float, accel_mps2: float, grade_percent: float, soc_next
+    ) -> np.ndarray:
         """Whether each next SOC [-] leaves the next step (from ``speed_end_mps`` [m/s])
         servable at the present acceleration and grade, and at a cruise on the flat."""
         a_eq = accel_mps2 + G_MPS2 * math.sin(math.atan(grade_percent / 100.0))
-        return self.live_at(speed_end_mps, a_eq, soc_next) & \
-            self.live_at(speed_end_mps, 0.0, soc_next)
+        return self.live_at(speed_end_mps, a_eq, soc_next) & self.live_at(
+            speed_end_mps, 0.0, soc_next
+        )
 
     def floor_soc(self, speed_mps: float, accel_mps2: float = 0.0) -> float:
         """The lowest SOC [-] above which every node is live at this speed and acceleration
@@ -113,9 +122,18 @@ def _build(params: PSFHV, ratio_points: int) -> DeadEndMap:
 
     speeds = np.arange(0.0, SPEED_MAX_KMH + 1e-9, SPEED_STEP_KMH) / 3.6
     accels = ACCEL_NODES_MPS2.astype(float)
-    socs = np.unique(np.round(np.concatenate([
-        np.arange(0.0, SOC_FINE_TO, SOC_STEP),
-        np.arange(SOC_FINE_TO, 1.0 + 1e-12, SOC_COARSE_STEP), [1.0]]), 10))
+    socs = np.unique(
+        np.round(
+            np.concatenate(
+                [
+                    np.arange(0.0, SOC_FINE_TO, SOC_STEP),
+                    np.arange(SOC_FINE_TO, 1.0 + 1e-12, SOC_COARSE_STEP),
+                    [1.0],
+                ]
+            ),
+            10,
+        )
+    )
     grid = ratio_grid(params, ratio_points)
     v0, a = (x.ravel() for x in np.meshgrid(speeds, accels, indexing="ij"))
     # the step over 1 s from v0 at a (a decelerating step stops at rest)

@@ -44,8 +44,17 @@ from psfhv_opt.soc_correction import PLAUSIBLE_G
 from psfhv_opt.strategies.controlled import Candidates, StepState, run_controller
 from psfhv_opt.strategies.dp.core import FEASIBLE_BELOW
 
-__all__ = ["solve", "costate_factor", "feasible_filter", "costate_slope_g", "PolicyOracle",
-           "policy_ratio_nodes", "DEFAULT_SLOPE_SPAN", "S_CLIP", "KINDS"]
+__all__ = [
+    "solve",
+    "costate_factor",
+    "feasible_filter",
+    "costate_slope_g",
+    "PolicyOracle",
+    "policy_ratio_nodes",
+    "DEFAULT_SLOPE_SPAN",
+    "S_CLIP",
+    "KINDS",
+]
 
 #: The oracle's kinds; the first is the default.
 KINDS = ("policy", "costate")
@@ -68,8 +77,9 @@ def _feasible_range(value: dp.CostToGo) -> tuple[float, float]:
     return float(value.nodes[index[0]]), float(value.nodes[index[-1]])
 
 
-def costate_slope_g(value: dp.CostToGo, soc: float, span: float,
-                    feasible_range: tuple[float, float] | None = None) -> float:
+def costate_slope_g(
+    value: dp.CostToGo, soc: float, span: float, feasible_range: tuple[float, float] | None = None
+) -> float:
     """dV/dSOC [g per unit SOC] of one step's cost-to-go at ``soc`` [-]: the secant over
     [soc - span, soc + span], clipped to the feasible nodes (at least one node spacing
     wide); nan where no node is feasible."""
@@ -108,6 +118,7 @@ def feasible_filter(values: list[dp.CostToGo]):
     still finish the cycle (a physical cost-to-go V_{step+1}, below
     :data:`psfhv_opt.soc_correction.PLAUSIBLE_G`: an interpolation that mixes in an
     infeasible node is not)."""
+
     def allow(step: int, _soc: float, soc_next: np.ndarray) -> np.ndarray:
         return values[step + 1].at(soc_next) < PLAUSIBLE_G
 
@@ -140,25 +151,54 @@ def policy_ratio_nodes(params: PSFHV, ratio_points: int, ratio_grid: int) -> np.
     limit does not bind at 1 s steps, docs/dp.md), and a superset of the laws' candidates
     keeps the bound."""
     design = params.design
-    return np.union1d(ecms.ratio_grid(params, ratio_points),
-                      np.linspace(design.n_min, design.n_max, int(ratio_grid)))
+    return np.union1d(
+        ecms.ratio_grid(params, ratio_points),
+        np.linspace(design.n_min, design.n_max, int(ratio_grid)),
+    )
 
 
-def _dp_values(params, cycle, soc_initial, soc_final, soc_final_tol, soc_grid, ratio_grid,
-               progress, soc_spacing=dp.DEFAULT_SOC_SPACING):
-    problem = dp.build_problem(params, cycle, soc_initial, soc_grid=soc_grid,
-                               ratio_grid=ratio_grid, soc_final=soc_final,
-                               soc_final_tol=soc_final_tol, soc_spacing=soc_spacing)
+def _dp_values(
+    params,
+    cycle,
+    soc_initial,
+    soc_final,
+    soc_final_tol,
+    soc_grid,
+    ratio_grid,
+    progress,
+    soc_spacing=dp.DEFAULT_SOC_SPACING,
+):
+    problem = dp.build_problem(
+        params,
+        cycle,
+        soc_initial,
+        soc_grid=soc_grid,
+        ratio_grid=ratio_grid,
+        soc_final=soc_final,
+        soc_final_tol=soc_final_tol,
+        soc_spacing=soc_spacing,
+    )
     return dp.backward(problem, progress=progress)
 
 
-def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, kind: str = KINDS[0],
-          soc_final: float | None = None, soc_final_tol: float = 1e-3,
-          span: float = DEFAULT_SLOPE_SPAN, mask: bool = True,
-          ratio_points: int = ecms.DEFAULT_RATIO_POINTS, method: str = "fast",
-          soc_grid: int = dp.DEFAULT_SOC_GRID, ratio_grid: int = dp.DEFAULT_RATIO_GRID,
-          soc_spacing: str = dp.DEFAULT_SOC_SPACING, dp_values: list | None = None,
-          progress: bool = False) -> Result:
+def solve(
+    params: PSFHV,
+    cycle: DriveCycle,
+    soc_initial: float,
+    *,
+    kind: str = KINDS[0],
+    soc_final: float | None = None,
+    soc_final_tol: float = 1e-3,
+    span: float = DEFAULT_SLOPE_SPAN,
+    mask: bool = True,
+    ratio_points: int = ecms.DEFAULT_RATIO_POINTS,
+    method: str = "fast",
+    soc_grid: int = dp.DEFAULT_SOC_GRID,
+    ratio_grid: int = dp.DEFAULT_RATIO_GRID,
+    soc_spacing: str = dp.DEFAULT_SOC_SPACING,
+    dp_values: list | None = None,
+    progress: bool = False,
+) -> Result:
     """The ECMS oracle on ``cycle`` from ``soc_initial`` [-] to ``soc_final`` [-] (default
     back to ``soc_initial``).
 
@@ -174,8 +214,9 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, kind: str = K
     start = time.perf_counter()
     if kind not in KINDS:
         raise ValueError(f"kind = {kind!r}: allowed values are {', '.join(KINDS)}")
-    if soc_final is not None and not (isinstance(soc_final, (int, float))
-                                      and 0.0 <= soc_final <= 1.0):
+    if soc_final is not None and not (
+        isinstance(soc_final, (int, float)) and 0.0 <= soc_final <= 1.0
+    ):
         raise ValueError(f"soc_final = {soc_final!r}: allowed range is [0, 1]")
     target = float(soc_initial if soc_final is None else soc_final)
     if not (isinstance(span, (int, float)) and 0.0 < span <= 0.2):
@@ -183,33 +224,67 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, kind: str = K
     if not (isinstance(soc_initial, (int, float)) and 0.0 <= soc_initial <= 1.0):
         raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
     if dp_values is None:
-        dp_values = _dp_values(params, cycle, soc_initial, target, soc_final_tol, soc_grid,
-                               ratio_grid, progress, soc_spacing)
+        dp_values = _dp_values(
+            params,
+            cycle,
+            soc_initial,
+            target,
+            soc_final_tol,
+            soc_grid,
+            ratio_grid,
+            progress,
+            soc_spacing,
+        )
     elif len(dp_values) != cycle.n_steps + 1:
-        raise ValueError(f"dp_values has {len(dp_values)} steps: the cycle needs "
-                         f"{cycle.n_steps + 1}")
+        raise ValueError(
+            f"dp_values has {len(dp_values)} steps: the cycle needs {cycle.n_steps + 1}"
+        )
     t_dp = time.perf_counter() - start
     v0 = dp_values[0].value_at(soc_initial)
     if kind == "policy":
         nodes = policy_ratio_nodes(params, ratio_points, ratio_grid)
-        extra = {"oracle_kind": kind, "ratio_points": int(ratio_points), "ecms_method": "exact",
-                 "oracle_ratio_nodes": int(nodes.size),
-                 "dp_soc_grid": int(dp_values[0].nodes.size),
-                 "dp_value_function_fuel_g": v0 if v0 < FEASIBLE_BELOW else math.inf,
-                 "dp_backward_s": t_dp}
-        return run_controller(PolicyOracle(dp_values), params, cycle, soc_initial,
-                              name="ecms-oracle", ratio_points=ratio_points, ratio_nodes=nodes,
-                              soc_final_target=target, diagnostics=extra, started_s=start,
-                              progress=progress)
+        extra = {
+            "oracle_kind": kind,
+            "ratio_points": int(ratio_points),
+            "ecms_method": "exact",
+            "oracle_ratio_nodes": int(nodes.size),
+            "dp_soc_grid": int(dp_values[0].nodes.size),
+            "dp_value_function_fuel_g": v0 if v0 < FEASIBLE_BELOW else math.inf,
+            "dp_backward_s": t_dp,
+        }
+        return run_controller(
+            PolicyOracle(dp_values),
+            params,
+            cycle,
+            soc_initial,
+            name="ecms-oracle",
+            ratio_points=ratio_points,
+            ratio_nodes=nodes,
+            soc_final_target=target,
+            diagnostics=extra,
+            started_s=start,
+            progress=progress,
+        )
     demand = pt.cycle_demand(params, cycle)
     grid = ecms.ratio_grid(params, ratio_points)
-    chosen = ecms.run_pass(params, demand, soc_initial, costate_factor(params, dp_values, span),
-                           grid, method=method, progress=progress, desc="ECMS oracle",
-                           candidate_filter=feasible_filter(dp_values) if mask else None)
+    chosen = ecms.run_pass(
+        params,
+        demand,
+        soc_initial,
+        costate_factor(params, dp_values, span),
+        grid,
+        method=method,
+        progress=progress,
+        desc="ECMS oracle",
+        candidate_filter=feasible_filter(dp_values) if mask else None,
+    )
     used = chosen.factor[np.isfinite(chosen.factor)]
     extra = {
-        "oracle_kind": kind, "oracle_slope_span": float(span), "oracle_mask": bool(mask),
-        "ratio_points": int(ratio_points), "ecms_method": method,
+        "oracle_kind": kind,
+        "oracle_slope_span": float(span),
+        "oracle_mask": bool(mask),
+        "ratio_points": int(ratio_points),
+        "ecms_method": method,
         "dp_soc_grid": int(dp_values[0].nodes.size) if dp_values else 0,
         "dp_value_function_fuel_g": v0 if v0 < FEASIBLE_BELOW else math.inf,
         "dp_backward_s": t_dp,
@@ -218,7 +293,9 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *, kind: str = K
         "equivalence_factor_max": float(used.max()) if used.size else math.nan,
         "equivalence_factor_median": float(np.median(used)) if used.size else math.nan,
     }
-    run = ecms.pass_replay(params, cycle, chosen, soc_initial,
-                           soc_trajectory=chosen.soc if chosen.ok else None)
-    return run.result(strategy="ecms-oracle", diagnostics=extra, soc_final_target=target,
-                      started_s=start)
+    run = ecms.pass_replay(
+        params, cycle, chosen, soc_initial, soc_trajectory=chosen.soc if chosen.ok else None
+    )
+    return run.result(
+        strategy="ecms-oracle", diagnostics=extra, soc_final_target=target, started_s=start
+    )

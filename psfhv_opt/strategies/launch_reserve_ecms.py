@@ -55,9 +55,21 @@ from psfhv_opt.result import Result
 from psfhv_opt.strategies import ecms
 from psfhv_opt.strategies.controlled import run_controller
 
-__all__ = ["ReserveLaw", "DEFAULT_LAW", "DESIGN_LAW", "NO_HELD_LAW", "DEFAULT_METHOD", "solve",
-           "law_for", "soc_target", "soc_neutral", "reserve_factor", "reserve_floor",
-           "reserve_filter", "ReserveController"]
+__all__ = [
+    "ReserveLaw",
+    "DEFAULT_LAW",
+    "DESIGN_LAW",
+    "NO_HELD_LAW",
+    "DEFAULT_METHOD",
+    "solve",
+    "law_for",
+    "soc_target",
+    "soc_neutral",
+    "reserve_factor",
+    "reserve_floor",
+    "reserve_filter",
+    "ReserveController",
+]
 
 
 @dataclass(frozen=True)
@@ -79,11 +91,20 @@ class ReserveLaw:
     live_filter: bool = False  # keep the next state out of the dead ends (dead_ends.py)
 
     def __post_init__(self) -> None:
-        checks = (("s0", 0.0, 100.0), ("gain_per_soc", 0.0, 1e4), ("reserve_soc", 0.0, 1.0),
-                  ("regen_efficiency", 0.0, 1.0), ("v_high_kmh", 0.0, 400.0),
-                  ("v_low_kmh", 0.0, 400.0), ("soc_low", 0.0, 1.0), ("s_min", 0.0, 100.0),
-                  ("s_max", 0.0, 100.0), ("margin_soc", 0.0, 1.0), ("slack_soc", 0.0, 1.0),
-                  ("neutral_factor", 0.0, 100.0))
+        checks = (
+            ("s0", 0.0, 100.0),
+            ("gain_per_soc", 0.0, 1e4),
+            ("reserve_soc", 0.0, 1.0),
+            ("regen_efficiency", 0.0, 1.0),
+            ("v_high_kmh", 0.0, 400.0),
+            ("v_low_kmh", 0.0, 400.0),
+            ("soc_low", 0.0, 1.0),
+            ("s_min", 0.0, 100.0),
+            ("s_max", 0.0, 100.0),
+            ("margin_soc", 0.0, 1.0),
+            ("slack_soc", 0.0, 1.0),
+            ("neutral_factor", 0.0, 100.0),
+        )
         for name, lo, hi in checks:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
@@ -91,8 +112,9 @@ class ReserveLaw:
         if not isinstance(self.live_filter, bool):
             raise ValueError(f"live_filter = {self.live_filter!r}: must be true or false")
         if self.v_low_kmh < self.v_high_kmh:
-            raise ValueError(f"v_low_kmh = {self.v_low_kmh!r} must be >= v_high_kmh = "
-                             f"{self.v_high_kmh!r}")
+            raise ValueError(
+                f"v_low_kmh = {self.v_low_kmh!r} must be >= v_high_kmh = {self.v_high_kmh!r}"
+            )
         if self.s_max < self.s_min:
             raise ValueError(f"s_max = {self.s_max!r} must be >= s_min = {self.s_min!r}")
 
@@ -114,8 +136,15 @@ NO_HELD_LAW = ReserveLaw(reserve_soc=0.6)
 #: the co-design optimum); R0 = 0 is the least training cost of a fast routine without DP
 #: (R0 from 0 to 0.1 within 0.04 %; 0.2 costs +0.9 %): with the held mode a launch on an
 #: empty flywheel is the engine's, and a reserve at rest is no longer worth its spin loss.
-DESIGN_LAW = ReserveLaw(s0=2.85, reserve_soc=0.0, soc_low=0.0, v_high_kmh=400.0,
-                        v_low_kmh=400.0, neutral_factor=1.02, live_filter=True)
+DESIGN_LAW = ReserveLaw(
+    s0=2.85,
+    reserve_soc=0.0,
+    soc_low=0.0,
+    v_high_kmh=400.0,
+    v_low_kmh=400.0,
+    neutral_factor=1.02,
+    live_filter=True,
+)
 
 
 def soc_neutral(params: PSFHV, speed_mps: float) -> float:
@@ -168,6 +197,7 @@ def soc_target(params: PSFHV, law: ReserveLaw, speed_mps: float) -> float:
 
 def reserve_factor(params: PSFHV, law: ReserveLaw = DEFAULT_LAW):
     """The factor law s(step, soc, speed_mps, accel_mps2) [-] for :func:`ecms.run_pass`."""
+
     def factor(_step: int, soc: float, speed_mps: float, _accel_mps2: float) -> float:
         s = law.s0 + law.gain_per_soc * (soc_target(params, law, speed_mps) - soc)
         return min(max(s, law.s_min), law.s_max)
@@ -179,6 +209,7 @@ def reserve_floor(params: PSFHV, law: ReserveLaw = DEFAULT_LAW):
     """The filter at one step, allow(speed_mps, soc, soc_next) -> mask: while the car
     moves (mean speed [m/s] > 0), no candidate takes the SOC [-] below
     min(target - margin, soc - slack); at rest, all."""
+
     def allow(speed_mps: float, soc: float, soc_next: np.ndarray) -> np.ndarray:
         if not speed_mps > 0.0:
             return np.ones(np.shape(soc_next), dtype=bool)
@@ -230,8 +261,9 @@ class ReserveController:
         keep = np.ones(candidates.size, dtype=bool)
         if self._map is not None:
             speed_end = max(state.speed_mps + 0.5 * state.accel_mps2 * state.dt_s, 0.0)
-            live = self._map.live(speed_end, state.accel_mps2, state.grade_percent,
-                                  candidates.soc_next)
+            live = self._map.live(
+                speed_end, state.accel_mps2, state.grade_percent, candidates.soc_next
+            )
             if live.any():
                 keep = live
             else:
@@ -253,16 +285,25 @@ def _law(law) -> ReserveLaw | None:
     if isinstance(law, dict):
         unknown = sorted(set(law) - {f.name for f in dataclasses.fields(ReserveLaw)})
         if unknown:
-            raise ValueError(f"law {unknown}: allowed keys are "
-                             + ", ".join(f.name for f in dataclasses.fields(ReserveLaw)))
+            raise ValueError(
+                f"law {unknown}: allowed keys are "
+                + ", ".join(f.name for f in dataclasses.fields(ReserveLaw))
+            )
         return ReserveLaw(**law)
     raise ValueError(f"law = {law!r}: must be a ReserveLaw, a dict of its fields or None")
 
 
-def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
-          law: ReserveLaw | dict | None = None, ratio_points: int = ecms.DEFAULT_RATIO_POINTS,
-          method: str | None = None, soc_correction: dict | None = None,
-          progress: bool = False) -> Result:
+def solve(
+    params: PSFHV,
+    cycle: DriveCycle,
+    soc_initial: float,
+    *,
+    law: ReserveLaw | dict | None = None,
+    ratio_points: int = ecms.DEFAULT_RATIO_POINTS,
+    method: str | None = None,
+    soc_correction: dict | None = None,
+    progress: bool = False,
+) -> Result:
     """Launch-reserve ECMS on ``cycle`` from ``soc_initial`` [-], one causal pass.
 
     ``law`` is a :class:`ReserveLaw` or a dict of its fields (default :func:`law_for` the
@@ -282,49 +323,80 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     law = _law(law)
     law = law_for(params) if law is None else law
     if method == "fast" and law.live_filter:
-        raise ValueError("method = 'fast' cannot run the dead-end filter: pass a law with "
-                         "live_filter = false, or method = 'exact'")
+        raise ValueError(
+            "method = 'fast' cannot run the dead-end filter: pass a law with "
+            "live_filter = false, or method = 'exact'"
+        )
     extra = {f"law_{k}": v for k, v in dataclasses.asdict(law).items()}
     extra.update({"ratio_points": int(ratio_points), "ecms_method": method})
     correct = None
     if soc_correction is not None:
         from psfhv_opt.soc_correction import EqualSocCorrection
 
-        correct = EqualSocCorrection(params, cycle, soc_initial,
-                                     dp_options=soc_correction).correct
+        correct = EqualSocCorrection(params, cycle, soc_initial, dp_options=soc_correction).correct
     if method == "exact":
         controller = ReserveController(params, law, ratio_points)
 
         def diagnostics() -> dict:
             factors = np.array(controller.factors)
-            return {**extra, **_factor_range(factors),
-                    "filter_released_steps": controller.reserve_released,
-                    "live_released_steps": controller.live_released}
+            return {
+                **extra,
+                **_factor_range(factors),
+                "filter_released_steps": controller.reserve_released,
+                "live_released_steps": controller.live_released,
+            }
 
-        return run_controller(controller, params, cycle, soc_initial,
-                              name="launch-reserve-ecms", ratio_points=ratio_points,
-                              diagnostics=diagnostics, correct_soc=correct, started_s=start,
-                              progress=progress)
+        return run_controller(
+            controller,
+            params,
+            cycle,
+            soc_initial,
+            name="launch-reserve-ecms",
+            ratio_points=ratio_points,
+            diagnostics=diagnostics,
+            correct_soc=correct,
+            started_s=start,
+            progress=progress,
+        )
     demand = pt.cycle_demand(params, cycle)
     grid = ecms.ratio_grid(params, ratio_points)
-    chosen = ecms.run_pass(params, demand, soc_initial, reserve_factor(params, law), grid,
-                           method=method, progress=progress, desc="launch-reserve ECMS",
-                           candidate_filter=reserve_filter(params, demand, law))
-    extra.update({**_factor_range(chosen.factor[np.isfinite(chosen.factor)]),
-                  "filter_released_steps": int(chosen.filter_released),
-                  "soc_min": float(np.nanmin(chosen.soc)),
-                  "held_steps": int(chosen.held().sum())})
-    run = ecms.pass_replay(params, cycle, chosen, soc_initial,
-                           soc_trajectory=chosen.soc if chosen.ok else None)
-    return run.result(strategy="launch-reserve-ecms", diagnostics=extra, correct_soc=correct,
-                      started_s=start)
+    chosen = ecms.run_pass(
+        params,
+        demand,
+        soc_initial,
+        reserve_factor(params, law),
+        grid,
+        method=method,
+        progress=progress,
+        desc="launch-reserve ECMS",
+        candidate_filter=reserve_filter(params, demand, law),
+    )
+    extra.update(
+        {
+            **_factor_range(chosen.factor[np.isfinite(chosen.factor)]),
+            "filter_released_steps": int(chosen.filter_released),
+            "soc_min": float(np.nanmin(chosen.soc)),
+            "held_steps": int(chosen.held().sum()),
+        }
+    )
+    run = ecms.pass_replay(
+        params, cycle, chosen, soc_initial, soc_trajectory=chosen.soc if chosen.ok else None
+    )
+    return run.result(
+        strategy="launch-reserve-ecms", diagnostics=extra, correct_soc=correct, started_s=start
+    )
 
 
 def _factor_range(factors: np.ndarray) -> dict:
     """The range and mean of the factors s [-] a pass used."""
     if not factors.size:
-        return {"equivalence_factor_min": math.nan, "equivalence_factor_max": math.nan,
-                "equivalence_factor_mean": math.nan}
-    return {"equivalence_factor_min": float(factors.min()),
-            "equivalence_factor_max": float(factors.max()),
-            "equivalence_factor_mean": float(np.mean(factors))}
+        return {
+            "equivalence_factor_min": math.nan,
+            "equivalence_factor_max": math.nan,
+            "equivalence_factor_mean": math.nan,
+        }
+    return {
+        "equivalence_factor_min": float(factors.min()),
+        "equivalence_factor_max": float(factors.max()),
+        "equivalence_factor_mean": float(np.mean(factors)),
+    }

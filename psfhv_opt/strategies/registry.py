@@ -29,8 +29,15 @@ from psfhv_opt.kinematics import check_design
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
 
-__all__ = ["Capabilities", "StrategySpec", "STRATEGIES", "REFERENCE", "run_strategy",
-           "get_strategy", "strategy_names"]
+__all__ = [
+    "Capabilities",
+    "StrategySpec",
+    "STRATEGIES",
+    "REFERENCE",
+    "run_strategy",
+    "get_strategy",
+    "strategy_names",
+]
 
 
 @dataclass(frozen=True)
@@ -87,21 +94,24 @@ class StrategySpec:
         """ValueError naming the strategy if ``options`` holds a name it does not take."""
         unknown = sorted(set(options) - set(self.option_names))
         if unknown:
-            raise ValueError(f"strategy {self.name!r}: unknown option(s) {unknown}; allowed: "
-                             + ", ".join(self.option_names))
+            raise ValueError(
+                f"strategy {self.name!r}: unknown option(s) {unknown}; allowed: "
+                + ", ".join(self.option_names)
+            )
 
     def make_options(self, **options):
         """The options dataclass filled with ``options`` (the rest at their defaults)."""
         self.check_options(options)
         return self.options(**options)
 
-    def __call__(self, params: PSFHV, cycle: DriveCycle, soc_initial: float,
-                 **options) -> Result:
+    def __call__(self, params: PSFHV, cycle: DriveCycle, soc_initial: float, **options) -> Result:
         """Run the strategy; an options dataclass may be passed as ``options=``."""
         if "options" in options and dataclasses.is_dataclass(options["options"]):
             given = options.pop("options")
-            options = {**{f.name: getattr(given, f.name)
-                          for f in dataclasses.fields(given)}, **options}
+            options = {
+                **{f.name: getattr(given, f.name) for f in dataclasses.fields(given)},
+                **options,
+            }
         self.check_options(options)
         return self.solve(params, cycle, soc_initial, **options)
 
@@ -111,52 +121,70 @@ def _options_dataclass(name: str, solve: Callable) -> type:
     fields = []
     for parameter in inspect.signature(solve).parameters.values():
         if parameter.kind is parameter.VAR_KEYWORD:
-            raise TypeError(f"strategy {name!r}: solve() takes **{parameter.name}; a "
-                            "strategy names every option it takes")
+            raise TypeError(
+                f"strategy {name!r}: solve() takes **{parameter.name}; a "
+                "strategy names every option it takes"
+            )
         if parameter.kind is not parameter.KEYWORD_ONLY:
             continue
-        annotation = parameter.annotation if parameter.annotation is not parameter.empty \
-            else "object"
-        fields.append((parameter.name, annotation,
-                       dataclasses.field(default=parameter.default)))
+        annotation = (
+            parameter.annotation if parameter.annotation is not parameter.empty else "object"
+        )
+        fields.append((parameter.name, annotation, dataclasses.field(default=parameter.default)))
     title = "".join(part.capitalize() for part in name.replace("_", "-").split("-"))
     options = dataclasses.make_dataclass(f"{title}Options", fields, frozen=True)
-    options.__doc__ = (f"Options of the strategy {name!r}: the keyword options of "
-                       f"{solve.__module__}.{solve.__qualname__}, with their defaults.")
+    options.__doc__ = (
+        f"Options of the strategy {name!r}: the keyword options of "
+        f"{solve.__module__}.{solve.__qualname__}, with their defaults."
+    )
     options.__module__ = __name__
     return options
 
 
 #: CLI name -> the strategy, in table order (``compare`` runs them in this order).
-STRATEGIES: dict[str, StrategySpec] = {spec.name: spec for spec in (
-    StrategySpec("ecms", "psfhv_opt.strategies.ecms:solve",
-                 Capabilities(causal=False, needs_dp=False, corrects_soc=False,
-                              provides_schedule=True),
-                 "ECMS with the constant equivalence factor tuned to return to the initial "
-                 "SOC (knows the whole cycle through the tuning)"),
-    StrategySpec("adaptive-ecms", "psfhv_opt.strategies.adaptive_ecms:solve",
-                 Capabilities(causal=True, needs_dp=False, corrects_soc=False,
-                              provides_schedule=True),
-                 "ECMS with the factor fed back from the SOC"),
-    StrategySpec("launch-reserve-ecms", "psfhv_opt.strategies.launch_reserve_ecms:solve",
-                 Capabilities(causal=True, needs_dp=False, corrects_soc=True,
-                              provides_schedule=False),
-                 "causal ECMS with a speed-dependent SOC target and a launch reserve"),
-    StrategySpec("ecms-oracle", "psfhv_opt.strategies.ecms_oracle:solve",
-                 Capabilities(causal=False, needs_dp=True, corrects_soc=False,
-                              provides_schedule=False),
-                 "DP's policy on ECMS's pass, or ECMS steered by DP's costate (a non-causal "
-                 "diagnostic that bounds the causal laws, not a controller)"),
-    StrategySpec("dp", "psfhv_opt.strategies.dp:solve",
-                 Capabilities(causal=False, needs_dp=True, corrects_soc=False,
-                              provides_schedule=True),
-                 "dynamic programming over the flywheel SOC: the global optimum"),
-    StrategySpec("nlp", "psfhv_opt.strategies.nlp:solve",
-                 Capabilities(causal=False, needs_dp=False, corrects_soc=False,
-                              provides_schedule=False),
-                 "direct-collocation NLP (CasADi/Ipopt) on another strategy's on/off "
-                 "schedule"),
-)}
+STRATEGIES: dict[str, StrategySpec] = {
+    spec.name: spec
+    for spec in (
+        StrategySpec(
+            "ecms",
+            "psfhv_opt.strategies.ecms:solve",
+            Capabilities(causal=False, needs_dp=False, corrects_soc=False, provides_schedule=True),
+            "ECMS with the constant equivalence factor tuned to return to the initial "
+            "SOC (knows the whole cycle through the tuning)",
+        ),
+        StrategySpec(
+            "adaptive-ecms",
+            "psfhv_opt.strategies.adaptive_ecms:solve",
+            Capabilities(causal=True, needs_dp=False, corrects_soc=False, provides_schedule=True),
+            "ECMS with the factor fed back from the SOC",
+        ),
+        StrategySpec(
+            "launch-reserve-ecms",
+            "psfhv_opt.strategies.launch_reserve_ecms:solve",
+            Capabilities(causal=True, needs_dp=False, corrects_soc=True, provides_schedule=False),
+            "causal ECMS with a speed-dependent SOC target and a launch reserve",
+        ),
+        StrategySpec(
+            "ecms-oracle",
+            "psfhv_opt.strategies.ecms_oracle:solve",
+            Capabilities(causal=False, needs_dp=True, corrects_soc=False, provides_schedule=False),
+            "DP's policy on ECMS's pass, or ECMS steered by DP's costate (a non-causal "
+            "diagnostic that bounds the causal laws, not a controller)",
+        ),
+        StrategySpec(
+            "dp",
+            "psfhv_opt.strategies.dp:solve",
+            Capabilities(causal=False, needs_dp=True, corrects_soc=False, provides_schedule=True),
+            "dynamic programming over the flywheel SOC: the global optimum",
+        ),
+        StrategySpec(
+            "nlp",
+            "psfhv_opt.strategies.nlp:solve",
+            Capabilities(causal=False, needs_dp=False, corrects_soc=False, provides_schedule=False),
+            "direct-collocation NLP (CasADi/Ipopt) on another strategy's on/off schedule",
+        ),
+    )
+}
 
 #: The strategy every fuel gap is taken to (the global optimum on the shared model).
 REFERENCE = "dp"
@@ -176,12 +204,16 @@ def strategy_names(**capabilities: bool) -> tuple[str, ...]:
     unknown = sorted(set(capabilities) - known)
     if unknown:
         raise ValueError(f"unknown capabilities {unknown}; allowed: {', '.join(sorted(known))}")
-    return tuple(name for name, spec in STRATEGIES.items()
-                 if all(getattr(spec.capabilities, k) == v for k, v in capabilities.items()))
+    return tuple(
+        name
+        for name, spec in STRATEGIES.items()
+        if all(getattr(spec.capabilities, k) == v for k, v in capabilities.items())
+    )
 
 
-def run_strategy(name: str, params: PSFHV, cycle: DriveCycle, soc_initial: float,
-                 **options) -> Result:
+def run_strategy(
+    name: str, params: PSFHV, cycle: DriveCycle, soc_initial: float, **options
+) -> Result:
     """Run the strategy called ``name`` (see :data:`STRATEGIES`) and return its Result.
 
     An unknown strategy or option is a ValueError that names it, for every strategy,

@@ -38,17 +38,23 @@ def dask_results(units: list[WorkUnit], scheduler: str, timeout_s: float):
     try:
         client = Client(scheduler, timeout=connect_s)
     except (OSError, TimeoutError) as exc:
-        raise SweepError(f"cannot reach the dask scheduler at {scheduler} within "
-                         f"{connect_s:g} s ({type(exc).__name__}); is `dask scheduler` "
-                         "running there?") from None
+        raise SweepError(
+            f"cannot reach the dask scheduler at {scheduler} within "
+            f"{connect_s:g} s ({type(exc).__name__}); is `dask scheduler` "
+            "running there?"
+        ) from None
     with client:
         try:
             client.wait_for_workers(1, timeout=timeout_s)
         except (TimeoutError, OSError):
-            raise SweepError(f"no dask worker connected to {scheduler} within {timeout_s:g} s "
-                             f"(start one: dask worker {scheduler})") from None
-        futures = {client.submit(run_unit, unit, key=f"psfhv-unit-{unit.key}", pure=False): unit
-                   for unit in units}
+            raise SweepError(
+                f"no dask worker connected to {scheduler} within {timeout_s:g} s "
+                f"(start one: dask worker {scheduler})"
+            ) from None
+        futures = {
+            client.submit(run_unit, unit, key=f"psfhv-unit-{unit.key}", pure=False): unit
+            for unit in units
+        }
         pending = set(futures)
         while pending:
             try:
@@ -58,13 +64,14 @@ def dask_results(units: list[WorkUnit], scheduler: str, timeout_s: float):
                 raise SweepError(
                     f"no unit finished within {timeout_s:g} s ({len(pending)} pending, "
                     f"{workers} dask worker(s) connected to {scheduler}); the rows written so "
-                    "far are kept: re-run the sweep to resume (--timeout S waits longer)") \
-                    from None
+                    "far are kept: re-run the sweep to resume (--timeout S waits longer)"
+                ) from None
             for future in done:
                 try:
                     yield future.result()
                 except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the unit is a row
                     row = base_row(futures[future])
-                    row.update(status="error",
-                               message=f"{type(exc).__name__}: {str(exc).splitlines()[0]}")
+                    row.update(
+                        status="error", message=f"{type(exc).__name__}: {str(exc).splitlines()[0]}"
+                    )
                     yield row

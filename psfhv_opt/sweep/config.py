@@ -27,12 +27,18 @@ from pathlib import Path
 
 from psfhv_opt.design_file import load_design, read_toml_file
 from psfhv_opt.params import PSFHV, default_params
-from psfhv_opt.strategies.dp.problem import (DEFAULT_RATIO_GRID, DEFAULT_SOC_SPACING,
-                                             SWEEP_SOC_GRID)
+from psfhv_opt.strategies.dp.problem import DEFAULT_RATIO_GRID, DEFAULT_SOC_SPACING, SWEEP_SOC_GRID
 from psfhv_opt.sweep.design_sets import DesignSet
 
-__all__ = ["CycleSpec", "Study", "load_study", "study_from_dict", "PERFORMANCE", "NO_CYCLE",
-           "SWEEP_DEFAULTS"]
+__all__ = [
+    "CycleSpec",
+    "Study",
+    "load_study",
+    "study_from_dict",
+    "PERFORMANCE",
+    "NO_CYCLE",
+    "SWEEP_DEFAULTS",
+]
 
 #: Strategy name of the per-design performance metrics (0-100 km/h, top speed, grade); it
 #: runs once per design, not per cycle (options under [strategy.performance]).
@@ -111,8 +117,9 @@ def _resolve_cycle(name: str, where: str, root: Path | None) -> tuple[str, str]:
 def _positive_seconds(where: str, value) -> float | None:
     if value is None:
         return None
-    if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
-                                       and value > 0):
+    if isinstance(value, bool) or not (
+        isinstance(value, (int, float)) and math.isfinite(value) and value > 0
+    ):
         raise ValueError(f"{where} = {value!r}: must be a number > 0 [s]")
     return float(value)
 
@@ -125,22 +132,27 @@ def _cycle_spec(entry, index: int, root: Path | None = None) -> CycleSpec:
     if isinstance(entry, dict):
         bad = set(entry) - {"name", "head_s", "resample_s"}
         if bad or not isinstance(entry.get("name"), str) or not entry["name"]:
-            raise ValueError(f"{where} = {entry!r}: a table needs 'name' and may have "
-                             "'head_s' and 'resample_s'")
+            raise ValueError(
+                f"{where} = {entry!r}: a table needs 'name' and may have 'head_s' and 'resample_s'"
+            )
         name, source = _resolve_cycle(entry["name"], f"{where}.name", root)
-        return CycleSpec(name, _positive_seconds(f"{where}.head_s", entry.get("head_s")),
-                         _positive_seconds(f"{where}.resample_s", entry.get("resample_s")),
-                         source)
+        return CycleSpec(
+            name,
+            _positive_seconds(f"{where}.head_s", entry.get("head_s")),
+            _positive_seconds(f"{where}.resample_s", entry.get("resample_s")),
+            source,
+        )
     raise ValueError(f"{where} = {entry!r}: must be a cycle name or {{name = ..., head_s = ...}}")
 
 
 def _strategy_name(name, index: int) -> str:
     from psfhv_opt.strategies import STRATEGIES
 
-    if not isinstance(name, str) or not (name in STRATEGIES or name == PERFORMANCE
-                                         or ":" in name):
-        raise ValueError(f"study.strategies[{index}] = {name!r}: allowed values are "
-                         f"{', '.join(STRATEGIES)}, {PERFORMANCE!r} or 'module:function'")
+    if not isinstance(name, str) or not (name in STRATEGIES or name == PERFORMANCE or ":" in name):
+        raise ValueError(
+            f"study.strategies[{index}] = {name!r}: allowed values are "
+            f"{', '.join(STRATEGIES)}, {PERFORMANCE!r} or 'module:function'"
+        )
     return name
 
 
@@ -153,9 +165,16 @@ def _strategy_name(name, index: int) -> str:
 #: and ``backend`` are named so that a store's rows say which DP ran (rows of another grid
 #: are not resumed as these); one thread per unit, since the sweep's workers already
 #: occupy the cores.
-SWEEP_DEFAULTS = {"dp": {"soc_grid": SWEEP_SOC_GRID, "soc_spacing": DEFAULT_SOC_SPACING,
-                         "ratio_grid": DEFAULT_RATIO_GRID, "cost_to_go": "boundary",
-                         "backend": "numpy", "workers": 1}}
+SWEEP_DEFAULTS = {
+    "dp": {
+        "soc_grid": SWEEP_SOC_GRID,
+        "soc_spacing": DEFAULT_SOC_SPACING,
+        "ratio_grid": DEFAULT_RATIO_GRID,
+        "cost_to_go": "boundary",
+        "backend": "numpy",
+        "workers": 1,
+    }
+}
 
 
 def study_from_dict(data: dict, root: Path | None = None) -> Study:
@@ -163,7 +182,9 @@ def study_from_dict(data: dict, root: Path | None = None) -> Study:
     allowed_top = {"study", "strategy", "designs"}
     bad = set(data) - allowed_top
     if bad:
-        raise ValueError(f"unknown top-level table(s) {sorted(bad)}; allowed: {sorted(allowed_top)}")
+        raise ValueError(
+            f"unknown top-level table(s) {sorted(bad)}; allowed: {sorted(allowed_top)}"
+        )
     head = data.get("study")
     if not isinstance(head, dict):
         raise ValueError("the config needs a [study] table")
@@ -185,8 +206,9 @@ def study_from_dict(data: dict, root: Path | None = None) -> Study:
         raise ValueError(f"study.cycles = {cycles!r}: must be a non-empty list")
     strategies = head.get("strategies", [])
     if not isinstance(strategies, list) or not strategies:
-        raise ValueError(f"study.strategies = {strategies!r}: must be a non-empty list "
-                         "(nothing to run)")
+        raise ValueError(
+            f"study.strategies = {strategies!r}: must be a non-empty list (nothing to run)"
+        )
     names = tuple(_strategy_name(s, i) for i, s in enumerate(strategies))
     if len(set(names)) != len(names):
         raise ValueError(f"study.strategies = {list(names)}: names repeat")
@@ -195,8 +217,10 @@ def study_from_dict(data: dict, root: Path | None = None) -> Study:
         raise ValueError("[strategy.NAME] tables must hold keyword options")
     unused = set(settings) - set(names)
     if unused:
-        raise ValueError(f"[strategy.{sorted(unused)[0]}] configures a strategy that "
-                         f"study.strategies does not list ({', '.join(names)})")
+        raise ValueError(
+            f"[strategy.{sorted(unused)[0]}] configures a strategy that "
+            f"study.strategies does not list ({', '.join(names)})"
+        )
     entries = data.get("designs", [])
     if not isinstance(entries, list):
         raise ValueError("designs must be an array of tables: [[designs]]")
@@ -206,20 +230,31 @@ def study_from_dict(data: dict, root: Path | None = None) -> Study:
     sets = tuple(DesignSet.from_config(e, i) for i, e in enumerate(entries))
     if not sets and not include_base:
         raise ValueError("no [[designs]] and include_base = false: no design to run")
-    merged = {name: {**SWEEP_DEFAULTS.get(name, {}), **settings.get(name, {})}
-              for name in names if name in SWEEP_DEFAULTS or name in settings}
-    return Study(name=str(head.get("name", "study")), base=base,
-                 cycles=_unique_cycles(tuple(_cycle_spec(c, i, root) for i, c in enumerate(cycles))),
-                 strategies=names, settings=merged,
-                 design_sets=sets, soc_initial=float(soc), include_base=include_base)
+    merged = {
+        name: {**SWEEP_DEFAULTS.get(name, {}), **settings.get(name, {})}
+        for name in names
+        if name in SWEEP_DEFAULTS or name in settings
+    }
+    return Study(
+        name=str(head.get("name", "study")),
+        base=base,
+        cycles=_unique_cycles(tuple(_cycle_spec(c, i, root) for i, c in enumerate(cycles))),
+        strategies=names,
+        settings=merged,
+        design_sets=sets,
+        soc_initial=float(soc),
+        include_base=include_base,
+    )
 
 
 def _unique_cycles(specs: tuple[CycleSpec, ...]) -> tuple[CycleSpec, ...]:
     labels = [s.label for s in specs]
     repeated = sorted({label for label in labels if labels.count(label) > 1})
     if repeated:
-        raise ValueError(f"study.cycles lists {repeated[0]!r} twice (names are "
-                         "case-insensitive, aliases count: wltc = WLTC3b)")
+        raise ValueError(
+            f"study.cycles lists {repeated[0]!r} twice (names are "
+            "case-insensitive, aliases count: wltc = WLTC3b)"
+        )
     return specs
 
 

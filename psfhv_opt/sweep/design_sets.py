@@ -43,13 +43,17 @@ def canonical_field(name: str) -> str:
     section, _, field_name = name.rpartition(".")
     section = section or "design"
     if section not in SECTIONS:
-        raise ValueError(f"parameter {name!r}: unknown section {section!r}; "
-                         f"allowed sections: {', '.join(SECTIONS)}")
+        raise ValueError(
+            f"parameter {name!r}: unknown section {section!r}; "
+            f"allowed sections: {', '.join(SECTIONS)}"
+        )
     klass = type(getattr(PSFHV(), section))
     allowed = [f.name for f in dataclasses.fields(klass)]
     if field_name not in allowed:
-        raise ValueError(f"parameter {name!r}: {section} has no field {field_name!r}; "
-                         f"allowed: {', '.join(allowed)}")
+        raise ValueError(
+            f"parameter {name!r}: {section} has no field {field_name!r}; "
+            f"allowed: {', '.join(allowed)}"
+        )
     return f"{section}.{field_name}"
 
 
@@ -71,8 +75,10 @@ def apply_design(base: PSFHV, overrides: dict) -> PSFHV:
     for name, value in overrides.items():
         section, field_name = canonical_field(name).split(".")
         by_section.setdefault(section, {})[field_name] = value
-    changes = {section: dataclasses.replace(getattr(base, section), **values)
-               for section, values in by_section.items()}
+    changes = {
+        section: dataclasses.replace(getattr(base, section), **values)
+        for section, values in by_section.items()
+    }
     return dataclasses.replace(base, **changes)
 
 
@@ -103,19 +109,24 @@ def _check_values(name: str, values) -> list:
 def grid_designs(values: dict[str, list]) -> list[dict]:
     """Full-factorial grid: every combination of the listed values (first name varies slowest)."""
     if not isinstance(values, dict) or not values:
-        raise ValueError(f"values = {values!r}: a grid needs a table of at least one parameter "
-                         "with a list of values")
+        raise ValueError(
+            f"values = {values!r}: a grid needs a table of at least one parameter "
+            "with a list of values"
+        )
     names = [short_name(n) for n in values]
     columns = [_check_values(n, v) for n, v in values.items()]
     size = math.prod(len(c) for c in columns)
     if size > MAX_DESIGNS:
-        raise ValueError(f"the grid has {size} designs ({' x '.join(str(len(c)) for c in columns)}"
-                         f"); a design set may have at most {MAX_DESIGNS}: split the study")
+        raise ValueError(
+            f"the grid has {size} designs ({' x '.join(str(len(c)) for c in columns)}"
+            f"); a design set may have at most {MAX_DESIGNS}: split the study"
+        )
     return [dict(zip(names, combo)) for combo in itertools.product(*columns)]
 
 
-def sample_designs(method: str, n: int, bounds: dict[str, list], seed: int,
-                   decimals: int = 6) -> list[dict]:
+def sample_designs(
+    method: str, n: int, bounds: dict[str, list], seed: int, decimals: int = 6
+) -> list[dict]:
     """Space-filling sample of ``n`` designs inside ``bounds`` (Latin hypercube or Sobol).
 
     Values are rounded to ``decimals`` places so that a design written to TOML or parquet
@@ -130,26 +141,39 @@ def sample_designs(method: str, n: int, bounds: dict[str, list], seed: int,
     if not isinstance(decimals, int) or isinstance(decimals, bool) or not 0 <= decimals <= 15:
         raise ValueError(f"decimals = {decimals!r}: must be an integer in [0, 15]")
     if method == "sobol" and n & (n - 1):
-        raise ValueError(f"n = {n}: a Sobol sample must have a power-of-two size "
-                         f"(e.g. {2 ** max(0, round(math.log2(n)))}) to keep its balance")
+        raise ValueError(
+            f"n = {n}: a Sobol sample must have a power-of-two size "
+            f"(e.g. {2 ** max(0, round(math.log2(n)))}) to keep its balance"
+        )
     if not isinstance(seed, int) or isinstance(seed, bool):
         raise ValueError(f"seed = {seed!r}: must be an integer")
     if not isinstance(bounds, dict) or not bounds:
-        raise ValueError(f"bounds = {bounds!r}: a {method} sample needs a table of bounds for "
-                         "at least one parameter")
+        raise ValueError(
+            f"bounds = {bounds!r}: a {method} sample needs a table of bounds for "
+            "at least one parameter"
+        )
     names, lo, hi = [], [], []
     for name, pair in bounds.items():
-        if (not isinstance(pair, (list, tuple)) or len(pair) != 2
-                or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                           and math.isfinite(x) for x in pair) or not pair[0] < pair[1]):
+        if (
+            not isinstance(pair, (list, tuple))
+            or len(pair) != 2
+            or not all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                for x in pair
+            )
+            or not pair[0] < pair[1]
+        ):
             raise ValueError(f"bounds for {name!r} = {pair!r}: must be [low, high] with low < high")
         if not isinstance(field_default(name), (int, float)):
             raise ValueError(f"parameter {name!r} is not numeric and cannot be sampled")
         names.append(short_name(name))
         lo.append(float(pair[0]))
         hi.append(float(pair[1]))
-    sampler = (qmc.LatinHypercube(d=len(names), seed=seed) if method == "lhs"
-               else qmc.Sobol(d=len(names), scramble=True, seed=seed))
+    sampler = (
+        qmc.LatinHypercube(d=len(names), seed=seed)
+        if method == "lhs"
+        else qmc.Sobol(d=len(names), scramble=True, seed=seed)
+    )
     unit = sampler.random(n)
     points = qmc.scale(unit, lo, hi)
     return [{name: round(float(v), decimals) for name, v in zip(names, row)} for row in points]
@@ -174,28 +198,35 @@ class DesignSet:
             raise ValueError(f"{where}: kind = {kind!r}; allowed values are {', '.join(KINDS)}")
         name = entry.get("name", f"{kind}{index + 1}")
         allowed = {"name", "kind", "fixed"} | {
-            "grid": {"values"}, "list": {"points"},
+            "grid": {"values"},
+            "list": {"points"},
             "lhs": {"n", "seed", "bounds", "decimals"},
-            "sobol": {"n", "seed", "bounds", "decimals"}}[kind]
+            "sobol": {"n", "seed", "bounds", "decimals"},
+        }[kind]
         bad = set(entry) - allowed
         if bad:
-            raise ValueError(f"{where} ({kind}): unknown key(s) {sorted(bad)}; "
-                             f"allowed: {sorted(allowed)}")
+            raise ValueError(
+                f"{where} ({kind}): unknown key(s) {sorted(bad)}; allowed: {sorted(allowed)}"
+            )
         try:
             if kind == "grid":
                 designs = grid_designs(entry.get("values", {}))
             elif kind == "list":
                 points = entry.get("points")
-                if not isinstance(points, list) or not points or \
-                        not all(isinstance(p, dict) for p in points):
+                if (
+                    not isinstance(points, list)
+                    or not points
+                    or not all(isinstance(p, dict) for p in points)
+                ):
                     raise ValueError(f"points = {points!r}: must be a non-empty list of tables")
                 designs = [checked_design(p) for p in points]
             else:
                 for required in ("n", "seed", "bounds"):
                     if required not in entry:
                         raise ValueError(f"missing key {required!r}")
-                designs = sample_designs(kind, entry["n"], entry["bounds"], entry["seed"],
-                                         entry.get("decimals", 6))
+                designs = sample_designs(
+                    kind, entry["n"], entry["bounds"], entry["seed"], entry.get("decimals", 6)
+                )
             fixed = entry.get("fixed", {})
             if not isinstance(fixed, dict):
                 raise ValueError(f"fixed = {fixed!r}: must be a table of parameter = value")
@@ -205,5 +236,4 @@ class DesignSet:
         clash = {k for d in designs for k in d} & set(fixed)
         if clash:
             raise ValueError(f"{where} ({name}): {sorted(clash)} both varied and fixed")
-        return cls(name=str(name), kind=kind,
-                   designs=tuple({**fixed, **d} for d in designs))
+        return cls(name=str(name), kind=kind, designs=tuple({**fixed, **d} for d in designs))

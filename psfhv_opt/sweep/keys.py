@@ -15,8 +15,13 @@ __all__ = ["canonical_json", "stable_hash", "file_sha256", "cycle_sha256"]
 
 def canonical_json(value) -> str:
     """JSON with sorted keys, no whitespace and floats in repr form (a stable text)."""
-    return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=True,
-                      default=lambda v: v.item() if isinstance(v, np.generic) else list(v))
+    return json.dumps(
+        value,
+        sort_keys=True,
+        separators=(",", ":"),
+        allow_nan=True,
+        default=lambda v: v.item() if isinstance(v, np.generic) else list(v),
+    )
 
 
 def stable_hash(value, length: int = 24) -> str:

@@ -16,20 +16,50 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from psfhv_opt.sweep.backends import (BACKENDS, DEFAULT_TIMEOUT_S, SweepError, dask_results,
-                                      loky_results)
+from psfhv_opt.sweep.backends import (
+    BACKENDS,
+    DEFAULT_TIMEOUT_S,
+    SweepError,
+    dask_results,
+    loky_results,
+)
 from psfhv_opt.sweep.config import Study
 from psfhv_opt.sweep.keys import canonical_json, cycle_sha256, file_sha256, stable_hash
 from psfhv_opt.sweep.store import ResultStore
-from psfhv_opt.sweep.units import (DESIGN_FIELDS, METRIC_KEYS, PERFORMANCE_KEYS, WorkUnit,
-                                   build_units, design_rows, schema_columns, screen)
+from psfhv_opt.sweep.units import (
+    DESIGN_FIELDS,
+    METRIC_KEYS,
+    PERFORMANCE_KEYS,
+    WorkUnit,
+    build_units,
+    design_rows,
+    schema_columns,
+    screen,
+)
 from psfhv_opt.sweep.validate import check_study
 from psfhv_opt.sweep.worker import run_unit
 
-__all__ = ["WorkUnit", "SweepSummary", "SweepError", "canonical_json", "stable_hash",
-           "design_rows", "build_units", "check_study", "cycle_sha256", "file_sha256",
-           "run_unit", "run_sweep", "schema_columns", "screen", "METRIC_KEYS",
-           "PERFORMANCE_KEYS", "DESIGN_FIELDS", "BACKENDS", "DEFAULT_TIMEOUT_S"]
+__all__ = [
+    "WorkUnit",
+    "SweepSummary",
+    "SweepError",
+    "canonical_json",
+    "stable_hash",
+    "design_rows",
+    "build_units",
+    "check_study",
+    "cycle_sha256",
+    "file_sha256",
+    "run_unit",
+    "run_sweep",
+    "schema_columns",
+    "screen",
+    "METRIC_KEYS",
+    "PERFORMANCE_KEYS",
+    "DESIGN_FIELDS",
+    "BACKENDS",
+    "DEFAULT_TIMEOUT_S",
+]
 
 _RETRY_KEEP = ("ok", "infeasible_design")  # statuses --retry-failed leaves alone
 
@@ -49,18 +79,30 @@ class SweepSummary:
     wall_s: float = 0.0
 
     def line(self) -> str:
-        extra = "".join(f", {name} {n}" for name, n in (("retried", self.retried),
-                                                          ("quarantined files", self.quarantined))
-                        if n)
-        return (f"{self.total} units: done {self.done}, skipped {self.skipped}, "
-                f"failed {self.failed}, infeasible {self.infeasible}{extra} "
-                f"({self.wall_s:.1f} s)")
+        extra = "".join(
+            f", {name} {n}"
+            for name, n in (("retried", self.retried), ("quarantined files", self.quarantined))
+            if n
+        )
+        return (
+            f"{self.total} units: done {self.done}, skipped {self.skipped}, "
+            f"failed {self.failed}, infeasible {self.infeasible}{extra} "
+            f"({self.wall_s:.1f} s)"
+        )
 
 
-def run_sweep(study: Study, out: str | Path, jobs: int = 1, backend: str = "loky",
-              scheduler: str | None = None, progress: bool = True, compact: bool = True,
-              retry_failed: bool = False, timeout_s: float = DEFAULT_TIMEOUT_S,
-              on_checked=None) -> SweepSummary:
+def run_sweep(
+    study: Study,
+    out: str | Path,
+    jobs: int = 1,
+    backend: str = "loky",
+    scheduler: str | None = None,
+    progress: bool = True,
+    compact: bool = True,
+    retry_failed: bool = False,
+    timeout_s: float = DEFAULT_TIMEOUT_S,
+    on_checked=None,
+) -> SweepSummary:
     """Run every unit of ``study`` that ``out`` does not hold yet; returns the counts.
 
     The study is validated first (:func:`check_study`), then the store's single-writer
@@ -81,8 +123,12 @@ def run_sweep(study: Study, out: str | Path, jobs: int = 1, backend: str = "loky
         raise ValueError(f"scheduler = {scheduler!r} applies to backend 'dask', not 'loky'")
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"jobs = {jobs!r}: must be an integer >= 1")
-    if isinstance(timeout_s, bool) or not isinstance(timeout_s, (int, float)) or \
-            not math.isfinite(timeout_s) or timeout_s <= 0:
+    if (
+        isinstance(timeout_s, bool)
+        or not isinstance(timeout_s, (int, float))
+        or not math.isfinite(timeout_s)
+        or timeout_s <= 0
+    ):
         raise ValueError(f"timeout = {timeout_s!r} s: must be a number > 0")
     if backend == "dask":
         from psfhv_opt.extras import require_extra
@@ -107,8 +153,9 @@ def run_sweep(study: Study, out: str | Path, jobs: int = 1, backend: str = "loky
         store.finish_compaction()
         _write_manifest(study, store, units)
         if retry_failed:
-            again = {u.key for u in units
-                     if u.key in statuses and statuses[u.key] not in _RETRY_KEEP}
+            again = {
+                u.key for u in units if u.key in statuses and statuses[u.key] not in _RETRY_KEEP
+            }
             summary.retried = store.remove(again)
             statuses = {k: v for k, v in statuses.items() if k not in again}
         todo = []
@@ -121,12 +168,20 @@ def run_sweep(study: Study, out: str | Path, jobs: int = 1, backend: str = "loky
                 summary.infeasible += 1
             else:
                 todo.append(unit)
-        bar = tqdm(total=len(todo), desc=f"sweep {study.name}", unit="run",
-                   disable=not progress, smoothing=0.1)
+        bar = tqdm(
+            total=len(todo),
+            desc=f"sweep {study.name}",
+            unit="run",
+            disable=not progress,
+            smoothing=0.1,
+        )
         try:
             if todo:
-                results = (loky_results(todo, jobs) if backend == "loky"
-                           else dask_results(todo, scheduler, float(timeout_s)))
+                results = (
+                    loky_results(todo, jobs)
+                    if backend == "loky"
+                    else dask_results(todo, scheduler, float(timeout_s))
+                )
                 for row in results:
                     store.write_row(row)
                     if row["status"] == "ok":
@@ -146,8 +201,13 @@ def run_sweep(study: Study, out: str | Path, jobs: int = 1, backend: str = "loky
 
 def _write_manifest(study: Study, store: ResultStore, units: list[WorkUnit]) -> None:
     # unit_keys: the current study's units, so that the report leaves out stale rows
-    store.write_manifest({"name": study.name, "swept_fields": study.swept_fields,
-                          "cycles": [c.label for c in study.cycles],
-                          "strategies": list(study.strategies),
-                          "soc_initial": study.soc_initial,
-                          "unit_keys": sorted(u.key for u in units)})
+    store.write_manifest(
+        {
+            "name": study.name,
+            "swept_fields": study.swept_fields,
+            "cycles": [c.label for c in study.cycles],
+            "strategies": list(study.strategies),
+            "soc_initial": study.soc_initial,
+            "unit_keys": sorted(u.key for u in units),
+        }
+    )

@@ -52,8 +52,16 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-__all__ = ["ResultStore", "StoreLockedError", "StoreWarning", "COMPACT_ROWS", "EXTRA_COLUMN",
-           "row_schema", "schema_to_json", "schema_from_json"]
+__all__ = [
+    "ResultStore",
+    "StoreLockedError",
+    "StoreWarning",
+    "COMPACT_ROWS",
+    "EXTRA_COLUMN",
+    "row_schema",
+    "schema_to_json",
+    "schema_from_json",
+]
 
 #: Most rows a compacted file holds.
 COMPACT_ROWS = 1000
@@ -129,8 +137,7 @@ def conform_row(row: dict, schema: pa.Schema) -> dict:
             if scalar is not None or value is None:
                 extra[name] = scalar
     if EXTRA_COLUMN in types:
-        out[EXTRA_COLUMN] = json.dumps(extra, sort_keys=True, separators=(",", ":"),
-                                       allow_nan=True)
+        out[EXTRA_COLUMN] = json.dumps(extra, sort_keys=True, separators=(",", ":"), allow_nan=True)
     return out
 
 
@@ -173,7 +180,8 @@ class _Lock:
             fh.close()
             raise StoreLockedError(
                 f"store {str(self.store)!r} is in use by another sweep ({holder}); wait for "
-                f"it to finish or write to another --out (lock file {self.path.name})") from None
+                f"it to finish or write to another --out (lock file {self.path.name})"
+            ) from None
         started = datetime.datetime.now().astimezone().isoformat(timespec="seconds")
         fh.seek(0)
         fh.truncate()
@@ -258,8 +266,11 @@ class ResultStore:
         """Write ``manifest.json`` with ``content`` plus the store format and row schema (the
         schema a store was created with is kept)."""
         self.root.mkdir(parents=True, exist_ok=True)
-        manifest = {**content, "store_format": STORE_FORMAT,
-                    "row_schema": schema_to_json(self.schema)}
+        manifest = {
+            **content,
+            "store_format": STORE_FORMAT,
+            "row_schema": schema_to_json(self.schema),
+        }
         write_text_atomic(self.manifest_path, json.dumps(manifest, indent=2))
 
     # --- files --------------------------------------------------------------------------------
@@ -267,20 +278,25 @@ class ResultStore:
     def _check_layout(self) -> None:
         if not self.rows_dir.is_dir():
             return
-        legacy = [p for p in self.rows_dir.iterdir()
-                  if (p.is_file() and p.suffix == ".parquet") or (p.is_dir() and "=" in p.name)]
+        legacy = [
+            p
+            for p in self.rows_dir.iterdir()
+            if (p.is_file() and p.suffix == ".parquet") or (p.is_dir() and "=" in p.name)
+        ]
         if legacy:
             raise ValueError(
                 f"store {str(self.root)!r} was written by an earlier psfhv-opt (layout "
                 f"rows/strategy=NAME/, e.g. {legacy[0].name}); write the sweep to a new "
-                "directory (this version reads and writes rows/NAME/ with one schema)")
+                "directory (this version reads and writes rows/NAME/ with one schema)"
+            )
 
     def files(self) -> list[Path]:
         """The row files (``rows/<strategy>/*.parquet``), valid or not."""
         if not self.rows_dir.is_dir():
             return []
-        return sorted(p for p in self.rows_dir.glob("*/*.parquet")
-                      if not p.name.startswith((".", "_")))
+        return sorted(
+            p for p in self.rows_dir.glob("*/*.parquet") if not p.name.startswith((".", "_"))
+        )
 
     def clean_temporaries(self) -> int:
         """Remove temporaries left by a killed writer; returns how many. Call it only while
@@ -297,8 +313,9 @@ class ResultStore:
             file_schema = meta.schema_arrow
             if not file_schema.equals(schema):
                 missing = sorted(set(schema.names) ^ set(file_schema.names))
-                return ("its schema differs from the store's"
-                        + (f" (columns {missing[:3]})" if missing else " (column types)"))
+                return "its schema differs from the store's" + (
+                    f" (columns {missing[:3]})" if missing else " (column types)"
+                )
             table = meta.read(columns=["key", "status"])
         except (OSError, pa.ArrowException) as exc:
             return f"not a readable parquet file ({str(exc).splitlines()[0][:120]})"
@@ -307,7 +324,7 @@ class ResultStore:
             return "a row without a key"
         if len(set(keys)) != len(keys):
             return "a key repeats inside the file"
-        if path.name.startswith("part-") and keys != [path.stem[len("part-"):]]:
+        if path.name.startswith("part-") and keys != [path.stem[len("part-") :]]:
             return "its key does not match its file name"
         return keys, table.column("status").to_pylist()
 
@@ -317,13 +334,19 @@ class ResultStore:
             target = self.quarantine_dir / f"{stamp}-{path.parent.name}-{path.name}"
             self.quarantine_dir.mkdir(parents=True, exist_ok=True)
             os.replace(path, target)
-            warnings.warn(f"store file {path.relative_to(self.root)} is invalid ({reason}): "
-                          f"moved to {target.relative_to(self.root)}; its units run again",
-                          StoreWarning, stacklevel=3)
+            warnings.warn(
+                f"store file {path.relative_to(self.root)} is invalid ({reason}): "
+                f"moved to {target.relative_to(self.root)}; its units run again",
+                StoreWarning,
+                stacklevel=3,
+            )
         else:
-            warnings.warn(f"store file {path.relative_to(self.root)} is invalid ({reason}): "
-                          "skipped (the next sweep moves it to quarantine/ and re-runs it)",
-                          StoreWarning, stacklevel=3)
+            warnings.warn(
+                f"store file {path.relative_to(self.root)} is invalid ({reason}): "
+                "skipped (the next sweep moves it to quarantine/ and re-runs it)",
+                StoreWarning,
+                stacklevel=3,
+            )
 
     def scan(self, quarantine: bool = False) -> dict[Path, tuple[list[str], list[str]]]:
         """Keys and statuses of every valid file. An invalid file is skipped with a
@@ -366,8 +389,10 @@ class ResultStore:
         schema (see :func:`conform_row`)."""
         key = row.get("key")
         if not isinstance(key, str) or not key or _SAFE.search(key):
-            raise ValueError(f"row key = {key!r}: every row needs a non-empty key of letters, "
-                             "digits, '_', '.' or '-'")
+            raise ValueError(
+                f"row key = {key!r}: every row needs a non-empty key of letters, "
+                "digits, '_', '.' or '-'"
+            )
         self._check_layout()
         schema = self.schema
         folder = self._folder(row.get("strategy"))
@@ -404,8 +429,9 @@ class ResultStore:
                 path.unlink()
             else:
                 table = pq.read_table(path, schema=schema)
-                keep = table.filter(pc.invert(
-                    pc.is_in(table.column("key"), value_set=pa.array(sorted(hit)))))
+                keep = table.filter(
+                    pc.invert(pc.is_in(table.column("key"), value_set=pa.array(sorted(hit))))
+                )
                 if keep.num_rows:
                     self._write_compact(keep, path.parent)
                 path.unlink()
@@ -435,7 +461,7 @@ class ResultStore:
             if len(parts) < 2:
                 continue
             for start in range(0, len(parts), chunk_rows):
-                chunk = parts[start:start + chunk_rows]
+                chunk = parts[start : start + chunk_rows]
                 table = pa.concat_tables([pq.read_table(p, schema=schema) for p in chunk])
                 written.append(self._write_compact(table, folder))
                 for part in chunk:
@@ -465,9 +491,12 @@ class ResultStore:
             names = sorted({k for e in extras for k in e} - set(frame.columns))
             for name in names:
                 values = [e.get(name) for e in extras]
-                numeric = all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))
-                              for v in values)
-                frame[name] = [math.nan if v is None else float(v) for v in values] \
-                    if numeric else values
+                numeric = all(
+                    v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))
+                    for v in values
+                )
+                frame[name] = (
+                    [math.nan if v is None else float(v) for v in values] if numeric else values
+                )
             frame = frame.drop(columns=EXTRA_COLUMN)
         return frame

@@ -18,21 +18,50 @@ from psfhv_opt.sweep.config import NO_CYCLE, PERFORMANCE, CycleSpec, Study
 from psfhv_opt.sweep.design_sets import SECTIONS, apply_design, canonical_field
 from psfhv_opt.sweep.keys import canonical_json, cycle_sha256, file_sha256, stable_hash
 
-__all__ = ["WorkUnit", "schema_columns", "screen", "design_rows", "build_units",
-           "METRIC_KEYS", "PERFORMANCE_KEYS", "DESIGN_FIELDS"]
+__all__ = [
+    "WorkUnit",
+    "schema_columns",
+    "screen",
+    "design_rows",
+    "build_units",
+    "METRIC_KEYS",
+    "PERFORMANCE_KEYS",
+    "DESIGN_FIELDS",
+]
 
 #: The design parameters by their registry names (psfhv_opt.params.DESIGN_PARAMETERS): a
 #: swept name is one of these or any other ``section.field``.
 DESIGN_FIELDS = tuple(DESIGN_PARAMETERS)
 #: Summary entries every strategy row carries (NaN where a run gives none).
-METRIC_KEYS = ("fuel_g", "fuel_l", "fuel_economy_km_per_l", "fuel_l_per_100km", "distance_km",
-               "duration_s", "soc_initial", "soc_final", "engine_on_fraction",
-               "energy_closure_residual_mj")
+METRIC_KEYS = (
+    "fuel_g",
+    "fuel_l",
+    "fuel_economy_km_per_l",
+    "fuel_l_per_100km",
+    "distance_km",
+    "duration_s",
+    "soc_initial",
+    "soc_final",
+    "engine_on_fraction",
+    "energy_closure_residual_mj",
+)
 #: What the ``performance`` rows report (psfhv_opt.performance.performance_metrics).
-PERFORMANCE_KEYS = ("time_0_100_kmh_s", "time_0_160_kmh_s", "top_speed_kmh",
-                    "gradeability_pct_at_15kmh")
-_IDENTITY = ("key", "design_id", "design_set", "cycle", "cycle_sha256", "strategy",
-             "settings_json", "overrides_json")
+PERFORMANCE_KEYS = (
+    "time_0_100_kmh_s",
+    "time_0_160_kmh_s",
+    "top_speed_kmh",
+    "gradeability_pct_at_15kmh",
+)
+_IDENTITY = (
+    "key",
+    "design_id",
+    "design_set",
+    "cycle",
+    "cycle_sha256",
+    "strategy",
+    "settings_json",
+    "overrides_json",
+)
 _MAP_FILES = (("engine", "fuel_map_csv"), ("flywheel", "spin_loss_csv"))
 
 
@@ -53,11 +82,19 @@ def _param_columns() -> list[tuple[str, str]]:
 
 def schema_columns() -> list[tuple[str, str]]:
     """(name, "string" | "double") of every column of a row, in order."""
-    return ([(c, "string") for c in _IDENTITY] + _param_columns()
-            + [("n_engine_neutral", "double"), ("n_flywheel_neutral", "double")]
-            + [(m, "double") for m in METRIC_KEYS + PERFORMANCE_KEYS]
-            + [("status", "string"), ("message", "string"), ("wall_s", "double"),
-               ("version", "string"), ("extra_json", "string")])
+    return (
+        [(c, "string") for c in _IDENTITY]
+        + _param_columns()
+        + [("n_engine_neutral", "double"), ("n_flywheel_neutral", "double")]
+        + [(m, "double") for m in METRIC_KEYS + PERFORMANCE_KEYS]
+        + [
+            ("status", "string"),
+            ("message", "string"),
+            ("wall_s", "double"),
+            ("version", "string"),
+            ("extra_json", "string"),
+        ]
+    )
 
 
 @dataclass(frozen=True)
@@ -95,7 +132,9 @@ def _design_columns(params: PSFHV | None, overrides: dict, base: PSFHV) -> dict:
         cols[_column_name(section, field_name)] = _cell(value)
     d = source.design
     if params is not None:
-        cols["n_engine_neutral"], cols["n_flywheel_neutral"] = kinematics.mode_points(d.k1, d.k2, d.k3)
+        cols["n_engine_neutral"], cols["n_flywheel_neutral"] = kinematics.mode_points(
+            d.k1, d.k2, d.k3
+        )
     else:
         cols["n_engine_neutral"] = cols["n_flywheel_neutral"] = math.nan
     return cols
@@ -123,15 +162,19 @@ def screen(base: PSFHV, overrides: dict) -> tuple[PSFHV | None, str, str]:
     return (params, "ok", reason) if ok else (params, "infeasible_design", reason)
 
 
-def design_rows(study: Study, file_hashes: dict | None = None) \
-        -> list[tuple[str, dict, PSFHV | None, str, str, str, dict]]:
+def design_rows(
+    study: Study, file_hashes: dict | None = None
+) -> list[tuple[str, dict, PSFHV | None, str, str, str, dict]]:
     """(set, overrides, params, status, reason, design_id, identity) per distinct design."""
     file_hashes = {} if file_hashes is None else file_hashes
     out, seen = [], set()
     for set_name, overrides in study.designs():
         params, status, reason = screen(study.base, overrides)
-        identity = _identity(params, file_hashes) if params is not None else \
-            {"base": _identity(study.base, file_hashes), "overrides": overrides}
+        identity = (
+            _identity(params, file_hashes)
+            if params is not None
+            else {"base": _identity(study.base, file_hashes), "overrides": overrides}
+        )
         design_id = stable_hash(identity, 16)
         if design_id in seen:
             continue
@@ -157,10 +200,30 @@ def build_units(study: Study, cycles: dict | None = None) -> list[WorkUnit]:
         for cycle, strategy in pairs:
             settings = dict(study.settings.get(strategy, {}))
             content = hashes.get(cycle, "")
-            key = stable_hash({"params": identity, "cycle": {"sha256": content or None},
-                               "strategy": strategy, "settings": settings,
-                               "soc_initial": study.soc_initial})
-            units.append(WorkUnit(key, design_id, set_name, dict(overrides), params, cycle,
-                                  strategy, settings, study.soc_initial, status, reason,
-                                  columns, content))
+            key = stable_hash(
+                {
+                    "params": identity,
+                    "cycle": {"sha256": content or None},
+                    "strategy": strategy,
+                    "settings": settings,
+                    "soc_initial": study.soc_initial,
+                }
+            )
+            units.append(
+                WorkUnit(
+                    key,
+                    design_id,
+                    set_name,
+                    dict(overrides),
+                    params,
+                    cycle,
+                    strategy,
+                    settings,
+                    study.soc_initial,
+                    status,
+                    reason,
+                    columns,
+                    content,
+                )
+            )
     return units

@@ -22,8 +22,9 @@ def resolve_function(strategy: str):
         raise ValueError(f"strategy {strategy!r}: cannot import {module_name!r} ({exc})") from None
     solve = getattr(module, func_name, None)
     if not callable(solve):
-        raise ValueError(f"strategy {strategy!r}: module {module_name!r} has no function "
-                         f"{func_name!r}")
+        raise ValueError(
+            f"strategy {strategy!r}: module {module_name!r} has no function {func_name!r}"
+        )
     return solve
 
 
@@ -47,24 +48,27 @@ def check_study(study: Study) -> dict:
         except ValueError as exc:
             raise ValueError(f"study.cycles[{index}] = {spec.label!r}: {exc}") from None
         cycles[spec] = cycle
-    probe_params = next((params for _, _, params, status, *_ in design_rows(study)
-                         if status == "ok"), None)
+    probe_params = next(
+        (params for _, _, params, status, *_ in design_rows(study) if status == "ok"), None
+    )
     for name in study.strategies:
         settings = dict(study.settings.get(name, {}))
         where = f"[strategy.{name}]" if settings else f"strategy {name!r}"
         if name == PERFORMANCE:
             from psfhv_opt.performance import performance_metrics
 
-            _check_performance(where, performance_metrics, probe_params, study.soc_initial,
-                               settings)
+            _check_performance(
+                where, performance_metrics, probe_params, study.soc_initial, settings
+            )
             continue
         solve = resolve_function(name) if ":" in name else None
         if probe_params is None:
             continue
         for spec, cycle in cycles.items():
             try:
-                check_strategy_options(name, probe_params, cycle, study.soc_initial, settings,
-                                       solve=solve)
+                check_strategy_options(
+                    name, probe_params, cycle, study.soc_initial, settings, solve=solve
+                )
             except ValueError as exc:
                 raise ValueError(f"{where} on cycle {spec.label!r}: {exc}") from None
     return cycles
@@ -73,8 +77,9 @@ def check_study(study: Study) -> dict:
 def _check_performance(where: str, metrics, params, soc_initial: float, settings: dict) -> None:
     import inspect
 
-    allowed = [n for n, p in inspect.signature(metrics).parameters.items()
-               if p.kind is p.KEYWORD_ONLY]
+    allowed = [
+        n for n, p in inspect.signature(metrics).parameters.items() if p.kind is p.KEYWORD_ONLY
+    ]
     unknown = sorted(set(settings) - set(allowed))
     if unknown:
         raise ValueError(f"{where}: unknown option(s) {unknown}; allowed: {', '.join(allowed)}")

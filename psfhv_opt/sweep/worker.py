@@ -51,15 +51,21 @@ def _scalar(value):
 def base_row(unit: WorkUnit) -> dict:
     from psfhv_opt import __version__
 
-    row = {"key": unit.key, "design_id": unit.design_id, "design_set": unit.design_set,
-           "cycle": unit.cycle.label, "cycle_sha256": unit.cycle_sha256,
-           "strategy": unit.strategy,
-           "settings_json": canonical_json(unit.settings),
-           "overrides_json": canonical_json(unit.overrides),
-           **unit.design_columns}
+    row = {
+        "key": unit.key,
+        "design_id": unit.design_id,
+        "design_set": unit.design_set,
+        "cycle": unit.cycle.label,
+        "cycle_sha256": unit.cycle_sha256,
+        "strategy": unit.strategy,
+        "settings_json": canonical_json(unit.settings),
+        "overrides_json": canonical_json(unit.overrides),
+        **unit.design_columns,
+    }
     row.update({k: math.nan for k in METRIC_KEYS})
-    row.update(status=unit.screen_status, message=unit.screen_message, wall_s=0.0,
-               version=__version__)
+    row.update(
+        status=unit.screen_status, message=unit.screen_message, wall_s=0.0, version=__version__
+    )
     return row
 
 
@@ -84,8 +90,10 @@ def run_unit(unit: WorkUnit) -> dict:
             _cycle.cache_clear()
             cycle, content = _cycle(unit.cycle)
         if content != unit.cycle_sha256:
-            raise ValueError(f"cycle {unit.cycle.label!r} changed on disk since the sweep "
-                             "started (its content hash differs); re-run the sweep")
+            raise ValueError(
+                f"cycle {unit.cycle.label!r} changed on disk since the sweep "
+                "started (its content hash differs); re-run the sweep"
+            )
         solve = _resolve(unit.strategy)
         result = solve(unit.params, cycle, unit.soc_initial, progress=False, **unit.settings)
         summary = result.summary
@@ -100,13 +108,17 @@ def run_unit(unit: WorkUnit) -> dict:
         if status in tuple(Status):
             row.update(status=Status(status).value, message=str(summary.get("message", "")))
         else:
-            row.update(status=Status.ERROR.value,
-                       message=f"{unit.strategy} returned the status {status!r}; a Result's "
-                       f"status is one of {', '.join(Status)}")
+            row.update(
+                status=Status.ERROR.value,
+                message=f"{unit.strategy} returned the status {status!r}; a Result's "
+                f"status is one of {', '.join(Status)}",
+            )
     except Exception as exc:  # noqa: BLE001 - a failed unit is a result, the sweep goes on
         last = traceback.extract_tb(exc.__traceback__)[-1]
-        row.update(status=Status.ERROR.value,
-                   message=f"{type(exc).__name__}: {exc} ({Path(last.filename).name}:{last.lineno})")
+        row.update(
+            status=Status.ERROR.value,
+            message=f"{type(exc).__name__}: {exc} ({Path(last.filename).name}:{last.lineno})",
+        )
     row["wall_s"] = time.perf_counter() - start
     return row
 

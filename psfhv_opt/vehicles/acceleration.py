@@ -27,15 +27,20 @@ __all__ = ["acceleration_run", "crossing_time_s", "traction_force_max_n"]
 def traction_force_max_n(mass_kg: float, traction: Traction | None = None) -> float:
     """Largest tyre force [N] on a level road, by the PS-FHV's adhesion rule (assumption P1)."""
     traction = traction or Traction()
-    return (traction.adhesion_coefficient * traction.driven_axle_load_fraction
-            * mass_kg * GRAVITY_M_S2)
+    return (
+        traction.adhesion_coefficient * traction.driven_axle_load_fraction * mass_kg * GRAVITY_M_S2
+    )
 
 
-def acceleration_run(car, *, speed_final_kmh: float = 125.0, dt_s: float = 0.05,
-                     t_max_s: float = 60.0) -> dict:
+def acceleration_run(
+    car, *, speed_final_kmh: float = 125.0, dt_s: float = 0.05, t_max_s: float = 60.0
+) -> dict:
     """Run from rest to ``speed_final_kmh``; returns times [s] and the trace (DataFrame)."""
-    for name, value, lo, hi in (("speed_final_kmh", speed_final_kmh, 10.0, 300.0),
-                                ("dt_s", dt_s, 1e-3, 0.5), ("t_max_s", t_max_s, 1.0, 600.0)):
+    for name, value, lo, hi in (
+        ("speed_final_kmh", speed_final_kmh, 10.0, 300.0),
+        ("dt_s", dt_s, 1e-3, 0.5),
+        ("t_max_s", t_max_s, 1.0, 600.0),
+    ):
         if not (math.isfinite(value) and lo <= value <= hi):
             raise ValueError(f"{name} = {value!r}: allowed range is [{lo}, {hi}]")
     vehicle = car.vehicle
@@ -54,8 +59,13 @@ def acceleration_run(car, *, speed_final_kmh: float = 125.0, dt_s: float = 0.05,
         k += 1
         if speed[k] <= 0.0:
             break
-    trace = pd.DataFrame({"time_s": time_s[:k + 1], "speed_kmh": speed[:k + 1] * 3.6,
-                          "force_wheel_n": force[:k + 1]})
+    trace = pd.DataFrame(
+        {
+            "time_s": time_s[: k + 1],
+            "speed_kmh": speed[: k + 1] * 3.6,
+            "force_wheel_n": force[: k + 1],
+        }
+    )
     t_0_100 = crossing_time_s(trace["time_s"], trace["speed_kmh"], 100.0)
     t_60 = crossing_time_s(trace["time_s"], trace["speed_kmh"], 60.0)
     t_120 = crossing_time_s(trace["time_s"], trace["speed_kmh"], 120.0)

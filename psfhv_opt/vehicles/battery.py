@@ -36,17 +36,21 @@ class Battery:
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"battery.{name} = {value!r}: must be a finite number > 0")
         if not 0.5 < self.efficiency_at_power_max < 1.0:
-            raise ValueError(f"battery.efficiency_at_power_max = {self.efficiency_at_power_max!r}:"
-                             " allowed range is (0.5, 1)")
+            raise ValueError(
+                f"battery.efficiency_at_power_max = {self.efficiency_at_power_max!r}:"
+                " allowed range is (0.5, 1)"
+            )
         if not 0.0 <= self.soc_min < self.soc_max <= 1.0:
-            raise ValueError(f"battery SOC window [{self.soc_min}, {self.soc_max}]: needs "
-                             "0 <= soc_min < soc_max <= 1")
+            raise ValueError(
+                f"battery SOC window [{self.soc_min}, {self.soc_max}]: needs "
+                "0 <= soc_min < soc_max <= 1"
+            )
 
     @property
     def resistance_ohm(self) -> float:
         """Internal resistance [ohm] so that P_max is drawn at V_term = eta V_oc."""
         eta = self.efficiency_at_power_max
-        return eta * (1.0 - eta) * self.voltage_oc_v ** 2 / self.power_max_w
+        return eta * (1.0 - eta) * self.voltage_oc_v**2 / self.power_max_w
 
     @property
     def energy_j(self) -> float:
@@ -74,7 +78,7 @@ def evaluate_battery(battery: Battery, pwr_terminal_w) -> dict:
     pwr_chem = battery.voltage_oc_v * current
     return {
         "pwr_batt_chem_w": pwr_chem,
-        "pwr_loss_battery_w": battery.resistance_ohm * current ** 2,
+        "pwr_loss_battery_w": battery.resistance_ohm * current**2,
         "soc_rate_per_s": -current / battery.charge_c,
         "feasible": feasible,
     }

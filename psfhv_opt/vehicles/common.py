@@ -27,9 +27,19 @@ from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import Fuel, Vehicle
 from psfhv_opt.result import Result, Status, Summary
 
-__all__ = ["SharedGlider",
-    "GLIDER_MASS_KG", "ENGINE_MASS_KG", "LOSS_KEYS", "LOSS_GROUPS", "Gearbox", "WheelDemand",
-    "wheel_demand", "gearbox_input", "wheel_side_power_w", "replay", "loss_groups_mj",
+__all__ = [
+    "SharedGlider",
+    "GLIDER_MASS_KG",
+    "ENGINE_MASS_KG",
+    "LOSS_KEYS",
+    "LOSS_GROUPS",
+    "Gearbox",
+    "WheelDemand",
+    "wheel_demand",
+    "gearbox_input",
+    "wheel_side_power_w",
+    "replay",
+    "loss_groups_mj",
 ]
 
 #: Table 2: the PS-FHV's "vehicle" mass, read as the glider shared by all four cars (A1).
@@ -38,9 +48,16 @@ GLIDER_MASS_KG = 1221.0
 ENGINE_MASS_KG = 331.0
 
 #: Loss and sink columns [W] of a candidate table; with P_wheel they sum to fuel + battery.
-LOSS_KEYS = ("pwr_loss_engine_w", "pwr_loss_clutch_w", "pwr_loss_transmission_w",
-             "pwr_loss_motor_w", "pwr_loss_generator_w", "pwr_loss_battery_w", "pwr_brake_w",
-             "pwr_aux_w")
+LOSS_KEYS = (
+    "pwr_loss_engine_w",
+    "pwr_loss_clutch_w",
+    "pwr_loss_transmission_w",
+    "pwr_loss_motor_w",
+    "pwr_loss_generator_w",
+    "pwr_loss_battery_w",
+    "pwr_brake_w",
+    "pwr_aux_w",
+)
 
 #: Fig. 26 categories -> energy terms of :func:`loss_groups_mj`.
 LOSS_GROUPS = {
@@ -127,14 +144,22 @@ def wheel_demand(vehicle: Vehicle, cycle: DriveCycle) -> WheelDemand:
     """Wheel speed [rad/s], torque [N m] and power terms [W] of a cycle, from the road
     demand every vehicle shares (:func:`psfhv_opt.components.road_load.road_demand`)."""
     accel = cycle.step_accel_mps2
-    road = road_demand(vehicle, cycle.step_speed_mps, accel,
-                       grade_angle_rad(cycle.step_grade_percent))
+    road = road_demand(
+        vehicle, cycle.step_speed_mps, accel, grade_angle_rad(cycle.step_grade_percent)
+    )
     return WheelDemand(
-        dt_s=cycle.dt_s, speed_mps=road.speed_mps, accel_mps2=accel,
-        omega_wheel_rad_s=road.omega_wheel_rad_s, torque_wheel_nm=road.torque_wheel_nm,
-        pwr_wheel_w=road.pwr_wheel_w, pwr_inertia_w=road.pwr_inertia_w,
-        pwr_rolling_w=road.pwr_rolling_w, pwr_aero_w=road.pwr_aero_w,
-        pwr_grade_w=road.pwr_grade_w, time_s=cycle.time_s[:-1])
+        dt_s=cycle.dt_s,
+        speed_mps=road.speed_mps,
+        accel_mps2=accel,
+        omega_wheel_rad_s=road.omega_wheel_rad_s,
+        torque_wheel_nm=road.torque_wheel_nm,
+        pwr_wheel_w=road.pwr_wheel_w,
+        pwr_inertia_w=road.pwr_inertia_w,
+        pwr_rolling_w=road.pwr_rolling_w,
+        pwr_aero_w=road.pwr_aero_w,
+        pwr_grade_w=road.pwr_grade_w,
+        time_s=cycle.time_s[:-1],
+    )
 
 
 def gearbox_input(gearbox: Gearbox, omega_wheel_rad_s, torque_wheel_nm):
@@ -171,28 +196,43 @@ def _energy_mj(frame: pd.DataFrame, battery_energy_j: float) -> dict:
     integral = lambda col: float(np.sum(frame[col].to_numpy(float) * dt)) * 1e-6  # noqa: E731
     terms = {"fuel": integral("pwr_fuel_w"), "battery_chemical": integral("pwr_batt_chem_w")}
     for key in LOSS_KEYS:
-        name = key[len("pwr_"):-len("_w")].replace("loss_", "") + "_loss"
+        name = key[len("pwr_") : -len("_w")].replace("loss_", "") + "_loss"
         terms[{"brake_loss": "brake_heat", "aux_loss": "aux"}.get(name, name)] = integral(key)
     for name in ("inertia", "rolling", "aero", "grade"):
         terms["kinetic" if name == "inertia" else name] = integral(f"pwr_{name}_w")
-    terms["battery_delta"] = float(frame["soc_end"].iloc[-1] - frame["soc"].iloc[0]) \
-        * battery_energy_j * 1e-6
+    terms["battery_delta"] = (
+        float(frame["soc_end"].iloc[-1] - frame["soc"].iloc[0]) * battery_energy_j * 1e-6
+    )
     sinks = [k for k in terms if k not in ("fuel", "battery_chemical", "battery_delta")]
-    terms["closure_residual"] = terms["fuel"] + terms["battery_chemical"] - sum(
-        terms[k] for k in sinks)
+    terms["closure_residual"] = (
+        terms["fuel"] + terms["battery_chemical"] - sum(terms[k] for k in sinks)
+    )
     return terms
 
 
 def loss_groups_mj(energy_mj: dict) -> dict:
     """Fig. 26 categories [MJ] from an ``energy_mj`` summary dict."""
-    return {group: float(sum(energy_mj.get(t, 0.0) for t in terms))
-            for group, terms in LOSS_GROUPS.items()}
+    return {
+        group: float(sum(energy_mj.get(t, 0.0) for t in terms))
+        for group, terms in LOSS_GROUPS.items()
+    }
 
 
-def replay(vehicle, demand: WheelDemand, table: dict, choice, soc_initial: float, *,
-           cycle_name: str, strategy: str, start_time: float, diagnostics: dict | None = None,
-           decode: dict | None = None, soc_correction_factor: float | None = None,
-           soc_final_tol: float | None = None) -> Result:
+def replay(
+    vehicle,
+    demand: WheelDemand,
+    table: dict,
+    choice,
+    soc_initial: float,
+    *,
+    cycle_name: str,
+    strategy: str,
+    start_time: float,
+    diagnostics: dict | None = None,
+    decode: dict | None = None,
+    soc_correction_factor: float | None = None,
+    soc_final_tol: float | None = None,
+) -> Result:
     """Result of the chosen candidate per step: picked columns, SOC, summary.
 
     ``vehicle`` provides ``name``, ``fuel`` (Fuel), ``battery`` (or None). The run is
@@ -206,12 +246,34 @@ def replay(vehicle, demand: WheelDemand, table: dict, choice, soc_initial: float
     n = demand.n_steps
     if choice.shape != (n,):
         raise ValueError(f"choice has shape {choice.shape}; the cycle has {n} steps")
-    keys = ("pwr_fuel_w", "pwr_batt_chem_w", "soc_rate_per_s") + LOSS_KEYS + tuple(
-        k for k in table if k.startswith(("omega_", "torque_", "speed_", "gear", "engine_on",
-                                          "pwr_engine_w", "pwr_batt_term_w")))
-    frame = pd.DataFrame({"time_s": demand.time_s, "dt_s": demand.dt_s,
-                          "speed_mps": demand.speed_mps, "speed_kmh": demand.speed_mps * 3.6,
-                          "accel_mps2": demand.accel_mps2})
+    keys = (
+        ("pwr_fuel_w", "pwr_batt_chem_w", "soc_rate_per_s")
+        + LOSS_KEYS
+        + tuple(
+            k
+            for k in table
+            if k.startswith(
+                (
+                    "omega_",
+                    "torque_",
+                    "speed_",
+                    "gear",
+                    "engine_on",
+                    "pwr_engine_w",
+                    "pwr_batt_term_w",
+                )
+            )
+        )
+    )
+    frame = pd.DataFrame(
+        {
+            "time_s": demand.time_s,
+            "dt_s": demand.dt_s,
+            "speed_mps": demand.speed_mps,
+            "speed_kmh": demand.speed_mps * 3.6,
+            "accel_mps2": demand.accel_mps2,
+        }
+    )
     for key in dict.fromkeys(keys):
         frame[key] = _pick(table, key, choice)
     for key, values in (decode or {}).items():
@@ -228,44 +290,77 @@ def replay(vehicle, demand: WheelDemand, table: dict, choice, soc_initial: float
     battery = vehicle.battery
     if not feasible.all():
         k = int(np.flatnonzero(~feasible)[0])
-        status, message = Status.INFEASIBLE, (f"step {k} (t = {demand.time_s[k]:g} s, v = "
-                                         f"{demand.speed_mps[k] * 3.6:.1f} km/h): the chosen "
-                                         "candidate is infeasible")
+        status, message = (
+            Status.INFEASIBLE,
+            (
+                f"step {k} (t = {demand.time_s[k]:g} s, v = "
+                f"{demand.speed_mps[k] * 3.6:.1f} km/h): the chosen "
+                "candidate is infeasible"
+            ),
+        )
     elif battery is not None:
         out = (soc < battery.soc_min - 1e-9) | (soc > battery.soc_max + 1e-9)
         if out.any():
             k = int(np.flatnonzero(out)[0])
-            status, message = Status.INFEASIBLE, (f"battery SOC {soc[k]:.4f} leaves the window "
-                                             f"[{battery.soc_min}, {battery.soc_max}] at step {k}")
+            status, message = (
+                Status.INFEASIBLE,
+                (
+                    f"battery SOC {soc[k]:.4f} leaves the window "
+                    f"[{battery.soc_min}, {battery.soc_max}] at step {k}"
+                ),
+            )
     distance_km = float(np.sum(demand.speed_mps * demand.dt_s) / 1e3)
     fuel_g = float(np.sum(frame["fuel_rate_g_s"] * demand.dt_s))
     fuel_l = fuel_g / 1e3 / fuel.density_kg_per_l
     energy = _energy_mj(frame, battery.energy_j if battery is not None else 0.0)
     summary = {
-        "vehicle": vehicle.name, "cycle": cycle_name, "strategy": strategy,
-        "distance_km": distance_km, "duration_s": float(np.sum(demand.dt_s)),
-        "fuel_g": fuel_g, "fuel_l": fuel_l,
+        "vehicle": vehicle.name,
+        "cycle": cycle_name,
+        "strategy": strategy,
+        "distance_km": distance_km,
+        "duration_s": float(np.sum(demand.dt_s)),
+        "fuel_g": fuel_g,
+        "fuel_l": fuel_l,
         "fuel_economy_km_per_l": distance_km / fuel_l if fuel_l > 0 else math.inf,
         "fuel_l_per_100km": 100.0 * fuel_l / distance_km if distance_km > 0 else math.nan,
-        "soc_initial": float(soc[0]), "soc_final": float(soc[-1]),
-        "status": status, "message": message, "mass_kg": vehicle.mass_kg,
-        "energy_mj": energy, "losses_mj": loss_groups_mj(energy),
+        "soc_initial": float(soc[0]),
+        "soc_final": float(soc[-1]),
+        "status": status,
+        "message": message,
+        "mass_kg": vehicle.mass_kg,
+        "energy_mj": energy,
+        "losses_mj": loss_groups_mj(energy),
         "closure_residual_rel": abs(energy["closure_residual"]) / max(energy["fuel"], 1e-12),
     }
     if battery is not None and soc_correction_factor is not None:
         summary["soc_final_error"] = float(soc[-1] - soc[0])
-        fuel_corr = fuel_g + soc_correction_factor * energy["battery_chemical"] * 1e6 \
-            / fuel.lower_heating_value_j_per_kg * 1e3
+        fuel_corr = (
+            fuel_g
+            + soc_correction_factor
+            * energy["battery_chemical"]
+            * 1e6
+            / fuel.lower_heating_value_j_per_kg
+            * 1e3
+        )
         litres = fuel_corr / 1e3 / fuel.density_kg_per_l
-        summary.update(soc_correction_factor=float(soc_correction_factor),
-                       fuel_g_soc_corrected=fuel_corr,
-                       fuel_economy_soc_corrected_km_per_l=(distance_km / litres
-                                                            if litres > 0 else math.inf))
-        if status is Status.OK and soc_final_tol is not None \
-                and abs(summary["soc_final_error"]) > soc_final_tol + 1e-9:
+        summary.update(
+            soc_correction_factor=float(soc_correction_factor),
+            fuel_g_soc_corrected=fuel_corr,
+            fuel_economy_soc_corrected_km_per_l=(distance_km / litres if litres > 0 else math.inf),
+        )
+        if (
+            status is Status.OK
+            and soc_final_tol is not None
+            and abs(summary["soc_final_error"]) > soc_final_tol + 1e-9
+        ):
             status = Status.SOC_WINDOW_MISSED
-            message = (f"final SOC {soc[-1]:.5f} is not within {soc_final_tol} of "
-                       f"the initial {soc[0]}")
-    summary.update(status=status, message=message, diagnostics=Summary(diagnostics or {}),
-                   wall_s=time.perf_counter() - start_time)
+            message = (
+                f"final SOC {soc[-1]:.5f} is not within {soc_final_tol} of the initial {soc[0]}"
+            )
+    summary.update(
+        status=status,
+        message=message,
+        diagnostics=Summary(diagnostics or {}),
+        wall_s=time.perf_counter() - start_time,
+    )
     return Result(frame, Summary(summary))

@@ -22,12 +22,25 @@ from psfhv_opt.vehicles.acceleration import acceleration_run, crossing_time_s
 from psfhv_opt.vehicles.common import GLIDER_MASS_KG, LOSS_GROUPS
 from psfhv_opt.vehicles.control import run
 
-__all__ = ["compare_vehicles", "table_frame", "json_rows", "plot_radar", "plot_losses", "ROW_KEYS",
-           "VEHICLE_ORDER", "PSFHV_SOC_INITIAL", "FIGURE_NAMES"]
+__all__ = [
+    "compare_vehicles",
+    "table_frame",
+    "json_rows",
+    "plot_radar",
+    "plot_losses",
+    "ROW_KEYS",
+    "VEHICLE_ORDER",
+    "PSFHV_SOC_INITIAL",
+    "FIGURE_NAMES",
+]
 
 VEHICLE_ORDER = ("conventional", "parallel_hev", "power_split_hev", "psfhv")
-LABELS = {"conventional": "Conventional", "parallel_hev": "Parallel HEV",
-          "power_split_hev": "Power-split HEV", "psfhv": "PS-FHV"}
+LABELS = {
+    "conventional": "Conventional",
+    "parallel_hev": "Parallel HEV",
+    "power_split_hev": "Power-split HEV",
+    "psfhv": "PS-FHV",
+}
 #: Keys every row carries (the CLI contract).
 ROW_KEYS = ("vehicle", "udds_km_per_l", "hwfet_km_per_l", "t_0_100_s", "t_60_120_s")
 #: Flywheel SOC at the start of the PS-FHV's cycles and acceleration runs (Table 3: ~60 %).
@@ -37,6 +50,7 @@ _CYCLES = ("UDDS", "HWFET")
 
 #: The figures of ``compare-vehicles --plot``: the radar chart (Fig. 27), the loss bars (Fig. 26).
 FIGURE_NAMES = ("compare_vehicles_radar.png", "compare_vehicles_losses.png")
+
 
 def _cycles(quick: bool) -> dict:
     cycles = {name: load_cycle(name) for name in _CYCLES}
@@ -48,10 +62,15 @@ def _cycles(quick: bool) -> dict:
 def _psfhv_losses(summary: dict) -> dict:
     """Fig. 26 categories [MJ] of a PS-FHV Result summary (psfhv_opt.result)."""
     e = summary["energy_mj"]
-    return {"engine": e["engine_loss"],
-            "transmission": e["pgs_loss"] + e["cvt_loss"] + e["final_drive_loss"],
-            "electric_machines": 0.0, "storage": e["spin_loss"], "brake": e["brake_heat"],
-            "aux": e["aux"], "road": e["rolling"] + e["aero"] + e["grade"]}
+    return {
+        "engine": e["engine_loss"],
+        "transmission": e["pgs_loss"] + e["cvt_loss"] + e["final_drive_loss"],
+        "electric_machines": 0.0,
+        "storage": e["spin_loss"],
+        "brake": e["brake_heat"],
+        "aux": e["aux"],
+        "road": e["rolling"] + e["aero"] + e["grade"],
+    }
 
 
 def _hybrid_row(row: dict, cycle_key: str, dp: dict, ecms: dict) -> None:
@@ -65,20 +84,27 @@ def _hybrid_row(row: dict, cycle_key: str, dp: dict, ecms: dict) -> None:
 def _psfhv_row(params: PSFHV, cycles: dict, quick: bool, progress: bool) -> dict:
     from psfhv_opt.strategies import run_strategy
 
-    row = {"vehicle": "psfhv", "label": LABELS["psfhv"], "mass_kg": params.vehicle.mass_kg,
-           "fuel_strategy": "dp", "losses_mj": {}}
+    row = {
+        "vehicle": "psfhv",
+        "label": LABELS["psfhv"],
+        "mass_kg": params.vehicle.mass_kg,
+        "fuel_strategy": "dp",
+        "losses_mj": {},
+    }
     dp_options = {"soc_grid": 61, "ratio_grid": 21} if quick else {}
     for name, cycle in cycles.items():
         key = name.lower()
-        dp = run_strategy("dp", params, cycle, PSFHV_SOC_INITIAL, progress=progress,
-                          **dp_options).summary
+        dp = run_strategy(
+            "dp", params, cycle, PSFHV_SOC_INITIAL, progress=progress, **dp_options
+        ).summary
         ecms = run_strategy("ecms", params, cycle, PSFHV_SOC_INITIAL, progress=progress).summary
         _hybrid_row(row, key, dp, ecms)
         row["losses_mj"][key] = _psfhv_losses(dp)
     from psfhv_opt import performance
 
-    accel = performance.acceleration_run(params, PSFHV_SOC_INITIAL, speed_final_kmh=125.0,
-                                         dt_s=0.02 if quick else 0.01)
+    accel = performance.acceleration_run(
+        params, PSFHV_SOC_INITIAL, speed_final_kmh=125.0, dt_s=0.02 if quick else 0.01
+    )
     trace = accel.timeseries
     row["t_0_100_s"] = accel.summary["t_0_100_s"]
     t_60 = crossing_time_s(trace["time_s"], trace["speed_kmh"], 60.0)
@@ -87,8 +113,13 @@ def _psfhv_row(params: PSFHV, cycles: dict, quick: bool, progress: bool) -> dict
     return row
 
 
-def compare_vehicles(params: PSFHV | None = None, *, quick: bool = False,
-                     progress: bool = False, include_psfhv: bool = True) -> list[dict]:
+def compare_vehicles(
+    params: PSFHV | None = None,
+    *,
+    quick: bool = False,
+    progress: bool = False,
+    include_psfhv: bool = True,
+) -> list[dict]:
     """One row per vehicle: km/L on UDDS and HWFET, 0-100 and 60-120 km/h times [s],
     mass [kg], losses by component [MJ] per cycle, and the ECMS figures beside DP.
 
@@ -99,8 +130,13 @@ def compare_vehicles(params: PSFHV | None = None, *, quick: bool = False,
     rows = []
     for name in VEHICLE_ORDER[:3]:
         car = make_vehicle(name, params)
-        row = {"vehicle": name, "label": LABELS[name], "mass_kg": car.mass_kg,
-               "mass_breakdown_kg": car.mass_breakdown_kg, "losses_mj": {}}
+        row = {
+            "vehicle": name,
+            "label": LABELS[name],
+            "mass_kg": car.mass_kg,
+            "mass_breakdown_kg": car.mass_breakdown_kg,
+            "losses_mj": {},
+        }
         for cycle_name, cycle in cycles.items():
             key = cycle_name.lower()
             if car.battery is None:
@@ -113,9 +149,14 @@ def compare_vehicles(params: PSFHV | None = None, *, quick: bool = False,
                 losses = best["losses_mj"]
             else:
                 ecms = run(car, cycle, "ecms").summary
-                dp = run(car, cycle, "dp", soc_grid=81 if quick else 201,
-                         soc_correction_factor=ecms["diagnostics"]["equivalence_factor"],
-                         progress=progress).summary
+                dp = run(
+                    car,
+                    cycle,
+                    "dp",
+                    soc_grid=81 if quick else 201,
+                    soc_correction_factor=ecms["diagnostics"]["equivalence_factor"],
+                    progress=progress,
+                ).summary
                 _hybrid_row(row, key, dp, ecms)
                 row["fuel_strategy"] = "dp"
                 losses = dp["losses_mj"]
@@ -125,8 +166,10 @@ def compare_vehicles(params: PSFHV | None = None, *, quick: bool = False,
         rows.append(row)
     if include_psfhv:
         psfhv = _psfhv_row(params, cycles, quick, progress)
-        psfhv["mass_breakdown_kg"] = {"glider": GLIDER_MASS_KG,
-                                      "rest": params.vehicle.mass_kg - GLIDER_MASS_KG}
+        psfhv["mass_breakdown_kg"] = {
+            "glider": GLIDER_MASS_KG,
+            "rest": params.vehicle.mass_kg - GLIDER_MASS_KG,
+        }
         rows.append(psfhv)
     base = rows[0]
     for row in rows:
@@ -146,11 +189,23 @@ def json_rows(rows: list[dict]) -> list[dict]:
 
 def table_frame(rows: list[dict]) -> pd.DataFrame:
     """The comparison table (one row per vehicle, flat columns with units)."""
-    columns = ["vehicle", "mass_kg", "fuel_strategy", "udds_km_per_l", "hwfet_km_per_l",
-               "udds_ecms_km_per_l", "hwfet_ecms_km_per_l", "udds_fixed_shift_km_per_l",
-               "hwfet_fixed_shift_km_per_l", "t_0_100_s", "t_60_120_s",
-               "udds_km_per_l_vs_conventional", "hwfet_km_per_l_vs_conventional",
-               "t_0_100_s_improvement", "t_60_120_s_improvement"]
+    columns = [
+        "vehicle",
+        "mass_kg",
+        "fuel_strategy",
+        "udds_km_per_l",
+        "hwfet_km_per_l",
+        "udds_ecms_km_per_l",
+        "hwfet_ecms_km_per_l",
+        "udds_fixed_shift_km_per_l",
+        "hwfet_fixed_shift_km_per_l",
+        "t_0_100_s",
+        "t_60_120_s",
+        "udds_km_per_l_vs_conventional",
+        "hwfet_km_per_l_vs_conventional",
+        "t_0_100_s_improvement",
+        "t_60_120_s_improvement",
+    ]
     frame = pd.DataFrame([{c: row.get(c) for c in columns} for row in rows])
     for row_i, row in enumerate(rows):
         for cycle, groups in row["losses_mj"].items():
@@ -180,8 +235,12 @@ def plot_radar(rows: list[dict], path) -> Path:
     """Fig. 27: fuel economy and acceleration relative to the conventional car (= 1)."""
     plt = _pyplot()
     axes_names = ["UDDS km/L", "HWFET km/L", "0-100 km/h\n(1 / time)", "60-120 km/h\n(1 / time)"]
-    keys = ["udds_km_per_l_vs_conventional", "hwfet_km_per_l_vs_conventional",
-            "t_0_100_s_improvement", "t_60_120_s_improvement"]
+    keys = [
+        "udds_km_per_l_vs_conventional",
+        "hwfet_km_per_l_vs_conventional",
+        "t_0_100_s_improvement",
+        "t_60_120_s_improvement",
+    ]
     angles = np.linspace(0, 2 * np.pi, len(keys), endpoint=False)
     fig, ax = plt.subplots(figsize=(6.5, 6.5), subplot_kw={"projection": "polar"})
     top = 1.0
@@ -222,4 +281,3 @@ def plot_losses(rows: list[dict], path) -> Path:
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].legend()
     return _save(plt, fig, path)
-

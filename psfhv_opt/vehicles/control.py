@@ -53,15 +53,17 @@ def _no_battery_choice(table: dict, preferred=None) -> tuple[np.ndarray, bool]:
         n, n_gears = feasible.shape
         gears = np.arange(n_gears)[None, :]
         lower = feasible & (gears <= preferred[:, None])
-        highest_lower = np.where(lower.any(axis=1),
-                                 n_gears - 1 - np.argmax(lower[:, ::-1], axis=1), -1)
+        highest_lower = np.where(
+            lower.any(axis=1), n_gears - 1 - np.argmax(lower[:, ::-1], axis=1), -1
+        )
         lowest = np.argmax(feasible, axis=1)
         choice = np.where(highest_lower >= 0, highest_lower, lowest)
     return choice, bool(feasible.any(axis=1).all())
 
 
-def ecms_pass(table: dict, dt_s: np.ndarray, soc_initial: float, soc_bounds: tuple[float, float],
-              s: float) -> tuple[np.ndarray, np.ndarray, int]:
+def ecms_pass(
+    table: dict, dt_s: np.ndarray, soc_initial: float, soc_bounds: tuple[float, float], s: float
+) -> tuple[np.ndarray, np.ndarray, int]:
     """One ECMS pass at equivalence factor s [-] on a candidate table, through the ECMS pass
     body :func:`psfhv_opt.strategies.ecms.step_loop.choose_steps`; returns (choice[n],
     soc[n + 1] (nan after a stop), first step without an admissible candidate or -1).
@@ -84,9 +86,15 @@ def ecms_pass(table: dict, dt_s: np.ndarray, soc_initial: float, soc_bounds: tup
     return np.maximum(chosen.choice, 0), chosen.soc, chosen.stopped_at
 
 
-def tune_equivalence_factor(table: dict, dt_s: np.ndarray, soc_initial: float,
-                            soc_bounds: tuple[float, float], soc_tol: float = 1e-3,
-                            bracket: tuple[float, float] = (1.0, 5.0), max_iter: int = 60):
+def tune_equivalence_factor(
+    table: dict,
+    dt_s: np.ndarray,
+    soc_initial: float,
+    soc_bounds: tuple[float, float],
+    soc_tol: float = 1e-3,
+    bracket: tuple[float, float] = (1.0, 5.0),
+    max_iter: int = 60,
+):
     """s [-] with |SOC_final - SOC_initial| <= soc_tol, by the ECMS root-finder
     :func:`psfhv_opt.strategies.ecms.tuning.find_equivalence_factor`.
 
@@ -104,8 +112,9 @@ def tune_equivalence_factor(table: dict, dt_s: np.ndarray, soc_initial: float,
 
     # A stuck pass's error is not flagged as a mere sign (is_proxy): that keeps the
     # comparison vehicles' results of before the root-finders were merged (docs/vehicles.md).
-    search = find_equivalence_factor(error, bracket, tol=soc_tol, limits=_S_LIMITS,
-                                     max_iter=max_iter, resolution=_S_RESOLUTION)
+    search = find_equivalence_factor(
+        error, bracket, tol=soc_tol, limits=_S_LIMITS, max_iter=max_iter, resolution=_S_RESOLUTION
+    )
     s = search.s
     finished = [x for x, (_, _, stuck) in passes.items() if stuck < 0]
     if not search.converged and finished:
@@ -114,10 +123,20 @@ def tune_equivalence_factor(table: dict, dt_s: np.ndarray, soc_initial: float,
     return s, choice, soc, len(passes)
 
 
-def run(vehicle, cycle: DriveCycle, strategy: str, soc_initial: float | None = None, *,
-        soc_grid: int = 201, soc_final_tol: float = 1e-3, soc_penalty_g: float = 1e4,
-        soc_tol: float = 1e-3, soc_correction_factor: float | None = None,
-        progress: bool = False, **_options) -> Result:
+def run(
+    vehicle,
+    cycle: DriveCycle,
+    strategy: str,
+    soc_initial: float | None = None,
+    *,
+    soc_grid: int = 201,
+    soc_final_tol: float = 1e-3,
+    soc_penalty_g: float = 1e4,
+    soc_tol: float = 1e-3,
+    soc_correction_factor: float | None = None,
+    progress: bool = False,
+    **_options,
+) -> Result:
     """Run ``strategy`` (see :data:`STRATEGIES`) for one comparison vehicle on a cycle.
 
     HEV summaries add ``fuel_g_soc_corrected``: the fuel plus the fuel-equivalent of the
@@ -127,27 +146,42 @@ def run(vehicle, cycle: DriveCycle, strategy: str, soc_initial: float | None = N
     start = time.perf_counter()
     allowed = STRATEGIES.get(vehicle.name, ())
     if strategy not in allowed:
-        raise ValueError(f"strategy = {strategy!r} for vehicle {vehicle.name!r}: allowed values "
-                         f"are {', '.join(allowed)}")
+        raise ValueError(
+            f"strategy = {strategy!r} for vehicle {vehicle.name!r}: allowed values "
+            f"are {', '.join(allowed)}"
+        )
     demand = wheel_demand(vehicle.vehicle, cycle)
     table = vehicle.candidates(demand)
     battery = vehicle.battery
     if battery is None:
         soc_initial = 0.0
-        preferred = vehicle.scheduled_gear_index(demand.speed_mps) \
-            if strategy == "fixed-shift" else None
+        preferred = (
+            vehicle.scheduled_gear_index(demand.speed_mps) if strategy == "fixed-shift" else None
+        )
         choice, _ = _no_battery_choice(table, preferred)
-        return replay(vehicle, demand, table, choice, 0.0, cycle_name=cycle.name,
-                      strategy=strategy, start_time=start)
-    soc_initial = round(0.5 * (battery.soc_min + battery.soc_max), 12) if soc_initial is None \
-        else soc_initial
+        return replay(
+            vehicle,
+            demand,
+            table,
+            choice,
+            0.0,
+            cycle_name=cycle.name,
+            strategy=strategy,
+            start_time=start,
+        )
+    soc_initial = (
+        round(0.5 * (battery.soc_min + battery.soc_max), 12) if soc_initial is None else soc_initial
+    )
     if not battery.soc_min <= soc_initial <= battery.soc_max:
-        raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is "
-                         f"[{battery.soc_min}, {battery.soc_max}] (the battery window)")
+        raise ValueError(
+            f"soc_initial = {soc_initial!r}: allowed range is "
+            f"[{battery.soc_min}, {battery.soc_max}] (the battery window)"
+        )
     bounds = (battery.soc_min, battery.soc_max)
     if strategy == "ecms":
-        s, choice, _, iterations = tune_equivalence_factor(table, demand.dt_s, soc_initial,
-                                                           bounds, soc_tol)
+        s, choice, _, iterations = tune_equivalence_factor(
+            table, demand.dt_s, soc_initial, bounds, soc_tol
+        )
         extra = {"equivalence_factor": s, "ecms_iterations": iterations, "soc_tol": soc_tol}
     else:
         if not isinstance(soc_grid, int) or soc_grid < 3:
@@ -158,22 +192,41 @@ def run(vehicle, cycle: DriveCycle, strategy: str, soc_initial: float | None = N
         feasible = np.asarray(table["feasible"], dtype=bool)
 
         def stage(k, x):
-            return (fuel_g[k][None, :] * dt[k], x + rate[k][None, :] * dt[k],
-                    feasible[k][None, :])
+            return (fuel_g[k][None, :] * dt[k], x + rate[k][None, :] * dt[k], feasible[k][None, :])
 
         nodes = np.linspace(battery.soc_min, battery.soc_max, soc_grid)
         terminal = dp_core.window_penalty(soc_initial, soc_final_tol, soc_penalty_g)
         # Linear cost-to-go: the battery stage does not depend on the SOC and the feasible
         # set is the whole window, so 201 nodes are converged (docs/vehicles.md)
-        solution = dp_core.solve(demand.n_steps, nodes, stage, terminal, soc_initial,
-                                 cost_to_go="linear", progress=progress,
-                                 desc=f"DP {vehicle.name}")
+        solution = dp_core.solve(
+            demand.n_steps,
+            nodes,
+            stage,
+            terminal,
+            soc_initial,
+            cost_to_go="linear",
+            progress=progress,
+            desc=f"DP {vehicle.name}",
+        )
         choice = solution.choice
-        extra = {"dp_soc_grid": soc_grid, "dp_value_function_fuel_g": solution.value_at_initial,
-                 "soc_final_tol": soc_final_tol, "dp_candidates": int(feasible.shape[1])}
+        extra = {
+            "dp_soc_grid": soc_grid,
+            "dp_value_function_fuel_g": solution.value_at_initial,
+            "soc_final_tol": soc_final_tol,
+            "dp_candidates": int(feasible.shape[1]),
+        }
     if soc_correction_factor is None:
         soc_correction_factor = extra.get("equivalence_factor", DEFAULT_SOC_CORRECTION)
-    return replay(vehicle, demand, table, choice, soc_initial, cycle_name=cycle.name,
-                  strategy=strategy, start_time=start, diagnostics=extra,
-                  soc_correction_factor=soc_correction_factor,
-                  soc_final_tol=soc_tol if strategy == "ecms" else soc_final_tol)
+    return replay(
+        vehicle,
+        demand,
+        table,
+        choice,
+        soc_initial,
+        cycle_name=cycle.name,
+        strategy=strategy,
+        start_time=start,
+        diagnostics=extra,
+        soc_correction_factor=soc_correction_factor,
+        soc_final_tol=soc_tol if strategy == "ecms" else soc_final_tol,
+    )

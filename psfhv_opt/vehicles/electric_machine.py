@@ -45,8 +45,10 @@ class ElectricMachine:
             if not 0.0 <= value < 0.5:
                 raise ValueError(f"machine.{name} = {value!r}: allowed range is [0, 0.5)")
         if self.speed_base_rpm >= self.speed_max_rpm:
-            raise ValueError(f"machine: base speed {self.speed_base_rpm:.0f} rpm (P/T) must be "
-                             f"below speed_max_rpm = {self.speed_max_rpm}")
+            raise ValueError(
+                f"machine: base speed {self.speed_base_rpm:.0f} rpm (P/T) must be "
+                f"below speed_max_rpm = {self.speed_max_rpm}"
+            )
 
     @property
     def omega_max_rad_s(self) -> float:
@@ -68,9 +70,11 @@ def loss_w(machine: ElectricMachine, omega_rad_s, torque_nm):
     w = np.abs(np.asarray(omega_rad_s, dtype=float))
     t = np.asarray(torque_nm, dtype=float)
     x = w / machine.omega_max_rad_s
-    return (machine.power_max_w * (machine.loss_copper * (t / machine.torque_max_nm) ** 2
-                                   + machine.loss_iron * x + machine.loss_windage * x * x)
-            + machine.loss_inverter * np.abs(t * w))
+    return machine.power_max_w * (
+        machine.loss_copper * (t / machine.torque_max_nm) ** 2
+        + machine.loss_iron * x
+        + machine.loss_windage * x * x
+    ) + machine.loss_inverter * np.abs(t * w)
 
 
 def electrical_power_w(machine: ElectricMachine, omega_rad_s, torque_nm):

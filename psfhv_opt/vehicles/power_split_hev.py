@@ -21,23 +21,29 @@ from psfhv_opt.components import engine as engine_model
 from psfhv_opt.params import PSFHV, default_params
 from psfhv_opt.vehicles import electric_machine as em
 from psfhv_opt.vehicles.battery import Battery, evaluate_battery
-from psfhv_opt.vehicles.common import (ENGINE_MASS_KG, GLIDER_MASS_KG, SharedGlider,
-                                       WheelDemand,
-                                       wheel_side_power_w)
+from psfhv_opt.vehicles.common import (
+    ENGINE_MASS_KG,
+    GLIDER_MASS_KG,
+    SharedGlider,
+    WheelDemand,
+    wheel_side_power_w,
+)
 
 __all__ = ["PowerSplitHEV"]
 
 
 def _default_motor() -> em.ElectricMachine:
     # Appendix B: 30 kW, 57 kg; torque and speed of the 1997 Prius MG2 (305 N m, 6000 rpm).
-    return em.ElectricMachine(power_max_w=30e3, torque_max_nm=305.0, speed_max_rpm=6000.0,
-                              mass_kg=57.0)
+    return em.ElectricMachine(
+        power_max_w=30e3, torque_max_nm=305.0, speed_max_rpm=6000.0, mass_kg=57.0
+    )
 
 
 def _default_generator() -> em.ElectricMachine:
     # Appendix B: 15 kW, 33 kg; 57 N m reacts the engine's 201 N m at rho = 0.385.
-    return em.ElectricMachine(power_max_w=15e3, torque_max_nm=57.0, speed_max_rpm=10000.0,
-                              mass_kg=33.0)
+    return em.ElectricMachine(
+        power_max_w=15e3, torque_max_nm=57.0, speed_max_rpm=10000.0, mass_kg=33.0
+    )
 
 
 def _default_battery() -> Battery:
@@ -68,19 +74,26 @@ class PowerSplitHEV(SharedGlider):
         if not 0.1 <= self.rho <= 1.0:
             raise ValueError(f"rho = {self.rho!r}: allowed range is [0.1, 1]")
         if not 0.5 <= self.driveline_efficiency <= 1.0:
-            raise ValueError(f"driveline_efficiency = {self.driveline_efficiency!r}: allowed "
-                             "range is [0.5, 1]")
+            raise ValueError(
+                f"driveline_efficiency = {self.driveline_efficiency!r}: allowed range is [0.5, 1]"
+            )
 
     @property
     def mass_breakdown_kg(self) -> dict:
-        return {"glider": GLIDER_MASS_KG, "engine": ENGINE_MASS_KG, "motor": self.motor.mass_kg,
-                "generator": self.generator.mass_kg, "battery": self.battery.mass_kg}
+        return {
+            "glider": GLIDER_MASS_KG,
+            "engine": ENGINE_MASS_KG,
+            "motor": self.motor.mass_kg,
+            "generator": self.generator.mass_kg,
+            "battery": self.battery.mass_kg,
+        }
 
     def engine_points(self, speed_points: int | None = None, torque_points: int | None = None):
         """Engine-on candidate speeds [rad/s] and WOT fractions [-], flattened (I*J,)."""
         eng = self.engine
-        speeds = np.linspace(eng.omega_idle_rad_s, eng.omega_max_rad_s,
-                             speed_points or self.engine_speed_points)
+        speeds = np.linspace(
+            eng.omega_idle_rad_s, eng.omega_max_rad_s, speed_points or self.engine_speed_points
+        )
         shares = np.linspace(0.0, 1.0, (torque_points or self.engine_torque_points) + 1)[1:]
         grid_w, grid_s = np.meshgrid(speeds, shares, indexing="ij")
         return grid_w.ravel(), grid_s.ravel()
@@ -102,14 +115,19 @@ class PowerSplitHEV(SharedGlider):
         omega_e_map = np.clip(omega_e, eng.omega_idle_rad_s, eng.omega_max_rad_s)
         pwr_fuel = np.where(on, engine_model.fuel_power_w(eng, omega_e_map, torque_e), 0.0)
         pwr_engine = torque_e * omega_e
-        feasible = ((torque_m <= t_m_limit + 1e-9) & (omega_r <= self.motor.omega_max_rad_s)
-                    & (np.abs(omega_g) <= self.generator.omega_max_rad_s)
-                    & (np.abs(torque_g) <= em.torque_max_nm(self.generator, omega_g) + 1e-9)
-                    & batt["feasible"]
-                    & (~on | (torque_e <= engine_model.wot_torque_nm(eng, omega_e_map) + 1e-9)))
+        feasible = (
+            (torque_m <= t_m_limit + 1e-9)
+            & (omega_r <= self.motor.omega_max_rad_s)
+            & (np.abs(omega_g) <= self.generator.omega_max_rad_s)
+            & (np.abs(torque_g) <= em.torque_max_nm(self.generator, omega_g) + 1e-9)
+            & batt["feasible"]
+            & (~on | (torque_e <= engine_model.wot_torque_nm(eng, omega_e_map) + 1e-9))
+        )
         return {
-            "pwr_fuel_w": pwr_fuel, "pwr_batt_chem_w": batt["pwr_batt_chem_w"],
-            "soc_rate_per_s": batt["soc_rate_per_s"], "feasible": feasible,
+            "pwr_fuel_w": pwr_fuel,
+            "pwr_batt_chem_w": batt["pwr_batt_chem_w"],
+            "soc_rate_per_s": batt["soc_rate_per_s"],
+            "feasible": feasible,
             "pwr_loss_engine_w": pwr_fuel - pwr_engine,
             "pwr_loss_clutch_w": 0.0 * pwr_fuel,
             "pwr_loss_transmission_w": pwr_ring - pwr_wheel_side,
@@ -118,10 +136,14 @@ class PowerSplitHEV(SharedGlider):
             "pwr_loss_battery_w": batt["pwr_loss_battery_w"],
             "pwr_brake_w": pwr_wheel_side - pwr_wheel,
             "pwr_aux_w": aux_w + 0.0 * pwr_fuel,
-            "pwr_engine_w": pwr_engine, "omega_e_rad_s": omega_e + 0.0 * pwr_fuel,
-            "torque_e_nm": torque_e + 0.0 * pwr_fuel, "torque_m_nm": torque_m,
-            "omega_g_rad_s": omega_g, "torque_g_nm": torque_g + 0.0 * pwr_fuel,
-            "pwr_batt_term_w": pwr_term, "engine_on": np.broadcast_to(on, pwr_fuel.shape),
+            "pwr_engine_w": pwr_engine,
+            "omega_e_rad_s": omega_e + 0.0 * pwr_fuel,
+            "torque_e_nm": torque_e + 0.0 * pwr_fuel,
+            "torque_m_nm": torque_m,
+            "omega_g_rad_s": omega_g,
+            "torque_g_nm": torque_g + 0.0 * pwr_fuel,
+            "pwr_batt_term_w": pwr_term,
+            "engine_on": np.broadcast_to(on, pwr_fuel.shape),
         }
 
     def _ring_demand(self, demand: WheelDemand):
@@ -138,8 +160,9 @@ class PowerSplitHEV(SharedGlider):
         grid_w, grid_s = self.engine_points()
         eng = self.engine
         omega_e = np.concatenate([[0.0, 0.0], grid_w])[None, :]
-        torque_e = np.concatenate([[0.0, 0.0],
-                                   grid_s * engine_model.wot_torque_nm(eng, grid_w)])[None, :]
+        torque_e = np.concatenate([[0.0, 0.0], grid_s * engine_model.wot_torque_nm(eng, grid_w)])[
+            None, :
+        ]
         index = np.arange(omega_e.size)[None, :]
         on = index > 1
         torque_r = np.where(index == 1, np.maximum(torque_r, 0.0), torque_r)
@@ -159,6 +182,7 @@ class PowerSplitHEV(SharedGlider):
         # the ring demand is what the candidate delivers: T_e/(1+rho) + T_m
         torque_ring = torque_e / (1.0 + self.rho) + torque_m
         out = self._evaluate(omega_r, torque_ring, 0.0, omega_e, torque_e, True)
-        force = torque_ring * self.final_drive * self.driveline_efficiency \
-            / self.vehicle.wheel_radius_m
+        force = (
+            torque_ring * self.final_drive * self.driveline_efficiency / self.vehicle.wheel_radius_m
+        )
         return float(np.max(np.where(out["feasible"], force, 0.0), initial=0.0))

@@ -26,8 +26,10 @@ def head(udds):
 
 def short_csv(tmp_path) -> str:
     path = tmp_path / "short.csv"
-    path.write_text("time_s,speed_kmh\n" + "".join(
-        f"{t},{min(2 * t, 30, 2 * (50 - t)) if t < 50 else 0}\n" for t in range(61)))
+    path.write_text(
+        "time_s,speed_kmh\n"
+        + "".join(f"{t},{min(2 * t, 30, 2 * (50 - t)) if t < 50 else 0}\n" for t in range(61))
+    )
     return str(path)
 
 
@@ -70,8 +72,9 @@ def test_the_protocol_gives_each_step_its_admissible_candidates_in_order(params,
     s = result.summary
     assert recorder.soc_initial == 0.6
     assert [k for k, _, _ in recorder.seen] == list(range(head.n_steps))
-    np.testing.assert_allclose([soc for _, soc, _ in recorder.seen],
-                               result.timeseries["soc"].to_numpy(float), atol=1e-9)
+    np.testing.assert_allclose(
+        [soc for _, soc, _ in recorder.seen], result.timeseries["soc"].to_numpy(float), atol=1e-9
+    )
     d = s["diagnostics"]
     assert s["status"] == "ok" and s["strategy"] == "least-fuel" and d["controller_s"] > 0
     assert d["soc_min"] <= d["soc_mean"] <= d["soc_max"]
@@ -99,8 +102,9 @@ def test_a_controller_that_fails_is_an_error_row_not_a_crash(params, head):
 def test_a_run_that_stops_names_the_step_and_the_cause(params):
     # 0 -> 32 m/s in 4 s: far beyond the engine, and an empty flywheel cannot help
     time = np.arange(0.0, 8.0)
-    absurd_launch = DriveCycle("absurd", time, np.array([0, 0, 8, 16, 24, 32, 32, 32.0]),
-                               np.zeros(time.size))
+    absurd_launch = DriveCycle(
+        "absurd", time, np.array([0, 0, 8, 16, 24, 32, 32, 32.0]), np.zeros(time.size)
+    )
     s = run_controller(controllers.launch_reserve(params), params, absurd_launch, 0.0).summary
     k = s["diagnostics"]["infeasible_step"]
     assert s["status"] == "infeasible" and k is not None
@@ -130,17 +134,22 @@ def test_the_verdicts_and_the_gap():
     assert "final SOC" in row["soc_correction_method"]
     stopped = {"status": "infeasible", "fuel_g": 5.0, "soc_final": 0.0}
     assert score_run(stopped, _Reference(), "ok", 100.0)["verdict"] == "dead_end"
-    assert score_run(stopped, _Reference(), "infeasible", 100.0)["verdict"] == \
-        "infeasible_for_dp_too"
+    assert (
+        score_run(stopped, _Reference(), "infeasible", 100.0)["verdict"] == "infeasible_for_dp_too"
+    )
     assert score_run({"status": "error"}, _Reference(), "ok", 100.0)["verdict"] == "error"
 
 
 def test_load_factory_names_what_is_wrong():
-    assert load_factory("psfhv_opt.benchmark.controllers:launch_reserve") is \
-        controllers.launch_reserve
-    for spec, match in (("nocolon", "pkg.module:factory"), ("no_such_mod_xyz:f", "import"),
-                        ("psfhv_opt.benchmark.controllers:nope", "has no"),
-                        ("psfhv_opt.benchmark.controllers:CONSTANT_S", "not callable")):
+    assert (
+        load_factory("psfhv_opt.benchmark.controllers:launch_reserve") is controllers.launch_reserve
+    )
+    for spec, match in (
+        ("nocolon", "pkg.module:factory"),
+        ("no_such_mod_xyz:f", "import"),
+        ("psfhv_opt.benchmark.controllers:nope", "has no"),
+        ("psfhv_opt.benchmark.controllers:CONSTANT_S", "not callable"),
+    ):
         with pytest.raises(ValueError, match=match):
             load_factory(spec)
 
@@ -170,9 +179,26 @@ def test_benchmark_runs_a_controller_written_outside_the_package(tmp_path, monke
     monkeypatch.syspath_prepend(str(tmp_path))
     out = tmp_path / "bench"
     csv = short_csv(tmp_path)
-    code = main(["benchmark", "--controller", "my_ems:make", "--controller",
-                 "builtin:launch-reserve-ecms", "--cycles", csv, "--soc-grid", "51",
-                 "--ratio-grid", "21", "--out", str(out), "--json", "--quiet", "--oracle"])
+    code = main(
+        [
+            "benchmark",
+            "--controller",
+            "my_ems:make",
+            "--controller",
+            "builtin:launch-reserve-ecms",
+            "--cycles",
+            csv,
+            "--soc-grid",
+            "51",
+            "--ratio-grid",
+            "21",
+            "--out",
+            str(out),
+            "--json",
+            "--quiet",
+            "--oracle",
+        ]
+    )
     assert code == 0
     payload = json.loads(capsys.readouterr().out)
     rows = {r["controller"]: r for r in payload["rows"]}
@@ -189,23 +215,61 @@ def test_benchmark_runs_a_controller_written_outside_the_package(tmp_path, monke
     cached = sorted((out / "cache").glob("dp-*.parquet"))
     assert cached
     mtimes = [p.stat().st_mtime_ns for p in cached]
-    assert main(["benchmark", "--controller", "my_ems:make", "--cycles", csv, "--soc-grid",
-                 "51", "--ratio-grid", "21", "--out", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "benchmark",
+                "--controller",
+                "my_ems:make",
+                "--cycles",
+                csv,
+                "--soc-grid",
+                "51",
+                "--ratio-grid",
+                "21",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert [p.stat().st_mtime_ns for p in cached] == mtimes
 
 
 def test_benchmark_exit_codes(tmp_path, monkeypatch):
     (tmp_path / "broken_ems.py").write_text(
-        "def make(params):\n    raise RuntimeError('no controller today')\n")
+        "def make(params):\n    raise RuntimeError('no controller today')\n"
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     csv = short_csv(tmp_path)
-    args = ["--cycles", csv, "--soc-grid", "51", "--ratio-grid", "21", "--quiet",
-            "--out", str(tmp_path / "o")]
+    args = [
+        "--cycles",
+        csv,
+        "--soc-grid",
+        "51",
+        "--ratio-grid",
+        "21",
+        "--quiet",
+        "--out",
+        str(tmp_path / "o"),
+    ]
     assert main(["benchmark", "--controller", "broken_ems:make", *args]) == 1
     table = pd.read_csv(tmp_path / "o" / "benchmark.csv")
     assert list(table["verdict"]) == ["error"] and "no controller today" in table["message"][0]
-    proc = subprocess.run([sys.executable, "-m", "psfhv_opt.cli", "benchmark", "--controller",
-                           "no_such_module_xyz:make", *args], capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "psfhv_opt.cli",
+            "benchmark",
+            "--controller",
+            "no_such_module_xyz:make",
+            *args,
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
     assert "cannot import" in proc.stderr
     assert main(["benchmark", "--controller", "builtin:nope", *args]) == 2

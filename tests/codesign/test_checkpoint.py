@@ -12,8 +12,12 @@ import pytest
 
 from psfhv_opt.cli import main
 from psfhv_opt.codesign import run_codesign
-from psfhv_opt.codesign.checkpoint import (CheckpointWarning, generations, read_checkpoint,
-                                           write_checkpoint)
+from psfhv_opt.codesign.checkpoint import (
+    CheckpointWarning,
+    generations,
+    read_checkpoint,
+    write_checkpoint,
+)
 from psfhv_opt.codesign.outer import CodesignRun, Round
 from psfhv_opt.result import Result
 
@@ -21,18 +25,56 @@ CLASSES = {"Round": Round, "CodesignRun": CodesignRun}
 
 
 def a_state(value: float) -> dict:
-    frame = pd.DataFrame({"time_s": [0.0, 1.0], "engine_on": [True, False],
-                          "mode_name": ["engine", "flywheel"], "step": np.array([0, 1])})
-    result = Result(frame, {"status": "ok", "fuel_g": value, "energy_mj": {"fuel": 1.5},
-                            "soc_initial_feasible_range": [[0.0, 1.0]], "nan": float("nan")})
-    round_ = Round(0, np.array([0.37, 0.66]), 0.1, {"UDDS": 5.1}, 5.2, {"UDDS": -1},
-                   np.array([0.36, 0.65]), value, {"UDDS": value}, "ok", "Solve_Succeeded", 12,
-                   True, 1.0, 2.0, launch_s=None, message="")
-    return {"key": ("abc", "paper", (0.37, 0.66)), "theta": np.array([0.36, 0.65]),
-            "best": (value, np.array([0.36, 0.65]), {"UDDS": value}, {"UDDS": result}),
-            "rounds": [round_], "previous_on": {"UDDS": np.array([True, False])},
-            "trust": 0.2, "schedules": {"UDDS": result}, "launch_at": None, "run": None,
-            "next_index": 1, "wall_s": 3.5}
+    frame = pd.DataFrame(
+        {
+            "time_s": [0.0, 1.0],
+            "engine_on": [True, False],
+            "mode_name": ["engine", "flywheel"],
+            "step": np.array([0, 1]),
+        }
+    )
+    result = Result(
+        frame,
+        {
+            "status": "ok",
+            "fuel_g": value,
+            "energy_mj": {"fuel": 1.5},
+            "soc_initial_feasible_range": [[0.0, 1.0]],
+            "nan": float("nan"),
+        },
+    )
+    round_ = Round(
+        0,
+        np.array([0.37, 0.66]),
+        0.1,
+        {"UDDS": 5.1},
+        5.2,
+        {"UDDS": -1},
+        np.array([0.36, 0.65]),
+        value,
+        {"UDDS": value},
+        "ok",
+        "Solve_Succeeded",
+        12,
+        True,
+        1.0,
+        2.0,
+        launch_s=None,
+        message="",
+    )
+    return {
+        "key": ("abc", "paper", (0.37, 0.66)),
+        "theta": np.array([0.36, 0.65]),
+        "best": (value, np.array([0.36, 0.65]), {"UDDS": value}, {"UDDS": result}),
+        "rounds": [round_],
+        "previous_on": {"UDDS": np.array([True, False])},
+        "trust": 0.2,
+        "schedules": {"UDDS": result},
+        "launch_at": None,
+        "run": None,
+        "next_index": 1,
+        "wall_s": 3.5,
+    }
 
 
 def test_a_state_reads_back_as_written(tmp_path):
@@ -59,8 +101,11 @@ def test_two_generations_are_kept(tmp_path):
         write_checkpoint(stem, a_state(value), CLASSES)
     assert [n for n, _ in generations(stem)] == [3, 2]
     assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "paper.checkpoint.r0002.json", "paper.checkpoint.r0002.npz",
-        "paper.checkpoint.r0003.json", "paper.checkpoint.r0003.npz"]
+        "paper.checkpoint.r0002.json",
+        "paper.checkpoint.r0002.npz",
+        "paper.checkpoint.r0003.json",
+        "paper.checkpoint.r0003.npz",
+    ]
 
 
 class _Payload:
@@ -73,8 +118,9 @@ class _Payload:
         return (open, (str(self.marker), "w"))
 
 
-@pytest.mark.parametrize("damage", ["truncated", "empty", "foreign", "pickle", "npz changed",
-                                    "npz missing"])
+@pytest.mark.parametrize(
+    "damage", ["truncated", "empty", "foreign", "pickle", "npz changed", "npz missing"]
+)
 def test_a_bad_checkpoint_is_one_warning_and_the_one_before_is_used(tmp_path, damage):
     stem = tmp_path / "paper.checkpoint"
     write_checkpoint(stem, a_state(1.0), CLASSES)
@@ -131,13 +177,15 @@ def small_config_file(tmp_path, extra=""):
     path = tmp_path / "small.toml"
     path.write_text(
         '[codesign]\nname = "small"\ncycles = [{name = "UDDS", weight = 1.0, head_s = 60}]\n'
-        '[bounds]\nk1 = [0.31, 0.43]\n[constraints]\nlaunch_0_100 = false\n'
-        '[outer]\nmax_rounds = 1\n[dp]\nsoc_grid = 51\n' + extra)
+        "[bounds]\nk1 = [0.31, 0.43]\n[constraints]\nlaunch_0_100 = false\n"
+        "[outer]\nmax_rounds = 1\n[dp]\nsoc_grid = 51\n" + extra
+    )
     return path
 
 
-def test_a_checkpoint_path_that_is_a_directory_is_refused_before_any_round(tmp_path, capsys,
-                                                                           monkeypatch):
+def test_a_checkpoint_path_that_is_a_directory_is_refused_before_any_round(
+    tmp_path, capsys, monkeypatch
+):
     import psfhv_opt.codesign.outer as outer
 
     def refuse(*args, **kwargs):
@@ -147,8 +195,12 @@ def test_a_checkpoint_path_that_is_a_directory_is_refused_before_any_round(tmp_p
     monkeypatch.setattr(outer, "launch_reference", refuse)
     out = tmp_path / "out"
     (out / "starts" / "base.checkpoint.r0001.json").mkdir(parents=True)
-    assert main(["codesign", "--config", str(small_config_file(tmp_path)), "--out", str(out),
-                 "--quiet"]) == 2
+    assert (
+        main(
+            ["codesign", "--config", str(small_config_file(tmp_path)), "--out", str(out), "--quiet"]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "is a directory" in err, err
     assert not list(out.rglob("*.tmp"))
@@ -160,11 +212,15 @@ def test_a_cycle_path_is_relative_to_the_config_file(tmp_path, capsys, monkeypat
 
     folder = tmp_path / "study"
     folder.mkdir()
-    (folder / "trip.csv").write_text("time_s,speed_kmh\n" + "".join(
-        f"{t},{min(t, 10) * 3}\n" for t in range(40)))
+    (folder / "trip.csv").write_text(
+        "time_s,speed_kmh\n" + "".join(f"{t},{min(t, 10) * 3}\n" for t in range(40))
+    )
     path = small_config_file(folder).rename(folder / "c.toml")
-    path.write_text(path.read_text().replace('name = "UDDS", weight = 1.0, head_s = 60',
-                                             'name = "trip.csv", weight = 1.0'))
+    path.write_text(
+        path.read_text().replace(
+            'name = "UDDS", weight = 1.0, head_s = 60', 'name = "trip.csv", weight = 1.0'
+        )
+    )
     monkeypatch.chdir(tmp_path)
     config = load_config(path)
     assert config.cycles[0].load().n_steps == 39
@@ -174,11 +230,14 @@ def test_a_cycle_path_is_relative_to_the_config_file(tmp_path, capsys, monkeypat
     assert "codesign.cycles[0].name = 'missing.csv'" in err and len(err.splitlines()) == 1
 
 
-@pytest.mark.parametrize("bounds, needle", [
-    ('["a", 2.5]', "bounds.k1 = ['a', 2.5]: must be [low, high], two numbers"),
-    ("[0.3, true]", "bounds.k1 = [0.3, True]"),
-    ("0.35", "bounds.k1 = 0.35"),
-])
+@pytest.mark.parametrize(
+    "bounds, needle",
+    [
+        ('["a", 2.5]', "bounds.k1 = ['a', 2.5]: must be [low, high], two numbers"),
+        ("[0.3, true]", "bounds.k1 = [0.3, True]"),
+        ("0.35", "bounds.k1 = 0.35"),
+    ],
+)
 def test_bad_bounds_name_the_key_and_file(tmp_path, capsys, bounds, needle):
     """Defect 9."""
     path = small_config_file(tmp_path)
@@ -191,11 +250,16 @@ def test_bad_bounds_name_the_key_and_file(tmp_path, capsys, bounds, needle):
 def test_an_infeasible_codesign_exits_1_not_2(tmp_path, capsys):
     """Defect 6: a co-design that runs and finds no design is a result (exit 1), not bad
     input (2)."""
-    (tmp_path / "absurd.csv").write_text("time_s,speed_mps\n" + "".join(
-        f"{t},{v}\n" for t, v in enumerate([0, 0, 8, 16, 24, 32, 32, 32])))
+    (tmp_path / "absurd.csv").write_text(
+        "time_s,speed_mps\n"
+        + "".join(f"{t},{v}\n" for t, v in enumerate([0, 0, 8, 16, 24, 32, 32, 32]))
+    )
     path = small_config_file(tmp_path)
-    path.write_text(path.read_text().replace('name = "UDDS", weight = 1.0, head_s = 60',
-                                             'name = "absurd.csv", weight = 1.0'))
+    path.write_text(
+        path.read_text().replace(
+            'name = "UDDS", weight = 1.0, head_s = 60', 'name = "absurd.csv", weight = 1.0'
+        )
+    )
     assert main(["codesign", "--config", str(path), "--quiet", "--no-verify"]) == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "not ok: start 'base' failed (dp_failed)" in err, err

@@ -39,8 +39,17 @@ def test_codesign_json_and_design_file(codesign_out, capsys):
     code = main(["codesign", "--config", str(config), "--json", "--out", str(out / "run")])
     payload = json.loads(capsys.readouterr().out)
     assert code == 0
-    for key in ("design", "fuel_l_per_100km", "combined_l_per_100km", "constraint_margins",
-                "rounds", "iterations", "wall_s", "starts", "verification"):
+    for key in (
+        "design",
+        "fuel_l_per_100km",
+        "combined_l_per_100km",
+        "constraint_margins",
+        "rounds",
+        "iterations",
+        "wall_s",
+        "starts",
+        "verification",
+    ):
         assert key in payload, key
     assert set(payload["design"]) == {"k1", "k_fd"}
     # The written design reads back through --design.
@@ -50,8 +59,16 @@ def test_codesign_json_and_design_file(codesign_out, capsys):
     assert info["design"]["k1"] == pytest.approx(payload["design"]["k1"])
     assert info["design"]["k_fd"] == pytest.approx(payload["design"]["k_fd"])
     # psfhv-opt performance confirms the constraints at the written design.
-    code = main(["performance", "--design", str(out / "run" / "codesign_design.toml"),
-                 "--json", "--dt", "0.02"])
+    code = main(
+        [
+            "performance",
+            "--design",
+            str(out / "run" / "codesign_design.toml"),
+            "--json",
+            "--dt",
+            "0.02",
+        ]
+    )
     perf = json.loads(capsys.readouterr().out)
     assert code == 0
     assert perf["top_speed_kmh"] >= 200.0
@@ -69,14 +86,21 @@ def test_codesign_bad_config_is_one_line(tmp_path, capsys):
 def test_sensitivity_json(tmp_path, udds, capsys):
     path = tmp_path / "udds120.csv"
     short = udds.head(120)
-    path.write_text("time_s,speed_mps\n" + "\n".join(
-        f"{t},{v}" for t, v in zip(short.time_s, short.speed_mps)))
+    path.write_text(
+        "time_s,speed_mps\n" + "\n".join(f"{t},{v}" for t, v in zip(short.time_s, short.speed_mps))
+    )
     code = main(["sensitivity", "--cycle", str(path), "--soc-grid", "101", "--json"])
     payload = json.loads(capsys.readouterr().out)
     assert code == 0 and payload["status"] == "ok"
     rows = payload["rows"]
-    assert {r["parameter"] for r in rows} == {"k1", "k2", "k3", "k_fd", "k_fw",
-                                               "flywheel.inertia_kg_m2"}
+    assert {r["parameter"] for r in rows} == {
+        "k1",
+        "k2",
+        "k3",
+        "k_fd",
+        "k_fw",
+        "flywheel.inertia_kg_m2",
+    }
     for r in rows:
         assert set(r) >= {"dfuel_g_per_unit", "dfuel_l_per_100km_per_unit", "elasticity"}
     assert main(["sensitivity", "--nonsense"]) == 2  # a parse error: one line, exit 2

@@ -38,29 +38,36 @@ def _config(**changes):
 
 
 def test_defaults_and_dropped_constraints():
-    config = config_from_dict(_config(constraints={"top_speed_kmh": False,
-                                                   "launch_0_100": 9.5}))
+    config = config_from_dict(_config(constraints={"top_speed_kmh": False, "launch_0_100": 9.5}))
     assert [c.name for c in config.cycles] == ["UDDS", "HWFET"]
     assert config.constraints.top_speed_kmh is None
     assert config.constraints.launch_0_100 == 9.5
     assert config.dp["soc_grid"] == 601 and config.verify_dp["soc_grid"] == 2401
 
 
-@pytest.mark.parametrize("data, match", [
-    (_config(extra={}), "unknown key"),
-    ({"bounds": {"k1": [0.3, 0.4]}}, r"\[codesign\]"),
-    (_config(bounds={"k9": [0.3, 0.4]}), "unknown key"),
-    (_config(bounds={"k1": [0.4]}), r"\[low, high\]"),
-    (_config(bounds={"k1": [0.4, 0.3]}), "low < high"),
-    (_config(constraints={"top_speed_kmh": -5}), "top_speed_kmh"),
-    (_config(outer={"max_rounds": 0}), "max_rounds"),
-    (_config(dp={"soc_grid": 1}), "soc_grid"),
-    (_config(starts=[{"name": "x", "k1": 0.5}]), "outside its bounds"),
-    # 60 % at 15 km/h: the powertrain could (67.8 %), the tyres cannot (53.1 %)
-    (_config(constraints={"gradeability_pct": 60.0}), "above the tyre adhesion limit"),
-    ({"codesign": {"cycles": [{"name": "UDDS", "weight": -1}]}, "bounds": {"k1": [0.3, 0.4]}},
-     "weight"),
-])
+@pytest.mark.parametrize(
+    "data, match",
+    [
+        (_config(extra={}), "unknown key"),
+        ({"bounds": {"k1": [0.3, 0.4]}}, r"\[codesign\]"),
+        (_config(bounds={"k9": [0.3, 0.4]}), "unknown key"),
+        (_config(bounds={"k1": [0.4]}), r"\[low, high\]"),
+        (_config(bounds={"k1": [0.4, 0.3]}), "low < high"),
+        (_config(constraints={"top_speed_kmh": -5}), "top_speed_kmh"),
+        (_config(outer={"max_rounds": 0}), "max_rounds"),
+        (_config(dp={"soc_grid": 1}), "soc_grid"),
+        (_config(starts=[{"name": "x", "k1": 0.5}]), "outside its bounds"),
+        # 60 % at 15 km/h: the powertrain could (67.8 %), the tyres cannot (53.1 %)
+        (_config(constraints={"gradeability_pct": 60.0}), "above the tyre adhesion limit"),
+        (
+            {
+                "codesign": {"cycles": [{"name": "UDDS", "weight": -1}]},
+                "bounds": {"k1": [0.3, 0.4]},
+            },
+            "weight",
+        ),
+    ],
+)
 def test_bad_configs_raise_one_line_errors(data, match):
     with pytest.raises(ValueError, match=match):
         config_from_dict(data)

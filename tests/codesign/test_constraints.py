@@ -6,8 +6,12 @@ import numpy as np
 import pytest
 
 from psfhv_opt import performance
-from psfhv_opt.codesign.constraints import (SteadyPoint, lever_rows, steady_point_function,
-                                            steady_point_guess)
+from psfhv_opt.codesign.constraints import (
+    SteadyPoint,
+    lever_rows,
+    steady_point_function,
+    steady_point_guess,
+)
 from psfhv_opt.codesign.space import DESIGN_FIELDS, design_values
 
 
@@ -19,8 +23,10 @@ def test_lever_rows_are_the_screen(params):
     assert values["lever_order"] == pytest.approx(d.k2 - d.k1)
     # Only rows that a free ratio moves: with k2 and k3 fixed, N_en is a number (the
     # paper's sits on n_min, below the rows' margin, and a fixed row could not be met).
-    assert [name for name, _, _ in lever_rows(params, ("k1", "k_fd"))] == ["lever_n_fn",
-                                                                          "lever_order"]
+    assert [name for name, _, _ in lever_rows(params, ("k1", "k_fd"))] == [
+        "lever_n_fn",
+        "lever_order",
+    ]
     assert lever_rows(params, ("k_fd", "k_fw")) == []
 
 
@@ -47,8 +53,12 @@ def test_symbolicsteady_rows_equal_the_numeric_ones(params):
     from psfhv_opt.codesign import constraints
 
     # the numeric rows of the guess, through the same body
-    numeric = np.array([float(np.ravel(r)[0]) for r in constraints.steady_rows(
-        params, point, np.array([ratio]), 1.0, 0.5, NUMPY)])
+    numeric = np.array(
+        [
+            float(np.ravel(r)[0])
+            for r in constraints.steady_rows(params, point, np.array([ratio]), 1.0, 0.5, NUMPY)
+        ]
+    )
     np.testing.assert_allclose(symbolic, numeric, rtol=1e-12)
     # and their gradient in the design exists (k_fd moves the demand at carrier 3)
     theta = ca.SX.sym("t", len(DESIGN_FIELDS))

@@ -19,9 +19,14 @@ def test_minimum_time_launch_is_no_slower_than_the_rule_based_run(params):
     assert sum(result["phases_s"].values()) == pytest.approx(result["t_s"], rel=1e-9)
 
 
-@pytest.mark.parametrize("kwargs, match", [({"soc_initial": 1.5}, "soc_initial"),
-                                            ({"time_max_s": -1.0}, "time_max_s"),
-                                            ({"intervals_per_s": 0.0}, "intervals_per_s")])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"soc_initial": 1.5}, "soc_initial"),
+        ({"time_max_s": -1.0}, "time_max_s"),
+        ({"intervals_per_s": 0.0}, "intervals_per_s"),
+    ],
+)
 def test_bad_launch_settings_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):
         LaunchConstraint(**kwargs)

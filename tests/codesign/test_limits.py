@@ -4,8 +4,14 @@ import math
 
 import pytest
 
-from psfhv_opt.codesign.limits import (BOX, PHYSICAL, MeshRules, PlanetaryRules, classify_active,
-                                       physical_bounds)
+from psfhv_opt.codesign.limits import (
+    BOX,
+    PHYSICAL,
+    MeshRules,
+    PlanetaryRules,
+    classify_active,
+    physical_bounds,
+)
 
 
 def test_planetary_ratio_range_follows_the_tooth_limits():
@@ -37,8 +43,10 @@ def test_infeasible_sets_say_why():
 
 
 def test_mesh_and_physical_bounds():
-    assert MeshRules(pinion_teeth_min=14, wheel_teeth_max=100).ratio_range() == \
-        (1.0, round(100 / 14, 12))
+    assert MeshRules(pinion_teeth_min=14, wheel_teeth_max=100).ratio_range() == (
+        1.0,
+        round(100 / 14, 12),
+    )
     bounds = physical_bounds()
     assert set(bounds) == {"k1", "k2", "k3", "k_fd", "k_fw"}
     assert bounds["k_fd"] == bounds["k_fw"] == MeshRules().ratio_range()
@@ -46,11 +54,13 @@ def test_mesh_and_physical_bounds():
 
 
 def test_active_constraints_are_named_and_classed():
-    rows = classify_active({
-        "k_fw <= 7.14 (one mesh stage)": (7.142857, 7.142857, PHYSICAL, "largest wheel"),
-        "k1 >= 0.31 (box)": (0.31, 0.31, BOX, "the study's box"),
-        "top speed >= 200 km/h": (233.0, 200.0, PHYSICAL, "floor"),
-    })
+    rows = classify_active(
+        {
+            "k_fw <= 7.14 (one mesh stage)": (7.142857, 7.142857, PHYSICAL, "largest wheel"),
+            "k1 >= 0.31 (box)": (0.31, 0.31, BOX, "the study's box"),
+            "top speed >= 200 km/h": (233.0, 200.0, PHYSICAL, "floor"),
+        }
+    )
     assert [r["constraint"] for r in rows] == ["k_fw <= 7.14 (one mesh stage)", "k1 >= 0.31 (box)"]
     assert [r["class"] for r in rows] == [PHYSICAL, BOX]
     assert not math.isnan(rows[0]["value"])

@@ -36,14 +36,16 @@ def test_rounds_lower_the_fuel_and_are_reported(small_config, small_run):
 def test_unknown_start_and_no_good_run_raise(small_config):
     with pytest.raises(ValueError, match="start"):
         run_starts(small_config, ["nowhere"])
-    failed = CodesignRun("x", np.ones(6), np.ones(6), np.nan, {}, [], "dp_failed", 0.0, None,
-                         status="failed")
+    failed = CodesignRun(
+        "x", np.ones(6), np.ones(6), np.nan, {}, [], "dp_failed", 0.0, None, status="failed"
+    )
     with pytest.raises(ValueError, match="no co-design run ended ok"):
         best_run([failed])
 
 
-def test_an_interrupted_run_resumes_after_its_last_round(small_config, small_run, tmp_path,
-                                                         monkeypatch):
+def test_an_interrupted_run_resumes_after_its_last_round(
+    small_config, small_run, tmp_path, monkeypatch
+):
     """A checkpoint is written after every round: interrupted in round 2, the run started
     again does not repeat round 1 and ends where an uninterrupted run ends; a finished run
     is read back without any solve."""
@@ -70,8 +72,7 @@ def test_an_interrupted_run_resumes_after_its_last_round(small_config, small_run
     resumed = run_codesign(small_config, start, "paper", checkpoint=path)
     assert len(resumed.rounds) == len(small_run.rounds)
     np.testing.assert_allclose(resumed.rounds[0].theta, small_run.rounds[0].theta)
-    assert resumed.combined_l_per_100km == pytest.approx(small_run.combined_l_per_100km,
-                                                         rel=1e-6)
+    assert resumed.combined_l_per_100km == pytest.approx(small_run.combined_l_per_100km, rel=1e-6)
 
     def fail(*args, **kwargs):
         raise AssertionError("a finished checkpoint must not solve again")

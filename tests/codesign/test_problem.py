@@ -14,8 +14,12 @@ from psfhv_opt.strategies import nlp, run_strategy
 
 @pytest.fixture(scope="module")
 def space(params, bounds):
-    return DesignSpace(params, DESIGN_FIELDS, [bounds[f][0] for f in DESIGN_FIELDS],
-                       [bounds[f][1] for f in DESIGN_FIELDS])
+    return DesignSpace(
+        params,
+        DESIGN_FIELDS,
+        [bounds[f][0] for f in DESIGN_FIELDS],
+        [bounds[f][1] for f in DESIGN_FIELDS],
+    )
 
 
 @pytest.fixture(scope="module")
@@ -39,15 +43,17 @@ def test_fixed_design_is_the_nlp_strategy(params, space, short_terms, schedules,
     plain = nlp.solve(params, term.cycle, 0.6, schedule=schedules[term.name])
     assert fixed.status == "ok" and plain.ok
     # The same transcription with the design as held variables: the same optimum.
-    assert fixed.results[term.name].summary["fuel_g"] == pytest.approx(plain.summary["fuel_g"],
-                                                                       rel=1e-6)
+    assert fixed.results[term.name].summary["fuel_g"] == pytest.approx(
+        plain.summary["fuel_g"], rel=1e-6
+    )
     # The objective is the re-simulated fuel [L/100 km] (Euler = simulate's step).
     assert fixed.objective_l_per_100km == pytest.approx(fixed.combined_l_per_100km, rel=1e-9)
 
 
 @pytest.mark.parametrize("name", ["k1", "k_fd"])
-def test_envelope_derivative_matches_central_differences(space, short_terms, schedules, models,
-                                                         name):
+def test_envelope_derivative_matches_central_differences(
+    space, short_terms, schedules, models, name
+):
     term = short_terms[0]
     base = _fixed(space, [term], schedules, space.reference, models)
     i = space.fields.index(name)
@@ -66,19 +72,23 @@ def launch_at_paper(params):
     return launch_time(params, LaunchConstraint(intervals_per_s=4.0), DESIGN_FIELDS)
 
 
-def test_free_round_improves_within_its_trust_region_and_constraints(params, space, short_terms,
-                                                                      schedules, models,
-                                                                      launch_at_paper):
+def test_free_round_improves_within_its_trust_region_and_constraints(
+    params, space, short_terms, schedules, models, launch_at_paper
+):
     # The launch row linearised at the start, with a reference 0.05 s faster than the start
     # design: the row must pull the design to a faster launch.
     at = launch_at_paper
     reference = at["t_s"] - 0.05
     linear = LaunchLinear(at["t_s"], at["gradient_s"], space.reference, reference)
-    settings = RoundSettings(trust_region=0.05, steady_points=(
-        SteadyPoint("top_speed", 200.0, 0.0), SteadyPoint("gradeability", 15.0, 40.0)),
-        launch=linear)
-    free = CodesignProblem(space, short_terms, schedules, space.reference, settings,
-                           models).solve()
+    settings = RoundSettings(
+        trust_region=0.05,
+        steady_points=(
+            SteadyPoint("top_speed", 200.0, 0.0),
+            SteadyPoint("gradeability", 15.0, 40.0),
+        ),
+        launch=linear,
+    )
+    free = CodesignProblem(space, short_terms, schedules, space.reference, settings, models).solve()
     fixed = _fixed(space, short_terms, schedules, space.reference, models)
     assert free.status == "ok", free.message
     assert free.combined_l_per_100km < fixed.combined_l_per_100km
@@ -90,8 +100,9 @@ def test_free_round_improves_within_its_trust_region_and_constraints(params, spa
     assert free.launch["t_0_100_linear_s"] <= reference + 1e-6
     # The OCP at the new design passes; the linearisation's error over a 5 % step is
     # below 0.1 s (0.07 s here; the outer loop rejects a round whose OCP check fails).
-    check = launch_time(space.params(free.theta), LaunchConstraint(intervals_per_s=4.0),
-                        DESIGN_FIELDS)
+    check = launch_time(
+        space.params(free.theta), LaunchConstraint(intervals_per_s=4.0), DESIGN_FIELDS
+    )
     assert check["t_s"] <= reference
     assert check["t_s"] == pytest.approx(free.launch["t_0_100_linear_s"], abs=0.1)
     for result in free.results.values():  # the schedule is kept and replays at the new design
@@ -103,10 +114,12 @@ def test_launch_as_a_phase_of_the_nlp(params, space, short_terms, schedules, mod
     # NLP; its time row binds the design like the linearised row does.
     spec = LaunchConstraint(intervals_per_s=4.0)
     reference = launch_time(params, spec)["t_s"] - 0.05
-    settings = RoundSettings(trust_region=0.05, launch=LaunchConstraint(
-        intervals_per_s=4.0, time_max_s=reference))
-    free = CodesignProblem(space, short_terms[:1], schedules, space.reference, settings,
-                           models).solve()
+    settings = RoundSettings(
+        trust_region=0.05, launch=LaunchConstraint(intervals_per_s=4.0, time_max_s=reference)
+    )
+    free = CodesignProblem(
+        space, short_terms[:1], schedules, space.reference, settings, models
+    ).solve()
     assert free.status == "ok", free.message
     assert free.launch["t_0_100_s"] <= reference + 1e-6
     # The launch the NLP found is one the OCP at that design confirms (it can only be

@@ -11,8 +11,15 @@ from psfhv_opt.design_file import load_design
 
 
 def test_json_safe_turns_numpy_and_non_finite_values_into_json():
-    value = report.json_safe({"a": np.float64(1.5), "b": np.int64(3), "c": [np.nan, math.inf],
-                              "d": np.array([1.0, 2.0]), "e": np.bool_(True)})
+    value = report.json_safe(
+        {
+            "a": np.float64(1.5),
+            "b": np.int64(3),
+            "c": [np.nan, math.inf],
+            "d": np.array([1.0, 2.0]),
+            "e": np.bool_(True),
+        }
+    )
     assert value == {"a": 1.5, "b": 3, "c": [None, None], "d": [1.0, 2.0], "e": True}
     json.dumps(value, allow_nan=False)
 
@@ -21,8 +28,17 @@ def test_write_run_design_file_reads_back(tmp_path, small_config):
     from psfhv_opt.codesign.outer import CodesignRun
 
     theta = np.array([0.33, 0.68, 0.34, 2.5, 6.8, 0.05])
-    run = CodesignRun("paper", small_config.space.reference, theta, 5.0, {"UDDS": 6.0}, [],
-                      "fuel_settled", 1.0, 8.6)
+    run = CodesignRun(
+        "paper",
+        small_config.space.reference,
+        theta,
+        5.0,
+        {"UDDS": 6.0},
+        [],
+        "fuel_settled",
+        1.0,
+        8.6,
+    )
     summary = report.write_run(small_config, run, tmp_path, extra={"note": np.float32(2.0)})
     back = load_design(tmp_path / "codesign_design.toml")
     assert back == small_config.space.params(theta)
@@ -33,8 +49,13 @@ def test_write_run_design_file_reads_back(tmp_path, small_config):
 
 
 def test_tornado_and_convergence_figures(tmp_path, small_config):
-    table = pd.DataFrame({"cycle": ["UDDS"] * 2 + ["combined"] * 2,
-                          "parameter": ["k1", "k_fd"] * 2, "elasticity": [0.3, -0.2, 0.25, -0.3]})
+    table = pd.DataFrame(
+        {
+            "cycle": ["UDDS"] * 2 + ["combined"] * 2,
+            "parameter": ["k1", "k_fd"] * 2,
+            "elasticity": [0.3, -0.2, 0.25, -0.3],
+        }
+    )
     path = report.plot_tornado(table, tmp_path / "t.png")
     assert path.stat().st_size > 1000
     path = report.plot_convergence(small_config, [], tmp_path / "c.png")

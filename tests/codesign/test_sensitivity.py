@@ -20,8 +20,10 @@ def test_table_units_and_combined_row(sens, short_terms):
     # g per unit and L/100 km per unit are the same derivative in two units.
     ratio = one["fuel_g"] / one["fuel_l_per_100km"]
     np.testing.assert_allclose(one["dfuel_g_per_unit"], one["dfuel_l_per_100km_per_unit"] * ratio)
-    np.testing.assert_allclose(one["elasticity"], one["dfuel_l_per_100km_per_unit"]
-                               * one["value"] / one["fuel_l_per_100km"])
+    np.testing.assert_allclose(
+        one["elasticity"],
+        one["dfuel_l_per_100km_per_unit"] * one["value"] / one["fuel_l_per_100km"],
+    )
     weights = {t.name: t.weight for t in short_terms}
     combined = table[table["cycle"] == "combined"].set_index("parameter")
     per = {c: table[table["cycle"] == c].set_index("parameter") for c in weights}

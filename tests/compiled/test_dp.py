@@ -18,8 +18,11 @@ from psfhv_opt.strategies.dp import jax_backend, stages  # noqa: E402
 
 FEASIBLE = 1e20  # values above this are BIG arithmetic, not fuel (the recursion's BIG is 1e30)
 FLOAT32_REL = 2e-3  # the float32 tie (docs/benchmarks.md)
-CASES = [("linear", "uniform", "float64"), ("boundary", "speed", "float64"),
-         ("boundary", "speed", "float32")]
+CASES = [
+    ("linear", "uniform", "float64"),
+    ("boundary", "speed", "float64"),
+    ("boundary", "speed", "float32"),
+]
 
 
 @pytest.fixture(scope="module")
@@ -28,8 +31,16 @@ def cycle(udds):
 
 
 def _problem(params, cycle, cost_to_go, spacing, dtype):
-    return dp.build_problem(params, cycle, 0.6, soc_grid=61, ratio_grid=21, dtype=dtype,
-                            cost_to_go=cost_to_go, soc_spacing=spacing)
+    return dp.build_problem(
+        params,
+        cycle,
+        0.6,
+        soc_grid=61,
+        ratio_grid=21,
+        dtype=dtype,
+        cost_to_go=cost_to_go,
+        soc_spacing=spacing,
+    )
 
 
 @pytest.fixture(scope="module", params=CASES, ids=["-".join(case) for case in CASES])
@@ -42,8 +53,9 @@ def solved(request, params, cycle):
 
 def _fuel(params, cycle, decisions):
     engine_on, n_ratio, regen, soc = decisions
-    result = simulate(params, cycle, 0.6, engine_on, np.nan_to_num(n_ratio, nan=1.0), regen,
-                      soc_trajectory=soc)
+    result = simulate(
+        params, cycle, 0.6, engine_on, np.nan_to_num(n_ratio, nan=1.0), regen, soc_trajectory=soc
+    )
     return result.summary["fuel_g"]
 
 
@@ -84,8 +96,9 @@ def test_decisions_and_fuel_equal_the_numpy_policy(solved, params, cycle):
     want = dp.forward(problem, ref, 0.6)
     have = cdp.forward(problem, cycle, values, 0.6)
     if problem.dtype == np.float32:
-        assert _fuel(params, cycle, have) == pytest.approx(_fuel(params, cycle, want),
-                                                           rel=FLOAT32_REL)
+        assert _fuel(params, cycle, have) == pytest.approx(
+            _fuel(params, cycle, want), rel=FLOAT32_REL
+        )
         return
     # The first decision that differs must be one where the numpy policy's two best
     # candidates tie (within 1e-5 g: with nodes in flywheel speed the numpy policy carries
@@ -93,13 +106,17 @@ def test_decisions_and_fuel_equal_the_numpy_policy(solved, params, cycle):
     # choice gives the same cost, and rounding picks one. After it the two trajectories
     # are at different states (UDDS's end: many candidates of zero fuel and zero cost-to-go
     # inside the window), so only the fuel is compared.
-    differ = np.flatnonzero((want[0] != have[0]) | (want[2] != have[2])
-                            | (np.nan_to_num(want[1]) != np.nan_to_num(have[1])))
+    differ = np.flatnonzero(
+        (want[0] != have[0])
+        | (want[2] != have[2])
+        | (np.nan_to_num(want[1]) != np.nan_to_num(have[1]))
+    )
     for k in differ[:1]:
-        np.testing.assert_allclose(have[3][:k + 1], want[3][:k + 1], rtol=1e-12, atol=0.0)
+        np.testing.assert_allclose(have[3][: k + 1], want[3][: k + 1], rtol=1e-12, atol=0.0)
         fuel, x_next = stages.candidates(problem, k, problem.to_state(want[3][k]))
-        to_go = (problem.terminal_cost_g(x_next) if k == problem.n_steps - 1
-                 else ref[k + 1].at(x_next))
+        to_go = (
+            problem.terminal_cost_g(x_next) if k == problem.n_steps - 1 else ref[k + 1].at(x_next)
+        )
         cost = np.sort(fuel + to_go)
         assert cost[1] - cost[0] <= 1e-5 * max(cost[0], 1.0), k
     assert _fuel(params, cycle, have) == pytest.approx(_fuel(params, cycle, want), rel=1e-8)
@@ -108,14 +125,17 @@ def test_decisions_and_fuel_equal_the_numpy_policy(solved, params, cycle):
 def test_one_program_for_many_designs(params, cycle):
     """vmap over designs gives each design's own recursion (float64, to rounding)."""
     problem = _problem(params, cycle, *CASES[0])
-    variants = [params, params.with_design(k1=0.35, k_fd=2.4),
-                params.with_design(k3=0.34, k_fw=6.2)]
+    variants = [
+        params,
+        params.with_design(k1=0.35, k_fd=2.4),
+        params.with_design(k3=0.34, k_fw=6.2),
+    ]
     designs = np.stack([model.design_vector(p) for p in variants])
     batch, _ = cdp.backward_designs(problem, cycle, designs)
     for variant, got in zip(variants, batch):
         ref = dp.backward(_problem(variant, cycle, *CASES[0]), workers=1)
         for k in (0, 150, 399):
-            a, b = ref[k].values, got[k, :ref[k].values.size]
+            a, b = ref[k].values, got[k, : ref[k].values.size]
             m = a < FEASIBLE
             np.testing.assert_array_equal(m, b < FEASIBLE)
             np.testing.assert_allclose(b[m], a[m], rtol=1e-9)
@@ -132,7 +152,7 @@ def test_one_program_for_cycles_of_other_lengths(params, cycle):
     assert cdp._backward_jit._cache_size() == programs
     ref = dp.recursion.backward_states(_problem(params, short, *CASES[1]), workers=1)
     for k in (0, 100, 299):
-        np.testing.assert_allclose(values[k, :ref[k].values.size], ref[k].values, rtol=1e-9)
+        np.testing.assert_allclose(values[k, : ref[k].values.size], ref[k].values, rtol=1e-9)
 
 
 def test_an_edge_of_the_feasible_set_falls_back_to_numpy(params):
@@ -143,8 +163,14 @@ def test_an_edge_of_the_feasible_set_falls_back_to_numpy(params):
     import psfhv_opt
 
     cycle = psfhv_opt.load_cycle("US06").head(141)
-    options = dict(soc_grid=16, ratio_grid=41, dtype="float64", endgame_steps=0,
-                   fine_at_rest=False, soc_spacing="uniform")
+    options = dict(
+        soc_grid=16,
+        ratio_grid=41,
+        dtype="float64",
+        endgame_steps=0,
+        fine_at_rest=False,
+        soc_spacing="uniform",
+    )
     problem = dp.build_problem(params, cycle, 0.6, **options)
     _, edges = cdp.backward(problem, cycle)
     assert edges[-1]
@@ -165,8 +191,7 @@ def test_solve_with_the_jax_backend(params, cycle):
     assert g["dp_backend"] == "jax" and w["dp_backend"] == "numpy"
     assert got["status"] == want["status"] == "ok"
     assert got["fuel_g"] == pytest.approx(want["fuel_g"], rel=1e-9)
-    assert g["dp_value_function_fuel_g"] == pytest.approx(w["dp_value_function_fuel_g"],
-                                                          rel=1e-9)
+    assert g["dp_value_function_fuel_g"] == pytest.approx(w["dp_value_function_fuel_g"], rel=1e-9)
 
 
 @pytest.mark.parametrize("dtype", ["float64"])
@@ -191,11 +216,17 @@ def test_boundary_recursion_on_compiled_stages_equals_the_numpy_one(params, cycl
 def test_unsupported_inputs_say_why(params, cycle, tmp_path):
     problem = _problem(params.with_design(k1=0.35), cycle, *CASES[2])
     table = tmp_path / "map.csv"
-    table.write_text("speed_rpm,torque_nm,fuel_g_s\n1000,0,0.1\n1000,100,1\n3000,0,0.3\n"
-                     "3000,100,3\n")
+    table.write_text(
+        "speed_rpm,torque_nm,fuel_g_s\n1000,0,0.1\n1000,100,1\n3000,0,0.3\n3000,100,3\n"
+    )
     import dataclasses
-    mapped = dataclasses.replace(problem, params=dataclasses.replace(
-        params, engine=dataclasses.replace(params.engine, fuel_map_csv=str(table))))
+
+    mapped = dataclasses.replace(
+        problem,
+        params=dataclasses.replace(
+            params, engine=dataclasses.replace(params.engine, fuel_map_csv=str(table))
+        ),
+    )
     with pytest.raises(ValueError, match="fuel_map_csv"):
         cdp.layout(mapped)
 
@@ -224,7 +255,12 @@ def test_a_program_compiled_once_is_kept_on_disk(tmp_path):
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
     files = []
     for _ in range(2):
-        subprocess.run([sys.executable, "-c", _PROGRAM_SCRIPT], env=env, check=True,
-                       capture_output=True, text=True)
+        subprocess.run(
+            [sys.executable, "-c", _PROGRAM_SCRIPT],
+            env=env,
+            check=True,
+            capture_output=True,
+            text=True,
+        )
         files.append(sorted(p.name for p in tmp_path.rglob("*") if p.is_file()))
     assert files[0] and files[1] == files[0]

@@ -43,8 +43,11 @@ def _same_passes(params, cycle, soc0, factors, grid):
             assert got.choice[k] >= 0 and want.choice[k] >= 0, k
             assert abs(cost[got.choice[k]] - cost[want.choice[k]]) <= 1e-9, k
         np.testing.assert_allclose(got.soc, want.soc, rtol=0.0, atol=1e-12)
-        assert (got.stopped_at, got.soc_bound, got.reason) == (want.stopped_at,
-                                                                want.soc_bound, want.reason)
+        assert (got.stopped_at, got.soc_bound, got.reason) == (
+            want.stopped_at,
+            want.soc_bound,
+            want.reason,
+        )
     return batch
 
 
@@ -63,9 +66,17 @@ def test_batched_passes_are_the_exact_method(params, cycle):
 
 def test_batched_search_lands_within_the_tolerance(params, udds):
     grid = ecms.ratio_grid(params, ecms.DEFAULT_RATIO_POINTS)
-    found = cecms.find_factor_batched(params, udds, 0.605, 0.605, grid,
-                                      bracket=ecms.DEFAULT_BRACKET, tol=1e-3, limits=S_LIMITS,
-                                      resolution=S_RESOLUTION)
+    found = cecms.find_factor_batched(
+        params,
+        udds,
+        0.605,
+        0.605,
+        grid,
+        bracket=ecms.DEFAULT_BRACKET,
+        tol=1e-3,
+        limits=S_LIMITS,
+        resolution=S_RESOLUTION,
+    )
     errors = dict(found.history)
     assert len(errors) == len(found.history)  # no factor evaluated twice
     if found.converged:
@@ -86,17 +97,30 @@ def test_tuned_ecms_with_batched_tuning(params, udds):
     assert abs(batched["soc_final"] - 0.6) <= 1e-3 + 1e-9
     assert batched["fuel_g"] == pytest.approx(sequential["fuel_g"], rel=0.02)
     assert batched["diagnostics"]["tuning_rounds"] >= 1
-    assert abs(batched["diagnostics"]["equivalence_factor"]
-               - sequential["diagnostics"]["equivalence_factor"]) < 0.05
+    assert (
+        abs(
+            batched["diagnostics"]["equivalence_factor"]
+            - sequential["diagnostics"]["equivalence_factor"]
+        )
+        < 0.05
+    )
 
 
 def test_batched_search_moves_outward_when_the_bracket_holds_no_root(params, udds):
     """From a bracket far above the root every error is positive: the rounds move the
     span down (no factor twice) until the errors change sign, and land."""
     grid = ecms.ratio_grid(params, ecms.DEFAULT_RATIO_POINTS)
-    found = cecms.find_factor_batched(params, udds.head(600), 0.6, 0.6, grid,
-                                      bracket=(6.0, 6.5), tol=1e-3, limits=S_LIMITS,
-                                      resolution=S_RESOLUTION)
+    found = cecms.find_factor_batched(
+        params,
+        udds.head(600),
+        0.6,
+        0.6,
+        grid,
+        bracket=(6.0, 6.5),
+        tol=1e-3,
+        limits=S_LIMITS,
+        resolution=S_RESOLUTION,
+    )
     factors = [s for s, _ in found.history]
     assert len(set(factors)) == len(factors)
     assert min(factors) < 5.0 and found.rounds >= 2  # it moved below the first span

@@ -39,8 +39,9 @@ def test_fuel_map_is_physical(params):
     bsfc = np.where(inside & (t > 5), engine.bsfc_g_kwh(eng, fuel, w, t), np.nan)
     assert 230 <= np.nanmin(bsfc) <= 260
     # motoring at fuel cut costs nothing
-    assert engine.fuel_rate_g_s(eng, fuel, w[0], engine.motoring_torque_nm(eng, w[0])) == \
-        pytest.approx(np.zeros_like(w[0]), abs=1e-12)
+    assert engine.fuel_rate_g_s(
+        eng, fuel, w[0], engine.motoring_torque_nm(eng, w[0])
+    ) == pytest.approx(np.zeros_like(w[0]), abs=1e-12)
 
 
 def test_fuel_map_csv_round_trip(tmp_path, params):
@@ -56,16 +57,18 @@ def test_fuel_map_csv_round_trip(tmp_path, params):
     table = engine.load_fuel_map_csv(str(path))
     # bilinear on the grid nodes reproduces the map exactly
     w, t = np.meshgrid(rpm * RPM_TO_RAD_S, nm, indexing="ij")
-    np.testing.assert_allclose(table.fuel_power_w(w, t), engine.fuel_power_w(eng, w, t),
-                               rtol=1e-9)
+    np.testing.assert_allclose(table.fuel_power_w(w, t), engine.fuel_power_w(eng, w, t), rtol=1e-9)
     # between nodes it stays within a few percent of the smooth model
     wm, tm = 2750 * RPM_TO_RAD_S, 95.0
     assert float(table.fuel_power_w(wm, tm)) == pytest.approx(
-        float(engine.fuel_power_w(eng, wm, tm)), rel=0.03)
+        float(engine.fuel_power_w(eng, wm, tm)), rel=0.03
+    )
     import dataclasses
+
     mapped = dataclasses.replace(eng, fuel_map_csv=str(path))
     assert float(engine.fuel_power_w(mapped, wm, tm)) == pytest.approx(
-        float(table.fuel_power_w(wm, tm)))
+        float(table.fuel_power_w(wm, tm))
+    )
 
 
 def test_fuel_map_csv_errors(tmp_path):

@@ -14,8 +14,12 @@ from psfhv_opt.params import GRAVITY_M_S2
 @pytest.fixture(scope="module")
 def lumped_flat(params):
     """Paper-style lumped losses with a ratio-independent CVT efficiency."""
-    return dataclasses.replace(params, transmission=dataclasses.replace(
-        params.transmission, loss_model="lumped", cvt_efficiency_log_curvature=0.0))
+    return dataclasses.replace(
+        params,
+        transmission=dataclasses.replace(
+            params.transmission, loss_model="lumped", cvt_efficiency_log_curvature=0.0
+        ),
+    )
 
 
 def test_top_speed_matches_an_independent_power_balance(lumped_flat):
@@ -25,7 +29,9 @@ def test_top_speed_matches_an_independent_power_balance(lumped_flat):
     pwr_max_w = float(np.max(engine_model.wot_torque_nm(p.engine, omega) * omega))
     # lumped loss (1 - eta) P_out on top of P_out: P_out = (P_engine - aux) / (2 - eta)
     eta = p.transmission.pgs_efficiency * p.transmission.cvt_efficiency_peak
-    pwr_wheel_w = (pwr_max_w - p.vehicle.aux_power_w) / (2.0 - eta) * p.vehicle.final_drive_efficiency
+    pwr_wheel_w = (
+        (pwr_max_w - p.vehicle.aux_power_w) / (2.0 - eta) * p.vehicle.final_drive_efficiency
+    )
     v = p.vehicle
     a3 = 0.5 * v.air_density_kg_m3 * v.drag_coefficient * v.frontal_area_m2
     a1 = v.rolling_coefficient * v.mass_kg * GRAVITY_M_S2
@@ -48,8 +54,9 @@ def test_gradeability_load_equals_available_torque(params):
     assert float(load) == pytest.approx(grade["torque_wheel_steady_nm"], rel=1e-6)
     # adhesion: mu_a f M g cos = M g (sin + mu_r cos) + aero, so tan(theta) < mu_a f - mu_r
     t = performance.Traction()
-    upper = 100 * (t.adhesion_coefficient * t.driven_axle_load_fraction
-                   - params.vehicle.rolling_coefficient)
+    upper = 100 * (
+        t.adhesion_coefficient * t.driven_axle_load_fraction - params.vehicle.rolling_coefficient
+    )
     assert 0.0 < grade["adhesion_pct"] < upper
     assert grade["with_flywheel_pct"] >= grade["steady_pct"]
 
@@ -66,9 +73,11 @@ def test_gradeability_is_unbounded_with_lumped_losses(lumped_flat):
 def test_gradeability_is_the_lower_of_powertrain_and_tyre(params):
     grade = performance.gradeability(params, 15.0)
     assert grade["gradeability_pct"] == min(grade["steady_pct"], grade["adhesion_pct"])
-    assert grade["limited_by"] == ("powertrain" if grade["steady_pct"] <= grade["adhesion_pct"]
-                                   else "tyre adhesion")
+    assert grade["limited_by"] == (
+        "powertrain" if grade["steady_pct"] <= grade["adhesion_pct"] else "tyre adhesion"
+    )
     # a slippery road moves the limit to the tyres
-    icy = performance.gradeability(params, 15.0, traction=performance.Traction(
-        adhesion_coefficient=0.1))
+    icy = performance.gradeability(
+        params, 15.0, traction=performance.Traction(adhesion_coefficient=0.1)
+    )
     assert icy["limited_by"] == "tyre adhesion" and icy["gradeability_pct"] < grade["steady_pct"]

@@ -12,11 +12,16 @@ def test_solve_eq12_external_flywheel_torque_satisfies_the_rows():
     k1, k2, k3 = 0.37, 0.66, 0.33
     f1, f2, f3 = kinematics.lever_coefficients(k1, k2, k3, 0.7)
     lam = kinematics.lambda_coefficient(k1, k2, 800.0, 300.0)
-    dw2, dwe, dw3, tau = kinematics.solve_eq12(f1, f2, f3, 1.91, 0.18, 33.8, 150.0, 80.0, lam, 0.5,
-                                               torque_fw_nm=-3.0)
+    dw2, dwe, dw3, tau = kinematics.solve_eq12(
+        f1, f2, f3, 1.91, 0.18, 33.8, 150.0, 80.0, lam, 0.5, torque_fw_nm=-3.0
+    )
     matrix = kinematics.eq12_matrix(f1, f2, f3, 1.91, 0.18, 33.8)
-    np.testing.assert_allclose(matrix @ np.array([dw2, dwe, dw3, tau]),
-                               [-3.0, 150.0, -80.0, lam * 0.5], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(
+        matrix @ np.array([dw2, dwe, dw3, tau]),
+        [-3.0, 150.0, -80.0, lam * 0.5],
+        rtol=1e-9,
+        atol=1e-9,
+    )
 
 
 def test_launch_rates_agree_on_numpy_and_casadi(params):
@@ -24,14 +29,25 @@ def test_launch_rates_agree_on_numpy_and_casadi(params):
 
     from psfhv_opt.backend import casadi_namespace
 
-    state = {"flywheel_drive": (300.0, 0.0, 50.0, 0.7, 0.0, -0.3),
-             "assist": (120.0, 400.0, 80.0, 0.55, 180.0, 0.1),
-             "engine_only": (0.0, 600.0, 150.0, 0.6, 190.0, 0.02)}
+    state = {
+        "flywheel_drive": (300.0, 0.0, 50.0, 0.7, 0.0, -0.3),
+        "assist": (120.0, 400.0, 80.0, 0.55, 180.0, 0.1),
+        "engine_only": (0.0, 600.0, 150.0, 0.6, 190.0, 0.02),
+    }
     for phase, values in state.items():
         numeric = performance.launch_rates(params, phase, *values)
         x = ca.SX.sym("x", 6)
-        symbolic = ca.Function("f", [x], [ca.vertcat(*performance.launch_rates(
-            params, phase, *(x[i] for i in range(6)), xp=casadi_namespace()))])
+        symbolic = ca.Function(
+            "f",
+            [x],
+            [
+                ca.vertcat(
+                    *performance.launch_rates(
+                        params, phase, *(x[i] for i in range(6)), xp=casadi_namespace()
+                    )
+                )
+            ],
+        )
         assert np.allclose(np.asarray(symbolic(values)).ravel(), numeric, rtol=1e-9, atol=1e-9)
 
 
@@ -46,17 +62,21 @@ def test_node_loads_are_the_powertrain_booking(params, engine_on):
     # the flywheel node: -(u_fw - c_fw tau) w_c2 is what it supplies beyond tau f1 w_c2
     supplied_fw = -(loads["u_fw"] - loads["c_fw"] * tau) * w2
     lever_fw = tau * state["f1"] * w2 if engine_on else powers["pwr_c3_w"]
-    assert supplied_fw == pytest.approx(powers["pwr_fw_w"] - lever_fw + powers["pwr_spin_w"],
-                                        rel=1e-12)
+    assert supplied_fw == pytest.approx(
+        powers["pwr_fw_w"] - lever_fw + powers["pwr_spin_w"], rel=1e-12
+    )
     if engine_on:
         supplied_e = (loads["aux_e"] + loads["c_e"] * tau) * we
         assert supplied_e == pytest.approx(
-            powers["pwr_engine_w"] - tau * state["f2_omega_e"], rel=1e-12)
+            powers["pwr_engine_w"] - tau * state["f2_omega_e"], rel=1e-12
+        )
         assert loads["c_fw"] == 0.0
     else:
         assert loads["aux_e"] == loads["c_e"] == 0.0
     # the road load behind the final drive: eta_fd k_fd T_load r = F_road
-    force = performance.load_torque_wheel_nm(params, pt.vehicle_speed_mps(params, w3)) \
+    force = (
+        performance.load_torque_wheel_nm(params, pt.vehicle_speed_mps(params, w3))
         / params.vehicle.wheel_radius_m
+    )
     wheel = pt.wheel_torque_nm(params, loads["torque_load"]) / params.vehicle.wheel_radius_m
     assert wheel == pytest.approx(force, rel=1e-12)

@@ -33,9 +33,19 @@ def test_cli_performance_bad_input_exits_2(capsys, tmp_path):
 
 def test_study_quick_mode_writes_figures_and_table(tmp_path):
     out = tmp_path / "performance"
-    proc = subprocess.run([sys.executable, str(ROOT / "studies" / "performance.py"), "--quick",
-                           "--out", str(out)], capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "studies" / "performance.py"), "--quick", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr
-    for name in ("torque_map.png", "mode_map.png", "load_curves.png", "acceleration_traces.png",
-                 "acceleration_times.png", "performance_table.csv"):
+    for name in (
+        "torque_map.png",
+        "mode_map.png",
+        "load_curves.png",
+        "acceleration_traces.png",
+        "acceleration_times.png",
+        "performance_table.csv",
+    ):
         assert (out / name).stat().st_size > 0

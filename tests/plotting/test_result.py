@@ -44,9 +44,12 @@ def test_comparison_draws_each_strategy_side_by_side(params, udds):
     from psfhv_opt.strategies import run_strategy
 
     cycle = udds.head(150)
-    results = {"ecms": ecms.solve(params, cycle, 0.6, equivalence_factor=3.0),
-               "dp": run_strategy("dp", params, cycle, 0.6, soc_grid=51, ratio_grid=11,
-                                  soc_final_tol=0.05)}
+    results = {
+        "ecms": ecms.solve(params, cycle, 0.6, equivalence_factor=3.0),
+        "dp": run_strategy(
+            "dp", params, cycle, 0.6, soc_grid=51, ratio_grid=11, soc_final_tol=0.05
+        ),
+    }
     soc_ax, mode_ax, fuel_ax = plotting.plot_comparison(results)
     assert [line.get_label().split(":")[0] for line in soc_ax.get_lines()] == ["ecms", "dp"]
     for line, result in zip(fuel_ax.get_lines(), results.values()):
@@ -69,11 +72,27 @@ def test_cli_compare_plot_writes_the_figure(tmp_path, capsys):
     from psfhv_opt.cli import main
 
     path = tmp_path / "head.csv"
-    path.write_text("time_s,speed_mps\n" + "".join(f"{t},{min(t, 60 - t, 8) / 2}\n"
-                                                   for t in range(61)))
+    path.write_text(
+        "time_s,speed_mps\n" + "".join(f"{t},{min(t, 60 - t, 8) / 2}\n" for t in range(61))
+    )
     # exit 1: tuned ECMS cannot sustain the charge on this minute (its row is "failed")
-    assert main(["compare", "--cycle", str(path), "--soc-grid", "51", "--ratio-grid", "11",
-                 "--plot", str(tmp_path / "figs"), "--quiet"]) == 1
+    assert (
+        main(
+            [
+                "compare",
+                "--cycle",
+                str(path),
+                "--soc-grid",
+                "51",
+                "--ratio-grid",
+                "11",
+                "--plot",
+                str(tmp_path / "figs"),
+                "--quiet",
+            ]
+        )
+        == 1
+    )
     figure = tmp_path / "figs" / "compare_head.png"
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and figure.stat().st_size > 20_000
     assert f"wrote {figure}" in capsys.readouterr().err

@@ -12,8 +12,15 @@ from psfhv_opt import powertrain as pt
 from psfhv_opt.backend import casadi_namespace
 from psfhv_opt.params import RPM_TO_RAD_S
 
-SINKS = ("pwr_loss_engine_w", "pwr_loss_pgs_w", "pwr_loss_cvt_w", "pwr_loss_fd_w", "pwr_brake_w",
-         "pwr_aux_w", "pwr_wheel_w")
+SINKS = (
+    "pwr_loss_engine_w",
+    "pwr_loss_pgs_w",
+    "pwr_loss_cvt_w",
+    "pwr_loss_fd_w",
+    "pwr_brake_w",
+    "pwr_aux_w",
+    "pwr_wheel_w",
+)
 
 
 @pytest.fixture(scope="module")
@@ -33,8 +40,11 @@ def test_held_at_soc_0_is_the_free_evaluation_at_rest(params, launch):
     """At SOC 0 a free flywheel has w_c2 = 0 too: the held evaluation is the engine-on
     evaluation at w_c2 = 0, key by key (the flywheel brake dissipates nothing)."""
     _, n_held = held_grid(params, launch)
-    args = (launch.omega_c3_rad_s[:, None], launch.torque_c3_nm[:, None],
-            launch.pwr_wheel_w[:, None])
+    args = (
+        launch.omega_c3_rad_s[:, None],
+        launch.torque_c3_nm[:, None],
+        launch.pwr_wheel_w[:, None],
+    )
     held = pt.evaluate_held(params, *args, n_held, 0.0, 1.0)
     free = pt.evaluate_engine_on(params, *args, 0.0, n_held)
     for key, value in free.items():
@@ -45,10 +55,18 @@ def test_held_at_soc_0_is_the_free_evaluation_at_rest(params, launch):
 
 def test_held_candidates_turn_the_engine_at_their_speed(params, launch):
     speeds, n_held = held_grid(params, launch)
-    out = pt.evaluate_held(params, launch.omega_c3_rad_s[:, None], launch.torque_c3_nm[:, None],
-                           launch.pwr_wheel_w[:, None], n_held, 0.0, 1.0)
-    np.testing.assert_allclose(out["omega_e_rad_s"], np.broadcast_to(speeds, n_held.shape),
-                               rtol=1e-12)
+    out = pt.evaluate_held(
+        params,
+        launch.omega_c3_rad_s[:, None],
+        launch.torque_c3_nm[:, None],
+        launch.pwr_wheel_w[:, None],
+        n_held,
+        0.0,
+        1.0,
+    )
+    np.testing.assert_allclose(
+        out["omega_e_rad_s"], np.broadcast_to(speeds, n_held.shape), rtol=1e-12
+    )
     n_en = params.design.k3 / params.design.k2
     assert np.all(n_held > n_en)
     # In traction the feasible window lies near N_en (within 0.2 of it on these steps),
@@ -57,10 +75,14 @@ def test_held_candidates_turn_the_engine_at_their_speed(params, launch):
     traction = launch.accel_mps2 > 0
     ok = out["feasible"][traction]
     assert np.all(np.where(ok, n_held[traction] - n_en, 0.0) < 0.2)
-    uniform = pt.evaluate_engine_on(params, launch.omega_c3_rad_s[traction, None],
-                                    launch.torque_c3_nm[traction, None],
-                                    launch.pwr_wheel_w[traction, None], 0.0,
-                                    np.linspace(0.5, 2.5, 101)[None, :])["feasible"]
+    uniform = pt.evaluate_engine_on(
+        params,
+        launch.omega_c3_rad_s[traction, None],
+        launch.torque_c3_nm[traction, None],
+        launch.pwr_wheel_w[traction, None],
+        0.0,
+        np.linspace(0.5, 2.5, 101)[None, :],
+    )["feasible"]
     assert np.all(uniform.sum(axis=1) <= 2) and np.all(ok.sum(axis=1) >= 5)
 
 
@@ -69,8 +91,12 @@ def test_entering_the_held_mode_brakes_the_flywheel_energy(params, launch):
     balance and the flywheel's energy balance close, and the brake's limits apply."""
     _, n_held = held_grid(params, launch)
     e_max = params.flywheel.energy_max_j
-    args = (launch.omega_c3_rad_s[:, None], launch.torque_c3_nm[:, None],
-            launch.pwr_wheel_w[:, None], n_held)
+    args = (
+        launch.omega_c3_rad_s[:, None],
+        launch.torque_c3_nm[:, None],
+        launch.pwr_wheel_w[:, None],
+        n_held,
+    )
     limit = params.flywheel.brake_energy_max_j / e_max
     for soc, dt in ((0.02, 1.0), (0.9 * limit, 1.0), (0.02, 0.5)):
         out = pt.evaluate_held(params, *args, soc, dt)
@@ -81,8 +107,9 @@ def test_entering_the_held_mode_brakes_the_flywheel_energy(params, launch):
         residual = out["pwr_fuel_w"] + out["pwr_fw_w"] - sum(out[k] for k in SINKS)
         assert np.max(np.abs(residual[ok])) < 1e-9 * np.max(out["pwr_fuel_w"][ok])
         drawn = -out["soc_rate_per_s"] * e_max
-        np.testing.assert_allclose(drawn, out["pwr_fw_w"] + out["pwr_spin_w"]
-                                   + out["pwr_fw_brake_w"], rtol=1e-12)
+        np.testing.assert_allclose(
+            drawn, out["pwr_fw_w"] + out["pwr_spin_w"] + out["pwr_fw_brake_w"], rtol=1e-12
+        )
     # beyond the energy limit (or the power limit over a short step) nothing is held
     assert not pt.evaluate_held(params, *args, 1.01 * limit, 1.0)["feasible"].any()
     short = params.flywheel.brake_power_max_w * 0.1 / e_max
@@ -105,20 +132,40 @@ def test_lean_held_rates_are_the_full_evaluation(params, launch):
 def test_held_numpy_and_casadi_agree(params, launch):
     w3, t3, pw, n, soc = (ca.SX.sym(x) for x in ("w3", "t3", "pw", "n", "soc"))
     out = pt.evaluate_held(params, w3, t3, pw, n, soc, 1.0, xp=casadi_namespace())
-    keys = ("fuel_rate_g_s", "soc_rate_per_s", "pwr_fw_brake_w", "omega_e_rad_s", "pwr_wheel_w",
-            "pwr_loss_cvt_w", "feasible")
+    keys = (
+        "fuel_rate_g_s",
+        "soc_rate_per_s",
+        "pwr_fw_brake_w",
+        "omega_e_rad_s",
+        "pwr_wheel_w",
+        "pwr_loss_cvt_w",
+        "feasible",
+    )
     f = ca.Function("held", [w3, t3, pw, n, soc], [out[k] for k in keys])
     _, n_held = held_grid(params, launch)
-    numeric = pt.evaluate_held(params, launch.omega_c3_rad_s[:, None], launch.torque_c3_nm[:, None],
-                               launch.pwr_wheel_w[:, None], n_held, 0.03, 1.0)
+    numeric = pt.evaluate_held(
+        params,
+        launch.omega_c3_rad_s[:, None],
+        launch.torque_c3_nm[:, None],
+        launch.pwr_wheel_w[:, None],
+        n_held,
+        0.03,
+        1.0,
+    )
     checked = 0
     for i in range(n_held.shape[0]):
         for j in range(0, n_held.shape[1], 4):
-            values = f(launch.omega_c3_rad_s[i], launch.torque_c3_nm[i], launch.pwr_wheel_w[i],
-                       n_held[i, j], 0.03)
+            values = f(
+                launch.omega_c3_rad_s[i],
+                launch.torque_c3_nm[i],
+                launch.pwr_wheel_w[i],
+                n_held[i, j],
+                0.03,
+            )
             for key, value in zip(keys, values):
-                assert float(value) == pytest.approx(float(numeric[key][i, j]), rel=1e-9,
-                                                     abs=1e-9), key
+                assert float(value) == pytest.approx(
+                    float(numeric[key][i, j]), rel=1e-9, abs=1e-9
+                ), key
                 checked += 1
     assert checked > 100
 
@@ -151,8 +198,9 @@ def test_the_engine_idles_at_standstill_with_the_flywheel_at_rest(params):
     at_rest = pt.wheel_demand(params, 0.0, 0.0)
     n_held = pt.held_ratio(params, 0.0, np.array([params.engine.omega_idle_rad_s]))
     assert n_held[0] == pytest.approx(params.design.k3 / params.design.k2, rel=1e-15)
-    out = pt.evaluate_held(params, at_rest.omega_c3_rad_s, at_rest.torque_c3_nm,
-                           at_rest.pwr_wheel_w, n_held, 0.0, 1.0)
+    out = pt.evaluate_held(
+        params, at_rest.omega_c3_rad_s, at_rest.torque_c3_nm, at_rest.pwr_wheel_w, n_held, 0.0, 1.0
+    )
     assert bool(out["feasible"][0])
     assert out["omega_e_rad_s"][0] == params.engine.omega_idle_rad_s
     assert out["pwr_engine_w"][0] == pytest.approx(params.vehicle.aux_power_w)
@@ -171,8 +219,9 @@ def test_standstill_charging_is_an_option(params):
     args = (at_rest.omega_c3_rad_s, at_rest.torque_c3_nm, at_rest.pwr_wheel_w, omega_c2, n_ratio)
     idle = pt.evaluate_engine_on(params, *args)
     assert np.all(np.abs(idle["pwr_fw_w"]) < 1e-9)
-    charging = dataclasses.replace(params, vehicle=dataclasses.replace(
-        params.vehicle, standstill_charging=True))
+    charging = dataclasses.replace(
+        params, vehicle=dataclasses.replace(params.vehicle, standstill_charging=True)
+    )
     out = pt.evaluate_engine_on(charging, *args)
     ok = out["feasible"]
     n_fn = params.design.k3 / params.design.k1
@@ -182,8 +231,9 @@ def test_standstill_charging_is_an_option(params):
     np.testing.assert_allclose(out["torque_e_nm"][ok], 0.85 * wot, rtol=1e-6)
     residual = out["pwr_fuel_w"] + out["pwr_fw_w"] - sum(out[k] for k in SINKS)
     assert np.max(np.abs(residual[ok])) < 1e-6
-    modes = pt.classify_mode(0.0, True, out["pwr_c3_w"][ok], out["pwr_fw_w"][ok],
-                             omega_c2_rad_s=omega_c2)
+    modes = pt.classify_mode(
+        0.0, True, out["pwr_c3_w"][ok], out["pwr_fw_w"][ok], omega_c2_rad_s=omega_c2
+    )
     assert set(modes) == {pt.Mode.STANDSTILL_CHARGE}
 
 
@@ -195,10 +245,18 @@ def _wot_curve(params):
 
 
 def test_classify_mode_names_the_held_mode(params):
-    modes = pt.classify_mode([10.0, 10.0, 0.0], [True, True, True], [5e3, 5e3, 0.0],
-                             [0.0, 0.0, 0.0], omega_c2_rad_s=[0.0, 50.0, 0.0])
-    assert list(modes) == [pt.Mode.ENGINE_DRIVE_HELD, pt.Mode.ENGINE_DRIVE,
-                           pt.Mode.ENGINE_DRIVE_HELD]
+    modes = pt.classify_mode(
+        [10.0, 10.0, 0.0],
+        [True, True, True],
+        [5e3, 5e3, 0.0],
+        [0.0, 0.0, 0.0],
+        omega_c2_rad_s=[0.0, 50.0, 0.0],
+    )
+    assert list(modes) == [
+        pt.Mode.ENGINE_DRIVE_HELD,
+        pt.Mode.ENGINE_DRIVE,
+        pt.Mode.ENGINE_DRIVE_HELD,
+    ]
     assert 1500 * RPM_TO_RAD_S > params.engine.omega_idle_rad_s
 
 
@@ -225,8 +283,15 @@ def test_held_speeds_satisfy_the_willis_equations_with_carrier_2_at_rest(params,
     with w_c2 = 0, solves the three Willis equations (each set (k+1) w_c = w_r + k w_s,
     ring 3 at N w_r) written out directly, not through the lever coefficients."""
     _, n_held = held_grid(params, launch)
-    out = pt.evaluate_held(params, launch.omega_c3_rad_s[:, None], launch.torque_c3_nm[:, None],
-                           launch.pwr_wheel_w[:, None], n_held, 0.0, 1.0)
+    out = pt.evaluate_held(
+        params,
+        launch.omega_c3_rad_s[:, None],
+        launch.torque_c3_nm[:, None],
+        launch.pwr_wheel_w[:, None],
+        n_held,
+        0.0,
+        1.0,
+    )
     k1, k2, k3 = params.design.k1, params.design.k2, params.design.k3
     checked = 0
     for i, j in zip(*np.nonzero(out["feasible"])):

@@ -10,6 +10,7 @@ from psfhv_opt.strategies import ecms
 @pytest.fixture(scope="session")
 def flat_cycle():
     """flat_cycle(name, speed_mps, duration_s): a level cycle at constant speed, 1 s steps."""
+
     def make(name, speed_mps, duration_s):
         time = np.arange(0.0, duration_s + 1.0)
         return DriveCycle(name, time, np.full(time.size, float(speed_mps)), np.zeros(time.size))

@@ -13,8 +13,11 @@ def test_adaptive_ecms_stays_near_target(params, hwfet):
     assert summary["status"] == "ok", summary["message"]
     # Documented tolerance of the causal feedback (docs/ecms.md): 0.15 of SOC.
     assert abs(summary["soc_final_error"]) <= 0.15
-    assert summary["diagnostics"]["equivalence_factor_min"] <= adaptive_ecms.DEFAULT_S0 \
+    assert (
+        summary["diagnostics"]["equivalence_factor_min"]
+        <= adaptive_ecms.DEFAULT_S0
         <= summary["diagnostics"]["equivalence_factor_max"]
+    )
     energy = summary["energy_mj"]
     assert abs(energy["closure_residual"]) < 5e-3 * energy["fuel"]
 
@@ -32,9 +35,14 @@ def test_adaptive_ecms_is_the_law_on_the_ecms_pass(params, udds):
     law at the SOC of every step."""
     cycle = udds.head(300)
     result = adaptive_ecms.solve(params, cycle, 0.6, ratio_points=41)
-    chosen = ecms.run_pass(params, pt.cycle_demand(params, cycle), 0.6,
-                           adaptive_ecms.feedback_factor(3.0, 20.0, 0.6),
-                           ecms.ratio_grid(params, 41), method="exact")
+    chosen = ecms.run_pass(
+        params,
+        pt.cycle_demand(params, cycle),
+        0.6,
+        adaptive_ecms.feedback_factor(3.0, 20.0, 0.6),
+        ecms.ratio_grid(params, 41),
+        method="exact",
+    )
     assert result.summary["status"] == "ok" and chosen.ok
     frame = result.timeseries
     engine_on, _, _ = chosen.decisions()
@@ -46,8 +54,10 @@ def test_adaptive_ecms_is_the_law_on_the_ecms_pass(params, udds):
     assert result.diagnostics["equivalence_factor_mean"] == pytest.approx(s.mean(), abs=1e-7)
 
 
-@pytest.mark.parametrize("kwargs, needle", [({"gain": -1.0}, "gain"), ({"s0": 20.0}, "s0"),
-                                            ({"soc_target": 1.5}, "soc_target")])
+@pytest.mark.parametrize(
+    "kwargs, needle",
+    [({"gain": -1.0}, "gain"), ({"s0": 20.0}, "s0"), ({"soc_target": 1.5}, "soc_target")],
+)
 def test_adaptive_ecms_rejects_bad_input(params, flat_cycle, kwargs, needle):
     with pytest.raises(ValueError, match=needle):
         adaptive_ecms.solve(params, flat_cycle("still", 0.0, 5), 0.6, **kwargs)

@@ -25,8 +25,7 @@ def test_the_map_is_the_candidate_set_at_its_nodes(params, dmap):
         s = rng.integers(dmap.socs.size, size=8)
         v0, a = dmap.speeds_mps[i], dmap.accels_mps2[j]
         v1 = max(v0 + a, 0.0)
-        demand = pt.wheel_demand(params, np.array([0.5 * (v0 + v1)]), np.array([v1 - v0]), 0.0,
-                                 1.0)
+        demand = pt.wheel_demand(params, np.array([0.5 * (v0 + v1)]), np.array([v1 - v0]), 0.0, 1.0)
         soc = dmap.socs[s]
         rows = evaluate_candidates(params, demand, np.zeros(s.size, dtype=int), soc, grid)
         nxt = soc[:, None] + rows["soc_rate_per_s"]
@@ -52,17 +51,31 @@ def test_dead_ends_are_a_band_not_only_a_floor(params, dmap):
 
 def _candidates(soc_next, fuel_w, storage_w):
     n = len(soc_next)
-    return Candidates(column=np.arange(n), mode=np.array(["engine_on"] * n),
-                      n_ratio=np.full(n, 1.0), regen_fraction=np.ones(n),
-                      fuel_g=np.asarray(fuel_w) / 43e3, pwr_fuel_w=np.asarray(fuel_w, float),
-                      pwr_storage_w=np.asarray(storage_w, float),
-                      soc_next=np.asarray(soc_next, float))
+    return Candidates(
+        column=np.arange(n),
+        mode=np.array(["engine_on"] * n),
+        n_ratio=np.full(n, 1.0),
+        regen_fraction=np.ones(n),
+        fuel_g=np.asarray(fuel_w) / 43e3,
+        pwr_fuel_w=np.asarray(fuel_w, float),
+        pwr_storage_w=np.asarray(storage_w, float),
+        soc_next=np.asarray(soc_next, float),
+    )
 
 
 def test_the_law_keeps_its_next_state_live_before_anything_else(params):
     controller = lr.ReserveController(params, lr.law_for(params))
-    state = StepState(step=0, time_s=0.0, dt_s=1.0, speed_mps=71.25 / 3.6, accel_mps2=1.5,
-                      grade_percent=0.0, pwr_wheel_w=6e4, soc=0.07, n_prev=1.0)
+    state = StepState(
+        step=0,
+        time_s=0.0,
+        dt_s=1.0,
+        speed_mps=71.25 / 3.6,
+        accel_mps2=1.5,
+        grade_percent=0.0,
+        pwr_wheel_w=6e4,
+        soc=0.07,
+        n_prev=1.0,
+    )
     # the cheapest candidate lands in the dead band; a dearer one stays live
     assert controller.choose(state, _candidates([0.065, 0.069], [1e4, 3e4], [0.0, 0.0])) == 1
     assert controller.live_released == 0

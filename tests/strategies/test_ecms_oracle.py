@@ -51,8 +51,9 @@ def test_the_oracle_lands_near_dp_at_equal_final_soc(params, head):
     result = run_strategy("ecms-oracle", params, cycle, 0.3, dp_values=values, kind="costate")
     s = result.summary
     assert s["status"] == "ok" and s["diagnostics"]["filter_released_steps"] == 0
-    fixed = EqualSocCorrection(params, cycle, 0.3, dp_values=values).correct(s["fuel_g"],
-                                                                            s["soc_final"])
+    fixed = EqualSocCorrection(params, cycle, 0.3, dp_values=values).correct(
+        s["fuel_g"], s["soc_final"]
+    )
     dp_value = values[0].value_at(0.3)
     dp_fuel = dp.solve(params, cycle, 0.3, soc_grid=601, ratio_grid=51).summary["fuel_g"]
     assert dp_fuel * 0.99 <= fixed["fuel_equal_soc_g"] <= dp_value * 1.05
@@ -67,8 +68,9 @@ def test_the_policy_oracle_is_dps_policy_on_the_pass_and_beats_the_costate_kind(
     and at most the costate kind's fuel at equal final SOC."""
     cycle, values = head
     policy = run_strategy("ecms-oracle", params, cycle, 0.3, dp_values=values).summary
-    costate = run_strategy("ecms-oracle", params, cycle, 0.3, dp_values=values,
-                           kind="costate").summary
+    costate = run_strategy(
+        "ecms-oracle", params, cycle, 0.3, dp_values=values, kind="costate"
+    ).summary
     assert policy["status"] == "ok" and policy["diagnostics"]["oracle_kind"] == "policy"
     assert abs(policy["soc_final"] - 0.3) <= 1e-3 + 1e-9
     dp_fuel = dp.solve(params, cycle, 0.3, soc_grid=601, ratio_grid=51, workers=1).summary
@@ -85,8 +87,15 @@ def test_the_policy_oracle_to_a_causal_laws_final_soc_bounds_the_law(params, udd
 
     cycle = udds.head(200)
     law = lr.solve(params, cycle, 0.6).summary
-    oracle = ecms_oracle.solve(params, cycle, 0.6, soc_final=law["soc_final"],
-                               soc_final_tol=1e-4, soc_grid=601, ratio_grid=51).summary
+    oracle = ecms_oracle.solve(
+        params,
+        cycle,
+        0.6,
+        soc_final=law["soc_final"],
+        soc_final_tol=1e-4,
+        soc_grid=601,
+        ratio_grid=51,
+    ).summary
     assert oracle["status"] == "ok"
     assert abs(oracle["soc_final"] - law["soc_final"]) <= 1e-4 + 1e-9
     assert oracle["fuel_g"] <= law["fuel_g"]
@@ -98,8 +107,15 @@ def test_the_policy_oracle_bounds_the_law_on_a_short_head(params, udds):
 
     cycle = udds.head(120)
     law = lr.solve(params, cycle, 0.6).summary
-    oracle = ecms_oracle.solve(params, cycle, 0.6, soc_final=law["soc_final"],
-                               soc_final_tol=1e-3, soc_grid=201, ratio_grid=21).summary
+    oracle = ecms_oracle.solve(
+        params,
+        cycle,
+        0.6,
+        soc_final=law["soc_final"],
+        soc_final_tol=1e-3,
+        soc_grid=201,
+        ratio_grid=21,
+    ).summary
     assert oracle["status"] == "ok"
     assert abs(oracle["soc_final"] - law["soc_final"]) <= 1e-3 + 1e-9
     assert oracle["fuel_g"] <= law["fuel_g"]
@@ -142,11 +158,11 @@ def test_the_oracle_meets_issue_18s_acceptance(params, cycle_name, bound_pct, re
     cycle = load_cycle(cycle_name)
     problem = dp.build_problem(params, cycle, 0.6)
     values = dp.backward(problem)
-    s = run_strategy("ecms-oracle", params, cycle, 0.6, dp_values=values,
-                     kind="costate").summary
+    s = run_strategy("ecms-oracle", params, cycle, 0.6, dp_values=values, kind="costate").summary
     reference = run_strategy("dp", params, cycle, 0.6).summary["fuel_g"]
-    fixed = EqualSocCorrection(params, cycle, 0.6, dp_values=values).correct(s["fuel_g"],
-                                                                            s["soc_final"])
+    fixed = EqualSocCorrection(params, cycle, 0.6, dp_values=values).correct(
+        s["fuel_g"], s["soc_final"]
+    )
     assert s["status"] == "ok"
     assert abs(s["soc_final"] - 0.6) <= 0.015
     assert fixed["fuel_equal_soc_g"] <= reference * (1.0 + bound_pct / 100.0)

@@ -31,8 +31,13 @@ def acceleration_trace(params, soc_initial: float, stretch: float = SLOWDOWN) ->
     return DriveCycle(f"acceleration from SOC {soc_initial:g}", grid, speed, np.zeros(grid.size))
 
 
-def hard_launch_cycle(accels_mps2=(3.0, 2.75, 2.5), top_kmh: float = 120.0,
-                      cruise_s: int = 10, brake_mps2: float = 2.5, stop_s: int = 10) -> DriveCycle:
+def hard_launch_cycle(
+    accels_mps2=(3.0, 2.75, 2.5),
+    top_kmh: float = 120.0,
+    cruise_s: int = 10,
+    brake_mps2: float = 2.5,
+    stop_s: int = 10,
+) -> DriveCycle:
     """Launches from rest at 2.5-3 m/s^2 to 120 km/h (issue 17), each followed by a
     cruise, a stop at 2.5 m/s^2 and a rest; 1 s samples."""
     speed = [0.0]
@@ -61,8 +66,10 @@ def traces(params):
 
 @pytest.fixture(scope="module")
 def ecms_on_traces(params, traces):
-    return {soc: ecms.solve(params, cycle, soc, equivalence_factor=ECMS_FACTOR)
-            for soc, cycle in traces.items()}
+    return {
+        soc: ecms.solve(params, cycle, soc, equivalence_factor=ECMS_FACTOR)
+        for soc, cycle in traces.items()
+    }
 
 
 def test_the_traces_are_the_acceleration_runs(params, traces):
@@ -91,8 +98,9 @@ def test_ecms_follows_the_acceleration_trace(ecms_on_traces, soc):
 
 
 @pytest.mark.parametrize("soc", [0.0, 0.5])
-def test_dp_follows_the_acceleration_trace_and_is_no_worse_than_ecms(params, traces,
-                                                                    ecms_on_traces, soc):
+def test_dp_follows_the_acceleration_trace_and_is_no_worse_than_ecms(
+    params, traces, ecms_on_traces, soc
+):
     """DP with a free final SOC follows the trace (before the held mode it was infeasible
     at t = 1 s from SOC 0); at ECMS's final SOC its fuel is ECMS's or less, within the 1 %
     that separates their ratio grids (DP 101 uniform ratios, ECMS 81 + 16 near N_en; the
@@ -108,9 +116,13 @@ def test_dp_follows_the_acceleration_trace_and_is_no_worse_than_ecms(params, tra
     assert at_ecms.summary["fuel_g"] <= 1.01 * base.summary["fuel_g"]
 
 
-@pytest.mark.parametrize("name, step, where", [
-    ("hard launches", 6, "step 6 (t = 6 s, v = 70.2 km/h)"),
-    ("US06", 573, "step 573 (t = 573 s, v = 50.8 km/h)")])
+@pytest.mark.parametrize(
+    "name, step, where",
+    [
+        ("hard launches", 6, "step 6 (t = 6 s, v = 70.2 km/h)"),
+        ("US06", 573, "step 573 (t = 573 s, v = 50.8 km/h)"),
+    ],
+)
 def test_the_first_step_no_mode_can_follow(params, name, step, where):
     """From SOC 0.6, DP (the optimum over every mode, free final SOC) follows the cycle's
     first ``step`` steps and not one more: the first step no mode can follow. Hard
@@ -120,8 +132,12 @@ def test_the_first_step_no_mode_can_follow(params, name, step, where):
     stops at that same step and says why."""
     cycle = hard_launch_cycle() if name == "hard launches" else load_cycle("US06")
     grids = {"soc_grid": 151, "ratio_grid": 21, "soc_final": 0.5, "soc_final_tol": 0.5}
-    head = lambda n: DriveCycle(name, cycle.time_s[:n + 1], cycle.speed_mps[:n + 1],  # noqa: E731
-                                cycle.grade_percent[:n + 1])
+
+    def head(n):
+        return DriveCycle(
+            name, cycle.time_s[: n + 1], cycle.speed_mps[: n + 1], cycle.grade_percent[: n + 1]
+        )
+
     assert dp.solve(params, head(step), 0.6, **grids).summary["status"] == "ok"
     assert dp.solve(params, head(step + 1), 0.6, **grids).summary["status"] == "infeasible"
     result = ecms.solve(params, cycle, 0.6, equivalence_factor=ECMS_FACTOR)
@@ -155,8 +171,9 @@ def test_nlp_follows_the_held_schedule(params, traces, ecms_on_traces, soc):
     result = solve(params, traces[soc], soc, schedule=base, soc_final=base.summary["soc_final"])
     assert result.summary["status"] == "ok", result.summary["message"]
     frame = result.timeseries
-    assert (frame["mode"] == pt.Mode.ENGINE_DRIVE_HELD).sum() == \
-        (base.timeseries["mode"] == pt.Mode.ENGINE_DRIVE_HELD).sum()
+    assert (frame["mode"] == pt.Mode.ENGINE_DRIVE_HELD).sum() == (
+        base.timeseries["mode"] == pt.Mode.ENGINE_DRIVE_HELD
+    ).sum()
     assert frame["soc_end"].iloc[-1] == pytest.approx(0.0, abs=1e-9)
     assert result.summary["fuel_g"] <= 1.005 * base.summary["fuel_g"]
     assert closure(result) < 0.005

@@ -31,8 +31,9 @@ def test_the_law_is_causal(params, udds):
     # the same decisions; the SOC to round-off (the fast method's linearisation blocks)
     np.testing.assert_array_equal(a["engine_on"].to_numpy()[:300], b["engine_on"].to_numpy()[:300])
     for column in ("n_ratio", "soc"):
-        np.testing.assert_allclose(a[column].to_numpy(float)[:300],
-                                   b[column].to_numpy(float)[:300], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(
+            a[column].to_numpy(float)[:300], b[column].to_numpy(float)[:300], rtol=0, atol=1e-9
+        )
     assert not np.array_equal(a["soc"].to_numpy()[300:], b["soc"].to_numpy()[300:])
 
 
@@ -43,11 +44,19 @@ def test_without_the_dead_end_filter_it_is_a_thin_law_on_the_ecms_pass(params, u
     law = lr.DEFAULT_LAW
     demand = pt.cycle_demand(params, cycle)
     grid = ecms.ratio_grid(params, ecms.DEFAULT_RATIO_POINTS)
-    chosen = ecms.run_pass(params, demand, 0.6, lr.reserve_factor(params, law), grid,
-                           method="exact", candidate_filter=lr.reserve_filter(params, demand, law))
+    chosen = ecms.run_pass(
+        params,
+        demand,
+        0.6,
+        lr.reserve_factor(params, law),
+        grid,
+        method="exact",
+        candidate_filter=lr.reserve_filter(params, demand, law),
+    )
     result = run_strategy("launch-reserve-ecms", params, cycle, 0.6, law=law)
     assert result.summary["fuel_g"] == pytest.approx(
-        ecms.pass_result(params, cycle, chosen, 0.6, strategy="x").summary["fuel_g"], rel=1e-12)
+        ecms.pass_result(params, cycle, chosen, 0.6, strategy="x").summary["fuel_g"], rel=1e-12
+    )
 
 
 def test_the_design_law_follows_the_design(params, monkeypatch):
@@ -58,8 +67,9 @@ def test_the_design_law_follows_the_design(params, monkeypatch):
     law = lr.law_for(params)
     assert law == lr.DESIGN_LAW and law.live_filter and law.reserve_soc == 0.0
     monkeypatch.setattr(lr, "DESIGN_LAW", dataclasses.replace(lr.DESIGN_LAW, reserve_soc=0.1))
-    bigger = dataclasses.replace(params, flywheel=dataclasses.replace(params.flywheel,
-                                                                     inertia_kg_m2=0.108))
+    bigger = dataclasses.replace(
+        params, flywheel=dataclasses.replace(params.flywheel, inertia_kg_m2=0.108)
+    )
     assert lr.law_for(bigger).reserve_soc == pytest.approx(0.05)
     monkeypatch.undo()
     geared = params.with_design(k_fd=2.55, k_fw=6.9)
@@ -76,7 +86,9 @@ def test_the_design_law_follows_the_design(params, monkeypatch):
     omega_c2 = pt.omega_c2_rad_s_from_soc(params, soc)
     n_en, _ = kinematics.mode_points(d.k1, d.k2, d.k3)
     f1 = (d.k2 + 1) * (d.k3 - d.k1 * n_en) / (d.k2 - d.k1)
-    assert f1 * omega_c2 == pytest.approx((d.k3 + 1) * d.k_fd * 20.0 / params.vehicle.wheel_radius_m)
+    assert f1 * omega_c2 == pytest.approx(
+        (d.k3 + 1) * d.k_fd * 20.0 / params.vehicle.wheel_radius_m
+    )
 
 
 def _check_never_stranded(result):
@@ -94,8 +106,9 @@ def _check_never_stranded(result):
 @pytest.mark.parametrize("cycle_name", ["UDDS", "HWFET"])
 def test_it_never_runs_the_flywheel_empty_on_the_fitting_cycles(params, cycle_name, request):
     cycle = request.getfixturevalue(cycle_name.lower())
-    result = run_strategy("launch-reserve-ecms", params, cycle, 0.6,
-                          soc_correction={"soc_grid": 301, "workers": 1})
+    result = run_strategy(
+        "launch-reserve-ecms", params, cycle, 0.6, soc_correction={"soc_grid": 301, "workers": 1}
+    )
     _check_never_stranded(result)
     s = result.summary
     assert s["soc_correction_method"]  # a run away from its initial SOC says how it is corrected

@@ -22,16 +22,18 @@ def _check_no_dead_end(params, seeds) -> tuple[int, int]:
     """Run the law on the creeping cycles of ``seeds``; assert it stops nowhere DP goes on.
     Returns (runs, runs that empty the flywheel)."""
     cycles = {seed: creeping(seed, duration_s=DURATION_S) for seed in seeds}
-    creeps = [np.count_nonzero((c.speed_mps > 0) & (c.speed_mps < 3 / 3.6))
-              for c in cycles.values()]
+    creeps = [
+        np.count_nonzero((c.speed_mps > 0) & (c.speed_mps < 3 / 3.6)) for c in cycles.values()
+    ]
     assert min(creeps) > 0  # every cycle creeps
     law = lr.law_for(params)
     violations, runs, held = [], 0, 0
     for soc in SOCS:
         soc_seeds = [s for s in seeds if SOCS[s % len(SOCS)] == soc]
         controllers = [lr.ReserveController(params, law) for _ in soc_seeds]
-        results = run_controllers(controllers, params, [cycles[s] for s in soc_seeds], soc,
-                                  replay=False)
+        results = run_controllers(
+            controllers, params, [cycles[s] for s in soc_seeds], soc, replay=False
+        )
         for seed, result in zip(soc_seeds, results):
             runs += 1
             s = {**result.summary, **result.summary["diagnostics"]}
@@ -39,8 +41,9 @@ def _check_no_dead_end(params, seeds) -> tuple[int, int]:
             if s["status"] == "ok":
                 assert -1e-9 <= s["soc_min"] and s["soc_max"] <= 1 + 1e-9
                 continue
-            reference = dp.solve(params, cycles[seed], soc, soc_grid=101, ratio_grid=21,
-                                 workers=1).summary
+            reference = dp.solve(
+                params, cycles[seed], soc, soc_grid=101, ratio_grid=21, workers=1
+            ).summary
             if reference["status"] in DP_FEASIBLE:
                 violations.append((seed, soc, s["message"]))
     assert violations == []
@@ -62,8 +65,19 @@ def test_launch_reserve_ecms_has_no_dead_end_on_200_creeping_cycles(params):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["UDDS", "HWFET", "WLTC3b", "NEDC", "RW_TSDC_42648",
-                                  "RW_CMAP_URBAN", "RW_CMAP_SUBURBAN", "RW_CMAP_MOTORWAY"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "UDDS",
+        "HWFET",
+        "WLTC3b",
+        "NEDC",
+        "RW_TSDC_42648",
+        "RW_CMAP_URBAN",
+        "RW_CMAP_SUBURBAN",
+        "RW_CMAP_MOTORWAY",
+    ],
+)
 def test_no_dead_end_on_the_standard_cycles_and_the_real_world_logs(params, name):
     from psfhv_opt.cycles import load_cycle
 

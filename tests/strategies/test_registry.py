@@ -9,23 +9,35 @@ import pytest
 
 from psfhv_opt.compare import COMPARE_STRATEGIES
 from psfhv_opt.result import Result, Status, Summary
-from psfhv_opt.strategies import (REFERENCE, STRATEGIES, Capabilities, get_strategy,
-                                  run_strategy, strategy_names)
+from psfhv_opt.strategies import (
+    REFERENCE,
+    STRATEGIES,
+    Capabilities,
+    get_strategy,
+    run_strategy,
+    strategy_names,
+)
 from psfhv_opt.strategies.nlp import SCHEDULES
 
 
 @pytest.mark.parametrize("name", sorted(STRATEGIES))
 def test_an_unknown_option_is_one_clear_error(params, udds, name):
-    with pytest.raises(ValueError, match=rf"strategy '{name}': unknown option\(s\) "
-                                         r"\['bogus_option'\]; allowed: "):
+    with pytest.raises(
+        ValueError,
+        match=rf"strategy '{name}': unknown option\(s\) "
+        r"\['bogus_option'\]; allowed: ",
+    ):
         run_strategy(name, params, udds.head(3), 0.6, bogus_option=1)
 
 
 @pytest.mark.parametrize("name", sorted(STRATEGIES))
 def test_the_options_dataclass_is_the_signature_of_solve(name):
     spec = get_strategy(name)
-    keyword = {n: p.default for n, p in inspect.signature(spec.solve).parameters.items()
-               if p.kind is p.KEYWORD_ONLY}
+    keyword = {
+        n: p.default
+        for n, p in inspect.signature(spec.solve).parameters.items()
+        if p.kind is p.KEYWORD_ONLY
+    }
     assert spec.option_names == tuple(keyword)
     defaults = spec.make_options()
     assert dataclasses.is_dataclass(defaults)
@@ -72,10 +84,13 @@ def test_listing_the_strategies_does_not_load_casadi():
     import subprocess
     import sys
 
-    code = ("import sys; from psfhv_opt.strategies import STRATEGIES; "
-            "print(sorted(STRATEGIES)); print('casadi' in sys.modules)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.split("\n")
+    code = (
+        "import sys; from psfhv_opt.strategies import STRATEGIES; "
+        "print(sorted(STRATEGIES)); print('casadi' in sys.modules)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.split("\n")
     assert "nlp" in out[0] and out[1] == "False"
 
 
@@ -95,9 +110,16 @@ def test_a_summary_is_built_once(params, udds):
 
 def test_a_status_is_its_stored_string(tmp_path, params, udds):
     assert Status.SOC_WINDOW_MISSED == "soc_window_missed" and str(Status.OK) == "ok"
-    assert {s.value for s in Status} == {"ok", "infeasible", "soc_window_missed", "failed",
-                                         "not_converged", "timeout", "error",
-                                         "infeasible_design"}
+    assert {s.value for s in Status} == {
+        "ok",
+        "infeasible",
+        "soc_window_missed",
+        "failed",
+        "not_converged",
+        "timeout",
+        "error",
+        "infeasible_design",
+    }
     result = run_strategy("ecms", params, udds.head(60), 0.6, equivalence_factor=3.0)
     payload = result.to_json_dict()
     assert payload["status"] == "ok" and type(payload["status"]) is str
@@ -115,5 +137,6 @@ def test_a_file_written_before_the_diagnostics_field_reads(tmp_path, params, udd
     flat.update(result.to_json_dict()["diagnostics"])
     path.with_suffix(".json").write_text(json.dumps(flat))
     back = Result.load(path)
-    assert back.diagnostics["equivalence_factor"] == 3.0 and back.summary["fuel_g"] == \
-        pytest.approx(result.summary["fuel_g"])
+    assert back.diagnostics["equivalence_factor"] == 3.0 and back.summary[
+        "fuel_g"
+    ] == pytest.approx(result.summary["fuel_g"])

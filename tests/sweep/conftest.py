@@ -19,17 +19,34 @@ def _cheap_config(n_lhs=0, grid=True, strategies=("ecms",), head_s=200.0):
     """A study dict: ECMS (fixed s) on the first ``head_s`` s of UDDS over small design sets."""
     designs = []
     if grid:
-        designs.append({"name": "grid", "kind": "grid",
-                        "values": {"k1": [0.34, 0.37], "k3": [0.33, 0.35], "k_fd": [2.22, 2.6]}})
+        designs.append(
+            {
+                "name": "grid",
+                "kind": "grid",
+                "values": {"k1": [0.34, 0.37], "k3": [0.33, 0.35], "k_fd": [2.22, 2.6]},
+            }
+        )
         designs.append({"name": "bad", "kind": "list", "points": [{"k1": 0.37, "k3": 0.30}]})
     if n_lhs:
-        designs.append({"name": "lhs", "kind": "lhs", "n": n_lhs, "seed": 7,
-                        "bounds": {"k1": [0.33, 0.40], "k3": [0.33, 0.36],
-                                   "k_fd": [2.0, 2.6]}})
-    return {"study": {"name": "cheap", "cycles": [{"name": "UDDS", "head_s": head_s}],
-                      "strategies": list(strategies), "include_base": False},
-            "strategy": {"ecms": {"equivalence_factor": 3.0}},
-            "designs": designs}
+        designs.append(
+            {
+                "name": "lhs",
+                "kind": "lhs",
+                "n": n_lhs,
+                "seed": 7,
+                "bounds": {"k1": [0.33, 0.40], "k3": [0.33, 0.36], "k_fd": [2.0, 2.6]},
+            }
+        )
+    return {
+        "study": {
+            "name": "cheap",
+            "cycles": [{"name": "UDDS", "head_s": head_s}],
+            "strategies": list(strategies),
+            "include_base": False,
+        },
+        "strategy": {"ecms": {"equivalence_factor": 3.0}},
+        "designs": designs,
+    }
 
 
 def _write_toml(path: Path, data: dict) -> Path:
@@ -63,8 +80,11 @@ def _write_toml(path: Path, data: dict) -> Path:
 
 def _stable_columns(frame: pd.DataFrame) -> pd.DataFrame:
     # DP's summary also times its passes (dp_backward_s, dp_forward_s, ...)
-    cols = sorted(c for c in frame.columns
-                  if c not in VOLATILE and not (c.startswith("dp_") and c.endswith("_s")))
+    cols = sorted(
+        c
+        for c in frame.columns
+        if c not in VOLATILE and not (c.startswith("dp_") and c.endswith("_s"))
+    )
     return frame[cols].sort_values("key").reset_index(drop=True)
 
 
@@ -74,9 +94,10 @@ def _read_with_every_tool(out: Path, still_writing: bool = False) -> dict:
     import pyarrow.dataset as ds
 
     rows = out / "rows"
-    tables = {"pandas": pd.read_parquet(rows),
-              "pyarrow": ds.dataset(rows, format="parquet", partitioning="hive").to_table()
-              .to_pandas()}
+    tables = {
+        "pandas": pd.read_parquet(rows),
+        "pyarrow": ds.dataset(rows, format="parquet", partitioning="hive").to_table().to_pandas(),
+    }
     dd = pytest.importorskip("dask.dataframe")
     tables["dask"] = dd.read_parquet(str(rows)).compute()
     for tool, table in tables.items():

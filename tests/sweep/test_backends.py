@@ -10,19 +10,26 @@ from psfhv_opt.cli import main
 from psfhv_opt.sweep import ResultStore, read_results, run_sweep, study_from_dict
 
 
-def test_dask_local_cluster_gives_the_same_table_as_loky(tmp_path, cheap_config,
-                                                         stable_columns):
+def test_dask_local_cluster_gives_the_same_table_as_loky(tmp_path, cheap_config, stable_columns):
     distributed = pytest.importorskip("distributed")
     study = study_from_dict(cheap_config())
     run_sweep(study, tmp_path / "loky", jobs=2, progress=False)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
-        summary = run_sweep(study, tmp_path / "dask", backend="dask",
-                            scheduler=cluster.scheduler_address, progress=False)
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        summary = run_sweep(
+            study,
+            tmp_path / "dask",
+            backend="dask",
+            scheduler=cluster.scheduler_address,
+            progress=False,
+        )
     assert summary.done + summary.failed + summary.infeasible == summary.total == 9
-    pd.testing.assert_frame_equal(stable_columns(read_results(tmp_path / "dask")),
-                                  stable_columns(read_results(tmp_path / "loky")),
-                                  check_dtype=False)
+    pd.testing.assert_frame_equal(
+        stable_columns(read_results(tmp_path / "dask")),
+        stable_columns(read_results(tmp_path / "loky")),
+        check_dtype=False,
+    )
 
 
 def free_port() -> int:
@@ -36,9 +43,25 @@ def free_port() -> int:
 def test_dask_unreachable_scheduler_is_one_line(tmp_path, capsys, cheap_config, write_toml):
     pytest.importorskip("distributed")
     config = write_toml(tmp_path / "study.toml", cheap_config())
-    assert main(["sweep", "--config", str(config), "--out", str(tmp_path / "out"), "--backend",
-                 "dask", "--scheduler", f"tcp://127.0.0.1:{free_port()}", "--timeout", "2",
-                 "--quiet"]) == 2
+    assert (
+        main(
+            [
+                "sweep",
+                "--config",
+                str(config),
+                "--out",
+                str(tmp_path / "out"),
+                "--backend",
+                "dask",
+                "--scheduler",
+                f"tcp://127.0.0.1:{free_port()}",
+                "--timeout",
+                "2",
+                "--quiet",
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "cannot reach the dask scheduler" in err, err
 
@@ -47,15 +70,32 @@ def test_dask_without_workers_is_one_line(tmp_path, capsys, cheap_config, write_
     distributed = pytest.importorskip("distributed")
     config = write_toml(tmp_path / "study.toml", cheap_config())
     with distributed.LocalCluster(n_workers=0, dashboard_address=None) as cluster:
-        assert main(["sweep", "--config", str(config), "--out", str(tmp_path / "out"),
-                     "--backend", "dask", "--scheduler", cluster.scheduler_address,
-                     "--timeout", "2", "--quiet"]) == 2
+        assert (
+            main(
+                [
+                    "sweep",
+                    "--config",
+                    str(config),
+                    "--out",
+                    str(tmp_path / "out"),
+                    "--backend",
+                    "dask",
+                    "--scheduler",
+                    cluster.scheduler_address,
+                    "--timeout",
+                    "2",
+                    "--quiet",
+                ]
+            )
+            == 2
+        )
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "no dask worker connected" in err, err
 
 
-def test_dask_sweep_whose_only_worker_dies_stops_after_the_timeout(tmp_path, capsys,
-                                                                   cheap_config, write_toml):
+def test_dask_sweep_whose_only_worker_dies_stops_after_the_timeout(
+    tmp_path, capsys, cheap_config, write_toml
+):
     import importlib
     import threading
 
@@ -70,8 +110,9 @@ def test_dask_sweep_whose_only_worker_dies_stops_after_the_timeout(tmp_path, cap
     # after the worker is gone. The worker imports the package first, so that its start-up
     # is not part of the first unit.
     timeout_s = 30
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
         with distributed.Client(cluster) as client:
             client.run(lambda: importlib.import_module("psfhv_opt.sweep.worker") and None)
 
@@ -85,9 +126,22 @@ def test_dask_sweep_whose_only_worker_dies_stops_after_the_timeout(tmp_path, cap
 
         killer = threading.Thread(target=kill_the_worker_after_the_first_row)
         killer.start()
-        code = main(["sweep", "--config", str(config), "--out", str(out), "--backend", "dask",
-                     "--scheduler", cluster.scheduler_address, "--timeout", str(timeout_s),
-                     "--quiet"])
+        code = main(
+            [
+                "sweep",
+                "--config",
+                str(config),
+                "--out",
+                str(out),
+                "--backend",
+                "dask",
+                "--scheduler",
+                cluster.scheduler_address,
+                "--timeout",
+                str(timeout_s),
+                "--quiet",
+            ]
+        )
         killer.join()
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1, err

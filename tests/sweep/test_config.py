@@ -5,14 +5,17 @@ import pytest
 from psfhv_opt.sweep import study_from_dict
 
 
-@pytest.mark.parametrize("change, match", [
-    ({"soc_initial": 1.5}, r"soc_initial = 1.5: allowed range is \[0, 1\]"),
-    ({"cycles": []}, "non-empty list"),
-    ({"strategies": ["greedy"]}, "strategies\\[0\\] = 'greedy'"),
-    ({"strategies": []}, "nothing to run"),
-    ({"colour": "red"}, "unknown key"),
-    ({"cycles": [{"name": "UDDS", "head_s": -1}]}, "head_s = -1"),
-])
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        ({"soc_initial": 1.5}, r"soc_initial = 1.5: allowed range is \[0, 1\]"),
+        ({"cycles": []}, "non-empty list"),
+        ({"strategies": ["greedy"]}, "strategies\\[0\\] = 'greedy'"),
+        ({"strategies": []}, "nothing to run"),
+        ({"colour": "red"}, "unknown key"),
+        ({"cycles": [{"name": "UDDS", "head_s": -1}]}, "head_s = -1"),
+    ],
+)
 def test_bad_study_keys_name_the_problem(change, match, cheap_config):
     data = cheap_config()
     data["study"].update(change)

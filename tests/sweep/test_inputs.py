@@ -30,15 +30,19 @@ def no_units(monkeypatch):
     monkeypatch.setattr(runner, "run_unit", refuse)
 
 
-@pytest.mark.parametrize("values, needle", [
-    ({"k1": ["0.34", True]}, "design.k1 = '0.34': must be a finite number"),
-    ({"k1": [0.34, True]}, "design.k1 = True: must be a number, not a boolean"),
-    ({"vehicle.standstill_charging": [1]}, "must be true or false"),
-    ({"transmission.loss_model": [3]}, "must be a string"),
-    ({"engine.fmep_bar": [[0.6, 0.1]]}, "must be a list of 3 numbers"),
-])
-def test_wrong_type_grid_values_exit_2_before_any_work(tmp_path, capsys, cheap_config,
-                                                       write_toml, no_units, values, needle):
+@pytest.mark.parametrize(
+    "values, needle",
+    [
+        ({"k1": ["0.34", True]}, "design.k1 = '0.34': must be a finite number"),
+        ({"k1": [0.34, True]}, "design.k1 = True: must be a number, not a boolean"),
+        ({"vehicle.standstill_charging": [1]}, "must be true or false"),
+        ({"transmission.loss_model": [3]}, "must be a string"),
+        ({"engine.fmep_bar": [[0.6, 0.1]]}, "must be a list of 3 numbers"),
+    ],
+)
+def test_wrong_type_grid_values_exit_2_before_any_work(
+    tmp_path, capsys, cheap_config, write_toml, no_units, values, needle
+):
     """Defect 4: checked as a design file checks them; no store, no infeasible_design rows."""
     config = cheap_config(grid=False)
     config["designs"] = [{"name": "typo", "kind": "grid", "values": values}]
@@ -49,15 +53,17 @@ def test_wrong_type_grid_values_exit_2_before_any_work(tmp_path, capsys, cheap_c
     assert not out.exists()
 
 
-def test_wrong_types_in_fixed_and_list_points_too(tmp_path, capsys, cheap_config, write_toml,
-                                                  no_units):
+def test_wrong_types_in_fixed_and_list_points_too(
+    tmp_path, capsys, cheap_config, write_toml, no_units
+):
     config = cheap_config(grid=False)
     config["designs"] = [{"name": "pts", "kind": "list", "points": [{"k_fd": "2.4"}]}]
     path = write_toml(tmp_path / "study.toml", config)
     assert main(["sweep", "--config", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     one_line(capsys, "design.k_fd = '2.4'")
-    config["designs"] = [{"name": "g", "kind": "grid", "values": {"k1": [0.35]},
-                          "fixed": {"k3": False}}]
+    config["designs"] = [
+        {"name": "g", "kind": "grid", "values": {"k1": [0.35]}, "fixed": {"k3": False}}
+    ]
     write_toml(path, config)
     assert main(["sweep", "--config", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     one_line(capsys, "design.k3 = False")
@@ -74,22 +80,39 @@ def test_a_bad_option_creates_no_out_directory(tmp_path, capsys, cheap_config, w
     assert not out.exists() and not out.parent.exists()
 
 
-def test_a_missing_dask_extra_is_reported_before_the_manifest(tmp_path, capsys, cheap_config,
-                                                              write_toml, monkeypatch):
+def test_a_missing_dask_extra_is_reported_before_the_manifest(
+    tmp_path, capsys, cheap_config, write_toml, monkeypatch
+):
     """Defects 7 and 12: one line naming the extra; nothing written."""
     import sys
 
     monkeypatch.setitem(sys.modules, "distributed", None)  # as if not installed
     path = write_toml(tmp_path / "study.toml", cheap_config())
     out = tmp_path / "out"
-    assert main(["sweep", "--config", str(path), "--out", str(out), "--backend", "dask",
-                 "--scheduler", "tcp://127.0.0.1:1", "--quiet"]) == 2
+    assert (
+        main(
+            [
+                "sweep",
+                "--config",
+                str(path),
+                "--out",
+                str(out),
+                "--backend",
+                "dask",
+                "--scheduler",
+                "tcp://127.0.0.1:1",
+                "--quiet",
+            ]
+        )
+        == 2
+    )
     one_line(capsys, "'dask' extra", 'pip install "psfhv-opt[dask]"')
     assert not out.exists()
 
 
-def test_the_memory_probe_refuses_before_the_store(tmp_path, capsys, cheap_config, write_toml,
-                                                   monkeypatch):
+def test_the_memory_probe_refuses_before_the_store(
+    tmp_path, capsys, cheap_config, write_toml, monkeypatch
+):
     """Defect 1 in the sweep's option probe: the whole cycle's DP memory is checked."""
     from psfhv_opt.strategies.dp import memory
 
@@ -113,9 +136,13 @@ def test_the_report_leaves_out_stale_rows(tmp_path, capsys, cheap_config, write_
     trip = tmp_path / "trip.csv"
 
     def write_trip(bump_mps):  # an edit: one sample 'bump_mps' faster
-        trip.write_text("time_s,speed_mps\n" + "".join(
-            f"{t},{v + (bump_mps if k == 100 else 0.0)}\n"
-            for k, (t, v) in enumerate(zip(udds.time_s, udds.speed_mps))))
+        trip.write_text(
+            "time_s,speed_mps\n"
+            + "".join(
+                f"{t},{v + (bump_mps if k == 100 else 0.0)}\n"
+                for k, (t, v) in enumerate(zip(udds.time_s, udds.speed_mps))
+            )
+        )
 
     write_trip(0.0)
     config = cheap_config()
@@ -143,24 +170,45 @@ def test_a_report_of_mixed_rows_without_recorded_keys_is_refused(tmp_path, capsy
 
     store = ResultStore(tmp_path)
     for key, grid in (("a", 51), ("b", 101)):
-        store.write_row({"key": key, "design_id": "d0", "design_set": "g", "cycle": "UDDS",
-                         "strategy": "dp", "status": "ok", "message": "", "fuel_g": 600.0,
-                         "settings_json": json.dumps({"soc_grid": grid})})
+        store.write_row(
+            {
+                "key": key,
+                "design_id": "d0",
+                "design_set": "g",
+                "cycle": "UDDS",
+                "strategy": "dp",
+                "status": "ok",
+                "message": "",
+                "fuel_g": 600.0,
+                "settings_json": json.dumps({"soc_grid": grid}),
+            }
+        )
     (tmp_path / "manifest.json").write_text('{"swept_fields": []}')
     assert main(["sweep-report", str(tmp_path)]) == 2
     one_line(capsys, "more than one version of the study", "re-run psfhv-opt sweep")
 
 
-@pytest.mark.parametrize("text, needle", [
-    ("{not json", "is not readable JSON"),
-    ('["a list"]', "not a manifest written by psfhv-opt sweep"),
-])
+@pytest.mark.parametrize(
+    "text, needle",
+    [
+        ("{not json", "is not readable JSON"),
+        ('["a list"]', "not a manifest written by psfhv-opt sweep"),
+    ],
+)
 def test_a_bad_manifest_names_the_file(tmp_path, capsys, text, needle):
     """Defect 9: the error names manifest.json."""
     from psfhv_opt.sweep import ResultStore
 
-    ResultStore(tmp_path).write_row({"key": "a", "design_id": "d0", "cycle": "UDDS",
-                                     "strategy": "dp", "status": "ok", "message": ""})
+    ResultStore(tmp_path).write_row(
+        {
+            "key": "a",
+            "design_id": "d0",
+            "cycle": "UDDS",
+            "strategy": "dp",
+            "status": "ok",
+            "message": "",
+        }
+    )
     (tmp_path / "manifest.json").write_text(text)
     assert main(["sweep-report", str(tmp_path)]) == 2
     one_line(capsys, "manifest.json", needle)

@@ -14,8 +14,11 @@ def test_pareto_front_keeps_only_non_dominated_points():
     pts = pd.DataFrame({"t": rng.uniform(6, 12, 200), "f": rng.uniform(4, 9, 200)})
     front = pareto_front(pts, "t", "f")
     for _, p in front.iterrows():
-        assert not ((pts["t"] <= p["t"]) & (pts["f"] <= p["f"])
-                    & ((pts["t"] < p["t"]) | (pts["f"] < p["f"]))).any()
+        assert not (
+            (pts["t"] <= p["t"])
+            & (pts["f"] <= p["f"])
+            & ((pts["t"] < p["t"]) | (pts["f"] < p["f"]))
+        ).any()
     others = pts.drop(front.index)
     for _, q in others.iterrows():
         assert ((front["t"] <= q["t"]) & (front["f"] <= q["f"])).any()
@@ -26,10 +29,22 @@ def test_report_gap_table_against_hand_computed_gap(tmp_path):
     store = ResultStore(tmp_path)
     for i, (fe, fd) in enumerate([(110.0, 100.0), (95.0, 95.0), (130.0, 120.0)]):
         for strategy, fuel in (("ecms", fe), ("dp", fd)):
-            store.write_row({"key": f"{strategy}{i}", "design_id": f"d{i}", "design_set": "g",
-                             "cycle": "UDDS", "strategy": strategy, "status": "ok",
-                             "message": "", "fuel_g": fuel, "fuel_l_per_100km": fuel / 20,
-                             "soc_final": 0.6, "k1": 0.34 + 0.01 * i, "k3": 0.33})
+            store.write_row(
+                {
+                    "key": f"{strategy}{i}",
+                    "design_id": f"d{i}",
+                    "design_set": "g",
+                    "cycle": "UDDS",
+                    "strategy": strategy,
+                    "status": "ok",
+                    "message": "",
+                    "fuel_g": fuel,
+                    "fuel_l_per_100km": fuel / 20,
+                    "soc_final": 0.6,
+                    "k1": 0.34 + 0.01 * i,
+                    "k3": 0.33,
+                }
+            )
     (tmp_path / "manifest.json").write_text('{"swept_fields": ["k1", "k3"]}')
     written = sweep_report(tmp_path)
     gap = pd.read_csv(tmp_path / "report" / "gap.csv").sort_values("design_id")
@@ -44,15 +59,31 @@ def test_report_gap_of_launch_reserve_ecms_is_at_equal_final_soc(tmp_path):
     # says so; tuned ECMS's rows carry none, and their gap says it is uncorrected
     store = ResultStore(tmp_path)
     for i, (raw, equal, fd) in enumerate([(90.0, 110.0, 100.0), (100.0, 105.0, 100.0)]):
-        for strategy, fuel, extra in (("launch-reserve-ecms", raw,
-                                       {"fuel_equal_soc_g": equal, "soc_final": 0.4,
-                                        "soc_correction_method": "dp-rerun"}),
-                                      ("ecms", fd * 1.2, {"soc_final": 0.6}),
-                                      ("dp", fd, {"soc_final": 0.6})):
-            store.write_row({"key": f"{strategy}{i}", "design_id": f"d{i}", "design_set": "g",
-                             "cycle": "UDDS", "strategy": strategy, "status": "ok",
-                             "message": "", "fuel_g": fuel, "fuel_l_per_100km": fuel / 20,
-                             "k1": 0.34 + 0.01 * i, "k3": 0.33, **extra})
+        for strategy, fuel, extra in (
+            (
+                "launch-reserve-ecms",
+                raw,
+                {"fuel_equal_soc_g": equal, "soc_final": 0.4, "soc_correction_method": "dp-rerun"},
+            ),
+            ("ecms", fd * 1.2, {"soc_final": 0.6}),
+            ("dp", fd, {"soc_final": 0.6}),
+        ):
+            store.write_row(
+                {
+                    "key": f"{strategy}{i}",
+                    "design_id": f"d{i}",
+                    "design_set": "g",
+                    "cycle": "UDDS",
+                    "strategy": strategy,
+                    "status": "ok",
+                    "message": "",
+                    "fuel_g": fuel,
+                    "fuel_l_per_100km": fuel / 20,
+                    "k1": 0.34 + 0.01 * i,
+                    "k3": 0.33,
+                    **extra,
+                }
+            )
     (tmp_path / "manifest.json").write_text('{"swept_fields": ["k1", "k3"]}')
     written = sweep_report(tmp_path)
     gap = pd.read_csv(tmp_path / "report" / "gap_launch-reserve-ecms.csv").sort_values("design_id")
@@ -68,8 +99,10 @@ def test_report_gap_of_launch_reserve_ecms_is_at_equal_final_soc(tmp_path):
 def test_cli_sweep_and_report(tmp_path, capsys, cheap_config, write_toml):
     config = write_toml(tmp_path / "study.toml", cheap_config())
     out = tmp_path / "out"
-    assert main(["sweep", "--config", str(config), "--out", str(out), "--jobs", "2",
-                 "--no-progress"]) == 0
+    assert (
+        main(["sweep", "--config", str(config), "--out", str(out), "--jobs", "2", "--no-progress"])
+        == 0
+    )
     assert "done" in capsys.readouterr().out
     assert main(["sweep", "--config", str(config), "--out", str(out), "--no-progress"]) == 0
     assert "skipped 9" in capsys.readouterr().out
@@ -91,18 +124,41 @@ def test_report_states_the_measured_bias_of_the_dp_grid_beside_the_gap(tmp_path,
     grids = [("UDDS", "uniform", 301), ("HWFET", "speed", 1001), ("UDDS", "speed", 17)]
     for i, (cycle, spacing, nodes) in enumerate(grids):
         for strategy, fuel in (("ecms", 110.0), ("dp", 100.0)):
-            extra = {"dp_soc_grid": nodes, "dp_ratio_grid": 101, "dp_soc_node_spacing": spacing,
-                     "dp_backend": "numpy"} if strategy == "dp" else {}
-            store.write_row({"key": f"{strategy}{i}", "design_id": f"d{i}", "design_set": "g",
-                             "cycle": cycle, "strategy": strategy, "status": "ok",
-                             "message": "", "fuel_g": fuel, "fuel_l_per_100km": fuel / 20,
-                             "soc_final": 0.6, "k1": 0.34 + 0.01 * i, "k3": 0.33, **extra})
+            extra = (
+                {
+                    "dp_soc_grid": nodes,
+                    "dp_ratio_grid": 101,
+                    "dp_soc_node_spacing": spacing,
+                    "dp_backend": "numpy",
+                }
+                if strategy == "dp"
+                else {}
+            )
+            store.write_row(
+                {
+                    "key": f"{strategy}{i}",
+                    "design_id": f"d{i}",
+                    "design_set": "g",
+                    "cycle": cycle,
+                    "strategy": strategy,
+                    "status": "ok",
+                    "message": "",
+                    "fuel_g": fuel,
+                    "fuel_l_per_100km": fuel / 20,
+                    "soc_final": 0.6,
+                    "k1": 0.34 + 0.01 * i,
+                    "k3": 0.33,
+                    **extra,
+                }
+            )
     (tmp_path / "manifest.json").write_text('{"swept_fields": ["k1", "k3"]}')
     assert main(["sweep-report", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
     assert "DP grid bias on UDDS (uniform 301 x 101 nodes" in printed
-    assert "DP grid bias on UDDS (speed 17 x 101 nodes, measured at the default design " \
+    assert (
+        "DP grid bias on UDDS (speed 17 x 101 nodes, measured at the default design "
         "against 4801 nodes): not measured" in printed
+    )
     gap = pd.read_csv(tmp_path / "report" / "gap.csv").sort_values("design_id")
     columns = list(gap.columns)
     assert columns.index("dp_grid_bias_pct") == columns.index("gap_pct") + 2

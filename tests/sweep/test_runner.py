@@ -13,23 +13,32 @@ import pytest
 
 from psfhv_opt import __version__
 from psfhv_opt.cli import main
-from psfhv_opt.sweep import (ResultStore, build_units, load_study, read_results, run_sweep,
-                             study_from_dict, sweep_report)
+from psfhv_opt.sweep import (
+    ResultStore,
+    build_units,
+    load_study,
+    read_results,
+    run_sweep,
+    study_from_dict,
+    sweep_report,
+)
 
 
 def test_sweep_rows_resume_and_failed_solve_is_a_row(tmp_path, cheap_config, stable_columns):
     data = cheap_config(strategies=("ecms", "dp"))
     data["strategy"]["dp"] = {"soc_grid": 31, "ratio_grid": 11, "soc_final_tol": 0.05}
     # a design whose CVT shifts too slowly for DP's free-ratio grid: DP raises on it alone
-    data["designs"].append({"name": "slow-shift", "kind": "list",
-                            "points": [{"dn_max_per_s": 0.5}]})
+    data["designs"].append(
+        {"name": "slow-shift", "kind": "list", "points": [{"dn_max_per_s": 0.5}]}
+    )
     study = study_from_dict(data)
     first = run_sweep(study, tmp_path, jobs=2, progress=False)
     table = read_results(tmp_path)
     assert len(table) == first.total == 10 * 2
     assert table["key"].is_unique
     assert set(zip(table["design_id"], table["strategy"])) == {
-        (u.design_id, u.strategy) for u in build_units(study)}
+        (u.design_id, u.strategy) for u in build_units(study)
+    }
     assert (first.infeasible, first.skipped) == (2, 0)
     errors = table[table["status"] == "error"]
     assert len(errors) == 1 and errors["strategy"].iloc[0] == "dp"
@@ -46,9 +55,9 @@ def test_sweep_rows_resume_and_failed_solve_is_a_row(tmp_path, cheap_config, sta
     assert stable_columns(read_results(tmp_path)).equals(stable_columns(table))
 
 
-def test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run(tmp_path, cheap_config,
-                                                                write_toml, stable_columns,
-                                                                read_with_every_tool):
+def test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run(
+    tmp_path, cheap_config, write_toml, stable_columns, read_with_every_tool
+):
     pytest.importorskip("dask.dataframe")  # imported before the sweep starts: reads are quick
     data = cheap_config(n_lhs=40, head_s=300.0)
     config = write_toml(tmp_path / "study.toml", data)
@@ -58,9 +67,21 @@ def test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run(tmp_path, cheap_
     expected = read_results(reference)
     total = len(expected)
     killed = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "psfhv_opt.cli", "sweep", "--config",
-                             str(config), "--out", str(killed), "--no-progress"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "psfhv_opt.cli",
+            "sweep",
+            "--config",
+            str(config),
+            "--out",
+            str(killed),
+            "--no-progress",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     store = ResultStore(killed)
     deadline = time.monotonic() + 120
     # infeasible designs are written first; wait for a few solved rows beyond them
@@ -79,8 +100,9 @@ def test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run(tmp_path, cheap_
     assert resumed.skipped == len(partial) and resumed.done + resumed.failed == total - len(partial)
     final = read_results(killed)
     assert final["key"].is_unique and set(final["key"]) == set(expected["key"])
-    pd.testing.assert_frame_equal(stable_columns(final), stable_columns(expected),
-                                  check_dtype=False)
+    pd.testing.assert_frame_equal(
+        stable_columns(final), stable_columns(expected), check_dtype=False
+    )
     done = read_with_every_tool(killed)
     assert len(done["pyarrow"]) == total
 
@@ -88,8 +110,9 @@ def test_sigkill_mid_sweep_then_resume_equals_uninterrupted_run(tmp_path, cheap_
 def test_an_edited_cycle_file_runs_its_rows_again(tmp_path, udds, cheap_config):
     path = tmp_path / "trip.csv"
     head = udds.head(120)
-    path.write_text("time_s,speed_mps\n" + "".join(f"{t:g},{v}\n" for t, v in
-                                                    zip(head.time_s, head.speed_mps)))
+    path.write_text(
+        "time_s,speed_mps\n" + "".join(f"{t:g},{v}\n" for t, v in zip(head.time_s, head.speed_mps))
+    )
     data = cheap_config(grid=False)
     data["study"]["cycles"] = [str(path)]
     data["designs"] = [{"kind": "list", "points": [{"k_fd": 2.3}]}]
@@ -98,8 +121,11 @@ def test_an_edited_cycle_file_runs_its_rows_again(tmp_path, udds, cheap_config):
     first = run_sweep(study, tmp_path / "out", progress=False)
     assert first.done + first.failed == 2
     assert run_sweep(study, tmp_path / "out", progress=False).skipped == 2
-    path.write_text(path.read_text().replace("\n60,", "\n60.0,").replace(
-        f"\n61,{head.speed_mps[61]}", f"\n61,{head.speed_mps[61] + 0.5}"))
+    path.write_text(
+        path.read_text()
+        .replace("\n60,", "\n60.0,")
+        .replace(f"\n61,{head.speed_mps[61]}", f"\n61,{head.speed_mps[61] + 0.5}")
+    )
     edited = run_sweep(study, tmp_path / "out", progress=False)
     assert edited.skipped == 0 and edited.done + edited.failed == 2
     table = read_results(tmp_path / "out")
@@ -122,8 +148,10 @@ def test_retry_failed_runs_the_failed_units_again(tmp_path, capsys, cheap_config
     assert main(["sweep", "--config", str(config), "--out", str(out), "--quiet"]) == 1
     assert "skipped 2" in capsys.readouterr().out
     first_wall = read_results(out).set_index("status")["wall_s"]
-    assert main(["sweep", "--config", str(config), "--out", str(out), "--quiet",
-                 "--retry-failed"]) == 1
+    assert (
+        main(["sweep", "--config", str(config), "--out", str(out), "--quiet", "--retry-failed"])
+        == 1
+    )
     line = capsys.readouterr().out
     assert f"retried {n_bad}" in line and f"skipped {2 - n_bad}" in line
     table = read_results(out)
@@ -136,9 +164,23 @@ def test_loky_workers_exit_when_the_sweep_is_killed(tmp_path, cheap_config, writ
     psutil = pytest.importorskip("psutil")
     config = write_toml(tmp_path / "study.toml", cheap_config(n_lhs=16))
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "psfhv_opt.cli", "sweep", "--config",
-                             str(config), "--out", str(out), "--jobs", "2", "--quiet"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "psfhv_opt.cli",
+            "sweep",
+            "--config",
+            str(config),
+            "--out",
+            str(out),
+            "--jobs",
+            "2",
+            "--quiet",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     store = ResultStore(out)
     deadline = time.monotonic() + 120
     while len(store.keys()) < 4 and time.monotonic() < deadline and proc.poll() is None:
@@ -161,8 +203,7 @@ def test_backend_arguments_are_checked(tmp_path, cheap_config):
         run_sweep(study, tmp_path, jobs=0)
 
 
-def test_performance_metrics_run_once_per_design_and_feed_the_pareto_front(tmp_path,
-                                                                           cheap_config):
+def test_performance_metrics_run_once_per_design_and_feed_the_pareto_front(tmp_path, cheap_config):
     data = cheap_config(strategies=("ecms", "performance"), head_s=100.0)
     data["designs"] = [{"name": "grid", "kind": "grid", "values": {"k_fd": [2.0, 2.6]}}]
     data["strategy"]["performance"] = {"dt_s": 0.1}

@@ -8,8 +8,14 @@ import pandas as pd
 import pytest
 
 from psfhv_opt.cli import main
-from psfhv_opt.sweep import (ResultStore, StoreWarning, build_units, read_results, run_sweep,
-                             study_from_dict)
+from psfhv_opt.sweep import (
+    ResultStore,
+    StoreWarning,
+    build_units,
+    read_results,
+    run_sweep,
+    study_from_dict,
+)
 
 
 def test_store_is_atomic_deduplicates_and_ignores_temporaries(tmp_path):
@@ -30,8 +36,7 @@ def test_store_is_atomic_deduplicates_and_ignores_temporaries(tmp_path):
         store.write_row({"strategy": "x"})
 
 
-def test_every_file_has_one_schema_and_no_hive_key(tmp_path, cheap_config,
-                                                   read_with_every_tool):
+def test_every_file_has_one_schema_and_no_hive_key(tmp_path, cheap_config, read_with_every_tool):
     data = cheap_config(strategies=("ecms", "dp", "performance"), head_s=60.0)
     data["strategy"]["dp"] = {"soc_grid": 31, "ratio_grid": 11, "soc_final_tol": 0.05}
     data["strategy"]["performance"] = {"dt_s": 0.1}
@@ -73,16 +78,20 @@ def corrupt(path: Path) -> None:
 
 
 @pytest.mark.parametrize("which", ["compact", "part"])
-def test_a_corrupt_file_is_quarantined_and_its_units_run_again(tmp_path, capsys, which,
-                                                               cheap_config, stable_columns):
+def test_a_corrupt_file_is_quarantined_and_its_units_run_again(
+    tmp_path, capsys, which, cheap_config, stable_columns
+):
     data = cheap_config(strategies=("ecms", "dp"))
     data["strategy"]["dp"] = {"soc_grid": 31, "ratio_grid": 11, "soc_final_tol": 0.05}
     study = study_from_dict(data)
     run_sweep(study, tmp_path, jobs=2, progress=False, compact=(which == "compact"))
     expected = read_results(tmp_path)
     store = ResultStore(tmp_path)
-    victim = next(p for p in store.files() if p.name.startswith(which)
-                  and pd.read_parquet(p)["status"].eq("ok").any())
+    victim = next(
+        p
+        for p in store.files()
+        if p.name.startswith(which) and pd.read_parquet(p)["status"].eq("ok").any()
+    )
     lost = len(pd.read_parquet(victim))
     corrupt(victim)
     with pytest.warns(StoreWarning, match="skipped"):
@@ -93,14 +102,17 @@ def test_a_corrupt_file_is_quarantined_and_its_units_run_again(tmp_path, capsys,
     with pytest.warns(StoreWarning, match=r"not a readable parquet file.*moved to quarantine"):
         again = run_sweep(study, tmp_path, jobs=2, progress=False)
     assert again.quarantined == 1
-    assert again.done + again.failed + again.infeasible == lost and again.skipped == len(expected) - lost
+    assert (
+        again.done + again.failed + again.infeasible == lost
+        and again.skipped == len(expected) - lost
+    )
     assert len(list((tmp_path / "quarantine").iterdir())) == 1
-    pd.testing.assert_frame_equal(stable_columns(read_results(tmp_path)),
-                                  stable_columns(expected), check_dtype=False)
+    pd.testing.assert_frame_equal(
+        stable_columns(read_results(tmp_path)), stable_columns(expected), check_dtype=False
+    )
 
 
-def test_a_second_writer_is_refused_naming_the_holder(tmp_path, capsys, cheap_config,
-                                                      write_toml):
+def test_a_second_writer_is_refused_naming_the_holder(tmp_path, capsys, cheap_config, write_toml):
     config = write_toml(tmp_path / "study.toml", cheap_config())
     out = tmp_path / "out"
     with ResultStore(out).lock():

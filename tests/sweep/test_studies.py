@@ -87,13 +87,20 @@ def test_the_standard_cycles_study_runs_every_new_cycle(tmp_path):
     study = load_study(STANDARD_CYCLES)
     assert len(study.designs()) == 3
     study = dataclasses.replace(
-        study, cycles=tuple(CycleSpec(c.name, 120.0) for c in study.cycles), design_sets=(),
-        settings={**study.settings, "dp": {"soc_grid": 51, "ratio_grid": 21,
-                                           "soc_final_tol": 0.05, "workers": 1}})
+        study,
+        cycles=tuple(CycleSpec(c.name, 120.0) for c in study.cycles),
+        design_sets=(),
+        settings={
+            **study.settings,
+            "dp": {"soc_grid": 51, "ratio_grid": 21, "soc_final_tol": 0.05, "workers": 1},
+        },
+    )
     summary = run_sweep(study, tmp_path, jobs=2, progress=False)
     table = read_results(tmp_path)
     assert summary.total == len(table) == 5 * 2 and table["key"].is_unique
-    assert set(table["cycle"]) == {f"{n}[:120s]" for n in ("UDDS", "HWFET", "WLTC3b", "US06", "NEDC")}
+    assert set(table["cycle"]) == {
+        f"{n}[:120s]" for n in ("UDDS", "HWFET", "WLTC3b", "US06", "NEDC")
+    }
     dp = table[table.strategy == "dp"].set_index("cycle")
     # DP follows the first two minutes of every cycle. US06's launch empties the flywheel
     # from SOC 0.6; with the flywheel held the engine drives on, but the charge does not

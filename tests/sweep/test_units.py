@@ -1,7 +1,6 @@
 """Work units: screening by the full-hybrid rule, keys stable across runs and distinct across
 work, content hashes of map files."""
 
-
 from psfhv_opt import kinematics
 from psfhv_opt.params import default_params
 from psfhv_opt.sweep import build_units, stable_hash, study_from_dict
@@ -43,7 +42,9 @@ def test_an_edited_map_file_changes_the_keys(tmp_path, cheap_config):
     p = default_params()
     rows = ["speed_rpm,torque_nm,fuel_g_s"] + [
         f"{s},{t},{float(engine.fuel_rate_g_s(p.engine, p.fuel, s * RPM_TO_RAD_S, t))}"
-        for s in (1000, 3000, 6500) for t in (-20, 100, 200)]
+        for s in (1000, 3000, 6500)
+        for t in (-20, 100, 200)
+    ]
     path = tmp_path / "map.csv"
     path.write_text("\n".join(rows) + "\n")
     design = tmp_path / "design.toml"

@@ -33,12 +33,28 @@ Where each part lives:
 
 from psfhv_opt.strategies.dp.core import BIG, CostToGo
 from psfhv_opt.strategies.dp.policy import forward
-from psfhv_opt.strategies.dp.problem import (DEFAULT_RATIO_GRID, DEFAULT_SOC_GRID,
-                                             DEFAULT_SOC_SPACING, SWEEP_SOC_GRID, DPProblem,
-                                             build_problem)
+from psfhv_opt.strategies.dp.problem import (
+    DEFAULT_RATIO_GRID,
+    DEFAULT_SOC_GRID,
+    DEFAULT_SOC_SPACING,
+    SWEEP_SOC_GRID,
+    DPProblem,
+    build_problem,
+)
 from psfhv_opt.strategies.dp.recursion import backward, backward_reference
 from psfhv_opt.strategies.dp.solver import solve
 
-__all__ = ["solve", "DPProblem", "build_problem", "backward", "backward_reference", "forward",
-           "CostToGo", "BIG", "DEFAULT_SOC_GRID", "DEFAULT_RATIO_GRID", "DEFAULT_SOC_SPACING",
-           "SWEEP_SOC_GRID"]
+__all__ = [
+    "solve",
+    "DPProblem",
+    "build_problem",
+    "backward",
+    "backward_reference",
+    "forward",
+    "CostToGo",
+    "BIG",
+    "DEFAULT_SOC_GRID",
+    "DEFAULT_RATIO_GRID",
+    "DEFAULT_SOC_SPACING",
+    "SWEEP_SOC_GRID",
+]

@@ -39,18 +39,46 @@ import numpy as np
 
 from psfhv_opt.kernels import dp as kernels
 from psfhv_opt.kernels.dp import row_min
-from psfhv_opt.strategies.dp.cost_to_go import (BIG, FEASIBLE_BELOW, METHODS,
-                                                BoundaryCostToGo, LinearCostToGo,
-                                                SocValueFunction, soc_value_functions,
-                                                TerminalCostToGo, boundary_cost_to_go,
-                                                interpolate, locate)
+from psfhv_opt.strategies.dp.cost_to_go import (
+    BIG,
+    FEASIBLE_BELOW,
+    METHODS,
+    BoundaryCostToGo,
+    LinearCostToGo,
+    SocValueFunction,
+    soc_value_functions,
+    TerminalCostToGo,
+    boundary_cost_to_go,
+    interpolate,
+    locate,
+)
 
-__all__ = ["BIG", "FEASIBLE_BELOW", "METHODS", "CostToGo", "LinearCostToGo", "BoundaryCostToGo",
-           "TerminalCostToGo", "SocValueFunction", "soc_value_functions", "DPSolution",
-           "locate",
-           "interpolate", "row_min", "step_values", "reference_step", "make_cost_to_go",
-           "check_method", "check_nodes", "dense_stage",
-           "window_penalty", "backward", "forward", "solve", "DEFAULT_BOUNDARY_POINTS"]
+__all__ = [
+    "BIG",
+    "FEASIBLE_BELOW",
+    "METHODS",
+    "CostToGo",
+    "LinearCostToGo",
+    "BoundaryCostToGo",
+    "TerminalCostToGo",
+    "SocValueFunction",
+    "soc_value_functions",
+    "DPSolution",
+    "locate",
+    "interpolate",
+    "row_min",
+    "step_values",
+    "reference_step",
+    "make_cost_to_go",
+    "check_method",
+    "check_nodes",
+    "dense_stage",
+    "window_penalty",
+    "backward",
+    "forward",
+    "solve",
+    "DEFAULT_BOUNDARY_POINTS",
+]
 
 #: The linear representation (the name the DP's first version gave it).
 CostToGo = LinearCostToGo
@@ -74,8 +102,16 @@ def check_nodes(nodes) -> np.ndarray:
     return nodes
 
 
-def make_cost_to_go(method: str, nodes: np.ndarray, values: np.ndarray, following,
-                    dense: Callable, k: int, points: int, dtype):
+def make_cost_to_go(
+    method: str,
+    nodes: np.ndarray,
+    values: np.ndarray,
+    following,
+    dense: Callable,
+    k: int,
+    points: int,
+    dtype,
+):
     """The cost-to-go of step k in representation ``method`` from its node ``values``;
     ``following`` is step k + 1's and ``dense(k, x)`` the stage at states ``x`` (P,)
     (cost BIG where infeasible, next state; shape (P, U)), which the boundary method
@@ -99,11 +135,14 @@ def step_values(parts, cost_to_go: CostToGo | None, terminal_cost: Callable, dty
     at the last step it is None and ``terminal_cost`` is evaluated at the next state.
     """
     if cost_to_go is None:
+
         def to_go(_index, _weight, x_next):
             return terminal_cost(x_next).astype(dtype)
     else:
+
         def to_go(index, weight, _x_next):
             return cost_to_go.gather(index, weight)
+
     return kernels.step_values(parts, to_go, dtype)
 
 
@@ -147,9 +186,17 @@ def reference_step(nodes: np.ndarray, stage: StageFn, k: int, following) -> np.n
     return np.minimum(total.min(axis=-1), BIG)
 
 
-def backward(n_steps: int, state_nodes, stage: StageFn, terminal_cost: Callable, *,
-             cost_to_go: str = "boundary", boundary_points: int = DEFAULT_BOUNDARY_POINTS,
-             progress: bool = False, desc: str = "DP backward") -> list:
+def backward(
+    n_steps: int,
+    state_nodes,
+    stage: StageFn,
+    terminal_cost: Callable,
+    *,
+    cost_to_go: str = "boundary",
+    boundary_points: int = DEFAULT_BOUNDARY_POINTS,
+    progress: bool = False,
+    desc: str = "DP backward",
+) -> list:
     """Reference recursion: the cost-to-go of every step 0 .. n_steps (the last one the
     exact terminal cost).
 
@@ -166,12 +213,14 @@ def backward(n_steps: int, state_nodes, stage: StageFn, terminal_cost: Callable,
     def dense(k: int, x: np.ndarray):
         return dense_stage(stage, k, np.asarray(x, dtype=float)[:, None])
 
-    for k in tqdm(range(n_steps - 1, -1, -1), desc=desc, unit="step", disable=not progress,
-                  leave=False):
+    for k in tqdm(
+        range(n_steps - 1, -1, -1), desc=desc, unit="step", disable=not progress, leave=False
+    ):
         nodes = nodes_at(k)
         node_values = reference_step(nodes, stage, k, values[k + 1])
-        values[k] = make_cost_to_go(cost_to_go, nodes, node_values, values[k + 1], dense, k,
-                                    boundary_points, np.float64)
+        values[k] = make_cost_to_go(
+            cost_to_go, nodes, node_values, values[k + 1], dense, k, boundary_points, np.float64
+        )
     return values
 
 
@@ -182,8 +231,9 @@ def _distance_to_feasible(following, x_next: np.ndarray) -> np.ndarray:
     return np.minimum(up, down)
 
 
-def forward(candidates: CandidatesFn, cost_to_go: list, x_initial: float
-            ) -> tuple[np.ndarray, np.ndarray, int]:
+def forward(
+    candidates: CandidatesFn, cost_to_go: list, x_initial: float
+) -> tuple[np.ndarray, np.ndarray, int]:
     """Policy from the cost-to-go at the actual (off-grid) state, in float64.
 
     ``candidates(k, x)`` gives the stage cost (BIG where infeasible) and the next state of
@@ -203,11 +253,15 @@ def forward(candidates: CandidatesFn, cost_to_go: list, x_initial: float
         following = cost_to_go[k + 1]
         total = cost + following.at(x_next)
         best = int(np.argmin(total))
-        if total[best] >= FEASIBLE_BELOW and isinstance(following, BoundaryCostToGo) \
-                and np.any(cost < FEASIBLE_BELOW):
+        if (
+            total[best] >= FEASIBLE_BELOW
+            and isinstance(following, BoundaryCostToGo)
+            and np.any(cost < FEASIBLE_BELOW)
+        ):
             stranded += 1
-            distance = np.where(cost < FEASIBLE_BELOW,
-                                _distance_to_feasible(following, x_next), np.inf)
+            distance = np.where(
+                cost < FEASIBLE_BELOW, _distance_to_feasible(following, x_next), np.inf
+            )
             best = int(np.argmin(distance))
         choice[k] = best
         x[k + 1] = x_next[best]
@@ -229,15 +283,32 @@ class DPSolution:
         return self.value_at_initial < FEASIBLE_BELOW
 
 
-def solve(n_steps: int, state_nodes, stage: StageFn, terminal_cost: Callable, x_initial: float,
-          *, cost_to_go: str = "boundary", boundary_points: int = DEFAULT_BOUNDARY_POINTS,
-          progress: bool = False, desc: str = "DP backward") -> DPSolution:
+def solve(
+    n_steps: int,
+    state_nodes,
+    stage: StageFn,
+    terminal_cost: Callable,
+    x_initial: float,
+    *,
+    cost_to_go: str = "boundary",
+    boundary_points: int = DEFAULT_BOUNDARY_POINTS,
+    progress: bool = False,
+    desc: str = "DP backward",
+) -> DPSolution:
     """Reference recursion (:func:`backward`), then the policy from ``x_initial``."""
     nodes = _nodes_fn(state_nodes)(0)
     if not nodes[0] <= x_initial <= nodes[-1]:
         raise ValueError(f"x_initial = {x_initial!r}: allowed range is [{nodes[0]}, {nodes[-1]}]")
-    values = backward(n_steps, state_nodes, stage, terminal_cost, cost_to_go=cost_to_go,
-                      boundary_points=boundary_points, progress=progress, desc=desc)
+    values = backward(
+        n_steps,
+        state_nodes,
+        stage,
+        terminal_cost,
+        cost_to_go=cost_to_go,
+        boundary_points=boundary_points,
+        progress=progress,
+        desc=desc,
+    )
 
     def candidates(k: int, x: float):
         cost, x_next = dense_stage(stage, k, np.array([[x]]))

@@ -30,12 +30,31 @@ from typing import Callable
 
 import numpy as np
 
-from psfhv_opt.kernels.dp import (BIG, EMPTY_CELL, FEASIBLE_BELOW, cubic_at, cubic_cells,
-                                  interpolate, locate, soc_to_state, state_to_soc)
+from psfhv_opt.kernels.dp import (
+    BIG,
+    EMPTY_CELL,
+    FEASIBLE_BELOW,
+    cubic_at,
+    cubic_cells,
+    interpolate,
+    locate,
+    soc_to_state,
+    state_to_soc,
+)
 
-__all__ = ["BIG", "FEASIBLE_BELOW", "METHODS", "LinearCostToGo", "BoundaryCostToGo",
-           "TerminalCostToGo", "SocValueFunction", "soc_value_functions", "locate",
-           "interpolate", "boundary_cost_to_go"]
+__all__ = [
+    "BIG",
+    "FEASIBLE_BELOW",
+    "METHODS",
+    "LinearCostToGo",
+    "BoundaryCostToGo",
+    "TerminalCostToGo",
+    "SocValueFunction",
+    "soc_value_functions",
+    "locate",
+    "interpolate",
+    "boundary_cost_to_go",
+]
 
 #: Cost-to-go representations (see the module docstring).
 METHODS = ("boundary", "linear")
@@ -93,10 +112,12 @@ class LinearCostToGo:
         f = self.feasible
         whole = f[:-1] & f[1:]
         lone = f & ~np.concatenate([[False], whole]) & ~np.concatenate([whole, [False]])
-        lo = np.concatenate([np.where(whole, self.nodes[:-1], np.inf),
-                             np.where(lone, self.nodes, np.inf)])
-        hi = np.concatenate([np.where(whole, self.nodes[1:], -np.inf),
-                             np.where(lone, self.nodes, -np.inf)])
+        lo = np.concatenate(
+            [np.where(whole, self.nodes[:-1], np.inf), np.where(lone, self.nodes, np.inf)]
+        )
+        hi = np.concatenate(
+            [np.where(whole, self.nodes[1:], -np.inf), np.where(lone, self.nodes, -np.inf)]
+        )
         order = np.argsort(lo, kind="stable")
         return _runs(lo[order], hi[order])
 
@@ -170,8 +191,9 @@ class BoundaryCostToGo:
         wlo, whi = self.wlo.astype(np.float64), self.whi.astype(np.float64)
         empty = wlo > whi
         lo = np.where(empty, np.inf, self.nodes + np.clip(wlo, 0.0, 1.0) * h)
-        hi = np.where(empty, -np.inf, np.minimum(self.nodes + np.clip(whi, 0.0, 1.0) * h,
-                                                  self.nodes[-1]))
+        hi = np.where(
+            empty, -np.inf, np.minimum(self.nodes + np.clip(whi, 0.0, 1.0) * h, self.nodes[-1])
+        )
         first = np.minimum.accumulate(lo[::-1])[::-1]  # least lo of the cells >= c
         last = np.maximum.accumulate(hi)  # greatest hi of the cells <= c
         object.__setattr__(self, "_lo", lo)
@@ -207,8 +229,9 @@ class BoundaryCostToGo:
     def at(self, x) -> np.ndarray:
         """Cost-to-go at states ``x`` (float64), BIG where infeasible or off the grid."""
         inside, index, weight = locate(self.nodes, np.asarray(x, dtype=np.float64), np.float64)
-        return np.where(inside, cubic_at(self.coef, self.wlo, self.whi, index, weight,
-                                         np.float64), BIG)
+        return np.where(
+            inside, cubic_at(self.coef, self.wlo, self.whi, index, weight, np.float64), BIG
+        )
 
     def value_at(self, x0: float) -> float:
         return float(self.at(np.array([x0]))[0])
@@ -226,8 +249,12 @@ class BoundaryCostToGo:
         c = self._cell(x)
         lo, hi = self._lo[c], self._hi[c]
         ok = (x >= self.nodes[0]) & (x <= self.nodes[-1]) & (lo <= hi)
-        w = np.where(ok, (np.clip(x, np.where(ok, lo, 0.0), np.where(ok, hi, 0.0))
-                          - self.nodes[c]) * self._inv_h, 0.0)
+        w = np.where(
+            ok,
+            (np.clip(x, np.where(ok, lo, 0.0), np.where(ok, hi, 0.0)) - self.nodes[c])
+            * self._inv_h,
+            0.0,
+        )
         a, b, cc, d = (np.take(k, c).astype(np.float64) for k in self.coef)
         return a + w * (b + w * (cc + w * d)), ok
 
@@ -236,8 +263,9 @@ class BoundaryCostToGo:
         y = np.asarray(y, dtype=np.float64)
         c = self._cell(y)
         lo, hi = self._lo[c], self._hi[c]
-        out = np.where((y >= lo) & (y <= hi), y,
-                       np.where(y < lo, self._first[c], self._first_after[c]))
+        out = np.where(
+            (y >= lo) & (y <= hi), y, np.where(y < lo, self._first[c], self._first_after[c])
+        )
         return np.where(y > self.nodes[-1], np.inf, out)
 
     def prev_feasible(self, y):
@@ -245,8 +273,9 @@ class BoundaryCostToGo:
         y = np.asarray(y, dtype=np.float64)
         c = self._cell(y)
         lo, hi = self._lo[c], self._hi[c]
-        out = np.where((y >= lo) & (y <= hi), y,
-                       np.where(y > hi, self._last[c], self._last_before[c]))
+        out = np.where(
+            (y >= lo) & (y <= hi), y, np.where(y > hi, self._last[c], self._last_before[c])
+        )
         return np.where(y < self.nodes[0], -np.inf, out)
 
     def feasible_intervals(self) -> list[tuple[float, float]]:
@@ -259,8 +288,7 @@ class BoundaryCostToGo:
         return self._narrowest
 
 
-def _cell_parts(cost: np.ndarray, x_next: np.ndarray, point_ok: np.ndarray, following,
-                ends: str):
+def _cell_parts(cost: np.ndarray, x_next: np.ndarray, point_ok: np.ndarray, following, ends: str):
     """The feasible part of cells sampled at P points each (the first and the last are
     the cell's nodes): (w0, v0, w1, v1), float64, per cell: the part's ends as weights in
     the cell and the least cost [g] there (only at the ``ends`` asked for: "lo", "hi" or
@@ -306,8 +334,12 @@ def _cell_parts(cost: np.ndarray, x_next: np.ndarray, point_ok: np.ndarray, foll
         y = a_next[rows, j] + t[:, None] * span[rows, j]
         fuel = cost[rows, j] + t[:, None] * (cost[rows, j + 1] - cost[rows, j])
         v_next, on = following.clamped(y)
-        use = valid[rows, j] & on & (t[:, None] >= t_lo[rows, j] - 1e-9) \
+        use = (
+            valid[rows, j]
+            & on
+            & (t[:, None] >= t_lo[rows, j] - 1e-9)
             & (t[:, None] <= t_hi[rows, j] + 1e-9)
+        )
         out = np.where(use, fuel + v_next, BIG).min(axis=-1)
         at_a, at_b = (t == 0.0) & ok_a[rows, j], (t == 1.0) & ok_b[rows, j]
         point = at_a | at_b
@@ -322,12 +354,17 @@ def _cell_parts(cost: np.ndarray, x_next: np.ndarray, point_ok: np.ndarray, foll
     v0 = value(j0, t0) if ends in ("lo", "both") else unknown
     v1 = value(j1, t1_) if ends in ("hi", "both") else unknown
     good = any_filled & ~(v0 >= FEASIBLE_BELOW) & ~(v1 >= FEASIBLE_BELOW)
-    return (np.where(good, (j0 + t0) / m, _EMPTY[0]), v0,
-            np.where(good, (j1 + t1_) / m, _EMPTY[1]), v1)
+    return (
+        np.where(good, (j0 + t0) / m, _EMPTY[0]),
+        v0,
+        np.where(good, (j1 + t1_) / m, _EMPTY[1]),
+        v1,
+    )
 
 
-def boundary_cost_to_go(nodes: np.ndarray, values: np.ndarray, following, dense: Callable,
-                        k: int, points: int, dtype) -> BoundaryCostToGo:
+def boundary_cost_to_go(
+    nodes: np.ndarray, values: np.ndarray, following, dense: Callable, k: int, points: int, dtype
+) -> BoundaryCostToGo:
     """The :class:`BoundaryCostToGo` of step k from its node ``values`` (BIG where
     infeasible) and the next step's cost-to-go ``following``.
 
@@ -344,8 +381,11 @@ def boundary_cost_to_go(nodes: np.ndarray, values: np.ndarray, following, dense:
     a, b, c, d, wlo, whi = cubic_cells(v)
     h = (nodes[-1] - nodes[0]) / (nodes.size - 1)
     edges = np.flatnonzero(feasible[:-1] != feasible[1:])
-    islands = np.flatnonzero(~feasible[:-1] & ~feasible[1:]) \
-        if following.narrowest() < 2.0 * h else np.zeros(0, dtype=np.int64)
+    islands = (
+        np.flatnonzero(~feasible[:-1] & ~feasible[1:])
+        if following.narrowest() < 2.0 * h
+        else np.zeros(0, dtype=np.int64)
+    )
     if edges.size + islands.size:
         m = points + 1
         x_edge = nodes[edges][:, None] + (np.arange(m + 1) / m)[None, :] * h
@@ -363,8 +403,7 @@ def boundary_cost_to_go(nodes: np.ndarray, values: np.ndarray, following, dense:
             upper = feasible[edges + 1]  # the feasible node is the upper one: a lower edge
             for sel, ends in ((upper, "lo"), (~upper, "hi")):
                 if sel.any():
-                    lo, v_lo, hi, v_hi = _cell_parts(ce[sel], xe[sel], ok[sel], following,
-                                                     ends)
+                    lo, v_lo, hi, v_hi = _cell_parts(ce[sel], xe[sel], ok[sel], following, ends)
                     # the node end keeps the recursion's value (the cell meets its neighbour)
                     if ends == "lo":
                         v_hi = v0[edges[sel] + 1]
@@ -375,8 +414,9 @@ def boundary_cost_to_go(nodes: np.ndarray, values: np.ndarray, following, dense:
         if islands.size:
             ci = cost[split:].reshape(islands.size, 2, n_cand)
             xi = x_next[split:].reshape(islands.size, 2, n_cand)
-            parts.append(_cell_parts(ci, xi, np.zeros((islands.size, 2), dtype=bool),
-                                     following, "both"))
+            parts.append(
+                _cell_parts(ci, xi, np.zeros((islands.size, 2), dtype=bool), following, "both")
+            )
             cells.append(islands)
         cells = np.concatenate(cells)
         lo, v_lo, hi, v_hi = (np.concatenate([part[i] for part in parts]) for i in range(4))
@@ -389,8 +429,9 @@ def boundary_cost_to_go(nodes: np.ndarray, values: np.ndarray, following, dense:
         wlo[cells] = np.where(keep, lo - WEIGHT_TOL, _EMPTY[0])
         whi[cells] = np.where(keep, hi + WEIGHT_TOL, _EMPTY[1])
     cast = lambda arr: np.asarray(arr, dtype=dtype)  # noqa: E731
-    return BoundaryCostToGo(nodes, cast(np.minimum(v, BIG)), cast(wlo), cast(whi),
-                            (cast(a), cast(b), cast(c), cast(d)))
+    return BoundaryCostToGo(
+        nodes, cast(np.minimum(v, BIG)), cast(wlo), cast(whi), (cast(a), cast(b), cast(c), cast(d))
+    )
 
 
 @dataclass(frozen=True)
@@ -421,8 +462,10 @@ class SocValueFunction:
         return float(self.at(np.array([soc0]))[0])
 
     def feasible_intervals(self) -> list[tuple[float, float]]:
-        return [(float(state_to_soc(lo, self.state)), float(state_to_soc(hi, self.state)))
-                for lo, hi in self.inner.feasible_intervals()]
+        return [
+            (float(state_to_soc(lo, self.state)), float(state_to_soc(hi, self.state)))
+            for lo, hi in self.inner.feasible_intervals()
+        ]
 
 
 def soc_value_functions(values: list, state: str) -> list:

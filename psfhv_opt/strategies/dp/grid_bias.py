@@ -16,9 +16,11 @@ import pandas as pd
 __all__ = ["bias_table", "measured_bias_pct", "BIAS_BASIS"]
 
 #: What the bias column means (the report prints it beside the numbers).
-BIAS_BASIS = ("DP fuel on the row's grid above the 4801-node reference [%], measured at the "
-              "default design on that cycle (studies/dp_grid_bias.py); empty where that grid "
-              "and cycle were not measured")
+BIAS_BASIS = (
+    "DP fuel on the row's grid above the 4801-node reference [%], measured at the "
+    "default design on that cycle (studies/dp_grid_bias.py); empty where that grid "
+    "and cycle were not measured"
+)
 
 
 @functools.lru_cache(maxsize=1)
@@ -29,15 +31,20 @@ def bias_table() -> pd.DataFrame:
         return pd.read_csv(handle)
 
 
-def measured_bias_pct(cycle: str, spacing: str, soc_grid: int, ratio_grid: int,
-                      backend: str | None = None) -> float | None:
+def measured_bias_pct(
+    cycle: str, spacing: str, soc_grid: int, ratio_grid: int, backend: str | None = None
+) -> float | None:
     """The measured bias [%] of the DP on ``soc_grid`` SOC nodes (``spacing``: "uniform"
     or "speed") and ``ratio_grid`` ratio nodes on ``cycle``, or None where the table has no
     such row. The row of ``backend`` ("numpy" or "jax": their policies may differ by a
     few tenths of a percent on one grid) where the table has it, else the other's."""
     table = bias_table()
-    hit = table[(table.cycle == cycle) & (table.spacing == spacing)
-                & (table.nodes == int(soc_grid)) & (table.ratio_grid == int(ratio_grid))]
+    hit = table[
+        (table.cycle == cycle)
+        & (table.spacing == spacing)
+        & (table.nodes == int(soc_grid))
+        & (table.ratio_grid == int(ratio_grid))
+    ]
     if backend is not None and (hit.backend == backend).any():
         hit = hit[hit.backend == backend]
     return float(hit.bias_pct.median()) if len(hit) else None

@@ -65,10 +65,18 @@ def run_scan(problem: DPProblem, cycle, soc_initial: float, design=None) -> Scan
     edge_steps = [int(k) for k in np.flatnonzero(edges)]
     decisions, stranded = None, 0
     if not edge_steps or problem.cost_to_go == "linear":
-        *decisions, stranded = compiled_dp.forward_decisions(problem, cycle, values,
-                                                             soc_initial, design)
-    return ScanRun(values, edge_steps, decisions, stranded, backward_s,
-                   time.perf_counter() - start - backward_s, problem)
+        *decisions, stranded = compiled_dp.forward_decisions(
+            problem, cycle, values, soc_initial, design
+        )
+    return ScanRun(
+        values,
+        edge_steps,
+        decisions,
+        stranded,
+        backward_s,
+        time.perf_counter() - start - backward_s,
+        problem,
+    )
 
 
 def cost_to_go(problem: DPProblem, values: np.ndarray, steps=None) -> list:
@@ -83,12 +91,21 @@ def cost_to_go(problem: DPProblem, values: np.ndarray, steps=None) -> list:
         if k == n:
             node_values = problem.terminal_cost_g(nodes).astype(problem.dtype)
         else:
-            node_values = np.asarray(values[k, :nodes.size])
+            node_values = np.asarray(values[k, : nodes.size])
         if problem.cost_to_go == "linear" or k == n:
             out.append(LinearCostToGo(nodes, node_values))
         else:
-            out.append(core.boundary_cost_to_go(nodes, node_values, _NO_NARROW_PART, None, k,
-                                                problem.boundary_points, problem.dtype))
+            out.append(
+                core.boundary_cost_to_go(
+                    nodes,
+                    node_values,
+                    _NO_NARROW_PART,
+                    None,
+                    k,
+                    problem.boundary_points,
+                    problem.dtype,
+                )
+            )
     return out
 
 
@@ -112,16 +129,19 @@ def backward_boundary(problem: DPProblem, cycle, design=None, progress: bool = F
     from tqdm.auto import tqdm
 
     if cycle.n_steps != problem.n_steps:
-        raise ValueError(f"cycle has {cycle.n_steps} steps, the DP problem {problem.n_steps}: "
-                         "pass the cycle the problem was built from")
+        raise ValueError(
+            f"cycle has {cycle.n_steps} steps, the DP problem {problem.n_steps}: "
+            "pass the cycle the problem was built from"
+        )
     n, dtype = problem.n_steps, problem.dtype
     values: list = [None] * (n + 1)
     values[n] = core.TerminalCostToGo(problem.nodes_at(n), problem.terminal_cost_g)
     dense = stages.dense_stage_fn(problem)
     compiled_stage = compiled_dp.stage_function(problem, cycle, design)
     shared: dict = {}
-    bar = tqdm(total=n, desc="DP backward (jax stages)", unit="step", disable=not progress,
-               leave=False)
+    bar = tqdm(
+        total=n, desc="DP backward (jax stages)", unit="step", disable=not progress, leave=False
+    )
     for k in range(n - 1, -1, -1):
         key = stages.rest_key(problem, k) if problem.at_rest[k] else None
         parts = shared.get(key) if key is not None else None
@@ -131,15 +151,21 @@ def backward_boundary(problem: DPProblem, cycle, design=None, progress: bool = F
             parts = []
             for fuel, soc_next in zip(out[0::2], out[1::2]):
                 inside, index, weight = core.locate(next_nodes, soc_next, dtype)
-                parts.append((np.where(inside, fuel, dtype(BIG)), index, weight, soc_next,
-                              None))
+                parts.append((np.where(inside, fuel, dtype(BIG)), index, weight, soc_next, None))
             if key is not None:
                 shared[key] = parts
         following = None if k == n - 1 else values[k + 1]
         node_values = core.step_values(parts, following, problem.terminal_cost_g, dtype)
-        values[k] = core.make_cost_to_go(problem.cost_to_go, problem.nodes_at(k), node_values,
-                                         values[k + 1], dense, k, problem.boundary_points,
-                                         dtype)
+        values[k] = core.make_cost_to_go(
+            problem.cost_to_go,
+            problem.nodes_at(k),
+            node_values,
+            values[k + 1],
+            dense,
+            k,
+            problem.boundary_points,
+            dtype,
+        )
         bar.update()
     bar.close()
     return values

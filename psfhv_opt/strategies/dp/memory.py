@@ -14,9 +14,17 @@ import contextlib
 import contextvars
 import os
 
-__all__ = ["estimate_bytes", "machine_memory_bytes", "memory_limit_bytes", "check_memory",
-           "planned_steps", "MEMORY_SHARE", "BYTES_PER_NODE_STEP", "BYTES_PER_NODE_CANDIDATE",
-           "EXTRA_CANDIDATES"]
+__all__ = [
+    "estimate_bytes",
+    "machine_memory_bytes",
+    "memory_limit_bytes",
+    "check_memory",
+    "planned_steps",
+    "MEMORY_SHARE",
+    "BYTES_PER_NODE_STEP",
+    "BYTES_PER_NODE_CANDIDATE",
+    "EXTRA_CANDIDATES",
+]
 
 #: Share of the machine's memory [-] one DP run may plan to use (docs/assumptions.md, I8).
 MEMORY_SHARE = 0.5
@@ -29,8 +37,7 @@ BYTES_PER_NODE_CANDIDATE = 80
 EXTRA_CANDIDATES = 25
 _BASE_BYTES = 50e6  # the replay, its frame and the problem's per-step arrays
 
-_planned_steps: contextvars.ContextVar[int] = contextvars.ContextVar("dp_planned_steps",
-                                                                    default=0)
+_planned_steps: contextvars.ContextVar[int] = contextvars.ContextVar("dp_planned_steps", default=0)
 
 
 def estimate_bytes(n_steps: int, soc_nodes: int, ratio_nodes: int) -> int:
@@ -91,8 +98,14 @@ def planned_steps(n_steps: int):
         _planned_steps.reset(token)
 
 
-def check_memory(n_steps: int, soc_nodes: int, ratio_nodes: int, *,
-                 soc_grid: int | None = None, ratio_grid: int | None = None) -> int:
+def check_memory(
+    n_steps: int,
+    soc_nodes: int,
+    ratio_nodes: int,
+    *,
+    soc_grid: int | None = None,
+    ratio_grid: int | None = None,
+) -> int:
     """The estimate [bytes]; ValueError naming the options if it exceeds
     :func:`memory_limit_bytes`. ``soc_grid``/``ratio_grid`` are the values as given (the
     SOC nodes may be the larger, fine grid)."""
@@ -100,13 +113,19 @@ def check_memory(n_steps: int, soc_nodes: int, ratio_nodes: int, *,
     need = estimate_bytes(steps, soc_nodes, ratio_nodes)
     limit = memory_limit_bytes()
     if need > limit:
-        given = f"soc_grid = {soc_grid if soc_grid is not None else soc_nodes}, " \
-                f"ratio_grid = {ratio_grid if ratio_grid is not None else ratio_nodes}"
-        fine = "" if soc_grid is None or soc_nodes == soc_grid else \
-            f" (the fine grid of soc_final_tol has {soc_nodes} nodes)"
+        given = (
+            f"soc_grid = {soc_grid if soc_grid is not None else soc_nodes}, "
+            f"ratio_grid = {ratio_grid if ratio_grid is not None else ratio_nodes}"
+        )
+        fine = (
+            ""
+            if soc_grid is None or soc_nodes == soc_grid
+            else f" (the fine grid of soc_final_tol has {soc_nodes} nodes)"
+        )
         raise ValueError(
             f"DP grid too large: {given}{fine} over {steps} steps needs about "
             f"{need / 1e9:.3g} GB, more than {MEMORY_SHARE:.0%} of this machine's "
             f"{machine_memory_bytes() / 1e9:.3g} GB; lower soc_grid (--soc-grid) or "
-            "ratio_grid (--ratio-grid), or cut the cycle")
+            "ratio_grid (--ratio-grid), or cut the cycle"
+        )
     return need

@@ -36,9 +36,13 @@ def second_process_available(workers: int) -> bool:
     interpreter instead, whose start costs more than the stages it would share)."""
     import multiprocessing as mp
 
-    return (workers > 1 and sys.platform.startswith("linux")
-            and "fork" in mp.get_all_start_methods() and not mp.current_process().daemon
-            and not jax_loaded())
+    return (
+        workers > 1
+        and sys.platform.startswith("linux")
+        and "fork" in mp.get_all_start_methods()
+        and not mp.current_process().daemon
+        and not jax_loaded()
+    )
 
 
 def backward_pipelined(problem: DPProblem, progress: bool) -> list:
@@ -82,7 +86,9 @@ def backward_pipelined(problem: DPProblem, progress: bool) -> list:
                     ahead.put((k, parts))
                 k -= 1
             ahead.put((None, None))
-        except BaseException:
+        # This runs in the forked child: any exit, Ctrl-C and SystemExit included, must reach
+        # the parent as an error item, or the parent waits on the pipe until its timeout.
+        except BaseException:  # noqa: BLE001
             ahead.put(("error", traceback.format_exc()))
         thread.join()
 
@@ -130,9 +136,16 @@ def backward_pipelined(problem: DPProblem, progress: bool) -> list:
                 parts = stages.stage_shared(problem, k, off, shared)
             following = None if k == n - 1 else values[k + 1]
             node_values = core.step_values(parts, following, problem.terminal_cost_g, dtype)
-            values[k] = core.make_cost_to_go(problem.cost_to_go, problem.nodes_at(k),
-                                             node_values, values[k + 1], dense, k,
-                                             problem.boundary_points, dtype)
+            values[k] = core.make_cost_to_go(
+                problem.cost_to_go,
+                problem.nodes_at(k),
+                node_values,
+                values[k + 1],
+                dense,
+                k,
+                problem.boundary_points,
+                dtype,
+            )
             bar.update()
         reached.value = -1
         while open_pipe:  # the second process stops after its current stage: let it finish

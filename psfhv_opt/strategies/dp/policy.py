@@ -18,8 +18,9 @@ def decisions(problem: DPProblem, values: list, soc_initial: float):
     where the flywheel is held (engine_on includes the held steps); stranded is the number
     of steps at which no candidate reached the next step's feasible set (:func:`core.forward`).
     """
-    choice, x, stranded = core.forward(lambda k, x: stages.candidates(problem, k, x), values,
-                                       float(problem.to_state(soc_initial)))
+    choice, x, stranded = core.forward(
+        lambda k, x: stages.candidates(problem, k, x), values, float(problem.to_state(soc_initial))
+    )
     engine_on, n_cmd, regen, held = problem.candidate_set().decode(choice, problem.held_ratios)
     soc = problem.to_soc(x)
     soc[0] = soc_initial  # exactly (a state round trip rounds)

@@ -23,8 +23,15 @@ from psfhv_opt.params import PSFHV
 from psfhv_opt.strategies.dp.core import DEFAULT_BOUNDARY_POINTS, check_method
 from psfhv_opt.strategies.dp.memory import check_memory
 
-__all__ = ["DPProblem", "build_problem", "DEFAULT_SOC_GRID", "DEFAULT_RATIO_GRID",
-           "DEFAULT_SOC_SPACING", "SWEEP_SOC_GRID", "DTYPES"]
+__all__ = [
+    "DPProblem",
+    "build_problem",
+    "DEFAULT_SOC_GRID",
+    "DEFAULT_RATIO_GRID",
+    "DEFAULT_SOC_SPACING",
+    "SWEEP_SOC_GRID",
+    "DTYPES",
+]
 
 #: Default grids, chosen by the measured bias against 4801 nodes equally spaced in SOC
 #: (studies/dp_grid_bias.py, psfhv_opt/data/dp_grid_bias.csv, docs/dp.md): 2001 nodes
@@ -115,8 +122,9 @@ class DPProblem:
     def terminal_cost_g(self, x):
         """Terminal cost [g] at the final state: linear penalty outside the final-SOC
         window."""
-        return kernels.window_penalty_g(self.to_soc(np.asarray(x)), self.soc_final,
-                                        self.window_half_width, self.soc_penalty_g)
+        return kernels.window_penalty_g(
+            self.to_soc(np.asarray(x)), self.soc_final, self.window_half_width, self.soc_penalty_g
+        )
 
     @property
     def window_half_width(self) -> float:
@@ -136,15 +144,25 @@ def _check_range(name: str, value, lo: float, hi: float) -> float:
     return float(value)
 
 
-def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
-                  soc_grid: int = DEFAULT_SOC_GRID, ratio_grid: int = DEFAULT_RATIO_GRID,
-                  soc_min: float = 0.0, soc_max: float = 1.0,
-                  soc_final: float | None = None, soc_final_tol: float = 1e-3,
-                  soc_penalty_g: float = 1e4, endgame_steps: int = 10,
-                  fine_at_rest: bool = True, dtype: str = "float32",
-                  cost_to_go: str = "boundary",
-                  boundary_points: int = DEFAULT_BOUNDARY_POINTS,
-                  soc_spacing: str = DEFAULT_SOC_SPACING) -> DPProblem:
+def build_problem(
+    params: PSFHV,
+    cycle: DriveCycle,
+    soc_initial: float,
+    *,
+    soc_grid: int = DEFAULT_SOC_GRID,
+    ratio_grid: int = DEFAULT_RATIO_GRID,
+    soc_min: float = 0.0,
+    soc_max: float = 1.0,
+    soc_final: float | None = None,
+    soc_final_tol: float = 1e-3,
+    soc_penalty_g: float = 1e4,
+    endgame_steps: int = 10,
+    fine_at_rest: bool = True,
+    dtype: str = "float32",
+    cost_to_go: str = "boundary",
+    boundary_points: int = DEFAULT_BOUNDARY_POINTS,
+    soc_spacing: str = DEFAULT_SOC_SPACING,
+) -> DPProblem:
     """Validate the options and set up the grids (see :func:`psfhv_opt.strategies.dp.solve`
     for their meaning)."""
     soc_grid = _check_int("soc_grid", soc_grid, 2)
@@ -154,8 +172,9 @@ def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     if soc_min >= soc_max:
         raise ValueError(f"soc_min = {soc_min} must be below soc_max = {soc_max}")
     soc_initial = _check_range("soc_initial", soc_initial, soc_min, soc_max)
-    soc_final = soc_initial if soc_final is None else _check_range("soc_final", soc_final,
-                                                                   soc_min, soc_max)
+    soc_final = (
+        soc_initial if soc_final is None else _check_range("soc_final", soc_final, soc_min, soc_max)
+    )
     soc_final_tol = _check_range("soc_final_tol", soc_final_tol, 0.0, 1.0)
     soc_penalty_g = _check_range("soc_penalty_g", soc_penalty_g, 0.0, 1e12)
     endgame_steps = _check_int("endgame_steps", endgame_steps, 0)
@@ -170,17 +189,20 @@ def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         raise ValueError(
             f"design.dn_max_per_s = {design.dn_max_per_s} with a {np.min(demand.dt_s):g} s step "
             f"reaches only dN = {dn_reach:g} < n_max - n_min = {design.n_max - design.n_min:g}; "
-            "this DP treats N as a free control and needs dn_max_per_s * dt >= n_max - n_min")
+            "this DP treats N as a free control and needs dn_max_per_s * dt >= n_max - n_min"
+        )
     if state not in kernels.STATES:
-        raise ValueError(f"soc_spacing = {state!r}: allowed values are "
-                         f"{', '.join(kernels.STATES)}")
+        raise ValueError(f"soc_spacing = {state!r}: allowed values are {', '.join(kernels.STATES)}")
     lo, hi = kernels.soc_to_state(np.array([soc_min, soc_max]), state)
     # Endgame grid: at most half the window per SOC spacing at the window, so that the
     # window holds >= 4 nodes.
     # (d SOC / d state a window's width above its upper end: the widest SOC spacing in the
     # window and the cell beyond it)
-    dsoc_dx = float(kernels.soc_per_state(kernels.soc_to_state(
-        min(soc_final + 2.0 * soc_final_tol, soc_max), state), state))
+    dsoc_dx = float(
+        kernels.soc_per_state(
+            kernels.soc_to_state(min(soc_final + 2.0 * soc_final_tol, soc_max), state), state
+        )
+    )
     fine = max(soc_grid, int(np.ceil((hi - lo) * dsoc_dx / max(soc_final_tol / 2, 1e-6))) + 1)
     check_memory(cycle.n_steps, fine, ratio_grid, soc_grid=soc_grid, ratio_grid=ratio_grid)
     grid_nodes = np.linspace(lo, hi, soc_grid)
@@ -188,7 +210,7 @@ def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     endgame_steps = min(endgame_steps, demand.n_steps)
     at_rest = (demand.omega_c3_rad_s == 0) & (demand.torque_c3_nm == 0)
     fine_steps = np.zeros(demand.n_steps + 1, dtype=bool)
-    fine_steps[demand.n_steps - endgame_steps:] = endgame_steps > 0
+    fine_steps[demand.n_steps - endgame_steps :] = endgame_steps > 0
     if fine_at_rest:
         fine_steps[:-1] |= at_rest
     ratio_nodes = np.linspace(design.n_min, design.n_max, ratio_grid)
@@ -198,13 +220,28 @@ def build_problem(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
     start_speeds = None
     if soc_min <= pt.SOC_REST:
         # every step's at once (elementwise: the values of one step at a time)
-        start_speeds = candidates.start_speeds(params, omega_c3,
-                                               np.asarray(demand.torque_c3_nm)[:, None],
-                                               np.asarray(demand.dt_s)[:, None])
-    return DPProblem(params=params, demand=demand, grid_nodes=grid_nodes,
-                     endgame_grid=endgame_grid, endgame_steps=endgame_steps,
-                     fine_steps=fine_steps, at_rest=at_rest, ratio_nodes=ratio_nodes,
-                     soc_final=soc_final, soc_final_tol=soc_final_tol,
-                     soc_penalty_g=soc_penalty_g, dtype=DTYPES[dtype], held_ratios=held_ratios,
-                     cost_to_go=cost_to_go, boundary_points=int(boundary_points),
-                     start_speeds=start_speeds, state=state)
+        start_speeds = candidates.start_speeds(
+            params,
+            omega_c3,
+            np.asarray(demand.torque_c3_nm)[:, None],
+            np.asarray(demand.dt_s)[:, None],
+        )
+    return DPProblem(
+        params=params,
+        demand=demand,
+        grid_nodes=grid_nodes,
+        endgame_grid=endgame_grid,
+        endgame_steps=endgame_steps,
+        fine_steps=fine_steps,
+        at_rest=at_rest,
+        ratio_nodes=ratio_nodes,
+        soc_final=soc_final,
+        soc_final_tol=soc_final_tol,
+        soc_penalty_g=soc_penalty_g,
+        dtype=DTYPES[dtype],
+        held_ratios=held_ratios,
+        cost_to_go=cost_to_go,
+        boundary_points=int(boundary_points),
+        start_speeds=start_speeds,
+        state=state,
+    )

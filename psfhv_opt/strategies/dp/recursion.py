@@ -15,14 +15,26 @@ import os
 import numpy as np
 
 from psfhv_opt.strategies.dp import core, stages
-from psfhv_opt.strategies.dp.pipeline import (backward_pipelined, jax_loaded,
-                                              second_process_available)
+from psfhv_opt.strategies.dp.pipeline import (
+    backward_pipelined,
+    jax_loaded,
+    second_process_available,
+)
 from psfhv_opt.strategies.dp.problem import DPProblem
 
-__all__ = ["backward", "backward_states", "backward_reference", "reference_stage",
-           "default_workers", "effective_workers",
-           "usable_cpus", "busy_cpus", "moving_evaluations", "backward_evaluations",
-           "MIN_PARALLEL_EVALUATIONS"]
+__all__ = [
+    "backward",
+    "backward_states",
+    "backward_reference",
+    "reference_stage",
+    "default_workers",
+    "effective_workers",
+    "usable_cpus",
+    "busy_cpus",
+    "moving_evaluations",
+    "backward_evaluations",
+    "MIN_PARALLEL_EVALUATIONS",
+]
 
 
 #: Candidate evaluations [-] of the moving steps below which one process is faster than
@@ -49,8 +61,7 @@ def busy_cpus() -> float:
 
 def moving_evaluations(problem: DPProblem) -> int:
     """Candidate evaluations [-] of the moving steps (the work a second process shares)."""
-    moving = sum(problem.nodes_at(k).size for k in range(problem.n_steps)
-                 if not problem.at_rest[k])
+    moving = sum(problem.nodes_at(k).size for k in range(problem.n_steps) if not problem.at_rest[k])
     return int(moving * problem.n_candidates)
 
 
@@ -80,8 +91,7 @@ def effective_workers(problem: DPProblem, workers: int | None) -> int:
     return 2 if second_process_available(workers) else 1
 
 
-def backward(problem: DPProblem, *, workers: int | None = None,
-             progress: bool = False) -> list:
+def backward(problem: DPProblem, *, workers: int | None = None, progress: bool = False) -> list:
     """Backward recursion; returns the cost-to-go [g] of every step 0 .. n_steps, seen in
     SOC (``at``, ``value_at`` and ``feasible_intervals`` take and give SOC [-];
     :func:`core.soc_value_functions`); BIG marks states with no feasible path.
@@ -89,12 +99,14 @@ def backward(problem: DPProblem, *, workers: int | None = None,
     ``workers``: processes (default :func:`default_workers`; more than 2 use 2; the stage
     code is bound by the interpreter lock, so threads would not help).
     """
-    return core.soc_value_functions(backward_states(problem, workers=workers,
-                                                    progress=progress), problem.state)
+    return core.soc_value_functions(
+        backward_states(problem, workers=workers, progress=progress), problem.state
+    )
 
 
-def backward_states(problem: DPProblem, *, workers: int | None = None,
-                    progress: bool = False) -> list:
+def backward_states(
+    problem: DPProblem, *, workers: int | None = None, progress: bool = False
+) -> list:
     """:func:`backward` in the DP's state (:meth:`DPProblem.to_soc`): the cost-to-go of
     every step on its grid (:meth:`DPProblem.nodes_at`), as the policy reads it."""
     from tqdm.auto import tqdm
@@ -112,9 +124,16 @@ def backward_states(problem: DPProblem, *, workers: int | None = None,
         parts = stages.stage_shared(problem, k, off, shared)
         following = None if k == n - 1 else values[k + 1]
         node_values = core.step_values(parts, following, problem.terminal_cost_g, dtype)
-        values[k] = core.make_cost_to_go(problem.cost_to_go, problem.nodes_at(k), node_values,
-                                         values[k + 1], dense, k, problem.boundary_points,
-                                         dtype)
+        values[k] = core.make_cost_to_go(
+            problem.cost_to_go,
+            problem.nodes_at(k),
+            node_values,
+            values[k + 1],
+            dense,
+            k,
+            problem.boundary_points,
+            dtype,
+        )
         bar.update()
     bar.close()
     return values
@@ -123,6 +142,7 @@ def backward_states(problem: DPProblem, *, workers: int | None = None,
 def reference_stage(problem: DPProblem) -> core.StageFn:
     """The stage callback of the reference recursion: every candidate on every node (the
     problem's dtype for the model, float64 for the recursion)."""
+
     def stage(k: int, soc: np.ndarray):
         fuel, soc_next = stages.candidates_dense(problem, k, soc[:, 0], problem.dtype)
         return fuel, soc_next, fuel < core.BIG
@@ -133,9 +153,15 @@ def reference_stage(problem: DPProblem) -> core.StageFn:
 def backward_reference(problem: DPProblem, *, progress: bool = False) -> list:
     """The reference recursion (:func:`core.backward`) on the same problem; its values
     equal :func:`backward`'s where feasible (tests)."""
-    return core.backward(problem.n_steps, problem.nodes_at, reference_stage(problem),
-                         problem.terminal_cost_g, cost_to_go=problem.cost_to_go,
-                         boundary_points=problem.boundary_points, progress=progress)
+    return core.backward(
+        problem.n_steps,
+        problem.nodes_at,
+        reference_stage(problem),
+        problem.terminal_cost_g,
+        cost_to_go=problem.cost_to_go,
+        boundary_points=problem.boundary_points,
+        progress=progress,
+    )
 
 
 def backward_evaluations(problem: DPProblem) -> int:
@@ -145,4 +171,3 @@ def backward_evaluations(problem: DPProblem) -> int:
     rest_keys = {stages.rest_key(problem, k) for k in range(n) if problem.at_rest[k]}
     moving = sum(problem.nodes_at(k).size for k in range(n) if not problem.at_rest[k])
     return int((moving + len(rest_keys) * problem.endgame_nodes.size) * problem.n_candidates)
-

@@ -13,13 +13,26 @@ from psfhv_opt.result import Result, Status
 from psfhv_opt.simulation import replay
 from psfhv_opt.strategies.dp.core import DEFAULT_BOUNDARY_POINTS, FEASIBLE_BELOW
 from psfhv_opt.strategies.dp.policy import decisions
-from psfhv_opt.strategies.dp.problem import (DEFAULT_RATIO_GRID, DEFAULT_SOC_GRID,
-                                             DEFAULT_SOC_SPACING, build_problem)
-from psfhv_opt.strategies.dp.recursion import (backward_evaluations, backward_states,
-                                               effective_workers, moving_evaluations)
+from psfhv_opt.strategies.dp.problem import (
+    DEFAULT_RATIO_GRID,
+    DEFAULT_SOC_GRID,
+    DEFAULT_SOC_SPACING,
+    build_problem,
+)
+from psfhv_opt.strategies.dp.recursion import (
+    backward_evaluations,
+    backward_states,
+    effective_workers,
+    moving_evaluations,
+)
 
-__all__ = ["solve", "feasible_range_text", "resolve_backend", "MIN_COMPILED_EVALUATIONS",
-           "BACKEND_ENV"]
+__all__ = [
+    "solve",
+    "feasible_range_text",
+    "resolve_backend",
+    "MIN_COMPILED_EVALUATIONS",
+    "BACKEND_ENV",
+]
 
 BACKENDS = ("auto", "numpy", "jax")
 
@@ -46,8 +59,9 @@ def resolve_backend(backend: str, problem) -> str:
     if backend == "auto":
         backend = os.environ.get(BACKEND_ENV, "auto").strip().lower() or "auto"
         if backend not in BACKENDS:
-            raise ValueError(f"{BACKEND_ENV} = {backend!r}: allowed values are "
-                             f"{', '.join(BACKENDS)}")
+            raise ValueError(
+                f"{BACKEND_ENV} = {backend!r}: allowed values are {', '.join(BACKENDS)}"
+            )
     if backend != "auto":
         return backend
     if _compiled_available() and moving_evaluations(problem) >= MIN_COMPILED_EVALUATIONS:
@@ -66,14 +80,28 @@ def feasible_range_text(cycle_name: str, intervals, soc_max: float = 1.0) -> str
     return f"{cycle_name} can be followed from SOC in {spans}"
 
 
-def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
-          soc_grid: int = DEFAULT_SOC_GRID, ratio_grid: int = DEFAULT_RATIO_GRID,
-          soc_min: float = 0.0, soc_max: float = 1.0, soc_final: float | None = None,
-          soc_final_tol: float = 1e-3, soc_penalty_g: float = 1e4, endgame_steps: int = 10,
-          fine_at_rest: bool = True, dtype: str = "float32", cost_to_go: str = "boundary",
-          boundary_points: int = DEFAULT_BOUNDARY_POINTS, workers: int | None = None,
-          progress: bool = False, backend: str = "numpy",
-          soc_spacing: str = DEFAULT_SOC_SPACING) -> Result:
+def solve(
+    params: PSFHV,
+    cycle: DriveCycle,
+    soc_initial: float,
+    *,
+    soc_grid: int = DEFAULT_SOC_GRID,
+    ratio_grid: int = DEFAULT_RATIO_GRID,
+    soc_min: float = 0.0,
+    soc_max: float = 1.0,
+    soc_final: float | None = None,
+    soc_final_tol: float = 1e-3,
+    soc_penalty_g: float = 1e4,
+    endgame_steps: int = 10,
+    fine_at_rest: bool = True,
+    dtype: str = "float32",
+    cost_to_go: str = "boundary",
+    boundary_points: int = DEFAULT_BOUNDARY_POINTS,
+    workers: int | None = None,
+    progress: bool = False,
+    backend: str = "numpy",
+    soc_spacing: str = DEFAULT_SOC_SPACING,
+) -> Result:
     """Globally optimal engine on/off and CVT ratio by DP; the Result of the forward replay.
 
     ``soc_grid``, ``ratio_grid``: number of SOC nodes in [soc_min, soc_max] and of ratio
@@ -99,17 +127,32 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         raise ValueError(f"backend = {backend!r}: allowed values are {', '.join(BACKENDS)}")
     requested = backend
     start = time.perf_counter()
-    problem = build_problem(params, cycle, soc_initial, soc_grid=soc_grid, ratio_grid=ratio_grid,
-                            soc_min=soc_min, soc_max=soc_max, soc_final=soc_final,
-                            soc_final_tol=soc_final_tol, soc_penalty_g=soc_penalty_g,
-                            endgame_steps=endgame_steps, fine_at_rest=fine_at_rest,
-                            dtype=dtype, cost_to_go=cost_to_go,
-                            boundary_points=boundary_points, soc_spacing=soc_spacing)
+    problem = build_problem(
+        params,
+        cycle,
+        soc_initial,
+        soc_grid=soc_grid,
+        ratio_grid=ratio_grid,
+        soc_min=soc_min,
+        soc_max=soc_max,
+        soc_final=soc_final,
+        soc_final_tol=soc_final_tol,
+        soc_penalty_g=soc_penalty_g,
+        endgame_steps=endgame_steps,
+        fine_at_rest=fine_at_rest,
+        dtype=dtype,
+        cost_to_go=cost_to_go,
+        boundary_points=boundary_points,
+        soc_spacing=soc_spacing,
+    )
     ran, note = "numpy", ""
     backend = resolve_backend(backend, problem)
     if backend == "auto":
-        note = "numpy (a small problem: the compiled scan would not pay for its compilation)" \
-            if _compiled_available() else "numpy (jax is not installed)"
+        note = (
+            "numpy (a small problem: the compiled scan would not pay for its compilation)"
+            if _compiled_available()
+            else "numpy (jax is not installed)"
+        )
     if backend == "jax":
         from psfhv_opt.strategies.dp import jax_backend
 
@@ -121,12 +164,16 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         else:
             scan = jax_backend.run_scan(problem, cycle, soc_initial)
             if scan.edge_steps and problem.cost_to_go == "boundary":
-                note = (f"numpy (the compiled scan found {len(scan.edge_steps)} step(s) with "
-                        f"an edge of the feasible set, first at step {scan.edge_steps[0]}; its "
-                        "edge budget is 0 cells)")
+                note = (
+                    f"numpy (the compiled scan found {len(scan.edge_steps)} step(s) with "
+                    f"an edge of the feasible set, first at step {scan.edge_steps[0]}; its "
+                    "edge budget is 0 cells)"
+                )
             elif scan.stranded and problem.cost_to_go == "boundary":
-                note = (f"numpy (the compiled policy met {scan.stranded} step(s) with no "
-                        "candidate into the next feasible set: a band inside a cell)")
+                note = (
+                    f"numpy (the compiled policy met {scan.stranded} step(s) with no "
+                    "candidate into the next feasible set: a band inside a cell)"
+                )
             else:
                 ran, n_workers, stranded = "jax", 1, scan.stranded
                 value0, t_backward, t_forward = scan.value0, scan.backward_s, scan.forward_s
@@ -140,8 +187,10 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         t_forward = time.perf_counter() - t_numpy - t_backward
         value0 = values[0]
     value_g = value0.value_at(float(problem.to_state(soc_initial)))
-    followable = [(float(problem.to_soc(lo)), float(problem.to_soc(hi)))
-                  for lo, hi in value0.feasible_intervals()]
+    followable = [
+        (float(problem.to_soc(lo)), float(problem.to_soc(hi)))
+        for lo, hi in value0.feasible_intervals()
+    ]
     extra = {
         "dp_value_function_fuel_g": value_g if value_g < FEASIBLE_BELOW else float("inf"),
         "dp_soc_grid": int(problem.soc_nodes.size),
@@ -166,18 +215,33 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         "dp_model_evaluations": backward_evaluations(problem),
         "soc_initial_feasible_range": [[lo, hi] for lo, hi in followable],
     }
-    run = replay(params, cycle, soc_initial, engine_on, np.nan_to_num(n_cmd, nan=1.0), regen,
-                 soc_trajectory=soc, flywheel_held=held)
+    run = replay(
+        params,
+        cycle,
+        soc_initial,
+        engine_on,
+        np.nan_to_num(n_cmd, nan=1.0),
+        regen,
+        soc_trajectory=soc,
+        flywheel_held=held,
+    )
     in_window = abs(run.soc_final - problem.soc_final) <= problem.soc_final_tol + 1e-9
     extra["soc_final_in_window"] = bool(run.ok and in_window)
     status, message = run.status, run.message
     if run.ok and not in_window:
         status = Status.SOC_WINDOW_MISSED
-        message = (f"final SOC {run.soc_final:.5f} outside "
-                   f"{problem.soc_final} +- {problem.soc_final_tol}")
+        message = (
+            f"final SOC {run.soc_final:.5f} outside {problem.soc_final} +- {problem.soc_final_tol}"
+        )
     if value_g >= FEASIBLE_BELOW and status is Status.OK:
         status, message = Status.INFEASIBLE, "no feasible decision sequence on the DP grids"
     if status is Status.INFEASIBLE:
         message = f"{message}; {feasible_range_text(cycle.name, followable, problem.soc_nodes[-1])}"
-    return run.result(strategy="dp", status=status, message=message, diagnostics=extra,
-                      soc_final_target=problem.soc_final, started_s=start)
+    return run.result(
+        strategy="dp",
+        status=status,
+        message=message,
+        diagnostics=extra,
+        soc_final_target=problem.soc_final,
+        started_s=start,
+    )

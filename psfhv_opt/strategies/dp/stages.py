@@ -18,9 +18,20 @@ from psfhv_opt import powertrain as pt
 from psfhv_opt.strategies.dp.core import BIG, locate
 from psfhv_opt.strategies.dp.problem import DPProblem
 
-__all__ = ["engine_off_part", "engine_on_part", "held_part", "candidates", "candidates_at",
-           "candidates_dense", "dense_stage_fn", "stage", "off_blocks", "rest_key",
-           "stage_shared", "OFF_BLOCK_STEPS"]
+__all__ = [
+    "engine_off_part",
+    "engine_on_part",
+    "held_part",
+    "candidates",
+    "candidates_at",
+    "candidates_dense",
+    "dense_stage_fn",
+    "stage",
+    "off_blocks",
+    "rest_key",
+    "stage_shared",
+    "OFF_BLOCK_STEPS",
+]
 
 #: Steps whose coarse-grid engine-off part is evaluated in one call.
 OFF_BLOCK_STEPS = 256
@@ -30,8 +41,12 @@ def _demand_at(problem: DPProblem, k):
     """(omega_c3, torque_c3, pwr_wheel, dt) of step(s) k as floats or (B, 1, 1) arrays."""
     d = problem.demand
     if np.ndim(k) == 0:
-        return (float(d.omega_c3_rad_s[k]), float(d.torque_c3_nm[k]), float(d.pwr_wheel_w[k]),
-                float(d.dt_s[k]))
+        return (
+            float(d.omega_c3_rad_s[k]),
+            float(d.torque_c3_nm[k]),
+            float(d.pwr_wheel_w[k]),
+            float(d.dt_s[k]),
+        )
     col = lambda a: np.asarray(a)[k][:, None, None]  # noqa: E731
     return col(d.omega_c3_rad_s), col(d.torque_c3_nm), col(d.pwr_wheel_w), col(d.dt_s)
 
@@ -67,8 +82,9 @@ def engine_on_part(problem: DPProblem, k: int, soc, dtype):
     flywheel at rest started from rest)."""
     w3, t3, _, dt = _demand_at(problem, k)
     soc = np.asarray(soc, dtype=dtype)[..., None]
-    on = problem.candidate_set(dtype).engine_on(problem.params, w3, t3, soc,
-                                                _start(problem, k, soc, dtype))
+    on = problem.candidate_set(dtype).engine_on(
+        problem.params, w3, t3, soc, _start(problem, k, soc, dtype)
+    )
     # a start from rest without a consistent speed is nan (and infeasible): its next SOC
     # is kept finite, so that the interpolation never reads nan
     rate = np.where(on.feasible, on.soc_rate_per_s, 0.0)
@@ -95,7 +111,8 @@ def held_tables(problem: DPProblem, dtype):
         w3, t3, dt = col(d.omega_c3_rad_s), col(d.torque_c3_nm), col(d.dt_s)
         n_held = problem.held_ratios.astype(dtype)
         index, fuel_rate, _ = problem.candidate_set(dtype).held_feasible(
-            problem.params, w3, t3, n_held, 0.0, dt)
+            problem.params, w3, t3, n_held, 0.0, dt
+        )
         engine_ok = np.zeros(n_held.shape, dtype=bool)
         engine_ok.flat[index] = True
         fuel = np.zeros(n_held.shape, dtype=dtype)
@@ -111,8 +128,9 @@ def held_part(problem: DPProblem, k: int, soc, dtype):
     next SOC [-], exactly 0."""
     engine_ok, fuel = _held_engine(problem, k, dtype)
     soc = np.asarray(soc, dtype=dtype)[..., None]
-    brake_ok = np.asarray(pt.flywheel_brake_ok(problem.params, soc, problem.demand.dt_s[k]),
-                          dtype=bool)
+    brake_ok = np.asarray(
+        pt.flywheel_brake_ok(problem.params, soc, problem.demand.dt_s[k]), dtype=bool
+    )
     shape = np.broadcast_shapes(soc.shape, fuel.shape)
     return (engine_ok & brake_ok, np.broadcast_to(fuel, shape), np.zeros(shape, dtype=dtype))
 
@@ -127,10 +145,14 @@ def held_best(problem: DPProblem, k: int, soc, dtype):
     engine_ok, fuel = _held_engine(problem, k, dtype)
     least = np.min(np.where(engine_ok, fuel, dtype(BIG)), initial=dtype(BIG))
     soc = np.asarray(soc, dtype=dtype)[..., None]
-    brake_ok = np.asarray(pt.flywheel_brake_ok(problem.params, soc, problem.demand.dt_s[k]),
-                          dtype=bool)
-    return (brake_ok & bool(engine_ok.any()), np.full(soc.shape, least, dtype=dtype),
-            np.zeros(soc.shape, dtype=dtype))
+    brake_ok = np.asarray(
+        pt.flywheel_brake_ok(problem.params, soc, problem.demand.dt_s[k]), dtype=bool
+    )
+    return (
+        brake_ok & bool(engine_ok.any()),
+        np.full(soc.shape, least, dtype=dtype),
+        np.zeros(soc.shape, dtype=dtype),
+    )
 
 
 def candidates(problem: DPProblem, k: int, x: float):
@@ -158,12 +180,19 @@ def candidates_dense(problem: DPProblem, k: int, x, dtype=np.float64):
     where infeasible) and next state, shape (S, R + 2 + H), in ``dtype`` (the reference
     recursion's stage)."""
     soc = problem.to_soc(np.asarray(x, dtype=np.float64))
-    parts = (engine_on_part(problem, k, soc, dtype), engine_off_part(problem, k, soc, dtype),
-             held_part(problem, k, soc, dtype))
+    parts = (
+        engine_on_part(problem, k, soc, dtype),
+        engine_off_part(problem, k, soc, dtype),
+        held_part(problem, k, soc, dtype),
+    )
     shape = (np.size(soc), problem.n_candidates)
-    feasible, fuel, soc_next = (np.concatenate(
-        [np.broadcast_to(part[i], shape[:1] + np.shape(part[i])[-1:]) for part in parts],
-        axis=-1) for i in range(3))
+    feasible, fuel, soc_next = (
+        np.concatenate(
+            [np.broadcast_to(part[i], shape[:1] + np.shape(part[i])[-1:]) for part in parts],
+            axis=-1,
+        )
+        for i in range(3)
+    )
     return np.where(feasible, fuel, dtype(BIG)), problem.to_state(soc_next)
 
 
@@ -185,8 +214,9 @@ def _sparse_on_part(problem: DPProblem, k: int, soc, dtype):
     rest = int(np.count_nonzero(soc <= pt.SOC_REST))
     if start is not None:
         start = np.broadcast_to(start, (rest, cset.n_on))
-    index, fuel_rate, soc_rate = cset.engine_on_feasible(problem.params, w3, t3, soc[:, None],
-                                                         start)
+    index, fuel_rate, soc_rate = cset.engine_on_feasible(
+        problem.params, w3, t3, soc[:, None], start
+    )
     bounds = np.searchsorted(index, np.arange(soc.size + 1) * cset.n_on)
     soc_start = np.repeat(soc, np.diff(bounds))
     return fuel_rate * dtype(dt), soc_start + soc_rate * dtype(dt), index, bounds
@@ -219,8 +249,7 @@ def stage(problem: DPProblem, k: int, off=None, nodes=None) -> list:
     for feasible, fuel, soc_next, bounds in (on, off + (None,), held + (None,)):
         x_next = problem.to_state(soc_next)
         inside, index, weight = locate(problem.nodes_at(k + 1), x_next, dtype)
-        out.append((np.where(feasible & inside, fuel, dtype(BIG)), index, weight, x_next,
-                    bounds))
+        out.append((np.where(feasible & inside, fuel, dtype(BIG)), index, weight, x_next, bounds))
     return out
 
 
@@ -234,7 +263,7 @@ def off_blocks(problem: DPProblem, steps=None) -> list:
         coarse = np.intersect1d(coarse, np.asarray(sorted(steps), dtype=int))
     off = [None] * n
     for first in range(0, coarse.size, OFF_BLOCK_STEPS):
-        ks = coarse[first:first + OFF_BLOCK_STEPS]
+        ks = coarse[first : first + OFF_BLOCK_STEPS]
         feasible, fuel, soc_next = engine_off_part(problem, ks, nodes, dtype)
         for i, k in enumerate(ks):
             off[k] = (feasible[i], fuel[i], soc_next[i])
@@ -244,8 +273,12 @@ def off_blocks(problem: DPProblem, steps=None) -> list:
 def rest_key(problem: DPProblem, k: int) -> tuple:
     """Steps at rest with equal keys have identical stages (same demand and grids)."""
     fine = problem.fine_steps
-    return (float(problem.demand.dt_s[k]), bool(fine[k]), bool(fine[k + 1]),
-            k == problem.n_steps - 1)
+    return (
+        float(problem.demand.dt_s[k]),
+        bool(fine[k]),
+        bool(fine[k + 1]),
+        k == problem.n_steps - 1,
+    )
 
 
 def stage_shared(problem: DPProblem, k: int, off: list, shared: dict) -> list:

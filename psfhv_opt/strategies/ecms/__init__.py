@@ -26,12 +26,29 @@ replaying the chosen decisions.
 
 from psfhv_opt.strategies.ecms.candidates import DEFAULT_RATIO_POINTS, decode, ratio_grid
 from psfhv_opt.strategies.ecms.linearised import PassCache
-from psfhv_opt.strategies.ecms.passes import (BLOCK_STEPS, METHODS, EcmsPass, pass_replay,
-                                              pass_result, run_pass)
+from psfhv_opt.strategies.ecms.passes import (
+    BLOCK_STEPS,
+    METHODS,
+    EcmsPass,
+    pass_replay,
+    pass_result,
+    run_pass,
+)
 from psfhv_opt.strategies.ecms.tuned import solve
 from psfhv_opt.strategies.ecms.tuning import DEFAULT_BRACKET, find_equivalence_factor
 
-__all__ = ["solve", "run_pass", "pass_replay", "pass_result", "EcmsPass", "PassCache",
-           "ratio_grid", "decode",
-           "find_equivalence_factor", "DEFAULT_RATIO_POINTS", "DEFAULT_BRACKET", "METHODS",
-           "BLOCK_STEPS"]
+__all__ = [
+    "solve",
+    "run_pass",
+    "pass_replay",
+    "pass_result",
+    "EcmsPass",
+    "PassCache",
+    "ratio_grid",
+    "decode",
+    "find_equivalence_factor",
+    "DEFAULT_RATIO_POINTS",
+    "DEFAULT_BRACKET",
+    "METHODS",
+    "BLOCK_STEPS",
+]

@@ -29,9 +29,19 @@ from psfhv_opt.kernels import ecms as kernel
 from psfhv_opt.kernels.ecms import SHIFT_TOL
 from psfhv_opt.simulation import infeasibility_reason
 
-__all__ = ["DEFAULT_RATIO_POINTS", "REGEN_FRACTIONS", "HELD_SPEED_POINTS", "ratio_grid",
-           "held_speeds", "held_ratios", "evaluate_candidates", "decode", "is_held", "admissible",
-           "no_candidate_reason"]
+__all__ = [
+    "DEFAULT_RATIO_POINTS",
+    "REGEN_FRACTIONS",
+    "HELD_SPEED_POINTS",
+    "ratio_grid",
+    "held_speeds",
+    "held_ratios",
+    "evaluate_candidates",
+    "decode",
+    "is_held",
+    "admissible",
+    "no_candidate_reason",
+]
 
 #: CVT ratio grid points for the engine-on candidates (spacing 0.025 on 0.5..2.5).
 DEFAULT_RATIO_POINTS = 81
@@ -89,8 +99,9 @@ def _fill(shape, index, fuel_rate, soc_rate, lhv_j_per_kg):
     return fuel_w, rate, feasible
 
 
-def evaluate_candidates(params: PSFHV, demand: pt.StepDemand, steps, soc, grid: np.ndarray,
-                        full: bool = False) -> dict:
+def evaluate_candidates(
+    params: PSFHV, demand: pt.StepDemand, steps, soc, grid: np.ndarray, full: bool = False
+) -> dict:
     """All candidates at the given steps and SOCs [-]: arrays (len(steps), len(grid) + 2 + H).
 
     Keys: ``pwr_fuel_w`` and ``pwr_net_fw_w`` (net power drawn from the flywheel,
@@ -112,13 +123,16 @@ def evaluate_candidates(params: PSFHV, demand: pt.StepDemand, steps, soc, grid: 
     shape_on = (steps.size, grid.size)
     rest = np.flatnonzero(soc <= pt.SOC_REST)
     # a free flywheel at rest starts from rest: each ratio has its own mean speed
-    omega_start = (cset.start_speeds(params, omega_c3[rest], torque_c3[rest], dt[rest])
-                   if rest.size else None)
-    fuel_w, rate, feasible_on = _fill(shape_on, *cset.engine_on_feasible(
-        params, omega_c3, torque_c3, soc_col, omega_start), lhv)
+    omega_start = (
+        cset.start_speeds(params, omega_c3[rest], torque_c3[rest], dt[rest]) if rest.size else None
+    )
+    fuel_w, rate, feasible_on = _fill(
+        shape_on, *cset.engine_on_feasible(params, omega_c3, torque_c3, soc_col, omega_start), lhv
+    )
     n_held = cset.held_ratios(params, omega_c3)
-    fuel_held, rate_held, feasible_held = _fill(n_held.shape, *cset.held_feasible(
-        params, omega_c3, torque_c3, n_held, soc_col, dt), lhv)
+    fuel_held, rate_held, feasible_held = _fill(
+        n_held.shape, *cset.held_feasible(params, omega_c3, torque_c3, n_held, soc_col, dt), lhv
+    )
     shape_off = (steps.size, REGEN_FRACTIONS.size)
     off_of = lambda value: np.broadcast_to(value, shape_off)  # noqa: E731
     rate_all = np.concatenate([rate, off_of(off.soc_rate_per_s), rate_held], axis=1)
@@ -126,10 +140,12 @@ def evaluate_candidates(params: PSFHV, demand: pt.StepDemand, steps, soc, grid: 
         "pwr_fuel_w": np.concatenate([fuel_w, np.zeros(shape_off), fuel_held], axis=1),
         "pwr_net_fw_w": -rate_all * params.flywheel.energy_max_j,
         "soc_rate_per_s": rate_all,
-        "n_ratio": np.concatenate([np.broadcast_to(grid, shape_on), off_of(off.n_ratio), n_held],
-                                  axis=1),
-        "feasible": np.concatenate([feasible_on, off_of(off.feasible).astype(bool),
-                                    feasible_held], axis=1),
+        "n_ratio": np.concatenate(
+            [np.broadcast_to(grid, shape_on), off_of(off.n_ratio), n_held], axis=1
+        ),
+        "feasible": np.concatenate(
+            [feasible_on, off_of(off.feasible).astype(bool), feasible_held], axis=1
+        ),
     }
     if full:
         pwr_wheel = col(demand.pwr_wheel_w)
@@ -137,12 +153,15 @@ def evaluate_candidates(params: PSFHV, demand: pt.StepDemand, steps, soc, grid: 
         omega_c2_on = omega_c2 + 0.0 * grid[None, :]
         if rest.size:
             omega_c2_on[rest] = omega_start
-        out["detail_on"] = pt.evaluate_engine_on(params, omega_c3, torque_c3, pwr_wheel,
-                                                 omega_c2_on, grid[None, :])
-        out["detail_off"] = pt.evaluate_engine_off(params, omega_c3, torque_c3, pwr_wheel,
-                                                   omega_c2, REGEN_FRACTIONS[None, :])
-        out["detail_held"] = pt.evaluate_held(params, omega_c3, torque_c3, pwr_wheel, n_held,
-                                              soc_col, dt)
+        out["detail_on"] = pt.evaluate_engine_on(
+            params, omega_c3, torque_c3, pwr_wheel, omega_c2_on, grid[None, :]
+        )
+        out["detail_off"] = pt.evaluate_engine_off(
+            params, omega_c3, torque_c3, pwr_wheel, omega_c2, REGEN_FRACTIONS[None, :]
+        )
+        out["detail_held"] = pt.evaluate_held(
+            params, omega_c3, torque_c3, pwr_wheel, n_held, soc_col, dt
+        )
     return out
 
 
@@ -175,14 +194,25 @@ def _nearest_engine_on(params: PSFHV, detail: dict) -> int:
     speed_ok = (omega_e >= eng.omega_idle_rad_s) & (omega_e <= eng.omega_max_rad_s)
     if speed_ok.any():
         excess = np.asarray(detail["torque_e_nm"], dtype=float)[0] - engine_model.wot_torque_nm(
-            eng, np.clip(omega_e, eng.omega_idle_rad_s, eng.omega_max_rad_s))
+            eng, np.clip(omega_e, eng.omega_idle_rad_s, eng.omega_max_rad_s)
+        )
         return int(np.flatnonzero(speed_ok)[np.argmin(excess[speed_ok])])
     distance = np.maximum(eng.omega_idle_rad_s - omega_e, omega_e - eng.omega_max_rad_s)
     return int(np.argmin(np.where(np.isfinite(distance), distance, np.inf)))
 
 
-def no_candidate_reason(params: PSFHV, row: dict, feasible, n_ratio, soc_next, n_prev: float,
-                        dn_limit: float, n_grid: int, soc: float = 0.0, dt_s: float = 1.0) -> str:
+def no_candidate_reason(
+    params: PSFHV,
+    row: dict,
+    feasible,
+    n_ratio,
+    soc_next,
+    n_prev: float,
+    dn_limit: float,
+    n_grid: int,
+    soc: float = 0.0,
+    dt_s: float = 1.0,
+) -> str:
     """Why no candidate of one step is admissible (limits, shift rate or SOC range);
     ``row`` is that step's :func:`evaluate_candidates` with ``full=True`` at SOC ``soc``
     [-] over ``dt_s`` [s]. The engine-on and held candidates reported are the nearest
@@ -192,23 +222,34 @@ def no_candidate_reason(params: PSFHV, row: dict, feasible, n_ratio, soc_next, n
         if math.isfinite(n_prev):
             reachable = feasible & (np.abs(n_ratio - n_prev) <= dn_limit + SHIFT_TOL)
         if not reachable.any():
-            return (f"no feasible candidate is reachable from N = {n_prev:.3f} within the "
-                    f"shift limit {dn_limit:g}")
-        text = (f"every feasible candidate would push the flywheel SOC outside [0, 1] "
-                f"(reachable range {soc_next[reachable].min():.4f}..{soc_next[reachable].max():.4f})")
+            return (
+                f"no feasible candidate is reachable from N = {n_prev:.3f} within the "
+                f"shift limit {dn_limit:g}"
+            )
+        text = (
+            f"every feasible candidate would push the flywheel SOC outside [0, 1] "
+            f"(reachable range {soc_next[reachable].min():.4f}..{soc_next[reachable].max():.4f})"
+        )
         if "detail_held" in row and not feasible[-HELD_SPEED_POINTS:].any():
             # the flywheel cannot give what it would take, and the engine cannot do without it
             held = row["detail_held"]
-            text += ("; flywheel held (best of {} engine speeds): {}".format(
-                HELD_SPEED_POINTS, infeasibility_reason(
-                    params, held, (0, _nearest_engine_on(params, held)), soc=soc, dt_s=dt_s)))
+            text += "; flywheel held (best of {} engine speeds): {}".format(
+                HELD_SPEED_POINTS,
+                infeasibility_reason(
+                    params, held, (0, _nearest_engine_on(params, held)), soc=soc, dt_s=dt_s
+                ),
+            )
         return text
     off_reason = infeasibility_reason(params, row["detail_off"], (0, 0))
-    on_reason = infeasibility_reason(params, row["detail_on"],
-                                     (0, _nearest_engine_on(params, row["detail_on"])))
+    on_reason = infeasibility_reason(
+        params, row["detail_on"], (0, _nearest_engine_on(params, row["detail_on"]))
+    )
     held = row["detail_held"]
-    held_reason = infeasibility_reason(params, held, (0, _nearest_engine_on(params, held)),
-                                       soc=soc, dt_s=dt_s)
-    return (f"no feasible candidate: engine off: {off_reason}; engine on (best of {n_grid} "
-            f"ratios): {on_reason}; flywheel held (best of {HELD_SPEED_POINTS} engine speeds): "
-            f"{held_reason}")
+    held_reason = infeasibility_reason(
+        params, held, (0, _nearest_engine_on(params, held)), soc=soc, dt_s=dt_s
+    )
+    return (
+        f"no feasible candidate: engine off: {off_reason}; engine on (best of {n_grid} "
+        f"ratios): {on_reason}; flywheel held (best of {HELD_SPEED_POINTS} engine speeds): "
+        f"{held_reason}"
+    )

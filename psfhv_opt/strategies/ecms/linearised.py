@@ -52,22 +52,36 @@ class Linearisation:
 
     _KEYS = ("pwr_fuel_w", "pwr_net_fw_w", "soc_rate_per_s", "n_ratio")
 
-    def __init__(self, params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
-                 soc_guess: np.ndarray, grid: np.ndarray) -> None:
+    def __init__(
+        self,
+        params: PSFHV,
+        demand: pt.StepDemand,
+        start: int,
+        stop: int,
+        soc_guess: np.ndarray,
+        grid: np.ndarray,
+    ) -> None:
         steps = np.arange(start, stop)
         self.steps = steps
         self.soc_guess = np.clip(np.asarray(soc_guess, dtype=float), 0.0, 1.0)
         step = np.where(self.soc_guess + _FD_SOC <= 1.0, _FD_SOC, -_FD_SOC)
-        both = evaluate_candidates(params, demand, np.concatenate([steps, steps]),
-                                   np.concatenate([self.soc_guess, self.soc_guess + step]), grid)
+        both = evaluate_candidates(
+            params,
+            demand,
+            np.concatenate([steps, steps]),
+            np.concatenate([self.soc_guess, self.soc_guess + step]),
+            grid,
+        )
         m = steps.size
         self.feasible = both["feasible"][:m]
         self.value = {key: both[key][:m] for key in self._KEYS}
         # Only candidates feasible at both points have a slope; elsewhere it is 0 (the
         # infeasible ones are masked, and a step kept lies within 1e-7 of the guess).
         both_feasible = self.feasible & both["feasible"][m:]
-        self.slope = {key: np.where(both_feasible, (both[key][m:] - both[key][:m]) / step[:, None],
-                                    0.0) for key in self._KEYS}
+        self.slope = {
+            key: np.where(both_feasible, (both[key][m:] - both[key][:m]) / step[:, None], 0.0)
+            for key in self._KEYS
+        }
         self.dt_s = np.asarray(demand.dt_s, dtype=float)[start:stop]
         self.dn_limit = params.design.dn_max_per_s * self.dt_s
 
@@ -97,8 +111,7 @@ class Linearisation:
         feasible at the guess.
         """
         cost = kernel.equivalent_power_w(self.value["pwr_fuel_w"], self.value["pwr_net_fw_w"], s)
-        dcost = kernel.equivalent_power_w(self.slope["pwr_fuel_w"], self.slope["pwr_net_fw_w"],
-                                          s)
+        dcost = kernel.equivalent_power_w(self.slope["pwr_fuel_w"], self.slope["pwr_net_fw_w"], s)
         best, least = kernel.select([cost], [self.feasible])
         rows = np.arange(best.size)
         has_best = np.isfinite(least)
@@ -113,8 +126,9 @@ class Linearisation:
         ratio, dratio = self.value["n_ratio"], self.slope["n_ratio"]
         n = best.size
         # The best candidate's entries as Python floats: the loop below is scalar code.
-        rate_b, drate_b, ratio_b, dratio_b = (a[rows, best].tolist()
-                                              for a in (rate, drate, ratio, dratio))
+        rate_b, drate_b, ratio_b, dratio_b = (
+            a[rows, best].tolist() for a in (rate, drate, ratio, dratio)
+        )
         guess = self.soc_guess.tolist()
         best_l, lo_l, hi_l, ok_l = best.tolist(), lo.tolist(), hi.tolist(), has_best.tolist()
         dt_l, dn_l = self.dt_s.tolist(), self.dn_limit.tolist()
@@ -183,22 +197,32 @@ class Linearisation:
                 else:
                     released[k] = True
             s = law(steps[k], x)
-            cost = kernel.equivalent_power_w(fuel[k] + dfuel[k] * delta, net[k] + dnet[k] * delta,
-                                             s)
+            cost = kernel.equivalent_power_w(
+                fuel[k] + dfuel[k] * delta, net[k] + dnet[k] * delta, s
+            )
             j = int(kernel.select([cost], [mask])[0])
             x = min(max(float(soc_next[j]), 0.0), 1.0)
             n_prev = float(n_row[j])
             choice[k] = j
             soc[k + 1] = x
             n_path[k] = n_prev
-        return (np.array(choice, dtype=int), np.array(soc), np.array(n_path), settled,
-                released)
+        return (np.array(choice, dtype=int), np.array(soc), np.array(n_path), settled, released)
 
 
-def fast_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
-               soc_start: float, n_prev: float, s: float, grid: np.ndarray,
-               guess: np.ndarray, cache: PassCache, law=None,
-               allow: CandidateFilter | None = None) -> Block:
+def fast_block(
+    params: PSFHV,
+    demand: pt.StepDemand,
+    start: int,
+    stop: int,
+    soc_start: float,
+    n_prev: float,
+    s: float,
+    grid: np.ndarray,
+    guess: np.ndarray,
+    cache: PassCache,
+    law=None,
+    allow: CandidateFilter | None = None,
+) -> Block:
     """Steps [start, stop) at equivalence factor s [-] by repeated linearisation, from
     ``soc_start`` [-] after CVT ratio ``n_prev`` [-], first linearised along ``guess``.
     ``law(k, soc)`` [-], if given, replaces the constant s; ``allow`` filters the
@@ -228,18 +252,19 @@ def fast_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
             table, previous = previous, None
             cache.reused_tables += 1
         else:
-            table = Linearisation(params, demand, first, stop, guess[first - start:], grid)
+            table = Linearisation(params, demand, first, stop, guess[first - start :], grid)
             cache.linearisations += 1
         if stepwise:
-            part, part_soc, n_path, settled, freed = table.run_law(soc[first - start], n_prev,
-                                                                   law, allow)
+            part, part_soc, n_path, settled, freed = table.run_law(
+                soc[first - start], n_prev, law, allow
+            )
             released += int(freed[:settled].sum())
         else:
             part, part_soc, n_path, settled = table.run(soc[first - start], n_prev, s)
         if settled > 0:
             i = first - start
-            choice[i:i + settled] = part[:settled]
-            soc[i:i + settled + 1] = part_soc[:settled + 1]
+            choice[i : i + settled] = part[:settled]
+            soc[i : i + settled + 1] = part_soc[: settled + 1]
             n_prev = float(n_path[settled - 1])
             first += settled
             stalled = 0
@@ -248,7 +273,9 @@ def fast_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
             stalled += 1
         # Only the steps still to settle need a guess: the run's own trajectory.
         guess = guess.copy()
-        guess[first - start:] = part_soc[settled:-1] if settled < part.size else guess[first - start:]
+        guess[first - start :] = (
+            part_soc[settled:-1] if settled < part.size else guess[first - start :]
+        )
     factor = np.full(stop - start, np.nan)
     settled_steps = np.flatnonzero(choice >= 0)
     factor[settled_steps] = [law(start + i, soc[i]) for i in settled_steps] if stepwise else s
@@ -256,12 +283,20 @@ def fast_block(params: PSFHV, demand: pt.StepDemand, start: int, stop: int,
         cache.tables[start] = Linearisation.stacked(settled_on)
         return Block(choice, soc, factor, n_prev, released=released)
     cache.exact_blocks += 1
-    rest = exact_block(params, demand, first, stop, soc[first - start], n_prev, law, grid,
-                       allow=allow)
+    rest = exact_block(
+        params, demand, first, stop, soc[first - start], n_prev, law, grid, allow=allow
+    )
     i = first - start
     choice[i:] = rest.choice
     soc[i:] = rest.soc
     factor[i:] = rest.factor
-    return Block(choice, soc, factor, rest.n_last, stopped_at=rest.stopped_at,
-                 reason=rest.reason, soc_bound=rest.soc_bound,
-                 released=released + rest.released)
+    return Block(
+        choice,
+        soc,
+        factor,
+        rest.n_last,
+        stopped_at=rest.stopped_at,
+        reason=rest.reason,
+        soc_bound=rest.soc_bound,
+        released=released + rest.released,
+    )

@@ -28,8 +28,15 @@ from psfhv_opt.strategies.ecms.exact import exact_block, stop_details
 from psfhv_opt.strategies.ecms.linearised import PassCache, fast_block
 from psfhv_opt.strategies.ecms.step_loop import CandidateFilter
 
-__all__ = ["EcmsPass", "run_pass", "pass_replay", "pass_result", "from_batched", "METHODS",
-           "BLOCK_STEPS"]
+__all__ = [
+    "EcmsPass",
+    "run_pass",
+    "pass_replay",
+    "pass_result",
+    "from_batched",
+    "METHODS",
+    "BLOCK_STEPS",
+]
 
 #: Pass methods: "fast" (linearised blocks, a constant factor only) and "exact".
 METHODS = ("fast", "exact")
@@ -73,11 +80,19 @@ class EcmsPass:
         return np.where(self.choice >= 0, self.choice, self.grid.size)
 
 
-def run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float,
-             equivalence_factor: float | Callable, grid: np.ndarray, *, method: str = "fast",
-             cache: PassCache | None = None, progress: bool = False,
-             desc: str = "ECMS pass",
-             candidate_filter: CandidateFilter | None = None) -> EcmsPass:
+def run_pass(
+    params: PSFHV,
+    demand: pt.StepDemand,
+    soc_initial: float,
+    equivalence_factor: float | Callable,
+    grid: np.ndarray,
+    *,
+    method: str = "fast",
+    cache: PassCache | None = None,
+    progress: bool = False,
+    desc: str = "ECMS pass",
+    candidate_filter: CandidateFilter | None = None,
+) -> EcmsPass:
     """ECMS over the steps of ``demand`` (:func:`powertrain.cycle_demand`) from
     ``soc_initial`` [-], on the engine-on ratios ``grid`` (:func:`ratio_grid`).
 
@@ -102,12 +117,17 @@ def run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float,
     if not (isinstance(soc_initial, (int, float)) and 0.0 <= soc_initial <= 1.0):
         raise ValueError(f"soc_initial = {soc_initial!r}: allowed range is [0, 1]")
     if not callable(equivalence_factor) and not (
-            isinstance(equivalence_factor, (int, float)) and 0.0 <= equivalence_factor < math.inf):
-        raise ValueError(f"equivalence_factor = {equivalence_factor!r}: must be a finite "
-                         "s >= 0 or a callable factor(step, soc, speed_mps, accel_mps2)")
+        isinstance(equivalence_factor, (int, float)) and 0.0 <= equivalence_factor < math.inf
+    ):
+        raise ValueError(
+            f"equivalence_factor = {equivalence_factor!r}: must be a finite "
+            "s >= 0 or a callable factor(step, soc, speed_mps, accel_mps2)"
+        )
     if candidate_filter is not None and not callable(candidate_filter):
-        raise ValueError(f"candidate_filter = {candidate_filter!r}: must be None or a callable "
-                         "allow(step, soc, soc_next) -> bool mask")
+        raise ValueError(
+            f"candidate_filter = {candidate_filter!r}: must be None or a callable "
+            "allow(step, soc, soc_next) -> bool mask"
+        )
     if callable(equivalence_factor):
         law = equivalence_factor
         speed, accel = demand.speed_mps.tolist(), demand.accel_mps2.tolist()
@@ -135,26 +155,58 @@ def run_pass(params: PSFHV, demand: pt.StepDemand, soc_initial: float,
     for start in starts:
         stop = min(start + BLOCK_STEPS, n)
         if method == "exact":
-            block = exact_block(params, demand, start, stop, soc[start], n_prev, factor, grid,
-                                allow=candidate_filter)
+            block = exact_block(
+                params,
+                demand,
+                start,
+                stop,
+                soc[start],
+                n_prev,
+                factor,
+                grid,
+                allow=candidate_filter,
+            )
         else:
             # Start from the previous pass's trajectory, shifted to the SOC reached here.
-            guess = (np.full(stop - start, soc[start]) if previous is None
-                     else previous[start:stop] + (soc[start] - previous[start]))
-            block = fast_block(params, demand, start, stop, soc[start], n_prev, s_constant,
-                               grid, guess, cache, law=fast_law, allow=candidate_filter)
+            guess = (
+                np.full(stop - start, soc[start])
+                if previous is None
+                else previous[start:stop] + (soc[start] - previous[start])
+            )
+            block = fast_block(
+                params,
+                demand,
+                start,
+                stop,
+                soc[start],
+                n_prev,
+                s_constant,
+                grid,
+                guess,
+                cache,
+                law=fast_law,
+                allow=candidate_filter,
+            )
         choice[start:stop] = block.choice
-        soc[start:stop + 1] = block.soc
+        soc[start : stop + 1] = block.soc
         used[start:stop] = block.factor
         released += block.released
         if block.stopped_at >= 0:
-            return EcmsPass(s_constant, grid, choice, soc, used, stopped_at=block.stopped_at,
-                            reason=block.reason, soc_bound=block.soc_bound,
-                            filter_released=released, held_n=held_n)
+            return EcmsPass(
+                s_constant,
+                grid,
+                choice,
+                soc,
+                used,
+                stopped_at=block.stopped_at,
+                reason=block.reason,
+                soc_bound=block.soc_bound,
+                filter_released=released,
+                held_n=held_n,
+            )
         n_prev = block.n_last
     cache.trajectory = soc
-    return EcmsPass(s_constant, grid, choice, soc, used, filter_released=released,
-                    held_n=held_n)
+    return EcmsPass(s_constant, grid, choice, soc, used, filter_released=released, held_n=held_n)
 
 
 def from_batched(params: PSFHV, demand: pt.StepDemand, passes, i: int, grid) -> EcmsPass:
@@ -169,16 +221,32 @@ def from_batched(params: PSFHV, demand: pt.StepDemand, passes, i: int, grid) -> 
     held_n = held_ratios(params, demand, np.arange(demand.n_steps))
     if k < 0:
         return EcmsPass(s, grid, passes.choice[i].copy(), soc, factor, held_n=held_n)
-    soc[k + 1:] = np.nan
+    soc[k + 1 :] = np.nan
     factor[k:] = np.nan
     n_prev = math.nan if k == 0 else float(passes.n_ratio[i, k - 1])
     reason, bound = stop_details(params, demand, k, float(soc[k]), n_prev, grid)
-    return EcmsPass(s, grid, passes.choice[i].copy(), soc, factor, stopped_at=k,
-                    reason=reason, soc_bound=bound, held_n=held_n)
+    return EcmsPass(
+        s,
+        grid,
+        passes.choice[i].copy(),
+        soc,
+        factor,
+        stopped_at=k,
+        reason=reason,
+        soc_bound=bound,
+        held_n=held_n,
+    )
 
 
-def pass_replay(params: PSFHV, cycle: DriveCycle, chosen: EcmsPass, soc_initial: float, *,
-                regen=None, soc_trajectory=None) -> Replay:
+def pass_replay(
+    params: PSFHV,
+    cycle: DriveCycle,
+    chosen: EcmsPass,
+    soc_initial: float,
+    *,
+    regen=None,
+    soc_trajectory=None,
+) -> Replay:
     """The pass's decisions replayed (:func:`simulation.replay`); the strategy builds its
     Result from it (:meth:`~psfhv_opt.simulation.Replay.result`).
 
@@ -190,22 +258,46 @@ def pass_replay(params: PSFHV, cycle: DriveCycle, chosen: EcmsPass, soc_initial:
     engine_on, n_ratio, pass_regen = chosen.decisions()
     if not chosen.ok:
         k = chosen.stopped_at
-        run = replay(params, cycle, soc_initial, engine_on, np.nan_to_num(n_ratio, nan=1.0),
-                     pass_regen, flywheel_held=chosen.held())
+        run = replay(
+            params,
+            cycle,
+            soc_initial,
+            engine_on,
+            np.nan_to_num(n_ratio, nan=1.0),
+            pass_regen,
+            flywheel_held=chosen.held(),
+        )
         demand_speed_kmh = pt.cycle_demand(params, cycle).speed_mps[k] * 3.6
         where = f"step {k} (t = {cycle.time_s[k]:g} s, v = {demand_speed_kmh:.1f} km/h)"
-        return dataclasses.replace(run, status=Status.INFEASIBLE,
-                                   message=f"{where}: {chosen.reason}")
-    return replay(params, cycle, soc_initial, engine_on, np.nan_to_num(n_ratio, nan=1.0),
-                  pass_regen if regen is None else regen, soc_trajectory=soc_trajectory,
-                  flywheel_held=chosen.held())
+        return dataclasses.replace(
+            run, status=Status.INFEASIBLE, message=f"{where}: {chosen.reason}"
+        )
+    return replay(
+        params,
+        cycle,
+        soc_initial,
+        engine_on,
+        np.nan_to_num(n_ratio, nan=1.0),
+        pass_regen if regen is None else regen,
+        soc_trajectory=soc_trajectory,
+        flywheel_held=chosen.held(),
+    )
 
 
-def pass_result(params: PSFHV, cycle: DriveCycle, chosen: EcmsPass, soc_initial: float, *,
-                strategy: str, diagnostics: dict | None = None, regen=None,
-                soc_final_target: float | None = None, soc_trajectory=None) -> Result:
+def pass_result(
+    params: PSFHV,
+    cycle: DriveCycle,
+    chosen: EcmsPass,
+    soc_initial: float,
+    *,
+    strategy: str,
+    diagnostics: dict | None = None,
+    regen=None,
+    soc_final_target: float | None = None,
+    soc_trajectory=None,
+) -> Result:
     """The Result of a pass as it stands (:func:`pass_replay`, then the summary)."""
-    run = pass_replay(params, cycle, chosen, soc_initial, regen=regen,
-                      soc_trajectory=soc_trajectory)
-    return run.result(strategy=strategy, diagnostics=diagnostics,
-                      soc_final_target=soc_final_target)
+    run = pass_replay(
+        params, cycle, chosen, soc_initial, regen=regen, soc_trajectory=soc_trajectory
+    )
+    return run.result(strategy=strategy, diagnostics=diagnostics, soc_final_target=soc_final_target)

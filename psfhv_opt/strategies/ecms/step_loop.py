@@ -57,10 +57,14 @@ class ChosenSteps:
     released: int = 0  # steps at which the candidate filter kept nothing and was released
 
 
-def choose_steps(steps: range, soc_start: float,
-                 candidates: Callable[[int, float, float], StepCandidates],
-                 factor: Callable[[int, float], float], carry: float = math.nan,
-                 allow: CandidateFilter | None = None) -> ChosenSteps:
+def choose_steps(
+    steps: range,
+    soc_start: float,
+    candidates: Callable[[int, float, float], StepCandidates],
+    factor: Callable[[int, float], float],
+    carry: float = math.nan,
+    allow: CandidateFilter | None = None,
+) -> ChosenSteps:
     """Decide ``steps`` in order from ``soc_start`` [-].
 
     ``candidates(k, soc, carry)`` gives step k's candidates at the SOC reached, with the

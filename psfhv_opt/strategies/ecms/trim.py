@@ -40,8 +40,9 @@ class RegenTrim:
     soc: np.ndarray  # SOC [-] at each step start and at the end, with the cut
 
 
-def trim_regen(params: PSFHV, demand: pt.StepDemand, result: EcmsPass, soc_target: float,
-               soc_tol: float) -> RegenTrim | None:
+def trim_regen(
+    params: PSFHV, demand: pt.StepDemand, result: EcmsPass, soc_target: float, soc_tol: float
+) -> RegenTrim | None:
     """Cut the regeneration of the last braking steps of ``result`` (a pass that finished
     the cycle) so that its final SOC lands within ``soc_tol`` of ``soc_target`` [-];
     None if no cut does."""
@@ -57,7 +58,7 @@ def trim_regen(params: PSFHV, demand: pt.StepDemand, result: EcmsPass, soc_targe
         whole = min(int(math.floor(t)), braking.size)
         share = t - whole if whole < braking.size else 0.0
         trial = regen.copy()
-        steps = braking[braking.size - whole:]
+        steps = braking[braking.size - whole :]
         trial[steps] = 0.0
         if share > 0.0:
             partial = braking[braking.size - whole - 1]
@@ -70,8 +71,17 @@ def trim_regen(params: PSFHV, demand: pt.StepDemand, result: EcmsPass, soc_targe
     def error(t: float) -> float:
         trial, steps = cut(t)
         start = int(steps[0])
-        tail, ok = replay_soc(params, demand, start, float(soc_pass[start]), engine_on,
-                              n_ratio, trial, guess=soc_pass[start:], held=held)
+        tail, ok = replay_soc(
+            params,
+            demand,
+            start,
+            float(soc_pass[start]),
+            engine_on,
+            n_ratio,
+            trial,
+            guess=soc_pass[start:],
+            held=held,
+        )
         tried[t] = (trial, steps, np.concatenate([soc_pass[:start], tail]) if ok else None)
         return float(tail[-1]) - soc_target if ok else math.nan
 

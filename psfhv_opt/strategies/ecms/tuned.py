@@ -13,11 +13,15 @@ from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result, Status
 from psfhv_opt.strategies.ecms.candidates import DEFAULT_RATIO_POINTS, ratio_grid
 from psfhv_opt.strategies.ecms.linearised import PassCache
-from psfhv_opt.strategies.ecms.passes import (METHODS, EcmsPass, from_batched, pass_replay,
-                                              run_pass)
+from psfhv_opt.strategies.ecms.passes import METHODS, EcmsPass, from_batched, pass_replay, run_pass
 from psfhv_opt.strategies.ecms.trim import TRIM_MAX_SOC, trim_regen
-from psfhv_opt.strategies.ecms.tuning import (DEFAULT_BRACKET, S_LIMITS, S_RESOLUTION,
-                                              PassTuner, find_equivalence_factor)
+from psfhv_opt.strategies.ecms.tuning import (
+    DEFAULT_BRACKET,
+    S_LIMITS,
+    S_RESOLUTION,
+    PassTuner,
+    find_equivalence_factor,
+)
 
 __all__ = ["solve"]
 
@@ -33,27 +37,40 @@ def _check_inputs(soc_initial, soc_tol, equivalence_factor, method, soc_target, 
     if not isinstance(soc_tol, (int, float)) or not 0.0 < soc_tol <= 0.1:
         raise ValueError(f"soc_tol = {soc_tol!r}: allowed range is (0, 0.1]")
     if equivalence_factor is not None and not (
-            isinstance(equivalence_factor, (int, float))
-            and 0.0 <= equivalence_factor <= S_LIMITS[1]):
-        raise ValueError(f"equivalence_factor = {equivalence_factor!r}: allowed range is "
-                         f"[0, {S_LIMITS[1]:g}] or None (tune for charge sustenance)")
+        isinstance(equivalence_factor, (int, float)) and 0.0 <= equivalence_factor <= S_LIMITS[1]
+    ):
+        raise ValueError(
+            f"equivalence_factor = {equivalence_factor!r}: allowed range is "
+            f"[0, {S_LIMITS[1]:g}] or None (tune for charge sustenance)"
+        )
     if method not in METHODS:
         raise ValueError(f"method = {method!r}: allowed values are 'fast' and 'exact'")
-    if soc_target is not None and not (isinstance(soc_target, (int, float))
-                                       and 0.0 <= soc_target <= 1.0):
+    if soc_target is not None and not (
+        isinstance(soc_target, (int, float)) and 0.0 <= soc_target <= 1.0
+    ):
         raise ValueError(f"soc_target = {soc_target!r}: allowed range is [0, 1]")
     lo, hi = bracket
     if not S_LIMITS[0] <= lo < hi <= S_LIMITS[1]:
-        raise ValueError(f"bracket = {bracket!r}: needs {S_LIMITS[0]:g} <= lo < hi <= "
-                         f"{S_LIMITS[1]:g}")
+        raise ValueError(
+            f"bracket = {bracket!r}: needs {S_LIMITS[0]:g} <= lo < hi <= {S_LIMITS[1]:g}"
+        )
 
 
-def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
-          equivalence_factor: float | None = None, soc_tol: float = 1e-3,
-          soc_target: float | None = None, ratio_points: int = DEFAULT_RATIO_POINTS,
-          method: str = "fast", bracket: tuple[float, float] = DEFAULT_BRACKET,
-          max_iterations: int = 60, progress: bool = False,
-          tuning: str = "sequential") -> Result:
+def solve(
+    params: PSFHV,
+    cycle: DriveCycle,
+    soc_initial: float,
+    *,
+    equivalence_factor: float | None = None,
+    soc_tol: float = 1e-3,
+    soc_target: float | None = None,
+    ratio_points: int = DEFAULT_RATIO_POINTS,
+    method: str = "fast",
+    bracket: tuple[float, float] = DEFAULT_BRACKET,
+    max_iterations: int = 60,
+    progress: bool = False,
+    tuning: str = "sequential",
+) -> Result:
     """ECMS on ``cycle`` from ``soc_initial`` [-]; returns the replayed Result.
 
     ``equivalence_factor`` s [-] fixes the factor; ``None`` tunes it so that
@@ -83,16 +100,30 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
             from psfhv_opt.compiled import ecms as compiled_ecms
 
             batched = compiled_ecms.find_factor_batched(
-                params, cycle, soc_initial, target, grid, bracket=tuple(bracket), tol=soc_tol,
-                limits=S_LIMITS, resolution=S_RESOLUTION)
+                params,
+                cycle,
+                soc_initial,
+                target,
+                grid,
+                bracket=tuple(bracket),
+                tol=soc_tol,
+                limits=S_LIMITS,
+                resolution=S_RESOLUTION,
+            )
             s, converged, message = batched.s, batched.converged, batched.message
             tuner.passes[s] = from_batched(params, demand, batched.passes, batched.index, grid)
             tuner.history.extend(batched.history)
             rounds = batched.rounds
         elif equivalence_factor is None:
-            search = find_equivalence_factor(tuner, tuple(bracket), tol=soc_tol,
-                                             limits=S_LIMITS, max_iter=max_iterations,
-                                             resolution=S_RESOLUTION, is_proxy=tuner.is_proxy)
+            search = find_equivalence_factor(
+                tuner,
+                tuple(bracket),
+                tol=soc_tol,
+                limits=S_LIMITS,
+                max_iter=max_iterations,
+                resolution=S_RESOLUTION,
+                is_proxy=tuner.is_proxy,
+            )
             s, converged, message = search.s, search.converged, search.message
         else:
             s, converged, message = float(equivalence_factor), True, ""
@@ -117,20 +148,26 @@ def solve(params: PSFHV, cycle: DriveCycle, soc_initial: float, *,
         extra["tuning_rounds"] = rounds
     if not chosen.ok:
         run = pass_replay(params, cycle, chosen, soc_initial)
-        return run.result(strategy="ecms", diagnostics=extra,
-                          started_s=start)
+        return run.result(strategy="ecms", diagnostics=extra, started_s=start)
     regen, trajectory = None, chosen.soc
     extra.update(regen_trim_depth_steps=0.0, regen_trim_steps=0)
     if not converged and 0.0 < chosen.soc_final - target <= TRIM_MAX_SOC:
         trim = trim_regen(params, demand, chosen, target, soc_tol)
         if trim is not None:
             regen, trajectory = trim.regen, trim.soc
-            extra.update(regen_trim_depth_steps=trim.depth_steps,
-                         regen_trim_steps=int(trim.steps.size),
-                         soc_final_untrimmed=chosen.soc_final)
+            extra.update(
+                regen_trim_depth_steps=trim.depth_steps,
+                regen_trim_steps=int(trim.steps.size),
+                soc_final_untrimmed=chosen.soc_final,
+            )
             converged, message = True, ""
     run = pass_replay(params, cycle, chosen, soc_initial, regen=regen, soc_trajectory=trajectory)
     failed = run.ok and not converged
-    return run.result(strategy="ecms", status=Status.FAILED if failed else None,
-                      message=message if failed else None, diagnostics=extra,
-                      soc_final_target=target, started_s=start)
+    return run.result(
+        strategy="ecms",
+        status=Status.FAILED if failed else None,
+        message=message if failed else None,
+        diagnostics=extra,
+        soc_final_target=target,
+        started_s=start,
+    )

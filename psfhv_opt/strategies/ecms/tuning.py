@@ -26,8 +26,14 @@ from dataclasses import dataclass
 
 from psfhv_opt.strategies.ecms.passes import EcmsPass
 
-__all__ = ["FactorSearch", "find_equivalence_factor", "PassTuner", "DEFAULT_BRACKET",
-           "S_LIMITS", "S_RESOLUTION"]
+__all__ = [
+    "FactorSearch",
+    "find_equivalence_factor",
+    "PassTuner",
+    "DEFAULT_BRACKET",
+    "S_LIMITS",
+    "S_RESOLUTION",
+]
 
 #: Initial bracket for the PS-FHV's equivalence factor s [-]. The break-even s is about
 #: 1 / (fuel to flywheel efficiency); tuned runs of the default design land at 2.9-3.2 on
@@ -48,8 +54,17 @@ class FactorSearch:
     message: str  # why not, if not converged
 
 
-def _illinois(func, lo: float, hi: float, f_lo: float, f_hi: float, tol: float,
-              max_iter: int, resolution: float, is_proxy):
+def _illinois(
+    func,
+    lo: float,
+    hi: float,
+    f_lo: float,
+    f_hi: float,
+    tol: float,
+    max_iter: int,
+    resolution: float,
+    is_proxy,
+):
     """Bracketed root of a rising, possibly stepwise function; returns (x, f(x), converged)."""
     side = 0
     for _ in range(max_iter):
@@ -75,10 +90,16 @@ def _illinois(func, lo: float, hi: float, f_lo: float, f_hi: float, tol: float,
     return hi, func(hi), False
 
 
-def find_equivalence_factor(error: Callable[[float], float], bracket: tuple[float, float], *,
-                            tol: float, limits: tuple[float, float], max_iter: int,
-                            resolution: float,
-                            is_proxy: Callable[[float], bool] = lambda s: False) -> FactorSearch:
+def find_equivalence_factor(
+    error: Callable[[float], float],
+    bracket: tuple[float, float],
+    *,
+    tol: float,
+    limits: tuple[float, float],
+    max_iter: int,
+    resolution: float,
+    is_proxy: Callable[[float], bool] = lambda s: False,
+) -> FactorSearch:
     """The s [-] in ``limits`` with |error(s)| <= ``tol``, searched from ``bracket``.
 
     ``error(s)`` is the final-SOC error [-] of a pass at s, rising with s; nan means the
@@ -116,15 +137,24 @@ def find_equivalence_factor(error: Callable[[float], float], bracket: tuple[floa
         if abs(f_hi) <= tol:
             return FactorSearch(hi, True, "")
     if not f_lo < 0 < f_hi:
-        return FactorSearch(lo if f_lo > 0 else hi, False, (
-            f"no bracket: the SOC error is {f_lo:+.4f} at s = {lo:g} and {f_hi:+.4f} at "
-            f"s = {hi:g} (s searched in [{limits[0]:g}, {limits[1]:g}]); "
-            "the cycle cannot be driven charge-sustaining"))
+        return FactorSearch(
+            lo if f_lo > 0 else hi,
+            False,
+            (
+                f"no bracket: the SOC error is {f_lo:+.4f} at s = {lo:g} and {f_hi:+.4f} at "
+                f"s = {hi:g} (s searched in [{limits[0]:g}, {limits[1]:g}]); "
+                "the cycle cannot be driven charge-sustaining"
+            ),
+        )
     s, f, converged = _illinois(error, lo, hi, f_lo, f_hi, tol, max_iter, resolution, is_proxy)
     if converged:
         return FactorSearch(s, True, "")
-    return FactorSearch(s, False, f"the final-SOC error jumps across +-{tol:g} near "
-                                  f"s = {s:.6g} (from {f:+.2e} to below -{tol:g})")
+    return FactorSearch(
+        s,
+        False,
+        f"the final-SOC error jumps across +-{tol:g} near "
+        f"s = {s:.6g} (from {f:+.2e} to below -{tol:g})",
+    )
 
 
 class PassTuner:
@@ -134,8 +164,9 @@ class PassTuner:
     lists (s, error) in the order run; ``progress`` shows a bar.
     """
 
-    def __init__(self, run_pass: Callable[[float], EcmsPass], soc_target: float,
-                 progress: bool = False) -> None:
+    def __init__(
+        self, run_pass: Callable[[float], EcmsPass], soc_target: float, progress: bool = False
+    ) -> None:
         self.run_pass = run_pass
         self.soc_target = soc_target
         self.passes: dict[float, EcmsPass] = {}

@@ -48,5 +48,12 @@ from psfhv_opt.strategies.nlp.modes import MODES
 from psfhv_opt.strategies.nlp.solve import SCHEDULES, solve
 from psfhv_opt.strategies.nlp.transcription import Transcription, build_transcription, cycle_graph
 
-__all__ = ["METHODS", "MODES", "SCHEDULES", "Transcription", "build_transcription",
-           "cycle_graph", "solve"]
+__all__ = [
+    "METHODS",
+    "MODES",
+    "SCHEDULES",
+    "Transcription",
+    "build_transcription",
+    "cycle_graph",
+    "solve",
+]

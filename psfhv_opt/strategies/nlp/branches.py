@@ -19,8 +19,18 @@ import numpy as np
 
 from psfhv_opt.strategies.nlp.modes import MODE_SPECS, MODES
 
-__all__ = ["Kinks", "KinkLayout", "kink_arguments", "kink_pattern", "kink_rows_needed",
-           "kinks_to_flip", "KINK_SCALE_FLOOR", "KINK_ZERO", "KINK_PUSH", "KINK_ACTIVE"]
+__all__ = [
+    "Kinks",
+    "KinkLayout",
+    "kink_arguments",
+    "kink_pattern",
+    "kink_rows_needed",
+    "kinks_to_flip",
+    "KINK_SCALE_FLOOR",
+    "KINK_ZERO",
+    "KINK_PUSH",
+    "KINK_ACTIVE",
+]
 
 KINK_SCALE_FLOOR = 1e-3  # smallest typical |argument| a kink row is scaled by
 KINK_ZERO = 1e-8  # scaled |argument| below which a kink is taken as sitting on its corner
@@ -41,8 +51,9 @@ class Kinks:
         return np.concatenate([self.signs.ravel(order="F"), self.scale])
 
 
-def kink_arguments(tr, mode: str, x: np.ndarray, p_base: np.ndarray,
-                   signs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def kink_arguments(
+    tr, mode: str, x: np.ndarray, p_base: np.ndarray, signs: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """A mode's kink arguments (n_kinks, m) at x and their gradients (n_kinks, 3, m) in
     (w = sqrt(SOC), N, regen), with the given signs for the nested kinks.
 
@@ -54,17 +65,32 @@ def kink_arguments(tr, mode: str, x: np.ndarray, p_base: np.ndarray,
     row = lambda values: np.asarray(values, dtype=float)[idx].reshape(1, m)  # noqa: E731
     # the SOC the mode's step functions read: at the start of each step, or at its end
     speed = x[s["speed"]]  # the state, w = sqrt(SOC), where the mode's steps read it
-    speed = speed[1:n + 1] if MODE_SPECS[mode].soc_at_end else speed[:n]
+    speed = speed[1 : n + 1] if MODE_SPECS[mode].soc_at_end else speed[:n]
     arguments, gradients = tr.kinks_numeric[mode](
-        row(speed), row(x[s["ratio"]]), row(x[s["regen"]]), row(p_base[:n]),
-        row(p_base[n:2 * n]), tr.design_values, signs)
-    return (np.asarray(arguments, dtype=float).reshape(k, m),
-            np.asarray(gradients, dtype=float).reshape(k, 3, m))
+        row(speed),
+        row(x[s["ratio"]]),
+        row(x[s["regen"]]),
+        row(p_base[:n]),
+        row(p_base[n : 2 * n]),
+        tr.design_values,
+        signs,
+    )
+    return (
+        np.asarray(arguments, dtype=float).reshape(k, m),
+        np.asarray(gradients, dtype=float).reshape(k, 3, m),
+    )
 
 
-def kink_pattern(tr, mode: str, x: np.ndarray, p_base: np.ndarray, lbx: np.ndarray,
-                 ubx: np.ndarray, keep: Kinks | None = None,
-                 flip: np.ndarray | None = None) -> Kinks:
+def kink_pattern(
+    tr,
+    mode: str,
+    x: np.ndarray,
+    p_base: np.ndarray,
+    lbx: np.ndarray,
+    ubx: np.ndarray,
+    keep: Kinks | None = None,
+    flip: np.ndarray | None = None,
+) -> Kinks:
     """The exact model's sign of every kink of a mode at x, kink by kink (later kinks nest
     earlier ones).
 
@@ -178,6 +204,6 @@ class KinkLayout:
                 signs[m], scales[m] = type(p)(k, count), type(p)(k, 1)
                 continue
             block = self.slice(m)
-            signs[m] = ca.reshape(p[block.start:block.start + k * count], k, count)
-            scales[m] = p[block.start + k * count:block.stop]
+            signs[m] = ca.reshape(p[block.start : block.start + k * count], k, count)
+            scales[m] = p[block.start + k * count : block.stop]
         return signs, scales

@@ -55,8 +55,7 @@ def layout(n: int, method: str, degree: int) -> tuple[dict, int]:
     w removes the 1/sqrt(SOC) slope of the flywheel speed at an empty flywheel, where DP's
     schedules run (docs/nlp.md).
     """
-    sizes = [("speed", n + 1), ("ratio", n), ("dn", max(n - 1, 0)), ("torque", n),
-             ("regen", n)]
+    sizes = [("speed", n + 1), ("ratio", n), ("dn", max(n - 1, 0)), ("torque", n), ("regen", n)]
     if method == "hermite-simpson":
         sizes.append(("speed_mid", n))
     elif method == "radau":
@@ -68,8 +67,9 @@ def layout(n: int, method: str, degree: int) -> tuple[dict, int]:
     return slices, start
 
 
-def discretise(method: str, degree: int, dt, speed_start, speed_end, block, at, rate_start,
-               fuel_start):
+def discretise(
+    method: str, degree: int, dt, speed_start, speed_end, block, at, rate_start, fuel_start
+):
     """Fuel [g] and the SOC defects (a list of 1 x n rows) of one cycle.
 
     ``dt`` [s], ``speed_start`` and ``speed_end`` (the state, w = sqrt(SOC) [-]) are
@@ -78,7 +78,7 @@ def discretise(method: str, degree: int, dt, speed_start, speed_end, block, at, 
     [g/s]) at one state per step; ``rate_start``/``fuel_start`` are those at the step
     start. The defects are written in SOC = w^2.
     """
-    soc_start, soc_end = speed_start ** 2, speed_end ** 2
+    soc_start, soc_end = speed_start**2, speed_end**2
     defects = []
     if method == "euler":
         fuel_g = ca.sum2(dt * fuel_start)
@@ -92,8 +92,9 @@ def discretise(method: str, degree: int, dt, speed_start, speed_end, block, at, 
         rate_end, fuel_end = at(speed_end)
         rate_mid, fuel_mid = at(speed_mid)
         fuel_g = ca.sum2(dt / 6.0 * (fuel_start + 4.0 * fuel_mid + fuel_end))
-        defects.append(speed_mid ** 2 - 0.5 * (soc_start + soc_end)
-                       - dt / 8.0 * (rate_start - rate_end))
+        defects.append(
+            speed_mid**2 - 0.5 * (soc_start + soc_end) - dt / 8.0 * (rate_start - rate_end)
+        )
         defects.append(soc_end - soc_start - dt / 6.0 * (rate_start + 4.0 * rate_mid + rate_end))
     else:
         n = int(speed_start.numel())

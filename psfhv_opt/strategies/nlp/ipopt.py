@@ -20,9 +20,17 @@ import numpy as np
 
 from psfhv_opt.strategies.nlp.branches import kink_pattern, kinks_to_flip
 
-__all__ = ["IPOPT_STATUS_OK", "IPOPT_DEFAULTS", "WARM_START_OPTIONS", "REPEAT_OPTIONS",
-           "KinkBlock", "BranchSolve",
-           "kink_blocks", "run_ipopt", "solve_branch_fixed"]
+__all__ = [
+    "IPOPT_STATUS_OK",
+    "IPOPT_DEFAULTS",
+    "WARM_START_OPTIONS",
+    "REPEAT_OPTIONS",
+    "KinkBlock",
+    "BranchSolve",
+    "kink_blocks",
+    "run_ipopt",
+    "solve_branch_fixed",
+]
 
 IPOPT_STATUS_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 # Approximate minimum degree ordering for MUMPS suits the banded KKT matrix of a cycle
@@ -34,8 +42,12 @@ IPOPT_DEFAULTS = {"mumps_pivot_order": 0}
 # limits of DP's trajectory inside (fuel +6 % before it came back); measured in docs/nlp.md.
 WARM_START_OPTIONS = {"bound_push": 1e-8, "bound_frac": 1e-8, "mu_init": 1e-4}
 # Later branch passes start at the previous optimum with its multipliers.
-REPEAT_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6,
-                  "warm_start_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9}
+REPEAT_OPTIONS = {
+    "warm_start_init_point": "yes",
+    "mu_init": 1e-6,
+    "warm_start_bound_push": 1e-9,
+    "warm_start_mult_bound_push": 1e-9,
+}
 
 
 @dataclass(frozen=True)
@@ -64,16 +76,24 @@ class KinkBlock:
         return self.tr.n_kinks[self.mode], self.tr.index[self.mode].size
 
 
-def kink_blocks(tr, cycle: str = "", x_offset: int = 0, g_offset: int = 0,
-                p_offset: int = 0) -> list:
+def kink_blocks(
+    tr, cycle: str = "", x_offset: int = 0, g_offset: int = 0, p_offset: int = 0
+) -> list:
     """The :class:`KinkBlock` of every mode of one cycle's transcription ``tr`` whose
     variables, rows and parameters (``tr.kink_layout``) start at ``x_offset``, ``g_offset``
     and ``p_offset`` in the NLP."""
     shift = lambda part, at: slice(at + part.start, at + part.stop)  # noqa: E731
-    return [KinkBlock(cycle, m, tr, slice(x_offset, x_offset + tr.n_x),
-                      shift(tr.rows[f"branch_{m}"], g_offset),
-                      shift(tr.kink_layout.slice(m), p_offset))
-            for m in tr.kink_layout.modes]
+    return [
+        KinkBlock(
+            cycle,
+            m,
+            tr,
+            slice(x_offset, x_offset + tr.n_x),
+            shift(tr.rows[f"branch_{m}"], g_offset),
+            shift(tr.kink_layout.slice(m), p_offset),
+        )
+        for m in tr.kink_layout.modes
+    ]
 
 
 @dataclass
@@ -110,31 +130,57 @@ class BranchSolve:
         return sum(int(np.count_nonzero(k.active)) for k in self.patterns.values())
 
 
-def run_ipopt(nlp, opts: dict, verbose: bool, x0, p, lbx, ubx, lbg, ubg, lam=None,
-              expand: bool = False) -> dict:
+def run_ipopt(
+    nlp, opts: dict, verbose: bool, x0, p, lbx, ubx, lbg, ubg, lam=None, expand: bool = False
+) -> dict:
     """One Ipopt solve of ``nlp`` (anything with ``solver``, ``n_x``, ``n_g``); never raises
     (a CasADi error becomes the status ``Exception``). ``lam``: (lam_x0, lam_g0) or None."""
-    run = {"status": "Exception", "iterations": 0, "message": "", "x": x0, "f": np.nan,
-           "g": np.zeros(nlp.n_g), "lam_g": np.zeros(nlp.n_g), "lam_x": np.zeros(nlp.n_x)}
+    run = {
+        "status": "Exception",
+        "iterations": 0,
+        "message": "",
+        "x": x0,
+        "f": np.nan,
+        "g": np.zeros(nlp.n_g),
+        "lam_g": np.zeros(nlp.n_g),
+        "lam_x": np.zeros(nlp.n_x),
+    }
     try:
         solver = nlp.solver(opts, verbose, expand)
         kwargs = {} if lam is None else {"lam_x0": lam[0], "lam_g0": lam[1]}
         sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **kwargs)
         stats = solver.stats()
-        run.update(status=str(stats.get("return_status", "unknown")),
-                   iterations=max(int(stats.get("iter_count", 0)), 0),
-                   x=np.asarray(sol["x"], dtype=float).ravel(), f=float(sol["f"]),
-                   g=np.asarray(sol["g"], dtype=float).ravel(),
-                   lam_g=np.asarray(sol["lam_g"], dtype=float).ravel(),
-                   lam_x=np.asarray(sol["lam_x"], dtype=float).ravel())
+        run.update(
+            status=str(stats.get("return_status", "unknown")),
+            iterations=max(int(stats.get("iter_count", 0)), 0),
+            x=np.asarray(sol["x"], dtype=float).ravel(),
+            f=float(sol["f"]),
+            g=np.asarray(sol["g"], dtype=float).ravel(),
+            lam_g=np.asarray(sol["lam_g"], dtype=float).ravel(),
+            lam_x=np.asarray(sol["lam_x"], dtype=float).ravel(),
+        )
     except RuntimeError as exc:
         run["message"] = f"CasADi/Ipopt raised: {str(exc).splitlines()[0] if str(exc) else exc}"
     return run
 
 
-def solve_branch_fixed(nlp, blocks, p_base_at: Callable, x0, p, lbx, ubx, lbg, ubg,
-                       opts: dict, passes: int, *, verbose: bool = False, expand: bool = False,
-                       lam=None) -> BranchSolve:
+def solve_branch_fixed(
+    nlp,
+    blocks,
+    p_base_at: Callable,
+    x0,
+    p,
+    lbx,
+    ubx,
+    lbg,
+    ubg,
+    opts: dict,
+    passes: int,
+    *,
+    verbose: bool = False,
+    expand: bool = False,
+    lam=None,
+) -> BranchSolve:
     """Solve ``nlp`` with the kinks of ``blocks`` sign-fixed, flipping and re-solving up to
     ``passes`` solves in all.
 
@@ -149,10 +195,19 @@ def solve_branch_fixed(nlp, blocks, p_base_at: Callable, x0, p, lbx, ubx, lbg, u
 
     def read(x, keep=None, flips=None):
         base = p_base_at(x)
-        return {b.key: kink_pattern(b.tr, b.mode, x[b.x], base[b.cycle], lbx[b.x], ubx[b.x],
-                                    keep=None if keep is None else keep[b.key],
-                                    flip=None if flips is None else flips[b.key])
-                for b in blocks}
+        return {
+            b.key: kink_pattern(
+                b.tr,
+                b.mode,
+                x[b.x],
+                base[b.cycle],
+                lbx[b.x],
+                ubx[b.x],
+                keep=None if keep is None else keep[b.key],
+                flip=None if flips is None else flips[b.key],
+            )
+            for b in blocks
+        }
 
     patterns = read(x0)
     runs, flips_made, unsettled = [], [], 0  # flips_made[i]: sign changes after solve i
@@ -162,8 +217,19 @@ def solve_branch_fixed(nlp, blocks, p_base_at: Callable, x0, p, lbx, ubx, lbg, u
             kinks = patterns[b.key]
             p[b.p] = kinks.parameters()
             lbg[b.g] = np.where(kinks.active.ravel(order="F"), 0.0, -np.inf)
-        run = run_ipopt(nlp, opts if index == 0 else {**opts, **REPEAT_OPTIONS}, verbose, x0,
-                        p, lbx, ubx, lbg, ubg, lam, expand)
+        run = run_ipopt(
+            nlp,
+            opts if index == 0 else {**opts, **REPEAT_OPTIONS},
+            verbose,
+            x0,
+            p,
+            lbx,
+            ubx,
+            lbg,
+            ubg,
+            lam,
+            expand,
+        )
         runs.append(run)
         if run["status"] not in IPOPT_STATUS_OK:
             if kept is not None:  # the flips tried here stay unsolved
@@ -173,13 +239,18 @@ def solve_branch_fixed(nlp, blocks, p_base_at: Callable, x0, p, lbx, ubx, lbg, u
         if not blocks:
             break
         # Active kink rows the solution pushes against: crossing them lowers the objective.
-        flips = {b.key: kinks_to_flip(patterns[b.key],
-                                      run["g"][b.g].reshape(b.shape, order="F"),
-                                      run["lam_g"][b.g].reshape(b.shape, order="F"))
-                 for b in blocks}
+        flips = {
+            b.key: kinks_to_flip(
+                patterns[b.key],
+                run["g"][b.g].reshape(b.shape, order="F"),
+                run["lam_g"][b.g].reshape(b.shape, order="F"),
+            )
+            for b in blocks
+        }
         updated = read(run["x"], patterns, flips)
-        changed = sum(int(np.count_nonzero(updated[k].signs != patterns[k].signs))
-                      for k in patterns)
+        changed = sum(
+            int(np.count_nonzero(updated[k].signs != patterns[k].signs)) for k in patterns
+        )
         if changed == 0 or index + 1 == passes:
             unsettled = changed
             break

@@ -11,10 +11,12 @@ Four modes exist: ``on`` (:func:`psfhv_opt.powertrain.evaluate_engine_on` at the
 N), ``off`` (:func:`~psfhv_opt.powertrain.evaluate_engine_off`, N from the kinematics),
 ``release`` (engine on, a free flywheel started from rest: the step starts at SOC 0 and is
 evaluated at half the flywheel speed of its end, the mean speed of a start at constant
-torque, as the replay does; explicit Euler only) and ``held`` (:func:`~psfhv_opt.powertrain.evaluate_held`: engine on with the flywheel held at
-rest; the SOC is 0 at the end of the step, and at its start too except with the explicit
-Euler method, where a held step may start at SOC > 0 and the flywheel brake takes the
-SOC to 0 within the step, as in the replay; at standstill N = N_en and the engine idles). A further mode is one more :class:`ModeSpec` in :data:`MODE_SPECS` and a name in
+torque, as the replay does; explicit Euler only) and ``held``
+(:func:`~psfhv_opt.powertrain.evaluate_held`: engine on with the flywheel held at rest;
+the SOC is 0 at the end of the step, and at its start too except with the explicit Euler
+method, where a held step may start at SOC > 0 and the flywheel brake takes the SOC to 0
+within the step, as in the replay; at standstill N = N_en and the engine idles). A
+further mode is one more :class:`ModeSpec` in :data:`MODE_SPECS` and a name in
 :data:`MODES`; the transcription loops over the modes.
 """
 
@@ -34,9 +36,20 @@ from psfhv_opt.components import engine as engine_model
 from psfhv_opt.params import PSFHV, SYMBOLIC_DESIGN_PARAMETERS, with_design_values
 from psfhv_opt.strategies.nlp.recorder import BranchRecorder
 
-__all__ = ["MODES", "MODE_SPECS", "ModeSpec", "StepModel", "model_functions", "schedule_modes",
-           "DESIGN_FIELDS", "design_parameters", "TORQUE_SCALE_NM", "SPEED_SCALE_RAD_S",
-           "RATIO_ABOVE_N_EN", "TORQUE_TOL_ROW"]
+__all__ = [
+    "MODES",
+    "MODE_SPECS",
+    "ModeSpec",
+    "StepModel",
+    "model_functions",
+    "schedule_modes",
+    "DESIGN_FIELDS",
+    "design_parameters",
+    "TORQUE_SCALE_NM",
+    "SPEED_SCALE_RAD_S",
+    "RATIO_ABOVE_N_EN",
+    "TORQUE_TOL_ROW",
+]
 
 #: The modes of a schedule, in the order their equations and rows are laid out.
 MODES = ("on", "off", "held", "release")
@@ -62,8 +75,9 @@ def design_parameters(params: PSFHV, fields, symbols) -> PSFHV:
         raise ValueError(f"design fields {unknown}: allowed are {list(DESIGN_FIELDS)}")
     if not fields:
         return params
-    return with_design_values(params, {name: symbols[i] for i, name in enumerate(fields)},
-                              symbolic=True)
+    return with_design_values(
+        params, {name: symbols[i] for i, name in enumerate(fields)}, symbolic=True
+    )
 
 
 @dataclass(frozen=True)
@@ -117,6 +131,7 @@ class ModeSpec:
 
 # --- engine on ------------------------------------------------------------------------------
 
+
 def _engine_path(params, exact, out, ratio, omega_c3, omega_c2, clip_speed=False):
     """Engine-on path outputs: engine torque, f2 w_e, f2, WOT and motoring torque."""
     design, eng = params.design, params.engine
@@ -128,29 +143,42 @@ def _engine_path(params, exact, out, ratio, omega_c3, omega_c2, clip_speed=False
     # The speed limits in the lever's product form f2 w_e = f3 w_c3 - f1 w_c2 (Eq. 5):
     # well conditioned where f2 -> 0 (N -> N_en) and w_e blows up.
     f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, ratio, xp=exact)
-    return [out["torque_e_nm"], f3 * omega_c3 - f1 * omega_c2, f2,
-            engine_model.wot_torque_nm(eng, omega_e, xp=exact),
-            engine_model.motoring_torque_nm(eng, omega_e, xp=exact)]
+    return [
+        out["torque_e_nm"],
+        f3 * omega_c3 - f1 * omega_c2,
+        f2,
+        engine_model.wot_torque_nm(eng, omega_e, xp=exact),
+        engine_model.motoring_torque_nm(eng, omega_e, xp=exact),
+    ]
 
 
 def _on_outputs(params, xp, exact, soc, ratio, regen, omega_c3, torque_c3, omega_c2):
     pwr_wheel = 0.0 * soc  # only the brake bookkeeping uses it; SOC and fuel do not
     out = pt.evaluate_engine_on(params, omega_c3, torque_c3, pwr_wheel, omega_c2, ratio, xp=xp)
-    return (out["soc_rate_per_s"], out["fuel_rate_g_s"],
-            _engine_path(params, exact, out, ratio, omega_c3, omega_c2))
+    return (
+        out["soc_rate_per_s"],
+        out["fuel_rate_g_s"],
+        _engine_path(params, exact, out, ratio, omega_c3, omega_c2),
+    )
 
 
 def _on_rows(path, columns, params, margin_speed):
     torque_model_nm, f2_omega_e, f2, torque_wot_nm, torque_motoring_nm = path
     eng = params.engine
     torque_on = columns("torque")
-    return [("tie_torque", (torque_on - torque_model_nm) / TORQUE_SCALE_NM),
-            ("omega_e_lo", (f2_omega_e - f2 * (eng.omega_idle_rad_s + margin_speed))
-             / SPEED_SCALE_RAD_S),
-            ("omega_e_hi", (f2 * (eng.omega_max_rad_s - margin_speed) - f2_omega_e)
-             / SPEED_SCALE_RAD_S),
-            ("wot", (torque_on - torque_wot_nm) / TORQUE_SCALE_NM),
-            ("motoring", (torque_on - torque_motoring_nm) / TORQUE_SCALE_NM)]
+    return [
+        ("tie_torque", (torque_on - torque_model_nm) / TORQUE_SCALE_NM),
+        (
+            "omega_e_lo",
+            (f2_omega_e - f2 * (eng.omega_idle_rad_s + margin_speed)) / SPEED_SCALE_RAD_S,
+        ),
+        (
+            "omega_e_hi",
+            (f2 * (eng.omega_max_rad_s - margin_speed) - f2_omega_e) / SPEED_SCALE_RAD_S,
+        ),
+        ("wot", (torque_on - torque_wot_nm) / TORQUE_SCALE_NM),
+        ("motoring", (torque_on - torque_motoring_nm) / TORQUE_SCALE_NM),
+    ]
 
 
 def _on_row_bounds(name, margins):
@@ -169,11 +197,15 @@ def _on_bounds(params, braking, standstill, margins):
     # Engine on needs f2 > 0 (N above N_en), or the speed rows in product form flip sign.
     n_en, _ = kinematics.mode_points(design.k1, design.k2, design.k3)
     wot_peak = params.engine.torque_max_nm * 1.5 / TORQUE_SCALE_NM
-    return {"ratio": (max(design.n_min, n_en + RATIO_ABOVE_N_EN), design.n_max),
-            "torque": (-wot_peak, wot_peak), "regen": (1.0, 1.0)}
+    return {
+        "ratio": (max(design.n_min, n_en + RATIO_ABOVE_N_EN), design.n_max),
+        "torque": (-wot_peak, wot_peak),
+        "regen": (1.0, 1.0),
+    }
 
 
 # --- engine off -----------------------------------------------------------------------------
+
 
 def _off_outputs(params, xp, exact, soc, ratio, regen, omega_c3, torque_c3, omega_c2):
     pwr_wheel = 0.0 * soc
@@ -191,19 +223,26 @@ def _off_row_bounds(name, margins):
 
 def _off_bounds(params, braking, standstill, margins):
     design, m_ratio = params.design, margins["ratio"]
-    return {"ratio": (design.n_min + m_ratio, design.n_max - m_ratio), "torque": (0.0, 0.0),
-            "regen": (np.where(braking, 0.0, 1.0), 1.0)}
+    return {
+        "ratio": (design.n_min + m_ratio, design.n_max - m_ratio),
+        "torque": (0.0, 0.0),
+        "regen": (np.where(braking, 0.0, 1.0), 1.0),
+    }
 
 
 # --- engine on, flywheel held ---------------------------------------------------------------
+
 
 def _held_outputs(params, xp, exact, soc, ratio, regen, omega_c3, torque_c3, omega_c2):
     # Carrier 2 is at rest whatever the SOC variable; the flywheel brake's rate on a step
     # entered from SOC > 0 is the transcription's (it needs dt).
     zero = 0.0 * soc
     out = pt.evaluate_held(params, omega_c3, torque_c3, zero, ratio, zero, 1.0, xp=xp)
-    return (out["soc_rate_per_s"], out["fuel_rate_g_s"],
-            _engine_path(params, exact, out, ratio, omega_c3, zero, clip_speed=True))
+    return (
+        out["soc_rate_per_s"],
+        out["fuel_rate_g_s"],
+        _engine_path(params, exact, out, ratio, omega_c3, zero, clip_speed=True),
+    )
 
 
 def _held_rows(path, columns, params, margin_speed):
@@ -225,38 +264,73 @@ def _held_bounds(params, braking, standstill, margins):
 
 # --- engine on, the flywheel released from rest ---------------------------------------------
 
+
 def _release_outputs(params, xp, exact, soc, ratio, regen, omega_c3, torque_c3, omega_c2):
     # ``soc`` is the SOC at the end of the step and ``omega_c2`` its speed: a rotor started
     # from rest at constant torque turns at half of it on average (the replay's rule,
     # powertrain.omega_c2_from_rest_rad_s, written without dt).
     mean = 0.5 * omega_c2
     out = pt.evaluate_engine_on(params, omega_c3, torque_c3, 0.0 * soc, mean, ratio, xp=xp)
-    return (out["soc_rate_per_s"], out["fuel_rate_g_s"],
-            _engine_path(params, exact, out, ratio, omega_c3, mean))
+    return (
+        out["soc_rate_per_s"],
+        out["fuel_rate_g_s"],
+        _engine_path(params, exact, out, ratio, omega_c3, mean),
+    )
 
 
 def _suffixed(suffix: str):
     rows = lambda path, columns, params, margin: [  # noqa: E731
-        (f"{name}_{suffix}", row) for name, row in _on_rows(path, columns, params, margin)]
+        (f"{name}_{suffix}", row) for name, row in _on_rows(path, columns, params, margin)
+    ]
     bounds = lambda name, margins: _on_row_bounds(name.removesuffix(f"_{suffix}"), margins)  # noqa: E731
-    names = tuple(f"{name}_{suffix}" for name in (
-        "tie_torque", "omega_e_lo", "omega_e_hi", "wot", "motoring"))
+    names = tuple(
+        f"{name}_{suffix}" for name in ("tie_torque", "omega_e_lo", "omega_e_hi", "wot", "motoring")
+    )
     return names, rows, bounds
 
 
 #: Mode name -> its :class:`ModeSpec` (read-only).
-MODE_SPECS = types.MappingProxyType({
-    "on": ModeSpec("on", True, ("tie_torque", "omega_e_lo", "omega_e_hi", "wot", "motoring"),
-                   _on_outputs, _on_rows, _on_row_bounds, _on_bounds),
-    "off": ModeSpec("off", False, ("tie_ratio_off",), _off_outputs, _off_rows, _off_row_bounds,
-                    _off_bounds),
-    "held": ModeSpec("held", True, tuple(f"{name}_held" for name in (
-        "tie_torque", "omega_e_lo", "omega_e_hi", "wot", "motoring")), _held_outputs, _held_rows,
-        _held_row_bounds, _held_bounds, soc_held=0.0, brake_entry=True),
-    "release": ModeSpec("release", True, _suffixed("release")[0], _release_outputs,
-                        _suffixed("release")[1], _suffixed("release")[2], _on_bounds,
-                        soc_start=0.0, soc_at_end=True),
-})
+MODE_SPECS = types.MappingProxyType(
+    {
+        "on": ModeSpec(
+            "on",
+            True,
+            ("tie_torque", "omega_e_lo", "omega_e_hi", "wot", "motoring"),
+            _on_outputs,
+            _on_rows,
+            _on_row_bounds,
+            _on_bounds,
+        ),
+        "off": ModeSpec(
+            "off", False, ("tie_ratio_off",), _off_outputs, _off_rows, _off_row_bounds, _off_bounds
+        ),
+        "held": ModeSpec(
+            "held",
+            True,
+            tuple(
+                f"{name}_held"
+                for name in ("tie_torque", "omega_e_lo", "omega_e_hi", "wot", "motoring")
+            ),
+            _held_outputs,
+            _held_rows,
+            _held_row_bounds,
+            _held_bounds,
+            soc_held=0.0,
+            brake_entry=True,
+        ),
+        "release": ModeSpec(
+            "release",
+            True,
+            _suffixed("release")[0],
+            _release_outputs,
+            _suffixed("release")[1],
+            _suffixed("release")[2],
+            _on_bounds,
+            soc_start=0.0,
+            soc_at_end=True,
+        ),
+    }
+)
 
 
 def schedule_modes(engine_on, flywheel_held=None, from_rest=None) -> np.ndarray:
@@ -271,15 +345,17 @@ def schedule_modes(engine_on, flywheel_held=None, from_rest=None) -> np.ndarray:
         return values.astype(str)
     modes = np.where(values.astype(bool), "on", "off")
     if from_rest is not None:
-        modes = np.where(np.asarray(from_rest, dtype=bool).ravel() & (modes == "on"), "release",
-                         modes)
+        modes = np.where(
+            np.asarray(from_rest, dtype=bool).ravel() & (modes == "on"), "release", modes
+        )
     if flywheel_held is not None:
         modes = np.where(np.asarray(flywheel_held, dtype=bool).ravel(), "held", modes)
     return modes
 
 
-def model_functions(params: PSFHV, abs_epsilon: float | None = None,
-                    fix_branches: bool = False, design_fields=()) -> dict:
+def model_functions(
+    params: PSFHV, abs_epsilon: float | None = None, fix_branches: bool = False, design_fields=()
+) -> dict:
     """The :class:`StepModel` of every mode from the shared model, by mode name.
 
     Engine-on node outputs: dSOC/dt, fuel rate, engine torque [N m], f2 w_e [rad/s], f2 [-],
@@ -290,25 +366,28 @@ def model_functions(params: PSFHV, abs_epsilon: float | None = None,
     functions' ``design`` input, through :meth:`psfhv_opt.params.PSFHV.symbolic`.
     """
     if abs_epsilon and fix_branches:
-        raise ValueError("abs_epsilon and fix_branches exclude each other: smooth |x| or "
-                         "sign-fixed |x|, not both")
-    speed, ratio, regen, omega_c3, torque_c3 = (ca.SX.sym(name) for name in (
-        "speed", "n_ratio", "regen", "omega_c3", "torque_c3"))
+        raise ValueError(
+            "abs_epsilon and fix_branches exclude each other: smooth |x| or "
+            "sign-fixed |x|, not both"
+        )
+    speed, ratio, regen, omega_c3, torque_c3 = (
+        ca.SX.sym(name) for name in ("speed", "n_ratio", "regen", "omega_c3", "torque_c3")
+    )
     design = ca.SX.sym("design", len(tuple(design_fields)))
-    evaluated = design_parameters(params, design_fields, [design[i] for i in
-                                                          range(design.numel())])
+    evaluated = design_parameters(params, design_fields, [design[i] for i in range(design.numel())])
     decision = ca.vertcat(speed, ratio, regen)
     exact = CasadiNamespace()
     # The state is the flywheel's speed fraction w = sqrt(SOC): carrier 2 turns at w times
     # its speed at SOC 1, with no square root (smooth at an empty flywheel).
     omega_c2 = speed * pt.omega_c2_rad_s_from_soc(evaluated, 1.0, xp=exact)
-    soc = speed ** 2
+    soc = speed**2
     models = {}
     for mode in MODES:
         recorder = BranchRecorder(decision) if fix_branches else None
         xp = recorder if recorder is not None else CasadiNamespace(abs_epsilon or None)
         rate, fuel, path_outputs = MODE_SPECS[mode].outputs(
-            evaluated, xp, exact, soc, ratio, regen, omega_c3, torque_c3, omega_c2)
+            evaluated, xp, exact, soc, ratio, regen, omega_c3, torque_c3, omega_c2
+        )
         outputs = [rate, fuel] + path_outputs
         signs, arguments = ca.SX.sym("signs", 0, 1), ca.SX(0, 1)
         if recorder is not None and recorder.signs:
@@ -325,7 +404,9 @@ def model_functions(params: PSFHV, abs_epsilon: float | None = None,
         models[mode] = StepModel(
             point=ca.Function(f"point_{mode}", inputs, [rate, fuel]),
             node=ca.Function(f"node_{mode}", inputs, outputs + [arguments]),
-            kinks=ca.Function(f"kinks_{mode}", inputs, [arguments, ca.vec(
-                ca.jacobian(arguments, decision).T)]),
-            n_kinks=int(arguments.numel()))
+            kinks=ca.Function(
+                f"kinks_{mode}", inputs, [arguments, ca.vec(ca.jacobian(arguments, decision).T)]
+            ),
+            n_kinks=int(arguments.numel()),
+        )
     return models

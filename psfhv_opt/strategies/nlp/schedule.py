@@ -16,8 +16,14 @@ from psfhv_opt.result import Result, Status, summarize
 from psfhv_opt.strategies.nlp.modes import schedule_modes
 from psfhv_opt.strategies.registry import run_strategy, strategy_names
 
-__all__ = ["SCHEDULES", "SCHEDULE_USABLE", "schedule_result", "schedule_steps",
-           "regen_from_result", "failed_schedule"]
+__all__ = [
+    "SCHEDULES",
+    "SCHEDULE_USABLE",
+    "schedule_result",
+    "schedule_steps",
+    "regen_from_result",
+    "failed_schedule",
+]
 
 #: Strategies that can supply the on/off schedule by name (their capability
 #: ``provides_schedule``, :mod:`psfhv_opt.strategies.registry`).
@@ -33,10 +39,12 @@ def schedule_result(params, cycle, soc_initial, schedule, schedule_options, prog
     if isinstance(schedule, Result):
         return schedule
     if schedule not in SCHEDULES:
-        raise ValueError(f"schedule = {schedule!r}: allowed values are {', '.join(SCHEDULES)} "
-                         "or a Result")
-    return run_strategy(schedule, params, cycle, soc_initial, progress=progress,
-                        **(schedule_options or {}))
+        raise ValueError(
+            f"schedule = {schedule!r}: allowed values are {', '.join(SCHEDULES)} or a Result"
+        )
+    return run_strategy(
+        schedule, params, cycle, soc_initial, progress=progress, **(schedule_options or {})
+    )
 
 
 def schedule_steps(frame) -> tuple[np.ndarray, np.ndarray]:
@@ -64,15 +72,23 @@ def regen_from_result(params: PSFHV, frame, demand: pt.StepDemand) -> np.ndarray
     return np.clip(share, 0.0, 1.0)
 
 
-def failed_schedule(params: PSFHV, cycle: DriveCycle, base: Result, source: str,
-                    start: float, strategy: str = "nlp") -> Result:
+def failed_schedule(
+    params: PSFHV, cycle: DriveCycle, base: Result, source: str, start: float, strategy: str = "nlp"
+) -> Result:
     """The Result of ``strategy`` when its schedule from ``source`` failed: the schedule's
     run, under its status (``error`` if that was ``ok``); ``start`` is the
     ``time.perf_counter()`` reading its ``wall_s`` counts from."""
     status = Status(base.summary.get("status", Status.ERROR))
-    return Result(base.timeseries, summarize(
-        params, base.timeseries, cycle=cycle.name, strategy=strategy,
-        status=Status.ERROR if status is Status.OK else status,
-        message=f"on/off schedule from {source} failed: {base.summary.get('message', '')}",
-        started_s=start, diagnostics={"ipopt_status": "not_run", "iterations": 0,
-                                      "nlp_schedule": source}))
+    return Result(
+        base.timeseries,
+        summarize(
+            params,
+            base.timeseries,
+            cycle=cycle.name,
+            strategy=strategy,
+            status=Status.ERROR if status is Status.OK else status,
+            message=f"on/off schedule from {source} failed: {base.summary.get('message', '')}",
+            started_s=start,
+            diagnostics={"ipopt_status": "not_run", "iterations": 0, "nlp_schedule": source},
+        ),
+    )

@@ -23,19 +23,33 @@ from psfhv_opt import powertrain as pt
 from psfhv_opt.params import PSFHV
 from psfhv_opt.strategies.nlp.branches import KinkLayout
 from psfhv_opt.strategies.nlp.collocation import METHODS, collocation_weights, discretise, layout
-from psfhv_opt.strategies.nlp.modes import (MODE_SPECS, MODES, TORQUE_SCALE_NM, model_functions,
-                                            schedule_modes)
+from psfhv_opt.strategies.nlp.modes import (
+    MODE_SPECS,
+    MODES,
+    TORQUE_SCALE_NM,
+    model_functions,
+    schedule_modes,
+)
 
-__all__ = ["Transcription", "build_transcription", "cycle_graph", "bounds", "initial_guess",
-           "DEFECT_SCALE", "NLP_MARGINS", "SOC_FLOOR"]
+__all__ = [
+    "Transcription",
+    "build_transcription",
+    "cycle_graph",
+    "bounds",
+    "initial_guess",
+    "DEFECT_SCALE",
+    "NLP_MARGINS",
+    "SOC_FLOOR",
+]
 
 # SOC defects are written in kJ of flywheel energy, so that Ipopt's constraint tolerance
 # means a fraction of a joule per step instead of 1e-4 of a full flywheel.
 DEFECT_SCALE = 1e-3
 #: The margins [rad/s, -, N m, -, 1/s] that keep the NLP inside the limits the Euler replay
 #: checks exactly (the defaults of ``nlp.solve``; the co-design NLP uses them too).
-NLP_MARGINS = types.MappingProxyType({"omega_e_rad_s": 0.01, "ratio": 1e-5, "torque_nm": 0.01,
-                                      "soc": 1e-6, "shift_per_s": 1e-3})
+NLP_MARGINS = types.MappingProxyType(
+    {"omega_e_rad_s": 0.01, "ratio": 1e-5, "torque_nm": 0.01, "soc": 1e-6, "shift_per_s": 1e-3}
+)
 #: Lowest SOC [-] a free step may reach where the schedule's trajectory runs below the SOC
 #: margin (``bounds(soc_schedule=...)``): 0.01 J, ten times the replay's SOC tolerance
 #: (1e-9), so that the open-loop replay of the solution stays at or above 0.
@@ -69,8 +83,9 @@ class Transcription:
     modes: np.ndarray = None  # (n,) mode name per step
     design_values: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
-    def solver(self, ipopt_options: dict, verbose: bool = False,
-               expand: bool = False) -> ca.Function:
+    def solver(
+        self, ipopt_options: dict, verbose: bool = False, expand: bool = False
+    ) -> ca.Function:
         """The Ipopt solver for these options, created on first use and kept.
 
         ``expand`` turns the MX graph into SX before the derivatives are generated: on full
@@ -81,16 +96,29 @@ class Transcription:
         if key not in self.solvers:
             start = time.perf_counter()
             self.solvers[key] = ca.nlpsol(
-                "psfhv_nlp", "ipopt", self.nlp,
-                {"print_time": bool(verbose), "error_on_fail": False, "expand": bool(expand),
-                 "ipopt": {"sb": "yes", "print_level": 5 if verbose else 0, **ipopt_options}})
+                "psfhv_nlp",
+                "ipopt",
+                self.nlp,
+                {
+                    "print_time": bool(verbose),
+                    "error_on_fail": False,
+                    "expand": bool(expand),
+                    "ipopt": {"sb": "yes", "print_level": 5 if verbose else 0, **ipopt_options},
+                },
+            )
             self.build_s += time.perf_counter() - start
         return self.solvers[key]
 
 
-def build_transcription(params: PSFHV, engine_on, method: str = "euler", degree: int = 3,
-                        abs_epsilon: float | None = None, margin_speed: float = 1.0,
-                        fix_branches: bool = True) -> Transcription:
+def build_transcription(
+    params: PSFHV,
+    engine_on,
+    method: str = "euler",
+    degree: int = 3,
+    abs_epsilon: float | None = None,
+    margin_speed: float = 1.0,
+    fix_branches: bool = True,
+) -> Transcription:
     """Build (and cache by design, schedule and method) the collocated NLP.
 
     ``engine_on`` is the schedule, one entry per step: bools (engine on/off) or mode names
@@ -105,19 +133,41 @@ def build_transcription(params: PSFHV, engine_on, method: str = "euler", degree:
         raise ValueError(f"method = {method!r}: allowed values are {', '.join(METHODS)}")
     at_end = sorted({m for m in schedule if MODE_SPECS[m].soc_at_end})
     if at_end and method != "euler":
-        raise ValueError(f"schedule modes {at_end} need method = 'euler' (their steps are "
-                         f"evaluated at the SOC of their end); got {method!r}")
+        raise ValueError(
+            f"schedule modes {at_end} need method = 'euler' (their steps are "
+            f"evaluated at the SOC of their end); got {method!r}"
+        )
     if len(schedule) < 1:
         raise ValueError("engine_on: the schedule needs at least one step")
     if not isinstance(degree, int) or not 2 <= degree <= 6:
         raise ValueError(f"degree = {degree!r}: allowed range is 2..6 (Radau points per step)")
-    return _build(params, schedule, method, degree, abs_epsilon, margin_speed,
-                  bool(fix_branches) and not abs_epsilon)
+    return _build(
+        params,
+        schedule,
+        method,
+        degree,
+        abs_epsilon,
+        margin_speed,
+        bool(fix_branches) and not abs_epsilon,
+    )
 
 
-def cycle_graph(models: dict, modes: np.ndarray, method: str, degree: int, block, omega_c3,
-                torque_c3, dt, signs: dict, kink_scale: dict, design, energy_kj, params: PSFHV,
-                margin_speed: float) -> tuple:
+def cycle_graph(
+    models: dict,
+    modes: np.ndarray,
+    method: str,
+    degree: int,
+    block,
+    omega_c3,
+    torque_c3,
+    dt,
+    signs: dict,
+    kink_scale: dict,
+    design,
+    energy_kj,
+    params: PSFHV,
+    margin_speed: float,
+) -> tuple:
     """The objective and rows of one cycle on a fixed schedule.
 
     ``block(name)`` returns the 1 x k row of a decision variable (:func:`layout`);
@@ -136,16 +186,27 @@ def cycle_graph(models: dict, modes: np.ndarray, method: str, degree: int, block
     torque_nm = TORQUE_SCALE_NM * block("torque")
     regen = block("regen")
     speed_start, speed_end = speed[:, :n], speed[:, 1:]
-    maps = {m: (models[m].point.map(index[m].size, "thread", 2),
-                models[m].node.map(index[m].size, "thread", 2)) for m in MODES
-            if index[m].size}
+    maps = {
+        m: (
+            models[m].point.map(index[m].size, "thread", 2),
+            models[m].node.map(index[m].size, "thread", 2),
+        )
+        for m in MODES
+        if index[m].size
+    }
 
     def columns(row, m):
         return row[:, index[m].tolist()]
 
     def step_args(m):
-        return (columns(ratio, m), columns(regen, m), columns(omega_c3, m),
-                columns(torque_c3, m), design, signs[m])
+        return (
+            columns(ratio, m),
+            columns(regen, m),
+            columns(omega_c3, m),
+            columns(torque_c3, m),
+            design,
+            signs[m],
+        )
 
     def at(speed_row):
         """dSOC/dt and fuel rate (1 x n) at one state w per step."""
@@ -157,8 +218,12 @@ def cycle_graph(models: dict, modes: np.ndarray, method: str, degree: int, block
         return ca.horzcat(*rates)[:, order], ca.horzcat(*fuels)[:, order]
 
     # --- objective and dynamics (collocated SOC, exact N integrator) ------------------
-    nodes = {m: maps[m][1](columns(speed_end if MODE_SPECS[m].soc_at_end else speed_start, m),
-                           *step_args(m)) for m in maps}
+    nodes = {
+        m: maps[m][1](
+            columns(speed_end if MODE_SPECS[m].soc_at_end else speed_start, m), *step_args(m)
+        )
+        for m in maps
+    }
     rate_start = ca.horzcat(*[nodes[m][0] for m in maps])[:, order]
     fuel_start = ca.horzcat(*[nodes[m][1] for m in maps])[:, order]
     if method == "euler":
@@ -169,9 +234,10 @@ def cycle_graph(models: dict, modes: np.ndarray, method: str, degree: int, block
                 entry[index[m]], target[index[m]] = 1.0, MODE_SPECS[m].soc_held
         if entry.any():
             entry, target = ca.DM(entry).T, ca.DM(target).T
-            rate_start = rate_start + entry * ((target - speed_start ** 2) / dt - rate_start)
-    fuel_g, defects = discretise(method, degree, dt, speed_start, speed_end, block, at,
-                                 rate_start, fuel_start)
+            rate_start = rate_start + entry * ((target - speed_start**2) / dt - rate_start)
+    fuel_g, defects = discretise(
+        method, degree, dt, speed_start, speed_end, block, at, rate_start, fuel_start
+    )
     rows = [("defects", energy_kj * ca.vertcat(*defects))]
     if n > 1:
         rows.append(("shift", ratio[:, 1:] - ratio[:, :-1] - dt[:, :-1] * dn))
@@ -180,13 +246,20 @@ def cycle_graph(models: dict, modes: np.ndarray, method: str, degree: int, block
     variables = {"torque": torque_nm, "ratio": ratio, "regen": regen}
     for m in nodes:
         path = list(nodes[m])[2:-1]
-        rows.extend(MODE_SPECS[m].rows(path, lambda name, m=m: columns(variables[name], m),
-                                       params, margin_speed))
+        rows.extend(
+            MODE_SPECS[m].rows(
+                path, lambda name, m=m: columns(variables[name], m), params, margin_speed
+            )
+        )
     for m in maps:
         if models[m].n_kinks:
             # sign * argument >= 0 keeps each kink on the side its sign selects.
-            rows.append((f"branch_{m}", signs[m] * nodes[m][-1]
-                         * ca.repmat(kink_scale[m], 1, index[m].size)))
+            rows.append(
+                (
+                    f"branch_{m}",
+                    signs[m] * nodes[m][-1] * ca.repmat(kink_scale[m], 1, index[m].size),
+                )
+            )
     return fuel_g, rows
 
 
@@ -201,8 +274,15 @@ def stack_rows(rows, offset: int = 0) -> tuple[list, dict]:
 
 
 @functools.lru_cache(maxsize=8)
-def _build(params: PSFHV, schedule: tuple, method: str, degree: int,
-           abs_epsilon: float | None, margin_speed: float, fix_branches: bool) -> Transcription:
+def _build(
+    params: PSFHV,
+    schedule: tuple,
+    method: str,
+    degree: int,
+    abs_epsilon: float | None,
+    margin_speed: float,
+    fix_branches: bool,
+) -> Transcription:
     start = time.perf_counter()
     n = len(schedule)
     modes = np.array(schedule)
@@ -214,14 +294,29 @@ def _build(params: PSFHV, schedule: tuple, method: str, degree: int,
     x = ca.MX.sym("x", n_x)
     block = lambda name: x[slices[name]].T  # noqa: E731
     # Parameters: demand and step lengths, then the kink signs and row scales.
-    kinks = KinkLayout({m: models[m].n_kinks for m in MODES},
-                       {m: int(index[m].size) for m in MODES}, offset=3 * n)
+    kinks = KinkLayout(
+        {m: models[m].n_kinks for m in MODES}, {m: int(index[m].size) for m in MODES}, offset=3 * n
+    )
     p = ca.MX.sym("p", 3 * n + kinks.size)
-    omega_c3, torque_c3, dt = (p[i * n:(i + 1) * n].T for i in range(3))
+    omega_c3, torque_c3, dt = (p[i * n : (i + 1) * n].T for i in range(3))
     signs, kink_scale = kinks.symbols(p)
     energy_kj = params.flywheel.energy_max_j * DEFECT_SCALE
-    fuel_g, rows = cycle_graph(models, modes, method, degree, block, omega_c3, torque_c3, dt,
-                               signs, kink_scale, ca.DM(0, 1), energy_kj, params, margin_speed)
+    fuel_g, rows = cycle_graph(
+        models,
+        modes,
+        method,
+        degree,
+        block,
+        omega_c3,
+        torque_c3,
+        dt,
+        signs,
+        kink_scale,
+        ca.DM(0, 1),
+        energy_kj,
+        params,
+        margin_speed,
+    )
     g, row_slices = stack_rows(rows)
     g_all = ca.vertcat(*g)
 
@@ -229,17 +324,46 @@ def _build(params: PSFHV, schedule: tuple, method: str, degree: int,
     # The graph stays MX around the mapped SX step functions: derivatives are mapped too,
     # so creating the solver costs little even for a full cycle.
     nlp = {"x": x, "p": p, "f": fuel_g, "g": g_all}
-    kinks_numeric = {m: models[m].kinks.map(index[m].size) for m in MODES
-                     if index[m].size and models[m].n_kinks}
+    kinks_numeric = {
+        m: models[m].kinks.map(index[m].size) for m in MODES if index[m].size and models[m].n_kinks
+    }
     engine_on = np.array([MODE_SPECS[m].engine_on for m in schedule], dtype=bool)
-    return Transcription(params, n, method, degree, nlp, slices, n_x, int(g_all.numel()),
-                         row_slices, time.perf_counter() - start, {}, engine_on, index,
-                         {m: models[m].n_kinks for m in MODES}, kinks_numeric, kinks, modes)
+    return Transcription(
+        params,
+        n,
+        method,
+        degree,
+        nlp,
+        slices,
+        n_x,
+        int(g_all.numel()),
+        row_slices,
+        time.perf_counter() - start,
+        {},
+        engine_on,
+        index,
+        {m: models[m].n_kinks for m in MODES},
+        kinks_numeric,
+        kinks,
+        modes,
+    )
 
 
-def bounds(tr, demand: pt.StepDemand, soc_initial: float, soc_final: float, margins: dict,
-           offset: int = 0, n_x: int | None = None, n_g: int | None = None, lbx=None, ubx=None,
-           lbg=None, ubg=None, soc_schedule=None):
+def bounds(
+    tr,
+    demand: pt.StepDemand,
+    soc_initial: float,
+    soc_final: float,
+    margins: dict,
+    offset: int = 0,
+    n_x: int | None = None,
+    n_g: int | None = None,
+    lbx=None,
+    ubx=None,
+    lbg=None,
+    ubg=None,
+    soc_schedule=None,
+):
     """lbx, ubx, lbg, ubg of one cycle's transcription (numbers, so the solver is not
     rebuilt). ``tr`` carries params, slices, modes, index and rows; with ``offset`` (the
     cycle's first variable) the cycle's entries are written into given arrays.
@@ -274,8 +398,13 @@ def bounds(tr, demand: pt.StepDemand, soc_initial: float, soc_final: float, marg
         # too, unless the flywheel brake may take it there within the step (Euler)
         if spec.brake_entry and tr.method == "euler":
             fw = params.flywheel
-            limit = np.minimum(fw.brake_energy_max_j, fw.brake_power_max_w
-                               * np.asarray(demand.dt_s, dtype=float)[steps]) / fw.energy_max_j
+            limit = (
+                np.minimum(
+                    fw.brake_energy_max_j,
+                    fw.brake_power_max_w * np.asarray(demand.dt_s, dtype=float)[steps],
+                )
+                / fw.energy_max_j
+            )
             lo[steps] = held + soc_lo
             hi[steps] = np.minimum(hi[steps], held + limit)
             entry[steps] = True
@@ -307,8 +436,9 @@ def bounds(tr, demand: pt.StepDemand, soc_initial: float, soc_final: float, marg
         steps = tr.index[m]
         if not steps.size:
             continue
-        for name, (lo, hi) in MODE_SPECS[m].bounds(params, braking[steps], standstill[steps],
-                                                   margins).items():
+        for name, (lo, hi) in (
+            MODE_SPECS[m].bounds(params, braking[steps], standstill[steps], margins).items()
+        ):
             lbx[at(name)][steps] = lo
             ubx[at(name)][steps] = hi
     dn_max = max(design.dn_max_per_s - margins["shift_per_s"], 0.0)
@@ -325,14 +455,15 @@ def bounds(tr, demand: pt.StepDemand, soc_initial: float, soc_final: float, marg
                 # would repeat the torque tie there, identically active at the cut, which
                 # broke Ipopt's constraint qualification (US06 at t = 445 s).
                 sl = rows[name]
-                lbg[sl.start:sl.stop][braking[tr.index[m]]] = -inf
+                lbg[sl.start : sl.stop][braking[tr.index[m]]] = -inf
         if f"branch_{m}" in rows:  # imposed per kink at solve time, from the sign pattern
             lbg[rows[f"branch_{m}"]], ubg[rows[f"branch_{m}"]] = -inf, inf
     return lbx, ubx, lbg, ubg
 
 
-def initial_guess(tr, frame, regen: np.ndarray, soc_initial: float, soc_final: float,
-                  dt: np.ndarray, warm: bool) -> np.ndarray:
+def initial_guess(
+    tr, frame, regen: np.ndarray, soc_initial: float, soc_final: float, dt: np.ndarray, warm: bool
+) -> np.ndarray:
     """x0 from the schedule's trajectory (warm) or from flat SOC and N_fn (cold)."""
     params, n, s = tr.params, tr.n_steps, tr.slices
     design = params.design
@@ -352,8 +483,9 @@ def initial_guess(tr, frame, regen: np.ndarray, soc_initial: float, soc_final: f
     soc[0], soc[-1] = soc_initial, soc_final
     x0[s["speed"]] = np.sqrt(soc)
     x0[s["ratio"]] = np.clip(ratio, design.n_min, design.n_max)
-    x0[s["dn"]] = np.clip(np.diff(x0[s["ratio"]]) / dt[:-1], -design.dn_max_per_s,
-                          design.dn_max_per_s)
+    x0[s["dn"]] = np.clip(
+        np.diff(x0[s["ratio"]]) / dt[:-1], -design.dn_max_per_s, design.dn_max_per_s
+    )
     x0[s["torque"]] = torque / TORQUE_SCALE_NM
     x0[s["regen"]] = regen
     if "speed_mid" in s:
@@ -361,6 +493,7 @@ def initial_guess(tr, frame, regen: np.ndarray, soc_initial: float, soc_final: f
     if "speed_col" in s:
         tau, _, _ = collocation_weights(tr.degree)
         inner = tau[1:-1]
-        x0[s["speed_col"]] = np.sqrt(soc[:-1, None] + np.outer(
-            soc[1:] - soc[:-1], np.ones_like(inner)) * inner[None, :]).ravel()
+        x0[s["speed_col"]] = np.sqrt(
+            soc[:-1, None] + np.outer(soc[1:] - soc[:-1], np.ones_like(inner)) * inner[None, :]
+        ).ravel()
     return x0

@@ -27,10 +27,12 @@ def _candidates_full_model(params, demand, k, soc, ratio_nodes):
     parts.append(pt.evaluate_held(params, *wheel, held_n, soc, dt))
     shape = soc.shape[:-1]
     grab = lambda key: np.concatenate(  # noqa: E731
-        [np.broadcast_to(o[key], shape + (np.shape(o[key])[-1],)) for o in parts], axis=-1)
+        [np.broadcast_to(o[key], shape + (np.shape(o[key])[-1],)) for o in parts], axis=-1
+    )
     soc_next = soc + grab("soc_rate_per_s") * dt
-    held = np.broadcast_to(np.arange(soc_next.shape[-1]) >= soc_next.shape[-1] - held_n.size,
-                           soc_next.shape)
+    held = np.broadcast_to(
+        np.arange(soc_next.shape[-1]) >= soc_next.shape[-1] - held_n.size, soc_next.shape
+    )
     soc_next = np.where(held, 0.0, soc_next)  # the held step ends at rest exactly
     return grab("fuel_rate_g_s") * dt, soc_next, grab("feasible")
 
@@ -49,8 +51,15 @@ def hard_launch():
     """Rest, 0 -> 24 m/s at 3 m/s^2, cruise, brake, rest: the engine alone cannot launch
     this hard, so only a flywheel charged well above 0.6 can follow it."""
     accel_mps2, launch_s = 3.0, 8
-    speed = np.concatenate([[0.0, 0.0], accel_mps2 * np.arange(1, launch_s + 1),
-                            [accel_mps2 * launch_s] * 5,
-                            np.linspace(accel_mps2 * launch_s, 0.0, 6)[1:], [0.0, 0.0]])
-    return DriveCycle("hard-launch", np.arange(speed.size, dtype=float), speed,
-                      np.zeros(speed.size))
+    speed = np.concatenate(
+        [
+            [0.0, 0.0],
+            accel_mps2 * np.arange(1, launch_s + 1),
+            [accel_mps2 * launch_s] * 5,
+            np.linspace(accel_mps2 * launch_s, 0.0, 6)[1:],
+            [0.0, 0.0],
+        ]
+    )
+    return DriveCycle(
+        "hard-launch", np.arange(speed.size, dtype=float), speed, np.zeros(speed.size)
+    )

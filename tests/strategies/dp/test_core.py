@@ -12,7 +12,7 @@ def _shuttle(n_controls=21):
     controls = np.linspace(-0.5, 0.5, n_controls)[None, :]
 
     def stage(k, x):
-        return controls ** 2, x + controls, np.ones_like(controls, dtype=bool)
+        return controls**2, x + controls, np.ones_like(controls, dtype=bool)
 
     return stage
 
@@ -38,7 +38,7 @@ def test_walled_target_pays_the_penalty_and_no_candidate_is_infeasible():
     sol = core.solve(4, nodes, walled, terminal, 0.0)
     assert sol.feasible and sol.state[-1] == pytest.approx(0.6)
     # four equal steps of 0.15, then 10 per unit of the 0.4 still missing
-    assert sol.value_at_initial == pytest.approx(4 * 0.15 ** 2 + 10.0 * 0.4, abs=1e-6)
+    assert sol.value_at_initial == pytest.approx(4 * 0.15**2 + 10.0 * 0.4, abs=1e-6)
 
     def blocked(k, x):
         cost, x_next, ok = stage(k, x)
@@ -74,8 +74,16 @@ def test_fast_step_equals_the_reference_recursion(method):
         parts = [(np.where(inside, c, core.BIG), index, weight, x_next, None)]
         following = None if k == n_steps - 1 else fast[k + 1]
         node_values = core.step_values(parts, following, terminal, np.float64)
-        fast[k] = core.make_cost_to_go(method, nodes, node_values, fast[k + 1], dense, k,
-                                       core.DEFAULT_BOUNDARY_POINTS, np.float64)
+        fast[k] = core.make_cost_to_go(
+            method,
+            nodes,
+            node_values,
+            fast[k + 1],
+            dense,
+            k,
+            core.DEFAULT_BOUNDARY_POINTS,
+            np.float64,
+        )
     for k in range(n_steps):
         np.testing.assert_array_equal(fast[k].values, reference[k].values)
         x = np.linspace(-0.05, 1.05, 301)

@@ -6,17 +6,26 @@ import numpy as np
 import pytest
 
 from psfhv_opt.strategies.dp import core
-from psfhv_opt.strategies.dp.cost_to_go import (BIG, BoundaryCostToGo, TerminalCostToGo,
-                                                boundary_cost_to_go, locate)
+from psfhv_opt.strategies.dp.cost_to_go import (
+    BIG,
+    BoundaryCostToGo,
+    TerminalCostToGo,
+    boundary_cost_to_go,
+    locate,
+)
 
 
 def _drain(drop, cost_per_step=1.0, threshold=None):
     """Stage: one candidate lowers x by ``drop`` at a cost; with ``threshold`` a second,
     free candidate exists only at x >= threshold and lowers x by the same amount."""
+
     def stage(k, x):
         cost = np.array([[cost_per_step, 0.0]])
-        ok = np.array([[True, False]]) if threshold is None else np.hstack(
-            [np.ones_like(x, dtype=bool), x >= threshold])
+        ok = (
+            np.array([[True, False]])
+            if threshold is None
+            else np.hstack([np.ones_like(x, dtype=bool), x >= threshold])
+        )
         return cost, x - drop, ok
 
     return stage
@@ -29,10 +38,11 @@ def test_edge_of_the_feasible_set_after_many_steps(method):
     rounds it up to the next node at every step."""
     n_steps, drop = 10, 0.0333
     nodes = np.linspace(0.0, 1.0, 11)
-    values = core.backward(n_steps, nodes, _drain(drop), lambda x: 0.0 * np.asarray(x),
-                           cost_to_go=method)
+    values = core.backward(
+        n_steps, nodes, _drain(drop), lambda x: 0.0 * np.asarray(x), cost_to_go=method
+    )
     if method == "boundary":
-        (lo, hi), = values[0].feasible_intervals()
+        ((lo, hi),) = values[0].feasible_intervals()
         # the edge within the widening of WEIGHT_TOL per step (1e-7 here)
         assert hi == 1.0 and lo == pytest.approx(n_steps * drop, abs=1e-5)
         assert values[0].value_at(lo + 1e-5) == pytest.approx(10.0)
@@ -52,9 +62,10 @@ def test_model_threshold_inside_a_cell_is_found_to_the_sub_cell_spacing():
         return np.array([[1.0]]), x - 0.01, x >= 0.4567
 
     for points in (4, 8, 16):
-        ctg = core.backward(1, nodes, stage, lambda x: 0.0 * np.asarray(x),
-                            boundary_points=points)[0]
-        (lo, hi), = ctg.feasible_intervals()
+        ctg = core.backward(1, nodes, stage, lambda x: 0.0 * np.asarray(x), boundary_points=points)[
+            0
+        ]
+        ((lo, hi),) = ctg.feasible_intervals()
         assert 0.4567 - 1e-9 <= lo <= 0.4567 + 0.1 / (points + 1) and hi == 1.0
         assert ctg.value_at(lo + 1e-6) == pytest.approx(1.0)
     linear = core.backward(1, nodes, stage, lambda x: 0.0 * np.asarray(x), cost_to_go="linear")
@@ -104,7 +115,8 @@ def test_nearest_feasible_states():
     ctg = BoundaryCostToGo(nodes, zeros, wlo, whi, (zeros, zeros, zeros, zeros))
     y = np.array([-0.5, 0.1, 0.35, 0.7, 0.9, 1.0, 1.5])
     np.testing.assert_allclose(ctg.next_feasible(y), [0.3, 0.3, 0.35, 0.8, 0.9, 1.0, np.inf])
-    np.testing.assert_allclose(ctg.prev_feasible(y),
-                               [-np.inf, -np.inf, 0.35, 0.6, 0.9, 1.0, 1.0])
-    assert ctg.feasible_intervals() == [(0.30000000000000004, 0.6000000000000001), (0.8, 1.0)] \
-        or np.allclose(ctg.feasible_intervals(), [(0.3, 0.6), (0.8, 1.0)])
+    np.testing.assert_allclose(ctg.prev_feasible(y), [-np.inf, -np.inf, 0.35, 0.6, 0.9, 1.0, 1.0])
+    assert ctg.feasible_intervals() == [
+        (0.30000000000000004, 0.6000000000000001),
+        (0.8, 1.0),
+    ] or np.allclose(ctg.feasible_intervals(), [(0.3, 0.6), (0.8, 1.0)])

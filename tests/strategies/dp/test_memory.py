@@ -44,8 +44,12 @@ def test_the_estimate_bounds_the_measured_peak():
     lies below the estimate, and the estimate is not far above it (it would refuse grids
     that fit)."""
     soc_grid, ratio_grid = 6001, 61
-    proc = subprocess.run([sys.executable, "-c", _PEAK, "80", str(soc_grid), str(ratio_grid)],
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-c", _PEAK, "80", str(soc_grid), str(ratio_grid)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr
     measured = json.loads(proc.stdout)
     estimate = memory.estimate_bytes(measured["steps"], soc_grid, ratio_grid)
@@ -93,22 +97,40 @@ def test_run_refuses_the_reported_grid_in_one_line(tmp_path):
         pytest.skip("no POSIX shell for ulimit")
     short = tmp_path / "SHORT.csv"
     short.write_text("time_s,speed_kmh\n" + "".join(f"{t},{min(t, 10) * 3}\n" for t in range(30)))
-    command = [sys.executable, "-m", "psfhv_opt.cli", "run", "--cycle", str(short),
-               "--strategy", "dp", "--soc-grid", "10000000", "--ratio-grid", "31"]
+    command = [
+        sys.executable,
+        "-m",
+        "psfhv_opt.cli",
+        "run",
+        "--cycle",
+        str(short),
+        "--strategy",
+        "dp",
+        "--soc-grid",
+        "10000000",
+        "--ratio-grid",
+        "31",
+    ]
     # the limit through the shell, not preexec_fn (no fork of this multithreaded process)
-    proc = subprocess.run(["sh", "-c", "ulimit -v 4194304 && exec " + shlex.join(command)],
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        ["sh", "-c", "ulimit -v 4194304 && exec " + shlex.join(command)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 2, proc.stderr
     line = one_line(proc.stderr)
     assert "soc_grid = 10000000" in line and "--soc-grid" in line and "GB" in line
 
 
-@pytest.mark.parametrize("command", [
-    ["compare", "--cycle", "UDDS", "--soc-grid", "20001"],
-    ["sensitivity", "--cycle", "UDDS", "--soc-grid", "20001"],
-])
-def test_compare_and_sensitivity_refuse_before_any_run(command, capsys, small_machine,
-                                                      monkeypatch):
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["compare", "--cycle", "UDDS", "--soc-grid", "20001"],
+        ["sensitivity", "--cycle", "UDDS", "--soc-grid", "20001"],
+    ],
+)
+def test_compare_and_sensitivity_refuse_before_any_run(command, capsys, small_machine, monkeypatch):
     import psfhv_opt.compare as compare
 
     def refuse(*args, **kwargs):

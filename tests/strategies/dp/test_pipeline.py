@@ -14,8 +14,9 @@ from psfhv_opt.strategies import dp
 from psfhv_opt.strategies.dp import pipeline, stages
 
 pytestmark = [
-    pytest.mark.skipif(not sys.platform.startswith("linux"),
-                       reason="the second process is forked (Linux)"),
+    pytest.mark.skipif(
+        not sys.platform.startswith("linux"), reason="the second process is forked (Linux)"
+    ),
     pytest.mark.filterwarnings("ignore:os.fork\\(\\) was called:RuntimeWarning"),
 ]
 
@@ -29,8 +30,7 @@ def test_two_process_backward_equals_the_serial_one(params, udds):
     both = pipeline.backward_pipelined(problem, False)
     assert problem.at_rest.any() and problem.fine_steps.any()
     for k, (a, b) in enumerate(zip(serial, both)):
-        assert a.values.dtype == b.values.dtype and np.array_equal(a.values, b.values), \
-            f"step {k}"
+        assert a.values.dtype == b.values.dtype and np.array_equal(a.values, b.values), f"step {k}"
     one = dp.solve(params, udds.head(250), 0.6, soc_grid=81, ratio_grid=21, workers=1)
     two = dp.solve(params, udds.head(250), 0.6, soc_grid=81, ratio_grid=21, workers=2)
     assert one.summary["fuel_g"] == two.summary["fuel_g"]

@@ -9,14 +9,21 @@ from psfhv_opt.strategies import dp
 def test_forward_pass_matches_exhaustive_enumeration(params, tiny_cycle, full_model_candidates):
     """On a fine SOC grid the DP policy is the best of all (R+2+H)^n decision sequences."""
     ratio_grid, soc0 = 5, 0.6
-    result = dp.solve(params, tiny_cycle, soc0, soc_grid=601, ratio_grid=ratio_grid,
-                      soc_final_tol=0.01, dtype="float64")
-    problem = dp.build_problem(params, tiny_cycle, soc0, ratio_grid=ratio_grid,
-                               soc_final_tol=0.01)
+    result = dp.solve(
+        params,
+        tiny_cycle,
+        soc0,
+        soc_grid=601,
+        ratio_grid=ratio_grid,
+        soc_final_tol=0.01,
+        dtype="float64",
+    )
+    problem = dp.build_problem(params, tiny_cycle, soc0, ratio_grid=ratio_grid, soc_final_tol=0.01)
     socs, costs = np.array([soc0]), np.array([0.0])
     for k in range(problem.n_steps):
-        fuel, soc_next, ok = full_model_candidates(params, problem.demand, k, socs,
-                                                   problem.ratio_nodes)
+        fuel, soc_next, ok = full_model_candidates(
+            params, problem.demand, k, socs, problem.ratio_nodes
+        )
         ok = ok & (soc_next >= 0) & (soc_next <= 1)
         costs = np.where(ok, costs[:, None] + fuel, np.inf).ravel()
         socs = soc_next.ravel()
@@ -41,8 +48,9 @@ def test_forward_pass_holds_the_flywheel_where_that_is_best(params, full_model_c
     problem = dp.build_problem(params, cycle, soc0, **options)
     socs, costs = np.array([soc0]), np.array([0.0])
     for k in range(problem.n_steps):
-        fuel, soc_next, ok = full_model_candidates(params, problem.demand, k, socs,
-                                                   problem.ratio_nodes)
+        fuel, soc_next, ok = full_model_candidates(
+            params, problem.demand, k, socs, problem.ratio_nodes
+        )
         ok = ok & (soc_next >= 0) & (soc_next <= 1)
         costs = np.where(ok, costs[:, None] + fuel, np.inf).ravel()
         socs = soc_next.ravel()

@@ -83,8 +83,20 @@ def _short_cycle_csv(tmp_path, udds):
 
 def test_cli_run_dp_json_has_the_strategy_keys(tmp_path, capsys, udds):
     path = _short_cycle_csv(tmp_path, udds)
-    code = main(["run", "--strategy", "dp", "--cycle", str(path), "--soc-grid", "51",
-                 "--ratio-grid", "11", "--json"])
+    code = main(
+        [
+            "run",
+            "--strategy",
+            "dp",
+            "--cycle",
+            str(path),
+            "--soc-grid",
+            "51",
+            "--ratio-grid",
+            "11",
+            "--json",
+        ]
+    )
     payload = json.loads(capsys.readouterr().out)
     assert code == 0
     assert set(JSON_KEYS) <= set(payload)
@@ -96,8 +108,9 @@ def test_cli_run_dp_json_has_the_strategy_keys(tmp_path, capsys, udds):
 
 def test_cli_compare_lists_every_strategy(tmp_path, capsys, udds):
     path = _short_cycle_csv(tmp_path, udds)
-    code = main(["compare", "--cycle", str(path), "--soc-grid", "51", "--ratio-grid", "11",
-                 "--json"])
+    code = main(
+        ["compare", "--cycle", str(path), "--soc-grid", "51", "--ratio-grid", "11", "--json"]
+    )
     payload = json.loads(capsys.readouterr().out)
     assert code == 0
     rows = {row["strategy"]: row for row in payload["rows"]}
@@ -138,21 +151,22 @@ def test_feasible_initial_soc_range_is_reported(params, hard_launch):
     """From SOC 0.6 the hard launch cannot be followed; the summary gives the initial SOCs
     that can, the message says so; a run from just inside that range follows the cycle
     and one from just below it does not (the edge is found inside a cell)."""
-    result = dp.solve(params, hard_launch, 0.6, soc_grid=301, ratio_grid=101,
-                     soc_spacing="uniform")
+    result = dp.solve(params, hard_launch, 0.6, soc_grid=301, ratio_grid=101, soc_spacing="uniform")
     s = result.summary
     assert s["status"] == "infeasible"
-    (lo, hi), = s["diagnostics"]["soc_initial_feasible_range"]
+    ((lo, hi),) = s["diagnostics"]["soc_initial_feasible_range"]
     assert 0.6 < lo < hi == 1.0
     assert s["message"].endswith(f"hard-launch can be followed from SOC >= {lo:.3f}")
     spacing = 1.0 / 300
-    inside = dp.solve(params, hard_launch, lo + 0.2 * spacing, soc_grid=301,
-                      ratio_grid=101, soc_spacing="uniform").summary
+    inside = dp.solve(
+        params, hard_launch, lo + 0.2 * spacing, soc_grid=301, ratio_grid=101, soc_spacing="uniform"
+    ).summary
     assert inside["status"] != "infeasible" and inside["soc_final"] >= 0.0
     feasible_range = s["diagnostics"]["soc_initial_feasible_range"]
     assert inside["diagnostics"]["soc_initial_feasible_range"] == feasible_range
-    below = dp.solve(params, hard_launch, lo - 0.2 * spacing, soc_grid=301,
-                     ratio_grid=101, soc_spacing="uniform").summary
+    below = dp.solve(
+        params, hard_launch, lo - 0.2 * spacing, soc_grid=301, ratio_grid=101, soc_spacing="uniform"
+    ).summary
     assert below["status"] == "infeasible"
 
 
@@ -166,25 +180,28 @@ def test_feasible_range_text():
     from psfhv_opt.strategies.dp.solver import feasible_range_text
 
     assert feasible_range_text("X", [(0.25, 1.0)]) == "X can be followed from SOC >= 0.250"
-    assert feasible_range_text("X", [(0.1, 0.2), (0.5, 1.0)]) == \
-        "X can be followed from SOC in [0.100, 0.200] or [0.500, 1.000]"
+    assert (
+        feasible_range_text("X", [(0.1, 0.2), (0.5, 1.0)])
+        == "X can be followed from SOC in [0.100, 0.200] or [0.500, 1.000]"
+    )
     assert feasible_range_text("X", []) == "X can be followed from no SOC"
 
 
-def test_cli_run_dp_says_from_which_soc_the_cycle_can_be_followed(tmp_path, capsys,
-                                                                   hard_launch):
+def test_cli_run_dp_says_from_which_soc_the_cycle_can_be_followed(tmp_path, capsys, hard_launch):
     path = tmp_path / "hard.csv"
     rows = "\n".join(f"{t},{v}" for t, v in zip(hard_launch.time_s, hard_launch.speed_mps))
     path.write_text("time_s,speed_mps\n" + rows + "\n")
-    code = main(["run", "--strategy", "dp", "--cycle", str(path), "--soc-grid", "201",
-                 "--ratio-grid", "51"])
+    code = main(
+        ["run", "--strategy", "dp", "--cycle", str(path), "--soc-grid", "201", "--ratio-grid", "51"]
+    )
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert code == 1
     assert "infeasible" in err and "can be followed from SOC >= 0." in err
 
 
 def test_auto_backend_takes_the_scan_only_where_jax_is_installed_and_the_problem_is_large(
-        params, udds, monkeypatch):
+    params, udds, monkeypatch
+):
     from psfhv_opt.strategies.dp import solver
 
     large = dp.build_problem(params, udds, 0.6, soc_grid=1001, ratio_grid=101)

@@ -16,8 +16,9 @@ def test_feasible_engine_on_rates_equal_the_general_model(params, udds, loss_mod
     """powertrain.engine_on_rates_feasible (the DP's pruned evaluation) keeps exactly the
     candidates evaluate_engine_on marks feasible, with its rates to 1e-12 (float64), and
     with engine_on_rates' values bit for bit (float32 too)."""
-    params = dataclasses.replace(params, transmission=dataclasses.replace(
-        params.transmission, loss_model=loss_model))
+    params = dataclasses.replace(
+        params, transmission=dataclasses.replace(params.transmission, loss_model=loss_model)
+    )
     rng = np.random.default_rng(5)
     demand = pt.cycle_demand(params, udds)
     ratio = np.linspace(params.design.n_min - 0.05, params.design.n_max + 0.05, 37)
@@ -34,13 +35,13 @@ def test_feasible_engine_on_rates_equal_the_general_model(params, udds, loss_mod
         np.testing.assert_allclose(soc_rate, full["soc_rate_per_s"].ravel()[index], rtol=1e-12)
         for dtype in (np.float64, np.float32):
             lean = pt.engine_on_rates(params, w3, t3, w2.astype(dtype), ratio.astype(dtype))
-            got = pt.engine_on_rates_feasible(params, w3, t3, w2.astype(dtype),
-                                              ratio.astype(dtype))
+            got = pt.engine_on_rates_feasible(params, w3, t3, w2.astype(dtype), ratio.astype(dtype))
             shape = lean["feasible"].shape
             np.testing.assert_array_equal(got[0], np.flatnonzero(lean["feasible"]))
             np.testing.assert_array_equal(got[1], lean["fuel_rate_g_s"].ravel()[got[0]])
             np.testing.assert_array_equal(
-                got[2], np.broadcast_to(lean["soc_rate_per_s"], shape).ravel()[got[0]])
+                got[2], np.broadcast_to(lean["soc_rate_per_s"], shape).ravel()[got[0]]
+            )
     assert braking > 0
 
 
@@ -63,8 +64,9 @@ def test_sparse_stage_keeps_the_feasible_candidates_of_the_dense_one(params, udd
     """A moving step's sparse engine-on part holds exactly the dense part's feasible
     candidates, with the same fuel and next SOC (float32, the recursion's dtype); at rest
     the one kept ratio is the least-fuel feasible one."""
-    problem = dp.build_problem(params, udds.head(120), 0.6, soc_grid=61, ratio_grid=21,
-                               soc_spacing="uniform")  # the stage parts take SOC
+    problem = dp.build_problem(
+        params, udds.head(120), 0.6, soc_grid=61, ratio_grid=21, soc_spacing="uniform"
+    )  # the stage parts take SOC
     dtype, r = problem.dtype, problem.ratio_nodes.size
     checked_rest = checked_moving = 0
     for k in range(problem.n_steps):
@@ -75,8 +77,9 @@ def test_sparse_stage_keeps_the_feasible_candidates_of_the_dense_one(params, udd
         if problem.at_rest[k]:
             best = np.where(feasible, fuel, np.inf).min(axis=1)
             ok = np.isfinite(best)
-            np.testing.assert_array_equal(on[0][:, 0][ok & (on[0][:, 0] < dp.BIG)],
-                                          best[ok & (on[0][:, 0] < dp.BIG)])
+            np.testing.assert_array_equal(
+                on[0][:, 0][ok & (on[0][:, 0] < dp.BIG)], best[ok & (on[0][:, 0] < dp.BIG)]
+            )
             checked_rest += 1
             continue
         bounds = on[4]
@@ -100,9 +103,15 @@ def test_held_part_is_the_held_model_and_lands_on_soc_0_exactly(params, udds):
     demand, checked = problem.demand, 0
     for k in (0, 25, 60, 200, 450):
         feasible, fuel, soc_next = stages.held_part(problem, k, nodes, np.float64)
-        want = pt.evaluate_held(params, demand.omega_c3_rad_s[k], demand.torque_c3_nm[k],
-                                demand.pwr_wheel_w[k], problem.held_ratios[k][None, :],
-                                nodes[:, None], demand.dt_s[k])
+        want = pt.evaluate_held(
+            params,
+            demand.omega_c3_rad_s[k],
+            demand.torque_c3_nm[k],
+            demand.pwr_wheel_w[k],
+            problem.held_ratios[k][None, :],
+            nodes[:, None],
+            demand.dt_s[k],
+        )
         np.testing.assert_array_equal(feasible, want["feasible"])
         want_fuel = np.broadcast_to(want["fuel_rate_g_s"] * demand.dt_s[k], feasible.shape)
         np.testing.assert_allclose(fuel[feasible], want_fuel[feasible], rtol=1e-12)
@@ -117,8 +126,9 @@ def test_held_part_is_the_held_model_and_lands_on_soc_0_exactly(params, udds):
 def test_a_free_flywheel_at_soc_0_starts_from_rest_in_the_dp_candidates(params, udds):
     """At SOC 0 the engine-on candidates are evaluated as the replay does (the mean speed
     of a start from rest), in the forward pass and in the recursion's sparse part."""
-    problem = dp.build_problem(params, udds, 0.0, soc_grid=61, ratio_grid=41, dtype="float64",
-                               soc_spacing="uniform")  # the state is the SOC
+    problem = dp.build_problem(
+        params, udds, 0.0, soc_grid=61, ratio_grid=41, dtype="float64", soc_spacing="uniform"
+    )  # the state is the SOC
     r = problem.ratio_nodes.size
     spun_up = 0
     # UDDS steps where a start from rest is feasible: braking at 30 and 32 km/h (engine
@@ -129,12 +139,17 @@ def test_a_free_flywheel_at_soc_0_starts_from_rest_in_the_dp_candidates(params, 
         ok = fuel[:r] < dp.BIG
         for j in np.flatnonzero(ok):
             out = pt.evaluate(params, problem.demand.at(k), 0.0, True, problem.ratio_nodes[j])
-            assert soc_next[j] == pytest.approx(out["soc_rate_per_s"].item()
-                                                * problem.demand.dt_s[k], abs=1e-15)
+            assert soc_next[j] == pytest.approx(
+                out["soc_rate_per_s"].item() * problem.demand.dt_s[k], abs=1e-15
+            )
             spun_up += soc_next[j] > 0
         _, _, _, sparse_next, bounds = stages.stage(problem, k)[0]
-        np.testing.assert_allclose(np.sort(sparse_next[bounds[0]:bounds[1]]),
-                                   np.sort(soc_next[:r][ok]), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(
+            np.sort(sparse_next[bounds[0] : bounds[1]]),
+            np.sort(soc_next[:r][ok]),
+            rtol=1e-12,
+            atol=1e-15,
+        )
     assert spun_up > 0  # recharge from rest (N > N_fn) spins the flywheel up
 
 
@@ -149,8 +164,17 @@ def test_the_edge_search_sees_the_held_candidates(params):
     import psfhv_opt
 
     cycle = psfhv_opt.load_cycle("US06").head(141)
-    problem = dp.build_problem(params, cycle, 0.6, soc_grid=16, ratio_grid=41, dtype="float64",
-                               endgame_steps=0, fine_at_rest=False, soc_spacing="uniform")
+    problem = dp.build_problem(
+        params,
+        cycle,
+        0.6,
+        soc_grid=16,
+        ratio_grid=41,
+        dtype="float64",
+        endgame_steps=0,
+        fine_at_rest=False,
+        soc_spacing="uniform",
+    )
     values = dp.backward(problem, workers=1)
     k = problem.n_steps - 1  # the next cost-to-go is the terminal cost: feasible on [0, 1]
     cost = values[k]

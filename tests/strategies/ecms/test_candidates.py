@@ -33,19 +33,27 @@ def test_candidates_are_the_model_evaluations(params, udds):
     engine_on, n_ratio, regen = candidates.decode(grid, columns)
     checked = 0
     for i, k in enumerate(steps):
-        for j in np.flatnonzero(table["feasible"][i][:columns.size]):
-            out = pt.evaluate(params, demand.at(k), soc[i], engine_on[j],
-                              np.nan_to_num(n_ratio[j], nan=1.0), regen[j])
+        for j in np.flatnonzero(table["feasible"][i][: columns.size]):
+            out = pt.evaluate(
+                params,
+                demand.at(k),
+                soc[i],
+                engine_on[j],
+                np.nan_to_num(n_ratio[j], nan=1.0),
+                regen[j],
+            )
             assert bool(out["feasible"])
-            assert table["soc_rate_per_s"][i, j] == pytest.approx(float(out["soc_rate_per_s"]),
-                                                                  rel=1e-12, abs=1e-15)
+            assert table["soc_rate_per_s"][i, j] == pytest.approx(
+                float(out["soc_rate_per_s"]), rel=1e-12, abs=1e-15
+            )
             fuel_w = float(out["fuel_rate_g_s"]) * params.fuel.lower_heating_value_j_per_kg / 1e3
             assert table["pwr_fuel_w"][i, j] == pytest.approx(fuel_w, rel=1e-12, abs=1e-9)
             checked += 1
     assert table["feasible"].any(axis=1).all() and checked > 10
     # the net flywheel power is the SOC rate times E_max, drawn positive
-    np.testing.assert_allclose(table["pwr_net_fw_w"],
-                               -table["soc_rate_per_s"] * params.flywheel.energy_max_j)
+    np.testing.assert_allclose(
+        table["pwr_net_fw_w"], -table["soc_rate_per_s"] * params.flywheel.energy_max_j
+    )
 
 
 def test_held_and_from_rest_candidates_are_the_model_evaluations(params, udds):
@@ -68,13 +76,15 @@ def test_held_and_from_rest_candidates_are_the_model_evaluations(params, udds):
         for j in np.flatnonzero(table["feasible"][i] & (held | (soc[i] == 0) & engine_on)):
             out = pt.evaluate(params, demand.at(k), soc[i], True, n_ratio[j], regen[j], held[j])
             assert bool(out["feasible"])
-            assert table["soc_rate_per_s"][i, j] == pytest.approx(out["soc_rate_per_s"].item(),
-                                                                  rel=1e-12, abs=1e-15)
+            assert table["soc_rate_per_s"][i, j] == pytest.approx(
+                out["soc_rate_per_s"].item(), rel=1e-12, abs=1e-15
+            )
             fuel_w = out["fuel_rate_g_s"].item() * params.fuel.lower_heating_value_j_per_kg / 1e3
             assert table["pwr_fuel_w"][i, j] == pytest.approx(fuel_w, rel=1e-12, abs=1e-9)
             if held[j]:
-                assert soc[i] + table["soc_rate_per_s"][i, j] * demand.dt_s[k] == \
-                    pytest.approx(0.0, abs=1e-15)
+                assert soc[i] + table["soc_rate_per_s"][i, j] * demand.dt_s[k] == pytest.approx(
+                    0.0, abs=1e-15
+                )
             checked["held" if held[j] else "from rest"] += 1
     assert checked["held"] > 20 and checked["from rest"] > 5
     # at standstill with an empty flywheel only the engine idling decoupled (N = N_en,
@@ -87,8 +97,9 @@ def test_held_and_from_rest_candidates_are_the_model_evaluations(params, udds):
 
 def test_decode_maps_columns_to_decisions(params):
     grid = candidates.ratio_grid(params, 11)
-    engine_on, n_ratio, regen = candidates.decode(grid, [0, grid.size - 1, grid.size,
-                                                         grid.size + 1])
+    engine_on, n_ratio, regen = candidates.decode(
+        grid, [0, grid.size - 1, grid.size, grid.size + 1]
+    )
     assert list(engine_on) == [True, True, False, False]
     assert n_ratio[0] == grid[0] and n_ratio[1] == grid[-1] and np.isnan(n_ratio[2:]).all()
     assert list(regen) == [1.0, 1.0, 1.0, 0.0]
@@ -105,8 +116,16 @@ def test_admissible_applies_the_shift_limit_and_the_soc_range():
     feasible = np.array([True, True, True, False])
     n_ratio = np.array([1.0, 1.2, 1.05, 1.0])
     soc_next = np.array([0.5, 0.5, 1.1, 0.5])
-    assert list(candidates.admissible(feasible, n_ratio, soc_next, 1.0, 0.1)) == \
-        [True, False, False, False]
+    assert list(candidates.admissible(feasible, n_ratio, soc_next, 1.0, 0.1)) == [
+        True,
+        False,
+        False,
+        False,
+    ]
     # no previous ratio (first step): only feasibility and the SOC range
-    assert list(candidates.admissible(feasible, n_ratio, soc_next, math.nan, 0.1)) == \
-        [True, True, False, False]
+    assert list(candidates.admissible(feasible, n_ratio, soc_next, math.nan, 0.1)) == [
+        True,
+        True,
+        False,
+        False,
+    ]

@@ -12,8 +12,12 @@ def test_fast_and_exact_methods_choose_the_same(params, udds):
     fast = ecms.solve(params, cycle, 0.7, equivalence_factor=3.2, method="fast")
     exact = ecms.solve(params, cycle, 0.7, equivalence_factor=3.2, method="exact")
     for column in ("engine_on", "n_ratio", "tau_nm"):
-        np.testing.assert_allclose(fast.timeseries[column].to_numpy(float),
-                                   exact.timeseries[column].to_numpy(float), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(
+            fast.timeseries[column].to_numpy(float),
+            exact.timeseries[column].to_numpy(float),
+            rtol=1e-9,
+            atol=1e-9,
+        )
     assert fast.summary["fuel_g"] == pytest.approx(exact.summary["fuel_g"], rel=1e-9)
 
 

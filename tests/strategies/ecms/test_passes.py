@@ -75,8 +75,15 @@ def test_a_filter_narrows_the_candidates_and_is_released_where_it_keeps_none(par
     below = np.count_nonzero(held.soc[1:] < floor - 1e-12)
     assert below <= held.filter_released
     assert np.any(held.choice != free.choice)
-    never = ecms.run_pass(params, demand, 0.3, 3.0, grid, method="exact",
-                          candidate_filter=lambda k, soc, nxt: np.zeros(nxt.shape, bool))
+    never = ecms.run_pass(
+        params,
+        demand,
+        0.3,
+        3.0,
+        grid,
+        method="exact",
+        candidate_filter=lambda k, soc, nxt: np.zeros(nxt.shape, bool),
+    )
     np.testing.assert_array_equal(never.choice, free.choice)
     assert never.filter_released == demand.n_steps
     with pytest.raises(ValueError, match="candidate_filter"):
@@ -96,12 +103,22 @@ def test_methods_and_inputs_are_checked(params, short):
 def test_the_result_of_a_pass_is_its_replay(params, udds, short):
     demand, grid = short
     chosen = ecms.run_pass(params, demand, 0.6, 3.1, grid)
-    result = ecms.pass_result(params, udds.head(200), chosen, 0.6, strategy="test",
-                              diagnostics={"marker": 1}, soc_final_target=0.6,
-                              soc_trajectory=chosen.soc)
+    result = ecms.pass_result(
+        params,
+        udds.head(200),
+        chosen,
+        0.6,
+        strategy="test",
+        diagnostics={"marker": 1},
+        soc_final_target=0.6,
+        soc_trajectory=chosen.soc,
+    )
     summary = result.summary
-    assert summary["status"] == "ok" and summary["strategy"] == "test" \
+    assert (
+        summary["status"] == "ok"
+        and summary["strategy"] == "test"
         and result.diagnostics["marker"] == 1
+    )
     assert summary["soc_final"] == pytest.approx(chosen.soc_final, abs=1e-9)
     assert summary["soc_final_error"] == pytest.approx(chosen.soc_final - 0.6, abs=1e-9)
     engine_on, _, _ = chosen.decisions()

@@ -15,12 +15,15 @@ E_MAX_J = 1e4
 
 def table_candidates(calls, floor=0.0, dead_step=None):
     """Candidates admissible while the SOC stays above ``floor``; none at ``dead_step``."""
+
     def candidates(k, soc, carry):
         calls.append((k, soc, carry))
         soc_next = soc - STORAGE_W / E_MAX_J
         admissible = (soc_next >= floor) & (k != dead_step)
-        return StepCandidates(FUEL_W, STORAGE_W, soc_next, admissible,
-                              carry=np.array([10.0, 20.0, 30.0]) + k)
+        return StepCandidates(
+            FUEL_W, STORAGE_W, soc_next, admissible, carry=np.array([10.0, 20.0, 30.0]) + k
+        )
+
     return candidates
 
 
@@ -48,16 +51,16 @@ def test_each_step_takes_the_least_equivalent_power():
 def test_a_floor_moves_the_choice_to_the_next_cheapest():
     # s = 0.5: costs 2750, 500, 1700. Storage only (-0.1 SOC) until it would cross the
     # floor 0.2, then the mix (-0.04), then fuel only (+0.05) to climb back.
-    chosen = choose_steps(range(5, 11), 0.45, table_candidates([], floor=0.2),
-                          lambda k, soc: 0.5)
+    chosen = choose_steps(range(5, 11), 0.45, table_candidates([], floor=0.2), lambda k, soc: 0.5)
     assert list(chosen.choice) == [1, 1, 2, 0, 2, 0]
     np.testing.assert_allclose(chosen.soc, [0.45, 0.35, 0.25, 0.21, 0.26, 0.22, 0.27])
 
 
 def test_stops_at_the_first_step_without_an_admissible_candidate():
     calls = []
-    chosen = choose_steps(range(5, 10), 0.9, table_candidates(calls, dead_step=7),
-                          lambda k, soc: 1.0, carry=math.nan)
+    chosen = choose_steps(
+        range(5, 10), 0.9, table_candidates(calls, dead_step=7), lambda k, soc: 1.0, carry=math.nan
+    )
     assert chosen.stopped_at == 7
     assert list(chosen.choice) == [1, 1, -1, -1, -1]
     np.testing.assert_allclose(chosen.soc[:3], [0.9, 0.8, 0.7])

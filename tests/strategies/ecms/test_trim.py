@@ -17,10 +17,12 @@ def test_regen_trim_lands_the_final_soc(params, hwfet):
     assert summary["diagnostics"]["regen_trim_steps"] > 0
     assert summary["diagnostics"]["soc_final_untrimmed"] - 0.63 > 1e-3
     assert abs(summary["soc_final"] - 0.63) <= 1e-3
-    untrimmed = ecms.solve(params, hwfet, 0.63,
-                           equivalence_factor=summary["diagnostics"]["equivalence_factor"])
-    assert untrimmed.summary["soc_final"] == pytest.approx(summary["diagnostics"]["soc_final_untrimmed"],
-                                                           abs=1e-9)
+    untrimmed = ecms.solve(
+        params, hwfet, 0.63, equivalence_factor=summary["diagnostics"]["equivalence_factor"]
+    )
+    assert untrimmed.summary["soc_final"] == pytest.approx(
+        summary["diagnostics"]["soc_final_untrimmed"], abs=1e-9
+    )
     assert summary["fuel_g"] == pytest.approx(untrimmed.summary["fuel_g"], rel=1e-9)
     assert summary["energy_mj"]["brake_heat"] > untrimmed.summary["energy_mj"]["brake_heat"]
 

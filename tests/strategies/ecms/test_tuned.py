@@ -47,8 +47,9 @@ def test_decisions_respect_the_limits(tuned, params):
     assert on.any() and (~on).any()
     n_ratio = frame["n_ratio"].to_numpy()
     assert np.all((n_ratio >= params.design.n_min - 1e-9) & (n_ratio <= params.design.n_max + 1e-9))
-    assert np.all(np.abs(np.diff(n_ratio)) <= params.design.dn_max_per_s * frame["dt_s"].to_numpy()[1:]
-                  + 1e-9)
+    assert np.all(
+        np.abs(np.diff(n_ratio)) <= params.design.dn_max_per_s * frame["dt_s"].to_numpy()[1:] + 1e-9
+    )
     omega_e = frame["omega_e_rad_s"].to_numpy()[on]
     assert np.all(omega_e >= params.engine.omega_idle_rad_s - 1e-6)
     assert frame["soc_end"].between(0.0, 1.0).all()
@@ -59,8 +60,11 @@ def test_standing_still_costs_no_fuel(params, flat_cycle):
     # An s below idle fuel power / (aux + full-speed spin loss) makes engine-off the cheaper
     # way to carry the auxiliaries at rest.
     eng = params.engine
-    idle_fuel_w = float(engine_model.fuel_power_w(
-        eng, eng.omega_idle_rad_s, params.vehicle.aux_power_w / eng.omega_idle_rad_s))
+    idle_fuel_w = float(
+        engine_model.fuel_power_w(
+            eng, eng.omega_idle_rad_s, params.vehicle.aux_power_w / eng.omega_idle_rad_s
+        )
+    )
     s = 0.9 * idle_fuel_w / (params.vehicle.aux_power_w + params.flywheel.spin_loss_at_max_w)
     result = ecms.solve(params, flat_cycle("still", 0.0, 60), 0.6, equivalence_factor=s)
     assert result.summary["status"] == "ok", result.summary["message"]
@@ -88,11 +92,22 @@ def test_unfollowable_cycle_is_reported_not_nan(params, absurd_launch):
     assert math.isfinite(summary["fuel_g"])
 
 
-@pytest.mark.parametrize("kwargs", [
-    {"soc_initial": 1.5}, {"soc_initial": -0.1}, {"soc_tol": 0.0}, {"soc_tol": -1e-3},
-    {"soc_tol": 0.5}, {"ratio_points": 1}, {"method": "newton"}, {"equivalence_factor": -1.0},
-    {"bracket": (5.0, 2.0)}, {"soc_target": 2.0}, {"tuning": "parallel"},
-])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"soc_initial": 1.5},
+        {"soc_initial": -0.1},
+        {"soc_tol": 0.0},
+        {"soc_tol": -1e-3},
+        {"soc_tol": 0.5},
+        {"ratio_points": 1},
+        {"method": "newton"},
+        {"equivalence_factor": -1.0},
+        {"bracket": (5.0, 2.0)},
+        {"soc_target": 2.0},
+        {"tuning": "parallel"},
+    ],
+)
 def test_bad_input_raises(params, flat_cycle, kwargs):
     cycle = flat_cycle("still", 0.0, 5)
     args = {"soc_initial": 0.6, **kwargs}
@@ -104,8 +119,17 @@ def test_cli_run_json(capsys):
     code = main(["run", "--cycle", "UDDS", "--strategy", "ecms", "--json"])
     payload = json.loads(capsys.readouterr().out)
     assert code == 0
-    for key in ("cycle", "strategy", "distance_km", "fuel_g", "fuel_economy_km_per_l",
-                "soc_initial", "soc_final", "status", "wall_s"):
+    for key in (
+        "cycle",
+        "strategy",
+        "distance_km",
+        "fuel_g",
+        "fuel_economy_km_per_l",
+        "soc_initial",
+        "soc_final",
+        "status",
+        "wall_s",
+    ):
         assert key in payload
     assert set(JSON_KEYS) <= set(payload)
     assert payload["status"] == "ok" and payload["strategy"] == "ecms"
@@ -122,7 +146,9 @@ def test_table3_study_quick_mode(run_quick_study):
     assert set(frame["paper_km_per_l"]) == {19.8, 15.1}
     ok = frame["status"] == "ok"
     assert ok.any()
-    assert (abs(frame.loc[ok, "soc_final_pct"] - frame.loc[ok, "soc_initial_pct"]) <= 0.1 + 1e-9).all()
+    assert (
+        abs(frame.loc[ok, "soc_final_pct"] - frame.loc[ok, "soc_initial_pct"]) <= 0.1 + 1e-9
+    ).all()
     # The lumped model charges no recirculating power, so it can only use less fuel.
     by = frame.set_index(["loss_model", "cycle"])["fuel_economy_km_per_l"]
     for cycle in frame["cycle"].unique():

@@ -23,8 +23,9 @@ class Counted:
 
 
 def search(f, bracket=(2.9, 3.2), tol=1e-3, resolution=1e-3, **kwargs):
-    return find_equivalence_factor(f, bracket, tol=tol, limits=LIMITS, max_iter=60,
-                                   resolution=resolution, **kwargs)
+    return find_equivalence_factor(
+        f, bracket, tol=tol, limits=LIMITS, max_iter=60, resolution=resolution, **kwargs
+    )
 
 
 def test_a_smooth_rising_error_converges_within_tol():
@@ -76,14 +77,25 @@ def test_a_proxy_end_is_bisected():
 
 def fake_pass(soc_final=None, bound=0):
     soc = np.array([0.6, 0.6 if soc_final is None else soc_final])
-    return EcmsPass(3.0, np.array([1.0]), np.array([0]), soc, np.array([3.0]),
-                    stopped_at=-1 if soc_final is not None else 0, soc_bound=bound)
+    return EcmsPass(
+        3.0,
+        np.array([1.0]),
+        np.array([0]),
+        soc,
+        np.array([3.0]),
+        stopped_at=-1 if soc_final is not None else 0,
+        soc_bound=bound,
+    )
 
 
 def test_the_tuner_maps_a_stop_to_its_bound_and_runs_each_s_once():
     runs = []
-    outcomes = {2.0: fake_pass(bound=-1), 3.0: fake_pass(0.62), 4.0: fake_pass(bound=1),
-                5.0: fake_pass(bound=0)}
+    outcomes = {
+        2.0: fake_pass(bound=-1),
+        3.0: fake_pass(0.62),
+        4.0: fake_pass(bound=1),
+        5.0: fake_pass(bound=0),
+    }
 
     def run(s):
         runs.append(s)

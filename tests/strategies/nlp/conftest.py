@@ -27,5 +27,6 @@ def dp_short(params, short, soc_short):
 @pytest.fixture(scope="session")
 def nlp_short(params, short, dp_short, soc_short):
     # The same terminal SOC as DP reached (inside DP's +-1e-3 window): the same constraints.
-    return nlp.solve(params, short, soc_short, schedule=dp_short,
-                     soc_final=dp_short.summary["soc_final"])
+    return nlp.solve(
+        params, short, soc_short, schedule=dp_short, soc_final=dp_short.summary["soc_final"]
+    )

@@ -6,8 +6,13 @@ import numpy as np
 import pytest
 
 from psfhv_opt import powertrain as pt
-from psfhv_opt.strategies.nlp.modes import (DESIGN_FIELDS, MODES, MODE_SPECS, model_functions,
-                                            schedule_modes)
+from psfhv_opt.strategies.nlp.modes import (
+    DESIGN_FIELDS,
+    MODES,
+    MODE_SPECS,
+    model_functions,
+    schedule_modes,
+)
 
 
 def test_step_functions_are_the_shared_model(params):
@@ -21,14 +26,13 @@ def test_step_functions_are_the_shared_model(params):
         off = pt.evaluate_engine_off(params, omega_c3, torque_c3, 0.0, omega_c2, regen)
         for mode, want in (("on", on), ("off", off)):
             # the step functions' state is the flywheel's speed fraction w = sqrt(SOC)
-            rate, fuel = models[mode].point(soc ** 0.5, ratio, regen, omega_c3, torque_c3,
-                                            ca.DM(0, 1), ca.DM(0, 1))
+            rate, fuel = models[mode].point(
+                soc**0.5, ratio, regen, omega_c3, torque_c3, ca.DM(0, 1), ca.DM(0, 1)
+            )
             # abs: round-off residue where the quantity is zero (fuel cut-off), far below
             # the 1e-4 g/s of an idling engine.
-            assert float(rate) == pytest.approx(float(want["soc_rate_per_s"]), rel=1e-12,
-                                                abs=1e-15)
-            assert float(fuel) == pytest.approx(float(want["fuel_rate_g_s"]), rel=1e-12,
-                                                abs=1e-12)
+            assert float(rate) == pytest.approx(float(want["soc_rate_per_s"]), rel=1e-12, abs=1e-15)
+            assert float(fuel) == pytest.approx(float(want["fuel_rate_g_s"]), rel=1e-12, abs=1e-12)
 
 
 def test_held_step_functions_are_the_shared_held_model(params):
@@ -43,8 +47,9 @@ def test_held_step_functions_are_the_shared_held_model(params):
         want = pt.evaluate_held(params, omega_c3, torque_c3, 0.0, ratio, 0.0, 1.0)
         signs = np.ones(models["held"].n_kinks)
         for soc in (0.0, 0.3):
-            rate, fuel = models["held"].point(soc, ratio, 1.0, omega_c3, torque_c3, ca.DM(0, 1),
-                                              signs)
+            rate, fuel = models["held"].point(
+                soc, ratio, 1.0, omega_c3, torque_c3, ca.DM(0, 1), signs
+            )
             assert float(rate) == 0.0
             assert float(fuel) == pytest.approx(float(want["fuel_rate_g_s"]), rel=1e-12)
 
@@ -71,8 +76,9 @@ def _release_matches(models, omega_c3, torque_c3, params) -> int:
     soc_end = replay["soc_rate_per_s"] * dt
     checked = 0
     for j in np.flatnonzero(replay["feasible"] & (mean > 0)):
-        rate, fuel = models["release"].point(soc_end[j] ** 0.5, ratio[j], 1.0, omega_c3,
-                                             torque_c3, ca.DM(0, 1), ca.DM(0, 1))
+        rate, fuel = models["release"].point(
+            soc_end[j] ** 0.5, ratio[j], 1.0, omega_c3, torque_c3, ca.DM(0, 1), ca.DM(0, 1)
+        )
         assert float(rate) * dt == pytest.approx(soc_end[j], rel=1e-9)
         assert float(fuel) == pytest.approx(replay["fuel_rate_g_s"][j], rel=1e-9)
         checked += 1
@@ -106,12 +112,15 @@ def test_model_hessians_are_finite_below_the_torque_peak(params):
         for mode, model in models.items():
             signs = ca.DM.ones(model.n_kinks, 1)
             for function in (model.point, model.node):
-                total = ca.sum1(ca.vertcat(*function(*[x[i] for i in range(5)], ca.DM(0, 1),
-                                                     signs)))
+                total = ca.sum1(
+                    ca.vertcat(*function(*[x[i] for i in range(5)], ca.DM(0, 1), signs))
+                )
                 hessian = ca.Function("h", [x], [ca.hessian(total, x)[0]])
-                for soc, ratio, speed_rad_s, torque_nm in ((0.6, 0.9, 50.0, 100.0),
-                                                           (0.3, 1.5, 20.0, -80.0),
-                                                           (0.6, 0.9, 30.0, 60.0)):
+                for soc, ratio, speed_rad_s, torque_nm in (
+                    (0.6, 0.9, 50.0, 100.0),
+                    (0.3, 1.5, 20.0, -80.0),
+                    (0.6, 0.9, 30.0, 60.0),
+                ):
                     value = np.array(hessian([soc, ratio, 1.0, speed_rad_s, torque_nm]))
                     assert np.all(np.isfinite(value)), (mode, fix_branches)
 
@@ -119,8 +128,9 @@ def test_model_hessians_are_finite_below_the_torque_peak(params):
 def test_schedule_modes_and_specs():
     np.testing.assert_array_equal(schedule_modes([True, False, 1]), ["on", "off", "on"])
     np.testing.assert_array_equal(schedule_modes(np.array(["off", "on"])), ["off", "on"])
-    np.testing.assert_array_equal(schedule_modes([True, False, True], [True, False, False]),
-                                  ["held", "off", "on"])
+    np.testing.assert_array_equal(
+        schedule_modes([True, False, True], [True, False, False]), ["held", "off", "on"]
+    )
     assert MODE_SPECS["held"].engine_on and MODE_SPECS["held"].soc_held == 0.0
     with pytest.raises(ValueError, match="allowed values"):
         schedule_modes(["on", "idle"])

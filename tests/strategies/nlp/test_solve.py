@@ -50,8 +50,7 @@ def test_summary_carries_solver_fields(nlp_short):
     s = nlp_short.summary
     for key in JSON_KEYS:
         assert key in s, key
-    for key in ("ipopt_status", "iterations", "nlp_fuel_g", "soc_mismatch_max",
-                "schedule_fuel_g"):
+    for key in ("ipopt_status", "iterations", "nlp_fuel_g", "soc_mismatch_max", "schedule_fuel_g"):
         assert key in nlp_short.diagnostics, key
     assert s["strategy"] == "nlp"
 
@@ -70,16 +69,25 @@ def test_impossible_terminal_soc_returns_a_failed_result(params, short, dp_short
 def test_iteration_limit_returns_not_converged(params, short, dp_short, soc_short):
     # max_iter holds per Ipopt solve; a cold start's smoothed first solve is one more.
     for warm, solves in ((True, 1), (False, 2)):
-        result = nlp.solve(params, short, soc_short, schedule=dp_short, warm_start=warm,
-                           max_iter=1, soc_final=dp_short.summary["soc_final"])
+        result = nlp.solve(
+            params,
+            short,
+            soc_short,
+            schedule=dp_short,
+            warm_start=warm,
+            max_iter=1,
+            soc_final=dp_short.summary["soc_final"],
+        )
         assert result.summary["status"] == "not_converged"
         assert result.diagnostics["ipopt_status"] == "Maximum_Iterations_Exceeded"
         assert result.diagnostics["iterations"] == solves
 
 
 def test_failed_schedule_is_reported_not_raised(params, short, dp_short, soc_short):
-    failed = type(dp_short)(dp_short.timeseries, {**dp_short.summary, "status": "infeasible",
-                                                   "message": "made up for the test"})
+    failed = type(dp_short)(
+        dp_short.timeseries,
+        {**dp_short.summary, "status": "infeasible", "message": "made up for the test"},
+    )
     result = nlp.solve(params, short, soc_short, schedule=failed)
     assert result.summary["status"] == "infeasible"
     assert "made up for the test" in result.summary["message"]
@@ -99,10 +107,12 @@ def test_bad_options_raise_value_error(params, short, dp_short, soc_short):
 
 def test_cli_run_nlp_json(tmp_path, short, capsys, soc_short):
     path = tmp_path / "udds200.csv"
-    path.write_text("time_s,speed_mps\n" + "\n".join(
-        f"{t},{v}" for t, v in zip(short.time_s, short.speed_mps)))
-    code = main(["run", "--strategy", "nlp", "--cycle", str(path), "--soc-init",
-                 str(soc_short), "--json"])
+    path.write_text(
+        "time_s,speed_mps\n" + "\n".join(f"{t},{v}" for t, v in zip(short.time_s, short.speed_mps))
+    )
+    code = main(
+        ["run", "--strategy", "nlp", "--cycle", str(path), "--soc-init", str(soc_short), "--json"]
+    )
     payload = json.loads(capsys.readouterr().out)
     for key in JSON_KEYS:
         assert key in payload, key
@@ -122,20 +132,33 @@ def test_study_quick_mode_writes_the_table(tmp_path, soc_short):
     spec.loader.exec_module(study)
     table = study.run(quick=True, soc_initial=soc_short, out=tmp_path, progress=False)
     assert (tmp_path / "summary.csv").is_file()
-    assert set(table["strategy"]) == {"ecms", "dp", "nlp[dp]", "nlp[dp] cold",
-                                      "nlp[dp] exact-abs", "nlp[ecms]"}
+    assert set(table["strategy"]) == {
+        "ecms",
+        "dp",
+        "nlp[dp]",
+        "nlp[dp] cold",
+        "nlp[dp] exact-abs",
+        "nlp[ecms]",
+    }
     assert len(table) == 12 and set(table["cycle"]) == {"UDDS", "HWFET"}
     nlp_rows = table[table["strategy"].str.startswith("nlp")]
     assert nlp_rows["status"].notna().all() and nlp_rows["ipopt_status"].notna().all()
     assert (table["fuel_g"] > 0).all()
 
 
-def test_sign_fixing_reaches_the_exact_models_optimum_on_short_udds(params, short, dp_short,
-                                                                    nlp_short, soc_short):
+def test_sign_fixing_reaches_the_exact_models_optimum_on_short_udds(
+    params, short, dp_short, nlp_short, soc_short
+):
     # On 200 s the exact-|x| NLP converges too; fixing the kinks' signs must not cost fuel
     # (it only changes the derivatives Ipopt sees), and its rows must be in use.
-    exact = nlp.solve(params, short, soc_short, schedule=dp_short, fix_branches=False,
-                      soc_final=dp_short.summary["soc_final"])
+    exact = nlp.solve(
+        params,
+        short,
+        soc_short,
+        schedule=dp_short,
+        fix_branches=False,
+        soc_final=dp_short.summary["soc_final"],
+    )
     assert exact.diagnostics["ipopt_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
     assert nlp_short.diagnostics["nlp_fix_branches"] and not exact.diagnostics["nlp_fix_branches"]
     assert nlp_short.diagnostics["nlp_kink_rows_active"] > 0
@@ -143,8 +166,14 @@ def test_sign_fixing_reaches_the_exact_models_optimum_on_short_udds(params, shor
 
 
 def test_cold_start_converges_on_short_udds(params, short, dp_short, soc_short):
-    cold = nlp.solve(params, short, soc_short, schedule=dp_short, warm_start=False,
-                     soc_final=dp_short.summary["soc_final"])
+    cold = nlp.solve(
+        params,
+        short,
+        soc_short,
+        schedule=dp_short,
+        warm_start=False,
+        soc_final=dp_short.summary["soc_final"],
+    )
     s = cold.summary
     assert s["status"] == "ok", s["message"]
     assert s["diagnostics"]["ipopt_status"] == "Solve_Succeeded"
@@ -154,10 +183,20 @@ def test_cold_start_converges_on_short_udds(params, short, dp_short, soc_short):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, head_s", [
-    ("UDDS", None), ("HWFET", None), ("WLTC", None), ("NEDC", None), ("US06", 573.0),
-    ("RW_TSDC_42648", None), ("RW_CMAP_URBAN", None), ("RW_CMAP_SUBURBAN", None),
-    ("RW_CMAP_MOTORWAY", None)])
+@pytest.mark.parametrize(
+    "name, head_s",
+    [
+        ("UDDS", None),
+        ("HWFET", None),
+        ("WLTC", None),
+        ("NEDC", None),
+        ("US06", 573.0),
+        ("RW_TSDC_42648", None),
+        ("RW_CMAP_URBAN", None),
+        ("RW_CMAP_SUBURBAN", None),
+        ("RW_CMAP_MOTORWAY", None),
+    ],
+)
 def test_full_cycle_converges_on_dps_schedule(params, name, head_s):
     """Issue 23: wherever DP is feasible the NLP ends in Ipopt's success, at most 0.1 %
     above DP at DP's own final SOC (DP: minutes per cycle, hence slow)."""
@@ -199,12 +238,14 @@ def test_regen_share_is_read_back_from_a_result_without_the_column(params, dp_sh
     np.testing.assert_array_equal(share[~braking], 1.0)
     assert np.all((share >= 0.0) & (share <= 1.0))
     off = braking & ~frame["engine_on"].to_numpy(bool)
-    np.testing.assert_allclose(share[off] * tau_demand[off], frame["tau_nm"].to_numpy()[off],
-                               rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(
+        share[off] * tau_demand[off], frame["tau_nm"].to_numpy()[off], rtol=1e-9, atol=1e-9
+    )
 
 
-def test_a_failed_pass_after_flips_keeps_the_converged_one(params, short, dp_short, soc_short,
-                                                           nlp_short, monkeypatch):
+def test_a_failed_pass_after_flips_keeps_the_converged_one(
+    params, short, dp_short, soc_short, nlp_short, monkeypatch
+):
     """Issue 23: a branch pass after flips that fails does not replace the solution before
     it; the Result says so (``nlp_note``) and counts the flips as unsettled."""
     import dataclasses
@@ -233,8 +274,9 @@ def test_a_failed_pass_after_flips_keeps_the_converged_one(params, short, dp_sho
 
     monkeypatch.setattr(ipopt, "kink_pattern", one_sign_flipped)
     monkeypatch.setattr(ipopt, "run_ipopt", first_real_then_fail)
-    result = nlp.solve(params, short, soc_short, schedule=dp_short,
-                       soc_final=dp_short.summary["soc_final"])
+    result = nlp.solve(
+        params, short, soc_short, schedule=dp_short, soc_final=dp_short.summary["soc_final"]
+    )
     d = result.diagnostics
     assert len(calls) == 2 and d["nlp_branch_passes"] == 2
     assert result.summary["status"] == "ok", result.summary["message"]

@@ -48,13 +48,18 @@ def test_bounds_follow_each_modes_spec(params, udds):
     demand = pt.cycle_demand(params, cycle)
     on = demand.pwr_wheel_w > 5e3
     tr = nlp.build_transcription(params, on, "euler")
-    margins = {"omega_e_rad_s": 1.0, "ratio": 1e-3, "torque_nm": 0.5, "soc": 1e-4,
-               "shift_per_s": 1e-3}
+    margins = {
+        "omega_e_rad_s": 1.0,
+        "ratio": 1e-3,
+        "torque_nm": 0.5,
+        "soc": 1e-4,
+        "shift_per_s": 1e-3,
+    }
     lbx, ubx, lbg, ubg = bounds(tr, demand, 0.5, 0.55, margins)
     s = tr.slices
     # the state is the flywheel's speed fraction w = sqrt(SOC)
-    assert lbx[s["speed"]][0] == ubx[s["speed"]][0] == pytest.approx(0.5 ** 0.5, rel=1e-15)
-    assert lbx[s["speed"]][-1] == ubx[s["speed"]][-1] == pytest.approx(0.55 ** 0.5, rel=1e-15)
+    assert lbx[s["speed"]][0] == ubx[s["speed"]][0] == pytest.approx(0.5**0.5, rel=1e-15)
+    assert lbx[s["speed"]][-1] == ubx[s["speed"]][-1] == pytest.approx(0.55**0.5, rel=1e-15)
     assert np.all(lbx[s["speed"]][1:-1] ** 2 == pytest.approx(margins["soc"], rel=1e-12))
     braking = demand.torque_c3_nm < 0
     standstill = demand.omega_c3_rad_s <= 0
@@ -79,8 +84,13 @@ def test_held_steps_end_at_soc_0_and_may_start_from_the_brakes_limit(params, udd
     demand = pt.cycle_demand(params, cycle)
     modes = np.where(demand.pwr_wheel_w > 5e3, "on", "off").astype(object)
     modes[20:24] = "held"
-    margins = {"omega_e_rad_s": 1.0, "ratio": 1e-3, "torque_nm": 0.5, "soc": 1e-4,
-               "shift_per_s": 1e-3}
+    margins = {
+        "omega_e_rad_s": 1.0,
+        "ratio": 1e-3,
+        "torque_nm": 0.5,
+        "soc": 1e-4,
+        "shift_per_s": 1e-3,
+    }
     limit = params.flywheel.brake_energy_max_j / params.flywheel.energy_max_j
     for method in ("euler", "trapezoidal"):
         tr = nlp.build_transcription(params, modes.astype(str), method)
@@ -110,4 +120,6 @@ def test_held_steps_end_at_soc_0_and_may_start_from_the_brakes_limit(params, udd
     modes[0:3] = "held"  # UDDS starts at rest
     tr = nlp.build_transcription(params, modes.astype(str), "euler")
     lbx, ubx, _, _ = bounds(tr, demand, 0.0, 0.5, margins)
-    assert np.all(lbx[tr.slices["ratio"]][:3] == n_en) and np.all(ubx[tr.slices["ratio"]][:3] == n_en)
+    assert np.all(lbx[tr.slices["ratio"]][:3] == n_en) and np.all(
+        ubx[tr.slices["ratio"]][:3] == n_en
+    )
