@@ -40,6 +40,25 @@ INTEGRATION = (
     "tests/sweep/test_studies.py::test_quick_study_strategies_on_a_cycle_head",
     "tests/sweep/test_studies.py::test_the_standard_cycles_study_runs_every_new_cycle",
     "tests/test_cycles.py::test_compare_runs_us06_and_reports_where_each_strategy_stops",
+    # 14-70 s each with the machine nearly idle (2026-12-23, docs/benchmarks.md "The test
+    # suite"): full-cycle or many-pass runs whose parts have quick tests in the default suite
+    "tests/compiled/test_ecms.py::test_batched_passes_are_the_exact_method",
+    "tests/compiled/test_ecms.py::test_batched_search_lands_within_the_tolerance",
+    "tests/codesign/test_sensitivity.py::test_envelope_agrees_with_nlp_finite_differences",
+    "tests/codesign/test_sensitivity.py::test_dp_finite_differences_agree_in_sign_on_the_",
+    "tests/codesign/test_problem.py::test_launch_as_a_phase_of_the_nlp",
+    "tests/codesign/test_problem.py::test_free_round_improves_within_its_trust_region_and_",
+    "tests/codesign/test_launch.py::test_minimum_time_launch_is_no_slower_than_the_rule_based_run",
+    "tests/sweep/test_runner.py::test_sweep_rows_resume_and_failed_solve_is_a_row",
+    "tests/sweep/test_runner.py::test_loky_workers_exit_when_the_sweep_is_killed",
+    "tests/sweep/test_store.py::test_every_file_has_one_schema_and_no_hive_key",
+    "tests/test_exit_codes.py::test_run_is_0_when_ok_and_1_when_not",
+    "tests/test_cycles.py::test_cli_refuses_a_million_row_log_before_running",
+    "tests/test_cycles.py::test_ecms_tunes_on_a_two_second_log",
+    "tests/test_cli.py::test_quiet_turns_off_every_progress_bar",
+    "tests/test_ecms_neighbourhood_subset.py::test_every_nth_screened_design_starting_with_",
+    "tests/performance/test_launch.py::test_launch_ocp_quick_mode_beats_the_rule_and_keeps_",
+    "tests/strategies/test_held_mode.py::test_the_first_step_no_mode_can_follow",
 )
 
 
