@@ -198,7 +198,11 @@ def test_solve_with_the_jax_backend(params, cycle):
 def test_boundary_recursion_on_compiled_stages_equals_the_numpy_one(params, cycle, dtype):
     """jax_backend.backward_boundary (compiled stages, numpy boundary recursion) against
     the numpy recursion: float64 node values and feasible weight intervals to 1e-9."""
-    problem = dp.build_problem(params, cycle, 0.6, soc_grid=61, ratio_grid=21, dtype=dtype)
+    options = dict(soc_grid=61, ratio_grid=21, dtype=dtype)
+    speed = dp.build_problem(params, cycle, 0.6, soc_spacing="speed", **options)
+    with pytest.raises(ValueError, match="soc_spacing='uniform'"):
+        jax_backend.backward_boundary(speed, cycle)
+    problem = dp.build_problem(params, cycle, 0.6, soc_spacing="uniform", **options)
     ref = dp.backward(problem, workers=1)
     got = jax_backend.backward_boundary(problem, cycle)
     assert got[0].value_at(0.6) == pytest.approx(ref[0].value_at(0.6), rel=1e-9)

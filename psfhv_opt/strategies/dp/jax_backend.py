@@ -133,6 +133,13 @@ def backward_boundary(problem: DPProblem, cycle, design=None, progress: bool = F
             f"cycle has {cycle.n_steps} steps, the DP problem {problem.n_steps}: "
             "pass the cycle the problem was built from"
         )
+    if problem.state != "uniform":
+        # Its compiled stages read and return SOC, not the grid's state: on a speed-spaced
+        # grid the values came out 19 % off the numpy recursion's (UDDS head, 61 nodes).
+        raise ValueError(
+            f"backward_boundary needs a grid equally spaced in SOC (soc_spacing='uniform'), "
+            f"not {problem.state!r}: use dp.backward or dp.solve(backend='jax')"
+        )
     n, dtype = problem.n_steps, problem.dtype
     values: list = [None] * (n + 1)
     values[n] = core.TerminalCostToGo(problem.nodes_at(n), problem.terminal_cost_g)
