@@ -450,7 +450,7 @@ class Fuel:
         )
 
 
-def _check_type(section: str, f: dataclasses.Field, value) -> None:
+def check_type(section: str, f: dataclasses.Field, value) -> None:
     """ValueError unless ``value`` has the kind of the field's default (number, string,
     list of numbers); booleans are not numbers."""
     default = f.default
@@ -578,7 +578,7 @@ class PSFHV:
                 )
             for f in dataclasses.fields(klass):
                 if f.name in values:
-                    _check_type(name, f, values[f.name])
+                    check_type(name, f, values[f.name])
             if "fmep_bar" in values:
                 values["fmep_bar"] = tuple(values["fmep_bar"])
             try:

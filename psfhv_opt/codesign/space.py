@@ -23,7 +23,7 @@ from psfhv_opt.params import (
     SYMBOLIC_DESIGN_PARAMETERS,
     with_design_values,
 )
-from psfhv_opt.params import design_values as _registry_values
+import psfhv_opt.params as design_registry
 
 #: The design parameters the co-design may free (the registry's symbolic ones).
 DESIGN_FIELDS = SYMBOLIC_DESIGN_PARAMETERS
@@ -36,7 +36,7 @@ UNITS = {name: DESIGN_PARAMETERS[name].unit for name in DESIGN_FIELDS}
 
 def design_values(params: PSFHV, fields=DESIGN_FIELDS) -> np.ndarray:
     """The values of design ``fields`` in a numeric parameter set."""
-    return np.asarray(_registry_values(params, tuple(fields)), dtype=float)
+    return np.asarray(design_registry.design_values(params, tuple(fields)), dtype=float)
 
 
 def with_values(params: PSFHV, fields, values) -> PSFHV:

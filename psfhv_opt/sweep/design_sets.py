@@ -86,12 +86,12 @@ def check_value(name: str, value):
     """``value`` if it has the type of the parameter ``name`` (a number, not a boolean; a
     string; a list of numbers), checked as a design file checks it; ValueError naming the
     parameter otherwise. Ranges and combinations are the screen's (an infeasible design)."""
-    from psfhv_opt.params import _check_type
+    from psfhv_opt.params import check_type
 
     section, field_name = canonical_field(name).split(".")
     klass = type(getattr(PSFHV(), section))
     spec = next(f for f in dataclasses.fields(klass) if f.name == field_name)
-    _check_type(section, spec, value)
+    check_type(section, spec, value)
     return value
 
 

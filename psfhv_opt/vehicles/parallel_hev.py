@@ -15,7 +15,7 @@ import numpy as np
 
 from psfhv_opt.components import engine as engine_model
 from psfhv_opt.params import PSFHV, RPM_TO_RAD_S, default_params
-from psfhv_opt.vehicles import electric_machine as em
+import psfhv_opt.vehicles.electric_machine as em
 from psfhv_opt.vehicles.battery import Battery, evaluate_battery
 from psfhv_opt.vehicles.common import (
     ENGINE_MASS_KG,

@@ -22,7 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from psfhv_opt.compiled import dp as compiled_dp
-from psfhv_opt.strategies.dp import core, stages
+import psfhv_opt.strategies.dp.core as core
+import psfhv_opt.strategies.dp.stages as stages
 from psfhv_opt.strategies.dp.core import BIG, LinearCostToGo
 from psfhv_opt.strategies.dp.problem import DPProblem
 

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import sys
 
-from psfhv_opt.strategies.dp import core, stages
+import psfhv_opt.strategies.dp.core as core
+import psfhv_opt.strategies.dp.stages as stages
 from psfhv_opt.strategies.dp.problem import DPProblem
 
 __all__ = ["jax_loaded", "second_process_available", "backward_pipelined", "PIPE_AHEAD_STEPS"]

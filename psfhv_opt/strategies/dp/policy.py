@@ -4,7 +4,8 @@ least stage fuel + cost-to-go at the actual (off-grid) SOC, in float64
 
 from __future__ import annotations
 
-from psfhv_opt.strategies.dp import core, stages
+import psfhv_opt.strategies.dp.core as core
+import psfhv_opt.strategies.dp.stages as stages
 from psfhv_opt.strategies.dp.problem import DPProblem
 
 __all__ = ["forward", "decisions"]

@@ -14,7 +14,8 @@ import os
 
 import numpy as np
 
-from psfhv_opt.strategies.dp import core, stages
+import psfhv_opt.strategies.dp.core as core
+import psfhv_opt.strategies.dp.stages as stages
 from psfhv_opt.strategies.dp.pipeline import (
     backward_pipelined,
     jax_loaded,
