@@ -154,7 +154,7 @@ def solve(
             else "numpy (jax is not installed)"
         )
     if backend == "jax":
-        from psfhv_opt.strategies.dp import jax_backend
+        import psfhv_opt.strategies.dp.jax_backend as jax_backend
 
         why_not = jax_backend.unsupported(problem)
         if why_not and requested == "jax":
