@@ -18,9 +18,7 @@ from __future__ import annotations
 import math
 import time
 
-import numpy as np
 
-from psfhv_opt import powertrain as pt
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
@@ -69,29 +67,24 @@ def solve(
     _check("gain", gain, 0.0, 1e4)
     target = float(soc_initial if soc_target is None else soc_target)
     _check("soc_target", target, 0.0, 1.0)
-    grid = ecms.ratio_grid(params, ratio_points)
-    demand = pt.cycle_demand(params, cycle)
-    chosen = ecms.run_pass(
-        params,
-        demand,
-        soc_initial,
-        feedback_factor(s0, gain, target),
-        grid,
-        method="exact",
-        progress=progress,
-        desc="adaptive ECMS",
-    )
-    used = chosen.factor[np.isfinite(chosen.factor)]
     extra = {
         "s0": s0,
         "feedback_gain": gain,
         "soc_target": target,
         "ratio_points": int(ratio_points),
-        "equivalence_factor_min": float(used.min()) if used.size else math.nan,
-        "equivalence_factor_max": float(used.max()) if used.size else math.nan,
-        "equivalence_factor_mean": float(np.mean(used)) if used.size else math.nan,
     }
-    run = ecms.pass_replay(params, cycle, chosen, soc_initial)
-    return run.result(
-        strategy="adaptive-ecms", diagnostics=extra, soc_final_target=target, started_s=start
+    return ecms.law_pass_result(
+        params,
+        cycle,
+        soc_initial,
+        feedback_factor(s0, gain, target),
+        strategy="adaptive-ecms",
+        desc="adaptive ECMS",
+        ratio_points=ratio_points,
+        method="exact",
+        diagnostics=extra,
+        follow_soc=False,
+        soc_final_target=target,
+        started_s=start,
+        progress=progress,
     )

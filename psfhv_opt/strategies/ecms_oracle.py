@@ -35,7 +35,6 @@ import time
 
 import numpy as np
 
-from psfhv_opt import powertrain as pt
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result
@@ -265,20 +264,6 @@ def solve(
             started_s=start,
             progress=progress,
         )
-    demand = pt.cycle_demand(params, cycle)
-    grid = ecms.ratio_grid(params, ratio_points)
-    chosen = ecms.run_pass(
-        params,
-        demand,
-        soc_initial,
-        costate_factor(params, dp_values, span),
-        grid,
-        method=method,
-        progress=progress,
-        desc="ECMS oracle",
-        candidate_filter=feasible_filter(dp_values) if mask else None,
-    )
-    used = chosen.factor[np.isfinite(chosen.factor)]
     extra = {
         "oracle_kind": kind,
         "oracle_slope_span": float(span),
@@ -288,14 +273,19 @@ def solve(
         "dp_soc_grid": int(dp_values[0].nodes.size) if dp_values else 0,
         "dp_value_function_fuel_g": v0 if v0 < FEASIBLE_BELOW else math.inf,
         "dp_backward_s": t_dp,
-        "filter_released_steps": int(chosen.filter_released),
-        "equivalence_factor_min": float(used.min()) if used.size else math.nan,
-        "equivalence_factor_max": float(used.max()) if used.size else math.nan,
-        "equivalence_factor_median": float(np.median(used)) if used.size else math.nan,
     }
-    run = ecms.pass_replay(
-        params, cycle, chosen, soc_initial, soc_trajectory=chosen.soc if chosen.ok else None
-    )
-    return run.result(
-        strategy="ecms-oracle", diagnostics=extra, soc_final_target=target, started_s=start
+    return ecms.law_pass_result(
+        params,
+        cycle,
+        soc_initial,
+        costate_factor(params, dp_values, span),
+        strategy="ecms-oracle",
+        desc="ECMS oracle",
+        ratio_points=ratio_points,
+        method=method,
+        candidate_filter=feasible_filter(dp_values) if mask else None,
+        diagnostics=extra,
+        soc_final_target=target,
+        started_s=start,
+        progress=progress,
     )

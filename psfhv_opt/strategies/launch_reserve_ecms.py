@@ -341,7 +341,7 @@ def solve(
             factors = np.array(controller.factors)
             return {
                 **extra,
-                **_factor_range(factors),
+                **ecms.factor_range(factors),
                 "filter_released_steps": controller.reserve_released,
                 "live_released_steps": controller.live_released,
             }
@@ -359,44 +359,23 @@ def solve(
             progress=progress,
         )
     demand = pt.cycle_demand(params, cycle)
-    grid = ecms.ratio_grid(params, ratio_points)
-    chosen = ecms.run_pass(
+    return ecms.law_pass_result(
         params,
-        demand,
+        cycle,
         soc_initial,
         reserve_factor(params, law),
-        grid,
-        method=method,
-        progress=progress,
+        strategy="launch-reserve-ecms",
         desc="launch-reserve ECMS",
+        ratio_points=ratio_points,
+        method=method,
+        demand=demand,
         candidate_filter=reserve_filter(params, demand, law),
-    )
-    extra.update(
-        {
-            **_factor_range(chosen.factor[np.isfinite(chosen.factor)]),
-            "filter_released_steps": int(chosen.filter_released),
+        diagnostics=lambda chosen: {
+            **extra,
             "soc_min": float(np.nanmin(chosen.soc)),
             "held_steps": int(chosen.held().sum()),
-        }
+        },
+        correct_soc=correct,
+        started_s=start,
+        progress=progress,
     )
-    run = ecms.pass_replay(
-        params, cycle, chosen, soc_initial, soc_trajectory=chosen.soc if chosen.ok else None
-    )
-    return run.result(
-        strategy="launch-reserve-ecms", diagnostics=extra, correct_soc=correct, started_s=start
-    )
-
-
-def _factor_range(factors: np.ndarray) -> dict:
-    """The range and mean of the factors s [-] a pass used."""
-    if not factors.size:
-        return {
-            "equivalence_factor_min": math.nan,
-            "equivalence_factor_max": math.nan,
-            "equivalence_factor_mean": math.nan,
-        }
-    return {
-        "equivalence_factor_min": float(factors.min()),
-        "equivalence_factor_max": float(factors.max()),
-        "equivalence_factor_mean": float(np.mean(factors)),
-    }

@@ -23,7 +23,7 @@ from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result, Status
 from psfhv_opt.simulation import Replay, replay
-from psfhv_opt.strategies.ecms.candidates import decode, held_ratios, is_held
+from psfhv_opt.strategies.ecms.candidates import decode, held_ratios, is_held, ratio_grid
 from psfhv_opt.strategies.ecms.exact import exact_block, stop_details
 from psfhv_opt.strategies.ecms.linearised import PassCache, fast_block
 from psfhv_opt.strategies.ecms.step_loop import CandidateFilter
@@ -33,6 +33,8 @@ __all__ = [
     "run_pass",
     "pass_replay",
     "pass_result",
+    "law_pass_result",
+    "factor_range",
     "from_batched",
     "METHODS",
     "BLOCK_STEPS",
@@ -301,3 +303,71 @@ def pass_result(
         params, cycle, chosen, soc_initial, regen=regen, soc_trajectory=soc_trajectory
     )
     return run.result(strategy=strategy, diagnostics=diagnostics, soc_final_target=soc_final_target)
+
+
+def factor_range(factors: np.ndarray) -> dict:
+    """The least, largest, mean and median of the finite factors s [-] a pass used (nan
+    where there are none)."""
+    used = np.asarray(factors, dtype=float)
+    used = used[np.isfinite(used)]
+    stats = {"min": np.min, "max": np.max, "mean": np.mean, "median": np.median}
+    return {
+        f"equivalence_factor_{name}": float(f(used)) if used.size else math.nan
+        for name, f in stats.items()
+    }
+
+
+def law_pass_result(
+    params: PSFHV,
+    cycle: DriveCycle,
+    soc_initial: float,
+    factor: Callable,
+    *,
+    strategy: str,
+    desc: str,
+    ratio_points: int,
+    method: str = "fast",
+    demand: pt.StepDemand | None = None,
+    candidate_filter: CandidateFilter | None = None,
+    diagnostics: dict | Callable[[EcmsPass], dict] | None = None,
+    follow_soc: bool = True,
+    soc_final_target: float | None = None,
+    correct_soc: Callable[[float, float], dict] | None = None,
+    started_s: float | None = None,
+    progress: bool = False,
+) -> Result:
+    """A factor law's one pass over ``cycle`` from ``soc_initial`` [-] (:func:`run_pass`
+    on :func:`ratio_grid` of ``ratio_points``), replayed to its Result: the one place
+    where the ECMS laws (adaptive, launch-reserve, the costate oracle) turn a pass into a
+    summary. ``factor(step, soc, speed_mps, accel_mps2)`` is s [-]; ``demand`` reuses the
+    cycle's :func:`powertrain.cycle_demand`. The diagnostics add the factor range
+    (:func:`factor_range`) and, with a filter, ``filter_released_steps`` to
+    ``diagnostics`` (a dict, or a callable of the pass). ``follow_soc`` checks the replay
+    against the pass's SOC (:func:`pass_replay`). ``soc_final_target`` [-] adds the
+    final SOC error, ``correct_soc(fuel_g, soc_final)`` the fuel at equal final SOC
+    (:func:`psfhv_opt.result.summarize`)."""
+    demand = pt.cycle_demand(params, cycle) if demand is None else demand
+    chosen = run_pass(
+        params,
+        demand,
+        soc_initial,
+        factor,
+        ratio_grid(params, ratio_points),
+        method=method,
+        progress=progress,
+        desc=desc,
+        candidate_filter=candidate_filter,
+    )
+    extra = dict(diagnostics(chosen) if callable(diagnostics) else diagnostics or {})
+    extra.update(factor_range(chosen.factor))
+    if candidate_filter is not None:
+        extra["filter_released_steps"] = int(chosen.filter_released)
+    trajectory = chosen.soc if follow_soc and chosen.ok else None
+    run = pass_replay(params, cycle, chosen, soc_initial, soc_trajectory=trajectory)
+    return run.result(
+        strategy=strategy,
+        diagnostics=extra,
+        soc_final_target=soc_final_target,
+        correct_soc=correct_soc,
+        started_s=started_s,
+    )
