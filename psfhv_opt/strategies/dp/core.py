@@ -68,6 +68,7 @@ __all__ = [
     "interpolate",
     "row_min",
     "step_values",
+    "backward_parts",
     "reference_step",
     "make_cost_to_go",
     "check_method",
@@ -144,6 +145,52 @@ def step_values(parts, cost_to_go: CostToGo | None, terminal_cost: Callable, dty
             return cost_to_go.gather(index, weight)
 
     return kernels.step_values(parts, to_go, dtype)
+
+
+def backward_parts(
+    n_steps: int,
+    nodes_at: Callable[[int], np.ndarray],
+    stage_parts: Callable[[int, object], list],
+    terminal_cost: Callable,
+    dense: Callable,
+    *,
+    cost_to_go: str,
+    boundary_points: int,
+    dtype,
+    progress: bool = False,
+    desc: str = "DP backward",
+) -> list:
+    """Fast recursion: the cost-to-go of every step 0 .. n_steps (the last one the exact
+    terminal cost) from the stage parts of each step, ``stage_parts(k, following)``
+    (:func:`step_values`' parts; ``following`` is step k + 1's cost-to-go, for a stage
+    that needs it). ``dense(k, x)`` is the stage the boundary method evaluates inside
+    edge cells (:func:`make_cost_to_go`). Every fast backward pass (the serial one, the
+    two-process pipeline, the compiled stages') is this loop with its own stage source.
+    """
+    from tqdm.auto import tqdm
+
+    values: list = [None] * (n_steps + 1)
+    values[n_steps] = TerminalCostToGo(nodes_at(n_steps), terminal_cost)
+    bar = tqdm(total=n_steps, desc=desc, unit="step", disable=not progress, leave=False)
+    try:
+        for k in range(n_steps - 1, -1, -1):
+            following = None if k == n_steps - 1 else values[k + 1]
+            parts = stage_parts(k, values[k + 1])
+            node_values = step_values(parts, following, terminal_cost, dtype)
+            values[k] = make_cost_to_go(
+                cost_to_go,
+                nodes_at(k),
+                node_values,
+                values[k + 1],
+                dense,
+                k,
+                boundary_points,
+                dtype,
+            )
+            bar.update()
+    finally:
+        bar.close()
+    return values
 
 
 def window_penalty(target: float, tol: float, penalty_per_unit: float) -> Callable:

@@ -127,8 +127,6 @@ def backward_boundary(problem: DPProblem, cycle, design=None, progress: bool = F
     :func:`psfhv_opt.strategies.dp.backward` returns (its values to rounding: the stages
     here are dense, the numpy ones pruned to the feasible candidates, which give the same
     row minima). Steps at rest with equal keys share one stage."""
-    from tqdm.auto import tqdm
-
     if cycle.n_steps != problem.n_steps:
         raise ValueError(
             f"cycle has {cycle.n_steps} steps, the DP problem {problem.n_steps}: "
@@ -141,16 +139,11 @@ def backward_boundary(problem: DPProblem, cycle, design=None, progress: bool = F
             f"backward_boundary needs a grid equally spaced in SOC (soc_spacing='uniform'), "
             f"not {problem.state!r}: use dp.backward or dp.solve(backend='jax')"
         )
-    n, dtype = problem.n_steps, problem.dtype
-    values: list = [None] * (n + 1)
-    values[n] = core.TerminalCostToGo(problem.nodes_at(n), problem.terminal_cost_g)
-    dense = stages.dense_stage_fn(problem)
+    dtype = problem.dtype
     compiled_stage = compiled_dp.stage_function(problem, cycle, design)
     shared: dict = {}
-    bar = tqdm(
-        total=n, desc="DP backward (jax stages)", unit="step", disable=not progress, leave=False
-    )
-    for k in range(n - 1, -1, -1):
+
+    def stage_parts(k: int, _following) -> list:
         key = stages.rest_key(problem, k) if problem.at_rest[k] else None
         parts = shared.get(key) if key is not None else None
         if parts is None:
@@ -162,18 +155,6 @@ def backward_boundary(problem: DPProblem, cycle, design=None, progress: bool = F
                 parts.append((np.where(inside, fuel, dtype(BIG)), index, weight, soc_next, None))
             if key is not None:
                 shared[key] = parts
-        following = None if k == n - 1 else values[k + 1]
-        node_values = core.step_values(parts, following, problem.terminal_cost_g, dtype)
-        values[k] = core.make_cost_to_go(
-            problem.cost_to_go,
-            problem.nodes_at(k),
-            node_values,
-            values[k + 1],
-            dense,
-            k,
-            problem.boundary_points,
-            dtype,
-        )
-        bar.update()
-    bar.close()
-    return values
+        return parts
+
+    return stages.recurse(problem, stage_parts, progress=progress, desc="DP backward (jax stages)")

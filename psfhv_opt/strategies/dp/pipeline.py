@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import sys
 
-import psfhv_opt.strategies.dp.core as core
 import psfhv_opt.strategies.dp.stages as stages
 from psfhv_opt.strategies.dp.problem import DPProblem
 
@@ -56,7 +55,7 @@ def backward_pipelined(problem: DPProblem, progress: bool) -> list:
 
     from tqdm.auto import tqdm
 
-    n, dtype = problem.n_steps, problem.dtype
+    n = problem.n_steps
     ctx = mp.get_context("fork")
     receiver, sender = ctx.Pipe(duplex=False)
     reached = ctx.Value("l", n, lock=False)  # the step this process works on
@@ -101,14 +100,10 @@ def backward_pipelined(problem: DPProblem, progress: bool) -> list:
     finally:
         tqdm.monitor_interval = monitor
     sender.close()
-    values: list = [None] * (n + 1)
-    values[n] = core.TerminalCostToGo(problem.nodes_at(n), problem.terminal_cost_g)
-    dense = stages.dense_stage_fn(problem)
     off = stages.off_blocks(problem)
     shared: dict[tuple, list] = {}
     arrived: dict[int, list] = {}
     open_pipe = True
-    bar = tqdm(total=n, desc="DP backward", unit="step", disable=not progress, leave=False)
 
     def receive(k: int, timeout: float = 0.0) -> bool:
         """Take one message if one comes within ``timeout`` [s]; keep stages of steps <= k.
@@ -127,27 +122,17 @@ def backward_pipelined(problem: DPProblem, progress: bool) -> list:
             arrived[got] = parts
         return True
 
+    def stage_parts(k: int, _following) -> list:
+        """Step k's stage from the pipe where it has arrived, else computed here."""
+        nonlocal open_pipe
+        reached.value = k
+        while open_pipe and receiver.poll():
+            open_pipe = receive(k)
+        parts = arrived.pop(k, None)
+        return parts if parts is not None else stages.stage_shared(problem, k, off, shared)
+
     try:
-        for k in range(n - 1, -1, -1):
-            reached.value = k
-            while open_pipe and receiver.poll():
-                open_pipe = receive(k)
-            parts = arrived.pop(k, None)
-            if parts is None:
-                parts = stages.stage_shared(problem, k, off, shared)
-            following = None if k == n - 1 else values[k + 1]
-            node_values = core.step_values(parts, following, problem.terminal_cost_g, dtype)
-            values[k] = core.make_cost_to_go(
-                problem.cost_to_go,
-                problem.nodes_at(k),
-                node_values,
-                values[k + 1],
-                dense,
-                k,
-                problem.boundary_points,
-                dtype,
-            )
-            bar.update()
+        values = stages.recurse(problem, stage_parts, progress=progress)
         reached.value = -1
         while open_pipe:  # the second process stops after its current stage: let it finish
             if not receiver.poll(10.0):
@@ -155,7 +140,6 @@ def backward_pipelined(problem: DPProblem, progress: bool) -> list:
             open_pipe = receive(-1)
     finally:
         reached.value = -1
-        bar.close()
         receiver.close()
         process.join(timeout=10)
         if process.is_alive():

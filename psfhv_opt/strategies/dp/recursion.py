@@ -110,34 +110,15 @@ def backward_states(
 ) -> list:
     """:func:`backward` in the DP's state (:meth:`DPProblem.to_soc`): the cost-to-go of
     every step on its grid (:meth:`DPProblem.nodes_at`), as the policy reads it."""
-    from tqdm.auto import tqdm
-
-    n, dtype = problem.n_steps, problem.dtype
     if effective_workers(problem, workers) == 2:
         return backward_pipelined(problem, progress)
-    values: list = [None] * (n + 1)
-    values[n] = core.TerminalCostToGo(problem.nodes_at(n), problem.terminal_cost_g)
-    dense = stages.dense_stage_fn(problem)
     off = stages.off_blocks(problem)
     shared: dict[tuple, list] = {}
-    bar = tqdm(total=n, desc="DP backward", unit="step", disable=not progress, leave=False)
-    for k in range(n - 1, -1, -1):
-        parts = stages.stage_shared(problem, k, off, shared)
-        following = None if k == n - 1 else values[k + 1]
-        node_values = core.step_values(parts, following, problem.terminal_cost_g, dtype)
-        values[k] = core.make_cost_to_go(
-            problem.cost_to_go,
-            problem.nodes_at(k),
-            node_values,
-            values[k + 1],
-            dense,
-            k,
-            problem.boundary_points,
-            dtype,
-        )
-        bar.update()
-    bar.close()
-    return values
+    return stages.recurse(
+        problem,
+        lambda k, _following: stages.stage_shared(problem, k, off, shared),
+        progress=progress,
+    )
 
 
 def reference_stage(problem: DPProblem) -> core.StageFn:

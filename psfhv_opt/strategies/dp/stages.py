@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from psfhv_opt import powertrain as pt
-from psfhv_opt.strategies.dp.core import BIG, locate
+from psfhv_opt.strategies.dp.core import BIG, backward_parts, locate
 from psfhv_opt.strategies.dp.problem import DPProblem
 
 __all__ = [
@@ -30,6 +30,7 @@ __all__ = [
     "off_blocks",
     "rest_key",
     "stage_shared",
+    "recurse",
     "OFF_BLOCK_STEPS",
 ]
 
@@ -291,3 +292,21 @@ def stage_shared(problem: DPProblem, k: int, off: list, shared: dict) -> list:
         if key is not None:
             shared[key] = parts
     return parts
+
+
+def recurse(problem: DPProblem, stage_parts, *, progress: bool = False, desc: str = "DP backward"):
+    """The fast backward recursion of ``problem`` (:func:`core.backward_parts`) on the stage
+    parts ``stage_parts(k, following)`` of each step: the cost-to-go of every step on its
+    grid, in the DP's state."""
+    return backward_parts(
+        problem.n_steps,
+        problem.nodes_at,
+        stage_parts,
+        problem.terminal_cost_g,
+        dense_stage_fn(problem),
+        cost_to_go=problem.cost_to_go,
+        boundary_points=problem.boundary_points,
+        dtype=problem.dtype,
+        progress=progress,
+        desc=desc,
+    )
