@@ -13,7 +13,9 @@ causal) beside it.
 
 ``--designs``: ``paper``; ``optimum`` (the co-design optimum, docs/codesign.md); ``subset``
 (every 12th screened design of studies/sweep_paper_neighbourhood.toml, the paper's first,
-and the optimum); ``neighbourhood`` (all of its 199 screened designs and the optimum).
+and the optimum); ``sample`` (``--sample N`` of its screened designs drawn at random with
+``--seed``, the paper's design and the optimum); ``neighbourhood`` (all of its 199 screened
+designs and the optimum).
 ``--law-only`` runs the law alone and DP only where the law stops (the dead-end check, a
 fraction of the cost). DP runs on its default grid unless ``--soc-grid`` says otherwise;
 its runs are cached in ``OUT/cache``. ``rows.csv`` is appended as each (design, cycle)
@@ -55,7 +57,8 @@ def codesign_optimum():
     )
 
 
-def designs(which: str) -> list[tuple[str, object]]:
+def designs(which: str, sample: int = 8, seed: int = 24) -> list[tuple[str, object]]:
+    """The (name, params) of ``which`` (module docstring)."""
     if which == "paper":
         return [("paper", psfhv_opt.default_params())]
     if which == "optimum":
@@ -63,6 +66,11 @@ def designs(which: str) -> list[tuple[str, object]]:
     screened = load_designs(NEIGHBOURHOOD)
     if which == "subset":
         screened = [d for i, d in enumerate(screened) if i % EVERY == 0]
+    if which == "sample":
+        import numpy as np
+
+        drawn = np.random.default_rng(seed).choice(len(screened) - 1, sample, replace=False)
+        screened = [screened[0]] + [screened[1 + int(i)] for i in sorted(drawn)]
     return screened + [("codesign-optimum", codesign_optimum())]
 
 
@@ -154,7 +162,7 @@ def tuned_only(args, out: Path) -> int:
     if path.is_file():
         old = pd.read_csv(path)
         done = set(zip(old["design"].astype(str), old["cycle"].astype(str)))
-    for name, params in designs(args.designs):
+    for name, params in designs(args.designs, args.sample, args.seed):
         for _, cycle in cycle_set(args.cycles):
             if (name, cycle.name) in done:
                 continue
@@ -173,8 +181,12 @@ def tuned_only(args, out: Path) -> int:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--designs", default="subset", choices=("paper", "optimum", "subset", "neighbourhood")
+        "--designs",
+        default="subset",
+        choices=("paper", "optimum", "subset", "sample", "neighbourhood"),
     )
+    parser.add_argument("--sample", type=int, default=8, help="designs drawn by --designs sample")
+    parser.add_argument("--seed", type=int, default=24, help="the draw's seed")
     parser.add_argument("--cycles", nargs="+", default=["UDDS", "HWFET"])
     parser.add_argument("--only", nargs="+", help="only the designs of these names")
     parser.add_argument("--soc-grid", type=int)
@@ -214,7 +226,7 @@ def main(argv=None) -> int:
         flush=True,
     )
     start = time.perf_counter()
-    for name, params in designs(args.designs):
+    for name, params in designs(args.designs, args.sample, args.seed):
         if args.only and name not in args.only:
             continue
         for kind, cycle in cycles:
@@ -238,7 +250,7 @@ def main(argv=None) -> int:
                 {f: getattr(params.design, f) for f in ("k1", "k2", "k3", "k_fd", "k_fw")},
                 inertia_fw_kg_m2=params.flywheel.inertia_kg_m2,
                 dp_soc_grid=args.soc_grid or dp.DEFAULT_SOC_GRID,
-                dp_soc_spacing=dp_options.get("soc_spacing", "uniform"),
+                dp_soc_spacing=dp_options.get("soc_spacing", dp.DEFAULT_SOC_SPACING),
                 load_average_1min=os.getloadavg()[0],
             )
             pd.DataFrame([row]).to_csv(path, mode="a", header=not path.exists(), index=False)

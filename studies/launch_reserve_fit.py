@@ -1,0 +1,199 @@
+"""The design law's s0 and beta fitted at equal final SOC on the fixed training set.
+
+``studies/launch_reserve_training.py`` reads beta and s0 off DP's optimal runs (medians at
+60 km/h and above). This script fits them instead by the cost that the benchmark scores:
+the law's gap to DP at equal final SOC, summed over the same fixed training set of
+synthetic cycles (:func:`launch_reserve_training.training_set`, never a cycle the law is
+evaluated or reported on), at the paper's design:
+
+    cost(s0, beta, K) = sum_c [F_c(s0, beta) - D_c(SOC_end,c)] / D_c(SOC_0)   [-]
+
+F_c the law's fuel [g] on training cycle c from SOC_0 = 0.6, SOC_end,c its final SOC, D_c(x)
+[g] DP's fuel from SOC_0 to x (the ``dp-rerun`` correction of the benchmark), linear
+between DP runs to final SOCs on a 0.02 lattice that brackets every SOC_end,c reached. The
+member of the grid (:data:`MEMBERS`: s0, beta and the gain K) with the least cost is the
+fit.
+
+    python studies/launch_reserve_fit.py [--soc-grid 601] [--out DIR]
+
+Resumable: the law's runs go to ``law_runs.csv`` and DP's to ``dp_runs.csv`` as they
+finish; ``constants.json`` holds the cost of every member and the fit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import psfhv_opt  # noqa: E402
+from launch_reserve_training import SOC_INITIAL, training_set  # noqa: E402
+from psfhv_opt.strategies import dp  # noqa: E402
+from psfhv_opt.strategies import launch_reserve_ecms as lr  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+#: The grid of the fit: s0 [-] (factor at the target) and beta [-] (target / SOC_en(v)) at
+#: the law's gain K = 20 [-/unit SOC], and a lower K at the middle of that grid.
+S0S = (2.6, 2.85, 3.1, 3.35, 3.6)
+BETAS = (0.6, 0.8, 1.02)
+GAINS = (20.0, 10.0, 5.0)
+MEMBERS = [(s0, beta, GAINS[0]) for s0 in S0S for beta in BETAS] + [
+    (s0, beta, gain) for gain in GAINS[1:] for s0 in (2.85, 3.1, 3.35) for beta in (0.8, 1.02)
+]
+#: [-] the lattice of final SOCs DP is run to
+LATTICE = 0.02
+
+
+def _append(path: Path, row: dict) -> None:
+    pd.DataFrame([row]).to_csv(path, mode="a", header=not path.exists(), index=False)
+
+
+def _done(path: Path, keys: list[str]) -> set:
+    if not path.is_file():
+        return set()
+    old = pd.read_csv(path)
+    return set(zip(*(old[k].astype(str) for k in keys)))
+
+
+def law_runs(params, cycles, path: Path) -> pd.DataFrame:
+    """The law's fuel [g] and final SOC [-] of every member on every training cycle."""
+    done = _done(path, ["cycle", "s0", "beta", "gain_per_soc"])
+    for s0, beta, gain in MEMBERS:
+        law = dataclasses.replace(lr.law_for(params), s0=s0, neutral_factor=beta, gain_per_soc=gain)
+        for cycle in cycles:
+            if (cycle.name, str(s0), str(beta), str(gain)) in done:
+                continue
+            s = lr.solve(params, cycle, SOC_INITIAL, law=law).summary
+            row = {
+                "cycle": cycle.name,
+                "s0": s0,
+                "beta": beta,
+                "gain_per_soc": gain,
+                "status": str(s["status"]),
+                "fuel_g": s["fuel_g"],
+                "soc_final": s["soc_final"],
+                "wall_s": s["wall_s"],
+                "load_average_1min": os.getloadavg()[0],
+            }
+            _append(path, row)
+            print(row, flush=True)
+    return pd.read_csv(path)
+
+
+def lattice_nodes(soc_finals: np.ndarray) -> list[float]:
+    """The final SOCs [-] DP is run to: the lattice points around each SOC reached, and
+    SOC_0."""
+    nodes = {SOC_INITIAL}
+    for x in soc_finals:
+        lo = math.floor(max(float(x), 0.0) / LATTICE) * LATTICE
+        nodes |= {round(lo, 4), round(min(lo + LATTICE, 1.0), 4)}
+    return sorted(nodes)
+
+
+def dp_runs(params, cycles, laws: pd.DataFrame, soc_grid: int, path: Path) -> pd.DataFrame:
+    """DP's fuel [g] from SOC_0 to each lattice node of each cycle (:func:`lattice_nodes`)."""
+    done = _done(path, ["cycle", "soc_final_target"])
+    for cycle in cycles:
+        reached = laws.loc[laws.cycle == cycle.name, "soc_final"].to_numpy(float)
+        for x in lattice_nodes(reached):
+            if (cycle.name, str(x)) in done:
+                continue
+            s = dp.solve(
+                params, cycle, SOC_INITIAL, soc_final=x, soc_grid=soc_grid, workers=1
+            ).summary
+            row = {
+                "cycle": cycle.name,
+                "soc_final_target": x,
+                "status": str(s["status"]),
+                "fuel_g": s["fuel_g"],
+                "soc_final": s["soc_final"],
+                "soc_grid": soc_grid,
+                "wall_s": s["wall_s"],
+                "load_average_1min": os.getloadavg()[0],
+            }
+            _append(path, row)
+            print(row, flush=True)
+    return pd.read_csv(path)
+
+
+def costs(laws: pd.DataFrame, dps: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
+    """Each member's gap [%] at equal final SOC per training cycle and their sum, and the
+    cycles left out: those DP cannot bring back to SOC_0 on its grid (no denominator, for
+    every member alike). A member the law cannot drive through a cycle costs inf."""
+    ok = dps[(dps.status.isin(["ok", "soc_window_missed"]))]
+    ok = ok[(ok.soc_final - ok.soc_final_target).abs() <= 0.005]
+    refs = ok[np.isclose(ok.soc_final_target, SOC_INITIAL)].set_index("cycle").fuel_g
+    left_out = sorted(set(laws.cycle) - set(refs.index))
+    rows = []
+    for (s0, beta, gain), part in laws.groupby(["s0", "beta", "gain_per_soc"]):
+        gaps = {}
+        for _, r in part[~part.cycle.isin(left_out)].iterrows():
+            d = ok[ok.cycle == r.cycle].sort_values("soc_final_target")
+            if r.status != "ok":
+                gaps[r.cycle] = math.inf
+                continue
+            x = min(max(float(r.soc_final), 0.0), 1.0)
+            d_end = np.interp(x, d.soc_final_target, d.fuel_g)
+            gaps[r.cycle] = 100.0 * (r.fuel_g - d_end) / float(refs[r.cycle])
+        rows.append(
+            {
+                "s0": s0,
+                "beta": beta,
+                "gain_per_soc": gain,
+                "cost_pct": float(sum(gaps.values())),
+                **gaps,
+            }
+        )
+    return pd.DataFrame(rows).sort_values("cost_pct"), left_out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--soc-grid", type=int, default=601)
+    parser.add_argument("--out", default=str(ROOT / "results" / "launch_reserve_fit"))
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    params = psfhv_opt.default_params()
+    cycles = training_set()
+    laws = law_runs(params, cycles, out / "law_runs.csv")
+    dps = dp_runs(params, cycles, laws, args.soc_grid, out / "dp_runs.csv")
+    table, left_out = costs(laws, dps)
+    best = table.iloc[0]
+    payload = {
+        "design": "paper",
+        "soc_initial": SOC_INITIAL,
+        "dp_soc_grid": args.soc_grid,
+        "dp_soc_spacing": dp.DEFAULT_SOC_SPACING,
+        "training_cycles": [c.name for c in cycles],
+        "left_out_cycles": left_out,
+        "fit": {
+            "s0": float(best.s0),
+            "beta": float(best.beta),
+            "gain_per_soc": float(best.gain_per_soc),
+            "cost_pct": best.cost_pct,
+        },
+        "members": table.to_dict(orient="records"),
+        "load_average_1min": os.getloadavg()[0],
+    }
+    (out / "constants.json").write_text(json.dumps(payload, indent=1))
+    print(table.to_string(index=False))
+    print(f"left out (DP cannot return to SOC {SOC_INITIAL}): {left_out}")
+    print(
+        f"fit: s0 = {best.s0}, beta = {best.beta}, K = {best.gain_per_soc} "
+        f"(training cost {best.cost_pct:+.2f} %)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

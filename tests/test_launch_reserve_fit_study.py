@@ -1,0 +1,44 @@
+"""studies/launch_reserve_fit.py: the training cost at equal final SOC (no DP: given rows)."""
+
+import importlib.util
+import math
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+
+def _study():
+    path = Path(__file__).resolve().parents[1] / "studies" / "launch_reserve_fit.py"
+    spec = importlib.util.spec_from_file_location("launch_reserve_fit", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_cost_is_the_gap_at_equal_final_soc_between_dp_runs():
+    fit = _study()
+    assert fit.lattice_nodes([0.013, 0.27]) == [0.0, 0.02, 0.26, 0.28, 0.6]
+    dp_rows = [
+        ("a", 0.0, "ok", 90.0, 0.0),
+        ("a", 0.02, "ok", 100.0, 0.02),
+        ("a", 0.6, "ok", 200.0, 0.6),
+        ("b", 0.6, "soc_window_missed", 50.0, 0.03),  # DP cannot return: b is left out
+    ]
+    dps = pd.DataFrame(
+        dp_rows, columns=["cycle", "soc_final_target", "status", "fuel_g", "soc_final"]
+    )
+    law_rows = [
+        (2.85, 1.02, 20.0, "a", "ok", 97.0, 0.01),  # D(0.01) = 95 g (linear), over 200 g: +1 %
+        (3.1, 1.02, 20.0, "a", "ok", 102.0, 0.02),  # D(0.02) = 100 g: +1 %
+        (3.1, 1.02, 20.0, "b", "ok", 10.0, 0.02),  # b has no reference: not counted
+        (2.6, 1.02, 20.0, "a", "infeasible", 50.0, 0.3),
+    ]
+    laws = pd.DataFrame(
+        law_rows, columns=["s0", "beta", "gain_per_soc", "cycle", "status", "fuel_g", "soc_final"]
+    )
+    table, left_out = fit.costs(laws, dps)
+    assert left_out == ["b"]
+    cost = table.set_index("s0").cost_pct
+    assert cost[2.85] == pytest.approx(1.0) and cost[3.1] == pytest.approx(1.0)
+    assert math.isinf(cost[2.6]) and table.iloc[-1].s0 == 2.6
