@@ -17,7 +17,9 @@ For every (cycle, grid, backend) it prints, in its own process:
 
 With ``--fresh``, a fresh process ``dp.solve`` on UDDS at the default grid and backend
 (import, program from disk where the backend is compiled, solve), timed from outside.
-``--device gpu`` runs the compiled path on a GPU build of JAX
+``--backends numpy,numpy-pruned`` also prints how many engine-on candidates the pruned
+recursion evaluated and its fuel against the full set's. ``--device gpu`` runs the
+compiled path on a GPU build of JAX
 (``JAX_PLATFORMS=cuda``) and prints the device it used.
 
     python benchmarks/bench_dp.py [--cycles UDDS,HWFET,WLTC] [--grids default,sweep]
@@ -127,7 +129,14 @@ def _child(config: dict) -> dict:
     if config.get("head_s"):
         cycle = cycle.head(config["head_s"])
     soc_grid, spacing = _grid(config["grid"])
-    options = dict(soc_grid=soc_grid, soc_spacing=spacing, backend=config["backend"])
+    # "numpy-pruned": the numpy recursion with prune_candidates (one worker)
+    pruned = config["backend"] == "numpy-pruned"
+    options = dict(
+        soc_grid=soc_grid,
+        soc_spacing=spacing,
+        backend="numpy" if pruned else config["backend"],
+        prune_candidates=pruned,
+    )
     out = {"load_start": os.getloadavg()[0], "soc_grid": soc_grid, "spacing": spacing}
     start = time.perf_counter()
     first = dp.solve(params, cycle, 0.6, **options).summary
@@ -152,9 +161,11 @@ def _child(config: dict) -> dict:
         note=s["diagnostics"]["dp_backend_note"],
         first_backend=first["diagnostics"]["dp_backend"],
         evaluations=evaluations(problem),
+        engine_on_grid=s["diagnostics"]["dp_engine_on_grid"],
+        engine_on_evaluated=s["diagnostics"]["dp_engine_on_evaluated"],
         load_end=os.getloadavg()[0],
     )
-    if config["backend"] != "numpy":
+    if not config["backend"].startswith("numpy"):
         import jax
 
         out["device"] = str(jax.devices()[0])
@@ -193,7 +204,11 @@ def main(argv=None) -> int:
         default="default,sweep",
         help="default, sweep or spacing:nodes (e.g. speed:1201), comma-separated",
     )
-    parser.add_argument("--backends", default="jax,numpy")
+    parser.add_argument(
+        "--backends",
+        default="jax,numpy",
+        help="jax, numpy, numpy-pruned (prune_candidates, one worker), comma-separated",
+    )
     parser.add_argument("--runs", type=int, default=5, help="timed solves after the first")
     parser.add_argument("--device", choices=("cpu", "gpu"), default="cpu")
     parser.add_argument("--quick", action="store_true", help="UDDS's first 300 s, 1 run")
@@ -215,6 +230,7 @@ def main(argv=None) -> int:
         f"{os.getloadavg()[0]:.2f} at start; medians of {runs} solves after the first"
     )
     cycles = ["UDDS"] if args.quick else args.cycles.split(",")
+    fuel: dict = {}
     for cycle in cycles:
         reference = _reference_fuel(cycle)
         for grid in args.grids.split(","):
@@ -258,6 +274,19 @@ def main(argv=None) -> int:
                         f"{r['wall_s'] / (floor / cpus):.1f}x the floor"
                     )
                 print(line)
+                if r["engine_on_evaluated"] < r["engine_on_grid"]:
+                    share = r["engine_on_evaluated"] / r["engine_on_grid"]
+                    print(
+                        f"  pruned: {r['engine_on_evaluated']:.3g} of {r['engine_on_grid']:.3g} "
+                        f"engine-on candidates evaluated ({share:.1%})"
+                    )
+                full = fuel.get((cycle, grid, "numpy"))
+                if backend == "numpy-pruned" and full is not None:
+                    print(
+                        f"  fuel against the full set (numpy): "
+                        f"{r['fuel_g'] / full - 1:+.1e} relative"
+                    )
+                fuel[(cycle, grid, backend)] = r["fuel_g"]
                 target = TARGETS_S.get(grid)
                 verdict = (
                     ""

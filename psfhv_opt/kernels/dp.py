@@ -25,9 +25,12 @@ __all__ = [
     "interpolate",
     "row_min",
     "step_values",
+    "BOUND_SLACK",
+    "may_reach",
     "pchip_slopes",
     "cubic_cells",
     "cubic_at",
+    "cell_minima",
 ]
 
 #: Cost that stands for +inf (infeasible), as DPM's MyInf.
@@ -127,6 +130,19 @@ def step_values(parts, to_go, dtype, *, xp=NUMPY):
     return xp.minimum(best, big)
 
 
+#: Relative slack [-] of :func:`may_reach`: a float32 total rounds by < 1e-7 relative.
+BOUND_SLACK = 1e-6
+
+
+def may_reach(lower, reached, *, xp=NUMPY):
+    """Whether each candidate, whose stage cost + cost-to-go is at least ``lower`` [g]
+    (..., U; inf: infeasible), may still tie or beat ``reached`` [g] (...), a total some
+    candidate of its node reaches already (with :data:`BOUND_SLACK` for rounding). The
+    others cannot be the node's best, so the Bellman minimum is the same without them."""
+    with np.errstate(invalid="ignore"):
+        return lower - BOUND_SLACK * (1.0 + xp.abs(lower)) <= reached[..., None]
+
+
 def _end_slope(near, far, *, xp=NUMPY):
     """PCHIP's shape-preserving three-point end slope on equal cells (secants ``near`` of
     the end cell and ``far`` of the one beyond)."""
@@ -199,3 +215,14 @@ def cubic_at(coef, wlo, whi, index, weight, dtype=None, *, xp=NUMPY):
     value = a + weight * (b + weight * (c + weight * d))
     ok = (weight >= xp.take(wlo, index)) & (weight <= xp.take(whi, index))
     return xp.where(ok, value, value.dtype.type(BIG))
+
+
+def cell_minima(coef, wlo, whi, *, xp=NUMPY):
+    """The least cost-to-go of each cell of :func:`cubic_cells` (or of the boundary
+    method's linear edge cells) on its feasible weights [wlo, whi]: the smaller of its two
+    ends, since the cubic is monotone on every cell (PCHIP's slopes) and an edge cell
+    linear; BIG for an empty cell. In the coefficients' dtype."""
+    a, b, c, d = coef
+    ends = [xp.clip(w, 0.0, 1.0).astype(a.dtype) for w in (wlo, whi)]
+    lo, hi = (a + w * (b + w * (c + w * d)) for w in ends)
+    return xp.where(wlo <= whi, xp.minimum(lo, hi), a.dtype.type(BIG))

@@ -34,6 +34,7 @@ from psfhv_opt.params import PSFHV
 from psfhv_opt.powertrain.demand import omega_c2_rad_s_from_soc
 from psfhv_opt.powertrain.engine_off import engine_off_rates
 from psfhv_opt.powertrain.engine_on import (
+    engine_on_fuel_bound,
     engine_on_rates,
     engine_on_rates_feasible,
     omega_c2_from_rest_rad_s,
@@ -264,7 +265,14 @@ class CandidateSet:
     # -- lean numpy forms -----------------------------------------------------------------
 
     def engine_on_feasible(
-        self, params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, omega_start=None, dtype=None
+        self,
+        params: PSFHV,
+        omega_c3_rad_s,
+        torque_c3_nm,
+        soc,
+        omega_start=None,
+        dtype=None,
+        candidates=None,
     ):
         """The feasible engine-on candidates on the (S, R) grid of SOC rows ``soc`` (S, 1)
         [-] (numpy): ``(index, fuel_rate_g_s, soc_rate_per_s)``, the ascending flat
@@ -273,13 +281,15 @@ class CandidateSet:
         their SOC's speed, and again on the rows at rest at their starts from rest
         ``omega_start`` (rows at rest, R), computed where not given). The demand is the
         step's scalars or (S, 1) columns; ``dtype`` the working precision (default that
-        of ``soc``)."""
+        of ``soc``). ``candidates``: ascending flat indices into the (S, R) grid, the
+        only candidates of the rows not at rest to evaluate (:meth:`engine_on_bound`
+        rules the others out); the rows at rest are evaluated whole."""
         soc = np.asarray(soc)
         dtype = soc.dtype if dtype is None else dtype
         ratio = np.asarray(self.ratio_nodes).astype(dtype, copy=False)
         omega_c2 = omega_c2_rad_s_from_soc(params, soc.astype(dtype, copy=False))
         index, fuel_rate, soc_rate = engine_on_rates_feasible(
-            params, omega_c3_rad_s, torque_c3_nm, omega_c2, ratio
+            params, omega_c3_rad_s, torque_c3_nm, omega_c2, ratio, candidates
         )
         rest = np.flatnonzero(soc[:, 0] <= SOC_REST)
         if not rest.size:
@@ -304,6 +314,20 @@ class CandidateSet:
             order = np.argsort(index, kind="stable")
             index, fuel_rate, soc_rate = index[order], fuel_rate[order], soc_rate[order]
         return index, fuel_rate, soc_rate
+
+    def engine_on_bound(self, params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, dtype=None):
+        """For a step that does not brake: the engine-on candidates' SOC rate [1/s] (the
+        values of :meth:`engine_on_feasible`) and a lower bound of their fuel rate [g/s]
+        (+inf where infeasible by the engine speed) on the (S, R) grid of SOC rows ``soc``
+        (S, 1) [-] with the flywheel free at the SOC's speed, from the lever alone
+        (:func:`~psfhv_opt.powertrain.engine_on.engine_on_fuel_bound`; numpy); None
+        where no bound holds. A candidate whose bound plus cost-to-go exceeds a total
+        reached already cannot be a node's best: the DP evaluates only the others."""
+        soc = np.asarray(soc)
+        dtype = soc.dtype if dtype is None else dtype
+        ratio = np.asarray(self.ratio_nodes).astype(dtype, copy=False)
+        omega_c2 = omega_c2_rad_s_from_soc(params, soc.astype(dtype, copy=False))
+        return engine_on_fuel_bound(params, omega_c3_rad_s, torque_c3_nm, omega_c2, ratio)
 
     def held_feasible(self, params: PSFHV, omega_c3_rad_s, torque_c3_nm, held_n, soc, dt_s):
         """The feasible held candidates on the (S, H) grid of SOC rows ``soc`` (S, 1) [-] at

@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from psfhv_opt import kinematics
 from psfhv_opt.backend import NUMPY
 from psfhv_opt.components import engine as engine_model
-from psfhv_opt.params import PSFHV
+from psfhv_opt.params import PSFHV, RPM_TO_RAD_S
 from psfhv_opt.powertrain.demand import ring_torque_demand_nm
 from psfhv_opt.powertrain.lever import (
+    F2_EPS,
     all_of,
     engine_power_w,
     lever_powers,
@@ -32,6 +34,7 @@ __all__ = [
     "evaluate_engine_on",
     "engine_on_rates",
     "engine_on_rates_feasible",
+    "engine_on_fuel_bound",
     "omega_c2_from_rest_rad_s",
 ]
 
@@ -273,7 +276,9 @@ def engine_on_rates(
     }
 
 
-def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio):
+def engine_on_rates_feasible(
+    params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio, candidates=None
+):
     """The feasible engine-on candidates on a flywheel-speed x ratio grid (numpy).
 
     For one step (the DP): ``omega_c3_rad_s`` [rad/s] and ``torque_c3_nm`` [N m] are the
@@ -289,16 +294,26 @@ def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_
     evaluated only where the lever part leaves the candidate feasible and the torque lies
     below torque_max_nm (the peak of the WOT curve), about half the grid on UDDS; when
     the step does not brake, the ring torque is one scalar.
+
+    ``candidates``: ascending flat indices into the (S, R) grid; only those are evaluated
+    (the rest count as infeasible), with the values they have on the whole grid.
     """
-    omega_c2_rad_s = np.asarray(omega_c2_rad_s)
-    lever = _engine_on_lever(
-        params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, np.asarray(n_ratio)
-    )
+    omega_c2_rad_s, n_ratio = np.asarray(omega_c2_rad_s), np.asarray(n_ratio)
+    if candidates is not None:
+        # only these (node, ratio) pairs, as flat 1-D arrays: every operation is
+        # elementwise, so each keeps the value it has on the whole grid
+        candidates = np.asarray(candidates, dtype=np.int64)
+        n_on = n_ratio.shape[-1]
+        row, column = candidates // n_on, candidates % n_on
+        pick = lambda a: a if np.ndim(a) == 0 else np.asarray(a).reshape(-1)[row]  # noqa: E731
+        omega_c3_rad_s, torque_c3_nm = pick(omega_c3_rad_s), pick(torque_c3_nm)
+        omega_c2_rad_s, n_ratio = pick(omega_c2_rad_s), n_ratio[column]
+    lever = _engine_on_lever(params, NUMPY, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio)
     # The WOT curve peaks at torque_max_nm: above it (+ tolerance) nothing is feasible.
     maybe = np.logical_and(
         lever["ok"], lever["torque_e"] <= params.engine.torque_max_nm + TORQUE_TOL_NM
     )
-    index = np.flatnonzero(maybe)
+    index, grid_shape = np.flatnonzero(maybe), maybe.shape
     tau, f1 = lever["tau"], lever["f1"]
     omega_e_map, torque_e, torque_motoring = (
         np.take(lever[key], index) for key in ("omega_e_map", "torque_e", "torque_motoring")
@@ -307,10 +322,83 @@ def engine_on_rates_feasible(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_
     torque_wot, pwr_fuel = _engine_on_maps(params, NUMPY, omega_e_map, torque_e, torque_motoring)
     feasible = np.flatnonzero(torque_e <= torque_wot + TORQUE_TOL_NM)
     index = np.take(index, feasible)
-    pwr_spin = spin_loss_w(params, omega_c2_rad_s)
-    soc_rate = -(tau * f1 * omega_c2_rad_s + pwr_spin) / params.flywheel.energy_max_j
+    soc_rate = _free_soc_rate(params, tau, f1, omega_c2_rad_s)
     fuel_rate = np.take(pwr_fuel, feasible) / params.fuel.lower_heating_value_j_per_kg * 1e3
-    return index, fuel_rate, np.take(soc_rate, index)
+    soc_rate = np.take(np.broadcast_to(soc_rate, grid_shape), index)
+    return (index if candidates is None else candidates[index]), fuel_rate, soc_rate
+
+
+def _free_soc_rate(params: PSFHV, tau, f1, omega_c2_rad_s):
+    """SOC rate [1/s] of a free flywheel at carrier-2 speed [rad/s] under the ring torque
+    tau [N m] at lever coefficient f1 [-] (the lever power and the spin loss)."""
+    pwr_spin = spin_loss_w(params, omega_c2_rad_s)
+    return -(tau * f1 * omega_c2_rad_s + pwr_spin) / params.flywheel.energy_max_j
+
+
+#: Relative margin [-] of :func:`engine_on_fuel_bound` below the lower bound itself (of
+#: the fuel, and of the sum of the power's terms): it covers the rounding of the bound
+#: and of the float32 evaluation it bounds (about 1e-6 relative each).
+FUEL_BOUND_MARGIN = 1e-4
+#: Relative widening [-] of the engine-speed limits in :func:`engine_on_fuel_bound`.
+SPEED_MARGIN = 1e-5
+
+
+def engine_on_fuel_bound(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio):
+    """What the lever alone says of the engine-on candidates of a step that does not brake
+    (numpy; ``torque_c3_nm`` >= 0 [N m] and ``omega_c3_rad_s`` > 0 [rad/s] scalars,
+    ``omega_c2_rad_s`` (S, 1) [rad/s] a free flywheel, ``n_ratio`` (R,) [-], in the working
+    precision), at a few operations per candidate: ``(soc_rate_per_s, fuel_lower_g_s)``,
+    (S, R) each.
+
+    * ``soc_rate_per_s`` [1/s]: the values :func:`engine_on_rates_feasible` gives (the same
+      expression on the same operands: without braking the ring torque is the demand);
+    * ``fuel_lower_g_s`` [g/s] (in the working precision): at most the fuel rate that
+      :func:`engine_on_rates_feasible` gives where the candidate is feasible, +inf where
+      the engine speed lies outside [idle, max] or the engine is decoupled (infeasible).
+      It drops what only adds fuel: the transmission loss (>= 0), the efficiency's fall
+      away from its best speed below the bound ln(r)^2 >= ((r - 1) / max(r, 1))^2, the
+      enrichment (>= 1) and the WOT clamp (to within its torque tolerance), and keeps
+      :data:`FUEL_BOUND_MARGIN` below that.
+
+    None where no such bound holds (a tabulated fuel map, a negative efficiency curvature
+    or enrichment gain) or the step brakes: then every candidate must be evaluated.
+    """
+    eng, design = params.engine, params.design
+    if (
+        eng.fuel_map_csv
+        or eng.indicated_efficiency_log_curvature < 0
+        or eng.enrichment_gain < 0
+        or not torque_c3_nm >= 0
+        or not omega_c3_rad_s > 0
+    ):
+        return None
+    omega_c2_rad_s, n_ratio = np.asarray(omega_c2_rad_s), np.asarray(n_ratio)
+    # the lever's own expressions on the same operands (lever_state): the same values
+    f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, n_ratio)
+    tau = ring_torque_demand_nm(params, torque_c3_nm, f3=_first_column(NUMPY, f3))
+    soc_rate = _free_soc_rate(params, tau, f1, omega_c2_rad_s)
+    f2_omega_e = f3 * omega_c3_rad_s - f1 * omega_c2_rad_s
+    coupled = np.abs(f2) > F2_EPS
+    omega_e = f2_omega_e / np.where(coupled, f2, F2_EPS)
+    speed_ok = (
+        coupled
+        & (omega_e >= eng.omega_idle_rad_s * (1.0 - SPEED_MARGIN))
+        & (omega_e <= eng.omega_max_rad_s * (1.0 + SPEED_MARGIN))
+    )
+    omega_e = np.clip(omega_e, eng.omega_idle_rad_s, eng.omega_max_rad_s)
+    pwr_lever = (tau * f2_omega_e).reshape(np.shape(f2_omega_e))
+    pwr_friction = (engine_model.friction_torque_nm(eng, omega_e) - TORQUE_TOL_NM) * omega_e
+    aux_w = params.vehicle.aux_power_w
+    # the indicated power less the transmission loss, with room for the rounding of a sum
+    # whose terms may cancel
+    pwr_indicated = pwr_lever + (aux_w + pwr_friction)
+    room = FUEL_BOUND_MARGIN * (np.abs(pwr_lever) + (abs(aux_w) + np.abs(pwr_friction)))
+    r = omega_e * (1.0 / (eng.speed_best_efficiency_rpm * RPM_TO_RAD_S))
+    q = (r - 1.0) / np.maximum(r, 1.0)
+    efficiency = eng.indicated_efficiency_max - eng.indicated_efficiency_log_curvature * (q * q)
+    per_w = (1.0 - FUEL_BOUND_MARGIN) * 1e3 / params.fuel.lower_heating_value_j_per_kg
+    fuel = np.maximum(pwr_indicated - room, 0.0) / efficiency * per_w
+    return soc_rate, np.where(speed_ok, fuel, np.inf)
 
 
 def omega_c2_from_rest_rad_s(

@@ -34,6 +34,7 @@ from psfhv_opt.kernels.dp import (
     BIG,
     EMPTY_CELL,
     FEASIBLE_BELOW,
+    cell_minima,
     cubic_at,
     cubic_cells,
     interpolate,
@@ -94,6 +95,13 @@ class LinearCostToGo:
         """Interpolated cost-to-go at located states (:func:`locate`), in the values' dtype
         (the fast path; callers mask the off-grid states)."""
         return interpolate(self.values, index, weight)
+
+    def gather_lower(self, index: np.ndarray) -> np.ndarray:
+        """A lower bound of :meth:`gather` in each cell ``index``: its smaller node value."""
+        values = self.values
+        return np.minimum(
+            np.take(values, index, mode="clip"), np.take(values, index + 1, mode="clip")
+        )
 
     def at(self, x) -> np.ndarray:
         """Cost-to-go at states ``x`` (float64), BIG off the grid."""
@@ -203,6 +211,7 @@ class BoundaryCostToGo:
         object.__setattr__(self, "_last", last)
         object.__setattr__(self, "_last_before", np.concatenate([[-np.inf], last[:-1]]))
         object.__setattr__(self, "_inv_h", 1.0 / h)
+        object.__setattr__(self, "_cell_min", cell_minima(self.coef, self.wlo, self.whi))
         # a part ends where the next cell's feasible interval does not touch this one's
         has = lo <= hi
         if has.any():
@@ -225,6 +234,12 @@ class BoundaryCostToGo:
         """Cost-to-go at located states (:func:`locate`) in the recursion's dtype, BIG where
         the state lies outside its cell's feasible part (callers mask off-grid states)."""
         return cubic_at(self.coef, self.wlo, self.whi, index, weight)
+
+    def gather_lower(self, index: np.ndarray) -> np.ndarray:
+        """A lower bound of :meth:`gather` in each cell ``index`` (clipped into range): the
+        cell's least value (:func:`~psfhv_opt.kernels.dp.cell_minima`), in the values'
+        dtype."""
+        return np.take(self._cell_min, index, mode="clip")
 
     def at(self, x) -> np.ndarray:
         """Cost-to-go at states ``x`` (float64), BIG where infeasible or off the grid."""

@@ -82,6 +82,13 @@ class DPProblem:
     state: str = "uniform"
     #: the held candidates' engine side of every step, per dtype (stages.held_tables)
     held_cache: dict = field(default_factory=dict, compare=False, repr=False)
+    #: whether the numpy recursion evaluates only the engine-on candidates that may be a
+    #: node's best (a fuel lower bound from the lever: the same values; stages.stage).
+    #: Off by default: on this machine it evaluates a third of the candidates but takes
+    #: as long (docs/dp.md, "Fewer candidates")
+    prune_candidates: bool = False
+    #: engine-on candidates on the grids and those evaluated (stages._sparse_on_part)
+    evaluations: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def n_steps(self) -> int:
@@ -162,6 +169,7 @@ def build_problem(
     cost_to_go: str = "boundary",
     boundary_points: int = DEFAULT_BOUNDARY_POINTS,
     soc_spacing: str = DEFAULT_SOC_SPACING,
+    prune_candidates: bool = False,
 ) -> DPProblem:
     """Validate the options and set up the grids (see :func:`psfhv_opt.strategies.dp.solve`
     for their meaning)."""
@@ -244,4 +252,5 @@ def build_problem(
         boundary_points=int(boundary_points),
         start_speeds=start_speeds,
         state=state,
+        prune_candidates=bool(prune_candidates),
     )

@@ -85,10 +85,14 @@ def default_workers(problem: DPProblem | None = None) -> int:
 
 
 def effective_workers(problem: DPProblem, workers: int | None) -> int:
-    """Processes :func:`backward` runs with for ``workers`` (1 or 2)."""
+    """Processes :func:`backward` runs with for ``workers`` (1 or 2; 1 with
+    ``problem.prune_candidates``: its stages need the cost-to-go of the step after, so
+    no second process can compute them ahead)."""
     workers = default_workers(problem) if workers is None else int(workers)
     if workers < 1:
         raise ValueError(f"workers = {workers!r}: must be >= 1")
+    if problem.prune_candidates:
+        return 1
     return 2 if second_process_available(workers) else 1
 
 
@@ -116,7 +120,7 @@ def backward_states(
     shared: dict[tuple, list] = {}
     return stages.recurse(
         problem,
-        lambda k, _following: stages.stage_shared(problem, k, off, shared),
+        lambda k, following: stages.stage_shared(problem, k, off, shared, following),
         progress=progress,
     )
 

@@ -101,6 +101,7 @@ def solve(
     progress: bool = False,
     backend: str = "numpy",
     soc_spacing: str = DEFAULT_SOC_SPACING,
+    prune_candidates: bool = False,
 ) -> Result:
     """Globally optimal engine on/off and CVT ratio by DP; the Result of the forward replay.
 
@@ -122,6 +123,10 @@ def solve(
     the compiled scan where jax is installed and the problem is large enough).
     ``soc_spacing``: "uniform" (nodes equally spaced in SOC) or "speed" (equally spaced in
     flywheel speed, sqrt(SOC): dense near SOC 0, where the cost-to-go bends; docs/dp.md).
+    ``prune_candidates``: the numpy recursion evaluates only the engine-on candidates
+    whose fuel lower bound (from the lever) plus cost-to-go may beat a total the node
+    reaches already; the values are those of the whole set (the default False: evaluate
+    all; one worker when True: the bound needs the cost-to-go of the step after).
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend = {backend!r}: allowed values are {', '.join(BACKENDS)}")
@@ -144,6 +149,7 @@ def solve(
         cost_to_go=cost_to_go,
         boundary_points=boundary_points,
         soc_spacing=soc_spacing,
+        prune_candidates=prune_candidates,
     )
     ran, note = "numpy", ""
     backend = resolve_backend(backend, problem)
@@ -213,6 +219,8 @@ def solve(
         "dp_endgame_steps": problem.endgame_steps,
         "dp_endgame_soc_grid": int(problem.endgame_nodes.size),
         "dp_model_evaluations": backward_evaluations(problem),
+        "dp_engine_on_evaluated": int(problem.evaluations.get("engine_on_evaluated", 0)),
+        "dp_engine_on_grid": int(problem.evaluations.get("engine_on_grid", 0)),
         "soc_initial_feasible_range": [[lo, hi] for lo, hi in followable],
     }
     run = replay(

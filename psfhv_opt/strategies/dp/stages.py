@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 from psfhv_opt import powertrain as pt
+from psfhv_opt.backend import NUMPY
+from psfhv_opt.kernels import dp as kernels
 from psfhv_opt.strategies.dp.core import BIG, backward_parts, locate
 from psfhv_opt.strategies.dp.problem import DPProblem
 
@@ -204,10 +206,12 @@ def dense_stage_fn(problem: DPProblem):
     return lambda k, soc: candidates_at(problem, k, soc)
 
 
-def _sparse_on_part(problem: DPProblem, k: int, soc, dtype):
+def _sparse_on_part(problem: DPProblem, k: int, soc, dtype, bound=None):
     """Feasible engine-on candidates of step k at the SOC values ``soc`` (S,): fuel [g],
     next SOC [-], flat index into the (S, R) grid and the row boundaries (S + 1,) of each
-    SOC's candidates in the flat arrays."""
+    SOC's candidates in the flat arrays. ``bound``: (the next step's cost-to-go, the least
+    total [g] per node the other parts reach): then only the candidates that may beat it
+    are evaluated (:func:`_bounded_candidates`), with the same row minima."""
     w3, t3, _, dt = _demand_at(problem, k)
     soc = np.asarray(soc, dtype=dtype)
     cset = problem.candidate_set(dtype)
@@ -215,15 +219,65 @@ def _sparse_on_part(problem: DPProblem, k: int, soc, dtype):
     rest = int(np.count_nonzero(soc <= pt.SOC_REST))
     if start is not None:
         start = np.broadcast_to(start, (rest, cset.n_on))
+    candidates = None if bound is None else _bounded_candidates(problem, k, soc, start, *bound)
     index, fuel_rate, soc_rate = cset.engine_on_feasible(
-        problem.params, w3, t3, soc[:, None], start
+        problem.params, w3, t3, soc[:, None], start, candidates=candidates
     )
+    count = problem.evaluations
+    count["engine_on_grid"] = count.get("engine_on_grid", 0) + soc.size * cset.n_on
+    evaluated = soc.size * cset.n_on if candidates is None else candidates.size + rest * cset.n_on
+    count["engine_on_evaluated"] = count.get("engine_on_evaluated", 0) + evaluated
     bounds = np.searchsorted(index, np.arange(soc.size + 1) * cset.n_on)
     soc_start = np.repeat(soc, np.diff(bounds))
     return fuel_rate * dtype(dt), soc_start + soc_rate * dtype(dt), index, bounds
 
 
-def stage(problem: DPProblem, k: int, off=None, nodes=None) -> list:
+def _bounded_candidates(problem: DPProblem, k: int, soc, start, following, reached_g):
+    """The engine-on candidates of step k, rows of SOC ``soc`` (S,) above rest, that may
+    still be a node's best (flat indices into the (S, R) grid), or None (every one) where
+    no bound holds (:meth:`~psfhv_opt.powertrain.CandidateSet.engine_on_bound`).
+
+    Each candidate's fuel lower bound plus its exact cost-to-go is a lower bound of its
+    total; the exact total of each row's most promising candidate and ``reached_g``
+    (S,) [g], the other parts' least totals, are totals the row reaches. A candidate
+    whose lower bound exceeds them cannot be the row's minimum
+    (:func:`psfhv_opt.kernels.dp.may_reach`), so leaving it out changes no value."""
+    dtype = soc.dtype.type
+    w3, t3, _, dt = _demand_at(problem, k)
+    cset = problem.candidate_set(dtype)
+    bound = cset.engine_on_bound(problem.params, w3, t3, soc[:, None])
+    if bound is None:
+        return None
+    soc_rate, fuel_lower = bound
+    x_next = problem.to_state(soc[:, None] + soc_rate * dtype(dt))
+    inside, index, weight = locate(problem.nodes_at(k + 1), x_next, dtype)
+    # the cell's least cost-to-go: a lower bound of the exact one, one gather
+    lower = fuel_lower * dtype(dt) + np.where(inside, following.gather_lower(index), dtype(BIG))
+    rest = int(np.count_nonzero(soc <= pt.SOC_REST))  # the leading rows (SOC ascending)
+    lower[:rest] = np.inf  # rows at rest start from rest: evaluated whole
+    n_on = cset.n_on
+    best = np.argmin(lower, axis=1)
+    hopeful = np.flatnonzero(np.isfinite(lower[np.arange(soc.size), best]))
+    first, fuel_rate, _ = cset.engine_on_feasible(
+        problem.params,
+        w3,
+        t3,
+        soc[rest:, None],
+        candidates=(hopeful - rest) * n_on + best[hopeful],
+    )
+    first = first + rest * n_on
+    # the exact totals of the recursion at these candidates
+    total = fuel_rate * dtype(dt) + following.gather(
+        index.reshape(-1)[first], weight.reshape(-1)[first]
+    )
+    total = np.where(inside.reshape(-1)[first], total, dtype(BIG))
+    reached = np.array(reached_g, dtype=dtype)
+    rows = first // n_on
+    reached[rows] = np.minimum(reached[rows], total)
+    return np.flatnonzero(kernels.may_reach(lower, reached))
+
+
+def stage(problem: DPProblem, k: int, off=None, nodes=None, following=None) -> list:
     """Stage parts of step k on its grid (or at the states ``nodes``): for engine on,
     engine off and held, fuel [g] (BIG where infeasible or off the next grid), next-grid
     node index and weight, next state, and for a sparse part the row boundaries of each
@@ -231,27 +285,41 @@ def stage(problem: DPProblem, k: int, off=None, nodes=None) -> list:
 
     Moving steps keep only the feasible engine-on candidates (about half the grid).
     ``off`` is the engine-off part when computed beforehand (:func:`off_blocks`).
+    ``following`` (step k + 1's cost-to-go, not the terminal one) lets a moving step that
+    does not brake evaluate only the engine-on candidates that may be a node's best
+    (with ``problem.prune_candidates``; the row minima are the same).
     """
     dtype = problem.dtype
     nodes = problem.to_soc(problem.nodes_at(k) if nodes is None else nodes)
+    off = off if off is not None else engine_off_part(problem, k, nodes, dtype)
+    held = held_best(problem, k, nodes, dtype)
+    others = []
+    for feasible, fuel, soc_next in (off, held):
+        x_next = problem.to_state(soc_next)
+        inside, index, weight = locate(problem.nodes_at(k + 1), x_next, dtype)
+        others.append((np.where(feasible & inside, fuel, dtype(BIG)), index, weight, x_next, None))
     if problem.at_rest[k] and not problem.params.vehicle.standstill_charging:
         feasible, fuel, soc_next = engine_on_part(problem, k, nodes, dtype)
         # At rest tau = 0 (no standstill charging), so every engine-on ratio gives the same
         # next SOC (spin loss only): the least-fuel feasible ratio dominates the others.
         best = np.where(feasible, fuel, BIG).argmin(axis=-1)[..., None]
-        on = tuple(np.take_along_axis(a, best, axis=-1) for a in (feasible, fuel, soc_next))
-        on += (None,)
+        feasible, fuel, soc_next = (
+            np.take_along_axis(a, best, axis=-1) for a in (feasible, fuel, soc_next)
+        )
+        bounds = None
     else:
-        fuel, soc_next, _, bounds = _sparse_on_part(problem, k, nodes, dtype)
-        on = (True, fuel, soc_next, bounds)
-    off = off if off is not None else engine_off_part(problem, k, nodes, dtype)
-    held = held_best(problem, k, nodes, dtype)
-    out = []
-    for feasible, fuel, soc_next, bounds in (on, off + (None,), held + (None,)):
-        x_next = problem.to_state(soc_next)
-        inside, index, weight = locate(problem.nodes_at(k + 1), x_next, dtype)
-        out.append((np.where(feasible & inside, fuel, dtype(BIG)), index, weight, x_next, bounds))
-    return out
+        bound = None
+        if problem.prune_candidates and hasattr(following, "gather"):
+            reached = kernels.step_values(
+                others, lambda i, w, _x: following.gather(i, w), dtype, xp=NUMPY
+            )
+            bound = (following, reached)
+        fuel, soc_next, _, bounds = _sparse_on_part(problem, k, nodes, dtype, bound)
+        feasible = True
+    x_next = problem.to_state(soc_next)
+    inside, index, weight = locate(problem.nodes_at(k + 1), x_next, dtype)
+    on = (np.where(feasible & inside, fuel, dtype(BIG)), index, weight, x_next, bounds)
+    return [on, *others]
 
 
 def off_blocks(problem: DPProblem, steps=None) -> list:
@@ -282,13 +350,13 @@ def rest_key(problem: DPProblem, k: int) -> tuple:
     )
 
 
-def stage_shared(problem: DPProblem, k: int, off: list, shared: dict) -> list:
+def stage_shared(problem: DPProblem, k: int, off: list, shared: dict, following=None) -> list:
     """:func:`stage` of step k, evaluated once for all steps at rest with equal keys
-    (``shared`` holds them)."""
+    (``shared`` holds them); ``following`` as :func:`stage` takes it."""
     key = rest_key(problem, k) if problem.at_rest[k] else None
     parts = shared.get(key) if key is not None else None
     if parts is None:
-        parts = stage(problem, k, off[k])
+        parts = stage(problem, k, off[k], following=following)
         if key is not None:
             shared[key] = parts
     return parts

@@ -52,10 +52,10 @@ def test_two_process_backward_reports_a_failing_worker(params, udds, monkeypatch
     problem = dp.build_problem(params, udds.head(60), 0.6, soc_grid=41, ratio_grid=11)
     stage, parent = stages.stage, os.getpid()
 
-    def failing(problem, k, off=None, nodes=None):
+    def failing(problem, k, off=None, nodes=None, **options):
         if os.getpid() != parent and k < 30:
             raise FloatingPointError("injected failure")
-        return stage(problem, k, off, nodes)
+        return stage(problem, k, off, nodes, **options)
 
     monkeypatch.setattr(stages, "stage", failing)
     with pytest.raises(RuntimeError, match="injected failure"):
@@ -71,10 +71,10 @@ def test_a_slow_second_process_leaves_the_stages_to_this_one(params, udds, monke
     serial = dp.backward(problem, workers=1)
     stage, parent = stages.stage, os.getpid()
 
-    def stalled(problem, k, off=None, nodes=None):
+    def stalled(problem, k, off=None, nodes=None, **options):
         if os.getpid() != parent:
             time.sleep(0.5)
-        return stage(problem, k, off, nodes)
+        return stage(problem, k, off, nodes, **options)
 
     monkeypatch.setattr(stages, "stage", stalled)
     both = pipeline.backward_pipelined(problem, False)
