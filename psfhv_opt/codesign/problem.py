@@ -349,6 +349,7 @@ class CodesignProblem:
             )
         self.nlp = {"x": self.x, "p": self.p, "f": self.objective_scaled, "g": ca.vertcat(*g_list)}
         self.solvers: dict = {}
+        self.branch_solve = None  # the last solve's BranchSolve (its kink sides, its runs)
         self.build_s = time.perf_counter() - start
 
     # --- solver (an NLP for nlp.ipopt.run_ipopt) ---------------------------------------------
@@ -371,12 +372,18 @@ class CodesignProblem:
         return self.solvers[key]
 
     # --- bounds and start ---------------------------------------------------------------------
-    def _bounds_and_start(self):
+    def bounds_and_start(self, theta=None):
+        """x0, lbx, ubx, lbg, ubg of a solve from ``theta`` (default the problem's start
+        design [units of each field]); the cycles' bounds are read at that design."""
         settings, space = self.settings, self.space
+        theta = self.theta_start if theta is None else np.asarray(theta, dtype=float)
+        params_start = self.params_start if theta is self.theta_start else space.params(theta)
+        for cb in self.cycles:
+            cb.params, cb.design_values = params_start, theta
         ref = space.reference
         lbx, ubx = np.full(self.n_x, -np.inf), np.full(self.n_x, np.inf)
         x0 = np.zeros(self.n_x)
-        z0 = self.theta_start / ref
+        z0 = theta / ref
         n_z = space.size
         lo, hi = space.lower / ref, space.upper / ref
         if settings.fix_design:
@@ -388,7 +395,7 @@ class CodesignProblem:
         lbg, ubg = self.lbg.copy(), self.ubg.copy()
         soc = settings.soc_initial
         for cb in self.cycles:
-            demand = pt.cycle_demand(self.params_start, cb.term.cycle)
+            demand = pt.cycle_demand(params_start, cb.term.cycle)
             frame = cb.schedule.timeseries
             soc_schedule = np.append(
                 frame["soc"].to_numpy(float), frame["soc_end"].to_numpy(float)[-1:]
@@ -399,7 +406,7 @@ class CodesignProblem:
             # N_en moves with the design: its bounds become the rows ratio_above_n_en and
             # ratio_at_n_en (the screen keeps N_en >= n_min).
             above, at_n_en = _n_en_steps(cb.term.cycle, cb.index)
-            d = self.params_start.design
+            d = params_start.design
             lo_c[cb.slices["ratio"]][np.concatenate([above, at_n_en])] = d.n_min
             hi_c[cb.slices["ratio"]][at_n_en] = d.n_max
             if "ratio_above_n_en" in cb.rows:
@@ -407,15 +414,15 @@ class CodesignProblem:
                 ubg_c[cb.rows["ratio_above_n_en"]] = np.inf
             if "ratio_at_n_en" in cb.rows:
                 lbg_c[cb.rows["ratio_at_n_en"]] = ubg_c[cb.rows["ratio_at_n_en"]] = 0.0
-            regen = regen_from_result(self.params_start, frame, demand)
+            regen = regen_from_result(params_start, frame, demand)
             x_c = initial_guess(cb, frame, regen, soc, soc, demand.dt_s, True)
             sl = slice(cb.x_offset, cb.x_offset + cb.n_x)
             lbx[sl], ubx[sl], x0[sl] = lo_c, hi_c, np.clip(x_c, lo_c, hi_c)
             gl = slice(cb.g_offset, cb.g_offset + cb.n_g)
             lbg[gl], ubg[gl] = lbg_c, ubg_c
-        d = self.params_start.design
+        d = params_start.design
         for point, offset in self.steady:
-            guess, _ = steady_point_guess(self.params_start, point)
+            guess, _ = steady_point_guess(params_start, point)
             lbx[offset], ubx[offset], x0[offset] = d.n_min, d.n_max, guess
         if self.launch is not None:
             sl = slice(self.launch.x_offset, self.launch.x_offset + self.launch.n_x)
@@ -440,7 +447,7 @@ class CodesignProblem:
     def solve(self, verbose: bool = False) -> RoundResult:
         settings = self.settings
         start = time.perf_counter()
-        x0, lbx, ubx, lbg, ubg = self._bounds_and_start()
+        x0, lbx, ubx, lbg, ubg = self.bounds_and_start()
         opts = {
             "max_iter": settings.max_iter,
             "tol": settings.tol,
@@ -456,7 +463,7 @@ class CodesignProblem:
             for cb in self.cycles
             for b in kink_blocks(cb, cb.term.name, cb.x_offset, cb.g_offset, cb.p_offset)
         ]
-        fixed = solve_branch_fixed(
+        self.branch_solve = fixed = solve_branch_fixed(
             self,
             blocks,
             self._demand_at,

@@ -6,6 +6,12 @@ by equal bounds. At its solution the derivative of the optimal fuel in theta is 
 Lagrangian's derivative, which Ipopt returns as the multipliers of those bounds:
 dF*/dtheta = -lam_x (the schedule and the kink sides held; envelope theorem). Units:
 g per unit of the parameter, L/100 km per unit, and the elasticity (theta/F) dF/dtheta.
+
+Ipopt's default tol 1e-6 leaves ~5e-6 of the objective in error, as large as a small
+derivative's change over a 1e-3 step. So each cycle's solve is polished by a tight
+re-solve from itself (:class:`HeldNLP`, :data:`TIGHT_IPOPT`), which ends at Ipopt's success
+status, and the differences of :func:`fd_check_nlp` re-solve tightly from it with its kink
+sides held: then they measure the same value function that the envelope differentiates.
 """
 
 from __future__ import annotations
@@ -18,15 +24,26 @@ import pandas as pd
 from psfhv_opt import kinematics
 from psfhv_opt.params import PSFHV
 from psfhv_opt.strategies import run_strategy
-from psfhv_opt.codesign.problem import CodesignProblem, CycleTerm, RoundSettings
+from psfhv_opt.strategies.nlp.ipopt import IPOPT_DEFAULTS, kink_blocks, run_ipopt
+from psfhv_opt.codesign.problem import (
+    CODESIGN_IPOPT,
+    OBJECTIVE_SCALE,
+    CodesignProblem,
+    CycleTerm,
+    RoundSettings,
+)
 from psfhv_opt.codesign.space import DESIGN_FIELDS, UNITS, DesignSpace, design_values
 
 __all__ = [
     "sensitivity_space",
     "cycle_value",
+    "HeldNLP",
+    "TIGHT_IPOPT",
     "sensitivities",
     "fd_check_nlp",
     "fd_check_dp",
+    "dp_fuel_l_per_100km",
+    "FD_RTOL",
     "SENSITIVITY_COLUMNS",
 ]
 
@@ -40,6 +57,7 @@ SENSITIVITY_COLUMNS = (
     "dfuel_g_per_unit",
     "dfuel_l_per_100km_per_unit",
     "elasticity",
+    "ipopt_status",
 )
 
 
@@ -72,6 +90,116 @@ def cycle_value(
     ).solve()
 
 
+#: Ipopt options of the tight re-solves (:class:`HeldNLP`): a warm start from the base
+#: solution with its multipliers, a barrier already near zero, and no acceptable-level exit,
+#: so a solve ends at Ipopt's success status or not at all. At the default tol 1e-6 the
+#: objective keeps ~5e-6 of itself in error, the order of a 1e-3 step's change on HWFET.
+TIGHT_IPOPT = {
+    "tol": 1e-10,
+    "acceptable_iter": 0,
+    "max_iter": 200,
+    "mu_init": 1e-11,
+    "warm_start_init_point": "yes",
+    "warm_start_bound_push": 1e-12,
+    "warm_start_bound_frac": 1e-12,
+    "warm_start_slack_bound_push": 1e-12,
+    "warm_start_slack_bound_frac": 1e-12,
+    "warm_start_mult_bound_push": 1e-12,
+}
+
+
+class HeldNLP:
+    """The fixed-design NLP of one cycle on its schedule, solved at a base design, and
+    tight re-solves at designs near it with the kink sides of the base solution.
+
+    The base is solved as :func:`cycle_value` does (tol 1e-6, the kink sides settled by
+    its branch passes); then it is re-solved with :data:`TIGHT_IPOPT` from itself
+    (``tight``). :meth:`solve` re-solves at another design from ``tight``: the same kink
+    signs and imposed kink rows, the cycle's bounds read at that design. Its objective is
+    then the value function whose derivative the envelope gives (the schedule and the
+    kink sides held), to Ipopt's tight tolerance.
+    """
+
+    def __init__(
+        self,
+        space: DesignSpace,
+        term: CycleTerm,
+        schedule,
+        theta,
+        soc_initial: float,
+        models: dict | None = None,
+        tight_options: dict | None = None,
+    ):
+        self.space, self.term = space, term
+        self.theta = np.asarray(theta, dtype=float)
+        settings = RoundSettings(soc_initial=soc_initial, trust_region=None, fix_design=True)
+        self.problem = CodesignProblem(
+            space,
+            [CycleTerm(term.name, term.cycle, 1.0)],
+            {term.name: schedule},
+            self.theta,
+            settings,
+            models,
+        )
+        self.options = {
+            **IPOPT_DEFAULTS,
+            **CODESIGN_IPOPT,
+            **TIGHT_IPOPT,
+            **(tight_options or {}),
+        }
+        self.base = self.problem.solve()  # RoundResult (re-simulated), loose tolerance
+        fixed = self.problem.branch_solve
+        self.patterns = fixed.patterns
+        self._start = fixed.final
+        self.tight = self.solve(self.theta)
+        if self.tight["status"] == "Solve_Succeeded":
+            self._start = self.tight["run"]
+
+    @property
+    def ok(self) -> bool:
+        """The base solve is ok and its tight re-solve ended at Ipopt's success status."""
+        return self.base.status == "ok" and self.tight["status"] == "Solve_Succeeded"
+
+    @property
+    def objective_l_per_100km(self) -> float:
+        """The fuel [L/100 km] of the tight solve (the loose one's where it failed)."""
+        return self.tight["objective_l_per_100km"] if self.ok else self.base.objective_l_per_100km
+
+    @property
+    def gradient_l_per_100km(self) -> np.ndarray:
+        """dF/dtheta [L/100 km per unit] of the tight solve (the loose one's where it failed)."""
+        return self.tight["gradient_l_per_100km"] if self.ok else self.base.gradient_l_per_100km
+
+    def solve(self, theta) -> dict:
+        """The held-design NLP at ``theta`` [units of each field], warm from the base:
+        ``objective_l_per_100km``, ``gradient_l_per_100km`` (the envelope, per unit),
+        Ipopt's ``status``, ``iterations``, the ``run`` and the wall ``solve_s``."""
+        start = time.perf_counter()
+        problem, theta = self.problem, np.asarray(theta, dtype=float)
+        x0, lbx, ubx, lbg, ubg = problem.bounds_and_start(theta)
+        n_z = self.space.size
+        p = np.zeros(problem.n_p)
+        for cb in problem.cycles:
+            for b in kink_blocks(cb, cb.term.name, cb.x_offset, cb.g_offset, cb.p_offset):
+                kinks = self.patterns[b.key]
+                p[b.p] = kinks.parameters()
+                lbg[b.g] = np.where(kinks.active.ravel(order="F"), 0.0, -np.inf)
+        x0 = np.clip(self._start["x"], lbx, ubx)
+        x0[:n_z] = lbx[:n_z]
+        lam = (self._start["lam_x"], self._start["lam_g"])
+        run = run_ipopt(problem, self.options, False, x0, p, lbx, ubx, lbg, ubg, lam)
+        gradient = -run["lam_x"][:n_z] / OBJECTIVE_SCALE / self.space.reference
+        return {
+            "theta": theta,
+            "objective_l_per_100km": run["f"] / OBJECTIVE_SCALE,
+            "gradient_l_per_100km": gradient,
+            "status": run["status"],
+            "iterations": run["iterations"],
+            "run": run,
+            "solve_s": time.perf_counter() - start,
+        }
+
+
 def sensitivities(
     params: PSFHV,
     terms,
@@ -86,7 +214,9 @@ def sensitivities(
 
     Returns ``table`` (a DataFrame of :data:`SENSITIVITY_COLUMNS`, one row per cycle and
     parameter, cycle "combined" for the weighted sum), ``schedules`` (DP's Results),
-    ``values`` (per cycle RoundResult) and the wall time.
+    ``values`` (per cycle RoundResult of the loose solve), ``held`` (per cycle
+    :class:`HeldNLP`, whose tight solve gives the derivatives) and the wall time. The
+    status is "ok" only where every tight solve ended at Ipopt's success status.
     """
     start = time.perf_counter()
     space = sensitivity_space(params, fields)
@@ -94,22 +224,21 @@ def sensitivities(
     dp_options = {"soc_grid": 601, "ratio_grid": 101} if dp_options is None else dp_options
     schedules = dict(schedules or {})
     models = {} if models is None else models
-    rows, values = [], {}
+    rows, values, held = [], {}, {}
     combined_fuel, combined_grad = 0.0, np.zeros(space.size)
     total_weight = sum(t.weight for t in terms)
     for term in terms:
         if term.name not in schedules:
             schedules[term.name] = run_strategy("dp", params, term.cycle, soc_initial, **dp_options)
-        value = cycle_value(space, term, schedules[term.name], theta, soc_initial, models)
-        values[term.name] = value
-        fuel_l = value.objective_l_per_100km
+        nlp = HeldNLP(space, term, schedules[term.name], theta, soc_initial, models)
+        held[term.name], values[term.name] = nlp, nlp.base
+        fuel_l, grad_l = nlp.objective_l_per_100km, nlp.gradient_l_per_100km
         fuel_g = (
-            value.results[term.name].summary["fuel_g"]
-            if term.name in value.results
+            nlp.base.results[term.name].summary["fuel_g"]
+            if term.name in nlp.base.results
             else float("nan")
         )
-        grad_l = value.gradient_l_per_100km
-        grams_per_l100 = fuel_g / fuel_l
+        grams_per_l100 = fuel_g / nlp.base.objective_l_per_100km
         for i, name in enumerate(space.fields):
             rows.append(
                 {
@@ -122,6 +251,7 @@ def sensitivities(
                     "dfuel_g_per_unit": grad_l[i] * grams_per_l100,
                     "dfuel_l_per_100km_per_unit": grad_l[i],
                     "elasticity": grad_l[i] * theta[i] / fuel_l,
+                    "ipopt_status": nlp.tight["status"],
                 }
             )
         combined_fuel += term.weight / total_weight * fuel_l
@@ -139,50 +269,118 @@ def sensitivities(
                     "dfuel_g_per_unit": float("nan"),
                     "dfuel_l_per_100km_per_unit": combined_grad[i],
                     "elasticity": combined_grad[i] * theta[i] / combined_fuel,
+                    "ipopt_status": "",
                 }
             )
+    ok = all(v.status == "ok" and held[k].ok for k, v in values.items())
     return {
         "table": pd.DataFrame(rows, columns=list(SENSITIVITY_COLUMNS)),
         "schedules": schedules,
         "values": values,
+        "held": held,
         "space": space,
-        "status": "ok" if all(v.status == "ok" for v in values.values()) else "failed",
+        "status": "ok" if ok else "failed",
         "wall_s": time.perf_counter() - start,
     }
 
 
+#: Relative agreement the check asks of the envelope against the differences (issue 23).
+FD_RTOL = 0.02
+
+
 def fd_check_nlp(
-    sens: dict, terms, soc_initial: float = 0.6, rel_step: float = 1e-3, models: dict | None = None
+    sens: dict,
+    terms,
+    soc_initial: float = 0.6,
+    rel_step: float = 1e-3,
+    models: dict | None = None,
+    *,
+    richardson: bool = False,
+    loose: bool = False,
 ) -> pd.DataFrame:
-    """Central finite differences of the fixed-schedule NLP against the envelope
-    derivatives of :func:`sensitivities`: one row per cycle and parameter with both
-    derivatives [L/100 km per unit] and their relative difference."""
+    """Central finite differences of the held-design NLP against the envelope derivatives
+    of :func:`sensitivities` [L/100 km per unit], one row per cycle and parameter.
+
+    Each difference re-solves at theta +- rel_step theta_i tightly from the base solution
+    with its kink sides (:meth:`HeldNLP.solve`); ``passed`` asks all of them at Ipopt's
+    success status and agreement within :data:`FD_RTOL`. ``richardson`` adds the
+    extrapolation (4 D(h) - D(2h)) / 3 from two more solves at +- 2h; ``loose`` adds the
+    difference of cold solves at tol 1e-6 (:func:`cycle_value`, the check before the
+    tight re-solves) for comparison. ``soc_initial`` and ``models`` serve ``loose``.
+    """
     space, rows = sens["space"], []
     theta = space.reference
     models = {} if models is None else models
     for term in terms:
-        schedule = sens["schedules"][term.name]
-        value = sens["values"][term.name]
+        nlp = sens["held"][term.name]
+        envelope_all = nlp.gradient_l_per_100km
+
+        def central(i, step, solver):
+            shift = np.zeros(space.size)
+            shift[i] = step
+            plus, minus = solver(theta + shift), solver(theta - shift)
+            return (plus[0] - minus[0]) / (2.0 * step), plus[1:], minus[1:]
+
+        def tight(point):
+            out = nlp.solve(point)
+            return out["objective_l_per_100km"], out["status"], out["iterations"]
+
+        def cold(point):
+            out = cycle_value(space, term, sens["schedules"][term.name], point, soc_initial, models)
+            return out.objective_l_per_100km, out.ipopt_status, out.iterations
+
         for i, name in enumerate(space.fields):
             h = rel_step * theta[i]
-            step = np.zeros(space.size)
-            step[i] = h
-            plus = cycle_value(space, term, schedule, theta + step, soc_initial, models)
-            minus = cycle_value(space, term, schedule, theta - step, soc_initial, models)
-            fd = (plus.objective_l_per_100km - minus.objective_l_per_100km) / (2.0 * h)
-            envelope = value.gradient_l_per_100km[i]
-            rows.append(
-                {
-                    "cycle": term.name,
-                    "parameter": name,
-                    "envelope": envelope,
-                    "finite_difference": fd,
-                    "elasticity": envelope * theta[i] / value.objective_l_per_100km,
-                    "relative_error": abs(envelope - fd) / max(abs(fd), 1e-300),
-                    "status": "ok" if plus.status == minus.status == "ok" else "failed",
-                }
-            )
+            fd, plus, minus = central(i, h, tight)
+            envelope = envelope_all[i]
+            statuses = [plus[0], minus[0]]
+            row = {
+                "cycle": term.name,
+                "parameter": name,
+                "value": theta[i],
+                "envelope": envelope,
+                "finite_difference": fd,
+                "elasticity": envelope * theta[i] / nlp.objective_l_per_100km,
+                "relative_error": abs(envelope - fd) / max(abs(fd), 1e-300),
+                "ipopt_base": nlp.tight["status"],
+                "ipopt_plus": plus[0],
+                "ipopt_minus": minus[0],
+                "iterations_plus_minus": f"{plus[1]}/{minus[1]}",
+            }
+            if richardson:
+                fd2, plus2, minus2 = central(i, 2.0 * h, tight)
+                extrapolated = (4.0 * fd - fd2) / 3.0
+                statuses += [plus2[0], minus2[0]]
+                row["finite_difference_2h"] = fd2
+                row["richardson"] = extrapolated
+                row["relative_error_richardson"] = abs(envelope - extrapolated) / max(
+                    abs(extrapolated), 1e-300
+                )
+            if loose:
+                fd_loose, plus_l, minus_l = central(i, h, cold)
+                row["finite_difference_loose"] = fd_loose
+                row["relative_error_loose"] = abs(nlp.base.gradient_l_per_100km[i] - fd_loose) / (
+                    max(abs(fd_loose), 1e-300)
+                )
+                row["ipopt_loose"] = f"{plus_l[0]}/{minus_l[0]}"
+            success = all(s == "Solve_Succeeded" for s in statuses) and nlp.ok
+            row["status"] = "ok" if success else "failed"
+            row["passed"] = bool(success and row["relative_error"] <= FD_RTOL)
+            rows.append(row)
     return pd.DataFrame(rows)
+
+
+def dp_fuel_l_per_100km(space: DesignSpace, term, point, soc_initial, dp_options, cache=None):
+    """DP's fuel [L/100 km] at design ``point`` on ``term``'s cycle; ``cache`` (a dict,
+    optional) keeps each design's value by (cycle, design, grid)."""
+    key = (term.name, tuple(float(v) for v in point), tuple(sorted(dp_options.items())))
+    if cache is not None and key in cache:
+        return cache[key]
+    dp = run_strategy("dp", space.params(point), term.cycle, soc_initial, **dp_options)
+    value = dp.summary["fuel_l_per_100km"] if dp.ok else float("nan")
+    if cache is not None:
+        cache[key] = value
+    return value
 
 
 def fd_check_dp(
@@ -191,25 +389,34 @@ def fd_check_dp(
     soc_initial: float = 0.6,
     rel_step: float = 0.03,
     dp_options: dict | None = None,
+    *,
+    noise_dp_options: dict | None = None,
+    cache: dict | None = None,
 ) -> pd.DataFrame:
     """Finite differences of DP's fuel [L/100 km per unit] (a fresh DP at each perturbed
     design) and whether their sign agrees with the envelope derivative. Central where
     both perturbed designs pass the lever screen, one-sided into the screen otherwise (the
-    paper's design sits on its edge N_en = n_min)."""
+    paper's design sits on its edge N_en = n_min).
+
+    With ``noise_dp_options`` (a coarser grid), DP's grid noise on the difference is
+    estimated per cycle as |F(grid) - F(coarse grid)| / width at the base design: the
+    coarse grid's distance bounds the fine grid's error in each fuel, and two such errors
+    over the difference's width bound its noise. ``sign_tested`` is where |difference|
+    exceeds that noise; ``cache`` (a dict) keeps DP's fuels between calls.
+    """
     space, rows = sens["space"], []
     theta = space.reference
     dp_options = {"soc_grid": 601, "ratio_grid": 101} if dp_options is None else dp_options
-    fuel_at = {}
+    cache = {} if cache is None else cache
 
-    def fuel(point, term):
-        key = (term.name, tuple(point))
-        if key not in fuel_at:
-            dp = run_strategy("dp", space.params(point), term.cycle, soc_initial, **dp_options)
-            fuel_at[key] = dp.summary["fuel_l_per_100km"]
-        return fuel_at[key]
+    def fuel(point, term, options=dp_options):
+        return dp_fuel_l_per_100km(space, term, point, soc_initial, options, cache)
 
     for term in terms:
-        value = sens["values"][term.name]
+        nlp = sens["held"][term.name]
+        error = float("nan")
+        if noise_dp_options is not None:
+            error = abs(fuel(theta, term) - fuel(theta, term, noise_dp_options))
         for i, name in enumerate(space.fields):
             h = rel_step * theta[i]
             ends = []
@@ -220,16 +427,20 @@ def fd_check_dp(
                 ends.append(point if ok else theta.copy())
             width = ends[0][i] - ends[1][i]
             fd = (fuel(ends[0], term) - fuel(ends[1], term)) / width
-            envelope = value.gradient_l_per_100km[i]
+            envelope = nlp.gradient_l_per_100km[i]
+            noise = 2.0 * error / width
             rows.append(
                 {
                     "cycle": term.name,
                     "parameter": name,
+                    "value": theta[i],
                     "envelope": envelope,
                     "dp_finite_difference": fd,
+                    "dp_noise": noise,
                     "kind": "central" if width > 1.5 * h else "one-sided",
-                    "elasticity": envelope * theta[i] / value.objective_l_per_100km,
+                    "elasticity": envelope * theta[i] / nlp.objective_l_per_100km,
                     "sign_agrees": bool(np.sign(fd) == np.sign(envelope)),
+                    "sign_tested": bool(abs(fd) > noise) if np.isfinite(noise) else True,
                 }
             )
     return pd.DataFrame(rows)

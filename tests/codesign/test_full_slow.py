@@ -4,7 +4,6 @@ sensitivities on full UDDS (slow: about 10 min and 3 min on 2 idle cores; run wi
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from psfhv_opt import codesign
@@ -39,6 +38,5 @@ def test_envelope_sensitivities_on_full_udds_match_central_differences(params, u
     sens = sensitivities(params, terms, 0.6)
     checks = fd_check_nlp(sens, terms, 0.6)
     assert (checks["status"] == "ok").all()
-    strong = checks[checks["elasticity"].abs() > 0.01]
-    assert len(strong) >= 3
-    assert np.all(strong["relative_error"] < 0.02), strong
+    # All six, at Ipopt's success status, within 2 % (issue 23 item 6).
+    assert checks["passed"].all(), checks

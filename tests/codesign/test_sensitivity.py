@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
-from psfhv_opt.codesign.sensitivity import fd_check_dp, fd_check_nlp, sensitivities
+from psfhv_opt.codesign.problem import CycleTerm
+from psfhv_opt.codesign.sensitivity import FD_RTOL, fd_check_dp, fd_check_nlp, sensitivities
+from psfhv_opt.strategies import run_strategy
 
 
 @pytest.fixture(scope="module")
@@ -44,3 +46,20 @@ def test_dp_finite_differences_agree_in_sign_on_the_strongest_parameter(sens, sh
     strongest = checks.loc[checks["elasticity"].abs().idxmax()]
     assert strongest["sign_agrees"]
     assert checks["sign_agrees"].dtype == bool
+
+
+def test_tight_envelope_agrees_with_differences_for_all_six_parameters(params, hwfet):
+    # 40 s of HWFET on a coarse DP schedule: every solve (the base's polish and the twelve
+    # re-solves at theta +- 1e-3 theta_i) ends at Ipopt's success status, and each of the
+    # six derivatives, none negligible, is within 2 % of its central difference.
+    term = CycleTerm("HWFET", hwfet.head(40), 1.0)
+    schedule = run_strategy("dp", params, term.cycle, 0.6, soc_grid=101, ratio_grid=51)
+    sens = sensitivities(params, [term], 0.6, schedules={"HWFET": schedule})
+    assert sens["status"] == "ok"
+    assert sens["held"]["HWFET"].tight["status"] == "Solve_Succeeded"
+    checks = fd_check_nlp(sens, [term], 0.6)
+    assert len(checks) == 6
+    assert (checks["elasticity"].abs() > 0.05).all()
+    assert (checks["status"] == "ok").all()
+    assert checks["relative_error"].max() < FD_RTOL
+    assert checks["passed"].all()
