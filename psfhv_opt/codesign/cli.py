@@ -212,7 +212,8 @@ def add_sensitivity(sub) -> None:
         "theorem the multipliers of the held design are the derivatives of the optimal fuel. "
         "Printed in g and L/100 km per unit and as elasticities (theta/F) dF/dtheta; with two "
         "or more cycles also combined (weighted mean). --fd checks them against central "
-        "finite differences of the same NLP.",
+        "finite differences of the same NLP (tight re-solves; pass: within 2 % at Ipopt's "
+        "success status).",
         [
             "psfhv-opt sensitivity --cycle UDDS --json",
             "psfhv-opt sensitivity --design my.toml --plot figs/ --fd",
@@ -311,12 +312,19 @@ def run_sensitivity_command(args) -> int:
         "rows": table.to_dict(orient="records"),
         "wall_s": sens["wall_s"],
     }
+    problems = [] if sens["status"] == "ok" else [f"sensitivities {sens['status']}"]
     if args.fd:
-        payload["finite_differences"] = fd_check_nlp(sens, terms, soc).to_dict(orient="records")
+        checks = fd_check_nlp(sens, terms, soc)
+        payload["finite_differences"] = checks.to_dict(orient="records")
+        failed = checks[~checks["passed"]]
+        if len(failed):
+            problems.append(
+                f"{len(failed)} of {len(checks)} derivatives not within 2 % of their central "
+                "differences at Ipopt's success status"
+            )
     if args.plot:
         path = report.plot_tornado(table, f"{args.plot}/sensitivity_tornado.png")
         print(f"wrote {path}", file=sys.stderr)
-    problems = [] if sens["status"] == "ok" else [f"sensitivities {sens['status']}"]
     if args.json:
         _print_json(payload)
         return not_ok_exit("sensitivity", problems)
@@ -332,10 +340,15 @@ def run_sensitivity_command(args) -> int:
             f"{r.dfuel_l_per_100km_per_unit:10.4g} {r.elasticity:+10.4f}"
         )
     if args.fd:
-        print("  finite differences (central, 1e-3 relative) against the envelope:")
+        print(
+            "  finite differences (central, 1e-3 relative, tight re-solves with the kink "
+            "sides held) against the envelope:"
+        )
         for r in payload["finite_differences"]:
             print(
                 f"    {r['cycle']:<10} {r['parameter']:<24} envelope {r['envelope']:+.5g}, "
-                f"FD {r['finite_difference']:+.5g}, relative error {r['relative_error']:.2g}"
+                f"FD {r['finite_difference']:+.5g}, relative error {r['relative_error']:.2g} "
+                f"{'pass' if r['passed'] else 'FAIL'} (Ipopt {r['ipopt_plus']}, "
+                f"{r['ipopt_minus']})"
             )
     return not_ok_exit("sensitivity", problems)
