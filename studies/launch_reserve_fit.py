@@ -6,13 +6,13 @@ the law's gap to DP at equal final SOC, summed over the same fixed training set 
 synthetic cycles (:func:`launch_reserve_training.training_set`, never a cycle the law is
 evaluated or reported on), at the paper's design:
 
-    cost(s0, beta, K) = sum_c [F_c(s0, beta) - D_c(SOC_end,c)] / D_c(SOC_0)   [-]
+    cost(s0, beta, K, s_min) = sum_c [F_c - D_c(SOC_end,c)] / D_c(SOC_0)   [-]
 
 F_c the law's fuel [g] on training cycle c from SOC_0 = 0.6, SOC_end,c its final SOC, D_c(x)
 [g] DP's fuel from SOC_0 to x (the ``dp-rerun`` correction of the benchmark), linear
 between DP runs to final SOCs on a 0.02 lattice that brackets every SOC_end,c reached. The
-member of the grid (:data:`MEMBERS`: s0, beta and the gain K) with the least cost is the
-fit.
+member of the grid (:data:`MEMBERS`: s0, beta, the gain K and the least factor s_min) with
+the least cost is the fit.
 
     python studies/launch_reserve_fit.py [--soc-grid 601] [--out DIR]
 
@@ -46,9 +46,18 @@ ROOT = Path(__file__).resolve().parents[1]
 S0S = (2.6, 2.85, 3.1, 3.35, 3.6)
 BETAS = (0.6, 0.8, 1.02)
 GAINS = (20.0, 10.0, 5.0)
-MEMBERS = [(s0, beta, GAINS[0]) for s0 in S0S for beta in BETAS] + [
-    (s0, beta, gain) for gain in GAINS[1:] for s0 in (2.85, 3.1, 3.35) for beta in (0.8, 1.02)
-]
+#: the least factor s_min [-] (the law's clip at high SOC), at the medians' s0 and beta
+S_MINS = (0.5, 1.0, 1.5, 2.0)
+MEMBERS = (
+    [(s0, beta, GAINS[0], S_MINS[0]) for s0 in S0S for beta in BETAS]
+    + [
+        (s0, beta, gain, S_MINS[0])
+        for gain in GAINS[1:]
+        for s0 in (2.85, 3.1, 3.35)
+        for beta in (0.8, 1.02)
+    ]
+    + [(2.85, 1.02, GAINS[0], s_min) for s_min in S_MINS[1:]]
+)
 #: [-] the lattice of final SOCs DP is run to
 LATTICE = 0.02
 
@@ -66,11 +75,13 @@ def _done(path: Path, keys: list[str]) -> set:
 
 def law_runs(params, cycles, path: Path) -> pd.DataFrame:
     """The law's fuel [g] and final SOC [-] of every member on every training cycle."""
-    done = _done(path, ["cycle", "s0", "beta", "gain_per_soc"])
-    for s0, beta, gain in MEMBERS:
-        law = dataclasses.replace(lr.law_for(params), s0=s0, neutral_factor=beta, gain_per_soc=gain)
+    done = _done(path, ["cycle", "s0", "beta", "gain_per_soc", "s_min"])
+    for s0, beta, gain, s_min in MEMBERS:
+        law = dataclasses.replace(
+            lr.law_for(params), s0=s0, neutral_factor=beta, gain_per_soc=gain, s_min=s_min
+        )
         for cycle in cycles:
-            if (cycle.name, str(s0), str(beta), str(gain)) in done:
+            if (cycle.name, str(s0), str(beta), str(gain), str(s_min)) in done:
                 continue
             s = lr.solve(params, cycle, SOC_INITIAL, law=law).summary
             row = {
@@ -78,6 +89,7 @@ def law_runs(params, cycles, path: Path) -> pd.DataFrame:
                 "s0": s0,
                 "beta": beta,
                 "gain_per_soc": gain,
+                "s_min": s_min,
                 "status": str(s["status"]),
                 "fuel_g": s["fuel_g"],
                 "soc_final": s["soc_final"],
@@ -134,7 +146,7 @@ def costs(laws: pd.DataFrame, dps: pd.DataFrame) -> tuple[pd.DataFrame, list[str
     refs = ok[np.isclose(ok.soc_final_target, SOC_INITIAL)].set_index("cycle").fuel_g
     left_out = sorted(set(laws.cycle) - set(refs.index))
     rows = []
-    for (s0, beta, gain), part in laws.groupby(["s0", "beta", "gain_per_soc"]):
+    for (s0, beta, gain, s_min), part in laws.groupby(["s0", "beta", "gain_per_soc", "s_min"]):
         gaps = {}
         for _, r in part[~part.cycle.isin(left_out)].iterrows():
             d = ok[ok.cycle == r.cycle].sort_values("soc_final_target")
@@ -149,11 +161,13 @@ def costs(laws: pd.DataFrame, dps: pd.DataFrame) -> tuple[pd.DataFrame, list[str
                 "s0": s0,
                 "beta": beta,
                 "gain_per_soc": gain,
+                "s_min": s_min,
                 "cost_pct": float(sum(gaps.values())),
                 **gaps,
             }
         )
-    return pd.DataFrame(rows).sort_values("cost_pct"), left_out
+    # ties go to the first member in (s0, beta, K, s_min) order (the groupby sorts them)
+    return pd.DataFrame(rows).sort_values("cost_pct", kind="stable"), left_out
 
 
 def main(argv=None) -> int:
@@ -180,6 +194,7 @@ def main(argv=None) -> int:
             "s0": float(best.s0),
             "beta": float(best.beta),
             "gain_per_soc": float(best.gain_per_soc),
+            "s_min": float(best.s_min),
             "cost_pct": best.cost_pct,
         },
         "members": table.to_dict(orient="records"),
@@ -189,7 +204,8 @@ def main(argv=None) -> int:
     print(table.to_string(index=False))
     print(f"left out (DP cannot return to SOC {SOC_INITIAL}): {left_out}")
     print(
-        f"fit: s0 = {best.s0}, beta = {best.beta}, K = {best.gain_per_soc} "
+        f"fit: s0 = {best.s0}, beta = {best.beta}, K = {best.gain_per_soc}, "
+        f"s_min = {best.s_min} "
         f"(training cost {best.cost_pct:+.2f} %)"
     )
     return 0

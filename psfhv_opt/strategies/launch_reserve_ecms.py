@@ -136,8 +136,8 @@ NO_HELD_LAW = ReserveLaw(reserve_soc=0.6)
 #: the co-design optimum); R0 = 0 is the least training cost of a fast routine without DP
 #: (R0 from 0 to 0.1 within 0.04 %; 0.2 costs +0.9 %): with the held mode a launch on an
 #: empty flywheel is the engine's, and a reserve at rest is no longer worth its spin loss.
-#: A fit at equal final SOC against DP on the same training set keeps s0, beta and K of
-#: 27 members (``studies/launch_reserve_fit.py``, results/launch_reserve_fit/constants.json).
+#: A fit at equal final SOC against DP on the same training set keeps s0, beta, K and s_min
+#: of 30 members (``studies/launch_reserve_fit.py``, results/launch_reserve_fit/constants.json).
 DESIGN_LAW = ReserveLaw(
     s0=2.85,
     reserve_soc=0.0,
