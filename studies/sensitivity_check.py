@@ -10,9 +10,11 @@ and HWFET from SOC 0.6 on DP's schedule (DP's default grid):
   and the Richardson extrapolation from +- 2e-3 theta_i; pass = every solve at Ipopt's
   success status and agreement within 2 %;
 * the combined (EPA: 0.55 UDDS + 0.45 HWFET) envelope's sign against DP's differences at
-  theta +- 3 % theta_i (a fresh DP at each design; one-sided into the lever screen where
-  the design sits on its edge), tested wherever DP's difference exceeds its grid noise:
-  |F(2001 nodes) - F(1001 nodes)| at the base design, twice, over the difference's width.
+  theta +- 3 % theta_i (a fresh DP at each design on the sweep's grid, 1001 nodes equally
+  spaced in flywheel speed; one-sided into the lever screen where the design sits on its
+  edge), tested wherever DP's difference exceeds its grid noise: twice the distance of
+  that grid's fuel from the default grid's (2001 nodes) at the base design, over the
+  difference's width.
 
 Writes ``results/sensitivity_check/``: ``fd_nlp.csv`` (design x cycle x parameter),
 ``fd_dp.csv`` (design x cycle x parameter, and the combined rows), ``dp_points.csv`` (every
@@ -50,7 +52,8 @@ OPTIMUM_FILES = (
 SOC_INITIAL = 0.6
 NLP_STEP = 1e-3  # relative step of the NLP's central differences
 DP_STEP = 0.03  # relative step of DP's differences
-NOISE_DP = {"soc_grid": SWEEP_SOC_GRID}  # the coarser grid that bounds DP's grid error
+DP_GRID = {"soc_grid": SWEEP_SOC_GRID}  # DP's differences: the sweep's grid
+NOISE_DP: dict = {}  # DP's default grid (2001 nodes), against which DP_GRID's error is read
 
 
 class DPPoints(dict):
@@ -113,15 +116,66 @@ def schedule(params, term, cache_dir: Path, design: str):
     return result
 
 
+SHORT = {"flywheel.inertia_kg_m2": "I_fw", "k_fd": "k_FD"}
+
+
+def markdown(out: Path) -> str:
+    """The docs' table from the CSVs in ``out``: per design, cycle and parameter the
+    envelope, the NLP's difference, their relative error, pass, DP's difference and noise."""
+    fd = pd.read_csv(out / "fd_nlp.csv")
+    dp = pd.read_csv(out / "fd_dp.csv") if (out / "fd_dp.csv").exists() else None
+    lines = [
+        "| design | cycle | parameter | envelope | NLP difference | relative error "
+        "| Richardson error | Ipopt (+/-) | pass | DP difference | DP noise | sign |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    keys = ["design", "cycle", "parameter"]
+    rows = fd.merge(dp, on=keys, how="outer", suffixes=("", "_dp")) if dp is not None else fd
+    rows = rows.assign(
+        _d=rows["design"].map({"paper": 0, "optimum": 1}),
+        _c=rows["cycle"].map({"UDDS": 0, "HWFET": 1, "combined": 2}),
+    ).sort_values(["_d", "_c"], kind="stable")
+    for r in rows.itertuples():
+        nlp = r.cycle != "combined"
+        envelope = r.envelope if nlp else r.envelope_dp
+        status = "success" if nlp and r.ipopt_plus == r.ipopt_minus == "Solve_Succeeded" else "-"
+        sign = "-"
+        if dp is not None and np.isfinite(r.dp_finite_difference):
+            sign = ("agrees" if r.sign_agrees else "**disagrees**") if r.sign_tested else "in noise"
+        kind = " (one-sided)" if dp is not None and r.kind == "one-sided" else ""
+        lines.append(
+            f"| {r.design} | {r.cycle} | {SHORT.get(r.parameter, r.parameter)} | {envelope:.5g} | "
+            + (
+                f"{r.finite_difference:.5g} | {r.relative_error:.1e} | "
+                f"{r.relative_error_richardson:.1e} | {status} | "
+                f"{'yes' if r.passed else '**no**'} | "
+                if nlp
+                else "| | | | | "
+            )
+            + (
+                f"{r.dp_finite_difference:.4g}{kind} | {r.dp_noise:.2g} | {sign} |"
+                if dp is not None
+                else "| | |"
+            )
+        )
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(ROOT / "results" / "sensitivity_check"))
     parser.add_argument("--only-nlp", action="store_true", help="skip DP's differences")
     parser.add_argument(
+        "--table", action="store_true", help="print the docs' table from the CSVs written"
+    )
+    parser.add_argument(
         "--loose", action="store_true", help="also the cold tol-1e-6 differences (slow)"
     )
     args = parser.parse_args(argv)
     out = Path(args.out)
+    if args.table:
+        print(markdown(out))
+        return 0
     cache_dir = out / "cache"
     cache_dir.mkdir(parents=True, exist_ok=True)
     terms = [CycleTerm(n, load_cycle(n), w) for n, w in EPA_COMBINED]
@@ -129,11 +183,13 @@ def main(argv=None) -> int:
     done = pd.read_csv(fd_path) if fd_path.exists() else pd.DataFrame(columns=["design", "cycle"])
     points = DPPoints(out / "dp_points.csv")
     summary = {"soc_initial": SOC_INITIAL, "nlp_step": NLP_STEP, "dp_step": DP_STEP, "designs": {}}
-    dp_tables, models = [], {}
-    for design, (params, source) in designs().items():
+    dp_tables, all_sens = [], {}
+    for design, (params, source) in designs().items():  # the NLP's checks first
         start = time.perf_counter()
+        models = {}  # step functions of this design's space
         schedules = {t.name: schedule(params, t, cache_dir, design) for t in terms}
         sens = sensitivities(params, terms, SOC_INITIAL, schedules=schedules, models=models)
+        all_sens[design] = sens
         table = sens["table"].assign(design=design)
         table.to_csv(out / f"sensitivity_{design}.csv", index=False)
         for term in terms:
@@ -149,16 +205,18 @@ def main(argv=None) -> int:
             "source": source,
             "values": dict(zip(sens["space"].fields, map(float, sens["space"].reference))),
             "status": sens["status"],
+            "tol": {name: nlp.tight["tol"] for name, nlp in sens["held"].items()},
             "sensitivities_wall_s": time.perf_counter() - start,
         }
+    for design, sens in all_sens.items():  # then DP's differences
         if args.only_nlp:
-            continue
+            break
         for term in terms:  # the schedule is DP's run at the base design
             key = (term.name, tuple(sens["space"].reference), ())
             if key not in points:
-                points[key] = schedules[term.name].summary["fuel_l_per_100km"]
+                points[key] = sens["schedules"][term.name].summary["fuel_l_per_100km"]
         dp = fd_check_dp(
-            sens, terms, SOC_INITIAL, DP_STEP, {}, noise_dp_options=NOISE_DP, cache=points
+            sens, terms, SOC_INITIAL, DP_STEP, DP_GRID, noise_dp_options=NOISE_DP, cache=points
         )
         weights = {t.name: t.weight for t in terms}
         combined = sens["table"][sens["table"]["cycle"] == "combined"].set_index("parameter")

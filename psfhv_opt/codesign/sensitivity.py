@@ -9,8 +9,8 @@ g per unit of the parameter, L/100 km per unit, and the elasticity (theta/F) dF/
 
 Ipopt's default tol 1e-6 leaves ~5e-6 of the objective in error, as large as a small
 derivative's change over a 1e-3 step. So each cycle's solve is polished by a tight
-re-solve from itself (:class:`HeldNLP`, :data:`TIGHT_IPOPT`), which ends at Ipopt's success
-status, and the differences of :func:`fd_check_nlp` re-solve tightly from it with its kink
+re-solve from itself (:class:`HeldNLP`, :data:`TIGHT_LEVELS`), which ends at Ipopt's
+success status, and the differences of :func:`fd_check_nlp` re-solve tightly from it with its kink
 sides held: then they measure the same value function that the envelope differentiates.
 """
 
@@ -39,6 +39,7 @@ __all__ = [
     "cycle_value",
     "HeldNLP",
     "TIGHT_IPOPT",
+    "TIGHT_LEVELS",
     "sensitivities",
     "fd_check_nlp",
     "fd_check_dp",
@@ -91,21 +92,38 @@ def cycle_value(
 
 
 #: Ipopt options of the tight re-solves (:class:`HeldNLP`): a warm start from the base
-#: solution with its multipliers, a barrier already near zero, and no acceptable-level exit,
-#: so a solve ends at Ipopt's success status or not at all. At the default tol 1e-6 the
-#: objective keeps ~5e-6 of itself in error, the order of a 1e-3 step's change on HWFET.
+#: solution with its multipliers and no acceptable-level exit, so a solve ends at Ipopt's
+#: success status or not at all. At the default tol 1e-6 a cold solve keeps ~5e-6 of the
+#: objective in error, the order of a 1e-3 step's change of HWFET's fuel.
 TIGHT_IPOPT = {
-    "tol": 1e-10,
     "acceptable_iter": 0,
-    "max_iter": 200,
-    "mu_init": 1e-11,
     "warm_start_init_point": "yes",
-    "warm_start_bound_push": 1e-12,
-    "warm_start_bound_frac": 1e-12,
-    "warm_start_slack_bound_push": 1e-12,
-    "warm_start_slack_bound_frac": 1e-12,
-    "warm_start_mult_bound_push": 1e-12,
 }
+#: The tolerance ladder, tightest first: (tol, mu_init, warm-start push, max_iter). A
+#: barrier far below the start's complementarity stalls (full UDDS at the paper's design:
+#: mu_init 1e-11 and tol 1e-10, 1e-9 or 1e-8 all end at the iteration limit, the dual
+#: infeasibility jumping from 5e-8 to ~10 on the first step), so each rung starts its
+#: barrier near its own tolerance; a solve that fails a rung tries the next.
+TIGHT_LEVELS = (
+    (1e-10, 1e-11, 1e-12, 60),
+    (1e-8, 1e-9, 1e-10, 40),
+    (1e-6, 1e-7, 1e-9, 150),
+)
+
+
+def _level_options(level) -> dict:
+    tol, mu, push, max_iter = level
+    return {
+        **TIGHT_IPOPT,
+        "tol": tol,
+        "mu_init": mu,
+        "max_iter": max_iter,
+        "warm_start_bound_push": push,
+        "warm_start_bound_frac": push,
+        "warm_start_slack_bound_push": push,
+        "warm_start_slack_bound_frac": push,
+        "warm_start_mult_bound_push": push,
+    }
 
 
 class HeldNLP:
@@ -113,8 +131,9 @@ class HeldNLP:
     tight re-solves at designs near it with the kink sides of the base solution.
 
     The base is solved as :func:`cycle_value` does (tol 1e-6, the kink sides settled by
-    its branch passes); then it is re-solved with :data:`TIGHT_IPOPT` from itself
-    (``tight``). :meth:`solve` re-solves at another design from ``tight``: the same kink
+    its branch passes); then it is re-solved from itself down the ladder
+    :data:`TIGHT_LEVELS` (``tight``: the tightest rung that ends at Ipopt's success status;
+    ``level`` its index). :meth:`solve` re-solves at another design from ``tight``: the same kink
     signs and imposed kink rows, the cycle's bounds read at that design. Its objective is
     then the value function whose derivative the envelope gives (the schedule and the
     kink sides held), to Ipopt's tight tolerance.
@@ -141,12 +160,8 @@ class HeldNLP:
             settings,
             models,
         )
-        self.options = {
-            **IPOPT_DEFAULTS,
-            **CODESIGN_IPOPT,
-            **TIGHT_IPOPT,
-            **(tight_options or {}),
-        }
+        self.options = {**IPOPT_DEFAULTS, **CODESIGN_IPOPT, **(tight_options or {})}
+        self.level = 0
         self.base = self.problem.solve()  # RoundResult (re-simulated), loose tolerance
         fixed = self.problem.branch_solve
         self.patterns = fixed.patterns
@@ -154,6 +169,7 @@ class HeldNLP:
         self.tight = self.solve(self.theta)
         if self.tight["status"] == "Solve_Succeeded":
             self._start = self.tight["run"]
+            self.level = self.tight["level"]
 
     @property
     def ok(self) -> bool:
@@ -187,14 +203,22 @@ class HeldNLP:
         x0 = np.clip(self._start["x"], lbx, ubx)
         x0[:n_z] = lbx[:n_z]
         lam = (self._start["lam_x"], self._start["lam_g"])
-        run = run_ipopt(problem, self.options, False, x0, p, lbx, ubx, lbg, ubg, lam)
+        iterations = 0
+        for level in range(self.level, len(TIGHT_LEVELS)):
+            opts = {**self.options, **_level_options(TIGHT_LEVELS[level])}
+            run = run_ipopt(problem, opts, False, x0, p, lbx, ubx, lbg, ubg, lam)
+            iterations += run["iterations"]
+            if run["status"] == "Solve_Succeeded":
+                break
         gradient = -run["lam_x"][:n_z] / OBJECTIVE_SCALE / self.space.reference
         return {
             "theta": theta,
             "objective_l_per_100km": run["f"] / OBJECTIVE_SCALE,
             "gradient_l_per_100km": gradient,
             "status": run["status"],
-            "iterations": run["iterations"],
+            "tol": TIGHT_LEVELS[level][0],
+            "level": level,
+            "iterations": iterations,
             "run": run,
             "solve_s": time.perf_counter() - start,
         }
@@ -323,11 +347,11 @@ def fd_check_nlp(
 
         def tight(point):
             out = nlp.solve(point)
-            return out["objective_l_per_100km"], out["status"], out["iterations"]
+            return out["objective_l_per_100km"], out["status"], out["iterations"], out["tol"]
 
         def cold(point):
             out = cycle_value(space, term, sens["schedules"][term.name], point, soc_initial, models)
-            return out.objective_l_per_100km, out.ipopt_status, out.iterations
+            return out.objective_l_per_100km, out.ipopt_status, out.iterations, 1e-6
 
         for i, name in enumerate(space.fields):
             h = rel_step * theta[i]
@@ -346,6 +370,8 @@ def fd_check_nlp(
                 "ipopt_plus": plus[0],
                 "ipopt_minus": minus[0],
                 "iterations_plus_minus": f"{plus[1]}/{minus[1]}",
+                "tol_base": nlp.tight["tol"],
+                "tol_plus_minus": f"{plus[2]:.0e}/{minus[2]:.0e}",
             }
             if richardson:
                 fd2, plus2, minus2 = central(i, 2.0 * h, tight)
@@ -398,11 +424,12 @@ def fd_check_dp(
     both perturbed designs pass the lever screen, one-sided into the screen otherwise (the
     paper's design sits on its edge N_en = n_min).
 
-    With ``noise_dp_options`` (a coarser grid), DP's grid noise on the difference is
-    estimated per cycle as |F(grid) - F(coarse grid)| / width at the base design: the
-    coarse grid's distance bounds the fine grid's error in each fuel, and two such errors
-    over the difference's width bound its noise. ``sign_tested`` is where |difference|
-    exceeds that noise; ``cache`` (a dict) keeps DP's fuels between calls.
+    With ``noise_dp_options`` (another grid, a finer one to read the grid's error
+    against), DP's grid noise on the difference is estimated per cycle as
+    2 |F(grid) - F(other grid)| / width at the base design: the distance reads the error of
+    each fuel, and two such errors over the difference's width bound its noise.
+    ``sign_tested`` is where |difference| exceeds that noise; ``cache`` (a dict) keeps DP's
+    fuels between calls.
     """
     space, rows = sens["space"], []
     theta = space.reference
