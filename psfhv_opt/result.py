@@ -23,6 +23,7 @@ import pandas as pd
 from psfhv_opt.params import PSFHV
 
 __all__ = [
+    "ENERGY_SINKS",
     "Result",
     "Status",
     "Summary",
@@ -32,6 +33,24 @@ __all__ = [
     "JSON_KEYS",
     "SUMMARY_KEYS",
 ]
+
+# Where the fuel's energy goes over a run, in the order the energy plot draws them; the fuel
+# minus their sum is the closure residual [MJ].
+ENERGY_SINKS = (
+    "engine_loss",
+    "pgs_loss",
+    "cvt_loss",
+    "final_drive_loss",
+    "spin_loss",
+    "brake_heat",
+    "flywheel_brake",
+    "aux",
+    "rolling",
+    "aero",
+    "grade",
+    "kinetic",
+    "flywheel_delta",
+)
 
 
 class Status(StrEnum):
@@ -158,22 +177,7 @@ def energy_breakdown_mj(frame: pd.DataFrame, energy_fw_max_j: float) -> dict[str
         if len(frame)
         else 0.0
     )
-    sinks = (
-        "engine_loss",
-        "pgs_loss",
-        "cvt_loss",
-        "final_drive_loss",
-        "spin_loss",
-        "brake_heat",
-        "flywheel_brake",
-        "aux",
-        "rolling",
-        "aero",
-        "grade",
-        "kinetic",
-        "flywheel_delta",
-    )
-    terms["closure_residual"] = terms["fuel"] - sum(terms[s] for s in sinks)
+    terms["closure_residual"] = terms["fuel"] - sum(terms[s] for s in ENERGY_SINKS)
     # Figs. 22-24: where the engine's work and the braking energy go.
     on = frame["engine_on"].to_numpy(bool)
     engine_work = float(np.sum(pos("pwr_engine_w").to_numpy() * dt)) * mj

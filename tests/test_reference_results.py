@@ -17,6 +17,7 @@ the paper's initial SOCs, as ``studies/table3.py`` runs it.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import tempfile
@@ -83,10 +84,19 @@ ROW_CASES = {
 }
 
 
-def _sweep_quick_rows() -> dict:
+def _sweep_quick_rows(corners_only: bool = False) -> dict:
+    """The quick sweep's rows; ``corners_only``: of its grid, only the first and the last
+    design (and every other set), which the integration test pins at a quarter of the cost;
+    the reference file keeps all of them."""
     from psfhv_opt.sweep import load_study, read_results, run_sweep
 
     study = load_study(ROOT / "studies" / "sweep_quick.toml")
+    if corners_only:
+        sets = tuple(
+            dataclasses.replace(s, designs=(s.designs[0], s.designs[-1])) if s.kind == "grid" else s
+            for s in study.design_sets
+        )
+        study = dataclasses.replace(study, design_sets=sets)
     with tempfile.TemporaryDirectory() as out:
         run_sweep(study, out, jobs=2, progress=False)
         table = read_results(out)
@@ -206,8 +216,14 @@ def test_reproduces_reference_row(case, name):
 
 @pytest.mark.integration
 def test_reproduces_reference_sweep_quick():
-    reference = json.loads(REFERENCE.read_text())
-    _assert_same("sweep_quick", compute("sweep_quick"), reference["sweep_quick"])
+    reference = json.loads(REFERENCE.read_text())["sweep_quick"]
+    got = {
+        name: {k: _plain(v) for k, v in row.items()}
+        for name, row in _sweep_quick_rows(corners_only=True).items()
+    }
+    # 2 grid corners x {ecms, dp} + the screened-out design's rows
+    assert len(got) >= 5 and set(got) <= set(reference), sorted(got)
+    _assert_same("sweep_quick", got, {name: reference[name] for name in got})
 
 
 def main(argv=None) -> int:

@@ -17,7 +17,7 @@ from psfhv_opt import kinematics  # noqa: E402
 from psfhv_opt.components import engine as engine_model  # noqa: E402
 from psfhv_opt.params import PSFHV, RPM_TO_RAD_S  # noqa: E402
 from psfhv_opt.powertrain import Mode  # noqa: E402
-from psfhv_opt.result import Result  # noqa: E402
+from psfhv_opt.result import ENERGY_SINKS, Result  # noqa: E402
 
 __all__ = [
     "plot_timeseries",
@@ -207,22 +207,7 @@ def plot_energy_breakdown(result: Result, ax=None):
     if ax is None:
         _, ax = plt.subplots(figsize=(8, 5))
     energy = result.summary["energy_mj"]
-    names = [
-        "engine_loss",
-        "pgs_loss",
-        "cvt_loss",
-        "final_drive_loss",
-        "spin_loss",
-        "brake_heat",
-        "flywheel_brake",
-        "aux",
-        "rolling",
-        "aero",
-        "grade",
-        "kinetic",
-        "flywheel_delta",
-        "closure_residual",
-    ]
+    names = [*ENERGY_SINKS, "closure_residual"]
     values = [energy.get(name, 0.0) for name in names]
     colours = ["tab:red" if v < 0 else "tab:blue" for v in values]
     ax.barh([n.replace("_", " ") for n in names], values, color=colours)
