@@ -22,6 +22,8 @@ DP fuel, the resume cache) and ``summary.json``. Resumable: a rerun skips the NL
 and DP points written. Run it with one worker, niced:
 
     nice -n 10 python studies/sensitivity_check.py [--out DIR] [--only-nlp] [--loose]
+    python studies/sensitivity_check.py --table          # the docs' table from the CSVs
+    python studies/sensitivity_check.py --steps optimum HWFET k1 k2   # the step study
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ import pandas as pd
 
 from psfhv_opt.codesign.config import EPA_COMBINED
 from psfhv_opt.codesign.problem import CycleTerm
+from psfhv_opt.codesign.space import DESIGN_FIELDS
 from psfhv_opt.codesign.sensitivity import fd_check_dp, fd_check_nlp, sensitivities
 from psfhv_opt.cycles import load_cycle
 from psfhv_opt.design_file import load_design
@@ -68,7 +71,7 @@ class DPPoints(dict):
                 super().__setitem__(_hashable(key), r.fuel_l_per_100km)
 
     def __setitem__(self, key, value):
-        new = key not in self
+        new = not super().__contains__(_hashable(key))
         super().__setitem__(_hashable(key), value)
         if new:
             row = pd.DataFrame(
@@ -83,10 +86,14 @@ class DPPoints(dict):
             )
             row.to_csv(self.path, mode="a", header=not self.path.exists(), index=False)
 
+    frozen = False  # only what is written: a missing point reads NaN, no DP runs
+
     def __contains__(self, key):
-        return super().__contains__(_hashable(key))
+        return self.frozen or super().__contains__(_hashable(key))
 
     def __getitem__(self, key):
+        if self.frozen and not super().__contains__(_hashable(key)):
+            return float("nan")
         return super().__getitem__(_hashable(key))
 
 
@@ -134,11 +141,13 @@ def markdown(out: Path) -> str:
     rows = rows.assign(
         _d=rows["design"].map({"paper": 0, "optimum": 1}),
         _c=rows["cycle"].map({"UDDS": 0, "HWFET": 1, "combined": 2}),
-    ).sort_values(["_d", "_c"], kind="stable")
+        _p=rows["parameter"].map({name: i for i, name in enumerate(DESIGN_FIELDS)}),
+    ).sort_values(["_d", "_c", "_p"], kind="stable")
     for r in rows.itertuples():
         nlp = r.cycle != "combined"
         envelope = r.envelope if nlp else r.envelope_dp
-        status = "success" if nlp and r.ipopt_plus == r.ipopt_minus == "Solve_Succeeded" else "-"
+        success = nlp and r.ipopt_plus == r.ipopt_minus == "Solve_Succeeded"
+        status = f"success, tol {r.tol_plus_minus}" if success else "-"
         sign = "-"
         if dp is not None and np.isfinite(r.dp_finite_difference):
             sign = ("agrees" if r.sign_agrees else "**disagrees**") if r.sign_tested else "in noise"
@@ -161,18 +170,99 @@ def markdown(out: Path) -> str:
     return "\n".join(lines)
 
 
+def step_study(out: Path, design: str, cycle: str, fields, rel_steps=(2.5e-4, 1e-3, 4e-3)):
+    """One-sided and central differences of the held NLP at several steps, with the
+    envelope at each perturbed design: where the value function bends or has a corner
+    near the design. Writes ``steps_<design>_<cycle>.csv``."""
+    from psfhv_opt.codesign.sensitivity import HeldNLP, sensitivity_space
+
+    params = designs()[design][0]
+    term = next(CycleTerm(n, load_cycle(n), 1.0) for n, _ in EPA_COMBINED if n == cycle)
+    space = sensitivity_space(params)
+    theta = space.reference
+    nlp = HeldNLP(space, term, schedule(params, term, out / "cache", design), theta, SOC_INITIAL)
+    f0, g0 = nlp.objective_l_per_100km, nlp.gradient_l_per_100km
+    rows = []
+    for name in fields:
+        i = space.fields.index(name)
+        for r in rel_steps:
+            step = np.zeros(space.size)
+            step[i] = r * theta[i]
+            plus, minus = nlp.solve(theta + step), nlp.solve(theta - step)
+            right = (plus["objective_l_per_100km"] - f0) / step[i]
+            left = (f0 - minus["objective_l_per_100km"]) / step[i]
+            rows.append(
+                {
+                    "design": design,
+                    "cycle": cycle,
+                    "parameter": name,
+                    "rel_step": r,
+                    "envelope": g0[i],
+                    "right_difference": right,
+                    "left_difference": left,
+                    "central_difference": 0.5 * (right + left),
+                    "envelope_plus": plus["gradient_l_per_100km"][i],
+                    "envelope_minus": minus["gradient_l_per_100km"][i],
+                    "ipopt_plus": plus["status"],
+                    "ipopt_minus": minus["status"],
+                    "tol_plus_minus": f"{plus['tol']:.0e}/{minus['tol']:.0e}",
+                }
+            )
+            print(rows[-1], flush=True)
+    pd.DataFrame(rows).to_csv(out / f"steps_{design}_{cycle}.csv", index=False)
+
+
+def saved_sensitivities(out: Path, design: str, params) -> dict:
+    """What :func:`fd_check_dp` reads of :func:`sensitivities`, from the table written
+    (``sensitivity_<design>.csv``): the space and each cycle's envelope and fuel."""
+    from types import SimpleNamespace
+
+    from psfhv_opt.codesign.sensitivity import sensitivity_space
+
+    table = pd.read_csv(out / f"sensitivity_{design}.csv")
+    space = sensitivity_space(params)
+    held = {}
+    for cycle, rows in table[table["cycle"] != "combined"].groupby("cycle"):
+        rows = rows.set_index("parameter").loc[list(space.fields)]
+        held[cycle] = SimpleNamespace(
+            gradient_l_per_100km=rows["dfuel_l_per_100km_per_unit"].to_numpy(),
+            objective_l_per_100km=float(rows["fuel_l_per_100km"].iloc[0]),
+        )
+    schedules = {
+        t: pickle.loads((out / "cache" / f"dp_{design}_{t}.pkl").read_bytes()) for t in held
+    }
+    return {"space": space, "held": held, "table": table, "schedules": schedules}
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(ROOT / "results" / "sensitivity_check"))
     parser.add_argument("--only-nlp", action="store_true", help="skip DP's differences")
+    parser.add_argument(
+        "--dp-only",
+        action="store_true",
+        help="only DP's differences, against the sensitivity tables written",
+    )
+    parser.add_argument(
+        "--cached", action="store_true", help="DP's differences from dp_points.csv only"
+    )
     parser.add_argument(
         "--table", action="store_true", help="print the docs' table from the CSVs written"
     )
     parser.add_argument(
         "--loose", action="store_true", help="also the cold tol-1e-6 differences (slow)"
     )
+    parser.add_argument(
+        "--steps",
+        nargs="+",
+        metavar="X",
+        help="DESIGN CYCLE PARAMETER...: the step study of those parameters (steps_*.csv)",
+    )
     args = parser.parse_args(argv)
     out = Path(args.out)
+    if args.steps:
+        step_study(out, args.steps[0], args.steps[1], args.steps[2:])
+        return 0
     if args.table:
         print(markdown(out))
         return 0
@@ -182,9 +272,12 @@ def main(argv=None) -> int:
     fd_path, dp_path = out / "fd_nlp.csv", out / "fd_dp.csv"
     done = pd.read_csv(fd_path) if fd_path.exists() else pd.DataFrame(columns=["design", "cycle"])
     points = DPPoints(out / "dp_points.csv")
+    points.frozen = args.cached
     summary = {"soc_initial": SOC_INITIAL, "nlp_step": NLP_STEP, "dp_step": DP_STEP, "designs": {}}
     dp_tables, all_sens = [], {}
     for design, (params, source) in designs().items():  # the NLP's checks first
+        if args.dp_only:
+            break
         start = time.perf_counter()
         models = {}  # step functions of this design's space
         schedules = {t.name: schedule(params, t, cache_dir, design) for t in terms}
@@ -208,12 +301,20 @@ def main(argv=None) -> int:
             "tol": {name: nlp.tight["tol"] for name, nlp in sens["held"].items()},
             "sensitivities_wall_s": time.perf_counter() - start,
         }
+    if args.dp_only:
+        all_sens = {name: saved_sensitivities(out, name, p) for name, (p, _) in designs().items()}
+        for name, (_, source) in designs().items():
+            values = all_sens[name]["space"].reference
+            summary["designs"][name] = {
+                "source": source,
+                "values": dict(zip(all_sens[name]["space"].fields, map(float, values))),
+            }
     for design, sens in all_sens.items():  # then DP's differences
         if args.only_nlp:
             break
         for term in terms:  # the schedule is DP's run at the base design
             key = (term.name, tuple(sens["space"].reference), ())
-            if key not in points:
+            if not dict.__contains__(points, _hashable(key)):
                 points[key] = sens["schedules"][term.name].summary["fuel_l_per_100km"]
         dp = fd_check_dp(
             sens, terms, SOC_INITIAL, DP_STEP, DP_GRID, noise_dp_options=NOISE_DP, cache=points
@@ -238,14 +339,15 @@ def main(argv=None) -> int:
         comb["sign_agrees"] = np.sign(comb["dp_finite_difference"]) == np.sign(comb["envelope"])
         comb["sign_tested"] = comb["dp_finite_difference"].abs() > comb["dp_noise"]
         dp_tables.append(pd.concat([dp, comb], ignore_index=True).assign(design=design))
+        dp_all = pd.concat(dp_tables, ignore_index=True)
+        dp_all[["design"] + [c for c in dp_all.columns if c != "design"]].to_csv(
+            dp_path, index=False
+        )
     fd = pd.read_csv(fd_path)
     summary["nlp_passed"] = int(fd["passed"].sum())
     summary["nlp_rows"] = int(len(fd))
     summary["nlp_max_relative_error"] = float(fd["relative_error"].max())
     if dp_tables:
-        dp_all = pd.concat(dp_tables, ignore_index=True)
-        dp_all = dp_all[["design"] + [c for c in dp_all.columns if c != "design"]]
-        dp_all.to_csv(dp_path, index=False)
         tested = dp_all[(dp_all["cycle"] == "combined") & dp_all["sign_tested"]]
         summary["combined_sign_tested"] = int(len(tested))
         summary["combined_sign_agrees"] = int(tested["sign_agrees"].sum())
