@@ -394,9 +394,23 @@ class Flywheel:
     # A15: the flywheel brake that stops the rotor to hold it (per engagement, one step)
     brake_power_max_w: float = 60e3
     brake_energy_max_j: float = 60e3
+    # G13: the rotor rule. With it on, a change of the inertia (by the design registry)
+    # scales the rotor at a fixed shape, material and burst-margin tip speed.
+    rotor_scaling: bool = False
+    module_mass_kg: float = 25.0  # Table 2: the FESS's mass (in vehicle.mass_kg, A1)
 
     def __post_init__(self) -> None:
         _plain_numbers(self)
+        if not isinstance(self.rotor_scaling, bool):
+            raise ValueError(
+                f"flywheel.rotor_scaling = {self.rotor_scaling!r}: must be true or false"
+            )
+        if self.rotor_scaling and self.spin_loss_csv:
+            raise ValueError(
+                "flywheel.rotor_scaling = true scales the spin-loss model (A12); it cannot "
+                f"scale a loaded curve (flywheel.spin_loss_csv = {self.spin_loss_csv!r})"
+            )
+        _require_range("flywheel", "module_mass_kg", self.module_mass_kg, 0.0, 1e4)
         _require_sane(
             "flywheel",
             _FLYWHEEL_LIMITS,
@@ -431,6 +445,25 @@ class Flywheel:
     @property
     def energy_max_j(self) -> float:
         return 0.5 * self.inertia_kg_m2 * self.omega_max_rad_s**2
+
+    def rotor_rule_changes(self, inertia_kg_m2) -> tuple[dict, object]:
+        """The rotor rule (assumption G13): the flywheel fields at a new inertia [kg m^2]
+        for a rotor of this one's shape, material and burst-margin tip speed, and the
+        change of the vehicle mass [kg]; ``inertia_kg_m2`` may be a symbol.
+
+        At a fixed aspect ratio the radius goes as I^(1/5), so with the tip speed at its
+        burst margin the maximum speed goes as I^(-1/5), the rotor's (and the module's)
+        mass as I^(3/5) (E_max = m v_tip^2 / 4 for a solid disc: as I^(3/5) too), and the
+        spin loss at the maximum speed (windage ~ w^3 r^5, bearings ~ m w) as I^(2/5)."""
+        scale = inertia_kg_m2 / self.inertia_kg_m2
+        module_mass_kg = self.module_mass_kg * scale ** (3.0 / 5.0)
+        changes = {
+            "inertia_kg_m2": inertia_kg_m2,
+            "speed_max_rpm": self.speed_max_rpm * scale ** (-1.0 / 5.0),
+            "spin_loss_at_max_w": self.spin_loss_at_max_w * scale ** (2.0 / 5.0),
+            "module_mass_kg": module_mass_kg,
+        }
+        return changes, module_mass_kg - self.module_mass_kg
 
 
 @dataclass(frozen=True)
@@ -613,6 +646,14 @@ def with_design_values(params: PSFHV, values, *, symbolic: bool = False) -> PSFH
                 f"{list(SYMBOLIC_DESIGN_PARAMETERS)}"
             )
         by_section.setdefault(parameter.section, {})[parameter.field] = value
+    flywheel_changes = by_section.get("flywheel", {})
+    if params.flywheel.rotor_scaling and "inertia_kg_m2" in flywheel_changes:
+        # G13: a larger rotor is slower at its burst margin and heavier
+        changes, mass_change_kg = params.flywheel.rotor_rule_changes(
+            flywheel_changes["inertia_kg_m2"]
+        )
+        flywheel_changes.update(changes)
+        by_section["vehicle"] = {"mass_kg": params.vehicle.mass_kg + mass_change_kg}
     replace = _unchecked if symbolic else dataclasses.replace
     return dataclasses.replace(
         params,

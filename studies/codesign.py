@@ -385,6 +385,142 @@ def run(
     return summary
 
 
+#: 0-100 km/h floors [s] of the epsilon-constraint front (the launch OCP's time at SOC 0.5,
+#: 8 intervals per second, as the co-design's row; the paper's design takes 8.60 s, the
+#: rotor optimum 6.64 s, the tyre limit about 5.2 s); None: the floor of the config.
+PARETO_FLOORS_S = (None, 6.5, 6.35, 6.2, 6.05, 5.9, 5.75, 5.6, 5.45)
+#: Flywheel inertias [kg m^2] of the energy-capacity front, each held by bounds 0.1 % wide.
+ENERGY_INERTIAS = (0.02, 0.035, 0.08, 0.12)
+INERTIA = "flywheel.inertia_kg_m2"
+
+
+def _point_config(config, label: str, theta, launch_s=None, inertia=None):
+    """``config`` with one start at ``theta``, the 0-100 floor ``launch_s`` [s] (None: the
+    config's) and the flywheel inertia held near ``inertia`` [kg m^2] (None: free)."""
+    import dataclasses
+
+    from psfhv_opt.codesign.space import DesignSpace
+
+    theta = np.asarray(theta, dtype=float).copy()
+    space = config.space
+    lower, upper = space.lower.copy(), space.upper.copy()
+    if inertia is not None:
+        i = space.fields.index(INERTIA)
+        lower[i], upper[i] = inertia * (1.0 - 5e-4), inertia * (1.0 + 5e-4)
+        theta[i] = inertia
+    theta = np.clip(theta, lower, upper)
+    constraints = config.constraints
+    if launch_s is not None:
+        constraints = dataclasses.replace(constraints, launch_0_100=float(launch_s))
+    return dataclasses.replace(
+        config,
+        space=DesignSpace(space.base, space.fields, lower, upper),
+        constraints=constraints,
+        starts=((label, dict(zip(space.fields, theta.tolist()))),),
+    )
+
+
+def _point_row(config, full_config, out: Path, front: str, label: str, run, value) -> dict:
+    """One front point: the design, its launch (OCP and rule-based), its flywheel and the
+    fuel by DP on the full cycles on the verification grid (cached)."""
+    from psfhv_opt import performance
+    from psfhv_opt.codesign.launch import launch_time
+    from psfhv_opt.codesign.outer import launch_spec
+    from psfhv_opt.strategies import run_strategy
+
+    params = config.space.params(run.theta)
+    row = {"front": front, "point": label, "floor": value, "status": run.status}
+    row["stop"], row["rounds"] = run.stop_reason, len(run.rounds)
+    row.update(config.space.as_dict(run.theta))
+    row["energy_max_kj"] = params.flywheel.energy_max_j / 1e3
+    row["flywheel_speed_max_rpm"] = params.flywheel.speed_max_rpm
+    row["vehicle_mass_kg"] = params.vehicle.mass_kg
+    row["t_0_100_ocp_s"] = launch_time(params, launch_spec(config), ())["t_s"]
+    accel = performance.acceleration_run(
+        params, config.constraints.launch_soc, speed_final_kmh=101.0
+    )
+    row["t_0_100_rule_s"] = accel.summary["t_0_100_s"]
+    row["nlp_short_combined_l_per_100km"] = run.combined_l_per_100km
+    combined = 0.0
+    for term in cycle_terms(full_config):
+        dp = _cached(
+            out,
+            _cache_key(full_config, f"dp {term.name}", run.theta),
+            lambda t=term: (
+                run_strategy(
+                    "dp", params, t.cycle, full_config.soc_initial, **full_config.verify_dp
+                ).summary
+            ),
+        )
+        row[f"dp_{term.name}_l_per_100km"] = dp["fuel_l_per_100km"]
+        row[f"dp_{term.name}_status"] = dp["status"]
+        combined += term.weight * dp["fuel_l_per_100km"]
+    row["dp_combined_l_per_100km"] = combined
+    return row
+
+
+def pareto(config_path: Path, full_config_path: Path, out: Path, progress: bool = True):
+    """The two fronts (issue 23 item 4): combined fuel against the 0-100 km/h time (an
+    epsilon-constraint over the floor, each point chained from the previous one's end) and
+    against the flywheel's energy capacity (the inertia held at each of
+    :data:`ENERGY_INERTIAS`). Every point is checkpointed under ``out/pareto/`` and its DP
+    verification cached, so a rerun resumes; writes ``pareto.csv`` and ``pareto.png``."""
+    config = codesign.load_config(config_path)
+    full = codesign.load_config(full_config_path)
+    folder = out / "pareto"
+    theta0 = config.space.values(config.start_params()[0][1])
+    rows, theta = [], theta0
+    jobs = [("launch", f"floor {t:g} s" if t else "floor paper", t, None) for t in PARETO_FLOORS_S]
+    jobs += [("energy", f"inertia {i:g}", None, i) for i in ENERGY_INERTIAS]
+    for front, label, launch_s, inertia in jobs:
+        start = theta if front == "launch" else theta0
+        point = _point_config(config, label, start, launch_s, inertia)
+        try:
+            runs, _ = codesign.run_starts(point, progress=progress, checkpoint_dir=folder)
+        except ValueError as exc:  # a start outside the narrowed bounds or the screen
+            rows.append({"front": front, "point": label, "status": "error", "stop": str(exc)})
+            continue
+        run = runs[0]
+        row = _point_row(point, full, out, front, label, run, launch_s or inertia)
+        rows.append(row)
+        print(f"{front} {label}: {row['status']} DP {row['dp_combined_l_per_100km']:.4f}")
+        if front == "launch" and run.status == "ok":
+            theta = run.theta
+        pd.DataFrame(rows).to_csv(out / "pareto.csv", index=False)
+    table = pd.DataFrame(rows)
+    table.to_csv(out / "pareto.csv", index=False)
+    _plot_pareto(table, out / "pareto.png")
+    return table
+
+
+def _plot_pareto(table: pd.DataFrame, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, front, x, xlabel in (
+        (axes[0], "launch", "t_0_100_ocp_s", "0-100 km/h at SOC 0.5, launch OCP [s]"),
+        (axes[1], "energy", "energy_max_kj", "flywheel energy capacity E_max [kJ]"),
+    ):
+        part = table[(table["front"] == front) & (table["status"] == "ok")]
+        if front == "energy":  # the free point of the launch front is on both
+            free = table[(table["front"] == "launch") & table["floor"].isna()]
+            part = pd.concat([part, free]).sort_values(x)
+        else:
+            part = part.sort_values(x)
+        ax.plot(part[x], part["dp_combined_l_per_100km"], "o-")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("EPA combined by DP [L/100 km]")
+        ax.grid(True, alpha=0.3)
+    axes[0].set_title("fuel against acceleration")
+    axes[1].set_title("fuel against storage size (rotor rule)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short cycles, coarse grids (tests)")
@@ -408,7 +544,20 @@ def main(argv=None) -> int:
         action="store_true",
         help="also check the sensitivities at the optimum by NLP differences",
     )
+    parser.add_argument(
+        "--pareto",
+        action="store_true",
+        help="the Pareto fronts of studies/codesign_rotor_pareto.toml (fuel against "
+        "0-100 km/h time and against flywheel energy capacity), to OUT/pareto.csv",
+    )
     args = parser.parse_args(argv)
+    if args.pareto:
+        pareto(
+            args.config or HERE / "codesign_rotor_pareto.toml",
+            HERE / "codesign_rotor.toml",
+            args.out,
+        )
+        return 0
     run(
         quick=args.quick,
         config_path=args.config,

@@ -10,6 +10,8 @@ Layout (see ``studies/codesign.toml`` and docs/codesign.md)::
     cycles = [{name = "UDDS", weight = 0.55}, {name = "HWFET", weight = 0.45}]
                                      # weights are normalised to sum to 1; CSV paths
                                      # are relative to this file
+    rotor_rule = true                # optional: the flywheel inertia scales the rotor's
+                                     # speed limit, spin loss and mass (assumption G13)
 
     [bounds]                         # free fields: [low, high] in their units
     k1 = [0.31, 0.43]
@@ -38,6 +40,7 @@ Layout (see ``studies/codesign.toml`` and docs/codesign.md)::
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -270,11 +273,19 @@ def config_from_dict(data: dict, root: Path | None = None) -> CodesignConfig:
     head = data.get("codesign")
     if not isinstance(head, dict):
         raise ValueError("the config needs a [codesign] table")
-    _keys("codesign", head, ("name", "base_design", "soc_initial", "cycles"))
+    _keys("codesign", head, ("name", "base_design", "soc_initial", "cycles", "rotor_rule"))
     base = default_params()
     if head.get("base_design"):
         path = Path(head["base_design"])
         base = load_design(root / path if root is not None and not path.is_absolute() else path)
+    rotor_rule = head.get("rotor_rule", False)
+    if not isinstance(rotor_rule, bool):
+        raise ValueError(f"codesign.rotor_rule = {rotor_rule!r}: must be true or false")
+    if rotor_rule:
+        # G13: the flywheel inertia moves the rotor's speed limit, spin loss and mass
+        base = dataclasses.replace(
+            base, flywheel=dataclasses.replace(base.flywheel, rotor_scaling=True)
+        )
     bounds = _flat(data.get("bounds"))
     if not isinstance(bounds, dict) or not bounds:
         raise ValueError(

@@ -12,9 +12,12 @@ as, and the class of every constraint that is active at an optimum.
   pinion has at least ``pinion_teeth_min`` teeth and whose wheel at most
   ``wheel_teeth_max``; the ratio lies in [1, wheel_teeth_max / pinion_teeth_min].
 
-The flywheel inertia has no rule here yet (a rotor rule that prices a larger inertia in
-mass and spin loss is not built): a co-design in these bounds keeps it fixed. The
-defaults and their reasons are assumptions G11-G12 in docs/assumptions.md.
+* **Flywheel inertia** (:class:`RotorRules`), under the rotor rule of
+  :meth:`psfhv_opt.params.Flywheel.rotor_rule_changes` (a steel disc of fixed aspect
+  ratio at its burst-margin tip speed; the radius goes as I^(1/5)): a rotor no wider than
+  the package (``radius_max_m``) and no faster than its bearings (``speed_max_rpm``).
+
+The defaults and their reasons are assumptions G11-G13 in docs/assumptions.md.
 """
 
 from __future__ import annotations
@@ -22,7 +25,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["PlanetaryRules", "MeshRules", "physical_bounds", "classify_active", "PHYSICAL", "BOX"]
+__all__ = [
+    "PlanetaryRules",
+    "MeshRules",
+    "RotorRules",
+    "classify_active",
+    "PHYSICAL",
+    "BOX",
+]
 
 PHYSICAL = "physical"
 BOX = "box"
@@ -103,20 +113,70 @@ class MeshRules:
         return 1.0, round(self.wheel_teeth_max / self.pinion_teeth_min, 12)
 
 
+@dataclass(frozen=True)
+class RotorRules:
+    """The flywheel rotor of the rotor rule (G13): a solid steel disc whose tip speed is
+    its burst margin's, calibrated so that Table 2's rotor (0.054 kg m^2) reaches it at
+    Table 2's 60 000 rpm."""
+
+    density_kg_m3: float = 7850.0  # steel
+    stress_allowed_pa: float = 1.0e9  # 4340 steel, 1500 MPa yield, burst margin 1.5
+    poisson_ratio: float = 0.3
+    radius_max_m: float = 0.125  # a 250 mm rotor: a 300 mm containment beside the CVT
+    speed_max_rpm: float = 100000.0  # the bearings' limit (grease-free, vacuum)
+    reference_inertia_kg_m2: float = 0.054  # Table 2
+    reference_speed_rpm: float = 60000.0  # Table 2
+
+    @property
+    def tip_speed_m_s(self) -> float:
+        """The burst-margin tip speed: the centre stress of a solid disc,
+        (3 + nu) / 8 rho v^2, at the allowed stress [m/s]."""
+        factor = (3.0 + self.poisson_ratio) / 8.0
+        return math.sqrt(self.stress_allowed_pa / (factor * self.density_kg_m3))
+
+    def geometry(self, inertia_kg_m2: float) -> dict:
+        """Radius [m], thickness [m], mass [kg] and maximum speed [rpm] of the rotor of
+        this inertia [kg m^2] (speed ~ I^(-1/5) as in the rotor rule)."""
+        speed_rpm = self.reference_speed_rpm * (inertia_kg_m2 / self.reference_inertia_kg_m2) ** (
+            -1.0 / 5.0
+        )
+        radius_m = self.tip_speed_m_s / (speed_rpm * math.pi / 30.0)
+        mass_kg = 2.0 * inertia_kg_m2 / radius_m**2
+        thickness_m = mass_kg / (self.density_kg_m3 * math.pi * radius_m**2)
+        return {
+            "radius_m": radius_m,
+            "thickness_m": thickness_m,
+            "rotor_mass_kg": mass_kg,
+            "speed_max_rpm": speed_rpm,
+            "tip_speed_m_s": self.tip_speed_m_s,
+        }
+
+    def inertia_range(self) -> tuple[float, float]:
+        """[I_min, I_max] [kg m^2]: the bearings' speed limit and the package radius."""
+        ref = self.geometry(self.reference_inertia_kg_m2)
+        lo = self.reference_inertia_kg_m2 * (self.reference_speed_rpm / self.speed_max_rpm) ** 5
+        hi = self.reference_inertia_kg_m2 * (self.radius_max_m / ref["radius_m"]) ** 5
+        return round(lo, 6), round(hi, 6)
+
+
 def physical_bounds(
     planetary: PlanetaryRules | None = None,
     mesh: MeshRules | None = None,
     fields=("k1", "k2", "k3", "k_fd", "k_fw"),
+    rotor: RotorRules | None = None,
 ) -> dict:
-    """field -> (low, high) from the rules (the flywheel inertia has none)."""
+    """field -> (low, high) from the rules (the flywheel inertia under the rotor rule)."""
     planetary = planetary or PlanetaryRules()
     mesh = mesh or MeshRules()
+    rotor = rotor or RotorRules()
     out = {}
     for name in fields:
         if name in ("k1", "k2", "k3"):
             out[name] = planetary.ratio_range()
         elif name in ("k_fd", "k_fw"):
             out[name] = mesh.ratio_range()
+        elif name == "flywheel.inertia_kg_m2":
+            out[name] = rotor.inertia_range()
     return out
 
 

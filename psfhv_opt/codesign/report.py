@@ -22,6 +22,7 @@ __all__ = [
     "plot_tornado",
     "plot_convergence",
     "json_safe",
+    "active_constraints",
 ]
 
 
@@ -115,7 +116,69 @@ def run_summary(config: CodesignConfig, run: CodesignRun, verification: dict | N
     if verification is not None:
         out["verification"] = verification
         out["constraint_margins"] = verification["performance"]["margins"]
+        out["active_constraints"] = active_constraints(config, run.theta, verification)
     return json_safe(out)
+
+
+#: Relative distance [-] to a bound (of the bound's value) or absolute margin (in the
+#: floor's unit) within which a constraint is reported active at an optimum: the outer
+#: loop stops on a 0.1 % fuel gain, so a design 0.002 from a bound sits on it.
+ACTIVE_RTOL = 1e-3
+
+
+def active_constraints(config: CodesignConfig, theta, verification: dict) -> list:
+    """Every design bound and design constraint at ``theta``, with its margin, whether it is
+    active (within :data:`ACTIVE_RTOL`) and its class: a field's bound is ``physical``
+    where it is the rule's of :func:`psfhv_opt.codesign.limits.physical_bounds` (to 0.01,
+    the rounding of the studies' files) and ``box`` otherwise; the lever screen (the CVT's
+    ratio range) and the performance floor are physical."""
+    from psfhv_opt.codesign.limits import BOX, PHYSICAL, physical_bounds
+
+    rules = physical_bounds(fields=config.space.fields)
+    rows = []
+    for name, value, lo, hi in zip(
+        config.space.fields, theta, config.space.lower, config.space.upper
+    ):
+        for side, bound in (("lower", lo), ("upper", hi)):
+            rule = rules.get(name)
+            physical = rule is not None and abs(bound - rule[0 if side == "lower" else 1]) <= 0.01
+            margin = (value - bound) if side == "lower" else (bound - value)
+            rows.append(
+                {
+                    "constraint": f"{name} {side} bound",
+                    "value": float(value),
+                    "bound": float(bound),
+                    "margin": float(margin),
+                    "active": bool(margin <= ACTIVE_RTOL * abs(bound)),
+                    "class": PHYSICAL if physical else BOX,
+                    "what": "tooth counts / gear mesh / rotor rule (limits.py)"
+                    if physical
+                    else "the config's box",
+                }
+            )
+    perf = verification["performance"]
+    floors = {
+        "lever_n_en_above_n_min": (perf["margin_n_en_above_n_min"], "CVT lowest ratio n_min"),
+        "lever_n_fn_below_n_max": (perf["margin_n_fn_below_n_max"], "CVT highest ratio n_max"),
+    }
+    for key, what in (
+        ("top_speed_kmh", "top speed floor [km/h]"),
+        ("gradeability_pct", "gradeability floor [%], min(powertrain, adhesion)"),
+        ("t_0_100_s", "0-100 km/h no slower than the reference [s]"),
+    ):
+        if key in perf["margins"]:
+            floors[key] = (perf["margins"][key], what)
+    for key, (margin, what) in floors.items():
+        rows.append(
+            {
+                "constraint": key,
+                "margin": float(margin),
+                "active": bool(margin <= ACTIVE_RTOL),
+                "class": PHYSICAL,
+                "what": what,
+            }
+        )
+    return rows
 
 
 def write_run(

@@ -3,13 +3,14 @@ step of a drive cycle, and the speeds that go with it."""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from psfhv_opt.backend import NUMPY
 from psfhv_opt.components import flywheel as flywheel_model
-from psfhv_opt.components.road_load import grade_angle_rad, road_demand
+from psfhv_opt.components.road_load import RoadDemand, grade_angle_rad, road_demand
 from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 
@@ -65,11 +66,36 @@ def wheel_demand(
     The motion is numeric; with a CasADi ``xp`` and a symbolic k_fd, ``omega_c3_rad_s``
     and ``torque_c3_nm`` are CasADi column vectors and every other field stays numpy.
     """
-    road = road_demand(params.vehicle, speed_mps, accel_mps2, grade_rad)
     shape = np.broadcast(
-        road.speed_mps, np.asarray(accel_mps2), np.asarray(grade_rad), np.asarray(dt_s)
+        np.asarray(speed_mps), np.asarray(accel_mps2), np.asarray(grade_rad), np.asarray(dt_s)
     ).shape
-    full = lambda x: np.broadcast_to(np.asarray(x, dtype=float), shape).copy()  # noqa: E731
+
+    def full(x):
+        if isinstance(x, np.ndarray) or np.isscalar(x):
+            return np.broadcast_to(np.asarray(x, dtype=float), shape).copy()
+        return x  # an expression in a symbolic vehicle mass
+
+    mass_kg = params.vehicle.mass_kg
+    if isinstance(mass_kg, (int, float)):
+        road = road_demand(params.vehicle, speed_mps, accel_mps2, grade_rad)
+    else:
+        # The rotor rule (G13) makes the mass a design expression. The road load is affine
+        # in the mass: the demand at 1 kg plus (M - 1 kg) times the demand per kg.
+        one, two = (
+            road_demand(
+                dataclasses.replace(params.vehicle, mass_kg=m), speed_mps, accel_mps2, grade_rad
+            )
+            for m in (1.0, 2.0)
+        )
+        road = RoadDemand(
+            **{
+                name: (mass_kg - 1.0) * full(getattr(two, name) - getattr(one, name))
+                + full(getattr(one, name))
+                if name not in ("speed_mps", "omega_wheel_rad_s")
+                else getattr(one, name)
+                for name in RoadDemand.__dataclass_fields__
+            }
+        )
     omega_c3, torque_c3 = final_drive_demand(
         params, full(road.omega_wheel_rad_s), full(road.torque_wheel_nm), xp=xp
     )

@@ -95,8 +95,28 @@ def test_the_physical_configs_use_the_physical_bounds(name):
 
     config = load_config(STUDIES / name)
     rules = physical_bounds(fields=config.space.fields)
-    assert "flywheel.inertia_kg_m2" not in config.space.fields  # no rotor rule yet
+    assert "flywheel.inertia_kg_m2" not in config.space.fields  # fixed I_fw there
     for name, lo, hi in zip(config.space.fields, config.space.lower, config.space.upper):
         # the file's bounds are the rules' rounded inward to 0.01
         assert rules[name][0] <= lo <= rules[name][0] + 0.01, name
         assert rules[name][1] - 0.01 <= hi <= rules[name][1], name
+
+
+def test_the_rotor_config_prices_the_flywheel_by_the_rotor_rule():
+    from psfhv_opt.codesign.limits import physical_bounds
+
+    config = load_config(STUDIES / "codesign_rotor.toml")
+    assert config.base.flywheel.rotor_scaling
+    assert config.space.size == 6
+    rules = physical_bounds(fields=config.space.fields)
+    for name, lo, hi in zip(config.space.fields, config.space.lower, config.space.upper):
+        assert rules[name][0] <= lo <= rules[name][0] + 0.01, name
+        assert rules[name][1] - 0.01 <= hi <= rules[name][1], name
+    # a start of another inertia carries the rotor's mass and speed limit
+    theta = config.space.reference.copy()
+    theta[-1] *= 2.0
+    moved = config.space.params(theta)
+    assert moved.vehicle.mass_kg > config.base.vehicle.mass_kg
+    assert moved.flywheel.speed_max_rpm < config.base.flywheel.speed_max_rpm
+    with pytest.raises(ValueError, match="rotor_rule"):
+        config_from_dict(_config(codesign={"name": "t", "rotor_rule": "yes"}))

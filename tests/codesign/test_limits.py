@@ -64,3 +64,22 @@ def test_active_constraints_are_named_and_classed():
     assert [r["constraint"] for r in rows] == ["k_fw <= 7.14 (one mesh stage)", "k1 >= 0.31 (box)"]
     assert [r["class"] for r in rows] == [PHYSICAL, BOX]
     assert not math.isnan(rows[0]["value"])
+
+
+def test_rotor_rules_put_table_2s_rotor_on_its_burst_margin():
+    from psfhv_opt.codesign.limits import RotorRules
+
+    rules = RotorRules()
+    paper = rules.geometry(0.054)
+    assert paper["speed_max_rpm"] == pytest.approx(60000.0)
+    # the centre stress of a solid disc at the tip speed is the allowed stress
+    stress = (3.3 / 8.0) * rules.density_kg_m3 * paper["tip_speed_m_s"] ** 2
+    assert stress == pytest.approx(rules.stress_allowed_pa, rel=1e-12)
+    # a plausible rotor: about 88 mm radius, 14 kg of the 25 kg module
+    assert 0.08 < paper["radius_m"] < 0.1 and 10.0 < paper["rotor_mass_kg"] < 25.0
+    lo, hi = rules.inertia_range()
+    assert rules.geometry(lo)["speed_max_rpm"] == pytest.approx(rules.speed_max_rpm, rel=1e-4)
+    assert rules.geometry(hi)["radius_m"] == pytest.approx(rules.radius_max_m, rel=1e-4)
+    assert physical_bounds(fields=("flywheel.inertia_kg_m2",)) == {
+        "flywheel.inertia_kg_m2": (lo, hi)
+    }

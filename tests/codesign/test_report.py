@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -60,3 +61,27 @@ def test_tornado_and_convergence_figures(tmp_path, small_config):
     assert path.stat().st_size > 1000
     path = report.plot_convergence(small_config, [], tmp_path / "c.png")
     assert path.stat().st_size > 1000
+
+
+def test_active_constraints_name_and_class_every_bound_and_floor():
+    from psfhv_opt.codesign import load_config
+    from psfhv_opt.codesign.report import active_constraints
+
+    config = load_config(Path(__file__).resolve().parents[2] / "studies" / "codesign_rotor.toml")
+    theta = config.space.reference.copy()
+    theta[config.space.fields.index("k_fw")] = 7.138  # 0.002 below its mesh limit
+    margins = {"lever_screen": 0.3, "top_speed_kmh": 30.0, "t_0_100_s": 0.0}
+    verification = {
+        "performance": {
+            "margin_n_en_above_n_min": 0.0,
+            "margin_n_fn_below_n_max": 0.3,
+            "margins": margins,
+        }
+    }
+    rows = {r["constraint"]: r for r in active_constraints(config, theta, verification)}
+    assert len(rows) == 2 * config.space.size + 4
+    assert rows["k_fw upper bound"]["active"] and rows["k_fw upper bound"]["class"] == "physical"
+    assert not rows["k_fd upper bound"]["active"]
+    assert rows["lever_n_en_above_n_min"]["active"] and rows["t_0_100_s"]["active"]
+    assert not rows["top_speed_kmh"]["active"]
+    assert {r["class"] for r in rows.values()} == {"physical"}  # every bound from the rules
