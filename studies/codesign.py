@@ -385,10 +385,118 @@ def run(
     return summary
 
 
+def lean(config_path: Path, out: Path, progress: bool = True) -> dict:
+    """The co-design's answer without the comparison vehicles, WLTC and the sensitivities
+    (``--lean``; issue 23 item 3): every start (resumed from its checkpoints), the best
+    design verified by DP on the ``[verify]`` grid and the NLP on its schedule (reused from
+    ``codesign_summary.json`` where ``psfhv-opt codesign --out`` wrote it for the same
+    design), the paper's design and the sweep's best by DP on the same grid (cached), the
+    active constraints named and classed; writes the summary, the design file,
+    ``starts.csv``, ``rounds.csv`` and ``convergence.png``."""
+    from psfhv_opt.strategies import run_strategy
+
+    started = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    config = codesign.load_config(config_path)
+    terms = cycle_terms(config)
+    runs, _ = codesign.run_starts(
+        config,
+        progress=progress,
+        checkpoint_dir=out / "starts",
+        on_run=lambda r: report.write_run(config, r, out / "starts", stem=start_slug(r.start)),
+    )
+    best = codesign.best_run(runs)
+    starts = report.starts_table(config, runs)
+    starts.to_csv(out / "starts.csv", index=False)
+    pd.concat([report.rounds_table(config, r) for r in runs]).to_csv(
+        out / "rounds.csv", index=False
+    )
+    report.plot_convergence(config, runs, out / "convergence.png")
+    previous = out / "codesign_summary.json"
+    verification = None
+    if previous.is_file():
+        old = json.loads(previous.read_text())
+        if old.get("design") == config.space.as_dict(best.theta) and "verification" in old:
+            verification = old["verification"]
+    if verification is None:
+        base_launch = performance_check(config, config.base, None)["t_0_100_s"]
+        verification = _cached(
+            out,
+            _cache_key(config, "verification", best.theta),
+            lambda: codesign.verify_design(config, best.theta, terms, base_launch),
+        )
+    sweep_best = config.space.params(
+        [SWEEP_BEST.get(f, v) for f, v in zip(config.space.fields, config.space.reference)]
+    )
+    fuel_at = {"co-designed": dict(verification["fuel"]["cycles"])}
+    fuel_at["co-designed"]["dp_combined_l_per_100km"] = verification["fuel"][
+        "dp_combined_l_per_100km"
+    ]
+    for label, params in (("paper", config.base), ("sweep best", sweep_best)):
+        row, combined = {}, 0.0
+        for term in terms:
+            dp = _cached(
+                out,
+                _cache_key(config, f"dp {label} {term.name}"),
+                lambda t=term, p=params: (
+                    run_strategy("dp", p, t.cycle, config.soc_initial, **config.verify_dp).summary
+                ),
+            )
+            row[term.name] = {
+                "dp_fuel_l_per_100km": dp["fuel_l_per_100km"],
+                "dp_status": dp["status"],
+            }
+            combined += term.weight * dp["fuel_l_per_100km"]
+        row["dp_combined_l_per_100km"] = combined
+        fuel_at[label] = row
+    gain = {
+        other: 100.0
+        * (
+            1.0
+            - fuel_at["co-designed"]["dp_combined_l_per_100km"]
+            / fuel_at[other]["dp_combined_l_per_100km"]
+        )
+        for other in ("paper", "sweep best")
+    }
+    active = report.active_constraints(config, best.theta, verification)
+    summary = report.write_run(
+        config,
+        best,
+        out,
+        verification,
+        extra={
+            "starts": starts.to_dict(orient="records"),
+            "fuel_at": fuel_at,
+            "improvement_over_paper_pct": gain["paper"],
+            "improvement_over_sweep_best_pct": gain["sweep best"],
+            "active": [r["constraint"] + f" ({r['class']})" for r in active if r["active"]],
+            "verify_dp": config.verify_dp,
+            "wall_s_study": time.perf_counter() - started,
+            "config": str(Path(config_path).name),
+        },
+    )
+    print(
+        json.dumps(
+            {
+                k: summary[k]
+                for k in (
+                    "design",
+                    "combined_l_per_100km",
+                    "improvement_over_paper_pct",
+                    "improvement_over_sweep_best_pct",
+                    "active",
+                )
+            },
+            indent=2,
+        )
+    )
+    return summary
+
+
 #: 0-100 km/h floors [s] of the epsilon-constraint front (the launch OCP's time at SOC 0.5,
 #: 8 intervals per second, as the co-design's row; the paper's design takes 8.60 s, the
 #: rotor optimum 6.64 s, the tyre limit about 5.2 s); None: the floor of the config.
-PARETO_FLOORS_S = (None, 6.5, 6.35, 6.2, 6.05, 5.9, 5.75, 5.6, 5.45)
+PARETO_FLOORS_S = (None, 6.5, 6.35, 6.2, 6.05, 5.9, 5.75, 5.6)
 #: Flywheel inertias [kg m^2] of the energy-capacity front, each held by bounds 0.1 % wide.
 ENERGY_INERTIAS = (0.02, 0.035, 0.08, 0.12)
 INERTIA = "flywheel.inertia_kg_m2"
@@ -550,7 +658,16 @@ def main(argv=None) -> int:
         help="the Pareto fronts of studies/codesign_rotor_pareto.toml (fuel against "
         "0-100 km/h time and against flywheel energy capacity), to OUT/pareto.csv",
     )
+    parser.add_argument(
+        "--lean",
+        action="store_true",
+        help="the starts, the best design's verification and the paper's design and "
+        "sweep's best by DP only (no vehicles, WLTC or sensitivities)",
+    )
     args = parser.parse_args(argv)
+    if args.lean:
+        lean(args.config or HERE / "codesign_rotor.toml", args.out, progress=False)
+        return 0
     if args.pareto:
         pareto(
             args.config or HERE / "codesign_rotor_pareto.toml",

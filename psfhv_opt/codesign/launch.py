@@ -337,9 +337,14 @@ class LaunchLinear:
     gradient_s: np.ndarray  # dT/dtheta [s per unit] in the space's field order
     theta: np.ndarray
     time_max_s: float
+    #: > 0: the row is elastic, T_lin - s <= T_max with a slack s >= 0 [s] that costs this
+    #: much per second in the scaled objective (the feasibility phase of the outer loop)
+    elastic_weight: float = 0.0
 
-    def rows(self, theta):
+    def rows(self, theta, slack_s=None):
         value = self.time_s + ca.dot(ca.DM(self.gradient_s), theta - ca.DM(self.theta))
+        if slack_s is not None:
+            value = value - slack_s
         return [("launch_linear", value, -np.inf, self.time_max_s)]
 
     def value(self, theta) -> float:

@@ -14,6 +14,7 @@ round's (the schedule has settled to DP's resolution), or after ``max_rounds``.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import time
 from dataclasses import dataclass, field
@@ -48,6 +49,10 @@ __all__ = [
 #: A round's design passes the launch check if its launch OCP is at most this much slower
 #: than the reference [s] (the OCP's own tolerance is far below).
 LAUNCH_TOL_S = 1e-3
+#: Cost of 1 s of launch-row slack in the scaled objective (100 x L/100 km) in the
+#: feasibility phase: 1 L/100 km per second, a quarter of the fuel, so any reachable
+#: restoration pays.
+ELASTIC_WEIGHT = 100.0
 MIN_TRUST_REGION = 0.02  # below this a failing round ends the loop
 
 
@@ -334,24 +339,42 @@ def run_codesign(
             break
         if linear and launch_at is None:
             launch_at = launch_time(params, launch_spec(config), space.fields)
+        # Feasibility phase: from a design slower than the 0-100 floor the launch row is
+        # elastic (its slack costs ELASTIC_WEIGHT per second), so the round minimises the
+        # violation first and is accepted when the launch gets faster; fuel counts again
+        # once the floor holds (``best`` holds only feasible designs).
+        restoring = linear and launch_at["t_s"] > reference["t_s"] + LAUNCH_TOL_S
         settings = round_settings(config, trust, reference, launch_at=launch_at, theta=theta)
+        if restoring:
+            settings = dataclasses.replace(
+                settings,
+                launch=dataclasses.replace(settings.launch, elastic_weight=ELASTIC_WEIGHT),
+            )
         problem = CodesignProblem(space, terms, schedules, theta, settings, models)
         result = problem.solve(verbose=verbose)
         launch_new, status, message = None, result.status, result.message
         if linear and result.status == "ok":
             # The linearised row holds at the new design; the OCP there is the check.
             launch_new = launch_time(space.params(result.theta), launch_spec(config), space.fields)
-            if launch_new["t_s"] > reference["t_s"] + LAUNCH_TOL_S:
+            limit_s = launch_at["t_s"] - LAUNCH_TOL_S if restoring else reference["t_s"]
+            if launch_new["t_s"] > limit_s + LAUNCH_TOL_S * (not restoring):
                 status = "launch_violated"
                 message = (
-                    f"launch OCP {launch_new['t_s']:.4f} s > reference "
-                    f"{reference['t_s']:.4f} s at the new design"
+                    f"launch OCP {launch_new['t_s']:.4f} s > {limit_s:.4f} s at the new design"
+                    + (" (feasibility phase: no faster)" if restoring else "")
                 )
         elif result.launch:
             launch_new = {"t_s": result.launch.get("t_0_100_s")}
         nlp_s = time.perf_counter() - started - dp_s
         dp_combined = sum(t.weight * dp_fuel[t.name] for t in terms)
-        improved = status == "ok" and (best is None or result.combined_l_per_100km < best[0])
+        feasible = not restoring or (
+            status == "ok" and launch_new["t_s"] <= reference["t_s"] + LAUNCH_TOL_S
+        )
+        if restoring and status == "ok":
+            message = message or f"feasibility phase: launch {launch_new['t_s']:.4f} s"
+        improved = status == "ok" and (
+            restoring or best is None or result.combined_l_per_100km < best[0]
+        )
         rounds.append(
             Round(
                 index,
@@ -387,7 +410,15 @@ def run_codesign(
             break
         gain = np.inf if best is None else (best[0] - result.combined_l_per_100km) / best[0]
         step = np.abs(result.theta - theta) / space.reference
-        best = (result.combined_l_per_100km, result.theta, result.fuel_l_per_100km, result.results)
+        if feasible:
+            best = (
+                result.combined_l_per_100km,
+                result.theta,
+                result.fuel_l_per_100km,
+                result.results,
+            )
+        if restoring:
+            gain = np.inf  # no fuel stop while the floor is being restored
         if gain < outer.fuel_rtol:
             stop = "fuel_settled"
             break

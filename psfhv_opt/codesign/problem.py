@@ -298,10 +298,16 @@ class CodesignProblem:
             x_offset += 1
 
         # Launch (0-100 km/h no slower than a reference): linearised, or a phase of the NLP.
-        self.launch, self.launch_linear = None, None
+        self.launch, self.launch_linear, self.launch_slack = None, None, None
         if isinstance(settings.launch, LaunchLinear):
             self.launch_linear = settings.launch
-            tail_rows.extend(settings.launch.rows(theta))
+            slack = None
+            if settings.launch.elastic_weight > 0:
+                slack = ca.MX.sym("launch_slack_s")
+                self.launch_slack = (slack, x_offset)
+                variables.append(slack)
+                x_offset += 1
+            tail_rows.extend(settings.launch.rows(theta, slack))
         elif settings.launch is not None:
             self.launch = settings.launch.block(space, theta, x_offset, self.params_start)
             variables.append(self.launch.x)
@@ -343,6 +349,9 @@ class CodesignProblem:
         self.p = ca.vertcat(*p_parts) if p_parts else ca.MX(0, 1)
         self.n_x, self.n_g, self.n_p = int(self.x.numel()), g_offset, p_offset
         self.objective_scaled = OBJECTIVE_SCALE * fuel_total
+        if self.launch_slack is not None:
+            weight = settings.launch.elastic_weight
+            self.objective_scaled = self.objective_scaled + weight * self.launch_slack[0]
         if self.launch is not None and settings.launch_weight:
             self.objective_scaled = (
                 self.objective_scaled + settings.launch_weight * self.launch.total_time
@@ -427,6 +436,10 @@ class CodesignProblem:
         if self.launch is not None:
             sl = slice(self.launch.x_offset, self.launch.x_offset + self.launch.n_x)
             lbx[sl], ubx[sl], x0[sl] = self.launch.lbx, self.launch.ubx, self.launch.x0
+        if self.launch_slack is not None:
+            offset, linear = self.launch_slack[1], self.launch_linear
+            lbx[offset], ubx[offset] = 0.0, np.inf
+            x0[offset] = max(0.0, linear.value(self.theta_start) - linear.time_max_s)
         return x0, lbx, ubx, lbg, ubg
 
     def _demand_at(self, x) -> dict:

@@ -30,3 +30,18 @@ def test_minimum_time_launch_is_no_slower_than_the_rule_based_run(params):
 def test_bad_launch_settings_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):
         LaunchConstraint(**kwargs)
+
+
+def test_an_elastic_launch_row_subtracts_its_slack():
+    import casadi as ca
+    import numpy as np
+
+    from psfhv_opt.codesign.launch import LaunchLinear
+
+    row = LaunchLinear(7.0, np.array([-2.0, 0.5]), np.array([1.0, 1.0]), 6.0, elastic_weight=1.0)
+    theta, slack = ca.DM([1.1, 1.0]), ca.DM(0.3)
+    ((_, value, lower, upper),) = row.rows(theta)
+    ((_, elastic, _, _),) = row.rows(theta, slack)
+    assert float(value) == pytest.approx(6.8) and upper == 6.0 and lower == -np.inf
+    assert float(elastic) == pytest.approx(6.5)
+    assert row.value(np.array([1.1, 1.0])) == pytest.approx(6.8)
