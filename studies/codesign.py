@@ -500,6 +500,10 @@ PARETO_FLOORS_S = (None, 6.5, 6.35, 6.2, 6.05, 5.9, 5.75, 5.6)
 #: Flywheel inertias [kg m^2] of the energy-capacity front, each held by bounds 0.1 % wide.
 ENERGY_INERTIAS = (0.02, 0.035, 0.08, 0.12)
 INERTIA = "flywheel.inertia_kg_m2"
+#: DP of each front point on the full cycles: the sweep's grid (1001 nodes spaced in
+#: flywheel speed, +0.48 % / +0.03 % against 4801 nodes on UDDS / HWFET at the paper's
+#: design, assumption D1), half the cost of the default 2001.
+PARETO_VERIFY_DP = {"soc_grid": 1001, "ratio_grid": 101}
 
 
 def _point_config(config, label: str, theta, launch_s=None, inertia=None):
@@ -553,10 +557,10 @@ def _point_row(config, full_config, out: Path, front: str, label: str, run, valu
     for term in cycle_terms(full_config):
         dp = _cached(
             out,
-            _cache_key(full_config, f"dp {term.name}", run.theta),
+            _cache_key(full_config, f"dp1001 {term.name}", run.theta),
             lambda t=term: (
                 run_strategy(
-                    "dp", params, t.cycle, full_config.soc_initial, **full_config.verify_dp
+                    "dp", params, t.cycle, full_config.soc_initial, **PARETO_VERIFY_DP
                 ).summary
             ),
         )
