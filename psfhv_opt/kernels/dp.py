@@ -136,11 +136,12 @@ BOUND_SLACK = 1e-6
 
 def may_reach(lower, reached, *, xp=NUMPY):
     """Whether each candidate, whose stage cost + cost-to-go is at least ``lower`` [g]
-    (..., U; inf: infeasible), may still tie or beat ``reached`` [g] (...), a total some
-    candidate of its node reaches already (with :data:`BOUND_SLACK` for rounding). The
-    others cannot be the node's best, so the Bellman minimum is the same without them."""
-    with np.errstate(invalid="ignore"):
-        return lower - BOUND_SLACK * (1.0 + xp.abs(lower)) <= reached[..., None]
+    (..., U; >= 0, inf: infeasible), may still tie or beat ``reached`` [g] (...), a total
+    some candidate of its node reaches already: lower (1 - s) - s <= reached, with s
+    :data:`BOUND_SLACK` for rounding (one comparison per candidate). The others cannot be
+    the node's best, so the Bellman minimum is the same without them."""
+    threshold = (reached + BOUND_SLACK) / (1.0 - BOUND_SLACK)
+    return lower <= threshold[..., None]
 
 
 def _end_slope(near, far, *, xp=NUMPY):

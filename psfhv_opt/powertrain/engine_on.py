@@ -361,12 +361,15 @@ def engine_on_fuel_bound(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_r
       :data:`FUEL_BOUND_MARGIN` below that.
 
     None where no such bound holds (a tabulated fuel map, a negative efficiency curvature
-    or enrichment gain) or the step brakes: then every candidate must be evaluated.
+    or enrichment gain, a curvature >= the best efficiency) or the step brakes: then every
+    candidate must be evaluated.
     """
     eng, design = params.engine, params.design
     if (
         eng.fuel_map_csv
         or eng.indicated_efficiency_log_curvature < 0
+        # (r - 1) / max(r, 1) lies in (-1, 1): the efficiency bound stays positive
+        or eng.indicated_efficiency_max <= eng.indicated_efficiency_log_curvature
         or eng.enrichment_gain < 0
         or not torque_c3_nm >= 0
         or not omega_c3_rad_s > 0
