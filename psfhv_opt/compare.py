@@ -106,6 +106,10 @@ def compare_rows(
         soc_initial,
         dp_options={k: v for k, v in (dp_options or {}).items() if k in _GRID_KEYS},
     )
+    # the reference ran on the correction's grids (no option of it but the grids and the
+    # worker count): it is the correction's D(SOC_0 -> SOC_0)
+    if dp_result is not None and set(dp_options or {}) <= {*_GRID_KEYS, "workers", "progress"}:
+        correction.reuse(dp_result)
     for row in rows:
         if row["status"] != Status.OK or row["fuel_g"] is None or row["soc_final"] is None:
             continue

@@ -132,6 +132,21 @@ class EqualSocCorrection:
             )
         return self._results[soc_final]
 
+    def reuse(self, reference) -> None:
+        """Take ``reference``, DP's Result from ``soc_initial`` back to ``soc_initial`` on
+        the same grids as ``dp_options`` (a comparison's reference run), as
+        D(SOC_0 -> SOC_0), so that it is not run again. ValueError if it is not a DP run
+        from this initial SOC."""
+        summary = reference.summary
+        if summary.get("strategy") != "dp":
+            raise ValueError(f"reuse: a DP run is needed, not {summary.get('strategy')!r}")
+        if abs(float(summary["soc_initial"]) - self.soc_initial) > 1e-12:
+            raise ValueError(
+                f"reuse: the run starts at SOC {summary['soc_initial']}, "
+                f"the correction at {self.soc_initial}"
+            )
+        self._results[self.soc_initial] = reference
+
     def dp_value_to_g(self, soc_final: float) -> float:
         """D [g]: the fuel of DP's run from ``soc_initial`` to ``soc_final`` [-] (+-0.001),
         replayed like every strategy's fuel; inf where DP is infeasible or misses the

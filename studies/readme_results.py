@@ -40,9 +40,11 @@ def run(quick: bool) -> tuple[pd.DataFrame, dict]:
             params, cycle, soc_initial, dp_options={"soc_grid": 301} if quick else None
         )
         for strategy in STRATEGIES:
-            result = run_strategy(strategy, params, cycle, soc_initial)
-            s = result.summary
-            results[name, strategy] = result
+            results[name, strategy] = run_strategy(strategy, params, cycle, soc_initial)
+        if not quick:  # DP's own run is the correction's D(SOC_0 -> SOC_0) (same grids)
+            correction.reuse(results[name, "dp"])
+        for strategy in STRATEGIES:
+            s = results[name, strategy].summary
             fixed = (
                 correction.correct(s["fuel_g"], s["soc_final"])
                 if strategy != "dp"

@@ -89,3 +89,20 @@ def test_bad_input(params, short):
         EqualSocCorrection(params, short, 0.3, method="linear")
     out = EqualSocCorrection(params, short, 0.3).correct(math.nan, 0.3)
     assert math.isnan(out["fuel_equal_soc_g"]) and out["soc_correction_method"].startswith("none")
+
+
+def test_a_comparisons_reference_run_is_reused_not_rerun(params, short):
+    """DP's own run back to SOC_0 on the correction's grids is D(SOC_0 -> SOC_0): taken,
+    the correction gives the same fuel with one DP run fewer; a run of another strategy
+    or from another SOC is refused."""
+    reference = dp.solve(params, short, 0.3, **_GRID)
+    fresh = EqualSocCorrection(params, short, 0.3, dp_options=_GRID).correct(100.0, 0.35)
+    reused = EqualSocCorrection(params, short, 0.3, dp_options=_GRID)
+    reused.reuse(reference)
+    assert reused.correct(100.0, 0.35) == fresh
+    assert reused.dp_runs == 1  # only the run to 0.35
+    with pytest.raises(ValueError, match="from SOC|starts at SOC"):
+        EqualSocCorrection(params, short, 0.4, dp_options=_GRID).reuse(reference)
+    other = type(reference)(reference.timeseries, {**reference.summary, "strategy": "ecms"})
+    with pytest.raises(ValueError, match="DP run"):
+        reused.reuse(other)
