@@ -18,8 +18,7 @@ from pathlib import Path
 import pandas as pd
 
 import psfhv_opt
-from psfhv_opt.soc_correction import EqualSocCorrection
-from psfhv_opt.strategies import STRATEGIES, run_strategy
+from psfhv_opt.compare import compare_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 START, END = "<!-- results:start -->", "<!-- results:end -->"
@@ -27,7 +26,9 @@ SOC_INITIAL = 0.6
 
 
 def run(quick: bool) -> tuple[pd.DataFrame, dict]:
-    """One row per (cycle, strategy), and the Results by (cycle, strategy)."""
+    """One row per (cycle, strategy), and the Results by (cycle, strategy): the rows of
+    :func:`psfhv_opt.compare.compare_rows` (``psfhv-opt compare``), so that the README's
+    table is what the main command prints."""
     params = psfhv_opt.default_params()
     # 200 s heads can only be charge-sustained from a lower SOC (charging needs wheel torque)
     soc_initial = 0.3 if quick else SOC_INITIAL
@@ -36,41 +37,30 @@ def run(quick: bool) -> tuple[pd.DataFrame, dict]:
         cycle = psfhv_opt.load_cycle(name)
         if quick:
             cycle = cycle.head(200)
-        correction = EqualSocCorrection(
-            params, cycle, soc_initial, dp_options={"soc_grid": 301} if quick else None
-        )
-        for strategy in STRATEGIES:
-            results[name, strategy] = run_strategy(strategy, params, cycle, soc_initial)
-        if not quick:  # DP's own run is the correction's D(SOC_0 -> SOC_0) (same grids)
-            correction.reuse(results[name, "dp"])
-        for strategy in STRATEGIES:
-            s = results[name, strategy].summary
-            fixed = (
-                correction.correct(s["fuel_g"], s["soc_final"])
-                if strategy != "dp"
-                else {"fuel_equal_soc_g": s["fuel_g"], "soc_correction_method": "reference"}
-            )
+        runs: dict = {}
+        for row in compare_rows(params, cycle, soc_initial, results=runs):
+            result = runs.get(row["strategy"])
+            if result is not None:
+                results[name, row["strategy"]] = result
             rows.append(
                 {
                     "cycle": name,
-                    "strategy": strategy,
-                    "fuel_g": s["fuel_g"],
-                    "fuel_economy_km_per_l": s["fuel_economy_km_per_l"],
-                    "fuel_l_per_100km": s["fuel_l_per_100km"],
-                    "soc_initial": s["soc_initial"],
-                    "soc_final": s["soc_final"],
-                    "fuel_equal_soc_g": fixed["fuel_equal_soc_g"],
-                    "soc_correction_method": fixed["soc_correction_method"],
-                    "status": s["status"],
-                    "wall_s": s["wall_s"],
+                    "strategy": row["strategy"],
+                    "fuel_g": row["fuel_g"],
+                    "fuel_economy_km_per_l": row["fuel_economy_km_per_l"],
+                    "fuel_l_per_100km": (
+                        None if result is None else result.summary["fuel_l_per_100km"]
+                    ),
+                    "soc_initial": soc_initial,
+                    "soc_final": row["soc_final"],
+                    "fuel_equal_soc_g": row["fuel_equal_soc_g"],
+                    "soc_correction_method": row["soc_correction_method"],
+                    "status": row["status"],
+                    "wall_s": row["wall_s"],
+                    "gap_to_dp_pct": row["gap_to_dp_pct"],
                 }
             )
-    table = pd.DataFrame(rows)
-    dp_fuel = table[table.strategy == "dp"].set_index("cycle")["fuel_g"]
-    table["gap_to_dp_pct"] = [
-        100.0 * (f / dp_fuel[c] - 1.0) for c, f in zip(table["cycle"], table["fuel_equal_soc_g"])
-    ]
-    return table, results
+    return pd.DataFrame(rows), results
 
 
 def markdown(table: pd.DataFrame, load: float | None = None) -> str:
@@ -95,7 +85,7 @@ def markdown(table: pd.DataFrame, load: float | None = None) -> str:
         "default grids and tolerances; written by `studies/readme_results.py` with "
         f"psfhv-opt {psfhv_opt.__version__}. The paper's ECMS gives 15.1 km/L on UDDS and "
         "19.8 km/L on HWFET; docs/ecms.md explains the difference. The NLP's wall time "
-        "includes the DP run that gives it its engine on/off schedule; the ECMS "
+        "excludes the DP run above, whose engine on/off schedule it refines; the ECMS "
         "oracle's includes its DP backward pass. The gap is taken at equal final SOC: "
         "a run that ends more than 0.001 from its initial SOC is corrected by DP's "
         "value of the difference, ¹ fuel + D(SOC_start → SOC_start) − "
