@@ -1,7 +1,8 @@
 """Study: the fuel sensitivities against finite differences (issue 23 item 6).
 
-At the paper's design and at the co-design optimum (``results/codesign/codesign_design.toml``
-where it is committed, else ``results/codesign_physical/codesign_design.toml``), on UDDS
+At the paper's design and at a co-design design (``--optimum FILE``; default
+``results/codesign/codesign_design.toml`` where it is committed, else
+``results/codesign_physical/codesign_design.toml``; labelled by its folder), on UDDS
 and HWFET from SOC 0.6 on DP's schedule (DP's default grid):
 
 * the envelope derivative dF/dtheta of the tight held-design NLP
@@ -23,7 +24,8 @@ and DP points written. Run it with one worker, niced:
 
     nice -n 10 python studies/sensitivity_check.py [--out DIR] [--only-nlp] [--loose]
     python studies/sensitivity_check.py --table          # the docs' table from the CSVs
-    python studies/sensitivity_check.py --steps optimum HWFET k1 k2   # the step study
+    python studies/sensitivity_check.py --steps codesign_physical HWFET k1 k2 k_fw \\
+        --optimum results/codesign_physical/codesign_design.toml     # the step study
 """
 
 from __future__ import annotations
@@ -102,15 +104,16 @@ def _hashable(key):
     return cycle, tuple(float(v) for v in design), tuple(tuple(o) for o in options)
 
 
-def designs() -> dict:
-    """The two designs checked: name -> (parameter set, source)."""
-    for name in OPTIMUM_FILES:
-        if (ROOT / name).exists():
-            return {
-                "paper": (default_params(), "Table 2"),
-                "optimum": (load_design(ROOT / name), name),
-            }
-    raise FileNotFoundError(f"no co-design optimum among {OPTIMUM_FILES}")
+def designs(optimum: str | None = None) -> dict:
+    """The two designs checked: label -> (parameter set, source). The co-design design is
+    ``optimum`` (a design file) or the first of :data:`OPTIMUM_FILES` that exists; its
+    label is its folder's name (``codesign``, ``codesign_physical``)."""
+    if optimum is None:
+        optimum = next((name for name in OPTIMUM_FILES if (ROOT / name).exists()), None)
+        if optimum is None:
+            raise FileNotFoundError(f"no co-design optimum among {OPTIMUM_FILES}")
+    path = Path(optimum) if Path(optimum).is_absolute() else ROOT / optimum
+    return {"paper": (default_params(), "Table 2"), path.parent.name: (load_design(path), optimum)}
 
 
 def schedule(params, term, cache_dir: Path, design: str):
@@ -139,7 +142,7 @@ def markdown(out: Path) -> str:
     keys = ["design", "cycle", "parameter"]
     rows = fd.merge(dp, on=keys, how="outer", suffixes=("", "_dp")) if dp is not None else fd
     rows = rows.assign(
-        _d=rows["design"].map({"paper": 0, "optimum": 1}),
+        _d=(rows["design"] != "paper").astype(int),
         _c=rows["cycle"].map({"UDDS": 0, "HWFET": 1, "combined": 2}),
         _p=rows["parameter"].map({name: i for i, name in enumerate(DESIGN_FIELDS)}),
     ).sort_values(["_d", "_c", "_p"], kind="stable")
@@ -170,13 +173,15 @@ def markdown(out: Path) -> str:
     return "\n".join(lines)
 
 
-def step_study(out: Path, design: str, cycle: str, fields, rel_steps=(2.5e-4, 1e-3, 4e-3)):
+def step_study(
+    out: Path, design: str, cycle: str, fields, optimum=None, rel_steps=(2.5e-4, 1e-3, 4e-3)
+):
     """One-sided and central differences of the held NLP at several steps, with the
     envelope at each perturbed design: where the value function bends or has a corner
     near the design. Writes ``steps_<design>_<cycle>.csv``."""
     from psfhv_opt.codesign.sensitivity import HeldNLP, sensitivity_space
 
-    params = designs()[design][0]
+    params = designs(optimum)[design][0]
     term = next(CycleTerm(n, load_cycle(n), 1.0) for n, _ in EPA_COMBINED if n == cycle)
     space = sensitivity_space(params)
     theta = space.reference
@@ -253,15 +258,22 @@ def main(argv=None) -> int:
         "--loose", action="store_true", help="also the cold tol-1e-6 differences (slow)"
     )
     parser.add_argument(
+        "--optimum",
+        metavar="FILE",
+        help="the co-design design file (default: the first of "
+        + ", ".join(OPTIMUM_FILES)
+        + " that exists)",
+    )
+    parser.add_argument(
         "--steps",
         nargs="+",
         metavar="X",
-        help="DESIGN CYCLE PARAMETER...: the step study of those parameters (steps_*.csv)",
+        help="LABEL CYCLE PARAMETER...: the step study of those parameters (steps_*.csv)",
     )
     args = parser.parse_args(argv)
     out = Path(args.out)
     if args.steps:
-        step_study(out, args.steps[0], args.steps[1], args.steps[2:])
+        step_study(out, args.steps[0], args.steps[1], args.steps[2:], args.optimum)
         return 0
     if args.table:
         print(markdown(out))
@@ -275,7 +287,7 @@ def main(argv=None) -> int:
     points.frozen = args.cached
     summary = {"soc_initial": SOC_INITIAL, "nlp_step": NLP_STEP, "dp_step": DP_STEP, "designs": {}}
     dp_tables, all_sens = [], {}
-    for design, (params, source) in designs().items():  # the NLP's checks first
+    for design, (params, source) in designs(args.optimum).items():  # the NLP's checks first
         if args.dp_only:
             break
         start = time.perf_counter()
@@ -302,8 +314,11 @@ def main(argv=None) -> int:
             "sensitivities_wall_s": time.perf_counter() - start,
         }
     if args.dp_only:
-        all_sens = {name: saved_sensitivities(out, name, p) for name, (p, _) in designs().items()}
-        for name, (_, source) in designs().items():
+        all_sens = {
+            name: saved_sensitivities(out, name, p)
+            for name, (p, _) in designs(args.optimum).items()
+        }
+        for name, (_, source) in designs(args.optimum).items():
             values = all_sens[name]["space"].reference
             summary["designs"][name] = {
                 "source": source,
