@@ -290,6 +290,9 @@ def main(argv=None) -> int:
     for design, (params, source) in designs(args.optimum).items():  # the NLP's checks first
         if args.dp_only:
             break
+        written = set(done.loc[done["design"] == design, "cycle"])
+        if args.only_nlp and written >= {t.name for t in terms}:
+            continue  # nothing left to do at this design
         start = time.perf_counter()
         models = {}  # step functions of this design's space
         schedules = {t.name: schedule(params, t, cache_dir, design) for t in terms}
