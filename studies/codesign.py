@@ -504,6 +504,9 @@ INERTIA = "flywheel.inertia_kg_m2"
 #: flywheel speed, +0.48 % / +0.03 % against 4801 nodes on UDDS / HWFET at the paper's
 #: design, assumption D1), half the cost of the default 2001.
 PARETO_VERIFY_DP = {"soc_grid": 1001, "ratio_grid": 101}
+#: Further one-round runs of a front point whose feasibility phase has not yet met its
+#: floor (each from the previous run's last design).
+PARETO_RETRIES = 2
 
 
 def _point_config(config, label: str, theta, launch_s=None, inertia=None):
@@ -586,19 +589,31 @@ def pareto(config_path: Path, full_config_path: Path, out: Path, progress: bool 
     jobs += [("energy", f"inertia {i:g}", None, i) for i in ENERGY_INERTIAS]
     for front, label, launch_s, inertia in jobs:
         start = theta if front == "launch" else theta0
-        point = _point_config(config, label, start, launch_s, inertia)
-        try:
-            runs, _ = codesign.run_starts(point, progress=progress, checkpoint_dir=folder)
-        except ValueError as exc:  # a start outside the narrowed bounds or the screen
-            rows.append({"front": front, "point": label, "status": "error", "stop": str(exc)})
+        for attempt in range(1 + PARETO_RETRIES):
+            # a start still slower than the floor after its round (the feasibility phase
+            # made progress) goes on from that round's design
+            name = label if attempt == 0 else f"{label} (again {attempt})"
+            point = _point_config(config, name, start, launch_s, inertia)
+            try:
+                runs, _ = codesign.run_starts(point, progress=progress, checkpoint_dir=folder)
+            except ValueError as exc:  # a start outside the narrowed bounds or the screen
+                runs, error = None, str(exc)
+                break
+            run = runs[0]
+            last = run.rounds[-1] if run.rounds else None
+            if run.status == "ok" or last is None or last.status != "ok":
+                break
+            start = last.theta
+        if runs is None:
+            rows.append({"front": front, "point": label, "status": "error", "stop": error})
             continue
-        run = runs[0]
         row = _point_row(point, full, out, front, label, run, launch_s or inertia)
         rows.append(row)
         print(f"{front} {label}: {row['status']} DP {row['dp_combined_l_per_100km']:.4f}")
         if front == "launch" and run.status == "ok":
             theta = run.theta
         pd.DataFrame(rows).to_csv(out / "pareto.csv", index=False)
+        _plot_pareto(pd.DataFrame(rows), out / "pareto.png")  # a stopped run keeps both
     table = pd.DataFrame(rows)
     table.to_csv(out / "pareto.csv", index=False)
     _plot_pareto(table, out / "pareto.png")

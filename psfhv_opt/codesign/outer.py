@@ -53,6 +53,9 @@ LAUNCH_TOL_S = 1e-3
 #: feasibility phase: 1 L/100 km per second, a quarter of the fuel, so any reachable
 #: restoration pays.
 ELASTIC_WEIGHT = 100.0
+#: The feasibility phase asks the launch row for this share of the gap to the floor
+#: beyond it, so that one round usually restores the floor despite the linearisation.
+RESTORE_OVERSHOOT = 0.25
 MIN_TRUST_REGION = 0.02  # below this a failing round ends the loop
 
 
@@ -346,9 +349,16 @@ def run_codesign(
         restoring = linear and launch_at["t_s"] > reference["t_s"] + LAUNCH_TOL_S
         settings = round_settings(config, trust, reference, launch_at=launch_at, theta=theta)
         if restoring:
+            # aim past the floor by a share of the gap: the linear model's error at the new
+            # design (0.022 s of a 0.17 s gap on 805 s of UDDS + HWFET) would leave it short
+            gap_s = launch_at["t_s"] - reference["t_s"]
             settings = dataclasses.replace(
                 settings,
-                launch=dataclasses.replace(settings.launch, elastic_weight=ELASTIC_WEIGHT),
+                launch=dataclasses.replace(
+                    settings.launch,
+                    elastic_weight=ELASTIC_WEIGHT,
+                    time_max_s=reference["t_s"] - RESTORE_OVERSHOOT * gap_s,
+                ),
             )
         problem = CodesignProblem(space, terms, schedules, theta, settings, models)
         result = problem.solve(verbose=verbose)
