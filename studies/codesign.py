@@ -547,6 +547,7 @@ def _point_row(config, full_config, out: Path, front: str, label: str, run, valu
     row = {"front": front, "point": label, "floor": value, "status": run.status}
     row["stop"], row["rounds"] = run.stop_reason, len(run.rounds)
     row.update(config.space.as_dict(run.theta))
+    # a failed point: its last run's start design (the floor not met there)
     row["energy_max_kj"] = params.flywheel.energy_max_j / 1e3
     row["flywheel_speed_max_rpm"] = params.flywheel.speed_max_rpm
     row["vehicle_mass_kg"] = params.vehicle.mass_kg
@@ -556,6 +557,8 @@ def _point_row(config, full_config, out: Path, front: str, label: str, run, valu
     )
     row["t_0_100_rule_s"] = accel.summary["t_0_100_s"]
     row["nlp_short_combined_l_per_100km"] = run.combined_l_per_100km
+    if run.status != "ok":  # no design that meets the floor: nothing to verify
+        return row
     combined = 0.0
     for term in cycle_terms(full_config):
         dp = _cached(
@@ -609,7 +612,7 @@ def pareto(config_path: Path, full_config_path: Path, out: Path, progress: bool 
             continue
         row = _point_row(point, full, out, front, label, run, launch_s or inertia)
         rows.append(row)
-        print(f"{front} {label}: {row['status']} DP {row['dp_combined_l_per_100km']:.4f}")
+        print(f"{front} {label}: {row['status']} DP {row.get('dp_combined_l_per_100km')}")
         if front == "launch" and run.status == "ok":
             theta = run.theta
         pd.DataFrame(rows).to_csv(out / "pareto.csv", index=False)
