@@ -204,6 +204,26 @@ def _baseline(config, out: Path, quick: bool, cycles: dict, sweep_best: PSFHV) -
     return {"runs_at": runs_at, "vehicles": vehicles, "sensitivity": sensitivity}
 
 
+def run_and_write_starts(config, out: Path, progress: bool, names=None):
+    """(runs, best run, starts table) of the co-design from the starts of ``config`` (or
+    those ``names``d); every round is checkpointed under ``out/starts``, so a rerun after an
+    interruption resumes; writes ``starts.csv``, ``rounds.csv`` and ``convergence.png``."""
+    runs, _ = codesign.run_starts(
+        config,
+        names,
+        progress=progress,
+        checkpoint_dir=out / "starts",
+        on_run=lambda r: report.write_run(config, r, out / "starts", stem=start_slug(r.start)),
+    )
+    starts = report.starts_table(config, runs)
+    starts.to_csv(out / "starts.csv", index=False)
+    pd.concat([report.rounds_table(config, r) for r in runs]).to_csv(
+        out / "rounds.csv", index=False
+    )
+    report.plot_convergence(config, runs, out / "convergence.png")
+    return runs, codesign.best_run(runs), starts
+
+
 def run(
     quick: bool = False,
     config_path: Path | None = None,
@@ -227,21 +247,7 @@ def run(
         )
         _baseline(config, out, quick, _comparison_cycles(terms, quick), sweep_best)
         return {}
-    # Every round is checkpointed under starts/, so a rerun after an interruption resumes.
-    runs, _ = codesign.run_starts(
-        config,
-        starts,
-        progress=progress,
-        checkpoint_dir=out / "starts",
-        on_run=lambda r: report.write_run(config, r, out / "starts", stem=start_slug(r.start)),
-    )
-    best = codesign.best_run(runs)
-    starts = report.starts_table(config, runs)
-    starts.to_csv(out / "starts.csv", index=False)
-    pd.concat([report.rounds_table(config, r) for r in runs]).to_csv(
-        out / "rounds.csv", index=False
-    )
-    report.plot_convergence(config, runs, out / "convergence.png")
+    runs, best, starts = run_and_write_starts(config, out, progress, starts)
     ok = [r for r in runs if r.status == "ok"]
     spread = (
         (max(r.combined_l_per_100km for r in ok) - min(r.combined_l_per_100km for r in ok))
@@ -399,19 +405,7 @@ def lean(config_path: Path, out: Path, progress: bool = True) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     config = codesign.load_config(config_path)
     terms = cycle_terms(config)
-    runs, _ = codesign.run_starts(
-        config,
-        progress=progress,
-        checkpoint_dir=out / "starts",
-        on_run=lambda r: report.write_run(config, r, out / "starts", stem=start_slug(r.start)),
-    )
-    best = codesign.best_run(runs)
-    starts = report.starts_table(config, runs)
-    starts.to_csv(out / "starts.csv", index=False)
-    pd.concat([report.rounds_table(config, r) for r in runs]).to_csv(
-        out / "rounds.csv", index=False
-    )
-    report.plot_convergence(config, runs, out / "convergence.png")
+    runs, best, starts = run_and_write_starts(config, out, progress)
     previous = out / "codesign_summary.json"
     verification = None
     if previous.is_file():
