@@ -6,6 +6,10 @@
   and suburban driving of the EPA and WLTC cycles: peaks of 30-90 km/h, mean launch
   accelerations of 0.4-1.0 m/s^2 (UDDS peaks at 1.48 m/s^2 for a few seconds, its
   launches to 40-50 km/h average about 0.9 m/s^2) and decelerations of 0.5-1.5 m/s^2.
+* :func:`transient`: micro-trips with hard launches and a speed that keeps changing while
+  the car drives (:data:`TRANSIENT_RANGES`): piecewise-constant accelerations of a few
+  seconds each inside a band around the trip's speed, the transients of urban driving that
+  the trapezoids lack. No standard cycle or shipped log is used to make them.
 * :func:`creeping`: short cycles of creeping segments (0 < v < 3 km/h), short stops and
   drives, on piecewise-constant grades (:data:`CREEP_RANGES`, docs/assumptions.md R2):
   the states where a causal strategy finds dead ends (docs/ecms.md, "No dead ends").
@@ -22,7 +26,14 @@ import numpy as np
 
 from psfhv_opt.cycles import DriveCycle
 
-__all__ = ["stop_and_go", "creeping", "DEFAULT_RANGES", "CREEP_RANGES"]
+__all__ = [
+    "stop_and_go",
+    "transient",
+    "creeping",
+    "DEFAULT_RANGES",
+    "TRANSIENT_RANGES",
+    "CREEP_RANGES",
+]
 
 #: Uniform ranges of each leg's parameters: peak speed [km/h], acceleration and
 #: deceleration [m/s^2], cruise and stand durations [s].
@@ -35,6 +46,10 @@ DEFAULT_RANGES = {
 }
 
 
+#: the ranges whose low end must be > 0 (a ramp's rate, a speed to ramp to)
+_POSITIVE = ("peak_kmh", "accel_mps2", "decel_mps2", "launch_mps2", "launch_kmh")
+
+
 def _check_range(name: str, value) -> tuple[float, float]:
     try:
         lo, hi = (float(x) for x in value)
@@ -42,7 +57,7 @@ def _check_range(name: str, value) -> tuple[float, float]:
         raise ValueError(f"{name} = {value!r}: must be a pair (low, high)") from None
     if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi):
         raise ValueError(f"{name} = {value!r}: needs 0 <= low <= high, both finite")
-    if name in ("peak_kmh", "accel_mps2", "decel_mps2") and lo <= 0.0:
+    if name in _POSITIVE and lo <= 0.0:
         raise ValueError(f"{name} = {value!r}: the low end must be > 0")
     return lo, hi
 
@@ -103,6 +118,70 @@ CREEP_RANGES = {
     "grade_s": (15.0, 60.0),
 }
 _SEGMENTS = ("creep", "stop", "drive")  # drawn with equal odds after the first
+
+
+#: Uniform ranges of :func:`transient`'s micro-trips: the stand before each trip [s], the
+#: launch acceleration [m/s^2] and the speed it launches to [km/h], how long the trip
+#: drives after its launch [s], the length of each constant-acceleration piece [s] and its
+#: acceleration [m/s^2] (the speed stays within ``band`` times the launch speed, a piece
+#: that would leave the band is reversed), and the deceleration to rest [m/s^2].
+TRANSIENT_RANGES = {
+    "stand_s": (3.0, 30.0),
+    "launch_mps2": (0.8, 1.5),
+    "launch_kmh": (20.0, 60.0),
+    "drive_s": (20.0, 120.0),
+    "piece_s": (2.0, 6.0),
+    "piece_mps2": (-0.8, 0.8),
+    "decel_mps2": (0.5, 1.5),
+}
+TRANSIENT_BAND = (0.5, 1.3)
+
+
+def transient(
+    seed: int, *, trips: int = 6, ranges: dict | None = None, final_stand_s: float = 5.0
+) -> DriveCycle:
+    """A random cycle of ``trips`` micro-trips sampled every 1 s, each a stand, a hard
+    launch, a drive whose acceleration changes every few seconds, and a stop
+    (:data:`TRANSIENT_RANGES`; ``ranges`` overrides its entries). ``seed`` (an integer
+    >= 0) fixes it; the cycle ends after ``final_stand_s`` [s] at rest."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed = {seed!r}: must be an integer >= 0")
+    if isinstance(trips, bool) or not isinstance(trips, (int, np.integer)) or not 1 <= trips <= 200:
+        raise ValueError(f"trips = {trips!r}: allowed range is 1..200")
+    unknown = sorted(set(ranges or {}) - set(TRANSIENT_RANGES))
+    if unknown:
+        raise ValueError(f"ranges {unknown}: allowed keys are {', '.join(TRANSIENT_RANGES)}")
+    merged = {**TRANSIENT_RANGES, **(ranges or {})}
+    spans = {
+        k: _check_signed_range(k, v, 5.0) if k == "piece_mps2" else _check_range(k, v)
+        for k, v in merged.items()
+    }
+    if not (isinstance(final_stand_s, (int, float)) and 0.0 <= final_stand_s <= 600.0):
+        raise ValueError(f"final_stand_s = {final_stand_s!r}: allowed range is [0, 600]")
+    rng = np.random.default_rng(int(seed))
+    draw = lambda key: rng.uniform(*spans[key])  # noqa: E731
+    speed = [0.0]
+    for _ in range(int(trips)):
+        speed.extend([0.0] * int(round(draw("stand_s"))))
+        level = draw("launch_kmh") / 3.6
+        speed.extend(_ramp(0.0, level, draw("launch_mps2")))
+        lo, hi = (f * level for f in TRANSIENT_BAND)
+        left = int(round(draw("drive_s")))
+        while left > 0:
+            accel, steps = draw("piece_mps2"), min(left, max(1, int(round(draw("piece_s")))))
+            for _ in range(steps):
+                v = speed[-1] + accel
+                if not lo <= v <= hi:  # reversed at the band's edge
+                    accel = -accel
+                    v = min(max(speed[-1] + accel, lo), hi)
+                speed.append(v)
+            left -= steps
+        speed.extend(_ramp(speed[-1], 0.0, draw("decel_mps2")))
+    speed.extend([0.0] * int(round(final_stand_s)))
+    v = np.array(speed)
+    return DriveCycle(
+        f"transient seed {int(seed)}", np.arange(v.size, dtype=float), v, np.zeros(v.size)
+    )
 
 
 def _ramp(v_from: float, v_to: float, rate: float) -> list[float]:

@@ -15,6 +15,17 @@ member of the grid (:data:`MEMBERS`: s0, beta, the gain K and the least factor s
 the least cost is the fit.
 
     python studies/launch_reserve_fit.py [--soc-grid 601] [--out DIR]
+    python studies/launch_reserve_fit.py --training transient \
+        --out results/launch_reserve_fit_transient
+    python studies/launch_reserve_fit.py --training transient --form bend \
+        --out results/launch_reserve_fit_bend
+
+``--training transient`` adds to the training set four seeded micro-trip cycles with hard
+launches and a speed that keeps changing while driving (:func:`psfhv_opt.random_cycles.
+transient`, seeds :data:`TRANSIENT_SEEDS`; the trapezoids have neither), still no cycle the
+law is evaluated or reported on. ``--form bend`` fits the law's bend near SOC 0 (the
+factor rises by K_b ln(SOC_b / SOC) below the design's held-mode threshold SOC_b,
+:data:`BEND_MEMBERS`) instead of the grid of s0, beta, K and s_min.
 
 Resumable: the law's runs go to ``law_runs.csv`` and DP's to ``dp_runs.csv`` as they
 finish; ``constants.json`` holds the cost of every member and the fit.
@@ -37,6 +48,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import psfhv_opt  # noqa: E402
 from launch_reserve_training import SOC_INITIAL, training_set  # noqa: E402
+from psfhv_opt.random_cycles import transient  # noqa: E402
 from psfhv_opt.strategies import dp  # noqa: E402
 from psfhv_opt.strategies import launch_reserve_ecms as lr  # noqa: E402
 
@@ -58,6 +70,16 @@ MEMBERS = (
     ]
     + [(2.85, 1.02, GAINS[0], s_min) for s_min in S_MINS[1:]]
 )
+#: The bend's members: K_b [-] at (s0, beta) the law's and the next member of the
+#: trapezoid fit (K = 20, s_min = 0.5)
+BENDS = (0.5, 1.0, 2.0)
+BEND_MEMBERS = [
+    (s0, beta, GAINS[0], S_MINS[0], bend)
+    for s0, beta in ((2.85, 1.02), (3.1, 0.8))
+    for bend in BENDS
+]
+#: The seeds of the transient training cycles (``--training transient``)
+TRANSIENT_SEEDS = (3000, 3001, 3002, 3003)
 #: [-] the lattice of final SOCs DP is run to
 LATTICE = 0.02
 
@@ -73,15 +95,41 @@ def _done(path: Path, keys: list[str]) -> set:
     return set(zip(*(old[k].astype(str) for k in keys)))
 
 
-def law_runs(params, cycles, path: Path) -> pd.DataFrame:
+KEYS = ["s0", "beta", "gain_per_soc", "s_min", "bend_gain"]
+
+
+def _read(path: Path) -> pd.DataFrame:
+    table = pd.read_csv(path)
+    if "bend_gain" not in table:  # rows written before the bend: none
+        table["bend_gain"] = 0.0
+    return table
+
+
+def training_cycles(which: str) -> list:
+    """The training set: the trapezoids (``stop-and-go``) or with the transient cycles."""
+    cycles = training_set()
+    if which == "transient":
+        cycles += [transient(seed) for seed in TRANSIENT_SEEDS]
+    return cycles
+
+
+def law_runs(params, cycles, members, path: Path) -> pd.DataFrame:
     """The law's fuel [g] and final SOC [-] of every member on every training cycle."""
-    done = _done(path, ["cycle", "s0", "beta", "gain_per_soc", "s_min"])
-    for s0, beta, gain, s_min in MEMBERS:
+    done = set()
+    if path.is_file():
+        old = _read(path)
+        done = set(zip(*(old[k].astype(str) for k in ["cycle"] + KEYS)))
+    for s0, beta, gain, s_min, bend in members:
         law = dataclasses.replace(
-            lr.law_for(params), s0=s0, neutral_factor=beta, gain_per_soc=gain, s_min=s_min
+            lr.law_for(params),
+            s0=s0,
+            neutral_factor=beta,
+            gain_per_soc=gain,
+            s_min=s_min,
+            bend_gain=bend,
         )
         for cycle in cycles:
-            if (cycle.name, str(s0), str(beta), str(gain), str(s_min)) in done:
+            if (cycle.name, str(s0), str(beta), str(gain), str(s_min), str(float(bend))) in done:
                 continue
             s = lr.solve(params, cycle, SOC_INITIAL, law=law).summary
             row = {
@@ -90,6 +138,7 @@ def law_runs(params, cycles, path: Path) -> pd.DataFrame:
                 "beta": beta,
                 "gain_per_soc": gain,
                 "s_min": s_min,
+                "bend_gain": float(bend),
                 "status": str(s["status"]),
                 "fuel_g": s["fuel_g"],
                 "soc_final": s["soc_final"],
@@ -98,7 +147,7 @@ def law_runs(params, cycles, path: Path) -> pd.DataFrame:
             }
             _append(path, row)
             print(row, flush=True)
-    return pd.read_csv(path)
+    return _read(path)
 
 
 def lattice_nodes(soc_finals: np.ndarray) -> list[float]:
@@ -146,7 +195,7 @@ def costs(laws: pd.DataFrame, dps: pd.DataFrame) -> tuple[pd.DataFrame, list[str
     refs = ok[np.isclose(ok.soc_final_target, SOC_INITIAL)].set_index("cycle").fuel_g
     left_out = sorted(set(laws.cycle) - set(refs.index))
     rows = []
-    for (s0, beta, gain, s_min), part in laws.groupby(["s0", "beta", "gain_per_soc", "s_min"]):
+    for (s0, beta, gain, s_min, bend), part in laws.groupby(KEYS):
         gaps = {}
         for _, r in part[~part.cycle.isin(left_out)].iterrows():
             d = ok[ok.cycle == r.cycle].sort_values("soc_final_target")
@@ -162,6 +211,7 @@ def costs(laws: pd.DataFrame, dps: pd.DataFrame) -> tuple[pd.DataFrame, list[str
                 "beta": beta,
                 "gain_per_soc": gain,
                 "s_min": s_min,
+                "bend_gain": bend,
                 "cost_pct": float(sum(gaps.values())),
                 **gaps,
             }
@@ -174,12 +224,20 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--soc-grid", type=int, default=601)
     parser.add_argument("--out", default=str(ROOT / "results" / "launch_reserve_fit"))
+    parser.add_argument("--training", choices=("stop-and-go", "transient"), default="stop-and-go")
+    parser.add_argument("--form", choices=("law", "bend"), default="law")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     params = psfhv_opt.default_params()
-    cycles = training_set()
-    laws = law_runs(params, cycles, out / "law_runs.csv")
+    cycles = training_cycles(args.training)
+    members = [(*m, 0.0) for m in MEMBERS] if args.form == "law" else BEND_MEMBERS
+    laws = law_runs(params, cycles, members, out / "law_runs.csv")
+    names = {c.name for c in cycles}
+    keep = laws.cycle.isin(names) & laws[KEYS].apply(tuple, axis=1).isin(
+        [tuple(float(x) for x in m) for m in members]
+    )
+    laws = laws[keep]
     dps = dp_runs(params, cycles, laws, args.soc_grid, out / "dp_runs.csv")
     table, left_out = costs(laws, dps)
     best = table.iloc[0]
@@ -188,6 +246,8 @@ def main(argv=None) -> int:
         "soc_initial": SOC_INITIAL,
         "dp_soc_grid": args.soc_grid,
         "dp_soc_spacing": dp.DEFAULT_SOC_SPACING,
+        "training": args.training,
+        "form": args.form,
         "training_cycles": [c.name for c in cycles],
         "left_out_cycles": left_out,
         "fit": {
@@ -195,6 +255,7 @@ def main(argv=None) -> int:
             "beta": float(best.beta),
             "gain_per_soc": float(best.gain_per_soc),
             "s_min": float(best.s_min),
+            "bend_gain": float(best.bend_gain),
             "cost_pct": best.cost_pct,
         },
         "members": table.to_dict(orient="records"),
@@ -205,7 +266,7 @@ def main(argv=None) -> int:
     print(f"left out (DP cannot return to SOC {SOC_INITIAL}): {left_out}")
     print(
         f"fit: s0 = {best.s0}, beta = {best.beta}, K = {best.gain_per_soc}, "
-        f"s_min = {best.s_min} "
+        f"s_min = {best.s_min}, K_b = {best.bend_gain} "
         f"(training cost {best.cost_pct:+.2f} %)"
     )
     return 0

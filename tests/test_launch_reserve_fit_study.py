@@ -36,7 +36,7 @@ def test_the_cost_is_the_gap_at_equal_final_soc_between_dp_runs():
     ]
     laws = pd.DataFrame(
         law_rows, columns=["s0", "beta", "gain_per_soc", "cycle", "status", "fuel_g", "soc_final"]
-    ).assign(s_min=0.5)
+    ).assign(s_min=0.5, bend_gain=0.0)
     table, left_out = fit.costs(laws, dps)
     assert left_out == ["b"]
     cost = table.set_index("s0").cost_pct

@@ -95,3 +95,35 @@ def test_creeping_bad_input_is_one_line():
     ):
         with pytest.raises(ValueError, match=match):
             creeping(**kwargs)
+
+
+# -- transient: hard launches and a speed that keeps changing ----------------------------
+
+from psfhv_opt.random_cycles import TRANSIENT_BAND, TRANSIENT_RANGES, transient  # noqa: E402
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_transient_trips_launch_hard_and_keep_changing_speed(seed):
+    cycle = transient(seed, trips=3)
+    v = cycle.speed_mps
+    accel = np.diff(v)
+    assert v[0] == 0.0 and v[-1] == 0.0 and np.all(v >= 0.0)
+    assert np.count_nonzero((v[:-1] == 0.0) & (v[1:] > 0.0)) == 3
+    assert accel.max() <= max(TRANSIENT_RANGES["launch_mps2"][1], 0.8) + 1e-9
+    assert -accel.min() <= max(TRANSIENT_RANGES["decel_mps2"][1], 0.8) + 1e-9
+    assert v.max() <= TRANSIENT_BAND[1] * TRANSIENT_RANGES["launch_kmh"][1] / 3.6 + 1e-9
+    # while it drives the acceleration changes sign: transients, not a cruise
+    moving = accel[(v[:-1] > 1.0) & (v[1:] > 1.0)]
+    assert np.count_nonzero(moving > 0.05) > 5 and np.count_nonzero(moving < -0.05) > 5
+    np.testing.assert_array_equal(v, transient(seed, trips=3).speed_mps)
+
+
+def test_transient_bad_input_is_one_line():
+    for kwargs, match in (
+        ({"seed": -1}, "seed"),
+        ({"seed": 1, "trips": 0}, "trips"),
+        ({"seed": 1, "ranges": {"peak": (1, 2)}}, "allowed keys"),
+        ({"seed": 1, "ranges": {"launch_mps2": (0.0, 1.0)}}, "low end"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            transient(**kwargs)

@@ -6,12 +6,14 @@ run that ends at SOC_f is brought to its initial SOC by D(SOC_0 -> SOC_0) - D(SO
 SOC_f), D the fuel of DP runs to those final SOCs) whose DP runs are kept as Result files
 (``.parquet`` time series + ``.json`` summary) in a cache folder. A cached run is reused
 only under its key (the file name): the SHA-256 of the full parameter set, the cycle's samples, the
-initial and final SOC, DP's options and the source of the model and strategies
-(:func:`model_fingerprint`), so an edited model or DP runs again.
+initial and final SOC, DP's options and the sources DP depends on
+(:func:`model_fingerprint`), so an edited model or DP runs again and an edited causal law
+does not.
 """
 
 from __future__ import annotations
 
+import ast
 import functools
 import hashlib
 from pathlib import Path
@@ -24,31 +26,61 @@ from psfhv_opt.sweep.keys import cycle_sha256, stable_hash
 
 __all__ = ["DPReference", "model_fingerprint"]
 
-# Package parts that DP's result cannot depend on (the fingerprint skips them).
-_NOT_MODEL = (
-    "benchmark",
-    "commands",
-    "plotting",
-    "sweep",
-    "codesign",
-    "vehicles",
-    "performance",
-    "env.py",
-    "cli.py",
-)
+#: Where DP's result comes from: these modules and every package module they import,
+#: transitively (:func:`dp_sources`). A controller's or a law's source is not among them,
+#: so a change to a causal law reuses the DP runs cached before it.
+DP_ROOTS = ("strategies/dp", "soc_correction.py")
+
+
+def _imported(path: Path, root: Path):
+    """The ``psfhv_opt`` modules (dotted names, with each imported name) that ``path``
+    imports anywhere in its body."""
+    # the package a relative import starts from (a package's own for its __init__)
+    package = list(path.relative_to(root.parent).parts[:-1])
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            yield from (a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            module = node.module or ""
+            if node.level:
+                base = package[: len(package) - node.level + 1]
+                module = ".".join(base + ([module] if module else []))
+            yield module
+            yield from (f"{module}.{a.name}" for a in node.names)
+
+
+def dp_sources() -> list[Path]:
+    """The package files DP's result depends on: :data:`DP_ROOTS` and the package modules
+    they import, transitively (imports inside functions included)."""
+    root = Path(__file__).resolve().parents[1]
+    todo = []
+    for entry in DP_ROOTS:
+        path = root / entry
+        todo += sorted(path.glob("*.py")) if path.is_dir() else [path]
+    seen: set[Path] = set()
+    while todo:
+        path = todo.pop()
+        if path in seen:
+            continue
+        seen.add(path)
+        for name in _imported(path, root):
+            if not name.startswith("psfhv_opt"):
+                continue
+            target = root.parent.joinpath(*name.split("."))
+            for candidate in (target / "__init__.py", target.with_suffix(".py")):
+                if candidate.is_file() and candidate not in seen:
+                    todo.append(candidate)
+    return sorted(seen)
 
 
 @functools.lru_cache(maxsize=1)
 def model_fingerprint() -> str:
-    """SHA-256 prefix of the package's model and strategy sources (every ``.py`` file of
-    :mod:`psfhv_opt` outside the reporting, sweep and command layers)."""
+    """SHA-256 prefix of the sources DP's result depends on (:func:`dp_sources`: DP, the
+    model and what they import; not the causal laws, the reporting or the commands)."""
     root = Path(__file__).resolve().parents[1]
     digest = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
-        relative = path.relative_to(root)
-        if relative.parts[0] in _NOT_MODEL:
-            continue
-        digest.update(str(relative.as_posix()).encode())
+    for path in dp_sources():
+        digest.update(str(path.relative_to(root).as_posix()).encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:24]
 

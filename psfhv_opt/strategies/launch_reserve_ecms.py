@@ -4,7 +4,8 @@ The equivalence factor follows a SOC target that depends on the speed, and two f
 narrow the candidates:
 
     target(v) = max(R0 - c v^2, beta SOC_en(v), schedule(v))        [-]
-    s_k = clip(s0 + K (target(v_k) - SOC_k), s_min, s_max)          [-]
+    s_k = clip(s0 + K (target(v_k) - SOC_k) + bend(SOC_k), s_min, s_max)  [-]
+    bend(SOC) = K_b ln(SOC_b / SOC) below SOC_b, else 0                [-]
     keep: next state live (the dead-end map), then
           SOC_next >= min(target(v_k) - margin, SOC_k - slack) while the car moves
 
@@ -22,6 +23,12 @@ narrow the candidates:
 * **The speed schedule** of the earlier laws (:data:`DEFAULT_LAW`, fitted at the paper's
   design on UDDS and HWFET): R0 - c v^2 up to ``v_high_kmh``, a highway level ``soc_low``
   from ``v_low_kmh`` on; the design law turns it off.
+* **The bend near SOC 0** (``bend_gain`` K_b, 0 in :data:`DESIGN_LAW`): DP's costate
+  rises steeply as the flywheel empties (its cost-to-go bends near SOC 0: the last
+  kilojoules decide whether a launch's last step can still be driven on the flywheel or
+  the rest is braked away into the held mode); the bend adds K_b ln(SOC_b / SOC) below
+  SOC_b, the design's held-mode threshold (:func:`held_soc`, the SOC from which the
+  flywheel brake stops the rotor within a step).
 * **The dead-end filter** (``live_filter``, :mod:`psfhv_opt.strategies.dead_ends`): of the
   candidates, those whose next state leaves the next step servable at the present
   acceleration and at a cruise come first; a law cannot know the cycle ahead, only the
@@ -65,6 +72,7 @@ __all__ = [
     "law_for",
     "soc_target",
     "soc_neutral",
+    "held_soc",
     "reserve_factor",
     "reserve_floor",
     "reserve_filter",
@@ -89,6 +97,8 @@ class ReserveLaw:
     slack_soc: float = 0.003  # [-] per step the filter lets spin loss and aux take
     neutral_factor: float = 0.0  # beta [-]: the target is at least beta * SOC_en(v)
     live_filter: bool = False  # keep the next state out of the dead ends (dead_ends.py)
+    bend_gain: float = 0.0  # K_b [-]: the factor rises by K_b ln(SOC_b / SOC) below SOC_b
+    bend_soc: float = 0.0  # SOC_b [-] (law_for: the design's held-mode threshold)
 
     def __post_init__(self) -> None:
         checks = (
@@ -104,6 +114,8 @@ class ReserveLaw:
             ("margin_soc", 0.0, 1.0),
             ("slack_soc", 0.0, 1.0),
             ("neutral_factor", 0.0, 100.0),
+            ("bend_gain", 0.0, 100.0),
+            ("bend_soc", 0.0, 1.0),
         )
         for name, lo, hi in checks:
             value = getattr(self, name)
@@ -119,6 +131,8 @@ class ReserveLaw:
             raise ValueError(f"s_max = {self.s_max!r} must be >= s_min = {self.s_min!r}")
 
 
+#: [-] the SOC below which the bend (``bend_gain``) stops rising (finite at SOC 0)
+BEND_SOC_FLOOR = 1e-4
 #: The law fitted on UDDS and HWFET with the held mode (docs/ecms.md gives the search and
 #: its numbers).
 DEFAULT_LAW = ReserveLaw()
@@ -166,6 +180,15 @@ def soc_neutral(params: PSFHV, speed_mps: float) -> float:
     return ((d.k3 + 1.0) * omega_c3 / (f1_en * omega_c2_max)) ** 2
 
 
+def held_soc(params: PSFHV, dt_s: float = 1.0) -> float:
+    """SOC_b [-]: the highest SOC from which the flywheel brake stops the rotor within
+    ``dt_s`` [s] (its energy and power limits, A15: the held mode's threshold)."""
+    fw = params.flywheel
+    return min(fw.brake_energy_max_j, fw.brake_power_max_w * dt_s, fw.energy_max_j) / (
+        fw.energy_max_j
+    )
+
+
 def law_for(params: PSFHV) -> ReserveLaw:
     """The law for the design ``params``, derived from its quantities (:data:`DESIGN_LAW`):
     the target at speed is beta SOC_en(v) (:func:`soc_neutral`: the design's gear ratios,
@@ -177,7 +200,7 @@ def law_for(params: PSFHV) -> ReserveLaw:
 
     reference_j = DESIGN_LAW.reserve_soc * default_params().flywheel.energy_max_j
     reserve = min(reference_j / params.flywheel.energy_max_j, 1.0)
-    return dataclasses.replace(DESIGN_LAW, reserve_soc=reserve)
+    return dataclasses.replace(DESIGN_LAW, reserve_soc=reserve, bend_soc=held_soc(params))
 
 
 def soc_target(params: PSFHV, law: ReserveLaw, speed_mps: float) -> float:
@@ -202,6 +225,8 @@ def reserve_factor(params: PSFHV, law: ReserveLaw = DEFAULT_LAW):
 
     def factor(_step: int, soc: float, speed_mps: float, _accel_mps2: float) -> float:
         s = law.s0 + law.gain_per_soc * (soc_target(params, law, speed_mps) - soc)
+        if law.bend_gain > 0.0 and soc < law.bend_soc:
+            s += law.bend_gain * math.log(law.bend_soc / max(soc, BEND_SOC_FLOOR))
         return min(max(s, law.s_min), law.s_max)
 
     return factor

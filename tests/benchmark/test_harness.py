@@ -290,3 +290,14 @@ def test_the_cycle_sets_and_the_designs_file(tmp_path):
     path.write_text("k9\n1\n")
     with pytest.raises(ValueError, match="k9"):
         load_designs(path)
+
+
+def test_the_dp_cache_key_follows_dp_and_the_model_not_the_causal_laws():
+    from psfhv_opt.benchmark.reference import dp_sources
+
+    files = {p.relative_to(p.parents[1]).as_posix() for p in dp_sources()}
+    # DP, the model it replays through and the correction are in (an edit reruns DP)
+    assert {"dp/solver.py", "powertrain/engine_on.py", "psfhv_opt/simulation.py"} <= files
+    assert "psfhv_opt/soc_correction.py" in files
+    # the causal laws are not (an edited law reuses the cached DP runs)
+    assert not {"strategies/launch_reserve_ecms.py", "strategies/dead_ends.py"} & files

@@ -65,7 +65,8 @@ def test_the_design_law_follows_the_design(params, monkeypatch):
     import dataclasses
 
     law = lr.law_for(params)
-    assert law == lr.DESIGN_LAW and law.live_filter and law.reserve_soc == 0.0
+    assert law == dataclasses.replace(lr.DESIGN_LAW, bend_soc=lr.held_soc(params))
+    assert law.live_filter and law.reserve_soc == 0.0 and 0.0 < law.bend_soc < 0.1
     monkeypatch.setattr(lr, "DESIGN_LAW", dataclasses.replace(lr.DESIGN_LAW, reserve_soc=0.1))
     bigger = dataclasses.replace(
         params, flywheel=dataclasses.replace(params.flywheel, inertia_kg_m2=0.108)
@@ -156,3 +157,25 @@ def test_property_never_fails_where_dp_is_feasible_on_random_stop_and_go(params)
         if reference["status"] == "ok":
             violations.append(seed)
     assert violations == []
+
+
+def test_the_bend_raises_the_factor_below_the_held_threshold_only(params):
+    import dataclasses
+    import math
+
+    law = dataclasses.replace(lr.law_for(params), bend_gain=1.0)
+    plain, bent = lr.reserve_factor(params, lr.law_for(params)), lr.reserve_factor(params, law)
+    soc_b = law.bend_soc
+    assert soc_b == pytest.approx(lr.held_soc(params))
+    fw = params.flywheel
+    assert soc_b * fw.energy_max_j == pytest.approx(
+        min(fw.brake_energy_max_j, fw.brake_power_max_w)
+    )
+    for soc in (soc_b, 0.2, 0.6):
+        assert bent(0, soc, 10.0, 0.0) == plain(0, soc, 10.0, 0.0)
+    assert bent(0, soc_b / math.e, 10.0, 0.0) == pytest.approx(
+        plain(0, soc_b / math.e, 10.0, 0.0) + 1.0
+    )
+    assert math.isfinite(bent(0, 0.0, 10.0, 0.0)) and bent(0, 0.0, 10.0, 0.0) <= law.s_max
+    with pytest.raises(ValueError, match="bend_gain"):
+        lr.ReserveLaw(bend_gain=-1.0)
