@@ -24,21 +24,47 @@ COMPARE_STRATEGIES = tuple(STRATEGIES)
 _GRID_KEYS = ("soc_grid", "ratio_grid")  # DP's grids, which the SOC correction shares
 
 
-def _options(name: str, dp_options: dict, reference: Result | None) -> dict:
-    """A strategy's options in the comparison: DP's options for the reference, the ones
-    of the same names for a strategy that runs DP itself, and the reference's Result as
-    the schedule of a strategy that refines one (the NLP)."""
+_REUSABLE_KEYS = {*_GRID_KEYS, "workers", "progress"}  # DP options that keep its problem
+
+
+def _shares_reference(dp_options: dict) -> bool:
+    """Whether the reference run solves the problem a strategy on DP's grids would (only
+    the grids, the worker count and the progress bar given): then its run and its
+    cost-to-go are reused instead of run again."""
+    return set(dp_options) <= _REUSABLE_KEYS
+
+
+def _options(name: str, dp_options: dict, reference: Result | None, strategies) -> dict:
+    """A strategy's options in the comparison: DP's options for the reference (keeping
+    its cost-to-go where a later strategy reads it), the ones of the same names for a
+    strategy that runs DP itself (with the reference's cost-to-go where it takes one),
+    and the reference's Result as the schedule of a strategy that refines one (the NLP)."""
     if name == REFERENCE:
-        return dict(dp_options)
+        options = dict(dp_options)
+        if _shares_reference(dp_options) and any(
+            "dp_values" in get_strategy(other).option_names for other in strategies
+        ):
+            options["keep_values"] = True
+        return options
     spec = get_strategy(name)
     options = {}
     if spec.capabilities.needs_dp:
         options = {
             k: v for k, v in dp_options.items() if k in _GRID_KEYS and k in spec.option_names
         }
-    if "schedule" in spec.option_names and reference is not None:
+    if reference is None:
+        return options
+    if "schedule" in spec.option_names:
         options["schedule"] = reference  # refine DP's own schedule instead of re-running DP
+    if "dp_values" in spec.option_names and reference.value_functions is not None:
+        options["dp_values"] = reference.value_functions  # DP's backward pass, not a second
     return options
+
+
+def _run_order(strategies) -> list:
+    """The reference first (the others reuse its run), then the rest in the given order."""
+    names = list(strategies)
+    return [n for n in names if n == REFERENCE] + [n for n in names if n != REFERENCE]
 
 
 def compare_rows(
@@ -53,15 +79,17 @@ def compare_rows(
     """One row per strategy: fuel [g], km/L, final SOC [-], the fuel at equal final SOC
     [g] with its correction method, the gap to DP at equal final SOC [%], wall [s], status.
 
-    The NLP refines DP's schedule when DP ran first. A strategy that raises gets a row
-    with status ``error`` and the exception's first line; a design outside the full-hybrid
-    rule raises ValueError before any strategy runs. ``results``, if given, receives each
-    strategy's Result by name (for the figures of ``compare --plot``).
+    DP runs first: the NLP refines its schedule and the ECMS oracle reads its cost-to-go
+    (where only DP's grids are given; otherwise the oracle runs its own). A strategy that
+    raises gets a row with status ``error`` and the exception's first line; a design
+    outside the full-hybrid rule raises ValueError before any strategy runs. ``results``,
+    if given, receives each strategy's Result by name (for the figures of
+    ``compare --plot``).
     """
     check_design(params.design)
-    rows = []
+    rows = {}
     dp_result = None
-    for name in strategies:
+    for name in _run_order(strategies):
         row = {
             "strategy": name,
             "status": Status.OK,
@@ -76,7 +104,7 @@ def compare_rows(
         }
         start = time.perf_counter()
         try:
-            options = _options(name, dp_options or {}, dp_result)
+            options = _options(name, dp_options or {}, dp_result, strategies)
             result = run_strategy(name, params, cycle, soc_initial, progress=progress, **options)
             summary = result.to_json_dict()
             if name == REFERENCE:
@@ -96,7 +124,10 @@ def compare_rows(
             row["wall_s"] = summary.get("wall_s")
         if row["wall_s"] is None:
             row["wall_s"] = time.perf_counter() - start
-        rows.append(row)
+        rows[name] = row
+    if dp_result is not None:
+        dp_result.value_functions = None  # tens of MB at the default grid: not kept
+    rows = [rows[name] for name in strategies]
     reference = next(
         (r["fuel_g"] for r in rows if r["strategy"] == REFERENCE and r["status"] == Status.OK), None
     )
@@ -108,7 +139,7 @@ def compare_rows(
     )
     # the reference ran on the correction's grids (no option of it but the grids and the
     # worker count): it is the correction's D(SOC_0 -> SOC_0)
-    if dp_result is not None and set(dp_options or {}) <= {*_GRID_KEYS, "workers", "progress"}:
+    if dp_result is not None and _shares_reference(dp_options or {}):
         correction.reuse(dp_result)
     for row in rows:
         if row["status"] != Status.OK or row["fuel_g"] is None or row["soc_final"] is None:

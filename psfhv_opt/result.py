@@ -323,6 +323,10 @@ class Result:
 
     timeseries: pd.DataFrame
     summary: Summary = field(default_factory=Summary)
+    #: DP's cost-to-go of every step (SOC [-] in, g out), kept only by
+    #: ``dp.solve(keep_values=True)`` on the numpy path so that a diagnostic steered by
+    #: it (``ecms-oracle``) need not run the backward pass again; never saved.
+    value_functions: list | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.summary, Summary):

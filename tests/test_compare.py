@@ -27,3 +27,40 @@ def test_a_raising_strategy_is_an_error_row(params, udds):
 def test_design_outside_the_full_hybrid_rule_raises(params, udds):
     with pytest.raises(ValueError, match="N_fn"):
         compare_rows(params.with_design(n_max=0.8), udds.head(30), 0.6, strategies=("ecms",))
+
+
+def test_the_oracle_reads_the_references_cost_to_go_instead_of_a_second_backward_pass(
+    params, udds, monkeypatch
+):
+    import psfhv_opt.strategies.ecms_oracle as oracle
+
+    cycle, grids = udds.head(120), {"soc_grid": 101, "ratio_grid": 21}
+    alone = oracle.solve(params, cycle, 0.6, **grids)  # its own backward pass
+
+    def no_second_pass(*args, **kwargs):
+        raise AssertionError("the oracle ran its own DP backward pass")
+
+    monkeypatch.setattr(oracle, "_dp_values", no_second_pass)
+    results = {}
+    rows = compare_rows(params, cycle, 0.6, grids, ("ecms-oracle", "dp"), results=results)
+    assert [r["strategy"] for r in rows] == ["ecms-oracle", "dp"]  # the order asked for
+    assert rows[0]["status"] == "ok"
+    assert rows[0]["fuel_g"] == alone.summary["fuel_g"]  # the same cost-to-go, bit for bit
+    assert results["dp"].value_functions is None  # not kept past the comparison
+
+
+def test_a_reference_on_other_options_leaves_the_oracle_its_own_pass(params, udds, monkeypatch):
+    import psfhv_opt.strategies.ecms_oracle as oracle
+
+    passes = []
+    own_pass = oracle._dp_values
+    monkeypatch.setattr(oracle, "_dp_values", lambda *a, **k: passes.append(1) or own_pass(*a, **k))
+    rows = compare_rows(
+        params,
+        udds.head(60),
+        0.6,
+        {"soc_grid": 101, "ratio_grid": 21, "dtype": "float64"},
+        ("ecms-oracle", "dp"),
+    )
+    # DP's float64 cost-to-go is not the oracle's float32 problem: it runs its own pass
+    assert all(r["status"] == "ok" for r in rows) and passes == [1]

@@ -11,7 +11,11 @@ from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result, Status
 from psfhv_opt.simulation import replay
-from psfhv_opt.strategies.dp.core import DEFAULT_BOUNDARY_POINTS, FEASIBLE_BELOW
+from psfhv_opt.strategies.dp.core import (
+    DEFAULT_BOUNDARY_POINTS,
+    FEASIBLE_BELOW,
+    soc_value_functions,
+)
 from psfhv_opt.strategies.dp.policy import decisions
 from psfhv_opt.strategies.dp.problem import (
     DEFAULT_RATIO_GRID,
@@ -102,6 +106,7 @@ def solve(
     backend: str = "numpy",
     soc_spacing: str = DEFAULT_SOC_SPACING,
     prune_candidates: bool = False,
+    keep_values: bool = False,
 ) -> Result:
     """Globally optimal engine on/off and CVT ratio by DP; the Result of the forward replay.
 
@@ -127,6 +132,9 @@ def solve(
     whose fuel lower bound (from the lever) plus cost-to-go may beat a total the node
     reaches already; the values are those of the whole set (the default False: evaluate
     all; one worker when True: the bound needs the cost-to-go of the step after).
+    ``keep_values``: the Result's ``value_functions`` keep the cost-to-go of every step,
+    seen in SOC (as :func:`psfhv_opt.strategies.dp.backward` returns it), where the
+    numpy recursion ran (the compiled scan keeps none: then it stays None).
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend = {backend!r}: allowed values are {', '.join(BACKENDS)}")
@@ -245,7 +253,7 @@ def solve(
         status, message = Status.INFEASIBLE, "no feasible decision sequence on the DP grids"
     if status is Status.INFEASIBLE:
         message = f"{message}; {feasible_range_text(cycle.name, followable, problem.soc_nodes[-1])}"
-    return run.result(
+    result = run.result(
         strategy="dp",
         status=status,
         message=message,
@@ -253,3 +261,6 @@ def solve(
         soc_final_target=problem.soc_final,
         started_s=start,
     )
+    if keep_values and ran == "numpy":
+        result.value_functions = soc_value_functions(values, problem.state)
+    return result
