@@ -14,8 +14,14 @@ causal) beside it.
 ``--designs``: ``paper``; ``optimum`` (the co-design optimum, docs/codesign.md); ``subset``
 (every 12th screened design of studies/sweep_paper_neighbourhood.toml, the paper's first,
 and the optimum); ``sample`` (``--sample N`` of its screened designs drawn at random with
-``--seed``, the paper's design and the optimum); ``neighbourhood`` (all of its 199 screened
+``--seed``, the paper's design and the optimum); ``extended`` (the sample, then the other
+screened designs in an order drawn with ``--seed``: a resumable run that stops anywhere has
+measured the sample and a random draw of the rest); ``neighbourhood`` (all of its 199 screened
 designs and the optimum).
+``--law NAME=VALUE ...`` runs the design's law (:func:`~psfhv_opt.strategies.
+launch_reserve_ecms.law_for`) with those fields changed (e.g. ``s0=3.1 neutral_factor=0.8``
+or ``bend_gain=1``), a variant; ``--cache DIR`` shares DP's runs between variants (they do
+not depend on the law, :func:`psfhv_opt.benchmark.reference.model_fingerprint`).
 ``--law-only`` runs the law alone and DP only where the law stops (the dead-end check, a
 fraction of the cost). DP runs on its default grid unless ``--soc-grid`` says otherwise;
 its runs are cached in ``OUT/cache``. ``rows.csv`` is appended as each (design, cycle)
@@ -25,6 +31,7 @@ finishes, and a run that is started again skips what is there.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import sys
@@ -38,6 +45,7 @@ from psfhv_opt.benchmark import controllers
 from psfhv_opt.benchmark.runner import DP_OK, benchmark
 from psfhv_opt.benchmark.suite import cycle_set, load_designs
 from psfhv_opt.strategies import dp, run_strategy
+from psfhv_opt.strategies import launch_reserve_ecms as lr
 from psfhv_opt.strategies.controlled import run_controller
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,11 +74,17 @@ def designs(which: str, sample: int = 8, seed: int = 24) -> list[tuple[str, obje
     screened = load_designs(NEIGHBOURHOOD)
     if which == "subset":
         screened = [d for i, d in enumerate(screened) if i % EVERY == 0]
-    if which == "sample":
+    if which in ("sample", "extended"):
         import numpy as np
 
         drawn = np.random.default_rng(seed).choice(len(screened) - 1, sample, replace=False)
-        screened = [screened[0]] + [screened[1 + int(i)] for i in sorted(drawn)]
+        chosen = [screened[0]] + [screened[1 + int(i)] for i in sorted(drawn)]
+        chosen.append(("codesign-optimum", codesign_optimum()))
+        if which == "sample":
+            return chosen
+        rest = [d for i, d in enumerate(screened[1:]) if i not in set(drawn.tolist())]
+        order = np.random.default_rng(seed).permutation(len(rest))
+        return chosen + [rest[int(i)] for i in order]
     return screened + [("codesign-optimum", codesign_optimum())]
 
 
@@ -86,10 +100,33 @@ def _tuned(params, cycle, dp_fuel_g: float) -> dict:
     }
 
 
-def _law_only(name, params, kind, cycle, dp_options) -> dict:
+def law_overrides(pairs: list[str] | None) -> dict:
+    """``NAME=VALUE`` pairs as :class:`ReserveLaw` fields (floats; ``true``/``false``)."""
+    fields = {f.name for f in dataclasses.fields(lr.ReserveLaw)}
+    out = {}
+    for pair in pairs or []:
+        name, _, value = pair.partition("=")
+        if name not in fields or not value:
+            raise SystemExit(f"--law {pair!r}: NAME=VALUE with NAME one of {sorted(fields)}")
+        out[name] = value.lower() == "true" if value.lower() in ("true", "false") else float(value)
+    return out
+
+
+def law_factory(overrides: dict):
+    """The controller factory of the design's law with ``overrides``."""
+
+    def factory(params):
+        return controllers.launch_reserve(
+            params, dataclasses.replace(lr.law_for(params), **overrides)
+        )
+
+    return factory
+
+
+def _law_only(name, params, kind, cycle, dp_options, factory=controllers.launch_reserve) -> dict:
     """The law's run; DP only where it stops (is it a dead end?)."""
     s = run_controller(
-        controllers.launch_reserve(params), params, cycle, SOC_INITIAL, name="launch-reserve-ecms"
+        factory(params), params, cycle, SOC_INITIAL, name="launch-reserve-ecms"
     ).summary
     row = {
         "controller": "launch-reserve-ecms",
@@ -183,7 +220,7 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--designs",
         default="subset",
-        choices=("paper", "optimum", "subset", "sample", "neighbourhood"),
+        choices=("paper", "optimum", "subset", "sample", "extended", "neighbourhood"),
     )
     parser.add_argument("--sample", type=int, default=8, help="designs drawn by --designs sample")
     parser.add_argument("--seed", type=int, default=24, help="the draw's seed")
@@ -196,6 +233,8 @@ def main(argv=None) -> int:
     parser.add_argument("--oracle", action="store_true")
     parser.add_argument("--no-tuned", action="store_true", help="skip tuned ECMS")
     parser.add_argument("--law-only", action="store_true")
+    parser.add_argument("--law", nargs="+", metavar="NAME=VALUE", help="a variant of the law")
+    parser.add_argument("--cache", help="DP's run cache (default OUT/cache)")
     parser.add_argument("--out", default=str(ROOT / "results" / "causal_benchmark"))
     parser.add_argument("--summary-only", action="store_true")
     parser.add_argument(
@@ -220,9 +259,12 @@ def main(argv=None) -> int:
         old = pd.read_csv(path)
         done = set(zip(old["design"].astype(str), old["cycle"].astype(str)))
     cycles = cycle_set(args.cycles)
+    overrides = law_overrides(args.law)
+    factory = law_factory(overrides)
+    cache = Path(args.cache) if args.cache else out / "cache"
     print(
         f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at the start; "
-        f"DP {dp_options or 'defaults'}",
+        f"DP {dp_options or 'defaults'}; law {overrides or 'the design law'}",
         flush=True,
     )
     start = time.perf_counter()
@@ -233,15 +275,15 @@ def main(argv=None) -> int:
             if (name, cycle.name) in done:
                 continue
             if args.law_only:
-                row = _law_only(name, params, kind, cycle, dp_options)
+                row = _law_only(name, params, kind, cycle, dp_options, factory)
             else:
                 row = benchmark(
-                    {"launch-reserve-ecms": controllers.launch_reserve},
+                    {"launch-reserve-ecms": factory},
                     [(name, params)],
                     [(kind, cycle)],
                     soc_initial=SOC_INITIAL,
                     dp_options=dp_options,
-                    cache_dir=out / "cache",
+                    cache_dir=cache,
                     oracle=args.oracle,
                 )[0]
                 if not args.no_tuned:
@@ -252,6 +294,7 @@ def main(argv=None) -> int:
                 dp_soc_grid=args.soc_grid or dp.DEFAULT_SOC_GRID,
                 dp_soc_spacing=dp_options.get("soc_spacing", dp.DEFAULT_SOC_SPACING),
                 load_average_1min=os.getloadavg()[0],
+                **{f"law_{k}": v for k, v in overrides.items()},
             )
             pd.DataFrame([row]).to_csv(path, mode="a", header=not path.exists(), index=False)
             print(
@@ -260,7 +303,7 @@ def main(argv=None) -> int:
                 f"oracle {row.get('oracle_bounds')}",
                 flush=True,
             )
-    print(summarise(pd.read_csv(path)))
+    print(summarise(with_tuned(pd.read_csv(path), out / "tuned.csv")))
     print(f"{time.perf_counter() - start:.0f} s, load average {os.getloadavg()[0]:.2f} at the end")
     return 0
 

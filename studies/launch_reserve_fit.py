@@ -118,6 +118,10 @@ def law_runs(params, cycles, members, path: Path) -> pd.DataFrame:
     done = set()
     if path.is_file():
         old = _read(path)
+        if list(old.columns) != list(pd.read_csv(path, nrows=0).columns):
+            # rows of the law before the bend: written again with its column
+            order = ["cycle", *KEYS] + [c for c in old.columns if c not in ["cycle", *KEYS]]
+            old[order].to_csv(path, index=False)
         done = set(zip(*(old[k].astype(str) for k in ["cycle"] + KEYS)))
     for s0, beta, gain, s_min, bend in members:
         law = dataclasses.replace(
@@ -186,13 +190,23 @@ def dp_runs(params, cycles, laws: pd.DataFrame, soc_grid: int, path: Path) -> pd
     return pd.read_csv(path)
 
 
-def costs(laws: pd.DataFrame, dps: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
+def costs(
+    laws: pd.DataFrame, dps: pd.DataFrame, count_unreturned: bool = False
+) -> tuple[pd.DataFrame, list[str]]:
     """Each member's gap [%] at equal final SOC per training cycle and their sum, and the
-    cycles left out: those DP cannot bring back to SOC_0 on its grid (no denominator, for
-    every member alike). A member the law cannot drive through a cycle costs inf."""
+    cycles left out. The gap's denominator is D_c(SOC_0); a cycle DP cannot bring back to
+    SOC_0 on its grid (its window is missed) is left out, for every member alike, unless
+    ``count_unreturned``: then its denominator is DP's fuel to the highest final SOC it
+    reached, a per-cycle scale the same for every member (the transient cycles end with
+    the flywheel empty: their transients hardly let it charge). A cycle with no DP run
+    that reached its final SOC is always left out. A member the law cannot drive through
+    a cycle costs inf."""
     ok = dps[(dps.status.isin(["ok", "soc_window_missed"]))]
     ok = ok[(ok.soc_final - ok.soc_final_target).abs() <= 0.005]
     refs = ok[np.isclose(ok.soc_final_target, SOC_INITIAL)].set_index("cycle").fuel_g
+    if count_unreturned:
+        highest = ok.sort_values("soc_final_target").groupby("cycle").fuel_g.last()
+        refs = pd.concat([refs, highest[~highest.index.isin(refs.index)]])
     left_out = sorted(set(laws.cycle) - set(refs.index))
     rows = []
     for (s0, beta, gain, s_min, bend), part in laws.groupby(KEYS):
@@ -226,6 +240,11 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default=str(ROOT / "results" / "launch_reserve_fit"))
     parser.add_argument("--training", choices=("stop-and-go", "transient"), default="stop-and-go")
     parser.add_argument("--form", choices=("law", "bend"), default="law")
+    parser.add_argument(
+        "--count-unreturned",
+        action="store_true",
+        help="count the cycles DP cannot bring back to SOC_0 (default with --training transient)",
+    )
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -239,7 +258,8 @@ def main(argv=None) -> int:
     )
     laws = laws[keep]
     dps = dp_runs(params, cycles, laws, args.soc_grid, out / "dp_runs.csv")
-    table, left_out = costs(laws, dps)
+    count = args.count_unreturned or args.training == "transient"
+    table, left_out = costs(laws, dps, count_unreturned=count)
     best = table.iloc[0]
     payload = {
         "design": "paper",
@@ -249,6 +269,7 @@ def main(argv=None) -> int:
         "training": args.training,
         "form": args.form,
         "training_cycles": [c.name for c in cycles],
+        "count_unreturned": count,
         "left_out_cycles": left_out,
         "fit": {
             "s0": float(best.s0),
@@ -263,7 +284,7 @@ def main(argv=None) -> int:
     }
     (out / "constants.json").write_text(json.dumps(payload, indent=1))
     print(table.to_string(index=False))
-    print(f"left out (DP cannot return to SOC {SOC_INITIAL}): {left_out}")
+    print(f"left out (no DP run to SOC {SOC_INITIAL} or none that reached its SOC): {left_out}")
     print(
         f"fit: s0 = {best.s0}, beta = {best.beta}, K = {best.gain_per_soc}, "
         f"s_min = {best.s_min}, K_b = {best.bend_gain} "

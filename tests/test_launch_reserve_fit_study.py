@@ -42,3 +42,26 @@ def test_the_cost_is_the_gap_at_equal_final_soc_between_dp_runs():
     cost = table.set_index("s0").cost_pct
     assert cost[2.85] == pytest.approx(1.0) and cost[3.1] == pytest.approx(1.0)
     assert math.isinf(cost[2.6]) and table.iloc[-1].s0 == 2.6
+
+
+def test_a_cycle_dp_cannot_return_on_counts_with_its_own_scale_only_when_asked():
+    fit = _study()
+    dps = pd.DataFrame(
+        [
+            ("a", 0.02, "ok", 100.0, 0.02),
+            ("a", 0.6, "ok", 200.0, 0.6),
+            ("c", 0.0, "ok", 38.0, 0.0),
+            ("c", 0.02, "ok", 40.0, 0.02),
+            ("c", 0.6, "soc_window_missed", 41.0, 0.03),  # DP cannot return to 0.6
+        ],
+        columns=["cycle", "soc_final_target", "status", "fuel_g", "soc_final"],
+    )
+    laws = pd.DataFrame(
+        [(2.85, "a", "ok", 102.0, 0.02), (2.85, "c", "ok", 40.4, 0.02)],
+        columns=["s0", "cycle", "status", "fuel_g", "soc_final"],
+    ).assign(beta=1.02, gain_per_soc=20.0, s_min=0.5, bend_gain=0.0)
+    table, left_out = fit.costs(laws, dps)
+    assert left_out == ["c"] and table.iloc[0].cost_pct == pytest.approx(1.0)
+    table, left_out = fit.costs(laws, dps, count_unreturned=True)
+    # c's gap 0.4 g over its scale, DP's fuel to the highest SOC it reached (40 g): +1 %
+    assert left_out == [] and table.iloc[0].cost_pct == pytest.approx(2.0)
