@@ -17,8 +17,10 @@ For every (cycle, grid, backend) it prints, in its own process:
 
 With ``--fresh``, a fresh process ``dp.solve`` on UDDS at the default grid and backend
 (import, program from disk where the backend is compiled, solve), timed from outside.
-``--backends numpy,numpy-pruned`` also prints how many engine-on candidates the pruned
-recursion evaluated and its fuel against the full set's. ``--device gpu`` runs the
+``--backends numpy,numpy-pruned`` (or ``jax,jax-pruned``, the compiled scan with
+``prune_candidates``) also prints how many engine-on candidates the pruned recursion
+evaluated (the compiled one: the steps pruned and those whose survivors overflowed its
+budget) and its fuel against the full set's of the same backend. ``--device gpu`` runs the
 compiled path on a GPU build of JAX
 (``JAX_PLATFORMS=cuda``) and prints the device it used.
 
@@ -129,13 +131,11 @@ def _child(config: dict) -> dict:
     if config.get("head_s"):
         cycle = cycle.head(config["head_s"])
     soc_grid, spacing = _grid(config["grid"])
-    # "numpy-pruned": the numpy recursion with prune_candidates (one worker)
-    pruned = config["backend"] == "numpy-pruned"
+    # "numpy-pruned": the numpy recursion with prune_candidates (one worker); "jax-pruned":
+    # the compiled scan with prune_candidates
+    backend, _, pruned = config["backend"].partition("-")
     options = dict(
-        soc_grid=soc_grid,
-        soc_spacing=spacing,
-        backend="numpy" if pruned else config["backend"],
-        prune_candidates=pruned,
+        soc_grid=soc_grid, soc_spacing=spacing, backend=backend, prune_candidates=bool(pruned)
     )
     out = {"load_start": os.getloadavg()[0], "soc_grid": soc_grid, "spacing": spacing}
     start = time.perf_counter()
@@ -163,6 +163,7 @@ def _child(config: dict) -> dict:
         evaluations=evaluations(problem),
         engine_on_grid=s["diagnostics"]["dp_engine_on_grid"],
         engine_on_evaluated=s["diagnostics"]["dp_engine_on_evaluated"],
+        pruned_steps=s["diagnostics"].get("dp_pruned_steps"),
         load_end=os.getloadavg()[0],
     )
     if not config["backend"].startswith("numpy"):
@@ -207,7 +208,7 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--backends",
         default="jax,numpy",
-        help="jax, numpy, numpy-pruned (prune_candidates, one worker), comma-separated",
+        help="jax, numpy, numpy-pruned (prune_candidates, one worker), jax-pruned, comma-separated",
     )
     parser.add_argument("--runs", type=int, default=5, help="timed solves after the first")
     parser.add_argument("--device", choices=("cpu", "gpu"), default="cpu")
@@ -276,14 +277,22 @@ def main(argv=None) -> int:
                 print(line)
                 if r["engine_on_evaluated"] < r["engine_on_grid"]:
                     share = r["engine_on_evaluated"] / r["engine_on_grid"]
+                    steps = r.get("pruned_steps")
                     print(
                         f"  pruned: {r['engine_on_evaluated']:.3g} of {r['engine_on_grid']:.3g} "
                         f"engine-on candidates evaluated ({share:.1%})"
+                        + (
+                            f"; {steps[0]} steps pruned, {steps[1]} of them overflowed the "
+                            "budget (every candidate)"
+                            if steps
+                            else ""
+                        )
                     )
-                full = fuel.get((cycle, grid, "numpy"))
-                if backend == "numpy-pruned" and full is not None:
+                unpruned = backend.partition("-")[0]
+                full = fuel.get((cycle, grid, unpruned))
+                if backend.endswith("-pruned") and full is not None:
                     print(
-                        f"  fuel against the full set (numpy): "
+                        f"  fuel against the full set ({unpruned}): "
                         f"{r['fuel_g'] / full - 1:+.1e} relative"
                     )
                 fuel[(cycle, grid, backend)] = r["fuel_g"]

@@ -2,7 +2,7 @@
 ``prune_candidates`` on UDDS, HWFET and WLTC at the default and the sweep grid.
 
     python studies/dp_candidate_pruning.py [--cycles UDDS,HWFET,WLTC] [--grids default,sweep]
-        [--out results/dp_candidate_pruning]
+        [--backend numpy|jax] [--out results/dp_candidate_pruning]
 
 With pruning the recursion evaluates only the engine-on candidates whose fuel lower bound
 (from the lever alone) plus cost-to-go may beat a total the node reaches already; the
@@ -12,7 +12,9 @@ on the grids and those evaluated, the backward pass's wall and the solve's CPU t
 with the 1-minute load average (one worker, numpy). Rows are appended to ``pruning.csv``
 as they finish (an interrupted run keeps what it has and skips them when rerun); at the
 end the fuel of each pruned run is compared with its full run (acceptance: within 1e-6
-relative).
+relative). ``--backend jax``: the compiled scan, whose pruning tests chunks of ratio nodes
+against a fixed budget per step (``pruning_jax.csv``; its first solve in each process
+compiles or loads the program, and the row times the solve after it).
 """
 
 from __future__ import annotations
@@ -31,21 +33,18 @@ ROOT = Path(__file__).resolve().parents[1]
 GRIDS = {"default": dp.DEFAULT_SOC_GRID, "sweep": dp.SWEEP_SOC_GRID}
 
 
-def run(cycle_name: str, grid: str, prune: bool) -> dict:
-    """One numpy solve from SOC 0.6 (one worker) and its counts and times."""
+def run(cycle_name: str, grid: str, prune: bool, backend: str = "numpy") -> dict:
+    """One solve from SOC 0.6 (numpy: one worker) and its counts and times."""
     params, cycle = psfhv_opt.default_params(), psfhv_opt.load_cycle(cycle_name)
+    options = dict(soc_grid=GRIDS[grid], backend=backend, prune_candidates=prune)
+    if backend == "numpy":
+        options["workers"] = 1
+    else:  # the program compiled (or loaded) first: the row times the solve
+        dp.solve(params, cycle, 0.6, **options)
     load = os.getloadavg()[0]
-    cpu = time.process_time()
-    result = dp.solve(
-        params,
-        cycle,
-        0.6,
-        soc_grid=GRIDS[grid],
-        backend="numpy",
-        workers=1,
-        prune_candidates=prune,
-    )
-    cpu = time.process_time() - cpu
+    wall, cpu = time.perf_counter(), time.process_time()
+    result = dp.solve(params, cycle, 0.6, **options)
+    cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
     diag = result.summary["diagnostics"]
     return {
         "cycle": cycle_name,
@@ -58,7 +57,10 @@ def run(cycle_name: str, grid: str, prune: bool) -> dict:
         "engine_on_grid": diag["dp_engine_on_grid"],
         "engine_on_evaluated": diag["dp_engine_on_evaluated"],
         "backward_s": diag["dp_backward_s"],
+        "wall_s": wall,
         "cpu_s": cpu,
+        "backend": diag["dp_backend"],
+        "pruned_steps": str(diag.get("dp_pruned_steps")),
         "load_start": load,
         "load_end": os.getloadavg()[0],
     }
@@ -68,11 +70,12 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", default="UDDS,HWFET,WLTC")
     parser.add_argument("--grids", default="sweep,default")
+    parser.add_argument("--backend", choices=("numpy", "jax"), default="numpy")
     parser.add_argument("--out", default=str(ROOT / "results" / "dp_candidate_pruning"))
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / "pruning.csv"
+    path = out / ("pruning.csv" if args.backend == "numpy" else f"pruning_{args.backend}.csv")
     done = pd.read_csv(path) if path.exists() else pd.DataFrame()
     for grid in args.grids.split(","):
         for cycle in args.cycles.split(","):
@@ -82,7 +85,7 @@ def main(argv=None) -> int:
                     and ((done.cycle == cycle) & (done.grid == grid) & (done.prune == prune)).any()
                 ):
                     continue
-                row = run(cycle, grid, prune)
+                row = run(cycle, grid, prune, args.backend)
                 print(row, flush=True)
                 pd.DataFrame([row]).to_csv(path, mode="a", header=not path.exists(), index=False)
                 done = pd.read_csv(path)

@@ -47,6 +47,7 @@ import numpy as np
 from psfhv_opt import powertrain as pt
 from psfhv_opt.compiled import enable_cache, model, require_jax, run_program
 from psfhv_opt.components.road_load import grade_angle_rad, road_demand
+from psfhv_opt.powertrain.engine_on import fuel_bound_applies, fuel_bound_holds
 from psfhv_opt.kernels import dp as kernels
 from psfhv_opt.kernels.dp import BIG
 from psfhv_opt.params import PSFHV
@@ -56,9 +57,12 @@ XP = model.XP
 
 __all__ = [
     "STEP_BUCKET",
+    "PRUNE_CHUNK",
+    "PRUNE_BUDGET",
     "KINDS",
     "kinds_of",
     "Layout",
+    "PruneStats",
     "layout",
     "wheel_inputs",
     "backward",
@@ -71,6 +75,12 @@ __all__ = [
 #: The cycle's steps are padded to a multiple of this, so that cycles of other lengths
 #: reuse one compiled program (padding steps cost a loop iteration each).
 STEP_BUCKET = 512
+#: Ratio nodes per chunk of the pruned scan (``Layout.prune``): the bound test keeps or
+#: drops whole chunks of neighbouring ratios of a node.
+PRUNE_CHUNK = 8
+#: Share [-] of a step's (node, chunk) pairs the pruned scan evaluates at most; a step
+#: with more survivors evaluates every candidate (a fallback inside the scan, counted).
+PRUNE_BUDGET = 0.5
 #: Every kind of step: (grid of step k is fine, grid of step k + 1 is fine, at rest, last
 #: step). A program carries every kind its problem's options allow (:func:`kinds_of`),
 #: whatever its cycle holds, so that other cycles reuse it; padding steps come last.
@@ -119,6 +129,24 @@ class Layout:
     rest_fine: tuple
     fine_moving: int
     kinds: tuple  # kinds_of(...): the branches of the program; padding is len(kinds)
+    prune: bool = False  # coarse moving steps that do not brake evaluate the survivors only
+    prune_share: float = PRUNE_BUDGET  # of (node, chunk) pairs a pruned step evaluates
+
+    @property
+    def prune_chunks(self) -> int:
+        """Chunks of :data:`PRUNE_CHUNK` ratio nodes per node (the last one padded)."""
+        return -(-self.ratio_grid // PRUNE_CHUNK)
+
+    @property
+    def prune_budget(self) -> int:
+        """(node, chunk) pairs a pruned step evaluates at most (``prune_share``)."""
+        return max(1, int(np.ceil(self.prune_share * self.soc_grid * self.prune_chunks)))
+
+    def rest_rows(self, dtype) -> int:
+        """Leading nodes of the coarse grid with the flywheel at rest (SOC <= SOC_REST in
+        ``dtype``): they start from rest, which the bound does not cover."""
+        soc = kernels.state_to_soc(self.grid(False).astype(dtype), self.state)
+        return int(np.count_nonzero(soc <= pt.SOC_REST))
 
     def grid(self, fine: bool) -> np.ndarray:
         """The coarse or the fine grid in the state (float64), as the numpy problem builds
@@ -225,6 +253,8 @@ def layout(problem) -> tuple[Layout, Steps]:
         rest_fine=tuple(f for _, f in rest_keys),
         fine_moving=room,
         kinds=kinds,
+        prune=bool(problem.prune_candidates) and fuel_bound_holds(problem.params),
+        prune_share=PRUNE_BUDGET,
     )
     for name, got, want in (
         ("grid_nodes", spec.grid(False), problem.grid_nodes),
@@ -296,6 +326,7 @@ def _stage(
     n_held,
     omega_c2_start,
     dtype,
+    with_on: bool = True,
 ):
     """Stage data of one step on its grid: per part of the candidate set (engine on at
     every ratio node, engine off with regen 1 and 0, engine on with the flywheel held at
@@ -309,15 +340,20 @@ def _stage(
     least-fuel held ratio of the step (the same row minima as every ratio). At rest only
     the least-fuel feasible ratio is kept (tau = 0, so every ratio gives the same next
     SOC), as in the numpy recursion; with standstill charging (A16) the ratios give
-    different next SOCs, and all are kept.
+    different next SOCs, and all are kept. Without ``with_on`` the engine-on part is BIG
+    (a pruned step evaluates it in the recursion, :func:`_pruned_on_min`).
     """
     nodes = spec.nodes(fine, dtype)[:, None]
     soc = kernels.state_to_soc(nodes, spec.state)
     big = dtype(BIG)
     cset = spec.candidates(dtype)
-    on = cset.engine_on(params, omega_c3, torque_c3, soc, omega_c2_start[None, :], xp=XP)
-    feasible = on.feasible
-    fuel, soc_next = on.fuel_rate_g_s * dt_s, soc + on.soc_rate_per_s * dt_s
+    if with_on:
+        on = cset.engine_on(params, omega_c3, torque_c3, soc, omega_c2_start[None, :], xp=XP)
+        feasible = on.feasible
+        fuel, soc_next = on.fuel_rate_g_s * dt_s, soc + on.soc_rate_per_s * dt_s
+    else:
+        feasible = jnp.zeros((soc.shape[0], spec.ratio_grid), bool)
+        fuel = soc_next = jnp.zeros((soc.shape[0], spec.ratio_grid), dtype)
     if at_rest and not spec.base.vehicle.standstill_charging:
         best = jnp.argmin(jnp.where(feasible, fuel, big), axis=-1)[:, None]
         feasible, fuel, soc_next = (
@@ -380,7 +416,134 @@ def _tables(spec: Layout, params, params64, fine_inputs, rest_dt_s, dtype):
     return rest, moving_fine
 
 
-def _branch(spec: Layout, kind: tuple, tables, window):
+def _cell_minima(spec: Layout, cells):
+    """The least cost-to-go of each cell of :meth:`Layout.between_nodes`' ``cells`` (its
+    two ends: the cubic is monotone on every cell, :func:`psfhv_opt.kernels.dp.cell_minima`;
+    the linear one too), BIG where infeasible."""
+    if spec.cost_to_go == "linear":
+        upper = jnp.concatenate([cells[1:], cells[-1:]])
+        return jnp.minimum(cells, upper)
+    a = cells[:, 0]
+    return jnp.minimum(a, a + cells[:, 1] + cells[:, 2] + cells[:, 3])
+
+
+def _range_minimum(values, lo, hi):
+    """min(values[lo .. hi]) for index arrays lo <= hi (a sparse table: two gathers per
+    query)."""
+    n = values.shape[0]
+    levels = [values]
+    while 2 ** len(levels) <= n:
+        half = 2 ** (len(levels) - 1)
+        prev = levels[-1]
+        levels.append(jnp.minimum(prev, jnp.concatenate([prev[half:], prev[-half:]])))
+    table = jnp.stack(levels).reshape(-1)
+    level = 31 - jax.lax.clz(hi - lo + 1)
+    return jnp.minimum(
+        jnp.take(table, level * n + lo), jnp.take(table, level * n + hi + 1 - (1 << level))
+    )
+
+
+def _on_row_minima(spec: Layout, fine_next: bool, cells_next, fuel, x_next, dtype):
+    """The least engine-on total (stage fuel [g] + cost-to-go) of each row of candidates
+    with ``fuel`` (BIG where infeasible) and next states ``x_next``."""
+    # materialised before the gathers: XLA must not fuse the model into them
+    fuel, x_next = jax.lax.optimization_barrier((fuel, x_next))
+    inside, index, weight = _locate(spec, fine_next, x_next, dtype)
+    total = jnp.where(inside, fuel, dtype(BIG)) + spec.to_go(cells_next, index, weight)
+    return jnp.min(total, axis=-1)
+
+
+def _pruned_on_min(spec: Layout, params, fine_next: bool, cells_next, reached, demand, dtype):
+    """The engine-on part of a coarse moving step that does not brake, from the candidates
+    that may still be a node's best: per node the least engine-on total [g] (BIG where
+    none), whether the survivors overflowed the budget (then every candidate was
+    evaluated) and the number of surviving (node, chunk) pairs.
+
+    The test is the numpy recursion's (:func:`psfhv_opt.strategies.dp.stages.
+    _bounded_candidates`) on chunks of :data:`PRUNE_CHUNK` ratios: the fuel lower bound of
+    :meth:`~psfhv_opt.powertrain.CandidateSet.engine_on_bound` (the same physics, traced)
+    plus the least cost-to-go over the cells the chunk's next states reach (one cell
+    wider on each side, for rounding) is a lower bound of every total in the chunk; a
+    chunk whose bound cannot tie ``reached`` (S,) [g] (the other parts' least totals) or
+    the exact total of the node's most promising candidate
+    (:func:`psfhv_opt.kernels.dp.may_reach`) holds no node's best. The surviving chunks
+    are evaluated exactly, at most :attr:`Layout.prune_budget` of them; the nodes at rest
+    (a start from rest) are evaluated whole."""
+    w3, t3, dt, start = demand
+    big = dtype(BIG)
+    rows, chunks, width = spec.soc_grid, spec.prune_chunks, PRUNE_CHUNK
+    count_next = spec.fine_grid if fine_next else spec.soc_grid
+    cells = cells_next[:count_next]
+    state = lambda x: kernels.soc_to_state(x, spec.state, xp=XP)  # noqa: E731
+    soc = kernels.state_to_soc(spec.nodes(False, dtype)[:, None], spec.state)
+    ratio = spec.ratio_nodes(dtype)
+    padded = jnp.concatenate([ratio, jnp.full(chunks * width - ratio.size, ratio[-1])])
+    cset = spec.candidates(dtype)
+    soc_rate, fuel_lower = cset.engine_on_bound(params, w3, t3, soc, xp=XP)
+    fill = ((0, 0), (0, chunks * width - ratio.size))
+    lower = jnp.pad(fuel_lower * dt, fill, constant_values=np.inf).reshape(rows, chunks, width)
+    x_next = jnp.pad(state(soc + soc_rate * dt), fill, mode="edge").reshape(rows, chunks, width)
+    finite = lower < np.inf
+    grid = spec.grid(fine_next)
+    scale = dtype((count_next - 1) / (grid[-1] - grid[0]))
+
+    def cell(x):
+        pos = jnp.clip((x - dtype(grid[0])) * scale, -2.0, count_next + 1.0)
+        return jnp.floor(pos).astype(jnp.int32)
+
+    lo = jnp.clip(cell(jnp.min(jnp.where(finite, x_next, np.inf), -1)) - 1, 0, count_next - 1)
+    hi = jnp.clip(cell(jnp.max(jnp.where(finite, x_next, -np.inf), -1)) + 1, 0, count_next - 1)
+    to_go_lower = _range_minimum(_cell_minima(spec, cells), lo, jnp.maximum(lo, hi))
+    to_go_lower = jnp.where(to_go_lower < kernels.FEASIBLE_BELOW, to_go_lower, np.inf)
+    candidate_lower = lower + to_go_lower[..., None]  # (S, C, W)
+    chunk_lower = jnp.min(candidate_lower, -1)
+    # the exact total of each node's most promising candidate: a total it reaches
+    first = jnp.minimum(jnp.argmin(candidate_lower.reshape(rows, -1), -1), ratio.size - 1)
+    one = pt.CandidateSet(ratio[first][:, None]).engine_on(
+        params, w3, t3, soc, start[first][:, None], xp=XP
+    )
+    one_total = _on_row_minima(
+        spec,
+        fine_next,
+        cells,
+        jnp.where(one.feasible, one.fuel_rate_g_s * dt, big),
+        state(soc + one.soc_rate_per_s * dt),
+        dtype,
+    )
+    at_rest = jnp.arange(rows) < spec.rest_rows(dtype)
+    survive = kernels.may_reach(chunk_lower, jnp.minimum(reached, one_total), xp=XP)
+    survive = survive & ~at_rest[:, None]
+    survivors = jnp.count_nonzero(survive)
+    overflow = survivors > spec.prune_budget
+
+    def evaluate(soc_rows, n_ratio, omega_start=None):
+        on = pt.CandidateSet(n_ratio).engine_on(params, w3, t3, soc_rows, omega_start, xp=XP)
+        fuel = jnp.where(on.feasible, on.fuel_rate_g_s * dt, big)
+        return _on_row_minima(
+            spec, fine_next, cells, fuel, state(soc_rows + on.soc_rate_per_s * dt), dtype
+        )
+
+    def every(_survive):
+        return evaluate(soc, ratio, start[None, :])
+
+    def survivors_only(survive):
+        flat = jnp.nonzero(survive.reshape(-1), size=spec.prune_budget, fill_value=rows * chunks)
+        row = flat[0] // chunks
+        chunk_min = evaluate(
+            soc[jnp.minimum(row, rows - 1)], padded.reshape(chunks, width)[flat[0] % chunks]
+        )
+        best = jax.ops.segment_min(chunk_min, row, num_segments=rows, indices_are_sorted=True)
+        rest = spec.rest_rows(dtype)
+        if rest:
+            best = best.at[:rest].min(evaluate(soc[:rest], ratio, start[None, :]))
+        return best
+
+    best = jax.lax.cond(overflow, every, survivors_only, survive)
+    best = jnp.minimum(jnp.minimum(best, one_total), big)
+    return best, overflow, survivors.astype(jnp.int32)
+
+
+def _branch(spec: Layout, kind: tuple, tables, window, params):
     """The backward step of one kind: the cost-to-go [g] at the nodes of step k (padded to
     the fine grid's length with BIG) from that of step k + 1 and the step's stage, and
     whether a node has no feasible path."""
@@ -390,7 +553,10 @@ def _branch(spec: Layout, kind: tuple, tables, window):
     dtype = jnp.dtype(spec.dtype).type
     big = dtype(BIG)
 
-    def step(cells_next, coarse_stage, table_index):
+    prunable_kind = spec.prune and not (fine or at_rest or last)
+    no_stats = (jnp.asarray(False), jnp.asarray(False), jnp.asarray(0, jnp.int32))
+
+    def step(cells_next, coarse_stage, table_index, current):
         if at_rest:
             stage = tuple(a[table_index, :count] for a in rest)
         elif fine:
@@ -412,10 +578,22 @@ def _branch(spec: Layout, kind: tuple, tables, window):
                 return spec.to_go(cells_next, index, weight)
 
         best = kernels.step_values(parts, to_go, dtype, xp=XP)
+        stats = no_stats
+        if prunable_kind:
+            prunable, *demand = current
+
+            def pruned(best):
+                on_best, overflow, survivors = _pruned_on_min(
+                    spec, params, fine_next, cells_next, best, demand, dtype
+                )
+                return jnp.minimum(best, on_best), (jnp.asarray(True), overflow, survivors)
+
+            best, stats = jax.lax.cond(prunable, pruned, lambda best: (best, no_stats), best)
         # a node without a feasible path: the numpy boundary cost-to-go would search its
         # cells' edges, which this program does not (the caller falls back to numpy)
         edges = jnp.any(best >= kernels.FEASIBLE_BELOW)
-        return jnp.concatenate([best, jnp.full(spec.fine_grid - count, big, dtype)]), edges
+        values = jnp.concatenate([best, jnp.full(spec.fine_grid - count, big, dtype)])
+        return values, edges, stats
 
     return step
 
@@ -423,8 +601,9 @@ def _branch(spec: Layout, kind: tuple, tables, window):
 def _padding_branch(spec: Layout):
     dtype = jnp.dtype(spec.dtype).type
 
-    def step(_cells_next, _coarse_stage, _table_index):
-        return jnp.full(spec.fine_grid, dtype(BIG), dtype), jnp.asarray(False)
+    def step(_cells_next, _coarse_stage, _table_index, _current):
+        stats = (jnp.asarray(False), jnp.asarray(False), jnp.asarray(0, jnp.int32))
+        return jnp.full(spec.fine_grid, dtype(BIG), dtype), jnp.asarray(False), stats
 
     return step
 
@@ -456,11 +635,11 @@ def _backward_impl(
     omega_c3, torque_c3, dt_c = (a.astype(dtype) for a in (omega_c3, torque_c3, dt_s))
     fine_inputs = tuple(a[fine_index] for a in (omega_c3, torque_c3, dt_c, held_n, start))
     tables = _tables(spec, params, params64, fine_inputs, rest_dt_s, dtype)
-    branches = [_branch(spec, kind, tables, window) for kind in spec.kinds]
+    branches = [_branch(spec, kind, tables, window, params) for kind in spec.kinds]
     branches.append(_padding_branch(spec))
 
-    def coarse_stage(w3, t3, dt, n_held, omega_start):
-        return _stage(spec, params, False, False, w3, t3, dt, n_held, omega_start, dtype)
+    def coarse_stage(w3, t3, dt, n_held, omega_start, with_on=True):
+        return _stage(spec, params, False, False, w3, t3, dt, n_held, omega_start, dtype, with_on)
 
     rows = spec.soc_grid
     empty = tuple(
@@ -468,15 +647,28 @@ def _backward_impl(
         for width in (spec.ratio_grid, spec.ratio_grid, 2, 2, 1, 1)
     )
 
+    # which stage a step needs: 0 none, 1 every candidate, 2 all but the engine-on part
+    # (a pruned step evaluates it in the recursion, against the next cost-to-go)
+    last_kind = jnp.asarray([k[3] for k in spec.kinds] + [False])[kind_index]
+    prunable = coarse_moving & ~last_kind & fuel_bound_applies(omega_c3, torque_c3)
+    prunable = prunable & spec.prune
+    which = jnp.where(coarse_moving, jnp.where(prunable, 2, 1), 0)
+    stage_kinds = [
+        lambda *_: empty,
+        coarse_stage,
+        lambda *inputs: coarse_stage(*inputs, with_on=False),
+    ]
+
     def stage_or_empty(compute, *inputs):
-        return jax.lax.cond(compute, coarse_stage, lambda *_: empty, *inputs)
+        return jax.lax.switch(compute, stage_kinds, *inputs)
 
     # The stage of step k - 1 (for k = 0: nothing), computed while step k recurses.
     previous = lambda a: jnp.concatenate([a[:1] * 0, a[:-1]])  # noqa: E731
     xs = (
         kind_index,
         table_index,
-        previous(coarse_moving),
+        (prunable, omega_c3, torque_c3, dt_c, start),
+        previous(which),
         previous(omega_c3),
         previous(torque_c3),
         previous(dt_c),
@@ -486,22 +678,25 @@ def _backward_impl(
 
     def body(carry, x):
         cells_next, stage = carry
-        kind, index, compute, *inputs = x
-        values, edges = jax.lax.switch(kind, branches, cells_next, stage, index)
-        return ((spec.between_nodes(values), stage_or_empty(compute, *inputs)), (values, edges))
+        kind, index, current, compute, *inputs = x
+        values, edges, stats = jax.lax.switch(kind, branches, cells_next, stage, index, current)
+        return (
+            (spec.between_nodes(values), stage_or_empty(compute, *inputs)),
+            (values, edges, stats),
+        )
 
     last = dt_c.shape[0] - 1
     first_stage = stage_or_empty(
-        coarse_moving[last], omega_c3[last], torque_c3[last], dt_c[last], held_n[last], start[last]
+        which[last], omega_c3[last], torque_c3[last], dt_c[last], held_n[last], start[last]
     )
     # read by padding steps only (the last step reads the terminal cost)
     cells_end = spec.between_nodes(jnp.full(spec.fine_grid, BIG, dtype))
-    _, (values, edges) = jax.lax.scan(body, (cells_end, first_stage), xs, reverse=True)
-    return values, edges
+    _, (values, edges, stats) = jax.lax.scan(body, (cells_end, first_stage), xs, reverse=True)
+    return values, edges, stats
 
 
 def _backward_designs_impl(spec: Layout, designs, *args):
-    return jax.vmap(lambda design: _backward_impl(spec, design, *args))(designs)
+    return jax.vmap(lambda design: _backward_impl(spec, design, *args)[:2])(designs)
 
 
 _backward_jit = jax.jit(_backward_impl, static_argnums=0)
@@ -529,7 +724,39 @@ def _step_arguments(problem, spec: Layout, steps: Steps, cycle) -> tuple:
     )
 
 
-def backward(problem, cycle, design=None) -> tuple[np.ndarray, np.ndarray]:
+@dataclass(frozen=True)
+class PruneStats:
+    """What the pruned scan (``Layout.prune``) did, per step (n_steps,): whether the step
+    was pruned (a coarse moving step that does not brake), whether its survivors
+    overflowed the budget (then it evaluated every candidate inside the scan), and its
+    surviving (node, chunk) pairs; ``chunks`` the (node, chunk) pairs of a step and
+    ``chunk`` the ratios per chunk."""
+
+    pruned: np.ndarray
+    overflow: np.ndarray
+    survivors: np.ndarray
+    chunks: int
+    chunk: int
+
+    def engine_on_evaluated(self, problem) -> tuple[int, int]:
+        """(engine-on candidates evaluated, engine-on candidates on the grid) of the moving
+        steps (the numpy recursion's ``dp_engine_on_evaluated``/``_grid``): a pruned step
+        evaluates its survivors' chunks (an overflow every candidate), the rest of its
+        nodes' best candidate and its nodes at rest whole."""
+        n_on = problem.ratio_nodes.size
+        moving = ~np.asarray(problem.at_rest, dtype=bool)
+        grid = sum(problem.nodes_at(k).size * n_on for k in np.flatnonzero(moving))
+        rows = problem.grid_nodes.size
+        rest_rows = int(np.count_nonzero(problem.to_soc(problem.grid_nodes) <= pt.SOC_REST))
+        full = ~self.pruned | self.overflow
+        evaluated = sum(problem.nodes_at(k).size * n_on for k in np.flatnonzero(moving & full))
+        kept = self.pruned & ~self.overflow
+        evaluated += int(self.survivors[kept].sum()) * self.chunk
+        evaluated += int(np.count_nonzero(kept)) * (rows + rest_rows * n_on)
+        return int(evaluated), int(grid)
+
+
+def backward(problem, cycle, design=None, *, with_stats: bool = False):
     """The backward scan: the cost-to-go [g] of steps 0 .. n_steps - 1, shape
     (n_steps, fine_grid) in the problem's dtype (row k holds step k's grid,
     :meth:`DPProblem.nodes_at`, first, then BIG), and per step whether a node of it has
@@ -538,15 +765,21 @@ def backward(problem, cycle, design=None) -> tuple[np.ndarray, np.ndarray]:
     which this program does not (its edge budget is 0 cells), so a caller takes the
     numpy path when any step has one. ``design`` overrides
     :func:`~psfhv_opt.compiled.model.design_vector` of the problem's parameters (the same
-    static part)."""
+    static part). With ``problem.prune_candidates`` the coarse moving steps that do not
+    brake evaluate only the engine-on candidates that may be a node's best (the same
+    values); ``with_stats`` adds the :class:`PruneStats`."""
     spec, steps = layout(problem)
     design = model.design_vector(problem.params) if design is None else np.asarray(design, float)
     arguments = _step_arguments(problem, spec, steps, cycle)
     enable_cache()
     with jax.enable_x64(True):
-        values, edges = run_program("dp_backward", _backward_jit, spec, design, *arguments)
+        values, edges, stats = run_program("dp_backward", _backward_jit, spec, design, *arguments)
         n = problem.n_steps
-        return np.asarray(values[:n]), np.asarray(edges[:n])
+        out = np.asarray(values[:n]), np.asarray(edges[:n])
+        if not with_stats:
+            return out
+        pruned, overflow, survivors = (np.asarray(a)[:n] for a in stats)
+        return (*out, PruneStats(pruned, overflow, survivors, spec.prune_chunks, PRUNE_CHUNK))
 
 
 def backward_designs(problem, cycle, designs) -> tuple[np.ndarray, np.ndarray]:

@@ -315,14 +315,22 @@ class CandidateSet:
             index, fuel_rate, soc_rate = index[order], fuel_rate[order], soc_rate[order]
         return index, fuel_rate, soc_rate
 
-    def engine_on_bound(self, params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, dtype=None):
+    def engine_on_bound(
+        self, params: PSFHV, omega_c3_rad_s, torque_c3_nm, soc, dtype=None, *, xp=NUMPY
+    ):
         """For a step that does not brake: the engine-on candidates' SOC rate [1/s] (the
         values of :meth:`engine_on_feasible`) and a lower bound of their fuel rate [g/s]
         (+inf where infeasible by the engine speed) on the (S, R) grid of SOC rows ``soc``
         (S, 1) [-] with the flywheel free at the SOC's speed, from the lever alone
-        (:func:`~psfhv_opt.powertrain.engine_on.engine_on_fuel_bound`; numpy); None
-        where no bound holds. A candidate whose bound plus cost-to-go exceeds a total
-        reached already cannot be a node's best: the DP evaluates only the others."""
+        (:func:`~psfhv_opt.powertrain.engine_on.engine_on_fuel_bound`; numpy, or traced
+        with the set's ratio nodes of any shape broadcasting with ``soc``); None where no
+        bound holds. A candidate whose bound plus cost-to-go exceeds a total reached
+        already cannot be a node's best: the DP evaluates only the others."""
+        if not xp.is_numpy:
+            omega_c2 = omega_c2_rad_s_from_soc(params, soc, xp=xp)
+            return engine_on_fuel_bound(
+                params, omega_c3_rad_s, torque_c3_nm, omega_c2, self.ratio_nodes, xp=xp
+            )
         soc = np.asarray(soc)
         dtype = soc.dtype if dtype is None else dtype
         ratio = np.asarray(self.ratio_nodes).astype(dtype, copy=False)

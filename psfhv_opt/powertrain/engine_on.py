@@ -35,6 +35,8 @@ __all__ = [
     "engine_on_rates",
     "engine_on_rates_feasible",
     "engine_on_fuel_bound",
+    "fuel_bound_holds",
+    "fuel_bound_applies",
     "omega_c2_from_rest_rad_s",
 ]
 
@@ -328,10 +330,10 @@ def engine_on_rates_feasible(
     return (index if candidates is None else candidates[index]), fuel_rate, soc_rate
 
 
-def _free_soc_rate(params: PSFHV, tau, f1, omega_c2_rad_s):
+def _free_soc_rate(params: PSFHV, tau, f1, omega_c2_rad_s, *, xp=NUMPY):
     """SOC rate [1/s] of a free flywheel at carrier-2 speed [rad/s] under the ring torque
     tau [N m] at lever coefficient f1 [-] (the lever power and the spin loss)."""
-    pwr_spin = spin_loss_w(params, omega_c2_rad_s)
+    pwr_spin = spin_loss_w(params, omega_c2_rad_s, xp=xp)
     return -(tau * f1 * omega_c2_rad_s + pwr_spin) / params.flywheel.energy_max_j
 
 
@@ -343,12 +345,36 @@ FUEL_BOUND_MARGIN = 1e-4
 SPEED_MARGIN = 1e-5
 
 
-def engine_on_fuel_bound(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio):
+def fuel_bound_holds(params: PSFHV) -> bool:
+    """Whether :func:`engine_on_fuel_bound` holds for this engine at all (the analytic
+    fuel model with a non-negative efficiency curvature below the best efficiency and a
+    non-negative enrichment gain); a step must also not brake (:func:`fuel_bound_applies`)."""
+    eng = params.engine
+    return not (
+        eng.fuel_map_csv
+        or eng.indicated_efficiency_log_curvature < 0
+        # (r - 1) / max(r, 1) lies in (-1, 1): the efficiency bound stays positive
+        or eng.indicated_efficiency_max <= eng.indicated_efficiency_log_curvature
+        or eng.enrichment_gain < 0
+    )
+
+
+def fuel_bound_applies(omega_c3_rad_s, torque_c3_nm):
+    """Whether a step's demand admits :func:`engine_on_fuel_bound`: it does not brake
+    (carrier-3 torque >= 0 [N m]) and moves (carrier-3 speed > 0 [rad/s]); numpy or traced
+    (then a traced flag)."""
+    return (torque_c3_nm >= 0) & (omega_c3_rad_s > 0)
+
+
+def engine_on_fuel_bound(
+    params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_rad_s, n_ratio, *, xp=NUMPY
+):
     """What the lever alone says of the engine-on candidates of a step that does not brake
-    (numpy; ``torque_c3_nm`` >= 0 [N m] and ``omega_c3_rad_s`` > 0 [rad/s] scalars,
-    ``omega_c2_rad_s`` (S, 1) [rad/s] a free flywheel, ``n_ratio`` (R,) [-], in the working
-    precision), at a few operations per candidate: ``(soc_rate_per_s, fuel_lower_g_s)``,
-    (S, R) each.
+    (``torque_c3_nm`` >= 0 [N m] and ``omega_c3_rad_s`` > 0 [rad/s] scalars,
+    ``omega_c2_rad_s`` (S, 1) [rad/s] a free flywheel, ``n_ratio`` (R,) [-] or any shape
+    broadcasting with it, in the working precision), at a few operations per candidate:
+    ``(soc_rate_per_s, fuel_lower_g_s)``, (S, R) each (numpy or traced by JAX: the
+    compiled DP prunes with the same expressions).
 
     * ``soc_rate_per_s`` [1/s]: the values :func:`engine_on_rates_feasible` gives (the same
       expression on the same operands: without braking the ring torque is the demand);
@@ -360,48 +386,46 @@ def engine_on_fuel_bound(params: PSFHV, omega_c3_rad_s, torque_c3_nm, omega_c2_r
       enrichment (>= 1) and the WOT clamp (to within its torque tolerance), and keeps
       :data:`FUEL_BOUND_MARGIN` below that.
 
-    None where no such bound holds (a tabulated fuel map, a negative efficiency curvature
-    or enrichment gain, a curvature >= the best efficiency) or the step brakes: then every
-    candidate must be evaluated.
+    None where no such bound holds (:func:`fuel_bound_holds`) or, in numpy, the step
+    brakes (:func:`fuel_bound_applies`; a traced caller tests that flag itself): then
+    every candidate must be evaluated.
     """
     eng, design = params.engine, params.design
-    if (
-        eng.fuel_map_csv
-        or eng.indicated_efficiency_log_curvature < 0
-        # (r - 1) / max(r, 1) lies in (-1, 1): the efficiency bound stays positive
-        or eng.indicated_efficiency_max <= eng.indicated_efficiency_log_curvature
-        or eng.enrichment_gain < 0
-        or not torque_c3_nm >= 0
-        or not omega_c3_rad_s > 0
-    ):
+    if not fuel_bound_holds(params):
         return None
-    omega_c2_rad_s, n_ratio = np.asarray(omega_c2_rad_s), np.asarray(n_ratio)
+    if xp.is_numpy:
+        if not (torque_c3_nm >= 0 and omega_c3_rad_s > 0):
+            return None
+        omega_c2_rad_s, n_ratio = np.asarray(omega_c2_rad_s), np.asarray(n_ratio)
     # the lever's own expressions on the same operands (lever_state): the same values
-    f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, n_ratio)
-    tau = ring_torque_demand_nm(params, torque_c3_nm, f3=_first_column(NUMPY, f3))
-    soc_rate = _free_soc_rate(params, tau, f1, omega_c2_rad_s)
+    f1, f2, f3 = kinematics.lever_coefficients(design.k1, design.k2, design.k3, n_ratio, xp=xp)
+    tau = ring_torque_demand_nm(params, torque_c3_nm, f3=_first_column(xp, f3), xp=xp)
+    soc_rate = _free_soc_rate(params, tau, f1, omega_c2_rad_s, xp=xp)
     f2_omega_e = f3 * omega_c3_rad_s - f1 * omega_c2_rad_s
-    coupled = np.abs(f2) > F2_EPS
-    omega_e = f2_omega_e / np.where(coupled, f2, F2_EPS)
-    speed_ok = (
-        coupled
-        & (omega_e >= eng.omega_idle_rad_s * (1.0 - SPEED_MARGIN))
-        & (omega_e <= eng.omega_max_rad_s * (1.0 + SPEED_MARGIN))
+    coupled = xp.abs(f2) > F2_EPS
+    omega_e = f2_omega_e / xp.where(coupled, f2, F2_EPS)
+    speed_ok = all_of(
+        xp,
+        coupled,
+        omega_e >= eng.omega_idle_rad_s * (1.0 - SPEED_MARGIN),
+        omega_e <= eng.omega_max_rad_s * (1.0 + SPEED_MARGIN),
     )
-    omega_e = np.clip(omega_e, eng.omega_idle_rad_s, eng.omega_max_rad_s)
-    pwr_lever = (tau * f2_omega_e).reshape(np.shape(f2_omega_e))
-    pwr_friction = (engine_model.friction_torque_nm(eng, omega_e) - TORQUE_TOL_NM) * omega_e
+    omega_e = xp.clip(omega_e, eng.omega_idle_rad_s, eng.omega_max_rad_s)
+    pwr_lever = tau * f2_omega_e
+    if xp.is_numpy:
+        pwr_lever = pwr_lever.reshape(np.shape(f2_omega_e))
+    pwr_friction = (engine_model.friction_torque_nm(eng, omega_e, xp=xp) - TORQUE_TOL_NM) * omega_e
     aux_w = params.vehicle.aux_power_w
     # the indicated power less the transmission loss, with room for the rounding of a sum
     # whose terms may cancel
     pwr_indicated = pwr_lever + (aux_w + pwr_friction)
-    room = FUEL_BOUND_MARGIN * (np.abs(pwr_lever) + (abs(aux_w) + np.abs(pwr_friction)))
+    room = FUEL_BOUND_MARGIN * (xp.abs(pwr_lever) + (abs(aux_w) + xp.abs(pwr_friction)))
     r = omega_e * (1.0 / (eng.speed_best_efficiency_rpm * RPM_TO_RAD_S))
-    q = (r - 1.0) / np.maximum(r, 1.0)
+    q = (r - 1.0) / xp.fmax(r, 1.0)
     efficiency = eng.indicated_efficiency_max - eng.indicated_efficiency_log_curvature * (q * q)
     per_w = (1.0 - FUEL_BOUND_MARGIN) * 1e3 / params.fuel.lower_heating_value_j_per_kg
-    fuel = np.maximum(pwr_indicated - room, 0.0) / efficiency * per_w
-    return soc_rate, np.where(speed_ok, fuel, np.inf)
+    fuel = xp.fmax(pwr_indicated - room, 0.0) / efficiency * per_w
+    return soc_rate, xp.where(speed_ok, fuel, np.inf)
 
 
 def omega_c2_from_rest_rad_s(

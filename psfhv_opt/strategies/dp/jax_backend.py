@@ -50,6 +50,7 @@ class ScanRun:
     backward_s: float
     forward_s: float
     problem: DPProblem
+    prune: object = None  # compiled_dp.PruneStats: what the pruned scan did per step
 
     @property
     def value0(self):
@@ -61,7 +62,7 @@ def run_scan(problem: DPProblem, cycle, soc_initial: float, design=None) -> Scan
     """The backward scan, then (where no step has an edge, or for the linear cost-to-go)
     the compiled policy from ``soc_initial`` [-]."""
     start = time.perf_counter()
-    values, edges = compiled_dp.backward(problem, cycle, design)
+    values, edges, prune = compiled_dp.backward(problem, cycle, design, with_stats=True)
     backward_s = time.perf_counter() - start
     edge_steps = [int(k) for k in np.flatnonzero(edges)]
     decisions, stranded = None, 0
@@ -77,6 +78,7 @@ def run_scan(problem: DPProblem, cycle, soc_initial: float, design=None) -> Scan
         backward_s,
         time.perf_counter() - start - backward_s,
         problem,
+        prune,
     )
 
 

@@ -126,7 +126,10 @@ def solve(
     ``prune_candidates``: the numpy recursion evaluates only the engine-on candidates
     whose fuel lower bound (from the lever) plus cost-to-go may beat a total the node
     reaches already; the values are those of the whole set (the default False: evaluate
-    all; one worker when True: the bound needs the cost-to-go of the step after).
+    all; one worker when True: the bound needs the cost-to-go of the step after). With the
+    jax backend the compiled scan prunes the same way, on chunks of ratio nodes, with a
+    fixed budget per step and every candidate where it overflows
+    (``dp_pruned_steps``: [steps pruned, steps that overflowed]).
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend = {backend!r}: allowed values are {', '.join(BACKENDS)}")
@@ -151,7 +154,7 @@ def solve(
         soc_spacing=soc_spacing,
         prune_candidates=prune_candidates,
     )
-    ran, note = "numpy", ""
+    ran, note, prune_steps = "numpy", "", None
     backend = resolve_backend(backend, problem)
     if backend == "auto":
         note = (
@@ -184,6 +187,11 @@ def solve(
                 ran, n_workers, stranded = "jax", 1, scan.stranded
                 value0, t_backward, t_forward = scan.value0, scan.backward_s, scan.forward_s
                 engine_on, n_cmd, regen, held, soc = scan.decisions
+                if problem.prune_candidates:
+                    pruned = scan.prune
+                    evaluated, grid = pruned.engine_on_evaluated(problem)
+                    problem.evaluations.update(engine_on_evaluated=evaluated, engine_on_grid=grid)
+                    prune_steps = [int(pruned.pruned.sum()), int(pruned.overflow.sum())]
     if ran == "numpy":
         t_numpy = time.perf_counter()
         n_workers = effective_workers(problem, workers)
@@ -221,6 +229,9 @@ def solve(
         "dp_model_evaluations": backward_evaluations(problem),
         "dp_engine_on_evaluated": int(problem.evaluations.get("engine_on_evaluated", 0)),
         "dp_engine_on_grid": int(problem.evaluations.get("engine_on_grid", 0)),
+        # the compiled scan with prune_candidates: [steps pruned, steps whose survivors
+        # overflowed the budget and evaluated every candidate inside the scan]
+        "dp_pruned_steps": prune_steps,
         "soc_initial_feasible_range": [[lo, hi] for lo, hi in followable],
     }
     run = replay(
