@@ -12,7 +12,11 @@ and cycle (and DP options: ``--dp-soc-grid``, ``--dp-soc-spacing``).
 
     python studies/nlp_every_cycle.py [--design FILE] [--approach default ...]
         [--cycle NAME ...] [--dp-cache DIR] [--dp-soc-grid N] [--dp-soc-spacing S]
-        [--out DIR]
+        [--out DIR] [--csv NAME]
+
+Ipopt's tolerances are the NLP's (``nlp.solve``): tol 1e-6 (the overall scaled NLP error)
+and the acceptable exit at 1e-5 for ten iterates, which the default's polish re-solve
+turns off (``ipopt.POLISH_OPTIONS``); ``ipopt_status`` is the final solve's.
 """
 
 from __future__ import annotations
@@ -44,6 +48,11 @@ APPROACHES = {
     "wide-margins": {"margin_omega_e_rad_s": 1.0, "margin_ratio": 1e-3, "margin_torque_nm": 0.5},
     # no warm start: a smoothed first solve from a flat guess
     "cold": {"warm_start": False},
+    # the default without the polish of an acceptable stop (the NLP before issue 23's
+    # last step): an acceptable-level stop is kept as it is
+    "no-polish": {"polish": False},
+    # no polish, but the multipliers take the full step in every solve
+    "alpha-full": {"polish": False, "ipopt_options": {"alpha_for_y": "full"}},
 }
 COLUMNS = [
     "cycle",
@@ -53,6 +62,7 @@ COLUMNS = [
     "iterations",
     "nlp_pass_iterations",
     "nlp_branch_passes",
+    "nlp_polish",
     "fuel_g",
     "dp_fuel_g",
     "vs_dp_pct",
@@ -98,7 +108,13 @@ def dp_run(params, cycle, label: str, cache: Path | None, dp_options: dict | Non
 
 
 def run(
-    params, approaches, cycles, out: Path, cache: Path | None, dp_options: dict | None = None
+    params,
+    approaches,
+    cycles,
+    out: Path,
+    cache: Path | None,
+    dp_options: dict | None = None,
+    csv_name: str = "summary.csv",
 ) -> pd.DataFrame:
     out.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -140,7 +156,7 @@ def run(
                 f"{row['load_1min']:.1f}",
                 flush=True,
             )
-            pd.DataFrame(rows, columns=COLUMNS).to_csv(out / "summary.csv", index=False)
+            pd.DataFrame(rows, columns=COLUMNS).to_csv(out / csv_name, index=False)
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
@@ -162,6 +178,7 @@ def main(argv=None) -> int:
     parser.add_argument("--dp-soc-grid", type=int, help="DP's SOC nodes (default: DP's)")
     parser.add_argument("--dp-soc-spacing", help="DP's SOC node spacing (default: DP's)")
     parser.add_argument("--out", type=Path, default=Path("results/nlp_every_cycle"))
+    parser.add_argument("--csv", default="summary.csv", help="file name of the table in OUT")
     args = parser.parse_args(argv)
     if args.design is not None:
         from psfhv_opt.design_file import load_design
@@ -175,7 +192,15 @@ def main(argv=None) -> int:
         for key, value in (("soc_grid", args.dp_soc_grid), ("soc_spacing", args.dp_soc_spacing))
         if value is not None
     }
-    run(params, args.approach or ["default"], cycles, args.out, args.dp_cache, dp_options)
+    run(
+        params,
+        args.approach or ["default"],
+        cycles,
+        args.out,
+        args.dp_cache,
+        dp_options,
+        args.csv,
+    )
     return 0
 
 

@@ -24,6 +24,7 @@ from psfhv_opt.strategies.nlp.collocation import METHODS
 from psfhv_opt.strategies.nlp.ipopt import (
     IPOPT_DEFAULTS,
     IPOPT_STATUS_OK,
+    POLISH_OPTIONS,
     WARM_START_OPTIONS,
     kink_blocks,
     run_ipopt,
@@ -68,6 +69,7 @@ def solve(
     abs_epsilon: float | None = None,
     fix_branches: bool = True,
     branch_passes: int = 3,
+    polish: bool = True,
     ipopt_options: dict | None = None,
     expand: bool = False,
     verbose: bool = False,
@@ -84,7 +86,10 @@ def solve(
     of the model (|x| and the braking branch) per step from the start point and keeps the
     NLP on it by a row; after a solve, kinks whose row is active with a multiplier pushing
     across are flipped and the NLP is solved again, warm, up to ``branch_passes`` solves in
-    all, until no sign changes. A cold start (``warm_start=False``) first solves with a
+    all, until no sign changes. ``polish`` (default) re-solves a solve that stops at
+    Ipopt's acceptable level once from its end point, at the same ``tol`` and without the
+    acceptable exit (:data:`~.ipopt.POLISH_OPTIONS`), and keeps it where it ends at
+    Ipopt's success. A cold start (``warm_start=False``) first solves with a
     smoothed |x| to find the pattern. ``max_iter`` holds per Ipopt solve; ``iterations``
     is their sum. ``expand`` (see ``Transcription.solver``) pays off when the same
     schedule is solved again. Solver failures never raise: the Result carries the status and Ipopt's
@@ -199,6 +204,7 @@ def solve(
         branch_passes,
         verbose=verbose,
         expand=expand,
+        polish=POLISH_OPTIONS if polish else None,
     )
     passes = cold + fixed.runs
     solve_s = time.perf_counter() - solve_start
@@ -217,6 +223,10 @@ def solve(
         "nlp_kinks_flipped": fixed.flipped,
         "nlp_kinks_unsettled": fixed.unsettled,
         "nlp_kink_rows_active": fixed.rows_active,
+        # per polished pass: Ipopt's status of the re-solve and its iterations
+        "nlp_polish": ",".join(
+            f"{r['polish_status']}:{r['polish_iterations']}" for r in passes if "polish_status" in r
+        ),
     }
     if fixed.failed_after:
         extra["nlp_note"] = (
