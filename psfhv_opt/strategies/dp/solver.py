@@ -11,7 +11,11 @@ from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result, Status
 from psfhv_opt.simulation import replay
-from psfhv_opt.strategies.dp.core import DEFAULT_BOUNDARY_POINTS, FEASIBLE_BELOW
+from psfhv_opt.strategies.dp.core import (
+    DEFAULT_BOUNDARY_POINTS,
+    FEASIBLE_BELOW,
+    soc_value_functions,
+)
 from psfhv_opt.strategies.dp.policy import decisions
 from psfhv_opt.strategies.dp.problem import (
     DEFAULT_RATIO_GRID,
@@ -102,6 +106,7 @@ def solve(
     backend: str = "numpy",
     soc_spacing: str = DEFAULT_SOC_SPACING,
     prune_candidates: bool = False,
+    keep_values: bool = False,
 ) -> Result:
     """Globally optimal engine on/off and CVT ratio by DP; the Result of the forward replay.
 
@@ -130,6 +135,9 @@ def solve(
     jax backend the compiled scan prunes the same way, on chunks of ratio nodes, with a
     fixed budget per step and every candidate where it overflows
     (``dp_pruned_steps``: [steps pruned, steps that overflowed]).
+    ``keep_values``: the Result's ``value_functions`` keep the cost-to-go of every step,
+    seen in SOC (as :func:`psfhv_opt.strategies.dp.backward` returns it), where the
+    numpy recursion ran (the compiled scan keeps none: then it stays None).
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend = {backend!r}: allowed values are {', '.join(BACKENDS)}")
@@ -256,7 +264,7 @@ def solve(
         status, message = Status.INFEASIBLE, "no feasible decision sequence on the DP grids"
     if status is Status.INFEASIBLE:
         message = f"{message}; {feasible_range_text(cycle.name, followable, problem.soc_nodes[-1])}"
-    return run.result(
+    result = run.result(
         strategy="dp",
         status=status,
         message=message,
@@ -264,3 +272,6 @@ def solve(
         soc_final_target=problem.soc_final,
         started_s=start,
     )
+    if keep_values and ran == "numpy":
+        result.value_functions = soc_value_functions(values, problem.state)
+    return result
