@@ -19,9 +19,9 @@ With ``--fresh``, a fresh process ``dp.solve`` on UDDS at the default grid and b
 (import, program from disk where the backend is compiled, solve), timed from outside.
 ``--backends numpy,numpy-pruned`` (or ``jax,jax-pruned``, the compiled scan with
 ``prune_candidates``) also prints how many engine-on candidates the pruned recursion
-evaluated (the compiled one: the steps pruned and those whose survivors overflowed its
-budget) and its fuel against the full set's of the same backend. ``--device gpu`` runs the
-compiled path on a GPU build of JAX
+evaluated (the compiled one: also the steps pruned and those with a chunk of ratios
+whose survivors overflowed its budgets) and its fuel against the full set's of the same
+backend. ``--device gpu`` runs the compiled path on a GPU build of JAX
 (``JAX_PLATFORMS=cuda``) and prints the device it used.
 
     python benchmarks/bench_dp.py [--cycles UDDS,HWFET,WLTC] [--grids default,sweep]
@@ -282,8 +282,8 @@ def main(argv=None) -> int:
                         f"  pruned: {r['engine_on_evaluated']:.3g} of {r['engine_on_grid']:.3g} "
                         f"engine-on candidates evaluated ({share:.1%})"
                         + (
-                            f"; {steps[0]} steps pruned, {steps[1]} of them overflowed the "
-                            "budget (every candidate)"
+                            f"; {steps[0]} steps pruned, {steps[1]} of them with a chunk "
+                            "that overflowed its budgets (every node there)"
                             if steps
                             else ""
                         )

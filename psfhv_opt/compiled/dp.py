@@ -58,7 +58,7 @@ XP = model.XP
 __all__ = [
     "STEP_BUCKET",
     "PRUNE_CHUNK",
-    "PRUNE_BUDGET",
+    "PRUNE_BUCKETS",
     "KINDS",
     "kinds_of",
     "Layout",
@@ -78,9 +78,10 @@ STEP_BUCKET = 512
 #: Ratio nodes per chunk of the pruned scan (``Layout.prune``): the bound test keeps or
 #: drops whole chunks of neighbouring ratios of a node.
 PRUNE_CHUNK = 8
-#: Share [-] of a step's (node, chunk) pairs the pruned scan evaluates at most; a step
-#: with more survivors evaluates every candidate (a fallback inside the scan, counted).
-PRUNE_BUDGET = 0.5
+#: Node budgets of a chunk in the pruned scan, as shares of the nodes: each chunk of ratio
+#: nodes evaluates its surviving nodes in the smallest budget that holds them, all nodes
+#: where none does (the fallback, counted) and none where none survives.
+PRUNE_BUCKETS = (1 / 16, 1 / 8, 1 / 4, 1 / 2)
 #: Every kind of step: (grid of step k is fine, grid of step k + 1 is fine, at rest, last
 #: step). A program carries every kind its problem's options allow (:func:`kinds_of`),
 #: whatever its cycle holds, so that other cycles reuse it; padding steps come last.
@@ -130,7 +131,7 @@ class Layout:
     fine_moving: int
     kinds: tuple  # kinds_of(...): the branches of the program; padding is len(kinds)
     prune: bool = False  # coarse moving steps that do not brake evaluate the survivors only
-    prune_share: float = PRUNE_BUDGET  # of (node, chunk) pairs a pruned step evaluates
+    prune_buckets: tuple = PRUNE_BUCKETS  # node budgets of a chunk, shares of the nodes
 
     @property
     def prune_chunks(self) -> int:
@@ -138,9 +139,11 @@ class Layout:
         return -(-self.ratio_grid // PRUNE_CHUNK)
 
     @property
-    def prune_budget(self) -> int:
-        """(node, chunk) pairs a pruned step evaluates at most (``prune_share``)."""
-        return max(1, int(np.ceil(self.prune_share * self.soc_grid * self.prune_chunks)))
+    def prune_sizes(self) -> tuple:
+        """The node budgets of a chunk (``prune_buckets`` of the coarse grid's nodes),
+        ascending, each below the number of nodes."""
+        sizes = {max(1, int(np.ceil(b * self.soc_grid))) for b in self.prune_buckets}
+        return tuple(sorted(size for size in sizes if size < self.soc_grid))
 
     def rest_rows(self, dtype) -> int:
         """Leading nodes of the coarse grid with the flywheel at rest (SOC <= SOC_REST in
@@ -254,7 +257,7 @@ def layout(problem) -> tuple[Layout, Steps]:
         fine_moving=room,
         kinds=kinds,
         prune=bool(problem.prune_candidates) and fuel_bound_holds(problem.params),
-        prune_share=PRUNE_BUDGET,
+        prune_buckets=PRUNE_BUCKETS,
     )
     for name, got, want in (
         ("grid_nodes", spec.grid(False), problem.grid_nodes),
@@ -456,8 +459,8 @@ def _on_row_minima(spec: Layout, fine_next: bool, cells_next, fuel, x_next, dtyp
 def _pruned_on_min(spec: Layout, params, fine_next: bool, cells_next, reached, demand, dtype):
     """The engine-on part of a coarse moving step that does not brake, from the candidates
     that may still be a node's best: per node the least engine-on total [g] (BIG where
-    none), whether the survivors overflowed the budget (then every candidate was
-    evaluated) and the number of surviving (node, chunk) pairs.
+    none), whether a chunk fell back to every node, the surviving (node, chunk) pairs and
+    the engine-on candidates evaluated.
 
     The test is the numpy recursion's (:func:`psfhv_opt.strategies.dp.stages.
     _bounded_candidates`) on chunks of :data:`PRUNE_CHUNK` ratios: the fuel lower bound of
@@ -466,9 +469,10 @@ def _pruned_on_min(spec: Layout, params, fine_next: bool, cells_next, reached, d
     wider on each side, for rounding) is a lower bound of every total in the chunk; a
     chunk whose bound cannot tie ``reached`` (S,) [g] (the other parts' least totals) or
     the exact total of the node's most promising candidate
-    (:func:`psfhv_opt.kernels.dp.may_reach`) holds no node's best. The surviving chunks
-    are evaluated exactly, at most :attr:`Layout.prune_budget` of them; the nodes at rest
-    (a start from rest) are evaluated whole."""
+    (:func:`psfhv_opt.kernels.dp.may_reach`) holds no node's best. Each chunk then
+    evaluates its surviving nodes exactly, in the smallest of the static budgets
+    :attr:`Layout.prune_sizes` that holds them (every node where none does); the nodes at
+    rest (a start from rest) are evaluated whole."""
     w3, t3, dt, start = demand
     big = dtype(BIG)
     rows, chunks, width = spec.soc_grid, spec.prune_chunks, PRUNE_CHUNK
@@ -513,8 +517,7 @@ def _pruned_on_min(spec: Layout, params, fine_next: bool, cells_next, reached, d
     at_rest = jnp.arange(rows) < spec.rest_rows(dtype)
     survive = kernels.may_reach(chunk_lower, jnp.minimum(reached, one_total), xp=XP)
     survive = survive & ~at_rest[:, None]
-    survivors = jnp.count_nonzero(survive)
-    overflow = survivors > spec.prune_budget
+    counts = jnp.count_nonzero(survive, axis=0)  # surviving nodes per chunk (C,)
 
     def evaluate(soc_rows, n_ratio, omega_start=None):
         on = pt.CandidateSet(n_ratio).engine_on(params, w3, t3, soc_rows, omega_start, xp=XP)
@@ -523,24 +526,38 @@ def _pruned_on_min(spec: Layout, params, fine_next: bool, cells_next, reached, d
             spec, fine_next, cells, fuel, state(soc_rows + on.soc_rate_per_s * dt), dtype
         )
 
-    def every(_survive):
-        return evaluate(soc, ratio, start[None, :])
+    def bucket(size):
+        def run(best, column, n_ratio):
+            if size == 0:
+                return best
+            if size == rows:  # every node of the chunk (the rows at rest: below)
+                return jnp.minimum(best, jnp.where(at_rest, big, evaluate(soc, n_ratio)))
+            row = jnp.nonzero(column, size=size, fill_value=rows)[0]
+            chunk_min = evaluate(soc[jnp.minimum(row, rows - 1)], n_ratio)
+            return best.at[row].min(chunk_min, mode="drop")
 
-    def survivors_only(survive):
-        flat = jnp.nonzero(survive.reshape(-1), size=spec.prune_budget, fill_value=rows * chunks)
-        row = flat[0] // chunks
-        chunk_min = evaluate(
-            soc[jnp.minimum(row, rows - 1)], padded.reshape(chunks, width)[flat[0] % chunks]
-        )
-        best = jax.ops.segment_min(chunk_min, row, num_segments=rows, indices_are_sorted=True)
-        rest = spec.rest_rows(dtype)
-        if rest:
-            best = best.at[:rest].min(evaluate(soc[:rest], ratio, start[None, :]))
-        return best
+        return run
 
-    best = jax.lax.cond(overflow, every, survivors_only, survive)
+    sizes = (0, *spec.prune_sizes, rows)
+    buckets = [bucket(size) for size in sizes]
+    bounds = jnp.asarray(sizes[:-1], jnp.int32)
+
+    def chunk(best, c):
+        # the chunk's ratio nodes as one (W,) row, so that the model's per-ratio terms are
+        # evaluated once per ratio, not per candidate (as on the whole grid)
+        n_ratio = jax.lax.dynamic_slice(padded, (c * width,), (width,))
+        which = jnp.count_nonzero(bounds < counts[c])
+        best = jax.lax.switch(which, buckets, best, survive[:, c], n_ratio)
+        return best, jnp.asarray(sizes, jnp.int32)[which]
+
+    best, evaluated = jax.lax.scan(chunk, jnp.full(rows, big, dtype), jnp.arange(chunks))
+    rest = spec.rest_rows(dtype)
+    if rest:  # the nodes at rest start from rest: every candidate
+        best = best.at[:rest].min(evaluate(soc[:rest], ratio, start[None, :]))
     best = jnp.minimum(jnp.minimum(best, one_total), big)
-    return best, overflow, survivors.astype(jnp.int32)
+    dense = jnp.any(evaluated == rows)
+    survivors = jnp.count_nonzero(survive).astype(jnp.int32)
+    return best, dense, survivors, (jnp.sum(evaluated) * width).astype(jnp.int32)
 
 
 def _branch(spec: Layout, kind: tuple, tables, window, params):
@@ -554,7 +571,8 @@ def _branch(spec: Layout, kind: tuple, tables, window, params):
     big = dtype(BIG)
 
     prunable_kind = spec.prune and not (fine or at_rest or last)
-    no_stats = (jnp.asarray(False), jnp.asarray(False), jnp.asarray(0, jnp.int32))
+    zero = jnp.asarray(0, jnp.int32)
+    no_stats = (jnp.asarray(False), jnp.asarray(False), zero, zero)
 
     def step(cells_next, coarse_stage, table_index, current):
         if at_rest:
@@ -583,10 +601,10 @@ def _branch(spec: Layout, kind: tuple, tables, window, params):
             prunable, *demand = current
 
             def pruned(best):
-                on_best, overflow, survivors = _pruned_on_min(
+                on_best, *stats = _pruned_on_min(
                     spec, params, fine_next, cells_next, best, demand, dtype
                 )
-                return jnp.minimum(best, on_best), (jnp.asarray(True), overflow, survivors)
+                return jnp.minimum(best, on_best), (jnp.asarray(True), *stats)
 
             best, stats = jax.lax.cond(prunable, pruned, lambda best: (best, no_stats), best)
         # a node without a feasible path: the numpy boundary cost-to-go would search its
@@ -602,7 +620,8 @@ def _padding_branch(spec: Layout):
     dtype = jnp.dtype(spec.dtype).type
 
     def step(_cells_next, _coarse_stage, _table_index, _current):
-        stats = (jnp.asarray(False), jnp.asarray(False), jnp.asarray(0, jnp.int32))
+        zero = jnp.asarray(0, jnp.int32)
+        stats = (jnp.asarray(False), jnp.asarray(False), zero, zero)
         return jnp.full(spec.fine_grid, dtype(BIG), dtype), jnp.asarray(False), stats
 
     return step
@@ -727,32 +746,30 @@ def _step_arguments(problem, spec: Layout, steps: Steps, cycle) -> tuple:
 @dataclass(frozen=True)
 class PruneStats:
     """What the pruned scan (``Layout.prune``) did, per step (n_steps,): whether the step
-    was pruned (a coarse moving step that does not brake), whether its survivors
-    overflowed the budget (then it evaluated every candidate inside the scan), and its
-    surviving (node, chunk) pairs; ``chunks`` the (node, chunk) pairs of a step and
-    ``chunk`` the ratios per chunk."""
+    was pruned (a coarse moving step that does not brake), whether a chunk of it fell
+    back to every node (its survivors overflowed the largest budget), its surviving
+    (node, chunk) pairs and the engine-on candidates its chunks evaluated (budgets
+    included: a budget is evaluated whole)."""
 
     pruned: np.ndarray
-    overflow: np.ndarray
+    dense: np.ndarray
     survivors: np.ndarray
-    chunks: int
-    chunk: int
+    evaluated: np.ndarray
 
     def engine_on_evaluated(self, problem) -> tuple[int, int]:
         """(engine-on candidates evaluated, engine-on candidates on the grid) of the moving
         steps (the numpy recursion's ``dp_engine_on_evaluated``/``_grid``): a pruned step
-        evaluates its survivors' chunks (an overflow every candidate), the rest of its
-        nodes' best candidate and its nodes at rest whole."""
+        evaluates its chunks' budgets, each node's most promising candidate and its nodes
+        at rest whole; the other moving steps every candidate."""
         n_on = problem.ratio_nodes.size
         moving = ~np.asarray(problem.at_rest, dtype=bool)
         grid = sum(problem.nodes_at(k).size * n_on for k in np.flatnonzero(moving))
         rows = problem.grid_nodes.size
         rest_rows = int(np.count_nonzero(problem.to_soc(problem.grid_nodes) <= pt.SOC_REST))
-        full = ~self.pruned | self.overflow
-        evaluated = sum(problem.nodes_at(k).size * n_on for k in np.flatnonzero(moving & full))
-        kept = self.pruned & ~self.overflow
-        evaluated += int(self.survivors[kept].sum()) * self.chunk
-        evaluated += int(np.count_nonzero(kept)) * (rows + rest_rows * n_on)
+        full = moving & ~self.pruned
+        evaluated = sum(problem.nodes_at(k).size * n_on for k in np.flatnonzero(full))
+        evaluated += int(self.evaluated[self.pruned].sum())
+        evaluated += int(np.count_nonzero(self.pruned)) * (rows + rest_rows * n_on)
         return int(evaluated), int(grid)
 
 
@@ -778,8 +795,7 @@ def backward(problem, cycle, design=None, *, with_stats: bool = False):
         out = np.asarray(values[:n]), np.asarray(edges[:n])
         if not with_stats:
             return out
-        pruned, overflow, survivors = (np.asarray(a)[:n] for a in stats)
-        return (*out, PruneStats(pruned, overflow, survivors, spec.prune_chunks, PRUNE_CHUNK))
+        return (*out, PruneStats(*(np.asarray(a)[:n] for a in stats)))
 
 
 def backward_designs(problem, cycle, designs) -> tuple[np.ndarray, np.ndarray]:

@@ -270,13 +270,11 @@ def test_a_program_compiled_once_is_kept_on_disk(tmp_path):
     assert files[0] and files[1] == files[0]
 
 
-def test_the_pruned_scan_gives_the_full_scans_values(params, cycle, monkeypatch):
+def test_the_pruned_scan_gives_the_full_scans_values(params, cycle):
     """prune_candidates in the compiled scan: the coarse moving steps that do not brake
     evaluate only the chunks of engine-on candidates that may be a node's best (the
-    traced fuel bound of the candidate set), and every value stays the full scan's. (A
-    budget of every pair: on 61 nodes the default budget overflows on most steps, which
-    then evaluate every candidate, the full scan's own code.)"""
-    monkeypatch.setattr(cdp, "PRUNE_BUDGET", 1.0)
+    traced fuel bound of the candidate set), each in the smallest node budget that holds
+    its survivors (all nodes where none does), and every value stays the full scan's."""
     options = dict(soc_grid=61, ratio_grid=21, dtype="float64", soc_spacing="speed")
     full = dp.build_problem(params, cycle, 0.6, **options)
     pruned = dp.build_problem(params, cycle, 0.6, prune_candidates=True, **options)
@@ -289,9 +287,14 @@ def test_the_pruned_scan_gives_the_full_scans_values(params, cycle, monkeypatch)
     moving = ~np.asarray(pruned.at_rest[: pruned.n_steps], dtype=bool)
     braking = np.asarray(pruned.demand.torque_c3_nm) < 0
     assert stats.pruned.sum() > 100 and not np.any(stats.pruned & (braking | ~moving))
-    assert not stats.overflow.any()
-    chunks = cdp.layout(pruned)[0].prune_chunks * pruned.grid_nodes.size
-    assert np.all(stats.survivors[stats.pruned] <= chunks)
-    assert stats.survivors[stats.pruned].mean() < chunks  # (on 61 nodes the bound is weak)
+    spec = cdp.layout(pruned)[0]
+    pairs = spec.prune_chunks * pruned.grid_nodes.size
+    assert np.all(stats.survivors[stats.pruned] <= pairs)
+    # every survivor evaluated, in budgets of whole chunks, and fewer than all
+    assert np.all(stats.evaluated >= stats.survivors * cdp.PRUNE_CHUNK)
+    assert np.any(stats.evaluated[stats.pruned] < pairs * cdp.PRUNE_CHUNK)
     evaluated, grid = stats.engine_on_evaluated(pruned)
-    assert evaluated < grid
+    assert grid == pruned.ratio_nodes.size * sum(
+        pruned.nodes_at(k).size for k in np.flatnonzero(moving)
+    )
+    assert evaluated > np.sum(stats.evaluated)  # with the steps not pruned

@@ -132,9 +132,9 @@ def solve(
     whose fuel lower bound (from the lever) plus cost-to-go may beat a total the node
     reaches already; the values are those of the whole set (the default False: evaluate
     all; one worker when True: the bound needs the cost-to-go of the step after). With the
-    jax backend the compiled scan prunes the same way, on chunks of ratio nodes, with a
-    fixed budget per step and every candidate where it overflows
-    (``dp_pruned_steps``: [steps pruned, steps that overflowed]).
+    jax backend the compiled scan prunes the same way, on chunks of ratio nodes with fixed
+    node budgets, every node of a chunk where they overflow (``dp_pruned_steps``: [steps
+    pruned, steps with a chunk that fell back to every node]).
     ``keep_values``: the Result's ``value_functions`` keep the cost-to-go of every step,
     seen in SOC (as :func:`psfhv_opt.strategies.dp.backward` returns it), where the
     numpy recursion ran (the compiled scan keeps none: then it stays None).
@@ -199,7 +199,7 @@ def solve(
                     pruned = scan.prune
                     evaluated, grid = pruned.engine_on_evaluated(problem)
                     problem.evaluations.update(engine_on_evaluated=evaluated, engine_on_grid=grid)
-                    prune_steps = [int(pruned.pruned.sum()), int(pruned.overflow.sum())]
+                    prune_steps = [int(pruned.pruned.sum()), int(pruned.dense.sum())]
     if ran == "numpy":
         t_numpy = time.perf_counter()
         n_workers = effective_workers(problem, workers)
@@ -237,8 +237,8 @@ def solve(
         "dp_model_evaluations": backward_evaluations(problem),
         "dp_engine_on_evaluated": int(problem.evaluations.get("engine_on_evaluated", 0)),
         "dp_engine_on_grid": int(problem.evaluations.get("engine_on_grid", 0)),
-        # the compiled scan with prune_candidates: [steps pruned, steps whose survivors
-        # overflowed the budget and evaluated every candidate inside the scan]
+        # the compiled scan with prune_candidates: [steps pruned, steps with a chunk of
+        # ratios whose survivors overflowed its budgets (every node evaluated there)]
         "dp_pruned_steps": prune_steps,
         "soc_initial_feasible_range": [[lo, hi] for lo, hi in followable],
     }
