@@ -13,10 +13,11 @@ and cycle (and DP options: ``--dp-soc-grid``, ``--dp-soc-spacing``).
     python studies/nlp_every_cycle.py [--design FILE] [--approach default ...]
         [--cycle NAME ...] [--dp-cache DIR] [--dp-soc-grid N] [--dp-soc-spacing S]
         [--out DIR] [--csv NAME]
+    python studies/nlp_every_cycle.py --markdown CSV   # a table of it as docs/nlp.md's
 
-Ipopt's tolerances are the NLP's (``nlp.solve``): tol 1e-6 (the overall scaled NLP error)
-and the acceptable exit at 1e-5 for ten iterates, which the default's polish re-solve
-turns off (``ipopt.POLISH_OPTIONS``); ``ipopt_status`` is the final solve's.
+Ipopt's tolerances are the NLP's (``nlp.solve``): tol 1e-6 on the overall scaled NLP error,
+an acceptable exit at 1e-5 for ten iterates (``ipopt_status`` then says
+``Solved_To_Acceptable_Level``), constr_viol_tol and dual_inf_tol at Ipopt's defaults.
 """
 
 from __future__ import annotations
@@ -48,11 +49,9 @@ APPROACHES = {
     "wide-margins": {"margin_omega_e_rad_s": 1.0, "margin_ratio": 1e-3, "margin_torque_nm": 0.5},
     # no warm start: a smoothed first solve from a flat guess
     "cold": {"warm_start": False},
-    # the default without the polish of an acceptable stop (the NLP before issue 23's
-    # last step): an acceptable-level stop is kept as it is
-    "no-polish": {"polish": False},
-    # no polish, but the multipliers take the full step in every solve
-    "alpha-full": {"polish": False, "ipopt_options": {"alpha_for_y": "full"}},
+    # Ipopt's own multiplier step (tied to the primal step): the default before issue 23's
+    # last step, which stopped at the acceptable level on US06 (0-573 s) and RW_CMAP_SUBURBAN
+    "primal-multiplier-step": {"ipopt_options": {"alpha_for_y": "primal"}},
 }
 COLUMNS = [
     "cycle",
@@ -62,7 +61,6 @@ COLUMNS = [
     "iterations",
     "nlp_pass_iterations",
     "nlp_branch_passes",
-    "nlp_polish",
     "fuel_g",
     "dp_fuel_g",
     "vs_dp_pct",
@@ -160,6 +158,22 @@ def run(
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
+def markdown(table: pd.DataFrame) -> str:
+    """The rows of ``table`` (this study's CSV) as docs/nlp.md's table."""
+    lines = [
+        "| cycle | approach | DP [g] (status) | NLP [g] | NLP vs DP | Ipopt | iterations "
+        "(per solve) | Ipopt solves [s] | NLP wall [s] | load |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in table.itertuples():
+        lines.append(
+            f"| {r.cycle} | {r.approach} | {r.dp_fuel_g:.2f} ({r.dp_status}) | {r.fuel_g:.2f} | "
+            f"{r.vs_dp_pct:+.3f} % | {r.ipopt_status} | {r.iterations} ({r.nlp_pass_iterations}) "
+            f"| {r.nlp_solve_s:.1f} | {r.wall_s:.1f} | {r.load_1min:.1f} |"
+        )
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--design", type=Path, help="design TOML (default: the paper's)")
@@ -179,7 +193,13 @@ def main(argv=None) -> int:
     parser.add_argument("--dp-soc-spacing", help="DP's SOC node spacing (default: DP's)")
     parser.add_argument("--out", type=Path, default=Path("results/nlp_every_cycle"))
     parser.add_argument("--csv", default="summary.csv", help="file name of the table in OUT")
+    parser.add_argument(
+        "--markdown", type=Path, metavar="CSV", help="print CSV (this study's) as markdown"
+    )
     args = parser.parse_args(argv)
+    if args.markdown is not None:
+        print(markdown(pd.read_csv(args.markdown, dtype={"nlp_pass_iterations": str})))
+        return 0
     if args.design is not None:
         from psfhv_opt.design_file import load_design
 

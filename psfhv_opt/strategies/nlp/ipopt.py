@@ -25,12 +25,10 @@ __all__ = [
     "IPOPT_DEFAULTS",
     "WARM_START_OPTIONS",
     "REPEAT_OPTIONS",
-    "POLISH_OPTIONS",
     "KinkBlock",
     "BranchSolve",
     "kink_blocks",
     "run_ipopt",
-    "polish_run",
     "solve_branch_fixed",
 ]
 
@@ -50,13 +48,6 @@ REPEAT_OPTIONS = {
     "warm_start_bound_push": 1e-9,
     "warm_start_mult_bound_push": 1e-9,
 }
-# A solve that stops at Ipopt's acceptable level is re-solved once from its end point with
-# its multipliers, at the same tol and with no acceptable exit, so that it ends at Ipopt's
-# success or keeps the acceptable point. The multipliers take the full step
-# (``alpha_for_y``): at the acceptable stops (US06 0-573 s, RW_CMAP_SUBURBAN) the primal
-# steps were cut to 1e-6 by the filter's backtracking while the dual infeasibility stayed
-# at ~1e-5, and with the multipliers tied to the primal step it could not fall (docs/nlp.md).
-POLISH_OPTIONS = {**REPEAT_OPTIONS, "acceptable_iter": 0, "alpha_for_y": "full"}
 
 
 @dataclass(frozen=True)
@@ -173,21 +164,6 @@ def run_ipopt(
     return run
 
 
-def polish_run(nlp, run: dict, opts: dict, verbose: bool, p, lbx, ubx, lbg, ubg, expand) -> dict:
-    """``run`` re-solved from its end point with its multipliers under ``opts``: the
-    polished run where it ends at Ipopt's success, else ``run``; either way with
-    ``polish_status`` and ``polish_iterations`` and the iterations of both."""
-    lam = (run["lam_x"], run["lam_g"])
-    again = run_ipopt(nlp, opts, verbose, run["x"], p, lbx, ubx, lbg, ubg, lam, expand)
-    kept = dict(again if again["status"] == "Solve_Succeeded" else run)
-    kept.update(
-        polish_status=again["status"],
-        polish_iterations=again["iterations"],
-        iterations=run["iterations"] + again["iterations"],
-    )
-    return kept
-
-
 def solve_branch_fixed(
     nlp,
     blocks,
@@ -204,7 +180,6 @@ def solve_branch_fixed(
     verbose: bool = False,
     expand: bool = False,
     lam=None,
-    polish: dict | None = None,
 ) -> BranchSolve:
     """Solve ``nlp`` with the kinks of ``blocks`` sign-fixed, flipping and re-solving up to
     ``passes`` solves in all.
@@ -213,11 +188,7 @@ def solve_branch_fixed(
     ``p_base_at(x)`` gives, per cycle name, the cycle's demand rows (w_c3 [rad/s], T_c3
     [N m], dt [s]) at the design in x (it may update the blocks' transcriptions to that
     design). ``lbg`` is copied; its branch rows are set per pass (0 where a kink row is
-    imposed, -inf where not). Without blocks it is one solve. With ``polish`` (Ipopt
-    options, e.g. :data:`POLISH_OPTIONS`) a solve that ends at the acceptable level is
-    re-solved once from its end point with its multipliers; the polished run replaces it
-    where it succeeds (``polish_status``, ``polish_iterations`` record the try, and the
-    pass's ``iterations`` count both).
+    imposed, -inf where not). Without blocks it is one solve.
     """
     blocks = tuple(blocks)
     p, lbg = np.array(p, dtype=float), np.array(lbg, dtype=float)
@@ -259,8 +230,6 @@ def solve_branch_fixed(
             lam,
             expand,
         )
-        if polish is not None and run["status"] == "Solved_To_Acceptable_Level":
-            run = polish_run(nlp, run, {**opts, **polish}, verbose, p, lbx, ubx, lbg, ubg, expand)
         runs.append(run)
         if run["status"] not in IPOPT_STATUS_OK:
             if kept is not None:  # the flips tried here stay unsolved

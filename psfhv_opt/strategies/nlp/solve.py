@@ -24,7 +24,6 @@ from psfhv_opt.strategies.nlp.collocation import METHODS
 from psfhv_opt.strategies.nlp.ipopt import (
     IPOPT_DEFAULTS,
     IPOPT_STATUS_OK,
-    POLISH_OPTIONS,
     WARM_START_OPTIONS,
     kink_blocks,
     run_ipopt,
@@ -46,6 +45,13 @@ __all__ = ["SCHEDULES", "solve"]
 # stops early: it only has to find the kink pattern (eps measured: docs/nlp.md).
 _COLD_ABS_EPSILON = 5.0
 _COLD_OPTIONS = {"tol": 1e-3, "acceptable_tol": 1e-2, "acceptable_iter": 3}
+# The multipliers take their full step whatever the primal step (Ipopt's default ties them
+# to it): with DP's 2001-node schedules, US06 (0-573 s) and RW_CMAP_SUBURBAN stopped at
+# the acceptable level (165 and 58 iterations) while the filter cut the primal steps to
+# 1e-6 and the dual infeasibility stayed at ~4e-6; with the full step both end at Ipopt's
+# success in 53 and 35 iterations at the same tol and fuel (docs/nlp.md). A re-solve from
+# the acceptable point with its multipliers ended Error_In_Step_Computation there.
+_MULTIPLIER_STEP = {"alpha_for_y": "full"}
 
 
 def solve(
@@ -69,7 +75,6 @@ def solve(
     abs_epsilon: float | None = None,
     fix_branches: bool = True,
     branch_passes: int = 3,
-    polish: bool = True,
     ipopt_options: dict | None = None,
     expand: bool = False,
     verbose: bool = False,
@@ -86,10 +91,7 @@ def solve(
     of the model (|x| and the braking branch) per step from the start point and keeps the
     NLP on it by a row; after a solve, kinks whose row is active with a multiplier pushing
     across are flipped and the NLP is solved again, warm, up to ``branch_passes`` solves in
-    all, until no sign changes. ``polish`` (default) re-solves a solve that stops at
-    Ipopt's acceptable level once from its end point, at the same ``tol`` and without the
-    acceptable exit (:data:`~.ipopt.POLISH_OPTIONS`), and keeps it where it ends at
-    Ipopt's success. A cold start (``warm_start=False``) first solves with a
+    all, until no sign changes. A cold start (``warm_start=False``) first solves with a
     smoothed |x| to find the pattern. ``max_iter`` holds per Ipopt solve; ``iterations``
     is their sum. ``expand`` (see ``Transcription.solver``) pays off when the same
     schedule is solved again. Solver failures never raise: the Result carries the status and Ipopt's
@@ -159,6 +161,7 @@ def solve(
         "acceptable_tol": 1e-5,
         "acceptable_iter": 10,
         **IPOPT_DEFAULTS,
+        **_MULTIPLIER_STEP,
     }
     warm_opts = {**opts, **WARM_START_OPTIONS, **(ipopt_options or {})}
     opts.update(ipopt_options or {})
@@ -204,7 +207,6 @@ def solve(
         branch_passes,
         verbose=verbose,
         expand=expand,
-        polish=POLISH_OPTIONS if polish else None,
     )
     passes = cold + fixed.runs
     solve_s = time.perf_counter() - solve_start
@@ -223,10 +225,6 @@ def solve(
         "nlp_kinks_flipped": fixed.flipped,
         "nlp_kinks_unsettled": fixed.unsettled,
         "nlp_kink_rows_active": fixed.rows_active,
-        # per polished pass: Ipopt's status of the re-solve and its iterations
-        "nlp_polish": ",".join(
-            f"{r['polish_status']}:{r['polish_iterations']}" for r in passes if "polish_status" in r
-        ),
     }
     if fixed.failed_after:
         extra["nlp_note"] = (

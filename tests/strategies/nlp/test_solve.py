@@ -208,8 +208,7 @@ def test_full_cycle_converges_on_dps_schedule(params, name, head_s):
     assert base.summary["status"] in ("ok", "soc_window_missed"), base.summary["message"]
     result = nlp.solve(params, cycle, 0.6, schedule=base, soc_final=base.summary["soc_final"])
     s = result.summary
-    ipopt_ok = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-    assert s["diagnostics"]["ipopt_status"] in ipopt_ok, s["message"]
+    assert s["diagnostics"]["ipopt_status"] == "Solve_Succeeded", s["message"]
     assert s["status"] == "ok", s["message"]
     assert s["diagnostics"]["iterations"] <= 300
     assert s["fuel_g"] <= 1.001 * base.summary["fuel_g"]
