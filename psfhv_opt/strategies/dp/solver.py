@@ -131,7 +131,10 @@ def solve(
     ``prune_candidates``: the numpy recursion evaluates only the engine-on candidates
     whose fuel lower bound (from the lever) plus cost-to-go may beat a total the node
     reaches already; the values are those of the whole set (the default False: evaluate
-    all; one worker when True: the bound needs the cost-to-go of the step after).
+    all; one worker when True: the bound needs the cost-to-go of the step after). With the
+    jax backend the compiled scan prunes the same way, on chunks of ratio nodes with fixed
+    node budgets, every node of a chunk where they overflow (``dp_pruned_steps``: [steps
+    pruned, steps with a chunk that fell back to every node]).
     ``keep_values``: the Result's ``value_functions`` keep the cost-to-go of every step,
     seen in SOC (as :func:`psfhv_opt.strategies.dp.backward` returns it), where the
     numpy recursion ran (the compiled scan keeps none: then it stays None).
@@ -159,7 +162,7 @@ def solve(
         soc_spacing=soc_spacing,
         prune_candidates=prune_candidates,
     )
-    ran, note = "numpy", ""
+    ran, note, prune_steps = "numpy", "", None
     backend = resolve_backend(backend, problem)
     if backend == "auto":
         note = (
@@ -192,6 +195,11 @@ def solve(
                 ran, n_workers, stranded = "jax", 1, scan.stranded
                 value0, t_backward, t_forward = scan.value0, scan.backward_s, scan.forward_s
                 engine_on, n_cmd, regen, held, soc = scan.decisions
+                if problem.prune_candidates:
+                    pruned = scan.prune
+                    evaluated, grid = pruned.engine_on_evaluated(problem)
+                    problem.evaluations.update(engine_on_evaluated=evaluated, engine_on_grid=grid)
+                    prune_steps = [int(pruned.pruned.sum()), int(pruned.dense.sum())]
     if ran == "numpy":
         t_numpy = time.perf_counter()
         n_workers = effective_workers(problem, workers)
@@ -229,6 +237,9 @@ def solve(
         "dp_model_evaluations": backward_evaluations(problem),
         "dp_engine_on_evaluated": int(problem.evaluations.get("engine_on_evaluated", 0)),
         "dp_engine_on_grid": int(problem.evaluations.get("engine_on_grid", 0)),
+        # the compiled scan with prune_candidates: [steps pruned, steps with a chunk of
+        # ratios whose survivors overflowed its budgets (every node evaluated there)]
+        "dp_pruned_steps": prune_steps,
         "soc_initial_feasible_range": [[lo, hi] for lo, hi in followable],
     }
     run = replay(

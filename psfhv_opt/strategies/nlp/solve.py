@@ -45,6 +45,13 @@ __all__ = ["SCHEDULES", "solve"]
 # stops early: it only has to find the kink pattern (eps measured: docs/nlp.md).
 _COLD_ABS_EPSILON = 5.0
 _COLD_OPTIONS = {"tol": 1e-3, "acceptable_tol": 1e-2, "acceptable_iter": 3}
+# The multipliers take their full step whatever the primal step (Ipopt's default ties them
+# to it): with DP's 2001-node schedules, US06 (0-573 s) and RW_CMAP_SUBURBAN stopped at
+# the acceptable level (165 and 58 iterations) while the filter cut the primal steps to
+# 1e-6 and the dual infeasibility stayed at ~4e-6; with the full step both end at Ipopt's
+# success in 53 and 35 iterations at the same tol and fuel (docs/nlp.md). A re-solve from
+# the acceptable point with its multipliers ended Error_In_Step_Computation there.
+_MULTIPLIER_STEP = {"alpha_for_y": "full"}
 
 
 def solve(
@@ -154,6 +161,7 @@ def solve(
         "acceptable_tol": 1e-5,
         "acceptable_iter": 10,
         **IPOPT_DEFAULTS,
+        **_MULTIPLIER_STEP,
     }
     warm_opts = {**opts, **WARM_START_OPTIONS, **(ipopt_options or {})}
     opts.update(ipopt_options or {})
