@@ -426,7 +426,9 @@ def lean(config_path: Path, out: Path, progress: bool = True) -> dict:
     fuel_at["co-designed"]["dp_combined_l_per_100km"] = verification["fuel"][
         "dp_combined_l_per_100km"
     ]
-    for label, params in (("paper", config.base), ("sweep best", sweep_best)):
+    # the starts too, so that the gain over each is stated on the same grid
+    starts_at = [(f"start {name}", params) for name, params in config.start_params()]
+    for label, params in [("paper", config.base), ("sweep best", sweep_best)] + starts_at:
         row, combined = {}, 0.0
         for term in terms:
             dp = _cached(
@@ -450,7 +452,7 @@ def lean(config_path: Path, out: Path, progress: bool = True) -> dict:
             - fuel_at["co-designed"]["dp_combined_l_per_100km"]
             / fuel_at[other]["dp_combined_l_per_100km"]
         )
-        for other in ("paper", "sweep best")
+        for other in ["paper", "sweep best"] + [label for label, _ in starts_at]
     }
     active = report.active_constraints(config, best.theta, verification)
     summary = report.write_run(
@@ -463,6 +465,9 @@ def lean(config_path: Path, out: Path, progress: bool = True) -> dict:
             "fuel_at": fuel_at,
             "improvement_over_paper_pct": gain["paper"],
             "improvement_over_sweep_best_pct": gain["sweep best"],
+            "improvement_over_start_pct": {
+                label[len("start ") :]: gain[label] for label, _ in starts_at
+            },
             "active": [r["constraint"] + f" ({r['class']})" for r in active if r["active"]],
             "verify_dp": config.verify_dp,
             "wall_s_study": time.perf_counter() - started,
