@@ -489,8 +489,11 @@ def lean(config_path: Path, out: Path, progress: bool = True) -> dict:
 
 #: 0-100 km/h floors [s] of the epsilon-constraint front (the launch OCP's time at SOC 0.5,
 #: 8 intervals per second, as the co-design's row; the paper's design takes 8.60 s, the
-#: rotor optimum 6.64 s, the tyre limit about 5.2 s); None: the floor of the config.
-PARETO_FLOORS_S = (None, 6.5, 6.35, 6.2, 6.05, 5.9, 5.75, 5.6)
+#: rotor optimum 6.64 s, the tyre limit about 5.2 s); None: the floor of the config. Run in
+#: this order, each point from the end design of the nearest looser floor run before it
+#: (:func:`_pareto_start`): the first four were the first front, the next four fill it in
+#: from their neighbours, the last four go below it.
+PARETO_FLOORS_S = (None, 6.5, 6.35, 6.2, 6.6, 6.42, 6.27, 6.12, 6.05, 5.9, 5.75, 5.6)
 #: Flywheel inertias [kg m^2] of the energy-capacity front, each held by bounds 0.1 % wide.
 ENERGY_INERTIAS = (0.02, 0.035, 0.08, 0.12)
 INERTIA = "flywheel.inertia_kg_m2"
@@ -499,8 +502,9 @@ INERTIA = "flywheel.inertia_kg_m2"
 #: design, assumption D1), half the cost of the default 2001.
 PARETO_VERIFY_DP = {"soc_grid": 1001, "ratio_grid": 101}
 #: Further one-round runs of a front point whose feasibility phase has not yet met its
-#: floor (each from the previous run's last design).
-PARETO_RETRIES = 2
+#: floor (each from the previous run's last design; each got about 0.04 s faster near
+#: 6.1 s). A round that gets no faster ends the point, so this only bounds the cost.
+PARETO_RETRIES = 8
 
 
 def _point_config(config, label: str, theta, launch_s=None, inertia=None):
@@ -529,35 +533,17 @@ def _point_config(config, label: str, theta, launch_s=None, inertia=None):
     )
 
 
-def _point_row(config, full_config, out: Path, front: str, label: str, run, value) -> dict:
-    """One front point: the design, its launch (OCP and rule-based), its flywheel and the
-    fuel by DP on the full cycles on the verification grid (cached)."""
-    from psfhv_opt import performance
-    from psfhv_opt.codesign.launch import launch_time
-    from psfhv_opt.codesign.outer import launch_spec
+def _dp_full(full_config, out: Path, theta) -> dict:
+    """DP on the full cycles of ``full_config`` at design ``theta`` on the sweep's grid
+    (:data:`PARETO_VERIFY_DP`, cached): per-cycle fuel [L/100 km] and status, combined."""
     from psfhv_opt.strategies import run_strategy
 
-    params = config.space.params(run.theta)
-    row = {"front": front, "point": label, "floor": value, "status": run.status}
-    row["stop"], row["rounds"] = run.stop_reason, len(run.rounds)
-    row.update(config.space.as_dict(run.theta))
-    # a failed point: its last run's start design (the floor not met there)
-    row["energy_max_kj"] = params.flywheel.energy_max_j / 1e3
-    row["flywheel_speed_max_rpm"] = params.flywheel.speed_max_rpm
-    row["vehicle_mass_kg"] = params.vehicle.mass_kg
-    row["t_0_100_ocp_s"] = launch_time(params, launch_spec(config), ())["t_s"]
-    accel = performance.acceleration_run(
-        params, config.constraints.launch_soc, speed_final_kmh=101.0
-    )
-    row["t_0_100_rule_s"] = accel.summary["t_0_100_s"]
-    row["nlp_short_combined_l_per_100km"] = run.combined_l_per_100km
-    if run.status != "ok":  # no design that meets the floor: nothing to verify
-        return row
-    combined = 0.0
+    params = full_config.space.params(theta)
+    row, combined = {}, 0.0
     for term in cycle_terms(full_config):
         dp = _cached(
             out,
-            _cache_key(full_config, f"dp1001 {term.name}", run.theta),
+            _cache_key(full_config, f"dp1001 {term.name}", theta),
             lambda t=term: (
                 run_strategy(
                     "dp", params, t.cycle, full_config.soc_initial, **PARETO_VERIFY_DP
@@ -571,21 +557,63 @@ def _point_row(config, full_config, out: Path, front: str, label: str, run, valu
     return row
 
 
+def _point_row(
+    config, full_config, out: Path, front: str, label: str, run, value, theta=None
+) -> dict:
+    """One front point: the design (``theta``, default the run's), its launch (OCP and
+    rule-based), its flywheel and, where the run ended ok, the fuel by DP on the full
+    cycles on the verification grid (cached)."""
+    from psfhv_opt import performance
+    from psfhv_opt.codesign.launch import launch_time
+    from psfhv_opt.codesign.outer import launch_spec
+
+    theta = run.theta if theta is None else theta
+    params = config.space.params(theta)
+    row = {"front": front, "point": label, "floor": value, "status": run.status}
+    row["stop"], row["rounds"] = run.stop_reason, len(run.rounds)
+    row.update(config.space.as_dict(theta))
+    row["energy_max_kj"] = params.flywheel.energy_max_j / 1e3
+    row["flywheel_speed_max_rpm"] = params.flywheel.speed_max_rpm
+    row["vehicle_mass_kg"] = params.vehicle.mass_kg
+    row["t_0_100_ocp_s"] = launch_time(params, launch_spec(config), ())["t_s"]
+    accel = performance.acceleration_run(
+        params, config.constraints.launch_soc, speed_final_kmh=101.0
+    )
+    row["t_0_100_rule_s"] = accel.summary["t_0_100_s"]
+    row["nlp_short_combined_l_per_100km"] = run.combined_l_per_100km
+    if run.status != "ok":  # no design that meets the floor: nothing to verify
+        return row
+    row.update(_dp_full(full_config, out, theta))
+    return row
+
+
+def _pareto_start(ends: dict, floor_s: float, theta0):
+    """The start of a launch point at ``floor_s`` [s]: the end design of the point with the
+    nearest looser floor among ``ends`` (floor [s] -> design), else ``theta0``."""
+    looser = [f for f in ends if f > floor_s]
+    return ends[min(looser)] if looser else theta0
+
+
 def pareto(config_path: Path, full_config_path: Path, out: Path, progress: bool = True):
     """The two fronts (issue 23 item 4): combined fuel against the 0-100 km/h time (an
     epsilon-constraint over the floor, each point chained from the previous one's end) and
     against the flywheel's energy capacity (the inertia held at each of
     :data:`ENERGY_INERTIAS`). Every point is checkpointed under ``out/pareto/`` and its DP
     verification cached, so a rerun resumes; writes ``pareto.csv`` and ``pareto.png``."""
+    from psfhv_opt.codesign.outer import launch_reference
+
     config = codesign.load_config(config_path)
     full = codesign.load_config(full_config_path)
     folder = out / "pareto"
     theta0 = config.space.values(config.start_params()[0][1])
-    rows, theta = [], theta0
+    free_floor_s = launch_reference(config)["t_s"]
+    rows, ends = [], {}  # ends: floor [s] -> end design of each launch point that ended ok
     jobs = [("launch", f"floor {t:g} s" if t else "floor paper", t, None) for t in PARETO_FLOORS_S]
     jobs += [("energy", f"inertia {i:g}", None, i) for i in ENERGY_INERTIAS]
     for front, label, launch_s, inertia in jobs:
-        start = theta if front == "launch" else theta0
+        floor_s = free_floor_s if launch_s is None else launch_s
+        start = _pareto_start(ends, floor_s, theta0) if front == "launch" else theta0
+        fastest = (np.inf, start, "")  # the fastest launch [s] any round reached, design
         for attempt in range(1 + PARETO_RETRIES):
             # a start still slower than the floor after its round (the feasibility phase
             # made progress) goes on from that round's design
@@ -597,6 +625,9 @@ def pareto(config_path: Path, full_config_path: Path, out: Path, progress: bool 
                 runs, error = None, str(exc)
                 break
             run = runs[0]
+            for r in run.rounds:
+                if r.status == "ok" and r.launch_s is not None and r.launch_s < fastest[0]:
+                    fastest = (r.launch_s, r.theta, r.message)
             last = run.rounds[-1] if run.rounds else None
             if run.status == "ok" or last is None or last.status != "ok":
                 break
@@ -604,17 +635,95 @@ def pareto(config_path: Path, full_config_path: Path, out: Path, progress: bool 
         if runs is None:
             rows.append({"front": front, "point": label, "status": "error", "stop": error})
             continue
-        row = _point_row(point, full, out, front, label, run, launch_s or inertia)
+        # a point that did not meet its floor shows the fastest design its rounds reached
+        theta_row = None if run.status == "ok" or not np.isfinite(fastest[0]) else fastest[1]
+        row = _point_row(point, full, out, front, label, run, launch_s or inertia, theta_row)
+        row["runs"] = attempt + 1
+        row["last_message"] = last.message if last is not None else ""
         rows.append(row)
         print(f"{front} {label}: {row['status']} DP {row.get('dp_combined_l_per_100km')}")
         if front == "launch" and run.status == "ok":
-            theta = run.theta
+            ends[floor_s] = run.theta
         pd.DataFrame(rows).to_csv(out / "pareto.csv", index=False)
         _plot_pareto(pd.DataFrame(rows), out / "pareto.png")  # a stopped run keeps both
     table = pd.DataFrame(rows)
     table.to_csv(out / "pareto.csv", index=False)
     _plot_pareto(table, out / "pareto.png")
     return table
+
+
+def multistart(config_path: Path, full_config_path: Path, out: Path, progress: bool = True):
+    """The spread of the co-design's ends from several starts (issue 23 item 5): every
+    start of ``config_path`` (checkpointed under ``out/multistart/``, so a rerun resumes),
+    each end run by DP on the full cycles of ``full_config_path`` on the sweep's grid
+    (cached); writes ``multistart.csv`` (a row per start, updated as each ends) and
+    ``multistart_summary.json`` (the spread of the ends' DP fuel [%] and their largest
+    distance to the best end, per field relative to the reference design)."""
+    from psfhv_opt.codesign.launch import launch_time
+    from psfhv_opt.codesign.outer import launch_spec
+
+    config = codesign.load_config(config_path)
+    full = codesign.load_config(full_config_path)
+    rows: list = []
+
+    def write(run) -> None:
+        row = {"start": run.start, "status": run.status, "stop": run.stop_reason}
+        row["rounds"], row["wall_s"] = len(run.rounds), run.wall_s
+        row.update({f"{k}_start": v for k, v in config.space.as_dict(run.theta_start).items()})
+        row.update(config.space.as_dict(run.theta))
+        row["t_0_100_ocp_s"] = launch_time(config.space.params(run.theta), launch_spec(config), ())[
+            "t_s"
+        ]
+        row["nlp_short_combined_l_per_100km"] = run.combined_l_per_100km
+        if run.status == "ok":
+            row.update(_dp_full(full, out, run.theta))
+        rows.append(row)
+        pd.DataFrame(rows).to_csv(out / "multistart.csv", index=False)
+
+    runs, _ = codesign.run_starts(
+        config, progress=progress, checkpoint_dir=out / "multistart", on_run=write
+    )
+    table = pd.DataFrame(rows)
+    summary = multistart_spread(table, config.space.fields, config.space.reference)
+    table["distance_to_best"] = summary.pop("distance_to_best")
+    table.to_csv(out / "multistart.csv", index=False)
+    summary["config"] = Path(config_path).name
+    summary["verify_dp"] = PARETO_VERIFY_DP
+    (out / "multistart_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(json.dumps(summary, indent=2))
+    return table
+
+
+def multistart_spread(table: pd.DataFrame, fields, reference) -> dict:
+    """The spread of the multi-start's ends that ended ok in ``table`` (a row per start,
+    the design ``fields``, ``dp_combined_l_per_100km``): the best start, the DP fuel's
+    spread (max - min) / min [%], and each end's distance to the best end (the largest
+    over the fields of |d theta| / ``reference``, NaN for a start that did not end ok)."""
+    ok = table[table["status"] == "ok"]
+    if ok.empty:
+        raise ValueError("no start of the multi-start ended ok")
+    fuel = ok["dp_combined_l_per_100km"]
+    best = ok.loc[fuel.idxmin()]
+    ends = table[list(fields)].to_numpy(float)
+    distance = np.max(np.abs(ends - best[list(fields)].to_numpy(float)) / reference, axis=1)
+    distance[(table["status"] != "ok").to_numpy()] = np.nan
+    return {
+        "best_start": str(best["start"]),
+        "best_dp_combined_l_per_100km": float(fuel.min()),
+        "dp_spread_pct": float(100.0 * (fuel.max() - fuel.min()) / fuel.min()),
+        "nlp_short_spread_pct": float(
+            100.0
+            * (
+                ok["nlp_short_combined_l_per_100km"].max()
+                - ok["nlp_short_combined_l_per_100km"].min()
+            )
+            / ok["nlp_short_combined_l_per_100km"].min()
+        ),
+        "max_distance_to_best": float(np.nanmax(distance)),
+        "starts_ok": int(len(ok)),
+        "starts": int(len(table)),
+        "distance_to_best": distance,
+    }
 
 
 def _plot_pareto(table: pd.DataFrame, path: Path) -> None:
@@ -680,7 +789,21 @@ def main(argv=None) -> int:
         help="the starts, the best design's verification and the paper's design and "
         "sweep's best by DP only (no vehicles, WLTC or sensitivities)",
     )
+    parser.add_argument(
+        "--multistart",
+        action="store_true",
+        help="the spread of the ends from the starts of studies/codesign_rotor_multistart.toml"
+        " (the paper's design, the sweep's top designs), to OUT/multistart.csv",
+    )
     args = parser.parse_args(argv)
+    if args.multistart:
+        multistart(
+            args.config or HERE / "codesign_rotor_multistart.toml",
+            HERE / "codesign_rotor.toml",
+            args.out,
+            progress=False,
+        )
+        return 0
     if args.lean:
         lean(args.config or HERE / "codesign_rotor.toml", args.out, progress=False)
         return 0
