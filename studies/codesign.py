@@ -652,24 +652,46 @@ def pareto(config_path: Path, full_config_path: Path, out: Path, progress: bool 
     return table
 
 
+#: Further runs of a multi-start start that stopped on its round limit, each from the
+#: previous run's end (the trust region starts again at the config's).
+MULTISTART_CONTINUATIONS = 2
+
+
 def multistart(config_path: Path, full_config_path: Path, out: Path, progress: bool = True):
     """The spread of the co-design's ends from several starts (issue 23 item 5): every
-    start of ``config_path`` (checkpointed under ``out/multistart/``, so a rerun resumes),
-    each end run by DP on the full cycles of ``full_config_path`` on the sweep's grid
-    (cached); writes ``multistart.csv`` (a row per start, updated as each ends) and
+    start of ``config_path``, continued from its end (up to
+    :data:`MULTISTART_CONTINUATIONS` more runs) while it stops on its round limit, every
+    round checkpointed under ``out/multistart/`` (a rerun resumes); each end run by DP on
+    the full cycles of ``full_config_path`` on the sweep's grid (cached). Writes
+    ``multistart.csv`` (a row per start, updated as each ends) and
     ``multistart_summary.json`` (the spread of the ends' DP fuel [%] and their largest
     distance to the best end, per field relative to the reference design)."""
+    import dataclasses
+
     from psfhv_opt.codesign.launch import launch_time
     from psfhv_opt.codesign.outer import launch_spec
 
     config = codesign.load_config(config_path)
     full = codesign.load_config(full_config_path)
+    folder = out / "multistart"
     rows: list = []
-
-    def write(run) -> None:
-        row = {"start": run.start, "status": run.status, "stop": run.stop_reason}
-        row["rounds"], row["wall_s"] = len(run.rounds), run.wall_s
-        row.update({f"{k}_start": v for k, v in config.space.as_dict(run.theta_start).items()})
+    for name, params in config.start_params():
+        runs, _ = codesign.run_starts(config, [name], progress=progress, checkpoint_dir=folder)
+        run, rounds, wall_s, continued = runs[0], len(runs[0].rounds), runs[0].wall_s, 0
+        theta_start = run.theta_start
+        while (
+            run.status == "ok"
+            and run.stop_reason == "max_rounds"
+            and continued < MULTISTART_CONTINUATIONS
+        ):
+            continued += 1
+            label = f"{name} (continued {continued})"
+            again = dataclasses.replace(config, starts=((label, config.space.as_dict(run.theta)),))
+            run = codesign.run_starts(again, progress=progress, checkpoint_dir=folder)[0][0]
+            rounds, wall_s = rounds + len(run.rounds), wall_s + run.wall_s
+        row = {"start": name, "status": run.status, "stop": run.stop_reason}
+        row["rounds"], row["runs"], row["wall_s"] = rounds, 1 + continued, wall_s
+        row.update({f"{k}_start": v for k, v in config.space.as_dict(theta_start).items()})
         row.update(config.space.as_dict(run.theta))
         row["t_0_100_ocp_s"] = launch_time(config.space.params(run.theta), launch_spec(config), ())[
             "t_s"
@@ -678,11 +700,10 @@ def multistart(config_path: Path, full_config_path: Path, out: Path, progress: b
         if run.status == "ok":
             row.update(_dp_full(full, out, run.theta))
         rows.append(row)
+        print(
+            f"{name}: {run.status} after {rounds} rounds, DP {row.get('dp_combined_l_per_100km')}"
+        )
         pd.DataFrame(rows).to_csv(out / "multistart.csv", index=False)
-
-    runs, _ = codesign.run_starts(
-        config, progress=progress, checkpoint_dir=out / "multistart", on_run=write
-    )
     table = pd.DataFrame(rows)
     summary = multistart_spread(table, config.space.fields, config.space.reference)
     table["distance_to_best"] = summary.pop("distance_to_best")
