@@ -657,15 +657,19 @@ def pareto(config_path: Path, full_config_path: Path, out: Path, progress: bool 
 MULTISTART_CONTINUATIONS = 2
 
 
-def multistart(config_path: Path, full_config_path: Path, out: Path, progress: bool = True):
+def multistart(
+    config_path: Path, full_config_path: Path, out: Path, progress: bool = True, names=None
+):
     """The spread of the co-design's ends from several starts (issue 23 item 5): every
     start of ``config_path``, continued from its end (up to
     :data:`MULTISTART_CONTINUATIONS` more runs) while it stops on its round limit, every
     round checkpointed under ``out/multistart/`` (a rerun resumes); each end run by DP on
     the full cycles of ``full_config_path`` on the sweep's grid (cached). Writes
-    ``multistart.csv`` (a row per start, updated as each ends) and
-    ``multistart_summary.json`` (the spread of the ends' DP fuel [%] and their largest
-    distance to the best end, per field relative to the reference design)."""
+    ``multistart/<start>_row.json`` as each start ends and, from those of every start
+    that has one, ``multistart.csv`` and ``multistart_summary.json`` (the spread of the
+    ends' DP fuel [%] and their largest distance to the best end, per field relative to the
+    reference design). ``names``: run only these starts (another process may run the
+    others into the same ``out``)."""
     import dataclasses
 
     from psfhv_opt.codesign.launch import launch_time
@@ -674,8 +678,8 @@ def multistart(config_path: Path, full_config_path: Path, out: Path, progress: b
     config = codesign.load_config(config_path)
     full = codesign.load_config(full_config_path)
     folder = out / "multistart"
-    rows: list = []
-    for name, params in config.start_params():
+    starts = [name for name, _ in config.start_params()]
+    for name in names or starts:
         runs, _ = codesign.run_starts(config, [name], progress=progress, checkpoint_dir=folder)
         run, rounds, wall_s, continued = runs[0], len(runs[0].rounds), runs[0].wall_s, 0
         theta_start = run.theta_start
@@ -699,12 +703,12 @@ def multistart(config_path: Path, full_config_path: Path, out: Path, progress: b
         row["nlp_short_combined_l_per_100km"] = run.combined_l_per_100km
         if run.status == "ok":
             row.update(_dp_full(full, out, run.theta))
-        rows.append(row)
+        (folder / f"{start_slug(name)}_row.json").write_text(json.dumps(row, indent=1) + "\n")
         print(
             f"{name}: {run.status} after {rounds} rounds, DP {row.get('dp_combined_l_per_100km')}"
         )
-        pd.DataFrame(rows).to_csv(out / "multistart.csv", index=False)
-    table = pd.DataFrame(rows)
+    paths = [folder / f"{start_slug(name)}_row.json" for name in starts]
+    table = pd.DataFrame([json.loads(path.read_text()) for path in paths if path.is_file()])
     summary = multistart_spread(table, config.space.fields, config.space.reference)
     table["distance_to_best"] = summary.pop("distance_to_best")
     table.to_csv(out / "multistart.csv", index=False)
@@ -765,6 +769,11 @@ def _plot_pareto(table: pd.DataFrame, path: Path) -> None:
         else:
             part = part.sort_values(x)
         ax.plot(part[x], part["dp_combined_l_per_100km"], "o-")
+        failed = table[(table["front"] == front) & (table["status"] == "failed")]
+        if front == "launch" and len(failed):  # the fastest design a failed floor reached
+            fastest_s = failed[x].min()
+            ax.axvline(fastest_s, color="grey", ls=":", label=f"fastest reached {fastest_s:.2f} s")
+            ax.legend(loc="upper right")
         ax.set_xlabel(xlabel)
         ax.set_ylabel("EPA combined by DP [L/100 km]")
         ax.grid(True, alpha=0.3)
@@ -823,6 +832,7 @@ def main(argv=None) -> int:
             HERE / "codesign_rotor.toml",
             args.out,
             progress=False,
+            names=args.start,
         )
         return 0
     if args.lean:
