@@ -12,7 +12,12 @@ and cycle (and DP options: ``--dp-soc-grid``, ``--dp-soc-spacing``).
 
     python studies/nlp_every_cycle.py [--design FILE] [--approach default ...]
         [--cycle NAME ...] [--dp-cache DIR] [--dp-soc-grid N] [--dp-soc-spacing S]
-        [--out DIR]
+        [--out DIR] [--csv NAME]
+    python studies/nlp_every_cycle.py --markdown CSV   # a table of it as docs/nlp.md's
+
+Ipopt's tolerances are the NLP's (``nlp.solve``): tol 1e-6 on the overall scaled NLP error,
+an acceptable exit at 1e-5 for ten iterates (``ipopt_status`` then says
+``Solved_To_Acceptable_Level``), constr_viol_tol and dual_inf_tol at Ipopt's defaults.
 """
 
 from __future__ import annotations
@@ -44,6 +49,9 @@ APPROACHES = {
     "wide-margins": {"margin_omega_e_rad_s": 1.0, "margin_ratio": 1e-3, "margin_torque_nm": 0.5},
     # no warm start: a smoothed first solve from a flat guess
     "cold": {"warm_start": False},
+    # Ipopt's own multiplier step (tied to the primal step): the default before issue 23's
+    # last step, which stopped at the acceptable level on US06 (0-573 s) and RW_CMAP_SUBURBAN
+    "primal-multiplier-step": {"ipopt_options": {"alpha_for_y": "primal"}},
 }
 COLUMNS = [
     "cycle",
@@ -98,7 +106,13 @@ def dp_run(params, cycle, label: str, cache: Path | None, dp_options: dict | Non
 
 
 def run(
-    params, approaches, cycles, out: Path, cache: Path | None, dp_options: dict | None = None
+    params,
+    approaches,
+    cycles,
+    out: Path,
+    cache: Path | None,
+    dp_options: dict | None = None,
+    csv_name: str = "summary.csv",
 ) -> pd.DataFrame:
     out.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -140,8 +154,24 @@ def run(
                 f"{row['load_1min']:.1f}",
                 flush=True,
             )
-            pd.DataFrame(rows, columns=COLUMNS).to_csv(out / "summary.csv", index=False)
+            pd.DataFrame(rows, columns=COLUMNS).to_csv(out / csv_name, index=False)
     return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def markdown(table: pd.DataFrame) -> str:
+    """The rows of ``table`` (this study's CSV) as docs/nlp.md's table."""
+    lines = [
+        "| cycle | approach | DP [g] (status) | NLP [g] | NLP vs DP | Ipopt | iterations "
+        "(per solve) | Ipopt solves [s] | NLP wall [s] | load |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in table.itertuples():
+        lines.append(
+            f"| {r.cycle} | {r.approach} | {r.dp_fuel_g:.2f} ({r.dp_status}) | {r.fuel_g:.2f} | "
+            f"{r.vs_dp_pct:+.3f} % | {r.ipopt_status} | {r.iterations} ({r.nlp_pass_iterations}) "
+            f"| {r.nlp_solve_s:.1f} | {r.wall_s:.1f} | {r.load_1min:.1f} |"
+        )
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
@@ -162,7 +192,14 @@ def main(argv=None) -> int:
     parser.add_argument("--dp-soc-grid", type=int, help="DP's SOC nodes (default: DP's)")
     parser.add_argument("--dp-soc-spacing", help="DP's SOC node spacing (default: DP's)")
     parser.add_argument("--out", type=Path, default=Path("results/nlp_every_cycle"))
+    parser.add_argument("--csv", default="summary.csv", help="file name of the table in OUT")
+    parser.add_argument(
+        "--markdown", type=Path, metavar="CSV", help="print CSV (this study's) as markdown"
+    )
     args = parser.parse_args(argv)
+    if args.markdown is not None:
+        print(markdown(pd.read_csv(args.markdown, dtype={"nlp_pass_iterations": str})))
+        return 0
     if args.design is not None:
         from psfhv_opt.design_file import load_design
 
@@ -175,7 +212,15 @@ def main(argv=None) -> int:
         for key, value in (("soc_grid", args.dp_soc_grid), ("soc_spacing", args.dp_soc_spacing))
         if value is not None
     }
-    run(params, args.approach or ["default"], cycles, args.out, args.dp_cache, dp_options)
+    run(
+        params,
+        args.approach or ["default"],
+        cycles,
+        args.out,
+        args.dp_cache,
+        dp_options,
+        args.csv,
+    )
     return 0
 
 

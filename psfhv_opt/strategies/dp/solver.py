@@ -11,7 +11,11 @@ from psfhv_opt.cycles import DriveCycle
 from psfhv_opt.params import PSFHV
 from psfhv_opt.result import Result, Status
 from psfhv_opt.simulation import replay
-from psfhv_opt.strategies.dp.core import DEFAULT_BOUNDARY_POINTS, FEASIBLE_BELOW
+from psfhv_opt.strategies.dp.core import (
+    DEFAULT_BOUNDARY_POINTS,
+    FEASIBLE_BELOW,
+    soc_value_functions,
+)
 from psfhv_opt.strategies.dp.policy import decisions
 from psfhv_opt.strategies.dp.problem import (
     DEFAULT_RATIO_GRID,
@@ -102,6 +106,7 @@ def solve(
     backend: str = "numpy",
     soc_spacing: str = DEFAULT_SOC_SPACING,
     prune_candidates: bool = False,
+    keep_values: bool = False,
 ) -> Result:
     """Globally optimal engine on/off and CVT ratio by DP; the Result of the forward replay.
 
@@ -126,7 +131,13 @@ def solve(
     ``prune_candidates``: the numpy recursion evaluates only the engine-on candidates
     whose fuel lower bound (from the lever) plus cost-to-go may beat a total the node
     reaches already; the values are those of the whole set (the default False: evaluate
-    all; one worker when True: the bound needs the cost-to-go of the step after).
+    all; one worker when True: the bound needs the cost-to-go of the step after). With the
+    jax backend the compiled scan prunes the same way, on chunks of ratio nodes, with a
+    fixed budget per step and every candidate where it overflows
+    (``dp_pruned_steps``: [steps pruned, steps that overflowed]).
+    ``keep_values``: the Result's ``value_functions`` keep the cost-to-go of every step,
+    seen in SOC (as :func:`psfhv_opt.strategies.dp.backward` returns it), where the
+    numpy recursion ran (the compiled scan keeps none: then it stays None).
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend = {backend!r}: allowed values are {', '.join(BACKENDS)}")
@@ -151,7 +162,7 @@ def solve(
         soc_spacing=soc_spacing,
         prune_candidates=prune_candidates,
     )
-    ran, note = "numpy", ""
+    ran, note, prune_steps = "numpy", "", None
     backend = resolve_backend(backend, problem)
     if backend == "auto":
         note = (
@@ -184,6 +195,11 @@ def solve(
                 ran, n_workers, stranded = "jax", 1, scan.stranded
                 value0, t_backward, t_forward = scan.value0, scan.backward_s, scan.forward_s
                 engine_on, n_cmd, regen, held, soc = scan.decisions
+                if problem.prune_candidates:
+                    pruned = scan.prune
+                    evaluated, grid = pruned.engine_on_evaluated(problem)
+                    problem.evaluations.update(engine_on_evaluated=evaluated, engine_on_grid=grid)
+                    prune_steps = [int(pruned.pruned.sum()), int(pruned.overflow.sum())]
     if ran == "numpy":
         t_numpy = time.perf_counter()
         n_workers = effective_workers(problem, workers)
@@ -221,6 +237,9 @@ def solve(
         "dp_model_evaluations": backward_evaluations(problem),
         "dp_engine_on_evaluated": int(problem.evaluations.get("engine_on_evaluated", 0)),
         "dp_engine_on_grid": int(problem.evaluations.get("engine_on_grid", 0)),
+        # the compiled scan with prune_candidates: [steps pruned, steps whose survivors
+        # overflowed the budget and evaluated every candidate inside the scan]
+        "dp_pruned_steps": prune_steps,
         "soc_initial_feasible_range": [[lo, hi] for lo, hi in followable],
     }
     run = replay(
@@ -245,7 +264,7 @@ def solve(
         status, message = Status.INFEASIBLE, "no feasible decision sequence on the DP grids"
     if status is Status.INFEASIBLE:
         message = f"{message}; {feasible_range_text(cycle.name, followable, problem.soc_nodes[-1])}"
-    return run.result(
+    result = run.result(
         strategy="dp",
         status=status,
         message=message,
@@ -253,3 +272,6 @@ def solve(
         soc_final_target=problem.soc_final,
         started_s=start,
     )
+    if keep_values and ran == "numpy":
+        result.value_functions = soc_value_functions(values, problem.state)
+    return result
