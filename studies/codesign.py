@@ -587,13 +587,6 @@ def _point_row(
     return row
 
 
-def _pareto_start(ends: dict, floor_s: float, theta0):
-    """The start of a launch point at ``floor_s`` [s]: the end design of the point with the
-    nearest looser floor among ``ends`` (floor [s] -> design), else ``theta0``."""
-    looser = [f for f in ends if f > floor_s]
-    return ends[min(looser)] if looser else theta0
-
-
 def pareto(config_path: Path, full_config_path: Path, out: Path, progress: bool = True):
     """The two fronts (issue 23 item 4): combined fuel against the 0-100 km/h time (an
     epsilon-constraint over the floor, each point chained from the previous one's end) and
@@ -612,7 +605,7 @@ def pareto(config_path: Path, full_config_path: Path, out: Path, progress: bool 
     jobs += [("energy", f"inertia {i:g}", None, i) for i in ENERGY_INERTIAS]
     for front, label, launch_s, inertia in jobs:
         floor_s = free_floor_s if launch_s is None else launch_s
-        start = _pareto_start(ends, floor_s, theta0) if front == "launch" else theta0
+        start = report.nearest_looser_start(ends, floor_s, theta0) if front == "launch" else theta0
         fastest = (np.inf, start, "")  # the fastest launch [s] any round reached, design
         for attempt in range(1 + PARETO_RETRIES):
             # a start still slower than the floor after its round (the feasibility phase
@@ -655,6 +648,8 @@ def pareto(config_path: Path, full_config_path: Path, out: Path, progress: bool 
 #: Further runs of a multi-start start that stopped on its round limit, each from the
 #: previous run's end (the trust region starts again at the config's).
 MULTISTART_CONTINUATIONS = 2
+#: The start that is the committed design (results/codesign/codesign_design.toml).
+MULTISTART_COMMITTED = "rotor optimum"
 
 
 def multistart(
@@ -709,46 +704,19 @@ def multistart(
         )
     paths = [folder / f"{start_slug(name)}_row.json" for name in starts]
     table = pd.DataFrame([json.loads(path.read_text()) for path in paths if path.is_file()])
-    summary = multistart_spread(table, config.space.fields, config.space.reference)
+    summary = report.multistart_spread(table, config.space.fields, config.space.reference)
     table["distance_to_best"] = summary.pop("distance_to_best")
     table.to_csv(out / "multistart.csv", index=False)
     summary["config"] = Path(config_path).name
     summary["verify_dp"] = PARETO_VERIFY_DP
+    # the committed design on the same DP grid, for the ends to be set against
+    committed = dict(config.start_params()).get(MULTISTART_COMMITTED)
+    if committed is not None:
+        dp = _dp_full(full, out, config.space.values(committed))
+        summary["committed_dp_combined_l_per_100km"] = dp["dp_combined_l_per_100km"]
     (out / "multistart_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(json.dumps(summary, indent=2))
     return table
-
-
-def multistart_spread(table: pd.DataFrame, fields, reference) -> dict:
-    """The spread of the multi-start's ends that ended ok in ``table`` (a row per start,
-    the design ``fields``, ``dp_combined_l_per_100km``): the best start, the DP fuel's
-    spread (max - min) / min [%], and each end's distance to the best end (the largest
-    over the fields of |d theta| / ``reference``, NaN for a start that did not end ok)."""
-    ok = table[table["status"] == "ok"]
-    if ok.empty:
-        raise ValueError("no start of the multi-start ended ok")
-    fuel = ok["dp_combined_l_per_100km"]
-    best = ok.loc[fuel.idxmin()]
-    ends = table[list(fields)].to_numpy(float)
-    distance = np.max(np.abs(ends - best[list(fields)].to_numpy(float)) / reference, axis=1)
-    distance[(table["status"] != "ok").to_numpy()] = np.nan
-    return {
-        "best_start": str(best["start"]),
-        "best_dp_combined_l_per_100km": float(fuel.min()),
-        "dp_spread_pct": float(100.0 * (fuel.max() - fuel.min()) / fuel.min()),
-        "nlp_short_spread_pct": float(
-            100.0
-            * (
-                ok["nlp_short_combined_l_per_100km"].max()
-                - ok["nlp_short_combined_l_per_100km"].min()
-            )
-            / ok["nlp_short_combined_l_per_100km"].min()
-        ),
-        "max_distance_to_best": float(np.nanmax(distance)),
-        "starts_ok": int(len(ok)),
-        "starts": int(len(table)),
-        "distance_to_best": distance,
-    }
 
 
 def _plot_pareto(table: pd.DataFrame, path: Path) -> None:

@@ -23,6 +23,8 @@ __all__ = [
     "plot_convergence",
     "json_safe",
     "active_constraints",
+    "nearest_looser_start",
+    "multistart_spread",
 ]
 
 
@@ -295,3 +297,43 @@ def plot_convergence(config: CodesignConfig, runs, path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+def nearest_looser_start(ends: dict, floor_s: float, theta0):
+    """The start of an epsilon-constraint point at the 0-100 km/h floor ``floor_s`` [s]:
+    the end design of the point with the nearest looser floor among ``ends`` (floor [s] ->
+    design), else ``theta0`` (the Pareto front of ``studies/codesign.py --pareto``)."""
+    looser = [f for f in ends if f > floor_s]
+    return ends[min(looser)] if looser else theta0
+
+
+def multistart_spread(table: pd.DataFrame, fields, reference) -> dict:
+    """The spread of the multi-start's ends that ended ok in ``table`` (a row per start,
+    the design ``fields``, ``dp_combined_l_per_100km``): the best start, the DP fuel's
+    spread (max - min) / min [%], and each end's distance to the best end (the largest
+    over the fields of |d theta| / ``reference``, NaN for a start that did not end ok)."""
+    ok = table[table["status"] == "ok"]
+    if ok.empty:
+        raise ValueError("no start of the multi-start ended ok")
+    fuel = ok["dp_combined_l_per_100km"]
+    best = ok.loc[fuel.idxmin()]
+    ends = table[list(fields)].to_numpy(float)
+    distance = np.max(np.abs(ends - best[list(fields)].to_numpy(float)) / reference, axis=1)
+    distance[(table["status"] != "ok").to_numpy()] = np.nan
+    return {
+        "best_start": str(best["start"]),
+        "best_dp_combined_l_per_100km": float(fuel.min()),
+        "dp_spread_pct": float(100.0 * (fuel.max() - fuel.min()) / fuel.min()),
+        "nlp_short_spread_pct": float(
+            100.0
+            * (
+                ok["nlp_short_combined_l_per_100km"].max()
+                - ok["nlp_short_combined_l_per_100km"].min()
+            )
+            / ok["nlp_short_combined_l_per_100km"].min()
+        ),
+        "max_distance_to_best": float(np.nanmax(distance)),
+        "starts_ok": int(len(ok)),
+        "starts": int(len(table)),
+        "distance_to_best": distance,
+    }
