@@ -396,8 +396,8 @@ def lean(config_path: Path, out: Path, progress: bool = True) -> dict:
     (``--lean``; issue 23 item 3): every start (resumed from its checkpoints), the best
     design verified by DP on the ``[verify]`` grid and the NLP on its schedule (reused from
     ``codesign_summary.json`` where ``psfhv-opt codesign --out`` wrote it for the same
-    design), the paper's design and the sweep's best by DP on the same grid (cached), the
-    active constraints named and classed; writes the summary, the design file,
+    design), the paper's design, the sweep's best and every start by DP on the same grid
+    (cached), the active constraints named and classed; writes the summary, the design file,
     ``starts.csv``, ``rounds.csv`` and ``convergence.png``."""
     from psfhv_opt.strategies import run_strategy
 
