@@ -11,9 +11,12 @@ totals:
 
 It prints the medians of ``--runs`` calls after a first one (wall and CPU), the share of
 engine-on candidates each evaluated, the ratios to ``full`` and the 1-minute load average.
+``--spans`` instead prints how widely the survivors of the numpy recursion's test spread
+over the ratio nodes per step (all nodes together): what a static block of ratios would
+have to hold.
 
     python benchmarks/bench_dp_pruning.py [--cycle UDDS] [--grid 1001] [--steps 64]
-        [--runs 5]
+        [--runs 5] [--spans]
 """
 
 from __future__ import annotations
@@ -26,13 +29,50 @@ import time
 import numpy as np
 
 
+def survivor_spans(cycle_name: str, grid: int) -> None:
+    """Per pruned step of the numpy recursion (``prune_candidates``): the span of the
+    surviving engine-on candidates' ratio nodes over all nodes, and the ratio columns with
+    any survivor."""
+    import psfhv_opt
+    import psfhv_opt.strategies.dp.stages as stages
+    from psfhv_opt.strategies import dp
+
+    bounded, spans, columns = stages._bounded_candidates, [], []
+
+    def recording(problem, *args):
+        kept = bounded(problem, *args)
+        if kept is not None and kept.size:
+            ratio = kept % problem.ratio_nodes.size
+            spans.append(int(ratio.max() - ratio.min() + 1))
+            columns.append(int(np.unique(ratio).size))
+        return kept
+
+    stages._bounded_candidates = recording
+    try:
+        params, cycle = psfhv_opt.default_params(), psfhv_opt.load_cycle(cycle_name)
+        dp.solve(params, cycle, 0.6, soc_grid=grid, prune_candidates=True)
+    finally:
+        stages._bounded_candidates = bounded
+    spans, columns = np.array(spans), np.array(columns)
+    print(
+        f"{cycle_name}, {grid} nodes, {spans.size} pruned steps: span of the surviving ratio "
+        f"nodes median {np.median(spans):.0f} (quartiles {np.percentile(spans, 25):.0f}-"
+        f"{np.percentile(spans, 75):.0f}), columns with a survivor median "
+        f"{np.median(columns):.0f}; load {os.getloadavg()[0]:.2f}"
+    )
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycle", default="UDDS")
     parser.add_argument("--grid", type=int, default=1001, help="SOC nodes (speed-spaced)")
     parser.add_argument("--steps", type=int, default=64, help="prunable steps timed")
     parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--spans", action="store_true", help="the survivors' ratio spans")
     args = parser.parse_args(argv)
+    if args.spans:
+        survivor_spans(args.cycle, args.grid)
+        return 0
 
     import jax
     import jax.numpy as jnp

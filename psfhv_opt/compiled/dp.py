@@ -668,9 +668,11 @@ def _backward_impl(
 
     # which stage a step needs: 0 none, 1 every candidate, 2 all but the engine-on part
     # (a pruned step evaluates it in the recursion, against the next cost-to-go)
-    last_kind = jnp.asarray([k[3] for k in spec.kinds] + [False])[kind_index]
-    prunable = coarse_moving & ~last_kind & fuel_bound_applies(omega_c3, torque_c3)
-    prunable = prunable & spec.prune
+    if spec.prune:
+        last_kind = jnp.asarray([k[3] for k in spec.kinds] + [False])[kind_index]
+        prunable = coarse_moving & ~last_kind & fuel_bound_applies(omega_c3, torque_c3)
+    else:  # not from the demand: under vmap over designs it would batch the switch below
+        prunable = jnp.zeros_like(coarse_moving)
     which = jnp.where(coarse_moving, jnp.where(prunable, 2, 1), 0)
     stage_kinds = [
         lambda *_: empty,
