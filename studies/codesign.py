@@ -492,8 +492,8 @@ def lean(config_path: Path, out: Path, progress: bool = True) -> dict:
 #: rotor optimum 6.64 s, the tyre limit about 5.2 s); None: the floor of the config. Run in
 #: this order, each point from the end design of the nearest looser floor run before it
 #: (:func:`_pareto_start`): the first four were the first front, the next four fill it in
-#: from their neighbours, the last four go below it.
-PARETO_FLOORS_S = (None, 6.5, 6.35, 6.2, 6.6, 6.42, 6.27, 6.12, 6.05, 5.9, 5.75, 5.6)
+#: from their neighbours, the last two go below it (5.75 s: docs/codesign.md).
+PARETO_FLOORS_S = (None, 6.5, 6.35, 6.2, 6.6, 6.42, 6.27, 6.12, 6.05, 5.9)
 #: Flywheel inertias [kg m^2] of the energy-capacity front, each held by bounds 0.1 % wide.
 ENERGY_INERTIAS = (0.02, 0.035, 0.08, 0.12)
 INERTIA = "flywheel.inertia_kg_m2"
@@ -736,7 +736,11 @@ def _plot_pareto(table: pd.DataFrame, path: Path) -> None:
             part = pd.concat([part, free]).sort_values(x)
         else:
             part = part.sort_values(x)
-        ax.plot(part[x], part["dp_combined_l_per_100km"], "o-")
+        ax.plot(part[x], part["dp_combined_l_per_100km"], "o-", label="epsilon-constraint")
+        if front == "launch":  # the energy front's points in the same plane
+            held = table[(table["front"] == "energy") & (table["status"] == "ok")]
+            ax.plot(held[x], held["dp_combined_l_per_100km"], "x", label="I_fw held")
+            ax.legend(loc="upper right")
         failed = table[(table["front"] == front) & (table["status"] == "failed")]
         if front == "launch" and len(failed):  # the fastest design a failed floor reached
             fastest_s = failed[x].min()
