@@ -396,8 +396,8 @@ def lean(config_path: Path, out: Path, progress: bool = True) -> dict:
     (``--lean``; issue 23 item 3): every start (resumed from its checkpoints), the best
     design verified by DP on the ``[verify]`` grid and the NLP on its schedule (reused from
     ``codesign_summary.json`` where ``psfhv-opt codesign --out`` wrote it for the same
-    design), the paper's design and the sweep's best by DP on the same grid (cached), the
-    active constraints named and classed; writes the summary, the design file,
+    design), the paper's design, the sweep's best and every start by DP on the same grid
+    (cached), the active constraints named and classed; writes the summary, the design file,
     ``starts.csv``, ``rounds.csv`` and ``convergence.png``."""
     from psfhv_opt.strategies import run_strategy
 
@@ -426,7 +426,9 @@ def lean(config_path: Path, out: Path, progress: bool = True) -> dict:
     fuel_at["co-designed"]["dp_combined_l_per_100km"] = verification["fuel"][
         "dp_combined_l_per_100km"
     ]
-    for label, params in (("paper", config.base), ("sweep best", sweep_best)):
+    # the starts too, so that the gain over each is stated on the same grid
+    starts_at = [(f"start {name}", params) for name, params in config.start_params()]
+    for label, params in [("paper", config.base), ("sweep best", sweep_best)] + starts_at:
         row, combined = {}, 0.0
         for term in terms:
             dp = _cached(
@@ -450,7 +452,7 @@ def lean(config_path: Path, out: Path, progress: bool = True) -> dict:
             - fuel_at["co-designed"]["dp_combined_l_per_100km"]
             / fuel_at[other]["dp_combined_l_per_100km"]
         )
-        for other in ("paper", "sweep best")
+        for other in ["paper", "sweep best"] + [label for label, _ in starts_at]
     }
     active = report.active_constraints(config, best.theta, verification)
     summary = report.write_run(
@@ -463,6 +465,9 @@ def lean(config_path: Path, out: Path, progress: bool = True) -> dict:
             "fuel_at": fuel_at,
             "improvement_over_paper_pct": gain["paper"],
             "improvement_over_sweep_best_pct": gain["sweep best"],
+            "improvement_over_start_pct": {
+                label[len("start ") :]: gain[label] for label, _ in starts_at
+            },
             "active": [r["constraint"] + f" ({r['class']})" for r in active if r["active"]],
             "verify_dp": config.verify_dp,
             "wall_s_study": time.perf_counter() - started,
@@ -489,8 +494,11 @@ def lean(config_path: Path, out: Path, progress: bool = True) -> dict:
 
 #: 0-100 km/h floors [s] of the epsilon-constraint front (the launch OCP's time at SOC 0.5,
 #: 8 intervals per second, as the co-design's row; the paper's design takes 8.60 s, the
-#: rotor optimum 6.64 s, the tyre limit about 5.2 s); None: the floor of the config.
-PARETO_FLOORS_S = (None, 6.5, 6.35, 6.2, 6.05, 5.9, 5.75, 5.6)
+#: rotor optimum 6.64 s, the tyre limit about 5.2 s); None: the floor of the config. Run in
+#: this order, each point from the end design of the nearest looser floor run before it
+#: (:func:`_pareto_start`): the first four were the first front, the next four fill it in
+#: from their neighbours, the last two go below it (5.75 s: docs/codesign.md).
+PARETO_FLOORS_S = (None, 6.5, 6.35, 6.2, 6.6, 6.42, 6.27, 6.12, 6.05, 5.9)
 #: Flywheel inertias [kg m^2] of the energy-capacity front, each held by bounds 0.1 % wide.
 ENERGY_INERTIAS = (0.02, 0.035, 0.08, 0.12)
 INERTIA = "flywheel.inertia_kg_m2"
@@ -499,8 +507,9 @@ INERTIA = "flywheel.inertia_kg_m2"
 #: design, assumption D1), half the cost of the default 2001.
 PARETO_VERIFY_DP = {"soc_grid": 1001, "ratio_grid": 101}
 #: Further one-round runs of a front point whose feasibility phase has not yet met its
-#: floor (each from the previous run's last design).
-PARETO_RETRIES = 2
+#: floor (each from the previous run's last design; each got about 0.04 s faster near
+#: 6.1 s). A round that gets no faster ends the point, so this only bounds the cost.
+PARETO_RETRIES = 8
 
 
 def _point_config(config, label: str, theta, launch_s=None, inertia=None):
@@ -529,35 +538,17 @@ def _point_config(config, label: str, theta, launch_s=None, inertia=None):
     )
 
 
-def _point_row(config, full_config, out: Path, front: str, label: str, run, value) -> dict:
-    """One front point: the design, its launch (OCP and rule-based), its flywheel and the
-    fuel by DP on the full cycles on the verification grid (cached)."""
-    from psfhv_opt import performance
-    from psfhv_opt.codesign.launch import launch_time
-    from psfhv_opt.codesign.outer import launch_spec
+def _dp_full(full_config, out: Path, theta) -> dict:
+    """DP on the full cycles of ``full_config`` at design ``theta`` on the sweep's grid
+    (:data:`PARETO_VERIFY_DP`, cached): per-cycle fuel [L/100 km] and status, combined."""
     from psfhv_opt.strategies import run_strategy
 
-    params = config.space.params(run.theta)
-    row = {"front": front, "point": label, "floor": value, "status": run.status}
-    row["stop"], row["rounds"] = run.stop_reason, len(run.rounds)
-    row.update(config.space.as_dict(run.theta))
-    # a failed point: its last run's start design (the floor not met there)
-    row["energy_max_kj"] = params.flywheel.energy_max_j / 1e3
-    row["flywheel_speed_max_rpm"] = params.flywheel.speed_max_rpm
-    row["vehicle_mass_kg"] = params.vehicle.mass_kg
-    row["t_0_100_ocp_s"] = launch_time(params, launch_spec(config), ())["t_s"]
-    accel = performance.acceleration_run(
-        params, config.constraints.launch_soc, speed_final_kmh=101.0
-    )
-    row["t_0_100_rule_s"] = accel.summary["t_0_100_s"]
-    row["nlp_short_combined_l_per_100km"] = run.combined_l_per_100km
-    if run.status != "ok":  # no design that meets the floor: nothing to verify
-        return row
-    combined = 0.0
+    params = full_config.space.params(theta)
+    row, combined = {}, 0.0
     for term in cycle_terms(full_config):
         dp = _cached(
             out,
-            _cache_key(full_config, f"dp1001 {term.name}", run.theta),
+            _cache_key(full_config, f"dp1001 {term.name}", theta),
             lambda t=term: (
                 run_strategy(
                     "dp", params, t.cycle, full_config.soc_initial, **PARETO_VERIFY_DP
@@ -571,21 +562,56 @@ def _point_row(config, full_config, out: Path, front: str, label: str, run, valu
     return row
 
 
+def _point_row(
+    config, full_config, out: Path, front: str, label: str, run, value, theta=None
+) -> dict:
+    """One front point: the design (``theta``, default the run's), its launch (OCP and
+    rule-based), its flywheel and, where the run ended ok, the fuel by DP on the full
+    cycles on the verification grid (cached)."""
+    from psfhv_opt import performance
+    from psfhv_opt.codesign.launch import launch_time
+    from psfhv_opt.codesign.outer import launch_spec
+
+    theta = run.theta if theta is None else theta
+    params = config.space.params(theta)
+    row = {"front": front, "point": label, "floor": value, "status": run.status}
+    row["stop"], row["rounds"] = run.stop_reason, len(run.rounds)
+    row.update(config.space.as_dict(theta))
+    row["energy_max_kj"] = params.flywheel.energy_max_j / 1e3
+    row["flywheel_speed_max_rpm"] = params.flywheel.speed_max_rpm
+    row["vehicle_mass_kg"] = params.vehicle.mass_kg
+    row["t_0_100_ocp_s"] = launch_time(params, launch_spec(config), ())["t_s"]
+    accel = performance.acceleration_run(
+        params, config.constraints.launch_soc, speed_final_kmh=101.0
+    )
+    row["t_0_100_rule_s"] = accel.summary["t_0_100_s"]
+    row["nlp_short_combined_l_per_100km"] = run.combined_l_per_100km
+    if run.status != "ok":  # no design that meets the floor: nothing to verify
+        return row
+    row.update(_dp_full(full_config, out, theta))
+    return row
+
+
 def pareto(config_path: Path, full_config_path: Path, out: Path, progress: bool = True):
     """The two fronts (issue 23 item 4): combined fuel against the 0-100 km/h time (an
     epsilon-constraint over the floor, each point chained from the previous one's end) and
     against the flywheel's energy capacity (the inertia held at each of
     :data:`ENERGY_INERTIAS`). Every point is checkpointed under ``out/pareto/`` and its DP
     verification cached, so a rerun resumes; writes ``pareto.csv`` and ``pareto.png``."""
+    from psfhv_opt.codesign.outer import launch_reference
+
     config = codesign.load_config(config_path)
     full = codesign.load_config(full_config_path)
     folder = out / "pareto"
     theta0 = config.space.values(config.start_params()[0][1])
-    rows, theta = [], theta0
+    free_floor_s = launch_reference(config)["t_s"]
+    rows, ends = [], {}  # ends: floor [s] -> end design of each launch point that ended ok
     jobs = [("launch", f"floor {t:g} s" if t else "floor paper", t, None) for t in PARETO_FLOORS_S]
     jobs += [("energy", f"inertia {i:g}", None, i) for i in ENERGY_INERTIAS]
     for front, label, launch_s, inertia in jobs:
-        start = theta if front == "launch" else theta0
+        floor_s = free_floor_s if launch_s is None else launch_s
+        start = report.nearest_looser_start(ends, floor_s, theta0) if front == "launch" else theta0
+        fastest = (np.inf, start, "")  # the fastest launch [s] any round reached, design
         for attempt in range(1 + PARETO_RETRIES):
             # a start still slower than the floor after its round (the feasibility phase
             # made progress) goes on from that round's design
@@ -597,6 +623,9 @@ def pareto(config_path: Path, full_config_path: Path, out: Path, progress: bool 
                 runs, error = None, str(exc)
                 break
             run = runs[0]
+            for r in run.rounds:
+                if r.status == "ok" and r.launch_s is not None and r.launch_s < fastest[0]:
+                    fastest = (r.launch_s, r.theta, r.message)
             last = run.rounds[-1] if run.rounds else None
             if run.status == "ok" or last is None or last.status != "ok":
                 break
@@ -604,16 +633,94 @@ def pareto(config_path: Path, full_config_path: Path, out: Path, progress: bool 
         if runs is None:
             rows.append({"front": front, "point": label, "status": "error", "stop": error})
             continue
-        row = _point_row(point, full, out, front, label, run, launch_s or inertia)
+        # a point that did not meet its floor shows the fastest design its rounds reached
+        theta_row = None if run.status == "ok" or not np.isfinite(fastest[0]) else fastest[1]
+        row = _point_row(point, full, out, front, label, run, launch_s or inertia, theta_row)
+        row["runs"] = attempt + 1
+        row["last_message"] = last.message if last is not None else ""
         rows.append(row)
         print(f"{front} {label}: {row['status']} DP {row.get('dp_combined_l_per_100km')}")
         if front == "launch" and run.status == "ok":
-            theta = run.theta
+            ends[floor_s] = run.theta
         pd.DataFrame(rows).to_csv(out / "pareto.csv", index=False)
         _plot_pareto(pd.DataFrame(rows), out / "pareto.png")  # a stopped run keeps both
     table = pd.DataFrame(rows)
     table.to_csv(out / "pareto.csv", index=False)
     _plot_pareto(table, out / "pareto.png")
+    return table
+
+
+#: Further runs of a multi-start start that stopped on its round limit, each from the
+#: previous run's end (the trust region starts again at the config's).
+MULTISTART_CONTINUATIONS = 2
+#: The start that is the committed design (results/codesign/codesign_design.toml).
+MULTISTART_COMMITTED = "rotor optimum"
+
+
+def multistart(
+    config_path: Path, full_config_path: Path, out: Path, progress: bool = True, names=None
+):
+    """The spread of the co-design's ends from several starts (issue 23 item 5): every
+    start of ``config_path``, continued from its end (up to
+    :data:`MULTISTART_CONTINUATIONS` more runs) while it stops on its round limit, every
+    round checkpointed under ``out/multistart/`` (a rerun resumes); each end run by DP on
+    the full cycles of ``full_config_path`` on the sweep's grid (cached). Writes
+    ``multistart/<start>_row.json`` as each start ends and, from those of every start
+    that has one, ``multistart.csv`` and ``multistart_summary.json`` (the spread of the
+    ends' DP fuel [%] and their largest distance to the best end, per field relative to the
+    reference design). ``names``: run only these starts (another process may run the
+    others into the same ``out``)."""
+    import dataclasses
+
+    from psfhv_opt.codesign.launch import launch_time
+    from psfhv_opt.codesign.outer import launch_spec
+
+    config = codesign.load_config(config_path)
+    full = codesign.load_config(full_config_path)
+    folder = out / "multistart"
+    starts = [name for name, _ in config.start_params()]
+    for name in names or starts:
+        runs, _ = codesign.run_starts(config, [name], progress=progress, checkpoint_dir=folder)
+        run, rounds, wall_s, continued = runs[0], len(runs[0].rounds), runs[0].wall_s, 0
+        theta_start = run.theta_start
+        while (
+            run.status == "ok"
+            and run.stop_reason == "max_rounds"
+            and continued < MULTISTART_CONTINUATIONS
+        ):
+            continued += 1
+            label = f"{name} (continued {continued})"
+            again = dataclasses.replace(config, starts=((label, config.space.as_dict(run.theta)),))
+            run = codesign.run_starts(again, progress=progress, checkpoint_dir=folder)[0][0]
+            rounds, wall_s = rounds + len(run.rounds), wall_s + run.wall_s
+        row = {"start": name, "status": run.status, "stop": run.stop_reason}
+        row["rounds"], row["runs"], row["wall_s"] = rounds, 1 + continued, wall_s
+        row.update({f"{k}_start": v for k, v in config.space.as_dict(theta_start).items()})
+        row.update(config.space.as_dict(run.theta))
+        row["t_0_100_ocp_s"] = launch_time(config.space.params(run.theta), launch_spec(config), ())[
+            "t_s"
+        ]
+        row["nlp_short_combined_l_per_100km"] = run.combined_l_per_100km
+        if run.status == "ok":
+            row.update(_dp_full(full, out, run.theta))
+        (folder / f"{start_slug(name)}_row.json").write_text(json.dumps(row, indent=1) + "\n")
+        print(
+            f"{name}: {run.status} after {rounds} rounds, DP {row.get('dp_combined_l_per_100km')}"
+        )
+    paths = [folder / f"{start_slug(name)}_row.json" for name in starts]
+    table = pd.DataFrame([json.loads(path.read_text()) for path in paths if path.is_file()])
+    summary = report.multistart_spread(table, config.space.fields, config.space.reference)
+    table["distance_to_best"] = summary.pop("distance_to_best")
+    table.to_csv(out / "multistart.csv", index=False)
+    summary["config"] = Path(config_path).name
+    summary["verify_dp"] = PARETO_VERIFY_DP
+    # the committed design on the same DP grid, for the ends to be set against
+    committed = dict(config.start_params()).get(MULTISTART_COMMITTED)
+    if committed is not None:
+        dp = _dp_full(full, out, config.space.values(committed))
+        summary["committed_dp_combined_l_per_100km"] = dp["dp_combined_l_per_100km"]
+    (out / "multistart_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(json.dumps(summary, indent=2))
     return table
 
 
@@ -634,7 +741,16 @@ def _plot_pareto(table: pd.DataFrame, path: Path) -> None:
             part = pd.concat([part, free]).sort_values(x)
         else:
             part = part.sort_values(x)
-        ax.plot(part[x], part["dp_combined_l_per_100km"], "o-")
+        ax.plot(part[x], part["dp_combined_l_per_100km"], "o-", label="epsilon-constraint")
+        if front == "launch":  # the energy front's points in the same plane
+            held = table[(table["front"] == "energy") & (table["status"] == "ok")]
+            ax.plot(held[x], held["dp_combined_l_per_100km"], "x", label="I_fw held")
+            ax.legend(loc="upper right")
+        failed = table[(table["front"] == front) & (table["status"] == "failed")]
+        if front == "launch" and len(failed):  # the fastest design a failed floor reached
+            fastest_s = failed[x].min()
+            ax.axvline(fastest_s, color="grey", ls=":", label=f"fastest reached {fastest_s:.2f} s")
+            ax.legend(loc="upper right")
         ax.set_xlabel(xlabel)
         ax.set_ylabel("EPA combined by DP [L/100 km]")
         ax.grid(True, alpha=0.3)
@@ -680,7 +796,22 @@ def main(argv=None) -> int:
         help="the starts, the best design's verification and the paper's design and "
         "sweep's best by DP only (no vehicles, WLTC or sensitivities)",
     )
+    parser.add_argument(
+        "--multistart",
+        action="store_true",
+        help="the spread of the ends from the starts of studies/codesign_rotor_multistart.toml"
+        " (the paper's design, the sweep's top designs), to OUT/multistart.csv",
+    )
     args = parser.parse_args(argv)
+    if args.multistart:
+        multistart(
+            args.config or HERE / "codesign_rotor_multistart.toml",
+            HERE / "codesign_rotor.toml",
+            args.out,
+            progress=False,
+            names=args.start,
+        )
+        return 0
     if args.lean:
         lean(args.config or HERE / "codesign_rotor.toml", args.out, progress=False)
         return 0
