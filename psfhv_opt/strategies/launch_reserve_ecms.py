@@ -152,6 +152,8 @@ NO_HELD_LAW = ReserveLaw(reserve_soc=0.6)
 #: empty flywheel is the engine's, and a reserve at rest is no longer worth its spin loss.
 #: A fit at equal final SOC against DP on the same training set keeps s0, beta, K and s_min
 #: of 30 members (``studies/launch_reserve_fit.py``, results/launch_reserve_fit/constants.json).
+#: Fits on a training set with transient cycles, with and without the bend near SOC 0
+#: (``bend_gain``), were measured on the seeded sample and not adopted (docs/ecms.md).
 DESIGN_LAW = ReserveLaw(
     s0=2.85,
     reserve_soc=0.0,
