@@ -26,6 +26,9 @@ and DP points written. Run it with one worker, niced:
     python studies/sensitivity_check.py --table          # the docs' table from the CSVs
     python studies/sensitivity_check.py --steps codesign_physical HWFET k1 k2 k_fw \\
         --optimum results/codesign_physical/codesign_design.toml     # the step study
+    python studies/sensitivity_check.py --kinks codesign HWFET k1 k2 k3 k_fd k_fw \\
+        --kink-steps 1e-3 3e-4 1e-4 3e-5 1e-5 3e-6 1e-6 \\
+        --optimum results/codesign/codesign_design.toml    # one-sided differences, corners
 """
 
 from __future__ import annotations
@@ -42,7 +45,12 @@ import pandas as pd
 from psfhv_opt.codesign.config import EPA_COMBINED
 from psfhv_opt.codesign.problem import CycleTerm
 from psfhv_opt.codesign.space import DESIGN_FIELDS
-from psfhv_opt.codesign.sensitivity import fd_check_dp, fd_check_nlp, sensitivities
+from psfhv_opt.codesign.sensitivity import (
+    fd_check_dp,
+    fd_check_nlp,
+    kink_verdict,
+    sensitivities,
+)
 from psfhv_opt.cycles import load_cycle
 from psfhv_opt.design_file import load_design
 from psfhv_opt.params import default_params
@@ -57,6 +65,7 @@ OPTIMUM_FILES = (
 SOC_INITIAL = 0.6
 NLP_STEP = 1e-3  # relative step of the NLP's central differences
 DP_STEP = 0.03  # relative step of DP's differences
+KINK_STEPS = (1e-3, 3e-4)  # relative steps of the one-sided differences of --kinks
 DP_GRID = {"soc_grid": SWEEP_SOC_GRID}  # DP's differences: the sweep's grid
 NOISE_DP: dict = {}  # DP's default grid (2001 nodes), against which DP_GRID's error is read
 
@@ -174,47 +183,71 @@ def markdown(out: Path) -> str:
 
 
 def step_study(
-    out: Path, design: str, cycle: str, fields, optimum=None, rel_steps=(2.5e-4, 1e-3, 4e-3)
+    out: Path,
+    design: str,
+    cycle: str,
+    fields,
+    optimum=None,
+    rel_steps=(2.5e-4, 1e-3, 4e-3),
+    name: str | None = None,
+    tight_options: dict | None = None,
 ):
     """One-sided and central differences of the held NLP at several steps, with the
     envelope at each perturbed design: where the value function bends or has a corner
-    near the design. Writes ``steps_<design>_<cycle>.csv``."""
+    near the design. Writes ``steps_<design>_<cycle>.csv`` (or ``name``), a row at a time
+    (a rerun skips the rows written). ``tight_options``: extra Ipopt options of the
+    held solves."""
     from psfhv_opt.codesign.sensitivity import HeldNLP, sensitivity_space
 
+    path = out / (name or f"steps_{design}_{cycle}.csv")
+    done = pd.read_csv(path) if path.exists() else None
     params = designs(optimum)[design][0]
     term = next(CycleTerm(n, load_cycle(n), 1.0) for n, _ in EPA_COMBINED if n == cycle)
     space = sensitivity_space(params)
     theta = space.reference
-    nlp = HeldNLP(space, term, schedule(params, term, out / "cache", design), theta, SOC_INITIAL)
+    (out / "cache").mkdir(parents=True, exist_ok=True)
+    nlp = HeldNLP(
+        space,
+        term,
+        schedule(params, term, out / "cache", design),
+        theta,
+        SOC_INITIAL,
+        tight_options=tight_options,
+    )
     f0, g0 = nlp.objective_l_per_100km, nlp.gradient_l_per_100km
-    rows = []
-    for name in fields:
-        i = space.fields.index(name)
+    print(f"base: {nlp.tight['status']} tol {nlp.tight['tol']:.0e}", flush=True)
+    for field in fields:
+        i = space.fields.index(field)
         for r in rel_steps:
+            if (
+                done is not None
+                and ((done["parameter"] == field) & np.isclose(done["rel_step"], r)).any()
+            ):
+                continue
             step = np.zeros(space.size)
             step[i] = r * theta[i]
             plus, minus = nlp.solve(theta + step), nlp.solve(theta - step)
             right = (plus["objective_l_per_100km"] - f0) / step[i]
             left = (f0 - minus["objective_l_per_100km"]) / step[i]
-            rows.append(
-                {
-                    "design": design,
-                    "cycle": cycle,
-                    "parameter": name,
-                    "rel_step": r,
-                    "envelope": g0[i],
-                    "right_difference": right,
-                    "left_difference": left,
-                    "central_difference": 0.5 * (right + left),
-                    "envelope_plus": plus["gradient_l_per_100km"][i],
-                    "envelope_minus": minus["gradient_l_per_100km"][i],
-                    "ipopt_plus": plus["status"],
-                    "ipopt_minus": minus["status"],
-                    "tol_plus_minus": f"{plus['tol']:.0e}/{minus['tol']:.0e}",
-                }
-            )
-            print(rows[-1], flush=True)
-    pd.DataFrame(rows).to_csv(out / f"steps_{design}_{cycle}.csv", index=False)
+            row = {
+                "design": design,
+                "cycle": cycle,
+                "parameter": field,
+                "rel_step": r,
+                "envelope": g0[i],
+                "right_difference": right,
+                "left_difference": left,
+                "central_difference": 0.5 * (right + left),
+                "envelope_plus": plus["gradient_l_per_100km"][i],
+                "envelope_minus": minus["gradient_l_per_100km"][i],
+                "ipopt_base": nlp.tight["status"],
+                "ipopt_plus": plus["status"],
+                "ipopt_minus": minus["status"],
+                "tol_plus_minus": f"{plus['tol']:.0e}/{minus['tol']:.0e}",
+            }
+            pd.DataFrame([row]).to_csv(path, mode="a", header=not path.exists(), index=False)
+            print(row, flush=True)
+    return pd.read_csv(path)
 
 
 def saved_sensitivities(out: Path, design: str, params) -> dict:
@@ -270,10 +303,48 @@ def main(argv=None) -> int:
         metavar="X",
         help="LABEL CYCLE PARAMETER...: the step study of those parameters (steps_*.csv)",
     )
+    parser.add_argument(
+        "--kinks",
+        nargs="+",
+        metavar="X",
+        help="LABEL CYCLE PARAMETER...: one-sided differences at 1e-3 and 3e-4 theta and the "
+        "kink verdict (kinks_*.csv)",
+    )
+    parser.add_argument(
+        "--kink-steps",
+        nargs="+",
+        type=float,
+        default=list(KINK_STEPS),
+        metavar="H",
+        help="with --kinks: the relative steps (the verdict reads the two smallest)",
+    )
+    parser.add_argument(
+        "--full-multiplier-step",
+        action="store_true",
+        help="with --kinks: the held solves with Ipopt's alpha_for_y = full (kinks_*_full.csv)",
+    )
     args = parser.parse_args(argv)
     out = Path(args.out)
     if args.steps:
         step_study(out, args.steps[0], args.steps[1], args.steps[2:], args.optimum)
+        return 0
+    if args.kinks:
+        design, cycle, fields = args.kinks[0], args.kinks[1], args.kinks[2:]
+        tag = "_full" if args.full_multiplier_step else ""
+        opts = {"alpha_for_y": "full"} if args.full_multiplier_step else None
+        steps = step_study(
+            out,
+            design,
+            cycle,
+            fields,
+            args.optimum,
+            args.kink_steps,
+            f"kinks_{design}_{cycle}{tag}_steps.csv",
+            opts,
+        )
+        verdict = kink_verdict(steps)
+        verdict.to_csv(out / f"kinks_{design}_{cycle}{tag}.csv", index=False)
+        print(verdict.to_string())
         return 0
     if args.table:
         print(markdown(out))

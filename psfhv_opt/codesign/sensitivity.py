@@ -46,6 +46,9 @@ __all__ = [
     "dp_fuel_l_per_100km",
     "FD_RTOL",
     "SENSITIVITY_COLUMNS",
+    "KINK_GAP",
+    "KINK_GAP_KEPT",
+    "kink_verdict",
 ]
 
 SENSITIVITY_COLUMNS = (
@@ -468,6 +471,89 @@ def fd_check_dp(
                     "elasticity": envelope * theta[i] / nlp.objective_l_per_100km,
                     "sign_agrees": bool(np.sign(fd) == np.sign(envelope)),
                     "sign_tested": bool(abs(fd) > noise) if np.isfinite(noise) else True,
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+#: Kink test of :func:`kink_verdict`. On a smooth value function the right and left
+#: differences part by f'' h, so their gap shrinks with the step (to 0.3 of itself from
+#: 1e-3 to 3e-4); across a corner it stays. A kink: every solve at Ipopt's success, the
+#: gap at both steps above KINK_GAP (relative to the larger side) and the smaller step's
+#: gap at least KINK_GAP_KEPT of the larger step's.
+KINK_GAP = 0.02
+KINK_GAP_KEPT = 0.65
+
+
+def _extrapolated(h1, d1, h2, d2):
+    """A one-sided difference extrapolated to step 0, linear in the step."""
+    return (h1 * d2 - h2 * d1) / (h1 - h2)
+
+
+def kink_verdict(steps: pd.DataFrame) -> pd.DataFrame:
+    """Per parameter and pair of consecutive steps of a step study (rows of ``parameter``,
+    ``rel_step``, ``right_difference``, ``left_difference``, ``envelope``, ``ipopt_plus``,
+    ``ipopt_minus``, ``design``, ``cycle``), largest pair first: the right and left
+    differences at each, the right-left gap, whether the pair sees a corner
+    (:data:`KINK_GAP`, :data:`KINK_GAP_KEPT`: a corner at the design, or one nearer to it
+    than the smaller step, which only a smaller pair tells apart), the envelope against
+    the one-sided difference (smaller step, and extrapolated to step 0) on the side it
+    matches, and against the smaller step's central difference."""
+
+    def rel(a, b):
+        return abs(a - b) / max(abs(a), abs(b), 1e-300)
+
+    rows = []
+    for field, all_steps in steps.groupby("parameter", sort=False):
+        all_steps = all_steps.sort_values("rel_step", ascending=False)
+        for j in range(len(all_steps) - 1):
+            g = all_steps.iloc[j : j + 2]
+            large, small = g.iloc[0], g.iloc[1]
+            ok = bool(
+                (
+                    (g["ipopt_plus"] == "Solve_Succeeded") & (g["ipopt_minus"] == "Solve_Succeeded")
+                ).all()
+            )
+            gap_small = rel(small["right_difference"], small["left_difference"])
+            gap_large = rel(large["right_difference"], large["left_difference"])
+            env = small["envelope"]
+            sides = {}
+            for side in ("right", "left"):
+                d_s, d_l = small[f"{side}_difference"], large[f"{side}_difference"]
+                d0 = _extrapolated(large["rel_step"], d_l, small["rel_step"], d_s)
+                sides[side] = (d_s, d_l, d0, abs(env - d_s) / abs(d_s), abs(env - d0) / abs(d0))
+            side = min(sides, key=lambda k: sides[k][3])
+            kink = (
+                ok
+                and min(gap_small, gap_large) > KINK_GAP
+                and gap_small >= KINK_GAP_KEPT * gap_large
+            )
+            rows.append(
+                {
+                    "design": small["design"],
+                    "cycle": small["cycle"],
+                    "parameter": field,
+                    "steps": f"{large['rel_step']:g}/{small['rel_step']:g}",
+                    "envelope": env,
+                    **{
+                        f"{k}_{s}": sides[k][j]
+                        for k in ("right", "left")
+                        for j, s in ((1, "large"), (0, "small"), (2, "extrapolated"))
+                    },
+                    "central_small": 0.5 * (small["right_difference"] + small["left_difference"]),
+                    "envelope_vs_central_small": abs(
+                        env - 0.5 * (small["right_difference"] + small["left_difference"])
+                    )
+                    / abs(0.5 * (small["right_difference"] + small["left_difference"])),
+                    "gap_large": gap_large,
+                    "gap_small": gap_small,
+                    "all_success": ok,
+                    "verdict": "kink"
+                    if kink
+                    else ("smooth" if gap_small <= KINK_GAP else "unresolved"),
+                    "envelope_side": side,
+                    "envelope_vs_side_small": sides[side][3],
+                    "envelope_vs_side_extrapolated": sides[side][4],
                 }
             )
     return pd.DataFrame(rows)
