@@ -266,9 +266,8 @@ def saved_sensitivities(out: Path, design: str, params) -> dict:
             gradient_l_per_100km=rows["dfuel_l_per_100km_per_unit"].to_numpy(),
             objective_l_per_100km=float(rows["fuel_l_per_100km"].iloc[0]),
         )
-    schedules = {
-        t: pickle.loads((out / "cache" / f"dp_{design}_{t}.pkl").read_bytes()) for t in held
-    }
+    paths = {t: out / "cache" / f"dp_{design}_{t}.pkl" for t in held}
+    schedules = {t: pickle.loads(p.read_bytes()) for t, p in paths.items() if p.exists()}
     return {"space": space, "held": held, "table": table, "schedules": schedules}
 
 
@@ -358,6 +357,12 @@ def main(argv=None) -> int:
     points.frozen = args.cached
     summary = {"soc_initial": SOC_INITIAL, "nlp_step": NLP_STEP, "dp_step": DP_STEP, "designs": {}}
     dp_tables, all_sens = [], {}
+    if args.dp_only and (out / "summary.json").exists():  # keep the other designs' entries
+        summary = {**json.loads((out / "summary.json").read_text()), **summary}
+        summary["designs"] = json.loads((out / "summary.json").read_text())["designs"]
+    if dp_path.exists():  # DP rows of designs not rerun are kept
+        kept = pd.read_csv(dp_path)
+        dp_tables.append(kept[~kept["design"].isin(list(designs(args.optimum)))])
     for design, (params, source) in designs(args.optimum).items():  # the NLP's checks first
         if args.dp_only:
             break
@@ -394,16 +399,16 @@ def main(argv=None) -> int:
         }
         for name, (_, source) in designs(args.optimum).items():
             values = all_sens[name]["space"].reference
-            summary["designs"][name] = {
-                "source": source,
-                "values": dict(zip(all_sens[name]["space"].fields, map(float, values))),
-            }
+            summary["designs"].setdefault(name, {}).update(
+                source=source,
+                values=dict(zip(all_sens[name]["space"].fields, map(float, values))),
+            )
     for design, sens in all_sens.items():  # then DP's differences
         if args.only_nlp:
             break
         for term in terms:  # the schedule is DP's run at the base design
             key = (term.name, tuple(sens["space"].reference), ())
-            if not dict.__contains__(points, _hashable(key)):
+            if term.name in sens["schedules"] and not dict.__contains__(points, _hashable(key)):
                 points[key] = sens["schedules"][term.name].summary["fuel_l_per_100km"]
         dp = fd_check_dp(
             sens, terms, SOC_INITIAL, DP_STEP, DP_GRID, noise_dp_options=NOISE_DP, cache=points
@@ -440,6 +445,11 @@ def main(argv=None) -> int:
         tested = dp_all[(dp_all["cycle"] == "combined") & dp_all["sign_tested"]]
         summary["combined_sign_tested"] = int(len(tested))
         summary["combined_sign_agrees"] = int(tested["sign_agrees"].sum())
+        summary["dp_designs"] = list(dict.fromkeys(dp_all["design"]))
+        summary["combined_sign_by_design"] = {
+            d: {"tested": int(len(g)), "agrees": int(g["sign_agrees"].sum())}
+            for d, g in tested.groupby("design", sort=False)
+        }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(json.dumps(summary, indent=2))
     return 0 if summary["nlp_passed"] == summary["nlp_rows"] else 1
