@@ -86,7 +86,7 @@ def markdown(table: pd.DataFrame, load: float | None = None) -> str:
         f"psfhv-opt {psfhv_opt.__version__}. The paper's ECMS gives 15.1 km/L on UDDS and "
         "19.8 km/L on HWFET; docs/ecms.md explains the difference. The NLP's wall time "
         "excludes the DP run above, whose engine on/off schedule it refines; the ECMS "
-        "oracle's includes its DP backward pass. The gap is taken at equal final SOC: "
+        "oracle's excludes DP's backward pass, whose cost-to-go it reads. The gap is taken at equal final SOC: "
         "a run that ends more than 0.001 from its initial SOC is corrected by DP's "
         "value of the difference, ¹ fuel + D(SOC_start → SOC_start) − "
         "D(SOC_start → SOC_end) with D the fuel of a DP run to that final SOC "
