@@ -50,6 +50,40 @@ DEFAULT_RANGES = {
 _POSITIVE = ("peak_kmh", "accel_mps2", "decel_mps2", "launch_mps2", "launch_kmh")
 
 
+def _check_seed(seed) -> None:
+    """ValueError unless ``seed`` is an integer >= 0."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed = {seed!r}: must be an integer >= 0")
+
+
+def _check_count(name: str, value) -> None:
+    """ValueError unless ``value`` (legs, trips) is an integer in 1..200."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= 200:
+        raise ValueError(f"{name} = {value!r}: allowed range is 1..200")
+
+
+def _check_final_stand(final_stand_s) -> None:
+    """ValueError unless the final stand [s] lies in [0, 600]."""
+    if not (isinstance(final_stand_s, (int, float)) and 0.0 <= final_stand_s <= 600.0):
+        raise ValueError(f"final_stand_s = {final_stand_s!r}: allowed range is [0, 600]")
+
+
+def _spans(ranges: dict | None, defaults: dict, signed: dict | None = None):
+    """(merged, spans): ``defaults`` overridden by ``ranges`` (ValueError naming unknown
+    keys), and each entry checked as a (lo, hi) range: non-negative, or within
+    +-``signed[key]`` for the keys of ``signed``."""
+    unknown = sorted(set(ranges or {}) - set(defaults))
+    if unknown:
+        raise ValueError(f"ranges {unknown}: allowed keys are {', '.join(defaults)}")
+    merged = {**defaults, **(ranges or {})}
+    signed = signed or {}
+    spans = {
+        k: _check_signed_range(k, v, signed[k]) if k in signed else _check_range(k, v)
+        for k, v in merged.items()
+    }
+    return merged, spans
+
+
 def _check_range(name: str, value) -> tuple[float, float]:
     try:
         lo, hi = (float(x) for x in value)
@@ -72,16 +106,10 @@ def stop_and_go(
     follow the trapezoids exactly at the 1 s samples (a leg's ramps are cut where they
     meet, if the cruise is too short).
     """
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed = {seed!r}: must be an integer >= 0")
-    if isinstance(legs, bool) or not isinstance(legs, (int, np.integer)) or not 1 <= legs <= 200:
-        raise ValueError(f"legs = {legs!r}: allowed range is 1..200")
-    unknown = sorted(set(ranges or {}) - set(DEFAULT_RANGES))
-    if unknown:
-        raise ValueError(f"ranges {unknown}: allowed keys are {', '.join(DEFAULT_RANGES)}")
-    spans = {k: _check_range(k, v) for k, v in {**DEFAULT_RANGES, **(ranges or {})}.items()}
-    if not (isinstance(final_stand_s, (int, float)) and 0.0 <= final_stand_s <= 600.0):
-        raise ValueError(f"final_stand_s = {final_stand_s!r}: allowed range is [0, 600]")
+    _check_seed(seed)
+    _check_count("legs", legs)
+    _, spans = _spans(ranges, DEFAULT_RANGES)
+    _check_final_stand(final_stand_s)
     rng = np.random.default_rng(int(seed))
     speed = [0.0]
     for _ in range(int(legs)):
@@ -144,20 +172,10 @@ def transient(
     launch, a drive whose acceleration changes every few seconds, and a stop
     (:data:`TRANSIENT_RANGES`; ``ranges`` overrides its entries). ``seed`` (an integer
     >= 0) fixes it; the cycle ends after ``final_stand_s`` [s] at rest."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed = {seed!r}: must be an integer >= 0")
-    if isinstance(trips, bool) or not isinstance(trips, (int, np.integer)) or not 1 <= trips <= 200:
-        raise ValueError(f"trips = {trips!r}: allowed range is 1..200")
-    unknown = sorted(set(ranges or {}) - set(TRANSIENT_RANGES))
-    if unknown:
-        raise ValueError(f"ranges {unknown}: allowed keys are {', '.join(TRANSIENT_RANGES)}")
-    merged = {**TRANSIENT_RANGES, **(ranges or {})}
-    spans = {
-        k: _check_signed_range(k, v, 5.0) if k == "piece_mps2" else _check_range(k, v)
-        for k, v in merged.items()
-    }
-    if not (isinstance(final_stand_s, (int, float)) and 0.0 <= final_stand_s <= 600.0):
-        raise ValueError(f"final_stand_s = {final_stand_s!r}: allowed range is [0, 600]")
+    _check_seed(seed)
+    _check_count("trips", trips)
+    _, spans = _spans(ranges, TRANSIENT_RANGES, signed={"piece_mps2": 5.0})
+    _check_final_stand(final_stand_s)
     rng = np.random.default_rng(int(seed))
     draw = lambda key: rng.uniform(*spans[key])  # noqa: E731
     speed = [0.0]
@@ -202,21 +220,10 @@ def creeping(seed: int, *, duration_s: float = 120.0, ranges: dict | None = None
     is piecewise constant, a new value from ``grade_percent`` every ``grade_s``; the first
     segment starts at rest and the cycle ends at rest.
     """
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed = {seed!r}: must be an integer >= 0")
+    _check_seed(seed)
     if not (isinstance(duration_s, (int, float)) and 10.0 <= duration_s <= 36000.0):
         raise ValueError(f"duration_s = {duration_s!r}: allowed range is [10, 36000] s")
-    unknown = sorted(set(ranges or {}) - set(CREEP_RANGES))
-    if unknown:
-        raise ValueError(f"ranges {unknown}: allowed keys are {', '.join(CREEP_RANGES)}")
-    merged = {**CREEP_RANGES, **(ranges or {})}
-    spans = {}
-    for key, value in merged.items():
-        if key == "grade_percent":
-            lo, hi = _check_signed_range(key, value, 30.0)
-        else:
-            lo, hi = _check_range(key, value)
-        spans[key] = (lo, hi)
+    merged, spans = _spans(ranges, CREEP_RANGES, signed={"grade_percent": 30.0})
     if not (0.0 < spans["creep_kmh"][0] and spans["creep_kmh"][1] < 3.0):
         raise ValueError(f"creep_kmh = {merged['creep_kmh']!r}: must lie inside (0, 3) km/h")
     if spans["creep_s"][0] < 1.0 or spans["grade_s"][0] < 1.0:

@@ -53,6 +53,11 @@ QUICK_HEAD_S = 150.0  # [s] of WLTC in quick mode, like the objective's cycles t
 SWEEP_BEST = {"k_fd": 2.55}
 
 
+def print_keys(summary: dict, keys) -> None:
+    """Print the entries ``keys`` of a study's summary as JSON (what a run ends with)."""
+    print(json.dumps({k: summary[k] for k in keys}, indent=2))
+
+
 def _comparison_cycles(terms, quick: bool) -> dict:
     """The objective's cycles and WLTC (cut like them in quick mode)."""
     cycles = {term.name: term.cycle for term in terms}
@@ -371,22 +376,17 @@ def run(
     with pd.option_context("display.width", 200, "display.max_columns", 40):
         print(starts.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
         print(comparison.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
-    print(
-        json.dumps(
-            {
-                k: summary[k]
-                for k in (
-                    "design",
-                    "combined_l_per_100km",
-                    "improvement_over_paper_pct",
-                    "improvement_over_sweep_best_pct",
-                    "constraint_margins",
-                    "fd_nlp_max_relative_error",
-                    "fd_dp_sign_agreement",
-                )
-            },
-            indent=2,
-        )
+    print_keys(
+        summary,
+        (
+            "design",
+            "combined_l_per_100km",
+            "improvement_over_paper_pct",
+            "improvement_over_sweep_best_pct",
+            "constraint_margins",
+            "fd_nlp_max_relative_error",
+            "fd_dp_sign_agreement",
+        ),
     )
     return summary
 
@@ -474,20 +474,15 @@ def lean(config_path: Path, out: Path, progress: bool = True) -> dict:
             "config": str(Path(config_path).name),
         },
     )
-    print(
-        json.dumps(
-            {
-                k: summary[k]
-                for k in (
-                    "design",
-                    "combined_l_per_100km",
-                    "improvement_over_paper_pct",
-                    "improvement_over_sweep_best_pct",
-                    "active",
-                )
-            },
-            indent=2,
-        )
+    print_keys(
+        summary,
+        (
+            "design",
+            "combined_l_per_100km",
+            "improvement_over_paper_pct",
+            "improvement_over_sweep_best_pct",
+            "active",
+        ),
     )
     return summary
 
